@@ -1,0 +1,73 @@
+"""The ``fluxprobe`` command line: the front door to every layer.
+
+Errors of the project (``FluxprobeError``) and of the operating system (unreadable files)
+become one line on stderr and exit status 2; Ctrl-C exits with 130.  No traceback reaches
+the user unless ``FLUXPROBE_DEBUG=1`` is set.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+
+from .commands import COMMAND_MODULES
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="fluxprobe",
+        description="Passive ultra-wideband single-photon flux probing.",
+    )
+    parser.add_argument("--version", action="version", version=f"fluxprobe {_version()}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).register(sub)
+    return parser
+
+
+def _version() -> str:
+    try:
+        from importlib.metadata import version
+
+        return version("fluxprobe")
+    except Exception:  # pragma: no cover - running from a source tree without install
+        return "0+unknown"
+
+
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help(sys.stderr)
+        return 2
+    debug = os.environ.get("FLUXPROBE_DEBUG") == "1"
+    try:
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        print("fluxprobe: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # translated at the boundary, see probing.errors
+        if debug:
+            raise
+        from probing.errors import FluxprobeError
+
+        if isinstance(exc, FluxprobeError):
+            msg = str(exc)
+        elif isinstance(exc, OSError):
+            target = f" {exc.filename!r}" if getattr(exc, "filename", None) else ""
+            msg = f"cannot access{target}: {exc.strerror or exc}"
+        elif isinstance(exc, MemoryError):
+            msg = "out of memory; reduce the problem size (see --max-frequencies)"
+        else:
+            msg = f"internal error ({type(exc).__name__}: {exc}); rerun with FLUXPROBE_DEBUG=1"
+        print(f"fluxprobe {args.command}: {msg.splitlines()[0] if msg else type(exc).__name__}",
+              file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

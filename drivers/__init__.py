@@ -1,0 +1,1 @@
+"""fluxprobe drivers layer (see docs/architecture.md)."""

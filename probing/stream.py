@@ -1,0 +1,185 @@
+"""Timestamp streams: int64 ticks, the tick length and the exposure.
+
+A :class:`Stream` is what every probing engine consumes.  It is validated once, at
+construction: 1-D, integer dtype, non-negative, sorted ascending, non-empty, all ticks inside
+the exposure.  Errors name the problem and the index of the first offending element.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from fractions import Fraction
+
+import numpy as np
+
+from .errors import StreamError
+from .phase import exact_resolution
+
+__all__ = ["Stream", "validate_ticks"]
+
+
+def validate_ticks(ticks: object, *, name: str = "stream") -> np.ndarray:
+    """Check a tick array and return it as a contiguous int64 array.
+
+    Raises
+    ------
+    StreamError
+        One line naming the problem and, where it applies, the first bad index.
+    """
+    arr = np.asarray(ticks)
+    if arr.ndim != 1:
+        raise StreamError(f"{name}: ticks must be a 1-D array, got shape {arr.shape}")
+    if arr.size == 0:
+        raise StreamError(f"{name}: stream is empty (no timestamps)")
+    if arr.dtype.kind not in "iu":
+        raise StreamError(f"{name}: ticks must be integers, got dtype {arr.dtype}")
+    if arr.dtype.kind == "u" and arr.dtype.itemsize == 8:
+        big = np.flatnonzero(arr > np.iinfo(np.int64).max)
+        if big.size:
+            raise StreamError(f"{name}: tick at index {big[0]} exceeds the int64 range")
+    arr = np.ascontiguousarray(arr, dtype=np.int64)
+    neg = np.flatnonzero(arr < 0)
+    if neg.size:
+        i = int(neg[0])
+        raise StreamError(f"{name}: negative tick {arr[i]} at index {i}")
+    dec = np.flatnonzero(np.diff(arr) < 0)
+    if dec.size:
+        i = int(dec[0]) + 1
+        raise StreamError(
+            f"{name}: ticks not sorted ascending: tick {arr[i]} at index {i} "
+            f"follows {arr[i - 1]}"
+        )
+    return arr
+
+
+@dataclass(frozen=True)
+class Stream:
+    """A validated photon timestamp stream.
+
+    Parameters
+    ----------
+    ticks : int64[M]
+        Detection times in ticks from the start of the exposure, sorted ascending.
+    resolution_s : float or Fraction
+        Tick length Q in seconds (read exactly, see :func:`probing.phase.exact_resolution`).
+    exposure_s : float, optional
+        Exposure W in seconds; defaults to ``(last tick + 1)·Q``.  Every tick must satisfy
+        ``tick·Q < W``.
+    channels : uint8[M], optional
+        Detector channel of each timestamp.
+    """
+
+    ticks: np.ndarray
+    resolution_s: float
+    exposure_s: float = 0.0
+    channels: np.ndarray | None = None
+    resolution: Fraction = field(init=False, repr=False)
+    exposure_ticks: int = field(init=False, repr=False)
+
+    def __init__(self, ticks, resolution_s, exposure_s=None, channels=None):
+        arr = validate_ticks(ticks)
+        q = exact_resolution(resolution_s)
+        last = int(arr[-1])
+        if exposure_s is None:
+            n_exp = last + 1
+        else:
+            e = float(exposure_s)
+            if not math.isfinite(e) or e <= 0:
+                raise StreamError(f"exposure must be a positive number of seconds, got {e!r}")
+            # Exposure in ticks: ceil(W/Q) computed exactly from the decimal value of W.
+            w_exact = Fraction(repr(e))
+            n_exp = math.ceil(w_exact / q)
+            if last >= n_exp:
+                bad = int(np.searchsorted(arr, n_exp))
+                raise StreamError(
+                    f"stream: tick {arr[bad]} at index {bad} lies beyond the exposure "
+                    f"of {e!r} s ({n_exp} ticks)"
+                )
+        if channels is not None:
+            ch = np.asarray(channels)
+            if ch.shape != arr.shape:
+                raise StreamError(
+                    f"stream: channels has shape {ch.shape}, ticks has shape {arr.shape}"
+                )
+            if ch.dtype.kind not in "iu":
+                raise StreamError(f"stream: channels must be integers, got dtype {ch.dtype}")
+            ch = np.ascontiguousarray(ch, dtype=np.int16)
+        else:
+            ch = None
+        object.__setattr__(self, "ticks", arr)
+        object.__setattr__(self, "resolution", q)
+        object.__setattr__(self, "resolution_s", float(q))
+        object.__setattr__(self, "exposure_ticks", int(n_exp))
+        object.__setattr__(self, "exposure_s", float(n_exp * q))
+        object.__setattr__(self, "channels", ch)
+
+    # ------------------------------------------------------------------ properties
+    def __len__(self) -> int:
+        return int(self.ticks.size)
+
+    @property
+    def n(self) -> int:
+        """Number of timestamps M."""
+        return int(self.ticks.size)
+
+    @property
+    def nyquist_hz(self) -> float:
+        """Highest recoverable frequency 1/(2Q) in Hz (Proposition 2)."""
+        return float(1 / (2 * self.resolution))
+
+    @property
+    def mean_rate(self) -> float:
+        """Mean detected flux N/W in photons per second."""
+        return self.n / self.exposure_s
+
+    def seconds(self) -> np.ndarray:
+        """Timestamps in seconds (float64) — for display and short spans only."""
+        return self.ticks * self.resolution_s
+
+    # ------------------------------------------------------------------ derived streams
+    def window(self, window_s: float) -> Stream:
+        """The leading part of the stream: timestamps in [0, window_s), exposure window_s.
+
+        Raises
+        ------
+        StreamError
+            If the window is not positive, exceeds the exposure, or holds no timestamp.
+        """
+        w = float(window_s)
+        if not math.isfinite(w) or w <= 0:
+            raise StreamError(f"window must be a positive number of seconds, got {w!r}")
+        n_w = math.ceil(Fraction(repr(w)) / self.resolution)
+        if n_w > self.exposure_ticks:
+            raise StreamError(
+                f"window of {w!r} s exceeds the exposure of {self.exposure_s!r} s"
+            )
+        if n_w == self.exposure_ticks:
+            return self
+        m = int(np.searchsorted(self.ticks, n_w, side="left"))
+        if m == 0:
+            raise StreamError(f"window of {w!r} s holds no timestamp")
+        ch = None if self.channels is None else self.channels[:m]
+        return Stream(self.ticks[:m], self.resolution, float(n_w * self.resolution), ch)
+
+    def thin(self, p: float, seed: int | np.random.Generator | None = None) -> Stream:
+        """Bernoulli thinning: keep each timestamp independently with probability p."""
+        p = float(p)
+        if not 0.0 < p <= 1.0:
+            raise StreamError(f"thinning probability must be in (0, 1], got {p!r}")
+        rng = np.random.default_rng(seed)
+        keep = rng.random(self.n) < p
+        if not keep.any():
+            raise StreamError("thinning removed every timestamp")
+        ch = None if self.channels is None else self.channels[keep]
+        return Stream(self.ticks[keep], self.resolution, self.exposure_s, ch)
+
+    def select_channel(self, channel: int) -> Stream:
+        """Only the timestamps of one detector channel."""
+        if self.channels is None:
+            raise StreamError("stream has no channel information")
+        keep = self.channels == int(channel)
+        if not keep.any():
+            present = sorted(set(np.unique(self.channels).tolist()))
+            raise StreamError(f"no timestamps on channel {channel}; channels present: {present}")
+        return Stream(self.ticks[keep], self.resolution, self.exposure_s, self.channels[keep])

@@ -1,0 +1,1 @@
+"""fluxprobe server layer (see docs/architecture.md)."""

@@ -1,0 +1,1 @@
+"""fluxprobe storage layer (see docs/architecture.md)."""
