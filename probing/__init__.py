@@ -1,0 +1,1 @@
+"""Pure flux-probing computation: arrays in, arrays out. Imports nothing of ours."""

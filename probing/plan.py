@@ -1,0 +1,268 @@
+"""Scan plans: frequency bands, their steps and windows (seed B.10, E.2.1).
+
+A band is written ``FMIN:FMAX[:STEP][@WINDOW]`` (Hz, Hz, Hz, seconds; SI floats such as
+``3e6``).  Each band is probed on its own window W — the leading ``WINDOW`` seconds of the
+stream, as the seed does for its 3 MHz–10 GHz band (E.2.1) — on the grid
+``f_k = f_0 + k·Δf``.
+
+Step rules (B.10):
+
+* ``Δf = 0.6/W`` by default, so that every sinc main lobe (FWHM ≈ 1.2/W) is hit;
+* next to DC — below ``DC_GUARD_BINS``/W — ``Δf = 1/W`` on a grid aligned to multiples of
+  1/W: the DC lobe ``dc·K(f)``, ``K(f) = e^{−iπfW} sinc(fW)``, vanishes exactly there, so its
+  sidelobes cannot become detections.  A band that starts next to DC without an explicit
+  STEP is resolved into two parts: the guard part on the 1/W grid and the rest on the
+  0.6/W grid (each with its own α).  The scanner also removes the measured DC lobe
+  ``p_0·K(f)`` from every coefficient before thresholding (its variance is then
+  ``(N/W²)(1−|K|²)`` ≤ the null variance, so the test stays conservative), which makes an
+  explicit STEP next to DC safe too.
+* DC itself (f = 0) is never part of a band; it is reported as ``dc = N/W``.
+
+``α`` defaults to ``1/#freqs`` per band (E.2.1).  Frequencies above 1/(2Q) are refused
+(Proposition 2).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+from fractions import Fraction
+
+from .cfar import power_threshold
+from .errors import AliasingError, PlanError
+from .phase import cycles_word
+from .stream import Stream
+
+__all__ = ["BandSpec", "Band", "parse_band", "resolve_bands", "DEFAULT_STEP_FACTOR"]
+
+DEFAULT_STEP_FACTOR = Fraction(3, 5)
+DC_GUARD_BINS = 100
+
+_NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
+_BAND_RE = re.compile(rf"^\s*({_NUM})\s*:\s*({_NUM})\s*(?::\s*({_NUM}))?\s*(?:@\s*({_NUM}))?\s*$")
+
+
+@dataclass(frozen=True)
+class BandSpec:
+    """A band as the user wrote it. ``step_hz``/``window_s``/``alpha`` None mean defaults."""
+
+    fmin_hz: float
+    fmax_hz: float
+    step_hz: float | None = None
+    window_s: float | None = None
+    alpha: float | None = None
+
+    def __str__(self) -> str:
+        s = f"{self.fmin_hz:g}:{self.fmax_hz:g}"
+        if self.step_hz is not None:
+            s += f":{self.step_hz:g}"
+        if self.window_s is not None:
+            s += f"@{self.window_s:g}"
+        return s
+
+
+def parse_band(text: str) -> BandSpec:
+    """Parse ``FMIN:FMAX[:STEP][@WINDOW]`` (e.g. ``3e6:10e9@0.1``).
+
+    Raises
+    ------
+    PlanError
+        One line naming what is wrong with the band.
+    """
+    m = _BAND_RE.match(str(text))
+    if not m:
+        raise PlanError(
+            f"bad band {text!r}: expected FMIN:FMAX[:STEP][@WINDOW] in Hz/seconds, "
+            f"e.g. 3e6:10e9@0.1"
+        )
+    fmin, fmax = float(m.group(1)), float(m.group(2))
+    step = float(m.group(3)) if m.group(3) else None
+    window = float(m.group(4)) if m.group(4) else None
+    if fmin < 0:
+        raise PlanError(f"bad band {text!r}: FMIN must be ≥ 0 Hz")
+    if fmax <= fmin:
+        raise PlanError(f"bad band {text!r}: FMAX must exceed FMIN")
+    if step is not None and step <= 0:
+        raise PlanError(f"bad band {text!r}: STEP must be positive")
+    if window is not None and window <= 0:
+        raise PlanError(f"bad band {text!r}: WINDOW must be positive")
+    return BandSpec(fmin, fmax, step, window)
+
+
+@dataclass(frozen=True)
+class Band:
+    """A band resolved against a stream: an exact frequency grid on a window.
+
+    Attributes
+    ----------
+    spec : BandSpec
+    window : Stream
+        The leading window of the stream this band probes.
+    start_hz, step_hz : Fraction
+        Exact grid ``f_k = start + k·step``; ``count`` points, all in [fmin, fmax].
+    alpha : float
+        CFAR false-alarm probability per frequency.
+    dc_aligned : bool
+        Whether the grid sits on multiples of 1/W (DC lobe zeros).
+    """
+
+    spec: BandSpec
+    window: Stream
+    start_hz: Fraction
+    step_hz: Fraction
+    count: int
+    alpha: float
+    dc_aligned: bool
+    own_lo_hz: float = 0.0
+    own_hi_hz: float = math.inf
+
+    def owns(self, f_hz):
+        """Whether a refined frequency belongs to this band: ``own_lo ≤ f < own_hi``."""
+        return (f_hz >= self.own_lo_hz) & (f_hz < self.own_hi_hz)
+
+    @property
+    def window_s(self) -> float:
+        return self.window.exposure_s
+
+    @property
+    def n_timestamps(self) -> int:
+        return self.window.n
+
+    @property
+    def threshold_power(self) -> float:
+        """CFAR threshold on |p_f|² ((photons/s)², Eq. 56c)."""
+        return power_threshold(self.alpha, self.window.n, self.window.exposure_s)
+
+    @property
+    def threshold_amplitude(self) -> float:
+        """CFAR threshold expressed as an amplitude 2|p_f| (photons/s)."""
+        return 2.0 * math.sqrt(self.threshold_power)
+
+    @property
+    def start_word(self) -> int:
+        return cycles_word(self.start_hz * self.window.resolution)
+
+    @property
+    def step_word(self) -> int:
+        return cycles_word(self.step_hz * self.window.resolution)
+
+    def frequency(self, k) -> float:
+        """Grid frequency (float64 Hz) of index k (scalar or array)."""
+        return float(self.start_hz) + k * float(self.step_hz)
+
+    @property
+    def fmax_grid_hz(self) -> float:
+        return float(self.start_hz + (self.count - 1) * self.step_hz)
+
+    def describe(self) -> dict:
+        return {
+            "fmin": float(self.start_hz),
+            "fmax": self.fmax_grid_hz,
+            "spec": str(self.spec),
+            "step": float(self.step_hz),
+            "window": self.window_s,
+            "n_frequencies": int(self.count),
+            "alpha": self.alpha,
+            "n_timestamps": self.window.n,
+        }
+
+
+def resolve_bands(
+    stream: Stream,
+    specs: list[BandSpec],
+    *,
+    alpha: float | None = None,
+    allow_aliasing: bool = False,
+    step_factor: Fraction = DEFAULT_STEP_FACTOR,
+    max_frequencies: int | None = None,
+) -> list[Band]:
+    """Resolve band specs into exact grids on their windows.
+
+    Parameters
+    ----------
+    stream : Stream
+    specs : list of BandSpec
+    alpha : float, optional
+        False-alarm probability per frequency for every band (default ``1/#freqs``).
+    allow_aliasing : bool
+        Permit frequencies above 1/(2Q).
+    step_factor : Fraction
+        Default step in units of 1/W (0.6, B.10).
+    max_frequencies : int, optional
+        Refuse plans with more frequencies in total.
+
+    Raises
+    ------
+    PlanError, AliasingError
+    """
+    if not specs:
+        raise PlanError("no bands to scan")
+    bands = []
+    total = 0
+    for spec in specs:
+        if spec.window_s is None or spec.window_s >= stream.exposure_s:
+            win = stream
+        else:
+            win = stream.window(spec.window_s)
+        w_exact = win.exposure_ticks * win.resolution  # exact seconds
+        nyq = win.nyquist_hz
+        if spec.fmin_hz > nyq and not allow_aliasing:
+            raise AliasingError(
+                f"band {spec}: FMIN {spec.fmin_hz:.6g} Hz exceeds the Nyquist limit 1/(2Q) = "
+                f"{nyq:.6g} Hz (Proposition 2)"
+            )
+        fmax = spec.fmax_hz
+        if fmax > nyq and not allow_aliasing:
+            raise AliasingError(
+                f"band {spec}: FMAX {fmax:.6g} Hz exceeds the Nyquist limit 1/(2Q) = "
+                f"{nyq:.6g} Hz of the {win.resolution_s:.3g} s tick (Proposition 2); "
+                f"lower FMAX or pass allow_aliasing"
+            )
+        near_dc = spec.fmin_hz * float(w_exact) < DC_GUARD_BINS
+        fmax_exact = Fraction(fmax)
+        # (start, step, stop, dc_aligned, own_lo, own_hi); ownership is half-open
+        lo, hi = float(spec.fmin_hz), float(spec.fmax_hz)
+        parts = []
+        if spec.step_hz is not None:
+            step = Fraction(spec.step_hz)
+            fmin = Fraction(spec.fmin_hz)
+            parts.append((fmin if fmin > 0 else step, step, fmax_exact, False, lo, hi))
+        elif near_dc:
+            step = 1 / w_exact
+            start = max(1, math.ceil(Fraction(spec.fmin_hz) * w_exact)) / w_exact
+            guard = Fraction(DC_GUARD_BINS) / w_exact
+            g = float(guard)
+            parts.append((start, step, min(fmax_exact, guard), True, lo, min(g, hi)))
+            if fmax_exact > guard:
+                fine = step_factor / w_exact
+                parts.append((guard + fine, fine, fmax_exact, False, g, hi))
+        else:
+            parts.append((Fraction(spec.fmin_hz), step_factor / w_exact, fmax_exact, False,
+                          lo, hi))
+        for start, step, stop, dc_aligned, own_lo, own_hi in parts:
+            if start > stop:
+                if len(parts) == 1:
+                    raise PlanError(f"band {spec}: no grid frequency lies in [FMIN, FMAX]")
+                continue
+            count = int((stop - start) // step) + 1
+            total += count
+            if max_frequencies is not None and total > max_frequencies:
+                raise PlanError(
+                    f"plan needs more than {max_frequencies:,} frequencies (--max-frequencies); "
+                    f"band {spec} alone has {count:,} at a {float(step):.6g} Hz step"
+                )
+            a = alpha if alpha is not None else (
+                spec.alpha if spec.alpha is not None else 1.0 / max(count, 2)
+            )
+            if not 0.0 < a < 1.0:
+                raise PlanError(f"alpha must be in (0, 1), got {a!r}")
+            bands.append(
+                Band(spec, win, start, step, count, float(a), dc_aligned, own_lo, own_hi)
+            )
+    # the topmost band also owns its upper edge
+    top = max(range(len(bands)), key=lambda i: bands[i].own_hi_hz)
+    b = bands[top]
+    bands[top] = Band(b.spec, b.window, b.start_hz, b.step_hz, b.count, b.alpha,
+                      b.dc_aligned, b.own_lo_hz, math.nextafter(b.own_hi_hz, math.inf))
+    return bands
