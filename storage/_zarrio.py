@@ -40,6 +40,7 @@ __all__ = [
     "check_chunks_present",
     "check_sentinel",
     "create_array",
+    "fsync_chunks",
     "fsync_path",
     "jsonable",
     "open_array",
@@ -108,6 +109,16 @@ def fsync_path(path: Path) -> None:
         pass
     finally:
         os.close(fd)
+
+
+def fsync_chunks(root: Path, name: str, ndim: int, k0: int, k1: int) -> None:
+    """fsync chunk files ``k0 .. k1-1`` of a (row-chunked) array and their folder."""
+    folder = root.joinpath(*name.split("/"), "c")
+    for k in range(k0, k1):
+        fsync_path(folder.joinpath(str(k), *(["0"] * (ndim - 1))))
+        if ndim > 1:
+            fsync_path(folder / str(k))
+    fsync_path(folder)
 
 
 def remove_partials(root: Path) -> int:
@@ -195,8 +206,13 @@ def open_root(path: Path, *, mode: str, kind: str | None = None) -> zarr.Group:
     return group
 
 
-def open_array(group: zarr.Group, name: str, path: Path) -> zarr.Array:
-    """Open a named array of a store, or raise StorageError naming the store and array."""
+def open_array(group: zarr.Group, name: str, path: Path, *,
+               for_writing: bool = False) -> zarr.Array:
+    """Open a named array of a store, or raise StorageError naming the store and array.
+
+    ``for_writing`` makes zarr write chunks that hold only the fill value too (by default it
+    skips them, and a skipped chunk would look like a deleted one).
+    """
     try:
         arr = group[name]
     except Exception as exc:
@@ -204,6 +220,8 @@ def open_array(group: zarr.Group, name: str, path: Path) -> zarr.Array:
                            f"{_first_line(exc)}") from None
     if not isinstance(arr, zarr.Array):
         raise StorageError(f"store {path}: {name!r} is a group, expected an array")
+    if for_writing:
+        arr = arr.with_config({"write_empty_chunks": True})
     return arr
 
 
@@ -291,7 +309,7 @@ class AppendColumns:
         self.root = root
         self.names = list(names)
         self.fills = list(fills)
-        self.arrays = [open_array(group, n, root) for n in self.names]
+        self.arrays = [open_array(group, n, root, for_writing=True) for n in self.names]
         self.chunk = int(self.arrays[0].chunks[0])
         self.dtypes = [a.dtype for a in self.arrays]
         self.durable = durable
@@ -360,10 +378,7 @@ class AppendColumns:
                 raise StorageError(f"store {self.root}: writing array {name!r} failed: "
                                    f"{_first_line(exc)}") from None
             if self.durable:
-                folder = self.root.joinpath(*name.split("/"), "c")
-                for k in range(first_chunk, end // self.chunk):
-                    fsync_path(folder / str(k))
-                fsync_path(folder)
+                fsync_chunks(self.root, name, 1, first_chunk, end // self.chunk)
         return n_total
 
     def committed(self, n: int) -> None:
