@@ -2,11 +2,11 @@
 
 Layout and the crash-safe append protocol: see :mod:`storage.layout` and ``FORMAT.md``.
 
-Examples
---------
->>> with AcquisitionWriter("run.zarr", 4e-12, metadata={"device": {"model": "PicoHarp 300"}}) as w:
-...     w.append(block_ticks, block_channels)        # as USB blocks arrive
->>> open_acquisition("run.zarr").to_stream(channel=1)
+Example::
+
+    with AcquisitionWriter("run.zarr", 4e-12, metadata={"device": {"model": "PicoHarp"}}) as w:
+        w.append(block_ticks, block_channels)        # as USB blocks arrive
+    stream = open_acquisition("run.zarr").to_stream(channel=1)
 """
 
 from __future__ import annotations

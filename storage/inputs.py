@@ -1,0 +1,92 @@
+"""Open whatever a user points at: a store of any kind, or a photon stream from a file."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from probing.errors import InputError, StorageError
+from probing.stream import Stream
+
+from ._zarrio import open_root
+from .acquisition import AcquisitionReader
+from .layout import ACQUISITION, KINDS, RESULTS, SCAN
+from .ptu import ptu_to_stream
+from .results import Results, read_results
+from .scan import ScanReader
+
+__all__ = ["PICOQUANT_SUFFIXES", "open_any", "open_input", "store_kind"]
+
+PICOQUANT_SUFFIXES = (".ptu", ".pt2", ".pt3")
+
+
+def store_kind(path: str | Path) -> str:
+    """The ``format`` attribute of a fluxprobe store, or StorageError for anything else."""
+    path = Path(path)
+    group = open_root(path, mode="r")
+    fmt = group.attrs.get("format")
+    if fmt not in KINDS:
+        raise StorageError(f"{path}: a Zarr store but not a fluxprobe store (format "
+                           f"attribute {fmt!r}; expected one of {', '.join(KINDS)})")
+    return fmt
+
+
+def open_any(path: str | Path) -> AcquisitionReader | ScanReader | Results:
+    """Open an acquisition, scan or results store, whichever ``path`` holds.
+
+    Raises
+    ------
+    StorageError
+        If ``path`` is missing, not a Zarr v3 store, or not a fluxprobe store.
+    """
+    kind = store_kind(path)
+    if kind == ACQUISITION:
+        return AcquisitionReader(path)
+    if kind == SCAN:
+        return ScanReader(path)
+    return read_results(path)
+
+
+def open_input(path: str | Path, *, pixel: int | None = None,
+               channel: int | None = None) -> Stream:
+    """A photon stream from a PicoQuant file or a store.
+
+    Parameters
+    ----------
+    path : str or Path
+        A ``.ptu``/``.pt2``/``.pt3`` file, an acquisition store or a scan store.
+    pixel : int, optional
+        Scan-order pixel index; required for scan stores, refused otherwise.
+    channel : int, optional
+        Keep one detector channel (files and acquisition stores).
+
+    Raises
+    ------
+    StorageError
+        Unreadable or unknown input.
+    InputError
+        A missing or meaningless ``pixel``/``channel``.
+    """
+    path = Path(path)
+    if path.suffix.lower() in PICOQUANT_SUFFIXES and not path.is_dir():
+        if pixel is not None:
+            raise InputError(f"{path}: pixel selection is not supported for PicoQuant files")
+        return ptu_to_stream(path, channel)
+    if not path.exists():
+        raise StorageError(f"{path}: no such file or store")
+    if not path.is_dir():
+        raise StorageError(f"{path}: unsupported input (expected a .ptu/.pt2/.pt3 file or "
+                           "a fluxprobe store directory)")
+    kind = store_kind(path)
+    if kind == RESULTS:
+        raise InputError(f"{path}: is a results store, not photon timestamps")
+    if kind == ACQUISITION:
+        if pixel is not None:
+            raise InputError(f"{path}: an acquisition store has no pixels (drop pixel=)")
+        return AcquisitionReader(path).to_stream(channel)
+    scan = ScanReader(path)
+    if pixel is None:
+        raise InputError(f"{path}: a scan store of {scan.nx}x{scan.ny} pixels: choose one "
+                         "with pixel=<index>")
+    if channel is not None:
+        raise InputError(f"{path}: scan stores hold one detector channel (drop channel=)")
+    return scan.pixel_stream(pixel)

@@ -1,0 +1,469 @@
+"""PicoQuant time-tag files: import PTU / PT2 / PT3, export PTU (PicoHarp 300 T2).
+
+Import
+------
+:func:`read_ptu` reads PTU files with any record type of :mod:`storage.tttr_records`
+(PicoHarp 300, HydraHarp v1/v2, TimeHarp 260 N/P, MultiHarp / PicoHarp 330; T2 and T3) and
+legacy PicoHarp 300 ``.pt2``/``.pt3`` files (the kind is read from the file's first bytes,
+not its name).  Photons come out as int64 ticks of one resolution Q, sorted (stably: equal
+ticks keep file order), with 0-based channels; markers separately.
+
+* **T2**: Q is the global resolution (``MeasDesc_GlobalResolution``; 4 ps for PT2 files) and
+  a photon's tick is its overflow-corrected time tag: exact.
+* **T3**: Q is the TCSPC resolution ``R`` (``MeasDesc_Resolution``, the board resolution of
+  PT3 files) and a photon's tick is ``round(nsync·P/R) + dtime`` computed exactly in integers
+  (half up), where ``P`` is the sync period as recorded: ``1/TTResult_SyncRate`` (``1/CntRate0``
+  for PT3) when that agrees with ``MeasDesc_GlobalResolution`` to 1 ppm, the global
+  resolution otherwise.  The absolute time is therefore exact to ±R/2 with respect to the
+  recorded sync period (exact when P is a multiple of R); it is only as good as the header's
+  sync period.  Marker ticks are ``round(nsync·P/R)``.
+
+Resolutions stored as float32 by the hardware (e.g. ``1.2799999948853724e-10``) are snapped
+to 6 significant digits (``1.28e-10``) when within 1e-7 relative of them; the raw values
+stay in ``header``.  The exposure is ``MeasDesc_AcquisitionTime`` (ms), extended to cover
+the last photon.
+
+Export
+------
+:func:`write_ptu` writes PicoHarp 300 T2 records (``0x00010203``) with the standard header,
+inserting an overflow record per 210698240-tick wrap, so PicoQuant software and ``ptufile``
+read the same ticks back.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import uuid
+from dataclasses import dataclass, field
+from fractions import Fraction
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from probing.errors import InputError, StorageError, StreamError
+from probing.phase import exact_resolution
+from probing.stream import Stream
+
+from ._zarrio import software_version
+from .pt3 import IDENT, parse_legacy_header
+from .ptu_header import MAGIC, TagType, encode_tags, parse_header, tdatetime_now
+from .tttr_records import PICOHARP_T2_WRAP, RECORD_TYPES, decode_records, is_t3
+
+log = logging.getLogger(__name__)
+
+__all__ = ["TimeTagData", "ptu_to_stream", "read_ptu", "sync_ticks", "write_ptu"]
+
+PICOHARP_T2 = 0x00010203
+PICOHARP_T3 = 0x00010303
+PT2_RESOLUTION = Fraction(4, 10**12)
+
+
+@dataclass
+class TimeTagData:
+    """Photons and markers of one PicoQuant file.
+
+    Attributes
+    ----------
+    path : Path
+    ticks : int64[M]
+        Photon times in ticks of :attr:`resolution`, sorted ascending.
+    channels : uint8[M]
+        0-based detector channel of each photon.
+    marker_ticks : int64[K]
+        Marker times in ticks, sorted.
+    marker_channels : uint8[K]
+        Marker bit mask (1..15); 0 for a sync event (HydraHarp-family T2 files).
+    resolution : Fraction
+        Exact tick length in seconds.
+    exposure_ticks : int
+        Length of the measurement in ticks (> last photon tick).
+    mode : int
+        2 for T2, 3 for T3.
+    record_type : int
+        PTU record type code (PT2/PT3 files: the PicoHarp 300 code).
+    header : dict
+        All header fields / tags as recorded.
+    sync_period : Fraction or None
+        T3: sync period P in seconds.
+    nsync, dtime : int64[M] or None
+        T3: overflow-corrected sync count and start-stop time of each photon.
+    n_overflows, n_invalid : int
+        Overflow records, and records that fit no rule of the format.
+    """
+
+    path: Path
+    ticks: np.ndarray
+    channels: np.ndarray
+    marker_ticks: np.ndarray
+    marker_channels: np.ndarray
+    resolution: Fraction
+    exposure_ticks: int
+    mode: int
+    record_type: int
+    header: dict = field(repr=False)
+    sync_period: Fraction | None = None
+    nsync: np.ndarray | None = field(default=None, repr=False)
+    dtime: np.ndarray | None = field(default=None, repr=False)
+    n_overflows: int = 0
+    n_invalid: int = 0
+
+    @property
+    def resolution_s(self) -> float:
+        """Tick length in seconds (float)."""
+        return float(self.resolution)
+
+    @property
+    def exposure_s(self) -> float:
+        """Exposure in seconds (display only)."""
+        return float(self.exposure_ticks * self.resolution)
+
+    @property
+    def record_type_name(self) -> str:
+        return RECORD_TYPES[self.record_type][0]
+
+    def to_stream(self, channel: int | None = None) -> Stream:
+        """The photons as a :class:`probing.stream.Stream` (optionally one channel)."""
+        t, c = self.ticks, self.channels
+        if channel is not None:
+            keep = c == int(channel)
+            if not keep.any():
+                present = sorted(np.unique(c).tolist())
+                raise StreamError(f"{self.path}: no photons on channel {channel}; channels "
+                                  f"present: {present}")
+            t, c = t[keep], c[keep]
+        if t.size == 0:
+            raise StreamError(f"{self.path}: file holds no photons")
+        return Stream(t, self.resolution, float(self.exposure_ticks * self.resolution), c)
+
+
+def _snap(x: float) -> Fraction:
+    """A float32-recorded resolution as an exact value (6 significant digits if close)."""
+    if not math.isfinite(x) or x <= 0:
+        raise InputError(f"resolution {x!r} is not a positive number")
+    s = float(f"{x:.6g}")
+    return exact_resolution(s if abs(s - x) <= 1e-7 * x else x)
+
+
+def sync_ticks(nsync: np.ndarray, ratio: Fraction) -> np.ndarray:
+    """``round(nsync·ratio)`` (half up) exactly, for int64 ``nsync`` ≥ 0.
+
+    Parameters
+    ----------
+    nsync : int64[N]
+        Sync counts.
+    ratio : Fraction
+        Sync period in ticks, P/R.
+    """
+    nsync = np.asarray(nsync, dtype=np.int64)
+    p, q = ratio.numerator, ratio.denominator
+    a, b = divmod(p, q)
+    top = int(nsync.max()) if nsync.size else 0
+    if top * (a + 1) >= 2**62:
+        raise StorageError(f"sync count {top} × period {float(ratio)} ticks exceeds int64")
+    if 2 * q * q + q < 2**63:
+        h, lo = np.divmod(nsync, np.int64(q))
+        return nsync * np.int64(a) + h * np.int64(b) + (2 * lo * np.int64(b) + q) // (2 * q)
+    out = [(2 * int(n) * p + q) // (2 * q) for n in nsync.tolist()]  # exact, slow path
+    return np.array(out, dtype=np.int64)
+
+
+def _read_records(fh, path: Path, offset: int, declared: int, file_size: int,
+                  allow_truncated: bool) -> np.ndarray:
+    available = (file_size - offset) // 4
+    if (file_size - offset) % 4 and declared <= 0:
+        log.warning("%s: trailing %d bytes ignored", path, (file_size - offset) % 4)
+    if declared <= 0:
+        log.warning("%s: header gives %d records; reading the %d in the file", path,
+                    declared, available)
+        count = available
+    elif declared > available:
+        if not allow_truncated:
+            raise StorageError(f"{path}: file is truncated: the header announces {declared} "
+                               f"records, the file holds {available}")
+        log.warning("%s: truncated, reading %d of %d records", path, available, declared)
+        count = available
+    else:
+        count = declared
+    fh.seek(offset)
+    records = np.fromfile(fh, dtype="<u4", count=count)
+    if records.size != count:  # pragma: no cover - the file shrank under us
+        raise StorageError(f"{path}: could read only {records.size} of {count} records")
+    return records
+
+
+def _open_header(path: Path, allow_truncated: bool):
+    """Parse either header kind; return (header, records, rectype, R, P, acquisition_s)."""
+    try:
+        file_size = path.stat().st_size
+        fh = open(path, "rb")  # noqa: SIM115 - closed below
+    except FileNotFoundError:
+        raise StorageError(f"{path}: no such file") from None
+    except OSError as exc:
+        raise StorageError(f"{path}: cannot open: {exc.strerror or exc}") from None
+    with fh:
+        head = fh.read(16)
+        fh.seek(0)
+        if head[:8] == MAGIC:
+            hdr, offset = parse_header(fh, path, file_size)
+            rectype = hdr.get("TTResultFormat_TTTRRecType")
+            if rectype not in RECORD_TYPES:
+                mode = hdr.get("Measurement_Mode")
+                what = "a histogram (not time-tag) file" if mode == 0 else "unsupported"
+                code = f"0x{rectype:08x}" if isinstance(rectype, int) else repr(rectype)
+                raise StorageError(f"{path}: record type {code} is {what}")
+            bits = hdr.get("TTResultFormat_BitsPerRecord", 32)
+            if bits not in (0, 32):
+                raise StorageError(f"{path}: unsupported BitsPerRecord {bits}")
+            declared = int(hdr.get("TTResult_NumberOfRecords", -1))
+            records = _read_records(fh, path, offset, declared, file_size, allow_truncated)
+            t3 = is_t3(rectype)
+            try:
+                if t3:
+                    r = _snap(float(hdr["MeasDesc_Resolution"]))
+                    g = float(hdr["MeasDesc_GlobalResolution"])
+                    rate = int(hdr.get("TTResult_SyncRate") or 0)
+                    if rate > 0 and abs(1.0 / rate - g) <= 1e-6 * g:
+                        p = Fraction(1, rate)
+                    else:
+                        p = exact_resolution(g)
+                else:
+                    r, p = _snap(float(hdr["MeasDesc_GlobalResolution"])), None
+            except (KeyError, TypeError, InputError) as exc:
+                raise StorageError(f"{path}: header lacks a valid resolution tag ({exc})") \
+                    from None
+            acq_ms = hdr.get("MeasDesc_AcquisitionTime", 0) or 0
+        elif head.startswith(IDENT):
+            hdr, offset = parse_legacy_header(fh, path, file_size)
+            t3 = hdr["MeasurementMode"] == 3
+            rectype = PICOHARP_T3 if t3 else PICOHARP_T2
+            records = _read_records(fh, path, offset, int(hdr["Records"]), file_size,
+                                    allow_truncated)
+            if t3:
+                try:
+                    r = _snap(float(hdr["Board_Resolution"]) * 1e-9)
+                except InputError:
+                    raise StorageError(f"{path}: invalid board resolution "
+                                       f"{hdr['Board_Resolution']!r} ns") from None
+                rate = int(hdr["CntRate0"])
+                if rate <= 0:
+                    raise StorageError(f"{path}: header gives no sync rate (CntRate0 = "
+                                       f"{rate}); T3 times cannot be made absolute")
+                p = Fraction(1, rate)
+            else:
+                r, p = PT2_RESOLUTION, None
+            acq_ms = hdr.get("AcquisitionTime", 0) or 0
+        else:
+            raise StorageError(f"{path}: not a PicoQuant PTU, PT2 or PT3 file "
+                               f"(starts with {head[:8]!r})")
+    return hdr, records, rectype, r, p, float(acq_ms) / 1000.0
+
+
+def read_ptu(path: str | Path, channel: int | None = None, *,
+             allow_truncated: bool = False) -> TimeTagData:
+    """Read the photons and markers of a PicoQuant PTU, PT2 or PT3 file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    channel : int, optional
+        Keep only the photons of this 0-based detector channel.
+    allow_truncated : bool
+        Read the records present in a file shorter than its header says (logged), instead
+        of raising.
+
+    Returns
+    -------
+    TimeTagData
+        Ticks (int64, sorted), channels, markers, exact resolution, header.
+
+    Raises
+    ------
+    StorageError
+        One line naming the file: missing, not a PicoQuant time-tag file, corrupt header,
+        truncated, unsupported record type.
+    """
+    path = Path(path)
+    hdr, records, rectype, r, p, acq_s = _open_header(path, allow_truncated)
+    dec = decode_records(records, rectype)
+    if dec.n_invalid:
+        log.warning("%s: %d records fit no rule of record type 0x%08x and were skipped",
+                    path, dec.n_invalid, rectype)
+    photon = dec.photon
+    is_marker = (dec.marker > 0) | dec.sync
+    t3 = dec.dtime is not None
+    nsync = dtime = None
+    if t3:
+        ratio = p / r
+        nsync = dec.time[photon]
+        dtime = dec.dtime[photon]
+        ticks = sync_ticks(nsync, ratio) + dtime
+        mticks = sync_ticks(dec.time[is_marker], ratio)
+    else:
+        ticks = dec.time[photon]
+        mticks = dec.time[is_marker]
+    channels = dec.channel[photon].astype(np.uint8)
+    mcodes = np.where(dec.sync[is_marker], 0, dec.marker[is_marker]).astype(np.uint8)
+    if ticks.size > 1 and (np.diff(ticks) < 0).any():
+        order = np.argsort(ticks, kind="stable")
+        ticks, channels = ticks[order], channels[order]
+        if t3:
+            nsync, dtime = nsync[order], dtime[order]
+    if mticks.size > 1 and (np.diff(mticks) < 0).any():
+        order = np.argsort(mticks, kind="stable")
+        mticks, mcodes = mticks[order], mcodes[order]
+    if channel is not None:
+        keep = channels == int(channel)
+        if not keep.any():
+            present = sorted(np.unique(channels).tolist())
+            raise StreamError(f"{path}: no photons on channel {channel}; channels present: "
+                              f"{present}")
+        ticks, channels = ticks[keep], channels[keep]
+        if t3:
+            nsync, dtime = nsync[keep], dtime[keep]
+    if ticks.size and ticks[0] < 0:  # pragma: no cover - decoders never produce this
+        raise StorageError(f"{path}: negative photon time")
+    exposure = math.ceil(Fraction(repr(acq_s)) / r) if acq_s > 0 else 0
+    if ticks.size:
+        exposure = max(exposure, int(ticks[-1]) + 1)
+    log.debug("%s: %d photons, %d markers, Q = %s s", path, ticks.size, mticks.size, r)
+    return TimeTagData(path=path, ticks=np.ascontiguousarray(ticks, np.int64),
+                       channels=channels, marker_ticks=np.ascontiguousarray(mticks, np.int64),
+                       marker_channels=mcodes, resolution=r, exposure_ticks=exposure,
+                       mode=3 if t3 else 2, record_type=rectype, header=hdr, sync_period=p,
+                       nsync=nsync, dtime=dtime, n_overflows=dec.n_overflows,
+                       n_invalid=dec.n_invalid)
+
+
+def ptu_to_stream(path: str | Path, channel: int | None = None) -> Stream:
+    """A PicoQuant PTU/PT2/PT3 file's photons as a :class:`probing.stream.Stream`."""
+    return read_ptu(path).to_stream(channel)
+
+
+# ---------------------------------------------------------------------------- export
+def _encode_t2(times: np.ndarray, codes: np.ndarray, prev_wrap: int) -> tuple[np.ndarray, int]:
+    """PicoHarp T2 records (with overflow records) for sorted ``times``; codes = chan<<28."""
+    wrap, fieldv = np.divmod(times, PICOHARP_T2_WRAP)
+    n_ovf = int(wrap[-1]) - prev_wrap
+    out = np.full(times.size + n_ovf, 0xF0000000, dtype=np.uint32)
+    marker = (codes >> 28) == 15
+    fieldv = np.where(marker, (fieldv & ~0xF) | (codes & 0xF), fieldv)
+    pos = np.arange(times.size) + (wrap - prev_wrap)
+    out[pos] = ((codes & 0xF0000000) | fieldv).astype(np.uint32)
+    return out, int(wrap[-1])
+
+
+def write_ptu(path: str | Path, ticks, resolution_s: float | Fraction | str = 4e-12, *,
+              channels=None, marker_ticks=None, marker_channels=None,
+              sync_rate_hz: int = 0, exposure_s: float | None = None,
+              comment: str = "", overwrite: bool = False) -> Path:
+    """Export photons to a PTU file of PicoHarp 300 T2 records.
+
+    Parameters
+    ----------
+    path : str or Path
+        File to write (written to a temporary name and renamed into place).
+    ticks : int[M]
+        Photon times in ticks, sorted ascending, ≥ 0.
+    resolution_s : float, Fraction or str
+        Tick length in seconds, recorded as ``MeasDesc_GlobalResolution`` and
+        ``MeasDesc_Resolution`` (PicoHarp 300 hardware uses 4 ps).
+    channels : int[M], optional
+        Channel of each photon, 0..4 (default 0).
+    marker_ticks, marker_channels : int[K], optional
+        Markers: times and bit masks 1..15.  PicoHarp T2 markers carry their bits in the
+        low 4 bits of the time tag, so a marker's time reads back with those bits replaced.
+    sync_rate_hz : int
+        ``TTResult_SyncRate`` to record.
+    exposure_s : float, optional
+        ``MeasDesc_AcquisitionTime``; default the end of the last photon's tick.
+    comment : str
+        ``File_Comment``.
+    overwrite : bool
+        Replace an existing file.
+
+    Returns
+    -------
+    Path
+    """
+    path = Path(path)
+    q = exact_resolution(resolution_s)
+    t = np.asarray(ticks)
+    if t.ndim != 1 or (t.size and t.dtype.kind not in "iu"):
+        raise InputError("ticks must be a 1-D integer array")
+    t = t.astype(np.int64)
+    if t.size and (t.min() < 0 or (np.diff(t) < 0).any()):
+        raise StreamError("ticks must be non-negative and sorted ascending")
+    c = np.zeros(t.size, np.int64) if channels is None else np.asarray(channels, np.int64)
+    if c.shape != t.shape or (c.size and (c.min() < 0 or c.max() > 4)):
+        raise InputError("channels must match ticks and lie in 0..4 (PicoHarp 300 T2)")
+    mt = np.zeros(0, np.int64) if marker_ticks is None else np.asarray(marker_ticks, np.int64)
+    mc = (np.ones(mt.size, np.int64) if marker_channels is None
+          else np.asarray(marker_channels, np.int64))
+    if mc.shape != mt.shape or (mc.size and (mc.min() < 1 or mc.max() > 15)):
+        raise InputError("marker_channels must match marker_ticks and lie in 1..15")
+    if mt.size and mt.min() < 0:
+        raise InputError("marker ticks must be non-negative")
+    if path.exists() and not overwrite:
+        raise StorageError(f"{path}: already exists (pass overwrite=True)")
+    times = np.concatenate([t, mt])
+    codes = np.concatenate([c << 28, (15 << 28) | mc])
+    order = np.argsort(times, kind="stable")
+    times, codes = times[order], codes[order]
+    n_records = times.size + (int(times[-1]) // PICOHARP_T2_WRAP if times.size else 0)
+    last = int(times[-1]) + 1 if times.size else 0
+    if exposure_s is None:
+        exposure_s = float(last * q)
+    acq_ms = max(0, math.ceil(float(exposure_s) * 1000.0))
+    tags = [
+        ("File_GUID", -1, TagType.AnsiString, "{" + str(uuid.uuid4()).upper() + "}"),
+        ("File_CreatingTime", -1, TagType.TDateTime, tdatetime_now()),
+        ("File_Comment", -1, TagType.AnsiString, comment),
+        ("CreatorSW_Name", -1, TagType.AnsiString, "fluxprobe"),
+        ("CreatorSW_Version", -1, TagType.AnsiString, software_version()),
+        ("Measurement_Mode", -1, TagType.Int8, 2),
+        ("Measurement_SubMode", -1, TagType.Int8, 0),
+        ("HW_Type", -1, TagType.AnsiString, "PicoHarp"),
+        ("HW_InpChannels", -1, TagType.Int8, 2),
+        ("MeasDesc_BinningFactor", -1, TagType.Int8, 1),
+        ("MeasDesc_Offset", -1, TagType.Int8, 0),
+        ("MeasDesc_AcquisitionTime", -1, TagType.Int8, acq_ms),
+        ("MeasDesc_GlobalResolution", -1, TagType.Float8, float(q)),
+        ("MeasDesc_Resolution", -1, TagType.Float8, float(q)),
+        ("TTResult_SyncRate", -1, TagType.Int8, int(sync_rate_hz)),
+        ("TTResult_StopAfter", -1, TagType.Int8, acq_ms),
+        ("TTResult_StopReason", -1, TagType.Int8, 0),
+        ("TTResult_NumberOfRecords", -1, TagType.Int8, n_records),
+        ("TTResultFormat_TTTRRecType", -1, TagType.Int8, PICOHARP_T2),
+        ("TTResultFormat_BitsPerRecord", -1, TagType.Int8, 32),
+    ]
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.partial")
+    try:
+        with open(tmp, "wb") as fh:
+            fh.write(encode_tags(tags))
+            prev, written, block = 0, 0, 1 << 22
+            for s in range(0, times.size, block):
+                recs, prev = _encode_t2(times[s:s + block], codes[s:s + block], prev)
+                recs.astype("<u4").tofile(fh)
+                written += recs.size
+            assert written == n_records
+        os.replace(tmp, path)
+    except OSError as exc:
+        raise StorageError(f"{path}: cannot write: {exc.strerror or exc}") from None
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    log.info("%s: wrote %d photons, %d markers as PicoHarp T2 (%d records)", path, t.size,
+             mt.size, n_records)
+    return path
+
+
+def header_summary(data: TimeTagData) -> dict[str, Any]:
+    """A few header facts, JSON-friendly, for store metadata and logs."""
+    return {"file": str(data.path), "record_type": f"0x{data.record_type:08x}",
+            "record_type_name": data.record_type_name, "mode": f"T{data.mode}",
+            "resolution": str(data.resolution),
+            "sync_period": None if data.sync_period is None else str(data.sync_period)}
