@@ -402,9 +402,7 @@ class T2Encoder:
         last_k = (stop_tick - 1) // T2_WRAPAROUND if stop_tick > 0 else 0
         ks = np.arange(self.wraps_emitted + 1, last_k + 1, dtype=np.int64)
         timetag = ticks % T2_WRAPAROUND
-        words = (np.asarray(channels, dtype=np.uint32) << np.uint32(28)) | timetag.astype(
-            np.uint32
-        )
+        words = (np.asarray(channels, dtype=np.uint32) << np.uint32(28)) | timetag.astype(np.uint32)
         if ks.size:
             pos = np.searchsorted(ticks, ks * T2_WRAPAROUND, side="left")
             words = np.insert(words, pos, np.uint32(OVERFLOW_RECORD))

@@ -12,8 +12,9 @@ code path it runs on real hardware::
 Time.  With ``paced=True`` the device clock is the wall clock since START: every call
 first produces the records whose time has come, and a host that does not read fast
 enough overruns the FIFO as a real one would.  With ``paced=False`` device time advances
-only as fast as the host drains the FIFO (it is kept topped up to two read chunks), so
-tests run at full speed and never lose a record unless a fault is injected.
+only as fast as the host drains the FIFO (records wait in a staging queue until there is
+room, and the FIFO is kept topped up to two read chunks), so tests run at full speed and
+never lose a record unless a fault is injected.
 
 Faults.  :meth:`SimulatedPicoHarp.unplug` (or ``disconnect_after_records``) makes every
 later transfer fail with ``USBError`` errno 19 (ENODEV), as libusb does when a device is
@@ -50,9 +51,7 @@ _SPEED_HIGH = 3  # usb.util.SPEED_HIGH
 
 
 def _no_device() -> usb.core.USBError:
-    return usb.core.USBError(
-        "No such device (it may have been disconnected)", -4, errno.ENODEV
-    )
+    return usb.core.USBError("No such device (it may have been disconnected)", -4, errno.ENODEV)
 
 
 def _stall() -> usb.core.USBError:
@@ -124,6 +123,8 @@ class SimulatedPicoHarp:
         self.fifo_fill = 0
         self._fifo.clear()
         self._fifo_head = 0
+        self._staging: deque[np.ndarray] = deque()
+        self._staged = 0
         self._fifo_full_latch = False
         self._now_tick = 0
         self._stop_tick = 0
@@ -149,6 +150,7 @@ class SimulatedPicoHarp:
                 self._advance_paced()
             else:
                 self._produce_until(self._now_tick + round(duration_s / self.source.resolution_s))
+                self._drain_staging(lossless=False)
 
     @property
     def now_tick(self) -> int:
@@ -158,6 +160,7 @@ class SimulatedPicoHarp:
     # --- production -----------------------------------------------------------------------
 
     def _produce_until(self, target_tick: int) -> None:
+        """Generate the records of device time up to ``target_tick`` into the staging queue."""
         target = min(target_tick, self._stop_tick)
         max_span = max(1, round(0.05 / self.source.resolution_s))
         while self._now_tick < target:
@@ -169,7 +172,8 @@ class SimulatedPicoHarp:
 
     def _produce(self, a: int, b: int) -> None:
         ticks, channels = self.source.photons(a, b)
-        keep = np.isin(channels, [i for i in range(php.N_CHANNELS) if self.settings.channel_mask >> i & 1])
+        enabled = [i for i in range(php.N_CHANNELS) if self.settings.channel_mask >> i & 1]
+        keep = np.isin(channels, enabled)
         if self.settings.sync_divider > 1:
             sync = np.flatnonzero(channels == 0)
             order = (self._sync_count + np.arange(sync.size)) % self.settings.sync_divider
@@ -179,40 +183,70 @@ class SimulatedPicoHarp:
             ticks, channels = ticks[keep], channels[keep]
         words = self._encoder.encode(ticks, channels, b)
         self._now_tick = b
-        self.records_produced += int(words.size)
-        space = self.fifo_capacity_records - self.fifo_fill
-        if words.size > space:
-            overflow = words == np.uint32(php.OVERFLOW_RECORD)
-            room = max(space - int(overflow.sum()), 0)
-            kept = overflow.copy()
-            kept[np.flatnonzero(~overflow)[:room]] = True
-            lost = int(words.size - kept.sum())
-            if lost:
-                self.records_lost += lost
-                self._fifo_full_latch = True
-                words = words[kept]
         if words.size:
-            self._fifo.append(words)
-            self.fifo_fill += int(words.size)
+            self._staging.append(words)
+            self._staged += int(words.size)
+
+    def _drain_staging(self, lossless: bool) -> None:
+        """Move staged records into the FIFO.
+
+        ``lossless`` (unpaced): only what fits; the rest waits, as if its time had not come.
+        Otherwise the records' time has come: what does not fit is dropped (photon
+        records only; overflow records are always kept).
+        """
+        while self._staging:
+            words = self._staging[0]
+            space = self.fifo_capacity_records - self.fifo_fill
+            if lossless:
+                if space <= 0:
+                    return
+                if words.size > space:
+                    self._staging[0] = words[space:]
+                    words = words[:space]
+                else:
+                    self._staging.popleft()
+            else:
+                self._staging.popleft()
+            self._staged -= int(words.size)
+            self.records_produced += int(words.size)
+            if words.size > space:
+                overflow = words == np.uint32(php.OVERFLOW_RECORD)
+                room = max(space - int(overflow.sum()), 0)
+                kept = overflow.copy()
+                kept[np.flatnonzero(~overflow)[:room]] = True
+                lost = int(words.size - kept.sum())
+                if lost:
+                    self.records_lost += lost
+                    self._fifo_full_latch = True
+                    words = words[kept]
+            if words.size:
+                self._fifo.append(words)
+                self.fifo_fill += int(words.size)
+
+    @property
+    def busy(self) -> bool:
+        """Measuring, or records of past device time still waiting for FIFO space."""
+        return self.active or self._staged > 0
 
     def _advance_paced(self) -> None:
         if self.active:
             elapsed_s = time.monotonic() - self._t0
             self._produce_until(int(elapsed_s / self.source.resolution_s))
+        self._drain_staging(lossless=False)
 
     def _advance(self, want_records: int) -> None:
-        if not self.active:
-            return
         if self.paced:
             self._advance_paced()
             return
         want = min(want_records, self.fifo_capacity_records)
         span = self._span_ticks
-        while self.active and self.fifo_fill < want:
-            before = self.fifo_fill
-            self._produce_until(self._now_tick + span)
-            if self.fifo_fill - before < want // 8:
-                span = min(span * 2, max(1, round(1.0 / self.source.resolution_s)))
+        while self.busy and self.fifo_fill < want:
+            if not self._staged:
+                before = self._now_tick
+                self._produce_until(self._now_tick + span)
+                if self._staged < want // 8 and self._now_tick > before:
+                    span = min(span * 2, max(1, round(1.0 / self.source.resolution_s)))
+            self._drain_staging(lossless=True)
         self._span_ticks = span
 
     # --- requests (called by the backend with the lock held) ----------------------------
@@ -235,7 +269,7 @@ class SimulatedPicoHarp:
             if request == php.REQ_STATUS:
                 self._advance(2 * php.TTREADMAX)
                 flags = (
-                    (php.FLAG_ACTIVE if self.active else 0)
+                    (php.FLAG_ACTIVE if self.busy else 0)
                     | (php.FLAG_FIFOFULL if self._fifo_full_latch else 0)
                     | (php.FLAG_CTC_DONE if self.ctc_done else 0)
                 )
@@ -287,7 +321,7 @@ class SimulatedPicoHarp:
                 self._advance(2 * php.TTREADMAX)
                 if self.fifo_fill:
                     return self._pop(max_records)
-                idle = not self.active
+                idle = not self.busy
             left = deadline - time.monotonic()
             if left <= 0:
                 raise _timeout()

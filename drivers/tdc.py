@@ -62,9 +62,7 @@ class TdcSettings(BaseModel):
     def _levels(cls, v: tuple[int, int]) -> tuple[int, int]:
         for x in v:
             if not php.CFD_LEVEL_MIN_MV <= x <= php.CFD_LEVEL_MAX_MV:
-                raise ValueError(
-                    f"{x} mV not in {php.CFD_LEVEL_MIN_MV}..{php.CFD_LEVEL_MAX_MV} mV"
-                )
+                raise ValueError(f"{x} mV not in {php.CFD_LEVEL_MIN_MV}..{php.CFD_LEVEL_MAX_MV} mV")
         return v
 
     @field_validator("cfd_zero_cross_mV")
@@ -118,7 +116,8 @@ def acquisition_time_ms(acquisition_time_s: float | None) -> int:
     ms = round(acquisition_time_s * 1000)
     if not php.ACQ_TIME_MIN_MS <= ms <= php.ACQ_TIME_MAX_MS:
         raise InputError(
-            f"acquisition_time_s {acquisition_time_s} s not in 0.001..{php.ACQ_TIME_MAX_MS // 1000} s"
+            f"acquisition_time_s {acquisition_time_s} s not in "
+            f"0.001..{php.ACQ_TIME_MAX_MS // 1000} s"
         )
     return ms
 

@@ -38,8 +38,7 @@ import numpy as np
 from probing.errors import DeviceDisconnected, DeviceError, InputError
 
 from . import picoharp_protocol as php
-from .tdc import AcquisitionStats, EventBatch, Tdc, TdcSettings, acquisition_time_ms
-from .tdc import parse_settings
+from .tdc import AcquisitionStats, EventBatch, Tdc, TdcSettings, acquisition_time_ms, parse_settings
 
 __all__ = ["PhlibTdc", "find_phlib"]
 
@@ -121,8 +120,7 @@ def find_phlib(library_path: str | os.PathLike | None = None) -> str:
     if found:
         return found
     raise DeviceError(
-        "PicoQuant PHLib (libph300.so) not found: install it or set library_path / "
-        "FLUXPROBE_PHLIB"
+        "PicoQuant PHLib (libph300.so) not found: install it or set library_path / FLUXPROBE_PHLIB"
     )
 
 
@@ -252,7 +250,9 @@ class PhlibTdc(Tdc):
                 self._call("PH_Calibrate", self._dev)
             if hasattr(self._lib, "PH_GetBaseResolution"):
                 res, steps = ctypes.c_double(), ctypes.c_int()
-                self._call("PH_GetBaseResolution", self._dev, ctypes.byref(res), ctypes.byref(steps))
+                self._call(
+                    "PH_GetBaseResolution", self._dev, ctypes.byref(res), ctypes.byref(steps)
+                )
                 self.resolution_s = res.value * 1e-12
         except DeviceError:
             self.close()
@@ -323,7 +323,9 @@ class PhlibTdc(Tdc):
         dec = self._decoder.decode(words)
         ticks, channels = dec.ticks, dec.channels
         if self.settings is not None and not all(self.settings.channels_enabled):
-            keep = np.isin(channels, [i for i, on in enumerate(self.settings.channels_enabled) if on])
+            keep = np.isin(
+                channels, [i for i, on in enumerate(self.settings.channels_enabled) if on]
+            )
             ticks, channels = ticks[keep], channels[keep]
         finished = n == 0 and bool(ctc.value)
         batch = EventBatch(

@@ -28,8 +28,7 @@ import usb.util
 from probing.errors import DeviceDisconnected, DeviceError, DeviceTimeout, InputError
 
 from . import picoharp_protocol as php
-from .tdc import AcquisitionStats, EventBatch, Tdc, TdcSettings, acquisition_time_ms
-from .tdc import parse_settings
+from .tdc import AcquisitionStats, EventBatch, Tdc, TdcSettings, acquisition_time_ms, parse_settings
 
 __all__ = ["UsbTdc", "translate_usb_error"]
 

@@ -13,7 +13,10 @@ def test_poisson_is_independent_of_query_chunking() -> None:
     src = PoissonSource(2e6, 4e-12, seed=11)
     whole, _ = src.photons(0, 10**11)
     edges = np.unique(np.r_[0, np.random.default_rng(0).integers(0, 10**11, 40), 10**11])
-    parts = [PoissonSource(2e6, 4e-12, seed=11).photons(int(a), int(b))[0] for a, b in zip(edges[:-1], edges[1:], strict=True)]
+    parts = [
+        PoissonSource(2e6, 4e-12, seed=11).photons(int(a), int(b))[0]
+        for a, b in zip(edges[:-1], edges[1:], strict=True)
+    ]
     assert np.array_equal(np.concatenate(parts), whole)
     assert np.all(np.diff(whole) >= 0) and whole.dtype == np.int64
 

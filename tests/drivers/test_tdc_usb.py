@@ -26,9 +26,7 @@ def make(source, **kw) -> tuple[UsbTdc, SimulatedPicoHarp]:
 
 def test_pyusb_sees_the_simulated_picoharp() -> None:
     dev = SimulatedPicoHarp(PoissonSource(1e3), serial="SIM42")
-    found = usb.core.find(
-        backend=SimulatedUsbBackend(dev), idVendor=0x0E0D, idProduct=0x0003
-    )
+    found = usb.core.find(backend=SimulatedUsbBackend(dev), idVendor=0x0E0D, idProduct=0x0003)
     assert found is not None
     assert (found.idVendor, found.idProduct) == (php.VENDOR_ID, php.PRODUCT_ID)
     assert found.serial_number == "SIM42"
@@ -60,7 +58,9 @@ def test_device_not_speaking_the_protocol_points_to_phlib() -> None:
             raise usb.core.USBError("Pipe error", -9, 32)
 
     tdc = UsbTdc(backend=SimulatedUsbBackend(RealPicoHarp(PoissonSource(1.0))))
-    with pytest.raises(DeviceError, match="does not speak the fluxprobe TDC protocol.*kind='phlib'"):
+    with pytest.raises(
+        DeviceError, match="does not speak the fluxprobe TDC protocol.*kind='phlib'"
+    ):
         tdc.connect()
 
 
