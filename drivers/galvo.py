@@ -9,6 +9,7 @@ pseudo-terminal, so both run the same driver code.
 from __future__ import annotations
 
 import math
+import numbers
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
@@ -41,7 +42,7 @@ class GalvoLimits:
     def check(self, x_deg: float, y_deg: float) -> None:
         """Raise :class:`InputError` (one line) unless ``(x_deg, y_deg)`` is reachable."""
         for name, v in (("x_deg", x_deg), ("y_deg", y_deg)):
-            if not isinstance(v, int | float) or not math.isfinite(v):
+            if not isinstance(v, numbers.Real) or not math.isfinite(v):
                 raise InputError(f"galvo target {name} must be a finite number, got {v!r}")
         if not self.contains(x_deg, y_deg):
             raise InputError(

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import logging
 import math
+import numbers
 import time
 
 import serial
@@ -190,7 +191,7 @@ class SerialGalvo(Galvo):
         return reply == "1"
 
     def wait_settled(self, timeout_s: float = 1.0) -> None:
-        if not (isinstance(timeout_s, int | float) and math.isfinite(timeout_s) and timeout_s > 0):
+        if not (isinstance(timeout_s, numbers.Real) and math.isfinite(timeout_s) and timeout_s > 0):
             raise InputError(f"timeout_s must be a finite number > 0, got {timeout_s!r}")
         deadline = time.monotonic() + timeout_s
         while not self.settled():

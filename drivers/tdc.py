@@ -257,6 +257,8 @@ class Tdc(ABC):
         ------
         DeviceDisconnected
             The device went away; every record received before was already returned.
+            Its ``records_received`` and ``records_lost`` attributes give the counts
+            (``records_lost`` is a lower bound, or None where the device cannot tell).
         DeviceError
             Any other device fault.
         """
@@ -288,6 +290,7 @@ class Tdc(ABC):
         DeviceError
             Any device fault; its ``events`` attribute holds the events received before.
         """
+        acquisition_time_ms(acquisition_time_s)  # validate before any arithmetic
         limit_s = 2.0 * acquisition_time_s + 5.0 if timeout_s is None else timeout_s
         deadline = time.monotonic() + limit_s
         self.start(acquisition_time_s)
@@ -307,10 +310,19 @@ class Tdc(ABC):
         except DeviceError as exc:
             # hand what was received to the caller with the error: nothing is dropped
             exc.events = EventBatch.concatenate(batches, self.resolution_s)  # type: ignore[attr-defined]
+            self._stop_quietly()
             raise
-        finally:
-            stats = self.stop()
+        except BaseException:  # KeyboardInterrupt, Cancelled, ...: leave the device stopped
+            self._stop_quietly()
+            raise
+        stats = self.stop()
         return EventBatch.concatenate(batches, self.resolution_s), stats
+
+    def _stop_quietly(self) -> None:
+        try:
+            self.stop()
+        except DeviceError:
+            logger.debug("stop after a failed acquisition also failed", exc_info=True)
 
     def __enter__(self) -> Tdc:
         return self

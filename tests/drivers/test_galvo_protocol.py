@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import re
+from pathlib import Path
+
 import pytest
 
 from drivers import galvo_protocol as gp
@@ -140,3 +143,14 @@ def test_not_a_galvo_controller(expected_protocol) -> None:
 def test_unopenable_port() -> None:
     with pytest.raises(DeviceError, match="cannot open galvo port /nonexistent/tty"):
         SerialGalvo("/nonexistent/tty").connect()
+
+
+def test_protocol_document_examples_are_valid_frames() -> None:
+    doc = (Path(gp.__file__).parent / "GALVO_PROTOCOL.md").read_text()
+    session = doc[doc.index("## Example session") :]
+    lines = [ln[2:] for ln in session.splitlines() if ln[:2] in ("> ", "< ")]
+    assert len(lines) == 12
+    for line in lines:
+        gp.unframe(line.encode() + b"\n")  # raises on a wrong checksum
+    for wire in re.findall(r"`([^`]*\*[0-9A-F]{2})\\n`", doc):
+        gp.unframe(wire.encode() + b"\n")

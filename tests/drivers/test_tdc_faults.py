@@ -9,7 +9,7 @@ import pytest
 
 from drivers import EventBatch, PoissonSource, SimulatedPicoHarp, SimulatedUsbBackend
 from drivers.tdc_usb import UsbTdc
-from probing.errors import DeviceDisconnected
+from probing.errors import DeviceDisconnected, DeviceTimeout
 
 RES_S = 4e-12
 
@@ -119,3 +119,11 @@ def test_paced_overrun_when_the_host_falls_behind() -> None:
     got = np.concatenate([b.ticks for b in batches])
     truth, _ = src.photons(0, round(0.2 / RES_S))
     assert truth.size - got.size == stats.records_lost
+
+
+def test_acquire_times_out_and_stops_the_device() -> None:
+    tdc, dev = make(PoissonSource(1e5, RES_S, seed=5), paced=True)
+    with pytest.raises(DeviceTimeout, match="did not finish within 0.1 s") as info:
+        tdc.acquire(5.0, timeout_s=0.1)
+    assert not dev.active  # stopped
+    assert info.value.events.records == tdc.stats.records_read > 0
