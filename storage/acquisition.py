@@ -181,8 +181,8 @@ class AcquisitionWriter(StoreWriter):
         except BaseException:
             lock.release()
             raise
-        self._commit({"complete": False, "utc_end": None})
         self.record_event("resumed", {"n_records": self._records.n_committed})
+        self._commit({"complete": False, "utc_end": None})
         return self
 
     def _setup(self, path, group, q, attrs, flush_interval_s, durable, lock) -> None:

@@ -199,8 +199,8 @@ class ScanWriter(StoreWriter):
         except BaseException:
             lock.release()
             raise
-        self._commit({"complete": False, "utc_end": None})
         self.record_event("resumed", {"pixels_done": self._done})
+        self._commit({"complete": False, "utc_end": None})
         return self
 
     def _setup(self, path, group, q, attrs, flush_interval_s, durable, lock) -> None:

@@ -1,0 +1,60 @@
+"""Child process for the storage tests: writes a store continuously, reporting commits.
+
+Usage: ``writer_proc.py acquisition PATH N_TOTAL BLOCK CHUNK [resume]`` or
+``writer_proc.py scan PATH NX NY``.  After every explicit flush it prints
+``committed <n>`` (flushed), so the parent knows what must survive a SIGKILL.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+
+from storage import AcquisitionWriter, ScanWriter
+
+
+def acquisition(path: str, n_total: int, block: int, chunk: int, resume: bool) -> None:
+    if resume:
+        w = AcquisitionWriter.resume(path, flush_interval_s=0.05)
+    else:
+        w = AcquisitionWriter(path, 4e-12, metadata={"device": {"model": "child"}},
+                              flush_interval_s=0.05, chunk_records=chunk,
+                              marker_chunk_records=64)
+    print("started", flush=True)
+    k = 0
+    while n_total < 0 or w.n_records < n_total:
+        a = w.n_records
+        b = a + block if n_total < 0 else min(a + block, n_total)
+        i = np.arange(a, b, dtype=np.int64)
+        w.append(5 * i + (i % 3), (i % 2).astype(np.uint8))
+        if k % 10 == 0:
+            w.append_markers([5 * a], [1])
+        k += 1
+        if k % 3 == 0:
+            w.flush()
+            print(f"committed {w.n_committed}", flush=True)
+    w.close()
+    print(f"closed {w.n_committed}", flush=True)
+
+
+def scan(path: str, nx: int, ny: int) -> None:
+    w = ScanWriter(path, nx, ny, 4e-12, 1e-6, pattern="serpentine", x_range=(0, 1),
+                   y_range=(0, 1), flush_interval_s=0.05, chunk_records=256, pixel_chunk=16)
+    print("started", flush=True)
+    for i in range(nx * ny):
+        w.write_pixel(i, np.arange(i % 50, dtype=np.int64) * 1000 + i)
+        if i % 5 == 4:
+            w.flush()
+            print(f"committed {w.pixels_done}", flush=True)
+    w.close()
+    print("closed", flush=True)
+
+
+if __name__ == "__main__":
+    kind, path = sys.argv[1], sys.argv[2]
+    if kind == "acquisition":
+        acquisition(path, int(sys.argv[3]), int(sys.argv[4]), int(sys.argv[5]),
+                    len(sys.argv) > 6 and sys.argv[6] == "resume")
+    else:
+        scan(path, int(sys.argv[3]), int(sys.argv[4]))
