@@ -21,6 +21,10 @@ Loss accounting.  The PicoHarp reports a FIFO overrun only as the ``FLAG_FIFOFUL
 ``stats.loss_exact`` becomes false.  A failed USB transfer inside PHLib
 (``ERROR_USB_BULKRD_FAIL`` / ``ERROR_USB_VCMD_FAIL``) is a disconnect.  The PicoHarp has
 no input-enable call; disabled channels are discarded by the driver.
+
+Timeouts.  ``read_events`` polls the FIFO until ``timeout_s``; the PHLib calls themselves
+are synchronous C calls that PHLib bounds internally (USB transfer timeouts), which
+Python cannot interrupt.
 """
 
 from __future__ import annotations

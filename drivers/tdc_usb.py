@@ -12,6 +12,8 @@ every record received is returned by the call that received it: a disconnect rai
 all earlier records were delivered.  The status poll gives the device's counters, from
 which the driver books FIFO overruns and lost records, and on a disconnect the records
 the device had produced but never delivered.
+
+A :class:`UsbTdc` is driven from one thread at a time (the daemon's acquisition task).
 """
 
 from __future__ import annotations
