@@ -24,7 +24,7 @@ def rig():
     sim = SimulatedGalvoController(
         limits=GalvoLimits(-10, 10, -8, 8),
         settle_base_s=0.002,
-        settle_per_deg_s=0.004,
+        settle_per_deg_s=0.01,
         listener=listener,
     )
     with sim:
@@ -39,12 +39,12 @@ def test_identity_limits_and_motion(rig) -> None:
     assert galvo.identify() == "FLUXGALVO,SIM,0001,1.0"
     assert galvo.limits() == GalvoLimits(-10, 10, -8, 8)
     t0 = time.monotonic()
-    galvo.move_to(8.0, -4.0)  # 8 deg step: 2 ms + 8 * 4 ms = 34 ms to settle
+    galvo.move_to(8.0, -4.0)  # 8 deg step: 2 ms + 8 * 10 ms = 82 ms to settle
     x, y = galvo.position()
     assert 0 < x < 8.0 and -4.0 < y < 0  # moving
     galvo.wait_settled(timeout_s=1.0)
     took_s = time.monotonic() - t0
-    assert 0.030 <= took_s < 0.5
+    assert 0.080 <= took_s < 1.0
     assert galvo.position() == (8.0, -4.0)
     assert event.wait(1.0) and settled_at == [(8.0, -4.0)]
 
@@ -58,14 +58,14 @@ def test_settle_time_grows_with_step(rig) -> None:
         return time.monotonic() - t0
 
     settle(0.0)
-    small = settle(0.5)  # 4 ms
-    large = settle(-9.5)  # 42 ms
-    assert large > small + 0.025
+    small = settle(0.5)  # 7 ms
+    large = settle(-9.5)  # 102 ms
+    assert large >= 0.100 and small < large
 
 
 def test_wait_settled_times_out(rig) -> None:
     galvo, *_ = rig
-    galvo.move_to(9.0, 0.0)  # 38 ms
+    galvo.move_to(9.0, 0.0)  # 92 ms
     with pytest.raises(DeviceTimeout, match=r"did not settle within 0.01 s \(at "):
         galvo.wait_settled(timeout_s=0.01)
 
