@@ -47,7 +47,7 @@ from .nufft import BandScan
 from .phase import cycles_words
 from .probe import probe_words
 
-__all__ = ["Component", "BandComponents", "extract_components", "solve_gram"]
+__all__ = ["Component", "BandComponents", "extract_components", "naive_components", "solve_gram"]
 
 
 @dataclass(frozen=True)
@@ -234,7 +234,8 @@ def _fit_cluster(d, s, r, det, thr_power, step_w, max_lines, min_sep):
 def extract_components(
     scan: BandScan,
     *,
-    max_gap: int = 4,
+    merge_bins: float = 8.0,
+    joint_bins: float = 64.0,
     max_lines_per_cluster: int = 24,
     min_separation: float = 0.35,
     max_condition: float = 1e8,
@@ -244,8 +245,12 @@ def extract_components(
     Parameters
     ----------
     scan : BandScan
-    max_gap : int
-        Detections more than this many grid steps apart start a new cluster.
+    merge_bins : float
+        Detections closer than this (in units of 1/W) belong to one cluster and are fitted
+        jointly; farther ones are fitted apart.
+    joint_bins : float
+        Lines closer than this (1/W) share one Gram solve, so that their mutual leakage
+        (|K| ≤ 1/(π·distance)) is removed even across clusters.
     max_lines_per_cluster : int
         Bound on the greedy loop in one cluster.
     min_separation : float
@@ -266,46 +271,49 @@ def extract_components(
     if not det.any():
         return BandComponents([], 0, 1.0, 0)
     di = idx[det]
+    max_gap = max(1, int(merge_bins / step_w))
     brk = np.flatnonzero(np.diff(di) > max_gap)
     c_lo = di[np.r_[0, brk + 1]]
     c_hi = di[np.r_[brk, di.size - 1]]
-    margin = 2 * max_gap
-    clusters = []  # (k_ref, positions in bins relative to k_ref)
-    for lo_k, hi_k in zip(c_lo.tolist(), c_hi.tolist()):
-        a = int(np.searchsorted(idx, lo_k - margin, side="left"))
-        b = int(np.searchsorted(idx, hi_k + margin, side="right"))
+    # each cluster's data: the kept points from its first to its last detection ± margin
+    # (the scan keeps ``margin`` ≤ max_gap/2 neighbours, so clusters share no data point)
+    kept_lo = np.searchsorted(idx, c_lo - max_gap // 2, side="left")
+    kept_hi = np.searchsorted(idx, c_hi + max_gap // 2, side="right")
+    x_lines = []  # absolute positions of lines in bins (f·W), float64
+    for a, b in zip(kept_lo.tolist(), kept_hi.tolist()):
         k = idx[a:b]
         k_ref = int(k[np.argmax(np.abs(coef[a:b]) * det[a:b])])
         d = (k - k_ref) * step_w
         s = 2.0 * (start_w + k_ref * step_w)
         pos = _fit_cluster(d, s, coef[a:b], det[a:b], thr_power, step_w,
                            max_lines_per_cluster, min_separation)
-        if pos.size:
-            clusters.append((k_ref, np.sort(pos)))
-    if not clusters:
-        return BandComponents([], 0, 1.0, 0)
-    # exact re-probing at the fitted frequencies
-    f_all = np.concatenate(
-        [band.frequency(k_ref) + pos / w for k_ref, pos in clusters]
-    ).astype(np.float64)
+        x_lines.extend((k_ref, float(p)) for p in pos)
+    if not x_lines:
+        return BandComponents([], len(c_lo), 1.0, 0)
+    x_lines.sort(key=lambda kp: kp[0] * step_w + kp[1])
+    k_refs = np.array([kp[0] for kp in x_lines], dtype=np.int64)
+    offs = np.array([kp[1] for kp in x_lines])
+    f_all = (band.frequency(k_refs) + offs / w).astype(np.float64)
+    x_all = start_w + k_refs * step_w + offs  # f·W in bins (float64 is exact enough here)
+    # exact re-probing at the fitted frequencies, DC lobe removed
     hi, lo = cycles_words(f_all, win.resolution)
-    p_all = probe_words(win.ticks, hi, lo, w)
-    x_all = np.concatenate([start_w + k_ref * step_w + pos for k_ref, pos in clusters])
-    p_all = p_all - (n / w) * window_kernel(x_all)
+    p_all = probe_words(win.ticks, hi, lo, w) - (n / w) * window_kernel(x_all)
+    # joint Gram solves over groups of lines within joint_bins of each other
+    gbrk = np.flatnonzero(np.diff(x_all) > joint_bins)
+    g_lo = np.r_[0, gbrk + 1]
+    g_hi = np.r_[gbrk + 1, x_all.size]
     comps: list[Component] = []
     worst = 1.0
     dropped = 0
-    i0 = 0
-    for k_ref, pos in clusters:
-        m = pos.size
-        f = f_all[i0 : i0 + m]
-        p = p_all[i0 : i0 + m]
-        i0 += m
-        s = 2.0 * (start_w + k_ref * step_w)
-        keep = np.ones(m, bool)
+    for a, b in zip(g_lo.tolist(), g_hi.tolist()):
+        ref = x_all[a]
+        pos = x_all[a:b] - ref
+        s = 2.0 * ref
+        p = p_all[a:b]
+        keep = np.ones(b - a, bool)
         while keep.any():
-            cc, e, cond = solve_gram(pos[keep], p[keep], s, noise_var)
             kidx = np.flatnonzero(keep)
+            cc, e, cond = solve_gram(pos[keep], p[keep], s, noise_var)
             if cond > max_condition and kidx.size > 1:
                 keep[kidx[np.argmin(e)]] = False
                 dropped += 1
@@ -317,7 +325,21 @@ def extract_components(
                 continue
             worst = max(worst, cond)
             for jj, j in enumerate(kidx):
-                comps.append(Component(float(f[j]), complex(cc[jj]), float(e[jj])))
+                comps.append(Component(float(f_all[a + j]), complex(cc[jj]), float(e[jj])))
             break
     comps = [c for c in comps if band.owns(c.frequency)]
-    return BandComponents(comps, len(clusters), worst, dropped)
+    return BandComponents(comps, len(c_lo), worst, dropped)
+
+
+def naive_components(scan: BandScan, *, dc: float):
+    """The seed's FLUXREC as written: one component per detected grid frequency.
+
+    Kept as a baseline (it overstates amplitudes by ≈1/0.6 where 0.6/W oversamples lobes,
+    and turns sidelobes into components); see the module docstring.
+    """
+    from .flux import FluxFunction
+
+    band = scan.band
+    k = scan.index[scan.detected]
+    p = scan.coeff[scan.detected]
+    return FluxFunction(dc, band.frequency(k), 2.0 * np.abs(p), np.angle(p))

@@ -240,12 +240,14 @@ def resolve_bands(
         else:
             parts.append((Fraction(spec.fmin_hz), step_factor / w_exact, fmax_exact, False,
                           lo, hi))
-        for start, step, stop, dc_aligned, own_lo, own_hi in parts:
-            if start > stop:
-                if len(parts) == 1:
-                    raise PlanError(f"band {spec}: no grid frequency lies in [FMIN, FMAX]")
+        counts = [int((stop - start) // step) + 1 if start <= stop else 0
+                  for start, step, stop, *_ in parts]
+        if sum(counts) == 0:
+            raise PlanError(f"band {spec}: no grid frequency lies in [FMIN, FMAX]")
+        spec_count = sum(counts)  # α = 1/#freqs of the user's band, split or not
+        for (start, step, stop, dc_aligned, own_lo, own_hi), count in zip(parts, counts):
+            if count == 0:
                 continue
-            count = int((stop - start) // step) + 1
             total += count
             if max_frequencies is not None and total > max_frequencies:
                 raise PlanError(
@@ -253,7 +255,7 @@ def resolve_bands(
                     f"band {spec} alone has {count:,} at a {float(step):.6g} Hz step"
                 )
             a = alpha if alpha is not None else (
-                spec.alpha if spec.alpha is not None else 1.0 / max(count, 2)
+                spec.alpha if spec.alpha is not None else 1.0 / max(spec_count, 2)
             )
             if not 0.0 < a < 1.0:
                 raise PlanError(f"alpha must be in (0, 1), got {a!r}")

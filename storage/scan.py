@@ -259,10 +259,10 @@ class ScanWriter(StoreWriter):
         with self._mutex:
             self._check_open()
             i = int(index)
+            if self._done >= self.n_pixels:
+                raise InputError(f"store {self.path}: all {self.n_pixels} pixels are "
+                                 "already written")
             if i != self._done:
-                if self._done >= self.n_pixels:
-                    raise InputError(f"store {self.path}: all {self.n_pixels} pixels are "
-                                     "already written")
                 raise InputError(f"store {self.path}: pixels must be written in scan "
                                  f"order: expected pixel {self._done}, got {i}")
             t = np.asarray(ticks)

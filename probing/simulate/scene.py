@@ -31,6 +31,7 @@ time is ``quantum_efficiency × thinning ×`` that (see :meth:`Scene.detected_li
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Annotated, Literal, Union
 
@@ -170,19 +171,31 @@ class Scene(_Model):
         out = sorted((f, abs(z), cmath.phase(z)) for f, z in acc.items())
         return dc, out
 
+    @property
+    def jitter_sigma_s(self) -> float:
+        return self.detector.jitter_fwhm_s / (2.0 * math.sqrt(2.0 * math.log(2.0)))
+
     def detected_lines(self, fmax_hz: float):
-        """Lines of the detected flux when dead time is negligible: incident × QE × thinning,
-        plus dark counts in the DC."""
+        """Lines of the *recorded* flux when dead time is negligible: incident × QE ×
+        thinning, plus dark counts in the DC, each line × exp(−2π²σ_j²f²) for the Gaussian
+        jitter (a jittered Poisson process is Poisson with the flux convolved by the jitter
+        density)."""
         det = self.detector
         g = det.quantum_efficiency * det.thinning
+        sj = self.jitter_sigma_s
         dc, ls = self.lines(fmax_hz)
         return (dc * det.quantum_efficiency + det.dark_count_cps) * det.thinning, [
-            (f, a * g, ph) for f, a, ph in ls
+            (f, a * g * math.exp(-2 * math.pi**2 * sj**2 * f**2), ph) for f, a, ph in ls
         ]
 
     def detected_flux(self, t):
+        """Recorded flux (photons/s) at times t (s) when dead time is negligible."""
         det = self.detector
-        return (self.flux(t) * det.quantum_efficiency + det.dark_count_cps) * det.thinning
+        sj = self.jitter_sigma_s
+        out = 0.0
+        for s in self.built_sources():
+            out = out + (s.jittered(sj) if sj > 0 else s).flux(t)
+        return (out * det.quantum_efficiency + det.dark_count_cps) * det.thinning
 
 
 def scene_from_dict(data: dict) -> Scene:

@@ -48,6 +48,9 @@ class DCSource:
     def sample(self, exposure_s: float, rng: np.random.Generator) -> np.ndarray:
         return _poisson_uniform(self.rate_cps, exposure_s, rng)
 
+    def jittered(self, sigma_s: float) -> DCSource:
+        return self
+
 
 @dataclass(frozen=True)
 class SinusoidSource:
@@ -68,6 +71,14 @@ class SinusoidSource:
 
     def bound(self) -> float:
         return self.dc_cps + sum(abs(a) for _, a, _ in self.tones)
+
+    def jittered(self, sigma_s: float) -> SinusoidSource:
+        """The flux seen through Gaussian jitter σ: each line × exp(−2π²σ²f²)."""
+        return SinusoidSource(
+            self.dc_cps,
+            tuple((f, a * math.exp(-2 * math.pi**2 * sigma_s**2 * f**2), ph)
+                  for f, a, ph in self.tones),
+        )
 
     def sample(self, exposure_s: float, rng: np.random.Generator) -> np.ndarray:
         lam = self.bound()
@@ -101,6 +112,9 @@ class PeriodicSource:
     def sample(self, exposure_s, rng):
         return self.as_sinusoids().sample(exposure_s, rng)
 
+    def jittered(self, sigma_s: float) -> SinusoidSource:
+        return self.as_sinusoids().jittered(sigma_s)
+
 
 @dataclass(frozen=True)
 class PulseTrainSource:
@@ -126,6 +140,12 @@ class PulseTrainSource:
     @property
     def period_s(self) -> float:
         return 1.0 / self.repetition_hz
+
+    def jittered(self, sigma_s: float) -> PulseTrainSource:
+        """Gaussian jitter σ widens the pulse: σ_eff² = σ² + σ_j²."""
+        s = math.hypot(self.sigma_s, sigma_s)
+        return PulseTrainSource(self.repetition_hz, s / _FWHM_TO_SIGMA, self.mean_cps,
+                                self.delay_s)
 
     def _z(self) -> float:
         h = 0.5 * self.period_s / (self.sigma_s * math.sqrt(2.0))

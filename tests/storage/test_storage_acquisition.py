@@ -230,7 +230,8 @@ def test_iter_chunks_covers_everything(tmp_path):
                                   expected_ticks(0, 3456))
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=25, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(chunk=st.integers(1, 50),
        ops=st.lists(st.tuples(st.integers(0, 120), st.booleans()), min_size=1, max_size=25),
        reopen_at=st.integers(0, 25))

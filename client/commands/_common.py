@@ -1,0 +1,119 @@
+"""Helpers shared by CLI subcommands: numbers, inputs, progress, JSON output."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+
+def si_float(text: str) -> float:
+    """argparse type: a finite float such as ``3e6`` (SI floats)."""
+    import argparse
+
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(x):
+        raise argparse.ArgumentTypeError(f"not a finite number: {text!r}")
+    return x
+
+
+def positive_float(text: str) -> float:
+    import argparse
+
+    x = si_float(text)
+    if x <= 0:
+        raise argparse.ArgumentTypeError(f"must be positive: {text!r}")
+    return x
+
+
+def write_json(path: str | Path, data: dict) -> None:
+    p = Path(path)
+    if p.parent and not p.parent.exists():
+        p.parent.mkdir(parents=True, exist_ok=True)
+    tmp = p.with_name(p.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=1, allow_nan=False) + "\n")
+    os.replace(tmp, p)
+
+
+def load_stream(path: str, *, resolution_s=None, exposure_s=None, channel=None, pixel=None):
+    """Open a stream from ``.npy`` (ticks; resolution from ``--resolution`` or the sidecar
+    ``.json`` that ``fluxprobe simulate`` writes), a PicoQuant file or a store."""
+    import numpy as np
+
+    from probing.errors import InputError, StreamError
+    from probing.stream import Stream
+
+    p = Path(path)
+    if not p.exists():
+        raise InputError(f"no such file or store: {path!r}")
+    if p.suffix.lower() == ".npy":
+        meta = {}
+        side = p.with_suffix(".json")
+        if side.exists():
+            try:
+                meta = json.loads(side.read_text())
+            except (OSError, ValueError):
+                meta = {}
+        res = resolution_s if resolution_s is not None else meta.get("resolution_s")
+        if res is None:
+            raise InputError(f"{path}: give --resolution SECONDS (the tick length)")
+        try:
+            ticks = np.load(p, allow_pickle=False)
+        except Exception as exc:
+            raise InputError(f"cannot read {path!r} as a .npy array: {exc}") from None
+        exp = exposure_s if exposure_s is not None else meta.get("exposure_s")
+        try:
+            return Stream(ticks, res, exp)
+        except StreamError as exc:
+            raise StreamError(f"{path}: {exc}") from None
+    try:
+        import storage
+        open_input = storage.open_input
+    except (ImportError, AttributeError):
+        raise InputError(f"{path!r}: unsupported input (expected a .npy file)") from None
+    s = open_input(str(p), pixel=pixel, channel=channel)
+    if resolution_s is not None or exposure_s is not None:
+        s = Stream(s.ticks, resolution_s or s.resolution, exposure_s or s.exposure_s, s.channels)
+    return s
+
+
+class Progress:
+    """A one-line progress bar with rate and ETA on stderr (off when not a terminal)."""
+
+    def __init__(self, label: str, *, enabled: bool | None = None, unit: str = "freq"):
+        self.label = label
+        self.unit = unit
+        self.enabled = sys.stderr.isatty() if enabled is None else enabled
+        self.t0 = time.monotonic()
+        self.last = 0.0
+
+    def __call__(self, done: int, total: int) -> None:
+        if not self.enabled:
+            return
+        now = time.monotonic()
+        if now - self.last < 0.2 and done < total:
+            return
+        self.last = now
+        el = max(now - self.t0, 1e-9)
+        rate = done / el
+        eta = (total - done) / rate if rate > 0 else float("inf")
+        frac = done / total if total else 1.0
+        bar = "#" * int(30 * frac)
+        sys.stderr.write(
+            f"\r{self.label} [{bar:<30}] {100 * frac:5.1f}% {rate:9.3g} {self.unit}/s "
+            f"ETA {eta:6.1f} s"
+        )
+        if done >= total:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled and self.last:
+            sys.stderr.write("\n")
+            sys.stderr.flush()

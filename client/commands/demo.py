@@ -1,0 +1,158 @@
+"""``fluxprobe demo``: the main job on the simulated lab (a Figure-1-like scene, E.2.1).
+
+A single free-running SPAD pixel sees a projector refreshing at 58.7 Hz, a bulb flickering
+at 900 Hz and two unsynchronised picosecond lasers (≈3 MHz and ≈40 MHz, 83 ps FWHM) for
+one second; 770k photons are thinned to 77k (p = 0.1), as in the seed.  The stream is probed
+with the seed's multi-band scheme — 0–3 MHz at 1 Hz on the whole second, 3 MHz–10 GHz at
+6 Hz on the first 100 ms (≈1.7·10⁹ frequencies) — and the demo writes
+
+* ``spectrum.png`` — each band's spectrum with its CFAR threshold, the components and the
+  simulator's true lines;
+* ``timescales.png`` — the reconstructed flux over 1 s, 5.5 ms, 1 µs and 2.7 ns (centred at
+  500.983 ms, low-passed at 5 kHz, 100 kHz, 5 GHz and 1.8 THz), against the true flux;
+* ``result.json`` (the ``fluxprobe probe`` format), ``stream.npy`` + ``stream.json``, and
+  ``summary.json`` with the accuracy figures printed at the end.
+"""
+
+from __future__ import annotations
+
+import time
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "demo",
+        help="simulate a Figure-1-like scene, probe it, and write spectrum/flux PNGs",
+        description=__doc__.split("\n\n")[0],
+    )
+    p.add_argument("--output", "-o", default="demo-out", help="output folder (default demo-out)")
+    p.add_argument("--scene", default=None, help="scene file (default: the built-in figure1)")
+    p.add_argument("--high-band-max", type=float, default=10e9,
+                   help="upper edge of the high band in Hz (default 10e9)")
+    p.add_argument("--quick", action="store_true",
+                   help="a smaller run for tests: high band up to 500 MHz")
+    p.add_argument("--quiet", "-q", action="store_true")
+    p.set_defaults(func=run)
+
+
+def builtin_scene_path(name: str = "figure1"):
+    from importlib import resources
+
+    return resources.files("probing").joinpath("scenes", f"{name}.json")
+
+
+def run(args) -> int:
+    import json
+    from pathlib import Path
+
+    import numpy as np
+
+    from probing.flux import FluxFunction
+    from probing.nufft import NufftSettings
+    from probing.plan import parse_band
+    from probing.scan import fluxrec
+    from probing.simulate import load_scene, simulate
+
+    from .. import plots
+    from ._common import Progress, write_json
+
+    out = Path(args.output)
+    out.mkdir(parents=True, exist_ok=True)
+    scene = load_scene(args.scene or builtin_scene_path())
+    say = (lambda *a: None) if args.quiet else print
+    t0 = time.perf_counter()
+    stream = simulate(scene)
+    say(f"simulated {stream.n:,} timestamps over {stream.exposure_s:g} s "
+        f"({time.perf_counter() - t0:.2f} s)")
+    np.save(out / "stream.npy", stream.ticks)
+    (out / "stream.json").write_text(json.dumps(
+        {"resolution_s": stream.resolution_s, "exposure_s": stream.exposure_s,
+         "n_timestamps": stream.n, "scene": scene.model_dump(mode="json")}, indent=1))
+    fmax = 500e6 if args.quick else args.high_band_max
+    bands = [parse_band("0:3e6"), parse_band(f"3e6:{fmax:g}@0.1")]
+    bar = Progress("probe", enabled=False if args.quiet else None)
+    res = fluxrec(stream, bands, settings=NufftSettings(eps=1e-9), progress=bar)
+    bar.close()
+    result = res.to_dict()
+    result["input"] = str(out / "stream.npy")
+    write_json(out / "result.json", result)
+    say(f"probed {sum(b.count for b in res.bands):,} frequencies in {res.runtime_s:.1f} s: "
+        f"{len(res.components)} components")
+
+    # ---- accuracy against the simulator's analytic flux
+    dc_true, truth = scene.detected_lines(fmax)
+    flux = res.flux_function()
+    summary = _compare(flux, dc_true, truth, res)
+    summary["runtime_seconds"] = res.runtime_s
+    summary["n_frequencies"] = int(sum(b.count for b in res.bands))
+    write_json(out / "summary.json", summary)
+
+    plots.plot_spectrum(res, out / "spectrum.png", truth_lines=truth,
+                        title=f"{scene.name or 'scene'}: spectrum, CFAR thresholds, detections")
+
+    def truth_flux(t, fc):
+        if fc > 100e9:
+            return scene.detected_flux(t)
+        d, ls = scene.detected_lines(fc)
+        ff = FluxFunction.from_lines(d, ls)
+        t = np.asarray(t)
+        return ff.evaluate(t - t[0], origin=repr(float(t[0])))
+
+    center = 0.500983 if stream.exposure_s >= 1.0 else stream.exposure_s / 2
+    plots.plot_timescales(
+        flux,
+        out / "timescales.png",
+        windows=[stream.exposure_s, 5.5e-3, 1e-6, 2.7e-9],
+        center_s=center,
+        cutoffs_hz=[5e3, 100e3, 5e9, 1.8e12],
+        exposure_s=stream.exposure_s,
+        truth=truth_flux,
+        title="Reconstructed flux at four timescales (probing vs simulator truth)",
+    )
+    say(f"lines found: {summary['n_true_found']}/{summary['n_true_detectable']} detectable "
+        f"true lines; spurious components: {summary['n_spurious']}")
+    say(f"median |amplitude error| {summary['median_rel_amplitude_error']:.3%}, "
+        f"median |phase error| {summary['median_phase_error_rad']:.3f} rad")
+    say(f"wrote {out}/spectrum.png, {out}/timescales.png, {out}/result.json")
+    return 0
+
+
+def _compare(flux, dc_true, truth, res) -> dict:
+    """Match components to true lines (nearest within 1/W of the component's band)."""
+    import numpy as np
+
+    tf = np.array([f for f, _, _ in truth])
+    ta = np.array([a for _, a, _ in truth])
+    tp = np.array([p for _, _, p in truth])
+    found, amp_err, ph_err, spurious = set(), [], [], 0
+    for b, c in res.components:
+        w = res.bands[b].window_s
+        if tf.size == 0:
+            spurious += 1
+            continue
+        j = int(np.argmin(np.abs(tf - c.frequency)))
+        if abs(tf[j] - c.frequency) <= 1.0 / w:
+            found.add(j)
+            amp_err.append(abs(c.amplitude - ta[j]) / ta[j])
+            ph_err.append(abs(np.angle(np.exp(1j * (c.phase - tp[j])))))
+        else:
+            spurious += 1
+    # a true line is "detectable" if its energy clears its band's threshold at the grid
+    detectable = 0
+    for f, a, _ in truth:
+        for band in res.bands:
+            if band.owns(f):
+                e = 2 * band.window_s**2 * (a / 2) ** 2 / band.window.n
+                if e > 1.5 * (-2 * np.log(band.alpha)):
+                    detectable += 1
+                break
+    return {
+        "dc_true": dc_true,
+        "dc": flux.dc,
+        "n_true_lines": int(tf.size),
+        "n_true_detectable": int(detectable),
+        "n_true_found": len(found),
+        "n_spurious": int(spurious),
+        "median_rel_amplitude_error": float(np.median(amp_err)) if amp_err else float("nan"),
+        "median_phase_error_rad": float(np.median(ph_err)) if ph_err else float("nan"),
+    }

@@ -1,0 +1,102 @@
+"""``fluxprobe probe``: scan, detect and reconstruct (or probe known frequencies)."""
+
+from __future__ import annotations
+
+from ._common import positive_float, si_float
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "probe",
+        help="reconstruct a flux function from a timestamp stream",
+        description="Scan frequency bands with CFAR detection and write the flux function "
+        "dc + sum(amplitude*cos(2*pi*frequency*t + phase)) as RESULT.json; or, with "
+        "--frequencies, probe exactly the given frequencies.",
+    )
+    p.add_argument("stream", help=".npy ticks, a PicoQuant .ptu/.pt2/.pt3 file, or a store")
+    p.add_argument("--resolution", type=positive_float, default=None, metavar="SECONDS",
+                   help="tick length (required for .npy unless its .json sidecar has it)")
+    p.add_argument("--exposure", type=positive_float, default=None, metavar="SECONDS",
+                   help="exposure (default: (last tick + 1) x resolution)")
+    p.add_argument("--band", action="append", default=[], metavar="FMIN:FMAX[:STEP][@WINDOW]",
+                   help="band to scan (repeatable); STEP defaults to 0.6/WINDOW (1/WINDOW "
+                   "next to DC), WINDOW to the exposure")
+    p.add_argument("--frequencies", metavar="FILE",
+                   help="text file of frequencies (Hz), one per line: probe exactly those")
+    p.add_argument("--alpha", type=si_float, default=None,
+                   help="CFAR false-alarm probability per frequency (default 1/#freqs per band)")
+    p.add_argument("--output", "-o", required=True, metavar="RESULT.json")
+    p.add_argument("--channel", type=int, default=None, help="detector channel (PTU/stores)")
+    p.add_argument("--pixel", type=int, default=None, help="pixel index (scan stores)")
+    p.add_argument("--max-frequencies", type=si_float, default=None,
+                   help="refuse plans with more frequencies than this")
+    p.add_argument("--eps", type=positive_float, default=1e-9,
+                   help="NUFFT tolerance (default 1e-9)")
+    p.add_argument("--allow-aliasing", action="store_true",
+                   help="permit frequencies above 1/(2Q) (Proposition 2)")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def read_frequencies(path: str):
+    import numpy as np
+
+    from probing.errors import InputError
+
+    try:
+        text = open(path).read()
+    except OSError as exc:
+        raise InputError(f"cannot read frequencies file {path!r}: {exc.strerror}") from None
+    vals = []
+    for i, line in enumerate(text.splitlines(), 1):
+        s = line.split("#", 1)[0].strip()
+        if not s:
+            continue
+        try:
+            vals.append(float(s))
+        except ValueError:
+            raise InputError(f"{path}:{i}: not a frequency: {s!r}") from None
+    if not vals:
+        raise InputError(f"{path}: no frequencies")
+    return np.array(vals)
+
+
+def run(args) -> int:
+    from probing.errors import InputError
+    from probing.nufft import NufftSettings
+    from probing.plan import parse_band
+    from probing.scan import fluxrec, oracle_result
+
+    from ._common import Progress, load_stream, write_json
+
+    if not args.band and not args.frequencies:
+        raise InputError("give at least one --band FMIN:FMAX[:STEP][@WINDOW] or --frequencies")
+    if args.band and args.frequencies:
+        raise InputError("--band and --frequencies are exclusive")
+    specs = [parse_band(b) for b in args.band]
+    stream = load_stream(args.stream, resolution_s=args.resolution, exposure_s=args.exposure,
+                         channel=args.channel, pixel=args.pixel)
+    if args.frequencies:
+        result = oracle_result(stream, read_frequencies(args.frequencies),
+                               allow_aliasing=args.allow_aliasing)
+    else:
+        bar = Progress("probe", enabled=False if args.quiet else None)
+        res = fluxrec(
+            stream,
+            specs,
+            alpha=args.alpha,
+            settings=NufftSettings(eps=args.eps),
+            allow_aliasing=args.allow_aliasing,
+            max_frequencies=int(args.max_frequencies) if args.max_frequencies else None,
+            progress=bar,
+        )
+        bar.close()
+        result = res.to_dict()
+    result["input"] = str(args.stream)
+    write_json(args.output, result)
+    if not args.quiet:
+        print(
+            f"{len(result['components'])} components, dc {result['dc']:.6g} photons/s, "
+            f"{result['runtime_seconds']:.2f} s -> {args.output}"
+        )
+    return 0

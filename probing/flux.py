@@ -1,0 +1,186 @@
+"""Flux functions: ``φ(t) = dc + Σ a_k cos(2π f_k t + φ_k)`` (photons/s, t in s from tick 0).
+
+This is the one form in which every result describes a flux (DESIGN.md).  A
+:class:`FluxFunction` evaluates itself at times, integrates analytically over intervals
+(frames of a video are integrals), drops components above a cutoff (low-pass) and can clip
+at zero.
+
+Times.  ``f·t`` reaches 10^14 cycles for an hour at 100 GHz, beyond float64.  Times are
+therefore given as an exact *origin* plus float64 offsets: ``evaluate(offsets, origin=t0)``
+evaluates at ``t0 + offsets``.  The origin may be a float (read as its shortest decimal), a
+:class:`fractions.Fraction` or a decimal string, or an integer tick count with a resolution;
+``f·t0`` is reduced exactly (mod 1) for every component, and only the small offsets meet
+float64.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from fractions import Fraction
+
+import numpy as np
+
+from .errors import InputError
+
+__all__ = ["FluxFunction"]
+
+
+def _exact(x) -> Fraction:
+    if isinstance(x, Fraction):
+        return x
+    if isinstance(x, str):
+        return Fraction(x)
+    if isinstance(x, (int, np.integer)):
+        return Fraction(int(x))
+    return Fraction(repr(float(x)))
+
+
+@dataclass(frozen=True)
+class FluxFunction:
+    """``dc + Σ amplitude·cos(2π·frequency·t + phase)``.
+
+    Parameters
+    ----------
+    dc : float
+        Mean flux (photons/s).
+    frequencies : float64[K]
+        Hz.
+    amplitudes : float64[K]
+        photons/s (non-negative).
+    phases : float64[K]
+        rad, at t = 0 (tick 0).
+    """
+
+    dc: float
+    frequencies: np.ndarray
+    amplitudes: np.ndarray
+    phases: np.ndarray
+
+    def __post_init__(self):
+        f = np.ascontiguousarray(self.frequencies, dtype=np.float64).ravel()
+        a = np.ascontiguousarray(self.amplitudes, dtype=np.float64).ravel()
+        p = np.ascontiguousarray(self.phases, dtype=np.float64).ravel()
+        if not (f.size == a.size == p.size):
+            raise InputError(
+                f"flux function: {f.size} frequencies, {a.size} amplitudes, {p.size} phases"
+            )
+        for name, arr in (("frequencies", f), ("amplitudes", a), ("phases", p)):
+            if not np.all(np.isfinite(arr)):
+                raise InputError(f"flux function: {name} must be finite")
+        if not math.isfinite(float(self.dc)):
+            raise InputError("flux function: dc must be finite")
+        object.__setattr__(self, "frequencies", f)
+        object.__setattr__(self, "amplitudes", a)
+        object.__setattr__(self, "phases", p)
+        object.__setattr__(self, "dc", float(self.dc))
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_result(cls, result: dict) -> FluxFunction:
+        """Build from a RESULT.json dictionary (``dc`` and ``components``)."""
+        comps = result.get("components", [])
+        return cls(
+            result["dc"],
+            np.array([c["frequency"] for c in comps], dtype=np.float64),
+            np.array([c["amplitude"] for c in comps], dtype=np.float64),
+            np.array([c["phase"] for c in comps], dtype=np.float64),
+        )
+
+    @classmethod
+    def from_lines(cls, dc: float, lines) -> FluxFunction:
+        """From ``[(frequency, amplitude, phase), …]``."""
+        arr = np.array(list(lines), dtype=np.float64).reshape(-1, 3)
+        return cls(dc, arr[:, 0], arr[:, 1], arr[:, 2])
+
+    @property
+    def n_components(self) -> int:
+        return int(self.frequencies.size)
+
+    def lowpass(self, cutoff_hz: float) -> FluxFunction:
+        """Components with frequency ≤ cutoff only."""
+        keep = self.frequencies <= cutoff_hz
+        return FluxFunction(self.dc, self.frequencies[keep], self.amplitudes[keep],
+                            self.phases[keep])
+
+    # ------------------------------------------------------------------ evaluation
+    def _phase_at(self, origin) -> np.ndarray:
+        """Phase (rad, in [−π, π)) of each component at the exact origin time."""
+        if origin is None or (not isinstance(origin, (str, Fraction)) and origin == 0):
+            return self.phases
+        t0 = _exact(origin)
+        num, den = t0.numerator, t0.denominator
+        out = np.empty_like(self.phases)
+        for i, f in enumerate(self.frequencies.tolist()):
+            p, q = f.as_integer_ratio()
+            c = Fraction((p * num) % (q * den), q * den)  # frac(f·t0), exact
+            out[i] = self.phases[i] + 2.0 * math.pi * float(c)
+        return np.angle(np.exp(1j * out))
+
+    def evaluate(self, t, *, origin=None, clip: bool = False, block: int = 1 << 22) -> np.ndarray:
+        """φ(origin + t) in photons/s.
+
+        Parameters
+        ----------
+        t : float64[...]
+            Offsets in seconds from ``origin``.
+        origin : float, Fraction, str or None
+            Exact start time in seconds (default 0).
+        clip : bool
+            Clip negative values to 0 (a flux cannot be negative).
+        """
+        t = np.asarray(t, dtype=np.float64)
+        shape = t.shape
+        t = t.ravel()
+        ph0 = self._phase_at(origin)
+        out = np.full(t.size, self.dc)
+        k = self.frequencies.size
+        if k:
+            tb = max(1, block // k)
+            w = 2.0 * np.pi * self.frequencies
+            for i in range(0, t.size, tb):
+                seg = t[i : i + tb]
+                out[i : i + tb] += np.cos(np.outer(seg, w) + ph0) @ self.amplitudes
+        if clip:
+            np.maximum(out, 0.0, out=out)
+        return out.reshape(shape)
+
+    def integrate(self, starts, stops, *, origin=None, block: int = 1 << 22) -> np.ndarray:
+        """∫ φ over [origin + start, origin + stop] (photons), analytically.
+
+        Uses ``sin(x+h) − sin(x) = 2 cos(x + h/2) sin(h/2)`` so that picosecond frames of
+        GHz components do not cancel catastrophically.
+        """
+        a = np.asarray(starts, dtype=np.float64)
+        b = np.asarray(stops, dtype=np.float64)
+        a, b = np.broadcast_arrays(a, b)
+        shape = a.shape
+        a, b = a.ravel(), b.ravel()
+        out = self.dc * (b - a)
+        k = self.frequencies.size
+        if k:
+            ph0 = self._phase_at(origin)
+            w = 2.0 * np.pi * self.frequencies
+            tb = max(1, block // k)
+            for i in range(0, a.size, tb):
+                aa, bb = a[i : i + tb], b[i : i + tb]
+                half = 0.5 * np.outer(bb - aa, w)
+                mid = np.outer(0.5 * (aa + bb), w) + ph0
+                # ∫ a cos(wt+φ) = (a/w)·2 cos(w·mid+φ) sin(w·h/2)
+                term = 2.0 * np.cos(mid) * np.sin(half) / w
+                out[i : i + tb] += term @ self.amplitudes
+        return out.reshape(shape)
+
+    def frame_means(self, starts, stops, *, origin=None) -> np.ndarray:
+        """Mean flux over each interval (photons/s): the value of a rendered frame."""
+        a = np.asarray(starts, dtype=np.float64)
+        b = np.asarray(stops, dtype=np.float64)
+        if np.any(b <= a):
+            raise InputError("frame intervals must have positive length")
+        return self.integrate(a, b, origin=origin) / (b - a)
+
+    def to_lines(self) -> list[dict]:
+        return [
+            {"frequency": float(f), "amplitude": float(a), "phase": float(p)}
+            for f, a, p in zip(self.frequencies, self.amplitudes, self.phases)
+        ]

@@ -1,0 +1,190 @@
+"""FLUXREC: frequency scan → CFAR detection → unbiased components (seed Fig. 3, C.1, E.2.1).
+
+:func:`fluxrec` runs a multi-band plan over a stream and returns a :class:`ScanResult`; its
+:meth:`~ScanResult.to_dict` is the RESULT.json contract of ``fluxprobe probe``::
+
+    {"exposure", "resolution", "n_timestamps", "dc",
+     "components": [{"frequency", "amplitude", "phase", "energy", "band"}, ...],
+     "bands": [{"fmin", "fmax", "step", "window", "n_frequencies", "n_detected",
+                "threshold", ...}], "runtime_seconds", "engine", "method"}
+
+and the flux it describes is exactly ``dc + Σ amplitude·cos(2π·frequency·t + phase)``.
+``threshold`` is the CFAR threshold of the band expressed as an amplitude ``2|p_f|``
+(photons/s, directly comparable to the components' amplitudes); ``threshold_energy`` is the
+χ²₂ quantile ``−2 ln α`` of Eq. 56a.
+
+Components found in several bands (a line at a band edge, or bands on different windows
+that overlap) are kept once: from the band with the longer window, else the stronger one.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from .cfar import energy_threshold
+from .components import Component, extract_components
+from .flux import FluxFunction
+from .nufft import BandScan, NufftSettings, scan_band
+from .plan import Band, BandSpec, resolve_bands
+from .probe import probe_oracle
+from .stream import Stream
+
+__all__ = ["ScanResult", "fluxrec", "oracle_result", "base_result"]
+
+
+@dataclass
+class ScanResult:
+    stream: Stream
+    bands: list[Band]
+    scans: list[BandScan]
+    components: list[tuple[int, Component]]
+    band_stats: list[dict]
+    runtime_s: float
+    engine: dict = field(default_factory=dict)
+
+    @property
+    def dc(self) -> float:
+        return self.stream.n / self.stream.exposure_s
+
+    def flux_function(self) -> FluxFunction:
+        return FluxFunction.from_lines(
+            self.dc, [(c.frequency, c.amplitude, c.phase) for _, c in self.components]
+        )
+
+    def to_dict(self) -> dict:
+        out = base_result(self.stream)
+        out["dc"] = self.dc
+        out["components"] = [
+            {
+                "frequency": c.frequency,
+                "amplitude": c.amplitude,
+                "phase": c.phase,
+                "energy": c.energy,
+                "band": b,
+            }
+            for b, c in self.components
+        ]
+        out["bands"] = self.band_stats
+        out["runtime_seconds"] = self.runtime_s
+        out["engine"] = self.engine
+        out["method"] = "fluxrec-lobe-fit"
+        return out
+
+
+def base_result(stream: Stream) -> dict:
+    return {
+        "exposure": stream.exposure_s,
+        "resolution": stream.resolution_s,
+        "n_timestamps": stream.n,
+    }
+
+
+def _dedupe(found: list[tuple[int, Component]], bands: list[Band]) -> list[tuple[int, Component]]:
+    found = sorted(found, key=lambda bc: bc[1].frequency)
+    out: list[tuple[int, Component]] = []
+    for b, c in found:
+        if out:
+            pb, pc = out[-1]
+            if pb != b:
+                tol = 0.5 / min(bands[b].window_s, bands[pb].window_s)
+                if abs(c.frequency - pc.frequency) < tol:
+                    better = (bands[b].window_s, c.energy) > (bands[pb].window_s, pc.energy)
+                    if better:
+                        out[-1] = (b, c)
+                    continue
+        out.append((b, c))
+    return out
+
+
+def fluxrec(
+    stream: Stream,
+    specs: list[BandSpec],
+    *,
+    alpha: float | None = None,
+    settings: NufftSettings = NufftSettings(),
+    allow_aliasing: bool = False,
+    max_frequencies: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    should_stop: Callable[[], bool] | None = None,
+) -> ScanResult:
+    """Scan, detect and reconstruct over a multi-band plan.
+
+    Parameters
+    ----------
+    stream : Stream
+    specs : list of BandSpec
+        Bands as parsed from ``FMIN:FMAX[:STEP][@WINDOW]``.
+    alpha : float, optional
+        CFAR false-alarm probability per frequency (default ``1/#freqs`` per band).
+    settings : NufftSettings
+        Engine settings.
+    progress : callable(done, total), optional
+        Frequencies scanned so far, out of the plan's total.
+    should_stop : callable() -> bool, optional
+        Cancellation hook, polled between sub-bands.
+    """
+    t0 = time.perf_counter()
+    bands = resolve_bands(stream, specs, alpha=alpha, allow_aliasing=allow_aliasing,
+                          max_frequencies=max_frequencies)
+    total = sum(b.count for b in bands)
+    done = 0
+
+    def tick(n: int) -> None:
+        nonlocal done
+        done += n
+        if progress is not None:
+            progress(done, total)
+
+    scans, found, stats = [], [], []
+    for i, band in enumerate(bands):
+        sc = scan_band(band, settings, progress=tick, should_stop=should_stop)
+        bc = extract_components(sc)
+        scans.append(sc)
+        found.extend((i, c) for c in bc.components)
+        d = band.describe()
+        d.update(
+            {
+                "n_detected": sc.n_detected,
+                "n_components": len(bc.components),
+                "n_clusters": bc.n_clusters,
+                "n_dropped": bc.n_dropped,
+                "max_condition": bc.max_condition,
+                "threshold": band.threshold_amplitude,
+                "threshold_energy": energy_threshold(band.alpha),
+                "dc_aligned": band.dc_aligned,
+                "runtime_seconds": sc.runtime_s,
+            }
+        )
+        stats.append(d)
+    comps = _dedupe(found, bands)
+    return ScanResult(
+        stream=stream,
+        bands=bands,
+        scans=scans,
+        components=comps,
+        band_stats=stats,
+        runtime_s=time.perf_counter() - t0,
+        engine=scans[0].settings if scans else {},
+    )
+
+
+def oracle_result(stream: Stream, freqs_hz, *, allow_aliasing: bool = False) -> dict:
+    """RESULT.json for known-frequency probing: every frequency, in order, raw ``2|p_f|``."""
+    t0 = time.perf_counter()
+    o = probe_oracle(stream, freqs_hz, allow_aliasing=allow_aliasing)
+    out = base_result(stream)
+    out["dc"] = o.dc
+    out["components"] = [
+        {"frequency": float(f), "amplitude": float(a), "phase": float(p)}
+        for f, a, p in zip(o.frequencies, o.amplitudes, o.phases)
+    ]
+    out["bands"] = []
+    # E|p_f − E p_f|² = N/W² (Proposition 3): the noise level of each coefficient
+    out["noise_level"] = math.sqrt(stream.n) / stream.exposure_s
+    out["runtime_seconds"] = time.perf_counter() - t0
+    out["engine"] = {"engine": "direct"}
+    out["method"] = "oracle"
+    return out
