@@ -302,10 +302,14 @@ def test_corrupt_files(tmp_path, real_dir):
     with pytest.raises(StorageError, match="record type 0x00000000"):
         read_ptu(hist)
     raw = bytearray((real_dir / PT3).read_bytes())
-    raw[16 + 6 + 18 + 12 + 18 + 2 + 256 + 12:][:4] = (99).to_bytes(4, "little")
+    off = 16 + 6 + 18 + 12 + 18 + 2 + 256 + 12  # NumberOfBoards
+    raw[off:off + 4] = (99).to_bytes(4, "little")
     bad = tmp_path / "boards.pt3"
+    bad.write_bytes(bytes(raw))
+    with pytest.raises(StorageError, match="NumberOfBoards = 99"):
+        read_ptu(bad)
     bad.write_bytes(bytes(raw[:400]))
-    with pytest.raises(StorageError):
+    with pytest.raises(StorageError, match="header is truncated"):
         read_ptu(bad)
     with pytest.raises(StorageError, match="no such file"):
         read_ptu(tmp_path / "missing.ptu")
