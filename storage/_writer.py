@@ -24,6 +24,9 @@ log = logging.getLogger(__name__)
 
 _METADATA_KEYS = ("device", "dead_time_s", "scene", "utc_start")
 
+#: Events kept in a store's ``events`` attribute; later ones are only counted.
+MAX_EVENTS = 10_000
+
 
 def check_interval(flush_interval_s: float) -> float:
     iv = float(flush_interval_s)
@@ -95,6 +98,7 @@ class StoreWriter:
         self._mutex = threading.RLock()
         self._dirty_attrs: dict[str, Any] = {}
         self._events: list = list(group.attrs.get("events", []))
+        self._n_dropped = int(group.attrs.get("n_events_dropped", 0))
         self._error: BaseException | None = None
         self._closed = False
         self._n_flushes = 0
@@ -154,8 +158,13 @@ class StoreWriter:
         ev = {"utc": utc_now(), "kind": str(kind), "detail": jsonable(detail, what="detail")}
         with self._mutex:
             self._check_open()
-            self._events.append(ev)
-            self._dirty_attrs["events"] = list(self._events)
+            if len(self._events) >= MAX_EVENTS:
+                # the root zarr.json is rewritten on every flush: keep it small
+                self._n_dropped += 1
+                self._dirty_attrs["n_events_dropped"] = self._n_dropped
+            else:
+                self._events.append(ev)
+                self._dirty_attrs["events"] = self._events
         log.info("store %s: event %s: %s", self.path, kind, detail)
 
     def update_metadata(self, **values: Any) -> None:

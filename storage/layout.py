@@ -50,8 +50,8 @@ rational string, e.g. ``"1/250000000000"``),
 ``complete`` (bool), ``utc_start`` (ISO 8601), ``utc_end`` (ISO 8601 or null), ``device``
 (dict: identity and settings), ``dead_time_s`` (float or null), ``scene`` (dict or null,
 simulated runs), ``software_version``, ``n_overflows``, ``n_lost_records`` (ints),
-``events`` (list of ``{"utc", "kind", "detail"}``), ``chunk_records`` (int), plus any
-user metadata keys.
+``events`` (list of ``{"utc", "kind", "detail"}``, at most 10,000; further ones are counted
+in ``n_events_dropped``), ``chunk_records`` (int), plus any user metadata keys.
 
 Scan store (``format = "fluxprobe-scan"``)
 ------------------------------------------
@@ -132,12 +132,12 @@ ACQUISITION_RESERVED = frozenset({
     "format", "format_version", "resolution_s", "resolution", "n_records", "n_markers",
     "exposure_ticks", "exposure_s", "complete", "utc_start", "utc_end", "device",
     "dead_time_s", "scene", "software_version", "n_overflows", "n_lost_records", "events",
-    "chunk_records",
+    "chunk_records", "n_events_dropped",
 })
 SCAN_RESERVED = frozenset({
     "format", "format_version", "nx", "ny", "n_pixels", "pattern", "x_range", "y_range",
     "dwell_time_s", "dwell_ticks", "resolution_s", "resolution", "pixels_done", "n_ticks",
     "complete", "utc_start", "utc_end", "device", "dead_time_s", "scene",
-    "software_version", "events", "chunk_records",
+    "software_version", "events", "chunk_records", "n_events_dropped",
 })
 PATTERNS = ("raster", "serpentine")

@@ -59,6 +59,7 @@ __all__ = ["TimeTagData", "ptu_to_stream", "read_ptu", "sync_ticks", "write_ptu"
 PICOHARP_T2 = 0x00010203
 PICOHARP_T3 = 0x00010303
 PT2_RESOLUTION = Fraction(4, 10**12)
+_BLOCK = 1 << 22  # records decoded at a time (bounds the decoder's temporary memory)
 
 
 @dataclass
@@ -187,11 +188,12 @@ def _read_records(fh, path: Path, offset: int, declared: int, file_size: int,
         count = available
     else:
         count = declared
-    fh.seek(offset)
-    records = np.fromfile(fh, dtype="<u4", count=count)
-    if records.size != count:  # pragma: no cover - the file shrank under us
-        raise StorageError(f"{path}: could read only {records.size} of {count} records")
-    return records
+    if count == 0:
+        return np.zeros(0, np.uint32)
+    try:  # mapped, not read: records are decoded block by block
+        return np.memmap(path, dtype="<u4", mode="r", offset=offset, shape=(count,))
+    except (OSError, ValueError) as exc:  # pragma: no cover - the file changed under us
+        raise StorageError(f"{path}: cannot map the records: {exc}") from None
 
 
 def _open_header(path: Path, allow_truncated: bool):
@@ -288,25 +290,44 @@ def read_ptu(path: str | Path, channel: int | None = None, *,
     """
     path = Path(path)
     hdr, records, rectype, r, p, acq_s = _open_header(path, allow_truncated)
-    dec = decode_records(records, rectype)
-    if dec.n_invalid:
+    t3 = is_t3(rectype)
+    times, dtimes, chans, mtimes, mcodes_l = [], [], [], [], []
+    carry = n_overflows = n_invalid = 0
+    for start in range(0, records.size, _BLOCK):
+        dec = decode_records(np.asarray(records[start:start + _BLOCK]), rectype,
+                             overflow_start=carry)
+        carry = dec.overflow_end
+        n_overflows += dec.n_overflows
+        n_invalid += dec.n_invalid
+        photon = dec.photon
+        is_marker = (dec.marker > 0) | dec.sync
+        times.append(dec.time[photon])
+        chans.append(dec.channel[photon].astype(np.uint8))
+        if t3:
+            dtimes.append(dec.dtime[photon])
+        mtimes.append(dec.time[is_marker])
+        mcodes_l.append(np.where(dec.sync[is_marker], 0, dec.marker[is_marker]).astype(
+            np.uint8))
+    del records
+    if n_invalid:
         log.warning("%s: %d records fit no rule of record type 0x%08x and were skipped",
-                    path, dec.n_invalid, rectype)
-    photon = dec.photon
-    is_marker = (dec.marker > 0) | dec.sync
-    t3 = dec.dtime is not None
+                    path, n_invalid, rectype)
+
+    def cat(parts, dtype):
+        return np.concatenate(parts) if parts else np.zeros(0, dtype)
+
+    channels = cat(chans, np.uint8)
+    mcodes = cat(mcodes_l, np.uint8)
     nsync = dtime = None
     if t3:
         ratio = p / r
-        nsync = dec.time[photon]
-        dtime = dec.dtime[photon]
+        nsync = cat(times, np.int64)
+        dtime = cat(dtimes, np.int64)
         ticks = sync_ticks(nsync, ratio) + dtime
-        mticks = sync_ticks(dec.time[is_marker], ratio)
+        mticks = sync_ticks(cat(mtimes, np.int64), ratio)
     else:
-        ticks = dec.time[photon]
-        mticks = dec.time[is_marker]
-    channels = dec.channel[photon].astype(np.uint8)
-    mcodes = np.where(dec.sync[is_marker], 0, dec.marker[is_marker]).astype(np.uint8)
+        ticks = cat(times, np.int64)
+        mticks = cat(mtimes, np.int64)
     if ticks.size > 1 and (np.diff(ticks) < 0).any():
         order = np.argsort(ticks, kind="stable")
         ticks, channels = ticks[order], channels[order]
@@ -334,8 +355,8 @@ def read_ptu(path: str | Path, channel: int | None = None, *,
                        channels=channels, marker_ticks=np.ascontiguousarray(mticks, np.int64),
                        marker_channels=mcodes, resolution=r, exposure_ticks=exposure,
                        mode=3 if t3 else 2, record_type=rectype, header=hdr, sync_period=p,
-                       nsync=nsync, dtime=dtime, n_overflows=dec.n_overflows,
-                       n_invalid=dec.n_invalid)
+                       nsync=nsync, dtime=dtime, n_overflows=n_overflows,
+                       n_invalid=n_invalid)
 
 
 def ptu_to_stream(path: str | Path, channel: int | None = None) -> Stream:

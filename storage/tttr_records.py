@@ -89,6 +89,9 @@ class DecodedRecords:
         Overflow (wrap) records.
     n_invalid : int
         Records that fit no rule of the format.
+    overflow_end : int
+        Running overflow correction after the last record (pass it as ``overflow_start``
+        when decoding the next block of the same file).
     """
 
     time: np.ndarray
@@ -98,6 +101,7 @@ class DecodedRecords:
     sync: np.ndarray
     n_overflows: int
     n_invalid: int
+    overflow_end: int = 0
 
     @property
     def photon(self) -> np.ndarray:
@@ -105,7 +109,8 @@ class DecodedRecords:
         return self.channel >= 0
 
 
-def decode_records(records: np.ndarray, rectype: int) -> DecodedRecords:
+def decode_records(records: np.ndarray, rectype: int, *,
+                   overflow_start: int = 0) -> DecodedRecords:
     """Decode TTTR records of a known record type (see the module docstring).
 
     Parameters
@@ -114,6 +119,8 @@ def decode_records(records: np.ndarray, rectype: int) -> DecodedRecords:
         Raw records in file order.
     rectype : int
         ``TTResultFormat_TTTRRecType`` code.
+    overflow_start : int
+        Overflow correction accumulated by the records before these (block decoding).
 
     Raises
     ------
@@ -124,21 +131,23 @@ def decode_records(records: np.ndarray, rectype: int) -> DecodedRecords:
         raise StorageError(f"unsupported TTTR record type 0x{rectype:08x}")
     r = np.asarray(records, dtype=np.uint32).astype(np.int64)
     if rectype == 0x00010203:
-        return _picoharp_t2(r)
-    if rectype == 0x00010303:
-        return _picoharp_t3(r)
-    v1 = (rectype >> 24) == 0 and (rectype & 0xFF) == 0x04
-    if is_t3(rectype):
-        return _hydraharp_t3(r, v1)
-    return _hydraharp_t2(r, v1)
+        out = _picoharp_t2(r)
+    elif rectype == 0x00010303:
+        out = _picoharp_t3(r)
+    else:
+        v1 = (rectype >> 24) == 0 and (rectype & 0xFF) == 0x04
+        out = _hydraharp_t3(r, v1) if is_t3(rectype) else _hydraharp_t2(r, v1)
+    out.time += np.int64(overflow_start)
+    out.overflow_end += int(overflow_start)
+    return out
 
 
-def _finish(time, dtime, channel, marker, sync, overflow, invalid) -> DecodedRecords:
+def _finish(time, dtime, channel, marker, sync, overflow, invalid, step) -> DecodedRecords:
     channel = np.where(invalid | overflow, -1, channel).astype(np.int16)
     marker = np.where(invalid | overflow, 0, marker).astype(np.uint8)
     return DecodedRecords(time=time, dtime=dtime, channel=channel, marker=marker,
                           sync=sync & ~invalid, n_overflows=int(overflow.sum()),
-                          n_invalid=int(invalid.sum()))
+                          n_invalid=int(invalid.sum()), overflow_end=int(step.sum()))
 
 
 def _picoharp_t2(r: np.ndarray) -> DecodedRecords:
@@ -146,13 +155,15 @@ def _picoharp_t2(r: np.ndarray) -> DecodedRecords:
     tt = r & 0x0FFFFFFF
     special = chan == 15
     overflow = special & ((tt & 0xF) == 0)
-    time = np.cumsum(overflow.astype(np.int64) * PICOHARP_T2_WRAP) + tt
+    step = overflow.astype(np.int64) * PICOHARP_T2_WRAP
+    time = np.cumsum(step) + tt
     is_marker = special & ~overflow
     photon = chan <= 4
     invalid = ~(special | photon)
     channel = np.where(photon, chan, -1)
     marker = np.where(is_marker, tt & 0xF, 0)
-    return _finish(time, None, channel, marker, np.zeros(r.size, bool), overflow, invalid)
+    return _finish(time, None, channel, marker, np.zeros(r.size, bool), overflow, invalid,
+                   step)
 
 
 def _picoharp_t3(r: np.ndarray) -> DecodedRecords:
@@ -161,14 +172,15 @@ def _picoharp_t3(r: np.ndarray) -> DecodedRecords:
     nsync = r & 0xFFFF
     special = chan == 15
     overflow = special & ((dtime & 0xF) == 0)
-    time = np.cumsum(overflow.astype(np.int64) * PICOHARP_T3_WRAP) + nsync
+    step = overflow.astype(np.int64) * PICOHARP_T3_WRAP
+    time = np.cumsum(step) + nsync
     is_marker = special & ~overflow
     photon = (chan >= 1) & (chan <= 4)
     invalid = ~(special | photon)
     channel = np.where(photon, chan - 1, -1)
     marker = np.where(is_marker, dtime & 0xF, 0)
     return _finish(time, np.where(photon, dtime, 0), channel, marker,
-                   np.zeros(r.size, bool), overflow, invalid)
+                   np.zeros(r.size, bool), overflow, invalid, step)
 
 
 def _hh_overflow_steps(special, chan, count, v1: bool, wrap: int) -> tuple[np.ndarray, ...]:
@@ -192,7 +204,7 @@ def _hydraharp_t2(r: np.ndarray, v1: bool) -> DecodedRecords:
     invalid = special & ~(overflow | sync | is_marker)
     channel = np.where(special, -1, chan)
     marker = np.where(is_marker, chan, 0)
-    return _finish(time, None, channel, marker, sync, overflow, invalid)
+    return _finish(time, None, channel, marker, sync, overflow, invalid, step)
 
 
 def _hydraharp_t3(r: np.ndarray, v1: bool) -> DecodedRecords:
@@ -207,4 +219,4 @@ def _hydraharp_t3(r: np.ndarray, v1: bool) -> DecodedRecords:
     channel = np.where(special, -1, chan)
     marker = np.where(is_marker, chan, 0)
     return _finish(time, np.where(special, 0, dtime), channel, marker,
-                   np.zeros(r.size, bool), overflow, invalid)
+                   np.zeros(r.size, bool), overflow, invalid, step)

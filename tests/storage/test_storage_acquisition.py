@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import time
 
 import numpy as np
 import pytest
@@ -255,3 +256,35 @@ def test_any_append_and_flush_pattern_reads_back(tmp_path_factory, chunk, ops, r
     assert r.complete and r.n_records == n
     np.testing.assert_array_equal(r.read_ticks(), expected_ticks(0, n))
     np.testing.assert_array_equal(r.read_channels(), expected_channels(0, n))
+
+
+def test_background_flush_commits_without_being_asked(tmp_path):
+    path = tmp_path / "run.zarr"
+    w = AcquisitionWriter(path, 4e-12, flush_interval_s=0.05)
+    w.append(expected_ticks(0, 1234))
+    w.record_event("fifo_overrun", "lost 3 blocks")
+    deadline = time.monotonic() + 10
+    while open_acquisition(path).n_records < 1234:
+        assert time.monotonic() < deadline, "background flush never happened"
+        time.sleep(0.02)
+    assert open_acquisition(path).events[0]["kind"] == "fifo_overrun"
+    assert w.flush_stats[0] >= 1
+    w.close()
+
+
+def test_metadata_updates_and_event_cap(tmp_path):
+    from storage._writer import MAX_EVENTS
+
+    path = tmp_path / "run.zarr"
+    w = AcquisitionWriter(path, 4e-12, metadata={"device": {"bin": 1}})
+    w.update_metadata(device={"bin": 2}, temperature_k=4.2)
+    with pytest.raises(InputError, match="managed by the writer"):
+        w.update_metadata(n_records=3)
+    for k in range(MAX_EVENTS + 5):
+        w.record_event("overflow_burst", k)
+    w.close()
+    a = open_acquisition(path).attrs
+    assert a["device"] == {"bin": 2} and a["temperature_k"] == 4.2
+    assert len(a["events"]) == MAX_EVENTS and a["n_events_dropped"] == 5
+    with pytest.raises(StorageError, match="writer is closed"):
+        w.append([1])

@@ -320,3 +320,28 @@ def test_channel_selection_errors(real_dir):
         read_ptu(real_dir / "hydraharp_v10_t3.ptu", channel=5)
     d = read_ptu(real_dir / "hydraharp_v10_t3.ptu", channel=1)
     assert (d.channels == 1).all() and d.ticks.size == 46_559
+
+
+@pytest.mark.parametrize("rectype", sorted(RECORD_TYPES), ids=lambda r: f"0x{r:08x}")
+def test_block_decoding_carries_the_overflow_correction(rectype):
+    records = _random_records(rectype, np.random.default_rng(rectype >> 8), n=5000)
+    whole = decode_records(records, rectype)
+    carry, times = 0, []
+    for cut in np.split(records, [7, 1000, 1001, 4000]):
+        part = decode_records(cut, rectype, overflow_start=carry)
+        carry = part.overflow_end
+        times.append(part.time)
+    np.testing.assert_array_equal(np.concatenate(times)[whole.photon], whole.time[whole.photon])
+    assert carry == whole.overflow_end
+
+
+def test_read_ptu_in_small_blocks_equals_one_block(real_dir, monkeypatch):
+    import storage.ptu as ptu_module
+
+    path = real_dir / "microtime200_hh400_beads_t3_image.ptu"
+    whole = read_ptu(path)
+    monkeypatch.setattr(ptu_module, "_BLOCK", 1000)
+    blocks = read_ptu(path)
+    np.testing.assert_array_equal(blocks.ticks, whole.ticks)
+    np.testing.assert_array_equal(blocks.marker_ticks, whole.marker_ticks)
+    assert blocks.n_overflows == whole.n_overflows
