@@ -345,3 +345,28 @@ def test_read_ptu_in_small_blocks_equals_one_block(real_dir, monkeypatch):
     np.testing.assert_array_equal(blocks.ticks, whole.ticks)
     np.testing.assert_array_equal(blocks.marker_ticks, whole.marker_ticks)
     assert blocks.n_overflows == whole.n_overflows
+
+
+def test_legacy_pt2_reads_like_ptufile(real_dir, tmp_path):
+    """A PT2 file: the real PT3 header switched to T2 mode, holding PicoHarp T2 records."""
+    raw = (real_dir / PT3).read_bytes()
+    n_pt3 = read_ptu(real_dir / PT3).header["Records"]
+    header = bytearray(raw[: len(raw) - 4 * n_pt3])
+    records = _random_records(0x00010203, np.random.default_rng(2), n=4000)
+    header[348:352] = (2).to_bytes(4, "little")  # MeasurementMode
+    header[-8:-4] = len(records).to_bytes(4, "little")  # Records (ImgHdrSize is 0)
+    pt2 = tmp_path / "synthetic.pt2"
+    pt2.write_bytes(bytes(header) + records.astype("<u4").tobytes())
+    data = read_ptu(pt2)
+    assert data.mode == 2 and data.record_type == 0x00010203
+    assert data.resolution == Fraction(4, 10**12)
+    wrapped = _wrap_as_ptu(tmp_path / "pt2.ptu", records, 0x00010203)
+    rec, _ = _ptufile_records(wrapped)
+    ph = rec[rec["channel"] >= 0]
+    order = np.argsort(ph["time"], kind="stable")
+    np.testing.assert_array_equal(data.ticks, ph["time"][order].astype(np.int64))
+    np.testing.assert_array_equal(data.channels, ph["channel"][order])
+    mk = rec[rec["marker"] > 0]
+    morder = np.argsort(mk["time"], kind="stable")
+    np.testing.assert_array_equal(data.marker_ticks, mk["time"][morder].astype(np.int64))
+    np.testing.assert_array_equal(data.marker_channels, mk["marker"][morder])
