@@ -50,8 +50,8 @@ class NufftSettings:
     envelope_points : number of max-pooled points kept per band for spectrum plots.
     """
 
-    eps: float = 1e-10
-    sub_band: int = 1 << 22
+    eps: float = 1e-9
+    sub_band: int = 1 << 20
     upsampfac: float = 0.0
     nthreads: int = 0
     margin: int = 2
@@ -103,7 +103,7 @@ def _dc_lobe_limit(n: int) -> float:
 
 def scan_band(
     band: Band,
-    settings: NufftSettings = NufftSettings(),
+    settings: NufftSettings | None = None,
     *,
     progress: Callable[[int], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
@@ -123,6 +123,7 @@ def scan_band(
     import finufft
 
     t0 = time.perf_counter()
+    settings = settings or NufftSettings()
     win = band.window
     ticks = win.ticks
     n = win.n
@@ -139,7 +140,8 @@ def scan_band(
     upsamp = settings.upsampfac
     if not upsamp:
         # FFT-dominated (few points per mode): the smaller grid wins.
-        upsamp = 1.25 if n < b_size // 8 else 2.0
+        # (σ = 1.25 cannot reach tolerances below ~1e-9: its kernel width caps at 16)
+        upsamp = 1.25 if (n < b_size // 8 and settings.eps >= 1e-9) else 2.0
     opts = {"upsampfac": upsamp, "modeord": 0}
     if settings.nthreads:
         opts["nthreads"] = settings.nthreads

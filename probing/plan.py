@@ -245,7 +245,7 @@ def resolve_bands(
         if sum(counts) == 0:
             raise PlanError(f"band {spec}: no grid frequency lies in [FMIN, FMAX]")
         spec_count = sum(counts)  # α = 1/#freqs of the user's band, split or not
-        for (start, step, stop, dc_aligned, own_lo, own_hi), count in zip(parts, counts):
+        for (start, step, _stop, dc_aligned, own_lo, own_hi), count in zip(parts, counts):
             if count == 0:
                 continue
             total += count

@@ -104,7 +104,7 @@ def fluxrec(
     specs: list[BandSpec],
     *,
     alpha: float | None = None,
-    settings: NufftSettings = NufftSettings(),
+    settings: NufftSettings | None = None,
     allow_aliasing: bool = False,
     max_frequencies: int | None = None,
     progress: Callable[[int, int], None] | None = None,
@@ -127,6 +127,7 @@ def fluxrec(
         Cancellation hook, polled between sub-bands.
     """
     t0 = time.perf_counter()
+    settings = settings or NufftSettings()
     bands = resolve_bands(stream, specs, alpha=alpha, allow_aliasing=allow_aliasing,
                           max_frequencies=max_frequencies)
     total = sum(b.count for b in bands)

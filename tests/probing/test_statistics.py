@@ -93,7 +93,7 @@ def test_probing_variance_and_covariance(measurements):
         (p[:, 0].real, p[:, 2].imag, lambda t: np.cos(2 * np.pi * f0 * t),
          lambda t: -np.sin(2 * np.pi * f2 * t)),
     ):
-        cov = _quad(lambda t: fa(t) * fb(t))
+        cov = _quad(lambda t, fa=fa, fb=fb: fa(t) * fb(t))
         se = np.sqrt(a.var() * b.var() / T)
         assert abs(np.cov(a, b)[0, 1] - cov) < Z * se
 
