@@ -1,0 +1,153 @@
+"""Figures of merit of the seed's comparisons (G.1.3, G.3.3).
+
+* :func:`flux_rmse` — root-mean-square error between an estimated and the true flux,
+  sampled at given times (the seed samples every method at the centres of the 4 ps
+  histogram bins, :func:`bin_centres`);
+* :func:`psnr` — peak signal-to-noise ratio of video frames after both videos are rescaled
+  to [0, 255] (G.3.3);
+* :func:`peak_position`, :func:`pulse_fwhm` — a pulse's peak time and full width at half
+  maximum with sub-sample interpolation (parabolic vertex; linear half-maximum crossings).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .errors import InputError
+
+__all__ = ["bin_centres", "flux_rmse", "peak_position", "psnr", "pulse_fwhm", "rescale", "rmse"]
+
+PSNR_CAP_DB = 200.0
+"""PSNR reported for identical images (instead of +∞, which JSON cannot hold)."""
+
+
+def rmse(estimate, truth) -> float:
+    """``sqrt(mean((estimate − truth)²))`` of two arrays of the same shape."""
+    a = np.asarray(estimate, dtype=np.float64)
+    b = np.asarray(truth, dtype=np.float64)
+    if a.shape != b.shape:
+        raise InputError(f"rmse: shapes differ, {a.shape} vs {b.shape}")
+    if a.size == 0:
+        raise InputError("rmse: empty arrays")
+    return float(np.sqrt(np.mean((a - b) ** 2)))
+
+
+def bin_centres(period_s: float, bin_s: float) -> np.ndarray:
+    """Centres (s) of the bins ``[k·bin, (k+1)·bin)`` covering one period; the last bin may
+    be shorter (float64: display-size spans only)."""
+    p, b = float(period_s), float(bin_s)
+    if not (p > 0 and b > 0 and math.isfinite(p) and math.isfinite(b)):
+        raise InputError("bin_centres: period and bin width must be positive")
+    n = math.ceil(p / b - 1e-9)
+    starts = np.arange(n) * b
+    stops = np.minimum(starts + b, p)
+    return 0.5 * (starts + stops)
+
+
+def _values(f, t: np.ndarray) -> np.ndarray:
+    if hasattr(f, "evaluate"):
+        return np.asarray(f.evaluate(t), dtype=np.float64)
+    if callable(f):
+        return np.asarray(f(t), dtype=np.float64)
+    return np.asarray(f, dtype=np.float64)
+
+
+def flux_rmse(estimate, truth, times_s) -> float:
+    """RMSE (photons/s) between two fluxes sampled at ``times_s``.
+
+    Parameters
+    ----------
+    estimate, truth : FluxFunction, HistogramFlux, callable(t) or float64[T]
+        Anything with ``evaluate(t)``, a callable, or values already at ``times_s``.
+    times_s : float64[T]
+        Sample times (s).
+    """
+    t = np.asarray(times_s, dtype=np.float64)
+    return rmse(_values(estimate, t), _values(truth, t))
+
+
+def rescale(x, peak: float = 255.0) -> np.ndarray:
+    """Min–max rescale to [0, peak] (a constant array becomes zeros)."""
+    a = np.asarray(x, dtype=np.float64)
+    lo, hi = float(a.min()), float(a.max())
+    if not hi > lo:
+        return np.zeros_like(a)
+    return (a - lo) * (peak / (hi - lo))
+
+
+def psnr(frames, truth, *, peak: float = 255.0, rescale_inputs: bool = True) -> float:
+    """Peak signal-to-noise ratio (dB) of a video against the true one (seed G.3.3).
+
+    Parameters
+    ----------
+    frames, truth : float64[...]
+        Videos of the same shape (any units).
+    peak : float
+        Peak value (255 for 8-bit frames).
+    rescale_inputs : bool
+        Rescale both to [0, peak] first, as the seed does.
+
+    Returns
+    -------
+    float
+        ``10·log10(peak²/MSE)``; :data:`PSNR_CAP_DB` for identical videos.
+    """
+    a = np.asarray(frames, dtype=np.float64)
+    b = np.asarray(truth, dtype=np.float64)
+    if a.shape != b.shape:
+        raise InputError(f"psnr: shapes differ, {a.shape} vs {b.shape}")
+    if rescale_inputs:
+        a, b = rescale(a, peak), rescale(b, peak)
+    mse = float(np.mean((a - b) ** 2))
+    if mse <= peak**2 * 10 ** (-PSNR_CAP_DB / 10):
+        return PSNR_CAP_DB
+    return float(10.0 * math.log10(peak**2 / mse))
+
+
+def peak_position(t, y) -> float:
+    """Time (units of t) of the maximum of y, refined by a parabola through the maximum
+    sample and its neighbours (uniform sampling assumed; the sample itself at an edge)."""
+    t = np.asarray(t, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    if t.shape != y.shape or t.ndim != 1 or t.size == 0:
+        raise InputError("peak_position: t and y must be 1-D arrays of the same length")
+    i = int(np.argmax(y))
+    if 0 < i < y.size - 1:
+        den = y[i - 1] - 2.0 * y[i] + y[i + 1]
+        if den < 0:
+            off = 0.5 * (y[i - 1] - y[i + 1]) / den
+            return float(t[i] + np.clip(off, -0.5, 0.5) * (t[i + 1] - t[i - 1]) * 0.5)
+    return float(t[i])
+
+
+def pulse_fwhm(t, y, *, baseline: float | None = 0.0) -> float:
+    """Full width at half maximum (units of t) of the pulse around the maximum of y.
+
+    The half level is ``baseline + (max − baseline)/2`` (``baseline=None``: the minimum of
+    y); its crossings on either side of the maximum are located by linear interpolation.
+
+    Raises
+    ------
+    InputError
+        If y does not fall below the half level on both sides of its maximum.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    if t.shape != y.shape or t.ndim != 1 or t.size < 3:
+        raise InputError("pulse_fwhm: t and y must be 1-D arrays of the same length (≥ 3)")
+    i = int(np.argmax(y))
+    base = float(np.min(y)) if baseline is None else float(baseline)
+    half = base + 0.5 * (y[i] - base)
+    if not y[i] > base:
+        raise InputError("pulse_fwhm: no pulse above the baseline")
+    left = np.flatnonzero(y[:i] < half)
+    right = np.flatnonzero(y[i + 1 :] < half)
+    if left.size == 0 or right.size == 0:
+        raise InputError("pulse_fwhm: the pulse does not fall to half maximum on both sides")
+    a = int(left[-1])  # y[a] < half ≤ y[a+1]
+    b = i + 1 + int(right[0])  # y[b-1] ≥ half > y[b]
+    tl = t[a] + (half - y[a]) / (y[a + 1] - y[a]) * (t[a + 1] - t[a])
+    tr = t[b - 1] + (y[b - 1] - half) / (y[b - 1] - y[b]) * (t[b] - t[b - 1])
+    return float(tr - tl)
