@@ -66,6 +66,10 @@ class SimulatedTdcConfig(_Config):
 
     kind: Literal["simulated"] = "simulated"
     rate_cps: float = Field(1e5, ge=0, description="Poisson rate when no source is given")
+    lab_scene: str | None = Field(
+        None, description="lab scene name or scene file for the photons (drivers.sim_lab); "
+        "None: Poisson at rate_cps"
+    )
     resolution_s: float = Field(php.BASE_RESOLUTION_S, gt=0)
     seed: int = 0
     paced: bool = True
@@ -185,7 +189,16 @@ def connect_tdc(
     """
     cfg = _parse(_TDC, config, "TDC")
     if isinstance(cfg, SimulatedTdcConfig):
-        src = source or PoissonSource(cfg.rate_cps, cfg.resolution_s, cfg.seed)
+        if source is not None:
+            src = source
+        elif cfg.lab_scene is not None:
+            from probing.simulate.lab import lab_scene
+
+            from .sim_lab import LabPhotonSource
+
+            src = LabPhotonSource(lab_scene(cfg.lab_scene))
+        else:
+            src = PoissonSource(cfg.rate_cps, cfg.resolution_s, cfg.seed)
         device = SimulatedPicoHarp(
             src,
             paced=cfg.paced,

@@ -10,7 +10,8 @@ the driver opens the slave with pyserial exactly as it opens a real port::
 Motion: a move runs linearly from the current angles to the target in
 ``settle_base_s + settle_per_deg_s · max(|dx|, |dy|)`` seconds, then reports settled;
 the optional ``listener(x_deg, y_deg)`` is called with the target when it has settled
-(the simulated lab uses it to point a photon source).
+(the simulated lab uses it to point a photon source), and ``SETTLED?`` answers 1 only once
+it has been called, so a host that starts measuring on "settled" never races it.
 
 Fault injection (attributes, safe to set from any thread): ``silent`` (stop answering →
 the host times out), ``garble_replies`` (corrupt the next n replies, −1: all; the
@@ -185,7 +186,10 @@ class SimulatedGalvoController:
         if payload == gp.CMD_POS:
             return " ".join(gp.format_number(v) for v in self._position(now))
         if payload == gp.CMD_SETTLED:
-            return "1" if self._settled(now) else "0"
+            # with a listener, "settled" also means the listener has been told (the host
+            # may start measuring right after; the photon source must point there already)
+            told = self._notified or self.listener is None
+            return "1" if self._settled(now) and told else "0"
         if payload.startswith(gp.CMD_MOVE + " "):
             target = gp.parse_move(payload)
             if target is None:
@@ -233,6 +237,7 @@ class SimulatedGalvoController:
             buf += chunk
             while gp.TERMINATOR in buf:
                 line, buf = buf.split(gp.TERMINATOR, 1)
+                self._notify()  # a settled move tells the listener before any reply
                 reply = self.handle(line + gp.TERMINATOR)
                 if reply:
                     os.write(self._master, reply)

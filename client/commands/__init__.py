@@ -9,4 +9,6 @@ COMMAND_MODULES = [
     "client.commands.simulate",
     "client.commands.probe",
     "client.commands.demo",
+    "client.commands.acquire",
+    "client.commands.scan",
 ]

@@ -13,16 +13,27 @@ Scene format (units in the field names; see ``scenes/*.json`` for examples)::
         {"type": "periodic", "fundamental_hz": 58.7, "dc_cps": 3e5,
          "harmonics": [{"k": 1, "amplitude_cps": 1e5, "phase_rad": 0.2}]},
         {"type": "pulse_train", "repetition_hz": 3e6, "fwhm_s": 83e-12,
-         "mean_cps": 1e5, "delay_s": 1.3e-7}
+         "mean_cps": 1e5, "delay_s": 1.3e-7, "tof_m": 2.0},
+        {"type": "gated", "frequency_hz": 108, "duty": 0.3, "edge_s": 1e-4,
+         "source": {"type": "dc", "rate_cps": 5e4}},
+        {"type": "bulb", "mean_cps": 2e4, "mains_hz": 60, "modulation": 0.6},
+        {"type": "sampled", "values_cps": [1e4, 3e4, 2e4], "period_s": 1e-3},
+        {"type": "projector", "mean_cps": 2e6, "pattern": {"kind": "moving_disc"}}
       ],
       "detector": {
         "quantum_efficiency": 1.0,    # Bernoulli thinning of arrivals before detection
         "dark_count_cps": 0.0,        # homogeneous dark counts
         "dead_time_s": 0.0,           # non-paralyzable (PDM SPAD: 231e-9 … 250e-9)
+        "afterpulse_probability": 0.0,  # per detection; delay dead time + Exp(mean)
+        "afterpulse_delay_s": 5e-8,
         "jitter_fwhm_s": 0.0,         # Gaussian timing jitter, FWHM (SPAD 68 ps ⊕ TDC 16 ps)
         "thinning": 1.0               # Bernoulli thinning of recorded timestamps (E.2.1)
       }
     }
+
+Every source kind (``dc``, ``sinusoids``, ``periodic``, ``pulse_train``, ``gated``, ``bulb``,
+``ballast``, ``led_pwm``, ``sampled``, ``projector``; :mod:`.specs`) also takes ``delay_s``
+and ``tof_m``.  The full reference is ``docs/scenes.md``.
 
 All fluxes are photons per second *arriving at the detector*; the detected flux without dead
 time is ``quantum_efficiency × thinning ×`` that (see :meth:`Scene.detected_lines`).
@@ -33,110 +44,61 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import Annotated, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError
 
 from ..errors import SceneError
-from . import sources as src
+from .modulated import merge_lines, signed_lines
+from .specs import SourceSpec
 
-__all__ = ["Scene", "Detector", "load_scene", "scene_from_dict"]
+__all__ = [
+    "Scene",
+    "Detector",
+    "load_scene",
+    "scene_from_dict",
+    "E1_JITTER_FWHM_S",
+    "E1_DEAD_TIME_S",
+    "SPAD_JITTER_FWHM_S",
+    "TDC_JITTER_FWHM_S",
+]
 
 
 class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-class DCSpec(_Model):
-    type: Literal["dc"] = "dc"
-    rate_cps: float = Field(ge=0)
-
-    def build(self):
-        return src.DCSource(self.rate_cps)
-
-
-class Tone(_Model):
-    frequency_hz: float = Field(gt=0)
-    amplitude_cps: float = Field(ge=0)
-    phase_rad: float = 0.0
-
-
-class SinusoidsSpec(_Model):
-    type: Literal["sinusoids"] = "sinusoids"
-    dc_cps: float = Field(ge=0)
-    tones: list[Tone] = []
-
-    @model_validator(mode="after")
-    def _nonnegative(self):
-        total = sum(t.amplitude_cps for t in self.tones)
-        if total > self.dc_cps * (1 + 1e-12):
-            raise ValueError(
-                f"sinusoids: amplitudes sum to {total:g} cps, more than dc_cps {self.dc_cps:g}:"
-                f" the flux would go negative"
-            )
-        return self
-
-    def build(self):
-        return src.SinusoidSource(
-            self.dc_cps, tuple((t.frequency_hz, t.amplitude_cps, t.phase_rad) for t in self.tones)
-        )
-
-
-class Harmonic(_Model):
-    k: int = Field(ge=1)
-    amplitude_cps: float = Field(ge=0)
-    phase_rad: float = 0.0
-
-
-class PeriodicSpec(_Model):
-    type: Literal["periodic"] = "periodic"
-    fundamental_hz: float = Field(gt=0)
-    dc_cps: float = Field(ge=0)
-    harmonics: list[Harmonic] = []
-
-    @model_validator(mode="after")
-    def _nonnegative(self):
-        total = sum(h.amplitude_cps for h in self.harmonics)
-        if total > self.dc_cps * (1 + 1e-12):
-            raise ValueError("periodic: harmonic amplitudes exceed dc_cps (negative flux)")
-        return self
-
-    def build(self):
-        return src.PeriodicSource(
-            self.fundamental_hz,
-            self.dc_cps,
-            tuple((h.k, h.amplitude_cps, h.phase_rad) for h in self.harmonics),
-        )
-
-
-class PulseTrainSpec(_Model):
-    type: Literal["pulse_train"] = "pulse_train"
-    repetition_hz: float = Field(gt=0)
-    fwhm_s: float = Field(gt=0)
-    mean_cps: float = Field(ge=0)
-    delay_s: float = 0.0
-
-    @model_validator(mode="after")
-    def _narrow(self):
-        if self.fwhm_s * 16 / 2.3548 > 1.0 / self.repetition_hz:
-            raise ValueError("pulse_train: fwhm_s too wide for the period (need period > 16σ)")
-        return self
-
-    def build(self):
-        return src.PulseTrainSource(self.repetition_hz, self.fwhm_s, self.mean_cps, self.delay_s)
-
-
-SourceSpec = Annotated[
-    Union[DCSpec, SinusoidsSpec, PeriodicSpec, PulseTrainSpec], Field(discriminator="type")
-]
+#: Timing jitter of the seed's hardware (E.1), FWHM: SPAD 68 ps, PicoHarp 16 ps; Gaussians
+#: add in quadrature, so the recorded jitter is ``hypot(68, 16) ≈ 69.9 ps``.
+SPAD_JITTER_FWHM_S = 68e-12
+TDC_JITTER_FWHM_S = 16e-12
+E1_JITTER_FWHM_S = math.hypot(SPAD_JITTER_FWHM_S, TDC_JITTER_FWHM_S)
+#: Dead time of the PDM SPAD (E.1) and quantum efficiency at 660 nm.
+E1_DEAD_TIME_S = 231e-9
+E1_QUANTUM_EFFICIENCY = 0.18
 
 
 class Detector(_Model):
+    """SPAD + TDC effects, in the order they act (see :mod:`.generate`).
+
+    Defaults are an ideal detector; :meth:`e1` gives the seed's hardware (E.1).
+    ``afterpulse_probability`` is the chance that a detection fires the diode again
+    ``dead_time_s + Exp(afterpulse_delay_s)`` later (if armed then).
+    """
+
     quantum_efficiency: float = Field(default=1.0, gt=0, le=1)
     dark_count_cps: float = Field(default=0.0, ge=0)
     dead_time_s: float = Field(default=0.0, ge=0)
+    afterpulse_probability: float = Field(default=0.0, ge=0, lt=1)
+    afterpulse_delay_s: float = Field(default=50e-9, gt=0)
     jitter_fwhm_s: float = Field(default=0.0, ge=0)
     thinning: float = Field(default=1.0, gt=0, le=1)
+
+    @classmethod
+    def e1(cls, **overrides) -> Detector:
+        """The seed's SPAD and PicoHarp: 231 ns dead time, 68 ps ⊕ 16 ps jitter."""
+        kw = {"dead_time_s": E1_DEAD_TIME_S, "jitter_fwhm_s": E1_JITTER_FWHM_S}
+        kw.update(overrides)
+        return cls(**kw)
 
 
 class Scene(_Model):
@@ -147,8 +109,13 @@ class Scene(_Model):
     detector: Detector = Detector()
     name: str = ""
 
+    _built: list | None = PrivateAttr(default=None)
+
     def built_sources(self):
-        return [s.build() for s in self.sources]
+        """The sources as sampling objects (built once per scene)."""
+        if self._built is None:
+            self._built = [s.build(self.exposure_s) for s in self.sources]
+        return self._built
 
     def flux(self, t):
         """Incident flux (photons/s) at times t (s), all sources summed."""
@@ -158,17 +125,21 @@ class Scene(_Model):
         return out
 
     def lines(self, fmax_hz: float):
-        """Incident flux as ``(dc, [(f, a, φ), …])``, lines at equal frequencies merged."""
-        dc = 0.0
-        acc: dict[float, complex] = {}
-        import cmath
+        """Incident flux as ``(dc, [(f, a, φ), …])``, lines at equal frequencies (within
+        float rounding, 1e-12 relative) merged.  Gated sources list their gate harmonics up
+        to ``line_harmonics`` only; one-shot sampled fluxes and huge videos have no line
+        list (:class:`SceneError`)."""
+        import numpy as np
 
+        freqs, coefs = [], []
         for s in self.built_sources():
             d, ls = s.lines(fmax_hz)
-            dc += d
-            for f, a, ph in ls:
-                acc[f] = acc.get(f, 0) + a * cmath.exp(1j * ph)
-        out = sorted((f, abs(z), cmath.phase(z)) for f, z in acc.items())
+            nu, z = signed_lines(d, ls)
+            keep = nu >= 0
+            freqs.append(nu[keep])
+            coefs.append(z[keep])
+        dc, out = merge_lines(np.concatenate(freqs), np.concatenate(coefs), fmax_hz,
+                              rel_floor=0.0)
         return dc, out
 
     @property

@@ -6,7 +6,14 @@ one offers
 * ``flux(t)`` — the analytic flux at times t (s, float64; display and metrics only);
 * ``lines(fmax_hz)`` — its Fourier series as ``(dc, [(frequency, amplitude, phase), …])`` in
   the project's convention ``φ(t) = dc + Σ a·cos(2πft + φ)``: the ground truth of tests;
-* ``sample(exposure_s, rng)`` — arrival times in [0, exposure) (float64 seconds, unsorted).
+* ``sample(exposure_s, rng)`` — arrival times in [0, exposure) (float64 seconds, unsorted);
+* ``shifted(offset)`` — the same source seen from a later origin, ``new(t) = old(t + offset)``
+  with ``offset`` an exact :class:`~fractions.Fraction` of seconds: phases are reduced
+  exactly (``frac(f·offset)`` in rational arithmetic), so a segment that starts an hour
+  into an acquisition samples its pulses at the right picosecond (DESIGN: never float
+  phases);
+* ``rate_bound_cps`` — an upper bound of the mean flux (sizes generation segments);
+* ``jittered(sigma_s)`` — the flux seen through Gaussian timing jitter.
 
 Sampling is exact for each kind: a homogeneous process by its count and uniform positions;
 smooth bounded fluxes by Lewis–Shedler thinning from their (tight) bound; pulse trains by
@@ -19,13 +26,44 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from fractions import Fraction
 
 import numpy as np
 from scipy.special import erf
 
-__all__ = ["DCSource", "SinusoidSource", "PeriodicSource", "PulseTrainSource", "Line"]
+__all__ = [
+    "DCSource",
+    "SinusoidSource",
+    "PeriodicSource",
+    "PulseTrainSource",
+    "Line",
+    "frac_cycles",
+    "delayed",
+]
 
 Line = tuple[float, float, float]
+
+SPEED_OF_LIGHT_M_S = 299_792_458
+
+
+def frac_cycles(freq_hz: float, t: Fraction) -> Fraction:
+    """``frac(f·t)`` exactly: ``f`` a float (an exact binary rational), ``t`` exact seconds."""
+    x = Fraction(freq_hz) * t
+    return x - math.floor(x)
+
+
+def _phase_shift(freq_hz: float, offset: Fraction) -> float:
+    """``2π·frac(f·offset)`` in radians, reduced exactly before the float conversion."""
+    return 2.0 * math.pi * float(frac_cycles(freq_hz, offset))
+
+
+def _wrap(ph: float) -> float:
+    return math.remainder(ph, 2.0 * math.pi)
+
+
+def delayed(source, delay: Fraction):
+    """``source`` delayed by ``delay`` seconds (``new(t) = old(t − delay)``)."""
+    return source if delay == 0 else source.shifted(-Fraction(delay))
 
 _FWHM_TO_SIGMA = 1.0 / (2.0 * math.sqrt(2.0 * math.log(2.0)))
 
@@ -50,6 +88,13 @@ class DCSource:
 
     def jittered(self, sigma_s: float) -> DCSource:
         return self
+
+    def shifted(self, offset: Fraction) -> DCSource:
+        return self
+
+    @property
+    def rate_bound_cps(self) -> float:
+        return self.rate_cps
 
 
 @dataclass(frozen=True)
@@ -79,6 +124,18 @@ class SinusoidSource:
             tuple((f, a * math.exp(-2 * math.pi**2 * sigma_s**2 * f**2), ph)
                   for f, a, ph in self.tones),
         )
+
+    def shifted(self, offset: Fraction) -> SinusoidSource:
+        if offset == 0:
+            return self
+        return SinusoidSource(
+            self.dc_cps,
+            tuple((f, a, _wrap(ph + _phase_shift(f, offset))) for f, a, ph in self.tones),
+        )
+
+    @property
+    def rate_bound_cps(self) -> float:
+        return self.dc_cps
 
     def sample(self, exposure_s: float, rng: np.random.Generator) -> np.ndarray:
         lam = self.bound()
@@ -115,6 +172,23 @@ class PeriodicSource:
     def jittered(self, sigma_s: float) -> SinusoidSource:
         return self.as_sinusoids().jittered(sigma_s)
 
+    def shifted(self, offset: Fraction) -> PeriodicSource:
+        if offset == 0:
+            return self
+        fr = frac_cycles(self.fundamental_hz, offset)
+        return PeriodicSource(
+            self.fundamental_hz,
+            self.dc_cps,
+            tuple(
+                (k, a, _wrap(ph + 2.0 * math.pi * float((k * fr) % 1)))
+                for k, a, ph in self.harmonics
+            ),
+        )
+
+    @property
+    def rate_bound_cps(self) -> float:
+        return self.dc_cps
+
 
 @dataclass(frozen=True)
 class PulseTrainSource:
@@ -146,6 +220,19 @@ class PulseTrainSource:
         s = math.hypot(self.sigma_s, sigma_s)
         return PulseTrainSource(self.repetition_hz, s / _FWHM_TO_SIGMA, self.mean_cps,
                                 self.delay_s)
+
+    def shifted(self, offset: Fraction) -> PulseTrainSource:
+        """Pulse centres move to ``(delay − offset) mod period``, reduced exactly."""
+        if offset == 0:
+            return self
+        c = frac_cycles(self.repetition_hz, Fraction(self.delay_s) - offset)
+        return PulseTrainSource(
+            self.repetition_hz, self.fwhm_s, self.mean_cps, float(c) / self.repetition_hz
+        )
+
+    @property
+    def rate_bound_cps(self) -> float:
+        return self.mean_cps
 
     def _z(self) -> float:
         h = 0.5 * self.period_s / (self.sigma_s * math.sqrt(2.0))
