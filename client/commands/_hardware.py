@@ -24,6 +24,18 @@ _SECTIONS = {"tdc", "galvo", "tdc_settings", "faults"}
 _FAULTS = {"usb_disconnect_after_records", "galvo_silent_after_moves"}
 
 
+def quiet_library_logs() -> None:
+    """Keep driver warnings (retries, overruns) off the terminal: the command reports
+    faults itself in one line.  Logging stays untouched when the application configured
+    it (root handlers exist) or ``FLUXPROBE_DEBUG=1``."""
+    import logging
+    import os
+
+    root = logging.getLogger()
+    if not root.handlers and os.environ.get("FLUXPROBE_DEBUG") != "1":
+        root.addHandler(logging.NullHandler())
+
+
 def load_config(path: str | None) -> dict:
     """Read and check the top level of a config file (sections validated by drivers)."""
     from probing.errors import InputError

@@ -77,7 +77,16 @@ def run(args) -> int:
     from probing.phase import exact_resolution
     from storage import AcquisitionWriter
 
-    from ._hardware import Devices, check_exposure, fault_kind, load_config, parse_pair
+    from ._hardware import (
+        Devices,
+        check_exposure,
+        fault_kind,
+        load_config,
+        parse_pair,
+        quiet_library_logs,
+    )
+
+    quiet_library_logs()
 
     check_exposure(args.exposure, "--exposure")
     position = parse_pair(args.position, "--position") if args.position else None

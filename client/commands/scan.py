@@ -29,7 +29,8 @@ def register(sub) -> None:
                    help="simulated lab: fan (default), bottle, a packaged scene or a file")
     p.add_argument("--config", default=None, metavar="FILE", help="devices config")
     p.add_argument("--x-range", default=None, metavar="A,B",
-                   help="galvo x of the first and last column, degrees (default: the scene's)")
+                   help="galvo x of the first and last column, degrees (default: the "
+                   "scene's; write --x-range=-5,5 for negative numbers)")
     p.add_argument("--y-range", default=None, metavar="A,B",
                    help="galvo y of the first and last row, degrees (default: the scene's)")
     p.add_argument("--pattern", choices=("raster", "serpentine"), default="raster")
@@ -86,7 +87,16 @@ def run(args) -> int:
     from probing.errors import DeviceError, InputError
 
     from ._common import Progress
-    from ._hardware import Devices, check_exposure, fault_kind, load_config, parse_pair
+    from ._hardware import (
+        Devices,
+        check_exposure,
+        fault_kind,
+        load_config,
+        parse_pair,
+        quiet_library_logs,
+    )
+
+    quiet_library_logs()
 
     if args.nx < 1 or args.ny < 1:
         raise InputError(f"--nx and --ny must be >= 1, got {args.nx} x {args.ny}")
