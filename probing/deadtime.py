@@ -107,6 +107,7 @@ __all__ = [
     "compensate",
     "compensate_components",
     "dead_lengths",
+    "renewal_fano_factor",
 ]
 
 log = logging.getLogger(__name__)
@@ -114,7 +115,8 @@ log = logging.getLogger(__name__)
 DENSE_MAX = 513
 """Largest number of unknowns (2J+1) solved densely by the toeplitz engine."""
 
-_BLOCK_PHOTONS = 1 << 14
+_BLOCK_ELEMENTS = 1 << 22
+_GRID_MAX = 1 << 22
 _MASK64 = (1 << 64) - 1
 _EPS = np.finfo(np.float64).eps
 _SMALL_X = 0.25
@@ -281,8 +283,9 @@ def _direct_gram(stream: Stream, f: np.ndarray, d: float, dl: np.ndarray):
     ticks = stream.ticks
     s = np.zeros((k, k), dtype=np.complex128)
     pos = np.zeros(k, dtype=np.complex128)  # Σ_τ u_l(τ)  (= row of S against ν = 0)
-    for m0 in range(0, ticks.size, _BLOCK_PHOTONS):
-        u = _phases(ticks[m0 : m0 + _BLOCK_PHOTONS], hi, lo)
+    block = max(256, _BLOCK_ELEMENTS // k)
+    for m0 in range(0, ticks.size, block):
+        u = _phases(ticks[m0 : m0 + block], hi, lo)
         full = np.vstack([np.ones((1, u.shape[1])), u, u.conj()])
         s += full @ full.conj().T
         pos += full.sum(axis=1)
@@ -298,8 +301,9 @@ def _direct_gram(stream: Stream, f: np.ndarray, d: float, dl: np.ndarray):
         if irr.size > 1000:
             log.warning("%d photons lie closer than the dead time %.3g s to the next one; "
                         "is the dead time right?", irr.size, d)
-        for i0 in range(0, irr.size, 64):
-            ii = irr[i0 : i0 + 64]
+        chunk = max(1, _BLOCK_ELEMENTS // (k * k))
+        for i0 in range(0, irr.size, chunk):
+            ii = irr[i0 : i0 + chunk]
             u = _phases(ticks[ii], hi, lo)
             full = np.vstack([np.ones((1, ii.size)), u, u.conj()])  # K × n
             di = dl[ii]
@@ -340,8 +344,9 @@ def _toeplitz_column(stream: Stream, step: Fraction, mmax2: int, d: float, dl: n
     x_w = float(step * stream.exposure_ticks * q) * m
     g = _kernel_w(x_w, e_w) - (d / w) * window_kernel(nu * d) * ssum
     irr = _irregular(dl, d)
-    for i0 in range(0, irr.size, 256):
-        ii = irr[i0 : i0 + 256]
+    chunk = max(1, _BLOCK_ELEMENTS // count)
+    for i0 in range(0, irr.size, chunk):
+        ii = irr[i0 : i0 + chunk]
         u = _phases(ticks[ii], hi, lo)  # count × n
         di = dl[ii]
         wgt = di[None, :] * window_kernel(nu[:, None] * di[None, :])
@@ -527,8 +532,8 @@ def compensate(
         shortest decimal) and use the Toeplitz engine; by default the exact 1/W grid is
         detected automatically.
     method : {"auto", "direct", "toeplitz", "cg"}
-        Engine; ``auto`` picks toeplitz/cg on a grid (cg above :data:`DENSE_MAX` unknowns),
-        direct otherwise.
+        Engine; ``auto`` picks toeplitz/cg on a grid (cg above :data:`DENSE_MAX` unknowns)
+        when the grid spans at most 2^22 steps (``2·max m + 1``), direct otherwise.
     cg_tol, cg_maxiter : float, int
         Relative residual and iteration limit of the cg engine.
 
@@ -573,6 +578,13 @@ def compensate(
     if method in ("toeplitz", "cg") and grid is None and j:
         raise InputError(f"method {method!r} needs frequencies on a grid (multiples of 1/W "
                          f"or of grid_step_hz)")
+    if grid is not None and 2 * int(grid[1].max()) + 1 > _GRID_MAX:
+        if method in ("toeplitz", "cg"):
+            raise InputError(
+                f"method {method!r}: the grid spans {2 * int(grid[1].max()) + 1:,} steps, more "
+                f"than {_GRID_MAX:,}; use method 'direct'"
+            )
+        grid = None
     engine = "direct"
     if grid is not None:
         engine = "cg" if (method == "cg" or (method == "auto" and 2 * j + 1 > DENSE_MAX)) \
@@ -682,6 +694,36 @@ def active_gram(stream: Stream, freqs_hz, dead_time_s: float) -> np.ndarray:
     f = check_frequencies(freqs_hz, stream, allow_aliasing=True)
     g, _, _ = _direct_gram(stream, f, d, dead_lengths(stream, d))
     return g
+
+
+def renewal_fano_factor(stream: Stream) -> float:
+    """Null-variance factor of probing under dead time: ``min(1, CV²)`` of the intervals.
+
+    Behind a non-paralyzable dead time a flat Poisson flux gives a renewal process whose
+    detections are more regular than Poisson: at frequencies ``f ≪ 1/(d + 1/λ)`` the
+    variance of ``p_f`` is ``(N/W²)·CV²`` (the low-frequency limit of the renewal spectrum,
+    i.e. the Fano factor), CV the coefficient of variation of the inter-detection intervals
+    — ``1/(1+λd)`` for a flat flux, 1/676 at 100 Mpps and 250 ns.  The CFAR test of Eq. 7
+    assumes CV = 1 and is then that much too conservative; multiplying its threshold by
+    this factor restores the intended false-alarm rate.  Clipped to ≤ 1: a modulated flux
+    inflates CV, and without dead time the null variance is N/W² whatever the flux.
+
+    Parameters
+    ----------
+    stream : Stream
+        At least 3 timestamps.
+
+    Returns
+    -------
+    float
+        In (0, 1].
+    """
+    if stream.n < 3:
+        return 1.0
+    iv = np.diff(stream.ticks).astype(np.float64)
+    m = float(iv.mean())
+    cv2 = float(iv.var()) / (m * m) if m > 0 else 1.0
+    return float(min(1.0, max(cv2, 1e-12)))
 
 
 def compensate_components(

@@ -11,4 +11,5 @@ COMMAND_MODULES = [
     "client.commands.demo",
     "client.commands.acquire",
     "client.commands.scan",
+    "client.commands.experiment",
 ]

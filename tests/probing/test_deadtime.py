@@ -20,6 +20,7 @@ from probing.deadtime import (
     compensate,
     compensate_components,
     dead_lengths,
+    renewal_fano_factor,
 )
 from probing.errors import AliasingError, InputError, NumericalError
 from probing.plan import parse_band
@@ -336,3 +337,20 @@ def test_compensate_components_after_fluxrec():
     # uncompensated components are biased low
     unc = {round(c.frequency): c.amplitude for _, c in res.components}
     assert all(unc[k] < 0.5 * a for k in unc if np.min(np.abs(f - k)) < 1)
+
+
+def test_renewal_fano_factor_gives_the_null_variance_under_dead_time():
+    """Behind 250 ns dead time a flat 100 Mpps flux is a renewal process whose probing
+    noise at f ≪ 1/d is (N/W²)·CV², CV² ≈ 1/(1+λd)² = 1/676, not Eq. 7's N/W²."""
+    rate = 1e8
+    s = simulate(scene_from_dict({"exposure_s": 0.01, "seed": 5,
+                                  "sources": [{"type": "dc", "rate_cps": rate}],
+                                  "detector": {"dead_time_s": D}}))
+    fano = renewal_fano_factor(s)
+    assert fano == pytest.approx(1 / (1 + rate * D) ** 2, rel=0.1)
+    p = probe(s, np.arange(1, 2001) * 100.0)  # 2000 null frequencies, f·d ≤ 0.05
+    ratio = np.mean(np.abs(p) ** 2) / (fano * s.n / s.exposure_s**2)
+    assert ratio == pytest.approx(1.0, abs=0.1)  # mean of 2000 exponentials: σ ≈ 2%
+    # without dead time the factor is 1, however modulated the flux
+    s0 = simulate(_tones(1e6, [1000.0], 9.9e5, [0.0], dead=0.0))
+    assert renewal_fano_factor(s0) == 1.0
