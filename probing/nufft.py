@@ -1,4 +1,4 @@
-"""Banded type-1 NUFFT scanning of a frequency grid (finufft), exact phases, float64.
+"""Band scanning engines: banded type-1 NUFFT (finufft), direct sums, OpenCL — exact phases.
 
 A band's grid ``f_k = f_0 + k·Δf`` is cut into sub-bands of ``B`` frequencies centred on
 ``f_c``; for each one
@@ -9,12 +9,20 @@ which is a type-1 NUFFT (isign −1, modes m = −B/2 … B/2−1) with weights
 ``c_j = e^{−2πi f_c τ_j}``.  Both the weights' phases and the points ``x_j`` are reduced
 exactly from integer ticks with 128-bit phase words (:mod:`probing.phase`); nothing is ever
 formed as ``f·τ`` in floating point.  The points do not depend on the sub-band, so one
-finufft plan serves the whole band.  float64 throughout: finufft's float32 cannot resolve
-mode indices of 10^7 (``m·x_j`` loses all digits).
+finufft plan serves the whole band, and the weights of consecutive sub-bands differ by the
+fixed rotation ``r_j = e^{−2πi BΔf τ_j}``: they are advanced by one complex multiply per
+point and re-anchored exactly every ``anchor`` sub-bands (rounding drift ≤ anchor·2^-52).
+float64 throughout: finufft's float32 cannot resolve mode indices of 10^7.
 
-Each sub-band's coefficients are thresholded as soon as they exist and then dropped
-(streaming, :class:`BandScan`): memory is O(B + detections), independent of the number of
-frequencies scanned.
+The ``direct`` engine computes the same sub-bands by exact direct summation (numpy), the
+``opencl`` engine with :class:`probing.opencl.OpenCLEngine` grid kernels.
+
+Work units.  Sub-bands are grouped into *chunks* of ``anchor`` consecutive sub-bands,
+aligned to the band's start; a chunk is the unit handed to an executor (a thread pool, or
+Dask).  Each chunk's coefficients are thresholded (CFAR, Eq. 56c) and max-pooled for the
+spectrum plot as soon as they exist and are then dropped, so memory is O(B + detections)
+whatever the number of frequencies.  Because chunks and anchors are fixed by the band, the
+result is bit-for-bit the same however chunks are distributed.
 """
 
 from __future__ import annotations
@@ -27,43 +35,82 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import Cancelled
+from .errors import Cancelled, InputError
 from .kernel import window_kernel
-from .phase import TWO128, phase_words, word_to_radians
+from .phase import TWO128, grid_words, phase_words, word_to_radians
 from .plan import Band
+from .probe import probe_words
 
-__all__ = ["BandScan", "NufftSettings", "scan_band"]
+__all__ = ["BandScan", "ChunkScan", "NufftSettings", "band_chunks", "scan_chunk", "scan_band",
+           "merge_chunks", "ENGINES"]
 
 log = logging.getLogger(__name__)
+
+ENGINES = ("nufft", "direct", "opencl")
+_MASK64 = (1 << 64) - 1
 
 
 @dataclass(frozen=True)
 class NufftSettings:
-    """Settings of the banded NUFFT engine.
+    """Settings of the band-scan engines.
 
+    engine : "nufft" (default), "direct" or "opencl".
     eps : requested finufft tolerance (relative); the achieved error against the exact sum
         is measured by ``fluxprobe bench``.
-    sub_band : frequencies per NUFFT call (B); rounded up to an even number.
-    upsampfac : finufft's upsampling factor σ (2.0, or 1.25 when the FFT dominates).
-    nthreads : threads per call (0 = finufft's default).
+    sub_band : frequencies per NUFFT call (B, even). Direct/OpenCL use their own block size.
+    upsampfac : finufft's σ (0 = auto: 1.25 when the FFT dominates and eps ≥ 1e-9, else 2).
+    nthreads : threads inside one finufft call (1: parallelism comes from chunks).
+    anchor : sub-bands per chunk / between exact re-anchorings of the weights.
     margin : grid neighbours kept on each side of a detection (for refinement).
     envelope_points : number of max-pooled points kept per band for spectrum plots.
+    opencl_precision : "float64" or "fixed" for the OpenCL engine.
     """
 
+    engine: str = "nufft"
     eps: float = 1e-9
-    sub_band: int = 1 << 20
+    sub_band: int = 1 << 18
     upsampfac: float = 0.0
-    nthreads: int = 0
+    nthreads: int = 1
+    anchor: int = 16
     margin: int = 2
     envelope_points: int = 4096
+    opencl_precision: str = "float64"
+    direct_block: int = 4096
+
+    def __post_init__(self):
+        if self.engine not in ENGINES:
+            raise InputError(f"unknown engine {self.engine!r}; choose one of {', '.join(ENGINES)}")
+        if not 1e-15 <= self.eps < 1e-1:
+            raise InputError(f"NUFFT tolerance eps must be in [1e-15, 0.1), got {self.eps!r}")
+
+    def block_size(self, count: int) -> int:
+        b = self.sub_band if self.engine == "nufft" else self.direct_block
+        b = int(min(b, count + (count & 1)))
+        return b + (b & 1)
 
     def describe(self) -> dict:
-        return {
-            "eps": self.eps,
-            "sub_band": self.sub_band,
-            "upsampfac": self.upsampfac or "auto",
-            "nthreads": self.nthreads or "auto",
-        }
+        d = {"engine": self.engine}
+        if self.engine == "nufft":
+            d.update(eps=self.eps, sub_band=self.sub_band, upsampfac=self.upsampfac or "auto",
+                     nthreads=self.nthreads, anchor=self.anchor)
+        elif self.engine == "opencl":
+            d.update(precision=self.opencl_precision, block=self.direct_block)
+        else:
+            d.update(block=self.direct_block)
+        return d
+
+
+@dataclass
+class ChunkScan:
+    """What one chunk of sub-bands keeps."""
+
+    index: np.ndarray
+    coeff: np.ndarray
+    detected: np.ndarray
+    pool_index: np.ndarray
+    pool_power: np.ndarray
+    count: int
+    seconds: float
 
 
 @dataclass
@@ -101,123 +148,211 @@ def _dc_lobe_limit(n: int) -> float:
     return 1e3 * math.sqrt(n) / math.pi + 10.0
 
 
+def band_chunks(band: Band, settings: NufftSettings) -> list[tuple[int, int]]:
+    """The band's work units: ``(first sub-band, end sub-band)`` pairs, fixed by the band."""
+    b = settings.block_size(band.count)
+    n_sub = math.ceil(band.count / b)
+    a = max(1, settings.anchor)
+    return [(s, min(n_sub, s + a)) for s in range(0, n_sub, a)]
+
+
+def _words_of(w: int) -> tuple[np.uint64, np.uint64]:
+    w %= TWO128
+    return np.uint64(w >> 64), np.uint64(w & _MASK64)
+
+
+class _Post:
+    """Per-sub-band post-processing shared by the engines: DC lobe, CFAR, envelope."""
+
+    def __init__(self, band: Band, settings: NufftSettings):
+        win = band.window
+        self.band = band
+        self.n = win.n
+        self.w = win.exposure_s
+        w_exact = win.exposure_ticks * win.resolution
+        self.thr = band.threshold_power
+        self.p0 = self.n / self.w
+        self.start_w = float(band.start_hz * w_exact)
+        self.step_w = float(band.step_hz * w_exact)
+        self.lobe_lim = _dc_lobe_limit(self.n)
+        self.pool = max(1, math.ceil(band.count / settings.envelope_points))
+        self.margin = settings.margin
+        self.idx, self.coef, self.det, self.pidx, self.ppow = [], [], [], [], []
+
+    def add(self, k0: int, p: np.ndarray) -> None:
+        valid = p.size
+        ks = k0 + np.arange(valid, dtype=np.int64)
+        if self.start_w + k0 * self.step_w < self.lobe_lim:
+            nu_w = self.start_w + ks * self.step_w
+            near = nu_w < self.lobe_lim
+            p[near] -= self.p0 * window_kernel(nu_w[near])
+        power = p.real * p.real + p.imag * p.imag
+        hit = np.flatnonzero(power >= self.thr)
+        if hit.size:
+            m = self.margin
+            keep = np.unique(
+                np.clip((hit[:, None] + np.arange(-m, m + 1)[None, :]).ravel(), 0, valid - 1)
+            )
+            self.idx.append(ks[keep])
+            self.coef.append(p[keep].copy())
+            self.det.append(power[keep] >= self.thr)
+        # envelope: max-pool |p|², pools aligned to the global grid
+        pool = self.pool
+        g0 = k0 // pool
+        off = k0 - g0 * pool
+        npool = math.ceil((off + valid) / pool)
+        buf = np.zeros(npool * pool)
+        buf[off : off + valid] = power
+        self.pidx.append(g0 + np.arange(npool, dtype=np.int64))
+        self.ppow.append(buf.reshape(npool, pool).max(axis=1))
+
+    def result(self, count: int, seconds: float) -> ChunkScan:
+        def cat(parts, dtype):
+            return np.concatenate(parts) if parts else np.zeros(0, dtype)
+
+        return ChunkScan(
+            cat(self.idx, np.int64), cat(self.coef, np.complex128), cat(self.det, bool),
+            cat(self.pidx, np.int64), cat(self.ppow, np.float64), count, seconds,
+        )
+
+
+def _upsampfac(settings: NufftSettings, n: int, b: int) -> float:
+    if settings.upsampfac:
+        return settings.upsampfac
+    # FFT-dominated (few points per mode): the smaller grid wins; σ = 1.25 cannot reach
+    # tolerances below ~1e-9 (its kernel width caps at 16)
+    return 1.25 if (n < b // 8 and settings.eps >= 1e-9) else 2.0
+
+
+def scan_chunk(band: Band, settings: NufftSettings, s0: int, s1: int,
+               ticks: np.ndarray | None = None, engine_obj=None) -> ChunkScan:
+    """Compute, threshold and pool sub-bands ``s0 … s1−1`` of a band.
+
+    ``ticks`` may be passed separately (e.g. a Dask future's value) to avoid shipping the
+    band's stream twice; it must be the band window's ticks.
+    """
+    t0 = time.perf_counter()
+    win = band.window
+    ticks = win.ticks if ticks is None else ticks
+    b = settings.block_size(band.count)
+    post = _Post(band, settings)
+    start_word, step_word = band.start_word, band.step_word
+    done = 0
+    if settings.engine == "nufft":
+        import finufft
+
+        s_hi, s_lo = _words_of(step_word)
+        x = word_to_radians(phase_words(ticks, s_hi, s_lo))
+        up = _upsampfac(settings, ticks.size, b)
+        plan = finufft.Plan(1, (b,), n_trans=1, eps=settings.eps, isign=-1,
+                            dtype="complex128", upsampfac=up, modeord=0,
+                            nthreads=settings.nthreads)
+        plan.setpts(x)
+        r_hi, r_lo = _words_of(b * step_word)
+        rot = np.exp(-1j * word_to_radians(phase_words(ticks, r_hi, r_lo)))
+        c = None
+        for s in range(s0, s1):
+            k0 = s * b
+            if c is None:  # exact anchor at the chunk start
+                c_hi, c_lo = _words_of(start_word + (k0 + b // 2) * step_word)
+                c = np.exp(-1j * word_to_radians(phase_words(ticks, c_hi, c_lo)))
+            else:
+                c *= rot
+            p = plan.execute(c)
+            valid = min(b, band.count - k0)
+            p = p[:valid] * (1.0 / post.w)
+            post.add(k0, p)
+            done += valid
+    else:
+        for s in range(s0, s1):
+            k0 = s * b
+            valid = min(b, band.count - k0)
+            w0 = (start_word + k0 * step_word) % TWO128
+            if settings.engine == "direct":
+                hi, lo = grid_words(w0, step_word, valid)
+                p = probe_words(ticks, hi, lo, post.w)
+            else:
+                if engine_obj is None:
+                    from .opencl import OpenCLEngine
+
+                    engine_obj = OpenCLEngine(precision=settings.opencl_precision)
+                p = engine_obj.probe_grid(ticks, w0, step_word, valid, post.w)
+            post.add(k0, np.asarray(p, dtype=np.complex128))
+            done += valid
+    return post.result(done, time.perf_counter() - t0)
+
+
+def merge_chunks(band: Band, settings: NufftSettings, parts: list[ChunkScan],
+                 runtime_s: float) -> BandScan:
+    """Assemble a band's chunks (in any order) into one :class:`BandScan`."""
+    parts = [p for p in parts]
+    order = np.argsort([p.index[0] if p.index.size else -1 for p in parts], kind="stable")
+    idx = [parts[i].index for i in order]
+    coef = [parts[i].coeff for i in order]
+    det = [parts[i].detected for i in order]
+    index = np.concatenate(idx) if idx else np.zeros(0, np.int64)
+    coeff = np.concatenate(coef) if coef else np.zeros(0, np.complex128)
+    detected = np.concatenate(det) if det else np.zeros(0, bool)
+    srt = np.argsort(index, kind="stable")
+    index, coeff, detected = index[srt], coeff[srt], detected[srt]
+    if index.size:  # margins of adjacent sub-bands never overlap, but be safe
+        uniq = np.r_[True, np.diff(index) != 0]
+        index, coeff, detected = index[uniq], coeff[uniq], detected[uniq]
+    pidx = np.concatenate([p.pool_index for p in parts])
+    ppow = np.concatenate([p.pool_power for p in parts])
+    up, inv = np.unique(pidx, return_inverse=True)
+    mx = np.zeros(up.size)
+    np.maximum.at(mx, inv, ppow)
+    pool = max(1, math.ceil(band.count / settings.envelope_points))
+    return BandScan(
+        band=band, index=index, coeff=coeff, detected=detected,
+        env_freq=band.frequency(up * pool), env_amp=2.0 * np.sqrt(mx),
+        runtime_s=runtime_s, settings=settings.describe(),
+    )
+
+
 def scan_band(
     band: Band,
     settings: NufftSettings | None = None,
     *,
+    executor=None,
     progress: Callable[[int], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
 ) -> BandScan:
-    """Scan one band with the banded NUFFT and threshold it on the fly (Eq. 56c).
+    """Scan one band and threshold it on the fly (Eq. 56c).
 
     Parameters
     ----------
     band : Band
         Resolved band (exact grid and window).
     settings : NufftSettings
+    executor : probing.parallel executor, optional
+        Runs the band's chunks (default: in this thread, in order).
     progress : callable(int), optional
-        Called with the number of frequencies done after each sub-band.
+        Called with the number of frequencies done after each chunk.
     should_stop : callable() -> bool, optional
-        Polled between sub-bands; a True answer raises :class:`~probing.errors.Cancelled`.
+        Polled between chunks; a True answer raises :class:`~probing.errors.Cancelled`.
     """
-    import finufft
-
-    t0 = time.perf_counter()
     settings = settings or NufftSettings()
-    win = band.window
-    ticks = win.ticks
-    n = win.n
-    w = win.exposure_s
-    w_exact = win.exposure_ticks * win.resolution
-    thr = band.threshold_power
-    p0 = n / w
-    b_size = int(min(settings.sub_band, band.count + (band.count & 1)))
-    b_size += b_size & 1
-    step_word = band.step_word
-    start_word = band.start_word
-    x = word_to_radians(phase_words(ticks, np.uint64(step_word >> 64),
-                                    np.uint64(step_word & ((1 << 64) - 1))))
-    upsamp = settings.upsampfac
-    if not upsamp:
-        # FFT-dominated (few points per mode): the smaller grid wins.
-        # (σ = 1.25 cannot reach tolerances below ~1e-9: its kernel width caps at 16)
-        upsamp = 1.25 if (n < b_size // 8 and settings.eps >= 1e-9) else 2.0
-    opts = {"upsampfac": upsamp, "modeord": 0}
-    if settings.nthreads:
-        opts["nthreads"] = settings.nthreads
-    plan = finufft.Plan(1, (b_size,), n_trans=1, eps=settings.eps, isign=-1,
-                        dtype="complex128", **opts)
-    plan.setpts(x)
-    start_w = float(band.start_hz * w_exact)
-    step_w = float(band.step_hz * w_exact)
-    lobe_lim = _dc_lobe_limit(n)
-    pool = max(1, math.ceil(band.count / settings.envelope_points))
-    idx_parts, coef_parts, det_parts = [], [], []
-    env_f, env_a = [], []
-    margin = settings.margin
-    m_idx = np.arange(b_size, dtype=np.int64) - b_size // 2
-    for k0 in range(0, band.count, b_size):
-        if should_stop is not None and should_stop():
-            raise Cancelled("scan cancelled")
-        kc = k0 + b_size // 2
-        wc = (start_word + kc * step_word) % TWO128
-        theta = word_to_radians(phase_words(ticks, np.uint64(wc >> 64),
-                                            np.uint64(wc & ((1 << 64) - 1))))
-        c = np.exp(-1j * theta)
-        p = plan.execute(c)
-        p *= 1.0 / w
-        valid = min(b_size, band.count - k0)
-        p = p[:valid]
-        ks = k0 + np.arange(valid, dtype=np.int64)
-        # remove the DC lobe where it matters
-        if start_w + k0 * step_w < lobe_lim:
-            nu_w = start_w + ks * step_w
-            near = nu_w < lobe_lim
-            p[near] -= p0 * window_kernel(nu_w[near])
-        power = p.real**2 + p.imag**2
-        hit = np.flatnonzero(power >= thr)
-        if hit.size:
-            keep = np.unique(
-                np.clip((hit[:, None] + np.arange(-margin, margin + 1)[None, :]).ravel(),
-                        0, valid - 1)
-            )
-            idx_parts.append(ks[keep])
-            coef_parts.append(p[keep].copy())
-            det_parts.append(power[keep] >= thr)
-        # envelope: max-pool 2|p|, pools aligned to the global grid
-        g0 = (k0 // pool) * pool
-        off = k0 - g0
-        padded = np.concatenate([np.zeros(off), power])
-        npool = math.ceil(padded.size / pool)
-        padded = np.concatenate([padded, np.zeros(npool * pool - padded.size)])
-        mx = padded.reshape(npool, pool).max(axis=1)
-        env_f.append(band.frequency(g0 + pool * np.arange(npool)))
-        env_a.append(2.0 * np.sqrt(mx))
-        if progress is not None:
-            progress(valid)
-        del p, power, c, theta
-    del m_idx
-    if idx_parts:
-        index = np.concatenate(idx_parts)
-        coeff = np.concatenate(coef_parts)
-        detected = np.concatenate(det_parts)
+    t0 = time.perf_counter()
+    chunks = band_chunks(band, settings)
+    parts: list[ChunkScan] = []
+    if executor is None:
+        engine_obj = None
+        if settings.engine == "opencl":
+            from .opencl import OpenCLEngine
+
+            engine_obj = OpenCLEngine(precision=settings.opencl_precision)
+        for s0, s1 in chunks:
+            if should_stop is not None and should_stop():
+                raise Cancelled("scan cancelled")
+            part = scan_chunk(band, settings, s0, s1, engine_obj=engine_obj)
+            parts.append(part)
+            if progress is not None:
+                progress(part.count)
     else:
-        index = np.zeros(0, np.int64)
-        coeff = np.zeros(0, np.complex128)
-        detected = np.zeros(0, bool)
-    ef = np.concatenate(env_f)
-    ea = np.concatenate(env_a)
-    # pools split across sub-bands appear twice: keep the max
-    uf, inv = np.unique(ef, return_inverse=True)
-    ua = np.zeros(uf.size)
-    np.maximum.at(ua, inv, ea)
-    return BandScan(
-        band=band,
-        index=index,
-        coeff=coeff,
-        detected=detected,
-        env_freq=uf,
-        env_amp=ua,
-        runtime_s=time.perf_counter() - t0,
-        settings={"engine": "nufft", **settings.describe(), "upsampfac": upsamp},
-    )
+        for part in executor.run_chunks(band, settings, chunks, should_stop=should_stop):
+            parts.append(part)
+            if progress is not None:
+                progress(part.count)
+    return merge_chunks(band, settings, parts, time.perf_counter() - t0)

@@ -19,6 +19,7 @@ that overlap) are kept once: from the band with the longer window, else the stro
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -26,13 +27,14 @@ from dataclasses import dataclass, field
 
 from .cfar import energy_threshold
 from .components import Component, extract_components
+from .errors import InputError
 from .flux import FluxFunction
 from .nufft import BandScan, NufftSettings, scan_band
 from .plan import Band, BandSpec, resolve_bands
 from .probe import probe_oracle
 from .stream import Stream
 
-__all__ = ["ScanResult", "fluxrec", "oracle_result", "base_result"]
+__all__ = ["ScanResult", "choose_engine", "fluxrec", "oracle_result", "base_result"]
 
 
 @dataclass
@@ -99,12 +101,44 @@ def _dedupe(found: list[tuple[int, Component]], bands: list[Band]) -> list[tuple
     return out
 
 
+def choose_engine(requested: str, n_timestamps: int, n_frequencies: int) -> tuple[str, str]:
+    """Pick an engine for a band: ``(engine, reason)``.
+
+    ``auto``: exact direct sums while ``M·K ≤ 2·10⁷`` (a second or so); the OpenCL direct
+    sum on a GPU while ``M·K ≤ 10¹¹``; otherwise the banded NUFFT, whose cost grows like
+    K log K + M·w per sub-band instead of M·K.
+    """
+    if requested != "auto":
+        if requested == "opencl":
+            from .opencl import available
+
+            ok = available()
+            if not ok:
+                raise InputError(f"--engine opencl: {ok.reason}")
+        return requested, "requested"
+    work = float(n_timestamps) * float(n_frequencies)
+    if work <= 2e7:
+        return "direct", f"M·K = {work:.3g} ≤ 2e7"
+    if work <= 1e11:
+        try:
+            from .opencl import available
+
+            ok = available()
+            if ok and getattr(ok.device, "is_gpu", False):
+                return "opencl", f"GPU {ok.device.name}, M·K = {work:.3g} ≤ 1e11"
+        except Exception:  # pragma: no cover - OpenCL absent or broken: fall through
+            pass
+    return "nufft", f"M·K = {work:.3g}"
+
+
 def fluxrec(
     stream: Stream,
     specs: list[BandSpec],
     *,
     alpha: float | None = None,
     settings: NufftSettings | None = None,
+    engine: str = "auto",
+    executor=None,
     allow_aliasing: bool = False,
     max_frequencies: int | None = None,
     progress: Callable[[int, int], None] | None = None,
@@ -120,7 +154,12 @@ def fluxrec(
     alpha : float, optional
         CFAR false-alarm probability per frequency (default ``1/#freqs`` per band).
     settings : NufftSettings
-        Engine settings.
+        Engine settings (tolerance, sub-band size …); its ``engine`` is overridden by
+        ``engine`` unless that is ``"auto"`` and settings name one explicitly.
+    engine : {"auto", "direct", "nufft", "opencl"}
+        See :func:`choose_engine`; the choice per band is reported in the result.
+    executor : probing.parallel executor, optional
+        Where chunks run (default: threads in this process, one per core).
     progress : callable(done, total), optional
         Frequencies scanned so far, out of the plan's total.
     should_stop : callable() -> bool, optional
@@ -139,27 +178,22 @@ def fluxrec(
         if progress is not None:
             progress(done, total)
 
-    scans, found, stats = [], [], []
-    for i, band in enumerate(bands):
-        sc = scan_band(band, settings, progress=tick, should_stop=should_stop)
-        bc = extract_components(sc)
-        scans.append(sc)
-        found.extend((i, c) for c in bc.components)
-        d = band.describe()
-        d.update(
-            {
-                "n_detected": sc.n_detected,
-                "n_components": len(bc.components),
-                "n_clusters": bc.n_clusters,
-                "n_dropped": bc.n_dropped,
-                "max_condition": bc.max_condition,
-                "threshold": band.threshold_amplitude,
-                "threshold_energy": energy_threshold(band.alpha),
-                "dc_aligned": band.dc_aligned,
-                "runtime_seconds": sc.runtime_s,
-            }
-        )
-        stats.append(d)
+    own_executor = executor is None
+    if own_executor:
+        from .parallel import ThreadExecutor
+
+        executor = ThreadExecutor()
+    scans, found, stats, engines = [], [], [], []
+    try:
+        for i, band in enumerate(bands):
+            name, why = choose_engine(engine, band.window.n, band.count)
+            bs = dataclasses.replace(settings, engine=name)
+            sc = scan_band(band, bs, executor=executor, progress=tick, should_stop=should_stop)
+            engines.append({"band": i, **bs.describe(), "reason": why})
+            _collect(i, band, sc, scans, found, stats)
+    finally:
+        if own_executor:
+            executor.close()
     comps = _dedupe(found, bands)
     return ScanResult(
         stream=stream,
@@ -168,8 +202,32 @@ def fluxrec(
         components=comps,
         band_stats=stats,
         runtime_s=time.perf_counter() - t0,
-        engine=scans[0].settings if scans else {},
+        engine={"bands": engines, **executor.describe()},
     )
+
+
+def _collect(i, band, sc, scans, found, stats) -> None:
+    t1 = time.perf_counter()
+    bc = extract_components(sc)
+    scans.append(sc)
+    found.extend((i, c) for c in bc.components)
+    d = band.describe()
+    d.update(
+        {
+            "n_detected": sc.n_detected,
+            "n_components": len(bc.components),
+            "n_clusters": bc.n_clusters,
+            "n_dropped": bc.n_dropped,
+            "max_condition": bc.max_condition,
+            "threshold": band.threshold_amplitude,
+            "threshold_energy": energy_threshold(band.alpha),
+            "dc_aligned": band.dc_aligned,
+            "engine": sc.settings.get("engine"),
+            "scan_seconds": sc.runtime_s,
+            "fit_seconds": time.perf_counter() - t1,
+        }
+    )
+    stats.append(d)
 
 
 def oracle_result(stream: Stream, freqs_hz, *, allow_aliasing: bool = False) -> dict:

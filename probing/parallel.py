@@ -1,0 +1,139 @@
+"""Executors for band chunks: in-process threads, or Dask (in-process or a real cluster).
+
+A band is cut into chunks fixed by the band (:func:`probing.nufft.band_chunks`); an executor
+runs them and yields each :class:`~probing.nufft.ChunkScan` as it completes.  Results are
+identical whichever executor runs them (the chunks, their anchors and their order of
+assembly do not depend on it).
+
+* :class:`ThreadExecutor` — the default: ``workers`` threads in this process (finufft and
+  numpy release the GIL), one finufft plan per chunk with ``nthreads=1``.  No start-up cost.
+* :class:`DaskExecutor` — ``scheduler="local"`` starts an in-process ``LocalCluster``
+  (threads); ``scheduler="tcp://HOST:PORT"`` uses an existing cluster, so a user who
+  outgrows one machine adds ``dask worker`` processes and changes nothing else.  The band
+  (with its timestamps) is scattered once per band, not once per chunk.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Callable, Iterator
+from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+
+from .errors import Cancelled, InputError
+
+__all__ = ["ThreadExecutor", "DaskExecutor", "make_executor"]
+
+log = logging.getLogger(__name__)
+
+
+def _chunk_task(band, settings, s0, s1):
+    from .nufft import scan_chunk
+
+    return scan_chunk(band, settings, s0, s1)
+
+
+class ThreadExecutor:
+    """Run chunks on a thread pool in this process."""
+
+    def __init__(self, workers: int | None = None):
+        self.workers = max(1, int(workers or os.cpu_count() or 1))
+
+    def describe(self) -> dict:
+        return {"executor": "threads", "workers": self.workers}
+
+    def run_chunks(self, band, settings, chunks, *, should_stop: Callable[[], bool] | None = None
+                   ) -> Iterator:
+        if self.workers == 1 or len(chunks) == 1:
+            for s0, s1 in chunks:
+                if should_stop is not None and should_stop():
+                    raise Cancelled("scan cancelled")
+                yield _chunk_task(band, settings, s0, s1)
+            return
+        pool = ThreadPoolExecutor(max_workers=self.workers, thread_name_prefix="fluxprobe-scan")
+        pending = set()
+        todo = list(chunks)
+        try:
+            while todo or pending:
+                while todo and len(pending) < 2 * self.workers:
+                    s0, s1 = todo.pop(0)
+                    pending.add(pool.submit(_chunk_task, band, settings, s0, s1))
+                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    yield fut.result()
+                if should_stop is not None and should_stop():
+                    raise Cancelled("scan cancelled")
+        finally:
+            for fut in pending:
+                fut.cancel()
+            pool.shutdown(wait=True, cancel_futures=True)
+
+    def close(self) -> None:
+        pass
+
+
+class DaskExecutor:
+    """Run chunks on Dask: ``scheduler`` is ``"local"`` or a ``tcp://HOST:PORT`` address."""
+
+    def __init__(self, scheduler: str = "local", *, workers: int | None = None,
+                 timeout_s: float = 30.0):
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError as exc:  # pragma: no cover - dependency declared in pyproject
+            msg = f"Dask is not installed ({exc}); pip install 'dask[distributed]'"
+            raise InputError(msg) from None
+        self.scheduler = scheduler
+        self._cluster = None
+        try:
+            if scheduler == "local":
+                n = max(1, int(workers or os.cpu_count() or 1))
+                self._cluster = LocalCluster(n_workers=1, threads_per_worker=n, processes=False,
+                                             dashboard_address=None)
+                self.client = Client(self._cluster)
+            else:
+                self.client = Client(scheduler, timeout=timeout_s)
+        except OSError as exc:
+            raise InputError(f"cannot connect to the Dask scheduler {scheduler!r}: {exc}") from None
+
+    def describe(self) -> dict:
+        info = self.client.scheduler_info()
+        workers = info.get("workers", {})
+        return {
+            "executor": "dask",
+            "scheduler": self.scheduler if self.scheduler == "local" else str(self.scheduler),
+            "workers": len(workers),
+            "threads": int(sum(w.get("nthreads", 0) for w in workers.values())),
+        }
+
+    def run_chunks(self, band, settings, chunks, *, should_stop=None) -> Iterator:
+        from distributed import as_completed
+
+        band_f = self.client.scatter(band, broadcast=True, hash=False)
+        futures = [self.client.submit(_chunk_task, band_f, settings, s0, s1, pure=False)
+                   for s0, s1 in chunks]
+        try:
+            for fut in as_completed(futures):
+                if should_stop is not None and should_stop():
+                    raise Cancelled("scan cancelled")
+                yield fut.result()
+        finally:
+            self.client.cancel(futures)
+            del band_f
+
+    def close(self) -> None:
+        self.client.close()
+        if self._cluster is not None:
+            self._cluster.close()
+
+
+def make_executor(scheduler: str | None = None, *, workers: int | None = None):
+    """``None``/``"threads"`` → :class:`ThreadExecutor`; ``"local"`` or an address →
+    :class:`DaskExecutor`."""
+    if scheduler in (None, "", "threads"):
+        return ThreadExecutor(workers)
+    if scheduler != "local" and "://" not in scheduler:
+        raise InputError(
+            f"--scheduler must be 'threads', 'local' or an address like tcp://HOST:PORT, "
+            f"got {scheduler!r}"
+        )
+    return DaskExecutor(scheduler, workers=workers)
