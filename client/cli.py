@@ -15,13 +15,20 @@ import sys
 from .commands import COMMAND_MODULES
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """argparse with one-line usage errors (exit 2), as every fluxprobe error is."""
+
+    def error(self, message: str):  # noqa: D401 - argparse API
+        self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="fluxprobe",
         description="Passive ultra-wideband single-photon flux probing.",
     )
     parser.add_argument("--version", action="version", version=f"fluxprobe {_version()}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=OneLineParser)
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)
     return parser
@@ -45,6 +52,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help(sys.stderr)
         return 2
     debug = os.environ.get("FLUXPROBE_DEBUG") == "1"
+    _configure_logging(debug)
     try:
         return int(args.func(args) or 0)
     except KeyboardInterrupt:
@@ -67,6 +75,19 @@ def main(argv: list[str] | None = None) -> int:
         print(f"fluxprobe {args.command}: {msg.splitlines()[0] if msg else type(exc).__name__}",
               file=sys.stderr)
         return 2
+
+
+def _configure_logging(debug: bool) -> None:
+    """Library code logs; the CLI shows warnings from our packages only (all with debug)."""
+    import logging
+
+    logging.basicConfig(
+        level=logging.DEBUG if debug else logging.WARNING,
+        format="fluxprobe: %(levelname)s %(name)s: %(message)s",
+    )
+    if not debug:
+        for noisy in ("drivers", "storage", "distributed", "usb", "asyncio"):
+            logging.getLogger(noisy).setLevel(logging.CRITICAL)  # errors reach the user as one line
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -21,16 +21,20 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from fractions import Fraction
+
+import numpy as np
 
 from .cfar import energy_threshold
 from .components import Component, extract_components
-from .errors import InputError
+from .errors import InputError, PlanError
 from .flux import FluxFunction
 from .nufft import BandScan, NufftSettings, scan_band
-from .plan import Band, BandSpec, resolve_bands
+from .plan import DEFAULT_STEP_FACTOR, Band, BandSpec, resolve_bands
 from .probe import probe_oracle
 from .stream import Stream
 
@@ -46,9 +50,13 @@ class ScanResult:
     band_stats: list[dict]
     runtime_s: float
     engine: dict = field(default_factory=dict)
+    dead_time: dict | None = None
+    dc_override: float | None = None
 
     @property
     def dc(self) -> float:
+        if self.dc_override is not None:
+            return self.dc_override
         return self.stream.n / self.stream.exposure_s
 
     def flux_function(self) -> FluxFunction:
@@ -73,6 +81,7 @@ class ScanResult:
         out["runtime_seconds"] = self.runtime_s
         out["engine"] = self.engine
         out["method"] = "fluxrec-lobe-fit"
+        out["dead_time"] = self.dead_time or {"applied": False}
         return out
 
 
@@ -131,6 +140,28 @@ def choose_engine(requested: str, n_timestamps: int, n_frequencies: int) -> tupl
     return "nufft", f"M·K = {work:.3g}"
 
 
+# measured on the project's 2-core machine (fluxprobe bench): nufft ≈ 12 ns per frequency
+# per core at small M plus spreading ≈ 0.3 ns per timestamp per frequency-block; direct sums
+# ≈ 50 ns per frequency × timestamp
+_NS_PER_FREQ_NUFFT = 12.0
+_NS_PER_ELEMENT_DIRECT = 50.0
+
+
+def estimate_plan(bands: list[Band], settings: NufftSettings, workers: int) -> dict:
+    """Rough time and memory of a plan, for refusing oversized requests up front."""
+    secs = 0.0
+    for b in bands:
+        m = b.window.n
+        if m * b.count <= 2e7 or settings.engine == "direct":
+            secs += b.count * m * _NS_PER_ELEMENT_DIRECT * 1e-9 / workers
+        else:
+            per_block = settings.sub_band * _NS_PER_FREQ_NUFFT + 16 * m * 2.0
+            secs += math.ceil(b.count / settings.sub_band) * per_block * 1e-9 / workers
+    m_max = max(b.window.n for b in bands)
+    mem = 64 * m_max + workers * settings.sub_band * 16 * 6 + 200e6
+    return {"seconds": secs, "bytes": mem}
+
+
 def fluxrec(
     stream: Stream,
     specs: list[BandSpec],
@@ -143,6 +174,7 @@ def fluxrec(
     max_frequencies: int | None = None,
     progress: Callable[[int, int], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
+    dead_time_s: float | None = None,
 ) -> ScanResult:
     """Scan, detect and reconstruct over a multi-band plan.
 
@@ -160,6 +192,10 @@ def fluxrec(
         See :func:`choose_engine`; the choice per band is reported in the result.
     executor : probing.parallel executor, optional
         Where chunks run (default: threads in this process, one per core).
+    dead_time_s : float, optional
+        Non-paralyzable dead time: bands default to ``Δf = 1/W`` (Algorithm 1) and each
+        band's components are re-solved for the incident flux (:mod:`probing.deadtime`,
+        Eq. 83–85); the result says how well conditioned that was.
     progress : callable(done, total), optional
         Frequencies scanned so far, out of the plan's total.
     should_stop : callable() -> bool, optional
@@ -168,8 +204,16 @@ def fluxrec(
     t0 = time.perf_counter()
     settings = settings or NufftSettings()
     bands = resolve_bands(stream, specs, alpha=alpha, allow_aliasing=allow_aliasing,
-                          max_frequencies=max_frequencies)
+                          step_factor=Fraction(1) if dead_time_s else DEFAULT_STEP_FACTOR)
     total = sum(b.count for b in bands)
+    if max_frequencies is not None and total > max_frequencies:
+        workers = getattr(executor, "workers", None) or os.cpu_count() or 1
+        est = estimate_plan(bands, settings, int(workers))
+        raise PlanError(
+            f"plan needs {total:,} frequencies, more than --max-frequencies "
+            f"{int(max_frequencies):,} (estimated {est['seconds']:.3g} s and "
+            f"{est['bytes'] / 1e6:.0f} MB on this machine)"
+        )
     done = 0
 
     def tick(n: int) -> None:
@@ -195,6 +239,10 @@ def fluxrec(
         if own_executor:
             executor.close()
     comps = _dedupe(found, bands)
+    dead = None
+    dc = None
+    if dead_time_s:
+        comps, dc, dead = _compensate(stream, bands, comps, float(dead_time_s))
     return ScanResult(
         stream=stream,
         bands=bands,
@@ -203,7 +251,39 @@ def fluxrec(
         band_stats=stats,
         runtime_s=time.perf_counter() - t0,
         engine={"bands": engines, **executor.describe()},
+        dead_time=dead,
+        dc_override=dc,
     )
+
+
+_GRID_COMPENSATION_ABOVE = 300
+
+
+def _compensate(stream, bands, comps, d):
+    """Dead-time compensation of each band's components on that band's window."""
+    from .deadtime import compensate_components
+
+    out, infos = [], []
+    dc = None
+    for i, band in enumerate(bands):
+        mine = [c for b, c in comps if b == i]
+        freqs = np.array([c.frequency for c in mine], dtype=np.float64)
+        grid = False
+        if freqs.size > _GRID_COMPENSATION_ABOVE:
+            # many lines: solve on the band's 1/W grid (Toeplitz, fast) as Algorithm 1 does
+            step = float(band.step_hz)
+            freqs = np.unique(np.round(freqs / step)) * step
+            grid = True
+        (dcb, cs), info = compensate_components(band.window, freqs, d, band.window_s)
+        info = dict(info, band=i, on_grid=grid)
+        infos.append(info)
+        if dc is None or band.window_s >= stream.exposure_s:
+            dc = dcb
+        energy = {round(c.frequency, 6): c.energy for c in mine}
+        for f, cc in cs:
+            out.append((i, Component(float(f), complex(cc), float(energy.get(round(f, 6), 0.0)))))
+    worst = max((x.get("condition", 1.0) for x in infos), default=1.0)
+    return out, dc, {"applied": True, "dead_time_s": d, "condition": worst, "bands": infos}
 
 
 def _collect(i, band, sc, scans, found, stats) -> None:
@@ -230,15 +310,40 @@ def _collect(i, band, sc, scans, found, stats) -> None:
     stats.append(d)
 
 
-def oracle_result(stream: Stream, freqs_hz, *, allow_aliasing: bool = False) -> dict:
-    """RESULT.json for known-frequency probing: every frequency, in order, raw ``2|p_f|``."""
+def oracle_result(stream: Stream, freqs_hz, *, allow_aliasing: bool = False,
+                  dead_time_s: float | None = None) -> dict:
+    """RESULT.json for known-frequency probing: every frequency, in order, raw ``2|p_f|``.
+
+    With ``dead_time_s`` the coefficients are solved jointly for the incident flux (Eq. 85,
+    Tikhonov-regularised when ill-conditioned so that every frequency keeps a value); the
+    result's ``dead_time`` block reports the condition number.
+    """
     t0 = time.perf_counter()
     o = probe_oracle(stream, freqs_hz, allow_aliasing=allow_aliasing)
     out = base_result(stream)
     out["dc"] = o.dc
+    amps, phases = o.amplitudes, o.phases
+    out["dead_time"] = {"applied": False}
+    if dead_time_s:
+        from .deadtime import compensate
+
+        pos = np.unique(o.frequencies[o.frequencies > 0])
+        r = compensate(stream, pos, float(dead_time_s), regularization="tikhonov",
+                       allow_aliasing=allow_aliasing)
+        lut = {float(f): c for f, c in zip(r.frequencies, r.coefficients)}
+        coef = np.array([lut.get(float(f), 0j) for f in o.frequencies])
+        amps = 2.0 * np.abs(coef)
+        phases = np.angle(coef)
+        zero = o.frequencies == 0
+        amps[zero] = r.dc
+        phases[zero] = 0.0
+        out["dc"] = r.dc
+        out["dead_time"] = {"applied": True, "dead_time_s": float(dead_time_s),
+                            "condition": float(r.condition), "method": r.method,
+                            "regularization": r.regularization}
     out["components"] = [
         {"frequency": float(f), "amplitude": float(a), "phase": float(p)}
-        for f, a, p in zip(o.frequencies, o.amplitudes, o.phases)
+        for f, a, p in zip(o.frequencies, amps, phases)
     ]
     out["bands"] = []
     # E|p_f − E p_f|² = N/W² (Proposition 3): the noise level of each coefficient

@@ -32,6 +32,16 @@ def register(sub) -> None:
                    help="refuse plans with more frequencies than this")
     p.add_argument("--eps", type=positive_float, default=1e-9,
                    help="NUFFT tolerance (default 1e-9)")
+    p.add_argument("--engine", choices=["auto", "direct", "nufft", "opencl"], default="auto",
+                   help="probing engine (default auto: by problem size and devices)")
+    p.add_argument("--scheduler", default=None, metavar="threads|local|tcp://HOST:PORT",
+                   help="where band chunks run: threads in this process (default), an "
+                   "in-process Dask LocalCluster, or an existing Dask scheduler")
+    p.add_argument("--workers", type=int, default=None,
+                   help="threads (default: one per core)")
+    p.add_argument("--dead-time", type=positive_float, default=None, metavar="SECONDS",
+                   help="compensate a non-paralyzable dead time (Algorithm 1, Eq. 85): "
+                   "dc and amplitudes then describe the incident flux")
     p.add_argument("--allow-aliasing", action="store_true",
                    help="permit frequencies above 1/(2Q) (Proposition 2)")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
@@ -78,19 +88,28 @@ def run(args) -> int:
                          channel=args.channel, pixel=args.pixel)
     if args.frequencies:
         result = oracle_result(stream, read_frequencies(args.frequencies),
-                               allow_aliasing=args.allow_aliasing)
+                               allow_aliasing=args.allow_aliasing, dead_time_s=args.dead_time)
     else:
+        from probing.parallel import make_executor
+
+        executor = make_executor(args.scheduler, workers=args.workers)
         bar = Progress("probe", enabled=False if args.quiet else None)
-        res = fluxrec(
-            stream,
-            specs,
-            alpha=args.alpha,
-            settings=NufftSettings(eps=args.eps),
-            allow_aliasing=args.allow_aliasing,
-            max_frequencies=int(args.max_frequencies) if args.max_frequencies else None,
-            progress=bar,
-        )
-        bar.close()
+        try:
+            res = fluxrec(
+                stream,
+                specs,
+                alpha=args.alpha,
+                settings=NufftSettings(eps=args.eps),
+                engine=args.engine,
+                executor=executor,
+                allow_aliasing=args.allow_aliasing,
+                max_frequencies=int(args.max_frequencies) if args.max_frequencies else None,
+                progress=bar,
+                dead_time_s=args.dead_time,
+            )
+        finally:
+            bar.close()
+            executor.close()
         result = res.to_dict()
     result["input"] = str(args.stream)
     write_json(args.output, result)
