@@ -1,0 +1,274 @@
+"""Wire schemas of the fluxprobe HTTP API, shared by the server and the client.
+
+They live here, in ``client/``, because the client must not import ``server`` while the
+server may import anything: ``server`` imports these models for its routes (so the
+OpenAPI document at ``/docs`` is generated from them) and :mod:`client.http` parses its
+responses with them.  The module imports pydantic only.
+
+One model per direction: ``...Create`` / ``...Update`` are request bodies, ``...Public``
+are responses.  Units are in the field names (``exposure_s``, ``position_deg``,
+``frequencies_hz``); a few request fields also accept the short names of the issue
+(``position``, ``x_range``, ``frequencies``) as aliases.  Times are ISO 8601 UTC strings.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import AliasChoices, BaseModel, ConfigDict, Field
+
+__all__ = [
+    "Role",
+    "Health",
+    "ErrorBody",
+    "TokenCreate",
+    "TokenPublic",
+    "TokenCreated",
+    "WhoAmI",
+    "TicketPublic",
+    "LeasePublic",
+    "WorkerPublic",
+    "DevicesPublic",
+    "TdcUpdate",
+    "GalvoPosition",
+    "AcquisitionCreate",
+    "AcquisitionPublic",
+    "ScanCreate",
+    "ScanPublic",
+    "DatasetPublic",
+    "JobCreate",
+    "JobEstimate",
+    "JobPublic",
+    "QueuePublic",
+    "QueueUpdate",
+]
+
+Role = Literal["admin", "operator", "analyst"]
+RunState = Literal["queued", "running", "paused", "complete", "failed", "aborted",
+                   "interrupted"]
+JobState = Literal["queued", "running", "done", "failed", "cancelled"]
+
+
+class _Request(BaseModel):
+    model_config = ConfigDict(extra="forbid", populate_by_name=True)
+
+
+class _Response(BaseModel):
+    model_config = ConfigDict(extra="allow")
+
+
+class ErrorBody(_Response):
+    """Body of every 4xx/5xx answer: one line, the error class name, an estimate if any."""
+
+    detail: str
+    error: str = "ApiError"
+    estimate: dict[str, Any] | None = None
+
+
+class Health(_Response):
+    status: str = "ok"
+    version: str
+    devices: dict[str, Any] = {}
+
+
+# --- auth -------------------------------------------------------------------------
+
+
+class TokenCreate(_Request):
+    name: str = Field(min_length=1, max_length=100)
+    role: Role
+
+
+class TokenPublic(_Response):
+    id: str
+    name: str
+    role: Role
+    created_utc: str
+    revoked: bool = False
+
+
+class TokenCreated(TokenPublic):
+    token: str = Field(description="the secret; shown once, stored hashed")
+
+
+class WhoAmI(_Response):
+    id: str
+    name: str
+    role: Role
+
+
+class TicketPublic(_Response):
+    ticket: str
+    expires_in_s: float
+
+
+# --- devices ----------------------------------------------------------------------
+
+
+class LeasePublic(_Response):
+    holder: str
+    holder_id: str
+    since_utc: str
+    expires_in_s: float
+
+
+class WorkerPublic(_Response):
+    state: Literal["starting", "ready", "busy", "crashed", "stopped"]
+    pid: int | None = None
+    exitcode: int | None = None
+    crashes: int = 0
+    last_error: str | None = None
+    last_crash_utc: str | None = None
+
+
+class DevicesPublic(_Response):
+    worker: WorkerPublic
+    tdc: dict[str, Any] = {}
+    galvo: dict[str, Any] = {}
+    lease: LeasePublic | None = None
+    busy_run_id: str | None = None
+
+
+class TdcUpdate(_Request):
+    """TDC settings to change (the fields of :class:`drivers.TdcSettings`)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    binning: int | None = None
+    sync_divider: int | None = None
+    cfd_level_mV: tuple[int, int] | None = None
+    cfd_zero_cross_mV: tuple[int, int] | None = None
+    channels_enabled: tuple[bool, bool] | None = None
+
+
+class GalvoPosition(_Request):
+    x_deg: float
+    y_deg: float
+
+
+# --- acquisitions and scans ----------------------------------------------------------
+
+
+class AcquisitionCreate(_Request):
+    exposure_s: float = Field(gt=0, description="whole milliseconds, >= 1 ms")
+    channels: list[int] | None = Field(None, description="keep only these TDC inputs")
+    position_deg: tuple[float, float] | None = Field(
+        None, validation_alias=AliasChoices("position_deg", "position"),
+        description="point the galvos here first (x, y degrees)")
+
+
+class AcquisitionPublic(_Response):
+    id: str
+    state: RunState
+    owner: str
+    exposure_s: float
+    n_records: int = 0
+    dataset_id: str | None = None
+    error: str | None = None
+    created_utc: str
+    started_utc: str | None = None
+    finished_utc: str | None = None
+
+
+class ScanCreate(_Request):
+    nx: int = Field(ge=1, le=4096)
+    ny: int = Field(ge=1, le=4096)
+    x_range_deg: tuple[float, float] | None = Field(
+        None, validation_alias=AliasChoices("x_range_deg", "x_range"),
+        description="galvo x of the first and last column (default: the lab scene's)")
+    y_range_deg: tuple[float, float] | None = Field(
+        None, validation_alias=AliasChoices("y_range_deg", "y_range"))
+    dwell_time_s: float = Field(gt=0, description="exposure per pixel, whole milliseconds")
+    pattern: Literal["raster", "serpentine"] = "raster"
+    settle_time_s: float = Field(0.0, ge=0, le=10)
+
+
+class ScanPublic(_Response):
+    id: str
+    state: RunState
+    owner: str
+    nx: int
+    ny: int
+    n_pixels: int
+    pixels_done: int = 0
+    current_pixel: int | None = None
+    progress: float = 0.0
+    counts: list[int] = Field(default_factory=list, description="photons per done pixel")
+    dwell_time_s: float
+    pattern: str
+    dataset_id: str | None = None
+    error: str | None = None
+    created_utc: str
+    started_utc: str | None = None
+    finished_utc: str | None = None
+
+
+# --- datasets ------------------------------------------------------------------------
+
+
+class DatasetPublic(_Response):
+    id: str
+    kind: Literal["acquisition", "scan"]
+    owner: str
+    created_utc: str
+    resolution_s: float | None = None
+    exposure_s: float | None = Field(None, description="acquisition length; per pixel for scans")
+    n_records: int = 0
+    complete: bool = False
+    nx: int | None = None
+    ny: int | None = None
+    pixels_done: int | None = None
+    source_id: str | None = Field(None, description="the acquisition or scan that made it")
+
+
+# --- jobs ----------------------------------------------------------------------------
+
+
+class JobCreate(_Request):
+    kind: Literal["probe"] = "probe"
+    dataset_id: str
+    bands: list[str] | None = Field(None, description="FMIN:FMAX[:STEP][@WINDOW], e.g. "
+                                    "'3e6:10e9@0.1'")
+    frequencies_hz: list[float] | None = Field(
+        None, validation_alias=AliasChoices("frequencies_hz", "frequencies"),
+        description="known frequencies (oracle probing) instead of bands")
+    alpha: float | None = Field(None, gt=0, lt=1, description="CFAR false-alarm probability")
+    dead_time_s: float | None = Field(None, gt=0, description="compensate this dead time")
+    pixels: list[int] | None = Field(None, description="scan pixels (default: all done)")
+    channel: int | None = Field(None, ge=0, le=254)
+    priority: int = Field(0, ge=-10, le=10, description="higher runs first within a user")
+
+
+class JobEstimate(_Response):
+    n_frequencies: int
+    n_pixels: int
+    n_photons: int
+    runtime_s: float
+
+
+class JobPublic(_Response):
+    id: str
+    kind: str
+    state: JobState
+    progress: float = 0.0
+    user: str
+    priority: int = 0
+    dataset_id: str
+    created_utc: str
+    started_utc: str | None = None
+    finished_utc: str | None = None
+    error: str | None = None
+    estimate: JobEstimate | None = None
+    result_store: str | None = None
+    result: Any = Field(None, description="RESULT.json of `fluxprobe probe`; for scans "
+                        "{nx, ny, pattern, pixels: [index...], results: [RESULT...]}")
+
+
+class QueuePublic(_Response):
+    paused: bool
+    running: list[JobPublic]
+    queued: list[JobPublic]
+
+
+class QueueUpdate(_Request):
+    paused: bool

@@ -1,0 +1,120 @@
+"""The app factory: ``build_app(settings)`` → FastAPI, with a lifespan that owns the
+device worker, the hardware queue, the Dask job runner and the WebSocket hub.
+
+::
+
+    from server import build_app, load_settings
+    app = build_app(load_settings(data_dir="lab-data"))   # uvicorn.run(app, ...)
+
+The REST API lives under ``/api/v1`` (OpenAPI at ``/docs``, ``/openapi.json``).
+"""
+
+from __future__ import annotations
+
+import logging
+from contextlib import asynccontextmanager
+
+from fastapi import FastAPI
+
+from .auth import Lease, Tickets, TokenStore
+from .datasets import Datasets
+from .db import Database
+from .devices import DeviceManager
+from .errors import install_handlers
+from .jobs import JobQueue, JobRunner
+from .runs import RunManager
+from .settings import Settings
+from .ws import Hub
+
+__all__ = ["build_app", "AppState", "API_PREFIX"]
+
+log = logging.getLogger(__name__)
+
+API_PREFIX = "/api/v1"
+
+
+def software_version() -> str:
+    try:
+        from importlib.metadata import version
+
+        return version("fluxprobe")
+    except Exception:  # pragma: no cover
+        return "0+unknown"
+
+
+class AppState:
+    """Everything the routes reach, built from the settings (``app.state.fp``)."""
+
+    def __init__(self, settings: Settings) -> None:
+        self.settings = settings
+        self.version = software_version()
+        settings.data_dir.mkdir(parents=True, exist_ok=True)
+        self.db = Database(settings.db_path)
+        self.tokens = TokenStore(self.db)
+        self.lease = Lease(settings.lease_ttl_s)
+        self.tickets = Tickets(settings.ws_ticket_ttl_s)
+        self.hub = Hub(settings.ws_max_rate_hz, settings.ws_buffer_messages)
+        self.datasets = Datasets(self.db, settings.data_dir)
+        self.devices = DeviceManager(settings, self._on_device_event)
+        self.runs = RunManager(self.db, self.datasets, self.devices, self.hub)
+        self.queue = JobQueue(self.db, self.datasets, settings)
+        self.runner = JobRunner(self.queue, settings, self.hub)
+
+    def _on_device_event(self, ev: dict) -> None:
+        self.runs.on_event(ev)
+
+    def devices_summary(self) -> dict:
+        w = self.devices.public()
+        out = {"worker": w["state"], "crashes": w["crashes"]}
+        if w["last_error"]:
+            out["last_error"] = w["last_error"]
+        if self.devices.info:
+            out["tdc"] = self.devices.info.get("tdc", {}).get("kind")
+            out["galvo"] = self.devices.info.get("galvo", {}).get("kind")
+        return out
+
+    async def devices_public(self) -> dict:
+        out = {"worker": self.devices.public(), "lease": self.lease.public(),
+               "busy_run_id": self.runs.current, "tdc": {}, "galvo": {}}
+        if self.devices.state == "ready":
+            try:
+                st = await self.devices.call("status", timeout_s=5)
+                out.update(tdc=st["tdc"], galvo=st["galvo"])
+            except Exception as exc:  # report, do not fail the listing
+                out["worker"]["last_error"] = str(exc)
+        return out
+
+    async def start(self) -> None:
+        if self.settings.devices_enabled:
+            await self.devices.start()
+        self.runs.start()
+        await self.runner.start()
+        log.info("fluxprobe %s serving data dir %s", self.version, self.settings.data_dir)
+
+    async def stop(self) -> None:
+        await self.runner.stop()
+        await self.runs.stop()
+        await self.devices.stop()
+        self.db.close()
+
+
+def build_app(settings: Settings) -> FastAPI:
+    """The daemon's ASGI app for ``settings`` (nothing starts until the lifespan runs)."""
+    from .routes import ROUTERS
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        state = AppState(settings)
+        app.state.fp = state
+        await state.start()
+        try:
+            yield
+        finally:
+            await state.stop()
+
+    app = FastAPI(title="fluxprobe", version=software_version(), lifespan=lifespan,
+                  description="Passive single-photon flux probing: devices, datasets, jobs.")
+    install_handlers(app)
+    for r in ROUTERS:
+        app.include_router(r, prefix=API_PREFIX)
+    return app

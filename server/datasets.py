@@ -1,0 +1,124 @@
+"""Datasets: the acquisition and scan stores the daemon wrote, in ``<data_dir>/datasets``.
+
+The database row says who owns a store and which run made it; everything else
+(resolution, exposure, counts, completeness) is read from the store itself, which is the
+authority (``storage/FORMAT.md``).
+"""
+
+from __future__ import annotations
+
+import io
+import shutil
+import tempfile
+from pathlib import Path
+
+from client.errors import Conflict, NotFound, PermissionDenied
+from probing.errors import InputError, StorageError
+
+from .auth import User
+from .db import Database, new_id, utc_now
+
+__all__ = ["Datasets"]
+
+
+class Datasets:
+    def __init__(self, db: Database, data_dir: Path) -> None:
+        self.db = db
+        self.root = data_dir / "datasets"
+        self.root.mkdir(parents=True, exist_ok=True)
+
+    def create(self, kind: str, owner: User, source_id: str) -> dict:
+        ds_id = new_id("ds")
+        path = self.root / f"{ds_id}.zarr"
+        row = {"id": ds_id, "kind": kind, "path": str(path), "owner": owner.name,
+               "owner_id": owner.id, "source_id": source_id, "created_utc": utc_now()}
+        self.db.execute("INSERT INTO datasets(id, kind, path, owner, owner_id, source_id, "
+                        "created_utc) VALUES (:id, :kind, :path, :owner, :owner_id, "
+                        ":source_id, :created_utc)", row)
+        return row
+
+    def row(self, ds_id: str) -> dict:
+        r = self.db.one("SELECT * FROM datasets WHERE id = ?", (ds_id,))
+        if r is None:
+            raise NotFound(f"no dataset {ds_id!r}")
+        return r
+
+    def list_rows(self) -> list[dict]:
+        return self.db.all("SELECT * FROM datasets ORDER BY created_utc")
+
+    def public(self, r: dict) -> dict:
+        """The dataset's description from its row and its store."""
+        out = {k: r[k] for k in ("id", "kind", "owner", "created_utc", "source_id")}
+        path = Path(r["path"])
+        if not path.exists():
+            return {**out, "complete": False, "n_records": 0}
+        try:
+            if r["kind"] == "acquisition":
+                from storage import open_acquisition
+
+                a = open_acquisition(path)
+                out.update(resolution_s=a.resolution_s, exposure_s=a.exposure_s,
+                           n_records=a.n_records, complete=a.complete)
+            else:
+                from storage import open_scan
+
+                s = open_scan(path)
+                out.update(resolution_s=s.resolution_s, exposure_s=s.dwell_time_s,
+                           n_records=int(s.offsets[s.pixels_done]) if s.pixels_done else 0,
+                           complete=s.complete, nx=s.nx, ny=s.ny, pixels_done=s.pixels_done)
+        except StorageError as exc:
+            out.update(complete=False, n_records=0, error=str(exc).splitlines()[0])
+        return out
+
+    def delete(self, ds_id: str, user: User, busy: set[str]) -> None:
+        r = self.row(ds_id)
+        if r["owner_id"] != user.id and user.role != "admin":
+            raise PermissionDenied(f"dataset {ds_id} belongs to {r['owner']!r}")
+        if ds_id in busy:
+            raise Conflict(f"dataset {ds_id} is in use (being written or by a queued job)")
+        shutil.rmtree(r["path"], ignore_errors=True)
+        self.db.execute("DELETE FROM datasets WHERE id = ?", (ds_id,))
+
+    def ticks(self, ds_id: str, fmt: str, pixel: int | None, channel: int | None) -> bytes:
+        """The photons of an acquisition (or of one scan pixel) as ``.npy`` or ``.ptu``."""
+        import numpy as np
+
+        r = self.row(ds_id)
+        if fmt not in ("npy", "ptu"):
+            raise InputError(f"format must be 'npy' or 'ptu', got {fmt!r}")
+        path = Path(r["path"])
+        if not path.exists():
+            raise NotFound(f"dataset {ds_id} has no data yet")
+        chans = None
+        if r["kind"] == "acquisition":
+            from storage import open_acquisition
+
+            if pixel is not None:
+                raise InputError(f"dataset {ds_id} is an acquisition: drop pixel=")
+            a = open_acquisition(path)
+            ticks, chans = a.read_ticks(), a.read_channels()
+            if channel is not None:
+                keep = chans == channel
+                ticks, chans = ticks[keep], chans[keep]
+            q, exposure = a.resolution_s, a.exposure_s
+        else:
+            from storage import open_scan
+
+            s = open_scan(path)
+            if pixel is None:
+                raise InputError(f"dataset {ds_id} is a {s.nx}x{s.ny} scan: give pixel=INDEX")
+            if not 0 <= pixel < s.pixels_done:
+                raise InputError(f"pixel {pixel} not acquired (0..{s.pixels_done - 1} are)")
+            ticks, q, exposure = s.pixel_ticks(pixel), s.resolution_s, s.dwell_time_s
+        if fmt == "npy":
+            buf = io.BytesIO()
+            np.save(buf, np.ascontiguousarray(ticks, dtype=np.int64), allow_pickle=False)
+            return buf.getvalue()
+        from storage import write_ptu
+
+        with tempfile.TemporaryDirectory() as tmp:
+            out = Path(tmp) / "ticks.ptu"
+            ch = None if chans is None else np.minimum(chans, 4)
+            write_ptu(out, ticks, q, channels=ch, exposure_s=exposure,
+                      comment=f"fluxprobe dataset {ds_id}")
+            return out.read_bytes()

@@ -1,0 +1,94 @@
+"""Our exception tree → HTTP status codes, in one place (STYLE 8).
+
+Every error answer has the body ``{"detail": one line, "error": class name,
+"estimate"?: {...}}``; :mod:`client.http` maps ``error`` back to the same class.
+"""
+
+from __future__ import annotations
+
+import logging
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from client.errors import ApiError
+from probing.errors import (
+    Cancelled,
+    DeviceDisconnected,
+    DeviceError,
+    DeviceTimeout,
+    FluxprobeError,
+    InputError,
+    NumericalError,
+    StorageError,
+)
+
+__all__ = ["status_of", "install_handlers"]
+
+log = logging.getLogger(__name__)
+
+#: most specific first
+STATUS: list[tuple[type[BaseException], int]] = [
+    (ApiError, 0),  # its own status_code
+    (InputError, 422),
+    (NumericalError, 422),
+    (Cancelled, 409),
+    (DeviceTimeout, 504),
+    (DeviceDisconnected, 503),
+    (DeviceError, 503),
+    (StorageError, 500),
+    (FluxprobeError, 500),
+]
+
+
+def status_of(exc: BaseException) -> int:
+    for cls, code in STATUS:
+        if isinstance(exc, cls):
+            return code or int(getattr(exc, "status_code", 500))
+    return 500
+
+
+def _line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
+def _body(exc: BaseException, detail: str | None = None) -> dict:
+    body = {"detail": detail or _line(exc), "error": type(exc).__name__}
+    est = getattr(exc, "estimate", None)
+    if est is not None:
+        body["estimate"] = est
+    return body
+
+
+def install_handlers(app: FastAPI) -> None:
+    @app.exception_handler(FluxprobeError)
+    async def _ours(request: Request, exc: FluxprobeError):
+        code = status_of(exc)
+        if code >= 500:
+            log.warning("%s %s -> %d: %s", request.method, request.url.path, code, _line(exc))
+        return JSONResponse(_body(exc), status_code=code)
+
+    @app.exception_handler(RequestValidationError)
+    async def _validation(request: Request, exc: RequestValidationError):
+        parts = []
+        for e in exc.errors():
+            loc = ".".join(str(p) for p in e.get("loc", ()) if p != "body")
+            parts.append(f"{loc}: {e.get('msg')}" if loc else str(e.get("msg")))
+        return JSONResponse({"detail": "invalid request: " + "; ".join(parts),
+                             "error": "InputError"}, status_code=422)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http(request: Request, exc: StarletteHTTPException):
+        name = {401: "AuthenticationError", 403: "PermissionDenied", 404: "NotFound",
+                405: "ApiError", 409: "Conflict"}.get(exc.status_code, "ApiError")
+        return JSONResponse({"detail": str(exc.detail), "error": name},
+                            status_code=exc.status_code, headers=getattr(exc, "headers", None))
+
+    @app.exception_handler(Exception)
+    async def _other(request: Request, exc: Exception):
+        log.exception("unhandled error in %s %s", request.method, request.url.path)
+        return JSONResponse({"detail": f"internal error ({type(exc).__name__})",
+                             "error": "ServerError"}, status_code=500)

@@ -1,0 +1,390 @@
+"""The shared job queue: persisted in SQLite, fair between users, executed on Dask.
+
+Order.  The next job is chosen round-robin across users — the user served longest ago
+(never served first; ties: the user whose oldest job is oldest) — and within that user by
+``priority`` (higher first), then age.  So one user's hundred jobs do not starve another
+user's one: :func:`fair_order` projects the whole order for ``GET /queue``.
+
+Persistence.  Jobs are rows in ``jobs``; a job that was running when the daemon stopped
+is queued again at start-up (its partial work is discarded), so a restart loses no queued
+or finished job.  Results are a results store (``storage.write_results``, with
+provenance) plus the RESULT.json-form answer in ``<data_dir>/results``.
+
+Execution.  :class:`JobRunner` submits :func:`server.tasks.run_probe_job` to a Dask
+cluster (an in-process ``LocalCluster`` by default, ``dask_scheduler_address`` for an
+external one) and awaits it without blocking the event loop; cancellation sets a Dask
+``Event`` the task polls, progress comes back through a Dask ``Variable``.
+
+Limits.  :func:`estimate` sizes a request before it is queued; more than
+``max_frequencies`` or ``max_runtime_s`` is refused with 422 and the estimate.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import math
+from pathlib import Path
+
+from client.errors import Conflict, LimitExceeded, NotFound, PermissionDenied
+from probing.errors import AliasingError, Cancelled, InputError
+
+from .auth import User
+from .datasets import Datasets
+from .db import Database, loads, new_id, utc_now
+from .settings import Settings
+
+__all__ = ["JobQueue", "JobRunner", "fair_order", "estimate"]
+
+log = logging.getLogger(__name__)
+
+FINAL = ("done", "failed", "cancelled")
+
+
+def fair_order(queued: list[dict], last_served: dict[str, int]) -> list[dict]:
+    """Project the execution order of ``queued`` jobs (rows with user_id, priority, seq).
+
+    ``last_served`` maps a user id to the start counter of that user's latest job.
+    """
+    per_user: dict[str, list[dict]] = {}
+    for j in sorted(queued, key=lambda j: (-j["priority"], j["seq"])):
+        per_user.setdefault(j["user_id"], []).append(j)
+    served = dict(last_served)
+    counter = max(served.values(), default=0)
+    order = []
+    while per_user:
+        u = min(per_user, key=lambda u: (served.get(u, -1), min(j["seq"] for j in per_user[u])))
+        order.append(per_user[u].pop(0))
+        counter += 1
+        served[u] = counter
+        if not per_user[u]:
+            del per_user[u]
+    return order
+
+
+def estimate(settings: Settings, ds: dict, body: dict) -> dict:
+    """Frequencies, pixels, photons and a runtime estimate of a probe job.
+
+    Raises
+    ------
+    InputError, PlanError, AliasingError
+        A malformed request (422).
+    LimitExceeded
+        The job would exceed ``max_frequencies`` or ``max_runtime_s`` (422, with the
+        estimate).
+    """
+    from probing.plan import DEFAULT_STEP_FACTOR, parse_band
+
+    q, w = ds.get("resolution_s"), ds.get("exposure_s")
+    if not q or not w:
+        raise InputError(f"dataset {ds['id']} has no data yet")
+    bands, freqs = body.get("bands"), body.get("frequencies_hz")
+    if bool(bands) == bool(freqs):
+        raise InputError("give either bands (e.g. '3e6:10e9@0.1') or frequencies_hz")
+    nyq = 1 / (2 * q)
+    if freqs:
+        bad = [f for f in freqs if not (math.isfinite(f) and 0 < f <= nyq)]
+        if bad:
+            raise AliasingError(f"frequency {bad[0]!r} Hz is not in (0, 1/(2Q) = {nyq:.6g} Hz]")
+        per = len(freqs)
+    else:
+        per = 0
+        for text in bands:
+            spec = parse_band(text)
+            win = min(spec.window_s or w, w)
+            if not 0 <= spec.fmin_hz <= spec.fmax_hz:
+                raise InputError(f"band {text!r}: need 0 <= FMIN <= FMAX")
+            if spec.fmax_hz > nyq:
+                raise AliasingError(f"band {text!r}: FMAX {spec.fmax_hz:.6g} Hz exceeds the "
+                                    f"Nyquist limit 1/(2Q) = {nyq:.6g} Hz (Proposition 2)")
+            step = spec.step_hz or float(DEFAULT_STEP_FACTOR) / win
+            per += int((spec.fmax_hz - spec.fmin_hz) // step) + 1
+    if ds["kind"] == "scan":
+        pixels = body.get("pixels")
+        done = ds.get("pixels_done") or 0
+        if pixels:
+            bad = [i for i in pixels if not 0 <= i < done]
+            if bad:
+                raise InputError(f"pixel {bad[0]} not acquired (0..{done - 1} are)")
+        n_pix = len(pixels) if pixels else done
+        if n_pix == 0:
+            raise InputError(f"dataset {ds['id']} has no acquired pixels yet")
+    else:
+        if body.get("pixels"):
+            raise InputError(f"dataset {ds['id']} is an acquisition: drop pixels")
+        n_pix = 1
+    photons = int(ds.get("n_records") or 0)
+    n = per * n_pix
+    if freqs:
+        runtime = photons * per / settings.estimate_rate_photon_freq_per_s
+    else:
+        runtime = n / settings.estimate_rate_freq_per_s \
+            + photons * len(bands) / 1e7
+    est = {"n_frequencies": int(n), "n_pixels": int(n_pix), "n_photons": photons,
+           "runtime_s": float(runtime)}
+    if n > settings.max_frequencies:
+        raise LimitExceeded(f"job needs {n:.3g} frequencies ({n_pix} pixel(s) x {per:.3g}), "
+                            f"more than the limit of {settings.max_frequencies:.3g}; "
+                            f"estimated {runtime:.3g} s", estimate=est)
+    if runtime > settings.max_runtime_s:
+        raise LimitExceeded(f"job would run an estimated {runtime:.3g} s, more than the limit "
+                            f"of {settings.max_runtime_s:.3g} s", estimate=est)
+    return est
+
+
+class JobQueue:
+    """Jobs in the database: create, order, cancel, describe."""
+
+    def __init__(self, db: Database, datasets: Datasets, settings: Settings) -> None:
+        self.db = db
+        self.datasets = datasets
+        self.settings = settings
+        self.results_dir = settings.data_dir / "results"
+        self.results_dir.mkdir(parents=True, exist_ok=True)
+
+    def recover(self) -> int:
+        """Queue again the jobs that were running when the daemon stopped."""
+        return self.db.execute("UPDATE jobs SET state = 'queued', progress = 0, "
+                               "started_utc = NULL WHERE state = 'running'")
+
+    def create(self, user: User, body: dict) -> dict:
+        ds_row = self.datasets.row(body["dataset_id"])
+        ds = self.datasets.public(ds_row)
+        est = estimate(self.settings, ds, body)
+        row = {"id": new_id("job"), "kind": body.get("kind", "probe"), "state": "queued",
+               "user": user.name, "user_id": user.id, "priority": int(body.get("priority", 0)),
+               "dataset_id": ds_row["id"], "params_json": json.dumps(body),
+               "estimate_json": json.dumps(est), "seq": self.db.next_seq("jobs"),
+               "created_utc": utc_now()}
+        self.db.execute("INSERT INTO jobs(id, kind, state, user, user_id, priority, dataset_id, "
+                        "params_json, estimate_json, seq, created_utc) VALUES (:id, :kind, "
+                        ":state, :user, :user_id, :priority, :dataset_id, :params_json, "
+                        ":estimate_json, :seq, :created_utc)", row)
+        return self.row(row["id"])
+
+    def row(self, job_id: str) -> dict:
+        r = self.db.one("SELECT * FROM jobs WHERE id = ?", (job_id,))
+        if r is None:
+            raise NotFound(f"no job {job_id!r}")
+        return r
+
+    def _last_served(self) -> dict[str, int]:
+        rows = self.db.all("SELECT user_id, MAX(start_seq) AS s FROM jobs "
+                           "WHERE start_seq IS NOT NULL GROUP BY user_id")
+        return {r["user_id"]: int(r["s"]) for r in rows}
+
+    def ordered(self) -> list[dict]:
+        return fair_order(self.db.all("SELECT * FROM jobs WHERE state = 'queued'"),
+                          self._last_served())
+
+    def next(self) -> dict | None:
+        order = self.ordered()
+        return order[0] if order else None
+
+    def mark_started(self, job_id: str) -> None:
+        seq = int(self.db.get_meta("start_seq", 0)) + 1
+        self.db.set_meta("start_seq", seq)
+        self.db.execute("UPDATE jobs SET state = 'running', started_utc = ?, start_seq = ?, "
+                        "progress = 0 WHERE id = ?", (utc_now(), seq, job_id))
+
+    def finish(self, job_id: str, state: str, *, error: str | None = None,
+               result_store: str | None = None) -> None:
+        self.db.execute("UPDATE jobs SET state = ?, error = ?, result_store = ?, "
+                        "finished_utc = ?, progress = CASE WHEN ? = 'done' THEN 1 ELSE "
+                        "progress END WHERE id = ?",
+                        (state, error, result_store, utc_now(), state, job_id))
+
+    def set_progress(self, job_id: str, progress: float) -> None:
+        self.db.execute("UPDATE jobs SET progress = ? WHERE id = ? AND state = 'running'",
+                        (float(progress), job_id))
+
+    def cancel_queued(self, r: dict, user: User) -> bool:
+        if r["user_id"] != user.id and user.role != "admin":
+            raise PermissionDenied(f"job {r['id']} belongs to {r['user']!r}")
+        if r["state"] in FINAL:
+            raise Conflict(f"job {r['id']} is already {r['state']}")
+        n = self.db.execute("UPDATE jobs SET state = 'cancelled', finished_utc = ? "
+                            "WHERE id = ? AND state = 'queued'", (utc_now(), r["id"]))
+        return n > 0
+
+    def busy_datasets(self) -> set[str]:
+        return {r["dataset_id"] for r in
+                self.db.all("SELECT dataset_id FROM jobs WHERE state IN ('queued', 'running')")}
+
+    def public(self, r: dict, *, with_result: bool = False) -> dict:
+        out = {k: r[k] for k in ("id", "kind", "state", "progress", "user", "priority",
+                                 "dataset_id", "created_utc", "started_utc", "finished_utc",
+                                 "error", "result_store")}
+        out["estimate"] = loads(r["estimate_json"])
+        if r["result_store"]:
+            out["result_store"] = Path(r["result_store"]).name
+        if with_result and r["state"] == "done":
+            js = self.results_dir / f"{r['id']}.json"
+            try:
+                out["result"] = json.loads(js.read_text())
+            except (OSError, ValueError):
+                out["result"] = None
+        return out
+
+    def history(self, limit: int) -> list[dict]:
+        rows = self.db.all("SELECT * FROM jobs WHERE state IN ('done', 'failed', 'cancelled') "
+                           "ORDER BY finished_utc DESC LIMIT ?", (int(limit),))
+        return [self.public(r) for r in rows]
+
+    @property
+    def paused(self) -> bool:
+        return bool(self.db.get_meta("queue_paused", False))
+
+    def set_paused(self, paused: bool) -> None:
+        self.db.set_meta("queue_paused", bool(paused))
+
+
+class JobRunner:
+    """Takes jobs from the queue in fair order and runs them on Dask."""
+
+    def __init__(self, queue: JobQueue, settings: Settings, hub) -> None:
+        self.queue = queue
+        self.settings = settings
+        self.hub = hub
+        self.client = None
+        self.cluster = None
+        self.running: dict[str, asyncio.Task] = {}
+        self._cancel_requested: set[str] = set()
+        self._wake = asyncio.Event()
+        self._task: asyncio.Task | None = None
+
+    async def start(self) -> None:
+        from distributed import Client, LocalCluster
+
+        s = self.settings
+        if s.dask_scheduler_address:
+            self.client = await Client(s.dask_scheduler_address, asynchronous=True)
+        else:
+            self.cluster = await LocalCluster(
+                n_workers=s.dask_workers, threads_per_worker=s.dask_threads_per_worker,
+                processes=s.dask_processes, asynchronous=True, dashboard_address=None)
+            self.client = await Client(self.cluster, asynchronous=True)
+        n = self.queue.recover()
+        if n:
+            log.info("%d interrupted job(s) queued again", n)
+        self._task = asyncio.create_task(self._loop(), name="jobs")
+
+    async def stop(self) -> None:
+        if self._task is not None:
+            self._task.cancel()
+        for t in list(self.running.values()):
+            t.cancel()
+        await asyncio.gather(*(t for t in [self._task, *self.running.values()] if t),
+                             return_exceptions=True)
+        self.queue.recover()  # running → queued: they run again after a restart
+        if self.client is not None:
+            await self.client.close()
+        if self.cluster is not None:
+            await self.cluster.close()
+
+    def wake(self) -> None:
+        self._wake.set()
+
+    async def cancel(self, job_id: str, user: User) -> dict:
+        r = self.queue.row(job_id)
+        if r["state"] == "running":
+            if r["user_id"] != user.id and user.role != "admin":
+                raise PermissionDenied(f"job {job_id} belongs to {r['user']!r}")
+            self._cancel_requested.add(job_id)
+            from distributed import Event
+
+            await Event(f"cancel-{job_id}", client=self.client).set()
+        elif self.queue.cancel_queued(r, user):
+            self._publish(job_id)
+        return self.queue.public(self.queue.row(job_id))
+
+    def _publish(self, job_id: str) -> None:
+        r = self.queue.row(job_id)
+        self.hub.publish("job", {"type": "job", "id": job_id, "state": r["state"],
+                                 "progress": r["progress"], "user": r["user"],
+                                 "error": r["error"]}, key=f"job:{job_id}")
+
+    async def _loop(self) -> None:
+        while True:
+            try:
+                await asyncio.wait_for(self._wake.wait(), 1.0)
+            except asyncio.TimeoutError:
+                pass
+            self._wake.clear()
+            while not self.queue.paused and len(self.running) < self.settings.max_running_jobs:
+                r = self.queue.next()
+                if r is None:
+                    break
+                self.queue.mark_started(r["id"])
+                self._publish(r["id"])
+                self.running[r["id"]] = asyncio.create_task(self._run(r), name=r["id"])
+
+    async def _run(self, r: dict) -> None:
+        from distributed import Variable
+
+        from .tasks import run_probe_job
+
+        job_id = r["id"]
+        try:
+            ds = self.queue.datasets.row(r["dataset_id"])
+            body = loads(r["params_json"])
+            est = loads(r["estimate_json"]) or {}
+            per = max(1, est.get("n_frequencies", 1) // max(1, est.get("n_pixels", 1)))
+            spec = {"kind": ds["kind"], "path": ds["path"], "bands": body.get("bands"),
+                    "frequencies_hz": body.get("frequencies_hz"), "alpha": body.get("alpha"),
+                    "dead_time_s": body.get("dead_time_s"), "pixels": body.get("pixels"),
+                    "channel": body.get("channel"), "n_per_pixel": per,
+                    "max_frequencies": self.settings.max_frequencies,
+                    "result_dir": str(self.queue.results_dir),
+                    "cancel_event": f"cancel-{job_id}", "progress_var": f"progress-{job_id}",
+                    "provenance": {"job_id": job_id, "user": r["user"], "parameters": body,
+                                   "input": ds["path"], "dataset_id": ds["id"],
+                                   "submitted_utc": r["created_utc"]}}
+            fut = self.client.submit(run_probe_job, job_id, spec, pure=False, key=job_id)
+            waiter = asyncio.ensure_future(fut)
+            var = Variable(f"progress-{job_id}", client=self.client)
+            while True:
+                done, _ = await asyncio.wait({waiter}, timeout=0.3)
+                if done:
+                    break
+                try:
+                    d, t = await var.get(timeout=0.05)
+                    if t:
+                        self.queue.set_progress(job_id, min(1.0, d / t))
+                        self._publish(job_id)
+                except Exception:
+                    pass
+                if job_id in self._cancel_requested:
+                    try:
+                        await asyncio.wait_for(asyncio.shield(waiter),
+                                               self.settings.cancel_grace_s)
+                    except Exception:
+                        pass
+                    if not waiter.done():
+                        await fut.cancel()
+                        raise Cancelled("job cancelled (stopped waiting for the worker)")
+            summary = waiter.result()
+            self.queue.finish(job_id, "done", result_store=summary["result_store"])
+            log.info("job %s done: %d pixel(s), %d components in %.2f s", job_id,
+                     summary["n_pixels"], summary["n_components"], summary["runtime_s"])
+        except asyncio.CancelledError:
+            raise  # daemon stopping: stays 'running', queued again at start-up
+        except Cancelled:
+            self.queue.finish(job_id, "cancelled", error="cancelled by the user")
+        except Exception as exc:
+            if job_id in self._cancel_requested:
+                self.queue.finish(job_id, "cancelled", error="cancelled by the user")
+            else:
+                line = (str(exc).strip().splitlines() or [""])[0]
+                log.warning("job %s failed: %s: %s", job_id, type(exc).__name__, line)
+                self.queue.finish(job_id, "failed", error=f"{type(exc).__name__}: {line}")
+        finally:
+            self.running.pop(job_id, None)
+            self._cancel_requested.discard(job_id)
+        self._publish(job_id)
+        self._wake.set()
+        try:
+            await Variable(f"progress-{job_id}", client=self.client).delete()
+        except Exception:
+            pass

@@ -1,0 +1,50 @@
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from client.schemas import JobCreate, JobPublic, QueuePublic, QueueUpdate
+
+from ..deps import Admin, Analyst, AppStateDep
+
+router = APIRouter(tags=["jobs"])
+
+
+@router.post("/jobs", response_model=JobPublic, status_code=201, operation_id="submit_job")
+def submit_job(body: JobCreate, user: Analyst, fp: AppStateDep) -> dict:
+    """Queue a probing job; refused with 422 and an estimate when over the limits."""
+    row = fp.queue.create(user, body.model_dump())
+    fp.runner.wake()
+    return fp.queue.public(row)
+
+
+@router.get("/jobs/{job_id}", response_model=JobPublic, operation_id="get_job")
+def get_job(job_id: str, user: Analyst, fp: AppStateDep) -> dict:
+    return fp.queue.public(fp.queue.row(job_id), with_result=True)
+
+
+@router.delete("/jobs/{job_id}", response_model=JobPublic, operation_id="cancel_job")
+async def cancel_job(job_id: str, user: Analyst, fp: AppStateDep) -> dict:
+    """Cancel a queued or running job (its owner or an admin)."""
+    return await fp.runner.cancel(job_id, user)
+
+
+@router.get("/queue", response_model=QueuePublic, operation_id="get_queue")
+def get_queue(user: Analyst, fp: AppStateDep) -> dict:
+    """Running jobs, then queued ones in the order they will run, with their owners."""
+    running = fp.db.all("SELECT * FROM jobs WHERE state = 'running' ORDER BY start_seq")
+    return {"paused": fp.queue.paused, "running": [fp.queue.public(r) for r in running],
+            "queued": [fp.queue.public(r) for r in fp.queue.ordered()]}
+
+
+@router.patch("/queue", response_model=QueuePublic, operation_id="update_queue")
+def update_queue(body: QueueUpdate, user: Admin, fp: AppStateDep) -> dict:
+    """Pause or resume starting jobs (persisted; running jobs go on)."""
+    fp.queue.set_paused(body.paused)
+    fp.runner.wake()
+    return get_queue(user, fp)
+
+
+@router.get("/history", response_model=list[JobPublic], operation_id="get_history")
+def get_history(user: Analyst, fp: AppStateDep, limit: int = 100) -> list[dict]:
+    """Finished jobs (done, failed, cancelled), newest first."""
+    return fp.queue.history(limit)

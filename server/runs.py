@@ -1,0 +1,340 @@
+"""Acquisitions and scans: the hardware queue, driven through the device worker.
+
+A run (``kind`` acquisition or scan) is a row in ``runs``; runs use the devices one at a
+time in the order they were created.  The worker streams photons into a dataset store and
+reports progress as events; this module keeps the rows and the WebSocket feeds current.
+
+States: ``queued → running ⇄ paused → complete | failed | aborted``; ``interrupted`` is a
+scan stopped by a daemon shutdown.  On start-up every scan that was ``running``,
+``paused``-by-restart or ``interrupted`` is queued again and *resumes from its last
+completed pixel* (``ScanWriter.resume``); an acquisition that was running when the daemon
+died is marked failed (its store keeps every photon up to the last flush).  A scan that
+failed (e.g. the device worker crashed) can be resumed the same way.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import math
+from pathlib import Path
+
+from client.errors import Conflict, NotFound
+from probing.errors import InputError
+
+from .auth import User
+from .datasets import Datasets
+from .db import Database, loads, new_id, utc_now
+from .devices import DeviceManager
+
+__all__ = ["RunManager", "check_exposure"]
+
+log = logging.getLogger(__name__)
+
+ACTIVE = ("running", "paused")
+PREVIEW_MAX = 64  # per-pixel counts preview on the WebSocket: at most 64 x 64
+
+
+def check_exposure(seconds: float, what: str) -> None:
+    """The TDC measures whole milliseconds (1 ms .. 100 h)."""
+    ms = seconds * 1000
+    if not math.isfinite(ms) or ms < 1 or abs(ms - round(ms)) > 1e-6 * max(1.0, ms):
+        raise InputError(f"{what} must be a whole number of milliseconds >= 1 ms, got {seconds!r}")
+    if ms > 360_000_000:
+        raise InputError(f"{what} of {seconds:g} s exceeds the TDC's 100 h")
+
+
+class RunManager:
+    def __init__(self, db: Database, datasets: Datasets, devices: DeviceManager, hub) -> None:
+        self.db = db
+        self.datasets = datasets
+        self.devices = devices
+        self.hub = hub
+        self.current: str | None = None
+        self.live: dict[str, dict] = {}
+        self._wake = asyncio.Event()
+        self._done: dict[str, asyncio.Event] = {}
+        self._task: asyncio.Task | None = None
+        self._stopping = False
+
+    # --- lifecycle -----------------------------------------------------------------------
+    def recover(self) -> None:
+        """After a restart: queue interrupted scans again, fail running acquisitions."""
+        for r in self.db.all("SELECT id, kind, state FROM runs WHERE state IN "
+                             "('running', 'paused', 'interrupted')"):
+            if r["kind"] == "scan":
+                self.db.execute("UPDATE runs SET state = 'queued' WHERE id = ?", (r["id"],))
+                log.info("scan %s will resume from its last completed pixel", r["id"])
+            else:
+                self.db.execute("UPDATE runs SET state = 'failed', error = ?, finished_utc = ? "
+                                "WHERE id = ?", ("interrupted by a daemon restart; the store "
+                                                 "keeps every photon up to its last flush",
+                                                 utc_now(), r["id"]))
+
+    def start(self) -> None:
+        self.recover()
+        self._task = asyncio.create_task(self._loop(), name="runs")
+
+    async def stop(self) -> None:
+        self._stopping = True
+        cur = self.current
+        if cur is not None:
+            try:
+                await self.devices.call("control", run_id=cur, action="interrupt",
+                                        timeout_s=5)
+                ev = self._done.get(cur)
+                if ev is not None:
+                    await asyncio.wait_for(ev.wait(), 12)
+            except Exception as exc:
+                log.warning("interrupting %s: %s", cur, exc)
+        if self._task is not None:
+            self._task.cancel()
+            try:
+                await self._task
+            except (asyncio.CancelledError, Exception):
+                pass
+
+    # --- requests ----------------------------------------------------------------------
+    def create(self, kind: str, user: User, params: dict) -> dict:
+        if kind == "acquisition":
+            check_exposure(params["exposure_s"], "exposure_s")
+        else:
+            check_exposure(params["dwell_time_s"], "dwell_time_s")
+            if params["nx"] * params["ny"] > 10**6:
+                raise InputError(f"{params['nx']} x {params['ny']} pixels is more than 10^6")
+        row = {"id": new_id("acq" if kind == "acquisition" else "scan"), "kind": kind,
+               "state": "queued", "owner": user.name, "owner_id": user.id,
+               "params_json": json.dumps(params), "seq": self.db.next_seq("runs"),
+               "created_utc": utc_now()}
+        self.db.execute("INSERT INTO runs(id, kind, state, owner, owner_id, params_json, seq, "
+                        "created_utc) VALUES (:id, :kind, :state, :owner, :owner_id, "
+                        ":params_json, :seq, :created_utc)", row)
+        self._wake.set()
+        return self.public(self.row(row["id"], kind))
+
+    def row(self, run_id: str, kind: str | None = None) -> dict:
+        r = self.db.one("SELECT * FROM runs WHERE id = ?", (run_id,))
+        if r is None or (kind is not None and r["kind"] != kind):
+            raise NotFound(f"no {kind or 'run'} {run_id!r}")
+        return r
+
+    def list(self, kind: str) -> list[dict]:
+        return [self.public(r) for r in
+                self.db.all("SELECT * FROM runs WHERE kind = ? ORDER BY seq", (kind,))]
+
+    def busy_datasets(self) -> set[str]:
+        rows = self.db.all("SELECT dataset_id FROM runs WHERE state IN "
+                           "('queued', 'running', 'paused') AND dataset_id IS NOT NULL")
+        return {r["dataset_id"] for r in rows}
+
+    def public(self, r: dict) -> dict:
+        p = loads(r["params_json"])
+        out = {k: r[k] for k in ("id", "state", "owner", "dataset_id", "error", "created_utc",
+                                 "started_utc", "finished_utc")}
+        live = self.live.get(r["id"], {})
+        if r["kind"] == "acquisition":
+            out["exposure_s"] = p["exposure_s"]
+            n = live.get("n_records")
+            if n is None and r["dataset_id"]:
+                n = self._store_records(r["dataset_id"])
+            out["n_records"] = int(n or 0)
+            return out
+        n_pix = p["nx"] * p["ny"]
+        counts = self._store_counts(r["dataset_id"]) if r["dataset_id"] else []
+        done = len(counts)
+        out.update(nx=p["nx"], ny=p["ny"], n_pixels=n_pix, dwell_time_s=p["dwell_time_s"],
+                   pattern=p.get("pattern", "raster"), pixels_done=done, counts=counts,
+                   progress=done / n_pix,
+                   current_pixel=done if r["state"] == "running" and done < n_pix else None)
+        return out
+
+    def _store_records(self, ds_id: str) -> int:
+        try:
+            from storage import open_acquisition
+
+            return open_acquisition(self.datasets.row(ds_id)["path"]).n_records
+        except Exception:
+            return 0
+
+    def _store_counts(self, ds_id: str) -> list[int]:
+        try:
+            from storage import open_scan
+
+            s = open_scan(self.datasets.row(ds_id)["path"])
+            return [int(c) for c in s.counts[: s.pixels_done]]
+        except Exception:
+            return []
+
+    async def control(self, run_id: str, kind: str, action: str, user: User) -> dict:
+        """stop (acquisitions), pause / resume / abort (scans)."""
+        r = self.row(run_id, kind)
+        state = r["state"]
+        if action in ("stop", "abort"):
+            if state == "queued" or (state in ("failed", "interrupted") and action == "abort"):
+                self._set(run_id, "aborted", finished=True)
+            elif state in ACTIVE:
+                await self.devices.call("control", run_id=run_id, action=action)
+            else:
+                raise Conflict(f"{kind} {run_id} is {state}")
+        elif action == "pause":
+            if state != "running":
+                raise Conflict(f"{kind} {run_id} is {state}, not running")
+            await self.devices.call("control", run_id=run_id, action="pause")
+        elif action == "resume":
+            if state == "paused" and self.current == run_id:
+                await self.devices.call("control", run_id=run_id, action="resume")
+            elif state in ("failed", "interrupted", "paused") and kind == "scan":
+                self.db.execute("UPDATE runs SET state = 'queued', error = NULL, "
+                                "finished_utc = NULL WHERE id = ?", (run_id,))
+                self._wake.set()
+            else:
+                raise Conflict(f"{kind} {run_id} is {state}; nothing to resume")
+        return self.public(self.row(run_id))
+
+    # --- the hardware loop ---------------------------------------------------------------
+    def _set(self, run_id: str, state: str, *, error: str | None = None,
+             finished: bool = False, started: bool = False) -> None:
+        sets, vals = ["state = ?"], [state]
+        if error is not None or state in ("running", "complete"):
+            sets.append("error = ?")
+            vals.append(error)
+        if finished:
+            sets.append("finished_utc = ?")
+            vals.append(utc_now())
+        if started:
+            sets.append("started_utc = COALESCE(started_utc, ?)")
+            vals.append(utc_now())
+        self.db.execute(f"UPDATE runs SET {', '.join(sets)} WHERE id = ?", (*vals, run_id))
+        r = self.row(run_id)
+        self.hub.publish("run", {"type": "run", "id": run_id, "kind": r["kind"],
+                                 "state": state, "error": error}, key=None)
+
+    async def _loop(self) -> None:
+        while not self._stopping:
+            try:
+                await asyncio.wait_for(self._wake.wait(), 1.0)
+            except asyncio.TimeoutError:
+                pass
+            self._wake.clear()
+            if self.devices.state not in ("ready",):
+                continue
+            r = self.db.one("SELECT * FROM runs WHERE state = 'queued' ORDER BY seq LIMIT 1")
+            if r is None:
+                continue
+            try:
+                await self._execute(r)
+            except asyncio.CancelledError:
+                raise
+            except Exception as exc:  # never let one run stop the hardware queue
+                log.exception("run %s", r["id"])
+                self._set(r["id"], "failed", error=f"{type(exc).__name__}: {exc}",
+                          finished=True)
+            finally:
+                self.current = None
+            self._wake.set()
+
+    async def _execute(self, r: dict) -> None:
+        run_id, kind = r["id"], r["kind"]
+        p = loads(r["params_json"])
+        owner = User(r["owner_id"], r["owner"], "operator")
+        resume = False
+        if r["dataset_id"]:
+            ds = self.datasets.row(r["dataset_id"])
+            resume = kind == "scan" and Path(ds["path"]).exists()
+            if not resume and Path(ds["path"]).exists():
+                import shutil
+
+                shutil.rmtree(ds["path"])
+        else:
+            ds = self.datasets.create(kind, owner, run_id)
+            self.db.execute("UPDATE runs SET dataset_id = ? WHERE id = ?", (ds["id"], run_id))
+        done = asyncio.Event()
+        self._done[run_id] = done
+        self.current = run_id
+        self.live[run_id] = {"preview": {}}
+        self._set(run_id, "running", started=True)
+        try:
+            if kind == "acquisition":
+                await self.devices.call("acquire", run_id=run_id, path=ds["path"],
+                                        exposure_s=p["exposure_s"], channels=p.get("channels"),
+                                        position_deg=p.get("position_deg"))
+            else:
+                await self.devices.call("scan", run_id=run_id, path=ds["path"], params=p,
+                                        resume=resume)
+        except Exception as exc:
+            self._set(run_id, "failed", error=f"{type(exc).__name__}: {exc}", finished=True)
+            return
+        await done.wait()
+        self._done.pop(run_id, None)
+        self.live.pop(run_id, None)
+
+    # --- events from the worker (on the event loop) ------------------------------------
+    def on_event(self, ev: dict) -> None:
+        t = ev.get("type")
+        if t == "worker_crashed":
+            self._worker_crashed(ev)
+            return
+        run_id = ev.get("run_id")
+        if t == "rate":
+            self.hub.publish("rate", {"type": "rate", "run_id": run_id,
+                                      "channels_cps": ev["channels_cps"]}, key="rate")
+            return
+        live = self.live.get(run_id)
+        if t == "progress" and live is not None:
+            live["n_records"] = ev["n_records"]
+            self.hub.publish("acquisition", {"type": "acquisition_progress", **ev},
+                             key=f"acq:{run_id}")
+        elif t == "pixel" and live is not None:
+            live["preview"][ev["index"]] = ev["count"]
+            self.hub.publish("scan", self._scan_message(run_id, ev), key=f"scan:{run_id}")
+        elif t == "run":
+            state = ev["state"]
+            final = state in ("complete", "failed", "aborted", "interrupted")
+            if state == "interrupted" and not self._stopping:
+                state = "failed"
+            self._set(run_id, state, error=ev.get("error"), finished=final)
+            if final and run_id in self._done:
+                self._done[run_id].set()
+
+    def _scan_message(self, run_id: str, ev: dict) -> dict:
+        """Scan progress with a small per-pixel count preview (at most 64 x 64 bins)."""
+        r = self.row(run_id)
+        p = loads(r["params_json"])
+        nx, ny = p["nx"], p["ny"]
+        fx, fy = max(1, math.ceil(nx / PREVIEW_MAX)), max(1, math.ceil(ny / PREVIEW_MAX))
+        px, py = math.ceil(nx / fx), math.ceil(ny / fy)
+        grid = [[0] * px for _ in range(py)]
+        from storage import scan_order
+
+        ix, iy = scan_order(nx, ny, p.get("pattern", "raster"))
+        for i, c in self.live[run_id]["preview"].items():
+            grid[int(iy[i]) // fy][int(ix[i]) // fx] += c
+        return {"type": "scan_progress", "id": run_id, "pixels_done": ev["pixels_done"],
+                "n_pixels": ev["n_pixels"], "current_pixel": ev["index"] + 1,
+                "preview": {"nx": px, "ny": py, "counts": grid}}
+
+    def _worker_crashed(self, ev: dict) -> None:
+        cur = self.current
+        msg = f"device worker crashed (exit code {ev.get('exitcode')})"
+        if cur is not None:
+            r = self.row(cur)
+            hint = "; POST /scans/{id}/resume continues from the last completed pixel" \
+                .format(id=cur) if r["kind"] == "scan" else ""
+            self._set(cur, "failed", error=msg + hint, finished=True)
+            if cur in self._done:
+                self._done[cur].set()
+        self.hub.publish("devices", {"type": "devices", "state": "crashed", "detail": msg},
+                         key=None)
+        if ev.get("restart") and not self._stopping:
+            asyncio.get_running_loop().create_task(self._restart())
+
+    async def _restart(self) -> None:
+        try:
+            await self.devices.restart()
+        except Exception as exc:
+            log.error("device worker restart failed: %s", exc)
+        self.hub.publish("devices", {"type": "devices", "state": self.devices.state},
+                         key=None)
+        self._wake.set()
+

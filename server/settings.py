@@ -1,0 +1,135 @@
+"""The daemon's settings: one typed object, validated at start-up, passed in.
+
+Sources, highest first: keyword arguments (the ``fluxprobe serve`` options), environment
+variables ``FLUXPROBE_<FIELD>`` (nested fields as JSON, e.g.
+``FLUXPROBE_TDC='{"kind": "usb"}'``), the config file (JSON or YAML, the same field
+names; ``FLUXPROBE_CONFIG`` or ``config_file=``), the defaults.  Without any of them the
+daemon runs on the simulated lab (the fan scene) in ``./fluxprobe-data``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from pydantic import Field, field_validator
+from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
+
+from probing.errors import InputError
+
+__all__ = ["Settings", "load_settings"]
+
+
+class Settings(BaseSettings):
+    """Daemon settings (units in the names)."""
+
+    model_config = SettingsConfigDict(env_prefix="FLUXPROBE_", extra="forbid")
+
+    data_dir: Path = Field(Path("fluxprobe-data"), description="SQLite + stores live here")
+    host: str = "127.0.0.1"
+    port: int = Field(8765, ge=0, le=65535)
+    # devices (drivers.connect_tdc / connect_galvo configs)
+    tdc: dict[str, Any] = Field(default_factory=dict)
+    galvo: dict[str, Any] = Field(default_factory=dict)
+    tdc_settings: dict[str, Any] = Field(default_factory=dict)
+    lab_scene: str = Field("fan", description="simulated lab scene (name or file)")
+    sim_paced: bool = Field(True, description="simulated TDC paced in real time")
+    devices_enabled: bool = True
+    device_start_timeout_s: float = Field(60.0, gt=0)
+    device_call_timeout_s: float = Field(30.0, gt=0)
+    device_restart_after_crash: bool = True
+    flush_interval_s: float = Field(0.5, gt=0)
+    lease_ttl_s: float = Field(900.0, gt=0)
+    # jobs
+    dask_scheduler_address: str | None = Field(None, description="None: in-process cluster")
+    dask_processes: bool = False
+    dask_workers: int = Field(1, ge=1)
+    dask_threads_per_worker: int = Field(2, ge=1)
+    max_running_jobs: int = Field(1, ge=1)
+    max_frequencies: int = Field(10**10, ge=1, description="per job, all pixels")
+    estimate_rate_freq_per_s: float = Field(2e8, gt=0, description="for runtime estimates")
+    estimate_rate_photon_freq_per_s: float = Field(5e10, gt=0)
+    max_runtime_s: float = Field(24 * 3600.0, gt=0)
+    cancel_grace_s: float = Field(5.0, gt=0)
+    # websocket
+    ws_ticket_ttl_s: float = Field(30.0, gt=0)
+    ws_max_rate_hz: float = Field(10.0, gt=0, le=100)
+    ws_buffer_messages: int = Field(64, ge=4)
+    log_level: str = "INFO"
+
+    @field_validator("data_dir")
+    @classmethod
+    def _abs(cls, v: Path) -> Path:
+        return Path(v).expanduser().absolute()
+
+    @property
+    def db_path(self) -> Path:
+        return self.data_dir / "fluxprobe.db"
+
+
+class _FileSource(PydanticBaseSettingsSource):
+    def __init__(self, settings_cls, data: dict) -> None:
+        super().__init__(settings_cls)
+        self.data = data
+
+    def get_field_value(self, field, field_name):  # pragma: no cover - unused
+        return self.data.get(field_name), field_name, False
+
+    def __call__(self) -> dict[str, Any]:
+        return dict(self.data)
+
+
+def read_config_file(path: str | Path) -> dict:
+    """A JSON or YAML mapping of settings fields."""
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise InputError(f"cannot read config {str(p)!r}: {exc.strerror}") from None
+    try:
+        if p.suffix.lower() in (".yaml", ".yml"):
+            import yaml
+
+            data = yaml.safe_load(text)
+        else:
+            data = json.loads(text)
+    except Exception as exc:
+        first = (str(exc).splitlines() or [type(exc).__name__])[0]
+        raise InputError(f"config {str(p)!r} is not valid JSON/YAML: {first}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise InputError(f"config {str(p)!r} must be a mapping of settings")
+    return data
+
+
+def load_settings(config_file: str | Path | None = None, **overrides: Any) -> Settings:
+    """Settings from overrides > ``FLUXPROBE_*`` env > config file > defaults.
+
+    Raises
+    ------
+    InputError
+        Unreadable config or invalid values (one line naming the fields).
+    """
+    import os
+
+    from pydantic import ValidationError
+
+    path = config_file or os.environ.get("FLUXPROBE_CONFIG")
+    data = read_config_file(path) if path else {}
+    overrides = {k: v for k, v in overrides.items() if v is not None}
+
+    class _Settings(Settings):
+        @classmethod
+        def settings_customise_sources(cls, settings_cls, init_settings, env_settings,
+                                       dotenv_settings, file_secret_settings):
+            return (init_settings, env_settings, _FileSource(settings_cls, data))
+
+    try:
+        s = _Settings(**overrides)
+    except ValidationError as exc:
+        errs = "; ".join(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}"
+                         for e in exc.errors())
+        raise InputError(f"invalid settings: {errs}") from None
+    return Settings.model_construct(**s.model_dump())

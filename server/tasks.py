@@ -1,0 +1,159 @@
+"""The functions a Dask worker runs for a job (importable by any worker).
+
+A task reads its input store by path (the data dir must be shared with an external
+cluster), runs the probing engines, writes a results store (with provenance) and the
+RESULT.json-form answer next to it, and returns a small summary.  It polls the Dask
+``Event`` named ``cancel_event`` between sub-bands and pixels (raising
+:class:`~probing.errors.Cancelled`) and reports ``[done, total]`` in the Dask
+``Variable`` named ``progress_var``, at most a few times a second.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from pathlib import Path
+
+__all__ = ["run_probe_job"]
+
+_POLL_S = 0.25
+
+
+class _Signals:
+    def __init__(self, cancel_event: str | None, progress_var: str | None) -> None:
+        self.ev = self.var = None
+        if cancel_event or progress_var:
+            try:
+                from distributed import Event, Variable, get_client
+
+                client = get_client()
+                self.ev = Event(cancel_event, client=client) if cancel_event else None
+                self.var = Variable(progress_var, client=client) if progress_var else None
+            except Exception:  # run outside Dask (tests, debugging)
+                pass
+        self._last_poll = 0.0
+        self._stop = False
+        self._last_report = 0.0
+
+    def should_stop(self) -> bool:
+        now = time.monotonic()
+        if self.ev is not None and now - self._last_poll >= _POLL_S:
+            self._last_poll = now
+            try:
+                self._stop = bool(self.ev.is_set())
+            except Exception:
+                pass
+        return self._stop
+
+    def report(self, done: int, total: int, force: bool = False) -> None:
+        now = time.monotonic()
+        if self.var is not None and (force or now - self._last_report >= _POLL_S):
+            self._last_report = now
+            try:
+                self.var.set([int(done), int(total)])
+            except Exception:
+                pass
+
+
+def _probe_stream(stream, spec: dict, sig: _Signals, base: int, total: int) -> dict:
+    from probing.errors import Cancelled
+
+    if sig.should_stop():
+        raise Cancelled("job cancelled")
+    if spec.get("frequencies_hz"):
+        from probing.scan import oracle_result
+
+        out = oracle_result(stream, spec["frequencies_hz"])
+        sig.report(base + len(spec["frequencies_hz"]), total)
+    else:
+        from probing.plan import parse_band
+        from probing.scan import fluxrec
+
+        res = fluxrec(stream, [parse_band(b) for b in spec["bands"]], alpha=spec.get("alpha"),
+                      max_frequencies=spec.get("max_frequencies"),
+                      progress=lambda d, t: sig.report(base + d, total),
+                      should_stop=sig.should_stop)
+        out = res.to_dict()
+    dead = spec.get("dead_time_s")
+    if dead and out["components"]:
+        from probing.deadtime import compensate_components
+
+        freqs = [c["frequency"] for c in out["components"]]
+        (dc, comps), info = compensate_components(stream, freqs, float(dead))
+        by_f = {f: c for f, c in comps}
+        kept = []
+        for c in out["components"]:
+            cc = by_f.get(c["frequency"])
+            if cc is None:
+                continue
+            kept.append({**c, "amplitude": 2 * abs(cc), "phase": math.atan2(cc.imag, cc.real)})
+        out.update(dc=float(dc), components=kept, dead_time=info)
+    return out
+
+
+def run_probe_job(job_id: str, spec: dict) -> dict:
+    """Run a probe job.
+
+    Parameters
+    ----------
+    spec : dict
+        ``kind`` ("acquisition" | "scan"), ``path`` (input store), ``bands`` or
+        ``frequencies_hz``, ``alpha``, ``dead_time_s``, ``pixels``, ``channel``,
+        ``n_per_pixel`` (frequencies per pixel, for progress), ``max_frequencies``,
+        ``result_dir``, ``provenance``, ``cancel_event``, ``progress_var``.
+
+    Returns
+    -------
+    dict
+        ``{"result_store", "result_json", "n_pixels", "n_components", "runtime_s"}``.
+    """
+    from storage import open_acquisition, open_scan, write_results
+
+    t0 = time.perf_counter()
+    sig = _Signals(spec.get("cancel_event"), spec.get("progress_var"))
+    out_dir = Path(spec["result_dir"])
+    out_dir.mkdir(parents=True, exist_ok=True)
+    per = int(spec.get("n_per_pixel") or 1)
+    geometry = {}
+    if spec["kind"] == "acquisition":
+        stream = open_acquisition(spec["path"]).to_stream(spec.get("channel"))
+        sig.report(0, per, force=True)
+        results = [_probe_stream(stream, spec, sig, 0, per)]
+        answer: object = results[0]
+    else:
+        scan = open_scan(spec["path"])
+        pixels = spec.get("pixels") or list(range(scan.pixels_done))
+        total = per * len(pixels)
+        sig.report(0, total, force=True)
+        results = []
+        for k, i in enumerate(pixels):
+            results.append(_probe_stream(scan.pixel_stream(int(i)), spec, sig, k * per, total))
+        geometry = {"nx": scan.nx, "ny": scan.ny, "pattern": scan.pattern}
+        answer = {**geometry, "pixels": [int(i) for i in pixels], "results": results}
+    full = len(results) == geometry.get("nx", 0) * geometry.get("ny", 0)
+    store = out_dir / f"{job_id}.zarr"
+    prov = {**spec.get("provenance", {}), "engine": results[0].get("engine") if results else {},
+            "method": results[0].get("method") if results else None}
+    write_results(store, [_for_store(r) for r in results], prov,
+                  **(geometry if full else {}), overwrite=True)
+    js = out_dir / f"{job_id}.json"
+    tmp = js.with_name(js.name + ".tmp")
+    tmp.write_text(json.dumps(answer, allow_nan=False))
+    os.replace(tmp, js)
+    sig.report(1, 1, force=True)
+    return {"result_store": str(store), "result_json": str(js), "n_pixels": len(results),
+            "n_components": sum(len(r["components"]) for r in results),
+            "runtime_s": time.perf_counter() - t0}
+
+
+def _for_store(r: dict) -> dict:
+    """A RESULT.json dict as a results-store pixel (nested dicts go as JSON fields)."""
+    out = {}
+    for k, v in r.items():
+        if isinstance(v, dict):
+            out[k] = json.dumps(v)
+        else:
+            out[k] = v
+    return out
