@@ -1,0 +1,75 @@
+"""``fluxprobe serve`` (the daemon) and ``fluxprobe token create|list|revoke``.
+
+``serve`` runs the REST/WebSocket daemon in the foreground on the simulated lab unless
+the config file names real devices (see ``docs/server.md`` and :mod:`server.settings`).
+``token`` manages API tokens directly in the data dir's database (only the secret's hash
+is stored; the secret is printed once).
+"""
+
+from __future__ import annotations
+
+
+def register(sub) -> None:
+    p = sub.add_parser("serve", help="run the acquisition daemon (REST + WebSocket API)",
+                       description="Run the fluxprobe daemon: devices, job queue, API under "
+                       "/api/v1 (OpenAPI at /docs).  Settings: --config FILE (JSON/YAML), "
+                       "FLUXPROBE_* environment variables, these options (highest).")
+    p.add_argument("--config", default=None, metavar="FILE", help="settings file")
+    p.add_argument("--data-dir", default=None, metavar="DIR",
+                   help="database and stores (default ./fluxprobe-data)")
+    p.add_argument("--host", default=None, help="listen address (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=None, help="listen port (default 8765)")
+    p.set_defaults(func=run_serve)
+
+    t = sub.add_parser("token", help="create, list or revoke API tokens (in the data dir)")
+    tsub = t.add_subparsers(dest="token_command", metavar="ACTION", required=True)
+    c = tsub.add_parser("create", help="create a token and print it (stored hashed)")
+    c.add_argument("--role", required=True, choices=("admin", "operator", "analyst"))
+    c.add_argument("--name", required=True, help="who the token is for")
+    c.add_argument("--data-dir", default=None, metavar="DIR")
+    c.add_argument("--config", default=None, metavar="FILE")
+    c.set_defaults(func=run_token)
+    ls = tsub.add_parser("list", help="list tokens (never their secrets)")
+    ls.add_argument("--data-dir", default=None, metavar="DIR")
+    ls.add_argument("--config", default=None, metavar="FILE")
+    ls.set_defaults(func=run_token)
+    rv = tsub.add_parser("revoke", help="revoke a token by id")
+    rv.add_argument("token_id")
+    rv.add_argument("--data-dir", default=None, metavar="DIR")
+    rv.add_argument("--config", default=None, metavar="FILE")
+    rv.set_defaults(func=run_token)
+
+
+def run_serve(args) -> int:
+    from server import load_settings, serve
+
+    settings = load_settings(args.config, data_dir=args.data_dir, host=args.host,
+                             port=args.port)
+    serve(settings)
+    return 0
+
+
+def run_token(args) -> int:
+    from probing.errors import InputError
+    from server.auth import TokenStore
+    from server.db import Database
+    from server.settings import load_settings
+
+    settings = load_settings(args.config, data_dir=args.data_dir)
+    db = Database(settings.db_path)
+    try:
+        store = TokenStore(db)
+        if args.token_command == "create":
+            row, secret = store.create(args.name, args.role)
+            print(secret)
+        elif args.token_command == "list":
+            for r in store.list():
+                state = " (revoked)" if r["revoked"] else ""
+                print(f"{r['id']}  {r['role']:<8} {r['name']}  {r['created_utc']}{state}")
+        else:
+            if not store.revoke(args.token_id):
+                raise InputError(f"no token {args.token_id!r}")
+            print(f"revoked {args.token_id}")
+    finally:
+        db.close()
+    return 0
