@@ -12,4 +12,6 @@ COMMAND_MODULES = [
     "client.commands.acquire",
     "client.commands.scan",
     "client.commands.experiment",
+    "client.commands.serve",
+    "client.commands.remote",
 ]
