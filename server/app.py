@@ -96,6 +96,7 @@ class AppState:
         await self.runs.stop()
         await self.devices.stop()
         self.db.close()
+        log.info("fluxprobe daemon stopped cleanly")
 
 
 def build_app(settings: Settings) -> FastAPI:

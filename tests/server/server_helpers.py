@@ -85,7 +85,7 @@ class Daemon:
         self.data_dir, self.port = Path(data_dir), port
         self.url = f"http://127.0.0.1:{port}"
         self.env = {**os.environ, "PYTHONPATH": str(ROOT), "FLUXPROBE_LAB_SCENE": "tones",
-                    "FLUXPROBE_SIM_PACED": "false", "FLUXPROBE_LOG_LEVEL": "WARNING",
+                    "FLUXPROBE_SIM_PACED": "false", "FLUXPROBE_LOG_LEVEL": "INFO",
                     **(env or {})}
         self.proc: subprocess.Popen | None = None
 
