@@ -12,8 +12,9 @@ provenance) plus the RESULT.json-form answer in ``<data_dir>/results``.
 
 Execution.  :class:`JobRunner` submits :func:`server.tasks.run_probe_job` to a Dask
 cluster (an in-process ``LocalCluster`` by default, ``dask_scheduler_address`` for an
-external one) and awaits it without blocking the event loop; cancellation sets a Dask
-``Event`` the task polls, progress comes back through a Dask ``Variable``.
+external one) and awaits it without blocking the event loop; cancellation and progress
+go through small files beside the results that the task polls and writes
+(:mod:`server.tasks`).
 
 Limits.  :func:`estimate` sizes a request before it is queued; more than
 ``max_frequencies`` or ``max_runtime_s`` is refused with 422 and the estimate.
@@ -292,12 +293,13 @@ class JobRunner:
             if r["user_id"] != user.id and user.role != "admin":
                 raise PermissionDenied(f"job {job_id} belongs to {r['user']!r}")
             self._cancel_requested.add(job_id)
-            from distributed import Event
-
-            await Event(f"cancel-{job_id}", client=self.client).set()
+            self._signal_file(job_id, "cancel").touch()
         elif self.queue.cancel_queued(r, user):
             self._publish(job_id)
         return self.queue.public(self.queue.row(job_id))
+
+    def _signal_file(self, job_id: str, what: str) -> Path:
+        return self.queue.results_dir / f"{job_id}.{what}"
 
     def _publish(self, job_id: str) -> None:
         r = self.queue.row(job_id)
@@ -321,11 +323,10 @@ class JobRunner:
                 self.running[r["id"]] = asyncio.create_task(self._run(r), name=r["id"])
 
     async def _run(self, r: dict) -> None:
-        from distributed import Variable
-
         from .tasks import run_probe_job
 
         job_id = r["id"]
+        waiter = None
         try:
             ds = self.queue.datasets.row(r["dataset_id"])
             body = loads(r["params_json"])
@@ -337,19 +338,20 @@ class JobRunner:
                     "channel": body.get("channel"), "n_per_pixel": per,
                     "max_frequencies": self.settings.max_frequencies,
                     "result_dir": str(self.queue.results_dir),
-                    "cancel_event": f"cancel-{job_id}", "progress_var": f"progress-{job_id}",
+                    "cancel_file": str(self._signal_file(job_id, "cancel")),
+                    "progress_file": str(self._signal_file(job_id, "progress")),
                     "provenance": {"job_id": job_id, "user": r["user"], "parameters": body,
                                    "input": ds["path"], "dataset_id": ds["id"],
                                    "submitted_utc": r["created_utc"]}}
             fut = self.client.submit(run_probe_job, job_id, spec, pure=False, key=job_id)
             waiter = asyncio.ensure_future(fut)
-            var = Variable(f"progress-{job_id}", client=self.client)
+            progress = self._signal_file(job_id, "progress")
             while True:
                 done, _ = await asyncio.wait({waiter}, timeout=0.3)
                 if done:
                     break
                 try:
-                    d, t = await var.get(timeout=0.05)
+                    d, t = json.loads(progress.read_text())
                     if t:
                         self.queue.set_progress(job_id, min(1.0, d / t))
                         self._publish(job_id)
@@ -369,7 +371,10 @@ class JobRunner:
             log.info("job %s done: %d pixel(s), %d components in %.2f s", job_id,
                      summary["n_pixels"], summary["n_components"], summary["runtime_s"])
         except asyncio.CancelledError:
-            raise  # daemon stopping: stays 'running', queued again at start-up
+            if waiter is not None:  # daemon stopping: queued again at start-up
+                waiter.cancel()
+                await asyncio.gather(waiter, return_exceptions=True)
+            raise
         except Cancelled:
             self.queue.finish(job_id, "cancelled", error="cancelled by the user")
         except Exception as exc:
@@ -384,7 +389,5 @@ class JobRunner:
             self._cancel_requested.discard(job_id)
         self._publish(job_id)
         self._wake.set()
-        try:
-            await Variable(f"progress-{job_id}", client=self.client).delete()
-        except Exception:
-            pass
+        for what in ("progress", "cancel"):
+            self._signal_file(job_id, what).unlink(missing_ok=True)

@@ -2,10 +2,9 @@
 
 A task reads its input store by path (the data dir must be shared with an external
 cluster), runs the probing engines, writes a results store (with provenance) and the
-RESULT.json-form answer next to it, and returns a small summary.  It polls the Dask
-``Event`` named ``cancel_event`` between sub-bands and pixels (raising
-:class:`~probing.errors.Cancelled`) and reports ``[done, total]`` in the Dask
-``Variable`` named ``progress_var``, at most a few times a second.
+RESULT.json-form answer next to it, and returns a small summary.  Between sub-bands and
+pixels it checks for the file ``cancel_file`` (raising :class:`~probing.errors.Cancelled`)
+and writes ``[done, total]`` to ``progress_file``, at most a few times a second.
 """
 
 from __future__ import annotations
@@ -22,38 +21,34 @@ _POLL_S = 0.25
 
 
 class _Signals:
-    def __init__(self, cancel_event: str | None, progress_var: str | None) -> None:
-        self.ev = self.var = None
-        if cancel_event or progress_var:
-            try:
-                from distributed import Event, Variable, get_client
+    """Cancellation and progress through files beside the results (the data dir is shared
+    with every worker anyway): ``<job>.cancel`` exists → stop; ``<job>.progress`` holds
+    ``[done, total]``.  Files need no client on the worker, so the task behaves the same
+    in-process, in worker processes and on an external cluster."""
 
-                client = get_client()
-                self.ev = Event(cancel_event, client=client) if cancel_event else None
-                self.var = Variable(progress_var, client=client) if progress_var else None
-            except Exception:  # run outside Dask (tests, debugging)
-                pass
+    def __init__(self, cancel_file: str | None, progress_file: str | None) -> None:
+        self.cancel_file = Path(cancel_file) if cancel_file else None
+        self.progress_file = Path(progress_file) if progress_file else None
         self._last_poll = 0.0
         self._stop = False
         self._last_report = 0.0
 
     def should_stop(self) -> bool:
         now = time.monotonic()
-        if self.ev is not None and now - self._last_poll >= _POLL_S:
+        if self.cancel_file is not None and now - self._last_poll >= _POLL_S:
             self._last_poll = now
-            try:
-                self._stop = bool(self.ev.is_set())
-            except Exception:
-                pass
+            self._stop = self.cancel_file.exists()
         return self._stop
 
     def report(self, done: int, total: int, force: bool = False) -> None:
         now = time.monotonic()
-        if self.var is not None and (force or now - self._last_report >= _POLL_S):
+        if self.progress_file is not None and (force or now - self._last_report >= _POLL_S):
             self._last_report = now
+            tmp = self.progress_file.with_name(self.progress_file.name + ".tmp")
             try:
-                self.var.set([int(done), int(total)])
-            except Exception:
+                tmp.write_text(json.dumps([int(done), int(total)]))
+                os.replace(tmp, self.progress_file)
+            except OSError:
                 pass
 
 
@@ -102,7 +97,7 @@ def run_probe_job(job_id: str, spec: dict) -> dict:
         ``kind`` ("acquisition" | "scan"), ``path`` (input store), ``bands`` or
         ``frequencies_hz``, ``alpha``, ``dead_time_s``, ``pixels``, ``channel``,
         ``n_per_pixel`` (frequencies per pixel, for progress), ``max_frequencies``,
-        ``result_dir``, ``provenance``, ``cancel_event``, ``progress_var``.
+        ``result_dir``, ``provenance``, ``cancel_file``, ``progress_file``.
 
     Returns
     -------
@@ -112,7 +107,7 @@ def run_probe_job(job_id: str, spec: dict) -> dict:
     from storage import open_acquisition, open_scan, write_results
 
     t0 = time.perf_counter()
-    sig = _Signals(spec.get("cancel_event"), spec.get("progress_var"))
+    sig = _Signals(spec.get("cancel_file"), spec.get("progress_file"))
     out_dir = Path(spec["result_dir"])
     out_dir.mkdir(parents=True, exist_ok=True)
     per = int(spec.get("n_per_pixel") or 1)
