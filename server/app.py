@@ -16,6 +16,11 @@ from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
 
+# Imported before Dask starts: a Dask worker puts its scratch directory, which holds a
+# ``storage/`` spill folder, first on sys.path; with an editable install a later
+# ``import storage`` would find that folder as a namespace package.
+import storage  # noqa: F401
+
 from .auth import Lease, Tickets, TokenStore
 from .datasets import Datasets
 from .db import Database

@@ -264,7 +264,8 @@ class JobRunner:
         else:
             self.cluster = await LocalCluster(
                 n_workers=s.dask_workers, threads_per_worker=s.dask_threads_per_worker,
-                processes=s.dask_processes, asynchronous=True, dashboard_address=None)
+                processes=s.dask_processes, asynchronous=True, dashboard_address=None,
+                local_directory=str(s.data_dir / "dask-scratch"))
             self.client = await Client(self.cluster, asynchronous=True)
         n = self.queue.recover()
         if n:

@@ -319,8 +319,8 @@ class RunManager:
         msg = f"device worker crashed (exit code {ev.get('exitcode')})"
         if cur is not None:
             r = self.row(cur)
-            hint = "; POST /scans/{id}/resume continues from the last completed pixel" \
-                .format(id=cur) if r["kind"] == "scan" else ""
+            hint = f"; POST /scans/{cur}/resume continues from the last completed pixel" \
+                 if r["kind"] == "scan" else ""
             self._set(cur, "failed", error=msg + hint, finished=True)
             if cur in self._done:
                 self._done[cur].set()
