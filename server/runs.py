@@ -293,6 +293,8 @@ class RunManager:
             final = state in ("complete", "failed", "aborted", "interrupted")
             if state == "interrupted" and not self._stopping:
                 state = "failed"
+            if not final and self.row(run_id)["state"] == state:
+                return  # already published when the run was dispatched
             self._set(run_id, state, error=ev.get("error"), finished=final)
             if final and run_id in self._done:
                 self._done[run_id].set()
