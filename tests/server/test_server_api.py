@@ -143,7 +143,7 @@ def test_scan_8x8_with_live_feed_then_per_pixel_job(clients, lab):
                 msgs.append(m)
                 stamps.append(time.monotonic())
                 if m["type"] == "run" and m["id"] == sc.id and m["state"] == "complete":
-                    return
+                    t_end = min(t_end, time.monotonic() + 1.0)  # the last flush's states
 
         pump()
     sc = op.scan_status(sc.id)
