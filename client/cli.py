@@ -45,7 +45,22 @@ def _version() -> str:
 
 
 
+def _leading_remote_options(argv: list[str]) -> list[str]:
+    """``fluxprobe --server URL --token T COMMAND ...``: global options before the command
+    become ``$FLUXPROBE_SERVER``/``$FLUXPROBE_TOKEN`` (which every remote command reads)."""
+    out = list(argv)
+    while len(out) >= 2 and out[0] in ("--server", "--token"):
+        os.environ["FLUXPROBE_" + out[0][2:].upper()] = out[1]
+        out = out[2:]
+    while out and (out[0].startswith("--server=") or out[0].startswith("--token=")):
+        key, val = out[0][2:].split("=", 1)
+        os.environ["FLUXPROBE_" + key.upper()] = val
+        out = out[1:]
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = _leading_remote_options(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):

@@ -262,7 +262,7 @@ def extract_components(
     win = band.window
     n, w = win.n, win.exposure_s
     w_exact = win.exposure_ticks * win.resolution
-    noise_var = n / w**2
+    noise_var = band.noise_scale * n / w**2
     thr_power = band.threshold_power
     thr_e = energy_threshold(band.alpha)
     start_w = float(band.start_hz * w_exact)

@@ -24,6 +24,7 @@ Step rules (B.10):
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 from dataclasses import dataclass
@@ -116,6 +117,7 @@ class Band:
     dc_aligned: bool
     own_lo_hz: float = 0.0
     own_hi_hz: float = math.inf
+    noise_scale: float = 1.0
 
     def owns(self, f_hz):
         """Whether a refined frequency belongs to this band: ``own_lo ≤ f < own_hi``."""
@@ -131,8 +133,11 @@ class Band:
 
     @property
     def threshold_power(self) -> float:
-        """CFAR threshold on |p_f|² ((photons/s)², Eq. 56c)."""
-        return power_threshold(self.alpha, self.window.n, self.window.exposure_s)
+        """CFAR threshold on |p_f|² ((photons/s)², Eq. 56c), times ``noise_scale``: the
+        ratio of the actual coefficient noise to the Poisson value N/W² (1 without dead
+        time; the renewal Fano factor CV² of the detection gaps with it)."""
+        return self.noise_scale * power_threshold(self.alpha, self.window.n,
+                                                  self.window.exposure_s)
 
     @property
     def threshold_amplitude(self) -> float:
@@ -264,7 +269,6 @@ def resolve_bands(
             )
     # the topmost band also owns its upper edge
     top = max(range(len(bands)), key=lambda i: bands[i].own_hi_hz)
-    b = bands[top]
-    bands[top] = Band(b.spec, b.window, b.start_hz, b.step_hz, b.count, b.alpha,
-                      b.dc_aligned, b.own_lo_hz, math.nextafter(b.own_hi_hz, math.inf))
+    bands[top] = dataclasses.replace(bands[top],
+                                     own_hi_hz=math.nextafter(bands[top].own_hi_hz, math.inf))
     return bands

@@ -205,6 +205,13 @@ def fluxrec(
     settings = settings or NufftSettings()
     bands = resolve_bands(stream, specs, alpha=alpha, allow_aliasing=allow_aliasing,
                           step_factor=Fraction(1) if dead_time_s else DEFAULT_STEP_FACTOR)
+    if dead_time_s:
+        # behind a dead time detections are more regular than Poisson: the coefficient
+        # noise is (N/W²)·CV² (renewal process), so Eq. 56's threshold is rescaled
+        from .deadtime import renewal_fano_factor
+
+        bands = [dataclasses.replace(b, noise_scale=renewal_fano_factor(b.window))
+                 for b in bands]
     total = sum(b.count for b in bands)
     if max_frequencies is not None and total > max_frequencies:
         workers = getattr(executor, "workers", None) or os.cpu_count() or 1
@@ -260,28 +267,50 @@ _GRID_COMPENSATION_ABOVE = 300
 
 
 def _compensate(stream, bands, comps, d):
-    """Dead-time compensation of each band's components on that band's window."""
-    from .deadtime import compensate_components
+    """Dead-time compensation of each band's components on that band's window.
+
+    Dead time distorts the *detected* flux nonlinearly (≈ φ/(1+φd)): harmonics and
+    intermodulation products of strong lines are real detections of the detected stream
+    but not lines of the incident flux.  After solving Eq. 85 for the incident
+    coefficients, each line's compensated significance ``(a/σ_a)²`` (χ²₂ under the null,
+    σ_a from the compensated error bars) is tested against the band's CFAR quantile; lines
+    that fail are removed and the system re-solved (at most 4 passes).
+    """
+    from .deadtime import compensate
 
     out, infos = [], []
     dc = None
     for i, band in enumerate(bands):
-        mine = [c for b, c in comps if b == i]
-        freqs = np.array([c.frequency for c in mine], dtype=np.float64)
-        grid = False
-        if freqs.size > _GRID_COMPENSATION_ABOVE:
+        mine = {c.frequency: c for b, c in comps if b == i}
+        freqs = np.array(sorted(mine), dtype=np.float64)
+        grid = freqs.size > _GRID_COMPENSATION_ABOVE
+        if grid:
             # many lines: solve on the band's 1/W grid (Toeplitz, fast) as Algorithm 1 does
             step = float(band.step_hz)
             freqs = np.unique(np.round(freqs / step)) * step
-            grid = True
-        (dcb, cs), info = compensate_components(band.window, freqs, d, band.window_s)
-        info = dict(info, band=i, on_grid=grid)
+        thr_e = energy_threshold(band.alpha)
+        pruned = 0
+        for _ in range(4):
+            r = compensate(band.window, freqs, d, regularization="drop",
+                           grid_step_hz=float(band.step_hz) if grid else None)
+            if r.amplitude_errors is None or r.frequencies.size == 0:
+                break
+            sig = (r.amplitudes / np.maximum(r.amplitude_errors, 1e-300)) ** 2
+            weak = sig < thr_e
+            if not weak.any():
+                break
+            pruned += int(weak.sum())
+            freqs = r.frequencies[~weak]
+        info = {"band": i, "on_grid": grid, "condition": float(r.condition),
+                "method": r.method, "n_dropped": int(r.dropped.size), "n_pruned": pruned,
+                "active_fraction": float(r.active_fraction), "dc_error": r.dc_error}
         infos.append(info)
         if dc is None or band.window_s >= stream.exposure_s:
-            dc = dcb
-        energy = {round(c.frequency, 6): c.energy for c in mine}
-        for f, cc in cs:
-            out.append((i, Component(float(f), complex(cc), float(energy.get(round(f, 6), 0.0)))))
+            dc = float(r.dc)
+        errs = r.amplitude_errors
+        for j, (f, cc) in enumerate(zip(r.frequencies, r.coefficients)):
+            e = float((r.amplitudes[j] / errs[j]) ** 2) if errs is not None else 0.0
+            out.append((i, Component(float(f), complex(cc), e)))
     worst = max((x.get("condition", 1.0) for x in infos), default=1.0)
     return out, dc, {"applied": True, "dead_time_s": d, "condition": worst, "bands": infos}
 

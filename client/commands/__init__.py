@@ -12,6 +12,7 @@ COMMAND_MODULES = [
     "client.commands.acquire",
     "client.commands.scan",
     "client.commands.experiment",
+    "client.commands.bench",
     "client.commands.serve",
     "client.commands.remote",
 ]

@@ -1,0 +1,157 @@
+"""``fluxprobe bench``: error against run time of every engine and setting.
+
+Writes ``bench.json`` (all rows), ``bench.md`` (a markdown table) and ``bench.png`` (error
+vs run time per problem size, Pareto front marked) to ``--output``.  ``--quick`` finishes
+within about a minute (CI runs it); the default sweeps M ∈ {10³ … 10⁶} and N ∈ {10⁶ … 10⁹}
+within a time budget; ``--target e21`` times the seed's 1.67·10⁹-frequency band (E.2.1).
+"""
+
+from __future__ import annotations
+
+
+def register(sub) -> None:
+    p = sub.add_parser("bench", help="measure engines: error against run time",
+                       description=__doc__.split("\n\n")[0])
+    p.add_argument("--output", "-o", default="bench-out")
+    p.add_argument("--quick", action="store_true", help="small sizes, < 1 minute")
+    p.add_argument("--target", choices=["e21"], default=None,
+                   help="time a seed target instead of the sweep (e21: 1.67e9 freqs, 7.7k ts)")
+    p.add_argument("--repeats", type=int, default=None, help="repeats per setting (median)")
+    p.add_argument("--budget", type=float, default=1800.0,
+                   help="skip sizes whose estimate exceeds this many seconds per setting")
+    p.set_defaults(func=run)
+
+
+def _machine() -> dict:
+    import os
+    import platform
+    import subprocess
+
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                                text=True, timeout=5).stdout.strip()
+    except Exception:
+        commit = "unknown"
+    return {"machine": platform.machine(), "processor": platform.processor() or "",
+            "cores": os.cpu_count(), "python": platform.python_version(), "commit": commit}
+
+
+def run(args) -> int:
+    import json
+    import time
+    from pathlib import Path
+
+    import numpy as np
+
+    from probing import bench
+    from probing.nufft import NufftSettings
+    from probing.opencl import available
+
+    out = Path(args.output)
+    out.mkdir(parents=True, exist_ok=True)
+    info = _machine()
+    rows = []
+    opencl_ok = bool(available())
+    t_start = time.perf_counter()
+    if args.target == "e21":
+        s, band = bench.make_case(7700, 1_666_166_667, window_s=0.1, fmin=3e6)
+        for w in (2,):
+            r = bench.run_case(s, band, NufftSettings(), workers=w, repeats=args.repeats or 3)
+            r["case"] = "E.2.1 high band"
+            rows.append(r)
+            print(f"E.2.1: {r['N']:.3g} frequencies x {r['M']} timestamps: "
+                  f"{r['seconds']:.1f} s median of {r['repeats']}, "
+                  f"err_max {r['err_max']:.2g} of the noise level")
+    else:
+        if args.quick:
+            sizes = [(1000, 1_000_000), (10_000, 1_000_000)]
+        else:
+            sizes = [(m, n) for m in (1000, 10_000, 100_000, 1_000_000)
+                     for n in (1_000_000, 10_000_000, 100_000_000, 1_000_000_000)]
+        rng = np.random.default_rng(0)
+        grid = bench.engine_grid(args.quick, opencl_ok)
+        for m, n in sizes:
+            s, band = bench.make_case(m, n)
+            rows.append({**bench.peer_numpy_exact(s, band), "case": f"M={m} N={n}"})
+            rows.append({**bench.peer_numpy_float_seconds(s, band, rng), "case": f"M={m} N={n}"})
+            peer = bench.peer_astropy(s, band, rng)
+            if peer:
+                rows.append({**peer, "case": f"M={m} N={n}"})
+            for settings, workers in grid:
+                est = n * (20e-9 + m * 16 * 2e-9 / settings.sub_band) / workers
+                if est > args.budget:
+                    rows.append({**settings.describe(), "M": m, "N": n, "skipped":
+                                 f"estimated {est:.0f} s > budget", "case": f"M={m} N={n}"})
+                    continue
+                r = bench.run_case(s, band, settings, workers=workers,
+                                   repeats=args.repeats or (1 if args.quick else 3))
+                r["case"] = f"M={m} N={n}"
+                rows.append(r)
+    report = {"machine": info, "rows": rows, "total_seconds": time.perf_counter() - t_start}
+    (out / "bench.json").write_text(json.dumps(report, indent=1, default=str) + "\n")
+    (out / "bench.md").write_text(_markdown(rows, info))
+    _plot(rows, out / "bench.png")
+    print(f"{len(rows)} rows in {report['total_seconds']:.0f} s -> {out}/bench.md, "
+          f"{out}/bench.json, {out}/bench.png")
+    return 0
+
+
+def _fmt(x, spec):
+    return "—" if x is None else format(x, spec)
+
+
+def _markdown(rows, info) -> str:
+    lines = [
+        f"Machine: {info['machine']} {info['processor']}, {info['cores']} cores, "
+        f"Python {info['python']}, commit {info['commit']}. Errors in units of the noise "
+        "level √M/W; seconds are medians.",
+        "",
+        "| case | engine | settings | workers | seconds | ns/freq | err max | err median |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        if "skipped" in r:
+            continue
+        settings = ", ".join(f"{k}={v}" for k, v in r.items() if k in
+                             ("eps", "sub_band", "upsampfac", "precision"))
+        extra = " (extrapolated)" if r.get("extrapolated") else ""
+        lines.append(
+            f"| {r.get('case', '')} | {r['engine']} | {settings} | {r.get('workers', 1)} | "
+            f"{r['seconds']:.3g}{extra} | {r['ns_per_frequency']:.3g} | "
+            f"{_fmt(r.get('err_max'), '.2g')} | {_fmt(r.get('err_median'), '.2g')} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def _plot(rows, path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from probing.bench import pareto
+
+    cases = sorted({r.get("case", "") for r in rows if "skipped" not in r})
+    fig, ax = plt.subplots(figsize=(9, 6))
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for i, case in enumerate(cases):
+        rr = [r for r in rows if r.get("case") == case and "skipped" not in r
+              and r.get("err_max") is not None]
+        c = colors[i % len(colors)]
+        for r in rr:
+            marker = {"nufft": "o", "opencl": "s", "numpy-direct-exact": "^",
+                      "numpy-float64-seconds": "x"}.get(r["engine"], "d")
+            ax.loglog(r["seconds"], max(r["err_max"], 1e-16), marker, color=c, ms=5,
+                      mfc="none" if r.get("extrapolated") else c)
+        front = pareto(rr)
+        if front:
+            ax.loglog([r["seconds"] for r in front], [max(r["err_max"], 1e-16) for r in front],
+                      "-", color=c, lw=1, label=f"{case} (Pareto front)")
+    ax.set_xlabel("wall time (s)")
+    ax.set_ylabel("max |p − p_exact| / (√M/W)")
+    ax.set_title("error against run time (o nufft, s opencl, ^ numpy exact, x float seconds;"
+                 " open = extrapolated)", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -1,0 +1,199 @@
+"""Error against run time of the probing engines (the report behind ``fluxprobe bench``).
+
+For each problem size (M timestamps over a window, N frequencies in one band) and each
+engine setting, :func:`run_case` measures
+
+* the wall time of scanning the whole band (with CFAR thresholding, as in production);
+* the error of ``p_f`` against the exact direct sum at sampled frequencies — from the
+  first, middle and last chunk of the band, where rounding drift of the rotating weights is
+  largest — in units of the noise level √M/W (Proposition 3): ``err_max``, ``err_median``.
+
+Peers are measured on the same events and frequencies: the numpy direct sum (exact phases,
+timed on a subset and extrapolated when M·N is large), the naive float64-seconds sum a user
+would write (``exp(−2πi·f·t)``), and astropy's fast Lomb–Scargle when astropy is installed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+
+from .nufft import NufftSettings, band_chunks, scan_band, scan_chunk
+from .parallel import ThreadExecutor
+from .phase import grid_words
+from .plan import parse_band, resolve_bands
+from .probe import probe_words
+from .stream import Stream
+
+__all__ = ["make_case", "run_case", "engine_grid", "pareto"]
+
+
+def make_case(m: int, n: int, *, window_s: float = 0.1, q: float = 4e-12, seed: int = 0,
+              fmin: float = 5e9):
+    """A uniform random stream of m timestamps and a band of ≈n frequencies at 0.6/W."""
+    rng = np.random.default_rng(seed)
+    n_w = round(window_s / q)
+    s = Stream(np.sort(rng.integers(0, n_w, m)), q, window_s)
+    step = 0.6 / s.exposure_s
+    fmax = min(fmin + (n - 1) * step, s.nyquist_hz)
+    band = resolve_bands(s, [parse_band(f"{fmin!r}:{fmax!r}")])[0]
+    return s, band
+
+
+def _reference_samples(band, idx):
+    win = band.window
+    hi, lo = grid_words(band.start_word, band.step_word, int(idx.max()) + 1)
+    return probe_words(win.ticks, hi[idx], lo[idx], win.exposure_s)
+
+
+def _accuracy(band, settings, rng, per_chunk=32):
+    """Max/median |p − p_exact| / (√M/W) at sampled indices of the first/middle/last chunk."""
+    allb = dataclasses.replace(band, alpha=0.999999)
+    chunks = band_chunks(allb, settings)
+    pick = sorted({0, len(chunks) // 2, len(chunks) - 1})
+    errs = []
+    noise = math.sqrt(band.window.n) / band.window.exposure_s
+    for ci in pick:
+        s0, s1 = chunks[ci]
+        part = scan_chunk(allb, settings, s0, s1)
+        if part.index.size == 0:
+            continue
+        sel = rng.choice(part.index.size, size=min(per_chunk, part.index.size), replace=False)
+        idx = part.index[sel]
+        ref = _reference_samples(allb, idx)
+        # the scan removes the DC lobe; so must the reference
+        from .kernel import window_kernel
+
+        w_exact = band.window.exposure_ticks * band.window.resolution
+        x = float(band.start_hz * w_exact) + idx * float(band.step_hz * w_exact)
+        lobe = x < 1e3 * math.sqrt(band.window.n) / math.pi + 10.0
+        ref[lobe] -= band.window.n / band.window.exposure_s * window_kernel(x[lobe])
+        errs.append(np.abs(part.coeff[sel] - ref) / noise)
+    e = np.concatenate(errs) if errs else np.array([np.nan])
+    return float(np.max(e)), float(np.median(e))
+
+
+def run_case(stream, band, settings: NufftSettings, *, workers: int = 1, repeats: int = 1,
+             seed: int = 0, max_direct_work: float = 3e8) -> dict:
+    """Time and error of one engine setting on one problem.
+
+    Direct-sum engines (``direct``, ``opencl``) cost M·N; beyond ``max_direct_work``
+    elements they are timed on the band's first ``max_direct_work/M`` frequencies and the
+    time is extrapolated linearly (marked ``extrapolated``).
+    """
+    rng = np.random.default_rng(seed)
+    times = []
+    ex = ThreadExecutor(workers)
+    timed = band
+    extrapolated = False
+    if settings.engine != "nufft" and stream.n * band.count > max_direct_work:
+        timed = dataclasses.replace(band, count=max(1024, int(max_direct_work / stream.n)))
+        extrapolated = True
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        scan_band(timed, settings, executor=ex)
+        times.append(time.perf_counter() - t0)
+    err_max, err_med = _accuracy(timed, settings, rng)
+    secs = float(np.median(times)) * band.count / timed.count
+    return {
+        **settings.describe(),
+        "workers": workers,
+        "M": stream.n,
+        "N": band.count,
+        "seconds": secs,
+        "ns_per_frequency": secs / band.count * 1e9,
+        "err_max": err_max,
+        "err_median": err_med,
+        "repeats": repeats,
+        "extrapolated": extrapolated,
+    }
+
+
+def peer_numpy_exact(stream, band, *, budget_s: float = 5.0) -> dict:
+    """The numpy direct sum with exact phases, timed on a subset and extrapolated."""
+    k = 256
+    while True:
+        idx = np.arange(min(k, band.count))
+        t0 = time.perf_counter()
+        _reference_samples(band, idx)
+        dt = time.perf_counter() - t0
+        if dt > 0.5 or idx.size == band.count or k > 1 << 20:
+            break
+        k *= 4
+    per = dt / idx.size
+    total = per * band.count
+    return {"engine": "numpy-direct-exact", "M": stream.n, "N": band.count,
+            "seconds": total, "ns_per_frequency": per * 1e9, "err_max": 0.0,
+            "err_median": 0.0, "extrapolated": idx.size < band.count}
+
+
+def peer_numpy_float_seconds(stream, band, rng) -> dict:
+    """What a user would write: ``sum(exp(−2πi f t))`` with t in float64 seconds."""
+    idx = np.sort(rng.choice(band.count, size=min(64, band.count), replace=False))
+    f = band.frequency(idx)
+    t = stream.ticks.astype(np.float64) * stream.resolution_s
+    t0 = time.perf_counter()
+    got = np.array([np.exp(-2j * np.pi * fi * t).sum() for fi in f]) / stream.exposure_s
+    per = (time.perf_counter() - t0) / idx.size
+    ref = _reference_samples(band, idx)
+    noise = math.sqrt(stream.n) / stream.exposure_s
+    e = np.abs(got - ref) / noise
+    return {"engine": "numpy-float64-seconds", "M": stream.n, "N": band.count,
+            "seconds": per * band.count, "ns_per_frequency": per * 1e9,
+            "err_max": float(e.max()), "err_median": float(np.median(e)), "extrapolated": True}
+
+
+def peer_astropy(stream, band, rng) -> dict | None:
+    """astropy's fast Lomb–Scargle (Press & Rybicki), if astropy is installed."""
+    try:
+        from astropy.timeseries import LombScargle
+    except Exception:
+        return None
+    t = stream.ticks.astype(np.float64) * stream.resolution_s
+    n = min(band.count, 1 << 20)
+    f = band.frequency(np.arange(n))
+    y = np.ones_like(t)
+    t0 = time.perf_counter()
+    LombScargle(t, y, fit_mean=False, center_data=False, normalization="psd").power(
+        f, method="fast")
+    per = (time.perf_counter() - t0) / n
+    return {"engine": "astropy-lombscargle-fast", "M": stream.n, "N": band.count,
+            "seconds": per * band.count, "ns_per_frequency": per * 1e9, "err_max": None,
+            "err_median": None, "extrapolated": n < band.count,
+            "note": "power only (no phase); not comparable in error"}
+
+
+def engine_grid(quick: bool, opencl_ok: bool) -> list[tuple[NufftSettings, int]]:
+    """Engine settings × worker counts to measure."""
+    grid = []
+    eps_list = [1e-6, 1e-9] if quick else [1e-6, 1e-9, 1e-12]
+    sub_list = [1 << 16] if quick else [1 << 14, 1 << 16, 1 << 18, 1 << 20]
+    ups = [0.0] if quick else [1.25, 2.0]
+    for eps in eps_list:
+        for sb in sub_list:
+            for up in ups:
+                if up == 1.25 and eps < 1e-9:
+                    continue
+                for w in ([2] if quick else [1, 2]):
+                    grid.append((NufftSettings(engine="nufft", eps=eps, sub_band=sb,
+                                               upsampfac=up), w))
+    if opencl_ok:
+        for prec in ("float64", "fixed"):
+            grid.append((NufftSettings(engine="opencl", opencl_precision=prec,
+                                       direct_block=1 << 14), 1))
+    return grid
+
+
+def pareto(rows: list[dict]) -> list[dict]:
+    """Rows not dominated in (seconds, err_max)."""
+    ok = [r for r in rows if r.get("err_max") is not None]
+    front = []
+    for r in ok:
+        if not any(o["seconds"] <= r["seconds"] and o["err_max"] <= r["err_max"]
+                   and (o["seconds"] < r["seconds"] or o["err_max"] < r["err_max"])
+                   for o in ok):
+            front.append(r)
+    return sorted(front, key=lambda r: r["seconds"])
