@@ -23,7 +23,7 @@ import numpy as np
 
 from .nufft import NufftSettings, band_chunks, scan_band, scan_chunk
 from .parallel import ThreadExecutor
-from .phase import grid_words
+from .phase import TWO64, TWO128
 from .plan import parse_band, resolve_bands
 from .probe import probe_words
 from .stream import Stream
@@ -44,9 +44,12 @@ def make_case(m: int, n: int, *, window_s: float = 0.1, q: float = 4e-12, seed: 
 
 
 def _reference_samples(band, idx):
+    """Exact direct sums at grid indices ``idx`` (words formed per index, exactly)."""
     win = band.window
-    hi, lo = grid_words(band.start_word, band.step_word, int(idx.max()) + 1)
-    return probe_words(win.ticks, hi[idx], lo[idx], win.exposure_s)
+    words = [(band.start_word + int(k) * band.step_word) % TWO128 for k in np.ravel(idx)]
+    hi = np.array([w >> 64 for w in words], dtype=np.uint64)
+    lo = np.array([w & (TWO64 - 1) for w in words], dtype=np.uint64)
+    return probe_words(win.ticks, hi, lo, win.exposure_s)
 
 
 def _accuracy(band, settings, rng, per_chunk=32):
@@ -170,7 +173,7 @@ def engine_grid(quick: bool, opencl_ok: bool) -> list[tuple[NufftSettings, int]]
     """Engine settings × worker counts to measure."""
     grid = []
     eps_list = [1e-6, 1e-9] if quick else [1e-6, 1e-9, 1e-12]
-    sub_list = [1 << 16] if quick else [1 << 14, 1 << 16, 1 << 18, 1 << 20]
+    sub_list = [0] if quick else [0, 1 << 14, 1 << 16, 1 << 18, 1 << 20]
     ups = [0.0] if quick else [1.25, 2.0]
     for eps in eps_list:
         for sb in sub_list:

@@ -57,18 +57,22 @@ class NufftSettings:
     engine : "nufft" (default), "direct" or "opencl".
     eps : requested finufft tolerance (relative); the achieved error against the exact sum
         is measured by ``fluxprobe bench``.
-    sub_band : frequencies per NUFFT call (B, even). Direct/OpenCL use their own block size.
+    sub_band : frequencies per NUFFT call (B, even; 0 = auto: 2^17 for up to ~16k
+        timestamps, growing with M so that spreading M·w stays below the FFT's cost, at
+        most 2^23). Direct/OpenCL use their own block size.
     upsampfac : finufft's σ (0 = auto: 1.25 when the FFT dominates and eps ≥ 1e-9, else 2).
     nthreads : threads inside one finufft call (1: parallelism comes from chunks).
     anchor : sub-bands per chunk / between exact re-anchorings of the weights.
     margin : grid neighbours kept on each side of a detection (for refinement).
     envelope_points : number of max-pooled points kept per band for spectrum plots.
     opencl_precision : "float64" or "fixed" for the OpenCL engine.
+    fftw : "estimate", "measure" or "auto" (measure for bands of ≥ 2·10⁸ frequencies: FFTW
+        then spends a few seconds once per process and size to find a ~1.5× faster plan).
     """
 
     engine: str = "nufft"
     eps: float = 1e-9
-    sub_band: int = 1 << 18
+    sub_band: int = 0
     upsampfac: float = 0.0
     nthreads: int = 1
     anchor: int = 16
@@ -76,6 +80,7 @@ class NufftSettings:
     envelope_points: int = 4096
     opencl_precision: str = "float64"
     direct_block: int = 4096
+    fftw: str = "auto"
 
     def __post_init__(self):
         if self.engine not in ENGINES:
@@ -83,16 +88,20 @@ class NufftSettings:
         if not 1e-15 <= self.eps < 1e-1:
             raise InputError(f"NUFFT tolerance eps must be in [1e-15, 0.1), got {self.eps!r}")
 
-    def block_size(self, count: int) -> int:
-        b = self.sub_band if self.engine == "nufft" else self.direct_block
+    def block_size(self, count: int, n_timestamps: int = 0) -> int:
+        if self.engine == "nufft":
+            b = self.sub_band or auto_sub_band(n_timestamps)
+        else:
+            b = self.direct_block
         b = int(min(b, count + (count & 1)))
         return b + (b & 1)
 
     def describe(self) -> dict:
         d = {"engine": self.engine}
         if self.engine == "nufft":
-            d.update(eps=self.eps, sub_band=self.sub_band, upsampfac=self.upsampfac or "auto",
-                     nthreads=self.nthreads, anchor=self.anchor)
+            d.update(eps=self.eps, sub_band=self.sub_band or "auto",
+                     upsampfac=self.upsampfac or "auto", nthreads=self.nthreads,
+                     anchor=self.anchor, fftw=self.fftw)
         elif self.engine == "opencl":
             d.update(precision=self.opencl_precision, block=self.direct_block)
         else:
@@ -143,6 +152,16 @@ class BandScan:
         return int(self.detected.sum())
 
 
+def auto_sub_band(n_timestamps: int) -> int:
+    """Sub-band size B for M timestamps: 2^17 (fastest measured FFT size for small M on
+    this class of machine), raised so that B ≥ 8·M (spreading M·w per call stays below the
+    FFT's cost), capped at 2^23 (memory: ~16·σ·B bytes per thread)."""
+    b = 1 << 17
+    while b < 8 * n_timestamps and b < (1 << 23):
+        b <<= 1
+    return b
+
+
 def _dc_lobe_limit(n: int) -> float:
     """|νW| beyond which the DC lobe p_0|K| is < 10^-3 of the noise level √N/W."""
     return 1e3 * math.sqrt(n) / math.pi + 10.0
@@ -150,7 +169,7 @@ def _dc_lobe_limit(n: int) -> float:
 
 def band_chunks(band: Band, settings: NufftSettings) -> list[tuple[int, int]]:
     """The band's work units: ``(first sub-band, end sub-band)`` pairs, fixed by the band."""
-    b = settings.block_size(band.count)
+    b = settings.block_size(band.count, band.window.n)
     n_sub = math.ceil(band.count / b)
     a = max(1, settings.anchor)
     return [(s, min(n_sub, s + a)) for s in range(0, n_sub, a)]
@@ -234,7 +253,7 @@ def scan_chunk(band: Band, settings: NufftSettings, s0: int, s1: int,
     t0 = time.perf_counter()
     win = band.window
     ticks = win.ticks if ticks is None else ticks
-    b = settings.block_size(band.count)
+    b = settings.block_size(band.count, win.n)
     post = _Post(band, settings)
     start_word, step_word = band.start_word, band.step_word
     done = 0
@@ -244,9 +263,10 @@ def scan_chunk(band: Band, settings: NufftSettings, s0: int, s1: int,
         s_hi, s_lo = _words_of(step_word)
         x = word_to_radians(phase_words(ticks, s_hi, s_lo))
         up = _upsampfac(settings, ticks.size, b)
+        measure = settings.fftw == "measure" or (settings.fftw == "auto" and band.count >= 2e8)
         plan = finufft.Plan(1, (b,), n_trans=1, eps=settings.eps, isign=-1,
                             dtype="complex128", upsampfac=up, modeord=0,
-                            nthreads=settings.nthreads)
+                            nthreads=settings.nthreads, fftw=0 if measure else 64)
         plan.setpts(x)
         r_hi, r_lo = _words_of(b * step_word)
         rot = np.exp(-1j * word_to_radians(phase_words(ticks, r_hi, r_lo)))

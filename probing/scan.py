@@ -155,10 +155,11 @@ def estimate_plan(bands: list[Band], settings: NufftSettings, workers: int) -> d
         if m * b.count <= 2e7 or settings.engine == "direct":
             secs += b.count * m * _NS_PER_ELEMENT_DIRECT * 1e-9 / workers
         else:
-            per_block = settings.sub_band * _NS_PER_FREQ_NUFFT + 16 * m * 2.0
-            secs += math.ceil(b.count / settings.sub_band) * per_block * 1e-9 / workers
+            sb = settings.block_size(b.count, m)
+            per_block = sb * _NS_PER_FREQ_NUFFT + 16 * m * 2.0
+            secs += math.ceil(b.count / sb) * per_block * 1e-9 / workers
     m_max = max(b.window.n for b in bands)
-    mem = 64 * m_max + workers * settings.sub_band * 16 * 6 + 200e6
+    mem = 64 * m_max + workers * settings.block_size(10**12, m_max) * 16 * 6 + 200e6
     return {"seconds": secs, "bytes": mem}
 
 

@@ -78,7 +78,7 @@ def run(args) -> int:
             if peer:
                 rows.append({**peer, "case": f"M={m} N={n}"})
             for settings, workers in grid:
-                est = n * (20e-9 + m * 16 * 2e-9 / settings.sub_band) / workers
+                est = n * (20e-9 + m * 16 * 2e-9 / settings.block_size(n, m)) / workers
                 if est > args.budget:
                     rows.append({**settings.describe(), "M": m, "N": n, "skipped":
                                  f"estimated {est:.0f} s > budget", "case": f"M={m} N={n}"})
