@@ -9,7 +9,6 @@ daemon runs on the simulated lab (the fan scene) in ``./fluxprobe-data``.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -82,26 +81,9 @@ class _FileSource(PydanticBaseSettingsSource):
 
 def read_config_file(path: str | Path) -> dict:
     """A JSON or YAML mapping of settings fields."""
-    p = Path(path)
-    try:
-        text = p.read_text()
-    except OSError as exc:
-        raise InputError(f"cannot read config {str(p)!r}: {exc.strerror}") from None
-    try:
-        if p.suffix.lower() in (".yaml", ".yml"):
-            import yaml
+    from probing.mapping_file import read_mapping
 
-            data = yaml.safe_load(text)
-        else:
-            data = json.loads(text)
-    except Exception as exc:
-        first = (str(exc).splitlines() or [type(exc).__name__])[0]
-        raise InputError(f"config {str(p)!r} is not valid JSON/YAML: {first}") from None
-    if data is None:
-        return {}
-    if not isinstance(data, dict):
-        raise InputError(f"config {str(p)!r} must be a mapping of settings")
-    return data
+    return read_mapping(path, what="config", empty_ok=True)
 
 
 def load_settings(config_file: str | Path | None = None, **overrides: Any) -> Settings:

@@ -16,9 +16,7 @@ lab (``--scene``, default the fan of E.3.1).  Heavy imports happen inside the fu
 
 from __future__ import annotations
 
-import json
 import math
-from pathlib import Path
 
 _SECTIONS = {"tdc", "galvo", "tdc_settings", "faults"}
 _FAULTS = {"usb_disconnect_after_records", "galvo_silent_after_moves"}
@@ -42,22 +40,10 @@ def load_config(path: str | None) -> dict:
 
     if path is None:
         return {}
-    p = Path(path)
-    try:
-        text = p.read_text()
-    except OSError as exc:
-        raise InputError(f"cannot read config {path!r}: {exc.strerror}") from None
-    try:
-        if p.suffix.lower() in (".yaml", ".yml"):
-            import yaml
+    from probing.mapping_file import read_mapping
 
-            data = yaml.safe_load(text)
-        else:
-            data = json.loads(text)
-    except Exception as exc:
-        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise InputError(f"config {path!r} is not valid JSON/YAML: {first}") from None
-    if data is None:
+    data = read_mapping(path, what="config", empty_ok=True)
+    if not data:
         return {}
     if not isinstance(data, dict):
         raise InputError(f"config {path!r} must be a mapping with sections {sorted(_SECTIONS)}")

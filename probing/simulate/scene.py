@@ -41,7 +41,6 @@ time is ``quantum_efficiency × thinning ×`` that (see :meth:`Scene.detected_li
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -181,20 +180,7 @@ def scene_from_dict(data: dict) -> Scene:
 
 def load_scene(path: str | Path) -> Scene:
     """Read a scene from a JSON (or YAML) file."""
-    p = Path(path)
-    try:
-        text = p.read_text()
-    except OSError as exc:
-        raise SceneError(f"cannot read scene {str(p)!r}: {exc.strerror}") from None
-    try:
-        if p.suffix.lower() in (".yaml", ".yml"):
-            import yaml
+    from ..mapping_file import read_mapping
 
-            data = yaml.safe_load(text)
-        else:
-            data = json.loads(text)
-    except Exception as exc:
-        raise SceneError(f"scene {str(p)!r} is not valid JSON/YAML: {exc}") from None
-    if not isinstance(data, dict):
-        raise SceneError(f"scene {str(p)!r} must be a JSON object")
+    data = read_mapping(path, what="scene", error=SceneError)
     return scene_from_dict(data)
