@@ -110,11 +110,19 @@ def _dedupe(found: list[tuple[int, Component]], bands: list[Band]) -> list[tuple
     return out
 
 
+# measured on the project's 2-core machine (fluxprobe bench): nufft ≈ 12 ns per frequency
+# per core at small M plus spreading ≈ 0.3 ns per timestamp per frequency-block; direct sums
+# ≈ 50 ns per frequency × timestamp
+_NS_PER_FREQ_NUFFT = 12.0
+_NS_PER_ELEMENT_DIRECT = 50.0
+
+
 def choose_engine(requested: str, n_timestamps: int, n_frequencies: int) -> tuple[str, str]:
     """Pick an engine for a band: ``(engine, reason)``.
 
-    ``auto``: exact direct sums while ``M·K ≤ 2·10⁷`` (a second or so); the OpenCL direct
-    sum on a GPU while ``M·K ≤ 10¹¹``; otherwise the banded NUFFT, whose cost grows like
+    ``auto``: exact direct sums where their cost model (50 ns per element) beats the
+    NUFFT's (set-up + spreading per timestamp + FFT per frequency); the OpenCL direct sum on
+    a GPU while ``M·K ≤ 10¹¹``; otherwise the banded NUFFT, whose cost grows like
     K log K + M·w per sub-band instead of M·K.
     """
     if requested != "auto":
@@ -126,8 +134,12 @@ def choose_engine(requested: str, n_timestamps: int, n_frequencies: int) -> tupl
                 raise InputError(f"--engine opencl: {ok.reason}")
         return requested, "requested"
     work = float(n_timestamps) * float(n_frequencies)
-    if work <= 2e7:
-        return "direct", f"M·K = {work:.3g} ≤ 2e7"
+    # cost models (ns, measured on the 2-core machine): direct 50 per element; NUFFT
+    # ≈ 5 ms set-up + 32 per timestamp (spreading, phase words) + 25 per frequency
+    direct_ns = _NS_PER_ELEMENT_DIRECT * work
+    nufft_ns = 5e6 + 32.0 * n_timestamps + 25.0 * n_frequencies
+    if direct_ns <= nufft_ns:
+        return "direct", f"direct {direct_ns / 1e9:.2g} s ≤ NUFFT {nufft_ns / 1e9:.2g} s"
     if work <= 1e11:
         try:
             from .opencl import available
@@ -140,11 +152,6 @@ def choose_engine(requested: str, n_timestamps: int, n_frequencies: int) -> tupl
     return "nufft", f"M·K = {work:.3g}"
 
 
-# measured on the project's 2-core machine (fluxprobe bench): nufft ≈ 12 ns per frequency
-# per core at small M plus spreading ≈ 0.3 ns per timestamp per frequency-block; direct sums
-# ≈ 50 ns per frequency × timestamp
-_NS_PER_FREQ_NUFFT = 12.0
-_NS_PER_ELEMENT_DIRECT = 50.0
 
 
 def estimate_plan(bands: list[Band], settings: NufftSettings, workers: int) -> dict:

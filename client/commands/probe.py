@@ -21,6 +21,11 @@ def register(sub) -> None:
     p.add_argument("--band", action="append", default=[], metavar="FMIN:FMAX[:STEP][@WINDOW]",
                    help="band to scan (repeatable); STEP defaults to 0.6/WINDOW (1/WINDOW "
                    "next to DC), WINDOW to the exposure")
+    p.add_argument("--fmax", type=positive_float, default=None, metavar="HZ",
+                   help="no bands: plan adaptively up to HZ (coarse pass, refinement where "
+                   "energy is, comb completion); add --exhaustive to scan 0:HZ instead")
+    p.add_argument("--exhaustive", action="store_true",
+                   help="with --fmax: scan every frequency up to it")
     p.add_argument("--frequencies", metavar="FILE",
                    help="text file of frequencies (Hz), one per line: probe exactly those")
     p.add_argument("--alpha", type=si_float, default=None,
@@ -79,11 +84,15 @@ def run(args) -> int:
 
     from ._common import Progress, load_stream, write_json
 
-    if not args.band and not args.frequencies:
-        raise InputError("give at least one --band FMIN:FMAX[:STEP][@WINDOW] or --frequencies")
-    if args.band and args.frequencies:
-        raise InputError("--band and --frequencies are exclusive")
+    if not args.band and not args.frequencies and not args.fmax:
+        raise InputError(
+            "give at least one --band FMIN:FMAX[:STEP][@WINDOW], --fmax HZ or --frequencies"
+        )
+    if sum(map(bool, (args.band, args.frequencies, args.fmax))) > 1:
+        raise InputError("--band, --fmax and --frequencies are exclusive")
     specs = [parse_band(b) for b in args.band]
+    if args.fmax and args.exhaustive:
+        specs = [parse_band(f"0:{args.fmax!r}")]
     stream = load_stream(args.stream, resolution_s=args.resolution, exposure_s=args.exposure,
                          channel=args.channel, pixel=args.pixel)
     if args.frequencies:
@@ -95,22 +104,33 @@ def run(args) -> int:
         executor = make_executor(args.scheduler, workers=args.workers)
         bar = Progress("probe", enabled=False if args.quiet else None)
         try:
-            res = fluxrec(
-                stream,
-                specs,
-                alpha=args.alpha,
-                settings=NufftSettings(eps=args.eps),
-                engine=args.engine,
-                executor=executor,
-                allow_aliasing=args.allow_aliasing,
-                max_frequencies=int(args.max_frequencies) if args.max_frequencies else None,
-                progress=bar,
-                dead_time_s=args.dead_time,
-            )
+            if args.fmax and not args.exhaustive:
+                from probing.adaptive import adaptive_fluxrec
+
+                if args.dead_time:
+                    raise InputError("--dead-time needs explicit --band or --fmax --exhaustive")
+                res = adaptive_fluxrec(stream, args.fmax, alpha=args.alpha,
+                                       settings=NufftSettings(eps=args.eps), executor=executor,
+                                       allow_aliasing=args.allow_aliasing, progress=bar)
+            else:
+                res = fluxrec(
+                    stream,
+                    specs,
+                    alpha=args.alpha,
+                    settings=NufftSettings(eps=args.eps),
+                    engine=args.engine,
+                    executor=executor,
+                    allow_aliasing=args.allow_aliasing,
+                    max_frequencies=int(args.max_frequencies) if args.max_frequencies else None,
+                    progress=bar,
+                    dead_time_s=args.dead_time,
+                )
         finally:
             bar.close()
             executor.close()
         result = res.to_dict()
+        if "adaptive" in res.engine:
+            result["adaptive"] = res.engine["adaptive"]
     result["input"] = str(args.stream)
     write_json(args.output, result)
     if not args.quiet:

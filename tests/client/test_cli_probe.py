@@ -126,6 +126,7 @@ def test_bad_inputs_each_get_one_line(tones, tmp_path):
         (("probe", tones, "--band", "1e9:200e9"), "Nyquist"),
         (("probe", tones, "--frequencies", tmp_path / "nope.txt"), "cannot read"),
         (("probe", tones), "give at least one --band"),
+        (("probe", tones, "--fmax", "1e5", "--band", "1:2"), "exclusive"),
         (("probe", tones, "--band", "0:1e9", "--max-frequencies", "1e6"), "--max-frequencies"),
     ]
     for args, match in cases:
