@@ -381,8 +381,10 @@ class T2Encoder:
     def __init__(self) -> None:
         self.wraps_emitted = 0
 
-    def encode(self, ticks: np.ndarray, channels: np.ndarray, stop_tick: int) -> np.ndarray:
-        """Encode photons of the interval ending (exclusive) at ``stop_tick``.
+    def encode(self, ticks: np.ndarray, channels: np.ndarray, stop_tick: int,
+               marker_ticks: np.ndarray | None = None,
+               marker_bits: np.ndarray | None = None) -> np.ndarray:
+        """Encode photons (and markers) of the interval ending (exclusive) at ``stop_tick``.
 
         Parameters
         ----------
@@ -393,12 +395,36 @@ class T2Encoder:
             Input channels (0..4).
         stop_tick : int
             End of the interval (exclusive); overflows for boundaries below it are emitted.
+        marker_ticks, marker_bits : int64[K], uint8[K], optional
+            External marker events (bits 1..15) in the same interval; as on the hardware
+            their time tag loses its low 4 bits, where the bit mask goes.
 
         Returns
         -------
-        uint32[N + n_overflows]
+        uint32[N + K + n_overflows]
         """
         ticks = np.asarray(ticks, dtype=np.int64)
+        if marker_ticks is not None and np.size(marker_ticks):
+            mt = np.asarray(marker_ticks, dtype=np.int64)
+            mb = np.asarray(marker_bits, dtype=np.uint32) & np.uint32(0xF)
+            if np.any(mb == 0):
+                raise ValueError("marker bits must be 1..15")
+            mwords = (np.uint32(SPECIAL_CHANNEL) << np.uint32(28)) | (
+                (mt % T2_WRAPAROUND).astype(np.uint32) & np.uint32(TIME_MASK & ~0xF)) | mb
+            pwords = (np.asarray(channels, dtype=np.uint32) << np.uint32(28)) | (
+                ticks % T2_WRAPAROUND).astype(np.uint32)
+            # marker times are truncated to 16 ticks; order records by their encoded time
+            allt = np.concatenate([ticks, mt & ~np.int64(0xF)])
+            order = np.argsort(allt, kind="stable")
+            words = np.concatenate([pwords, mwords])[order]
+            allt = allt[order]
+            last_k = (stop_tick - 1) // T2_WRAPAROUND if stop_tick > 0 else 0
+            ks = np.arange(self.wraps_emitted + 1, last_k + 1, dtype=np.int64)
+            if ks.size:
+                pos = np.searchsorted(allt, ks * T2_WRAPAROUND, side="left")
+                words = np.insert(words, pos, np.uint32(OVERFLOW_RECORD))
+                self.wraps_emitted = int(ks[-1])
+            return words.astype(np.uint32, copy=False)
         last_k = (stop_tick - 1) // T2_WRAPAROUND if stop_tick > 0 else 0
         ks = np.arange(self.wraps_emitted + 1, last_k + 1, dtype=np.int64)
         timetag = ticks % T2_WRAPAROUND

@@ -181,7 +181,11 @@ class SimulatedPicoHarp:
             self._sync_count += sync.size
         if not keep.all():
             ticks, channels = ticks[keep], channels[keep]
-        words = self._encoder.encode(ticks, channels, b)
+        mt = mb = None
+        markers = getattr(self.source, "markers", None)
+        if callable(markers):  # the lab's external markers (chopped beam, mains phase)
+            mt, mb = markers(a, b)
+        words = self._encoder.encode(ticks, channels, b, mt, mb)
         self._now_tick = b
         if words.size:
             self._staging.append(words)
@@ -210,7 +214,9 @@ class SimulatedPicoHarp:
             self._staged -= int(words.size)
             self.records_produced += int(words.size)
             if words.size > space:
-                overflow = words == np.uint32(php.OVERFLOW_RECORD)
+                # overflow and marker records are kept (the time base and the markers
+                # survive an overrun); photon records are dropped
+                overflow = (words >> np.uint32(28)) == np.uint32(php.SPECIAL_CHANNEL)
                 room = max(space - int(overflow.sum()), 0)
                 kept = overflow.copy()
                 kept[np.flatnonzero(~overflow)[:room]] = True

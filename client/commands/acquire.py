@@ -100,7 +100,7 @@ def run(args) -> int:
             dev.move(*position, settle_s=0.0)
         elif dev.source is not None:
             dev.source.set_position(0.0, 0.0)
-        tdc, src = dev.tdc, dev.source
+        tdc = dev.tdc
         q = tdc.resolution_s
         metadata = {"device": dev.device_metadata(), "dead_time_s": dev.dead_time_s,
                     "scene": dev.scene_metadata(),
@@ -112,7 +112,6 @@ def run(args) -> int:
         ms = round(args.exposure * 1000)
         stop_tick = int(ms / (1000 * exact_resolution(q)))
         line = _Line(args.exposure, not args.quiet)
-        marker_from = 0
         photons = n_markers = lost_booked = 0
         try:
             tdc.start(args.exposure)
@@ -124,13 +123,6 @@ def run(args) -> int:
                 if batch.marker_ticks.size:
                     writer.append_markers(batch.marker_ticks, batch.marker_bits)
                     n_markers += int(batch.marker_ticks.size)
-                if src is not None:  # the lab's markers (chopped beam, mains phase)
-                    upto = stop_tick if batch.finished else writer.exposure_ticks
-                    mt, mb = src.markers(marker_from, upto)
-                    if mt.size:
-                        writer.append_markers(mt, mb)
-                        n_markers += int(mt.size)
-                    marker_from = max(marker_from, upto)
                 if batch.overflows:
                     writer.add_overflows(batch.overflows)
                 if batch.records_lost:

@@ -162,3 +162,28 @@ def test_read_timeout_returns_an_empty_batch_when_idle() -> None:
     tdc.stop()
     tdc.close()
     tdc.close()  # idempotent
+
+
+class _MarkedSource(PoissonSource):
+    """Poisson photons plus external markers every 1.37 ms (bits alternating 1, 2)."""
+
+    def markers(self, a: int, b: int):
+        period = round(1.37e-3 / RES_S)
+        k0 = -(-a // period)
+        t = np.arange(k0, (b - 1) // period + 1, dtype=np.int64) * period + 7
+        t = t[(t >= a) & (t < b)]
+        return t, (1 + (t // period) % 2).astype(np.uint8)
+
+
+def test_markers_travel_as_t2_marker_records() -> None:
+    src = _MarkedSource(2e5, RES_S, seed=7)
+    tdc, dev = make(_MarkedSource(2e5, RES_S, seed=7), paced=False)
+    events, stats = tdc.acquire(0.1)
+    n = round(0.1 / RES_S)
+    mt, mb = src.markers(0, n)
+    truth, _ = src.photons(0, n)
+    assert stats.complete and stats.records_lost == 0
+    assert np.array_equal(events.ticks, truth)  # photons untouched by the markers
+    assert mt.size == 73
+    assert np.array_equal(events.marker_ticks, mt & ~np.int64(0xF))  # low 4 bits: the mask
+    assert np.array_equal(events.marker_bits, mb)
