@@ -22,12 +22,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from fractions import Fraction
 
 import numpy as np
 
 from .errors import InputError
 from .flux import FluxFunction
+from .phase import exact_resolution
 from .probe import probe_oracle
 from .stream import Stream
 
@@ -44,17 +44,6 @@ __all__ = [
 _SAFE = 1 << 62
 
 
-def _positive_exact(x, name: str) -> Fraction:
-    if isinstance(x, Fraction):
-        v = x
-    else:
-        xf = float(x)
-        if not math.isfinite(xf):
-            raise InputError(f"{name} must be a finite number, got {xf!r}")
-        v = Fraction(repr(xf))
-    if v <= 0:
-        raise InputError(f"{name} must be positive, got {float(v)!r}")
-    return v
 
 
 def floor_ratio(n: np.ndarray, num: int, den: int) -> np.ndarray:
@@ -161,8 +150,8 @@ def histogram_flux(
         Bin ``k`` holds the timestamps with ``(τ − τ_sync) mod (1/f_sync) ∈ [k·bin, (k+1)·bin)``,
         computed exactly on integer ticks.
     """
-    f = _positive_exact(sync_hz, "sync frequency")
-    b = _positive_exact(bin_s, "bin width")
+    f = exact_resolution(sync_hz, name="sync frequency")
+    b = exact_resolution(bin_s, name="bin width")
     q = stream.resolution
     period = 1 / f
     if b > period:
@@ -231,7 +220,7 @@ def bin_timestamps(
     start_tick : int
         Tick of the first slot's start; earlier timestamps are ignored.
     """
-    s = _positive_exact(slot_s, "slot length")
+    s = exact_resolution(slot_s, name="slot length")
     q = stream.resolution
     if n_slots is None:
         n_slots = math.ceil((stream.exposure_ticks - start_tick) * q / s)

@@ -37,7 +37,7 @@ import numpy as np
 
 from .errors import Cancelled, InputError
 from .kernel import window_kernel
-from .phase import TWO128, grid_words, phase_words, word_to_radians
+from .phase import TWO128, grid_words, phase_words, split_word, word_to_radians
 from .plan import Band
 from .probe import probe_words
 
@@ -47,7 +47,6 @@ __all__ = ["BandScan", "ChunkScan", "NufftSettings", "band_chunks", "scan_chunk"
 log = logging.getLogger(__name__)
 
 ENGINES = ("nufft", "direct", "opencl")
-_MASK64 = (1 << 64) - 1
 
 
 @dataclass(frozen=True)
@@ -175,11 +174,6 @@ def band_chunks(band: Band, settings: NufftSettings) -> list[tuple[int, int]]:
     return [(s, min(n_sub, s + a)) for s in range(0, n_sub, a)]
 
 
-def _words_of(w: int) -> tuple[np.uint64, np.uint64]:
-    w %= TWO128
-    return np.uint64(w >> 64), np.uint64(w & _MASK64)
-
-
 class _Post:
     """Per-sub-band post-processing shared by the engines: DC lobe, CFAR, envelope."""
 
@@ -260,7 +254,7 @@ def scan_chunk(band: Band, settings: NufftSettings, s0: int, s1: int,
     if settings.engine == "nufft":
         import finufft
 
-        s_hi, s_lo = _words_of(step_word)
+        s_hi, s_lo = split_word(step_word)
         x = word_to_radians(phase_words(ticks, s_hi, s_lo))
         up = _upsampfac(settings, ticks.size, b)
         measure = settings.fftw == "measure" or (settings.fftw == "auto" and band.count >= 2e8)
@@ -268,13 +262,13 @@ def scan_chunk(band: Band, settings: NufftSettings, s0: int, s1: int,
                             dtype="complex128", upsampfac=up, modeord=0,
                             nthreads=settings.nthreads, fftw=0 if measure else 64)
         plan.setpts(x)
-        r_hi, r_lo = _words_of(b * step_word)
+        r_hi, r_lo = split_word(b * step_word)
         rot = np.exp(-1j * word_to_radians(phase_words(ticks, r_hi, r_lo)))
         c = None
         for s in range(s0, s1):
             k0 = s * b
             if c is None:  # exact anchor at the chunk start
-                c_hi, c_lo = _words_of(start_word + (k0 + b // 2) * step_word)
+                c_hi, c_lo = split_word(start_word + (k0 + b // 2) * step_word)
                 c = np.exp(-1j * word_to_radians(phase_words(ticks, c_hi, c_lo)))
             else:
                 c *= rot
@@ -305,7 +299,6 @@ def scan_chunk(band: Band, settings: NufftSettings, s0: int, s1: int,
 def merge_chunks(band: Band, settings: NufftSettings, parts: list[ChunkScan],
                  runtime_s: float) -> BandScan:
     """Assemble a band's chunks (in any order) into one :class:`BandScan`."""
-    parts = [p for p in parts]
     order = np.argsort([p.index[0] if p.index.size else -1 for p in parts], kind="stable")
     idx = [parts[i].index for i in order]
     coef = [parts[i].coeff for i in order]

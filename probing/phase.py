@@ -39,6 +39,7 @@ __all__ = [
     "grid_words",
     "mulhi64",
     "phase_words",
+    "split_word",
     "word_to_radians",
     "word_to_cycles",
 ]
@@ -51,19 +52,22 @@ _S32 = np.uint64(32)
 _RAD_PER_WORD = 2.0 * math.pi / 2.0**64
 
 
-def exact_resolution(resolution_s: float | Fraction | str) -> Fraction:
-    """The exact tick length in seconds.
+def exact_resolution(resolution_s: float | Fraction | str, *, name: str = "resolution"
+                     ) -> Fraction:
+    """The exact value of a positive quantity such as the tick length in seconds.
 
     Parameters
     ----------
     resolution_s : float, Fraction or str
-        Tick length in seconds. A float is read as the shortest decimal that round-trips
-        to it (``4e-12`` → exactly 4/10^12 s); a Fraction or decimal string is exact.
+        A float is read as the shortest decimal that round-trips to it (``4e-12`` →
+        exactly 4/10^12 s); a Fraction or decimal string is exact.
+    name : str
+        What the value is, for error messages ("resolution", "sync frequency", …).
 
     Returns
     -------
     Fraction
-        Positive rational number of seconds per tick.
+        Positive rational number.
     """
     if isinstance(resolution_s, Fraction):
         q = resolution_s
@@ -72,10 +76,10 @@ def exact_resolution(resolution_s: float | Fraction | str) -> Fraction:
     else:
         x = float(resolution_s)
         if not math.isfinite(x):
-            raise InputError(f"resolution must be a finite number of seconds, got {x!r}")
+            raise InputError(f"{name} must be a finite number, got {x!r}")
         q = Fraction(repr(x))
     if q <= 0:
-        raise InputError(f"resolution must be positive, got {float(q)!r} s")
+        raise InputError(f"{name} must be positive, got {float(q)!r}")
     return q
 
 
@@ -84,7 +88,9 @@ def cycles_word(cycles_per_tick: Fraction) -> int:
     return (cycles_per_tick.numerator * TWO128 // cycles_per_tick.denominator) % TWO128
 
 
-def _split(word: int) -> tuple[np.uint64, np.uint64]:
+def split_word(word: int) -> tuple[np.uint64, np.uint64]:
+    """A 128-bit word (any Python int, reduced mod 2^128) as (hi, lo) uint64 scalars."""
+    word %= TWO128
     return np.uint64(word >> 64), np.uint64(word & _MASK64)
 
 
@@ -121,8 +127,8 @@ def grid_words(start: int, step: int, count: int) -> tuple[np.ndarray, np.ndarra
     The grid is exact in 128-bit arithmetic; each word is formed without accumulation.
     """
     k = np.arange(count, dtype=np.uint64)
-    s_hi, s_lo = _split(start % TWO128)
-    d_hi, d_lo = _split(step % TWO128)
+    s_hi, s_lo = split_word(start)
+    d_hi, d_lo = split_word(step)
     lo_k = k * d_lo  # wraps mod 2^64 as intended
     carry_k = mulhi64(k, d_lo)
     lo = s_lo + lo_k
