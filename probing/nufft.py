@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import logging
 import math
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -184,6 +185,7 @@ class _Post:
         self.w = win.exposure_s
         w_exact = win.exposure_ticks * win.resolution
         self.thr = band.threshold_power
+        self.amp_cut = math.sqrt(self.thr) * (1.0 - 1e-12)
         self.p0 = self.n / self.w
         self.start_w = float(band.start_hz * w_exact)
         self.step_w = float(band.step_hz * w_exact)
@@ -193,31 +195,38 @@ class _Post:
         self.idx, self.coef, self.det, self.pidx, self.ppow = [], [], [], [], []
 
     def add(self, k0: int, p: np.ndarray) -> None:
+        """Threshold and pool one sub-band ``p`` (grid indices ``k0 …``); ``p`` may be
+        modified in place and reused by the caller afterwards (kept values are copied).
+
+        Cost matters here (it runs on every coefficient, ~0.3 ms per 2^17): one ``|p|`` pass,
+        one comparison, one pooled maximum; the exact ``|p|² ≥ threshold`` decision is made
+        only on the candidates ``|p| ≥ √threshold·(1 − 10⁻¹²)``.
+        """
         valid = p.size
-        ks = k0 + np.arange(valid, dtype=np.int64)
         if self.start_w + k0 * self.step_w < self.lobe_lim:
-            nu_w = self.start_w + ks * self.step_w
+            nu_w = self.start_w + (k0 + np.arange(valid, dtype=np.int64)) * self.step_w
             near = nu_w < self.lobe_lim
             p[near] -= self.p0 * window_kernel(nu_w[near])
-        power = p.real * p.real + p.imag * p.imag
-        hit = np.flatnonzero(power >= self.thr)
-        if hit.size:
-            m = self.margin
-            keep = np.unique(
-                np.clip((hit[:, None] + np.arange(-m, m + 1)[None, :]).ravel(), 0, valid - 1)
-            )
-            self.idx.append(ks[keep])
-            self.coef.append(p[keep].copy())
-            self.det.append(power[keep] >= self.thr)
-        # envelope: max-pool |p|², pools aligned to the global grid
+        amp = np.abs(p)
+        cand = np.flatnonzero(amp >= self.amp_cut)
+        if cand.size:
+            pc = p[cand]
+            hit = cand[pc.real * pc.real + pc.imag * pc.imag >= self.thr]
+            if hit.size:
+                m = self.margin
+                keep = np.unique(np.clip(
+                    (hit[:, None] + np.arange(-m, m + 1)[None, :]).ravel(), 0, valid - 1))
+                pk = p[keep]
+                self.idx.append(k0 + keep)
+                self.coef.append(pk)
+                self.det.append(pk.real * pk.real + pk.imag * pk.imag >= self.thr)
+        # envelope: max-pool |p|, pools aligned to the global grid
         pool = self.pool
-        g0 = k0 // pool
-        off = k0 - g0 * pool
-        npool = math.ceil((off + valid) / pool)
-        buf = np.zeros(npool * pool)
-        buf[off : off + valid] = power
-        self.pidx.append(g0 + np.arange(npool, dtype=np.int64))
-        self.ppow.append(buf.reshape(npool, pool).max(axis=1))
+        g0, g1 = k0 // pool, (k0 + valid - 1) // pool
+        groups = np.arange(g0, g1 + 1, dtype=np.int64)
+        starts = np.maximum(groups * pool - k0, 0)
+        self.pidx.append(groups)
+        self.ppow.append(np.maximum.reduceat(amp, starts) ** 2)
 
     def result(self, count: int, seconds: float) -> ChunkScan:
         def cat(parts, dtype):
@@ -227,6 +236,29 @@ class _Post:
             cat(self.idx, np.int64), cat(self.coef, np.complex128), cat(self.det, bool),
             cat(self.pidx, np.int64), cat(self.ppow, np.float64), count, seconds,
         )
+
+
+_PLANS = threading.local()
+
+
+def _thread_plan(b: int, eps: float, up: float, nthreads: int, measure: bool):
+    """This thread's finufft plan for these settings, made once and reused across chunks.
+
+    Making a plan costs 3–10 ms (kernel Fourier series, FFTW planning), as much as a few
+    sub-bands; one plan per thread is kept (a plan holds a σ·B grid: 2.6 MB at B = 2^17,
+    170 MB at 2^23), so a thread that changes settings replaces it.
+    """
+    import finufft
+
+    key = (b, eps, up, nthreads, measure)
+    cached = getattr(_PLANS, "plan", None)
+    if cached is not None and cached[0] == key:
+        return cached[1]
+    _PLANS.plan = None
+    plan = finufft.Plan(1, (b,), n_trans=1, eps=eps, isign=-1, dtype="complex128",
+                        upsampfac=up, modeord=0, nthreads=nthreads, fftw=0 if measure else 64)
+    _PLANS.plan = (key, plan)
+    return plan
 
 
 def _upsampfac(settings: NufftSettings, n: int, b: int) -> float:
@@ -252,30 +284,27 @@ def scan_chunk(band: Band, settings: NufftSettings, s0: int, s1: int,
     start_word, step_word = band.start_word, band.step_word
     done = 0
     if settings.engine == "nufft":
-        import finufft
-
         s_hi, s_lo = split_word(step_word)
         x = word_to_radians(phase_words(ticks, s_hi, s_lo))
         up = _upsampfac(settings, ticks.size, b)
         measure = settings.fftw == "measure" or (settings.fftw == "auto" and band.count >= 2e8)
-        plan = finufft.Plan(1, (b,), n_trans=1, eps=settings.eps, isign=-1,
-                            dtype="complex128", upsampfac=up, modeord=0,
-                            nthreads=settings.nthreads, fftw=0 if measure else 64)
+        plan = _thread_plan(b, settings.eps, up, settings.nthreads, measure)
         plan.setpts(x)
         r_hi, r_lo = split_word(b * step_word)
         rot = np.exp(-1j * word_to_radians(phase_words(ticks, r_hi, r_lo)))
         c = None
+        out = np.empty(b, dtype=np.complex128)
         for s in range(s0, s1):
             k0 = s * b
-            if c is None:  # exact anchor at the chunk start
+            if c is None:  # exact anchor at the chunk start; 1/W folded into the weights
                 c_hi, c_lo = split_word(start_word + (k0 + b // 2) * step_word)
                 c = np.exp(-1j * word_to_radians(phase_words(ticks, c_hi, c_lo)))
+                c *= 1.0 / post.w
             else:
                 c *= rot
-            p = plan.execute(c)
+            plan.execute(c, out=out)
             valid = min(b, band.count - k0)
-            p = p[:valid] * (1.0 / post.w)
-            post.add(k0, p)
+            post.add(k0, out[:valid])
             done += valid
     else:
         for s in range(s0, s1):
