@@ -66,8 +66,9 @@ class NufftSettings:
     margin : grid neighbours kept on each side of a detection (for refinement).
     envelope_points : number of max-pooled points kept per band for spectrum plots.
     opencl_precision : "float64" or "fixed" for the OpenCL engine.
-    fftw : "estimate", "measure" or "auto" (measure for bands of ≥ 2·10⁸ frequencies: FFTW
-        then spends a few seconds once per process and size to find a ~1.5× faster plan).
+    fftw : "estimate", "measure" or "auto" (measure for bands of ≥ 2·10⁸ frequencies in
+        sub-bands of ≤ 2^17: FFTW then spends ~5 s once per process and size to find a
+        faster plan; larger sizes plan for minutes and gain little, so auto estimates).
     """
 
     engine: str = "nufft"
@@ -239,6 +240,10 @@ class _Post:
 
 
 _PLANS = threading.local()
+#: FFTW_MEASURE planning time grows steeply with size (measured: 5 s at 2^17·1.25 points,
+#: 9 s at 2^18, 48 s at 2^20, many minutes at 2^23) while its gain shrinks (≤ 5 % at 2^20),
+#: so ``fftw="auto"`` measures only up to this sub-band size.
+_MEASURE_MAX_B = 1 << 17
 
 
 def _thread_plan(b: int, eps: float, up: float, nthreads: int, measure: bool):
@@ -287,7 +292,8 @@ def scan_chunk(band: Band, settings: NufftSettings, s0: int, s1: int,
         s_hi, s_lo = split_word(step_word)
         x = word_to_radians(phase_words(ticks, s_hi, s_lo))
         up = _upsampfac(settings, ticks.size, b)
-        measure = settings.fftw == "measure" or (settings.fftw == "auto" and band.count >= 2e8)
+        measure = settings.fftw == "measure" or (
+            settings.fftw == "auto" and band.count >= 2e8 and b <= _MEASURE_MAX_B)
         plan = _thread_plan(b, settings.eps, up, settings.nthreads, measure)
         plan.setpts(x)
         r_hi, r_lo = split_word(b * step_word)

@@ -107,6 +107,7 @@ class Scene(_Model):
     sources: list[SourceSpec] = Field(min_length=1)
     detector: Detector = Detector()
     name: str = ""
+    description: str = ""  # free text for people; ignored by the simulator
 
     _built: list | None = PrivateAttr(default=None)
 
