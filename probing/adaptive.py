@@ -28,12 +28,16 @@ from __future__ import annotations
 
 import math
 import time
+from fractions import Fraction
 
 import numpy as np
 
-from .cfar import power_threshold
+from .cfar import energy_threshold, power_threshold
+from .comb import comb_coefficients
+from .components import extract_components
 from .errors import PlanError
-from .plan import DEFAULT_STEP_FACTOR, BandSpec
+from .nufft import NufftSettings, _Post, merge_chunks
+from .plan import DEFAULT_STEP_FACTOR, Band, BandSpec
 from .scan import ScanResult, _dedupe, fluxrec
 from .stream import Stream
 
@@ -91,15 +95,68 @@ def find_fundamentals(freqs_hz: np.ndarray, tol_hz: float, *, min_harmonics: int
     return out
 
 
+def _comb_bands(stream: Stream, f0: Fraction, b0: Fraction, ks, h: int, alpha: float,
+                fmax_hz: float, covered) -> list[tuple[int, Band]]:
+    """The narrow band ``k·f₀ + b₀ + (j − h)·Δf``, j = 0 … 2h, of each harmonic k (exact
+    Fraction grids on the whole stream), skipping bands outside (0, fmax] or inside an
+    interval already scanned."""
+    w_exact = stream.exposure_ticks * stream.resolution
+    step = DEFAULT_STEP_FACTOR / w_exact
+    out = []
+    for k in ks:
+        start = k * f0 + b0 - h * step
+        stop = start + 2 * h * step
+        lo, hi = float(start), float(stop)
+        if lo <= 0 or hi > fmax_hz or any(a <= lo and hi <= b for a, b in covered):
+            continue
+        spec = BandSpec(lo, hi, float(step))
+        out.append((int(k), Band(spec, stream, start, step, 2 * h + 1, alpha, False,
+                                 float(start - step / 2), float(stop + step / 2))))
+    return out
+
+
+def _probe_comb(stream, f0, b0, ks, d_hz, h, alpha, fmax_hz, covered, settings):
+    """Scan and fit the narrow bands of one comb with one :func:`comb_coefficients` batch.
+
+    Returns ``(bands, scans, components per band, frequencies probed, transforms)``; only
+    bands with components are returned."""
+    todo = _comb_bands(stream, f0, b0, ks, h, alpha, fmax_hz, covered)
+    if not todo:
+        return [], [], [], 0, 0
+    kk = np.array([k for k, _ in todo])
+    w_exact = stream.exposure_ticks * stream.resolution
+    step = float(DEFAULT_STEP_FACTOR / w_exact)
+    cc = comb_coefficients(stream, f0, k_lo=int(kk.min()), k_hi=int(kk.max()),
+                           d_hz=max(d_hz, (h + 1) * step), b0_hz=b0)
+    offs = (np.arange(2 * h + 1) - h) * step
+    grid = cc.evaluate(kk[:, None], offs[None, :])
+    bands, scans, comps = [], [], []
+    for (_, band), row in zip(todo, grid):
+        post = _Post(band, settings)
+        post.add(0, row.copy())
+        sc = merge_chunks(band, settings, [post.result(row.size, 0.0)], 0.0)
+        if not sc.detected.any():
+            continue
+        bc = extract_components(sc, reprobe=cc.probe)
+        if bc.components:
+            bands.append(band)
+            scans.append(sc)
+            comps.append(bc)
+    return bands, scans, comps, len(todo) * (2 * h + 1), cc.n_terms
+
+
 def adaptive_fluxrec(
     stream: Stream,
     fmax_hz: float,
     *,
     coarse_window_s: float | None = None,
     coarse_max: float = 2e8,
+    low_max: float = 5e7,
+    low_fraction: float = 0.02,
     low_bins: float = 20.0,
     refine_bins: float = 3.0,
     min_harmonics: int = 3,
+    seed_harmonics: int = 8,
     cross_orders: int = 2,
     max_harmonics: int = 5000,
     max_bands: int = 20_000,
@@ -112,9 +169,11 @@ def adaptive_fluxrec(
     """Adaptive FLUXREC up to ``fmax_hz`` (see the module docstring).
 
     Returns a :class:`ScanResult` whose ``engine["adaptive"]`` block reports the coarse
-    window, both thresholds, the fundamentals found, and the fraction of the axis probed.
+    window, both thresholds, the fundamentals found, the time of each stage and the
+    fraction of the axis probed.
     """
     t0 = time.perf_counter()
+    settings = settings or NufftSettings()
     w = stream.exposure_s
     if fmax_hz <= 0:
         raise PlanError("fmax must be positive")
@@ -126,68 +185,139 @@ def adaptive_fluxrec(
             f"the coarse window of {wc:g} s holds only {win_c.n} timestamps; give a longer "
             f"coarse window or scan bands exhaustively"
         )
-    stages = {}
+    step = float(DEFAULT_STEP_FACTOR) / w
+    exhaustive = fmax_hz / step
+    seconds = {}
     # 1. coarse pass
     coarse = fluxrec(stream, [BandSpec(0.0, fmax_hz, None, wc)], alpha=alpha, settings=settings,
                      executor=executor, allow_aliasing=allow_aliasing, progress=progress)
-    stages["coarse"] = coarse
-    # 2.–3. low band + refinement bands at full resolution
-    low = min(fmax_hz, low_bins / wc)
+    seconds["coarse"] = time.perf_counter() - t0
+    # 2. low band at full resolution: what the coarse pass cannot resolve next to DC, and a
+    #    cheap exhaustive start (≤ low_max frequencies, ≤ low_fraction of the axis)
+    low = min(fmax_hz, max(low_bins / wc, step * min(low_max, low_fraction * exhaustive)))
     intervals = [(0.0, low)]
-    for _, c in coarse.components:
-        intervals.append((max(0.0, c.frequency - refine_bins / wc),
-                          min(fmax_hz, c.frequency + refine_bins / wc)))
+    # 3. refinement: each coarse line — except the harmonics of a coarse comb above its
+    #    ``seed_harmonics`` lowest ones, which the comb stage covers
+    cf = np.array([c.frequency for _, c in coarse.components])
+    fund_c = find_fundamentals(cf, 2.0 / wc, min_harmonics=min_harmonics)
+    k_coarse = {}
+    for f in cf.tolist():
+        if f <= low:
+            continue
+        comb_member = False
+        for f0c, _ in fund_c:
+            k = round(f / f0c)
+            if 1 <= k and abs(f - k * f0c) < 0.5 / wc:
+                k_coarse[f0c] = max(k_coarse.get(f0c, 0), k)
+                if k > seed_harmonics:
+                    comb_member = True
+        if not comb_member:
+            intervals.append((max(0.0, f - refine_bins / wc), min(fmax_hz, f + refine_bins / wc)))
     fine_iv = _merge(intervals)
-    step = float(DEFAULT_STEP_FACTOR) / w
     n_fine = sum(int((b - a) / step) + 1 for a, b in fine_iv)
     a_fine = alpha if alpha is not None else 1.0 / max(n_fine, 2)
+    t1 = time.perf_counter()
     fine = fluxrec(stream, [BandSpec(a, b) for a, b in fine_iv], alpha=a_fine,
                    settings=settings, executor=executor, allow_aliasing=allow_aliasing)
-    stages["fine"] = fine
-    # 4. comb completion
+    seconds["fine"] = time.perf_counter() - t1
+    # 4. comb completion (comb prober: one NUFFT batch per comb, staged as f₀ sharpens)
+    t2 = time.perf_counter()
+    comps = list(fine.components)
+    scans, bands, stats = list(fine.scans), list(fine.bands), list(fine.band_stats)
     found_f = np.array([c.frequency for _, c in fine.components])
     fund = find_fundamentals(found_f, 2.0 / w, min_harmonics=min_harmonics)
-    comb_iv = []
+    sigma_line = 0.1 / w  # conservative precision of a detected line's frequency
+    n_comb = 0
+    transforms = 0
+    n_comb_bands = 0
+    fund_report = []
+    nyq = stream.nyquist_hz
+    f_top = min(fmax_hz, nyq) if not allow_aliasing else fmax_hz
+
+    def run_comb(f0, b0, ks, d_drift, a_comb):
+        nonlocal n_comb, transforms, n_comb_bands
+        h = math.ceil((2.0 / w + d_drift) / step)
+        bb, ss, cc_list, n_f, n_t = _probe_comb(stream, Fraction(f0), Fraction(b0), ks,
+                                               2.0 / w + d_drift, h, a_comb, f_top, fine_iv,
+                                               settings)
+        n_comb += n_f
+        transforms += n_t
+        n_comb_bands += n_f // (2 * h + 1) if n_f else 0
+        got = []
+        for band, sc, bc in zip(bb, ss, cc_list):
+            i = len(bands)
+            bands.append(band)
+            scans.append(sc)
+            d = band.describe()
+            d.update({"n_detected": sc.n_detected, "n_components": len(bc.components),
+                      "n_clusters": bc.n_clusters, "n_dropped": bc.n_dropped,
+                      "max_condition": bc.max_condition,
+                      "threshold": band.threshold_amplitude,
+                      "threshold_energy": energy_threshold(band.alpha),
+                      "dc_aligned": False, "engine": "comb"})
+            stats.append(d)
+            for c in bc.components:
+                comps.append((i, c))
+                got.append(c.frequency)
+        return got
+
+    # α of the comb stage: 1/#frequencies it may probe (≈ one false alarm in the stage)
+    planned = 0
+    kmax_of = {}
     for f0, k_seen in fund:
-        # complete the comb up to 4× its highest harmonic already seen (a projector's frame
-        # rate does not have harmonics up to GHz; a laser's comb seen to fmax does)
-        kmax = int(min(fmax_hz, 4.0 * k_seen * f0) // f0)
-        kmax = min(kmax, max_harmonics)
-        ks = np.arange(1, kmax + 1)
-        half = 2.0 / w
-        comb_iv.extend(zip((ks * f0 - half).tolist(), (ks * f0 + half).tolist()))
+        kc = max([k_seen] + [k for f0c, k in k_coarse.items() if abs(f0c - f0) < 2.0 / wc])
+        kmax = int(min(f_top, 4.0 * kc * f0) // f0)
+        kmax_of[f0] = min(kmax, max_harmonics)
+        planned += kmax_of[f0]
+    pairs = []
     for i, (fa, _) in enumerate(fund):
         for fb, _ in fund[i + 1:]:
             lo_f, hi_f = sorted((fa, fb))
-            if hi_f < 10 * lo_f:
-                continue
-            n_hi = next(k for f0, k in fund if f0 == hi_f)
-            for n in range(1, min(int(fmax_hz // hi_f), 4 * n_hi, max_harmonics) + 1):
-                for m in range(1, cross_orders + 1):
-                    for sgn in (-1, 1):
-                        c = n * hi_f + sgn * m * lo_f
-                        if 0 < c < fmax_hz:
-                            comb_iv.append((c - 2.0 / w, c + 2.0 / w))
-    comb_iv = [(max(0.0, a), min(fmax_hz, b)) for a, b in _merge(comb_iv)]
-    # skip what the fine stage already covered
-    comb_iv = [(a, b) for a, b in comb_iv
-               if not any(fa <= a and b <= fb for fa, fb in fine_iv) and b > a]
-    if len(comb_iv) > max_bands:
-        comb_iv = comb_iv[:max_bands]
-    comps = list(fine.components)
-    scans, bands, stats = list(fine.scans), list(fine.bands), list(fine.band_stats)
-    n_comb = sum(int((b - a) / step) + 1 for a, b in comb_iv)
-    if comb_iv:
-        a_comb = alpha if alpha is not None else 1.0 / max(n_comb, 2)
-        comb = fluxrec(stream, [BandSpec(a, b) for a, b in comb_iv], alpha=a_comb,
-                       settings=settings, executor=executor, allow_aliasing=allow_aliasing)
-        off = len(bands)
-        comps.extend((b + off, c) for b, c in comb.components)
-        scans += comb.scans
-        bands += comb.bands
-        stats += comb.band_stats
+            if hi_f >= 10 * lo_f:
+                pairs.append((lo_f, hi_f))
+                planned += 2 * cross_orders * kmax_of[hi_f]
+    a_comb = alpha if alpha is not None else 1.0 / max(planned * 9, 2)
+    f0_final = {}
+    for f_key, _ in fund:
+        f0 = f_key
+        kmax = kmax_of[f_key]
+        # harmonics matched so far → least-squares f₀ and its uncertainty
+        ks_m = [round(f / f0) for f in found_f.tolist() if round(f / f0) >= 1
+                and abs(f - round(f / f0) * f0) < 2.0 / w]
+        fs_m = [f for f in found_f.tolist() if round(f / f0) >= 1
+                and abs(f - round(f / f0) * f0) < 2.0 / w]
+        k_lo = 1
+        stages = 0
+        while k_lo <= kmax and stages < 8:
+            ka, fa_ = np.array(ks_m, float), np.array(fs_m)
+            f0 = float(np.sum(ka * fa_) / np.sum(ka * ka))
+            sig_f0 = sigma_line / math.sqrt(float(np.sum(ka * ka)))
+            # drift 4σ·k ≤ 2/W within this stage (≥ 16 harmonics per stage)
+            k_hi = min(kmax, max(k_lo + 15, int((2.0 / w) / (4.0 * sig_f0))))
+            got = run_comb(f0, 0.0, range(k_lo, k_hi + 1), 4.0 * k_hi * sig_f0, a_comb)
+            for f in got:
+                k = round(f / f0)
+                if k >= 1 and abs(f - k * f0) < 2.0 / w + 4.0 * k * sig_f0:
+                    ks_m.append(k)
+                    fs_m.append(f)
+            k_lo = k_hi + 1
+            stages += 1
+        ka, fa_ = np.array(ks_m, float), np.array(fs_m)
+        f0_final[f_key] = (float(np.sum(ka * fa_) / np.sum(ka * ka)),
+                           sigma_line / math.sqrt(float(np.sum(ka * ka))))
+        fund_report.append({"frequency": f0_final[f_key][0], "highest_harmonic_seen":
+                            int(max(ks_m)), "harmonics_completed": kmax, "stages": stages})
+    for lo_f, hi_f in pairs:
+        (fl, sl), (fh, sh) = f0_final[lo_f], f0_final[hi_f]
+        kmax = kmax_of[hi_f]
+        for m in range(1, cross_orders + 1):
+            for sgn in (-1, 1):
+                drift = 4.0 * (kmax * sh + m * sl)
+                if drift > 8.0 / w:
+                    continue
+                run_comb(fh, sgn * m * fl, range(1, kmax + 1), drift, a_comb)
+    seconds["comb"] = time.perf_counter() - t2
     comps = _dedupe(comps, bands)
-    exhaustive = fmax_hz / step
     thr_c = 2.0 * math.sqrt(power_threshold(1.0 / max(coarse.bands[-1].count, 2), win_c.n, wc))
     thr_f = 2.0 * math.sqrt(power_threshold(1.0 / max(exhaustive, 2), stream.n, w))
     probed = sum(b.count for b in coarse.bands) + n_fine + n_comb
@@ -198,16 +328,20 @@ def adaptive_fluxrec(
         "coarse_timestamps": win_c.n,
         "coarse_threshold_amplitude": thr_c,
         "exhaustive_threshold_amplitude": thr_f,
-        "fundamentals": [{"frequency": f0, "highest_harmonic_seen": n} for f0, n in fund],
+        "low_band": low,
+        "fundamentals": fund_report,
         "n_refine_bands": len(fine_iv),
-        "n_comb_bands": len(comb_iv),
+        "n_comb_bands": n_comb_bands,
+        "comb_transforms": transforms,
         "frequencies_probed": int(probed),
         "exhaustive_frequencies": int(exhaustive),
         "fraction_skipped": max(0.0, 1.0 - (n_fine + n_comb) / exhaustive),
+        "stage_seconds": seconds,
         "given_up": (
-            f"outside the {len(fine_iv)} refined regions and {len(comb_iv)} comb bands, lines "
-            f"are found only above {thr_c:.4g} photons/s (coarse pass on {wc:g} s) instead of "
-            f"{thr_f:.4g} photons/s (exhaustive scan of the full {w:g} s)"
+            f"above {low:.4g} Hz, outside the {len(fine_iv)} refined regions and "
+            f"{n_comb_bands} comb bands, lines are found only above {thr_c:.4g} photons/s "
+            f"(coarse pass on {wc:g} s) instead of {thr_f:.4g} photons/s (exhaustive scan of "
+            f"the full {w:g} s)"
         ),
     }
     return ScanResult(

@@ -239,6 +239,7 @@ def extract_components(
     max_lines_per_cluster: int = 24,
     min_separation: float = 0.35,
     max_condition: float = 1e8,
+    reprobe=None,
 ) -> BandComponents:
     """Turn a band's detections into unbiased components (see the module docstring).
 
@@ -257,6 +258,10 @@ def extract_components(
         Lines closer than this (in units of 1/W) are not split.
     max_condition : float
         Gram systems worse than this drop their weakest line.
+    reprobe : callable(float64[n]) -> complex128[n], optional
+        Computes ``p_f`` at the fitted frequencies (DC lobe not removed); default the exact
+        direct sum.  The comb prober passes its interpolant (:mod:`probing.comb`), which
+        agrees with the direct sum to ~10⁻¹² of the noise level at a fraction of the cost.
     """
     band = scan.band
     win = band.window
@@ -296,8 +301,12 @@ def extract_components(
     f_all = (band.frequency(k_refs) + offs / w).astype(np.float64)
     x_all = start_w + k_refs * step_w + offs  # f·W in bins (float64 is exact enough here)
     # exact re-probing at the fitted frequencies, DC lobe removed
-    hi, lo = cycles_words(f_all, win.resolution)
-    p_all = probe_words(win.ticks, hi, lo, w) - (n / w) * window_kernel(x_all)
+    if reprobe is None:
+        hi, lo = cycles_words(f_all, win.resolution)
+        p_raw = probe_words(win.ticks, hi, lo, w)
+    else:
+        p_raw = np.asarray(reprobe(f_all), dtype=np.complex128)
+    p_all = p_raw - (n / w) * window_kernel(x_all)
     # joint Gram solves over groups of lines within joint_bins of each other
     gbrk = np.flatnonzero(np.diff(x_all) > joint_bins)
     g_lo = np.r_[0, gbrk + 1]
