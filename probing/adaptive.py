@@ -6,22 +6,29 @@ instead
 1. **coarse pass** — scans ``0 … fmax`` on a short leading window ``W_c`` (≈ W/10, or less so
    that the pass has at most ``coarse_max`` frequencies): cheap, and it finds every line
    whose amplitude clears the coarse CFAR threshold ``A_c``;
-2. **low band** — scans ``0 … low_bins/W_c`` exhaustively at full resolution (the coarse pass
-   cannot resolve what lies within a few 1/W_c of DC);
+2. **low band** — scans ``0 … f_low`` exhaustively at full resolution, where ``f_low`` is the
+   larger of ``low_bins/W_c`` (the coarse pass cannot resolve what lies within a few 1/W_c
+   of DC) and ``low_max`` frequencies' worth (≤ ``low_fraction`` of the axis): slow
+   flicker (mains, ballasts, PWM) is found at the exhaustive sensitivity;
 3. **refinement** — scans, at full resolution on the whole stream, a narrow band of
-   ``±refine_bins/W_c`` around every coarse detection;
+   ``±refine_bins/W_c`` around every coarse detection that is not a harmonic of a coarse
+   comb; of each coarse comb only the ``seed_harmonics`` lowest harmonics are refined;
 4. **comb completion** — finds fundamentals f₀ among the refined lines (≥ ``min_harmonics``
-   of the first 2·``min_harmonics`` harmonics present), refines f₀ by least squares over
-   its harmonics, and probes a narrow band around *every* harmonic up to 4× the highest
-   one seen (capped at ``fmax`` and ``max_harmonics``) — plus the sums and
-   differences ``n·f_b ± m·f_a`` (|m| ≤ ``cross_orders``) of pairs of fundamentals, as the
-   seed does for the fan and the laser (E.3.1).
+   of the first 2·``min_harmonics`` harmonics present) and probes a narrow band around
+   *every* harmonic up to 4× the highest one seen in either pass (capped at ``fmax`` and
+   ``max_harmonics``) — plus the sums and differences ``n·f_b ± m·f_a``
+   (|m| ≤ ``cross_orders``) of pairs of fundamentals, as the seed does for the fan and the
+   laser (E.3.1).  Each comb is probed by :mod:`probing.comb` (one batch of ≈ πDW + 25
+   NUFFTs over the harmonic index, whatever the number of harmonics; the same interpolant
+   re-probes the fitted lines), in stages: f₀ is re-fitted by least squares over every
+   harmonic found so far, and a stage goes only as high in k as the uncertainty of f₀
+   keeps the comb's drift 4σ·k within 2/W, so the narrow bands stay narrow.
 
-All narrow bands share one CFAR α (1/#frequencies probed in the refinement stage), so the
-expected number of false alarms stays ≈ 1 per stage.  What is given up is reported: lines
-outside the refined regions and combs are found only if their amplitude exceeds ``A_c``
-instead of the exhaustive threshold ``A_f``; the result says both and how much of the axis
-was skipped.  ``fluxrec`` with explicit bands remains the exhaustive mode.
+Each stage has its own CFAR α (1/#frequencies it probes, ≈ one false alarm per stage).
+What is given up is reported: above the low band, lines outside the refined regions and
+combs are found only if their amplitude exceeds ``A_c`` instead of the exhaustive
+threshold ``A_f``; the result says both, how much of the axis was skipped, and the time of
+each stage.  ``fluxrec`` with explicit bands remains the exhaustive mode.
 """
 
 from __future__ import annotations

@@ -80,7 +80,7 @@ def _accuracy(band, settings, rng, per_chunk=32):
 
 
 def run_case(stream, band, settings: NufftSettings, *, workers: int = 1, repeats: int = 1,
-             seed: int = 0, max_direct_work: float = 3e8) -> dict:
+             seed: int = 0, max_direct_work: float = 3e8, executor: str = "threads") -> dict:
     """Time and error of one engine setting on one problem.
 
     Direct-sum engines (``direct``, ``opencl``) cost M·N; beyond ``max_direct_work``
@@ -89,21 +89,30 @@ def run_case(stream, band, settings: NufftSettings, *, workers: int = 1, repeats
     """
     rng = np.random.default_rng(seed)
     times = []
-    ex = ThreadExecutor(workers)
+    if executor == "processes":
+        from .parallel import DaskExecutor
+
+        ex = DaskExecutor("local", workers=workers, processes=True)
+    else:
+        ex = ThreadExecutor(workers)
     timed = band
     extrapolated = False
     if settings.engine != "nufft" and stream.n * band.count > max_direct_work:
         timed = dataclasses.replace(band, count=max(1024, int(max_direct_work / stream.n)))
         extrapolated = True
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        scan_band(timed, settings, executor=ex)
-        times.append(time.perf_counter() - t0)
+    try:
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            scan_band(timed, settings, executor=ex)
+            times.append(time.perf_counter() - t0)
+    finally:
+        ex.close()
     err_max, err_med = _accuracy(timed, settings, rng)
     secs = float(np.median(times)) * band.count / timed.count
     return {
         **settings.describe(),
         "workers": workers,
+        "executor": executor,
         "M": stream.n,
         "N": band.count,
         "seconds": secs,
@@ -169,8 +178,10 @@ def peer_astropy(stream, band, rng) -> dict | None:
             "note": "power only (no phase); not comparable in error"}
 
 
-def engine_grid(quick: bool, opencl_ok: bool) -> list[tuple[NufftSettings, int]]:
-    """Engine settings × worker counts to measure."""
+def engine_grid(quick: bool, opencl_ok: bool) -> list[tuple[NufftSettings, int, str]]:
+    """Engine settings × worker counts × executors to measure: tolerance, sub-band size,
+    upsampling, batching (``n_trans``) and threads vs processes for the NUFFT; float64 vs
+    fixed point for OpenCL."""
     grid = []
     eps_list = [1e-6, 1e-9] if quick else [1e-6, 1e-9, 1e-12]
     sub_list = [0] if quick else [0, 1 << 14, 1 << 16, 1 << 18, 1 << 20]
@@ -182,11 +193,15 @@ def engine_grid(quick: bool, opencl_ok: bool) -> list[tuple[NufftSettings, int]]
                     continue
                 for w in ([2] if quick else [1, 2]):
                     grid.append((NufftSettings(engine="nufft", eps=eps, sub_band=sb,
-                                               upsampfac=up), w))
+                                               upsampfac=up), w, "threads"))
+    if not quick:
+        for sb in (1 << 14, 1 << 16):  # small bands batched
+            grid.append((NufftSettings(eps=1e-9, sub_band=sb, n_trans=4), 2, "threads"))
+        grid.append((NufftSettings(eps=1e-9), 2, "processes"))
     if opencl_ok:
         for prec in ("float64", "fixed"):
             grid.append((NufftSettings(engine="opencl", opencl_precision=prec,
-                                       direct_block=1 << 14), 1))
+                                       direct_block=1 << 14), 1, "threads"))
     return grid
 
 
@@ -200,3 +215,87 @@ def pareto(rows: list[dict]) -> list[dict]:
                    for o in ok):
             front.append(r)
     return sorted(front, key=lambda r: r["seconds"])
+
+
+# ---------------------------------------------------------------------------------------
+# E.2.2: the room-scale scan (seed E.2.2: 940k timestamps over 2 s, 100 Hz – 17 GHz)
+
+E22_BANDS = ("0:100:0.5", "100:17e9")
+E22_FMAX = 17e9
+
+
+def e22_stream():
+    """The simulated room-scale scene (probing/scenes/room.json): ≈ 940k timestamps, 2 s."""
+    from importlib.resources import files
+
+    from .simulate import load_scene, simulate
+
+    return simulate(load_scene(str(files("probing") / "scenes" / "room.json")))
+
+
+def e22_exhaustive(stream, *, fraction: float = 1.0, executor=None) -> tuple[dict, dict | None]:
+    """Time the exhaustive E.2.2 plan (``fraction`` < 1: a balanced slice of the 17 GHz band,
+    starting at 8 GHz, timed and extrapolated linearly).  Returns ``(row, RESULT dict or
+    None)``; the result is only returned for a full run."""
+    from .scan import fluxrec
+
+    if not 0 < fraction <= 1:
+        raise ValueError("fraction must be in (0, 1]")
+    specs = [parse_band(b) for b in E22_BANDS]
+    full = sum(b.count for b in resolve_bands(stream, specs))
+    if fraction < 1:
+        lo = 8e9
+        specs = [parse_band(f"{lo!r}:{lo + fraction * (E22_FMAX - 100):.6f}")]
+    t0 = time.perf_counter()
+    res = fluxrec(stream, specs, alpha=1.0 / full if fraction < 1 else None, executor=executor)
+    secs = time.perf_counter() - t0
+    probed = sum(b.count for b in res.bands)
+    fit = sum(b.get("fit_seconds", 0.0) for b in res.band_stats)
+    row = {"engine": "nufft", "case": "E.2.2 exhaustive", "M": stream.n, "N": full,
+           "seconds": secs * full / probed, "fit_seconds": fit * full / probed,
+           "ns_per_frequency": secs / probed * 1e9, "n_components": len(res.components),
+           "extrapolated": fraction < 1, "fraction": fraction, "err_max": None,
+           "err_median": None}
+    return row, (res.to_dict() if fraction == 1 else None)
+
+
+def strong_components(result: dict, factor: float = 1.5) -> list[dict]:
+    """Components of a RESULT dict with at least ``factor``× their band's threshold energy."""
+    thr = [b["threshold_energy"] for b in result["bands"]]
+    return [c for c in result["components"] if c["energy"] >= factor * thr[c["band"]]]
+
+
+def recall(found_hz, reference: list[dict], tol_hz: float) -> tuple[int, int, list[float]]:
+    """How many reference components have a found frequency within ``tol_hz``."""
+    f = np.sort(np.asarray(found_hz, dtype=np.float64))
+    missed = []
+    for c in reference:
+        i = np.searchsorted(f, c["frequency"])
+        near = [abs(f[j] - c["frequency"]) for j in (i - 1, i) if 0 <= j < f.size]
+        if not near or min(near) >= tol_hz:
+            missed.append(c["frequency"])
+    return len(reference) - len(missed), len(reference), missed
+
+
+def e22_adaptive(stream, *, executor=None, reference: dict | None = None) -> dict:
+    """Time the adaptive plan up to 17 GHz; with an exhaustive RESULT dict, its recall of
+    the exhaustive scan's components with ≥ 1.5× threshold energy."""
+    from .adaptive import adaptive_fluxrec
+
+    t0 = time.perf_counter()
+    res = adaptive_fluxrec(stream, E22_FMAX, executor=executor)
+    secs = time.perf_counter() - t0
+    rep = res.engine["adaptive"]
+    row = {"engine": "adaptive", "case": "E.2.2 adaptive", "M": stream.n,
+           "N": rep["frequencies_probed"], "seconds": secs,
+           "ns_per_frequency": secs / max(rep["frequencies_probed"], 1) * 1e9,
+           "n_components": len(res.components), "stage_seconds": rep["stage_seconds"],
+           "fraction_skipped": rep["fraction_skipped"], "err_max": None, "err_median": None,
+           "fundamentals": rep["fundamentals"]}
+    if reference is not None:
+        strong = strong_components(reference)
+        hit, total, missed = recall([c.frequency for _, c in res.components], strong,
+                                    1.0 / stream.exposure_s)
+        row.update(recall=hit / max(total, 1), strong_reference=total, found=hit,
+                   missed_hz=missed[:50])
+    return row

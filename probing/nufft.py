@@ -66,6 +66,9 @@ class NufftSettings:
     margin : grid neighbours kept on each side of a detection (for refinement).
     envelope_points : number of max-pooled points kept per band for spectrum plots.
     opencl_precision : "float64" or "fixed" for the OpenCL engine.
+    n_trans : sub-bands computed per finufft call (batched transforms sharing the points);
+        1 by default — measured on the 2-core machine with finufft 2.5, batching 4–16 gains
+        nothing (±5 %) at M = 7.7k or 940k, since each transform is spread separately.
     fftw : "estimate", "measure" or "auto" (measure for bands of ≥ 2·10⁸ frequencies in
         sub-bands of ≤ 2^17: FFTW then spends ~5 s once per process and size to find a
         faster plan; larger sizes plan for minutes and gain little, so auto estimates).
@@ -82,10 +85,13 @@ class NufftSettings:
     opencl_precision: str = "float64"
     direct_block: int = 4096
     fftw: str = "auto"
+    n_trans: int = 1
 
     def __post_init__(self):
         if self.engine not in ENGINES:
             raise InputError(f"unknown engine {self.engine!r}; choose one of {', '.join(ENGINES)}")
+        if int(self.n_trans) < 1:
+            raise InputError(f"n_trans must be ≥ 1, got {self.n_trans!r}")
         if not 1e-15 <= self.eps < 1e-1:
             raise InputError(f"NUFFT tolerance eps must be in [1e-15, 0.1), got {self.eps!r}")
 
@@ -102,7 +108,7 @@ class NufftSettings:
         if self.engine == "nufft":
             d.update(eps=self.eps, sub_band=self.sub_band or "auto",
                      upsampfac=self.upsampfac or "auto", nthreads=self.nthreads,
-                     anchor=self.anchor, fftw=self.fftw)
+                     anchor=self.anchor, fftw=self.fftw, n_trans=self.n_trans)
         elif self.engine == "opencl":
             d.update(precision=self.opencl_precision, block=self.direct_block)
         else:
@@ -246,7 +252,7 @@ _PLANS = threading.local()
 _MEASURE_MAX_B = 1 << 17
 
 
-def _thread_plan(b: int, eps: float, up: float, nthreads: int, measure: bool):
+def _thread_plan(b: int, eps: float, up: float, nthreads: int, measure: bool, n_trans: int = 1):
     """This thread's finufft plan for these settings, made once and reused across chunks.
 
     Making a plan costs 3–10 ms (kernel Fourier series, FFTW planning), as much as a few
@@ -255,12 +261,12 @@ def _thread_plan(b: int, eps: float, up: float, nthreads: int, measure: bool):
     """
     import finufft
 
-    key = (b, eps, up, nthreads, measure)
+    key = (b, eps, up, nthreads, measure, n_trans)
     cached = getattr(_PLANS, "plan", None)
     if cached is not None and cached[0] == key:
         return cached[1]
     _PLANS.plan = None
-    plan = finufft.Plan(1, (b,), n_trans=1, eps=eps, isign=-1, dtype="complex128",
+    plan = finufft.Plan(1, (b,), n_trans=n_trans, eps=eps, isign=-1, dtype="complex128",
                         upsampfac=up, modeord=0, nthreads=nthreads, fftw=0 if measure else 64)
     _PLANS.plan = (key, plan)
     return plan
@@ -294,24 +300,31 @@ def scan_chunk(band: Band, settings: NufftSettings, s0: int, s1: int,
         up = _upsampfac(settings, ticks.size, b)
         measure = settings.fftw == "measure" or (
             settings.fftw == "auto" and band.count >= 2e8 and b <= _MEASURE_MAX_B)
-        plan = _thread_plan(b, settings.eps, up, settings.nthreads, measure)
+        nt = max(1, min(settings.n_trans, s1 - s0))
+        plan = _thread_plan(b, settings.eps, up, settings.nthreads, measure, nt)
         plan.setpts(x)
         r_hi, r_lo = split_word(b * step_word)
         rot = np.exp(-1j * word_to_radians(phase_words(ticks, r_hi, r_lo)))
-        c = None
-        out = np.empty(b, dtype=np.complex128)
-        for s in range(s0, s1):
-            k0 = s * b
-            if c is None:  # exact anchor at the chunk start; 1/W folded into the weights
-                c_hi, c_lo = split_word(start_word + (k0 + b // 2) * step_word)
-                c = np.exp(-1j * word_to_radians(phase_words(ticks, c_hi, c_lo)))
-                c *= 1.0 / post.w
-            else:
-                c *= rot
-            plan.execute(c, out=out)
-            valid = min(b, band.count - k0)
-            post.add(k0, out[:valid])
-            done += valid
+        c_hi, c_lo = split_word(start_word + (s0 * b + b // 2) * step_word)
+        c = np.exp(-1j * word_to_radians(phase_words(ticks, c_hi, c_lo)))  # exact anchor
+        c *= 1.0 / post.w  # 1/W folded into the weights
+        weights = np.empty((nt, ticks.size), dtype=np.complex128)
+        out = np.empty((nt, b), dtype=np.complex128)
+        for g in range(s0, s1, nt):
+            rows = min(nt, s1 - g)
+            for r in range(nt):  # sub-bands g … g+nt−1 (unused rows of a last group: zeros)
+                if r < rows:
+                    weights[r] = c
+                    c *= rot
+                else:
+                    weights[r] = 0.0
+            plan.execute(weights[0] if nt == 1 else weights,
+                         out=out[0] if nt == 1 else out)
+            for r in range(rows):
+                k0 = (g + r) * b
+                valid = min(b, band.count - k0)
+                post.add(k0, out[r, :valid])
+                done += valid
     else:
         for s in range(s0, s1):
             k0 = s * b

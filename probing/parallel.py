@@ -73,10 +73,13 @@ class ThreadExecutor:
 
 
 class DaskExecutor:
-    """Run chunks on Dask: ``scheduler`` is ``"local"`` or a ``tcp://HOST:PORT`` address."""
+    """Run chunks on Dask: ``scheduler`` is ``"local"`` or a ``tcp://HOST:PORT`` address.
+
+    ``"local"`` starts an in-process LocalCluster: one worker with ``workers`` threads, or
+    with ``processes=True`` that many single-threaded worker processes."""
 
     def __init__(self, scheduler: str = "local", *, workers: int | None = None,
-                 timeout_s: float = 30.0):
+                 timeout_s: float = 30.0, processes: bool = False):
         try:
             from distributed import Client, LocalCluster
         except ImportError as exc:  # pragma: no cover - dependency declared in pyproject
@@ -87,8 +90,12 @@ class DaskExecutor:
         try:
             if scheduler == "local":
                 n = max(1, int(workers or os.cpu_count() or 1))
-                self._cluster = LocalCluster(n_workers=1, threads_per_worker=n, processes=False,
-                                             dashboard_address=None)
+                if processes:  # n single-threaded worker processes (compared by the bench)
+                    self._cluster = LocalCluster(n_workers=n, threads_per_worker=1,
+                                                 processes=True, dashboard_address=None)
+                else:
+                    self._cluster = LocalCluster(n_workers=1, threads_per_worker=n,
+                                                 processes=False, dashboard_address=None)
                 self.client = Client(self._cluster)
             else:
                 self.client = Client(scheduler, timeout=timeout_s)

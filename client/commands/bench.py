@@ -14,8 +14,15 @@ def register(sub) -> None:
                        description=__doc__.split("\n\n")[0])
     p.add_argument("--output", "-o", default="bench-out")
     p.add_argument("--quick", action="store_true", help="small sizes, < 1 minute")
-    p.add_argument("--target", choices=["e21"], default=None,
-                   help="time a seed target instead of the sweep (e21: 1.67e9 freqs, 7.7k ts)")
+    p.add_argument("--target", choices=["e21", "e22"], default=None,
+                   help="time a seed target instead of the sweep (e21: 1.67e9 freqs, 7.7k ts; "
+                        "e22: the room-scale 5.7e10 freqs x 940k ts, exhaustive and adaptive)")
+    p.add_argument("--fraction", type=float, default=1.0,
+                   help="e22: time this fraction of the exhaustive band and extrapolate")
+    p.add_argument("--exhaustive-result", default=None, metavar="RESULT.json",
+                   help="e22: reuse an exhaustive RESULT.json (fluxprobe probe --band 0:100:0.5 "
+                        "--band 100:17e9) instead of scanning; its strong lines are the "
+                        "reference of the adaptive plan's recall")
     p.add_argument("--repeats", type=int, default=None, help="repeats per setting (median)")
     p.add_argument("--budget", type=float, default=1800.0,
                    help="skip sizes whose estimate exceeds this many seconds per setting")
@@ -44,6 +51,7 @@ def run(args) -> int:
     import numpy as np
 
     from probing import bench
+    from probing.errors import InputError
     from probing.nufft import NufftSettings
     from probing.opencl import available
 
@@ -53,7 +61,34 @@ def run(args) -> int:
     rows = []
     opencl_ok = bool(available())
     t_start = time.perf_counter()
-    if args.target == "e21":
+    if args.target == "e22":
+        if not 0 < args.fraction <= 1:
+            raise InputError(f"--fraction must be in (0, 1], got {args.fraction!r}")
+        s = bench.e22_stream()
+        print(f"E.2.2 scene: {s.n} timestamps over {s.exposure_s:g} s")
+        reference = None
+        if args.exhaustive_result:
+            p = Path(args.exhaustive_result)
+            try:
+                reference = json.loads(p.read_text())
+                reference["components"], reference["bands"]  # noqa: B018
+            except (OSError, ValueError, KeyError, TypeError) as e:
+                raise InputError(f"--exhaustive-result {p}: not a RESULT.json ({e})") from None
+        else:
+            r, reference = bench.e22_exhaustive(s, fraction=args.fraction)
+            rows.append(r)
+            (out / "e22-exhaustive.json").write_text(json.dumps(reference or {}) + "\n")
+            print(f"E.2.2 exhaustive: {r['N']:.3g} frequencies: {r['seconds']:.0f} s"
+                  f"{' (extrapolated from a slice)' if r['extrapolated'] else ''}, "
+                  f"{r['n_components']} components")
+        for _ in range(args.repeats or 1):
+            r = bench.e22_adaptive(s, reference=reference)
+            rows.append(r)
+            rec = (f", recall {r['found']}/{r['strong_reference']} of the exhaustive scan's "
+                   f"strong lines" if "recall" in r else "")
+            print(f"E.2.2 adaptive: {r['seconds']:.1f} s, {r['N']:.3g} frequencies probed, "
+                  f"{r['n_components']} components{rec}")
+    elif args.target == "e21":
         s, band = bench.make_case(7700, 1_666_166_667, window_s=0.1, fmin=3e6)
         for w in (2,):
             r = bench.run_case(s, band, NufftSettings(), workers=w, repeats=args.repeats or 3)
@@ -77,13 +112,13 @@ def run(args) -> int:
             peer = bench.peer_astropy(s, band, rng)
             if peer:
                 rows.append({**peer, "case": f"M={m} N={n}"})
-            for settings, workers in grid:
+            for settings, workers, kind in grid:
                 est = n * (20e-9 + m * 16 * 2e-9 / settings.block_size(n, m)) / workers
                 if est > args.budget:
                     rows.append({**settings.describe(), "M": m, "N": n, "skipped":
                                  f"estimated {est:.0f} s > budget", "case": f"M={m} N={n}"})
                     continue
-                r = bench.run_case(s, band, settings, workers=workers,
+                r = bench.run_case(s, band, settings, workers=workers, executor=kind,
                                    repeats=args.repeats or (1 if args.quick else 3))
                 r["case"] = f"M={m} N={n}"
                 rows.append(r)
@@ -106,17 +141,19 @@ def _markdown(rows, info) -> str:
         f"Python {info['python']}, commit {info['commit']}. Errors in units of the noise "
         "level √M/W; seconds are medians.",
         "",
-        "| case | engine | settings | workers | seconds | ns/freq | err max | err median |",
-        "|---|---|---|---|---|---|---|---|",
+        "| case | engine | settings | workers | executor | seconds | ns/freq | err max "
+        "| err median |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         if "skipped" in r:
             continue
         settings = ", ".join(f"{k}={v}" for k, v in r.items() if k in
-                             ("eps", "sub_band", "upsampfac", "precision"))
+                             ("eps", "sub_band", "upsampfac", "precision", "n_trans"))
         extra = " (extrapolated)" if r.get("extrapolated") else ""
         lines.append(
             f"| {r.get('case', '')} | {r['engine']} | {settings} | {r.get('workers', 1)} | "
+            f"{r.get('executor', 'threads')} | "
             f"{r['seconds']:.3g}{extra} | {r['ns_per_frequency']:.3g} | "
             f"{_fmt(r.get('err_max'), '.2g')} | {_fmt(r.get('err_median'), '.2g')} |"
         )

@@ -43,6 +43,10 @@ def test_nufft_and_opencl_agree_with_the_exact_direct_sum(q, n_exp, spec):
     got = scan_band(band, NufftSettings(engine="nufft", sub_band=1 << 12, anchor=4))
     assert np.array_equal(got.index, ref.index)
     assert np.max(np.abs(got.coeff - ref.coeff)) < 1e-6 * noise
+    # batched transforms (n_trans = 3 per call: groups of 3 + 1 in a chunk of 4)
+    bat = scan_band(band, NufftSettings(engine="nufft", sub_band=1 << 12, anchor=4, n_trans=3))
+    assert np.array_equal(bat.index, ref.index)
+    assert np.max(np.abs(bat.coeff - ref.coeff)) < 1e-6 * noise
     from probing.opencl import available
 
     if available():
