@@ -208,18 +208,22 @@ def adaptive_fluxrec(
     cf = np.array([c.frequency for _, c in coarse.components])
     fund_c = find_fundamentals(cf, 2.0 / wc, min_harmonics=min_harmonics)
     k_coarse = {}
+    deferred: dict[float, list[tuple[float, float]]] = {}
     for f in cf.tolist():
         if f <= low:
             continue
-        comb_member = False
+        iv = (max(0.0, f - refine_bins / wc), min(fmax_hz, f + refine_bins / wc))
+        member_of = None
         for f0c, _ in fund_c:
             k = round(f / f0c)
             if 1 <= k and abs(f - k * f0c) < 0.5 / wc:
                 k_coarse[f0c] = max(k_coarse.get(f0c, 0), k)
-                if k > seed_harmonics:
-                    comb_member = True
-        if not comb_member:
-            intervals.append((max(0.0, f - refine_bins / wc), min(fmax_hz, f + refine_bins / wc)))
+                if k > seed_harmonics and member_of is None:
+                    member_of = f0c
+        if member_of is None:
+            intervals.append(iv)
+        else:
+            deferred.setdefault(member_of, []).append(iv)
     fine_iv = _merge(intervals)
     n_fine = sum(int((b - a) / step) + 1 for a, b in fine_iv)
     a_fine = alpha if alpha is not None else 1.0 / max(n_fine, 2)
@@ -233,6 +237,22 @@ def adaptive_fluxrec(
     scans, bands, stats = list(fine.scans), list(fine.bands), list(fine.band_stats)
     found_f = np.array([c.frequency for _, c in fine.components])
     fund = find_fundamentals(found_f, 2.0 / w, min_harmonics=min_harmonics)
+    # a coarse comb whose seeds did not yield a fundamental: refine its members one by one
+    lost = [iv for f0c, ivs in deferred.items()
+            if not any(abs(f0 - f0c) < 1.0 / wc for f0, _ in fund) for iv in ivs]
+    n_lost = 0
+    if lost:
+        lost_iv = _merge(lost)
+        n_lost = sum(int((b - a) / step) + 1 for a, b in lost_iv)
+        extra = fluxrec(stream, [BandSpec(a, b) for a, b in lost_iv], alpha=a_fine,
+                        settings=settings, executor=executor, allow_aliasing=allow_aliasing)
+        off = len(bands)
+        comps.extend((b + off, c) for b, c in extra.components)
+        scans += extra.scans
+        bands += extra.bands
+        stats += extra.band_stats
+        fine_iv = _merge(fine_iv + lost_iv)
+        n_fine += n_lost
     sigma_line = 0.1 / w  # conservative precision of a detected line's frequency
     n_comb = 0
     transforms = 0
