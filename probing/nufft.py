@@ -175,10 +175,14 @@ def _dc_lobe_limit(n: int) -> float:
 
 
 def band_chunks(band: Band, settings: NufftSettings) -> list[tuple[int, int]]:
-    """The band's work units: ``(first sub-band, end sub-band)`` pairs, fixed by the band."""
+    """The band's work units: ``(first sub-band, end sub-band)`` pairs, fixed by the band.
+
+    A chunk holds ``anchor`` sub-bands, fewer when the band has under 8·anchor of them, so
+    that a band of a few large sub-bands (M ~ 10⁶: 2^23 each) still spreads over the
+    workers; the split depends on the band only, never on the executor."""
     b = settings.block_size(band.count, band.window.n)
     n_sub = math.ceil(band.count / b)
-    a = max(1, settings.anchor)
+    a = max(1, min(settings.anchor, math.ceil(n_sub / 8)))
     return [(s, min(n_sub, s + a)) for s in range(0, n_sub, a)]
 
 
