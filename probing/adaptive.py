@@ -208,7 +208,7 @@ def adaptive_fluxrec(
     cf = np.array([c.frequency for _, c in coarse.components])
     fund_c = find_fundamentals(cf, 2.0 / wc, min_harmonics=min_harmonics)
     k_coarse = {}
-    deferred: dict[float, list[tuple[float, float]]] = {}
+    deferred: list[tuple[float, tuple[float, float]]] = []
     for f in cf.tolist():
         if f <= low:
             continue
@@ -223,7 +223,7 @@ def adaptive_fluxrec(
         if member_of is None:
             intervals.append(iv)
         else:
-            deferred.setdefault(member_of, []).append(iv)
+            deferred.append((f, iv))
     fine_iv = _merge(intervals)
     n_fine = sum(int((b - a) / step) + 1 for a, b in fine_iv)
     a_fine = alpha if alpha is not None else 1.0 / max(n_fine, 2)
@@ -237,22 +237,6 @@ def adaptive_fluxrec(
     scans, bands, stats = list(fine.scans), list(fine.bands), list(fine.band_stats)
     found_f = np.array([c.frequency for _, c in fine.components])
     fund = find_fundamentals(found_f, 2.0 / w, min_harmonics=min_harmonics)
-    # a coarse comb whose seeds did not yield a fundamental: refine its members one by one
-    lost = [iv for f0c, ivs in deferred.items()
-            if not any(abs(f0 - f0c) < 1.0 / wc for f0, _ in fund) for iv in ivs]
-    n_lost = 0
-    if lost:
-        lost_iv = _merge(lost)
-        n_lost = sum(int((b - a) / step) + 1 for a, b in lost_iv)
-        extra = fluxrec(stream, [BandSpec(a, b) for a, b in lost_iv], alpha=a_fine,
-                        settings=settings, executor=executor, allow_aliasing=allow_aliasing)
-        off = len(bands)
-        comps.extend((b + off, c) for b, c in extra.components)
-        scans += extra.scans
-        bands += extra.bands
-        stats += extra.band_stats
-        fine_iv = _merge(fine_iv + lost_iv)
-        n_fine += n_lost
     sigma_line = 0.1 / w  # conservative precision of a detected line's frequency
     n_comb = 0
     transforms = 0
@@ -261,9 +245,12 @@ def adaptive_fluxrec(
     nyq = stream.nyquist_hz
     f_top = min(fmax_hz, nyq) if not allow_aliasing else fmax_hz
 
+    def half(drift):  # grid points on each side of a harmonic for a given f₀ drift
+        return math.ceil((2.0 / w + drift) / step)
+
     def run_comb(f0, b0, ks, d_drift, a_comb):
         nonlocal n_comb, transforms, n_comb_bands
-        h = math.ceil((2.0 / w + d_drift) / step)
+        h = half(d_drift)
         bb, ss, cc_list, n_f, n_t = _probe_comb(stream, Fraction(f0), Fraction(b0), ks,
                                                2.0 / w + d_drift, h, a_comb, f_top, fine_iv,
                                                settings)
@@ -285,56 +272,65 @@ def adaptive_fluxrec(
             stats.append(d)
             for c in bc.components:
                 comps.append((i, c))
-                got.append(c.frequency)
+                got.append(c)
         return got
 
-    # α of the comb stage: 1/#frequencies it may probe (≈ one false alarm in the stage)
+    # α of the comb stage: 1/#frequencies it may probe (≈ one false alarm in the stage);
+    # stage bands have ≤ 2·half(2/W)+1 points, cross-comb bands ≤ 2·half(8/W)+1
     planned = 0
     kmax_of = {}
     for f0, k_seen in fund:
         kc = max([k_seen] + [k for f0c, k in k_coarse.items() if abs(f0c - f0) < 2.0 / wc])
         kmax = int(min(f_top, 4.0 * kc * f0) // f0)
         kmax_of[f0] = min(kmax, max_harmonics)
-        planned += kmax_of[f0]
+        planned += kmax_of[f0] * (2 * half(2.0 / w) + 1)
     pairs = []
     for i, (fa, _) in enumerate(fund):
         for fb, _ in fund[i + 1:]:
             lo_f, hi_f = sorted((fa, fb))
             if hi_f >= 10 * lo_f:
                 pairs.append((lo_f, hi_f))
-                planned += 2 * cross_orders * kmax_of[hi_f]
-    a_comb = alpha if alpha is not None else 1.0 / max(planned * 9, 2)
+                planned += 2 * cross_orders * kmax_of[hi_f] * (2 * half(8.0 / w) + 1)
+    a_comb = alpha if alpha is not None else 1.0 / max(planned, 2)
+    strong_e = 2.0 * energy_threshold(a_comb)  # lines that may steer f₀ (no false alarms)
     f0_final = {}
     for f_key, _ in fund:
-        f0 = f_key
         kmax = kmax_of[f_key]
-        # harmonics matched so far → least-squares f₀ and its uncertainty
-        ks_m = [round(f / f0) for f in found_f.tolist() if round(f / f0) >= 1
-                and abs(f - round(f / f0) * f0) < 2.0 / w]
-        fs_m = [f for f in found_f.tolist() if round(f / f0) >= 1
-                and abs(f - round(f / f0) * f0) < 2.0 / w]
+        # harmonics matched so far (one frequency per k) → least-squares f₀, uncertainty
+        matched: dict[int, float] = {}
+        for fr in found_f.tolist():
+            k = round(fr / f_key)
+            if k >= 1 and abs(fr - k * f_key) < 2.0 / w:
+                matched.setdefault(k, fr)
+        if not matched:
+            continue
         k_lo = 1
         stages = 0
-        while k_lo <= kmax and stages < 8:
-            ka, fa_ = np.array(ks_m, float), np.array(fs_m)
+        while k_lo <= kmax and stages < 12:
+            ka = np.array(list(matched), float)
+            fa_ = np.array(list(matched.values()))
             f0 = float(np.sum(ka * fa_) / np.sum(ka * ka))
             sig_f0 = sigma_line / math.sqrt(float(np.sum(ka * ka)))
             # drift 4σ·k ≤ 2/W within this stage (≥ 16 harmonics per stage)
             k_hi = min(kmax, max(k_lo + 15, int((2.0 / w) / (4.0 * sig_f0))))
             got = run_comb(f0, 0.0, range(k_lo, k_hi + 1), 4.0 * k_hi * sig_f0, a_comb)
-            for f in got:
-                k = round(f / f0)
-                if k >= 1 and abs(f - k * f0) < 2.0 / w + 4.0 * k * sig_f0:
-                    ks_m.append(k)
-                    fs_m.append(f)
+            for c in got:
+                k = round(c.frequency / f0)
+                if (k >= 1 and c.energy >= strong_e
+                        and abs(c.frequency - k * f0) < 2.0 / w + 4.0 * k * sig_f0):
+                    matched.setdefault(k, c.frequency)
             k_lo = k_hi + 1
             stages += 1
-        ka, fa_ = np.array(ks_m, float), np.array(fs_m)
+        ka = np.array(list(matched), float)
+        fa_ = np.array(list(matched.values()))
         f0_final[f_key] = (float(np.sum(ka * fa_) / np.sum(ka * ka)),
                            sigma_line / math.sqrt(float(np.sum(ka * ka))))
-        fund_report.append({"frequency": f0_final[f_key][0], "highest_harmonic_seen":
-                            int(max(ks_m)), "harmonics_completed": kmax, "stages": stages})
+        fund_report.append({"frequency": f0_final[f_key][0],
+                            "highest_harmonic_seen": int(max(matched)),
+                            "harmonics_completed": int(k_lo - 1), "stages": stages})
     for lo_f, hi_f in pairs:
+        if lo_f not in f0_final or hi_f not in f0_final:
+            continue
         (fl, sl), (fh, sh) = f0_final[lo_f], f0_final[hi_f]
         kmax = kmax_of[hi_f]
         for m in range(1, cross_orders + 1):
@@ -343,6 +339,29 @@ def adaptive_fluxrec(
                 if drift > 8.0 / w:
                     continue
                 run_comb(fh, sgn * m * fl, range(1, kmax + 1), drift, a_comb)
+    # coarse lines put off to a comb that no component explains (the comb was not
+    # completed that far, or the line is not a harmonic after all): refine them one by one
+    have = np.sort(np.array([c.frequency for _, c in comps]))
+    lost = []
+    for fr, iv in deferred:
+        j = np.searchsorted(have, fr)
+        near = [abs(have[i] - fr) for i in (j - 1, j) if 0 <= i < have.size]
+        if not near or min(near) >= 1.0 / wc:
+            lost.append(iv)
+    n_lost = 0
+    if lost:
+        lost_iv = _merge(lost)
+        n_lost = sum(int((b - a) / step) + 1 for a, b in lost_iv)
+        extra = fluxrec(stream, [BandSpec(a, b) for a, b in lost_iv],
+                        alpha=alpha if alpha is not None else 1.0 / max(n_lost, 2),
+                        settings=settings, executor=executor, allow_aliasing=allow_aliasing)
+        off = len(bands)
+        comps.extend((b + off, c) for b, c in extra.components)
+        scans += extra.scans
+        bands += extra.bands
+        stats += extra.band_stats
+        fine_iv = _merge(fine_iv + lost_iv)
+        n_fine += n_lost
     seconds["comb"] = time.perf_counter() - t2
     comps = _dedupe(comps, bands)
     thr_c = 2.0 * math.sqrt(power_threshold(1.0 / max(coarse.bands[-1].count, 2), win_c.n, wc))
@@ -358,6 +377,7 @@ def adaptive_fluxrec(
         "low_band": low,
         "fundamentals": fund_report,
         "n_refine_bands": len(fine_iv),
+        "n_deferred_refined": len(lost),
         "n_comb_bands": n_comb_bands,
         "comb_transforms": transforms,
         "frequencies_probed": int(probed),

@@ -4,7 +4,7 @@ The adaptive plan (:mod:`probing.adaptive`) completes combs — a laser's harmon
 bandwidth, a fan × laser's sums and differences (seed E.3.1) — by probing a narrow band
 ``|ε| ≤ D`` around each of K harmonics.  Probing them band by band costs K NUFFTs over all
 M timestamps (≈ 80 ms each at M ≈ 10⁶: minutes for a laser comb).  Here the whole comb
-costs L ≈ πDW + 25 transforms whatever K is:
+costs L transforms whatever K is (L = 36 for πDW = 12.6, ≈ (e/2)·πDW when DW is large):
 
     p(k·f₀ + b₀ + ε) = (1/W) Σ_j e^{−2πi (k·f₀ + b₀) τ_j} · e^{−2πi ε τ_j}
 
@@ -19,7 +19,8 @@ is a sum of exponentials ``e^{−i a t}`` with ``t = ε/D ∈ [−1, 1]`` and ``
 Chebyshev coefficients are ``(−i)^l·ε_l·J_l(a)`` (Jacobi–Anger) and fall faster than
 ``(a/2)^l / l!``.  So g_k is computed at L Chebyshev nodes ``ε_q = D·cos(π(q+½)/L)`` (one
 NUFFT each, batched) and interpolated; L is the smallest count whose tail bound is below
-``tol`` (relative to M/W, so ≲ tol·√M of the noise level √M/W).  The interpolant serves
+``tol`` (relative to M/W, so ≲ tol·√M of the noise level √M/W: ~10⁻¹⁰ at M = 10⁶, plus
+the NUFFT's own error, ~eps·√M).  The interpolant serves
 both the scan grid around every harmonic and the exact-estimator re-probing of fitted
 lines (:func:`probing.components.extract_components`'s ``reprobe``); frequencies outside
 ``[k_lo, k_hi] × [−D, D]`` fall back to the exact direct sum.
@@ -43,8 +44,10 @@ __all__ = ["CombCoefficients", "comb_coefficients", "chebyshev_terms"]
 
 
 def chebyshev_terms(a_max: float, tol: float = 1e-13) -> int:
-    """Smallest L with ``2·Σ_{l≥L} (a/2)^l / l! < tol`` (bound on the Chebyshev tail of
-    ``e^{−i a t}``, ``|a| ≤ a_max``: ``|J_l(a)| ≤ (a/2)^l / l!``), at least 4."""
+    """Smallest L with ``4·Σ_{l≥L} (a/2)^l / l! < tol``, at least 4: the interpolation error
+    at L first-kind nodes is ≤ 2·Σ_{l≥L} |c_l| and the Chebyshev coefficients of
+    ``e^{−i a t}`` (``|a| ≤ a_max``) are ``|c_l| = 2|J_l(a)| ≤ 2(a/2)^l / l!``.  The bound is
+    loose for large a (L ≈ (e/2)·a there, where ≈ a + O(a^⅓) would do)."""
     h = max(a_max, 1e-300) / 2.0
     log_term = 0.0  # log((h)^l / l!)
     l = 0
@@ -53,7 +56,7 @@ def chebyshev_terms(a_max: float, tol: float = 1e-13) -> int:
         log_term += math.log(h) - math.log(l)
         if l >= 4 and l > h:
             ratio = h / (l + 1)
-            tail = 2.0 * math.exp(log_term) / (1.0 - ratio)
+            tail = 4.0 * math.exp(log_term) / (1.0 - ratio)
             if tail < tol:
                 return l
         if l > 100_000:
@@ -168,7 +171,8 @@ def comb_coefficients(
     kc = k_lo + b // 2
     f_hi, f_lo = split_word(cycles_word(f0 * q))
     x = word_to_radians(phase_words(ticks, f_hi, f_lo))
-    plan_b = min(batch, big_l)
+    # batch × M complex weights: keep them under ~256 MB (an hour of photons is ~10⁸)
+    plan_b = max(1, min(batch, big_l, int(256e6 // (16 * max(ticks.size, 1)))))
     plan = finufft.Plan(1, (b,), n_trans=plan_b, eps=eps, isign=-1, dtype="complex128",
                         upsampfac=2.0, modeord=0, nthreads=nthreads or os.cpu_count() or 1)
     plan.setpts(x)

@@ -261,7 +261,8 @@ def extract_components(
     reprobe : callable(float64[n]) -> complex128[n], optional
         Computes ``p_f`` at the fitted frequencies (DC lobe not removed); default the exact
         direct sum.  The comb prober passes its interpolant (:mod:`probing.comb`), which
-        agrees with the direct sum to ~10⁻¹² of the noise level at a fraction of the cost.
+        agrees with the direct sum to ≲ 10⁻⁹ of the noise level (tested) at a fraction of
+        the cost.
     """
     band = scan.band
     win = band.window

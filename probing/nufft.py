@@ -90,8 +90,9 @@ class NufftSettings:
     def __post_init__(self):
         if self.engine not in ENGINES:
             raise InputError(f"unknown engine {self.engine!r}; choose one of {', '.join(ENGINES)}")
-        if int(self.n_trans) < 1:
-            raise InputError(f"n_trans must be ≥ 1, got {self.n_trans!r}")
+        if int(self.n_trans) != self.n_trans or int(self.n_trans) < 1:
+            raise InputError(f"n_trans must be a whole number ≥ 1, got {self.n_trans!r}")
+        object.__setattr__(self, "n_trans", int(self.n_trans))
         if not 1e-15 <= self.eps < 1e-1:
             raise InputError(f"NUFFT tolerance eps must be in [1e-15, 0.1), got {self.eps!r}")
 
@@ -304,7 +305,9 @@ def scan_chunk(band: Band, settings: NufftSettings, s0: int, s1: int,
         up = _upsampfac(settings, ticks.size, b)
         measure = settings.fftw == "measure" or (
             settings.fftw == "auto" and band.count >= 2e8 and b <= _MEASURE_MAX_B)
-        nt = max(1, min(settings.n_trans, s1 - s0))
+        # batch size fixed per band (one cached plan), weights + outputs ≤ ~512 MB
+        nt = max(1, min(int(settings.n_trans), settings.anchor,
+                        int(512e6 // (16 * (b + ticks.size)))))
         plan = _thread_plan(b, settings.eps, up, settings.nthreads, measure, nt)
         plan.setpts(x)
         r_hi, r_lo = split_word(b * step_word)
