@@ -3,6 +3,7 @@
 import json
 
 import numpy as np
+import pytest
 
 from probing.adaptive import adaptive_fluxrec, find_fundamentals
 from probing.plan import parse_band
@@ -21,13 +22,16 @@ def test_find_fundamentals_follows_combs_and_ignores_chance_matches():
     assert find_fundamentals(np.array([100.0, 233.0, 1234.5]), tol_hz=1.0) == []
 
 
-def test_adaptive_plan_finds_the_exhaustive_scans_strong_lines(tmp_path):
+@pytest.mark.parametrize("max_harmonics", [5000, 6])
+def test_adaptive_plan_finds_the_exhaustive_scans_strong_lines(tmp_path, max_harmonics):
+    # max_harmonics=6: combs are completed only to k = 6, so the coarse lines put off to
+    # them must come back through the one-by-one refinement of unexplained lines
     data = json.loads(open("probing/scenes/figure1.json").read())
     data["exposure_s"] = 0.2
     s = simulate(scene_from_dict(data))
     fmax = 5e7
     ex = fluxrec(s, [parse_band(f"0:{fmax!r}")])
-    ad = adaptive_fluxrec(s, fmax)
+    ad = adaptive_fluxrec(s, fmax, max_harmonics=max_harmonics)
     rep = ad.engine["adaptive"]
     thr = {i: b["threshold_energy"] for i, b in enumerate(ex.band_stats)}
     strong = [c for b, c in ex.components if c.energy >= 1.5 * thr[b]]
@@ -40,6 +44,7 @@ def test_adaptive_plan_finds_the_exhaustive_scans_strong_lines(tmp_path):
     assert rep["coarse_threshold_amplitude"] > rep["exhaustive_threshold_amplitude"]
     assert any(abs(f["frequency"] - 3_000_137.0) < 1.0 for f in rep["fundamentals"])
     assert "photons/s" in rep["given_up"]
+    assert (rep["n_deferred_refined"] > 0) == (max_harmonics == 6)
 
 
 def test_probe_cli_fmax_is_adaptive(tmp_path):
