@@ -219,8 +219,9 @@ class _Post:
             nu_w = self.start_w + (k0 + np.arange(valid, dtype=np.int64)) * self.step_w
             near = nu_w < self.lobe_lim
             p[near] -= self.p0 * window_kernel(nu_w[near])
-        amp = np.abs(p)
-        cand = np.flatnonzero(amp >= self.amp_cut)
+        amp = np.abs(p, out=_scratch("amp", valid, np.float64))
+        cand = np.flatnonzero(np.greater_equal(amp, self.amp_cut,
+                                               out=_scratch("mask", valid, np.bool_)))
         if cand.size:
             pc = p[cand]
             hit = cand[pc.real * pc.real + pc.imag * pc.imag >= self.thr]
@@ -251,6 +252,17 @@ class _Post:
 
 
 _PLANS = threading.local()
+_SCRATCH = threading.local()
+
+
+def _scratch(name: str, n: int, dtype) -> np.ndarray:
+    """A per-thread work array of at least ``n`` elements, reused across sub-bands: fresh
+    100 MB arrays per 2^23-point sub-band cost ~20 % of the run in page faults."""
+    buf = getattr(_SCRATCH, name, None)
+    if buf is None or buf.size < n or buf.dtype != dtype:
+        buf = np.empty(n, dtype=dtype)
+        setattr(_SCRATCH, name, buf)
+    return buf[:n]
 #: FFTW_MEASURE planning time grows steeply with size (measured: 5 s at 2^17·1.25 points,
 #: 9 s at 2^18, 48 s at 2^20, many minutes at 2^23) while its gain shrinks (≤ 5 % at 2^20),
 #: so ``fftw="auto"`` measures only up to this sub-band size.
@@ -315,8 +327,8 @@ def scan_chunk(band: Band, settings: NufftSettings, s0: int, s1: int,
         c_hi, c_lo = split_word(start_word + (s0 * b + b // 2) * step_word)
         c = np.exp(-1j * word_to_radians(phase_words(ticks, c_hi, c_lo)))  # exact anchor
         c *= 1.0 / post.w  # 1/W folded into the weights
-        weights = np.empty((nt, ticks.size), dtype=np.complex128)
-        out = np.empty((nt, b), dtype=np.complex128)
+        weights = _scratch("weights", nt * ticks.size, np.complex128).reshape(nt, ticks.size)
+        out = _scratch("out", nt * b, np.complex128).reshape(nt, b)
         for g in range(s0, s1, nt):
             rows = min(nt, s1 - g)
             for r in range(nt):  # sub-bands g … g+nt−1 (unused rows of a last group: zeros)
