@@ -24,6 +24,9 @@ def register(sub) -> None:
                         "--band 100:17e9) instead of scanning; its strong lines are the "
                         "reference of the adaptive plan's recall")
     p.add_argument("--repeats", type=int, default=None, help="repeats per setting (median)")
+    p.add_argument("--sizes", default=None, metavar="MxN[,MxN...]",
+                   help="sweep only these problem sizes (timestamps x frequencies), "
+                        "e.g. 1e3x1e6,1e6x1e8; default M in 1e3..1e6, N in 1e6..1e9")
     p.add_argument("--budget", type=float, default=1800.0,
                    help="skip sizes whose estimate exceeds this many seconds per setting")
     p.set_defaults(func=run)
@@ -98,7 +101,9 @@ def run(args) -> int:
                   f"{r['seconds']:.1f} s median of {r['repeats']}, "
                   f"err_max {r['err_max']:.2g} of the noise level")
     else:
-        if args.quick:
+        if args.sizes:
+            sizes = _parse_sizes(args.sizes)
+        elif args.quick:
             sizes = [(1000, 1_000_000), (10_000, 1_000_000)]
         else:
             sizes = [(m, n) for m in (1000, 10_000, 100_000, 1_000_000)
@@ -122,13 +127,39 @@ def run(args) -> int:
                                    repeats=args.repeats or (1 if args.quick else 3))
                 r["case"] = f"M={m} N={n}"
                 rows.append(r)
-    report = {"machine": info, "rows": rows, "total_seconds": time.perf_counter() - t_start}
-    (out / "bench.json").write_text(json.dumps(report, indent=1, default=str) + "\n")
-    (out / "bench.md").write_text(_markdown(rows, info))
-    _plot(rows, out / "bench.png")
+            _write(out, info, rows, t_start, final=False)  # a stopped sweep keeps its rows
+    report = _write(out, info, rows, t_start)
     print(f"{len(rows)} rows in {report['total_seconds']:.0f} s -> {out}/bench.md, "
           f"{out}/bench.json, {out}/bench.png")
     return 0
+
+
+def _parse_sizes(text: str) -> list[tuple[int, int]]:
+    from probing.errors import InputError
+
+    sizes = []
+    for part in text.split(","):
+        try:
+            m, n = (int(float(v)) for v in part.lower().split("x"))
+        except ValueError:
+            raise InputError(f"--sizes: {part!r} is not MxN (e.g. 1e4x1e7)") from None
+        if m < 2 or n < 2:
+            raise InputError(f"--sizes: {part!r}: M and N must be at least 2")
+        sizes.append((m, n))
+    return sizes
+
+
+def _write(out, info, rows, t_start, final: bool = True) -> dict:
+    import json
+    import time
+
+    report = {"machine": info, "rows": rows, "total_seconds": time.perf_counter() - t_start,
+              "complete": final}
+    (out / "bench.json").write_text(json.dumps(report, indent=1, default=str) + "\n")
+    (out / "bench.md").write_text(_markdown(rows, info))
+    if final:
+        _plot(rows, out / "bench.png")
+    return report
 
 
 def _fmt(x, spec):
