@@ -92,10 +92,12 @@ class DaskExecutor:
                 n = max(1, int(workers or os.cpu_count() or 1))
                 if processes:  # n single-threaded worker processes (compared by the bench)
                     self._cluster = LocalCluster(n_workers=n, threads_per_worker=1,
-                                                 processes=True, dashboard_address=None)
+                                                 processes=True, dashboard_address=None,
+                                                 silence_logs=logging.ERROR)
                 else:
                     self._cluster = LocalCluster(n_workers=1, threads_per_worker=n,
-                                                 processes=False, dashboard_address=None)
+                                                 processes=False, dashboard_address=None,
+                                                 silence_logs=logging.ERROR)
                 self.client = Client(self._cluster)
             else:
                 self.client = Client(scheduler, timeout=timeout_s)
