@@ -109,8 +109,9 @@ def run(args) -> int:
         truth=truth_flux,
         title="Reconstructed flux at four timescales (probing vs simulator truth)",
     )
-    say(f"lines found: {summary['n_true_found']}/{summary['n_true_detectable']} detectable "
-        f"true lines; spurious components: {summary['n_spurious']}")
+    say(f"true lines found: {summary['n_true_found']} of {summary['n_true_lines']} "
+        f"({summary['n_detectable_found']}/{summary['n_true_detectable']} of those with "
+        f"≥ 1.5× threshold energy); spurious components: {summary['n_spurious']}")
     say(f"median |amplitude error| {summary['median_rel_amplitude_error']:.3%}, "
         f"median |phase error| {summary['median_phase_error_rad']:.3f} rad")
     say(f"wrote {out}/spectrum.png, {out}/timescales.png, {out}/result.json")
@@ -137,21 +138,22 @@ def _compare(flux, dc_true, truth, res) -> dict:
             ph_err.append(abs(np.angle(np.exp(1j * (c.phase - tp[j])))))
         else:
             spurious += 1
-    # a true line is "detectable" if its energy clears its band's threshold at the grid
-    detectable = 0
-    for f, a, _ in truth:
+    # a true line is "detectable" if its energy is ≥ 1.5× its band's threshold energy
+    detectable = set()
+    for j, (f, a, _) in enumerate(truth):
         for band in res.bands:
             if band.owns(f):
                 e = 2 * band.window_s**2 * (a / 2) ** 2 / band.window.n
                 if e > 1.5 * (-2 * np.log(band.alpha)):
-                    detectable += 1
+                    detectable.add(j)
                 break
     return {
         "dc_true": dc_true,
         "dc": flux.dc,
         "n_true_lines": int(tf.size),
-        "n_true_detectable": int(detectable),
+        "n_true_detectable": len(detectable),
         "n_true_found": len(found),
+        "n_detectable_found": len(found & detectable),
         "n_spurious": int(spurious),
         "median_rel_amplitude_error": float(np.median(amp_err)) if amp_err else float("nan"),
         "median_phase_error_rad": float(np.median(ph_err)) if ph_err else float("nan"),
