@@ -98,7 +98,7 @@ class NufftSettings:
 
     def block_size(self, count: int, n_timestamps: int = 0) -> int:
         if self.engine == "nufft":
-            b = self.sub_band or auto_sub_band(n_timestamps)
+            b = self.sub_band or auto_sub_band(n_timestamps, count)
         else:
             b = self.direct_block
         b = int(min(b, count + (count & 1)))
@@ -160,13 +160,19 @@ class BandScan:
         return int(self.detected.sum())
 
 
-def auto_sub_band(n_timestamps: int) -> int:
+def auto_sub_band(n_timestamps: int, count: int | None = None) -> int:
     """Sub-band size B for M timestamps: 2^17 (fastest measured FFT size for small M on
     this class of machine), raised so that B ≥ 8·M (spreading M·w per call stays below the
-    FFT's cost), capped at 2^23 (memory: ~16·σ·B bytes per thread)."""
+    FFT's cost), capped at 2^23 (memory: ~16·σ·B bytes per thread) and, for a band of
+    ``count`` frequencies, at count/8 (not below 2^17) so that the band still has ≥ 8
+    sub-bands to share among workers (bench sweep, M = 10⁶, N = 10⁷: 2^20 takes 0.90 s,
+    2^23 1.43 s)."""
     b = 1 << 17
     while b < 8 * n_timestamps and b < (1 << 23):
         b <<= 1
+    if count is not None:
+        while b > (1 << 17) and count < 8 * b:
+            b >>= 1
     return b
 
 
