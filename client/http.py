@@ -172,10 +172,11 @@ class _Api:
     def submit_job(self, dataset_id: str, *, bands: list[str] | None = None,
                    frequencies_hz: list[float] | None = None, alpha: float | None = None,
                    dead_time_s: float | None = None, pixels: list[int] | None = None,
-                   channel: int | None = None, priority: int = 0, kind: str = "probe"):
+                   channel: int | None = None, priority: int = 0, kind: str = "probe",
+                   fmax_hz: float | None = None):
         body = S.JobCreate(kind=kind, dataset_id=dataset_id, bands=bands,
                            frequencies_hz=frequencies_hz, alpha=alpha, dead_time_s=dead_time_s,
-                           pixels=pixels, channel=channel, priority=priority)
+                           pixels=pixels, channel=channel, priority=priority, fmax_hz=fmax_hz)
         return self._call("POST", "/jobs", S.JobPublic, json=body.model_dump(exclude_none=True))
 
     def job(self, job_id: str):

@@ -232,6 +232,8 @@ class JobCreate(_Request):
     frequencies_hz: list[float] | None = Field(
         None, validation_alias=AliasChoices("frequencies_hz", "frequencies"),
         description="known frequencies (oracle probing) instead of bands")
+    fmax_hz: float | None = Field(None, gt=0, description="no bands: a scene-adaptive plan "
+                                  "up to this frequency (coarse pass, refinement, combs)")
     alpha: float | None = Field(None, gt=0, lt=1, description="CFAR false-alarm probability")
     dead_time_s: float | None = Field(None, gt=0, description="compensate this dead time")
     pixels: list[int] | None = Field(None, description="scan pixels (default: all done)")

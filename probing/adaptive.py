@@ -42,7 +42,7 @@ import numpy as np
 from .cfar import energy_threshold, power_threshold
 from .comb import comb_coefficients
 from .components import extract_components
-from .errors import PlanError
+from .errors import Cancelled, PlanError
 from .nufft import NufftSettings, _Post, merge_chunks
 from .plan import DEFAULT_STEP_FACTOR, Band, BandSpec
 from .scan import ScanResult, _dedupe, fluxrec
@@ -172,8 +172,13 @@ def adaptive_fluxrec(
     executor=None,
     allow_aliasing: bool = False,
     progress=None,
+    should_stop=None,
 ) -> ScanResult:
     """Adaptive FLUXREC up to ``fmax_hz`` (see the module docstring).
+
+    ``progress(done, total)`` follows the coarse pass (most of the frequencies);
+    ``should_stop()`` is polled between sub-bands and combs (True raises
+    :class:`~probing.errors.Cancelled`).
 
     Returns a :class:`ScanResult` whose ``engine["adaptive"]`` block reports the coarse
     window, both thresholds, the fundamentals found, the time of each stage and the
@@ -197,7 +202,8 @@ def adaptive_fluxrec(
     seconds = {}
     # 1. coarse pass
     coarse = fluxrec(stream, [BandSpec(0.0, fmax_hz, None, wc)], alpha=alpha, settings=settings,
-                     executor=executor, allow_aliasing=allow_aliasing, progress=progress)
+                     executor=executor, allow_aliasing=allow_aliasing, progress=progress,
+                     should_stop=should_stop)
     seconds["coarse"] = time.perf_counter() - t0
     # 2. low band at full resolution: what the coarse pass cannot resolve next to DC, and a
     #    cheap exhaustive start (≤ low_max frequencies, ≤ low_fraction of the axis)
@@ -229,7 +235,8 @@ def adaptive_fluxrec(
     a_fine = alpha if alpha is not None else 1.0 / max(n_fine, 2)
     t1 = time.perf_counter()
     fine = fluxrec(stream, [BandSpec(a, b) for a, b in fine_iv], alpha=a_fine,
-                   settings=settings, executor=executor, allow_aliasing=allow_aliasing)
+                   settings=settings, executor=executor, allow_aliasing=allow_aliasing,
+                   should_stop=should_stop)
     seconds["fine"] = time.perf_counter() - t1
     # 4. comb completion (comb prober: one NUFFT batch per comb, staged as f₀ sharpens)
     t2 = time.perf_counter()
@@ -250,6 +257,8 @@ def adaptive_fluxrec(
 
     def run_comb(f0, b0, ks, d_drift, a_comb):
         nonlocal n_comb, transforms, n_comb_bands
+        if should_stop is not None and should_stop():
+            raise Cancelled("scan cancelled")
         h = half(d_drift)
         bb, ss, cc_list, n_f, n_t = _probe_comb(stream, Fraction(f0), Fraction(b0), ks,
                                                2.0 / w + d_drift, h, a_comb, f_top, fine_iv,
@@ -354,7 +363,8 @@ def adaptive_fluxrec(
         n_lost = sum(int((b - a) / step) + 1 for a, b in lost_iv)
         extra = fluxrec(stream, [BandSpec(a, b) for a, b in lost_iv],
                         alpha=alpha if alpha is not None else 1.0 / max(n_lost, 2),
-                        settings=settings, executor=executor, allow_aliasing=allow_aliasing)
+                        settings=settings, executor=executor, allow_aliasing=allow_aliasing,
+                        should_stop=should_stop)
         off = len(bands)
         comps.extend((b + off, c) for b, c in extra.components)
         scans += extra.scans

@@ -80,11 +80,23 @@ def estimate(settings: Settings, ds: dict, body: dict) -> dict:
     q, w = ds.get("resolution_s"), ds.get("exposure_s")
     if not q or not w:
         raise InputError(f"dataset {ds['id']} has no data yet")
-    bands, freqs = body.get("bands"), body.get("frequencies_hz")
-    if bool(bands) == bool(freqs):
-        raise InputError("give either bands (e.g. '3e6:10e9@0.1') or frequencies_hz")
+    bands, freqs, fmax = body.get("bands"), body.get("frequencies_hz"), body.get("fmax_hz")
+    if sum(map(bool, (bands, freqs, fmax))) != 1:
+        raise InputError("give either bands (e.g. '3e6:10e9@0.1'), frequencies_hz or fmax_hz")
     nyq = 1 / (2 * q)
-    if freqs:
+    if fmax:
+        if fmax > nyq:
+            raise AliasingError(f"fmax_hz {fmax:.6g} Hz exceeds the Nyquist limit 1/(2Q) = "
+                                f"{nyq:.6g} Hz (Proposition 2)")
+        if body.get("dead_time_s"):
+            raise InputError("dead_time_s needs explicit bands (an adaptive plan's stages "
+                             "are not compensated)")
+        # adaptive plan (probing.adaptive): coarse pass ≤ 2e8, low band ≤ 5e7 (≤ 2 % of
+        # the axis), refinement and combs ~1e7 — never more than the exhaustive count
+        exhaustive = fmax * w / float(DEFAULT_STEP_FACTOR)
+        per = int(min(exhaustive, 2e8 + min(5e7, 0.02 * exhaustive) + 1e7))
+        bands = ["adaptive"] * 8  # ~8 passes over the photons (coarse, low, fine, combs)
+    elif freqs:
         bad = [f for f in freqs if not (math.isfinite(f) and 0 < f <= nyq)]
         if bad:
             raise AliasingError(f"frequency {bad[0]!r} Hz is not in (0, 1/(2Q) = {nyq:.6g} Hz]")
@@ -335,6 +347,7 @@ class JobRunner:
             per = max(1, est.get("n_frequencies", 1) // max(1, est.get("n_pixels", 1)))
             spec = {"kind": ds["kind"], "path": ds["path"], "bands": body.get("bands"),
                     "frequencies_hz": body.get("frequencies_hz"), "alpha": body.get("alpha"),
+                    "fmax_hz": body.get("fmax_hz"),
                     "dead_time_s": body.get("dead_time_s"), "pixels": body.get("pixels"),
                     "channel": body.get("channel"), "n_per_pixel": per,
                     "max_frequencies": self.settings.max_frequencies,

@@ -62,6 +62,14 @@ def _probe_stream(stream, spec: dict, sig: _Signals, base: int, total: int) -> d
 
         out = oracle_result(stream, spec["frequencies_hz"])
         sig.report(base + len(spec["frequencies_hz"]), total)
+    elif spec.get("fmax_hz"):
+        from probing.adaptive import adaptive_fluxrec
+
+        res = adaptive_fluxrec(stream, float(spec["fmax_hz"]), alpha=spec.get("alpha"),
+                               progress=lambda d, t: sig.report(base + d, total),
+                               should_stop=sig.should_stop)
+        out = res.to_dict()
+        out["adaptive"] = res.engine["adaptive"]
     else:
         from probing.plan import parse_band
         from probing.scan import fluxrec
@@ -94,8 +102,8 @@ def run_probe_job(job_id: str, spec: dict) -> dict:
     Parameters
     ----------
     spec : dict
-        ``kind`` ("acquisition" | "scan"), ``path`` (input store), ``bands`` or
-        ``frequencies_hz``, ``alpha``, ``dead_time_s``, ``pixels``, ``channel``,
+        ``kind`` ("acquisition" | "scan"), ``path`` (input store), ``bands``,
+        ``frequencies_hz`` or ``fmax_hz`` (adaptive plan), ``alpha``, ``dead_time_s``, ``pixels``, ``channel``,
         ``n_per_pixel`` (frequencies per pixel, for progress), ``max_frequencies``,
         ``result_dir``, ``provenance``, ``cancel_file``, ``progress_file``.
 

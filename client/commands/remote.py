@@ -103,6 +103,8 @@ def register(sub) -> None:
     j.add_argument("target", nargs="?", help="DATASET for submit, else JOB")
     j.add_argument("--band", action="append", default=None, metavar="FMIN:FMAX[:STEP][@W]")
     j.add_argument("--frequencies", default=None, metavar="F,F,...", help="oracle probing")
+    j.add_argument("--fmax", type=positive_float, default=None, metavar="HZ",
+                   help="no bands: a scene-adaptive plan up to HZ")
     j.add_argument("--alpha", type=float, default=None)
     j.add_argument("--dead-time", type=positive_float, default=None, metavar="SECONDS")
     j.add_argument("--pixels", default=None, metavar="I,I,...")
@@ -220,7 +222,7 @@ def run_jobs(args) -> int:
             pix = [int(i) for i in args.pixels.split(",")] if args.pixels else None
             job = c.submit_job(target, bands=args.band, frequencies_hz=freqs,
                                alpha=args.alpha, dead_time_s=args.dead_time, pixels=pix,
-                               priority=args.priority)
+                               priority=args.priority, fmax_hz=args.fmax)
             if not args.wait:
                 print(job.id)
                 return 0

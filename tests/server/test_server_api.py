@@ -89,6 +89,24 @@ def test_bad_requests_are_422_with_one_line(clients, acquisition):
     assert e.value.status_code == 422 and est["n_frequencies"] > 10**10 and est["runtime_s"] > 0
     with pytest.raises(InputError, match="either bands"):
         an.submit_job(ds)
+    with pytest.raises(InputError, match="either bands"):
+        an.submit_job(ds, bands=["1000:2000"], fmax_hz=1e5)
+    with pytest.raises(AliasingError):
+        an.submit_job(ds, fmax_hz=2e11)
+    with pytest.raises(InputError, match="dead_time_s needs explicit bands"):
+        an.submit_job(ds, fmax_hz=1e5, dead_time_s=1e-7)
+
+
+def test_adaptive_job_finds_the_strong_tones(clients, acquisition):
+    an = clients["analyst"]
+    job = an.submit_job(acquisition.dataset_id, fmax_hz=1e5)
+    assert job.estimate.n_frequencies <= 1e5 * 0.1 / 0.6 + 1
+    job = an.wait_job(job.id, timeout_s=120)
+    assert job.state == "done", job.error
+    res = job.result
+    assert res["adaptive"]["mode"] == "adaptive" and res["adaptive"]["fmax"] == 1e5
+    for f in TONES[:2]:  # the two strong tones lie in the full-resolution low band
+        assert any(abs(c["frequency"] - f) < 2.0 for c in res["components"]), f
 
 
 def test_acquisition_then_probe_job_finds_the_scene(clients, acquisition, lab):
