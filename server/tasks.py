@@ -103,7 +103,8 @@ def run_probe_job(job_id: str, spec: dict) -> dict:
     ----------
     spec : dict
         ``kind`` ("acquisition" | "scan"), ``path`` (input store), ``bands``,
-        ``frequencies_hz`` or ``fmax_hz`` (adaptive plan), ``alpha``, ``dead_time_s``, ``pixels``, ``channel``,
+        ``frequencies_hz`` or ``fmax_hz`` (adaptive plan), ``alpha``, ``dead_time_s``,
+        ``pixels``, ``channel``,
         ``n_per_pixel`` (frequencies per pixel, for progress), ``max_frequencies``,
         ``result_dir``, ``provenance``, ``cancel_file``, ``progress_file``.
 
