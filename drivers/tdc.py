@@ -26,7 +26,8 @@ from probing.errors import DeviceError, DeviceTimeout, InputError
 
 from . import picoharp_protocol as php
 
-__all__ = ["Tdc", "TdcSettings", "EventBatch", "AcquisitionStats", "parse_settings"]
+__all__ = ["Tdc", "TdcSettings", "EventBatch", "AcquisitionStats", "parse_settings",
+           "check_exposure"]
 
 logger = logging.getLogger(__name__)
 
@@ -105,6 +106,16 @@ def parse_settings(settings: TdcSettings | Mapping | None) -> TdcSettings:
         raise InputError(one_line(exc, "TDC settings")) from None
     except TypeError as exc:
         raise InputError(f"invalid TDC settings: {exc}") from None
+
+
+def check_exposure(seconds: float, what: str) -> None:
+    """Refuse an exposure the TDC cannot measure: whole milliseconds, 1 ms … 100 h (the CLI
+    and the daemon check requests with this before anything starts)."""
+    ms = seconds * 1000
+    if not math.isfinite(ms) or ms < 1 or abs(ms - round(ms)) > 1e-6 * max(1.0, ms):
+        raise InputError(f"{what} must be a whole number of milliseconds >= 1 ms, got {seconds!r}")
+    if ms > php.ACQ_TIME_MAX_MS:
+        raise InputError(f"{what} of {seconds:g} s exceeds the TDC's 100 h")
 
 
 def acquisition_time_ms(acquisition_time_s: float | None) -> int:

@@ -41,11 +41,11 @@ import numpy as np
 
 from .cfar import energy_threshold, power_threshold
 from .comb import comb_coefficients
-from .components import extract_components
 from .errors import Cancelled, PlanError
+from .metrics import unmatched
 from .nufft import NufftSettings, _Post, merge_chunks
 from .plan import DEFAULT_STEP_FACTOR, Band, BandSpec
-from .scan import ScanResult, _dedupe, fluxrec
+from .scan import ScanResult, _collect, _dedupe, fluxrec
 from .stream import Stream
 
 __all__ = ["adaptive_fluxrec", "find_fundamentals"]
@@ -102,6 +102,15 @@ def find_fundamentals(freqs_hz: np.ndarray, tol_hz: float, *, min_harmonics: int
     return out
 
 
+def _fit_f0(matched: dict[int, float], sigma_line: float) -> tuple[float, float]:
+    """Least-squares fundamental ``Σk·f_k / Σk²`` of harmonics {k: f_k} and its standard
+    error for lines of frequency precision ``sigma_line``."""
+    ka = np.array(list(matched), float)
+    fa = np.array(list(matched.values()))
+    s2 = float(np.sum(ka * ka))
+    return float(np.sum(ka * fa) / s2), sigma_line / math.sqrt(s2)
+
+
 def _comb_bands(stream: Stream, f0: Fraction, b0: Fraction, ks, h: int, alpha: float,
                 fmax_hz: float, covered) -> list[tuple[int, Band]]:
     """The narrow band ``k·f₀ + b₀ + (j − h)·Δf``, j = 0 … 2h, of each harmonic k (exact
@@ -123,13 +132,12 @@ def _comb_bands(stream: Stream, f0: Fraction, b0: Fraction, ks, h: int, alpha: f
 
 
 def _probe_comb(stream, f0, b0, ks, d_hz, h, alpha, fmax_hz, covered, settings):
-    """Scan and fit the narrow bands of one comb with one :func:`comb_coefficients` batch.
+    """Scan the narrow bands of one comb with one :func:`comb_coefficients` batch.
 
-    Returns ``(bands, scans, components per band, frequencies probed, transforms)``; only
-    bands with components are returned."""
+    Returns ``(scans with detections, the comb's interpolant, frequencies probed)``."""
     todo = _comb_bands(stream, f0, b0, ks, h, alpha, fmax_hz, covered)
     if not todo:
-        return [], [], [], 0, 0
+        return [], None, 0
     kk = np.array([k for k, _ in todo])
     w_exact = stream.exposure_ticks * stream.resolution
     step = float(DEFAULT_STEP_FACTOR / w_exact)
@@ -137,19 +145,14 @@ def _probe_comb(stream, f0, b0, ks, d_hz, h, alpha, fmax_hz, covered, settings):
                            d_hz=max(d_hz, (h + 1) * step), b0_hz=b0)
     offs = (np.arange(2 * h + 1) - h) * step
     grid = cc.evaluate(kk[:, None], offs[None, :])
-    bands, scans, comps = [], [], []
+    scans = []
     for (_, band), row in zip(todo, grid):
         post = _Post(band, settings)
-        post.add(0, row.copy())
+        post.add(0, row)
         sc = merge_chunks(band, settings, [post.result(row.size, 0.0)], 0.0)
-        if not sc.detected.any():
-            continue
-        bc = extract_components(sc, reprobe=cc.probe)
-        if bc.components:
-            bands.append(band)
+        if sc.detected.any():
             scans.append(sc)
-            comps.append(bc)
-    return bands, scans, comps, len(todo) * (2 * h + 1), cc.n_terms
+    return scans, cc, len(todo) * (2 * h + 1)
 
 
 def adaptive_fluxrec(
@@ -260,29 +263,19 @@ def adaptive_fluxrec(
         if should_stop is not None and should_stop():
             raise Cancelled("scan cancelled")
         h = half(d_drift)
-        bb, ss, cc_list, n_f, n_t = _probe_comb(stream, Fraction(f0), Fraction(b0), ks,
-                                               2.0 / w + d_drift, h, a_comb, f_top, fine_iv,
-                                               settings)
+        found_scans, cc, n_f = _probe_comb(stream, Fraction(f0), Fraction(b0), ks,
+                                           2.0 / w + d_drift, h, a_comb, f_top, fine_iv,
+                                           settings)
         n_comb += n_f
-        transforms += n_t
-        n_comb_bands += n_f // (2 * h + 1) if n_f else 0
-        got = []
-        for band, sc, bc in zip(bb, ss, cc_list):
-            i = len(bands)
-            bands.append(band)
-            scans.append(sc)
-            d = band.describe()
-            d.update({"n_detected": sc.n_detected, "n_components": len(bc.components),
-                      "n_clusters": bc.n_clusters, "n_dropped": bc.n_dropped,
-                      "max_condition": bc.max_condition,
-                      "threshold": band.threshold_amplitude,
-                      "threshold_energy": energy_threshold(band.alpha),
-                      "dc_aligned": False, "engine": "comb"})
-            stats.append(d)
-            for c in bc.components:
-                comps.append((i, c))
-                got.append(c)
-        return got
+        n_comb_bands += n_f // (2 * h + 1)
+        if cc is not None:
+            transforms += cc.n_terms
+        first = len(comps)
+        for sc in found_scans:
+            bands.append(sc.band)
+            _collect(len(bands) - 1, sc.band, sc, scans, comps, stats, reprobe=cc.probe,
+                     engine="comb")
+        return [c for _, c in comps[first:]]
 
     # α of the comb stage: 1/#frequencies it may probe (≈ one false alarm in the stage);
     # stage bands have ≤ 2·half(2/W)+1 points, cross-comb bands ≤ 2·half(8/W)+1
@@ -316,10 +309,7 @@ def adaptive_fluxrec(
         k_lo = 1
         stages = 0
         while k_lo <= kmax and stages < 12:
-            ka = np.array(list(matched), float)
-            fa_ = np.array(list(matched.values()))
-            f0 = float(np.sum(ka * fa_) / np.sum(ka * ka))
-            sig_f0 = sigma_line / math.sqrt(float(np.sum(ka * ka)))
+            f0, sig_f0 = _fit_f0(matched, sigma_line)
             # drift 4σ·k ≤ 2/W within this stage (≥ 16 harmonics per stage)
             k_hi = min(kmax, max(k_lo + 15, int((2.0 / w) / (4.0 * sig_f0))))
             got = run_comb(f0, 0.0, range(k_lo, k_hi + 1), 4.0 * k_hi * sig_f0, a_comb)
@@ -330,10 +320,7 @@ def adaptive_fluxrec(
                     matched.setdefault(k, c.frequency)
             k_lo = k_hi + 1
             stages += 1
-        ka = np.array(list(matched), float)
-        fa_ = np.array(list(matched.values()))
-        f0_final[f_key] = (float(np.sum(ka * fa_) / np.sum(ka * ka)),
-                           sigma_line / math.sqrt(float(np.sum(ka * ka))))
+        f0_final[f_key] = _fit_f0(matched, sigma_line)
         fund_report.append({"frequency": f0_final[f_key][0],
                             "highest_harmonic_seen": int(max(matched)),
                             "harmonics_completed": int(k_lo - 1), "stages": stages})
@@ -350,13 +337,8 @@ def adaptive_fluxrec(
                 run_comb(fh, sgn * m * fl, range(1, kmax + 1), drift, a_comb)
     # coarse lines put off to a comb that no component explains (the comb was not
     # completed that far, or the line is not a harmonic after all): refine them one by one
-    have = np.sort(np.array([c.frequency for _, c in comps]))
-    lost = []
-    for fr, iv in deferred:
-        j = np.searchsorted(have, fr)
-        near = [abs(have[i] - fr) for i in (j - 1, j) if 0 <= i < have.size]
-        if not near or min(near) >= 1.0 / wc:
-            lost.append(iv)
+    miss = unmatched([c.frequency for _, c in comps], [fr for fr, _ in deferred], 1.0 / wc)
+    lost = [iv for (_, iv), m in zip(deferred, miss) if m]
     n_lost = 0
     if lost:
         lost_iv = _merge(lost)

@@ -267,13 +267,11 @@ def strong_components(result: dict, factor: float = 1.5) -> list[dict]:
 
 def recall(found_hz, reference: list[dict], tol_hz: float) -> tuple[int, int, list[float]]:
     """How many reference components have a found frequency within ``tol_hz``."""
-    f = np.sort(np.asarray(found_hz, dtype=np.float64))
-    missed = []
-    for c in reference:
-        i = np.searchsorted(f, c["frequency"])
-        near = [abs(f[j] - c["frequency"]) for j in (i - 1, i) if 0 <= j < f.size]
-        if not near or min(near) >= tol_hz:
-            missed.append(c["frequency"])
+    from .metrics import unmatched
+
+    ref = [c["frequency"] for c in reference]
+    miss = unmatched(found_hz, ref, tol_hz)
+    missed = [f for f, m in zip(ref, miss) if m]
     return len(reference) - len(missed), len(reference), missed
 
 

@@ -36,8 +36,8 @@ from fractions import Fraction
 import numpy as np
 
 from .errors import InputError
-from .phase import cycles_word, cycles_words, phase_words, split_word, word_to_radians
-from .probe import probe_words
+from .phase import cycles_word, phase_words, split_word, word_to_radians
+from .probe import probe
 from .stream import Stream
 
 __all__ = ["CombCoefficients", "comb_coefficients", "chebyshev_terms"]
@@ -126,10 +126,8 @@ class CombCoefficients:
         out = np.empty(f.size, dtype=np.complex128)
         if ok.any():
             out[ok] = self.evaluate(ks[ok], es[ok])
-        if (~ok).any():
-            win = self.window
-            hi, lo = cycles_words(f[~ok], win.resolution)
-            out[~ok] = probe_words(win.ticks, hi, lo, win.exposure_s)
+        if (~ok).any():  # the frequencies come from bands already checked for aliasing
+            out[~ok] = probe(self.window, f[~ok], allow_aliasing=True)
         return out
 
 

@@ -151,3 +151,15 @@ def pulse_fwhm(t, y, *, baseline: float | None = 0.0) -> float:
     tl = t[a] + (half - y[a]) / (y[a + 1] - y[a]) * (t[a + 1] - t[a])
     tr = t[b - 1] + (y[b - 1] - half) / (y[b - 1] - y[b]) * (t[b] - t[b - 1])
     return float(tr - tl)
+
+
+def unmatched(found_hz, reference_hz, tol_hz: float) -> np.ndarray:
+    """Mask of the reference frequencies with no found frequency within ``tol_hz``."""
+    f = np.sort(np.asarray(found_hz, dtype=np.float64))
+    r = np.asarray(reference_hz, dtype=np.float64)
+    if f.size == 0:
+        return np.ones(r.size, bool)
+    j = np.searchsorted(f, r)
+    below = f[np.clip(j - 1, 0, f.size - 1)]
+    above = f[np.clip(j, 0, f.size - 1)]
+    return np.minimum(np.abs(below - r), np.abs(above - r)) >= tol_hz

@@ -323,9 +323,10 @@ def _compensate(stream, bands, comps, d):
     return out, dc, {"applied": True, "dead_time_s": d, "condition": worst, "bands": infos}
 
 
-def _collect(i, band, sc, scans, found, stats) -> None:
+def _collect(i, band, sc, scans, found, stats, *, reprobe=None, engine=None) -> None:
+    """Fit a band's components and append its scan, components and stats (band index i)."""
     t1 = time.perf_counter()
-    bc = extract_components(sc)
+    bc = extract_components(sc, reprobe=reprobe)
     scans.append(sc)
     found.extend((i, c) for c in bc.components)
     d = band.describe()
@@ -339,7 +340,7 @@ def _collect(i, band, sc, scans, found, stats) -> None:
             "threshold": band.threshold_amplitude,
             "threshold_energy": energy_threshold(band.alpha),
             "dc_aligned": band.dc_aligned,
-            "engine": sc.settings.get("engine"),
+            "engine": engine or sc.settings.get("engine"),
             "scan_seconds": sc.runtime_s,
             "fit_seconds": time.perf_counter() - t1,
         }

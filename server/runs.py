@@ -21,6 +21,7 @@ import math
 from pathlib import Path
 
 from client.errors import Conflict, NotFound
+from drivers.tdc import check_exposure
 from probing.errors import InputError
 
 from .auth import User
@@ -28,21 +29,12 @@ from .datasets import Datasets
 from .db import Database, loads, new_id, utc_now
 from .devices import DeviceManager
 
-__all__ = ["RunManager", "check_exposure"]
+__all__ = ["RunManager"]
 
 log = logging.getLogger(__name__)
 
 ACTIVE = ("running", "paused")
 PREVIEW_MAX = 64  # per-pixel counts preview on the WebSocket: at most 64 x 64
-
-
-def check_exposure(seconds: float, what: str) -> None:
-    """The TDC measures whole milliseconds (1 ms .. 100 h)."""
-    ms = seconds * 1000
-    if not math.isfinite(ms) or ms < 1 or abs(ms - round(ms)) > 1e-6 * max(1.0, ms):
-        raise InputError(f"{what} must be a whole number of milliseconds >= 1 ms, got {seconds!r}")
-    if ms > 360_000_000:
-        raise InputError(f"{what} of {seconds:g} s exceeds the TDC's 100 h")
 
 
 class RunManager:

@@ -73,17 +73,6 @@ def parse_pair(text: str, what: str) -> tuple[float, float]:
     return a, b
 
 
-def check_exposure(seconds: float, what: str) -> None:
-    """The TDC measures whole milliseconds (1 ms .. 100 h)."""
-    from probing.errors import InputError
-
-    ms = seconds * 1000
-    if not math.isfinite(ms) or ms < 1 or abs(ms - round(ms)) > 1e-6 * max(1.0, ms):
-        raise InputError(f"{what} must be a whole number of milliseconds >= 1 ms, got {seconds!r}")
-    if ms > 360_000_000:
-        raise InputError(f"{what} of {seconds:g} s exceeds the TDC's 100 h")
-
-
 class Devices:
     """The TDC (and optionally the galvo) a command uses, with the lab source if simulated."""
 

@@ -73,13 +73,13 @@ class _Line:
 def run(args) -> int:
     from pathlib import Path
 
+    from drivers.tdc import check_exposure
     from probing.errors import DeviceError, InputError
     from probing.phase import exact_resolution
     from storage import AcquisitionWriter
 
     from ._hardware import (
         Devices,
-        check_exposure,
         fault_kind,
         load_config,
         parse_pair,

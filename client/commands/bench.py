@@ -67,17 +67,19 @@ def run(args) -> int:
     if args.target == "e22":
         if not 0 < args.fraction <= 1:
             raise InputError(f"--fraction must be in (0, 1], got {args.fraction!r}")
-        s = bench.e22_stream()
-        print(f"E.2.2 scene: {s.n} timestamps over {s.exposure_s:g} s")
         reference = None
         if args.exhaustive_result:
             p = Path(args.exhaustive_result)
             try:
                 reference = json.loads(p.read_text())
-                reference["components"], reference["bands"]  # noqa: B018
-            except (OSError, ValueError, KeyError, TypeError) as e:
+            except (OSError, ValueError) as e:
                 raise InputError(f"--exhaustive-result {p}: not a RESULT.json ({e})") from None
-        else:
+            if not isinstance(reference, dict) or not {"components", "bands"} <= reference.keys():
+                raise InputError(f"--exhaustive-result {p}: not a RESULT.json (no components "
+                                 f"and bands)")
+        s = bench.e22_stream()
+        print(f"E.2.2 scene: {s.n} timestamps over {s.exposure_s:g} s")
+        if reference is None:
             r, reference = bench.e22_exhaustive(s, fraction=args.fraction)
             rows.append(r)
             (out / "e22-exhaustive.json").write_text(json.dumps(reference or {}) + "\n")

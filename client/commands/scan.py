@@ -84,12 +84,12 @@ def _open_writer(args, q, x_range, y_range, metadata):
 
 
 def run(args) -> int:
+    from drivers.tdc import check_exposure
     from probing.errors import DeviceError, InputError
 
     from ._common import Progress
     from ._hardware import (
         Devices,
-        check_exposure,
         fault_kind,
         load_config,
         parse_pair,
