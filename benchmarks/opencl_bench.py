@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from probing.phase import grid_words
-from probing.probe import probe_words as reference
+from fluxprobe.probing.direct import probe_words as reference
+from fluxprobe.probing.phase import grid_words
 
 
 def _machine() -> str:
@@ -71,7 +71,7 @@ def main(argv=None) -> None:
     ap.add_argument("--device", default=None, help="OpenCL device setting (else the env var)")
     args = ap.parse_args(argv)
 
-    import probing.opencl as ocl
+    import fluxprobe.probing.opencl as ocl
 
     rng = np.random.default_rng(2024)
     m, k = args.ticks, args.freqs

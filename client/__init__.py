@@ -1,5 +1,14 @@
-"""fluxprobe client layer: the command line (and, later, the HTTP client).
+"""The Python HTTP client of the fluxprobe daemon (httpx + the root's wire contract).
 
-Importing this package is light: no numerics, no zarr, no pyopencl. Each CLI subcommand
-imports what it needs when it runs.
+It imports nothing of ours but the root package (:mod:`fluxprobe.contract`,
+:mod:`fluxprobe.errors`)::
+
+    from fluxprobe.client import Client
+
+    with Client("http://127.0.0.1:8765", token) as c:
+        acq = c.acquire(exposure_s=0.5, wait=True)
 """
+
+from .http import API_PREFIX, AsyncClient, Client, Feed, raise_for_error
+
+__all__ = ["API_PREFIX", "AsyncClient", "Client", "Feed", "raise_for_error"]

@@ -7,7 +7,7 @@ wire models of :mod:`client.schemas`) and raise the project's exceptions: the se
 :mod:`client.errors` class (401 :class:`AuthenticationError`, 403
 :class:`PermissionDenied`, 404 :class:`NotFound`, 409 :class:`Conflict`)::
 
-    from client.http import Client
+    from fluxprobe.client.http import Client
     with Client("http://127.0.0.1:8765", token) as c:
         acq = c.wait_acquisition(c.acquire(exposure_s=0.1).id)
         job = c.wait_job(c.submit_job(acq.dataset_id, bands=["1000:1400"]).id)
@@ -30,14 +30,14 @@ from typing import Any, TypeVar
 import httpx
 from pydantic import BaseModel
 
-import probing.errors as _perr
-
-from . import errors as _cerr
-from . import schemas as S
+import fluxprobe.errors as _perr
+from fluxprobe import contract as S
+from fluxprobe import errors as _cerr
 
 __all__ = ["Client", "AsyncClient", "Feed", "raise_for_error", "API_PREFIX"]
 
-API_PREFIX = "/api/v1"
+from fluxprobe.contract import API_PREFIX  # noqa: E402
+
 M = TypeVar("M", bound=BaseModel)
 _FINAL_RUN = ("complete", "failed", "aborted", "interrupted")
 _FINAL_JOB = ("done", "failed", "cancelled")

@@ -9,11 +9,13 @@ RUN apt-get update \
 
 WORKDIR /opt/fluxprobe
 COPY pyproject.toml README.md ./
+COPY fluxprobe ./fluxprobe
 COPY probing ./probing
 COPY storage ./storage
 COPY drivers ./drivers
 COPY server ./server
 COPY client ./client
+COPY cli ./cli
 RUN pip install --no-cache-dir . \
  && useradd --create-home --uid 1000 fluxprobe \
  && mkdir -p /data && chown fluxprobe /data

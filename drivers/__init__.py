@@ -11,7 +11,7 @@ config, and the interfaces hide which one it is.  Nothing outside ``drivers/`` i
     galvo.move_and_settle(1.5, -2.0)        # degrees
 """
 
-from probing.errors import DeviceDisconnected, DeviceError, DeviceTimeout, InputError
+from fluxprobe.errors import DeviceDisconnected, DeviceError, DeviceTimeout, InputError
 
 from .connect import (
     GalvoConfig,

@@ -30,7 +30,7 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
-from probing.errors import InputError
+from fluxprobe.errors import InputError
 
 from . import picoharp_protocol as php
 from .galvo import Galvo, GalvoLimits
@@ -192,7 +192,7 @@ def connect_tdc(
         if source is not None:
             src = source
         elif cfg.lab_scene is not None:
-            from probing.simulate.lab import lab_scene
+            from fluxprobe.probing.simulate.lab import lab_scene
 
             from .sim_lab import LabPhotonSource
 

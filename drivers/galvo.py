@@ -13,7 +13,7 @@ import numbers
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
-from probing.errors import InputError
+from fluxprobe.errors import InputError
 
 __all__ = ["Galvo", "GalvoLimits"]
 

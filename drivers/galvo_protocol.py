@@ -46,7 +46,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from probing.errors import DeviceError
+from fluxprobe.errors import DeviceError
 
 __all__ = [
     "FrameError",

@@ -24,7 +24,7 @@ import time
 
 import serial
 
-from probing.errors import DeviceDisconnected, DeviceError, DeviceTimeout, InputError
+from fluxprobe.errors import DeviceDisconnected, DeviceError, DeviceTimeout, InputError
 
 from . import galvo_protocol as gp
 from .galvo import Galvo, GalvoLimits

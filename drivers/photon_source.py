@@ -18,7 +18,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from probing.errors import InputError
+from fluxprobe.errors import InputError
 
 __all__ = ["PhotonSource", "PoissonSource", "ArraySource"]
 

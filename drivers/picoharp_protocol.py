@@ -78,7 +78,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from probing.errors import DeviceError
+from fluxprobe.errors import DeviceError
 
 __all__ = [
     "VENDOR_ID",

@@ -29,7 +29,7 @@ import time
 import tty
 from collections.abc import Callable
 
-from probing.errors import DeviceError
+from fluxprobe.errors import DeviceError
 
 from . import galvo_protocol as gp
 from .galvo import GalvoLimits

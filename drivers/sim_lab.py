@@ -31,10 +31,10 @@ from fractions import Fraction
 
 import numpy as np
 
-from probing.errors import InputError
-from probing.phase import exact_resolution
-from probing.simulate.generate import StreamGenerator
-from probing.simulate.lab import LabScene
+from fluxprobe.errors import InputError
+from fluxprobe.probing.phase import exact_resolution
+from fluxprobe.probing.simulate.generate import StreamGenerator
+from fluxprobe.probing.simulate.lab import LabScene
 
 from .photon_source import PhotonSource
 

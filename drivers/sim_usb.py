@@ -36,7 +36,7 @@ import numpy as np
 import usb.backend
 import usb.core
 
-from probing.errors import InputError
+from fluxprobe.errors import InputError
 
 from . import picoharp_protocol as php
 from .photon_source import PhotonSource

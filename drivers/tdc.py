@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from probing.errors import DeviceError, DeviceTimeout, InputError
+from fluxprobe.errors import DeviceError, DeviceTimeout, InputError
 
 from . import picoharp_protocol as php
 

@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from probing.errors import DeviceDisconnected, DeviceError, InputError
+from fluxprobe.errors import DeviceDisconnected, DeviceError, InputError
 
 from . import picoharp_protocol as php
 from .tdc import AcquisitionStats, EventBatch, Tdc, TdcSettings, acquisition_time_ms, parse_settings

@@ -27,7 +27,7 @@ import numpy as np
 import usb.core
 import usb.util
 
-from probing.errors import DeviceDisconnected, DeviceError, DeviceTimeout, InputError
+from fluxprobe.errors import DeviceDisconnected, DeviceError, DeviceTimeout, InputError
 
 from . import picoharp_protocol as php
 from .tdc import AcquisitionStats, EventBatch, Tdc, TdcSettings, acquisition_time_ms, parse_settings

@@ -2,8 +2,8 @@
 
 The public surface (imported lazily, so ``import probing`` stays light)::
 
-    from probing import Stream, probe, probe_oracle, fluxrec, adaptive_fluxrec
-    from probing import parse_band, FluxFunction, load_scene, simulate, compensate
+    from fluxprobe.probing import Stream, probe, probe_oracle, fluxrec, adaptive_fluxrec
+    from fluxprobe.probing import parse_band, FluxFunction, load_scene, simulate, compensate
 """
 
 from __future__ import annotations
@@ -11,21 +11,21 @@ from __future__ import annotations
 import importlib
 
 _EXPORTS = {
-    "Stream": "probing.stream",
-    "probe": "probing.probe",
-    "probe_oracle": "probing.probe",
-    "fluxrec": "probing.scan",
-    "oracle_result": "probing.scan",
-    "ScanResult": "probing.scan",
-    "adaptive_fluxrec": "probing.adaptive",
-    "parse_band": "probing.plan",
-    "FluxFunction": "probing.flux",
-    "NufftSettings": "probing.nufft",
-    "load_scene": "probing.simulate",
-    "scene_from_dict": "probing.simulate",
-    "simulate": "probing.simulate",
-    "compensate": "probing.deadtime",
-    "FluxprobeError": "probing.errors",
+    "Stream": "fluxprobe.probing.stream",
+    "probe": "fluxprobe.probing.direct",
+    "probe_oracle": "fluxprobe.probing.direct",
+    "fluxrec": "fluxprobe.probing.scan",
+    "oracle_result": "fluxprobe.probing.scan",
+    "ScanResult": "fluxprobe.probing.scan",
+    "adaptive_fluxrec": "fluxprobe.probing.adaptive",
+    "parse_band": "fluxprobe.probing.plan",
+    "FluxFunction": "fluxprobe.probing.flux",
+    "NufftSettings": "fluxprobe.probing.nufft",
+    "load_scene": "fluxprobe.probing.simulate",
+    "scene_from_dict": "fluxprobe.probing.simulate",
+    "simulate": "fluxprobe.probing.simulate",
+    "compensate": "fluxprobe.probing.deadtime",
+    "FluxprobeError": "fluxprobe.errors",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -39,9 +39,10 @@ from fractions import Fraction
 
 import numpy as np
 
+from fluxprobe.errors import Cancelled, PlanError
+
 from .cfar import energy_threshold, power_threshold
 from .comb import comb_coefficients
-from .errors import Cancelled, PlanError
 from .metrics import unmatched
 from .nufft import NufftSettings, _Post, merge_chunks
 from .plan import DEFAULT_STEP_FACTOR, Band, BandSpec

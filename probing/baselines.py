@@ -25,10 +25,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import InputError
+from fluxprobe.errors import InputError
+
+from .direct import probe_oracle
 from .flux import FluxFunction
 from .phase import exact_resolution
-from .probe import probe_oracle
 from .stream import Stream
 
 __all__ = [

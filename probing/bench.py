@@ -21,11 +21,11 @@ import time
 
 import numpy as np
 
+from .direct import probe_words
 from .nufft import NufftSettings, band_chunks, scan_band, scan_chunk
 from .parallel import ThreadExecutor
 from .phase import TWO64, TWO128
 from .plan import parse_band, resolve_bands
-from .probe import probe_words
 from .stream import Stream
 
 __all__ = ["make_case", "run_case", "engine_grid", "pareto"]
@@ -230,7 +230,7 @@ def e22_stream():
 
     from .simulate import load_scene, simulate
 
-    return simulate(load_scene(str(files("probing") / "scenes" / "room.json")))
+    return simulate(load_scene(str(files("fluxprobe.probing") / "scenes" / "room.json")))
 
 
 def e22_exhaustive(stream, *, fraction: float = 1.0, executor=None) -> tuple[dict, dict | None]:

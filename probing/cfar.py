@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from .errors import InputError
+from fluxprobe.errors import InputError
 
 __all__ = ["energy", "energy_threshold", "power_threshold", "false_alarm_probability"]
 

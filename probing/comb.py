@@ -35,9 +35,10 @@ from fractions import Fraction
 
 import numpy as np
 
-from .errors import InputError
+from fluxprobe.errors import InputError
+
+from .direct import probe
 from .phase import cycles_word, phase_words, split_word, word_to_radians
-from .probe import probe
 from .stream import Stream
 
 __all__ = ["CombCoefficients", "comb_coefficients", "chebyshev_terms"]

@@ -42,10 +42,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from .cfar import energy_threshold
+from .direct import probe_words
 from .kernel import window_kernel, window_kernel_d1
 from .nufft import BandScan
 from .phase import cycles_words
-from .probe import probe_words
 
 __all__ = ["Component", "BandComponents", "extract_components", "naive_components", "solve_gram"]
 

@@ -92,11 +92,12 @@ from fractions import Fraction
 
 import numpy as np
 
-from .errors import InputError, NumericalError
+from fluxprobe.errors import InputError, NumericalError
+
+from .direct import check_frequencies, probe_words
 from .flux import FluxFunction
 from .kernel import window_kernel
 from .phase import cycles_word, cycles_words, grid_words, phase_words, word_to_radians
-from .probe import check_frequencies, probe_words
 from .stream import Stream
 
 __all__ = [

@@ -21,7 +21,7 @@ from fractions import Fraction
 
 import numpy as np
 
-from .errors import InputError
+from fluxprobe.errors import InputError
 
 __all__ = ["FluxFunction"]
 

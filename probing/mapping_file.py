@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from .errors import InputError
+from fluxprobe.errors import InputError
 
 __all__ = ["read_mapping"]
 

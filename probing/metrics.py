@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from .errors import InputError
+from fluxprobe.errors import InputError
 
 __all__ = ["bin_centres", "flux_rmse", "peak_position", "psnr", "pulse_fwhm", "rescale", "rmse"]
 

@@ -36,11 +36,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import Cancelled, InputError
+from fluxprobe.errors import Cancelled, InputError
+
+from .direct import probe_words
 from .kernel import window_kernel
 from .phase import TWO128, grid_words, phase_words, split_word, word_to_radians
 from .plan import Band
-from .probe import probe_words
 
 __all__ = ["BandScan", "ChunkScan", "NufftSettings", "band_chunks", "scan_chunk", "scan_band",
            "merge_chunks", "ENGINES"]

@@ -20,7 +20,7 @@ import os
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 
-from .errors import Cancelled, InputError
+from fluxprobe.errors import Cancelled, InputError
 
 __all__ = ["ThreadExecutor", "DaskExecutor", "make_executor"]
 

@@ -28,7 +28,7 @@ from fractions import Fraction
 
 import numpy as np
 
-from .errors import InputError
+from fluxprobe.errors import InputError
 
 __all__ = [
     "TWO64",

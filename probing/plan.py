@@ -30,8 +30,9 @@ import re
 from dataclasses import dataclass
 from fractions import Fraction
 
+from fluxprobe.errors import AliasingError, PlanError
+
 from .cfar import power_threshold
-from .errors import AliasingError, PlanError
 from .phase import cycles_word
 from .stream import Stream
 

@@ -29,13 +29,14 @@ from fractions import Fraction
 
 import numpy as np
 
+from fluxprobe.errors import InputError, PlanError
+
 from .cfar import energy_threshold
 from .components import Component, extract_components
-from .errors import InputError, PlanError
+from .direct import probe_oracle
 from .flux import FluxFunction
 from .nufft import BandScan, NufftSettings, scan_band
 from .plan import DEFAULT_STEP_FACTOR, Band, BandSpec, resolve_bands
-from .probe import probe_oracle
 from .stream import Stream
 
 __all__ = ["ScanResult", "choose_engine", "fluxrec", "oracle_result", "base_result"]

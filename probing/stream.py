@@ -13,7 +13,8 @@ from fractions import Fraction
 
 import numpy as np
 
-from .errors import StreamError
+from fluxprobe.errors import StreamError
+
 from .phase import exact_resolution
 
 __all__ = ["Stream", "validate_ticks"]

@@ -2,7 +2,7 @@
 
 ::
 
-    from server import build_app, load_settings, serve
+    from fluxprobe.server import build_app, load_settings, serve
     serve(load_settings("lab.yaml", data_dir="/data/lab"))
 
 Start it with ``fluxprobe serve``; see ``docs/server.md``.

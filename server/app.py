@@ -3,7 +3,7 @@ device worker, the hardware queue, the Dask job runner and the WebSocket hub.
 
 ::
 
-    from server import build_app, load_settings
+    from fluxprobe.server import build_app, load_settings
     app = build_app(load_settings(data_dir="lab-data"))   # uvicorn.run(app, ...)
 
 The REST API lives under ``/api/v1`` (OpenAPI at ``/docs``, ``/openapi.json``).
@@ -16,10 +16,7 @@ from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
 
-# Imported before Dask starts: a Dask worker puts its scratch directory, which holds a
-# ``storage/`` spill folder, first on sys.path; with an editable install a later
-# ``import storage`` would find that folder as a namespace package.
-import storage  # noqa: F401
+from fluxprobe.contract import API_PREFIX
 
 from .auth import Lease, Tickets, TokenStore
 from .datasets import Datasets
@@ -35,7 +32,6 @@ __all__ = ["build_app", "AppState", "API_PREFIX"]
 
 log = logging.getLogger(__name__)
 
-API_PREFIX = "/api/v1"
 
 
 def software_version() -> str:

@@ -19,7 +19,7 @@ import threading
 import time
 from dataclasses import dataclass
 
-from client.errors import AuthenticationError, Conflict, PermissionDenied
+from fluxprobe.errors import AuthenticationError, Conflict, PermissionDenied
 
 from .db import Database, new_id, utc_now
 
@@ -51,7 +51,7 @@ class TokenStore:
 
     def create(self, name: str, role: str) -> tuple[dict, str]:
         """A new token: (its public row, the secret shown once)."""
-        from probing.errors import InputError
+        from fluxprobe.errors import InputError
 
         if role not in ROLES:
             raise InputError(f"role must be one of {', '.join(ROLES)}, got {role!r}")

@@ -12,8 +12,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from client.errors import Conflict, NotFound, PermissionDenied
-from probing.errors import InputError, StorageError
+from fluxprobe.errors import Conflict, InputError, NotFound, PermissionDenied, StorageError
 
 from .auth import User
 from .db import Database, new_id, utc_now
@@ -54,13 +53,13 @@ class Datasets:
             return {**out, "complete": False, "n_records": 0}
         try:
             if r["kind"] == "acquisition":
-                from storage import open_acquisition
+                from fluxprobe.storage import open_acquisition
 
                 a = open_acquisition(path)
                 out.update(resolution_s=a.resolution_s, exposure_s=a.exposure_s,
                            n_records=a.n_records, complete=a.complete)
             else:
-                from storage import open_scan
+                from fluxprobe.storage import open_scan
 
                 s = open_scan(path)
                 out.update(resolution_s=s.resolution_s, exposure_s=s.dwell_time_s,
@@ -91,7 +90,7 @@ class Datasets:
             raise NotFound(f"dataset {ds_id} has no data yet")
         chans = None
         if r["kind"] == "acquisition":
-            from storage import open_acquisition
+            from fluxprobe.storage import open_acquisition
 
             if pixel is not None:
                 raise InputError(f"dataset {ds_id} is an acquisition: drop pixel=")
@@ -102,7 +101,7 @@ class Datasets:
                 ticks, chans = ticks[keep], chans[keep]
             q, exposure = a.resolution_s, a.exposure_s
         else:
-            from storage import open_scan
+            from fluxprobe.storage import open_scan
 
             s = open_scan(path)
             if pixel is None:
@@ -114,7 +113,7 @@ class Datasets:
             buf = io.BytesIO()
             np.save(buf, np.ascontiguousarray(ticks, dtype=np.int64), allow_pickle=False)
             return buf.getvalue()
-        from storage import write_ptu
+        from fluxprobe.storage import write_ptu
 
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp) / "ticks.ptu"

@@ -7,7 +7,7 @@ from typing import Annotated
 from fastapi import Depends, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
-from client.errors import PermissionDenied
+from fluxprobe.errors import PermissionDenied
 
 from .auth import User, role_at_least
 

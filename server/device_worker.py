@@ -25,7 +25,7 @@ import threading
 import time
 import traceback
 
-log = logging.getLogger("server.device_worker")
+log = logging.getLogger("fluxprobe.server.device_worker")
 
 EVENT_INTERVAL_S = 0.1  # at most ~10 events/s of each kind
 
@@ -39,7 +39,7 @@ def grid_positions(nx: int, ny: int, pattern: str, x_range, y_range):
     """Galvo (x, y) of every pixel in scan order, degrees: float64[nx·ny, 2]."""
     import numpy as np
 
-    from storage import scan_order
+    from fluxprobe.storage import scan_order
 
     ix, iy = scan_order(nx, ny, pattern)
     xs = np.linspace(x_range[0], x_range[1], nx) if nx > 1 else np.array([x_range[0]])
@@ -87,7 +87,7 @@ class Worker:
             os._exit(3)
 
     def open_devices(self) -> dict:
-        from drivers import connect_galvo, connect_tdc
+        from fluxprobe.drivers import connect_galvo, connect_tdc
 
         cfg = self.config
         tdc_cfg = dict(cfg.get("tdc") or {})
@@ -95,8 +95,8 @@ class Worker:
         self.simulated_tdc = tdc_cfg.get("kind", "simulated") == "simulated"
         self.simulated_galvo = galvo_cfg.get("kind", "simulated") == "simulated"
         if self.simulated_tdc:
-            from drivers.sim_lab import LabPhotonSource
-            from probing.simulate.lab import lab_scene
+            from fluxprobe.drivers.sim_lab import LabPhotonSource
+            from fluxprobe.probing.simulate.lab import lab_scene
 
             self.lab = lab_scene(tdc_cfg.pop("lab_scene", None) or cfg.get("lab_scene") or "fan")
             self.source = LabPhotonSource(self.lab)
@@ -141,7 +141,7 @@ class Worker:
         return r.id if r is not None and r.thread is not None and r.thread.is_alive() else None
 
     def _check_idle(self) -> None:
-        from client.errors import Conflict
+        from fluxprobe.errors import Conflict
 
         busy = self._busy()
         if busy:
@@ -163,7 +163,7 @@ class Worker:
         return self.status()
 
     def _move(self, x: float, y: float, settle_s: float) -> None:
-        from probing.errors import DeviceError
+        from fluxprobe.errors import DeviceError
 
         self.galvo.move_and_settle(x, y, timeout_s=2.0)
         self.position = (float(x), float(y))
@@ -210,7 +210,7 @@ class Worker:
         return self._start(run_id, self._scan, path, params, resume)
 
     def cmd_control(self, run_id: str, action: str) -> dict:
-        from client.errors import Conflict
+        from fluxprobe.errors import Conflict
 
         run = self.run
         if run is None or run.id != run_id or self._busy() != run_id:
@@ -235,9 +235,9 @@ class Worker:
     def _acquire(self, run: _Run, path: str, exposure_s: float, channels, position) -> None:
         import numpy as np
 
-        from probing.errors import DeviceError
-        from probing.phase import exact_resolution
-        from storage import AcquisitionWriter
+        from fluxprobe.errors import DeviceError
+        from fluxprobe.probing.phase import exact_resolution
+        from fluxprobe.storage import AcquisitionWriter
 
         if position is not None:
             self._move(*position, 0.0)
@@ -329,8 +329,8 @@ class Worker:
                         "n_records": photons})
 
     def _scan(self, run: _Run, path: str, p: dict, resume: bool) -> None:
-        from probing.errors import DeviceError, InputError
-        from storage import ScanWriter
+        from fluxprobe.errors import DeviceError, InputError
+        from fluxprobe.storage import ScanWriter
 
         x_range = p.get("x_range_deg") or (self.lab.x_range_deg if self.lab else None)
         y_range = p.get("y_range_deg") or (self.lab.y_range_deg if self.lab else None)

@@ -19,8 +19,8 @@ import threading
 from collections.abc import Callable
 from concurrent.futures import Future
 
-import probing.errors as perr
-from client import errors as cerr
+import fluxprobe.errors as perr
+from fluxprobe import errors as cerr
 
 from .db import utc_now
 from .settings import Settings

@@ -13,8 +13,8 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from client.errors import ApiError
-from probing.errors import (
+from fluxprobe.errors import (
+    ApiError,
     Cancelled,
     DeviceDisconnected,
     DeviceError,

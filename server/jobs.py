@@ -28,8 +28,15 @@ import logging
 import math
 from pathlib import Path
 
-from client.errors import Conflict, LimitExceeded, NotFound, PermissionDenied
-from probing.errors import AliasingError, Cancelled, InputError
+from fluxprobe.errors import (
+    AliasingError,
+    Cancelled,
+    Conflict,
+    InputError,
+    LimitExceeded,
+    NotFound,
+    PermissionDenied,
+)
 
 from .auth import User
 from .datasets import Datasets
@@ -75,7 +82,7 @@ def estimate(settings: Settings, ds: dict, body: dict) -> dict:
         The job would exceed ``max_frequencies`` or ``max_runtime_s`` (422, with the
         estimate).
     """
-    from probing.plan import DEFAULT_STEP_FACTOR, parse_band
+    from fluxprobe.probing.plan import DEFAULT_STEP_FACTOR, parse_band
 
     q, w = ds.get("resolution_s"), ds.get("exposure_s")
     if not q or not w:

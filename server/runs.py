@@ -20,9 +20,8 @@ import logging
 import math
 from pathlib import Path
 
-from client.errors import Conflict, NotFound
-from drivers.tdc import check_exposure
-from probing.errors import InputError
+from fluxprobe.drivers.tdc import check_exposure
+from fluxprobe.errors import Conflict, InputError, NotFound
 
 from .auth import User
 from .datasets import Datasets
@@ -143,7 +142,7 @@ class RunManager:
 
     def _store_records(self, ds_id: str) -> int:
         try:
-            from storage import open_acquisition
+            from fluxprobe.storage import open_acquisition
 
             return open_acquisition(self.datasets.row(ds_id)["path"]).n_records
         except Exception:
@@ -151,7 +150,7 @@ class RunManager:
 
     def _store_counts(self, ds_id: str) -> list[int]:
         try:
-            from storage import open_scan
+            from fluxprobe.storage import open_scan
 
             s = open_scan(self.datasets.row(ds_id)["path"])
             return [int(c) for c in s.counts[: s.pixels_done]]
@@ -299,7 +298,7 @@ class RunManager:
         fx, fy = max(1, math.ceil(nx / PREVIEW_MAX)), max(1, math.ceil(ny / PREVIEW_MAX))
         px, py = math.ceil(nx / fx), math.ceil(ny / fy)
         grid = [[0] * px for _ in range(py)]
-        from storage import scan_order
+        from fluxprobe.storage import scan_order
 
         ix, iy = scan_order(nx, ny, p.get("pattern", "raster"))
         for i, c in self.live[run_id]["preview"].items():

@@ -15,7 +15,7 @@ from typing import Any
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
 
-from probing.errors import InputError
+from fluxprobe.errors import InputError
 
 __all__ = ["Settings", "load_settings"]
 
@@ -81,7 +81,7 @@ class _FileSource(PydanticBaseSettingsSource):
 
 def read_config_file(path: str | Path) -> dict:
     """A JSON or YAML mapping of settings fields."""
-    from probing.mapping_file import read_mapping
+    from fluxprobe.probing.mapping_file import read_mapping
 
     return read_mapping(path, what="config", empty_ok=True)
 

@@ -53,17 +53,17 @@ class _Signals:
 
 
 def _probe_stream(stream, spec: dict, sig: _Signals, base: int, total: int) -> dict:
-    from probing.errors import Cancelled
+    from fluxprobe.errors import Cancelled
 
     if sig.should_stop():
         raise Cancelled("job cancelled")
     if spec.get("frequencies_hz"):
-        from probing.scan import oracle_result
+        from fluxprobe.probing.scan import oracle_result
 
         out = oracle_result(stream, spec["frequencies_hz"])
         sig.report(base + len(spec["frequencies_hz"]), total)
     elif spec.get("fmax_hz"):
-        from probing.adaptive import adaptive_fluxrec
+        from fluxprobe.probing.adaptive import adaptive_fluxrec
 
         res = adaptive_fluxrec(stream, float(spec["fmax_hz"]), alpha=spec.get("alpha"),
                                progress=lambda d, t: sig.report(base + d, total),
@@ -71,8 +71,8 @@ def _probe_stream(stream, spec: dict, sig: _Signals, base: int, total: int) -> d
         out = res.to_dict()
         out["adaptive"] = res.engine["adaptive"]
     else:
-        from probing.plan import parse_band
-        from probing.scan import fluxrec
+        from fluxprobe.probing.plan import parse_band
+        from fluxprobe.probing.scan import fluxrec
 
         res = fluxrec(stream, [parse_band(b) for b in spec["bands"]], alpha=spec.get("alpha"),
                       max_frequencies=spec.get("max_frequencies"),
@@ -81,7 +81,7 @@ def _probe_stream(stream, spec: dict, sig: _Signals, base: int, total: int) -> d
         out = res.to_dict()
     dead = spec.get("dead_time_s")
     if dead and out["components"]:
-        from probing.deadtime import compensate_components
+        from fluxprobe.probing.deadtime import compensate_components
 
         freqs = [c["frequency"] for c in out["components"]]
         (dc, comps), info = compensate_components(stream, freqs, float(dead))
@@ -113,7 +113,7 @@ def run_probe_job(job_id: str, spec: dict) -> dict:
     dict
         ``{"result_store", "result_json", "n_pixels", "n_components", "runtime_s"}``.
     """
-    from storage import open_acquisition, open_scan, write_results
+    from fluxprobe.storage import open_acquisition, open_scan, write_results
 
     t0 = time.perf_counter()
     sig = _Signals(spec.get("cancel_file"), spec.get("progress_file"))

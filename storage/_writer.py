@@ -14,8 +14,8 @@ from typing import Any
 
 import zarr
 
-from probing.errors import InputError, StorageError
-from probing.phase import exact_resolution
+from fluxprobe.errors import InputError, StorageError
+from fluxprobe.probing.phase import exact_resolution
 
 from ._zarrio import WriterLock, fsync_path, jsonable, open_root, remove_partials, utc_now
 from .layout import FORMAT_VERSION

@@ -23,7 +23,7 @@ import numpy as np
 import zarr
 from zarr.codecs import BloscCodec
 
-from probing.errors import InputError, StorageError
+from fluxprobe.errors import InputError, StorageError
 
 from .layout import CHUNK_KEY_ENCODING, LOCK_NAME
 

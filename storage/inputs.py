@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from probing.errors import InputError, StorageError
-from probing.stream import Stream
+from fluxprobe.errors import InputError, StorageError
+from fluxprobe.probing.stream import Stream
 
 from ._zarrio import open_root
 from .acquisition import AcquisitionReader

@@ -18,7 +18,7 @@ import struct
 from pathlib import Path
 from typing import Any, BinaryIO
 
-from probing.errors import StorageError
+from fluxprobe.errors import StorageError
 
 __all__ = ["IDENT", "parse_legacy_header"]
 

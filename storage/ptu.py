@@ -43,9 +43,9 @@ from typing import Any
 
 import numpy as np
 
-from probing.errors import InputError, StorageError, StreamError
-from probing.phase import exact_resolution
-from probing.stream import Stream
+from fluxprobe.errors import InputError, StorageError, StreamError
+from fluxprobe.probing.phase import exact_resolution
+from fluxprobe.probing.stream import Stream
 
 from ._zarrio import software_version
 from .pt3 import IDENT, parse_legacy_header

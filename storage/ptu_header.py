@@ -16,7 +16,7 @@ from typing import Any, BinaryIO
 
 import numpy as np
 
-from probing.errors import StorageError
+from fluxprobe.errors import StorageError
 
 __all__ = ["MAGIC", "TagType", "encode_tags", "parse_header"]
 

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 import zarr
 
-from probing.errors import InputError, StorageError
+from fluxprobe.errors import InputError, StorageError
 
 from ._zarrio import (
     check_chunks_present,

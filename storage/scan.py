@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from probing.errors import InputError, StorageError, StreamError
-from probing.stream import Stream
+from fluxprobe.errors import InputError, StorageError, StreamError
+from fluxprobe.probing.stream import Stream
 
 from ._writer import (
     StoreWriter,

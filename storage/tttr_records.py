@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from probing.errors import StorageError
+from fluxprobe.errors import StorageError
 
 __all__ = ["RECORD_TYPES", "DecodedRecords", "decode_records", "is_t3"]
 

@@ -19,7 +19,7 @@ def test_compose_file_is_valid_and_consistent():
 
 def test_dockerfile_copies_every_package_and_runs_the_daemon():
     text = (ROOT / "docker" / "Dockerfile").read_text()
-    for pkg in ("probing", "storage", "drivers", "server", "client"):
+    for pkg in ("fluxprobe", "probing", "storage", "drivers", "server", "client", "cli"):
         assert f"COPY {pkg} ./{pkg}" in text
         assert (ROOT / pkg / "__init__.py").exists()
     assert '"fluxprobe", "serve"' in text
@@ -27,7 +27,7 @@ def test_dockerfile_copies_every_package_and_runs_the_daemon():
 
 
 def test_settings_read_the_environment_names_compose_uses(monkeypatch, tmp_path):
-    from server.settings import Settings
+    from fluxprobe.server.settings import Settings
 
     monkeypatch.setenv("FLUXPROBE_DASK_SCHEDULER_ADDRESS", "tcp://scheduler:8786")
     monkeypatch.setenv("FLUXPROBE_DATA_DIR", str(tmp_path))

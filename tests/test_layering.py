@@ -1,45 +1,171 @@
-"""Layering is visible and checked (STYLE 3): probing imports nothing of ours; the client
-library does not load the server, zarr or pyopencl."""
+"""Layering is visible and checked (DESIGN.md, STYLE 3).
+
+Every import of every module of ours, absolute or relative, is resolved to the
+``fluxprobe`` subpackage it names, and the arrows must point one way::
+
+    root (fluxprobe/) <- probing <- storage, drivers <- lab <- server <- cli
+    client -> root only;  usb / serial only in drivers
+
+A single wrong import anywhere (a function-level ``from fluxprobe.server import …`` in
+storage, a ``from ..client import …`` two levels up) fails the test with the file and line.
+"""
 
 import ast
 import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
-OURS = {"probing", "storage", "drivers", "server", "client"}
+
+#: checkout folder -> subpackage of ``fluxprobe`` (pyproject's package-dir mapping)
+FOLDERS = {"fluxprobe": "", "probing": "probing", "storage": "storage", "drivers": "drivers",
+           "lab": "lab", "server": "server", "client": "client", "cli": "cli"}
+
+#: what each layer may import of ours ("" is the root package)
+ALLOWED = {
+    "": {""},
+    "probing": {"", "probing"},
+    "storage": {"", "probing", "storage"},
+    "drivers": {"", "probing", "drivers"},
+    "lab": {"", "probing", "storage", "drivers", "lab"},
+    "server": {"", "probing", "storage", "drivers", "lab", "server"},
+    "client": {"", "client"},
+    "cli": {"", "probing", "storage", "drivers", "lab", "server", "client", "cli"},
+}
+ROOT_MODULES = {"errors", "contract"}
+HARDWARE_LIBS = {"usb", "serial"}
 
 
-def _imports(pkg):
-    out = set()
-    for f in (ROOT / pkg).rglob("*.py"):
-        tree = ast.parse(f.read_text())
-        for node in ast.walk(tree):
-            if isinstance(node, ast.Import):
-                out |= {(f, a.name.split(".")[0]) for a in node.names}
-            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-                out.add((f, node.module.split(".")[0]))
-    return out
+def _modules():
+    """(path, layer, dotted module name) for every module of ours in the checkout."""
+    for folder, layer in FOLDERS.items():
+        base = ROOT / folder
+        if not base.is_dir():
+            continue
+        for f in sorted(base.rglob("*.py")):
+            rel = f.relative_to(base).with_suffix("")
+            parts = list(rel.parts)
+            if parts[-1] == "__init__":
+                parts = parts[:-1]
+            name = ".".join(["fluxprobe", *([layer] if layer else []), *parts])
+            yield f, layer, name, f.name == "__init__.py"
+
+
+def _imports(path: Path, name: str, is_pkg: bool):
+    """(line, absolute module) of every import in a file, relative ones resolved."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    package = name if is_pkg else name.rsplit(".", 1)[0]
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                yield node.lineno, a.name
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[: len(base) - (node.level - 1)]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            yield node.lineno, mod
+            for a in node.names:  # ``from fluxprobe import server`` names a layer too
+                yield node.lineno, f"{mod}.{a.name}"
+
+
+def _layer_of(mod: str) -> str | None:
+    parts = mod.split(".")
+    if parts[0] != "fluxprobe":
+        return None
+    if len(parts) == 1 or parts[1] in ROOT_MODULES or parts[1] not in FOLDERS:
+        return ""
+    return parts[1]
+
+
+def _violations():
+    bad = []
+    for path, layer, name, is_pkg in _modules():
+        for line, mod in _imports(path, name, is_pkg):
+            top = mod.split(".")[0]
+            where = f"{path.relative_to(ROOT)}:{line}"
+            if top in {"probing", "storage", "drivers", "lab", "server", "client", "cli"}:
+                bad.append(f"{where}: top-level import {mod!r} (use fluxprobe.{mod})")
+            if top in HARDWARE_LIBS and layer != "drivers":
+                bad.append(f"{where}: {layer or 'root'} imports {top!r} (drivers only)")
+            target = _layer_of(mod)
+            if target is not None and target not in ALLOWED[layer]:
+                bad.append(f"{where}: {layer or 'root'} -> {target or 'root'} ({mod})")
+    return bad
 
 
 def test_dependencies_point_one_way():
-    allowed = {"probing": {"probing"}, "storage": {"probing", "storage"},
-               "drivers": {"probing", "drivers"}}
-    for pkg, ok in allowed.items():
-        bad = {(str(f.relative_to(ROOT)), m) for f, m in _imports(pkg) if m in OURS - ok}
-        assert not bad, bad
-    # client library modules (not the CLI commands) never import server
-    lib = [f for f in (ROOT / "client").glob("*.py") if f.name != "cli.py"]
-    for f in lib:
-        mods = {m for g, m in _imports("client") if g == f}
-        assert "server" not in mods, f
+    assert _violations() == []
 
 
-def test_importing_the_client_and_probing_is_light():
-    code = ("import sys, client, client.http, probing; "
-            "heavy = [m for m in ('server', 'zarr', 'pyopencl', 'finufft', 'distributed') "
-            "if m in sys.modules]; print(heavy)")
-    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                       cwd=ROOT, timeout=60)
+def test_the_checker_catches_relative_and_late_imports(tmp_path, monkeypatch):
+    """The test above can fail: a relative import that climbs into a higher layer and a
+    function-level absolute one are both reported."""
+    fake = tmp_path / "storage"
+    fake.mkdir()
+    (fake / "__init__.py").write_text("")
+    (fake / "bad.py").write_text(
+        "from ..server import app\n"
+        "def f():\n    from fluxprobe.lab import runs\n    import usb.core\n"
+    )
+    monkeypatch.setattr(sys.modules[__name__], "ROOT", tmp_path)
+    found = "\n".join(_violations())
+    assert "storage/bad.py:1: storage -> server" in found
+    assert "storage/bad.py:3: storage -> lab" in found
+    assert "storage/bad.py:4: storage imports 'usb'" in found
+
+
+def _outside(code: str) -> subprocess.CompletedProcess:
+    """Run Python from a folder outside the checkout (the installed package only)."""
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          cwd="/", timeout=120)
+
+
+def test_only_the_namespace_is_installed():
+    code = (
+        "import importlib.util as u, fluxprobe\n"
+        "from fluxprobe import probe, fluxrec, Stream, FluxFunction, open_input\n"
+        "import types\n"
+        "assert isinstance(probe, types.FunctionType), probe\n"
+        "assert callable(fluxrec) and callable(open_input)\n"
+        "left = [m for m in ('probing', 'storage', 'drivers', 'server', 'client', 'cli', 'lab')"
+        " if u.find_spec(m) is not None]\n"
+        "print(left)"
+    )
+    p = _outside(code)
     assert p.returncode == 0, p.stderr
     assert p.stdout.strip() == "[]"
+
+
+@pytest.mark.parametrize("mod", ["probing", "storage", "drivers", "server", "client"])
+def test_generic_top_level_names_do_not_import(mod):
+    p = _outside(f"import {mod}")
+    assert p.returncode != 0 and "ModuleNotFoundError" in p.stderr
+
+
+def test_importing_the_root_client_and_probing_is_light():
+    code = ("import sys, fluxprobe, fluxprobe.client, fluxprobe.contract, fluxprobe.probing; "
+            "heavy = [m for m in ('fluxprobe.server', 'zarr', 'pyopencl', 'finufft', "
+            "'distributed', 'fastapi') if m in sys.modules]; print(heavy)")
+    p = _outside(code)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.strip() == "[]"
+
+
+def test_loggers_are_named_under_fluxprobe():
+    """Library modules log under ``fluxprobe.*`` (``getLogger(__name__)``); no module of
+    ours names a logger of another library or a generic one."""
+    bad = []
+    for path, _layer, _name, _pkg in _modules():
+        for node in ast.walk(ast.parse(path.read_text())):
+            if (isinstance(node, ast.Call) and getattr(node.func, "attr", "") == "getLogger"
+                    and node.args and isinstance(node.args[0], ast.Constant)):
+                val = node.args[0].value
+                if not (isinstance(val, str) and val.startswith("fluxprobe")) and val not in {
+                        "distributed"}:
+                    bad.append(f"{path.relative_to(ROOT)}:{node.lineno}: getLogger({val!r})")
+    assert bad == []

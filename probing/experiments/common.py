@@ -7,15 +7,15 @@ from dataclasses import asdict, dataclass, field, is_dataclass
 
 import numpy as np
 
-from ..errors import InputError
+from fluxprobe.errors import InputError
 
 __all__ = ["EXPERIMENTS", "ExperimentResult", "get_experiment", "jsonable"]
 
 EXPERIMENTS = {
-    "pulse-train": "probing.experiments.pulse_train",
-    "dead-time": "probing.experiments.dead_time",
-    "normality": "probing.experiments.normality",
-    "nlos": "probing.experiments.nlos",
+    "pulse-train": "fluxprobe.probing.experiments.pulse_train",
+    "dead-time": "fluxprobe.probing.experiments.dead_time",
+    "normality": "fluxprobe.probing.experiments.normality",
+    "nlos": "fluxprobe.probing.experiments.nlos",
 }
 
 

@@ -28,7 +28,8 @@ import math
 
 import numpy as np
 
-from ..errors import InputError
+from fluxprobe.errors import InputError
+
 from . import adapter
 from .errors import OpenCLUnavailable
 

@@ -13,7 +13,7 @@ numbered kernel source) is on the exception as attributes and goes to the log.
 
 from __future__ import annotations
 
-from ..errors import FluxprobeError
+from fluxprobe.errors import FluxprobeError
 
 __all__ = ["KernelBuildError", "OpenCLError", "OpenCLUnavailable"]
 

@@ -11,9 +11,10 @@ import logging
 
 import numpy as np
 
-from ..errors import InputError
+from fluxprobe.errors import InputError
+
+from ..direct import probe_words as _reference
 from ..phase import grid_words
-from ..probe import probe_words as _reference
 from .engine import PRECISIONS, _ticks_u64, _window, _word128, _words
 from .errors import OpenCLUnavailable
 

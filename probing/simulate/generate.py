@@ -25,7 +25,8 @@ from fractions import Fraction
 
 import numpy as np
 
-from ..errors import SceneError
+from fluxprobe.errors import SceneError
+
 from ..phase import exact_resolution
 from ..stream import Stream
 from .detection import DetectorState, detect

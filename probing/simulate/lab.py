@@ -37,7 +37,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import SceneError
+from fluxprobe.errors import SceneError
+
 from .scene import Detector, Scene, load_scene, scene_from_dict
 from .sources import SPEED_OF_LIGHT_M_S
 
@@ -312,7 +313,7 @@ LAB_SCENES: dict[str, type[LabScene]] = {"fan": FanLab, "bottle": BottleLab}
 
 def builtin_scene_names() -> list[str]:
     """Names of the packaged plain scenes (``probing/scenes/*.json``)."""
-    root = resources.files("probing").joinpath("scenes")
+    root = resources.files("fluxprobe.probing").joinpath("scenes")
     return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".json"))
 
 
@@ -331,7 +332,7 @@ def lab_scene(name_or_path: str | Path | None = None, *, seed: int | None = None
     if p.suffix.lower() in (".json", ".yaml", ".yml") or p.exists():
         scene = load_scene(p)
     elif key in builtin_scene_names():
-        scene = load_scene(resources.files("probing").joinpath("scenes", f"{key}.json"))
+        scene = load_scene(resources.files("fluxprobe.probing").joinpath("scenes", f"{key}.json"))
     else:
         known = ", ".join(sorted(LAB_SCENES) + builtin_scene_names())
         raise SceneError(f"unknown scene {key!r}: give a scene file or one of {known}")

@@ -28,7 +28,8 @@ from fractions import Fraction
 import numpy as np
 from scipy.special import ndtr
 
-from ..errors import SceneError
+from fluxprobe.errors import SceneError
+
 from .sources import Line
 
 __all__ = ["PiecewiseSource", "projector_source", "moving_disc_frames", "MAX_LINE_WORK"]

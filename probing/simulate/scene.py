@@ -46,7 +46,8 @@ from pathlib import Path
 
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError
 
-from ..errors import SceneError
+from fluxprobe.errors import SceneError
+
 from .modulated import merge_lines, signed_lines
 from .specs import SourceSpec
 

@@ -2,7 +2,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from client.schemas import AcquisitionCreate, AcquisitionPublic
+from fluxprobe.contract import AcquisitionCreate, AcquisitionPublic
 
 from ..deps import Analyst, AppStateDep, Hardware
 

@@ -4,7 +4,7 @@ from typing import Literal
 
 from fastapi import APIRouter, Response
 
-from client.schemas import DatasetPublic
+from fluxprobe.contract import DatasetPublic
 
 from ..deps import Analyst, AppStateDep
 

@@ -2,7 +2,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from client.schemas import DevicesPublic, GalvoPosition, LeasePublic, TdcUpdate
+from fluxprobe.contract import DevicesPublic, GalvoPosition, LeasePublic, TdcUpdate
 
 from ..deps import Analyst, AppStateDep, Hardware, Operator
 

@@ -2,7 +2,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Request
 
-from client.schemas import Health
+from fluxprobe.contract import Health
 
 router = APIRouter(tags=["health"])
 

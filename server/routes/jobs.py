@@ -2,7 +2,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from client.schemas import JobCreate, JobPublic, QueuePublic, QueueUpdate
+from fluxprobe.contract import JobCreate, JobPublic, QueuePublic, QueueUpdate
 
 from ..deps import Admin, Analyst, AppStateDep
 

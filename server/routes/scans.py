@@ -2,7 +2,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from client.schemas import ScanCreate, ScanPublic
+from fluxprobe.contract import ScanCreate, ScanPublic
 
 from ..deps import Analyst, AppStateDep, Hardware
 

@@ -2,8 +2,8 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from client.errors import NotFound
-from client.schemas import TicketPublic, TokenCreate, TokenCreated, TokenPublic, WhoAmI
+from fluxprobe.contract import TicketPublic, TokenCreate, TokenCreated, TokenPublic, WhoAmI
+from fluxprobe.errors import NotFound
 
 from ..deps import Admin, AnyUser, AppStateDep
 

@@ -2,7 +2,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, WebSocket
 
-from client.errors import AuthenticationError
+from fluxprobe.errors import AuthenticationError
 
 router = APIRouter(tags=["websocket"])
 

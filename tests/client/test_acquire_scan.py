@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from drivers.sim_lab import LabPhotonSource
-from probing.simulate.lab import lab_scene
-from storage import open_acquisition, open_scan
+from fluxprobe.drivers.sim_lab import LabPhotonSource
+from fluxprobe.probing.simulate.lab import lab_scene
+from fluxprobe.storage import open_acquisition, open_scan
 
 ROOT = Path(__file__).resolve().parents[2]
 MS = 250_000_000
@@ -23,7 +23,7 @@ MS = 250_000_000
 def _cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     env.pop("FLUXPROBE_DEBUG", None)
-    return subprocess.run([sys.executable, "-m", "client.cli", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "fluxprobe.cli", *args], capture_output=True,
                           text=True, timeout=timeout, cwd=ROOT, env=env)
 
 
@@ -36,7 +36,7 @@ def _one_line_error(res: subprocess.CompletedProcess) -> str:
 
 READER = textwrap.dedent("""
     import sys, time, numpy as np
-    from storage import open_acquisition
+    from fluxprobe.storage import open_acquisition
     path = sys.argv[1]
     deadline = time.monotonic() + 60
     while True:

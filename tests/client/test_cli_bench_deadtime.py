@@ -9,7 +9,7 @@ import pytest
 
 
 def run(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "client.cli", *map(str, args)],
+    return subprocess.run([sys.executable, "-m", "fluxprobe.cli", *map(str, args)],
                           capture_output=True, text=True, timeout=timeout)
 
 

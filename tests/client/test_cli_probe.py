@@ -16,7 +16,7 @@ SCENES = Path(__file__).resolve().parents[2] / "probing" / "scenes"
 
 def run(*args, cwd=None):
     return subprocess.run(
-        [sys.executable, "-m", "client.cli", *map(str, args)],
+        [sys.executable, "-m", "fluxprobe.cli", *map(str, args)],
         capture_output=True,
         text=True,
         cwd=cwd,

@@ -30,13 +30,13 @@ def _cli(daemon, token: str, *args: str) -> subprocess.CompletedProcess:
     env = {**os.environ, "PYTHONPATH": str(ROOT), "FLUXPROBE_SERVER": daemon.url,
            "FLUXPROBE_TOKEN": token}
     env.pop("FLUXPROBE_DEBUG", None)
-    return subprocess.run([sys.executable, "-m", "client.cli", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "fluxprobe.cli", *args], capture_output=True,
                           text=True, cwd=ROOT, env=env, timeout=120)
 
 
 def test_importing_the_client_stays_light():
-    code = ("import sys, client.http, client.schemas; "
-            "bad = [m for m in ('server', 'zarr', 'pyopencl', 'fastapi', 'distributed', "
+    code = ("import sys, fluxprobe.client.http, fluxprobe.contract; "
+            "bad = [m for m in ('fluxprobe.server', 'zarr', 'pyopencl', 'fastapi', 'distributed', "
             "'numpy') if m in sys.modules]; print(bad)")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=60)
@@ -45,8 +45,8 @@ def test_importing_the_client_stays_light():
 
 
 def test_async_client_acquires_probes_and_watches(daemon):
-    from client.errors import LimitExceeded, PermissionDenied
-    from client.http import AsyncClient
+    from fluxprobe.client.http import AsyncClient
+    from fluxprobe.errors import LimitExceeded, PermissionDenied
 
     async def go():
         async with AsyncClient(daemon.url, daemon.tokens["operator"]) as op, \

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import drivers
-from drivers import (
+from fluxprobe import drivers
+from fluxprobe.drivers import (
     ArraySource,
     Galvo,
     SimulatedGalvo,
@@ -19,7 +19,7 @@ from drivers import (
     connect_galvo,
     connect_tdc,
 )
-from probing.errors import DeviceError, InputError
+from fluxprobe.errors import DeviceError, InputError
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -101,22 +101,7 @@ def _imports(path: Path) -> set[str]:
     return out
 
 
-def test_only_drivers_import_usb_and_serial() -> None:
-    offenders = []
-    for path in ROOT.rglob("*.py"):
-        rel = path.relative_to(ROOT)
-        if rel.parts[0] in {"drivers", ".venv", "build"} or rel.parts[:2] == ("tests", "drivers"):
-            continue
-        if any(p.startswith(".") for p in rel.parts):
-            continue
-        if _imports(path) & {"usb", "serial"}:
-            offenders.append(str(rel))
-    assert not offenders, f"usb/serial imported outside drivers/: {offenders}"
-
-
-def test_drivers_import_only_probing_of_ours() -> None:
-    for path in (ROOT / "drivers").glob("*.py"):
-        assert not _imports(path) & {"storage", "server", "client"}, path.name
+# Which layers may import usb/serial and which of ours: tests/test_layering.py.
 
 
 def test_public_surface() -> None:

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from drivers import galvo_protocol as gp
-from drivers.galvo_serial import SerialGalvo
-from probing.errors import DeviceError, DeviceTimeout, InputError
+from fluxprobe.drivers import galvo_protocol as gp
+from fluxprobe.drivers.galvo_serial import SerialGalvo
+from fluxprobe.errors import DeviceError, DeviceTimeout, InputError
 
 IDN = (b"*IDN?*56\n", b"FLUXGALVO,SIM,0001,1.0*01\n")
 LIM = (b"LIM?*77\n", b"-10.0000 10.0000 -5.0000 5.0000*20\n")

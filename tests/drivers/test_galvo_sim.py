@@ -7,9 +7,9 @@ import time
 
 import pytest
 
-from drivers import GalvoLimits, SimulatedGalvoController
-from drivers.galvo_serial import SerialGalvo
-from probing.errors import DeviceError, DeviceTimeout, InputError
+from fluxprobe.drivers import GalvoLimits, SimulatedGalvoController
+from fluxprobe.drivers.galvo_serial import SerialGalvo
+from fluxprobe.errors import DeviceError, DeviceTimeout, InputError
 
 
 @pytest.fixture

@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from drivers import PhotonSource, connect_galvo, connect_tdc
-from drivers.sim_lab import LabPhotonSource
-from probing.errors import InputError
-from probing.simulate.lab import lab_scene
+from fluxprobe.drivers import PhotonSource, connect_galvo, connect_tdc
+from fluxprobe.drivers.sim_lab import LabPhotonSource
+from fluxprobe.errors import InputError
+from fluxprobe.probing.simulate.lab import lab_scene
 
 MS = 250_000_000  # ticks per millisecond at 4 ps
 

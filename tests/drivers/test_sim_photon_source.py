@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from drivers import ArraySource, PhotonSource, PoissonSource
-from probing.errors import InputError
+from fluxprobe.drivers import ArraySource, PhotonSource, PoissonSource
+from fluxprobe.errors import InputError
 
 
 def test_poisson_is_independent_of_query_chunking() -> None:

@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from drivers import picoharp_protocol as php
-from probing.errors import DeviceError
+from fluxprobe.drivers import picoharp_protocol as php
+from fluxprobe.errors import DeviceError
 
 WRAP = 210698240  # PicoQuant demo code's T2WRAPAROUND for the PicoHarp 300
 

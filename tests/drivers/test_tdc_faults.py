@@ -7,9 +7,9 @@ import threading
 import numpy as np
 import pytest
 
-from drivers import EventBatch, PoissonSource, SimulatedPicoHarp, SimulatedUsbBackend
-from drivers.tdc_usb import UsbTdc
-from probing.errors import DeviceDisconnected, DeviceTimeout
+from fluxprobe.drivers import EventBatch, PoissonSource, SimulatedPicoHarp, SimulatedUsbBackend
+from fluxprobe.drivers.tdc_usb import UsbTdc
+from fluxprobe.errors import DeviceDisconnected, DeviceTimeout
 
 RES_S = 4e-12
 

@@ -7,8 +7,8 @@ import ctypes
 import numpy as np
 import pytest
 
-from drivers.tdc_phlib import PhlibTdc, find_phlib
-from probing.errors import DeviceDisconnected, DeviceError
+from fluxprobe.drivers.tdc_phlib import PhlibTdc, find_phlib
+from fluxprobe.errors import DeviceDisconnected, DeviceError
 
 WRAP = 210698240
 NPHOT = 5000

@@ -9,10 +9,10 @@ import pytest
 import usb.core
 import usb.util
 
-from drivers import ArraySource, PoissonSource, SimulatedPicoHarp, SimulatedUsbBackend
-from drivers import picoharp_protocol as php
-from drivers.tdc_usb import UsbTdc
-from probing.errors import DeviceError, InputError
+from fluxprobe.drivers import ArraySource, PoissonSource, SimulatedPicoHarp, SimulatedUsbBackend
+from fluxprobe.drivers import picoharp_protocol as php
+from fluxprobe.drivers.tdc_usb import UsbTdc
+from fluxprobe.errors import DeviceError, InputError
 
 RES_S = 4e-12
 

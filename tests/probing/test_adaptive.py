@@ -5,10 +5,10 @@ import json
 import numpy as np
 import pytest
 
-from probing.adaptive import adaptive_fluxrec, find_fundamentals
-from probing.plan import parse_band
-from probing.scan import fluxrec
-from probing.simulate import load_scene, scene_from_dict, simulate
+from fluxprobe.probing.adaptive import adaptive_fluxrec, find_fundamentals
+from fluxprobe.probing.plan import parse_band
+from fluxprobe.probing.scan import fluxrec
+from fluxprobe.probing.simulate import load_scene, scene_from_dict, simulate
 
 
 def test_find_fundamentals_follows_combs_and_ignores_chance_matches():
@@ -52,10 +52,10 @@ def test_probe_cli_fmax_is_adaptive(tmp_path):
     import sys
 
     st = tmp_path / "t.npy"
-    assert subprocess.run([sys.executable, "-m", "client.cli", "simulate",
+    assert subprocess.run([sys.executable, "-m", "fluxprobe.cli", "simulate",
                            "probing/scenes/tones.json", "-o", st]).returncode == 0
     r = tmp_path / "r.json"
-    p = subprocess.run([sys.executable, "-m", "client.cli", "probe", st, "--fmax", "1e6",
+    p = subprocess.run([sys.executable, "-m", "fluxprobe.cli", "probe", st, "--fmax", "1e6",
                         "-o", r, "-q"], capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr
     res = json.loads(r.read_text())

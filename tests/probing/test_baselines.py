@@ -9,16 +9,17 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from probing.baselines import (
+from fluxprobe.errors import InputError
+from fluxprobe.probing.baselines import (
     bin_timestamps,
     floor_ratio,
     histogram_flux,
     mod_ratio,
     oracle_flux,
 )
-from probing.errors import InputError
-from probing.flux import FluxFunction
-from probing.metrics import (
+from fluxprobe.probing.direct import probe_oracle
+from fluxprobe.probing.flux import FluxFunction
+from fluxprobe.probing.metrics import (
     PSNR_CAP_DB,
     bin_centres,
     flux_rmse,
@@ -28,8 +29,7 @@ from probing.metrics import (
     rescale,
     rmse,
 )
-from probing.probe import probe_oracle
-from probing.stream import Stream
+from fluxprobe.probing.stream import Stream
 
 Q = 4e-12
 QF = Fraction(4, 10**12)

@@ -3,7 +3,7 @@
 import subprocess
 import sys
 
-from probing.bench import recall, strong_components
+from fluxprobe.probing.bench import recall, strong_components
 
 
 def test_strong_components_use_each_bands_threshold():
@@ -23,7 +23,7 @@ def test_recall_counts_matches_within_tolerance():
 
 
 def test_bench_rejects_a_bad_fraction_in_one_line():
-    p = subprocess.run([sys.executable, "-m", "client.cli", "bench", "--target", "e22",
+    p = subprocess.run([sys.executable, "-m", "fluxprobe.cli", "bench", "--target", "e22",
                         "--fraction", "0"], capture_output=True, text=True, timeout=120)
     assert p.returncode == 2
     assert p.stderr.strip().count("\n") == 0 and "--fraction" in p.stderr

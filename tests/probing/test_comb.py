@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from probing.comb import chebyshev_terms, comb_coefficients
-from probing.errors import InputError
-from probing.phase import cycles_words
-from probing.probe import probe_words
-from probing.stream import Stream
+from fluxprobe.errors import InputError
+from fluxprobe.probing.comb import chebyshev_terms, comb_coefficients
+from fluxprobe.probing.direct import probe_words
+from fluxprobe.probing.phase import cycles_words
+from fluxprobe.probing.stream import Stream
 
 
 def _exact(s, f):

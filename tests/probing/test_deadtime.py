@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from probing.deadtime import (
+from fluxprobe.errors import AliasingError, InputError, NumericalError
+from fluxprobe.probing.deadtime import (
     active_gram,
     active_intervals,
     compensate,
@@ -22,12 +23,11 @@ from probing.deadtime import (
     dead_lengths,
     renewal_fano_factor,
 )
-from probing.errors import AliasingError, InputError, NumericalError
-from probing.plan import parse_band
-from probing.probe import probe
-from probing.scan import fluxrec
-from probing.simulate import scene_from_dict, simulate
-from probing.stream import Stream
+from fluxprobe.probing.direct import probe
+from fluxprobe.probing.plan import parse_band
+from fluxprobe.probing.scan import fluxrec
+from fluxprobe.probing.simulate import scene_from_dict, simulate
+from fluxprobe.probing.stream import Stream
 
 D = 250e-9
 Q = 4e-12

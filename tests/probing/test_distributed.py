@@ -10,11 +10,11 @@ import time
 import numpy as np
 import pytest
 
-from probing.nufft import NufftSettings, scan_band
-from probing.parallel import DaskExecutor, make_executor
-from probing.plan import parse_band, resolve_bands
-from probing.scan import fluxrec
-from probing.simulate import load_scene, simulate
+from fluxprobe.probing.nufft import NufftSettings, scan_band
+from fluxprobe.probing.parallel import DaskExecutor, make_executor
+from fluxprobe.probing.plan import parse_band, resolve_bands
+from fluxprobe.probing.scan import fluxrec
+from fluxprobe.probing.simulate import load_scene, simulate
 
 
 def _free_port():
@@ -87,7 +87,7 @@ def test_external_scheduler_and_worker_give_identical_results(cluster):
 
 
 def test_bad_scheduler_address_is_one_line():
-    from probing.errors import InputError
+    from fluxprobe.errors import InputError
 
     with pytest.raises(InputError, match="--scheduler"):
         make_executor("nonsense")

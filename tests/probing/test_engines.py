@@ -9,10 +9,10 @@ import textwrap
 import numpy as np
 import pytest
 
-from probing.nufft import NufftSettings, scan_band
-from probing.parallel import DaskExecutor, ThreadExecutor
-from probing.plan import parse_band, resolve_bands
-from probing.stream import Stream
+from fluxprobe.probing.nufft import NufftSettings, scan_band
+from fluxprobe.probing.parallel import DaskExecutor, ThreadExecutor
+from fluxprobe.probing.plan import parse_band, resolve_bands
+from fluxprobe.probing.stream import Stream
 
 
 def _stream(m, n_exp, seed=0, q=4e-12):
@@ -47,7 +47,7 @@ def test_nufft_and_opencl_agree_with_the_exact_direct_sum(q, n_exp, spec):
     bat = scan_band(band, NufftSettings(engine="nufft", sub_band=1 << 12, anchor=4, n_trans=3))
     assert np.array_equal(bat.index, ref.index)
     assert np.max(np.abs(bat.coeff - ref.coeff)) < 1e-6 * noise
-    from probing.opencl import available
+    from fluxprobe.probing.opencl import available
 
     if available():
         cl = scan_band(band, NufftSettings(engine="opencl"))
@@ -83,9 +83,9 @@ def test_memory_does_not_grow_with_the_number_of_frequencies(tmp_path):
         """
         import json, resource, sys
         import numpy as np
-        from probing.stream import Stream
-        from probing.plan import parse_band, resolve_bands
-        from probing.nufft import scan_band
+        from fluxprobe.probing.stream import Stream
+        from fluxprobe.probing.plan import parse_band, resolve_bands
+        from fluxprobe.probing.nufft import scan_band
         rng = np.random.default_rng(0)
         s = Stream(np.sort(rng.integers(0, 25_000_000_000, 7700)), 4e-12, 0.1)
         band = resolve_bands(s, [parse_band(sys.argv[1])])[0]

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from client.cli import main
+from fluxprobe.cli.main import main
 
 
 def _run(tmp_path_factory, name):

@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from probing.errors import InputError
-from probing.flux import FluxFunction
+from fluxprobe.errors import InputError
+from fluxprobe.probing.flux import FluxFunction
 
 FF = FluxFunction(
     1000.0,

@@ -18,10 +18,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import probing.opencl as ocl
-from probing.errors import FluxprobeError, InputError
-from probing.opencl import adapter
-from probing.phase import (
+import fluxprobe.probing.opencl as ocl
+from fluxprobe.errors import FluxprobeError, InputError
+from fluxprobe.probing.direct import probe_words as reference
+from fluxprobe.probing.opencl import adapter
+from fluxprobe.probing.phase import (
     TWO64,
     TWO128,
     cycles_words,
@@ -30,7 +31,6 @@ from probing.phase import (
     phase_words,
     word_to_radians,
 )
-from probing.probe import probe_words as reference
 
 FIXED_TERM = 2.0**-22  # stated per-term accuracy of "fixed"
 
@@ -212,7 +212,7 @@ def test_chunking_does_not_change_results(engine, m, k, max_ticks, max_freqs, se
 def test_broken_kernel_is_wrapped_with_numbered_source(engine, caplog):
     ctx = adapter.open_device()
     src = "__kernel void k(__global float *x)\n{\n    x[0] = undefined_name;\n}\n"
-    with caplog.at_level(logging.ERROR, logger="probing.opencl.adapter"):
+    with caplog.at_level(logging.ERROR, logger="fluxprobe.probing.opencl.adapter"):
         with pytest.raises(ocl.KernelBuildError) as info:
             ctx.build([("broken.cl", src)], ["-D", "X=1"])
     err = info.value

@@ -6,7 +6,8 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from probing.phase import (
+from fluxprobe.probing.direct import probe
+from fluxprobe.probing.phase import (
     TWO64,
     TWO128,
     cycles_word,
@@ -16,8 +17,7 @@ from probing.phase import (
     mulhi64,
     phase_words,
 )
-from probing.probe import probe
-from probing.stream import Stream
+from fluxprobe.probing.stream import Stream
 
 u64 = st.integers(min_value=0, max_value=TWO64 - 1)
 

@@ -8,12 +8,12 @@ an amplitude 2|C| has σ_a = √(2N)/W and a phase σ_φ = σ_a/a.  Checks use 5
 import numpy as np
 import pytest
 
-from probing.components import naive_components
-from probing.flux import FluxFunction
-from probing.plan import parse_band
-from probing.probe import probe_oracle
-from probing.scan import fluxrec
-from probing.simulate import scene_from_dict, simulate
+from fluxprobe.probing.components import naive_components
+from fluxprobe.probing.direct import probe_oracle
+from fluxprobe.probing.flux import FluxFunction
+from fluxprobe.probing.plan import parse_band
+from fluxprobe.probing.scan import fluxrec
+from fluxprobe.probing.simulate import scene_from_dict, simulate
 
 
 def _tones_scene(tones, dc=4e5, exposure=0.1, seed=1):

@@ -10,9 +10,9 @@ from importlib import resources
 import numpy as np
 import pytest
 
-from probing.errors import SceneError
-from probing.simulate import load_scene, scene_from_dict
-from probing.simulate.lab import lab_scene
+from fluxprobe.errors import SceneError
+from fluxprobe.probing.simulate import load_scene, scene_from_dict
+from fluxprobe.probing.simulate.lab import lab_scene
 
 
 def _scene(sources, exposure_s=1.0):
@@ -163,7 +163,7 @@ def test_yaml_scenes_and_packaged_examples(tmp_path):
     y.write_text("exposure_s: 0.1\nsources:\n  - type: led_pwm\n    mean_cps: 1.0e4\n"
                  "    pwm_hz: 500\n    duty: 0.3\n")
     assert load_scene(y).sources[0].type == "led_pwm"
-    root = resources.files("probing").joinpath("scenes")
+    root = resources.files("fluxprobe.probing").joinpath("scenes")
     names = sorted(p.name for p in root.iterdir() if p.name.endswith(".json"))
     assert {"figure1.json", "tones.json", "pulse_train.json"} <= set(names)
     for name in names:

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from probing.simulate import scene_from_dict, simulate
-from probing.simulate.detection import DetectorState, detect
+from fluxprobe.probing.simulate import scene_from_dict, simulate
+from fluxprobe.probing.simulate.detection import DetectorState, detect
 
 P_FAIL = 1e-4  # per check
 

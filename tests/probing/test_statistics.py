@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from probing.cfar import energy, energy_threshold
-from probing.errors import AliasingError
-from probing.nufft import scan_band
-from probing.plan import parse_band, resolve_bands
-from probing.probe import probe
-from probing.simulate.sources import DCSource, SinusoidSource
-from probing.stream import Stream
+from fluxprobe.errors import AliasingError
+from fluxprobe.probing.cfar import energy, energy_threshold
+from fluxprobe.probing.direct import probe
+from fluxprobe.probing.nufft import scan_band
+from fluxprobe.probing.plan import parse_band, resolve_bands
+from fluxprobe.probing.simulate.sources import DCSource, SinusoidSource
+from fluxprobe.probing.stream import Stream
 
 Q = 4e-12
 W = 1e-3  # window of each realisation

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from probing.errors import StreamError
-from probing.stream import Stream
+from fluxprobe.errors import StreamError
+from fluxprobe.probing.stream import Stream
 
 
 @pytest.mark.parametrize(

@@ -18,7 +18,7 @@ def lab(tmp_path_factory):
 
 @pytest.fixture
 def clients(lab):
-    from client.http import Client
+    from fluxprobe.client.http import Client
 
     cs = {name: Client(lab.url, tok) for name, tok in lab.tokens.items()}
     yield cs

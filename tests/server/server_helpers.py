@@ -24,8 +24,8 @@ def free_port() -> int:
 
 def make_tokens(data_dir: Path) -> dict[str, str]:
     """admin, operator, operator2, analyst, analyst2 → secret."""
-    from server.auth import TokenStore
-    from server.db import Database
+    from fluxprobe.server.auth import TokenStore
+    from fluxprobe.server.db import Database
 
     db = Database(Path(data_dir) / "fluxprobe.db")
     store = TokenStore(db)
@@ -55,7 +55,7 @@ class ThreadServer:
     def __init__(self, data_dir: Path, **overrides) -> None:
         import uvicorn
 
-        from server import build_app, load_settings
+        from fluxprobe.server import build_app, load_settings
 
         self.port = free_port()
         kw = {"lab_scene": "tones", "sim_paced": False, "cancel_grace_s": 3.0, **overrides}
@@ -92,7 +92,7 @@ class Daemon:
     def start(self) -> Daemon:
         self.log = open(self.data_dir / f"daemon-{time.monotonic_ns()}.log", "w")
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "client.cli", "serve", "--data-dir", str(self.data_dir),
+            [sys.executable, "-m", "fluxprobe.cli", "serve", "--data-dir", str(self.data_dir),
              "--port", str(self.port)], cwd=ROOT, env=self.env, stdout=self.log,
             stderr=subprocess.STDOUT)
 

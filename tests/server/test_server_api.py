@@ -10,9 +10,16 @@ import numpy as np
 import pytest
 from server_helpers import wait_until
 
-from client.errors import AuthenticationError, Conflict, LimitExceeded, PermissionDenied
-from client.http import Client
-from probing.errors import AliasingError, InputError, PlanError
+from fluxprobe.client.http import Client
+from fluxprobe.errors import (
+    AliasingError,
+    AuthenticationError,
+    Conflict,
+    InputError,
+    LimitExceeded,
+    PermissionDenied,
+    PlanError,
+)
 
 TONES = (1234.5, 1251.0, 50003.3)  # probing/scenes/tones.json
 AMPS = (150000.0, 90000.0, 40000.0)
@@ -134,7 +141,7 @@ def test_acquisition_then_probe_job_finds_the_scene(clients, acquisition, lab):
         noise = 5 * np.sqrt(ds.n_records) / 0.1  # 5 sigma of 2|p_f| (Prop. 3)
         assert abs(hit[0]["amplitude"] - a) < noise
     assert job.result_store and job.progress == 1.0
-    from storage import read_results
+    from fluxprobe.storage import read_results
 
     store = read_results(lab.settings.data_dir / "results" / job.result_store)
     assert store.provenance["job_id"] == job.id and store.provenance["user"] == "analyst"
@@ -251,7 +258,7 @@ def test_oracle_job_and_dataset_deletion(clients):
     job = an.wait_job(job.id, timeout_s=60)
     assert job.state == "done" and job.result["method"] == "oracle"
     op.delete_dataset(ds)
-    from client.errors import NotFound
+    from fluxprobe.errors import NotFound
 
     with pytest.raises(NotFound):
         an.dataset(ds)

@@ -12,12 +12,12 @@ import time
 import pytest
 from server_helpers import ROOT, Daemon, free_port, wait_until
 
-from client.http import Client
+from fluxprobe.client.http import Client
 
 
 def _token(data_dir, role: str, name: str) -> str:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    res = subprocess.run([sys.executable, "-m", "client.cli", "token", "create", "--role", role,
+    res = subprocess.run([sys.executable, "-m", "fluxprobe.cli", "token", "create", "--role", role,
                           "--name", name, "--data-dir", str(data_dir)], capture_output=True,
                          text=True, cwd=ROOT, env=env, timeout=60)
     assert res.returncode == 0, res.stderr
@@ -101,7 +101,7 @@ def test_serve_refuses_bad_settings_in_one_line(tmp_path):
     cfg.write_text('{"port": "eighty", "nonsense": 1}')
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     t0 = time.monotonic()
-    res = subprocess.run([sys.executable, "-m", "client.cli", "serve", "--config", str(cfg),
+    res = subprocess.run([sys.executable, "-m", "fluxprobe.cli", "serve", "--config", str(cfg),
                           "--data-dir", str(tmp_path)], capture_output=True, text=True,
                          cwd=ROOT, env=env, timeout=60)
     assert res.returncode == 2 and "Traceback" not in res.stderr

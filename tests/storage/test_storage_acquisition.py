@@ -13,9 +13,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from storage_helpers import expected_channels, expected_ticks
 
-from probing.errors import InputError, StorageError, StreamError
-from probing.stream import Stream
-from storage import AcquisitionWriter, open_acquisition
+from fluxprobe.errors import InputError, StorageError, StreamError
+from fluxprobe.probing.stream import Stream
+from fluxprobe.storage import AcquisitionWriter, open_acquisition
 
 
 def _fill(path, n, *, chunk=1000, block=777, close=True, **kw):
@@ -273,7 +273,7 @@ def test_background_flush_commits_without_being_asked(tmp_path):
 
 
 def test_metadata_updates_and_event_cap(tmp_path):
-    from storage._writer import MAX_EVENTS
+    from fluxprobe.storage._writer import MAX_EVENTS
 
     path = tmp_path / "run.zarr"
     w = AcquisitionWriter(path, 4e-12, metadata={"device": {"bin": 1}})

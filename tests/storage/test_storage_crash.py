@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from storage_helpers import expected_channels, expected_ticks, start_writer
 
-from storage import AcquisitionWriter, ScanWriter, open_acquisition, open_scan
+from fluxprobe.storage import AcquisitionWriter, ScanWriter, open_acquisition, open_scan
 
 pytestmark = pytest.mark.skipif(sys.platform == "win32", reason="needs SIGKILL")
 

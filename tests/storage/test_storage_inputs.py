@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import zarr
 
-from probing.errors import InputError, StorageError
-from probing.stream import Stream
-from storage import (
+from fluxprobe.errors import InputError, StorageError
+from fluxprobe.probing.stream import Stream
+from fluxprobe.storage import (
     AcquisitionReader,
     AcquisitionWriter,
     Results,
@@ -83,8 +83,9 @@ def test_storage_does_not_import_upper_layers():
     import subprocess
     import sys
 
-    code = ("import sys, storage; bad = [m for m in sys.modules if m.split('.')[0] in "
-            "('server', 'client', 'drivers')]; print(bad)")
+    code = ("import sys, fluxprobe.storage; bad = [m for m in sys.modules if "
+            "m.split('.')[:2] in (['fluxprobe', 'server'], ['fluxprobe', 'client'], "
+            "['fluxprobe', 'drivers'], ['fluxprobe', 'lab'])]; print(bad)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, cwd=__import__("storage_helpers").REPO)
     assert out.stdout.strip() == "[]"

@@ -11,11 +11,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from probing.errors import InputError, StorageError, StreamError
-from storage import ptu_to_stream, read_ptu, write_ptu
-from storage.ptu import sync_ticks
-from storage.ptu_header import TagType, encode_tags
-from storage.tttr_records import RECORD_TYPES, decode_records
+from fluxprobe.errors import InputError, StorageError, StreamError
+from fluxprobe.storage import ptu_to_stream, read_ptu, write_ptu
+from fluxprobe.storage.ptu import sync_ticks
+from fluxprobe.storage.ptu_header import TagType, encode_tags
+from fluxprobe.storage.tttr_records import RECORD_TYPES, decode_records
 
 REAL_PTU = ["hydraharp_v10_t3.ptu", "hydraharp_v20_t3.ptu",
             "microtime200_hh400_beads_t3_image.ptu"]
@@ -336,7 +336,7 @@ def test_block_decoding_carries_the_overflow_correction(rectype):
 
 
 def test_read_ptu_in_small_blocks_equals_one_block(real_dir, monkeypatch):
-    import storage.ptu as ptu_module
+    import fluxprobe.storage.ptu as ptu_module
 
     path = real_dir / "microtime200_hh400_beads_t3_image.ptu"
     whole = read_ptu(path)

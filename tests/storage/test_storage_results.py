@@ -10,8 +10,8 @@ import zarr
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from probing.errors import InputError, StorageError
-from storage import read_results, write_results
+from fluxprobe.errors import InputError, StorageError
+from fluxprobe.storage import read_results, write_results
 
 _BANDS = [{"f_lo": 0.0, "f_hi": 1e9, "name": "low"}, {"f_lo": 1e9, "f_hi": 2e9, "name": "high"}]
 

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import zarr
 
-from probing.errors import InputError, StorageError, StreamError
-from storage import ScanWriter, open_scan, scan_order
+from fluxprobe.errors import InputError, StorageError, StreamError
+from fluxprobe.storage import ScanWriter, open_scan, scan_order
 
 
 def _pixel_ticks(i: int) -> np.ndarray:

@@ -11,7 +11,7 @@ import sys
 
 import numpy as np
 
-from storage import AcquisitionWriter, ScanWriter
+from fluxprobe.storage import AcquisitionWriter, ScanWriter
 
 
 def acquisition(path: str, n_total: int, block: int, chunk: int, resume: bool) -> None:

@@ -56,7 +56,7 @@ def register(sub) -> None:
 def read_frequencies(path: str):
     import numpy as np
 
-    from probing.errors import InputError
+    from fluxprobe.errors import InputError
 
     try:
         text = open(path).read()
@@ -77,10 +77,10 @@ def read_frequencies(path: str):
 
 
 def run(args) -> int:
-    from probing.errors import InputError
-    from probing.nufft import NufftSettings
-    from probing.plan import parse_band
-    from probing.scan import fluxrec, oracle_result
+    from fluxprobe.errors import InputError
+    from fluxprobe.probing.nufft import NufftSettings
+    from fluxprobe.probing.plan import parse_band
+    from fluxprobe.probing.scan import fluxrec, oracle_result
 
     from ._common import Progress, load_stream, write_json
 
@@ -99,13 +99,13 @@ def run(args) -> int:
         result = oracle_result(stream, read_frequencies(args.frequencies),
                                allow_aliasing=args.allow_aliasing, dead_time_s=args.dead_time)
     else:
-        from probing.parallel import make_executor
+        from fluxprobe.probing.parallel import make_executor
 
         executor = make_executor(args.scheduler, workers=args.workers)
         bar = Progress("probe", enabled=False if args.quiet else None)
         try:
             if args.fmax and not args.exhaustive:
-                from probing.adaptive import adaptive_fluxrec
+                from fluxprobe.probing.adaptive import adaptive_fluxrec
 
                 if args.dead_time:
                     raise InputError("--dead-time needs explicit --band or --fmax --exhaustive")

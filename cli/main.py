@@ -35,12 +35,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _version() -> str:
-    try:
-        from importlib.metadata import version
+    from fluxprobe import __version__
 
-        return version("fluxprobe")
-    except Exception:  # pragma: no cover - running from a source tree without install
-        return "0+unknown"
+    return __version__
 
 
 
@@ -76,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:  # translated at the boundary, see probing.errors
         if debug:
             raise
-        from probing.errors import FluxprobeError
+        from fluxprobe.errors import FluxprobeError
 
         if isinstance(exc, FluxprobeError):
             msg = str(exc)
@@ -101,8 +98,9 @@ def _configure_logging(debug: bool) -> None:
         format="fluxprobe: %(levelname)s %(name)s: %(message)s",
     )
     if not debug:
-        for noisy in ("drivers", "storage", "distributed", "usb", "asyncio"):
-            logging.getLogger(noisy).setLevel(logging.CRITICAL)  # errors reach the user as one line
+        # Dask's cluster start/stop chatter is not the user's business; our own warnings
+        # (damaged records skipped, devices retried) are, so fluxprobe.* stays at WARNING.
+        logging.getLogger("distributed").setLevel(logging.ERROR)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -73,10 +73,10 @@ class _Line:
 def run(args) -> int:
     from pathlib import Path
 
-    from drivers.tdc import check_exposure
-    from probing.errors import DeviceError, InputError
-    from probing.phase import exact_resolution
-    from storage import AcquisitionWriter
+    from fluxprobe.drivers.tdc import check_exposure
+    from fluxprobe.errors import DeviceError, InputError
+    from fluxprobe.probing.phase import exact_resolution
+    from fluxprobe.storage import AcquisitionWriter
 
     from ._hardware import (
         Devices,

@@ -49,7 +49,7 @@ def grid_positions(nx: int, ny: int, pattern: str, x_range, y_range):
     """Galvo (x, y) of every pixel in scan order, degrees: float64[nx·ny, 2]."""
     import numpy as np
 
-    from storage import scan_order
+    from fluxprobe.storage import scan_order
 
     ix, iy = scan_order(nx, ny, pattern)
     xs = np.linspace(x_range[0], x_range[1], nx) if nx > 1 else np.array([x_range[0]])
@@ -60,8 +60,8 @@ def grid_positions(nx: int, ny: int, pattern: str, x_range, y_range):
 def _open_writer(args, q, x_range, y_range, metadata):
     from pathlib import Path
 
-    from probing.errors import InputError
-    from storage import ScanWriter, open_scan
+    from fluxprobe.errors import InputError
+    from fluxprobe.storage import ScanWriter, open_scan
 
     out = Path(args.output)
     if out.exists() and not args.overwrite:
@@ -84,8 +84,8 @@ def _open_writer(args, q, x_range, y_range, metadata):
 
 
 def run(args) -> int:
-    from drivers.tdc import check_exposure
-    from probing.errors import DeviceError, InputError
+    from fluxprobe.drivers.tdc import check_exposure
+    from fluxprobe.errors import DeviceError, InputError
 
     from ._common import Progress
     from ._hardware import (

@@ -32,8 +32,8 @@ def register(sub) -> None:
 def run(args) -> int:
     from pathlib import Path
 
-    from probing.errors import InputError
-    from probing.experiments import get_experiment
+    from fluxprobe.errors import InputError
+    from fluxprobe.probing.experiments import get_experiment
 
     from ._common import write_json
 

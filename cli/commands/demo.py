@@ -38,7 +38,7 @@ def register(sub) -> None:
 def builtin_scene_path(name: str = "figure1"):
     from importlib import resources
 
-    return resources.files("probing").joinpath("scenes", f"{name}.json")
+    return resources.files("fluxprobe.probing").joinpath("scenes", f"{name}.json")
 
 
 def run(args) -> int:
@@ -47,11 +47,11 @@ def run(args) -> int:
 
     import numpy as np
 
-    from probing.flux import FluxFunction
-    from probing.nufft import NufftSettings
-    from probing.plan import parse_band
-    from probing.scan import fluxrec
-    from probing.simulate import load_scene, simulate
+    from fluxprobe.probing.flux import FluxFunction
+    from fluxprobe.probing.nufft import NufftSettings
+    from fluxprobe.probing.plan import parse_band
+    from fluxprobe.probing.scan import fluxrec
+    from fluxprobe.probing.simulate import load_scene, simulate
 
     from .. import plots
     from ._common import Progress, write_json

@@ -53,10 +53,10 @@ def run(args) -> int:
 
     import numpy as np
 
-    from probing import bench
-    from probing.errors import InputError
-    from probing.nufft import NufftSettings
-    from probing.opencl import available
+    from fluxprobe.errors import InputError
+    from fluxprobe.probing import bench
+    from fluxprobe.probing.nufft import NufftSettings
+    from fluxprobe.probing.opencl import available
 
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
@@ -137,7 +137,7 @@ def run(args) -> int:
 
 
 def _parse_sizes(text: str) -> list[tuple[int, int]]:
-    from probing.errors import InputError
+    from fluxprobe.errors import InputError
 
     sizes = []
     for part in text.split(","):
@@ -199,7 +199,7 @@ def _plot(rows, path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from probing.bench import pareto
+    from fluxprobe.probing.bench import pareto
 
     cases = sorted({r.get("case", "") for r in rows if "skipped" not in r})
     fig, ax = plt.subplots(figsize=(9, 6))

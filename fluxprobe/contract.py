@@ -1,6 +1,6 @@
 """Wire schemas of the fluxprobe HTTP API, shared by the server and the client.
 
-They live here, in ``client/``, because the client must not import ``server`` while the
+They live in the root package because the client must not import ``server`` while the
 server may import anything: ``server`` imports these models for its routes (so the
 OpenAPI document at ``/docs`` is generated from them) and :mod:`client.http` parses its
 responses with them.  The module imports pydantic only.
@@ -18,6 +18,7 @@ from typing import Any, Literal
 from pydantic import AliasChoices, BaseModel, ConfigDict, Field
 
 __all__ = [
+    "API_PREFIX",
     "Role",
     "Health",
     "ErrorBody",
@@ -42,6 +43,9 @@ __all__ = [
     "QueuePublic",
     "QueueUpdate",
 ]
+
+#: every REST path and the WebSocket live under this prefix
+API_PREFIX = "/api/v1"
 
 Role = Literal["admin", "operator", "analyst"]
 RunState = Literal["queued", "running", "paused", "complete", "failed", "aborted",

@@ -36,11 +36,11 @@ def quiet_library_logs() -> None:
 
 def load_config(path: str | None) -> dict:
     """Read and check the top level of a config file (sections validated by drivers)."""
-    from probing.errors import InputError
+    from fluxprobe.errors import InputError
 
     if path is None:
         return {}
-    from probing.mapping_file import read_mapping
+    from fluxprobe.probing.mapping_file import read_mapping
 
     data = read_mapping(path, what="config", empty_ok=True)
     if not data:
@@ -61,7 +61,7 @@ def load_config(path: str | None) -> dict:
 
 def parse_pair(text: str, what: str) -> tuple[float, float]:
     """``"A,B"`` → two finite floats (argparse-friendly errors via InputError)."""
-    from probing.errors import InputError
+    from fluxprobe.errors import InputError
 
     parts = text.split(",")
     try:
@@ -78,8 +78,8 @@ class Devices:
 
     def __init__(self, config: dict, *, scene: str | None, fast: bool, need_galvo: bool,
                  start_phase: str = "random") -> None:
-        from drivers import connect_galvo, connect_tdc
-        from probing.errors import InputError
+        from fluxprobe.drivers import connect_galvo, connect_tdc
+        from fluxprobe.errors import InputError
 
         self.config = config
         tdc_cfg = dict(config.get("tdc") or {})
@@ -92,8 +92,8 @@ class Devices:
         self.tdc = None
         self.galvo = None
         if self.simulated_tdc:
-            from drivers.sim_lab import LabPhotonSource
-            from probing.simulate.lab import lab_scene
+            from fluxprobe.drivers.sim_lab import LabPhotonSource
+            from fluxprobe.probing.simulate.lab import lab_scene
 
             self.lab = lab_scene(scene or tdc_cfg.pop("lab_scene", None) or "fan")
             tdc_cfg.pop("lab_scene", None)
@@ -141,7 +141,7 @@ class Devices:
     def scene_metadata(self) -> dict | None:
         if self.lab is None:
             return None
-        from probing.simulate.lab import UniformLab
+        from fluxprobe.probing.simulate.lab import UniformLab
 
         md = {"lab": self.lab.name, "seed": self.lab.seed,
               "start_phase": self.source.start_phase}
@@ -153,7 +153,7 @@ class Devices:
         """Move the galvos, wait until settled (+ ``settle_s``), check the lab follows."""
         import time
 
-        from probing.errors import DeviceError
+        from fluxprobe.errors import DeviceError
 
         if self.galvo_silent_after is not None and self.moves >= self.galvo_silent_after:
             self.galvo.controller.silent = True
@@ -176,7 +176,7 @@ class Devices:
 
 
 def fault_kind(exc: BaseException) -> str:
-    from probing.errors import DeviceDisconnected, DeviceTimeout
+    from fluxprobe.errors import DeviceDisconnected, DeviceTimeout
 
     if isinstance(exc, DeviceDisconnected):
         return "usb_disconnect"

@@ -39,7 +39,7 @@ def _common() -> argparse.ArgumentParser:
 
 
 def _client(args):
-    from client.http import Client
+    from fluxprobe.client.http import Client
 
     return Client(args.server, args.token)
 
@@ -50,7 +50,7 @@ def _print(obj) -> None:
 
 
 def _pair(text: str, what: str):
-    from probing.errors import InputError
+    from fluxprobe.errors import InputError
 
     try:
         a, b = (float(v) for v in text.split(","))
@@ -169,7 +169,7 @@ def run_control(args) -> int:
 
 
 def _need(value, what: str):
-    from probing.errors import InputError
+    from fluxprobe.errors import InputError
 
     if not value:
         raise InputError(f"give {what}")

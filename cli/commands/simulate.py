@@ -23,8 +23,8 @@ def run(args) -> int:
 
     import numpy as np
 
-    from probing.errors import InputError
-    from probing.simulate import load_scene, simulate
+    from fluxprobe.errors import InputError
+    from fluxprobe.probing.simulate import load_scene, simulate
 
     out = Path(args.output)
     if out.suffix.lower() != ".npy":

@@ -46,8 +46,8 @@ def load_stream(path: str, *, resolution_s=None, exposure_s=None, channel=None, 
     ``.json`` that ``fluxprobe simulate`` writes), a PicoQuant file or a store."""
     import numpy as np
 
-    from probing.errors import InputError, StreamError
-    from probing.stream import Stream
+    from fluxprobe.errors import InputError, StreamError
+    from fluxprobe.probing.stream import Stream
 
     p = Path(path)
     if not p.exists():
@@ -73,7 +73,7 @@ def load_stream(path: str, *, resolution_s=None, exposure_s=None, channel=None, 
         except StreamError as exc:
             raise StreamError(f"{path}: {exc}") from None
     try:
-        import storage
+        from fluxprobe import storage
         open_input = storage.open_input
     except (ImportError, AttributeError):
         raise InputError(f"{path!r}: unsupported input (expected a .npy file)") from None

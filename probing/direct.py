@@ -20,7 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import AliasingError, InputError
+from fluxprobe.errors import AliasingError, InputError
+
 from .phase import cycles_words, phase_words, word_to_radians
 from .stream import Stream
 

@@ -41,7 +41,7 @@ def register(sub) -> None:
 
 
 def run_serve(args) -> int:
-    from server import load_settings, serve
+    from fluxprobe.server import load_settings, serve
 
     settings = load_settings(args.config, data_dir=args.data_dir, host=args.host,
                              port=args.port)
@@ -50,10 +50,10 @@ def run_serve(args) -> int:
 
 
 def run_token(args) -> int:
-    from probing.errors import InputError
-    from server.auth import TokenStore
-    from server.db import Database
-    from server.settings import load_settings
+    from fluxprobe.errors import InputError
+    from fluxprobe.server.auth import TokenStore
+    from fluxprobe.server.db import Database
+    from fluxprobe.server.settings import load_settings
 
     settings = load_settings(args.config, data_dir=args.data_dir)
     db = Database(settings.db_path)

@@ -6,13 +6,13 @@ callables, never at module import time.
 """
 
 COMMAND_MODULES = [
-    "client.commands.simulate",
-    "client.commands.probe",
-    "client.commands.demo",
-    "client.commands.acquire",
-    "client.commands.scan",
-    "client.commands.experiment",
-    "client.commands.bench",
-    "client.commands.serve",
-    "client.commands.remote",
+    "fluxprobe.cli.commands.simulate",
+    "fluxprobe.cli.commands.probe",
+    "fluxprobe.cli.commands.demo",
+    "fluxprobe.cli.commands.acquire",
+    "fluxprobe.cli.commands.scan",
+    "fluxprobe.cli.commands.experiment",
+    "fluxprobe.cli.commands.bench",
+    "fluxprobe.cli.commands.serve",
+    "fluxprobe.cli.commands.remote",
 ]
