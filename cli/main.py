@@ -40,8 +40,6 @@ def _version() -> str:
     return __version__
 
 
-
-
 def _leading_remote_options(argv: list[str]) -> list[str]:
     """``fluxprobe --server URL --token T COMMAND ...``: global options before the command
     become ``$FLUXPROBE_SERVER``/``$FLUXPROBE_TOKEN`` (which every remote command reads)."""
@@ -84,8 +82,10 @@ def main(argv: list[str] | None = None) -> int:
             msg = "out of memory; reduce the problem size (see --max-frequencies)"
         else:
             msg = f"internal error ({type(exc).__name__}: {exc}); rerun with FLUXPROBE_DEBUG=1"
-        print(f"fluxprobe {args.command}: {msg.splitlines()[0] if msg else type(exc).__name__}",
-              file=sys.stderr)
+        print(
+            f"fluxprobe {args.command}: {msg.splitlines()[0] if msg else type(exc).__name__}",
+            file=sys.stderr,
+        )
         return 2
 
 

@@ -32,21 +32,36 @@ def plot_spectrum(scan_result, path, *, truth_lines=None, title="Flux spectrum")
     fig, axes = plt.subplots(nb, 1, figsize=(11, 3.2 * nb), squeeze=False)
     for i, (ax, sc) in enumerate(zip(axes[:, 0], scans)):
         band = sc.band
-        ax.semilogy(sc.env_freq, np.maximum(sc.env_amp, 1e-3), lw=0.6, color="0.45",
-                    label="|2p_f| (max-pooled)")
-        ax.axhline(band.threshold_amplitude, color="tab:red", lw=1, ls="--",
-                   label=f"CFAR threshold (α={band.alpha:.2g})")
+        ax.semilogy(
+            sc.env_freq,
+            np.maximum(sc.env_amp, 1e-3),
+            lw=0.6,
+            color="0.45",
+            label="|2p_f| (max-pooled)",
+        )
+        ax.axhline(
+            band.threshold_amplitude,
+            color="tab:red",
+            lw=1,
+            ls="--",
+            label=f"CFAR threshold (α={band.alpha:.2g})",
+        )
         comps = [c for b, c in scan_result.components if b == i]
         if comps:
-            ax.semilogy([c.frequency for c in comps], [c.amplitude for c in comps], "o",
-                        ms=3, color="tab:blue", label=f"components ({len(comps)})")
+            ax.semilogy(
+                [c.frequency for c in comps],
+                [c.amplitude for c in comps],
+                "o",
+                ms=3,
+                color="tab:blue",
+                label=f"components ({len(comps)})",
+            )
         if truth_lines is not None:
             lo, hi = float(band.start_hz), band.fmax_grid_hz
             tl = [(f, a) for f, a, _ in truth_lines if lo <= f <= hi]
             if tl:
                 f, a = zip(*tl)
-                ax.semilogy(f, a, "o", mfc="none", ms=6, color="tab:green", mew=0.8,
-                            label="truth")
+                ax.semilogy(f, a, "o", mfc="none", ms=6, color="tab:green", mew=0.8, label="truth")
         ax.set_xlim(float(band.start_hz), band.fmax_grid_hz)
         if band.fmax_grid_hz / float(band.start_hz) > 1e3:
             ax.set_xscale("log")
@@ -65,8 +80,18 @@ def plot_spectrum(scan_result, path, *, truth_lines=None, title="Flux spectrum")
     plt.close(fig)
 
 
-def plot_timescales(flux, path, *, windows, center_s, cutoffs_hz, exposure_s, truth=None,
-                    n=10_000, title="Reconstructed flux"):
+def plot_timescales(
+    flux,
+    path,
+    *,
+    windows,
+    center_s,
+    cutoffs_hz,
+    exposure_s,
+    truth=None,
+    n=10_000,
+    title="Reconstructed flux",
+):
     """Flux at several timescales (seed Fig. 1 / E.2.1): one panel per window.
 
     Parameters
@@ -88,8 +113,13 @@ def plot_timescales(flux, path, *, windows, center_s, cutoffs_hz, exposure_s, tr
         lp = flux.lowpass(fc)
         y = lp.evaluate(off, origin=start)
         unit, scale = _time_unit(w)
-        ax.plot(off * scale, y, lw=0.8, color="tab:blue",
-                label=f"probing (≤ {fc:.3g} Hz, {lp.n_components} comps)")
+        ax.plot(
+            off * scale,
+            y,
+            lw=0.8,
+            color="tab:blue",
+            label=f"probing (≤ {fc:.3g} Hz, {lp.n_components} comps)",
+        )
         if truth is not None:
             yt = truth(start + off, fc)
             ax.plot(off * scale, yt, lw=0.8, ls="--", color="tab:orange", label="truth")

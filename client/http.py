@@ -41,8 +41,12 @@ from fluxprobe.contract import API_PREFIX  # noqa: E402
 M = TypeVar("M", bound=BaseModel)
 _FINAL_RUN = ("complete", "failed", "aborted", "interrupted")
 _FINAL_JOB = ("done", "failed", "cancelled")
-_BY_STATUS = {401: _cerr.AuthenticationError, 403: _cerr.PermissionDenied,
-              404: _cerr.NotFound, 409: _cerr.Conflict}
+_BY_STATUS = {
+    401: _cerr.AuthenticationError,
+    403: _cerr.PermissionDenied,
+    404: _cerr.NotFound,
+    409: _cerr.Conflict,
+}
 
 
 def raise_for_error(resp: httpx.Response) -> None:
@@ -57,8 +61,9 @@ def raise_for_error(resp: httpx.Response) -> None:
     name = body.get("error") or ""
     cls = getattr(_cerr, name, None) or getattr(_perr, name, None)
     if not (isinstance(cls, type) and issubclass(cls, _perr.FluxprobeError)):
-        cls = _BY_STATUS.get(resp.status_code,
-                             _cerr.ServerError if resp.status_code >= 500 else _cerr.ApiError)
+        cls = _BY_STATUS.get(
+            resp.status_code, _cerr.ServerError if resp.status_code >= 500 else _cerr.ApiError
+        )
     if issubclass(cls, (_cerr.ApiError, _cerr.LimitExceeded)):
         exc = cls(detail, status_code=resp.status_code, estimate=body.get("estimate"))
     else:
@@ -101,12 +106,17 @@ class _Api:
         return self._call("GET", "/devices", S.DevicesPublic)
 
     def configure_tdc(self, **settings: Any):
-        return self._call("PATCH", "/devices/tdc", S.DevicesPublic,
-                          json=S.TdcUpdate(**settings).model_dump(exclude_none=True))
+        return self._call(
+            "PATCH",
+            "/devices/tdc",
+            S.DevicesPublic,
+            json=S.TdcUpdate(**settings).model_dump(exclude_none=True),
+        )
 
     def move_galvo(self, x_deg: float, y_deg: float):
-        return self._call("PUT", "/devices/galvo/position", S.DevicesPublic,
-                          json={"x_deg": x_deg, "y_deg": y_deg})
+        return self._call(
+            "PUT", "/devices/galvo/position", S.DevicesPublic, json={"x_deg": x_deg, "y_deg": y_deg}
+        )
 
     def take_lease(self, force: bool = False):
         return self._call("POST", "/devices/lease", S.LeasePublic, params={"force": force})
@@ -115,10 +125,21 @@ class _Api:
         return self._call("DELETE", "/devices/lease")
 
     # acquisitions, scans
-    def acquire(self, exposure_s: float, *, channels: list[int] | None = None,
-                position_deg: tuple[float, float] | None = None):
-        return self._call("POST", "/acquisitions", S.AcquisitionPublic, json=_clean(
-            {"exposure_s": exposure_s, "channels": channels, "position_deg": position_deg}))
+    def acquire(
+        self,
+        exposure_s: float,
+        *,
+        channels: list[int] | None = None,
+        position_deg: tuple[float, float] | None = None,
+    ):
+        return self._call(
+            "POST",
+            "/acquisitions",
+            S.AcquisitionPublic,
+            json=_clean(
+                {"exposure_s": exposure_s, "channels": channels, "position_deg": position_deg}
+            ),
+        )
 
     def acquisitions(self):
         return self._call("GET", "/acquisitions", list[S.AcquisitionPublic])
@@ -129,13 +150,33 @@ class _Api:
     def stop_acquisition(self, acq_id: str):
         return self._call("POST", f"/acquisitions/{acq_id}/stop", S.AcquisitionPublic)
 
-    def scan(self, nx: int, ny: int, dwell_time_s: float, *,
-             x_range_deg: tuple[float, float] | None = None,
-             y_range_deg: tuple[float, float] | None = None, pattern: str = "raster",
-             settle_time_s: float = 0.0):
-        return self._call("POST", "/scans", S.ScanPublic, json=_clean(
-            {"nx": nx, "ny": ny, "dwell_time_s": dwell_time_s, "x_range_deg": x_range_deg,
-             "y_range_deg": y_range_deg, "pattern": pattern, "settle_time_s": settle_time_s}))
+    def scan(
+        self,
+        nx: int,
+        ny: int,
+        dwell_time_s: float,
+        *,
+        x_range_deg: tuple[float, float] | None = None,
+        y_range_deg: tuple[float, float] | None = None,
+        pattern: str = "raster",
+        settle_time_s: float = 0.0,
+    ):
+        return self._call(
+            "POST",
+            "/scans",
+            S.ScanPublic,
+            json=_clean(
+                {
+                    "nx": nx,
+                    "ny": ny,
+                    "dwell_time_s": dwell_time_s,
+                    "x_range_deg": x_range_deg,
+                    "y_range_deg": y_range_deg,
+                    "pattern": pattern,
+                    "settle_time_s": settle_time_s,
+                }
+            ),
+        )
 
     def scans(self):
         return self._call("GET", "/scans", list[S.ScanPublic])
@@ -159,24 +200,52 @@ class _Api:
     def dataset(self, ds_id: str):
         return self._call("GET", f"/datasets/{ds_id}", S.DatasetPublic)
 
-    def ticks_bytes(self, ds_id: str, *, format: str = "npy", pixel: int | None = None,
-                    channel: int | None = None):
+    def ticks_bytes(
+        self,
+        ds_id: str,
+        *,
+        format: str = "npy",
+        pixel: int | None = None,
+        channel: int | None = None,
+    ):
         """The raw ``.npy`` / ``.ptu`` bytes of a dataset's (or pixel's) photons."""
-        return self._call("GET", f"/datasets/{ds_id}/ticks", bytes,
-                          params=_clean({"format": format, "pixel": pixel, "channel": channel}))
+        return self._call(
+            "GET",
+            f"/datasets/{ds_id}/ticks",
+            bytes,
+            params=_clean({"format": format, "pixel": pixel, "channel": channel}),
+        )
 
     def delete_dataset(self, ds_id: str):
         return self._call("DELETE", f"/datasets/{ds_id}")
 
     # jobs
-    def submit_job(self, dataset_id: str, *, bands: list[str] | None = None,
-                   frequencies_hz: list[float] | None = None, alpha: float | None = None,
-                   dead_time_s: float | None = None, pixels: list[int] | None = None,
-                   channel: int | None = None, priority: int = 0, kind: str = "probe",
-                   fmax_hz: float | None = None):
-        body = S.JobCreate(kind=kind, dataset_id=dataset_id, bands=bands,
-                           frequencies_hz=frequencies_hz, alpha=alpha, dead_time_s=dead_time_s,
-                           pixels=pixels, channel=channel, priority=priority, fmax_hz=fmax_hz)
+    def submit_job(
+        self,
+        dataset_id: str,
+        *,
+        bands: list[str] | None = None,
+        frequencies_hz: list[float] | None = None,
+        alpha: float | None = None,
+        dead_time_s: float | None = None,
+        pixels: list[int] | None = None,
+        channel: int | None = None,
+        priority: int = 0,
+        kind: str = "probe",
+        fmax_hz: float | None = None,
+    ):
+        body = S.JobCreate(
+            kind=kind,
+            dataset_id=dataset_id,
+            bands=bands,
+            frequencies_hz=frequencies_hz,
+            alpha=alpha,
+            dead_time_s=dead_time_s,
+            pixels=pixels,
+            channel=channel,
+            priority=priority,
+            fmax_hz=fmax_hz,
+        )
         return self._call("POST", "/jobs", S.JobPublic, json=body.model_dump(exclude_none=True))
 
     def job(self, job_id: str):
@@ -209,8 +278,9 @@ def _parse(model: Any, resp: httpx.Response) -> Any:
 def _ws_url(base_url: str, ticket: str) -> str:
     u = httpx.URL(base_url)
     scheme = "wss" if u.scheme == "https" else "ws"
-    return str(u.copy_with(scheme=scheme, path=API_PREFIX + "/ws", query=None)) + \
-        f"?ticket={ticket}"
+    return (
+        str(u.copy_with(scheme=scheme, path=API_PREFIX + "/ws", query=None)) + f"?ticket={ticket}"
+    )
 
 
 class Client(_Api):
@@ -226,12 +296,22 @@ class Client(_Api):
         Per-request timeout.
     """
 
-    def __init__(self, base_url: str, token: str | None = None, *, timeout_s: float = 30.0,
-                 transport: httpx.BaseTransport | None = None) -> None:
+    def __init__(
+        self,
+        base_url: str,
+        token: str | None = None,
+        *,
+        timeout_s: float = 30.0,
+        transport: httpx.BaseTransport | None = None,
+    ) -> None:
         self.base_url = base_url.rstrip("/")
         headers = {"Authorization": f"Bearer {token}"} if token else {}
-        self._http = httpx.Client(base_url=self.base_url + API_PREFIX, headers=headers,
-                                  timeout=timeout_s, transport=transport)
+        self._http = httpx.Client(
+            base_url=self.base_url + API_PREFIX,
+            headers=headers,
+            timeout=timeout_s,
+            transport=transport,
+        )
 
     def _call(self, method: str, path: str, model: Any = None, **kw: Any) -> Any:
         try:
@@ -259,8 +339,14 @@ class Client(_Api):
         data = self.ticks_bytes(ds_id, format="npy", pixel=pixel, channel=channel)
         return np.load(io.BytesIO(data), allow_pickle=False)
 
-    def _wait(self, get: Callable, final: tuple, timeout_s: float, poll_s: float,
-              progress: Callable | None):
+    def _wait(
+        self,
+        get: Callable,
+        final: tuple,
+        timeout_s: float,
+        poll_s: float,
+        progress: Callable | None,
+    ):
         deadline = time.monotonic() + timeout_s
         while True:
             obj = get()
@@ -272,18 +358,33 @@ class Client(_Api):
                 raise _perr.DeviceTimeout(f"{obj.id} still {obj.state} after {timeout_s:g} s")
             time.sleep(poll_s)
 
-    def wait_acquisition(self, acq_id: str, timeout_s: float = 600, poll_s: float = 0.1,
-                         progress: Callable | None = None) -> S.AcquisitionPublic:
-        return self._wait(lambda: self.acquisition(acq_id), _FINAL_RUN, timeout_s, poll_s,
-                          progress)
+    def wait_acquisition(
+        self,
+        acq_id: str,
+        timeout_s: float = 600,
+        poll_s: float = 0.1,
+        progress: Callable | None = None,
+    ) -> S.AcquisitionPublic:
+        return self._wait(lambda: self.acquisition(acq_id), _FINAL_RUN, timeout_s, poll_s, progress)
 
-    def wait_scan(self, scan_id: str, timeout_s: float = 3600, poll_s: float = 0.2,
-                  progress: Callable | None = None) -> S.ScanPublic:
-        return self._wait(lambda: self.scan_status(scan_id), _FINAL_RUN, timeout_s, poll_s,
-                          progress)
+    def wait_scan(
+        self,
+        scan_id: str,
+        timeout_s: float = 3600,
+        poll_s: float = 0.2,
+        progress: Callable | None = None,
+    ) -> S.ScanPublic:
+        return self._wait(
+            lambda: self.scan_status(scan_id), _FINAL_RUN, timeout_s, poll_s, progress
+        )
 
-    def wait_job(self, job_id: str, timeout_s: float = 3600, poll_s: float = 0.2,
-                 progress: Callable | None = None) -> S.JobPublic:
+    def wait_job(
+        self,
+        job_id: str,
+        timeout_s: float = 3600,
+        poll_s: float = 0.2,
+        progress: Callable | None = None,
+    ) -> S.JobPublic:
         return self._wait(lambda: self.job(job_id), _FINAL_JOB, timeout_s, poll_s, progress)
 
     def watch(self, topics: list[str] | None = None, *, timeout_s: float = 10.0) -> Feed:
@@ -340,12 +441,22 @@ class Feed:
 class AsyncClient(_Api):
     """Asynchronous client: the same methods as :class:`Client`, awaited."""
 
-    def __init__(self, base_url: str, token: str | None = None, *, timeout_s: float = 30.0,
-                 transport: httpx.AsyncBaseTransport | None = None) -> None:
+    def __init__(
+        self,
+        base_url: str,
+        token: str | None = None,
+        *,
+        timeout_s: float = 30.0,
+        transport: httpx.AsyncBaseTransport | None = None,
+    ) -> None:
         self.base_url = base_url.rstrip("/")
         headers = {"Authorization": f"Bearer {token}"} if token else {}
-        self._http = httpx.AsyncClient(base_url=self.base_url + API_PREFIX, headers=headers,
-                                       timeout=timeout_s, transport=transport)
+        self._http = httpx.AsyncClient(
+            base_url=self.base_url + API_PREFIX,
+            headers=headers,
+            timeout=timeout_s,
+            transport=transport,
+        )
 
     async def _call(self, method: str, path: str, model: Any = None, **kw: Any) -> Any:
         try:
@@ -371,8 +482,9 @@ class AsyncClient(_Api):
         data = await self.ticks_bytes(ds_id, format="npy", pixel=pixel, channel=channel)
         return np.load(io.BytesIO(data), allow_pickle=False)
 
-    async def wait_job(self, job_id: str, timeout_s: float = 3600,
-                       poll_s: float = 0.2) -> S.JobPublic:
+    async def wait_job(
+        self, job_id: str, timeout_s: float = 3600, poll_s: float = 0.2
+    ) -> S.JobPublic:
         deadline = time.monotonic() + timeout_s
         while True:
             j = await self.job(job_id)

@@ -67,8 +67,9 @@ class SimulatedTdcConfig(_Config):
     kind: Literal["simulated"] = "simulated"
     rate_cps: float = Field(1e5, ge=0, description="Poisson rate when no source is given")
     lab_scene: str | None = Field(
-        None, description="lab scene name or scene file for the photons (drivers.sim_lab); "
-        "None: Poisson at rate_cps"
+        None,
+        description="lab scene name or scene file for the photons (drivers.sim_lab); "
+        "None: Poisson at rate_cps",
     )
     resolution_s: float = Field(php.BASE_RESOLUTION_S, gt=0)
     seed: int = 0

@@ -381,9 +381,14 @@ class T2Encoder:
     def __init__(self) -> None:
         self.wraps_emitted = 0
 
-    def encode(self, ticks: np.ndarray, channels: np.ndarray, stop_tick: int,
-               marker_ticks: np.ndarray | None = None,
-               marker_bits: np.ndarray | None = None) -> np.ndarray:
+    def encode(
+        self,
+        ticks: np.ndarray,
+        channels: np.ndarray,
+        stop_tick: int,
+        marker_ticks: np.ndarray | None = None,
+        marker_bits: np.ndarray | None = None,
+    ) -> np.ndarray:
         """Encode photons (and markers) of the interval ending (exclusive) at ``stop_tick``.
 
         Parameters
@@ -409,10 +414,14 @@ class T2Encoder:
             mb = np.asarray(marker_bits, dtype=np.uint32) & np.uint32(0xF)
             if np.any(mb == 0):
                 raise ValueError("marker bits must be 1..15")
-            mwords = (np.uint32(SPECIAL_CHANNEL) << np.uint32(28)) | (
-                (mt % T2_WRAPAROUND).astype(np.uint32) & np.uint32(TIME_MASK & ~0xF)) | mb
+            mwords = (
+                (np.uint32(SPECIAL_CHANNEL) << np.uint32(28))
+                | ((mt % T2_WRAPAROUND).astype(np.uint32) & np.uint32(TIME_MASK & ~0xF))
+                | mb
+            )
             pwords = (np.asarray(channels, dtype=np.uint32) << np.uint32(28)) | (
-                ticks % T2_WRAPAROUND).astype(np.uint32)
+                ticks % T2_WRAPAROUND
+            ).astype(np.uint32)
             # marker times are truncated to 16 ticks; order records by their encoded time
             allt = np.concatenate([ticks, mt & ~np.int64(0xF)])
             order = np.argsort(allt, kind="stable")

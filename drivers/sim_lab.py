@@ -51,8 +51,9 @@ class _PixelStream:
         ss = np.random.SeedSequence([lab.seed, kx, ky])
         seed_word, origin_word = (int(w) for w in ss.generate_state(2, np.uint64))
         per_s = 1 / q
-        self.origin = (Fraction(origin_word % int(per_s)) * q if start_phase == "random"
-                       else Fraction(0))
+        self.origin = (
+            Fraction(origin_word % int(per_s)) * q if start_phase == "random" else Fraction(0)
+        )
         scene = lab.pixel_scene(x, y)
         gen = StreamGenerator(scene, seed=seed_word, origin_s=self.origin, segment_ticks=1)
         rate = max(gen.rate_bound_cps, 1.0)
@@ -114,8 +115,14 @@ class LabPhotonSource(PhotonSource):
     thread calls ``photons``.
     """
 
-    def __init__(self, lab: LabScene, *, channel: int = 1, start_phase: str = "random",
-                 position: tuple[float, float] = (0.0, 0.0)) -> None:
+    def __init__(
+        self,
+        lab: LabScene,
+        *,
+        channel: int = 1,
+        start_phase: str = "random",
+        position: tuple[float, float] = (0.0, 0.0),
+    ) -> None:
         if not isinstance(lab, LabScene):
             raise InputError("LabPhotonSource needs a probing.simulate.lab.LabScene")
         if not 0 <= channel <= 4:

@@ -26,8 +26,14 @@ from fluxprobe.errors import DeviceError, DeviceTimeout, InputError
 
 from . import picoharp_protocol as php
 
-__all__ = ["Tdc", "TdcSettings", "EventBatch", "AcquisitionStats", "parse_settings",
-           "check_exposure"]
+__all__ = [
+    "Tdc",
+    "TdcSettings",
+    "EventBatch",
+    "AcquisitionStats",
+    "parse_settings",
+    "check_exposure",
+]
 
 logger = logging.getLogger(__name__)
 

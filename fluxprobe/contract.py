@@ -48,8 +48,7 @@ __all__ = [
 API_PREFIX = "/api/v1"
 
 Role = Literal["admin", "operator", "analyst"]
-RunState = Literal["queued", "running", "paused", "complete", "failed", "aborted",
-                   "interrupted"]
+RunState = Literal["queued", "running", "paused", "complete", "failed", "aborted", "interrupted"]
 JobState = Literal["queued", "running", "done", "failed", "cancelled"]
 
 
@@ -157,8 +156,10 @@ class AcquisitionCreate(_Request):
     exposure_s: float = Field(gt=0, description="whole milliseconds, >= 1 ms")
     channels: list[int] | None = Field(None, description="keep only these TDC inputs")
     position_deg: tuple[float, float] | None = Field(
-        None, validation_alias=AliasChoices("position_deg", "position"),
-        description="point the galvos here first (x, y degrees)")
+        None,
+        validation_alias=AliasChoices("position_deg", "position"),
+        description="point the galvos here first (x, y degrees)",
+    )
 
 
 class AcquisitionPublic(_Response):
@@ -178,10 +179,13 @@ class ScanCreate(_Request):
     nx: int = Field(ge=1, le=4096)
     ny: int = Field(ge=1, le=4096)
     x_range_deg: tuple[float, float] | None = Field(
-        None, validation_alias=AliasChoices("x_range_deg", "x_range"),
-        description="galvo x of the first and last column (default: the lab scene's)")
+        None,
+        validation_alias=AliasChoices("x_range_deg", "x_range"),
+        description="galvo x of the first and last column (default: the lab scene's)",
+    )
     y_range_deg: tuple[float, float] | None = Field(
-        None, validation_alias=AliasChoices("y_range_deg", "y_range"))
+        None, validation_alias=AliasChoices("y_range_deg", "y_range")
+    )
     dwell_time_s: float = Field(gt=0, description="exposure per pixel, whole milliseconds")
     pattern: Literal["raster", "serpentine"] = "raster"
     settle_time_s: float = Field(0.0, ge=0, le=10)
@@ -231,13 +235,20 @@ class DatasetPublic(_Response):
 class JobCreate(_Request):
     kind: Literal["probe"] = "probe"
     dataset_id: str
-    bands: list[str] | None = Field(None, description="FMIN:FMAX[:STEP][@WINDOW], e.g. "
-                                    "'3e6:10e9@0.1'")
+    bands: list[str] | None = Field(
+        None, description="FMIN:FMAX[:STEP][@WINDOW], e.g. '3e6:10e9@0.1'"
+    )
     frequencies_hz: list[float] | None = Field(
-        None, validation_alias=AliasChoices("frequencies_hz", "frequencies"),
-        description="known frequencies (oracle probing) instead of bands")
-    fmax_hz: float | None = Field(None, gt=0, description="no bands: a scene-adaptive plan "
-                                  "up to this frequency (coarse pass, refinement, combs)")
+        None,
+        validation_alias=AliasChoices("frequencies_hz", "frequencies"),
+        description="known frequencies (oracle probing) instead of bands",
+    )
+    fmax_hz: float | None = Field(
+        None,
+        gt=0,
+        description="no bands: a scene-adaptive plan "
+        "up to this frequency (coarse pass, refinement, combs)",
+    )
     alpha: float | None = Field(None, gt=0, lt=1, description="CFAR false-alarm probability")
     dead_time_s: float | None = Field(None, gt=0, description="compensate this dead time")
     pixels: list[int] | None = Field(None, description="scan pixels (default: all done)")
@@ -266,8 +277,11 @@ class JobPublic(_Response):
     error: str | None = None
     estimate: JobEstimate | None = None
     result_store: str | None = None
-    result: Any = Field(None, description="RESULT.json of `fluxprobe probe`; for scans "
-                        "{nx, ny, pattern, pixels: [index...], results: [RESULT...]}")
+    result: Any = Field(
+        None,
+        description="RESULT.json of `fluxprobe probe`; for scans "
+        "{nx, ny, pattern, pixels: [index...], results: [RESULT...]}",
+    )
 
 
 class QueuePublic(_Response):

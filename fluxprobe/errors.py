@@ -81,13 +81,15 @@ class DeviceDisconnected(DeviceError):
 class Cancelled(FluxprobeError):
     """A long-running operation was cancelled."""
 
+
 class ApiError(FluxprobeError):
     """An HTTP request to a fluxprobe server failed."""
 
     status_code = 500
 
-    def __init__(self, message: str = "", *, status_code: int | None = None,
-                 estimate: dict | None = None) -> None:
+    def __init__(
+        self, message: str = "", *, status_code: int | None = None, estimate: dict | None = None
+    ) -> None:
         super().__init__(message)
         if status_code is not None:
             self.status_code = status_code

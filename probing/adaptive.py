@@ -62,8 +62,9 @@ def _merge(intervals: list[tuple[float, float]]) -> list[tuple[float, float]]:
     return [(a, b) for a, b in out]
 
 
-def find_fundamentals(freqs_hz: np.ndarray, tol_hz: float, *, min_harmonics: int = 3,
-                      max_candidates: int = 64) -> list[tuple[float, int]]:
+def find_fundamentals(
+    freqs_hz: np.ndarray, tol_hz: float, *, min_harmonics: int = 3, max_candidates: int = 64
+) -> list[tuple[float, int]]:
     """Fundamentals ``(f₀, highest matched k)`` of combs among the given lines.
 
     A candidate (one of the lowest lines) is a fundamental if at least ``min_harmonics``
@@ -112,8 +113,9 @@ def _fit_f0(matched: dict[int, float], sigma_line: float) -> tuple[float, float]
     return float(np.sum(ka * fa) / s2), sigma_line / math.sqrt(s2)
 
 
-def _comb_bands(stream: Stream, f0: Fraction, b0: Fraction, ks, h: int, alpha: float,
-                fmax_hz: float, covered) -> list[tuple[int, Band]]:
+def _comb_bands(
+    stream: Stream, f0: Fraction, b0: Fraction, ks, h: int, alpha: float, fmax_hz: float, covered
+) -> list[tuple[int, Band]]:
     """The narrow band ``k·f₀ + b₀ + (j − h)·Δf``, j = 0 … 2h, of each harmonic k (exact
     Fraction grids on the whole stream), skipping bands outside (0, fmax] or inside an
     interval already scanned."""
@@ -127,8 +129,22 @@ def _comb_bands(stream: Stream, f0: Fraction, b0: Fraction, ks, h: int, alpha: f
         if lo <= 0 or hi > fmax_hz or any(a <= lo and hi <= b for a, b in covered):
             continue
         spec = BandSpec(lo, hi, float(step))
-        out.append((int(k), Band(spec, stream, start, step, 2 * h + 1, alpha, False,
-                                 float(start - step / 2), float(stop + step / 2))))
+        out.append(
+            (
+                int(k),
+                Band(
+                    spec,
+                    stream,
+                    start,
+                    step,
+                    2 * h + 1,
+                    alpha,
+                    False,
+                    float(start - step / 2),
+                    float(stop + step / 2),
+                ),
+            )
+        )
     return out
 
 
@@ -142,8 +158,9 @@ def _probe_comb(stream, f0, b0, ks, d_hz, h, alpha, fmax_hz, covered, settings):
     kk = np.array([k for k, _ in todo])
     w_exact = stream.exposure_ticks * stream.resolution
     step = float(DEFAULT_STEP_FACTOR / w_exact)
-    cc = comb_coefficients(stream, f0, k_lo=int(kk.min()), k_hi=int(kk.max()),
-                           d_hz=max(d_hz, (h + 1) * step), b0_hz=b0)
+    cc = comb_coefficients(
+        stream, f0, k_lo=int(kk.min()), k_hi=int(kk.max()), d_hz=max(d_hz, (h + 1) * step), b0_hz=b0
+    )
     offs = (np.arange(2 * h + 1) - h) * step
     grid = cc.evaluate(kk[:, None], offs[None, :])
     scans = []
@@ -205,9 +222,16 @@ def adaptive_fluxrec(
     exhaustive = fmax_hz / step
     seconds = {}
     # 1. coarse pass
-    coarse = fluxrec(stream, [BandSpec(0.0, fmax_hz, None, wc)], alpha=alpha, settings=settings,
-                     executor=executor, allow_aliasing=allow_aliasing, progress=progress,
-                     should_stop=should_stop)
+    coarse = fluxrec(
+        stream,
+        [BandSpec(0.0, fmax_hz, None, wc)],
+        alpha=alpha,
+        settings=settings,
+        executor=executor,
+        allow_aliasing=allow_aliasing,
+        progress=progress,
+        should_stop=should_stop,
+    )
     seconds["coarse"] = time.perf_counter() - t0
     # 2. low band at full resolution: what the coarse pass cannot resolve next to DC, and a
     #    cheap exhaustive start (≤ low_max frequencies, ≤ low_fraction of the axis)
@@ -238,9 +262,15 @@ def adaptive_fluxrec(
     n_fine = sum(int((b - a) / step) + 1 for a, b in fine_iv)
     a_fine = alpha if alpha is not None else 1.0 / max(n_fine, 2)
     t1 = time.perf_counter()
-    fine = fluxrec(stream, [BandSpec(a, b) for a, b in fine_iv], alpha=a_fine,
-                   settings=settings, executor=executor, allow_aliasing=allow_aliasing,
-                   should_stop=should_stop)
+    fine = fluxrec(
+        stream,
+        [BandSpec(a, b) for a, b in fine_iv],
+        alpha=a_fine,
+        settings=settings,
+        executor=executor,
+        allow_aliasing=allow_aliasing,
+        should_stop=should_stop,
+    )
     seconds["fine"] = time.perf_counter() - t1
     # 4. comb completion (comb prober: one NUFFT batch per comb, staged as f₀ sharpens)
     t2 = time.perf_counter()
@@ -264,9 +294,18 @@ def adaptive_fluxrec(
         if should_stop is not None and should_stop():
             raise Cancelled("scan cancelled")
         h = half(d_drift)
-        found_scans, cc, n_f = _probe_comb(stream, Fraction(f0), Fraction(b0), ks,
-                                           2.0 / w + d_drift, h, a_comb, f_top, fine_iv,
-                                           settings)
+        found_scans, cc, n_f = _probe_comb(
+            stream,
+            Fraction(f0),
+            Fraction(b0),
+            ks,
+            2.0 / w + d_drift,
+            h,
+            a_comb,
+            f_top,
+            fine_iv,
+            settings,
+        )
         n_comb += n_f
         n_comb_bands += n_f // (2 * h + 1)
         if cc is not None:
@@ -274,8 +313,9 @@ def adaptive_fluxrec(
         first = len(comps)
         for sc in found_scans:
             bands.append(sc.band)
-            _collect(len(bands) - 1, sc.band, sc, scans, comps, stats, reprobe=cc.probe,
-                     engine="comb")
+            _collect(
+                len(bands) - 1, sc.band, sc, scans, comps, stats, reprobe=cc.probe, engine="comb"
+            )
         return [c for _, c in comps[first:]]
 
     # α of the comb stage: 1/#frequencies it may probe (≈ one false alarm in the stage);
@@ -289,7 +329,7 @@ def adaptive_fluxrec(
         planned += kmax_of[f0] * (2 * half(2.0 / w) + 1)
     pairs = []
     for i, (fa, _) in enumerate(fund):
-        for fb, _ in fund[i + 1:]:
+        for fb, _ in fund[i + 1 :]:
             lo_f, hi_f = sorted((fa, fb))
             if hi_f >= 10 * lo_f:
                 pairs.append((lo_f, hi_f))
@@ -316,15 +356,23 @@ def adaptive_fluxrec(
             got = run_comb(f0, 0.0, range(k_lo, k_hi + 1), 4.0 * k_hi * sig_f0, a_comb)
             for c in got:
                 k = round(c.frequency / f0)
-                if (k >= 1 and c.energy >= strong_e
-                        and abs(c.frequency - k * f0) < 2.0 / w + 4.0 * k * sig_f0):
+                if (
+                    k >= 1
+                    and c.energy >= strong_e
+                    and abs(c.frequency - k * f0) < 2.0 / w + 4.0 * k * sig_f0
+                ):
                     matched.setdefault(k, c.frequency)
             k_lo = k_hi + 1
             stages += 1
         f0_final[f_key] = _fit_f0(matched, sigma_line)
-        fund_report.append({"frequency": f0_final[f_key][0],
-                            "highest_harmonic_seen": int(max(matched)),
-                            "harmonics_completed": int(k_lo - 1), "stages": stages})
+        fund_report.append(
+            {
+                "frequency": f0_final[f_key][0],
+                "highest_harmonic_seen": int(max(matched)),
+                "harmonics_completed": int(k_lo - 1),
+                "stages": stages,
+            }
+        )
     for lo_f, hi_f in pairs:
         if lo_f not in f0_final or hi_f not in f0_final:
             continue
@@ -344,10 +392,15 @@ def adaptive_fluxrec(
     if lost:
         lost_iv = _merge(lost)
         n_lost = sum(int((b - a) / step) + 1 for a, b in lost_iv)
-        extra = fluxrec(stream, [BandSpec(a, b) for a, b in lost_iv],
-                        alpha=alpha if alpha is not None else 1.0 / max(n_lost, 2),
-                        settings=settings, executor=executor, allow_aliasing=allow_aliasing,
-                        should_stop=should_stop)
+        extra = fluxrec(
+            stream,
+            [BandSpec(a, b) for a, b in lost_iv],
+            alpha=alpha if alpha is not None else 1.0 / max(n_lost, 2),
+            settings=settings,
+            executor=executor,
+            allow_aliasing=allow_aliasing,
+            should_stop=should_stop,
+        )
         off = len(bands)
         comps.extend((b + off, c) for b, c in extra.components)
         scans += extra.scans
@@ -385,7 +438,11 @@ def adaptive_fluxrec(
         ),
     }
     return ScanResult(
-        stream=stream, bands=bands, scans=scans, components=comps, band_stats=stats,
+        stream=stream,
+        bands=bands,
+        scans=scans,
+        components=comps,
+        band_stats=stats,
         runtime_s=time.perf_counter() - t0,
         engine={**fine.engine, "adaptive": report},
     )

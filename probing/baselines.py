@@ -45,8 +45,6 @@ __all__ = [
 _SAFE = 1 << 62
 
 
-
-
 def floor_ratio(n: np.ndarray, num: int, den: int) -> np.ndarray:
     """Exact ``⌊n·num/den⌋`` for non-negative int64 ``n`` (the result must fit in int64).
 
@@ -245,7 +243,6 @@ def oracle_flux(stream: Stream, freqs_hz, *, allow_aliasing: bool = False) -> Fl
     f = np.asarray(freqs_hz, dtype=np.float64).ravel()
     f = f[f != 0]
     if f.size == 0:
-        return FluxFunction(stream.n / stream.exposure_s, np.zeros(0), np.zeros(0),
-                            np.zeros(0))
+        return FluxFunction(stream.n / stream.exposure_s, np.zeros(0), np.zeros(0), np.zeros(0))
     o = probe_oracle(stream, f, allow_aliasing=allow_aliasing)
     return FluxFunction(o.dc, o.frequencies, o.amplitudes, o.phases)

@@ -31,8 +31,9 @@ from .stream import Stream
 __all__ = ["make_case", "run_case", "engine_grid", "pareto"]
 
 
-def make_case(m: int, n: int, *, window_s: float = 0.1, q: float = 4e-12, seed: int = 0,
-              fmin: float = 5e9):
+def make_case(
+    m: int, n: int, *, window_s: float = 0.1, q: float = 4e-12, seed: int = 0, fmin: float = 5e9
+):
     """A uniform random stream of m timestamps and a band of ≈n frequencies at 0.6/W."""
     rng = np.random.default_rng(seed)
     n_w = round(window_s / q)
@@ -79,8 +80,17 @@ def _accuracy(band, settings, rng, per_chunk=32):
     return float(np.max(e)), float(np.median(e))
 
 
-def run_case(stream, band, settings: NufftSettings, *, workers: int = 1, repeats: int = 1,
-             seed: int = 0, max_direct_work: float = 3e8, executor: str = "threads") -> dict:
+def run_case(
+    stream,
+    band,
+    settings: NufftSettings,
+    *,
+    workers: int = 1,
+    repeats: int = 1,
+    seed: int = 0,
+    max_direct_work: float = 3e8,
+    executor: str = "threads",
+) -> dict:
     """Time and error of one engine setting on one problem.
 
     Direct-sum engines (``direct``, ``opencl``) cost M·N; beyond ``max_direct_work``
@@ -137,9 +147,16 @@ def peer_numpy_exact(stream, band, *, budget_s: float = 5.0) -> dict:
         k *= 4
     per = dt / idx.size
     total = per * band.count
-    return {"engine": "numpy-direct-exact", "M": stream.n, "N": band.count,
-            "seconds": total, "ns_per_frequency": per * 1e9, "err_max": 0.0,
-            "err_median": 0.0, "extrapolated": idx.size < band.count}
+    return {
+        "engine": "numpy-direct-exact",
+        "M": stream.n,
+        "N": band.count,
+        "seconds": total,
+        "ns_per_frequency": per * 1e9,
+        "err_max": 0.0,
+        "err_median": 0.0,
+        "extrapolated": idx.size < band.count,
+    }
 
 
 def peer_numpy_float_seconds(stream, band, rng) -> dict:
@@ -153,9 +170,16 @@ def peer_numpy_float_seconds(stream, band, rng) -> dict:
     ref = _reference_samples(band, idx)
     noise = math.sqrt(stream.n) / stream.exposure_s
     e = np.abs(got - ref) / noise
-    return {"engine": "numpy-float64-seconds", "M": stream.n, "N": band.count,
-            "seconds": per * band.count, "ns_per_frequency": per * 1e9,
-            "err_max": float(e.max()), "err_median": float(np.median(e)), "extrapolated": True}
+    return {
+        "engine": "numpy-float64-seconds",
+        "M": stream.n,
+        "N": band.count,
+        "seconds": per * band.count,
+        "ns_per_frequency": per * 1e9,
+        "err_max": float(e.max()),
+        "err_median": float(np.median(e)),
+        "extrapolated": True,
+    }
 
 
 def peer_astropy(stream, band, rng) -> dict | None:
@@ -170,12 +194,20 @@ def peer_astropy(stream, band, rng) -> dict | None:
     y = np.ones_like(t)
     t0 = time.perf_counter()
     LombScargle(t, y, fit_mean=False, center_data=False, normalization="psd").power(
-        f, method="fast")
+        f, method="fast"
+    )
     per = (time.perf_counter() - t0) / n
-    return {"engine": "astropy-lombscargle-fast", "M": stream.n, "N": band.count,
-            "seconds": per * band.count, "ns_per_frequency": per * 1e9, "err_max": None,
-            "err_median": None, "extrapolated": n < band.count,
-            "note": "power only (no phase); not comparable in error"}
+    return {
+        "engine": "astropy-lombscargle-fast",
+        "M": stream.n,
+        "N": band.count,
+        "seconds": per * band.count,
+        "ns_per_frequency": per * 1e9,
+        "err_max": None,
+        "err_median": None,
+        "extrapolated": n < band.count,
+        "note": "power only (no phase); not comparable in error",
+    }
 
 
 def engine_grid(quick: bool, opencl_ok: bool) -> list[tuple[NufftSettings, int, str]]:
@@ -191,17 +223,27 @@ def engine_grid(quick: bool, opencl_ok: bool) -> list[tuple[NufftSettings, int, 
             for up in ups:
                 if up == 1.25 and eps < 1e-9:
                     continue
-                for w in ([2] if quick else [1, 2]):
-                    grid.append((NufftSettings(engine="nufft", eps=eps, sub_band=sb,
-                                               upsampfac=up), w, "threads"))
+                for w in [2] if quick else [1, 2]:
+                    grid.append(
+                        (
+                            NufftSettings(engine="nufft", eps=eps, sub_band=sb, upsampfac=up),
+                            w,
+                            "threads",
+                        )
+                    )
     if not quick:
         for sb in (1 << 14, 1 << 16):  # small bands batched
             grid.append((NufftSettings(eps=1e-9, sub_band=sb, n_trans=4), 2, "threads"))
         grid.append((NufftSettings(eps=1e-9), 2, "processes"))
     if opencl_ok:
         for prec in ("float64", "fixed"):
-            grid.append((NufftSettings(engine="opencl", opencl_precision=prec,
-                                       direct_block=1 << 14), 1, "threads"))
+            grid.append(
+                (
+                    NufftSettings(engine="opencl", opencl_precision=prec, direct_block=1 << 14),
+                    1,
+                    "threads",
+                )
+            )
     return grid
 
 
@@ -210,9 +252,12 @@ def pareto(rows: list[dict]) -> list[dict]:
     ok = [r for r in rows if r.get("err_max") is not None]
     front = []
     for r in ok:
-        if not any(o["seconds"] <= r["seconds"] and o["err_max"] <= r["err_max"]
-                   and (o["seconds"] < r["seconds"] or o["err_max"] < r["err_max"])
-                   for o in ok):
+        if not any(
+            o["seconds"] <= r["seconds"]
+            and o["err_max"] <= r["err_max"]
+            and (o["seconds"] < r["seconds"] or o["err_max"] < r["err_max"])
+            for o in ok
+        ):
             front.append(r)
     return sorted(front, key=lambda r: r["seconds"])
 
@@ -251,11 +296,20 @@ def e22_exhaustive(stream, *, fraction: float = 1.0, executor=None) -> tuple[dic
     secs = time.perf_counter() - t0
     probed = sum(b.count for b in res.bands)
     fit = sum(b.get("fit_seconds", 0.0) for b in res.band_stats)
-    row = {"engine": "nufft", "case": "E.2.2 exhaustive", "M": stream.n, "N": full,
-           "seconds": secs * full / probed, "fit_seconds": fit * full / probed,
-           "ns_per_frequency": secs / probed * 1e9, "n_components": len(res.components),
-           "extrapolated": fraction < 1, "fraction": fraction, "err_max": None,
-           "err_median": None}
+    row = {
+        "engine": "nufft",
+        "case": "E.2.2 exhaustive",
+        "M": stream.n,
+        "N": full,
+        "seconds": secs * full / probed,
+        "fit_seconds": fit * full / probed,
+        "ns_per_frequency": secs / probed * 1e9,
+        "n_components": len(res.components),
+        "extrapolated": fraction < 1,
+        "fraction": fraction,
+        "err_max": None,
+        "err_median": None,
+    }
     return row, (res.to_dict() if fraction == 1 else None)
 
 
@@ -284,16 +338,26 @@ def e22_adaptive(stream, *, executor=None, reference: dict | None = None) -> dic
     res = adaptive_fluxrec(stream, E22_FMAX, executor=executor)
     secs = time.perf_counter() - t0
     rep = res.engine["adaptive"]
-    row = {"engine": "adaptive", "case": "E.2.2 adaptive", "M": stream.n,
-           "N": rep["frequencies_probed"], "seconds": secs,
-           "ns_per_frequency": secs / max(rep["frequencies_probed"], 1) * 1e9,
-           "n_components": len(res.components), "stage_seconds": rep["stage_seconds"],
-           "fraction_skipped": rep["fraction_skipped"], "err_max": None, "err_median": None,
-           "fundamentals": rep["fundamentals"]}
+    row = {
+        "engine": "adaptive",
+        "case": "E.2.2 adaptive",
+        "M": stream.n,
+        "N": rep["frequencies_probed"],
+        "seconds": secs,
+        "ns_per_frequency": secs / max(rep["frequencies_probed"], 1) * 1e9,
+        "n_components": len(res.components),
+        "stage_seconds": rep["stage_seconds"],
+        "fraction_skipped": rep["fraction_skipped"],
+        "err_max": None,
+        "err_median": None,
+        "fundamentals": rep["fundamentals"],
+    }
     if reference is not None:
         strong = strong_components(reference)
-        hit, total, missed = recall([c.frequency for _, c in res.components], strong,
-                                    1.0 / stream.exposure_s)
-        row.update(recall=hit / max(total, 1), strong_reference=total, found=hit,
-                   missed_hz=missed[:50])
+        hit, total, missed = recall(
+            [c.frequency for _, c in res.components], strong, 1.0 / stream.exposure_s
+        )
+        row.update(
+            recall=hit / max(total, 1), strong_reference=total, found=hit, missed_hz=missed[:50]
+        )
     return row

@@ -172,8 +172,17 @@ def comb_coefficients(
     x = word_to_radians(phase_words(ticks, f_hi, f_lo))
     # batch × M complex weights: keep them under ~256 MB (an hour of photons is ~10⁸)
     plan_b = max(1, min(batch, big_l, int(256e6 // (16 * max(ticks.size, 1)))))
-    plan = finufft.Plan(1, (b,), n_trans=plan_b, eps=eps, isign=-1, dtype="complex128",
-                        upsampfac=2.0, modeord=0, nthreads=nthreads or os.cpu_count() or 1)
+    plan = finufft.Plan(
+        1,
+        (b,),
+        n_trans=plan_b,
+        eps=eps,
+        isign=-1,
+        dtype="complex128",
+        upsampfac=2.0,
+        modeord=0,
+        nthreads=nthreads or os.cpu_count() or 1,
+    )
     plan.setpts(x)
     vals = np.empty((big_l, n_modes), dtype=np.complex128)
     centre = Fraction(kc) * f0 + b0

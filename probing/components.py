@@ -218,9 +218,11 @@ def _fit_cluster(d, s, r, det, thr_power, step_w, max_lines, min_sep):
             break
         mag = np.abs(res)
         off = 0.0
-        if 0 < j < d.size - 1 and abs(d[j + 1] - d[j] - step_w) < 1e-6 * step_w + 1e-12 and abs(
-            d[j] - d[j - 1] - step_w
-        ) < 1e-6 * step_w + 1e-12:
+        if (
+            0 < j < d.size - 1
+            and abs(d[j + 1] - d[j] - step_w) < 1e-6 * step_w + 1e-12
+            and abs(d[j] - d[j - 1] - step_w) < 1e-6 * step_w + 1e-12
+        ):
             off = _parabolic(mag[j - 1], mag[j], mag[j + 1])
         new = d[j] + off * step_w
         if delta.size and np.min(np.abs(delta - new)) < min_sep:
@@ -291,8 +293,9 @@ def extract_components(
         k_ref = int(k[np.argmax(np.abs(coef[a:b]) * det[a:b])])
         d = (k - k_ref) * step_w
         s = 2.0 * (start_w + k_ref * step_w)
-        pos = _fit_cluster(d, s, coef[a:b], det[a:b], thr_power, step_w,
-                           max_lines_per_cluster, min_separation)
+        pos = _fit_cluster(
+            d, s, coef[a:b], det[a:b], thr_power, step_w, max_lines_per_cluster, min_separation
+        )
         x_lines.extend((k_ref, float(p)) for p in pos)
     if not x_lines:
         return BandComponents([], len(c_lo), 1.0, 0)

@@ -185,8 +185,9 @@ class DeadTimeResult:
         """The incident flux (compensated) or the detected one (``compensated=False``)."""
         if compensated:
             return FluxFunction(self.dc, self.frequencies, self.amplitudes, self.phases)
-        return FluxFunction(self.measured_dc, self.frequencies, 2.0 * np.abs(self.measured),
-                            np.angle(self.measured))
+        return FluxFunction(
+            self.measured_dc, self.frequencies, 2.0 * np.abs(self.measured), np.angle(self.measured)
+        )
 
 
 # ----------------------------------------------------------------------------- active set
@@ -300,8 +301,12 @@ def _direct_gram(stream: Stream, f: np.ndarray, d: float, dl: np.ndarray):
     irr = _irregular(dl, d)
     if irr.size:
         if irr.size > 1000:
-            log.warning("%d photons lie closer than the dead time %.3g s to the next one; "
-                        "is the dead time right?", irr.size, d)
+            log.warning(
+                "%d photons lie closer than the dead time %.3g s to the next one; "
+                "is the dead time right?",
+                irr.size,
+                d,
+            )
         chunk = max(1, _BLOCK_ELEMENTS // (k * k))
         for i0 in range(0, irr.size, chunk):
             ii = irr[i0 : i0 + chunk]
@@ -325,8 +330,9 @@ def _grid_sums(ticks: np.ndarray, step_word: int, count: int) -> np.ndarray:
 
     x = word_to_radians(phase_words(ticks, shi, slo))
     n_modes = 2 * count - 1  # modes −(count−1) … count−1
-    out = finufft.nufft1d1(x, np.ones(ticks.size, dtype=np.complex128), n_modes,
-                           eps=1e-13, isign=-1, modeord=0)
+    out = finufft.nufft1d1(
+        x, np.ones(ticks.size, dtype=np.complex128), n_modes, eps=1e-13, isign=-1, modeord=0
+    )
     return out[count - 1 :]
 
 
@@ -550,8 +556,9 @@ def compensate(
         If the SPAD was never active in the window.
     """
     if regularization not in _REGULARIZATIONS:
-        raise InputError(f"regularization must be one of {_REGULARIZATIONS}, "
-                         f"got {regularization!r}")
+        raise InputError(
+            f"regularization must be one of {_REGULARIZATIONS}, got {regularization!r}"
+        )
     if method not in _METHODS:
         raise InputError(f"method must be one of {_METHODS}, got {method!r}")
     kappa = float(max_condition)
@@ -577,8 +584,9 @@ def compensate(
     j = f.size
     grid = _on_grid(f, s, grid_step_hz) if (j and method != "direct") else None
     if method in ("toeplitz", "cg") and grid is None and j:
-        raise InputError(f"method {method!r} needs frequencies on a grid (multiples of 1/W "
-                         f"or of grid_step_hz)")
+        raise InputError(
+            f"method {method!r} needs frequencies on a grid (multiples of 1/W or of grid_step_hz)"
+        )
     if grid is not None and 2 * int(grid[1].max()) + 1 > _GRID_MAX:
         if method in ("toeplitz", "cg"):
             raise InputError(
@@ -588,8 +596,9 @@ def compensate(
         grid = None
     engine = "direct"
     if grid is not None:
-        engine = "cg" if (method == "cg" or (method == "auto" and 2 * j + 1 > DENSE_MAX)) \
-            else "toeplitz"
+        engine = (
+            "cg" if (method == "cg" or (method == "auto" and 2 * j + 1 > DENSE_MAX)) else "toeplitz"
+        )
     info: dict = {}
     errors = None
     dropped = np.zeros(0)
@@ -658,8 +667,7 @@ def compensate(
             ph_var = np.maximum(gam - rot, 0.0) / (2.0 * np.maximum(np.abs(cf) ** 2, 1e-300))
         ph_err = np.minimum(np.sqrt(ph_var), math.pi)
     if cond > kappa:
-        log.info("dead-time Gram matrix: condition %.3g > %.3g (%s)", cond, kappa,
-                 regularization)
+        log.info("dead-time Gram matrix: condition %.3g > %.3g (%s)", cond, kappa, regularization)
     if not (np.all(np.isfinite(cf)) and math.isfinite(c0)):  # pragma: no cover - guarded above
         raise NumericalError("dead-time compensation produced non-finite coefficients")
     return DeadTimeResult(
@@ -759,9 +767,14 @@ def compensate_components(
         ``{"dead_time_s", "condition", "n_dropped", "method", "active_fraction",
         "regularization", "dropped"}``.
     """
-    res = compensate(stream, np.asarray(frequencies_hz, dtype=np.float64), dead_time_s,
-                     window_s=window_s, regularization=regularization,
-                     max_condition=max_condition)
+    res = compensate(
+        stream,
+        np.asarray(frequencies_hz, dtype=np.float64),
+        dead_time_s,
+        window_s=window_s,
+        regularization=regularization,
+        max_condition=max_condition,
+    )
     comps = [(float(fr), complex(c)) for fr, c in zip(res.frequencies, res.coefficients)]
     info = {
         "dead_time_s": res.dead_time_s,

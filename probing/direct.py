@@ -123,8 +123,8 @@ def probe_words(
                 # d/df e^{−2πifτ} = −2πiτ e^{−2πifτ}
                 out[1][k0:k1] += -2j * np.pi * (tc.sum(axis=1) - 1j * ts.sum(axis=1))
                 if moments > 1:
-                    out[2][k0:k1] += -4 * np.pi**2 * (
-                        (tc * t).sum(axis=1) - 1j * (ts * t).sum(axis=1)
+                    out[2][k0:k1] += (
+                        -4 * np.pi**2 * ((tc * t).sum(axis=1) - 1j * (ts * t).sum(axis=1))
                     )
     inv_w = 1.0 / float(window_s)
     out = [o * inv_w for o in out]

@@ -100,8 +100,9 @@ class FluxFunction:
     def lowpass(self, cutoff_hz: float) -> FluxFunction:
         """Components with frequency ≤ cutoff only."""
         keep = self.frequencies <= cutoff_hz
-        return FluxFunction(self.dc, self.frequencies[keep], self.amplitudes[keep],
-                            self.phases[keep])
+        return FluxFunction(
+            self.dc, self.frequencies[keep], self.amplitudes[keep], self.phases[keep]
+        )
 
     # ------------------------------------------------------------------ evaluation
     def _phase_at(self, origin) -> np.ndarray:

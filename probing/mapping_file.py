@@ -10,8 +10,9 @@ from fluxprobe.errors import InputError
 __all__ = ["read_mapping"]
 
 
-def read_mapping(path: str | Path, *, what: str = "file", error: type = InputError,
-                 empty_ok: bool = False) -> dict:
+def read_mapping(
+    path: str | Path, *, what: str = "file", error: type = InputError, empty_ok: bool = False
+) -> dict:
     """Parse a ``.json``/``.yaml``/``.yml`` file that must hold a mapping.
 
     Parameters

@@ -43,8 +43,16 @@ from .kernel import window_kernel
 from .phase import TWO128, grid_words, phase_words, split_word, word_to_radians
 from .plan import Band
 
-__all__ = ["BandScan", "ChunkScan", "NufftSettings", "band_chunks", "scan_chunk", "scan_band",
-           "merge_chunks", "ENGINES"]
+__all__ = [
+    "BandScan",
+    "ChunkScan",
+    "NufftSettings",
+    "band_chunks",
+    "scan_chunk",
+    "scan_band",
+    "merge_chunks",
+    "ENGINES",
+]
 
 log = logging.getLogger(__name__)
 
@@ -108,9 +116,15 @@ class NufftSettings:
     def describe(self) -> dict:
         d = {"engine": self.engine}
         if self.engine == "nufft":
-            d.update(eps=self.eps, sub_band=self.sub_band or "auto",
-                     upsampfac=self.upsampfac or "auto", nthreads=self.nthreads,
-                     anchor=self.anchor, fftw=self.fftw, n_trans=self.n_trans)
+            d.update(
+                eps=self.eps,
+                sub_band=self.sub_band or "auto",
+                upsampfac=self.upsampfac or "auto",
+                nthreads=self.nthreads,
+                anchor=self.anchor,
+                fftw=self.fftw,
+                n_trans=self.n_trans,
+            )
         elif self.engine == "opencl":
             d.update(precision=self.opencl_precision, block=self.direct_block)
         else:
@@ -227,15 +241,17 @@ class _Post:
             near = nu_w < self.lobe_lim
             p[near] -= self.p0 * window_kernel(nu_w[near])
         amp = np.abs(p, out=_scratch("amp", valid, np.float64))
-        cand = np.flatnonzero(np.greater_equal(amp, self.amp_cut,
-                                               out=_scratch("mask", valid, np.bool_)))
+        cand = np.flatnonzero(
+            np.greater_equal(amp, self.amp_cut, out=_scratch("mask", valid, np.bool_))
+        )
         if cand.size:
             pc = p[cand]
             hit = cand[pc.real * pc.real + pc.imag * pc.imag >= self.thr]
             if hit.size:
                 m = self.margin
-                keep = np.unique(np.clip(
-                    (hit[:, None] + np.arange(-m, m + 1)[None, :]).ravel(), 0, valid - 1))
+                keep = np.unique(
+                    np.clip((hit[:, None] + np.arange(-m, m + 1)[None, :]).ravel(), 0, valid - 1)
+                )
                 pk = p[keep]
                 self.idx.append(k0 + keep)
                 self.coef.append(pk)
@@ -253,8 +269,13 @@ class _Post:
             return np.concatenate(parts) if parts else np.zeros(0, dtype)
 
         return ChunkScan(
-            cat(self.idx, np.int64), cat(self.coef, np.complex128), cat(self.det, bool),
-            cat(self.pidx, np.int64), cat(self.ppow, np.float64), count, seconds,
+            cat(self.idx, np.int64),
+            cat(self.coef, np.complex128),
+            cat(self.det, bool),
+            cat(self.pidx, np.int64),
+            cat(self.ppow, np.float64),
+            count,
+            seconds,
         )
 
 
@@ -270,6 +291,8 @@ def _scratch(name: str, n: int, dtype) -> np.ndarray:
         buf = np.empty(n, dtype=dtype)
         setattr(_SCRATCH, name, buf)
     return buf[:n]
+
+
 #: FFTW_MEASURE planning time grows steeply with size (measured: 5 s at 2^17·1.25 points,
 #: 9 s at 2^18, 48 s at 2^20, many minutes at 2^23) while its gain shrinks (≤ 5 % at 2^20),
 #: so ``fftw="auto"`` measures only up to this sub-band size.
@@ -290,8 +313,18 @@ def _thread_plan(b: int, eps: float, up: float, nthreads: int, measure: bool, n_
     if cached is not None and cached[0] == key:
         return cached[1]
     _PLANS.plan = None
-    plan = finufft.Plan(1, (b,), n_trans=n_trans, eps=eps, isign=-1, dtype="complex128",
-                        upsampfac=up, modeord=0, nthreads=nthreads, fftw=0 if measure else 64)
+    plan = finufft.Plan(
+        1,
+        (b,),
+        n_trans=n_trans,
+        eps=eps,
+        isign=-1,
+        dtype="complex128",
+        upsampfac=up,
+        modeord=0,
+        nthreads=nthreads,
+        fftw=0 if measure else 64,
+    )
     _PLANS.plan = (key, plan)
     return plan
 
@@ -304,8 +337,14 @@ def _upsampfac(settings: NufftSettings, n: int, b: int) -> float:
     return 1.25 if (n < b // 8 and settings.eps >= 1e-9) else 2.0
 
 
-def scan_chunk(band: Band, settings: NufftSettings, s0: int, s1: int,
-               ticks: np.ndarray | None = None, engine_obj=None) -> ChunkScan:
+def scan_chunk(
+    band: Band,
+    settings: NufftSettings,
+    s0: int,
+    s1: int,
+    ticks: np.ndarray | None = None,
+    engine_obj=None,
+) -> ChunkScan:
     """Compute, threshold and pool sub-bands ``s0 … s1−1`` of a band.
 
     ``ticks`` may be passed separately (e.g. a Dask future's value) to avoid shipping the
@@ -323,10 +362,12 @@ def scan_chunk(band: Band, settings: NufftSettings, s0: int, s1: int,
         x = word_to_radians(phase_words(ticks, s_hi, s_lo))
         up = _upsampfac(settings, ticks.size, b)
         measure = settings.fftw == "measure" or (
-            settings.fftw == "auto" and band.count >= 2e8 and b <= _MEASURE_MAX_B)
+            settings.fftw == "auto" and band.count >= 2e8 and b <= _MEASURE_MAX_B
+        )
         # batch size fixed per band (one cached plan), weights + outputs ≤ ~512 MB
-        nt = max(1, min(int(settings.n_trans), settings.anchor,
-                        int(512e6 // (16 * (b + ticks.size)))))
+        nt = max(
+            1, min(int(settings.n_trans), settings.anchor, int(512e6 // (16 * (b + ticks.size))))
+        )
         plan = _thread_plan(b, settings.eps, up, settings.nthreads, measure, nt)
         plan.setpts(x)
         r_hi, r_lo = split_word(b * step_word)
@@ -344,8 +385,7 @@ def scan_chunk(band: Band, settings: NufftSettings, s0: int, s1: int,
                     c *= rot
                 else:
                     weights[r] = 0.0
-            plan.execute(weights[0] if nt == 1 else weights,
-                         out=out[0] if nt == 1 else out)
+            plan.execute(weights[0] if nt == 1 else weights, out=out[0] if nt == 1 else out)
             for r in range(rows):
                 k0 = (g + r) * b
                 valid = min(b, band.count - k0)
@@ -370,8 +410,9 @@ def scan_chunk(band: Band, settings: NufftSettings, s0: int, s1: int,
     return post.result(done, time.perf_counter() - t0)
 
 
-def merge_chunks(band: Band, settings: NufftSettings, parts: list[ChunkScan],
-                 runtime_s: float) -> BandScan:
+def merge_chunks(
+    band: Band, settings: NufftSettings, parts: list[ChunkScan], runtime_s: float
+) -> BandScan:
     """Assemble a band's chunks (in any order) into one :class:`BandScan`."""
     order = np.argsort([p.index[0] if p.index.size else -1 for p in parts], kind="stable")
     idx = [parts[i].index for i in order]
@@ -392,9 +433,14 @@ def merge_chunks(band: Band, settings: NufftSettings, parts: list[ChunkScan],
     np.maximum.at(mx, inv, ppow)
     pool = max(1, math.ceil(band.count / settings.envelope_points))
     return BandScan(
-        band=band, index=index, coeff=coeff, detected=detected,
-        env_freq=band.frequency(up * pool), env_amp=2.0 * np.sqrt(mx),
-        runtime_s=runtime_s, settings=settings.describe(),
+        band=band,
+        index=index,
+        coeff=coeff,
+        detected=detected,
+        env_freq=band.frequency(up * pool),
+        env_amp=2.0 * np.sqrt(mx),
+        runtime_s=runtime_s,
+        settings=settings.describe(),
     )
 
 

@@ -42,8 +42,9 @@ class ThreadExecutor:
     def describe(self) -> dict:
         return {"executor": "threads", "workers": self.workers}
 
-    def run_chunks(self, band, settings, chunks, *, should_stop: Callable[[], bool] | None = None
-                   ) -> Iterator:
+    def run_chunks(
+        self, band, settings, chunks, *, should_stop: Callable[[], bool] | None = None
+    ) -> Iterator:
         if self.workers == 1 or len(chunks) == 1:
             for s0, s1 in chunks:
                 if should_stop is not None and should_stop():
@@ -78,8 +79,14 @@ class DaskExecutor:
     ``"local"`` starts an in-process LocalCluster: one worker with ``workers`` threads, or
     with ``processes=True`` that many single-threaded worker processes."""
 
-    def __init__(self, scheduler: str = "local", *, workers: int | None = None,
-                 timeout_s: float = 30.0, processes: bool = False):
+    def __init__(
+        self,
+        scheduler: str = "local",
+        *,
+        workers: int | None = None,
+        timeout_s: float = 30.0,
+        processes: bool = False,
+    ):
         try:
             from distributed import Client, LocalCluster
         except ImportError as exc:  # pragma: no cover - dependency declared in pyproject
@@ -91,13 +98,21 @@ class DaskExecutor:
             if scheduler == "local":
                 n = max(1, int(workers or os.cpu_count() or 1))
                 if processes:  # n single-threaded worker processes (compared by the bench)
-                    self._cluster = LocalCluster(n_workers=n, threads_per_worker=1,
-                                                 processes=True, dashboard_address=None,
-                                                 silence_logs=logging.ERROR)
+                    self._cluster = LocalCluster(
+                        n_workers=n,
+                        threads_per_worker=1,
+                        processes=True,
+                        dashboard_address=None,
+                        silence_logs=logging.ERROR,
+                    )
                 else:
-                    self._cluster = LocalCluster(n_workers=1, threads_per_worker=n,
-                                                 processes=False, dashboard_address=None,
-                                                 silence_logs=logging.ERROR)
+                    self._cluster = LocalCluster(
+                        n_workers=1,
+                        threads_per_worker=n,
+                        processes=False,
+                        dashboard_address=None,
+                        silence_logs=logging.ERROR,
+                    )
                 self.client = Client(self._cluster)
             else:
                 self.client = Client(scheduler, timeout=timeout_s)
@@ -118,8 +133,10 @@ class DaskExecutor:
         from distributed import as_completed
 
         band_f = self.client.scatter(band, broadcast=True, hash=False)
-        futures = [self.client.submit(_chunk_task, band_f, settings, s0, s1, pure=False)
-                   for s0, s1 in chunks]
+        futures = [
+            self.client.submit(_chunk_task, band_f, settings, s0, s1, pure=False)
+            for s0, s1 in chunks
+        ]
         try:
             for fut in as_completed(futures):
                 if should_stop is not None and should_stop():

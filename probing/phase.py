@@ -52,8 +52,7 @@ _S32 = np.uint64(32)
 _RAD_PER_WORD = 2.0 * math.pi / 2.0**64
 
 
-def exact_resolution(resolution_s: float | Fraction | str, *, name: str = "resolution"
-                     ) -> Fraction:
+def exact_resolution(resolution_s: float | Fraction | str, *, name: str = "resolution") -> Fraction:
     """The exact value of a positive quantity such as the tick length in seconds.
 
     Parameters

@@ -137,8 +137,7 @@ class Band:
         """CFAR threshold on |p_f|² ((photons/s)², Eq. 56c), times ``noise_scale``: the
         ratio of the actual coefficient noise to the Poisson value N/W² (1 without dead
         time; the renewal Fano factor CV² of the detection gaps with it)."""
-        return self.noise_scale * power_threshold(self.alpha, self.window.n,
-                                                  self.window.exposure_s)
+        return self.noise_scale * power_threshold(self.alpha, self.window.n, self.window.exposure_s)
 
     @property
     def threshold_amplitude(self) -> float:
@@ -244,10 +243,11 @@ def resolve_bands(
                 fine = step_factor / w_exact
                 parts.append((guard + fine, fine, fmax_exact, False, g, hi))
         else:
-            parts.append((Fraction(spec.fmin_hz), step_factor / w_exact, fmax_exact, False,
-                          lo, hi))
-        counts = [int((stop - start) // step) + 1 if start <= stop else 0
-                  for start, step, stop, *_ in parts]
+            parts.append((Fraction(spec.fmin_hz), step_factor / w_exact, fmax_exact, False, lo, hi))
+        counts = [
+            int((stop - start) // step) + 1 if start <= stop else 0
+            for start, step, stop, *_ in parts
+        ]
         if sum(counts) == 0:
             raise PlanError(f"band {spec}: no grid frequency lies in [FMIN, FMAX]")
         spec_count = sum(counts)  # α = 1/#freqs of the user's band, split or not
@@ -260,16 +260,17 @@ def resolve_bands(
                     f"plan needs more than {max_frequencies:,} frequencies (--max-frequencies); "
                     f"band {spec} alone has {count:,} at a {float(step):.6g} Hz step"
                 )
-            a = alpha if alpha is not None else (
-                spec.alpha if spec.alpha is not None else 1.0 / max(spec_count, 2)
+            a = (
+                alpha
+                if alpha is not None
+                else (spec.alpha if spec.alpha is not None else 1.0 / max(spec_count, 2))
             )
             if not 0.0 < a < 1.0:
                 raise PlanError(f"alpha must be in (0, 1), got {a!r}")
-            bands.append(
-                Band(spec, win, start, step, count, float(a), dc_aligned, own_lo, own_hi)
-            )
+            bands.append(Band(spec, win, start, step, count, float(a), dc_aligned, own_lo, own_hi))
     # the topmost band also owns its upper edge
     top = max(range(len(bands)), key=lambda i: bands[i].own_hi_hz)
-    bands[top] = dataclasses.replace(bands[top],
-                                     own_hi_hz=math.nextafter(bands[top].own_hi_hz, math.inf))
+    bands[top] = dataclasses.replace(
+        bands[top], own_hi_hz=math.nextafter(bands[top].own_hi_hz, math.inf)
+    )
     return bands

@@ -153,8 +153,6 @@ def choose_engine(requested: str, n_timestamps: int, n_frequencies: int) -> tupl
     return "nufft", f"M·K = {work:.3g}"
 
 
-
-
 def estimate_plan(bands: list[Band], settings: NufftSettings, workers: int) -> dict:
     """Rough time and memory of a plan, for refusing oversized requests up front."""
     secs = 0.0
@@ -212,15 +210,19 @@ def fluxrec(
     """
     t0 = time.perf_counter()
     settings = settings or NufftSettings()
-    bands = resolve_bands(stream, specs, alpha=alpha, allow_aliasing=allow_aliasing,
-                          step_factor=Fraction(1) if dead_time_s else DEFAULT_STEP_FACTOR)
+    bands = resolve_bands(
+        stream,
+        specs,
+        alpha=alpha,
+        allow_aliasing=allow_aliasing,
+        step_factor=Fraction(1) if dead_time_s else DEFAULT_STEP_FACTOR,
+    )
     if dead_time_s:
         # behind a dead time detections are more regular than Poisson: the coefficient
         # noise is (N/W²)·CV² (renewal process), so Eq. 56's threshold is rescaled
         from .deadtime import renewal_fano_factor
 
-        bands = [dataclasses.replace(b, noise_scale=renewal_fano_factor(b.window))
-                 for b in bands]
+        bands = [dataclasses.replace(b, noise_scale=renewal_fano_factor(b.window)) for b in bands]
     total = sum(b.count for b in bands)
     if max_frequencies is not None and total > max_frequencies:
         workers = getattr(executor, "workers", None) or os.cpu_count() or 1
@@ -300,8 +302,13 @@ def _compensate(stream, bands, comps, d):
         thr_e = energy_threshold(band.alpha)
         pruned = 0
         for _ in range(4):
-            r = compensate(band.window, freqs, d, regularization="drop",
-                           grid_step_hz=float(band.step_hz) if grid else None)
+            r = compensate(
+                band.window,
+                freqs,
+                d,
+                regularization="drop",
+                grid_step_hz=float(band.step_hz) if grid else None,
+            )
             if r.amplitude_errors is None or r.frequencies.size == 0:
                 break
             sig = (r.amplitudes / np.maximum(r.amplitude_errors, 1e-300)) ** 2
@@ -310,9 +317,16 @@ def _compensate(stream, bands, comps, d):
                 break
             pruned += int(weak.sum())
             freqs = r.frequencies[~weak]
-        info = {"band": i, "on_grid": grid, "condition": float(r.condition),
-                "method": r.method, "n_dropped": int(r.dropped.size), "n_pruned": pruned,
-                "active_fraction": float(r.active_fraction), "dc_error": r.dc_error}
+        info = {
+            "band": i,
+            "on_grid": grid,
+            "condition": float(r.condition),
+            "method": r.method,
+            "n_dropped": int(r.dropped.size),
+            "n_pruned": pruned,
+            "active_fraction": float(r.active_fraction),
+            "dc_error": r.dc_error,
+        }
         infos.append(info)
         if dc is None or band.window_s >= stream.exposure_s:
             dc = float(r.dc)
@@ -349,8 +363,9 @@ def _collect(i, band, sc, scans, found, stats, *, reprobe=None, engine=None) -> 
     stats.append(d)
 
 
-def oracle_result(stream: Stream, freqs_hz, *, allow_aliasing: bool = False,
-                  dead_time_s: float | None = None) -> dict:
+def oracle_result(
+    stream: Stream, freqs_hz, *, allow_aliasing: bool = False, dead_time_s: float | None = None
+) -> dict:
     """RESULT.json for known-frequency probing: every frequency, in order, raw ``2|p_f|``.
 
     With ``dead_time_s`` the coefficients are solved jointly for the incident flux (Eq. 85,
@@ -367,8 +382,13 @@ def oracle_result(stream: Stream, freqs_hz, *, allow_aliasing: bool = False,
         from .deadtime import compensate
 
         pos = np.unique(o.frequencies[o.frequencies > 0])
-        r = compensate(stream, pos, float(dead_time_s), regularization="tikhonov",
-                       allow_aliasing=allow_aliasing)
+        r = compensate(
+            stream,
+            pos,
+            float(dead_time_s),
+            regularization="tikhonov",
+            allow_aliasing=allow_aliasing,
+        )
         lut = {float(f): c for f, c in zip(r.frequencies, r.coefficients)}
         coef = np.array([lut.get(float(f), 0j) for f in o.frequencies])
         amps = 2.0 * np.abs(coef)
@@ -377,9 +397,13 @@ def oracle_result(stream: Stream, freqs_hz, *, allow_aliasing: bool = False,
         amps[zero] = r.dc
         phases[zero] = 0.0
         out["dc"] = r.dc
-        out["dead_time"] = {"applied": True, "dead_time_s": float(dead_time_s),
-                            "condition": float(r.condition), "method": r.method,
-                            "regularization": r.regularization}
+        out["dead_time"] = {
+            "applied": True,
+            "dead_time_s": float(dead_time_s),
+            "condition": float(r.condition),
+            "method": r.method,
+            "regularization": r.regularization,
+        }
     out["components"] = [
         {"frequency": float(f), "amplitude": float(a), "phase": float(p)}
         for f, a, p in zip(o.frequencies, amps, phases)

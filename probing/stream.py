@@ -48,8 +48,7 @@ def validate_ticks(ticks: object, *, name: str = "stream") -> np.ndarray:
     if dec.size:
         i = int(dec[0]) + 1
         raise StreamError(
-            f"{name}: ticks not sorted ascending: tick {arr[i]} at index {i} "
-            f"follows {arr[i - 1]}"
+            f"{name}: ticks not sorted ascending: tick {arr[i]} at index {i} follows {arr[i - 1]}"
         )
     return arr
 
@@ -152,9 +151,7 @@ class Stream:
             raise StreamError(f"window must be a positive number of seconds, got {w!r}")
         n_w = math.ceil(Fraction(repr(w)) / self.resolution)
         if n_w > self.exposure_ticks:
-            raise StreamError(
-                f"window of {w!r} s exceeds the exposure of {self.exposure_s!r} s"
-            )
+            raise StreamError(f"window of {w!r} s exceeds the exposure of {self.exposure_s!r} s")
         if n_w == self.exposure_ticks:
             return self
         m = int(np.searchsorted(self.ticks, n_w, side="left"))

@@ -21,8 +21,17 @@ def serve(settings: Settings) -> None:
     import distributed  # noqa: F401  (its import configures its loggers; ours wins below)
     import uvicorn
 
-    logging.basicConfig(level=settings.log_level.upper(),
-                        format="%(asctime)s %(levelname)s %(name)s: %(message)s", force=True)
+    logging.basicConfig(
+        level=settings.log_level.upper(),
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+        force=True,
+    )
     logging.getLogger("distributed").setLevel(logging.WARNING)
-    uvicorn.run(build_app(settings), host=settings.host, port=settings.port,
-                log_level=settings.log_level.lower(), access_log=False, log_config=None)
+    uvicorn.run(
+        build_app(settings),
+        host=settings.host,
+        port=settings.port,
+        log_level=settings.log_level.lower(),
+        access_log=False,
+        log_config=None,
+    )

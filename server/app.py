@@ -33,7 +33,6 @@ __all__ = ["build_app", "AppState", "API_PREFIX"]
 log = logging.getLogger(__name__)
 
 
-
 def software_version() -> str:
     try:
         from importlib.metadata import version
@@ -75,8 +74,13 @@ class AppState:
         return out
 
     async def devices_public(self) -> dict:
-        out = {"worker": self.devices.public(), "lease": self.lease.public(),
-               "busy_run_id": self.runs.current, "tdc": {}, "galvo": {}}
+        out = {
+            "worker": self.devices.public(),
+            "lease": self.lease.public(),
+            "busy_run_id": self.runs.current,
+            "tdc": {},
+            "galvo": {},
+        }
         if self.devices.state == "ready":
             try:
                 st = await self.devices.call("status", timeout_s=5)
@@ -114,8 +118,12 @@ def build_app(settings: Settings) -> FastAPI:
         finally:
             await state.stop()
 
-    app = FastAPI(title="fluxprobe", version=software_version(), lifespan=lifespan,
-                  description="Passive single-photon flux probing: devices, datasets, jobs.")
+    app = FastAPI(
+        title="fluxprobe",
+        version=software_version(),
+        lifespan=lifespan,
+        description="Passive single-photon flux probing: devices, datasets, jobs.",
+    )
     install_handlers(app)
     for r in ROUTERS:
         app.include_router(r, prefix=API_PREFIX)

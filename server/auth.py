@@ -59,23 +59,26 @@ class TokenStore:
             raise InputError("token name must be 1..100 characters")
         secret = "fp_" + secrets.token_urlsafe(32)
         row = {"id": new_id("tok"), "name": name, "role": role, "created_utc": utc_now()}
-        self.db.execute("INSERT INTO tokens(id, name, role, hash, created_utc) "
-                        "VALUES (?, ?, ?, ?, ?)",
-                        (row["id"], name, role, _hash(secret), row["created_utc"]))
+        self.db.execute(
+            "INSERT INTO tokens(id, name, role, hash, created_utc) VALUES (?, ?, ?, ?, ?)",
+            (row["id"], name, role, _hash(secret), row["created_utc"]),
+        )
         return {**row, "revoked": False}, secret
 
     def authenticate(self, secret: str | None) -> User:
         if not secret:
             raise AuthenticationError("missing token: send 'Authorization: Bearer TOKEN'")
-        r = self.db.one("SELECT id, name, role, revoked FROM tokens WHERE hash = ?",
-                        (_hash(secret),))
+        r = self.db.one(
+            "SELECT id, name, role, revoked FROM tokens WHERE hash = ?", (_hash(secret),)
+        )
         if r is None or r["revoked"]:
             raise AuthenticationError("invalid or revoked token")
         return User(r["id"], r["name"], r["role"])
 
     def list(self) -> list[dict]:
-        rows = self.db.all("SELECT id, name, role, created_utc, revoked FROM tokens "
-                           "ORDER BY created_utc")
+        rows = self.db.all(
+            "SELECT id, name, role, created_utc, revoked FROM tokens ORDER BY created_utc"
+        )
         return [{**r, "revoked": bool(r["revoked"])} for r in rows]
 
     def revoke(self, token_id: str) -> bool:
@@ -113,8 +116,9 @@ class Lease:
             if self._holder is not None and self._holder.id != user.id:
                 if not (force and user.role == "admin"):
                     left = self._expires - time.monotonic()
-                    raise Conflict(f"the hardware lease is held by {self._holder.name!r} "
-                                   f"for {left:.0f} s more")
+                    raise Conflict(
+                        f"the hardware lease is held by {self._holder.name!r} for {left:.0f} s more"
+                    )
             if self._holder is None or self._holder.id != user.id:
                 self._since = utc_now()
             self._holder = user
@@ -133,9 +137,12 @@ class Lease:
         with self._lock:
             if self._holder is None or self._expired():
                 return None
-            return {"holder": self._holder.name, "holder_id": self._holder.id,
-                    "since_utc": self._since,
-                    "expires_in_s": max(0.0, self._expires - time.monotonic())}
+            return {
+                "holder": self._holder.name,
+                "holder_id": self._holder.id,
+                "since_utc": self._since,
+                "expires_in_s": max(0.0, self._expires - time.monotonic()),
+            }
 
 
 class Tickets:

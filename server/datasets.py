@@ -29,11 +29,21 @@ class Datasets:
     def create(self, kind: str, owner: User, source_id: str) -> dict:
         ds_id = new_id("ds")
         path = self.root / f"{ds_id}.zarr"
-        row = {"id": ds_id, "kind": kind, "path": str(path), "owner": owner.name,
-               "owner_id": owner.id, "source_id": source_id, "created_utc": utc_now()}
-        self.db.execute("INSERT INTO datasets(id, kind, path, owner, owner_id, source_id, "
-                        "created_utc) VALUES (:id, :kind, :path, :owner, :owner_id, "
-                        ":source_id, :created_utc)", row)
+        row = {
+            "id": ds_id,
+            "kind": kind,
+            "path": str(path),
+            "owner": owner.name,
+            "owner_id": owner.id,
+            "source_id": source_id,
+            "created_utc": utc_now(),
+        }
+        self.db.execute(
+            "INSERT INTO datasets(id, kind, path, owner, owner_id, source_id, "
+            "created_utc) VALUES (:id, :kind, :path, :owner, :owner_id, "
+            ":source_id, :created_utc)",
+            row,
+        )
         return row
 
     def row(self, ds_id: str) -> dict:
@@ -56,15 +66,25 @@ class Datasets:
                 from fluxprobe.storage import open_acquisition
 
                 a = open_acquisition(path)
-                out.update(resolution_s=a.resolution_s, exposure_s=a.exposure_s,
-                           n_records=a.n_records, complete=a.complete)
+                out.update(
+                    resolution_s=a.resolution_s,
+                    exposure_s=a.exposure_s,
+                    n_records=a.n_records,
+                    complete=a.complete,
+                )
             else:
                 from fluxprobe.storage import open_scan
 
                 s = open_scan(path)
-                out.update(resolution_s=s.resolution_s, exposure_s=s.dwell_time_s,
-                           n_records=int(s.offsets[s.pixels_done]) if s.pixels_done else 0,
-                           complete=s.complete, nx=s.nx, ny=s.ny, pixels_done=s.pixels_done)
+                out.update(
+                    resolution_s=s.resolution_s,
+                    exposure_s=s.dwell_time_s,
+                    n_records=int(s.offsets[s.pixels_done]) if s.pixels_done else 0,
+                    complete=s.complete,
+                    nx=s.nx,
+                    ny=s.ny,
+                    pixels_done=s.pixels_done,
+                )
         except StorageError as exc:
             out.update(complete=False, n_records=0, error=str(exc).splitlines()[0])
         return out
@@ -118,6 +138,12 @@ class Datasets:
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp) / "ticks.ptu"
             ch = None if chans is None else np.minimum(chans, 4)
-            write_ptu(out, ticks, q, channels=ch, exposure_s=exposure,
-                      comment=f"fluxprobe dataset {ds_id}")
+            write_ptu(
+                out,
+                ticks,
+                q,
+                channels=ch,
+                exposure_s=exposure,
+                comment=f"fluxprobe dataset {ds_id}",
+            )
             return out.read_bytes()

@@ -57,8 +57,9 @@ class Database:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._lock = threading.RLock()
-        self._conn = sqlite3.connect(str(self.path), check_same_thread=False, timeout=10,
-                                     isolation_level=None)
+        self._conn = sqlite3.connect(
+            str(self.path), check_same_thread=False, timeout=10, isolation_level=None
+        )
         self._conn.row_factory = sqlite3.Row
         with self._lock:
             self._conn.execute("PRAGMA journal_mode=WAL")
@@ -90,8 +91,11 @@ class Database:
         return default if r is None else json.loads(r["value"])
 
     def set_meta(self, key: str, value: Any) -> None:
-        self.execute("INSERT INTO meta(key, value) VALUES (?, ?) ON CONFLICT(key) DO UPDATE "
-                     "SET value = excluded.value", (key, json.dumps(value)))
+        self.execute(
+            "INSERT INTO meta(key, value) VALUES (?, ?) ON CONFLICT(key) DO UPDATE "
+            "SET value = excluded.value",
+            (key, json.dumps(value)),
+        )
 
     def close(self) -> None:
         with self._lock:

@@ -23,8 +23,9 @@ def get_state(request: Request):
 AppStateDep = Annotated[object, Depends(get_state)]
 
 
-def current_user(request: Request,
-                 cred: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]) -> User:
+def current_user(
+    request: Request, cred: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]
+) -> User:
     token = cred.credentials if cred is not None else None
     return request.app.state.fp.tokens.authenticate(token)
 
@@ -32,8 +33,9 @@ def current_user(request: Request,
 def require(role: str):
     def dep(user: Annotated[User, Depends(current_user)]) -> User:
         if not role_at_least(user.role, role):
-            raise PermissionDenied(f"this needs the {role} role; token "
-                                   f"{user.name!r} has {user.role!r}")
+            raise PermissionDenied(
+                f"this needs the {role} role; token {user.name!r} has {user.role!r}"
+            )
         return user
 
     dep.__name__ = f"require_{role}"

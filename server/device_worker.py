@@ -103,8 +103,9 @@ class Worker:
             tdc_cfg.setdefault("paced", bool(cfg.get("sim_paced", True)))
         self.tdc = connect_tdc(tdc_cfg, source=self.source)
         self.settings = self.tdc.configure(cfg.get("tdc_settings") or None)
-        listener = (self.source.set_position
-                    if self.source is not None and self.simulated_galvo else None)
+        listener = (
+            self.source.set_position if self.source is not None and self.simulated_galvo else None
+        )
         self.galvo = connect_galvo(galvo_cfg, listener=listener)
         # cached: status() must not talk to the controller while a scan thread does
         self.galvo_identity = self.galvo.identify()
@@ -121,19 +122,26 @@ class Worker:
 
     # --- commands ----------------------------------------------------------------------
     def status(self) -> dict:
-        tdc = {"kind": "simulated" if self.simulated_tdc else
-               (self.config.get("tdc") or {}).get("kind"),
-               "class": type(self.tdc).__name__, "resolution_s": self.tdc.resolution_s,
-               "settings": self.settings.model_dump(mode="json")}
+        tdc = {
+            "kind": "simulated"
+            if self.simulated_tdc
+            else (self.config.get("tdc") or {}).get("kind"),
+            "class": type(self.tdc).__name__,
+            "resolution_s": self.tdc.resolution_s,
+            "settings": self.settings.model_dump(mode="json"),
+        }
         if self.lab is not None:
             tdc["lab_scene"] = self.lab.name
             tdc["dead_time_s"] = self.lab.detector.dead_time_s
             tdc["x_range_deg"] = list(self.lab.x_range_deg)
             tdc["y_range_deg"] = list(self.lab.y_range_deg)
         lim = self.galvo_limits
-        galvo = {"kind": "simulated" if self.simulated_galvo else "serial",
-                 "identity": self.galvo_identity, "position_deg": list(self.position),
-                 "limits_deg": [lim.x_min_deg, lim.x_max_deg, lim.y_min_deg, lim.y_max_deg]}
+        galvo = {
+            "kind": "simulated" if self.simulated_galvo else "serial",
+            "identity": self.galvo_identity,
+            "position_deg": list(self.position),
+            "limits_deg": [lim.x_min_deg, lim.x_max_deg, lim.y_min_deg, lim.y_max_deg],
+        }
         return {"tdc": tdc, "galvo": galvo, "busy_run_id": self._busy()}
 
     def _busy(self) -> str | None:
@@ -152,8 +160,10 @@ class Worker:
 
     def cmd_configure(self, settings: dict) -> dict:
         self._check_idle()
-        merged = {**self.settings.model_dump(), **{k: v for k, v in settings.items()
-                                                   if v is not None}}
+        merged = {
+            **self.settings.model_dump(),
+            **{k: v for k, v in settings.items() if v is not None},
+        }
         self.settings = self.tdc.configure(merged)
         return self.status()
 
@@ -175,11 +185,19 @@ class Worker:
                 raise DeviceError(f"simulated lab did not follow the galvo to ({x:g}, {y:g}) deg")
 
     def _metadata(self, extra: dict) -> dict:
-        md = {"device": {k: v for k, v in self.status().items() if k != "busy_run_id"},
-              "dead_time_s": self.lab.detector.dead_time_s if self.lab is not None else None,
-              "scene": ({"lab": self.lab.name, "seed": self.lab.seed,
-                         "start_phase": self.source.start_phase}
-                        if self.lab is not None else None)}
+        md = {
+            "device": {k: v for k, v in self.status().items() if k != "busy_run_id"},
+            "dead_time_s": self.lab.detector.dead_time_s if self.lab is not None else None,
+            "scene": (
+                {
+                    "lab": self.lab.name,
+                    "seed": self.lab.seed,
+                    "start_phase": self.source.start_phase,
+                }
+                if self.lab is not None
+                else None
+            ),
+        }
         md.update(extra)
         return md
 
@@ -187,8 +205,9 @@ class Worker:
         self._check_idle()
         run = _Run(run_id)
         self.run = run
-        run.thread = threading.Thread(target=self._guard, args=(run, target, *args),
-                                      name=f"run-{run_id}", daemon=True)
+        run.thread = threading.Thread(
+            target=self._guard, args=(run, target, *args), name=f"run-{run_id}", daemon=True
+        )
         run.thread.start()
         return {"accepted": True}
 
@@ -198,12 +217,18 @@ class Worker:
         except BaseException as exc:  # report, never die silently
             log.debug("run %s failed:\n%s", run.id, traceback.format_exc())
             name, line = _err(exc)
-            self.event({"type": "run", "run_id": run.id, "state": "failed",
-                        "error": f"{name}: {line}"})
+            self.event(
+                {"type": "run", "run_id": run.id, "state": "failed", "error": f"{name}: {line}"}
+            )
 
-    def cmd_acquire(self, run_id: str, path: str, exposure_s: float,
-                    channels: list[int] | None = None,
-                    position_deg: tuple[float, float] | None = None) -> dict:
+    def cmd_acquire(
+        self,
+        run_id: str,
+        path: str,
+        exposure_s: float,
+        channels: list[int] | None = None,
+        position_deg: tuple[float, float] | None = None,
+    ) -> dict:
         return self._start(run_id, self._acquire, path, exposure_s, channels, position_deg)
 
     def cmd_scan(self, run_id: str, path: str, params: dict, resume: bool) -> dict:
@@ -245,10 +270,18 @@ class Worker:
             self.source.set_position(0.0, 0.0)
         tdc, src = self.tdc, self.source
         q = tdc.resolution_s
-        writer = AcquisitionWriter(path, q, metadata=self._metadata(
-            {"position_deg": list(position) if position is not None else list(self.position),
-             "requested_exposure_s": exposure_s, "channels_kept": channels}),
-            flush_interval_s=float(self.config.get("flush_interval_s", 0.5)))
+        writer = AcquisitionWriter(
+            path,
+            q,
+            metadata=self._metadata(
+                {
+                    "position_deg": list(position) if position is not None else list(self.position),
+                    "requested_exposure_s": exposure_s,
+                    "channels_kept": channels,
+                }
+            ),
+            flush_interval_s=float(self.config.get("flush_interval_s", 0.5)),
+        )
         self.event({"type": "run", "run_id": run.id, "state": "running"})
         ms = round(exposure_s * 1000)
         stop_tick = int(ms / (1000 * exact_resolution(q)))
@@ -289,8 +322,15 @@ class Worker:
                     dt = (exp - last_exp) * q
                     rates = {str(c): n / dt for c, n in per_ch.items()} if dt > 0 else {}
                     self.event({"type": "rate", "channels_cps": rates, "run_id": run.id})
-                    self.event({"type": "progress", "run_id": run.id, "n_records": photons,
-                                "device_s": exp * q, "exposure_s": exposure_s})
+                    self.event(
+                        {
+                            "type": "progress",
+                            "run_id": run.id,
+                            "n_records": photons,
+                            "device_s": exp * q,
+                            "exposure_s": exposure_s,
+                        }
+                    )
                     last_ev, last_exp, per_ch = now, exp, {}
                 if batch.finished:
                     break
@@ -303,9 +343,15 @@ class Worker:
             writer.record_event("device_error", str(exc))
             writer.close(complete=False)
             name, line = _err(exc)
-            self.event({"type": "run", "run_id": run.id, "state": "failed",
-                        "n_records": photons, "error": f"{name}: {line} (kept {photons} "
-                        "photons, store incomplete)"})
+            self.event(
+                {
+                    "type": "run",
+                    "run_id": run.id,
+                    "state": "failed",
+                    "n_records": photons,
+                    "error": f"{name}: {line} (kept {photons} photons, store incomplete)",
+                }
+            )
             return
         except BaseException:
             writer.record_event("aborted", "worker error")
@@ -318,15 +364,26 @@ class Worker:
                 writer.record_event("incomplete", {"records_lost": stats.records_lost})
             writer.close(complete=complete)
             err = None if complete else f"{stats.records_lost} records lost (FIFO overrun)"
-            self.event({"type": "run", "run_id": run.id,
-                        "state": "complete" if complete else "failed",
-                        "n_records": photons, "error": err})
+            self.event(
+                {
+                    "type": "run",
+                    "run_id": run.id,
+                    "state": "complete" if complete else "failed",
+                    "n_records": photons,
+                    "error": err,
+                }
+            )
         else:
             writer.record_event("stopped", {"reason": state})
             writer.close(complete=state == "aborted")  # a stopped run is a shorter, whole one
-            self.event({"type": "run", "run_id": run.id,
-                        "state": "aborted" if state == "aborted" else "interrupted",
-                        "n_records": photons})
+            self.event(
+                {
+                    "type": "run",
+                    "run_id": run.id,
+                    "state": "aborted" if state == "aborted" else "interrupted",
+                    "n_records": photons,
+                }
+            )
 
     def _scan(self, run: _Run, path: str, p: dict, resume: bool) -> None:
         from fluxprobe.errors import DeviceError, InputError
@@ -351,65 +408,94 @@ class Worker:
                         raise
                     time.sleep(0.2)
         else:
-            writer = ScanWriter(path, nx, ny, self.tdc.resolution_s, dwell,
-                                pattern=p.get("pattern", "raster"), x_range=x_range,
-                                y_range=y_range, metadata=self._metadata(
-                                    {"settle_s": p.get("settle_time_s", 0.0),
-                                     "position_units": "deg"}))
+            writer = ScanWriter(
+                path,
+                nx,
+                ny,
+                self.tdc.resolution_s,
+                dwell,
+                pattern=p.get("pattern", "raster"),
+                x_range=x_range,
+                y_range=y_range,
+                metadata=self._metadata(
+                    {"settle_s": p.get("settle_time_s", 0.0), "position_units": "deg"}
+                ),
+            )
         pos = grid_positions(nx, ny, p.get("pattern", "raster"), x_range, y_range)
         n = nx * ny
         start = writer.pixels_done
-        self.event({"type": "run", "run_id": run.id, "state": "running",
-                    "pixels_done": start})
+        self.event({"type": "run", "run_id": run.id, "state": "running", "pixels_done": start})
         lost = 0
         i = start
         try:
             for i in range(start, n):
                 if not run.resume.is_set():
-                    self.event({"type": "run", "run_id": run.id, "state": "paused",
-                                "pixels_done": i})
+                    self.event(
+                        {"type": "run", "run_id": run.id, "state": "paused", "pixels_done": i}
+                    )
                     run.resume.wait()
                     if not run.halted():
-                        self.event({"type": "run", "run_id": run.id, "state": "running",
-                                    "pixels_done": i})
+                        self.event(
+                            {"type": "run", "run_id": run.id, "state": "running", "pixels_done": i}
+                        )
                 halted = run.halted()
                 if halted:
                     writer.record_event(halted, {"pixel": i})
                     writer.close(complete=False)
-                    self.event({"type": "run", "run_id": run.id, "state": halted,
-                                "pixels_done": i})
+                    self.event({"type": "run", "run_id": run.id, "state": halted, "pixels_done": i})
                     return
                 x, y = float(pos[i, 0]), float(pos[i, 1])
                 self._move(x, y, float(p.get("settle_time_s", 0.0)))
                 events, stats = self.tdc.acquire(dwell)
-                ticks = events.ticks[events.channels == 1] if self.simulated_tdc \
-                    else events.ticks
+                ticks = events.ticks[events.channels == 1] if self.simulated_tdc else events.ticks
                 if not stats.complete:
                     lost += stats.records_lost
-                    writer.record_event("fifo_overrun", {"pixel": i,
-                                                         "records_lost": stats.records_lost})
+                    writer.record_event(
+                        "fifo_overrun", {"pixel": i, "records_lost": stats.records_lost}
+                    )
                 writer.write_pixel(i, ticks, position=(x, y))
-                self.event({"type": "pixel", "run_id": run.id, "index": i,
-                            "count": int(ticks.size), "pixels_done": i + 1, "n_pixels": n})
-                self.event({"type": "rate", "run_id": run.id,
-                            "channels_cps": {"1": ticks.size / dwell}})
+                self.event(
+                    {
+                        "type": "pixel",
+                        "run_id": run.id,
+                        "index": i,
+                        "count": int(ticks.size),
+                        "pixels_done": i + 1,
+                        "n_pixels": n,
+                    }
+                )
+                self.event(
+                    {"type": "rate", "run_id": run.id, "channels_cps": {"1": ticks.size / dwell}}
+                )
         except DeviceError as exc:
             writer.record_event("device_error", {"pixel": i, "detail": str(exc)})
             done = writer.pixels_done
             writer.close(complete=False)
             name, line = _err(exc)
-            self.event({"type": "run", "run_id": run.id, "state": "failed",
-                        "pixels_done": done, "error": f"{name} at pixel {i}: {line} "
-                        "(resume continues from there)"})
+            self.event(
+                {
+                    "type": "run",
+                    "run_id": run.id,
+                    "state": "failed",
+                    "pixels_done": done,
+                    "error": f"{name} at pixel {i}: {line} (resume continues from there)",
+                }
+            )
             return
         except BaseException:
             writer.record_event("aborted", {"pixel": i})
             writer.close(complete=False)
             raise
         writer.close(complete=lost == 0)
-        self.event({"type": "run", "run_id": run.id,
-                    "state": "complete" if lost == 0 else "failed", "pixels_done": n,
-                    "error": None if lost == 0 else f"{lost} records lost (FIFO overrun)"})
+        self.event(
+            {
+                "type": "run",
+                "run_id": run.id,
+                "state": "complete" if lost == 0 else "failed",
+                "pixels_done": n,
+                "error": None if lost == 0 else f"{lost} records lost (FIFO overrun)",
+            }
+        )
 
     # --- main loop ---------------------------------------------------------------------
     def serve(self) -> None:

@@ -68,22 +68,31 @@ class DeviceManager:
         ctx = mp.get_context("spawn")
         parent, child = ctx.Pipe()
         s = self.settings
-        config = {"tdc": s.tdc, "galvo": s.galvo, "tdc_settings": s.tdc_settings,
-                  "lab_scene": s.lab_scene, "sim_paced": s.sim_paced,
-                  "flush_interval_s": s.flush_interval_s, "parent_pid": os.getpid(),
-                  "log_level": "WARNING"}
-        self.proc = ctx.Process(target=device_worker.main, args=(child, config),
-                                name="fluxprobe-devices", daemon=True)
+        config = {
+            "tdc": s.tdc,
+            "galvo": s.galvo,
+            "tdc_settings": s.tdc_settings,
+            "lab_scene": s.lab_scene,
+            "sim_paced": s.sim_paced,
+            "flush_interval_s": s.flush_interval_s,
+            "parent_pid": os.getpid(),
+            "log_level": "WARNING",
+        }
+        self.proc = ctx.Process(
+            target=device_worker.main, args=(child, config), name="fluxprobe-devices", daemon=True
+        )
         self.state = "starting"
         self._ready = Future()
         self.proc.start()
         child.close()
         self.conn = parent
-        threading.Thread(target=self._reader, args=(parent, self.proc), daemon=True,
-                         name="device-reader").start()
+        threading.Thread(
+            target=self._reader, args=(parent, self.proc), daemon=True, name="device-reader"
+        ).start()
         try:
-            info = await asyncio.wait_for(asyncio.wrap_future(self._ready),
-                                          s.device_start_timeout_s)
+            info = await asyncio.wait_for(
+                asyncio.wrap_future(self._ready), s.device_start_timeout_s
+            )
         except asyncio.TimeoutError:
             self.last_error = f"device worker did not start in {s.device_start_timeout_s:g} s"
             log.error(self.last_error)
@@ -95,8 +104,12 @@ class DeviceManager:
             return
         self.info = info
         self.state = "ready"
-        log.info("device worker pid %d ready: tdc %s, galvo %s", info["pid"],
-                 info["tdc"].get("kind"), info["galvo"].get("kind"))
+        log.info(
+            "device worker pid %d ready: tdc %s, galvo %s",
+            info["pid"],
+            info["tdc"].get("kind"),
+            info["galvo"].get("kind"),
+        )
 
     async def stop(self) -> None:
         self._stopping = True
@@ -151,12 +164,12 @@ class DeviceManager:
         with self._lock:
             pending, self._pending = self._pending, {}
         if self._ready is not None and not self._ready.done():
-            self._ready.set_exception(perr.DeviceError(
-                f"device worker exited with code {code} while starting"))
+            self._ready.set_exception(
+                perr.DeviceError(f"device worker exited with code {code} while starting")
+            )
         for fut in pending.values():
             if not fut.done():
-                fut.set_exception(perr.DeviceDisconnected(
-                    f"device worker died (exit code {code})"))
+                fut.set_exception(perr.DeviceDisconnected(f"device worker died (exit code {code})"))
         if self._stopping or proc is not self.proc:
             return
         was = self.state
@@ -167,8 +180,14 @@ class DeviceManager:
             self.last_error = f"device worker crashed (exit code {code})"
             log.error("%s; the API and the queue keep running", self.last_error)
         self.state = "crashed"
-        self._emit({"type": "worker_crashed", "exitcode": code, "crashes": self.crashes,
-                    "restart": self.settings.device_restart_after_crash and was != "starting"})
+        self._emit(
+            {
+                "type": "worker_crashed",
+                "exitcode": code,
+                "crashes": self.crashes,
+                "restart": self.settings.device_restart_after_crash and was != "starting",
+            }
+        )
 
     async def restart(self) -> None:
         log.info("restarting the device worker")
@@ -196,12 +215,18 @@ class DeviceManager:
         except asyncio.TimeoutError:
             with self._lock:
                 self._pending.pop(req_id, None)
-            raise perr.DeviceTimeout(f"device worker did not answer {command!r} in "
-                                     f"{timeout:g} s") from None
+            raise perr.DeviceTimeout(
+                f"device worker did not answer {command!r} in {timeout:g} s"
+            ) from None
 
     def public(self) -> dict:
         """The worker part of ``/health`` and ``/devices``."""
         alive = self.proc is not None and self.proc.is_alive()
-        return {"state": self.state, "pid": self.proc.pid if alive else None,
-                "exitcode": self.exitcode, "crashes": self.crashes,
-                "last_error": self.last_error, "last_crash_utc": self.last_crash_utc}
+        return {
+            "state": self.state,
+            "pid": self.proc.pid if alive else None,
+            "exitcode": self.exitcode,
+            "crashes": self.crashes,
+            "last_error": self.last_error,
+            "last_crash_utc": self.last_crash_utc,
+        }

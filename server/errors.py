@@ -77,18 +77,30 @@ def install_handlers(app: FastAPI) -> None:
         for e in exc.errors():
             loc = ".".join(str(p) for p in e.get("loc", ()) if p != "body")
             parts.append(f"{loc}: {e.get('msg')}" if loc else str(e.get("msg")))
-        return JSONResponse({"detail": "invalid request: " + "; ".join(parts),
-                             "error": "InputError"}, status_code=422)
+        return JSONResponse(
+            {"detail": "invalid request: " + "; ".join(parts), "error": "InputError"},
+            status_code=422,
+        )
 
     @app.exception_handler(StarletteHTTPException)
     async def _http(request: Request, exc: StarletteHTTPException):
-        name = {401: "AuthenticationError", 403: "PermissionDenied", 404: "NotFound",
-                405: "ApiError", 409: "Conflict"}.get(exc.status_code, "ApiError")
-        return JSONResponse({"detail": str(exc.detail), "error": name},
-                            status_code=exc.status_code, headers=getattr(exc, "headers", None))
+        name = {
+            401: "AuthenticationError",
+            403: "PermissionDenied",
+            404: "NotFound",
+            405: "ApiError",
+            409: "Conflict",
+        }.get(exc.status_code, "ApiError")
+        return JSONResponse(
+            {"detail": str(exc.detail), "error": name},
+            status_code=exc.status_code,
+            headers=getattr(exc, "headers", None),
+        )
 
     @app.exception_handler(Exception)
     async def _other(request: Request, exc: Exception):
         log.exception("unhandled error in %s %s", request.method, request.url.path)
-        return JSONResponse({"detail": f"internal error ({type(exc).__name__})",
-                             "error": "ServerError"}, status_code=500)
+        return JSONResponse(
+            {"detail": f"internal error ({type(exc).__name__})", "error": "ServerError"},
+            status_code=500,
+        )

@@ -93,11 +93,14 @@ def estimate(settings: Settings, ds: dict, body: dict) -> dict:
     nyq = 1 / (2 * q)
     if fmax:
         if fmax > nyq:
-            raise AliasingError(f"fmax_hz {fmax:.6g} Hz exceeds the Nyquist limit 1/(2Q) = "
-                                f"{nyq:.6g} Hz (Proposition 2)")
+            raise AliasingError(
+                f"fmax_hz {fmax:.6g} Hz exceeds the Nyquist limit 1/(2Q) = "
+                f"{nyq:.6g} Hz (Proposition 2)"
+            )
         if body.get("dead_time_s"):
-            raise InputError("dead_time_s needs explicit bands (an adaptive plan's stages "
-                             "are not compensated)")
+            raise InputError(
+                "dead_time_s needs explicit bands (an adaptive plan's stages are not compensated)"
+            )
         # adaptive plan (probing.adaptive): coarse pass ≤ 2e8, low band ≤ 5e7 (≤ 2 % of
         # the axis), refinement and combs ~1e7 — never more than the exhaustive count
         exhaustive = fmax * w / float(DEFAULT_STEP_FACTOR)
@@ -116,8 +119,10 @@ def estimate(settings: Settings, ds: dict, body: dict) -> dict:
             if not 0 <= spec.fmin_hz <= spec.fmax_hz:
                 raise InputError(f"band {text!r}: need 0 <= FMIN <= FMAX")
             if spec.fmax_hz > nyq:
-                raise AliasingError(f"band {text!r}: FMAX {spec.fmax_hz:.6g} Hz exceeds the "
-                                    f"Nyquist limit 1/(2Q) = {nyq:.6g} Hz (Proposition 2)")
+                raise AliasingError(
+                    f"band {text!r}: FMAX {spec.fmax_hz:.6g} Hz exceeds the "
+                    f"Nyquist limit 1/(2Q) = {nyq:.6g} Hz (Proposition 2)"
+                )
             step = spec.step_hz or float(DEFAULT_STEP_FACTOR) / win
             per += int((spec.fmax_hz - spec.fmin_hz) // step) + 1
     if ds["kind"] == "scan":
@@ -139,17 +144,26 @@ def estimate(settings: Settings, ds: dict, body: dict) -> dict:
     if freqs:
         runtime = photons * per / settings.estimate_rate_photon_freq_per_s
     else:
-        runtime = n / settings.estimate_rate_freq_per_s \
-            + photons * len(bands) / 1e7
-    est = {"n_frequencies": int(n), "n_pixels": int(n_pix), "n_photons": photons,
-           "runtime_s": float(runtime)}
+        runtime = n / settings.estimate_rate_freq_per_s + photons * len(bands) / 1e7
+    est = {
+        "n_frequencies": int(n),
+        "n_pixels": int(n_pix),
+        "n_photons": photons,
+        "runtime_s": float(runtime),
+    }
     if n > settings.max_frequencies:
-        raise LimitExceeded(f"job needs {n:.3g} frequencies ({n_pix} pixel(s) x {per:.3g}), "
-                            f"more than the limit of {settings.max_frequencies:.3g}; "
-                            f"estimated {runtime:.3g} s", estimate=est)
+        raise LimitExceeded(
+            f"job needs {n:.3g} frequencies ({n_pix} pixel(s) x {per:.3g}), "
+            f"more than the limit of {settings.max_frequencies:.3g}; "
+            f"estimated {runtime:.3g} s",
+            estimate=est,
+        )
     if runtime > settings.max_runtime_s:
-        raise LimitExceeded(f"job would run an estimated {runtime:.3g} s, more than the limit "
-                            f"of {settings.max_runtime_s:.3g} s", estimate=est)
+        raise LimitExceeded(
+            f"job would run an estimated {runtime:.3g} s, more than the limit "
+            f"of {settings.max_runtime_s:.3g} s",
+            estimate=est,
+        )
     return est
 
 
@@ -165,22 +179,35 @@ class JobQueue:
 
     def recover(self) -> int:
         """Queue again the jobs that were running when the daemon stopped."""
-        return self.db.execute("UPDATE jobs SET state = 'queued', progress = 0, "
-                               "started_utc = NULL WHERE state = 'running'")
+        return self.db.execute(
+            "UPDATE jobs SET state = 'queued', progress = 0, "
+            "started_utc = NULL WHERE state = 'running'"
+        )
 
     def create(self, user: User, body: dict) -> dict:
         ds_row = self.datasets.row(body["dataset_id"])
         ds = self.datasets.public(ds_row)
         est = estimate(self.settings, ds, body)
-        row = {"id": new_id("job"), "kind": body.get("kind", "probe"), "state": "queued",
-               "user": user.name, "user_id": user.id, "priority": int(body.get("priority", 0)),
-               "dataset_id": ds_row["id"], "params_json": json.dumps(body),
-               "estimate_json": json.dumps(est), "seq": self.db.next_seq("jobs"),
-               "created_utc": utc_now()}
-        self.db.execute("INSERT INTO jobs(id, kind, state, user, user_id, priority, dataset_id, "
-                        "params_json, estimate_json, seq, created_utc) VALUES (:id, :kind, "
-                        ":state, :user, :user_id, :priority, :dataset_id, :params_json, "
-                        ":estimate_json, :seq, :created_utc)", row)
+        row = {
+            "id": new_id("job"),
+            "kind": body.get("kind", "probe"),
+            "state": "queued",
+            "user": user.name,
+            "user_id": user.id,
+            "priority": int(body.get("priority", 0)),
+            "dataset_id": ds_row["id"],
+            "params_json": json.dumps(body),
+            "estimate_json": json.dumps(est),
+            "seq": self.db.next_seq("jobs"),
+            "created_utc": utc_now(),
+        }
+        self.db.execute(
+            "INSERT INTO jobs(id, kind, state, user, user_id, priority, dataset_id, "
+            "params_json, estimate_json, seq, created_utc) VALUES (:id, :kind, "
+            ":state, :user, :user_id, :priority, :dataset_id, :params_json, "
+            ":estimate_json, :seq, :created_utc)",
+            row,
+        )
         return self.row(row["id"])
 
     def row(self, job_id: str) -> dict:
@@ -190,13 +217,16 @@ class JobQueue:
         return r
 
     def _last_served(self) -> dict[str, int]:
-        rows = self.db.all("SELECT user_id, MAX(start_seq) AS s FROM jobs "
-                           "WHERE start_seq IS NOT NULL GROUP BY user_id")
+        rows = self.db.all(
+            "SELECT user_id, MAX(start_seq) AS s FROM jobs "
+            "WHERE start_seq IS NOT NULL GROUP BY user_id"
+        )
         return {r["user_id"]: int(r["s"]) for r in rows}
 
     def ordered(self) -> list[dict]:
-        return fair_order(self.db.all("SELECT * FROM jobs WHERE state = 'queued'"),
-                          self._last_served())
+        return fair_order(
+            self.db.all("SELECT * FROM jobs WHERE state = 'queued'"), self._last_served()
+        )
 
     def next(self) -> dict | None:
         order = self.ordered()
@@ -205,37 +235,64 @@ class JobQueue:
     def mark_started(self, job_id: str) -> None:
         seq = int(self.db.get_meta("start_seq", 0)) + 1
         self.db.set_meta("start_seq", seq)
-        self.db.execute("UPDATE jobs SET state = 'running', started_utc = ?, start_seq = ?, "
-                        "progress = 0 WHERE id = ?", (utc_now(), seq, job_id))
+        self.db.execute(
+            "UPDATE jobs SET state = 'running', started_utc = ?, start_seq = ?, "
+            "progress = 0 WHERE id = ?",
+            (utc_now(), seq, job_id),
+        )
 
-    def finish(self, job_id: str, state: str, *, error: str | None = None,
-               result_store: str | None = None) -> None:
-        self.db.execute("UPDATE jobs SET state = ?, error = ?, result_store = ?, "
-                        "finished_utc = ?, progress = CASE WHEN ? = 'done' THEN 1 ELSE "
-                        "progress END WHERE id = ?",
-                        (state, error, result_store, utc_now(), state, job_id))
+    def finish(
+        self, job_id: str, state: str, *, error: str | None = None, result_store: str | None = None
+    ) -> None:
+        self.db.execute(
+            "UPDATE jobs SET state = ?, error = ?, result_store = ?, "
+            "finished_utc = ?, progress = CASE WHEN ? = 'done' THEN 1 ELSE "
+            "progress END WHERE id = ?",
+            (state, error, result_store, utc_now(), state, job_id),
+        )
 
     def set_progress(self, job_id: str, progress: float) -> None:
-        self.db.execute("UPDATE jobs SET progress = ? WHERE id = ? AND state = 'running'",
-                        (float(progress), job_id))
+        self.db.execute(
+            "UPDATE jobs SET progress = ? WHERE id = ? AND state = 'running'",
+            (float(progress), job_id),
+        )
 
     def cancel_queued(self, r: dict, user: User) -> bool:
         if r["user_id"] != user.id and user.role != "admin":
             raise PermissionDenied(f"job {r['id']} belongs to {r['user']!r}")
         if r["state"] in FINAL:
             raise Conflict(f"job {r['id']} is already {r['state']}")
-        n = self.db.execute("UPDATE jobs SET state = 'cancelled', finished_utc = ? "
-                            "WHERE id = ? AND state = 'queued'", (utc_now(), r["id"]))
+        n = self.db.execute(
+            "UPDATE jobs SET state = 'cancelled', finished_utc = ? "
+            "WHERE id = ? AND state = 'queued'",
+            (utc_now(), r["id"]),
+        )
         return n > 0
 
     def busy_datasets(self) -> set[str]:
-        return {r["dataset_id"] for r in
-                self.db.all("SELECT dataset_id FROM jobs WHERE state IN ('queued', 'running')")}
+        return {
+            r["dataset_id"]
+            for r in self.db.all("SELECT dataset_id FROM jobs WHERE state IN ('queued', 'running')")
+        }
 
     def public(self, r: dict, *, with_result: bool = False) -> dict:
-        out = {k: r[k] for k in ("id", "kind", "state", "progress", "user", "priority",
-                                 "dataset_id", "created_utc", "started_utc", "finished_utc",
-                                 "error", "result_store")}
+        out = {
+            k: r[k]
+            for k in (
+                "id",
+                "kind",
+                "state",
+                "progress",
+                "user",
+                "priority",
+                "dataset_id",
+                "created_utc",
+                "started_utc",
+                "finished_utc",
+                "error",
+                "result_store",
+            )
+        }
         out["estimate"] = loads(r["estimate_json"])
         if r["result_store"]:
             out["result_store"] = Path(r["result_store"]).name
@@ -248,8 +305,11 @@ class JobQueue:
         return out
 
     def history(self, limit: int) -> list[dict]:
-        rows = self.db.all("SELECT * FROM jobs WHERE state IN ('done', 'failed', 'cancelled') "
-                           "ORDER BY finished_utc DESC LIMIT ?", (int(limit),))
+        rows = self.db.all(
+            "SELECT * FROM jobs WHERE state IN ('done', 'failed', 'cancelled') "
+            "ORDER BY finished_utc DESC LIMIT ?",
+            (int(limit),),
+        )
         return [self.public(r) for r in rows]
 
     @property
@@ -282,9 +342,13 @@ class JobRunner:
             self.client = await Client(s.dask_scheduler_address, asynchronous=True)
         else:
             self.cluster = await LocalCluster(
-                n_workers=s.dask_workers, threads_per_worker=s.dask_threads_per_worker,
-                processes=s.dask_processes, asynchronous=True, dashboard_address=None,
-                local_directory=str(s.data_dir / "dask-scratch"))
+                n_workers=s.dask_workers,
+                threads_per_worker=s.dask_threads_per_worker,
+                processes=s.dask_processes,
+                asynchronous=True,
+                dashboard_address=None,
+                local_directory=str(s.data_dir / "dask-scratch"),
+            )
             self.client = await Client(self.cluster, asynchronous=True)
         n = self.queue.recover()
         if n:
@@ -296,8 +360,9 @@ class JobRunner:
             self._task.cancel()
         for t in list(self.running.values()):
             t.cancel()
-        await asyncio.gather(*(t for t in [self._task, *self.running.values()] if t),
-                             return_exceptions=True)
+        await asyncio.gather(
+            *(t for t in [self._task, *self.running.values()] if t), return_exceptions=True
+        )
         self.queue.recover()  # running → queued: they run again after a restart
         if self.client is not None:
             await self.client.close()
@@ -323,9 +388,18 @@ class JobRunner:
 
     def _publish(self, job_id: str) -> None:
         r = self.queue.row(job_id)
-        self.hub.publish("job", {"type": "job", "id": job_id, "state": r["state"],
-                                 "progress": r["progress"], "user": r["user"],
-                                 "error": r["error"]}, key=f"job:{job_id}")
+        self.hub.publish(
+            "job",
+            {
+                "type": "job",
+                "id": job_id,
+                "state": r["state"],
+                "progress": r["progress"],
+                "user": r["user"],
+                "error": r["error"],
+            },
+            key=f"job:{job_id}",
+        )
 
     async def _loop(self) -> None:
         while True:
@@ -352,18 +426,30 @@ class JobRunner:
             body = loads(r["params_json"])
             est = loads(r["estimate_json"]) or {}
             per = max(1, est.get("n_frequencies", 1) // max(1, est.get("n_pixels", 1)))
-            spec = {"kind": ds["kind"], "path": ds["path"], "bands": body.get("bands"),
-                    "frequencies_hz": body.get("frequencies_hz"), "alpha": body.get("alpha"),
-                    "fmax_hz": body.get("fmax_hz"),
-                    "dead_time_s": body.get("dead_time_s"), "pixels": body.get("pixels"),
-                    "channel": body.get("channel"), "n_per_pixel": per,
-                    "max_frequencies": self.settings.max_frequencies,
-                    "result_dir": str(self.queue.results_dir),
-                    "cancel_file": str(self._signal_file(job_id, "cancel")),
-                    "progress_file": str(self._signal_file(job_id, "progress")),
-                    "provenance": {"job_id": job_id, "user": r["user"], "parameters": body,
-                                   "input": ds["path"], "dataset_id": ds["id"],
-                                   "submitted_utc": r["created_utc"]}}
+            spec = {
+                "kind": ds["kind"],
+                "path": ds["path"],
+                "bands": body.get("bands"),
+                "frequencies_hz": body.get("frequencies_hz"),
+                "alpha": body.get("alpha"),
+                "fmax_hz": body.get("fmax_hz"),
+                "dead_time_s": body.get("dead_time_s"),
+                "pixels": body.get("pixels"),
+                "channel": body.get("channel"),
+                "n_per_pixel": per,
+                "max_frequencies": self.settings.max_frequencies,
+                "result_dir": str(self.queue.results_dir),
+                "cancel_file": str(self._signal_file(job_id, "cancel")),
+                "progress_file": str(self._signal_file(job_id, "progress")),
+                "provenance": {
+                    "job_id": job_id,
+                    "user": r["user"],
+                    "parameters": body,
+                    "input": ds["path"],
+                    "dataset_id": ds["id"],
+                    "submitted_utc": r["created_utc"],
+                },
+            }
             fut = self.client.submit(run_probe_job, job_id, spec, pure=False, key=job_id)
             waiter = asyncio.ensure_future(fut)
             progress = self._signal_file(job_id, "progress")
@@ -380,8 +466,7 @@ class JobRunner:
                     pass
                 if job_id in self._cancel_requested:
                     try:
-                        await asyncio.wait_for(asyncio.shield(waiter),
-                                               self.settings.cancel_grace_s)
+                        await asyncio.wait_for(asyncio.shield(waiter), self.settings.cancel_grace_s)
                     except Exception:
                         pass
                     if not waiter.done():
@@ -389,8 +474,13 @@ class JobRunner:
                         raise Cancelled("job cancelled (stopped waiting for the worker)")
             summary = waiter.result()
             self.queue.finish(job_id, "done", result_store=summary["result_store"])
-            log.info("job %s done: %d pixel(s), %d components in %.2f s", job_id,
-                     summary["n_pixels"], summary["n_components"], summary["runtime_s"])
+            log.info(
+                "job %s done: %d pixel(s), %d components in %.2f s",
+                job_id,
+                summary["n_pixels"],
+                summary["n_components"],
+                summary["runtime_s"],
+            )
         except asyncio.CancelledError:
             if waiter is not None:  # daemon stopping: queued again at start-up
                 waiter.cancel()

@@ -52,16 +52,22 @@ class RunManager:
     # --- lifecycle -----------------------------------------------------------------------
     def recover(self) -> None:
         """After a restart: queue interrupted scans again, fail running acquisitions."""
-        for r in self.db.all("SELECT id, kind, state FROM runs WHERE state IN "
-                             "('running', 'paused', 'interrupted')"):
+        for r in self.db.all(
+            "SELECT id, kind, state FROM runs WHERE state IN ('running', 'paused', 'interrupted')"
+        ):
             if r["kind"] == "scan":
                 self.db.execute("UPDATE runs SET state = 'queued' WHERE id = ?", (r["id"],))
                 log.info("scan %s will resume from its last completed pixel", r["id"])
             else:
-                self.db.execute("UPDATE runs SET state = 'failed', error = ?, finished_utc = ? "
-                                "WHERE id = ?", ("interrupted by a daemon restart; the store "
-                                                 "keeps every photon up to its last flush",
-                                                 utc_now(), r["id"]))
+                self.db.execute(
+                    "UPDATE runs SET state = 'failed', error = ?, finished_utc = ? WHERE id = ?",
+                    (
+                        "interrupted by a daemon restart; the store "
+                        "keeps every photon up to its last flush",
+                        utc_now(),
+                        r["id"],
+                    ),
+                )
 
     def start(self) -> None:
         self.recover()
@@ -72,8 +78,7 @@ class RunManager:
         cur = self.current
         if cur is not None:
             try:
-                await self.devices.call("control", run_id=cur, action="interrupt",
-                                        timeout_s=5)
+                await self.devices.call("control", run_id=cur, action="interrupt", timeout_s=5)
                 ev = self._done.get(cur)
                 if ev is not None:
                     await asyncio.wait_for(ev.wait(), 12)
@@ -94,13 +99,22 @@ class RunManager:
             check_exposure(params["dwell_time_s"], "dwell_time_s")
             if params["nx"] * params["ny"] > 10**6:
                 raise InputError(f"{params['nx']} x {params['ny']} pixels is more than 10^6")
-        row = {"id": new_id("acq" if kind == "acquisition" else "scan"), "kind": kind,
-               "state": "queued", "owner": user.name, "owner_id": user.id,
-               "params_json": json.dumps(params), "seq": self.db.next_seq("runs"),
-               "created_utc": utc_now()}
-        self.db.execute("INSERT INTO runs(id, kind, state, owner, owner_id, params_json, seq, "
-                        "created_utc) VALUES (:id, :kind, :state, :owner, :owner_id, "
-                        ":params_json, :seq, :created_utc)", row)
+        row = {
+            "id": new_id("acq" if kind == "acquisition" else "scan"),
+            "kind": kind,
+            "state": "queued",
+            "owner": user.name,
+            "owner_id": user.id,
+            "params_json": json.dumps(params),
+            "seq": self.db.next_seq("runs"),
+            "created_utc": utc_now(),
+        }
+        self.db.execute(
+            "INSERT INTO runs(id, kind, state, owner, owner_id, params_json, seq, "
+            "created_utc) VALUES (:id, :kind, :state, :owner, :owner_id, "
+            ":params_json, :seq, :created_utc)",
+            row,
+        )
         self._wake.set()
         return self.public(self.row(row["id"], kind))
 
@@ -111,18 +125,33 @@ class RunManager:
         return r
 
     def list(self, kind: str) -> list[dict]:
-        return [self.public(r) for r in
-                self.db.all("SELECT * FROM runs WHERE kind = ? ORDER BY seq", (kind,))]
+        return [
+            self.public(r)
+            for r in self.db.all("SELECT * FROM runs WHERE kind = ? ORDER BY seq", (kind,))
+        ]
 
     def busy_datasets(self) -> set[str]:
-        rows = self.db.all("SELECT dataset_id FROM runs WHERE state IN "
-                           "('queued', 'running', 'paused') AND dataset_id IS NOT NULL")
+        rows = self.db.all(
+            "SELECT dataset_id FROM runs WHERE state IN "
+            "('queued', 'running', 'paused') AND dataset_id IS NOT NULL"
+        )
         return {r["dataset_id"] for r in rows}
 
     def public(self, r: dict) -> dict:
         p = loads(r["params_json"])
-        out = {k: r[k] for k in ("id", "state", "owner", "dataset_id", "error", "created_utc",
-                                 "started_utc", "finished_utc")}
+        out = {
+            k: r[k]
+            for k in (
+                "id",
+                "state",
+                "owner",
+                "dataset_id",
+                "error",
+                "created_utc",
+                "started_utc",
+                "finished_utc",
+            )
+        }
         live = self.live.get(r["id"], {})
         if r["kind"] == "acquisition":
             out["exposure_s"] = p["exposure_s"]
@@ -134,10 +163,17 @@ class RunManager:
         n_pix = p["nx"] * p["ny"]
         counts = self._store_counts(r["dataset_id"]) if r["dataset_id"] else []
         done = len(counts)
-        out.update(nx=p["nx"], ny=p["ny"], n_pixels=n_pix, dwell_time_s=p["dwell_time_s"],
-                   pattern=p.get("pattern", "raster"), pixels_done=done, counts=counts,
-                   progress=done / n_pix,
-                   current_pixel=done if r["state"] == "running" and done < n_pix else None)
+        out.update(
+            nx=p["nx"],
+            ny=p["ny"],
+            n_pixels=n_pix,
+            dwell_time_s=p["dwell_time_s"],
+            pattern=p.get("pattern", "raster"),
+            pixels_done=done,
+            counts=counts,
+            progress=done / n_pix,
+            current_pixel=done if r["state"] == "running" and done < n_pix else None,
+        )
         return out
 
     def _store_records(self, ds_id: str) -> int:
@@ -176,16 +212,26 @@ class RunManager:
             if state == "paused" and self.current == run_id:
                 await self.devices.call("control", run_id=run_id, action="resume")
             elif state in ("failed", "interrupted", "paused") and kind == "scan":
-                self.db.execute("UPDATE runs SET state = 'queued', error = NULL, "
-                                "finished_utc = NULL WHERE id = ?", (run_id,))
+                self.db.execute(
+                    "UPDATE runs SET state = 'queued', error = NULL, "
+                    "finished_utc = NULL WHERE id = ?",
+                    (run_id,),
+                )
                 self._wake.set()
             else:
                 raise Conflict(f"{kind} {run_id} is {state}; nothing to resume")
         return self.public(self.row(run_id))
 
     # --- the hardware loop ---------------------------------------------------------------
-    def _set(self, run_id: str, state: str, *, error: str | None = None,
-             finished: bool = False, started: bool = False) -> None:
+    def _set(
+        self,
+        run_id: str,
+        state: str,
+        *,
+        error: str | None = None,
+        finished: bool = False,
+        started: bool = False,
+    ) -> None:
         sets, vals = ["state = ?"], [state]
         if error is not None or state in ("running", "complete"):
             sets.append("error = ?")
@@ -198,8 +244,11 @@ class RunManager:
             vals.append(utc_now())
         self.db.execute(f"UPDATE runs SET {', '.join(sets)} WHERE id = ?", (*vals, run_id))
         r = self.row(run_id)
-        self.hub.publish("run", {"type": "run", "id": run_id, "kind": r["kind"],
-                                 "state": state, "error": error}, key=None)
+        self.hub.publish(
+            "run",
+            {"type": "run", "id": run_id, "kind": r["kind"], "state": state, "error": error},
+            key=None,
+        )
 
     async def _loop(self) -> None:
         while not self._stopping:
@@ -219,8 +268,7 @@ class RunManager:
                 raise
             except Exception as exc:  # never let one run stop the hardware queue
                 log.exception("run %s", r["id"])
-                self._set(r["id"], "failed", error=f"{type(exc).__name__}: {exc}",
-                          finished=True)
+                self._set(r["id"], "failed", error=f"{type(exc).__name__}: {exc}", finished=True)
             finally:
                 self.current = None
             self._wake.set()
@@ -247,12 +295,18 @@ class RunManager:
         self._set(run_id, "running", started=True)
         try:
             if kind == "acquisition":
-                await self.devices.call("acquire", run_id=run_id, path=ds["path"],
-                                        exposure_s=p["exposure_s"], channels=p.get("channels"),
-                                        position_deg=p.get("position_deg"))
+                await self.devices.call(
+                    "acquire",
+                    run_id=run_id,
+                    path=ds["path"],
+                    exposure_s=p["exposure_s"],
+                    channels=p.get("channels"),
+                    position_deg=p.get("position_deg"),
+                )
             else:
-                await self.devices.call("scan", run_id=run_id, path=ds["path"], params=p,
-                                        resume=resume)
+                await self.devices.call(
+                    "scan", run_id=run_id, path=ds["path"], params=p, resume=resume
+                )
         except Exception as exc:
             self._set(run_id, "failed", error=f"{type(exc).__name__}: {exc}", finished=True)
             return
@@ -268,14 +322,18 @@ class RunManager:
             return
         run_id = ev.get("run_id")
         if t == "rate":
-            self.hub.publish("rate", {"type": "rate", "run_id": run_id,
-                                      "channels_cps": ev["channels_cps"]}, key="rate")
+            self.hub.publish(
+                "rate",
+                {"type": "rate", "run_id": run_id, "channels_cps": ev["channels_cps"]},
+                key="rate",
+            )
             return
         live = self.live.get(run_id)
         if t == "progress" and live is not None:
             live["n_records"] = ev["n_records"]
-            self.hub.publish("acquisition", {"type": "acquisition_progress", **ev},
-                             key=f"acq:{run_id}")
+            self.hub.publish(
+                "acquisition", {"type": "acquisition_progress", **ev}, key=f"acq:{run_id}"
+            )
         elif t == "pixel" and live is not None:
             live["preview"][ev["index"]] = ev["count"]
             self.hub.publish("scan", self._scan_message(run_id, ev), key=f"scan:{run_id}")
@@ -303,22 +361,31 @@ class RunManager:
         ix, iy = scan_order(nx, ny, p.get("pattern", "raster"))
         for i, c in self.live[run_id]["preview"].items():
             grid[int(iy[i]) // fy][int(ix[i]) // fx] += c
-        return {"type": "scan_progress", "id": run_id, "pixels_done": ev["pixels_done"],
-                "n_pixels": ev["n_pixels"], "current_pixel": ev["index"] + 1,
-                "preview": {"nx": px, "ny": py, "counts": grid}}
+        return {
+            "type": "scan_progress",
+            "id": run_id,
+            "pixels_done": ev["pixels_done"],
+            "n_pixels": ev["n_pixels"],
+            "current_pixel": ev["index"] + 1,
+            "preview": {"nx": px, "ny": py, "counts": grid},
+        }
 
     def _worker_crashed(self, ev: dict) -> None:
         cur = self.current
         msg = f"device worker crashed (exit code {ev.get('exitcode')})"
         if cur is not None:
             r = self.row(cur)
-            hint = f"; POST /scans/{cur}/resume continues from the last completed pixel" \
-                 if r["kind"] == "scan" else ""
+            hint = (
+                f"; POST /scans/{cur}/resume continues from the last completed pixel"
+                if r["kind"] == "scan"
+                else ""
+            )
             self._set(cur, "failed", error=msg + hint, finished=True)
             if cur in self._done:
                 self._done[cur].set()
-        self.hub.publish("devices", {"type": "devices", "state": "crashed", "detail": msg},
-                         key=None)
+        self.hub.publish(
+            "devices", {"type": "devices", "state": "crashed", "detail": msg}, key=None
+        )
         if ev.get("restart") and not self._stopping:
             asyncio.get_running_loop().create_task(self._restart())
 
@@ -327,7 +394,5 @@ class RunManager:
             await self.devices.restart()
         except Exception as exc:
             log.error("device worker restart failed: %s", exc)
-        self.hub.publish("devices", {"type": "devices", "state": self.devices.state},
-                         key=None)
+        self.hub.publish("devices", {"type": "devices", "state": self.devices.state}, key=None)
         self._wake.set()
-

@@ -104,14 +104,14 @@ def load_settings(config_file: str | Path | None = None, **overrides: Any) -> Se
 
     class _Settings(Settings):
         @classmethod
-        def settings_customise_sources(cls, settings_cls, init_settings, env_settings,
-                                       dotenv_settings, file_secret_settings):
+        def settings_customise_sources(
+            cls, settings_cls, init_settings, env_settings, dotenv_settings, file_secret_settings
+        ):
             return (init_settings, env_settings, _FileSource(settings_cls, data))
 
     try:
         s = _Settings(**overrides)
     except ValidationError as exc:
-        errs = "; ".join(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}"
-                         for e in exc.errors())
+        errs = "; ".join(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in exc.errors())
         raise InputError(f"invalid settings: {errs}") from None
     return Settings.model_construct(**s.model_dump())

@@ -65,19 +65,27 @@ def _probe_stream(stream, spec: dict, sig: _Signals, base: int, total: int) -> d
     elif spec.get("fmax_hz"):
         from fluxprobe.probing.adaptive import adaptive_fluxrec
 
-        res = adaptive_fluxrec(stream, float(spec["fmax_hz"]), alpha=spec.get("alpha"),
-                               progress=lambda d, t: sig.report(base + d, total),
-                               should_stop=sig.should_stop)
+        res = adaptive_fluxrec(
+            stream,
+            float(spec["fmax_hz"]),
+            alpha=spec.get("alpha"),
+            progress=lambda d, t: sig.report(base + d, total),
+            should_stop=sig.should_stop,
+        )
         out = res.to_dict()
         out["adaptive"] = res.engine["adaptive"]
     else:
         from fluxprobe.probing.plan import parse_band
         from fluxprobe.probing.scan import fluxrec
 
-        res = fluxrec(stream, [parse_band(b) for b in spec["bands"]], alpha=spec.get("alpha"),
-                      max_frequencies=spec.get("max_frequencies"),
-                      progress=lambda d, t: sig.report(base + d, total),
-                      should_stop=sig.should_stop)
+        res = fluxrec(
+            stream,
+            [parse_band(b) for b in spec["bands"]],
+            alpha=spec.get("alpha"),
+            max_frequencies=spec.get("max_frequencies"),
+            progress=lambda d, t: sig.report(base + d, total),
+            should_stop=sig.should_stop,
+        )
         out = res.to_dict()
     dead = spec.get("dead_time_s")
     if dead and out["components"]:
@@ -138,18 +146,26 @@ def run_probe_job(job_id: str, spec: dict) -> dict:
         answer = {**geometry, "pixels": [int(i) for i in pixels], "results": results}
     full = len(results) == geometry.get("nx", 0) * geometry.get("ny", 0)
     store = out_dir / f"{job_id}.zarr"
-    prov = {**spec.get("provenance", {}), "engine": results[0].get("engine") if results else {},
-            "method": results[0].get("method") if results else None}
-    write_results(store, [_for_store(r) for r in results], prov,
-                  **(geometry if full else {}), overwrite=True)
+    prov = {
+        **spec.get("provenance", {}),
+        "engine": results[0].get("engine") if results else {},
+        "method": results[0].get("method") if results else None,
+    }
+    write_results(
+        store, [_for_store(r) for r in results], prov, **(geometry if full else {}), overwrite=True
+    )
     js = out_dir / f"{job_id}.json"
     tmp = js.with_name(js.name + ".tmp")
     tmp.write_text(json.dumps(answer, allow_nan=False))
     os.replace(tmp, js)
     sig.report(1, 1, force=True)
-    return {"result_store": str(store), "result_json": str(js), "n_pixels": len(results),
-            "n_components": sum(len(r["components"]) for r in results),
-            "runtime_s": time.perf_counter() - t0}
+    return {
+        "result_store": str(store),
+        "result_json": str(js),
+        "n_pixels": len(results),
+        "n_components": sum(len(r["components"]) for r in results),
+        "runtime_s": time.perf_counter() - t0,
+    }
 
 
 def _for_store(r: dict) -> dict:

@@ -75,9 +75,15 @@ class Hub:
     async def serve(self, ws: WebSocket, user) -> None:
         feed = _Feed(self.buffer)
         self.feeds.add(feed)
-        await ws.send_json({"type": "hello", "user": user.name, "role": user.role,
-                            "topics": sorted(feed.topics),
-                            "max_rate_hz": 1.0 / self.interval_s})
+        await ws.send_json(
+            {
+                "type": "hello",
+                "user": user.name,
+                "role": user.role,
+                "topics": sorted(feed.topics),
+                "max_rate_hz": 1.0 / self.interval_s,
+            }
+        )
 
         async def receive() -> None:
             while True:

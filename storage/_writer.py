@@ -66,8 +66,7 @@ def new_store(path: Path, *, overwrite: bool) -> zarr.Group:
     path = Path(path)
     if path.exists():
         if not overwrite:
-            raise StorageError(f"store {path}: already exists (resume it, or pass "
-                               "overwrite=True)")
+            raise StorageError(f"store {path}: already exists (resume it, or pass overwrite=True)")
         if path.is_dir():
             shutil.rmtree(path)
         else:
@@ -88,8 +87,14 @@ class StoreWriter:
 
     kind = ""
 
-    def _start(self, root: Path, group: zarr.Group, flush_interval_s: float, durable: bool,
-               lock: WriterLock) -> None:
+    def _start(
+        self,
+        root: Path,
+        group: zarr.Group,
+        flush_interval_s: float,
+        durable: bool,
+        lock: WriterLock,
+    ) -> None:
         self.path = Path(root)
         self._group = group
         self._interval = check_interval(flush_interval_s)
@@ -104,8 +109,9 @@ class StoreWriter:
         self._n_flushes = 0
         self._flush_seconds = 0.0
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._autoflush, name=f"flush:{root.name}",
-                                        daemon=True)
+        self._thread = threading.Thread(
+            target=self._autoflush, name=f"flush:{root.name}", daemon=True
+        )
         self._thread.start()
 
     @staticmethod
@@ -122,13 +128,14 @@ class StoreWriter:
         try:
             n = remove_partials(path)
             if n:
-                log.info("store %s: removed %d temporary files of an interrupted write",
-                         path, n)
+                log.info("store %s: removed %d temporary files of an interrupted write", path, n)
             group = open_root(path, mode="r+", kind=kind)
             version = group.attrs.get("format_version")
             if version != FORMAT_VERSION:
-                raise StorageError(f"store {path}: format_version {version!r} cannot be "
-                                   f"resumed (this software writes {FORMAT_VERSION})")
+                raise StorageError(
+                    f"store {path}: format_version {version!r} cannot be "
+                    f"resumed (this software writes {FORMAT_VERSION})"
+                )
         except BaseException:
             lock.release()
             raise
@@ -203,14 +210,15 @@ class StoreWriter:
                 if self._error is None:
                     self._flush_locked()
                     self._trim()
-                    self._commit({"complete": self._complete_value(complete),
-                                  "utc_end": utc_now()})
+                    self._commit({"complete": self._complete_value(complete), "utc_end": utc_now()})
             finally:
                 self._closed = True
                 self._lock_file.release()
         if self._error is not None:
-            raise StorageError(f"store {self.path}: an earlier flush failed, the store "
-                               f"holds data up to the last good flush: {self._error}")
+            raise StorageError(
+                f"store {self.path}: an earlier flush failed, the store "
+                f"holds data up to the last good flush: {self._error}"
+            )
 
     def _complete_value(self, complete: bool) -> bool:
         return bool(complete)
@@ -250,8 +258,9 @@ class StoreWriter:
         try:
             self._group.attrs.update(attrs)
         except Exception as exc:
-            raise StorageError(f"store {self.path}: committing attributes failed: "
-                               f"{type(exc).__name__}: {exc}") from None
+            raise StorageError(
+                f"store {self.path}: committing attributes failed: {type(exc).__name__}: {exc}"
+            ) from None
         if self._durable:
             fsync_path(self.path / "zarr.json")
             fsync_path(self.path)
@@ -296,5 +305,6 @@ def exact_from_attrs(attrs: Mapping, path: Path) -> Fraction:
             return exact_resolution(Fraction(str(text)))
         return exact_resolution(float(attrs["resolution_s"]))
     except (KeyError, ValueError, ZeroDivisionError, TypeError):
-        raise StorageError(f"store {path}: attribute 'resolution_s' is missing or invalid") \
-            from None
+        raise StorageError(
+            f"store {path}: attribute 'resolution_s' is missing or invalid"
+        ) from None

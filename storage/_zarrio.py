@@ -171,8 +171,16 @@ def _compressor(dtype: np.dtype) -> BloscCodec:
     return BloscCodec(cname="zstd", clevel=3, shuffle=shuffle)
 
 
-def create_array(group: zarr.Group, name: str, *, shape, chunks, dtype, fill_value,
-                 attributes: Mapping | None = None) -> zarr.Array:
+def create_array(
+    group: zarr.Group,
+    name: str,
+    *,
+    shape,
+    chunks,
+    dtype,
+    fill_value,
+    attributes: Mapping | None = None,
+) -> zarr.Array:
     """Create one array of the store with the format's codecs and chunk key encoding."""
     return group.create_array(
         name,
@@ -194,11 +202,16 @@ def open_root(path: Path, *, mode: str, kind: str | None = None) -> zarr.Group:
     if not path.is_dir() or not (path / "zarr.json").is_file():
         raise StorageError(f"{path}: not a Zarr v3 store (no zarr.json)")
     try:
-        group = zarr.open_group(store=zarr.storage.LocalStore(path, read_only=(mode == "r")),
-                                mode=mode, zarr_format=3, use_consolidated=False)
+        group = zarr.open_group(
+            store=zarr.storage.LocalStore(path, read_only=(mode == "r")),
+            mode=mode,
+            zarr_format=3,
+            use_consolidated=False,
+        )
     except Exception as exc:  # zarr raises many types for a damaged store
-        raise StorageError(f"store {path}: cannot open the root group: {_first_line(exc)}") \
-            from None
+        raise StorageError(
+            f"store {path}: cannot open the root group: {_first_line(exc)}"
+        ) from None
     if kind is not None:
         fmt = group.attrs.get("format")
         if fmt != kind:
@@ -206,8 +219,9 @@ def open_root(path: Path, *, mode: str, kind: str | None = None) -> zarr.Group:
     return group
 
 
-def open_array(group: zarr.Group, name: str, path: Path, *,
-               for_writing: bool = False) -> zarr.Array:
+def open_array(
+    group: zarr.Group, name: str, path: Path, *, for_writing: bool = False
+) -> zarr.Array:
     """Open a named array of a store, or raise StorageError naming the store and array.
 
     ``for_writing`` makes zarr write chunks that hold only the fill value too (by default it
@@ -216,8 +230,9 @@ def open_array(group: zarr.Group, name: str, path: Path, *,
     try:
         arr = group[name]
     except Exception as exc:
-        raise StorageError(f"store {path}: array {name!r} is missing or unreadable: "
-                           f"{_first_line(exc)}") from None
+        raise StorageError(
+            f"store {path}: array {name!r} is missing or unreadable: {_first_line(exc)}"
+        ) from None
     if not isinstance(arr, zarr.Array):
         raise StorageError(f"store {path}: {name!r} is a group, expected an array")
     if for_writing:
@@ -255,8 +270,9 @@ def check_chunks_present(path: Path, name: str, arr: zarr.Array, n_valid: int) -
             )
 
 
-def check_sentinel(path: Path, name: str, values: np.ndarray, bad: np.ndarray,
-                   start: int, chunk: int) -> None:
+def check_sentinel(
+    path: Path, name: str, values: np.ndarray, bad: np.ndarray, start: int, chunk: int
+) -> None:
     """Raise StorageError if ``bad`` (a boolean mask of fill-value rows) has any True."""
     idx = np.flatnonzero(bad)
     if idx.size:
@@ -273,8 +289,10 @@ def read_slice(path: Path, name: str, arr: zarr.Array, start: int, stop: int) ->
     try:
         return np.asarray(arr[start:stop])
     except Exception as exc:
-        raise StorageError(f"store {path}: array {name!r} rows {start}..{stop - 1} cannot "
-                           f"be read: {_first_line(exc)}") from None
+        raise StorageError(
+            f"store {path}: array {name!r} rows {start}..{stop - 1} cannot "
+            f"be read: {_first_line(exc)}"
+        ) from None
 
 
 # ---------------------------------------------------------------------------- appending
@@ -304,8 +322,16 @@ class AppendColumns:
         fsync every written chunk before returning from :meth:`write`.
     """
 
-    def __init__(self, root: Path, group: zarr.Group, names: Iterable[str], fills: Iterable,
-                 n_committed: int, *, durable: bool):
+    def __init__(
+        self,
+        root: Path,
+        group: zarr.Group,
+        names: Iterable[str],
+        fills: Iterable,
+        n_committed: int,
+        *,
+        durable: bool,
+    ):
         self.root = root
         self.names = list(names)
         self.fills = list(fills)
@@ -373,10 +399,11 @@ class AppendColumns:
             block = np.full(end - self.tail_start, fill, dtype=arr.dtype)
             block[: len(col)] = col
             try:
-                arr[self.tail_start:end] = block
+                arr[self.tail_start : end] = block
             except Exception as exc:
-                raise StorageError(f"store {self.root}: writing array {name!r} failed: "
-                                   f"{_first_line(exc)}") from None
+                raise StorageError(
+                    f"store {self.root}: writing array {name!r} failed: {_first_line(exc)}"
+                ) from None
             if self.durable:
                 fsync_chunks(self.root, name, 1, first_chunk, end // self.chunk)
         return n_total
@@ -404,6 +431,7 @@ class AppendColumns:
         if len(self._tail[i]):
             return self._tail[i][-1]
         if self.tail_start > 0:
-            return read_slice(self.root, self.names[i], self.arrays[i],
-                              self.tail_start - 1, self.tail_start)[0]
+            return read_slice(
+                self.root, self.names[i], self.arrays[i], self.tail_start - 1, self.tail_start
+            )[0]
         return None

@@ -65,8 +65,12 @@ def _check_block(ticks, channels, last: int | None, what: str) -> tuple[np.ndarr
         raise InputError(f"{what}: ticks must be 1-D, got shape {t.shape}")
     if t.size and t.dtype.kind not in "iu":
         raise InputError(f"{what}: ticks must be integers, got dtype {t.dtype}")
-    if t.dtype.kind == "u" and t.dtype.itemsize == 8 and t.size and t.max() > np.iinfo(
-            np.int64).max:
+    if (
+        t.dtype.kind == "u"
+        and t.dtype.itemsize == 8
+        and t.size
+        and t.max() > np.iinfo(np.int64).max
+    ):
         raise InputError(f"{what}: a tick exceeds the int64 range")
     t = np.ascontiguousarray(t, dtype=np.int64)
     if channels is None:
@@ -88,8 +92,7 @@ def _check_block(ticks, channels, last: int | None, what: str) -> tuple[np.ndarr
     dec = np.flatnonzero(np.diff(t) < 0)
     if dec.size:
         i = int(dec[0]) + 1
-        raise StreamError(f"{what}: ticks not sorted: tick {t[i]} at index {i} follows "
-                          f"{t[i - 1]}")
+        raise StreamError(f"{what}: ticks not sorted: tick {t[i]} at index {i} follows {t[i - 1]}")
     if last is not None and t[0] < last:
         raise StreamError(f"{what}: first tick {t[0]} precedes the last stored tick {last}")
     return t, c
@@ -127,11 +130,18 @@ class AcquisitionWriter(StoreWriter):
     kind = ACQUISITION
     _reserved = ACQUISITION_RESERVED
 
-    def __init__(self, path: str | Path, resolution_s: float | Fraction | str, *,
-                 metadata: Mapping | None = None, flush_interval_s: float = 0.5,
-                 chunk_records: int = CHUNK_RECORDS,
-                 marker_chunk_records: int = MARKER_CHUNK_RECORDS,
-                 durable: bool = True, overwrite: bool = False):
+    def __init__(
+        self,
+        path: str | Path,
+        resolution_s: float | Fraction | str,
+        *,
+        metadata: Mapping | None = None,
+        flush_interval_s: float = 0.5,
+        chunk_records: int = CHUNK_RECORDS,
+        marker_chunk_records: int = MARKER_CHUNK_RECORDS,
+        durable: bool = True,
+        overwrite: bool = False,
+    ):
         path = Path(path)
         q, res_attrs = resolution_attrs(resolution_s)
         chunk = check_chunk(chunk_records, "chunk_records")
@@ -140,20 +150,56 @@ class AcquisitionWriter(StoreWriter):
         group = new_store(path, overwrite=overwrite)
         lock = self._acquire(path)
         try:
-            create_array(group, "ticks", shape=(16 * chunk,), chunks=(chunk,), dtype=np.int64,
-                         fill_value=TICK_FILL, attributes={"units": "ticks"})
-            create_array(group, "channels", shape=(16 * chunk,), chunks=(chunk,),
-                         dtype=np.uint8, fill_value=CHANNEL_FILL)
+            create_array(
+                group,
+                "ticks",
+                shape=(16 * chunk,),
+                chunks=(chunk,),
+                dtype=np.int64,
+                fill_value=TICK_FILL,
+                attributes={"units": "ticks"},
+            )
+            create_array(
+                group,
+                "channels",
+                shape=(16 * chunk,),
+                chunks=(chunk,),
+                dtype=np.uint8,
+                fill_value=CHANNEL_FILL,
+            )
             markers = group.create_group("markers")
-            create_array(markers, "ticks", shape=(4 * mchunk,), chunks=(mchunk,),
-                         dtype=np.int64, fill_value=TICK_FILL, attributes={"units": "ticks"})
-            create_array(markers, "channels", shape=(4 * mchunk,), chunks=(mchunk,),
-                         dtype=np.uint8, fill_value=CHANNEL_FILL)
+            create_array(
+                markers,
+                "ticks",
+                shape=(4 * mchunk,),
+                chunks=(mchunk,),
+                dtype=np.int64,
+                fill_value=TICK_FILL,
+                attributes={"units": "ticks"},
+            )
+            create_array(
+                markers,
+                "channels",
+                shape=(4 * mchunk,),
+                chunks=(mchunk,),
+                dtype=np.uint8,
+                fill_value=CHANNEL_FILL,
+            )
             attrs = {
-                "format": ACQUISITION, "format_version": FORMAT_VERSION, **res_attrs,
-                "n_records": 0, "n_markers": 0, "exposure_ticks": 0, "exposure_s": 0.0,
-                "complete": False, "utc_end": None, "software_version": software_version(),
-                "n_overflows": 0, "n_lost_records": 0, "events": [], "chunk_records": chunk,
+                "format": ACQUISITION,
+                "format_version": FORMAT_VERSION,
+                **res_attrs,
+                "n_records": 0,
+                "n_markers": 0,
+                "exposure_ticks": 0,
+                "exposure_s": 0.0,
+                "complete": False,
+                "utc_end": None,
+                "software_version": software_version(),
+                "n_overflows": 0,
+                "n_lost_records": 0,
+                "events": [],
+                "chunk_records": chunk,
                 **md,
             }
             group.attrs.update(attrs)
@@ -164,8 +210,9 @@ class AcquisitionWriter(StoreWriter):
         log.info("acquisition store %s created (Q = %s s)", path, q)
 
     @classmethod
-    def resume(cls, path: str | Path, *, flush_interval_s: float = 0.5,
-               durable: bool = True) -> AcquisitionWriter:
+    def resume(
+        cls, path: str | Path, *, flush_interval_s: float = 0.5, durable: bool = True
+    ) -> AcquisitionWriter:
         """Reopen an acquisition store for appending (e.g. after a crash).
 
         The store is marked incomplete again until :meth:`close`; records written after its
@@ -189,10 +236,12 @@ class AcquisitionWriter(StoreWriter):
         self.resolution = q
         n = int(attrs.get("n_records", 0))
         m = int(attrs.get("n_markers", 0))
-        self._records = AppendColumns(path, group, _RECORD_ARRAYS, (TICK_FILL, CHANNEL_FILL),
-                                      n, durable=durable)
-        self._markers = AppendColumns(path, group, _MARKER_ARRAYS, (TICK_FILL, CHANNEL_FILL),
-                                      m, durable=durable)
+        self._records = AppendColumns(
+            path, group, _RECORD_ARRAYS, (TICK_FILL, CHANNEL_FILL), n, durable=durable
+        )
+        self._markers = AppendColumns(
+            path, group, _MARKER_ARRAYS, (TICK_FILL, CHANNEL_FILL), m, durable=durable
+        )
         for cols, names in ((self._records, _RECORD_ARRAYS), (self._markers, _MARKER_ARRAYS)):
             tail = cols._tail[0]
             check_sentinel(path, names[0], tail, tail < 0, cols.tail_start, cols.chunk)
@@ -254,8 +303,10 @@ class AcquisitionWriter(StoreWriter):
             self._check_open()
             floor = 0 if self._last_tick is None else self._last_tick + 1
             if e < floor:
-                raise InputError(f"store {self.path}: exposure of {e} ticks does not cover "
-                                 f"the last tick {self._last_tick}")
+                raise InputError(
+                    f"store {self.path}: exposure of {e} ticks does not cover "
+                    f"the last tick {self._last_tick}"
+                )
             if e > self._exposure_ticks:
                 self._exposure_ticks = e
                 self._dirty_attrs["exposure_ticks"] = e
@@ -272,8 +323,7 @@ class AcquisitionWriter(StoreWriter):
         """
         with self._mutex:
             self._check_open()
-            t, c = _check_block(ticks, channels, self._last_marker,
-                                f"store {self.path} markers")
+            t, c = _check_block(ticks, channels, self._last_marker, f"store {self.path} markers")
             if t.size:
                 self._markers.extend([t, c])
                 self._last_marker = int(t[-1])
@@ -294,14 +344,21 @@ class AcquisitionWriter(StoreWriter):
 
     # ------------------------------------------------------------------ StoreWriter hooks
     def _write_data(self) -> dict | None:
-        if not (self._records.n_pending or self._markers.n_pending
-                or "exposure_ticks" in self._dirty_attrs):
+        if not (
+            self._records.n_pending
+            or self._markers.n_pending
+            or "exposure_ticks" in self._dirty_attrs
+        ):
             return None
         n = self._records.write()
         m = self._markers.write()
         e = self._exposure_ticks
-        return {"n_records": n, "n_markers": m, "exposure_ticks": e,
-                "exposure_s": float(e * self.resolution)}
+        return {
+            "n_records": n,
+            "n_markers": m,
+            "exposure_ticks": e,
+            "exposure_s": float(e * self.resolution),
+        }
 
     def _after_commit(self) -> None:
         self._records.committed(self._records.n_total)
@@ -336,22 +393,29 @@ class AcquisitionReader:
         attrs = dict(group.attrs)
         version = attrs.get("format_version")
         if not isinstance(version, int) or version > FORMAT_VERSION:
-            raise StorageError(f"store {self.path}: format_version {version!r} is newer than "
-                               f"this software reads ({FORMAT_VERSION})")
+            raise StorageError(
+                f"store {self.path}: format_version {version!r} is newer than "
+                f"this software reads ({FORMAT_VERSION})"
+            )
         self.resolution = exact_from_attrs(attrs, self.path)
         try:
             n = int(attrs["n_records"])
             m = int(attrs.get("n_markers", 0))
         except (KeyError, TypeError, ValueError):
-            raise StorageError(f"store {self.path}: attribute 'n_records' is missing") \
-                from None
+            raise StorageError(f"store {self.path}: attribute 'n_records' is missing") from None
         self._arrays = {}
-        for name, count in (("ticks", n), ("channels", n), ("markers/ticks", m),
-                            ("markers/channels", m)):
+        for name, count in (
+            ("ticks", n),
+            ("channels", n),
+            ("markers/ticks", m),
+            ("markers/channels", m),
+        ):
             arr = open_array(group, name, self.path)
             if arr.shape[0] < count:
-                raise StorageError(f"store {self.path}: array {name!r} holds {arr.shape[0]} "
-                                   f"rows but {count} are committed")
+                raise StorageError(
+                    f"store {self.path}: array {name!r} holds {arr.shape[0]} "
+                    f"rows but {count} are committed"
+                )
             check_chunks_present(self.path, name, arr, count)
             self._arrays[name] = arr
         self.attrs = attrs
@@ -399,8 +463,9 @@ class AcquisitionReader:
         start = int(start)
         stop = n if stop is None else int(stop)
         if not 0 <= start <= stop <= n:
-            raise InputError(f"store {self.path}: range {start}..{stop} outside the "
-                             f"{n} committed records")
+            raise InputError(
+                f"store {self.path}: range {start}..{stop} outside the {n} committed records"
+            )
         return start, stop
 
     def _read(self, name: str, start: int, stop: int, fill) -> np.ndarray:
@@ -409,8 +474,9 @@ class AcquisitionReader:
         check_sentinel(self.path, name, out, out == fill, start, arr.chunks[0])
         return out
 
-    def read_ticks(self, start: int = 0, stop: int | None = None, *,
-                   channel: int | None = None) -> np.ndarray:
+    def read_ticks(
+        self, start: int = 0, stop: int | None = None, *, channel: int | None = None
+    ) -> np.ndarray:
         """Photon ticks of records ``start:stop`` (int64), optionally of one channel only."""
         a, b = self._range(start, stop, self._n)
         t = self._read("ticks", a, b, TICK_FILL)
@@ -425,16 +491,21 @@ class AcquisitionReader:
 
     def read_markers(self) -> tuple[np.ndarray, np.ndarray]:
         """All committed markers: (ticks int64[K], codes uint8[K])."""
-        return (self._read("markers/ticks", 0, self._m, TICK_FILL),
-                self._read("markers/channels", 0, self._m, CHANNEL_FILL))
+        return (
+            self._read("markers/ticks", 0, self._m, TICK_FILL),
+            self._read("markers/channels", 0, self._m, CHANNEL_FILL),
+        )
 
     def iter_chunks(self) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
         """Yield ``(start, ticks, channels)`` one chunk at a time (bounded memory)."""
         c = self._arrays["ticks"].chunks[0]
         for a in range(0, self._n, c):
             b = min(a + c, self._n)
-            yield a, self._read("ticks", a, b, TICK_FILL), self._read("channels", a, b,
-                                                                        CHANNEL_FILL)
+            yield (
+                a,
+                self._read("ticks", a, b, TICK_FILL),
+                self._read("channels", a, b, CHANNEL_FILL),
+            )
 
     def to_stream(self, channel: int | None = None) -> Stream:
         """The committed records as a :class:`probing.stream.Stream`.
@@ -450,8 +521,10 @@ class AcquisitionReader:
             keep = c == int(channel)
             if not keep.any():
                 present = sorted(np.unique(c).tolist())
-                raise StreamError(f"store {self.path}: no photons on channel {channel}; "
-                                  f"channels present: {present}")
+                raise StreamError(
+                    f"store {self.path}: no photons on channel {channel}; "
+                    f"channels present: {present}"
+                )
             t, c = t[keep], c[keep]
         if t.size == 0:
             raise StreamError(f"store {self.path}: holds no photon records")
@@ -460,8 +533,10 @@ class AcquisitionReader:
 
     def __repr__(self) -> str:
         state = "complete" if self.complete else "incomplete"
-        return (f"AcquisitionReader({str(self.path)!r}, n_records={self._n}, "
-                f"resolution_s={self.resolution_s!r}, {state})")
+        return (
+            f"AcquisitionReader({str(self.path)!r}, n_records={self._n}, "
+            f"resolution_s={self.resolution_s!r}, {state})"
+        )
 
 
 def open_acquisition(path: str | Path) -> AcquisitionReader:

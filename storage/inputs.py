@@ -25,8 +25,10 @@ def store_kind(path: str | Path) -> str:
     group = open_root(path, mode="r")
     fmt = group.attrs.get("format")
     if fmt not in KINDS:
-        raise StorageError(f"{path}: a Zarr store but not a fluxprobe store (format "
-                           f"attribute {fmt!r}; expected one of {', '.join(KINDS)})")
+        raise StorageError(
+            f"{path}: a Zarr store but not a fluxprobe store (format "
+            f"attribute {fmt!r}; expected one of {', '.join(KINDS)})"
+        )
     return fmt
 
 
@@ -46,8 +48,7 @@ def open_any(path: str | Path) -> AcquisitionReader | ScanReader | Results:
     return read_results(path)
 
 
-def open_input(path: str | Path, *, pixel: int | None = None,
-               channel: int | None = None) -> Stream:
+def open_input(path: str | Path, *, pixel: int | None = None, channel: int | None = None) -> Stream:
     """A photon stream from a PicoQuant file or a store.
 
     Parameters
@@ -74,8 +75,10 @@ def open_input(path: str | Path, *, pixel: int | None = None,
     if not path.exists():
         raise StorageError(f"{path}: no such file or store")
     if not path.is_dir():
-        raise StorageError(f"{path}: unsupported input (expected a .ptu/.pt2/.pt3 file or "
-                           "a fluxprobe store directory)")
+        raise StorageError(
+            f"{path}: unsupported input (expected a .ptu/.pt2/.pt3 file or "
+            "a fluxprobe store directory)"
+        )
     kind = store_kind(path)
     if kind == RESULTS:
         raise InputError(f"{path}: is a results store, not photon timestamps")
@@ -85,8 +88,9 @@ def open_input(path: str | Path, *, pixel: int | None = None,
         return AcquisitionReader(path).to_stream(channel)
     scan = ScanReader(path)
     if pixel is None:
-        raise InputError(f"{path}: a scan store of {scan.nx}x{scan.ny} pixels: choose one "
-                         "with pixel=<index>")
+        raise InputError(
+            f"{path}: a scan store of {scan.nx}x{scan.ny} pixels: choose one with pixel=<index>"
+        )
     if channel is not None:
         raise InputError(f"{path}: scan stores hold one detector channel (drop channel=)")
     return scan.pixel_stream(pixel)

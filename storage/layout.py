@@ -128,16 +128,56 @@ PIXEL_PENDING = 0
 PIXEL_DONE = 1
 
 #: Root attributes that the writers own (user metadata may not use these names).
-ACQUISITION_RESERVED = frozenset({
-    "format", "format_version", "resolution_s", "resolution", "n_records", "n_markers",
-    "exposure_ticks", "exposure_s", "complete", "utc_start", "utc_end", "device",
-    "dead_time_s", "scene", "software_version", "n_overflows", "n_lost_records", "events",
-    "chunk_records", "n_events_dropped",
-})
-SCAN_RESERVED = frozenset({
-    "format", "format_version", "nx", "ny", "n_pixels", "pattern", "x_range", "y_range",
-    "dwell_time_s", "dwell_ticks", "resolution_s", "resolution", "pixels_done", "n_ticks",
-    "complete", "utc_start", "utc_end", "device", "dead_time_s", "scene",
-    "software_version", "events", "chunk_records", "n_events_dropped",
-})
+ACQUISITION_RESERVED = frozenset(
+    {
+        "format",
+        "format_version",
+        "resolution_s",
+        "resolution",
+        "n_records",
+        "n_markers",
+        "exposure_ticks",
+        "exposure_s",
+        "complete",
+        "utc_start",
+        "utc_end",
+        "device",
+        "dead_time_s",
+        "scene",
+        "software_version",
+        "n_overflows",
+        "n_lost_records",
+        "events",
+        "chunk_records",
+        "n_events_dropped",
+    }
+)
+SCAN_RESERVED = frozenset(
+    {
+        "format",
+        "format_version",
+        "nx",
+        "ny",
+        "n_pixels",
+        "pattern",
+        "x_range",
+        "y_range",
+        "dwell_time_s",
+        "dwell_ticks",
+        "resolution_s",
+        "resolution",
+        "pixels_done",
+        "n_ticks",
+        "complete",
+        "utc_start",
+        "utc_end",
+        "device",
+        "dead_time_s",
+        "scene",
+        "software_version",
+        "events",
+        "chunk_records",
+        "n_events_dropped",
+    }
+)
 PATTERNS = ("raster", "serpentine")

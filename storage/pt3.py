@@ -24,14 +24,46 @@ __all__ = ["IDENT", "parse_legacy_header"]
 
 IDENT = b"PicoHarp 300"
 
-_ASCII = [("Ident", 16), ("FormatVersion", 6), ("CreatorName", 18), ("CreatorVersion", 12),
-          ("FileTime", 18), ("CRLF", 2), ("CommentField", 256)]
-_BINARY = ["Curves", "BitsPerRecord", "RoutingChannels", "NumberOfBoards", "ActiveCurve",
-           "MeasurementMode", "SubMode", "RangeNo", "Offset", "AcquisitionTime", "StopAt",
-           "StopOnOvfl", "Restart", "DispLinLog", "DispTimeFrom", "DispTimeTo",
-           "DispCountsFrom", "DispCountsTo"]
-_TTTR = ["ExtDevices", "Reserved1", "Reserved2", "CntRate0", "CntRate1", "StopAfter",
-         "StopReason", "Records", "ImgHdrSize"]
+_ASCII = [
+    ("Ident", 16),
+    ("FormatVersion", 6),
+    ("CreatorName", 18),
+    ("CreatorVersion", 12),
+    ("FileTime", 18),
+    ("CRLF", 2),
+    ("CommentField", 256),
+]
+_BINARY = [
+    "Curves",
+    "BitsPerRecord",
+    "RoutingChannels",
+    "NumberOfBoards",
+    "ActiveCurve",
+    "MeasurementMode",
+    "SubMode",
+    "RangeNo",
+    "Offset",
+    "AcquisitionTime",
+    "StopAt",
+    "StopOnOvfl",
+    "Restart",
+    "DispLinLog",
+    "DispTimeFrom",
+    "DispTimeTo",
+    "DispCountsFrom",
+    "DispCountsTo",
+]
+_TTTR = [
+    "ExtDevices",
+    "Reserved1",
+    "Reserved2",
+    "CntRate0",
+    "CntRate1",
+    "StopAfter",
+    "StopReason",
+    "Records",
+    "ImgHdrSize",
+]
 
 
 def _text(b: bytes) -> str:
@@ -56,8 +88,9 @@ def parse_legacy_header(fh: BinaryIO, path: Path, file_size: int) -> tuple[dict[
         return data
 
     def ints(names: list[str]) -> None:
-        for name, v in zip(names, struct.unpack(f"<{len(names)}i", read(4 * len(names))),
-                           strict=True):
+        for name, v in zip(
+            names, struct.unpack(f"<{len(names)}i", read(4 * len(names))), strict=True
+        ):
             hdr[name] = v
 
     hdr: dict[str, Any] = {}
@@ -75,11 +108,19 @@ def parse_legacy_header(fh: BinaryIO, path: Path, file_size: int) -> tuple[dict[
     if not 1 <= n_boards <= 4:
         raise StorageError(f"{path}: header is corrupt (NumberOfBoards = {n_boards})")
     for _ in range(n_boards):
-        b: dict[str, Any] = {"HardwareIdent": _text(read(16)),
-                             "HardwareVersion": _text(read(8))}
-        for name, v in zip(["HardwareSerial", "SyncDivider", "CFDZeroCross0", "CFDLevel0",
-                            "CFDZeroCross1", "CFDLevel1"], struct.unpack("<6i", read(24)),
-                           strict=True):
+        b: dict[str, Any] = {"HardwareIdent": _text(read(16)), "HardwareVersion": _text(read(8))}
+        for name, v in zip(
+            [
+                "HardwareSerial",
+                "SyncDivider",
+                "CFDZeroCross0",
+                "CFDLevel0",
+                "CFDZeroCross1",
+                "CFDLevel1",
+            ],
+            struct.unpack("<6i", read(24)),
+            strict=True,
+        ):
             b[name] = v
         b["Resolution"] = struct.unpack("<f", read(4))[0]
         b["RouterModelCode"], b["RouterEnabled"] = struct.unpack("<2i", read(8))
@@ -95,6 +136,7 @@ def parse_legacy_header(fh: BinaryIO, path: Path, file_size: int) -> tuple[dict[
     if hdr["BitsPerRecord"] != 32:
         raise StorageError(f"{path}: unsupported BitsPerRecord {hdr['BitsPerRecord']}")
     if hdr["MeasurementMode"] not in (2, 3):
-        raise StorageError(f"{path}: measurement mode {hdr['MeasurementMode']} is not T2 (2) "
-                           "or T3 (3)")
+        raise StorageError(
+            f"{path}: measurement mode {hdr['MeasurementMode']} is not T2 (2) or T3 (3)"
+        )
     return hdr, fh.tell()

@@ -132,8 +132,9 @@ class TimeTagData:
             keep = c == int(channel)
             if not keep.any():
                 present = sorted(np.unique(c).tolist())
-                raise StreamError(f"{self.path}: no photons on channel {channel}; channels "
-                                  f"present: {present}")
+                raise StreamError(
+                    f"{self.path}: no photons on channel {channel}; channels present: {present}"
+                )
             t, c = t[keep], c[keep]
         if t.size == 0:
             raise StreamError(f"{self.path}: file holds no photons")
@@ -171,19 +172,23 @@ def sync_ticks(nsync: np.ndarray, ratio: Fraction) -> np.ndarray:
     return np.array(out, dtype=np.int64)
 
 
-def _read_records(fh, path: Path, offset: int, declared: int, file_size: int,
-                  allow_truncated: bool) -> np.ndarray:
+def _read_records(
+    fh, path: Path, offset: int, declared: int, file_size: int, allow_truncated: bool
+) -> np.ndarray:
     available = (file_size - offset) // 4
     if (file_size - offset) % 4 and declared <= 0:
         log.warning("%s: trailing %d bytes ignored", path, (file_size - offset) % 4)
     if declared <= 0:
-        log.warning("%s: header gives %d records; reading the %d in the file", path,
-                    declared, available)
+        log.warning(
+            "%s: header gives %d records; reading the %d in the file", path, declared, available
+        )
         count = available
     elif declared > available:
         if not allow_truncated:
-            raise StorageError(f"{path}: file is truncated: the header announces {declared} "
-                               f"records, the file holds {available}")
+            raise StorageError(
+                f"{path}: file is truncated: the header announces {declared} "
+                f"records, the file holds {available}"
+            )
         log.warning("%s: truncated, reading %d of %d records", path, available, declared)
         count = available
     else:
@@ -234,37 +239,42 @@ def _open_header(path: Path, allow_truncated: bool):
                 else:
                     r, p = _snap(float(hdr["MeasDesc_GlobalResolution"])), None
             except (KeyError, TypeError, InputError) as exc:
-                raise StorageError(f"{path}: header lacks a valid resolution tag ({exc})") \
-                    from None
+                raise StorageError(f"{path}: header lacks a valid resolution tag ({exc})") from None
             acq_ms = hdr.get("MeasDesc_AcquisitionTime", 0) or 0
         elif head.startswith(IDENT):
             hdr, offset = parse_legacy_header(fh, path, file_size)
             t3 = hdr["MeasurementMode"] == 3
             rectype = PICOHARP_T3 if t3 else PICOHARP_T2
-            records = _read_records(fh, path, offset, int(hdr["Records"]), file_size,
-                                    allow_truncated)
+            records = _read_records(
+                fh, path, offset, int(hdr["Records"]), file_size, allow_truncated
+            )
             if t3:
                 try:
                     r = _snap(float(hdr["Board_Resolution"]) * 1e-9)
                 except InputError:
-                    raise StorageError(f"{path}: invalid board resolution "
-                                       f"{hdr['Board_Resolution']!r} ns") from None
+                    raise StorageError(
+                        f"{path}: invalid board resolution {hdr['Board_Resolution']!r} ns"
+                    ) from None
                 rate = int(hdr["CntRate0"])
                 if rate <= 0:
-                    raise StorageError(f"{path}: header gives no sync rate (CntRate0 = "
-                                       f"{rate}); T3 times cannot be made absolute")
+                    raise StorageError(
+                        f"{path}: header gives no sync rate (CntRate0 = "
+                        f"{rate}); T3 times cannot be made absolute"
+                    )
                 p = Fraction(1, rate)
             else:
                 r, p = PT2_RESOLUTION, None
             acq_ms = hdr.get("AcquisitionTime", 0) or 0
         else:
-            raise StorageError(f"{path}: not a PicoQuant PTU, PT2 or PT3 file "
-                               f"(starts with {head[:8]!r})")
+            raise StorageError(
+                f"{path}: not a PicoQuant PTU, PT2 or PT3 file (starts with {head[:8]!r})"
+            )
     return hdr, records, rectype, r, p, float(acq_ms) / 1000.0
 
 
-def read_ptu(path: str | Path, channel: int | None = None, *,
-             allow_truncated: bool = False) -> TimeTagData:
+def read_ptu(
+    path: str | Path, channel: int | None = None, *, allow_truncated: bool = False
+) -> TimeTagData:
     """Read the photons and markers of a PicoQuant PTU, PT2 or PT3 file.
 
     Parameters
@@ -294,8 +304,9 @@ def read_ptu(path: str | Path, channel: int | None = None, *,
     times, dtimes, chans, mtimes, mcodes_l = [], [], [], [], []
     carry = n_overflows = n_invalid = 0
     for start in range(0, records.size, _BLOCK):
-        dec = decode_records(np.asarray(records[start:start + _BLOCK]), rectype,
-                             overflow_start=carry)
+        dec = decode_records(
+            np.asarray(records[start : start + _BLOCK]), rectype, overflow_start=carry
+        )
         carry = dec.overflow_end
         n_overflows += dec.n_overflows
         n_invalid += dec.n_invalid
@@ -306,12 +317,15 @@ def read_ptu(path: str | Path, channel: int | None = None, *,
         if t3:
             dtimes.append(dec.dtime[photon])
         mtimes.append(dec.time[is_marker])
-        mcodes_l.append(np.where(dec.sync[is_marker], 0, dec.marker[is_marker]).astype(
-            np.uint8))
+        mcodes_l.append(np.where(dec.sync[is_marker], 0, dec.marker[is_marker]).astype(np.uint8))
     del records
     if n_invalid:
-        log.warning("%s: %d records fit no rule of record type 0x%08x and were skipped",
-                    path, n_invalid, rectype)
+        log.warning(
+            "%s: %d records fit no rule of record type 0x%08x and were skipped",
+            path,
+            n_invalid,
+            rectype,
+        )
 
     def cat(parts, dtype):
         return np.concatenate(parts) if parts else np.zeros(0, dtype)
@@ -340,8 +354,9 @@ def read_ptu(path: str | Path, channel: int | None = None, *,
         keep = channels == int(channel)
         if not keep.any():
             present = sorted(np.unique(channels).tolist())
-            raise StreamError(f"{path}: no photons on channel {channel}; channels present: "
-                              f"{present}")
+            raise StreamError(
+                f"{path}: no photons on channel {channel}; channels present: {present}"
+            )
         ticks, channels = ticks[keep], channels[keep]
         if t3:
             nsync, dtime = nsync[keep], dtime[keep]
@@ -351,12 +366,23 @@ def read_ptu(path: str | Path, channel: int | None = None, *,
     if ticks.size:
         exposure = max(exposure, int(ticks[-1]) + 1)
     log.debug("%s: %d photons, %d markers, Q = %s s", path, ticks.size, mticks.size, r)
-    return TimeTagData(path=path, ticks=np.ascontiguousarray(ticks, np.int64),
-                       channels=channels, marker_ticks=np.ascontiguousarray(mticks, np.int64),
-                       marker_channels=mcodes, resolution=r, exposure_ticks=exposure,
-                       mode=3 if t3 else 2, record_type=rectype, header=hdr, sync_period=p,
-                       nsync=nsync, dtime=dtime, n_overflows=n_overflows,
-                       n_invalid=n_invalid)
+    return TimeTagData(
+        path=path,
+        ticks=np.ascontiguousarray(ticks, np.int64),
+        channels=channels,
+        marker_ticks=np.ascontiguousarray(mticks, np.int64),
+        marker_channels=mcodes,
+        resolution=r,
+        exposure_ticks=exposure,
+        mode=3 if t3 else 2,
+        record_type=rectype,
+        header=hdr,
+        sync_period=p,
+        nsync=nsync,
+        dtime=dtime,
+        n_overflows=n_overflows,
+        n_invalid=n_invalid,
+    )
 
 
 def ptu_to_stream(path: str | Path, channel: int | None = None) -> Stream:
@@ -377,10 +403,19 @@ def _encode_t2(times: np.ndarray, codes: np.ndarray, prev_wrap: int) -> tuple[np
     return out, int(wrap[-1])
 
 
-def write_ptu(path: str | Path, ticks, resolution_s: float | Fraction | str = 4e-12, *,
-              channels=None, marker_ticks=None, marker_channels=None,
-              sync_rate_hz: int = 0, exposure_s: float | None = None,
-              comment: str = "", overwrite: bool = False) -> Path:
+def write_ptu(
+    path: str | Path,
+    ticks,
+    resolution_s: float | Fraction | str = 4e-12,
+    *,
+    channels=None,
+    marker_ticks=None,
+    marker_channels=None,
+    sync_rate_hz: int = 0,
+    exposure_s: float | None = None,
+    comment: str = "",
+    overwrite: bool = False,
+) -> Path:
     """Export photons to a PTU file of PicoHarp 300 T2 records.
 
     Parameters
@@ -422,8 +457,11 @@ def write_ptu(path: str | Path, ticks, resolution_s: float | Fraction | str = 4e
     if c.shape != t.shape or (c.size and (c.min() < 0 or c.max() > 4)):
         raise InputError("channels must match ticks and lie in 0..4 (PicoHarp 300 T2)")
     mt = np.zeros(0, np.int64) if marker_ticks is None else np.asarray(marker_ticks, np.int64)
-    mc = (np.ones(mt.size, np.int64) if marker_channels is None
-          else np.asarray(marker_channels, np.int64))
+    mc = (
+        np.ones(mt.size, np.int64)
+        if marker_channels is None
+        else np.asarray(marker_channels, np.int64)
+    )
     if mc.shape != mt.shape or (mc.size and (mc.min() < 1 or mc.max() > 15)):
         raise InputError("marker_channels must match marker_ticks and lie in 1..15")
     if mt.size and mt.min() < 0:
@@ -467,7 +505,7 @@ def write_ptu(path: str | Path, ticks, resolution_s: float | Fraction | str = 4e
             fh.write(encode_tags(tags))
             prev, written, block = 0, 0, 1 << 22
             for s in range(0, times.size, block):
-                recs, prev = _encode_t2(times[s:s + block], codes[s:s + block], prev)
+                recs, prev = _encode_t2(times[s : s + block], codes[s : s + block], prev)
                 recs.astype("<u4").tofile(fh)
                 written += recs.size
             assert written == n_records
@@ -477,14 +515,23 @@ def write_ptu(path: str | Path, ticks, resolution_s: float | Fraction | str = 4e
     finally:
         if tmp.exists():
             tmp.unlink()
-    log.info("%s: wrote %d photons, %d markers as PicoHarp T2 (%d records)", path, t.size,
-             mt.size, n_records)
+    log.info(
+        "%s: wrote %d photons, %d markers as PicoHarp T2 (%d records)",
+        path,
+        t.size,
+        mt.size,
+        n_records,
+    )
     return path
 
 
 def header_summary(data: TimeTagData) -> dict[str, Any]:
     """A few header facts, JSON-friendly, for store metadata and logs."""
-    return {"file": str(data.path), "record_type": f"0x{data.record_type:08x}",
-            "record_type_name": data.record_type_name, "mode": f"T{data.mode}",
-            "resolution": str(data.resolution),
-            "sync_period": None if data.sync_period is None else str(data.sync_period)}
+    return {
+        "file": str(data.path),
+        "record_type": f"0x{data.record_type:08x}",
+        "record_type_name": data.record_type_name,
+        "mode": f"T{data.mode}",
+        "resolution": str(data.resolution),
+        "sync_period": None if data.sync_period is None else str(data.sync_period),
+    }

@@ -87,12 +87,15 @@ def parse_header(fh: BinaryIO, path: Path, file_size: int) -> tuple[dict[str, An
             value = struct.unpack("<d", val)[0]
         elif typ == TagType.TDateTime:
             value = _tdatetime(struct.unpack("<d", val)[0])
-        elif typ in (TagType.Float8Array, TagType.AnsiString, TagType.WideString,
-                     TagType.BinaryBlob):
+        elif typ in (
+            TagType.Float8Array,
+            TagType.AnsiString,
+            TagType.WideString,
+            TagType.BinaryBlob,
+        ):
             n = struct.unpack("<q", val)[0]
             if n < 0 or n > _MAX_BLOB or fh.tell() + n > file_size:
-                raise StorageError(f"{path}: PTU header is corrupt (tag {name!r} claims "
-                                   f"{n} bytes)")
+                raise StorageError(f"{path}: PTU header is corrupt (tag {name!r} claims {n} bytes)")
             data = fh.read(n)
             if typ == TagType.Float8Array:
                 value = np.frombuffer(data[: n - n % 8], "<f8").tolist()
@@ -103,8 +106,9 @@ def parse_header(fh: BinaryIO, path: Path, file_size: int) -> tuple[dict[str, An
             else:
                 value = f"<{n} bytes>"
         else:
-            raise StorageError(f"{path}: PTU header is corrupt (tag {name!r} has unknown "
-                               f"type 0x{typ:08x})")
+            raise StorageError(
+                f"{path}: PTU header is corrupt (tag {name!r} has unknown type 0x{typ:08x})"
+            )
         if name == "Header_End":
             break
         if idx >= 0:

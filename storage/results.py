@@ -72,8 +72,9 @@ def _column(values: list, what: str) -> tuple[np.ndarray | None, Any]:
         if all(-(2**63) <= v < 2**63 for v in arr):
             return arr.astype(np.int64), None
     if all(v is None or v is _MISSING or _is_num(v) for v in values):
-        return np.array([np.nan if v is None or v is _MISSING else float(v) for v in values],
-                        dtype=np.float64), None
+        return np.array(
+            [np.nan if v is None or v is _MISSING else float(v) for v in values], dtype=np.float64
+        ), None
     seqs = [v for v in present if v is not None]
     if seqs and all(isinstance(v, (list, tuple, np.ndarray)) for v in seqs):
         lens = {len(v) for v in seqs}
@@ -124,16 +125,17 @@ def _validate(per_pixel: Sequence[Mapping]) -> int:
             for key in _REQUIRED_COMPONENT:
                 v = c.get(key) if isinstance(c, Mapping) else None
                 if not _is_num(v) or not math.isfinite(float(v)):
-                    raise InputError(f"result of pixel {i}, component {j}: {key!r} must be "
-                                     f"a finite number, got {v!r}")
+                    raise InputError(
+                        f"result of pixel {i}, component {j}: {key!r} must be "
+                        f"a finite number, got {v!r}"
+                    )
         bands = r.get("bands", [])
         if not isinstance(bands, Sequence) or not all(isinstance(b, Mapping) for b in bands):
             raise InputError(f"result of pixel {i}: 'bands' must be a list of dicts")
         if n_bands is None:
             n_bands = len(bands)
         elif len(bands) != n_bands:
-            raise InputError(f"result of pixel {i} has {len(bands)} bands, pixel 0 has "
-                             f"{n_bands}")
+            raise InputError(f"result of pixel {i} has {len(bands)} bands, pixel 0 has {n_bands}")
     return n_bands or 0
 
 
@@ -145,9 +147,16 @@ def _keys(dicts) -> list[str]:
     return list(keys)
 
 
-def write_results(path: str | Path, per_pixel_results: Sequence[Mapping],
-                  provenance: Mapping, *, nx: int | None = None, ny: int | None = None,
-                  pattern: str | None = None, overwrite: bool = False) -> Path:
+def write_results(
+    path: str | Path,
+    per_pixel_results: Sequence[Mapping],
+    provenance: Mapping,
+    *,
+    nx: int | None = None,
+    ny: int | None = None,
+    pattern: str | None = None,
+    overwrite: bool = False,
+) -> Path:
     """Write per-pixel flux reconstructions to a results store.
 
     The store is built in a temporary directory beside ``path`` and renamed into place, so
@@ -179,8 +188,11 @@ def write_results(path: str | Path, per_pixel_results: Sequence[Mapping],
     if not isinstance(provenance, Mapping):
         raise InputError("provenance must be a dict (engine, parameters, input, ...)")
     n_bands = _validate(per_pixel_results)
-    prov = {"software_version": software_version(), "created_utc": utc_now(),
-            **jsonable(dict(provenance), what="provenance")}
+    prov = {
+        "software_version": software_version(),
+        "created_utc": utc_now(),
+        **jsonable(dict(provenance), what="provenance"),
+    }
     if path.exists() and not overwrite:
         raise StorageError(f"store {path}: already exists (pass overwrite=True)")
     n = len(per_pixel_results)
@@ -197,11 +209,17 @@ def write_results(path: str | Path, per_pixel_results: Sequence[Mapping],
         def put(g, name, arr, units=None, fill=None):
             arr = np.asarray(arr)
             if fill is None:
-                fill = np.nan if arr.dtype.kind == "f" else (False if arr.dtype.kind == "b"
-                                                              else -1)
+                fill = np.nan if arr.dtype.kind == "f" else (False if arr.dtype.kind == "b" else -1)
             chunks = (max(1, min(len(arr), 1 << 16)),) + arr.shape[1:]
-            a = create_array(g, name, shape=arr.shape, chunks=chunks, dtype=arr.dtype,
-                             fill_value=fill, attributes={"units": units} if units else None)
+            a = create_array(
+                g,
+                name,
+                shape=arr.shape,
+                chunks=chunks,
+                dtype=arr.dtype,
+                fill_value=fill,
+                attributes={"units": units} if units else None,
+            )
             if arr.size:
                 a.with_config({"write_empty_chunks": True})[...] = arr
 
@@ -218,8 +236,7 @@ def write_results(path: str | Path, per_pixel_results: Sequence[Mapping],
             if not comps:
                 put(cg, key, np.zeros(0), _UNITS[key])
         pg = group.create_group("pixels")
-        extra = [{k: v for k, v in r.items() if k not in _PIXEL_SKIP} for r in
-                 per_pixel_results]
+        extra = [{k: v for k, v in r.items() if k not in _PIXEL_SKIP} for r in per_pixel_results]
         for key in _keys(extra):
             col, js = _column([e.get(key, _MISSING) for e in extra], f"pixel field {key}")
             if col is None:
@@ -234,13 +251,21 @@ def write_results(path: str | Path, per_pixel_results: Sequence[Mapping],
                 json_fields[f"bands/{key}"] = js
             else:
                 put(bg, key, col.reshape((n, n_bands) + col.shape[1:]))
-        group.attrs.update({
-            "format": RESULTS, "format_version": FORMAT_VERSION, "n_pixels": n,
-            "n_components": len(comps), "n_bands": n_bands,
-            "nx": None if nx is None else int(nx), "ny": None if ny is None else int(ny),
-            "pattern": pattern, "complete": True, "provenance": prov,
-            "json_fields": json_fields,
-        })
+        group.attrs.update(
+            {
+                "format": RESULTS,
+                "format_version": FORMAT_VERSION,
+                "n_pixels": n,
+                "n_components": len(comps),
+                "n_bands": n_bands,
+                "nx": None if nx is None else int(nx),
+                "ny": None if ny is None else int(ny),
+                "pattern": pattern,
+                "complete": True,
+                "provenance": prov,
+                "json_fields": json_fields,
+            }
+        )
         if path.exists():
             old = path.parent / f".{path.name}.{uuid.uuid4().hex}.old"
             os.replace(path, old)
@@ -342,8 +367,10 @@ def read_results(path: str | Path) -> Results:
     attrs = dict(group.attrs)
     version = attrs.get("format_version")
     if not isinstance(version, int) or version > FORMAT_VERSION:
-        raise StorageError(f"store {path}: format_version {version!r} is newer than this "
-                           f"software reads ({FORMAT_VERSION})")
+        raise StorageError(
+            f"store {path}: format_version {version!r} is newer than this "
+            f"software reads ({FORMAT_VERSION})"
+        )
 
     def load(name: str) -> np.ndarray:
         arr = open_array(group, name, path)
@@ -361,8 +388,10 @@ def read_results(path: str | Path) -> Results:
     offsets = load("component_offsets")
     n = int(attrs.get("n_pixels", dc.size))
     if dc.size != n or offsets.size != n + 1 or offsets[-1] != attrs.get("n_components"):
-        raise StorageError(f"store {path}: 'dc', 'component_offsets' and the attributes "
-                           "disagree; the store is damaged")
+        raise StorageError(
+            f"store {path}: 'dc', 'component_offsets' and the attributes "
+            "disagree; the store is damaged"
+        )
     comps = load_group("components")
     for key in _REQUIRED_COMPONENT:
         if key not in comps:
@@ -372,7 +401,14 @@ def read_results(path: str | Path) -> Results:
         json.dumps(json_fields)
     except (TypeError, ValueError):  # pragma: no cover - attrs are JSON by construction
         raise StorageError(f"store {path}: attribute 'json_fields' is invalid") from None
-    return Results(path=path, dc=dc, component_offsets=offsets, components=comps,
-                   pixel_fields=load_group("pixels"), band_fields=load_group("bands"),
-                   provenance=dict(attrs.get("provenance") or {}), attrs=attrs,
-                   json_fields=json_fields)
+    return Results(
+        path=path,
+        dc=dc,
+        component_offsets=offsets,
+        components=comps,
+        pixel_fields=load_group("pixels"),
+        band_fields=load_group("bands"),
+        provenance=dict(attrs.get("provenance") or {}),
+        attrs=attrs,
+        json_fields=json_fields,
+    )

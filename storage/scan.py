@@ -137,13 +137,24 @@ class ScanWriter(StoreWriter):
     kind = SCAN
     _reserved = SCAN_RESERVED
 
-    def __init__(self, path: str | Path, nx: int, ny: int,
-                 resolution_s: float | Fraction | str, dwell_time_s: float, *,
-                 pattern: str = "raster", x_range: Sequence[float] | None = None,
-                 y_range: Sequence[float] | None = None, metadata: Mapping | None = None,
-                 flush_interval_s: float = 0.5, chunk_records: int = CHUNK_RECORDS,
-                 pixel_chunk: int = PIXEL_CHUNK, durable: bool = True,
-                 overwrite: bool = False):
+    def __init__(
+        self,
+        path: str | Path,
+        nx: int,
+        ny: int,
+        resolution_s: float | Fraction | str,
+        dwell_time_s: float,
+        *,
+        pattern: str = "raster",
+        x_range: Sequence[float] | None = None,
+        y_range: Sequence[float] | None = None,
+        metadata: Mapping | None = None,
+        flush_interval_s: float = 0.5,
+        chunk_records: int = CHUNK_RECORDS,
+        pixel_chunk: int = PIXEL_CHUNK,
+        durable: bool = True,
+        overwrite: bool = False,
+    ):
         path = Path(path)
         nx = check_chunk(nx, "nx")
         ny = check_chunk(ny, "ny")
@@ -160,23 +171,62 @@ class ScanWriter(StoreWriter):
         group = new_store(path, overwrite=overwrite)
         lock = self._acquire(path)
         try:
-            create_array(group, "ticks", shape=(16 * chunk,), chunks=(chunk,), dtype=np.int64,
-                         fill_value=TICK_FILL, attributes={"units": "ticks"})
-            create_array(group, "offsets", shape=(n + 1,), chunks=(pchunk,), dtype=np.int64,
-                         fill_value=TICK_FILL)
-            create_array(group, "counts", shape=(n,), chunks=(pchunk,), dtype=np.int64,
-                         fill_value=TICK_FILL)
-            create_array(group, "positions", shape=(n, 2), chunks=(pchunk, 2),
-                         dtype=np.float64, fill_value=float("nan"))
-            create_array(group, "pixel_state", shape=(n,), chunks=(pchunk,), dtype=np.uint8,
-                         fill_value=PIXEL_PENDING)
+            create_array(
+                group,
+                "ticks",
+                shape=(16 * chunk,),
+                chunks=(chunk,),
+                dtype=np.int64,
+                fill_value=TICK_FILL,
+                attributes={"units": "ticks"},
+            )
+            create_array(
+                group,
+                "offsets",
+                shape=(n + 1,),
+                chunks=(pchunk,),
+                dtype=np.int64,
+                fill_value=TICK_FILL,
+            )
+            create_array(
+                group, "counts", shape=(n,), chunks=(pchunk,), dtype=np.int64, fill_value=TICK_FILL
+            )
+            create_array(
+                group,
+                "positions",
+                shape=(n, 2),
+                chunks=(pchunk, 2),
+                dtype=np.float64,
+                fill_value=float("nan"),
+            )
+            create_array(
+                group,
+                "pixel_state",
+                shape=(n,),
+                chunks=(pchunk,),
+                dtype=np.uint8,
+                fill_value=PIXEL_PENDING,
+            )
             attrs = {
-                "format": SCAN, "format_version": FORMAT_VERSION, "nx": nx, "ny": ny,
-                "n_pixels": n, "pattern": pattern, "x_range": x_range, "y_range": y_range,
-                "dwell_time_s": float(dwell_time_s), "dwell_ticks": dwell_ticks, **res_attrs,
-                "pixels_done": 0, "n_ticks": 0, "complete": False, "utc_end": None,
-                "software_version": software_version(), "events": [],
-                "chunk_records": chunk, **md,
+                "format": SCAN,
+                "format_version": FORMAT_VERSION,
+                "nx": nx,
+                "ny": ny,
+                "n_pixels": n,
+                "pattern": pattern,
+                "x_range": x_range,
+                "y_range": y_range,
+                "dwell_time_s": float(dwell_time_s),
+                "dwell_ticks": dwell_ticks,
+                **res_attrs,
+                "pixels_done": 0,
+                "n_ticks": 0,
+                "complete": False,
+                "utc_end": None,
+                "software_version": software_version(),
+                "events": [],
+                "chunk_records": chunk,
+                **md,
             }
             group.attrs.update(attrs)
         except BaseException:
@@ -186,8 +236,9 @@ class ScanWriter(StoreWriter):
         log.info("scan store %s created (%d x %d pixels)", path, nx, ny)
 
     @classmethod
-    def resume(cls, path: str | Path, *, flush_interval_s: float = 0.5,
-               durable: bool = True) -> ScanWriter:
+    def resume(
+        cls, path: str | Path, *, flush_interval_s: float = 0.5, durable: bool = True
+    ) -> ScanWriter:
         """Reopen a scan store to write its remaining pixels (e.g. after a crash)."""
         path = Path(path)
         group, lock = cls._reopen(path, SCAN)
@@ -211,28 +262,34 @@ class ScanWriter(StoreWriter):
         self.dwell_ticks = int(attrs["dwell_ticks"])
         done = int(attrs.get("pixels_done", 0))
         n_ticks = int(attrs.get("n_ticks", 0))
-        self._ticks = AppendColumns(path, group, ("ticks",), (TICK_FILL,), n_ticks,
-                                    durable=durable)
-        self._arrays = {name: open_array(group, name, path, for_writing=True)
-                        for name in _PIXEL_ARRAYS}
+        self._ticks = AppendColumns(path, group, ("ticks",), (TICK_FILL,), n_ticks, durable=durable)
+        self._arrays = {
+            name: open_array(group, name, path, for_writing=True) for name in _PIXEL_ARRAYS
+        }
         n = self.n_pixels
         self._offsets = np.full(n + 1, TICK_FILL, np.int64)
         self._counts = np.full(n, TICK_FILL, np.int64)
-        self._positions = _nominal_positions(self.nx, self.ny, self.pattern,
-                                             attrs.get("x_range"), attrs.get("y_range"))
+        self._positions = _nominal_positions(
+            self.nx, self.ny, self.pattern, attrs.get("x_range"), attrs.get("y_range")
+        )
         self._state = np.zeros(n, np.uint8)
         self._offsets[0] = 0
         if done:
-            self._offsets[: done + 1] = read_slice(path, "offsets", self._arrays["offsets"],
-                                                   0, done + 1)
+            self._offsets[: done + 1] = read_slice(
+                path, "offsets", self._arrays["offsets"], 0, done + 1
+            )
             self._counts[:done] = read_slice(path, "counts", self._arrays["counts"], 0, done)
-            self._positions[:done] = read_slice(path, "positions", self._arrays["positions"],
-                                                0, done)
-            self._state[:done] = read_slice(path, "pixel_state", self._arrays["pixel_state"],
-                                            0, done)
+            self._positions[:done] = read_slice(
+                path, "positions", self._arrays["positions"], 0, done
+            )
+            self._state[:done] = read_slice(
+                path, "pixel_state", self._arrays["pixel_state"], 0, done
+            )
             if self._offsets[done] != n_ticks or (self._state[:done] != PIXEL_DONE).any():
-                raise StorageError(f"store {path}: per-pixel arrays disagree with "
-                                   "'pixels_done'; the store is damaged")
+                raise StorageError(
+                    f"store {path}: per-pixel arrays disagree with "
+                    "'pixels_done'; the store is damaged"
+                )
         self._done = done  # pixels accepted
         self._flushed = done  # pixels committed
         self._start(path, group, flush_interval_s, durable, lock)
@@ -260,11 +317,14 @@ class ScanWriter(StoreWriter):
             self._check_open()
             i = int(index)
             if self._done >= self.n_pixels:
-                raise InputError(f"store {self.path}: all {self.n_pixels} pixels are "
-                                 "already written")
+                raise InputError(
+                    f"store {self.path}: all {self.n_pixels} pixels are already written"
+                )
             if i != self._done:
-                raise InputError(f"store {self.path}: pixels must be written in scan "
-                                 f"order: expected pixel {self._done}, got {i}")
+                raise InputError(
+                    f"store {self.path}: pixels must be written in scan "
+                    f"order: expected pixel {self._done}, got {i}"
+                )
             t = np.asarray(ticks)
             what = f"store {self.path} pixel {i}"
             if t.ndim != 1 or (t.size and t.dtype.kind not in "iu"):
@@ -278,14 +338,15 @@ class ScanWriter(StoreWriter):
                     j = int(dec[0]) + 1
                     raise StreamError(f"{what}: ticks not sorted at index {j}")
                 if t[-1] >= self.dwell_ticks:
-                    raise StreamError(f"{what}: tick {t[-1]} lies beyond the dwell time of "
-                                      f"{self.dwell_ticks} ticks")
+                    raise StreamError(
+                        f"{what}: tick {t[-1]} lies beyond the dwell time of "
+                        f"{self.dwell_ticks} ticks"
+                    )
             if position is not None:
                 try:
                     x, y = (float(v) for v in position)
                 except (TypeError, ValueError):
-                    raise InputError(f"{what}: position must be (x, y), got {position!r}") \
-                        from None
+                    raise InputError(f"{what}: position must be (x, y), got {position!r}") from None
                 self._positions[i] = (x, y)
             self._ticks.extend([t])
             self._counts[i] = t.size
@@ -304,14 +365,18 @@ class ScanWriter(StoreWriter):
         a = (self._flushed // pc) * pc
         b = min(math.ceil(self._done / pc) * pc, self.n_pixels)
         bo = min(((self._done // pc) + 1) * pc, self.n_pixels + 1)
-        for name, mem, hi in (("offsets", self._offsets, bo), ("counts", self._counts, b),
-                              ("positions", self._positions, b),
-                              ("pixel_state", self._state, b)):
+        for name, mem, hi in (
+            ("offsets", self._offsets, bo),
+            ("counts", self._counts, b),
+            ("positions", self._positions, b),
+            ("pixel_state", self._state, b),
+        ):
             try:
                 self._arrays[name][a:hi] = mem[a:hi]
             except Exception as exc:
-                raise StorageError(f"store {self.path}: writing array {name!r} failed: "
-                                   f"{type(exc).__name__}: {exc}") from None
+                raise StorageError(
+                    f"store {self.path}: writing array {name!r} failed: {type(exc).__name__}: {exc}"
+                ) from None
             if self._durable:
                 fsync_chunks(self.path, name, mem.ndim, a // pc, math.ceil(hi / pc))
         return {"pixels_done": self._done, "n_ticks": n_ticks}
@@ -325,8 +390,12 @@ class ScanWriter(StoreWriter):
 
     def _complete_value(self, complete: bool) -> bool:
         if complete and self._done < self.n_pixels:
-            log.warning("store %s: closed with %d of %d pixels; marked incomplete",
-                        self.path, self._done, self.n_pixels)
+            log.warning(
+                "store %s: closed with %d of %d pixels; marked incomplete",
+                self.path,
+                self._done,
+                self.n_pixels,
+            )
         return bool(complete) and self._done == self.n_pixels
 
 
@@ -354,21 +423,29 @@ class ScanReader:
         attrs = dict(group.attrs)
         version = attrs.get("format_version")
         if not isinstance(version, int) or version > FORMAT_VERSION:
-            raise StorageError(f"store {self.path}: format_version {version!r} is newer than "
-                               f"this software reads ({FORMAT_VERSION})")
+            raise StorageError(
+                f"store {self.path}: format_version {version!r} is newer than "
+                f"this software reads ({FORMAT_VERSION})"
+            )
         try:
             self.nx, self.ny = int(attrs["nx"]), int(attrs["ny"])
             done, n_ticks = int(attrs["pixels_done"]), int(attrs["n_ticks"])
             self.dwell_ticks = int(attrs["dwell_ticks"])
         except (KeyError, TypeError, ValueError) as exc:
-            raise StorageError(f"store {self.path}: attribute {exc} is missing or invalid") \
-                from None
+            raise StorageError(
+                f"store {self.path}: attribute {exc} is missing or invalid"
+            ) from None
         self.n_pixels = self.nx * self.ny
         self.pattern = attrs.get("pattern", "raster")
         self.resolution = exact_from_attrs(attrs, self.path)
         arrays = {}
-        for name, count in (("ticks", n_ticks), ("offsets", done + 1), ("counts", done),
-                            ("positions", done), ("pixel_state", done)):
+        for name, count in (
+            ("ticks", n_ticks),
+            ("offsets", done + 1),
+            ("counts", done),
+            ("positions", done),
+            ("pixel_state", done),
+        ):
             arr = open_array(group, name, self.path)
             check_chunks_present(self.path, name, arr, count)
             arrays[name] = arr
@@ -381,8 +458,9 @@ class ScanReader:
         check_sentinel(p, "counts", counts, counts < 0, 0, pc)
         check_sentinel(p, "pixel_state", state, state != PIXEL_DONE, 0, pc)
         if offsets[-1] != n_ticks or not np.array_equal(np.diff(offsets), counts):
-            raise StorageError(f"store {p}: offsets, counts and n_ticks disagree; the store "
-                               "is damaged")
+            raise StorageError(
+                f"store {p}: offsets, counts and n_ticks disagree; the store is damaged"
+            )
         self._arrays = arrays
         self._offsets, self._counts, self._state = offsets, counts, state
         self._positions = read_slice(p, "positions", arrays["positions"], 0, done)
@@ -453,8 +531,10 @@ class ScanReader:
         if not 0 <= i < self.n_pixels:
             raise InputError(f"store {self.path}: pixel {i} outside 0..{self.n_pixels - 1}")
         if i >= self._done:
-            raise InputError(f"store {self.path}: pixel {i} not acquired yet "
-                             f"({self._done} of {self.n_pixels} pixels done)")
+            raise InputError(
+                f"store {self.path}: pixel {i} not acquired yet "
+                f"({self._done} of {self.n_pixels} pixels done)"
+            )
         return i
 
     def pixel_ticks(self, index: int) -> np.ndarray:
@@ -474,8 +554,10 @@ class ScanReader:
 
     def __repr__(self) -> str:
         state = "complete" if self.complete else "incomplete"
-        return (f"ScanReader({str(self.path)!r}, {self.nx}x{self.ny}, "
-                f"pixels_done={self._done}, {state})")
+        return (
+            f"ScanReader({str(self.path)!r}, {self.nx}x{self.ny}, "
+            f"pixels_done={self._done}, {state})"
+        )
 
 
 def open_scan(path: str | Path) -> ScanReader:

@@ -109,8 +109,7 @@ class DecodedRecords:
         return self.channel >= 0
 
 
-def decode_records(records: np.ndarray, rectype: int, *,
-                   overflow_start: int = 0) -> DecodedRecords:
+def decode_records(records: np.ndarray, rectype: int, *, overflow_start: int = 0) -> DecodedRecords:
     """Decode TTTR records of a known record type (see the module docstring).
 
     Parameters
@@ -145,9 +144,16 @@ def decode_records(records: np.ndarray, rectype: int, *,
 def _finish(time, dtime, channel, marker, sync, overflow, invalid, step) -> DecodedRecords:
     channel = np.where(invalid | overflow, -1, channel).astype(np.int16)
     marker = np.where(invalid | overflow, 0, marker).astype(np.uint8)
-    return DecodedRecords(time=time, dtime=dtime, channel=channel, marker=marker,
-                          sync=sync & ~invalid, n_overflows=int(overflow.sum()),
-                          n_invalid=int(invalid.sum()), overflow_end=int(step.sum()))
+    return DecodedRecords(
+        time=time,
+        dtime=dtime,
+        channel=channel,
+        marker=marker,
+        sync=sync & ~invalid,
+        n_overflows=int(overflow.sum()),
+        n_invalid=int(invalid.sum()),
+        overflow_end=int(step.sum()),
+    )
 
 
 def _picoharp_t2(r: np.ndarray) -> DecodedRecords:
@@ -162,8 +168,7 @@ def _picoharp_t2(r: np.ndarray) -> DecodedRecords:
     invalid = ~(special | photon)
     channel = np.where(photon, chan, -1)
     marker = np.where(is_marker, tt & 0xF, 0)
-    return _finish(time, None, channel, marker, np.zeros(r.size, bool), overflow, invalid,
-                   step)
+    return _finish(time, None, channel, marker, np.zeros(r.size, bool), overflow, invalid, step)
 
 
 def _picoharp_t3(r: np.ndarray) -> DecodedRecords:
@@ -179,8 +184,16 @@ def _picoharp_t3(r: np.ndarray) -> DecodedRecords:
     invalid = ~(special | photon)
     channel = np.where(photon, chan - 1, -1)
     marker = np.where(is_marker, dtime & 0xF, 0)
-    return _finish(time, np.where(photon, dtime, 0), channel, marker,
-                   np.zeros(r.size, bool), overflow, invalid, step)
+    return _finish(
+        time,
+        np.where(photon, dtime, 0),
+        channel,
+        marker,
+        np.zeros(r.size, bool),
+        overflow,
+        invalid,
+        step,
+    )
 
 
 def _hh_overflow_steps(special, chan, count, v1: bool, wrap: int) -> tuple[np.ndarray, ...]:
@@ -196,8 +209,9 @@ def _hydraharp_t2(r: np.ndarray, v1: bool) -> DecodedRecords:
     special = (r >> 31) == 1
     chan = (r >> 25) & 0x3F
     tt = r & 0x1FFFFFF
-    overflow, step = _hh_overflow_steps(special, chan, tt, v1,
-                                        HYDRAHARP_V1_T2_WRAP if v1 else HYDRAHARP_T2_WRAP)
+    overflow, step = _hh_overflow_steps(
+        special, chan, tt, v1, HYDRAHARP_V1_T2_WRAP if v1 else HYDRAHARP_T2_WRAP
+    )
     time = np.cumsum(step) + tt
     sync = special & (chan == 0)
     is_marker = special & (chan >= 1) & (chan <= 15)
@@ -218,5 +232,13 @@ def _hydraharp_t3(r: np.ndarray, v1: bool) -> DecodedRecords:
     invalid = special & ~(overflow | is_marker)
     channel = np.where(special, -1, chan)
     marker = np.where(is_marker, chan, 0)
-    return _finish(time, np.where(special, 0, dtime), channel, marker,
-                   np.zeros(r.size, bool), overflow, invalid, step)
+    return _finish(
+        time,
+        np.where(special, 0, dtime),
+        channel,
+        marker,
+        np.zeros(r.size, bool),
+        overflow,
+        invalid,
+        step,
+    )

@@ -20,8 +20,16 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 #: checkout folder -> subpackage of ``fluxprobe`` (pyproject's package-dir mapping)
-FOLDERS = {"fluxprobe": "", "probing": "probing", "storage": "storage", "drivers": "drivers",
-           "lab": "lab", "server": "server", "client": "client", "cli": "cli"}
+FOLDERS = {
+    "fluxprobe": "",
+    "probing": "probing",
+    "storage": "storage",
+    "drivers": "drivers",
+    "lab": "lab",
+    "server": "server",
+    "client": "client",
+    "cli": "cli",
+}
 
 #: what each layer may import of ours ("" is the root package)
 ALLOWED = {
@@ -121,8 +129,9 @@ def test_the_checker_catches_relative_and_late_imports(tmp_path, monkeypatch):
 
 def _outside(code: str) -> subprocess.CompletedProcess:
     """Run Python from a folder outside the checkout (the installed package only)."""
-    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          cwd="/", timeout=120)
+    return subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd="/", timeout=120
+    )
 
 
 def test_only_the_namespace_is_installed():
@@ -148,9 +157,11 @@ def test_generic_top_level_names_do_not_import(mod):
 
 
 def test_importing_the_root_client_and_probing_is_light():
-    code = ("import sys, fluxprobe, fluxprobe.client, fluxprobe.contract, fluxprobe.probing; "
-            "heavy = [m for m in ('fluxprobe.server', 'zarr', 'pyopencl', 'finufft', "
-            "'distributed', 'fastapi') if m in sys.modules]; print(heavy)")
+    code = (
+        "import sys, fluxprobe, fluxprobe.client, fluxprobe.contract, fluxprobe.probing; "
+        "heavy = [m for m in ('fluxprobe.server', 'zarr', 'pyopencl', 'finufft', "
+        "'distributed', 'fastapi') if m in sys.modules]; print(heavy)"
+    )
     p = _outside(code)
     assert p.returncode == 0, p.stderr
     assert p.stdout.strip() == "[]"
@@ -162,10 +173,15 @@ def test_loggers_are_named_under_fluxprobe():
     bad = []
     for path, _layer, _name, _pkg in _modules():
         for node in ast.walk(ast.parse(path.read_text())):
-            if (isinstance(node, ast.Call) and getattr(node.func, "attr", "") == "getLogger"
-                    and node.args and isinstance(node.args[0], ast.Constant)):
+            if (
+                isinstance(node, ast.Call)
+                and getattr(node.func, "attr", "") == "getLogger"
+                and node.args
+                and isinstance(node.args[0], ast.Constant)
+            ):
                 val = node.args[0].value
                 if not (isinstance(val, str) and val.startswith("fluxprobe")) and val not in {
-                        "distributed"}:
+                    "distributed"
+                }:
                     bad.append(f"{path.relative_to(ROOT)}:{node.lineno}: getLogger({val!r})")
     assert bad == []

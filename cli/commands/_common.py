@@ -74,6 +74,7 @@ def load_stream(path: str, *, resolution_s=None, exposure_s=None, channel=None, 
             raise StreamError(f"{path}: {exc}") from None
     try:
         from fluxprobe import storage
+
         open_input = storage.open_input
     except (ImportError, AttributeError):
         raise InputError(f"{path!r}: unsupported input (expected a .npy file)") from None

@@ -76,8 +76,15 @@ def parse_pair(text: str, what: str) -> tuple[float, float]:
 class Devices:
     """The TDC (and optionally the galvo) a command uses, with the lab source if simulated."""
 
-    def __init__(self, config: dict, *, scene: str | None, fast: bool, need_galvo: bool,
-                 start_phase: str = "random") -> None:
+    def __init__(
+        self,
+        config: dict,
+        *,
+        scene: str | None,
+        fast: bool,
+        need_galvo: bool,
+        start_phase: str = "random",
+    ) -> None:
         from fluxprobe.drivers import connect_galvo, connect_tdc
         from fluxprobe.errors import InputError
 
@@ -101,8 +108,10 @@ class Devices:
             if fast:
                 tdc_cfg["paced"] = False
         elif scene is not None:
-            raise InputError("--scene applies to the simulated lab only (the config names a "
-                             f"{tdc_cfg.get('kind')!r} TDC)")
+            raise InputError(
+                "--scene applies to the simulated lab only (the config names a "
+                f"{tdc_cfg.get('kind')!r} TDC)"
+            )
         elif fast:
             raise InputError("--fast applies to the simulated TDC only")
         if faults and not (self.simulated_tdc and self.simulated_galvo):
@@ -116,8 +125,11 @@ class Devices:
                 self.tdc.device.disconnect_after_records = n
             self.settings = self.tdc.configure(config.get("tdc_settings"))
             if need_galvo:
-                listener = (self.source.set_position
-                            if self.simulated_galvo and self.source is not None else None)
+                listener = (
+                    self.source.set_position
+                    if self.simulated_galvo and self.source is not None
+                    else None
+                )
                 self.galvo = connect_galvo(galvo_cfg, listener=listener)
         except BaseException:
             self.close()
@@ -129,13 +141,21 @@ class Devices:
 
     def device_metadata(self) -> dict:
         tdc = self.tdc
-        out = {"tdc": {"kind": "simulated" if self.simulated_tdc else
-                       (self.config.get("tdc") or {}).get("kind"),
-                       "class": type(tdc).__name__, "resolution_s": tdc.resolution_s,
-                       "settings": self.settings.model_dump(mode="json")}}
+        out = {
+            "tdc": {
+                "kind": "simulated"
+                if self.simulated_tdc
+                else (self.config.get("tdc") or {}).get("kind"),
+                "class": type(tdc).__name__,
+                "resolution_s": tdc.resolution_s,
+                "settings": self.settings.model_dump(mode="json"),
+            }
+        }
         if self.galvo is not None:
-            out["galvo"] = {"kind": "simulated" if self.simulated_galvo else "serial",
-                            "identity": self.galvo.identify()}
+            out["galvo"] = {
+                "kind": "simulated" if self.simulated_galvo else "serial",
+                "identity": self.galvo.identify(),
+            }
         return out
 
     def scene_metadata(self) -> dict | None:
@@ -143,8 +163,7 @@ class Devices:
             return None
         from fluxprobe.probing.simulate.lab import UniformLab
 
-        md = {"lab": self.lab.name, "seed": self.lab.seed,
-              "start_phase": self.source.start_phase}
+        md = {"lab": self.lab.name, "seed": self.lab.seed, "start_phase": self.source.start_phase}
         if isinstance(self.lab, UniformLab):
             md["scene"] = self.lab.scene.model_dump(mode="json")
         return md

@@ -22,18 +22,36 @@ def register(sub) -> None:
         "store (Zarr).  Without --config the simulated PicoHarp and the simulated lab are "
         "used; --scene picks a lab scene (fan, bottle), a packaged scene or a scene file.",
     )
-    p.add_argument("--exposure", type=positive_float, required=True, metavar="SECONDS",
-                   help="measurement length (whole milliseconds)")
-    p.add_argument("--scene", default=None, metavar="FILE|NAME",
-                   help="simulated lab: fan (default), bottle, a packaged scene or a file")
-    p.add_argument("--config", default=None, metavar="FILE",
-                   help="devices config (JSON/YAML: tdc, galvo, tdc_settings sections)")
-    p.add_argument("--position", default=None, metavar="X,Y",
-                   help="point the galvos here first (degrees)")
-    p.add_argument("--fast", action="store_true",
-                   help="simulated TDC: do not pace in real time")
-    p.add_argument("--flush-interval", type=positive_float, default=0.5, metavar="SECONDS",
-                   help="commit to the store at least this often (default 0.5 s)")
+    p.add_argument(
+        "--exposure",
+        type=positive_float,
+        required=True,
+        metavar="SECONDS",
+        help="measurement length (whole milliseconds)",
+    )
+    p.add_argument(
+        "--scene",
+        default=None,
+        metavar="FILE|NAME",
+        help="simulated lab: fan (default), bottle, a packaged scene or a file",
+    )
+    p.add_argument(
+        "--config",
+        default=None,
+        metavar="FILE",
+        help="devices config (JSON/YAML: tdc, galvo, tdc_settings sections)",
+    )
+    p.add_argument(
+        "--position", default=None, metavar="X,Y", help="point the galvos here first (degrees)"
+    )
+    p.add_argument("--fast", action="store_true", help="simulated TDC: do not pace in real time")
+    p.add_argument(
+        "--flush-interval",
+        type=positive_float,
+        default=0.5,
+        metavar="SECONDS",
+        help="commit to the store at least this often (default 0.5 s)",
+    )
     p.add_argument("--overwrite", action="store_true", help="replace an existing store")
     p.add_argument("--output", "-o", required=True, metavar="STORE")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress line")
@@ -63,8 +81,10 @@ class _Line:
             return
         self.last = now
         rate = photons / device_s if device_s > 0 else 0.0
-        sys.stderr.write(f"\racquire {device_s:7.2f}/{self.exposure_s:g} s  {photons:>12,} "
-                         f"photons  {rate:10.4g} cps  lost {lost}   ")
+        sys.stderr.write(
+            f"\racquire {device_s:7.2f}/{self.exposure_s:g} s  {photons:>12,} "
+            f"photons  {rate:10.4g} cps  lost {lost}   "
+        )
         if final:
             sys.stderr.write("\n")
         sys.stderr.flush()
@@ -102,13 +122,20 @@ def run(args) -> int:
             dev.source.set_position(0.0, 0.0)
         tdc = dev.tdc
         q = tdc.resolution_s
-        metadata = {"device": dev.device_metadata(), "dead_time_s": dev.dead_time_s,
-                    "scene": dev.scene_metadata(),
-                    "position_deg": list(position) if position is not None else None,
-                    "requested_exposure_s": args.exposure}
-        writer = AcquisitionWriter(out, q, metadata=metadata,
-                                   flush_interval_s=args.flush_interval,
-                                   overwrite=args.overwrite)
+        metadata = {
+            "device": dev.device_metadata(),
+            "dead_time_s": dev.dead_time_s,
+            "scene": dev.scene_metadata(),
+            "position_deg": list(position) if position is not None else None,
+            "requested_exposure_s": args.exposure,
+        }
+        writer = AcquisitionWriter(
+            out,
+            q,
+            metadata=metadata,
+            flush_interval_s=args.flush_interval,
+            overwrite=args.overwrite,
+        )
         ms = round(args.exposure * 1000)
         stop_tick = int(ms / (1000 * exact_resolution(q)))
         line = _Line(args.exposure, not args.quiet)
@@ -141,9 +168,11 @@ def run(args) -> int:
                 writer.add_lost_records(lost - lost_booked)
             writer.close(complete=False)
             line(photons, writer.exposure_ticks * q, lost, final=True)
-            raise DeviceError(f"{kind.replace('_', ' ')} after {photons} photons "
-                              f"({writer.exposure_ticks * q:.3f} s); kept in {out} "
-                              f"(incomplete): {str(exc).splitlines()[0]}") from None
+            raise DeviceError(
+                f"{kind.replace('_', ' ')} after {photons} photons "
+                f"({writer.exposure_ticks * q:.3f} s); kept in {out} "
+                f"(incomplete): {str(exc).splitlines()[0]}"
+            ) from None
         except BaseException:
             writer.record_event("aborted", "interrupted")
             writer.close(complete=False)
@@ -151,14 +180,17 @@ def run(args) -> int:
         writer.set_exposure(max(stop_tick, writer.exposure_ticks))
         complete = stats.complete
         if not complete:
-            writer.record_event("incomplete", {"records_lost": stats.records_lost,
-                                               "loss_exact": stats.loss_exact})
+            writer.record_event(
+                "incomplete", {"records_lost": stats.records_lost, "loss_exact": stats.loss_exact}
+            )
         writer.close(complete=complete)
         line(photons, args.exposure, stats.records_lost, final=True)
     finally:
         dev.close()
     rate = photons / args.exposure
     state = "complete" if complete else f"INCOMPLETE: {stats.records_lost} records lost"
-    print(f"{photons} photons, {n_markers} markers in {args.exposure:g} s "
-          f"({rate:.4g} cps), {stats.overflows} overflows -> {out} ({state})")
+    print(
+        f"{photons} photons, {n_markers} markers in {args.exposure:g} s "
+        f"({rate:.4g} cps), {stats.overflows} overflows -> {out} ({state})"
+    )
     return 0 if complete else 1

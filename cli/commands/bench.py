@@ -10,25 +10,48 @@ from __future__ import annotations
 
 
 def register(sub) -> None:
-    p = sub.add_parser("bench", help="measure engines: error against run time",
-                       description=__doc__.split("\n\n")[0])
+    p = sub.add_parser(
+        "bench",
+        help="measure engines: error against run time",
+        description=__doc__.split("\n\n")[0],
+    )
     p.add_argument("--output", "-o", default="bench-out")
     p.add_argument("--quick", action="store_true", help="small sizes, < 1 minute")
-    p.add_argument("--target", choices=["e21", "e22"], default=None,
-                   help="time a seed target instead of the sweep (e21: 1.67e9 freqs, 7.7k ts; "
-                        "e22: the room-scale 5.7e10 freqs x 940k ts, exhaustive and adaptive)")
-    p.add_argument("--fraction", type=float, default=1.0,
-                   help="e22: time this fraction of the exhaustive band and extrapolate")
-    p.add_argument("--exhaustive-result", default=None, metavar="RESULT.json",
-                   help="e22: reuse an exhaustive RESULT.json (fluxprobe probe --band 0:100:0.5 "
-                        "--band 100:17e9) instead of scanning; its strong lines are the "
-                        "reference of the adaptive plan's recall")
+    p.add_argument(
+        "--target",
+        choices=["e21", "e22"],
+        default=None,
+        help="time a seed target instead of the sweep (e21: 1.67e9 freqs, 7.7k ts; "
+        "e22: the room-scale 5.7e10 freqs x 940k ts, exhaustive and adaptive)",
+    )
+    p.add_argument(
+        "--fraction",
+        type=float,
+        default=1.0,
+        help="e22: time this fraction of the exhaustive band and extrapolate",
+    )
+    p.add_argument(
+        "--exhaustive-result",
+        default=None,
+        metavar="RESULT.json",
+        help="e22: reuse an exhaustive RESULT.json (fluxprobe probe --band 0:100:0.5 "
+        "--band 100:17e9) instead of scanning; its strong lines are the "
+        "reference of the adaptive plan's recall",
+    )
     p.add_argument("--repeats", type=int, default=None, help="repeats per setting (median)")
-    p.add_argument("--sizes", default=None, metavar="MxN[,MxN...]",
-                   help="sweep only these problem sizes (timestamps x frequencies), "
-                        "e.g. 1e3x1e6,1e6x1e8; default M in 1e3..1e6, N in 1e6..1e9")
-    p.add_argument("--budget", type=float, default=1800.0,
-                   help="skip sizes whose estimate exceeds this many seconds per setting")
+    p.add_argument(
+        "--sizes",
+        default=None,
+        metavar="MxN[,MxN...]",
+        help="sweep only these problem sizes (timestamps x frequencies), "
+        "e.g. 1e3x1e6,1e6x1e8; default M in 1e3..1e6, N in 1e6..1e9",
+    )
+    p.add_argument(
+        "--budget",
+        type=float,
+        default=1800.0,
+        help="skip sizes whose estimate exceeds this many seconds per setting",
+    )
     p.set_defaults(func=run)
 
 
@@ -38,12 +61,18 @@ def _machine() -> dict:
     import subprocess
 
     try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                                text=True, timeout=5).stdout.strip()
+        commit = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5
+        ).stdout.strip()
     except Exception:
         commit = "unknown"
-    return {"machine": platform.machine(), "processor": platform.processor() or "",
-            "cores": os.cpu_count(), "python": platform.python_version(), "commit": commit}
+    return {
+        "machine": platform.machine(),
+        "processor": platform.processor() or "",
+        "cores": os.cpu_count(),
+        "python": platform.python_version(),
+        "commit": commit,
+    }
 
 
 def run(args) -> int:
@@ -75,41 +104,55 @@ def run(args) -> int:
             except (OSError, ValueError) as e:
                 raise InputError(f"--exhaustive-result {p}: not a RESULT.json ({e})") from None
             if not isinstance(reference, dict) or not {"components", "bands"} <= reference.keys():
-                raise InputError(f"--exhaustive-result {p}: not a RESULT.json (no components "
-                                 f"and bands)")
+                raise InputError(
+                    f"--exhaustive-result {p}: not a RESULT.json (no components and bands)"
+                )
         s = bench.e22_stream()
         print(f"E.2.2 scene: {s.n} timestamps over {s.exposure_s:g} s")
         if reference is None:
             r, reference = bench.e22_exhaustive(s, fraction=args.fraction)
             rows.append(r)
             (out / "e22-exhaustive.json").write_text(json.dumps(reference or {}) + "\n")
-            print(f"E.2.2 exhaustive: {r['N']:.3g} frequencies: {r['seconds']:.0f} s"
-                  f"{' (extrapolated from a slice)' if r['extrapolated'] else ''}, "
-                  f"{r['n_components']} components")
+            print(
+                f"E.2.2 exhaustive: {r['N']:.3g} frequencies: {r['seconds']:.0f} s"
+                f"{' (extrapolated from a slice)' if r['extrapolated'] else ''}, "
+                f"{r['n_components']} components"
+            )
         for _ in range(args.repeats or 1):
             r = bench.e22_adaptive(s, reference=reference)
             rows.append(r)
-            rec = (f", recall {r['found']}/{r['strong_reference']} of the exhaustive scan's "
-                   f"strong lines" if "recall" in r else "")
-            print(f"E.2.2 adaptive: {r['seconds']:.1f} s, {r['N']:.3g} frequencies probed, "
-                  f"{r['n_components']} components{rec}")
+            rec = (
+                f", recall {r['found']}/{r['strong_reference']} of the exhaustive scan's "
+                f"strong lines"
+                if "recall" in r
+                else ""
+            )
+            print(
+                f"E.2.2 adaptive: {r['seconds']:.1f} s, {r['N']:.3g} frequencies probed, "
+                f"{r['n_components']} components{rec}"
+            )
     elif args.target == "e21":
         s, band = bench.make_case(7700, 1_666_166_667, window_s=0.1, fmin=3e6)
         for w in (2,):
             r = bench.run_case(s, band, NufftSettings(), workers=w, repeats=args.repeats or 3)
             r["case"] = "E.2.1 high band"
             rows.append(r)
-            print(f"E.2.1: {r['N']:.3g} frequencies x {r['M']} timestamps: "
-                  f"{r['seconds']:.1f} s median of {r['repeats']}, "
-                  f"err_max {r['err_max']:.2g} of the noise level")
+            print(
+                f"E.2.1: {r['N']:.3g} frequencies x {r['M']} timestamps: "
+                f"{r['seconds']:.1f} s median of {r['repeats']}, "
+                f"err_max {r['err_max']:.2g} of the noise level"
+            )
     else:
         if args.sizes:
             sizes = _parse_sizes(args.sizes)
         elif args.quick:
             sizes = [(1000, 1_000_000), (10_000, 1_000_000)]
         else:
-            sizes = [(m, n) for m in (1000, 10_000, 100_000, 1_000_000)
-                     for n in (1_000_000, 10_000_000, 100_000_000, 1_000_000_000)]
+            sizes = [
+                (m, n)
+                for m in (1000, 10_000, 100_000, 1_000_000)
+                for n in (1_000_000, 10_000_000, 100_000_000, 1_000_000_000)
+            ]
         rng = np.random.default_rng(0)
         grid = bench.engine_grid(args.quick, opencl_ok)
         for m, n in sizes:
@@ -122,17 +165,32 @@ def run(args) -> int:
             for settings, workers, kind in grid:
                 est = n * (20e-9 + m * 16 * 2e-9 / settings.block_size(n, m)) / workers
                 if est > args.budget:
-                    rows.append({**settings.describe(), "M": m, "N": n, "skipped":
-                                 f"estimated {est:.0f} s > budget", "case": f"M={m} N={n}"})
+                    rows.append(
+                        {
+                            **settings.describe(),
+                            "M": m,
+                            "N": n,
+                            "skipped": f"estimated {est:.0f} s > budget",
+                            "case": f"M={m} N={n}",
+                        }
+                    )
                     continue
-                r = bench.run_case(s, band, settings, workers=workers, executor=kind,
-                                   repeats=args.repeats or (1 if args.quick else 3))
+                r = bench.run_case(
+                    s,
+                    band,
+                    settings,
+                    workers=workers,
+                    executor=kind,
+                    repeats=args.repeats or (1 if args.quick else 3),
+                )
                 r["case"] = f"M={m} N={n}"
                 rows.append(r)
             _write(out, info, rows, t_start, final=False)  # a stopped sweep keeps its rows
     report = _write(out, info, rows, t_start)
-    print(f"{len(rows)} rows in {report['total_seconds']:.0f} s -> {out}/bench.md, "
-          f"{out}/bench.json, {out}/bench.png")
+    print(
+        f"{len(rows)} rows in {report['total_seconds']:.0f} s -> {out}/bench.md, "
+        f"{out}/bench.json, {out}/bench.png"
+    )
     return 0
 
 
@@ -155,8 +213,12 @@ def _write(out, info, rows, t_start, final: bool = True) -> dict:
     import json
     import time
 
-    report = {"machine": info, "rows": rows, "total_seconds": time.perf_counter() - t_start,
-              "complete": final}
+    report = {
+        "machine": info,
+        "rows": rows,
+        "total_seconds": time.perf_counter() - t_start,
+        "complete": final,
+    }
     (out / "bench.json").write_text(json.dumps(report, indent=1, default=str) + "\n")
     (out / "bench.md").write_text(_markdown(rows, info))
     if final:
@@ -181,8 +243,11 @@ def _markdown(rows, info) -> str:
     for r in rows:
         if "skipped" in r:
             continue
-        settings = ", ".join(f"{k}={v}" for k, v in r.items() if k in
-                             ("eps", "sub_band", "upsampfac", "precision", "n_trans"))
+        settings = ", ".join(
+            f"{k}={v}"
+            for k, v in r.items()
+            if k in ("eps", "sub_band", "upsampfac", "precision", "n_trans")
+        )
         extra = " (extrapolated)" if r.get("extrapolated") else ""
         lines.append(
             f"| {r.get('case', '')} | {r['engine']} | {settings} | {r.get('workers', 1)} | "
@@ -205,22 +270,44 @@ def _plot(rows, path) -> None:
     fig, ax = plt.subplots(figsize=(9, 6))
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for i, case in enumerate(cases):
-        rr = [r for r in rows if r.get("case") == case and "skipped" not in r
-              and r.get("err_max") is not None]
+        rr = [
+            r
+            for r in rows
+            if r.get("case") == case and "skipped" not in r and r.get("err_max") is not None
+        ]
         c = colors[i % len(colors)]
         for r in rr:
-            marker = {"nufft": "o", "opencl": "s", "numpy-direct-exact": "^",
-                      "numpy-float64-seconds": "x"}.get(r["engine"], "d")
-            ax.loglog(r["seconds"], max(r["err_max"], 1e-16), marker, color=c, ms=5,
-                      mfc="none" if r.get("extrapolated") else c)
+            marker = {
+                "nufft": "o",
+                "opencl": "s",
+                "numpy-direct-exact": "^",
+                "numpy-float64-seconds": "x",
+            }.get(r["engine"], "d")
+            ax.loglog(
+                r["seconds"],
+                max(r["err_max"], 1e-16),
+                marker,
+                color=c,
+                ms=5,
+                mfc="none" if r.get("extrapolated") else c,
+            )
         front = pareto(rr)
         if front:
-            ax.loglog([r["seconds"] for r in front], [max(r["err_max"], 1e-16) for r in front],
-                      "-", color=c, lw=1, label=f"{case} (Pareto front)")
+            ax.loglog(
+                [r["seconds"] for r in front],
+                [max(r["err_max"], 1e-16) for r in front],
+                "-",
+                color=c,
+                lw=1,
+                label=f"{case} (Pareto front)",
+            )
     ax.set_xlabel("wall time (s)")
     ax.set_ylabel("max |p − p_exact| / (√M/W)")
-    ax.set_title("error against run time (o nufft, s opencl, ^ numpy exact, x float seconds;"
-                 " open = extrapolated)", fontsize=9)
+    ax.set_title(
+        "error against run time (o nufft, s opencl, ^ numpy exact, x float seconds;"
+        " open = extrapolated)",
+        fontsize=9,
+    )
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

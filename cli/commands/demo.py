@@ -27,10 +27,15 @@ def register(sub) -> None:
     )
     p.add_argument("--output", "-o", default="demo-out", help="output folder (default demo-out)")
     p.add_argument("--scene", default=None, help="scene file (default: the built-in figure1)")
-    p.add_argument("--high-band-max", type=float, default=10e9,
-                   help="upper edge of the high band in Hz (default 10e9)")
-    p.add_argument("--quick", action="store_true",
-                   help="a smaller run for tests: high band up to 500 MHz")
+    p.add_argument(
+        "--high-band-max",
+        type=float,
+        default=10e9,
+        help="upper edge of the high band in Hz (default 10e9)",
+    )
+    p.add_argument(
+        "--quick", action="store_true", help="a smaller run for tests: high band up to 500 MHz"
+    )
     p.add_argument("--quiet", "-q", action="store_true")
     p.set_defaults(func=run)
 
@@ -62,12 +67,22 @@ def run(args) -> int:
     say = (lambda *a: None) if args.quiet else print
     t0 = time.perf_counter()
     stream = simulate(scene)
-    say(f"simulated {stream.n:,} timestamps over {stream.exposure_s:g} s "
-        f"({time.perf_counter() - t0:.2f} s)")
+    say(
+        f"simulated {stream.n:,} timestamps over {stream.exposure_s:g} s "
+        f"({time.perf_counter() - t0:.2f} s)"
+    )
     np.save(out / "stream.npy", stream.ticks)
-    (out / "stream.json").write_text(json.dumps(
-        {"resolution_s": stream.resolution_s, "exposure_s": stream.exposure_s,
-         "n_timestamps": stream.n, "scene": scene.model_dump(mode="json")}, indent=1))
+    (out / "stream.json").write_text(
+        json.dumps(
+            {
+                "resolution_s": stream.resolution_s,
+                "exposure_s": stream.exposure_s,
+                "n_timestamps": stream.n,
+                "scene": scene.model_dump(mode="json"),
+            },
+            indent=1,
+        )
+    )
     fmax = 500e6 if args.quick else args.high_band_max
     bands = [parse_band("0:3e6"), parse_band(f"3e6:{fmax:g}@0.1")]
     bar = Progress("probe", enabled=False if args.quiet else None)
@@ -76,8 +91,10 @@ def run(args) -> int:
     result = res.to_dict()
     result["input"] = str(out / "stream.npy")
     write_json(out / "result.json", result)
-    say(f"probed {sum(b.count for b in res.bands):,} frequencies in {res.runtime_s:.1f} s: "
-        f"{len(res.components)} components")
+    say(
+        f"probed {sum(b.count for b in res.bands):,} frequencies in {res.runtime_s:.1f} s: "
+        f"{len(res.components)} components"
+    )
 
     # ---- accuracy against the simulator's analytic flux
     dc_true, truth = scene.detected_lines(fmax)
@@ -87,8 +104,12 @@ def run(args) -> int:
     summary["n_frequencies"] = int(sum(b.count for b in res.bands))
     write_json(out / "summary.json", summary)
 
-    plots.plot_spectrum(res, out / "spectrum.png", truth_lines=truth,
-                        title=f"{scene.name or 'scene'}: spectrum, CFAR thresholds, detections")
+    plots.plot_spectrum(
+        res,
+        out / "spectrum.png",
+        truth_lines=truth,
+        title=f"{scene.name or 'scene'}: spectrum, CFAR thresholds, detections",
+    )
 
     def truth_flux(t, fc):
         if fc > 100e9:
@@ -109,11 +130,15 @@ def run(args) -> int:
         truth=truth_flux,
         title="Reconstructed flux at four timescales (probing vs simulator truth)",
     )
-    say(f"true lines found: {summary['n_true_found']} of {summary['n_true_lines']} "
+    say(
+        f"true lines found: {summary['n_true_found']} of {summary['n_true_lines']} "
         f"({summary['n_detectable_found']}/{summary['n_true_detectable']} of those with "
-        f"≥ 1.5× threshold energy); spurious components: {summary['n_spurious']}")
-    say(f"median |amplitude error| {summary['median_rel_amplitude_error']:.3%}, "
-        f"median |phase error| {summary['median_phase_error_rad']:.3f} rad")
+        f"≥ 1.5× threshold energy); spurious components: {summary['n_spurious']}"
+    )
+    say(
+        f"median |amplitude error| {summary['median_rel_amplitude_error']:.3%}, "
+        f"median |phase error| {summary['median_phase_error_rad']:.3f} rad"
+    )
     say(f"wrote {out}/spectrum.png, {out}/timescales.png, {out}/result.json")
     return 0
 

@@ -21,10 +21,19 @@ def register(sub) -> None:
     )
     p.add_argument("name", choices=NAMES, help="experiment")
     p.add_argument("--quick", action="store_true", help="small run (same as --mode quick)")
-    p.add_argument("--mode", choices=("quick", "medium", "full"), default=None,
-                   help="size of the run (default full)")
-    p.add_argument("--output", "-o", default="experiment-out", metavar="DIR",
-                   help="output folder (default experiment-out)")
+    p.add_argument(
+        "--mode",
+        choices=("quick", "medium", "full"),
+        default=None,
+        help="size of the run (default full)",
+    )
+    p.add_argument(
+        "--output",
+        "-o",
+        default="experiment-out",
+        metavar="DIR",
+        help="output folder (default experiment-out)",
+    )
     p.add_argument("--no-plots", action="store_true", help="write the JSON table only")
     p.set_defaults(func=run)
 
@@ -50,8 +59,10 @@ def run(args) -> int:
     written = [f"{stem}.json"]
     if not args.no_plots:
         written += PLOTTERS[args.name](result, out, stem)
-    print(f"{args.name} ({mode}): {len(result.table)} rows in {result.runtime_s:.1f} s -> "
-          f"{out}/ [{', '.join(written)}]")
+    print(
+        f"{args.name} ({mode}): {len(result.table)} rows in {result.runtime_s:.1f} s -> "
+        f"{out}/ [{', '.join(written)}]"
+    )
     return 0
 
 
@@ -81,16 +92,20 @@ def plot_pulse_train(result, out, stem) -> list[str]:
     for ax, tr in zip(axes[0], trains):
         pe = tr["per_exposure"]
         n = [e["mean_n"] for e in pe]
-        for key, style, label in (("rmse_histogram", "s-", "histogramming (4 ps bins)"),
-                                  ("rmse_probing", "o-", "flux probing"),
-                                  ("rmse_oracle", "^-", "oracle probing")):
+        for key, style, label in (
+            ("rmse_histogram", "s-", "histogramming (4 ps bins)"),
+            ("rmse_probing", "o-", "flux probing"),
+            ("rmse_oracle", "^-", "oracle probing"),
+        ):
             ax.loglog(n, [e[key] for e in pe], style, ms=4, label=label)
         ax.axvline(100, color="0.7", lw=0.8, ls=":")
         ax.set_xlabel("timestamps in the stream")
         ax.set_ylabel("RMSE at bin centres (photons/s)")
-        ax.set_title(f"{tr['fwhm_s'] * 1e12:.0f} ps pulses, probing to {tr['fmax_hz']/1e9:g} GHz"
-                     f" ({tr['n_streams']} stream{'s' * (tr['n_streams'] > 1)}/point)",
-                     fontsize=9)
+        ax.set_title(
+            f"{tr['fwhm_s'] * 1e12:.0f} ps pulses, probing to {tr['fmax_hz'] / 1e9:g} GHz"
+            f" ({tr['n_streams']} stream{'s' * (tr['n_streams'] > 1)}/point)",
+            fontsize=9,
+        )
         ax.legend(fontsize=8)
     fig.tight_layout()
     files.append(_save(fig, out / f"{stem}_rmse.png"))
@@ -104,12 +119,17 @@ def plot_pulse_train(result, out, stem) -> list[str]:
             w = 6 * trains[i]["fwhm_s"] + 40e-12
             sel = np.abs(t - c) < w
             x = (t[sel] - c) * 1e12
-            ax.step(x, arr[f"train{i}_histogram"][sel], where="mid", color="0.6", lw=0.7,
-                    label="histogram")
+            ax.step(
+                x,
+                arr[f"train{i}_histogram"][sel],
+                where="mid",
+                color="0.6",
+                lw=0.7,
+                label="histogram",
+            )
             ax.plot(x, arr[f"train{i}_truth"][sel], "k", lw=1.6, label="truth")
             ax.plot(x, arr[f"train{i}_probing"][sel], "tab:blue", lw=1, label="probing")
-            ax.plot(x, arr[f"train{i}_oracle"][sel], "tab:green", lw=1, ls="--",
-                    label="oracle")
+            ax.plot(x, arr[f"train{i}_oracle"][sel], "tab:green", lw=1, ls="--", label="oracle")
             ax.set_xlabel("time from the pulse centre (ps)")
             ax.set_ylabel("flux (photons/s)")
             ax.set_title(f"{trains[i]['fwhm_s'] * 1e12:.0f} ps, longest exposure", fontsize=9)
@@ -125,20 +145,31 @@ def plot_dead_time(result, out, stem) -> list[str]:
     rates, tones = cfg["rates_cps"], cfg["n_tones"]
     arr = result.arrays
     t = arr["t"] * 1e3
-    fig, axes = plt.subplots(len(tones), len(rates), figsize=(3.2 * len(rates),
-                             2.3 * len(tones)), squeeze=False, sharex=True)
+    fig, axes = plt.subplots(
+        len(tones),
+        len(rates),
+        figsize=(3.2 * len(rates), 2.3 * len(tones)),
+        squeeze=False,
+        sharex=True,
+    )
     loss = {(r["rate_cps"], r["n_tones"]): r["loss_fraction"] for r in result.table}
     for ni, n in enumerate(tones):
         for ri, rate in enumerate(rates):
             ax = axes[ni, ri]
             key = f"r{ri}_n{ni}"
             ax.plot(t, arr[key + "_truth"] / rate, "k", lw=1.2, label="incident flux")
-            ax.plot(t, arr[key + "_compensated"] / rate, "tab:blue", lw=0.9,
-                    label="compensated (Alg. 1)")
-            ax.plot(t, arr[key + "_uncompensated"] / rate, "tab:red", lw=0.9,
-                    label="uncompensated")
-            ax.set_title(f"{rate:.0e} pps, {n} tone{'s' * (n > 1)}, "
-                         f"{100 * loss[(rate, n)]:.0f}% lost", fontsize=8)
+            ax.plot(
+                t,
+                arr[key + "_compensated"] / rate,
+                "tab:blue",
+                lw=0.9,
+                label="compensated (Alg. 1)",
+            )
+            ax.plot(t, arr[key + "_uncompensated"] / rate, "tab:red", lw=0.9, label="uncompensated")
+            ax.set_title(
+                f"{rate:.0e} pps, {n} tone{'s' * (n > 1)}, {100 * loss[(rate, n)]:.0f}% lost",
+                fontsize=8,
+            )
             if ri == 0:
                 ax.set_ylabel("flux / dc")
             if ni == len(tones) - 1:
@@ -152,10 +183,20 @@ def plot_dead_time(result, out, stem) -> list[str]:
     for n in tones:
         cs = [c for c in cells if c["n_tones"] == n]
         x = [c["rate_cps"] for c in cs]
-        ax.semilogx(x, [c["amp_ratio_compensated_mean"] for c in cs], "o-", ms=4,
-                    label=f"compensated, {n} tones")
-        ax.semilogx(x, [c["amp_ratio_uncompensated_mean"] for c in cs], "x:", ms=4,
-                    label=f"uncompensated, {n} tones")
+        ax.semilogx(
+            x,
+            [c["amp_ratio_compensated_mean"] for c in cs],
+            "o-",
+            ms=4,
+            label=f"compensated, {n} tones",
+        )
+        ax.semilogx(
+            x,
+            [c["amp_ratio_uncompensated_mean"] for c in cs],
+            "x:",
+            ms=4,
+            label=f"uncompensated, {n} tones",
+        )
     ax.axhline(1.0, color="0.5", lw=0.8)
     ax.set_xlabel("incident flux (photons/s)")
     ax.set_ylabel("estimated / true amplitude")
@@ -183,15 +224,15 @@ def plot_normality(result, out, stem) -> list[str]:
     ns, fs = cfg["n_values"], cfg["probe_hz"]
     arr = result.arrays
     rows = {(r["n_mean"], r["frequency_hz"]): r for r in result.table}
-    fig, axes = plt.subplots(len(ns), 2 * len(fs), figsize=(2.6 * 2 * len(fs), 2.4 * len(ns)),
-                             squeeze=False)
+    fig, axes = plt.subplots(
+        len(ns), 2 * len(fs), figsize=(2.6 * 2 * len(fs), 2.4 * len(ns)), squeeze=False
+    )
     for i, n in enumerate(ns):
         p, mu, cv = arr[f"p_{n}"], arr[f"mu_{n}"], arr[f"cov_{n}"]
         for j, f in enumerate(fs):
             c = np.array([[cv[j, 0], cv[j, 1]], [cv[j, 1], cv[j, 2]]])
             ax = axes[i, 2 * j]
-            ax.plot(p[:3000, j].real, p[:3000, j].imag, ".", ms=1.5, alpha=0.4,
-                    color="tab:blue")
+            ax.plot(p[:3000, j].real, p[:3000, j].imag, ".", ms=1.5, alpha=0.4, color="tab:blue")
             for k in (1, 2, 3):
                 _ellipse(ax, mu[j], c, k, color="k", lw=0.7)
             ax.set_title(f"n={n}, f={f:g} Hz: joint", fontsize=7)
@@ -201,11 +242,14 @@ def plot_normality(result, out, stem) -> list[str]:
             sd = math.sqrt(c[0, 0])
             ax.hist(x, bins=60, density=True, color="tab:blue", alpha=0.6)
             xx = np.linspace(mu[j].real - 4 * sd, mu[j].real + 4 * sd, 300)
-            ax.plot(xx, np.exp(-0.5 * ((xx - mu[j].real) / sd) ** 2) / (sd * math.sqrt(2 *
-                    math.pi)), "k", lw=1)
+            ax.plot(
+                xx,
+                np.exp(-0.5 * ((xx - mu[j].real) / sd) ** 2) / (sd * math.sqrt(2 * math.pi)),
+                "k",
+                lw=1,
+            )
             r = rows[(n, f)]
-            ax.set_title(f"Re p_f: KS {r['ks_re']:.3f} (joint {r['ks_joint']:.3f})",
-                         fontsize=7)
+            ax.set_title(f"Re p_f: KS {r['ks_re']:.3f} (joint {r['ks_joint']:.3f})", fontsize=7)
             ax.tick_params(labelsize=6)
     fig.tight_layout()
     return [_save(fig, out / f"{stem}_distributions.png")]

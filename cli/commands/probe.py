@@ -14,41 +14,89 @@ def register(sub) -> None:
         "--frequencies, probe exactly the given frequencies.",
     )
     p.add_argument("stream", help=".npy ticks, a PicoQuant .ptu/.pt2/.pt3 file, or a store")
-    p.add_argument("--resolution", type=positive_float, default=None, metavar="SECONDS",
-                   help="tick length (required for .npy unless its .json sidecar has it)")
-    p.add_argument("--exposure", type=positive_float, default=None, metavar="SECONDS",
-                   help="exposure (default: (last tick + 1) x resolution)")
-    p.add_argument("--band", action="append", default=[], metavar="FMIN:FMAX[:STEP][@WINDOW]",
-                   help="band to scan (repeatable); STEP defaults to 0.6/WINDOW (1/WINDOW "
-                   "next to DC), WINDOW to the exposure")
-    p.add_argument("--fmax", type=positive_float, default=None, metavar="HZ",
-                   help="no bands: plan adaptively up to HZ (coarse pass, refinement where "
-                   "energy is, comb completion); add --exhaustive to scan 0:HZ instead")
-    p.add_argument("--exhaustive", action="store_true",
-                   help="with --fmax: scan every frequency up to it")
-    p.add_argument("--frequencies", metavar="FILE",
-                   help="text file of frequencies (Hz), one per line: probe exactly those")
-    p.add_argument("--alpha", type=si_float, default=None,
-                   help="CFAR false-alarm probability per frequency (default 1/#freqs per band)")
+    p.add_argument(
+        "--resolution",
+        type=positive_float,
+        default=None,
+        metavar="SECONDS",
+        help="tick length (required for .npy unless its .json sidecar has it)",
+    )
+    p.add_argument(
+        "--exposure",
+        type=positive_float,
+        default=None,
+        metavar="SECONDS",
+        help="exposure (default: (last tick + 1) x resolution)",
+    )
+    p.add_argument(
+        "--band",
+        action="append",
+        default=[],
+        metavar="FMIN:FMAX[:STEP][@WINDOW]",
+        help="band to scan (repeatable); STEP defaults to 0.6/WINDOW (1/WINDOW "
+        "next to DC), WINDOW to the exposure",
+    )
+    p.add_argument(
+        "--fmax",
+        type=positive_float,
+        default=None,
+        metavar="HZ",
+        help="no bands: plan adaptively up to HZ (coarse pass, refinement where "
+        "energy is, comb completion); add --exhaustive to scan 0:HZ instead",
+    )
+    p.add_argument(
+        "--exhaustive", action="store_true", help="with --fmax: scan every frequency up to it"
+    )
+    p.add_argument(
+        "--frequencies",
+        metavar="FILE",
+        help="text file of frequencies (Hz), one per line: probe exactly those",
+    )
+    p.add_argument(
+        "--alpha",
+        type=si_float,
+        default=None,
+        help="CFAR false-alarm probability per frequency (default 1/#freqs per band)",
+    )
     p.add_argument("--output", "-o", required=True, metavar="RESULT.json")
     p.add_argument("--channel", type=int, default=None, help="detector channel (PTU/stores)")
     p.add_argument("--pixel", type=int, default=None, help="pixel index (scan stores)")
-    p.add_argument("--max-frequencies", type=si_float, default=None,
-                   help="refuse plans with more frequencies than this")
-    p.add_argument("--eps", type=positive_float, default=1e-9,
-                   help="NUFFT tolerance (default 1e-9)")
-    p.add_argument("--engine", choices=["auto", "direct", "nufft", "opencl"], default="auto",
-                   help="probing engine (default auto: by problem size and devices)")
-    p.add_argument("--scheduler", default=None, metavar="threads|local|tcp://HOST:PORT",
-                   help="where band chunks run: threads in this process (default), an "
-                   "in-process Dask LocalCluster, or an existing Dask scheduler")
-    p.add_argument("--workers", type=int, default=None,
-                   help="threads (default: one per core)")
-    p.add_argument("--dead-time", type=positive_float, default=None, metavar="SECONDS",
-                   help="compensate a non-paralyzable dead time (Algorithm 1, Eq. 85): "
-                   "dc and amplitudes then describe the incident flux")
-    p.add_argument("--allow-aliasing", action="store_true",
-                   help="permit frequencies above 1/(2Q) (Proposition 2)")
+    p.add_argument(
+        "--max-frequencies",
+        type=si_float,
+        default=None,
+        help="refuse plans with more frequencies than this",
+    )
+    p.add_argument(
+        "--eps", type=positive_float, default=1e-9, help="NUFFT tolerance (default 1e-9)"
+    )
+    p.add_argument(
+        "--engine",
+        choices=["auto", "direct", "nufft", "opencl"],
+        default="auto",
+        help="probing engine (default auto: by problem size and devices)",
+    )
+    p.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="threads|local|tcp://HOST:PORT",
+        help="where band chunks run: threads in this process (default), an "
+        "in-process Dask LocalCluster, or an existing Dask scheduler",
+    )
+    p.add_argument("--workers", type=int, default=None, help="threads (default: one per core)")
+    p.add_argument(
+        "--dead-time",
+        type=positive_float,
+        default=None,
+        metavar="SECONDS",
+        help="compensate a non-paralyzable dead time (Algorithm 1, Eq. 85): "
+        "dc and amplitudes then describe the incident flux",
+    )
+    p.add_argument(
+        "--allow-aliasing",
+        action="store_true",
+        help="permit frequencies above 1/(2Q) (Proposition 2)",
+    )
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -93,11 +141,20 @@ def run(args) -> int:
     specs = [parse_band(b) for b in args.band]
     if args.fmax and args.exhaustive:
         specs = [parse_band(f"0:{args.fmax!r}")]
-    stream = load_stream(args.stream, resolution_s=args.resolution, exposure_s=args.exposure,
-                         channel=args.channel, pixel=args.pixel)
+    stream = load_stream(
+        args.stream,
+        resolution_s=args.resolution,
+        exposure_s=args.exposure,
+        channel=args.channel,
+        pixel=args.pixel,
+    )
     if args.frequencies:
-        result = oracle_result(stream, read_frequencies(args.frequencies),
-                               allow_aliasing=args.allow_aliasing, dead_time_s=args.dead_time)
+        result = oracle_result(
+            stream,
+            read_frequencies(args.frequencies),
+            allow_aliasing=args.allow_aliasing,
+            dead_time_s=args.dead_time,
+        )
     else:
         from fluxprobe.probing.parallel import make_executor
 
@@ -109,9 +166,15 @@ def run(args) -> int:
 
                 if args.dead_time:
                     raise InputError("--dead-time needs explicit --band or --fmax --exhaustive")
-                res = adaptive_fluxrec(stream, args.fmax, alpha=args.alpha,
-                                       settings=NufftSettings(eps=args.eps), executor=executor,
-                                       allow_aliasing=args.allow_aliasing, progress=bar)
+                res = adaptive_fluxrec(
+                    stream,
+                    args.fmax,
+                    alpha=args.alpha,
+                    settings=NufftSettings(eps=args.eps),
+                    executor=executor,
+                    allow_aliasing=args.allow_aliasing,
+                    progress=bar,
+                )
             else:
                 res = fluxrec(
                     stream,

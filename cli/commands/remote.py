@@ -30,11 +30,18 @@ from ._common import Progress, positive_float
 def _common() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(add_help=False)
     g = p.add_argument_group("server")
-    g.add_argument("--server", default=os.environ.get("FLUXPROBE_SERVER",
-                                                      "http://127.0.0.1:8765"),
-                   metavar="URL", help="daemon URL (default $FLUXPROBE_SERVER)")
-    g.add_argument("--token", default=os.environ.get("FLUXPROBE_TOKEN"), metavar="T",
-                   help="API token (default $FLUXPROBE_TOKEN)")
+    g.add_argument(
+        "--server",
+        default=os.environ.get("FLUXPROBE_SERVER", "http://127.0.0.1:8765"),
+        metavar="URL",
+        help="daemon URL (default $FLUXPROBE_SERVER)",
+    )
+    g.add_argument(
+        "--token",
+        default=os.environ.get("FLUXPROBE_TOKEN"),
+        metavar="T",
+        help="API token (default $FLUXPROBE_TOKEN)",
+    )
     return p
 
 
@@ -79,19 +86,24 @@ def register(sub) -> None:
     s.add_argument("--settle", type=float, default=0.0, metavar="SECONDS")
     s.add_argument("--no-wait", action="store_true")
     s.set_defaults(func=run_scan)
-    for name, helptext in (("stop", "stop an acquisition"), ("pause", "pause a scan"),
-                           ("resume", "resume a paused or failed scan"),
-                           ("abort", "abort a scan")):
+    for name, helptext in (
+        ("stop", "stop an acquisition"),
+        ("pause", "pause a scan"),
+        ("resume", "resume a paused or failed scan"),
+        ("abort", "abort a scan"),
+    ):
         c = rs.add_parser(name, parents=[common], help=helptext)
         c.add_argument("run_id")
         c.set_defaults(func=run_control, action=name)
     d = rs.add_parser("devices", parents=[common], help="device state and hardware lease")
     d.set_defaults(func=lambda args: _print(_client(args).devices()) or 0)
 
-    ds = sub.add_parser("datasets", parents=[common], help="list, show, fetch, delete "
-                        "datasets on a daemon")
-    ds.add_argument("action", nargs="?", default="list",
-                    choices=("list", "show", "fetch", "delete"))
+    ds = sub.add_parser(
+        "datasets", parents=[common], help="list, show, fetch, delete datasets on a daemon"
+    )
+    ds.add_argument(
+        "action", nargs="?", default="list", choices=("list", "show", "fetch", "delete")
+    )
     ds.add_argument("dataset_id", nargs="?")
     ds.add_argument("--format", choices=("npy", "ptu"), default="npy")
     ds.add_argument("--pixel", type=int, default=None)
@@ -103,8 +115,13 @@ def register(sub) -> None:
     j.add_argument("target", nargs="?", help="DATASET for submit, else JOB")
     j.add_argument("--band", action="append", default=None, metavar="FMIN:FMAX[:STEP][@W]")
     j.add_argument("--frequencies", default=None, metavar="F,F,...", help="oracle probing")
-    j.add_argument("--fmax", type=positive_float, default=None, metavar="HZ",
-                   help="no bands: a scene-adaptive plan up to HZ")
+    j.add_argument(
+        "--fmax",
+        type=positive_float,
+        default=None,
+        metavar="HZ",
+        help="no bands: a scene-adaptive plan up to HZ",
+    )
     j.add_argument("--alpha", type=float, default=None)
     j.add_argument("--dead-time", type=positive_float, default=None, metavar="SECONDS")
     j.add_argument("--pixels", default=None, metavar="I,I,...")
@@ -121,8 +138,12 @@ def register(sub) -> None:
     q.set_defaults(func=run_queue)
 
     w = sub.add_parser("watch", parents=[common], help="print the live feed (JSON lines)")
-    w.add_argument("--topics", default=None, metavar="T,T",
-                   help="rate, scan, acquisition, run, job, devices (default all)")
+    w.add_argument(
+        "--topics",
+        default=None,
+        metavar="T,T",
+        help="rate, scan, acquisition, run, job, devices (default all)",
+    )
     w.add_argument("--seconds", type=positive_float, default=None, help="stop after this long")
     w.add_argument("--count", type=int, default=None, help="stop after N messages")
     w.set_defaults(func=run_watch)
@@ -137,8 +158,10 @@ def run_acquire(args) -> int:
             _print(acq)
             return 0
         acq = c.wait_acquisition(acq.id, timeout_s=args.exposure * 10 + 600)
-    print(f"{acq.id} {acq.state}: {acq.n_records} photons -> dataset {acq.dataset_id}"
-          + (f" ({acq.error})" if acq.error else ""))
+    print(
+        f"{acq.id} {acq.state}: {acq.n_records} photons -> dataset {acq.dataset_id}"
+        + (f" ({acq.error})" if acq.error else "")
+    )
     return 0 if acq.state == "complete" else 1
 
 
@@ -146,16 +169,25 @@ def run_scan(args) -> int:
     xr = _pair(args.x_range, "--x-range") if args.x_range else None
     yr = _pair(args.y_range, "--y-range") if args.y_range else None
     with _client(args) as c:
-        sc = c.scan(args.nx, args.ny, args.dwell, x_range_deg=xr, y_range_deg=yr,
-                    pattern=args.pattern, settle_time_s=args.settle)
+        sc = c.scan(
+            args.nx,
+            args.ny,
+            args.dwell,
+            x_range_deg=xr,
+            y_range_deg=yr,
+            pattern=args.pattern,
+            settle_time_s=args.settle,
+        )
         if args.no_wait:
             _print(sc)
             return 0
         bar = Progress("scan", unit="pix")
         sc = c.wait_scan(sc.id, progress=lambda s: bar(s.pixels_done, s.n_pixels))
         bar.close()
-    print(f"{sc.id} {sc.state}: {sc.pixels_done}/{sc.n_pixels} pixels, {sum(sc.counts)} "
-          f"photons -> dataset {sc.dataset_id}" + (f" ({sc.error})" if sc.error else ""))
+    print(
+        f"{sc.id} {sc.state}: {sc.pixels_done}/{sc.n_pixels} pixels, {sum(sc.counts)} "
+        f"photons -> dataset {sc.dataset_id}" + (f" ({sc.error})" if sc.error else "")
+    )
     return 0 if sc.state == "complete" else 1
 
 
@@ -181,16 +213,19 @@ def run_datasets(args) -> int:
         if args.action == "list":
             for d in c.datasets():
                 size = f"{d.nx}x{d.ny} " if d.kind == "scan" else ""
-                print(f"{d.id}  {d.kind:<11} {size}{d.n_records:>10} photons  "
-                      f"{'complete' if d.complete else 'INCOMPLETE'}  {d.owner}")
+                print(
+                    f"{d.id}  {d.kind:<11} {size}{d.n_records:>10} photons  "
+                    f"{'complete' if d.complete else 'INCOMPLETE'}  {d.owner}"
+                )
         elif args.action == "show":
             _print(c.dataset(_need(args.dataset_id, "a dataset id")))
         elif args.action == "delete":
             c.delete_dataset(_need(args.dataset_id, "a dataset id"))
             print(f"deleted {args.dataset_id}")
         else:
-            data = c.ticks_bytes(_need(args.dataset_id, "a dataset id"), format=args.format,
-                                 pixel=args.pixel)
+            data = c.ticks_bytes(
+                _need(args.dataset_id, "a dataset id"), format=args.format, pixel=args.pixel
+            )
             out = _need(args.output, "--output FILE")
             with open(out, "wb") as f:
                 f.write(data)
@@ -212,17 +247,25 @@ def run_jobs(args) -> int:
     with _client(args) as c:
         if args.action == "history":
             for j in c.history():
-                print(f"{j.id}  {j.state:<9} {j.user:<12} {j.dataset_id}  {j.finished_utc}"
-                      + (f"  {j.error}" if j.error else ""))
+                print(
+                    f"{j.id}  {j.state:<9} {j.user:<12} {j.dataset_id}  {j.finished_utc}"
+                    + (f"  {j.error}" if j.error else "")
+                )
             return 0
         target = _need(args.target, "a dataset id" if args.action == "submit" else "a job id")
         if args.action == "submit":
-            freqs = [float(f) for f in args.frequencies.split(",")] if args.frequencies \
-                else None
+            freqs = [float(f) for f in args.frequencies.split(",")] if args.frequencies else None
             pix = [int(i) for i in args.pixels.split(",")] if args.pixels else None
-            job = c.submit_job(target, bands=args.band, frequencies_hz=freqs,
-                               alpha=args.alpha, dead_time_s=args.dead_time, pixels=pix,
-                               priority=args.priority, fmax_hz=args.fmax)
+            job = c.submit_job(
+                target,
+                bands=args.band,
+                frequencies_hz=freqs,
+                alpha=args.alpha,
+                dead_time_s=args.dead_time,
+                pixels=pix,
+                priority=args.priority,
+                fmax_hz=args.fmax,
+            )
             if not args.wait:
                 print(job.id)
                 return 0
@@ -241,8 +284,9 @@ def run_jobs(args) -> int:
         else:
             job = c.job(target)
         if job.state != "done":
-            print(f"{job.id} {job.state}" + (f": {job.error}" if job.error else ""),
-                  file=sys.stderr)
+            print(
+                f"{job.id} {job.state}" + (f": {job.error}" if job.error else ""), file=sys.stderr
+            )
             return 1
         _write_result(job, args.output)
     return 0
@@ -250,14 +294,21 @@ def run_jobs(args) -> int:
 
 def run_queue(args) -> int:
     with _client(args) as c:
-        q = c.set_queue_paused(True if args.pause else False) if (args.pause or args.resume) \
+        q = (
+            c.set_queue_paused(True if args.pause else False)
+            if (args.pause or args.resume)
             else c.queue()
-    print(f"queue {'PAUSED' if q.paused else 'running'}: {len(q.running)} running, "
-          f"{len(q.queued)} queued")
+        )
+    print(
+        f"queue {'PAUSED' if q.paused else 'running'}: {len(q.running)} running, "
+        f"{len(q.queued)} queued"
+    )
     for i, j in enumerate([*q.running, *q.queued]):
         tag = "run " if j.state == "running" else f"{i - len(q.running) + 1:>4}"
-        print(f"{tag} {j.id}  {j.user:<12} prio {j.priority:>3}  {j.dataset_id}  "
-              f"{100 * j.progress:5.1f}%")
+        print(
+            f"{tag} {j.id}  {j.user:<12} prio {j.priority:>3}  {j.dataset_id}  "
+            f"{100 * j.progress:5.1f}%"
+        )
     return 0
 
 

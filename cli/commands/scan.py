@@ -23,21 +23,42 @@ def register(sub) -> None:
     )
     p.add_argument("--nx", type=int, required=True, help="pixels per row")
     p.add_argument("--ny", type=int, required=True, help="rows")
-    p.add_argument("--dwell", type=positive_float, required=True, metavar="SECONDS",
-                   help="exposure per pixel (whole milliseconds)")
-    p.add_argument("--scene", default=None, metavar="FILE|NAME",
-                   help="simulated lab: fan (default), bottle, a packaged scene or a file")
+    p.add_argument(
+        "--dwell",
+        type=positive_float,
+        required=True,
+        metavar="SECONDS",
+        help="exposure per pixel (whole milliseconds)",
+    )
+    p.add_argument(
+        "--scene",
+        default=None,
+        metavar="FILE|NAME",
+        help="simulated lab: fan (default), bottle, a packaged scene or a file",
+    )
     p.add_argument("--config", default=None, metavar="FILE", help="devices config")
-    p.add_argument("--x-range", default=None, metavar="A,B",
-                   help="galvo x of the first and last column, degrees (default: the "
-                   "scene's; write --x-range=-5,5 for negative numbers)")
-    p.add_argument("--y-range", default=None, metavar="A,B",
-                   help="galvo y of the first and last row, degrees (default: the scene's)")
+    p.add_argument(
+        "--x-range",
+        default=None,
+        metavar="A,B",
+        help="galvo x of the first and last column, degrees (default: the "
+        "scene's; write --x-range=-5,5 for negative numbers)",
+    )
+    p.add_argument(
+        "--y-range",
+        default=None,
+        metavar="A,B",
+        help="galvo y of the first and last row, degrees (default: the scene's)",
+    )
     p.add_argument("--pattern", choices=("raster", "serpentine"), default="raster")
-    p.add_argument("--settle", type=float, default=0.0, metavar="SECONDS",
-                   help="extra wait after the galvos report settled (default 0)")
-    p.add_argument("--fast", action="store_true",
-                   help="simulated TDC: do not pace in real time")
+    p.add_argument(
+        "--settle",
+        type=float,
+        default=0.0,
+        metavar="SECONDS",
+        help="extra wait after the galvos report settled (default 0)",
+    )
+    p.add_argument("--fast", action="store_true", help="simulated TDC: do not pace in real time")
     p.add_argument("--resume", action="store_true", help="continue an incomplete store")
     p.add_argument("--overwrite", action="store_true", help="replace an existing store")
     p.add_argument("--output", "-o", required=True, metavar="STORE")
@@ -66,21 +87,37 @@ def _open_writer(args, q, x_range, y_range, metadata):
     out = Path(args.output)
     if out.exists() and not args.overwrite:
         if not args.resume:
-            raise InputError(f"store {str(out)!r} exists; give --resume to continue it or "
-                             "--overwrite to replace it")
+            raise InputError(
+                f"store {str(out)!r} exists; give --resume to continue it or "
+                "--overwrite to replace it"
+            )
         rd = open_scan(out)
         want = {"nx": args.nx, "ny": args.ny, "pattern": args.pattern}
-        have = {"nx": rd.attrs.get("nx"), "ny": rd.attrs.get("ny"),
-                "pattern": rd.attrs.get("pattern")} if hasattr(rd, "attrs") else want
+        have = (
+            {"nx": rd.attrs.get("nx"), "ny": rd.attrs.get("ny"), "pattern": rd.attrs.get("pattern")}
+            if hasattr(rd, "attrs")
+            else want
+        )
         if have != want or abs(rd.dwell_time_s - args.dwell) > 1e-12:
-            raise InputError(f"store {str(out)!r} was started with {have}, dwell "
-                             f"{rd.dwell_time_s:g} s; resume with the same grid")
+            raise InputError(
+                f"store {str(out)!r} was started with {have}, dwell "
+                f"{rd.dwell_time_s:g} s; resume with the same grid"
+            )
         if rd.complete:
             raise InputError(f"store {str(out)!r} is already complete")
         return ScanWriter.resume(out)
-    return ScanWriter(out, args.nx, args.ny, q, args.dwell, pattern=args.pattern,
-                      x_range=x_range, y_range=y_range, metadata=metadata,
-                      overwrite=args.overwrite)
+    return ScanWriter(
+        out,
+        args.nx,
+        args.ny,
+        q,
+        args.dwell,
+        pattern=args.pattern,
+        x_range=x_range,
+        y_range=y_range,
+        metadata=metadata,
+        overwrite=args.overwrite,
+    )
 
 
 def run(args) -> int:
@@ -120,9 +157,13 @@ def run(args) -> int:
         limits = dev.galvo.limits()
         for x, y in ((x_range[0], y_range[0]), (x_range[1], y_range[1])):
             limits.check(x, y)
-        metadata = {"device": dev.device_metadata(), "dead_time_s": dev.dead_time_s,
-                    "scene": dev.scene_metadata(), "settle_s": args.settle,
-                    "position_units": "deg"}
+        metadata = {
+            "device": dev.device_metadata(),
+            "dead_time_s": dev.dead_time_s,
+            "scene": dev.scene_metadata(),
+            "settle_s": args.settle,
+            "position_units": "deg",
+        }
         writer = _open_writer(args, dev.tdc.resolution_s, x_range, y_range, metadata)
         pos = grid_positions(args.nx, args.ny, args.pattern, x_range, y_range)
         n = args.nx * args.ny
@@ -141,22 +182,26 @@ def run(args) -> int:
                 ticks = events.ticks[events.channels == channel]
                 if not stats.complete:
                     lost += stats.records_lost
-                    writer.record_event("fifo_overrun", {"pixel": i,
-                                                         "records_lost": stats.records_lost})
+                    writer.record_event(
+                        "fifo_overrun", {"pixel": i, "records_lost": stats.records_lost}
+                    )
                 writer.write_pixel(i, ticks, position=(x, y))
                 photons += int(ticks.size)
                 bar(i + 1 - start, n - start)
         except DeviceError as exc:
             kind = fault_kind(exc)
-            kind = {"device_timeout": "serial_timeout"}.get(kind, kind) if stage == "galvo" \
-                else kind
+            kind = (
+                {"device_timeout": "serial_timeout"}.get(kind, kind) if stage == "galvo" else kind
+            )
             writer.record_event(kind, {"pixel": i, "detail": str(exc)})
             done = writer.pixels_done
             writer.close(complete=False)
             bar.close()
-            raise DeviceError(f"{kind.replace('_', ' ')} at pixel {i}: {done} of {n} pixels "
-                              f"kept in {args.output} (rerun with --resume): "
-                              f"{str(exc).splitlines()[0]}") from None
+            raise DeviceError(
+                f"{kind.replace('_', ' ')} at pixel {i}: {done} of {n} pixels "
+                f"kept in {args.output} (rerun with --resume): "
+                f"{str(exc).splitlines()[0]}"
+            ) from None
         except BaseException:
             writer.record_event("aborted", {"pixel": i})
             writer.close(complete=False)
@@ -166,6 +211,8 @@ def run(args) -> int:
     finally:
         dev.close()
     state = "complete" if lost == 0 else f"INCOMPLETE: {lost} records lost"
-    print(f"{n - start} pixels ({args.nx} x {args.ny}, {args.dwell:g} s each), {photons} "
-          f"photons -> {args.output} ({state})")
+    print(
+        f"{n - start} pixels ({args.nx} x {args.ny}, {args.dwell:g} s each), {photons} "
+        f"photons -> {args.output} ({state})"
+    )
     return 0 if lost == 0 else 1

@@ -10,13 +10,20 @@ from __future__ import annotations
 
 
 def register(sub) -> None:
-    p = sub.add_parser("serve", help="run the acquisition daemon (REST + WebSocket API)",
-                       description="Run the fluxprobe daemon: devices, job queue, API under "
-                       "/api/v1 (OpenAPI at /docs).  Settings: --config FILE (JSON/YAML), "
-                       "FLUXPROBE_* environment variables, these options (highest).")
+    p = sub.add_parser(
+        "serve",
+        help="run the acquisition daemon (REST + WebSocket API)",
+        description="Run the fluxprobe daemon: devices, job queue, API under "
+        "/api/v1 (OpenAPI at /docs).  Settings: --config FILE (JSON/YAML), "
+        "FLUXPROBE_* environment variables, these options (highest).",
+    )
     p.add_argument("--config", default=None, metavar="FILE", help="settings file")
-    p.add_argument("--data-dir", default=None, metavar="DIR",
-                   help="database and stores (default ./fluxprobe-data)")
+    p.add_argument(
+        "--data-dir",
+        default=None,
+        metavar="DIR",
+        help="database and stores (default ./fluxprobe-data)",
+    )
     p.add_argument("--host", default=None, help="listen address (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=None, help="listen port (default 8765)")
     p.set_defaults(func=run_serve)
@@ -43,8 +50,7 @@ def register(sub) -> None:
 def run_serve(args) -> int:
     from fluxprobe.server import load_settings, serve
 
-    settings = load_settings(args.config, data_dir=args.data_dir, host=args.host,
-                             port=args.port)
+    settings = load_settings(args.config, data_dir=args.data_dir, host=args.host, port=args.port)
     serve(settings)
     return 0
 

@@ -100,11 +100,16 @@ def _scene(cfg, rate, f, a, ph, seed):
             "exposure_s": cfg.exposure_s,
             "resolution_s": cfg.resolution_s,
             "seed": seed,
-            "sources": [{
-                "type": "sinusoids", "dc_cps": rate,
-                "tones": [{"frequency_hz": float(x), "amplitude_cps": float(a),
-                           "phase_rad": float(p)} for x, p in zip(f, ph)],
-            }],
+            "sources": [
+                {
+                    "type": "sinusoids",
+                    "dc_cps": rate,
+                    "tones": [
+                        {"frequency_hz": float(x), "amplitude_cps": float(a), "phase_rad": float(p)}
+                        for x, p in zip(f, ph)
+                    ],
+                }
+            ],
             "detector": {"dead_time_s": cfg.dead_time_s},
         }
     )
@@ -153,8 +158,11 @@ def run(cfg: Config | None = None) -> ExperimentResult:
                 for name, b in (("renewal", band_r), ("poisson", band)):
                     sc = scan_band(b)
                     df = b.frequency(sc.index[sc.detected])
-                    found[name] = (df, sc.coeff[sc.detected],
-                                   compensate(s, df, cfg.dead_time_s, grid_step_hz=1.0 / w))
+                    found[name] = (
+                        df,
+                        sc.coeff[sc.detected],
+                        compensate(s, df, cfg.dead_time_s, grid_step_hz=1.0 / w),
+                    )
                 t_alg = time.perf_counter() - t1
                 det_f, det_p, comp = found["renewal"]
                 pf, _, pcomp = found["poisson"]
@@ -169,55 +177,87 @@ def run(cfg: Config | None = None) -> ExperimentResult:
                 def rel_rmse(ff, truth=truth, rate=rate):
                     return float(np.sqrt(np.mean((ff.evaluate(t_eval) - truth) ** 2)) / rate)
 
-                rows.append({
-                    "rate_cps": rate, "n_tones": n, "seed": seed,
-                    "n_incident_expected": rate * w, "n_timestamps": s.n,
-                    "loss_fraction": 1.0 - s.n / (rate * w),
-                    "active_fraction": comp.active_fraction,
-                    "fano_factor": fano,
-                    "n_detected_frequencies": int(det_f.size), "tones_detected": hits,
-                    "n_detected_poisson": int(pf.size),
-                    "tones_detected_poisson": int(np.sum(
-                        _tone_amplitudes(pf, np.ones(pf.size), f))),
-                    "amp_ratio_compensated_poisson_mean": float(
-                        (_tone_amplitudes(pcomp.frequencies, pcomp.amplitudes, f) / a).mean()),
-                    "amp_ratio_compensated_mean": float(a_c.mean()),
-                    "amp_ratio_compensated_std": float(a_c.std()),
-                    "amp_ratio_uncompensated_mean": float(a_u.mean()),
-                    "amp_ratio_oracle_mean": float(a_o.mean()),
-                    "amp_ratio_oracle_std": float(a_o.std()),
-                    "amp_error_oracle_rel": float(np.mean(orc.amplitude_errors) / a),
-                    "dc_ratio_compensated": comp.dc / rate,
-                    "dc_ratio_uncompensated": s.n / w / rate,
-                    "dc_ratio_throughput_model": 1.0 / (1.0 + rate * cfg.dead_time_s),
-                    "rmse_rel_compensated": rel_rmse(comp.flux_function()),
-                    "rmse_rel_uncompensated": rel_rmse(unc_ff),
-                    "rmse_rel_oracle": rel_rmse(orc.flux_function()),
-                    "condition": comp.condition, "method": comp.method,
-                    "runtime_algorithm1_s": t_alg,
-                })
+                rows.append(
+                    {
+                        "rate_cps": rate,
+                        "n_tones": n,
+                        "seed": seed,
+                        "n_incident_expected": rate * w,
+                        "n_timestamps": s.n,
+                        "loss_fraction": 1.0 - s.n / (rate * w),
+                        "active_fraction": comp.active_fraction,
+                        "fano_factor": fano,
+                        "n_detected_frequencies": int(det_f.size),
+                        "tones_detected": hits,
+                        "n_detected_poisson": int(pf.size),
+                        "tones_detected_poisson": int(
+                            np.sum(_tone_amplitudes(pf, np.ones(pf.size), f))
+                        ),
+                        "amp_ratio_compensated_poisson_mean": float(
+                            (_tone_amplitudes(pcomp.frequencies, pcomp.amplitudes, f) / a).mean()
+                        ),
+                        "amp_ratio_compensated_mean": float(a_c.mean()),
+                        "amp_ratio_compensated_std": float(a_c.std()),
+                        "amp_ratio_uncompensated_mean": float(a_u.mean()),
+                        "amp_ratio_oracle_mean": float(a_o.mean()),
+                        "amp_ratio_oracle_std": float(a_o.std()),
+                        "amp_error_oracle_rel": float(np.mean(orc.amplitude_errors) / a),
+                        "dc_ratio_compensated": comp.dc / rate,
+                        "dc_ratio_uncompensated": s.n / w / rate,
+                        "dc_ratio_throughput_model": 1.0 / (1.0 + rate * cfg.dead_time_s),
+                        "rmse_rel_compensated": rel_rmse(comp.flux_function()),
+                        "rmse_rel_uncompensated": rel_rmse(unc_ff),
+                        "rmse_rel_oracle": rel_rmse(orc.flux_function()),
+                        "condition": comp.condition,
+                        "method": comp.method,
+                        "runtime_algorithm1_s": t_alg,
+                    }
+                )
                 if k == 0:
                     key = f"r{ri}_n{ni}"
                     arrays[key + "_truth"] = scene.flux(t_trace)
                     arrays[key + "_compensated"] = comp.flux_function().evaluate(t_trace)
                     arrays[key + "_uncompensated"] = unc_ff.evaluate(t_trace)
-                log.info("dead time: %.0e cps, %d tones: N=%d, detected %d freqs, amp ratio "
-                         "comp %.3f unc %.4f", rate, n, s.n, det_f.size, a_c.mean(), a_u.mean())
+                log.info(
+                    "dead time: %.0e cps, %d tones: N=%d, detected %d freqs, amp ratio "
+                    "comp %.3f unc %.4f",
+                    rate,
+                    n,
+                    s.n,
+                    det_f.size,
+                    a_c.mean(),
+                    a_u.mean(),
+                )
     arrays["t"] = t_trace
     summary = _summarise(cfg, rows)
-    return ExperimentResult("dead-time", cfg.mode, asdict(cfg), rows, summary, arrays,
-                            time.perf_counter() - t0)
+    return ExperimentResult(
+        "dead-time", cfg.mode, asdict(cfg), rows, summary, arrays, time.perf_counter() - t0
+    )
 
 
 def _summarise(cfg: Config, rows: list[dict]) -> dict:
     cells = []
-    keys = ["loss_fraction", "active_fraction", "fano_factor", "n_detected_frequencies",
-            "tones_detected", "n_detected_poisson", "tones_detected_poisson",
-            "amp_ratio_compensated_poisson_mean",
-            "amp_ratio_compensated_mean", "amp_ratio_uncompensated_mean",
-            "amp_ratio_oracle_mean", "amp_error_oracle_rel", "dc_ratio_compensated",
-            "dc_ratio_uncompensated", "rmse_rel_compensated", "rmse_rel_uncompensated",
-            "rmse_rel_oracle", "condition", "runtime_algorithm1_s"]
+    keys = [
+        "loss_fraction",
+        "active_fraction",
+        "fano_factor",
+        "n_detected_frequencies",
+        "tones_detected",
+        "n_detected_poisson",
+        "tones_detected_poisson",
+        "amp_ratio_compensated_poisson_mean",
+        "amp_ratio_compensated_mean",
+        "amp_ratio_uncompensated_mean",
+        "amp_ratio_oracle_mean",
+        "amp_error_oracle_rel",
+        "dc_ratio_compensated",
+        "dc_ratio_uncompensated",
+        "rmse_rel_compensated",
+        "rmse_rel_uncompensated",
+        "rmse_rel_oracle",
+        "condition",
+        "runtime_algorithm1_s",
+    ]
     for rate in cfg.rates_cps:
         for n in cfg.n_tones:
             sel = [r for r in rows if r["rate_cps"] == rate and r["n_tones"] == n]
@@ -232,9 +272,12 @@ def _summarise(cfg: Config, rows: list[dict]) -> dict:
         "highest_rate_cps": top,
         "highest_rate_mean_loss": float(np.mean([c["loss_fraction"] for c in hi])),
         "highest_rate_amp_ratio_compensated": float(
-            np.mean([c["amp_ratio_compensated_mean"] for c in hi])),
+            np.mean([c["amp_ratio_compensated_mean"] for c in hi])
+        ),
         "highest_rate_amp_ratio_uncompensated": float(
-            np.mean([c["amp_ratio_uncompensated_mean"] for c in hi])),
+            np.mean([c["amp_ratio_uncompensated_mean"] for c in hi])
+        ),
         "highest_rate_dc_ratio_compensated": float(
-            np.mean([c["dc_ratio_compensated"] for c in hi])),
+            np.mean([c["dc_ratio_compensated"] for c in hi])
+        ),
     }

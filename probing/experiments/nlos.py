@@ -91,8 +91,9 @@ class Config:
     @classmethod
     def quick(cls) -> Config:
         """Test-suite size: 96×64 px × 8 frames, three levels."""
-        return cls(width=96, height=64, n_frames=8,
-                   seed_equivalent_photons=(1e5, 4e5, 1.6e6), mode="quick")
+        return cls(
+            width=96, height=64, n_frames=8, seed_equivalent_photons=(1e5, 4e5, 1.6e6), mode="quick"
+        )
 
     @property
     def n_slots(self) -> int:
@@ -187,17 +188,20 @@ def run(cfg: Config | None = None) -> ExperimentResult:
         res = fluxrec(s, [BandSpec(0.0, cfg.fmax_hz, 1.0 / w)], alpha=cfg.alpha)
         t_probe = time.perf_counter() - t1
         probing = res.flux_function().evaluate(centres, clip=True).reshape(frames.shape)
-        oracle = oracle_flux(s, f_oracle[f_oracle <= s.nyquist_hz]).evaluate(centres,
-                                                                             clip=True)
+        oracle = oracle_flux(s, f_oracle[f_oracle <= s.nyquist_hz]).evaluate(centres, clip=True)
         oracle = oracle.reshape(frames.shape)
         binning = bin_timestamps(s, cfg.slot_s, values.size).indicator.astype(np.float64)
         binning = binning.reshape(frames.shape)
         row = {
-            "seed_equivalent_photons": n_seed, "photons_per_slot": rho,
-            "n_incident_expected": rho * values.size, "n_timestamps": s.n,
-            "exposure_s": w, "n_components": len(res.components),
+            "seed_equivalent_photons": n_seed,
+            "photons_per_slot": rho,
+            "n_incident_expected": rho * values.size,
+            "n_timestamps": s.n,
+            "exposure_s": w,
+            "n_components": len(res.components),
             "n_frequencies": int(sum(b.count for b in res.bands)),
-            "n_oracle_frequencies": int(f_oracle.size), "runtime_probing_s": t_probe,
+            "n_oracle_frequencies": int(f_oracle.size),
+            "runtime_probing_s": t_probe,
         }
         for name, vid in (("probing", probing), ("oracle", oracle), ("binning", binning)):
             r8 = rescale(vid)
@@ -207,15 +211,23 @@ def run(cfg: Config | None = None) -> ExperimentResult:
             row[f"corr_{name}"] = float(np.corrcoef(vid.ravel(), values)[0, 1]) if sd > 0 else 0.0
             arrays[f"level{li}_{name}"] = r8
         rows.append(row)
-        log.info("nlos: %.3g photons (seed-equivalent), N=%d, PSNR p/o/b %.2f/%.2f/%.2f",
-                 n_seed, s.n, row["psnr_probing"], row["psnr_oracle"], row["psnr_binning"])
+        log.info(
+            "nlos: %.3g photons (seed-equivalent), N=%d, PSNR p/o/b %.2f/%.2f/%.2f",
+            n_seed,
+            s.n,
+            row["psnr_probing"],
+            row["psnr_oracle"],
+            row["psnr_binning"],
+        )
     summary = {
-        "n_slots": values.size, "exposure_s": exposure,
+        "n_slots": values.size,
+        "exposure_s": exposure,
         "video": [cfg.n_frames, cfg.height, cfg.width],
         "max_levels_binning": max(r["levels_binning"] for r in rows),
         "min_levels_probing": min(r["levels_probing"] for r in rows),
         "psnr": {m: [r[f"psnr_{m}"] for r in rows] for m in ("probing", "oracle", "binning")},
         "corr": {m: [r[f"corr_{m}"] for r in rows] for m in ("probing", "oracle", "binning")},
     }
-    return ExperimentResult("nlos", cfg.mode, asdict(cfg), rows, summary, arrays,
-                            time.perf_counter() - t0)
+    return ExperimentResult(
+        "nlos", cfg.mode, asdict(cfg), rows, summary, arrays, time.perf_counter() - t0
+    )

@@ -86,8 +86,10 @@ def flux_coefficient(cfg: Config, nu) -> np.ndarray:
     out = dc * window_kernel(nu * w)
     for g, rel, th in cfg.tones:
         a = rel * dc
-        out = out + 0.5 * a * (np.exp(1j * th) * window_kernel((nu - g) * w)
-                               + np.exp(-1j * th) * window_kernel((nu + g) * w))
+        out = out + 0.5 * a * (
+            np.exp(1j * th) * window_kernel((nu - g) * w)
+            + np.exp(-1j * th) * window_kernel((nu + g) * w)
+        )
     return out
 
 
@@ -98,11 +100,16 @@ def _scene(cfg: Config):
             "exposure_s": cfg.exposure_s,
             "resolution_s": cfg.resolution_s,
             "seed": cfg.seed,
-            "sources": [{
-                "type": "sinusoids", "dc_cps": dc,
-                "tones": [{"frequency_hz": g, "amplitude_cps": rel * dc, "phase_rad": th}
-                          for g, rel, th in cfg.tones],
-            }],
+            "sources": [
+                {
+                    "type": "sinusoids",
+                    "dc_cps": dc,
+                    "tones": [
+                        {"frequency_hz": g, "amplitude_cps": rel * dc, "phase_rad": th}
+                        for g, rel, th in cfg.tones
+                    ],
+                }
+            ],
         }
     )
 
@@ -161,26 +168,41 @@ def run(cfg: Config | None = None) -> ExperimentResult:
             dx = np.stack([x - mu[j].real, y - mu[j].imag], axis=1)
             d2 = np.einsum("ij,jk,ik->i", dx, np.linalg.inv(c), dx)
             ks_r = stats.kstest(d2, stats.chi2(2).cdf)
-            rows.append({
-                "n_mean": n, "n_realizations": r, "n_observed_mean": float(counts.mean()),
-                "frequency_hz": float(f[j]),
-                "mean_re": float(mu[j].real), "mean_im": float(mu[j].imag),
-                "sample_mean_re": float(x.mean()), "sample_mean_im": float(y.mean()),
-                "var_re": float(var_re[j]), "var_im": float(var_im[j]),
-                "cov_re_im": float(cov_ri[j]),
-                "sample_var_re": float(x.var()), "sample_var_im": float(y.var()),
-                "ks_re": float(ks_re.statistic), "p_re": float(ks_re.pvalue),
-                "ks_im": float(ks_im.statistic), "p_im": float(ks_im.pvalue),
-                "ks_joint": float(ks_r.statistic), "p_joint": float(ks_r.pvalue),
-            })
+            rows.append(
+                {
+                    "n_mean": n,
+                    "n_realizations": r,
+                    "n_observed_mean": float(counts.mean()),
+                    "frequency_hz": float(f[j]),
+                    "mean_re": float(mu[j].real),
+                    "mean_im": float(mu[j].imag),
+                    "sample_mean_re": float(x.mean()),
+                    "sample_mean_im": float(y.mean()),
+                    "var_re": float(var_re[j]),
+                    "var_im": float(var_im[j]),
+                    "cov_re_im": float(cov_ri[j]),
+                    "sample_var_re": float(x.var()),
+                    "sample_var_im": float(y.var()),
+                    "ks_re": float(ks_re.statistic),
+                    "p_re": float(ks_re.pvalue),
+                    "ks_im": float(ks_im.statistic),
+                    "p_im": float(ks_im.pvalue),
+                    "ks_joint": float(ks_r.statistic),
+                    "p_joint": float(ks_r.pvalue),
+                }
+            )
             ks_all += [ks_re.statistic, ks_im.statistic, ks_r.statistic]
             pv_all += [ks_re.pvalue, ks_im.pvalue, ks_r.pvalue]
-        summary["per_n"].append({
-            "n_mean": n, "n_realizations": r, "max_ks": float(max(ks_all)),
-            "min_p": float(min(pv_all)),
-        })
-        log.info("normality: n=%d, R=%d, max KS %.4f, min p %.3g", n, r, max(ks_all),
-                 min(pv_all))
+        summary["per_n"].append(
+            {
+                "n_mean": n,
+                "n_realizations": r,
+                "max_ks": float(max(ks_all)),
+                "min_p": float(min(pv_all)),
+            }
+        )
+        log.info("normality: n=%d, R=%d, max KS %.4f, min p %.3g", n, r, max(ks_all), min(pv_all))
     summary["parent_timestamps"] = s.n
-    return ExperimentResult("normality", cfg.mode, asdict(cfg), rows, summary, arrays,
-                            time.perf_counter() - t0)
+    return ExperimentResult(
+        "normality", cfg.mode, asdict(cfg), rows, summary, arrays, time.perf_counter() - t0
+    )

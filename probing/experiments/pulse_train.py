@@ -72,14 +72,21 @@ class Config:
     def medium(cls) -> Config:
         """What fits ~10 minutes on 2 cores: 80 ps × 24 exposures × 5 streams and
         8 ps × 8 exposures × 1 stream (the 8 ps scan reaches 4.7·10^8 frequencies)."""
-        return cls(exposures_s=tuple(np.linspace(0.1e-3, 3.75e-3, 24).tolist()),
-                   n_streams=5, mode="medium")
+        return cls(
+            exposures_s=tuple(np.linspace(0.1e-3, 3.75e-3, 24).tolist()), n_streams=5, mode="medium"
+        )
 
     @classmethod
     def quick(cls) -> Config:
         """Test-suite size: 80 ps only, 3 exposures × 2 streams (≈ 130–800 timestamps)."""
-        return cls(fwhms_s=(80e-12,), fmax_hz=(12.5e9,), exposures_s=(0.3e-3, 0.9e-3, 1.8e-3),
-                   n_streams=2, calibration_photons=3e4, mode="quick")
+        return cls(
+            fwhms_s=(80e-12,),
+            fmax_hz=(12.5e9,),
+            exposures_s=(0.3e-3, 0.9e-3, 1.8e-3),
+            n_streams=2,
+            calibration_photons=3e4,
+            mode="quick",
+        )
 
 
 def pulse_flux(t, *, fwhm_s, mean_cps, repetition_hz, delay_s):
@@ -100,8 +107,13 @@ def _scene(cfg: Config, fwhm: float, exposure: float, seed: int):
             "resolution_s": cfg.resolution_s,
             "seed": seed,
             "sources": [
-                {"type": "pulse_train", "repetition_hz": cfg.repetition_hz, "fwhm_s": fwhm,
-                 "mean_cps": cfg.mean_cps, "delay_s": cfg.delay_s}
+                {
+                    "type": "pulse_train",
+                    "repetition_hz": cfg.repetition_hz,
+                    "fwhm_s": fwhm,
+                    "mean_cps": cfg.mean_cps,
+                    "delay_s": cfg.delay_s,
+                }
             ],
             "detector": {"dead_time_s": cfg.dead_time_s},
         }
@@ -134,12 +146,18 @@ def run(cfg: Config | None = None) -> ExperimentResult:
         if len(cfg.fwhms_s) > 1:
             plan.append((cfg.fwhms_s[1], cfg.fmax_hz[1], cfg.exposures_s[::3], 1))
     else:
-        plan = [(fw, fm, cfg.exposures_s, cfg.n_streams)
-                for fw, fm in zip(cfg.fwhms_s, cfg.fmax_hz)]
+        plan = [
+            (fw, fm, cfg.exposures_s, cfg.n_streams) for fw, fm in zip(cfg.fwhms_s, cfg.fmax_hz)
+        ]
     for ti, (fwhm, fmax, exposures, n_streams) in enumerate(plan):
         eta = _throughput(cfg, fwhm)
-        truth = eta * pulse_flux(centres, fwhm_s=fwhm, mean_cps=cfg.mean_cps,
-                                 repetition_hz=cfg.repetition_hz, delay_s=cfg.delay_s)
+        truth = eta * pulse_flux(
+            centres,
+            fwhm_s=fwhm,
+            mean_cps=cfg.mean_cps,
+            repetition_hz=cfg.repetition_hz,
+            delay_s=cfg.delay_s,
+        )
         harmonics = cfg.repetition_hz * np.arange(1, int(fmax // cfg.repetition_hz) + 1)
         per_exp = []
         for ei, exposure in enumerate(exposures):
@@ -157,15 +175,28 @@ def run(cfg: Config | None = None) -> ExperimentResult:
                 e_p = flux_rmse(probing, truth, centres)
                 e_o = flux_rmse(oracle, truth, centres)
                 e_h = flux_rmse(hist.rates, truth, centres)
-                rows.append({
-                    "fwhm_s": fwhm, "exposure_s": w, "stream": k, "seed": seed,
-                    "n_timestamps": s.n, "rmse_probing": e_p, "rmse_oracle": e_o,
-                    "rmse_histogram": e_h, "n_components": len(res.components),
-                    "n_frequencies": int(sum(b.count for b in res.bands)),
-                    "runtime_probing_s": t_probe,
-                })
-                for key, v in (("probing", e_p), ("oracle", e_o), ("histogram", e_h),
-                               ("n", s.n), ("runtime", t_probe)):
+                rows.append(
+                    {
+                        "fwhm_s": fwhm,
+                        "exposure_s": w,
+                        "stream": k,
+                        "seed": seed,
+                        "n_timestamps": s.n,
+                        "rmse_probing": e_p,
+                        "rmse_oracle": e_o,
+                        "rmse_histogram": e_h,
+                        "n_components": len(res.components),
+                        "n_frequencies": int(sum(b.count for b in res.bands)),
+                        "runtime_probing_s": t_probe,
+                    }
+                )
+                for key, v in (
+                    ("probing", e_p),
+                    ("oracle", e_o),
+                    ("histogram", e_h),
+                    ("n", s.n),
+                    ("runtime", t_probe),
+                ):
                     acc[key].append(v)
                 if ei == len(exposures) - 1 and k == 0:
                     pv = probing.evaluate(centres)
@@ -174,17 +205,25 @@ def run(cfg: Config | None = None) -> ExperimentResult:
                     arrays[f"train{ti}_probing"] = pv
                     arrays[f"train{ti}_oracle"] = oracle.evaluate(centres)
                     arrays[f"train{ti}_histogram"] = hist.rates
-            log.info("pulse train %.0f ps, t_exp %.3g s: N≈%.0f, RMSE p/o/h %.3g/%.3g/%.3g",
-                     fwhm * 1e12, exposure, np.mean(acc["n"]), np.mean(acc["probing"]),
-                     np.mean(acc["oracle"]), np.mean(acc["histogram"]))
-            per_exp.append({
-                "exposure_s": float(exposure),
-                "mean_n": float(np.mean(acc["n"])),
-                "rmse_probing": float(np.mean(acc["probing"])),
-                "rmse_oracle": float(np.mean(acc["oracle"])),
-                "rmse_histogram": float(np.mean(acc["histogram"])),
-                "runtime_probing_s": float(np.mean(acc["runtime"])),
-            })
+            log.info(
+                "pulse train %.0f ps, t_exp %.3g s: N≈%.0f, RMSE p/o/h %.3g/%.3g/%.3g",
+                fwhm * 1e12,
+                exposure,
+                np.mean(acc["n"]),
+                np.mean(acc["probing"]),
+                np.mean(acc["oracle"]),
+                np.mean(acc["histogram"]),
+            )
+            per_exp.append(
+                {
+                    "exposure_s": float(exposure),
+                    "mean_n": float(np.mean(acc["n"])),
+                    "rmse_probing": float(np.mean(acc["probing"])),
+                    "rmse_oracle": float(np.mean(acc["oracle"])),
+                    "rmse_histogram": float(np.mean(acc["histogram"])),
+                    "runtime_probing_s": float(np.mean(acc["runtime"])),
+                }
+            )
         big = [e for e in per_exp if e["mean_n"] > 100]
         ordered = [e["rmse_oracle"] <= e["rmse_probing"] <= e["rmse_histogram"] for e in big]
         pulse = {}
@@ -197,19 +236,32 @@ def run(cfg: Config | None = None) -> ExperimentResult:
                 except Exception:  # a reconstruction without a clear pulse
                     pulse[f"fwhm_{name}_s"] = None
                 pulse[f"peak_{name}_s"] = peak_position(centres, y)
-        summary["trains"].append({
-            "fwhm_s": fwhm, "fmax_hz": fmax, "throughput": eta, "n_streams": n_streams,
-            "n_exposures": len(exposures), "per_exposure": per_exp,
-            "n_exposures_over_100": len(big),
-            "ordered_fraction_over_100": (sum(ordered) / len(big)) if big else None,
-            "oracle_le_probing_fraction": (sum(e["rmse_oracle"] <= e["rmse_probing"]
-                                               for e in big) / len(big)) if big else None,
-            "probing_le_histogram_fraction": (sum(e["rmse_probing"] <= e["rmse_histogram"]
-                                                  for e in big) / len(big)) if big else None,
-            "pulse_longest_exposure": pulse,
-        })
-    return ExperimentResult("pulse-train", cfg.mode, _config_dict(cfg), rows, summary, arrays,
-                            time.perf_counter() - t0)
+        summary["trains"].append(
+            {
+                "fwhm_s": fwhm,
+                "fmax_hz": fmax,
+                "throughput": eta,
+                "n_streams": n_streams,
+                "n_exposures": len(exposures),
+                "per_exposure": per_exp,
+                "n_exposures_over_100": len(big),
+                "ordered_fraction_over_100": (sum(ordered) / len(big)) if big else None,
+                "oracle_le_probing_fraction": (
+                    sum(e["rmse_oracle"] <= e["rmse_probing"] for e in big) / len(big)
+                )
+                if big
+                else None,
+                "probing_le_histogram_fraction": (
+                    sum(e["rmse_probing"] <= e["rmse_histogram"] for e in big) / len(big)
+                )
+                if big
+                else None,
+                "pulse_longest_exposure": pulse,
+            }
+        )
+    return ExperimentResult(
+        "pulse-train", cfg.mode, _config_dict(cfg), rows, summary, arrays, time.perf_counter() - t0
+    )
 
 
 def _config_dict(cfg: Config) -> dict:

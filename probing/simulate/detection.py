@@ -41,9 +41,15 @@ class DetectorState:
         self.pending_afterpulses_s = [a - seconds for a in self.pending_afterpulses_s]
 
 
-def detect(t: np.ndarray, duration_s: float, dead_time_s: float, p_afterpulse: float,
-           afterpulse_delay_s: float, rng: np.random.Generator,
-           state: DetectorState | None = None) -> np.ndarray:
+def detect(
+    t: np.ndarray,
+    duration_s: float,
+    dead_time_s: float,
+    p_afterpulse: float,
+    afterpulse_delay_s: float,
+    rng: np.random.Generator,
+    state: DetectorState | None = None,
+) -> np.ndarray:
     """Detection times of one segment.
 
     Parameters
@@ -105,14 +111,14 @@ def _with_afterpulses(t, duration_s, d, p, tau, rng, st: DetectorState) -> np.nd
                 fpos = int(flagged_pos[j]) if j < flagged_pos.size else chain.size
                 apos = int(np.searchsorted(chain_t, a, side="left")) - 1
                 end = min(fpos, apos)
-                out.append(chain_t[q:end + 1])
+                out.append(chain_t[q : end + 1])
                 x = float(chain_t[end])
                 if end == fpos:
                     heapq.heappush(pending, x + d + float(delay[chain[end]]))
                 k = int(chain[end + 1]) if end + 1 < chain.size else n
             else:
                 x = float(t[k])
-                out.append(t[k:k + 1])
+                out.append(t[k : k + 1])
                 if flag[k]:
                     heapq.heappush(pending, x + d + float(delay[k]))
                 k = int(np.searchsorted(t, x + d, side="left"))

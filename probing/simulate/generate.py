@@ -58,9 +58,15 @@ class StreamGenerator:
     detector state carries over; asking for an earlier one regenerates from segment 0.
     """
 
-    def __init__(self, scene: Scene, *, seed: int | None = None,
-                 origin_s: Fraction | float = 0, segment_ticks: int | None = None,
-                 stop_tick: int | None = None) -> None:
+    def __init__(
+        self,
+        scene: Scene,
+        *,
+        seed: int | None = None,
+        origin_s: Fraction | float = 0,
+        segment_ticks: int | None = None,
+        stop_tick: int | None = None,
+    ) -> None:
         self.scene = scene
         self.seed = scene.seed if seed is None else int(seed)
         self.q = exact_resolution(scene.resolution_s)
@@ -103,17 +109,28 @@ class StreamGenerator:
         duration = float(n_ticks * self.q)
         rng = np.random.default_rng([self.seed, k])
         out = generate_segment(
-            self._shifted_sources(self.origin + start_tick * self.q), self.scene, duration,
-            start_tick, rng, self._state, stop_tick=self.stop_tick,
+            self._shifted_sources(self.origin + start_tick * self.q),
+            self.scene,
+            duration,
+            start_tick,
+            rng,
+            self._state,
+            stop_tick=self.stop_tick,
         )
         self._state.advance(duration)
         self._next = k + 1
         return out
 
 
-def generate_segment(sources, scene: Scene, duration_s: float, start_tick: int,
-                     rng: np.random.Generator, state: DetectorState | None,
-                     stop_tick: int | None = None) -> np.ndarray:
+def generate_segment(
+    sources,
+    scene: Scene,
+    duration_s: float,
+    start_tick: int,
+    rng: np.random.Generator,
+    state: DetectorState | None,
+    stop_tick: int | None = None,
+) -> np.ndarray:
     """One segment: arrivals in ``[0, duration_s)`` → sorted absolute ticks (see module)."""
     det = scene.detector
     parts = [s.sample(duration_s, rng) for s in sources]
@@ -125,8 +142,15 @@ def generate_segment(sources, scene: Scene, duration_s: float, start_tick: int,
             [t, rng.uniform(0.0, duration_s, rng.poisson(det.dark_count_cps * duration_s))]
         )
     t.sort()
-    t = detect(t, duration_s, det.dead_time_s, det.afterpulse_probability,
-               det.afterpulse_delay_s, rng, state)
+    t = detect(
+        t,
+        duration_s,
+        det.dead_time_s,
+        det.afterpulse_probability,
+        det.afterpulse_delay_s,
+        rng,
+        state,
+    )
     if det.jitter_fwhm_s > 0:
         t = t + rng.normal(0.0, det.jitter_fwhm_s * _FWHM_TO_SIGMA, t.size)
     q = float(exact_resolution(scene.resolution_s))
@@ -141,8 +165,9 @@ def generate_segment(sources, scene: Scene, duration_s: float, start_tick: int,
     return ticks
 
 
-def simulate(scene: Scene, *, seed: int | None = None,
-             segment_photons: int | None = None) -> Stream:
+def simulate(
+    scene: Scene, *, seed: int | None = None, segment_photons: int | None = None
+) -> Stream:
     """Generate one timestamp stream of a scene.
 
     Parameters

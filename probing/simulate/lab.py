@@ -42,8 +42,15 @@ from fluxprobe.errors import SceneError
 from .scene import Detector, Scene, load_scene, scene_from_dict
 from .sources import SPEED_OF_LIGHT_M_S
 
-__all__ = ["LabScene", "UniformLab", "FanLab", "BottleLab", "LAB_SCENES", "lab_scene",
-           "builtin_scene_names"]
+__all__ = [
+    "LabScene",
+    "UniformLab",
+    "FanLab",
+    "BottleLab",
+    "LAB_SCENES",
+    "lab_scene",
+    "builtin_scene_names",
+]
 
 _C = float(SPEED_OF_LIGHT_M_S)
 
@@ -52,8 +59,9 @@ def _ray(x_deg: float, y_deg: float) -> np.ndarray:
     return np.array([math.tan(math.radians(2 * x_deg)), math.tan(math.radians(2 * y_deg)), 1.0])
 
 
-def _edge_times(freq_hz: float, phase_cycles: Fraction, start: Fraction,
-                stop: Fraction) -> np.ndarray:
+def _edge_times(
+    freq_hz: float, phase_cycles: Fraction, start: Fraction, stop: Fraction
+) -> np.ndarray:
     """Times ``(n − phase)/f`` in ``[start, stop)`` as float seconds relative to ``start``
     (the first one exactly, then steps of 1/f)."""
     f = Fraction(freq_hz)
@@ -83,8 +91,9 @@ class LabScene:
     x_range_deg = (-5.0, 5.0)
     y_range_deg = (-5.0, 5.0)
 
-    def __init__(self, *, seed: int = 0, resolution_s: float = 4e-12,
-                 detector: Detector | None = None) -> None:
+    def __init__(
+        self, *, seed: int = 0, resolution_s: float = 4e-12, detector: Detector | None = None
+    ) -> None:
         self.seed = int(seed)
         self.resolution_s = float(resolution_s)
         self.detector = detector if detector is not None else Detector.e1(dark_count_cps=100.0)
@@ -94,12 +103,16 @@ class LabScene:
 
     def pixel_scene(self, x_deg: float, y_deg: float, exposure_s: float = 1.0) -> Scene:
         """What the pixel at ``(x_deg, y_deg)`` sees, as a scene."""
-        return scene_from_dict({
-            "name": f"{self.name}@({x_deg:g},{y_deg:g})", "exposure_s": exposure_s,
-            "resolution_s": self.resolution_s, "seed": self.seed,
-            "sources": self.sources_at(x_deg, y_deg) or [{"type": "dc", "rate_cps": 0.0}],
-            "detector": self.detector.model_dump(),
-        })
+        return scene_from_dict(
+            {
+                "name": f"{self.name}@({x_deg:g},{y_deg:g})",
+                "exposure_s": exposure_s,
+                "resolution_s": self.resolution_s,
+                "seed": self.seed,
+                "sources": self.sources_at(x_deg, y_deg) or [{"type": "dc", "rate_cps": 0.0}],
+                "detector": self.detector.model_dump(),
+            }
+        )
 
     def mean_flux_cps(self, x_deg: float, y_deg: float) -> float:
         """Mean incident flux at a position (photons/s), from the analytic lines."""
@@ -122,8 +135,7 @@ class UniformLab(LabScene):
     """The same scene at every galvo position (a plain scene file as a lab)."""
 
     def __init__(self, scene: Scene) -> None:
-        super().__init__(seed=scene.seed, resolution_s=scene.resolution_s,
-                         detector=scene.detector)
+        super().__init__(seed=scene.seed, resolution_s=scene.resolution_s, detector=scene.detector)
         self.scene = scene
         self.name = scene.name or "uniform"
 
@@ -192,14 +204,25 @@ class FanLab(LabScene):
         dist = float(np.linalg.norm(to_l))
         cos_i = max(0.0, float(np.dot(n, to_l)) / dist)
         path = dist + float(np.linalg.norm(p))
-        return {"type": "pulse_train", "repetition_hz": self.laser_hz,
-                "fwhm_s": self.laser_fwhm_s,
-                "mean_cps": self.laser_gain * albedo * cos_i / dist**2,
-                "delay_s": self.laser_delay_s, "tof_m": path}
+        return {
+            "type": "pulse_train",
+            "repetition_hz": self.laser_hz,
+            "fwhm_s": self.laser_fwhm_s,
+            "mean_cps": self.laser_gain * albedo * cos_i / dist**2,
+            "delay_s": self.laser_delay_s,
+            "tof_m": path,
+        }
 
     def _gate(self, phase: float, src: dict, invert: bool) -> dict:
-        return {"type": "gated", "frequency_hz": self.blade_hz, "duty": self.duty,
-                "phase_rad": phase, "edge_s": self.edge_s, "invert": invert, "source": src}
+        return {
+            "type": "gated",
+            "frequency_hz": self.blade_hz,
+            "duty": self.duty,
+            "phase_rad": phase,
+            "edge_s": self.edge_s,
+            "invert": invert,
+            "source": src,
+        }
 
     def sources_at(self, x_deg, y_deg):
         d = _ray(x_deg, y_deg)
@@ -213,8 +236,9 @@ class FanLab(LabScene):
             return [self._laser(fp, fan_n, 0.3), {"type": "dc", "rate_cps": 0.3 * self.ambient_cps}]
         if blade is not None:  # the blades pass in front: blade light while covered
             out.append(self._gate(blade, self._laser(fp, fan_n, 0.9), invert=False))
-            out.append(self._gate(blade, {"type": "dc", "rate_cps": 0.9 * self.ambient_cps},
-                                  invert=False))
+            out.append(
+                self._gate(blade, {"type": "dc", "rate_cps": 0.9 * self.ambient_cps}, invert=False)
+            )
         hit = self._panel_hit(d)
         if hit is None:
             behind = [{"type": "dc", "rate_cps": 0.05 * self.ambient_cps}]
@@ -284,22 +308,32 @@ class BottleLab(LabScene):
             to_l = float(np.linalg.norm(self.laser_pos - p))
             gain = 2.0e5 * math.sqrt(1 - v * v) + 2.0e5 * math.exp(-(((v - 0.55) / 0.08) ** 2))
             return [
-                {"type": "pulse_train", "repetition_hz": self.laser_hz,
-                 "fwhm_s": 83e-12 + chord * 1.33 / _C, "mean_cps": gain,
-                 "delay_s": 5e-9 + 0.5 * chord * 1.33 / _C,
-                 "tof_m": to_l + float(np.linalg.norm(p))},
+                {
+                    "type": "pulse_train",
+                    "repetition_hz": self.laser_hz,
+                    "fwhm_s": 83e-12 + chord * 1.33 / _C,
+                    "mean_cps": gain,
+                    "delay_s": 5e-9 + 0.5 * chord * 1.33 / _C,
+                    "tof_m": to_l + float(np.linalg.norm(p)),
+                },
                 {"type": "dc", "rate_cps": 1500.0},
             ]
         if math.hypot(bulb[0] - 0.14, bulb[1]) < 0.03:
-            return [{"type": "bulb", "mean_cps": 1.7e5, "mains_hz": self.mains_hz,
-                     "modulation": 0.6}]
+            return [
+                {"type": "bulb", "mean_cps": 1.7e5, "mains_hz": self.mains_hz, "modulation": 0.6}
+            ]
         p = d * (1.2 / d[2])
         to_l = float(np.linalg.norm(self.laser_pos - p))
         cos_i = abs(float(self.laser_pos[2] - p[2])) / to_l
         return [
-            {"type": "pulse_train", "repetition_hz": self.laser_hz, "fwhm_s": 83e-12,
-             "mean_cps": 3.0e3 * cos_i / to_l**2, "delay_s": 5e-9,
-             "tof_m": to_l + float(np.linalg.norm(p))},
+            {
+                "type": "pulse_train",
+                "repetition_hz": self.laser_hz,
+                "fwhm_s": 83e-12,
+                "mean_cps": 3.0e3 * cos_i / to_l**2,
+                "delay_s": 5e-9,
+                "tof_m": to_l + float(np.linalg.norm(p)),
+            },
             {"type": "dc", "rate_cps": 600.0},
         ]
 

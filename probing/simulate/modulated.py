@@ -42,8 +42,9 @@ def signed_lines(dc: float, lines: list[Line]) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate([[0.0], f, -f]), np.concatenate([[dc + 0j], z, np.conj(z)])
 
 
-def merge_lines(freqs: np.ndarray, coefs: np.ndarray, fmax_hz: float,
-                rel_floor: float = 1e-13) -> tuple[float, list[Line]]:
+def merge_lines(
+    freqs: np.ndarray, coefs: np.ndarray, fmax_hz: float, rel_floor: float = 1e-13
+) -> tuple[float, list[Line]]:
     """Collect complex exponentials into ``(dc, [(f, a, φ), …])`` (f > 0, ≤ fmax).
 
     Frequencies equal within ``1e-12·f`` (float rounding of sums) are merged; only f ≥ 0

@@ -69,8 +69,10 @@ class PiecewiseSource:
             raise SceneError("piecewise flux: knots must start at 0 and increase strictly")
         want = t.size if self.linear else t.size - 1
         if v.shape != (want,):
-            raise SceneError(f"piecewise flux: {v.size} values for {t.size} knots "
-                             f"(need {want} for {'linear' if self.linear else 'constant'})")
+            raise SceneError(
+                f"piecewise flux: {v.size} values for {t.size} knots "
+                f"(need {want} for {'linear' if self.linear else 'constant'})"
+            )
         if not np.all(np.isfinite(v)) or np.any(v < 0):
             raise SceneError("piecewise flux: values must be finite and >= 0")
         if self.linear and self.periodic and v[-1] != v[0]:
@@ -183,8 +185,10 @@ class PiecewiseSource:
             return dc, []
         n = self.knots.size
         if n * kmax > MAX_LINE_WORK:
-            raise SceneError(f"sampled flux: {kmax} harmonics × {n} knots is too many lines to "
-                             f"list (limit {MAX_LINE_WORK:.0e}); lower fmax")
+            raise SceneError(
+                f"sampled flux: {kmax} harmonics × {n} knots is too many lines to "
+                f"list (limit {MAX_LINE_WORK:.0e}); lower fmax"
+            )
         tk = self.knots[:-1]
         v = self.values
         if self.linear:
@@ -251,7 +255,7 @@ class _JitteredPiecewise:
         knots, vals = b.knots, b.values
         if b.periodic:  # pad one period's worth of neighbours on each side
             m = min(vals.size, 64)
-            knots = np.concatenate([knots[-m - 1:-1] - p, knots, knots[1:m + 1] + p])
+            knots = np.concatenate([knots[-m - 1 : -1] - p, knots, knots[1 : m + 1] + p])
             vals = np.concatenate([vals[-m:], vals, vals[:m]])
         lo = np.searchsorted(knots, u - 8 * s, side="right") - 1
         hi = np.searchsorted(knots, u + 8 * s, side="left")
@@ -276,8 +280,14 @@ class _JitteredPiecewise:
         return self.base.rate_bound_cps
 
 
-def moving_disc_frames(width: int, height: int, n_frames: int, radius_px: float,
-                       background: float = 0.05, orbit_px: float | None = None) -> np.ndarray:
+def moving_disc_frames(
+    width: int,
+    height: int,
+    n_frames: int,
+    radius_px: float,
+    background: float = 0.05,
+    orbit_px: float | None = None,
+) -> np.ndarray:
     """Procedural video: a bright disc (1.0) circling on a dim background.
 
     Returns float64[n_frames, height, width]; the disc centre moves once around a circle
@@ -294,9 +304,16 @@ def moving_disc_frames(width: int, height: int, n_frames: int, radius_px: float,
     return out
 
 
-def projector_source(frames: np.ndarray, *, slot_s: float, line_retrace_s: float,
-                     frame_retrace_s: float, mean_cps: float, black_cps: float = 0.0,
-                     loop: bool = True) -> PiecewiseSource:
+def projector_source(
+    frames: np.ndarray,
+    *,
+    slot_s: float,
+    line_retrace_s: float,
+    frame_retrace_s: float,
+    mean_cps: float,
+    black_cps: float = 0.0,
+    loop: bool = True,
+) -> PiecewiseSource:
     """A raster-scanning laser projector playing ``frames`` (seed G.3.1).
 
     Each pixel is lit for one ``slot_s`` (36.17 ns for 1280×720 at 30 fps) in raster order,

@@ -139,8 +139,7 @@ class Scene(_Model):
             keep = nu >= 0
             freqs.append(nu[keep])
             coefs.append(z[keep])
-        dc, out = merge_lines(np.concatenate(freqs), np.concatenate(coefs), fmax_hz,
-                              rel_floor=0.0)
+        dc, out = merge_lines(np.concatenate(freqs), np.concatenate(coefs), fmax_hz, rel_floor=0.0)
         return dc, out
 
     @property

@@ -65,6 +65,7 @@ def delayed(source, delay: Fraction):
     """``source`` delayed by ``delay`` seconds (``new(t) = old(t − delay)``)."""
     return source if delay == 0 else source.shifted(-Fraction(delay))
 
+
 _FWHM_TO_SIGMA = 1.0 / (2.0 * math.sqrt(2.0 * math.log(2.0)))
 
 
@@ -121,8 +122,10 @@ class SinusoidSource:
         """The flux seen through Gaussian jitter σ: each line × exp(−2π²σ²f²)."""
         return SinusoidSource(
             self.dc_cps,
-            tuple((f, a * math.exp(-2 * math.pi**2 * sigma_s**2 * f**2), ph)
-                  for f, a, ph in self.tones),
+            tuple(
+                (f, a * math.exp(-2 * math.pi**2 * sigma_s**2 * f**2), ph)
+                for f, a, ph in self.tones
+            ),
         )
 
     def shifted(self, offset: Fraction) -> SinusoidSource:
@@ -218,8 +221,7 @@ class PulseTrainSource:
     def jittered(self, sigma_s: float) -> PulseTrainSource:
         """Gaussian jitter σ widens the pulse: σ_eff² = σ² + σ_j²."""
         s = math.hypot(self.sigma_s, sigma_s)
-        return PulseTrainSource(self.repetition_hz, s / _FWHM_TO_SIGMA, self.mean_cps,
-                                self.delay_s)
+        return PulseTrainSource(self.repetition_hz, s / _FWHM_TO_SIGMA, self.mean_cps, self.delay_s)
 
     def shifted(self, offset: Fraction) -> PulseTrainSource:
         """Pulse centres move to ``(delay − offset) mod period``, reduced exactly."""

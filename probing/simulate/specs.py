@@ -270,8 +270,9 @@ class VideoPattern(_Model):
     orbit_px: float | None = Field(None, ge=0)
 
     def frames(self) -> np.ndarray:
-        return moving_disc_frames(self.width, self.height, self.n_frames, self.radius_px,
-                                  self.background, self.orbit_px)
+        return moving_disc_frames(
+            self.width, self.height, self.n_frames, self.radius_px, self.background, self.orbit_px
+        )
 
 
 class ProjectorSpec(_Spec):
@@ -300,8 +301,11 @@ class ProjectorSpec(_Spec):
         return self
 
     def video(self) -> np.ndarray:
-        return self.pattern.frames() if self.pattern is not None else np.asarray(
-            self.frames, dtype=np.float64)
+        return (
+            self.pattern.frames()
+            if self.pattern is not None
+            else np.asarray(self.frames, dtype=np.float64)
+        )
 
     def frame_period_s(self) -> float:
         v = self.video()
@@ -310,18 +314,42 @@ class ProjectorSpec(_Spec):
 
     def _build(self, exposure_s):
         return projector_source(
-            self.video(), slot_s=self.slot_s, line_retrace_s=self.line_retrace_s,
-            frame_retrace_s=self.frame_retrace_s, mean_cps=self.mean_cps,
-            black_cps=self.black_cps, loop=self.loop,
+            self.video(),
+            slot_s=self.slot_s,
+            line_retrace_s=self.line_retrace_s,
+            frame_retrace_s=self.frame_retrace_s,
+            mean_cps=self.mean_cps,
+            black_cps=self.black_cps,
+            loop=self.loop,
         )
 
 
 SourceSpec = Annotated[
-    Union[DCSpec, SinusoidsSpec, PeriodicSpec, PulseTrainSpec, GatedSpec, BulbSpec,
-          BallastSpec, LedPwmSpec, SampledSpec, ProjectorSpec],
+    Union[
+        DCSpec,
+        SinusoidsSpec,
+        PeriodicSpec,
+        PulseTrainSpec,
+        GatedSpec,
+        BulbSpec,
+        BallastSpec,
+        LedPwmSpec,
+        SampledSpec,
+        ProjectorSpec,
+    ],
     Field(discriminator="type"),
 ]
 GatedSpec.model_rebuild()
 
-SOURCE_TYPES = ("dc", "sinusoids", "periodic", "pulse_train", "gated", "bulb", "ballast",
-                "led_pwm", "sampled", "projector")
+SOURCE_TYPES = (
+    "dc",
+    "sinusoids",
+    "periodic",
+    "pulse_train",
+    "gated",
+    "bulb",
+    "ballast",
+    "led_pwm",
+    "sampled",
+    "projector",
+)

@@ -2,5 +2,13 @@
 
 from . import acquisitions, datasets, devices, health, jobs, scans, tokens, ws
 
-ROUTERS = [health.router, tokens.router, devices.router, acquisitions.router, scans.router,
-           datasets.router, jobs.router, ws.router]
+ROUTERS = [
+    health.router,
+    tokens.router,
+    devices.router,
+    acquisitions.router,
+    scans.router,
+    datasets.router,
+    jobs.router,
+    ws.router,
+]

@@ -21,16 +21,27 @@ def get_dataset(ds_id: str, user: Analyst, fp: AppStateDep) -> dict:
     return fp.datasets.public(fp.datasets.row(ds_id))
 
 
-@router.get("/datasets/{ds_id}/ticks", operation_id="get_ticks",
-            responses={200: {"content": {"application/octet-stream": {}}}})
-def get_ticks(ds_id: str, user: Analyst, fp: AppStateDep,
-              format: Literal["npy", "ptu"] = "npy", pixel: int | None = None,
-              channel: int | None = None) -> Response:
+@router.get(
+    "/datasets/{ds_id}/ticks",
+    operation_id="get_ticks",
+    responses={200: {"content": {"application/octet-stream": {}}}},
+)
+def get_ticks(
+    ds_id: str,
+    user: Analyst,
+    fp: AppStateDep,
+    format: Literal["npy", "ptu"] = "npy",
+    pixel: int | None = None,
+    channel: int | None = None,
+) -> Response:
     """Photon ticks (int64) of an acquisition or of one scan pixel, as .npy or PicoHarp T2 .ptu."""
     data = fp.datasets.ticks(ds_id, format, pixel, channel)
     name = f"{ds_id}{'' if pixel is None else f'-{pixel}'}.{format}"
-    return Response(data, media_type="application/octet-stream",
-                    headers={"Content-Disposition": f'attachment; filename="{name}"'})
+    return Response(
+        data,
+        media_type="application/octet-stream",
+        headers={"Content-Disposition": f'attachment; filename="{name}"'},
+    )
 
 
 @router.delete("/datasets/{ds_id}", status_code=204, operation_id="delete_dataset")

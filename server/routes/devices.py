@@ -20,8 +20,7 @@ async def update_tdc(body: TdcUpdate, user: Hardware, fp: AppStateDep) -> dict:
     return await fp.devices_public()
 
 
-@router.put("/devices/galvo/position", response_model=DevicesPublic,
-            operation_id="move_galvo")
+@router.put("/devices/galvo/position", response_model=DevicesPublic, operation_id="move_galvo")
 async def move_galvo(body: GalvoPosition, user: Hardware, fp: AppStateDep) -> dict:
     await fp.devices.call("move", x_deg=body.x_deg, y_deg=body.y_deg)
     return await fp.devices_public()

@@ -32,8 +32,11 @@ async def cancel_job(job_id: str, user: Analyst, fp: AppStateDep) -> dict:
 def get_queue(user: Analyst, fp: AppStateDep) -> dict:
     """Running jobs, then queued ones in the order they will run, with their owners."""
     running = fp.db.all("SELECT * FROM jobs WHERE state = 'running' ORDER BY start_seq")
-    return {"paused": fp.queue.paused, "running": [fp.queue.public(r) for r in running],
-            "queued": [fp.queue.public(r) for r in fp.queue.ordered()]}
+    return {
+        "paused": fp.queue.paused,
+        "running": [fp.queue.public(r) for r in running],
+        "queued": [fp.queue.public(r) for r in fp.queue.ordered()],
+    }
 
 
 @router.patch("/queue", response_model=QueuePublic, operation_id="update_queue")

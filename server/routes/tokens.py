@@ -15,8 +15,7 @@ def whoami(user: AnyUser) -> dict:
     return {"id": user.id, "name": user.name, "role": user.role}
 
 
-@router.post("/tokens", response_model=TokenCreated, status_code=201,
-             operation_id="create_token")
+@router.post("/tokens", response_model=TokenCreated, status_code=201, operation_id="create_token")
 def create_token(body: TokenCreate, user: Admin, fp: AppStateDep) -> dict:
     row, secret = fp.tokens.create(body.name, body.role)
     return {**row, "token": secret}

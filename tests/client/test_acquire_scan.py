@@ -23,8 +23,14 @@ MS = 250_000_000
 def _cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     env.pop("FLUXPROBE_DEBUG", None)
-    return subprocess.run([sys.executable, "-m", "fluxprobe.cli", *args], capture_output=True,
-                          text=True, timeout=timeout, cwd=ROOT, env=env)
+    return subprocess.run(
+        [sys.executable, "-m", "fluxprobe.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=ROOT,
+        env=env,
+    )
 
 
 def _one_line_error(res: subprocess.CompletedProcess) -> str:
@@ -64,14 +70,37 @@ READER = textwrap.dedent("""
 
 def test_acquire_one_second_at_1_mcps_loses_nothing_while_read(tmp_path):
     scene = tmp_path / "dc.json"
-    scene.write_text(json.dumps({"name": "dc1M", "exposure_s": 1.0, "seed": 42,
-                                 "sources": [{"type": "dc", "rate_cps": 1e6}]}))
+    scene.write_text(
+        json.dumps(
+            {
+                "name": "dc1M",
+                "exposure_s": 1.0,
+                "seed": 42,
+                "sources": [{"type": "dc", "rate_cps": 1e6}],
+            }
+        )
+    )
     store = tmp_path / "run.zarr"
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    reader = subprocess.Popen([sys.executable, "-c", READER, str(store)], cwd=ROOT, env=env,
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    res = _cli("acquire", "--exposure", "1", "--scene", str(scene), "--flush-interval",
-               "0.2", "--output", str(store))
+    reader = subprocess.Popen(
+        [sys.executable, "-c", READER, str(store)],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    res = _cli(
+        "acquire",
+        "--exposure",
+        "1",
+        "--scene",
+        str(scene),
+        "--flush-interval",
+        "0.2",
+        "--output",
+        str(store),
+    )
     out, err = reader.communicate(timeout=60)
     assert res.returncode == 0, res.stderr
     assert reader.returncode == 0, err
@@ -89,8 +118,7 @@ def test_acquire_one_second_at_1_mcps_loses_nothing_while_read(tmp_path):
 
 def test_acquire_fan_records_lab_markers_and_probe_reads_the_store(tmp_path):
     store = tmp_path / "tones.zarr"
-    res = _cli("acquire", "--exposure", "0.1", "--scene", "tones", "--fast", "--output",
-               str(store))
+    res = _cli("acquire", "--exposure", "0.1", "--scene", "tones", "--fast", "--output", str(store))
     assert res.returncode == 0, res.stderr
     out = tmp_path / "r.json"
     res = _cli("probe", str(store), "--band", "1000:1400", "--quiet", "--output", str(out))
@@ -99,8 +127,7 @@ def test_acquire_fan_records_lab_markers_and_probe_reads_the_store(tmp_path):
     assert any(abs(c["frequency"] - 1234.5) < 2 for c in comps), comps
 
     fan = tmp_path / "fan.zarr"
-    res = _cli("acquire", "--exposure", "0.05", "--fast", "--position", "2,1", "--output",
-               str(fan))
+    res = _cli("acquire", "--exposure", "0.05", "--fast", "--position", "2,1", "--output", str(fan))
     assert res.returncode == 0, res.stderr
     r = open_acquisition(fan)
     mt, mb = r.read_markers()
@@ -110,8 +137,9 @@ def test_acquire_fan_records_lab_markers_and_probe_reads_the_store(tmp_path):
 
 def test_scan_16x16_fan_shows_the_scene(tmp_path):
     store = tmp_path / "scan.zarr"
-    res = _cli("scan", "--nx", "16", "--ny", "16", "--dwell", "0.01", "--fast", "--output",
-               str(store))
+    res = _cli(
+        "scan", "--nx", "16", "--ny", "16", "--dwell", "0.01", "--fast", "--output", str(store)
+    )
     assert res.returncode == 0, res.stderr
     rd = open_scan(store)
     assert rd.complete and rd.pixels_done == 256
@@ -124,8 +152,17 @@ def test_scan_16x16_fan_shows_the_scene(tmp_path):
     # probe one pixel of the scan store (the --pixel path of storage.open_input)
     out = tmp_path / "p.json"
     i = int(np.argmax(rd.counts))
-    res = _cli("probe", str(store), "--pixel", str(i), "--band", "100:2000", "--quiet",
-               "--output", str(out))
+    res = _cli(
+        "probe",
+        str(store),
+        "--pixel",
+        str(i),
+        "--band",
+        "100:2000",
+        "--quiet",
+        "--output",
+        str(out),
+    )
     assert res.returncode == 0, res.stderr
     dc = json.loads(out.read_text())["dc"]
     assert dc == pytest.approx(rd.counts[i] / 0.01, rel=1e-6)
@@ -152,8 +189,20 @@ def test_scan_serial_timeout_keeps_pixels_and_resumes(tmp_path):
     cfg = tmp_path / "faulty.json"
     cfg.write_text(json.dumps({"faults": {"galvo_silent_after_moves": 10}}))
     store = tmp_path / "s.zarr"
-    args = ["scan", "--nx", "4", "--ny", "4", "--dwell", "0.002", "--fast", "--pattern",
-            "serpentine", "--output", str(store)]
+    args = [
+        "scan",
+        "--nx",
+        "4",
+        "--ny",
+        "4",
+        "--dwell",
+        "0.002",
+        "--fast",
+        "--pattern",
+        "serpentine",
+        "--output",
+        str(store),
+    ]
     res = _cli(*args, "--config", str(cfg))
     err = _one_line_error(res)
     assert "serial timeout at pixel 10" in err and "--resume" in err
@@ -175,8 +224,18 @@ def test_acquire_usb_disconnect_keeps_what_was_received(tmp_path):
     cfg = tmp_path / "unplug.yaml"
     cfg.write_text("faults:\n  usb_disconnect_after_records: 20000\n")
     store = tmp_path / "a.zarr"
-    res = _cli("acquire", "--exposure", "1", "--fast", "--scene", "tones", "--config",
-               str(cfg), "--output", str(store))
+    res = _cli(
+        "acquire",
+        "--exposure",
+        "1",
+        "--fast",
+        "--scene",
+        "tones",
+        "--config",
+        str(cfg),
+        "--output",
+        str(store),
+    )
     err = _one_line_error(res)
     assert "usb disconnect" in err and "incomplete" in err
     r = open_acquisition(store)
@@ -185,22 +244,52 @@ def test_acquire_usb_disconnect_keeps_what_was_received(tmp_path):
     assert any(e["kind"] == "usb_disconnect" for e in r.events)
 
 
-@pytest.mark.parametrize("args,match", [
-    (["acquire", "--exposure", "0.0005", "-o", "X.zarr"], "whole number of milliseconds"),
-    (["acquire", "--exposure", "1", "--scene", "nope", "-o", "X.zarr"], "unknown scene"),
-    (["acquire", "--exposure", "1", "--position", "1", "-o", "X.zarr"], "--position"),
-    (["scan", "--nx", "0", "--ny", "2", "--dwell", "0.01", "-o", "X.zarr"], "--nx"),
-    (["scan", "--nx", "2", "--ny", "2", "--dwell", "0.01", "--x-range", "a,b", "-o", "X.zarr"],
-     "--x-range"),
-    (["scan", "--nx", "2", "--ny", "2", "--dwell", "0.01", "--x-range=-30,30", "--fast",
-      "-o", "X.zarr"], "beyond the limits"),
-    (["acquire", "--exposure", "1", "--config", "CFG", "-o", "X.zarr"], "unknown section"),
-])
+@pytest.mark.parametrize(
+    "args,match",
+    [
+        (["acquire", "--exposure", "0.0005", "-o", "X.zarr"], "whole number of milliseconds"),
+        (["acquire", "--exposure", "1", "--scene", "nope", "-o", "X.zarr"], "unknown scene"),
+        (["acquire", "--exposure", "1", "--position", "1", "-o", "X.zarr"], "--position"),
+        (["scan", "--nx", "0", "--ny", "2", "--dwell", "0.01", "-o", "X.zarr"], "--nx"),
+        (
+            [
+                "scan",
+                "--nx",
+                "2",
+                "--ny",
+                "2",
+                "--dwell",
+                "0.01",
+                "--x-range",
+                "a,b",
+                "-o",
+                "X.zarr",
+            ],
+            "--x-range",
+        ),
+        (
+            [
+                "scan",
+                "--nx",
+                "2",
+                "--ny",
+                "2",
+                "--dwell",
+                "0.01",
+                "--x-range=-30,30",
+                "--fast",
+                "-o",
+                "X.zarr",
+            ],
+            "beyond the limits",
+        ),
+        (["acquire", "--exposure", "1", "--config", "CFG", "-o", "X.zarr"], "unknown section"),
+    ],
+)
 def test_bad_input_is_one_line(tmp_path, args, match):
     cfg = tmp_path / "cfg.json"
     cfg.write_text(json.dumps({"tdcs": {}}))
-    args = [str(cfg) if a == "CFG" else (str(tmp_path / a) if a == "X.zarr" else a)
-            for a in args]
+    args = [str(cfg) if a == "CFG" else (str(tmp_path / a) if a == "X.zarr" else a) for a in args]
     err = _one_line_error(_cli(*args))
     assert match in err, err
     assert not (tmp_path / "X.zarr").exists()

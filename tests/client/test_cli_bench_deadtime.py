@@ -9,8 +9,12 @@ import pytest
 
 
 def run(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "fluxprobe.cli", *map(str, args)],
-                          capture_output=True, text=True, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "fluxprobe.cli", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
 
 
 def test_bench_quick_writes_json_markdown_and_plot(tmp_path):
@@ -30,9 +34,15 @@ def test_bench_quick_writes_json_markdown_and_plot(tmp_path):
 
 def test_probe_dead_time_compensates_amplitudes(tmp_path):
     scene = {
-        "exposure_s": 0.01, "seed": 5,
-        "sources": [{"type": "sinusoids", "dc_cps": 1e7, "tones": [
-            {"frequency_hz": 20e3, "amplitude_cps": 5e6, "phase_rad": 0.5}]}],
+        "exposure_s": 0.01,
+        "seed": 5,
+        "sources": [
+            {
+                "type": "sinusoids",
+                "dc_cps": 1e7,
+                "tones": [{"frequency_hz": 20e3, "amplitude_cps": 5e6, "phase_rad": 0.5}],
+            }
+        ],
         "detector": {"dead_time_s": 250e-9},
     }
     sf = tmp_path / "s.json"

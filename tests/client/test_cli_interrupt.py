@@ -14,9 +14,23 @@ def test_sigint_stops_a_long_scan(tmp_path):
     np.save(st, np.sort(rng.integers(0, 25_000_000_000, 5000)).astype(np.int64))
     out = tmp_path / "r.json"
     p = subprocess.Popen(
-        [sys.executable, "-m", "fluxprobe.cli", "probe", st, "--resolution", "4e-12",
-         "--band", "3e6:1e11", "--output", out, "-q"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        [
+            sys.executable,
+            "-m",
+            "fluxprobe.cli",
+            "probe",
+            st,
+            "--resolution",
+            "4e-12",
+            "--band",
+            "3e6:1e11",
+            "--output",
+            out,
+            "-q",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     time.sleep(4.0)
     assert p.poll() is None, p.stderr.read()

@@ -46,12 +46,18 @@ def test_simulate_then_probe_finds_the_scene_tones(tones, tmp_path):
     p = run("probe", tones, "--resolution", "4e-12", "--band", "0:1e5", "--output", res, "-q")
     assert p.returncode == 0, p.stderr
     r = json.loads(res.read_text())
-    for key in ("exposure", "resolution", "n_timestamps", "dc", "components", "bands",
-                "runtime_seconds"):
+    for key in (
+        "exposure",
+        "resolution",
+        "n_timestamps",
+        "dc",
+        "components",
+        "bands",
+        "runtime_seconds",
+    ):
         assert key in r
     for b in r["bands"]:
-        for key in ("fmin", "fmax", "step", "window", "n_frequencies", "n_detected",
-                    "threshold"):
+        for key in ("fmin", "fmax", "step", "window", "n_frequencies", "n_detected", "threshold"):
             assert key in b
     scene = json.loads((SCENES / "tones.json").read_text())
     w = r["exposure"]
@@ -119,8 +125,10 @@ def test_malformed_streams(tmp_path, array, match):
 def test_bad_inputs_each_get_one_line(tones, tmp_path):
     out = tmp_path / "r.json"
     cases = [
-        (("probe", tmp_path / "missing.npy", "--resolution", "4e-12", "--band", "1:2"),
-         "no such file"),
+        (
+            ("probe", tmp_path / "missing.npy", "--resolution", "4e-12", "--band", "1:2"),
+            "no such file",
+        ),
         (("probe", tones, "--band", "10:1"), "FMAX must exceed FMIN"),
         (("probe", tones, "--band", "1e3-2e3"), "bad band"),
         (("probe", tones, "--band", "1e9:200e9"), "Nyquist"),
@@ -145,8 +153,7 @@ def test_bad_inputs_each_get_one_line(tones, tmp_path):
     )
     hi_freq = tmp_path / "hf.txt"
     hi_freq.write_text("1e12\n")
-    assert_one_line_error(run("probe", tones, "--frequencies", hi_freq, "--output", out),
-                          "Nyquist")
+    assert_one_line_error(run("probe", tones, "--frequencies", hi_freq, "--output", out), "Nyquist")
 
 
 def test_bad_scene(tmp_path):

@@ -27,19 +27,37 @@ def daemon(tmp_path_factory):
 
 
 def _cli(daemon, token: str, *args: str) -> subprocess.CompletedProcess:
-    env = {**os.environ, "PYTHONPATH": str(ROOT), "FLUXPROBE_SERVER": daemon.url,
-           "FLUXPROBE_TOKEN": token}
+    env = {
+        **os.environ,
+        "PYTHONPATH": str(ROOT),
+        "FLUXPROBE_SERVER": daemon.url,
+        "FLUXPROBE_TOKEN": token,
+    }
     env.pop("FLUXPROBE_DEBUG", None)
-    return subprocess.run([sys.executable, "-m", "fluxprobe.cli", *args], capture_output=True,
-                          text=True, cwd=ROOT, env=env, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "fluxprobe.cli", *args],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=env,
+        timeout=120,
+    )
 
 
 def test_importing_the_client_stays_light():
-    code = ("import sys, fluxprobe.client.http, fluxprobe.contract; "
-            "bad = [m for m in ('fluxprobe.server', 'zarr', 'pyopencl', 'fastapi', 'distributed', "
-            "'numpy') if m in sys.modules]; print(bad)")
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=60)
+    code = (
+        "import sys, fluxprobe.client.http, fluxprobe.contract; "
+        "bad = [m for m in ('fluxprobe.server', 'zarr', 'pyopencl', 'fastapi', 'distributed', "
+        "'numpy') if m in sys.modules]; print(bad)"
+    )
+    res = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+        timeout=60,
+    )
     assert res.returncode == 0, res.stderr
     assert res.stdout.strip() == "[]"
 
@@ -49,8 +67,10 @@ def test_async_client_acquires_probes_and_watches(daemon):
     from fluxprobe.errors import LimitExceeded, PermissionDenied
 
     async def go():
-        async with AsyncClient(daemon.url, daemon.tokens["operator"]) as op, \
-                AsyncClient(daemon.url, daemon.tokens["analyst"]) as an:
+        async with (
+            AsyncClient(daemon.url, daemon.tokens["operator"]) as op,
+            AsyncClient(daemon.url, daemon.tokens["analyst"]) as an,
+        ):
             conn, hello = await an.watch(["job"])
             assert hello["type"] == "hello" and hello["user"] == "analyst"
             acq = await op.acquire(exposure_s=0.05, position_deg=(1.0, 2.0))
@@ -106,8 +126,9 @@ def test_remote_cli_end_to_end(daemon, tmp_path):
     assert res.returncode == 0, res.stderr
     assert np.load(out).dtype == np.int64
     result = tmp_path / "RESULT.json"
-    res = _cli(daemon, an, "jobs", "submit", ds, "--band", "1000:1400", "--wait", "-q",
-               "-o", str(result))
+    res = _cli(
+        daemon, an, "jobs", "submit", ds, "--band", "1000:1400", "--wait", "-q", "-o", str(result)
+    )
     assert res.returncode == 0, res.stderr
     comps = json.loads(result.read_text())["components"]
     assert any(abs(c["frequency"] - 1234.5) < 3 for c in comps)
@@ -116,9 +137,11 @@ def test_remote_cli_end_to_end(daemon, tmp_path):
     res = _cli(daemon, an, "jobs", "history")
     assert res.returncode == 0 and "done" in res.stdout
     # errors: one line, non-zero, no traceback
-    for token, args, needle in ((an, ("remote", "acquire", "--exposure", "0.01"), "operator"),
-                                ("fp_bad", ("datasets",), "token"),
-                                (an, ("jobs", "submit", ds, "--band", "1:1e11:1"), "limit")):
+    for token, args, needle in (
+        (an, ("remote", "acquire", "--exposure", "0.01"), "operator"),
+        ("fp_bad", ("datasets",), "token"),
+        (an, ("jobs", "submit", ds, "--band", "1:1e11:1"), "limit"),
+    ):
         res = _cli(daemon, token, *args)
         err = res.stderr.strip()
         assert res.returncode == 2 and "Traceback" not in err and len(err.splitlines()) == 1

@@ -44,7 +44,8 @@ def test_position_selects_the_flux_and_is_deterministic():
     assert again.size == rates[(2.0, 1.0)]
     other_seed = lab_scene("fan", seed=9)
     assert not np.array_equal(
-        LabPhotonSource(other_seed, position=(2.0, 1.0)).photons(0, dur)[0][:50], again[:50])
+        LabPhotonSource(other_seed, position=(2.0, 1.0)).photons(0, dur)[0][:50], again[:50]
+    )
 
 
 def test_fan_markers_follow_the_chopped_beam():

@@ -52,11 +52,27 @@ def test_probe_cli_fmax_is_adaptive(tmp_path):
     import sys
 
     st = tmp_path / "t.npy"
-    assert subprocess.run([sys.executable, "-m", "fluxprobe.cli", "simulate",
-                           "probing/scenes/tones.json", "-o", st]).returncode == 0
+    assert (
+        subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "fluxprobe.cli",
+                "simulate",
+                "probing/scenes/tones.json",
+                "-o",
+                st,
+            ]
+        ).returncode
+        == 0
+    )
     r = tmp_path / "r.json"
-    p = subprocess.run([sys.executable, "-m", "fluxprobe.cli", "probe", st, "--fmax", "1e6",
-                        "-o", r, "-q"], capture_output=True, text=True, timeout=300)
+    p = subprocess.run(
+        [sys.executable, "-m", "fluxprobe.cli", "probe", st, "--fmax", "1e6", "-o", r, "-q"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert p.returncode == 0, p.stderr
     res = json.loads(r.read_text())
     assert res["adaptive"]["mode"] == "adaptive"

@@ -77,12 +77,16 @@ def test_histogram_bins_on_exact_edges_and_partial_last_bin():
     # 3 MHz sync: the period is 83333.33… ticks, not a whole number; 1 ns bins: the period
     # holds 333 whole bins and a third
     rng = np.random.default_rng(4)
-    ticks = np.sort(np.concatenate([
-        rng.integers(0, 10**15, 500),
-        # ticks whose relative time is exactly on a bin edge: k ns after a sync edge that
-        # falls on a tick (every 3rd period starts on a whole tick: 3·83333.33 = 250000)
-        np.array([250_000 * 7 + 250 * 17, 250_000 * 9 + 250 * 333, 250_000 * 4]),
-    ])).astype(np.int64)
+    ticks = np.sort(
+        np.concatenate(
+            [
+                rng.integers(0, 10**15, 500),
+                # ticks whose relative time is exactly on a bin edge: k ns after a sync edge that
+                # falls on a tick (every 3rd period starts on a whole tick: 3·83333.33 = 250000)
+                np.array([250_000 * 7 + 250 * 17, 250_000 * 9 + 250 * 333, 250_000 * 4]),
+            ]
+        )
+    ).astype(np.int64)
     s = Stream(ticks, Q, (10**15 + 1) * Q)
     h = histogram_flux(s, 3e6, bin_s=1e-9)
     assert h.n_bins == 334

@@ -7,11 +7,15 @@ from fluxprobe.probing.bench import recall, strong_components
 
 
 def test_strong_components_use_each_bands_threshold():
-    res = {"bands": [{"threshold_energy": 40.0}, {"threshold_energy": 50.0}],
-           "components": [{"frequency": 1.0, "energy": 60.0, "band": 0},   # 1.5× of 40
-                          {"frequency": 2.0, "energy": 59.9, "band": 0},
-                          {"frequency": 3.0, "energy": 74.0, "band": 1},   # < 1.5× of 50
-                          {"frequency": 4.0, "energy": 75.0, "band": 1}]}
+    res = {
+        "bands": [{"threshold_energy": 40.0}, {"threshold_energy": 50.0}],
+        "components": [
+            {"frequency": 1.0, "energy": 60.0, "band": 0},  # 1.5× of 40
+            {"frequency": 2.0, "energy": 59.9, "band": 0},
+            {"frequency": 3.0, "energy": 74.0, "band": 1},  # < 1.5× of 50
+            {"frequency": 4.0, "energy": 75.0, "band": 1},
+        ],
+    }
     assert [c["frequency"] for c in strong_components(res)] == [1.0, 4.0]
 
 
@@ -23,8 +27,12 @@ def test_recall_counts_matches_within_tolerance():
 
 
 def test_bench_rejects_a_bad_fraction_in_one_line():
-    p = subprocess.run([sys.executable, "-m", "fluxprobe.cli", "bench", "--target", "e22",
-                        "--fraction", "0"], capture_output=True, text=True, timeout=120)
+    p = subprocess.run(
+        [sys.executable, "-m", "fluxprobe.cli", "bench", "--target", "e22", "--fraction", "0"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert p.returncode == 2
     assert p.stderr.strip().count("\n") == 0 and "--fraction" in p.stderr
     assert "Traceback" not in p.stderr

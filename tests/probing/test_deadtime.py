@@ -43,8 +43,11 @@ def _tones(rate, freqs, amp, phases, *, exposure=0.01, seed=1, dead=D):
                     "type": "sinusoids",
                     "dc_cps": rate,
                     "tones": [
-                        {"frequency_hz": float(f), "amplitude_cps": float(amp),
-                         "phase_rad": float(p)}
+                        {
+                            "frequency_hz": float(f),
+                            "amplitude_cps": float(amp),
+                            "phase_rad": float(p),
+                        }
                         for f, p in zip(freqs, phases)
                     ],
                 }
@@ -74,10 +77,22 @@ def _brute_gram(stream, nu, d):
             re = im = 0.0
             for x, y in zip(a, b):
                 if y > x:
-                    re += quad(lambda u, v=dlt: math.cos(2 * math.pi * v * u), x, y,
-                               epsabs=1e-15, epsrel=1e-13, limit=200)[0]
-                    im += quad(lambda u, v=dlt: -math.sin(2 * math.pi * v * u), x, y,
-                               epsabs=1e-15, epsrel=1e-13, limit=200)[0]
+                    re += quad(
+                        lambda u, v=dlt: math.cos(2 * math.pi * v * u),
+                        x,
+                        y,
+                        epsabs=1e-15,
+                        epsrel=1e-13,
+                        limit=200,
+                    )[0]
+                    im += quad(
+                        lambda u, v=dlt: -math.sin(2 * math.pi * v * u),
+                        x,
+                        y,
+                        epsabs=1e-15,
+                        epsrel=1e-13,
+                        limit=200,
+                    )[0]
             out[l, k] = (re + 1j * im) / w
     return out
 
@@ -272,10 +287,18 @@ def test_closely_spaced_frequencies_report_condition_and_degrade_gracefully():
 def test_very_few_photons_stay_finite(n_photons):
     # ~n photons at 1 Gcps incident behind 250 ns dead time: ≥ 99% of the window dead
     scene = scene_from_dict(
-        {"exposure_s": n_photons * 273e-9, "seed": 3,
-         "sources": [{"type": "sinusoids", "dc_cps": 1e9,
-                      "tones": [{"frequency_hz": 3e6, "amplitude_cps": 5e8}]}],
-         "detector": {"dead_time_s": D}}
+        {
+            "exposure_s": n_photons * 273e-9,
+            "seed": 3,
+            "sources": [
+                {
+                    "type": "sinusoids",
+                    "dc_cps": 1e9,
+                    "tones": [{"frequency_hz": 3e6, "amplitude_cps": 5e8}],
+                }
+            ],
+            "detector": {"dead_time_s": D},
+        }
     )
     s = simulate(scene)
     assert 5 <= s.n <= 2 * n_photons
@@ -343,9 +366,16 @@ def test_renewal_fano_factor_gives_the_null_variance_under_dead_time():
     """Behind 250 ns dead time a flat 100 Mpps flux is a renewal process whose probing
     noise at f ≪ 1/d is (N/W²)·CV², CV² ≈ 1/(1+λd)² = 1/676, not Eq. 7's N/W²."""
     rate = 1e8
-    s = simulate(scene_from_dict({"exposure_s": 0.01, "seed": 5,
-                                  "sources": [{"type": "dc", "rate_cps": rate}],
-                                  "detector": {"dead_time_s": D}}))
+    s = simulate(
+        scene_from_dict(
+            {
+                "exposure_s": 0.01,
+                "seed": 5,
+                "sources": [{"type": "dc", "rate_cps": rate}],
+                "detector": {"dead_time_s": D},
+            }
+        )
+    )
     fano = renewal_fano_factor(s)
     assert fano == pytest.approx(1 / (1 + rate * D) ** 2, rel=0.1)
     p = probe(s, np.arange(1, 2001) * 100.0)  # 2000 null frequencies, f·d ≤ 0.05

@@ -96,8 +96,9 @@ def test_memory_does_not_grow_with_the_number_of_frequencies(tmp_path):
     )
     out = {}
     for spec in ("3e6:9e6@0.1", "3e6:2.43e8@0.1"):
-        p = subprocess.run([sys.executable, "-c", code, spec], capture_output=True, text=True,
-                           timeout=300)
+        p = subprocess.run(
+            [sys.executable, "-c", code, spec], capture_output=True, text=True, timeout=300
+        )
         assert p.returncode == 0, p.stderr
         out[spec] = json.loads(p.stdout.strip().splitlines()[-1])
     small, big = out["3e6:9e6@0.1"], out["3e6:2.43e8@0.1"]

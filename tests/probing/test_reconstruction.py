@@ -26,8 +26,7 @@ def _tones_scene(tones, dc=4e5, exposure=0.1, seed=1):
                     "type": "sinusoids",
                     "dc_cps": dc,
                     "tones": [
-                        {"frequency_hz": f, "amplitude_cps": a, "phase_rad": p}
-                        for f, a, p in tones
+                        {"frequency_hz": f, "amplitude_cps": a, "phase_rad": p} for f, a, p in tones
                     ],
                 }
             ],
@@ -121,8 +120,13 @@ def test_picosecond_pulse_train_shape_and_position():
             "exposure_s": 5e-3,
             "seed": 4,
             "sources": [
-                {"type": "pulse_train", "repetition_hz": 20e6, "fwhm_s": 80e-12,
-                 "mean_cps": 4e5, "delay_s": 25e-9}
+                {
+                    "type": "pulse_train",
+                    "repetition_hz": 20e6,
+                    "fwhm_s": 80e-12,
+                    "mean_cps": 4e5,
+                    "delay_s": 25e-9,
+                }
             ],
         }
     )
@@ -143,6 +147,7 @@ def test_picosecond_pulse_train_shape_and_position():
     # RMSE over one period at 4 ps bin centres (G.1.3) against oracle probing at k·20 MHz
     t = centre - 25e-9 + (np.arange(12_500) + 0.5) * 4e-12
     truth = scene.detected_flux(t)
+
     def rmse(ff):
         return np.sqrt(np.mean((ff.evaluate(t) - truth) ** 2))
 
@@ -158,8 +163,9 @@ def test_picosecond_pulse_train_shape_and_position():
     sigma_f = np.sqrt(6 / e) / (2 * np.pi * s.exposure_s)
     assert np.all(np.abs(freqs - k * 20e6) < 5 * sigma_f)
     o_same = probe_oracle(s, 20e6 * k)
-    r_oracle_same = rmse(FluxFunction(o_same.dc, o_same.frequencies, o_same.amplitudes,
-                                      o_same.phases))
+    r_oracle_same = rmse(
+        FluxFunction(o_same.dc, o_same.frequencies, o_same.amplitudes, o_same.phases)
+    )
     r_probe = rmse(flux)
     assert r_probe < 1.1 * r_oracle_same
     assert r_probe < 1.6 * r_oracle_all

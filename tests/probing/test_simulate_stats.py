@@ -19,8 +19,15 @@ P_FAIL = 1e-4  # per check
 
 
 def _scene(sources, exposure_s=1.0, seed=1, resolution_s=4e-12, **det):
-    return scene_from_dict({"exposure_s": exposure_s, "seed": seed, "sources": sources,
-                            "resolution_s": resolution_s, "detector": det})
+    return scene_from_dict(
+        {
+            "exposure_s": exposure_s,
+            "seed": seed,
+            "sources": sources,
+            "resolution_s": resolution_s,
+            "detector": det,
+        }
+    )
 
 
 def _chi2_counts(counts, expected):
@@ -41,9 +48,20 @@ def _expected_per_bin(scene, edges_s, sub=400):
 def test_8ps_pulses_in_50ns_periods_have_the_truncated_gaussian_phase():
     """Peak/mean ≈ 6000: per-period sampling; the in-period phase is N(25 ns, σ)."""
     fwhm = 8e-12
-    sc = _scene([{"type": "pulse_train", "repetition_hz": 20e6, "fwhm_s": fwhm,
-                  "mean_cps": 5e5, "delay_s": 25e-9}], exposure_s=0.2, seed=3,
-                resolution_s=1e-15)
+    sc = _scene(
+        [
+            {
+                "type": "pulse_train",
+                "repetition_hz": 20e6,
+                "fwhm_s": fwhm,
+                "mean_cps": 5e5,
+                "delay_s": 25e-9,
+            }
+        ],
+        exposure_s=0.2,
+        seed=3,
+        resolution_s=1e-15,
+    )
     s = simulate(sc)
     sigma = fwhm / (2 * math.sqrt(2 * math.log(2)))
     period_ticks = 50_000_000  # 50 ns at 1 fs
@@ -60,8 +78,7 @@ def test_8ps_pulses_in_50ns_periods_have_the_truncated_gaussian_phase():
 def test_100_mcps_with_250ns_dead_time_throughput():
     """96 % of the photons are lost; throughput λ/(1+λd) within its statistical error."""
     lam, d, t_exp = 1e8, 250e-9, 0.2
-    s = simulate(_scene([{"type": "dc", "rate_cps": lam}], exposure_s=t_exp, seed=5,
-                        dead_time_s=d))
+    s = simulate(_scene([{"type": "dc", "rate_cps": lam}], exposure_s=t_exp, seed=5, dead_time_s=d))
     rho = lam / (1 + lam * d)
     assert 1 - rho / lam > 0.96
     # renewal process: var N ≈ T·λ/(1+λd)^3
@@ -75,8 +92,7 @@ def test_100_mcps_with_250ns_dead_time_throughput():
 @pytest.mark.parametrize("lam", [3e5, 3e6])
 def test_dead_time_throughput_is_lambda_over_1_plus_lambda_d(lam):
     d, t_exp = 231e-9, 0.5
-    s = simulate(_scene([{"type": "dc", "rate_cps": lam}], exposure_s=t_exp, seed=7,
-                        dead_time_s=d))
+    s = simulate(_scene([{"type": "dc", "rate_cps": lam}], exposure_s=t_exp, seed=7, dead_time_s=d))
     rho = lam / (1 + lam * d)
     sd = math.sqrt(t_exp * lam / (1 + lam * d) ** 3)
     assert abs(s.n - rho * t_exp) < 3.9 * sd
@@ -85,8 +101,11 @@ def test_dead_time_throughput_is_lambda_over_1_plus_lambda_d(lam):
 def test_1e_minus_3_photons_per_period():
     """20 MHz pulses with 2·10^4 cps: one photon per 1000 periods; Poisson counts in
     1 ms bins and the count total."""
-    sc = _scene([{"type": "pulse_train", "repetition_hz": 20e6, "fwhm_s": 80e-12,
-                  "mean_cps": 2e4}], exposure_s=1.0, seed=11)
+    sc = _scene(
+        [{"type": "pulse_train", "repetition_hz": 20e6, "fwhm_s": 80e-12, "mean_cps": 2e4}],
+        exposure_s=1.0,
+        seed=11,
+    )
     s = simulate(sc)
     counts = np.bincount((s.ticks * 4e-12 / 1e-3).astype(int), minlength=1000)[:1000]
     x2, p = _chi2_counts(counts, np.full(1000, 20.0))
@@ -118,9 +137,18 @@ def test_minutes_long_exposure_is_segmented_and_exact():
     """A 2-minute exposure at 5·10^4 cps with 231 ns dead time: generated in segments
     (bounded memory); count, segment-boundary gaps and the 1 kHz tone are right."""
     lam, amp, d, t_exp = 5e4, 2.5e4, 231e-9, 120.0
-    sc = _scene([{"type": "sinusoids", "dc_cps": lam,
-                  "tones": [{"frequency_hz": 1000.0, "amplitude_cps": amp}]}],
-                exposure_s=t_exp, seed=13, dead_time_s=d)
+    sc = _scene(
+        [
+            {
+                "type": "sinusoids",
+                "dc_cps": lam,
+                "tones": [{"frequency_hz": 1000.0, "amplitude_cps": amp}],
+            }
+        ],
+        exposure_s=t_exp,
+        seed=13,
+        dead_time_s=d,
+    )
     s = simulate(sc, segment_photons=1 << 19)  # ≈ 12 segments
     assert np.all(np.diff(s.ticks) >= round(d / 4e-12) - 1)  # dead time across boundaries
     # the tone makes the throughput ⟨λ/(1+λd)⟩: compute it by quadrature
@@ -139,8 +167,19 @@ def test_segmented_generation_keeps_pulse_phases_exact():
     """Pulse phases of a 50 ns pulse train generated in 40 segments: the segment offsets
     must not move the pulses (exact phase reduction).  χ² of the rounded in-period tick
     against the Gaussian integrated over each 4 ps tick."""
-    sc = _scene([{"type": "pulse_train", "repetition_hz": 20e6, "fwhm_s": 83e-12,
-                  "mean_cps": 4e6, "delay_s": 17e-9}], exposure_s=0.5, seed=17)
+    sc = _scene(
+        [
+            {
+                "type": "pulse_train",
+                "repetition_hz": 20e6,
+                "fwhm_s": 83e-12,
+                "mean_cps": 4e6,
+                "delay_s": 17e-9,
+            }
+        ],
+        exposure_s=0.5,
+        seed=17,
+    )
     s = simulate(sc, segment_photons=50_000)
     k = (s.ticks % 12500) - 4250  # 17 ns = 4250 ticks exactly
     sigma = 83e-12 / (2 * math.sqrt(2 * math.log(2))) / 4e-12  # in ticks
@@ -152,16 +191,31 @@ def test_segmented_generation_keeps_pulse_phases_exact():
     assert p > P_FAIL, (x2, p)
 
 
-@pytest.mark.parametrize("spec", [
-    {"type": "gated", "frequency_hz": 108.0, "duty": 1 / 3, "phase_rad": 0.4, "edge_s": 2e-4,
-     "source": {"type": "dc", "rate_cps": 2e5}},
-    {"type": "led_pwm", "mean_cps": 1e5, "pwm_hz": 250.0, "duty": 0.2},
-    {"type": "bulb", "mean_cps": 1.5e5, "mains_hz": 60.0, "modulation": 0.8},
-    {"type": "sampled", "values_cps": [1e5, 4e5, 0.0, 2e5, 5e4], "period_s": 4e-3},
-    {"type": "sampled", "values_cps": [1e5, 4e5, 0.0, 2e5], "interpolation": "linear",
-     "period_s": 3e-3, "delay_s": 1e-4},
-    {"type": "sampled", "values_cps": [0.0, 3e5, 1e5], "interpolation": "linear"},
-], ids=["gated", "led_pwm", "bulb", "sampled-const", "sampled-linear", "sampled-oneshot"])
+@pytest.mark.parametrize(
+    "spec",
+    [
+        {
+            "type": "gated",
+            "frequency_hz": 108.0,
+            "duty": 1 / 3,
+            "phase_rad": 0.4,
+            "edge_s": 2e-4,
+            "source": {"type": "dc", "rate_cps": 2e5},
+        },
+        {"type": "led_pwm", "mean_cps": 1e5, "pwm_hz": 250.0, "duty": 0.2},
+        {"type": "bulb", "mean_cps": 1.5e5, "mains_hz": 60.0, "modulation": 0.8},
+        {"type": "sampled", "values_cps": [1e5, 4e5, 0.0, 2e5, 5e4], "period_s": 4e-3},
+        {
+            "type": "sampled",
+            "values_cps": [1e5, 4e5, 0.0, 2e5],
+            "interpolation": "linear",
+            "period_s": 3e-3,
+            "delay_s": 1e-4,
+        },
+        {"type": "sampled", "values_cps": [0.0, 3e5, 1e5], "interpolation": "linear"},
+    ],
+    ids=["gated", "led_pwm", "bulb", "sampled-const", "sampled-linear", "sampled-oneshot"],
+)
 def test_counts_per_bin_match_the_analytic_integral(spec):
     sc = _scene([spec], exposure_s=0.2, seed=19)
     s = simulate(sc)
@@ -175,9 +229,14 @@ def test_counts_per_bin_match_the_analytic_integral(spec):
 def test_projector_counts_follow_the_video():
     """A 16×9 moving-disc video: counts per pixel slot (folded over the loop) vs the
     analytic flux integral per slot (χ²)."""
-    spec = {"type": "projector", "mean_cps": 2e6, "slot_s": 36.17e-9 * 1000,
-            "line_retrace_s": 1e-5, "frame_retrace_s": 2e-4,
-            "pattern": {"width": 16, "height": 9, "n_frames": 4, "radius_px": 2.5}}
+    spec = {
+        "type": "projector",
+        "mean_cps": 2e6,
+        "slot_s": 36.17e-9 * 1000,
+        "line_retrace_s": 1e-5,
+        "frame_retrace_s": 2e-4,
+        "pattern": {"width": 16, "height": 9, "n_frames": 4, "radius_px": 2.5},
+    }
     period = _scene([spec]).built_sources()[0].period_s
     n_loops = 60
     sc = _scene([spec], exposure_s=n_loops * period, seed=23)
@@ -201,8 +260,13 @@ def test_afterpulsing_adds_the_expected_fraction():
     N/(1−p) detections on average; afterpulses trail detections by Exp(τ)."""
     p_ap, tau = 0.1, 50e-9
     lam, t_exp = 1e5, 1.0
-    sc = _scene([{"type": "dc", "rate_cps": lam}], exposure_s=t_exp, seed=29,
-                afterpulse_probability=p_ap, afterpulse_delay_s=tau)
+    sc = _scene(
+        [{"type": "dc", "rate_cps": lam}],
+        exposure_s=t_exp,
+        seed=29,
+        afterpulse_probability=p_ap,
+        afterpulse_delay_s=tau,
+    )
     s = simulate(sc)
     mean = lam * t_exp / (1 - p_ap)
     # compound (geometric cascade) variance: λT·(1+p)/(1−p)^2

@@ -87,11 +87,19 @@ def test_probing_variance_and_covariance(measurements):
         assert abs(emp - c_ri) < Z * se
     # across frequencies: Re p_{f0} vs Re p_{f1}, Re p_{f0} vs Im p_{f2}
     f0, f1, f2 = freqs
-    for (a, b, fa, fb) in (
-        (p[:, 0].real, p[:, 1].real, lambda t: np.cos(2 * np.pi * f0 * t),
-         lambda t: np.cos(2 * np.pi * f1 * t)),
-        (p[:, 0].real, p[:, 2].imag, lambda t: np.cos(2 * np.pi * f0 * t),
-         lambda t: -np.sin(2 * np.pi * f2 * t)),
+    for a, b, fa, fb in (
+        (
+            p[:, 0].real,
+            p[:, 1].real,
+            lambda t: np.cos(2 * np.pi * f0 * t),
+            lambda t: np.cos(2 * np.pi * f1 * t),
+        ),
+        (
+            p[:, 0].real,
+            p[:, 2].imag,
+            lambda t: np.cos(2 * np.pi * f0 * t),
+            lambda t: -np.sin(2 * np.pi * f2 * t),
+        ),
     ):
         cov = _quad(lambda t, fa=fa, fb=fb: fa(t) * fb(t))
         se = np.sqrt(a.var() * b.var() / T)

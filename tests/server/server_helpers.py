@@ -30,9 +30,13 @@ def make_tokens(data_dir: Path) -> dict[str, str]:
     db = Database(Path(data_dir) / "fluxprobe.db")
     store = TokenStore(db)
     out = {}
-    for name, role in (("admin", "admin"), ("operator", "operator"),
-                       ("operator2", "operator"), ("analyst", "analyst"),
-                       ("analyst2", "analyst")):
+    for name, role in (
+        ("admin", "admin"),
+        ("operator", "operator"),
+        ("operator2", "operator"),
+        ("analyst", "analyst"),
+        ("analyst2", "analyst"),
+    ):
         out[name] = store.create(name, role)[1]
     db.close()
     return out
@@ -61,15 +65,19 @@ class ThreadServer:
         kw = {"lab_scene": "tones", "sim_paced": False, "cancel_grace_s": 3.0, **overrides}
         self.settings = load_settings(data_dir=str(data_dir), port=self.port, **kw)
         self.app = build_app(self.settings)
-        self.server = uvicorn.Server(uvicorn.Config(self.app, host="127.0.0.1", port=self.port,
-                                                    log_level="warning", lifespan="on"))
+        self.server = uvicorn.Server(
+            uvicorn.Config(
+                self.app, host="127.0.0.1", port=self.port, log_level="warning", lifespan="on"
+            )
+        )
         self.thread = threading.Thread(target=self.server.run, daemon=True)
         self.url = f"http://127.0.0.1:{self.port}"
 
     def __enter__(self) -> ThreadServer:
         self.thread.start()
-        wait_until(lambda: self.server.started or not self.thread.is_alive(), 120,
-                   "uvicorn to start")
+        wait_until(
+            lambda: self.server.started or not self.thread.is_alive(), 120, "uvicorn to start"
+        )
         assert self.server.started, "server failed to start"
         return self
 
@@ -84,22 +92,41 @@ class Daemon:
     def __init__(self, data_dir: Path, port: int, env: dict | None = None) -> None:
         self.data_dir, self.port = Path(data_dir), port
         self.url = f"http://127.0.0.1:{port}"
-        self.env = {**os.environ, "PYTHONPATH": str(ROOT), "FLUXPROBE_LAB_SCENE": "tones",
-                    "FLUXPROBE_SIM_PACED": "false", "FLUXPROBE_LOG_LEVEL": "INFO",
-                    **(env or {})}
+        self.env = {
+            **os.environ,
+            "PYTHONPATH": str(ROOT),
+            "FLUXPROBE_LAB_SCENE": "tones",
+            "FLUXPROBE_SIM_PACED": "false",
+            "FLUXPROBE_LOG_LEVEL": "INFO",
+            **(env or {}),
+        }
         self.proc: subprocess.Popen | None = None
 
     def start(self) -> Daemon:
         self.log = open(self.data_dir / f"daemon-{time.monotonic_ns()}.log", "w")
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "fluxprobe.cli", "serve", "--data-dir", str(self.data_dir),
-             "--port", str(self.port)], cwd=ROOT, env=self.env, stdout=self.log,
-            stderr=subprocess.STDOUT)
+            [
+                sys.executable,
+                "-m",
+                "fluxprobe.cli",
+                "serve",
+                "--data-dir",
+                str(self.data_dir),
+                "--port",
+                str(self.port),
+            ],
+            cwd=ROOT,
+            env=self.env,
+            stdout=self.log,
+            stderr=subprocess.STDOUT,
+        )
 
         def up():
             if self.proc.poll() is not None:
-                raise AssertionError(f"daemon exited with {self.proc.returncode}: "
-                                     + Path(self.log.name).read_text()[-2000:])
+                raise AssertionError(
+                    f"daemon exited with {self.proc.returncode}: "
+                    + Path(self.log.name).read_text()[-2000:]
+                )
             try:
                 h = httpx.get(self.url + "/api/v1/health", timeout=1).json()
             except httpx.HTTPError:

@@ -36,8 +36,14 @@ def acquisition(lab):
 def test_health_needs_no_token_and_everything_else_does(lab):
     h = httpx.get(lab.url + "/api/v1/health").json()
     assert h["status"] == "ok" and h["version"] and h["devices"]["worker"] == "ready"
-    for method, path in (("GET", "/devices"), ("GET", "/datasets"), ("POST", "/jobs"),
-                         ("GET", "/queue"), ("POST", "/ws-ticket"), ("GET", "/history")):
+    for method, path in (
+        ("GET", "/devices"),
+        ("GET", "/datasets"),
+        ("POST", "/jobs"),
+        ("GET", "/queue"),
+        ("POST", "/ws-ticket"),
+        ("GET", "/history"),
+    ):
         r = httpx.request(method, lab.url + "/api/v1" + path)
         assert r.status_code == 401, (path, r.text)
         assert r.json()["error"] == "AuthenticationError"
@@ -47,7 +53,8 @@ def test_health_needs_no_token_and_everything_else_does(lab):
         c.datasets()
     doc = httpx.get(lab.url + "/openapi.json").json()
     assert {"/api/v1/jobs", "/api/v1/scans/{scan_id}/pause", "/api/v1/ws-ticket"} <= set(
-        doc["paths"])
+        doc["paths"]
+    )
 
 
 def test_roles_and_the_hardware_lease(clients):
@@ -191,8 +198,9 @@ def test_scan_8x8_with_live_feed_then_per_pixel_job(clients, lab):
     assert job.state == "done", job.error
     res = job.result
     assert res["nx"] == 8 and res["pattern"] == "serpentine" and len(res["results"]) == 64
-    found = sum(any(abs(c["frequency"] - TONES[2]) < 25 for c in r["components"])
-                for r in res["results"])
+    found = sum(
+        any(abs(c["frequency"] - TONES[2]) < 25 for c in r["components"]) for r in res["results"]
+    )
     assert found == 64  # 40 kcps tone, noise sqrt(20000)/0.05 = 2.8 kcps: > 14 sigma
 
 

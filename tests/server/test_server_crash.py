@@ -17,15 +17,17 @@ def test_device_worker_killed_mid_scan_is_reported_and_the_scan_resumes(clients,
     wait_until(lambda: op.scan_status(sc.id).pixels_done >= 10, 60, "10 pixels")
     os.kill(pid, signal.SIGKILL)  # a segfaulting driver, a hung libusb call ...
 
-    st = wait_until(lambda: (s := op.scan_status(sc.id)).state == "failed" and s, 30,
-                    "the scan to be failed")
+    st = wait_until(
+        lambda: (s := op.scan_status(sc.id)).state == "failed" and s, 30, "the scan to be failed"
+    )
     assert "crashed" in st.error and "resume" in st.error
     kept = st.counts
     assert 10 <= len(kept) < 64
     h = httpx.get(lab.url + "/api/v1/health").json()  # the API is alive and says so
     assert h["status"] == "ok" and h["devices"]["crashes"] == 1
-    dev = wait_until(lambda: (d := an.devices()).worker.state == "ready" and d, 60,
-                     "the worker to restart")
+    dev = wait_until(
+        lambda: (d := an.devices()).worker.state == "ready" and d, 60, "the worker to restart"
+    )
     assert dev.worker.crashes == 1 and dev.worker.exitcode == -signal.SIGKILL
     assert dev.worker.pid != pid and dev.worker.last_crash_utc
 
@@ -37,6 +39,5 @@ def test_device_worker_killed_mid_scan_is_reported_and_the_scan_resumes(clients,
     ds = an.dataset(done.dataset_id)
     assert ds.complete and ds.pixels_done == 64
     # the job queue never noticed
-    job = an.wait_job(an.submit_job(ds.id, bands=["49000:51000"], pixels=[0, 63]).id,
-                      timeout_s=60)
+    job = an.wait_job(an.submit_job(ds.id, bands=["49000:51000"], pixels=[0, 63]).id, timeout_s=60)
     assert job.state == "done" and job.result["pixels"] == [0, 63]

@@ -17,9 +17,26 @@ from fluxprobe.client.http import Client
 
 def _token(data_dir, role: str, name: str) -> str:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    res = subprocess.run([sys.executable, "-m", "fluxprobe.cli", "token", "create", "--role", role,
-                          "--name", name, "--data-dir", str(data_dir)], capture_output=True,
-                         text=True, cwd=ROOT, env=env, timeout=60)
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "fluxprobe.cli",
+            "token",
+            "create",
+            "--role",
+            role,
+            "--name",
+            name,
+            "--data-dir",
+            str(data_dir),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=env,
+        timeout=60,
+    )
     assert res.returncode == 0, res.stderr
     tok = res.stdout.strip()
     assert tok.startswith("fp_") and len(tok.splitlines()) == 1
@@ -27,8 +44,11 @@ def _token(data_dir, role: str, name: str) -> str:
 
 
 def _half_done(c: Client, scan_id: str, at_least: int) -> int:
-    return wait_until(lambda: (n := c.scan_status(scan_id).pixels_done) >= at_least and n, 60,
-                      f"{at_least} pixels of {scan_id}")
+    return wait_until(
+        lambda: (n := c.scan_status(scan_id).pixels_done) >= at_least and n,
+        60,
+        f"{at_least} pixels of {scan_id}",
+    )
 
 
 @pytest.mark.timeout(300)
@@ -101,9 +121,23 @@ def test_serve_refuses_bad_settings_in_one_line(tmp_path):
     cfg.write_text('{"port": "eighty", "nonsense": 1}')
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     t0 = time.monotonic()
-    res = subprocess.run([sys.executable, "-m", "fluxprobe.cli", "serve", "--config", str(cfg),
-                          "--data-dir", str(tmp_path)], capture_output=True, text=True,
-                         cwd=ROOT, env=env, timeout=60)
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "fluxprobe.cli",
+            "serve",
+            "--config",
+            str(cfg),
+            "--data-dir",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=env,
+        timeout=60,
+    )
     assert res.returncode == 2 and "Traceback" not in res.stderr
     err = res.stderr.strip()
     assert len(err.splitlines()) == 1 and "port" in err and "nonsense" in err, err

@@ -35,5 +35,12 @@ def expected_channels(start: int, stop: int) -> np.ndarray:
 def start_writer(*args: str) -> subprocess.Popen:
     """Run ``writer_proc.py`` in a child Python process; stdout is line-buffered text."""
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    return subprocess.Popen([sys.executable, str(WRITER_SCRIPT), *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, bufsize=1, env=env, cwd=REPO)
+    return subprocess.Popen(
+        [sys.executable, str(WRITER_SCRIPT), *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        bufsize=1,
+        env=env,
+        cwd=REPO,
+    )

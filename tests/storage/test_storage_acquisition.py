@@ -30,8 +30,12 @@ def _fill(path, n, *, chunk=1000, block=777, close=True, **kw):
 
 def test_round_trip_and_attributes(tmp_path):
     path = tmp_path / "run.zarr"
-    md = {"device": {"model": "PicoHarp 300", "serial": "1013244", "sync_divider": 8},
-          "dead_time_s": 95e-9, "scene": None, "operator": "ada"}
+    md = {
+        "device": {"model": "PicoHarp 300", "serial": "1013244", "sync_divider": 8},
+        "dead_time_s": 95e-9,
+        "scene": None,
+        "operator": "ada",
+    }
     w = AcquisitionWriter(path, 4e-12, metadata=md, chunk_records=1000)
     w.append(expected_ticks(0, 2500), expected_channels(0, 2500))
     w.append_markers([10, 4000], [1, 2])
@@ -46,8 +50,10 @@ def test_round_trip_and_attributes(tmp_path):
     assert r.n_records == 2500 and r.n_markers == 2
     np.testing.assert_array_equal(r.read_ticks(), expected_ticks(0, 2500))
     np.testing.assert_array_equal(r.read_channels(), expected_channels(0, 2500))
-    np.testing.assert_array_equal(r.read_ticks(100, 2100, channel=1),
-                                  expected_ticks(100, 2100)[expected_channels(100, 2100) == 1])
+    np.testing.assert_array_equal(
+        r.read_ticks(100, 2100, channel=1),
+        expected_ticks(100, 2100)[expected_channels(100, 2100) == 1],
+    )
     mt, mc = r.read_markers()
     assert mt.tolist() == [10, 4000] and mc.tolist() == [1, 2]
     a = r.attrs
@@ -136,14 +142,17 @@ def test_second_writer_is_refused(tmp_path):
         AcquisitionWriter(path, 4e-12)
 
 
-@pytest.mark.parametrize("ticks, channels, match", [
-    ([3, 2], None, "not sorted"),
-    ([-1, 2], None, "negative"),
-    ([1.5], None, "integers"),
-    ([[1, 2]], None, "1-D"),
-    ([1, 2], [0, 255], "0..254"),
-    ([1, 2], [0], "shape"),
-])
+@pytest.mark.parametrize(
+    "ticks, channels, match",
+    [
+        ([3, 2], None, "not sorted"),
+        ([-1, 2], None, "negative"),
+        ([1.5], None, "integers"),
+        ([[1, 2]], None, "1-D"),
+        ([1, 2], [0, 255], "0..254"),
+        ([1, 2], [0], "shape"),
+    ],
+)
 def test_append_validation(tmp_path, ticks, channels, match):
     with AcquisitionWriter(tmp_path / "run.zarr", 4e-12) as w:
         with pytest.raises(InputError, match=match):
@@ -227,20 +236,21 @@ def test_iter_chunks_covers_everything(tmp_path):
     r = open_acquisition(path)
     parts = list(r.iter_chunks())
     assert [p[0] for p in parts] == [0, 1000, 2000, 3000]
-    np.testing.assert_array_equal(np.concatenate([p[1] for p in parts]),
-                                  expected_ticks(0, 3456))
+    np.testing.assert_array_equal(np.concatenate([p[1] for p in parts]), expected_ticks(0, 3456))
 
 
-@settings(max_examples=25, deadline=None,
-          suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(chunk=st.integers(1, 50),
-       ops=st.lists(st.tuples(st.integers(0, 120), st.booleans()), min_size=1, max_size=25),
-       reopen_at=st.integers(0, 25))
+@settings(
+    max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    chunk=st.integers(1, 50),
+    ops=st.lists(st.tuples(st.integers(0, 120), st.booleans()), min_size=1, max_size=25),
+    reopen_at=st.integers(0, 25),
+)
 def test_any_append_and_flush_pattern_reads_back(tmp_path_factory, chunk, ops, reopen_at):
     """Property: whatever the block sizes, flush points and a resume, the data reads back."""
     path = tmp_path_factory.mktemp("prop") / "run.zarr"
-    w = AcquisitionWriter(path, 1e-12, chunk_records=chunk, durable=False,
-                          flush_interval_s=60)
+    w = AcquisitionWriter(path, 1e-12, chunk_records=chunk, durable=False, flush_interval_s=60)
     n = 0
     for k, (size, flush) in enumerate(ops):
         w.append(expected_ticks(n, n + size), expected_channels(n, n + size))

@@ -128,5 +128,6 @@ def test_sigkill_during_a_scan_then_resume(tmp_path):
     r = open_scan(path)
     assert r.complete and r.pixels_done == nx * ny
     assert r.counts.tolist() == [i % 50 for i in range(nx * ny)]
-    np.testing.assert_array_equal(r.pixel_ticks(nx * ny - 1),
-                                  np.arange((nx * ny - 1) % 50) * 1000 + nx * ny - 1)
+    np.testing.assert_array_equal(
+        r.pixel_ticks(nx * ny - 1), np.arange((nx * ny - 1) % 50) * 1000 + nx * ny - 1
+    )

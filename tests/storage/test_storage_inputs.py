@@ -83,9 +83,16 @@ def test_storage_does_not_import_upper_layers():
     import subprocess
     import sys
 
-    code = ("import sys, fluxprobe.storage; bad = [m for m in sys.modules if "
-            "m.split('.')[:2] in (['fluxprobe', 'server'], ['fluxprobe', 'client'], "
-            "['fluxprobe', 'drivers'], ['fluxprobe', 'lab'])]; print(bad)")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True, cwd=__import__("storage_helpers").REPO)
+    code = (
+        "import sys, fluxprobe.storage; bad = [m for m in sys.modules if "
+        "m.split('.')[:2] in (['fluxprobe', 'server'], ['fluxprobe', 'client'], "
+        "['fluxprobe', 'drivers'], ['fluxprobe', 'lab'])]; print(bad)"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=__import__("storage_helpers").REPO,
+    )
     assert out.stdout.strip() == "[]"

@@ -17,8 +17,7 @@ from fluxprobe.storage.ptu import sync_ticks
 from fluxprobe.storage.ptu_header import TagType, encode_tags
 from fluxprobe.storage.tttr_records import RECORD_TYPES, decode_records
 
-REAL_PTU = ["hydraharp_v10_t3.ptu", "hydraharp_v20_t3.ptu",
-            "microtime200_hh400_beads_t3_image.ptu"]
+REAL_PTU = ["hydraharp_v10_t3.ptu", "hydraharp_v20_t3.ptu", "microtime200_hh400_beads_t3_image.ptu"]
 PT3 = "picoharp300_single_emitter_trace1.pt3"
 
 # Photon counts per channel and marker counts from /work/shared/data/real/README.md
@@ -46,9 +45,13 @@ def _ptufile_ticks(rec, tags, data):
     if "dtime" not in rec.dtype.names:
         return ph["time"].astype(np.int64), ph["channel"]
     ratio = data.sync_period / data.resolution
-    ticks = np.array([(2 * int(n) * ratio.numerator + ratio.denominator)
-                      // (2 * ratio.denominator) + int(d)
-                      for n, d in zip(ph["time"], ph["dtime"], strict=True)], dtype=np.int64)
+    ticks = np.array(
+        [
+            (2 * int(n) * ratio.numerator + ratio.denominator) // (2 * ratio.denominator) + int(d)
+            for n, d in zip(ph["time"], ph["dtime"], strict=True)
+        ],
+        dtype=np.int64,
+    )
     order = np.argsort(ticks, kind="stable")
     return ticks[order], ph["channel"][order]
 
@@ -62,13 +65,16 @@ def test_real_ptu_matches_ptufile(real_dir, name):
     np.testing.assert_array_equal(data.ticks, ref_ticks)
     np.testing.assert_array_equal(data.channels, ref_channels)
     counts, n_markers = README_COUNTS[name]
-    assert {int(c): int(n) for c, n in zip(*np.unique(data.channels, return_counts=True),
-                                            strict=True)} == counts
+    assert {
+        int(c): int(n) for c, n in zip(*np.unique(data.channels, return_counts=True), strict=True)
+    } == counts
     mk = rec[rec["marker"] > 0]
     assert data.marker_ticks.size == n_markers == mk.size
     np.testing.assert_array_equal(data.marker_channels, mk["marker"])
-    np.testing.assert_array_equal(data.marker_ticks, sync_ticks(
-        mk["time"].astype(np.int64), data.sync_period / data.resolution))
+    np.testing.assert_array_equal(
+        data.marker_ticks,
+        sync_ticks(mk["time"].astype(np.int64), data.sync_period / data.resolution),
+    )
     assert data.mode == 3 and data.n_invalid == 0
     assert data.sync_period == Fraction(1, tags["TTResult_SyncRate"])
     # float32 hardware resolutions come out exact
@@ -84,20 +90,27 @@ def test_hydraharp_v10_sync_period_is_a_whole_number_of_ticks(real_dir):
     np.testing.assert_array_equal(data.ticks, data.nsync * 3125 + data.dtime)
 
 
-def _wrap_as_ptu(path, records, rectype, *, resolution=4e-12, global_resolution=None,
-                 sync_rate=0, n_records=None):
+def _wrap_as_ptu(
+    path, records, rectype, *, resolution=4e-12, global_resolution=None, sync_rate=0, n_records=None
+):
     mode = RECORD_TYPES[rectype][1]
     g = resolution if global_resolution is None else global_resolution
-    tags = [("Measurement_Mode", -1, TagType.Int8, mode),
-            ("Measurement_SubMode", -1, TagType.Int8, 0),
-            ("MeasDesc_Resolution", -1, TagType.Float8, resolution),
-            ("MeasDesc_GlobalResolution", -1, TagType.Float8, g),
-            ("MeasDesc_AcquisitionTime", -1, TagType.Int8, 1000),
-            ("TTResult_SyncRate", -1, TagType.Int8, sync_rate),
-            ("TTResult_NumberOfRecords", -1, TagType.Int8,
-             len(records) if n_records is None else n_records),
-            ("TTResultFormat_TTTRRecType", -1, TagType.Int8, rectype),
-            ("TTResultFormat_BitsPerRecord", -1, TagType.Int8, 32)]
+    tags = [
+        ("Measurement_Mode", -1, TagType.Int8, mode),
+        ("Measurement_SubMode", -1, TagType.Int8, 0),
+        ("MeasDesc_Resolution", -1, TagType.Float8, resolution),
+        ("MeasDesc_GlobalResolution", -1, TagType.Float8, g),
+        ("MeasDesc_AcquisitionTime", -1, TagType.Int8, 1000),
+        ("TTResult_SyncRate", -1, TagType.Int8, sync_rate),
+        (
+            "TTResult_NumberOfRecords",
+            -1,
+            TagType.Int8,
+            len(records) if n_records is None else n_records,
+        ),
+        ("TTResultFormat_TTTRRecType", -1, TagType.Int8, rectype),
+        ("TTResultFormat_BitsPerRecord", -1, TagType.Int8, 32),
+    ]
     path.write_bytes(encode_tags(tags) + np.asarray(records, "<u4").tobytes())
     return path
 
@@ -111,11 +124,15 @@ def test_legacy_pt3_matches_ptufile_decoder(real_dir, tmp_path):
     assert data.sync_period == Fraction(1, data.header["CntRate0"])
     assert data.header["Board_SyncDivider"] == 8 and data.exposure_s == 120.0
     raw = (real_dir / PT3).read_bytes()
-    records = np.frombuffer(raw[len(raw) - 4 * data.header["Records"]:], "<u4")
-    wrapped = _wrap_as_ptu(tmp_path / "pt3.ptu", records, 0x00010303,
-                           resolution=float(data.resolution),
-                           global_resolution=1 / data.header["CntRate0"],
-                           sync_rate=data.header["CntRate0"])
+    records = np.frombuffer(raw[len(raw) - 4 * data.header["Records"] :], "<u4")
+    wrapped = _wrap_as_ptu(
+        tmp_path / "pt3.ptu",
+        records,
+        0x00010303,
+        resolution=float(data.resolution),
+        global_resolution=1 / data.header["CntRate0"],
+        sync_rate=data.header["CntRate0"],
+    )
     rec, tags = _ptufile_records(wrapped)
     ref_ticks, ref_channels = _ptufile_ticks(rec, tags, data)
     np.testing.assert_array_equal(data.ticks, ref_ticks)
@@ -159,8 +176,14 @@ def _random_records(rectype, rng, n=3000):
 def test_decoder_matches_ptufile_for_every_record_type(tmp_path, rectype):
     rng = np.random.default_rng(rectype & 0xFFFF)
     records = _random_records(rectype, rng)
-    path = _wrap_as_ptu(tmp_path / "syn.ptu", records, rectype, sync_rate=10_000_000,
-                        resolution=1e-12, global_resolution=1e-7)
+    path = _wrap_as_ptu(
+        tmp_path / "syn.ptu",
+        records,
+        rectype,
+        sync_rate=10_000_000,
+        resolution=1e-12,
+        global_resolution=1e-7,
+    )
     ref, _ = _ptufile_records(path)
     dec = decode_records(records, rectype)
     ph = ref["channel"] >= 0
@@ -177,11 +200,16 @@ def test_decoder_matches_ptufile_for_every_record_type(tmp_path, rectype):
 
 
 def test_hydraharp_t2_sync_events_become_marker_code_0(tmp_path):
-    rec = np.array([(0 << 31) | (1 << 25) | 10,      # photon ch1 at 10
-                    (1 << 31) | (0 << 25) | 20,      # sync at 20
-                    (1 << 31) | (63 << 25) | 2,      # 2 overflows (v2)
-                    (1 << 31) | (4 << 25) | 5,       # marker 4 at 2·2^25 + 5
-                    (0 << 31) | (0 << 25) | 7], np.uint32)
+    rec = np.array(
+        [
+            (0 << 31) | (1 << 25) | 10,  # photon ch1 at 10
+            (1 << 31) | (0 << 25) | 20,  # sync at 20
+            (1 << 31) | (63 << 25) | 2,  # 2 overflows (v2)
+            (1 << 31) | (4 << 25) | 5,  # marker 4 at 2·2^25 + 5
+            (0 << 31) | (0 << 25) | 7,
+        ],
+        np.uint32,
+    )
     path = _wrap_as_ptu(tmp_path / "t2.ptu", rec, 0x01010204, resolution=1e-12)
     d = read_ptu(path)
     assert d.ticks.tolist() == [10, 2 * 33554432 + 7] and d.channels.tolist() == [1, 0]
@@ -196,23 +224,31 @@ def test_t3_photons_out_of_order_are_sorted_stably(tmp_path):
         return (ch << 25) | (dt << 10) | ns
 
     records = np.array([rec(0, 25, 0), rec(1, 3, 1), rec(0, 5, 1), rec(1, 15, 1)], np.uint32)
-    path = _wrap_as_ptu(tmp_path / "t3.ptu", records, 0x01010304, resolution=1e-9,
-                        global_resolution=1e-8, sync_rate=100_000_000)
+    path = _wrap_as_ptu(
+        tmp_path / "t3.ptu",
+        records,
+        0x01010304,
+        resolution=1e-9,
+        global_resolution=1e-8,
+        sync_rate=100_000_000,
+    )
     d = read_ptu(path)
     assert d.ticks.tolist() == [13, 15, 25, 25] and d.channels.tolist() == [1, 0, 0, 1]
     assert d.nsync.tolist() == [1, 1, 0, 1] and d.dtime.tolist() == [3, 5, 25, 15]
 
 
 @settings(max_examples=200, deadline=None)
-@given(nsync=st.lists(st.integers(0, 2**40), min_size=1, max_size=20),
-       num=st.integers(1, 10**12), den=st.integers(1, 10**10))
+@given(
+    nsync=st.lists(st.integers(0, 2**40), min_size=1, max_size=20),
+    num=st.integers(1, 10**12),
+    den=st.integers(1, 10**10),
+)
 def test_sync_ticks_is_exact_rounding(nsync, num, den):
     ratio = Fraction(num, den)
     if max(nsync) * (ratio.numerator // ratio.denominator + 1) >= 2**62:
         return
     got = sync_ticks(np.array(nsync, np.int64), ratio)
-    want = [(2 * n * ratio.numerator + ratio.denominator) // (2 * ratio.denominator)
-            for n in nsync]
+    want = [(2 * n * ratio.numerator + ratio.denominator) // (2 * ratio.denominator) for n in nsync]
     assert got.tolist() == want
 
 
@@ -223,9 +259,16 @@ def test_export_reads_back_identically_in_ptufile(tmp_path):
     ticks[100:110] = ticks[100]  # equal ticks
     channels = rng.integers(0, 2, ticks.size)
     mt = np.sort(rng.integers(0, ticks[-1], 20))
-    path = write_ptu(tmp_path / "out.ptu", ticks, 4e-12, channels=channels, marker_ticks=mt,
-                     marker_channels=np.full(20, 4), sync_rate_hz=80_000_000,
-                     comment="fluxprobe export test")
+    path = write_ptu(
+        tmp_path / "out.ptu",
+        ticks,
+        4e-12,
+        channels=channels,
+        marker_ticks=mt,
+        marker_channels=np.full(20, 4),
+        sync_rate_hz=80_000_000,
+        comment="fluxprobe export test",
+    )
     with ptufile.PtuFile(path) as f:
         assert f.record_type == ptufile.PtuRecordType.PicoHarpT2
         assert f.global_resolution == 4e-12 and f.tags["Measurement_Mode"] == 2
@@ -287,8 +330,10 @@ def test_corrupt_files(tmp_path, real_dir):
         "text.ptu": b"hello, this is not a PTU file at all" * 10,
         "badtag.ptu": b"PQTTTR\x00\x001.0.00\x00\x00" + b"X" * 32 + b"\xff" * 16,
         "hugestr.ptu": encode_tags([]).replace(b"Header_End", b"Header_Xnd")[:16]
-        + b"File_Comment".ljust(32, b"\x00") + b"\xff\xff\xff\xff"
-        + (0x4001FFFF).to_bytes(4, "little") + (10**9).to_bytes(8, "little"),
+        + b"File_Comment".ljust(32, b"\x00")
+        + b"\xff\xff\xff\xff"
+        + (0x4001FFFF).to_bytes(4, "little")
+        + (10**9).to_bytes(8, "little"),
     }
     for name, blob in cases.items():
         p = tmp_path / name
@@ -297,13 +342,16 @@ def test_corrupt_files(tmp_path, real_dir):
             read_ptu(p)
         assert str(p) in _one_line(exc)
     hist = _wrap_as_ptu(tmp_path / "hist.ptu", [], 0x00010203)
-    hist.write_bytes(hist.read_bytes().replace((0x00010203).to_bytes(8, "little"),
-                                               (0x00000000).to_bytes(8, "little")))
+    hist.write_bytes(
+        hist.read_bytes().replace(
+            (0x00010203).to_bytes(8, "little"), (0x00000000).to_bytes(8, "little")
+        )
+    )
     with pytest.raises(StorageError, match="record type 0x00000000"):
         read_ptu(hist)
     raw = bytearray((real_dir / PT3).read_bytes())
     off = 16 + 6 + 18 + 12 + 18 + 2 + 256 + 12  # NumberOfBoards
-    raw[off:off + 4] = (99).to_bytes(4, "little")
+    raw[off : off + 4] = (99).to_bytes(4, "little")
     bad = tmp_path / "boards.pt3"
     bad.write_bytes(bytes(raw))
     with pytest.raises(StorageError, match="NumberOfBoards = 99"):

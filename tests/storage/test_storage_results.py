@@ -18,23 +18,41 @@ _BANDS = [{"f_lo": 0.0, "f_hi": 1e9, "name": "low"}, {"f_lo": 1e9, "f_hi": 2e9, 
 
 def _pixels():
     return [
-        {"dc": 1.5e5, "components": [
-            {"frequency": 1.0e6, "amplitude": 2.0e4, "phase": 0.25, "band": 0, "snr": 12.5},
-            {"frequency": 1.5e9, "amplitude": 9.0e3, "phase": -3.0, "band": 1, "snr": 4.0}],
-         "bands": [{**_BANDS[0], "threshold": 3.1, "noise": 10.0, "edges": [0.0, 1e9]},
-                   {**_BANDS[1], "threshold": 2.9, "noise": None, "edges": [1e9, 2e9]}],
-         "n_photons": 15_000, "converged": True, "engine_note": "ok"},
-        {"dc": 0.0, "components": [],
-         "bands": [{**_BANDS[0], "threshold": 3.0, "noise": 11.0, "edges": [0.0, 1e9]},
-                   {**_BANDS[1], "threshold": 3.3, "noise": 12.0, "edges": [1e9, 2e9]}],
-         "n_photons": 0, "converged": False, "engine_note": "empty pixel"},
+        {
+            "dc": 1.5e5,
+            "components": [
+                {"frequency": 1.0e6, "amplitude": 2.0e4, "phase": 0.25, "band": 0, "snr": 12.5},
+                {"frequency": 1.5e9, "amplitude": 9.0e3, "phase": -3.0, "band": 1, "snr": 4.0},
+            ],
+            "bands": [
+                {**_BANDS[0], "threshold": 3.1, "noise": 10.0, "edges": [0.0, 1e9]},
+                {**_BANDS[1], "threshold": 2.9, "noise": None, "edges": [1e9, 2e9]},
+            ],
+            "n_photons": 15_000,
+            "converged": True,
+            "engine_note": "ok",
+        },
+        {
+            "dc": 0.0,
+            "components": [],
+            "bands": [
+                {**_BANDS[0], "threshold": 3.0, "noise": 11.0, "edges": [0.0, 1e9]},
+                {**_BANDS[1], "threshold": 3.3, "noise": 12.0, "edges": [1e9, 2e9]},
+            ],
+            "n_photons": 0,
+            "converged": False,
+            "engine_note": "empty pixel",
+        },
     ]
 
 
 def test_results_round_trip(tmp_path):
     path = tmp_path / "res.zarr"
-    prov = {"engine": "nufft-banded", "parameters": {"eps": 1e-9, "bands": [[0, 1e9]]},
-            "input": str(tmp_path / "scan.zarr")}
+    prov = {
+        "engine": "nufft-banded",
+        "parameters": {"eps": 1e-9, "bands": [[0, 1e9]]},
+        "input": str(tmp_path / "scan.zarr"),
+    }
     write_results(path, _pixels(), prov, nx=2, ny=1, pattern="raster")
     res = read_results(path)
     assert res.to_list() == _pixels()
@@ -81,15 +99,21 @@ def test_results_missing_array(tmp_path):
 
 
 _finite = st.floats(-1e12, 1e12, allow_nan=False)
-_component = st.fixed_dictionaries({"frequency": st.floats(0, 1e11), "amplitude": _finite,
-                                    "phase": st.floats(-math.pi, math.pi)})
-_pixel = st.fixed_dictionaries({
-    "dc": _finite, "components": st.lists(_component, max_size=4),
-    "bands": st.lists(st.fixed_dictionaries({"threshold": _finite}), min_size=1, max_size=1)})
+_component = st.fixed_dictionaries(
+    {"frequency": st.floats(0, 1e11), "amplitude": _finite, "phase": st.floats(-math.pi, math.pi)}
+)
+_pixel = st.fixed_dictionaries(
+    {
+        "dc": _finite,
+        "components": st.lists(_component, max_size=4),
+        "bands": st.lists(st.fixed_dictionaries({"threshold": _finite}), min_size=1, max_size=1),
+    }
+)
 
 
-@settings(max_examples=30, deadline=None,
-          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
 @given(pixels=st.lists(_pixel, min_size=1, max_size=6))
 def test_results_round_trip_property(tmp_path_factory, pixels):
     p = tmp_path_factory.mktemp("res") / "r.zarr"

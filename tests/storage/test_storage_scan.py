@@ -29,9 +29,19 @@ def test_scan_order_patterns():
 def test_scan_round_trip(tmp_path, pattern):
     path = tmp_path / "scan.zarr"
     nx, ny = 7, 5
-    w = ScanWriter(path, nx, ny, 4e-12, 2e-9, pattern=pattern, x_range=(-1.0, 1.0),
-                   y_range=(0.0, 2.0), metadata={"device": {"galvo": "sim"}},
-                   chunk_records=8, pixel_chunk=4)
+    w = ScanWriter(
+        path,
+        nx,
+        ny,
+        4e-12,
+        2e-9,
+        pattern=pattern,
+        x_range=(-1.0, 1.0),
+        y_range=(0.0, 2.0),
+        metadata={"device": {"galvo": "sim"}},
+        chunk_records=8,
+        pixel_chunk=4,
+    )
     for i in range(nx * ny):
         pos = (0.123, 0.456) if i == 3 else None
         w.write_pixel(i, _pixel_ticks(i), position=pos)
@@ -61,7 +71,7 @@ def test_scan_round_trip(tmp_path, pattern):
     # plain zarr sees the same layout
     g = zarr.open_group(str(path), mode="r")
     off = g["offsets"][:]
-    np.testing.assert_array_equal(g["ticks"][off[9]:off[10]], _pixel_ticks(9))
+    np.testing.assert_array_equal(g["ticks"][off[9] : off[10]], _pixel_ticks(9))
 
 
 def test_scan_validation(tmp_path):

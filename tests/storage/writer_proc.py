@@ -18,9 +18,14 @@ def acquisition(path: str, n_total: int, block: int, chunk: int, resume: bool) -
     if resume:
         w = AcquisitionWriter.resume(path, flush_interval_s=0.05)
     else:
-        w = AcquisitionWriter(path, 4e-12, metadata={"device": {"model": "child"}},
-                              flush_interval_s=0.05, chunk_records=chunk,
-                              marker_chunk_records=64)
+        w = AcquisitionWriter(
+            path,
+            4e-12,
+            metadata={"device": {"model": "child"}},
+            flush_interval_s=0.05,
+            chunk_records=chunk,
+            marker_chunk_records=64,
+        )
     print("started", flush=True)
     k = 0
     while n_total < 0 or w.n_records < n_total:
@@ -39,8 +44,19 @@ def acquisition(path: str, n_total: int, block: int, chunk: int, resume: bool) -
 
 
 def scan(path: str, nx: int, ny: int) -> None:
-    w = ScanWriter(path, nx, ny, 4e-12, 1e-6, pattern="serpentine", x_range=(0, 1),
-                   y_range=(0, 1), flush_interval_s=0.05, chunk_records=256, pixel_chunk=16)
+    w = ScanWriter(
+        path,
+        nx,
+        ny,
+        4e-12,
+        1e-6,
+        pattern="serpentine",
+        x_range=(0, 1),
+        y_range=(0, 1),
+        flush_interval_s=0.05,
+        chunk_records=256,
+        pixel_chunk=16,
+    )
     print("started", flush=True)
     for i in range(nx * ny):
         w.write_pixel(i, np.arange(i % 50, dtype=np.int64) * 1000 + i)
@@ -54,7 +70,12 @@ def scan(path: str, nx: int, ny: int) -> None:
 if __name__ == "__main__":
     kind, path = sys.argv[1], sys.argv[2]
     if kind == "acquisition":
-        acquisition(path, int(sys.argv[3]), int(sys.argv[4]), int(sys.argv[5]),
-                    len(sys.argv) > 6 and sys.argv[6] == "resume")
+        acquisition(
+            path,
+            int(sys.argv[3]),
+            int(sys.argv[4]),
+            int(sys.argv[5]),
+            len(sys.argv) > 6 and sys.argv[6] == "resume",
+        )
     else:
         scan(path, int(sys.argv[3]), int(sys.argv[4]))
