@@ -12,7 +12,7 @@ Notebook use::
 
     stream = open_input("measurement.ptu", channel=1)        # Stream: ticks + resolution
     result = fluxrec(stream, [parse_band("0:1e6")])          # ScanResult
-    phi = result.flux()                                      # FluxFunction
+    phi = result.flux_function()                             # FluxFunction
     phi.evaluate([0.0, 1e-3])                                # photons/s at t (s from tick 0)
 
 The names are imported lazily, so ``import fluxprobe`` stays light (no numerics, no zarr).
