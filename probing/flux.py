@@ -36,6 +36,16 @@ def _exact(x) -> Fraction:
     return Fraction(repr(float(x)))
 
 
+def _frac_products(freqs: np.ndarray, num: int, den: int) -> np.ndarray:
+    """``frac(f·num/den)`` for every float64 f, exactly reduced, rounded once to float64."""
+    out = np.empty(freqs.size)
+    for i, f in enumerate(freqs.tolist()):
+        p, q = f.as_integer_ratio()
+        qd = q * den
+        out[i] = ((p * num) % qd) / qd  # int / int is correctly rounded
+    return out
+
+
 @dataclass(frozen=True)
 class FluxFunction:
     """``dc + Σ amplitude·cos(2π·frequency·t + phase)``.
@@ -112,10 +122,7 @@ class FluxFunction:
         t0 = _exact(origin)
         num, den = t0.numerator, t0.denominator
         out = np.empty_like(self.phases)
-        for i, f in enumerate(self.frequencies.tolist()):
-            p, q = f.as_integer_ratio()
-            c = Fraction((p * num) % (q * den), q * den)  # frac(f·t0), exact
-            out[i] = self.phases[i] + 2.0 * math.pi * float(c)
+        out[:] = self.phases + 2.0 * math.pi * _frac_products(self.frequencies, num, den)
         return np.angle(np.exp(1j * out))
 
     def evaluate(self, t, *, origin=None, clip: bool = False, block: int = 1 << 22) -> np.ndarray:
@@ -179,6 +186,65 @@ class FluxFunction:
         if np.any(b <= a):
             raise InputError("frame intervals must have positive length")
         return self.integrate(a, b, origin=origin) / (b - a)
+
+    def grid_means(self, start, step_s: float, n: int, *, eps: float = 1e-12) -> np.ndarray:
+        """Mean flux over ``n`` consecutive intervals ``[start + i·step, start + (i+1)·step)``.
+
+        The frames of a video (any frame rate) and the slots of a projector's raster are
+        such grids. Each line's mean over one interval is ``e^{iπfΔ}·sinc(fΔ)`` times its
+        value at the interval's start, and the starts advance by a fixed phase ``2π·fΔ``
+        per interval, so all n means are one type-1 NUFFT over the lines (finufft; points
+        ``2π·frac(f·Δ)`` and start phases reduced exactly), O(K + n log n) instead of the
+        O(K·n) of :meth:`frame_means`. Agrees with :meth:`frame_means` to ~``eps`` of
+        ``Σ|a|``.
+
+        Parameters
+        ----------
+        start : float, Fraction or str
+            Exact start of the first interval (s from tick 0).
+        step_s : float, Fraction or str
+            Interval length (s), read exactly.
+        n : int
+            Number of intervals.
+
+        Returns
+        -------
+        float64[n]
+            photons/s.
+        """
+        n = int(n)
+        if n < 1:
+            raise InputError(f"grid_means: n must be >= 1, got {n}")
+        step = _exact(step_s)
+        if step <= 0:
+            raise InputError("grid_means: the interval length must be positive")
+        k = self.frequencies.size
+        if k == 0:
+            return np.full(n, self.dc)
+        import finufft
+
+        sn, sd = step.numerator, step.denominator
+        frac = _frac_products(self.frequencies, sn, sd)  # frac(f·Δ), exact
+        fd = self.frequencies * float(step)
+        g = np.exp(1j * np.pi * fd) * np.sinc(fd)  # mean of e^{2πift} over [0, Δ)
+        c0 = 0.5 * self.amplitudes * g * np.exp(1j * self._phase_at(start))
+        x = 2.0 * np.pi * frac
+        out = np.empty(n)
+        chunk = 1 << 20
+        for i0 in range(0, n, chunk):
+            m = min(chunk, n - i0)
+            # advance the start phases to interval i0 exactly: frac(i0·f·Δ)
+            c = c0 * np.exp(2j * np.pi * _frac_products(self.frequencies, i0 * sn, sd))
+            if m * k <= 1 << 15:  # tiny: the direct sum is cheaper than a NUFFT plan
+                vals = np.exp(1j * np.outer(np.arange(m), x)) @ c
+            else:
+                # modes j − m//2 for j = 0 … m−1: shift the coefficients by e^{i(m//2)x}
+                h = m // 2
+                vals = finufft.nufft1d1(
+                    x, c * np.exp(1j * h * x), m, eps=eps, isign=1, modeord=0, nthreads=1
+                )
+            out[i0 : i0 + m] = self.dc + 2.0 * vals.real
+        return out
 
     def to_lines(self) -> list[dict]:
         return [
