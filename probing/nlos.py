@@ -15,11 +15,11 @@ individual video frames") made automatic:
    within ``tol`` of a harmonic, then refined by least squares ``f_r = Σk·f_k / Σk²`` over the
    matched harmonics, growing the harmonic range while the predicted error of the k-th
    harmonic ``k·σ_f`` stays below ``tol``.
-2. **Refinement by frame-to-frame stability** (:func:`refine_by_stability`). A wrong rate
-   shears the frames (each starts ``ε·T`` later than the last, odd and even rows drift
-   apart), so the seed searched by hand for the rate that "produced stable frames in the
-   entire acquisition"; here the rate in ``f_r ± 4σ`` that maximises the mean correlation
-   of consecutive low-resolution frames is chosen.
+2. **Refinement by frame stability** (:func:`refine_by_stability`). A wrong rate shears
+   the frames (each starts ``ε·T`` later than the last, odd and even rows drift apart), so
+   the seed searched by hand for the rate that "produced stable frames in the entire
+   acquisition"; here the rate in ``f_r ± 4σ`` whose mean frame over the whole exposure
+   is sharpest (epoch folding, computed analytically from the lines) is chosen.
 3. **Frame start from the blanking interval** (:func:`frame_start`). The beam is dark
    during the vertical retrace, so the flux folded over the frame period (an analytic
    operation on the components: a Dirichlet factor per line, :func:`fold`) is darkest in a
@@ -309,53 +309,44 @@ def bin_video(
 
 
 # ----------------------------------------------------------------------------- 2. stability
-def _stability(frames: np.ndarray) -> float:
-    a = frames[:-1].reshape(frames.shape[0] - 1, -1)
-    b = frames[1:].reshape(frames.shape[0] - 1, -1)
-    a = a - a.mean(axis=1, keepdims=True)
-    b = b - b.mean(axis=1, keepdims=True)
-    den = np.sqrt((a * a).sum(axis=1) * (b * b).sum(axis=1))
-    good = den > 0
-    return float(np.mean((a * b).sum(axis=1)[good] / den[good])) if np.any(good) else 0.0
-
-
 def refine_by_stability(
     flux: FluxFunction,
     rate_hz: float,
     sigma_hz: float,
-    raster: Raster,
     *,
     exposure_s: float,
-    n_candidates: int = 21,
-    max_frames: int = 16,
+    n_candidates: int = 161,
 ) -> dict:
-    """The rate in ``rate ± 4σ`` whose consecutive frames correlate best (step 2)."""
-    width = max(4.0 * sigma_hz, 1e-9 * rate_hz)
+    """The rate in ``rate ± 4σ`` whose frames are most stable over the whole exposure.
+
+    Frames that stay put from the first to the last period of the exposure average into a
+    sharp mean frame; a rate off by ε shears them, and the mean frame blurs. The mean frame
+    over K periods is the flux folded at T = 1/r (:func:`fold`), and by Parseval its energy
+    is ``Σ a²·D_K(f/r)²/2`` with the Dirichlet factor ``D_K(x) = sin(πKx)/(K sin πx)`` of
+    each line: the seed's manual search "for a rate which produced stable frames in the
+    entire acquisition interval", computed for every candidate at no sampling cost (epoch
+    folding, as in pulsar timing).
+    """
+    width = max(4.0 * sigma_hz, 1e-12 * rate_hz)
     cands = rate_hz + np.linspace(-width, width, n_candidates)
-    n_frames = int(min(max_frames, max(2, math.floor(exposure_s * rate_hz) - 1)))
-    # spread the frames over the exposure: drift shows most between distant frames, so
-    # compare frames that are a whole number of frames apart across the exposure
-    total = max(2, math.floor(exposure_s * cands.min()) - 1)
-    stride = max(1, total // n_frames)
-    rs = max(1, raster.visible_rows // 48)
-    cs = max(1, raster.visible_cols // 64)
-    scores = []
-    for r in cands:
-        start, _ = frame_start(flux, r, raster, exposure_s=exposure_s)
-        fr = np.stack(
-            [
-                sample_frames(
-                    flux, r, start, raster, 1, first_frame=k * stride, row_step=rs, col_step=cs
-                )[0]
-                for k in range(n_frames)
-            ]
-        )
-        scores.append(_stability(fr))
-    best = int(np.argmax(scores))
+    k = max(1, math.floor(exposure_s * rate_hz))
+    e = flux.amplitudes**2
+    score = np.empty(cands.size)
+    for i, r in enumerate(cands):
+        x = np.pi * flux.frequencies / r
+        sx = np.sin(x)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            d = np.where(np.abs(sx) < 1e-12, 1.0, np.sin(k * x) / (k * sx))
+        score[i] = float(np.sum(e * d * d))
+    best = int(np.argmax(score))
     return {
         "rate_hz": float(cands[best]),
-        "candidates_hz": [float(c) for c in cands],
-        "stability": [float(s) for s in scores],
+        "candidates_hz": [float(cands[0]), float(cands[-1])],
+        "n_candidates": int(cands.size),
+        "periods": k,
+        "sharpness_gain": float(score[best] / score[cands.size // 2])
+        if score[cands.size // 2] > 0
+        else 1.0,
     }
 
 
@@ -394,9 +385,8 @@ def reconstruct_video(
         info["estimate"] = est
         rate_hz = est["rate_hz"]
         if refine:
-            ref = refine_by_stability(flux, rate_hz, est["sigma_hz"], raster, exposure_s=exposure_s)
-            info["refined"] = {k: ref[k] for k in ("rate_hz",)}
-            info["refined"]["stability_best"] = max(ref["stability"])
+            ref = refine_by_stability(flux, rate_hz, est["sigma_hz"], exposure_s=exposure_s)
+            info["refined"] = ref
             rate_hz = ref["rate_hz"]
     else:
         info["rate_given"] = True

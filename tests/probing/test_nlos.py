@@ -1,0 +1,158 @@
+"""Passive NLOS video (issue 12 item 6, seed E.4/G.3): rate, frame start and frames of a
+raster projector from one stream, against the simulated projector's true frames.
+
+Ground truth: the scene's video and its timing (slot, retrace) — the simulator's, never the
+code under test's. Statistical parts use fixed seeds; their margins are wide (the PSNR gaps
+measured are > 2 dB where ≥ 0.5 dB is asserted), so a false failure would need a stream far
+outside its distribution.
+"""
+
+from __future__ import annotations
+
+from fractions import Fraction
+
+import numpy as np
+import pytest
+
+from fluxprobe.errors import InputError
+from fluxprobe.probing import nlos
+from fluxprobe.probing.baselines import oracle_flux
+from fluxprobe.probing.experiments.nlos import video_frames
+from fluxprobe.probing.flux import FluxFunction
+from fluxprobe.probing.metrics import psnr
+from fluxprobe.probing.plan import BandSpec
+from fluxprobe.probing.scan import fluxrec
+from fluxprobe.probing.simulate import scene_from_dict, simulate
+
+W, H, F, RB = 32, 24, 8, 6  # visible 32×24, 6 retrace rows, an 8-frame loop
+SLOT = 36.17e-9
+T = (H + RB) * W * SLOT  # frame period: 26 µs (38.4 kHz refresh, scaled like the seed's slot)
+
+
+def _random_flux(k=300, fmax=5e7, seed=1):
+    rng = np.random.default_rng(seed)
+    return FluxFunction(
+        100.0, rng.uniform(0, fmax, k), rng.uniform(0, 10, k), rng.uniform(-3, 3, k)
+    )
+
+
+@pytest.mark.parametrize(
+    "start,step,n",
+    [("0.0123", "3.617e-8", 3000), ("0.5", "1e-3", 200), ("3600.000000000004", "4e-12", 3000)],
+)
+def test_grid_means_equal_exact_frame_means(start, step, n):
+    phi = _random_flux()
+    got = phi.grid_means(start, step, n)
+    offs = np.arange(n) * float(Fraction(step))
+    want = phi.frame_means(offs, offs + float(Fraction(step)), origin=start)
+    assert np.max(np.abs(got - want)) < 1e-11 * phi.amplitudes.sum()
+
+
+def test_fold_is_the_mean_over_periods():
+    phi = _random_flux(k=50, fmax=2e5)
+    period, k = 1.3e-4, 7
+    fo = nlos.fold(phi, period, k, start_s=0.01)
+    t = np.linspace(0, period, 40)
+    brute = np.mean([phi.evaluate(t + 0.01 + i * period) for i in range(k)], axis=0)
+    assert np.max(np.abs(fo.evaluate(t) - brute)) < 1e-9 * phi.amplitudes.sum()
+
+
+def test_refresh_rate_from_harmonics_and_clutter():
+    rate = 58.70893
+    rng = np.random.default_rng(3)
+    k = np.arange(1, 400)
+    f = np.concatenate([k * rate + rng.normal(0, 0.05, k.size), rng.uniform(0, 3e4, 200)])
+    a = np.concatenate([1e3 / k**0.5, rng.uniform(0, 30, 200)])
+    phi = FluxFunction(5e3, f, a, np.zeros(f.size))
+    est = nlos.estimate_refresh_rate(phi, 60.0, tol_hz=0.5)
+    assert abs(est["rate_hz"] - rate) < 5 * est["sigma_hz"] + 1e-4
+    assert est["n_harmonics"] >= 300
+    with pytest.raises(InputError, match="search range"):
+        nlos.estimate_refresh_rate(phi.lowpass(50.0), 60.0, tol_hz=0.5)
+
+
+def test_raster_is_checked():
+    assert nlos.parse_raster("1280x920", "1280x720") == nlos.Raster(1280, 920, 1280, 720)
+    with pytest.raises(InputError, match="WIDTHxHEIGHT"):
+        nlos.parse_raster("1280-920")
+    with pytest.raises(InputError, match="does not fit"):
+        nlos.parse_raster("1280x720", "1280x920")
+
+
+def _projector_stream(mean_cps, seed, exposure_s=0.012):
+    frames = video_frames(W, H, F)
+    scene = scene_from_dict(
+        {
+            "exposure_s": exposure_s,
+            "resolution_s": 4e-12,
+            "seed": seed,
+            "sources": [
+                {
+                    "type": "projector",
+                    "mean_cps": mean_cps,
+                    "slot_s": SLOT,
+                    "frame_retrace_s": RB * W * SLOT,
+                    "frames": frames.tolist(),
+                }
+            ],
+            "detector": {"dead_time_s": 250e-9},
+        }
+    )
+    return frames, simulate(scene)
+
+
+def _oracle_frequencies(frames, fraction=0.02):
+    """The strongest lines of the true (looped, retrace included) video: k/(F·T)."""
+    full = np.zeros((F, H + RB, W))
+    full[:, :H] = frames
+    spec = np.abs(np.fft.rfft(full.ravel()))
+    spec[0] = 0
+    top = np.argsort(spec)[::-1][: int(fraction * full.size)]
+    return np.sort(top) / (F * T)
+
+
+def test_nlos_video_against_the_true_frames():
+    """PSNR per photon level, probing vs oracle vs timestamp binning (printed; -s shows it)."""
+    ras = nlos.Raster(W, H + RB, W, H)
+    rows = []
+    for level, cps in enumerate((0.8e6, 1.6e6)):
+        frames, s = _projector_stream(cps, seed=11 + level)
+        res = fluxrec(s, [BandSpec(0.0, 5e6, 1.0 / s.exposure_s)], alpha=0.003)
+        v = nlos.reconstruct_video(
+            res.flux_function(), ras, exposure_s=s.exposure_s, nominal_hz=1.03 / T, n_frames=12
+        )
+        # the rate: far inside the 1/W resolution of any single line (1/W·T = 2e-6)
+        assert abs(v.rate_hz * T - 1) < 2e-6, v.info
+        # the frame start (the projector starts frame 0 at t = 0): within 3 % of a frame
+        off = (v.start_s / T + 0.5) % 1 - 0.5
+        assert abs(off) < 0.03, v.info
+        n = v.frames.shape[0]
+        truth = frames[np.rint((v.start_s + np.arange(n) / v.rate_hz) / T).astype(int) % F]
+        probing = np.clip(v.frames, 0, None)
+        binning = nlos.bin_video(s, v.rate_hz, v.start_s, ras, n)
+        oracle = nlos.sample_frames(oracle_flux(s, _oracle_frequencies(frames)), 1 / T, 0.0, ras, n)
+        truth0 = frames[np.arange(n) % F]
+        row = {
+            "photons": s.n,
+            "psnr_probing": psnr(probing, truth),
+            "psnr_oracle": psnr(np.clip(oracle, 0, None), truth0),
+            "psnr_binning": psnr(binning, truth),
+        }
+        rows.append(row)
+        assert row["psnr_probing"] > row["psnr_binning"] + 0.5, row
+        assert row["psnr_oracle"] > row["psnr_binning"] + 0.5, row
+        odd = nlos.reconstruct_video(
+            res.flux_function(),
+            ras,
+            exposure_s=s.exposure_s,
+            rate_hz=v.rate_hz,
+            n_frames=2,
+            odd_rows=True,
+        )
+        assert odd.frames.shape == (2, H // 2, W)
+    print("\nNLOS PSNR (dB) per photon level:")
+    for r in rows:
+        print(
+            f"  {r['photons']:>7d} photons: probing {r['psnr_probing']:.2f}, "
+            f"oracle {r['psnr_oracle']:.2f}, binning {r['psnr_binning']:.2f}"
+        )
