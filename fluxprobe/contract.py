@@ -37,6 +37,7 @@ __all__ = [
     "ScanCreate",
     "ScanPublic",
     "DatasetPublic",
+    "DatasetUpload",
     "JobCreate",
     "JobEstimate",
     "JobPublic",
@@ -227,6 +228,29 @@ class DatasetPublic(_Response):
     ny: int | None = None
     pixels_done: int | None = None
     source_id: str | None = Field(None, description="the acquisition or scan that made it")
+    origin: Literal["run", "upload"] = Field(
+        "run", description="made by an acquisition/scan run, or uploaded (POST /datasets)"
+    )
+    filename: str | None = Field(None, description="uploads: the uploaded file's name")
+
+
+class DatasetUpload(_Request):
+    """The multipart/form-data body of ``POST /datasets`` (documents the OpenAPI form).
+
+    The daemon streams it to disk itself (bounded by ``max_upload_bytes``); this model is
+    the form's description, not its parser.
+    """
+
+    file: bytes = Field(
+        description="a PicoQuant .ptu/.pt2/.pt3 file, or a .npy of integer ticks "
+        "(1-D, sorted, non-negative); the file name's suffix says which"
+    )
+    resolution_s: str | None = Field(
+        None, description="tick length in seconds (exact decimal); required for .npy"
+    )
+    exposure_s: float | None = Field(
+        None, gt=0, description="exposure in seconds (default: the file's, or (last tick + 1)·Q)"
+    )
 
 
 # --- jobs ----------------------------------------------------------------------------

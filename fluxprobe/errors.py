@@ -23,6 +23,7 @@ non-zero, the server maps each class to an HTTP status in one place.
         ├── PermissionDenied             403: the token's role may not do this
         ├── NotFound                     404: no such dataset, job, scan, ...
         ├── Conflict                     409: state forbids it (hardware lease held, busy)
+        ├── PayloadTooLarge              413: an upload beyond the daemon's size limit
         └── ServerError                  5xx without a more precise class
 
 ``LimitExceeded`` (a ``PlanError``) is the 422 of a request that would exceed a
@@ -110,6 +111,10 @@ class NotFound(ApiError):
 
 class Conflict(ApiError):
     status_code = 409
+
+
+class PayloadTooLarge(ApiError):
+    status_code = 413
 
 
 class ServerError(ApiError):

@@ -3,11 +3,21 @@
 The database row says who owns a store and which run made it; everything else
 (resolution, exposure, counts, completeness) is read from the store itself, which is the
 authority (``storage/FORMAT.md``).
+
+Uploads (``POST /datasets``) become acquisition stores like the ones acquisitions write
+(:mod:`storage.ingest`): jobs, ``/ticks`` and deletion treat them alike.  The uploaded file
+is spooled to ``<data_dir>/uploads``, imported into a store there and moved into
+``datasets/`` only once it is complete; its row is written last, so a refused upload
+leaves nothing.  The store's ``upload`` attribute records the file's name, type and size
+(``origin: "upload"`` in the description).  Leftovers of an interrupted upload are
+removed when the daemon starts.
 """
 
 from __future__ import annotations
 
 import io
+import logging
+import os
 import shutil
 import tempfile
 from pathlib import Path
@@ -19,12 +29,94 @@ from .db import Database, new_id, utc_now
 
 __all__ = ["Datasets"]
 
+log = logging.getLogger(__name__)
+
 
 class Datasets:
     def __init__(self, db: Database, data_dir: Path) -> None:
         self.db = db
         self.root = data_dir / "datasets"
         self.root.mkdir(parents=True, exist_ok=True)
+        self.spool = data_dir / "uploads"
+        shutil.rmtree(self.spool, ignore_errors=True)  # an interrupted upload's leftovers
+        self.spool.mkdir(parents=True, exist_ok=True)
+
+    def add_upload(
+        self,
+        owner: User,
+        src: Path,
+        filename: str,
+        *,
+        resolution_s: str | None = None,
+        exposure_s: float | None = None,
+    ) -> dict:
+        """Import an uploaded file (spooled at ``src``) as an acquisition dataset.
+
+        Parameters
+        ----------
+        src : Path
+            The spooled file (left in place; the caller deletes it).
+        filename : str
+            The uploaded file's name: its suffix says the type (.npy, .ptu, .pt2, .pt3).
+        resolution_s : str, optional
+            Tick length in seconds (exact decimal); required for .npy.
+        exposure_s : float, optional
+            Exposure in seconds instead of (last tick + 1)·Q or the file's.
+
+        Raises
+        ------
+        InputError
+            The readers' one-line refusal (nothing is stored).
+        """
+        from fluxprobe.storage.ingest import import_stream_file
+
+        ds_id = new_id("ds")
+        tmp = self.spool / f"{ds_id}.zarr"
+        path = self.root / f"{ds_id}.zarr"
+        size = src.stat().st_size
+        meta = {
+            "upload": {
+                "filename": filename,
+                "type": Path(filename).suffix.lower().lstrip("."),
+                "size_bytes": size,
+                "owner": owner.name,
+                "uploaded_utc": utc_now(),
+            }
+        }
+        try:
+            import_stream_file(
+                src,
+                tmp,
+                name=filename,
+                resolution_s=resolution_s,
+                exposure_s=exposure_s,
+                metadata=meta,
+            )
+            os.replace(tmp, path)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        row = {
+            "id": ds_id,
+            "kind": "acquisition",
+            "path": str(path),
+            "owner": owner.name,
+            "owner_id": owner.id,
+            "source_id": None,
+            "created_utc": utc_now(),
+        }
+        try:
+            self.db.execute(
+                "INSERT INTO datasets(id, kind, path, owner, owner_id, source_id, "
+                "created_utc) VALUES (:id, :kind, :path, :owner, :owner_id, "
+                ":source_id, :created_utc)",
+                row,
+            )
+        except BaseException:
+            shutil.rmtree(path, ignore_errors=True)
+            raise
+        log.info("dataset %s: upload %r (%d bytes) by %s", ds_id, filename, size, owner.name)
+        return row
 
     def create(self, kind: str, owner: User, source_id: str) -> dict:
         ds_id = new_id("ds")
@@ -58,6 +150,7 @@ class Datasets:
     def public(self, r: dict) -> dict:
         """The dataset's description from its row and its store."""
         out = {k: r[k] for k in ("id", "kind", "owner", "created_utc", "source_id")}
+        out["origin"] = "run" if r["source_id"] else "upload"
         path = Path(r["path"])
         if not path.exists():
             return {**out, "complete": False, "n_records": 0}
@@ -72,6 +165,9 @@ class Datasets:
                     n_records=a.n_records,
                     complete=a.complete,
                 )
+                upload = a.attrs.get("upload")
+                if isinstance(upload, dict):
+                    out.update(origin="upload", filename=upload.get("filename"))
             else:
                 from fluxprobe.storage import open_scan
 

@@ -51,6 +51,10 @@ class Settings(BaseSettings):
     estimate_rate_photon_freq_per_s: float = Field(5e10, gt=0)
     max_runtime_s: float = Field(24 * 3600.0, gt=0)
     cancel_grace_s: float = Field(5.0, gt=0)
+    # uploads (POST /datasets)
+    max_upload_bytes: int = Field(
+        2 * 1024**3, ge=1, description="largest upload request body, bytes (413 beyond)"
+    )
     # websocket
     ws_ticket_ttl_s: float = Field(30.0, gt=0)
     ws_max_rate_hz: float = Field(10.0, gt=0, le=100)

@@ -2,13 +2,70 @@ from __future__ import annotations
 
 from typing import Literal
 
-from fastapi import APIRouter, Response
+from fastapi import APIRouter, Request, Response
+from starlette.concurrency import run_in_threadpool
 
-from fluxprobe.contract import DatasetPublic
+from fluxprobe.contract import DatasetPublic, DatasetUpload, ErrorBody
+from fluxprobe.errors import InputError
 
 from ..deps import Analyst, AppStateDep
+from ..uploads import receive_upload
 
 router = APIRouter(tags=["datasets"])
+
+_UPLOAD_FORM = {
+    "requestBody": {
+        "required": True,
+        "content": {"multipart/form-data": {"schema": DatasetUpload.model_json_schema()}},
+    }
+}
+
+
+def _seconds(text: str | None, what: str) -> float | None:
+    if not text:
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        raise InputError(f"{what} must be a number of seconds, got {text!r}") from None
+
+
+@router.post(
+    "/datasets",
+    status_code=201,
+    response_model=DatasetPublic,
+    operation_id="upload_dataset",
+    openapi_extra=_UPLOAD_FORM,
+    responses={
+        413: {"model": ErrorBody, "description": "body larger than max_upload_bytes"},
+        422: {"model": ErrorBody, "description": "not a readable, valid photon file"},
+    },
+)
+async def upload_dataset(request: Request, user: Analyst, fp: AppStateDep) -> dict:
+    """Upload a photon file as a dataset owned by the caller (analyst, operator, admin).
+
+    Form fields: ``file`` (.ptu/.pt2/.pt3, or .npy of int64 ticks), ``resolution_s``
+    (required for .npy), ``exposure_s`` (optional).  It becomes an acquisition dataset
+    that jobs read like any other; a refused file leaves nothing behind.
+    """
+    got = await receive_upload(
+        request,
+        fp.datasets.spool,
+        fp.settings.max_upload_bytes,
+        fields=("resolution_s", "exposure_s"),
+    )
+    try:
+        row = await run_in_threadpool(
+            fp.datasets.add_upload,
+            user,
+            got.path,
+            got.filename,
+            resolution_s=got.fields.get("resolution_s") or None,
+            exposure_s=_seconds(got.fields.get("exposure_s"), "exposure_s"),
+        )
+    finally:
+        got.path.unlink(missing_ok=True)
+    return await run_in_threadpool(fp.datasets.public, row)
 
 
 @router.get("/datasets", response_model=list[DatasetPublic], operation_id="list_datasets")
