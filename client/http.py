@@ -5,7 +5,8 @@ wire models of :mod:`client.schemas`) and raise the project's exceptions: the se
 ``error`` class name comes back as the same class (``InputError``, ``PlanError``,
 ``LimitExceeded`` with its ``estimate``, ``DeviceError`` ...), or by status code as an
 :mod:`client.errors` class (401 :class:`AuthenticationError`, 403
-:class:`PermissionDenied`, 404 :class:`NotFound`, 409 :class:`Conflict`)::
+:class:`PermissionDenied`, 404 :class:`NotFound`, 409 :class:`Conflict`, 413
+:class:`PayloadTooLarge`)::
 
     from fluxprobe.client.http import Client
     with Client("http://127.0.0.1:8765", token) as c:
@@ -46,6 +47,7 @@ _BY_STATUS = {
     403: _cerr.PermissionDenied,
     404: _cerr.NotFound,
     409: _cerr.Conflict,
+    413: _cerr.PayloadTooLarge,
 }
 
 
@@ -74,6 +76,25 @@ def raise_for_error(resp: httpx.Response) -> None:
 
 def _clean(d: dict) -> dict:
     return {k: v for k, v in d.items() if v is not None}
+
+
+def _upload_form(
+    path, resolution_s: float | str | None, exposure_s: float | None, filename: str | None
+) -> tuple[str, dict]:
+    """The file name and the text fields of an upload (``POST /datasets``)."""
+    from pathlib import Path
+
+    fields = {}
+    if resolution_s is not None:
+        fields["resolution_s"] = (
+            resolution_s if isinstance(resolution_s, str) else repr(float(resolution_s))
+        )
+    if exposure_s is not None:
+        fields["exposure_s"] = repr(float(exposure_s))
+    return filename or Path(path).name, fields
+
+
+_UPLOAD_TIMEOUT = httpx.Timeout(30.0, read=600.0)  # the daemon imports before it answers
 
 
 class _Api:
@@ -329,6 +350,46 @@ class Client(_Api):
     def __exit__(self, *exc: object) -> None:
         self.close()
 
+    def upload_dataset(
+        self,
+        path,
+        *,
+        resolution_s: float | str | None = None,
+        exposure_s: float | None = None,
+        filename: str | None = None,
+    ) -> S.DatasetPublic:
+        """Upload a photon file as a dataset you own (``POST /datasets``).
+
+        Parameters
+        ----------
+        path : str or Path
+            A PicoQuant ``.ptu``/``.pt2``/``.pt3`` file, or a ``.npy`` of integer ticks
+            (streamed from disk, not read into memory).
+        resolution_s : float or str, optional
+            Tick length in seconds; required for ``.npy`` (a string is sent as written).
+        exposure_s : float, optional
+            Exposure in seconds (default: the file's, or (last tick + 1)·Q).
+        filename : str, optional
+            The name the daemon sees (its suffix sets the type); default the file's name.
+
+        Raises
+        ------
+        PayloadTooLarge
+            The file exceeds the daemon's ``max_upload_bytes`` (413).
+        InputError
+            The daemon's readers refused the file (422, one line).
+        """
+        name, fields = _upload_form(path, resolution_s, exposure_s, filename)
+        with open(path, "rb") as fh:
+            return self._call(
+                "POST",
+                "/datasets",
+                S.DatasetPublic,
+                files={"file": (name, fh, "application/octet-stream")},
+                data=fields,
+                timeout=_UPLOAD_TIMEOUT,
+            )
+
     # helpers beyond the endpoints
     def ticks(self, ds_id: str, *, pixel: int | None = None, channel: int | None = None):
         """Photon ticks as ``int64[M]`` (numpy)."""
@@ -473,6 +534,26 @@ class AsyncClient(_Api):
 
     async def __aexit__(self, *exc: object) -> None:
         await self.aclose()
+
+    async def upload_dataset(
+        self,
+        path,
+        *,
+        resolution_s: float | str | None = None,
+        exposure_s: float | None = None,
+        filename: str | None = None,
+    ) -> S.DatasetPublic:
+        """Upload a photon file as a dataset you own (see :meth:`Client.upload_dataset`)."""
+        name, fields = _upload_form(path, resolution_s, exposure_s, filename)
+        with open(path, "rb") as fh:
+            return await self._call(
+                "POST",
+                "/datasets",
+                S.DatasetPublic,
+                files={"file": (name, fh, "application/octet-stream")},
+                data=fields,
+                timeout=_UPLOAD_TIMEOUT,
+            )
 
     async def ticks(self, ds_id: str, *, pixel: int | None = None, channel: int | None = None):
         import io

@@ -7,6 +7,7 @@ queue and the live feed have top-level commands::
     fluxprobe remote acquire --exposure 0.1          # waits, prints the dataset id
     fluxprobe remote scan --nx 8 --ny 8 --dwell 0.05
     fluxprobe datasets [list|show ID|fetch ID -o F|delete ID]
+    fluxprobe datasets upload FILE [--resolution S] [--exposure S]   # .ptu/.pt2/.pt3/.npy
     fluxprobe jobs submit DATASET --band 1000:1400 --wait -o RESULT.json
     fluxprobe jobs [show|wait|cancel|result] JOB ; fluxprobe jobs history
     fluxprobe queue [--pause | --resume]
@@ -99,15 +100,34 @@ def register(sub) -> None:
     d.set_defaults(func=lambda args: _print(_client(args).devices()) or 0)
 
     ds = sub.add_parser(
-        "datasets", parents=[common], help="list, show, fetch, delete datasets on a daemon"
+        "datasets",
+        parents=[common],
+        help="list, show, fetch, delete, upload datasets on a daemon",
     )
     ds.add_argument(
-        "action", nargs="?", default="list", choices=("list", "show", "fetch", "delete")
+        "action",
+        nargs="?",
+        default="list",
+        choices=("list", "show", "fetch", "delete", "upload"),
     )
-    ds.add_argument("dataset_id", nargs="?")
+    ds.add_argument("dataset_id", nargs="?", metavar="ID|FILE", help="dataset id; upload: FILE")
     ds.add_argument("--format", choices=("npy", "ptu"), default="npy")
     ds.add_argument("--pixel", type=int, default=None)
     ds.add_argument("--output", "-o", default=None, metavar="FILE")
+    ds.add_argument(
+        "--resolution",
+        type=positive_float,
+        default=None,
+        metavar="SECONDS",
+        help="upload: tick length (required for .npy)",
+    )
+    ds.add_argument(
+        "--exposure",
+        type=positive_float,
+        default=None,
+        metavar="SECONDS",
+        help="upload: exposure (default: the file's, or (last tick + 1) x resolution)",
+    )
     ds.set_defaults(func=run_datasets)
 
     j = sub.add_parser("jobs", parents=[common], help="submit, show, wait for, cancel jobs")
@@ -208,8 +228,26 @@ def _need(value, what: str):
     return value
 
 
+def _upload(c, args) -> int:
+    from pathlib import Path
+
+    from fluxprobe.errors import InputError
+
+    path = Path(_need(args.dataset_id, "the FILE to upload"))
+    if not path.is_file():
+        raise InputError(f"no such file: {str(path)!r}")
+    d = c.upload_dataset(path, resolution_s=args.resolution, exposure_s=args.exposure)
+    print(
+        f"{d.id}  {d.n_records} photons, {d.exposure_s:g} s at {d.resolution_s:g} s/tick "
+        f"<- {path.name}"
+    )
+    return 0
+
+
 def run_datasets(args) -> int:
     with _client(args) as c:
+        if args.action == "upload":
+            return _upload(c, args)
         if args.action == "list":
             for d in c.datasets():
                 size = f"{d.nx}x{d.ny} " if d.kind == "scan" else ""
