@@ -17,6 +17,7 @@ import logging
 import os
 import re
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -61,8 +62,10 @@ def _too_large(limit: int) -> PayloadTooLarge:
 class _Form:
     """python-multipart callbacks collecting one file part and small text fields."""
 
-    def __init__(self, file_field: str, fields: tuple[str, ...]) -> None:
-        self.file_field, self.allowed = file_field, fields
+    def __init__(
+        self, file_field: str, fields: tuple[str, ...], check_name: Callable | None
+    ) -> None:
+        self.file_field, self.allowed, self.check_name = file_field, fields, check_name
         self.fields: dict[str, str] = {}
         self.filename: str | None = None
         self.file_bytes = 0
@@ -118,6 +121,11 @@ class _Form:
             raw = opts.get(b"filename")
             self.filename = _safe_name(raw.decode("utf-8", "replace")) if raw else ""
             self._is_file = True
+            if self.filename and self.check_name is not None:
+                try:
+                    self.check_name(self.filename)
+                except InputError as exc:  # refused before its bytes arrive
+                    self._fail(str(exc))
         elif self._name not in self.allowed:
             known = ", ".join((self.file_field, *self.allowed))
             self._fail(f"unknown form field {self._name!r} (expected {known})")
@@ -158,6 +166,7 @@ async def receive_upload(
     *,
     file_field: str = "file",
     fields: tuple[str, ...] = (),
+    check_name: Callable[[str], None] | None = None,
 ) -> Received:
     """Stream a multipart body to a temporary file in ``spool_dir``.
 
@@ -173,6 +182,9 @@ async def receive_upload(
         Name of the one file part.
     fields : tuple of str
         Names of the text fields accepted beside it.
+    check_name : callable, optional
+        Called with the file's name as soon as its part begins; an :class:`InputError`
+        it raises refuses the upload before the file's bytes are stored.
 
     Returns
     -------
@@ -203,7 +215,7 @@ async def receive_upload(
     spool_dir.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix="upload-", suffix=".part", dir=spool_dir)
     path = Path(tmp)
-    form = _Form(file_field, fields)
+    form = _Form(file_field, fields, check_name)
     parser = MultipartParser(params[b"boundary"], form.callbacks())
     total = 0
     stream = request.stream()

@@ -38,7 +38,13 @@ from fluxprobe.probing.phase import exact_resolution
 from .acquisition import AcquisitionReader, AcquisitionWriter
 from .inputs import PICOQUANT_SUFFIXES
 
-__all__ = ["NPY_SUFFIX", "import_npy", "import_picoquant", "import_stream_file"]
+__all__ = [
+    "NPY_SUFFIX",
+    "check_stream_file_name",
+    "import_npy",
+    "import_picoquant",
+    "import_stream_file",
+]
 
 NPY_SUFFIX = ".npy"
 _NPY_MAGIC = b"\x93NUMPY"
@@ -262,7 +268,7 @@ def import_stream_file(
         ``resolution_s`` (its header has the resolution), or the readers' refusals.
     """
     name = name or str(src)
-    suffix = Path(name).suffix.lower()
+    suffix = check_stream_file_name(name)
     if suffix == NPY_SUFFIX:
         if resolution_s is None:
             raise InputError(f"{name}: a .npy file needs resolution_s (the tick length, seconds)")
@@ -274,11 +280,17 @@ def import_stream_file(
             metadata=metadata,
             name=name,
         )
-    if suffix in PICOQUANT_SUFFIXES:
-        if resolution_s is not None:
-            raise InputError(f"{name}: a PicoQuant file records its resolution; drop resolution_s")
-        return import_picoquant(src, dest, exposure_s=exposure_s, metadata=metadata, name=name)
-    raise InputError(
-        f"{name}: unsupported file type {suffix or '(no suffix)'!r} "
-        f"(expected .npy, {', '.join(PICOQUANT_SUFFIXES)})"
-    )
+    if resolution_s is not None:
+        raise InputError(f"{name}: a PicoQuant file records its resolution; drop resolution_s")
+    return import_picoquant(src, dest, exposure_s=exposure_s, metadata=metadata, name=name)
+
+
+def check_stream_file_name(name: str) -> str:
+    """The lower-case suffix of a file :func:`import_stream_file` takes, or InputError."""
+    suffix = Path(name).suffix.lower()
+    if suffix != NPY_SUFFIX and suffix not in PICOQUANT_SUFFIXES:
+        raise InputError(
+            f"{name}: unsupported file type {suffix or '(no suffix)'!r} "
+            f"(expected .npy, {', '.join(PICOQUANT_SUFFIXES)})"
+        )
+    return suffix

@@ -119,7 +119,7 @@ def register(sub) -> None:
         type=positive_float,
         default=None,
         metavar="SECONDS",
-        help="upload: tick length (required for .npy)",
+        help="upload: tick length (required for .npy unless its .json sidecar has it)",
     )
     ds.add_argument(
         "--exposure",
@@ -228,6 +228,19 @@ def _need(value, what: str):
     return value
 
 
+def _sidecar(path) -> dict:
+    """resolution_s / exposure_s of the ``.json`` that ``fluxprobe simulate`` writes beside
+    a ``.npy`` (as ``fluxprobe probe FILE.npy`` reads them)."""
+    side = path.with_suffix(".json")
+    if path.suffix.lower() != ".npy" or not side.is_file():
+        return {}
+    try:
+        meta = json.loads(side.read_text())
+    except (OSError, ValueError):
+        return {}
+    return meta if isinstance(meta, dict) else {}
+
+
 def _upload(c, args) -> int:
     from pathlib import Path
 
@@ -236,7 +249,10 @@ def _upload(c, args) -> int:
     path = Path(_need(args.dataset_id, "the FILE to upload"))
     if not path.is_file():
         raise InputError(f"no such file: {str(path)!r}")
-    d = c.upload_dataset(path, resolution_s=args.resolution, exposure_s=args.exposure)
+    meta = _sidecar(path)
+    res = args.resolution if args.resolution is not None else meta.get("resolution_s")
+    exp = args.exposure if args.exposure is not None else meta.get("exposure_s")
+    d = c.upload_dataset(path, resolution_s=res, exposure_s=exp)
     print(
         f"{d.id}  {d.n_records} photons, {d.exposure_s:g} s at {d.resolution_s:g} s/tick "
         f"<- {path.name}"
@@ -254,6 +270,7 @@ def run_datasets(args) -> int:
                 print(
                     f"{d.id}  {d.kind:<11} {size}{d.n_records:>10} photons  "
                     f"{'complete' if d.complete else 'INCOMPLETE'}  {d.owner}"
+                    + (f"  (upload {d.filename})" if d.origin == "upload" else "")
                 )
         elif args.action == "show":
             _print(c.dataset(_need(args.dataset_id, "a dataset id")))

@@ -48,11 +48,14 @@ async def upload_dataset(request: Request, user: Analyst, fp: AppStateDep) -> di
     (required for .npy), ``exposure_s`` (optional).  It becomes an acquisition dataset
     that jobs read like any other; a refused file leaves nothing behind.
     """
+    from fluxprobe.storage.ingest import check_stream_file_name
+
     got = await receive_upload(
         request,
         fp.datasets.spool,
         fp.settings.max_upload_bytes,
         fields=("resolution_s", "exposure_s"),
+        check_name=check_stream_file_name,
     )
     try:
         row = await run_in_threadpool(
