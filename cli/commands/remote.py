@@ -7,6 +7,7 @@ queue and the live feed have top-level commands::
     fluxprobe remote acquire --exposure 0.1          # waits, prints the dataset id
     fluxprobe remote scan --nx 8 --ny 8 --dwell 0.05
     fluxprobe datasets [list|show ID|fetch ID -o F|delete ID]
+    fluxprobe datasets upload FILE [--resolution S] [--exposure S]   # .ptu/.pt2/.pt3/.npy
     fluxprobe jobs submit DATASET --band 1000:1400 --wait -o RESULT.json
     fluxprobe jobs [show|wait|cancel|result] JOB ; fluxprobe jobs history
     fluxprobe queue [--pause | --resume]
@@ -99,15 +100,34 @@ def register(sub) -> None:
     d.set_defaults(func=lambda args: _print(_client(args).devices()) or 0)
 
     ds = sub.add_parser(
-        "datasets", parents=[common], help="list, show, fetch, delete datasets on a daemon"
+        "datasets",
+        parents=[common],
+        help="list, show, fetch, delete, upload datasets on a daemon",
     )
     ds.add_argument(
-        "action", nargs="?", default="list", choices=("list", "show", "fetch", "delete")
+        "action",
+        nargs="?",
+        default="list",
+        choices=("list", "show", "fetch", "delete", "upload"),
     )
-    ds.add_argument("dataset_id", nargs="?")
+    ds.add_argument("dataset_id", nargs="?", metavar="ID|FILE", help="dataset id; upload: FILE")
     ds.add_argument("--format", choices=("npy", "ptu"), default="npy")
     ds.add_argument("--pixel", type=int, default=None)
     ds.add_argument("--output", "-o", default=None, metavar="FILE")
+    ds.add_argument(
+        "--resolution",
+        type=positive_float,
+        default=None,
+        metavar="SECONDS",
+        help="upload: tick length (required for .npy unless its .json sidecar has it)",
+    )
+    ds.add_argument(
+        "--exposure",
+        type=positive_float,
+        default=None,
+        metavar="SECONDS",
+        help="upload: exposure (default: the file's, or (last tick + 1) x resolution)",
+    )
     ds.set_defaults(func=run_datasets)
 
     j = sub.add_parser("jobs", parents=[common], help="submit, show, wait for, cancel jobs")
@@ -208,14 +228,49 @@ def _need(value, what: str):
     return value
 
 
+def _sidecar(path) -> dict:
+    """resolution_s / exposure_s of the ``.json`` that ``fluxprobe simulate`` writes beside
+    a ``.npy`` (as ``fluxprobe probe FILE.npy`` reads them)."""
+    side = path.with_suffix(".json")
+    if path.suffix.lower() != ".npy" or not side.is_file():
+        return {}
+    try:
+        meta = json.loads(side.read_text())
+    except (OSError, ValueError):
+        return {}
+    return meta if isinstance(meta, dict) else {}
+
+
+def _upload(c, args) -> int:
+    from pathlib import Path
+
+    from fluxprobe.errors import InputError
+
+    path = Path(_need(args.dataset_id, "the FILE to upload"))
+    if not path.is_file():
+        raise InputError(f"no such file: {str(path)!r}")
+    meta = _sidecar(path)
+    res = args.resolution if args.resolution is not None else meta.get("resolution_s")
+    exp = args.exposure if args.exposure is not None else meta.get("exposure_s")
+    d = c.upload_dataset(path, resolution_s=res, exposure_s=exp)
+    print(
+        f"{d.id}  {d.n_records} photons, {d.exposure_s:g} s at {d.resolution_s:g} s/tick "
+        f"<- {path.name}"
+    )
+    return 0
+
+
 def run_datasets(args) -> int:
     with _client(args) as c:
+        if args.action == "upload":
+            return _upload(c, args)
         if args.action == "list":
             for d in c.datasets():
                 size = f"{d.nx}x{d.ny} " if d.kind == "scan" else ""
                 print(
                     f"{d.id}  {d.kind:<11} {size}{d.n_records:>10} photons  "
                     f"{'complete' if d.complete else 'INCOMPLETE'}  {d.owner}"
+                    + (f"  (upload {d.filename})" if d.origin == "upload" else "")
                 )
         elif args.action == "show":
             _print(c.dataset(_need(args.dataset_id, "a dataset id")))
