@@ -26,58 +26,144 @@ def plot_spectrum(scan_result, path, *, truth_lines=None, title="Flux spectrum")
     truth_lines : list of (f, a, φ), optional
         Ground truth (simulations) drawn as open circles.
     """
-    plt = _plt()
-    scans = scan_result.scans
-    nb = len(scans)
-    fig, axes = plt.subplots(nb, 1, figsize=(11, 3.2 * nb), squeeze=False)
-    for i, (ax, sc) in enumerate(zip(axes[:, 0], scans)):
+    panels = []
+    for i, sc in enumerate(scan_result.scans):
         band = sc.band
-        ax.semilogy(
-            sc.env_freq,
-            np.maximum(sc.env_amp, 1e-3),
-            lw=0.6,
-            color="0.45",
-            label="|2p_f| (max-pooled)",
-        )
-        ax.axhline(
-            band.threshold_amplitude,
-            color="tab:red",
-            lw=1,
-            ls="--",
-            label=f"CFAR threshold (α={band.alpha:.2g})",
-        )
         comps = [c for b, c in scan_result.components if b == i]
-        if comps:
+        panels.append(
+            {
+                "lo": float(band.start_hz),
+                "hi": band.fmax_grid_hz,
+                "env_freq": sc.env_freq,
+                "env_amp": sc.env_amp,
+                "threshold": band.threshold_amplitude,
+                "alpha": band.alpha,
+                "comps": [(c.frequency, c.amplitude) for c in comps],
+                "title": f"band {band.spec} — step {float(band.step_hz):.3g} Hz, window "
+                f"{band.window_s:g} s, {band.count:,} frequencies, {band.window.n:,} timestamps",
+            }
+        )
+    _draw_spectrum(panels, path, truth_lines=truth_lines, title=title)
+
+
+def result_panels(result: dict) -> list[dict]:
+    """Spectrum panels of a saved RESULT.json: its ``spectrum`` envelopes per band with
+    the bands' CFAR thresholds and components; a result without envelopes (known
+    frequencies) gives one panel of its components over their noise level."""
+    comps = result.get("components", [])
+    bands = result.get("bands", [])
+    panels = []
+    for sp in result.get("spectrum") or []:
+        i = int(sp["band"])
+        b = bands[i] if i < len(bands) else {}
+        f = np.asarray(sp["frequency"], dtype=np.float64)
+        mine = [(c["frequency"], c["amplitude"]) for c in comps if c.get("band") == i]
+        panels.append(
+            {
+                "lo": float(b.get("fmin", f[0] if f.size else 0.0)),
+                "hi": float(b.get("fmax", f[-1] if f.size else 1.0)),
+                "env_freq": f,
+                "env_amp": np.asarray(sp["amplitude"], dtype=np.float64),
+                "threshold": float(sp.get("threshold", b.get("threshold", 0.0))),
+                "alpha": b.get("alpha"),
+                "comps": mine,
+                "title": f"band {b.get('spec', i)} — step {b.get('step', float('nan')):.3g} Hz, "
+                f"window {b.get('window', float('nan')):g} s, "
+                f"{b.get('n_frequencies', 0):,} frequencies, {b.get('n_timestamps', 0):,} "
+                "timestamps",
+            }
+        )
+    if not panels and comps:
+        f = [c["frequency"] for c in comps]
+        noise = result.get("noise_level")
+        panels.append(
+            {
+                "lo": min(f),
+                "hi": max(f),
+                "env_freq": None,
+                "env_amp": None,
+                "threshold": None,
+                "noise": noise,
+                "alpha": None,
+                "comps": [(c["frequency"], c["amplitude"]) for c in comps],
+                "title": f"{len(comps)} probed frequencies ({result.get('method', '')})",
+            }
+        )
+    return panels
+
+
+def plot_result_spectrum(result: dict, path, *, title=None):
+    """The spectrum of a saved RESULT.json (see :func:`result_panels`) to ``path``."""
+    panels = result_panels(result)
+    if not panels:
+        from fluxprobe.errors import InputError
+
+        raise InputError("result has neither a spectrum nor components to plot")
+    _draw_spectrum(panels, path, title=title or _result_title(result))
+
+
+def _result_title(result: dict) -> str:
+    src = result.get("exposure_source") or "unknown"
+    ch = result.get("channels")
+    chs = "channels " + ", ".join(map(str, ch)) if ch else "channels: not recorded"
+    return (
+        f"{result.get('input', 'result')}: dc {result.get('dc', float('nan')):.5g} photons/s, "
+        f"exposure {result.get('exposure', float('nan')):.6g} s ({src}), {chs}"
+    )
+
+
+def _draw_spectrum(panels, path, *, truth_lines=None, title="Flux spectrum"):
+    plt = _plt()
+    fig, axes = plt.subplots(len(panels), 1, figsize=(11, 3.2 * len(panels)), squeeze=False)
+    _spectrum_axes(axes[:, 0], panels, truth_lines)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.35 / (3.2 * len(panels))))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _spectrum_axes(axes, panels, truth_lines=None):
+    for ax, pn in zip(axes, panels):
+        lo, hi = pn["lo"], pn["hi"]
+        floor = 1e-2
+        if pn["env_freq"] is not None:
             ax.semilogy(
-                [c.frequency for c in comps],
-                [c.amplitude for c in comps],
-                "o",
-                ms=3,
-                color="tab:blue",
-                label=f"components ({len(comps)})",
+                pn["env_freq"],
+                np.maximum(pn["env_amp"], 1e-3),
+                lw=0.6,
+                color="0.45",
+                label="|2p_f| (max-pooled)",
             )
+        if pn["threshold"]:
+            alpha = f" (α={pn['alpha']:.2g})" if pn.get("alpha") else ""
+            ax.axhline(
+                pn["threshold"], color="tab:red", lw=1, ls="--", label=f"CFAR threshold{alpha}"
+            )
+            floor = max(floor, pn["threshold"] / 30)
+        if pn.get("noise"):
+            ax.axhline(2 * pn["noise"], color="tab:red", lw=1, ls=":", label="noise level 2√N/W")
+            floor = max(floor, pn["noise"] / 30)
+        if pn["comps"]:
+            f, a = zip(*pn["comps"])
+            if pn["env_freq"] is None:
+                ax.vlines(f, floor, a, color="tab:blue", lw=0.8)
+            ax.semilogy(f, a, "o", ms=3, color="tab:blue", label=f"components ({len(pn['comps'])})")
         if truth_lines is not None:
-            lo, hi = float(band.start_hz), band.fmax_grid_hz
             tl = [(f, a) for f, a, _ in truth_lines if lo <= f <= hi]
             if tl:
                 f, a = zip(*tl)
                 ax.semilogy(f, a, "o", mfc="none", ms=6, color="tab:green", mew=0.8, label="truth")
-        ax.set_xlim(float(band.start_hz), band.fmax_grid_hz)
-        if band.fmax_grid_hz / float(band.start_hz) > 1e3:
+        if hi > lo:
+            pad = 0.0 if pn["env_freq"] is not None else 0.02 * (hi - lo)
+            ax.set_xlim(lo - pad, hi + pad)
+        if lo > 0 and hi / lo > 1e3:
             ax.set_xscale("log")
-        ax.set_ylim(bottom=max(1e-2, band.threshold_amplitude / 30))
+        ax.set_yscale("log")
+        ax.set_ylim(bottom=floor)
         ax.set_xlabel("frequency (Hz)")
         ax.set_ylabel("amplitude (photons/s)")
-        ax.set_title(
-            f"band {band.spec} — step {float(band.step_hz):.3g} Hz, window {band.window_s:g} s, "
-            f"{band.count:,} frequencies, {band.window.n:,} timestamps",
-            fontsize=9,
-        )
+        ax.set_title(pn["title"], fontsize=9)
         ax.legend(fontsize=7, loc="upper right")
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def plot_timescales(
@@ -107,7 +193,24 @@ def plot_timescales(
     """
     plt = _plt()
     fig, axes = plt.subplots(len(windows), 1, figsize=(11, 2.6 * len(windows)), squeeze=False)
-    for ax, w, fc in zip(axes[:, 0], windows, cutoffs_hz):
+    _draw_timescales(
+        axes[:, 0],
+        flux,
+        windows,
+        cutoffs_hz,
+        center_s=center_s,
+        exposure_s=exposure_s,
+        truth=truth,
+        n=n,
+    )
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _draw_timescales(axes, flux, windows, cutoffs_hz, *, center_s, exposure_s, truth, n):
+    for ax, w, fc in zip(axes, windows, cutoffs_hz):
         start = 0.0 if w >= exposure_s else center_s - w / 2
         off = np.linspace(0.0, w, n)
         lp = flux.lowpass(fc)
@@ -127,10 +230,6 @@ def plot_timescales(
         ax.set_ylabel("photons/s")
         ax.set_title(f"window {w:g} s", fontsize=9)
         ax.legend(fontsize=7, loc="upper right")
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def _time_unit(w):
@@ -140,3 +239,61 @@ def _time_unit(w):
             if w * scale < 1000:
                 return unit, scale
     return last
+
+
+def timescale_windows(result: dict, n: int = 4) -> tuple[list[float], list[float]]:
+    """Four timescales for a result's flux: the exposure down to four periods of its
+    fastest component, spaced geometrically, each low-passed at 5000/window (the demo's
+    choice: about the plot's own resolution of 10 000 points).
+
+    Returns
+    -------
+    windows, cutoffs_hz : list of float
+    """
+    w = float(result["exposure"])
+    freqs = [c["frequency"] for c in result.get("components", []) if c["frequency"] > 0]
+    shortest = min(w, 4.0 / max(freqs)) if freqs else w / 1e3
+    if shortest >= w:
+        shortest = w / 1e3
+    windows = [float(x) for x in np.geomspace(w, shortest, n)]
+    return windows, [5000.0 / x for x in windows]
+
+
+def plot_result(result: dict, path, *, title=None) -> None:
+    """A saved RESULT.json as one figure: its spectrum (:func:`result_panels`) above its
+    flux at four timescales (:func:`timescale_windows`, drawn as :func:`plot_timescales`)."""
+    from fluxprobe.errors import InputError
+    from fluxprobe.probing.flux import FluxFunction
+
+    panels = result_panels(result)
+    windows, cutoffs = timescale_windows(result)
+    plt = _plt()
+    heights = [3.2] * len(panels) + [2.6] * len(windows)
+    fig, axes = plt.subplots(
+        len(heights),
+        1,
+        figsize=(11, sum(heights)),
+        squeeze=False,
+        gridspec_kw={"height_ratios": heights},
+    )
+    _spectrum_axes(axes[: len(panels), 0], panels)
+    try:
+        flux = FluxFunction.from_result(result)
+    except (KeyError, TypeError) as exc:
+        plt.close(fig)
+        raise InputError(f"result lacks {exc} (not a fluxprobe probe RESULT.json?)") from None
+    w = float(result["exposure"])
+    _draw_timescales(
+        axes[len(panels) :, 0],
+        flux,
+        windows,
+        cutoffs,
+        center_s=w / 2,
+        exposure_s=w,
+        truth=None,
+        n=10_000,
+    )
+    fig.suptitle(title or _result_title(result), fontsize=10)
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.35 / sum(heights)))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -150,7 +150,8 @@ class FluxFunction:
         """∫ φ over [origin + start, origin + stop] (photons), analytically.
 
         Uses ``sin(x+h) − sin(x) = 2 cos(x + h/2) sin(h/2)`` so that picosecond frames of
-        GHz components do not cancel catastrophically.
+        GHz components do not cancel catastrophically, written with ``sinc`` so that a 0 Hz
+        component integrates exactly to ``a·cos(φ)·(stop − start)``.
         """
         a = np.asarray(starts, dtype=np.float64)
         b = np.asarray(stops, dtype=np.float64)
@@ -165,10 +166,10 @@ class FluxFunction:
             tb = max(1, block // k)
             for i in range(0, a.size, tb):
                 aa, bb = a[i : i + tb], b[i : i + tb]
-                half = 0.5 * np.outer(bb - aa, w)
                 mid = np.outer(0.5 * (aa + bb), w) + ph0
-                # ∫ a cos(wt+φ) = (a/w)·2 cos(w·mid+φ) sin(w·h/2)
-                term = 2.0 * np.cos(mid) * np.sin(half) / w
+                # ∫ a cos(wt+φ) = (a/w)·2 cos(w·mid+φ) sin(w·h/2) = a·h·cos(w·mid+φ)·sinc(f·h)
+                h = (bb - aa)[:, None]
+                term = np.cos(mid) * (h * np.sinc(h * self.frequencies))
                 out[i : i + tb] += term @ self.amplitudes
         return out.reshape(shape)
 

@@ -3,7 +3,7 @@
 :func:`fluxrec` runs a multi-band plan over a stream and returns a :class:`ScanResult`; its
 :meth:`~ScanResult.to_dict` is the RESULT.json contract of ``fluxprobe probe``::
 
-    {"exposure", "resolution", "n_timestamps", "dc",
+    {"exposure", "exposure_source", "resolution", "channels", "n_timestamps", "dc",
      "components": [{"frequency", "amplitude", "phase", "energy", "band"}, ...],
      "bands": [{"fmin", "fmax", "step", "window", "n_frequencies", "n_detected",
                 "threshold", ...}], "runtime_seconds", "engine", "method"}
@@ -11,7 +11,11 @@
 and the flux it describes is exactly ``dc + Σ amplitude·cos(2π·frequency·t + phase)``.
 ``threshold`` is the CFAR threshold of the band expressed as an amplitude ``2|p_f|``
 (photons/s, directly comparable to the components' amplitudes); ``threshold_energy`` is the
-χ²₂ quantile ``−2 ln α`` of Eq. 56a.
+χ²₂ quantile ``−2 ln α`` of Eq. 56a.  ``exposure`` is W in seconds and ``exposure_source``
+where it came from (the stream's :attr:`~probing.stream.Stream.exposure_source`);
+``channels`` lists the detector channels the stream holds (null: no channel information).
+``spectrum`` keeps, per band, the max-pooled ``2|p_f|`` envelope (at most
+:data:`SPECTRUM_POINTS` points) for plots of a saved result.
 
 Components found in several bands (a line at a band edge, or bands on different windows
 that overlap) are kept once: from the band with the longer window, else the stronger one.
@@ -83,13 +87,45 @@ class ScanResult:
         out["engine"] = self.engine
         out["method"] = "fluxrec-lobe-fit"
         out["dead_time"] = self.dead_time or {"applied": False}
+        out["spectrum"] = [
+            spectrum_record(next((i for i, b in enumerate(self.bands) if b is sc.band), j), sc)
+            for j, sc in enumerate(self.scans)
+        ]
         return out
 
 
+#: Envelope points per band kept in RESULT.json's ``spectrum``.
+SPECTRUM_POINTS = 1024
+
+
+def spectrum_record(index: int, scan: BandScan, points: int = SPECTRUM_POINTS) -> dict:
+    """A band's envelope for RESULT.json: max-pooled further to at most ``points`` points.
+
+    Returns ``{"band", "frequency": [Hz…], "amplitude": [photons/s…], "threshold"}``; each
+    frequency is the start of its pool (a lower edge), each amplitude the pool's maximum.
+    """
+    f = np.asarray(scan.env_freq, dtype=np.float64)
+    a = np.asarray(scan.env_amp, dtype=np.float64)
+    g = max(1, math.ceil(f.size / points))
+    if g > 1 and f.size:
+        starts = np.arange(0, f.size, g)
+        f, a = f[starts], np.maximum.reduceat(a, starts)
+    return {
+        "band": index,
+        "frequency": f.tolist(),
+        "amplitude": [float(f"{x:.5g}") for x in a.tolist()],
+        "threshold": scan.band.threshold_amplitude,
+    }
+
+
 def base_result(stream: Stream) -> dict:
+    """The stream's part of RESULT.json: exposure (and its source), resolution, channels."""
     return {
         "exposure": stream.exposure_s,
+        "exposure_source": stream.exposure_source,
         "resolution": stream.resolution_s,
+        "resolution_exact": str(stream.resolution),
+        "channels": stream.channels_present(),
         "n_timestamps": stream.n,
     }
 
@@ -368,6 +404,9 @@ def oracle_result(
 ) -> dict:
     """RESULT.json for known-frequency probing: every frequency, in order, raw ``2|p_f|``.
 
+    A requested 0 Hz is the dc term (``dc``), not a component: it is left out of
+    ``components`` so that the flux ``dc + Σ components`` counts it once.
+
     With ``dead_time_s`` the coefficients are solved jointly for the incident flux (Eq. 85,
     Tikhonov-regularised when ill-conditioned so that every frequency keeps a value); the
     result's ``dead_time`` block reports the condition number.
@@ -407,6 +446,7 @@ def oracle_result(
     out["components"] = [
         {"frequency": float(f), "amplitude": float(a), "phase": float(p)}
         for f, a, p in zip(o.frequencies, amps, phases)
+        if f != 0
     ]
     out["bands"] = []
     # E|p_f − E p_f|² = N/W² (Proposition 3): the noise level of each coefficient

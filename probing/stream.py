@@ -63,11 +63,16 @@ class Stream:
         Detection times in ticks from the start of the exposure, sorted ascending.
     resolution_s : float or Fraction
         Tick length Q in seconds (read exactly, see :func:`probing.phase.exact_resolution`).
-    exposure_s : float, optional
+    exposure_s : float, Fraction or str, optional
         Exposure W in seconds; defaults to ``(last tick + 1)·Q``.  Every tick must satisfy
-        ``tick·Q < W``.
+        ``tick·Q < W``.  A float is read as its shortest decimal, a Fraction or decimal
+        string exactly; the exposure in ticks is ``ceil(W/Q)``.
     channels : uint8[M], optional
         Detector channel of each timestamp.
+    exposure_source : str, optional
+        Where the exposure came from (``"TTResult_StopAfter"``, ``"last record"``,
+        ``"--exposure"``, ...), recorded in results; default ``"last record"`` when
+        ``exposure_s`` is not given, else None (unknown).
     """
 
     ticks: np.ndarray
@@ -76,25 +81,39 @@ class Stream:
     channels: np.ndarray | None = None
     resolution: Fraction = field(init=False, repr=False)
     exposure_ticks: int = field(init=False, repr=False)
+    exposure_source: str | None = field(default=None, repr=False)
 
-    def __init__(self, ticks, resolution_s, exposure_s=None, channels=None):
+    def __init__(
+        self, ticks, resolution_s, exposure_s=None, channels=None, *, exposure_source=None
+    ):
         arr = validate_ticks(ticks)
         q = exact_resolution(resolution_s)
         last = int(arr[-1])
         if exposure_s is None:
             n_exp = last + 1
+            exposure_source = exposure_source or "last record"
         else:
-            e = float(exposure_s)
-            if not math.isfinite(e) or e <= 0:
-                raise StreamError(f"exposure must be a positive number of seconds, got {e!r}")
+            if isinstance(exposure_s, (Fraction, str)):
+                try:
+                    w_exact = Fraction(exposure_s)
+                except (ValueError, ZeroDivisionError):
+                    raise StreamError(f"exposure {exposure_s!r} is not a number") from None
+                ok = w_exact > 0
+            else:
+                e = float(exposure_s)
+                ok = math.isfinite(e) and e > 0
+                w_exact = Fraction(repr(e)) if ok else Fraction(0)
+            if not ok:
+                raise StreamError(
+                    f"exposure must be a positive number of seconds, got {exposure_s!r}"
+                )
             # Exposure in ticks: ceil(W/Q) computed exactly from the decimal value of W.
-            w_exact = Fraction(repr(e))
             n_exp = math.ceil(w_exact / q)
             if last >= n_exp:
                 bad = int(np.searchsorted(arr, n_exp))
                 raise StreamError(
                     f"stream: tick {arr[bad]} at index {bad} lies beyond the exposure "
-                    f"of {e!r} s ({n_exp} ticks)"
+                    f"of {float(w_exact)!r} s ({n_exp} ticks)"
                 )
         if channels is not None:
             ch = np.asarray(channels)
@@ -113,6 +132,7 @@ class Stream:
         object.__setattr__(self, "exposure_ticks", int(n_exp))
         object.__setattr__(self, "exposure_s", float(n_exp * q))
         object.__setattr__(self, "channels", ch)
+        object.__setattr__(self, "exposure_source", exposure_source)
 
     # ------------------------------------------------------------------ properties
     def __len__(self) -> int:
@@ -127,6 +147,17 @@ class Stream:
     def nyquist_hz(self) -> float:
         """Highest recoverable frequency 1/(2Q) in Hz (Proposition 2)."""
         return float(1 / (2 * self.resolution))
+
+    @property
+    def exposure(self) -> Fraction:
+        """Exposure W = exposure_ticks·Q in seconds, exact."""
+        return self.exposure_ticks * self.resolution
+
+    def channels_present(self) -> list[int] | None:
+        """Sorted distinct channel numbers of the timestamps, or None without channels."""
+        if self.channels is None:
+            return None
+        return [int(c) for c in np.unique(self.channels)]
 
     @property
     def mean_rate(self) -> float:
@@ -158,7 +189,9 @@ class Stream:
         if m == 0:
             raise StreamError(f"window of {w!r} s holds no timestamp")
         ch = None if self.channels is None else self.channels[:m]
-        return Stream(self.ticks[:m], self.resolution, float(n_w * self.resolution), ch)
+        return Stream(
+            self.ticks[:m], self.resolution, n_w * self.resolution, ch, exposure_source="window"
+        )
 
     def thin(self, p: float, seed: int | np.random.Generator | None = None) -> Stream:
         """Bernoulli thinning: keep each timestamp independently with probability p."""
@@ -170,7 +203,13 @@ class Stream:
         if not keep.any():
             raise StreamError("thinning removed every timestamp")
         ch = None if self.channels is None else self.channels[keep]
-        return Stream(self.ticks[keep], self.resolution, self.exposure_s, ch)
+        return Stream(
+            self.ticks[keep],
+            self.resolution,
+            self.exposure,
+            ch,
+            exposure_source=self.exposure_source,
+        )
 
     def select_channel(self, channel: int) -> Stream:
         """Only the timestamps of one detector channel."""
@@ -180,4 +219,10 @@ class Stream:
         if not keep.any():
             present = sorted(set(np.unique(self.channels).tolist()))
             raise StreamError(f"no timestamps on channel {channel}; channels present: {present}")
-        return Stream(self.ticks[keep], self.resolution, self.exposure_s, self.channels[keep])
+        return Stream(
+            self.ticks[keep],
+            self.resolution,
+            self.exposure,
+            self.channels[keep],
+            exposure_source=self.exposure_source,
+        )

@@ -529,7 +529,8 @@ class AcquisitionReader:
         if t.size == 0:
             raise StreamError(f"store {self.path}: holds no photon records")
         exposure = max(self.exposure_ticks, int(t[-1]) + 1)
-        return Stream(t, self.resolution, float(exposure * self.resolution), c)
+        source = "store exposure" if exposure == self.exposure_ticks else "last record"
+        return Stream(t, self.resolution, exposure * self.resolution, c, exposure_source=source)
 
     def __repr__(self) -> str:
         state = "complete" if self.complete else "incomplete"

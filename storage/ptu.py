@@ -20,8 +20,12 @@ ticks keep file order), with 0-based channels; markers separately.
 
 Resolutions stored as float32 by the hardware (e.g. ``1.2799999948853724e-10``) are snapped
 to 6 significant digits (``1.28e-10``) when within 1e-7 relative of them; the raw values
-stay in ``header``.  The exposure is ``MeasDesc_AcquisitionTime`` (ms), extended to cover
-the last photon.
+stay in ``header``.  The exposure is the time the measurement ran (``TTResult_StopAfter``)
+checked against the records, see :mod:`storage.exposure`; ``exposure_source`` says which.
+
+Channels are numbered as ptufile numbers them: 0-based record channels, i.e. the PicoHarp 300
+T2 record channel (0 = its sync input, 1..4 the routed detectors), the PicoHarp 300 T3
+routing channel minus one, and the HydraHarp-family channel field as recorded.
 
 Export
 ------
@@ -48,6 +52,7 @@ from fluxprobe.probing.phase import exact_resolution
 from fluxprobe.probing.stream import Stream
 
 from ._zarrio import software_version
+from .exposure import measured_exposure
 from .pt3 import IDENT, parse_legacy_header
 from .ptu_header import MAGIC, TagType, encode_tags, parse_header, tdatetime_now
 from .tttr_records import PICOHARP_T2_WRAP, RECORD_TYPES, decode_records, is_t3
@@ -81,6 +86,11 @@ class TimeTagData:
         Exact tick length in seconds.
     exposure_ticks : int
         Length of the measurement in ticks (> last photon tick).
+    exposure_source : str
+        Where the exposure came from (:mod:`storage.exposure`): ``"TTResult_StopAfter"``,
+        ``"MeasDesc_AcquisitionTime"`` or ``"last record"``.
+    record_end_ticks : int
+        End of the last record (event or overflow) in ticks, over all channels.
     mode : int
         2 for T2, 3 for T3.
     record_type : int
@@ -110,6 +120,8 @@ class TimeTagData:
     dtime: np.ndarray | None = field(default=None, repr=False)
     n_overflows: int = 0
     n_invalid: int = 0
+    exposure_source: str = "last record"
+    record_end_ticks: int = 0
 
     @property
     def resolution_s(self) -> float:
@@ -138,7 +150,13 @@ class TimeTagData:
             t, c = t[keep], c[keep]
         if t.size == 0:
             raise StreamError(f"{self.path}: file holds no photons")
-        return Stream(t, self.resolution, float(self.exposure_ticks * self.resolution), c)
+        return Stream(
+            t,
+            self.resolution,
+            self.exposure_ticks * self.resolution,
+            c,
+            exposure_source=self.exposure_source,
+        )
 
 
 def _snap(x: float) -> Fraction:
@@ -240,7 +258,8 @@ def _open_header(path: Path, allow_truncated: bool):
                     r, p = _snap(float(hdr["MeasDesc_GlobalResolution"])), None
             except (KeyError, TypeError, InputError) as exc:
                 raise StorageError(f"{path}: header lacks a valid resolution tag ({exc})") from None
-            acq_ms = hdr.get("MeasDesc_AcquisitionTime", 0) or 0
+            acq_ms = hdr.get("MeasDesc_AcquisitionTime")
+            stop_ms = hdr.get("TTResult_StopAfter")
         elif head.startswith(IDENT):
             hdr, offset = parse_legacy_header(fh, path, file_size)
             t3 = hdr["MeasurementMode"] == 3
@@ -264,12 +283,12 @@ def _open_header(path: Path, allow_truncated: bool):
                 p = Fraction(1, rate)
             else:
                 r, p = PT2_RESOLUTION, None
-            acq_ms = hdr.get("AcquisitionTime", 0) or 0
+            acq_ms, stop_ms = hdr.get("AcquisitionTime"), hdr.get("StopAfter")
         else:
             raise StorageError(
                 f"{path}: not a PicoQuant PTU, PT2 or PT3 file (starts with {head[:8]!r})"
             )
-    return hdr, records, rectype, r, p, float(acq_ms) / 1000.0
+    return hdr, records, rectype, r, p, acq_ms, stop_ms
 
 
 def read_ptu(
@@ -299,7 +318,7 @@ def read_ptu(
         truncated, unsupported record type.
     """
     path = Path(path)
-    hdr, records, rectype, r, p, acq_s = _open_header(path, allow_truncated)
+    hdr, records, rectype, r, p, acq_ms, stop_ms = _open_header(path, allow_truncated)
     t3 = is_t3(rectype)
     times, dtimes, chans, mtimes, mcodes_l = [], [], [], [], []
     carry = n_overflows = n_invalid = 0
@@ -350,6 +369,14 @@ def read_ptu(
     if mticks.size > 1 and (np.diff(mticks) < 0).any():
         order = np.argsort(mticks, kind="stable")
         mticks, mcodes = mticks[order], mcodes[order]
+    # end of the records over all channels: last event, or the overflows' accumulated time
+    wrapped = int(sync_ticks(np.array([carry]), p / r)[0]) if t3 else int(carry)
+    record_end = max(
+        int(ticks[-1]) + 1 if ticks.size else 0,
+        int(mticks[-1]) + 1 if mticks.size else 0,
+        wrapped,
+    )
+    n_events = int(ticks.size + mticks.size)
     if channel is not None:
         keep = channels == int(channel)
         if not keep.any():
@@ -362,9 +389,15 @@ def read_ptu(
             nsync, dtime = nsync[keep], dtime[keep]
     if ticks.size and ticks[0] < 0:  # pragma: no cover - decoders never produce this
         raise StorageError(f"{path}: negative photon time")
-    exposure = math.ceil(Fraction(repr(acq_s)) / r) if acq_s > 0 else 0
-    if ticks.size:
-        exposure = max(exposure, int(ticks[-1]) + 1)
+    exposure = measured_exposure(
+        path,
+        resolution=r,
+        record_end_ticks=record_end,
+        last_photon_tick=int(ticks[-1]) if ticks.size else None,
+        n_events=n_events,
+        stop_after_ms=stop_ms,
+        acquisition_ms=acq_ms,
+    )
     log.debug("%s: %d photons, %d markers, Q = %s s", path, ticks.size, mticks.size, r)
     return TimeTagData(
         path=path,
@@ -373,7 +406,7 @@ def read_ptu(
         marker_ticks=np.ascontiguousarray(mticks, np.int64),
         marker_channels=mcodes,
         resolution=r,
-        exposure_ticks=exposure,
+        exposure_ticks=exposure.ticks,
         mode=3 if t3 else 2,
         record_type=rectype,
         header=hdr,
@@ -382,6 +415,8 @@ def read_ptu(
         dtime=dtime,
         n_overflows=n_overflows,
         n_invalid=n_invalid,
+        exposure_source=exposure.source,
+        record_end_ticks=exposure.record_end_ticks,
     )
 
 

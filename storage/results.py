@@ -44,7 +44,7 @@ __all__ = ["Results", "read_results", "write_results"]
 
 _REQUIRED_COMPONENT = ("frequency", "amplitude", "phase")
 _UNITS = {"frequency": "Hz", "amplitude": "photons/s", "phase": "rad", "dc": "photons/s"}
-_PIXEL_SKIP = ("dc", "components", "bands")
+_PIXEL_SKIP = ("dc", "components", "bands", "spectrum")  # spectrum: plots of one file only
 
 
 def _is_bool(v) -> bool:

@@ -550,7 +550,9 @@ class ScanReader:
         t = self.pixel_ticks(index)
         if t.size == 0:
             raise StreamError(f"store {self.path}: pixel {index} holds no photons")
-        return Stream(t, self.resolution, float(self.dwell_ticks * self.resolution))
+        return Stream(
+            t, self.resolution, self.dwell_ticks * self.resolution, exposure_source="dwell time"
+        )
 
     def __repr__(self) -> str:
         state = "complete" if self.complete else "incomplete"

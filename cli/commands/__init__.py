@@ -8,6 +8,7 @@ callables, never at module import time.
 COMMAND_MODULES = [
     "fluxprobe.cli.commands.simulate",
     "fluxprobe.cli.commands.probe",
+    "fluxprobe.cli.commands.plot",
     "fluxprobe.cli.commands.demo",
     "fluxprobe.cli.commands.acquire",
     "fluxprobe.cli.commands.scan",

@@ -32,6 +32,37 @@ def positive_float(text: str) -> float:
     return x
 
 
+def exact_seconds(text: str):
+    """argparse type: a positive time in seconds read exactly from its text.
+
+    A decimal (``0.0000000000009094947017729282379150390625``, ``4e-12``) or a fraction of
+    two decimals (``1/256e9``) becomes the exact :class:`fractions.Fraction` it writes,
+    never a float: every digit given is kept.
+    """
+    import argparse
+    from fractions import Fraction
+
+    s = text.strip()
+    try:
+        num, _, den = s.partition("/")
+        x = Fraction(num.strip()) / (Fraction(den.strip()) if den else 1)
+    except ZeroDivisionError:
+        raise argparse.ArgumentTypeError(f"division by zero: {text!r}") from None
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"not a time in seconds: {text!r} (a decimal such as 4e-12, or a fraction "
+            "such as 1/256e9)"
+        ) from None
+    if x <= 0:
+        raise argparse.ArgumentTypeError(f"must be positive: {text!r}")
+    return x
+
+
+def seconds_float(text: str) -> float:
+    """argparse type: a positive time in seconds (decimal or fraction text) as a float."""
+    return float(exact_seconds(text))
+
+
 def write_json(path: str | Path, data: dict) -> None:
     p = Path(path)
     if p.parent and not p.parent.exists():
@@ -41,9 +72,18 @@ def write_json(path: str | Path, data: dict) -> None:
     os.replace(tmp, p)
 
 
-def load_stream(path: str, *, resolution_s=None, exposure_s=None, channel=None, pixel=None):
+def load_stream(
+    path: str, *, resolution_s=None, exposure_s=None, channel=None, pixel=None, announce=True
+):
     """Open a stream from ``.npy`` (ticks; resolution from ``--resolution`` or the sidecar
-    ``.json`` that ``fluxprobe simulate`` writes), a PicoQuant file or a store."""
+    ``.json`` that ``fluxprobe simulate`` writes), a PicoQuant file or a store.
+
+    ``resolution_s`` and ``exposure_s`` are used exactly (give Fractions, see
+    :func:`exact_seconds`); sidecar floats are read as their shortest decimals.  The
+    stream's ``exposure_source`` says where its exposure came from (``"--exposure"``,
+    ``"sidecar"``, the file's stop tag, ...).  With ``announce``, a stream that merges
+    several detector channels (no ``channel``) says so in one line on stderr.
+    """
     import numpy as np
 
     from fluxprobe.errors import InputError, StreamError
@@ -68,8 +108,9 @@ def load_stream(path: str, *, resolution_s=None, exposure_s=None, channel=None, 
         except Exception as exc:
             raise InputError(f"cannot read {path!r} as a .npy array: {exc}") from None
         exp = exposure_s if exposure_s is not None else meta.get("exposure_s")
+        source = "--exposure" if exposure_s is not None else ("sidecar" if exp else None)
         try:
-            return Stream(ticks, res, exp)
+            return Stream(ticks, res, exp, exposure_source=source)
         except StreamError as exc:
             raise StreamError(f"{path}: {exc}") from None
     try:
@@ -80,7 +121,21 @@ def load_stream(path: str, *, resolution_s=None, exposure_s=None, channel=None, 
         raise InputError(f"{path!r}: unsupported input (expected a .npy file)") from None
     s = open_input(str(p), pixel=pixel, channel=channel)
     if resolution_s is not None or exposure_s is not None:
-        s = Stream(s.ticks, resolution_s or s.resolution, exposure_s or s.exposure_s, s.channels)
+        s = Stream(
+            s.ticks,
+            resolution_s or s.resolution,
+            exposure_s or s.exposure,
+            s.channels,
+            exposure_source="--exposure" if exposure_s is not None else s.exposure_source,
+        )
+    present = s.channels_present()
+    if announce and channel is None and present and len(present) > 1:
+        counts = np.bincount(s.channels)[present]
+        sys.stderr.write(
+            f"fluxprobe: merging detector channels {', '.join(map(str, present))} "
+            f"({' + '.join(f'{int(n):,}' for n in counts)} photons); "
+            "choose one with --channel N\n"
+        )
     return s
 
 

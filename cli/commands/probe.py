@@ -2,7 +2,14 @@
 
 from __future__ import annotations
 
-from ._common import positive_float, si_float
+from ._common import exact_seconds, positive_float, seconds_float, si_float
+
+CHANNEL_HELP = (
+    "keep one detector channel; numbers as ptufile gives them, 0-based: the PicoHarp 300 "
+    "T2 record channel (0 = its sync input, 1-4 the detectors), the PicoHarp 300 T3 routing "
+    "channel minus one (PT3 'ch1' is 0), the HydraHarp/MultiHarp/TimeHarp input from 0. "
+    "Default: all detector channels merged (said on stderr); RESULT.json lists them"
+)
 
 
 def register(sub) -> None:
@@ -16,17 +23,20 @@ def register(sub) -> None:
     p.add_argument("stream", help=".npy ticks, a PicoQuant .ptu/.pt2/.pt3 file, or a store")
     p.add_argument(
         "--resolution",
-        type=positive_float,
+        type=exact_seconds,
         default=None,
         metavar="SECONDS",
-        help="tick length (required for .npy unless its .json sidecar has it)",
+        help="tick length, read exactly from its text: a decimal (4e-12) or a fraction "
+        "(1/256e9); required for .npy unless its .json sidecar has it",
     )
     p.add_argument(
         "--exposure",
-        type=positive_float,
+        type=exact_seconds,
         default=None,
         metavar="SECONDS",
-        help="exposure (default: (last tick + 1) x resolution)",
+        help="exposure, exact like --resolution (default: PicoQuant files the time the "
+        "measurement ran, TTResult_StopAfter checked against the records; .npy the sidecar "
+        "or (last tick + 1) x resolution)",
     )
     p.add_argument(
         "--band",
@@ -50,7 +60,8 @@ def register(sub) -> None:
     p.add_argument(
         "--frequencies",
         metavar="FILE",
-        help="text file of frequencies (Hz), one per line: probe exactly those",
+        help="text file of frequencies (Hz), one per line: probe exactly those (0 Hz is "
+        "the dc term, reported as dc)",
     )
     p.add_argument(
         "--alpha",
@@ -59,7 +70,7 @@ def register(sub) -> None:
         help="CFAR false-alarm probability per frequency (default 1/#freqs per band)",
     )
     p.add_argument("--output", "-o", required=True, metavar="RESULT.json")
-    p.add_argument("--channel", type=int, default=None, help="detector channel (PTU/stores)")
+    p.add_argument("--channel", type=int, default=None, metavar="N", help=CHANNEL_HELP)
     p.add_argument("--pixel", type=int, default=None, help="pixel index (scan stores)")
     p.add_argument(
         "--max-frequencies",
@@ -86,7 +97,7 @@ def register(sub) -> None:
     p.add_argument("--workers", type=int, default=None, help="threads (default: one per core)")
     p.add_argument(
         "--dead-time",
-        type=positive_float,
+        type=seconds_float,
         default=None,
         metavar="SECONDS",
         help="compensate a non-paralyzable dead time (Algorithm 1, Eq. 85): "
@@ -97,7 +108,15 @@ def register(sub) -> None:
         action="store_true",
         help="permit frequencies above 1/(2Q) (Proposition 2)",
     )
-    p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--plot",
+        metavar="FILE.png",
+        default=None,
+        help="write the spectrum: measured |2p_f| envelope, CFAR threshold and components",
+    )
+    p.add_argument(
+        "--quiet", "-q", action="store_true", help="no progress bar, no table of components"
+    )
     p.set_defaults(func=run)
 
 
@@ -196,9 +215,17 @@ def run(args) -> int:
             result["adaptive"] = res.engine["adaptive"]
     result["input"] = str(args.stream)
     write_json(args.output, result)
+    if args.plot:
+        from ..plots import plot_result_spectrum
+
+        plot_result_spectrum(result, args.plot)
     if not args.quiet:
+        from ..report import component_table
+
+        print(component_table(result))
         print(
             f"{len(result['components'])} components, dc {result['dc']:.6g} photons/s, "
             f"{result['runtime_seconds']:.2f} s -> {args.output}"
+            + (f", {args.plot}" if args.plot else "")
         )
     return 0
