@@ -81,7 +81,8 @@ def test_real_ptu_matches_ptufile(real_dir, name):
     assert data.resolution == Fraction(str(float(f"{tags['MeasDesc_Resolution']:.6g}")))
     s = ptu_to_stream(path, channel=1)
     assert s.n == counts[1] and s.resolution == data.resolution
-    assert s.exposure_s == pytest.approx(tags["MeasDesc_AcquisitionTime"] / 1000, rel=1e-9)
+    # the time the measurement ran (test_storage_exposure.py checks it against ptufile)
+    assert s.exposure_s == pytest.approx(tags["TTResult_StopAfter"] / 1000, rel=1e-9)
 
 
 def test_hydraharp_v10_sync_period_is_a_whole_number_of_ticks(real_dir):
