@@ -95,14 +95,15 @@ def test_frequencies_file_gives_every_frequency_in_order(tones, tmp_path):
     p = run("probe", tones, "--resolution", "4e-12", "--frequencies", ff, "--output", res, "-q")
     assert p.returncode == 0, p.stderr
     r = json.loads(res.read_text())
-    assert [c["frequency"] for c in r["components"]] == freqs
+    # 0 Hz is the dc term: reported as dc, not a second component (counted once)
+    assert [c["frequency"] for c in r["components"]] == [f for f in freqs if f != 0]
     ticks = np.load(tones)
     w = r["exposure"]
     t = ticks * 4e-12
+    assert r["dc"] == pytest.approx(ticks.size / w, rel=1e-12)
     for c in r["components"]:
         pf = np.sum(np.exp(-2j * np.pi * c["frequency"] * t)) / w  # small f·τ: float is fine
-        expect = abs(pf) if c["frequency"] == 0 else 2 * abs(pf)
-        assert c["amplitude"] == pytest.approx(expect, rel=1e-9)
+        assert c["amplitude"] == pytest.approx(2 * abs(pf), rel=1e-9)
 
 
 @pytest.mark.parametrize(
