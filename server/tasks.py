@@ -141,7 +141,9 @@ def run_probe_job(job_id: str, spec: dict) -> dict:
         sig.report(0, total, force=True)
         results = []
         for k, i in enumerate(pixels):
-            results.append(_probe_stream(scan.pixel_stream(int(i)), spec, sig, k * per, total))
+            r = _probe_stream(scan.pixel_stream(int(i)), spec, sig, k * per, total)
+            r.pop("spectrum", None)  # envelopes are for plots of one stream, not per pixel
+            results.append(r)
         geometry = {"nx": scan.nx, "ny": scan.ny, "pattern": scan.pattern}
         answer = {**geometry, "pixels": [int(i) for i in pixels], "results": results}
     full = len(results) == geometry.get("nx", 0) * geometry.get("ny", 0)
