@@ -153,11 +153,15 @@ def _spectrum_axes(axes, panels, truth_lines=None):
             if tl:
                 f, a = zip(*tl)
                 ax.semilogy(f, a, "o", mfc="none", ms=6, color="tab:green", mew=0.8, label="truth")
-        if hi > lo:
-            pad = 0.0 if pn["env_freq"] is not None else 0.02 * (hi - lo)
-            ax.set_xlim(lo - pad, hi + pad)
-        if lo > 0 and hi / lo > 1e3:
+        log_x = lo > 0 and hi / lo > 1e3
+        if log_x:
             ax.set_xscale("log")
+        if pn["env_freq"] is not None and hi > lo:
+            ax.set_xlim(lo, hi)
+        elif log_x:
+            ax.set_xlim(lo / 1.5, hi * 1.5)
+        elif hi > lo:
+            ax.set_xlim(lo - 0.03 * (hi - lo), hi + 0.03 * (hi - lo))
         ax.set_yscale("log")
         ax.set_ylim(bottom=floor)
         ax.set_xlabel("frequency (Hz)")

@@ -209,4 +209,4 @@ def simulate(
             ticks.sort(kind="stable")
     if ticks.size == 0:
         raise SceneError("the scene produced no detected photon; raise the flux or exposure")
-    return Stream(ticks, q, n_exp * q)
+    return Stream(ticks, q, n_exp * q, exposure_source="scene")
