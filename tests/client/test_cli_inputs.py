@@ -68,6 +68,11 @@ def test_real_file_dc_is_photons_over_measured_exposure(real_dir, tmp_path, name
     merged = [ln for ln in p.stderr.splitlines() if "merging detector channels 0, 1" in ln]
     assert len(merged) == 1 and "--channel" in merged[0]
     assert "dc " in p.stdout and "TTResult_StopAfter" in p.stdout  # the report's header
+    warned = [ln for ln in p.stderr.splitlines() if "WARNING fluxprobe." in ln]
+    if name.startswith("microtime200"):  # set to 21 s, stopped after 10.559 s: one line
+        assert len(warned) == 1 and "set to 21 s" in warned[0] and "10.559 s" in warned[0]
+    else:
+        assert warned == []
     # one channel: its own photons over the same exposure, no merge notice
     p = run(
         "probe", real_dir / name, "--channel", "1", "--frequencies", _freqs(tmp_path, 1.0),

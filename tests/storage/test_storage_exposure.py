@@ -162,3 +162,27 @@ def test_rule_silence_after_the_records():
     assert (before.source, before.ticks) == ("last record", end)
     rounding = measured_exposure("f", stop_after_ms=1000, **{**kw, "last_photon_tick": end + 5})
     assert rounding.source == "TTResult_StopAfter" and rounding.ticks == end + 6  # covers it
+
+
+def test_legacy_pt2_exposure_against_ptufile(real_dir, tmp_path):
+    """A PT2 file (the real PT3 header switched to T2: StopAfter 120 s) of PicoHarp T2
+    records ending just before 120 s; ptufile reads the same records in a PTU header."""
+    pt3 = "picoharp300_single_emitter_trace1.pt3"
+    raw = (real_dir / pt3).read_bytes()
+    header = bytearray(raw[: len(raw) - 4 * read_ptu(real_dir / pt3).header["Records"]])
+    rng = np.random.default_rng(3)
+    times = np.sort(rng.integers(0, 3 * 10**13, 400))  # 4 ps ticks: up to 120 s
+    recs = _encode(0x00010203, times, rng.integers(0, 2, times.size))
+    header[348:352] = (2).to_bytes(4, "little")  # MeasurementMode
+    header[-8:-4] = len(recs).to_bytes(4, "little")  # Records (ImgHdrSize is 0)
+    pt2 = tmp_path / "synthetic.pt2"
+    pt2.write_bytes(bytes(header) + recs.astype("<u4").tobytes())
+    data = read_ptu(pt2)
+    assert data.mode == 2 and data.header["StopAfter"] == 120_000
+    assert data.exposure_source == "TTResult_StopAfter"
+    assert data.exposure_ticks * data.resolution == 120
+    wrapped = _as_ptu(
+        tmp_path / "pt2.ptu", recs, 0x00010203, stop_ms=120_000, res=4e-12, glob=4e-12
+    )
+    assert _ptufile_end(wrapped, data) == int(times[-1]) * data.resolution
+    assert data.record_end_ticks == int(times[-1]) + 1 == read_ptu(wrapped).record_end_ticks
