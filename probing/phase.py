@@ -34,6 +34,7 @@ __all__ = [
     "TWO64",
     "TWO128",
     "exact_resolution",
+    "parse_exact",
     "cycles_word",
     "cycles_words",
     "grid_words",
@@ -59,7 +60,8 @@ def exact_resolution(resolution_s: float | Fraction | str, *, name: str = "resol
     ----------
     resolution_s : float, Fraction or str
         A float is read as the shortest decimal that round-trips to it (``4e-12`` →
-        exactly 4/10^12 s); a Fraction or decimal string is exact.
+        exactly 4/10^12 s); a Fraction, or a decimal or fraction string (``"1/256e9"``,
+        :func:`parse_exact`), is exact.
     name : str
         What the value is, for error messages ("resolution", "sync frequency", …).
 
@@ -71,7 +73,7 @@ def exact_resolution(resolution_s: float | Fraction | str, *, name: str = "resol
     if isinstance(resolution_s, Fraction):
         q = resolution_s
     elif isinstance(resolution_s, str):
-        q = Fraction(resolution_s)
+        q = parse_exact(resolution_s, name=name)
     else:
         x = float(resolution_s)
         if not math.isfinite(x):
@@ -80,6 +82,27 @@ def exact_resolution(resolution_s: float | Fraction | str, *, name: str = "resol
     if q <= 0:
         raise InputError(f"{name} must be positive, got {float(q)!r}")
     return q
+
+
+def parse_exact(text: str, *, name: str = "value") -> Fraction:
+    """The exact number a decimal text writes: ``"4e-12"``, ``"0.000…0390625"``, or a
+    fraction of two decimals ``"1/256e9"``; every digit is kept (no float on the way).
+
+    Raises
+    ------
+    InputError
+        One line naming ``name``: not a number, or division by zero.
+    """
+    num, slash, den = str(text).strip().partition("/")
+    try:
+        return Fraction(num.strip()) / (Fraction(den.strip()) if slash else 1)
+    except ZeroDivisionError:
+        raise InputError(f"{name}: division by zero in {text!r}") from None
+    except ValueError:
+        raise InputError(
+            f"{name}: not a number: {text!r} (a decimal such as 4e-12, or a fraction "
+            "such as 1/256e9)"
+        ) from None
 
 
 def cycles_word(cycles_per_tick: Fraction) -> int:

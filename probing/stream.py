@@ -15,7 +15,7 @@ import numpy as np
 
 from fluxprobe.errors import StreamError
 
-from .phase import exact_resolution
+from .phase import exact_resolution, parse_exact
 
 __all__ = ["Stream", "validate_ticks"]
 
@@ -94,10 +94,7 @@ class Stream:
             exposure_source = exposure_source or "last record"
         else:
             if isinstance(exposure_s, (Fraction, str)):
-                try:
-                    w_exact = Fraction(exposure_s)
-                except (ValueError, ZeroDivisionError):
-                    raise StreamError(f"exposure {exposure_s!r} is not a number") from None
+                w_exact = parse_exact(exposure_s, name="exposure")
                 ok = w_exact > 0
             else:
                 e = float(exposure_s)

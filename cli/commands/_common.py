@@ -40,19 +40,14 @@ def exact_seconds(text: str):
     never a float: every digit given is kept.
     """
     import argparse
-    from fractions import Fraction
 
-    s = text.strip()
+    from fluxprobe.errors import InputError
+    from fluxprobe.probing.phase import parse_exact
+
     try:
-        num, _, den = s.partition("/")
-        x = Fraction(num.strip()) / (Fraction(den.strip()) if den else 1)
-    except ZeroDivisionError:
-        raise argparse.ArgumentTypeError(f"division by zero: {text!r}") from None
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"not a time in seconds: {text!r} (a decimal such as 4e-12, or a fraction "
-            "such as 1/256e9)"
-        ) from None
+        x = parse_exact(text, name="time in seconds")
+    except InputError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
     if x <= 0:
         raise argparse.ArgumentTypeError(f"must be positive: {text!r}")
     return x

@@ -188,9 +188,9 @@ def test_bad_time_inputs_each_get_one_line(tmp_path):
     base = ("probe", tmp_path / "t.npy", "--band", "1:10", "-o", tmp_path / "r.json")
     for value, match in [
         ("1/0", "division by zero"),
-        ("abc", "not a time in seconds"),
-        ("1/abc", "not a time in seconds"),
-        ("inf", "not a time in seconds"),
+        ("abc", "not a number"),
+        ("1/abc", "not a number"),
+        ("inf", "not a number"),
         ("-4e-12", "must be positive"),
         ("0", "must be positive"),
         ("0/5", "must be positive"),

@@ -67,3 +67,30 @@ def test_derived_streams_keep_exact_exposure_and_source():
     assert one.channels_present() == [1] and s.channels_present() == [0, 1]
     assert s.thin(0.5, seed=1).exposure == Fraction(1, 3)
     assert s.window(0.1).exposure_source == "window"
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    a=st.integers(1, 10**30),
+    e=st.integers(-60, 20),
+    b=st.integers(1, 10**20),
+    digits=st.integers(0, 40),
+)
+def test_parse_exact_keeps_every_digit(a, e, b, digits):
+    from fluxprobe.probing.phase import exact_resolution, parse_exact
+
+    want = Fraction(a) * Fraction(10) ** e / b
+    assert parse_exact(f"{a}e{e}/{b}") == want
+    assert exact_resolution(f" {a}e{e} / {b} ") == want
+    dec = f"0.{'0' * digits}{a}"  # a long decimal, exact
+    assert parse_exact(dec) == Fraction(a, 10 ** (digits + len(str(a))))
+
+
+def test_parse_exact_errors_are_one_line():
+    from fluxprobe.errors import InputError
+    from fluxprobe.probing.phase import parse_exact
+
+    for text, match in [("1/0", "division by zero"), ("abc", "not a number"), ("1/", "not a")]:
+        with pytest.raises(InputError, match=match) as exc:
+            parse_exact(text, name="resolution")
+        assert "\n" not in str(exc.value) and str(exc.value).startswith("resolution")
