@@ -233,7 +233,12 @@ class _Api:
         priority: int = 0,
         kind: str = "probe",
         fmax_hz: float | None = None,
+        exhaustive: bool = False,
+        eps: float | None = None,
+        engine: str | None = None,
+        allow_aliasing: bool = False,
     ):
+        extra = {k: v for k, v in (("eps", eps), ("engine", engine)) if v is not None}
         body = S.JobCreate(
             kind=kind,
             dataset_id=dataset_id,
@@ -245,6 +250,9 @@ class _Api:
             channel=channel,
             priority=priority,
             fmax_hz=fmax_hz,
+            exhaustive=exhaustive,
+            allow_aliasing=allow_aliasing,
+            **extra,
         )
         return self._call("POST", "/jobs", S.JobPublic, json=body.model_dump(exclude_none=True))
 

@@ -249,9 +249,26 @@ class JobCreate(_Request):
         description="no bands: a scene-adaptive plan "
         "up to this frequency (coarse pass, refinement, combs)",
     )
+    exhaustive: bool = Field(
+        False, description="with fmax_hz: scan every frequency 0..fmax_hz instead of adapting"
+    )
     alpha: float | None = Field(None, gt=0, lt=1, description="CFAR false-alarm probability")
-    dead_time_s: float | None = Field(None, gt=0, description="compensate this dead time")
-    pixels: list[int] | None = Field(None, description="scan pixels (default: all done)")
+    dead_time_s: float | None = Field(
+        None,
+        gt=0,
+        description="compensate this non-paralyzable dead time (s) in the scan and the fit "
+        "(bands, exhaustive fmax_hz or frequencies_hz)",
+    )
+    eps: float = Field(1e-9, gt=0, lt=1, description="NUFFT tolerance")
+    engine: Literal["auto", "direct", "nufft", "opencl"] = Field(
+        "auto", description="probing engine (auto: by problem size and devices)"
+    )
+    allow_aliasing: bool = Field(False, description="permit frequencies above 1/(2Q)")
+    pixels: list[int] | None = Field(
+        None,
+        description="scan pixels (default: all done); each pixel gets its own plan "
+        "(with fmax_hz: its own adaptive plan)",
+    )
     channel: int | None = Field(None, ge=0, le=254)
     priority: int = Field(0, ge=-10, le=10, description="higher runs first within a user")
 

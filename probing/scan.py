@@ -169,6 +169,12 @@ def estimate_plan(bands: list[Band], settings: NufftSettings, workers: int) -> d
     return {"seconds": secs, "bytes": mem}
 
 
+#: progress share of a band's fit, in units of its frequencies: fitting takes 55–95 % of
+#: a run on real files (so about as long as the scan or longer), dead-time solve a quarter
+FIT_SHARE = 1.0
+DEAD_TIME_SHARE = 0.25
+
+
 def fluxrec(
     stream: Stream,
     specs: list[BandSpec],
@@ -204,7 +210,9 @@ def fluxrec(
         band's components are re-solved for the incident flux (:mod:`probing.deadtime`,
         Eq. 83–85); the result says how well conditioned that was.
     progress : callable(done, total), optional
-        Frequencies scanned so far, out of the plan's total.
+        Progress of the whole run: frequencies scanned, plus :data:`FIT_SHARE` of a band's
+        frequencies when its fit is done and :data:`DEAD_TIME_SHARE` of the plan's for the
+        dead-time solve; monotone, and the last call has ``done == total``.
     should_stop : callable() -> bool, optional
         Cancellation hook, polled between sub-bands.
     """
@@ -232,13 +240,18 @@ def fluxrec(
             f"{int(max_frequencies):,} (estimated {est['seconds']:.3g} s and "
             f"{est['bytes'] / 1e6:.0f} MB on this machine)"
         )
+    # progress units: every frequency scanned, plus a share of them for its band's fit
+    # (and for the dead-time solve), so the bar covers the whole run
+    fit_units = [math.ceil(FIT_SHARE * b.count) for b in bands]
+    dead_units = math.ceil(DEAD_TIME_SHARE * total) if dead_time_s else 0
+    units = total + sum(fit_units) + dead_units
     done = 0
 
     def tick(n: int) -> None:
         nonlocal done
         done += n
         if progress is not None:
-            progress(done, total)
+            progress(min(done, units), units)
 
     own_executor = executor is None
     if own_executor:
@@ -253,6 +266,7 @@ def fluxrec(
             sc = scan_band(band, bs, executor=executor, progress=tick, should_stop=should_stop)
             engines.append({"band": i, **bs.describe(), "reason": why})
             _collect(i, band, sc, scans, found, stats)
+            tick(fit_units[i])
     finally:
         if own_executor:
             executor.close()
@@ -261,6 +275,7 @@ def fluxrec(
     dc = None
     if dead_time_s:
         comps, dc, dead = _compensate(stream, bands, comps, float(dead_time_s))
+    tick(units - done)
     return ScanResult(
         stream=stream,
         bands=bands,

@@ -25,11 +25,9 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
-import math
 from pathlib import Path
 
 from fluxprobe.errors import (
-    AliasingError,
     Cancelled,
     Conflict,
     InputError,
@@ -43,7 +41,7 @@ from .datasets import Datasets
 from .db import Database, loads, new_id, utc_now
 from .settings import Settings
 
-__all__ = ["JobQueue", "JobRunner", "fair_order", "estimate"]
+__all__ = ["JobQueue", "JobRunner", "fair_order", "estimate", "job_request"]
 
 log = logging.getLogger(__name__)
 
@@ -71,6 +69,27 @@ def fair_order(queued: list[dict], last_served: dict[str, int]) -> list[dict]:
     return order
 
 
+def job_request(settings: Settings, body: dict):
+    """The :class:`~fluxprobe.probing.pipeline.ProbeRequest` of a job body (validated in
+    the one place the CLI's requests are, with the API's parameter names); the daemon's
+    ``max_frequencies`` caps a plan per stream."""
+    from fluxprobe.probing.pipeline import ProbeRequest
+
+    return ProbeRequest.build(
+        names="api",
+        bands=body.get("bands") or None,
+        fmax_hz=body.get("fmax_hz"),
+        exhaustive=bool(body.get("exhaustive")),
+        frequencies_hz=body.get("frequencies_hz") or None,
+        alpha=body.get("alpha"),
+        dead_time_s=body.get("dead_time_s"),
+        eps=body.get("eps"),
+        engine=body.get("engine"),
+        max_frequencies=settings.max_frequencies,
+        allow_aliasing=bool(body.get("allow_aliasing")),
+    )
+
+
 def estimate(settings: Settings, ds: dict, body: dict) -> dict:
     """Frequencies, pixels, photons and a runtime estimate of a probe job.
 
@@ -82,49 +101,13 @@ def estimate(settings: Settings, ds: dict, body: dict) -> dict:
         The job would exceed ``max_frequencies`` or ``max_runtime_s`` (422, with the
         estimate).
     """
-    from fluxprobe.probing.plan import DEFAULT_STEP_FACTOR, parse_band
-
+    request = job_request(settings, body)
     q, w = ds.get("resolution_s"), ds.get("exposure_s")
     if not q or not w:
         raise InputError(f"dataset {ds['id']} has no data yet")
-    bands, freqs, fmax = body.get("bands"), body.get("frequencies_hz"), body.get("fmax_hz")
-    if sum(map(bool, (bands, freqs, fmax))) != 1:
-        raise InputError("give either bands (e.g. '3e6:10e9@0.1'), frequencies_hz or fmax_hz")
-    nyq = 1 / (2 * q)
-    if fmax:
-        if fmax > nyq:
-            raise AliasingError(
-                f"fmax_hz {fmax:.6g} Hz exceeds the Nyquist limit 1/(2Q) = "
-                f"{nyq:.6g} Hz (Proposition 2)"
-            )
-        if body.get("dead_time_s"):
-            raise InputError(
-                "dead_time_s needs explicit bands (an adaptive plan's stages are not compensated)"
-            )
-        # adaptive plan (probing.adaptive): coarse pass ≤ 2e8, low band ≤ 5e7 (≤ 2 % of
-        # the axis), refinement and combs ~1e7 — never more than the exhaustive count
-        exhaustive = fmax * w / float(DEFAULT_STEP_FACTOR)
-        per = int(min(exhaustive, 2e8 + min(5e7, 0.02 * exhaustive) + 1e7))
-        bands = ["adaptive"] * 8  # ~8 passes over the photons (coarse, low, fine, combs)
-    elif freqs:
-        bad = [f for f in freqs if not (math.isfinite(f) and 0 < f <= nyq)]
-        if bad:
-            raise AliasingError(f"frequency {bad[0]!r} Hz is not in (0, 1/(2Q) = {nyq:.6g} Hz]")
-        per = len(freqs)
-    else:
-        per = 0
-        for text in bands:
-            spec = parse_band(text)
-            win = min(spec.window_s or w, w)
-            if not 0 <= spec.fmin_hz <= spec.fmax_hz:
-                raise InputError(f"band {text!r}: need 0 <= FMIN <= FMAX")
-            if spec.fmax_hz > nyq:
-                raise AliasingError(
-                    f"band {text!r}: FMAX {spec.fmax_hz:.6g} Hz exceeds the "
-                    f"Nyquist limit 1/(2Q) = {nyq:.6g} Hz (Proposition 2)"
-                )
-            step = spec.step_hz or float(DEFAULT_STEP_FACTOR) / win
-            per += int((spec.fmax_hz - spec.fmin_hz) // step) + 1
+    per = request.check(q, w)
+    # passes over the photons: one per band; an adaptive plan ~8 (coarse, low, fine, combs)
+    passes = 8 if request.mode == "adaptive" else max(1, len(request.bands))
     if ds["kind"] == "scan":
         pixels = body.get("pixels")
         done = ds.get("pixels_done") or 0
@@ -141,10 +124,12 @@ def estimate(settings: Settings, ds: dict, body: dict) -> dict:
         n_pix = 1
     photons = int(ds.get("n_records") or 0)
     n = per * n_pix
-    if freqs:
+    if request.mode == "frequencies":
         runtime = photons * per / settings.estimate_rate_photon_freq_per_s
     else:
-        runtime = n / settings.estimate_rate_freq_per_s + photons * len(bands) / 1e7
+        runtime = n / settings.estimate_rate_freq_per_s + photons * passes / 1e7
+        if request.dead_time_s:
+            runtime *= 1.25  # the dead-time solve (probing.scan.DEAD_TIME_SHARE)
     est = {
         "n_frequencies": int(n),
         "n_pixels": int(n_pix),
@@ -424,20 +409,12 @@ class JobRunner:
         try:
             ds = self.queue.datasets.row(r["dataset_id"])
             body = loads(r["params_json"])
-            est = loads(r["estimate_json"]) or {}
-            per = max(1, est.get("n_frequencies", 1) // max(1, est.get("n_pixels", 1)))
             spec = {
                 "kind": ds["kind"],
                 "path": ds["path"],
-                "bands": body.get("bands"),
-                "frequencies_hz": body.get("frequencies_hz"),
-                "alpha": body.get("alpha"),
-                "fmax_hz": body.get("fmax_hz"),
-                "dead_time_s": body.get("dead_time_s"),
+                "request": job_request(self.settings, body).to_dict(),
                 "pixels": body.get("pixels"),
                 "channel": body.get("channel"),
-                "n_per_pixel": per,
-                "max_frequencies": self.settings.max_frequencies,
                 "result_dir": str(self.queue.results_dir),
                 "cancel_file": str(self._signal_file(job_id, "cancel")),
                 "progress_file": str(self._signal_file(job_id, "progress")),

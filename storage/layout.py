@@ -87,7 +87,12 @@ A flux reconstruction ``dc + Σ amplitude·cos(2π·frequency·t + phase)`` per 
 ``components/phase``      float64[n_components]  rad
 ``components/<key>``      extra per-component numeric fields
 ``pixels/<key>``          extra per-pixel numeric fields, [n_pixels]
-``bands/<key>``           per-pixel per-band numeric fields, [n_pixels, n_bands, ...]
+``bands/<key>``           per-pixel per-band numeric fields, [n_pixels, n_bands, ...];
+                          when pixels have different numbers of bands (a plan per
+                          pixel), ``n_bands`` is null and the fields are flat
+                          [n_bands_total, ...]:
+``band_offsets``          int64[n_pixels + 1]    (ragged stores only) pixel ``i`` owns
+                                                 bands ``band_offsets[i]:band_offsets[i+1]``
 
 Numeric columns are bool or int64 when every value is, float64 otherwise (a missing value
 or ``None`` is stored as NaN and read back as ``None``).  Non-numeric values are kept as

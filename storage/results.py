@@ -108,10 +108,12 @@ def _decode(v, kind: str):
     return None if math.isnan(x) else x
 
 
-def _validate(per_pixel: Sequence[Mapping]) -> int:
+def _validate(per_pixel: Sequence[Mapping]) -> int | None:
+    """Check every pixel's result; the number of bands per pixel, or None when pixels have
+    different numbers of bands (a plan per pixel, e.g. adaptive)."""
     if isinstance(per_pixel, Mapping) or not isinstance(per_pixel, Sequence):
         raise InputError("per_pixel_results must be a list of per-pixel dicts")
-    n_bands = None
+    counts = set()
     for i, r in enumerate(per_pixel):
         if not isinstance(r, Mapping):
             raise InputError(f"result of pixel {i} is {type(r).__name__}, expected a dict")
@@ -132,11 +134,10 @@ def _validate(per_pixel: Sequence[Mapping]) -> int:
         bands = r.get("bands", [])
         if not isinstance(bands, Sequence) or not all(isinstance(b, Mapping) for b in bands):
             raise InputError(f"result of pixel {i}: 'bands' must be a list of dicts")
-        if n_bands is None:
-            n_bands = len(bands)
-        elif len(bands) != n_bands:
-            raise InputError(f"result of pixel {i} has {len(bands)} bands, pixel 0 has {n_bands}")
-    return n_bands or 0
+        counts.add(len(bands))
+    if len(counts) > 1:
+        return None
+    return counts.pop() if counts else 0
 
 
 def _keys(dicts) -> list[str]:
@@ -169,8 +170,9 @@ def write_results(
     per_pixel_results : list of dict
         One dict per pixel in scan order: ``"dc"`` (photons/s), ``"components"`` (list of
         dicts with ``"frequency"`` Hz, ``"amplitude"`` photons/s, ``"phase"`` rad and
-        optional further fields), ``"bands"`` (list of dicts, the same number for every
-        pixel) and optional further per-pixel fields.
+        optional further fields), ``"bands"`` (list of dicts; pixels may have different
+        numbers of bands, e.g. one adaptive plan per pixel: the store is then "ragged",
+        with ``band_offsets``) and optional further per-pixel fields.
     provenance : mapping
         How the results were made: ``engine``, ``parameters``, ``input`` (the input store or
         file), ...; ``software_version`` and ``created_utc`` are added when absent.
@@ -245,10 +247,16 @@ def write_results(
                 put(pg, key, col)
         bg = group.create_group("bands")
         bands = [b for r in per_pixel_results for b in r.get("bands", [])]
+        if n_bands is None:  # ragged: pixel i owns bands band_offsets[i]:band_offsets[i+1]
+            b_off = np.zeros(n + 1, np.int64)
+            b_off[1:] = np.cumsum([len(r.get("bands", [])) for r in per_pixel_results])
+            put(group, "band_offsets", b_off)
         for key in _keys(bands):
             col, js = _column([b.get(key, _MISSING) for b in bands], f"band field {key}")
             if col is None:
                 json_fields[f"bands/{key}"] = js
+            elif n_bands is None:
+                put(bg, key, col)
             else:
                 put(bg, key, col.reshape((n, n_bands) + col.shape[1:]))
         group.attrs.update(
@@ -297,10 +305,14 @@ class Results:
         ``"frequency"`` (Hz), ``"amplitude"`` (photons/s), ``"phase"`` (rad) and any
         further per-component columns, each [n_components].
     pixel_fields, band_fields : dict of str to ndarray
-        Further per-pixel columns [n_pixels] and per-band columns [n_pixels, n_bands, ...].
+        Further per-pixel columns [n_pixels] and per-band columns [n_pixels, n_bands, ...]
+        (ragged stores: [n_bands_total, ...], pixel ``i`` owning rows
+        ``band_offsets[i]:band_offsets[i+1]``).
     provenance : dict
     attrs : dict
         All root attributes.
+    band_offsets : int64[n_pixels + 1] or None
+        Only when pixels have different numbers of bands (``n_bands`` is then None).
     """
 
     path: Path
@@ -317,9 +329,20 @@ class Results:
     def n_pixels(self) -> int:
         return int(self.dc.size)
 
+    band_offsets: np.ndarray | None = None
+
     @property
-    def n_bands(self) -> int:
-        return int(self.attrs.get("n_bands", 0))
+    def n_bands(self) -> int | None:
+        """Bands per pixel; None when pixels have different numbers (``band_offsets``)."""
+        v = self.attrs.get("n_bands", 0)
+        return None if v is None else int(v)
+
+    def _band_range(self, i: int) -> tuple[int, int, bool]:
+        """Rows ``a:b`` of pixel i's bands and whether the band columns are flat."""
+        if self.band_offsets is not None:
+            return int(self.band_offsets[i]), int(self.band_offsets[i + 1]), True
+        nb = self.n_bands or 0
+        return i * nb, (i + 1) * nb, False
 
     def __len__(self) -> int:
         return self.n_pixels
@@ -338,11 +361,15 @@ class Results:
                     c[k.split("/", 1)[1]] = js[j]
             comps.append(c)
         bands = []
-        for m in range(self.n_bands):
-            d = {k: _decode(v[i, m], v.dtype.kind) for k, v in self.band_fields.items()}
+        b0, b1, flat = self._band_range(i)
+        for m, row in enumerate(range(b0, b1)):
+            d = {
+                k: _decode(v[row] if flat else v[i, m], v.dtype.kind)
+                for k, v in self.band_fields.items()
+            }
             for k, js in self.json_fields.items():
                 if k.startswith("bands/"):
-                    d[k.split("/", 1)[1]] = js[i * self.n_bands + m]
+                    d[k.split("/", 1)[1]] = js[row]
             bands.append(d)
         out = {"dc": float(self.dc[i]), "components": comps, "bands": bands}
         for k, v in self.pixel_fields.items():
@@ -396,6 +423,14 @@ def read_results(path: str | Path) -> Results:
     for key in _REQUIRED_COMPONENT:
         if key not in comps:
             raise StorageError(f"store {path}: array 'components/{key}' is missing")
+    band_offsets = None
+    if attrs.get("n_bands", 0) is None:
+        band_offsets = load("band_offsets")
+        if band_offsets.size != n + 1:
+            raise StorageError(
+                f"store {path}: 'band_offsets' has {band_offsets.size} entries for {n} "
+                "pixels; the store is damaged"
+            )
     json_fields = attrs.get("json_fields") or {}
     try:
         json.dumps(json_fields)
@@ -411,4 +446,5 @@ def read_results(path: str | Path) -> Results:
         provenance=dict(attrs.get("provenance") or {}),
         attrs=attrs,
         json_fields=json_fields,
+        band_offsets=band_offsets,
     )

@@ -49,8 +49,8 @@ def register(sub) -> None:
     )
     p.add_argument(
         "--frequencies",
-        metavar="FILE",
-        help="text file of frequencies (Hz), one per line: probe exactly those",
+        metavar="FILE|F,F,...",
+        help="text file of frequencies (Hz), one per line, or a comma list: probe exactly those",
     )
     p.add_argument(
         "--alpha",
@@ -101,104 +101,88 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def read_frequencies(path: str):
-    import numpy as np
+def read_frequencies(text: str):
+    """``--frequencies``: a text file of frequencies (Hz) or a comma list (see
+    :func:`._common.read_frequencies`)."""
+    from ._common import read_frequencies as read
 
-    from fluxprobe.errors import InputError
-
-    try:
-        text = open(path).read()
-    except OSError as exc:
-        raise InputError(f"cannot read frequencies file {path!r}: {exc.strerror}") from None
-    vals = []
-    for i, line in enumerate(text.splitlines(), 1):
-        s = line.split("#", 1)[0].strip()
-        if not s:
-            continue
-        try:
-            vals.append(float(s))
-        except ValueError:
-            raise InputError(f"{path}:{i}: not a frequency: {s!r}") from None
-    if not vals:
-        raise InputError(f"{path}: no frequencies")
-    return np.array(vals)
+    return read(text)
 
 
 def run(args) -> int:
-    from fluxprobe.errors import InputError
-    from fluxprobe.probing.nufft import NufftSettings
-    from fluxprobe.probing.plan import parse_band
-    from fluxprobe.probing.scan import fluxrec, oracle_result
+    from pathlib import Path
+
+    from fluxprobe.probing.pipeline import ProbeRequest, run_probe
 
     from ._common import Progress, load_stream, write_json
 
-    if not args.band and not args.frequencies and not args.fmax:
-        raise InputError(
-            "give at least one --band FMIN:FMAX[:STEP][@WINDOW], --fmax HZ or --frequencies"
-        )
-    if sum(map(bool, (args.band, args.frequencies, args.fmax))) > 1:
-        raise InputError("--band, --fmax and --frequencies are exclusive")
-    specs = [parse_band(b) for b in args.band]
-    if args.fmax and args.exhaustive:
-        specs = [parse_band(f"0:{args.fmax!r}")]
-    stream = load_stream(
-        args.stream,
-        resolution_s=args.resolution,
-        exposure_s=args.exposure,
-        channel=args.channel,
-        pixel=args.pixel,
+    request = ProbeRequest.build(
+        names="cli",
+        bands=args.band or None,
+        fmax_hz=args.fmax,
+        exhaustive=args.exhaustive,
+        frequencies_hz=read_frequencies(args.frequencies) if args.frequencies else None,
+        alpha=args.alpha,
+        dead_time_s=args.dead_time,
+        eps=args.eps,
+        engine=args.engine,
+        max_frequencies=args.max_frequencies,
+        allow_aliasing=args.allow_aliasing,
     )
-    if args.frequencies:
-        result = oracle_result(
-            stream,
-            read_frequencies(args.frequencies),
-            allow_aliasing=args.allow_aliasing,
-            dead_time_s=args.dead_time,
+    # a store as it is: the function the daemon's jobs call (every pixel of a scan unless
+    # --pixel); files, or a store with a tick/exposure override: one stream
+    as_dataset = Path(args.stream).is_dir() and args.resolution is None and args.exposure is None
+    stream = None
+    if not as_dataset:
+        stream = load_stream(
+            args.stream,
+            resolution_s=args.resolution,
+            exposure_s=args.exposure,
+            channel=args.channel,
+            pixel=args.pixel,
         )
-    else:
+    executor = None
+    if request.mode != "frequencies":
         from fluxprobe.probing.parallel import make_executor
 
         executor = make_executor(args.scheduler, workers=args.workers)
-        bar = Progress("probe", enabled=False if args.quiet else None)
-        try:
-            if args.fmax and not args.exhaustive:
-                from fluxprobe.probing.adaptive import adaptive_fluxrec
+    whole_scan = False
+    if as_dataset and args.pixel is None:
+        from fluxprobe.storage import store_kind
 
-                if args.dead_time:
-                    raise InputError("--dead-time needs explicit --band or --fmax --exhaustive")
-                res = adaptive_fluxrec(
-                    stream,
-                    args.fmax,
-                    alpha=args.alpha,
-                    settings=NufftSettings(eps=args.eps),
-                    executor=executor,
-                    allow_aliasing=args.allow_aliasing,
-                    progress=bar,
-                )
-            else:
-                res = fluxrec(
-                    stream,
-                    specs,
-                    alpha=args.alpha,
-                    settings=NufftSettings(eps=args.eps),
-                    engine=args.engine,
-                    executor=executor,
-                    allow_aliasing=args.allow_aliasing,
-                    max_frequencies=int(args.max_frequencies) if args.max_frequencies else None,
-                    progress=bar,
-                    dead_time_s=args.dead_time,
-                )
-        finally:
-            bar.close()
+        whole_scan = store_kind(args.stream) == "fluxprobe-scan"
+    # a whole scan counts progress in pixels (no frequency rate to show)
+    bar = Progress(
+        "probe", enabled=False if args.quiet else None, unit=None if whole_scan else "freq"
+    )
+    try:
+        if as_dataset:
+            from fluxprobe.storage.pipeline import probe_dataset
+
+            res = probe_dataset(
+                args.stream,
+                request,
+                pixels=None if args.pixel is None else [args.pixel],
+                channel=args.channel,
+                executor=executor,
+                progress=bar,
+            )
+            result = res.answer if whole_scan else res.results[0]
+        else:
+            result = run_probe(stream, request, executor=executor, progress=bar)
+    finally:
+        bar.close()
+        if executor is not None:
             executor.close()
-        result = res.to_dict()
-        if "adaptive" in res.engine:
-            result["adaptive"] = res.engine["adaptive"]
     result["input"] = str(args.stream)
     write_json(args.output, result)
     if not args.quiet:
-        print(
-            f"{len(result['components'])} components, dc {result['dc']:.6g} photons/s, "
-            f"{result['runtime_seconds']:.2f} s -> {args.output}"
-        )
+        if "results" in result:
+            n = sum(len(r["components"]) for r in result["results"])
+            print(f"{len(result['results'])} pixels, {n} components -> {args.output}")
+        else:
+            print(
+                f"{len(result['components'])} components, dc {result['dc']:.6g} photons/s, "
+                f"{result.get('runtime_seconds', 0.0):.2f} s -> {args.output}"
+            )
     return 0

@@ -8,6 +8,7 @@ queue and the live feed have top-level commands::
     fluxprobe remote scan --nx 8 --ny 8 --dwell 0.05
     fluxprobe datasets [list|show ID|fetch ID -o F|delete ID]
     fluxprobe jobs submit DATASET --band 1000:1400 --wait -o RESULT.json
+    fluxprobe jobs submit DATASET --fmax 1e5 | --frequencies F,F,... | --frequencies FILE
     fluxprobe jobs [show|wait|cancel|result] JOB ; fluxprobe jobs history
     fluxprobe queue [--pause | --resume]
     fluxprobe watch [--topics rate,scan,job] [--seconds S] [--count N]
@@ -114,7 +115,12 @@ def register(sub) -> None:
     j.add_argument("action", choices=("submit", "show", "wait", "cancel", "result", "history"))
     j.add_argument("target", nargs="?", help="DATASET for submit, else JOB")
     j.add_argument("--band", action="append", default=None, metavar="FMIN:FMAX[:STEP][@W]")
-    j.add_argument("--frequencies", default=None, metavar="F,F,...", help="oracle probing")
+    j.add_argument(
+        "--frequencies",
+        default=None,
+        metavar="FILE|F,F,...",
+        help="oracle probing: a text file of frequencies (Hz, one per line) or a comma list",
+    )
     j.add_argument(
         "--fmax",
         type=positive_float,
@@ -122,9 +128,17 @@ def register(sub) -> None:
         metavar="HZ",
         help="no bands: a scene-adaptive plan up to HZ",
     )
+    j.add_argument(
+        "--exhaustive", action="store_true", help="with --fmax: scan every frequency up to it"
+    )
     j.add_argument("--alpha", type=float, default=None)
     j.add_argument("--dead-time", type=positive_float, default=None, metavar="SECONDS")
-    j.add_argument("--pixels", default=None, metavar="I,I,...")
+    j.add_argument("--eps", type=positive_float, default=None, help="NUFFT tolerance")
+    j.add_argument("--engine", choices=["auto", "direct", "nufft", "opencl"], default=None)
+    j.add_argument("--channel", type=int, default=None, help="detector channel")
+    j.add_argument(
+        "--pixels", default=None, metavar="I,I,...", help="scan pixels (default: every one)"
+    )
     j.add_argument("--priority", type=int, default=0)
     j.add_argument("--wait", action="store_true", help="submit: wait for the result")
     j.add_argument("--output", "-o", default=None, metavar="RESULT.json")
@@ -243,6 +257,15 @@ def _write_result(job, path: str | None) -> None:
         print(json.dumps(job.result, indent=1))
 
 
+def _ints(text: str, what: str) -> list[int]:
+    from fluxprobe.errors import InputError
+
+    try:
+        return [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise InputError(f"{what} must be whole numbers 'I,I,...', got {text!r}") from None
+
+
 def run_jobs(args) -> int:
     with _client(args) as c:
         if args.action == "history":
@@ -254,8 +277,10 @@ def run_jobs(args) -> int:
             return 0
         target = _need(args.target, "a dataset id" if args.action == "submit" else "a job id")
         if args.action == "submit":
-            freqs = [float(f) for f in args.frequencies.split(",")] if args.frequencies else None
-            pix = [int(i) for i in args.pixels.split(",")] if args.pixels else None
+            from ._common import read_frequencies
+
+            freqs = read_frequencies(args.frequencies).tolist() if args.frequencies else None
+            pix = _ints(args.pixels, "--pixels") if args.pixels else None
             job = c.submit_job(
                 target,
                 bands=args.band,
@@ -263,8 +288,12 @@ def run_jobs(args) -> int:
                 alpha=args.alpha,
                 dead_time_s=args.dead_time,
                 pixels=pix,
+                channel=args.channel,
                 priority=args.priority,
                 fmax_hz=args.fmax,
+                exhaustive=args.exhaustive,
+                eps=args.eps,
+                engine=args.engine,
             )
             if not args.wait:
                 print(job.id)

@@ -78,7 +78,7 @@ def test_results_refuse_bad_input(tmp_path):
     with pytest.raises(InputError, match="'frequency' must be"):
         write_results(p, [{"dc": 1.0, "components": [{"amplitude": 1.0, "phase": 0}]}], {})
     with pytest.raises(InputError, match="bands"):
-        write_results(p, [{"dc": 1.0, "bands": [{}]}, {"dc": 1.0, "bands": []}], {})
+        write_results(p, [{"dc": 1.0, "bands": [7]}], {})
     with pytest.raises(InputError, match="provenance"):
         write_results(p, [{"dc": 1.0}], "nufft")
     assert not p.exists() and not list(tmp_path.iterdir())  # nothing half-written
@@ -88,6 +88,30 @@ def test_results_refuse_bad_input(tmp_path):
     write_results(p, [{"dc": 2.0}], {}, overwrite=True)
     assert read_results(p).to_list() == [{"dc": 2.0, "components": [], "bands": []}]
     assert [q.name for q in tmp_path.iterdir()] == ["r.zarr"]
+
+
+def test_pixels_with_different_band_counts_round_trip(tmp_path):
+    """One plan per pixel (adaptive): 2, 0 and 3 bands; the store is ragged."""
+    px = [
+        {"dc": 1.0, "components": [], "bands": [{"fmin": 0.0, "name": "a"}, {"fmin": 5.0}]},
+        {"dc": 2.0, "components": [], "bands": []},
+        {
+            "dc": 3.0,
+            "components": [{"frequency": 9.0, "amplitude": 1.0, "phase": 0.5, "band": 2}],
+            "bands": [{"fmin": 1.0}, {"fmin": 2.0, "name": "c"}, {"fmin": 3.0}],
+        },
+    ]
+    p = tmp_path / "r.zarr"
+    write_results(p, px, {}, nx=3, ny=1)
+    res = read_results(p)
+    assert res.n_bands is None
+    expect = [
+        {**r, "bands": [{"fmin": b["fmin"], "name": b.get("name")} for b in r["bands"]]} for r in px
+    ]
+    assert res.to_list() == expect
+    g = zarr.open_group(str(p), mode="r")
+    np.testing.assert_array_equal(g["band_offsets"][:], [0, 2, 2, 5])
+    np.testing.assert_array_equal(g["bands/fmin"][:], [0.0, 5.0, 1.0, 2.0, 3.0])
 
 
 def test_results_missing_array(tmp_path):

@@ -1,0 +1,190 @@
+"""A probe request on a dataset: an acquisition store, a PicoQuant file or a scan store.
+
+:func:`probe_dataset` is what ``fluxprobe probe STORE`` and every probe job of the daemon
+call (:func:`fluxprobe.server.tasks.run_probe_job`): it opens the input, runs
+:func:`fluxprobe.probing.pipeline.run_probe` on its stream — or on each chosen pixel of a
+scan — and returns the answer in RESULT.json form.  :func:`write_probe_results` keeps that
+answer as a results store.
+
+Scans.  Each pixel is its own stream and gets **its own plan**: explicit bands resolve to
+the same grids on every pixel (same dwell), while ``fmax_hz`` (adaptive) plans each pixel
+from what that pixel holds, so pixels may have different bands (the results store is then
+ragged, :mod:`storage.results`).  A pixel without photons has ``dc = 0``, no components
+and no bands (``n_timestamps: 0``, a ``note`` says why).
+
+The answer of a scan is ``{"nx", "ny", "pattern", "pixels": [index...], "results":
+[RESULT...]}``; of anything else, the RESULT.json dict itself.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from fluxprobe.errors import Cancelled, InputError
+from fluxprobe.probing.pipeline import ProbeRequest, run_probe
+
+from .inputs import PICOQUANT_SUFFIXES, open_input, store_kind
+from .layout import SCAN
+from .results import write_results
+from .scan import ScanReader
+
+__all__ = ["DatasetResult", "probe_dataset", "write_probe_results"]
+
+#: progress units per pixel of a scan (a pixel's own progress is scaled to these)
+PIXEL_UNITS = 1000
+
+
+@dataclass
+class DatasetResult:
+    """The outcome of :func:`probe_dataset`.
+
+    Attributes
+    ----------
+    answer : dict
+        RESULT.json form: one result, or for a scan ``{nx, ny, pattern, pixels, results}``.
+    results : list of dict
+        One RESULT.json dict per stream probed (one, or one per chosen pixel).
+    geometry : dict or None
+        ``{"nx", "ny", "pattern"}`` of a scan.
+    pixels : list of int or None
+        The scan-order indices probed.
+    """
+
+    answer: dict
+    results: list[dict]
+    geometry: dict | None = None
+    pixels: list[int] | None = None
+
+    @property
+    def is_scan(self) -> bool:
+        return self.geometry is not None
+
+
+def _is_scan(path: Path) -> bool:
+    if path.suffix.lower() in PICOQUANT_SUFFIXES and not path.is_dir():
+        return False
+    return path.is_dir() and store_kind(path) == SCAN
+
+
+def _empty_pixel(scan: ScanReader, index: int) -> dict:
+    return {
+        "exposure": float(scan.dwell_ticks * scan.resolution),
+        "resolution": float(scan.resolution),
+        "n_timestamps": 0,
+        "dc": 0.0,
+        "components": [],
+        "bands": [],
+        "runtime_seconds": 0.0,
+        "method": "none",
+        "dead_time": {"applied": False},
+        "note": f"pixel {index} holds no photons",
+    }
+
+
+def probe_dataset(
+    path: str | Path,
+    request: ProbeRequest,
+    *,
+    pixels: Sequence[int] | None = None,
+    channel: int | None = None,
+    executor=None,
+    progress: Callable[[int, int], None] | None = None,
+    should_stop: Callable[[], bool] | None = None,
+) -> DatasetResult:
+    """Run ``request`` on the stream(s) of a dataset.
+
+    Parameters
+    ----------
+    path : str or Path
+        An acquisition store, a ``.ptu``/``.pt2``/``.pt3`` file or a scan store.
+    request : ProbeRequest
+    pixels : list of int, optional
+        Scan pixels (scan order) to probe; default every acquired pixel.  Refused for
+        anything but a scan.
+    channel : int, optional
+        Detector channel (acquisitions and files); refused for scans (one channel).
+    executor, should_stop
+        As for :func:`~fluxprobe.probing.pipeline.run_probe`.
+    progress : callable(done, total), optional
+        One stream: :func:`run_probe`'s own units; a scan: :data:`PIXEL_UNITS` per pixel.
+        Monotone, ending at the total.
+
+    Raises
+    ------
+    InputError, StorageError
+        A bad selection or an unreadable input; the request's own errors.
+    Cancelled
+    """
+    path = Path(path)
+    if not _is_scan(path):
+        if pixels:
+            raise InputError(f"{path}: not a scan store: drop pixels")
+        stream = open_input(path, channel=channel)
+        out = run_probe(
+            stream, request, executor=executor, progress=progress, should_stop=should_stop
+        )
+        return DatasetResult(answer=out, results=[out])
+    if channel is not None:
+        raise InputError(f"{path}: scan stores hold one detector channel (drop channel)")
+    scan = ScanReader(path)
+    done = scan.pixels_done
+    chosen = [int(i) for i in pixels] if pixels else list(range(done))
+    if not chosen:
+        raise InputError(f"{path}: no acquired pixels yet")
+    bad = [i for i in chosen if not 0 <= i < done]
+    if bad:
+        raise InputError(f"pixel {bad[0]} not acquired (0..{done - 1} are)")
+    total = PIXEL_UNITS * len(chosen)
+    if progress is not None:
+        progress(0, total)
+    results = []
+    for k, i in enumerate(chosen):
+        if should_stop is not None and should_stop():
+            raise Cancelled("job cancelled")
+        base = k * PIXEL_UNITS
+
+        def pix(d: int, t: int, base: int = base) -> None:
+            if progress is not None and t:
+                progress(base + min(PIXEL_UNITS, PIXEL_UNITS * d // t), total)
+
+        if scan.pixel_ticks(i).size == 0:
+            results.append(_empty_pixel(scan, i))
+        else:
+            stream = scan.pixel_stream(i)
+            results.append(
+                run_probe(stream, request, executor=executor, progress=pix, should_stop=should_stop)
+            )
+        if progress is not None:
+            progress(base + PIXEL_UNITS, total)
+    geometry = {"nx": scan.nx, "ny": scan.ny, "pattern": scan.pattern}
+    answer = {**geometry, "pixels": chosen, "results": results}
+    return DatasetResult(answer=answer, results=results, geometry=geometry, pixels=chosen)
+
+
+def _for_store(r: dict) -> dict:
+    """A RESULT.json dict as a results-store pixel (nested dicts go as JSON fields)."""
+    return {k: json.dumps(v) if isinstance(v, dict) else v for k, v in r.items()}
+
+
+def write_probe_results(
+    path: str | Path, result: DatasetResult, provenance: dict, *, overwrite: bool = False
+) -> Path:
+    """Keep a :class:`DatasetResult` as a results store (:func:`storage.write_results`).
+
+    The scan geometry is recorded when every pixel of the scan was probed, in scan order.
+    Provenance gets ``engine`` and ``method`` of the first result when absent.
+    """
+    rs = result.results
+    geo = result.geometry or {}
+    full = bool(geo) and result.pixels == list(range(geo["nx"] * geo["ny"]))
+    prov = {
+        "engine": rs[0].get("engine") if rs else {},
+        "method": rs[0].get("method") if rs else None,
+        **provenance,
+    }
+    return write_results(
+        path, [_for_store(r) for r in rs], prov, **(geo if full else {}), overwrite=overwrite
+    )
