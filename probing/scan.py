@@ -293,64 +293,84 @@ _GRID_COMPENSATION_ABOVE = 300
 
 
 def _compensate(stream, bands, comps, d):
-    """Dead-time compensation of each band's components on that band's window.
+    """Dead-time compensation of the components, jointly per window.
+
+    Every band on the same window (a user's band is split into a 1/W grid next to DC and
+    the rest; bands without ``@WINDOW`` share the whole stream) is solved as one system:
+    dead time couples every line of the incident flux (Eq. 83–85), so a strong line left
+    out of the model leaks into the others and into the dc.
 
     Dead time distorts the *detected* flux nonlinearly (≈ φ/(1+φd)): harmonics and
     intermodulation products of strong lines are real detections of the detected stream
     but not lines of the incident flux.  After solving Eq. 85 for the incident
     coefficients, each line's compensated significance ``(a/σ_a)²`` (χ²₂ under the null,
-    σ_a from the compensated error bars) is tested against the band's CFAR quantile; lines
+    σ_a from the compensated error bars) is tested against its band's CFAR quantile; lines
     that fail are removed and the system re-solved (at most 4 passes).
     """
     from .deadtime import compensate
 
-    out, infos = [], []
-    dc = None
+    groups: dict[int, list[int]] = {}
     for i, band in enumerate(bands):
-        mine = {c.frequency: c for b, c in comps if b == i}
-        freqs = np.array(sorted(mine), dtype=np.float64)
-        grid = freqs.size > _GRID_COMPENSATION_ABOVE
+        groups.setdefault(int(band.window.exposure_ticks), []).append(i)
+    out, infos = [], []
+    dc, dc_ticks = None, -1
+    for ticks, members in groups.items():
+        win = bands[members[0]].window
+        mine = sorted((c.frequency, b) for b, c in comps if b in members)
+        freqs = np.array([f for f, _ in mine], dtype=np.float64)
+        steps = {bands[i].step_hz for i in members}
+        grid = freqs.size > _GRID_COMPENSATION_ABOVE and len(steps) == 1
+        step = float(next(iter(steps)))
         if grid:
-            # many lines: solve on the band's 1/W grid (Toeplitz, fast) as Algorithm 1 does
-            step = float(band.step_hz)
+            # many lines: solve on the 1/W grid (Toeplitz, fast) as Algorithm 1 does
             freqs = np.unique(np.round(freqs / step)) * step
-        thr_e = energy_threshold(band.alpha)
+
+        def owner(f: float, members: list[int] = members) -> int:
+            for i in members:
+                if bands[i].owns(f):
+                    return i
+            return min(members, key=lambda i: abs(bands[i].own_lo_hz - f))
+
         pruned = 0
         for _ in range(4):
             r = compensate(
-                band.window,
+                win,
                 freqs,
                 d,
                 regularization="drop",
-                grid_step_hz=float(band.step_hz) if grid else None,
+                grid_step_hz=step if grid else None,
             )
             if r.amplitude_errors is None or r.frequencies.size == 0:
                 break
+            thr_e = np.array([energy_threshold(bands[owner(f)].alpha) for f in r.frequencies])
             sig = (r.amplitudes / np.maximum(r.amplitude_errors, 1e-300)) ** 2
             weak = sig < thr_e
             if not weak.any():
                 break
             pruned += int(weak.sum())
             freqs = r.frequencies[~weak]
-        info = {
-            "band": i,
-            "on_grid": grid,
-            "condition": float(r.condition),
-            "method": r.method,
-            "n_dropped": int(r.dropped.size),
-            "n_pruned": pruned,
-            "active_fraction": float(r.active_fraction),
-            "dc_error": r.dc_error,
-        }
-        infos.append(info)
-        if dc is None or band.window_s >= stream.exposure_s:
-            dc = float(r.dc)
+        infos.append(
+            {
+                "bands": members,
+                "window": float(win.exposure_s),
+                "on_grid": grid,
+                "condition": float(r.condition),
+                "method": r.method,
+                "n_dropped": int(r.dropped.size),
+                "n_pruned": pruned,
+                "active_fraction": float(r.active_fraction),
+                "dc_error": r.dc_error,
+            }
+        )
+        if ticks > dc_ticks:  # the dc of the longest window
+            dc, dc_ticks = float(r.dc), ticks
         errs = r.amplitude_errors
         for j, (f, cc) in enumerate(zip(r.frequencies, r.coefficients)):
             e = float((r.amplitudes[j] / errs[j]) ** 2) if errs is not None else 0.0
-            out.append((i, Component(float(f), complex(cc), e)))
+            out.append((owner(float(f)), Component(float(f), complex(cc), e)))
+    out.sort(key=lambda bc: bc[1].frequency)
     worst = max((x.get("condition", 1.0) for x in infos), default=1.0)
-    return out, dc, {"applied": True, "dead_time_s": d, "condition": worst, "bands": infos}
+    return out, dc, {"applied": True, "dead_time_s": d, "condition": worst, "windows": infos}
 
 
 def _collect(i, band, sc, scans, found, stats, *, reprobe=None, engine=None) -> None:
