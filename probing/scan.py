@@ -253,6 +253,7 @@ def fluxrec(
         if progress is not None:
             progress(min(done, units), units)
 
+    tick(0)
     own_executor = executor is None
     if own_executor:
         from .parallel import ThreadExecutor

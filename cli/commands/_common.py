@@ -116,7 +116,12 @@ def load_stream(path: str, *, resolution_s=None, exposure_s=None, channel=None, 
 
 
 class Progress:
-    """A one-line progress bar with rate and ETA on stderr (off when not a terminal)."""
+    """A one-line progress bar with rate and ETA on stderr (off when not a terminal).
+
+    Called as ``progress(done, total)``; the probing pipeline's units cover the whole run
+    (frequencies scanned plus a share for fits and the dead-time solve), so 100 % means
+    the result is ready, not only the scan.
+    """
 
     def __init__(self, label: str, *, enabled: bool | None = None, unit: str | None = "freq"):
         """``unit=None``: show the fraction and ETA without a rate."""
@@ -127,8 +132,8 @@ class Progress:
         self.last = 0.0
 
     def __call__(self, done: int, total: int) -> None:
-        if not self.enabled:
-            return
+        if not self.enabled or (self.last and not getattr(self, "_open", True)):
+            return  # off, or already drawn complete
         now = time.monotonic()
         if now - self.last < 0.2 and done < total:
             return
@@ -140,11 +145,14 @@ class Progress:
         bar = "#" * int(30 * frac)
         speed = f"{rate:9.3g} {self.unit}/s " if self.unit is not None else ""
         sys.stderr.write(f"\r{self.label} [{bar:<30}] {100 * frac:5.1f}% {speed}ETA {eta:6.1f} s")
-        if done >= total:
+        self._open = done < total
+        if not self._open:
             sys.stderr.write("\n")
         sys.stderr.flush()
 
     def close(self) -> None:
-        if self.enabled and self.last:
+        """End the line of a bar that did not reach its total (stopped, failed)."""
+        if self.enabled and getattr(self, "_open", False):
             sys.stderr.write("\n")
             sys.stderr.flush()
+            self._open = False
