@@ -170,8 +170,10 @@ def estimate_plan(bands: list[Band], settings: NufftSettings, workers: int) -> d
 
 
 #: progress share of a band's fit, in units of its frequencies: fitting takes 55–95 % of
-#: a run on real files (so about as long as the scan or longer), dead-time solve a quarter
-FIT_SHARE = 1.0
+#: a run on real files (90 % and 97 % for two 3.3e6-frequency bands of
+#: hydraharp_v20_t3.ptu), so the scan is a quarter of the bar; the dead-time solve a
+#: quarter of the plan's frequencies
+FIT_SHARE = 3.0
 DEAD_TIME_SHARE = 0.25
 
 

@@ -118,6 +118,8 @@ def estimate(settings: Settings, ds: dict, body: dict) -> dict:
         n_pix = len(pixels) if pixels else done
         if n_pix == 0:
             raise InputError(f"dataset {ds['id']} has no acquired pixels yet")
+        if body.get("channel") is not None:
+            raise InputError(f"dataset {ds['id']} is a scan (one detector channel): drop channel")
     else:
         if body.get("pixels"):
             raise InputError(f"dataset {ds['id']} is an acquisition: drop pixels")

@@ -54,7 +54,7 @@ def test_progress_covers_fitting_and_compensation(lossy):
     _monotone_to_the_end(calls)
     scanned = sum(b["n_frequencies"] for b in r["bands"])
     total = calls[-1][1]
-    assert total >= 2 * scanned  # fits (and the dead-time solve) have their share
+    assert total >= 4 * scanned  # fits (and the dead-time solve) have their share
     # once every frequency is scanned the bar is not full: the fits and the solve follow
     after_scan = [d for d, _ in calls if d >= scanned]
     assert after_scan[0] < total

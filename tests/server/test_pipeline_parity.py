@@ -176,6 +176,8 @@ def test_job_validation_is_the_clis(dlab, tmp_path, capsys):
             an.submit_job(dlab.acq, bands=["0:1e3"], exhaustive=True)
         with pytest.raises(InputError, match="not several"):
             an.submit_job(dlab.scan, bands=["0:1e3"], frequencies_hz=[5.0])
+        with pytest.raises(InputError, match="drop channel"):
+            an.submit_job(dlab.scan, bands=["0:1e3"], channel=1)
     p = tmp_path / "r.json"
     capsys.readouterr()
     assert (
