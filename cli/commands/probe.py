@@ -146,15 +146,14 @@ def run(args) -> int:
         from fluxprobe.probing.parallel import make_executor
 
         executor = make_executor(args.scheduler, workers=args.workers)
-    whole_scan = False
-    if as_dataset and args.pixel is None:
+    is_scan = False
+    if as_dataset:
         from fluxprobe.storage import store_kind
 
-        whole_scan = store_kind(args.stream) == "fluxprobe-scan"
-    # a whole scan counts progress in pixels (no frequency rate to show)
-    bar = Progress(
-        "probe", enabled=False if args.quiet else None, unit=None if whole_scan else "freq"
-    )
+        is_scan = store_kind(args.stream) == "fluxprobe-scan"
+    whole_scan = is_scan and args.pixel is None
+    # a scan counts progress in pixels (no frequency rate to show)
+    bar = Progress("probe", enabled=False if args.quiet else None, unit=None if is_scan else "freq")
     try:
         if as_dataset:
             from fluxprobe.storage.pipeline import probe_dataset
