@@ -67,6 +67,37 @@ def write_json(path: str | Path, data: dict) -> None:
     os.replace(tmp, p)
 
 
+def read_frequencies(text: str):
+    """``--frequencies`` of ``probe`` and ``jobs submit``: a text file of frequencies (Hz),
+    one per line (``#`` comments), or a comma list such as ``1234.5,50e3``.
+
+    An existing file wins; otherwise the text must be a comma list of numbers.
+    Returns float64[K].
+    """
+    import numpy as np
+
+    from fluxprobe.errors import InputError
+    from fluxprobe.probing.pipeline import parse_frequency_list
+
+    p = Path(text)
+    if p.is_file():
+        try:
+            content = p.read_text()
+        except (OSError, UnicodeDecodeError) as exc:
+            why = getattr(exc, "strerror", None) or str(exc)
+            raise InputError(f"cannot read frequencies file {text!r}: {why}") from None
+        return np.array(parse_frequency_list(content, what=str(text)))
+    try:
+        return np.array(parse_frequency_list(text, what="--frequencies", numbered=False))
+    except InputError:
+        if "," in text:
+            raise
+        raise InputError(
+            f"cannot read frequencies file {text!r}: no such file (and not a comma list of "
+            "frequencies)"
+        ) from None
+
+
 def load_stream(
     path: str, *, resolution_s=None, exposure_s=None, channel=None, pixel=None, announce=True
 ):
@@ -135,9 +166,15 @@ def load_stream(
 
 
 class Progress:
-    """A one-line progress bar with rate and ETA on stderr (off when not a terminal)."""
+    """A one-line progress bar with rate and ETA on stderr (off when not a terminal).
 
-    def __init__(self, label: str, *, enabled: bool | None = None, unit: str = "freq"):
+    Called as ``progress(done, total)``; the probing pipeline's units cover the whole run
+    (frequencies scanned plus a share for fits and the dead-time solve), so 100 % means
+    the result is ready, not only the scan.
+    """
+
+    def __init__(self, label: str, *, enabled: bool | None = None, unit: str | None = "freq"):
+        """``unit=None``: show the fraction and ETA without a rate."""
         self.label = label
         self.unit = unit
         self.enabled = sys.stderr.isatty() if enabled is None else enabled
@@ -145,8 +182,8 @@ class Progress:
         self.last = 0.0
 
     def __call__(self, done: int, total: int) -> None:
-        if not self.enabled:
-            return
+        if not self.enabled or (self.last and not getattr(self, "_open", True)):
+            return  # off, or already drawn complete
         now = time.monotonic()
         if now - self.last < 0.2 and done < total:
             return
@@ -156,15 +193,16 @@ class Progress:
         eta = (total - done) / rate if rate > 0 else float("inf")
         frac = done / total if total else 1.0
         bar = "#" * int(30 * frac)
-        sys.stderr.write(
-            f"\r{self.label} [{bar:<30}] {100 * frac:5.1f}% {rate:9.3g} {self.unit}/s "
-            f"ETA {eta:6.1f} s"
-        )
-        if done >= total:
+        speed = f"{rate:9.3g} {self.unit}/s " if self.unit is not None else ""
+        sys.stderr.write(f"\r{self.label} [{bar:<30}] {100 * frac:5.1f}% {speed}ETA {eta:6.1f} s")
+        self._open = done < total
+        if not self._open:
             sys.stderr.write("\n")
         sys.stderr.flush()
 
     def close(self) -> None:
-        if self.enabled and self.last:
+        """End the line of a bar that did not reach its total (stopped, failed)."""
+        if self.enabled and getattr(self, "_open", False):
             sys.stderr.write("\n")
             sys.stderr.flush()
+            self._open = False
