@@ -37,6 +37,7 @@ __all__ = [
     "ScanCreate",
     "ScanPublic",
     "DatasetPublic",
+    "DatasetUpload",
     "JobCreate",
     "JobEstimate",
     "JobPublic",
@@ -227,6 +228,29 @@ class DatasetPublic(_Response):
     ny: int | None = None
     pixels_done: int | None = None
     source_id: str | None = Field(None, description="the acquisition or scan that made it")
+    origin: Literal["run", "upload"] = Field(
+        "run", description="made by an acquisition/scan run, or uploaded (POST /datasets)"
+    )
+    filename: str | None = Field(None, description="uploads: the uploaded file's name")
+
+
+class DatasetUpload(_Request):
+    """The multipart/form-data body of ``POST /datasets`` (documents the OpenAPI form).
+
+    The daemon streams it to disk itself (bounded by ``max_upload_bytes``); this model is
+    the form's description, not its parser.
+    """
+
+    file: bytes = Field(
+        description="a PicoQuant .ptu/.pt2/.pt3 file, or a .npy of integer ticks "
+        "(1-D, sorted, non-negative); the file name's suffix says which"
+    )
+    resolution_s: str | None = Field(
+        None, description="tick length in seconds (exact decimal); required for .npy"
+    )
+    exposure_s: float | None = Field(
+        None, gt=0, description="exposure in seconds (default: the file's, or (last tick + 1)·Q)"
+    )
 
 
 # --- jobs ----------------------------------------------------------------------------
@@ -249,9 +273,26 @@ class JobCreate(_Request):
         description="no bands: a scene-adaptive plan "
         "up to this frequency (coarse pass, refinement, combs)",
     )
+    exhaustive: bool = Field(
+        False, description="with fmax_hz: scan every frequency 0..fmax_hz instead of adapting"
+    )
     alpha: float | None = Field(None, gt=0, lt=1, description="CFAR false-alarm probability")
-    dead_time_s: float | None = Field(None, gt=0, description="compensate this dead time")
-    pixels: list[int] | None = Field(None, description="scan pixels (default: all done)")
+    dead_time_s: float | None = Field(
+        None,
+        gt=0,
+        description="compensate this non-paralyzable dead time (s) in the scan and the fit "
+        "(bands, exhaustive fmax_hz or frequencies_hz)",
+    )
+    eps: float = Field(1e-9, gt=0, lt=1, description="NUFFT tolerance")
+    engine: Literal["auto", "direct", "nufft", "opencl"] = Field(
+        "auto", description="probing engine (auto: by problem size and devices)"
+    )
+    allow_aliasing: bool = Field(False, description="permit frequencies above 1/(2Q)")
+    pixels: list[int] | None = Field(
+        None,
+        description="scan pixels (default: all done); each pixel gets its own plan "
+        "(with fmax_hz: its own adaptive plan)",
+    )
     channel: int | None = Field(None, ge=0, le=254)
     priority: int = Field(0, ge=-10, le=10, description="higher runs first within a user")
 

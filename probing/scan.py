@@ -3,7 +3,7 @@
 :func:`fluxrec` runs a multi-band plan over a stream and returns a :class:`ScanResult`; its
 :meth:`~ScanResult.to_dict` is the RESULT.json contract of ``fluxprobe probe``::
 
-    {"exposure", "resolution", "n_timestamps", "dc",
+    {"exposure", "exposure_source", "resolution", "channels", "n_timestamps", "dc",
      "components": [{"frequency", "amplitude", "phase", "energy", "band"}, ...],
      "bands": [{"fmin", "fmax", "step", "window", "n_frequencies", "n_detected",
                 "threshold", ...}], "runtime_seconds", "engine", "method"}
@@ -11,7 +11,11 @@
 and the flux it describes is exactly ``dc + Σ amplitude·cos(2π·frequency·t + phase)``.
 ``threshold`` is the CFAR threshold of the band expressed as an amplitude ``2|p_f|``
 (photons/s, directly comparable to the components' amplitudes); ``threshold_energy`` is the
-χ²₂ quantile ``−2 ln α`` of Eq. 56a.
+χ²₂ quantile ``−2 ln α`` of Eq. 56a.  ``exposure`` is W in seconds and ``exposure_source``
+where it came from (the stream's :attr:`~probing.stream.Stream.exposure_source`);
+``channels`` lists the detector channels the stream holds (null: no channel information).
+``spectrum`` keeps, per band, the max-pooled ``2|p_f|`` envelope (at most
+:data:`SPECTRUM_POINTS` points) for plots of a saved result.
 
 Components found in several bands (a line at a band edge, or bands on different windows
 that overlap) are kept once: from the band with the longer window, else the stronger one.
@@ -83,13 +87,45 @@ class ScanResult:
         out["engine"] = self.engine
         out["method"] = "fluxrec-lobe-fit"
         out["dead_time"] = self.dead_time or {"applied": False}
+        out["spectrum"] = [
+            spectrum_record(next((i for i, b in enumerate(self.bands) if b is sc.band), j), sc)
+            for j, sc in enumerate(self.scans)
+        ]
         return out
 
 
+#: Envelope points per band kept in RESULT.json's ``spectrum``.
+SPECTRUM_POINTS = 1024
+
+
+def spectrum_record(index: int, scan: BandScan, points: int = SPECTRUM_POINTS) -> dict:
+    """A band's envelope for RESULT.json: max-pooled further to at most ``points`` points.
+
+    Returns ``{"band", "frequency": [Hz…], "amplitude": [photons/s…], "threshold"}``; each
+    frequency is the start of its pool (a lower edge), each amplitude the pool's maximum.
+    """
+    f = np.asarray(scan.env_freq, dtype=np.float64)
+    a = np.asarray(scan.env_amp, dtype=np.float64)
+    g = max(1, math.ceil(f.size / points))
+    if g > 1 and f.size:
+        starts = np.arange(0, f.size, g)
+        f, a = f[starts], np.maximum.reduceat(a, starts)
+    return {
+        "band": index,
+        "frequency": f.tolist(),
+        "amplitude": [float(f"{x:.5g}") for x in a.tolist()],
+        "threshold": scan.band.threshold_amplitude,
+    }
+
+
 def base_result(stream: Stream) -> dict:
+    """The stream's part of RESULT.json: exposure (and its source), resolution, channels."""
     return {
         "exposure": stream.exposure_s,
+        "exposure_source": stream.exposure_source,
         "resolution": stream.resolution_s,
+        "resolution_exact": str(stream.resolution),
+        "channels": stream.channels_present(),
         "n_timestamps": stream.n,
     }
 
@@ -169,6 +205,14 @@ def estimate_plan(bands: list[Band], settings: NufftSettings, workers: int) -> d
     return {"seconds": secs, "bytes": mem}
 
 
+#: progress share of a band's fit, in units of its frequencies: fitting takes 55–95 % of
+#: a run on real files (90 % and 97 % for two 3.3e6-frequency bands of
+#: hydraharp_v20_t3.ptu), so the scan is a quarter of the bar; the dead-time solve a
+#: quarter of the plan's frequencies
+FIT_SHARE = 3.0
+DEAD_TIME_SHARE = 0.25
+
+
 def fluxrec(
     stream: Stream,
     specs: list[BandSpec],
@@ -204,7 +248,9 @@ def fluxrec(
         band's components are re-solved for the incident flux (:mod:`probing.deadtime`,
         Eq. 83–85); the result says how well conditioned that was.
     progress : callable(done, total), optional
-        Frequencies scanned so far, out of the plan's total.
+        Progress of the whole run: frequencies scanned, plus :data:`FIT_SHARE` of a band's
+        frequencies when its fit is done and :data:`DEAD_TIME_SHARE` of the plan's for the
+        dead-time solve; monotone, and the last call has ``done == total``.
     should_stop : callable() -> bool, optional
         Cancellation hook, polled between sub-bands.
     """
@@ -232,14 +278,20 @@ def fluxrec(
             f"{int(max_frequencies):,} (estimated {est['seconds']:.3g} s and "
             f"{est['bytes'] / 1e6:.0f} MB on this machine)"
         )
+    # progress units: every frequency scanned, plus a share of them for its band's fit
+    # (and for the dead-time solve), so the bar covers the whole run
+    fit_units = [math.ceil(FIT_SHARE * b.count) for b in bands]
+    dead_units = math.ceil(DEAD_TIME_SHARE * total) if dead_time_s else 0
+    units = total + sum(fit_units) + dead_units
     done = 0
 
     def tick(n: int) -> None:
         nonlocal done
         done += n
         if progress is not None:
-            progress(done, total)
+            progress(min(done, units), units)
 
+    tick(0)
     own_executor = executor is None
     if own_executor:
         from .parallel import ThreadExecutor
@@ -253,6 +305,7 @@ def fluxrec(
             sc = scan_band(band, bs, executor=executor, progress=tick, should_stop=should_stop)
             engines.append({"band": i, **bs.describe(), "reason": why})
             _collect(i, band, sc, scans, found, stats)
+            tick(fit_units[i])
     finally:
         if own_executor:
             executor.close()
@@ -261,6 +314,7 @@ def fluxrec(
     dc = None
     if dead_time_s:
         comps, dc, dead = _compensate(stream, bands, comps, float(dead_time_s))
+    tick(units - done)
     return ScanResult(
         stream=stream,
         bands=bands,
@@ -278,64 +332,84 @@ _GRID_COMPENSATION_ABOVE = 300
 
 
 def _compensate(stream, bands, comps, d):
-    """Dead-time compensation of each band's components on that band's window.
+    """Dead-time compensation of the components, jointly per window.
+
+    Every band on the same window (a user's band is split into a 1/W grid next to DC and
+    the rest; bands without ``@WINDOW`` share the whole stream) is solved as one system:
+    dead time couples every line of the incident flux (Eq. 83–85), so a strong line left
+    out of the model leaks into the others and into the dc.
 
     Dead time distorts the *detected* flux nonlinearly (≈ φ/(1+φd)): harmonics and
     intermodulation products of strong lines are real detections of the detected stream
     but not lines of the incident flux.  After solving Eq. 85 for the incident
     coefficients, each line's compensated significance ``(a/σ_a)²`` (χ²₂ under the null,
-    σ_a from the compensated error bars) is tested against the band's CFAR quantile; lines
+    σ_a from the compensated error bars) is tested against its band's CFAR quantile; lines
     that fail are removed and the system re-solved (at most 4 passes).
     """
     from .deadtime import compensate
 
-    out, infos = [], []
-    dc = None
+    groups: dict[int, list[int]] = {}
     for i, band in enumerate(bands):
-        mine = {c.frequency: c for b, c in comps if b == i}
-        freqs = np.array(sorted(mine), dtype=np.float64)
-        grid = freqs.size > _GRID_COMPENSATION_ABOVE
+        groups.setdefault(int(band.window.exposure_ticks), []).append(i)
+    out, infos = [], []
+    dc, dc_ticks = None, -1
+    for ticks, members in groups.items():
+        win = bands[members[0]].window
+        mine = sorted((c.frequency, b) for b, c in comps if b in members)
+        freqs = np.array([f for f, _ in mine], dtype=np.float64)
+        steps = {bands[i].step_hz for i in members}
+        grid = freqs.size > _GRID_COMPENSATION_ABOVE and len(steps) == 1
+        step = float(next(iter(steps)))
         if grid:
-            # many lines: solve on the band's 1/W grid (Toeplitz, fast) as Algorithm 1 does
-            step = float(band.step_hz)
+            # many lines: solve on the 1/W grid (Toeplitz, fast) as Algorithm 1 does
             freqs = np.unique(np.round(freqs / step)) * step
-        thr_e = energy_threshold(band.alpha)
+
+        def owner(f: float, members: list[int] = members) -> int:
+            for i in members:
+                if bands[i].owns(f):
+                    return i
+            return min(members, key=lambda i: abs(bands[i].own_lo_hz - f))
+
         pruned = 0
         for _ in range(4):
             r = compensate(
-                band.window,
+                win,
                 freqs,
                 d,
                 regularization="drop",
-                grid_step_hz=float(band.step_hz) if grid else None,
+                grid_step_hz=step if grid else None,
             )
             if r.amplitude_errors is None or r.frequencies.size == 0:
                 break
+            thr_e = np.array([energy_threshold(bands[owner(f)].alpha) for f in r.frequencies])
             sig = (r.amplitudes / np.maximum(r.amplitude_errors, 1e-300)) ** 2
             weak = sig < thr_e
             if not weak.any():
                 break
             pruned += int(weak.sum())
             freqs = r.frequencies[~weak]
-        info = {
-            "band": i,
-            "on_grid": grid,
-            "condition": float(r.condition),
-            "method": r.method,
-            "n_dropped": int(r.dropped.size),
-            "n_pruned": pruned,
-            "active_fraction": float(r.active_fraction),
-            "dc_error": r.dc_error,
-        }
-        infos.append(info)
-        if dc is None or band.window_s >= stream.exposure_s:
-            dc = float(r.dc)
+        infos.append(
+            {
+                "bands": members,
+                "window": float(win.exposure_s),
+                "on_grid": grid,
+                "condition": float(r.condition),
+                "method": r.method,
+                "n_dropped": int(r.dropped.size),
+                "n_pruned": pruned,
+                "active_fraction": float(r.active_fraction),
+                "dc_error": r.dc_error,
+            }
+        )
+        if ticks > dc_ticks:  # the dc of the longest window
+            dc, dc_ticks = float(r.dc), ticks
         errs = r.amplitude_errors
         for j, (f, cc) in enumerate(zip(r.frequencies, r.coefficients)):
             e = float((r.amplitudes[j] / errs[j]) ** 2) if errs is not None else 0.0
-            out.append((i, Component(float(f), complex(cc), e)))
+            out.append((owner(float(f)), Component(float(f), complex(cc), e)))
+    out.sort(key=lambda bc: bc[1].frequency)
     worst = max((x.get("condition", 1.0) for x in infos), default=1.0)
-    return out, dc, {"applied": True, "dead_time_s": d, "condition": worst, "bands": infos}
+    return out, dc, {"applied": True, "dead_time_s": d, "condition": worst, "windows": infos}
 
 
 def _collect(i, band, sc, scans, found, stats, *, reprobe=None, engine=None) -> None:
@@ -367,6 +441,9 @@ def oracle_result(
     stream: Stream, freqs_hz, *, allow_aliasing: bool = False, dead_time_s: float | None = None
 ) -> dict:
     """RESULT.json for known-frequency probing: every frequency, in order, raw ``2|p_f|``.
+
+    A requested 0 Hz is the dc term (``dc``), not a component: it is left out of
+    ``components`` so that the flux ``dc + Σ components`` counts it once.
 
     With ``dead_time_s`` the coefficients are solved jointly for the incident flux (Eq. 85,
     Tikhonov-regularised when ill-conditioned so that every frequency keeps a value); the
@@ -407,6 +484,7 @@ def oracle_result(
     out["components"] = [
         {"frequency": float(f), "amplitude": float(a), "phase": float(p)}
         for f, a, p in zip(o.frequencies, amps, phases)
+        if f != 0
     ]
     out["bands"] = []
     # E|p_f − E p_f|² = N/W² (Proposition 3): the noise level of each coefficient

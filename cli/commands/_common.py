@@ -32,6 +32,32 @@ def positive_float(text: str) -> float:
     return x
 
 
+def exact_seconds(text: str):
+    """argparse type: a positive time in seconds read exactly from its text.
+
+    A decimal (``0.0000000000009094947017729282379150390625``, ``4e-12``) or a fraction of
+    two decimals (``1/256e9``) becomes the exact :class:`fractions.Fraction` it writes,
+    never a float: every digit given is kept.
+    """
+    import argparse
+
+    from fluxprobe.errors import InputError
+    from fluxprobe.probing.phase import parse_exact
+
+    try:
+        x = parse_exact(text, name="time in seconds")
+    except InputError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    if x <= 0:
+        raise argparse.ArgumentTypeError(f"must be positive: {text!r}")
+    return x
+
+
+def seconds_float(text: str) -> float:
+    """argparse type: a positive time in seconds (decimal or fraction text) as a float."""
+    return float(exact_seconds(text))
+
+
 def write_json(path: str | Path, data: dict) -> None:
     p = Path(path)
     if p.parent and not p.parent.exists():
@@ -41,9 +67,49 @@ def write_json(path: str | Path, data: dict) -> None:
     os.replace(tmp, p)
 
 
-def load_stream(path: str, *, resolution_s=None, exposure_s=None, channel=None, pixel=None):
+def read_frequencies(text: str):
+    """``--frequencies`` of ``probe`` and ``jobs submit``: a text file of frequencies (Hz),
+    one per line (``#`` comments), or a comma list such as ``1234.5,50e3``.
+
+    An existing file wins; otherwise the text must be a comma list of numbers.
+    Returns float64[K].
+    """
+    import numpy as np
+
+    from fluxprobe.errors import InputError
+    from fluxprobe.probing.pipeline import parse_frequency_list
+
+    p = Path(text)
+    if p.is_file():
+        try:
+            content = p.read_text()
+        except (OSError, UnicodeDecodeError) as exc:
+            why = getattr(exc, "strerror", None) or str(exc)
+            raise InputError(f"cannot read frequencies file {text!r}: {why}") from None
+        return np.array(parse_frequency_list(content, what=str(text)))
+    try:
+        return np.array(parse_frequency_list(text, what="--frequencies", numbered=False))
+    except InputError:
+        if "," in text:
+            raise
+        raise InputError(
+            f"cannot read frequencies file {text!r}: no such file (and not a comma list of "
+            "frequencies)"
+        ) from None
+
+
+def load_stream(
+    path: str, *, resolution_s=None, exposure_s=None, channel=None, pixel=None, announce=True
+):
     """Open a stream from ``.npy`` (ticks; resolution from ``--resolution`` or the sidecar
-    ``.json`` that ``fluxprobe simulate`` writes), a PicoQuant file or a store."""
+    ``.json`` that ``fluxprobe simulate`` writes), a PicoQuant file or a store.
+
+    ``resolution_s`` and ``exposure_s`` are used exactly (give Fractions, see
+    :func:`exact_seconds`); sidecar floats are read as their shortest decimals.  The
+    stream's ``exposure_source`` says where its exposure came from (``"--exposure"``,
+    ``"sidecar"``, the file's stop tag, ...).  With ``announce``, a stream that merges
+    several detector channels (no ``channel``) says so in one line on stderr.
+    """
     import numpy as np
 
     from fluxprobe.errors import InputError, StreamError
@@ -68,8 +134,9 @@ def load_stream(path: str, *, resolution_s=None, exposure_s=None, channel=None, 
         except Exception as exc:
             raise InputError(f"cannot read {path!r} as a .npy array: {exc}") from None
         exp = exposure_s if exposure_s is not None else meta.get("exposure_s")
+        source = "--exposure" if exposure_s is not None else ("sidecar" if exp else None)
         try:
-            return Stream(ticks, res, exp)
+            return Stream(ticks, res, exp, exposure_source=source)
         except StreamError as exc:
             raise StreamError(f"{path}: {exc}") from None
     try:
@@ -80,14 +147,34 @@ def load_stream(path: str, *, resolution_s=None, exposure_s=None, channel=None, 
         raise InputError(f"{path!r}: unsupported input (expected a .npy file)") from None
     s = open_input(str(p), pixel=pixel, channel=channel)
     if resolution_s is not None or exposure_s is not None:
-        s = Stream(s.ticks, resolution_s or s.resolution, exposure_s or s.exposure_s, s.channels)
+        s = Stream(
+            s.ticks,
+            resolution_s or s.resolution,
+            exposure_s or s.exposure,
+            s.channels,
+            exposure_source="--exposure" if exposure_s is not None else s.exposure_source,
+        )
+    present = s.channels_present()
+    if announce and channel is None and present and len(present) > 1:
+        counts = np.bincount(s.channels)[present]
+        sys.stderr.write(
+            f"fluxprobe: merging detector channels {', '.join(map(str, present))} "
+            f"({' + '.join(f'{int(n):,}' for n in counts)} photons); "
+            "choose one with --channel N\n"
+        )
     return s
 
 
 class Progress:
-    """A one-line progress bar with rate and ETA on stderr (off when not a terminal)."""
+    """A one-line progress bar with rate and ETA on stderr (off when not a terminal).
 
-    def __init__(self, label: str, *, enabled: bool | None = None, unit: str = "freq"):
+    Called as ``progress(done, total)``; the probing pipeline's units cover the whole run
+    (frequencies scanned plus a share for fits and the dead-time solve), so 100 % means
+    the result is ready, not only the scan.
+    """
+
+    def __init__(self, label: str, *, enabled: bool | None = None, unit: str | None = "freq"):
+        """``unit=None``: show the fraction and ETA without a rate."""
         self.label = label
         self.unit = unit
         self.enabled = sys.stderr.isatty() if enabled is None else enabled
@@ -95,8 +182,8 @@ class Progress:
         self.last = 0.0
 
     def __call__(self, done: int, total: int) -> None:
-        if not self.enabled:
-            return
+        if not self.enabled or (self.last and not getattr(self, "_open", True)):
+            return  # off, or already drawn complete
         now = time.monotonic()
         if now - self.last < 0.2 and done < total:
             return
@@ -106,15 +193,16 @@ class Progress:
         eta = (total - done) / rate if rate > 0 else float("inf")
         frac = done / total if total else 1.0
         bar = "#" * int(30 * frac)
-        sys.stderr.write(
-            f"\r{self.label} [{bar:<30}] {100 * frac:5.1f}% {rate:9.3g} {self.unit}/s "
-            f"ETA {eta:6.1f} s"
-        )
-        if done >= total:
+        speed = f"{rate:9.3g} {self.unit}/s " if self.unit is not None else ""
+        sys.stderr.write(f"\r{self.label} [{bar:<30}] {100 * frac:5.1f}% {speed}ETA {eta:6.1f} s")
+        self._open = done < total
+        if not self._open:
             sys.stderr.write("\n")
         sys.stderr.flush()
 
     def close(self) -> None:
-        if self.enabled and self.last:
+        """End the line of a bar that did not reach its total (stopped, failed)."""
+        if self.enabled and getattr(self, "_open", False):
             sys.stderr.write("\n")
             sys.stderr.flush()
+            self._open = False

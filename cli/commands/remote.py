@@ -7,7 +7,9 @@ queue and the live feed have top-level commands::
     fluxprobe remote acquire --exposure 0.1          # waits, prints the dataset id
     fluxprobe remote scan --nx 8 --ny 8 --dwell 0.05
     fluxprobe datasets [list|show ID|fetch ID -o F|delete ID]
+    fluxprobe datasets upload FILE [--resolution S] [--exposure S]   # .ptu/.pt2/.pt3/.npy
     fluxprobe jobs submit DATASET --band 1000:1400 --wait -o RESULT.json
+    fluxprobe jobs submit DATASET --fmax 1e5 | --frequencies F,F,... | --frequencies FILE
     fluxprobe jobs [show|wait|cancel|result] JOB ; fluxprobe jobs history
     fluxprobe queue [--pause | --resume]
     fluxprobe watch [--topics rate,scan,job] [--seconds S] [--count N]
@@ -99,22 +101,46 @@ def register(sub) -> None:
     d.set_defaults(func=lambda args: _print(_client(args).devices()) or 0)
 
     ds = sub.add_parser(
-        "datasets", parents=[common], help="list, show, fetch, delete datasets on a daemon"
+        "datasets",
+        parents=[common],
+        help="list, show, fetch, delete, upload datasets on a daemon",
     )
     ds.add_argument(
-        "action", nargs="?", default="list", choices=("list", "show", "fetch", "delete")
+        "action",
+        nargs="?",
+        default="list",
+        choices=("list", "show", "fetch", "delete", "upload"),
     )
-    ds.add_argument("dataset_id", nargs="?")
+    ds.add_argument("dataset_id", nargs="?", metavar="ID|FILE", help="dataset id; upload: FILE")
     ds.add_argument("--format", choices=("npy", "ptu"), default="npy")
     ds.add_argument("--pixel", type=int, default=None)
     ds.add_argument("--output", "-o", default=None, metavar="FILE")
+    ds.add_argument(
+        "--resolution",
+        type=positive_float,
+        default=None,
+        metavar="SECONDS",
+        help="upload: tick length (required for .npy unless its .json sidecar has it)",
+    )
+    ds.add_argument(
+        "--exposure",
+        type=positive_float,
+        default=None,
+        metavar="SECONDS",
+        help="upload: exposure (default: the file's, or (last tick + 1) x resolution)",
+    )
     ds.set_defaults(func=run_datasets)
 
     j = sub.add_parser("jobs", parents=[common], help="submit, show, wait for, cancel jobs")
     j.add_argument("action", choices=("submit", "show", "wait", "cancel", "result", "history"))
     j.add_argument("target", nargs="?", help="DATASET for submit, else JOB")
     j.add_argument("--band", action="append", default=None, metavar="FMIN:FMAX[:STEP][@W]")
-    j.add_argument("--frequencies", default=None, metavar="F,F,...", help="oracle probing")
+    j.add_argument(
+        "--frequencies",
+        default=None,
+        metavar="FILE|F,F,...",
+        help="oracle probing: a text file of frequencies (Hz, one per line) or a comma list",
+    )
     j.add_argument(
         "--fmax",
         type=positive_float,
@@ -122,9 +148,17 @@ def register(sub) -> None:
         metavar="HZ",
         help="no bands: a scene-adaptive plan up to HZ",
     )
+    j.add_argument(
+        "--exhaustive", action="store_true", help="with --fmax: scan every frequency up to it"
+    )
     j.add_argument("--alpha", type=float, default=None)
     j.add_argument("--dead-time", type=positive_float, default=None, metavar="SECONDS")
-    j.add_argument("--pixels", default=None, metavar="I,I,...")
+    j.add_argument("--eps", type=positive_float, default=None, help="NUFFT tolerance")
+    j.add_argument("--engine", choices=["auto", "direct", "nufft", "opencl"], default=None)
+    j.add_argument("--channel", type=int, default=None, help="detector channel")
+    j.add_argument(
+        "--pixels", default=None, metavar="I,I,...", help="scan pixels (default: every one)"
+    )
     j.add_argument("--priority", type=int, default=0)
     j.add_argument("--wait", action="store_true", help="submit: wait for the result")
     j.add_argument("--output", "-o", default=None, metavar="RESULT.json")
@@ -208,14 +242,49 @@ def _need(value, what: str):
     return value
 
 
+def _sidecar(path) -> dict:
+    """resolution_s / exposure_s of the ``.json`` that ``fluxprobe simulate`` writes beside
+    a ``.npy`` (as ``fluxprobe probe FILE.npy`` reads them)."""
+    side = path.with_suffix(".json")
+    if path.suffix.lower() != ".npy" or not side.is_file():
+        return {}
+    try:
+        meta = json.loads(side.read_text())
+    except (OSError, ValueError):
+        return {}
+    return meta if isinstance(meta, dict) else {}
+
+
+def _upload(c, args) -> int:
+    from pathlib import Path
+
+    from fluxprobe.errors import InputError
+
+    path = Path(_need(args.dataset_id, "the FILE to upload"))
+    if not path.is_file():
+        raise InputError(f"no such file: {str(path)!r}")
+    meta = _sidecar(path)
+    res = args.resolution if args.resolution is not None else meta.get("resolution_s")
+    exp = args.exposure if args.exposure is not None else meta.get("exposure_s")
+    d = c.upload_dataset(path, resolution_s=res, exposure_s=exp)
+    print(
+        f"{d.id}  {d.n_records} photons, {d.exposure_s:g} s at {d.resolution_s:g} s/tick "
+        f"<- {path.name}"
+    )
+    return 0
+
+
 def run_datasets(args) -> int:
     with _client(args) as c:
+        if args.action == "upload":
+            return _upload(c, args)
         if args.action == "list":
             for d in c.datasets():
                 size = f"{d.nx}x{d.ny} " if d.kind == "scan" else ""
                 print(
                     f"{d.id}  {d.kind:<11} {size}{d.n_records:>10} photons  "
                     f"{'complete' if d.complete else 'INCOMPLETE'}  {d.owner}"
+                    + (f"  (upload {d.filename})" if d.origin == "upload" else "")
                 )
         elif args.action == "show":
             _print(c.dataset(_need(args.dataset_id, "a dataset id")))
@@ -243,6 +312,15 @@ def _write_result(job, path: str | None) -> None:
         print(json.dumps(job.result, indent=1))
 
 
+def _ints(text: str, what: str) -> list[int]:
+    from fluxprobe.errors import InputError
+
+    try:
+        return [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise InputError(f"{what} must be whole numbers 'I,I,...', got {text!r}") from None
+
+
 def run_jobs(args) -> int:
     with _client(args) as c:
         if args.action == "history":
@@ -254,8 +332,10 @@ def run_jobs(args) -> int:
             return 0
         target = _need(args.target, "a dataset id" if args.action == "submit" else "a job id")
         if args.action == "submit":
-            freqs = [float(f) for f in args.frequencies.split(",")] if args.frequencies else None
-            pix = [int(i) for i in args.pixels.split(",")] if args.pixels else None
+            from ._common import read_frequencies
+
+            freqs = read_frequencies(args.frequencies).tolist() if args.frequencies else None
+            pix = _ints(args.pixels, "--pixels") if args.pixels else None
             job = c.submit_job(
                 target,
                 bands=args.band,
@@ -263,8 +343,12 @@ def run_jobs(args) -> int:
                 alpha=args.alpha,
                 dead_time_s=args.dead_time,
                 pixels=pix,
+                channel=args.channel,
                 priority=args.priority,
                 fmax_hz=args.fmax,
+                exhaustive=args.exhaustive,
+                eps=args.eps,
+                engine=args.engine,
             )
             if not args.wait:
                 print(job.id)
