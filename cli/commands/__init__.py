@@ -16,4 +16,5 @@ COMMAND_MODULES = [
     "fluxprobe.cli.commands.bench",
     "fluxprobe.cli.commands.serve",
     "fluxprobe.cli.commands.remote",
+    "fluxprobe.cli.commands.nlos",
 ]

@@ -156,3 +156,74 @@ def test_nlos_video_against_the_true_frames():
             f"  {r['photons']:>7d} photons: probing {r['psnr_probing']:.2f}, "
             f"oracle {r['psnr_oracle']:.2f}, binning {r['psnr_binning']:.2f}"
         )
+
+
+def _cli(*args, cwd):
+    import subprocess
+    import sys
+
+    return subprocess.run(
+        [sys.executable, "-m", "fluxprobe.cli", *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=300,
+    )
+
+
+def test_nlos_command_writes_the_video(tmp_path):
+    """``fluxprobe simulate`` a projector scene, then ``fluxprobe nlos`` on the stream: the
+    refresh rate is the scene's, the files are there, bad input is one line."""
+    import json
+
+    cols, rows, vis_rows, slot = 24, 22, 18, 36.17e-9
+    period = rows * cols * slot
+    scene = {
+        "exposure_s": 0.01,
+        "resolution_s": 4e-12,
+        "seed": 5,
+        "sources": [
+            {
+                "type": "projector",
+                "mean_cps": 1e6,
+                "slot_s": slot,
+                "frame_retrace_s": (rows - vis_rows) * cols * slot,
+                "pattern": {
+                    "kind": "moving_disc",
+                    "width": cols,
+                    "height": vis_rows,
+                    "n_frames": 6,
+                    "radius_px": 5,
+                },
+            }
+        ],
+        "detector": {"dead_time_s": 250e-9},
+    }
+    (tmp_path / "proj.json").write_text(json.dumps(scene))
+    assert _cli("simulate", "proj.json", "-o", "proj.npy", cwd=tmp_path).returncode == 0
+    p = _cli(
+        "nlos",
+        "proj.npy",
+        "--nominal-rate",
+        1.02 / period,
+        "--raster",
+        f"{cols}x{rows}",
+        "--visible",
+        f"{cols}x{vis_rows}",
+        "--fmax",
+        4e6,
+        "--frames",
+        6,
+        "-o",
+        "video.gif",
+        cwd=tmp_path,
+    )
+    assert p.returncode == 0, p.stderr
+    info = json.loads((tmp_path / "video.json").read_text())
+    assert abs(info["rate_hz"] * period - 1) < 5e-6, info
+    frames = np.load(tmp_path / "video.npy")
+    assert frames.shape == (6, vis_rows, cols) and np.all(np.isfinite(frames))
+    assert (tmp_path / "video.gif").stat().st_size > 0
+    bad = _cli("nlos", "proj.npy", "--raster", "24-22", "-o", "v.npy", cwd=tmp_path)
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1, bad.stderr
+    assert "WIDTHxHEIGHT" in bad.stderr and "Traceback" not in bad.stderr
