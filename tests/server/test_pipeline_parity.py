@@ -150,7 +150,8 @@ def test_every_job_kind_equals_the_cli_on_the_same_dataset(dlab, tmp_path, capsy
             _same(res["results"][0], mine)
     # the kinds do what they say on this stream
     acq = {k: cli["acq", k] for k in ACQ_KINDS}
-    assert [c["frequency"] for c in acq["frequencies"]["components"]] == [6100.0, 17300.0, 0.0]
+    # 0 Hz in --frequencies is the dc term, not a component (issue 11, exact inputs)
+    assert [c["frequency"] for c in acq["frequencies"]["components"]] == [6100.0, 17300.0]
     assert acq["fmax"]["adaptive"]["mode"] == "adaptive"
     assert acq["bands"]["dc"] < 0.05 * TRUTH_DC  # 96 % of the photons lost
     (f1, a1, _), (f2, a2, _) = TRUTH_LINES
