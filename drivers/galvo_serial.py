@@ -118,19 +118,22 @@ class SerialGalvo(Galvo):
                     f"galvo on {self.port} did not answer {payload!r} within "
                     f"{self.timeout_s:g} s ({attempts} attempts)"
                 )
-                logger.warning("galvo: no reply to %r (attempt %d/%d)", payload, attempt, attempts)
+                # a retry is routine; the final failure is raised, a late success warned
+                logger.info("galvo: no reply to %r (attempt %d/%d)", payload, attempt, attempts)
                 continue
             try:
                 reply = gp.unframe(line)
             except gp.FrameError as exc:
                 last = DeviceError(f"galvo on {self.port}, reply to {payload!r}: {exc}")
-                logger.warning("galvo: %s (attempt %d/%d)", exc, attempt, attempts)
+                logger.info("galvo: %s (attempt %d/%d)", exc, attempt, attempts)
                 continue
             err = gp.parse_error(reply)
             if err is None:
+                if attempt > 1:
+                    logger.warning("galvo: %r answered after %d attempts", payload, attempt)
                 return reply
             if err.code == gp.ERR_CHECKSUM and attempt < attempts:
-                logger.warning("galvo: request %r arrived garbled, resending", payload)
+                logger.info("galvo: request %r arrived garbled, resending", payload)
                 last = DeviceError(f"galvo on {self.port} received {payload!r} garbled")
                 continue
             msg = f"galvo on {self.port} refused {payload!r}: ERR {err.code} {err.message}"

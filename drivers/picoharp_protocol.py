@@ -3,21 +3,13 @@
 This module holds bytes and bit layouts only; behaviour (timeouts, loss accounting,
 error translation) lives in :mod:`drivers.tdc_usb` and :mod:`drivers.tdc_phlib`.
 
-T2 records (PicoHarp 300, as in PicoQuant's demo code and PTU files)
---------------------------------------------------------------------
-Each record is one little-endian ``uint32``::
-
-    bits 31..28  channel   0..4 = input channel (0 = sync input in T2 mode,
-                           1..4 = input 1 / router channels); 0xF = special
-    bits 27..0   time tag  ticks of the base resolution (4 ps) since the last wrap
-
-A special record (channel 0xF) whose low 4 time-tag bits are zero is an *overflow*: the
-time-tag counter wrapped, add :data:`T2_WRAPAROUND` = 210698240 ticks to every later
-record.  (The counter wraps at 210698240, not at 2^28; this is the constant of
-PicoQuant's PHLib demos ``T2WRAPAROUND`` and of every PTU reader for record type
-PicoHarpT2, 0x00010203.)  A special record with non-zero low bits is an external
-*marker*: the low 4 bits are the marker lines, the rest of the time tag is the marker
-time with its low 4 bits invalid (they are cleared on decoding).
+T2 records
+----------
+The record layout and the pure codec (overflow correction, markers, the encoder a
+device runs) live once in :mod:`probing.t2codec`, shared with the PTU readers of
+:mod:`storage.tttr_records`; this module re-exports them and adds :class:`T2Decoder`,
+which treats an impossible record as a device fault.  Marker times come out with their
+low 4 bits cleared (the hardware puts the marker lines there).
 
 USB discovery
 -------------
@@ -79,12 +71,25 @@ from dataclasses import dataclass
 import numpy as np
 
 from fluxprobe.errors import DeviceError
+from fluxprobe.probing.t2codec import (
+    MAX_INPUT_CHANNEL,
+    OVERFLOW_RECORD,
+    SPECIAL_CHANNEL,
+    T2_WRAPAROUND,
+    TIME_MASK,
+    T2Encoder,
+    encode_marker,
+    split_t2,
+)
 
 __all__ = [
     "VENDOR_ID",
     "PRODUCT_ID",
     "T2_WRAPAROUND",
     "OVERFLOW_RECORD",
+    "SPECIAL_CHANNEL",
+    "TIME_MASK",
+    "MAX_INPUT_CHANNEL",
     "MAGIC",
     "Identity",
     "DeviceSettingsWire",
@@ -137,12 +142,6 @@ ACQ_TIME_MIN_MS, ACQ_TIME_MAX_MS = 1, 360_000_000  # ACQTMIN, ACQTMAX (100 h)
 TTREADMAX = 131072  # records per FIFO read
 BASE_RESOLUTION_S = 4e-12
 
-# --- T2 record layout ---------------------------------------------------------------------
-T2_WRAPAROUND = 210698240
-SPECIAL_CHANNEL = 0xF
-TIME_MASK = 0x0FFFFFFF
-OVERFLOW_RECORD = SPECIAL_CHANNEL << 28
-MAX_INPUT_CHANNEL = 4
 
 _IDENTIFY = struct.Struct("<8sHHII")
 _SETTINGS = struct.Struct("<BBBBhhhh")
@@ -288,7 +287,7 @@ def _check_length(what: str, data: bytes, size: int) -> None:
         raise DeviceError(f"TDC {what} reply has {len(data)} bytes, expected {size}")
 
 
-# --- T2 codec -------------------------------------------------------------------------------
+# --- T2 codec (the pure one lives in probing.t2codec) ------------------------------------
 
 
 @dataclass(frozen=True)
@@ -317,10 +316,10 @@ class DecodedT2:
 
 
 class T2Decoder:
-    """Stateful PicoHarp T2 decoder: uint32 records to absolute int64 ticks.
+    """Stateful PicoHarp T2 decoder of a device stream: uint32 records to absolute ticks.
 
     The decoder keeps the accumulated overflow correction across chunks, so records may
-    be fed in arbitrary pieces.
+    be fed in arbitrary pieces; a record no PicoHarp can produce is a device fault.
     """
 
     def __init__(self) -> None:
@@ -341,112 +340,22 @@ class T2Decoder:
             A record names a channel that a PicoHarp cannot produce (5..14).
         """
         words = np.asarray(words, dtype=np.uint32)
-        channel = (words >> np.uint32(28)).astype(np.uint8)
-        timetag = (words & np.uint32(TIME_MASK)).astype(np.int64)
-        special = channel == SPECIAL_CHANNEL
-        low = timetag & 0xF
-        overflow = special & (low == 0)
-        marker = special & (low != 0)
-        bad = np.flatnonzero(~special & (channel > MAX_INPUT_CHANNEL))
+        f = split_t2(words, self.overflow_ticks)
+        photon = f.photon
+        bad = np.flatnonzero(photon & (f.channel > MAX_INPUT_CHANNEL))
         if bad.size:
             i = int(bad[0])
             raise DeviceError(
-                f"corrupt T2 record {words[i]:#010x} (channel {channel[i]}) at record "
+                f"corrupt T2 record {words[i]:#010x} (channel {f.channel[i]}) at record "
                 f"{self.records_decoded + i} of the stream"
             )
-        n_ovf = np.cumsum(overflow, dtype=np.int64)
-        base = self.overflow_ticks + n_ovf * T2_WRAPAROUND
-        photon = ~special
-        ticks = timetag[photon] + base[photon]
         out = DecodedT2(
-            ticks=ticks,
-            channels=channel[photon],
-            marker_ticks=(timetag[marker] & ~0xF) + base[marker],
-            marker_bits=low[marker].astype(np.uint8),
-            n_overflows=int(n_ovf[-1]) if n_ovf.size else 0,
+            ticks=f.time[photon],
+            channels=f.channel[photon],
+            marker_ticks=f.time[f.marker] & ~np.int64(0xF),
+            marker_bits=f.bits[f.marker],
+            n_overflows=f.n_overflows,
         )
-        self.overflow_ticks += out.n_overflows * T2_WRAPAROUND
+        self.overflow_ticks = f.overflow_end
         self.records_decoded += int(words.size)
         return out
-
-
-class T2Encoder:
-    """Stateful T2 encoder (what a device does): photons to records plus overflows.
-
-    The measurement time is produced in consecutive intervals ``[start, stop)``; for every
-    wrap boundary ``k·T2_WRAPAROUND`` (k ≥ 1) inside an interval an overflow record is
-    emitted before the first photon at or after it.
-    """
-
-    def __init__(self) -> None:
-        self.wraps_emitted = 0
-
-    def encode(
-        self,
-        ticks: np.ndarray,
-        channels: np.ndarray,
-        stop_tick: int,
-        marker_ticks: np.ndarray | None = None,
-        marker_bits: np.ndarray | None = None,
-    ) -> np.ndarray:
-        """Encode photons (and markers) of the interval ending (exclusive) at ``stop_tick``.
-
-        Parameters
-        ----------
-        ticks : int64[N]
-            Sorted absolute photon times, all ≥ the previous interval's stop and
-            < ``stop_tick``.
-        channels : uint8[N]
-            Input channels (0..4).
-        stop_tick : int
-            End of the interval (exclusive); overflows for boundaries below it are emitted.
-        marker_ticks, marker_bits : int64[K], uint8[K], optional
-            External marker events (bits 1..15) in the same interval; as on the hardware
-            their time tag loses its low 4 bits, where the bit mask goes.
-
-        Returns
-        -------
-        uint32[N + K + n_overflows]
-        """
-        ticks = np.asarray(ticks, dtype=np.int64)
-        if marker_ticks is not None and np.size(marker_ticks):
-            mt = np.asarray(marker_ticks, dtype=np.int64)
-            mb = np.asarray(marker_bits, dtype=np.uint32) & np.uint32(0xF)
-            if np.any(mb == 0):
-                raise ValueError("marker bits must be 1..15")
-            mwords = (
-                (np.uint32(SPECIAL_CHANNEL) << np.uint32(28))
-                | ((mt % T2_WRAPAROUND).astype(np.uint32) & np.uint32(TIME_MASK & ~0xF))
-                | mb
-            )
-            pwords = (np.asarray(channels, dtype=np.uint32) << np.uint32(28)) | (
-                ticks % T2_WRAPAROUND
-            ).astype(np.uint32)
-            # marker times are truncated to 16 ticks; order records by their encoded time
-            allt = np.concatenate([ticks, mt & ~np.int64(0xF)])
-            order = np.argsort(allt, kind="stable")
-            words = np.concatenate([pwords, mwords])[order]
-            allt = allt[order]
-            last_k = (stop_tick - 1) // T2_WRAPAROUND if stop_tick > 0 else 0
-            ks = np.arange(self.wraps_emitted + 1, last_k + 1, dtype=np.int64)
-            if ks.size:
-                pos = np.searchsorted(allt, ks * T2_WRAPAROUND, side="left")
-                words = np.insert(words, pos, np.uint32(OVERFLOW_RECORD))
-                self.wraps_emitted = int(ks[-1])
-            return words.astype(np.uint32, copy=False)
-        last_k = (stop_tick - 1) // T2_WRAPAROUND if stop_tick > 0 else 0
-        ks = np.arange(self.wraps_emitted + 1, last_k + 1, dtype=np.int64)
-        timetag = ticks % T2_WRAPAROUND
-        words = (np.asarray(channels, dtype=np.uint32) << np.uint32(28)) | timetag.astype(np.uint32)
-        if ks.size:
-            pos = np.searchsorted(ticks, ks * T2_WRAPAROUND, side="left")
-            words = np.insert(words, pos, np.uint32(OVERFLOW_RECORD))
-            self.wraps_emitted = int(ks[-1])
-        return words.astype(np.uint32, copy=False)
-
-
-def encode_marker(tick_in_wrap: int, bits: int) -> int:
-    """One marker record: ``bits`` (1..15) at time tag ``tick_in_wrap`` (< T2_WRAPAROUND)."""
-    if not 1 <= bits <= 0xF:
-        raise ValueError("marker bits must be 1..15")
-    return (SPECIAL_CHANNEL << 28) | ((tick_in_wrap & ~0xF) & TIME_MASK) | bits

@@ -213,7 +213,7 @@ class PhlibTdc(Tdc):
             f"PicoHarp disconnected: {text}; {self.stats.records_read} records received "
             "and delivered, records still in the device are lost (count unknown)"
         )
-        logger.error(msg)
+        logger.info(msg)  # raised below: the caller reports it once
         out = DeviceDisconnected(msg)
         out.records_received = self.stats.records_read  # type: ignore[attr-defined]
         out.records_lost = None  # type: ignore[attr-defined]

@@ -162,7 +162,7 @@ class UsbTdc(Tdc):
         if self._started and not self._finished:
             msg += " (at least: records produced after the last status are unknown)"
             self.stats.loss_exact = False
-        logger.error(msg)
+        logger.info(msg)  # raised below: the caller reports it once
         out = DeviceDisconnected(msg)
         out.records_received = self.stats.records_read  # type: ignore[attr-defined]
         out.records_lost = self.stats.records_lost  # type: ignore[attr-defined]

@@ -25,7 +25,7 @@ from .inputs import open_any, open_input, store_kind
 from .layout import FORMAT_VERSION
 from .ptu import TimeTagData, ptu_to_stream, read_ptu, write_ptu
 from .results import Results, read_results, write_results
-from .scan import ScanReader, ScanWriter, open_scan, scan_order
+from .scan import ScanReader, ScanWriter, grid_positions, open_scan, scan_order
 
 __all__ = [
     "FORMAT_VERSION",
@@ -43,6 +43,7 @@ __all__ = [
     "read_ptu",
     "read_results",
     "scan_order",
+    "grid_positions",
     "store_kind",
     "write_ptu",
     "write_results",

@@ -51,7 +51,7 @@ from .layout import (
 
 log = logging.getLogger(__name__)
 
-__all__ = ["ScanReader", "ScanWriter", "open_scan", "scan_order"]
+__all__ = ["ScanReader", "ScanWriter", "grid_positions", "open_scan", "scan_order"]
 
 _PIXEL_ARRAYS = ("offsets", "counts", "positions", "pixel_state")
 
@@ -75,7 +75,12 @@ def scan_order(nx: int, ny: int, pattern: str = "raster") -> tuple[np.ndarray, n
     return ix, iy
 
 
-def _nominal_positions(nx, ny, pattern, x_range, y_range) -> np.ndarray:
+def grid_positions(nx: int, ny: int, pattern: str, x_range, y_range) -> np.ndarray:
+    """Nominal scanner (x, y) of every pixel in scan order: float64[nx·ny, 2].
+
+    Column ``ix`` of ``nx`` lies at ``linspace(x_range[0], x_range[1], nx)[ix]`` (rows
+    likewise); a coordinate whose range is None is NaN.
+    """
     pos = np.full((nx * ny, 2), np.nan)
     ix, iy = scan_order(nx, ny, pattern)
     if x_range is not None:
@@ -269,7 +274,7 @@ class ScanWriter(StoreWriter):
         n = self.n_pixels
         self._offsets = np.full(n + 1, TICK_FILL, np.int64)
         self._counts = np.full(n, TICK_FILL, np.int64)
-        self._positions = _nominal_positions(
+        self._positions = grid_positions(
             self.nx, self.ny, self.pattern, attrs.get("x_range"), attrs.get("y_range")
         )
         self._state = np.zeros(n, np.uint8)

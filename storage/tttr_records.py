@@ -27,7 +27,9 @@ MultiHarp / PicoHarp 330 T3        0x00010305  1024·nsync (nsync 0 counts as 1)
 
 For the HydraHarp family a special record with channel 1..15 is a marker (bit mask), with
 channel 0 (T2 only) a sync event; photons keep their channel number.  Records that fit no
-rule (e.g. PicoHarp T3 channel 0) are counted as invalid and skipped.
+rule (e.g. PicoHarp T3 channel 0) are counted as invalid and skipped.  PicoHarp T2
+records are split by the one T2 codec, :func:`probing.t2codec.split_t2`, that the drivers
+use too.
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fluxprobe.errors import StorageError
+from fluxprobe.probing.t2codec import T2_WRAPAROUND, split_t2
 
 __all__ = ["RECORD_TYPES", "DecodedRecords", "decode_records", "is_t3"]
 
@@ -56,7 +59,7 @@ RECORD_TYPES = {
     0x00010307: ("MultiHarp / PicoHarp 330 T3", 3),
 }
 
-PICOHARP_T2_WRAP = 210698240
+PICOHARP_T2_WRAP = T2_WRAPAROUND  # the codec of probing.t2codec
 PICOHARP_T3_WRAP = 65536
 HYDRAHARP_V1_T2_WRAP = 33552000
 HYDRAHARP_T2_WRAP = 33554432
@@ -157,18 +160,12 @@ def _finish(time, dtime, channel, marker, sync, overflow, invalid, step) -> Deco
 
 
 def _picoharp_t2(r: np.ndarray) -> DecodedRecords:
-    chan = r >> 28
-    tt = r & 0x0FFFFFFF
-    special = chan == 15
-    overflow = special & ((tt & 0xF) == 0)
-    step = overflow.astype(np.int64) * PICOHARP_T2_WRAP
-    time = np.cumsum(step) + tt
-    is_marker = special & ~overflow
-    photon = chan <= 4
-    invalid = ~(special | photon)
-    channel = np.where(photon, chan, -1)
-    marker = np.where(is_marker, tt & 0xF, 0)
-    return _finish(time, None, channel, marker, np.zeros(r.size, bool), overflow, invalid, step)
+    f = split_t2(r.astype(np.uint32))
+    photon = f.channel <= 4
+    invalid = ~(f.photon & photon) & ~(f.overflow | f.marker)
+    channel = np.where(photon, f.channel.astype(np.int16), -1)
+    step = f.overflow.astype(np.int64) * PICOHARP_T2_WRAP
+    return _finish(f.time, None, channel, f.bits, np.zeros(r.size, bool), f.overflow, invalid, step)
 
 
 def _picoharp_t3(r: np.ndarray) -> DecodedRecords:

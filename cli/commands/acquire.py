@@ -6,7 +6,8 @@ real time like hardware (``--fast``: as fast as the host reads).  Records stream
 :class:`storage.AcquisitionWriter` that commits every ``--flush-interval`` seconds, so a
 reader in another process sees the store grow and a crash loses at most that much.  A
 device fault (USB disconnect, timeout) keeps everything received, records the fault in
-the store's ``events``, marks it incomplete and exits non-zero with one line.
+the store's ``events``, marks it incomplete and exits non-zero with one line.  The run
+is :func:`fluxprobe.lab.run_acquisition`, the one the daemon runs.
 """
 
 from __future__ import annotations
@@ -39,10 +40,17 @@ def register(sub) -> None:
         "--config",
         default=None,
         metavar="FILE",
-        help="devices config (JSON/YAML: tdc, galvo, tdc_settings sections)",
+        help="lab config (JSON/YAML: tdc, galvo, tdc_settings, faults, lab_scene; "
+        "see fluxprobe.lab)",
     )
     p.add_argument(
         "--position", default=None, metavar="X,Y", help="point the galvos here first (degrees)"
+    )
+    p.add_argument(
+        "--channels",
+        default=None,
+        metavar="A,B",
+        help="keep only photons of these TDC inputs (default: all; markers are kept)",
     )
     p.add_argument("--fast", action="store_true", help="simulated TDC: do not pace in real time")
     p.add_argument(
@@ -63,29 +71,21 @@ class _Line:
 
     def __init__(self, exposure_s: float, enabled: bool) -> None:
         import sys
-        import time
 
         self.exposure_s = exposure_s
         self.enabled = enabled and sys.stderr.isatty()
-        self.t0 = time.monotonic()
-        self.last = 0.0
 
-    def __call__(self, photons: int, device_s: float, lost: int, final: bool = False) -> None:
+    def __call__(self, p) -> None:
         import sys
-        import time
 
         if not self.enabled:
             return
-        now = time.monotonic()
-        if not final and now - self.last < 0.2:
-            return
-        self.last = now
-        rate = photons / device_s if device_s > 0 else 0.0
+        rate = p.photons / p.device_s if p.device_s > 0 else 0.0
         sys.stderr.write(
-            f"\racquire {device_s:7.2f}/{self.exposure_s:g} s  {photons:>12,} "
-            f"photons  {rate:10.4g} cps  lost {lost}   "
+            f"\racquire {p.device_s:7.2f}/{self.exposure_s:g} s  {p.photons:>12,} "
+            f"photons  {rate:10.4g} cps  lost {p.records_lost}   "
         )
-        if final:
+        if p.finished:
             sys.stderr.write("\n")
         sys.stderr.flush()
 
@@ -95,102 +95,43 @@ def run(args) -> int:
 
     from fluxprobe.drivers.tdc import check_exposure
     from fluxprobe.errors import DeviceError, InputError
-    from fluxprobe.probing.phase import exact_resolution
-    from fluxprobe.storage import AcquisitionWriter
+    from fluxprobe.lab import run_acquisition
 
-    from ._hardware import (
-        Devices,
-        fault_kind,
-        load_config,
-        parse_pair,
-        quiet_library_logs,
-    )
+    from ._hardware import open_lab, parse_pair, quiet_library_logs
 
     quiet_library_logs()
 
     check_exposure(args.exposure, "--exposure")
     position = parse_pair(args.position, "--position") if args.position else None
+    channels = None
+    if args.channels:
+        try:
+            channels = [int(c) for c in args.channels.split(",")]
+        except ValueError:
+            raise InputError(
+                f"--channels must be a comma list of inputs, got {args.channels!r}"
+            ) from None
     out = Path(args.output)
     if out.exists() and not args.overwrite:
         raise InputError(f"store {str(out)!r} exists; give --overwrite to replace it")
-    config = load_config(args.config)
-    dev = Devices(config, scene=args.scene, fast=args.fast, need_galvo=position is not None)
-    try:
-        if position is not None:
-            dev.move(*position, settle_s=0.0)
-        elif dev.source is not None:
-            dev.source.set_position(0.0, 0.0)
-        tdc = dev.tdc
-        q = tdc.resolution_s
-        metadata = {
-            "device": dev.device_metadata(),
-            "dead_time_s": dev.dead_time_s,
-            "scene": dev.scene_metadata(),
-            "position_deg": list(position) if position is not None else None,
-            "requested_exposure_s": args.exposure,
-        }
-        writer = AcquisitionWriter(
+    with open_lab(args, need_galvo=position is not None) as lab:
+        res = run_acquisition(
+            lab,
             out,
-            q,
-            metadata=metadata,
+            args.exposure,
+            channels=channels,
+            position=position,
             flush_interval_s=args.flush_interval,
             overwrite=args.overwrite,
+            on_progress=_Line(args.exposure, not args.quiet),
+            progress_interval_s=0.2,
         )
-        ms = round(args.exposure * 1000)
-        stop_tick = int(ms / (1000 * exact_resolution(q)))
-        line = _Line(args.exposure, not args.quiet)
-        photons = n_markers = lost_booked = 0
-        try:
-            tdc.start(args.exposure)
-            while True:
-                batch = tdc.read_events(timeout_s=0.5)
-                if batch.ticks.size:
-                    writer.append(batch.ticks, batch.channels)
-                    photons += int(batch.ticks.size)
-                if batch.marker_ticks.size:
-                    writer.append_markers(batch.marker_ticks, batch.marker_bits)
-                    n_markers += int(batch.marker_ticks.size)
-                if batch.overflows:
-                    writer.add_overflows(batch.overflows)
-                if batch.records_lost:
-                    writer.add_lost_records(batch.records_lost)
-                    lost_booked += batch.records_lost
-                    writer.record_event("fifo_overrun", {"records_lost": batch.records_lost})
-                line(photons, writer.exposure_ticks * q, tdc.stats.records_lost)
-                if batch.finished:
-                    break
-            stats = tdc.stop()
-        except DeviceError as exc:
-            kind = fault_kind(exc)
-            writer.record_event(kind, str(exc))
-            lost = tdc.stats.records_lost
-            if lost > lost_booked:
-                writer.add_lost_records(lost - lost_booked)
-            writer.close(complete=False)
-            line(photons, writer.exposure_ticks * q, lost, final=True)
-            raise DeviceError(
-                f"{kind.replace('_', ' ')} after {photons} photons "
-                f"({writer.exposure_ticks * q:.3f} s); kept in {out} "
-                f"(incomplete): {str(exc).splitlines()[0]}"
-            ) from None
-        except BaseException:
-            writer.record_event("aborted", "interrupted")
-            writer.close(complete=False)
-            raise
-        writer.set_exposure(max(stop_tick, writer.exposure_ticks))
-        complete = stats.complete
-        if not complete:
-            writer.record_event(
-                "incomplete", {"records_lost": stats.records_lost, "loss_exact": stats.loss_exact}
-            )
-        writer.close(complete=complete)
-        line(photons, args.exposure, stats.records_lost, final=True)
-    finally:
-        dev.close()
-    rate = photons / args.exposure
-    state = "complete" if complete else f"INCOMPLETE: {stats.records_lost} records lost"
+    if res.state == "failed":
+        raise DeviceError(res.error)
+    rate = res.photons / args.exposure
+    state = "complete" if res.ok else f"INCOMPLETE: {res.records_lost} records lost"
     print(
-        f"{photons} photons, {n_markers} markers in {args.exposure:g} s "
-        f"({rate:.4g} cps), {stats.overflows} overflows -> {out} ({state})"
+        f"{res.photons} photons, {res.markers} markers in {args.exposure:g} s "
+        f"({rate:.4g} cps), {res.overflows} overflows -> {out} ({state})"
     )
-    return 0 if complete else 1
+    return 0 if res.ok else 1

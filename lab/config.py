@@ -1,0 +1,166 @@
+"""The lab config: one typed file format for the CLI (``--config``) and the daemon.
+
+See the package docstring (:mod:`fluxprobe.lab`) for the format.  Every section is
+optional; an empty config is the simulated lab (the "fan" scene).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from fluxprobe.drivers.connect import (
+    GalvoConfig,
+    SimulatedGalvoConfig,
+    SimulatedTdcConfig,
+    TdcConfig,
+)
+from fluxprobe.drivers.tdc import TdcSettings, one_line
+from fluxprobe.errors import InputError
+
+__all__ = ["Faults", "LabConfig", "LAB_SECTIONS", "load_lab_config", "parse_lab_config"]
+
+DEFAULT_SCENE = "fan"
+
+
+class Faults(BaseModel):
+    """Faults injected into the simulated devices (tests, demos)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    usb_disconnect_after_records: int | None = Field(
+        None, ge=0, description="the simulated TDC unplugs after this many records"
+    )
+    galvo_silent_after_moves: int | None = Field(
+        None, ge=0, description="the simulated galvo stops answering after this many moves"
+    )
+
+    @property
+    def any(self) -> bool:
+        return self.usb_disconnect_after_records is not None or (
+            self.galvo_silent_after_moves is not None
+        )
+
+
+class LabConfig(BaseModel):
+    """The devices of a lab and how they are wired.
+
+    Attributes
+    ----------
+    tdc : TdcConfig
+        ``drivers.connect_tdc`` config (``kind`` simulated, usb or phlib).
+    galvo : GalvoConfig
+        ``drivers.connect_galvo`` config (``kind`` simulated or serial).
+    tdc_settings : TdcSettings
+        Measurement settings applied when the TDC opens.
+    faults : Faults
+        Simulated devices only.
+    lab_scene : str or None
+        Simulated lab scene (a name such as ``fan``, ``bottle``, ``tones``, or a scene
+        file) whose photons the simulated TDC records; None: ``tdc.lab_scene`` or "fan".
+    """
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    tdc: TdcConfig = Field(default_factory=SimulatedTdcConfig)
+    galvo: GalvoConfig = Field(default_factory=SimulatedGalvoConfig)
+    tdc_settings: TdcSettings = Field(default_factory=TdcSettings)
+    faults: Faults = Field(default_factory=Faults)
+    lab_scene: str | None = None
+
+    @property
+    def simulated_tdc(self) -> bool:
+        return self.tdc.kind == "simulated"
+
+    @property
+    def simulated_galvo(self) -> bool:
+        return self.galvo.kind == "simulated"
+
+    @property
+    def scene(self) -> str | None:
+        """The simulated lab scene in force (None for a real TDC)."""
+        if not self.simulated_tdc:
+            return None
+        return self.lab_scene or getattr(self.tdc, "lab_scene", None) or DEFAULT_SCENE
+
+    def with_overrides(self, *, scene: str | None = None, paced: bool | None = None) -> LabConfig:
+        """This config with a command's ``--scene`` / ``--fast`` applied.
+
+        Raises
+        ------
+        InputError
+            A scene or pacing for a TDC that is not simulated.
+        """
+        cfg = self
+        if scene is not None:
+            if not self.simulated_tdc:
+                raise InputError(
+                    "--scene applies to the simulated lab only (the config names a "
+                    f"{self.tdc.kind!r} TDC)"
+                )
+            cfg = cfg.model_copy(update={"lab_scene": scene})
+        if paced is not None and paced != getattr(self.tdc, "paced", True):
+            if not self.simulated_tdc:
+                raise InputError("--fast applies to the simulated TDC only")
+            cfg = cfg.model_copy(update={"tdc": cfg.tdc.model_copy(update={"paced": paced})})
+        return cfg
+
+
+LAB_SECTIONS = tuple(LabConfig.model_fields)
+
+
+def parse_lab_config(data: Mapping[str, Any] | LabConfig | None, what: str = "lab config"):
+    """Validate a mapping of lab sections into a :class:`LabConfig`.
+
+    Empty sections (None or ``{}``) mean their defaults; a section without ``kind`` is
+    the simulated device.
+
+    Raises
+    ------
+    InputError
+        Unknown sections or invalid fields, in one line.
+    """
+    if isinstance(data, LabConfig):
+        return data
+    if data is None:
+        return LabConfig()
+    if not isinstance(data, Mapping):
+        raise InputError(f"{what} must be a mapping with sections {list(LAB_SECTIONS)}")
+    bad = sorted(set(data) - set(LAB_SECTIONS))
+    if bad:
+        raise InputError(f"{what}: unknown section(s) {bad}; known: {list(LAB_SECTIONS)}")
+    clean: dict[str, Any] = {}
+    for key, value in data.items():
+        if value is None or (isinstance(value, Mapping) and not value):
+            continue
+        if key in ("tdc", "galvo") and isinstance(value, Mapping):
+            value = {"kind": "simulated", **value}
+        clean[key] = value
+    try:
+        cfg = LabConfig.model_validate(clean)
+    except ValidationError as exc:
+        raise InputError(one_line(exc, what)) from None
+    if cfg.faults.any and not (cfg.simulated_tdc and cfg.simulated_galvo):
+        raise InputError(f"{what}: 'faults' apply to simulated devices only")
+    if cfg.lab_scene is not None and not cfg.simulated_tdc:
+        raise InputError(f"{what}: 'lab_scene' applies to the simulated TDC only")
+    return cfg
+
+
+def load_lab_config(path: str | Path | None) -> LabConfig:
+    """Read a lab config file (JSON or YAML); None: the simulated lab.
+
+    Raises
+    ------
+    InputError
+        Unreadable file, unknown sections, invalid fields.
+    """
+    if path is None:
+        return LabConfig()
+    from fluxprobe.probing.mapping_file import read_mapping
+
+    data = read_mapping(path, what="config", empty_ok=True)
+    return parse_lab_config(data or None, what=f"config {str(path)!r}")
