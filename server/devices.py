@@ -25,9 +25,25 @@ from fluxprobe import errors as cerr
 from .db import utc_now
 from .settings import Settings
 
-__all__ = ["DeviceManager", "rebuild_error"]
+__all__ = ["DeviceManager", "lab_config", "rebuild_error"]
 
 log = logging.getLogger(__name__)
+
+
+def lab_config(settings: Settings):
+    """The :class:`fluxprobe.lab.LabConfig` of the daemon's settings.
+
+    The settings carry the lab config's sections under the same names (``tdc``,
+    ``galvo``, ``tdc_settings``, ``faults``, ``lab_scene``), so a file for
+    ``fluxprobe acquire --config`` is also a ``fluxprobe serve --config``;
+    ``sim_paced`` paces a simulated TDC.
+    """
+    from fluxprobe.lab import LAB_SECTIONS, parse_lab_config
+
+    cfg = parse_lab_config(
+        {k: getattr(settings, k) for k in LAB_SECTIONS}, what="the daemon's lab settings"
+    )
+    return cfg.with_overrides(paced=settings.sim_paced) if cfg.simulated_tdc else cfg
 
 
 def rebuild_error(err: tuple[str, str]) -> Exception:
@@ -68,12 +84,14 @@ class DeviceManager:
         ctx = mp.get_context("spawn")
         parent, child = ctx.Pipe()
         s = self.settings
+        try:
+            lab = lab_config(s)
+        except Exception as exc:  # an invalid lab config: say so in /health, keep the API
+            self.last_error = f"{type(exc).__name__}: {exc}"
+            log.error("devices unavailable: %s", self.last_error)
+            return
         config = {
-            "tdc": s.tdc,
-            "galvo": s.galvo,
-            "tdc_settings": s.tdc_settings,
-            "lab_scene": s.lab_scene,
-            "sim_paced": s.sim_paced,
+            "lab": lab,
             "flush_interval_s": s.flush_interval_s,
             "parent_pid": os.getpid(),
             "log_level": "WARNING",

@@ -28,11 +28,12 @@ class Settings(BaseSettings):
     data_dir: Path = Field(Path("fluxprobe-data"), description="SQLite + stores live here")
     host: str = "127.0.0.1"
     port: int = Field(8765, ge=0, le=65535)
-    # devices (drivers.connect_tdc / connect_galvo configs)
+    # devices: the sections of a lab config (fluxprobe.lab), validated by lab_config()
     tdc: dict[str, Any] = Field(default_factory=dict)
     galvo: dict[str, Any] = Field(default_factory=dict)
     tdc_settings: dict[str, Any] = Field(default_factory=dict)
-    lab_scene: str = Field("fan", description="simulated lab scene (name or file)")
+    faults: dict[str, Any] = Field(default_factory=dict, description="simulated devices only")
+    lab_scene: str | None = Field(None, description="simulated lab scene (None: fan)")
     sim_paced: bool = Field(True, description="simulated TDC paced in real time")
     devices_enabled: bool = True
     device_start_timeout_s: float = Field(60.0, gt=0)
@@ -114,4 +115,7 @@ def load_settings(config_file: str | Path | None = None, **overrides: Any) -> Se
     except ValidationError as exc:
         errs = "; ".join(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in exc.errors())
         raise InputError(f"invalid settings: {errs}") from None
+    from .devices import lab_config
+
+    lab_config(s)  # the lab sections, checked at start-up (InputError: one line)
     return Settings.model_construct(**s.model_dump())
