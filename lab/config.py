@@ -10,7 +10,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from fluxprobe.drivers.connect import (
     GalvoConfig,
@@ -70,6 +70,15 @@ class LabConfig(BaseModel):
     tdc_settings: TdcSettings = Field(default_factory=TdcSettings)
     faults: Faults = Field(default_factory=Faults)
     lab_scene: str | None = None
+
+    @field_validator("tdc", "galvo", mode="before")
+    @classmethod
+    def _simulated_by_default(cls, v: Any) -> Any:
+        if v is None:
+            return {"kind": "simulated"}
+        if isinstance(v, Mapping) and "kind" not in v:
+            return {"kind": "simulated", **v}
+        return v
 
     @property
     def simulated_tdc(self) -> bool:
@@ -136,8 +145,6 @@ def parse_lab_config(data: Mapping[str, Any] | LabConfig | None, what: str = "la
     for key, value in data.items():
         if value is None or (isinstance(value, Mapping) and not value):
             continue
-        if key in ("tdc", "galvo") and isinstance(value, Mapping):
-            value = {"kind": "simulated", **value}
         clean[key] = value
     try:
         cfg = LabConfig.model_validate(clean)

@@ -1,0 +1,107 @@
+"""One lab config for the CLI and the daemon, and the lab's runs on the simulated lab."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from fluxprobe.errors import InputError
+from fluxprobe.lab import Lab, LabConfig, RunControl, load_lab_config, run_acquisition, run_scan
+from fluxprobe.storage import open_acquisition, open_scan
+
+
+def test_no_config_is_the_simulated_fan_lab(tmp_path):
+    cfg = load_lab_config(None)
+    assert cfg == LabConfig() and cfg.simulated_tdc and cfg.simulated_galvo
+    assert cfg.scene == "fan"
+    empty = tmp_path / "empty.yaml"
+    empty.write_text("")
+    assert load_lab_config(empty) == cfg
+
+
+def test_the_same_file_configures_the_cli_and_the_daemon(tmp_path):
+    from fluxprobe.server.devices import lab_config
+    from fluxprobe.server.settings import load_settings
+
+    path = tmp_path / "lab.json"
+    sections = {
+        "tdc": {"paced": False, "fifo_capacity_records": 4096},
+        "galvo": {"timeout_s": 0.2},
+        "tdc_settings": {"sync_divider": 2},
+        "faults": {"galvo_silent_after_moves": 7},
+        "lab_scene": "bottle",
+    }
+    path.write_text(json.dumps(sections))
+    cli = load_lab_config(path)
+    daemon = lab_config(load_settings(config_file=path, data_dir=str(tmp_path / "d")))
+    assert daemon == cli.with_overrides(paced=True)  # the daemon's sim_paced default
+    assert cli.scene == "bottle" and cli.tdc.fifo_capacity_records == 4096
+    assert cli.tdc_settings.sync_divider == 2 and cli.faults.galvo_silent_after_moves == 7
+
+
+@pytest.mark.parametrize(
+    "data,match",
+    [
+        ({"tdcs": {}}, "unknown section"),
+        ({"tdc": {"kind": "usb"}, "faults": {"usb_disconnect_after_records": 3}}, "simulated"),
+        ({"faults": {"galvo_silent_after_moves": -1}}, "faults.galvo_silent_after_moves"),
+        ({"tdc_settings": {"sync_divider": 99}}, "tdc_settings.sync_divider"),
+    ],
+)
+def test_bad_configs_are_one_line(tmp_path, data, match):
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(data))
+    with pytest.raises(InputError, match=match) as info:
+        load_lab_config(path)
+    assert "\n" not in str(info.value)
+
+
+def test_scene_and_fast_apply_to_the_simulated_tdc_only():
+    real = LabConfig.model_validate({"tdc": {"kind": "phlib"}})
+    with pytest.raises(InputError, match="--scene applies to the simulated lab only"):
+        real.with_overrides(scene="fan")
+    with pytest.raises(InputError, match="--fast"):
+        real.with_overrides(paced=False)
+
+
+def test_stopped_acquisition_is_whole_and_paused_scan_resumes(tmp_path):
+    """A stop keeps a shorter but complete store; a pause holds a scan between pixels."""
+    import threading
+
+    cfg = LabConfig.model_validate({"tdc": {"paced": False}, "lab_scene": "tones"})
+    with Lab(cfg) as lab:
+        ctl = RunControl()
+        seen = []
+
+        def progress(p):
+            seen.append(p.photons)
+            if p.photons > 20000:
+                ctl.stop()
+
+        res = run_acquisition(
+            lab, tmp_path / "a.zarr", 2.0, control=ctl, on_progress=progress, progress_interval_s=0
+        )
+        r = open_acquisition(tmp_path / "a.zarr")
+        assert res.state == "stopped" and r.complete and r.n_records == res.photons
+        assert 20000 < res.photons and r.exposure_s < 1.0  # 400 kcps: well before 2 s
+
+        ctl = RunControl()
+        ctl.pause()
+        states = []
+        t = threading.Timer(0.3, ctl.resume)
+        t.start()
+        res = run_scan(
+            lab,
+            tmp_path / "s.zarr",
+            2,
+            2,
+            0.002,
+            control=ctl,
+            on_state=lambda s, i: states.append((s, i)),
+        )
+        t.join()
+        assert res.state == "complete" and states[:2] == [("running", 0), ("paused", 0)]
+        rd = open_scan(tmp_path / "s.zarr")
+        assert rd.complete and np.array_equal(rd.counts, [rd.pixel_ticks(i).size for i in range(4)])
