@@ -35,8 +35,10 @@ __all__ = [
     "DETECTOR_CHANNEL",
 ]
 
-#: the TDC input the SPAD is wired to (input 0 is the sync input)
+#: the TDC input the SPAD is wired to
 DETECTOR_CHANNEL = 1
+#: the TDC's sync input (a laser's sync output); its events are markers of code 0
+SYNC_CHANNEL = 0
 
 
 class RunControl:
@@ -338,6 +340,20 @@ def run_acquisition(
 
 
 # ------------------------------------------------------------------------- scan
+def _pixel_markers(events, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A pixel's marker records in the store's codes: the TDC's external markers (bit
+    masks 1..15) and the events of the sync input 0 (code 0) unless 0 is a kept channel."""
+    mt, mc = events.marker_ticks, events.marker_bits.astype(np.uint8)
+    if SYNC_CHANNEL not in keep:
+        sync = events.ticks[events.channels == SYNC_CHANNEL]
+        if sync.size:
+            mt = np.concatenate([mt, sync])
+            mc = np.concatenate([mc, np.zeros(sync.size, np.uint8)])
+            order = np.argsort(mt, kind="stable")
+            mt, mc = mt[order], mc[order]
+    return mt, mc
+
+
 def _check_range(r, name: str) -> tuple[float, float]:
     try:
         a, b = (float(v) for v in r)
@@ -428,6 +444,8 @@ def run_scan(
         Extra wait after the galvos report settled, seconds.
     channels : sequence of int
         TDC inputs whose photons form each pixel's stream (default the detector, 1).
+        Every pixel also keeps its marker records (external markers, and the sync input's
+        events as code 0) and the host clock at its start.
     resume : bool
         Continue an incomplete store from its first missing pixel (same grid).
     control : RunControl, optional
@@ -508,22 +526,27 @@ def run_scan(
             stage = "galvo"
             lab.move(x, y, settle_s)
             stage = "tdc"
+            start_ns = time.time_ns()
             events, stats = lab.tdc.acquire(dwell_s)
             ticks = events.ticks[np.isin(events.channels, keep)]
+            mt, mc = _pixel_markers(events, keep)
             if not stats.complete:
                 result.records_lost += stats.records_lost
                 writer.record_event(
                     "fifo_overrun", {"pixel": i, "records_lost": stats.records_lost}
                 )
-            writer.write_pixel(i, ticks, position=(x, y))
+            writer.write_pixel(
+                i, ticks, position=(x, y), marker_ticks=mt, marker_channels=mc, start_ns=start_ns
+            )
             result.photons += int(ticks.size)
+            result.markers += int(mt.size)
             result.pixels_this_run += 1
             if on_pixel is not None:
                 on_pixel(
                     PixelProgress(
                         index=i,
                         count=int(ticks.size),
-                        markers=int(events.marker_ticks.size),
+                        markers=int(mt.size),
                         position=(x, y),
                         pixels_done=i + 1,
                         n_pixels=n,

@@ -66,12 +66,20 @@ Pixels are numbered in scan order ``i = 0 .. nx·ny-1``; pixel ``i`` lies in row
 ``counts``       int64[n_pixels]      photons per pixel
 ``positions``    float64[n_pixels,2]  galvo position (x, y) of each pixel (scanner units)
 ``pixel_state``  uint8[n_pixels]      0 not acquired, 1 acquired
+``markers/ticks``     int64[n_markers]     all pixels' marker records concatenated, ticks
+                                           from each pixel's own start
+``markers/channels``  uint8[n_markers]     marker code: 0 sync input, 1-15 marker bit mask
+``marker_offsets``    int64[n_pixels + 1]  pixel ``i`` owns ``markers/*[mo[i]:mo[i+1]]``
+``pixel_start_ns``    int64[n_pixels]      host UTC ns at each pixel's start (-1 unknown)
+
+(The four marker arrays and ``n_markers`` are absent in stores written before them.)
 
 Root attributes: ``nx``, ``ny``, ``n_pixels``, ``pattern`` (``"raster"`` or
 ``"serpentine"``), ``x_range``/``y_range`` (``[start, stop]`` or null), ``dwell_time_s``
 (float, s, the exposure of every pixel), ``dwell_ticks`` (int), ``resolution_s``,
 ``resolution``, ``pixels_done`` (pixels committed, always a prefix in scan order),
-``n_ticks`` (committed length of ``ticks`` = ``offsets[pixels_done]``), ``complete``,
+``n_ticks`` (committed length of ``ticks`` = ``offsets[pixels_done]``), ``n_markers``
+(``marker_offsets[pixels_done]``), ``complete``,
 ``utc_start``, ``utc_end``, ``device``, ``dead_time_s``, ``scene``, ``software_version``,
 ``events``, plus user metadata keys.
 
@@ -168,6 +176,7 @@ SCAN_RESERVED = frozenset(
         "resolution",
         "pixels_done",
         "n_ticks",
+        "n_markers",
         "complete",
         "utc_start",
         "utc_end",

@@ -16,7 +16,6 @@ from pathlib import Path
 import numpy as np
 
 from fluxprobe.errors import InputError, StorageError, StreamError
-from fluxprobe.probing.stream import Stream
 
 from ._writer import (
     StoreWriter,
@@ -28,18 +27,17 @@ from ._writer import (
 )
 from ._zarrio import (
     AppendColumns,
-    check_chunks_present,
-    check_sentinel,
     create_array,
     fsync_chunks,
     open_array,
-    open_root,
     read_slice,
     software_version,
 )
 from .layout import (
+    CHANNEL_FILL,
     CHUNK_RECORDS,
     FORMAT_VERSION,
+    MARKER_CHUNK_RECORDS,
     PATTERNS,
     PIXEL_CHUNK,
     PIXEL_DONE,
@@ -54,6 +52,9 @@ log = logging.getLogger(__name__)
 __all__ = ["ScanReader", "ScanWriter", "grid_positions", "open_scan", "scan_order"]
 
 _PIXEL_ARRAYS = ("offsets", "counts", "positions", "pixel_state")
+#: per-pixel marker records and start times (absent in stores written before them)
+_MARKER_ARRAYS = ("markers/ticks", "markers/channels")
+_PIXEL_MARKER_ARRAYS = ("marker_offsets", "pixel_start_ns")
 
 
 def scan_order(nx: int, ny: int, pattern: str = "raster") -> tuple[np.ndarray, np.ndarray]:
@@ -212,6 +213,41 @@ class ScanWriter(StoreWriter):
                 dtype=np.uint8,
                 fill_value=PIXEL_PENDING,
             )
+            markers = group.create_group("markers")
+            create_array(
+                markers,
+                "ticks",
+                shape=(4 * MARKER_CHUNK_RECORDS,),
+                chunks=(MARKER_CHUNK_RECORDS,),
+                dtype=np.int64,
+                fill_value=TICK_FILL,
+                attributes={"units": "ticks"},
+            )
+            create_array(
+                markers,
+                "channels",
+                shape=(4 * MARKER_CHUNK_RECORDS,),
+                chunks=(MARKER_CHUNK_RECORDS,),
+                dtype=np.uint8,
+                fill_value=CHANNEL_FILL,
+            )
+            create_array(
+                group,
+                "marker_offsets",
+                shape=(n + 1,),
+                chunks=(pchunk,),
+                dtype=np.int64,
+                fill_value=TICK_FILL,
+            )
+            create_array(
+                group,
+                "pixel_start_ns",
+                shape=(n,),
+                chunks=(pchunk,),
+                dtype=np.int64,
+                fill_value=TICK_FILL,
+                attributes={"units": "ns", "clock": "host UTC"},
+            )
             attrs = {
                 "format": SCAN,
                 "format_version": FORMAT_VERSION,
@@ -226,6 +262,7 @@ class ScanWriter(StoreWriter):
                 **res_attrs,
                 "pixels_done": 0,
                 "n_ticks": 0,
+                "n_markers": 0,
                 "complete": False,
                 "utc_end": None,
                 "software_version": software_version(),
@@ -279,6 +316,24 @@ class ScanWriter(StoreWriter):
         )
         self._state = np.zeros(n, np.uint8)
         self._offsets[0] = 0
+        self._has_markers = "marker_offsets" in group
+        self._moffsets = np.full(n + 1, TICK_FILL, np.int64)
+        self._start_ns = np.full(n, TICK_FILL, np.int64)
+        self._moffsets[0] = 0
+        if self._has_markers:
+            n_markers = int(attrs.get("n_markers", 0))
+            self._markers = AppendColumns(
+                path, group, _MARKER_ARRAYS, (TICK_FILL, CHANNEL_FILL), n_markers, durable=durable
+            )
+            for name in _PIXEL_MARKER_ARRAYS:
+                self._arrays[name] = open_array(group, name, path, for_writing=True)
+            if done:
+                self._moffsets[: done + 1] = read_slice(
+                    path, "marker_offsets", self._arrays["marker_offsets"], 0, done + 1
+                )
+                self._start_ns[:done] = read_slice(
+                    path, "pixel_start_ns", self._arrays["pixel_start_ns"], 0, done
+                )
         if done:
             self._offsets[: done + 1] = read_slice(
                 path, "offsets", self._arrays["offsets"], 0, done + 1
@@ -305,8 +360,17 @@ class ScanWriter(StoreWriter):
         """Pixels accepted so far (committed or buffered)."""
         return self._done
 
-    def write_pixel(self, index: int, ticks, position: Sequence[float] | None = None) -> None:
-        """Store the photons of one pixel.
+    def write_pixel(
+        self,
+        index: int,
+        ticks,
+        position: Sequence[float] | None = None,
+        *,
+        marker_ticks=None,
+        marker_channels=None,
+        start_ns: int | None = None,
+    ) -> None:
+        """Store the photons (and marker records) of one pixel.
 
         Parameters
         ----------
@@ -317,6 +381,14 @@ class ScanWriter(StoreWriter):
             ``0 <= tick < dwell_ticks``.  May be empty.
         position : (float, float), optional
             Measured galvo position (x, y); default the nominal grid position.
+        marker_ticks : int[K], optional
+            The pixel's marker records, ticks from the pixel's own start, sorted,
+            ``0 <= tick < dwell_ticks``.
+        marker_channels : int[K], optional
+            Their codes: 0 = sync event, 1..15 = external-marker bit mask.
+        start_ns : int, optional
+            Host clock (UTC, ns since the Unix epoch) at the start of the pixel's
+            measurement; -1 or None: unknown.
         """
         with self._mutex:
             self._check_open()
@@ -353,7 +425,15 @@ class ScanWriter(StoreWriter):
                 except (TypeError, ValueError):
                     raise InputError(f"{what}: position must be (x, y), got {position!r}") from None
                 self._positions[i] = (x, y)
+            mt, mc = self._check_markers(what, marker_ticks, marker_channels)
             self._ticks.extend([t])
+            if self._has_markers:
+                if mt.size:
+                    self._markers.extend([mt, mc])
+                self._moffsets[i + 1] = self._moffsets[i] + mt.size
+                self._start_ns[i] = -1 if start_ns is None else int(start_ns)
+            elif mt.size:
+                log.warning("store %s predates per-pixel markers: pixel %d's dropped", self.path, i)
             self._counts[i] = t.size
             self._offsets[i + 1] = self._offsets[i] + t.size
             self._state[i] = PIXEL_DONE
@@ -361,21 +441,44 @@ class ScanWriter(StoreWriter):
             if self._ticks.n_pending >= 8 * self._ticks.chunk:
                 self._flush_locked()
 
+    def _check_markers(self, what, ticks, channels) -> tuple[np.ndarray, np.ndarray]:
+        if ticks is None or np.size(ticks) == 0:
+            return np.empty(0, np.int64), np.empty(0, np.uint8)
+        t = np.asarray(ticks)
+        c = np.asarray(channels) if channels is not None else None
+        if t.ndim != 1 or t.dtype.kind not in "iu" or c is None or c.shape != t.shape:
+            raise InputError(f"{what}: marker ticks and codes must be 1-D integer arrays alike")
+        if c.dtype.kind not in "iu" or c.min() < 0 or c.max() > 254:
+            raise InputError(f"{what}: marker codes must be 0..254")
+        t = np.ascontiguousarray(t, dtype=np.int64)
+        if t[0] < 0 or t[-1] >= self.dwell_ticks or np.any(np.diff(t) < 0):
+            raise StreamError(f"{what}: marker ticks must be sorted within 0..dwell_ticks")
+        return t, c.astype(np.uint8)
+
     # ------------------------------------------------------------------ StoreWriter hooks
     def _write_data(self) -> dict | None:
         if self._done == self._flushed:
             return None
         n_ticks = self._ticks.write()
+        out = {"pixels_done": self._done, "n_ticks": n_ticks}
+        arrays = [
+            ("offsets", self._offsets, True),
+            ("counts", self._counts, False),
+            ("positions", self._positions, False),
+            ("pixel_state", self._state, False),
+        ]
+        if self._has_markers:
+            out["n_markers"] = self._markers.write()
+            arrays += [
+                ("marker_offsets", self._moffsets, True),
+                ("pixel_start_ns", self._start_ns, False),
+            ]
         pc = self._arrays["counts"].chunks[0]
         a = (self._flushed // pc) * pc
         b = min(math.ceil(self._done / pc) * pc, self.n_pixels)
         bo = min(((self._done // pc) + 1) * pc, self.n_pixels + 1)
-        for name, mem, hi in (
-            ("offsets", self._offsets, bo),
-            ("counts", self._counts, b),
-            ("positions", self._positions, b),
-            ("pixel_state", self._state, b),
-        ):
+        for name, mem, edges in arrays:
+            hi = bo if edges else b
             try:
                 self._arrays[name][a:hi] = mem[a:hi]
             except Exception as exc:
@@ -384,14 +487,18 @@ class ScanWriter(StoreWriter):
                 ) from None
             if self._durable:
                 fsync_chunks(self.path, name, mem.ndim, a // pc, math.ceil(hi / pc))
-        return {"pixels_done": self._done, "n_ticks": n_ticks}
+        return out
 
     def _after_commit(self) -> None:
         self._ticks.committed(self._ticks.n_total)
+        if self._has_markers:
+            self._markers.committed(self._markers.n_total)
         self._flushed = self._done
 
     def _trim(self) -> None:
         self._ticks.trim()
+        if self._has_markers:
+            self._markers.trim()
 
     def _complete_value(self, complete: bool) -> bool:
         if complete and self._done < self.n_pixels:
@@ -404,167 +511,5 @@ class ScanWriter(StoreWriter):
         return bool(complete) and self._done == self.n_pixels
 
 
-class ScanReader:
-    """Read a scan store (also while it is being written).
-
-    Attributes
-    ----------
-    path : Path
-    attrs : dict
-        Root attributes of the snapshot taken at opening / :meth:`refresh`.
-    nx, ny, n_pixels : int
-    pattern : str
-    resolution : Fraction
-        Exact tick length in seconds.
-    """
-
-    def __init__(self, path: str | Path):
-        self.path = Path(path)
-        self.refresh()
-
-    def refresh(self) -> ScanReader:
-        """Re-read the committed state."""
-        group = open_root(self.path, mode="r", kind=SCAN)
-        attrs = dict(group.attrs)
-        version = attrs.get("format_version")
-        if not isinstance(version, int) or version > FORMAT_VERSION:
-            raise StorageError(
-                f"store {self.path}: format_version {version!r} is newer than "
-                f"this software reads ({FORMAT_VERSION})"
-            )
-        try:
-            self.nx, self.ny = int(attrs["nx"]), int(attrs["ny"])
-            done, n_ticks = int(attrs["pixels_done"]), int(attrs["n_ticks"])
-            self.dwell_ticks = int(attrs["dwell_ticks"])
-        except (KeyError, TypeError, ValueError) as exc:
-            raise StorageError(
-                f"store {self.path}: attribute {exc} is missing or invalid"
-            ) from None
-        self.n_pixels = self.nx * self.ny
-        self.pattern = attrs.get("pattern", "raster")
-        self.resolution = exact_from_attrs(attrs, self.path)
-        arrays = {}
-        for name, count in (
-            ("ticks", n_ticks),
-            ("offsets", done + 1),
-            ("counts", done),
-            ("positions", done),
-            ("pixel_state", done),
-        ):
-            arr = open_array(group, name, self.path)
-            check_chunks_present(self.path, name, arr, count)
-            arrays[name] = arr
-        p = self.path
-        offsets = read_slice(p, "offsets", arrays["offsets"], 0, done + 1)
-        counts = read_slice(p, "counts", arrays["counts"], 0, done)
-        state = read_slice(p, "pixel_state", arrays["pixel_state"], 0, done)
-        pc = arrays["counts"].chunks[0]
-        check_sentinel(p, "offsets", offsets, offsets < 0, 0, pc)
-        check_sentinel(p, "counts", counts, counts < 0, 0, pc)
-        check_sentinel(p, "pixel_state", state, state != PIXEL_DONE, 0, pc)
-        if offsets[-1] != n_ticks or not np.array_equal(np.diff(offsets), counts):
-            raise StorageError(
-                f"store {p}: offsets, counts and n_ticks disagree; the store is damaged"
-            )
-        self._arrays = arrays
-        self._offsets, self._counts, self._state = offsets, counts, state
-        self._positions = read_slice(p, "positions", arrays["positions"], 0, done)
-        self.attrs = attrs
-        self._done = done
-        return self
-
-    @property
-    def pixels_done(self) -> int:
-        """Committed pixels, a prefix of the scan order."""
-        return self._done
-
-    @property
-    def complete(self) -> bool:
-        """Whether every pixel was written and the writer closed the store normally."""
-        return bool(self.attrs.get("complete", False))
-
-    @property
-    def resolution_s(self) -> float:
-        """Tick length in seconds."""
-        return float(self.resolution)
-
-    @property
-    def dwell_time_s(self) -> float:
-        """Exposure of each pixel in seconds."""
-        return float(self.attrs["dwell_time_s"])
-
-    @property
-    def offsets(self) -> np.ndarray:
-        """int64[pixels_done + 1]: pixel ``i`` owns ``ticks[offsets[i]:offsets[i+1]]``."""
-        return self._offsets
-
-    @property
-    def counts(self) -> np.ndarray:
-        """int64[pixels_done]: photons per committed pixel."""
-        return self._counts
-
-    @property
-    def positions(self) -> np.ndarray:
-        """float64[pixels_done, 2]: galvo position (x, y) of each committed pixel."""
-        return self._positions
-
-    @property
-    def pixel_state(self) -> np.ndarray:
-        """uint8[pixels_done]: 1 for every committed pixel (0 = not acquired)."""
-        return self._state
-
-    def pixel_xy(self, index: int) -> tuple[int, int]:
-        """Column and row (ix, iy) of scan-order pixel ``index``."""
-        ix, iy = scan_order(self.nx, self.ny, self.pattern)
-        return int(ix[index]), int(iy[index])
-
-    def to_image(self, values) -> np.ndarray:
-        """Arrange per-pixel values (scan order, length ≤ n_pixels) as a [ny, nx] image.
-
-        Pixels without a value are NaN.
-        """
-        v = np.asarray(values, dtype=np.float64)
-        if v.ndim != 1 or v.size > self.n_pixels:
-            raise InputError(f"values must be 1-D with at most {self.n_pixels} entries")
-        img = np.full((self.ny, self.nx), np.nan)
-        ix, iy = scan_order(self.nx, self.ny, self.pattern)
-        img[iy[: v.size], ix[: v.size]] = v
-        return img
-
-    def _check_pixel(self, index: int) -> int:
-        i = int(index)
-        if not 0 <= i < self.n_pixels:
-            raise InputError(f"store {self.path}: pixel {i} outside 0..{self.n_pixels - 1}")
-        if i >= self._done:
-            raise InputError(
-                f"store {self.path}: pixel {i} not acquired yet "
-                f"({self._done} of {self.n_pixels} pixels done)"
-            )
-        return i
-
-    def pixel_ticks(self, index: int) -> np.ndarray:
-        """int64 ticks of one pixel, from the pixel's own start."""
-        i = self._check_pixel(index)
-        a, b = int(self._offsets[i]), int(self._offsets[i + 1])
-        t = read_slice(self.path, "ticks", self._arrays["ticks"], a, b)
-        check_sentinel(self.path, "ticks", t, t < 0, a, self._arrays["ticks"].chunks[0])
-        return t
-
-    def pixel_stream(self, index: int) -> Stream:
-        """One pixel as a :class:`probing.stream.Stream` with exposure ``dwell_time_s``."""
-        t = self.pixel_ticks(index)
-        if t.size == 0:
-            raise StreamError(f"store {self.path}: pixel {index} holds no photons")
-        return Stream(t, self.resolution, float(self.dwell_ticks * self.resolution))
-
-    def __repr__(self) -> str:
-        state = "complete" if self.complete else "incomplete"
-        return (
-            f"ScanReader({str(self.path)!r}, {self.nx}x{self.ny}, "
-            f"pixels_done={self._done}, {state})"
-        )
-
-
-def open_scan(path: str | Path) -> ScanReader:
-    """Open a scan store for reading."""
-    return ScanReader(path)
+# the reader lives in its own module; re-exported so ``storage.scan`` stays one door
+from .scan_reader import ScanReader, open_scan  # noqa: E402

@@ -18,11 +18,12 @@ Built-in scenes (:data:`LAB_SCENES`):
     Two white panels at a right angle (a V, 1.0–1.2 m away, 400 × 250 mm), a two-blade fan
     0.8 m away spinning at 54 Hz (blade rate 108 Hz) casting blade shadows on the panels,
     a diffused 20 MHz, 83 ps laser; markers when the blades chop a DC laser beam (bit 1:
-    beam interrupted, bit 2: beam restored).
+    beam interrupted, bit 2: beam restored) and the laser's sync divided by 2000 (bit 4).
 ``bottle`` (E.3.2)
     A horizontal bottle of milky water (laser pulses broadened by volume scattering, a
     bright near-specular band) in front of a dim wall, and a CFL bulb flickering at 120 Hz
-    on 60 Hz mains; markers at each mains period (bit 1).
+    on 60 Hz mains; markers at each mains period (bit 1) and the laser's sync divided by
+    2000 (bit 4).
 
 Any plain scene file or built-in scene name gives a :class:`UniformLab` (the same flux at
 every position).  :func:`lab_scene` resolves a name or a path.
@@ -48,11 +49,15 @@ __all__ = [
     "FanLab",
     "BottleLab",
     "LAB_SCENES",
+    "SYNC_MARKER_BITS",
     "lab_scene",
     "builtin_scene_names",
 ]
 
 _C = float(SPEED_OF_LIGHT_M_S)
+
+#: marker line of the laser sync (bit 4 of the PicoHarp's marker mask, "line 3")
+SYNC_MARKER_BITS = 4
 
 
 def _ray(x_deg: float, y_deg: float) -> np.ndarray:
@@ -125,9 +130,28 @@ class LabScene:
         lam = self.mean_flux_cps(x_deg, y_deg) * det.quantum_efficiency + det.dark_count_cps
         return lam / (1.0 + lam * det.dead_time_s) * det.thinning
 
+    #: repetition rate of the lab's pulsed laser whose sync output reaches the TDC (None:
+    #: no laser sync); a divider passes every ``sync_every``-th sync to marker line
+    #: ``SYNC_MARKER_BITS``, at lab times ``k·sync_every/sync_hz`` (the laser fires its
+    #: pulse ``delay_s`` after its sync)
+    sync_hz: float | None = None
+    sync_every: int = 2000
+
     def markers(self, start_s: Fraction, stop_s: Fraction) -> tuple[np.ndarray, np.ndarray]:
         """Marker events in lab time ``[start_s, stop_s)``: (seconds relative to
-        ``start_s`` float64[M] sorted, marker bits uint8[M])."""
+        ``start_s`` float64[M] sorted, marker bits uint8[M]): the scene's own markers
+        and the divided laser sync (bits :data:`SYNC_MARKER_BITS`)."""
+        t, b = self.scene_markers(start_s, stop_s)
+        if self.sync_hz is None:
+            return t, b
+        ts = _edge_times(self.sync_hz / self.sync_every, Fraction(0), start_s, stop_s)
+        t = np.concatenate([t, ts])
+        b = np.concatenate([b, np.full(ts.size, SYNC_MARKER_BITS, np.uint8)])
+        order = np.argsort(t, kind="stable")
+        return t[order], b[order]
+
+    def scene_markers(self, start_s: Fraction, stop_s: Fraction):
+        """The scene's own marker events (chopped beam, mains phase), as :meth:`markers`."""
         return np.zeros(0), np.zeros(0, np.uint8)
 
 
@@ -163,6 +187,7 @@ class FanLab(LabScene):
     hub_radius_m = 0.015
     laser_pos = np.array([0.15, 0.12, 0.0])
     laser_hz = 20e6
+    sync_hz = laser_hz
     laser_fwhm_s = 83e-12
     laser_delay_s = 5e-9
     laser_gain = 1.1e5  # cps·m² per unit albedo·cosθ at the SPAD
@@ -260,7 +285,7 @@ class FanLab(LabScene):
             behind = [self._gate(blade, s, invert=True) for s in behind]
         return out + behind
 
-    def markers(self, start_s, stop_s):
+    def scene_markers(self, start_s, stop_s):
         phase = self._blade_phase(*self.marker_point)
         assert phase is not None
         on = Fraction(phase / (2 * math.pi))  # gate turns on where f·t + phase/2π ∈ ℤ
@@ -281,6 +306,7 @@ class BottleLab(LabScene):
     y_range_deg = (-2.0, 2.0)
     laser_pos = np.array([0.15, 0.12, 0.0])
     laser_hz = 20e6
+    sync_hz = laser_hz
     mains_hz = 60.0
 
     def _bottle(self, d):
@@ -337,7 +363,7 @@ class BottleLab(LabScene):
             {"type": "dc", "rate_cps": 600.0},
         ]
 
-    def markers(self, start_s, stop_s):
+    def scene_markers(self, start_s, stop_s):
         t = _edge_times(self.mains_hz, Fraction(0), start_s, stop_s)
         return t, np.full(t.size, 1, np.uint8)
 

@@ -131,7 +131,9 @@ def test_acquire_fan_records_lab_markers_and_probe_reads_the_store(tmp_path):
     assert res.returncode == 0, res.stderr
     r = open_acquisition(fan)
     mt, mb = r.read_markers()
-    assert 9 <= mt.size <= 12 and set(mb.tolist()) <= {1, 2}  # 216 markers/s
+    blade = mb != 4  # bit 4: the laser sync, divided to 10 kHz
+    assert 9 <= np.count_nonzero(blade) <= 12 and set(mb[blade].tolist()) <= {1, 2}  # 216/s
+    assert abs(np.count_nonzero(~blade) - 500) <= 1
     assert r.attrs["position_deg"] == [2.0, 1.0] and r.attrs["scene"]["lab"] == "fan"
 
 

@@ -50,20 +50,26 @@ def test_position_selects_the_flux_and_is_deterministic():
 
 def test_fan_markers_follow_the_chopped_beam():
     src = LabPhotonSource(lab_scene("fan"), start_phase="aligned")
-    t, bits = src.markers(0, 1000 * MS)
-    assert set(bits.tolist()) == {1, 2}
+    t_all, bits_all = src.markers(0, 1000 * MS)
+    assert set(bits_all.tolist()) == {1, 2, 4}
+    sync = t_all[bits_all == 4]  # the 20 MHz laser's sync divided by 2000: 10 kHz, lab time 0
+    assert np.array_equal(sync, np.arange(10000, dtype=np.int64) * 25_000_000)
+    blade = bits_all != 4
+    t, bits = t_all[blade], bits_all[blade]
     assert abs(t.size - 216) <= 1  # two blades × 54 Hz × (on, off)
     assert np.all(bits[1:] != bits[:-1])  # interrupted and restored alternate
     on = t[bits == 1] * 4e-12
     assert np.allclose(np.diff(on), 1 / 108.0, atol=1e-11)
     # chunked queries give the same markers
     t2 = np.concatenate([src.markers(a, a + 100 * MS)[0] for a in range(0, 1000 * MS, 100 * MS)])
-    assert np.array_equal(t, t2)
+    assert np.array_equal(t_all, t2)
 
 
 def test_bottle_markers_at_mains_periods_and_bulb_flickers():
     src = LabPhotonSource(lab_scene("bottle"), position=(4.5, 0.0), start_phase="aligned")
     t, bits = src.markers(0, 500 * MS)
+    assert np.count_nonzero(bits == 4) == 5000  # the laser sync, divided to 10 kHz
+    t, bits = t[bits != 4], bits[bits != 4]
     assert abs(t.size - 30) <= 1 and set(bits.tolist()) == {1}
     ticks, _ = src.photons(0, 500 * MS)
     # 120 Hz flicker: probing at 120 Hz finds a line of relative amplitude ~0.3

@@ -90,18 +90,52 @@ def test_stopped_acquisition_is_whole_and_paused_scan_resumes(tmp_path):
         ctl = RunControl()
         ctl.pause()
         states = []
-        t = threading.Timer(0.3, ctl.resume)
-        t.start()
-        res = run_scan(
-            lab,
-            tmp_path / "s.zarr",
-            2,
-            2,
-            0.002,
-            control=ctl,
-            on_state=lambda s, i: states.append((s, i)),
-        )
-        t.join()
-        assert res.state == "complete" and states[:2] == [("running", 0), ("paused", 0)]
+
+        def on_state(state, i):
+            states.append((state, i))
+            if state == "paused":  # resumed from another thread, once the scan waits
+                threading.Timer(0.05, ctl.resume).start()
+
+        res = run_scan(lab, tmp_path / "s.zarr", 2, 2, 0.002, control=ctl, on_state=on_state)
+        assert res.state == "complete"
+        assert states == [("running", 0), ("paused", 0), ("running", 0)]
         rd = open_scan(tmp_path / "s.zarr")
         assert rd.complete and np.array_equal(rd.counts, [rd.pixel_ticks(i).size for i in range(4)])
+
+
+def test_scan_pixels_keep_the_lab_markers_and_their_start_times(tmp_path):
+    """Every pixel keeps its marker records (ground truth: the simulated lab's marker
+    events at that position, low 4 bits cleared as in a T2 marker record) and the host
+    clock at its start; plain zarr reads them with the per-pixel offsets."""
+    import time
+
+    import zarr
+
+    from fluxprobe.drivers.sim_lab import LabPhotonSource
+    from fluxprobe.probing.simulate.lab import lab_scene
+
+    t0 = time.time_ns()
+    with Lab({"tdc": {"paced": False}}) as lab:  # the fan
+        res = run_scan(lab, tmp_path / "s.zarr", 3, 2, 0.004, pattern="serpentine")
+    t1 = time.time_ns()
+    assert res.state == "complete"
+    rd = open_scan(tmp_path / "s.zarr")
+    assert rd.has_markers and res.markers == int(rd.attrs["n_markers"])
+    truth = LabPhotonSource(lab_scene("fan"))
+    starts = []
+    for i in range(6):
+        truth.set_position(*rd.positions[i])
+        want_t, want_b = truth.markers(0, rd.dwell_ticks)
+        mt, mb = rd.pixel_markers(i)
+        np.testing.assert_array_equal(mt, want_t & ~np.int64(0xF))
+        np.testing.assert_array_equal(mb, want_b)
+        assert np.count_nonzero(mb == 4) == 40  # 10 kHz laser sync x 4 ms
+        starts.append(rd.pixel_start_ns(i))
+    assert t0 <= starts[0] and all(a < b for a, b in zip(starts, starts[1:])) and starts[-1] < t1
+    assert rd.pixel_start_tick(0) == 0
+    assert rd.pixel_start_tick(5) == round((starts[5] - starts[0]) * 250)  # 4 ps = 1/250 ns
+    g = zarr.open_group(str(tmp_path / "s.zarr"), mode="r")
+    off = g["marker_offsets"][:]
+    t3, c3 = rd.pixel_markers(3)
+    assert np.array_equal(g["markers/ticks"][off[3] : off[4]], t3)
+    assert np.array_equal(g["markers/channels"][off[3] : off[4]], c3)

@@ -110,5 +110,9 @@ def test_daemon_and_cli_stores_are_identical(fan, op, tmp_path):
     d, c = open_scan(_store(fan, sc.dataset_id)), open_scan(cli_scan)
     np.testing.assert_array_equal(d.counts, c.counts)
     np.testing.assert_array_equal(d.positions, c.positions)
+    assert d.has_markers and c.has_markers
     for i in range(6):
         np.testing.assert_array_equal(d.pixel_ticks(i), c.pixel_ticks(i))
+        for a, b in zip(d.pixel_markers(i), c.pixel_markers(i)):
+            np.testing.assert_array_equal(a, b)
+        assert d.pixel_markers(i)[0].size >= 40  # 10 kHz laser sync x 4 ms, and the fan's
