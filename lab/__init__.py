@@ -26,21 +26,23 @@ Public names: :class:`LabConfig`, :func:`load_lab_config`, :func:`parse_lab_conf
 :class:`AcquisitionProgress`, :class:`PixelProgress`.
 """
 
+from .acquisition import run_acquisition
 from .config import LAB_SECTIONS, Faults, LabConfig, load_lab_config, parse_lab_config
 from .devices import Lab, fault_kind
 from .runs import (
     DETECTOR_CHANNEL,
+    SYNC_CHANNEL,
     AcquisitionProgress,
     PixelProgress,
     RunControl,
     RunResult,
-    run_acquisition,
-    run_scan,
 )
+from .scan import run_scan
 
 __all__ = [
     "DETECTOR_CHANNEL",
     "LAB_SECTIONS",
+    "SYNC_CHANNEL",
     "AcquisitionProgress",
     "Faults",
     "Lab",

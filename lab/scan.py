@@ -1,0 +1,262 @@
+"""The raster-scan run: one TDC measurement per galvo position into a scan store."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from fluxprobe.drivers.tdc import check_exposure
+from fluxprobe.errors import DeviceError, InputError
+
+from .devices import Lab, fault_kind
+from .runs import DETECTOR_CHANNEL, SYNC_CHANNEL, PixelProgress, RunControl, RunResult, first_line
+
+__all__ = ["run_scan"]
+
+
+def _pixel_markers(events, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A pixel's marker records in the store's codes: the TDC's external markers (bit
+    masks 1..15) and the events of the sync input 0 (code 0) unless 0 is a kept channel."""
+    mt, mc = events.marker_ticks, events.marker_bits.astype(np.uint8)
+    if SYNC_CHANNEL not in keep:
+        sync = events.ticks[events.channels == SYNC_CHANNEL]
+        if sync.size:
+            mt = np.concatenate([mt, sync])
+            mc = np.concatenate([mc, np.zeros(sync.size, np.uint8)])
+            order = np.argsort(mt, kind="stable")
+            mt, mc = mt[order], mc[order]
+    return mt, mc
+
+
+def _check_range(r, name: str) -> tuple[float, float]:
+    try:
+        a, b = (float(v) for v in r)
+    except (TypeError, ValueError):
+        raise InputError(f"{name} must be two numbers (first, last), got {r!r}") from None
+    if not (math.isfinite(a) and math.isfinite(b)):
+        raise InputError(f"{name} must be finite, got {r!r}")
+    return a, b
+
+
+def _scan_writer(
+    path, nx, ny, q, dwell_s, pattern, x_range, y_range, md, resume, overwrite, flush, wait_s
+):
+    from fluxprobe.storage import ScanWriter, open_scan
+
+    if not resume:
+        return ScanWriter(
+            path,
+            nx,
+            ny,
+            q,
+            dwell_s,
+            pattern=pattern,
+            x_range=x_range,
+            y_range=y_range,
+            metadata=md,
+            flush_interval_s=flush,
+            overwrite=overwrite,
+        )
+    rd = open_scan(path)
+    have = {"nx": rd.attrs.get("nx"), "ny": rd.attrs.get("ny"), "pattern": rd.attrs.get("pattern")}
+    want = {"nx": nx, "ny": ny, "pattern": pattern}
+    if have != want or abs(rd.dwell_time_s - dwell_s) > 1e-12:
+        raise InputError(
+            f"store {str(path)!r} was started with {have}, dwell {rd.dwell_time_s:g} s; "
+            "resume with the same grid"
+        )
+    if rd.complete:
+        raise InputError(f"store {str(path)!r} is already complete")
+    deadline = time.monotonic() + wait_s  # an orphaned writer may still hold the lock
+    while True:
+        try:
+            return ScanWriter.resume(path, flush_interval_s=flush)
+        except Exception:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.2)
+
+
+def run_scan(
+    lab: Lab,
+    path: str | Path,
+    nx: int,
+    ny: int,
+    dwell_s: float,
+    *,
+    pattern: str = "raster",
+    x_range: Sequence[float] | None = None,
+    y_range: Sequence[float] | None = None,
+    settle_s: float = 0.0,
+    channels: Sequence[int] = (DETECTOR_CHANNEL,),
+    resume: bool = False,
+    overwrite: bool = False,
+    metadata: dict | None = None,
+    flush_interval_s: float = 0.5,
+    resume_lock_wait_s: float = 0.0,
+    control: RunControl | None = None,
+    on_pixel: Callable[[PixelProgress], None] | None = None,
+    on_state: Callable[[str, int], None] | None = None,
+) -> RunResult:
+    """Raster-scan the galvos, one TDC measurement of ``dwell_s`` per pixel, into a store.
+
+    Parameters
+    ----------
+    lab : Lab
+        Open devices, galvo included.
+    path : str or Path
+        Scan store to create (or to continue with ``resume``).
+    nx, ny : int
+        Pixels per row, rows.
+    dwell_s : float
+        Exposure per pixel, whole milliseconds.
+    pattern : {"raster", "serpentine"}
+    x_range, y_range : (float, float), optional
+        Galvo coordinates of the first and last column / row, degrees (default: the
+        simulated scene's; required for real devices).
+    settle_s : float
+        Extra wait after the galvos report settled, seconds.
+    channels : sequence of int
+        TDC inputs whose photons form each pixel's stream (default the detector, 1).
+        Every pixel also keeps its marker records (external markers, and the sync input's
+        events as code 0) and the host clock at its start.
+    resume : bool
+        Continue an incomplete store from its first missing pixel (same grid).
+    control : RunControl, optional
+        ``pause``/``resume`` between pixels, ``abort``/``interrupt`` (store resumable).
+    on_pixel : callable, optional
+        Called with a :class:`PixelProgress` after each pixel.
+    on_state : callable, optional
+        Called as ``on_state(state, pixels_done)`` on ``running`` and ``paused``.
+
+    Returns
+    -------
+    RunResult
+    """
+    check_exposure(dwell_s, "dwell_time_s")
+    nx, ny = int(nx), int(ny)
+    if nx < 1 or ny < 1:
+        raise InputError(f"nx and ny must be >= 1, got {nx} x {ny}")
+    if nx * ny > 10**7:
+        raise InputError(f"{nx} x {ny} pixels is more than 10^7")
+    if not settle_s >= 0:
+        raise InputError(f"settle time must be >= 0 seconds, got {settle_s}")
+    if lab.galvo is None:
+        raise DeviceError("a scan needs the galvos, and none is open")
+    dx, dy = lab.default_ranges()
+    x_range, y_range = x_range or dx, y_range or dy
+    if x_range is None or y_range is None:
+        raise InputError("give the x and y ranges of the scan for a real scanner")
+    x_range, y_range = _check_range(x_range, "x range"), _check_range(y_range, "y range")
+    for x, y in ((x_range[0], y_range[0]), (x_range[1], y_range[1])):
+        lab.galvo_limits.check(x, y)
+    keep = np.asarray(sorted(set(channels)), dtype=np.uint8)
+    if keep.size == 0:
+        raise InputError("a scan needs at least one channel")
+    control = control or RunControl()
+    from fluxprobe.storage import grid_positions
+
+    md = lab.metadata(
+        settle_s=settle_s, position_units="deg", channels_kept=keep.tolist(), **(metadata or {})
+    )
+    writer = _scan_writer(
+        path,
+        nx,
+        ny,
+        lab.resolution_s,
+        dwell_s,
+        pattern,
+        x_range,
+        y_range,
+        md,
+        resume,
+        overwrite,
+        flush_interval_s,
+        resume_lock_wait_s,
+    )
+    pos = grid_positions(nx, ny, pattern, x_range, y_range)
+    n = nx * ny
+    start = writer.pixels_done
+    result = RunResult("complete", exposure_s=dwell_s, n_pixels=n)
+    if on_state is not None:
+        on_state("running", start)
+    i, stage = start, "galvo"
+    try:
+        for i in range(start, n):
+            if control.paused:
+                if on_state is not None:
+                    on_state("paused", i)
+                control.wait_resumed()
+                if not control.halted() and on_state is not None:
+                    on_state("running", i)
+            halted = control.halted()
+            if halted:
+                writer.record_event(halted, {"pixel": i})
+                result.pixels_done = writer.pixels_done
+                writer.close(complete=False)
+                result.state = halted
+                return result
+            x, y = float(pos[i, 0]), float(pos[i, 1])
+            stage = "galvo"
+            lab.move(x, y, settle_s)
+            stage = "tdc"
+            start_ns = time.time_ns()
+            events, stats = lab.tdc.acquire(dwell_s)
+            ticks = events.ticks[np.isin(events.channels, keep)]
+            mt, mc = _pixel_markers(events, keep)
+            if not stats.complete:
+                result.records_lost += stats.records_lost
+                writer.record_event(
+                    "fifo_overrun", {"pixel": i, "records_lost": stats.records_lost}
+                )
+            writer.write_pixel(
+                i, ticks, position=(x, y), marker_ticks=mt, marker_channels=mc, start_ns=start_ns
+            )
+            result.photons += int(ticks.size)
+            result.markers += int(mt.size)
+            result.pixels_this_run += 1
+            if on_pixel is not None:
+                on_pixel(
+                    PixelProgress(
+                        index=i,
+                        count=int(ticks.size),
+                        markers=int(mt.size),
+                        position=(x, y),
+                        pixels_done=i + 1,
+                        n_pixels=n,
+                        dwell_s=dwell_s,
+                    )
+                )
+    except DeviceError as exc:
+        kind = fault_kind(exc)
+        if stage == "galvo" and kind == "device_timeout":
+            kind = "serial_timeout"
+        writer.record_event(kind, {"pixel": i, "detail": str(exc)})
+        done = writer.pixels_done
+        writer.close(complete=False)
+        result.state, result.fault, result.fault_pixel, result.pixels_done = (
+            "failed",
+            kind,
+            i,
+            done,
+        )
+        result.detail = first_line(exc)
+        result.error = (
+            f"{kind.replace('_', ' ')} at pixel {i}: {done} of {n} pixels kept in {path} "
+            f"(resume continues from there): {first_line(exc)}"
+        )
+        return result
+    except BaseException:
+        writer.record_event("aborted", {"pixel": i})
+        writer.close(complete=False)
+        raise
+    result.pixels_done = writer.pixels_done
+    if result.records_lost:
+        result.state = "incomplete"
+        result.error = f"{result.records_lost} records lost (FIFO overrun)"
+    writer.close(complete=result.records_lost == 0)
+    return result
