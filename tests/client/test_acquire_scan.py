@@ -219,7 +219,12 @@ def test_scan_serial_timeout_keeps_pixels_and_resumes(tmp_path):
     # resumed pixels are the same as a fresh scan's (deterministic lab)
     fresh = tmp_path / "f.zarr"
     assert _cli(*args[:-1], str(fresh)).returncode == 0
-    assert np.array_equal(open_scan(fresh).counts, rd.counts)
+    fr = open_scan(fresh)
+    assert np.array_equal(fr.counts, rd.counts)
+    for i in range(16):  # marker records survive the fault and the resume, per pixel
+        for a, b in zip(fr.pixel_markers(i), rd.pixel_markers(i)):
+            assert np.array_equal(a, b)
+    assert rd.pixel_start_ns(9) < rd.pixel_start_ns(10)  # the resumed pixel started later
 
 
 def test_acquire_usb_disconnect_keeps_what_was_received(tmp_path):
