@@ -118,6 +118,7 @@ class SerialGalvo(Galvo):
                     f"galvo on {self.port} did not answer {payload!r} within "
                     f"{self.timeout_s:g} s ({attempts} attempts)"
                 )
+                # a retry is routine; the final failure is raised, a late success warned
                 logger.info("galvo: no reply to %r (attempt %d/%d)", payload, attempt, attempts)
                 continue
             try:
@@ -128,6 +129,8 @@ class SerialGalvo(Galvo):
                 continue
             err = gp.parse_error(reply)
             if err is None:
+                if attempt > 1:
+                    logger.warning("galvo: %r answered after %d attempts", payload, attempt)
                 return reply
             if err.code == gp.ERR_CHECKSUM and attempt < attempts:
                 logger.info("galvo: request %r arrived garbled, resending", payload)

@@ -131,7 +131,9 @@ def test_acquire_fan_records_lab_markers_and_probe_reads_the_store(tmp_path):
     assert res.returncode == 0, res.stderr
     r = open_acquisition(fan)
     mt, mb = r.read_markers()
-    assert 9 <= mt.size <= 12 and set(mb.tolist()) <= {1, 2}  # 216 markers/s
+    blade = mb != 4  # bit 4: the laser sync, divided to 10 kHz
+    assert 9 <= np.count_nonzero(blade) <= 12 and set(mb[blade].tolist()) <= {1, 2}  # 216/s
+    assert abs(np.count_nonzero(~blade) - 500) <= 1
     assert r.attrs["position_deg"] == [2.0, 1.0] and r.attrs["scene"]["lab"] == "fan"
 
 
@@ -217,7 +219,12 @@ def test_scan_serial_timeout_keeps_pixels_and_resumes(tmp_path):
     # resumed pixels are the same as a fresh scan's (deterministic lab)
     fresh = tmp_path / "f.zarr"
     assert _cli(*args[:-1], str(fresh)).returncode == 0
-    assert np.array_equal(open_scan(fresh).counts, rd.counts)
+    fr = open_scan(fresh)
+    assert np.array_equal(fr.counts, rd.counts)
+    for i in range(16):  # marker records survive the fault and the resume, per pixel
+        for a, b in zip(fr.pixel_markers(i), rd.pixel_markers(i)):
+            assert np.array_equal(a, b)
+    assert rd.pixel_start_ns(9) < rd.pixel_start_ns(10)  # the resumed pixel started later
 
 
 def test_acquire_usb_disconnect_keeps_what_was_received(tmp_path):

@@ -1,0 +1,163 @@
+"""What the runs share: the control flags, the result, the progress records.
+
+The acquisition run (:mod:`fluxprobe.lab.acquisition`) and the raster-scan run
+(:mod:`fluxprobe.lab.scan`) stream into their stores (:class:`storage.AcquisitionWriter`,
+:class:`storage.ScanWriter`) as the data arrive, book every lost record, and turn a
+device fault into a store that keeps everything received, says what happened in its
+``events`` and is marked incomplete; the run then returns a :class:`RunResult` with
+``state == "failed"`` and a one-line ``error`` instead of raising.  Another thread stops,
+pauses or halts a run through its :class:`RunControl`; progress comes back through
+callbacks.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass, field
+
+__all__ = [
+    "RunControl",
+    "RunResult",
+    "AcquisitionProgress",
+    "PixelProgress",
+    "DETECTOR_CHANNEL",
+    "SYNC_CHANNEL",
+]
+
+#: the TDC input the SPAD is wired to
+DETECTOR_CHANNEL = 1
+#: the TDC's sync input (a laser's sync output); its events are markers of code 0
+SYNC_CHANNEL = 0
+
+
+class RunControl:
+    """Flags another thread sets to steer a run.
+
+    ``stop``: end an acquisition early, keeping a shorter but whole store;
+    ``abort``: end the run (a scan stays resumable); ``interrupt``: the daemon is
+    shutting down (the store stays resumable); ``pause`` / ``resume``: a scan waits
+    between pixels.
+    """
+
+    def __init__(self) -> None:
+        self._stop = threading.Event()
+        self._abort = threading.Event()
+        self._interrupt = threading.Event()
+        self._running = threading.Event()
+        self._running.set()
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def abort(self) -> None:
+        self._abort.set()
+        self._running.set()
+
+    def interrupt(self) -> None:
+        self._interrupt.set()
+        self._running.set()
+
+    def pause(self) -> None:
+        self._running.clear()
+
+    def resume(self) -> None:
+        self._running.set()
+
+    @property
+    def stopping(self) -> bool:
+        return self._stop.is_set()
+
+    @property
+    def paused(self) -> bool:
+        return not self._running.is_set()
+
+    def wait_resumed(self) -> None:
+        self._running.wait()
+
+    def halted(self) -> str | None:
+        """ "interrupted", "aborted" or None."""
+        if self._interrupt.is_set():
+            return "interrupted"
+        if self._abort.is_set():
+            return "aborted"
+        return None
+
+
+@dataclass
+class RunResult:
+    """How a run ended.
+
+    Attributes
+    ----------
+    state : str
+        ``complete``; ``incomplete`` (records lost, e.g. FIFO overrun); ``stopped``
+        (acquisition stopped early: a whole, shorter store); ``aborted`` or
+        ``interrupted`` (scan halted: resumable); ``failed`` (device fault: ``error``).
+    photons, markers : int
+        Photons and marker records stored.
+    records_lost : int
+        Records the device lost (booked in the store).
+    exposure_s : float
+        Device time covered (acquisition) or dwell per pixel (scan), seconds.
+    pixels_done, n_pixels : int or None
+        Scans: pixels in the store, pixels of the grid.
+    error : str or None
+        One line for ``failed`` / ``incomplete``.
+    fault : str or None
+        Store event kind of the fault (``usb_disconnect``, ``serial_timeout``, ...).
+    fault_pixel : int or None
+        Scans: the pixel at which the fault happened.
+    detail : str or None
+        The device error's first line.
+    """
+
+    state: str
+    photons: int = 0
+    markers: int = 0
+    overflows: int = 0
+    records_lost: int = 0
+    exposure_s: float = 0.0
+    pixels_done: int | None = None
+    n_pixels: int | None = None
+    pixels_this_run: int = 0
+    error: str | None = None
+    fault: str | None = None
+    fault_pixel: int | None = None
+    detail: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.state in ("complete", "stopped")
+
+
+@dataclass
+class AcquisitionProgress:
+    """An acquisition's progress (at most every ``progress_interval_s`` and at the end)."""
+
+    photons: int
+    markers: int
+    device_s: float
+    exposure_s: float
+    records_lost: int
+    #: photons per channel since the previous report, and the device time it covers
+    channel_counts: dict[int, int] = field(default_factory=dict)
+    interval_s: float = 0.0
+    finished: bool = False
+
+
+@dataclass
+class PixelProgress:
+    """One scan pixel written."""
+
+    index: int
+    count: int
+    markers: int
+    position: tuple[float, float]
+    pixels_done: int
+    n_pixels: int
+    dwell_s: float
+
+
+def first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
