@@ -1,0 +1,27 @@
+"""Imaging maths (seed E.3): shared frequency sets, batched probing of every pixel, temporal
+pixel alignment and exact frame rendering.  Pure: arrays in, arrays out.
+
+    from fluxprobe.probing.imaging import expand_lattice, probe_pixels, align_pixels
+    from fluxprobe.probing.imaging import frame_means, histogram_frames, tone_map
+"""
+
+from .align import Alignment, align_pixels
+from .engine import ENGINES, PixelCoefficients, origin_rotation, probe_pixels
+from .frequencies import FrequencySet, discover_frequencies, expand_lattice
+from .render import frame_means, frame_times, histogram_frames, tone_map
+
+__all__ = [
+    "ENGINES",
+    "Alignment",
+    "FrequencySet",
+    "PixelCoefficients",
+    "align_pixels",
+    "discover_frequencies",
+    "expand_lattice",
+    "frame_means",
+    "frame_times",
+    "histogram_frames",
+    "origin_rotation",
+    "probe_pixels",
+    "tone_map",
+]

@@ -1,0 +1,216 @@
+"""Probe every pixel of a scan at one shared frequency set (batched, exact phases).
+
+For a lattice set (:class:`~probing.imaging.frequencies.FrequencySet`) the probing sum
+
+    p(Σ n_i F_i) = (1/W) Σ_j exp(−i Σ_i n_i x_ij),   x_ij = 2π·frac(F_i τ_j),
+
+is a type-1 NUFFT over the lattice orders with points ``x_ij`` reduced *exactly* from the
+integer ticks (128-bit phase words, :mod:`probing.phase`): the harmonics of a fundamental
+are one 1-D NUFFT, the sums/differences of two fundamentals' harmonics one 2-D NUFFT over
+their bounding box, whatever the number of frequencies.  Frequencies off the lattice (and a
+group whose box would be much larger than the group) use the exact direct sum.  Phases are
+then referred to each pixel's common-time origin (:mod:`probing.imaging.align`) by the
+exact phase word of ``f·origin``.
+
+Engines: ``"lattice"`` (the above, finufft), ``"direct"`` (the exact direct sum for every
+frequency, the reference), ``"opencl"`` (the multi-pixel direct-sum kernel of
+:mod:`probing.opencl`).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fluxprobe.errors import InputError
+
+from ..direct import probe_words
+from ..phase import cycles_words, exact_resolution, phase_words, word_to_radians
+from .frequencies import FrequencySet
+
+__all__ = ["PixelCoefficients", "probe_pixels", "origin_rotation", "ENGINES"]
+
+ENGINES = ("lattice", "direct", "opencl")
+_BOX_SLACK = 8  # a lattice group goes to the NUFFT if its box ≤ 8·count + 4096 modes
+
+
+@dataclass(frozen=True)
+class PixelCoefficients:
+    """Probing measurements of P pixels at K shared frequencies.
+
+    Attributes
+    ----------
+    dc : float64[P]
+        ``N/W`` (photons/s).
+    coefficients : complex128[P, K]
+        ``p_f`` (photons/s) with phases relative to each pixel's origin: amplitude
+        ``2|p_f|``, phase ``arg p_f``.
+    n_timestamps : int64[P]
+    window_s : float
+    engine : dict
+        Engine name, seconds, NUFFT blocks.
+    """
+
+    dc: np.ndarray
+    coefficients: np.ndarray
+    n_timestamps: np.ndarray
+    window_s: float
+    engine: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class _Block:
+    dims: tuple[int, ...]
+    lo: np.ndarray  # int64[D]
+    shape: tuple[int, ...]
+    rows: np.ndarray  # indices into the set
+    flat: np.ndarray  # flat indices into the block grid
+
+
+def _blocks(fset: FrequencySet) -> tuple[list[_Block], np.ndarray]:
+    """Lattice groups (by the fundamentals they use) and the rows left to the direct sum."""
+    orders = fset.orders
+    support = orders != 0
+    blocks: list[_Block] = []
+    direct = [np.flatnonzero(~support.any(axis=1))]
+    keys = {}
+    for r in np.flatnonzero(support.any(axis=1)):
+        keys.setdefault(tuple(np.flatnonzero(support[r]).tolist()), []).append(r)
+    for dims, rows in sorted(keys.items()):
+        rows = np.array(rows, np.int64)
+        sub = orders[np.ix_(rows, list(dims))]
+        lo, hi = sub.min(axis=0), sub.max(axis=0)
+        shape = tuple(int(v) for v in hi - lo + 1)
+        if len(dims) > 3 or int(np.prod(shape)) > _BOX_SLACK * rows.size + 4096:
+            direct.append(rows)
+            continue
+        flat = np.ravel_multi_index(tuple((sub - lo).T), shape)
+        blocks.append(_Block(dims, lo.astype(np.int64), shape, rows, flat))
+    return blocks, np.concatenate(direct).astype(np.int64)
+
+
+def _signed_words(n: np.ndarray, hi, lo) -> np.ndarray:
+    """Phase words of signed ticks (int64[...]): ``word(−n) = −word(n)`` (to 2^-64 cycles)."""
+    n = np.asarray(n, dtype=np.int64)
+    neg = n < 0
+    w = phase_words(np.abs(n), hi, lo)
+    return np.where(neg, np.uint64(0) - w, w)
+
+
+def origin_rotation(origins, hi: np.ndarray, lo: np.ndarray) -> np.ndarray:
+    """``exp(+2πi f·origin)`` for origins int64[P] (ticks) and frequency words [K] → [P, K]."""
+    o = np.asarray(origins, dtype=np.int64).reshape(-1, 1)
+    return np.exp(1j * word_to_radians(_signed_words(o, hi[None, :], lo[None, :])))
+
+
+def _plans(blocks: list[_Block], eps: float) -> list:
+    import finufft
+
+    return [
+        finufft.Plan(1, b.shape, eps=eps, isign=-1, modeord=0, nthreads=1, dtype="complex128")
+        for b in blocks
+    ]
+
+
+def _lattice_pixel(ticks, fund_words, blocks, plans, direct_rows, hi, lo, w, k) -> np.ndarray:
+    out = np.empty(k, np.complex128)
+    x = [word_to_radians(phase_words(ticks, h, l_)) for h, l_ in fund_words]
+    for b, plan in zip(blocks, plans):
+        xs = [x[d] for d in b.dims]
+        centre = b.lo + np.array(b.shape) // 2
+        arg = float(centre[0]) * xs[0]
+        for xd, c in zip(xs[1:], centre[1:]):
+            arg += float(c) * xd
+        c = np.exp(-1j * arg) / w
+        plan.setpts(*xs)
+        grid = plan.execute(c)
+        out[b.rows] = grid.ravel()[b.flat]
+    if direct_rows.size:
+        out[direct_rows] = probe_words(ticks, hi[direct_rows], lo[direct_rows], w)
+    return out
+
+
+def probe_pixels(
+    pixel_ticks,
+    fset: FrequencySet,
+    *,
+    resolution_s,
+    window_s: float,
+    origins=None,
+    engine: str = "lattice",
+    eps: float = 1e-9,
+    progress=None,
+) -> PixelCoefficients:
+    """Probe every pixel at the shared set (see the module docstring).
+
+    Parameters
+    ----------
+    pixel_ticks : sequence of int64[M_p]
+        Each pixel's ticks from its own start (sorted, in ``[0, W/Q)``).
+    fset : FrequencySet
+    resolution_s : float, Fraction or str
+        Tick Q (s).
+    window_s : float
+        Dwell W (s), the same for every pixel.
+    origins : int64[P], optional
+        Tick (in each pixel's own ticks, may lie outside the dwell) of the common time
+        origin; phases are referred to it (default 0: the pixel's start).
+    engine : {"lattice", "direct", "opencl"}
+    eps : float
+        finufft tolerance, relative to Σ|weights| = N/W: 1e-9 is ``1e-9·√N`` of the noise
+        level √N/W.
+    progress : callable(done, total), optional
+
+    Returns
+    -------
+    PixelCoefficients
+    """
+    if engine not in ENGINES:
+        raise InputError(f"engine must be one of {ENGINES}, got {engine!r}")
+    t0 = time.perf_counter()
+    q = exact_resolution(resolution_s)
+    w = float(window_s)
+    if not w > 0:
+        raise InputError(f"window_s must be positive, got {window_s!r}")
+    pix = [np.asarray(t, dtype=np.int64) for t in pixel_ticks]
+    n_pix, k = len(pix), fset.size
+    o = np.zeros(n_pix, np.int64) if origins is None else np.asarray(origins, np.int64)
+    if o.shape != (n_pix,):
+        raise InputError(f"origins must have one entry per pixel ({n_pix}), got {o.shape}")
+    hi, lo = cycles_words(fset.frequencies, q)
+    counts = np.array([t.size for t in pix], np.int64)
+    coef = np.zeros((n_pix, k), np.complex128)
+    info: dict = {"name": engine}
+    if engine == "opencl":
+        from ..opencl import default_engine
+
+        eng = default_engine()
+        offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        allt = np.concatenate(pix) if n_pix else np.zeros(0, np.int64)
+        coef[:] = eng.probe_pixels(allt, offsets, w, hi, lo)
+        info["device"] = eng.describe() if hasattr(eng, "describe") else type(eng).__name__
+    else:
+        if engine == "lattice":
+            blocks, direct_rows = _blocks(fset)
+            fund_words = list(zip(*cycles_words(fset.fundamentals, q)))
+            plans = _plans(blocks, eps)
+            info["blocks"] = [
+                {"fundamentals": list(b.dims), "modes": list(b.shape)} for b in blocks
+            ]
+            info["direct_frequencies"] = int(direct_rows.size)
+        for p, t in enumerate(pix):
+            if t.size == 0:
+                continue
+            if engine == "lattice":
+                coef[p] = _lattice_pixel(t, fund_words, blocks, plans, direct_rows, hi, lo, w, k)
+            else:
+                coef[p] = probe_words(t, hi, lo, w)
+            if progress is not None:
+                progress(p + 1, n_pix)
+    if np.any(o != 0):
+        for p0 in range(0, n_pix, 256):
+            coef[p0 : p0 + 256] *= origin_rotation(o[p0 : p0 + 256], hi, lo)
+    info["seconds"] = time.perf_counter() - t0
+    return PixelCoefficients(counts / w, coef, counts, w, info)
