@@ -1,0 +1,217 @@
+"""Imaging on a small simulated fan scan (seed E.3.1), against the simulator's analytic flux.
+
+One 8×6 serpentine scan at 50 ms per pixel (≈2k photons on the bright pixels), random
+lab start per pixel as in a real scan; sync edges and blade markers in each pixel's ticks.
+Deterministic (fixed seeds): the thresholds below have margins ≥ 1.5× over the values
+measured at this seed.
+"""
+
+import sys
+from fractions import Fraction
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fluxprobe.errors import InputError
+from fluxprobe.probing.flux import FluxFunction
+from fluxprobe.probing.imaging import (
+    FrequencySet,
+    align_pixels,
+    expand_lattice,
+    frame_means,
+    histogram_frames,
+    probe_pixels,
+    tone_map,
+)
+
+sys.path.insert(0, str(Path(__file__).parent))
+from imaging_sim import fan_scan  # noqa: E402
+
+LASER, BLADES = 20e6, 108.0
+
+
+@pytest.fixture(scope="module")
+def scan():
+    return fan_scan(nx=8, ny=6, dwell_s=0.05, seed=0)
+
+
+@pytest.fixture(scope="module")
+def fset():
+    return expand_lattice([LASER, BLADES], harmonic_max_hz=[15e9, 1e5], cross_orders=2)
+
+
+@pytest.fixture(scope="module")
+def aligned(scan):
+    return align_pixels(
+        scan.n_pixels,
+        scan.q,
+        sync_hz=LASER,
+        sync_ticks=scan.sync_ticks,
+        marker_ticks=scan.marker_ticks,
+        marker_bits=scan.marker_bits,
+    )
+
+
+@pytest.fixture(scope="module")
+def coefs(scan, fset, aligned):
+    return probe_pixels(
+        scan.ticks, fset, resolution_s=scan.q, window_s=scan.dwell_s, origins=aligned.origins
+    )
+
+
+def _bright(scan):
+    return [p for p in range(scan.n_pixels) if scan.ticks[p].size > 500 and scan.tof_s(p)]
+
+
+def _fan(scan):
+    def gated(p):
+        return any(d.get("type") == "gated" for d in scan.lab.sources_at(*scan.positions[p]))
+
+    return [p for p in _bright(scan) if gated(p)]
+
+
+def _peak_times(fset, coefs, pixels):
+    laser = fset.orders[:, 1] == 0  # the laser's harmonics: the pulse shape
+    fr = frame_means(
+        coefs.dc[pixels],
+        fset.frequencies[laser],
+        coefs.coefficients[pixels][:, laser],
+        start_s=0,
+        fps=62.5e9,
+        n_frames=3125,  # one 50 ns period in 16 ps frames
+    )
+    return np.argmax(fr, axis=0) * 16e-12
+
+
+def test_lattice_engine_equals_direct_sum(scan, fset, aligned):
+    pix = [scan.ticks[p] for p in _bright(scan)[:2]]
+    o = aligned.origins[_bright(scan)[:2]]
+    sub = FrequencySet(fset.fundamentals, fset.orders[::7], fset.frequencies[::7])
+    a = probe_pixels(pix, sub, resolution_s=scan.q, window_s=scan.dwell_s, origins=o)
+    b = probe_pixels(
+        pix, sub, resolution_s=scan.q, window_s=scan.dwell_s, origins=o, engine="direct"
+    )
+    noise = np.sqrt(a.n_timestamps.max()) / scan.dwell_s
+    assert np.abs(a.coefficients - b.coefficients).max() < 1e-6 * noise
+
+
+def test_alignment_puts_pulse_peaks_within_time_of_flight(scan, fset, aligned, coefs):
+    assert aligned.method == "sync+marker" and aligned.notes == []
+    bright = _bright(scan)
+    assert len(bright) >= 20
+    tof = np.array([scan.tof_s(p) for p in bright])
+    peaks = _peak_times(fset, coefs, bright)
+    assert np.ptp(peaks) <= np.ptp(tof) + 0.5e-9
+    assert np.abs(peaks - tof).max() < 0.1e-9  # each pulse where the simulator put it
+    unaligned = probe_pixels(scan.ticks, fset, resolution_s=scan.q, window_s=scan.dwell_s)
+    assert np.ptp(_peak_times(fset, unaligned, bright)) > 10e-9  # the test can fail
+
+
+def test_blades_repeat_every_blade_period_at_1kfps(scan, fset, coefs, aligned):
+    fan = _fan(scan)
+    assert len(fan) >= 8
+
+    def seq(start):
+        return frame_means(
+            coefs.dc[fan], fset.frequencies, coefs.coefficients[fan], start_s=start, fps=1000,
+            n_frames=9,
+        )  # fmt: skip
+
+    def corr(a, b):
+        return np.corrcoef(a.ravel(), b.ravel())[0, 1]
+
+    a = seq(0)
+    assert corr(a, seq(Fraction(1, 108))) > corr(a, seq(Fraction(1, 216))) + 0.5
+    # against the analytic flux of the simulator
+    truth = []
+    for p in fan:
+        ff, t0 = scan.low_flux(p, aligned.origins[p])
+        st = np.arange(9) / 1000
+        truth.append(ff.frame_means(st, st + 1e-3, origin=t0))
+    truth = np.array(truth).T
+    rel = np.sqrt(np.mean((a - truth) ** 2) / np.mean(truth**2))
+    assert rel < 0.15  # measured 0.097 (≈2k photons per pixel)
+
+
+def test_mean_of_frames_over_the_dwell_is_the_dc_image(scan, fset, coefs):
+    bright = _bright(scan)
+    # 2160 fps × 100 frames = 5 whole blade periods (46.3 ms) of the 50 ms dwell
+    fr = frame_means(
+        coefs.dc[bright], fset.frequencies, coefs.coefficients[bright], start_s=0, fps=2160,
+        n_frames=100,
+    )  # fmt: skip
+    assert np.abs(fr.mean(axis=0) / coefs.dc[bright] - 1).max() < 0.02
+
+
+def test_probing_beats_histogramming_at_250_gfps(scan, fset, coefs, aligned):
+    bright = _bright(scan)
+    start, n = Fraction(9, 10**9), 1000  # 4 ns around the pulses
+    probed = frame_means(
+        coefs.dc[bright], fset.frequencies, coefs.coefficients[bright], start_s=start,
+        fps=250e9, n_frames=n,
+    )  # fmt: skip
+    truth = np.array([scan.true_frames(p, aligned.origins[p], start, 250e9, n) for p in bright]).T
+    hist = histogram_frames(
+        [scan.ticks[p] for p in bright], aligned.origins[bright], resolution_s=scan.q,
+        window_s=scan.dwell_s, sync_hz=LASER, start_s=start, fps=250e9, n_frames=n,
+    )  # fmt: skip
+
+    def rel(x):
+        return np.sqrt(np.mean((x - truth) ** 2) / np.mean(truth**2))
+
+    assert rel(probed) < 0.3  # measured 0.216
+    assert rel(hist) > 2 * rel(probed)  # measured 0.664
+
+
+def test_frame_means_equal_flux_function_integrals():
+    rng = np.random.default_rng(3)
+    f = np.sort(rng.uniform(0, 15e9, 40))
+    a = rng.uniform(0, 1e3, (2, 40))
+    ph = rng.uniform(-3, 3, (2, 40))
+    for start, fps in (("0.0731234", 250e9), ("0", 1000.0), ("-0.01", 3e7)):
+        got = frame_means(
+            [5e3, 6e3], f, a / 2 * np.exp(1j * ph), start_s=start, fps=fps, n_frames=16
+        )
+        for p in range(2):
+            st = np.arange(16) / fps
+            ref = FluxFunction(5e3 + 1e3 * p, f, a[p], ph[p]).frame_means(
+                st, st + 1 / fps, origin=Fraction(start)
+            )
+            assert np.abs(got[:, p] - ref).max() < 1e-8 * 5e3
+
+
+def test_histogram_frames_of_a_known_pattern():
+    # one tick per period at phase 2/5 of a 20-tick period (Q = 1 s, f = 0.05 Hz)
+    ticks = [np.arange(8, 2000, 20)]
+    fr = histogram_frames(
+        ticks, [0], resolution_s=1, window_s=2000, sync_hz=0.05, start_s=0, fps=1, n_frames=40,
+        bin_s=1,
+    )  # fmt: skip
+    expect = np.zeros(40)
+    expect[[8, 28]] = 100 / 2000 * 20  # 100 photons in one 1 s bin of 100 periods
+    assert np.allclose(fr[:, 0], expect)
+
+
+def test_alignment_without_markers_says_so():
+    al = align_pixels(2, 4e-12, sync_hz=20e6, sync_ticks=[[100, 12600], [5000, 17500]])
+    assert al.method == "sync"
+    assert al.origins.tolist() == [100, 5000]
+    assert any("no marker" in n for n in al.notes)
+    none = align_pixels(2, 4e-12)
+    assert none.method == "none" and none.origins.tolist() == [0, 0]
+    # pulse 0 is the sync edge closest to the marker (period 12 500 ticks)
+    al = align_pixels(
+        1, 4e-12, sync_hz=20e6, sync_ticks=[[100]], marker_ticks=[[40_000]], marker_bits=[[1]]
+    )
+    assert al.origins.tolist() == [100 + 3 * 12_500]
+    with pytest.raises(InputError):
+        align_pixels(2, 4e-12, sync_ticks=[[1]])
+
+
+def test_tone_map():
+    x = np.array([-1.0, 0.0, 0.25, 1.0, 4.0])
+    assert np.allclose(tone_map(x, gamma=1.0), [0, 0, 1 / 16, 1 / 4, 1])
+    assert np.allclose(tone_map(x, gamma=0.5, gain=4), [0, 0, 0.5, 1, 1])
+    with pytest.raises(InputError):
+        tone_map(x, norm=0)
