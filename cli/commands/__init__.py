@@ -11,6 +11,8 @@ COMMAND_MODULES = [
     "fluxprobe.cli.commands.demo",
     "fluxprobe.cli.commands.acquire",
     "fluxprobe.cli.commands.scan",
+    "fluxprobe.cli.commands.image",
+    "fluxprobe.cli.commands.render",
     "fluxprobe.cli.commands.experiment",
     "fluxprobe.cli.commands.bench",
     "fluxprobe.cli.commands.serve",

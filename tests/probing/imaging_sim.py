@@ -83,14 +83,16 @@ class FanScan:
         return scene.detected_flux(t).mean(axis=1) * self.throughput(p)
 
 
-def fan_scan(nx: int = 8, ny: int = 6, dwell_s: float = 0.03, seed: int = 0) -> FanScan:
+def fan_scan(
+    nx: int = 8, ny: int = 6, dwell_s: float = 0.03, seed: int = 0, start_phase: str = "random"
+) -> FanScan:
     lab = FanLab(seed=seed)
     q = Fraction(4, 10**12)
     n_exp = math.ceil(Fraction(repr(dwell_s)) / q)
     xs = np.linspace(*lab.x_range_deg, nx)
     ys = np.linspace(*lab.y_range_deg, ny)
     ix, iy = scan_order(nx, ny, "serpentine")
-    src = LabPhotonSource(lab, start_phase="random")
+    src = LabPhotonSource(lab, start_phase=start_phase)
     period = 1 / (Fraction(int(lab.laser_hz)) * q)  # ticks per laser period
     pos, ticks, origins, syncs, mt, mb = [], [], [], [], [], []
     for i in range(nx * ny):
@@ -117,3 +119,19 @@ def fan_scan(nx: int = 8, ny: int = 6, dwell_s: float = 0.03, seed: int = 0) -> 
         syncs.append(np.array(sorted(edges), np.int64))
     return FanScan(lab, nx, ny, dwell_s, n_exp, q, np.array(pos), ix, iy, ticks, origins,
                    syncs, mt, mb)  # fmt: skip
+
+
+def write_scan(path, scan: FanScan, start_phase: str = "random"):
+    """The scan as a scan store (serpentine, the simulated lab's scene metadata)."""
+    from fluxprobe.storage import ScanWriter
+
+    meta = {"scene": {"lab": "fan", "seed": scan.lab.seed, "start_phase": start_phase}}
+    xr = [float(scan.lab.x_range_deg[0]), float(scan.lab.x_range_deg[1])]
+    yr = [float(scan.lab.y_range_deg[0]), float(scan.lab.y_range_deg[1])]
+    with ScanWriter(
+        path, scan.nx, scan.ny, scan.q, scan.dwell_s, pattern="serpentine", x_range=xr,
+        y_range=yr, metadata=meta,
+    ) as w:  # fmt: skip
+        for i, t in enumerate(scan.ticks):
+            w.write_pixel(i, t, scan.positions[i])
+    return path

@@ -1,0 +1,87 @@
+"""``fluxprobe render IMAGE.zarr --fps F --start T0 --frames N -o OUT``: video frames.
+
+Each pixel's flux is integrated exactly over consecutive frame intervals
+(:func:`fluxprobe.storage.imaging.render_image`); ``OUT.npy`` holds the raw frames
+(float64 [N, ny, nx], mean photons/s), ``OUT.gif``, ``OUT.mp4`` (needs ffmpeg) or a folder
+the tone-mapped video (:func:`fluxprobe.storage.video.write_frames`).  ``--method
+histogram`` renders the TCSPC baseline from the image's scan (seed Fig. 13).
+"""
+
+from __future__ import annotations
+
+from ._common import positive_float
+
+
+def _norm(text: str):
+    import argparse
+
+    if text == "max":
+        return "max"
+    try:
+        v = float(text.rstrip("%"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--norm is 'max' or a percentile, got {text!r}") from None
+    if not 0 < v <= 100:
+        raise argparse.ArgumentTypeError("--norm percentile must be in (0, 100]")
+    return v
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "render",
+        help="render an image store as video frames at any frame rate",
+        description="Integrate every pixel's flux over consecutive frames of 1/FPS s from "
+        "common time START; write raw frames (.npy) or a viewable video (.gif, .mp4, folder).",
+    )
+    p.add_argument("image", metavar="IMAGE.zarr")
+    p.add_argument("--fps", required=True, help="frames per second (e.g. 1e3, 250e9)")
+    p.add_argument("--start", default="0", help="common time of the first frame (s, exact)")
+    p.add_argument("--frames", type=int, default=10, help="number of frames (10)")
+    p.add_argument("--output", "-o", required=True, metavar="OUT(.npy|.gif|.mp4|folder)")
+    p.add_argument("--method", choices=("probing", "histogram"), default="probing")
+    p.add_argument("--scan", default=None, help="scan store for --method histogram")
+    p.add_argument("--bin", type=positive_float, default=4e-12, help="histogram bin (s)")
+    p.add_argument("--norm", type=_norm, default="max", help="'max' or a percentile (99.5)")
+    p.add_argument("--gamma", type=positive_float, default=1 / 2.2)
+    p.add_argument("--gain", type=positive_float, default=1.0)
+    p.add_argument("--cmap", default="inferno", help="matplotlib colour map")
+    p.add_argument("--scale", type=int, default=8, help="pixels per image pixel (8)")
+    p.add_argument("--display-fps", type=positive_float, default=10.0)
+    p.set_defaults(func=run)
+
+
+def _exact(text: str, what: str):
+    from fractions import Fraction
+
+    from fluxprobe.errors import InputError
+
+    try:
+        v = Fraction(text)
+    except (ValueError, ZeroDivisionError):
+        raise InputError(f"{what} must be a number, got {text!r}") from None
+    return v
+
+
+def run(args) -> int:
+    from fluxprobe.errors import InputError
+    from fluxprobe.probing.imaging import frame_times
+    from fluxprobe.storage.imaging import render_image
+    from fluxprobe.storage.video import write_frames
+
+    fps = _exact(args.fps, "--fps")
+    if fps <= 0:
+        raise InputError("--fps must be positive")
+    start = _exact(args.start, "--start")
+    if args.scale < 1:
+        raise InputError("--scale must be ≥ 1")
+    frames = render_image(
+        args.image, fps=fps, start_s=start, n_frames=args.frames, method=args.method,
+        scan_path=args.scan, bin_s=args.bin,
+    )  # fmt: skip
+    times, _ = frame_times(start, fps, args.frames)
+    out = write_frames(
+        args.output, frames, times_s=times, fps_display=args.display_fps, norm=args.norm,
+        gamma=args.gamma, gain=args.gain, cmap=args.cmap, scale=args.scale,
+    )  # fmt: skip
+    print(f"{out}: {args.frames} frames at {float(fps):.6g} fps from t = {float(start):.6g} s")
+    return 0

@@ -1,0 +1,220 @@
+"""Image stores: every pixel's flux on one common timeline, at one shared frequency set.
+
+Layout (``format = "fluxprobe-image"``, see ``FORMAT.md``): ``frequencies`` [K] Hz,
+``amplitude`` and ``phase`` [ny, nx, K] (photons/s, rad; phase relative to the common time
+origin), ``dc`` [ny, nx] photons/s, ``counts`` [ny, nx], ``origins`` [ny, nx] (tick of common
+time 0 in each pixel's own ticks), ``orders`` [K, F] (lattice orders of the fundamentals);
+image order (row ``iy``, column ``ix``; a serpentine scan is undone).  Root attributes:
+``alignment``, ``plan``, ``provenance``, ``fundamentals_hz``, ``resolution``/``resolution_s``,
+``dwell_time_s``, ``nx``/``ny``.  The store is built beside its path and renamed into place:
+it exists complete or not at all.
+"""
+
+from __future__ import annotations
+
+import shutil
+import uuid
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+
+from fluxprobe.errors import InputError, StorageError
+
+from ._writer import exact_from_attrs, new_store, resolution_attrs
+from ._zarrio import create_array, jsonable, open_array, open_root, software_version, utc_now
+from .layout import FORMAT_VERSION
+
+__all__ = ["IMAGE", "ImageReader", "open_image", "write_image"]
+
+IMAGE = "fluxprobe-image"
+
+
+def write_image(
+    path: str | Path,
+    *,
+    frequencies,
+    coefficients,
+    dc,
+    counts,
+    origins,
+    orders=None,
+    fundamentals_hz=(),
+    resolution_s,
+    dwell_time_s: float,
+    alignment: Mapping,
+    plan: Mapping,
+    provenance: Mapping,
+    overwrite: bool = False,
+) -> Path:
+    """Write an image store (arrays already in image order).
+
+    Parameters
+    ----------
+    frequencies : float64[K]
+        Hz.
+    coefficients : complex128[ny, nx, K]
+        ``p_f`` relative to the common origin; stored as ``amplitude = 2|p|`` and
+        ``phase = arg p``.
+    dc : float64[ny, nx]
+        photons/s.
+    counts, origins : int64[ny, nx]
+        Photons and the common-origin tick of each pixel.
+    orders : int64[K, F], optional
+        Lattice orders.
+    alignment, plan, provenance : mapping
+        JSON attributes (how the pixels were aligned, the frequency plan and what was
+        discovered where, input and engine).
+    """
+    path = Path(path)
+    c = np.asarray(coefficients, np.complex128)
+    f = np.asarray(frequencies, np.float64).ravel()
+    if c.ndim != 3 or c.shape[2] != f.size:
+        raise InputError(f"coefficients must be [ny, nx, {f.size}], got {c.shape}")
+    ny, nx, k = c.shape
+    for name, arr in (("dc", dc), ("counts", counts), ("origins", origins)):
+        if np.shape(arr) != (ny, nx):
+            raise InputError(f"{name} must be [{ny}, {nx}], got {np.shape(arr)}")
+    o = np.zeros((k, 0), np.int64) if orders is None else np.asarray(orders, np.int64)
+    if o.shape[0] != k:
+        raise InputError(f"orders must have {k} rows, got {o.shape}")
+    if path.exists() and not overwrite:
+        raise StorageError(f"store {path}: already exists (pass overwrite=True)")
+    _, res = resolution_attrs(resolution_s)
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
+    try:
+        group = new_store(tmp, overwrite=False)
+        kc = max(1, min(k, 1 << 16))
+        rows = max(1, min(ny, (1 << 22) // max(1, nx * kc)))
+        arrays = {
+            "frequencies": (f, (max(1, k),), np.nan),
+            "amplitude": (2.0 * np.abs(c), (rows, nx, kc), np.nan),
+            "phase": (np.angle(c), (rows, nx, kc), np.nan),
+            "dc": (np.asarray(dc, np.float64), (ny, nx), np.nan),
+            "counts": (np.asarray(counts, np.int64), (ny, nx), -1),
+            "origins": (np.asarray(origins, np.int64), (ny, nx), np.iinfo(np.int64).min),
+            "orders": (o, (max(1, k), max(1, o.shape[1])), 0),
+        }
+        for name, (data, chunks, fill) in arrays.items():
+            arr = create_array(
+                group, name, shape=data.shape, chunks=chunks, dtype=data.dtype, fill_value=fill
+            )
+            if data.size:
+                arr[...] = data
+        group.attrs.update(
+            {
+                "format": IMAGE,
+                "format_version": FORMAT_VERSION,
+                "nx": nx,
+                "ny": ny,
+                "n_frequencies": k,
+                "fundamentals_hz": [float(v) for v in np.ravel(fundamentals_hz)],
+                **res,
+                "dwell_time_s": float(dwell_time_s),
+                "alignment": jsonable(dict(alignment), what="alignment"),
+                "plan": jsonable(dict(plan), what="plan"),
+                "provenance": {
+                    "software_version": software_version(),
+                    "created_utc": utc_now(),
+                    **jsonable(dict(provenance), what="provenance"),
+                },
+                "complete": True,
+            }
+        )
+        if path.exists():
+            shutil.rmtree(path) if path.is_dir() else path.unlink()
+        tmp.rename(path)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return path
+
+
+class ImageReader:
+    """Read an image store.
+
+    Attributes
+    ----------
+    path : Path
+    attrs : dict
+    nx, ny, n_frequencies : int
+    resolution : Fraction
+    """
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        group = open_root(self.path, mode="r", kind=IMAGE)
+        attrs = dict(group.attrs)
+        version = attrs.get("format_version")
+        if not isinstance(version, int) or version > FORMAT_VERSION:
+            raise StorageError(f"store {self.path}: format_version {version!r} is not readable")
+        try:
+            self.nx, self.ny = int(attrs["nx"]), int(attrs["ny"])
+            self.n_frequencies = int(attrs["n_frequencies"])
+        except (KeyError, TypeError, ValueError) as exc:
+            msg = f"store {self.path}: attribute {exc} is missing or invalid"
+            raise StorageError(msg) from None
+        self.resolution = exact_from_attrs(attrs, self.path)
+        self.attrs = attrs
+        self._group = group
+
+    def _read(self, name: str) -> np.ndarray:
+        arr = open_array(self._group, name, self.path)
+        return np.asarray(arr[...])
+
+    @property
+    def frequencies(self) -> np.ndarray:
+        """float64[K] Hz."""
+        return self._read("frequencies")
+
+    @property
+    def amplitude(self) -> np.ndarray:
+        """float64[ny, nx, K] photons/s."""
+        return self._read("amplitude")
+
+    @property
+    def phase(self) -> np.ndarray:
+        """float64[ny, nx, K] rad, relative to the common time origin."""
+        return self._read("phase")
+
+    @property
+    def dc(self) -> np.ndarray:
+        """float64[ny, nx] photons/s."""
+        return self._read("dc")
+
+    @property
+    def counts(self) -> np.ndarray:
+        return self._read("counts")
+
+    @property
+    def origins(self) -> np.ndarray:
+        """int64[ny, nx]: tick of common time 0 in each pixel's own ticks."""
+        return self._read("origins")
+
+    @property
+    def orders(self) -> np.ndarray:
+        return self._read("orders")
+
+    @property
+    def fundamentals_hz(self) -> list[float]:
+        return list(self.attrs.get("fundamentals_hz", []))
+
+    @property
+    def alignment(self) -> dict:
+        return dict(self.attrs.get("alignment", {}))
+
+    @property
+    def dwell_time_s(self) -> float:
+        return float(self.attrs["dwell_time_s"])
+
+    def coefficients(self) -> np.ndarray:
+        """complex128[ny, nx, K]: ``(amplitude/2)·exp(i·phase)``."""
+        return 0.5 * self.amplitude * np.exp(1j * self.phase)
+
+    def __repr__(self) -> str:
+        return f"ImageReader({str(self.path)!r}, {self.nx}x{self.ny}, K={self.n_frequencies})"
+
+
+def open_image(path: str | Path) -> ImageReader:
+    """Open an image store for reading."""
+    return ImageReader(path)

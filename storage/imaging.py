@@ -1,0 +1,342 @@
+"""Scan store → image store → frames: the orchestration behind ``fluxprobe image`` / ``render``.
+
+:func:`image_scan` reads a scan store, chooses the shared frequency set (given, expanded
+from given fundamentals, or discovered on the brightest pixels), aligns the pixels on one
+common timeline from the scan's sync and marker records where the store has them
+(:func:`probing.imaging.align_pixels`), probes every pixel (:func:`probing.imaging.probe_pixels`)
+and writes an image store (:mod:`storage.image`).  :func:`render_image` turns an image
+store (or, for ``method="histogram"``, its scan) into frames [N, ny, nx].
+
+Alignment inputs read from the scan store, when its reader offers them:
+``pixel_markers(i) -> (ticks int64[M], codes uint8[M])`` (code 0: sync; 1–15: marker bits,
+the acquisition store's convention) and ``pixel_start_tick(i) -> int``.  A simulated scan
+with ``scene.start_phase == "aligned"`` has every pixel start at lab time 0 (a common origin
+by construction).  Anything else is recorded as not aligned.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+
+import numpy as np
+
+from fluxprobe.errors import InputError, StorageError
+from fluxprobe.probing.imaging import (
+    Alignment,
+    FrequencySet,
+    align_pixels,
+    discover_frequencies,
+    expand_lattice,
+    frame_means,
+    histogram_frames,
+    probe_pixels,
+)
+
+from .image import open_image, write_image
+from .scan import open_scan, scan_order
+
+log = logging.getLogger(__name__)
+
+__all__ = ["image_scan", "scan_alignment", "render_image", "DEFAULT_HARMONIC_MAX_HZ"]
+
+#: the seed's fan limits (E.3.1): laser harmonics to 15 GHz, slower ones to 100 kHz
+DEFAULT_HARMONIC_MAX_HZ = (15e9, 1e5, 1e5)
+
+
+def _pixel_ticks(scan) -> list[np.ndarray]:
+    return [scan.pixel_ticks(i) for i in range(scan.n_pixels)]
+
+
+def scan_alignment(scan, *, sync_hz=None, marker_mask: int = 1, mode: str = "auto") -> Alignment:
+    """The alignment a scan store's records allow (see the module docstring).
+
+    ``mode``: ``"auto"`` (what the store has), ``"none"`` (leave every pixel at its start).
+    """
+    n = scan.n_pixels
+    if mode == "none":
+        return Alignment.none(n, "alignment not requested: every pixel from its own start")
+    if mode != "auto":
+        raise InputError(f"alignment must be 'auto' or 'none', got {mode!r}")
+    markers = getattr(scan, "pixel_markers", None)
+    if callable(markers):
+        sync, mt, mb = [], [], []
+        for i in range(n):
+            t, c = markers(i)
+            t, c = np.asarray(t, np.int64), np.asarray(c, np.int64)
+            sync.append(t[c == 0])
+            mt.append(t[c != 0])
+            mb.append(c[c != 0])
+        starts = None
+        start_of = getattr(scan, "pixel_start_tick", None)
+        if callable(start_of):
+            starts = np.array([int(start_of(i)) for i in range(n)], np.int64)
+        has_sync = any(s.size for s in sync)
+        if any(m.size for m in mt) or has_sync:
+            return align_pixels(
+                n,
+                scan.resolution,
+                sync_hz=sync_hz,
+                sync_ticks=sync if has_sync else None,
+                marker_ticks=mt,
+                marker_bits=mb,
+                marker_mask=marker_mask,
+                start_ticks=starts,
+            )
+    scene = scan.attrs.get("scene") or {}
+    if isinstance(scene, dict) and scene.get("start_phase") == "aligned":
+        z = np.ones(n, bool)
+        return Alignment(
+            np.zeros(n, np.int64), z, z.copy(), np.full(n, -1, np.int64), "common-start",
+            None, None,
+            ["simulated lab with start_phase 'aligned': every pixel starts at lab time 0"],
+        )  # fmt: skip
+    return Alignment.none(
+        n, "the scan store holds no sync or marker records: pixels are not aligned"
+    )
+
+
+def _brightest(counts: np.ndarray, n: int) -> list[int]:
+    return [int(i) for i in np.argsort(-counts, kind="stable")[:n]]
+
+
+def image_scan(
+    scan_path,
+    out_path,
+    *,
+    frequencies=None,
+    fundamentals=None,
+    discovery_pixels=1,
+    fmax_hz: float | None = None,
+    bands=None,
+    harmonic_max_hz=None,
+    cross_orders: int = 2,
+    dead_time_s: float | None = None,
+    alignment: str = "auto",
+    sync_hz=None,
+    marker_mask: int = 1,
+    engine: str = "lattice",
+    overwrite: bool = False,
+    progress=None,
+) -> dict:
+    """Make an image store from a scan store (see the module docstring).
+
+    Parameters
+    ----------
+    frequencies : float64[K], optional
+        Probe exactly these (Hz).
+    fundamentals : float64[F], optional
+        Expand these (Hz) to the lattice (:func:`probing.imaging.expand_lattice`).
+    discovery_pixels : int or list of int
+        Otherwise discover on the N brightest pixels (or these scan indices), with
+        ``fmax_hz`` (adaptive scan) and/or ``bands`` (exhaustive band scans).
+    harmonic_max_hz : float or sequence
+        Harmonic limit per fundamental, fastest first (default 15 GHz, 100 kHz, 100 kHz).
+    dead_time_s : float, optional
+        Dead-time compensation per pixel (seed E.5, :func:`probing.deadtime.compensate`).
+    alignment : {"auto", "none"}
+
+    Returns
+    -------
+    dict
+        Summary: pixels, frequencies, alignment, seconds per stage, store path.
+    """
+    t0 = time.perf_counter()
+    scan = open_scan(scan_path)
+    if scan.pixels_done < scan.n_pixels:
+        raise StorageError(
+            f"scan {scan.path}: only {scan.pixels_done} of {scan.n_pixels} pixels acquired"
+        )
+    ticks = _pixel_ticks(scan)
+    counts = np.array([t.size for t in ticks], np.int64)
+    w = float(scan.dwell_ticks * scan.resolution)
+    hmax = harmonic_max_hz if harmonic_max_hz is not None else DEFAULT_HARMONIC_MAX_HZ
+    seconds = {"read": time.perf_counter() - t0}
+    if frequencies is not None:
+        fset = FrequencySet.from_frequencies(frequencies, {"source": "given frequencies"})
+    elif fundamentals is not None:
+        nf = len(np.ravel(fundamentals))
+        fset = expand_lattice(
+            fundamentals,
+            harmonic_max_hz=np.broadcast_to(np.ravel(hmax)[:nf], (nf,)),
+            cross_orders=cross_orders,
+            provenance={"source": "given fundamentals"},
+        )
+    else:
+        if isinstance(discovery_pixels, int):
+            pix = _brightest(counts, discovery_pixels)
+        else:
+            pix = [int(p) for p in discovery_pixels]
+        fset = discover_frequencies(
+            [scan.pixel_stream(p) for p in pix],
+            pix,
+            fmax_hz=fmax_hz,
+            bands=bands,
+            harmonic_max_hz=None if harmonic_max_hz is None else hmax,
+            cross_orders=cross_orders,
+        )
+        if harmonic_max_hz is None and fset.fundamentals.size:
+            nf = fset.fundamentals.size
+            extra = fset.frequencies[~fset.on_lattice]
+            fset2 = expand_lattice(
+                fset.fundamentals,
+                harmonic_max_hz=np.array(DEFAULT_HARMONIC_MAX_HZ[:nf]),
+                cross_orders=cross_orders,
+                extra_hz=extra,
+                provenance={k: v for k, v in fset.provenance.items() if k != "expansion"},
+            )
+            fset = fset2
+    nyq = float(1 / (2 * scan.resolution))
+    if fset.frequencies.max() > nyq:
+        raise InputError(
+            f"the frequency set reaches {fset.frequencies.max():.4g} Hz, above the Nyquist "
+            f"limit {nyq:.4g} Hz of the scan's tick"
+        )
+    seconds["plan"] = time.perf_counter() - t0 - sum(seconds.values())
+    al = scan_alignment(scan, sync_hz=sync_hz, marker_mask=marker_mask, mode=alignment)
+    t1 = time.perf_counter()
+    pc = probe_pixels(
+        ticks,
+        fset,
+        resolution_s=scan.resolution,
+        window_s=w,
+        origins=al.origins,
+        engine=engine,
+        progress=progress,
+    )
+    coef, dc = pc.coefficients, pc.dc
+    dead = {"applied": False}
+    if dead_time_s is not None:
+        coef, dc, dead = _compensate(scan, ticks, fset, al, dead_time_s, coef, dc)
+    seconds["probe"] = time.perf_counter() - t1
+    ix, iy = scan_order(scan.nx, scan.ny, scan.pattern)
+
+    def img(v, fill):
+        out = np.full((scan.ny, scan.nx) + v.shape[1:], fill, dtype=v.dtype)
+        out[iy, ix] = v
+        return out
+
+    t2 = time.perf_counter()
+    plan = {
+        "n_frequencies": fset.size,
+        "fundamentals_hz": fset.fundamentals.tolist(),
+        **fset.provenance,
+        "engine": pc.engine,
+        "dead_time": dead,
+    }
+    write_image(
+        out_path,
+        frequencies=fset.frequencies,
+        coefficients=img(coef, 0),
+        dc=img(dc, np.nan),
+        counts=img(counts, -1),
+        origins=img(al.origins, 0),
+        orders=fset.orders,
+        fundamentals_hz=fset.fundamentals,
+        resolution_s=scan.resolution,
+        dwell_time_s=w,
+        alignment=al.to_attrs(),
+        plan=plan,
+        provenance={"input": str(Path(scan.path).resolve()), "scan_pattern": scan.pattern},
+        overwrite=overwrite,
+    )
+    seconds["write"] = time.perf_counter() - t2
+    seconds["total"] = time.perf_counter() - t0
+    return {
+        "image": str(out_path),
+        "nx": scan.nx,
+        "ny": scan.ny,
+        "n_frequencies": fset.size,
+        "fundamentals_hz": fset.fundamentals.tolist(),
+        "alignment": al.to_attrs(),
+        "discovery": fset.provenance.get("discovery"),
+        "seconds": seconds,
+    }
+
+
+def _compensate(scan, ticks, fset, al, dead_time_s, coef, dc):
+    """Dead-time compensated coefficients per pixel (the incident flux, E.5)."""
+    from fluxprobe.probing.deadtime import compensate
+    from fluxprobe.probing.imaging import origin_rotation
+    from fluxprobe.probing.phase import cycles_words
+
+    hi, lo = cycles_words(fset.frequencies, scan.resolution)
+    out, dco = coef.copy(), dc.copy()
+    conds = []
+    for i, t in enumerate(ticks):
+        if t.size < 2:
+            continue
+        res = compensate(scan.pixel_stream(i), fset.frequencies, float(dead_time_s))
+        idx = np.searchsorted(fset.frequencies, res.frequencies)
+        row = np.zeros(fset.size, np.complex128)
+        row[idx] = res.coefficients
+        rot = origin_rotation(al.origins[i : i + 1], hi, lo)[0]
+        out[i] = row * rot
+        dco[i] = res.dc
+        conds.append(res.condition)
+    return (
+        out,
+        dco,
+        {
+            "applied": True,
+            "dead_time_s": float(dead_time_s),
+            "max_condition": float(max(conds)) if conds else None,
+        },
+    )
+
+
+def render_image(
+    image_path,
+    *,
+    fps,
+    start_s=0,
+    n_frames: int,
+    method: str = "probing",
+    scan_path=None,
+    bin_s: float = 4e-12,
+    sync_hz=None,
+) -> np.ndarray:
+    """Frames float64[N, ny, nx] (mean photons/s over each frame).
+
+    ``method="probing"`` integrates the stored flux functions exactly; ``"histogram"``
+    renders the TCSPC baseline from the scan's ticks (``scan_path``, default the image's
+    input), aligned with the image's origins, over the sync period (``sync_hz``, default
+    the image's fastest fundamental).
+    """
+    im = open_image(image_path)
+    if method == "probing":
+        dc = im.dc.reshape(-1)
+        c = im.coefficients().reshape(dc.size, -1)
+        fr = frame_means(
+            np.nan_to_num(dc), im.frequencies, c, start_s=start_s, fps=fps, n_frames=n_frames
+        )
+        return fr.reshape(-1, im.ny, im.nx)
+    if method != "histogram":
+        raise InputError(f"method must be 'probing' or 'histogram', got {method!r}")
+    src = scan_path or im.attrs.get("provenance", {}).get("input")
+    if not src:
+        raise InputError("the histogram baseline needs the scan store (--scan)")
+    scan = open_scan(src)
+    if (scan.nx, scan.ny) != (im.nx, im.ny):
+        raise InputError(f"scan {src} is {scan.nx}x{scan.ny}, the image {im.nx}x{im.ny}")
+    if sync_hz is None:
+        if not im.fundamentals_hz:
+            raise InputError("the image has no fundamental: give the sync frequency")
+        sync_hz = max(im.fundamentals_hz)
+    ix, iy = scan_order(scan.nx, scan.ny, scan.pattern)
+    origins = im.origins[iy, ix]
+    fr = histogram_frames(
+        _pixel_ticks(scan),
+        origins,
+        resolution_s=scan.resolution,
+        window_s=float(scan.dwell_ticks * scan.resolution),
+        sync_hz=sync_hz,
+        start_s=start_s,
+        fps=fps,
+        n_frames=n_frames,
+        bin_s=bin_s,
+    )
+    out = np.full((fr.shape[0], scan.ny, scan.nx), np.nan)
+    out[:, iy, ix] = fr
+    return out

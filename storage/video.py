@@ -1,0 +1,123 @@
+"""Write rendered frames: raw ``.npy``, or a viewable ``.gif`` / folder of PNGs (tone mapped).
+
+Raw frames are float64 [N, ny, nx], mean photons/s per frame, before any tone mapping.  The
+viewable forms apply :func:`probing.imaging.tone_map` (normalisation by the maximum or a
+percentile of all frames, gamma, gain), a matplotlib colour map, nearest-neighbour
+upscaling and a time stamp.  ``.mp4`` needs ``ffmpeg`` on the PATH and is refused without.
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from fluxprobe.errors import InputError
+from fluxprobe.probing.imaging import tone_map
+
+__all__ = ["write_frames", "frame_label", "to_rgb"]
+
+
+def frame_label(t_s: float) -> str:
+    """A time stamp with an SI prefix: ``12.345 ns``."""
+    a = abs(t_s)
+    for unit, scale in (("s", 1.0), ("ms", 1e-3), ("µs", 1e-6), ("ns", 1e-9), ("ps", 1e-12)):
+        if a >= scale or unit == "ps":
+            return f"{t_s / scale:.3f} {unit}"
+    return f"{t_s:g} s"
+
+
+def to_rgb(values: np.ndarray, cmap: str = "inferno", scale: int = 1) -> np.ndarray:
+    """Display values [..., ny, nx] in [0, 1] → uint8 RGB [..., ny·scale, nx·scale, 3]."""
+    import matplotlib
+
+    try:
+        cm = matplotlib.colormaps[cmap]
+    except KeyError:
+        raise InputError(f"unknown colour map {cmap!r}") from None
+    rgb = (cm(np.asarray(values))[..., :3] * 255 + 0.5).astype(np.uint8)
+    if scale > 1:
+        rgb = rgb.repeat(scale, axis=-3).repeat(scale, axis=-2)
+    return rgb
+
+
+def _images(frames, times, *, norm, gamma, gain, cmap, scale, stamp):
+    from PIL import Image, ImageDraw
+
+    disp = tone_map(frames, norm=norm, gamma=gamma, gain=gain)
+    out = []
+    for k, d in enumerate(disp):
+        im = Image.fromarray(to_rgb(d, cmap, scale))
+        if stamp:
+            ImageDraw.Draw(im).text((3, 2), frame_label(times[k]), fill=(255, 255, 255))
+        out.append(im)
+    return out
+
+
+def write_frames(
+    out,
+    frames,
+    *,
+    times_s,
+    fps_display: float = 10.0,
+    norm="max",
+    gamma: float = 1 / 2.2,
+    gain: float = 1.0,
+    cmap: str = "inferno",
+    scale: int = 8,
+    stamp: bool = True,
+) -> Path:
+    """Write frames to ``out``: ``.npy`` (raw), ``.gif``, ``.mp4`` or a folder of PNGs.
+
+    Parameters
+    ----------
+    frames : float64[N, ny, nx]
+        Mean flux per frame (photons/s).
+    times_s : float64[N]
+        Start of each frame in common time (s), for the time stamp.
+    fps_display : float
+        Playback rate of a GIF/MP4.
+    """
+    out = Path(out)
+    fr = np.asarray(frames, np.float64)
+    if fr.ndim != 3:
+        raise InputError(f"frames must be [N, ny, nx], got shape {fr.shape}")
+    suffix = out.suffix.lower()
+    if suffix == ".npy":
+        out.parent.mkdir(parents=True, exist_ok=True)
+        np.save(out, fr)
+        return out
+    if suffix == ".mp4" and shutil.which("ffmpeg") is None:
+        raise InputError("writing .mp4 needs ffmpeg on the PATH; write .gif or a folder instead")
+    if suffix not in ("", ".gif", ".mp4", ".png"):
+        raise InputError(f"output must be .npy, .gif, .mp4 or a folder, got {out.name!r}")
+    ims = _images(
+        fr, times_s, norm=norm, gamma=gamma, gain=gain, cmap=cmap, scale=scale, stamp=stamp
+    )
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if suffix == ".gif":
+        ims[0].save(
+            out, save_all=True, append_images=ims[1:], duration=int(1000 / fps_display), loop=0
+        )
+    elif suffix == ".png":
+        if len(ims) != 1:
+            raise InputError("a .png output holds one frame; give a folder for several")
+        ims[0].save(out)
+    elif suffix == ".mp4":
+        import subprocess
+        import tempfile
+
+        with tempfile.TemporaryDirectory() as tmp:
+            for k, im in enumerate(ims):
+                im.save(Path(tmp) / f"frame_{k:06d}.png")
+            subprocess.run(
+                ["ffmpeg", "-y", "-loglevel", "error", "-framerate", str(fps_display), "-i",
+                 str(Path(tmp) / "frame_%06d.png"), "-pix_fmt", "yuv420p", str(out)],
+                check=True,
+            )  # fmt: skip
+    else:
+        out.mkdir(parents=True, exist_ok=True)
+        for k, im in enumerate(ims):
+            im.save(out / f"frame_{k:06d}.png")
+    return out

@@ -1,0 +1,167 @@
+"""``fluxprobe image`` and ``fluxprobe render`` on a simulated fan scan store.
+
+Real subprocesses, real stores (read back with plain zarr), truth from the simulator's
+analytic flux.  A 8×6 serpentine scan at 50 ms per pixel whose pixels all start at lab time
+0 (``start_phase="aligned"``: the store has no marker records yet, so this is the case the
+image store can call aligned), and the marker/sync path through a reader that offers
+per-pixel records.
+"""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import zarr
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "probing"))
+from imaging_sim import fan_scan, write_scan  # noqa: E402
+
+
+def run(*args):
+    return subprocess.run(
+        [sys.executable, "-m", "fluxprobe.cli", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+class _Done:
+    def __init__(self, code, out, err):
+        self.returncode, self.stdout, self.stderr = code, out, err
+
+
+def run_here(capsys, *args):
+    """The CLI in this process (cheaper than a subprocess on a loaded machine)."""
+    from fluxprobe.cli.main import main
+
+    capsys.readouterr()
+    code = main([str(a) for a in args])
+    cap = capsys.readouterr()
+    return _Done(code, cap.out, cap.err)
+
+
+def one_line_error(proc, match):
+    assert proc.returncode != 0
+    assert "Traceback" not in proc.stderr
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, proc.stderr
+    assert match in lines[0], lines[0]
+
+
+@pytest.fixture(scope="module")
+def made(tmp_path_factory):
+    d = tmp_path_factory.mktemp("image")
+    scan = fan_scan(nx=8, ny=6, dwell_s=0.05, seed=1, start_phase="aligned")
+    write_scan(d / "scan.zarr", scan, start_phase="aligned")
+    p = run("image", d / "scan.zarr", "-o", d / "img.zarr", "--fundamentals", "20e6,108")
+    assert p.returncode == 0, p.stderr
+    assert "alignment common-start" in p.stdout
+    return d, scan
+
+
+def test_image_store_reads_with_plain_zarr_in_image_order(made):
+    d, scan = made
+    g = zarr.open_group(str(d / "img.zarr"), mode="r")
+    assert g.attrs["format"] == "fluxprobe-image"
+    f = g["frequencies"][:]
+    amp, ph, dc = g["amplitude"][:], g["phase"][:], g["dc"][:]
+    assert amp.shape == ph.shape == (6, 8, f.size) and dc.shape == (6, 8)
+    assert f.size == 750 + 925 + 750 * 4  # laser to 15 GHz, blades to 100 kHz, ±2 side lines
+    # serpentine undone: scan pixel i is at (iy[i], ix[i]); dc = N/W there
+    for i in (9, 17, 22):  # row 1 runs right to left
+        assert dc[scan.iy[i], scan.ix[i]] == pytest.approx(scan.ticks[i].size / 0.05)
+    assert scan.ix[9] == 6 and scan.iy[9] == 1
+    assert g.attrs["alignment"]["method"] == "common-start"
+    assert g.attrs["plan"]["expansion"]["harmonics"] == [750, 925]
+    assert np.all(amp <= 2 * dc[..., None] + 1e-6 * dc.max())
+
+
+def test_render_npy_matches_the_analytic_flux_at_1kfps(made, capsys):
+    d, scan = made
+    p = run_here(
+        capsys, "render", d / "img.zarr", "--fps", "1e3", "--frames", "9", "-o", d / "f.npy"
+    )
+    assert p.returncode == 0, p.stderr
+    fr = np.load(d / "f.npy")
+    assert fr.shape == (9, 6, 8) and fr.dtype == np.float64
+    bright = [i for i in range(scan.n_pixels) if scan.ticks[i].size > 500]
+    truth = np.empty((9, len(bright)))
+    for k, i in enumerate(bright):
+        ff, t0 = scan.low_flux(i, 0)
+        st = np.arange(9) / 1000
+        truth[:, k] = ff.frame_means(st, st + 1e-3, origin=t0)
+    got = fr[:, scan.iy[bright], scan.ix[bright]]
+    rel = np.sqrt(np.mean((got - truth) ** 2) / np.mean(truth**2))
+    assert rel < 0.15  # measured ≈ 0.09 at this seed
+
+
+def test_render_gif_and_histogram_baseline(made, capsys):
+    from PIL import Image
+
+    d, _ = made
+    p = run_here(
+        capsys,
+        "render", d / "img.zarr", "--fps", "250e9", "--start", "9e-9", "--frames", "5",
+        "--method", "histogram", "-o", d / "h.gif",
+    )  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    im = Image.open(d / "h.gif")
+    assert im.n_frames == 5 and im.size == (64, 48)
+    p = run_here(
+        capsys, "render", d / "img.zarr", "--fps", "1e3", "--frames", "3", "-o", d / "pngs"
+    )
+    assert p.returncode == 0, p.stderr
+    assert len(list((d / "pngs").glob("frame_*.png"))) == 3
+
+
+def test_bad_inputs_are_one_line_errors(made, tmp_path, capsys):
+    d, _ = made
+
+    def run(*a):
+        return run_here(capsys, *a)
+
+    one_line_error(run("image", d / "nope.zarr", "-o", tmp_path / "x.zarr", "--fmax", "1e9"),
+                   "does not exist")  # fmt: skip
+    one_line_error(run("image", d / "scan.zarr", "-o", tmp_path / "x.zarr"), "give --frequencies")
+    one_line_error(run("image", d / "scan.zarr", "-o", d / "img.zarr", "--fundamentals", "2e7"),
+                   "already exists")  # fmt: skip
+    one_line_error(run("render", d / "img.zarr", "--fps", "-1", "-o", tmp_path / "a.npy"),
+                   "--fps must be positive")  # fmt: skip
+    one_line_error(run("render", d / "img.zarr", "--fps", "1e3", "-o", tmp_path / "a.mp4"),
+                   "ffmpeg")  # fmt: skip
+    one_line_error(run("render", d / "scan.zarr", "--fps", "1e3", "-o", tmp_path / "a.npy"),
+                   "format")  # fmt: skip
+
+
+class _MarkedScan:
+    """A scan store reader that also offers per-pixel sync/marker records (as the scan
+    stores with marker records will)."""
+
+    def __init__(self, reader, scan):
+        self._r, self._s = reader, scan
+        self.n_pixels, self.resolution, self.attrs = reader.n_pixels, reader.resolution, {}
+
+    def pixel_markers(self, i):
+        t = np.concatenate([self._s.sync_ticks[i], self._s.marker_ticks[i]])
+        c = np.concatenate([np.zeros(self._s.sync_ticks[i].size, np.uint8), self._s.marker_bits[i]])
+        o = np.argsort(t, kind="stable")
+        return t[o], c[o]
+
+
+def test_scan_alignment_uses_sync_and_marker_records(tmp_path):
+    from fluxprobe.storage import open_scan
+    from fluxprobe.storage.imaging import scan_alignment
+
+    scan = fan_scan(nx=3, ny=2, dwell_s=0.02, seed=2)
+    write_scan(tmp_path / "s.zarr", scan)
+    rd = open_scan(tmp_path / "s.zarr")
+    assert scan_alignment(rd).method == "none"
+    al = scan_alignment(_MarkedScan(rd, scan))
+    assert al.method == "sync+marker"
+    # pulse 0 is a sync edge: its lab time is a whole number of laser periods
+    for i in range(scan.n_pixels):
+        lab_t = scan.lab_time(i, al.origins[i])
+        assert abs(lab_t * 20_000_000 - round(lab_t * 20_000_000)) < 1e-6
