@@ -97,9 +97,9 @@ def expand_lattice(
     ----------
     fundamentals_hz : float64[F]
         Fundamentals (Hz), F ≤ 3; sorted descending here (the fastest first).
-    harmonic_max_hz : float or float64[F]
-        Harmonics ``n·F_i`` up to this (Hz, per fundamental): e.g. 15 GHz for the laser,
-        100 kHz for the fan.
+    harmonic_max_hz : float or float64[≥F]
+        Harmonics ``n·F_i`` up to this (Hz, per fundamental, fastest first; extra entries
+        are ignored): e.g. 15 GHz for the laser, 100 kHz for the fan.
     cross_orders : int
         Sums and differences ``n_1·F_1 + Σ_{i>1} m_i·F_i`` with the fastest fundamental's
         harmonics ``1 ≤ n_1 ≤ N_1`` and ``1 ≤ |m_i| ≤ cross_orders`` of each slower one
@@ -118,7 +118,10 @@ def expand_lattice(
     order = np.argsort(-f, kind="stable")
     f = f[order]
     nf = f.size
-    hmax = np.broadcast_to(np.asarray(harmonic_max_hz, dtype=np.float64), (nf,))
+    hmax = np.atleast_1d(np.asarray(harmonic_max_hz, dtype=np.float64))
+    if hmax.size not in (1, nf) and hmax.size < nf:
+        raise InputError(f"{nf} fundamentals need {nf} harmonic limits, got {hmax.size}")
+    hmax = np.broadcast_to(hmax, (nf,)) if hmax.size == 1 else hmax[:nf]
     if np.any(~np.isfinite(hmax)) or np.any(hmax <= 0):
         raise InputError("harmonic_max_hz must be positive")
     if cross_orders < 0:
@@ -210,8 +213,10 @@ def discover_frequencies(
         Or exhaustive scans of these bands (:func:`probing.scan.fluxrec`); ``fmax_hz`` and
         ``bands`` may be given together (both run).
     harmonic_max_hz : float or sequence, optional
-        Harmonic limit per fundamental (default: the scanned maximum, E.3's 15 GHz laser /
-        100 kHz fan limits are the caller's choice).
+        Harmonic limit per fundamental, fastest first (default: the scanned maximum).  When
+        the number of fundamentals found differs from the number of limits, fundamentals
+        ≥ 1 MHz take the first limit and slower ones the last (E.3.1: 15 GHz for the
+        laser, 100 kHz for the fan).
     cross_orders, min_harmonics : int
         See :func:`expand_lattice`, :func:`probing.adaptive.find_fundamentals`.
 
@@ -259,21 +264,104 @@ def discover_frequencies(
         fset = FrequencySet.from_frequencies(freqs, {"discovery": record})
         fset.provenance["fundamentals_found"] = []
         return fset
-    f0 = np.array([f for f, _ in fund])
+    f0 = _independent(fund, tol, cross_orders)
+    f0 = np.array([refine_fundamental(st, f, 2 * tol) for f in f0 for st in streams[:1]])
+    f0 = np.sort(f0)[::-1]
+    hmax = np.atleast_1d(np.asarray(harmonic_max_hz if harmonic_max_hz is not None else top))
+    if hmax.size > 1 and hmax.size != f0.size:
+        # fewer (or more) fundamentals than limits: a fast one (≥ 1 MHz, a pulsed source)
+        # takes the first limit, a slow one (mechanical, mains) the last
+        hmax = np.where(f0 >= 1e6, hmax[0], hmax[-1])
     # lines no fundamental or pair explains stay as extra frequencies
-    hmax = harmonic_max_hz if harmonic_max_hz is not None else top
     fset = expand_lattice(
-        f0[:3],
+        f0,
         harmonic_max_hz=hmax,
         cross_orders=cross_orders,
         fmax_hz=None,
-        extra_hz=_unexplained(freqs, f0[:3], tol, cross_orders),
+        extra_hz=_unexplained(freqs, f0, tol, cross_orders),
         provenance={"discovery": record},
     )
     fset.provenance["fundamentals_found"] = [
         {"frequency_hz": float(f), "highest_harmonic": int(k)} for f, k in fund
     ]
+    fset.provenance["fundamentals_refined_hz"] = f0.tolist()
     return fset
+
+
+def _explained(f: float, accepted: list[float], tol: float, cross: int) -> bool:
+    """Whether ``f ≈ n·F_a + m·F_b`` (|m| ≤ cross) for accepted fundamentals."""
+    for fa in accepted:
+        for fb in [0.0] + [x for x in accepted if x != fa]:
+            for m in range(-cross, cross + 1) if fb else [0]:
+                r = f - m * fb
+                n = round(r / fa)
+                if n != 0 and abs(r - n * fa) < tol:
+                    return True
+                if n == 0 and m != 0 and abs(r) < tol:
+                    return True
+    return False
+
+
+def _independent(fund, tol: float, cross: int) -> list[float]:
+    """At most 3 fundamentals, the longest combs first, none a combination of the others
+    (a side line ``F_laser − F_fan`` is a comb too, but not a new fundamental)."""
+    accepted: list[float] = []
+    for f, _k in sorted(fund, key=lambda fk: -fk[1]):
+        if len(accepted) == 3:
+            break
+        if not _explained(f, accepted, tol, cross):
+            accepted.append(float(f))
+    return accepted
+
+
+def refine_fundamental(stream, f0_hz: float, span_hz: float, *, k_max: int = 1024) -> float:
+    """Refine a fundamental by maximising its comb power ``Σ_{n≤k} |p(n·F)|²`` (exact
+    probing sums, one 1-D lattice NUFFT per trial) over ``F ∈ f0 ± span``, with the comb
+    lengthened k = 8, 32, 128, … ≤ k_max and the span narrowed to 1/(W·k) at each stage,
+    so that the k-th harmonic of the result stays within a fraction of a bin."""
+    from .engine import probe_pixels
+
+    w = stream.exposure_s
+    nyq = stream.nyquist_hz
+    f = float(f0_hz)
+    half = min(max(float(span_hz), 1.0 / (w * 8)), f / 4)  # never reach a subharmonic
+    k = 8
+    while True:
+        k_use = max(1, min(k, int(nyq / (f + half))))
+        # trial step ≤ a quarter of the comb-power peak width 1/(W·k)
+        n_trial = int(min(4001, math.ceil(8 * half * w * k_use))) | 1
+        grid = f + np.linspace(-half, half, max(n_trial, 21))
+        grid = grid[grid > 0]
+        power = []
+        for g in grid:
+            fs = FrequencySet(
+                np.array([g]), np.arange(1, k_use + 1)[:, None], g * np.arange(1, k_use + 1)
+            )
+            c = probe_pixels([stream.ticks], fs, resolution_s=stream.resolution, window_s=w)
+            power.append(float(np.sum(np.abs(c.coefficients[0]) ** 2)))
+        power = np.array(power)
+        j = int(np.argmax(power))
+        if k > 8:  # did the new harmonics k/4 < n ≤ k carry power above the noise?
+            fs = FrequencySet(
+                np.array([grid[j]]),
+                np.arange(1, k_use + 1)[:, None],
+                grid[j] * np.arange(1, k_use + 1),
+            )
+            c = probe_pixels([stream.ticks], fs, resolution_s=stream.resolution, window_s=w)
+            new = np.abs(c.coefficients[0, k // 4 :]) ** 2
+            noise = stream.n / w**2  # E|p|² of a line-free frequency
+            if new.sum() < new.size * noise + 4 * noise * math.sqrt(new.size):
+                return f  # the longer comb is noise: keep the last significant estimate
+        f = float(grid[j])
+        if 0 < j < grid.size - 1:  # parabolic vertex
+            y0, y1, y2 = power[j - 1], power[j], power[j + 1]
+            den = y0 - 2 * y1 + y2
+            if den < 0:
+                f += 0.5 * (y0 - y2) / den * (grid[1] - grid[0])
+        if k_use >= k_max or k_use < k:
+            return f
+        k *= 4
+        half = 2.0 / (w * k)
 
 
 def _unexplained(freqs: np.ndarray, f0: np.ndarray, tol: float, cross: int) -> np.ndarray:

@@ -18,6 +18,7 @@ from fluxprobe.probing.flux import FluxFunction
 from fluxprobe.probing.imaging import (
     FrequencySet,
     align_pixels,
+    discover_frequencies,
     expand_lattice,
     frame_means,
     histogram_frames,
@@ -215,3 +216,21 @@ def test_tone_map():
     assert np.allclose(tone_map(x, gamma=0.5, gain=4), [0, 0, 0.5, 1, 1])
     with pytest.raises(InputError):
         tone_map(x, norm=0)
+
+
+def test_discovery_on_the_brightest_pixel_finds_laser_and_blades(scan):
+    from fluxprobe.probing.plan import parse_band
+    from fluxprobe.probing.stream import Stream
+
+    p = int(np.argmax([t.size for t in scan.ticks]))
+    st = Stream(scan.ticks[p], scan.q, scan.dwell_s)
+    fs = discover_frequencies(
+        [st], [p], bands=[parse_band("0:5000"), parse_band("0:2e8@0.002")],
+        harmonic_max_hz=[15e9, 1e5], cross_orders=2,
+    )  # fmt: skip
+    laser, blades = fs.fundamentals
+    # the 750th laser harmonic within 1/20 of a 1/W bin; the blade rate within 1/20 bin
+    assert abs(laser - LASER) * 750 < 0.05 / scan.dwell_s
+    assert abs(blades - BLADES) < 0.05 / scan.dwell_s
+    assert fs.provenance["discovery"][0]["pixel"] == p
+    assert fs.provenance["expansion"]["harmonics"][0] == 750
