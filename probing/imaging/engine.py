@@ -33,7 +33,8 @@ from .frequencies import FrequencySet
 __all__ = ["PixelCoefficients", "probe_pixels", "origin_rotation", "ENGINES"]
 
 ENGINES = ("lattice", "direct", "opencl")
-_BOX_SLACK = 8  # a lattice group goes to the NUFFT if its box ≤ 8·count + 4096 modes
+_BATCH_MAX = 129  # a 2-D block this short in one dimension: one batched 1-D NUFFT
+_BOX_SLACK = 16  # a lattice group goes to the NUFFT if its box ≤ 16·count + 4096 modes
 
 
 @dataclass(frozen=True)
@@ -67,6 +68,7 @@ class _Block:
     shape: tuple[int, ...]
     rows: np.ndarray  # indices into the set
     flat: np.ndarray  # flat indices into the block grid
+    small: int | None = None  # 2-D block with a short dimension: batched 1-D NUFFTs over it
 
 
 def _blocks(fset: FrequencySet) -> tuple[list[_Block], np.ndarray]:
@@ -81,13 +83,18 @@ def _blocks(fset: FrequencySet) -> tuple[list[_Block], np.ndarray]:
     for dims, rows in sorted(keys.items()):
         rows = np.array(rows, np.int64)
         sub = orders[np.ix_(rows, list(dims))]
-        lo, hi = sub.min(axis=0), sub.max(axis=0)
-        shape = tuple(int(v) for v in hi - lo + 1)
+        # modes symmetric about 0 (−h … h): the weights need no centring factor
+        h = np.abs(sub).max(axis=0)
+        lo = -h
+        shape = tuple(int(v) for v in 2 * h + 1)
         if len(dims) > 3 or int(np.prod(shape)) > _BOX_SLACK * rows.size + 4096:
             direct.append(rows)
             continue
         flat = np.ravel_multi_index(tuple((sub - lo).T), shape)
-        blocks.append(_Block(dims, lo.astype(np.int64), shape, rows, flat))
+        small = None
+        if len(dims) == 2 and min(shape) <= _BATCH_MAX:
+            small = int(np.argmin(shape))
+        blocks.append(_Block(dims, lo.astype(np.int64), shape, rows, flat, small))
     return blocks, np.concatenate(direct).astype(np.int64)
 
 
@@ -108,24 +115,50 @@ def origin_rotation(origins, hi: np.ndarray, lo: np.ndarray) -> np.ndarray:
 def _plans(blocks: list[_Block], eps: float) -> list:
     import finufft
 
-    return [
-        finufft.Plan(1, b.shape, eps=eps, isign=-1, modeord=0, nthreads=1, dtype="complex128")
-        for b in blocks
-    ]
+    plans = []
+    for b in blocks:
+        if b.small is None:
+            shape, n_trans = b.shape, 1
+        else:
+            shape, n_trans = (b.shape[1 - b.small],), b.shape[b.small]
+        plans.append(
+            finufft.Plan(
+                1,
+                shape,
+                n_trans=n_trans,
+                eps=eps,
+                isign=-1,
+                modeord=0,
+                nthreads=1,
+                dtype="complex128",
+            )  # fmt: skip
+        )
+    return plans
 
 
 def _lattice_pixel(ticks, fund_words, blocks, plans, direct_rows, hi, lo, w, k) -> np.ndarray:
     out = np.empty(k, np.complex128)
     x = [word_to_radians(phase_words(ticks, h, l_)) for h, l_ in fund_words]
+    c = np.full(ticks.size, 1.0 / w, np.complex128)
     for b, plan in zip(blocks, plans):
         xs = [x[d] for d in b.dims]
-        centre = b.lo + np.array(b.shape) // 2
-        arg = float(centre[0]) * xs[0]
-        for xd, c in zip(xs[1:], centre[1:]):
-            arg += float(c) * xd
-        c = np.exp(-1j * arg) / w
-        plan.setpts(*xs)
-        grid = plan.execute(c)
+        if b.small is None:
+            plan.setpts(*xs)
+            grid = plan.execute(c)
+        else:
+            # weights e^{−i m y}/W for m = −h … h (powers of e^{−i y}), NUFFT over the other
+            y = xs[b.small]
+            h = b.shape[b.small] // 2
+            z = np.exp(-1j * y)
+            wts = np.empty((2 * h + 1, ticks.size), np.complex128)
+            wts[h] = c
+            for m in range(1, h + 1):
+                wts[h + m] = wts[h + m - 1] * z
+                wts[h - m] = wts[h - m + 1] * np.conj(z)
+            plan.setpts(xs[1 - b.small])
+            grid = plan.execute(wts)  # [2h+1, N_big]
+            if b.small == 1:
+                grid = grid.T
         out[b.rows] = grid.ravel()[b.flat]
     if direct_rows.size:
         out[direct_rows] = probe_words(ticks, hi[direct_rows], lo[direct_rows], w)
