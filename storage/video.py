@@ -16,7 +16,7 @@ import numpy as np
 from fluxprobe.errors import InputError
 from fluxprobe.probing.imaging import tone_map
 
-__all__ = ["write_frames", "frame_label", "to_rgb"]
+__all__ = ["write_frames", "write_sheet", "frame_label", "to_rgb"]
 
 
 def frame_label(t_s: float) -> str:
@@ -120,4 +120,53 @@ def write_frames(
         out.mkdir(parents=True, exist_ok=True)
         for k, im in enumerate(ims):
             im.save(out / f"frame_{k:06d}.png")
+    return out
+
+
+def write_sheet(
+    out,
+    rows,
+    *,
+    times_s,
+    labels=None,
+    norm="max",
+    gamma: float = 1 / 2.2,
+    gain: float = 1.0,
+    cmap: str = "inferno",
+    scale: int = 8,
+    gap: int = 4,
+) -> Path:
+    """One PNG with one row of frames per sequence (e.g. 1 kfps above 250 Gfps), each row
+    tone mapped on its own (its own maximum or percentile), time stamps and row labels.
+
+    Parameters
+    ----------
+    rows : list of float64[N, ny, nx]
+    times_s : list of float64[N]
+    labels : list of str, optional
+        Row titles (e.g. ``"1 kfps"``).
+    """
+    from PIL import Image, ImageDraw
+
+    out = Path(out)
+    if out.suffix.lower() != ".png":
+        raise InputError("a sheet of several frame rates is written as .png")
+    ims = [
+        _images(np.asarray(r, np.float64), t, norm=norm, gamma=gamma, gain=gain, cmap=cmap,
+                scale=scale, stamp=True)
+        for r, t in zip(rows, times_s)
+    ]  # fmt: skip
+    w, h = ims[0][0].size
+    head = 14 if labels else 0
+    cols = max(len(r) for r in ims)
+    sheet = Image.new("RGB", (cols * (w + gap) - gap, len(ims) * (h + head + gap) - gap))
+    draw = ImageDraw.Draw(sheet)
+    for r, row in enumerate(ims):
+        y = r * (h + head + gap)
+        if labels:
+            draw.text((2, y + 1), labels[r], fill=(255, 255, 255))
+        for c, im in enumerate(row):
+            sheet.paste(im, (c * (w + gap), y + head))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    sheet.save(out)
     return out

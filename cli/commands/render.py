@@ -34,8 +34,15 @@ def register(sub) -> None:
         "common time START; write raw frames (.npy) or a viewable video (.gif, .mp4, folder).",
     )
     p.add_argument("image", metavar="IMAGE.zarr")
-    p.add_argument("--fps", required=True, help="frames per second (e.g. 1e3, 250e9)")
-    p.add_argument("--start", default="0", help="common time of the first frame (s, exact)")
+    p.add_argument(
+        "--fps", required=True,
+        help="frames per second (e.g. 1e3, 250e9); several, comma-separated, with a .png "
+        "output: one row of frames per rate (a zoom in time)",
+    )  # fmt: skip
+    p.add_argument(
+        "--start", default="0",
+        help="common time of the first frame (s, exact); comma-separated: one per --fps",
+    )  # fmt: skip
     p.add_argument("--frames", type=int, default=10, help="number of frames (10)")
     p.add_argument("--output", "-o", required=True, metavar="OUT(.npy|.gif|.mp4|folder)")
     p.add_argument("--method", choices=("probing", "histogram"), default="probing")
@@ -62,26 +69,53 @@ def _exact(text: str, what: str):
     return v
 
 
+def _label(fps) -> str:
+    v = float(fps)
+    for unit, scale in (("Tfps", 1e12), ("Gfps", 1e9), ("Mfps", 1e6), ("kfps", 1e3)):
+        if v >= scale:
+            return f"{v / scale:g} {unit}"
+    return f"{v:g} fps"
+
+
 def run(args) -> int:
+    from pathlib import Path
+
     from fluxprobe.errors import InputError
     from fluxprobe.probing.imaging import frame_times
     from fluxprobe.storage.imaging import render_image
-    from fluxprobe.storage.video import write_frames
+    from fluxprobe.storage.video import write_frames, write_sheet
 
-    fps = _exact(args.fps, "--fps")
-    if fps <= 0:
+    rates = [_exact(v, "--fps") for v in args.fps.split(",")]
+    starts = [_exact(v, "--start") for v in args.start.split(",")]
+    if any(f <= 0 for f in rates):
         raise InputError("--fps must be positive")
-    start = _exact(args.start, "--start")
+    if len(starts) == 1:
+        starts = starts * len(rates)
+    if len(starts) != len(rates):
+        raise InputError(f"{len(rates)} frame rates need 1 or {len(rates)} --start values")
     if args.scale < 1:
         raise InputError("--scale must be ≥ 1")
-    frames = render_image(
-        args.image, fps=fps, start_s=start, n_frames=args.frames, method=args.method,
-        scan_path=args.scan, bin_s=args.bin,
-    )  # fmt: skip
-    times, _ = frame_times(start, fps, args.frames)
-    out = write_frames(
-        args.output, frames, times_s=times, fps_display=args.display_fps, norm=args.norm,
-        gamma=args.gamma, gain=args.gain, cmap=args.cmap, scale=args.scale,
-    )  # fmt: skip
-    print(f"{out}: {args.frames} frames at {float(fps):.6g} fps from t = {float(start):.6g} s")
+    if len(rates) > 1 and Path(args.output).suffix.lower() != ".png":
+        raise InputError("several --fps values are written as one .png sheet")
+    seqs, times = [], []
+    for fps, start in zip(rates, starts):
+        seqs.append(
+            render_image(
+                args.image, fps=fps, start_s=start, n_frames=args.frames, method=args.method,
+                scan_path=args.scan, bin_s=args.bin,
+            )
+        )  # fmt: skip
+        times.append(frame_times(start, fps, args.frames)[0])
+    if len(rates) > 1 or Path(args.output).suffix.lower() == ".png" and args.frames > 1:
+        out = write_sheet(
+            args.output, seqs, times_s=times, labels=[_label(f) for f in rates],
+            norm=args.norm, gamma=args.gamma, gain=args.gain, cmap=args.cmap, scale=args.scale,
+        )  # fmt: skip
+    else:
+        out = write_frames(
+            args.output, seqs[0], times_s=times[0], fps_display=args.display_fps,
+            norm=args.norm, gamma=args.gamma, gain=args.gain, cmap=args.cmap, scale=args.scale,
+        )  # fmt: skip
+    rates_txt = ", ".join(f"{float(f):.6g}" for f in rates)
+    print(f"{out}: {args.frames} frames at {rates_txt} fps ({args.method})")
     return 0

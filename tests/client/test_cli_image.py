@@ -115,6 +115,13 @@ def test_render_gif_and_histogram_baseline(made, capsys):
     )
     assert p.returncode == 0, p.stderr
     assert len(list((d / "pngs").glob("frame_*.png"))) == 3
+    # a zoom in time: 1 kfps above 250 Gfps, one row each, in one sheet
+    p = run_here(
+        capsys, "render", d / "img.zarr", "--fps", "1e3,250e9", "--start", "0,9e-9",
+        "--frames", "3", "-o", d / "sheet.png",
+    )  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    assert Image.open(d / "sheet.png").size == (3 * (64 + 4) - 4, 2 * (48 + 14 + 4) - 4)
 
 
 def test_bad_inputs_are_one_line_errors(made, tmp_path, capsys):
