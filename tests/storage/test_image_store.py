@@ -1,0 +1,62 @@
+"""Image stores from scan stores (storage.imaging): order, attributes, dead time, errors."""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fluxprobe.errors import StorageError
+from fluxprobe.storage import open_scan
+from fluxprobe.storage.image import open_image, write_image
+from fluxprobe.storage.imaging import image_scan, render_image
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "probing"))
+from imaging_sim import fan_scan, write_scan  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def scan_store(tmp_path_factory):
+    d = tmp_path_factory.mktemp("imgstore")
+    scan = fan_scan(nx=4, ny=3, dwell_s=0.02, seed=3, start_phase="aligned")
+    return write_scan(d / "scan.zarr", scan, start_phase="aligned"), scan
+
+
+def test_dead_time_compensated_dc(scan_store, tmp_path):
+    path, scan = scan_store
+    d = 231e-9
+    freqs = 20e6 * np.arange(1, 9)
+    summary = image_scan(path, tmp_path / "dt.zarr", frequencies=freqs, dead_time_s=d)
+    im = open_image(tmp_path / "dt.zarr")
+    assert im.attrs["plan"]["dead_time"]["applied"] is True
+    assert summary["alignment"]["method"] == "common-start"
+    rd = open_scan(path)
+    for i in range(rd.n_pixels):
+        r = rd.counts[i] / rd.dwell_time_s
+        if rd.counts[i] < 100:
+            continue
+        ix, iy = rd.pixel_xy(i)
+        # a constant flux λ is recorded at r = λ/(1 + λd): λ = r/(1 − r·d)
+        assert im.dc[iy, ix] == pytest.approx(r / (1 - r * d), rel=5e-3)
+
+
+def test_probing_render_equals_the_stored_flux(scan_store, tmp_path):
+    path, _ = scan_store
+    image_scan(path, tmp_path / "i.zarr", fundamentals=[20e6, 108.0], cross_orders=0)
+    im = open_image(tmp_path / "i.zarr")
+    fr = render_image(tmp_path / "i.zarr", fps=1, start_s=0, n_frames=1)
+    # a 1 s frame averages every line of the set away except by sinc(f·1 s) = 0 (f integer Hz)
+    assert np.allclose(fr[0], im.dc, rtol=1e-9)
+
+
+def test_write_image_refuses_bad_shapes_and_clobbering(tmp_path):
+    args = dict(
+        frequencies=[1.0, 2.0], coefficients=np.zeros((2, 3, 2)), dc=np.zeros((2, 3)),
+        counts=np.zeros((2, 3), int), origins=np.zeros((2, 3), int), resolution_s=4e-12,
+        dwell_time_s=0.1, alignment={}, plan={}, provenance={},
+    )  # fmt: skip
+    write_image(tmp_path / "a.zarr", **args)
+    with pytest.raises(StorageError, match="already exists"):
+        write_image(tmp_path / "a.zarr", **args)
+    with pytest.raises(ValueError, match="coefficients"):
+        write_image(tmp_path / "b.zarr", **{**args, "frequencies": [1.0]})
