@@ -44,6 +44,11 @@ def register(sub) -> None:
         help="common time of the first frame (s, exact); comma-separated: one per --fps",
     )  # fmt: skip
     p.add_argument("--frames", type=int, default=10, help="number of frames (10)")
+    p.add_argument(
+        "--step", default=None,
+        help="seconds between the starts of shown frames (default 1/FPS: consecutive "
+        "frames); comma-separated: one per --fps",
+    )  # fmt: skip
     p.add_argument("--output", "-o", required=True, metavar="OUT(.npy|.gif|.mp4|folder)")
     p.add_argument("--method", choices=("probing", "histogram"), default="probing")
     p.add_argument("--scan", default=None, help="scan store for --method histogram")
@@ -80,6 +85,8 @@ def _label(fps) -> str:
 def run(args) -> int:
     from pathlib import Path
 
+    import numpy as np
+
     from fluxprobe.errors import InputError
     from fluxprobe.probing.imaging import frame_times
     from fluxprobe.storage.imaging import render_image
@@ -97,15 +104,33 @@ def run(args) -> int:
         raise InputError("--scale must be ≥ 1")
     if len(rates) > 1 and Path(args.output).suffix.lower() != ".png":
         raise InputError("several --fps values are written as one .png sheet")
+    steps = [None] * len(rates)
+    if args.step is not None:
+        steps = [_exact(v, "--step") for v in args.step.split(",")]
+        if len(steps) == 1:
+            steps = steps * len(rates)
+        if len(steps) != len(rates) or any(v <= 0 for v in steps):
+            raise InputError(f"--step needs 1 or {len(rates)} positive values")
     seqs, times = [], []
-    for fps, start in zip(rates, starts):
-        seqs.append(
-            render_image(
-                args.image, fps=fps, start_s=start, n_frames=args.frames, method=args.method,
-                scan_path=args.scan, bin_s=args.bin,
-            )
-        )  # fmt: skip
-        times.append(frame_times(start, fps, args.frames)[0])
+    for fps, start, step in zip(rates, starts, steps):
+        if step is None or step == 1 / fps:  # consecutive frames: one exact pass
+            fr = render_image(
+                args.image, fps=fps, start_s=start, n_frames=args.frames,
+                method=args.method, scan_path=args.scan, bin_s=args.bin,
+            )  # fmt: skip
+            t = frame_times(start, fps, args.frames)[0]
+        else:  # frames of 1/fps, their starts `step` apart
+            parts = [
+                render_image(
+                    args.image, fps=fps, start_s=start + k * step, n_frames=1,
+                    method=args.method, scan_path=args.scan, bin_s=args.bin,
+                )
+                for k in range(args.frames)
+            ]  # fmt: skip
+            fr = np.concatenate(parts)
+            t = np.array([float(start + k * step) for k in range(args.frames)])
+        seqs.append(fr)
+        times.append(t)
     if len(rates) > 1 or Path(args.output).suffix.lower() == ".png" and args.frames > 1:
         out = write_sheet(
             args.output, seqs, times_s=times, labels=[_label(f) for f in rates],
