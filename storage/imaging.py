@@ -117,6 +117,7 @@ def image_scan(
     sync_hz=None,
     marker_mask: int = 1,
     engine: str = "lattice",
+    workers: int = 1,
     overwrite: bool = False,
     progress=None,
 ) -> dict:
@@ -136,6 +137,8 @@ def image_scan(
     dead_time_s : float, optional
         Dead-time compensation per pixel (seed E.5, :func:`probing.deadtime.compensate`).
     alignment : {"auto", "none"}
+    workers : int
+        Threads probing the pixels.
 
     Returns
     -------
@@ -203,6 +206,7 @@ def image_scan(
         window_s=w,
         origins=al.origins,
         engine=engine,
+        workers=workers,
         progress=progress,
     )
     coef, dc = pc.coefficients, pc.dc

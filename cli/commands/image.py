@@ -72,6 +72,7 @@ def register(sub) -> None:
     p.add_argument("--sync-hz", type=si_float, default=None, help="sync frequency (Hz)")
     p.add_argument("--marker-mask", type=int, default=1, help="marker bits that anchor pulse 0")
     p.add_argument("--engine", choices=("lattice", "direct", "opencl"), default="lattice")
+    p.add_argument("--workers", type=int, default=1, help="threads probing the pixels (1)")
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=run)
@@ -89,6 +90,8 @@ def run(args) -> int:
         raise InputError("give only one of --frequencies and --fundamentals")
     if not any(given) and args.fmax is None and not args.band:
         raise InputError("give --frequencies, --fundamentals, --fmax or --band")
+    if args.workers < 1:
+        raise InputError("--workers must be ≥ 1")
     if args.cross_orders < 0:
         raise InputError("--cross-orders must be ≥ 0")
     bands = [parse_band(b) for b in args.band] if args.band else None
@@ -107,6 +110,7 @@ def run(args) -> int:
         sync_hz=args.sync_hz,
         marker_mask=args.marker_mask,
         engine=args.engine,
+        workers=args.workers,
         overwrite=args.overwrite,
     )
     if args.json:

@@ -174,6 +174,7 @@ def probe_pixels(
     origins=None,
     engine: str = "lattice",
     eps: float = 1e-9,
+    workers: int = 1,
     progress=None,
 ) -> PixelCoefficients:
     """Probe every pixel at the shared set (see the module docstring).
@@ -194,6 +195,8 @@ def probe_pixels(
     eps : float
         finufft tolerance, relative to Σ|weights| = N/W: 1e-9 is ``1e-9·√N`` of the noise
         level √N/W.
+    workers : int
+        Threads sharing the pixels (finufft and numpy release the GIL).
     progress : callable(done, total), optional
 
     Returns
@@ -228,20 +231,37 @@ def probe_pixels(
         if engine == "lattice":
             blocks, direct_rows = _blocks(fset)
             fund_words = list(zip(*cycles_words(fset.fundamentals, q)))
-            plans = _plans(blocks, eps)
             info["blocks"] = [
                 {"fundamentals": list(b.dims), "modes": list(b.shape)} for b in blocks
             ]
             info["direct_frequencies"] = int(direct_rows.size)
-        for p, t in enumerate(pix):
-            if t.size == 0:
-                continue
-            if engine == "lattice":
-                coef[p] = _lattice_pixel(t, fund_words, blocks, plans, direct_rows, hi, lo, w, k)
-            else:
-                coef[p] = probe_words(t, hi, lo, w)
-            if progress is not None:
-                progress(p + 1, n_pix)
+        done = [0]
+
+        def run(chunk):  # one worker: its own finufft plans
+            plans = _plans(blocks, eps) if engine == "lattice" else None
+            for p in chunk:
+                t = pix[p]
+                if t.size:
+                    if plans is not None:
+                        coef[p] = _lattice_pixel(
+                            t, fund_words, blocks, plans, direct_rows, hi, lo, w, k
+                        )
+                    else:
+                        coef[p] = probe_words(t, hi, lo, w)
+                done[0] += 1
+                if progress is not None:
+                    progress(done[0], n_pix)
+
+        n_workers = max(1, min(int(workers), n_pix))
+        info["workers"] = n_workers
+        if n_workers == 1:
+            run(range(n_pix))
+        else:  # finufft and numpy release the GIL: threads share the pixels
+            from concurrent.futures import ThreadPoolExecutor
+
+            chunks = [range(i, n_pix, n_workers) for i in range(n_workers)]
+            with ThreadPoolExecutor(n_workers) as ex:
+                list(ex.map(run, chunks))
     if np.any(o != 0):
         for p0 in range(0, n_pix, 256):
             coef[p0 : p0 + 256] *= origin_rotation(o[p0 : p0 + 256], hi, lo)
