@@ -176,20 +176,9 @@ def image_scan(
             pix,
             fmax_hz=fmax_hz,
             bands=bands,
-            harmonic_max_hz=None if harmonic_max_hz is None else hmax,
+            harmonic_max_hz=hmax,
             cross_orders=cross_orders,
         )
-        if harmonic_max_hz is None and fset.fundamentals.size:
-            nf = fset.fundamentals.size
-            extra = fset.frequencies[~fset.on_lattice]
-            fset2 = expand_lattice(
-                fset.fundamentals,
-                harmonic_max_hz=np.array(DEFAULT_HARMONIC_MAX_HZ[:nf]),
-                cross_orders=cross_orders,
-                extra_hz=extra,
-                provenance={k: v for k, v in fset.provenance.items() if k != "expansion"},
-            )
-            fset = fset2
     nyq = float(1 / (2 * scan.resolution))
     if fset.frequencies.max() > nyq:
         raise InputError(

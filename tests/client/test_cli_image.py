@@ -172,3 +172,18 @@ def test_scan_alignment_uses_sync_and_marker_records(tmp_path):
     for i in range(scan.n_pixels):
         lab_t = scan.lab_time(i, al.origins[i])
         assert abs(lab_t * 20_000_000 - round(lab_t * 20_000_000)) < 1e-6
+
+
+def test_image_discovers_the_set_on_the_brightest_pixel(made, tmp_path, capsys):
+    d, scan = made
+    p = run_here(
+        capsys, "image", d / "scan.zarr", "-o", tmp_path / "disc.zarr", "--band", "0:5000",
+        "--band", "0:2e8@0.002", "--discovery-pixels", "1",
+    )  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    g = zarr.open_group(str(tmp_path / "disc.zarr"), mode="r")
+    plan = g.attrs["plan"]
+    assert plan["discovery"][0]["pixel"] == int(np.argmax([t.size for t in scan.ticks]))
+    laser, blades = g.attrs["fundamentals_hz"]
+    assert abs(laser - 20e6) < 0.01 and abs(blades - 108) < 1.0
+    assert plan["expansion"]["harmonic_max_hz"] == [15e9, 1e5]
