@@ -42,15 +42,19 @@ def to_rgb(values: np.ndarray, cmap: str = "inferno", scale: int = 1) -> np.ndar
     return rgb
 
 
-def _images(frames, times, *, norm, gamma, gain, cmap, scale, stamp):
+def _images(frames, times, *, norm, gamma, gain, cmap, scale, stamp, labels=None, each=False):
     from PIL import Image, ImageDraw
 
-    disp = tone_map(frames, norm=norm, gamma=gamma, gain=gain)
+    if each:  # every frame normalised on its own (a zoom through frame rates)
+        disp = np.stack([tone_map(f, norm=norm, gamma=gamma, gain=gain) for f in frames])
+    else:
+        disp = tone_map(frames, norm=norm, gamma=gamma, gain=gain)
     out = []
     for k, d in enumerate(disp):
         im = Image.fromarray(to_rgb(d, cmap, scale))
         if stamp:
-            ImageDraw.Draw(im).text((3, 2), frame_label(times[k]), fill=(255, 255, 255))
+            text = frame_label(times[k]) + (f"  {labels[k]}" if labels else "")
+            ImageDraw.Draw(im).text((3, 2), text, fill=(255, 255, 255))
         out.append(im)
     return out
 
@@ -67,8 +71,13 @@ def write_frames(
     cmap: str = "inferno",
     scale: int = 8,
     stamp: bool = True,
+    labels=None,
+    each: bool = False,
 ) -> Path:
     """Write frames to ``out``: ``.npy`` (raw), ``.gif``, ``.mp4`` or a folder of PNGs.
+
+    ``labels`` (one string per frame) are added to the time stamps; ``each`` normalises
+    every frame on its own (a zoom through frame rates) instead of all frames together.
 
     Parameters
     ----------
@@ -93,8 +102,9 @@ def write_frames(
     if suffix not in ("", ".gif", ".mp4", ".png"):
         raise InputError(f"output must be .npy, .gif, .mp4 or a folder, got {out.name!r}")
     ims = _images(
-        fr, times_s, norm=norm, gamma=gamma, gain=gain, cmap=cmap, scale=scale, stamp=stamp
-    )
+        fr, times_s, norm=norm, gamma=gamma, gain=gain, cmap=cmap, scale=scale, stamp=stamp,
+        labels=labels, each=each,
+    )  # fmt: skip
     out.parent.mkdir(parents=True, exist_ok=True)
     if suffix == ".gif":
         ims[0].save(

@@ -35,7 +35,7 @@ def register(sub) -> None:
     )
     p.add_argument("image", metavar="IMAGE.zarr")
     p.add_argument(
-        "--fps", required=True,
+        "--fps", default=None,
         help="frames per second (e.g. 1e3, 250e9); several, comma-separated, with a .png "
         "output: one row of frames per rate (a zoom in time)",
     )  # fmt: skip
@@ -50,6 +50,12 @@ def register(sub) -> None:
         "frames); comma-separated: one per --fps",
     )  # fmt: skip
     p.add_argument("--output", "-o", required=True, metavar="OUT(.npy|.gif|.mp4|folder)")
+    p.add_argument(
+        "--zoom", default=None, metavar="FPS0:FPS1",
+        help="a zoom in time: --frames frames at log-spaced rates from FPS0 to FPS1, each "
+        "starting at --start and normalised on its own (the seed's 'freezing time at all "
+        "timescales'); --fps is then ignored",
+    )  # fmt: skip
     p.add_argument("--method", choices=("probing", "histogram"), default="probing")
     p.add_argument("--scan", default=None, help="scan store for --method histogram")
     p.add_argument("--bin", type=positive_float, default=4e-12, help="histogram bin (s)")
@@ -92,6 +98,10 @@ def run(args) -> int:
     from fluxprobe.storage.imaging import render_image
     from fluxprobe.storage.video import write_frames, write_sheet
 
+    if args.zoom is not None:
+        return _zoom(args)
+    if args.fps is None:
+        raise InputError("give --fps (or --zoom FPS0:FPS1)")
     rates = [_exact(v, "--fps") for v in args.fps.split(",")]
     starts = [_exact(v, "--start") for v in args.start.split(",")]
     if any(f <= 0 for f in rates):
@@ -143,4 +153,44 @@ def run(args) -> int:
         )  # fmt: skip
     rates_txt = ", ".join(f"{float(f):.6g}" for f in rates)
     print(f"{out}: {args.frames} frames at {rates_txt} fps ({args.method})")
+    return 0
+
+
+def _zoom(args) -> int:
+    import math
+
+    import numpy as np
+
+    from fluxprobe.errors import InputError
+    from fluxprobe.storage.imaging import render_image
+    from fluxprobe.storage.video import write_frames
+
+    try:
+        a, b = (float(v) for v in args.zoom.split(":"))
+    except ValueError:
+        raise InputError(f"--zoom must be FPS0:FPS1, got {args.zoom!r}") from None
+    if not (a > 0 and b > 0 and math.isfinite(a) and math.isfinite(b)):
+        raise InputError("--zoom frame rates must be positive")
+    if args.frames < 2:
+        raise InputError("--zoom needs --frames ≥ 2")
+    start = _exact(args.start.split(",")[0], "--start")
+    rates = [
+        _exact(repr(float(f"{a * (b / a) ** (k / (args.frames - 1)):.6g}")), "rate")
+        for k in range(args.frames)
+    ]
+    frames = np.concatenate(
+        [
+            render_image(
+                args.image, fps=f, start_s=start, n_frames=1, method=args.method,
+                scan_path=args.scan, bin_s=args.bin,
+            )
+            for f in rates
+        ]
+    )  # fmt: skip
+    out = write_frames(
+        args.output, frames, times_s=np.full(len(rates), float(start)),
+        fps_display=args.display_fps, norm=args.norm, gamma=args.gamma, gain=args.gain,
+        cmap=args.cmap, scale=args.scale, labels=[_label(f) for f in rates], each=True,
+    )  # fmt: skip
+    print(f"{out}: zoom through {len(rates)} frame rates {a:g} … {b:g} fps from {float(start):g} s")
     return 0

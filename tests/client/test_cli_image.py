@@ -122,6 +122,12 @@ def test_render_gif_and_histogram_baseline(made, capsys):
     )  # fmt: skip
     assert p.returncode == 0, p.stderr
     assert Image.open(d / "sheet.png").size == (3 * (64 + 4) - 4, 2 * (48 + 14 + 4) - 4)
+    p = run_here(
+        capsys, "render", d / "img.zarr", "--zoom", "1e3:250e9", "--start", "11e-9",
+        "--frames", "3", "-o", d / "zoom.gif",
+    )  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    assert Image.open(d / "zoom.gif").n_frames == 3
 
 
 def test_bad_inputs_are_one_line_errors(made, tmp_path, capsys):
