@@ -45,6 +45,19 @@ def to_rgb(values: np.ndarray, cmap: str = "inferno", scale: int = 1) -> np.ndar
 def _images(frames, times, *, norm, gamma, gain, cmap, scale, stamp, labels=None, each=False):
     from PIL import Image, ImageDraw
 
+    if frames.ndim == 4:  # [N, ny, nx, 3] RGB: normalised by the red channel (seed, F)
+        red = frames[..., 0]
+        disp = tone_map(frames, norm=norm, gamma=gamma, gain=gain, reference=red)
+        rgb = (disp * 255 + 0.5).astype(np.uint8)
+        if scale > 1:
+            rgb = rgb.repeat(scale, axis=1).repeat(scale, axis=2)
+        out = []
+        for k, d in enumerate(rgb):
+            im = Image.fromarray(d)
+            if stamp:
+                ImageDraw.Draw(im).text((3, 2), frame_label(times[k]), fill=(255, 255, 255))
+            out.append(im)
+        return out
     if each:  # every frame normalised on its own (a zoom through frame rates)
         disp = np.stack([tone_map(f, norm=norm, gamma=gamma, gain=gain) for f in frames])
     else:
@@ -81,8 +94,9 @@ def write_frames(
 
     Parameters
     ----------
-    frames : float64[N, ny, nx]
-        Mean flux per frame (photons/s).
+    frames : float64[N, ny, nx] or float64[N, ny, nx, 3]
+        Mean flux per frame (photons/s); with a last axis of 3 an RGB video, tone mapped
+        by the red channel's maximum or percentile (the seed's colour fan video).
     times_s : float64[N]
         Start of each frame in common time (s), for the time stamp.
     fps_display : float
@@ -90,8 +104,8 @@ def write_frames(
     """
     out = Path(out)
     fr = np.asarray(frames, np.float64)
-    if fr.ndim != 3:
-        raise InputError(f"frames must be [N, ny, nx], got shape {fr.shape}")
+    if not (fr.ndim == 3 or (fr.ndim == 4 and fr.shape[3] == 3)):
+        raise InputError(f"frames must be [N, ny, nx] or [N, ny, nx, 3], got shape {fr.shape}")
     suffix = out.suffix.lower()
     if suffix == ".npy":
         out.parent.mkdir(parents=True, exist_ok=True)

@@ -56,6 +56,14 @@ def register(sub) -> None:
         "starting at --start and normalised on its own (the seed's 'freezing time at all "
         "timescales'); --fps is then ignored",
     )  # fmt: skip
+    p.add_argument(
+        "--rgb", nargs=3, default=None, metavar=("R.zarr", "G.zarr", "B.zarr"),
+        help="colour video from three filter scans' image stores (IMAGE is then ignored)",
+    )  # fmt: skip
+    p.add_argument(
+        "--gains", default="1,1,1", metavar="GR,GG,GB",
+        help="channel gains for --rgb (the seed's filters: 1,0.75,0.4)",
+    )  # fmt: skip
     p.add_argument("--method", choices=("probing", "histogram"), default="probing")
     p.add_argument("--scan", default=None, help="scan store for --method histogram")
     p.add_argument("--bin", type=positive_float, default=4e-12, help="histogram bin (s)")
@@ -121,6 +129,8 @@ def run(args) -> int:
             steps = steps * len(rates)
         if len(steps) != len(rates) or any(v <= 0 for v in steps):
             raise InputError(f"--step needs 1 or {len(rates)} positive values")
+    if args.rgb is not None:
+        return _rgb(args, rates, starts)
     seqs, times = [], []
     for fps, start, step in zip(rates, starts, steps):
         if step is None or step == 1 / fps:  # consecutive frames: one exact pass
@@ -193,4 +203,39 @@ def _zoom(args) -> int:
         cmap=args.cmap, scale=args.scale, labels=[_label(f) for f in rates], each=True,
     )  # fmt: skip
     print(f"{out}: zoom through {len(rates)} frame rates {a:g} … {b:g} fps from {float(start):g} s")
+    return 0
+
+
+def _rgb(args, rates, starts) -> int:
+    import numpy as np
+
+    from fluxprobe.errors import InputError
+    from fluxprobe.probing.imaging import frame_times
+    from fluxprobe.storage.imaging import render_image
+    from fluxprobe.storage.video import write_frames
+
+    try:
+        gains = [float(v) for v in args.gains.split(",")]
+    except ValueError:
+        raise InputError(f"--gains must be three numbers, got {args.gains!r}") from None
+    if len(gains) != 3 or any(not g >= 0 for g in gains):
+        raise InputError(f"--gains must be three non-negative numbers, got {args.gains!r}")
+    if len(rates) != 1:
+        raise InputError("--rgb renders one frame rate")
+    chans = [
+        g * render_image(
+            path, fps=rates[0], start_s=starts[0], n_frames=args.frames, method=args.method,
+            bin_s=args.bin,
+        )
+        for path, g in zip(args.rgb, gains)
+    ]  # fmt: skip
+    if len({c.shape for c in chans}) != 1:
+        raise InputError("the three --rgb image stores have different sizes")
+    frames = np.stack(chans, axis=-1)
+    times = frame_times(starts[0], rates[0], args.frames)[0]
+    out = write_frames(
+        args.output, frames, times_s=times, fps_display=args.display_fps, norm=args.norm,
+        gamma=args.gamma, gain=args.gain, scale=args.scale,
+    )  # fmt: skip
+    print(f"{out}: {args.frames} RGB frames at {float(rates[0]):.6g} fps")
     return 0

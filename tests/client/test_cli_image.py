@@ -193,3 +193,27 @@ def test_image_discovers_the_set_on_the_brightest_pixel(made, tmp_path, capsys):
     laser, blades = g.attrs["fundamentals_hz"]
     assert abs(laser - 20e6) < 0.01 and abs(blades - 108) < 1.0
     assert plan["expansion"]["harmonic_max_hz"] == [15e9, 1e5]
+
+
+def test_render_rgb_from_three_stores(made, capsys):
+    from PIL import Image
+
+    d, _ = made
+    img = d / "img.zarr"
+    args = ["render", img, "--rgb", img, img, img, "--gains", "1,0.5,0.25", "--fps", "1e3",
+            "--frames", "2", "--gamma", "1"]  # fmt: skip
+    p = run_here(capsys, *args, "-o", d / "rgb.npy")
+    assert p.returncode == 0, p.stderr
+    raw = np.load(d / "rgb.npy")
+    assert raw.shape == (2, 6, 8, 3)
+    assert np.allclose(raw[..., 1], 0.5 * raw[..., 0]) and np.allclose(raw[..., 2], raw[..., 1] / 2)
+    p = run_here(capsys, *args, "--scale", "8", "-o", d / "rgb")
+    assert p.returncode == 0, p.stderr
+    px = np.asarray(Image.open(d / "rgb" / "frame_000000.png")).astype(float)
+    red = raw[..., 0]
+    iy, ix = (2 + np.unravel_index(np.argmax(red[0, 2:]), red[0, 2:].shape)[0],
+              np.unravel_index(np.argmax(red[0, 2:]), red[0, 2:].shape)[1])  # fmt: skip
+    r, g, b = px[8 * iy + 4, 8 * ix + 4]  # below the time stamp
+    want = 255 * red[0, iy, ix] / red.max()  # normalised by the red channel's maximum
+    assert abs(r - want) <= 1 and abs(g - want / 2) <= 1 and abs(b - want / 4) <= 1
+    one_line_error(run_here(capsys, *args[:-4], "--gains", "1,2", "-o", d / "x.npy"), "--gains")
