@@ -119,11 +119,15 @@ def frame_means(
     out[:] = dc[None, :]
     if fr.size == 0:
         return out
-    e = np.exp(1j * _mid_phases(fr, t0, f, n))  # [N, K]
     s = 2.0 * np.sinc(fr / float(f))  # [K]
-    for p0 in range(0, dc.size, block):
-        blk = c[p0 : p0 + block] * s[None, :]
-        out[:, p0 : p0 + block] += (e @ blk.T).real
+    nb = max(1, (1 << 22) // fr.size)  # frames per block: [nb, K] phases stay ≤ 64 MB
+    for n0 in range(0, n, nb):
+        n1 = min(n, n0 + nb)
+        # frames n0…n1−1 start at T0 + n0/F: their own exact origin
+        e = np.exp(1j * _mid_phases(fr, t0 + Fraction(n0) / f, f, n1 - n0))  # [nb, K]
+        for p0 in range(0, dc.size, block):
+            blk = c[p0 : p0 + block] * s[None, :]
+            out[n0:n1, p0 : p0 + block] += (e @ blk.T).real
     return out
 
 
