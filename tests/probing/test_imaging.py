@@ -208,6 +208,10 @@ def test_alignment_without_markers_says_so():
     assert al.origins.tolist() == [100 + 3 * 12_500]
     with pytest.raises(InputError):
         align_pixels(2, 4e-12, sync_ticks=[[1]])
+    # a sync phase-locked to a common device clock: edges at 100 + n·12 500 on that clock
+    al = align_pixels(2, 4e-12, sync_hz=20e6, start_ticks=[0, 30_000], sync_ref_tick=100)
+    assert al.origins.tolist() == [100, 100 - 30_000 + 2 * 12_500]  # edges nearest tick 0
+    assert al.method == "sync"
 
 
 def test_tone_map():
