@@ -1,0 +1,196 @@
+"""Write rendered frames: raw ``.npy``, or a viewable ``.gif`` / folder of PNGs (tone mapped).
+
+Raw frames are float64 [N, ny, nx], mean photons/s per frame, before any tone mapping.  The
+viewable forms apply :func:`probing.imaging.tone_map` (normalisation by the maximum or a
+percentile of all frames, gamma, gain), a matplotlib colour map, nearest-neighbour
+upscaling and a time stamp.  ``.mp4`` needs ``ffmpeg`` on the PATH and is refused without.
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from fluxprobe.errors import InputError
+from fluxprobe.probing.imaging import tone_map
+
+__all__ = ["write_frames", "write_sheet", "frame_label", "to_rgb"]
+
+
+def frame_label(t_s: float) -> str:
+    """A time stamp with an SI prefix: ``12.345 ns``."""
+    a = abs(t_s)
+    for unit, scale in (("s", 1.0), ("ms", 1e-3), ("µs", 1e-6), ("ns", 1e-9), ("ps", 1e-12)):
+        if a >= scale or unit == "ps":
+            return f"{t_s / scale:.3f} {unit}"
+    return f"{t_s:g} s"
+
+
+def to_rgb(values: np.ndarray, cmap: str = "inferno", scale: int = 1) -> np.ndarray:
+    """Display values [..., ny, nx] in [0, 1] → uint8 RGB [..., ny·scale, nx·scale, 3]."""
+    import matplotlib
+
+    try:
+        cm = matplotlib.colormaps[cmap]
+    except KeyError:
+        raise InputError(f"unknown colour map {cmap!r}") from None
+    rgb = (cm(np.asarray(values))[..., :3] * 255 + 0.5).astype(np.uint8)
+    if scale > 1:
+        rgb = rgb.repeat(scale, axis=-3).repeat(scale, axis=-2)
+    return rgb
+
+
+def _images(frames, times, *, norm, gamma, gain, cmap, scale, stamp, labels=None, each=False):
+    from PIL import Image, ImageDraw
+
+    if frames.ndim == 4:  # [N, ny, nx, 3] RGB: normalised by the red channel (seed, F)
+        red = frames[..., 0]
+        disp = tone_map(frames, norm=norm, gamma=gamma, gain=gain, reference=red)
+        rgb = (disp * 255 + 0.5).astype(np.uint8)
+        if scale > 1:
+            rgb = rgb.repeat(scale, axis=1).repeat(scale, axis=2)
+        out = []
+        for k, d in enumerate(rgb):
+            im = Image.fromarray(d)
+            if stamp:
+                ImageDraw.Draw(im).text((3, 2), frame_label(times[k]), fill=(255, 255, 255))
+            out.append(im)
+        return out
+    if each:  # every frame normalised on its own (a zoom through frame rates)
+        disp = np.stack([tone_map(f, norm=norm, gamma=gamma, gain=gain) for f in frames])
+    else:
+        disp = tone_map(frames, norm=norm, gamma=gamma, gain=gain)
+    out = []
+    for k, d in enumerate(disp):
+        im = Image.fromarray(to_rgb(d, cmap, scale))
+        if stamp:
+            text = frame_label(times[k]) + (f"  {labels[k]}" if labels else "")
+            ImageDraw.Draw(im).text((3, 2), text, fill=(255, 255, 255))
+        out.append(im)
+    return out
+
+
+def write_frames(
+    out,
+    frames,
+    *,
+    times_s,
+    fps_display: float = 10.0,
+    norm="max",
+    gamma: float = 1 / 2.2,
+    gain: float = 1.0,
+    cmap: str = "inferno",
+    scale: int = 8,
+    stamp: bool = True,
+    labels=None,
+    each: bool = False,
+) -> Path:
+    """Write frames to ``out``: ``.npy`` (raw), ``.gif``, ``.mp4`` or a folder of PNGs.
+
+    ``labels`` (one string per frame) are added to the time stamps; ``each`` normalises
+    every frame on its own (a zoom through frame rates) instead of all frames together.
+
+    Parameters
+    ----------
+    frames : float64[N, ny, nx] or float64[N, ny, nx, 3]
+        Mean flux per frame (photons/s); with a last axis of 3 an RGB video, tone mapped
+        by the red channel's maximum or percentile (the seed's colour fan video).
+    times_s : float64[N]
+        Start of each frame in common time (s), for the time stamp.
+    fps_display : float
+        Playback rate of a GIF/MP4.
+    """
+    out = Path(out)
+    fr = np.asarray(frames, np.float64)
+    if not (fr.ndim == 3 or (fr.ndim == 4 and fr.shape[3] == 3)):
+        raise InputError(f"frames must be [N, ny, nx] or [N, ny, nx, 3], got shape {fr.shape}")
+    suffix = out.suffix.lower()
+    if suffix == ".npy":
+        out.parent.mkdir(parents=True, exist_ok=True)
+        np.save(out, fr)
+        return out
+    if suffix == ".mp4" and shutil.which("ffmpeg") is None:
+        raise InputError("writing .mp4 needs ffmpeg on the PATH; write .gif or a folder instead")
+    if suffix not in ("", ".gif", ".mp4", ".png"):
+        raise InputError(f"output must be .npy, .gif, .mp4 or a folder, got {out.name!r}")
+    ims = _images(
+        fr, times_s, norm=norm, gamma=gamma, gain=gain, cmap=cmap, scale=scale, stamp=stamp,
+        labels=labels, each=each,
+    )  # fmt: skip
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if suffix == ".gif":
+        ims[0].save(
+            out, save_all=True, append_images=ims[1:], duration=int(1000 / fps_display), loop=0
+        )
+    elif suffix == ".png":
+        if len(ims) != 1:
+            raise InputError("a .png output holds one frame; give a folder for several")
+        ims[0].save(out)
+    elif suffix == ".mp4":
+        import subprocess
+        import tempfile
+
+        with tempfile.TemporaryDirectory() as tmp:
+            for k, im in enumerate(ims):
+                im.save(Path(tmp) / f"frame_{k:06d}.png")
+            subprocess.run(
+                ["ffmpeg", "-y", "-loglevel", "error", "-framerate", str(fps_display), "-i",
+                 str(Path(tmp) / "frame_%06d.png"), "-pix_fmt", "yuv420p", str(out)],
+                check=True,
+            )  # fmt: skip
+    else:
+        out.mkdir(parents=True, exist_ok=True)
+        for k, im in enumerate(ims):
+            im.save(out / f"frame_{k:06d}.png")
+    return out
+
+
+def write_sheet(
+    out,
+    rows,
+    *,
+    times_s,
+    labels=None,
+    norm="max",
+    gamma: float = 1 / 2.2,
+    gain: float = 1.0,
+    cmap: str = "inferno",
+    scale: int = 8,
+    gap: int = 4,
+) -> Path:
+    """One PNG with one row of frames per sequence (e.g. 1 kfps above 250 Gfps), each row
+    tone mapped on its own (its own maximum or percentile), time stamps and row labels.
+
+    Parameters
+    ----------
+    rows : list of float64[N, ny, nx]
+    times_s : list of float64[N]
+    labels : list of str, optional
+        Row titles (e.g. ``"1 kfps"``).
+    """
+    from PIL import Image, ImageDraw
+
+    out = Path(out)
+    if out.suffix.lower() != ".png":
+        raise InputError("a sheet of several frame rates is written as .png")
+    ims = [
+        _images(np.asarray(r, np.float64), t, norm=norm, gamma=gamma, gain=gain, cmap=cmap,
+                scale=scale, stamp=True)
+        for r, t in zip(rows, times_s)
+    ]  # fmt: skip
+    w, h = ims[0][0].size
+    head = 14 if labels else 0
+    cols = max(len(r) for r in ims)
+    sheet = Image.new("RGB", (cols * (w + gap) - gap, len(ims) * (h + head + gap) - gap))
+    draw = ImageDraw.Draw(sheet)
+    for r, row in enumerate(ims):
+        y = r * (h + head + gap)
+        if labels:
+            draw.text((2, y + 1), labels[r], fill=(255, 255, 255))
+        for c, im in enumerate(row):
+            sheet.paste(im, (c * (w + gap), y + head))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    sheet.save(out)
+    return out
