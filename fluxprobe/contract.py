@@ -42,6 +42,7 @@ __all__ = [
     "JobPublic",
     "QueuePublic",
     "QueueUpdate",
+    "FluxWindowPublic",
 ]
 
 #: every REST path and the WebSocket live under this prefix
@@ -292,3 +293,21 @@ class QueuePublic(_Response):
 
 class QueueUpdate(_Request):
     paused: bool
+
+
+# --- results ---------------------------------------------------------------------------
+
+
+class FluxWindowPublic(_Response):
+    """A result's flux re-sampled as exact frame means over ``n`` frames of ``[t0, t1]``."""
+
+    job_id: str
+    pixel: int | None = None
+    t0: str = Field(description="window start, s from tick 0, as given")
+    t1: str
+    n: int
+    dt_s: float = Field(description="frame width; frame k is [t0 + k·dt_s, t0 + (k+1)·dt_s]")
+    exposure_s: float | None = None
+    dc: float = Field(description="mean flux, photons/s")
+    n_components: int
+    means_cps: list[float] = Field(description="mean flux of each frame, photons/s")

@@ -23,7 +23,7 @@ import numpy as np
 
 from fluxprobe.errors import InputError
 
-__all__ = ["FluxFunction"]
+__all__ = ["FluxFunction", "window_means"]
 
 
 def _exact(x) -> Fraction:
@@ -185,3 +185,44 @@ class FluxFunction:
             {"frequency": float(f), "amplitude": float(a), "phase": float(p)}
             for f, a, p in zip(self.frequencies, self.amplitudes, self.phases)
         ]
+
+
+def window_means(flux: FluxFunction, t0, t1, n: int) -> tuple[float, np.ndarray]:
+    """Exact frame means of ``flux`` over ``n`` equal sub-intervals of ``[t0, t1]``.
+
+    The flux viewer's re-sampling: frame means (integrals / width), not point samples, so
+    a window of picoseconds shows what the flux does there and a window of seconds shows
+    its averages instead of aliased oscillations.
+
+    Parameters
+    ----------
+    flux : FluxFunction
+    t0, t1 : float, Fraction or decimal str
+        Window in seconds from tick 0 (``t1 > t0``).  ``t0`` is the exact origin: every
+        component's phase at ``t0`` is reduced exactly, and the width ``t1 − t0`` is
+        formed exactly before it meets float64, so a 1 ps window at t = 1 h keeps its
+        digits.
+    n : int
+        Number of frames (1 … 65536).
+
+    Returns
+    -------
+    dt_s : float
+        Frame width in seconds; frame ``k`` is ``[t0 + k·dt_s, t0 + (k+1)·dt_s]``.
+    means : float64[n]
+        Mean flux of every frame (photons/s).
+    """
+    if not 1 <= int(n) <= 65536:
+        raise InputError(f"n must be 1 ... 65536 frames, got {n!r}")
+    n = int(n)
+    try:
+        a, b = _exact(t0), _exact(t1)
+    except (ValueError, ZeroDivisionError) as exc:
+        raise InputError(f"t0/t1 must be numbers of seconds, got {t0!r}, {t1!r}") from exc
+    if not b > a:
+        raise InputError(f"the window needs t1 > t0, got t0={t0!r}, t1={t1!r}")
+    dt = float((b - a) / n)
+    if not dt > 0:
+        raise InputError(f"window [{t0}, {t1}] s is too narrow for {n} frames")
+    k = np.arange(n + 1, dtype=np.float64) * dt
+    return dt, flux.integrate(k[:-1], k[1:], origin=a) / dt

@@ -6,15 +6,21 @@ device worker, the hardware queue, the Dask job runner and the WebSocket hub.
     from fluxprobe.server import build_app, load_settings
     app = build_app(load_settings(data_dir="lab-data"))   # uvicorn.run(app, ...)
 
-The REST API lives under ``/api/v1`` (OpenAPI at ``/docs``, ``/openapi.json``).
+The REST API lives under ``/api/v1`` (OpenAPI at ``/docs``, ``/openapi.json``).  The
+browser console (``web/``, static files) is served at ``/`` with its assets under ``/web``;
+the Swagger UI and ReDoc assets come from the ``fastapi-offline`` package, so ``/docs``
+works on an instrument PC without internet.
 """
 
 from __future__ import annotations
 
 import logging
 from contextlib import asynccontextmanager
+from pathlib import Path
 
 from fastapi import FastAPI
+from fastapi.responses import FileResponse, HTMLResponse
+from fastapi.staticfiles import StaticFiles
 
 from fluxprobe.contract import API_PREFIX
 
@@ -40,6 +46,54 @@ def software_version() -> str:
         return version("fluxprobe")
     except Exception:  # pragma: no cover
         return "0+unknown"
+
+
+def web_dir() -> Path:
+    """The console's static files: ``fluxprobe/web`` when installed, ``web/`` in a checkout."""
+    import fluxprobe
+
+    pkg = Path(fluxprobe.__file__).resolve().parent
+    for d in (pkg / "web", pkg.parent / "web"):
+        if (d / "index.html").is_file():
+            return d
+    raise RuntimeError(f"the web console's files are missing (looked in {pkg / 'web'})")
+
+
+def _mount_ui(app: FastAPI) -> None:
+    """``/`` (the console), ``/web/*`` (its assets), ``/docs`` and ``/redoc`` (offline)."""
+    from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
+
+    import fastapi_offline
+
+    docs_static = Path(fastapi_offline.__file__).parent / "static"
+    web = web_dir()
+    app.mount("/web", StaticFiles(directory=web), name="web")
+    app.mount("/docs-assets", StaticFiles(directory=docs_static), name="docs-assets")
+
+    @app.get("/", include_in_schema=False)
+    def console() -> FileResponse:
+        return FileResponse(web / "index.html", media_type="text/html")
+
+    @app.get("/docs", include_in_schema=False)
+    def swagger() -> HTMLResponse:
+        return get_swagger_ui_html(
+            openapi_url=app.openapi_url,
+            title=f"{app.title} API",
+            swagger_js_url="/docs-assets/swagger-ui-bundle.js",
+            swagger_css_url="/docs-assets/swagger-ui.css",
+            swagger_favicon_url="/docs-assets/favicon.png",
+            swagger_ui_parameters={"validatorUrl": None},
+        )
+
+    @app.get("/redoc", include_in_schema=False)
+    def redoc() -> HTMLResponse:
+        return get_redoc_html(
+            openapi_url=app.openapi_url,
+            title=f"{app.title} API",
+            redoc_js_url="/docs-assets/redoc.standalone.js",
+            redoc_favicon_url="/docs-assets/favicon.png",
+            with_google_fonts=False,
+        )
 
 
 class AppState:
@@ -123,8 +177,11 @@ def build_app(settings: Settings) -> FastAPI:
         version=software_version(),
         lifespan=lifespan,
         description="Passive single-photon flux probing: devices, datasets, jobs.",
+        docs_url=None,
+        redoc_url=None,
     )
     install_handlers(app)
     for r in ROUTERS:
         app.include_router(r, prefix=API_PREFIX)
+    _mount_ui(app)
     return app

@@ -1,6 +1,6 @@
 """One router per resource; every route is thin and calls the domain modules."""
 
-from . import acquisitions, datasets, devices, health, jobs, scans, tokens, ws
+from . import acquisitions, datasets, devices, estimates, health, jobs, results, scans, tokens, ws
 
 ROUTERS = [
     health.router,
@@ -9,6 +9,8 @@ ROUTERS = [
     acquisitions.router,
     scans.router,
     datasets.router,
+    estimates.router,
     jobs.router,
+    results.router,
     ws.router,
 ]

@@ -1,0 +1,65 @@
+"""A result's flux function re-sampled on a window: the console's "microscope in time"."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Query
+
+from fluxprobe.contract import FluxWindowPublic
+from fluxprobe.errors import Conflict, InputError, NotFound
+
+from ..deps import Analyst, AppStateDep
+
+router = APIRouter(tags=["results"])
+
+
+def pixel_result(result: dict, pixel: int | None) -> dict:
+    """The RESULT of one pixel: the job's own for an acquisition, ``results[i]`` for a scan."""
+    if "results" not in result:
+        if pixel is not None:
+            raise InputError("pixel= is only for scan results")
+        return result
+    pixels = list(result.get("pixels", []))
+    if pixel is None:
+        if len(pixels) != 1:
+            raise InputError(f"a scan result: give pixel= (one of {len(pixels)} probed pixels)")
+        pixel = pixels[0]
+    if pixel not in pixels:
+        raise NotFound(f"pixel {pixel} was not probed in this result")
+    return result["results"][pixels.index(pixel)]
+
+
+@router.get(
+    "/results/{job_id}/flux", response_model=FluxWindowPublic, operation_id="get_result_flux"
+)
+def get_result_flux(
+    job_id: str,
+    user: Analyst,
+    fp: AppStateDep,
+    t0: str = Query("0", description="window start, s from tick 0 (decimal string, exact)"),
+    t1: str | None = Query(None, description="window end, s (default: the exposure)"),
+    n: int = Query(1024, ge=1, le=65536, description="frames in the window"),
+    pixel: int | None = Query(None, description="scan pixel (scan results)"),
+) -> dict:
+    """Exact frame means of the result's flux over ``n`` equal frames of ``[t0, t1]``."""
+    from fluxprobe.probing.flux import FluxFunction, window_means
+
+    job = fp.queue.public(fp.queue.row(job_id), with_result=True)
+    if job["state"] != "done" or not job.get("result"):
+        raise Conflict(f"job {job_id} has no result (state {job['state']})")
+    res = pixel_result(job["result"], pixel)
+    flux = FluxFunction.from_result(res)
+    if t1 is None:
+        t1 = repr(float(res.get("exposure") or 0.0))
+    dt, means = window_means(flux, t0, t1, n)
+    return {
+        "job_id": job_id,
+        "pixel": pixel,
+        "t0": t0,
+        "t1": t1,
+        "n": n,
+        "dt_s": dt,
+        "exposure_s": res.get("exposure"),
+        "dc": flux.dc,
+        "n_components": flux.n_components,
+        "means_cps": means.tolist(),
+    }
