@@ -51,6 +51,13 @@ def run_serve(args) -> int:
     from fluxprobe.server import load_settings, serve
 
     settings = load_settings(args.config, data_dir=args.data_dir, host=args.host, port=args.port)
+    host = "127.0.0.1" if settings.host in ("0.0.0.0", "::", "") else settings.host
+    if ":" in host:
+        host = f"[{host}]"
+    print(
+        f"fluxprobe console: http://{host}:{settings.port}/  (API docs: /docs)",
+        flush=True,
+    )
     serve(settings)
     return 0
 
