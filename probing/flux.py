@@ -187,6 +187,16 @@ class FluxFunction:
         ]
 
 
+def _cycles_at(frequencies: np.ndarray, t0: Fraction) -> np.ndarray:
+    """``frac(f·t0)`` for every frequency, exactly (integer arithmetic), as float64[K]."""
+    num, den = t0.numerator, t0.denominator
+    out = np.empty(frequencies.size)
+    for i, f in enumerate(frequencies.tolist()):
+        p, q = f.as_integer_ratio()
+        out[i] = ((p * num) % (q * den)) / (q * den)  # int / int: correctly rounded
+    return out
+
+
 def window_means(flux: FluxFunction, t0, t1, n: int) -> tuple[float, np.ndarray]:
     """Exact frame means of ``flux`` over ``n`` equal sub-intervals of ``[t0, t1]``.
 
@@ -211,6 +221,14 @@ def window_means(flux: FluxFunction, t0, t1, n: int) -> tuple[float, np.ndarray]
         Frame width in seconds; frame ``k`` is ``[t0 + k·dt_s, t0 + (k+1)·dt_s]``.
     means : float64[n]
         Mean flux of every frame (photons/s).
+
+    Notes
+    -----
+    The mean of ``a·cos(2πft + φ)`` over frame ``k`` is ``Re[c·z^k]`` with
+    ``c = a·sinc(x/2)·exp(i(φ(t0) + x/2))``, ``x = 2πf·dt`` and ``z = exp(ix)``.  Writing
+    ``k = R·q + r`` makes all frames one complex matrix product
+    ``(exp(ixRq))ᵀ·diag(c)·exp(ixr)``: ``K·(Q + R)`` exponentials instead of ``K·n``
+    sines and cosines.
     """
     if not 1 <= int(n) <= 65536:
         raise InputError(f"n must be 1 ... 65536 frames, got {n!r}")
@@ -224,5 +242,17 @@ def window_means(flux: FluxFunction, t0, t1, n: int) -> tuple[float, np.ndarray]
     dt = float((b - a) / n)
     if not dt > 0:
         raise InputError(f"window [{t0}, {t1}] s is too narrow for {n} frames")
-    k = np.arange(n + 1, dtype=np.float64) * dt
-    return dt, flux.integrate(k[:-1], k[1:], origin=a) / dt
+    out = np.full(n, flux.dc)
+    if not flux.n_components:
+        return dt, out
+    phase = flux.phases + 2.0 * np.pi * _cycles_at(flux.frequencies, a)
+    x = 2.0 * np.pi * flux.frequencies * dt  # rad per frame
+    c = flux.amplitudes * np.sinc(x / (2.0 * np.pi)) * np.exp(1j * (phase + 0.5 * x))
+    r_len = int(math.ceil(math.sqrt(n)))
+    q_len = -(-n // r_len)
+    inner = np.exp(1j * np.outer(x, np.arange(r_len)))  # K×R
+    outer = np.exp(1j * np.outer(x, r_len * np.arange(q_len)))  # K×Q
+    # einsum's own loop, not BLAS: a threaded GEMM this small stalls on a loaded machine
+    frames = np.einsum("kq,kr->qr", outer * c[:, None], inner)  # Q×R, frame R·q + r
+    out += frames.real.ravel()[:n]
+    return dt, out
