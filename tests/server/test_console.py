@@ -1,0 +1,270 @@
+"""The lab console end to end: Debian's Chromium (Selenium + chromedriver) against a real
+daemon on the simulated lab (tones scene: 400 kcps with lines at 1234.5, 1251, 50003.3 Hz).
+
+The console talks to the daemon only through /api/v1 and the WebSocket, so what the page
+shows is checked against what the API says.  Screenshots go to the test's tmp dir (and,
+with ``FLUXPROBE_SCREENSHOTS=DIR``, to DIR: docs/images/console.png comes from there).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import shutil
+from pathlib import Path
+
+import httpx
+import pytest
+from server_helpers import wait_until
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+DRIVER = shutil.which("chromedriver") or "/usr/bin/chromedriver"
+
+pytestmark = pytest.mark.skipif(
+    not (Path(CHROMIUM).exists() and Path(DRIVER).exists()),
+    reason="needs Debian's chromium and chromium-driver (apt-get install chromium chromium-driver)",
+)
+
+EXTERNAL = re.compile(r"(?:https?:)?//(?!/)[a-z0-9-]+(?:\.[a-z0-9-]+)+", re.I)
+
+
+@pytest.fixture(scope="module")
+def browser():
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = CHROMIUM
+    for a in (
+        "--headless=new",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-dev-shm-usage",
+        "--window-size=1500,1900",
+        "--no-first-run",
+        "--disable-extensions",
+    ):
+        opts.add_argument(a)
+    drv = webdriver.Chrome(service=Service(executable_path=DRIVER), options=opts)
+    drv.set_page_load_timeout(30)
+    yield drv
+    drv.quit()
+
+
+@pytest.fixture(scope="module")
+def shots(tmp_path_factory):
+    out = [tmp_path_factory.mktemp("screenshots")]
+    if os.environ.get("FLUXPROBE_SCREENSHOTS"):
+        out.append(Path(os.environ["FLUXPROBE_SCREENSHOTS"]))
+        out[-1].mkdir(parents=True, exist_ok=True)
+
+    def save(drv, name: str) -> None:
+        for d in out:
+            drv.save_screenshot(str(d / f"{name}.png"))
+
+    return save
+
+
+def q(drv, testid: str, css: str = ""):
+    from selenium.webdriver.common.by import By
+
+    return drv.find_element(By.CSS_SELECTOR, f'[data-testid="{testid}"] {css}'.strip())
+
+
+def js(drv, expr: str):
+    return drv.execute_script(f"return {expr};")
+
+
+def sign_in(drv, url: str, token: str) -> None:
+    drv.get(url + "/")
+    drv.execute_script("sessionStorage.clear()")
+    drv.get(url + "/")
+    q(drv, "login-token").send_keys(token)
+    q(drv, "login-submit").click()
+    wait_until(lambda: js(drv, "window.fpConsole.user"), 15, "sign-in")
+
+
+def region_error(drv, testid: str) -> str:
+    return q(drv, testid).find_element("css selector", ':scope > [data-testid="error"]').text
+
+
+def test_served_console_and_docs_reference_no_external_host(lab):
+    html = httpx.get(lab.url + "/").text
+    assets = re.findall(r'(?:src|href)="([^"]+)"', html)
+    assert {"/web/app.js", "/web/plot.js", "/web/style.css"} <= set(assets)
+    for a in assets:
+        assert a.startswith("/") or a.startswith("data:"), a
+    bodies = {"/": html} | {a: httpx.get(lab.url + a).text for a in assets if a.startswith("/")}
+    for path, text in bodies.items():
+        assert not EXTERNAL.search(text), f"{path} names an external host: {EXTERNAL.search(text)}"
+        assert "@import" not in text
+    docs = httpx.get(lab.url + "/docs").text
+    refs = re.findall(r'(?:src|href)="([^"]+)"', docs)
+    assert refs and all(r.startswith("/docs-assets/") for r in refs), refs
+    for r in refs:
+        assert httpx.get(lab.url + r).status_code == 200
+    assert not EXTERNAL.search(docs)
+    redoc = httpx.get(lab.url + "/redoc").text
+    assert "/docs-assets/redoc.standalone.js" in redoc and "fonts.googleapis" not in redoc
+
+
+def test_bad_token_is_refused_with_a_reason(lab, browser):
+    browser.get(lab.url + "/")
+    browser.execute_script("sessionStorage.clear()")
+    q(browser, "login-token").send_keys("not-a-token")
+    q(browser, "login-submit").click()
+    wait_until(lambda: region_error(browser, "login"), 10, "the sign-in error")
+    assert region_error(browser, "login") == "sign-in failed: invalid or revoked token"
+    assert q(browser, "user-role").text == "not signed in"
+    assert js(browser, "sessionStorage.getItem('fluxprobe-token')") is None
+
+
+def test_operator_takes_lease_acquires_and_scans(lab, browser, shots):
+    drv = browser
+    sign_in(drv, lab.url, lab.tokens["operator"])
+    assert q(drv, "user-role").text == "operator · operator"
+    assert "fluxprobe-token" not in drv.current_url and lab.tokens["operator"] not in drv.current_url
+    wait_until(lambda: "ready" in q(drv, "device-status").text, 15, "device status")
+    wait_until(lambda: js(drv, "document.getElementById('ws-state').textContent") == "live", 15, "ws")
+
+    drv.find_element("id", "lease-take").click()
+    wait_until(lambda: js(drv, "document.getElementById('lease-holder').dataset.holder"), 10, "lease")
+    assert js(drv, "document.getElementById('lease-holder').dataset.holder") == "operator"
+    api_lease = httpx.get(lab.url + "/api/v1/devices", headers=_h(lab, "operator")).json()["lease"]
+    assert api_lease["holder"] == "operator"
+
+    # acquire 1 s: the count-rate plot gets points from the WebSocket feed
+    exp = q(drv, "acquire", "#acq-exposure")
+    exp.clear()
+    exp.send_keys("1")
+    assert q(drv, "acquire-start").is_enabled()
+    q(drv, "acquire-start").click()
+    wait_until(lambda: int(q(drv, "count-rate", "canvas").get_attribute("data-points") or 0) > 0,
+               30, "a count-rate point")  # fmt: skip
+    rates = js(drv, "Object.values(window.fpConsole.rates).flat().map(p => p[1])")
+    assert max(rates) > 1e5  # the tones scene runs at 400 kcps
+    acq = js(drv, "window.fpConsole.acqId")
+    wait_until(lambda: _get(lab, f"/acquisitions/{acq}")["state"] == "complete", 60, "the acq")
+
+    # an 8x8 scan: the preview fills in
+    form = q(drv, "scan-form")
+    for field, value in (("#scan-nx", "8"), ("#scan-ny", "8"), ("#scan-dwell", "0.01")):
+        el = form.find_element("css selector", field)
+        el.clear()
+        el.send_keys(value)
+    assert "64 pixels" in form.find_element("id", "scan-estimate").text
+    form.find_element("id", "scan-start").click()
+    wait_until(lambda: js(drv, "window.fpConsole.scanId"), 10, "the scan to be created")
+    scan_id = js(drv, "window.fpConsole.scanId")
+    wait_until(lambda: _get(lab, f"/scans/{scan_id}")["state"] == "complete", 60, "the scan")
+    wait_until(lambda: q(drv, "scan-preview", "canvas").get_attribute("data-filled") == "64",
+               15, "the preview to fill")  # fmt: skip
+    assert region_error(drv, "scan-preview") == ""
+    shots(drv, "console-operator")
+
+
+def test_analyst_cannot_acquire(lab, browser):
+    drv = browser
+    sign_in(drv, lab.url, lab.tokens["analyst"])
+    assert q(drv, "user-role").text == "analyst · analyst"
+    btn = q(drv, "acquire-start")
+    assert not btn.is_enabled()
+    assert btn.get_attribute("title") == "needs the operator role; you are analyst"
+    assert not drv.find_element("id", "lease-take").is_enabled()
+    r = httpx.post(lab.url + "/api/v1/acquisitions", json={"exposure_s": 0.1},
+                   headers=_h(lab, "analyst"))  # fmt: skip
+    assert r.status_code == 403 and "operator" in r.json()["detail"]
+
+
+def test_analyst_job_spectrum_and_flux_zoom(lab, browser, shots):
+    drv = browser  # still the analyst
+    acq_ds = next(d["id"] for d in reversed(_get(lab, "/datasets")) if d["kind"] == "acquisition")
+    wait_until(lambda: acq_ds in q(drv, "datasets").text, 15, "the dataset list")
+    drv.execute_script(f"document.getElementById('job-dataset').value = '{acq_ds}'")
+    bands = drv.find_element("id", "job-bands")
+    bands.clear()
+    bands.send_keys("1000:1400 49000:51000")
+    drv.find_element("id", "job-estimate-btn").click()
+    wait_until(lambda: "daemon estimate" in drv.find_element("id", "job-estimate").text, 10, "est")
+    est = httpx.post(lab.url + "/api/v1/jobs/estimate", headers=_h(lab, "analyst"),
+                     json={"dataset_id": acq_ds, "bands": ["1000:1400", "49000:51000"]}).json()  # fmt: skip
+    assert f"{est['n_frequencies']:,} frequencies" in drv.find_element("id", "job-estimate").text
+    drv.find_element("id", "job-submit").click()
+    wait_until(lambda: js(drv, "window.fpConsole.watchJob"), 10, "the job to be submitted")
+    job = js(drv, "window.fpConsole.watchJob")
+    wait_until(lambda: _get(lab, f"/jobs/{job}")["state"] == "done", 90, "the job to finish")
+    wait_until(lambda: f'data-job="{job}" data-state="done"' in q(drv, "queue").get_attribute(
+        "innerHTML"), 15, "the job done in the history")  # fmt: skip
+    wait_until(lambda: int(q(drv, "spectrum", "canvas").get_attribute("data-components") or 0),
+               15, "the spectrum")  # fmt: skip
+    res = _get(lab, f"/jobs/{job}")["result"]
+    rows = q(drv, "spectrum", "#comp-body").find_elements("css selector", "tr")
+    assert len(rows) == len(res["components"])
+    freqs = sorted(c["frequency"] for c in res["components"])
+    for line in (1234.5, 1251.0, 50003.3):  # the scene's lines are found and tabled
+        assert min(abs(f - line) for f in freqs) < 0.5
+        assert any(abs(float(r.text.split()[0]) - line) < 0.5 for r in rows)
+
+    # the microscope in time: 1 s -> 1 ns in ten-fold steps, re-sampled on every zoom
+    def window():
+        return js(drv, "window.fpConsole.flux.data && [window.fpConsole.flux.data.t0, "
+                       "window.fpConsole.flux.data.t1, String(window.fpConsole.flux.t0), "
+                       "String(window.fpConsole.flux.t1)]")  # fmt: skip
+
+    wait_until(lambda: (w := window()) and float(w[1]) - float(w[0]) == pytest.approx(1.0),
+               15, "the whole-exposure flux")  # fmt: skip
+    widths = []
+    for _ in range(9):
+        drv.find_element("id", "flux-in").click()
+        wait_until(lambda: (w := window()) and w[0] == w[2] and w[1] == w[3]
+                   and float(w[1]) - float(w[0]) < 0.5 * (widths or [2.0])[-1],
+                   15, "a re-sample after zooming")  # fmt: skip
+        w = window()
+        widths.append(float(w[1]) - float(w[0]))
+    assert widths[-1] == pytest.approx(1e-9, rel=1e-5)
+    t0, t1 = window()[:2]
+    page = js(drv, "window.fpConsole.flux.data.means_cps")
+    api = httpx.get(lab.url + f"/api/v1/results/{job}/flux", params={"t0": t0, "t1": t1, "n": 1024},
+                    headers=_h(lab, "analyst")).json()  # fmt: skip
+    assert len(page) == 1024 and page == api["means_cps"]
+    # in 1 ns the kHz lines barely move: the curve is φ at the window's centre, evaluated
+    # here from the result's components, to within the steepest slope times the width
+    mid, width = (float(t0) + float(t1)) / 2, float(t1) - float(t0)
+    comps = res["components"]
+    phi = res["dc"] + sum(c["amplitude"] * math.cos(2 * math.pi * c["frequency"] * mid + c["phase"])
+                          for c in comps)  # fmt: skip
+    slope = sum(c["amplitude"] * 2 * math.pi * c["frequency"] for c in comps)
+    assert max(page) - min(page) <= slope * width
+    assert max(abs(v - phi) for v in page) <= slope * width
+    assert q(drv, "flux-viewer", "canvas").get_attribute("data-n") == "1024"
+    assert region_error(drv, "flux-viewer") == ""
+    drv.find_element("id", "flux-reset").click()
+    wait_until(lambda: (w := window()) and float(w[1]) - float(w[0]) == pytest.approx(1.0),
+               15, "the whole exposure again")  # fmt: skip
+    drv.execute_script("window.scrollTo(0, 0)")
+    shots(drv, "console")
+
+
+def test_failed_requests_show_their_reason(lab, browser):
+    drv = browser  # the analyst: upload may not exist yet, a bad band is a 422
+    bands = drv.find_element("id", "job-bands")
+    bands.clear()
+    bands.send_keys("nonsense")
+    drv.find_element("id", "job-estimate-btn").click()
+    wait_until(lambda: region_error(drv, "job-form"), 10, "the job-form error")
+    assert "422" in region_error(drv, "job-form")
+    drv.execute_script("window.fpConsole.result.job.id = 'job_nope'; "
+                       "document.getElementById('flux-in').click()")  # fmt: skip
+    wait_until(lambda: region_error(drv, "flux-viewer"), 10, "the flux-viewer error")
+    assert "404" in region_error(drv, "flux-viewer")
+
+
+def _h(lab, who: str) -> dict:
+    return {"Authorization": f"Bearer {lab.tokens[who]}"}
+
+
+def _get(lab, path: str):
+    r = httpx.get(lab.url + "/api/v1" + path, headers=_h(lab, "admin"), timeout=10)
+    r.raise_for_status()
+    return r.json()
