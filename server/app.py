@@ -61,9 +61,8 @@ def web_dir() -> Path:
 
 def _mount_ui(app: FastAPI) -> None:
     """``/`` (the console), ``/web/*`` (its assets), ``/docs`` and ``/redoc`` (offline)."""
-    from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
-
     import fastapi_offline
+    from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
 
     docs_static = Path(fastapi_offline.__file__).parent / "static"
     web = web_dir()

@@ -212,7 +212,6 @@ function drawRates() {
     const pts = S.rates[ch];
     const col = Plot.COLORS[i % Plot.COLORS.length];
     ax.line(pts.map(([t]) => (t - now) / 1000), pts.map(([, v]) => v), col);
-    ax.stems(pts.map(([t]) => (t - now) / 1000), pts.map(([, v]) => v), col);
     items.push([`channel ${ch}`, col]);
   });
   ax.legend(items);
@@ -304,13 +303,22 @@ function drawScan() {
   }
   c.dataset.filled = best.cells.length;
   if (!best.nx) return;
-  const hi = Math.max(1, ...best.cells.map((p) => p[2]));
+  const vals = best.cells.map((p) => p[2]);
+  const lo = Math.min(...vals), hi = Math.max(...vals);
   const w = c.width / best.nx, h = c.height / best.ny;
   for (const [x, y, v] of best.cells) {
-    const q = Math.round((255 * v) / hi);
-    g.fillStyle = `rgb(${q}, ${Math.round(q * 0.85)}, ${Math.round(80 + q * 0.5)})`;
+    g.fillStyle = viridis(hi > lo ? (v - lo) / (hi - lo) : 0.5);
     g.fillRect(x * w, y * h, Math.ceil(w), Math.ceil(h));
   }
+  $("scan-range").textContent = best.cells.length ? `${lo.toLocaleString()} … ${hi.toLocaleString()} photons per pixel` : "";
+}
+
+// a five-stop approximation of matplotlib's viridis, t in [0, 1]
+function viridis(t) {
+  const stops = [[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]];
+  const f = Math.min(0.9999, Math.max(0, t)) * (stops.length - 1), i = Math.floor(f), u = f - i;
+  const [a, b] = [stops[i], stops[i + 1]];
+  return `rgb(${a.map((v, k) => Math.round(v + u * (b[k] - v))).join(",")})`;
 }
 
 // --- jobs and the queue ------------------------------------------------------------------------
@@ -517,7 +525,7 @@ function drawFlux() {
   const name = { 1: "s", 1e-3: "ms", 1e-6: "µs", 1e-9: "ns", 1e-12: "ps", 1e-15: "fs" }[unit];
   const ax = new Plot.Axes(c, { xlabel: `t − ${Plot.fmtTime(+d.t0)} (${name})`, ylabel: "φ(t) frame mean (cps)" });
   const xs = d.means_cps.map((_, k) => ((k + 0.5) * d.dt_s) / unit);
-  const [y0, y1] = Plot.range(d.means_cps.concat([0]));
+  const [y0, y1] = Plot.range(d.means_cps);
   ax.frame(0, w / unit, y0, y1);
   ax.line(xs, d.means_cps, Plot.COLORS[0]);
   ax.legend([[`${d.n} frames of ${Plot.fmtTime(d.dt_s)}, ${Math.round(d.roundtrip_ms)} ms`, Plot.COLORS[0]]]);
@@ -531,7 +539,17 @@ function zoomFlux(factor, at) {
 }
 
 // --- wiring ----------------------------------------------------------------------------------------
+async function latestScan() {
+  if (S.scanId) return refreshScan();
+  const scans = await guard("scan-preview", () => api("GET", "/scans"));
+  if (scans && scans.length) {
+    S.scanId = scans[scans.length - 1].id;
+    refreshScan();
+  }
+}
+
 function refreshAll() {
+  latestScan();
   refreshDevices();
   refreshDatasets();
   refreshQueue();

@@ -14,6 +14,7 @@ const Plot = (() => {
   }
 
   function fmtTime(s) {
+    if (s === 0) return "0 s";
     const a = Math.abs(s);
     const units = [[1, "s"], [1e-3, "ms"], [1e-6, "µs"], [1e-9, "ns"], [1e-12, "ps"], [1e-15, "fs"]];
     for (const [u, name] of units) if (a >= u || u === 1e-15) return `${+(s / u).toPrecision(4)} ${name}`;
@@ -140,7 +141,8 @@ const Plot = (() => {
     hseg(xa, xb, y, color) {
       this.clip((g) => {
         g.strokeStyle = color;
-        g.setLineDash([5, 3]);
+        g.lineWidth = 2;
+        g.setLineDash([6, 3]);
         g.beginPath();
         g.moveTo(this.px(xa), this.py(y));
         g.lineTo(this.px(xb), this.py(y));
@@ -153,6 +155,9 @@ const Plot = (() => {
       const g = this.g;
       g.font = "11px sans-serif";
       g.textAlign = "left";
+      const wmax = Math.max(0, ...items.map(([label]) => g.measureText(label).width));
+      g.fillStyle = "rgba(255, 255, 255, 0.85)";
+      if (items.length) g.fillRect(PAD.l + 4, PAD.t + 3, wmax + 24, items.length * 14 + 4);
       items.forEach(([label, color], i) => {
         g.fillStyle = color;
         g.fillRect(PAD.l + 8, PAD.t + 8 + i * 14, 10, 3);

@@ -124,12 +124,18 @@ def test_operator_takes_lease_acquires_and_scans(lab, browser, shots):
     drv = browser
     sign_in(drv, lab.url, lab.tokens["operator"])
     assert q(drv, "user-role").text == "operator · operator"
-    assert "fluxprobe-token" not in drv.current_url and lab.tokens["operator"] not in drv.current_url
+    assert (
+        "fluxprobe-token" not in drv.current_url and lab.tokens["operator"] not in drv.current_url
+    )
     wait_until(lambda: "ready" in q(drv, "device-status").text, 15, "device status")
-    wait_until(lambda: js(drv, "document.getElementById('ws-state').textContent") == "live", 15, "ws")
+    wait_until(
+        lambda: js(drv, "document.getElementById('ws-state').textContent") == "live", 15, "ws"
+    )
 
     drv.find_element("id", "lease-take").click()
-    wait_until(lambda: js(drv, "document.getElementById('lease-holder').dataset.holder"), 10, "lease")
+    wait_until(
+        lambda: js(drv, "document.getElementById('lease-holder').dataset.holder"), 10, "lease"
+    )
     assert js(drv, "document.getElementById('lease-holder').dataset.holder") == "operator"
     api_lease = httpx.get(lab.url + "/api/v1/devices", headers=_h(lab, "operator")).json()["lease"]
     assert api_lease["holder"] == "operator"
@@ -140,8 +146,11 @@ def test_operator_takes_lease_acquires_and_scans(lab, browser, shots):
     exp.send_keys("1")
     assert q(drv, "acquire-start").is_enabled()
     q(drv, "acquire-start").click()
-    wait_until(lambda: int(q(drv, "count-rate", "canvas").get_attribute("data-points") or 0) > 0,
-               30, "a count-rate point")  # fmt: skip
+    wait_until(
+        lambda: int(q(drv, "count-rate", "canvas").get_attribute("data-points") or 0) > 0,
+        30,
+        "a count-rate point",
+    )
     rates = js(drv, "Object.values(window.fpConsole.rates).flat().map(p => p[1])")
     assert max(rates) > 1e5  # the tones scene runs at 400 kcps
     acq = js(drv, "window.fpConsole.acqId")
@@ -158,8 +167,11 @@ def test_operator_takes_lease_acquires_and_scans(lab, browser, shots):
     wait_until(lambda: js(drv, "window.fpConsole.scanId"), 10, "the scan to be created")
     scan_id = js(drv, "window.fpConsole.scanId")
     wait_until(lambda: _get(lab, f"/scans/{scan_id}")["state"] == "complete", 60, "the scan")
-    wait_until(lambda: q(drv, "scan-preview", "canvas").get_attribute("data-filled") == "64",
-               15, "the preview to fill")  # fmt: skip
+    wait_until(
+        lambda: q(drv, "scan-preview", "canvas").get_attribute("data-filled") == "64",
+        15,
+        "the preview to fill",
+    )
     assert region_error(drv, "scan-preview") == ""
     shots(drv, "console-operator")
 
@@ -172,8 +184,9 @@ def test_analyst_cannot_acquire(lab, browser):
     assert not btn.is_enabled()
     assert btn.get_attribute("title") == "needs the operator role; you are analyst"
     assert not drv.find_element("id", "lease-take").is_enabled()
-    r = httpx.post(lab.url + "/api/v1/acquisitions", json={"exposure_s": 0.1},
-                   headers=_h(lab, "analyst"))  # fmt: skip
+    r = httpx.post(
+        lab.url + "/api/v1/acquisitions", json={"exposure_s": 0.1}, headers=_h(lab, "analyst")
+    )
     assert r.status_code == 403 and "operator" in r.json()["detail"]
 
 
@@ -187,17 +200,26 @@ def test_analyst_job_spectrum_and_flux_zoom(lab, browser, shots):
     bands.send_keys("1000:1400 49000:51000")
     drv.find_element("id", "job-estimate-btn").click()
     wait_until(lambda: "daemon estimate" in drv.find_element("id", "job-estimate").text, 10, "est")
-    est = httpx.post(lab.url + "/api/v1/jobs/estimate", headers=_h(lab, "analyst"),
-                     json={"dataset_id": acq_ds, "bands": ["1000:1400", "49000:51000"]}).json()  # fmt: skip
+    est = httpx.post(
+        lab.url + "/api/v1/jobs/estimate",
+        headers=_h(lab, "analyst"),
+        json={"dataset_id": acq_ds, "bands": ["1000:1400", "49000:51000"]},
+    ).json()
     assert f"{est['n_frequencies']:,} frequencies" in drv.find_element("id", "job-estimate").text
     drv.find_element("id", "job-submit").click()
     wait_until(lambda: js(drv, "window.fpConsole.watchJob"), 10, "the job to be submitted")
     job = js(drv, "window.fpConsole.watchJob")
     wait_until(lambda: _get(lab, f"/jobs/{job}")["state"] == "done", 90, "the job to finish")
-    wait_until(lambda: f'data-job="{job}" data-state="done"' in q(drv, "queue").get_attribute(
-        "innerHTML"), 15, "the job done in the history")  # fmt: skip
-    wait_until(lambda: int(q(drv, "spectrum", "canvas").get_attribute("data-components") or 0),
-               15, "the spectrum")  # fmt: skip
+    wait_until(
+        lambda: f'data-job="{job}" data-state="done"' in q(drv, "queue").get_attribute("innerHTML"),
+        15,
+        "the job done in the history",
+    )
+    wait_until(
+        lambda: int(q(drv, "spectrum", "canvas").get_attribute("data-components") or 0),
+        15,
+        "the spectrum",
+    )
     res = _get(lab, f"/jobs/{job}")["result"]
     rows = q(drv, "spectrum", "#comp-body").find_elements("css selector", "tr")
     assert len(rows) == len(res["components"])
@@ -208,40 +230,60 @@ def test_analyst_job_spectrum_and_flux_zoom(lab, browser, shots):
 
     # the microscope in time: 1 s -> 1 ns in ten-fold steps, re-sampled on every zoom
     def window():
-        return js(drv, "window.fpConsole.flux.data && [window.fpConsole.flux.data.t0, "
-                       "window.fpConsole.flux.data.t1, String(window.fpConsole.flux.t0), "
-                       "String(window.fpConsole.flux.t1)]")  # fmt: skip
+        return js(
+            drv,
+            "window.fpConsole.flux.data && [window.fpConsole.flux.data.t0, "
+            "window.fpConsole.flux.data.t1, String(window.fpConsole.flux.t0), "
+            "String(window.fpConsole.flux.t1)]",
+        )
 
-    wait_until(lambda: (w := window()) and float(w[1]) - float(w[0]) == pytest.approx(1.0),
-               15, "the whole-exposure flux")  # fmt: skip
+    wait_until(
+        lambda: (w := window()) and float(w[1]) - float(w[0]) == pytest.approx(1.0),
+        15,
+        "the whole-exposure flux",
+    )
     widths = []
     for _ in range(9):
         drv.find_element("id", "flux-in").click()
-        wait_until(lambda: (w := window()) and w[0] == w[2] and w[1] == w[3]
-                   and float(w[1]) - float(w[0]) < 0.5 * (widths or [2.0])[-1],
-                   15, "a re-sample after zooming")  # fmt: skip
+        wait_until(
+            lambda: (
+                (w := window())
+                and w[0] == w[2]
+                and w[1] == w[3]
+                and float(w[1]) - float(w[0]) < 0.5 * (widths or [2.0])[-1]
+            ),
+            15,
+            "a re-sample after zooming",
+        )
         w = window()
         widths.append(float(w[1]) - float(w[0]))
     assert widths[-1] == pytest.approx(1e-9, rel=1e-5)
     t0, t1 = window()[:2]
     page = js(drv, "window.fpConsole.flux.data.means_cps")
-    api = httpx.get(lab.url + f"/api/v1/results/{job}/flux", params={"t0": t0, "t1": t1, "n": 1024},
-                    headers=_h(lab, "analyst")).json()  # fmt: skip
+    api = httpx.get(
+        lab.url + f"/api/v1/results/{job}/flux",
+        params={"t0": t0, "t1": t1, "n": 1024},
+        headers=_h(lab, "analyst"),
+    ).json()
     assert len(page) == 1024 and page == api["means_cps"]
     # in 1 ns the kHz lines barely move: the curve is φ at the window's centre, evaluated
     # here from the result's components, to within the steepest slope times the width
     mid, width = (float(t0) + float(t1)) / 2, float(t1) - float(t0)
     comps = res["components"]
-    phi = res["dc"] + sum(c["amplitude"] * math.cos(2 * math.pi * c["frequency"] * mid + c["phase"])
-                          for c in comps)  # fmt: skip
+    phi = res["dc"] + sum(
+        c["amplitude"] * math.cos(2 * math.pi * c["frequency"] * mid + c["phase"]) for c in comps
+    )
     slope = sum(c["amplitude"] * 2 * math.pi * c["frequency"] for c in comps)
     assert max(page) - min(page) <= slope * width
     assert max(abs(v - phi) for v in page) <= slope * width
     assert q(drv, "flux-viewer", "canvas").get_attribute("data-n") == "1024"
     assert region_error(drv, "flux-viewer") == ""
     drv.find_element("id", "flux-reset").click()
-    wait_until(lambda: (w := window()) and float(w[1]) - float(w[0]) == pytest.approx(1.0),
-               15, "the whole exposure again")  # fmt: skip
+    wait_until(
+        lambda: (w := window()) and float(w[1]) - float(w[0]) == pytest.approx(1.0),
+        15,
+        "the whole exposure again",
+    )
     drv.execute_script("window.scrollTo(0, 0)")
     shots(drv, "console")
 
@@ -254,10 +296,22 @@ def test_failed_requests_show_their_reason(lab, browser):
     drv.find_element("id", "job-estimate-btn").click()
     wait_until(lambda: region_error(drv, "job-form"), 10, "the job-form error")
     assert "422" in region_error(drv, "job-form")
-    drv.execute_script("window.fpConsole.result.job.id = 'job_nope'; "
-                       "document.getElementById('flux-in').click()")  # fmt: skip
+    drv.execute_script(
+        "window.fpConsole.result.job.id = 'job_nope'; document.getElementById('flux-in').click()"
+    )
     wait_until(lambda: region_error(drv, "flux-viewer"), 10, "the flux-viewer error")
     assert "404" in region_error(drv, "flux-viewer")
+    job = next(j["id"] for j in _get(lab, "/history") if j["state"] == "done")
+    for params, code, words in (
+        ({"t0": "0.5", "t1": "0.5"}, 422, "t1 > t0"),
+        ({"t0": "abc"}, 422, "numbers of seconds"),
+        ({"pixel": 3}, 422, "only for scan results"),
+        ({"n": 0}, 422, ""),
+    ):
+        r = httpx.get(
+            lab.url + f"/api/v1/results/{job}/flux", params=params, headers=_h(lab, "analyst")
+        )
+        assert r.status_code == code and words in r.json()["detail"], r.text
 
 
 def _h(lab, who: str) -> dict:
