@@ -110,7 +110,7 @@ function applyRole() {
   $("user-role").dataset.role = u ? u.role : "";
   $("logout").hidden = !u;
   $("main").className = u ? "" : "signed-out";
-  for (const [cls, role] of [["needs-operator", "operator"], ["needs-analyst", "analyst"]]) {
+  for (const [cls, role] of [["needs-operator", "operator"], ["needs-analyst", "analyst"], ["needs-admin", "admin"]]) {
     for (const el of document.querySelectorAll(`.${cls}`)) {
       const ok = has(role);
       const targets = el.tagName === "FORM" ? el.querySelectorAll("input, select, button") : [el];
@@ -360,6 +360,8 @@ async function refreshQueue() {
   if (!q) return;
   const h = (await guard("queue", () => api("GET", "/history?limit=30"))) || [];
   $("queue-paused").textContent = q.paused ? "(paused: no jobs start)" : "";
+  S.queuePaused = q.paused;
+  $("queue-toggle").textContent = q.paused ? "resume queue" : "pause queue";
   const mine = (j) => has("admin") || (S.user && j.user === S.user.name);
   $("queue-body").innerHTML = [...q.running, ...q.queued].map((j) => `
     <tr data-job="${esc(j.id)}" data-state="${esc(j.state)}"><td>${esc(j.id)}</td><td>${esc(j.state)}</td>
@@ -377,6 +379,10 @@ async function refreshQueue() {
     viewResult(id);
   }
   if (q.running.length || q.queued.length) setTimeout(scheduleQueue, 1000);
+}
+async function toggleQueue() {
+  await guard("queue", () => api("PATCH", "/queue", { paused: !S.queuePaused }));
+  refreshQueue();
 }
 async function cancelJob(id) {
   await guard("queue", () => api("DELETE", `/jobs/${id}`));
@@ -586,6 +592,7 @@ function wire() {
   for (const w of ["pause", "resume", "abort"]) $(`scan-${w}`).onclick = () => scanControl(w);
   $("job").addEventListener("submit", submitJob);
   $("job-estimate-btn").onclick = estimateJob;
+  $("queue-toggle").onclick = toggleQueue;
   $("queue").addEventListener("click", (ev) => {
     const b = ev.target.closest("button");
     if (b?.dataset.cancel) cancelJob(b.dataset.cancel);

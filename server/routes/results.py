@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections import OrderedDict
+
 from fastapi import APIRouter, Query
 
 from fluxprobe.contract import FluxWindowPublic
@@ -10,6 +12,11 @@ from fluxprobe.errors import Conflict, InputError, NotFound
 from ..deps import Analyst, AppStateDep
 
 router = APIRouter(tags=["results"])
+
+#: (job, finished_utc, pixel) -> (flux, exposure): a zooming viewer asks for one result
+#: many times a second, and a done job's result never changes
+_FLUX_CACHE: OrderedDict[tuple, tuple] = OrderedDict()
+_CACHE_SIZE = 16
 
 
 def pixel_result(result: dict, pixel: int | None) -> dict:
@@ -43,13 +50,22 @@ def get_result_flux(
     """Exact frame means of the result's flux over ``n`` equal frames of ``[t0, t1]``."""
     from fluxprobe.probing.flux import FluxFunction, window_means
 
-    job = fp.queue.public(fp.queue.row(job_id), with_result=True)
-    if job["state"] != "done" or not job.get("result"):
-        raise Conflict(f"job {job_id} has no result (state {job['state']})")
-    res = pixel_result(job["result"], pixel)
-    flux = FluxFunction.from_result(res)
+    row = fp.queue.row(job_id)
+    key = (job_id, row["finished_utc"], pixel)
+    if key in _FLUX_CACHE:
+        _FLUX_CACHE.move_to_end(key)
+        flux, exposure = _FLUX_CACHE[key]
+    else:
+        job = fp.queue.public(row, with_result=True)
+        if job["state"] != "done" or not job.get("result"):
+            raise Conflict(f"job {job_id} has no result (state {job['state']})")
+        res = pixel_result(job["result"], pixel)
+        flux, exposure = FluxFunction.from_result(res), res.get("exposure")
+        _FLUX_CACHE[key] = (flux, exposure)
+        while len(_FLUX_CACHE) > _CACHE_SIZE:
+            _FLUX_CACHE.popitem(last=False)
     if t1 is None:
-        t1 = repr(float(res.get("exposure") or 0.0))
+        t1 = repr(float(exposure or 0.0))
     dt, means = window_means(flux, t0, t1, n)
     return {
         "job_id": job_id,
@@ -58,7 +74,7 @@ def get_result_flux(
         "t1": t1,
         "n": n,
         "dt_s": dt,
-        "exposure_s": res.get("exposure"),
+        "exposure_s": exposure,
         "dc": flux.dc,
         "n_components": flux.n_components,
         "means_cps": means.tolist(),

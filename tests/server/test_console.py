@@ -16,7 +16,7 @@ from pathlib import Path
 
 import httpx
 import pytest
-from server_helpers import wait_until
+from server_helpers import wait_until as _wait_until
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 DRIVER = shutil.which("chromedriver") or "/usr/bin/chromedriver"
@@ -66,6 +66,11 @@ def shots(tmp_path_factory):
     return save
 
 
+def wait_until(pred, timeout_s: float, what: str, poll_s: float = 0.25):
+    """Poll gently: every poll costs the browser, the driver and the daemon CPU."""
+    return _wait_until(pred, timeout_s, what, poll_s=poll_s)
+
+
 def q(drv, testid: str, css: str = ""):
     from selenium.webdriver.common.by import By
 
@@ -107,6 +112,19 @@ def test_served_console_and_docs_reference_no_external_host(lab):
     assert not EXTERNAL.search(docs)
     redoc = httpx.get(lab.url + "/redoc").text
     assert "/docs-assets/redoc.standalone.js" in redoc and "fonts.googleapis" not in redoc
+
+
+def test_docs_render_offline(lab, browser):
+    """Swagger UI comes up from the daemon's own assets (Chromium has no route out)."""
+    browser.get(lab.url + "/docs")
+    wait_until(
+        lambda: js(browser, "document.querySelectorAll('.opblock').length") > 20,
+        30,
+        "Swagger UI to render the API",
+        poll_s=0.2,
+    )
+    assert "fluxprobe" in browser.find_element("css selector", ".swagger-ui .info").text
+    assert "/api/v1/results/{job_id}/flux" in browser.find_element("id", "swagger-ui").text
 
 
 def test_bad_token_is_refused_with_a_reason(lab, browser):
