@@ -226,9 +226,10 @@ def window_means(flux: FluxFunction, t0, t1, n: int) -> tuple[float, np.ndarray]
     -----
     The mean of ``a·cos(2πft + φ)`` over frame ``k`` is ``Re[c·z^k]`` with
     ``c = a·sinc(x/2)·exp(i(φ(t0) + x/2))``, ``x = 2πf·dt`` and ``z = exp(ix)``.  Writing
-    ``k = R·q + r`` makes all frames one complex matrix product
-    ``(exp(ixRq))ᵀ·diag(c)·exp(ixr)``: ``K·(Q + R)`` exponentials instead of ``K·n``
-    sines and cosines.
+    ``k = R·q + r`` (``R ≈ √n``) makes all frames one matrix product
+    ``Re[(diag(c)·Z_R^q)ᵀ·z^r]``: 2·K exponentials, of cycles with the whole cycles
+    dropped (so no argument is large), their powers by repeated multiplication (error
+    below ``R`` ulp), and ``K·n`` multiply-adds.
     """
     if not 1 <= int(n) <= 65536:
         raise InputError(f"n must be 1 ... 65536 frames, got {n!r}")
@@ -246,13 +247,28 @@ def window_means(flux: FluxFunction, t0, t1, n: int) -> tuple[float, np.ndarray]
     if not flux.n_components:
         return dt, out
     phase = flux.phases + 2.0 * np.pi * _cycles_at(flux.frequencies, a)
-    x = 2.0 * np.pi * flux.frequencies * dt  # rad per frame
-    c = flux.amplitudes * np.sinc(x / (2.0 * np.pi)) * np.exp(1j * (phase + 0.5 * x))
+    y = flux.frequencies * dt  # cycles per frame
+    yf = y - np.floor(y)  # exact: whole cycles drop out before any exponential
+    half = 0.5 * y
+    c = flux.amplitudes * np.sinc(y) * np.exp(1j * (phase + 2.0 * np.pi * (half - np.floor(half))))
     r_len = int(math.ceil(math.sqrt(n)))
     q_len = -(-n // r_len)
-    inner = np.exp(1j * np.outer(x, np.arange(r_len)))  # K×R
-    outer = np.exp(1j * np.outer(x, r_len * np.arange(q_len)))  # K×Q
-    # einsum's own loop, not BLAS: a threaded GEMM this small stalls on a loaded machine
-    frames = np.einsum("kq,kr->qr", outer * c[:, None], inner)  # Q×R, frame R·q + r
-    out += frames.real.ravel()[:n]
+
+    def powers(z: np.ndarray, m: int) -> np.ndarray:  # K×m: z^0 … z^(m-1), |error| < m ulp
+        col = np.empty((z.size, m), dtype=np.complex128)
+        col[:, 0] = 1.0
+        col[:, 1:] = z[:, None]
+        return np.cumprod(col, axis=1)
+
+    def turn(cycles: np.ndarray) -> np.ndarray:  # exp(2πi·cycles), argument in [0, 2π)
+        return np.exp(2j * np.pi * (cycles - np.floor(cycles)))
+
+    inner = powers(turn(yf), r_len)  # K×R: frame step r
+    outer = powers(turn(yf * r_len), q_len) * c[:, None]  # K×Q: frame step R·q, weighted
+    # Re[outerᵀ·inner] as two real products, in einsum's own loop, not BLAS: a threaded
+    # GEMM this small stalls on a loaded machine
+    frames = np.einsum("kq,kr->qr", outer.real, inner.real) - np.einsum(
+        "kq,kr->qr", outer.imag, inner.imag
+    )  # Q×R, frame R·q + r
+    out += frames.ravel()[:n]
     return dt, out
