@@ -90,6 +90,16 @@ def sign_in(drv, url: str, token: str) -> None:
     wait_until(lambda: js(drv, "window.fpConsole.user"), 15, "sign-in")
 
 
+def switch_user(drv, token: str) -> None:
+    """Sign out and in again on the same page (the live plots keep their last minute)."""
+    drv.find_element("id", "logout").click()
+    assert js(drv, "sessionStorage.getItem('fluxprobe-token')") is None
+    assert q(drv, "user-role").text == "not signed in"
+    q(drv, "login-token").send_keys(token)
+    q(drv, "login-submit").click()
+    wait_until(lambda: js(drv, "window.fpConsole.user"), 15, "sign-in")
+
+
 def region_error(drv, testid: str) -> str:
     return q(drv, testid).find_element("css selector", ':scope > [data-testid="error"]').text
 
@@ -196,7 +206,7 @@ def test_operator_takes_lease_acquires_and_scans(lab, browser, shots):
 
 def test_analyst_cannot_acquire(lab, browser):
     drv = browser
-    sign_in(drv, lab.url, lab.tokens["analyst"])
+    switch_user(drv, lab.tokens["analyst"])
     assert q(drv, "user-role").text == "analyst · analyst"
     btn = q(drv, "acquire-start")
     assert not btn.is_enabled()
