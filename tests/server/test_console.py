@@ -46,6 +46,7 @@ def browser():
         "--disable-extensions",
     ):
         opts.add_argument(a)
+    opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
     drv = webdriver.Chrome(service=Service(executable_path=DRIVER), options=opts)
     drv.set_page_load_timeout(30)
     yield drv
@@ -350,3 +351,12 @@ def _get(lab, path: str):
     r = httpx.get(lab.url + "/api/v1" + path, headers=_h(lab, "admin"), timeout=10)
     r.raise_for_status()
     return r.json()
+
+
+def test_no_javascript_errors(browser):
+    """Failed requests (the tests above provoke 401, 404, 422) log as network errors; any
+    other severe console entry is a bug in the console's JavaScript."""
+    severe = [e for e in browser.get_log("browser") if e["level"] == "SEVERE"]
+    bugs = [e["message"] for e in severe if "Failed to load resource" not in e["message"]]
+    assert severe, "the browser log is not captured (the 404 and 422 above should be there)"
+    assert not bugs, bugs
