@@ -108,7 +108,7 @@ def region_error(drv, testid: str) -> str:
 def test_served_console_and_docs_reference_no_external_host(lab):
     html = httpx.get(lab.url + "/").text
     assets = re.findall(r'(?:src|href)="([^"]+)"', html)
-    assert {"/web/app.js", "/web/plot.js", "/web/style.css"} <= set(assets)
+    assert {"/web/app.js", "/web/plot.js", "/web/results.js", "/web/style.css"} <= set(assets)
     for a in assets:
         assert a.startswith("/") or a.startswith("data:"), a
     bodies = {"/": html} | {a: httpx.get(lab.url + a).text for a in assets if a.startswith("/")}
