@@ -254,16 +254,6 @@ class FluxFunction:
         ]
 
 
-def _cycles_at(frequencies: np.ndarray, t0: Fraction) -> np.ndarray:
-    """``frac(f·t0)`` for every frequency, exactly (integer arithmetic), as float64[K]."""
-    num, den = t0.numerator, t0.denominator
-    out = np.empty(frequencies.size)
-    for i, f in enumerate(frequencies.tolist()):
-        p, q = f.as_integer_ratio()
-        out[i] = ((p * num) % (q * den)) / (q * den)  # int / int: correctly rounded
-    return out
-
-
 def window_means(flux: FluxFunction, t0, t1, n: int) -> tuple[float, np.ndarray]:
     """Exact frame means of ``flux`` over ``n`` equal sub-intervals of ``[t0, t1]``.
 
@@ -291,12 +281,8 @@ def window_means(flux: FluxFunction, t0, t1, n: int) -> tuple[float, np.ndarray]
 
     Notes
     -----
-    The mean of ``a·cos(2πft + φ)`` over frame ``k`` is ``Re[c·z^k]`` with
-    ``c = a·sinc(x/2)·exp(i(φ(t0) + x/2))``, ``x = 2πf·dt`` and ``z = exp(ix)``.  Writing
-    ``k = R·q + r`` (``R ≈ √n``) makes all frames one matrix product
-    ``Re[(diag(c)·Z_R^q)ᵀ·z^r]``: 2·K exponentials, of cycles with the whole cycles
-    dropped (so no argument is large), their powers by repeated multiplication (error
-    below ``R`` ulp), and ``K·n`` multiply-adds.
+    The frames are a uniform grid: :meth:`FluxFunction.grid_means` (one NUFFT over the
+    components, exact phase reduction of the origin and the frame step).
     """
     if not 1 <= int(n) <= 65536:
         raise InputError(f"n must be 1 ... 65536 frames, got {n!r}")
@@ -307,35 +293,8 @@ def window_means(flux: FluxFunction, t0, t1, n: int) -> tuple[float, np.ndarray]
         raise InputError(f"t0/t1 must be numbers of seconds, got {t0!r}, {t1!r}") from exc
     if not b > a:
         raise InputError(f"the window needs t1 > t0, got t0={t0!r}, t1={t1!r}")
-    dt = float((b - a) / n)
+    step = (b - a) / n
+    dt = float(step)
     if not dt > 0:
         raise InputError(f"window [{t0}, {t1}] s is too narrow for {n} frames")
-    out = np.full(n, flux.dc)
-    if not flux.n_components:
-        return dt, out
-    phase = flux.phases + 2.0 * np.pi * _cycles_at(flux.frequencies, a)
-    y = flux.frequencies * dt  # cycles per frame
-    yf = y - np.floor(y)  # exact: whole cycles drop out before any exponential
-    half = 0.5 * y
-    c = flux.amplitudes * np.sinc(y) * np.exp(1j * (phase + 2.0 * np.pi * (half - np.floor(half))))
-    r_len = int(math.ceil(math.sqrt(n)))
-    q_len = -(-n // r_len)
-
-    def powers(z: np.ndarray, m: int) -> np.ndarray:  # K×m: z^0 … z^(m-1), |error| < m ulp
-        col = np.empty((z.size, m), dtype=np.complex128)
-        col[:, 0] = 1.0
-        col[:, 1:] = z[:, None]
-        return np.cumprod(col, axis=1)
-
-    def turn(cycles: np.ndarray) -> np.ndarray:  # exp(2πi·cycles), argument in [0, 2π)
-        return np.exp(2j * np.pi * (cycles - np.floor(cycles)))
-
-    inner = powers(turn(yf), r_len)  # K×R: frame step r
-    outer = powers(turn(yf * r_len), q_len) * c[:, None]  # K×Q: frame step R·q, weighted
-    # Re[outerᵀ·inner] as two real products, in einsum's own loop, not BLAS: a threaded
-    # GEMM this small stalls on a loaded machine
-    frames = np.einsum("kq,kr->qr", outer.real, inner.real) - np.einsum(
-        "kq,kr->qr", outer.imag, inner.imag
-    )  # Q×R, frame R·q + r
-    out += frames.ravel()[:n]
-    return dt, out
+    return dt, flux.grid_means(a, step, n)
