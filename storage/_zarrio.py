@@ -194,6 +194,30 @@ def create_array(
     )
 
 
+def create_event_arrays(group: zarr.Group, length: int, chunk: int) -> None:
+    """The ``ticks`` (int64) and ``channels`` (uint8) columns of an event table — photons
+    of an acquisition or a scan, or their markers — with the format's fill values."""
+    from .layout import CHANNEL_FILL, TICK_FILL
+
+    create_array(
+        group,
+        "ticks",
+        shape=(length,),
+        chunks=(chunk,),
+        dtype=np.int64,
+        fill_value=TICK_FILL,
+        attributes={"units": "ticks"},
+    )
+    create_array(
+        group,
+        "channels",
+        shape=(length,),
+        chunks=(chunk,),
+        dtype=np.uint8,
+        fill_value=CHANNEL_FILL,
+    )
+
+
 def open_root(path: Path, *, mode: str, kind: str | None = None) -> zarr.Group:
     """Open a store's root group; StorageError (one line, naming the store) otherwise."""
     path = Path(path)

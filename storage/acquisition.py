@@ -33,7 +33,7 @@ from ._zarrio import (
     AppendColumns,
     check_chunks_present,
     check_sentinel,
-    create_array,
+    create_event_arrays,
     open_array,
     open_root,
     read_slice,
@@ -150,41 +150,9 @@ class AcquisitionWriter(StoreWriter):
         group = new_store(path, overwrite=overwrite)
         lock = self._acquire(path)
         try:
-            create_array(
-                group,
-                "ticks",
-                shape=(16 * chunk,),
-                chunks=(chunk,),
-                dtype=np.int64,
-                fill_value=TICK_FILL,
-                attributes={"units": "ticks"},
-            )
-            create_array(
-                group,
-                "channels",
-                shape=(16 * chunk,),
-                chunks=(chunk,),
-                dtype=np.uint8,
-                fill_value=CHANNEL_FILL,
-            )
+            create_event_arrays(group, 16 * chunk, chunk)
             markers = group.create_group("markers")
-            create_array(
-                markers,
-                "ticks",
-                shape=(4 * mchunk,),
-                chunks=(mchunk,),
-                dtype=np.int64,
-                fill_value=TICK_FILL,
-                attributes={"units": "ticks"},
-            )
-            create_array(
-                markers,
-                "channels",
-                shape=(4 * mchunk,),
-                chunks=(mchunk,),
-                dtype=np.uint8,
-                fill_value=CHANNEL_FILL,
-            )
+            create_event_arrays(markers, 4 * mchunk, mchunk)
             attrs = {
                 "format": ACQUISITION,
                 "format_version": FORMAT_VERSION,

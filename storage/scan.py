@@ -28,6 +28,7 @@ from ._writer import (
 from ._zarrio import (
     AppendColumns,
     create_array,
+    create_event_arrays,
     fsync_chunks,
     open_array,
     read_slice,
@@ -214,23 +215,7 @@ class ScanWriter(StoreWriter):
                 fill_value=PIXEL_PENDING,
             )
             markers = group.create_group("markers")
-            create_array(
-                markers,
-                "ticks",
-                shape=(4 * MARKER_CHUNK_RECORDS,),
-                chunks=(MARKER_CHUNK_RECORDS,),
-                dtype=np.int64,
-                fill_value=TICK_FILL,
-                attributes={"units": "ticks"},
-            )
-            create_array(
-                markers,
-                "channels",
-                shape=(4 * MARKER_CHUNK_RECORDS,),
-                chunks=(MARKER_CHUNK_RECORDS,),
-                dtype=np.uint8,
-                fill_value=CHANNEL_FILL,
-            )
+            create_event_arrays(markers, 4 * MARKER_CHUNK_RECORDS, MARKER_CHUNK_RECORDS)
             create_array(
                 group,
                 "marker_offsets",
