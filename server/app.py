@@ -22,6 +22,7 @@ from fastapi import FastAPI
 from fastapi.responses import FileResponse, HTMLResponse
 from fastapi.staticfiles import StaticFiles
 
+from fluxprobe import __version__
 from fluxprobe.contract import API_PREFIX
 
 from .auth import Lease, Tickets, TokenStore
@@ -37,15 +38,6 @@ from .ws import Hub
 __all__ = ["build_app", "AppState", "API_PREFIX"]
 
 log = logging.getLogger(__name__)
-
-
-def software_version() -> str:
-    try:
-        from importlib.metadata import version
-
-        return version("fluxprobe")
-    except Exception:  # pragma: no cover
-        return "0+unknown"
 
 
 def web_dir() -> Path:
@@ -100,7 +92,7 @@ class AppState:
 
     def __init__(self, settings: Settings) -> None:
         self.settings = settings
-        self.version = software_version()
+        self.version = __version__
         settings.data_dir.mkdir(parents=True, exist_ok=True)
         self.db = Database(settings.db_path)
         self.tokens = TokenStore(self.db)
@@ -173,7 +165,7 @@ def build_app(settings: Settings) -> FastAPI:
 
     app = FastAPI(
         title="fluxprobe",
-        version=software_version(),
+        version=__version__,
         lifespan=lifespan,
         description="Passive single-photon flux probing: devices, datasets, jobs.",
         docs_url=None,

@@ -58,15 +58,10 @@ def utc_now() -> str:
 
 
 def software_version() -> str:
-    """The installed fluxprobe version, or ``"unknown"`` when not installed."""
-    try:
-        from importlib.metadata import PackageNotFoundError, version
-    except ImportError:  # pragma: no cover
-        return "unknown"
-    try:
-        return version("fluxprobe")
-    except PackageNotFoundError:
-        return "unknown"
+    """The fluxprobe version that writes a store (the root package's ``__version__``)."""
+    from fluxprobe import __version__
+
+    return __version__
 
 
 def jsonable(value: Any, *, what: str) -> Any:
