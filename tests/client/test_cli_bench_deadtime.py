@@ -72,6 +72,7 @@ def test_probe_dead_time_compensates_amplitudes(tmp_path):
     p = run("probe", st, "--frequencies", ff, "--dead-time", "250e-9", "--output", r, "-q")
     assert p.returncode == 0, p.stderr
     o = json.loads(r.read_text())
-    assert [c["frequency"] for c in o["components"]] == [20000.0, 0.0]
+    # 0 Hz is the dc term (compensated), not a component
+    assert [c["frequency"] for c in o["components"]] == [20000.0]
     assert o["components"][0]["amplitude"] == pytest.approx(5e6, rel=0.05)
     assert np.isfinite(o["dead_time"]["condition"])
