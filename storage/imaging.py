@@ -68,10 +68,8 @@ def scan_alignment(scan, *, sync_hz=None, marker_mask: int = 1, mode: str = "aut
             sync.append(t[c == 0])
             mt.append(t[c != 0])
             mb.append(c[c != 0])
-        starts = None
-        start_of = getattr(scan, "pixel_start_tick", None)
-        if callable(start_of):
-            starts = np.array([int(start_of(i)) for i in range(n)], np.int64)
+        # the stores' pixel starts are host-clock times (~1 ms): no help within a laser
+        # period or a fan turn, so alignment comes from the sync and marker records alone
         has_sync = any(s.size for s in sync)
         if any(m.size for m in mt) or has_sync:
             return align_pixels(
@@ -82,7 +80,6 @@ def scan_alignment(scan, *, sync_hz=None, marker_mask: int = 1, mode: str = "aut
                 marker_ticks=mt,
                 marker_bits=mb,
                 marker_mask=marker_mask,
-                start_ticks=starts,
             )
     scene = scan.attrs.get("scene") or {}
     if isinstance(scene, dict) and scene.get("start_phase") == "aligned":

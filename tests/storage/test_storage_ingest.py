@@ -66,7 +66,7 @@ def test_exposure_must_cover_the_last_tick_and_npy_needs_a_resolution(tmp_path):
     assert ok.exposure_ticks == 1000  # ceil(W/Q): 999 < 1000
     with pytest.raises(InputError, match="needs resolution_s"):
         import_stream_file(tmp_path / "t.npy", tmp_path / "s.zarr")
-    with pytest.raises(InputError, match="a number of seconds, got 'fast'"):
+    with pytest.raises(InputError, match="resolution_s: not a number: 'fast'"):
         import_stream_file(tmp_path / "t.npy", tmp_path / "s.zarr", resolution_s="fast")
     (tmp_path / "p.npy").write_bytes(b"PK\x03\x04 a zip, not an array")
     with pytest.raises(InputError, match="not a .npy file"):
