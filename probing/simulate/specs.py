@@ -17,6 +17,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from . import sources as src
+from .fluctuating import WanderingSource, drift_source, telegraph_source
 from .modulated import Gate, ModulatedSource, RectifiedSine
 from .piecewise import PiecewiseSource, moving_disc_frames, projector_source
 
@@ -324,6 +325,74 @@ class ProjectorSpec(_Spec):
         )
 
 
+class TelegraphSpec(_Spec):
+    """A blinking emitter: random-telegraph on/off flux with exponential dwell times, drawn
+    once from ``seed`` (the switching sequence is part of the scene, not of the photons)."""
+
+    type: Literal["telegraph"] = "telegraph"
+    on_cps: float = Field(ge=0)
+    off_cps: float = Field(0.0, ge=0)
+    mean_on_s: float = Field(gt=0)
+    mean_off_s: float = Field(gt=0)
+    seed: int = 0
+
+    def _build(self, exposure_s):
+        return telegraph_source(
+            exposure_s, self.on_cps, self.off_cps, self.mean_on_s, self.mean_off_s, self.seed
+        )
+
+
+class _DriftFields(_Model):
+    depth: float = Field(0.3, ge=0)
+    exponent: float = Field(1.0, ge=0, le=4)
+    fmin_hz: float = Field(0.0, ge=0)
+    fmax_hz: float = Field(gt=0)
+    knots: int = Field(2048, ge=2, le=10_000_000)
+    seed: int = 0
+
+
+class DriftSpec(_Spec, _DriftFields):
+    """Slow 1/f^β drift of a steady source: ``mean·(1 + depth·x(t))``, clipped at 0, ``x``
+    a unit-rms Gaussian process with PSD ∝ f^{−β} on ``[fmin_hz, fmax_hz]``, linear between
+    ``knots`` equally spaced knots over the exposure."""
+
+    type: Literal["drift"] = "drift"
+    mean_cps: float = Field(gt=0)
+
+    def _build(self, exposure_s):
+        return drift_source(
+            exposure_s,
+            self.mean_cps,
+            self.depth,
+            self.exponent,
+            self.fmin_hz,
+            self.fmax_hz,
+            self.knots,
+            self.seed,
+        )
+
+
+class WanderingSpec(_Spec, _DriftFields):
+    """Any source whose power wanders: ``source × e(t)``, ``e`` a drift envelope of mean 1
+    (the fields of ``drift``), e.g. a pulsed laser with slow power fluctuations."""
+
+    type: Literal["wandering"] = "wandering"
+    source: SourceSpec
+
+    def _build(self, exposure_s):
+        env = drift_source(
+            exposure_s,
+            1.0,
+            self.depth,
+            self.exponent,
+            self.fmin_hz,
+            self.fmax_hz,
+            self.knots,
+            self.seed,
+        )
+        return WanderingSource(self.source.build(exposure_s), env)
+
+
 SourceSpec = Annotated[
     Union[
         DCSpec,
@@ -336,10 +405,14 @@ SourceSpec = Annotated[
         LedPwmSpec,
         SampledSpec,
         ProjectorSpec,
+        TelegraphSpec,
+        DriftSpec,
+        WanderingSpec,
     ],
     Field(discriminator="type"),
 ]
 GatedSpec.model_rebuild()
+WanderingSpec.model_rebuild()
 
 SOURCE_TYPES = (
     "dc",
@@ -352,4 +425,7 @@ SOURCE_TYPES = (
     "led_pwm",
     "sampled",
     "projector",
+    "telegraph",
+    "drift",
+    "wandering",
 )
