@@ -1,4 +1,4 @@
-"""From CFAR detections to unbiased flux components — where fluxprobe departs from the seed.
+"""From CFAR detections to components: lines where the data has lines, a continuum elsewhere.
 
 The seed's FLUXREC sums ``A_f cos(2πft + φ_f)`` over *every* grid frequency that passes
 CFAR.  With ``Δf = 0.6/W`` each true line ``a·cos(2πgt+φ)`` is hit by several grid points of
@@ -9,29 +9,74 @@ spacing 0.6, i.e. ≈ 1/0.6 ≈ 1.67·a at the window centre, and the strong lob
 misplaces the frequency by up to 0.3/W, a phase drift of up to ±0.3 cycles across the window
 that grows without bound outside it.
 
+Not every flux is a sum of lines.  Blinking, drift and a laser whose power wanders have a
+*continuous* spectrum; forcing lines onto it gives anti-phase pairs far closer than 1/W with
+amplitudes far above the physical bound ``|a| ≤ 2·dc`` of a non-negative flux (seen on every
+real file).  The model used here has two kinds of component:
+
+* **lines** ``2|C|cos(2πgt + arg C)`` at fitted, continuous frequencies (``kind="line"``);
+* **continuum coefficients**: plain probing coefficients ``p_f`` on a 1/W grid
+  ``f = f_a + m/W`` (``kind="continuum"``), reported in the same form ``2|p|cos(2πft + arg p)``.
+
+Why plain grid coefficients for the continuum.  On ``[0, W)`` the exponentials at
+``f_a + m/W`` are an orthogonal basis, so (Propositions 3–4) ``E p_f`` is exactly the
+window Fourier coefficient of the flux *whatever its spectrum*, the noise of different
+grid points is uncorrelated (``Cov = (N/W²)K(m − m') = 0``), no Gram system is solved, and
+``|p_f| ≤ N/W = dc`` holds for every realisation: a continuum coefficient is physically
+possible by construction.  Keeping those whose energy passes the band's CFAR threshold is
+hard thresholding at the universal level (risk within a log factor of the ideal oracle that
+keeps exactly the coefficients above the noise), the same test that decides a detection.
+Smoothing them into a low-passed flux would add a taper bias and a second free parameter
+(f_c); a fixed f_c would also misclassify a genuine low-frequency line and miss the
+continuum around a laser harmonic (a pulsed laser whose power wanders), so the choice is
+made per cluster instead.  The grid is anchored at 0 (multiples of 1/W, where the DC lobe
+vanishes) in the band next to DC, and at the strongest fitted line of the cluster
+elsewhere, so that the line itself is one coefficient and its lobe is zero on the other
+grid points.  The seed's FLUXREC sum over detections is the baseline: on the 1/W grid next
+to DC it coincides with the continuum model; on the 0.6/W grid it counts every lobe 1/0.6
+times over and turns sidelobes into terms.
+
 What we do, per band:
 
 1. **Clusters.** Detected grid points are grouped into clusters separated by more than
    ``max_gap`` grid steps; the lobes of lines in different clusters do not interact
    (|K| < 1/(π·gap) between them).
-2. **Greedy fit (matching pursuit with continuous frequencies).** In each cluster, the grid
-   coefficient with the largest residual power seeds a new line (its frequency from a
-   parabolic fit to the residual's magnitude); all lines of the cluster are then fitted
-   jointly to the cluster's grid coefficients by Levenberg–Marquardt on the exact lobe model
-   ``r_f = Σ_j C_j K((f−g_j)W) + conj(C_j) K((f+g_j)W)`` (the mirror term matters next to
-   DC).  The loop stops when no detected grid point's residual passes the band's CFAR
-   threshold.  Sidelobes are thereby explained by their main lobe instead of becoming lines,
-   and close pairs (≳ 1/W apart) are resolved rather than merged.
-3. **Unbiased coefficients.** At the fitted frequencies the stream is probed again, exactly,
-   and the leakage between the lines of a cluster (and their mirrors) is removed by solving
-   the window Gram system ``p(g_i) = Σ_j C_j K((g_i−g_j)W) + conj(C_j)K((g_i+g_j)W)`` — the
+2. **Constrained greedy line fit (matching pursuit with continuous frequencies).** In each
+   cluster, the grid coefficient with the largest residual power seeds a new line (its
+   frequency from a parabolic fit to the residual's magnitude); all lines of the cluster are
+   then fitted jointly to the cluster's grid coefficients by Levenberg–Marquardt on the
+   exact lobe model ``r_f = Σ_j C_j K((f−g_j)W) + conj(C_j) K((f+g_j)W)``.  A new line is
+   accepted only if the joint fit stays *physical and resolvable*: every amplitude
+   ``2|C_j| ≤ 2·(dc + √thr)`` (dc = N/W of the window, thr the CFAR power threshold: the
+   bound plus the detection-level noise), no two lines closer than ``min_separation``/W, and
+   the condition of the lines' window Gram system (mirrors included) ≤ ``max_condition``.
+   The loop stops when no detected point's residual passes the CFAR threshold (the lines
+   *explain* the cluster), or at the first rejected line.
+3. **Model selection** (lines or continuum, per cluster), by a penalised residual on white
+   data — the exact probes on the cluster's 1/W grid (the scan's own coefficients next to
+   DC; re-probed elsewhere): ``cost = Σ|r − model|²/σ² + T·(complex parameters)``, with
+   ``T = thr/σ²`` the CFAR threshold in noise units (σ² = N/W²); a continuum coefficient
+   costs T, a line 1.5·T (amplitude, phase and frequency).  With T = −ln α this is a
+   risk-inflation criterion at the detection level: a coefficient is worth keeping exactly
+   when it passes CFAR, and a further line is worth it only if the residual it removes —
+   the *difference* it makes — exceeds 1.5·T (the greedy loop of step 2 stops at the first
+   further line that fails this; the first line of a cluster is its CFAR detection).  A
+   cluster that the constrained lines cannot explain is continuum.  Clusters of at most two
+   explained lines on the 0.6/W grid stay lines without the re-probe (the clean
+   line-spectrum case costs what it did).
+4. **Unbiased line coefficients.** At the fitted frequencies the stream is probed again,
+   exactly, and the leakage between the lines (and their mirrors) is removed by solving the
+   window Gram system ``p(g_i) = Σ_j C_j K((g_i−g_j)W) + conj(C_j)K((g_i+g_j)W)`` — the
    no-dead-time case of the seed's Eq. 85.  For an isolated line this *is* probing at the
    line's frequency, i.e. what an oracle would measure; ``E[C] = (a/2)e^{iφ}`` is unbiased.
-4. **Significance.** The covariance of ``C`` follows from Proposition 4
-   (``Cov(p_f, p_g) = (N/W²)K((f−g)W)``, see :mod:`probing.kernel`), so each line's estimate
-   has a χ²₂ energy; lines whose compensated energy falls below the CFAR threshold are
-   dropped and the system re-solved.  The Gram system's condition number is reported;
-   lines closer than ``min_separation``/W are not split.
+   The lines' lobes are then subtracted from the continuum coefficients near them.
+5. **Significance.** The covariance of ``C`` follows from Proposition 4
+   (``Cov(p_f, p_g) = (N/W²)K((f−g)W)``, see :mod:`probing.kernel`), so each line's
+   estimate has a χ²₂ energy (the Wald test of that line *given the others*); lines whose
+   energy falls below the CFAR threshold are dropped and the system re-solved; a system
+   worse than ``max_condition`` drops its weakest line, and a line still above the
+   amplitude bound after the exact solve is dropped (``n_unphysical``).  A continuum
+   coefficient's energy is ``2|p|²/σ²``; those below the threshold are not reported.
 """
 
 from __future__ import annotations
@@ -47,16 +92,25 @@ from .kernel import window_kernel, window_kernel_d1
 from .nufft import BandScan
 from .phase import cycles_words
 
-__all__ = ["Component", "BandComponents", "extract_components", "naive_components", "solve_gram"]
+__all__ = [
+    "Component",
+    "BandComponents",
+    "extract_components",
+    "gram_condition",
+    "naive_components",
+    "solve_gram",
+]
 
 
 @dataclass(frozen=True)
 class Component:
-    """One flux line ``2|C|·cos(2πft + arg C)``."""
+    """One flux term ``2|C|·cos(2πft + arg C)``: a fitted line (``kind="line"``) or a
+    probing coefficient on a 1/W grid (``kind="continuum"``); see the module docstring."""
 
     frequency: float
     coefficient: complex
     energy: float
+    kind: str = "line"
 
     @property
     def amplitude(self) -> float:
@@ -69,10 +123,14 @@ class Component:
 
 @dataclass
 class BandComponents:
+    """A band's components and what the fit did (counts of clusters and dropped lines)."""
+
     components: list[Component]
     n_clusters: int
     max_condition: float
     n_dropped: int
+    n_continuum_clusters: int = 0
+    n_unphysical: int = 0
 
 
 # ---------------------------------------------------------------------------- linear algebra
@@ -193,7 +251,7 @@ def _lm_fit(d, s, r, delta, iters=40):
                 improved = True
                 break
             lam *= 4
-        if not improved or rel < 1e-12:
+        if not improved or rel < 1e-9:
             break
     return delta, c
 
@@ -205,17 +263,40 @@ def _parabolic(y_m, y_0, y_p):
     return float(np.clip(0.5 * (y_m - y_p) / den, -0.5, 0.5))
 
 
-def _fit_cluster(d, s, r, det, thr_power, step_w, max_lines, min_sep):
-    """Greedy + joint fit in one cluster. Returns line positions (bins) of the cluster."""
+def gram_condition(freqs_w: np.ndarray, offset_w: float) -> float:
+    """Condition number of the window Gram system of lines at ``freqs_w`` (bins relative
+    to a reference, mirrors at ``offset_w + freqs_w``; see :func:`solve_gram`)."""
+    fw = np.asarray(freqs_w, dtype=np.float64)
+    a = window_kernel(fw[:, None] - fw[None, :])
+    b = window_kernel(offset_w + fw[:, None] + fw[None, :])
+    return float(np.linalg.cond(_real_system(a, b)))
+
+
+def _plausible(delta, c, s, a_max, min_sep, max_cond) -> bool:
+    """Lines that a non-negative flux can have and the window can separate."""
+    if np.any(2.0 * np.abs(c) > a_max):
+        return False
+    if delta.size > 1 and np.min(np.diff(np.sort(delta))) < min_sep:
+        return False
+    return gram_condition(delta, s) <= max_cond
+
+
+def _fit_cluster(d, s, r, det, thr_power, step_w, max_lines, min_sep, a_max, max_cond):
+    """Constrained greedy + joint fit in one cluster (module docstring, step 2).
+
+    Returns ``(positions in bins, coefficients, explained)``.  The lines *explain* the
+    cluster when the loop ends because no detected residual passes the threshold or because
+    the next line would not make a significant difference; they do not when the next line
+    would be significant but is impossible (amplitude, separation, condition) or the loop
+    runs out of lines."""
     delta = np.zeros(0)
     c = np.zeros(0, complex)
     res = r.copy()
     for _ in range(max_lines):
-        pw = np.abs(res) ** 2
-        pw_det = np.where(det, pw, -1.0)
+        pw_det = np.where(det, np.abs(res) ** 2, -1.0)
         j = int(np.argmax(pw_det))
         if pw_det[j] < thr_power:
-            break
+            return delta, c, True
         mag = np.abs(res)
         off = 0.0
         if (
@@ -226,24 +307,55 @@ def _fit_cluster(d, s, r, det, thr_power, step_w, max_lines, min_sep):
             off = _parabolic(mag[j - 1], mag[j], mag[j + 1])
         new = d[j] + off * step_w
         if delta.size and np.min(np.abs(delta - new)) < min_sep:
-            break
-        delta = np.append(delta, new)
-        delta, c = _lm_fit(d, s, r, delta)
-        res = r - _model(d, s, delta, c)[2]
-    return delta
+            return delta, c, False
+        nd, nc = _lm_fit(d, s, r, np.append(delta, new))
+        new_res = r - _model(d, s, nd, nc)[2]
+        # a further line must make a significant difference: the residual power it removes,
+        # on the 1/W scale (a grid of step Δf·W samples the lobes 1/step_w times over),
+        # must pay for its three parameters (the first line is the CFAR detection itself)
+        gain = float(np.sum(np.abs(res) ** 2) - np.sum(np.abs(new_res) ** 2))
+        if delta.size and gain * min(step_w, 1.0) < 1.5 * thr_power:
+            return delta, c, True
+        if not _plausible(nd, nc, s, a_max, min_sep, max_cond):
+            return delta, c, False
+        delta, c, res = nd, nc, new_res
+    return delta, c, False
 
 
-def extract_components(
+def _prefers_continuum(pg, model_g, n_lines, noise_var, t) -> bool:
+    """Model selection on white grid data (module docstring, step 3)."""
+    pw = np.abs(pg) ** 2 / noise_var
+    keep = pw >= t
+    cost_c = float(pw[~keep].sum()) + t * int(keep.sum())
+    cost_l = float(np.sum(np.abs(pg - model_g) ** 2)) / noise_var + 1.5 * t * n_lines
+    return cost_c < cost_l
+
+
+def extract_components(scan: BandScan, **kw) -> BandComponents:
+    """Turn a band's detections into lines and continuum coefficients (module docstring).
+
+    Keyword arguments are those of :func:`_extract`.  The fit's linear algebra is on
+    matrices of tens to hundreds of rows, where a multi-threaded BLAS only adds overhead
+    (3× slower on a loaded 2-core machine, measured): it runs single-threaded.
+    """
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _extract(scan, **kw)
+
+
+def _extract(
     scan: BandScan,
     *,
     merge_bins: float = 8.0,
     joint_bins: float = 64.0,
     max_lines_per_cluster: int = 24,
     min_separation: float = 0.35,
-    max_condition: float = 1e8,
+    max_condition: float = 100.0,
+    max_grid_points: int = 20_000,
     reprobe=None,
 ) -> BandComponents:
-    """Turn a band's detections into unbiased components (see the module docstring).
+    """The fit of :func:`extract_components`.
 
     Parameters
     ----------
@@ -259,9 +371,13 @@ def extract_components(
     min_separation : float
         Lines closer than this (in units of 1/W) are not split.
     max_condition : float
-        Gram systems worse than this drop their weakest line.
+        Bound on the Gram condition number of a cluster's lines (a line that would break it
+        is not added) and of each joint solve (the weakest line is dropped).
+    max_grid_points : int
+        Bound on the 1/W grid points re-probed for model selection in one band; clusters
+        beyond it keep the outcome of the constrained line fit.
     reprobe : callable(float64[n]) -> complex128[n], optional
-        Computes ``p_f`` at the fitted frequencies (DC lobe not removed); default the exact
+        Computes ``p_f`` at given frequencies (DC lobe not removed); default the exact
         direct sum.  The comb prober passes its interpolant (:mod:`probing.comb`), which
         agrees with the direct sum to ≲ 10⁻⁹ of the noise level (tested) at a fraction of
         the cost.
@@ -273,11 +389,21 @@ def extract_components(
     noise_var = band.noise_scale * n / w**2
     thr_power = band.threshold_power
     thr_e = energy_threshold(band.alpha)
+    t_noise = thr_power / noise_var
+    a_max = 2.0 * (n / w + math.sqrt(thr_power))
     start_w = float(band.start_hz * w_exact)
     step_w = float(band.step_hz * w_exact)
+    white = bool(band.dc_aligned) and abs(step_w - 1.0) < 1e-9
     idx, coef, det = scan.index, scan.coeff, scan.detected
     if not det.any():
         return BandComponents([], 0, 1.0, 0)
+
+    def probe_at(f):
+        if reprobe is not None:
+            return np.asarray(reprobe(f), dtype=np.complex128)
+        hi, lo = cycles_words(f, win.resolution)
+        return probe_words(win.ticks, hi, lo, w)
+
     di = idx[det]
     max_gap = max(1, int(merge_bins / step_w))
     brk = np.flatnonzero(np.diff(di) > max_gap)
@@ -287,37 +413,129 @@ def extract_components(
     # (the scan keeps ``margin`` ≤ max_gap/2 neighbours, so clusters share no data point)
     kept_lo = np.searchsorted(idx, c_lo - max_gap // 2, side="left")
     kept_hi = np.searchsorted(idx, c_hi + max_gap // 2, side="right")
-    x_lines = []  # absolute positions of lines in bins (f·W), float64
+    x_lines = []  # (k_ref, offset in bins) of every line
+    cont_f, cont_x, cont_p = [], [], []  # continuum: frequency, f·W, coefficient
+    n_cont = 0
+    grid_budget = max_grid_points
     for a, b in zip(kept_lo.tolist(), kept_hi.tolist()):
         k = idx[a:b]
-        k_ref = int(k[np.argmax(np.abs(coef[a:b]) * det[a:b])])
+        r, dt = coef[a:b], det[a:b]
+        k_ref = int(k[np.argmax(np.abs(r) * dt)])
         d = (k - k_ref) * step_w
         s = 2.0 * (start_w + k_ref * step_w)
-        pos = _fit_cluster(
-            d, s, coef[a:b], det[a:b], thr_power, step_w, max_lines_per_cluster, min_separation
+        pos, cc, explained = _fit_cluster(
+            d,
+            s,
+            r,
+            dt,
+            thr_power,
+            step_w,
+            max_lines_per_cluster,
+            min_separation,
+            a_max,
+            max_condition,
         )
-        x_lines.extend((k_ref, float(p)) for p in pos)
+        if white:
+            continuum = not explained or _prefers_continuum(
+                r, _model(d, s, pos, cc)[2], pos.size, noise_var, t_noise
+            )
+            if continuum:
+                cont_f.append(band.frequency(k[dt]))
+                cont_x.append(start_w + k[dt] * step_w)
+                cont_p.append(r[dt])
+        elif (explained and pos.size <= 2) or (d[-1] - d[0] + 1.0) > grid_budget:
+            continuum = False
+        else:
+            # the cluster's 1/W grid, anchored at its strongest line (or detection)
+            anchor = (
+                float(pos[np.argmax(np.abs(cc))])
+                if pos.size
+                else float(d[np.argmax(np.abs(r) * dt)])
+            )
+            m = np.arange(math.floor(d[0] - anchor), math.ceil(d[-1] - anchor) + 1)
+            grid_budget -= m.size
+            rel = anchor + m
+            x_g = start_w + k_ref * step_w + rel
+            f_g = (band.frequency(k_ref) + rel / w).astype(np.float64)
+            pg = probe_at(f_g) - (n / w) * window_kernel(x_g)
+            continuum = not explained or _prefers_continuum(
+                pg, _model(rel, s, pos, cc)[2], pos.size, noise_var, t_noise
+            )
+            if continuum:
+                cont_f.append(f_g)
+                cont_x.append(x_g)
+                cont_p.append(pg)
+        if continuum:
+            n_cont += 1
+        else:
+            x_lines.extend((k_ref, float(p)) for p in pos)
+    comps, worst, dropped, unphysical = _solve_lines(
+        x_lines,
+        band,
+        start_w,
+        step_w,
+        w,
+        n,
+        noise_var,
+        thr_e,
+        a_max,
+        max_condition,
+        joint_bins,
+        probe_at,
+    )
+    if cont_f:
+        cf, cx, cp = np.concatenate(cont_f), np.concatenate(cont_x), np.concatenate(cont_p)
+        order = np.argsort(cx)
+        cf, cx, cp = cf[order], cx[order], cp[order].copy()
+        for ln in comps:  # remove the lines' lobes from the continuum coefficients near them
+            xl = ln.frequency * float(w_exact)
+            lo_i, hi_i = np.searchsorted(cx, [xl - joint_bins, xl + joint_bins])
+            if hi_i > lo_i:
+                z = ln.coefficient
+                seg = cx[lo_i:hi_i]
+                cp[lo_i:hi_i] -= z * window_kernel(seg - xl) + np.conj(z) * window_kernel(seg + xl)
+        e = 2.0 * np.abs(cp) ** 2 / noise_var
+        keep = e >= thr_e
+        comps.extend(
+            Component(float(f), complex(p), float(ee), "continuum")
+            for f, p, ee in zip(cf[keep], cp[keep], e[keep])
+        )
+    comps = sorted((c for c in comps if band.owns(c.frequency)), key=lambda c: c.frequency)
+    return BandComponents(comps, len(c_lo), worst, dropped, n_cont, unphysical)
+
+
+def _solve_lines(
+    x_lines,
+    band,
+    start_w,
+    step_w,
+    w,
+    n,
+    noise_var,
+    thr_e,
+    a_max,
+    max_condition,
+    joint_bins,
+    probe_at,
+):
+    """Exact re-probing and joint Gram solves of the lines (module docstring, steps 4–5).
+
+    Returns ``(components, worst condition, n dropped, n unphysical)``."""
     if not x_lines:
-        return BandComponents([], len(c_lo), 1.0, 0)
+        return [], 1.0, 0, 0
     x_lines.sort(key=lambda kp: kp[0] * step_w + kp[1])
     k_refs = np.array([kp[0] for kp in x_lines], dtype=np.int64)
     offs = np.array([kp[1] for kp in x_lines])
     f_all = (band.frequency(k_refs) + offs / w).astype(np.float64)
     x_all = start_w + k_refs * step_w + offs  # f·W in bins (float64 is exact enough here)
-    # exact re-probing at the fitted frequencies, DC lobe removed
-    if reprobe is None:
-        hi, lo = cycles_words(f_all, win.resolution)
-        p_raw = probe_words(win.ticks, hi, lo, w)
-    else:
-        p_raw = np.asarray(reprobe(f_all), dtype=np.complex128)
-    p_all = p_raw - (n / w) * window_kernel(x_all)
+    p_all = probe_at(f_all) - (n / w) * window_kernel(x_all)  # DC lobe removed
     # joint Gram solves over groups of lines within joint_bins of each other
     gbrk = np.flatnonzero(np.diff(x_all) > joint_bins)
     g_lo = np.r_[0, gbrk + 1]
     g_hi = np.r_[gbrk + 1, x_all.size]
     comps: list[Component] = []
     worst = 1.0
-    dropped = 0
+    dropped = unphysical = 0
     for a, b in zip(g_lo.tolist(), g_hi.tolist()):
         ref = x_all[a]
         pos = x_all[a:b] - ref
@@ -331,6 +549,12 @@ def extract_components(
                 keep[kidx[np.argmin(e)]] = False
                 dropped += 1
                 continue
+            big = 2.0 * np.abs(cc) > a_max
+            if big.any() or cond > max_condition:
+                bad = big if big.any() else np.ones(kidx.size, bool)
+                keep[kidx[bad]] = False
+                unphysical += int(bad.sum())
+                continue
             weak = e < thr_e
             if weak.any():
                 keep[kidx[weak]] = False
@@ -340,8 +564,7 @@ def extract_components(
             for jj, j in enumerate(kidx):
                 comps.append(Component(float(f_all[a + j]), complex(cc[jj]), float(e[jj])))
             break
-    comps = [c for c in comps if band.owns(c.frequency)]
-    return BandComponents(comps, len(c_lo), worst, dropped)
+    return comps, worst, dropped, unphysical
 
 
 def naive_components(scan: BandScan, *, dc: float):

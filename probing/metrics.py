@@ -17,7 +17,17 @@ import numpy as np
 
 from fluxprobe.errors import InputError
 
-__all__ = ["bin_centres", "flux_rmse", "peak_position", "psnr", "pulse_fwhm", "rescale", "rmse"]
+__all__ = [
+    "band_rmse",
+    "bin_centres",
+    "flux_rmse",
+    "peak_position",
+    "psnr",
+    "pulse_fwhm",
+    "rescale",
+    "rmse",
+    "window_coefficients",
+]
 
 PSNR_CAP_DB = 200.0
 """PSNR reported for identical images (instead of +∞, which JSON cannot hold)."""
@@ -163,3 +173,35 @@ def unmatched(found_hz, reference_hz, tol_hz: float) -> np.ndarray:
     below = f[np.clip(j - 1, 0, f.size - 1)]
     above = f[np.clip(j, 0, f.size - 1)]
     return np.minimum(np.abs(below - r), np.abs(above - r)) >= tol_hz
+
+
+def window_coefficients(flux, freqs_hz, window_s: float) -> np.ndarray:
+    """Window Fourier coefficients ``(1/W)∫_0^W φ(t)e^{−2πift} dt`` of a flux function
+    (:class:`~probing.flux.FluxFunction`), exactly: each term ``C e^{2πigt} + c.c.``
+    contributes ``C·K((f−g)W) + conj(C)·K((f+g)W)`` (``C = (a/2)e^{iφ}``)."""
+    from .kernel import window_kernel
+
+    f = np.atleast_1d(np.asarray(freqs_hz, dtype=np.float64))
+    out = np.where(f == 0, flux.dc, 0.0).astype(np.complex128)
+    z = 0.5 * flux.amplitudes * np.exp(1j * flux.phases)
+    for i in range(0, flux.frequencies.size, 512):
+        g = flux.frequencies[i : i + 512]
+        zz = z[i : i + 512]
+        out += window_kernel((f[:, None] - g[None, :]) * window_s) @ zz
+        out += window_kernel((f[:, None] + g[None, :]) * window_s) @ np.conj(zz)
+    return out
+
+
+def band_rmse(flux, truth_coeffs, freqs_hz, window_s: float) -> float:
+    """RMSE over the window ``[0, W)`` (photons/s) between a flux function and the truth,
+    both restricted to the frequencies ``freqs_hz`` — a 1/W grid ``f₀ + k/W`` (positive
+    frequencies, DC excluded) covering the probed band with a margin.
+
+    By Parseval on the orthogonal grid, ``(1/W)∫|φ̂ − φ|² = 2 Σ_k |ĉ_k − c_k|²`` for real
+    fluxes whose terms lie on the positive side; ``truth_coeffs`` are the truth's exact
+    window coefficients ``c_k`` at those frequencies, ``ĉ_k`` come from
+    :func:`window_coefficients`.  Exact, with no time sampling.
+    """
+    est = window_coefficients(flux, freqs_hz, window_s)
+    err = est - np.asarray(truth_coeffs, dtype=np.complex128)
+    return float(np.sqrt(2.0 * np.sum(np.abs(err) ** 2)))

@@ -4,14 +4,16 @@
 :meth:`~ScanResult.to_dict` is the RESULT.json contract of ``fluxprobe probe``::
 
     {"exposure", "resolution", "n_timestamps", "dc",
-     "components": [{"frequency", "amplitude", "phase", "energy", "band"}, ...],
+     "components": [{"frequency", "amplitude", "phase", "energy", "band", "kind"}, ...],
      "bands": [{"fmin", "fmax", "step", "window", "n_frequencies", "n_detected",
                 "threshold", ...}], "runtime_seconds", "engine", "method"}
 
 and the flux it describes is exactly ``dc + Σ amplitude·cos(2π·frequency·t + phase)``.
 ``threshold`` is the CFAR threshold of the band expressed as an amplitude ``2|p_f|``
 (photons/s, directly comparable to the components' amplitudes); ``threshold_energy`` is the
-χ²₂ quantile ``−2 ln α`` of Eq. 56a.
+χ²₂ quantile ``−2 ln α`` of Eq. 56a.  ``kind`` is ``"line"`` for a fitted line and
+``"continuum"`` for a probing coefficient on a 1/W grid that stands for a continuous
+spectrum (blinking, drift: :mod:`probing.components`); both are terms of the same sum.
 
 Components found in several bands (a line at a band edge, or bands on different windows
 that overlap) are kept once: from the band with the longer window, else the stronger one.
@@ -75,6 +77,7 @@ class ScanResult:
                 "phase": c.phase,
                 "energy": c.energy,
                 "band": b,
+                "kind": c.kind,
             }
             for b, c in self.components
         ]
@@ -351,6 +354,9 @@ def _collect(i, band, sc, scans, found, stats, *, reprobe=None, engine=None) -> 
             "n_components": len(bc.components),
             "n_clusters": bc.n_clusters,
             "n_dropped": bc.n_dropped,
+            "n_continuum_clusters": bc.n_continuum_clusters,
+            "n_continuum": sum(1 for c in bc.components if c.kind == "continuum"),
+            "n_unphysical": bc.n_unphysical,
             "max_condition": bc.max_condition,
             "threshold": band.threshold_amplitude,
             "threshold_energy": energy_threshold(band.alpha),
