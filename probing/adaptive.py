@@ -22,7 +22,13 @@ instead
    NUFFTs over the harmonic index, whatever the number of harmonics; the same interpolant
    re-probes the fitted lines), in stages: f₀ is re-fitted by least squares over every
    harmonic found so far, and a stage goes only as high in k as the uncertainty of f₀
-   keeps the comb's drift 4σ·k within 2/W, so the narrow bands stay narrow.
+   keeps the comb's drift 4σ·k within 2/W, so the narrow bands stay narrow; when the
+   error of f₀ does not allow the next harmonic, completion stops there.  Fundamentals
+   come from lines only (continuum coefficients lie on a 1/W grid, which is no comb), are
+   never below twice the matching tolerance (the frequency resolution of the window that
+   found them), and count harmonics only as far as ``find_fundamentals`` followed them; a
+   pair of strong lines at k = 1 and 2 also seeds a comb, so that weak upper harmonics the
+   coarse pass could not see are probed.
 
 Each stage has its own CFAR α (1/#frequencies it probes, ≈ one false alarm per stage).
 What is given up is reported: above the low band, lines outside the refined regions and
@@ -63,9 +69,19 @@ def _merge(intervals: list[tuple[float, float]]) -> list[tuple[float, float]]:
 
 
 def find_fundamentals(
-    freqs_hz: np.ndarray, tol_hz: float, *, min_harmonics: int = 3, max_candidates: int = 64
+    freqs_hz: np.ndarray,
+    tol_hz: float,
+    *,
+    min_harmonics: int = 3,
+    max_candidates: int = 64,
+    min_f0_hz: float | None = None,
 ) -> list[tuple[float, int]]:
     """Fundamentals ``(f₀, highest matched k)`` of combs among the given lines.
+
+    No candidate below ``min_f0_hz`` (default ``2·tol``) is considered: below the frequency
+    resolution of the window the lines came from, every line is within tol of *some*
+    harmonic (a continuum on the 1/W grid would be a "comb" of f₀ = 1/W and harmonic
+    numbers in the billions).
 
     A candidate (one of the lowest lines) is a fundamental if at least ``min_harmonics``
     of its first ``2·min_harmonics`` harmonics are present; f₀ is then refined by least
@@ -77,10 +93,11 @@ def find_fundamentals(
     """
     f = np.sort(np.asarray(freqs_hz, dtype=np.float64))
     f = f[f > 0]
+    f0_min = 2.0 * tol_hz if min_f0_hz is None else float(min_f0_hz)
     used = np.zeros(f.size, bool)
     out = []
     for i in range(min(f.size, max_candidates)):
-        if used[i]:
+        if used[i] or f[i] < f0_min:
             continue
         f0 = f[i]
         ks, fs, idx = [], [], []
@@ -240,7 +257,8 @@ def adaptive_fluxrec(
     # 3. refinement: each coarse line — except the harmonics of a coarse comb above its
     #    ``seed_harmonics`` lowest ones, which the comb stage covers
     cf = np.array([c.frequency for _, c in coarse.components])
-    fund_c = find_fundamentals(cf, 2.0 / wc, min_harmonics=min_harmonics)
+    cf_lines = np.array([c.frequency for _, c in coarse.components if c.kind == "line"])
+    fund_c = find_fundamentals(cf_lines, 2.0 / wc, min_harmonics=min_harmonics)
     k_coarse = {}
     deferred: list[tuple[float, tuple[float, float]]] = []
     for f in cf.tolist():
@@ -248,9 +266,10 @@ def adaptive_fluxrec(
             continue
         iv = (max(0.0, f - refine_bins / wc), min(fmax_hz, f + refine_bins / wc))
         member_of = None
-        for f0c, _ in fund_c:
+        for f0c, kc_seen in fund_c:
             k = round(f / f0c)
-            if 1 <= k and abs(f - k * f0c) < 0.5 / wc:
+            # a member only as far as the coarse f₀ is known (the walk's jump rule)
+            if 1 <= k <= 2 * kc_seen + 8 and abs(f - k * f0c) < 0.5 / wc:
                 k_coarse[f0c] = max(k_coarse.get(f0c, 0), k)
                 if k > seed_harmonics and member_of is None:
                     member_of = f0c
@@ -276,8 +295,17 @@ def adaptive_fluxrec(
     t2 = time.perf_counter()
     comps = list(fine.components)
     scans, bands, stats = list(fine.scans), list(fine.bands), list(fine.band_stats)
-    found_f = np.array([c.frequency for _, c in fine.components])
+    # fundamentals from lines only (continuum coefficients sit on a 1/W grid: not a comb);
+    # a pair of strong lines at k = 1, 2 also seeds a comb, so that harmonics the coarse
+    # pass could not see are completed (a laser comb whose upper harmonics are weak)
+    line_c = [c for _, c in fine.components if c.kind == "line"]
+    found_f = np.array([c.frequency for c in line_c])
     fund = find_fundamentals(found_f, 2.0 / w, min_harmonics=min_harmonics)
+    e_strong = 2.0 * energy_threshold(a_fine)
+    strong_f = np.array([c.frequency for c in line_c if c.energy >= e_strong])
+    for f0, k2 in find_fundamentals(strong_f, 2.0 / w, min_harmonics=2):
+        if all(abs(f0 - g) >= 2.0 / w for g, _ in fund):
+            fund.append((f0, k2))
     sigma_line = 0.1 / w  # conservative precision of a detected line's frequency
     n_comb = 0
     transforms = 0
@@ -341,9 +369,12 @@ def adaptive_fluxrec(
         kmax = kmax_of[f_key]
         # harmonics matched so far (one frequency per k) → least-squares f₀, uncertainty
         matched: dict[int, float] = {}
+        k_walk = dict(fund)[f_key]
         for fr in found_f.tolist():
             k = round(fr / f_key)
-            if k >= 1 and abs(fr - k * f_key) < 2.0 / w:
+            # harmonics as far as the walk followed them (find_fundamentals' jump rule):
+            # beyond, a line within 2/W of k·f₀ is a chance match
+            if 1 <= k <= k_walk and abs(fr - k * f_key) < 2.0 / w:
                 matched.setdefault(k, fr)
         if not matched:
             continue
@@ -351,8 +382,10 @@ def adaptive_fluxrec(
         stages = 0
         while k_lo <= kmax and stages < 12:
             f0, sig_f0 = _fit_f0(matched, sigma_line)
-            # drift 4σ·k ≤ 2/W within this stage (≥ 16 harmonics per stage)
-            k_hi = min(kmax, max(k_lo + 15, int((2.0 / w) / (4.0 * sig_f0))))
+            # only as far as the error of f₀ allows: drift 4σ·k ≤ 2/W within this stage
+            k_hi = min(kmax, int((2.0 / w) / (4.0 * sig_f0)))
+            if k_hi < k_lo:
+                break
             got = run_comb(f0, 0.0, range(k_lo, k_hi + 1), 4.0 * k_hi * sig_f0, a_comb)
             for c in got:
                 k = round(c.frequency / f0)

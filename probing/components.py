@@ -31,8 +31,9 @@ Smoothing them into a low-passed flux would add a taper bias and a second free p
 continuum around a laser harmonic (a pulsed laser whose power wanders), so the choice is
 made per cluster instead.  The grid is anchored at 0 (multiples of 1/W, where the DC lobe
 vanishes) in the band next to DC, and at the strongest fitted line of the cluster
-elsewhere, so that the line itself is one coefficient and its lobe is zero on the other
-grid points.  The seed's FLUXREC sum over detections is the baseline: on the 1/W grid next
+elsewhere, so that the line itself is one coefficient (reported as a line) and its lobe is
+zero on the other grid points (its sidebands, reported as continuum).
+The seed's FLUXREC sum over detections is the baseline: on the 1/W grid next
 to DC it coincides with the continuum model; on the 0.6/W grid it counts every lobe 1/0.6
 times over and turns sidelobes into terms.
 
@@ -414,7 +415,7 @@ def _extract(
     kept_lo = np.searchsorted(idx, c_lo - max_gap // 2, side="left")
     kept_hi = np.searchsorted(idx, c_hi + max_gap // 2, side="right")
     x_lines = []  # (k_ref, offset in bins) of every line
-    cont_f, cont_x, cont_p = [], [], []  # continuum: frequency, f·W, coefficient
+    cont_f, cont_x, cont_p, cont_line = [], [], [], []  # frequency, f·W, coefficient, anchor?
     n_cont = 0
     grid_budget = max_grid_points
     for a, b in zip(kept_lo.tolist(), kept_hi.tolist()):
@@ -443,6 +444,7 @@ def _extract(
                 cont_f.append(band.frequency(k[dt]))
                 cont_x.append(start_w + k[dt] * step_w)
                 cont_p.append(r[dt])
+                cont_line.append(np.zeros(int(dt.sum()), bool))
         elif (explained and pos.size <= 2) or (d[-1] - d[0] + 1.0) > grid_budget:
             continuum = False
         else:
@@ -465,6 +467,9 @@ def _extract(
                 cont_f.append(f_g)
                 cont_x.append(x_g)
                 cont_p.append(pg)
+                # the anchor is the cluster's strongest fitted line: it stays a line, its
+                # sidebands on the grid are the continuum (a laser whose power wanders)
+                cont_line.append((m == 0) & (pos.size > 0))
         if continuum:
             n_cont += 1
         else:
@@ -485,8 +490,9 @@ def _extract(
     )
     if cont_f:
         cf, cx, cp = np.concatenate(cont_f), np.concatenate(cont_x), np.concatenate(cont_p)
+        cl = np.concatenate(cont_line)
         order = np.argsort(cx)
-        cf, cx, cp = cf[order], cx[order], cp[order].copy()
+        cf, cx, cp, cl = cf[order], cx[order], cp[order].copy(), cl[order]
         for ln in comps:  # remove the lines' lobes from the continuum coefficients near them
             xl = ln.frequency * float(w_exact)
             lo_i, hi_i = np.searchsorted(cx, [xl - joint_bins, xl + joint_bins])
@@ -497,8 +503,8 @@ def _extract(
         e = 2.0 * np.abs(cp) ** 2 / noise_var
         keep = e >= thr_e
         comps.extend(
-            Component(float(f), complex(p), float(ee), "continuum")
-            for f, p, ee in zip(cf[keep], cp[keep], e[keep])
+            Component(float(f), complex(p), float(ee), "line" if is_line else "continuum")
+            for f, p, ee, is_line in zip(cf[keep], cp[keep], e[keep], cl[keep])
         )
     comps = sorted((c for c in comps if band.owns(c.frequency)), key=lambda c: c.frequency)
     return BandComponents(comps, len(c_lo), worst, dropped, n_cont, unphysical)
