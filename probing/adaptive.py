@@ -121,6 +121,18 @@ def find_fundamentals(
     return out
 
 
+def _on_lattice(x: float, funds: list[float], tol: float, orders: int) -> bool:
+    """Whether ``x`` is within tol of ``k·f_b + m·f_a`` (k ≥ 1, |m| ≤ orders) for known
+    fundamentals f_b, f_a (f_a = 0 included): a harmonic or cross product already probed."""
+    for fb in funds:
+        for fa in [0.0, *funds]:
+            for m in range(-orders, orders + 1) if fa else (0,):
+                k = round((x - m * fa) / fb)
+                if k >= 1 and abs(x - m * fa - k * fb) < tol:
+                    return True
+    return False
+
+
 def _fit_f0(matched: dict[int, float], sigma_line: float) -> tuple[float, float]:
     """Least-squares fundamental ``Σk·f_k / Σk²`` of harmonics {k: f_k} and its standard
     error for lines of frequency precision ``sigma_line``."""
@@ -304,7 +316,7 @@ def adaptive_fluxrec(
     e_strong = 2.0 * energy_threshold(a_fine)
     strong_f = np.array([c.frequency for c in line_c if c.energy >= e_strong])
     for f0, k2 in find_fundamentals(strong_f, 2.0 / w, min_harmonics=2):
-        if all(abs(f0 - g) >= 2.0 / w for g, _ in fund):
+        if not _on_lattice(f0, [g for g, _ in fund], 2.0 / w, 2 * min_harmonics + 2):
             fund.append((f0, k2))
     sigma_line = 0.1 / w  # conservative precision of a detected line's frequency
     n_comb = 0

@@ -1,0 +1,138 @@
+"""Real PicoQuant files (``../shared/data/real``): physically possible components, low bands
+that do not swing far below zero, adaptive plans that hold (issue 11, items 2 and 3).
+
+A non-negative flux has every Fourier amplitude ≤ 2·dc; before issue 11 the fitter returned
+anti-phase pairs closer than 1/W at up to 300× dc on these files.  The two HydraHarp files
+are steady pulsed sources with slow intensity fluctuations, so their low band must not
+swing below −0.25·dc; the PicoHarp trace is a blinking emitter (intensity jumps, Fano ≈ 29)
+and the MicroTime file a bead image (bursts), where only the amplitude bound is asserted.
+Skipped when the folder is absent.  The MicroTime file stopped after 10.556 s of the 21 s
+it was set to; the exposure is taken from ptufile's acquisition time here.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fluxprobe.probing.adaptive import adaptive_fluxrec
+from fluxprobe.probing.plan import BandSpec
+from fluxprobe.probing.scan import fluxrec
+from fluxprobe.probing.stream import Stream
+
+REAL = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "real"
+PT3 = "picoharp300_single_emitter_trace1.pt3"
+
+
+def _stream(name: str):
+    if not REAL.is_dir():
+        pytest.skip(f"real data folder {REAL} not present")
+    import ptufile
+
+    from fluxprobe.storage import read_ptu
+
+    logging.getLogger("ptufile").setLevel(logging.ERROR)
+    d = read_ptu(REAL / name)
+    s = d.to_stream()
+    if name.endswith(".ptu"):
+        with ptufile.PtuFile(REAL / name) as f:
+            measured = float(f.acquisition_time)
+        if abs(measured - s.exposure_s) > 0.01 * measured:
+            s = Stream(s.ticks, d.resolution, measured)
+    return d, s
+
+
+def _amplitudes_ok(res, dc):
+    amps = np.array([c.amplitude for _, c in res.components])
+    assert amps.size > 0
+    assert amps.max() <= 2.0 * dc, f"component at {amps.max() / dc:.2f}·dc"
+
+
+@pytest.mark.parametrize(
+    ("name", "fmax"), [("hydraharp_v10_t3.ptu", 5.0), ("hydraharp_v20_t3.ptu", 10.0)]
+)
+def test_steady_sources_low_band_is_physical(name, fmax):
+    _, s = _stream(name)
+    res = fluxrec(s, [BandSpec(0.0, fmax)])
+    dc = res.dc
+    _amplitudes_ok(res, dc)
+    t = np.linspace(0.0, s.exposure_s, 50_001)
+    y = res.flux_function().evaluate(t)
+    assert y.min() > -0.25 * dc, f"low band swings to {y.min() / dc:.2f}·dc"
+    assert all(b["max_condition"] <= 100.0 for b in res.band_stats)
+
+
+@pytest.mark.parametrize(
+    ("name", "bands"),
+    [
+        (PT3, "laser"),
+        (PT3, [BandSpec(0.0, 1.0)]),
+        ("microtime200_hh400_beads_t3_image.ptu", [BandSpec(0.0, 10.0)]),
+    ],
+    ids=["pt3-laser-lines", "pt3-low", "microtime-low"],
+)
+def test_no_component_above_twice_dc(name, bands):
+    d, s = _stream(name)
+    if bands == "laser":
+        f0 = float(1 / d.sync_period)
+        bands = [BandSpec(k * f0 - 2.0, k * f0 + 2.0) for k in (1, 3)]
+    res = fluxrec(s, bands)
+    _amplitudes_ok(res, res.dc)
+
+
+def _fundamentals_hold(rep, w, fmax):
+    for fu in rep["fundamentals"]:
+        assert fu["frequency"] >= 4.0 / w, fu  # twice the 2/W matching tolerance
+        assert fu["highest_harmonic_seen"] * fu["frequency"] <= fmax * (1 + 1e-9), fu
+
+
+def test_adaptive_pt3_keeps_the_laser_harmonics_a_narrow_band_finds():
+    d, s = _stream(PT3)
+    f0 = float(1 / d.sync_period)
+    fmax = 4e8
+    ad = adaptive_fluxrec(s, fmax, coarse_window_s=0.06, low_max=1e6)
+    rep = ad.engine["adaptive"]
+    _fundamentals_hold(rep, s.exposure_s, fmax)
+    af = np.array([c.frequency for _, c in ad.components])
+    for k in (3, 5):
+        narrow = fluxrec(s, [BandSpec(k * f0 - 1.0, k * f0 + 1.0)])
+        assert narrow.scans[0].n_detected > 0
+        strong = [c.frequency for _, c in narrow.components if c.kind == "line"]
+        assert strong, f"harmonic {k}: no line in the narrow band"
+        for f in strong:
+            assert np.min(np.abs(af - f)) < 1.0 / s.exposure_s, f"harmonic {k} lost"
+    _amplitudes_ok(ad, ad.dc)
+
+
+def test_adaptive_hydraharp_has_no_sub_resolution_fundamentals():
+    _, s = _stream("hydraharp_v10_t3.ptu")
+    fmax = 1e8
+    ad = adaptive_fluxrec(s, fmax, coarse_window_s=0.05, low_max=1e6)
+    rep = ad.engine["adaptive"]
+    _fundamentals_hold(rep, s.exposure_s, fmax)
+    assert any(abs(fu["frequency"] - 2.5e6) < 1.0 for fu in rep["fundamentals"])
+    _amplitudes_ok(ad, ad.dc)
+
+
+def test_adaptive_fan_scan_pixel_of_a_tenth_of_a_second():
+    from fluxprobe.probing.simulate import simulate
+    from fluxprobe.probing.simulate.lab import lab_scene
+
+    s = simulate(lab_scene("fan").pixel_scene(0.0, 0.0, exposure_s=0.1))
+    w, fmax = s.exposure_s, 1e9
+    ad = adaptive_fluxrec(s, fmax)
+    rep = ad.engine["adaptive"]
+    _fundamentals_hold(rep, w, fmax)
+    assert any(abs(fu["frequency"] - 2e7) < 1.0 for fu in rep["fundamentals"])
+    # what an exhaustive narrow band around the laser's 3rd harmonic detects is kept
+    narrow = fluxrec(s, [BandSpec(6e7 - 2e3, 6e7 + 2e3)])
+    thr = narrow.band_stats[0]["threshold_energy"]
+    af = np.array([c.frequency for _, c in ad.components])
+    strong = [c.frequency for _, c in narrow.components if c.energy >= 1.5 * thr]
+    assert strong
+    found = sum(np.min(np.abs(af - f)) < 1.0 / w for f in strong)
+    assert found >= 0.9 * len(strong)
+    _amplitudes_ok(ad, ad.dc)
