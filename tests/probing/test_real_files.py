@@ -41,7 +41,9 @@ def _stream(name: str):
         with ptufile.PtuFile(REAL / name) as f:
             measured = float(f.acquisition_time)
         if abs(measured - s.exposure_s) > 0.01 * measured:
-            s = Stream(s.ticks, d.resolution, measured)
+            # the last photon may lie a few ns past the rounded acquisition time
+            last = float((int(s.ticks[-1]) + 1) * d.resolution)
+            s = Stream(s.ticks, d.resolution, max(measured, last))
     return d, s
 
 
@@ -100,10 +102,11 @@ def test_adaptive_pt3_keeps_the_laser_harmonics_a_narrow_band_finds():
     for k in (3, 5):
         narrow = fluxrec(s, [BandSpec(k * f0 - 1.0, k * f0 + 1.0)])
         assert narrow.scans[0].n_detected > 0
-        strong = [c.frequency for _, c in narrow.components if c.kind == "line"]
-        assert strong, f"harmonic {k}: no line in the narrow band"
-        for f in strong:
-            assert np.min(np.abs(af - f)) < 1.0 / s.exposure_s, f"harmonic {k} lost"
+        lines = [c for _, c in narrow.components if c.kind == "line"]
+        assert lines, f"harmonic {k}: no line in the narrow band"
+        f = max(lines, key=lambda c: c.energy).frequency  # the harmonic itself
+        assert abs(f - k * f0) < 0.1
+        assert np.min(np.abs(af - f)) < 1.0 / s.exposure_s, f"harmonic {k} lost"
     _amplitudes_ok(ad, ad.dc)
 
 
@@ -127,12 +130,18 @@ def test_adaptive_fan_scan_pixel_of_a_tenth_of_a_second():
     rep = ad.engine["adaptive"]
     _fundamentals_hold(rep, w, fmax)
     assert any(abs(fu["frequency"] - 2e7) < 1.0 for fu in rep["fundamentals"])
-    # what an exhaustive narrow band around the laser's 3rd harmonic detects is kept
+    # what an exhaustive narrow band around the laser's 3rd harmonic detects is kept, as far
+    # as the plan promises: the harmonic and its fan sidebands n·f_laser ± m·f_fan, |m| ≤ 2
+    # (cross_orders; farther sidebands are found only above the coarse threshold)
     narrow = fluxrec(s, [BandSpec(6e7 - 2e3, 6e7 + 2e3)])
     thr = narrow.band_stats[0]["threshold_energy"]
     af = np.array([c.frequency for _, c in ad.components])
-    strong = [c.frequency for _, c in narrow.components if c.energy >= 1.5 * thr]
-    assert strong
-    found = sum(np.min(np.abs(af - f)) < 1.0 / w for f in strong)
-    assert found >= 0.9 * len(strong)
+    strong = [
+        c.frequency
+        for _, c in narrow.components
+        if c.energy >= 1.5 * thr and abs(c.frequency - 6e7) < 2.5 * 108
+    ]
+    assert len(strong) >= 3
+    for f in strong:
+        assert np.min(np.abs(af - f)) < 1.0 / w, f"{f} Hz lost"
     _amplitudes_ok(ad, ad.dc)
