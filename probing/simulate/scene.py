@@ -18,7 +18,10 @@ Scene format (units in the field names; see ``scenes/*.json`` for examples)::
          "source": {"type": "dc", "rate_cps": 5e4}},
         {"type": "bulb", "mean_cps": 2e4, "mains_hz": 60, "modulation": 0.6},
         {"type": "sampled", "values_cps": [1e4, 3e4, 2e4], "period_s": 1e-3},
-        {"type": "projector", "mean_cps": 2e6, "pattern": {"kind": "moving_disc"}}
+        {"type": "projector", "mean_cps": 2e6, "pattern": {"kind": "moving_disc"}},
+        {"type": "telegraph", "on_cps": 9e3, "mean_on_s": 0.3, "mean_off_s": 0.5},
+        {"type": "drift", "mean_cps": 8e3, "depth": 0.3, "exponent": 1.0, "fmax_hz": 40},
+        {"type": "wandering", "fmax_hz": 10, "source": {"type": "pulse_train", ...}}
       ],
       "detector": {
         "quantum_efficiency": 1.0,    # Bernoulli thinning of arrivals before detection
@@ -32,7 +35,8 @@ Scene format (units in the field names; see ``scenes/*.json`` for examples)::
     }
 
 Every source kind (``dc``, ``sinusoids``, ``periodic``, ``pulse_train``, ``gated``, ``bulb``,
-``ballast``, ``led_pwm``, ``sampled``, ``projector``; :mod:`.specs`) also takes ``delay_s``
+``ballast``, ``led_pwm``, ``sampled``, ``projector``, ``telegraph``, ``drift``,
+``wandering``; :mod:`.specs`) also takes ``delay_s``
 and ``tof_m``.  The full reference is ``docs/scenes.md``.
 
 All fluxes are photons per second *arriving at the detector*; the detected flux without dead
