@@ -4,7 +4,7 @@
 :meth:`~ScanResult.to_dict` is the RESULT.json contract of ``fluxprobe probe``::
 
     {"exposure", "exposure_source", "resolution", "channels", "n_timestamps", "dc",
-     "components": [{"frequency", "amplitude", "phase", "energy", "band"}, ...],
+     "components": [{"frequency", "amplitude", "phase", "energy", "band", "kind"}, ...],
      "bands": [{"fmin", "fmax", "step", "window", "n_frequencies", "n_detected",
                 "threshold", ...}], "runtime_seconds", "engine", "method"}
 
@@ -16,6 +16,9 @@ where it came from (the stream's :attr:`~probing.stream.Stream.exposure_source`)
 ``channels`` lists the detector channels the stream holds (null: no channel information).
 ``spectrum`` keeps, per band, the max-pooled ``2|p_f|`` envelope (at most
 :data:`SPECTRUM_POINTS` points) for plots of a saved result.
+``kind`` is ``"line"`` for a fitted line and
+``"continuum"`` for a probing coefficient on a 1/W grid that stands for a continuous
+spectrum (blinking, drift: :mod:`probing.components`); both are terms of the same sum.
 
 Components found in several bands (a line at a band edge, or bands on different windows
 that overlap) are kept once: from the band with the longer window, else the stronger one.
@@ -79,6 +82,7 @@ class ScanResult:
                 "phase": c.phase,
                 "energy": c.energy,
                 "band": b,
+                "kind": c.kind,
             }
             for b, c in self.components
         ]
@@ -425,6 +429,9 @@ def _collect(i, band, sc, scans, found, stats, *, reprobe=None, engine=None) -> 
             "n_components": len(bc.components),
             "n_clusters": bc.n_clusters,
             "n_dropped": bc.n_dropped,
+            "n_continuum_clusters": bc.n_continuum_clusters,
+            "n_continuum": sum(1 for c in bc.components if c.kind == "continuum"),
+            "n_unphysical": bc.n_unphysical,
             "max_condition": bc.max_condition,
             "threshold": band.threshold_amplitude,
             "threshold_energy": energy_threshold(band.alpha),
