@@ -1,0 +1,832 @@
+"""Reconstruction error against run time, as a user means it (``fluxprobe bench --reconstruction``).
+
+``fluxprobe bench`` measures the engines' round-off against exact sums; this module measures
+what a user trades for time: how much of the *flux* comes back.  For simulated scenes with
+known truth (:data:`CASES`) it runs FLUXREC over a sweep of the knobs that cost time — the
+band window ``@W``, the step, α, exhaustive vs adaptive, ``fmax``, the adaptive coarse
+window, the NUFFT tolerance, the engine, dead-time compensation — one knob at a time around
+two anchors (the ``--fmax`` adaptive default and ``--fmax --exhaustive``), and scores every
+run against the simulator's analytic flux (:meth:`Scene.detected_flux`, the recorded flux
+without dead-time losses, and :meth:`Scene.detected_lines`):
+
+* ``rmse`` — flux RMSE (photons/s) at the case's sample times (uniform over the exposure;
+  4–16 ps bin centres over whole periods for pulse scenes, as in seed G.1.3), also relative
+  to the truth's standard deviation there (``rmse_rel``: 1 is as good as reporting the mean
+  flux alone) and per frequency band (``rmse_bands``: the estimate's and the truth's lines
+  inside the band, DC excluded);
+* ``missed`` / ``expected`` — true lines with amplitude ≥ ``A_ref`` (the CFAR threshold of
+  the exhaustive default: α = 1/#freqs over 0…fmax at 0.6/W on the whole exposure) with no
+  reported line within ``tol = 1/W_band``; ``spurious`` — reported lines above the case's
+  ``line_floor_hz`` minus the distinct true lines they hit (unrelated lines and duplicates);
+* ``amp_err_rel`` / ``phase_err_rad`` — median |Δa|/a and |Δφ| over the matched lines;
+* ``pulse`` — peak height, peak position and FWHM of the reconstructed pulse against the
+  truth's, where the scene has pulses.
+
+Baselines on the same streams: the seed's FLUXREC sum (one component per detected grid
+point, :func:`~probing.components.naive_components`, on the exhaustive default's scans),
+timestamp binning (:func:`~probing.baselines.bin_timestamps`) at several slot lengths,
+synchronised histogramming (:func:`~probing.baselines.histogram_flux`, given the true
+repetition rate) where the scene is one pulse train, and two oracles that know the true
+frequencies: the seed's (raw probing there) and a joint one (the window Gram system solved
+over each cluster of true lines, :func:`~probing.components.solve_gram`; dead-time scenes:
+Eq. 85).  Oracles use the truth and are not on the Pareto front.
+
+Adding a scene is one line in :func:`cases` (a scene dict or a packaged scene file).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fluxprobe.errors import FluxprobeError, SceneError
+
+from .baselines import bin_timestamps, histogram_flux
+from .cfar import power_threshold
+from .flux import FluxFunction
+from .metrics import peak_position, pulse_fwhm, rmse
+from .plan import DEFAULT_STEP_FACTOR
+
+__all__ = ["Case", "Setting", "cases", "prepare", "run_setting", "baseline_rows", "sweep", "score"]
+
+
+# ----------------------------------------------------------------------------- scenes
+def _tones_near_threshold(exposure_s: float = 0.1) -> dict:
+    """40k photons; a strong close pair (1.65/W apart), a strong tone, and four tones at
+    1.0, 1.5, 2 and 3 × the exhaustive CFAR threshold amplitude (≈ 1.3·10⁴ photons/s)."""
+    tones = [
+        (1234.5, 1.2e5, 0.3),
+        (1251.0, 8e4, 2.0),
+        (50003.3, 4e4, -1.0),
+        (7777.7, 1.3e4, 0.7),
+        (23456.7, 1.95e4, -2.2),
+        (61234.5, 2.6e4, 1.4),
+        (150003.3, 3.9e4, 2.6),
+    ]
+    return {
+        "name": "tones",
+        "exposure_s": exposure_s,
+        "seed": 7,
+        "sources": [
+            {
+                "type": "sinusoids",
+                "dc_cps": 4e5,
+                "tones": [
+                    {"frequency_hz": f, "amplitude_cps": a, "phase_rad": p} for f, a, p in tones
+                ],
+            }
+        ],
+    }
+
+
+def _pulse_train(exposure_s: float = 5e-3) -> dict:
+    """80 ps pulses every 50 ns (seed G.1), 2000 photons whatever the exposure."""
+    return {
+        "name": "pulse_train",
+        "exposure_s": exposure_s,
+        "seed": 4,
+        "sources": [
+            {
+                "type": "pulse_train",
+                "repetition_hz": 20e6,
+                "fwhm_s": 80e-12,
+                "mean_cps": 2000 / exposure_s,
+                "delay_s": 25e-9,
+            }
+        ],
+    }
+
+
+def _dead_time_tones(exposure_s: float = 0.02) -> dict:
+    """2·10⁶ photons/s behind 231 ns (φd ≈ 0.46): the detected flux ≈ φ/(1+φd) has
+    harmonics and intermodulation products that are not lines of the incident flux."""
+    return {
+        "name": "deadtime",
+        "exposure_s": exposure_s,
+        "seed": 5,
+        "sources": [
+            {
+                "type": "sinusoids",
+                "dc_cps": 2e6,
+                "tones": [
+                    {"frequency_hz": 1000.0, "amplitude_cps": 1.2e6, "phase_rad": 0.4},
+                    {"frequency_hz": 3300.0, "amplitude_cps": 5e5, "phase_rad": -1.3},
+                ],
+            }
+        ],
+        "detector": {"dead_time_s": 231e-9},
+    }
+
+
+def _drift(exposure_s: float = 0.1) -> dict:
+    """A non-line scene: a linear drift over the exposure (sampled flux, not periodic), a
+    slow sinusoid far below 1/W (3 Hz at W = 0.1 s) and one tone."""
+    return {
+        "name": "drift",
+        "exposure_s": exposure_s,
+        "seed": 9,
+        "sources": [
+            {
+                "type": "sampled",
+                "values_cps": [2e5, 3.2e5, 2.4e5, 3.6e5, 2.8e5],
+                "interpolation": "linear",
+            },
+            {
+                "type": "sinusoids",
+                "dc_cps": 1e5,
+                "tones": [
+                    {"frequency_hz": 3.0, "amplitude_cps": 6e4, "phase_rad": 0.5},
+                    {"frequency_hz": 4321.0, "amplitude_cps": 3e4, "phase_rad": 1.1},
+                ],
+            },
+        ],
+    }
+
+
+def _packaged(name: str, **overrides) -> dict:
+    import json
+    from importlib.resources import files
+
+    data = json.loads((files("fluxprobe.probing") / "scenes" / f"{name}.json").read_text())
+    data.update(overrides)
+    return data
+
+
+@dataclass(frozen=True)
+class Case:
+    """A simulated scene with known truth and how to score it.
+
+    Attributes
+    ----------
+    name : str
+    scene : dict
+        Scene dictionary (:func:`probing.simulate.scene_from_dict`).
+    fmax_hz : float
+        Default top of the plan (Hz).
+    bands_hz : tuple of float
+        Edges of the per-band RMSE (Hz).
+    line_floor_hz : float
+        Reported lines below this are not counted as spurious (drift lives there).
+    pulse : (repetition_hz, delay_s) or None
+        The pulse train whose peak and width are scored (one pulse near mid-exposure).
+    period_samples : (period_s, bin_s, n_periods) or None
+        RMSE at bin centres over whole periods instead of uniformly over the exposure.
+    histogram_hz : float or None
+        Sync rate for the histogramming baseline (one-pulse-train scenes).
+    slots_s : tuple of float
+        Slot lengths of the binning baseline (s).
+    exhaustive_window : float
+        Window (fraction of the exposure) of the exhaustive anchor: 0.1 for scenes whose
+        full-exposure scan is out of reach (the seed's E.2.1 plan probes 3 MHz–10 GHz @0.1 s).
+    knobs : tuple of str or None
+        Knobs of the full sweep (None: all of :data:`KNOBS`), for scenes where a run costs
+        a minute.
+    quick_modes : tuple of str
+        Modes run by ``--quick`` (others get a "skipped" row).
+    """
+
+    name: str
+    scene: dict
+    fmax_hz: float
+    bands_hz: tuple = ()
+    line_floor_hz: float = 0.0
+    pulse: tuple | None = None
+    period_samples: tuple | None = None
+    histogram_hz: float | None = None
+    slots_s: tuple = ()
+    exhaustive_window: float = 1.0
+    knobs: tuple | None = None
+    quick_modes: tuple = ("adaptive", "exhaustive")
+
+
+KNOBS = (
+    "window",
+    "step",
+    "alpha",
+    "fmax",
+    "eps",
+    "engine",
+    "dead_time",
+    "adaptive",
+    "coarse",
+    "adaptive_alpha",
+    "adaptive_fmax",
+    "adaptive_eps",
+)
+
+
+def cases(quick: bool = False) -> list[Case]:
+    """The benchmark scenes (``quick``: shorter exposures and lower fmax where it costs)."""
+    f1 = _packaged("figure1", **({"exposure_s": 0.02} if quick else {}))
+    f1_fmax = 1e9 if quick else 10e9
+    return [
+        Case("tones", _tones_near_threshold(), 2e5, (0, 2e3, 2e4, 2e5), slots_s=(1e-3, 1e-5)),
+        Case(
+            "pulse_train",
+            _pulse_train(1e-3 if quick else 2e-3),
+            12.5e9,
+            (0, 1e9, 5e9, 12.5e9),
+            pulse=(20e6, 25e-9),
+            period_samples=(50e-9, 8e-12 if quick else 4e-12, 1 if quick else 2),
+            histogram_hz=20e6,
+            slots_s=(1e-6, 1e-8),
+            knobs=("window", "step", "alpha", "fmax", "eps", "adaptive", "coarse"),
+            quick_modes=("exhaustive",),
+        ),
+        Case(
+            "figure1",
+            f1,
+            f1_fmax,
+            (0, 1e4, 1e8, 1e9) if quick else (0, 1e4, 1e8, 2e9, 10e9),
+            pulse=(40000210.0, 6.1e-9),
+            period_samples=(1 / 3000137.0, 16e-12, 1),
+            slots_s=(1e-4, 1e-6),
+            exhaustive_window=0.1,
+            knobs=("window", "step", "eps", "adaptive", "coarse"),
+            quick_modes=("exhaustive",),
+        ),
+        Case(
+            "deadtime",
+            _dead_time_tones(0.01 if quick else 0.02),
+            1e5,
+            (0, 5e3, 1e5),
+            slots_s=(1e-3, 1e-5),
+        ),
+        Case("drift", _drift(), 2e5, (0, 2e3, 2e5), line_floor_hz=200.0, slots_s=(1e-2, 1e-4)),
+        # non-line scenes from probing/simulate (telegraph blinking, 1/f drift) go here, e.g.
+        # Case("telegraph", {...scene dict...}, 2e5, (0, 2e3, 2e5), line_floor_hz=200.0),
+    ]
+
+
+# ----------------------------------------------------------------------------- truth
+@dataclass
+class Prepared:
+    """A case simulated once: stream, truth samples and lines, reference threshold."""
+
+    case: Case
+    scene: object
+    stream: object
+    times: np.ndarray
+    origin: float
+    truth_values: np.ndarray
+    truth_lines: list | None  # [(f, a, φ)] of the recorded flux without dead-time losses
+    a_ref: float
+    dead_time_s: float
+    extra: dict = field(default_factory=dict)
+
+
+def _lines_of(scene, fmax_hz: float):
+    """Truth lines; for scenes with non-line sources, the lines of the line sources."""
+    try:
+        return scene.detected_lines(fmax_hz)[1]
+    except SceneError:
+        pass
+    out = []
+    for spec in scene.sources:
+        sub = scene.model_copy(update={"sources": [spec]})
+        try:
+            out.extend(sub.detected_lines(fmax_hz)[1])
+        except SceneError:
+            continue
+    return out
+
+
+def prepare(case: Case) -> Prepared:
+    """Simulate the case's scene and sample its analytic flux at the scoring times."""
+    from .simulate import scene_from_dict, simulate
+
+    scene = scene_from_dict(case.scene)
+    s = simulate(scene)
+    w = s.exposure_s
+    if case.period_samples:
+        period, bin_s, n_per = case.period_samples
+        n_bins = int(round(period / bin_s))
+        centres = (np.arange(n_bins) + 0.5) * (period / n_bins)
+        # whole periods at the start of the middle and of the last tenth of the exposure
+        starts = [math.floor(x * w / period) * period for x in (0.5, 0.9)][:n_per]
+        origin = starts[0]
+        times = np.concatenate([st - origin + centres for st in starts])
+    else:
+        origin = 0.0
+        times = np.linspace(0.0, w, 20_001)
+    truth = np.asarray(scene.detected_flux(origin + times), dtype=np.float64)
+    lines = _lines_of(scene, case.fmax_hz)
+    n_ex = case.fmax_hz * w / float(DEFAULT_STEP_FACTOR)
+    a_ref = 2.0 * math.sqrt(power_threshold(1.0 / n_ex, s.n, w))
+    return Prepared(case, scene, s, times, origin, truth, lines, a_ref, scene.detector.dead_time_s)
+
+
+# ----------------------------------------------------------------------------- scoring
+def _band_flux(ff: FluxFunction, lo: float, hi: float) -> FluxFunction:
+    keep = (ff.frequencies >= lo) & (ff.frequencies < hi) & (ff.frequencies > 0)
+    return FluxFunction(0.0, ff.frequencies[keep], ff.amplitudes[keep], ff.phases[keep])
+
+
+def _evaluate(ff, prep: Prepared) -> np.ndarray:
+    if isinstance(ff, FluxFunction):
+        return ff.evaluate(prep.times, origin=repr(prep.origin))
+    return np.asarray(ff(prep.origin + prep.times), dtype=np.float64)  # baselines: callables
+
+
+def _pulse_metrics(ff: FluxFunction, prep: Prepared) -> dict | None:
+    rep, delay = prep.case.pulse
+    w = prep.stream.exposure_s
+    centre = round(0.5 * w * rep) / rep + delay
+    off = np.linspace(-1e-9, 1e-9, 4001)
+    truth = np.asarray(prep.scene.detected_flux(centre + off), dtype=np.float64)
+    if isinstance(ff, FluxFunction):
+        y = ff.evaluate(off, origin=repr(centre))
+    else:
+        y = np.asarray(ff(centre + off), dtype=np.float64)
+    out = {
+        "peak_rel_err": float(y.max() / truth.max() - 1.0),
+        "peak_shift_ps": float((peak_position(off, y) - peak_position(off, truth)) * 1e12),
+        "fwhm_true_ps": float(pulse_fwhm(off, truth, baseline=None) * 1e12),
+    }
+    try:
+        out["fwhm_ps"] = float(pulse_fwhm(off, y, baseline=None) * 1e12)
+    except FluxprobeError:
+        out["fwhm_ps"] = None
+    return out
+
+
+def score(ff, prep: Prepared, *, band_window_s: float | None = None) -> dict:
+    """Errors of a reconstruction against the truth (module docstring).
+
+    Parameters
+    ----------
+    ff : FluxFunction or callable(t_s) -> photons/s
+        The reconstruction (a baseline's step function is a callable).
+    band_window_s : float, optional
+        Window the lines were measured on (sets the matching tolerance 1/W_band).
+    """
+    case = prep.case
+    est = _evaluate(ff, prep)
+    out = {"rmse": rmse(est, prep.truth_values)}
+    out["rmse_rel"] = out["rmse"] / float(np.std(prep.truth_values))
+    if not isinstance(ff, FluxFunction):
+        if case.pulse:
+            out["pulse"] = _pulse_metrics(ff, prep)
+        return out
+    if prep.truth_lines is not None and case.bands_hz and _has_line_list(prep):
+        truth_ff = FluxFunction.from_lines(0.0, prep.truth_lines)
+        per = {}
+        for lo, hi in zip(case.bands_hz[:-1], case.bands_hz[1:]):
+            e = _band_flux(ff, lo, hi).evaluate(prep.times, origin=repr(prep.origin))
+            t = _band_flux(truth_ff, lo, hi).evaluate(prep.times, origin=repr(prep.origin))
+            per[f"{lo:g}-{hi:g}"] = rmse(e, t)
+        out["rmse_bands"] = per
+    if prep.truth_lines is not None:
+        out.update(_line_errors(ff, prep, band_window_s or prep.stream.exposure_s))
+    if case.pulse:
+        out["pulse"] = _pulse_metrics(ff, prep)
+    return out
+
+
+def _has_line_list(prep: Prepared) -> bool:
+    try:
+        prep.scene.lines(1.0)
+        return True
+    except SceneError:
+        return False
+
+
+def _line_errors(ff: FluxFunction, prep: Prepared, window_s: float) -> dict:
+    tol = 1.0 / window_s
+    tf = np.array([f for f, _, _ in prep.truth_lines], dtype=np.float64)
+    ta = np.array([a for _, a, _ in prep.truth_lines], dtype=np.float64)
+    tp = np.array([p for _, _, p in prep.truth_lines], dtype=np.float64)
+    found = ff.frequencies
+    order = np.argsort(found)
+    fs = found[order]
+    expected = ta >= prep.a_ref
+    missed = 0
+    amp_err, ph_err = [], []
+    for f, a, p in zip(tf[expected], ta[expected], tp[expected]):
+        if fs.size == 0:
+            missed += 1
+            continue
+        j = int(np.clip(np.searchsorted(fs, f), 1, fs.size - 1)) if fs.size > 1 else 0
+        cand = [j - 1, j] if fs.size > 1 else [0]
+        k = min(cand, key=lambda i: abs(fs[i] - f))
+        if abs(fs[k] - f) >= tol:
+            missed += 1
+            continue
+        i = order[k]
+        amp_err.append(abs(ff.amplitudes[i] - a) / a)
+        ph_err.append(abs(math.remainder(ff.phases[i] - p, 2 * math.pi)))
+    above = found[found >= prep.case.line_floor_hz]
+    hit = set()
+    if tf.size and above.size:
+        ts = np.sort(tf)
+        j = np.clip(np.searchsorted(ts, above), 1, max(ts.size - 1, 1))
+        lo = ts[np.clip(j - 1, 0, ts.size - 1)]
+        hi = ts[np.clip(j, 0, ts.size - 1)]
+        near = np.where(np.abs(lo - above) <= np.abs(hi - above), lo, hi)
+        ok = np.abs(near - above) < tol
+        hit = set(near[ok].tolist())
+    return {
+        "expected": int(expected.sum()),
+        "missed": missed,
+        "spurious": int(above.size - len(hit)),
+        "n_lines": int(found.size),
+        "amp_err_rel": float(np.median(amp_err)) if amp_err else None,
+        "phase_err_rad": float(np.median(ph_err)) if ph_err else None,
+        "tolerance_hz": tol,
+        "a_ref": prep.a_ref,
+    }
+
+
+# ----------------------------------------------------------------------------- settings
+@dataclass(frozen=True)
+class Setting:
+    """One FLUXREC run: the knobs a user sets.
+
+    mode : "adaptive" (``--fmax``) or "exhaustive" (``--fmax --exhaustive`` / ``--band``).
+    fmax_scale : fmax as a multiple of the case's.
+    window : band window ``@W`` as a fraction of the exposure (exhaustive).
+    step : band STEP in units of 1/W_band (None: the plan's rule, 0.6/W and 1/W next to DC).
+    alpha : CFAR α per frequency (None: 1/#freqs per band / stage).
+    coarse : adaptive coarse window as a fraction of the exposure (None: automatic).
+    eps : NUFFT tolerance.  engine : "auto", "nufft", "direct" or "opencl".
+    dead_time : compensate the scene's dead time (exhaustive; the default where it has one).
+    """
+
+    mode: str = "adaptive"
+    fmax_scale: float = 1.0
+    window: float = 1.0
+    step: float | None = None
+    alpha: float | None = None
+    coarse: float | None = None
+    eps: float = 1e-9
+    engine: str = "auto"
+    dead_time: bool = False
+
+    def label(self) -> str:
+        base = Setting(mode=self.mode)
+        diff = []
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if f.name == "mode" or v == getattr(base, f.name):
+                continue
+            diff.append(f"{f.name}={v:.4g}" if isinstance(v, float) else f"{f.name}={v}")
+        return " ".join([self.mode, *diff])
+
+
+def default_setting(prep: Prepared) -> Setting:
+    """What ``fluxprobe probe --fmax F`` does (``--exhaustive --dead-time`` behind a dead
+    time, since the adaptive plan does not compensate)."""
+    if prep.dead_time_s:
+        return Setting(mode="exhaustive", dead_time=True)
+    return Setting()
+
+
+def exhaustive_anchor(prep: Prepared) -> Setting:
+    """``--fmax F --exhaustive`` (``@W`` for scenes whose full scan is out of reach)."""
+    return Setting(
+        mode="exhaustive", window=prep.case.exhaustive_window, dead_time=bool(prep.dead_time_s)
+    )
+
+
+def settings_grid(prep: Prepared, quick: bool) -> list[Setting]:
+    """The default, then one knob changed at a time around both anchors."""
+    dt = bool(prep.dead_time_s)
+    ex = exhaustive_anchor(prep)
+    ad = Setting()
+    rep = dataclasses.replace
+    grid = [default_setting(prep)]
+    if quick:
+        variants = [ex, rep(ex, window=ex.window / 10)]
+        variants += [rep(ex, dead_time=False)] if dt else [ad, rep(ad, coarse=1 / 30)]
+    else:
+        by_knob = {
+            "window": [rep(ex, window=ex.window * v) for v in (1 / 3, 1 / 10)],
+            "step": [rep(ex, step=v) for v in (0.3, 0.6, 1.0)],
+            "alpha": [rep(ex, alpha=v) for v in (1e-3, 1e-9)],
+            "fmax": [rep(ex, fmax_scale=0.5)],
+            "eps": [rep(ex, eps=v) for v in (1e-6, 1e-12)],
+            "engine": [rep(ex, engine=v) for v in ("nufft", "direct", "opencl")],
+            "dead_time": [rep(ex, dead_time=False)] if dt else [],
+            "adaptive": [] if dt else [ad],
+            "coarse": [] if dt else [rep(ad, coarse=v) for v in (1 / 30, 1 / 3)],
+            "adaptive_alpha": [] if dt else [rep(ad, alpha=v) for v in (1e-3, 1e-9)],
+            "adaptive_fmax": [] if dt else [rep(ad, fmax_scale=0.5)],
+            "adaptive_eps": [] if dt else [rep(ad, eps=1e-6)],
+        }
+        variants = [ex]
+        for k in prep.case.knobs or KNOBS:
+            variants += by_knob[k]
+    for v in variants:
+        if v not in grid:
+            grid.append(v)
+    return grid
+
+
+# ----------------------------------------------------------------------------- runs
+_DIRECT_MAX_WORK = 3e8  # M·K beyond which the exact direct sums are skipped (~15 s)
+
+
+def plan_size(prep: Prepared, st: Setting) -> tuple[list, list, float]:
+    """Band specs of an exhaustive setting, its resolved bands and the band window (s)."""
+    from .plan import parse_band, resolve_bands
+
+    w = prep.stream.exposure_s
+    fmax = min(prep.case.fmax_hz * st.fmax_scale, prep.stream.nyquist_hz)
+    wb = w * st.window
+    text = f"0:{fmax!r}"
+    if st.step is not None:
+        text += f":{st.step / wb!r}"
+    if st.window < 1:
+        text += f"@{wb!r}"
+    specs = [parse_band(text)]
+    return specs, resolve_bands(prep.stream, specs, step_factor=DEFAULT_STEP_FACTOR), wb
+
+
+def run_setting(
+    prep: Prepared,
+    st: Setting,
+    *,
+    executor=None,
+    repeats: int = 1,
+    repeat_budget_s: float = 10.0,
+    max_frequencies: float = math.inf,
+) -> dict:
+    """Run one setting, score it, return its row.
+
+    The wall time is the median of up to ``repeats`` runs; runs stop repeating once they
+    have taken ``repeat_budget_s`` together (the row says how many ran).  Exhaustive plans
+    of more than ``max_frequencies`` are skipped (the row says why)."""
+    from .adaptive import adaptive_fluxrec
+    from .nufft import NufftSettings
+    from .scan import fluxrec
+
+    settings = NufftSettings(eps=st.eps)
+    row = {"scene": prep.case.name, "method": f"fluxrec-{st.mode}", "setting": st.label()}
+    row.update(dataclasses.asdict(st))
+    fmax = min(prep.case.fmax_hz * st.fmax_scale, prep.stream.nyquist_hz)
+    row["fmax_hz"] = fmax
+    if st.mode == "exhaustive":
+        specs, bands, wb = plan_size(prep, st)
+        n = sum(b.count for b in bands)
+        row["frequencies"] = n
+        if n > max_frequencies:
+            row["skipped"] = f"{n:.3g} frequencies > the sweep's {max_frequencies:.3g}"
+            return row
+        if st.engine in ("direct", "opencl") and prep.stream.n * n > _DIRECT_MAX_WORK:
+            row["skipped"] = f"M·K = {prep.stream.n * n:.3g} > {_DIRECT_MAX_WORK:.0e}"
+            return row
+        if st.engine == "opencl":
+            from .opencl import available
+
+            if not available():
+                row["skipped"] = "no OpenCL device"
+                return row
+
+        def call():
+            return fluxrec(
+                prep.stream,
+                specs,
+                alpha=st.alpha,
+                settings=settings,
+                engine=st.engine,
+                executor=executor,
+                dead_time_s=prep.dead_time_s if st.dead_time else None,
+            )
+    else:
+        wb = prep.stream.exposure_s
+        if st.engine != "auto":
+            settings = dataclasses.replace(settings, engine=st.engine)
+
+        def call():
+            return adaptive_fluxrec(
+                prep.stream,
+                fmax,
+                coarse_window_s=st.coarse * prep.stream.exposure_s if st.coarse else None,
+                alpha=st.alpha,
+                settings=settings,
+                executor=executor,
+            )
+
+    times = []
+    while len(times) < max(1, repeats) and (not times or sum(times) < repeat_budget_s):
+        t0 = time.perf_counter()
+        res = call()
+        times.append(time.perf_counter() - t0)
+    row["seconds"] = float(np.median(times))
+    row["repeats"] = len(times)
+    if st.mode == "adaptive":
+        row["frequencies"] = int(res.engine["adaptive"]["frequencies_probed"])
+    else:
+        row["frequencies"] = int(sum(b.count for b in res.bands))
+    row.update(score(res.flux_function(), prep, band_window_s=wb))
+    row["_result"] = res
+    return row
+
+
+def _step_function(slot_s: float, rates: np.ndarray):
+    def f(t):
+        k = np.clip((np.asarray(t) / slot_s).astype(np.int64), 0, rates.size - 1)
+        return rates[k]
+
+    return f
+
+
+def _clusters(freqs: np.ndarray, gap_hz: float) -> list[np.ndarray]:
+    order = np.argsort(freqs)
+    cuts = np.flatnonzero(np.diff(freqs[order]) > gap_hz) + 1
+    return np.split(order, cuts)
+
+
+def joint_oracle(prep: Prepared) -> FluxFunction:
+    """Probing at the true frequencies with the leakage between close lines removed: the
+    window Gram system solved over each cluster of lines closer than 20/W (no dead time),
+    or Eq. 85 over all lines (dead time)."""
+    from .components import solve_gram
+    from .direct import probe_oracle
+    from .kernel import window_kernel
+    from .scan import oracle_result
+
+    s = prep.stream
+    f = np.array(sorted({float(x) for x, _, _ in prep.truth_lines if x > 0}))
+    if prep.dead_time_s:
+        return FluxFunction.from_result(oracle_result(s, f, dead_time_s=prep.dead_time_s))
+    o = probe_oracle(s, f)
+    w = s.exposure_s
+    p = o.amplitudes / 2 * np.exp(1j * o.phases)
+    r = p - o.dc * window_kernel(f * w)  # the DC lobe, as the scanner removes it
+    c = np.empty_like(p)
+    for idx in _clusters(f, 20.0 / w):
+        ref = f[idx[0]]
+        c[idx], _, _ = solve_gram((f[idx] - ref) * w, r[idx], 2 * ref * w, s.n / w**2)
+    return FluxFunction(o.dc, f, 2 * np.abs(c), np.angle(c))
+
+
+def baseline_rows(prep: Prepared, fluxrec_default: dict | None) -> list[dict]:
+    """Seed FLUXREC sum, binning, histogramming and the oracles on the case's stream."""
+    from .baselines import oracle_flux
+    from .components import naive_components
+
+    s = prep.stream
+    rows = []
+    base = {"scene": prep.case.name}
+    if fluxrec_default is not None and "_result" in fluxrec_default:
+        res = fluxrec_default["_result"]
+        parts = [naive_components(sc, dc=s.n / s.exposure_s) for sc in res.scans]
+        ff = FluxFunction(
+            s.n / s.exposure_s,
+            np.concatenate([p.frequencies for p in parts]),
+            np.concatenate([p.amplitudes for p in parts]),
+            np.concatenate([p.phases for p in parts]),
+        )
+        rows.append(
+            {
+                **base,
+                "method": "seed-fluxrec-sum",
+                "setting": f"every detection of: {fluxrec_default['setting']}",
+                "seconds": fluxrec_default["seconds"],
+                "frequencies": fluxrec_default["frequencies"],
+                **score(ff, prep),
+            }
+        )
+    for slot in prep.case.slots_s:
+        t0 = time.perf_counter()
+        b = bin_timestamps(s, slot)
+        secs = time.perf_counter() - t0
+        rows.append(
+            {
+                **base,
+                "method": "binning",
+                "setting": f"slot={slot:g}s",
+                "seconds": secs,
+                **score(_step_function(b.slot_s, b.rates), prep),
+            }
+        )
+    if prep.case.histogram_hz:
+        for bin_s in (4e-12, 16e-12, 64e-12):
+            t0 = time.perf_counter()
+            h = histogram_flux(s, prep.case.histogram_hz, bin_s=bin_s)
+            secs = time.perf_counter() - t0
+            rows.append(
+                {
+                    **base,
+                    "method": "histogram (sync)",
+                    "setting": f"bin={bin_s * 1e12:g}ps",
+                    "seconds": secs,
+                    **score(h.evaluate, prep),
+                }
+            )
+    if prep.truth_lines and _has_line_list(prep):
+        f = np.array(sorted({float(x) for x, _, _ in prep.truth_lines if x > 0}))
+        t0 = time.perf_counter()
+        ff = oracle_flux(s, f)
+        secs = time.perf_counter() - t0
+        rows.append(
+            {
+                **base,
+                "method": "oracle (seed)",
+                "setting": f"{f.size} true frequencies",
+                "seconds": secs,
+                "frequencies": int(f.size),
+                "uses_truth": True,
+                **score(ff, prep),
+            }
+        )
+        t0 = time.perf_counter()
+        ff = joint_oracle(prep)
+        secs = time.perf_counter() - t0
+        rows.append(
+            {
+                **base,
+                "method": "oracle (joint)",
+                "setting": f"{f.size} true frequencies, leakage removed",
+                "seconds": secs,
+                "frequencies": int(f.size),
+                "uses_truth": True,
+                **score(ff, prep),
+            }
+        )
+    return rows
+
+
+def warm_up(executor=None) -> float:
+    """One small untimed scan (imports, finufft and FFTW planning); returns its seconds."""
+    from .scan import fluxrec
+    from .simulate import scene_from_dict, simulate
+
+    t0 = time.perf_counter()
+    s = simulate(scene_from_dict(_tones_near_threshold(0.02)))
+    from .plan import parse_band
+
+    fluxrec(s, [parse_band("0:2e5")], executor=executor)
+    return time.perf_counter() - t0
+
+
+def sweep(
+    quick: bool = False,
+    *,
+    only=None,
+    repeats: int | None = None,
+    max_frequencies: float | None = None,
+    executor=None,
+    on_row=None,
+) -> list[dict]:
+    """Every case × setting, then the baselines; rows in order (see module docstring).
+
+    Parameters
+    ----------
+    quick : bool
+        Short scenes, few settings, one repeat.
+    only : iterable of str, optional
+        Case names to run.
+    repeats : int, optional
+        Repeats per setting (default: 1 quick; 3 full, fewer once 10 s are spent).
+    max_frequencies : float, optional
+        Skip exhaustive plans larger than this (default 4·10⁶ quick, 2·10⁹ full).
+    on_row : callable(row), optional
+        Called after each row (progress, partial reports).
+    """
+    rows = []
+    cap = max_frequencies or (4e6 if quick else 2e9)
+    for case in cases(quick):
+        if only and case.name not in only:
+            continue
+        prep = prepare(case)
+        default = default_setting(prep)
+        anchor = exhaustive_anchor(prep)
+        fluxrec_rows = []
+        for st in settings_grid(prep, quick):
+            if quick and st.mode not in case.quick_modes:
+                row = {"scene": case.name, "method": f"fluxrec-{st.mode}", "setting": st.label()}
+                row["skipped"] = f"--quick runs only {'/'.join(case.quick_modes)} here"
+                row["default"] = st == default
+                rows.append(row)
+                if on_row:
+                    on_row(row)
+                continue
+            row = run_setting(
+                prep,
+                st,
+                executor=executor,
+                repeats=repeats or (1 if quick else 3),
+                max_frequencies=cap,
+            )
+            row["default"] = st == default
+            row["M"] = prep.stream.n
+            rows.append(row)
+            if "_result" in row and st.mode == "exhaustive" and st.alpha is None:
+                fluxrec_rows.append((st != anchor, row))
+            if on_row:
+                on_row(row)
+        first = min(fluxrec_rows, key=lambda x: x[0])[1] if fluxrec_rows else None
+        for r in baseline_rows(prep, first):
+            r["M"] = prep.stream.n
+            rows.append(r)
+            if on_row:
+                on_row(r)
+        for r in rows:
+            r.pop("_result", None)
+    return rows
