@@ -247,19 +247,14 @@ def engine_grid(quick: bool, opencl_ok: bool) -> list[tuple[NufftSettings, int, 
     return grid
 
 
-def pareto(rows: list[dict]) -> list[dict]:
-    """Rows not dominated in (seconds, err_max)."""
-    ok = [r for r in rows if r.get("err_max") is not None]
+def pareto(rows: list[dict], *, x: str = "seconds", y: str = "err_max") -> list[dict]:
+    """Rows not dominated in (``x``, ``y``), both smaller-is-better; sorted by ``x``."""
+    ok = [r for r in rows if r.get(x) is not None and r.get(y) is not None]
     front = []
     for r in ok:
-        if not any(
-            o["seconds"] <= r["seconds"]
-            and o["err_max"] <= r["err_max"]
-            and (o["seconds"] < r["seconds"] or o["err_max"] < r["err_max"])
-            for o in ok
-        ):
+        if not any(o[x] <= r[x] and o[y] <= r[y] and (o[x] < r[x] or o[y] < r[y]) for o in ok):
             front.append(r)
-    return sorted(front, key=lambda r: r["seconds"])
+    return sorted(front, key=lambda r: r[x])
 
 
 # ---------------------------------------------------------------------------------------

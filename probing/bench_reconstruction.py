@@ -234,7 +234,7 @@ def cases(quick: bool = False) -> list[Case]:
             period_samples=(50e-9, 8e-12 if quick else 4e-12, 1 if quick else 2),
             histogram_hz=20e6,
             slots_s=(1e-6, 1e-8),
-            knobs=("window", "step", "alpha", "fmax", "eps", "adaptive", "coarse"),
+            knobs=("window", "step", "fmax", "eps", "coarse"),
             quick_modes=("exhaustive",),
         ),
         Case(
@@ -246,7 +246,7 @@ def cases(quick: bool = False) -> list[Case]:
             period_samples=(1 / 3000137.0, 16e-12, 1),
             slots_s=(1e-4, 1e-6),
             exhaustive_window=0.1,
-            knobs=("window", "step", "eps", "adaptive", "coarse"),
+            knobs=("window", "coarse"),
             quick_modes=("exhaustive",),
         ),
         Case(
@@ -285,11 +285,13 @@ def _lines_of(scene, fmax_hz: float):
         return scene.detected_lines(fmax_hz)[1]
     except SceneError:
         pass
+    from .simulate import scene_from_dict
+
     out = []
-    for spec in scene.sources:
-        sub = scene.model_copy(update={"sources": [spec]})
+    data = scene.model_dump()
+    for spec in data["sources"]:
         try:
-            out.extend(sub.detected_lines(fmax_hz)[1])
+            out.extend(scene_from_dict({**data, "sources": [spec]}).detected_lines(fmax_hz)[1])
         except SceneError:
             continue
     return out
@@ -598,6 +600,11 @@ def run_setting(
             )
     else:
         wb = prep.stream.exposure_s
+        wc = st.coarse * wb if st.coarse else min(wb / 10, float(DEFAULT_STEP_FACTOR) * 2e8 / fmax)
+        n_coarse = fmax * wc / float(DEFAULT_STEP_FACTOR)
+        if n_coarse > max_frequencies:
+            row["skipped"] = f"coarse pass {n_coarse:.3g} frequencies > {max_frequencies:.3g}"
+            return row
         if st.engine != "auto":
             settings = dataclasses.replace(settings, engine=st.engine)
 
@@ -661,6 +668,9 @@ def joint_oracle(prep: Prepared) -> FluxFunction:
     c = np.empty_like(p)
     for idx in _clusters(f, 20.0 / w):
         ref = f[idx[0]]
+        if idx.size == 1 and ref * w > 20.0:
+            c[idx] = r[idx]  # isolated, far from its mirror: nothing leaks
+            continue
         c[idx], _, _ = solve_gram((f[idx] - ref) * w, r[idx], 2 * ref * w, s.n / w**2)
     return FluxFunction(o.dc, f, 2 * np.abs(c), np.angle(c))
 

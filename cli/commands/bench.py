@@ -4,6 +4,11 @@ Writes ``bench.json`` (all rows), ``bench.md`` (a markdown table) and ``bench.pn
 vs run time per problem size, Pareto front marked) to ``--output``.  ``--quick`` finishes
 within about a minute (CI runs it); the default sweeps M ∈ {10³ … 10⁶} and N ∈ {10⁶ … 10⁹}
 within a time budget; ``--target e21`` times the seed's 1.67·10⁹-frequency band (E.2.1).
+
+``--reconstruction`` measures what a user trades for time instead: the flux RMSE against
+the simulator's truth, missed and spurious lines, amplitude/phase and pulse errors, as the
+plan's knobs change (``probing.bench_reconstruction``); it writes ``reconstruction.json``,
+``reconstruction.md`` and one ``reconstruction-SCENE.png`` per scene.
 """
 
 from __future__ import annotations
@@ -17,6 +22,20 @@ def register(sub) -> None:
     )
     p.add_argument("--output", "-o", default="bench-out")
     p.add_argument("--quick", action="store_true", help="small sizes, < 1 minute")
+    p.add_argument(
+        "--reconstruction",
+        action="store_true",
+        help="reconstruction error (flux RMSE, lines missed/spurious, pulse width) against "
+        "run time on simulated scenes with known truth, as the plan's knobs change",
+    )
+    p.add_argument(
+        "--scene",
+        action="append",
+        default=None,
+        metavar="NAME",
+        help="--reconstruction: only this scene (repeatable): tones, pulse_train, figure1, "
+        "deadtime, drift",
+    )
     p.add_argument(
         "--target",
         choices=["e21", "e22"],
@@ -91,8 +110,12 @@ def run(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     info = _machine()
     rows = []
-    opencl_ok = bool(available())
     t_start = time.perf_counter()
+    if args.reconstruction:
+        if args.target:
+            raise InputError("--reconstruction and --target are exclusive")
+        return _reconstruction(args, out, info, t_start)
+    opencl_ok = bool(available())
     if args.target == "e22":
         if not 0 < args.fraction <= 1:
             raise InputError(f"--fraction must be in (0, 1], got {args.fraction!r}")
@@ -146,7 +169,7 @@ def run(args) -> int:
         if args.sizes:
             sizes = _parse_sizes(args.sizes)
         elif args.quick:
-            sizes = [(1000, 1_000_000), (10_000, 1_000_000)]
+            sizes = [(1000, 500_000), (10_000, 500_000)]
         else:
             sizes = [
                 (m, n)
@@ -155,6 +178,12 @@ def run(args) -> int:
             ]
         rng = np.random.default_rng(0)
         grid = bench.engine_grid(args.quick, opencl_ok)
+        # warm-up, not timed: imports, finufft/FFTW plans and OpenCL builds would otherwise
+        # be charged to the first setting of the first size
+        ws, wband = bench.make_case(1000, 20_000)
+        for settings, _, _ in grid:
+            bench.run_case(ws, wband, settings, workers=1, max_direct_work=2e6)
+        direct_work = 2e7 if args.quick else 3e8
         for m, n in sizes:
             s, band = bench.make_case(m, n)
             rows.append({**bench.peer_numpy_exact(s, band), "case": f"M={m} N={n}"})
@@ -182,6 +211,7 @@ def run(args) -> int:
                     workers=workers,
                     executor=kind,
                     repeats=args.repeats or (1 if args.quick else 3),
+                    max_direct_work=direct_work,
                 )
                 r["case"] = f"M={m} N={n}"
                 rows.append(r)
@@ -258,49 +288,56 @@ def _markdown(rows, info) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _error_time(ax, rows, y, color, label, marker_of, *, front_rows=None) -> None:
+    """Scatter rows' (seconds, y) on log axes in one colour, markers by ``marker_of(row)``
+    (open where extrapolated), and draw the Pareto front of ``front_rows`` (default all)."""
+    from fluxprobe.probing.bench import pareto
+
+    for r in rows:
+        ax.loglog(
+            r["seconds"],
+            max(r[y], 1e-16),
+            marker_of(r),
+            color=color,
+            ms=5,
+            mfc="none" if r.get("extrapolated") else color,
+        )
+    front = pareto(rows if front_rows is None else front_rows, y=y)
+    if front:
+        ax.loglog(
+            [r["seconds"] for r in front],
+            [max(r[y], 1e-16) for r in front],
+            "-",
+            color=color,
+            lw=1,
+            label=label,
+        )
+
+
 def _plot(rows, path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from fluxprobe.probing.bench import pareto
-
     cases = sorted({r.get("case", "") for r in rows if "skipped" not in r})
     fig, ax = plt.subplots(figsize=(9, 6))
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    markers = {"nufft": "o", "opencl": "s", "numpy-direct-exact": "^", "numpy-float64-seconds": "x"}
     for i, case in enumerate(cases):
         rr = [
             r
             for r in rows
             if r.get("case") == case and "skipped" not in r and r.get("err_max") is not None
         ]
-        c = colors[i % len(colors)]
-        for r in rr:
-            marker = {
-                "nufft": "o",
-                "opencl": "s",
-                "numpy-direct-exact": "^",
-                "numpy-float64-seconds": "x",
-            }.get(r["engine"], "d")
-            ax.loglog(
-                r["seconds"],
-                max(r["err_max"], 1e-16),
-                marker,
-                color=c,
-                ms=5,
-                mfc="none" if r.get("extrapolated") else c,
-            )
-        front = pareto(rr)
-        if front:
-            ax.loglog(
-                [r["seconds"] for r in front],
-                [max(r["err_max"], 1e-16) for r in front],
-                "-",
-                color=c,
-                lw=1,
-                label=f"{case} (Pareto front)",
-            )
+        _error_time(
+            ax,
+            rr,
+            "err_max",
+            colors[i % len(colors)],
+            f"{case} (Pareto front)",
+            lambda r: markers.get(r["engine"], "d"),
+        )
     ax.set_xlabel("wall time (s)")
     ax.set_ylabel("max |p − p_exact| / (√M/W)")
     ax.set_title(
@@ -308,6 +345,168 @@ def _plot(rows, path) -> None:
         " open = extrapolated)",
         fontsize=9,
     )
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# ----------------------------------------------------------------------------- reconstruction
+def _reconstruction(args, out, info, t_start) -> int:
+    import json
+    import time
+
+    from fluxprobe.errors import InputError
+    from fluxprobe.probing import bench_reconstruction as br
+
+    names = [c.name for c in br.cases(args.quick)]
+    for name in args.scene or []:
+        if name not in names:
+            raise InputError(f"--scene {name!r}: choose from {', '.join(names)}")
+    warm = br.warm_up()
+    rows: list[dict] = []
+
+    def report(final: bool) -> dict:
+        rep = {
+            "machine": info,
+            "quick": bool(args.quick),
+            "warm_up_seconds": warm,
+            "rows": rows,
+            "total_seconds": time.perf_counter() - t_start,
+            "complete": final,
+        }
+        (out / "reconstruction.json").write_text(json.dumps(rep, indent=1, default=str) + "\n")
+        (out / "reconstruction.md").write_text(_recon_markdown(rows, info, args.quick))
+        return rep
+
+    def on_row(r: dict) -> None:
+        rows.append(r)
+        if "skipped" in r:
+            print(f"{r['scene']:12s} {r['method']:20s} {r['setting']}: skipped ({r['skipped']})")
+        else:
+            miss = f", missed {r['missed']}/{r['expected']}" if "missed" in r else ""
+            print(
+                f"{r['scene']:12s} {r['method']:20s} {r['setting']}: {r['seconds']:.3g} s, "
+                f"RMSE {r['rmse_rel']:.3g} of the truth's std{miss}",
+                flush=True,
+            )
+        report(False)  # a stopped sweep keeps its rows
+
+    br.sweep(args.quick, only=args.scene, repeats=args.repeats, on_row=on_row)
+    rep = report(True)
+    for scene in dict.fromkeys(r["scene"] for r in rows):
+        _recon_plot([r for r in rows if r["scene"] == scene], out / f"reconstruction-{scene}.png")
+    print(
+        f"{len(rows)} rows in {rep['total_seconds']:.0f} s -> {out}/reconstruction.md, "
+        f"{out}/reconstruction.json, {out}/reconstruction-SCENE.png"
+    )
+    return 0
+
+
+def _g(x, spec=".3g") -> str:
+    return "—" if x is None else format(x, spec)
+
+
+def _recon_markdown(rows, info, quick) -> str:
+    lines = [
+        f"Machine: {info['machine']} {info['processor']}, {info['cores']} cores, "
+        f"Python {info['python']}, commit {info['commit']}{' (--quick)' if quick else ''}. "
+        "Seconds: median wall time of the run (repeats in the JSON). RMSE: flux RMSE "
+        "against the simulator's analytic flux, relative to the truth's standard deviation "
+        "at the sample times (1 = no better than the mean flux); per band: lines inside the "
+        "band only. Missed: true lines with amplitude ≥ the exhaustive default's CFAR "
+        "threshold and no reported line within 1/W_band; spurious: reported lines that "
+        "match no true line (or a second time). Amp/phase: median |Δa|/a, |Δφ| (rad) of "
+        "matched lines. ★ = the default (`fluxprobe probe --fmax F`). Oracles know the "
+        "true frequencies.",
+    ]
+    for scene in dict.fromkeys(r["scene"] for r in rows):
+        rr = [r for r in rows if r["scene"] == scene]
+        pulse = any(r.get("pulse") for r in rr)
+        head = "| method | setting | s | freqs | RMSE | RMSE per band (photons/s) | missed | "
+        head += "spurious | amp err | phase err |"
+        head += " FWHM ps (true) | peak err |" if pulse else ""
+        lines += ["", f"### {scene} (M = {rr[0].get('M', '?')} timestamps)", "", head]
+        lines.append("|" + "---|" * (head.count("|") - 1))
+        for r in rr:
+            name = ("★ " if r.get("default") else "") + r["method"]
+            if "skipped" in r:
+                lines.append(f"| {name} | {r['setting']} | skipped: {r['skipped']} |")
+                continue
+            bands = ", ".join(f"{k}: {v:.3g}" for k, v in (r.get("rmse_bands") or {}).items())
+            miss = f"{r['missed']}/{r['expected']}" if r.get("expected") is not None else "—"
+            row = (
+                f"| {name} | {r['setting']} | {r['seconds']:.3g} | {_g(r.get('frequencies'))} | "
+                f"{r['rmse_rel']:.3g} | {bands or '—'} | {miss} | {_g(r.get('spurious'), 'd')} | "
+                f"{_g(r.get('amp_err_rel'), '.2%')} | {_g(r.get('phase_err_rad'), '.3f')} |"
+            )
+            if pulse:
+                p = r.get("pulse") or {}
+                row += (
+                    f" {_g(p.get('fwhm_ps'), '.1f')} ({_g(p.get('fwhm_true_ps'), '.1f')}) | "
+                    f"{_g(p.get('peak_rel_err'), '+.1%')} |"
+                )
+            lines.append(row)
+    return "\n".join(lines) + "\n"
+
+
+def _recon_plot(rows, path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ok = [r for r in rows if "skipped" not in r and r.get("seconds", 0) > 0]
+    if not ok:
+        return
+    fig, ax = plt.subplots(figsize=(8, 5.5))
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    markers = {"fluxrec-adaptive": "o", "fluxrec-exhaustive": "s", "seed-fluxrec-sum": "x"}
+    methods = list(dict.fromkeys(r["method"] for r in ok))
+    for i, m in enumerate(methods):
+        rr = [r for r in ok if r["method"] == m]
+        _error_time(
+            ax,
+            rr,
+            "rmse_rel",
+            colors[i % len(colors)],
+            m,
+            lambda r: markers.get(r["method"], "^" if r.get("uses_truth") else "d"),
+            front_rows=[],
+        )
+        ax.plot(
+            [],
+            [],
+            markers.get(m, "^" if rr[0].get("uses_truth") else "d"),
+            color=colors[i % len(colors)],
+            label=m,
+        )
+    real = [r for r in ok if not r.get("uses_truth")]
+    _error_time(ax, [], "rmse_rel", "k", "Pareto front (oracles excluded)", str, front_rows=real)
+    for r in ok:
+        if r.get("default"):
+            ax.loglog(
+                r["seconds"],
+                r["rmse_rel"],
+                "*",
+                color="k",
+                ms=16,
+                mfc="none",
+                label=f"default: {r['setting']}",
+            )
+    for r in ok:
+        if r["method"].startswith("fluxrec"):
+            ax.annotate(
+                r["setting"].replace("exhaustive", "ex").replace("adaptive", "ad"),
+                (r["seconds"], r["rmse_rel"]),
+                fontsize=5.5,
+                alpha=0.7,
+                xytext=(3, 2),
+                textcoords="offset points",
+            )
+    ax.set_xlabel("wall time (s)")
+    ax.set_ylabel("flux RMSE / std of the true flux")
+    ax.set_title(f"{rows[0]['scene']}: reconstruction error against run time", fontsize=10)
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
