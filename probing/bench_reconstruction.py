@@ -813,6 +813,7 @@ def sweep(
                 row = {"scene": case.name, "method": f"fluxrec-{st.mode}", "setting": st.label()}
                 row["skipped"] = f"--quick runs only {'/'.join(case.quick_modes)} here"
                 row["default"] = st == default
+                row["M"] = prep.stream.n
                 rows.append(row)
                 if on_row:
                     on_row(row)
