@@ -180,9 +180,10 @@ def run(args) -> int:
         grid = bench.engine_grid(args.quick, opencl_ok)
         # warm-up, not timed: imports, finufft/FFTW plans and OpenCL builds would otherwise
         # be charged to the first setting of the first size
-        ws, wband = bench.make_case(1000, 20_000)
-        for settings, _, _ in grid:
-            bench.run_case(ws, wband, settings, workers=1, max_direct_work=2e6)
+        # (on the first size, so that FFTW plans the sub-band sizes that are timed)
+        ws, wband = bench.make_case(*sizes[0])
+        for settings, workers, _ in grid:
+            bench.run_case(ws, wband, settings, workers=workers, max_direct_work=2e6)
         direct_work = 2e7 if args.quick else 3e8
         for m, n in sizes:
             s, band = bench.make_case(m, n)
