@@ -50,6 +50,7 @@ import numpy as np
 from fluxprobe.errors import InputError, StorageError, StreamError
 from fluxprobe.probing.phase import exact_resolution
 from fluxprobe.probing.stream import Stream
+from fluxprobe.probing.t2codec import T2Encoder
 
 from ._zarrio import software_version
 from .exposure import measured_exposure
@@ -426,18 +427,6 @@ def ptu_to_stream(path: str | Path, channel: int | None = None) -> Stream:
 
 
 # ---------------------------------------------------------------------------- export
-def _encode_t2(times: np.ndarray, codes: np.ndarray, prev_wrap: int) -> tuple[np.ndarray, int]:
-    """PicoHarp T2 records (with overflow records) for sorted ``times``; codes = chan<<28."""
-    wrap, fieldv = np.divmod(times, PICOHARP_T2_WRAP)
-    n_ovf = int(wrap[-1]) - prev_wrap
-    out = np.full(times.size + n_ovf, 0xF0000000, dtype=np.uint32)
-    marker = (codes >> 28) == 15
-    fieldv = np.where(marker, (fieldv & ~0xF) | (codes & 0xF), fieldv)
-    pos = np.arange(times.size) + (wrap - prev_wrap)
-    out[pos] = ((codes & 0xF0000000) | fieldv).astype(np.uint32)
-    return out, int(wrap[-1])
-
-
 def write_ptu(
     path: str | Path,
     ticks,
@@ -538,9 +527,17 @@ def write_ptu(
     try:
         with open(tmp, "wb") as fh:
             fh.write(encode_tags(tags))
-            prev, written, block = 0, 0, 1 << 22
+            enc, written, block = T2Encoder(), 0, 1 << 22
             for s in range(0, times.size, block):
-                recs, prev = _encode_t2(times[s : s + block], codes[s : s + block], prev)
+                tt, cc = times[s : s + block], codes[s : s + block]
+                is_m = (cc >> 28) == 15
+                recs = enc.encode(
+                    tt[~is_m],
+                    cc[~is_m] >> 28,
+                    int(tt[-1]) + 1,
+                    marker_ticks=tt[is_m],
+                    marker_bits=cc[is_m] & 0xF,
+                )
                 recs.astype("<u4").tofile(fh)
                 written += recs.size
             assert written == n_records
