@@ -68,6 +68,10 @@ def _merge(intervals: list[tuple[float, float]]) -> list[tuple[float, float]]:
     return [(a, b) for a, b in out]
 
 
+#: progress units of :func:`adaptive_fluxrec` (its stages share them, see there)
+PROGRESS_UNITS = 1000
+
+
 def find_fundamentals(
     freqs_hz: np.ndarray,
     tol_hz: float,
@@ -226,7 +230,9 @@ def adaptive_fluxrec(
 ) -> ScanResult:
     """Adaptive FLUXREC up to ``fmax_hz`` (see the module docstring).
 
-    ``progress(done, total)`` follows the coarse pass (most of the frequencies);
+    ``progress(done, total)`` covers the whole plan in :data:`PROGRESS_UNITS` units: the
+    coarse pass (scan and fit) the first half, the full-resolution low band and refinement
+    up to 3/4, the comb stage (per fundamental) up to 19/20, the rest to the end;
     ``should_stop()`` is polled between sub-bands and combs (True raises
     :class:`~probing.errors.Cancelled`).
 
@@ -237,6 +243,14 @@ def adaptive_fluxrec(
     t0 = time.perf_counter()
     settings = settings or NufftSettings()
     w = stream.exposure_s
+
+    def report(fraction: float) -> None:
+        if progress is not None:
+            progress(int(PROGRESS_UNITS * min(1.0, fraction)), PROGRESS_UNITS)
+
+    def coarse_progress(done: int, total: int) -> None:
+        report(0.5 * done / total if total else 0.0)
+
     if fmax_hz <= 0:
         raise PlanError("fmax must be positive")
     wc = coarse_window_s or min(w / 10.0, float(DEFAULT_STEP_FACTOR) * coarse_max / fmax_hz)
@@ -258,9 +272,10 @@ def adaptive_fluxrec(
         settings=settings,
         executor=executor,
         allow_aliasing=allow_aliasing,
-        progress=progress,
+        progress=coarse_progress,
         should_stop=should_stop,
     )
+    report(0.5)
     seconds["coarse"] = time.perf_counter() - t0
     # 2. low band at full resolution: what the coarse pass cannot resolve next to DC, and a
     #    cheap exhaustive start (≤ low_max frequencies, ≤ low_fraction of the axis)
@@ -303,6 +318,7 @@ def adaptive_fluxrec(
         should_stop=should_stop,
     )
     seconds["fine"] = time.perf_counter() - t1
+    report(0.75)
     # 4. comb completion (comb prober: one NUFFT batch per comb, staged as f₀ sharpens)
     t2 = time.perf_counter()
     comps = list(fine.components)
@@ -377,7 +393,8 @@ def adaptive_fluxrec(
     a_comb = alpha if alpha is not None else 1.0 / max(planned, 2)
     strong_e = 2.0 * energy_threshold(a_comb)  # lines that may steer f₀ (no false alarms)
     f0_final = {}
-    for f_key, _ in fund:
+    for i_fund, (f_key, _) in enumerate(fund):
+        report(0.75 + 0.2 * i_fund / max(len(fund), 1))
         kmax = kmax_of[f_key]
         # harmonics matched so far (one frequency per k) → least-squares f₀, uncertainty
         matched: dict[int, float] = {}
@@ -454,6 +471,7 @@ def adaptive_fluxrec(
         fine_iv = _merge(fine_iv + lost_iv)
         n_fine += n_lost
     seconds["comb"] = time.perf_counter() - t2
+    report(1.0)
     comps = _dedupe(comps, bands)
     thr_c = 2.0 * math.sqrt(power_threshold(1.0 / max(coarse.bands[-1].count, 2), win_c.n, wc))
     thr_f = 2.0 * math.sqrt(power_threshold(1.0 / max(exhaustive, 2), stream.n, w))

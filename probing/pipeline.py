@@ -31,8 +31,9 @@ parameters the way the caller spells them (``names="cli"``: ``--band``; ``"api"`
 
 Progress.  ``progress(done, total)`` covers the whole run, not only the scan:
 :func:`~probing.scan.fluxrec` counts each band's fit (and the dead-time solve) as a share
-of its frequencies; an adaptive run maps its coarse pass (scan and fit) to the first half
-and reaches the total when the plan is done; ``done`` never decreases and the last call has
+of its frequencies; an adaptive run reports every stage in
+:data:`probing.adaptive.PROGRESS_UNITS` (coarse pass, refinement, combs) and reaches the
+total when the plan is done; ``done`` never decreases and the last call has
 ``done == total``.
 """
 
@@ -383,15 +384,6 @@ def run_probe(
     if mode == "adaptive" and fallback is None:
         from .adaptive import adaptive_fluxrec
 
-        state = {"total": 0, "done": 0}
-
-        def coarse(done: int, total: int) -> None:
-            # the coarse pass (scan and fit) is the first half; the rest ends the run
-            state["total"] = 2 * int(total)
-            state["done"] = max(state["done"], int(done))
-            if progress is not None:
-                progress(state["done"], state["total"])
-
         res = adaptive_fluxrec(
             stream,
             float(request.fmax_hz),
@@ -399,12 +391,9 @@ def run_probe(
             settings=settings,
             executor=executor,
             allow_aliasing=request.allow_aliasing,
-            progress=coarse,
+            progress=progress,  # every stage, in adaptive's own units
             should_stop=should_stop,
         )
-        if progress is not None:
-            t = state["total"] or 1
-            progress(t, t)
         out = res.to_dict()
         out["adaptive"] = res.engine["adaptive"]
         return out

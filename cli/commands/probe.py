@@ -176,7 +176,10 @@ def run(args) -> int:
 
         raise InputError("--plot draws one stream's spectrum: give --pixel N for a scan")
     # a scan counts progress in pixels (no frequency rate to show)
-    bar = Progress("probe", enabled=False if args.quiet else None, unit=None if is_scan else "freq")
+    per_freq = not is_scan and request.mode != "adaptive"  # adaptive: stages, not freqs
+    bar = Progress(
+        "probe", enabled=False if args.quiet else None, unit="freq" if per_freq else None
+    )
     try:
         if as_dataset:
             from fluxprobe.storage.pipeline import probe_dataset
