@@ -243,7 +243,7 @@ class _Api:
     # jobs
     def submit_job(
         self,
-        dataset_id: str,
+        dataset_id: str | None,
         *,
         bands: list[str] | None = None,
         frequencies_hz: list[float] | None = None,
@@ -258,9 +258,14 @@ class _Api:
         eps: float | None = None,
         engine: str | None = None,
         allow_aliasing: bool = False,
+        **fields: Any,
     ):
+        """Queue a job; ``fields`` are the other :class:`~fluxprobe.contract.JobCreate`
+        fields (image: ``fundamentals_hz``, ``discovery_pixels`` ...; render:
+        ``image_job_id``, ``fps``, ``n_frames`` ... — see :meth:`submit_render`)."""
         extra = {k: v for k, v in (("eps", eps), ("engine", engine)) if v is not None}
         body = S.JobCreate(
+            **fields,
             kind=kind,
             dataset_id=dataset_id,
             bands=bands,
@@ -276,6 +281,14 @@ class _Api:
             **extra,
         )
         return self._call("POST", "/jobs", S.JobPublic, json=body.model_dump(exclude_none=True))
+
+    def submit_render(self, image_job_id: str, fps: float | str, **fields: Any):
+        """Queue a render of a done image job (``fps`` exact as a decimal string)."""
+        return self.submit_job(None, kind="render", image_job_id=image_job_id, fps=fps, **fields)
+
+    def result_file(self, job_id: str, name: str = "video.gif"):
+        """The bytes of a render job's file: ``video.gif`` or ``frames.npy``."""
+        return self._call("GET", f"/results/{job_id}/files/{name}", bytes)
 
     def job(self, job_id: str):
         return self._call("GET", f"/jobs/{job_id}", S.JobPublic)

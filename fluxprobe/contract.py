@@ -258,8 +258,13 @@ class DatasetUpload(_Request):
 
 
 class JobCreate(_Request):
-    kind: Literal["probe"] = "probe"
-    dataset_id: str
+    """A job: ``probe`` (any dataset), ``image`` (a scan → an image store) or ``render``
+    (a done image job → video frames); the fields of the other kinds must stay unset."""
+
+    kind: Literal["probe", "image", "render"] = "probe"
+    dataset_id: str | None = Field(
+        None, description="probe, image: the dataset (image: a scan); render: omit"
+    )
     bands: list[str] | None = Field(
         None, description="FMIN:FMAX[:STEP][@WINDOW], e.g. '3e6:10e9@0.1'"
     )
@@ -285,8 +290,10 @@ class JobCreate(_Request):
         "(bands, exhaustive fmax_hz or frequencies_hz)",
     )
     eps: float = Field(1e-9, gt=0, lt=1, description="NUFFT tolerance")
-    engine: Literal["auto", "direct", "nufft", "opencl"] = Field(
-        "auto", description="probing engine (auto: by problem size and devices)"
+    engine: Literal["auto", "direct", "nufft", "opencl", "lattice"] = Field(
+        "auto",
+        description="probing engine (auto: by problem size and devices); image jobs: "
+        "auto (= lattice), lattice, direct or opencl",
     )
     allow_aliasing: bool = Field(False, description="permit frequencies above 1/(2Q)")
     pixels: list[int] | None = Field(
@@ -296,6 +303,36 @@ class JobCreate(_Request):
     )
     channel: int | None = Field(None, ge=0, le=254)
     priority: int = Field(0, ge=-10, le=10, description="higher runs first within a user")
+    # kind "image" (`fluxprobe image`; also frequencies_hz, fmax_hz, bands, dead_time_s)
+    fundamentals_hz: list[float] | None = Field(
+        None, max_length=8, description="image: expand these fundamentals (Hz) to the lattice"
+    )
+    discovery_pixels: int | list[int] | None = Field(
+        None, description="image: discover on the N brightest pixels (default 1) or these"
+    )
+    harmonic_max_hz: list[float] | None = Field(
+        None, max_length=8, description="image: harmonic limit per fundamental, fastest first"
+    )
+    cross_orders: int = Field(2, ge=0, le=16, description="image: side lines per harmonic")
+    alignment: Literal["auto", "none"] = "auto"
+    sync_hz: float | None = Field(None, gt=0, description="image: sync frequency (Hz)")
+    marker_mask: int = Field(1, ge=0, le=255, description="image: marker bits of pulse 0")
+    # kind "render" (`fluxprobe render`)
+    image_job_id: str | None = Field(None, description="render: the done image job")
+    fps: float | str | None = Field(None, description="render: frames per second (exact)")
+    start_s: float | str = Field("0", description="render: common time of frame 0 (s, exact)")
+    n_frames: int = Field(10, ge=1, le=10_000, validation_alias=AliasChoices("n_frames", "frames"))
+    step_s: float | str | None = Field(
+        None, description="render: s between shown frames' starts (default 1/fps)"
+    )
+    norm: Literal["max"] | float = Field("max", description="render: 'max' or a percentile")
+    method: Literal["probing", "histogram"] = "probing"
+    bin_s: float = Field(4e-12, gt=0, description="render, histogram: bin width (s)")
+    gamma: float = Field(1 / 2.2, gt=0, le=10)
+    gain: float = Field(1.0, gt=0, le=1e6)
+    cmap: str = Field("inferno", max_length=40, description="render: matplotlib colour map")
+    scale: int = Field(8, ge=1, le=64, description="render: GIF pixels per image pixel")
+    display_fps: float = Field(10.0, gt=0, le=100, description="render: GIF playback rate")
 
 
 class JobEstimate(_Response):
@@ -319,10 +356,13 @@ class JobPublic(_Response):
     error: str | None = None
     estimate: JobEstimate | None = None
     result_store: str | None = None
+    source_job_id: str | None = Field(None, description="render: the image job it renders")
     result: Any = Field(
         None,
-        description="RESULT.json of `fluxprobe probe`; for scans "
-        "{nx, ny, pattern, pixels: [index...], results: [RESULT...]}",
+        description="probe: RESULT.json of `fluxprobe probe`; for scans "
+        "{nx, ny, pattern, pixels: [index...], results: [RESULT...]}; image: the summary "
+        "of `fluxprobe image`; render: {shape, times_s, files: [name...]} "
+        "(GET /results/{id}/files/{name})",
     )
 
 

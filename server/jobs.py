@@ -171,10 +171,33 @@ class JobQueue:
             "started_utc = NULL WHERE state = 'running'"
         )
 
+    def estimate(self, body: dict) -> dict:
+        """The estimate of a request of any kind (422 when malformed or over the limits);
+        a render job's dataset becomes its image job's."""
+        from . import imagejobs
+
+        imagejobs.check_kind_fields(body)
+        kind = body.get("kind", "probe")
+        if kind == "render":
+            if not body.get("image_job_id"):
+                raise InputError("a render job needs image_job_id (a done image job)")
+            src = self.row(body["image_job_id"])
+            if body.get("dataset_id") not in (None, src["dataset_id"]):
+                raise InputError("a render job's dataset is its image job's: drop dataset_id")
+            body["dataset_id"] = src["dataset_id"]
+            return imagejobs.estimate_render(
+                self.settings, src, self.results_dir / f"{src['id']}.zarr", body
+            )
+        if not body.get("dataset_id"):
+            raise InputError(f"a {kind} job needs dataset_id")
+        ds = self.datasets.public(self.datasets.row(body["dataset_id"]))
+        if kind == "image":
+            return imagejobs.estimate_image(self.settings, ds, body)
+        return estimate(self.settings, ds, body)
+
     def create(self, user: User, body: dict) -> dict:
+        est = self.estimate(body)
         ds_row = self.datasets.row(body["dataset_id"])
-        ds = self.datasets.public(ds_row)
-        est = estimate(self.settings, ds, body)
         row = {
             "id": new_id("job"),
             "kind": body.get("kind", "probe"),
@@ -281,6 +304,7 @@ class JobQueue:
             )
         }
         out["estimate"] = loads(r["estimate_json"])
+        out["source_job_id"] = (loads(r["params_json"]) or {}).get("image_job_id")
         if r["result_store"]:
             out["result_store"] = Path(r["result_store"]).name
         if with_result and r["state"] == "done":
@@ -403,20 +427,33 @@ class JobRunner:
                 self._publish(r["id"])
                 self.running[r["id"]] = asyncio.create_task(self._run(r), name=r["id"])
 
-    async def _run(self, r: dict) -> None:
-        from .tasks import run_probe_job
+    def _spec(self, r: dict, ds: dict, body: dict) -> tuple:
+        """The task function and its kind's part of the spec."""
+        from . import imagejobs, tasks
 
+        kind = r["kind"]
+        if kind == "image":
+            return tasks.run_image_job, imagejobs.image_spec(body)
+        if kind == "render":
+            src = self.queue.results_dir / f"{body['image_job_id']}.zarr"
+            return tasks.run_render_job, imagejobs.render_spec(body, src)
+        return tasks.run_probe_job, {
+            "request": job_request(self.settings, body).to_dict(),
+            "pixels": body.get("pixels"),
+            "channel": body.get("channel"),
+        }
+
+    async def _run(self, r: dict) -> None:
         job_id = r["id"]
         waiter = None
         try:
             ds = self.queue.datasets.row(r["dataset_id"])
             body = loads(r["params_json"])
+            task, kind_spec = self._spec(r, ds, body)
             spec = {
                 "kind": ds["kind"],
                 "path": ds["path"],
-                "request": job_request(self.settings, body).to_dict(),
-                "pixels": body.get("pixels"),
-                "channel": body.get("channel"),
+                **kind_spec,
                 "result_dir": str(self.queue.results_dir),
                 "cancel_file": str(self._signal_file(job_id, "cancel")),
                 "progress_file": str(self._signal_file(job_id, "progress")),
@@ -429,7 +466,7 @@ class JobRunner:
                     "submitted_utc": r["created_utc"],
                 },
             }
-            fut = self.client.submit(run_probe_job, job_id, spec, pure=False, key=job_id)
+            fut = self.client.submit(task, job_id, spec, pure=False, key=job_id)
             waiter = asyncio.ensure_future(fut)
             progress = self._signal_file(job_id, "progress")
             while True:
@@ -454,10 +491,10 @@ class JobRunner:
             summary = waiter.result()
             self.queue.finish(job_id, "done", result_store=summary["result_store"])
             log.info(
-                "job %s done: %d pixel(s), %d components in %.2f s",
+                "%s job %s done: %d pixel(s) in %.2f s",
+                r["kind"],
                 job_id,
                 summary["n_pixels"],
-                summary["n_components"],
                 summary["runtime_s"],
             )
         except asyncio.CancelledError:

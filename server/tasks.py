@@ -7,6 +7,8 @@ provenance) and the RESULT.json-form answer next to it, and returns a small summ
 Between sub-bands and pixels it checks for the file ``cancel_file`` (raising
 :class:`~fluxprobe.errors.Cancelled`) and writes ``[done, total]`` (the whole job: scan,
 fits, compensation) to ``progress_file``, at most a few times a second.
+:func:`run_image_job` and :func:`run_render_job` do the same for ``fluxprobe image`` and
+``fluxprobe render`` (:mod:`server.imagejobs`), checking between pixels and frames.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import os
 import time
 from pathlib import Path
 
-__all__ = ["run_probe_job"]
+__all__ = ["run_probe_job", "run_image_job", "run_render_job"]
 
 _POLL_S = 0.25
 
@@ -98,5 +100,135 @@ def run_probe_job(job_id: str, spec: dict) -> dict:
         "result_json": str(js),
         "n_pixels": len(res.results),
         "n_components": sum(len(r["components"]) for r in res.results),
+        "runtime_s": time.perf_counter() - t0,
+    }
+
+
+def _write_json(path: Path, data) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, allow_nan=False))
+    os.replace(tmp, path)
+
+
+def _finite_max(a) -> float | None:
+    import numpy as np
+
+    a = np.asarray(a)
+    a = a[np.isfinite(a)]
+    return float(a.max()) if a.size else None
+
+
+def _stepper(sig: _Signals, total_extra: int = 1):
+    """A progress callback that also stops the run when the job is cancelled."""
+    from fluxprobe.errors import Cancelled
+
+    def progress(done: int, total: int) -> None:
+        if sig.should_stop():
+            raise Cancelled("job cancelled")
+        sig.report(done, total + total_extra)
+
+    return progress
+
+
+def run_image_job(job_id: str, spec: dict) -> dict:
+    """Run an image job: :func:`fluxprobe.storage.imaging.image_scan`, the function
+    ``fluxprobe image`` calls, into ``<result_dir>/<job>.zarr``.
+
+    Parameters
+    ----------
+    spec : dict
+        ``path`` (scan store), ``params`` (keyword arguments of ``image_scan``),
+        ``result_dir``, ``provenance``, ``cancel_file``, ``progress_file``.
+    """
+    from fluxprobe.storage.imaging import image_scan
+
+    t0 = time.perf_counter()
+    sig = _Signals(spec.get("cancel_file"), spec.get("progress_file"))
+    out_dir = Path(spec["result_dir"])
+    out_dir.mkdir(parents=True, exist_ok=True)
+    sig.report(0, 1, force=True)
+    store = out_dir / f"{job_id}.zarr"
+    summary = image_scan(
+        spec["path"],
+        store,
+        **spec["params"],
+        overwrite=True,
+        progress=_stepper(sig),
+        provenance={"job": spec.get("provenance", {})},
+    )
+    summary["image"] = store.name
+    js = out_dir / f"{job_id}.json"
+    _write_json(js, {"kind": "image", **summary})
+    sig.report(1, 1, force=True)
+    return {
+        "result_store": str(store),
+        "result_json": str(js),
+        "n_pixels": summary["nx"] * summary["ny"],
+        "runtime_s": time.perf_counter() - t0,
+    }
+
+
+def run_render_job(job_id: str, spec: dict) -> dict:
+    """Run a render job: :func:`fluxprobe.storage.imaging.render_frames`, the function
+    ``fluxprobe render`` calls, written by :func:`fluxprobe.storage.video.write_frames` as
+    ``<result_dir>/<job>.video/frames.npy`` (raw) and ``video.gif``.
+
+    Parameters
+    ----------
+    spec : dict
+        ``image`` (image store), ``fps``, ``start_s``, ``step_s`` (exact decimal or
+        ``p/q`` strings), ``n_frames``, ``method``, ``bin_s``, ``video`` (tone mapping:
+        norm, gamma, gain, cmap, scale, fps_display), ``result_dir``, signal files.
+    """
+    import shutil
+    from fractions import Fraction
+
+    from fluxprobe.storage.imaging import render_frames
+    from fluxprobe.storage.video import write_frames
+
+    t0 = time.perf_counter()
+    sig = _Signals(spec.get("cancel_file"), spec.get("progress_file"))
+    out_dir = Path(spec["result_dir"])
+    sig.report(0, 1, force=True)
+    step = spec.get("step_s")
+    frames, times = render_frames(
+        spec["image"],
+        fps=Fraction(spec["fps"]),
+        start_s=Fraction(spec["start_s"]),
+        n_frames=int(spec["n_frames"]),
+        step_s=None if step is None else Fraction(step),
+        method=spec.get("method", "probing"),
+        bin_s=float(spec.get("bin_s", 4e-12)),
+        progress=_stepper(sig),
+    )
+    video = out_dir / f"{job_id}.video"
+    tmp = out_dir / f"{job_id}.video.tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    write_frames(tmp / "frames.npy", frames, times_s=times)
+    write_frames(tmp / "video.gif", frames, times_s=times, **spec.get("video", {}))
+    shutil.rmtree(video, ignore_errors=True)
+    os.replace(tmp, video)
+    js = out_dir / f"{job_id}.json"
+    _write_json(
+        js,
+        {
+            "kind": "render",
+            "image": Path(spec["image"]).name,
+            "fps": spec["fps"],
+            "start_s": spec["start_s"],
+            "step_s": step,
+            "n_frames": int(frames.shape[0]),
+            "method": spec.get("method", "probing"),
+            "shape": list(frames.shape),
+            "times_s": [float(t) for t in times],
+            "max_cps": _finite_max(frames),
+            "files": sorted(p.name for p in video.iterdir()),
+        },
+    )
+    sig.report(1, 1, force=True)
+    return {
+        "result_store": str(video),
+        "result_json": str(js),
+        "n_pixels": int(frames.shape[1] * frames.shape[2]),
         "runtime_s": time.perf_counter() - t0,
     }

@@ -39,7 +39,13 @@ from .scan import open_scan, scan_order
 
 log = logging.getLogger(__name__)
 
-__all__ = ["image_scan", "scan_alignment", "render_image", "DEFAULT_HARMONIC_MAX_HZ"]
+__all__ = [
+    "image_scan",
+    "scan_alignment",
+    "render_image",
+    "render_frames",
+    "DEFAULT_HARMONIC_MAX_HZ",
+]
 
 #: the seed's fan limits (E.3.1): laser harmonics to 15 GHz, slower ones to 100 kHz
 DEFAULT_HARMONIC_MAX_HZ = (15e9, 1e5, 1e5)
@@ -117,6 +123,7 @@ def image_scan(
     workers: int = 1,
     overwrite: bool = False,
     progress=None,
+    provenance: dict | None = None,
 ) -> dict:
     """Make an image store from a scan store (see the module docstring).
 
@@ -136,6 +143,10 @@ def image_scan(
     alignment : {"auto", "none"}
     workers : int
         Threads probing the pixels.
+    progress : callable(done, total), optional
+        Called after every probed pixel (it may raise to stop the run).
+    provenance : dict, optional
+        Added to the store's provenance (e.g. the daemon's job, user and parameters).
 
     Returns
     -------
@@ -228,7 +239,11 @@ def image_scan(
         dwell_time_s=w,
         alignment=al.to_attrs(),
         plan=plan,
-        provenance={"input": str(Path(scan.path).resolve()), "scan_pattern": scan.pattern},
+        provenance={
+            "input": str(Path(scan.path).resolve()),
+            "scan_pattern": scan.pattern,
+            **(provenance or {}),
+        },
         overwrite=overwrite,
     )
     seconds["write"] = time.perf_counter() - t2
@@ -330,3 +345,46 @@ def render_image(
     out = np.full((fr.shape[0], scan.ny, scan.nx), np.nan)
     out[:, iy, ix] = fr
     return out
+
+
+def render_frames(
+    image_path,
+    *,
+    fps,
+    start_s=0,
+    n_frames: int,
+    step_s=None,
+    method: str = "probing",
+    scan_path=None,
+    bin_s: float = 4e-12,
+    progress=None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Frames and their start times: what ``fluxprobe render`` renders at one frame rate.
+
+    ``step_s`` (s, exact) spaces the starts of frames of ``1/fps`` each; ``None`` or
+    ``1/fps`` renders consecutive frames in one exact pass (:func:`render_image`).
+
+    Returns
+    -------
+    frames : float64[N, ny, nx]
+        Mean photons/s over each frame.
+    times_s : float64[N]
+        Start of each frame in common time (s).
+    """
+    from fractions import Fraction
+
+    from fluxprobe.probing.imaging import frame_times
+
+    kw = {"method": method, "scan_path": scan_path, "bin_s": bin_s}
+    if step_s is None or Fraction(step_s) == 1 / Fraction(fps):
+        fr = render_image(image_path, fps=fps, start_s=start_s, n_frames=n_frames, **kw)
+        if progress is not None:
+            progress(n_frames, n_frames)
+        return fr, frame_times(start_s, fps, n_frames)[0]
+    start, step = Fraction(start_s), Fraction(step_s)
+    parts = []
+    for k in range(n_frames):
+        parts.append(render_image(image_path, fps=fps, start_s=start + k * step, n_frames=1, **kw))
+        if progress is not None:
+            progress(k + 1, n_frames)
+    return np.concatenate(parts), np.array([float(start + k * step) for k in range(n_frames)])

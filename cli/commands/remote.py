@@ -10,7 +10,10 @@ queue and the live feed have top-level commands::
     fluxprobe datasets upload FILE [--resolution S] [--exposure S]   # .ptu/.pt2/.pt3/.npy
     fluxprobe jobs submit DATASET --band 1000:1400 --wait -o RESULT.json
     fluxprobe jobs submit DATASET --fmax 1e5 | --frequencies F,F,... | --frequencies FILE
+    fluxprobe jobs submit SCAN --image --frequencies F,F --wait     # fluxprobe image
+    fluxprobe jobs submit IMAGE_JOB --render --fps 1e3 --frames 20 --wait -o video.gif
     fluxprobe jobs [show|wait|cancel|result] JOB ; fluxprobe jobs history
+    fluxprobe jobs download RENDER_JOB -o video.gif|frames.npy
     fluxprobe queue [--pause | --resume]
     fluxprobe watch [--topics rate,scan,job] [--seconds S] [--count N]
 
@@ -26,6 +29,7 @@ import json
 import os
 import sys
 
+from . import remote_imaging
 from ._common import Progress, positive_float
 
 
@@ -132,8 +136,12 @@ def register(sub) -> None:
     ds.set_defaults(func=run_datasets)
 
     j = sub.add_parser("jobs", parents=[common], help="submit, show, wait for, cancel jobs")
-    j.add_argument("action", choices=("submit", "show", "wait", "cancel", "result", "history"))
-    j.add_argument("target", nargs="?", help="DATASET for submit, else JOB")
+    j.add_argument(
+        "action", choices=("submit", "show", "wait", "cancel", "result", "history", "download")
+    )
+    j.add_argument(
+        "target", nargs="?", help="DATASET for submit (--render: the IMAGE job), else JOB"
+    )
     j.add_argument("--band", action="append", default=None, metavar="FMIN:FMAX[:STEP][@W]")
     j.add_argument(
         "--frequencies",
@@ -154,7 +162,9 @@ def register(sub) -> None:
     j.add_argument("--alpha", type=float, default=None)
     j.add_argument("--dead-time", type=positive_float, default=None, metavar="SECONDS")
     j.add_argument("--eps", type=positive_float, default=None, help="NUFFT tolerance")
-    j.add_argument("--engine", choices=["auto", "direct", "nufft", "opencl"], default=None)
+    j.add_argument(
+        "--engine", choices=["auto", "direct", "nufft", "opencl", "lattice"], default=None
+    )
     j.add_argument("--channel", type=int, default=None, help="detector channel")
     j.add_argument(
         "--pixels", default=None, metavar="I,I,...", help="scan pixels (default: every one)"
@@ -163,6 +173,7 @@ def register(sub) -> None:
     j.add_argument("--wait", action="store_true", help="submit: wait for the result")
     j.add_argument("--output", "-o", default=None, metavar="RESULT.json")
     j.add_argument("--quiet", "-q", action="store_true")
+    remote_imaging.add_arguments(j)
     j.set_defaults(func=run_jobs)
 
     q = sub.add_parser("queue", parents=[common], help="the job queue in run order")
@@ -331,25 +342,32 @@ def run_jobs(args) -> int:
                 )
             return 0
         target = _need(args.target, "a dataset id" if args.action == "submit" else "a job id")
+        if args.action == "download":
+            remote_imaging.download(c, target, _need(args.output, "-o FILE (.gif or .npy)"))
+            return 0
         if args.action == "submit":
             from ._common import read_frequencies
 
             freqs = read_frequencies(args.frequencies).tolist() if args.frequencies else None
             pix = _ints(args.pixels, "--pixels") if args.pixels else None
-            job = c.submit_job(
-                target,
-                bands=args.band,
-                frequencies_hz=freqs,
-                alpha=args.alpha,
-                dead_time_s=args.dead_time,
-                pixels=pix,
-                channel=args.channel,
-                priority=args.priority,
-                fmax_hz=args.fmax,
-                exhaustive=args.exhaustive,
-                eps=args.eps,
-                engine=args.engine,
-            )
+            if args.image or args.render:
+                job = remote_imaging.submit(c, args, target, freqs, pix)
+            else:
+                remote_imaging.check_no_foreign(args)
+                job = c.submit_job(
+                    target,
+                    bands=args.band,
+                    frequencies_hz=freqs,
+                    alpha=args.alpha,
+                    dead_time_s=args.dead_time,
+                    pixels=pix,
+                    channel=args.channel,
+                    priority=args.priority,
+                    fmax_hz=args.fmax,
+                    exhaustive=args.exhaustive,
+                    eps=args.eps,
+                    engine=args.engine,
+                )
             if not args.wait:
                 print(job.id)
                 return 0
@@ -372,7 +390,10 @@ def run_jobs(args) -> int:
                 f"{job.id} {job.state}" + (f": {job.error}" if job.error else ""), file=sys.stderr
             )
             return 1
-        _write_result(job, args.output)
+        if remote_imaging.wants_file(job, args.output):
+            remote_imaging.download(c, job.id, args.output)
+        else:
+            _write_result(job, args.output)
     return 0
 
 

@@ -99,11 +99,8 @@ def _label(fps) -> str:
 def run(args) -> int:
     from pathlib import Path
 
-    import numpy as np
-
     from fluxprobe.errors import InputError
-    from fluxprobe.probing.imaging import frame_times
-    from fluxprobe.storage.imaging import render_image
+    from fluxprobe.storage.imaging import render_frames
     from fluxprobe.storage.video import write_frames, write_sheet
 
     if args.zoom is not None:
@@ -133,22 +130,10 @@ def run(args) -> int:
         return _rgb(args, rates, starts)
     seqs, times = [], []
     for fps, start, step in zip(rates, starts, steps):
-        if step is None or step == 1 / fps:  # consecutive frames: one exact pass
-            fr = render_image(
-                args.image, fps=fps, start_s=start, n_frames=args.frames,
-                method=args.method, scan_path=args.scan, bin_s=args.bin,
-            )  # fmt: skip
-            t = frame_times(start, fps, args.frames)[0]
-        else:  # frames of 1/fps, their starts `step` apart
-            parts = [
-                render_image(
-                    args.image, fps=fps, start_s=start + k * step, n_frames=1,
-                    method=args.method, scan_path=args.scan, bin_s=args.bin,
-                )
-                for k in range(args.frames)
-            ]  # fmt: skip
-            fr = np.concatenate(parts)
-            t = np.array([float(start + k * step) for k in range(args.frames)])
+        fr, t = render_frames(
+            args.image, fps=fps, start_s=start, n_frames=args.frames, step_s=step,
+            method=args.method, scan_path=args.scan, bin_s=args.bin,
+        )  # fmt: skip
         seqs.append(fr)
         times.append(t)
     if len(rates) > 1 or Path(args.output).suffix.lower() == ".png" and args.frames > 1:

@@ -14,7 +14,4 @@ router = APIRouter(tags=["jobs"])
 @router.post("/jobs/estimate", response_model=JobEstimate, operation_id="estimate_job")
 def estimate_job(body: JobCreate, user: Analyst, fp: AppStateDep) -> dict:
     """Frequencies, pixels, photons and runtime of a job; 422 with the estimate if too big."""
-    from ..jobs import estimate
-
-    ds = fp.datasets.public(fp.datasets.row(body.dataset_id))
-    return estimate(fp.settings, ds, body.model_dump())
+    return fp.queue.estimate(body.model_dump())

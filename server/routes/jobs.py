@@ -11,7 +11,8 @@ router = APIRouter(tags=["jobs"])
 
 @router.post("/jobs", response_model=JobPublic, status_code=201, operation_id="submit_job")
 def submit_job(body: JobCreate, user: Analyst, fp: AppStateDep) -> dict:
-    """Queue a probing job; refused with 422 and an estimate when over the limits."""
+    """Queue a job (probe, image or render); refused with 422 — one line, and an
+    estimate when over the limits — when malformed or too big."""
     row = fp.queue.create(user, body.model_dump())
     fp.runner.wake()
     return fp.queue.public(row)

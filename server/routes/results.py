@@ -1,10 +1,12 @@
-"""A result's flux function re-sampled on a window: the console's "microscope in time"."""
+"""Results: a probe result's flux re-sampled on a window (the console's "microscope in
+time"), and the files a job leaves for download (a render job's frames and video)."""
 
 from __future__ import annotations
 
 from collections import OrderedDict
 
 from fastapi import APIRouter, Query
+from fastapi.responses import FileResponse
 
 from fluxprobe.contract import FluxWindowPublic
 from fluxprobe.errors import Conflict, InputError, NotFound
@@ -56,6 +58,8 @@ def get_result_flux(
         _FLUX_CACHE.move_to_end(key)
         flux, exposure = _FLUX_CACHE[key]
     else:
+        if row["kind"] != "probe":
+            raise InputError(f"job {job_id} is a {row['kind']} job: flux is for probe results")
         job = fp.queue.public(row, with_result=True)
         if job["state"] != "done" or not job.get("result"):
             raise Conflict(f"job {job_id} has no result (state {job['state']})")
@@ -79,3 +83,26 @@ def get_result_flux(
         "n_components": flux.n_components,
         "means_cps": means.tolist(),
     }
+
+
+@router.get(
+    "/results/{job_id}/files/{name}",
+    operation_id="get_result_file",
+    responses={200: {"content": {"application/octet-stream": {}, "image/gif": {}}}},
+)
+def get_result_file(job_id: str, name: str, user: Analyst, fp: AppStateDep) -> FileResponse:
+    """A file of a done render job: ``frames.npy`` (raw float64 [N, ny, nx], photons/s)
+    or ``video.gif``.  Readable by every analyst, as every job's result is."""
+    from ..imagejobs import VIDEO_FILES
+
+    row = fp.queue.row(job_id)
+    if row["kind"] != "render":
+        raise InputError(f"job {job_id} is a {row['kind']} job: only render jobs have files")
+    if row["state"] != "done" or not row["result_store"]:
+        raise Conflict(f"job {job_id} has no files (state {row['state']})")
+    if name not in VIDEO_FILES:
+        raise NotFound(f"job {job_id} has no file {name!r} (it has {', '.join(VIDEO_FILES)})")
+    path = fp.queue.results_dir / f"{job_id}.video" / name
+    if not path.is_file():
+        raise NotFound(f"job {job_id}: {name} is gone from the results")
+    return FileResponse(path, media_type=VIDEO_FILES[name], filename=f"{job_id}-{name}")

@@ -1,0 +1,133 @@
+"""``fluxprobe jobs submit SCAN --image ...``, ``jobs submit IMAGE_JOB --render ...`` and
+``jobs download JOB -o FILE``: the daemon's image and render jobs (the options of
+``fluxprobe image`` and ``fluxprobe render``, same names and meanings)::
+
+    fluxprobe jobs submit ds_... --image --frequencies 1234.5,1251 --wait
+    fluxprobe jobs submit job_... --render --fps 1e4 --frames 20 --wait -o video.gif
+    fluxprobe jobs download job_... -o frames.npy        # or video.gif
+"""
+
+from __future__ import annotations
+
+from .image import _floats, _pixels
+from .render import _norm
+
+#: ``-o`` suffix → the render job's file
+_FILE_OF = {".npy": "frames.npy", ".gif": "video.gif"}
+
+
+def add_arguments(j) -> None:
+    """The image/render options of ``fluxprobe jobs``."""
+    k = j.add_mutually_exclusive_group()
+    k.add_argument("--image", action="store_true", help="submit: an image job on a scan")
+    k.add_argument("--render", action="store_true", help="submit: render an IMAGE job")
+    g = j.add_argument_group("image jobs (as fluxprobe image)")
+    g.add_argument("--fundamentals", type=_floats, default=None, metavar="F1,F2")
+    g.add_argument("--discovery-pixels", type=_pixels, default=None, metavar="N|I,J,...")
+    g.add_argument("--harmonic-max", type=_floats, default=None, metavar="H1,H2")
+    g.add_argument("--cross-orders", type=int, default=None)
+    g.add_argument("--alignment", choices=("auto", "none"), default=None)
+    g.add_argument("--sync-hz", type=float, default=None)
+    g.add_argument("--marker-mask", type=int, default=None)
+    r = j.add_argument_group("render jobs (as fluxprobe render)")
+    r.add_argument("--fps", default=None, help="frames per second (exact decimal)")
+    r.add_argument("--start", default=None, help="common time of the first frame (s)")
+    r.add_argument("--frames", type=int, default=None, help="number of frames (10)")
+    r.add_argument("--step", default=None, help="s between the starts of shown frames")
+    r.add_argument("--norm", type=_norm, default=None, help="'max' or a percentile")
+    r.add_argument("--method", choices=("probing", "histogram"), default=None)
+    r.add_argument("--bin", type=float, default=None, help="histogram bin (s)")
+    r.add_argument("--gamma", type=float, default=None)
+    r.add_argument("--gain", type=float, default=None)
+    r.add_argument("--cmap", default=None)
+    r.add_argument("--scale", type=int, default=None, help="GIF pixels per image pixel (8)")
+    r.add_argument("--display-fps", type=float, default=None, help="GIF playback rate")
+
+
+_IMAGE = {
+    "fundamentals": "fundamentals_hz",
+    "discovery_pixels": "discovery_pixels",
+    "harmonic_max": "harmonic_max_hz",
+    "cross_orders": "cross_orders",
+    "alignment": "alignment",
+    "sync_hz": "sync_hz",
+    "marker_mask": "marker_mask",
+}
+_RENDER = {
+    "start": "start_s",
+    "frames": "n_frames",
+    "step": "step_s",
+    "norm": "norm",
+    "method": "method",
+    "bin": "bin_s",
+    "gamma": "gamma",
+    "gain": "gain",
+    "cmap": "cmap",
+    "scale": "scale",
+    "display_fps": "display_fps",
+}
+
+
+def _given(args, names: dict) -> dict:
+    return {api: getattr(args, a) for a, api in names.items() if getattr(args, a) is not None}
+
+
+def check_no_foreign(args) -> None:
+    """A probe submission refuses the image/render options (one line)."""
+    from fluxprobe.errors import InputError
+
+    extra = _given(args, _IMAGE) | _given(args, _RENDER)
+    if args.fps is not None or extra:
+        name = "fps" if args.fps is not None else next(iter(extra))
+        raise InputError(f"{name} needs --image or --render")
+
+
+def submit(c, args, target: str, freqs, pixels):
+    """Submit an image (``target`` a scan dataset) or render (``target`` an image job) job."""
+    from fluxprobe.errors import InputError
+
+    if args.render:
+        if _given(args, _IMAGE) or args.band or freqs or args.fmax or args.dead_time:
+            raise InputError("--render takes the render options only (--fps, --frames, ...)")
+        if args.fps is None:
+            raise InputError("--render needs --fps")
+        return c.submit_render(target, args.fps, priority=args.priority, **_given(args, _RENDER))
+    if _given(args, _RENDER) or args.fps is not None:
+        raise InputError("--fps, --frames, ... are render options: add --render")
+    return c.submit_job(
+        target,
+        kind="image",
+        bands=args.band,
+        frequencies_hz=freqs,
+        fmax_hz=args.fmax,
+        dead_time_s=args.dead_time,
+        engine=args.engine,
+        priority=args.priority,
+        alpha=args.alpha,
+        eps=args.eps,
+        exhaustive=args.exhaustive,
+        channel=args.channel,
+        pixels=pixels,
+        **_given(args, _IMAGE),
+    )
+
+
+def download(c, job_id: str, out: str) -> None:
+    """Write a render job's file to ``out`` (its suffix picks frames.npy or video.gif)."""
+    from pathlib import Path
+
+    from fluxprobe.errors import InputError
+
+    name = _FILE_OF.get(Path(out).suffix.lower())
+    if name is None:
+        raise InputError(f"-o must end in .gif or .npy, got {out!r} (.mp4 is not offered)")
+    data = c.result_file(job_id, name)
+    Path(out).write_bytes(data)
+    print(f"{job_id} {name}: {len(data)} bytes -> {out}")
+
+
+def wants_file(job, out: str | None) -> bool:
+    """A done render job with ``-o X.gif|X.npy``: download instead of writing RESULT.json."""
+    from pathlib import Path
+
+    return job.kind == "render" and bool(out) and Path(out).suffix.lower() in _FILE_OF
