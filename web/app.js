@@ -329,6 +329,7 @@ function jobBody() {
   else if (mode === "fmax") b.fmax_hz = +$("job-fmax").value;
   else b.frequencies_hz = $("job-freqs").value.split(/[\s,]+/).filter(Boolean).map(Number);
   if ($("job-deadtime").value) b.dead_time_s = +$("job-deadtime").value;
+  if (b.kind === "image") return b; // no CFAR, every pixel: the options of `fluxprobe image`
   if ($("job-alpha").value) b.alpha = +$("job-alpha").value;
   if ($("job-pixels").value.trim()) b.pixels = $("job-pixels").value.split(/[\s,]+/).filter(Boolean).map(Number);
   return b;

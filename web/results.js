@@ -7,6 +7,7 @@
 async function viewResult(id) {
   const j = await guard("spectrum", () => api("GET", `/jobs/${id}`));
   if (!j || !j.result) return;
+  if (j.kind === "image" || j.kind === "render") return showVideo(j); // video.js
   S.result = { job: j, pixel: null };
   const scan = "results" in j.result;
   $("result-pixel").disabled = !scan;

@@ -108,7 +108,7 @@ def region_error(drv, testid: str) -> str:
 def test_served_console_and_docs_reference_no_external_host(lab):
     html = httpx.get(lab.url + "/").text
     assets = re.findall(r'(?:src|href)="([^"]+)"', html)
-    assert {"/web/app.js", "/web/plot.js", "/web/results.js", "/web/style.css"} <= set(assets)
+    assert {"/web/app.js", "/web/plot.js", "/web/results.js", "/web/video.js"} <= set(assets)
     for a in assets:
         assert a.startswith("/") or a.startswith("data:"), a
     bodies = {"/": html} | {a: httpx.get(lab.url + a).text for a in assets if a.startswith("/")}
@@ -341,6 +341,51 @@ def test_failed_requests_show_their_reason(lab, browser):
             lab.url + f"/api/v1/results/{job}/flux", params=params, headers=_h(lab, "analyst")
         )
         assert r.status_code == code and words in r.json()["detail"], r.text
+
+
+def test_render_job_video_plays_in_the_video_region(lab, browser, shots):
+    """An image job viewed from the history offers a frame-rate form; the render job it
+    submits plays as a GIF fetched with the token in a header (a blob: URL in the page)."""
+    op, an = _h(lab, "operator"), _h(lab, "analyst")
+    r = httpx.post(
+        lab.url + "/api/v1/scans", headers=op, json={"nx": 3, "ny": 3, "dwell_time_s": 0.005}
+    )
+    assert r.status_code == 201, r.text
+    scan = r.json()["id"]
+    wait_until(lambda: _get(lab, f"/scans/{scan}")["state"] == "complete", 60, "the scan")
+    ds = _get(lab, f"/scans/{scan}")["dataset_id"]
+    body = {"kind": "image", "dataset_id": ds, "frequencies_hz": [1234.5, 1251.0, 50003.3]}
+    r = httpx.post(lab.url + "/api/v1/jobs", headers=an, json=body)
+    assert r.status_code == 201, r.text
+    image = r.json()["id"]
+    wait_until(lambda: _get(lab, f"/jobs/{image}")["state"] == "done", 90, "the image job")
+    drv = browser
+    sign_in(drv, lab.url, lab.tokens["analyst"])
+    view = f'data-view="{image}"'
+    wait_until(lambda: view in q(drv, "queue").get_attribute("innerHTML"), 15, "the history")
+    q(drv, "queue", f"[{view}]").click()
+    wait_until(lambda: image in drv.find_element("id", "video-title").text, 10, "the image")
+    for field, value in (("render-fps", "2e3"), ("render-frames", "5")):
+        el = drv.find_element("id", field)
+        el.clear()
+        el.send_keys(value)
+    drv.find_element("id", "render-submit").click()
+    shown = (
+        "(() => { const i = document.getElementById('video-img');"
+        " return !i.hidden && i.complete && i.naturalWidth > 0 && i.dataset.job; })()"
+    )
+    wait_until(lambda: js(drv, shown), 90, "the render job's video")
+    job = js(drv, "document.getElementById('video-img').dataset.job")
+    j = _get(lab, f"/jobs/{job}")
+    assert j["kind"] == "render" and j["state"] == "done" and j["source_job_id"] == image
+    assert j["result"]["shape"] == [5, 3, 3]
+    src = js(drv, "document.getElementById('video-img').src")
+    assert src.startswith("blob:") and lab.tokens["analyst"] not in src
+    assert js(drv, "document.getElementById('video-img').naturalWidth") == 3 * 8
+    assert job in drv.find_element("id", "video-title").text
+    assert region_error(drv, "video") == ""
+    drv.execute_script("document.getElementById('video').scrollIntoView()")
+    shots(drv, "video")
 
 
 def _h(lab, who: str) -> dict:
