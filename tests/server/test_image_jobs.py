@@ -172,3 +172,19 @@ def test_result_files_need_a_token_and_a_known_name(ilab):
     r = httpx.get(url, headers={"Authorization": f"Bearer {ilab.tokens['analyst2']}"})
     assert r.status_code == 200 and r.headers["content-type"] == "image/gif"
     assert r.content[:4] == b"GIF8"
+
+
+def test_a_running_image_job_cancels_between_pixels(ilab):
+    """9 pixels x 5000 frequencies by the direct engine take ~10 s: cancelled while
+    running, the job stops at its next pixel and leaves no result."""
+    from server_helpers import wait_until
+
+    freqs = np.linspace(10.0, 1e6, 5000).tolist()
+    with Client(ilab.url, ilab.tokens["analyst"]) as an:
+        j = an.submit_job(ilab.scan, kind="image", frequencies_hz=freqs, engine="direct")
+        wait_until(lambda: an.job(j.id).progress > 0, 60, "the image job to probe a pixel")
+        an.cancel_job(j.id)
+        done = an.wait_job(j.id, timeout_s=30)
+    assert done.state == "cancelled", (done.state, done.error)
+    assert 0 < done.progress < 1
+    assert not (ilab.settings.data_dir / "results" / f"{j.id}.json").exists()
