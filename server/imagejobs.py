@@ -38,6 +38,8 @@ PROBE_ONLY = ("exhaustive", "alpha", "eps", "allow_aliasing", "pixels", "channel
 VIDEO_FILES = {"frames.npy": "application/octet-stream", "video.gif": "image/gif"}
 #: frame values a render may hold in memory (float64: 2 GB)
 MAX_RENDER_VALUES = 250_000_000
+#: RGB bytes of a render's GIF frames before compression (they are held in memory)
+MAX_GIF_BYTES = 1_000_000_000
 _IMAGE_ENGINES = {"auto": "lattice", "lattice": "lattice", "direct": "direct", "opencl": "opencl"}
 
 
@@ -211,6 +213,13 @@ def estimate_render(settings, image_job: dict, image_path: Path, body: dict) -> 
         raise LimitExceeded(
             f"{n} frames of {n_pix} pixels are {n * n_pix:.3g} values, more than the "
             f"limit of {MAX_RENDER_VALUES:.3g}",
+            estimate=est,
+        )
+    gif = n * n_pix * int(body.get("scale", 8)) ** 2 * 3
+    if gif > MAX_GIF_BYTES:
+        raise LimitExceeded(
+            f"the GIF of {n} frames at scale {body.get('scale', 8)} needs {gif:.3g} bytes, "
+            f"more than the limit of {MAX_GIF_BYTES:.3g}: fewer frames or a smaller scale",
             estimate=est,
         )
     _limits(settings, est)

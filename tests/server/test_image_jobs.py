@@ -112,7 +112,7 @@ def test_image_and_render_jobs_equal_the_cli(ilab, tmp_path, capsys):
 
 
 def test_bad_image_and_render_requests_get_422_with_one_line(ilab, capsys):
-    from fluxprobe.errors import InputError, NotFound
+    from fluxprobe.errors import InputError, LimitExceeded, NotFound
 
     with Client(ilab.url, ilab.tokens["analyst"]) as an:
         probe = an.wait_job(an.submit_job(ilab.acq, bands=["1000:1400"]).id, timeout_s=120)
@@ -135,6 +135,12 @@ def test_bad_image_and_render_requests_get_422_with_one_line(ilab, capsys):
             assert e.value.status_code == 422 and "\n" not in str(e.value)
         with pytest.raises(NotFound):
             an.submit_render("job_nonexistent", 10)
+        img = an.wait_job(
+            an.submit_job(ilab.scan, kind="image", frequencies_hz=[1234.5]).id, timeout_s=120
+        )
+        with pytest.raises(LimitExceeded, match="fewer frames or a smaller scale") as e:
+            an.submit_render(img.id, 1e6, n_frames=10_000, scale=64)
+        assert e.value.status_code == 422 and e.value.estimate["n_pixels"] == 9
         with pytest.raises(InputError, match="only render jobs have files"):
             an.result_file(probe.id)
         r = an._http.post("/jobs", json={"kind": "render", "image_job_id": probe.id, "fps": -1})
