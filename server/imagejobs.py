@@ -202,6 +202,11 @@ def estimate_render(settings, image_job: dict, image_path: Path, body: dict) -> 
         im = open_image(image_path)
     except Exception as exc:
         raise InputError(f"image job {image_job['id']}: its image store is unreadable") from exc
+    if body.get("method") == "histogram" and not im.fundamentals_hz:
+        raise InputError(
+            f"image job {image_job['id']} has no fundamental: the histogram baseline folds "
+            "at the fastest one (image with fundamentals_hz)"
+        )
     n_pix, k, n = im.nx * im.ny, int(im.frequencies.size), int(body.get("n_frames", 10))
     est = {
         "n_frequencies": k,

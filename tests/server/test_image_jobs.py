@@ -138,6 +138,8 @@ def test_bad_image_and_render_requests_get_422_with_one_line(ilab, capsys):
         img = an.wait_job(
             an.submit_job(ilab.scan, kind="image", frequencies_hz=[1234.5]).id, timeout_s=120
         )
+        with pytest.raises(InputError, match="has no fundamental"):
+            an.submit_render(img.id, 1e3, method="histogram")
         with pytest.raises(LimitExceeded, match="fewer frames or a smaller scale") as e:
             an.submit_render(img.id, 1e6, n_frames=10_000, scale=64)
         assert e.value.status_code == 422 and e.value.estimate["n_pixels"] == 9
