@@ -260,9 +260,7 @@ class _Api:
         allow_aliasing: bool = False,
         **fields: Any,
     ):
-        """Queue a job; ``fields`` are the other :class:`~fluxprobe.contract.JobCreate`
-        fields (image: ``fundamentals_hz``, ``discovery_pixels`` ...; render:
-        ``image_job_id``, ``fps``, ``n_frames`` ... — see :meth:`submit_render`)."""
+        """Queue a job; ``fields``: other :class:`~fluxprobe.contract.JobCreate` fields."""
         extra = {k: v for k, v in (("eps", eps), ("engine", engine)) if v is not None}
         body = S.JobCreate(
             **fields,

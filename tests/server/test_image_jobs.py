@@ -175,6 +175,18 @@ def test_result_files_need_a_token_and_a_known_name(ilab):
             an.result_file(ren.id, "..%2Ffluxprobe.db")
         with pytest.raises(NotFound):
             an.result_file(ren.id, "other.txt")
+    import asyncio
+
+    from fluxprobe.client.http import AsyncClient
+
+    async def fetch():
+        async with AsyncClient(ilab.url, ilab.tokens["analyst2"]) as ac:
+            j = await ac.submit_render(img.id, "50", n_frames=2)
+            j = await ac.wait_job(j.id, timeout_s=60)
+            return j, await ac.result_file(j.id, "frames.npy")
+
+    j2, raw = asyncio.run(fetch())
+    assert j2.state == "done" and np.load(io.BytesIO(raw)).shape == (2, 3, 3)
     url = f"{ilab.url}/api/v1/results/{ren.id}/files/video.gif"
     assert httpx.get(url).status_code == 401
     r = httpx.get(url, headers={"Authorization": f"Bearer {ilab.tokens['analyst2']}"})
