@@ -352,3 +352,30 @@ class FluxWindowPublic(_Response):
     dc: float = Field(description="mean flux, photons/s")
     n_components: int
     means_cps: list[float] = Field(description="mean flux of each frame, photons/s")
+
+
+# --- TCSPC histogram ---------------------------------------------------------------------
+
+
+class TcspcHistogramPublic(_Response):
+    """Photons of an acquisition folded onto the laser period against the sync (TCSPC)."""
+
+    dataset_id: str
+    acquisition_id: str | None = None
+    bins: int
+    counts: list[int] = Field(description="photons per bin; bin k is [k·bin_s, (k+1)·bin_s)")
+    bin_s: float = Field(description="bin width, s")
+    period_s: float = Field(description="laser period, s")
+    period_source: Literal["query", "store", "scene"] = Field(
+        description="where the period came from: period_s, the store's source file, the lab scene"
+    )
+    sync: str = Field(description="which records are the sync edges")
+    n_sync: int
+    periods_per_sync: float | None = Field(
+        None, description="median sync-edge spacing in laser periods (the sync divider)"
+    )
+    n_photons: int = Field(description="photons folded")
+    n_before_sync: int = Field(description="photons before the first sync edge (not folded)")
+    n_records: int = Field(description="committed photon records read")
+    exposure_s: float
+    complete: bool = Field(description="the store is closed: the histogram is final")

@@ -1,6 +1,18 @@
 """One router per resource; every route is thin and calls the domain modules."""
 
-from . import acquisitions, datasets, devices, estimates, health, jobs, results, scans, tokens, ws
+from . import (
+    acquisitions,
+    datasets,
+    devices,
+    estimates,
+    health,
+    jobs,
+    results,
+    scans,
+    tcspc,
+    tokens,
+    ws,
+)
 
 ROUTERS = [
     health.router,
@@ -9,6 +21,7 @@ ROUTERS = [
     acquisitions.router,
     scans.router,
     datasets.router,
+    tcspc.router,
     estimates.router,
     jobs.router,
     results.router,
