@@ -205,6 +205,14 @@ def test_operator_takes_lease_acquires_and_scans(lab, browser, shots):
     shots(drv, "console-operator")
 
 
+def test_tcspc_panel_says_why_without_a_sync(lab, browser):
+    """The tones scene has no pulsed laser: the histogram panel shows the daemon's reason."""
+    drv = browser  # still the operator, whose 1 s acquisition is complete
+    wait_until(lambda: region_error(drv, "tcspc"), 15, "the TCSPC panel's error")
+    assert "no sync edges" in region_error(drv, "tcspc")
+    assert q(drv, "tcspc", "canvas").get_attribute("data-bars") == "0"
+
+
 def test_analyst_cannot_acquire(lab, browser):
     drv = browser
     switch_user(drv, lab.tokens["analyst"])
@@ -351,6 +359,47 @@ def _get(lab, path: str):
     r = httpx.get(lab.url + "/api/v1" + path, headers=_h(lab, "admin"), timeout=10)
     r.raise_for_status()
     return r.json()
+
+
+@pytest.fixture(scope="module")
+def fan_lab(tmp_path_factory):
+    """A second daemon, on the default lab (the fan: a 20 MHz laser, its sync on marker 4)."""
+    from server_helpers import ThreadServer, make_tokens
+
+    data = tmp_path_factory.mktemp("fan-console")
+    tokens = make_tokens(data)
+    with ThreadServer(data, lab_scene=None) as srv:
+        srv.tokens = tokens
+        yield srv
+
+
+def test_tcspc_histogram_of_a_1s_acquisition(fan_lab, browser, shots):
+    drv = browser
+    sign_in(drv, fan_lab.url, fan_lab.tokens["operator"])
+    exp = q(drv, "acquire", "#acq-exposure")
+    exp.clear()
+    exp.send_keys("1")
+    q(drv, "acquire-start").click()
+    wait_until(lambda: js(drv, "window.fpConsole.acqId"), 10, "the acquisition to be created")
+    acq = js(drv, "window.fpConsole.acqId")
+    canvas = q(drv, "tcspc", "canvas")
+    wait_until(lambda: int(canvas.get_attribute("data-bars") or 0) > 0, 60, "histogram bars")
+    wait_until(lambda: js(drv, "window.fpConsole.tcspc.final"), 60, "the final histogram")
+    assert region_error(drv, "tcspc") == ""
+    page = js(drv, "window.fpConsole.tcspc.data")
+    api = httpx.get(
+        fan_lab.url + f"/api/v1/acquisitions/{acq}/histogram",
+        params={"bins": 250},
+        headers={"Authorization": f"Bearer {fan_lab.tokens['operator']}"},
+        timeout=30,
+    ).json()
+    assert api["complete"] and page["counts"] == api["counts"]
+    assert int(canvas.get_attribute("data-total")) == api["n_photons"] > 10_000
+    peak = max(range(250), key=lambda k: api["counts"][k])
+    assert canvas.get_attribute("data-peak-bin") == str(peak)
+    assert "final" in drv.find_element("id", "tcspc-info").text
+    drv.execute_script("document.getElementById('tcspc').scrollIntoView()")
+    shots(drv, "console-tcspc")
 
 
 def test_no_javascript_errors(browser):
