@@ -10,10 +10,18 @@ marker records on the simulated lab's divided-sync line (bit
 sync input, 1–15: a marker bit mask).  Laser period: ``period_s`` if given, else the
 store's source file (a PicoQuant import's ``sync_period``), else the simulated lab scene's
 laser (``scene.lab`` → its ``sync_hz``); otherwise the request is refused with the reason.
+
+Polling is incremental: a console asks every second, so the counts of each (dataset,
+bins, period, sync, channel) are kept and only the photons committed since the last call
+are folded.  A photon is folded once the sync edge before it is certain — once a later
+edge is committed, or the store is closed — so the sum equals one fold of the whole store.
 """
 
 from __future__ import annotations
 
+import threading
+from collections import OrderedDict
+from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
 
@@ -25,6 +33,23 @@ from fluxprobe.probing.tcspc import tcspc_histogram
 from fluxprobe.storage import open_acquisition
 
 __all__ = ["acquisition_histogram", "dataset_histogram"]
+
+_CACHE_SIZE = 16
+_LOCK = threading.Lock()
+
+
+@dataclass
+class _Partial:
+    """The fold so far of one histogram: counts of the first ``n_done`` records."""
+
+    counts: np.ndarray
+    n_done: int = 0
+    n_photons: int = 0
+    n_before: int = 0
+
+
+#: (dataset, bins, period_s, sync_marker, channel) -> its fold so far
+_CACHE: OrderedDict[tuple, _Partial] = OrderedDict()
 
 
 def _period(attrs: dict, period_s: float | None) -> tuple[Fraction | float, str]:
@@ -88,20 +113,39 @@ def dataset_histogram(
             "a TCSPC histogram needs the laser sync"
         )
     period, source = _period(r.attrs, period_s)
-    h = tcspc_histogram(r.read_ticks(channel=channel), sync, r.resolution, period, bins)
+    key = (ds_id, int(bins), period_s, sync_marker, channel)
+    with _LOCK:
+        part = _CACHE.pop(key, None)
+        if part is None or part.n_done > r.n_records:
+            part = _Partial(np.zeros(int(bins), np.int64))
+        _CACHE[key] = part
+        while len(_CACHE) > _CACHE_SIZE:
+            _CACHE.popitem(last=False)
+        ticks = r.read_ticks(part.n_done, r.n_records)
+        keep = ticks.size
+        if not r.complete:  # fold only photons whose preceding edge is already recorded
+            keep = int(np.searchsorted(ticks, sync[-1], side="left"))
+        chan = None if channel is None else r.read_channels(part.n_done, part.n_done + keep)
+        block = ticks[:keep] if chan is None else ticks[:keep][chan == int(channel)]
+        h = tcspc_histogram(block, sync, r.resolution, period, bins)
+        part.counts += h.counts
+        part.n_done += keep
+        part.n_photons += h.n_photons
+        part.n_before += h.n_before_sync
+        counts, n_photons, n_before = part.counts.copy(), part.n_photons, part.n_before
     return {
         "dataset_id": ds_id,
         "acquisition_id": acquisition_id,
         "bins": h.n_bins,
-        "counts": h.counts.tolist(),
+        "counts": counts.tolist(),
         "bin_s": h.bin_s,
         "period_s": h.period_s,
         "period_source": source,
         "sync": what,
         "n_sync": h.n_sync,
         "periods_per_sync": h.periods_per_sync,
-        "n_photons": h.n_photons,
-        "n_before_sync": h.n_before_sync,
+        "n_photons": n_photons,
+        "n_before_sync": n_before,
         "n_records": r.n_records,
         "exposure_s": r.exposure_s,
         "complete": r.complete,

@@ -106,11 +106,24 @@ def test_histogram_while_the_acquisition_runs(fan):
 
         first = wait_until(live, 60, "a histogram of the running acquisition", poll_s=0.2)
         assert not first["complete"]
+        wait_until(
+            lambda: (
+                httpx.get(url, headers=_h(fan), timeout=30).json()["n_photons"] > first["n_photons"]
+            ),
+            60,
+            "the live histogram to grow",
+            poll_s=0.2,
+        )
         op.stop_acquisition(acq.id)
         done = op.wait_acquisition(acq.id, 60)
     assert done.state == "aborted"  # a stopped acquisition: a shorter, whole store
     last = httpx.get(url, headers=_h(fan), timeout=30).json()
     assert last["complete"] and last["n_photons"] >= first["n_photons"]
+    # the polls fold incrementally; one fold of the whole closed store (another cache
+    # key: the same period, given) must give the same counts
+    whole = httpx.get(url, params={"period_s": 5e-8}, headers=_h(fan), timeout=30).json()
+    assert whole["counts"] == last["counts"] and whole["period_source"] == "query"
+    assert sum(last["counts"]) == last["n_photons"] == last["n_records"] - last["n_before_sync"]
 
 
 def test_a_store_without_sync_is_refused_with_the_reason(fan, tmp_path):
