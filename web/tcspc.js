@@ -3,7 +3,7 @@
 // drawn as bars over one laser period.  Loaded after app.js (uses S, $, api, showError).
 "use strict";
 
-const TCSPC = { acqId: null, final: false, data: null, busy: false, note: "" };
+const TCSPC = { acqId: null, final: false, lastTry: false, data: null, busy: false, note: "" };
 S.tcspc = TCSPC;
 
 function tcspcQuery() {
@@ -17,7 +17,7 @@ function tcspcQuery() {
 async function pollTcspc() {
   const T = TCSPC;
   if (!S.user || !S.acqId || T.busy) return;
-  if (T.acqId !== S.acqId) Object.assign(T, { acqId: S.acqId, final: false, data: null, note: "" });
+  if (T.acqId !== S.acqId) Object.assign(T, { acqId: S.acqId, final: false, lastTry: false, data: null, note: "" });
   if (T.final) return;
   T.busy = true;
   const id = T.acqId;
@@ -31,8 +31,11 @@ async function pollTcspc() {
       // no data or no sync edge yet: keep waiting while the run lives
       T.note = e.message.replace(/^.*→ 409: /, "waiting: ");
       showError("tcspc", null);
+      // once the run has ended, ask once more: its closed store answers for good
       const run = await api("GET", `/acquisitions/${id}`).catch(() => null);
-      if (run && ["complete", "failed", "aborted", "interrupted"].includes(run.state)) T.final = true;
+      const ended = run && ["complete", "failed", "aborted", "interrupted"].includes(run.state);
+      if (ended && T.lastTry) T.final = true;
+      T.lastTry = Boolean(ended);
     } else {
       showError("tcspc", e);
       T.final = true; // a refusal (no sync, unknown period) does not change by asking again
