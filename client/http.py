@@ -202,8 +202,10 @@ class _Api:
     def scans(self):
         return self._call("GET", "/scans", list[S.ScanPublic])
 
-    def scan_status(self, scan_id: str):
-        return self._call("GET", f"/scans/{scan_id}", S.ScanPublic)
+    def scan_status(self, scan_id: str, counts: bool = False):
+        """A scan's state; ``counts=True`` adds every done pixel's photon count."""
+        params = {"counts": "true"} if counts else None
+        return self._call("GET", f"/scans/{scan_id}", S.ScanPublic, params=params)
 
     def pause_scan(self, scan_id: str):
         return self._call("POST", f"/scans/{scan_id}/pause", S.ScanPublic)

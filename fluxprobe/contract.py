@@ -203,7 +203,12 @@ class ScanPublic(_Response):
     pixels_done: int = 0
     current_pixel: int | None = None
     progress: float = 0.0
-    counts: list[int] = Field(default_factory=list, description="photons per done pixel")
+    n_records: int = Field(0, description="photons recorded in the done pixels")
+    counts: list[int] | None = Field(
+        None,
+        description="photons per done pixel, in scan order; only with "
+        "GET /scans/{id}?counts=true (one number per pixel: up to 10^6)",
+    )
     dwell_time_s: float
     pattern: str
     dataset_id: str | None = None

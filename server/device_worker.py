@@ -29,7 +29,7 @@ import traceback
 
 log = logging.getLogger("fluxprobe.server.device_worker")
 
-EVENT_INTERVAL_S = 0.1  # at most ~10 events/s of each kind
+EVENT_INTERVAL_S = 0.1  # at most ~10 events/s of each kind (progress, pixels, rate)
 
 
 def _err(exc: BaseException) -> tuple[str, str]:
@@ -44,6 +44,46 @@ class _Run:
         self.id = run_id
         self.control = RunControl()
         self.thread: threading.Thread | None = None
+        self.finished = threading.Event()  # set before the run's final event is sent
+
+
+class _PixelBatch:
+    """A scan's pixels, sent as one ``pixels`` event (and one ``rate``) at most every
+    :data:`EVENT_INTERVAL_S`, so the daemon's event loop sees ~10 events/s whatever the
+    dwell time (issue 14, finding 2: one event per pixel at 1 ms froze the API)."""
+
+    def __init__(self, run_id: str, send) -> None:
+        self.run_id, self.send = run_id, send
+        self.indices: list[int] = []
+        self.counts: list[int] = []
+        self.last = None
+        self.t_sent = time.monotonic()
+
+    def add(self, px) -> None:
+        self.indices.append(px.index)
+        self.counts.append(px.count)
+        self.last = px
+        if time.monotonic() - self.t_sent >= EVENT_INTERVAL_S:
+            self.flush()
+
+    def flush(self) -> None:
+        self.t_sent = time.monotonic()
+        px = self.last
+        if px is None or not self.indices:
+            return
+        ev = {
+            "type": "pixels",
+            "run_id": self.run_id,
+            "indices": self.indices,
+            "counts": self.counts,
+            "pixels_done": px.pixels_done,
+            "n_pixels": px.n_pixels,
+        }
+        self.indices, self.counts = [], []
+        self.send(ev)
+        self.send(
+            {"type": "rate", "run_id": self.run_id, "channels_cps": {"1": px.count / px.dwell_s}}
+        )
 
 
 class Worker:
@@ -80,8 +120,14 @@ class Worker:
         return {**self.lab.status(), "busy_run_id": self._busy()}
 
     def _busy(self) -> str | None:
+        """The run on the devices: started and its final event not yet sent.
+
+        Not the thread's liveness: the thread still runs for a moment after the final
+        event, and the daemon dispatches the next queued run as soon as that event
+        arrives (issue 14, finding 5).
+        """
         r = self.run
-        return r.id if r is not None and r.thread is not None and r.thread.is_alive() else None
+        return r.id if r is not None and not r.finished.is_set() else None
 
     def _check_idle(self) -> None:
         from fluxprobe.errors import Conflict
@@ -114,14 +160,16 @@ class Worker:
         return {"accepted": True}
 
     def _guard(self, run: _Run, target, *args) -> None:
+        """Run ``target`` (which returns its final ``run`` event) and send that event,
+        after marking the run finished: once the daemon sees it, the devices are free."""
         try:
-            target(run, *args)
+            final = target(run, *args)
         except BaseException as exc:  # report, never die silently
             log.debug("run %s failed:\n%s", run.id, traceback.format_exc())
             name, line = _err(exc)
-            self.event(
-                {"type": "run", "run_id": run.id, "state": "failed", "error": f"{name}: {line}"}
-            )
+            final = {"type": "run", "run_id": run.id, "state": "failed", "error": f"{name}: {line}"}
+        run.finished.set()
+        self.event(final)
 
     def cmd_acquire(
         self,
@@ -148,7 +196,7 @@ class Worker:
         return {"ok": True}
 
     # --- runs: fluxprobe.lab's, the ones the CLI runs ----------------------------------
-    def _acquire(self, run: _Run, path: str, exposure_s: float, channels, position) -> None:
+    def _acquire(self, run: _Run, path: str, exposure_s: float, channels, position) -> dict:
         from fluxprobe.lab import run_acquisition
 
         self.event({"type": "run", "run_id": run.id, "state": "running"})
@@ -181,64 +229,51 @@ class Worker:
         state = {"complete": "complete", "stopped": "aborted", "interrupted": "interrupted"}.get(
             res.state, "failed"
         )
-        self.event(
-            {
-                "type": "run",
-                "run_id": run.id,
-                "state": state,
-                "n_records": res.photons,
-                "error": None if state != "failed" else res.error,
-            }
-        )
+        return {
+            "type": "run",
+            "run_id": run.id,
+            "state": state,
+            "n_records": res.photons,
+            "error": None if state != "failed" else res.error,
+        }
 
-    def _scan(self, run: _Run, path: str, p: dict, resume: bool) -> None:
+    def _scan(self, run: _Run, path: str, p: dict, resume: bool) -> dict:
         from fluxprobe.lab import run_scan
 
+        batch = _PixelBatch(run.id, self.event)
+
         def on_state(state: str, done: int) -> None:
+            batch.flush()
             self.event({"type": "run", "run_id": run.id, "state": state, "pixels_done": done})
 
-        def on_pixel(px) -> None:
-            self.event(
-                {
-                    "type": "pixel",
-                    "run_id": run.id,
-                    "index": px.index,
-                    "count": px.count,
-                    "pixels_done": px.pixels_done,
-                    "n_pixels": px.n_pixels,
-                }
+        try:
+            res = run_scan(
+                self.lab,
+                path,
+                int(p["nx"]),
+                int(p["ny"]),
+                float(p["dwell_time_s"]),
+                pattern=p.get("pattern", "raster"),
+                x_range=p.get("x_range_deg"),
+                y_range=p.get("y_range_deg"),
+                settle_s=float(p.get("settle_time_s", 0.0)),
+                resume=resume,
+                flush_interval_s=float(self.config.get("flush_interval_s", 0.5)),
+                resume_lock_wait_s=10.0,
+                control=run.control,
+                on_pixel=batch.add,
+                on_state=on_state,
             )
-            self.event(
-                {"type": "rate", "run_id": run.id, "channels_cps": {"1": px.count / px.dwell_s}}
-            )
-
-        res = run_scan(
-            self.lab,
-            path,
-            int(p["nx"]),
-            int(p["ny"]),
-            float(p["dwell_time_s"]),
-            pattern=p.get("pattern", "raster"),
-            x_range=p.get("x_range_deg"),
-            y_range=p.get("y_range_deg"),
-            settle_s=float(p.get("settle_time_s", 0.0)),
-            resume=resume,
-            flush_interval_s=float(self.config.get("flush_interval_s", 0.5)),
-            resume_lock_wait_s=10.0,
-            control=run.control,
-            on_pixel=on_pixel,
-            on_state=on_state,
-        )
+        finally:
+            batch.flush()
         state = res.state if res.state in ("complete", "aborted", "interrupted") else "failed"
-        self.event(
-            {
-                "type": "run",
-                "run_id": run.id,
-                "state": state,
-                "pixels_done": res.pixels_done,
-                "error": None if state != "failed" else res.error,
-            }
-        )
+        return {
+            "type": "run",
+            "run_id": run.id,
+            "state": state,
+            "pixels_done": res.pixels_done,
+            "error": None if state != "failed" else res.error,
+        }
 
     # --- main loop ---------------------------------------------------------------------
     def serve(self) -> None:

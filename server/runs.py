@@ -20,6 +20,8 @@ import logging
 import math
 from pathlib import Path
 
+import numpy as np
+
 from fluxprobe.drivers.tdc import check_exposure
 from fluxprobe.errors import Conflict, InputError, NotFound
 
@@ -34,6 +36,34 @@ log = logging.getLogger(__name__)
 
 ACTIVE = ("running", "paused")
 PREVIEW_MAX = 64  # per-pixel counts preview on the WebSocket: at most 64 x 64
+
+
+class _Preview:
+    """A running scan's count preview: at most ``PREVIEW_MAX``² bins, O(1) per pixel.
+
+    The bin of every pixel (from :func:`fluxprobe.storage.scan_order`) is computed once,
+    when the scan is dispatched; each batch of pixels from the worker is added with one
+    ``np.add.at``, never by looping over the pixels done so far.
+    """
+
+    def __init__(self, nx: int, ny: int, pattern: str) -> None:
+        from fluxprobe.storage import scan_order
+
+        fx, fy = max(1, math.ceil(nx / PREVIEW_MAX)), max(1, math.ceil(ny / PREVIEW_MAX))
+        self.px, self.py = math.ceil(nx / fx), math.ceil(ny / fy)
+        ix, iy = scan_order(nx, ny, pattern)
+        self.bin = ((iy // fy) * self.px + ix // fx).astype(np.int32)
+        self.grid = np.zeros(self.px * self.py, dtype=np.int64)
+
+    def add(self, indices: list[int], counts: list[int]) -> None:
+        np.add.at(self.grid, self.bin[np.asarray(indices, dtype=np.int64)], counts)
+
+    def public(self) -> dict:
+        return {
+            "nx": self.px,
+            "ny": self.py,
+            "counts": self.grid.reshape(self.py, self.px).tolist(),
+        }
 
 
 class RunManager:
@@ -137,7 +167,8 @@ class RunManager:
         )
         return {r["dataset_id"] for r in rows}
 
-    def public(self, r: dict) -> dict:
+    def public(self, r: dict, *, counts: bool = False) -> dict:
+        """A run's public row; a scan's per-pixel ``counts`` only when asked (O(pixels))."""
         p = loads(r["params_json"])
         out = {
             k: r[k]
@@ -161,8 +192,9 @@ class RunManager:
             out["n_records"] = int(n or 0)
             return out
         n_pix = p["nx"] * p["ny"]
-        counts = self._store_counts(r["dataset_id"]) if r["dataset_id"] else []
-        done = len(counts)
+        done, photons, per_pixel = (
+            self._store_counts(r["dataset_id"], counts) if r["dataset_id"] else (0, 0, [])
+        )
         out.update(
             nx=p["nx"],
             ny=p["ny"],
@@ -170,7 +202,8 @@ class RunManager:
             dwell_time_s=p["dwell_time_s"],
             pattern=p.get("pattern", "raster"),
             pixels_done=done,
-            counts=counts,
+            n_records=photons,
+            counts=per_pixel if counts else None,
             progress=done / n_pix,
             current_pixel=done if r["state"] == "running" and done < n_pix else None,
         )
@@ -184,14 +217,16 @@ class RunManager:
         except Exception:
             return 0
 
-    def _store_counts(self, ds_id: str) -> list[int]:
+    def _store_counts(self, ds_id: str, per_pixel: bool) -> tuple[int, int, list[int]]:
+        """(pixels done, photons in them, their counts if ``per_pixel``) of a scan store."""
         try:
             from fluxprobe.storage import open_scan
 
             s = open_scan(self.datasets.row(ds_id)["path"])
-            return [int(c) for c in s.counts[: s.pixels_done]]
+            c = np.asarray(s.counts[: s.pixels_done], dtype=np.int64)
+            return int(c.size), int(c.sum()), c.tolist() if per_pixel else []
         except Exception:
-            return []
+            return 0, 0, []
 
     async def control(self, run_id: str, kind: str, action: str, user: User) -> dict:
         """stop (acquisitions), pause / resume / abort (scans)."""
@@ -291,7 +326,11 @@ class RunManager:
         done = asyncio.Event()
         self._done[run_id] = done
         self.current = run_id
-        self.live[run_id] = {"preview": {}}
+        self.live[run_id] = (
+            {"preview": _Preview(p["nx"], p["ny"], p.get("pattern", "raster"))}
+            if kind == "scan"
+            else {}
+        )
         self._set(run_id, "running", started=True)
         try:
             if kind == "acquisition":
@@ -334,8 +373,8 @@ class RunManager:
             self.hub.publish(
                 "acquisition", {"type": "acquisition_progress", **ev}, key=f"acq:{run_id}"
             )
-        elif t == "pixel" and live is not None:
-            live["preview"][ev["index"]] = ev["count"]
+        elif t == "pixels" and live is not None:
+            live["preview"].add(ev["indices"], ev["counts"])
             self.hub.publish("scan", self._scan_message(run_id, ev), key=f"scan:{run_id}")
         elif t == "run":
             state = ev["state"]
@@ -350,24 +389,13 @@ class RunManager:
 
     def _scan_message(self, run_id: str, ev: dict) -> dict:
         """Scan progress with a small per-pixel count preview (at most 64 x 64 bins)."""
-        r = self.row(run_id)
-        p = loads(r["params_json"])
-        nx, ny = p["nx"], p["ny"]
-        fx, fy = max(1, math.ceil(nx / PREVIEW_MAX)), max(1, math.ceil(ny / PREVIEW_MAX))
-        px, py = math.ceil(nx / fx), math.ceil(ny / fy)
-        grid = [[0] * px for _ in range(py)]
-        from fluxprobe.storage import scan_order
-
-        ix, iy = scan_order(nx, ny, p.get("pattern", "raster"))
-        for i, c in self.live[run_id]["preview"].items():
-            grid[int(iy[i]) // fy][int(ix[i]) // fx] += c
         return {
             "type": "scan_progress",
             "id": run_id,
             "pixels_done": ev["pixels_done"],
             "n_pixels": ev["n_pixels"],
-            "current_pixel": ev["index"] + 1,
-            "preview": {"nx": px, "ny": py, "counts": grid},
+            "current_pixel": ev["indices"][-1] + 1,
+            "preview": self.live[run_id]["preview"].public(),
         }
 
     def _worker_crashed(self, ev: dict) -> None:

@@ -269,10 +269,16 @@ async function scanControl(what) {
 }
 async function refreshScan() {
   if (!S.scanId) return;
-  const s = await guard("scan-preview", () => api("GET", `/scans/${S.scanId}`));
+  let s = await guard("scan-preview", () => api("GET", `/scans/${S.scanId}`));
   if (!s) return;
+  // per-pixel counts (?counts=true) for small scans and finished ones; a large running
+  // scan draws from the WebSocket's preview grid (at most 64 x 64) instead
+  if (s.n_pixels <= 4096 || !["queued", "running"].includes(s.state)) {
+    const full = await guard("scan-preview", () => api("GET", `/scans/${S.scanId}?counts=true`));
+    if (full) s = full;
+  }
   S.scanRow = s;
-  S.scanCounts = s.counts;
+  S.scanCounts = s.counts || null;
   $("scan-progress").textContent = `${s.id}: ${s.pixels_done}/${s.n_pixels} pixels, ${s.state}`;
   drawScan();
   if (["queued", "running"].includes(s.state)) setTimeout(refreshScan, 500);

@@ -219,7 +219,7 @@ def run_scan(args) -> int:
         sc = c.wait_scan(sc.id, progress=lambda s: bar(s.pixels_done, s.n_pixels))
         bar.close()
     print(
-        f"{sc.id} {sc.state}: {sc.pixels_done}/{sc.n_pixels} pixels, {sum(sc.counts)} "
+        f"{sc.id} {sc.state}: {sc.pixels_done}/{sc.n_pixels} pixels, {sc.n_records} "
         f"photons -> dataset {sc.dataset_id}" + (f" ({sc.error})" if sc.error else "")
     )
     return 0 if sc.state == "complete" else 1

@@ -1,6 +1,8 @@
 from __future__ import annotations
 
-from fastapi import APIRouter
+from typing import Annotated
+
+from fastapi import APIRouter, Query
 
 from fluxprobe.contract import ScanCreate, ScanPublic
 
@@ -21,8 +23,16 @@ def list_scans(user: Analyst, fp: AppStateDep) -> list[dict]:
 
 
 @router.get("/scans/{scan_id}", response_model=ScanPublic, operation_id="get_scan")
-def get_scan(scan_id: str, user: Analyst, fp: AppStateDep) -> dict:
-    return fp.runs.public(fp.runs.row(scan_id, "scan"))
+def get_scan(
+    scan_id: str,
+    user: Analyst,
+    fp: AppStateDep,
+    counts: Annotated[
+        bool, Query(description="include every done pixel's photon count (O(pixels))")
+    ] = False,
+) -> dict:
+    """A scan's state and progress; its per-pixel counts with ``?counts=true``."""
+    return fp.runs.public(fp.runs.row(scan_id, "scan"), counts=counts)
 
 
 @router.post("/scans/{scan_id}/pause", response_model=ScanPublic, operation_id="pause_scan")

@@ -178,8 +178,10 @@ def test_scan_8x8_with_live_feed_then_per_pixel_job(clients, lab):
                     t_end = min(t_end, time.monotonic() + 1.0)  # the last flush's states
 
         pump()
-    sc = op.scan_status(sc.id)
+    assert op.scan_status(sc.id).counts is None  # per-pixel counts only when asked
+    sc = op.scan_status(sc.id, counts=True)
     assert sc.state == "complete" and sc.pixels_done == 64 and len(sc.counts) == 64
+    assert sc.n_records == sum(sc.counts)
     assert all(15000 < n < 25000 for n in sc.counts)  # ~400 kcps x 50 ms = 20000
     prog = [m for m in msgs if m["type"] == "scan_progress"]
     assert prog and prog[-1]["pixels_done"] == 64

@@ -21,7 +21,7 @@ def test_device_worker_killed_mid_scan_is_reported_and_the_scan_resumes(clients,
         lambda: (s := op.scan_status(sc.id)).state == "failed" and s, 30, "the scan to be failed"
     )
     assert "crashed" in st.error and "resume" in st.error
-    kept = st.counts
+    kept = op.scan_status(sc.id, counts=True).counts
     assert 10 <= len(kept) < 64
     h = httpx.get(lab.url + "/api/v1/health").json()  # the API is alive and says so
     assert h["status"] == "ok" and h["devices"]["crashes"] == 1
@@ -35,6 +35,7 @@ def test_device_worker_killed_mid_scan_is_reported_and_the_scan_resumes(clients,
     op.resume_scan(sc.id)
     done = op.wait_scan(sc.id, timeout_s=120)
     assert done.state == "complete" and done.pixels_done == 64
+    done = op.scan_status(sc.id, counts=True)
     assert done.counts[: len(kept)] == kept
     ds = an.dataset(done.dataset_id)
     assert ds.complete and ds.pixels_done == 64

@@ -80,7 +80,7 @@ def test_restart_keeps_queued_jobs_and_resumes_half_done_scans(tmp_path):
         assert s.state == "complete" and s.pixels_done == 64
         ds = an.dataset(s.dataset_id)
         assert ds.complete and ds.pixels_done == 64
-        assert len(an.scan_status(sc.id).counts) == 64
+        assert len(an.scan_status(sc.id, counts=True).counts) == 64
 
         # 2. SIGTERM: a graceful stop interrupts the scan and leaves it resumable
         sc2 = op.scan(8, 8, 0.02, settle_time_s=0.03)
