@@ -13,7 +13,7 @@ are responses.  Units are in the field names (``exposure_s``, ``position_deg``,
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import AliasChoices, BaseModel, ConfigDict, Field
 
@@ -48,6 +48,13 @@ __all__ = [
 
 #: every REST path and the WebSocket live under this prefix
 API_PREFIX = "/api/v1"
+
+#: list bounds of the request bodies (each far below what a 1 MiB body, the daemon's
+#: default ``max_request_bytes``, could carry otherwise)
+MAX_CHANNELS = 64
+MAX_BANDS = 1000
+MAX_FREQUENCY_LIST = 10_000
+MAX_PIXEL_LIST = 100_000
 
 Role = Literal["admin", "operator", "analyst"]
 RunState = Literal["queued", "running", "paused", "complete", "failed", "aborted", "interrupted"]
@@ -156,7 +163,9 @@ class GalvoPosition(_Request):
 
 class AcquisitionCreate(_Request):
     exposure_s: float = Field(gt=0, description="whole milliseconds, >= 1 ms")
-    channels: list[int] | None = Field(None, description="keep only these TDC inputs")
+    channels: list[int] | None = Field(
+        None, max_length=MAX_CHANNELS, description="keep only these TDC inputs (at most 64)"
+    )
     position_deg: tuple[float, float] | None = Field(
         None,
         validation_alias=AliasChoices("position_deg", "position"),
@@ -265,13 +274,16 @@ class DatasetUpload(_Request):
 class JobCreate(_Request):
     kind: Literal["probe"] = "probe"
     dataset_id: str
-    bands: list[str] | None = Field(
-        None, description="FMIN:FMAX[:STEP][@WINDOW], e.g. '3e6:10e9@0.1'"
+    bands: list[Annotated[str, Field(max_length=200)]] | None = Field(
+        None,
+        max_length=MAX_BANDS,
+        description="FMIN:FMAX[:STEP][@WINDOW], e.g. '3e6:10e9@0.1' (at most 1000 bands)",
     )
     frequencies_hz: list[float] | None = Field(
         None,
+        max_length=MAX_FREQUENCY_LIST,
         validation_alias=AliasChoices("frequencies_hz", "frequencies"),
-        description="known frequencies (oracle probing) instead of bands",
+        description="known frequencies (oracle probing) instead of bands (at most 10^4)",
     )
     fmax_hz: float | None = Field(
         None,
@@ -296,8 +308,9 @@ class JobCreate(_Request):
     allow_aliasing: bool = Field(False, description="permit frequencies above 1/(2Q)")
     pixels: list[int] | None = Field(
         None,
-        description="scan pixels (default: all done); each pixel gets its own plan "
-        "(with fmax_hz: its own adaptive plan)",
+        max_length=MAX_PIXEL_LIST,
+        description="scan pixels (default: all done; a list holds at most 10^5); each pixel "
+        "gets its own plan (with fmax_hz: its own adaptive plan)",
     )
     channel: int | None = Field(None, ge=0, le=254)
     priority: int = Field(0, ge=-10, le=10, description="higher runs first within a user")

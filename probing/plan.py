@@ -36,11 +36,23 @@ from .cfar import power_threshold
 from .phase import cycles_word
 from .stream import Stream
 
-__all__ = ["BandSpec", "Band", "parse_band", "resolve_bands", "DEFAULT_STEP_FACTOR"]
+__all__ = [
+    "BandSpec",
+    "Band",
+    "parse_band",
+    "resolve_bands",
+    "DEFAULT_STEP_FACTOR",
+    "MAX_BAND_FREQUENCIES",
+]
 
 DEFAULT_STEP_FACTOR = Fraction(3, 5)
 DC_GUARD_BINS = 100
+#: no band has more frequencies than this, whatever the caller's limit: beyond 2^53 a
+#: float64 frequency index is no longer exact (and a step like 5e-324 Hz would ask for
+#: ~10^333 of them)
+MAX_BAND_FREQUENCIES = 2**53
 
+_TINY = 2.2250738585072014e-308  # the smallest normal float64: smaller steps are subnormal
 _NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 _BAND_RE = re.compile(rf"^\s*({_NUM})\s*:\s*({_NUM})\s*(?::\s*({_NUM}))?\s*(?:@\s*({_NUM}))?\s*$")
 
@@ -85,10 +97,17 @@ def parse_band(text: str) -> BandSpec:
         raise PlanError(f"bad band {text!r}: FMIN must be ≥ 0 Hz")
     if fmax <= fmin:
         raise PlanError(f"bad band {text!r}: FMAX must exceed FMIN")
+    if not math.isfinite(fmax):
+        raise PlanError(f"bad band {text!r}: FMAX must be a finite number of Hz")
     if step is not None and step <= 0:
         raise PlanError(f"bad band {text!r}: STEP must be positive")
-    if window is not None and window <= 0:
-        raise PlanError(f"bad band {text!r}: WINDOW must be positive")
+    if step is not None and (step < _TINY or (fmax - fmin) / step > MAX_BAND_FREQUENCIES):
+        raise PlanError(
+            f"bad band {text!r}: STEP {step:.3g} Hz is too small: the band would have more "
+            f"than 2^53 frequencies"
+        )
+    if window is not None and not (_TINY <= window < math.inf):
+        raise PlanError(f"bad band {text!r}: WINDOW must be a positive, finite number of seconds")
     return BandSpec(fmin, fmax, step, window)
 
 
@@ -254,6 +273,11 @@ def resolve_bands(
         for (start, step, _stop, dc_aligned, own_lo, own_hi), count in zip(parts, counts):
             if count == 0:
                 continue
+            if count > MAX_BAND_FREQUENCIES:
+                raise PlanError(
+                    f"band {spec} would have {float(count):.3g} frequencies at a "
+                    f"{float(step):.3g} Hz step (at most 2^53 per band)"
+                )
             total += count
             if max_frequencies is not None and total > max_frequencies:
                 raise PlanError(

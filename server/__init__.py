@@ -15,7 +15,12 @@ __all__ = ["build_app", "load_settings", "Settings", "API_PREFIX", "serve"]
 
 
 def serve(settings: Settings) -> None:
-    """Run the daemon in the foreground (uvicorn; SIGTERM/Ctrl-C stop it cleanly)."""
+    """Run the daemon in the foreground (uvicorn; SIGTERM/Ctrl-C stop it cleanly).
+
+    Uvicorn runs with the limits of :func:`server.limits.uvicorn_config`: request headers
+    within ``header_timeout_s``, idle keep-alive connections closed after
+    ``keep_alive_timeout_s``, requests cut ``shutdown_timeout_s`` after SIGTERM.
+    """
     import logging
 
     import distributed  # noqa: F401  (its import configures its loggers; ours wins below)
@@ -27,11 +32,6 @@ def serve(settings: Settings) -> None:
         force=True,
     )
     logging.getLogger("distributed").setLevel(logging.WARNING)
-    uvicorn.run(
-        build_app(settings),
-        host=settings.host,
-        port=settings.port,
-        log_level=settings.log_level.lower(),
-        access_log=False,
-        log_config=None,
-    )
+    from .limits import uvicorn_config
+
+    uvicorn.Server(uvicorn_config(build_app(settings), settings)).run()

@@ -31,6 +31,7 @@ from .db import Database
 from .devices import DeviceManager
 from .errors import install_handlers
 from .jobs import JobQueue, JobRunner
+from .limits import BodyLimit
 from .runs import RunManager
 from .settings import Settings
 from .ws import Hub
@@ -172,6 +173,11 @@ def build_app(settings: Settings) -> FastAPI:
         redoc_url=None,
     )
     install_handlers(app)
+    app.add_middleware(
+        BodyLimit,
+        max_bytes=settings.max_request_bytes,
+        own_limit=[("POST", f"{API_PREFIX}/datasets")],  # max_upload_bytes (server.uploads)
+    )
     for r in ROUTERS:
         app.include_router(r, prefix=API_PREFIX)
     _mount_ui(app)

@@ -4,8 +4,10 @@ Tokens are random (``fp_`` + 32 bytes, URL-safe) and stored as their SHA-256 (a 
 256 bits of entropy, so a fast hash is enough).  Roles are ordered
 ``analyst < operator < admin``: analysts use datasets and jobs, operators also control the
 hardware, admins everything including tokens.  One operator at a time holds the hardware
-*lease*; a hardware request takes a free lease implicitly and renews it, someone else's
-lease gives 409 until it expires (``lease_ttl_s``) or is released.  Admins may break it.
+*lease*; a hardware request takes a free lease implicitly and renews it (only if the
+request succeeds: one refused for its body or state leaves the lease as it was), someone
+else's lease gives 409 until it expires (``lease_ttl_s``) or is released.  Admins may
+break it.
 
 Browsers cannot set headers on a WebSocket, so ``POST /ws-ticket`` trades the bearer token
 for a short-lived, single-use ticket passed as ``?ticket=`` (kept in memory only).
@@ -17,6 +19,8 @@ import hashlib
 import secrets
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 from fluxprobe.errors import AuthenticationError, Conflict, PermissionDenied
@@ -108,21 +112,49 @@ class Lease:
         Conflict
             Another user holds it (admins may ``force``).
         """
+        with self._lock:
+            self._take_locked(user, force)
+
+    def _take_locked(self, user: User, force: bool) -> None:
         if not role_at_least(user.role, "operator"):
             raise PermissionDenied(f"role {user.role!r} may not control the hardware")
+        if self._expired():
+            self._holder = None
+        if self._holder is not None and self._holder.id != user.id:
+            if not (force and user.role == "admin"):
+                left = self._expires - time.monotonic()
+                raise Conflict(
+                    f"the hardware lease is held by {self._holder.name!r} for {left:.0f} s more"
+                )
+        if self._holder is None or self._holder.id != user.id:
+            self._since = utc_now()
+        self._holder = user
+        self._expires = time.monotonic() + self.ttl_s
+
+    @contextmanager
+    def hold(self, user: User) -> Iterator[None]:
+        """Take or renew the lease for one hardware request, only if the request succeeds.
+
+        The lease is checked and taken on entry (so two operators cannot both act), and
+        put back as it was if the block raises: a request refused for its body or its
+        state (422, 409, ...) leaves the lease to whoever had it, or to nobody.
+
+        Raises
+        ------
+        PermissionDenied, Conflict
+            As :meth:`take`.
+        """
         with self._lock:
-            if self._expired():
-                self._holder = None
-            if self._holder is not None and self._holder.id != user.id:
-                if not (force and user.role == "admin"):
-                    left = self._expires - time.monotonic()
-                    raise Conflict(
-                        f"the hardware lease is held by {self._holder.name!r} for {left:.0f} s more"
-                    )
-            if self._holder is None or self._holder.id != user.id:
-                self._since = utc_now()
-            self._holder = user
-            self._expires = time.monotonic() + self.ttl_s
+            before = (self._holder, self._since, self._expires)
+            self._take_locked(user, False)
+            ours = self._expires
+        try:
+            yield
+        except BaseException:
+            with self._lock:
+                if self._holder is user and self._expires == ours:  # nobody changed it since
+                    self._holder, self._since, self._expires = before
+            raise
 
     def release(self, user: User) -> bool:
         with self._lock:

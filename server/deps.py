@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from typing import Annotated
 
 from fastapi import Depends, Request
@@ -42,10 +43,17 @@ def require(role: str):
     return dep
 
 
-def hardware_user(request: Request, user: Annotated[User, Depends(require("operator"))]) -> User:
-    """An operator who holds (or just took) the hardware lease."""
-    request.app.state.fp.lease.take(user)
-    return user
+def hardware_user(
+    request: Request, user: Annotated[User, Depends(require("operator"))]
+) -> Iterator[User]:
+    """An operator who holds (or just took) the hardware lease.
+
+    The lease is taken for the request and given back if the request fails — its body
+    invalid (422, raised after this dependency ran), the run refused (422, 409) — so a
+    bad request never holds the hardware for ``lease_ttl_s``.
+    """
+    with request.app.state.fp.lease.hold(user):
+        yield user
 
 
 AnyUser = Annotated[User, Depends(current_user)]

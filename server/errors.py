@@ -90,6 +90,7 @@ def install_handlers(app: FastAPI) -> None:
             404: "NotFound",
             405: "ApiError",
             409: "Conflict",
+            413: "PayloadTooLarge",
         }.get(exc.status_code, "ApiError")
         return JSONResponse(
             {"detail": str(exc.detail), "error": name},

@@ -56,6 +56,17 @@ class Settings(BaseSettings):
     max_upload_bytes: int = Field(
         2 * 1024**3, ge=1, description="largest upload request body, bytes (413 beyond)"
     )
+    # every other request (413 beyond, before the body is read) and the HTTP server
+    max_request_bytes: int = Field(
+        1024**2, ge=1024, description="largest request body but uploads, bytes (413 beyond)"
+    )
+    header_timeout_s: float = Field(
+        10.0, gt=0, description="a connection's next request headers must arrive within this"
+    )
+    keep_alive_timeout_s: float = Field(5.0, ge=1, description="idle keep-alive connections")
+    shutdown_timeout_s: float = Field(
+        3.0, ge=1, description="on SIGTERM, requests still running after this are cut"
+    )
     # websocket
     ws_ticket_ttl_s: float = Field(30.0, gt=0)
     ws_max_rate_hz: float = Field(10.0, gt=0, le=100)

@@ -33,6 +33,13 @@ def register(sub) -> None:
     c = tsub.add_parser("create", help="create a token and print it (stored hashed)")
     c.add_argument("--role", required=True, choices=("admin", "operator", "analyst"))
     c.add_argument("--name", required=True, help="who the token is for")
+    c.add_argument(
+        "--output",
+        default=None,
+        metavar="FILE",
+        help="write the secret to this new file, mode 0600 (whatever the umask), "
+        "instead of printing it; an existing file is refused",
+    )
     c.add_argument("--data-dir", default=None, metavar="DIR")
     c.add_argument("--config", default=None, metavar="FILE")
     c.set_defaults(func=run_token)
@@ -73,8 +80,10 @@ def run_token(args) -> int:
     try:
         store = TokenStore(db)
         if args.token_command == "create":
-            row, secret = store.create(args.name, args.role)
-            print(secret)
+            if args.output is None:
+                print(store.create(args.name, args.role)[1])
+            else:
+                _write_secret(args.output, lambda: store.create(args.name, args.role))
         elif args.token_command == "list":
             for r in store.list():
                 state = " (revoked)" if r["revoked"] else ""
@@ -86,3 +95,31 @@ def run_token(args) -> int:
     finally:
         db.close()
     return 0
+
+
+def _write_secret(path: str, make) -> None:
+    """Create ``path`` with mode 0600, then the token (``make()``), and write its secret.
+
+    The file is created first, exclusively, so an unwritable or existing path creates no
+    token, and the secret is never readable by others, whatever the shell's umask.
+    """
+    import os
+
+    from fluxprobe.errors import InputError
+
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    except FileExistsError:
+        raise InputError(f"{path} exists; the token file must be new") from None
+    except OSError as exc:
+        raise InputError(f"cannot create {path}: {exc.strerror}") from None
+    try:
+        os.fchmod(fd, 0o600)  # the umask may have removed bits from the mode asked for
+        row, secret = make()
+        os.write(fd, (secret + "\n").encode())
+    except BaseException:
+        os.close(fd)
+        os.unlink(path)
+        raise
+    os.close(fd)
+    print(f"token {row['id']} ({row['role']} {row['name']!r}) written to {path} (mode 0600)")

@@ -1,6 +1,8 @@
 from __future__ import annotations
 
-from fastapi import APIRouter
+from typing import Annotated
+
+from fastapi import APIRouter, Query
 
 from fluxprobe.contract import JobCreate, JobPublic, QueuePublic, QueueUpdate
 
@@ -48,6 +50,10 @@ def update_queue(body: QueueUpdate, user: Admin, fp: AppStateDep) -> dict:
 
 
 @router.get("/history", response_model=list[JobPublic], operation_id="get_history")
-def get_history(user: Analyst, fp: AppStateDep, limit: int = 100) -> list[dict]:
+def get_history(
+    user: Analyst,
+    fp: AppStateDep,
+    limit: Annotated[int, Query(ge=1, le=10_000, description="newest first, at most")] = 100,
+) -> list[dict]:
     """Finished jobs (done, failed, cancelled), newest first."""
     return fp.queue.history(limit)

@@ -56,7 +56,7 @@ def wait_until(pred, timeout_s: float, what: str, poll_s: float = 0.05):
 class ThreadServer:
     """``build_app(settings)`` served by a real uvicorn in a thread on a free port."""
 
-    def __init__(self, data_dir: Path, **overrides) -> None:
+    def __init__(self, data_dir: Path, serve_config: bool = False, **overrides) -> None:
         import uvicorn
 
         from fluxprobe.server import build_app, load_settings
@@ -65,11 +65,15 @@ class ThreadServer:
         kw = {"lab_scene": "tones", "sim_paced": False, "cancel_grace_s": 3.0, **overrides}
         self.settings = load_settings(data_dir=str(data_dir), port=self.port, **kw)
         self.app = build_app(self.settings)
-        self.server = uvicorn.Server(
-            uvicorn.Config(
+        if serve_config:  # the uvicorn configuration of ``fluxprobe serve`` (its limits)
+            from fluxprobe.server.limits import uvicorn_config
+
+            config = uvicorn_config(self.app, self.settings)
+        else:
+            config = uvicorn.Config(
                 self.app, host="127.0.0.1", port=self.port, log_level="warning", lifespan="on"
             )
-        )
+        self.server = uvicorn.Server(config)
         self.thread = threading.Thread(target=self.server.run, daemon=True)
         self.url = f"http://127.0.0.1:{self.port}"
 

@@ -1,0 +1,179 @@
+"""Limits on what a client may make the daemon read and hold (issue 14, finding 4).
+
+* :class:`BodyLimit` — an ASGI middleware: a request whose ``Content-Length`` exceeds the
+  limit gets 413 before a byte of its body is read (and before authentication: the
+  body would be read first); a body without a length (chunked) is counted as it streams
+  and refused the moment it passes the limit.  One limit (``max_request_bytes``, 1 MiB by
+  default) for every route; routes that stream their own body under their own limit
+  (``POST /datasets``: ``max_upload_bytes``, :mod:`server.uploads`) are named in
+  ``own_limit``.
+* :class:`HeaderTimeoutH11` — uvicorn's h11 protocol with a deadline for a request's
+  headers (``header_timeout_s``): a connection that opens, or finishes a response, and
+  does not complete the next request's headers in time is closed.  Uvicorn itself times
+  out only idle keep-alive connections, so slow-header clients could hold sockets forever.
+* :func:`uvicorn_config` — the uvicorn configuration ``fluxprobe serve`` runs with.
+"""
+
+from __future__ import annotations
+
+import json
+
+from starlette.exceptions import HTTPException
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+__all__ = ["BodyLimit", "HeaderTimeoutH11", "uvicorn_config"]
+
+
+class _TooLarge(HTTPException):
+    """Raised from ``receive`` when a streamed body passes the limit (an HTTPException, so
+    FastAPI's body parsing re-raises it and the handlers answer 413)."""
+
+    def __init__(self, limit: int) -> None:
+        super().__init__(413, _too_large_text(limit))
+
+
+def _too_large_text(limit: int) -> str:
+    return f"request body larger than the limit of {limit} bytes (max_request_bytes)"
+
+
+async def _answer(send: Send, status: int, detail: str, error: str) -> None:
+    body = json.dumps({"detail": detail, "error": error}).encode()
+    await send(
+        {
+            "type": "http.response.start",
+            "status": status,
+            "headers": [
+                (b"content-type", b"application/json"),
+                (b"content-length", str(len(body)).encode()),
+                (b"connection", b"close"),
+            ],
+        }
+    )
+    await send({"type": "http.response.body", "body": body})
+
+
+class BodyLimit:
+    """Refuse request bodies over ``max_bytes`` with 413, before reading them.
+
+    Parameters
+    ----------
+    app : ASGI app
+    max_bytes : int
+        Largest request body, bytes, of every route but those in ``own_limit``.
+    own_limit : iterable of (method, path)
+        Routes that enforce their own (larger) limit while streaming their body.
+    """
+
+    def __init__(self, app: ASGIApp, max_bytes: int, own_limit=()) -> None:
+        self.app = app
+        self.max_bytes = int(max_bytes)
+        self.own_limit = {(m.upper(), p) for m, p in own_limit}
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http" or (scope["method"], scope["path"]) in self.own_limit:
+            await self.app(scope, receive, send)
+            return
+        limit = self.max_bytes
+        declared = None
+        for k, v in scope.get("headers", ()):
+            if k == b"content-length":
+                declared = v
+        if declared is not None:
+            if not declared.strip().isdigit():
+                await _answer(send, 400, "invalid Content-Length header", "InputError")
+                return
+            if int(declared) > limit:
+                await _answer(send, 413, _too_large_text(limit), "PayloadTooLarge")
+                return
+        seen = 0
+        started = over = False
+
+        async def limited_receive() -> Message:
+            nonlocal seen, over
+            msg = await receive()
+            if msg["type"] == "http.request":
+                seen += len(msg.get("body", b""))
+                if seen > limit:
+                    over = True
+                    raise _TooLarge(limit)
+            return msg
+
+        async def tracked_send(msg: Message) -> None:
+            nonlocal started
+            if msg["type"] == "http.response.start":
+                started = True
+                if over:  # close the connection after the answer: read no more of the body
+                    msg = {**msg, "headers": [*msg.get("headers", ()), (b"connection", b"close")]}
+            await send(msg)
+
+        try:
+            await self.app(scope, limited_receive, tracked_send)
+        except _TooLarge:
+            if started:
+                raise
+            await _answer(send, 413, _too_large_text(limit), "PayloadTooLarge")
+
+
+def _h11_base():
+    from uvicorn.protocols.http.h11_impl import H11Protocol
+
+    return H11Protocol
+
+
+class HeaderTimeoutH11(_h11_base()):
+    """h11 protocol that closes a connection whose request headers take too long."""
+
+    header_timeout_s = 10.0  # set per server by uvicorn_config (a subclass)
+
+    def connection_made(self, transport) -> None:  # type: ignore[override]
+        super().connection_made(transport)
+        self._arm_header_timer()
+
+    def on_response_complete(self) -> None:
+        super().on_response_complete()
+        if not self.transport.is_closing():
+            self._arm_header_timer()
+
+    def connection_lost(self, exc) -> None:
+        timer = getattr(self, "_header_timer", None)
+        if timer is not None:
+            timer.cancel()
+        super().connection_lost(exc)
+
+    def _arm_header_timer(self) -> None:
+        old = getattr(self, "_header_timer", None)
+        if old is not None:
+            old.cancel()
+        cycle = self.cycle
+        self._header_timer = self.loop.call_later(
+            self.header_timeout_s, self._header_deadline, cycle
+        )
+
+    def handle_websocket_upgrade(self, event) -> None:
+        self._header_timer.cancel()  # the connection is a WebSocket's now
+        super().handle_websocket_upgrade(event)
+
+    def _header_deadline(self, cycle) -> None:
+        if self.cycle is cycle and not self.transport.is_closing():
+            self.transport.close()  # no complete request headers within the deadline
+
+
+def uvicorn_config(app, settings):
+    """The :class:`uvicorn.Config` of ``fluxprobe serve`` for ``settings``."""
+    import uvicorn
+
+    protocol = type(
+        "HeaderTimeoutH11", (HeaderTimeoutH11,), {"header_timeout_s": settings.header_timeout_s}
+    )
+    return uvicorn.Config(
+        app,
+        host=settings.host,
+        port=settings.port,
+        http=protocol,
+        timeout_keep_alive=max(1, round(settings.keep_alive_timeout_s)),
+        timeout_graceful_shutdown=max(1, round(settings.shutdown_timeout_s)),
+        h11_max_incomplete_event_size=64 * 1024,
+        log_level=settings.log_level.lower(),
+        access_log=False,
+        log_config=None,
+    )
