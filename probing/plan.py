@@ -275,7 +275,7 @@ def resolve_bands(
                 continue
             if count > MAX_BAND_FREQUENCIES:
                 raise PlanError(
-                    f"band {spec} would have {float(count):.3g} frequencies at a "
+                    f"band {spec} would have ~10^{len(str(count)) - 1} frequencies at a "
                     f"{float(step):.3g} Hz step (at most 2^53 per band)"
                 )
             total += count
