@@ -8,7 +8,10 @@ router = APIRouter(tags=["health"])
 
 
 @router.get("/health", response_model=Health, operation_id="health")
-def health(request: Request) -> dict:
-    """Liveness and device state; the one endpoint without a token."""
+async def health(request: Request) -> dict:
+    """Liveness and device state; the one endpoint without a token.
+
+    Async (on the event loop, no thread hop): cheap, and its latency is the loop's.
+    """
     fp = request.app.state.fp
     return {"status": "ok", "version": fp.version, "devices": fp.devices_summary()}

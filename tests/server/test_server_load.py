@@ -56,7 +56,8 @@ def test_a_fast_scan_leaves_the_api_responsive_and_sigterm_honoured(tmp_path):
     from server_helpers import Daemon, free_port
 
     tokens = make_tokens(tmp_path)
-    galvo = {"kind": "simulated", "settle_base_s": 0.0, "settle_per_deg_s": 0.0}
+    # no settling time; a serial timeout a loaded 2-core machine cannot miss by accident
+    galvo = {"kind": "simulated", "settle_base_s": 0.0, "settle_per_deg_s": 0.0, "timeout_s": 5.0}
     d = Daemon(tmp_path, free_port(), env={"FLUXPROBE_GALVO": json.dumps(galvo)}).start()
     try:
         h = {"Authorization": f"Bearer {tokens['operator']}"}
@@ -67,7 +68,7 @@ def test_a_fast_scan_leaves_the_api_responsive_and_sigterm_honoured(tmp_path):
             wait_until(lambda: c.get(f"/scans/{sid}").json()["state"] == "running", 30, "start")
             lat, t_end, done = [], time.monotonic() + 40, 0
             while time.monotonic() < t_end and done < 6000:
-                for _ in range(20):
+                for _ in range(40):
                     t0 = time.perf_counter()
                     assert c.get("/health").status_code == 200
                     lat.append(time.perf_counter() - t0)
