@@ -438,8 +438,15 @@ async function upload() {
   if (!f) return showError("upload", new Error("choose a .ptu or .npy file first"));
   const fd = new FormData();
   fd.append("file", f, f.name);
+  for (const [id, field] of [["upload-resolution", "resolution_s"], ["upload-exposure", "exposure_s"]]) {
+    const v = $(id).value.trim();
+    if (v) fd.append(field, v);
+  }
   const d = await guard("upload", () => api("POST", "/datasets", fd));
-  if (d) refreshDatasets();
+  if (d) {
+    $("upload").dataset.uploaded = d.id;
+    refreshDatasets();
+  }
 }
 
 // --- wiring ----------------------------------------------------------------------------------------

@@ -260,6 +260,11 @@ def test_analyst_job_spectrum_and_flux_zoom(lab, browser, shots):
     res = _get(lab, f"/jobs/{job}")["result"]
     rows = q(drv, "spectrum", "#comp-body").find_elements("css selector", "tr")
     assert len(rows) == len(res["components"])
+    # the measured |2p_f| envelope of every band is drawn with the components
+    envelope = [p for p in res["spectrum"] if p["frequency"] > 0 and p["amplitude"] > 0]
+    assert envelope
+    drawn = q(drv, "spectrum", "canvas").get_attribute("data-spectrum-points")
+    assert int(drawn) == len(envelope)
     freqs = sorted(c["frequency"] for c in res["components"])
     for line in (1234.5, 1251.0, 50003.3):  # the scene's lines are found and tabled
         assert min(abs(f - line) for f in freqs) < 0.5
@@ -349,6 +354,31 @@ def test_failed_requests_show_their_reason(lab, browser):
             lab.url + f"/api/v1/results/{job}/flux", params=params, headers=_h(lab, "analyst")
         )
         assert r.status_code == code and words in r.json()["detail"], r.text
+
+
+def test_upload_from_the_console(lab, browser, tmp_path):
+    """The analyst uploads a .npy of ticks with its tick length; it becomes their dataset.
+    Without the tick length the daemon's one-line 422 shows in the upload region."""
+    import numpy as np
+
+    drv = browser  # still the analyst
+    ticks = np.sort(np.random.default_rng(7).integers(0, 25_000_000_000, 2000))
+    path = tmp_path / "mine.npy"
+    np.save(path, ticks.astype(np.int64))
+    drv.find_element("id", "upload-resolution").clear()
+    drv.find_element("id", "upload-file").send_keys(str(path))
+    drv.find_element("id", "upload-submit").click()
+    wait_until(lambda: region_error(drv, "upload"), 15, "the upload error")
+    assert "422" in region_error(drv, "upload") and "resolution" in region_error(drv, "upload")
+    drv.find_element("id", "upload-resolution").send_keys("4e-12")
+    drv.find_element("id", "upload-file").send_keys(str(path))
+    drv.find_element("id", "upload-submit").click()
+    wait_until(lambda: q(drv, "upload").get_attribute("data-uploaded"), 30, "the upload")
+    ds_id = q(drv, "upload").get_attribute("data-uploaded")
+    ds = _get(lab, f"/datasets/{ds_id}")
+    assert ds["owner"] == "analyst" and ds["n_records"] == 2000, ds
+    wait_until(lambda: ds_id in q(drv, "datasets").text, 15, "the upload in the dataset list")
+    assert region_error(drv, "upload") == ""
 
 
 def test_render_job_video_plays_in_the_video_region(lab, browser, shots):
