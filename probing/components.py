@@ -92,11 +92,13 @@ from .direct import probe_words
 from .kernel import window_kernel, window_kernel_d1
 from .nufft import BandScan
 from .phase import cycles_words
+from .plan import DC_GUARD_BINS
 
 __all__ = [
     "Component",
     "BandComponents",
     "extract_components",
+    "fejer_weights",
     "gram_condition",
     "naive_components",
     "solve_gram",
@@ -355,6 +357,7 @@ def _extract(
     max_condition: float = 100.0,
     max_grid_points: int = 20_000,
     reprobe=None,
+    taper: bool = True,
 ) -> BandComponents:
     """The fit of :func:`extract_components`.
 
@@ -382,6 +385,9 @@ def _extract(
         direct sum.  The comb prober passes its interpolant (:mod:`probing.comb`), which
         agrees with the direct sum to ≲ 10⁻⁹ of the noise level (tested) at a fraction of
         the cost.
+    taper : bool
+        Fejér-weight the continuum coefficients of a band whose user band starts near DC
+        (module docstring, "The continuum near DC"); False reports them as probed.
     """
     band = scan.band
     win = band.window
@@ -395,6 +401,7 @@ def _extract(
     start_w = float(band.start_hz * w_exact)
     step_w = float(band.step_hz * w_exact)
     white = bool(band.dc_aligned) and abs(step_w - 1.0) < 1e-9
+    low = taper and _near_dc(band, w)
     idx, coef, det = scan.index, scan.coeff, scan.detected
     if not det.any():
         return BandComponents([], 0, 1.0, 0)
@@ -445,20 +452,30 @@ def _extract(
                 cont_x.append(start_w + k[dt] * step_w)
                 cont_p.append(r[dt])
                 cont_line.append(np.zeros(int(dt.sum()), bool))
-        elif (explained and pos.size <= 2) or (d[-1] - d[0] + 1.0) > grid_budget:
+        elif (
+            explained and pos.size <= 2 and not low
+        ) or (d[-1] - d[0] + 1.0) > grid_budget:
             continuum = False
         else:
-            # the cluster's 1/W grid, anchored at its strongest line (or detection)
+            # the cluster's 1/W grid, anchored at its strongest line (or detection); in the
+            # low band at the multiples of 1/W (the Fourier series of the window)
             anchor = (
                 float(pos[np.argmax(np.abs(cc))])
                 if pos.size
                 else float(d[np.argmax(np.abs(r) * dt)])
             )
+            base = start_w + k_ref * step_w
+            if low:
+                anchor = float(round(base + anchor)) - base
             m = np.arange(math.floor(d[0] - anchor), math.ceil(d[-1] - anchor) + 1)
             grid_budget -= m.size
             rel = anchor + m
-            x_g = start_w + k_ref * step_w + rel
-            f_g = (band.frequency(k_ref) + rel / w).astype(np.float64)
+            x_g = base + rel
+            if low:
+                x_g = np.round(x_g)
+                f_g = x_g / float(w_exact)
+            else:
+                f_g = (band.frequency(k_ref) + rel / w).astype(np.float64)
             pg = probe_at(f_g) - (n / w) * window_kernel(x_g)
             continuum = not explained or _prefers_continuum(
                 pg, _model(rel, s, pos, cc)[2], pos.size, noise_var, t_noise
@@ -469,7 +486,7 @@ def _extract(
                 cont_p.append(pg)
                 # the anchor is the cluster's strongest fitted line: it stays a line, its
                 # sidebands on the grid are the continuum (a laser whose power wanders)
-                cont_line.append((m == 0) & (pos.size > 0))
+                cont_line.append((m == 0) & (pos.size > 0) & (not low))
         if continuum:
             n_cont += 1
         else:
@@ -502,12 +519,33 @@ def _extract(
                 cp[lo_i:hi_i] -= z * window_kernel(seg - xl) + np.conj(z) * window_kernel(seg + xl)
         e = 2.0 * np.abs(cp) ** 2 / noise_var
         keep = e >= thr_e
+        if taper:
+            cp = cp * fejer_weights(cf, band.spec, w)
         comps.extend(
             Component(float(f), complex(p), float(ee), "line" if is_line else "continuum")
             for f, p, ee, is_line in zip(cf[keep], cp[keep], e[keep], cl[keep])
         )
     comps = sorted((c for c in comps if band.owns(c.frequency)), key=lambda c: c.frequency)
     return BandComponents(comps, len(c_lo), worst, dropped, n_cont, unphysical)
+
+
+def _near_dc(band, w: float) -> bool:
+    """Whether ``band`` is part of a user band that starts near DC (the low band)."""
+    spec = getattr(band, "spec", None)
+    return spec is not None and float(spec.fmin_hz) * w < DC_GUARD_BINS
+
+
+def fejer_weights(f_hz: np.ndarray, spec, w: float) -> np.ndarray:
+    """Fejér weights ``max(0, 1 − f/(f_c + 1/W))`` of continuum coefficients at ``f_hz``.
+
+    ``f_c`` is the top of the user band ``spec`` (Hz) when it starts within
+    :data:`probing.plan.DC_GUARD_BINS`/W of DC (the low band: module docstring, "The
+    continuum near DC"); weights are 1 for any other band.  ``w`` is the window (s).
+    """
+    f = np.asarray(f_hz, dtype=np.float64)
+    if spec is None or float(spec.fmin_hz) * w >= DC_GUARD_BINS:
+        return np.ones_like(f)
+    return np.clip(1.0 - f / (float(spec.fmax_hz) + 1.0 / w), 0.0, 1.0)
 
 
 def _solve_lines(
