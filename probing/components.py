@@ -90,15 +90,14 @@ import numpy as np
 from .cfar import energy_threshold
 from .direct import probe_words
 from .kernel import window_kernel, window_kernel_d1
+from .lowband import LOCAL_BINS, fejer_weights, grid_probe, local_level, near_dc
 from .nufft import BandScan
 from .phase import cycles_words
-from .plan import DC_GUARD_BINS
 
 __all__ = [
     "Component",
     "BandComponents",
     "extract_components",
-    "fejer_weights",
     "gram_condition",
     "naive_components",
     "solve_gram",
@@ -401,7 +400,7 @@ def _extract(
     start_w = float(band.start_hz * w_exact)
     step_w = float(band.step_hz * w_exact)
     white = bool(band.dc_aligned) and abs(step_w - 1.0) < 1e-9
-    low = taper and _near_dc(band, w)
+    low = taper and near_dc(band, w)
     idx, coef, det = scan.index, scan.coeff, scan.detected
     if not det.any():
         return BandComponents([], 0, 1.0, 0)
@@ -452,30 +451,48 @@ def _extract(
                 cont_x.append(start_w + k[dt] * step_w)
                 cont_p.append(r[dt])
                 cont_line.append(np.zeros(int(dt.sum()), bool))
-        elif (
-            explained and pos.size <= 2 and not low
-        ) or (d[-1] - d[0] + 1.0) > grid_budget:
+        elif low and (d[-1] - d[0] + 1.0 + 2 * LOCAL_BINS) <= grid_budget:
+            # the low band (module docstring, "The continuum near DC"): the Fourier series
+            # grid m/W, lines only where they stand out against the local continuum
+            x0 = start_w + k_ref * step_w
+            lo_x, hi_x = math.floor(x0 + d[0]), math.ceil(x0 + d[-1])
+            margin = LOCAL_BINS if pos.size and explained else 0  # a level only for lines
+            x_g = np.arange(max(1, lo_x - margin), hi_x + margin + 1).astype(np.float64)
+            grid_budget -= x_g.size
+            f_g = x_g / float(w_exact)
+            if reprobe is None:
+                pg = grid_probe(win.ticks, win.exposure_ticks, x_g, w)
+            else:
+                pg = probe_at(f_g)
+            pg = pg - (n / w) * window_kernel(x_g)
+            own = (x_g >= lo_x) & (x_g <= hi_x)
+            level = local_level(pg[~own], noise_var)
+            strong = bool(pos.size) and bool(np.all(np.abs(cc) ** 2 >= thr_power * level))
+            continuum = not (explained and strong) or (
+                pos.size > 2
+                and _prefers_continuum(
+                    pg[own], _model(x_g[own] - x0, s, pos, cc)[2], pos.size, noise_var, t_noise
+                )
+            )
+            if continuum:
+                cont_f.append(f_g[own])
+                cont_x.append(x_g[own])
+                cont_p.append(pg[own])
+                cont_line.append(np.zeros(int(own.sum()), bool))
+        elif (explained and pos.size <= 2) or (d[-1] - d[0] + 1.0) > grid_budget:
             continuum = False
         else:
-            # the cluster's 1/W grid, anchored at its strongest line (or detection); in the
-            # low band at the multiples of 1/W (the Fourier series of the window)
+            # the cluster's 1/W grid, anchored at its strongest line (or detection)
             anchor = (
                 float(pos[np.argmax(np.abs(cc))])
                 if pos.size
                 else float(d[np.argmax(np.abs(r) * dt)])
             )
-            base = start_w + k_ref * step_w
-            if low:
-                anchor = float(round(base + anchor)) - base
             m = np.arange(math.floor(d[0] - anchor), math.ceil(d[-1] - anchor) + 1)
             grid_budget -= m.size
             rel = anchor + m
-            x_g = base + rel
-            if low:
-                x_g = np.round(x_g)
-                f_g = x_g / float(w_exact)
-            else:
-                f_g = (band.frequency(k_ref) + rel / w).astype(np.float64)
+            x_g = start_w + k_ref * step_w + rel
+            f_g = (band.frequency(k_ref) + rel / w).astype(np.float64)
             pg = probe_at(f_g) - (n / w) * window_kernel(x_g)
             continuum = not explained or _prefers_continuum(
                 pg, _model(rel, s, pos, cc)[2], pos.size, noise_var, t_noise
@@ -486,7 +503,7 @@ def _extract(
                 cont_p.append(pg)
                 # the anchor is the cluster's strongest fitted line: it stays a line, its
                 # sidebands on the grid are the continuum (a laser whose power wanders)
-                cont_line.append((m == 0) & (pos.size > 0) & (not low))
+                cont_line.append((m == 0) & (pos.size > 0))
         if continuum:
             n_cont += 1
         else:
@@ -527,25 +544,6 @@ def _extract(
         )
     comps = sorted((c for c in comps if band.owns(c.frequency)), key=lambda c: c.frequency)
     return BandComponents(comps, len(c_lo), worst, dropped, n_cont, unphysical)
-
-
-def _near_dc(band, w: float) -> bool:
-    """Whether ``band`` is part of a user band that starts near DC (the low band)."""
-    spec = getattr(band, "spec", None)
-    return spec is not None and float(spec.fmin_hz) * w < DC_GUARD_BINS
-
-
-def fejer_weights(f_hz: np.ndarray, spec, w: float) -> np.ndarray:
-    """Fejér weights ``max(0, 1 − f/(f_c + 1/W))`` of continuum coefficients at ``f_hz``.
-
-    ``f_c`` is the top of the user band ``spec`` (Hz) when it starts within
-    :data:`probing.plan.DC_GUARD_BINS`/W of DC (the low band: module docstring, "The
-    continuum near DC"); weights are 1 for any other band.  ``w`` is the window (s).
-    """
-    f = np.asarray(f_hz, dtype=np.float64)
-    if spec is None or float(spec.fmin_hz) * w >= DC_GUARD_BINS:
-        return np.ones_like(f)
-    return np.clip(1.0 - f / (float(spec.fmax_hz) + 1.0 / w), 0.0, 1.0)
 
 
 def _solve_lines(
