@@ -5,7 +5,8 @@ A non-negative flux has every Fourier amplitude ≤ 2·dc; before issue 11 the f
 anti-phase pairs closer than 1/W at up to 300× dc on these files.  The two HydraHarp files
 are steady pulsed sources with slow intensity fluctuations, so their low band must not
 swing below −0.25·dc; the PicoHarp trace is a blinking emitter (intensity jumps, Fano ≈ 29)
-and the MicroTime file a bead image (bursts), where only the amplitude bound is asserted.
+and the MicroTime file a bead image (bursts), not steady, whose low band must still not
+go far below zero (the same −0.25·dc is asserted, as measured; nothing stronger is proved).
 Skipped when the folder is absent.  The MicroTime file stopped after 10.556 s of the 21 s
 it was set to; the exposure is taken from ptufile's acquisition time here.
 """
@@ -13,6 +14,7 @@ it was set to; the exposure is taken from ptufile's acquisition time here.
 from __future__ import annotations
 
 import logging
+import math
 from pathlib import Path
 
 import numpy as np
@@ -65,6 +67,35 @@ def test_steady_sources_low_band_is_physical(name, fmax):
     y = res.flux_function().evaluate(t)
     assert y.min() > -0.25 * dc, f"low band swings to {y.min() / dc:.2f}·dc"
     assert all(b["max_condition"] <= 100.0 for b in res.band_stats)
+
+
+LOW_BAND_FILES = [
+    "hydraharp_v10_t3.ptu",
+    "hydraharp_v20_t3.ptu",
+    PT3,
+    "microtime200_hh400_beads_t3_image.ptu",
+]
+
+
+@pytest.mark.parametrize("name", LOW_BAND_FILES, ids=["v10", "v20", "pt3", "microtime"])
+def test_low_band_to_100_hz_stays_above_minus_a_quarter_of_dc(name):
+    """The issue's 0–100 Hz band: the reconstructed low band, evaluated every 0.5 ms (a
+    tenth of its 5 ms resolution) over the whole exposure, stays above −0.25·dc on the
+    steady sources (measured minima −0.17·dc v10, −0.10·dc v20) and on the blinking emitter
+    and the bead image, whose photon counts drop to ~0 (−0.22·dc PT3, −0.07·dc MicroTime;
+    the plain Fourier sum rang to −0.5·dc): the Fejér-weighted continuum of
+    :mod:`probing.lowband`, a bound measured, not proved, for its thresholded sum.  No
+    component above 2·dc and no Gram system worse than the fitter's bound."""
+    _, s = _stream(name)
+    fmax = 100.0
+    res = fluxrec(s, [BandSpec(0.0, fmax)])
+    dc = res.dc
+    _amplitudes_ok(res, dc)
+    assert all(b["max_condition"] <= 100.0 for b in res.band_stats)
+    t = np.linspace(0.0, s.exposure_s, math.ceil(s.exposure_s * 20 * fmax) + 1)
+    y = res.flux_function().evaluate(t)
+    assert y.min() > -0.25 * dc, f"low band swings to {y.min() / dc:.2f}·dc"
+    assert np.mean(y) == pytest.approx(dc, rel=0.02)
 
 
 @pytest.mark.parametrize(
