@@ -12,8 +12,10 @@ oracle that knows the truth: it probes exactly the grid frequencies where the tr
 coefficient carries more power than a probe's noise (``|c_k|² > N/W²``, the ideal
 keep-or-kill projection).  "Done when" (issue 11): RMSE below the FLUXREC sum's and within
 2× the oracle's.  Each scene is one fixed-seed stream (deterministic); the margins measured
-on three seeds each were ours/FLUXREC = 0.81–0.84 (telegraph), 0.90–0.93 (drift),
-0.32–0.34 (laser), ours/oracle = 1.39–1.48, 1.39–1.40, 1.21–1.22.
+on three seeds each before the low band was Fejér-weighted were ours/FLUXREC = 0.81–0.84
+(telegraph), 0.90–0.93 (drift), ours/oracle = 1.39–1.48, 1.39–1.40, 1.21–1.22 (laser); with
+the weights (:mod:`probing.lowband`), on the seeds used here: ours/FLUXREC 0.92, 0.91, 0.11,
+ours/oracle 1.58, 1.36, 1.21.
 """
 
 import numpy as np
@@ -149,3 +151,27 @@ def test_continuum_components_are_marked_in_the_result():
     kinds = [c["kind"] for c in out["components"]]
     assert kinds and set(kinds) <= {"line", "continuum"} and "continuum" in kinds
     assert all(c["amplitude"] <= 2 * out["dc"] for c in out["components"])
+
+
+def test_low_band_taper_leaves_real_lines_alone():
+    """Blinking plus two steady tones in 0–100 Hz (the Fejér-weighted low band of
+    :mod:`probing.lowband`): each tone is one line, untapered and unbiased (its amplitude
+    within 4σ, σ = √(2N)/W: a false failure < 1e-3 per tone), and the low band stays above
+    −0.25·dc.  Measured on seeds 1–3: amplitude errors −1.1σ … 1.5σ, minima −0.12…+0.01·dc."""
+    tones = [(37.3, 1500.0, 0.7), (71.13, 800.0, -2.0)]
+    blink = dict(TELEGRAPH["sources"][0], seed=4)
+    hum = {
+        "type": "sinusoids",
+        "dc_cps": 2500,
+        "tones": [{"frequency_hz": f, "amplitude_cps": a, "phase_rad": p} for f, a, p in tones],
+    }
+    st = simulate(scene_from_dict({"exposure_s": 10.0, "seed": 1, "sources": [blink, hum]}))
+    w = st.exposure_s
+    res = fluxrec(st, [BandSpec(0.0, 100.0)])
+    sigma = np.sqrt(2 * st.n) / w
+    for f, a, _ in tones:
+        near = [c for _, c in res.components if abs(c.frequency - f) < 0.5 / w]
+        assert [c.kind for c in near] == ["line"], f"{f} Hz: {near}"
+        assert abs(near[0].amplitude - a) < 4 * sigma, f"{f} Hz: {near[0].amplitude:.0f} cps"
+    t = np.linspace(0.0, w, 20_001)
+    assert res.flux_function().evaluate(t).min() > -0.25 * res.dc
