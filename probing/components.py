@@ -26,13 +26,27 @@ grid points is uncorrelated (``Cov = (N/W²)K(m − m') = 0``), no Gram system i
 possible by construction.  Keeping those whose energy passes the band's CFAR threshold is
 hard thresholding at the universal level (risk within a log factor of the ideal oracle that
 keeps exactly the coefficients above the noise), the same test that decides a detection.
-Smoothing them into a low-passed flux would add a taper bias and a second free parameter
-(f_c); a fixed f_c would also misclassify a genuine low-frequency line and miss the
-continuum around a laser harmonic (a pulsed laser whose power wanders), so the choice is
-made per cluster instead.  The grid is anchored at 0 (multiples of 1/W, where the DC lobe
-vanishes) in the band next to DC, and at the strongest fitted line of the cluster
-elsewhere, so that the line itself is one coefficient (reported as a line) and its lobe is
-zero on the other grid points (its sidebands, reported as continuum).
+The line-or-continuum choice is made per cluster (a fixed cutoff would misclassify a
+genuine low-frequency line and miss the continuum around a laser harmonic, a pulsed laser
+whose power wanders).  Away from DC the grid is anchored at the strongest fitted line of
+the cluster, so that the line itself is one coefficient (reported as a line) and its lobe
+is zero on the other grid points (its sidebands, reported as continuum).
+
+The continuum near DC (:mod:`probing.lowband`).  In a band whose user band starts near DC
+(the low band) the grid is the Fourier series grid ``m/W`` of the window (where the DC lobe
+vanishes), for every cluster, and the continuum coefficients are reported with the Fejér
+weights ``max(0, 1 − f/(f_c + 1/W))``, ``f_c`` the user band's FMAX: the weighted full sum
+is ``(1/W)Σ_j F_M((t − t_j)/W) ≥ 0``, a positive kernel smoothing of the photon measure,
+where the plain sum rings at every real intensity jump (Gibbs: −0.5·dc in 0–100 Hz on the
+real HydraHarp files).  Its cost is a taper bias at ``f → f_c`` (RMSE/oracle 1.40 → 1.58
+on the blinking scene, 1.40 → 1.36 on drift, measured); no new free parameter (``f_c`` is
+the band the user asked for).  Lines are reported unweighted — the taper must not halve a
+50 Hz line in a 0–100 Hz band — and their lobes are removed from the continuum before the
+weights apply; so that the continuum's own χ² peaks do not pass as unweighted lines, a
+low-band cluster stays lines only where every line passes the CFAR threshold against the
+local continuum level (an ordered-statistic CFAR, :func:`probing.lowband.local_level`).
+For the *thresholded* sum (step 3 keeps the coefficients above CFAR) the bound ``≥ 0`` is
+not proved: on the real files it holds to ≥ −0.25·dc in 0–100 Hz (measured, tested).
 The seed's FLUXREC sum over detections is the baseline: on the 1/W grid next
 to DC it coincides with the continuum model; on the 0.6/W grid it counts every lobe 1/0.6
 times over and turns sidelobes into terms.
@@ -63,8 +77,8 @@ What we do, per band:
    the *difference* it makes — exceeds 1.5·T (the greedy loop of step 2 stops at the first
    further line that fails this; the first line of a cluster is its CFAR detection).  A
    cluster that the constrained lines cannot explain is continuum.  Clusters of at most two
-   explained lines on the 0.6/W grid stay lines without the re-probe (the clean
-   line-spectrum case costs what it did).
+   explained lines on the 0.6/W grid away from DC stay lines without the re-probe (the
+   clean line-spectrum case costs what it did); in the low band see above.
 4. **Unbiased line coefficients.** At the fitted frequencies the stream is probed again,
    exactly, and the leakage between the lines (and their mirrors) is removed by solving the
    window Gram system ``p(g_i) = Σ_j C_j K((g_i−g_j)W) + conj(C_j)K((g_i+g_j)W)`` — the
@@ -89,7 +103,8 @@ import numpy as np
 
 from .cfar import energy_threshold
 from .direct import probe_words
-from .kernel import window_kernel, window_kernel_d1
+from .kernel import window_kernel
+from .lobefit import _lm_fit, _model, _parabolic, gram_condition, solve_gram
 from .lowband import LOCAL_BINS, fejer_weights, grid_probe, local_level, near_dc
 from .nufft import BandScan
 from .phase import cycles_words
@@ -133,145 +148,6 @@ class BandComponents:
     n_dropped: int
     n_continuum_clusters: int = 0
     n_unphysical: int = 0
-
-
-# ---------------------------------------------------------------------------- linear algebra
-def _real_system(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Real 2n×2n matrix of r = A·C + B·conj(C) acting on [Re C; Im C]."""
-    s, d = a + b, a - b
-    top = np.hstack([s.real, -d.imag])
-    bot = np.hstack([s.imag, d.real])
-    return np.vstack([top, bot])
-
-
-def solve_gram(
-    freqs_w: np.ndarray, r: np.ndarray, offset_w: float, noise_var: float
-) -> tuple[np.ndarray, np.ndarray, float]:
-    """Solve the window Gram system for the coefficients of lines at given frequencies.
-
-    Parameters
-    ----------
-    freqs_w : float64[n]
-        Line frequencies in bins relative to a reference, ``(g − f_ref)·W``.
-    r : complex128[n]
-        Exact probing coefficients at those frequencies (DC lobe removed).
-    offset_w : float
-        ``2·f_ref·W``, so that ``(g_i + g_j)W = offset_w + freqs_w[i] + freqs_w[j]``.
-    noise_var : float
-        ``N/W²``, the variance of a probing coefficient under a flat flux.
-
-    Returns
-    -------
-    C : complex128[n]
-    energy : float64[n]
-        χ²₂ significance ``θ_jᵀ Cov_j⁻¹ θ_j`` of each line.
-    cond : float
-        Condition number of the system.
-    """
-    fw = np.asarray(freqs_w, dtype=np.float64)
-    a = window_kernel(fw[:, None] - fw[None, :])
-    b = window_kernel(offset_w + fw[:, None] + fw[None, :])
-    m = _real_system(a, b)
-    cond = float(np.linalg.cond(m))
-    rhs = np.concatenate([r.real, r.imag])
-    theta, *_ = np.linalg.lstsq(m, rhs, rcond=1e-12)
-    n = fw.size
-    c = theta[:n] + 1j * theta[n:]
-    # covariance of [x; y] = [Re r; Im r] (Proposition 4, flat-flux approximation)
-    gam, cp = noise_var * a, noise_var * b
-    sxx = 0.5 * (gam + cp).real
-    syy = 0.5 * (gam - cp).real
-    syx = 0.5 * (gam + cp).imag
-    sxy = 0.5 * (cp - gam).imag
-    sig = np.block([[sxx, sxy], [syx, syy]])
-    minv = np.linalg.pinv(m, rcond=1e-12)
-    cov = minv @ sig @ minv.T
-    energy = np.empty(n)
-    for j in range(n):
-        cj = cov[np.ix_([j, j + n], [j, j + n])]
-        tj = np.array([theta[j], theta[j + n]])
-        try:
-            energy[j] = float(tj @ np.linalg.solve(cj, tj))
-        except np.linalg.LinAlgError:
-            energy[j] = 0.0
-    return c, energy, cond
-
-
-def _model(d, s, delta, c):
-    a = window_kernel(d[:, None] - delta[None, :])
-    b = window_kernel(s + d[:, None] + delta[None, :])
-    return a, b, a @ c + b @ np.conj(c)
-
-
-def _linear_coeffs(d, s, delta, r):
-    a = window_kernel(d[:, None] - delta[None, :])
-    b = window_kernel(s + d[:, None] + delta[None, :])
-    m = _real_system(a, b)
-    theta, *_ = np.linalg.lstsq(m, np.concatenate([r.real, r.imag]), rcond=1e-10)
-    n = delta.size
-    return theta[:n] + 1j * theta[n:]
-
-
-def _lm_fit(d, s, r, delta, iters=40):
-    """Levenberg–Marquardt fit of line positions (bins) and coefficients to grid samples."""
-    n = delta.size
-    c = _linear_coeffs(d, s, delta, r)
-    lo, hi = d.min() - 1.0, d.max() + 1.0
-
-    def cost(dl, cc):
-        return float(np.sum(np.abs(r - _model(d, s, dl, cc)[2]) ** 2))
-
-    cur = cost(delta, c)
-    lam = 1e-3
-    for _ in range(iters):
-        a, b, m = _model(d, s, delta, c)
-        res = r - m
-        ka = window_kernel_d1(d[:, None] - delta[None, :])
-        kb = window_kernel_d1(s + d[:, None] + delta[None, :])
-        jd = -ka * c[None, :] + kb * np.conj(c)[None, :]
-        ju = a + b
-        jv = 1j * (a - b)
-        jc = np.hstack([jd, ju, jv])
-        jr = np.vstack([jc.real, jc.imag])
-        rr = np.concatenate([res.real, res.imag])
-        jtj = jr.T @ jr
-        g = jr.T @ rr
-        improved = False
-        for _ in range(8):
-            try:
-                step = np.linalg.solve(jtj + lam * np.diag(np.diag(jtj) + 1e-30), g)
-            except np.linalg.LinAlgError:
-                lam *= 10
-                continue
-            nd = np.clip(delta + step[:n], lo, hi)
-            nc = c + step[n : 2 * n] + 1j * step[2 * n :]
-            new = cost(nd, nc)
-            if new < cur:
-                rel = (cur - new) / max(cur, 1e-300)
-                delta, c, cur = nd, nc, new
-                lam = max(lam / 3, 1e-9)
-                improved = True
-                break
-            lam *= 4
-        if not improved or rel < 1e-9:
-            break
-    return delta, c
-
-
-def _parabolic(y_m, y_0, y_p):
-    den = y_m - 2 * y_0 + y_p
-    if den >= 0:
-        return 0.0
-    return float(np.clip(0.5 * (y_m - y_p) / den, -0.5, 0.5))
-
-
-def gram_condition(freqs_w: np.ndarray, offset_w: float) -> float:
-    """Condition number of the window Gram system of lines at ``freqs_w`` (bins relative
-    to a reference, mirrors at ``offset_w + freqs_w``; see :func:`solve_gram`)."""
-    fw = np.asarray(freqs_w, dtype=np.float64)
-    a = window_kernel(fw[:, None] - fw[None, :])
-    b = window_kernel(offset_w + fw[:, None] + fw[None, :])
-    return float(np.linalg.cond(_real_system(a, b)))
 
 
 def _plausible(delta, c, s, a_max, min_sep, max_cond) -> bool:
