@@ -21,6 +21,10 @@ choice with a linear taper; Jackson's kernel (F_M², non-negative too) or de la
 Vallée-Poussin's (flat to M/2, *not* non-negative) were not taken: the first doubles the
 bias, the second gives up the bound.
 
+A weighted continuum component keeps the ``energy`` of its probed coefficient (the
+detection's χ²₂ statistic); its ``amplitude`` and phase are the weighted coefficient's, so
+near ``f_c`` an amplitude may lie below the band's ``threshold``.
+
 What is proved and what is not.  The bound ``≥ 0`` holds for the full sum.  The reported
 continuum keeps only the coefficients that pass CFAR (hard thresholding, the noise-level
 choice of :mod:`probing.components`), so the sum is the Fejér smoothing of μ minus the
