@@ -46,7 +46,7 @@ each side), and every cluster is represented on the grid ``m/W`` (:func:`grid_pr
 the same Fourier series as the band next to DC.
 
 Cost (measured on the fixed-seed scenes of tests/probing/test_continuum.py): RMSE/oracle
-1.40 → 1.55 on the telegraph scene (0–30 Hz: the taper's bias on real jumps), 1.40 → 1.37
+1.40 → 1.58 on the telegraph scene (0–30 Hz: the taper's bias on real jumps), 1.40 → 1.36
 on 1/f drift (0–50 Hz: the weights shrink noise-level coefficients), unchanged on the
 wandering laser (a band away from DC); all still below the FLUXREC sum's RMSE.
 A wandering laser's sidebands inside a band that starts at DC are tapered too: probe a
