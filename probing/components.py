@@ -261,8 +261,9 @@ def _extract(
         agrees with the direct sum to ≲ 10⁻⁹ of the noise level (tested) at a fraction of
         the cost.
     taper : bool
-        Fejér-weight the continuum coefficients of a band whose user band starts near DC
-        (module docstring, "The continuum near DC"); False reports them as probed.
+        The low-band treatment of a band whose user band starts near DC (module docstring,
+        "The continuum near DC": the m/W grid, the local-level test of lines, the Fejér
+        weights); False fits it like any other band and reports coefficients as probed.
     """
     band = scan.band
     win = band.window
