@@ -48,22 +48,23 @@ function drawSpectrum() {
   S.spec = S.spec || specExtent(res);
   const amps = res.components.map((c) => c.amplitude).filter((v) => v > 0);
   const thr = (res.bands || []).map((b) => b.threshold).filter((v) => v > 0);
-  const envelope = (res.spectrum || []).map((p) => p.amplitude).filter((v) => v > 0);
+  const envelope = (res.spectrum || []).flatMap((b) => b.amplitude).filter((v) => v > 0);
   const vals = amps.concat(thr, envelope, [res.dc]);
   ax.frame(S.spec[0], S.spec[1], Math.min(...vals) / 3, Math.max(...vals) * 3);
   // the measured |2p_f| envelope of each band (RESULT.json "spectrum", max-pooled), drawn
   // per band so that bands on different grids are not joined
-  const spec = (res.spectrum || []).filter((p) => p.frequency > 0 && p.amplitude > 0);
-  for (const b of new Set(spec.map((p) => p.band))) {
-    const pts = spec.filter((p) => p.band === b);
-    ax.line(pts.map((p) => p.frequency), pts.map((p) => p.amplitude), "#888");
+  let nSpec = 0;
+  for (const band of res.spectrum || []) {
+    const keep = band.frequency.map((f, i) => i).filter((i) => band.frequency[i] > 0 && band.amplitude[i] > 0);
+    nSpec += keep.length;
+    ax.line(keep.map((i) => band.frequency[i]), keep.map((i) => band.amplitude[i]), "#888");
   }
   for (const b of res.bands || []) if (b.threshold > 0) ax.hseg(Math.max(b.fmin, S.spec[0]), b.fmax, b.threshold, "#c33");
   ax.stems(res.components.map((c) => c.frequency), res.components.map((c) => c.amplitude), Plot.COLORS[0]);
-  ax.legend([["components", Plot.COLORS[0]], ...(spec.length ? [["measured |2p_f|", "#888"]] : []),
+  ax.legend([["components", Plot.COLORS[0]], ...(nSpec ? [["measured |2p_f|", "#888"]] : []),
     ...(thr.length ? [["CFAR threshold", "#c33"]] : [])]);
   $("spec-canvas").dataset.components = res.components.length;
-  $("spec-canvas").dataset.spectrumPoints = spec.length;
+  $("spec-canvas").dataset.spectrumPoints = nSpec;
   S.specAxes = ax;
 }
 function zoomSpectrum(ev) {

@@ -261,7 +261,12 @@ def test_analyst_job_spectrum_and_flux_zoom(lab, browser, shots):
     rows = q(drv, "spectrum", "#comp-body").find_elements("css selector", "tr")
     assert len(rows) == len(res["components"])
     # the measured |2p_f| envelope of every band is drawn with the components
-    envelope = [p for p in res["spectrum"] if p["frequency"] > 0 and p["amplitude"] > 0]
+    envelope = [
+        (f, a)
+        for band in res["spectrum"]
+        for f, a in zip(band["frequency"], band["amplitude"])
+        if f > 0 and a > 0
+    ]
     assert envelope
     drawn = q(drv, "spectrum", "canvas").get_attribute("data-spectrum-points")
     assert int(drawn) == len(envelope)
