@@ -73,6 +73,22 @@ class ThreadExecutor:
         pass
 
 
+def loopback_cluster_kwargs(*, processes: bool) -> dict:
+    """Keyword arguments that keep a Dask ``LocalCluster`` on the loopback interface.
+
+    ``dashboard_address=None`` does not switch Dask's HTTP servers off: the scheduler still
+    listens on 0.0.0.0:8787 and every worker on 0.0.0.0 (status pages without any
+    authentication). Here they listen on 127.0.0.1 at free ports, like the comms: in-process
+    clusters use ``inproc://``, process clusters ``tcp://127.0.0.1``.
+    """
+    kw = {"processes": processes, "dashboard_address": "127.0.0.1:0"}
+    if processes:
+        kw["host"] = "127.0.0.1"  # scheduler, nannies and workers (their HTTP servers too)
+    else:
+        kw["worker_dashboard_address"] = "127.0.0.1:0"
+    return kw
+
+
 class DaskExecutor:
     """Run chunks on Dask: ``scheduler`` is ``"local"`` or a ``tcp://HOST:PORT`` address.
 
@@ -101,17 +117,15 @@ class DaskExecutor:
                     self._cluster = LocalCluster(
                         n_workers=n,
                         threads_per_worker=1,
-                        processes=True,
-                        dashboard_address=None,
                         silence_logs=logging.ERROR,
+                        **loopback_cluster_kwargs(processes=True),
                     )
                 else:
                     self._cluster = LocalCluster(
                         n_workers=1,
                         threads_per_worker=n,
-                        processes=False,
-                        dashboard_address=None,
                         silence_logs=logging.ERROR,
+                        **loopback_cluster_kwargs(processes=False),
                     )
                 self.client = Client(self._cluster)
             else:

@@ -352,13 +352,14 @@ class JobRunner:
         if s.dask_scheduler_address:
             self.client = await Client(s.dask_scheduler_address, asynchronous=True)
         else:
+            from fluxprobe.probing.parallel import loopback_cluster_kwargs
+
             self.cluster = await LocalCluster(
                 n_workers=s.dask_workers,
                 threads_per_worker=s.dask_threads_per_worker,
-                processes=s.dask_processes,
                 asynchronous=True,
-                dashboard_address=None,
                 local_directory=str(s.data_dir / "dask-scratch"),
+                **loopback_cluster_kwargs(processes=s.dask_processes),
             )
             self.client = await Client(self.cluster, asynchronous=True)
         n = self.queue.recover()
