@@ -11,7 +11,9 @@ Alignment inputs read from the scan store, when its reader offers them:
 ``pixel_markers(i) -> (ticks int64[M], codes uint8[M])`` (code 0: sync; 1–15: marker bits,
 the acquisition store's convention) and ``pixel_start_tick(i) -> int``.  A simulated scan
 with ``scene.start_phase == "aligned"`` has every pixel start at lab time 0 (a common origin
-by construction).  Anything else is recorded as not aligned.
+by construction), and so does an array store (``array.clock == "common"``, a SPAD array
+on one clock, :mod:`storage.array`): ``"common-clock"``.  Anything else is recorded as not
+aligned.
 """
 
 from __future__ import annotations
@@ -65,6 +67,14 @@ def scan_alignment(scan, *, sync_hz=None, marker_mask: int = 1, mode: str = "aut
         return Alignment.none(n, "alignment not requested: every pixel from its own start")
     if mode != "auto":
         raise InputError(f"alignment must be 'auto' or 'none', got {mode!r}")
+    arr = scan.attrs.get("array")
+    if isinstance(arr, dict) and arr.get("clock") == "common":
+        z = np.ones(n, bool)
+        return Alignment(
+            np.zeros(n, np.int64), z, z.copy(), np.full(n, -1, np.int64), "common-clock",
+            None, None,
+            ["array store: every pixel's tick 0 is the same instant of one clock"],
+        )  # fmt: skip
     markers = getattr(scan, "pixel_markers", None)
     if callable(markers):
         sync, mt, mb = [], [], []

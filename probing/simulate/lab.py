@@ -47,6 +47,7 @@ __all__ = [
     "LabScene",
     "UniformLab",
     "FanLab",
+    "PassiveFanLab",
     "BottleLab",
     "LAB_SCENES",
     "SYNC_MARKER_BITS",
@@ -296,6 +297,24 @@ class FanLab(LabScene):
         bits = np.concatenate([np.full(t_on.size, 1, np.uint8), np.full(t_off.size, 2, np.uint8)])
         order = np.argsort(t, kind="stable")
         return t[order], bits[order]
+
+
+class PassiveFanLab(FanLab):
+    """The fan of E.3.1 seen passively, as by the SPAD array of E.5 (Seets et al.'s fan).
+
+    No laser: the blades and panels reflect bright ambient light only (``ambient_cps``
+    photons/s on the panels), so the flux is the blade gate's harmonics of ``blade_hz``
+    and the array's dead time matters (``λd`` ≈ 0.2 at 4 Mcps and 50 ns).  The fan turns
+    at 50 Hz (blades at 100 Hz).
+    """
+
+    name = "fan-passive"
+    ambient_cps = 5e6
+    rotation_hz = 50.0  # blades at 100 Hz: on the 1/W grid of exposures of k·10 ms
+    sync_hz = None
+
+    def _laser(self, p: np.ndarray, n: np.ndarray, albedo: float) -> dict:
+        return {"type": "dc", "rate_cps": 0.0}
 
 
 class BottleLab(LabScene):
