@@ -15,6 +15,7 @@ pixel (independent detectors, independent seeds).
 
 from __future__ import annotations
 
+import copy
 import math
 from pathlib import Path
 
@@ -76,7 +77,7 @@ def simulate_array(
         Non-paralyzable dead time of every pixel (s).
     lab : LabScene, optional
         What the array sees (default :class:`PassiveFanLab` with ``seed``); its
-        detector's dead time is replaced by ``dead_time_s``, its tick (``resolution_s``)
+        detector's dead time is replaced by ``dead_time_s`` (in a copy), its tick (``resolution_s``)
         is the array clock's.
     seed : int
         Seed of the lab (when ``lab`` is not given) and of the arrivals.
@@ -94,7 +95,7 @@ def simulate_array(
     e = float(exposure_s)
     if not math.isfinite(e) or e <= 0:
         raise InputError(f"exposure_s must be a positive number of seconds, got {e!r}")
-    lab = PassiveFanLab(seed=seed) if lab is None else lab
+    lab = PassiveFanLab(seed=seed) if lab is None else copy.copy(lab)
     lab.detector = Detector(**{**lab.detector.model_dump(), "dead_time_s": d})
     pos = array_view(lab, int(nx), int(ny))
     meta = {

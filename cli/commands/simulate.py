@@ -1,4 +1,8 @@
-"""``fluxprobe simulate SCENE.json --output STREAM.npy``: the simulated lab, offline."""
+"""``fluxprobe simulate SCENE.json --output STREAM.npy``: the simulated lab, offline.
+
+``fluxprobe simulate-array [SCENE] --nx 8 --ny 6 --exposure 0.02 --dead-time 50e-9 -o
+ARRAY.zarr``: a simulated SPAD array (seed E.5) written as an array store.
+"""
 
 from __future__ import annotations
 
@@ -15,6 +19,51 @@ def register(sub) -> None:
     p.add_argument("--output", "-o", required=True, help="output .npy file")
     p.add_argument("--seed", type=int, default=None, help="override the scene's seed")
     p.set_defaults(func=run)
+
+    a = sub.add_parser(
+        "simulate-array",
+        help="simulate a SPAD array viewing a lab scene, write an array store",
+        description="Simulate an nx×ny SPAD array (seed E.5): every pixel on one clock from "
+        "t = 0, a non-paralyzable dead time per pixel; writes an array store (a scan store "
+        "marked array.clock = common) for `fluxprobe image --dead-time`.",
+    )
+    a.add_argument(
+        "scene", nargs="?", default="fan-passive",
+        help="fan-passive (default: the fan in bright ambient light), or a lab scene "
+        "(fan, bottle, a scene file)",
+    )  # fmt: skip
+    a.add_argument("--output", "-o", required=True, help="output store directory")
+    a.add_argument("--nx", type=int, default=8, help="pixels per row (default 8)")
+    a.add_argument("--ny", type=int, default=6, help="rows (default 6)")
+    a.add_argument("--exposure", type=float, default=0.02, help="exposure in s (default 0.02)")
+    a.add_argument(
+        "--dead-time", type=float, default=50e-9, help="dead time per pixel in s (default 50e-9)"
+    )
+    a.add_argument("--seed", type=int, default=0)
+    a.add_argument("--overwrite", action="store_true", help="replace an existing store")
+    a.set_defaults(func=run_array)
+
+
+def run_array(args) -> int:
+    from fluxprobe.errors import InputError
+    from fluxprobe.probing.simulate.lab import PassiveFanLab, lab_scene
+    from fluxprobe.storage.array import simulate_array
+
+    if args.nx < 1 or args.ny < 1:
+        raise InputError(f"--nx and --ny must be positive, got {args.nx} x {args.ny}")
+    if args.scene == "fan-passive":
+        lab = PassiveFanLab(seed=args.seed)
+    else:
+        lab = lab_scene(args.scene, seed=args.seed)
+    path = simulate_array(
+        args.output, nx=args.nx, ny=args.ny, exposure_s=args.exposure,
+        dead_time_s=args.dead_time, lab=lab, seed=args.seed, overwrite=args.overwrite,
+    )  # fmt: skip
+    print(
+        f"{args.nx}x{args.ny} SPAD array, {args.exposure:g} s, dead time {args.dead_time:g} s "
+        f"-> {path}"
+    )
+    return 0
 
 
 def run(args) -> int:

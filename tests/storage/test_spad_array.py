@@ -95,3 +95,22 @@ def test_render_50kfps_and_5Mfps(array):
     f5m, _ = render_frames(path, fps=5e6, n_frames=500)
     assert f5m.shape == (500, NY, NX) and np.all(np.isfinite(f5m))
     np.testing.assert_allclose(f5m.mean(axis=0), f50k[:5].mean(axis=0), rtol=1e-9)
+
+
+def test_cli_simulate_array(tmp_path, capsys):
+    from fluxprobe.cli.main import main
+
+    out = tmp_path / "a.zarr"
+    args = ["simulate-array", "-o", str(out), "--nx", "3", "--ny", "2", "--exposure", "1e-3"]
+    assert main(args) == 0
+    scan = open_scan(out)
+    assert (scan.nx, scan.ny) == (3, 2) and is_array(scan.attrs)
+    assert scan.attrs["array"]["dead_time_s"] == DEAD
+    capsys.readouterr()
+    # bad input: one clear line and a non-zero exit, no traceback
+    assert main(args) != 0  # the store exists
+    assert main([*args[:2], str(tmp_path / "b.zarr"), "--dead-time", "-1"]) != 0
+    assert main([*args[:2], str(tmp_path / "c.zarr"), "--nx", "0"]) != 0
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    assert "already exists" in err and "dead_time_s" in err and "--nx" in err
