@@ -46,15 +46,12 @@ def register(sub) -> None:
 
 def run_array(args) -> int:
     from fluxprobe.errors import InputError
-    from fluxprobe.probing.simulate.lab import PassiveFanLab, lab_scene
+    from fluxprobe.probing.simulate.lab import lab_scene
     from fluxprobe.storage.array import simulate_array
 
     if args.nx < 1 or args.ny < 1:
         raise InputError(f"--nx and --ny must be positive, got {args.nx} x {args.ny}")
-    if args.scene == "fan-passive":
-        lab = PassiveFanLab(seed=args.seed)
-    else:
-        lab = lab_scene(args.scene, seed=args.seed)
+    lab = lab_scene(args.scene, seed=args.seed)
     path = simulate_array(
         args.output, nx=args.nx, ny=args.ny, exposure_s=args.exposure,
         dead_time_s=args.dead_time, lab=lab, seed=args.seed, overwrite=args.overwrite,

@@ -19,6 +19,9 @@ Built-in scenes (:data:`LAB_SCENES`):
     0.8 m away spinning at 54 Hz (blade rate 108 Hz) casting blade shadows on the panels,
     a diffused 20 MHz, 83 ps laser; markers when the blades chop a DC laser beam (bit 1:
     beam interrupted, bit 2: beam restored) and the laser's sync divided by 2000 (bit 4).
+``fan-passive`` (E.5)
+    The fan seen by a SPAD array: no laser, bright ambient light (5 Mcps on the panels),
+    fan at 50 Hz (blades at 100 Hz), no markers or sync.
 ``bottle`` (E.3.2)
     A horizontal bottle of milky water (laser pulses broadened by volume scattering, a
     bright near-specular band) in front of a dim wall, and a CFL bulb flickering at 120 Hz
@@ -387,7 +390,11 @@ class BottleLab(LabScene):
         return t, np.full(t.size, 1, np.uint8)
 
 
-LAB_SCENES: dict[str, type[LabScene]] = {"fan": FanLab, "bottle": BottleLab}
+LAB_SCENES: dict[str, type[LabScene]] = {
+    "fan": FanLab,
+    "bottle": BottleLab,
+    "fan-passive": PassiveFanLab,
+}
 
 
 def builtin_scene_names() -> list[str]:
