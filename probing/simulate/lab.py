@@ -19,6 +19,9 @@ Built-in scenes (:data:`LAB_SCENES`):
     0.8 m away spinning at 54 Hz (blade rate 108 Hz) casting blade shadows on the panels,
     a diffused 20 MHz, 83 ps laser; markers when the blades chop a DC laser beam (bit 1:
     beam interrupted, bit 2: beam restored) and the laser's sync divided by 2000 (bit 4).
+``fan-passive`` (E.5)
+    The fan seen by a SPAD array: no laser, bright ambient light (5 Mcps on the panels),
+    fan at 50 Hz (blades at 100 Hz), no markers or sync.
 ``bottle`` (E.3.2)
     A horizontal bottle of milky water (laser pulses broadened by volume scattering, a
     bright near-specular band) in front of a dim wall, and a CFL bulb flickering at 120 Hz
@@ -47,6 +50,7 @@ __all__ = [
     "LabScene",
     "UniformLab",
     "FanLab",
+    "PassiveFanLab",
     "BottleLab",
     "LAB_SCENES",
     "SYNC_MARKER_BITS",
@@ -298,6 +302,24 @@ class FanLab(LabScene):
         return t[order], bits[order]
 
 
+class PassiveFanLab(FanLab):
+    """The fan of E.3.1 seen passively, as by the SPAD array of E.5 (Seets et al.'s fan).
+
+    No laser: the blades and panels reflect bright ambient light only (``ambient_cps``
+    photons/s on the panels), so the flux is the blade gate's harmonics of ``blade_hz``
+    and the array's dead time matters (``λd`` ≈ 0.2 at 4 Mcps and 50 ns).  The fan turns
+    at 50 Hz (blades at 100 Hz).
+    """
+
+    name = "fan-passive"
+    ambient_cps = 5e6
+    rotation_hz = 50.0  # blades at 100 Hz: on the 1/W grid of exposures of k·10 ms
+    sync_hz = None
+
+    def _laser(self, p: np.ndarray, n: np.ndarray, albedo: float) -> dict:
+        return {"type": "dc", "rate_cps": 0.0}
+
+
 class BottleLab(LabScene):
     """The bottle experiment of E.3.2 (see the module docstring for the layout)."""
 
@@ -368,7 +390,11 @@ class BottleLab(LabScene):
         return t, np.full(t.size, 1, np.uint8)
 
 
-LAB_SCENES: dict[str, type[LabScene]] = {"fan": FanLab, "bottle": BottleLab}
+LAB_SCENES: dict[str, type[LabScene]] = {
+    "fan": FanLab,
+    "bottle": BottleLab,
+    "fan-passive": PassiveFanLab,
+}
 
 
 def builtin_scene_names() -> list[str]:
