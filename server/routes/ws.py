@@ -12,7 +12,7 @@ async def feed(websocket: WebSocket, ticket: str | None = None) -> None:
     """Live feeds (see :mod:`server.ws`); authenticated by ``?ticket=`` from /ws-ticket."""
     fp = websocket.app.state.fp
     try:
-        user = fp.tickets.redeem(ticket)
+        user = fp.tokens.check_active(fp.tickets.redeem(ticket))
     except AuthenticationError as exc:
         await websocket.accept()
         await websocket.close(code=4401, reason=str(exc))
