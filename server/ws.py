@@ -17,6 +17,7 @@ The client may send ``{"subscribe": ["rate", "scan", "job", ...]}`` to choose to
 from __future__ import annotations
 
 import asyncio
+import json
 import logging
 from collections import OrderedDict, deque
 
@@ -30,35 +31,57 @@ TOPICS = ("rate", "scan", "acquisition", "run", "job", "devices")
 
 
 class _Feed:
+    """One client's pending messages, in the order they were offered.
+
+    A state (a message with a key) offered again replaces the pending one and moves to
+    the end, so a client never receives an older state after a newer event (a scan's last
+    progress arrives before its ``run complete``); events beyond ``buffer`` drop the
+    oldest.  Messages are kept as JSON text, encoded once for every client.
+    """
+
     def __init__(self, buffer: int) -> None:
         self.topics = set(TOPICS)
-        self.latest: OrderedDict[str, dict] = OrderedDict()
-        self.events: deque[dict] = deque(maxlen=buffer)
+        self.pending: OrderedDict[tuple, str] = OrderedDict()
+        self.events: deque[tuple] = deque()
+        self.n_states = 0
         self.buffer = buffer
         self.dropped = 0
         self.ready = asyncio.Event()
+        self._seq = 0
 
-    def offer(self, topic: str, msg: dict, key: str | None) -> None:
+    def offer(self, topic: str, text: str, key: str | None) -> None:
         if topic not in self.topics:
             return
         if key is not None:
-            self.latest.pop(key, None)
-            self.latest[key] = msg
-            while len(self.latest) > self.buffer:
-                self.latest.popitem(last=False)
+            if self.pending.pop(("s", key), None) is None:
+                self.n_states += 1
+            self.pending[("s", key)] = text
+            while self.n_states > self.buffer:
+                oldest = next(k for k in self.pending if k[0] == "s")
+                del self.pending[oldest]
+                self.n_states -= 1
                 self.dropped += 1
         else:
-            if len(self.events) == self.events.maxlen:
+            self._seq += 1
+            k = ("e", self._seq)
+            self.pending[k] = text
+            self.events.append(k)
+            if len(self.events) > self.buffer:
+                del self.pending[self.events.popleft()]
                 self.dropped += 1
-            self.events.append(msg)
         self.ready.set()
 
-    def take(self) -> list[dict]:
-        out = list(self.events) + list(self.latest.values())
+    def take(self) -> list[str]:
+        out = list(self.pending.values())
+        self.pending.clear()
         self.events.clear()
-        self.latest.clear()
+        self.n_states = 0
         self.ready.clear()
         return out
+
+
+def _encode(msg: dict) -> str:
+    return json.dumps(msg, separators=(",", ":"), ensure_ascii=False)
 
 
 class Hub:
@@ -69,8 +92,11 @@ class Hub:
 
     def publish(self, topic: str, msg: dict, key: str | None = None) -> None:
         """Offer ``msg`` to every client (call on the event loop; never blocks)."""
+        text = None
         for f in list(self.feeds):
-            f.offer(topic, msg, key)
+            if topic in f.topics:
+                text = text if text is not None else _encode(msg)
+                f.offer(topic, text, key)
 
     async def serve(self, ws: WebSocket, user) -> None:
         feed = _Feed(self.buffer)
@@ -102,7 +128,7 @@ class Hub:
                     break
                 dropped, feed.dropped = feed.dropped, 0
                 for m in feed.take():
-                    await ws.send_json(m)
+                    await ws.send_text(m)
                 if dropped:
                     await ws.send_json({"type": "dropped", "n_messages": dropped})
                 await asyncio.sleep(self.interval_s)  # the rate bound
