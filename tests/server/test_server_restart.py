@@ -142,3 +142,29 @@ def test_serve_refuses_bad_settings_in_one_line(tmp_path):
     err = res.stderr.strip()
     assert len(err.splitlines()) == 1 and "port" in err and "nonsense" in err, err
     assert time.monotonic() - t0 < 60
+
+
+@pytest.mark.timeout(300)
+def test_sigkill_during_a_running_job_runs_it_again_once(tmp_path):
+    """A job that was *running* when the daemon was SIGKILLed is queued again on restart
+    and runs to ``done`` once: one history row, one result, the tones found."""
+    op_tok = _token(tmp_path, "operator", "olga")
+    an_tok = _token(tmp_path, "analyst", "ana")
+    d = Daemon(tmp_path, free_port()).start()
+    try:
+        op, an = Client(d.url, op_tok), Client(d.url, an_tok)
+        acq = op.wait_acquisition(op.acquire(exposure_s=0.2).id, timeout_s=60)
+        assert acq.state == "complete"
+        job = an.submit_job(acq.dataset_id, bands=["1000:3e8"])  # ~10⁸ frequencies: seconds
+        wait_until(lambda: an.job(job.id).state == "running", 60, "the job to start")
+        time.sleep(0.5)
+        assert an.job(job.id).state == "running", "the job must still run for the kill"
+        assert d.signal(signal.SIGKILL) == -signal.SIGKILL
+        d.start()
+        done = an.wait_job(job.id, timeout_s=240)
+        assert done.state == "done", done.error
+        assert any(abs(c["frequency"] - 1234.5) < 3 for c in done.result["components"])
+        assert [j.id for j in an.history()].count(job.id) == 1
+        assert an.queue().queued == [] and an.queue().running == []
+    finally:
+        d.stop()
