@@ -45,6 +45,8 @@ def write_image(
     alignment: Mapping,
     plan: Mapping,
     provenance: Mapping,
+    geometry: Mapping | None = None,
+    filter: str | None = None,
     overwrite: bool = False,
 ) -> Path:
     """Write an image store (arrays already in image order).
@@ -65,6 +67,10 @@ def write_image(
     alignment, plan, provenance : mapping
         JSON attributes (how the pixels were aligned, the frequency plan and what was
         discovered where, input and engine).
+    geometry : mapping, optional
+        What one pixel spans, for a scale bar (:func:`storage.scalebar.scan_geometry`).
+    filter : str, optional
+        The colour filter the scan was taken through (``"none"``, ``"red"``, ...).
     """
     path = Path(path)
     c = np.asarray(coefficients, np.complex128)
@@ -118,6 +124,8 @@ def write_image(
                     "created_utc": utc_now(),
                     **jsonable(dict(provenance), what="provenance"),
                 },
+                "geometry": None if geometry is None else jsonable(dict(geometry), what="geo"),
+                "filter": filter,
                 "complete": True,
             }
         )
@@ -202,6 +210,17 @@ class ImageReader:
     @property
     def alignment(self) -> dict:
         return dict(self.attrs.get("alignment", {}))
+
+    @property
+    def geometry(self) -> dict | None:
+        """What one pixel spans (units, pitch_x, pitch_y, basis), or None."""
+        g = self.attrs.get("geometry")
+        return dict(g) if g else None
+
+    @property
+    def filter(self) -> str | None:
+        """The colour filter of the scan (None: not recorded)."""
+        return self.attrs.get("filter")
 
     @property
     def dwell_time_s(self) -> float:

@@ -37,6 +37,7 @@ from fluxprobe.probing.imaging import (
 )
 
 from .image import open_image, write_image
+from .scalebar import scan_geometry
 from .scan import open_scan, scan_order
 
 log = logging.getLogger(__name__)
@@ -249,6 +250,8 @@ def image_scan(
         dwell_time_s=w,
         alignment=al.to_attrs(),
         plan=plan,
+        geometry=scan_geometry(scan.attrs),
+        filter=_scan_filter(scan.attrs),
         provenance={
             "input": str(Path(scan.path).resolve()),
             "scan_pattern": scan.pattern,
@@ -268,6 +271,14 @@ def image_scan(
         "discovery": fset.provenance.get("discovery"),
         "seconds": seconds,
     }
+
+
+def _scan_filter(attrs: dict) -> str | None:
+    """The colour filter a scan records (its scene's ``filter``; None: not recorded)."""
+    scene = attrs.get("scene")
+    if isinstance(scene, dict) and scene.get("filter") is not None:
+        return str(scene["filter"])
+    return attrs.get("filter")
 
 
 def _compensate(scan, ticks, fset, al, dead_time_s, coef, dc):

@@ -42,8 +42,14 @@ def to_rgb(values: np.ndarray, cmap: str = "inferno", scale: int = 1) -> np.ndar
     return rgb
 
 
-def _images(frames, times, *, norm, gamma, gain, cmap, scale, stamp, labels=None, each=False):
+def _images(
+    frames, times, *, norm, gamma, gain, cmap, scale, stamp, labels=None, each=False, bar=None
+):
     from PIL import Image, ImageDraw
+
+    from .scalebar import choose_bar, draw_bar
+
+    bar = choose_bar(bar, frames.shape[2], scale)
 
     if frames.ndim == 4:  # [N, ny, nx, 3] RGB: normalised by the red channel (seed, F)
         red = frames[..., 0]
@@ -56,6 +62,7 @@ def _images(frames, times, *, norm, gamma, gain, cmap, scale, stamp, labels=None
             im = Image.fromarray(d)
             if stamp:
                 ImageDraw.Draw(im).text((3, 2), frame_label(times[k]), fill=(255, 255, 255))
+            draw_bar(im, bar)
             out.append(im)
         return out
     if each:  # every frame normalised on its own (a zoom through frame rates)
@@ -68,6 +75,7 @@ def _images(frames, times, *, norm, gamma, gain, cmap, scale, stamp, labels=None
         if stamp:
             text = frame_label(times[k]) + (f"  {labels[k]}" if labels else "")
             ImageDraw.Draw(im).text((3, 2), text, fill=(255, 255, 255))
+        draw_bar(im, bar)
         out.append(im)
     return out
 
@@ -86,6 +94,7 @@ def write_frames(
     stamp: bool = True,
     labels=None,
     each: bool = False,
+    geometry: dict | None = None,
 ) -> Path:
     """Write frames to ``out``: ``.npy`` (raw), ``.gif``, ``.mp4`` or a folder of PNGs.
 
@@ -101,6 +110,9 @@ def write_frames(
         Start of each frame in common time (s), for the time stamp.
     fps_display : float
         Playback rate of a GIF/MP4.
+    geometry : dict, optional
+        What a pixel spans (:func:`storage.scalebar.scan_geometry`, an image store's
+        ``geometry`` attribute): draws a scale bar of a round length; None: no bar.
     """
     out = Path(out)
     fr = np.asarray(frames, np.float64)
@@ -117,7 +129,7 @@ def write_frames(
         raise InputError(f"output must be .npy, .gif, .mp4 or a folder, got {out.name!r}")
     ims = _images(
         fr, times_s, norm=norm, gamma=gamma, gain=gain, cmap=cmap, scale=scale, stamp=stamp,
-        labels=labels, each=each,
+        labels=labels, each=each, bar=geometry,
     )  # fmt: skip
     out.parent.mkdir(parents=True, exist_ok=True)
     if suffix == ".gif":
@@ -159,6 +171,7 @@ def write_sheet(
     cmap: str = "inferno",
     scale: int = 8,
     gap: int = 4,
+    geometry: dict | None = None,
 ) -> Path:
     """One PNG with one row of frames per sequence (e.g. 1 kfps above 250 Gfps), each row
     tone mapped on its own (its own maximum or percentile), time stamps and row labels.
@@ -169,6 +182,8 @@ def write_sheet(
     times_s : list of float64[N]
     labels : list of str, optional
         Row titles (e.g. ``"1 kfps"``).
+    geometry : dict, optional
+        Scale bar on every frame (as :func:`write_frames`).
     """
     from PIL import Image, ImageDraw
 
@@ -177,7 +192,7 @@ def write_sheet(
         raise InputError("a sheet of several frame rates is written as .png")
     ims = [
         _images(np.asarray(r, np.float64), t, norm=norm, gamma=gamma, gain=gain, cmap=cmap,
-                scale=scale, stamp=True)
+                scale=scale, stamp=True, bar=geometry)
         for r, t in zip(rows, times_s)
     ]  # fmt: skip
     w, h = ims[0][0].size

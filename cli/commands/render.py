@@ -3,8 +3,10 @@
 Each pixel's flux is integrated exactly over consecutive frame intervals
 (:func:`fluxprobe.storage.imaging.render_image`); ``OUT.npy`` holds the raw frames
 (float64 [N, ny, nx], mean photons/s), ``OUT.gif``, ``OUT.mp4`` (needs ffmpeg) or a folder
-the tone-mapped video (:func:`fluxprobe.storage.video.write_frames`).  ``--method
-histogram`` renders the TCSPC baseline from the image's scan (seed Fig. 13).
+the tone-mapped video with a time stamp and a scale bar
+(:func:`fluxprobe.storage.video.write_frames`).  ``--method histogram`` renders the TCSPC
+baseline from the image's scan (seed Fig. 13).  The request is
+:func:`fluxprobe.storage.rendering.parse_render`, the one the daemon's render job checks.
 """
 
 from __future__ import annotations
@@ -73,154 +75,39 @@ def register(sub) -> None:
     p.add_argument("--cmap", default="inferno", help="matplotlib colour map")
     p.add_argument("--scale", type=int, default=8, help="pixels per image pixel (8)")
     p.add_argument("--display-fps", type=positive_float, default=10.0)
+    p.add_argument(
+        "--no-scale-bar", action="store_true",
+        help="no scale bar (default: a bar of a round length in the image store's units, "
+        "mm at the simulated scene or mrad of beam angle)",
+    )  # fmt: skip
     p.set_defaults(func=run)
 
 
-def _exact(text: str, what: str):
-    from fractions import Fraction
+def request(args):
+    """The :class:`fluxprobe.storage.rendering.RenderRequest` of these arguments."""
+    from fluxprobe.storage.rendering import parse_render
 
-    from fluxprobe.errors import InputError
-
-    try:
-        v = Fraction(text)
-    except (ValueError, ZeroDivisionError):
-        raise InputError(f"{what} must be a number, got {text!r}") from None
-    return v
-
-
-def _label(fps) -> str:
-    v = float(fps)
-    for unit, scale in (("Tfps", 1e12), ("Gfps", 1e9), ("Mfps", 1e6), ("kfps", 1e3)):
-        if v >= scale:
-            return f"{v / scale:g} {unit}"
-    return f"{v:g} fps"
+    return parse_render(
+        args.rgb if args.rgb is not None else args.image,
+        fps=args.fps, start=args.start, step=args.step, n_frames=args.frames, zoom=args.zoom,
+        gains=args.gains if args.rgb is not None else None, method=args.method,
+        scan_path=args.scan, bin_s=args.bin, norm=args.norm, gamma=args.gamma, gain=args.gain,
+        cmap=args.cmap, scale=args.scale, display_fps=args.display_fps,
+        scale_bar=not args.no_scale_bar,
+    )  # fmt: skip
 
 
 def run(args) -> int:
-    from pathlib import Path
+    from fluxprobe.storage.rendering import render, write_render
 
-    from fluxprobe.errors import InputError
-    from fluxprobe.storage.imaging import render_frames
-    from fluxprobe.storage.video import write_frames, write_sheet
-
-    if args.zoom is not None:
-        return _zoom(args)
-    if args.fps is None:
-        raise InputError("give --fps (or --zoom FPS0:FPS1)")
-    rates = [_exact(v, "--fps") for v in args.fps.split(",")]
-    starts = [_exact(v, "--start") for v in args.start.split(",")]
-    if any(f <= 0 for f in rates):
-        raise InputError("--fps must be positive")
-    if len(starts) == 1:
-        starts = starts * len(rates)
-    if len(starts) != len(rates):
-        raise InputError(f"{len(rates)} frame rates need 1 or {len(rates)} --start values")
-    if args.scale < 1:
-        raise InputError("--scale must be ≥ 1")
-    if len(rates) > 1 and Path(args.output).suffix.lower() != ".png":
-        raise InputError("several --fps values are written as one .png sheet")
-    steps = [None] * len(rates)
-    if args.step is not None:
-        steps = [_exact(v, "--step") for v in args.step.split(",")]
-        if len(steps) == 1:
-            steps = steps * len(rates)
-        if len(steps) != len(rates) or any(v <= 0 for v in steps):
-            raise InputError(f"--step needs 1 or {len(rates)} positive values")
-    if args.rgb is not None:
-        return _rgb(args, rates, starts)
-    seqs, times = [], []
-    for fps, start, step in zip(rates, starts, steps):
-        fr, t = render_frames(
-            args.image, fps=fps, start_s=start, n_frames=args.frames, step_s=step,
-            method=args.method, scan_path=args.scan, bin_s=args.bin,
-        )  # fmt: skip
-        seqs.append(fr)
-        times.append(t)
-    if len(rates) > 1 or Path(args.output).suffix.lower() == ".png" and args.frames > 1:
-        out = write_sheet(
-            args.output, seqs, times_s=times, labels=[_label(f) for f in rates],
-            norm=args.norm, gamma=args.gamma, gain=args.gain, cmap=args.cmap, scale=args.scale,
-        )  # fmt: skip
+    req = request(args)
+    out = write_render(render(req), req, args.output)
+    what = "RGB frames" if req.rgb else "frames"
+    if req.zoom is not None:
+        a, b = req.zoom
+        print(f"{out}: zoom through {len(req.fps)} frame rates {a:g} … {b:g} fps from "
+              f"{float(req.start[0]):g} s ({req.method})")  # fmt: skip
     else:
-        out = write_frames(
-            args.output, seqs[0], times_s=times[0], fps_display=args.display_fps,
-            norm=args.norm, gamma=args.gamma, gain=args.gain, cmap=args.cmap, scale=args.scale,
-        )  # fmt: skip
-    rates_txt = ", ".join(f"{float(f):.6g}" for f in rates)
-    print(f"{out}: {args.frames} frames at {rates_txt} fps ({args.method})")
-    return 0
-
-
-def _zoom(args) -> int:
-    import math
-
-    import numpy as np
-
-    from fluxprobe.errors import InputError
-    from fluxprobe.storage.imaging import render_image
-    from fluxprobe.storage.video import write_frames
-
-    try:
-        a, b = (float(v) for v in args.zoom.split(":"))
-    except ValueError:
-        raise InputError(f"--zoom must be FPS0:FPS1, got {args.zoom!r}") from None
-    if not (a > 0 and b > 0 and math.isfinite(a) and math.isfinite(b)):
-        raise InputError("--zoom frame rates must be positive")
-    if args.frames < 2:
-        raise InputError("--zoom needs --frames ≥ 2")
-    start = _exact(args.start.split(",")[0], "--start")
-    rates = [
-        _exact(repr(float(f"{a * (b / a) ** (k / (args.frames - 1)):.6g}")), "rate")
-        for k in range(args.frames)
-    ]
-    frames = np.concatenate(
-        [
-            render_image(
-                args.image, fps=f, start_s=start, n_frames=1, method=args.method,
-                scan_path=args.scan, bin_s=args.bin,
-            )
-            for f in rates
-        ]
-    )  # fmt: skip
-    out = write_frames(
-        args.output, frames, times_s=np.full(len(rates), float(start)),
-        fps_display=args.display_fps, norm=args.norm, gamma=args.gamma, gain=args.gain,
-        cmap=args.cmap, scale=args.scale, labels=[_label(f) for f in rates], each=True,
-    )  # fmt: skip
-    print(f"{out}: zoom through {len(rates)} frame rates {a:g} … {b:g} fps from {float(start):g} s")
-    return 0
-
-
-def _rgb(args, rates, starts) -> int:
-    import numpy as np
-
-    from fluxprobe.errors import InputError
-    from fluxprobe.probing.imaging import frame_times
-    from fluxprobe.storage.imaging import render_image
-    from fluxprobe.storage.video import write_frames
-
-    try:
-        gains = [float(v) for v in args.gains.split(",")]
-    except ValueError:
-        raise InputError(f"--gains must be three numbers, got {args.gains!r}") from None
-    if len(gains) != 3 or any(not g >= 0 for g in gains):
-        raise InputError(f"--gains must be three non-negative numbers, got {args.gains!r}")
-    if len(rates) != 1:
-        raise InputError("--rgb renders one frame rate")
-    chans = [
-        g * render_image(
-            path, fps=rates[0], start_s=starts[0], n_frames=args.frames, method=args.method,
-            bin_s=args.bin,
-        )
-        for path, g in zip(args.rgb, gains)
-    ]  # fmt: skip
-    if len({c.shape for c in chans}) != 1:
-        raise InputError("the three --rgb image stores have different sizes")
-    frames = np.stack(chans, axis=-1)
-    times = frame_times(starts[0], rates[0], args.frames)[0]
-    out = write_frames(
-        args.output, frames, times_s=times, fps_display=args.display_fps, norm=args.norm,
-        gamma=args.gamma, gain=args.gain, scale=args.scale,
-    )  # fmt: skip
-    print(f"{out}: {args.frames} RGB frames at {float(rates[0]):.6g} fps")
+        rates = ", ".join(f"{float(f):.6g}" for f in req.fps)
+        print(f"{out}: {req.n_frames} {what} at {rates} fps ({req.method})")
     return 0

@@ -99,6 +99,10 @@ class LabScene:
     name = "lab"
     x_range_deg = (-5.0, 5.0)
     y_range_deg = (-5.0, 5.0)
+    #: distance (m) and name of the plane a scale bar measures lengths on (None: no
+    #: distance is known, a bar states angles)
+    scale_plane_m: float | None = None
+    scale_plane = ""
 
     def __init__(
         self, *, seed: int = 0, resolution_s: float = 4e-12, detector: Detector | None = None
@@ -186,6 +190,8 @@ class FanLab(LabScene):
     blades = 2
     blade_width_deg = 60.0
     fan_z_m = 0.8
+    scale_plane_m = fan_z_m
+    scale_plane = "fan plane"
     fan_center = (0.03, -0.01)
     fan_radius_m = 0.09
     hub_radius_m = 0.015
@@ -330,6 +336,8 @@ class BottleLab(LabScene):
     laser_hz = 20e6
     sync_hz = laser_hz
     mains_hz = 60.0
+    scale_plane_m = 0.95
+    scale_plane = "bottle's plane"
 
     def _bottle(self, d):
         """Fan-plane style hit on the bottle silhouette: (point, depth fraction) or None."""
