@@ -337,8 +337,27 @@ class JobCreate(_Request):
     marker_mask: int = Field(1, ge=0, le=255, description="image: marker bits of pulse 0")
     # kind "render" (`fluxprobe render`)
     image_job_id: str | None = Field(None, description="render: the done image job")
-    fps: float | str | None = Field(None, description="render: frames per second (exact)")
-    start_s: float | str = Field("0", description="render: common time of frame 0 (s, exact)")
+    rgb_image_job_ids: list[str] | None = Field(
+        None,
+        min_length=3,
+        max_length=3,
+        description="render: three done image jobs of red, green, blue filter scans (RGB)",
+    )
+    gains: str | list[float] | None = Field(
+        None, description="render, RGB: channel gains 'GR,GG,GB' (the seed's: 1,0.75,0.4)"
+    )
+    fps: float | str | None = Field(
+        None,
+        description="render: frames per second (exact); several comma-separated: a sheet, "
+        "one row of frames per rate",
+    )
+    zoom: str | None = Field(
+        None, max_length=80, description="render: 'FPS0:FPS1', a zoom through n_frames rates"
+    )
+    scale_bar: bool = Field(True, description="render: draw a scale bar")
+    start_s: float | str = Field(
+        "0", description="render: common time of frame 0 (s, exact); comma-separated: per fps"
+    )
     n_frames: int = Field(10, ge=1, le=10_000, validation_alias=AliasChoices("n_frames", "frames"))
     step_s: float | str | None = Field(
         None, description="render: s between shown frames' starts (default 1/fps)"

@@ -22,7 +22,8 @@ from pathlib import Path
 from fluxprobe.errors import InputError, LimitExceeded
 
 __all__ = ["IMAGE_FIELDS", "RENDER_FIELDS", "check_kind_fields", "exact", "estimate_image"]
-__all__ += ["estimate_render", "image_spec", "render_spec", "VIDEO_FILES"]
+__all__ += ["estimate_render", "image_spec", "render_spec", "render_request", "render_sources"]
+__all__ += ["VIDEO_FILES"]
 
 #: fields only these kinds use (everything else a probe job uses)
 IMAGE_FIELDS = (
@@ -31,11 +32,16 @@ IMAGE_FIELDS = (
 )  # fmt: skip
 RENDER_FIELDS = (
     "image_job_id", "fps", "start_s", "n_frames", "step_s", "norm", "method", "bin_s",
-    "gamma", "gain", "cmap", "scale", "display_fps",
+    "gamma", "gain", "cmap", "scale", "display_fps", "zoom", "rgb_image_job_ids", "gains",
+    "scale_bar",
 )  # fmt: skip
 PROBE_ONLY = ("exhaustive", "alpha", "eps", "allow_aliasing", "pixels", "channel")
 #: the files a render job leaves, by the name a client downloads
-VIDEO_FILES = {"frames.npy": "application/octet-stream", "video.gif": "image/gif"}
+VIDEO_FILES = {
+    "frames.npy": "application/octet-stream",
+    "video.gif": "image/gif",
+    "sheet.png": "image/png",
+}
 #: frame values a render may hold in memory (float64: 2 GB)
 MAX_RENDER_VALUES = 250_000_000
 #: RGB bytes of a render's GIF frames before compression (they are held in memory)
@@ -169,29 +175,67 @@ def _limits(settings, est: dict) -> None:
         )
 
 
-def _render_numbers(body: dict) -> dict:
-    if body.get("fps") is None:
-        raise InputError("a render job needs fps")
-    fps = exact(body["fps"], "fps")
-    start = exact(body.get("start_s", "0"), "start_s")
-    if fps <= 0:
-        raise InputError("fps must be positive")
-    step = None
-    if body.get("step_s") is not None:
-        step = exact(body["step_s"], "step_s")
-        if step <= 0:
-            raise InputError("step_s must be positive")
-    norm = body.get("norm", "max")
-    if norm != "max" and not 0 < float(norm) <= 100:
-        raise InputError("norm must be 'max' or a percentile in (0, 100]")
-    return {"fps": fps, "start": start, "step": step}
+def render_request(body: dict, images) -> object:
+    """The :class:`fluxprobe.storage.rendering.RenderRequest` of a render body (the same
+    check ``fluxprobe render`` makes of its options)."""
+    from fluxprobe.storage.rendering import parse_render
+
+    def text(v):
+        return v if v is None or isinstance(v, str) else repr(float(v))
+
+    if body.get("fps") is None and body.get("zoom") is None:
+        raise InputError("a render job needs fps (or zoom)")
+    return parse_render(
+        images,
+        fps=text(body.get("fps")),
+        start=text(body.get("start_s", "0")),
+        step=text(body.get("step_s")),
+        n_frames=int(body.get("n_frames", 10)),
+        zoom=body.get("zoom"),
+        gains=body.get("gains"),
+        method=body.get("method") or "probing",
+        bin_s=float(body.get("bin_s", 4e-12)),
+        norm=body.get("norm", "max"),
+        gamma=float(body.get("gamma", 1 / 2.2)),
+        gain=float(body.get("gain", 1.0)),
+        cmap=body.get("cmap") or "inferno",
+        scale=int(body.get("scale", 8)),
+        display_fps=float(body.get("display_fps", 10.0)),
+        scale_bar=bool(body.get("scale_bar", True)),
+    )
 
 
-def estimate_render(settings, image_job: dict, image_path: Path, body: dict) -> dict:
-    """Frames x pixels x frequencies of a render of done image job ``image_job``."""
+def render_sources(body: dict) -> list[str]:
+    """The image jobs a render body renders: ``rgb_image_job_ids`` or ``image_job_id``."""
+    rgb = body.get("rgb_image_job_ids")
+    if rgb:
+        if body.get("image_job_id") not in (None, rgb[0]):
+            raise InputError("an RGB render's image_job_id is its red job: drop image_job_id")
+        return list(rgb)
+    if body.get("gains") is not None:
+        raise InputError("gains apply to RGB renders (rgb_image_job_ids) only")
+    if not body.get("image_job_id"):
+        raise InputError("a render job needs image_job_id (a done image job)")
+    return [body["image_job_id"]]
+
+
+def estimate_render(settings, sources, body: dict) -> dict:
+    """Frames x pixels x frequencies of a render of done image jobs ``sources``
+    (``[(job row, image store path)]``: one, or three for RGB)."""
+    req = render_request(body, [str(p) for _, p in sources])
+    est = None
+    for image_job, image_path in sources:
+        est = _estimate_one(settings, image_job, image_path, body, req)
+    if req.rgb:
+        from fluxprobe.storage.rendering import check_rgb
+
+        check_rgb([str(p) for _, p in sources])
+    return est
+
+
+def _estimate_one(settings, image_job: dict, image_path: Path, body: dict, req) -> dict:
     from fluxprobe.storage.image import open_image
 
-    _render_numbers(body)
     if image_job["kind"] != "image":
         raise InputError(
             f"job {image_job['id']} is a {image_job['kind']} job: render needs an image job"
@@ -207,7 +251,8 @@ def estimate_render(settings, image_job: dict, image_path: Path, body: dict) -> 
             f"image job {image_job['id']} has no fundamental: the histogram baseline folds "
             "at the fastest one (image with fundamentals_hz)"
         )
-    n_pix, k, n = im.nx * im.ny, int(im.frequencies.size), int(body.get("n_frames", 10))
+    n_pix, k = im.nx * im.ny, int(im.frequencies.size)
+    n = req.n_frames * (1 if req.zoom is not None else len(req.fps)) * len(req.images)
     est = {
         "n_frequencies": k,
         "n_pixels": n_pix,
@@ -236,22 +281,8 @@ def image_spec(body: dict) -> dict:
     return {"params": _image_params(body)}
 
 
-def render_spec(body: dict, image_path: Path) -> dict:
-    num = _render_numbers(body)
-    return {
-        "image": str(image_path),
-        "fps": str(num["fps"]),
-        "start_s": str(num["start"]),
-        "step_s": None if num["step"] is None else str(num["step"]),
-        "n_frames": int(body.get("n_frames", 10)),
-        "method": body.get("method") or "probing",
-        "bin_s": float(body.get("bin_s", 4e-12)),
-        "video": {
-            "norm": body.get("norm", "max"),
-            "gamma": float(body.get("gamma", 1 / 2.2)),
-            "gain": float(body.get("gain", 1.0)),
-            "cmap": body.get("cmap") or "inferno",
-            "scale": int(body.get("scale", 8)),
-            "fps_display": float(body.get("display_fps", 10.0)),
-        },
-    }
+def render_spec(body: dict, results_dir: Path) -> dict:
+    """The task arguments of a render job: its image stores and its body's render fields."""
+    paths = [str(Path(results_dir) / f"{j}.zarr") for j in render_sources(body)]
+    render_request(body, paths)  # checked at submission; again here, cheaply
+    return {"images": paths, "body": {k: body.get(k) for k in RENDER_FIELDS if k in body}}

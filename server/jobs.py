@@ -179,14 +179,14 @@ class JobQueue:
         imagejobs.check_kind_fields(body)
         kind = body.get("kind", "probe")
         if kind == "render":
-            if not body.get("image_job_id"):
-                raise InputError("a render job needs image_job_id (a done image job)")
-            src = self.row(body["image_job_id"])
+            rows = [self.row(j) for j in imagejobs.render_sources(body)]
+            src = rows[0]
+            body["image_job_id"] = src["id"]
             if body.get("dataset_id") not in (None, src["dataset_id"]):
                 raise InputError("a render job's dataset is its image job's: drop dataset_id")
             body["dataset_id"] = src["dataset_id"]
             return imagejobs.estimate_render(
-                self.settings, src, self.results_dir / f"{src['id']}.zarr", body
+                self.settings, [(r, self.results_dir / f"{r['id']}.zarr") for r in rows], body
             )
         if not body.get("dataset_id"):
             raise InputError(f"a {kind} job needs dataset_id")
@@ -436,8 +436,7 @@ class JobRunner:
         if kind == "image":
             return tasks.run_image_job, imagejobs.image_spec(body)
         if kind == "render":
-            src = self.queue.results_dir / f"{body['image_job_id']}.zarr"
-            return tasks.run_render_job, imagejobs.render_spec(body, src)
+            return tasks.run_render_job, imagejobs.render_spec(body, self.queue.results_dir)
         return tasks.run_probe_job, {
             "request": job_request(self.settings, body).to_dict(),
             "pixels": body.get("pixels"),

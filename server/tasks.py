@@ -169,58 +169,57 @@ def run_image_job(job_id: str, spec: dict) -> dict:
 
 
 def run_render_job(job_id: str, spec: dict) -> dict:
-    """Run a render job: :func:`fluxprobe.storage.imaging.render_frames`, the function
-    ``fluxprobe render`` calls, written by :func:`fluxprobe.storage.video.write_frames` as
-    ``<result_dir>/<job>.video/frames.npy`` (raw) and ``video.gif``.
+    """Run a render job: :func:`fluxprobe.storage.rendering.render` of the request
+    :func:`server.imagejobs.render_request` makes of the body (the one ``fluxprobe render``
+    makes of its options), written by :func:`fluxprobe.storage.rendering.write_render` as
+    ``<result_dir>/<job>.video/frames.npy`` (raw) and ``video.gif`` (one frame rate or a
+    zoom) or ``sheet.png`` (several rates).
 
     Parameters
     ----------
     spec : dict
-        ``image`` (image store), ``fps``, ``start_s``, ``step_s`` (exact decimal or
-        ``p/q`` strings), ``n_frames``, ``method``, ``bin_s``, ``video`` (tone mapping:
-        norm, gamma, gain, cmap, scale, fps_display), ``result_dir``, signal files.
+        ``images`` (one image store, or three for RGB), ``body`` (the job's render
+        fields), ``result_dir``, signal files.
     """
     import shutil
-    from fractions import Fraction
 
-    from fluxprobe.storage.imaging import render_frames
-    from fluxprobe.storage.video import write_frames
+    import numpy as np
+
+    from fluxprobe.storage.rendering import render, write_render
+
+    from .imagejobs import render_request
 
     t0 = time.perf_counter()
     sig = _Signals(spec.get("cancel_file"), spec.get("progress_file"))
     out_dir = Path(spec["result_dir"])
     sig.report(0, 1, force=True)
-    step = spec.get("step_s")
-    frames, times = render_frames(
-        spec["image"],
-        fps=Fraction(spec["fps"]),
-        start_s=Fraction(spec["start_s"]),
-        n_frames=int(spec["n_frames"]),
-        step_s=None if step is None else Fraction(step),
-        method=spec.get("method", "probing"),
-        bin_s=float(spec.get("bin_s", 4e-12)),
-        progress=_stepper(sig),
-    )
+    req = render_request(spec["body"], spec["images"])
+    done = render(req, progress=_stepper(sig))
     video = out_dir / f"{job_id}.video"
     tmp = out_dir / f"{job_id}.video.tmp"
     shutil.rmtree(tmp, ignore_errors=True)
-    write_frames(tmp / "frames.npy", frames, times_s=times)
-    write_frames(tmp / "video.gif", frames, times_s=times, **spec.get("video", {}))
+    write_render(done, req, tmp / "frames.npy")
+    name = "sheet.png" if len(done.rows) > 1 else "video.gif"
+    write_render(done, req, tmp / name)
     shutil.rmtree(video, ignore_errors=True)
     os.replace(tmp, video)
+    frames = done.raw()
+    body = spec["body"]
     js = out_dir / f"{job_id}.json"
     _write_json(
         js,
         {
             "kind": "render",
-            "image": Path(spec["image"]).name,
-            "fps": spec["fps"],
-            "start_s": spec["start_s"],
-            "step_s": step,
-            "n_frames": int(frames.shape[0]),
-            "method": spec.get("method", "probing"),
+            "image": Path(spec["images"][0]).name,
+            "images": [Path(p).name for p in spec["images"]],
+            "fps": [str(f) for f in req.fps],
+            "start_s": [str(v) for v in req.start],
+            "step_s": body.get("step_s"),
+            "zoom": body.get("zoom"),
+            "n_frames": req.n_frames,
+            "method": req.method,
             "shape": list(frames.shape),
-            "times_s": [float(t) for t in times],
+            "times_s": [float(t) for t in np.concatenate(done.times)],
             "max_cps": _finite_max(frames),
             "files": sorted(p.name for p in video.iterdir()),
         },
@@ -229,6 +228,8 @@ def run_render_job(job_id: str, spec: dict) -> dict:
     return {
         "result_store": str(video),
         "result_json": str(js),
-        "n_pixels": int(frames.shape[1] * frames.shape[2]),
+        "n_pixels": int(frames.shape[-3] * frames.shape[-2])
+        if req.rgb
+        else int(frames.shape[-2] * frames.shape[-1]),
         "runtime_s": time.perf_counter() - t0,
     }

@@ -13,7 +13,7 @@ from .image import _floats, _pixels
 from .render import _norm
 
 #: ``-o`` suffix → the render job's file
-_FILE_OF = {".npy": "frames.npy", ".gif": "video.gif"}
+_FILE_OF = {".npy": "frames.npy", ".gif": "video.gif", ".png": "sheet.png"}
 
 
 def add_arguments(j) -> None:
@@ -30,8 +30,18 @@ def add_arguments(j) -> None:
     g.add_argument("--sync-hz", type=float, default=None)
     g.add_argument("--marker-mask", type=int, default=None)
     r = j.add_argument_group("render jobs (as fluxprobe render)")
-    r.add_argument("--fps", default=None, help="frames per second (exact decimal)")
+    r.add_argument(
+        "--fps", default=None,
+        help="frames per second (exact decimal); several, comma-separated: a sheet.png",
+    )  # fmt: skip
     r.add_argument("--start", default=None, help="common time of the first frame (s)")
+    r.add_argument("--zoom", default=None, metavar="FPS0:FPS1", help="a zoom in time")
+    r.add_argument(
+        "--rgb", nargs=3, default=None, metavar=("JOB_R", "JOB_G", "JOB_B"),
+        help="colour video from three image jobs of filter scans (JOB is then the red one)",
+    )  # fmt: skip
+    r.add_argument("--gains", default=None, metavar="GR,GG,GB", help="channel gains for --rgb")
+    r.add_argument("--no-scale-bar", action="store_true", default=None, help="no scale bar")
     r.add_argument("--frames", type=int, default=None, help="number of frames (10)")
     r.add_argument("--step", default=None, help="s between the starts of shown frames")
     r.add_argument("--norm", type=_norm, default=None, help="'max' or a percentile")
@@ -55,6 +65,9 @@ _IMAGE = {
 }
 _RENDER = {
     "start": "start_s",
+    "zoom": "zoom",
+    "rgb": "rgb_image_job_ids",
+    "gains": "gains",
     "frames": "n_frames",
     "step": "step_s",
     "norm": "norm",
@@ -69,7 +82,10 @@ _RENDER = {
 
 
 def _given(args, names: dict) -> dict:
-    return {api: getattr(args, a) for a, api in names.items() if getattr(args, a) is not None}
+    out = {api: getattr(args, a) for a, api in names.items() if getattr(args, a) is not None}
+    if names is _RENDER and getattr(args, "no_scale_bar", None):
+        out["scale_bar"] = False
+    return out
 
 
 def check_no_foreign(args) -> None:
@@ -89,8 +105,8 @@ def submit(c, args, target: str, freqs, pixels):
     if args.render:
         if _given(args, _IMAGE) or args.band or freqs or args.fmax or args.dead_time:
             raise InputError("--render takes the render options only (--fps, --frames, ...)")
-        if args.fps is None:
-            raise InputError("--render needs --fps")
+        if args.fps is None and args.zoom is None:
+            raise InputError("--render needs --fps (or --zoom)")
         return c.submit_render(target, args.fps, priority=args.priority, **_given(args, _RENDER))
     if _given(args, _RENDER) or args.fps is not None:
         raise InputError("--fps, --frames, ... are render options: add --render")
@@ -120,7 +136,7 @@ def download(c, job_id: str, out: str) -> None:
 
     name = _FILE_OF.get(Path(out).suffix.lower())
     if name is None:
-        raise InputError(f"-o must end in .gif or .npy, got {out!r} (.mp4 is not offered)")
+        raise InputError(f"-o must end in .gif, .png or .npy, got {out!r} (.mp4 is not offered)")
     data = c.result_file(job_id, name)
     Path(out).write_bytes(data)
     print(f"{job_id} {name}: {len(data)} bytes -> {out}")
