@@ -48,7 +48,9 @@ class _PixelStream:
     def __init__(self, lab: LabScene, x: float, y: float, q: Fraction, start_phase: str):
         self.q = q
         kx, ky = (int(round(v * 1e6)) + (1 << 40) for v in (x, y))
-        ss = np.random.SeedSequence([lab.seed, kx, ky])
+        f = getattr(lab, "filter", "none")  # a filter scan is a new acquisition: new noise
+        extra = [] if f == "none" else [1 + ("red", "green", "blue").index(f)]
+        ss = np.random.SeedSequence([lab.seed, kx, ky, *extra])
         seed_word, origin_word = (int(w) for w in ss.generate_state(2, np.uint64))
         per_s = 1 / q
         self.origin = (
@@ -155,7 +157,8 @@ class LabPhotonSource(PhotonSource):
 
     def _stream(self) -> _PixelStream:
         with self._lock:
-            key = (round(self._position[0], 9), round(self._position[1], 9))
+            pos = (round(self._position[0], 9), round(self._position[1], 9))
+            key = (*pos, getattr(self.lab, "filter", "none"))
             ps = self._streams.get(key)
             if ps is None:
                 ps = _PixelStream(self.lab, key[0], key[1], self._q, self.start_phase)

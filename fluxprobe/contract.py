@@ -200,6 +200,9 @@ class ScanCreate(_Request):
     dwell_time_s: float = Field(gt=0, description="exposure per pixel, whole milliseconds")
     pattern: Literal["raster", "serpentine"] = "raster"
     settle_time_s: float = Field(0.0, ge=0, le=10)
+    filter: Literal["none", "red", "green", "blue"] | None = Field(
+        None, description="colour filter in front of the SPAD (default the lab config's)"
+    )
 
 
 class ScanPublic(_Response):

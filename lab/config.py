@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
@@ -61,6 +61,10 @@ class LabConfig(BaseModel):
     lab_scene : str or None
         Simulated lab scene (a name such as ``fan``, ``bottle``, ``tones``, or a scene
         file) whose photons the simulated TDC records; None: ``tdc.lab_scene`` or "fan".
+    filter : {"none", "red", "green", "blue"}
+        The colour filter in front of the SPAD (a scan's ``filter`` overrides it for that
+        scan).  The simulated lab renders its scene through it (the fan scenes have
+        colours); with real devices it is recorded in the stores as said.
     """
 
     model_config = ConfigDict(frozen=True, extra="forbid")
@@ -70,6 +74,7 @@ class LabConfig(BaseModel):
     tdc_settings: TdcSettings = Field(default_factory=TdcSettings)
     faults: Faults = Field(default_factory=Faults)
     lab_scene: str | None = None
+    filter: Literal["none", "red", "green", "blue"] = "none"
 
     @field_validator("tdc", "galvo", mode="before")
     @classmethod

@@ -70,9 +70,11 @@ class Lab:
         self.galvo_limits = None
         self.position = (0.0, 0.0)
         self.moves = 0
+        self.filter = "none"
         if cfg.simulated_tdc:
             self.scene = lab_scene(cfg.scene)
             self.source = LabPhotonSource(self.scene)
+        self.use_filter(cfg.filter)
         try:
             tdc_cfg = cfg.tdc
             if cfg.simulated_tdc:
@@ -112,6 +114,28 @@ class Lab:
     def dead_time_s(self) -> float | None:
         """Detector dead time of the simulated lab (None: unknown for real devices)."""
         return self.scene.detector.dead_time_s if self.scene is not None else None
+
+    def use_filter(self, name: str | None) -> None:
+        """Measure through colour filter ``name`` from now on (the simulated scene renders
+        through it; for real devices it is what the stores record).
+
+        Raises
+        ------
+        InputError
+            An unknown filter, or a colour filter on a simulated scene without colours.
+        """
+        from fluxprobe.errors import InputError, SceneError
+        from fluxprobe.probing.simulate.lab import FILTERS
+
+        f = "none" if name is None else str(name)
+        if f not in FILTERS:
+            raise InputError(f"unknown filter {f!r}: one of {', '.join(FILTERS)}")
+        if self.scene is not None:
+            try:
+                self.scene.set_filter(f)
+            except SceneError as exc:
+                raise InputError(str(exc)) from None
+        self.filter = f
 
     def default_ranges(self):
         """The simulated scene's galvo ranges ``(x_range, y_range)``, or (None, None)."""
@@ -153,6 +177,7 @@ class Lab:
             "lab": self.scene.name,
             "seed": self.scene.seed,
             "start_phase": self.source.start_phase,
+            "filter": self.scene.filter,
         }
         if isinstance(self.scene, UniformLab):
             md["scene"] = self.scene.scene.model_dump(mode="json")
@@ -164,6 +189,7 @@ class Lab:
             "device": self.status(),
             "dead_time_s": self.dead_time_s,
             "scene": self.scene_metadata(),
+            "filter": self.filter,
             **extra,
         }
 

@@ -63,7 +63,8 @@ def _scan_writer(
         )
     rd = open_scan(path)
     have = {"nx": rd.attrs.get("nx"), "ny": rd.attrs.get("ny"), "pattern": rd.attrs.get("pattern")}
-    want = {"nx": nx, "ny": ny, "pattern": pattern}
+    have["filter"] = rd.attrs.get("filter", "none")
+    want = {"nx": nx, "ny": ny, "pattern": pattern, "filter": md.get("filter", "none")}
     if have != want or abs(rd.dwell_time_s - dwell_s) > 1e-12:
         raise InputError(
             f"store {str(path)!r} was started with {have}, dwell {rd.dwell_time_s:g} s; "
@@ -101,6 +102,7 @@ def run_scan(
     control: RunControl | None = None,
     on_pixel: Callable[[PixelProgress], None] | None = None,
     on_state: Callable[[str, int], None] | None = None,
+    filter: str | None = None,
 ) -> RunResult:
     """Raster-scan the galvos, one TDC measurement of ``dwell_s`` per pixel, into a store.
 
@@ -132,11 +134,23 @@ def run_scan(
         Called with a :class:`PixelProgress` after each pixel.
     on_state : callable, optional
         Called as ``on_state(state, pixels_done)`` on ``running`` and ``paused``.
+    filter : {"none", "red", "green", "blue"}, optional
+        Scan through this colour filter (default the lab's, :attr:`Lab.filter`); the
+        lab's filter is restored afterwards.  Recorded in the store's ``filter`` (and,
+        simulated, ``scene.filter``) attributes.
 
     Returns
     -------
     RunResult
     """
+    if filter is not None and filter != lab.filter:
+        kw = dict(locals())  # the parameters, as given
+        kw["filter"], previous = None, lab.filter
+        lab.use_filter(filter)
+        try:
+            return run_scan(**kw)
+        finally:
+            lab.use_filter(previous)
     check_exposure(dwell_s, "dwell_time_s")
     nx, ny = int(nx), int(ny)
     if nx < 1 or ny < 1:

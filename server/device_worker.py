@@ -263,6 +263,7 @@ class Worker:
                 control=run.control,
                 on_pixel=batch.add,
                 on_state=on_state,
+                filter=p.get("filter"),
             )
         finally:
             batch.flush()

@@ -90,6 +90,7 @@ def register(sub) -> None:
     s.add_argument("--y-range", default=None, metavar="A,B")
     s.add_argument("--pattern", choices=("raster", "serpentine"), default="raster")
     s.add_argument("--settle", type=float, default=0.0, metavar="SECONDS")
+    s.add_argument("--filter", choices=("none", "red", "green", "blue"), default=None)
     s.add_argument("--no-wait", action="store_true")
     s.set_defaults(func=run_scan)
     for name, helptext in (
@@ -222,6 +223,7 @@ def run_scan(args) -> int:
             y_range_deg=yr,
             pattern=args.pattern,
             settle_time_s=args.settle,
+            filter=args.filter,
         )
         if args.no_wait:
             _print(sc)

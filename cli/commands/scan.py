@@ -40,6 +40,13 @@ def register(sub) -> None:
     )
     p.add_argument("--config", default=None, metavar="FILE", help="devices config")
     p.add_argument(
+        "--filter",
+        choices=("none", "red", "green", "blue"),
+        default=None,
+        help="colour filter in front of the SPAD (default the config's, none); the "
+        "simulated fan scene renders its colours through it",
+    )
+    p.add_argument(
         "--x-range",
         default=None,
         metavar="A,B",
@@ -125,6 +132,7 @@ def run(args) -> int:
                 resume=resume,
                 overwrite=args.overwrite,
                 on_pixel=on_pixel,
+                filter=args.filter,
             )
         finally:
             bar.close()

@@ -15,10 +15,14 @@ whatever lab time its acquisition started at (see :mod:`drivers.sim_lab`).
 Built-in scenes (:data:`LAB_SCENES`):
 
 ``fan`` (E.3.1)
-    Two white panels at a right angle (a V, 1.0–1.2 m away, 400 × 250 mm), a two-blade fan
+    Two panels at a right angle (a V, 1.0–1.2 m away, 400 × 250 mm), a two-blade fan
     0.8 m away spinning at 54 Hz (blade rate 108 Hz) casting blade shadows on the panels,
-    a diffused 20 MHz, 83 ps laser; markers when the blades chop a DC laser beam (bit 1:
-    beam interrupted, bit 2: beam restored) and the laser's sync divided by 2000 (bit 4).
+    a diffused 20 MHz, 83 ps, 665 nm laser; markers when the blades chop a DC laser beam
+    (bit 1: beam interrupted, bit 2: beam restored) and the laser's sync divided by 2000
+    (bit 4).  Without a filter the scene is grey (albedos 0.9 blades, 0.8 panels, 0.3
+    hub); through a red, green or blue filter (:meth:`LabScene.set_filter`, seed E.3.1's
+    colour video) the blades and the hub are red plastic, the left panel green and the
+    right one white (:attr:`FanLab.materials`).
 ``fan-passive`` (E.5)
     The fan seen by a SPAD array: no laser, bright ambient light (5 Mcps on the panels),
     fan at 50 Hz (blades at 100 Hz), no markers or sync.
@@ -54,6 +58,7 @@ __all__ = [
     "BottleLab",
     "LAB_SCENES",
     "SYNC_MARKER_BITS",
+    "FILTERS",
     "lab_scene",
     "builtin_scene_names",
 ]
@@ -62,6 +67,9 @@ _C = float(SPEED_OF_LIGHT_M_S)
 
 #: marker line of the laser sync (bit 4 of the PicoHarp's marker mask, "line 3")
 SYNC_MARKER_BITS = 4
+
+#: colour filters a scan can be taken through (a gel in front of the SPAD, seed E.1)
+FILTERS = ("none", "red", "green", "blue")
 
 
 def _ray(x_deg: float, y_deg: float) -> np.ndarray:
@@ -104,12 +112,35 @@ class LabScene:
     scale_plane_m: float | None = None
     scale_plane = ""
 
+    #: the colour filter in front of the SPAD (:data:`FILTERS`); only scenes with
+    #: colour data (``colour_scene``) accept one other than "none"
+    filter = "none"
+    colour_scene = False
+
     def __init__(
         self, *, seed: int = 0, resolution_s: float = 4e-12, detector: Detector | None = None
     ) -> None:
         self.seed = int(seed)
         self.resolution_s = float(resolution_s)
         self.detector = detector if detector is not None else Detector.e1(dark_count_cps=100.0)
+
+    def set_filter(self, name: str | None) -> None:
+        """Scan through colour filter ``name`` from now on (None or "none": no filter).
+
+        Raises
+        ------
+        SceneError
+            An unknown filter, or a colour filter on a scene without colour data.
+        """
+        f = "none" if name is None else str(name)
+        if f not in FILTERS:
+            raise SceneError(f"unknown filter {f!r}: one of {', '.join(FILTERS)}")
+        if f != "none" and not self.colour_scene:
+            raise SceneError(
+                f"the {self.name!r} scene has no colour data: only the fan scenes take a "
+                f"colour filter, not {f!r}"
+            )
+        self.filter = f
 
     def sources_at(self, x_deg: float, y_deg: float) -> list[dict]:  # pragma: no cover
         raise NotImplementedError
@@ -202,6 +233,20 @@ class FanLab(LabScene):
     laser_delay_s = 5e-9
     laser_gain = 1.1e5  # cps·m² per unit albedo·cosθ at the SPAD
     ambient_cps = 5000.0
+    colour_scene = True
+    #: reflectance of each material: ``none`` the grey albedo seen without a filter (of
+    #: the ambient light and the laser alike); ``red``/``green``/``blue`` the white ambient
+    #: light's reflectance seen through that gel, its transmission included (the
+    #: simulated gels pass white as 0.30 : 0.40 : 0.75, which the seed's channel gains
+    #: 1 : 0.75 : 0.4 balance); ``laser`` the albedo at the laser's 665 nm
+    materials = {
+        "blade": {"none": 0.9, "red": 0.33, "green": 0.04, "blue": 0.06, "laser": 0.9},
+        "hub": {"none": 0.3, "red": 0.11, "green": 0.012, "blue": 0.02, "laser": 0.3},
+        "panel_left": {"none": 0.8, "red": 0.03, "green": 0.32, "blue": 0.2, "laser": 0.005},
+        "panel_right": {"none": 0.8, "red": 0.3, "green": 0.4, "blue": 0.75, "laser": 0.8},
+    }
+    #: the gels' transmission at the laser's 665 nm
+    laser_transmission = {"none": 1.0, "red": 0.9, "green": 0.02, "blue": 0.01}
     edge_s = 2e-5  # blade edge blur (the pixel footprint crossing time)
     marker_point = (0.09, -0.01)  # where the DC laser beam crosses the fan plane
 
@@ -222,6 +267,13 @@ class FanLab(LabScene):
         psi = math.atan2(py - cy, px - cx)
         # blade edge angle θ(t) = 2π·f_rot·t; covered when frac(f_blade·t − ψ·B/2π) < duty
         return math.remainder(-psi * self.blades, 2 * math.pi)
+
+    def albedo(self, material: str) -> tuple[float, float]:
+        """(ambient, laser) reflectance of ``material`` through the filter in force."""
+        m = self.materials[material]
+        if self.filter == "none":
+            return m["none"], m["none"]
+        return m[self.filter], m["laser"] * self.laser_transmission[self.filter]
 
     def _panel_hit(self, d: np.ndarray):
         """(point, normal) where the ray meets the V of panels, or None."""
@@ -268,18 +320,21 @@ class FanLab(LabScene):
         blade = self._blade_phase(fp[0], fp[1])
         fan_n = np.array([0.0, 0.0, -1.0])
         if on_hub:
-            return [self._laser(fp, fan_n, 0.3), {"type": "dc", "rate_cps": 0.3 * self.ambient_cps}]
+            amb, las = self.albedo("hub")
+            return [self._laser(fp, fan_n, las), {"type": "dc", "rate_cps": amb * self.ambient_cps}]
         if blade is not None:  # the blades pass in front: blade light while covered
-            out.append(self._gate(blade, self._laser(fp, fan_n, 0.9), invert=False))
+            amb, las = self.albedo("blade")
+            out.append(self._gate(blade, self._laser(fp, fan_n, las), invert=False))
             out.append(
-                self._gate(blade, {"type": "dc", "rate_cps": 0.9 * self.ambient_cps}, invert=False)
+                self._gate(blade, {"type": "dc", "rate_cps": amb * self.ambient_cps}, invert=False)
             )
         hit = self._panel_hit(d)
         if hit is None:
             behind = [{"type": "dc", "rate_cps": 0.05 * self.ambient_cps}]
         else:
             p, n = hit
-            laser = self._laser(p, n, 0.8)
+            amb, las = self.albedo("panel_left" if p[0] <= 0 else "panel_right")
+            laser = self._laser(p, n, las)
             # blade shadow: the laser ray to P crosses the fan plane at q
             a = (self.fan_z_m - self.laser_pos[2]) / (p[2] - self.laser_pos[2])
             q = self.laser_pos + a * (p - self.laser_pos)
@@ -288,7 +343,7 @@ class FanLab(LabScene):
                 laser = None
             elif shadow is not None:
                 laser = self._gate(shadow, laser, invert=True)
-            behind = [{"type": "dc", "rate_cps": 0.8 * self.ambient_cps}]
+            behind = [{"type": "dc", "rate_cps": amb * self.ambient_cps}]
             if laser is not None:
                 behind.append(laser)
         if blade is not None:

@@ -201,7 +201,7 @@ def test_render_rgb_from_three_stores(made, capsys):
     d, _ = made
     img = d / "img.zarr"
     args = ["render", img, "--rgb", img, img, img, "--gains", "1,0.5,0.25", "--fps", "1e3",
-            "--frames", "2", "--gamma", "1"]  # fmt: skip
+            "--frames", "2", "--gamma", "1", "--no-scale-bar"]  # fmt: skip
     p = run_here(capsys, *args, "-o", d / "rgb.npy")
     assert p.returncode == 0, p.stderr
     raw = np.load(d / "rgb.npy")
@@ -216,4 +216,4 @@ def test_render_rgb_from_three_stores(made, capsys):
     r, g, b = px[8 * iy + 4, 8 * ix + 4]  # below the time stamp
     want = 255 * red[0, iy, ix] / red.max()  # normalised by the red channel's maximum
     assert abs(r - want) <= 1 and abs(g - want / 2) <= 1 and abs(b - want / 4) <= 1
-    one_line_error(run_here(capsys, *args[:-4], "--gains", "1,2", "-o", d / "x.npy"), "--gains")
+    one_line_error(run_here(capsys, *args[:-5], "--gains", "1,2", "-o", d / "x.npy"), "--gains")
