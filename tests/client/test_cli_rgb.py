@@ -12,10 +12,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from .test_cli_image import one_line_error, run_here
 
 from fluxprobe.lab import Lab, run_scan
 from fluxprobe.probing.simulate.lab import FanLab
+
+from .test_cli_image import one_line_error, run_here
 
 DWELL = 0.05  # s per pixel
 XR, YR = (-3.0, 5.0), (-0.36, -0.36)  # green panel, red hub, white panel (mechanical deg)
