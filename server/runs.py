@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from fluxprobe.drivers.tdc import check_exposure
-from fluxprobe.errors import Conflict, InputError, NotFound
+from fluxprobe.errors import Conflict, InputError, NotFound, SceneError
 
 from .auth import User
 from .datasets import Datasets
@@ -122,6 +122,22 @@ class RunManager:
                 pass
 
     # --- requests ----------------------------------------------------------------------
+    def _check_filter(self, name: str | None) -> None:
+        """Refuse a colour filter the simulated lab's scene cannot render (as the lab would
+        when the scan starts; one line, 422)."""
+        if name in (None, "none"):
+            return
+        from fluxprobe.probing.simulate.lab import lab_scene
+
+        from .devices import lab_config
+
+        cfg = lab_config(self.devices.settings)
+        if cfg.simulated_tdc:
+            try:
+                lab_scene(cfg.scene).set_filter(name)
+            except SceneError as exc:
+                raise InputError(str(exc)) from None
+
     def create(self, kind: str, user: User, params: dict) -> dict:
         if kind == "acquisition":
             check_exposure(params["exposure_s"], "exposure_s")
@@ -129,6 +145,7 @@ class RunManager:
             check_exposure(params["dwell_time_s"], "dwell_time_s")
             if params["nx"] * params["ny"] > 10**6:
                 raise InputError(f"{params['nx']} x {params['ny']} pixels is more than 10^6")
+            self._check_filter(params.get("filter"))
         row = {
             "id": new_id("acq" if kind == "acquisition" else "scan"),
             "kind": kind,

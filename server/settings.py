@@ -10,7 +10,7 @@ daemon runs on the simulated lab (the fan scene) in ``./fluxprobe-data``.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
@@ -34,6 +34,9 @@ class Settings(BaseSettings):
     tdc_settings: dict[str, Any] = Field(default_factory=dict)
     faults: dict[str, Any] = Field(default_factory=dict, description="simulated devices only")
     lab_scene: str | None = Field(None, description="simulated lab scene (None: fan)")
+    filter: Literal["none", "red", "green", "blue"] = Field(
+        "none", description="colour filter in front of the SPAD (a scan's filter overrides it)"
+    )
     sim_paced: bool = Field(True, description="simulated TDC paced in real time")
     devices_enabled: bool = True
     device_start_timeout_s: float = Field(60.0, gt=0)

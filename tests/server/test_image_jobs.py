@@ -208,3 +208,66 @@ def test_a_running_image_job_cancels_between_pixels(ilab):
     assert done.state == "cancelled", (done.state, done.error)
     assert 0 < done.progress < 1
     assert not (ilab.settings.data_dir / "results" / f"{j.id}.json").exists()
+
+
+def test_render_job_offers_what_fluxprobe_render_offers(ilab, tmp_path, capsys):
+    """Several rates (a sheet), a zoom in time, tone mapping, RGB from three image jobs with
+    gains, the histogram baseline: each render job's files equal, byte for byte, what
+    ``fluxprobe render`` writes from the same image store (one function renders both)."""
+    results = ilab.settings.data_dir / "results"
+    with Client(ilab.url, ilab.tokens["analyst"]) as an:
+        img = an.wait_job(
+            an.submit_job(ilab.scan, kind="image", fundamentals_hz=[1234.5],
+                          harmonic_max_hz=[3000.0], cross_orders=0).id, timeout_s=120,
+        )  # fmt: skip
+        assert img.state == "done", img.error
+        store = results / f"{img.id}.zarr"
+        # the daemon: `jobs submit IMAGE_JOB --render ...` with render's options
+        cases = {
+            "sheet": (["--fps", "1e3,1e4", "--start", "0,0.001", "--frames", "3", "--norm",
+                       "99", "--gamma", "1", "--cmap", "viridis", "--scale", "4"], ".png"),
+            "zoom": (["--zoom", "1e2:1e4", "--frames", "3", "--method", "histogram",
+                      "--bin", "1e-5"], ".gif"),
+            "rgb": (["--rgb", img.id, img.id, img.id, "--gains", "1,0.75,0.4", "--fps", "2e3",
+                     "--frames", "2", "--no-scale-bar"], ".gif"),
+        }  # fmt: skip
+        for name, (opts, suffix) in cases.items():
+            out = _cli(
+                capsys, "jobs", "submit", img.id, "--render", *opts, "--wait", "-q",
+                "-o", tmp_path / f"job_{name}{suffix}", *_remote(ilab),
+            )  # fmt: skip
+            job = an.job(out[-1].split()[0])
+            assert job.state == "done", job.error
+            (tmp_path / f"job_{name}.npy").write_bytes(an.result_file(job.id, "frames.npy"))
+            # the command line on the daemon's image store (RGB: the same store thrice)
+            cli = [str(store) if v == img.id else v for v in opts]
+            for sfx in (suffix, ".npy"):
+                _cli(capsys, "render", store, *cli, "-o", tmp_path / f"cli_{name}{sfx}")
+            for sfx in (suffix, ".npy"):
+                a = (tmp_path / f"job_{name}{sfx}").read_bytes()
+                assert a == (tmp_path / f"cli_{name}{sfx}").read_bytes(), (name, sfx)
+        shapes = {n: np.load(tmp_path / f"job_{n}.npy").shape for n in cases}
+    assert shapes == {"sheet": (2, 3, 3, 3), "zoom": (3, 3, 3), "rgb": (2, 3, 3, 3)}
+    rgb = np.load(tmp_path / "job_rgb.npy")
+    assert np.allclose(rgb[..., 1], 0.75 * rgb[..., 0]) and np.allclose(
+        rgb[..., 2], 0.4 * rgb[..., 0]
+    )
+
+
+def test_daemon_scan_takes_a_filter_through_the_lab(ilab):
+    """The scan body's filter reaches the store through :func:`fluxprobe.lab.run_scan`; a
+    colour filter on a scene without colours (the tones lab) is a 422 with one line."""
+    import zarr
+
+    from fluxprobe.errors import InputError
+
+    with Client(ilab.url, ilab.tokens["operator"]) as op:
+        with pytest.raises(InputError, match="no colour data") as e:
+            op.scan(2, 1, 0.005, filter="red")
+        assert e.value.status_code == 422
+        sc = op.wait_scan(op.scan(2, 1, 0.005, filter="none").id, timeout_s=120)
+        assert sc.state == "complete", sc
+    g = zarr.open_group(
+        str(ilab.settings.data_dir / "datasets" / f"{sc.dataset_id}.zarr"), mode="r"
+    )
+    assert g.attrs["filter"] == "none"
