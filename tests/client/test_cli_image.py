@@ -217,3 +217,58 @@ def test_render_rgb_from_three_stores(made, capsys):
     want = 255 * red[0, iy, ix] / red.max()  # normalised by the red channel's maximum
     assert abs(r - want) <= 1 and abs(g - want / 2) <= 1 and abs(b - want / 4) <= 1
     one_line_error(run_here(capsys, *args[:-5], "--gains", "1,2", "-o", d / "x.npy"), "--gains")
+
+
+def test_scale_bar_is_a_round_length_over_the_pixel_pitch(made, capsys):
+    """The image store records what a pixel spans (mm on the fan plane, 0.8 m, of the
+    simulated scene); the drawn bar is ``round(L / pitch · scale)`` display pixels long,
+    the pitch computed here from the scan grid alone, and a render without the bar differs
+    exactly there."""
+    import math
+
+    from PIL import Image
+
+    d, scan = made
+    g = zarr.open_group(str(d / "img.zarr"), mode="r").attrs["geometry"]
+    assert g["units"] == "mm" and g["distance_m"] == 0.8
+    # grid: columns at x = -6 … 6 mechanical degrees, 8 of them; the ray is (tan 2x, ·, 1)
+    pitch = 1e3 * 0.8 * (math.tan(math.radians(12)) - math.tan(math.radians(-12))) / 7
+    assert g["pitch_x"] == pytest.approx(pitch, rel=1e-12)
+    # a round length ≤ 30 % of the 8-pixel width (≈ 117 mm): 100 mm
+    length = 100.0
+    px = round(length / pitch * 8)
+    assert px == 16
+    args = ["render", d / "img.zarr", "--fps", "1e3", "--frames", "1", "--scale", "8"]
+    assert run_here(capsys, *args, "-o", d / "bar.png").returncode == 0
+    assert run_here(capsys, *args, "--no-scale-bar", "-o", d / "nobar.png").returncode == 0
+    a = np.asarray(Image.open(d / "bar.png").convert("RGB")).astype(int)
+    b = np.asarray(Image.open(d / "nobar.png").convert("RGB")).astype(int)
+    h = a.shape[0]
+    row = np.all(a[h - 4] == 255, axis=-1)  # the bar: 2 rows of pure white, 3 px from the edges
+    assert row[3 : 3 + px].all() and not row[3 + px] and not row[2]
+    assert np.array_equal(row, np.all(a[h - 5] == 255, axis=-1))
+    differ = np.any(a != b, axis=-1)
+    assert differ[h - 5 : h - 3, 3 : 3 + px].all()  # drawn …
+    assert not differ[: h - 20].any()  # … at the bottom only (bar and its label)
+    # the label states the length: the image store's units
+    from fluxprobe.storage.scalebar import choose_bar
+
+    assert choose_bar(dict(g), 8, 8) == (length, "mm", "100 mm", px)
+
+
+def test_scale_bar_states_beam_angle_when_no_distance_is_known():
+    """A real scan (no simulated scene) knows only galvo angles: the bar is in mrad of
+    beam angle, twice the mechanical one."""
+    import math
+
+    from fluxprobe.storage.scalebar import choose_bar, scan_geometry
+
+    attrs = {"nx": 11, "ny": 5, "x_range": [-5.0, 5.0], "y_range": [0.0, 2.0], "scene": None}
+    g = scan_geometry(attrs)
+    assert g["units"] == "mrad" and g["distance_m"] is None
+    assert g["pitch_x"] == pytest.approx(2 * 1.0 * math.pi / 180 * 1e3, rel=1e-12)
+    assert g["pitch_y"] == pytest.approx(2 * 0.5 * math.pi / 180 * 1e3, rel=1e-12)
+    # 30 % of 11 px x 34.9 mrad = 115 mrad → a 100 mrad bar, 100/34.9·4 = 11.46 → 11 px
+    assert choose_bar(g, 11, 4) == (100.0, "mrad", "100 mrad", round(100 / g["pitch_x"] * 4))
+    assert scan_geometry({"nx": 1, "ny": 1, "x_range": [0, 0], "y_range": [0, 0]}) is None
+    assert scan_geometry({"nx": 4, "ny": 4}) is None
