@@ -24,6 +24,7 @@ def main(argv=None) -> int:
     ap.add_argument("--dwell", type=float, default=0.1)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--overwrite", action="store_true")
+    ap.add_argument("--filter", choices=("none", "red", "green", "blue"), default="none")
     args = ap.parse_args(argv)
 
     from fluxprobe.drivers.sim_lab import LabPhotonSource
@@ -31,12 +32,16 @@ def main(argv=None) -> int:
     from fluxprobe.storage import ScanWriter, scan_order
 
     lab = FanLab(seed=args.seed)
+    lab.set_filter(args.filter)
     src = LabPhotonSource(lab, start_phase="aligned")
     ix, iy = scan_order(args.nx, args.ny, "serpentine")
     xs = np.linspace(*lab.x_range_deg, args.nx)
     ys = np.linspace(*lab.y_range_deg, args.ny)
     n_exp = math.ceil(args.dwell / 4e-12 - 1e-9)
-    meta = {"scene": {"lab": "fan", "seed": args.seed, "start_phase": "aligned"}}
+    meta = {
+        "scene": {"lab": "fan", "seed": args.seed, "start_phase": "aligned", "filter": args.filter},
+        "filter": args.filter,
+    }
     t0 = time.perf_counter()
     with ScanWriter(
         args.output, args.nx, args.ny, 4e-12, args.dwell, pattern="serpentine",

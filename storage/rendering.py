@@ -224,7 +224,7 @@ def check_rgb(paths) -> None:
                 f"{Path(paths[0]).name} {float(r.resolution):g} s: the clocks differ"
             )
         a, b = im.alignment, r.alignment
-        if (a.get("method"), a.get("sync_hz")) != (b.get("method"), b.get("sync_hz")):
+        if (a.get("method"), a.get("sync_period_s")) != (b.get("method"), b.get("sync_period_s")):
             raise InputError(
                 f"--rgb: {Path(p).name} is aligned by {a.get('method')!r}, "
                 f"{Path(paths[0]).name} by {b.get('method')!r}: their time origins differ"
