@@ -138,7 +138,7 @@ class LabPhotonSource(PhotonSource):
         self.start_phase = start_phase
         self._lock = threading.Lock()
         self._position = (float(position[0]), float(position[1]))
-        self._streams: OrderedDict[tuple[float, float], _PixelStream] = OrderedDict()
+        self._streams: OrderedDict[tuple[float, float, str], _PixelStream] = OrderedDict()
         self.moves = 0
 
     @property

@@ -212,8 +212,8 @@ def run_render_job(job_id: str, spec: dict) -> dict:
             "kind": "render",
             "image": Path(spec["images"][0]).name,
             "images": [Path(p).name for p in spec["images"]],
-            "fps": [str(f) for f in req.fps],
-            "start_s": [str(v) for v in req.start],
+            "fps": ",".join(str(f) for f in req.fps),  # as requested: one or several
+            "start_s": ",".join(str(v) for v in req.start),
             "step_s": body.get("step_s"),
             "zoom": body.get("zoom"),
             "n_frames": req.n_frames,
