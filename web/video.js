@@ -17,7 +17,9 @@ async function showVideo(j) {
     return;
   }
   S.video.image = j.source_job_id || S.video.image;
-  const blob = await guard("video", () => api("GET", `/results/${j.id}/files/video.gif`, undefined, { blob: true }));
+  // several frame rates leave a sheet (one row per rate) instead of a GIF
+  const file = (r.files || []).includes("sheet.png") ? "sheet.png" : "video.gif";
+  const blob = await guard("video", () => api("GET", `/results/${j.id}/files/${file}`, undefined, { blob: true }));
   if (!blob) return;
   if (S.video.url) URL.revokeObjectURL(S.video.url);
   S.video.url = URL.createObjectURL(blob);
