@@ -5,8 +5,10 @@ on the daemon's queue.
 and leaves the image store ``<data_dir>/results/<job>.zarr``; ``render`` runs
 :func:`fluxprobe.storage.imaging.render_frames` on a done image job's store and leaves
 ``<data_dir>/results/<job>.video/`` with ``frames.npy`` (raw float64 [N, ny, nx], mean
-photons/s) and ``video.gif`` (:func:`fluxprobe.storage.video.write_frames`, as the CLI
-writes them), downloadable from ``GET /results/{job}/files/{name}``.  ``.mp4`` is not
+photons/s) and ``video.gif`` or, for several frame rates, ``sheet.png``
+(:func:`fluxprobe.storage.rendering.write_render`, as ``fluxprobe render`` writes them:
+the request is the CLI's, :func:`render_request`), downloadable from
+``GET /results/{job}/files/{name}``.  ``.mp4`` is not
 offered (the daemon does not assume ffmpeg).
 
 This module validates a request up front (one line, 422), estimates it, and builds the

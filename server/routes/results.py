@@ -88,11 +88,12 @@ def get_result_flux(
 @router.get(
     "/results/{job_id}/files/{name}",
     operation_id="get_result_file",
-    responses={200: {"content": {"application/octet-stream": {}, "image/gif": {}}}},
+    responses={200: {"content": {"application/octet-stream": {}, "image/gif": {}, "image/png": {}}}},
 )
 def get_result_file(job_id: str, name: str, user: Analyst, fp: AppStateDep) -> FileResponse:
-    """A file of a done render job: ``frames.npy`` (raw float64 [N, ny, nx], photons/s)
-    or ``video.gif``.  Readable by every analyst, as every job's result is."""
+    """A file of a done render job: ``frames.npy`` (raw float64 [N, ny, nx], photons/s;
+    [R, N, ny, nx] for R frame rates; a last axis of 3 for RGB), ``video.gif`` or, for
+    several rates, ``sheet.png``.  Readable by every analyst, as every job's result is."""
     from ..imagejobs import VIDEO_FILES
 
     row = fp.queue.row(job_id)
