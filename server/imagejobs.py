@@ -3,7 +3,7 @@ on the daemon's queue.
 
 ``image`` runs :func:`fluxprobe.storage.imaging.image_scan` on a complete scan dataset
 and leaves the image store ``<data_dir>/results/<job>.zarr``; ``render`` runs
-:func:`fluxprobe.storage.imaging.render_frames` on a done image job's store and leaves
+:func:`fluxprobe.storage.rendering.render` on done image jobs' stores and leaves
 ``<data_dir>/results/<job>.video/`` with ``frames.npy`` (raw float64 [N, ny, nx], mean
 photons/s) and ``video.gif`` or, for several frame rates, ``sheet.png``
 (:func:`fluxprobe.storage.rendering.write_render`, as ``fluxprobe render`` writes them:

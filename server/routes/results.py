@@ -88,7 +88,9 @@ def get_result_flux(
 @router.get(
     "/results/{job_id}/files/{name}",
     operation_id="get_result_file",
-    responses={200: {"content": {"application/octet-stream": {}, "image/gif": {}, "image/png": {}}}},
+    responses={
+        200: {"content": {"application/octet-stream": {}, "image/gif": {}, "image/png": {}}}
+    },
 )
 def get_result_file(job_id: str, name: str, user: Analyst, fp: AppStateDep) -> FileResponse:
     """A file of a done render job: ``frames.npy`` (raw float64 [N, ny, nx], photons/s;
