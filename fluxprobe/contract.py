@@ -21,6 +21,7 @@ __all__ = [
     "API_PREFIX",
     "Role",
     "Health",
+    "DiskPublic",
     "ErrorBody",
     "TokenCreate",
     "TokenPublic",
@@ -77,9 +78,29 @@ class ErrorBody(_Response):
     estimate: dict[str, Any] | None = None
 
 
+class DiskPublic(_Response):
+    """Free space where the daemon writes its database and stores (``data_dir``)."""
+
+    state: Literal["ok", "low", "full"] = Field(
+        description="low: free space below disk_reserve_bytes; full: at or below disk_full_bytes "
+        "(no new run starts, writes answer 507)"
+    )
+    free_bytes: int = Field(description="bytes free for the daemon's user")
+    reserve_bytes: int = Field(description="the configured reserve (disk_reserve_bytes)")
+    full_bytes: int = Field(description="at or below this the disk is full (disk_full_bytes)")
+
+
 class Health(_Response):
-    status: str = "ok"
+    """Liveness and what stops the daemon from working: ``degraded`` names it in ``problems``."""
+
+    status: Literal["ok", "degraded"] = Field(
+        "ok",
+        description="ok: the disk has space and the device worker (when enabled) is ready or "
+        "busy; degraded otherwise",
+    )
     version: str
+    problems: list[str] = Field(default_factory=list, description="one line per problem")
+    disk: DiskPublic | None = None
     devices: dict[str, Any] = {}
 
 

@@ -14,6 +14,7 @@ non-zero, the server maps each class to an HTTP status in one place.
     │   └── SceneError                   malformed simulator scene
     ├── NumericalError (ArithmeticError) ill-conditioned systems that cannot be degraded
     ├── StorageError (OSError)           unreadable / corrupt stores and files
+    │   └── DiskFull                     no space left where data is written (507)
     ├── DeviceError (RuntimeError)       hardware and driver faults
     │   ├── DeviceTimeout
     │   └── DeviceDisconnected
@@ -65,6 +66,36 @@ class NumericalError(FluxprobeError, ArithmeticError):
 
 class StorageError(FluxprobeError, OSError):
     """A store or file cannot be read or written."""
+
+
+class DiskFull(StorageError):
+    """No space is left on the disk that data is written to (``ENOSPC``, ``SQLITE_FULL``).
+
+    The daemon answers 507 with the reason; what was committed before stays readable.
+    """
+
+
+def is_disk_full(exc: BaseException | None) -> bool:
+    """Whether ``exc`` or an exception it was raised from is a full disk.
+
+    Recognises :class:`DiskFull`, ``OSError`` with ``errno`` ENOSPC or EDQUOT and
+    SQLite's ``SQLITE_FULL`` ("database or disk is full"), following ``__cause__`` and
+    ``__context__``.
+    """
+    import errno
+
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        seen.add(id(exc))
+        if isinstance(exc, DiskFull):
+            return True
+        if isinstance(exc, OSError) and exc.errno in (errno.ENOSPC, errno.EDQUOT):
+            return True
+        code = getattr(exc, "sqlite_errorcode", None)
+        if code is not None and code & 0xFF == 13:  # SQLITE_FULL
+            return True
+        exc = exc.__cause__ or exc.__context__
+    return False
 
 
 class DeviceError(FluxprobeError, RuntimeError):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -9,11 +10,11 @@ from pathlib import Path
 import numpy as np
 
 from fluxprobe.drivers.tdc import check_exposure
-from fluxprobe.errors import DeviceError
+from fluxprobe.errors import DeviceError, StorageError
 from fluxprobe.probing.phase import exact_resolution
 
 from .devices import Lab, fault_kind
-from .runs import AcquisitionProgress, RunControl, RunResult, first_line
+from .runs import AcquisitionProgress, RunControl, RunResult, close_unwritable, first_line
 
 __all__ = ["run_acquisition"]
 
@@ -151,6 +152,22 @@ def run_acquisition(
             detail=first_line(exc),
             error=f"{kind.replace('_', ' ')} after {photons} photons ({exp:.3f} s); kept in "
             f"{path} (incomplete): {first_line(exc)}",
+        )
+    except StorageError as exc:  # the store cannot be written (e.g. the disk is full)
+        with contextlib.suppress(Exception):
+            tdc.stop()
+        kept = close_unwritable(writer, exc)
+        report(True)
+        return RunResult(
+            "failed",
+            photons=kept,
+            markers=markers,
+            records_lost=tdc.stats.records_lost,
+            exposure_s=writer.exposure_ticks * q,
+            fault="storage_error",
+            detail=first_line(exc),
+            error=f"the store cannot be written after {photons} photons; {kept} up to the "
+            f"last flush kept (incomplete): {first_line(exc)}",
         )
     except BaseException:
         writer.record_event("aborted", "interrupted")

@@ -7,11 +7,15 @@ device fault into a store that keeps everything received, says what happened in 
 ``events`` and is marked incomplete; the run then returns a :class:`RunResult` with
 ``state == "failed"`` and a one-line ``error`` instead of raising.  Another thread stops,
 pauses or halts a run through its :class:`RunControl`; progress comes back through
-callbacks.
+callbacks.  A store that cannot be written (a full disk) ends the run the same way: the
+devices are stopped, the store keeps what its last flush committed, and the result says so
+(:func:`close_unwritable`).
 """
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import threading
 from dataclasses import dataclass, field
 
@@ -161,3 +165,16 @@ class PixelProgress:
 def first_line(exc: BaseException) -> str:
     text = str(exc).strip()
     return text.splitlines()[0] if text else type(exc).__name__
+
+
+def close_unwritable(writer, exc: BaseException) -> int:
+    """Close a writer after ``exc`` (a :class:`~fluxprobe.errors.StorageError`) said its
+    store cannot be written: the store keeps what its last good flush committed and stays
+    marked incomplete.  Returns that committed count (records of an acquisition store,
+    pixels of a scan store)."""
+    logging.getLogger(__name__).error("store %s cannot be written: %s", writer.path, exc)
+    with contextlib.suppress(Exception):
+        writer.record_event("storage_error", first_line(exc))
+    with contextlib.suppress(Exception):  # its flush fails again while the disk is full
+        writer.close(complete=False)
+    return int(getattr(writer, "n_committed", getattr(writer, "pixels_committed", 0)))

@@ -10,10 +10,18 @@ from pathlib import Path
 import numpy as np
 
 from fluxprobe.drivers.tdc import check_exposure
-from fluxprobe.errors import DeviceError, InputError
+from fluxprobe.errors import DeviceError, InputError, StorageError
 
 from .devices import Lab, fault_kind
-from .runs import DETECTOR_CHANNEL, SYNC_CHANNEL, PixelProgress, RunControl, RunResult, first_line
+from .runs import (
+    DETECTOR_CHANNEL,
+    SYNC_CHANNEL,
+    PixelProgress,
+    RunControl,
+    RunResult,
+    close_unwritable,
+    first_line,
+)
 
 __all__ = ["run_scan"]
 
@@ -248,6 +256,20 @@ def run_scan(
         result.error = (
             f"{kind.replace('_', ' ')} at pixel {i}: {done} of {n} pixels kept in {path} "
             f"(resume continues from there): {first_line(exc)}"
+        )
+        return result
+    except StorageError as exc:  # the store cannot be written (e.g. the disk is full)
+        done = close_unwritable(writer, exc)
+        result.state, result.fault, result.fault_pixel, result.pixels_done = (
+            "failed",
+            "storage_error",
+            i,
+            done,
+        )
+        result.detail = first_line(exc)
+        result.error = (
+            f"the store cannot be written at pixel {i}: {done} of {n} pixels kept (resume "
+            f"continues from there): {first_line(exc)}"
         )
         return result
     except BaseException:

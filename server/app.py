@@ -29,6 +29,7 @@ from .auth import Lease, Tickets, TokenStore
 from .datasets import Datasets
 from .db import Database
 from .devices import DeviceManager
+from .disk import disk_public
 from .errors import install_handlers
 from .jobs import JobQueue, JobRunner
 from .limits import BodyLimit
@@ -102,12 +103,45 @@ class AppState:
         self.hub = Hub(settings.ws_max_rate_hz, settings.ws_buffer_messages)
         self.datasets = Datasets(self.db, settings.data_dir)
         self.devices = DeviceManager(settings, self._on_device_event)
-        self.runs = RunManager(self.db, self.datasets, self.devices, self.hub)
+        self.runs = RunManager(self.db, self.datasets, self.devices, self.hub, self.disk)
         self.queue = JobQueue(self.db, self.datasets, settings)
         self.runner = JobRunner(self.queue, settings, self.hub)
 
     def _on_device_event(self, ev: dict) -> None:
         self.runs.on_event(ev)
+
+    def disk(self) -> dict:
+        """Free space under ``data_dir`` (:class:`fluxprobe.contract.DiskPublic`)."""
+        s = self.settings
+        return disk_public(s.data_dir, s.disk_reserve_bytes, s.disk_full_bytes)
+
+    def health(self) -> dict:
+        """``/health``: ``degraded`` with the reasons when the disk is low or full, the
+        device worker is not ready or busy, or run states wait to be written."""
+        disk = self.disk()
+        problems = []
+        if disk["state"] != "ok":
+            problems.append(
+                f"disk {disk['state']}: {disk['free_bytes']} bytes free "
+                f"(reserve {disk['reserve_bytes']}, full at {disk['full_bytes']})"
+            )
+        w = self.devices.public()
+        if self.settings.devices_enabled and w["state"] not in ("ready", "busy"):
+            why = f": {w['last_error']}" if w["last_error"] else ""
+            problems.append(f"device worker {w['state']}{why}")
+        unsaved = self.runs.unsaved_public()
+        if unsaved:
+            problems.append(
+                f"{len(unsaved)} run state(s) not yet written to the database "
+                f"({', '.join(unsaved)}); the queue waits"
+            )
+        return {
+            "status": "degraded" if problems else "ok",
+            "version": self.version,
+            "problems": problems,
+            "disk": disk,
+            "devices": self.devices_summary(),
+        }
 
     def devices_summary(self) -> dict:
         w = self.devices.public()

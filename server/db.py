@@ -2,7 +2,9 @@
 
 One connection shared by the event loop and worker threads behind a lock (SQLite in WAL
 mode, so ``fluxprobe token create`` can write while the daemon runs).  Rows come back as
-dicts; JSON columns are named ``*_json`` and decoded by :func:`loads`.
+dicts; JSON columns are named ``*_json`` and decoded by :func:`loads`.  A write that finds
+the disk full raises :class:`fluxprobe.errors.DiskFull` (the API's 507), never a bare
+``sqlite3.OperationalError``.
 """
 
 from __future__ import annotations
@@ -14,6 +16,8 @@ import uuid
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
+
+from fluxprobe.errors import DiskFull, is_disk_full
 
 __all__ = ["Database", "utc_now", "new_id"]
 
@@ -67,9 +71,22 @@ class Database:
             self._conn.executescript(SCHEMA)
 
     def execute(self, sql: str, params: tuple | dict = ()) -> int:
-        """Run one statement; returns the number of changed rows."""
+        """Run one statement; returns the number of changed rows.
+
+        Raises
+        ------
+        DiskFull
+            The database (or its write-ahead log) could not grow: no space left.
+        """
         with self._lock:
-            cur = self._conn.execute(sql, params)
+            try:
+                cur = self._conn.execute(sql, params)
+            except sqlite3.Error as exc:
+                if is_disk_full(exc):
+                    raise DiskFull(
+                        f"the data disk is full: the database {self.path.name} cannot be written"
+                    ) from exc
+                raise
             return cur.rowcount
 
     def all(self, sql: str, params: tuple | dict = ()) -> list[dict]:

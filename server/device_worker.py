@@ -165,9 +165,13 @@ class Worker:
         try:
             final = target(run, *args)
         except BaseException as exc:  # report, never die silently
-            log.debug("run %s failed:\n%s", run.id, traceback.format_exc())
+            # the traceback goes to the daemon's log (the worker's stderr is the daemon's)
+            log.error("run %s failed:\n%s", run.id, traceback.format_exc())
             name, line = _err(exc)
             final = {"type": "run", "run_id": run.id, "state": "failed", "error": f"{name}: {line}"}
+        else:
+            if final.get("state") == "failed":
+                log.error("run %s failed: %s", run.id, final.get("error"))
         run.finished.set()
         self.event(final)
 
@@ -306,15 +310,27 @@ def _watch_parent(ppid: int) -> None:
             os._exit(0)
 
 
+def _self_check() -> None:
+    """Import what every run needs before saying ``ready``: a worker that cannot (a
+    shadowed package on ``sys.path``, issue 14 finding 1) reports ``fatal``, so ``/health``
+    never calls a broken worker ready."""
+    from fluxprobe.lab import run_acquisition, run_scan  # noqa: F401
+    from fluxprobe.storage import AcquisitionWriter, ScanWriter  # noqa: F401
+
+
 def main(conn, config: dict) -> None:
     """Entry point of the spawned worker process."""
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the daemon decides when we stop
-    logging.basicConfig(level=config.get("log_level", "WARNING"))
+    logging.basicConfig(
+        level=config.get("log_level", "WARNING"),
+        format="%(asctime)s %(levelname)s %(name)s [device worker]: %(message)s",
+    )
     threading.Thread(target=_watch_parent, args=(config["parent_pid"],), daemon=True).start()
     worker = Worker(conn, config)
     try:
+        _self_check()
         info = worker.open_devices()
     except Exception as exc:
         worker.close_devices()

@@ -19,10 +19,12 @@ from fluxprobe.errors import (
     DeviceDisconnected,
     DeviceError,
     DeviceTimeout,
+    DiskFull,
     FluxprobeError,
     InputError,
     NumericalError,
     StorageError,
+    is_disk_full,
 )
 
 __all__ = ["status_of", "install_handlers"]
@@ -38,12 +40,16 @@ STATUS: list[tuple[type[BaseException], int]] = [
     (DeviceTimeout, 504),
     (DeviceDisconnected, 503),
     (DeviceError, 503),
+    (DiskFull, 507),
     (StorageError, 500),
     (FluxprobeError, 500),
 ]
 
 
 def status_of(exc: BaseException) -> int:
+    """The HTTP status of an error; 507 for anything a full disk caused."""
+    if is_disk_full(exc):
+        return 507
     for cls, code in STATUS:
         if isinstance(exc, cls):
             return code or int(getattr(exc, "status_code", 500))
@@ -69,7 +75,10 @@ def install_handlers(app: FastAPI) -> None:
         code = status_of(exc)
         if code >= 500:
             log.warning("%s %s -> %d: %s", request.method, request.url.path, code, _line(exc))
-        return JSONResponse(_body(exc), status_code=code)
+        body = _body(exc)
+        if code == 507:  # e.g. a StorageError whose cause was ENOSPC
+            body["error"] = "DiskFull"
+        return JSONResponse(body, status_code=code)
 
     @app.exception_handler(RequestValidationError)
     async def _validation(request: Request, exc: RequestValidationError):
@@ -100,6 +109,12 @@ def install_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(Exception)
     async def _other(request: Request, exc: Exception):
+        if is_disk_full(exc):  # an OSError from a file write, e.g. an upload's
+            log.error("%s %s -> 507: %s", request.method, request.url.path, _line(exc))
+            return JSONResponse(
+                {"detail": f"the data disk is full: {_line(exc)}", "error": "DiskFull"},
+                status_code=507,
+            )
         log.exception("unhandled error in %s %s", request.method, request.url.path)
         return JSONResponse(
             {"detail": f"internal error ({type(exc).__name__})", "error": "ServerError"},

@@ -10,6 +10,12 @@ scan stopped by a daemon shutdown.  On start-up every scan that was ``running``,
 completed pixel* (``ScanWriter.resume``); an acquisition that was running when the daemon
 died is marked failed (its store keeps every photon up to the last flush).  A scan that
 failed (e.g. the device worker crashed) can be resumed the same way.
+
+A full disk (issue 14, finding 3) never wedges the queue: a final state that cannot be
+written to the database is kept in memory (the API shows it), logged, and written again by
+the hardware loop, which starts no run until every such state is written; while the disk
+under ``data_dir`` is full (``disk_full_bytes``) queued runs wait, and start when space
+returns.
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ import asyncio
 import json
 import logging
 import math
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -67,11 +74,22 @@ class _Preview:
 
 
 class RunManager:
-    def __init__(self, db: Database, datasets: Datasets, devices: DeviceManager, hub) -> None:
+    def __init__(
+        self,
+        db: Database,
+        datasets: Datasets,
+        devices: DeviceManager,
+        hub,
+        disk: Callable[[], dict] | None = None,
+    ) -> None:
         self.db = db
         self.datasets = datasets
         self.devices = devices
         self.hub = hub
+        self.disk = disk or (lambda: {"state": "ok"})
+        #: run id -> a final state the database refused (sql, params, the row's new values)
+        self._unsaved: dict[str, tuple[str, tuple, dict]] = {}
+        self._waiting_for_space = False
         self.current: str | None = None
         self.live: dict[str, dict] = {}
         self._wake = asyncio.Event()
@@ -86,17 +104,20 @@ class RunManager:
             "SELECT id, kind, state FROM runs WHERE state IN ('running', 'paused', 'interrupted')"
         ):
             if r["kind"] == "scan":
-                self.db.execute("UPDATE runs SET state = 'queued' WHERE id = ?", (r["id"],))
+                sql = "UPDATE runs SET state = 'queued' WHERE id = ?"
+                self._write(r["id"], sql, (r["id"],), {"state": "queued"})
                 log.info("scan %s will resume from its last completed pixel", r["id"])
             else:
-                self.db.execute(
+                err = (
+                    "interrupted by a daemon restart; the store "
+                    "keeps every photon up to its last flush"
+                )
+                now = utc_now()
+                self._write(
+                    r["id"],
                     "UPDATE runs SET state = 'failed', error = ?, finished_utc = ? WHERE id = ?",
-                    (
-                        "interrupted by a daemon restart; the store "
-                        "keeps every photon up to its last flush",
-                        utc_now(),
-                        r["id"],
-                    ),
+                    (err, now, r["id"]),
+                    {"state": "failed", "error": err, "finished_utc": now},
                 )
 
     def start(self) -> None:
@@ -149,16 +170,25 @@ class RunManager:
         return self.public(self.row(row["id"], kind))
 
     def row(self, run_id: str, kind: str | None = None) -> dict:
+        """A run's row, with its final state if that still waits to be written."""
         r = self.db.one("SELECT * FROM runs WHERE id = ?", (run_id,))
         if r is None or (kind is not None and r["kind"] != kind):
             raise NotFound(f"no {kind or 'run'} {run_id!r}")
-        return r
+        return self._overlay(r)
+
+    def _overlay(self, r: dict) -> dict:
+        u = self._unsaved.get(r["id"])
+        return {**r, **u[2]} if u is not None else r
 
     def list(self, kind: str) -> list[dict]:
         return [
-            self.public(r)
+            self.public(self._overlay(r))
             for r in self.db.all("SELECT * FROM runs WHERE kind = ? ORDER BY seq", (kind,))
         ]
+
+    def unsaved_public(self) -> list[str]:
+        """Ids of runs whose final state the database has not taken yet (for /health)."""
+        return sorted(self._unsaved)
 
     def busy_datasets(self) -> set[str]:
         rows = self.db.all(
@@ -267,23 +297,77 @@ class RunManager:
         finished: bool = False,
         started: bool = False,
     ) -> None:
+        """Write a run's new state and publish it.
+
+        A final state (``finished``) that the database refuses (a full disk, a lock held
+        too long) is kept and retried by :meth:`_write_unsaved`; other writes raise.
+        """
         sets, vals = ["state = ?"], [state]
+        values: dict = {"state": state}
         if error is not None or state in ("running", "complete"):
             sets.append("error = ?")
             vals.append(error)
+            values["error"] = error
         if finished:
             sets.append("finished_utc = ?")
             vals.append(utc_now())
+            values["finished_utc"] = vals[-1]
         if started:
             sets.append("started_utc = COALESCE(started_utc, ?)")
             vals.append(utc_now())
-        self.db.execute(f"UPDATE runs SET {', '.join(sets)} WHERE id = ?", (*vals, run_id))
+        sql = f"UPDATE runs SET {', '.join(sets)} WHERE id = ?"
+        if finished:
+            self._write(run_id, sql, (*vals, run_id), values)
+        else:
+            self.db.execute(sql, (*vals, run_id))
         r = self.row(run_id)
         self.hub.publish(
             "run",
             {"type": "run", "id": run_id, "kind": r["kind"], "state": state, "error": error},
             key=None,
         )
+
+    def _write(self, run_id: str, sql: str, params: tuple, values: dict) -> None:
+        """Execute a run's state change; keep it for a retry if the database refuses."""
+        try:
+            self.db.execute(sql, params)
+        except Exception as exc:
+            log.error(
+                "run %s: its state %r cannot be written to the database (%s: %s); kept, "
+                "and no run starts until it is written",
+                run_id,
+                values.get("state"),
+                type(exc).__name__,
+                exc,
+            )
+            self._unsaved[run_id] = (sql, params, values)
+        else:
+            self._unsaved.pop(run_id, None)
+
+    def _write_unsaved(self) -> bool:
+        """Write the final states the database refused before; True once none is left."""
+        for run_id, (sql, params, values) in list(self._unsaved.items()):
+            try:
+                self.db.execute(sql, params)
+            except Exception as exc:
+                log.debug("run %s: state still not written: %s", run_id, exc)
+                return False
+            del self._unsaved[run_id]
+            log.info("run %s: its state %r is written now", run_id, values.get("state"))
+        return True
+
+    def _may_start(self) -> bool:
+        """Whether the loop may start a run: disk not full, states written, devices ready."""
+        full = self.disk()["state"] == "full"
+        if full != self._waiting_for_space:
+            self._waiting_for_space = full
+            if full:
+                log.error("the data disk is full: no run starts until space returns")
+            else:
+                log.info("the data disk has space again: the queue moves on")
+        if full or not self._write_unsaved():
+            return False
+        return self.devices.state == "ready"
 
     async def _loop(self) -> None:
         while not self._stopping:
@@ -292,9 +376,13 @@ class RunManager:
             except asyncio.TimeoutError:
                 pass
             self._wake.clear()
-            if self.devices.state not in ("ready",):
+            try:
+                if not self._may_start():
+                    continue
+                r = self.db.one("SELECT * FROM runs WHERE state = 'queued' ORDER BY seq LIMIT 1")
+            except Exception:  # e.g. the database unreadable: log, try again in a second
+                log.exception("the hardware queue")
                 continue
-            r = self.db.one("SELECT * FROM runs WHERE state = 'queued' ORDER BY seq LIMIT 1")
             if r is None:
                 continue
             try:
@@ -303,7 +391,13 @@ class RunManager:
                 raise
             except Exception as exc:  # never let one run stop the hardware queue
                 log.exception("run %s", r["id"])
-                self._set(r["id"], "failed", error=f"{type(exc).__name__}: {exc}", finished=True)
+                try:
+                    line = (str(exc).strip().splitlines() or [""])[0]
+                    self._set(
+                        r["id"], "failed", error=f"{type(exc).__name__}: {line}", finished=True
+                    )
+                except Exception:
+                    log.exception("run %s: recording its failure", r["id"])
             finally:
                 self.current = None
             self._wake.set()
@@ -355,6 +449,17 @@ class RunManager:
 
     # --- events from the worker (on the event loop) ------------------------------------
     def on_event(self, ev: dict) -> None:
+        """A worker event (on the event loop); an error is logged, never lost."""
+        try:
+            self._on_event(ev)
+        except Exception:
+            log.exception("device event %s of run %s", ev.get("type"), ev.get("run_id"))
+            run_id = ev.get("run_id")
+            final = ev.get("state") in ("complete", "failed", "aborted", "interrupted")
+            if ev.get("type") == "run" and final and run_id in self._done:
+                self._done[run_id].set()  # the queue must not wait for an event it lost
+
+    def _on_event(self, ev: dict) -> None:
         t = ev.get("type")
         if t == "worker_crashed":
             self._worker_crashed(ev)
@@ -383,6 +488,8 @@ class RunManager:
                 state = "failed"
             if not final and self.row(run_id)["state"] == state:
                 return  # already published when the run was dispatched
+            if state == "failed":
+                log.error("run %s failed: %s", run_id, ev.get("error"))
             self._set(run_id, state, error=ev.get("error"), finished=final)
             if final and run_id in self._done:
                 self._done[run_id].set()

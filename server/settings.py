@@ -40,6 +40,15 @@ class Settings(BaseSettings):
     device_call_timeout_s: float = Field(30.0, gt=0)
     device_restart_after_crash: bool = True
     flush_interval_s: float = Field(0.5, gt=0)
+    # the disk under data_dir (/health, the hardware queue)
+    disk_reserve_bytes: int = Field(
+        512 * 1024**2, ge=0, description="free space below this: /health says disk 'low'"
+    )
+    disk_full_bytes: int = Field(
+        16 * 1024**2,
+        ge=0,
+        description="free space at or below this: disk 'full', queued runs wait for space",
+    )
     lease_ttl_s: float = Field(900.0, gt=0)
     # jobs
     dask_scheduler_address: str | None = Field(None, description="None: in-process cluster")

@@ -345,6 +345,11 @@ class ScanWriter(StoreWriter):
         """Pixels accepted so far (committed or buffered)."""
         return self._done
 
+    @property
+    def pixels_committed(self) -> int:
+        """Pixels committed to disk (what readers see, what a resume continues from)."""
+        return self._flushed
+
     def write_pixel(
         self,
         index: int,

@@ -9,9 +9,10 @@ router = APIRouter(tags=["health"])
 
 @router.get("/health", response_model=Health, operation_id="health")
 async def health(request: Request) -> dict:
-    """Liveness and device state; the one endpoint without a token.
+    """Liveness, free disk space and device state; the one endpoint without a token.
 
-    Async (on the event loop, no thread hop): cheap, and its latency is the loop's.
+    ``status`` is ``degraded`` (still 200) when the disk is low or full, the device worker
+    is not ready, or run states wait to be written; ``problems`` says which.  Async (on
+    the event loop, no thread hop): cheap (one ``statvfs``), its latency is the loop's.
     """
-    fp = request.app.state.fp
-    return {"status": "ok", "version": fp.version, "devices": fp.devices_summary()}
+    return request.app.state.fp.health()
