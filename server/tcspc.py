@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fluxprobe.errors import Conflict, FluxprobeError, InputError, StorageError
+from fluxprobe.errors import Conflict, FluxprobeError, InputError
 from fluxprobe.probing.simulate.lab import SYNC_MARKER_BITS, lab_scene
 from fluxprobe.probing.tcspc import tcspc_histogram
 from fluxprobe.storage import open_acquisition
@@ -102,17 +102,7 @@ def dataset_histogram(
     path = Path(row["path"])
     if not path.exists():
         raise Conflict(f"dataset {ds_id} holds no data yet (its store is not written)")
-    try:
-        r = open_acquisition(path)
-    except StorageError:
-        if acquisition_id is not None and fp.runs.row(acquisition_id, "acquisition")["state"] in (
-            "queued",
-            "running",
-        ):
-            # the run creates its store in steps: until its root attributes are written
-            # the store does not open yet (a moment at the start of every acquisition)
-            raise Conflict(f"dataset {ds_id}: its store is still being created") from None
-        raise
+    r = open_acquisition(path)  # stores appear whole (built aside, then renamed) or not at all
     mt, mc = r.read_markers()
     sync, what = _sync_edges(mt, mc, sync_marker)
     if sync.size == 0:

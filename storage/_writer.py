@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import shutil
 import threading
 import time
+import uuid
 from collections.abc import Mapping
 from fractions import Fraction
 from pathlib import Path
@@ -61,6 +63,61 @@ def split_metadata(metadata: Mapping | None, reserved: frozenset, path: Path) ->
     return jsonable(out, what=f"metadata of {path}")
 
 
+def begin_store(path: Path, *, overwrite: bool) -> tuple[Path, zarr.Group, WriterLock]:
+    """Start a new store in a locked temporary directory beside ``path``.
+
+    The writer builds every array and writes the root attributes there, then calls
+    :func:`publish_store`, which renames the finished directory to ``path``: a reader sees
+    no store or a whole one (format attributes, arrays), never one half made.
+
+    Returns
+    -------
+    (Path, zarr.Group, WriterLock)
+        The temporary directory, its root group and the writer lock held in it.
+    """
+    path = Path(path)
+    if path.exists() and not overwrite:
+        raise StorageError(f"store {path}: already exists (resume it, or pass overwrite=True)")
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:12]}.creating")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        group = new_store(tmp, overwrite=False)
+        lock = StoreWriter._acquire(tmp)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return tmp, group, lock
+
+
+def publish_store(tmp: Path, path: Path, lock: WriterLock, *, overwrite: bool) -> None:
+    """Rename the store built in ``tmp`` (:func:`begin_store`) to ``path``, atomically.
+
+    ``overwrite`` replaces a store already at ``path`` (it is moved aside first and deleted
+    after); without it an existing ``path`` is refused.  On failure ``tmp`` is removed and
+    the lock released.
+    """
+    old = None
+    try:
+        if path.exists():
+            if not overwrite:
+                raise StorageError(f"store {path}: already exists (created meanwhile)")
+            old = path.with_name(f".{path.name}.{uuid.uuid4().hex[:12]}.replaced")
+            os.replace(path, old)
+        os.rename(tmp, path)  # atomic; refuses a (non-empty) directory created meanwhile
+    except BaseException as exc:
+        lock.release()
+        shutil.rmtree(tmp, ignore_errors=True)
+        if isinstance(exc, OSError) and not isinstance(exc, StorageError):
+            raise StorageError(f"store {path}: cannot create: {exc}") from exc
+        raise
+    lock.moved(path)
+    if old is not None and old.is_dir():
+        shutil.rmtree(old, ignore_errors=True)
+    elif old is not None:
+        old.unlink(missing_ok=True)
+    fsync_path(path.parent)
+
+
 def new_store(path: Path, *, overwrite: bool) -> zarr.Group:
     """Create an empty store directory (refusing to clobber one unless asked)."""
     path = Path(path)
@@ -75,7 +132,7 @@ def new_store(path: Path, *, overwrite: bool) -> zarr.Group:
         path.parent.mkdir(parents=True, exist_ok=True)
         return zarr.create_group(store=zarr.storage.LocalStore(path), zarr_format=3)
     except OSError as exc:
-        raise StorageError(f"store {path}: cannot create: {exc}") from None
+        raise StorageError(f"store {path}: cannot create: {exc}") from exc
 
 
 class StoreWriter:

@@ -151,6 +151,10 @@ class WriterLock:
         os.write(fd, str(os.getpid()).encode())
         self._fd = fd
 
+    def moved(self, root: Path) -> None:
+        """The store directory was renamed to ``root`` (the lock file moved with it)."""
+        self.path = Path(root) / LOCK_NAME
+
     def release(self) -> None:
         if self._fd is None:
             return

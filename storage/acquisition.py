@@ -12,6 +12,7 @@ Example::
 from __future__ import annotations
 
 import logging
+import shutil
 from collections.abc import Iterator, Mapping
 from fractions import Fraction
 from pathlib import Path
@@ -23,9 +24,10 @@ from fluxprobe.probing.stream import Stream
 
 from ._writer import (
     StoreWriter,
+    begin_store,
     check_chunk,
     exact_from_attrs,
-    new_store,
+    publish_store,
     resolution_attrs,
     split_metadata,
 )
@@ -34,6 +36,7 @@ from ._zarrio import (
     check_chunks_present,
     check_sentinel,
     create_event_arrays,
+    fsync_path,
     open_array,
     open_root,
     read_slice,
@@ -147,8 +150,7 @@ class AcquisitionWriter(StoreWriter):
         chunk = check_chunk(chunk_records, "chunk_records")
         mchunk = check_chunk(marker_chunk_records, "marker_chunk_records")
         md = split_metadata(metadata, ACQUISITION_RESERVED, path)
-        group = new_store(path, overwrite=overwrite)
-        lock = self._acquire(path)
+        tmp, group, lock = begin_store(path, overwrite=overwrite)
         try:
             create_event_arrays(group, 16 * chunk, chunk)
             markers = group.create_group("markers")
@@ -171,10 +173,19 @@ class AcquisitionWriter(StoreWriter):
                 **md,
             }
             group.attrs.update(attrs)
+            if durable:
+                fsync_path(tmp / "zarr.json")
+        except BaseException:
+            lock.release()
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        publish_store(tmp, path, lock, overwrite=overwrite)  # readers: none or a whole one
+        try:
+            group = open_root(path, mode="r+", kind=ACQUISITION)
+            self._setup(path, group, q, attrs, flush_interval_s, durable, lock)
         except BaseException:
             lock.release()
             raise
-        self._setup(path, group, q, attrs, flush_interval_s, durable, lock)
         log.info("acquisition store %s created (Q = %s s)", path, q)
 
     @classmethod

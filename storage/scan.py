@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import math
+import shutil
 from collections.abc import Mapping, Sequence
 from fractions import Fraction
 from pathlib import Path
@@ -19,9 +20,10 @@ from fluxprobe.errors import InputError, StorageError, StreamError
 
 from ._writer import (
     StoreWriter,
+    begin_store,
     check_chunk,
     exact_from_attrs,
-    new_store,
+    publish_store,
     resolution_attrs,
     split_metadata,
 )
@@ -30,7 +32,9 @@ from ._zarrio import (
     create_array,
     create_event_arrays,
     fsync_chunks,
+    fsync_path,
     open_array,
+    open_root,
     read_slice,
     software_version,
 )
@@ -175,8 +179,7 @@ class ScanWriter(StoreWriter):
         pchunk = check_chunk(pixel_chunk, "pixel_chunk")
         md = split_metadata(metadata, SCAN_RESERVED, path)
         n = nx * ny
-        group = new_store(path, overwrite=overwrite)
-        lock = self._acquire(path)
+        tmp, group, lock = begin_store(path, overwrite=overwrite)
         try:
             create_array(
                 group,
@@ -233,6 +236,8 @@ class ScanWriter(StoreWriter):
                 fill_value=TICK_FILL,
                 attributes={"units": "ns", "clock": "host UTC"},
             )
+            for name in ("offsets", "marker_offsets"):  # pixel 0 starts at row 0: a
+                group[name][0:1] = np.zeros(1, np.int64)  # reader finds the chunk it checks
             attrs = {
                 "format": SCAN,
                 "format_version": FORMAT_VERSION,
@@ -256,10 +261,19 @@ class ScanWriter(StoreWriter):
                 **md,
             }
             group.attrs.update(attrs)
+            if durable:
+                fsync_path(tmp / "zarr.json")
+        except BaseException:
+            lock.release()
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        publish_store(tmp, path, lock, overwrite=overwrite)  # readers: none or a whole one
+        try:
+            group = open_root(path, mode="r+", kind=SCAN)
+            self._setup(path, group, q, attrs, flush_interval_s, durable, lock)
         except BaseException:
             lock.release()
             raise
-        self._setup(path, group, q, attrs, flush_interval_s, durable, lock)
         log.info("scan store %s created (%d x %d pixels)", path, nx, ny)
 
     @classmethod

@@ -24,10 +24,14 @@ def test_device_worker_killed_mid_scan_is_reported_and_the_scan_resumes(clients,
     kept = op.scan_status(sc.id, counts=True).counts
     assert 10 <= len(kept) < 64
     h = httpx.get(lab.url + "/api/v1/health").json()  # the API is alive and says so
-    assert h["status"] == "ok" and h["devices"]["crashes"] == 1
+    assert h["devices"]["crashes"] == 1
+    if h["devices"]["worker"] != "ready":  # not "ok" while the worker is down
+        assert h["status"] == "degraded", h
+        assert any(p.startswith("device worker") for p in h["problems"]), h
     dev = wait_until(
         lambda: (d := an.devices()).worker.state == "ready" and d, 60, "the worker to restart"
     )
+    assert httpx.get(lab.url + "/api/v1/health").json()["status"] == "ok"
     assert dev.worker.crashes == 1 and dev.worker.exitcode == -signal.SIGKILL
     assert dev.worker.pid != pid and dev.worker.last_crash_utc
 
