@@ -420,13 +420,19 @@ class JobRunner:
             except asyncio.TimeoutError:
                 pass
             self._wake.clear()
-            while not self.queue.paused and len(self.running) < self.settings.max_running_jobs:
-                r = self.queue.next()
-                if r is None:
-                    break
-                self.queue.mark_started(r["id"])
-                self._publish(r["id"])
-                self.running[r["id"]] = asyncio.create_task(self._run(r), name=r["id"])
+            try:
+                self._dispatch()
+            except Exception:  # e.g. DiskFull: the job stays queued, tried again in 1 s
+                log.exception("the job queue")
+
+    def _dispatch(self) -> None:
+        while not self.queue.paused and len(self.running) < self.settings.max_running_jobs:
+            r = self.queue.next()
+            if r is None:
+                break
+            self.queue.mark_started(r["id"])
+            self._publish(r["id"])
+            self.running[r["id"]] = asyncio.create_task(self._run(r), name=r["id"])
 
     def _spec(self, r: dict, ds: dict, body: dict) -> tuple:
         """The task function and its kind's part of the spec."""
