@@ -102,6 +102,9 @@ def test_histogram_while_the_acquisition_runs(fan):
 
         def live():
             r = httpx.get(url, headers=_h(fan), timeout=30)
+            # polled from the moment the run is queued: while its store is being created
+            # the answer is "no data yet" (409), never a half-made store's 500
+            assert r.status_code in (200, 409), r.text
             return r.status_code == 200 and r.json()["n_photons"] > 0 and r.json()
 
         first = wait_until(live, 60, "a histogram of the running acquisition", poll_s=0.2)
