@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -72,6 +73,7 @@ class NsDaemon:
             text=True,
             env=env,
             cwd=ROOT,
+            start_new_session=True,  # its own process group: close() can end all of it
         )
         self.tokens = json.loads(self.proc.stdout.readline())
 
@@ -83,11 +85,15 @@ class NsDaemon:
     def close(self) -> None:
         if self.proc.poll() is None:
             try:
-                self.cmd("quit")
+                self.cmd("quit")  # the helper stops the daemon (SIGTERM) and exits
                 self.proc.wait(30)
-            except (OSError, subprocess.TimeoutExpired):
-                self.proc.kill()
-                self.proc.wait()
+            except (OSError, ValueError, subprocess.TimeoutExpired):
+                pass
+        try:  # whatever is left of the group this test started (helper, daemon, worker)
+            os.killpg(self.proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        self.proc.wait()
 
 
 @pytest.fixture
@@ -118,13 +124,12 @@ def test_a_full_disk_fails_the_run_with_the_reason_and_the_queue_moves_on(nsd):
     assert h["status"] == "ok" and h["disk"]["state"] == "ok", h
 
     a = op.post("/acquisitions", json={"exposure_s": 20.0}).json()
-    ds_of = lambda run: run["dataset_id"]  # noqa: E731
 
     def committed():
         r = op.get(f"/acquisitions/{a['id']}").json()
         if not r["dataset_id"]:
             return 0
-        return op.get(f"/datasets/{ds_of(r)}").json()["n_records"]
+        return op.get(f"/datasets/{r['dataset_id']}").json()["n_records"]
 
     before = wait_until(committed, 20, "photons committed to the store")
     assert nsd.cmd("fill").startswith("filled ")
