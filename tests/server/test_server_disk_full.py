@@ -131,13 +131,13 @@ def test_a_full_disk_fails_the_run_with_the_reason_and_the_queue_moves_on(nsd):
             return 0
         return op.get(f"/datasets/{r['dataset_id']}").json()["n_records"]
 
-    before = wait_until(committed, 20, "photons committed to the store")
+    before = wait_until(committed, 45, "photons committed to the store")
     assert nsd.cmd("fill").startswith("filled ")
 
     # the run ends failed with the reason; health says why the daemon cannot work
     run = wait_until(
         lambda: (r := op.get(f"/acquisitions/{a['id']}").json())["state"] != "running" and r,
-        15,
+        45,
         "the acquisition to end",
     )
     assert run["state"] == "failed", run
@@ -175,7 +175,7 @@ def test_a_full_disk_fails_the_run_with_the_reason_and_the_queue_moves_on(nsd):
             (r := op.get(f"/acquisitions/{b['id']}").json())["state"] in ("complete", "failed")
             and r
         ),
-        20,
+        45,
         "the next acquisition",
     )
     assert done["state"] == "complete" and done["n_records"] > 0, done
@@ -189,7 +189,7 @@ def test_a_full_disk_fails_the_run_with_the_reason_and_the_queue_moves_on(nsd):
     assert ds["n_records"] >= before and not ds["complete"], ds
     assert f"{ds['n_records']} up to the last flush kept" in run["error"], run
 
-    assert time.monotonic() - t0 < 30
+    assert time.monotonic() - t0 < 120  # 6-20 s here at load 4-10; bounded for CI
 
     # the errors reached the daemon's log (worker and daemon), with the reason
     nsd.close()
