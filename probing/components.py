@@ -102,12 +102,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from .cfar import energy_threshold
-from .direct import probe_words
 from .kernel import window_kernel
 from .lobefit import _lm_fit, _model, _parabolic, gram_condition, solve_gram
 from .lowband import LOCAL_BINS, fejer_weights, grid_probe, local_level, near_dc
 from .nufft import BandScan
-from .phase import cycles_words
+from .reprobe import probe_many
 
 __all__ = [
     "Component",
@@ -200,6 +199,105 @@ def _fit_cluster(d, s, r, det, thr_power, step_w, max_lines, min_sep, a_max, max
     return delta, c, False
 
 
+@dataclass
+class _Fit:
+    """A cluster's data (kept grid points ``k``, coefficients ``r``, detections ``dt``;
+    ``d`` bins from ``k_ref``, ``s`` the mirror offset) and its constrained line fit."""
+
+    k: np.ndarray
+    r: np.ndarray
+    dt: np.ndarray
+    k_ref: int
+    d: np.ndarray
+    s: float
+    pos: np.ndarray
+    cc: np.ndarray
+    explained: bool
+    grid: _Grid | None = None
+
+
+@dataclass
+class _Grid:
+    """The 1/W grid that decides a cluster: ``x`` = f·W (bins), ``f`` (Hz), ``own`` (the
+    cluster's own points; the rest estimate the local level), ``rel`` (bins from the fit's
+    reference ``x0``), ``anchor`` (the point that is the strongest line), ``low``, ``p``
+    (the probes, DC lobe removed, filled in by the batch)."""
+
+    x: np.ndarray
+    f: np.ndarray
+    own: np.ndarray
+    rel: np.ndarray
+    anchor: np.ndarray
+    low: bool
+    p: np.ndarray | None = None
+
+
+def _cluster_grid(ft: _Fit, band, start_w, step_w, w, w_exact, low, budget) -> _Grid | None:
+    """The 1/W grid to re-probe for a cluster's model selection, or None (module
+    docstring, steps 3 and "The continuum near DC"): the low band's m/W grid with
+    :data:`LOCAL_BINS` points each side for a level, else the grid anchored at the
+    strongest fitted line; none for clusters of at most two explained lines away from DC,
+    nor beyond the band's grid-point budget."""
+    d, pos, cc = ft.d, ft.pos, ft.cc
+    x0 = start_w + ft.k_ref * step_w
+    if low and (d[-1] - d[0] + 1.0 + 2 * LOCAL_BINS) <= budget:
+        lo_x, hi_x = math.floor(x0 + d[0]), math.ceil(x0 + d[-1])
+        margin = LOCAL_BINS if pos.size and ft.explained else 0  # a level only for lines
+        x_g = np.arange(max(1, lo_x - margin), hi_x + margin + 1).astype(np.float64)
+        own = (x_g >= lo_x) & (x_g <= hi_x)
+        f_g = x_g / float(w_exact)
+        return _Grid(x_g, f_g, own, x_g - x0, np.zeros(x_g.size, bool), True)
+    if (ft.explained and pos.size <= 2) or (d[-1] - d[0] + 1.0) > budget:
+        return None
+    anchor = (
+        float(pos[np.argmax(np.abs(cc))]) if pos.size else float(d[np.argmax(np.abs(ft.r) * ft.dt)])
+    )
+    m = np.arange(math.floor(d[0] - anchor), math.ceil(d[-1] - anchor) + 1)
+    rel = anchor + m
+    x_g = x0 + rel
+    f_g = (band.frequency(ft.k_ref) + rel / w).astype(np.float64)
+    # the anchor is the cluster's strongest fitted line: it stays a line, its sidebands
+    # on the grid are the continuum (a laser whose power wanders)
+    return _Grid(x_g, f_g, np.ones(m.size, bool), rel, (m == 0) & (pos.size > 0), False)
+
+
+def _decide(ft: _Fit, band, start_w, step_w, noise_var, t_noise, thr_power, white):
+    """Lines or continuum for one fitted cluster (module docstring, step 3).
+
+    Returns None (the fitted lines stand) or the continuum's ``(frequencies Hz, f·W,
+    coefficients, is-line mask)``."""
+    pos, cc, n_l = ft.pos, ft.cc, ft.pos.size
+    g = ft.grid
+    if white:
+        continuum = not ft.explained or _prefers_continuum(
+            ft.r, _model(ft.d, ft.s, pos, cc)[2], n_l, noise_var, t_noise
+        )
+        if not continuum:
+            return None
+        kd = ft.k[ft.dt]
+        return band.frequency(kd), start_w + kd * step_w, ft.r[ft.dt], np.zeros(kd.size, bool)
+    if g is None:
+        return None
+    own = g.own
+    if g.low:
+        # lines only where they stand out against the local continuum
+        level = local_level(g.p[~own], noise_var)
+        strong = bool(n_l) and bool(np.all(np.abs(cc) ** 2 >= thr_power * level))
+        continuum = not (ft.explained and strong) or (
+            n_l > 2
+            and _prefers_continuum(
+                g.p[own], _model(g.rel[own], ft.s, pos, cc)[2], n_l, noise_var, t_noise
+            )
+        )
+    else:
+        continuum = not ft.explained or _prefers_continuum(
+            g.p, _model(g.rel, ft.s, pos, cc)[2], n_l, noise_var, t_noise
+        )
+    if not continuum:
+        return None
+    return g.f[own], g.x[own], g.p[own], g.anchor[own]
+
+
 def _prefers_continuum(pg, model_g, n_lines, noise_var, t) -> bool:
     """Model selection on white grid data (module docstring, step 3)."""
     pw = np.abs(pg) ** 2 / noise_var
@@ -285,8 +383,7 @@ def _extract(
     def probe_at(f):
         if reprobe is not None:
             return np.asarray(reprobe(f), dtype=np.complex128)
-        hi, lo = cycles_words(f, win.resolution)
-        return probe_words(win.ticks, hi, lo, w)
+        return probe_many(win, f)
 
     di = idx[det]
     max_gap = max(1, int(merge_bins / step_w))
@@ -297,9 +394,8 @@ def _extract(
     # (the scan keeps ``margin`` ≤ max_gap/2 neighbours, so clusters share no data point)
     kept_lo = np.searchsorted(idx, c_lo - max_gap // 2, side="left")
     kept_hi = np.searchsorted(idx, c_hi + max_gap // 2, side="right")
-    x_lines = []  # (k_ref, offset in bins) of every line
-    cont_f, cont_x, cont_p, cont_line = [], [], [], []  # frequency, f·W, coefficient, anchor?
-    n_cont = 0
+    # pass 1: fit every cluster and say which 1/W grid (if any) decides it
+    fits = []
     grid_budget = max_grid_points
     for a, b in zip(kept_lo.tolist(), kept_hi.tolist()):
         k = idx[a:b]
@@ -319,72 +415,37 @@ def _extract(
             a_max,
             max_condition,
         )
-        if white:
-            continuum = not explained or _prefers_continuum(
-                r, _model(d, s, pos, cc)[2], pos.size, noise_var, t_noise
+        fit = _Fit(k, r, dt, k_ref, d, s, pos, cc, explained)
+        if not white:
+            fit.grid = _cluster_grid(fit, band, start_w, step_w, w, w_exact, low, grid_budget)
+            if fit.grid is not None:
+                grid_budget -= fit.grid.x.size
+        fits.append(fit)
+    # every grid of the band in one batch; the low band's m/W grids by phasor steps
+    # (:func:`probing.lowband.grid_probe`: one complex multiply per photon and point)
+    grids = [ft.grid for ft in fits if ft.grid is not None]
+    if grids:
+        if reprobe is None and low:
+            pg_all = np.concatenate(
+                [grid_probe(win.ticks, win.exposure_ticks, g.x, w) for g in grids]
             )
-            if continuum:
-                cont_f.append(band.frequency(k[dt]))
-                cont_x.append(start_w + k[dt] * step_w)
-                cont_p.append(r[dt])
-                cont_line.append(np.zeros(int(dt.sum()), bool))
-        elif low and (d[-1] - d[0] + 1.0 + 2 * LOCAL_BINS) <= grid_budget:
-            # the low band (module docstring, "The continuum near DC"): the Fourier series
-            # grid m/W, lines only where they stand out against the local continuum
-            x0 = start_w + k_ref * step_w
-            lo_x, hi_x = math.floor(x0 + d[0]), math.ceil(x0 + d[-1])
-            margin = LOCAL_BINS if pos.size and explained else 0  # a level only for lines
-            x_g = np.arange(max(1, lo_x - margin), hi_x + margin + 1).astype(np.float64)
-            grid_budget -= x_g.size
-            f_g = x_g / float(w_exact)
-            if reprobe is None:
-                pg = grid_probe(win.ticks, win.exposure_ticks, x_g, w)
-            else:
-                pg = probe_at(f_g)
-            pg = pg - (n / w) * window_kernel(x_g)
-            own = (x_g >= lo_x) & (x_g <= hi_x)
-            level = local_level(pg[~own], noise_var)
-            strong = bool(pos.size) and bool(np.all(np.abs(cc) ** 2 >= thr_power * level))
-            continuum = not (explained and strong) or (
-                pos.size > 2
-                and _prefers_continuum(
-                    pg[own], _model(x_g[own] - x0, s, pos, cc)[2], pos.size, noise_var, t_noise
-                )
-            )
-            if continuum:
-                cont_f.append(f_g[own])
-                cont_x.append(x_g[own])
-                cont_p.append(pg[own])
-                cont_line.append(np.zeros(int(own.sum()), bool))
-        elif (explained and pos.size <= 2) or (d[-1] - d[0] + 1.0) > grid_budget:
-            continuum = False
         else:
-            # the cluster's 1/W grid, anchored at its strongest line (or detection)
-            anchor = (
-                float(pos[np.argmax(np.abs(cc))])
-                if pos.size
-                else float(d[np.argmax(np.abs(r) * dt)])
-            )
-            m = np.arange(math.floor(d[0] - anchor), math.ceil(d[-1] - anchor) + 1)
-            grid_budget -= m.size
-            rel = anchor + m
-            x_g = start_w + k_ref * step_w + rel
-            f_g = (band.frequency(k_ref) + rel / w).astype(np.float64)
-            pg = probe_at(f_g) - (n / w) * window_kernel(x_g)
-            continuum = not explained or _prefers_continuum(
-                pg, _model(rel, s, pos, cc)[2], pos.size, noise_var, t_noise
-            )
-            if continuum:
-                cont_f.append(f_g)
-                cont_x.append(x_g)
-                cont_p.append(pg)
-                # the anchor is the cluster's strongest fitted line: it stays a line, its
-                # sidebands on the grid are the continuum (a laser whose power wanders)
-                cont_line.append((m == 0) & (pos.size > 0))
-        if continuum:
-            n_cont += 1
-        else:
-            x_lines.extend((k_ref, float(p)) for p in pos)
+            pg_all = probe_at(np.concatenate([g.f for g in grids]))
+        pg_all = pg_all - (n / w) * window_kernel(np.concatenate([g.x for g in grids]))
+        for g, pg in zip(grids, np.split(pg_all, np.cumsum([g.x.size for g in grids])[:-1])):
+            g.p = pg
+    # pass 2: lines or continuum, per cluster (module docstring, step 3)
+    x_lines = []  # (k_ref, offset in bins) of every line
+    cont_f, cont_x, cont_p, cont_line = [], [], [], []  # frequency, f·W, coefficient, anchor?
+    n_cont = 0
+    for ft in fits:
+        cont = _decide(ft, band, start_w, step_w, noise_var, t_noise, thr_power, white)
+        if cont is None:
+            x_lines.extend((ft.k_ref, float(p)) for p in ft.pos)
+            continue
+        n_cont += 1
+        for lst, v in zip((cont_f, cont_x, cont_p, cont_line), cont):
+            lst.append(v)
     comps, worst, dropped, unphysical = _solve_lines(
         x_lines,
         band,
