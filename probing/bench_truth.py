@@ -116,6 +116,59 @@ def _drift(exposure_s: float = 0.1) -> dict:
     }
 
 
+def _telegraph(exposure_s: float = 0.5) -> dict:
+    """A non-line scene from part 2: a blinking emitter (random telegraph, 2·10⁵ ↔ 2·10⁴
+    photons/s, mean dwell 20 ms on, 30 ms off: a Lorentzian spectrum below ~30 Hz) and one
+    tone beside it (4321 Hz, 3·10⁴ photons/s)."""
+    return {
+        "name": "telegraph",
+        "exposure_s": exposure_s,
+        "seed": 11,
+        "sources": [
+            {
+                "type": "telegraph",
+                "on_cps": 2e5,
+                "off_cps": 2e4,
+                "mean_on_s": 0.02,
+                "mean_off_s": 0.03,
+                "seed": 3,
+            },
+            {
+                "type": "sinusoids",
+                "dc_cps": 3e4,
+                "tones": [{"frequency_hz": 4321.0, "amplitude_cps": 3e4, "phase_rad": 1.1}],
+            },
+        ],
+    }
+
+
+def _drift_1f(exposure_s: float = 0.5) -> dict:
+    """A non-line scene from part 2: 1/f drift (β = 1, 2–400 Hz, 30 % rms of 2·10⁵
+    photons/s) and one tone beside it (4321 Hz, 3·10⁴ photons/s)."""
+    return {
+        "name": "drift_1f",
+        "exposure_s": exposure_s,
+        "seed": 12,
+        "sources": [
+            {
+                "type": "drift",
+                "mean_cps": 2e5,
+                "depth": 0.3,
+                "exponent": 1.0,
+                "fmin_hz": 2.0,
+                "fmax_hz": 400.0,
+                "knots": 4000,
+                "seed": 3,
+            },
+            {
+                "type": "sinusoids",
+                "dc_cps": 3e4,
+                "tones": [{"frequency_hz": 4321.0, "amplitude_cps": 3e4, "phase_rad": 1.1}],
+            },
+        ],
+    }
+
+
 def _packaged(name: str, **overrides) -> dict:
     import json
     from importlib.resources import files
@@ -226,9 +279,32 @@ def cases(quick: bool = False) -> list[Case]:
             slots_s=(1e-3, 1e-5),
         ),
         Case("drift", _drift(), 2e5, (0, 2e3, 2e5), line_floor_hz=200.0, slots_s=(1e-2, 1e-4)),
-        # non-line scenes from probing/simulate (telegraph blinking, 1/f drift) go here, e.g.
-        # Case("telegraph", {...scene dict...}, 2e5, (0, 2e3, 2e5), line_floor_hz=200.0),
-    ]
+    ] + (
+        # the non-line scenes of part 2 (probing/simulate/fluctuating.py); in --quick only
+        # until the full sweep (docs/bench/reconstruction.*) is regenerated with them
+        [
+            Case(
+                "telegraph",
+                _telegraph(),
+                2e4,
+                (0, 500, 2e4),
+                line_floor_hz=500.0,
+                slots_s=(1e-2, 1e-4),
+                quick_modes=("exhaustive",),
+            ),
+            Case(
+                "drift_1f",
+                _drift_1f(),
+                2e4,
+                (0, 500, 2e4),
+                line_floor_hz=500.0,
+                slots_s=(1e-2, 1e-4),
+                quick_modes=("exhaustive",),
+            ),
+        ]
+        if quick
+        else []
+    )
 
 
 # ----------------------------------------------------------------------------- truth

@@ -33,7 +33,15 @@ def test_every_scene_has_scored_rows_and_a_plot(report):
     out, rep = report
     assert rep["complete"] and rep["quick"]
     scenes = {r["scene"] for r in rep["rows"]}
-    assert scenes == {"tones", "pulse_train", "figure1", "deadtime", "drift"}
+    assert scenes == {
+        "tones",
+        "pulse_train",
+        "figure1",
+        "deadtime",
+        "drift",
+        "telegraph",
+        "drift_1f",
+    }
     for scene in scenes:
         rows = _rows(rep, scene)
         methods = {r["method"] for r in rows}
@@ -43,7 +51,7 @@ def test_every_scene_has_scored_rows_and_a_plot(report):
             if r["method"].startswith("fluxrec"):
                 assert r["frequencies"] > 0 and r["missed"] <= r["expected"]
         assert (out / f"reconstruction-{scene}.png").stat().st_size > 10_000
-    assert sum(1 for r in rep["rows"] if r.get("default")) == 5
+    assert sum(1 for r in rep["rows"] if r.get("default")) == 7
     md = (out / "reconstruction.md").read_text()
     assert md.count("\n| ") >= len(rep["rows"])
 
@@ -59,6 +67,21 @@ def test_tones_default_beats_the_seed_sum_and_the_joint_oracle_is_best(report):
     assert oracle["rmse"] < 0.8 * min(r["rmse"] for r in rows if r is not oracle)
     # the seed's sum reports every lobe point: spurious lines; the lobe fit does not
     assert seed["spurious"] >= 5 > by[("fluxrec-exhaustive", "exhaustive")]["spurious"]
+
+
+@pytest.mark.parametrize("scene", ["telegraph", "drift_1f"])
+def test_non_line_scenes_beat_the_seed_sum_and_binning(report, scene):
+    """Blinking and 1/f drift (part 2's continuum): the exhaustive lobe fit's RMSE against
+    the truth is below the seed's FLUXREC sum's and well below timestamp binning's
+    (measured at the commit of this test: telegraph 2.08·10⁴ against 2.49·10⁴ and
+    ≥ 4.08·10⁴; drift_1f 2.20·10⁴ against 2.68·10⁴ and ≥ 4.00·10⁴)."""
+    rows = _rows(report[1], scene)
+    ours = next(r for r in rows if r["setting"] == "exhaustive")
+    seed = next(r for r in rows if r["method"] == "seed-fluxrec-sum")
+    binning = min(r["rmse"] for r in rows if r["method"] == "binning")
+    assert ours["rmse"] < 0.95 * seed["rmse"]
+    assert ours["rmse"] < 0.7 * binning
+    assert ours["missed"] == 0 and ours["expected"] == 1  # the 4321 Hz tone
 
 
 def test_dead_time_compensation_is_what_recovers_the_incident_flux(report):
