@@ -60,6 +60,8 @@ COMB_OFFSET_BINS = 0.5
 CLUSTER_SPAN_BINS = 4096.0
 #: A comb is used when it has at least this many members more than its transforms.
 _COMB_MARGIN = 4
+#: Most harmonics (modes) in one comb transform.
+_MAX_MODES = 1 << 18
 #: Memory cap of one batch of NUFFT weights (bytes).
 _BATCH_BYTES = 256e6
 
@@ -167,11 +169,21 @@ def plan_groups(f_sorted: np.ndarray, w: float, *, tol: float = 1e-13) -> list[G
             kk = round(r / f0)
             ks[j] = kk
             es[j] = float(r - kk * f0)
-        n_terms = taylor_terms(math.pi * float(np.max(np.abs(es))) * w, tol)
-        if idx.size < n_terms + _COMB_MARGIN:
+        # runs of at most _MAX_MODES harmonics (the transforms' size), each worth its cost
+        order = np.argsort(ks, kind="stable")
+        taken = np.zeros(f.size, bool)
+        start = 0
+        while start < order.size:
+            stop = int(np.searchsorted(ks[order], ks[order[start]] + _MAX_MODES, "left"))
+            run = order[start:stop]
+            n_terms = taylor_terms(math.pi * float(np.max(np.abs(es[run]))) * w, tol)
+            if run.size >= n_terms + _COMB_MARGIN:
+                groups.append(Group("comb", idx[run], f0, b0, ks[run], es[run]))
+                taken[idx[run]] = True
+            start = stop
+        if not taken.any():
             break
-        groups.append(Group("comb", idx, f0, b0, ks, es))
-        left = left[~member]
+        left = left[~taken[left]]
     if left.size:
         gaps = np.flatnonzero(np.diff(f[left]) * w > CLUSTER_SPAN_BINS)
         for part in np.split(left, gaps + 1):

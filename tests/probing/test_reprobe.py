@@ -150,3 +150,15 @@ def test_components_are_unchanged_by_the_batched_reprobe(scene, specs):
     # the cases exercise what they are for
     assert n_lines >= (50 if scene is PULSES else 1)
     assert scene is PULSES or n_cont >= 10
+
+
+def test_a_comb_wider_than_one_transform_is_cut_into_runs(stream):
+    """Harmonics of 40/W spread over 2·10⁶ harmonic indices: runs of ≤ 2^18 modes."""
+    rng = np.random.default_rng(3)
+    f0 = 40.0 / W
+    k = np.concatenate([np.arange(10, 40), np.arange(1_000_000, 1_000_030), [600_000]])
+    f = k * f0 + rng.uniform(-0.3, 0.3, k.size) / W
+    groups = plan_groups(np.sort(f), W)
+    combs = [g for g in groups if g.kind == "comb"]
+    assert len(combs) == 2 and all(np.ptp(g.harmonics) < 1 << 18 for g in combs)
+    assert np.max(np.abs(probe_many(stream, f) - _exact(stream, f))) <= 1e-10 * M / W
