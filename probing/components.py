@@ -80,8 +80,9 @@ What we do, per band:
    explained lines on the 0.6/W grid away from DC stay lines without the re-probe (the
    clean line-spectrum case costs what it did); in the low band see above.
 4. **Unbiased line coefficients.** At the fitted frequencies the stream is probed again,
-   exactly, and the leakage between the lines (and their mirrors) is removed by solving the
-   window Gram system ``p(g_i) = Σ_j C_j K((g_i−g_j)W) + conj(C_j)K((g_i+g_j)W)`` — the
+   exactly (all lines of a band in one batch, :mod:`probing.reprobe`), and the leakage
+   between the lines (and their mirrors) is removed by solving the window Gram system
+   ``p(g_i) = Σ_j C_j K((g_i−g_j)W) + conj(C_j)K((g_i+g_j)W)`` — the
    no-dead-time case of the seed's Eq. 85.  For an isolated line this *is* probing at the
    line's frequency, i.e. what an oracle would measure; ``E[C] = (a/2)e^{iφ}`` is unbiased.
    The lines' lobes are then subtracted from the continuum coefficients near them.
@@ -354,8 +355,11 @@ def _extract(
         Bound on the 1/W grid points re-probed for model selection in one band; clusters
         beyond it keep the outcome of the constrained line fit.
     reprobe : callable(float64[n]) -> complex128[n], optional
-        Computes ``p_f`` at given frequencies (DC lobe not removed); default the exact
-        direct sum.  The comb prober passes its interpolant (:mod:`probing.comb`), which
+        Computes ``p_f`` at given frequencies (DC lobe not removed); default the batched
+        exact engine :func:`probing.reprobe.probe_many` (within ~5·10⁻¹² of M/W of the
+        direct sum, tested to 10⁻¹⁰), called once for all 1/W grids of the band and once
+        for all its lines; the low band's grids use :func:`probing.lowband.grid_probe`.
+        The comb prober passes its interpolant (:mod:`probing.comb`), which
         agrees with the direct sum to ≲ 10⁻⁹ of the noise level (tested) at a fraction of
         the cost.
     taper : bool
