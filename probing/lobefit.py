@@ -99,12 +99,13 @@ def _lm_fit(d, s, r, delta, iters=40):
     lo, hi = d.min() - 1.0, d.max() + 1.0
 
     def cost(dl, cc):
-        return float(np.sum(np.abs(r - _model(d, s, dl, cc)[2]) ** 2))
+        mod = _model(d, s, dl, cc)
+        return float(np.sum(np.abs(r - mod[2]) ** 2)), mod
 
-    cur = cost(delta, c)
+    cur, mod = cost(delta, c)
     lam = 1e-3
     for _ in range(iters):
-        a, b, m = _model(d, s, delta, c)
+        a, b, m = mod  # the model at the current point (computed with its cost)
         res = r - m
         ka = window_kernel_d1(d[:, None] - delta[None, :])
         kb = window_kernel_d1(s + d[:, None] + delta[None, :])
@@ -125,10 +126,10 @@ def _lm_fit(d, s, r, delta, iters=40):
                 continue
             nd = np.clip(delta + step[:n], lo, hi)
             nc = c + step[n : 2 * n] + 1j * step[2 * n :]
-            new = cost(nd, nc)
+            new, new_mod = cost(nd, nc)
             if new < cur:
                 rel = (cur - new) / max(cur, 1e-300)
-                delta, c, cur = nd, nc, new
+                delta, c, cur, mod = nd, nc, new, new_mod
                 lam = max(lam / 3, 1e-9)
                 improved = True
                 break
