@@ -137,7 +137,15 @@ def test_components_are_unchanged_by_the_batched_reprobe(scene, specs):
     for sc in res.scans:
         win = sc.band.window
         fast = extract_components(sc).components
-        slow = extract_components(sc, reprobe=lambda f, win=win: _exact(win, f)).components
+        calls = []
+
+        def exact(f, win=win, calls=calls):
+            calls.append(np.size(f))
+            return _exact(win, f)
+
+        slow = extract_components(sc, reprobe=exact).components
+        # batched: one call for every 1/W grid of the band, one for all its lines
+        assert len(calls) <= 2
         assert [(c.kind, c.frequency) for c in fast] == [(c.kind, c.frequency) for c in slow]
         dc = win.n / win.exposure_s
         for a, b in zip(fast, slow):
