@@ -60,6 +60,8 @@ COMB_OFFSET_BINS = 0.5
 CLUSTER_SPAN_BINS = 4096.0
 #: A comb is used when it has at least this many members more than its transforms.
 _COMB_MARGIN = 4
+#: A comb member has no other frequency closer than this (in 1/W).
+_ALONE_BINS = 16.0
 #: Most harmonics (modes) in one comb transform.
 _MAX_MODES = 1 << 18
 #: Memory cap of one batch of NUFFT weights (bytes).
@@ -110,7 +112,7 @@ def _find_comb(f: np.ndarray, w: float, d_max: float):
     distance (so that the spacing's error never exceeds ``d_max`` at the next extension).
     Returns ``(c, f_ref, member mask)`` or None."""
     d = np.diff(f)
-    wide = np.flatnonzero(d * w > 16.0)
+    wide = np.flatnonzero(d * w > _ALONE_BINS)
     if wide.size < 2:
         return None
     order = np.argsort(d[wide])
@@ -150,7 +152,15 @@ def plan_groups(f_sorted: np.ndarray, w: float, *, tol: float = 1e-13) -> list[G
     least :data:`_COMB_MARGIN` more frequencies than it needs transforms; the rest are
     grouped by proximity (:data:`CLUSTER_SPAN_BINS`); groups of one are direct."""
     f = np.asarray(f_sorted, dtype=np.float64)
-    left = np.arange(f.size)
+    # comb members are lines on their own: frequencies of a dense cluster (a 1/W grid)
+    # are cheaper in their cluster's transform, and a dense grid has a point near every
+    # harmonic of any spacing
+    gap = np.diff(f) * w
+    alone = np.ones(f.size, bool)
+    alone[1:] &= gap > _ALONE_BINS
+    alone[:-1] &= gap > _ALONE_BINS
+    left = np.flatnonzero(alone)
+    rest = np.flatnonzero(~alone)
     groups: list[Group] = []
     d_max = COMB_OFFSET_BINS / w
     for _ in range(4):
@@ -184,6 +194,7 @@ def plan_groups(f_sorted: np.ndarray, w: float, *, tol: float = 1e-13) -> list[G
         if not taken.any():
             break
         left = left[~taken[left]]
+    left = np.sort(np.concatenate([left, rest]))
     if left.size:
         gaps = np.flatnonzero(np.diff(f[left]) * w > CLUSTER_SPAN_BINS)
         for part in np.split(left, gaps + 1):

@@ -170,3 +170,15 @@ def test_a_comb_wider_than_one_transform_is_cut_into_runs(stream):
     combs = [g for g in groups if g.kind == "comb"]
     assert len(combs) == 2 and all(np.ptp(g.harmonics) < 1 << 18 for g in combs)
     assert np.max(np.abs(probe_many(stream, f) - _exact(stream, f))) <= 1e-10 * M / W
+
+
+def test_a_dense_grid_is_one_cluster_not_a_comb(stream):
+    """600 points 0.999/W apart and 30 lines spread over 4000/W: two type-3 clusters (a
+    dense grid has a point near every harmonic of any spacing; it must not seed a comb)."""
+    rng = np.random.default_rng(4)
+    f = np.concatenate([6e10 + rng.uniform(0, 4000, 30) / W, 1e9 + np.arange(600) * 0.999 / W])
+    assert [(g.kind, g.members.size) for g in plan_groups(np.sort(f), W)] == [
+        ("cluster", 600),
+        ("cluster", 30),
+    ]
+    assert np.max(np.abs(probe_many(stream, f) - _exact(stream, f))) <= 1e-10 * M / W
