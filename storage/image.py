@@ -2,7 +2,9 @@
 
 Layout (``format = "fluxprobe-image"``, see ``FORMAT.md``): ``frequencies`` [K] Hz,
 ``amplitude`` and ``phase`` [ny, nx, K] (photons/s, rad; phase relative to the common time
-origin), ``dc`` [ny, nx] photons/s, ``counts`` [ny, nx], ``origins`` [ny, nx] (tick of common
+origin), ``dc`` [ny, nx] photons/s, ``offset`` [ny, nx] photons/s (the constant term of the
+rendered series: ``dc`` less the lines' window means, so the series integrates to the photon
+count over each pixel's dwell), ``counts`` [ny, nx], ``origins`` [ny, nx] (tick of common
 time 0 in each pixel's own ticks), ``orders`` [K, F] (lattice orders of the fundamentals);
 image order (row ``iy``, column ``ix``; a serpentine scan is undone).  Root attributes:
 ``alignment``, ``plan``, ``provenance``, ``fundamentals_hz``, ``resolution``/``resolution_s``,
@@ -38,6 +40,7 @@ def write_image(
     dc,
     counts,
     origins,
+    offset=None,
     orders=None,
     fundamentals_hz=(),
     resolution_s,
@@ -60,6 +63,9 @@ def write_image(
         photons/s.
     counts, origins : int64[ny, nx]
         Photons and the common-origin tick of each pixel.
+    offset : float64[ny, nx], optional
+        The constant term of the rendered series (photons/s,
+        :func:`probing.imaging.series_offset`); default ``dc``.
     orders : int64[K, F], optional
         Lattice orders.
     alignment, plan, provenance : mapping
@@ -72,7 +78,8 @@ def write_image(
     if c.ndim != 3 or c.shape[2] != f.size:
         raise InputError(f"coefficients must be [ny, nx, {f.size}], got {c.shape}")
     ny, nx, k = c.shape
-    for name, arr in (("dc", dc), ("counts", counts), ("origins", origins)):
+    offset = dc if offset is None else offset
+    for name, arr in (("dc", dc), ("offset", offset), ("counts", counts), ("origins", origins)):
         if np.shape(arr) != (ny, nx):
             raise InputError(f"{name} must be [{ny}, {nx}], got {np.shape(arr)}")
     o = np.zeros((k, 0), np.int64) if orders is None else np.asarray(orders, np.int64)
@@ -91,6 +98,7 @@ def write_image(
             "amplitude": (2.0 * np.abs(c), (rows, nx, kc), np.nan),
             "phase": (np.angle(c), (rows, nx, kc), np.nan),
             "dc": (np.asarray(dc, np.float64), (ny, nx), np.nan),
+            "offset": (np.asarray(offset, np.float64), (ny, nx), np.nan),
             "counts": (np.asarray(counts, np.int64), (ny, nx), -1),
             "origins": (np.asarray(origins, np.int64), (ny, nx), np.iinfo(np.int64).min),
             "orders": (o, (max(1, k), max(1, o.shape[1])), 0),
@@ -181,6 +189,17 @@ class ImageReader:
     def dc(self) -> np.ndarray:
         """float64[ny, nx] photons/s."""
         return self._read("dc")
+
+    @property
+    def offset(self) -> np.ndarray:
+        """float64[ny, nx] photons/s: the constant term of the rendered series.
+
+        ``dc`` less the window means of the lines over the pixel's dwell, so that the series
+        integrates to the photon count over it; stores written before it existed: ``dc``.
+        """
+        if "offset" not in self._group:
+            return self.dc
+        return self._read("offset")
 
     @property
     def counts(self) -> np.ndarray:

@@ -34,6 +34,7 @@ from fluxprobe.probing.imaging import (
     frame_means,
     histogram_frames,
     probe_pixels,
+    series_offset,
 )
 
 from .image import open_image, write_image
@@ -171,7 +172,8 @@ def image_scan(
         )
     ticks = _pixel_ticks(scan)
     counts = np.array([t.size for t in ticks], np.int64)
-    w = float(scan.dwell_ticks * scan.resolution)
+    w_exact = scan.dwell_ticks * scan.resolution  # Fraction s
+    w = float(w_exact)
     hmax = harmonic_max_hz if harmonic_max_hz is not None else DEFAULT_HARMONIC_MAX_HZ
     seconds = {"read": time.perf_counter() - t0}
     if frequencies is not None:
@@ -210,16 +212,20 @@ def image_scan(
         ticks,
         fset,
         resolution_s=scan.resolution,
-        window_s=w,
+        window_s=w_exact,
         origins=al.origins,
         engine=engine,
         workers=workers,
         progress=progress,
     )
-    coef, dc = pc.coefficients, pc.dc
+    coef, dc, offset = pc.coefficients, pc.dc, pc.offset
     dead = {"applied": False}
     if dead_time_s is not None:
         coef, dc, dead = _compensate(scan, ticks, fset, al, dead_time_s, coef, dc)
+        offset = series_offset(
+            dc, fset.frequencies, coef, window_s=w_exact, origins=al.origins,
+            resolution_s=scan.resolution,
+        )  # fmt: skip
     seconds["probe"] = time.perf_counter() - t1
     ix, iy = scan_order(scan.nx, scan.ny, scan.pattern)
 
@@ -241,6 +247,7 @@ def image_scan(
         frequencies=fset.frequencies,
         coefficients=img(coef, 0),
         dc=img(dc, np.nan),
+        offset=img(offset, np.nan),
         counts=img(counts, -1),
         origins=img(al.origins, 0),
         orders=fset.orders,
@@ -321,7 +328,7 @@ def render_image(
     """
     im = open_image(image_path)
     if method == "probing":
-        dc = im.dc.reshape(-1)
+        dc = im.offset.reshape(-1)  # the series' constant: it integrates to N over the dwell
         c = im.coefficients().reshape(dc.size, -1)
         fr = frame_means(
             np.nan_to_num(dc), im.frequencies, c, start_s=start_s, fps=fps, n_frames=n_frames

@@ -9,6 +9,7 @@ from .align import Alignment, align_pixels
 from .engine import ENGINES, PixelCoefficients, origin_rotation, probe_pixels
 from .frequencies import FrequencySet, discover_frequencies, expand_lattice
 from .render import frame_means, frame_times, histogram_frames, tone_map
+from .window import series_offset, window_means
 
 __all__ = [
     "ENGINES",
@@ -23,5 +24,7 @@ __all__ = [
     "histogram_frames",
     "origin_rotation",
     "probe_pixels",
+    "series_offset",
     "tone_map",
+    "window_means",
 ]

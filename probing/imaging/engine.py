@@ -29,6 +29,7 @@ from fluxprobe.errors import InputError
 from ..direct import probe_words
 from ..phase import cycles_words, exact_resolution, phase_words, word_to_radians
 from .frequencies import FrequencySet
+from .window import series_offset
 
 __all__ = ["PixelCoefficients", "probe_pixels", "origin_rotation", "ENGINES"]
 
@@ -45,6 +46,10 @@ class PixelCoefficients:
     ----------
     dc : float64[P]
         ``N/W`` (photons/s).
+    offset : float64[P]
+        The constant term of the rendered series (photons/s): ``dc`` less the window means
+        of the lines, so that the series integrates to ``N`` over the dwell
+        (:func:`probing.imaging.window.series_offset`).
     coefficients : complex128[P, K]
         ``p_f`` (photons/s) with phases relative to each pixel's origin: amplitude
         ``2|p_f|``, phase ``arg p_f``.
@@ -55,6 +60,7 @@ class PixelCoefficients:
     """
 
     dc: np.ndarray
+    offset: np.ndarray
     coefficients: np.ndarray
     n_timestamps: np.ndarray
     window_s: float
@@ -186,8 +192,9 @@ def probe_pixels(
     fset : FrequencySet
     resolution_s : float, Fraction or str
         Tick Q (s).
-    window_s : float
-        Dwell W (s), the same for every pixel.
+    window_s : float, Fraction or str
+        Dwell W (s), the same for every pixel (exact: a float is read as its shortest
+        decimal; it sets the window means behind ``offset``).
     origins : int64[P], optional
         Tick (in each pixel's own ticks, may lie outside the dwell) of the common time
         origin; phases are referred to it (default 0: the pixel's start).
@@ -207,9 +214,8 @@ def probe_pixels(
         raise InputError(f"engine must be one of {ENGINES}, got {engine!r}")
     t0 = time.perf_counter()
     q = exact_resolution(resolution_s)
-    w = float(window_s)
-    if not w > 0:
-        raise InputError(f"window_s must be positive, got {window_s!r}")
+    w_exact = exact_resolution(window_s, name="window_s")
+    w = float(w_exact)
     pix = [np.asarray(t, dtype=np.int64) for t in pixel_ticks]
     n_pix, k = len(pix), fset.size
     o = np.zeros(n_pix, np.int64) if origins is None else np.asarray(origins, np.int64)
@@ -262,8 +268,9 @@ def probe_pixels(
             chunks = [range(i, n_pix, n_workers) for i in range(n_workers)]
             with ThreadPoolExecutor(n_workers) as ex:
                 list(ex.map(run, chunks))
+    offset = series_offset(counts / w, fset.frequencies, coef, window_s=w_exact)  # own time
     if np.any(o != 0):
         for p0 in range(0, n_pix, 256):
             coef[p0 : p0 + 256] *= origin_rotation(o[p0 : p0 + 256], hi, lo)
     info["seconds"] = time.perf_counter() - t0
-    return PixelCoefficients(counts / w, coef, counts, w, info)
+    return PixelCoefficients(counts / w, offset, coef, counts, w, info)

@@ -23,7 +23,9 @@ from fluxprobe.probing.imaging import (
     frame_means,
     histogram_frames,
     probe_pixels,
+    series_offset,
     tone_map,
+    window_means,
 )
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -115,7 +117,7 @@ def test_blades_repeat_every_blade_period_at_1kfps(scan, fset, coefs, aligned):
 
     def seq(start):
         return frame_means(
-            coefs.dc[fan], fset.frequencies, coefs.coefficients[fan], start_s=start, fps=1000,
+            coefs.offset[fan], fset.frequencies, coefs.coefficients[fan], start_s=start, fps=1000,
             n_frames=9,
         )  # fmt: skip
 
@@ -132,24 +134,61 @@ def test_blades_repeat_every_blade_period_at_1kfps(scan, fset, coefs, aligned):
         truth.append(ff.frame_means(st, st + 1e-3, origin=t0))
     truth = np.array(truth).T
     rel = np.sqrt(np.mean((a - truth) ** 2) / np.mean(truth**2))
-    assert rel < 0.15  # measured 0.097 (≈2k photons per pixel)
+    assert rel < 0.15  # measured 0.096 (≈2k photons per pixel; 0.097 with N/W as constant)
 
 
-def test_mean_of_frames_over_the_dwell_is_the_dc_image(scan, fset, coefs):
+def test_mean_of_frames_over_the_dwell_is_the_dc_image(scan, fset, coefs, aligned):
     bright = _bright(scan)
-    # 2160 fps × 100 frames = 5 whole blade periods (46.3 ms) of the 50 ms dwell
-    fr = frame_means(
-        coefs.dc[bright], fset.frequencies, coefs.coefficients[bright], start_s=0, fps=2160,
-        n_frames=100,
-    )  # fmt: skip
-    assert np.abs(fr.mean(axis=0) / coefs.dc[bright] - 1).max() < 0.02
+    # each pixel's own (raw) dwell in common time: [−o, W − o), 108 Hz: 5.4 blade periods
+    w = scan.dwell_ticks * scan.q
+    means, naive = [], []
+    for p in bright:
+        start = -int(aligned.origins[p]) * scan.q
+        for const, out in ((coefs.offset, means), (coefs.dc, naive)):
+            fr = frame_means(
+                const[[p]], fset.frequencies, coefs.coefficients[[p]], start_s=start,
+                fps=100 / w, n_frames=100,
+            )  # fmt: skip
+            out.append(fr.mean())
+    n_over_w = np.array([scan.ticks[p].size for p in bright]) / float(w)  # photons counted
+    assert np.abs(np.array(means) / n_over_w - 1).max() < 0.02  # measured 2e-15
+    # with N/W as the series' constant the truncated blade lines leak in (measured 6.3 %)
+    assert np.abs(np.array(naive) / n_over_w - 1).max() > 0.03
+    assert np.allclose(coefs.dc, [t.size / float(w) for t in scan.ticks])  # dc stays N/W
+
+
+def test_window_means_are_exact_integrals():
+    w = Fraction(1, 20)  # 50 ms
+    f = np.array([0.0, 20e6, 108.0, -108.0, 1.0, 15e9 + 0.5, 1e-3])
+    m = window_means(f, w)
+    assert m[0] == 1 and m[1] == 0  # a whole number of cycles per dwell: exactly 0
+    for fk, mk in zip(f[2:], m[2:]):
+        x = Fraction(fk) * w  # (e^{2πix} − 1)/(2πix), x reduced exactly
+        r = float(x - (x.numerator // x.denominator))
+        ref = (np.exp(2j * np.pi * r) - 1) / (2j * np.pi * float(x))
+        assert abs(mk - ref) < 1e-11  # the reference cancels at small x (≈ 1e-12 there)
+    assert abs(m[-1] - 1) < 1e-3  # 1 mHz over 50 ms: almost constant
+    # the offset does not depend on the origin the coefficients are referred to
+    rng = np.random.default_rng(1)
+    c = rng.normal(size=(3, f.size)) + 1j * rng.normal(size=(3, f.size))
+    own = series_offset([1e3, 2e3, 3e3], f, c, window_s=w)
+    o = np.array([0, 12_345, -987_654_321])
+    from fluxprobe.probing.imaging import origin_rotation
+    from fluxprobe.probing.phase import cycles_words
+
+    hi, lo = cycles_words(f, Fraction(4, 10**12))
+    moved = c * origin_rotation(o, hi, lo)
+    got = series_offset(
+        [1e3, 2e3, 3e3], f, moved, window_s=w, origins=o, resolution_s=Fraction(4, 10**12)
+    )
+    assert np.allclose(got, own, rtol=0, atol=1e-9)
 
 
 def test_probing_beats_histogramming_at_250_gfps(scan, fset, coefs, aligned):
     bright = _bright(scan)
     start, n = Fraction(9, 10**9), 1000  # 4 ns around the pulses
     probed = frame_means(
-        coefs.dc[bright], fset.frequencies, coefs.coefficients[bright], start_s=start,
+        coefs.offset[bright], fset.frequencies, coefs.coefficients[bright], start_s=start,
         fps=250e9, n_frames=n,
     )  # fmt: skip
     truth = np.array([scan.true_frames(p, aligned.origins[p], start, 250e9, n) for p in bright]).T

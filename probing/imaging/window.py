@@ -1,0 +1,117 @@
+"""The constant term of a rendered series, so that it integrates to the photon count.
+
+Probing a pixel over its dwell ``[0, W)`` (own time t) gives ``dc = N/W`` and the line
+coefficients ``p_f``.  The series ``dc + Σ_f 2Re(p_f e^{2πift})`` does *not* integrate to
+``N`` over the dwell: a line whose frequency is not a whole number of cycles per dwell
+(``fW ∉ ℤ``: every blade harmonic of a 108 Hz fan in a 50 ms dwell) has a window mean
+
+    m_f = (1/W) ∫_0^W e^{2πift} dt = e^{iπx} sin(πx)/(πx),   x = fW,
+
+and adds ``2Re(p_f m_f)`` to the series' dwell mean (6 % on the seed's fan pixels).  Given
+the lines, the least-squares constant of the series (the one that minimises
+``∫_0^W (φ(t) − series(t))² dt`` over the constant alone, with ``φ`` the photon stream) is
+
+    c0 = N/W − Σ_f 2Re(p_f m_f),
+
+and with it the rendered series integrates to exactly ``N`` over the dwell.  In common time
+``T = t − o`` (origin ``o``, :mod:`probing.imaging.align`) the coefficients are
+``p'_f = p_f e^{2πifo}`` and the dwell is ``[−o, W − o)``, whose window mean is
+``m'_f = e^{−2πifo} m_f``: the product ``p'_f m'_f = p_f m_f`` does not depend on the origin.
+
+``x = fW`` is formed exactly (``Fraction`` of the float64 frequency times the exact dwell) and
+``e^{iπx} sin(πx) = e^{iπr} sin(πr)`` with ``r = frac(x)``, so a whole number of cycles gives
+exactly 0 and a 15 GHz line in an hour-long dwell keeps its phase.
+"""
+
+from __future__ import annotations
+
+import math
+from fractions import Fraction
+
+import numpy as np
+
+from fluxprobe.errors import InputError
+
+from ..phase import cycles_words, exact_resolution
+
+__all__ = ["window_means", "series_offset"]
+
+
+def window_means(frequencies, window_s) -> np.ndarray:
+    """``m_f = (1/W)∫_0^W e^{2πift} dt`` for each frequency (see the module docstring).
+
+    Parameters
+    ----------
+    frequencies : float64[K]
+        Hz (any sign; 0 gives 1).
+    window_s : float, Fraction or str
+        Dwell W (s, exact: pass the scan's ``dwell_ticks·Q`` as a Fraction).
+
+    Returns
+    -------
+    complex128[K]
+    """
+    w = exact_resolution(window_s, name="window")
+    f = np.asarray(frequencies, np.float64).ravel()
+    if not np.all(np.isfinite(f)):
+        raise InputError("frequencies must be finite")
+    out = np.empty(f.size, np.complex128)
+    for i, fk in enumerate(f.tolist()):
+        x = Fraction(fk) * w
+        if x == 0:
+            out[i] = 1.0
+            continue
+        r = float(x - math.floor(x))  # e^{iπx} sin(πx) = e^{iπr} sin(πr)
+        out[i] = np.exp(1j * math.pi * r) * math.sin(math.pi * r) / (math.pi * float(x))
+    return out
+
+
+def series_offset(
+    dc, frequencies, coefficients, *, window_s, origins=None, resolution_s=None, block=256
+) -> np.ndarray:
+    """The constant term ``c0`` that makes each pixel's series integrate to ``N`` over its dwell.
+
+    Parameters
+    ----------
+    dc : float64[P]
+        ``N/W`` (photons/s).
+    frequencies : float64[K]
+        Hz.
+    coefficients : complex128[P, K]
+        ``p_f`` (photons/s): in each pixel's own time, or relative to its common-time
+        origin when ``origins`` is given.
+    window_s : float, Fraction or str
+        Dwell W (s, exact).
+    origins : int64[P], optional
+        Tick of common time 0 in each pixel's own ticks (``coefficients`` are then
+        ``p_f e^{2πifo}``).
+    resolution_s : float, Fraction or str
+        Tick Q (s); needed with ``origins``.
+
+    Returns
+    -------
+    float64[P]
+        ``c0 = dc − Σ_f 2Re(p_f m_f)`` (photons/s).
+    """
+    dc = np.asarray(dc, np.float64).ravel()
+    fr = np.asarray(frequencies, np.float64).ravel()
+    c = np.asarray(coefficients, np.complex128)
+    if c.shape != (dc.size, fr.size):
+        raise InputError(f"coefficients must be [{dc.size}, {fr.size}], got {c.shape}")
+    m = window_means(fr, window_s)
+    if origins is None:
+        return dc - 2.0 * (c @ m).real
+    if resolution_s is None:
+        raise InputError("series_offset: origins need resolution_s")
+    o = np.asarray(origins, np.int64).ravel()
+    if o.size != dc.size:
+        raise InputError(f"origins must have {dc.size} entries, got {o.size}")
+    from .engine import origin_rotation  # engine imports this module
+
+    hi, lo = cycles_words(fr, exact_resolution(resolution_s))
+    out = np.empty(dc.size)
+    for p0 in range(0, dc.size, block):
+        sl = slice(p0, p0 + block)
+        own = c[sl] * np.conj(origin_rotation(o[sl], hi, lo))  # back to own time
+        out[sl] = dc[sl] - 2.0 * (own @ m).real
+    return out
