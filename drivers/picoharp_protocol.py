@@ -52,7 +52,16 @@ STATUS             0x20  IN  0xC0  ``<IIQQQ`` flags, FIFO fill (records),       
                                    START), elapsed device time (ticks)
 GET_CONFIG         0x21  IN  0xC0  CONFIGURE's 12 bytes + ``<I`` T2 resolution     16
                                    in femtoseconds
+START_CLOCK        0x22  IN  0xC0  ``<Q`` the device's free-running clock (T2      8
+                                   ticks, never reset by START) at the last
+                                   START's time-base reset; optional: a device
+                                   without such a clock STALLs
 =================  ====  ========  ===========================================  =======
+
+START_CLOCK puts every measurement on one device timeline: tick ``τ`` of a measurement
+is device time ``start_clock + τ``, exactly (:attr:`drivers.tdc.Tdc.start_tick`).  The
+simulated PicoHarp answers it; a device that STALLs it (as PHLib's PicoHarp 300 would, whose
+time tags restart at every measurement) leaves only the host clock to date measurements.
 
 Status flags: :data:`FLAG_ACTIVE` (a measurement is running), :data:`FLAG_FIFOFULL`
 (records were dropped because the FIFO was full since the previous STATUS; cleared by
@@ -118,6 +127,7 @@ REQ_START = 0x11
 REQ_STOP = 0x12
 REQ_STATUS = 0x20
 REQ_GET_CONFIG = 0x21
+REQ_START_CLOCK = 0x22
 REQUEST_NAMES = {
     REQ_IDENTIFY: "IDENTIFY",
     REQ_CONFIGURE: "CONFIGURE",
@@ -125,6 +135,7 @@ REQUEST_NAMES = {
     REQ_STOP: "STOP",
     REQ_STATUS: "STATUS",
     REQ_GET_CONFIG: "GET_CONFIG",
+    REQ_START_CLOCK: "START_CLOCK",
 }
 
 FLAG_ACTIVE = 0x0001
@@ -232,6 +243,19 @@ def unpack_get_config(data: bytes) -> tuple[DeviceSettingsWire, int]:
     _check_length("GET_CONFIG", data, _GET_CONFIG.size)
     fields = _GET_CONFIG.unpack(bytes(data))
     return DeviceSettingsWire.unpack(bytes(data[: _SETTINGS.size])), int(fields[-1])
+
+
+_START_CLOCK = struct.Struct("<Q")
+START_CLOCK_SIZE = _START_CLOCK.size
+
+
+def pack_start_clock(tick: int) -> bytes:
+    return _START_CLOCK.pack(tick)
+
+
+def unpack_start_clock(data: bytes) -> int:
+    _check_length("START_CLOCK", data, _START_CLOCK.size)
+    return int(_START_CLOCK.unpack(bytes(data))[0])
 
 
 def pack_start(acquisition_time_ms: int) -> bytes:

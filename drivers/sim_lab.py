@@ -190,6 +190,17 @@ class LabPhotonSource(PhotonSource):
         """Mean recorded rate at the current position (analytic, dead time included)."""
         return self.lab.mean_detected_cps(*self.position)
 
+    def clock_tick(self) -> int:
+        """The lab clock at the current position's tick 0 (ticks since lab time 0, exact).
+
+        The simulated TDC reports it as its free-running clock at a measurement's start
+        (START_CLOCK): the lab's clock is the device's.
+        """
+        o = self._stream().origin / self._q
+        if o.denominator != 1:  # origins are whole ticks by construction
+            raise InputError(f"lab origin {o} is not a whole number of ticks")
+        return int(o)
+
     def lab_origin_s(self) -> Fraction:
         """Lab time of tick 0 at the current position (exact seconds)."""
         return self._stream().origin

@@ -16,6 +16,13 @@ only as fast as the host drains the FIFO (records wait in a staging queue until 
 room, and the FIFO is kept topped up to two read chunks), so tests run at full speed and
 never lose a record unless a fault is injected.
 
+The free-running clock (START_CLOCK).  The device answers START_CLOCK with the tick its
+free-running clock showed at the last START: a photon source that knows the lab's clock
+(``source.clock_tick()``: the lab time of the coming measurement's tick 0, in ticks, as
+:class:`drivers.sim_lab.LabPhotonSource` does) sets it, so each pixel's start is exactly
+the simulator's truth; otherwise measurements follow one another on the device clock with
+no gap (each START at the previous measurement's last device tick).
+
 Faults.  :meth:`SimulatedPicoHarp.unplug` (or ``disconnect_after_records``) makes every
 later transfer fail with ``USBError`` errno 19 (ENODEV), as libusb does when a device is
 pulled; :meth:`SimulatedPicoHarp.stall_host` lets device time pass without the host
@@ -107,6 +114,7 @@ class SimulatedPicoHarp:
         self.plugged = True
         self.settings = php.DeviceSettingsWire(0, 1, 0b11, (100, 100), (10, 10))
         self._lock = threading.RLock()
+        self.start_clock: int | None = None  # free-running clock at the last START (ticks)
         self._fifo: deque[np.ndarray] = deque()
         self._fifo_head = 0  # records already sent from _fifo[0]
         self._reset_counters()
@@ -289,6 +297,8 @@ class SimulatedPicoHarp:
                 ).pack()[:length]
             if request == php.REQ_GET_CONFIG:
                 return php.pack_get_config(self.settings, self.resolution_fs)[:length]
+            if request == php.REQ_START_CLOCK and self.start_clock is not None:
+                return php.pack_start_clock(self.start_clock)[:length]
             raise _stall()
 
     def control_out(self, request: int, payload: bytes) -> None:
@@ -308,7 +318,10 @@ class SimulatedPicoHarp:
                 ms = php.unpack_start(payload)
                 if not php.ACQ_TIME_MIN_MS <= ms <= php.ACQ_TIME_MAX_MS:
                     raise _stall()
+                last = None if self.start_clock is None else self.start_clock + self._now_tick
                 self._reset_counters()
+                clock = getattr(self.source, "clock_tick", None)
+                self.start_clock = int(clock()) if callable(clock) else (last or 0)
                 self._stop_tick = ms * 10**12 // self.resolution_fs
                 self._t0 = time.monotonic()
                 self.active = True

@@ -249,10 +249,18 @@ class Tdc(ABC):
         Tick length of the event times, known after ``connect``.
     stats : AcquisitionStats
         Counters of the current (or last) acquisition.
+    start_tick : int or None
+        Device clock at the last measurement's start (see below).
     """
 
     resolution_s: float
     stats: AcquisitionStats
+    #: the device's free-running clock (ticks of ``resolution_s``) at the start of the last
+    #: measurement: its tick τ is device time ``start_tick + τ``, one timeline across
+    #: measurements.  None where the device restarts its clock at every measurement and
+    #: keeps no other (PHLib's PicoHarp 300) or does not say: then only the host clock
+    #: dates a measurement.
+    start_tick: int | None = None
 
     @abstractmethod
     def connect(self) -> None:

@@ -294,6 +294,7 @@ class PhlibTdc(Tdc):
         if self.settings is None:
             self.configure()
         self._call("PH_StartMeas", self._dev_idx(), ms)
+        self.start_tick = None  # T2 time tags restart at every PH_StartMeas: no device clock
         self._decoder = php.T2Decoder()
         self.stats = AcquisitionStats()
         self._started, self._finished, self._overrun_seen = True, False, False

@@ -137,6 +137,20 @@ class UsbTdc(Tdc):
         except usb.core.USBError as exc:
             raise self._translate(exc, name) from exc
 
+    def _start_clock(self) -> int | None:
+        """START_CLOCK: the free-running clock at this START, or None (the device STALLs)."""
+        dev = self._require()
+        try:
+            data = dev.ctrl_transfer(
+                php.REQTYPE_IN, php.REQ_START_CLOCK, 0, 0, php.START_CLOCK_SIZE,
+                timeout=self._timeout_ms(),
+            )  # fmt: skip
+        except usb.core.USBError as exc:
+            if exc.errno == errno.EPIPE:  # no free-running clock on this device
+                return None
+            raise self._translate(exc, "START_CLOCK") from exc
+        return php.unpack_start_clock(bytes(data))
+
     def _timeout_ms(self, timeout_s: float | None = None) -> int:
         return max(1, round(1000 * (self.command_timeout_s if timeout_s is None else timeout_s)))
 
@@ -258,6 +272,7 @@ class UsbTdc(Tdc):
         if self.settings is None:
             self.configure()
         self._ctrl_out(php.REQ_START, php.pack_start(ms))
+        self.start_tick = self._start_clock()
         self._decoder = php.T2Decoder()
         self.stats = AcquisitionStats()
         self._started, self._finished = True, False

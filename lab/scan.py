@@ -123,7 +123,9 @@ def run_scan(
     channels : sequence of int
         TDC inputs whose photons form each pixel's stream (default the detector, 1).
         Every pixel also keeps its marker records (external markers, and the sync input's
-        events as code 0) and the host clock at its start.
+        events as code 0) and the host clock at its start; where the TDC keeps a
+        free-running clock (:attr:`drivers.tdc.Tdc.start_tick`: the simulated one), that
+        clock's tick at the start too (the store's ``start_clock`` is then ``"device"``).
     resume : bool
         Continue an incomplete store from its first missing pixel (same grid).
     control : RunControl, optional
@@ -214,8 +216,9 @@ def run_scan(
                     "fifo_overrun", {"pixel": i, "records_lost": stats.records_lost}
                 )
             writer.write_pixel(
-                i, ticks, position=(x, y), marker_ticks=mt, marker_channels=mc, start_ns=start_ns
-            )
+                i, ticks, position=(x, y), marker_ticks=mt, marker_channels=mc, start_ns=start_ns,
+                start_tick=lab.tdc.start_tick,
+            )  # fmt: skip
             result.photons += int(ticks.size)
             result.markers += int(mt.size)
             result.pixels_this_run += 1

@@ -9,7 +9,9 @@ store (or, for ``method="histogram"``, its scan) into frames [N, ny, nx].
 
 Alignment inputs read from the scan store, when its reader offers them:
 ``pixel_markers(i) -> (ticks int64[M], codes uint8[M])`` (code 0: sync; 1–15: marker bits,
-the acquisition store's convention) and ``pixel_start_tick(i) -> int``.  A simulated scan
+the acquisition store's convention) and ``device_start_ticks`` (each pixel's start on the
+TDC's free-running clock, where the store's ``start_clock`` is ``"device"``; host-clock
+starts are never used).  A simulated scan
 with ``scene.start_phase == "aligned"`` has every pixel start at lab time 0 (a common origin
 by construction), and so does an array store (``array.clock == "common"``, a SPAD array
 on one clock, :mod:`storage.array`): ``"common-clock"``.  Anything else is recorded as not
@@ -50,24 +52,38 @@ __all__ = [
     "DEFAULT_HARMONIC_MAX_HZ",
 ]
 
+#: alignment modes of :func:`scan_alignment`
+ALIGNMENTS = ("auto", "device-clock", "none")
+
 #: the seed's fan limits (E.3.1): laser harmonics to 15 GHz, slower ones to 100 kHz
 DEFAULT_HARMONIC_MAX_HZ = (15e9, 1e5, 1e5)
 
 
 def _pixel_ticks(scan) -> list[np.ndarray]:
+    bulk = getattr(scan, "all_ticks", None)  # one read, split by offsets
+    if callable(bulk):
+        return bulk()
     return [scan.pixel_ticks(i) for i in range(scan.n_pixels)]
 
 
 def scan_alignment(scan, *, sync_hz=None, marker_mask: int = 1, mode: str = "auto") -> Alignment:
     """The alignment a scan store's records allow (see the module docstring).
 
-    ``mode``: ``"auto"`` (what the store has), ``"none"`` (leave every pixel at its start).
+    ``mode``: ``"auto"`` (what the store has: markers first, then the device clock of a
+    store whose ``start_clock`` is ``"device"``), ``"device-clock"`` (the device clock even
+    where there are markers), ``"none"`` (leave every pixel at its start).
     """
     n = scan.n_pixels
     if mode == "none":
         return Alignment.none(n, "alignment not requested: every pixel from its own start")
-    if mode != "auto":
-        raise InputError(f"alignment must be 'auto' or 'none', got {mode!r}")
+    if mode not in ALIGNMENTS:
+        raise InputError(f"alignment must be one of {ALIGNMENTS}, got {mode!r}")
+    starts = getattr(scan, "device_start_ticks", None)
+    if mode == "device-clock" and starts is None:
+        raise InputError(
+            f"scan {scan.path}: its pixel starts are on the host clock only "
+            f"(start_clock {scan.attrs.get('start_clock', 'host')!r}): no device-clock alignment"
+        )
     arr = scan.attrs.get("array")
     if isinstance(arr, dict) and arr.get("clock") == "common":
         z = np.ones(n, bool)
@@ -85,19 +101,25 @@ def scan_alignment(scan, *, sync_hz=None, marker_mask: int = 1, mode: str = "aut
             sync.append(t[c == 0])
             mt.append(t[c != 0])
             mb.append(c[c != 0])
-        # the stores' pixel starts are host-clock times (~1 ms): no help within a laser
-        # period or a fan turn, so alignment comes from the sync and marker records alone
+        # host-clock starts (~1 ms) are no help within a laser period or a fan turn; a
+        # device clock's are exact: they anchor pulse 0 where no marker does
         has_sync = any(s.size for s in sync)
-        if any(m.size for m in mt) or has_sync:
+        use_marks = mode == "auto" and any(
+            ((b & marker_mask) != 0).any() for b in mb
+        )  # fmt: skip
+        if use_marks or has_sync or starts is not None:
             return align_pixels(
                 n,
                 scan.resolution,
                 sync_hz=sync_hz,
                 sync_ticks=sync if has_sync else None,
-                marker_ticks=mt,
-                marker_bits=mb,
+                start_ticks=None if use_marks else starts,
+                marker_ticks=mt if use_marks else None,
+                marker_bits=mb if use_marks else None,
                 marker_mask=marker_mask,
             )
+    elif starts is not None:
+        return align_pixels(n, scan.resolution, sync_hz=sync_hz, start_ticks=starts)
     scene = scan.attrs.get("scene") or {}
     if isinstance(scene, dict) and scene.get("start_phase") == "aligned":
         z = np.ones(n, bool)
@@ -151,7 +173,8 @@ def image_scan(
         Harmonic limit per fundamental, fastest first (default 15 GHz, 100 kHz, 100 kHz).
     dead_time_s : float, optional
         Dead-time compensation per pixel (seed E.5, :func:`probing.deadtime.compensate`).
-    alignment : {"auto", "none"}
+    alignment : {"auto", "device-clock", "none"}
+        See :func:`scan_alignment`.
     workers : int
         Threads probing the pixels.
     progress : callable(done, total), optional

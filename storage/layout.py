@@ -71,8 +71,13 @@ Pixels are numbered in scan order ``i = 0 .. nx·ny-1``; pixel ``i`` lies in row
 ``markers/channels``  uint8[n_markers]     marker code: 0 sync input, 1-15 marker bit mask
 ``marker_offsets``    int64[n_pixels + 1]  pixel ``i`` owns ``markers/*[mo[i]:mo[i+1]]``
 ``pixel_start_ns``    int64[n_pixels]      host UTC ns at each pixel's start (-1 unknown)
+``pixel_start_ticks`` int64[n_pixels]      the TDC's free-running clock (ticks) at each
+                                           pixel's start (-1 unknown); root attribute
+                                           ``start_clock``: ``"device"`` when every
+                                           committed pixel has one, else ``"host"``
 
-(The four marker arrays and ``n_markers`` are absent in stores written before them.)
+(The four marker arrays and ``n_markers`` are absent in stores written before them, and
+``pixel_start_ticks``/``start_clock`` in stores written before those.)
 
 Root attributes: ``nx``, ``ny``, ``n_pixels``, ``pattern`` (``"raster"`` or
 ``"serpentine"``), ``x_range``/``y_range`` (``[start, stop]`` or null), ``dwell_time_s``
@@ -182,6 +187,7 @@ SCAN_RESERVED = frozenset(
         "pixels_done",
         "n_ticks",
         "n_markers",
+        "start_clock",
         "complete",
         "utc_start",
         "utc_end",

@@ -233,6 +233,15 @@ class ScanWriter(StoreWriter):
                 fill_value=TICK_FILL,
                 attributes={"units": "ns", "clock": "host UTC"},
             )
+            create_array(
+                group,
+                "pixel_start_ticks",
+                shape=(n,),
+                chunks=(pchunk,),
+                dtype=np.int64,
+                fill_value=TICK_FILL,
+                attributes={"units": "ticks", "clock": "device (free-running)"},
+            )
             attrs = {
                 "format": SCAN,
                 "format_version": FORMAT_VERSION,
@@ -248,6 +257,7 @@ class ScanWriter(StoreWriter):
                 "pixels_done": 0,
                 "n_ticks": 0,
                 "n_markers": 0,
+                "start_clock": "host",
                 "complete": False,
                 "utc_end": None,
                 "software_version": software_version(),
@@ -304,6 +314,16 @@ class ScanWriter(StoreWriter):
         self._has_markers = "marker_offsets" in group
         self._moffsets = np.full(n + 1, TICK_FILL, np.int64)
         self._start_ns = np.full(n, TICK_FILL, np.int64)
+        self._start_ticks = np.full(n, TICK_FILL, np.int64)
+        self._has_device_starts = "pixel_start_ticks" in group  # older stores lack it
+        if self._has_device_starts:
+            self._arrays["pixel_start_ticks"] = open_array(
+                group, "pixel_start_ticks", path, for_writing=True
+            )
+            if done:
+                self._start_ticks[:done] = read_slice(
+                    path, "pixel_start_ticks", self._arrays["pixel_start_ticks"], 0, done
+                )
         self._moffsets[0] = 0
         if self._has_markers:
             n_markers = int(attrs.get("n_markers", 0))
@@ -354,6 +374,7 @@ class ScanWriter(StoreWriter):
         marker_ticks=None,
         marker_channels=None,
         start_ns: int | None = None,
+        start_tick: int | None = None,
     ) -> None:
         """Store the photons (and marker records) of one pixel.
 
@@ -374,6 +395,10 @@ class ScanWriter(StoreWriter):
         start_ns : int, optional
             Host clock (UTC, ns since the Unix epoch) at the start of the pixel's
             measurement; -1 or None: unknown.
+        start_tick : int, optional
+            The TDC's free-running clock (ticks) at the start of the pixel's measurement
+            (:attr:`drivers.tdc.Tdc.start_tick`); None: the device keeps no such clock.
+            The store's ``start_clock`` is ``"device"`` while every pixel has one.
         """
         with self._mutex:
             self._check_open()
@@ -410,6 +435,8 @@ class ScanWriter(StoreWriter):
                 except (TypeError, ValueError):
                     raise InputError(f"{what}: position must be (x, y), got {position!r}") from None
                 self._positions[i] = (x, y)
+            if start_tick is not None and int(start_tick) < 0:
+                raise InputError(f"{what}: start_tick must be >= 0, got {start_tick}")
             mt, mc = self._check_markers(what, marker_ticks, marker_channels)
             self._ticks.extend([t])
             if self._has_markers:
@@ -419,6 +446,7 @@ class ScanWriter(StoreWriter):
                 self._start_ns[i] = -1 if start_ns is None else int(start_ns)
             elif mt.size:
                 log.warning("store %s predates per-pixel markers: pixel %d's dropped", self.path, i)
+            self._start_ticks[i] = -1 if start_tick is None else int(start_tick)
             self._counts[i] = t.size
             self._offsets[i + 1] = self._offsets[i] + t.size
             self._state[i] = PIXEL_DONE
@@ -458,6 +486,10 @@ class ScanWriter(StoreWriter):
                 ("marker_offsets", self._moffsets, True),
                 ("pixel_start_ns", self._start_ns, False),
             ]
+        if self._has_device_starts:
+            arrays.append(("pixel_start_ticks", self._start_ticks, False))
+            dev = bool(self._done) and bool((self._start_ticks[: self._done] >= 0).all())
+            out["start_clock"] = "device" if dev else "host"
         pc = self._arrays["counts"].chunks[0]
         a = (self._flushed // pc) * pc
         b = min(math.ceil(self._done / pc) * pc, self.n_pixels)

@@ -105,6 +105,12 @@ class ScanReader:
             if self._moffsets[-1] != n_markers:
                 raise StorageError(f"store {p}: marker_offsets and n_markers disagree")
             self._start_ns = read_slice(p, "pixel_start_ns", arrays["pixel_start_ns"], 0, done)
+        self._start_ticks = None
+        if attrs.get("start_clock") == "device" and "pixel_start_ticks" in group:
+            arr = open_array(group, "pixel_start_ticks", p)
+            check_chunks_present(p, "pixel_start_ticks", arr, done)
+            self._start_ticks = read_slice(p, "pixel_start_ticks", arr, 0, done)
+            check_sentinel(p, "pixel_start_ticks", self._start_ticks, self._start_ticks < 0, 0, pc)
         self.attrs = attrs
         self._done = done
         return self
@@ -220,6 +226,25 @@ class ScanReader:
         if t0 is None or ti is None:
             return None
         return round((ti - t0) * _NS / self.resolution)
+
+    @property
+    def start_clock(self) -> str:
+        """``"device"``: every pixel's start is known on the TDC's free-running clock
+        (:attr:`device_start_ticks`, exact); ``"host"``: only the host clock dates them."""
+        return "device" if self._start_ticks is not None else "host"
+
+    @property
+    def device_start_ticks(self) -> np.ndarray | None:
+        """int64[pixels_done]: each pixel's tick 0 on the TDC's free-running clock, or None
+        (``start_clock == "host"``).  Pixel ``i``'s tick τ is device tick ``start + τ``."""
+        return None if self._start_ticks is None else self._start_ticks.copy()
+
+    def all_ticks(self) -> list[np.ndarray]:
+        """Every committed pixel's ticks (one read of the whole array, split by offsets)."""
+        n = int(self._offsets[self._done]) if self._done else 0
+        t = read_slice(self.path, "ticks", self._arrays["ticks"], 0, n)
+        check_sentinel(self.path, "ticks", t, t < 0, 0, self._arrays["ticks"].chunks[0])
+        return np.split(t, self._offsets[1 : self._done])
 
     def pixel_stream(self, index: int) -> Stream:
         """One pixel as a :class:`probing.stream.Stream` with exposure ``dwell_time_s``."""

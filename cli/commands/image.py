@@ -68,7 +68,10 @@ def register(sub) -> None:
     )  # fmt: skip
     p.add_argument("--cross-orders", type=int, default=2, help="side lines per harmonic (2)")
     p.add_argument("--dead-time", type=positive_float, default=None, metavar="SECONDS")
-    p.add_argument("--alignment", choices=("auto", "none"), default="auto")
+    p.add_argument(
+        "--alignment", choices=("auto", "device-clock", "none"), default="auto",
+        help="auto: markers, else the TDC's free-running clock where the scan has it (default)",
+    )  # fmt: skip
     p.add_argument("--sync-hz", type=si_float, default=None, help="sync frequency (Hz)")
     p.add_argument("--marker-mask", type=int, default=1, help="marker bits that anchor pulse 0")
     p.add_argument("--engine", choices=("lattice", "direct", "opencl"), default="lattice")

@@ -17,8 +17,19 @@ a marker the pulse-to-pulse correspondence is unknown (origin: the sync edge clo
 pixel's start, aligned within the period only); without a sync the marker alone is used
 (origin: the marker tick, the laser phase unaligned).  :class:`Alignment` says which.
 
+A TDC with a free-running clock (:attr:`drivers.tdc.Tdc.start_tick`) gives a third way,
+exact in ticks and needing no marker: each pixel's start ``s_p`` on that clock puts every
+pixel on one device timeline.  Pulse 0 is then the pulse closest to one device instant
+``R`` (default pixel 0's start): ``origin_p`` is the sync edge closest to ``R − s_p`` (own
+ticks), or ``R − s_p`` itself without a sync (method ``"sync+device-clock"`` /
+``"device-clock"``).  Markers, where a pixel has them, still win: they tie the pixels to
+the scene's own slow process, whereas the device clock ties them to absolute time, so
+rendering common time ``T`` evaluates pixel ``p``'s series ``|T − (s_p − R)·Q|`` away from its
+data: exact for the simulated lab, but a line known only to ``δf`` turns by ``2π·δf`` per
+second of that distance.
+
 Inputs are plain arrays (no store API): per-pixel sync and marker ticks in the pixel's own
-ticks, or a sync phase-locked to a common device clock given by each pixel's start tick.
+ticks, each pixel's start on a common device clock, or a sync phase-locked to that clock.
 """
 
 from __future__ import annotations
@@ -55,6 +66,8 @@ class Alignment:
     sync_period_s : float or None
     marker_mask : int or None
     notes : list of str
+    reference_tick : int or None
+        Device-clock tick of pulse 0's anchor where the device clock was used.
     """
 
     origins: np.ndarray
@@ -65,6 +78,7 @@ class Alignment:
     sync_period_s: float | None
     marker_mask: int | None
     notes: list[str] = field(default_factory=list)
+    reference_tick: int | None = None
 
     @classmethod
     def none(cls, n_pixels: int, note: str = "no sync and no marker: pixels not aligned"):
@@ -78,13 +92,16 @@ class Alignment:
         """JSON summary for a store's attributes (per-pixel arrays are stored separately)."""
         return {
             "method": self.method,
-            "origin": "pulse 0: the sync edge closest to the pixel's first marker"
-            if self.method == "sync+marker"
-            else {
+            "origin": {
+                "sync+marker": "pulse 0: the sync edge closest to the pixel's first marker",
+                "sync+device-clock": "pulse 0: the sync edge closest to one device-clock "
+                "instant (the reference tick)",
+                "device-clock": "one device-clock instant (the reference tick)",
                 "sync": "the sync edge closest to the pixel's start",
                 "marker": "the pixel's first marker",
                 "none": "the pixel's first tick",
             }.get(self.method, self.method),
+            "reference_tick": self.reference_tick,
             "sync_period_s": self.sync_period_s,
             "marker_mask": self.marker_mask,
             "pixels_within_period": int(self.within_period.sum()),
@@ -120,6 +137,7 @@ def align_pixels(
     sync_hz=None,
     sync_ticks=None,
     start_ticks=None,
+    reference_tick: int | None = None,
     sync_ref_tick: int | None = None,
     marker_ticks=None,
     marker_bits=None,
@@ -138,9 +156,12 @@ def align_pixels(
     sync_ticks : sequence of int64[S_p], optional
         Sync edges of each pixel in its own ticks.
     start_ticks : int64[P], optional
-        Each pixel's start on a common device clock; with ``sync_ref_tick`` (a sync edge
-        on that clock) and ``sync_hz`` it gives the sync phase of pixels without sync
-        records (a sync phase-locked to the device clock).
+        Each pixel's tick 0 on one free-running device clock (exact ticks): pixels without
+        a marker anchor pulse 0 at device tick ``reference_tick``; with ``sync_ref_tick``
+        (a sync edge on that clock) and ``sync_hz`` it also gives the sync phase of pixels
+        without sync records (a sync phase-locked to the device clock).
+    reference_tick : int, optional
+        Device tick of common time 0's anchor (default ``start_ticks[0]``).
     marker_ticks, marker_bits : sequences of int64[M_p], uint8[M_p], optional
         Each pixel's marker events (own ticks) and their bits.
     marker_mask : int
@@ -171,15 +192,20 @@ def align_pixels(
             if bits[p].size != marks[p].size:
                 raise InputError(f"pixel {p}: {marks[p].size} marker ticks, {bits[p].size} bits")
     starts = None
+    ref = None
     if start_ticks is not None:
         starts = np.asarray(start_ticks, np.int64).ravel()
         if starts.size != n:
             raise InputError(f"start_ticks has {starts.size} entries for {n} pixels")
+        if n:
+            ref = int(starts[0]) if reference_tick is None else int(reference_tick)
     period = _sync_period_ticks(sync_hz, sync, q)
     notes: list[str] = []
     origins = np.zeros(n, np.int64)
     in_period = np.zeros(n, bool)
     p2p = np.zeros(n, bool)
+    by_clock = np.zeros(n, bool)  # pulse 0 from the device clock
+    by_sync = np.zeros(n, bool)
     anchors = np.full(n, -1, np.int64)
     for p in range(n):
         anchor = 0
@@ -189,6 +215,9 @@ def align_pixels(
                 anchor = int(use.min())
                 anchors[p] = anchor
                 p2p[p] = True
+        if not p2p[p] and ref is not None:
+            anchor = ref - int(starts[p])  # the reference instant in this pixel's ticks
+            p2p[p] = by_clock[p] = True
         edge = None  # one sync edge of this pixel (Fraction ticks)
         if period is not None and sync is not None and sync[p].size:
             s = sync[p]
@@ -198,9 +227,15 @@ def align_pixels(
         if edge is not None:
             k = round((anchor - edge) / period)
             origins[p] = math.floor(edge + k * period + Fraction(1, 2))
-            in_period[p] = True
+            in_period[p] = by_sync[p] = True
         else:
             origins[p] = anchor
+            in_period[p] = by_clock[p]  # one clock for all: the laser phase too (see below)
+    if n and by_clock.any() and not by_sync[by_clock].all():
+        notes.append(
+            "laser phase from the device clock alone: aligned as far as the light source "
+            "keeps time with the TDC's clock (exact in the simulated lab)"
+        )
     if n and not in_period.any():
         notes.append("no sync: the laser phase of the pixels is not aligned")
     elif not in_period.all():
@@ -209,7 +244,12 @@ def align_pixels(
         notes.append("no marker: pulse-to-pulse correspondence unknown (aligned within a period)")
     elif not p2p.all():
         notes.append(f"{int((~p2p).sum())} pixel(s) without a marker: pulse 0 unknown")
-    if in_period.all() and p2p.all():
+    if n and by_clock.all():
+        method = "sync+device-clock" if by_sync.all() else "device-clock"
+    elif n and by_clock.any() and in_period.all() and p2p.all():
+        method = "partial"
+        notes.append(f"{int(by_clock.sum())} pixel(s) without a marker: pulse 0 from the clock")
+    elif in_period.all() and p2p.all():
         method = "sync+marker"
     elif in_period.all():
         method = "sync"
@@ -228,4 +268,5 @@ def align_pixels(
         None if period is None else float(period * q),
         int(marker_mask) if marks is not None else None,
         notes,
+        ref if by_clock.any() else None,
     )

@@ -18,15 +18,12 @@ and with it the rendered series integrates to exactly ``N`` over the dwell.  In 
 ``p'_f = p_f e^{2πifo}`` and the dwell is ``[−o, W − o)``, whose window mean is
 ``m'_f = e^{−2πifo} m_f``: the product ``p'_f m'_f = p_f m_f`` does not depend on the origin.
 
-``x = fW`` is formed exactly (``Fraction`` of the float64 frequency times the exact dwell) and
+``frac(fW)`` is formed exactly (the float64 frequency times the exact dwell, a 128-bit word) and
 ``e^{iπx} sin(πx) = e^{iπr} sin(πr)`` with ``r = frac(x)``, so a whole number of cycles gives
 exactly 0 and a 15 GHz line in an hour-long dwell keeps its phase.
 """
 
 from __future__ import annotations
-
-import math
-from fractions import Fraction
 
 import numpy as np
 
@@ -55,14 +52,12 @@ def window_means(frequencies, window_s) -> np.ndarray:
     f = np.asarray(frequencies, np.float64).ravel()
     if not np.all(np.isfinite(f)):
         raise InputError("frequencies must be finite")
-    out = np.empty(f.size, np.complex128)
-    for i, fk in enumerate(f.tolist()):
-        x = Fraction(fk) * w
-        if x == 0:
-            out[i] = 1.0
-            continue
-        r = float(x - math.floor(x))  # e^{iπx} sin(πx) = e^{iπr} sin(πr)
-        out[i] = np.exp(1j * math.pi * r) * math.sin(math.pi * r) / (math.pi * float(x))
+    hi, lo = cycles_words(f, w)  # frac(f·W) exactly, as a 128-bit word
+    r = hi.astype(np.float64) / 2.0**64 + lo.astype(np.float64) / 2.0**128  # [0, 1)
+    x = f * float(w)
+    out = np.ones(f.size, np.complex128)
+    nz = f != 0  # e^{iπx} sin(πx) = e^{iπr} sin(πr)
+    out[nz] = np.exp(1j * np.pi * r[nz]) * np.sin(np.pi * r[nz]) / (np.pi * x[nz])
     return out
 
 

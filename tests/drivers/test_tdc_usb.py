@@ -187,3 +187,26 @@ def test_markers_travel_as_t2_marker_records() -> None:
     assert mt.size == 73
     assert np.array_equal(events.marker_ticks, mt & ~np.int64(0xF))  # low 4 bits: the mask
     assert np.array_equal(events.marker_bits, mb)
+
+
+def test_start_clock_runs_free_across_measurements_or_is_none() -> None:
+    # no lab clock in the source: measurements follow one another on the device clock
+    tdc, dev = make(PoissonSource(1e5, resolution_s=RES_S), paced=False)
+    assert tdc.start_tick is None
+    tdc.acquire(0.002)
+    first = tdc.start_tick
+    tdc.acquire(0.003)
+    assert first == 0 and tdc.start_tick == round(0.002 / RES_S)  # the first one's last tick
+    tdc.close()
+
+    class NoFreeClock(SimulatedPicoHarp):  # a device without START_CLOCK: STALL
+        def control_in(self, request, length):
+            if request == php.REQ_START_CLOCK:
+                raise usb.core.USBError("Pipe error", -9, 32)
+            return super().control_in(request, length)
+
+    tdc = UsbTdc(backend=SimulatedUsbBackend(NoFreeClock(PoissonSource(1e5, resolution_s=RES_S))))
+    tdc.connect()
+    tdc.acquire(0.001)
+    assert tdc.start_tick is None  # only the host clock dates it
+    tdc.close()

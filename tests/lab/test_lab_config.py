@@ -139,3 +139,31 @@ def test_scan_pixels_keep_the_lab_markers_and_their_start_times(tmp_path):
     t3, c3 = rd.pixel_markers(3)
     assert np.array_equal(g["markers/ticks"][off[3] : off[4]], t3)
     assert np.array_equal(g["markers/channels"][off[3] : off[4]], c3)
+
+
+def test_simulated_scan_records_each_pixel_start_on_the_device_clock(tmp_path):
+    """The simulated TDC's free-running clock is the lab's: a pixel's start plus its marker
+    ticks are lab times, so the 10 kHz sync markers (bit 4, lab times k·1e-4 s) land on the
+    k·25e6-tick grid; the host clock would be ~1 ms off."""
+    cfg = LabConfig.model_validate({"tdc": {"paced": False}})
+    with Lab(cfg) as lab:
+        res = run_scan(lab, tmp_path / "s.zarr", 3, 2, 0.003)
+        truth = []
+        for x, y in open_scan(tmp_path / "s.zarr").positions:  # the simulator's own origins
+            lab.source.set_position(x, y)
+            truth.append(lab.source.lab_origin_s() / lab.source._q)
+    assert res.state == "complete"
+    rd = open_scan(tmp_path / "s.zarr")
+    assert rd.attrs["start_clock"] == "device" and rd.start_clock == "device"
+    starts = rd.device_start_ticks
+    assert starts.tolist() == truth and len(set(truth)) == 6
+    period = 25_000_000  # 1e-4 s in 4 ps ticks
+    n_sync = 0
+    for i in range(rd.n_pixels):
+        t, c = rd.pixel_markers(i)
+        dev = starts[i] + t[c == 4]
+        n_sync += dev.size
+        # T2 markers lose their 4 low tick bits: within 16 ticks below the lab's grid
+        err = (dev + 15) % period - 15
+        assert np.all((err > -16) & (err <= 0)), err
+    assert n_sync >= 6 * 29

@@ -38,6 +38,17 @@ class FanScan:
     marker_bits: list
 
     @property
+    def device_starts(self) -> np.ndarray:
+        """Each pixel's tick 0 on the lab's clock (ticks since lab time 0): the truth a TDC
+        with a free-running clock on the lab's time base reports."""
+        out = []
+        for o in self.lab_origins:
+            t = o / self.q
+            assert t.denominator == 1
+            out.append(int(t))
+        return np.array(out, np.int64)
+
+    @property
     def n_pixels(self) -> int:
         return self.nx * self.ny
 
@@ -121,8 +132,9 @@ def fan_scan(
                    syncs, mt, mb)  # fmt: skip
 
 
-def write_scan(path, scan: FanScan, start_phase: str = "random"):
-    """The scan as a scan store (serpentine, the simulated lab's scene metadata)."""
+def write_scan(path, scan: FanScan, start_phase: str = "random", device_clock: bool = False):
+    """The scan as a scan store (serpentine, the simulated lab's scene metadata); with
+    ``device_clock`` each pixel's start on the lab's clock too (``start_clock: "device"``)."""
     from fluxprobe.storage import ScanWriter
 
     meta = {"scene": {"lab": "fan", "seed": scan.lab.seed, "start_phase": start_phase}}
@@ -133,5 +145,6 @@ def write_scan(path, scan: FanScan, start_phase: str = "random"):
         y_range=yr, metadata=meta,
     ) as w:  # fmt: skip
         for i, t in enumerate(scan.ticks):
-            w.write_pixel(i, t, scan.positions[i])
+            start = int(scan.device_starts[i]) if device_clock else None
+            w.write_pixel(i, t, scan.positions[i], start_tick=start)
     return path

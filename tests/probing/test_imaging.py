@@ -111,6 +111,42 @@ def test_alignment_puts_pulse_peaks_within_time_of_flight(scan, fset, aligned, c
     assert np.ptp(_peak_times(fset, unaligned, bright)) > 10e-9  # the test can fail
 
 
+def test_device_clock_alignment_without_markers_matches_the_marker_alignment(scan, fset, coefs):
+    # each pixel's start on the lab's clock (the simulated TDC's START_CLOCK), sync edges, no
+    # marker: pulse 0 is the sync edge nearest pixel 0's start on that clock
+    al = align_pixels(
+        scan.n_pixels, scan.q, sync_hz=LASER, sync_ticks=scan.sync_ticks,
+        start_ticks=scan.device_starts,
+    )  # fmt: skip
+    assert al.method == "sync+device-clock" and al.pulse_to_pulse.all()
+    # common time 0 is one lab instant for every pixel, to half a laser period
+    lab0 = [scan.lab_time(p, al.origins[p]) for p in range(scan.n_pixels)]
+    assert max(lab0) == min(lab0)  # exact Fractions (measured: the same laser edge)
+    dev = probe_pixels(
+        scan.ticks, fset, resolution_s=scan.q, window_s=scan.dwell_s, origins=al.origins
+    )
+    bright = _bright(scan)
+    tof = np.array([scan.tof_s(p) for p in bright])
+    peaks = _peak_times(fset, dev, bright)
+    marker_peaks = _peak_times(fset, coefs, bright)
+    assert np.ptp(peaks) <= np.ptp(tof) + 0.5e-9  # the issue's criterion
+    assert np.abs(peaks - marker_peaks).max() <= 16e-12  # the same frame of 16 ps
+    # the blades at 1 kfps against the analytic flux on the same timeline
+    fan = _fan(scan)
+    fr = frame_means(
+        dev.offset[fan], fset.frequencies, dev.coefficients[fan], start_s=0, fps=1000,
+        n_frames=9,
+    )  # fmt: skip
+    truth = []
+    for p in fan:
+        ff, t0 = scan.low_flux(p, al.origins[p])
+        st = np.arange(9) / 1000
+        truth.append(ff.frame_means(st, st + 1e-3, origin=t0))
+    truth = np.array(truth).T
+    rel = np.sqrt(np.mean((fr - truth) ** 2) / np.mean(truth**2))
+    assert rel < 0.15, rel  # measured 0.099 (markers: 0.096), origins up to 0.58 s away
+
+
 def test_blades_repeat_every_blade_period_at_1kfps(scan, fset, coefs, aligned):
     fan = _fan(scan)
     assert len(fan) >= 8
@@ -247,10 +283,22 @@ def test_alignment_without_markers_says_so():
     assert al.origins.tolist() == [100 + 3 * 12_500]
     with pytest.raises(InputError):
         align_pixels(2, 4e-12, sync_ticks=[[1]])
-    # a sync phase-locked to a common device clock: edges at 100 + n·12 500 on that clock
+    # a sync phase-locked to a common device clock: edges at 100 + n·12 500 on that clock;
+    # pulse 0 is the edge nearest the reference instant (pixel 0's start, device tick 0)
     al = align_pixels(2, 4e-12, sync_hz=20e6, start_ticks=[0, 30_000], sync_ref_tick=100)
-    assert al.origins.tolist() == [100, 100 - 30_000 + 2 * 12_500]  # edges nearest tick 0
-    assert al.method == "sync"
+    assert al.origins.tolist() == [100, 100 - 30_000]  # both: device tick 100
+    assert al.method == "sync+device-clock" and al.reference_tick == 0
+    # the device clock alone: common time 0 is device tick R in every pixel, exactly
+    al = align_pixels(3, 4e-12, start_ticks=[10**12, 5, 7 * 10**11], reference_tick=123)
+    assert al.origins.tolist() == [123 - 10**12, 118, 123 - 7 * 10**11]
+    assert al.method == "device-clock" and al.pulse_to_pulse.all()
+    assert any("device clock alone" in n for n in al.notes)
+    # markers win over the clock (the scene's own timeline); sync edges still snap
+    al = align_pixels(
+        1, 4e-12, sync_hz=20e6, sync_ticks=[[100]], start_ticks=[0], marker_ticks=[[40_000]],
+        marker_bits=[[1]],
+    )  # fmt: skip
+    assert al.origins.tolist() == [100 + 3 * 12_500] and al.method == "sync+marker"
 
 
 def test_tone_map():

@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fluxprobe.errors import StorageError
+from fluxprobe.errors import InputError, StorageError
 from fluxprobe.storage import open_scan
 from fluxprobe.storage.image import open_image, write_image
 from fluxprobe.storage.imaging import image_scan, render_image
@@ -67,3 +67,28 @@ def test_write_image_refuses_bad_shapes_and_clobbering(tmp_path):
         write_image(tmp_path / "a.zarr", **args)
     with pytest.raises(ValueError, match="coefficients"):
         write_image(tmp_path / "b.zarr", **{**args, "frequencies": [1.0]})
+
+
+def test_a_device_clock_scan_aligns_on_that_clock(tmp_path):
+    scan = fan_scan(nx=3, ny=2, dwell_s=0.005, seed=5)  # random lab starts
+    dev = write_scan(tmp_path / "dev.zarr", scan, device_clock=True)
+    host = write_scan(tmp_path / "host.zarr", scan)
+    rd = open_scan(dev)
+    assert rd.attrs["start_clock"] == "device"
+    assert np.array_equal(rd.device_start_ticks, scan.device_starts)  # the simulator's truth
+    assert (
+        open_scan(host).attrs["start_clock"] == "host"
+        and open_scan(host).device_start_ticks is None
+    )
+    out = image_scan(dev, tmp_path / "i.zarr", frequencies=[20e6, 108.0])
+    al = out["alignment"]
+    assert al["method"] == "device-clock" and al["reference_tick"] == int(scan.device_starts[0])
+    im = open_image(tmp_path / "i.zarr")
+    for i in range(scan.n_pixels):  # common time 0 is pixel 0's start, on every pixel
+        assert im.origins[scan.iy[i], scan.ix[i]] == scan.device_starts[0] - scan.device_starts[i]
+    # a host-clock store is never aligned on its host starts
+    assert (
+        image_scan(host, tmp_path / "h.zarr", frequencies=[20e6])["alignment"]["method"] == "none"
+    )
+    with pytest.raises(InputError, match="host clock only"):
+        image_scan(host, tmp_path / "h2.zarr", frequencies=[20e6], alignment="device-clock")
