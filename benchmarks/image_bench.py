@@ -1,104 +1,117 @@
-"""Benchmark: imaging the seed's fan scan (E.3.1: 151×91 pixels, 0.1 s per pixel).
+"""Benchmark: imaging the seed's fan scan end to end (E.3.1: 151×91 pixels, 0.1 s per pixel).
 
-Simulates a subset of the scan's pixels (spread over the image) with the simulated lab,
-probes them at the shared lattice set (laser harmonics to 15 GHz, blade harmonics to
-100 kHz, ±``--cross-orders`` side lines) with the chosen engine, and extrapolates the
-per-pixel time to the whole scan.  Times are CPU seconds of this process (``process_time``,
-single-threaded engines: insensitive to other users of a shared machine) and wall seconds.
+One real run (or ``--runs N``, median) of :func:`fluxprobe.storage.imaging.image_scan`, the
+function ``fluxprobe image`` calls: read the scan store, discover the frequencies on the
+brightest pixel (exhaustive bands ``0:5000`` and ``0:2e8@0.002``: the blades and the
+laser), expand the shared set (laser harmonics to 15 GHz, blade harmonics to 100 kHz,
+±``--cross-orders`` side lines), align, probe every pixel with the batched lattice engine
+(``--workers`` threads, finufft ``nthreads=1`` per thread) and write the image store.
+Wall-clock seconds per stage and in total; the machine's load average before and after
+(the machine is shared).  The scan store is simulated first when ``--scan`` does not
+exist (its simulation time is reported separately and not counted).
 
-    .venv/bin/python benchmarks/image_bench.py --pixels 200
+    .venv/bin/python benchmarks/image_bench.py --scan /tmp/fan151.zarr --runs 2
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
+import statistics
 import subprocess
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
 
+def simulate(path: Path, nx: int, ny: int, dwell: float, seed: int) -> float:
+    """Write the fan scan store (``benchmarks/fan_scan_store.py``); wall seconds."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from fan_scan_store import main as write_store
+
+    t = time.perf_counter()
+    write_store([str(path), "--nx", str(nx), "--ny", str(ny), "--dwell", str(dwell),
+                 "--seed", str(seed)])  # fmt: skip
+    return time.perf_counter() - t
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scan", type=Path, default=Path(tempfile.gettempdir()) / "fan151.zarr")
     ap.add_argument("--nx", type=int, default=151)
     ap.add_argument("--ny", type=int, default=91)
     ap.add_argument("--dwell", type=float, default=0.1)
-    ap.add_argument("--pixels", type=int, default=100, help="pixels simulated and probed")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--runs", type=int, default=1)
+    ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--cross-orders", type=int, default=2)
-    ap.add_argument("--engine", default="lattice", choices=("lattice", "direct", "opencl"))
-    ap.add_argument("--direct-pixels", type=int, default=2, help="also time the direct sum")
+    ap.add_argument(
+        "--fundamentals", default=None, help="skip discovery: expand these (Hz, comma-separated)"
+    )
+    ap.add_argument("--out", type=Path, default=None, help="image store (default: a temp dir)")
     args = ap.parse_args(argv)
 
-    from fluxprobe.drivers.sim_lab import LabPhotonSource
-    from fluxprobe.probing.imaging import expand_lattice, frame_means, probe_pixels
-    from fluxprobe.probing.simulate.lab import FanLab
-    from fluxprobe.storage.scan import scan_order
+    from fluxprobe.probing.plan import parse_band
+    from fluxprobe.storage import open_scan
+    from fluxprobe.storage.imaging import image_scan
 
-    lab = FanLab()
-    src = LabPhotonSource(lab, start_phase="aligned")
-    n_all = args.nx * args.ny
-    pick = np.linspace(0, n_all - 1, min(args.pixels, n_all)).round().astype(int)
-    ix, iy = scan_order(args.nx, args.ny, "serpentine")
-    xs = np.linspace(*lab.x_range_deg, args.nx)
-    ys = np.linspace(*lab.y_range_deg, args.ny)
-    n_exp = round(args.dwell / 4e-12)
-    t = time.perf_counter()
-    ticks = []
-    for i in pick:
-        src.set_position(float(xs[ix[i]]), float(ys[iy[i]]))
-        ticks.append(src.photons(0, n_exp)[0])
-    sim_s = time.perf_counter() - t
-    counts = np.array([v.size for v in ticks])
-    fs = expand_lattice([20e6, 108.0], harmonic_max_hz=[15e9, 1e5], cross_orders=args.cross_orders)
-
-    def timed(fn):
-        c0, w0 = time.process_time(), time.perf_counter()
-        out = fn()
-        return out, time.process_time() - c0, time.perf_counter() - w0
-
-    pc, cpu, wall = timed(
-        lambda: probe_pixels(ticks, fs, resolution_s=4e-12, window_s=args.dwell, engine=args.engine)
-    )
-    per_px = cpu / len(ticks)
-    _, rcpu, _ = timed(
-        lambda: frame_means(
-            pc.dc, fs.frequencies, pc.coefficients, start_s=0, fps=1e3, n_frames=100
+    sim_s = None
+    if not args.scan.exists():
+        sim_s = simulate(args.scan, args.nx, args.ny, args.dwell, args.seed)
+    scan = open_scan(args.scan)
+    counts = np.asarray(scan.counts)
+    kw = {"cross_orders": args.cross_orders, "workers": args.workers, "overwrite": True}
+    if args.fundamentals:
+        kw["fundamentals"] = [float(v) for v in args.fundamentals.split(",")]
+    else:
+        kw["bands"] = [parse_band("0:5000"), parse_band("0:2e8@0.002")]
+        kw["discovery_pixels"] = 1
+    out = args.out or Path(tempfile.mkdtemp(prefix="image_bench_")) / "image.zarr"
+    runs = []
+    for _ in range(args.runs):
+        load0 = os.getloadavg()
+        w0, c0 = time.perf_counter(), time.process_time()
+        summary = image_scan(args.scan, out, **kw)
+        wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+        runs.append(
+            {
+                "wall_s": wall,
+                "cpu_s": cpu,
+                "stages_s": summary["seconds"],
+                "load_before": [round(v, 2) for v in load0],
+                "load_after": [round(v, 2) for v in os.getloadavg()],
+            }
         )
-    )
-    out = {
-        "machine": f"{platform.machine()} {platform.processor() or ''} {platform.node()}".strip(),
-        "commit": subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True
-        ).stdout.strip(),
-        "scan": f"{args.nx}x{args.ny} at {args.dwell} s",
-        "pixels_measured": int(len(ticks)),
+    commit = subprocess.run(
+        ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True
+    ).stdout.strip()
+    report = {
+        "machine": f"{platform.machine()} {os.cpu_count()} cores {platform.node()}",
+        "commit": commit,
+        "scan": f"{scan.nx}x{scan.ny} at {scan.dwell_time_s} s ({scan.path})",
         "photons_per_pixel": {
             "median": float(np.median(counts)),
+            "p5": float(np.percentile(counts, 5)),
+            "p95": float(np.percentile(counts, 95)),
             "max": int(counts.max()),
-            "min": int(counts.min()),
         },
-        "n_frequencies": fs.size,
-        "engine": args.engine,
         "simulation_wall_s": sim_s,
-        "probe_cpu_s_per_pixel": per_px,
-        "probe_wall_s_per_pixel": wall / len(ticks),
-        "render_1kfps_100_frames_cpu_s_per_pixel": rcpu / len(ticks),
-        "extrapolated_probe_cpu_s_full_scan": per_px * n_all,
-        "extrapolated_render_cpu_s_full_scan": rcpu / len(ticks) * n_all,
+        "n_frequencies": summary["n_frequencies"],
+        "fundamentals_hz": summary["fundamentals_hz"],
+        "alignment": summary["alignment"]["method"],
+        "workers": args.workers,
+        "discovery": "given" if args.fundamentals else "bands 0:5000, 0:2e8@0.002 on 1 pixel",
+        "runs": runs,
+        "median_wall_s": statistics.median(r["wall_s"] for r in runs),
+        "image_store": str(out),
     }
-    if args.direct_pixels:
-        bright = list(np.argsort(-counts)[: args.direct_pixels])
-        _, dcpu, _ = timed(
-            lambda: probe_pixels(
-                [ticks[i] for i in bright], fs, resolution_s=4e-12, window_s=args.dwell,
-                engine="direct",
-            )
-        )  # fmt: skip
-        out["direct_cpu_s_per_bright_pixel"] = dcpu / len(bright)
-        out["direct_photons"] = [int(counts[i]) for i in bright]
-    print(json.dumps(out, indent=1))
+    print(json.dumps(report, indent=1))
     return 0
 
 

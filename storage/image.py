@@ -93,10 +93,15 @@ def write_image(
         group = new_store(tmp, overwrite=False)
         kc = max(1, min(k, 1 << 16))
         rows = max(1, min(ny, (1 << 22) // max(1, nx * kc)))
+        for name, fn in (("amplitude", lambda b: 2.0 * np.abs(b)), ("phase", np.angle)):
+            arr = create_array(
+                group, name, shape=c.shape, chunks=(rows, nx, kc), dtype=np.float64,
+                fill_value=np.nan,
+            )  # fmt: skip
+            for r0 in range(0, ny if c.size else 0, rows):  # a row of chunks at a time
+                arr[r0 : r0 + rows] = fn(c[r0 : r0 + rows])
         arrays = {
             "frequencies": (f, (max(1, k),), np.nan),
-            "amplitude": (2.0 * np.abs(c), (rows, nx, kc), np.nan),
-            "phase": (np.angle(c), (rows, nx, kc), np.nan),
             "dc": (np.asarray(dc, np.float64), (ny, nx), np.nan),
             "offset": (np.asarray(offset, np.float64), (ny, nx), np.nan),
             "counts": (np.asarray(counts, np.int64), (ny, nx), -1),

@@ -94,9 +94,10 @@ def scan_alignment(scan, *, sync_hz=None, marker_mask: int = 1, mode: str = "aut
         )  # fmt: skip
     markers = getattr(scan, "pixel_markers", None)
     if callable(markers):
+        bulk = getattr(scan, "all_markers", None)
+        per_pixel = bulk() if callable(bulk) else [markers(i) for i in range(n)]
         sync, mt, mb = [], [], []
-        for i in range(n):
-            t, c = markers(i)
+        for t, c in per_pixel:
             t, c = np.asarray(t, np.int64), np.asarray(c, np.int64)
             sync.append(t[c == 0])
             mt.append(t[c != 0])

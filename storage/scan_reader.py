@@ -246,6 +246,19 @@ class ScanReader:
         check_sentinel(self.path, "ticks", t, t < 0, 0, self._arrays["ticks"].chunks[0])
         return np.split(t, self._offsets[1 : self._done])
 
+    def all_markers(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Every committed pixel's :meth:`pixel_markers` (one read of each array)."""
+        if self._moffsets is None:
+            e = (np.empty(0, np.int64), np.empty(0, np.uint8))
+            return [e] * self._done
+        n = int(self._moffsets[self._done]) if self._done else 0
+        arr_t, arr_c = self._arrays["markers/ticks"], self._arrays["markers/channels"]
+        t = read_slice(self.path, "markers/ticks", arr_t, 0, n)
+        c = read_slice(self.path, "markers/channels", arr_c, 0, n)
+        check_sentinel(self.path, "markers/ticks", t, t < 0, 0, arr_t.chunks[0])
+        cut = self._moffsets[1 : self._done]
+        return list(zip(np.split(t, cut), np.split(c, cut)))
+
     def pixel_stream(self, index: int) -> Stream:
         """One pixel as a :class:`probing.stream.Stream` with exposure ``dwell_time_s``."""
         t = self.pixel_ticks(index)
