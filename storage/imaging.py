@@ -69,9 +69,10 @@ def _pixel_ticks(scan) -> list[np.ndarray]:
 def scan_alignment(scan, *, sync_hz=None, marker_mask: int = 1, mode: str = "auto") -> Alignment:
     """The alignment a scan store's records allow (see the module docstring).
 
-    ``mode``: ``"auto"`` (what the store has: markers first, then the device clock of a
-    store whose ``start_clock`` is ``"device"``), ``"device-clock"`` (the device clock even
-    where there are markers), ``"none"`` (leave every pixel at its start).
+    ``mode``: ``"auto"`` (what the store has: sync and markers first, then the device
+    clock of a store whose ``start_clock`` is ``"device"``, then markers alone),
+    ``"device-clock"`` (the device clock even where there are markers), ``"none"`` (leave
+    every pixel at its start).
     """
     n = scan.n_pixels
     if mode == "none":
@@ -105,9 +106,13 @@ def scan_alignment(scan, *, sync_hz=None, marker_mask: int = 1, mode: str = "aut
         # host-clock starts (~1 ms) are no help within a laser period or a fan turn; a
         # device clock's are exact: they anchor pulse 0 where no marker does
         has_sync = any(s.size for s in sync)
-        use_marks = mode == "auto" and any(
-            ((b & marker_mask) != 0).any() for b in mb
-        )  # fmt: skip
+        # markers anchor pulse 0 on the scene's own slow process; without a sync they leave
+        # the laser phase open, which a device clock closes: then the clock wins
+        use_marks = (
+            mode == "auto"
+            and any(((b & marker_mask) != 0).any() for b in mb)
+            and (has_sync or starts is None)
+        )
         if use_marks or has_sync or starts is not None:
             return align_pixels(
                 n,

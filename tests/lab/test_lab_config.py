@@ -167,3 +167,8 @@ def test_simulated_scan_records_each_pixel_start_on_the_device_clock(tmp_path):
         err = (dev + 15) % period - 15
         assert np.all((err > -16) & (err <= 0)), err
     assert n_sync >= 6 * 29
+    # no sync records (code 0), blade markers: the device clock aligns every pixel exactly
+    from fluxprobe.storage.imaging import scan_alignment
+
+    al = scan_alignment(rd)
+    assert al.method == "device-clock" and al.origins.tolist() == (starts[0] - starts).tolist()
