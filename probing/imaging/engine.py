@@ -86,6 +86,15 @@ def _blocks(fset: FrequencySet) -> tuple[list[_Block], np.ndarray]:
     keys = {}
     for r in np.flatnonzero(support.any(axis=1)):
         keys.setdefault(tuple(np.flatnonzero(support[r]).tolist()), []).append(r)
+    # the harmonics of F_d ride along with a 2-D group (d, e) whose e-range is short: they
+    # are its e-order-0 transform, so one NUFFT serves both (one setpts/execute less)
+    for (d,), rows in [(k, v) for k, v in keys.items() if len(k) == 1]:
+        for k2 in sorted(k for k in keys if len(k) == 2 and d in k):
+            e = k2[1 - k2.index(d)]
+            if 2 * int(np.abs(orders[keys[k2], e]).max()) + 1 <= _BATCH_MAX:
+                keys[k2] = sorted(keys[k2] + rows)
+                del keys[(d,)]
+                break
     for dims, rows in sorted(keys.items()):
         rows = np.array(rows, np.int64)
         sub = orders[np.ix_(rows, list(dims))]
