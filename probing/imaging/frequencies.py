@@ -288,14 +288,20 @@ def discover_frequencies(
     return fset
 
 
-def _explained(f: float, accepted: list[float], tol: float, cross: int) -> bool:
-    """Whether ``f ≈ n·F_a + m·F_b`` (|m| ≤ cross) for accepted fundamentals."""
-    for fa in accepted:
-        for fb in [0.0] + [x for x in accepted if x != fa]:
+def _explained(f: float, accepted: list[tuple[float, int]], tol: float, cross: int) -> bool:
+    """Whether ``f ≈ n·F_a + m·F_b`` (|m| ≤ cross, 1 ≤ |n| ≤ 2·k_a) for accepted
+    fundamentals ``(F_a, k_a)``, ``k_a`` the highest harmonic seen of ``F_a``.
+
+    ``n`` is bounded by the comb seen: any frequency lies within ``F_a/2`` of some multiple
+    of a slow ``F_a``, and a 20 MHz laser would be "explained" as the 185 219th harmonic of
+    a 108 Hz fan whenever that multiple happens to fall within ``tol`` (≈ 2·tol/F_a of the
+    time)."""
+    for fa, ka in accepted:
+        for fb in [0.0] + [x for x, _ in accepted if x != fa]:
             for m in range(-cross, cross + 1) if fb else [0]:
                 r = f - m * fb
                 n = round(r / fa)
-                if n != 0 and abs(r - n * fa) < tol:
+                if n != 0 and abs(n) <= 2 * max(int(ka), 1) and abs(r - n * fa) < tol:
                     return True
                 if n == 0 and m != 0 and abs(r) < tol:
                     return True
@@ -305,13 +311,13 @@ def _explained(f: float, accepted: list[float], tol: float, cross: int) -> bool:
 def _independent(fund, tol: float, cross: int) -> list[float]:
     """At most 3 fundamentals, the longest combs first, none a combination of the others
     (a side line ``F_laser − F_fan`` is a comb too, but not a new fundamental)."""
-    accepted: list[float] = []
-    for f, _k in sorted(fund, key=lambda fk: -fk[1]):
+    accepted: list[tuple[float, int]] = []
+    for f, k in sorted(fund, key=lambda fk: -fk[1]):
         if len(accepted) == 3:
             break
         if not _explained(f, accepted, tol, cross):
-            accepted.append(float(f))
-    return accepted
+            accepted.append((float(f), int(k)))
+    return [f for f, _ in accepted]
 
 
 def refine_fundamental(stream, f0_hz: float, span_hz: float, *, k_max: int = 1024) -> float:

@@ -325,3 +325,13 @@ def test_discovery_on_the_brightest_pixel_finds_laser_and_blades(scan):
     assert abs(blades - BLADES) < 0.05 / scan.dwell_s
     assert fs.provenance["discovery"][0]["pixel"] == p
     assert fs.provenance["expansion"]["harmonics"][0] == 750
+
+
+def test_a_slow_fundamental_does_not_explain_the_laser():
+    from fluxprobe.probing.imaging.frequencies import _independent
+
+    # found on the 151×91 fan scan's brightest pixel: blades 107.728 Hz (45 harmonics seen),
+    # laser 19 999 999.65 Hz (10): the laser lies 10 Hz from 185 653 × 107.728 Hz
+    fund = [(107.72791011257621, 45), (19999999.654462107, 10), (20000107.7, 9)]
+    got = _independent(fund, 20.0, 2)
+    assert got == [107.72791011257621, 19999999.654462107]  # the side-line comb is not new
