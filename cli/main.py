@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import os
 import sys
 
@@ -89,17 +90,47 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
 
-def _configure_logging(debug: bool) -> None:
-    """Library code logs; the CLI shows warnings from our packages only (all with debug)."""
-    import logging
+class _StderrHandler(logging.StreamHandler):
+    """A handler that writes to whatever ``sys.stderr`` is when a record is emitted (so
+    warnings reach a redirected or captured stderr too), one line per record."""
 
-    logging.basicConfig(
-        level=logging.DEBUG if debug else logging.WARNING,
-        format="fluxprobe: %(levelname)s %(name)s: %(message)s",
-    )
+    def __init__(self) -> None:
+        super().__init__()
+
+    @property
+    def stream(self):  # type: ignore[override]
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value) -> None:  # StreamHandler.__init__ assigns it
+        pass
+
+    def format(self, record: logging.LogRecord) -> str:
+        return super().format(record).splitlines()[0] if record.getMessage() else ""
+
+
+def _configure_logging(debug: bool) -> None:
+    """Library code logs; the CLI shows warnings on stderr, one line each.
+
+    Our own loggers (``fluxprobe.*``: damaged records skipped, header values replaced,
+    devices retried) and Python warnings (``py.warnings``, e.g. numpy's) get a handler of
+    their own at WARNING: whatever the root logger has (a test's capture, another
+    library's ``basicConfig``) cannot silence them.  ``FLUXPROBE_DEBUG=1``: everything at
+    DEBUG through the root logger.  Dask's cluster chatter is not the user's business and
+    stays at ERROR.
+    """
+    level = logging.DEBUG if debug else logging.WARNING
+    handler = _StderrHandler()
+    handler.setFormatter(logging.Formatter("fluxprobe: %(levelname)s %(name)s: %(message)s"))
+    handler.setLevel(level)
+    logging.captureWarnings(True)
+    for name in ("",) if debug else ("fluxprobe", "py.warnings"):
+        lg = logging.getLogger(name)
+        for h in [h for h in lg.handlers if isinstance(h, _StderrHandler)]:
+            lg.removeHandler(h)  # main() called again in one process: one handler
+        lg.addHandler(handler)
+        lg.setLevel(level)
     if not debug:
-        # Dask's cluster start/stop chatter is not the user's business; our own warnings
-        # (damaged records skipped, devices retried) are, so fluxprobe.* stays at WARNING.
         logging.getLogger("distributed").setLevel(logging.ERROR)
 
 

@@ -59,9 +59,11 @@ class MeasuredExposure:
 
 
 def _ms(value) -> Fraction | None:
+    if isinstance(value, (bool, str)):
+        return None  # a damaged tag type, not a time
     try:
         v = Fraction(value) / 1000 if value is not None else None
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         return None
     return v if v is not None and v > 0 else None
 
@@ -141,6 +143,16 @@ def measured_exposure(
             _fmt(end),
             _fmt(seconds),
         )
+    for tag, raw, parsed in ((STOP_TAG, stop_after_ms, stop), (SET_TAG, acquisition_ms, setting)):
+        if raw is not None and parsed is None and not (tag == STOP_TAG and source == LAST_RECORD):
+            log.warning(
+                "%s: %s = %r is not a positive time in ms; ignored (exposure %s from %s)",
+                path,
+                tag,
+                raw,
+                _fmt(seconds),
+                source,
+            )
     ticks = math.ceil(seconds / q)
     if last_photon_tick is not None:
         ticks = max(ticks, int(last_photon_tick) + 1)

@@ -55,6 +55,7 @@ from fluxprobe.probing.t2codec import T2Encoder
 from ._zarrio import software_version
 from .exposure import measured_exposure
 from .pt3 import IDENT, parse_legacy_header
+from .ptu_checks import check_dtimes, check_header, check_sync_rate, float_tag, int_tag, number_tag
 from .ptu_header import MAGIC, TagType, encode_tags, parse_header, tdatetime_now
 from .tttr_records import PICOHARP_T2_WRAP, RECORD_TYPES, decode_records, is_t3
 
@@ -197,6 +198,13 @@ def _read_records(
     available = (file_size - offset) // 4
     if (file_size - offset) % 4 and declared <= 0:
         log.warning("%s: trailing %d bytes ignored", path, (file_size - offset) % 4)
+    if 0 < declared < available or (declared == available and (file_size - offset) % 4):
+        log.warning(
+            "%s: %d bytes after the %d records the header announces; ignored",
+            path,
+            file_size - offset - 4 * declared,
+            declared,
+        )
     if declared <= 0:
         log.warning(
             "%s: header gives %d records; reading the %d in the file", path, declared, available
@@ -241,26 +249,31 @@ def _open_header(path: Path, allow_truncated: bool):
                 code = f"0x{rectype:08x}" if isinstance(rectype, int) else repr(rectype)
                 raise StorageError(f"{path}: record type {code} is {what}")
             bits = hdr.get("TTResultFormat_BitsPerRecord", 32)
-            if bits not in (0, 32):
-                raise StorageError(f"{path}: unsupported BitsPerRecord {bits}")
-            declared = int(hdr.get("TTResult_NumberOfRecords", -1))
+            if bits is not None and bits not in (0, 32):
+                raise StorageError(f"{path}: unsupported BitsPerRecord {bits!r}")
+            declared = int_tag(path, hdr, "TTResult_NumberOfRecords")
+            declared = -1 if declared is None else declared
             records = _read_records(fh, path, offset, declared, file_size, allow_truncated)
             t3 = is_t3(rectype)
             try:
                 if t3:
-                    r = _snap(float(hdr["MeasDesc_Resolution"]))
-                    g = float(hdr["MeasDesc_GlobalResolution"])
-                    rate = int(hdr.get("TTResult_SyncRate") or 0)
-                    if rate > 0 and abs(1.0 / rate - g) <= 1e-6 * g:
+                    r = _snap(float_tag(hdr, "MeasDesc_Resolution"))
+                    g = float_tag(hdr, "MeasDesc_GlobalResolution")
+                    if not (math.isfinite(g) and g > 0):
+                        raise InputError(f"MeasDesc_GlobalResolution {g!r} is not positive")
+                    rate = int_tag(path, hdr, "TTResult_SyncRate")
+                    check_sync_rate(path, rate, g)
+                    if rate is not None and rate > 0 and abs(1.0 / rate - g) <= 1e-6 * g:
                         p = Fraction(1, rate)
                     else:
                         p = exact_resolution(g)
                 else:
-                    r, p = _snap(float(hdr["MeasDesc_GlobalResolution"])), None
-            except (KeyError, TypeError, InputError) as exc:
+                    r, p = _snap(float_tag(hdr, "MeasDesc_GlobalResolution")), None
+            except (KeyError, TypeError, ValueError, InputError) as exc:
                 raise StorageError(f"{path}: header lacks a valid resolution tag ({exc})") from None
-            acq_ms = hdr.get("MeasDesc_AcquisitionTime")
-            stop_ms = hdr.get("TTResult_StopAfter")
+            check_header(path, hdr, rectype, r, legacy=False)
+            acq_ms = number_tag(path, hdr, "MeasDesc_AcquisitionTime")
+            stop_ms = number_tag(path, hdr, "TTResult_StopAfter")
         elif head.startswith(IDENT):
             hdr, offset = parse_legacy_header(fh, path, file_size)
             t3 = hdr["MeasurementMode"] == 3
@@ -284,6 +297,7 @@ def _open_header(path: Path, allow_truncated: bool):
                 p = Fraction(1, rate)
             else:
                 r, p = PT2_RESOLUTION, None
+            check_header(path, hdr, rectype, r, legacy=True)
             acq_ms, stop_ms = hdr.get("AcquisitionTime"), hdr.get("StopAfter")
         else:
             raise StorageError(
@@ -322,7 +336,8 @@ def read_ptu(
     hdr, records, rectype, r, p, acq_ms, stop_ms = _open_header(path, allow_truncated)
     t3 = is_t3(rectype)
     times, dtimes, chans, mtimes, mcodes_l = [], [], [], [], []
-    carry = n_overflows = n_invalid = 0
+    carry = n_overflows = n_invalid = n_back = 0
+    last = -1  # time of the last photon or marker record so far (file order)
     for start in range(0, records.size, _BLOCK):
         dec = decode_records(
             np.asarray(records[start : start + _BLOCK]), rectype, overflow_start=carry
@@ -332,6 +347,10 @@ def read_ptu(
         n_invalid += dec.n_invalid
         photon = dec.photon
         is_marker = (dec.marker > 0) | dec.sync
+        events = dec.time[photon | is_marker]  # T2 time tags / T3 sync counts: never decrease
+        if events.size:
+            n_back += int((np.diff(events) < 0).sum()) + int(events[0] < last)
+            last = int(events[-1])
         times.append(dec.time[photon])
         chans.append(dec.channel[photon].astype(np.uint8))
         if t3:
@@ -347,6 +366,13 @@ def read_ptu(
             rectype,
         )
 
+    if n_back:
+        log.warning(
+            "%s: %d records go back in time (damaged records); events sorted by time",
+            path,
+            n_back,
+        )
+
     def cat(parts, dtype):
         return np.concatenate(parts) if parts else np.zeros(0, dtype)
 
@@ -357,6 +383,7 @@ def read_ptu(
         ratio = p / r
         nsync = cat(times, np.int64)
         dtime = cat(dtimes, np.int64)
+        check_dtimes(path, dtime, r, p)
         ticks = sync_ticks(nsync, ratio) + dtime
         mticks = sync_ticks(cat(mtimes, np.int64), ratio)
     else:
