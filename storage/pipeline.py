@@ -14,6 +14,11 @@ and no bands (``n_timestamps: 0``, a ``note`` says why).
 
 The answer of a scan is ``{"nx", "ny", "pattern", "pixels": [index...], "results":
 [RESULT...]}``; of anything else, the RESULT.json dict itself.
+
+Work limits.  :func:`check_work` sizes a request before anything is probed with the
+estimator the daemon's jobs use (:meth:`ProbeRequest.check`: frequencies per stream, times
+the streams) and refuses more than a limit with the estimate; the command line applies it
+with :data:`DEFAULT_MAX_FREQUENCIES` unless ``--max-frequencies`` says otherwise.
 """
 
 from __future__ import annotations
@@ -23,7 +28,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from fluxprobe.errors import Cancelled, InputError
+from fluxprobe.errors import Cancelled, InputError, LimitExceeded
 from fluxprobe.probing.pipeline import ProbeRequest, run_probe
 
 from .inputs import PICOQUANT_SUFFIXES, open_input, store_kind
@@ -31,7 +36,8 @@ from .layout import SCAN
 from .results import write_results
 from .scan import ScanReader
 
-__all__ = ["DatasetResult", "probe_dataset", "write_probe_results"]
+__all__ = ["DEFAULT_MAX_FREQUENCIES", "DatasetResult", "check_work", "probe_dataset"]
+__all__ += ["write_probe_results"]
 
 #: progress units per pixel of a scan (a pixel's own progress is scaled to these)
 PIXEL_UNITS = 1000
@@ -84,6 +90,60 @@ def _empty_pixel(scan: ScanReader, index: int) -> dict:
     }
 
 
+#: The command line's default cap on the frequencies of one command (all streams): the
+#: daemon's default ``max_frequencies`` (:mod:`fluxprobe.server.settings`).
+DEFAULT_MAX_FREQUENCIES = 10**10
+#: Frequencies per second for the time estimate (the daemon's ``estimate_rate_freq_per_s``).
+ESTIMATE_RATE_FREQ_PER_S = 2e8
+
+
+def check_work(
+    request: ProbeRequest,
+    resolution_s: float,
+    exposure_s: float,
+    *,
+    limit: int,
+    n_streams: int = 1,
+    option: str = "--max-frequencies",
+    exposure_source: str | None = None,
+) -> dict:
+    """The estimate of ``request`` on ``n_streams`` streams of tick ``resolution_s`` and
+    exposure ``exposure_s`` (s); LimitExceeded beyond ``limit`` frequencies.
+
+    Returns
+    -------
+    dict
+        ``n_frequencies`` (all streams), ``per_stream``, ``n_streams``, ``runtime_s`` (at
+        :data:`ESTIMATE_RATE_FREQ_PER_S`).
+
+    Raises
+    ------
+    LimitExceeded
+        One line: the estimate, the exposure it follows from and ``option`` to raise the
+        limit.
+    AliasingError, InputError, PlanError
+        The request does not fit the streams.
+    """
+    per = int(request.check(resolution_s, exposure_s))
+    n = per * int(n_streams)
+    est = {
+        "n_frequencies": n,
+        "per_stream": per,
+        "n_streams": int(n_streams),
+        "runtime_s": n / ESTIMATE_RATE_FREQ_PER_S,
+    }
+    if n > limit:
+        streams = f" ({n_streams} streams x {per:.3g})" if n_streams > 1 else ""
+        src = f" from {exposure_source}" if exposure_source else ""
+        raise LimitExceeded(
+            f"the plan needs {n:.3g} frequencies{streams} for an exposure of "
+            f"{float(exposure_s):.6g} s{src} (an estimated {est['runtime_s']:.3g} s), more "
+            f"than the limit of {limit:.3g}; raise it with {option} {n:.3g}",
+            estimate=est,
+        )
+    return est
+
+
 def probe_dataset(
     path: str | Path,
     request: ProbeRequest,
@@ -93,6 +153,7 @@ def probe_dataset(
     executor=None,
     progress: Callable[[int, int], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
+    max_frequencies: int | None = None,
 ) -> DatasetResult:
     """Run ``request`` on the stream(s) of a dataset.
 
@@ -111,11 +172,16 @@ def probe_dataset(
     progress : callable(done, total), optional
         One stream: :func:`run_probe`'s own units; a scan: :data:`PIXEL_UNITS` per pixel.
         Monotone, ending at the total.
+    max_frequencies : int, optional
+        Refuse (:func:`check_work`) before probing when the whole dataset's plan has more
+        frequencies.
 
     Raises
     ------
     InputError, StorageError
         A bad selection or an unreadable input; the request's own errors.
+    LimitExceeded
+        Over ``max_frequencies``.
     Cancelled
     """
     path = Path(path)
@@ -123,6 +189,14 @@ def probe_dataset(
         if pixels:
             raise InputError(f"{path}: not a scan store: drop pixels")
         stream = open_input(path, channel=channel)
+        if max_frequencies is not None:
+            check_work(
+                request,
+                stream.resolution_s,
+                stream.exposure_s,
+                limit=max_frequencies,
+                exposure_source=stream.exposure_source,
+            )
         out = run_probe(
             stream, request, executor=executor, progress=progress, should_stop=should_stop
         )
@@ -137,6 +211,15 @@ def probe_dataset(
     bad = [i for i in chosen if not 0 <= i < done]
     if bad:
         raise InputError(f"pixel {bad[0]} not acquired (0..{done - 1} are)")
+    if max_frequencies is not None:
+        check_work(
+            request,
+            scan.resolution_s,
+            scan.dwell_ticks * scan.resolution_s,
+            limit=max_frequencies,
+            n_streams=len(chosen),
+            exposure_source="the dwell time",
+        )
     total = PIXEL_UNITS * len(chosen)
     if progress is not None:
         progress(0, total)

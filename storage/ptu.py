@@ -249,8 +249,10 @@ def _open_header(path: Path, allow_truncated: bool):
                 code = f"0x{rectype:08x}" if isinstance(rectype, int) else repr(rectype)
                 raise StorageError(f"{path}: record type {code} is {what}")
             bits = hdr.get("TTResultFormat_BitsPerRecord", 32)
-            if bits is not None and bits not in (0, 32):
+            if bits is not None and bits not in (0, 32) or isinstance(bits, bool):
                 raise StorageError(f"{path}: unsupported BitsPerRecord {bits!r}")
+            if bits != 32:
+                log.warning("%s: TTResultFormat_BitsPerRecord = %r; read as 32", path, bits)
             declared = int_tag(path, hdr, "TTResult_NumberOfRecords")
             declared = -1 if declared is None else declared
             records = _read_records(fh, path, offset, declared, file_size, allow_truncated)

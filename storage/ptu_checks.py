@@ -112,8 +112,8 @@ def check_header(
                 mode,
             )
         if mode == 2:
-            res = hdr.get("MeasDesc_Resolution")
-            if isinstance(res, float) and not _close(res, float(resolution)):
+            res = hdr.get("MeasDesc_Resolution", float(resolution))
+            if not isinstance(res, float) or not _close(res, float(resolution)):
                 log.warning(
                     "%s: MeasDesc_Resolution = %r s disagrees with MeasDesc_GlobalResolution "
                     "in a T2 file; ticks of %s s (the global resolution) used",

@@ -9,6 +9,7 @@ that follows).  ``Header_End`` closes the header; the records follow.
 from __future__ import annotations
 
 import datetime as _dt
+import logging
 import struct
 from collections.abc import Iterable
 from pathlib import Path
@@ -22,6 +23,7 @@ __all__ = ["MAGIC", "TagType", "encode_tags", "parse_header"]
 
 MAGIC = b"PQTTTR\x00\x00"
 _TAG = struct.Struct("<32siI8s")
+log = logging.getLogger("fluxprobe.storage.ptu")
 _MAX_TAGS = 100_000
 _MAX_BLOB = 1 << 26
 _EPOCH = _dt.datetime(1899, 12, 30, tzinfo=_dt.timezone.utc)
@@ -50,6 +52,18 @@ def _tdatetime(days: float) -> str | float:
         return days
 
 
+def _printable(b: bytes) -> bool:
+    return all(32 <= c < 127 for c in b)
+
+
+def _text(path: Path, name: str, data: bytes, codec: str) -> str:
+    try:
+        return data.decode(codec)
+    except UnicodeDecodeError:
+        log.warning("%s: header tag %r is not valid %s text (damaged header?)", path, name, codec)
+        return data.decode(codec, "replace")
+
+
 def parse_header(fh: BinaryIO, path: Path, file_size: int) -> tuple[dict[str, Any], int]:
     """Read a PTU header from the start of ``fh``.
 
@@ -69,14 +83,20 @@ def parse_header(fh: BinaryIO, path: Path, file_size: int) -> tuple[dict[str, An
     head = fh.read(16)
     if len(head) < 16 or head[:8] != MAGIC:
         raise StorageError(f"{path}: not a PTU file (magic {head[:8]!r})")
-    tags: dict[str, Any] = {"_version": head[8:].rstrip(b"\x00").decode("ascii", "replace")}
+    version = head[8:].rstrip(b"\x00")
+    if not _printable(version):
+        log.warning("%s: PTU format version %r is not text (damaged header?)", path, version)
+    tags: dict[str, Any] = {"_version": version.decode("ascii", "replace")}
     indexed: dict[str, dict[int, Any]] = {}
     for _ in range(_MAX_TAGS):
         raw = fh.read(_TAG.size)
         if len(raw) < _TAG.size:
             raise StorageError(f"{path}: PTU header is truncated (no Header_End tag)")
         ident, idx, typ, val = _TAG.unpack(raw)
-        name = ident.split(b"\x00", 1)[0].decode("ascii", "replace")
+        name_b, _, rest = ident.partition(b"\x00")
+        name = name_b.decode("ascii", "replace")
+        if rest.strip(b"\x00") or not _printable(name_b):
+            log.warning("%s: PTU tag identifier %r is damaged; read as %r", path, ident, name)
         if typ == TagType.Empty8:
             value: Any = None
         elif typ == TagType.Bool8:
@@ -100,9 +120,9 @@ def parse_header(fh: BinaryIO, path: Path, file_size: int) -> tuple[dict[str, An
             if typ == TagType.Float8Array:
                 value = np.frombuffer(data[: n - n % 8], "<f8").tolist()
             elif typ == TagType.AnsiString:
-                value = data.split(b"\x00", 1)[0].decode("utf-8", "replace")
+                value = _text(path, name, data.split(b"\x00", 1)[0], "utf-8")
             elif typ == TagType.WideString:
-                value = data.decode("utf-16-le", "replace").split("\x00", 1)[0]
+                value = _text(path, name, data[: n - n % 2], "utf-16-le").split("\x00", 1)[0]
             else:
                 value = f"<{n} bytes>"
         else:

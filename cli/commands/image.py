@@ -73,9 +73,50 @@ def register(sub) -> None:
     p.add_argument("--marker-mask", type=int, default=1, help="marker bits that anchor pulse 0")
     p.add_argument("--engine", choices=("lattice", "direct", "opencl"), default="lattice")
     p.add_argument("--workers", type=int, default=1, help="threads probing the pixels (1)")
+    p.add_argument(
+        "--max-frequencies",
+        type=si_float,
+        default=None,
+        metavar="N",
+        help="refuse a discovery scan plus --frequencies x pixels of more than N "
+        "frequencies (default 1e10)",
+    )
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=run)
+
+
+def check_image_work(args) -> dict:
+    """The frequencies ``image`` will probe — the discovery scans (per discovery pixel, the
+    estimator of ``probe`` and the daemon's jobs) plus ``--frequencies`` on every pixel —
+    refused beyond ``--max-frequencies`` (default 1e10) with the estimate."""
+    from fluxprobe.errors import InputError, LimitExceeded
+    from fluxprobe.probing.pipeline import ProbeRequest
+    from fluxprobe.storage.pipeline import DEFAULT_MAX_FREQUENCIES, check_work
+    from fluxprobe.storage.scan import ScanReader
+
+    limit = args.max_frequencies or DEFAULT_MAX_FREQUENCIES
+    if not (limit >= 1):
+        raise InputError("--max-frequencies must be a positive whole number")
+    scan = ScanReader(args.scan)
+    q, w = scan.resolution_s, scan.dwell_ticks * scan.resolution_s
+    dp = args.discovery_pixels
+    n_disc = min(dp if isinstance(dp, int) else len(dp), scan.n_pixels)
+    n = len(args.frequencies) * scan.n_pixels if args.frequencies else 0
+    plans = [{"fmax_hz": args.fmax}] if args.fmax is not None else []
+    plans += [{"bands": args.band}] if args.band else []
+    for plan in plans:
+        req = ProbeRequest.build(names="cli", **plan)
+        est = check_work(req, q, w, limit=float("inf"), n_streams=n_disc)
+        n += est["n_frequencies"]
+    if n > limit:
+        raise LimitExceeded(
+            f"the image needs {n:.3g} frequencies ({n_disc} discovery pixel(s) of "
+            f"{w:.6g} s dwell, {scan.n_pixels} pixels), more than the limit of {limit:.3g}; "
+            f"raise it with --max-frequencies {n:.3g}",
+            estimate={"n_frequencies": int(n)},
+        )
+    return {"n_frequencies": int(n)}
 
 
 def run(args) -> int:
@@ -95,6 +136,7 @@ def run(args) -> int:
     if args.cross_orders < 0:
         raise InputError("--cross-orders must be ≥ 0")
     bands = [parse_band(b) for b in args.band] if args.band else None
+    check_image_work(args)
     summary = image_scan(
         args.scan,
         args.output,

@@ -59,6 +59,13 @@ def register(sub) -> None:
         "--fmax", type=positive_float, default=40e6, metavar="HZ", help="probe up to (40e6)"
     )
     p.add_argument("--alpha", type=si_float, default=0.003, help="CFAR α (0.003)")
+    p.add_argument(
+        "--max-frequencies",
+        type=si_float,
+        default=None,
+        metavar="N",
+        help="refuse probing more than N frequencies (default 1e10)",
+    )
     p.add_argument("--quiet", "-q", action="store_true")
     p.set_defaults(func=run)
 
@@ -86,8 +93,21 @@ def _flux_and_exposure(args):
     res_s = exact_seconds(args.resolution) if args.resolution else None
     stream = load_stream(str(path), resolution_s=res_s, channel=args.channel)
     w = float(stream.exposure_s)
+    from fluxprobe.storage.pipeline import DEFAULT_MAX_FREQUENCIES, check_work
+
+    limit = args.max_frequencies or DEFAULT_MAX_FREQUENCIES
     request = ProbeRequest.build(
-        names="cli", bands=[f"0:{args.fmax!r}:{1.0 / w!r}"], alpha=args.alpha
+        names="cli",
+        bands=[f"0:{args.fmax!r}:{1.0 / w!r}"],
+        alpha=args.alpha,
+        max_frequencies=limit,
+    )
+    check_work(
+        request,
+        stream.resolution_s,
+        w,
+        limit=request.max_frequencies,
+        exposure_source=stream.exposure_source,
     )
     result = run_probe(stream, request)
     return FluxFunction.from_result(result), w, stream

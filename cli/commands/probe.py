@@ -76,7 +76,9 @@ def register(sub) -> None:
         "--max-frequencies",
         type=si_float,
         default=None,
-        help="refuse plans with more frequencies than this",
+        metavar="N",
+        help="refuse plans with more frequencies than N, all pixels together (default "
+        "1e10, the daemon's default; an exhaustive room-scale scan needs 6e10)",
     )
     p.add_argument(
         "--eps", type=positive_float, default=1e-9, help="NUFFT tolerance (default 1e-9)"
@@ -132,9 +134,11 @@ def run(args) -> int:
     from pathlib import Path
 
     from fluxprobe.probing.pipeline import ProbeRequest, run_probe
+    from fluxprobe.storage.pipeline import DEFAULT_MAX_FREQUENCIES, check_work
 
     from ._common import Progress, load_stream, write_json
 
+    limit = DEFAULT_MAX_FREQUENCIES if args.max_frequencies is None else args.max_frequencies
     request = ProbeRequest.build(
         names="cli",
         bands=args.band or None,
@@ -145,9 +149,10 @@ def run(args) -> int:
         dead_time_s=args.dead_time,
         eps=args.eps,
         engine=args.engine,
-        max_frequencies=args.max_frequencies,
+        max_frequencies=limit,
         allow_aliasing=args.allow_aliasing,
     )
+    limit = request.max_frequencies  # validated (a whole number ≥ 1)
     # a store as it is: the function the daemon's jobs call (every pixel of a scan unless
     # --pixel); files, or a store with a tick/exposure override: one stream
     as_dataset = Path(args.stream).is_dir() and args.resolution is None and args.exposure is None
@@ -159,6 +164,13 @@ def run(args) -> int:
             exposure_s=args.exposure,
             channel=args.channel,
             pixel=args.pixel,
+        )
+        check_work(
+            request,
+            stream.resolution_s,
+            stream.exposure_s,
+            limit=limit,
+            exposure_source=stream.exposure_source,
         )
     executor = None
     if request.mode != "frequencies":
@@ -191,6 +203,7 @@ def run(args) -> int:
                 channel=args.channel,
                 executor=executor,
                 progress=bar,
+                max_frequencies=limit,
             )
             result = res.answer if whole_scan else res.results[0]
         else:

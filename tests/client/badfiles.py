@@ -9,7 +9,7 @@ A mutant is *damaged* when an independent check says its records do not decode c
 * photon or marker times (ptufile's overflow-corrected ``time``) decrease;
 * a header field the reader uses changed beyond float rounding (record type, resolutions,
   sync rate of T3 files, record count, bits per record, mode), or a header time by more
-  than 1 ms and 1 %.
+  than 1 ms and 1 % (a set time that went missing beside an intact stop time is not used).
 
 ptufile's warnings about the indices of descriptive indexed tags are not counted (the real
 HydraHarp files give them undamaged; no record depends on those tags).
@@ -210,6 +210,12 @@ def ptu_damage(base: PtuFacts, mut: PtuFacts) -> str | None:
             return f"header {k} changed"
     for k in TIME_TAGS:
         a, b = base.tags.get(k), mut.tags.get(k)
+        if (
+            k == "MeasDesc_AcquisitionTime"
+            and b is None
+            and not _changed(base.tags.get(TIME_TAGS[1]), mut.tags.get(TIME_TAGS[1]), 0)
+        ):
+            continue  # the set time went missing, the stop time is intact: not used
         if _changed(a, b, 0.01) and not (
             isinstance(a, (int, float)) and isinstance(b, (int, float)) and abs(a - b) <= 1
         ):
