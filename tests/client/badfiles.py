@@ -91,12 +91,17 @@ def small_real_ptu(src: Path, n_records: int) -> bytes:
     tmp = src.name  # decode the cut file with ptufile for its last time
     path = Path("/tmp") / f".badfiles-{tmp}-{n_records}-{id(raw)}"
     path.write_bytes(raw)
+    lg = logging.getLogger("ptufile")
+    old, lg.propagate = lg.propagate, False
+    lg.addHandler(h := _Collect())  # the real files' own header notes: not our business
     try:
         with ptufile.PtuFile(path) as f:
             rec = f.decode_records()
             g = f.global_resolution
         end_ms = int(np.ceil((int(rec["time"].max()) + 1) * g * 1000))
     finally:
+        lg.removeHandler(h)
+        lg.propagate = old
         path.unlink()
     for name in TIME_TAGS:
         if name in tag_offsets(bytes(raw)):

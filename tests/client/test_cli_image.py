@@ -149,6 +149,20 @@ def test_bad_inputs_are_one_line_errors(made, tmp_path, capsys):
                    "format")  # fmt: skip
 
 
+def test_image_work_cap(made, tmp_path, capsys):
+    """A discovery band (per discovery pixel, at the 0.6/dwell step) and --frequencies on
+    every pixel count against --max-frequencies; refused before anything is probed."""
+    d, _ = made
+    n_disc = int(1e9 * 0.05 / 0.6) + 1  # band 0:1 GHz, 50 ms dwell
+    p = run_here(capsys, "image", d / "scan.zarr", "-o", tmp_path / "a.zarr", "--band",
+                 "0:1e9", "--discovery-pixels", "2", "--max-frequencies", "1e6")  # fmt: skip
+    one_line_error(p, f"needs {2 * n_disc:.3g} frequencies")
+    assert "--max-frequencies" in p.stderr and not (tmp_path / "a.zarr").exists()
+    p = run_here(capsys, "image", d / "scan.zarr", "-o", tmp_path / "b.zarr", "--frequencies",
+                 "1e3,2e3,3e3", "--max-frequencies", "100")  # fmt: skip
+    one_line_error(p, f"needs {3 * 48:.3g} frequencies")
+
+
 class _MarkedScan:
     """A scan store reader that also offers per-pixel sync/marker records (as the scan
     stores with marker records will)."""
