@@ -349,7 +349,8 @@ def read_ptu(
         n_invalid += dec.n_invalid
         photon = dec.photon
         is_marker = (dec.marker > 0) | dec.sync
-        events = dec.time[photon | is_marker]  # T2 time tags / T3 sync counts: never decrease
+        # T2 time tags / T3 sync counts never decrease (PicoHarp T2 markers: to 16 ticks)
+        events = dec.time[photon | is_marker] >> (4 if rectype == PICOHARP_T2 else 0)
         if events.size:
             n_back += int((np.diff(events) < 0).sum()) + int(events[0] < last)
             last = int(events[-1])

@@ -419,3 +419,27 @@ def test_legacy_pt2_reads_like_ptufile(real_dir, tmp_path):
     morder = np.argsort(mk["time"], kind="stable")
     np.testing.assert_array_equal(data.marker_ticks, mk["time"][morder].astype(np.int64))
     np.testing.assert_array_equal(data.marker_channels, mk["marker"][morder])
+
+
+def test_time_order_check_keeps_picoharp_t2_markers_quiet(tmp_path, caplog):
+    """PicoHarp T2 markers carry their bits in the low 4 bits of the time tag, so a marker
+    3 ticks after a photon can read up to 15 ticks before it: not a damaged record.  A
+    photon record really moved back in time is (one warning, events sorted)."""
+    photons = np.arange(1, 401, dtype=np.int64) * 1000 + 12  # low bits 12
+    recs = []
+    for t in photons:
+        recs.append((1 << 28) | int(t))  # channel 1
+        recs.append((15 << 28) | ((int(t) + 3) & ~0xF) | 1)  # marker bit 1: reads t - 11
+    path = _wrap_as_ptu(tmp_path / "m.ptu", np.array(recs, np.uint32), 0x00010203)
+    with caplog.at_level(logging.WARNING, logger="fluxprobe"):
+        data = read_ptu(path)
+    assert data.marker_ticks.size == 400 and data.ticks.size == 400
+    assert not [r for r in caplog.records if "back in time" in r.getMessage()]
+    recs[20] = (1 << 28) | 5  # photon 10 now at tick 5
+    path = _wrap_as_ptu(tmp_path / "b.ptu", np.array(recs, np.uint32), 0x00010203)
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="fluxprobe"):
+        back = read_ptu(path)
+    msgs = [r.getMessage() for r in caplog.records if "back in time" in r.getMessage()]
+    assert len(msgs) == 1 and ": 1 records go back in time" in msgs[0], msgs
+    assert (np.diff(back.ticks) >= 0).all() and back.ticks[0] == 5
