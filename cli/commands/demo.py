@@ -36,6 +36,13 @@ def register(sub) -> None:
     p.add_argument(
         "--quick", action="store_true", help="a smaller run for tests: high band up to 500 MHz"
     )
+    p.add_argument(
+        "--max-frequencies",
+        type=float,
+        default=None,
+        metavar="N",
+        help="refuse a plan of more than N frequencies (default 1e10; the demo's is 1.7e9)",
+    )
     p.add_argument("--quiet", "-q", action="store_true")
     p.set_defaults(func=run)
 
@@ -86,7 +93,12 @@ def run(args) -> int:
     fmax = 500e6 if args.quick else args.high_band_max
     bands = [parse_band("0:3e6"), parse_band(f"3e6:{fmax:g}@0.1")]
     bar = Progress("probe", enabled=False if args.quiet else None)
-    res = fluxrec(stream, bands, settings=NufftSettings(eps=1e-9), progress=bar)
+    from fluxprobe.storage.pipeline import DEFAULT_MAX_FREQUENCIES
+
+    cap = args.max_frequencies or DEFAULT_MAX_FREQUENCIES
+    res = fluxrec(
+        stream, bands, settings=NufftSettings(eps=1e-9), progress=bar, max_frequencies=cap
+    )
     bar.close()
     result = res.to_dict()
     result["input"] = str(out / "stream.npy")

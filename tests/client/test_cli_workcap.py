@@ -130,3 +130,13 @@ def test_the_documented_exhaustive_room_scan_names_its_cap():
             bands = re.findall(r"--band (\S+)", line)
             # on a 2 s stream at 4 ps (the longest simulated scene)
             assert ProbeRequest.build(names="cli", bands=bands).check(4e-12, 2.0) <= 1e10
+
+
+def test_demo_names_the_cap(tmp_path, capsys):
+    """The demo (its own bands, 1.7e9 frequencies in full) is refused in one line under a
+    lowered --max-frequencies, before any probing."""
+    code, _, err = run_here(capsys, "demo", "--quick", "-q", "-o", tmp_path / "d",
+                            "--max-frequencies", "1000")  # fmt: skip
+    line = _one_line(err)
+    assert code == 2 and "more than --max-frequencies 1,000" in line, line
+    assert not (tmp_path / "d" / "spectrum.png").exists()
