@@ -17,6 +17,9 @@ HydraHarp files give them undamaged; no record depends on those tags).
 A mutant whose records still decode cleanly — a flipped bit that leaves a valid, in-order
 record, a changed comment — is *clean*: no reader can tell, and it may pass silently.
 
+Legacy PT3 files (which ptufile does not read): the header fields the reader uses, read at
+their fixed offsets, the same size and bit arithmetic and time order (:func:`pt3_damage`).
+
 For ``.npy`` files the oracle is ``numpy.load``: it fails, or gives another dtype or shape, or
 ticks that are not a sorted non-negative integer array, or the same ticks (clean).
 
@@ -241,6 +244,106 @@ def npy_damage(original: np.ndarray, path: Path) -> str | None:
             return None  # a valid, sorted stream: nothing to tell
         return "ticks not sorted or negative"
     return None
+
+
+# ------------------------------------------------------------------ legacy PT3 files
+#: byte offsets of the PicoHarp 300 PT3 header fields (one board; PicoQuant's Read_PT3)
+PT3_INT = {
+    "BitsPerRecord": 332,
+    "NumberOfBoards": 340,
+    "MeasurementMode": 348,
+    "AcquisitionTime": 364,
+    "CntRate0": 704,
+    "StopAfter": 712,
+    "Records": 720,
+    "ImgHdrSize": 724,
+}
+PT3_RESOLUTION = 584  # float32, ns
+PT3_TIMES = ("AcquisitionTime", "StopAfter")
+
+
+def pt3_fields(raw: bytes) -> dict:
+    """The header fields the reader uses, by offset (None when the file is too short)."""
+    if len(raw) < 728:
+        return {}
+    out = {k: struct.unpack_from("<i", raw, o)[0] for k, o in PT3_INT.items()}
+    out["Resolution"] = struct.unpack_from("<f", raw, PT3_RESOLUTION)[0]
+    out["Ident"] = raw[:16]
+    return out
+
+
+def _pt3_times(words: np.ndarray) -> tuple[np.ndarray, int]:
+    """Overflow-corrected sync counts of photon and marker records; invalid count."""
+    w = words.astype(np.int64)
+    ch, dt = w >> 28, (w >> 16) & 0xFFF
+    overflow = (ch == 15) & ((dt & 0xF) == 0)
+    t = np.cumsum(overflow * 65536) + (w & 0xFFFF)
+    return t[~overflow & (ch != 0)], _invalid_records(words, 0x00010303)
+
+
+def small_real_pt3(src: Path, n_records: int) -> bytes:
+    """The real PT3 file cut to its first records, count and times made to agree."""
+    raw = bytearray(src.read_bytes())
+    f = pt3_fields(bytes(raw))
+    data = 728 + 4 * f["ImgHdrSize"]
+    raw = raw[: data + 4 * n_records]
+    struct.pack_into("<i", raw, PT3_INT["Records"], n_records)
+    t, _ = _pt3_times(np.frombuffer(bytes(raw[data:]), "<u4"))
+    end_ms = int(np.ceil((int(t.max()) + 1) / f["CntRate0"] * 1000))
+    for k in PT3_TIMES:
+        struct.pack_into("<i", raw, PT3_INT[k], end_ms)
+    return bytes(raw)
+
+
+def pt3_damage(base: bytes, mut: bytes) -> str | None:
+    """Why a mutated PT3 file's records do not decode cleanly (header fields by offset,
+    size arithmetic, record bits, time order), or None."""
+    b, m = pt3_fields(base), pt3_fields(mut)
+    if not m:
+        return "header cut"
+    for k in ("Ident", "BitsPerRecord", "NumberOfBoards", "MeasurementMode", "Records"):
+        if b[k] != m[k]:
+            return f"header {k} changed"
+    for k in ("ImgHdrSize", "CntRate0", "Resolution"):
+        if _changed(b[k], m[k], 1e-6):
+            return f"header {k} changed"
+    for k in PT3_TIMES:
+        if abs(b[k] - m[k]) > max(1, 0.01 * abs(b[k])):
+            return f"header {k} changed"
+    data = 728 + 4 * m["ImgHdrSize"]
+    if len(mut) - data != 4 * m["Records"]:
+        return "file size disagrees with the record count"
+    t, invalid = _pt3_times(np.frombuffer(mut[data:], "<u4"))
+    t0, invalid0 = _pt3_times(np.frombuffer(base[data:], "<u4"))
+    if invalid > invalid0:
+        return f"{invalid - invalid0} invalid records"
+    if (np.diff(t) < 0).sum() > (np.diff(t0) < 0).sum():
+        return "times decrease"
+    return None
+
+
+def mutate_pt3(raw: bytes, rng: np.random.Generator, kind: str) -> bytes:
+    """One mutant of a PT3 file (``tag_value``: an integer field; ``tag_type``: the float32
+    resolution)."""
+    b = bytearray(raw)
+    data = 728 + 4 * pt3_fields(raw)["ImgHdrSize"]
+    if kind in ("header_flip", "body_flip", "truncate", "append"):
+        lo, hi = (0, data) if kind == "header_flip" else (data, len(b))
+        if kind == "header_flip" or kind == "body_flip":
+            i = int(rng.integers(lo, hi))
+            b[i] ^= 1 << int(rng.integers(0, 8))
+        elif kind == "truncate":
+            b = b[: int(rng.integers(1, len(b)))]
+        else:
+            b += rng.integers(0, 256, int(rng.choice([1, 3, 4, 64])), dtype=np.uint8).tobytes()
+    elif kind == "tag_value":
+        name = str(rng.choice(sorted(PT3_INT)))
+        v = [0, -1, 1, 2, 2**31 - 1, -(2**31), int(rng.integers(0, 2**31))]
+        struct.pack_into("<i", b, PT3_INT[name], v[int(rng.integers(0, len(v)))])
+    else:
+        v = [0.0, -0.004, float("nan"), float("inf"), 1e30, 0.0033, 0.008, 1e-30]
+        struct.pack_into("<f", b, PT3_RESOLUTION, v[int(rng.integers(0, len(v)))])
+    return bytes(b)
 
 
 # ------------------------------------------------------------------ mutations

@@ -1,7 +1,8 @@
 """Damaged files through the real CLI (issue 14, finding 7): a bounded mutation fuzz.
 
 Mutants (fixed seed) of small real PicoQuant files (the first 1500 records of three real
-HydraHarp T3 files, header made to agree), of a PicoHarp T2 file written by
+HydraHarp T3 files and 3000 of the real PicoHarp PT3 file, header made to agree), of a
+PicoHarp T2 file written by
 ``storage.ptu.write_ptu`` and of a ``.npy`` stream: header byte flips, body byte flips,
 truncation, appended garbage, tag values and tag types (``.npy``: dtype/shape fields, huge
 words).  Each goes through ``fluxprobe probe FILE --frequencies 1e3`` in process with stderr
@@ -35,7 +36,8 @@ REAL_T3 = (
     "hydraharp_v20_t3.ptu",
     "microtime200_hh400_beads_t3_image.ptu",
 )
-N_MUTANTS = 240  # 40 of each kind; every 5th a .npy
+REAL_PT3 = "picoharp300_single_emitter_trace1.pt3"
+N_MUTANTS = 240  # 40 of each kind; of every 5: 3 PTU, 1 PT3, 1 .npy
 SEED = 20261217
 
 
@@ -46,6 +48,7 @@ def _bases(tmp_path: Path) -> tuple[dict[str, bytes], np.ndarray, bytes]:
         pytest.skip(f"real data folder {REAL} not present")
     rng = np.random.default_rng(SEED)
     bases = {name: bf.small_real_ptu(REAL / name, 1500) for name in REAL_T3}
+    bases[REAL_PT3] = bf.small_real_pt3(REAL / REAL_PT3, 3000)
     ticks = np.cumsum(rng.integers(1, 3 * 10**8, 1200)).astype(np.int64)
     write_ptu(tmp_path / "w.ptu", ticks, 4e-12, channels=rng.integers(1, 3, ticks.size))
     bases["written.ptu"] = (tmp_path / "w.ptu").read_bytes()
@@ -60,7 +63,8 @@ def run_fuzz(tmp_path: Path, n: int = N_MUTANTS, seed: int = SEED):
     for name, raw in bases.items():
         p = tmp_path / f"base_{name}"
         p.write_bytes(raw)
-        facts[name] = bf.ptu_facts(p)
+        if name.endswith(".ptu"):
+            facts[name] = bf.ptu_facts(p)
         verdict, err = bf.cli_verdict(_argv(p))
         assert verdict == "silent", f"undamaged {name}: {verdict}: {err}"
     rng = np.random.default_rng(seed)
@@ -72,8 +76,13 @@ def run_fuzz(tmp_path: Path, n: int = N_MUTANTS, seed: int = SEED):
             p.write_bytes(bf.mutate_npy(npy, rng, kind))
             damage = bf.npy_damage(ticks, p)
             fam = "npy"
+        elif i % 5 == 3:
+            p = tmp_path / f"m{i}.pt3"
+            p.write_bytes(bf.mutate_pt3(bases[REAL_PT3], rng, kind))
+            damage = bf.pt3_damage(bases[REAL_PT3], p.read_bytes())
+            fam = "pt3"
         else:
-            name = list(bases)[i % len(bases)]
+            name = (*REAL_T3, "written.ptu")[i % 4]
             p = tmp_path / f"m{i}.ptu"
             p.write_bytes(bf.mutate_ptu(bases[name], rng, kind))
             damage = bf.ptu_damage(facts[name], bf.ptu_facts(p))
