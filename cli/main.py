@@ -63,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help(sys.stderr)
         return 2
     debug = os.environ.get("FLUXPROBE_DEBUG") == "1"
-    _configure_logging(debug)
+    undo_logging = _configure_logging(debug)
     try:
         return int(args.func(args) or 0)
     except KeyboardInterrupt:
@@ -88,14 +88,18 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 2
+    finally:
+        undo_logging()
 
 
 class _StderrHandler(logging.StreamHandler):
     """A handler that writes to whatever ``sys.stderr`` is when a record is emitted (so
-    warnings reach a redirected or captured stderr too), one line per record."""
+    warnings reach a redirected or captured stderr too); one line per record unless
+    ``full``."""
 
-    def __init__(self) -> None:
+    def __init__(self, full: bool = False) -> None:
         super().__init__()
+        self.full = full
 
     @property
     def stream(self):  # type: ignore[override]
@@ -106,32 +110,41 @@ class _StderrHandler(logging.StreamHandler):
         pass
 
     def format(self, record: logging.LogRecord) -> str:
-        return super().format(record).splitlines()[0] if record.getMessage() else ""
+        text = super().format(record)
+        return text if self.full else (text.splitlines() or [""])[0]
 
 
-def _configure_logging(debug: bool) -> None:
+def _configure_logging(debug: bool):
     """Library code logs; the CLI shows warnings on stderr, one line each.
 
-    Our own loggers (``fluxprobe.*``: damaged records skipped, header values replaced,
-    devices retried) and Python warnings (``py.warnings``, e.g. numpy's) get a handler of
-    their own at WARNING: whatever the root logger has (a test's capture, another
-    library's ``basicConfig``) cannot silence them.  ``FLUXPROBE_DEBUG=1``: everything at
-    DEBUG through the root logger.  Dask's cluster chatter is not the user's business and
-    stays at ERROR.
+    A handler of its own on the root logger, not ``logging.basicConfig`` (which does
+    nothing once the root logger has any handler, e.g. a test's capture, and then our
+    warnings — damaged records skipped, header values replaced, devices retried — were
+    lost); Python warnings (numpy's, ...) go through logging as one line too.
+    ``FLUXPROBE_DEBUG=1``: everything at DEBUG, tracebacks included.  Dask's cluster
+    chatter is not the user's business and stays at ERROR.
+
+    Returns a function that puts the logging set-up back as it was (``main`` calls it when
+    the command ends, so that calling ``main`` in a process leaves no handler behind).
     """
-    level = logging.DEBUG if debug else logging.WARNING
-    handler = _StderrHandler()
+    root = logging.getLogger()
+    dist = logging.getLogger("distributed")
+    saved = (root.level, dist.level, logging._warnings_showwarning is not None)
+    handler = _StderrHandler(full=debug)
     handler.setFormatter(logging.Formatter("fluxprobe: %(levelname)s %(name)s: %(message)s"))
-    handler.setLevel(level)
+    root.addHandler(handler)
+    root.setLevel(logging.DEBUG if debug else logging.WARNING)
     logging.captureWarnings(True)
-    for name in ("",) if debug else ("fluxprobe", "py.warnings"):
-        lg = logging.getLogger(name)
-        for h in [h for h in lg.handlers if isinstance(h, _StderrHandler)]:
-            lg.removeHandler(h)  # main() called again in one process: one handler
-        lg.addHandler(handler)
-        lg.setLevel(level)
     if not debug:
-        logging.getLogger("distributed").setLevel(logging.ERROR)
+        dist.setLevel(logging.ERROR)
+
+    def undo() -> None:
+        root.removeHandler(handler)
+        root.setLevel(saved[0])
+        dist.setLevel(saved[1])
+        logging.captureWarnings(saved[2])
+
+    return undo
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -35,6 +35,7 @@ import contextlib
 import io
 import logging
 import struct
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -234,7 +235,9 @@ def ptu_damage(base: PtuFacts, mut: PtuFacts) -> str | None:
 def npy_damage(original: np.ndarray, path: Path) -> str | None:
     """Why a mutated ``.npy`` is not the original's clean array, or None."""
     try:
-        a = np.load(path, allow_pickle=False)
+        with warnings.catch_warnings():  # numpy's notes on odd headers: not a failure
+            warnings.simplefilter("ignore")
+            a = np.load(path, allow_pickle=False)
     except Exception as exc:  # noqa: BLE001
         return f"numpy.load: {type(exc).__name__}"
     if a.dtype != original.dtype or a.shape != original.shape:
