@@ -24,6 +24,8 @@ def test_sigint_stops_a_long_scan(tmp_path):
             "4e-12",
             "--band",
             "3e6:1e11",
+            "--max-frequencies",  # 1.67e10: over the default cap, on purpose (a long scan)
+            "2e10",
             "--output",
             out,
             "-q",
