@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import os
 import sys
 
@@ -62,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help(sys.stderr)
         return 2
     debug = os.environ.get("FLUXPROBE_DEBUG") == "1"
-    _configure_logging(debug)
+    undo_logging = _configure_logging(debug)
     try:
         return int(args.func(args) or 0)
     except KeyboardInterrupt:
@@ -87,20 +88,63 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 2
+    finally:
+        undo_logging()
 
 
-def _configure_logging(debug: bool) -> None:
-    """Library code logs; the CLI shows warnings from our packages only (all with debug)."""
-    import logging
+class _StderrHandler(logging.StreamHandler):
+    """A handler that writes to whatever ``sys.stderr`` is when a record is emitted (so
+    warnings reach a redirected or captured stderr too); one line per record unless
+    ``full``."""
 
-    logging.basicConfig(
-        level=logging.DEBUG if debug else logging.WARNING,
-        format="fluxprobe: %(levelname)s %(name)s: %(message)s",
-    )
+    def __init__(self, full: bool = False) -> None:
+        super().__init__()
+        self.full = full
+
+    @property
+    def stream(self):  # type: ignore[override]
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value) -> None:  # StreamHandler.__init__ assigns it
+        pass
+
+    def format(self, record: logging.LogRecord) -> str:
+        text = super().format(record)
+        return text if self.full else (text.splitlines() or [""])[0]
+
+
+def _configure_logging(debug: bool):
+    """Library code logs; the CLI shows warnings on stderr, one line each.
+
+    A handler of its own on the root logger, not ``logging.basicConfig`` (which does
+    nothing once the root logger has any handler, e.g. a test's capture, and then our
+    warnings — damaged records skipped, header values replaced, devices retried — were
+    lost); Python warnings (numpy's, ...) go through logging as one line too.
+    ``FLUXPROBE_DEBUG=1``: everything at DEBUG, tracebacks included.  Dask's cluster
+    chatter is not the user's business and stays at ERROR.
+
+    Returns a function that puts the logging set-up back as it was (``main`` calls it when
+    the command ends, so that calling ``main`` in a process leaves no handler behind).
+    """
+    root = logging.getLogger()
+    dist = logging.getLogger("distributed")
+    saved = (root.level, dist.level, logging._warnings_showwarning is not None)
+    handler = _StderrHandler(full=debug)
+    handler.setFormatter(logging.Formatter("fluxprobe: %(levelname)s %(name)s: %(message)s"))
+    root.addHandler(handler)
+    root.setLevel(logging.DEBUG if debug else logging.WARNING)
+    logging.captureWarnings(True)
     if not debug:
-        # Dask's cluster start/stop chatter is not the user's business; our own warnings
-        # (damaged records skipped, devices retried) are, so fluxprobe.* stays at WARNING.
-        logging.getLogger("distributed").setLevel(logging.ERROR)
+        dist.setLevel(logging.ERROR)
+
+    def undo() -> None:
+        root.removeHandler(handler)
+        root.setLevel(saved[0])
+        dist.setLevel(saved[1])
+        logging.captureWarnings(saved[2])
+
+    return undo
 
 
 if __name__ == "__main__":  # pragma: no cover
