@@ -34,6 +34,7 @@ CREATE TABLE IF NOT EXISTS jobs (
     params_json TEXT NOT NULL, estimate_json TEXT, progress REAL NOT NULL DEFAULT 0,
     error TEXT, result_store TEXT, seq INTEGER NOT NULL, created_utc TEXT NOT NULL,
     started_utc TEXT, finished_utc TEXT, start_seq INTEGER);
+CREATE INDEX IF NOT EXISTS jobs_state ON jobs(state);
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 """
 

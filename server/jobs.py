@@ -23,6 +23,7 @@ Limits.  :func:`estimate` sizes a request before it is queued; more than
 from __future__ import annotations
 
 import asyncio
+import heapq
 import json
 import logging
 from pathlib import Path
@@ -41,32 +42,68 @@ from .datasets import Datasets
 from .db import Database, loads, new_id, utc_now
 from .settings import Settings
 
-__all__ = ["JobQueue", "JobRunner", "fair_order", "estimate", "job_request"]
+__all__ = ["JobQueue", "JobRunner", "fair_order", "fair_next", "estimate", "job_request"]
 
 log = logging.getLogger(__name__)
 
 FINAL = ("done", "failed", "cancelled")
 
+# the columns of a job that a listing shows (JobQueue.public) and orders (fair_order)
+_LISTED = (
+    "id, kind, state, progress, user, user_id, priority, seq, dataset_id, created_utc, "
+    "started_utc, finished_utc, error, result_store, estimate_json, "
+    "json_extract(params_json, '$.image_job_id') AS source_job_id"
+)
+
 
 def fair_order(queued: list[dict], last_served: dict[str, int]) -> list[dict]:
     """Project the execution order of ``queued`` jobs (rows with user_id, priority, seq).
 
-    ``last_served`` maps a user id to the start counter of that user's latest job.
+    ``last_served`` maps a user id to the start counter of that user's latest job.  Each
+    step serves the user served longest ago (never served first; ties: the user whose
+    oldest remaining job is oldest), that user's job of highest priority, then oldest.
+    O(n log n) for n jobs: a heap of users keyed by (last served, oldest remaining seq),
+    the oldest remaining seq of each user's list precomputed as suffix minima.
     """
     per_user: dict[str, list[dict]] = {}
     for j in sorted(queued, key=lambda j: (-j["priority"], j["seq"])):
         per_user.setdefault(j["user_id"], []).append(j)
-    served = dict(last_served)
-    counter = max(served.values(), default=0)
+    oldest_left: dict[str, list[int]] = {}  # [i]: the smallest seq of the user's jobs i..
+    for u, jobs in per_user.items():
+        m, suffix = None, [0] * len(jobs)
+        for i in range(len(jobs) - 1, -1, -1):
+            m = jobs[i]["seq"] if m is None else min(m, jobs[i]["seq"])
+            suffix[i] = m
+        oldest_left[u] = suffix
+    counter = max(last_served.values(), default=0)
+    heap = [(last_served.get(u, -1), oldest_left[u][0], u, 0) for u in per_user]
+    heapq.heapify(heap)
     order = []
-    while per_user:
-        u = min(per_user, key=lambda u: (served.get(u, -1), min(j["seq"] for j in per_user[u])))
-        order.append(per_user[u].pop(0))
+    while heap:
+        _, _, u, i = heapq.heappop(heap)
+        order.append(per_user[u][i])
         counter += 1
-        served[u] = counter
-        if not per_user[u]:
-            del per_user[u]
+        if i + 1 < len(per_user[u]):
+            heapq.heappush(heap, (counter, oldest_left[u][i + 1], u, i + 1))
     return order
+
+
+def fair_next(queued: list[dict], last_served: dict[str, int]) -> dict | None:
+    """The first job of :func:`fair_order` (O(n)): the user served longest ago (ties: the
+    oldest job), that user's job of highest priority, then oldest."""
+    oldest: dict[str, int] = {}
+    best: dict[str, dict] = {}
+    for j in queued:
+        u = j["user_id"]
+        if u not in oldest or j["seq"] < oldest[u]:
+            oldest[u] = j["seq"]
+        b = best.get(u)
+        if b is None or (-j["priority"], j["seq"]) < (-b["priority"], b["seq"]):
+            best[u] = j
+    if not best:
+        return None
+    u = min(best, key=lambda u: (last_served.get(u, -1), oldest[u]))
+    return best[u]
 
 
 def job_request(settings: Settings, body: dict):
@@ -234,13 +271,41 @@ class JobQueue:
         return {r["user_id"]: int(r["s"]) for r in rows}
 
     def ordered(self) -> list[dict]:
+        """The queued jobs in the order they will run (:func:`fair_order`)."""
         return fair_order(
             self.db.all("SELECT * FROM jobs WHERE state = 'queued'"), self._last_served()
         )
 
+    def listing_json(self) -> bytes:
+        """The body of ``GET /queue`` (:class:`~fluxprobe.contract.QueuePublic`) as JSON.
+
+        Linear in the jobs, and serialized one job at a time (each a short call into
+        pydantic-core), so a long queue never holds the GIL — and with it the event
+        loop — for more than one job's worth.
+        """
+        from fluxprobe.contract import JobPublic
+
+        def dump(rows: list[dict]) -> bytes:
+            return b",".join(
+                JobPublic.model_validate(self.public(r)).model_dump_json().encode() for r in rows
+            )
+
+        running = self.db.all(
+            f"SELECT {_LISTED} FROM jobs WHERE state = 'running' ORDER BY start_seq"
+        )
+        queued = fair_order(
+            self.db.all(f"SELECT {_LISTED} FROM jobs WHERE state = 'queued'"), self._last_served()
+        )
+        paused = b"true" if self.paused else b"false"
+        return b'{"paused":%s,"running":[%s],"queued":[%s]}' % (paused, dump(running), dump(queued))
+
     def next(self) -> dict | None:
-        order = self.ordered()
-        return order[0] if order else None
+        """The job that starts next (O(n) in the queued jobs; on the event loop)."""
+        head = fair_next(
+            self.db.all("SELECT id, user_id, priority, seq FROM jobs WHERE state = 'queued'"),
+            self._last_served(),
+        )
+        return None if head is None else self.row(head["id"])
 
     def mark_started(self, job_id: str) -> None:
         seq = int(self.db.get_meta("start_seq", 0)) + 1
@@ -304,7 +369,10 @@ class JobQueue:
             )
         }
         out["estimate"] = loads(r["estimate_json"])
-        out["source_job_id"] = (loads(r["params_json"]) or {}).get("image_job_id")
+        if "source_job_id" in r:  # a listing's row (_LISTED) has it from SQLite
+            out["source_job_id"] = r["source_job_id"]
+        else:
+            out["source_job_id"] = (loads(r["params_json"]) or {}).get("image_job_id")
         if r["result_store"]:
             out["result_store"] = Path(r["result_store"]).name
         if with_result and r["state"] == "done":

@@ -2,7 +2,7 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Query
+from fastapi import APIRouter, Query, Response
 
 from fluxprobe.contract import JobCreate, JobPublic, QueuePublic, QueueUpdate
 
@@ -32,18 +32,14 @@ async def cancel_job(job_id: str, user: Analyst, fp: AppStateDep) -> dict:
 
 
 @router.get("/queue", response_model=QueuePublic, operation_id="get_queue")
-def get_queue(user: Analyst, fp: AppStateDep) -> dict:
+def get_queue(user: Analyst, fp: AppStateDep) -> Response:
     """Running jobs, then queued ones in the order they will run, with their owners."""
-    running = fp.db.all("SELECT * FROM jobs WHERE state = 'running' ORDER BY start_seq")
-    return {
-        "paused": fp.queue.paused,
-        "running": [fp.queue.public(r) for r in running],
-        "queued": [fp.queue.public(r) for r in fp.queue.ordered()],
-    }
+    # built and serialized in this worker thread, linear in the jobs (server.jobs)
+    return Response(fp.queue.listing_json(), media_type="application/json")
 
 
 @router.patch("/queue", response_model=QueuePublic, operation_id="update_queue")
-def update_queue(body: QueueUpdate, user: Admin, fp: AppStateDep) -> dict:
+def update_queue(body: QueueUpdate, user: Admin, fp: AppStateDep) -> Response:
     """Pause or resume starting jobs (persisted; running jobs go on)."""
     fp.queue.set_paused(body.paused)
     fp.runner.wake()

@@ -1,0 +1,189 @@
+"""Issue 14, finding 8's leftovers: revoked tokens' WebSocket feeds, ``GET /queue`` with
+2000 queued jobs, streamed tick exports, slow-loris bodies, lab fields checked at
+submission.
+
+One daemon with the uvicorn configuration of ``fluxprobe serve`` (its limits) and short
+timeouts: ``header_timeout_s`` 1 s, ``body_timeout_s`` 1 s.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import threading
+import time
+
+import httpx
+import pytest
+from server_helpers import Daemon, ThreadServer, free_port, make_tokens
+
+
+@pytest.fixture(scope="module")
+def srv(tmp_path_factory):
+    data = tmp_path_factory.mktemp("misc")
+    tokens = make_tokens(data)
+    with ThreadServer(data, serve_config=True, header_timeout_s=1.0, log_level="warning") as s:
+        s.tokens = tokens
+        s.api = s.url + "/api/v1"
+        yield s
+
+
+def _h(srv, who: str) -> dict:
+    return {"Authorization": f"Bearer {srv.tokens[who]}"}
+
+
+def _p(values: list[float], q: float) -> float:
+    s = sorted(values)
+    return s[min(len(s) - 1, int(q * len(s)))]
+
+
+class _HealthProbe:
+    """``GET /health`` in a loop on its own connection, in a thread: the latencies, s."""
+
+    def __init__(self, url: str) -> None:
+        self.url, self.lat, self.stop = url + "/api/v1/health", [], threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        with httpx.Client(timeout=10) as c:
+            while not self.stop.is_set():
+                t0 = time.perf_counter()
+                assert c.get(self.url).status_code == 200
+                self.lat.append(time.perf_counter() - t0)
+                time.sleep(0.005)
+
+    def __enter__(self):
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop.set()
+        self.thread.join(20)
+
+
+# -- GET /queue with 2000 queued jobs -----------------------------------------------------
+
+
+def _reference_order(queued: list[dict], last_served: dict[str, int]) -> list[str]:
+    """The fair order, the slow obvious way: at each step the user served longest ago (never
+    served first; ties: the user whose oldest remaining job is oldest), that user's job of
+    highest priority, then oldest."""
+    left = list(queued)
+    served = dict(last_served)
+    counter = max(served.values(), default=0)
+    out = []
+    while left:
+        users = {j["user_id"] for j in left}
+        u = min(
+            users,
+            key=lambda u: (served.get(u, -1), min(j["seq"] for j in left if j["user_id"] == u)),
+        )
+        j = min((j for j in left if j["user_id"] == u), key=lambda j: (-j["priority"], j["seq"]))
+        left.remove(j)
+        out.append(j["id"])
+        counter += 1
+        served[u] = counter
+    return out
+
+
+def _jobs(n: int, n_users: int = 3) -> list[dict]:
+    return [
+        {"id": f"j{i}", "user_id": f"u{(i * 7) % 5 % n_users}", "priority": (i * 13) % 4, "seq": i}
+        for i in range(n)
+    ]
+
+
+def test_fair_order_is_the_reference_order_and_not_quadratic():
+    from fluxprobe.server.jobs import fair_next, fair_order
+
+    for n, users, served in ((0, 1, {}), (1, 1, {"u0": 3}), (300, 3, {"u1": 4, "u2": 9})):
+        q = _jobs(n, users)
+        order = [j["id"] for j in fair_order(q, served)]
+        assert order == _reference_order(q, served)
+        assert (fair_next(q, served) or {}).get("id") == (order[0] if order else None)
+
+    def cost(n: int) -> float:  # this thread's CPU time, s: robust to the machine's load
+        q = _jobs(n)
+        best = float("inf")
+        for _ in range(3):
+            t0 = time.thread_time()
+            fair_order(q, {})
+            best = min(best, time.thread_time() - t0)
+        return best
+
+    # n log n: 4x the jobs cost ~4.5x; the quadratic code's cost grew ~16x
+    ratio = cost(16_000) / cost(4_000)
+    assert ratio < 8, ratio
+
+
+def test_queue_of_2000_jobs_is_fast_fair_and_leaves_health_fast(tmp_path):
+    """2000 queued jobs of three users (priorities mixed) in a ``fluxprobe serve`` process:
+    ``GET /queue`` answers in the order of the slow reference; building its body takes
+    < 0.4 s of CPU (the ordering alone took ~0.6 s before, quadratic; ~0.07-0.15 s in all
+    now); the fastest of 7 requests is under 1 s (0.63-0.82 s before at load 3-6);
+    ``/health`` p99 while it runs stays under 200 ms or 3x its p99 on the idle daemon just
+    before.  The two wall-clock bounds hold only on a machine not overloaded (load average
+    at most twice the cores): at load 15 on 2 cores, 0.1 s of CPU takes 0.7 s of wall."""
+    from fluxprobe.server.db import Database
+    from fluxprobe.server.jobs import JobQueue
+    from fluxprobe.server.settings import load_settings
+
+    tokens = make_tokens(tmp_path)
+    users = [("u_a", "alice"), ("u_b", "bob"), ("u_c", "carol")]
+    est = json.dumps({"n_frequencies": 10, "n_pixels": 1, "n_photons": 100, "runtime_s": 0.1})
+    rows = []
+    for i in range(2000):
+        uid, name = users[(i * 7) % 5 % 3]
+        rows.append((f"job_q{i:05d}", name, uid, (i * 13) % 4, est, 10_000 + i))
+    db = Database(tmp_path / "fluxprobe.db")
+    with db._lock:
+        db._conn.executemany(
+            "INSERT INTO jobs(id, kind, state, user, user_id, priority, dataset_id, "
+            "params_json, estimate_json, seq, created_utc) VALUES (?, 'probe', 'queued', ?, "
+            "?, ?, 'ds_none', '{}', ?, ?, '2026-01-01T00:00:00.000+00:00')",
+            rows,
+        )
+        db._conn.execute(  # bob was served last, alice before him, carol never
+            "INSERT INTO jobs(id, kind, state, user, user_id, priority, dataset_id, "
+            "params_json, seq, created_utc, start_seq) VALUES "
+            "('job_qa', 'probe', 'done', 'alice', 'u_a', 0, 'ds_none', '{}', 1, 'x', 5), "
+            "('job_qb', 'probe', 'done', 'bob', 'u_b', 0, 'ds_none', '{}', 2, 'x', 6)"
+        )
+    db.set_meta("queue_paused", True)
+    queued = [{"id": r[0], "user_id": r[2], "priority": r[3], "seq": r[5]} for r in rows]
+    expected = _reference_order(queued, {"u_a": 5, "u_b": 6})
+    cpu = []  # the listing's own CPU time, s (this thread's: robust to the load)
+    listing = JobQueue(db, None, load_settings(data_dir=str(tmp_path)))
+    for _ in range(3):
+        t0 = time.thread_time()
+        body = json.loads(listing.listing_json())
+        cpu.append(time.thread_time() - t0)
+    db.close()
+    assert [j["id"] for j in body["queued"]] == expected
+    d = Daemon(tmp_path, free_port()).start()
+    try:
+        an = {"Authorization": f"Bearer {tokens['analyst']}"}
+        took = []
+        with httpx.Client(timeout=30) as c, _HealthProbe(d.url) as probe:
+            time.sleep(1.5)
+            n_idle = len(probe.lat)
+            for _ in range(7):
+                t0 = time.perf_counter()
+                r = c.get(d.url + "/api/v1/queue", headers=an)
+                took.append(time.perf_counter() - t0)
+                assert r.status_code == 200
+            time.sleep(0.2)
+    finally:
+        d.stop()
+    assert r.json()["paused"] is True and r.json()["running"] == []
+    assert [j["id"] for j in r.json()["queued"]] == expected
+    idle, during = _p(probe.lat[:n_idle], 0.99), _p(probe.lat[n_idle:], 0.99)
+    print(
+        f"GET /queue (2000 jobs): {[round(t * 1e3) for t in took]} ms, CPU "
+        f"{min(cpu) * 1e3:.0f} ms; /health p99 {during * 1e3:.0f} ms "
+        f"({len(probe.lat) - n_idle}), idle {idle * 1e3:.0f} ms"
+    )
+    assert min(cpu) < 0.4, cpu
+    if os.getloadavg()[0] <= 2 * os.cpu_count():  # wall-clock bounds mean nothing beyond
+        assert min(took) < 1.0, took
+        assert during < max(0.2, 3 * idle), (during, idle)
