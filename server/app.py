@@ -99,7 +99,12 @@ class AppState:
         self.tokens = TokenStore(self.db)
         self.lease = Lease(settings.lease_ttl_s)
         self.tickets = Tickets(settings.ws_ticket_ttl_s)
-        self.hub = Hub(settings.ws_max_rate_hz, settings.ws_buffer_messages)
+        self.hub = Hub(
+            settings.ws_max_rate_hz,
+            settings.ws_buffer_messages,
+            still_valid=lambda user: self.tokens.active(user.id),
+            recheck_s=settings.ws_auth_recheck_s,
+        )
         self.datasets = Datasets(self.db, settings.data_dir)
         self.devices = DeviceManager(settings, self._on_device_event)
         self.runs = RunManager(self.db, self.datasets, self.devices, self.hub)

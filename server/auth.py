@@ -79,6 +79,11 @@ class TokenStore:
             raise AuthenticationError("invalid or revoked token")
         return User(r["id"], r["name"], r["role"])
 
+    def active(self, token_id: str) -> bool:
+        """Whether token ``token_id`` exists and is not revoked."""
+        r = self.db.one("SELECT revoked FROM tokens WHERE id = ?", (token_id,))
+        return r is not None and not r["revoked"]
+
     def list(self) -> list[dict]:
         rows = self.db.all(
             "SELECT id, name, role, created_utc, revoked FROM tokens ORDER BY created_utc"

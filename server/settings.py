@@ -71,6 +71,9 @@ class Settings(BaseSettings):
     ws_ticket_ttl_s: float = Field(30.0, gt=0)
     ws_max_rate_hz: float = Field(10.0, gt=0, le=100)
     ws_buffer_messages: int = Field(64, ge=4)
+    ws_auth_recheck_s: float = Field(
+        2.0, gt=0, description="a feed re-checks its token (revoked outside the API) this often"
+    )
     log_level: str = "INFO"
 
     @field_validator("data_dir")

@@ -12,6 +12,11 @@ Protocol: connect to ``/api/v1/ws?ticket=T`` (ticket from ``POST /api/v1/ws-tick
 server sends ``{"type": "hello", "user", "topics"}`` and then messages with a ``type``
 (``rate``, ``scan_progress``, ``acquisition_progress``, ``run``, ``job``, ``devices``).
 The client may send ``{"subscribe": ["rate", "scan", "job", ...]}`` to choose topics.
+
+Revocation.  A feed lives no longer than its token: :meth:`Hub.revoke` (called by
+``DELETE /tokens/{id}``) closes that token's feeds at once, and each feed re-checks its
+token every ``ws_auth_recheck_s`` (a token revoked by ``fluxprobe token revoke``, outside
+the daemon).  Either way the close code is 1008 (policy violation), reason "token revoked".
 """
 
 from __future__ import annotations
@@ -22,15 +27,19 @@ from collections import OrderedDict, deque
 
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
-__all__ = ["Hub", "TOPICS"]
+__all__ = ["Hub", "TOPICS", "REVOKED_CLOSE_CODE"]
 
 log = logging.getLogger(__name__)
 
 TOPICS = ("rate", "scan", "acquisition", "run", "job", "devices")
+REVOKED_CLOSE_CODE = 1008  # RFC 6455: policy violation
 
 
 class _Feed:
-    def __init__(self, buffer: int) -> None:
+    def __init__(self, buffer: int, user_id: str) -> None:
+        self.user_id = user_id
+        self.revoked = False
+        self.loop = asyncio.get_running_loop()  # made in Hub.serve, on the event loop
         self.topics = set(TOPICS)
         self.latest: OrderedDict[str, dict] = OrderedDict()
         self.events: deque[dict] = deque(maxlen=buffer)
@@ -62,10 +71,42 @@ class _Feed:
 
 
 class Hub:
-    def __init__(self, max_rate_hz: float, buffer: int) -> None:
+    """The feeds of the connected clients.
+
+    Parameters
+    ----------
+    max_rate_hz : float
+        Most flushes per second and client.
+    buffer : int
+        Messages kept per client (events; states coalesce per key).
+    still_valid : callable(user) -> bool, optional
+        Whether a feed's user may still listen (its token not revoked); asked every
+        ``recheck_s`` seconds, in a worker thread.
+    recheck_s : float
+        Seconds between those checks.
+    """
+
+    def __init__(
+        self, max_rate_hz: float, buffer: int, still_valid=None, recheck_s: float = 2.0
+    ) -> None:
         self.interval_s = 1.0 / max_rate_hz
         self.buffer = buffer
+        self.still_valid = still_valid
+        self.recheck_s = recheck_s
         self.feeds: set[_Feed] = set()
+
+    def revoke(self, user_id: str) -> int:
+        """Close every feed of ``user_id`` (a revoked token) now; returns how many.
+
+        Safe from any thread (a sync route's worker thread included).
+        """
+        n = 0
+        for f in list(self.feeds):
+            if f.user_id == user_id:
+                f.revoked = True
+                f.loop.call_soon_threadsafe(f.ready.set)
+                n += 1
+        return n
 
     def publish(self, topic: str, msg: dict, key: str | None = None) -> None:
         """Offer ``msg`` to every client (call on the event loop; never blocks)."""
@@ -73,7 +114,7 @@ class Hub:
             f.offer(topic, msg, key)
 
     async def serve(self, ws: WebSocket, user) -> None:
-        feed = _Feed(self.buffer)
+        feed = _Feed(self.buffer, user.id)
         self.feeds.add(feed)
         await ws.send_json(
             {
@@ -92,13 +133,24 @@ class Hub:
                     feed.topics = {t for t in msg["subscribe"] if t in TOPICS}
                     await ws.send_json({"type": "subscribed", "topics": sorted(feed.topics)})
 
+        async def recheck() -> None:
+            while not feed.revoked:
+                await asyncio.sleep(self.recheck_s)
+                if not await asyncio.to_thread(self.still_valid, user):
+                    feed.revoked = True
+                    feed.ready.set()
+
         reader = asyncio.create_task(receive())
+        checker = asyncio.create_task(recheck()) if self.still_valid is not None else None
         try:
             while not reader.done():
                 ready = asyncio.create_task(feed.ready.wait())
                 await asyncio.wait({ready, reader}, return_when=asyncio.FIRST_COMPLETED)
                 ready.cancel()
                 if reader.done():
+                    break
+                if feed.revoked:
+                    await ws.close(code=REVOKED_CLOSE_CODE, reason="token revoked")
                     break
                 dropped, feed.dropped = feed.dropped, 0
                 for m in feed.take():
@@ -110,8 +162,11 @@ class Hub:
             pass
         finally:
             self.feeds.discard(feed)
-            reader.cancel()
-            try:
-                await reader
-            except BaseException:
-                pass
+            for t in (reader, checker):
+                if t is None:
+                    continue
+                t.cancel()
+                try:
+                    await t
+                except BaseException:
+                    pass

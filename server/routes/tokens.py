@@ -30,6 +30,7 @@ def list_tokens(user: Admin, fp: AppStateDep) -> list[dict]:
 def revoke_token(token_id: str, user: Admin, fp: AppStateDep) -> None:
     if not fp.tokens.revoke(token_id):
         raise NotFound(f"no token {token_id!r}")
+    fp.hub.revoke(token_id)  # its open WebSocket feeds end now (code 1008)
 
 
 @router.post("/ws-ticket", response_model=TicketPublic, operation_id="ws_ticket")

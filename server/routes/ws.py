@@ -13,6 +13,8 @@ async def feed(websocket: WebSocket, ticket: str | None = None) -> None:
     fp = websocket.app.state.fp
     try:
         user = fp.tickets.redeem(ticket)
+        if not fp.tokens.active(user.id):  # revoked since the ticket was issued
+            raise AuthenticationError("invalid or revoked token")
     except AuthenticationError as exc:
         await websocket.accept()
         await websocket.close(code=4401, reason=str(exc))

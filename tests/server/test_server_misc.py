@@ -22,7 +22,9 @@ from server_helpers import Daemon, ThreadServer, free_port, make_tokens
 def srv(tmp_path_factory):
     data = tmp_path_factory.mktemp("misc")
     tokens = make_tokens(data)
-    with ThreadServer(data, serve_config=True, header_timeout_s=1.0, log_level="warning") as s:
+    with ThreadServer(
+        data, serve_config=True, header_timeout_s=1.0, ws_auth_recheck_s=0.5, log_level="warning"
+    ) as s:
         s.tokens = tokens
         s.api = s.url + "/api/v1"
         yield s
@@ -59,6 +61,80 @@ class _HealthProbe:
     def __exit__(self, *exc) -> None:
         self.stop.set()
         self.thread.join(20)
+
+
+# -- WebSocket feeds end with their token -------------------------------------------------
+
+
+def _closed_code(feed, timeout_s: float) -> tuple[int | None, float]:
+    """Read ``feed`` until the server closes it: (close code, seconds it took)."""
+    from websockets.exceptions import ConnectionClosed
+
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout_s:
+        try:
+            feed.ws.recv(timeout=timeout_s)
+        except ConnectionClosed as exc:
+            return (exc.rcvd.code if exc.rcvd else None), time.monotonic() - t0
+        except TimeoutError:
+            break
+    return None, time.monotonic() - t0
+
+
+def test_revoking_a_token_closes_its_open_feeds(srv):
+    from fluxprobe.client.http import Client
+
+    adm = _h(srv, "admin")
+
+    def fresh(name: str) -> tuple[str, str]:
+        r = httpx.post(srv.api + "/tokens", json={"name": name, "role": "analyst"}, headers=adm)
+        assert r.status_code == 201, r.text
+        return r.json()["id"], r.json()["token"]
+
+    (tid, secret), (_, other) = fresh("wsvictim"), fresh("wsbystander")
+    with Client(srv.url, secret) as c, Client(srv.url, other) as o:
+        feeds = [c.watch(["run"]), c.watch(["job"])]
+        bystander = o.watch(["run"])
+        ticket = c.ws_ticket().ticket  # issued before the revocation, used after
+        for f in feeds + [bystander]:
+            assert f.recv(5)["type"] == "subscribed"
+        t0 = time.monotonic()
+        assert httpx.delete(srv.api + f"/tokens/{tid}", headers=adm).status_code == 204
+        for f in feeds:  # both feeds closed at once, policy violation
+            code, took = _closed_code(f, 5)
+            assert code == 1008 and time.monotonic() - t0 < 2.0, (code, took)
+        from websockets.sync.client import connect
+
+        from fluxprobe.client.http import _ws_url
+
+        with connect(_ws_url(srv.url, ticket), open_timeout=5) as ws:
+            with pytest.raises(Exception) as e:
+                ws.recv(timeout=5)
+            assert e.value.rcvd.code == 4401
+        # the other user's feed lives on
+        bystander.ws.send('{"subscribe": ["run", "job"]}')
+        assert bystander.recv(5) == {"type": "subscribed", "topics": ["job", "run"]}
+        bystander.close()
+
+
+def test_a_token_revoked_outside_the_daemon_closes_its_feeds_too(srv):
+    """``fluxprobe token revoke`` writes the database only: the feed's re-check
+    (``ws_auth_recheck_s``, 0.5 s here) closes it."""
+    from fluxprobe.client.http import Client
+
+    fp = srv.app.state.fp
+    row, secret = fp.tokens.create("wsoutside", "analyst")
+    with Client(srv.url, secret) as c:
+        feed = c.watch(["run"])
+        assert feed.recv(5)["type"] == "subscribed"
+        from fluxprobe.server.auth import TokenStore
+        from fluxprobe.server.db import Database
+
+        db = Database(srv.settings.db_path)  # another connection, as the CLI's
+        assert TokenStore(db).revoke(row["id"])
+        db.close()
+        code, took = _closed_code(feed, 5)
+        assert code == 1008 and took < 2.5, (code, took)
 
 
 # -- GET /queue with 2000 queued jobs -----------------------------------------------------
