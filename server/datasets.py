@@ -20,6 +20,7 @@ import logging
 import os
 import shutil
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
 from fluxprobe.errors import Conflict, InputError, NotFound, PermissionDenied, StorageError
@@ -194,8 +195,17 @@ class Datasets:
         shutil.rmtree(r["path"], ignore_errors=True)
         self.db.execute("DELETE FROM datasets WHERE id = ?", (ds_id,))
 
-    def ticks(self, ds_id: str, fmt: str, pixel: int | None, channel: int | None) -> bytes:
-        """The photons of an acquisition (or of one scan pixel) as ``.npy`` or ``.ptu``."""
+    def ticks(
+        self, ds_id: str, fmt: str, pixel: int | None, channel: int | None
+    ) -> tuple[Iterator[bytes], int]:
+        """The photons of an acquisition (or of one scan pixel) as ``.npy`` or ``.ptu``:
+        (the file's bytes in pieces, its length in bytes).
+
+        An acquisition's ``.npy`` is streamed a store chunk at a time (the daemon holds
+        one chunk, not the file: a 9.6 M-photon export took +354 MB when built whole); a
+        channel's photons are counted in a first pass over the (1-byte) channels.  A
+        scan pixel's ticks and a ``.ptu`` are built in memory.
+        """
         import numpy as np
 
         r = self.row(ds_id)
@@ -211,6 +221,8 @@ class Datasets:
             if pixel is not None:
                 raise InputError(f"dataset {ds_id} is an acquisition: drop pixel=")
             a = open_acquisition(path)
+            if fmt == "npy":
+                return _npy_stream(a, channel)
             ticks, chans = a.read_ticks(), a.read_channels()
             if channel is not None:
                 keep = chans == channel
@@ -228,7 +240,8 @@ class Datasets:
         if fmt == "npy":
             buf = io.BytesIO()
             np.save(buf, np.ascontiguousarray(ticks, dtype=np.int64), allow_pickle=False)
-            return buf.getvalue()
+            data = buf.getvalue()
+            return iter([data]), len(data)
         from fluxprobe.storage import write_ptu
 
         with tempfile.TemporaryDirectory() as tmp:
@@ -242,4 +255,36 @@ class Datasets:
                 exposure_s=exposure,
                 comment=f"fluxprobe dataset {ds_id}",
             )
-            return out.read_bytes()
+            data = out.read_bytes()
+            return iter([data]), len(data)
+
+
+def _npy_stream(a, channel: int | None) -> tuple[Iterator[bytes], int]:
+    """An acquisition's ticks (int64, of one channel or all) as a ``.npy`` file, one store
+    chunk at a time: (the pieces, the length in bytes).  ``a`` is an open reader: its
+    record count is fixed when it was opened, so a store still being written streams
+    the records committed then."""
+    import numpy as np
+
+    from fluxprobe.storage.layout import CHUNK_RECORDS
+
+    n_all = a.n_records
+    step = CHUNK_RECORDS  # the writer's default chunk: 2 MiB of ticks a piece
+    ranges = [(i, min(i + step, n_all)) for i in range(0, n_all, step)]
+    if channel is None:
+        n = n_all
+    else:
+        n = sum(int((a.read_channels(i, j) == channel).sum()) for i, j in ranges)
+    head = io.BytesIO()
+    np.lib.format.write_array_header_1_0(
+        head, {"descr": np.dtype("<i8").str, "fortran_order": False, "shape": (n,)}
+    )
+    header = head.getvalue()
+
+    def pieces() -> Iterator[bytes]:
+        yield header
+        for i, j in ranges:
+            t = a.read_ticks(i, j, channel=channel)
+            yield np.ascontiguousarray(t, dtype="<i8").tobytes()
+
+    return pieces(), len(header) + 8 * n

@@ -3,6 +3,7 @@ from __future__ import annotations
 from typing import Literal
 
 from fastapi import APIRouter, Request, Response
+from fastapi.responses import StreamingResponse
 from starlette.concurrency import run_in_threadpool
 
 from fluxprobe.contract import DatasetPublic, DatasetUpload, ErrorBody
@@ -95,12 +96,15 @@ def get_ticks(
     channel: int | None = None,
 ) -> Response:
     """Photon ticks (int64) of an acquisition or of one scan pixel, as .npy or PicoHarp T2 .ptu."""
-    data = fp.datasets.ticks(ds_id, format, pixel, channel)
+    pieces, n_bytes = fp.datasets.ticks(ds_id, format, pixel, channel)
     name = f"{ds_id}{'' if pixel is None else f'-{pixel}'}.{format}"
-    return Response(
-        data,
+    return StreamingResponse(  # the pieces are read in a worker thread, one at a time
+        pieces,
         media_type="application/octet-stream",
-        headers={"Content-Disposition": f'attachment; filename="{name}"'},
+        headers={
+            "Content-Disposition": f'attachment; filename="{name}"',
+            "Content-Length": str(n_bytes),
+        },
     )
 
 

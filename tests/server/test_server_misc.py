@@ -192,7 +192,20 @@ def test_fair_order_is_the_reference_order_and_not_quadratic():
     assert ratio < 8, ratio
 
 
-def test_queue_of_2000_jobs_is_fast_fair_and_leaves_health_fast(tmp_path):
+@pytest.fixture(scope="module")
+def daemon(tmp_path_factory):
+    """``fluxprobe serve`` in its own process: its latencies and RSS are its own."""
+    data = tmp_path_factory.mktemp("misc-daemon")
+    tokens = make_tokens(data)
+    d = Daemon(data, free_port()).start()
+    d.tokens = tokens
+    try:
+        yield d
+    finally:
+        d.stop()
+
+
+def test_queue_of_2000_jobs_is_fast_fair_and_leaves_health_fast(daemon):
     """2000 queued jobs of three users (priorities mixed) in a ``fluxprobe serve`` process:
     ``GET /queue`` answers in the order of the slow reference; building its body takes
     < 0.4 s of CPU (the ordering alone took ~0.6 s before, quadratic; ~0.07-0.15 s in all
@@ -204,14 +217,14 @@ def test_queue_of_2000_jobs_is_fast_fair_and_leaves_health_fast(tmp_path):
     from fluxprobe.server.jobs import JobQueue
     from fluxprobe.server.settings import load_settings
 
-    tokens = make_tokens(tmp_path)
     users = [("u_a", "alice"), ("u_b", "bob"), ("u_c", "carol")]
     est = json.dumps({"n_frequencies": 10, "n_pixels": 1, "n_photons": 100, "runtime_s": 0.1})
     rows = []
     for i in range(2000):
         uid, name = users[(i * 7) % 5 % 3]
         rows.append((f"job_q{i:05d}", name, uid, (i * 13) % 4, est, 10_000 + i))
-    db = Database(tmp_path / "fluxprobe.db")
+    db = Database(daemon.data_dir / "fluxprobe.db")  # another connection, as the CLI's
+    db.set_meta("queue_paused", True)  # before the jobs: none may start
     with db._lock:
         db._conn.executemany(
             "INSERT INTO jobs(id, kind, state, user, user_id, priority, dataset_id, "
@@ -225,32 +238,35 @@ def test_queue_of_2000_jobs_is_fast_fair_and_leaves_health_fast(tmp_path):
             "('job_qa', 'probe', 'done', 'alice', 'u_a', 0, 'ds_none', '{}', 1, 'x', 5), "
             "('job_qb', 'probe', 'done', 'bob', 'u_b', 0, 'ds_none', '{}', 2, 'x', 6)"
         )
-    db.set_meta("queue_paused", True)
+    try:
+        _queue_checks(
+            daemon, db, rows, JobQueue(db, None, load_settings(data_dir=str(daemon.data_dir)))
+        )
+    finally:
+        db.execute("DELETE FROM jobs WHERE id LIKE 'job_q%'")
+        db.close()
+
+
+def _queue_checks(d, db, rows, listing) -> None:
     queued = [{"id": r[0], "user_id": r[2], "priority": r[3], "seq": r[5]} for r in rows]
     expected = _reference_order(queued, {"u_a": 5, "u_b": 6})
     cpu = []  # the listing's own CPU time, s (this thread's: robust to the load)
-    listing = JobQueue(db, None, load_settings(data_dir=str(tmp_path)))
     for _ in range(3):
         t0 = time.thread_time()
         body = json.loads(listing.listing_json())
         cpu.append(time.thread_time() - t0)
-    db.close()
     assert [j["id"] for j in body["queued"]] == expected
-    d = Daemon(tmp_path, free_port()).start()
-    try:
-        an = {"Authorization": f"Bearer {tokens['analyst']}"}
-        took = []
-        with httpx.Client(timeout=30) as c, _HealthProbe(d.url) as probe:
-            time.sleep(1.5)
-            n_idle = len(probe.lat)
-            for _ in range(7):
-                t0 = time.perf_counter()
-                r = c.get(d.url + "/api/v1/queue", headers=an)
-                took.append(time.perf_counter() - t0)
-                assert r.status_code == 200
-            time.sleep(0.2)
-    finally:
-        d.stop()
+    an = {"Authorization": f"Bearer {d.tokens['analyst']}"}
+    took = []
+    with httpx.Client(timeout=30) as c, _HealthProbe(d.url) as probe:
+        time.sleep(1.5)
+        n_idle = len(probe.lat)
+        for _ in range(7):
+            t0 = time.perf_counter()
+            r = c.get(d.url + "/api/v1/queue", headers=an)
+            took.append(time.perf_counter() - t0)
+            assert r.status_code == 200
+        time.sleep(0.2)
     assert r.json()["paused"] is True and r.json()["running"] == []
     assert [j["id"] for j in r.json()["queued"]] == expected
     idle, during = _p(probe.lat[:n_idle], 0.99), _p(probe.lat[n_idle:], 0.99)
@@ -263,3 +279,54 @@ def test_queue_of_2000_jobs_is_fast_fair_and_leaves_health_fast(tmp_path):
     if os.getloadavg()[0] <= 2 * os.cpu_count():  # wall-clock bounds mean nothing beyond
         assert min(took) < 1.0, took
         assert during < max(0.2, 3 * idle), (during, idle)
+
+
+# -- a large tick export is streamed ------------------------------------------------------
+
+
+def _status_kb(pid: int, field: str) -> int:
+    for line in open(f"/proc/{pid}/status"):
+        if line.startswith(field + ":"):
+            return int(line.split()[1])
+    raise AssertionError(f"no {field} in /proc/{pid}/status")
+
+
+def test_a_large_tick_export_is_streamed_in_bounded_memory(daemon, tmp_path):
+    """6 M photons (a 48 MB .npy): the daemon's peak RSS (VmHWM, reset through
+    /proc/PID/clear_refs) grows < 40 MB while the export downloads (it grew by ~3x the
+    file, built whole, before), and the bytes are exactly the file uploaded."""
+    import numpy as np
+
+    from fluxprobe.client.http import Client
+
+    rng = np.random.default_rng(14)
+    ticks = np.cumsum(rng.integers(1, 2000, 6_000_000, dtype=np.int64))
+    src = tmp_path / "big.npy"
+    np.save(src, ticks)
+    del ticks
+    with Client(daemon.url, daemon.tokens["analyst"]) as an:
+        ds = an.upload_dataset(src, resolution_s="4e-12")
+        assert ds.n_records == 6_000_000
+    pid = daemon.proc.pid
+    time.sleep(0.5)
+    with open(f"/proc/{pid}/clear_refs", "w") as fh:
+        fh.write("5")  # reset the peak RSS to the current RSS
+    rss0 = _status_kb(pid, "VmHWM")
+    h = {"Authorization": f"Bearer {daemon.tokens['analyst']}"}
+    out = tmp_path / "back.npy"
+    url = f"{daemon.url}/api/v1/datasets/{ds.id}/ticks"
+    with httpx.stream("GET", url, headers=h, timeout=120) as r, open(out, "wb") as fh:
+        assert r.status_code == 200
+        assert int(r.headers["content-length"]) == src.stat().st_size
+        for piece in r.iter_bytes(1 << 20):
+            fh.write(piece)
+    growth_mb = (_status_kb(pid, "VmHWM") - rss0) / 1024
+    print(f"tick export of 6 M photons: daemon peak RSS +{growth_mb:.0f} MB")
+    assert out.read_bytes() == src.read_bytes()
+    assert growth_mb < 40, growth_mb
+    # one channel: counted first, then streamed (the upload's photons are all channel 0)
+    r = httpx.get(url, params={"channel": 1}, headers=h)
+    assert r.status_code == 200 and int(r.headers["content-length"]) == len(r.content)
+    import io
+
+    assert np.load(io.BytesIO(r.content)).shape == (0,)
