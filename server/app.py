@@ -182,6 +182,7 @@ def build_app(settings: Settings) -> FastAPI:
         BodyLimit,
         max_bytes=settings.max_request_bytes,
         own_limit=[("POST", f"{API_PREFIX}/datasets")],  # max_upload_bytes (server.uploads)
+        body_timeout_s=settings.body_timeout_s,
     )
     for r in ROUTERS:
         app.include_router(r, prefix=API_PREFIX)

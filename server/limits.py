@@ -7,6 +7,8 @@
   default) for every route; routes that stream their own body under their own limit
   (``POST /datasets``: ``max_upload_bytes``, :mod:`server.uploads`) are named in
   ``own_limit``.
+  The same middleware gives a body ``body_timeout_s`` to arrive (408, connection
+  closed): whole, from its headers, for every route; piece by piece for uploads.
 * :class:`HeaderTimeoutH11` — uvicorn's h11 protocol with a deadline for a request's
   headers (``header_timeout_s``): a connection that opens, or finishes a response, and
   does not complete the next request's headers in time is closed.  Uvicorn itself times
@@ -16,12 +18,20 @@
 
 from __future__ import annotations
 
+import asyncio
 import json
 
 from starlette.exceptions import HTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 __all__ = ["BodyLimit", "HeaderTimeoutH11", "uvicorn_config"]
+
+
+class _BodyTimeout(HTTPException):
+    """Raised from ``receive`` when a request body does not arrive in time (408)."""
+
+    def __init__(self, text: str) -> None:
+        super().__init__(408, text)
 
 
 class _TooLarge(HTTPException):
@@ -53,7 +63,8 @@ async def _answer(send: Send, status: int, detail: str, error: str) -> None:
 
 
 class BodyLimit:
-    """Refuse request bodies over ``max_bytes`` with 413, before reading them.
+    """Refuse request bodies over ``max_bytes`` with 413, before reading them, and bodies
+    that arrive too slowly with 408.
 
     Parameters
     ----------
@@ -62,39 +73,61 @@ class BodyLimit:
         Largest request body, bytes, of every route but those in ``own_limit``.
     own_limit : iterable of (method, path)
         Routes that enforce their own (larger) limit while streaming their body.
+    body_timeout_s : float, optional
+        A body (of every route but those in ``own_limit``) must arrive whole within this
+        many seconds of its request's headers; the bodies of ``own_limit`` routes (large
+        uploads) may take longer, but each piece must come within this many seconds of
+        the previous one.  ``None``: no deadline.
     """
 
-    def __init__(self, app: ASGIApp, max_bytes: int, own_limit=()) -> None:
+    def __init__(
+        self, app: ASGIApp, max_bytes: int, own_limit=(), body_timeout_s: float | None = None
+    ) -> None:
         self.app = app
         self.max_bytes = int(max_bytes)
         self.own_limit = {(m.upper(), p) for m, p in own_limit}
+        self.body_timeout_s = body_timeout_s
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] != "http" or (scope["method"], scope["path"]) in self.own_limit:
+        if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
-        limit = self.max_bytes
-        declared = None
-        for k, v in scope.get("headers", ()):
-            if k == b"content-length":
-                declared = v
-        if declared is not None:
-            if not declared.strip().isdigit():
-                await _answer(send, 400, "invalid Content-Length header", "InputError")
-                return
-            if int(declared) > limit:
-                await _answer(send, 413, _too_large_text(limit), "PayloadTooLarge")
-                return
+        own = (scope["method"], scope["path"]) in self.own_limit
+        limit = None if own else self.max_bytes
+        if limit is not None:
+            declared = None
+            for k, v in scope.get("headers", ()):
+                if k == b"content-length":
+                    declared = v
+            if declared is not None:
+                if not declared.strip().isdigit():
+                    await _answer(send, 400, "invalid Content-Length header", "InputError")
+                    return
+                if int(declared) > limit:
+                    await _answer(send, 413, _too_large_text(limit), "PayloadTooLarge")
+                    return
+        loop = asyncio.get_running_loop()
+        timeout = self.body_timeout_s
+        deadline = None if timeout is None or own else loop.time() + timeout
         seen = 0
-        started = over = False
+        started = cut = body_done = False
 
         async def limited_receive() -> Message:
-            nonlocal seen, over
-            msg = await receive()
+            nonlocal seen, cut, body_done
+            if body_done or timeout is None:  # e.g. a streamed response awaiting disconnect
+                msg = await receive()
+            else:
+                wait = timeout if deadline is None else max(0.0, deadline - loop.time())
+                try:
+                    msg = await asyncio.wait_for(receive(), wait)
+                except asyncio.TimeoutError:
+                    cut = True
+                    raise _BodyTimeout(_slow_text(timeout, own)) from None
             if msg["type"] == "http.request":
+                body_done = not msg.get("more_body", False)
                 seen += len(msg.get("body", b""))
-                if seen > limit:
-                    over = True
+                if limit is not None and seen > limit:
+                    cut = True
                     raise _TooLarge(limit)
             return msg
 
@@ -102,7 +135,7 @@ class BodyLimit:
             nonlocal started
             if msg["type"] == "http.response.start":
                 started = True
-                if over:  # close the connection after the answer: read no more of the body
+                if cut:  # close the connection after the answer: read no more of the body
                     msg = {**msg, "headers": [*msg.get("headers", ()), (b"connection", b"close")]}
             await send(msg)
 
@@ -112,6 +145,15 @@ class BodyLimit:
             if started:
                 raise
             await _answer(send, 413, _too_large_text(limit), "PayloadTooLarge")
+        except _BodyTimeout as exc:
+            if started:
+                raise
+            await _answer(send, 408, exc.detail, "RequestTimeout")
+
+
+def _slow_text(timeout_s: float, gap: bool) -> str:
+    what = "a piece of the request body" if gap else "the request body"
+    return f"{what} did not arrive within {timeout_s:g} s (body_timeout_s)"
 
 
 def _h11_base():

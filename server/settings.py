@@ -63,6 +63,12 @@ class Settings(BaseSettings):
     header_timeout_s: float = Field(
         10.0, gt=0, description="a connection's next request headers must arrive within this"
     )
+    body_timeout_s: float = Field(
+        30.0,
+        gt=0,
+        description="a request body must arrive within this of its headers (408 beyond); "
+        "an upload's every piece within this of the previous one",
+    )
     keep_alive_timeout_s: float = Field(5.0, ge=1, description="idle keep-alive connections")
     shutdown_timeout_s: float = Field(
         3.0, ge=1, description="on SIGTERM, requests still running after this are cut"

@@ -23,7 +23,12 @@ def srv(tmp_path_factory):
     data = tmp_path_factory.mktemp("misc")
     tokens = make_tokens(data)
     with ThreadServer(
-        data, serve_config=True, header_timeout_s=1.0, ws_auth_recheck_s=0.5, log_level="warning"
+        data,
+        serve_config=True,
+        header_timeout_s=1.0,
+        body_timeout_s=1.0,
+        ws_auth_recheck_s=0.5,
+        log_level="warning",
     ) as s:
         s.tokens = tokens
         s.api = s.url + "/api/v1"
@@ -135,6 +140,93 @@ def test_a_token_revoked_outside_the_daemon_closes_its_feeds_too(srv):
         db.close()
         code, took = _closed_code(feed, 5)
         assert code == 1008 and took < 2.5, (code, took)
+
+
+# -- slow headers and slow bodies are cut --------------------------------------------------
+
+
+def _slow_loris(port: int, clients: list[tuple[bytes, bytes]], period_s: float, limit_s: float):
+    """Open one connection per ``(first, rest)`` of ``clients``, send ``first`` at once,
+    then one byte of ``rest`` every ``period_s`` (a slow-loris client: never silent for
+    long), all from this one thread.  Returns, per connection, (seconds until the server
+    closed it or None, the bytes the server answered)."""
+    import selectors
+    import socket
+
+    sel = selectors.DefaultSelector()
+    t0 = time.monotonic()
+    conns = []
+    for i, (first, rest) in enumerate(clients):
+        s = socket.create_connection(("127.0.0.1", port))
+        s.sendall(first)
+        s.setblocking(False)
+        conns.append({"s": s, "left": rest, "closed": None, "got": b""})
+        sel.register(s, selectors.EVENT_READ, i)
+    next_send = time.monotonic() + period_s
+    while time.monotonic() - t0 < limit_s and any(c["closed"] is None for c in conns):
+        for key, _ in sel.select(timeout=max(0.0, next_send - time.monotonic())):
+            c = conns[key.data]
+            try:
+                chunk = c["s"].recv(65536)
+            except (ConnectionResetError, BlockingIOError):
+                chunk = b""
+            c["got"] += chunk
+            if not chunk:
+                c["closed"] = time.monotonic() - t0
+                sel.unregister(c["s"])
+        if time.monotonic() >= next_send:
+            next_send += period_s
+            for c in conns:
+                if c["closed"] is None and c["left"]:
+                    try:
+                        c["s"].send(c["left"][:1])
+                        c["left"] = c["left"][1:]
+                    except OSError:
+                        pass
+    for c in conns:
+        c["s"].close()
+    return [(c["closed"], c["got"]) for c in conns]
+
+
+def test_slow_loris_headers_and_bodies_are_cut_and_health_stays_fast(srv):
+    """60 clients trickling their headers and 60 trickling a body (a byte every 0.25 s,
+    never silent for long): all are closed within the timeouts (1 s here) plus a margin
+    — the bodies with a 408 — and ``/health`` answers meanwhile.  Before, slow bodies
+    were held as long as the client kept trickling."""
+    tok = srv.tokens["analyst"].encode()
+    head = b"GET /api/v1/health HTTP/1.1\r\nHost: x\r\nX-Pad: " + b"a" * 200 + b"\r\n\r\n"
+    body = (
+        b"POST /api/v1/jobs HTTP/1.1\r\nHost: x\r\nAuthorization: Bearer " + tok + b"\r\n"
+        b"Content-Type: application/json\r\nContent-Length: 500\r\n\r\n"
+    )
+    upload = (
+        b"POST /api/v1/datasets HTTP/1.1\r\nHost: x\r\nAuthorization: Bearer " + tok + b"\r\n"
+        b"Content-Type: multipart/form-data; boundary=b\r\nContent-Length: 100000\r\n\r\n--b"
+    )
+    clients = [(head[:10], head[10:])] * 60 + [(body + b'{"da', b"x" * 496)] * 60
+    # an upload that falls silent is cut after body_timeout_s; one that trickles is not
+    clients += [(upload, b""), (upload, b"\r\n" + b"C" * 1000)]
+    with _HealthProbe(srv.url) as probe:
+        time.sleep(0.5)
+        n_idle = len(probe.lat)
+        results = _slow_loris(srv.port, clients, 0.25, 5.0)
+    (silent, silent_got), (trickle, _) = results[-2:]
+    assert silent is not None and silent < 4.0 and silent_got.startswith(b"HTTP/1.1 408")
+    assert trickle is None  # a slow upload that keeps coming is not cut (5 s here)
+    results = results[:-2]
+    closed = [t for t, _ in results]
+    assert all(t is not None for t in closed), f"{closed.count(None)} still open after 5 s"
+    print(
+        f"slow-loris: 120 closed after {min(closed):.2f}-{max(closed):.2f} s; /health p99 "
+        f"{_p(probe.lat[n_idle:], 0.99) * 1e3:.0f} ms ({len(probe.lat) - n_idle})"
+    )
+    assert max(closed) < 4.0, closed
+    for _, got in results[60:]:
+        assert got.startswith(b"HTTP/1.1 408"), got[:200]
+        assert b"body_timeout_s" in got
+    assert len(probe.lat) - n_idle > 5  # /health kept answering
+    if os.getloadavg()[0] <= 2 * os.cpu_count():
+        assert _p(probe.lat[n_idle:], 0.99) < 0.5
 
 
 # -- GET /queue with 2000 queued jobs -----------------------------------------------------
