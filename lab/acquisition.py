@@ -8,10 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
-from fluxprobe.drivers.tdc import check_exposure
 from fluxprobe.errors import DeviceError
 from fluxprobe.probing.phase import exact_resolution
 
+from .checks import check_acquisition_request
 from .devices import Lab, fault_kind
 from .runs import AcquisitionProgress, RunControl, RunResult, first_line
 
@@ -60,7 +60,13 @@ def run_acquisition(
     """
     from fluxprobe.storage import AcquisitionWriter
 
-    check_exposure(exposure_s, "exposure_s")
+    channels = check_acquisition_request(  # the daemon checks the same at submission
+        exposure_s,
+        channels,
+        position,
+        lab.galvo_limits if lab.galvo is not None else None,
+        has_galvo=lab.galvo is not None,
+    )
     control = control or RunControl()
     lab.point(position)
     tdc = lab.tdc

@@ -2,16 +2,15 @@
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
 
-from fluxprobe.drivers.tdc import check_exposure
 from fluxprobe.errors import DeviceError, InputError
 
+from .checks import check_scan_request
 from .devices import Lab, fault_kind
 from .runs import DETECTOR_CHANNEL, SYNC_CHANNEL, PixelProgress, RunControl, RunResult, first_line
 
@@ -30,16 +29,6 @@ def _pixel_markers(events, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             order = np.argsort(mt, kind="stable")
             mt, mc = mt[order], mc[order]
     return mt, mc
-
-
-def _check_range(r, name: str) -> tuple[float, float]:
-    try:
-        a, b = (float(v) for v in r)
-    except (TypeError, ValueError):
-        raise InputError(f"{name} must be two numbers (first, last), got {r!r}") from None
-    if not (math.isfinite(a) and math.isfinite(b)):
-        raise InputError(f"{name} must be finite, got {r!r}")
-    return a, b
 
 
 def _scan_writer(
@@ -137,23 +126,18 @@ def run_scan(
     -------
     RunResult
     """
-    check_exposure(dwell_s, "dwell_time_s")
     nx, ny = int(nx), int(ny)
-    if nx < 1 or ny < 1:
-        raise InputError(f"nx and ny must be >= 1, got {nx} x {ny}")
-    if nx * ny > 10**7:
-        raise InputError(f"{nx} x {ny} pixels is more than 10^7")
-    if not settle_s >= 0:
-        raise InputError(f"settle time must be >= 0 seconds, got {settle_s}")
-    if lab.galvo is None:
-        raise DeviceError("a scan needs the galvos, and none is open")
-    dx, dy = lab.default_ranges()
-    x_range, y_range = x_range or dx, y_range or dy
-    if x_range is None or y_range is None:
-        raise InputError("give the x and y ranges of the scan for a real scanner")
-    x_range, y_range = _check_range(x_range, "x range"), _check_range(y_range, "y range")
-    for x, y in ((x_range[0], y_range[0]), (x_range[1], y_range[1])):
-        lab.galvo_limits.check(x, y)
+    x_range, y_range = check_scan_request(  # the daemon checks the same at submission
+        nx,
+        ny,
+        dwell_s,
+        x_range,
+        y_range,
+        settle_s,
+        has_galvo=lab.galvo is not None,
+        limits=lab.galvo_limits if lab.galvo is not None else None,
+        default_ranges=lab.default_ranges(),
+    )
     keep = np.asarray(sorted(set(channels)), dtype=np.uint8)
     if keep.size == 0:
         raise InputError("a scan needs at least one channel")

@@ -22,8 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fluxprobe.drivers.tdc import check_exposure
-from fluxprobe.errors import Conflict, InputError, NotFound
+from fluxprobe.errors import Conflict, NotFound
 
 from .auth import User
 from .datasets import Datasets
@@ -122,13 +121,43 @@ class RunManager:
                 pass
 
     # --- requests ----------------------------------------------------------------------
-    def create(self, kind: str, user: User, params: dict) -> dict:
+    def _check(self, kind: str, params: dict) -> None:
+        """Refuse at submission what the run would refuse (``fluxprobe.lab.checks``, with
+        the galvo limits and scene ranges the device worker reported at start-up; before
+        it is ready, those two are checked when the run starts)."""
+        from fluxprobe.drivers.galvo import GalvoLimits
+        from fluxprobe.lab.checks import check_acquisition_request, check_scan_request
+
+        info = self.devices.info or {}
+        galvo, tdc = info.get("galvo"), info.get("tdc") or {}
+        limits = GalvoLimits(*galvo["limits_deg"]) if galvo and "limits_deg" in galvo else None
+        has_galvo = bool(galvo) or not info  # not known yet: the run will tell
         if kind == "acquisition":
-            check_exposure(params["exposure_s"], "exposure_s")
-        else:
-            check_exposure(params["dwell_time_s"], "dwell_time_s")
-            if params["nx"] * params["ny"] > 10**6:
-                raise InputError(f"{params['nx']} x {params['ny']} pixels is more than 10^6")
+            check_acquisition_request(
+                params["exposure_s"],
+                params.get("channels"),
+                params.get("position_deg"),
+                limits,
+                has_galvo=has_galvo,
+            )
+            return
+        ranges = (tdc.get("x_range_deg"), tdc.get("y_range_deg")) if info else None
+        given = (params.get("x_range_deg"), params.get("y_range_deg"))
+        check_scan_request(
+            params["nx"],
+            params["ny"],
+            params["dwell_time_s"],
+            given[0],
+            given[1],
+            params.get("settle_time_s", 0.0),
+            has_galvo=has_galvo,
+            limits=limits,
+            default_ranges=ranges,
+            max_pixels=10**6,
+        )
+
+    def create(self, kind: str, user: User, params: dict) -> dict:
+        self._check(kind, params)
         row = {
             "id": new_id("acq" if kind == "acquisition" else "scan"),
             "kind": kind,

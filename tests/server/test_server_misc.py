@@ -15,7 +15,7 @@ import time
 
 import httpx
 import pytest
-from server_helpers import Daemon, ThreadServer, free_port, make_tokens
+from server_helpers import Daemon, ThreadServer, free_port, make_tokens, wait_until
 
 
 @pytest.fixture(scope="module")
@@ -422,3 +422,50 @@ def test_a_large_tick_export_is_streamed_in_bounded_memory(daemon, tmp_path):
     import io
 
     assert np.load(io.BytesIO(r.content)).shape == (0,)
+
+
+# -- channels and galvo positions are checked at submission -------------------------------
+
+
+def test_channels_and_galvo_targets_are_refused_at_submission(srv):
+    """The simulated galvo's limits are +-10 deg; the TDC's inputs 0..4.  Each bad request
+    is a 422 naming the field, creates no run and leaves the lease free (before: 201, and
+    the run failed when it started)."""
+    op = _h(srv, "operator")
+
+    def runs() -> int:
+        return len(httpx.get(srv.api + "/acquisitions", headers=op).json()) + len(
+            httpx.get(srv.api + "/scans", headers=op).json()
+        )
+
+    wait_until(lambda: srv.app.state.fp.devices.info, 60, "the device worker")
+    n0 = runs()
+    bad = [
+        ("/acquisitions", {"exposure_s": 0.01, "channels": [7]}, "channels: 7"),
+        ("/acquisitions", {"exposure_s": 0.01, "channels": [1, -1]}, "channels: -1"),
+        ("/acquisitions", {"exposure_s": 0.01, "position_deg": [50, 0]}, "beyond the limits"),
+        ("/acquisitions", {"exposure_s": 0.01, "position_deg": [0, -10.5]}, "beyond the limits"),
+        (
+            "/scans",
+            {"nx": 2, "ny": 2, "dwell_time_s": 0.01, "x_range_deg": [-20, 5]},
+            "beyond the limits",
+        ),
+        (
+            "/scans",
+            {"nx": 2, "ny": 2, "dwell_time_s": 0.01, "y_range_deg": [0, 11]},
+            "beyond the limits",
+        ),
+    ]
+    for path, body, why in bad:
+        r = httpx.post(srv.api + path, json=body, headers=op)
+        assert r.status_code == 422 and why in r.json()["detail"], (body, r.text)
+    assert runs() == n0
+    lease = httpx.get(srv.api + "/devices", headers=op).json()["lease"]
+    assert lease is None
+    # within the limits: accepted, and the run completes
+    from fluxprobe.client.http import Client
+
+    with Client(srv.url, srv.tokens["operator"]) as c:
+        a = c.acquire(0.01, channels=[1], position_deg=(9.5, -9.5))
+        assert c.wait_acquisition(a.id, timeout_s=60).state == "complete"
+        c.release_lease()
