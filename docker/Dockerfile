@@ -21,6 +21,8 @@ RUN pip install --no-cache-dir . \
  && mkdir -p /data && chown fluxprobe /data
 
 USER fluxprobe
+# 0.0.0.0 inside the container only, so the port can be published; publish it on the
+# host's loopback, or behind TLS (docs/deploy.md)
 ENV FLUXPROBE_DATA_DIR=/data \
     FLUXPROBE_HOST=0.0.0.0 \
     FLUXPROBE_PORT=8765

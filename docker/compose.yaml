@@ -7,7 +7,7 @@ services:
   scheduler:
     build: {context: .., dockerfile: docker/Dockerfile}
     command: ["dask", "scheduler", "--host", "0.0.0.0", "--port", "8786", "--dashboard-address", ":8787"]
-    ports: ["8787:8787"]
+    ports: ["127.0.0.1:8787:8787"]  # the dashboard has no auth: host loopback only
 
   worker:
     build: {context: .., dockerfile: docker/Dockerfile}
@@ -21,7 +21,7 @@ services:
     environment:
       FLUXPROBE_DASK_SCHEDULER_ADDRESS: tcp://scheduler:8786
       FLUXPROBE_DATA_DIR: /data
-    ports: ["8765:8765"]
+    ports: ["127.0.0.1:8765:8765"]  # plain HTTP: host loopback only (docs/deploy.md)
     depends_on: [scheduler, worker]
     volumes:
       - fluxprobe-data:/data

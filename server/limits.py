@@ -218,4 +218,6 @@ def uvicorn_config(app, settings):
         log_level=settings.log_level.lower(),
         access_log=False,
         log_config=None,
+        ssl_certfile=str(settings.ssl_certfile) if settings.ssl_certfile else None,
+        ssl_keyfile=str(settings.ssl_keyfile) if settings.ssl_keyfile else None,
     )

@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
 
 from fluxprobe.errors import InputError
@@ -28,6 +28,10 @@ class Settings(BaseSettings):
     data_dir: Path = Field(Path("fluxprobe-data"), description="SQLite + stores live here")
     host: str = "127.0.0.1"
     port: int = Field(8765, ge=0, le=65535)
+    ssl_certfile: Path | None = Field(
+        None, description="serve HTTPS with this PEM certificate (chain); with ssl_keyfile"
+    )
+    ssl_keyfile: Path | None = Field(None, description="the certificate's PEM private key")
     # devices: the sections of a lab config (fluxprobe.lab), validated by lab_config()
     tdc: dict[str, Any] = Field(default_factory=dict)
     galvo: dict[str, Any] = Field(default_factory=dict)
@@ -86,6 +90,21 @@ class Settings(BaseSettings):
     @classmethod
     def _abs(cls, v: Path) -> Path:
         return Path(v).expanduser().absolute()
+
+    @model_validator(mode="after")
+    def _tls_pair(self) -> Settings:
+        if (self.ssl_certfile is None) != (self.ssl_keyfile is None):
+            raise ValueError("ssl_certfile and ssl_keyfile go together: give both or neither")
+        for name in ("ssl_certfile", "ssl_keyfile"):
+            p = getattr(self, name)
+            if p is not None and not Path(p).is_file():
+                raise ValueError(f"{name}: {p} is not a readable file")
+        return self
+
+    @property
+    def tls(self) -> bool:
+        """Whether the daemon serves HTTPS (and WSS) itself."""
+        return self.ssl_certfile is not None
 
     @property
     def db_path(self) -> Path:

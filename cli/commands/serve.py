@@ -26,6 +26,14 @@ def register(sub) -> None:
     )
     p.add_argument("--host", default=None, help="listen address (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=None, help="listen port (default 8765)")
+    p.add_argument(
+        "--ssl-certfile",
+        default=None,
+        metavar="PEM",
+        help="serve HTTPS/WSS with this certificate (with --ssl-keyfile); see docs/deploy.md "
+        "before listening beyond loopback",
+    )
+    p.add_argument("--ssl-keyfile", default=None, metavar="PEM", help="its private key")
     p.set_defaults(func=run_serve)
 
     t = sub.add_parser("token", help="create, list or revoke API tokens (in the data dir)")
@@ -57,12 +65,20 @@ def register(sub) -> None:
 def run_serve(args) -> int:
     from fluxprobe.server import load_settings, serve
 
-    settings = load_settings(args.config, data_dir=args.data_dir, host=args.host, port=args.port)
+    settings = load_settings(
+        args.config,
+        data_dir=args.data_dir,
+        host=args.host,
+        port=args.port,
+        ssl_certfile=args.ssl_certfile,
+        ssl_keyfile=args.ssl_keyfile,
+    )
     host = "127.0.0.1" if settings.host in ("0.0.0.0", "::", "") else settings.host
     if ":" in host:
         host = f"[{host}]"
+    scheme = "https" if settings.tls else "http"
     print(
-        f"fluxprobe console: http://{host}:{settings.port}/  (API docs: /docs)",
+        f"fluxprobe console: {scheme}://{host}:{settings.port}/  (API docs: /docs)",
         flush=True,
     )
     serve(settings)
