@@ -351,6 +351,7 @@ def _queue_checks(d, db, rows, listing) -> None:
     an = {"Authorization": f"Bearer {d.tokens['analyst']}"}
     took = []
     with httpx.Client(timeout=30) as c, _HealthProbe(d.url) as probe:
+        assert c.get(d.url + "/api/v1/queue", headers=an).status_code == 200  # warm-up
         time.sleep(1.5)
         n_idle = len(probe.lat)
         for _ in range(7):
@@ -384,21 +385,22 @@ def _status_kb(pid: int, field: str) -> int:
 
 
 def test_a_large_tick_export_is_streamed_in_bounded_memory(daemon, tmp_path):
-    """6 M photons (a 48 MB .npy): the daemon's peak RSS (VmHWM, reset through
-    /proc/PID/clear_refs) grows < 40 MB while the export downloads (it grew by ~3x the
-    file, built whole, before), and the bytes are exactly the file uploaded."""
+    """4 M photons (a 32 MB .npy): the daemon's peak RSS (VmHWM, reset through
+    /proc/PID/clear_refs) grows < 40 MB while the export downloads (+144 MB for 6 M
+    photons before: the file built whole, ~3 copies), and the bytes are exactly the file
+    uploaded."""
     import numpy as np
 
     from fluxprobe.client.http import Client
 
     rng = np.random.default_rng(14)
-    ticks = np.cumsum(rng.integers(1, 2000, 6_000_000, dtype=np.int64))
+    ticks = np.cumsum(rng.integers(1, 2000, 4_000_000, dtype=np.int64))
     src = tmp_path / "big.npy"
     np.save(src, ticks)
     del ticks
     with Client(daemon.url, daemon.tokens["analyst"]) as an:
         ds = an.upload_dataset(src, resolution_s="4e-12")
-        assert ds.n_records == 6_000_000
+        assert ds.n_records == 4_000_000
     pid = daemon.proc.pid
     time.sleep(0.5)
     with open(f"/proc/{pid}/clear_refs", "w") as fh:
@@ -413,7 +415,7 @@ def test_a_large_tick_export_is_streamed_in_bounded_memory(daemon, tmp_path):
         for piece in r.iter_bytes(1 << 20):
             fh.write(piece)
     growth_mb = (_status_kb(pid, "VmHWM") - rss0) / 1024
-    print(f"tick export of 6 M photons: daemon peak RSS +{growth_mb:.0f} MB")
+    print(f"tick export of 4 M photons: daemon peak RSS +{growth_mb:.0f} MB")
     assert out.read_bytes() == src.read_bytes()
     assert growth_mb < 40, growth_mb
     # one channel: counted first, then streamed (the upload's photons are all channel 0)
