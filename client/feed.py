@@ -1,0 +1,47 @@
+"""The synchronous WebSocket feed of :meth:`Client.watch <fluxprobe.client.http.Client.watch>`."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+
+from fluxprobe import errors as _cerr
+
+__all__ = ["Feed"]
+
+
+class Feed:
+    """A synchronous WebSocket feed: iterate for messages (dicts), ``recv(timeout_s)``."""
+
+    def __init__(self, ws, topics: list[str] | None) -> None:
+        self.ws = ws
+        self.hello = self._decode(ws.recv(timeout=10))
+        if self.hello.get("type") != "hello":
+            raise _cerr.AuthenticationError(f"WebSocket refused: {self.hello}")
+        if topics is not None:
+            ws.send(json.dumps({"subscribe": list(topics)}))
+
+    @staticmethod
+    def _decode(raw) -> dict:
+        return json.loads(raw)
+
+    def recv(self, timeout_s: float | None = None) -> dict:
+        from websockets.exceptions import ConnectionClosed
+
+        try:
+            return self._decode(self.ws.recv(timeout=timeout_s))
+        except ConnectionClosed as exc:
+            raise _cerr.ApiError(f"WebSocket closed: {exc}") from None
+
+    def __iter__(self) -> Iterator[dict]:
+        while True:
+            yield self.recv()
+
+    def close(self) -> None:
+        self.ws.close()
+
+    def __enter__(self) -> Feed:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
