@@ -270,12 +270,6 @@ class JobQueue:
         )
         return {r["user_id"]: int(r["s"]) for r in rows}
 
-    def ordered(self) -> list[dict]:
-        """The queued jobs in the order they will run (:func:`fair_order`)."""
-        return fair_order(
-            self.db.all("SELECT * FROM jobs WHERE state = 'queued'"), self._last_served()
-        )
-
     def listing_json(self) -> bytes:
         """The body of ``GET /queue`` (:class:`~fluxprobe.contract.QueuePublic`) as JSON.
 
