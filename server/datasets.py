@@ -201,10 +201,10 @@ class Datasets:
         """The photons of an acquisition (or of one scan pixel) as ``.npy`` or ``.ptu``:
         (the file's bytes in pieces, its length in bytes).
 
-        An acquisition's ``.npy`` is streamed a store chunk at a time (the daemon holds
-        one chunk, not the file: a 9.6 M-photon export took +354 MB when built whole); a
-        channel's photons are counted in a first pass over the (1-byte) channels.  A
-        scan pixel's ticks and a ``.ptu`` are built in memory.
+        An acquisition is streamed a store chunk at a time (the daemon holds one chunk,
+        not the file: a 9.6 M-photon export took +354 MB when built whole); a channel's
+        photons are counted in a first pass (over the 1-byte channels for ``.npy``).  A
+        scan pixel's ticks (one dwell's worth) are built in memory.
         """
         import numpy as np
 
@@ -214,7 +214,6 @@ class Datasets:
         path = Path(r["path"])
         if not path.exists():
             raise NotFound(f"dataset {ds_id} has no data yet")
-        chans = None
         if r["kind"] == "acquisition":
             from fluxprobe.storage import open_acquisition
 
@@ -223,11 +222,7 @@ class Datasets:
             a = open_acquisition(path)
             if fmt == "npy":
                 return _npy_stream(a, channel)
-            ticks, chans = a.read_ticks(), a.read_channels()
-            if channel is not None:
-                keep = chans == channel
-                ticks, chans = ticks[keep], chans[keep]
-            q, exposure = a.resolution_s, a.exposure_s
+            return _ptu_stream(a, channel, f"fluxprobe dataset {ds_id}")
         else:
             from fluxprobe.storage import open_scan
 
@@ -237,6 +232,7 @@ class Datasets:
             if not 0 <= pixel < s.pixels_done:
                 raise InputError(f"pixel {pixel} not acquired (0..{s.pixels_done - 1} are)")
             ticks, q, exposure = s.pixel_ticks(pixel), s.resolution_s, s.dwell_time_s
+            chans = None
         if fmt == "npy":
             buf = io.BytesIO()
             np.save(buf, np.ascontiguousarray(ticks, dtype=np.int64), allow_pickle=False)
@@ -259,6 +255,59 @@ class Datasets:
             return iter([data]), len(data)
 
 
+def _chunk_ranges(a) -> list[tuple[int, int]]:
+    from fluxprobe.storage.layout import CHUNK_RECORDS
+
+    n = a.n_records  # fixed when the reader was opened: a live store streams what was then
+    return [(i, min(i + CHUNK_RECORDS, n)) for i in range(0, n, CHUNK_RECORDS)]
+
+
+def _ptu_stream(a, channel: int | None, comment: str) -> tuple[Iterator[bytes], int]:
+    """An acquisition (of one channel or all) as a PicoHarp T2 ``.ptu``, one store chunk at
+    a time (:func:`fluxprobe.storage.ptu.iter_ptu`): (the pieces, the length in bytes)."""
+    import numpy as np
+
+    from fluxprobe.storage.ptu import iter_ptu
+    from fluxprobe.storage.tttr_records import PICOHARP_T2_WRAP
+
+    ranges = _chunk_ranges(a)
+    if channel is None:
+        n = ranges[-1][1] if ranges else 0
+        last = int(a.read_ticks(n - 1, n)[0]) if n else 0
+    else:  # a first pass: the header counts the records
+        n = last = 0
+        for i, j in ranges:
+            t = a.read_ticks(i, j, channel=channel)
+            if t.size:
+                n, last = n + t.size, int(t[-1])
+
+    def chunks():
+        for i, j in ranges:
+            c = a.read_channels(i, j)
+            t = a.read_ticks(i, j)
+            if channel is not None:
+                keep = c == channel
+                t, c = t[keep], c[keep]
+            yield t, np.minimum(c, 4)
+
+    pieces = iter_ptu(
+        chunks(),
+        a.resolution_s,
+        n_photons=n,
+        last_tick=last,
+        exposure_s=a.exposure_s,
+        comment=comment,
+    )
+    header = next(pieces)
+    n_records = n + (last // PICOHARP_T2_WRAP if n else 0)
+
+    def all_pieces() -> Iterator[bytes]:
+        yield header
+        yield from pieces
+
+    return all_pieces(), len(header) + 4 * n_records
+
+
 def _npy_stream(a, channel: int | None) -> tuple[Iterator[bytes], int]:
     """An acquisition's ticks (int64, of one channel or all) as a ``.npy`` file, one store
     chunk at a time: (the pieces, the length in bytes).  ``a`` is an open reader: its
@@ -266,13 +315,9 @@ def _npy_stream(a, channel: int | None) -> tuple[Iterator[bytes], int]:
     the records committed then."""
     import numpy as np
 
-    from fluxprobe.storage.layout import CHUNK_RECORDS
-
-    n_all = a.n_records
-    step = CHUNK_RECORDS  # the writer's default chunk: 2 MiB of ticks a piece
-    ranges = [(i, min(i + step, n_all)) for i in range(0, n_all, step)]
+    ranges = _chunk_ranges(a)
     if channel is None:
-        n = n_all
+        n = a.n_records
     else:
         n = sum(int((a.read_channels(i, j) == channel).sum()) for i, j in ranges)
     head = io.BytesIO()

@@ -427,6 +427,32 @@ def ptu_to_stream(path: str | Path, channel: int | None = None) -> Stream:
 
 
 # ---------------------------------------------------------------------------- export
+def _t2_tags(n_records: int, q, acq_ms: int, sync_rate_hz: int, comment: str) -> list:
+    """The header tags of a PicoHarp 300 T2 file (:func:`write_ptu`, :func:`iter_ptu`)."""
+    return [
+        ("File_GUID", -1, TagType.AnsiString, "{" + str(uuid.uuid4()).upper() + "}"),
+        ("File_CreatingTime", -1, TagType.TDateTime, tdatetime_now()),
+        ("File_Comment", -1, TagType.AnsiString, comment),
+        ("CreatorSW_Name", -1, TagType.AnsiString, "fluxprobe"),
+        ("CreatorSW_Version", -1, TagType.AnsiString, software_version()),
+        ("Measurement_Mode", -1, TagType.Int8, 2),
+        ("Measurement_SubMode", -1, TagType.Int8, 0),
+        ("HW_Type", -1, TagType.AnsiString, "PicoHarp"),
+        ("HW_InpChannels", -1, TagType.Int8, 2),
+        ("MeasDesc_BinningFactor", -1, TagType.Int8, 1),
+        ("MeasDesc_Offset", -1, TagType.Int8, 0),
+        ("MeasDesc_AcquisitionTime", -1, TagType.Int8, acq_ms),
+        ("MeasDesc_GlobalResolution", -1, TagType.Float8, float(q)),
+        ("MeasDesc_Resolution", -1, TagType.Float8, float(q)),
+        ("TTResult_SyncRate", -1, TagType.Int8, int(sync_rate_hz)),
+        ("TTResult_StopAfter", -1, TagType.Int8, acq_ms),
+        ("TTResult_StopReason", -1, TagType.Int8, 0),
+        ("TTResult_NumberOfRecords", -1, TagType.Int8, n_records),
+        ("TTResultFormat_TTTRRecType", -1, TagType.Int8, PICOHARP_T2),
+        ("TTResultFormat_BitsPerRecord", -1, TagType.Int8, 32),
+    ]
+
+
 def write_ptu(
     path: str | Path,
     ticks,
@@ -501,28 +527,7 @@ def write_ptu(
     if exposure_s is None:
         exposure_s = float(last * q)
     acq_ms = max(0, math.ceil(float(exposure_s) * 1000.0))
-    tags = [
-        ("File_GUID", -1, TagType.AnsiString, "{" + str(uuid.uuid4()).upper() + "}"),
-        ("File_CreatingTime", -1, TagType.TDateTime, tdatetime_now()),
-        ("File_Comment", -1, TagType.AnsiString, comment),
-        ("CreatorSW_Name", -1, TagType.AnsiString, "fluxprobe"),
-        ("CreatorSW_Version", -1, TagType.AnsiString, software_version()),
-        ("Measurement_Mode", -1, TagType.Int8, 2),
-        ("Measurement_SubMode", -1, TagType.Int8, 0),
-        ("HW_Type", -1, TagType.AnsiString, "PicoHarp"),
-        ("HW_InpChannels", -1, TagType.Int8, 2),
-        ("MeasDesc_BinningFactor", -1, TagType.Int8, 1),
-        ("MeasDesc_Offset", -1, TagType.Int8, 0),
-        ("MeasDesc_AcquisitionTime", -1, TagType.Int8, acq_ms),
-        ("MeasDesc_GlobalResolution", -1, TagType.Float8, float(q)),
-        ("MeasDesc_Resolution", -1, TagType.Float8, float(q)),
-        ("TTResult_SyncRate", -1, TagType.Int8, int(sync_rate_hz)),
-        ("TTResult_StopAfter", -1, TagType.Int8, acq_ms),
-        ("TTResult_StopReason", -1, TagType.Int8, 0),
-        ("TTResult_NumberOfRecords", -1, TagType.Int8, n_records),
-        ("TTResultFormat_TTTRRecType", -1, TagType.Int8, PICOHARP_T2),
-        ("TTResultFormat_BitsPerRecord", -1, TagType.Int8, 32),
-    ]
+    tags = _t2_tags(n_records, q, acq_ms, sync_rate_hz, comment)
     tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.partial")
     try:
         with open(tmp, "wb") as fh:
@@ -555,6 +560,65 @@ def write_ptu(
         n_records,
     )
     return path
+
+
+def iter_ptu(
+    chunks,
+    resolution_s: float | Fraction | str,
+    *,
+    n_photons: int,
+    last_tick: int,
+    exposure_s: float | None = None,
+    comment: str = "",
+):
+    """The bytes of the PTU file :func:`write_ptu` writes for the same photons (no markers),
+    from photons given a chunk at a time: the header, then each chunk's records.
+
+    Parameters
+    ----------
+    chunks : iterable of (int64[m], int[m])
+        Photon ticks (sorted ascending across chunks, >= 0) and channels (0..4).
+    resolution_s : float, Fraction or str
+        Tick length, s.
+    n_photons : int
+        Photons in all the chunks (the header's record count needs it first).
+    last_tick : int
+        The last photon's tick (ignored when ``n_photons`` is 0).
+    exposure_s : float, optional
+        ``MeasDesc_AcquisitionTime``; default the end of the last photon's tick.
+    comment : str
+        ``File_Comment``.
+
+    Yields
+    ------
+    bytes
+        The header, then one piece per chunk.
+
+    Raises
+    ------
+    StreamError
+        Ticks unsorted or negative, or not ``n_photons`` of them ending at ``last_tick``.
+    """
+    q = exact_resolution(resolution_s)
+    n_records = n_photons + (int(last_tick) // PICOHARP_T2_WRAP if n_photons else 0)
+    if exposure_s is None:
+        exposure_s = float((int(last_tick) + 1) * q) if n_photons else 0.0
+    acq_ms = max(0, math.ceil(float(exposure_s) * 1000.0))
+    yield encode_tags(_t2_tags(n_records, q, acq_ms, 0, comment))
+    enc, seen, prev = T2Encoder(), 0, -1
+    for ticks, channels in chunks:
+        t = np.asarray(ticks, dtype=np.int64)
+        if not t.size:
+            continue
+        c = np.asarray(channels, dtype=np.int64)
+        if c.shape != t.shape or c.min() < 0 or c.max() > 4:
+            raise InputError("channels must match ticks and lie in 0..4 (PicoHarp 300 T2)")
+        if t[0] < max(prev, 0) or (np.diff(t) < 0).any():
+            raise StreamError("ticks must be non-negative and sorted ascending")
+        prev, seen = int(t[-1]), seen + t.size
+        yield enc.encode(t, c, prev + 1).astype("<u4").tobytes()
+    if seen != n_photons or (seen and prev != int(last_tick)):
+        raise StreamError(f"{seen} photons ending at tick {prev}, announced {n_photons}")
 
 
 def header_summary(data: TimeTagData) -> dict[str, Any]:

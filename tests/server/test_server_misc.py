@@ -386,9 +386,9 @@ def _status_kb(pid: int, field: str) -> int:
 
 def test_a_large_tick_export_is_streamed_in_bounded_memory(daemon, tmp_path):
     """4 M photons (a 32 MB .npy): the daemon's peak RSS (VmHWM, reset through
-    /proc/PID/clear_refs) grows < 40 MB while the export downloads (+144 MB for 6 M
-    photons before: the file built whole, ~3 copies), and the bytes are exactly the file
-    uploaded."""
+    /proc/PID/clear_refs) grows < 40 MB while the export downloads, as .npy and as .ptu
+    (+144 MB for 6 M photons before, .npy: the file built whole, ~3 copies); the .npy is
+    exactly the file uploaded, the .ptu reads back to the same ticks."""
     import numpy as np
 
     from fluxprobe.client.http import Client
@@ -415,15 +415,38 @@ def test_a_large_tick_export_is_streamed_in_bounded_memory(daemon, tmp_path):
         for piece in r.iter_bytes(1 << 20):
             fh.write(piece)
     growth_mb = (_status_kb(pid, "VmHWM") - rss0) / 1024
-    print(f"tick export of 4 M photons: daemon peak RSS +{growth_mb:.0f} MB")
     assert out.read_bytes() == src.read_bytes()
-    assert growth_mb < 40, growth_mb
+    # the same photons as PicoHarp T2 .ptu, streamed too
+    with open(f"/proc/{pid}/clear_refs", "w") as fh:
+        fh.write("5")
+    rss0 = _status_kb(pid, "VmHWM")
+    ptu = tmp_path / "back.ptu"
+    with httpx.stream("GET", url, params={"format": "ptu"}, headers=h, timeout=120) as r:
+        assert r.status_code == 200
+        n_bytes = int(r.headers["content-length"])
+        with open(ptu, "wb") as fh:
+            for piece in r.iter_bytes(1 << 20):
+                fh.write(piece)
+    ptu_mb = (_status_kb(pid, "VmHWM") - rss0) / 1024
+    print(
+        f"tick export of 4 M photons: daemon peak RSS +{growth_mb:.0f} MB (.npy), "
+        f"+{ptu_mb:.0f} MB (.ptu)"
+    )
+    assert growth_mb < 40 and ptu_mb < 40, (growth_mb, ptu_mb)
+    assert ptu.stat().st_size == n_bytes
+    from fluxprobe.storage import read_ptu
+
+    assert np.array_equal(read_ptu(ptu).ticks, np.load(src, mmap_mode="r"))
     # one channel: counted first, then streamed (the upload's photons are all channel 0)
-    r = httpx.get(url, params={"channel": 1}, headers=h)
-    assert r.status_code == 200 and int(r.headers["content-length"]) == len(r.content)
     import io
 
+    r = httpx.get(url, params={"channel": 1}, headers=h)
+    assert r.status_code == 200 and int(r.headers["content-length"]) == len(r.content)
     assert np.load(io.BytesIO(r.content)).shape == (0,)
+    r = httpx.get(url, params={"channel": 1, "format": "ptu"}, headers=h)
+    assert r.status_code == 200 and int(r.headers["content-length"]) == len(r.content)
+    (tmp_path / "none.ptu").write_bytes(r.content)
+    assert read_ptu(tmp_path / "none.ptu").ticks.size == 0
 
 
 # -- channels and galvo positions are checked at submission -------------------------------
