@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
 
 from fluxprobe.errors import InputError
@@ -28,6 +28,10 @@ class Settings(BaseSettings):
     data_dir: Path = Field(Path("fluxprobe-data"), description="SQLite + stores live here")
     host: str = "127.0.0.1"
     port: int = Field(8765, ge=0, le=65535)
+    ssl_certfile: Path | None = Field(
+        None, description="serve HTTPS with this PEM certificate (chain); with ssl_keyfile"
+    )
+    ssl_keyfile: Path | None = Field(None, description="the certificate's PEM private key")
     # devices: the sections of a lab config (fluxprobe.lab), validated by lab_config()
     tdc: dict[str, Any] = Field(default_factory=dict)
     galvo: dict[str, Any] = Field(default_factory=dict)
@@ -75,6 +79,12 @@ class Settings(BaseSettings):
     header_timeout_s: float = Field(
         10.0, gt=0, description="a connection's next request headers must arrive within this"
     )
+    body_timeout_s: float = Field(
+        30.0,
+        gt=0,
+        description="a request body must arrive within this of its headers (408 beyond); "
+        "an upload's every piece within this of the previous one",
+    )
     keep_alive_timeout_s: float = Field(5.0, ge=1, description="idle keep-alive connections")
     shutdown_timeout_s: float = Field(
         3.0, ge=1, description="on SIGTERM, requests still running after this are cut"
@@ -83,12 +93,30 @@ class Settings(BaseSettings):
     ws_ticket_ttl_s: float = Field(30.0, gt=0)
     ws_max_rate_hz: float = Field(10.0, gt=0, le=100)
     ws_buffer_messages: int = Field(64, ge=4)
+    ws_auth_recheck_s: float = Field(
+        2.0, gt=0, description="a feed re-checks its token (revoked outside the API) this often"
+    )
     log_level: str = "INFO"
 
     @field_validator("data_dir")
     @classmethod
     def _abs(cls, v: Path) -> Path:
         return Path(v).expanduser().absolute()
+
+    @model_validator(mode="after")
+    def _tls_pair(self) -> Settings:
+        if (self.ssl_certfile is None) != (self.ssl_keyfile is None):
+            raise ValueError("ssl_certfile and ssl_keyfile go together: give both or neither")
+        for name in ("ssl_certfile", "ssl_keyfile"):
+            p = getattr(self, name)
+            if p is not None and not Path(p).is_file():
+                raise ValueError(f"{name}: {p} is not a readable file")
+        return self
+
+    @property
+    def tls(self) -> bool:
+        """Whether the daemon serves HTTPS (and WSS) itself."""
+        return self.ssl_certfile is not None
 
     @property
     def db_path(self) -> Path:
