@@ -93,6 +93,7 @@ class _Api:
         y_range_deg: tuple[float, float] | None = None,
         pattern: str = "raster",
         settle_time_s: float = 0.0,
+        filter: str | None = None,
     ):
         return self._call(
             "POST",
@@ -107,6 +108,7 @@ class _Api:
                     "y_range_deg": y_range_deg,
                     "pattern": pattern,
                     "settle_time_s": settle_time_s,
+                    "filter": filter,
                 }
             ),
         )

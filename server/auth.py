@@ -90,13 +90,6 @@ class TokenStore:
         )
         return [{**r, "revoked": bool(r["revoked"])} for r in rows]
 
-    def check_active(self, user: User) -> User:
-        """``user`` again if its token is still valid (a WS ticket outlives nothing)."""
-        r = self.db.one("SELECT revoked FROM tokens WHERE id = ?", (user.id,))
-        if r is None or r["revoked"]:
-            raise AuthenticationError("invalid or revoked token")
-        return user
-
     def revoke(self, token_id: str) -> bool:
         return self.db.execute("UPDATE tokens SET revoked = 1 WHERE id = ?", (token_id,)) > 0
 

@@ -10,7 +10,7 @@ from fluxprobe.server.ws import _encode, _Feed
 
 def _feed(buffer: int) -> _Feed:
     async def make():
-        return _Feed(buffer)
+        return _Feed(buffer, "user-id")
 
     return asyncio.run(make())
 
