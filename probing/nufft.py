@@ -12,7 +12,10 @@ formed as ``f·τ`` in floating point.  The points do not depend on the sub-band
 finufft plan serves the whole band, and the weights of consecutive sub-bands differ by the
 fixed rotation ``r_j = e^{−2πi BΔf τ_j}``: they are advanced by one complex multiply per
 point and re-anchored exactly every ``anchor`` sub-bands (rounding drift ≤ anchor·2^-52).
-float64 throughout: finufft's float32 cannot resolve mode indices of 10^7.
+float64 throughout: finufft's float32 cannot resolve mode indices of 10^7 — except as
+the *detection tier* ``precision="float32"`` (:mod:`probing.nufft32`): float32 sub-bands
+(2-D layout, proven margin δ) decide which points are re-tested in double, so the
+detections are the double scan's.
 
 The ``direct`` engine computes the same sub-bands by exact direct summation (numpy), the
 ``opencl`` engine with :class:`probing.opencl.OpenCLEngine` grid kernels.
@@ -75,6 +78,9 @@ class NufftSettings:
     margin : grid neighbours kept on each side of a detection (for refinement).
     envelope_points : number of max-pooled points kept per band for spectrum plots.
     opencl_precision : "float64" or "fixed" for the OpenCL engine.
+    precision : "float64" (default) or "float32": the single-precision detection tier of
+        :mod:`probing.nufft32` (float32 finufft decides, candidates within a proven margin
+        of the threshold are re-tested in double; same detections as "float64").
     n_trans : sub-bands computed per finufft call (batched transforms sharing the points);
         1 by default — measured on the 2-core machine with finufft 2.5, batching 4–16 gains
         nothing (±5 %) at M = 7.7k or 940k, since each transform is spread separately.
@@ -95,8 +101,11 @@ class NufftSettings:
     direct_block: int = 4096
     fftw: str = "auto"
     n_trans: int = 1
+    precision: str = "float64"
 
     def __post_init__(self):
+        if self.precision not in ("float64", "float32"):
+            raise InputError(f"precision must be float64 or float32, got {self.precision!r}")
         if self.engine not in ENGINES:
             raise InputError(f"unknown engine {self.engine!r}; choose one of {', '.join(ENGINES)}")
         if int(self.n_trans) != self.n_trans or int(self.n_trans) < 1:
@@ -124,6 +133,7 @@ class NufftSettings:
                 anchor=self.anchor,
                 fftw=self.fftw,
                 n_trans=self.n_trans,
+                precision=self.precision,
             )
         elif self.engine == "opencl":
             d.update(precision=self.opencl_precision, block=self.direct_block)
@@ -143,6 +153,7 @@ class ChunkScan:
     pool_power: np.ndarray
     count: int
     seconds: float
+    stats: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -169,6 +180,7 @@ class BandScan:
     env_amp: np.ndarray
     runtime_s: float = 0.0
     settings: dict = field(default_factory=dict)
+    stats: dict = field(default_factory=dict)
 
     @property
     def n_detected(self) -> int:
@@ -350,6 +362,10 @@ def scan_chunk(
     ``ticks`` may be passed separately (e.g. a Dask future's value) to avoid shipping the
     band's stream twice; it must be the band window's ticks.
     """
+    if settings.engine == "nufft" and settings.precision == "float32":
+        from .nufft32 import scan_chunk32
+
+        return scan_chunk32(band, settings, s0, s1, ticks)
     t0 = time.perf_counter()
     win = band.window
     ticks = win.ticks if ticks is None else ticks
@@ -432,6 +448,15 @@ def merge_chunks(
     mx = np.zeros(up.size)
     np.maximum.at(mx, inv, ppow)
     pool = max(1, math.ceil(band.count / settings.envelope_points))
+    stats: dict = {}
+    for p in parts:
+        for k, v in p.stats.items():
+            if k in ("delta_noise", "eps32"):
+                stats[k] = max(stats.get(k, 0.0), v)
+            elif isinstance(v, int | float):
+                stats[k] = stats.get(k, 0) + v
+            else:
+                stats[k] = v
     return BandScan(
         band=band,
         index=index,
@@ -441,6 +466,7 @@ def merge_chunks(
         env_amp=2.0 * np.sqrt(mx),
         runtime_s=runtime_s,
         settings=settings.describe(),
+        stats=stats,
     )
 
 

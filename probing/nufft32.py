@@ -1,0 +1,314 @@
+"""Single-precision detection tier of the banded NUFFT scan, with a proven re-test margin.
+
+The double-precision scan (:mod:`probing.nufft`) computes every sub-band's coefficients
+``p64`` and keeps the points with ``|p64|² ≥ thr`` (CFAR, Eq. 56c) and their ``margin``
+neighbours.  Here each sub-band is first computed by finufft in float32 (``p32``); every
+point with ``|p32| ≥ √thr − δ`` is a *candidate*, and candidates (with their neighbours)
+are re-computed in double precision and thresholded exactly as the double scan does.  If
+``|p32 − p64| ≤ δ`` at every point, no point that the double scan detects is missed, so
+the detections are the double scan's (frequencies, and values to the double engine's own
+accuracy); the float32 values are used only for the decision and the plot envelope.
+
+Layout.  float32 carries 24 bits: a point ``x_j ∈ [−π, π)`` is rounded by up to
+``2^-23`` rad, and mode ``k`` of a sub-band turns that into a phase error ``|k|·2^-23``
+— 0.5 rad at the 2^22 modes of a 2^23 sub-band.  A sub-band of ``B = A·C`` modes is
+therefore computed as a 2-D type-1 NUFFT: with ``k = C·a + b`` (a ∈ [−A/2, A/2),
+b ∈ [−C/2, C/2)) ``e^{−ikx_j} = e^{−ia·y_j} e^{−ib·x_j}``, ``y_j = C·x_j mod 2π``, and
+both coordinates are reduced *exactly* from the integer ticks by the phase words
+(:mod:`probing.phase`: ``y`` is the phase of the step ``C·Δf``) and only then rounded to
+float32.  The phase error is ``|a||Δy_j| + |b||Δx_j| ≤ (A/2 + C/2)·2^-23`` instead of
+``(B/2)·2^-23``.  Row-major, the A×C output is the contiguous index run
+``k + B/2 + C/2``, so sub-band ``s`` is centred at grid index ``s·B + B/2 + C/2``.  Small
+sub-bands (the 1-D bound below already small) use one dimension (A = 1).
+
+The margin δ (per sub-band, from quantities measured on the actual points and weights):
+
+    |p32 − p64| ≤ |p32 − S32| + |S32 − S| + |S − p64|,
+
+where ``S`` is the exact sum ``(1/W)Σ_j e^{−2πi f_c τ_j} e^{−ik x_j}`` at exact points,
+``S32`` the exact sum at the float32 points and weights, ``p32``/``p64`` what finufft
+returns in float32/float64.
+
+1. Point and weight rounding (a proof): ``|e^{−iθ'} − e^{−iθ}| ≤ |θ' − θ|`` and the
+   triangle inequality give ``|S32 − S| ≤ Σ_j |c32_j − c_j| + (1/W)(a_max Σ_j |Δy_j| +
+   b_max Σ_j |Δx_j|)`` with ``a_max = A/2``, ``b_max = C/2`` (1-D: ``a_max = 0``,
+   ``b_max = B/2``), i.e. the issue's ``(M/W)·(B/2)·max|Δx|`` with the measured sum in
+   place of ``M·max``.  The sums are formed in float64 against the float64 values, whose
+   own distance to the exact ones (``≤ π·2^-53`` per point for the radians of a phase
+   word, ``(anchor + 4)·2^-52`` relative for the rotated weights) is added.
+2. finufft's float32 error ``|p32 − S32|``: finufft documents a relative error ≈ ``eps``
+   against ``Σ_j |c_j|`` (= M/W here), including its float32 spreading and FFT
+   accumulation.  That is a design goal verified by its authors' tests, **not a proof**; we
+   take ``SAFETY = 10 × eps32 × Σ|c32_j|`` and check it empirically with a margin
+   (``tests/probing/test_nufft32.py`` measures ``max |p32 − p64|`` over whole sub-bands and
+   requires it below δ/3 on every stream tested).
+3. The double scan's own error ``|S − p64|`` (the same statement for eps64, × 10, plus
+   the points' float64 rounding ``(B/2 + C/2)·π·2^-53·M/W``): ≈ 10⁻⁶ of the noise level.
+4. The float32 comparison itself: ``np.abs`` of a complex64 is within 2 ulp (2^-22
+   relative) of ``|p32|``, so the cut is lowered by 2^-21 relative and rounded down to
+   float32.
+
+``eps32`` is chosen so that term 2 is ≤ 0.1 of the noise level √M/W (``eps32 = 0.01/√M``,
+within [1e-6, 1e-3]); with the measured rounding sums δ is ≈ 0.1–0.3 noise levels for
+M = 10³…10⁶, while √thr is 4.5–5 noise levels at the seed's α: the candidates are the
+detections plus ``e^{−(√thr/σ − δ/σ)²}`` of the other points (≈ 10⁻⁹).  A sub-band whose δ
+would reach √thr, and the sub-bands next to DC (whose window lobe the double path
+removes), are computed by the double path unchanged.
+
+Re-test.  Candidates ± ``margin`` are grouped into runs of ≤ ``RETEST_MODES`` grid
+points, each re-computed by a small double-precision finufft centred on the run (exact
+weights from the phase words, the band's float64 points); where a sub-band has so many
+runs that this costs more than the sub-band itself, the whole sub-band is re-computed by
+the double path with the double scan's own weights (then its values are the double scan's
+bit for bit).  A re-tested value differs from the double scan's by ≤ 2 × term 3, so a
+detection can differ only for a point within ~10⁻⁶ noise levels of the threshold, where
+the double scan's own decision is decided by its round-off.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import threading
+import time
+
+import numpy as np
+
+from .phase import phase_words, split_word, word_to_radians
+from .plan import Band
+
+__all__ = ["layout32", "eps32", "scan_chunk32", "RETEST_MODES", "SAFETY"]
+
+#: Safety factor on finufft's documented tolerance (see the module docstring, term 2).
+SAFETY = 10.0
+#: Grid points per double-precision re-test transform.
+RETEST_MODES = 64
+
+_U53 = 2.0**-53
+_CACHE = threading.local()
+
+
+def eps32(n_timestamps: int) -> float:
+    """float32 finufft tolerance: ``SAFETY·eps·√M ≤ 0.1`` noise levels, in [1e-6, 1e-3]."""
+    return float(min(1e-3, max(1e-6, 0.01 / math.sqrt(max(n_timestamps, 1)))))
+
+
+def layout32(b: int, n_timestamps: int) -> tuple[int, int]:
+    """``(A, C)`` with ``A·C = b`` for a float32 sub-band of ``b`` modes.
+
+    1-D (``A = 1``) while the expected point-rounding term ``(b/2)·0.6·2^-24·√M`` is below
+    0.25 noise levels (0.6·2^-24: the mean rounding of a uniform point in [−π, π)); else
+    the balanced split ``A = 2^⌊log2(b)/2⌋``.
+    """
+    if b < 64 or (b / 2) * 0.6 * 2.0**-24 * math.sqrt(max(n_timestamps, 1)) <= 0.25:
+        return 1, b
+    a = 1 << ((b.bit_length() - 1) // 2)
+    return a, b // a
+
+
+def _plan32(shape: tuple[int, ...], eps: float, nthreads: int, measure: bool):
+    import finufft
+
+    key = ("f32", shape, eps, nthreads, measure)
+    cached = getattr(_CACHE, "plan32", None)
+    if cached is not None and cached[0] == key:
+        return cached[1]
+    _CACHE.plan32 = None
+    plan = finufft.Plan(
+        1,
+        shape,
+        eps=eps,
+        isign=-1,
+        dtype="complex64",
+        upsampfac=1.25,
+        modeord=0,
+        nthreads=nthreads,
+        fftw=0 if measure else 64,
+    )
+    _CACHE.plan32 = (key, plan)
+    return plan
+
+
+def _plan_retest(eps: float):
+    import finufft
+
+    cached = getattr(_CACHE, "retest", None)
+    if cached is not None and cached[0] == eps:
+        return cached[1]
+    plan = finufft.Plan(
+        1, (RETEST_MODES,), eps=eps, isign=-1, dtype="complex128", modeord=0, nthreads=1
+    )
+    _CACHE.retest = (eps, plan)
+    return plan
+
+
+def _runs(idx: np.ndarray, width: int) -> list[tuple[int, int]]:
+    """Sorted indices → ``(first, last)`` runs spanning ≤ ``width`` indices."""
+    out = []
+    i = 0
+    n = idx.size
+    while i < n:
+        first = int(idx[i])
+        j = int(np.searchsorted(idx, first + width, side="left"))
+        out.append((first, int(idx[j - 1])))
+        i = j
+    return out
+
+
+def scan_chunk32(band: Band, settings, s0: int, s1: int, ticks: np.ndarray | None = None):
+    """Sub-bands ``s0 … s1−1`` of a band by the float32 tier; same result as
+    :func:`probing.nufft.scan_chunk` (see the module docstring for the margin)."""
+    from .nufft import _Post, _scratch, scan_chunk
+
+    t0 = time.perf_counter()
+    win = band.window
+    ticks = win.ticks if ticks is None else ticks
+    m = ticks.size
+    b = settings.block_size(band.count, win.n)
+    double = dataclasses.replace(settings, precision="float64")
+    post = _Post(band, settings)
+    if m == 0:
+        return scan_chunk(band, double, s0, s1, ticks)
+    a_n, c_n = layout32(b, m)
+    off = c_n // 2 if a_n > 1 else 0
+    eps = eps32(m)
+    start_word, step_word = band.start_word, band.step_word
+    w = post.w
+    sqrt_thr = math.sqrt(post.thr)
+
+    s_hi, s_lo = split_word(step_word)
+    x64 = word_to_radians(phase_words(ticks, s_hi, s_lo))
+    x32 = x64.astype(np.float32)
+    sum_dx = float(np.abs(x32.astype(np.float64) - x64).sum()) + m * math.pi * _U53
+    from .nufft import _MEASURE_MAX_B
+
+    measure = settings.fftw == "measure" or (
+        settings.fftw == "auto" and band.count >= 2e8 and b <= _MEASURE_MAX_B
+    )
+    plan = _plan32((b,) if a_n == 1 else (a_n, c_n), eps, settings.nthreads, measure)
+    if a_n == 1:
+        a_max, b_max, sum_dy = 0.0, b / 2.0, 0.0
+        plan.setpts(x32)
+    else:
+        y_hi, y_lo = split_word(c_n * step_word)
+        y64 = word_to_radians(phase_words(ticks, y_hi, y_lo))
+        y32 = y64.astype(np.float32)
+        sum_dy = float(np.abs(y32.astype(np.float64) - y64).sum()) + m * math.pi * _U53
+        a_max, b_max = a_n / 2.0, c_n / 2.0
+        plan.setpts(y32, x32)  # the plan keeps references to y32 and x32
+        del y64
+    # δ terms that do not depend on the sub-band (module docstring, terms 1–3)
+    pts = (a_max * sum_dy + b_max * sum_dx) / w
+    l1 = m / w
+    fixed = (
+        pts
+        + SAFETY * settings.eps * l1
+        + (b / 2.0 + off) * math.pi * _U53 * l1
+        + (settings.anchor + 4) * 2.0**-52 * l1
+    )
+
+    r_hi, r_lo = split_word(b * step_word)
+    rot = np.exp(-1j * word_to_radians(phase_words(ticks, r_hi, r_lo)))
+    c_hi, c_lo = split_word(start_word + (s0 * b + b // 2 + off) * step_word)
+    c = np.exp(-1j * word_to_radians(phase_words(ticks, c_hi, c_lo)))  # exact anchor
+    c *= 1.0 / w
+    c32 = _scratch("w32", m, np.complex64)
+    out = _scratch("out32", b, np.complex64)
+    out2 = out if a_n == 1 else out.reshape(a_n, c_n)
+    retest_plan = None
+    done, n_cand, n_runs, n_full = 0, 0, 0, 0
+    deltas = []
+    mg = post.margin
+    for s in range(s0, s1):
+        k0 = s * b
+        valid = min(b, band.count - k0)
+        c32[:] = c
+        dc = float(np.abs(c32.astype(np.complex128) - c).sum())
+        delta = fixed + dc + SAFETY * eps * l1 * (1.0 + 2.0**-23)
+        deltas.append(delta)
+        cut = sqrt_thr - delta
+        # next to DC (the double path removes the window's lobe there), or a margin as
+        # wide as the threshold: this sub-band by the double path, unchanged
+        if cut <= 0 or post.start_w + k0 * post.step_w < post.lobe_lim:
+            _absorb(post, scan_chunk(band, double, s, s + 1, ticks))
+            n_full += 1
+            c *= rot
+            done += valid
+            continue
+        plan.execute(c32, out=out2)
+        # |p32| in float32 (np.abs: within 2 ulp, so the cut is lowered by 2^-21 relative
+        # and rounded down); faster than forming re² + im² from the strided parts
+        amp = np.abs(out[:valid], out=_scratch("amp32", valid, np.float32))
+        cut32 = np.nextafter(np.float32(cut * (1.0 - 2.0**-21)), np.float32(0))
+        cand = np.flatnonzero(amp >= cut32)
+        whole = False
+        if cand.size:
+            n_cand += cand.size
+            near = np.unique(
+                np.clip((cand[:, None] + np.arange(-mg, mg + 1)).ravel(), 0, valid - 1)
+            )
+            runs = _runs(near, RETEST_MODES)
+            if len(runs) * 3 * m > 2 * m + 4 * b:  # cheaper to recompute the whole sub-band
+                _absorb(post, scan_chunk(band, double, s, s + 1, ticks))
+                n_full += 1
+                whole = True
+            else:
+                n_runs += len(runs)
+                if retest_plan is None:
+                    retest_plan = _plan_retest(settings.eps)
+                    retest_plan.setpts(x64)
+                vals = _retest(retest_plan, ticks, start_word, step_word, k0, near, runs, w)
+                pw = vals.real * vals.real + vals.imag * vals.imag
+                hit = near[pw >= post.thr]
+                if hit.size:
+                    keep = np.unique(
+                        np.clip((hit[:, None] + np.arange(-mg, mg + 1)).ravel(), 0, valid - 1)
+                    )
+                    pos = np.searchsorted(near, keep)
+                    post.idx.append(k0 + keep)
+                    post.coef.append(vals[pos])
+                    post.det.append(pw[pos] >= post.thr)
+        if not whole:
+            pool = post.pool
+            g0, g1 = k0 // pool, (k0 + valid - 1) // pool
+            groups = np.arange(g0, g1 + 1, dtype=np.int64)
+            starts = np.maximum(groups * pool - k0, 0)
+            post.pidx.append(groups)
+            post.ppow.append(np.maximum.reduceat(amp, starts).astype(np.float64) ** 2)
+        done += valid
+        c *= rot
+    part = post.result(done, time.perf_counter() - t0)
+    part.stats = {
+        "subbands": s1 - s0,
+        "candidates": n_cand,
+        "retest_runs": n_runs,
+        "retest_full": n_full,
+        "delta_noise": max(deltas) / (math.sqrt(m) / w) if deltas else 0.0,
+        "layout": [a_n, c_n],
+        "eps32": eps,
+    }
+    return part
+
+
+def _retest(plan, ticks, start_word, step_word, k0, near, runs, w) -> np.ndarray:
+    """Double-precision values at sub-band indices ``near`` (grid ``k0 + near``): one
+    ``RETEST_MODES``-mode finufft per run, weights exact at the run's centre."""
+    vals = np.empty(near.size, np.complex128)
+    res = np.empty(RETEST_MODES, np.complex128)
+    for first, last in runs:
+        w_hi, w_lo = split_word(start_word + (k0 + first + RETEST_MODES // 2) * step_word)
+        cw = np.exp(-1j * word_to_radians(phase_words(ticks, w_hi, w_lo)))
+        cw *= 1.0 / w
+        plan.execute(cw, out=res)
+        sel = (near >= first) & (near <= last)
+        vals[sel] = res[near[sel] - first]
+    return vals
+
+
+def _absorb(post, part) -> None:
+    """Append a double-path chunk's kept points and pools to ``post``."""
+    post.idx.append(part.index)
+    post.coef.append(part.coeff)
+    post.det.append(part.detected)
+    post.pidx.append(part.pool_index)
+    post.ppow.append(part.pool_power)
