@@ -77,7 +77,7 @@ import numpy as np
 from .phase import phase_words, split_word, word_to_radians
 from .plan import Band
 
-__all__ = ["layout32", "eps32", "scan_chunk32", "RETEST_MODES", "SAFETY"]
+__all__ = ["layout32", "eps32", "scan_chunk32", "float32_subbands", "RETEST_MODES", "SAFETY"]
 
 #: Safety factor on finufft's documented tolerance (see the module docstring, term 2).
 SAFETY = 10.0
@@ -94,7 +94,8 @@ def eps32(n_timestamps: int) -> float:
 
 
 def layout32(b: int, n_timestamps: int) -> tuple[int, int]:
-    """``(A, C)`` with ``A·C = b`` for a float32 sub-band of ``b`` modes.
+    """``(A, C)`` with ``A·C ≥ b`` (C even; ``A·C = b`` for a power of two) for a float32
+    sub-band of ``b`` modes (a band's last, shorter sub-band is computed whole).
 
     1-D (``A = 1``) while the expected point-rounding term ``(b/2)·0.6·2^-24·√M`` is below
     0.25 noise levels (0.6·2^-24: the mean rounding of a uniform point in [−π, π)); else
@@ -103,7 +104,8 @@ def layout32(b: int, n_timestamps: int) -> tuple[int, int]:
     if b < 64 or (b / 2) * 0.6 * 2.0**-24 * math.sqrt(max(n_timestamps, 1)) <= 0.25:
         return 1, b
     a = 1 << ((b.bit_length() - 1) // 2)
-    return a, b // a
+    c = -(-b // a)
+    return a, c + (c & 1)
 
 
 def _plan32(shape: tuple[int, ...], eps: float, nthreads: int, measure: bool):
@@ -155,66 +157,101 @@ def _runs(idx: np.ndarray, width: int) -> list[tuple[int, int]]:
     return out
 
 
+class _Tier32:
+    """A chunk's float32 transforms: points, plan and the sub-band-independent part of δ,
+    then one sub-band after another, weights rotated as in the double path."""
+
+    def __init__(self, band: Band, settings, s0: int, ticks: np.ndarray):
+        from .nufft import _MEASURE_MAX_B, _scratch
+
+        m = ticks.size
+        b = settings.block_size(band.count, band.window.n)
+        self.m, self.b = m, b
+        self.a_n, self.c_n = a_n, c_n = layout32(b, m)
+        # grid index of mode k = 0 within the sub-band (module docstring, Layout)
+        centre = b // 2 if a_n == 1 else (a_n * c_n) // 2 + c_n // 2
+        self.eps = eps32(m)
+        step_word = band.step_word
+        self.w = w = band.window.exposure_s
+        s_hi, s_lo = split_word(step_word)
+        self.x64 = x64 = word_to_radians(phase_words(ticks, s_hi, s_lo))
+        self.x32 = x32 = x64.astype(np.float32)
+        sum_dx = float(np.abs(x32.astype(np.float64) - x64).sum()) + m * math.pi * _U53
+        measure = settings.fftw == "measure" or (
+            settings.fftw == "auto" and band.count >= 2e8 and b <= _MEASURE_MAX_B
+        )
+        shape = (b,) if a_n == 1 else (a_n, c_n)
+        self.plan = _plan32(shape, self.eps, settings.nthreads, measure)
+        if a_n == 1:
+            a_max, b_max, sum_dy = 0.0, b / 2.0, 0.0
+            self.plan.setpts(x32)
+        else:
+            y_hi, y_lo = split_word(c_n * step_word)
+            y64 = word_to_radians(phase_words(ticks, y_hi, y_lo))
+            self.y32 = y32 = y64.astype(np.float32)  # the plan keeps references to its points
+            sum_dy = float(np.abs(y32.astype(np.float64) - y64).sum()) + m * math.pi * _U53
+            a_max, b_max = a_n / 2.0, c_n / 2.0
+            self.plan.setpts(y32, x32)
+        # δ terms that do not depend on the sub-band (module docstring, terms 1–3)
+        self.l1 = l1 = m / w
+        self.fixed = (
+            (a_max * sum_dy + b_max * sum_dx) / w
+            + SAFETY * settings.eps * l1
+            + (a_n * c_n / 2.0 + c_n / 2.0) * math.pi * _U53 * l1
+            + 2 * (settings.anchor + 4) * 2.0**-52 * l1
+        )
+        r_hi, r_lo = split_word(b * step_word)
+        self.rot = np.exp(-1j * word_to_radians(phase_words(ticks, r_hi, r_lo)))
+        c_hi, c_lo = split_word(band.start_word + (s0 * b + centre) * step_word)
+        self.c = np.exp(-1j * word_to_radians(phase_words(ticks, c_hi, c_lo)))  # exact anchor
+        self.c *= 1.0 / w
+        self.c32 = _scratch("w32", m, np.complex64)
+        self.out = _scratch("out32", a_n * c_n, np.complex64)
+        self.out2 = self.out if a_n == 1 else self.out.reshape(a_n, c_n)
+
+    def delta(self) -> float:
+        """δ of the next sub-band (photons/s); rounds its weights to float32."""
+        self.c32[:] = self.c
+        dc = float(np.abs(self.c32.astype(np.complex128) - self.c).sum())
+        return self.fixed + dc + SAFETY * self.eps * self.l1 * (1.0 + 2.0**-23)
+
+    def execute(self, valid: int) -> np.ndarray:
+        """float32 ``p`` of the next sub-band (a view of a reused buffer)."""
+        self.plan.execute(self.c32, out=self.out2)
+        return self.out[:valid]
+
+    def advance(self) -> None:
+        self.c *= self.rot
+
+
+def float32_subbands(band: Band, settings, s0: int, s1: int):
+    """Yield ``(s, p32, δ)`` for sub-bands ``s0 … s1−1``: the float32 coefficients as the
+    tier computes them (a complex64 copy) and their margin δ (photons/s).  For tests and
+    diagnostics; sub-bands next to DC are not special-cased here."""
+    tier = _Tier32(band, settings, s0, band.window.ticks)
+    for s in range(s0, s1):
+        valid = min(tier.b, band.count - s * tier.b)
+        d = tier.delta()
+        yield s, tier.execute(valid).copy(), d
+        tier.advance()
+
+
 def scan_chunk32(band: Band, settings, s0: int, s1: int, ticks: np.ndarray | None = None):
     """Sub-bands ``s0 … s1−1`` of a band by the float32 tier; same result as
     :func:`probing.nufft.scan_chunk` (see the module docstring for the margin)."""
     from .nufft import _Post, _scratch, scan_chunk
 
     t0 = time.perf_counter()
-    win = band.window
-    ticks = win.ticks if ticks is None else ticks
+    ticks = band.window.ticks if ticks is None else ticks
     m = ticks.size
-    b = settings.block_size(band.count, win.n)
     double = dataclasses.replace(settings, precision="float64")
-    post = _Post(band, settings)
     if m == 0:
         return scan_chunk(band, double, s0, s1, ticks)
-    a_n, c_n = layout32(b, m)
-    off = c_n // 2 if a_n > 1 else 0
-    eps = eps32(m)
+    post = _Post(band, settings)
+    tier = _Tier32(band, settings, s0, ticks)
+    b, w, x64 = tier.b, tier.w, tier.x64
     start_word, step_word = band.start_word, band.step_word
-    w = post.w
     sqrt_thr = math.sqrt(post.thr)
-
-    s_hi, s_lo = split_word(step_word)
-    x64 = word_to_radians(phase_words(ticks, s_hi, s_lo))
-    x32 = x64.astype(np.float32)
-    sum_dx = float(np.abs(x32.astype(np.float64) - x64).sum()) + m * math.pi * _U53
-    from .nufft import _MEASURE_MAX_B
-
-    measure = settings.fftw == "measure" or (
-        settings.fftw == "auto" and band.count >= 2e8 and b <= _MEASURE_MAX_B
-    )
-    plan = _plan32((b,) if a_n == 1 else (a_n, c_n), eps, settings.nthreads, measure)
-    if a_n == 1:
-        a_max, b_max, sum_dy = 0.0, b / 2.0, 0.0
-        plan.setpts(x32)
-    else:
-        y_hi, y_lo = split_word(c_n * step_word)
-        y64 = word_to_radians(phase_words(ticks, y_hi, y_lo))
-        y32 = y64.astype(np.float32)
-        sum_dy = float(np.abs(y32.astype(np.float64) - y64).sum()) + m * math.pi * _U53
-        a_max, b_max = a_n / 2.0, c_n / 2.0
-        plan.setpts(y32, x32)  # the plan keeps references to y32 and x32
-        del y64
-    # δ terms that do not depend on the sub-band (module docstring, terms 1–3)
-    pts = (a_max * sum_dy + b_max * sum_dx) / w
-    l1 = m / w
-    fixed = (
-        pts
-        + SAFETY * settings.eps * l1
-        + (b / 2.0 + off) * math.pi * _U53 * l1
-        + (settings.anchor + 4) * 2.0**-52 * l1
-    )
-
-    r_hi, r_lo = split_word(b * step_word)
-    rot = np.exp(-1j * word_to_radians(phase_words(ticks, r_hi, r_lo)))
-    c_hi, c_lo = split_word(start_word + (s0 * b + b // 2 + off) * step_word)
-    c = np.exp(-1j * word_to_radians(phase_words(ticks, c_hi, c_lo)))  # exact anchor
-    c *= 1.0 / w
-    c32 = _scratch("w32", m, np.complex64)
-    out = _scratch("out32", b, np.complex64)
-    out2 = out if a_n == 1 else out.reshape(a_n, c_n)
     retest_plan = None
     done, n_cand, n_runs, n_full = 0, 0, 0, 0
     deltas = []
@@ -222,9 +259,7 @@ def scan_chunk32(band: Band, settings, s0: int, s1: int, ticks: np.ndarray | Non
     for s in range(s0, s1):
         k0 = s * b
         valid = min(b, band.count - k0)
-        c32[:] = c
-        dc = float(np.abs(c32.astype(np.complex128) - c).sum())
-        delta = fixed + dc + SAFETY * eps * l1 * (1.0 + 2.0**-23)
+        delta = tier.delta()
         deltas.append(delta)
         cut = sqrt_thr - delta
         # next to DC (the double path removes the window's lobe there), or a margin as
@@ -232,13 +267,12 @@ def scan_chunk32(band: Band, settings, s0: int, s1: int, ticks: np.ndarray | Non
         if cut <= 0 or post.start_w + k0 * post.step_w < post.lobe_lim:
             _absorb(post, scan_chunk(band, double, s, s + 1, ticks))
             n_full += 1
-            c *= rot
+            tier.advance()
             done += valid
             continue
-        plan.execute(c32, out=out2)
         # |p32| in float32 (np.abs: within 2 ulp, so the cut is lowered by 2^-21 relative
         # and rounded down); faster than forming re² + im² from the strided parts
-        amp = np.abs(out[:valid], out=_scratch("amp32", valid, np.float32))
+        amp = np.abs(tier.execute(valid), out=_scratch("amp32", valid, np.float32))
         cut32 = np.nextafter(np.float32(cut * (1.0 - 2.0**-21)), np.float32(0))
         cand = np.flatnonzero(amp >= cut32)
         whole = False
@@ -276,7 +310,7 @@ def scan_chunk32(band: Band, settings, s0: int, s1: int, ticks: np.ndarray | Non
             post.pidx.append(groups)
             post.ppow.append(np.maximum.reduceat(amp, starts).astype(np.float64) ** 2)
         done += valid
-        c *= rot
+        tier.advance()
     part = post.result(done, time.perf_counter() - t0)
     part.stats = {
         "subbands": s1 - s0,
@@ -284,8 +318,8 @@ def scan_chunk32(band: Band, settings, s0: int, s1: int, ticks: np.ndarray | Non
         "retest_runs": n_runs,
         "retest_full": n_full,
         "delta_noise": max(deltas) / (math.sqrt(m) / w) if deltas else 0.0,
-        "layout": [a_n, c_n],
-        "eps32": eps,
+        "layout": [tier.a_n, tier.c_n],
+        "eps32": tier.eps,
     }
     return part
 
