@@ -28,7 +28,7 @@ from .phase import TWO64, TWO128
 from .plan import parse_band, resolve_bands
 from .stream import Stream
 
-__all__ = ["make_case", "run_case", "engine_grid", "pareto"]
+__all__ = ["make_case", "run_case", "engine_grid", "pareto", "plain_scan", "tiers_against_plain"]
 
 
 def make_case(
@@ -356,3 +356,171 @@ def e22_adaptive(stream, *, executor=None, reference: dict | None = None) -> dic
             recall=hit / max(total, 1), strong_reference=total, found=hit, missed_hz=missed[:50]
         )
     return row
+
+
+# ---------------------------------------------------------------------------------------
+# The plain banded finufft scan: the reference of the exhaustive targets (issue 15)
+
+
+def plain_scan(band, *, workers: int = 2, eps: float = 1e-9) -> tuple[float, np.ndarray]:
+    """A plain banded finufft scan of ``band``, as a user would write it on our phase words:
+    double precision, finufft's default options (σ, FFTW_ESTIMATE), the same sub-band size
+    and chunks as :func:`probing.nufft.scan_band` on ``workers`` threads, one plan and one
+    ``setpts`` per chunk, exact weights ``e^{−2πi f_c τ}`` from the phase words for every
+    sub-band, and ``|p|² ≥ thr`` in numpy.  No rotated weights, no scratch reuse, no FFTW
+    measuring, no σ choice, no float32.  Returns ``(seconds, detected grid indices)``."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    import finufft
+
+    from .phase import phase_words, split_word, word_to_radians
+
+    settings = NufftSettings(eps=eps)
+    win = band.window
+    ticks = win.ticks
+    b = settings.block_size(band.count, win.n)
+    thr = band.threshold_power
+
+    def chunk(s0, s1):
+        x = word_to_radians(phase_words(ticks, *split_word(band.step_word)))
+        plan = finufft.Plan(1, (b,), eps=eps, isign=-1, dtype="complex128", nthreads=1)
+        plan.setpts(x)
+        hits = []
+        for s in range(s0, s1):
+            k0 = s * b
+            centre = split_word(band.start_word + (k0 + b // 2) * band.step_word)
+            c = np.exp(-1j * word_to_radians(phase_words(ticks, *centre))) / win.exposure_s
+            p = plan.execute(c)[: min(b, band.count - k0)]
+            hits.append(k0 + np.flatnonzero(p.real**2 + p.imag**2 >= thr))
+        return np.concatenate(hits)
+
+    t0 = time.perf_counter()
+    with ThreadPoolExecutor(workers) as pool:
+        parts = list(pool.map(lambda c: chunk(*c), band_chunks(band, settings)))
+    return time.perf_counter() - t0, np.sort(np.concatenate(parts))
+
+
+def tiers_against_plain(
+    band, *, workers: int = 2, repeats: int = 1, case: str = "", fftw32: str = "auto"
+) -> list[dict]:
+    """Time the plain scan, the double-precision scan and the float32 detection tier on the
+    same band, interleaved (``repeats`` rounds, medians), and compare their detections.
+
+    Rows: one per scan, with ``seconds`` (median), ``vs_plain`` (its median over the plain
+    scan's median of the same run), ``n_detected`` and, for the two tiers,
+    ``same_detections`` (the detected grid indices equal the double scan's).  ``fftw32``:
+    the tier's FFTW setting (a slice of a large band passes the full band's "measure");
+    its one-time planning is done before the timed runs and reported as ``plan_seconds``.
+    """
+    from .nufft import _MEASURE_MAX_B, _thread_plan, _upsampfac
+    from .nufft32 import warm_plan
+
+    s32 = NufftSettings(precision="float32", fftw=fftw32)
+    plan_seconds = warm_plan(band, s32)
+    d = NufftSettings()  # the double scan's plan, FFTW-measured where its auto rule says so
+    b = d.block_size(band.count, band.window.n)
+    measure = band.count >= 2e8 and b <= _MEASURE_MAX_B
+    _thread_plan(b, d.eps, _upsampfac(d, band.window.n, b), 1, measure, 1)
+    times: dict[str, list[float]] = {"plain": [], "float64": [], "float32": []}
+    det: dict[str, np.ndarray] = {}
+    stats: dict = {}
+    for _ in range(repeats):
+        secs, det["plain"] = plain_scan(band, workers=workers)
+        times["plain"].append(secs)
+        for prec in ("float64", "float32"):
+            ex = ThreadExecutor(workers)
+            t0 = time.perf_counter()
+            sc = scan_band(band, s32 if prec == "float32" else NufftSettings(), executor=ex)
+            times[prec].append(time.perf_counter() - t0)
+            det[prec] = sc.index[sc.detected]
+            if prec == "float32":
+                stats = sc.stats
+    plain = float(np.median(times["plain"]))
+    rows = []
+    for name, ts in times.items():
+        secs = float(np.median(ts))
+        row = {
+            "engine": "nufft-plain" if name == "plain" else "nufft",
+            "precision": "float64" if name == "plain" else name,
+            "case": case,
+            "M": band.window.n,
+            "N": band.count,
+            "workers": workers,
+            "seconds": secs,
+            "seconds_all": ts,
+            "ns_per_frequency": secs / band.count * 1e9,
+            "vs_plain": secs / plain,
+            "n_detected": int(det[name].size),
+            "repeats": repeats,
+            "err_max": None,
+            "err_median": None,
+        }
+        if name != "plain":
+            row["same_detections"] = bool(np.array_equal(det[name], det["float64"]))
+            row["same_detections_as_plain"] = bool(np.array_equal(det[name], det["plain"]))
+        if name == "float32":
+            row.update(tier=stats, plan_seconds=plan_seconds, fftw=fftw32)
+        rows.append(row)
+    return rows
+
+
+def e22_slice_band(stream, fraction: float):
+    """The contiguous slice ``[8 GHz, 8 GHz + fraction·(17 GHz − 100 Hz)]`` of the E.2.2 high
+    band, on the full plan's grid step and with the full plan's α (1/all frequencies), so
+    that its sub-bands and threshold are those of the whole run; and the full plan's
+    number of frequencies."""
+    specs = [parse_band(b) for b in E22_BANDS]
+    full = sum(b.count for b in resolve_bands(stream, specs))
+    lo = 8e9
+    spec = parse_band(f"{lo!r}:{lo + fraction * (E22_FMAX - 100):.6f}")
+    return resolve_bands(stream, [spec], alpha=1.0 / full)[0], full
+
+
+def e22_exhaustive_tiers(stream, *, fraction: float, repeats: int = 1) -> list[dict]:
+    """E.2.2 exhaustive, scan engines on a slice (:func:`e22_slice_band`): the plain scan,
+    the double scan and the float32 tier timed in the same run (:func:`tiers_against_plain`,
+    extrapolated linearly to the full plan), then the whole float32 plan on the slice
+    (scan + fitting, :func:`probing.scan.fluxrec`) extrapolated the same way."""
+    from .scan import fluxrec
+
+    band, full = e22_slice_band(stream, fraction)
+    scale = full / band.count
+    rows = tiers_against_plain(
+        band, repeats=repeats, case="E.2.2 exhaustive scan (slice)", fftw32="measure"
+    )
+    for r in rows:
+        r.update(
+            N=full,
+            seconds=r["seconds"] * scale,
+            slice_seconds=r["seconds"],
+            slice_frequencies=band.count,
+            fraction=fraction,
+            extrapolated=True,
+        )
+    spec = parse_band(f"{band.start_hz!r}:{band.fmax_grid_hz!r}")
+    t0 = time.perf_counter()
+    s32 = NufftSettings(precision="float32", fftw="measure")  # the full band's setting
+    res = fluxrec(stream, [spec], alpha=band.alpha, settings=s32)
+    secs = time.perf_counter() - t0
+    fit = sum(b.get("fit_seconds", 0.0) for b in res.band_stats)
+    probed = sum(b.count for b in res.bands)
+    plain = next(r for r in rows if r["engine"] == "nufft-plain")
+    rows.append(
+        {
+            "engine": "nufft",
+            "precision": "float32",
+            "case": "E.2.2 exhaustive plan, scan + fitting (slice)",
+            "M": stream.n,
+            "N": full,
+            "seconds": secs * full / probed,
+            "fit_seconds": fit * full / probed,
+            "vs_plain": secs * full / probed / plain["seconds"],
+            "n_components": len(res.components),
+            "extrapolated": True,
+            "fraction": fraction,
+            "err_max": None,
+            "err_median": None,
+            "ns_per_frequency": secs / probed * 1e9,
+        }
+    )
+    return rows

@@ -177,9 +177,13 @@ class _Tier32:
         self.x64 = x64 = word_to_radians(phase_words(ticks, s_hi, s_lo))
         self.x32 = x32 = x64.astype(np.float32)
         sum_dx = float(np.abs(x32.astype(np.float64) - x64).sum()) + m * math.pi * _U53
-        measure = settings.fftw == "measure" or (
-            settings.fftw == "auto" and band.count >= 2e8 and b <= _MEASURE_MAX_B
+        # FFTW_MEASURE: as the double path for small 1-D sub-bands; for the 2-D layout
+        # (≈ 40 s of planning once per process at 2^23 on the 2-core VM, then ~20 % faster
+        # transforms) only for bands of ≥ 10^10 frequencies
+        auto_measure = (a_n == 1 and band.count >= 2e8 and b <= _MEASURE_MAX_B) or (
+            a_n > 1 and band.count >= 1e10
         )
+        measure = settings.fftw == "measure" or (settings.fftw == "auto" and auto_measure)
         shape = (b,) if a_n == 1 else (a_n, c_n)
         self.plan = _plan32(shape, self.eps, settings.nthreads, measure)
         if a_n == 1:
@@ -222,6 +226,14 @@ class _Tier32:
 
     def advance(self) -> None:
         self.c *= self.rot
+
+
+def warm_plan(band: Band, settings) -> float:
+    """Make (and cache in this thread) the float32 plan of a band's tier; FFTW keeps what
+    it measured for the process, so the workers' plans are then quick. Returns seconds."""
+    t0 = time.perf_counter()
+    _Tier32(band, settings, 0, band.window.ticks)
+    return time.perf_counter() - t0
 
 
 def float32_subbands(band: Band, settings, s0: int, s1: int):

@@ -47,7 +47,13 @@ def register(sub) -> None:
         "--fraction",
         type=float,
         default=1.0,
-        help="e22: time this fraction of the exhaustive band and extrapolate",
+        help="e21/e22: time this fraction of the exhaustive band and extrapolate (the "
+        "plain finufft scan, the double scan and the float32 tier side by side)",
+    )
+    p.add_argument(
+        "--skip-adaptive",
+        action="store_true",
+        help="e22: time only the exhaustive plan",
     )
     p.add_argument(
         "--exhaustive-result",
@@ -132,7 +138,13 @@ def run(args) -> int:
                 )
         s = bench.e22_stream()
         print(f"E.2.2 scene: {s.n} timestamps over {s.exposure_s:g} s")
-        if reference is None:
+        if reference is None and args.fraction < 1:
+            for r in bench.e22_exhaustive_tiers(
+                s, fraction=args.fraction, repeats=args.repeats or 1
+            ):
+                rows.append(r)
+                print(_tier_line(r))
+        elif reference is None:
             r, reference = bench.e22_exhaustive(s, fraction=args.fraction)
             rows.append(r)
             (out / "e22-exhaustive.json").write_text(json.dumps(reference or {}) + "\n")
@@ -141,7 +153,7 @@ def run(args) -> int:
                 f"{' (extrapolated from a slice)' if r['extrapolated'] else ''}, "
                 f"{r['n_components']} components"
             )
-        for _ in range(args.repeats or 1):
+        for _ in range(0 if args.skip_adaptive else args.repeats or 1):
             r = bench.e22_adaptive(s, reference=reference)
             rows.append(r)
             rec = (
@@ -155,16 +167,33 @@ def run(args) -> int:
                 f"{r['n_components']} components{rec}"
             )
     elif args.target == "e21":
+        import dataclasses
+
+        if not 0 < args.fraction <= 1:
+            raise InputError(f"--fraction must be in (0, 1], got {args.fraction!r}")
         s, band = bench.make_case(7700, 1_666_166_667, window_s=0.1, fmin=3e6)
-        for w in (2,):
-            r = bench.run_case(s, band, NufftSettings(), workers=w, repeats=args.repeats or 3)
-            r["case"] = "E.2.1 high band"
+        full = band.count
+        if args.fraction < 1:  # the band's first frequencies, same α, sub-bands and FFTW
+            band = dataclasses.replace(band, count=max(2, int(full * args.fraction)))
+        # the plain finufft scan, the double scan and the float32 tier, interleaved
+        fftw32 = "measure" if full >= 2e8 else "auto"
+        for r in bench.tiers_against_plain(
+            band, repeats=args.repeats or 3, case="E.2.1 high band", fftw32=fftw32
+        ):
+            if band.count < full:
+                r.update(
+                    N=full,
+                    seconds=r["seconds"] * full / band.count,
+                    slice_seconds=r["seconds"],
+                    slice_frequencies=band.count,
+                    fraction=args.fraction,
+                    extrapolated=True,
+                )
             rows.append(r)
-            print(
-                f"E.2.1: {r['N']:.3g} frequencies x {r['M']} timestamps: "
-                f"{r['seconds']:.1f} s median of {r['repeats']}, "
-                f"err_max {r['err_max']:.2g} of the noise level"
-            )
+            print(_tier_line(r))
+        err_max, _ = bench._accuracy(band, NufftSettings(), np.random.default_rng(0))
+        rows[-2]["err_max"] = err_max  # the double scan, sampled chunks vs exact sums
+        print(f"E.2.1 double scan: err_max {err_max:.2g} of the noise level")
     else:
         if args.sizes:
             sizes = _parse_sizes(args.sizes)
@@ -225,6 +254,18 @@ def run(args) -> int:
     return 0
 
 
+def _tier_line(r: dict) -> str:
+    same = ""
+    if "same_detections" in r:
+        same = f", detections {'==' if r['same_detections'] else '!='} the double scan's"
+    extra = " (extrapolated from a slice)" if r.get("extrapolated") else ""
+    return (
+        f"{r['case']}: {r['engine']} {r['precision']}: {r['N']:.3g} frequencies x {r['M']} "
+        f"timestamps: {r['seconds']:.1f} s{extra} median of {r.get('repeats', 1)}, "
+        f"{r['vs_plain']:.2f}x the plain scan{same}"
+    )
+
+
 def _parse_sizes(text: str) -> list[tuple[int, int]]:
     from fluxprobe.errors import InputError
 
@@ -279,6 +320,10 @@ def _markdown(rows, info) -> str:
             for k, v in r.items()
             if k in ("eps", "sub_band", "upsampfac", "precision", "n_trans")
         )
+        if r.get("vs_plain") is not None:
+            settings += f"; {r['vs_plain']:.2f}× the plain scan of the same run"
+        if "same_detections" in r:
+            settings += f"; same detections: {r['same_detections']}"
         extra = " (extrapolated)" if r.get("extrapolated") else ""
         lines.append(
             f"| {r.get('case', '')} | {r['engine']} | {settings} | {r.get('workers', 1)} | "

@@ -37,7 +37,7 @@ def _stream(m, window_s, lines, seed):
 
 
 def _near_threshold_lines(m, window_s, freqs, alpha):
-    """Relative amplitudes whose expected |p_f| is (0.95, 1.1, 1.25)·√thr (before scalloping) in turn."""
+    """Relative amplitudes with expected |p_f| of (0.95, 1.1, 1.25)·√thr in turn (on grid)."""
     thr_amp = math.sqrt(-math.log(alpha) * m) / window_s  # √thr
     dc = m / window_s
     return [(f, 2 * thr_amp * (0.95, 1.1, 1.25)[i % 3] / dc) for i, f in enumerate(freqs)]
