@@ -401,7 +401,13 @@ def plain_scan(band, *, workers: int = 2, eps: float = 1e-9) -> tuple[float, np.
 
 
 def tiers_against_plain(
-    band, *, workers: int = 2, repeats: int = 1, case: str = "", fftw32: str = "auto"
+    band,
+    *,
+    workers: int = 2,
+    repeats: int = 1,
+    case: str = "",
+    fftw32: str = "auto",
+    scans: dict | None = None,
 ) -> list[dict]:
     """Time the plain scan, the double-precision scan and the float32 detection tier on the
     same band, interleaved (``repeats`` rounds, medians), and compare their detections.
@@ -411,6 +417,7 @@ def tiers_against_plain(
     ``same_detections`` (the detected grid indices equal the double scan's).  ``fftw32``:
     the tier's FFTW setting (a slice of a large band passes the full band's "measure");
     its one-time planning is done before the timed runs and reported as ``plan_seconds``.
+    ``scans``: a dict that receives the last double and float32 :class:`BandScan`.
     """
     from .nufft import _MEASURE_MAX_B, _thread_plan, _upsampfac
     from .nufft32 import warm_plan
@@ -435,6 +442,8 @@ def tiers_against_plain(
             det[prec] = sc.index[sc.detected]
             if prec == "float32":
                 stats = sc.stats
+            if scans is not None:
+                scans[prec] = sc
     plain = float(np.median(times["plain"]))
     rows = []
     for name, ts in times.items():
@@ -479,14 +488,19 @@ def e22_slice_band(stream, fraction: float):
 def e22_exhaustive_tiers(stream, *, fraction: float, repeats: int = 1) -> list[dict]:
     """E.2.2 exhaustive, scan engines on a slice (:func:`e22_slice_band`): the plain scan,
     the double scan and the float32 tier timed in the same run (:func:`tiers_against_plain`,
-    extrapolated linearly to the full plan), then the whole float32 plan on the slice
-    (scan + fitting, :func:`probing.scan.fluxrec`) extrapolated the same way."""
-    from .scan import fluxrec
+    extrapolated linearly to the full plan), then the fitting stage on the tier's
+    detections, extrapolated the same way and added to the tier's scan (a last row)."""
+    from .components import extract_components
 
     band, full = e22_slice_band(stream, fraction)
+    scans: dict = {}
     scale = full / band.count
     rows = tiers_against_plain(
-        band, repeats=repeats, case="E.2.2 exhaustive scan (slice)", fftw32="measure"
+        band,
+        repeats=repeats,
+        case="E.2.2 exhaustive scan (slice)",
+        fftw32="measure",
+        scans=scans,
     )
     for r in rows:
         r.update(
@@ -497,13 +511,11 @@ def e22_exhaustive_tiers(stream, *, fraction: float, repeats: int = 1) -> list[d
             fraction=fraction,
             extrapolated=True,
         )
-    spec = parse_band(f"{band.start_hz!r}:{band.fmax_grid_hz!r}")
+    # the fitting stage on the float32 tier's detections (scan.fluxrec's _collect)
     t0 = time.perf_counter()
-    s32 = NufftSettings(precision="float32", fftw="measure")  # the full band's setting
-    res = fluxrec(stream, [spec], alpha=band.alpha, settings=s32)
-    secs = time.perf_counter() - t0
-    fit = sum(b.get("fit_seconds", 0.0) for b in res.band_stats)
-    probed = sum(b.count for b in res.bands)
+    comps = extract_components(scans["float32"]).components
+    fit = time.perf_counter() - t0
+    f32 = next(r for r in rows if r["precision"] == "float32")
     plain = next(r for r in rows if r["engine"] == "nufft-plain")
     rows.append(
         {
@@ -512,15 +524,16 @@ def e22_exhaustive_tiers(stream, *, fraction: float, repeats: int = 1) -> list[d
             "case": "E.2.2 exhaustive plan, scan + fitting (slice)",
             "M": stream.n,
             "N": full,
-            "seconds": secs * full / probed,
-            "fit_seconds": fit * full / probed,
-            "vs_plain": secs * full / probed / plain["seconds"],
-            "n_components": len(res.components),
+            "seconds": f32["seconds"] + fit * scale,
+            "fit_seconds": fit * scale,
+            "vs_plain": (f32["seconds"] + fit * scale) / plain["seconds"],
+            "n_components": len(comps),
+            "slice_fit_seconds": fit,
             "extrapolated": True,
             "fraction": fraction,
             "err_max": None,
             "err_median": None,
-            "ns_per_frequency": secs / probed * 1e9,
+            "ns_per_frequency": (f32["seconds"] + fit * scale) / full * 1e9,
         }
     )
     return rows

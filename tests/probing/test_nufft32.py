@@ -120,3 +120,20 @@ def test_float32_error_is_well_inside_the_margin(m, sub_band):
         err = np.abs(p32.astype(np.complex128) - ref.coeff[k0 : k0 + p32.size]).max()
         worst = max(worst, err / delta)
     assert worst < 1 / 3, worst
+
+
+def test_plain_reference_scan_detects_what_the_double_scan_detects():
+    """The bench's plain finufft scan (the 0.3× reference) is a correct scan, not a strawman
+    that skips work: same detections as the double scan on a stream with lines."""
+    from fluxprobe.probing.bench import plain_scan, tiers_against_plain
+
+    m, window_s, spec = 3000, 0.01, "1e6:1e8"
+    probe = resolve_bands(Stream(np.arange(m), Q, window_s), [parse_band(spec)])[0]
+    lines = _near_threshold_lines(m, window_s, np.linspace(2e6, 9e7, 6), 1.0 / probe.count)
+    band = resolve_bands(_stream(m, window_s, lines, 5), [parse_band(spec)])[0]
+    ref = scan_band(band, NufftSettings())
+    _, det = plain_scan(band)
+    assert det.size >= 2 and np.array_equal(det, ref.index[ref.detected])
+    rows = tiers_against_plain(band)
+    assert [r["precision"] for r in rows] == ["float64", "float64", "float32"]
+    assert all(r["same_detections_as_plain"] for r in rows[1:])
