@@ -362,13 +362,16 @@ def e22_adaptive(stream, *, executor=None, reference: dict | None = None) -> dic
 # The plain banded finufft scan: the reference of the exhaustive targets (issue 15)
 
 
-def plain_scan(band, *, workers: int = 2, eps: float = 1e-9) -> tuple[float, np.ndarray]:
+def plain_scan(
+    band, *, workers: int = 2, eps: float = 1e-9, upsampfac: float | None = None
+) -> tuple[float, np.ndarray]:
     """A plain banded finufft scan of ``band``, as a user would write it on our phase words:
     double precision, finufft's default options (σ, FFTW_ESTIMATE), the same sub-band size
     and chunks as :func:`probing.nufft.scan_band` on ``workers`` threads, one plan and one
     ``setpts`` per chunk, exact weights ``e^{−2πi f_c τ}`` from the phase words for every
     sub-band, and ``|p|² ≥ thr`` in numpy.  No rotated weights, no scratch reuse, no FFTW
-    measuring, no σ choice, no float32.  Returns ``(seconds, detected grid indices)``."""
+    measuring, no σ choice (``upsampfac`` overrides finufft's, for a second reference), no
+    float32.  Returns ``(seconds, detected grid indices)``."""
     from concurrent.futures import ThreadPoolExecutor
 
     import finufft
@@ -383,7 +386,8 @@ def plain_scan(band, *, workers: int = 2, eps: float = 1e-9) -> tuple[float, np.
 
     def chunk(s0, s1):
         x = word_to_radians(phase_words(ticks, *split_word(band.step_word)))
-        plan = finufft.Plan(1, (b,), eps=eps, isign=-1, dtype="complex128", nthreads=1)
+        opts = {} if upsampfac is None else {"upsampfac": upsampfac}
+        plan = finufft.Plan(1, (b,), eps=eps, isign=-1, dtype="complex128", nthreads=1, **opts)
         plan.setpts(x)
         hits = []
         for s in range(s0, s1):
@@ -408,6 +412,7 @@ def tiers_against_plain(
     case: str = "",
     fftw32: str = "auto",
     scans: dict | None = None,
+    plain_sigma: float | None = None,
 ) -> list[dict]:
     """Time the plain scan, the double-precision scan and the float32 detection tier on the
     same band, interleaved (``repeats`` rounds, medians), and compare their detections.
@@ -418,6 +423,7 @@ def tiers_against_plain(
     the tier's FFTW setting (a slice of a large band passes the full band's "measure");
     its one-time planning is done before the timed runs and reported as ``plan_seconds``.
     ``scans``: a dict that receives the last double and float32 :class:`BandScan`.
+    ``plain_sigma``: also time the plain scan with this σ (a row ``nufft-plain-sigma``).
     """
     from .nufft import _MEASURE_MAX_B, _thread_plan, _upsampfac
     from .nufft32 import warm_plan
@@ -429,11 +435,16 @@ def tiers_against_plain(
     measure = band.count >= 2e8 and b <= _MEASURE_MAX_B
     _thread_plan(b, d.eps, _upsampfac(d, band.window.n, b), 1, measure, 1)
     times: dict[str, list[float]] = {"plain": [], "float64": [], "float32": []}
+    if plain_sigma:
+        times["plain_sigma"] = []
     det: dict[str, np.ndarray] = {}
     stats: dict = {}
     for _ in range(repeats):
         secs, det["plain"] = plain_scan(band, workers=workers)
         times["plain"].append(secs)
+        if plain_sigma:
+            secs, det["plain_sigma"] = plain_scan(band, workers=workers, upsampfac=plain_sigma)
+            times["plain_sigma"].append(secs)
         for prec in ("float64", "float32"):
             ex = ThreadExecutor(workers)
             t0 = time.perf_counter()
@@ -449,8 +460,10 @@ def tiers_against_plain(
     for name, ts in times.items():
         secs = float(np.median(ts))
         row = {
-            "engine": "nufft-plain" if name == "plain" else "nufft",
-            "precision": "float64" if name == "plain" else name,
+            "engine": {"plain": "nufft-plain", "plain_sigma": "nufft-plain-sigma"}.get(
+                name, "nufft"
+            ),
+            "precision": "float64" if name.startswith("plain") else name,
             "case": case,
             "M": band.window.n,
             "N": band.count,
@@ -464,6 +477,8 @@ def tiers_against_plain(
             "err_max": None,
             "err_median": None,
         }
+        if name == "plain_sigma":
+            row["upsampfac"] = plain_sigma
         if name != "plain":
             row["same_detections"] = bool(np.array_equal(det[name], det["float64"]))
             row["same_detections_as_plain"] = bool(np.array_equal(det[name], det["plain"]))
@@ -485,7 +500,9 @@ def e22_slice_band(stream, fraction: float):
     return resolve_bands(stream, [spec], alpha=1.0 / full)[0], full
 
 
-def e22_exhaustive_tiers(stream, *, fraction: float, repeats: int = 1) -> list[dict]:
+def e22_exhaustive_tiers(
+    stream, *, fraction: float, repeats: int = 1, plain_sigma: float | None = 1.25
+) -> list[dict]:
     """E.2.2 exhaustive, scan engines on a slice (:func:`e22_slice_band`): the plain scan,
     the double scan and the float32 tier timed in the same run (:func:`tiers_against_plain`,
     extrapolated linearly to the full plan), then the fitting stage on the tier's
@@ -501,6 +518,7 @@ def e22_exhaustive_tiers(stream, *, fraction: float, repeats: int = 1) -> list[d
         case="E.2.2 exhaustive scan (slice)",
         fftw32="measure",
         scans=scans,
+        plain_sigma=plain_sigma,
     )
     for r in rows:
         r.update(

@@ -48,8 +48,10 @@ returns in float32/float64.
    relative) of ``|p32|``, so the cut is lowered by 2^-21 relative and rounded down to
    float32.
 
-``eps32`` is chosen so that term 2 is ≤ 0.1 of the noise level √M/W (``eps32 = 0.01/√M``,
-within [1e-6, 1e-3]); with the measured rounding sums δ is ≈ 0.1–0.3 noise levels for
+``eps32`` is chosen so that term 2 is ≤ 0.1 of the noise level √M/W (``eps32 = 0.01/√M``)
+but not below 2·10⁻⁵, where finufft 2.5 in float32 at σ = 1.25 narrows its kernel ("ns
+reducing from 9 to 8") and would not deliver the tolerance asked (term 2 is then 0.19
+noise levels at M = 940k); with the measured rounding sums δ is ≈ 0.1–0.3 noise levels for
 M = 10³…10⁶, while √thr is 4.5–5 noise levels at the seed's α: the candidates are the
 detections plus ``e^{−(√thr/σ − δ/σ)²}`` of the other points (≈ 10⁻⁹).  A sub-band whose δ
 would reach √thr, and the sub-bands next to DC (whose window lobe the double path
@@ -89,8 +91,9 @@ _CACHE = threading.local()
 
 
 def eps32(n_timestamps: int) -> float:
-    """float32 finufft tolerance: ``SAFETY·eps·√M ≤ 0.1`` noise levels, in [1e-6, 1e-3]."""
-    return float(min(1e-3, max(1e-6, 0.01 / math.sqrt(max(n_timestamps, 1)))))
+    """float32 finufft tolerance: ``SAFETY·eps·√M ≤ 0.1`` noise levels, in [2e-5, 1e-3]
+    (below 2e-5 finufft narrows its float32 kernel at σ = 1.25 and misses the request)."""
+    return float(min(1e-3, max(2e-5, 0.01 / math.sqrt(max(n_timestamps, 1)))))
 
 
 def layout32(b: int, n_timestamps: int) -> tuple[int, int]:

@@ -127,9 +127,9 @@ def test_plain_reference_scan_detects_what_the_double_scan_detects():
     that skips work: same detections as the double scan on a stream with lines."""
     from fluxprobe.probing.bench import plain_scan, tiers_against_plain
 
-    m, window_s, spec = 3000, 0.01, "1e6:1e8"
+    m, window_s, spec = 3000, 0.01, "1e6:3e7"
     probe = resolve_bands(Stream(np.arange(m), Q, window_s), [parse_band(spec)])[0]
-    lines = _near_threshold_lines(m, window_s, np.linspace(2e6, 9e7, 6), 1.0 / probe.count)
+    lines = _near_threshold_lines(m, window_s, np.linspace(2e6, 2.8e7, 6), 1.0 / probe.count)
     band = resolve_bands(_stream(m, window_s, lines, 5), [parse_band(spec)])[0]
     ref = scan_band(band, NufftSettings())
     _, det = plain_scan(band)
