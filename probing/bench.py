@@ -424,6 +424,8 @@ def tiers_against_plain(
     its one-time planning is done before the timed runs and reported as ``plan_seconds``.
     ``scans``: a dict that receives the last double and float32 :class:`BandScan`.
     ``plain_sigma``: also time the plain scan with this σ (a row ``nufft-plain-sigma``).
+    The shared VM's load drifts within minutes, so use several short rounds rather than
+    one long one.
     """
     from .nufft import _MEASURE_MAX_B, _thread_plan, _upsampfac
     from .nufft32 import warm_plan
@@ -439,22 +441,27 @@ def tiers_against_plain(
         times["plain_sigma"] = []
     det: dict[str, np.ndarray] = {}
     stats: dict = {}
-    for _ in range(repeats):
-        secs, det["plain"] = plain_scan(band, workers=workers)
-        times["plain"].append(secs)
-        if plain_sigma:
-            secs, det["plain_sigma"] = plain_scan(band, workers=workers, upsampfac=plain_sigma)
-            times["plain_sigma"].append(secs)
-        for prec in ("float64", "float32"):
-            ex = ThreadExecutor(workers)
-            t0 = time.perf_counter()
-            sc = scan_band(band, s32 if prec == "float32" else NufftSettings(), executor=ex)
-            times[prec].append(time.perf_counter() - t0)
-            det[prec] = sc.index[sc.detected]
-            if prec == "float32":
-                stats = sc.stats
-            if scans is not None:
-                scans[prec] = sc
+
+    def run(name: str) -> None:
+        if name.startswith("plain"):
+            sigma = plain_sigma if name == "plain_sigma" else None
+            secs, det[name] = plain_scan(band, workers=workers, upsampfac=sigma)
+            times[name].append(secs)
+            return
+        ex = ThreadExecutor(workers)
+        t0 = time.perf_counter()
+        sc = scan_band(band, s32 if name == "float32" else NufftSettings(), executor=ex)
+        times[name].append(time.perf_counter() - t0)
+        det[name] = sc.index[sc.detected]
+        if name == "float32":
+            stats.update(sc.stats)
+        if scans is not None:
+            scans[name] = sc
+
+    names = list(times)
+    for r in range(repeats):  # the order rotates, so that a drifting load hits each alike
+        for name in names[r % len(names) :] + names[: r % len(names)]:
+            run(name)
     plain = float(np.median(times["plain"]))
     rows = []
     for name, ts in times.items():

@@ -178,7 +178,11 @@ def run(args) -> int:
         # the plain finufft scan, the double scan and the float32 tier, interleaved
         fftw32 = "measure" if full >= 2e8 else "auto"
         for r in bench.tiers_against_plain(
-            band, repeats=args.repeats or 3, case="E.2.1 high band", fftw32=fftw32
+            band,
+            repeats=args.repeats or 3,
+            case="E.2.1 high band",
+            fftw32=fftw32,
+            plain_sigma=1.25,
         ):
             if band.count < full:
                 r.update(
@@ -192,7 +196,8 @@ def run(args) -> int:
             rows.append(r)
             print(_tier_line(r))
         err_max, _ = bench._accuracy(band, NufftSettings(), np.random.default_rng(0))
-        rows[-2]["err_max"] = err_max  # the double scan, sampled chunks vs exact sums
+        dbl = next(r for r in rows if r["engine"] == "nufft" and r["precision"] == "float64")
+        dbl["err_max"] = err_max  # the double scan, sampled chunks vs exact sums
         print(f"E.2.1 double scan: err_max {err_max:.2g} of the noise level")
     else:
         if args.sizes:
@@ -260,7 +265,9 @@ def _tier_line(r: dict) -> str:
         same = f", detections {'==' if r['same_detections'] else '!='} the double scan's"
     extra = " (extrapolated from a slice)" if r.get("extrapolated") else ""
     return (
-        f"{r['case']}: {r['engine']} {r['precision']}: {r['N']:.3g} frequencies x {r['M']} "
+        f"{r['case']}: {r['engine']} {r['precision']}"
+        f"{' sigma=' + str(r['upsampfac']) if 'upsampfac' in r else ''}: "
+        f"{r['N']:.3g} frequencies x {r['M']} "
         f"timestamps: {r['seconds']:.1f} s{extra} median of {r.get('repeats', 1)}, "
         f"{r['vs_plain']:.2f}x the plain scan{same}"
     )
