@@ -363,7 +363,12 @@ def e22_adaptive(stream, *, executor=None, reference: dict | None = None) -> dic
 
 
 def plain_scan(
-    band, *, workers: int = 2, eps: float = 1e-9, upsampfac: float | None = None
+    band,
+    *,
+    workers: int = 2,
+    eps: float = 1e-9,
+    upsampfac: float | None = None,
+    sub_band: int = 0,
 ) -> tuple[float, np.ndarray]:
     """A plain banded finufft scan of ``band``, as a user would write it on our phase words:
     double precision, finufft's default options (σ, FFTW_ESTIMATE), the same sub-band size
@@ -378,7 +383,7 @@ def plain_scan(
 
     from .phase import phase_words, split_word, word_to_radians
 
-    settings = NufftSettings(eps=eps)
+    settings = NufftSettings(eps=eps, sub_band=sub_band)
     win = band.window
     ticks = win.ticks
     b = settings.block_size(band.count, win.n)
@@ -413,6 +418,7 @@ def tiers_against_plain(
     fftw32: str = "auto",
     scans: dict | None = None,
     plain_sigma: float | None = None,
+    sub_band: int = 0,
 ) -> list[dict]:
     """Time the plain scan, the double-precision scan and the float32 detection tier on the
     same band, interleaved (``repeats`` rounds, medians), and compare their detections.
@@ -425,14 +431,17 @@ def tiers_against_plain(
     ``scans``: a dict that receives the last double and float32 :class:`BandScan`.
     ``plain_sigma``: also time the plain scan with this σ (a row ``nufft-plain-sigma``).
     The shared VM's load drifts within minutes, so use several short rounds rather than
-    one long one.
+    one long one.  ``sub_band``: B for every scan (0: auto for this band; a slice of a
+    large band passes the full band's).
     """
     from .nufft import _MEASURE_MAX_B, _thread_plan, _upsampfac
     from .nufft32 import warm_plan
 
-    s32 = NufftSettings(precision="float32", fftw=fftw32)
+    s32 = NufftSettings(precision="float32", fftw=fftw32, sub_band=sub_band)
     plan_seconds = warm_plan(band, s32)
-    d = NufftSettings()  # the double scan's plan, FFTW-measured where its auto rule says so
+    d = NufftSettings(
+        sub_band=sub_band
+    )  # the double scan's plan, FFTW-measured where its auto rule says so
     b = d.block_size(band.count, band.window.n)
     measure = band.count >= 2e8 and b <= _MEASURE_MAX_B
     _thread_plan(b, d.eps, _upsampfac(d, band.window.n, b), 1, measure, 1)
@@ -445,12 +454,12 @@ def tiers_against_plain(
     def run(name: str) -> None:
         if name.startswith("plain"):
             sigma = plain_sigma if name == "plain_sigma" else None
-            secs, det[name] = plain_scan(band, workers=workers, upsampfac=sigma)
+            secs, det[name] = plain_scan(band, workers=workers, upsampfac=sigma, sub_band=sub_band)
             times[name].append(secs)
             return
         ex = ThreadExecutor(workers)
         t0 = time.perf_counter()
-        sc = scan_band(band, s32 if name == "float32" else NufftSettings(), executor=ex)
+        sc = scan_band(band, s32 if name == "float32" else d, executor=ex)
         times[name].append(time.perf_counter() - t0)
         det[name] = sc.index[sc.detected]
         if name == "float32":
@@ -484,6 +493,7 @@ def tiers_against_plain(
             "err_max": None,
             "err_median": None,
         }
+        row["sub_band"] = d.block_size(band.count, band.window.n)
         if name == "plain_sigma":
             row["upsampfac"] = plain_sigma
         if name != "plain":
@@ -515,8 +525,10 @@ def e22_exhaustive_tiers(
     extrapolated linearly to the full plan), then the fitting stage on the tier's
     detections, extrapolated the same way and added to the tier's scan (a last row)."""
     from .components import extract_components
+    from .nufft import auto_sub_band
 
     band, full = e22_slice_band(stream, fraction)
+    sub_band = auto_sub_band(stream.n, full)  # the full band's B, whatever the slice's size
     scans: dict = {}
     scale = full / band.count
     rows = tiers_against_plain(
@@ -526,6 +538,7 @@ def e22_exhaustive_tiers(
         fftw32="measure",
         scans=scans,
         plain_sigma=plain_sigma,
+        sub_band=sub_band,
     )
     for r in rows:
         r.update(
