@@ -41,7 +41,8 @@ returns in float32/float64.
    accumulation.  That is a design goal verified by its authors' tests, **not a proof**; we
    take ``SAFETY = 10 × eps32 × Σ|c32_j|`` and check it empirically with a margin
    (``tests/probing/test_nufft32.py`` measures ``max |p32 − p64|`` over whole sub-bands and
-   requires it below δ/3 on every stream tested).
+   requires it below δ/3 on every stream tested; on a 2^23 sub-band of the E.2.2 scene,
+   M = 940k, it is 0.037 noise levels = 0.12 δ, rms 2.7·10⁻⁴).
 3. The double scan's own error ``|S − p64|`` (the same statement for eps64, × 10, plus
    the points' float64 rounding ``(B/2 + C/2)·π·2^-53·M/W``): ≈ 10⁻⁶ of the noise level.
 4. The float32 comparison itself: ``np.abs`` of a complex64 is within 2 ulp (2^-22
@@ -51,11 +52,12 @@ returns in float32/float64.
 ``eps32`` is chosen so that term 2 is ≤ 0.1 of the noise level √M/W (``eps32 = 0.01/√M``)
 but not below 2·10⁻⁵, where finufft 2.5 in float32 at σ = 1.25 narrows its kernel ("ns
 reducing from 9 to 8") and would not deliver the tolerance asked (term 2 is then 0.19
-noise levels at M = 940k); with the measured rounding sums δ is ≈ 0.1–0.3 noise levels for
-M = 10³…10⁶, while √thr is 4.5–5 noise levels at the seed's α: the candidates are the
-detections plus ``e^{−(√thr/σ − δ/σ)²}`` of the other points (≈ 10⁻⁹).  A sub-band whose δ
-would reach √thr, and the sub-bands next to DC (whose window lobe the double path
-removes), are computed by the double path unchanged.
+noise levels at M = 940k); with the measured rounding sums δ is 0.32 noise levels for the
+E.2.1 band (M = 7.7k, 1-D 2^17) and 0.30 for E.2.2 (M = 940k, 2048 × 4096), while √thr
+is 4.5–5 noise levels at the seed's α: the candidates are the detections plus
+``e^{−(√thr/σ − δ/σ)²}`` of the other points (≈ 10⁻⁹).  A sub-band whose δ would reach
+√thr, and the sub-bands next to DC (whose window lobe the double path removes), are
+computed by the double path unchanged.
 
 Re-test.  Candidates ± ``margin`` are grouped into runs of ≤ ``RETEST_MODES`` grid
 points, each re-computed by a small double-precision finufft centred on the run (exact
