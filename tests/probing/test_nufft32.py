@@ -137,3 +137,15 @@ def test_plain_reference_scan_detects_what_the_double_scan_detects():
     rows = tiers_against_plain(band)
     assert [r["precision"] for r in rows] == ["float64", "float64", "float32"]
     assert all(r["same_detections_as_plain"] for r in rows[1:])
+
+
+def test_fallback_paths_near_dc_and_with_many_candidates_match_the_double_scan():
+    """Sub-bands next to DC (window lobe removed by the double path) and sub-bands with so
+    many candidates that the whole sub-band is re-computed in double."""
+    s = _stream(2000, 0.01, [(5e4 + 33.0, 0.3)], 6)
+    near_dc = resolve_bands(s, [parse_band("100:2e7")])[0]
+    _, got = _compare(near_dc, 1 << 13)
+    assert got.stats["retest_full"] >= 1  # the lobe sub-band(s)
+    crowded = resolve_bands(s, [parse_band("3e7:4e7")], alpha=0.05)[0]
+    ref, got = _compare(crowded, 1 << 13)
+    assert got.stats["retest_full"] >= 1 and ref.n_detected > 1000
