@@ -173,11 +173,13 @@ class _Api:
         exhaustive: bool = False,
         eps: float | None = None,
         engine: str | None = None,
+        precision: str | None = None,
         allow_aliasing: bool = False,
         **fields: Any,
     ):
         """Queue a job; ``fields``: other :class:`~fluxprobe.contract.JobCreate` fields."""
-        extra = {k: v for k, v in (("eps", eps), ("engine", engine)) if v is not None}
+        given = (("eps", eps), ("engine", engine), ("precision", precision))
+        extra = {k: v for k, v in given if v is not None}
         body = S.JobCreate(
             **fields,
             kind=kind,

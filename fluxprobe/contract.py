@@ -331,6 +331,11 @@ class JobCreate(_Request):
         "(bands, exhaustive fmax_hz or frequencies_hz)",
     )
     eps: float = Field(1e-9, gt=0, lt=1, description="NUFFT tolerance")
+    precision: Literal["float64", "float32"] = Field(
+        "float64",
+        description="detection pass of the band scans: float32 is the single-precision tier "
+        "(candidates near the threshold re-tested in double: the same detections)",
+    )
     engine: Literal["auto", "direct", "nufft", "opencl", "lattice"] = Field(
         "auto",
         description="probing engine (auto: by problem size and devices); image jobs: "

@@ -61,6 +61,7 @@ __all__ = [
 ]
 
 ENGINES = ("auto", "direct", "nufft", "opencl")
+PRECISIONS = ("float64", "float32")
 #: adaptive_fluxrec's own floor: its coarse window must hold this many timestamps
 MIN_COARSE_TIMESTAMPS = 50
 #: adaptive_fluxrec's default coarse-pass size (frequencies)
@@ -75,6 +76,7 @@ _MESSAGES = {
         "alpha": "--alpha must be in (0, 1)",
         "dead": "--dead-time must be a positive number of seconds",
         "eps": "--eps must be positive",
+        "precision": "--precision must be float64 or float32",
         "engine": "--engine must be one of " + ", ".join(ENGINES),
         "fmax": "--fmax must be a positive number of Hz",
         "maxf": "--max-frequencies must be a positive whole number",
@@ -90,6 +92,7 @@ _MESSAGES = {
         "alpha": "alpha must be in (0, 1)",
         "dead": "dead_time_s must be a positive number of seconds",
         "eps": "eps must be positive",
+        "precision": "precision must be float64 or float32",
         "engine": "engine must be one of " + ", ".join(ENGINES),
         "fmax": "fmax_hz must be a positive number of Hz",
         "maxf": "max_frequencies must be a positive whole number",
@@ -148,6 +151,10 @@ class ProbeRequest:
     eps : float
         NUFFT tolerance.
     engine : {"auto", "direct", "nufft", "opencl"}
+    precision : {"float64", "float32"}
+        Detection pass of the NUFFT band scans: ``float32`` is the single-precision tier
+        (:mod:`probing.nufft32`: candidates within its margin of the threshold are re-tested
+        in double, so the detections are the double scan's), ~0.6× the time.
     max_frequencies : int, optional
         Refuse plans with more frequencies (per stream).
     allow_aliasing : bool
@@ -162,6 +169,7 @@ class ProbeRequest:
     dead_time_s: float | None = None
     eps: float = 1e-9
     engine: str = "auto"
+    precision: str = "float64"
     max_frequencies: int | None = None
     allow_aliasing: bool = False
     _specs: tuple[BandSpec, ...] = field(default=(), repr=False, compare=False)
@@ -225,6 +233,8 @@ class ProbeRequest:
             raise InputError(msg["eps"])
         if self.engine not in ENGINES:
             raise InputError(msg["engine"])
+        if self.precision not in PRECISIONS:
+            raise InputError(msg["precision"])
         if self.frequencies_hz:
             f = np.asarray(self.frequencies_hz, dtype=np.float64)
             bad = np.flatnonzero(~np.isfinite(f) | (f < 0))
@@ -373,7 +383,7 @@ def run_probe(
         return out
     from .nufft import NufftSettings
 
-    settings = NufftSettings(eps=request.eps)
+    settings = NufftSettings(eps=request.eps, precision=request.precision)
     specs = request.band_specs()
     fallback = None
     if mode == "adaptive":

@@ -441,6 +441,9 @@ def _collect(i, band, sc, scans, found, stats, *, reprobe=None, engine=None) -> 
             "fit_seconds": time.perf_counter() - t1,
         }
     )
+    if sc.settings.get("precision") == "float32":  # the detection tier: what it re-tested
+        d["precision"] = "float32"
+        d["tier"] = {k: v for k, v in (sc.stats or {}).items() if k != "layout"}
     stats.append(d)
 
 

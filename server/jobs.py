@@ -122,6 +122,7 @@ def job_request(settings: Settings, body: dict):
         dead_time_s=body.get("dead_time_s"),
         eps=body.get("eps"),
         engine=body.get("engine"),
+        precision=body.get("precision"),
         max_frequencies=settings.max_frequencies,
         allow_aliasing=bool(body.get("allow_aliasing")),
     )

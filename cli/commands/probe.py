@@ -84,6 +84,14 @@ def register(sub) -> None:
         "--eps", type=positive_float, default=1e-9, help="NUFFT tolerance (default 1e-9)"
     )
     p.add_argument(
+        "--precision",
+        choices=["float64", "float32"],
+        default="float64",
+        help="detection pass of the band scans: float32 is the single-precision tier "
+        "(candidates near the threshold re-tested in double: the same detections, ~0.6x the "
+        "time; default float64)",
+    )
+    p.add_argument(
         "--engine",
         choices=["auto", "direct", "nufft", "opencl"],
         default="auto",
@@ -149,6 +157,7 @@ def run(args) -> int:
         dead_time_s=args.dead_time,
         eps=args.eps,
         engine=args.engine,
+        precision=args.precision,
         max_frequencies=limit,
         allow_aliasing=args.allow_aliasing,
     )

@@ -164,6 +164,12 @@ def register(sub) -> None:
     j.add_argument("--dead-time", type=positive_float, default=None, metavar="SECONDS")
     j.add_argument("--eps", type=positive_float, default=None, help="NUFFT tolerance")
     j.add_argument(
+        "--precision",
+        choices=["float64", "float32"],
+        default=None,
+        help="detection pass of the band scans (float32: the single-precision tier)",
+    )
+    j.add_argument(
         "--engine", choices=["auto", "direct", "nufft", "opencl", "lattice"], default=None
     )
     j.add_argument("--channel", type=int, default=None, help="detector channel")
@@ -369,6 +375,7 @@ def run_jobs(args) -> int:
                     exhaustive=args.exhaustive,
                     eps=args.eps,
                     engine=args.engine,
+                    precision=args.precision,
                 )
             if not args.wait:
                 print(job.id)

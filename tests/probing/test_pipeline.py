@@ -95,6 +95,7 @@ def test_a_stream_too_sparse_for_a_coarse_pass_is_scanned_exhaustively():
         ({"fmax_hz": 1e5, "dead_time_s": D}, "--dead-time needs", "dead_time_s needs explicit"),
         ({"bands": ["1:2"], "alpha": 1.5}, "--alpha", "alpha must be"),
         ({"bands": ["1:2"], "engine": "gpu"}, "--engine", "engine must be"),
+        ({"bands": ["1:2"], "precision": "half"}, "--precision", "precision must be"),
         ({"frequencies_hz": [1.0, float("nan")]}, "index 1", "index 1"),
     ],
 )
@@ -119,9 +120,48 @@ def test_bad_bands_and_aliasing_are_refused_before_running():
     assert ProbeRequest.build(bands=["0:6000"], dead_time_s=D).check(4e-12, 0.1) == 601
 
 
+def test_float32_detection_tier_gives_the_double_scans_components():
+    """The pipeline's ``precision="float32"`` (the tier of probing.nufft32) on a multi-tone
+    stream with lines near the threshold: the same components, to round-off."""
+    scene = scene_from_dict(
+        {
+            "exposure_s": 0.05,
+            "seed": 11,
+            "sources": [
+                {
+                    "type": "sinusoids",
+                    "dc_cps": 1e6,
+                    "tones": [
+                        {"frequency_hz": f, "amplitude_cps": a, "phase_rad": 0.3 * i}
+                        for i, (f, a) in enumerate(
+                            [(1.1e4, 6e5), (2.37e5, 2e5), (3.3e6, 1.2e5), (7.71e6, 3.6e4)]
+                        )
+                    ],
+                }
+            ],
+        }
+    )
+    s = simulate(scene)
+    runs = [
+        run_probe(s, ProbeRequest.build(bands=["0:1e7"], precision=p))
+        for p in ("float64", "float32")
+    ]
+    f64, f32 = ([(c["frequency"], c["amplitude"]) for c in r["components"]] for r in runs)
+    assert len(f64) >= 3 and len(f32) == len(f64)
+    np.testing.assert_allclose(np.asarray(f32), np.asarray(f64), rtol=1e-9, atol=1e-6)
+    assert all(b["precision"] == "float32" and "candidates" in b["tier"] for b in runs[1]["bands"])
+    assert all("precision" not in b for b in runs[0]["bands"])
+
+
 def test_request_round_trips_as_a_dict():
     req = ProbeRequest.build(
-        fmax_hz=1e6, exhaustive=True, alpha=1e-4, dead_time_s=D, eps=1e-8, max_frequencies=1e7
+        fmax_hz=1e6,
+        exhaustive=True,
+        alpha=1e-4,
+        dead_time_s=D,
+        eps=1e-8,
+        max_frequencies=1e7,
+        precision="float32",
     )
     again = ProbeRequest.from_dict(req.to_dict())
     assert again == req and again.mode == "exhaustive" and again.max_frequencies == 10**7
