@@ -279,9 +279,10 @@ def test_fair_order_is_the_reference_order_and_not_quadratic():
             best = min(best, time.thread_time() - t0)
         return best
 
-    # n log n: 4x the jobs cost ~4.5x; the quadratic code's cost grew ~16x
-    ratio = cost(16_000) / cost(4_000)
-    assert ratio < 8, ratio
+    # n log n: 8x the jobs cost ~9x; the quadratic code's cost grew ~64x. (4x vs a bound of
+    # 8 failed once at 8.3 on a loaded machine: caches and frequency scaling blur small ratios)
+    ratio = cost(16_000) / cost(2_000)
+    assert ratio < 24, ratio
 
 
 @pytest.fixture(scope="module")
