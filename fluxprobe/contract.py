@@ -44,6 +44,10 @@ __all__ = [
     "QueuePublic",
     "QueueUpdate",
     "FluxWindowPublic",
+    "TcspcHistogramPublic",
+    "WS_MESSAGES",
+    "WS_TOPICS",
+    "WsMessage",
 ]
 
 #: every REST path and the WebSocket live under this prefix
@@ -55,6 +59,10 @@ MAX_CHANNELS = 64
 MAX_BANDS = 1000
 MAX_FREQUENCY_LIST = 10_000
 MAX_PIXEL_LIST = 100_000
+#: the TDC's longest measurement (PicoHarp: 100 h), s; exposures are whole milliseconds
+MAX_EXPOSURE_S = 360_000.0
+#: a scan's side, pixels (so nx·ny <= 10^6, the daemon's limit, holds by the schema)
+MAX_SCAN_SIDE = 1000
 
 Role = Literal["admin", "operator", "analyst"]
 RunState = Literal["queued", "running", "paused", "complete", "failed", "aborted", "interrupted"]
@@ -162,7 +170,12 @@ class GalvoPosition(_Request):
 
 
 class AcquisitionCreate(_Request):
-    exposure_s: float = Field(gt=0, description="whole milliseconds, >= 1 ms")
+    exposure_s: float = Field(
+        ge=0.001,
+        le=MAX_EXPOSURE_S,
+        multiple_of=0.001,
+        description="whole milliseconds, 1 ms..100 h",
+    )
     channels: list[int] | None = Field(
         None, max_length=MAX_CHANNELS, description="keep only these TDC inputs (at most 64)"
     )
@@ -187,8 +200,8 @@ class AcquisitionPublic(_Response):
 
 
 class ScanCreate(_Request):
-    nx: int = Field(ge=1, le=4096)
-    ny: int = Field(ge=1, le=4096)
+    nx: int = Field(ge=1, le=MAX_SCAN_SIDE, description="columns (nx·ny <= 10^6)")
+    ny: int = Field(ge=1, le=MAX_SCAN_SIDE, description="rows")
     x_range_deg: tuple[float, float] | None = Field(
         None,
         validation_alias=AliasChoices("x_range_deg", "x_range"),
@@ -197,7 +210,12 @@ class ScanCreate(_Request):
     y_range_deg: tuple[float, float] | None = Field(
         None, validation_alias=AliasChoices("y_range_deg", "y_range")
     )
-    dwell_time_s: float = Field(gt=0, description="exposure per pixel, whole milliseconds")
+    dwell_time_s: float = Field(
+        ge=0.001,
+        le=MAX_EXPOSURE_S,
+        multiple_of=0.001,
+        description="exposure per pixel, whole milliseconds",
+    )
     pattern: Literal["raster", "serpentine"] = "raster"
     settle_time_s: float = Field(0.0, ge=0, le=10)
 
@@ -271,13 +289,70 @@ class DatasetUpload(_Request):
 # --- jobs ----------------------------------------------------------------------------
 
 
+#: job fields only these kinds use (everything else a probe job uses)
+IMAGE_FIELDS = (
+    "fundamentals_hz", "discovery_pixels", "harmonic_max_hz", "cross_orders", "alignment",
+    "sync_hz", "marker_mask",
+)  # fmt: skip
+RENDER_FIELDS = (
+    "image_job_id", "fps", "start_s", "n_frames", "step_s", "norm", "method", "bin_s",
+    "gamma", "gain", "cmap", "scale", "display_fps",
+)  # fmt: skip
+PROBE_ONLY = ("exhaustive", "alpha", "eps", "allow_aliasing", "pixels", "channel")
+#: the fields a job of each kind may not set (to anything but their default)
+FOREIGN_FIELDS = {
+    "probe": IMAGE_FIELDS + RENDER_FIELDS,
+    "image": RENDER_FIELDS + PROBE_ONLY,
+    "render": IMAGE_FIELDS
+    + PROBE_ONLY
+    + ("bands", "frequencies_hz", "fmax_hz", "dead_time_s", "engine"),
+}
+#: the field each kind needs: its input
+NEEDED_FIELD = {"probe": "dataset_id", "image": "dataset_id", "render": "image_job_id"}
+
+
+def _job_kinds_schema(schema: dict[str, Any]) -> None:
+    """JobCreate's JSON schema as what the daemon accepts: one object per kind (``oneOf``),
+    each with only its kind's fields and its input required (server.imagejobs checks the
+    same tables)."""
+    props = schema.pop("properties")
+    schema.pop("required", None)
+    schema.pop("additionalProperties", None)
+    variants = []
+    for kind, foreign in FOREIGN_FIELDS.items():
+        need = NEEDED_FIELD[kind]
+        p = {k: v for k, v in props.items() if k not in foreign}
+        if kind == "render":
+            p.pop("dataset_id")  # the image job's
+        p["kind"] = {"type": "string", "enum": [kind], "default": "probe"}
+        if kind != "probe":
+            p["kind"].pop("default")
+        text = [b for b in props[need]["anyOf"] if b.get("type") == "string"][0]
+        p[need] = {**text, "description": props[need].get("description", "")}
+        variants.append(
+            {
+                "type": "object",
+                "title": f"JobCreate ({kind})",
+                "properties": p,
+                "required": [need] if kind == "probe" else ["kind", need],
+                "additionalProperties": False,
+            }
+        )
+    schema["oneOf"] = variants
+
+
 class JobCreate(_Request):
     """A job: ``probe`` (any dataset), ``image`` (a scan → an image store) or ``render``
     (a done image job → video frames); the fields of the other kinds must stay unset."""
 
+    model_config = ConfigDict(json_schema_extra=_job_kinds_schema)
+
     kind: Literal["probe", "image", "render"] = "probe"
     dataset_id: str | None = Field(
-        None, description="probe, image: the dataset (image: a scan); render: omit"
+        None,
+        min_length=1,
+        max_length=200,
+        description="probe, image: the dataset (image: a scan); render: omit",
     )
     bands: list[Annotated[str, Field(max_length=200)]] | None = Field(
         None,
@@ -336,7 +411,9 @@ class JobCreate(_Request):
     sync_hz: float | None = Field(None, gt=0, description="image: sync frequency (Hz)")
     marker_mask: int = Field(1, ge=0, le=255, description="image: marker bits of pulse 0")
     # kind "render" (`fluxprobe render`)
-    image_job_id: str | None = Field(None, description="render: the done image job")
+    image_job_id: str | None = Field(
+        None, min_length=1, max_length=200, description="render: the done image job"
+    )
     fps: float | str | None = Field(None, description="render: frames per second (exact)")
     start_s: float | str = Field("0", description="render: common time of frame 0 (s, exact)")
     n_frames: int = Field(10, ge=1, le=10_000, validation_alias=AliasChoices("n_frames", "frames"))
@@ -437,3 +514,132 @@ class TcspcHistogramPublic(_Response):
     n_records: int = Field(description="committed photon records read")
     exposure_s: float
     complete: bool = Field(description="the store is closed: the histogram is final")
+
+
+# --- WebSocket messages (/api/v1/ws) -----------------------------------------------------
+# The one definition of what the feed sends: server.ws and server.runs/jobs send these
+# types, the OpenAPI description lists them (server.openapi), the tests validate every
+# received message against WsMessage.
+
+
+class _Ws(_Response):
+    type: str
+
+
+class WsHello(_Ws):
+    """First message: who is connected, the topics subscribed, the flush rate."""
+
+    type: Literal["hello"]
+    user: str
+    role: Role
+    topics: list[str]
+    max_rate_hz: float
+
+
+class WsSubscribed(_Ws):
+    """Answer to ``{"subscribe": [...]}``: the topics now subscribed."""
+
+    type: Literal["subscribed"]
+    topics: list[str]
+
+
+class WsDropped(_Ws):
+    """Events dropped from this client's full buffer since the last flush."""
+
+    type: Literal["dropped"]
+    n_messages: int
+
+
+class WsRate(_Ws):
+    """Count rate of the running acquisition or scan, photons/s per TDC channel."""
+
+    type: Literal["rate"]
+    run_id: str | None = None
+    channels_cps: dict[str, float]
+
+
+class WsAcquisitionProgress(_Ws):
+    """A running acquisition's photons so far and device time, s."""
+
+    type: Literal["acquisition_progress"]
+    run_id: str
+    n_records: int
+    device_s: float | None = None
+    exposure_s: float | None = None
+
+
+class WsScanPreview(_Response):
+    nx: int
+    ny: int
+    counts: list[list[int]] = Field(description="photons per preview bin, [ny][nx]")
+
+
+class WsScanProgress(_Ws):
+    """A running scan's progress with a per-pixel count preview of at most 64 x 64 bins."""
+
+    type: Literal["scan_progress"]
+    id: str
+    pixels_done: int
+    n_pixels: int
+    current_pixel: int
+    preview: WsScanPreview
+
+
+class WsRun(_Ws):
+    """An acquisition or scan changed state."""
+
+    type: Literal["run"]
+    id: str
+    kind: Literal["acquisition", "scan"]
+    state: RunState
+    error: str | None = None
+
+
+class WsJob(_Ws):
+    """A job changed state or progress."""
+
+    type: Literal["job"]
+    id: str
+    state: JobState
+    progress: float
+    user: str
+    error: str | None = None
+
+
+class WsDevices(_Ws):
+    """The device worker's state changed (crashed, restarted)."""
+
+    type: Literal["devices"]
+    state: str
+    detail: str | None = None
+
+
+#: message type -> (model, the subscription topic that carries it; None: always sent)
+WS_MESSAGES: dict[str, tuple[type[_Ws], str | None]] = {
+    "hello": (WsHello, None),
+    "subscribed": (WsSubscribed, None),
+    "dropped": (WsDropped, None),
+    "rate": (WsRate, "rate"),
+    "acquisition_progress": (WsAcquisitionProgress, "acquisition"),
+    "scan_progress": (WsScanProgress, "scan"),
+    "run": (WsRun, "run"),
+    "job": (WsJob, "job"),
+    "devices": (WsDevices, "devices"),
+}
+
+#: the topics a client may subscribe to
+WS_TOPICS = tuple(dict.fromkeys(t for _m, t in WS_MESSAGES.values() if t is not None))
+
+#: any message of the feed (validate with ``pydantic.TypeAdapter(WsMessage)``)
+WsMessage = Annotated[
+    WsHello
+    | WsSubscribed
+    | WsDropped
+    | WsRate
+    | WsAcquisitionProgress
+    | WsScanProgress
+    | WsRun
+    | WsJob
+    | WsDevices,
+    Field(discriminator="type"),
+]

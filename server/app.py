@@ -32,6 +32,7 @@ from .devices import DeviceManager
 from .errors import install_handlers
 from .jobs import JobQueue, JobRunner
 from .limits import BodyLimit
+from .openapi import install_openapi
 from .runs import RunManager
 from .settings import Settings
 from .ws import Hub
@@ -180,5 +181,6 @@ def build_app(settings: Settings) -> FastAPI:
     )
     for r in ROUTERS:
         app.include_router(r, prefix=API_PREFIX)
+    install_openapi(app, ROUTERS)  # every error answer declared, the WebSocket messages listed
     _mount_ui(app)
     return app

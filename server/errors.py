@@ -25,7 +25,7 @@ from fluxprobe.errors import (
     StorageError,
 )
 
-__all__ = ["status_of", "install_handlers"]
+__all__ = ["status_of", "install_handlers", "allowed_methods"]
 
 log = logging.getLogger(__name__)
 
@@ -63,6 +63,23 @@ def _body(exc: BaseException, detail: str | None = None) -> dict:
     return body
 
 
+def allowed_methods(request: Request) -> str:
+    """The methods the OpenAPI document gives the request's path (``Allow`` of a 405).
+
+    Starlette's own ``Allow`` names only the methods of the first route that matched the
+    path, while one path may have several routes (``GET`` and ``POST /scans``).
+    """
+    import re
+
+    path = request.url.path
+    methods: set[str] = set()
+    for template, ops in request.app.openapi().get("paths", {}).items():
+        pattern = "^" + re.sub(r"\\{[^/]+?\\}", "[^/]+", re.escape(template)) + "$"
+        if re.match(pattern, path):
+            methods |= {m.upper() for m in ops}
+    return ", ".join(sorted(methods))
+
+
 def install_handlers(app: FastAPI) -> None:
     @app.exception_handler(FluxprobeError)
     async def _ours(request: Request, exc: FluxprobeError):
@@ -92,10 +109,11 @@ def install_handlers(app: FastAPI) -> None:
             409: "Conflict",
             413: "PayloadTooLarge",
         }.get(exc.status_code, "ApiError")
+        headers = dict(getattr(exc, "headers", None) or {})
+        if exc.status_code == 405:
+            headers["Allow"] = allowed_methods(request) or headers.get("Allow", "")
         return JSONResponse(
-            {"detail": str(exc.detail), "error": name},
-            status_code=exc.status_code,
-            headers=getattr(exc, "headers", None),
+            {"detail": str(exc.detail), "error": name}, status_code=exc.status_code, headers=headers
         )
 
     @app.exception_handler(Exception)

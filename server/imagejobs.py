@@ -19,21 +19,12 @@ import math
 from fractions import Fraction
 from pathlib import Path
 
+from fluxprobe.contract import FOREIGN_FIELDS, IMAGE_FIELDS, RENDER_FIELDS
 from fluxprobe.errors import InputError, LimitExceeded
 
 __all__ = ["IMAGE_FIELDS", "RENDER_FIELDS", "check_kind_fields", "exact", "estimate_image"]
 __all__ += ["estimate_render", "image_spec", "render_spec", "VIDEO_FILES"]
 
-#: fields only these kinds use (everything else a probe job uses)
-IMAGE_FIELDS = (
-    "fundamentals_hz", "discovery_pixels", "harmonic_max_hz", "cross_orders", "alignment",
-    "sync_hz", "marker_mask",
-)  # fmt: skip
-RENDER_FIELDS = (
-    "image_job_id", "fps", "start_s", "n_frames", "step_s", "norm", "method", "bin_s",
-    "gamma", "gain", "cmap", "scale", "display_fps",
-)  # fmt: skip
-PROBE_ONLY = ("exhaustive", "alpha", "eps", "allow_aliasing", "pixels", "channel")
 #: the files a render job leaves, by the name a client downloads
 VIDEO_FILES = {"frames.npy": "application/octet-stream", "video.gif": "image/gif"}
 #: frame values a render may hold in memory (float64: 2 GB)
@@ -52,13 +43,7 @@ def _default(name: str):
 def check_kind_fields(body: dict) -> None:
     """Refuse fields that belong to another job kind (one line)."""
     kind = body.get("kind", "probe")
-    foreign = {
-        "probe": IMAGE_FIELDS + RENDER_FIELDS,
-        "image": RENDER_FIELDS + PROBE_ONLY,
-        "render": IMAGE_FIELDS
-        + PROBE_ONLY
-        + ("bands", "frequencies_hz", "fmax_hz", "dead_time_s", "engine"),
-    }[kind]
+    foreign = FOREIGN_FIELDS[kind]
     for name in foreign:
         if name in body and body[name] != _default(name):
             raise InputError(f"{name} is not a field of {kind} jobs")

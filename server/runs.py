@@ -370,8 +370,8 @@ class RunManager:
         live = self.live.get(run_id)
         if t == "progress" and live is not None:
             live["n_records"] = ev["n_records"]
-            self.hub.publish(
-                "acquisition", {"type": "acquisition_progress", **ev}, key=f"acq:{run_id}"
+            self.hub.publish(  # the worker's event type is "progress": ours goes last
+                "acquisition", {**ev, "type": "acquisition_progress"}, key=f"acq:{run_id}"
             )
         elif t == "pixels" and live is not None:
             live["preview"].add(ev["indices"], ev["counts"])

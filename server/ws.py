@@ -10,7 +10,9 @@ times a second, so a slow client costs memory bounded by the buffer and nothing 
 
 Protocol: connect to ``/api/v1/ws?ticket=T`` (ticket from ``POST /api/v1/ws-ticket``); the
 server sends ``{"type": "hello", "user", "topics"}`` and then messages with a ``type``
-(``rate``, ``scan_progress``, ``acquisition_progress``, ``run``, ``job``, ``devices``).
+(``rate``, ``scan_progress``, ``acquisition_progress``, ``run``, ``job``, ``devices``,
+``dropped``, ``subscribed``): their schemas and topics are
+:data:`fluxprobe.contract.WS_MESSAGES`, the one definition the OpenAPI document lists.
 The client may send ``{"subscribe": ["rate", "scan", "job", ...]}`` to choose topics.
 """
 
@@ -22,11 +24,13 @@ from collections import OrderedDict, deque
 
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
+from fluxprobe.contract import WS_TOPICS
+
 __all__ = ["Hub", "TOPICS"]
 
 log = logging.getLogger(__name__)
 
-TOPICS = ("rate", "scan", "acquisition", "run", "job", "devices")
+TOPICS = WS_TOPICS
 
 
 class _Feed:
