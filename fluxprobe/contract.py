@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import AliasChoices, BaseModel, ConfigDict, Field
+from pydantic import AliasChoices, BaseModel, ConfigDict, Field, Strict, StrictBool, StrictInt
 
 __all__ = [
     "API_PREFIX",
@@ -63,6 +63,12 @@ MAX_PIXEL_LIST = 100_000
 MAX_EXPOSURE_S = 360_000.0
 #: a scan's side, pixels (so nx·ny <= 10^6, the daemon's limit, holds by the schema)
 MAX_SCAN_SIDE = 1000
+
+#: request-body scalars are strict: JSON ``false`` is not the number 0, ``0`` not ``false``
+#: (lax coercion accepted bodies the document forbids); an integer is still a number
+Num = Annotated[float, Strict()]
+Int = StrictInt
+Bool = StrictBool
 
 Role = Literal["admin", "operator", "analyst"]
 RunState = Literal["queued", "running", "paused", "complete", "failed", "aborted", "interrupted"]
@@ -149,37 +155,42 @@ class DevicesPublic(_Response):
     busy_run_id: str | None = None
 
 
+_CfdLevel = Annotated[Int, Field(ge=0, le=800)]
+_CfdZero = Annotated[Int, Field(ge=0, le=20)]
+
+
 class TdcUpdate(_Request):
     """TDC settings to change (the fields of :class:`drivers.TdcSettings`)."""
 
     model_config = ConfigDict(extra="forbid")
 
-    binning: int | None = None
-    sync_divider: int | None = None
-    cfd_level_mV: tuple[int, int] | None = None
-    cfd_zero_cross_mV: tuple[int, int] | None = None
-    channels_enabled: tuple[bool, bool] | None = None
+    # the PicoHarp 300's ranges (drivers.picoharp_protocol; the drivers check them again)
+    binning: Int | None = Field(None, ge=0, le=7, description="bin width 2^binning ticks")
+    sync_divider: Int | None = Field(None, ge=1, le=8)
+    cfd_level_mV: tuple[_CfdLevel, _CfdLevel] | None = Field(None, description="0..800 mV")
+    cfd_zero_cross_mV: tuple[_CfdZero, _CfdZero] | None = Field(None, description="0..20 mV")
+    channels_enabled: tuple[Bool, Bool] | None = None
 
 
 class GalvoPosition(_Request):
-    x_deg: float
-    y_deg: float
+    x_deg: Num
+    y_deg: Num
 
 
 # --- acquisitions and scans ----------------------------------------------------------
 
 
 class AcquisitionCreate(_Request):
-    exposure_s: float = Field(
+    exposure_s: Num = Field(
         ge=0.001,
         le=MAX_EXPOSURE_S,
         multiple_of=0.001,
         description="whole milliseconds, 1 ms..100 h",
     )
-    channels: list[int] | None = Field(
+    channels: list[Int] | None = Field(
         None, max_length=MAX_CHANNELS, description="keep only these TDC inputs (at most 64)"
     )
-    position_deg: tuple[float, float] | None = Field(
+    position_deg: tuple[Num, Num] | None = Field(
         None,
         validation_alias=AliasChoices("position_deg", "position"),
         description="point the galvos here first (x, y degrees)",
@@ -200,24 +211,24 @@ class AcquisitionPublic(_Response):
 
 
 class ScanCreate(_Request):
-    nx: int = Field(ge=1, le=MAX_SCAN_SIDE, description="columns (nx·ny <= 10^6)")
-    ny: int = Field(ge=1, le=MAX_SCAN_SIDE, description="rows")
-    x_range_deg: tuple[float, float] | None = Field(
+    nx: Int = Field(ge=1, le=MAX_SCAN_SIDE, description="columns (nx·ny <= 10^6)")
+    ny: Int = Field(ge=1, le=MAX_SCAN_SIDE, description="rows")
+    x_range_deg: tuple[Num, Num] | None = Field(
         None,
         validation_alias=AliasChoices("x_range_deg", "x_range"),
         description="galvo x of the first and last column (default: the lab scene's)",
     )
-    y_range_deg: tuple[float, float] | None = Field(
+    y_range_deg: tuple[Num, Num] | None = Field(
         None, validation_alias=AliasChoices("y_range_deg", "y_range")
     )
-    dwell_time_s: float = Field(
+    dwell_time_s: Num = Field(
         ge=0.001,
         le=MAX_EXPOSURE_S,
         multiple_of=0.001,
         description="exposure per pixel, whole milliseconds",
     )
     pattern: Literal["raster", "serpentine"] = "raster"
-    settle_time_s: float = Field(0.0, ge=0, le=10)
+    settle_time_s: Num = Field(0.0, ge=0, le=10)
 
 
 class ScanPublic(_Response):
@@ -359,75 +370,75 @@ class JobCreate(_Request):
         max_length=MAX_BANDS,
         description="FMIN:FMAX[:STEP][@WINDOW], e.g. '3e6:10e9@0.1' (at most 1000 bands)",
     )
-    frequencies_hz: list[float] | None = Field(
+    frequencies_hz: list[Num] | None = Field(
         None,
         max_length=MAX_FREQUENCY_LIST,
         validation_alias=AliasChoices("frequencies_hz", "frequencies"),
         description="known frequencies (oracle probing) instead of bands (at most 10^4)",
     )
-    fmax_hz: float | None = Field(
+    fmax_hz: Num | None = Field(
         None,
         gt=0,
         description="no bands: a scene-adaptive plan "
         "up to this frequency (coarse pass, refinement, combs)",
     )
-    exhaustive: bool = Field(
+    exhaustive: Bool = Field(
         False, description="with fmax_hz: scan every frequency 0..fmax_hz instead of adapting"
     )
-    alpha: float | None = Field(None, gt=0, lt=1, description="CFAR false-alarm probability")
-    dead_time_s: float | None = Field(
+    alpha: Num | None = Field(None, gt=0, lt=1, description="CFAR false-alarm probability")
+    dead_time_s: Num | None = Field(
         None,
         gt=0,
         description="compensate this non-paralyzable dead time (s) in the scan and the fit "
         "(bands, exhaustive fmax_hz or frequencies_hz)",
     )
-    eps: float = Field(1e-9, gt=0, lt=1, description="NUFFT tolerance")
+    eps: Num = Field(1e-9, gt=0, lt=1, description="NUFFT tolerance")
     engine: Literal["auto", "direct", "nufft", "opencl", "lattice"] = Field(
         "auto",
         description="probing engine (auto: by problem size and devices); image jobs: "
         "auto (= lattice), lattice, direct or opencl",
     )
-    allow_aliasing: bool = Field(False, description="permit frequencies above 1/(2Q)")
-    pixels: list[int] | None = Field(
+    allow_aliasing: Bool = Field(False, description="permit frequencies above 1/(2Q)")
+    pixels: list[Int] | None = Field(
         None,
         max_length=MAX_PIXEL_LIST,
         description="scan pixels (default: all done; a list holds at most 10^5); each pixel "
         "gets its own plan (with fmax_hz: its own adaptive plan)",
     )
-    channel: int | None = Field(None, ge=0, le=254)
-    priority: int = Field(0, ge=-10, le=10, description="higher runs first within a user")
+    channel: Int | None = Field(None, ge=0, le=254)
+    priority: Int = Field(0, ge=-10, le=10, description="higher runs first within a user")
     # kind "image" (`fluxprobe image`; also frequencies_hz, fmax_hz, bands, dead_time_s)
-    fundamentals_hz: list[float] | None = Field(
+    fundamentals_hz: list[Num] | None = Field(
         None, max_length=8, description="image: expand these fundamentals (Hz) to the lattice"
     )
-    discovery_pixels: int | list[int] | None = Field(
+    discovery_pixels: Int | list[Int] | None = Field(
         None, description="image: discover on the N brightest pixels (default 1) or these"
     )
-    harmonic_max_hz: list[float] | None = Field(
+    harmonic_max_hz: list[Num] | None = Field(
         None, max_length=8, description="image: harmonic limit per fundamental, fastest first"
     )
-    cross_orders: int = Field(2, ge=0, le=16, description="image: side lines per harmonic")
+    cross_orders: Int = Field(2, ge=0, le=16, description="image: side lines per harmonic")
     alignment: Literal["auto", "none"] = "auto"
-    sync_hz: float | None = Field(None, gt=0, description="image: sync frequency (Hz)")
-    marker_mask: int = Field(1, ge=0, le=255, description="image: marker bits of pulse 0")
+    sync_hz: Num | None = Field(None, gt=0, description="image: sync frequency (Hz)")
+    marker_mask: Int = Field(1, ge=0, le=255, description="image: marker bits of pulse 0")
     # kind "render" (`fluxprobe render`)
     image_job_id: str | None = Field(
         None, min_length=1, max_length=200, description="render: the done image job"
     )
-    fps: float | str | None = Field(None, description="render: frames per second (exact)")
-    start_s: float | str = Field("0", description="render: common time of frame 0 (s, exact)")
-    n_frames: int = Field(10, ge=1, le=10_000, validation_alias=AliasChoices("n_frames", "frames"))
-    step_s: float | str | None = Field(
+    fps: Num | str | None = Field(None, description="render: frames per second (exact)")
+    start_s: Num | str = Field("0", description="render: common time of frame 0 (s, exact)")
+    n_frames: Int = Field(10, ge=1, le=10_000, validation_alias=AliasChoices("n_frames", "frames"))
+    step_s: Num | str | None = Field(
         None, description="render: s between shown frames' starts (default 1/fps)"
     )
-    norm: Literal["max"] | float = Field("max", description="render: 'max' or a percentile")
+    norm: Literal["max"] | Num = Field("max", description="render: 'max' or a percentile")
     method: Literal["probing", "histogram"] = "probing"
-    bin_s: float = Field(4e-12, gt=0, description="render, histogram: bin width (s)")
-    gamma: float = Field(1 / 2.2, gt=0, le=10)
-    gain: float = Field(1.0, gt=0, le=1e6)
+    bin_s: Num = Field(4e-12, gt=0, description="render, histogram: bin width (s)")
+    gamma: Num = Field(1 / 2.2, gt=0, le=10)
+    gain: Num = Field(1.0, gt=0, le=1e6)
     cmap: str = Field("inferno", max_length=40, description="render: matplotlib colour map")
-    scale: int = Field(8, ge=1, le=64, description="render: GIF pixels per image pixel")
-    display_fps: float = Field(10.0, gt=0, le=100, description="render: GIF playback rate")
+    scale: Int = Field(8, ge=1, le=64, description="render: GIF pixels per image pixel")
+    display_fps: Num = Field(10.0, gt=0, le=100, description="render: GIF playback rate")
 
 
 class JobEstimate(_Response):
@@ -468,7 +479,7 @@ class QueuePublic(_Response):
 
 
 class QueueUpdate(_Request):
-    paused: bool
+    paused: Bool
 
 
 # --- results ---------------------------------------------------------------------------

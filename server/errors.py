@@ -72,12 +72,14 @@ def allowed_methods(request: Request) -> str:
     import re
 
     path = request.url.path
-    methods: set[str] = set()
+    best: tuple[int, set[str]] | None = None  # the most literal template wins
     for template, ops in request.app.openapi().get("paths", {}).items():
         pattern = "^" + re.sub(r"\\{[^/]+?\\}", "[^/]+", re.escape(template)) + "$"
         if re.match(pattern, path):
-            methods |= {m.upper() for m in ops}
-    return ", ".join(sorted(methods))
+            n_params = template.count("{")
+            if best is None or n_params < best[0]:
+                best = (n_params, {m.upper() for m in ops})
+    return ", ".join(sorted(best[1])) if best else ""
 
 
 def install_handlers(app: FastAPI) -> None:

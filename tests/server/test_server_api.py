@@ -87,8 +87,8 @@ def test_roles_and_the_hardware_lease(clients):
 
 def test_bad_requests_are_422_with_one_line(clients, acquisition):
     op, an = clients["operator"], clients["analyst"]
-    with pytest.raises(InputError, match="whole number of milliseconds"):
-        op.acquire(exposure_s=0.0005)
+    with pytest.raises(InputError, match="exposure_s: .* multiple of 0.001"):
+        op.acquire(exposure_s=0.0005)  # whole milliseconds, by the schema
     with pytest.raises(InputError) as e:
         op.scan(0, 4, 0.01)
     assert e.value.status_code == 422
