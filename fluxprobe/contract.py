@@ -15,7 +15,15 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import AliasChoices, BaseModel, ConfigDict, Field, Strict, StrictBool, StrictInt
+from pydantic import (
+    AliasChoices,
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    Strict,
+    StrictBool,
+)
 
 __all__ = [
     "API_PREFIX",
@@ -64,10 +72,19 @@ MAX_EXPOSURE_S = 360_000.0
 #: a scan's side, pixels (so nx·ny <= 10^6, the daemon's limit, holds by the schema)
 MAX_SCAN_SIDE = 1000
 
+
 #: request-body scalars are strict: JSON ``false`` is not the number 0, ``0`` not ``false``
 #: (lax coercion accepted bodies the document forbids); an integer is still a number
+def _not_bool_or_text(v: Any) -> Any:
+    if isinstance(v, bool | str):
+        raise ValueError("Input should be a valid integer")
+    return v
+
+
 Num = Annotated[float, Strict()]
-Int = StrictInt
+#: an integer; 3.0 is one (JSON Schema's integer), true and "3" are not
+_NOT_BOOL = BeforeValidator(_not_bool_or_text)
+Int = Annotated[int, _NOT_BOOL]
 Bool = StrictBool
 
 Role = Literal["admin", "operator", "analyst"]
@@ -155,8 +172,8 @@ class DevicesPublic(_Response):
     busy_run_id: str | None = None
 
 
-_CfdLevel = Annotated[Int, Field(ge=0, le=800)]
-_CfdZero = Annotated[Int, Field(ge=0, le=20)]
+_CfdLevel = Annotated[int, Field(ge=0, le=800), _NOT_BOOL]
+_CfdZero = Annotated[int, Field(ge=0, le=20), _NOT_BOOL]
 
 
 class TdcUpdate(_Request):
@@ -165,8 +182,10 @@ class TdcUpdate(_Request):
     model_config = ConfigDict(extra="forbid")
 
     # the PicoHarp 300's ranges (drivers.picoharp_protocol; the drivers check them again)
-    binning: Int | None = Field(None, ge=0, le=7, description="bin width 2^binning ticks")
-    sync_divider: Int | None = Field(None, ge=1, le=8)
+    binning: Annotated[int, Field(ge=0, le=7), _NOT_BOOL] | None = Field(
+        None, description="bin width 2^binning ticks"
+    )
+    sync_divider: Annotated[int, Field(ge=1, le=8), _NOT_BOOL] | None = Field(None)
     cfd_level_mV: tuple[_CfdLevel, _CfdLevel] | None = Field(None, description="0..800 mV")
     cfd_zero_cross_mV: tuple[_CfdZero, _CfdZero] | None = Field(None, description="0..20 mV")
     channels_enabled: tuple[Bool, Bool] | None = None
@@ -376,19 +395,19 @@ class JobCreate(_Request):
         validation_alias=AliasChoices("frequencies_hz", "frequencies"),
         description="known frequencies (oracle probing) instead of bands (at most 10^4)",
     )
-    fmax_hz: Num | None = Field(
+    fmax_hz: Annotated[Num, Field(gt=0)] | None = Field(
         None,
-        gt=0,
         description="no bands: a scene-adaptive plan "
         "up to this frequency (coarse pass, refinement, combs)",
     )
     exhaustive: Bool = Field(
         False, description="with fmax_hz: scan every frequency 0..fmax_hz instead of adapting"
     )
-    alpha: Num | None = Field(None, gt=0, lt=1, description="CFAR false-alarm probability")
-    dead_time_s: Num | None = Field(
+    alpha: Annotated[Num, Field(gt=0, lt=1)] | None = Field(
+        None, description="CFAR false-alarm probability"
+    )
+    dead_time_s: Annotated[Num, Field(gt=0)] | None = Field(
         None,
-        gt=0,
         description="compensate this non-paralyzable dead time (s) in the scan and the fit "
         "(bands, exhaustive fmax_hz or frequencies_hz)",
     )
@@ -405,7 +424,7 @@ class JobCreate(_Request):
         description="scan pixels (default: all done; a list holds at most 10^5); each pixel "
         "gets its own plan (with fmax_hz: its own adaptive plan)",
     )
-    channel: Int | None = Field(None, ge=0, le=254)
+    channel: Annotated[int, Field(ge=0, le=254), _NOT_BOOL] | None = Field(None)
     priority: Int = Field(0, ge=-10, le=10, description="higher runs first within a user")
     # kind "image" (`fluxprobe image`; also frequencies_hz, fmax_hz, bands, dead_time_s)
     fundamentals_hz: list[Num] | None = Field(
@@ -419,7 +438,9 @@ class JobCreate(_Request):
     )
     cross_orders: Int = Field(2, ge=0, le=16, description="image: side lines per harmonic")
     alignment: Literal["auto", "none"] = "auto"
-    sync_hz: Num | None = Field(None, gt=0, description="image: sync frequency (Hz)")
+    sync_hz: Annotated[Num, Field(gt=0)] | None = Field(
+        None, description="image: sync frequency (Hz)"
+    )
     marker_mask: Int = Field(1, ge=0, le=255, description="image: marker bits of pulse 0")
     # kind "render" (`fluxprobe render`)
     image_job_id: str | None = Field(

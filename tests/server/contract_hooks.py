@@ -28,5 +28,5 @@ def map_body(ctx, body):
     if caps and isinstance(body, dict):
         for name, cap in caps.items():
             if _number(body.get(name)) and body[name] > cap:
-                body[name] = type(body[name])(cap)
+                body[name] = cap
     return body
