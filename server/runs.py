@@ -125,10 +125,14 @@ class RunManager:
     def create(self, kind: str, user: User, params: dict) -> dict:
         if kind == "acquisition":
             check_exposure(params["exposure_s"], "exposure_s")
+            self._check_galvo([params.get("position_deg")])
         else:
             check_exposure(params["dwell_time_s"], "dwell_time_s")
             if params["nx"] * params["ny"] > 10**6:
                 raise InputError(f"{params['nx']} x {params['ny']} pixels is more than 10^6")
+            xs, ys = params.get("x_range_deg"), params.get("y_range_deg")
+            if xs is not None or ys is not None:  # the corners (a default range: the scene's)
+                self._check_galvo([(x, y) for x in xs or (0.0,) for y in ys or (0.0,)])
         row = {
             "id": new_id("acq" if kind == "acquisition" else "scan"),
             "kind": kind,
@@ -147,6 +151,16 @@ class RunManager:
         )
         self._wake.set()
         return self.public(self.row(row["id"], kind))
+
+    def _check_galvo(self, points) -> None:
+        """Refuse galvo targets beyond the connected galvo's limits when the run is
+        requested (422), not when it starts (a failed run later)."""
+        from fluxprobe.drivers.galvo import GalvoLimits
+
+        lim = (self.devices.info or {}).get("galvo", {}).get("limits_deg")
+        for p in points:
+            if p is not None and lim:
+                GalvoLimits(*lim).check(*p)
 
     def row(self, run_id: str, kind: str | None = None) -> dict:
         r = self.db.one("SELECT * FROM runs WHERE id = ?", (run_id,))

@@ -117,6 +117,25 @@ def test_scalars_of_the_wrong_json_type_are_refused(lab, method, path, body):
     assert r.json()["error"] == "InputError"
 
 
+def test_galvo_targets_beyond_the_limits_are_refused_when_requested(lab):
+    """Fuzzed acquisitions and scans at 1e16 degrees were queued (201) and failed when they
+    started; the simulated galvo's limits are +-10 degrees."""
+    admin = {"Authorization": f"Bearer {lab.tokens['admin']}"}
+    with httpx.Client(base_url=lab.url + API, headers=admin, timeout=30) as c:
+        for url, body in (
+            ("/acquisitions", {"exposure_s": 0.001, "position_deg": [0.0, 1.2e8]}),
+            ("/scans", {"nx": 2, "ny": 2, "dwell_time_s": 0.001, "x_range_deg": [-5, 3.6e16]}),
+            ("/scans", {"nx": 2, "ny": 2, "dwell_time_s": 0.001, "y_range_deg": [-10.5, 0]}),
+        ):
+            r = c.post(url, json=body)
+            assert r.status_code == 422 and "beyond the limits" in r.json()["detail"], r.text
+        r = c.post(
+            "/scans", json={"nx": 2, "ny": 1, "dwell_time_s": 0.001, "x_range_deg": [-10, 10]}
+        )
+        assert r.status_code == 201, r.text
+        assert c.post(f"/scans/{r.json()['id']}/abort").status_code in (200, 409)
+
+
 def test_integral_numbers_are_integers(lab):
     """JSON Schema's integer includes 3.0 (refused before: a schema-valid body, 422)."""
     admin = {"Authorization": f"Bearer {lab.tokens['admin']}"}
