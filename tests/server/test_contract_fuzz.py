@@ -8,9 +8,10 @@ schemas, positive and negative data, unsupported methods, auth, stateful links).
 document must declare every answer the daemon sends, and no request may give a 5xx.
 
 Bounded for CI: fixed seed, no example database, phases ``fuzzing`` and ``stateful``,
-``MAX_EXAMPLES`` = 3 cases per operation and per mode: 152 cases as admin and 131 as
-analyst (37 operations; at least 100 are asserted), ~30–45 s per role on a loaded 2-core
-VM (the module, daemon start included: ~105 s).  The
+``MAX_EXAMPLES`` = 3 cases per operation and per mode: 150–152 cases as admin and 131 as
+analyst (37 operations; at least 100 are asserted; the stateful phase follows the
+daemon's answers, so the count can move by a few).  The module, daemon start included,
+takes 19 s on an idle 2-core VM and 104 s at load average ~8.  The
 hooks in ``contract_hooks.py`` cap fuzzed acquisition/scan durations (≤ 5 ms exposure or
 dwell, ≤ 3 x 3 pixels); the schema maxima themselves are tried below, created and then
 stopped at once.  The full coverage phase (~1,900 cases per role, ~2 min each) passes too
