@@ -12,7 +12,8 @@ Protocol: connect to ``/api/v1/ws?ticket=T`` (ticket from ``POST /api/v1/ws-tick
 server sends ``{"type": "hello", "user", "topics"}`` and then messages with a ``type``
 (``rate``, ``scan_progress``, ``acquisition_progress``, ``run``, ``job``, ``devices``,
 ``dropped``, ``subscribed``): their schemas and topics are
-:data:`fluxprobe.contract.WS_MESSAGES`, the one definition the OpenAPI document lists.
+:data:`fluxprobe.contract.WS_MESSAGES` (defined in ``contract_ws``), the one definition
+the OpenAPI document lists.
 The client may send ``{"subscribe": ["rate", "scan", "job", ...]}`` to choose topics.
 """
 

@@ -42,7 +42,7 @@ ALLOWED = {
     "client": {"", "client"},
     "cli": {"", "probing", "storage", "drivers", "lab", "server", "client", "cli"},
 }
-ROOT_MODULES = {"errors", "contract"}
+ROOT_MODULES = {"errors", "contract", "contract_ws"}
 HARDWARE_LIBS = {"usb", "serial"}
 
 
