@@ -15,7 +15,15 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import AliasChoices, BaseModel, ConfigDict, Field
+from pydantic import (
+    AliasChoices,
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    Strict,
+    StrictBool,
+)
 
 __all__ = [
     "API_PREFIX",
@@ -45,7 +53,9 @@ __all__ = [
     "QueuePublic",
     "QueueUpdate",
     "FluxWindowPublic",
+    "TcspcHistogramPublic",
 ]
+__all__ += ["WS_MESSAGES", "WS_TOPICS", "WsMessage"]  # noqa: F822 (module __getattr__)
 
 #: every REST path and the WebSocket live under this prefix
 API_PREFIX = "/api/v1"
@@ -56,6 +66,25 @@ MAX_CHANNELS = 64
 MAX_BANDS = 1000
 MAX_FREQUENCY_LIST = 10_000
 MAX_PIXEL_LIST = 100_000
+#: the TDC's longest measurement (PicoHarp: 100 h), s; exposures are whole milliseconds
+MAX_EXPOSURE_S = 360_000.0
+#: a scan's side, pixels (so nx·ny <= 10^6, the daemon's limit, holds by the schema)
+MAX_SCAN_SIDE = 1000
+
+
+#: request-body scalars are strict: JSON ``false`` is not the number 0, ``0`` not ``false``
+#: (lax coercion accepted bodies the document forbids); an integer is still a number
+def _not_bool_or_text(v: Any) -> Any:
+    if isinstance(v, bool | str):
+        raise ValueError("Input should be a valid integer")
+    return v
+
+
+Num = Annotated[float, Strict()]
+#: an integer; 3.0 is one (JSON Schema's integer), true and "3" are not
+_NOT_BOOL = BeforeValidator(_not_bool_or_text)
+Int = Annotated[int, _NOT_BOOL]
+Bool = StrictBool
 
 Role = Literal["admin", "operator", "analyst"]
 RunState = Literal["queued", "running", "paused", "complete", "failed", "aborted", "interrupted"]
@@ -162,32 +191,44 @@ class DevicesPublic(_Response):
     busy_run_id: str | None = None
 
 
+_CfdLevel = Annotated[int, Field(ge=0, le=800), _NOT_BOOL]
+_CfdZero = Annotated[int, Field(ge=0, le=20), _NOT_BOOL]
+
+
 class TdcUpdate(_Request):
     """TDC settings to change (the fields of :class:`drivers.TdcSettings`)."""
 
     model_config = ConfigDict(extra="forbid")
 
-    binning: int | None = None
-    sync_divider: int | None = None
-    cfd_level_mV: tuple[int, int] | None = None
-    cfd_zero_cross_mV: tuple[int, int] | None = None
-    channels_enabled: tuple[bool, bool] | None = None
+    # the PicoHarp 300's ranges (drivers.picoharp_protocol; the drivers check them again)
+    binning: Annotated[int, Field(ge=0, le=7), _NOT_BOOL] | None = Field(
+        None, description="bin width 2^binning ticks"
+    )
+    sync_divider: Annotated[int, Field(ge=1, le=8), _NOT_BOOL] | None = Field(None)
+    cfd_level_mV: tuple[_CfdLevel, _CfdLevel] | None = Field(None, description="0..800 mV")
+    cfd_zero_cross_mV: tuple[_CfdZero, _CfdZero] | None = Field(None, description="0..20 mV")
+    channels_enabled: tuple[Bool, Bool] | None = None
 
 
 class GalvoPosition(_Request):
-    x_deg: float
-    y_deg: float
+    x_deg: Num
+    y_deg: Num
 
 
 # --- acquisitions and scans ----------------------------------------------------------
 
 
 class AcquisitionCreate(_Request):
-    exposure_s: float = Field(gt=0, description="whole milliseconds, >= 1 ms")
-    channels: list[int] | None = Field(
+    exposure_s: Num = Field(
+        ge=0.001,
+        le=MAX_EXPOSURE_S,
+        multiple_of=0.001,
+        description="whole milliseconds, 1 ms..100 h",
+    )
+    channels: list[Int] | None = Field(
         None, max_length=MAX_CHANNELS, description="keep only these TDC inputs (at most 64)"
     )
-    position_deg: tuple[float, float] | None = Field(
+    position_deg: tuple[Num, Num] | None = Field(
         None,
         validation_alias=AliasChoices("position_deg", "position"),
         description="point the galvos here first (x, y degrees)",
@@ -208,19 +249,24 @@ class AcquisitionPublic(_Response):
 
 
 class ScanCreate(_Request):
-    nx: int = Field(ge=1, le=4096)
-    ny: int = Field(ge=1, le=4096)
-    x_range_deg: tuple[float, float] | None = Field(
+    nx: Int = Field(ge=1, le=MAX_SCAN_SIDE, description="columns (nx·ny <= 10^6)")
+    ny: Int = Field(ge=1, le=MAX_SCAN_SIDE, description="rows")
+    x_range_deg: tuple[Num, Num] | None = Field(
         None,
         validation_alias=AliasChoices("x_range_deg", "x_range"),
         description="galvo x of the first and last column (default: the lab scene's)",
     )
-    y_range_deg: tuple[float, float] | None = Field(
+    y_range_deg: tuple[Num, Num] | None = Field(
         None, validation_alias=AliasChoices("y_range_deg", "y_range")
     )
-    dwell_time_s: float = Field(gt=0, description="exposure per pixel, whole milliseconds")
+    dwell_time_s: Num = Field(
+        ge=0.001,
+        le=MAX_EXPOSURE_S,
+        multiple_of=0.001,
+        description="exposure per pixel, whole milliseconds",
+    )
     pattern: Literal["raster", "serpentine"] = "raster"
-    settle_time_s: float = Field(0.0, ge=0, le=10)
+    settle_time_s: Num = Field(0.0, ge=0, le=10)
     filter: Literal["none", "red", "green", "blue"] | None = Field(
         None, description="colour filter in front of the SPAD (default the lab config's)"
     )
@@ -295,42 +341,100 @@ class DatasetUpload(_Request):
 # --- jobs ----------------------------------------------------------------------------
 
 
+#: job fields only these kinds use (everything else a probe job uses)
+IMAGE_FIELDS = (
+    "fundamentals_hz", "discovery_pixels", "harmonic_max_hz", "cross_orders", "alignment",
+    "sync_hz", "marker_mask",
+)  # fmt: skip
+RENDER_FIELDS = (
+    "image_job_id", "fps", "start_s", "n_frames", "step_s", "norm", "method", "bin_s",
+    "gamma", "gain", "cmap", "scale", "display_fps", "zoom", "rgb_image_job_ids", "gains",
+    "scale_bar",
+)  # fmt: skip
+PROBE_ONLY = ("exhaustive", "alpha", "eps", "precision", "allow_aliasing", "pixels", "channel")
+#: the fields a job of each kind may not set (to anything but their default)
+FOREIGN_FIELDS = {
+    "probe": IMAGE_FIELDS + RENDER_FIELDS,
+    "image": RENDER_FIELDS + PROBE_ONLY,
+    "render": IMAGE_FIELDS
+    + PROBE_ONLY
+    + ("bands", "frequencies_hz", "fmax_hz", "dead_time_s", "engine"),
+}
+#: the field each kind needs: its input
+NEEDED_FIELD = {"probe": "dataset_id", "image": "dataset_id", "render": "image_job_id"}
+
+
+def _job_kinds_schema(schema: dict[str, Any]) -> None:
+    """JobCreate's JSON schema as what the daemon accepts: one object per kind (``oneOf``),
+    each with only its kind's fields and its input required (server.imagejobs checks the
+    same tables)."""
+    props = schema.pop("properties")
+    schema.pop("required", None)
+    schema.pop("additionalProperties", None)
+    variants = []
+    for kind, foreign in FOREIGN_FIELDS.items():
+        need = NEEDED_FIELD[kind]
+        p = {k: v for k, v in props.items() if k not in foreign}
+        if kind == "render":
+            p.pop("dataset_id")  # the image job's
+        p["kind"] = {"type": "string", "enum": [kind], "default": "probe"}
+        if kind != "probe":
+            p["kind"].pop("default")
+        text = [b for b in props[need]["anyOf"] if b.get("type") == "string"][0]
+        p[need] = {**text, "description": props[need].get("description", "")}
+        variants.append(
+            {
+                "type": "object",
+                "title": f"JobCreate ({kind})",
+                "properties": p,
+                "required": [need] if kind == "probe" else ["kind", need],
+                "additionalProperties": False,
+            }
+        )
+    schema["oneOf"] = variants
+
+
 class JobCreate(_Request):
     """A job: ``probe`` (any dataset), ``image`` (a scan → an image store) or ``render``
     (a done image job → video frames); the fields of the other kinds must stay unset."""
 
+    model_config = ConfigDict(json_schema_extra=_job_kinds_schema)
+
     kind: Literal["probe", "image", "render"] = "probe"
     dataset_id: str | None = Field(
-        None, description="probe, image: the dataset (image: a scan); render: omit"
+        None,
+        min_length=1,
+        max_length=200,
+        description="probe, image: the dataset (image: a scan); render: omit",
     )
     bands: list[Annotated[str, Field(max_length=200)]] | None = Field(
         None,
         max_length=MAX_BANDS,
         description="FMIN:FMAX[:STEP][@WINDOW], e.g. '3e6:10e9@0.1' (at most 1000 bands)",
     )
-    frequencies_hz: list[float] | None = Field(
+    frequencies_hz: list[Num] | None = Field(
         None,
         max_length=MAX_FREQUENCY_LIST,
         validation_alias=AliasChoices("frequencies_hz", "frequencies"),
         description="known frequencies (oracle probing) instead of bands (at most 10^4)",
     )
-    fmax_hz: float | None = Field(
+    fmax_hz: Annotated[Num, Field(gt=0)] | None = Field(
         None,
-        gt=0,
         description="no bands: a scene-adaptive plan "
         "up to this frequency (coarse pass, refinement, combs)",
     )
-    exhaustive: bool = Field(
+    exhaustive: Bool = Field(
         False, description="with fmax_hz: scan every frequency 0..fmax_hz instead of adapting"
     )
-    alpha: float | None = Field(None, gt=0, lt=1, description="CFAR false-alarm probability")
-    dead_time_s: float | None = Field(
+    alpha: Annotated[Num, Field(gt=0, lt=1)] | None = Field(
+        None, description="CFAR false-alarm probability"
+    )
+    dead_time_s: Annotated[Num, Field(gt=0)] | None = Field(
         None,
-        gt=0,
         description="compensate this non-paralyzable dead time (s) in the scan and the fit "
         "(bands, exhaustive fmax_hz or frequencies_hz)",
     )
-    eps: float = Field(1e-9, gt=0, lt=1, description="NUFFT tolerance")
+    eps: Num = Field(1e-9, gt=0, lt=1, description="NUFFT tolerance")
     precision: Literal["float64", "float32"] = Field(
         "float64",
         description="detection pass of the band scans: float32 is the single-precision tier "
@@ -341,41 +445,45 @@ class JobCreate(_Request):
         description="probing engine (auto: by problem size and devices); image jobs: "
         "auto (= lattice), lattice, direct or opencl",
     )
-    allow_aliasing: bool = Field(False, description="permit frequencies above 1/(2Q)")
-    pixels: list[int] | None = Field(
+    allow_aliasing: Bool = Field(False, description="permit frequencies above 1/(2Q)")
+    pixels: list[Int] | None = Field(
         None,
         max_length=MAX_PIXEL_LIST,
         description="scan pixels (default: all done; a list holds at most 10^5); each pixel "
         "gets its own plan (with fmax_hz: its own adaptive plan)",
     )
-    channel: int | None = Field(None, ge=0, le=254)
-    priority: int = Field(0, ge=-10, le=10, description="higher runs first within a user")
+    channel: Annotated[int, Field(ge=0, le=254), _NOT_BOOL] | None = Field(None)
+    priority: Int = Field(0, ge=-10, le=10, description="higher runs first within a user")
     # kind "image" (`fluxprobe image`; also frequencies_hz, fmax_hz, bands, dead_time_s)
-    fundamentals_hz: list[float] | None = Field(
+    fundamentals_hz: list[Num] | None = Field(
         None, max_length=8, description="image: expand these fundamentals (Hz) to the lattice"
     )
-    discovery_pixels: int | list[int] | None = Field(
+    discovery_pixels: Int | list[Int] | None = Field(
         None, description="image: discover on the N brightest pixels (default 1) or these"
     )
-    harmonic_max_hz: list[float] | None = Field(
+    harmonic_max_hz: list[Num] | None = Field(
         None, max_length=8, description="image: harmonic limit per fundamental, fastest first"
     )
-    cross_orders: int = Field(2, ge=0, le=16, description="image: side lines per harmonic")
-    alignment: Literal["auto", "none"] = "auto"
-    sync_hz: float | None = Field(None, gt=0, description="image: sync frequency (Hz)")
-    marker_mask: int = Field(1, ge=0, le=255, description="image: marker bits of pulse 0")
+    cross_orders: Int = Field(2, ge=0, le=16, description="image: side lines per harmonic")
+    alignment: Literal["auto", "device-clock", "none"] = "auto"
+    sync_hz: Annotated[Num, Field(gt=0)] | None = Field(
+        None, description="image: sync frequency (Hz)"
+    )
+    marker_mask: Int = Field(1, ge=0, le=255, description="image: marker bits of pulse 0")
     # kind "render" (`fluxprobe render`)
-    image_job_id: str | None = Field(None, description="render: the done image job")
-    rgb_image_job_ids: list[str] | None = Field(
+    image_job_id: str | None = Field(
+        None, min_length=1, max_length=200, description="render: the done image job"
+    )
+    rgb_image_job_ids: list[Annotated[str, Field(min_length=1, max_length=200)]] | None = Field(
         None,
         min_length=3,
         max_length=3,
         description="render: three done image jobs of red, green, blue filter scans (RGB)",
     )
-    gains: str | list[float] | None = Field(
-        None, description="render, RGB: channel gains 'GR,GG,GB' (the seed's: 1,0.75,0.4)"
+    gains: Annotated[str, Field(max_length=80)] | list[Num] | None = Field(
+        None, max_length=3, description="render, RGB: channel gains 'GR,GG,GB' (the seed's: 1,0.75,0.4)"
     )
-    fps: float | str | None = Field(
+    fps: Num | Annotated[str, Field(max_length=200)] | None = Field(
         None,
         description="render: frames per second (exact); several comma-separated: a sheet, "
         "one row of frames per rate",
@@ -383,22 +491,22 @@ class JobCreate(_Request):
     zoom: str | None = Field(
         None, max_length=80, description="render: 'FPS0:FPS1', a zoom through n_frames rates"
     )
-    scale_bar: bool = Field(True, description="render: draw a scale bar")
-    start_s: float | str = Field(
+    scale_bar: Bool = Field(True, description="render: draw a scale bar")
+    start_s: Num | Annotated[str, Field(max_length=200)] = Field(
         "0", description="render: common time of frame 0 (s, exact); comma-separated: per fps"
     )
-    n_frames: int = Field(10, ge=1, le=10_000, validation_alias=AliasChoices("n_frames", "frames"))
-    step_s: float | str | None = Field(
+    n_frames: Int = Field(10, ge=1, le=10_000, validation_alias=AliasChoices("n_frames", "frames"))
+    step_s: Num | str | None = Field(
         None, description="render: s between shown frames' starts (default 1/fps)"
     )
-    norm: Literal["max"] | float = Field("max", description="render: 'max' or a percentile")
+    norm: Literal["max"] | Num = Field("max", description="render: 'max' or a percentile")
     method: Literal["probing", "histogram"] = "probing"
-    bin_s: float = Field(4e-12, gt=0, description="render, histogram: bin width (s)")
-    gamma: float = Field(1 / 2.2, gt=0, le=10)
-    gain: float = Field(1.0, gt=0, le=1e6)
+    bin_s: Num = Field(4e-12, gt=0, description="render, histogram: bin width (s)")
+    gamma: Num = Field(1 / 2.2, gt=0, le=10)
+    gain: Num = Field(1.0, gt=0, le=1e6)
     cmap: str = Field("inferno", max_length=40, description="render: matplotlib colour map")
-    scale: int = Field(8, ge=1, le=64, description="render: GIF pixels per image pixel")
-    display_fps: float = Field(10.0, gt=0, le=100, description="render: GIF playback rate")
+    scale: Int = Field(8, ge=1, le=64, description="render: GIF pixels per image pixel")
+    display_fps: Num = Field(10.0, gt=0, le=100, description="render: GIF playback rate")
 
 
 class JobEstimate(_Response):
@@ -439,7 +547,7 @@ class QueuePublic(_Response):
 
 
 class QueueUpdate(_Request):
-    paused: bool
+    paused: Bool
 
 
 # --- results ---------------------------------------------------------------------------
@@ -485,3 +593,15 @@ class TcspcHistogramPublic(_Response):
     n_records: int = Field(description="committed photon records read")
     exposure_s: float
     complete: bool = Field(description="the store is closed: the histogram is final")
+
+
+# --- WebSocket messages: defined in contract_ws (this file's size), served from here --
+_WS_NAMES = ("WS_MESSAGES", "WS_TOPICS", "WsMessage")
+
+
+def __getattr__(name: str) -> Any:
+    if name in _WS_NAMES:
+        from . import contract_ws
+
+        return getattr(contract_ws, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -27,7 +27,7 @@ from fluxprobe.errors import (
     is_disk_full,
 )
 
-__all__ = ["status_of", "install_handlers"]
+__all__ = ["status_of", "install_handlers", "allowed_methods"]
 
 log = logging.getLogger(__name__)
 
@@ -69,6 +69,25 @@ def _body(exc: BaseException, detail: str | None = None) -> dict:
     return body
 
 
+def allowed_methods(request: Request) -> str:
+    """The methods the OpenAPI document gives the request's path (``Allow`` of a 405).
+
+    Starlette's own ``Allow`` names only the methods of the first route that matched the
+    path, while one path may have several routes (``GET`` and ``POST /scans``).
+    """
+    import re
+
+    path = request.url.path
+    best: tuple[int, set[str]] | None = None  # the most literal template wins
+    for template, ops in request.app.openapi().get("paths", {}).items():
+        pattern = "^" + re.sub(r"\\{[^/]+?\\}", "[^/]+", re.escape(template)) + "$"
+        if re.match(pattern, path):
+            n_params = template.count("{")
+            if best is None or n_params < best[0]:
+                best = (n_params, {m.upper() for m in ops})
+    return ", ".join(sorted(best[1])) if best else ""
+
+
 def install_handlers(app: FastAPI) -> None:
     @app.exception_handler(FluxprobeError)
     async def _ours(request: Request, exc: FluxprobeError):
@@ -101,10 +120,11 @@ def install_handlers(app: FastAPI) -> None:
             409: "Conflict",
             413: "PayloadTooLarge",
         }.get(exc.status_code, "ApiError")
+        headers = dict(getattr(exc, "headers", None) or {})
+        if exc.status_code == 405:
+            headers["Allow"] = allowed_methods(request) or headers.get("Allow", "")
         return JSONResponse(
-            {"detail": str(exc.detail), "error": name},
-            status_code=exc.status_code,
-            headers=getattr(exc, "headers", None),
+            {"detail": str(exc.detail), "error": name}, status_code=exc.status_code, headers=headers
         )
 
     @app.exception_handler(Exception)

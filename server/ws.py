@@ -10,7 +10,10 @@ times a second, so a slow client costs memory bounded by the buffer and nothing 
 
 Protocol: connect to ``/api/v1/ws?ticket=T`` (ticket from ``POST /api/v1/ws-ticket``); the
 server sends ``{"type": "hello", "user", "topics"}`` and then messages with a ``type``
-(``rate``, ``scan_progress``, ``acquisition_progress``, ``run``, ``job``, ``devices``).
+(``rate``, ``scan_progress``, ``acquisition_progress``, ``run``, ``job``, ``devices``,
+``dropped``, ``subscribed``): their schemas and topics are
+:data:`fluxprobe.contract.WS_MESSAGES` (defined in ``contract_ws``), the one definition
+the OpenAPI document lists.
 The client may send ``{"subscribe": ["rate", "scan", "job", ...]}`` to choose topics.
 
 Revocation.  A feed lives no longer than its token: :meth:`Hub.revoke` (called by
@@ -28,11 +31,13 @@ from collections import OrderedDict, deque
 
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
+from fluxprobe.contract import WS_TOPICS
+
 __all__ = ["Hub", "TOPICS", "REVOKED_CLOSE_CODE"]
 
 log = logging.getLogger(__name__)
 
-TOPICS = ("rate", "scan", "acquisition", "run", "job", "devices")
+TOPICS = WS_TOPICS
 REVOKED_CLOSE_CODE = 1008  # RFC 6455: policy violation
 
 
