@@ -480,9 +480,11 @@ class JobCreate(_Request):
         max_length=3,
         description="render: three done image jobs of red, green, blue filter scans (RGB)",
     )
-    gains: Annotated[str, Field(max_length=80)] | list[Num] | None = Field(
-        None, max_length=3, description="render, RGB: channel gains 'GR,GG,GB' (the seed's: 1,0.75,0.4)"
-    )
+    gains: (
+        Annotated[str, Field(max_length=80)]
+        | Annotated[list[Num], Field(min_length=3, max_length=3)]
+        | None
+    ) = Field(None, description="render, RGB: channel gains 'GR,GG,GB' (the seed's: 1,0.75,0.4)")
     fps: Num | Annotated[str, Field(max_length=200)] | None = Field(
         None,
         description="render: frames per second (exact); several comma-separated: a sheet, "
