@@ -36,6 +36,7 @@ from fluxprobe.probing.imaging import (
     frame_means,
     histogram_frames,
     probe_pixels,
+    refine_set,
     series_offset,
 )
 
@@ -151,6 +152,7 @@ def image_scan(
     frequencies=None,
     fundamentals=None,
     discovery_pixels=1,
+    refine_pixels: int = 16,
     fmax_hz: float | None = None,
     bands=None,
     harmonic_max_hz=None,
@@ -176,6 +178,11 @@ def image_scan(
     discovery_pixels : int or list of int
         Otherwise discover on the N brightest pixels (or these scan indices), with
         ``fmax_hz`` (adaptive scan) and/or ``bands`` (exhaustive band scans).
+    refine_pixels : int
+        Discovered fundamentals are then refined jointly over the pixels among this many
+        brightest whose comb is significant (:func:`probing.imaging.refine_set`; the
+        store's plan attrs record ``joint_refinement``: pixels, before and after); 0: no
+        joint refinement.
     harmonic_max_hz : float or sequence
         Harmonic limit per fundamental, fastest first (default 15 GHz, 100 kHz, 100 kHz).
     dead_time_s : float, optional
@@ -229,6 +236,10 @@ def image_scan(
             harmonic_max_hz=hmax,
             cross_orders=cross_orders,
         )
+        if refine_pixels and fset.fundamentals.size:
+            cand = _brightest(counts, int(refine_pixels))
+            cand = [p for p in cand if counts[p] >= 2]
+            fset = refine_set(fset, [scan.pixel_stream(p) for p in cand], cand)
     nyq = float(1 / (2 * scan.resolution))
     if fset.frequencies.max() > nyq:
         raise InputError(
@@ -305,6 +316,7 @@ def image_scan(
         "fundamentals_hz": fset.fundamentals.tolist(),
         "alignment": al.to_attrs(),
         "discovery": fset.provenance.get("discovery"),
+        "joint_refinement": fset.provenance.get("joint_refinement"),
         "seconds": seconds,
     }
 

@@ -8,6 +8,7 @@ pixel alignment and exact frame rendering.  Pure: arrays in, arrays out.
 from .align import Alignment, align_pixels
 from .engine import ENGINES, PixelCoefficients, origin_rotation, probe_pixels
 from .frequencies import FrequencySet, discover_frequencies, expand_lattice
+from .refine import refine_fundamental_joint, refine_set
 from .render import frame_means, frame_times, histogram_frames, tone_map
 from .window import series_offset, window_means
 
@@ -24,6 +25,8 @@ __all__ = [
     "histogram_frames",
     "origin_rotation",
     "probe_pixels",
+    "refine_fundamental_joint",
+    "refine_set",
     "series_offset",
     "tone_map",
     "window_means",
