@@ -236,6 +236,8 @@ def image_scan(
             harmonic_max_hz=hmax,
             cross_orders=cross_orders,
         )
+        if int(refine_pixels) < 0:
+            raise InputError(f"refine_pixels must be ≥ 0, got {refine_pixels}")
         if refine_pixels and fset.fundamentals.size:
             cand = _brightest(counts, int(refine_pixels))
             cand = [p for p in cand if counts[p] >= 2]

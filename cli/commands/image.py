@@ -62,6 +62,11 @@ def register(sub) -> None:
         "--discovery-pixels", type=_pixels, default=1, metavar="N|I,J,...",
         help="the N brightest pixels (default 1) or these scan indices",
     )  # fmt: skip
+    g.add_argument(
+        "--refine-pixels", type=int, default=16, metavar="N",
+        help="refine discovered fundamentals jointly over the pixels among the N brightest "
+        "that see their comb (default 16; 0: the discovery pixel's values)",
+    )  # fmt: skip
     p.add_argument(
         "--harmonic-max", type=_floats, default=None, metavar="H1,H2",
         help="harmonic limit per fundamental, fastest first (Hz; default 15e9,1e5)",
@@ -138,6 +143,8 @@ def run(args) -> int:
         raise InputError("--workers must be ≥ 1")
     if args.cross_orders < 0:
         raise InputError("--cross-orders must be ≥ 0")
+    if args.refine_pixels < 0:
+        raise InputError("--refine-pixels must be ≥ 0")
     bands = [parse_band(b) for b in args.band] if args.band else None
     check_image_work(args)
     summary = image_scan(
@@ -146,6 +153,7 @@ def run(args) -> int:
         frequencies=args.frequencies,
         fundamentals=args.fundamentals,
         discovery_pixels=args.discovery_pixels,
+        refine_pixels=args.refine_pixels,
         fmax_hz=args.fmax,
         bands=bands,
         harmonic_max_hz=args.harmonic_max,

@@ -139,6 +139,8 @@ def test_bad_inputs_are_one_line_errors(made, tmp_path, capsys):
     one_line_error(run("image", d / "nope.zarr", "-o", tmp_path / "x.zarr", "--fmax", "1e9"),
                    "does not exist")  # fmt: skip
     one_line_error(run("image", d / "scan.zarr", "-o", tmp_path / "x.zarr"), "give --frequencies")
+    one_line_error(run("image", d / "scan.zarr", "-o", tmp_path / "x.zarr", "--band", "0:5000",
+                       "--refine-pixels", "-1"), "--refine-pixels must be")  # fmt: skip
     one_line_error(run("image", d / "scan.zarr", "-o", d / "img.zarr", "--fundamentals", "2e7"),
                    "already exists")  # fmt: skip
     one_line_error(run("render", d / "img.zarr", "--fps", "-1", "-o", tmp_path / "a.npy"),
@@ -207,6 +209,9 @@ def test_image_discovers_the_set_on_the_brightest_pixel(made, tmp_path, capsys):
     laser, blades = g.attrs["fundamentals_hz"]
     assert abs(laser - 20e6) < 0.01 and abs(blades - 108) < 1.0
     assert plan["expansion"]["harmonic_max_hz"] == [15e9, 1e5]
+    # refined jointly over the bright pixels (default --refine-pixels 16): recorded
+    rec = {round(r["after_hz"], 6): r for r in plan["joint_refinement"]}
+    assert rec[round(blades, 6)]["pixels"] and abs(rec[round(blades, 6)]["before_hz"] - 108) < 1
 
 
 def test_render_rgb_from_three_stores(made, capsys):
