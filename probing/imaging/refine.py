@@ -10,7 +10,9 @@ The statistic maximised is the noise-normalised comb power
 
     S(F) = Σ_p Σ_{n≤k} |p_p(n·F)|² / (N_p / W²),
 
-(``N_p/W²`` is ``E|p|²`` at a line-free frequency, so each term is ~Exp(1) without a line):
+(``N_p/W²`` is ``E|p|²`` at a line-free frequency of a Poisson stream, so each term is
+~Exp(1) without a line; dead time lowers that floor, so significance is judged against the
+power measured midway between the lines, :func:`_excess`):
 the concentrated likelihood of lines of unknown amplitude and phase in white noise, summed
 incoherently over pixels (the pixels need no common time origin).  Every trial is an exact
 probing sum (one 1-D lattice NUFFT per pixel, 128-bit phase words).
@@ -30,6 +32,8 @@ __all__ = ["refine_fundamental_joint", "refine_set", "comb_significance"]
 
 #: σ above the noise a comb (or its newly added harmonics) must reach to count
 SIGMA = 4.0
+#: σ a pixel's own new harmonics must reach to stay in the next (longer-comb) stage
+PRUNE_SIGMA = 2.0
 
 
 def _comb_power(ticks, f: float, k: int, q, w: float, engine: str) -> np.ndarray:
@@ -37,9 +41,36 @@ def _comb_power(ticks, f: float, k: int, q, w: float, engine: str) -> np.ndarray
     from .engine import probe_pixels
 
     fs = FrequencySet(np.array([f]), np.arange(1, k + 1)[:, None], f * np.arange(1, k + 1))
-    c = probe_pixels(ticks, fs, resolution_s=q, window_s=w, engine=engine)
+    return _normalised(probe_pixels(ticks, fs, resolution_s=q, window_s=w, engine=engine), fs, w)
+
+
+def _normalised(c, fs: FrequencySet, w: float) -> np.ndarray:
+    """``|p − leak|²·W²/N`` per pixel and frequency: ``leak = (N/W)·(1 − e^{−2πifW})/(2πifW)``
+    is the rectangular window's transform of the mean rate, which would otherwise leak into
+    every frequency with f·W not whole (as 1/f²) and differently on and off the comb."""
     n = np.maximum(c.n_timestamps.astype(np.float64), 1.0)
-    return np.abs(c.coefficients) ** 2 * (w**2 / n[:, None])
+    x = 2j * np.pi * fs.frequencies * w
+    leak = (n / w)[:, None] * ((1 - np.exp(-x)) / x)[None, :]
+    return np.abs(c.coefficients - leak) ** 2 * (w**2 / n[:, None])
+
+
+def _off_power(ticks, f: float, k: int, q, w: float, engine: str) -> np.ndarray:
+    """float64[P, k]: the same normalised power midway between the comb's lines,
+    ``(n − ½)·f``, n = 1…k: the noise floor beside each harmonic, measured (a dead-time
+    limited detector's floor lies below ``N/W²`` under ~1/dead time)."""
+    from .engine import probe_pixels
+
+    odd = 2 * np.arange(1, k + 1) - 1
+    fs = FrequencySet(np.array([f / 2]), odd[:, None], (f / 2) * odd)
+    return _normalised(probe_pixels(ticks, fs, resolution_s=q, window_s=w, engine=engine), fs, w)
+
+
+def _excess(on: np.ndarray, off: np.ndarray) -> float:
+    """Comb power above the floor beside it, in σ: ``(Σ on − Σ off)/(√(2m)·mean off)``
+    (both ~Exp without a line; m terms each)."""
+    m = on.size
+    floor = max(float(off.sum()) / max(m, 1), 1e-300)
+    return (float(on.sum()) - float(off.sum())) / (math.sqrt(2 * max(m, 1)) * floor)
 
 
 def _common(streams) -> tuple[list, object, float, float]:
@@ -53,12 +84,13 @@ def _common(streams) -> tuple[list, object, float, float]:
 
 
 def comb_significance(streams, f0_hz: float, k: int, *, engine: str = "lattice") -> np.ndarray:
-    """float64[P]: each pixel's comb excess ``(S_p − k)/√k`` in σ of the noise at the first
-    ``k`` harmonics of ``f0_hz`` (S_p the pixel's normalised comb power)."""
+    """float64[P]: each pixel's comb excess in σ (:func:`_excess`: the power at the first
+    ``k`` harmonics of ``f0_hz`` against the floor midway between them)."""
     ticks, q, w, nyq = _common(streams)
     k = max(1, min(int(k), int(nyq / f0_hz)))
-    s = _comb_power(ticks, float(f0_hz), k, q, w, engine).sum(axis=1)
-    return (s - k) / math.sqrt(k)
+    on = _comb_power(ticks, float(f0_hz), k, q, w, engine)
+    off = _off_power(ticks, float(f0_hz), k, q, w, engine)
+    return np.array([_excess(a, b) for a, b in zip(on, off)])
 
 
 def refine_fundamental_joint(
@@ -70,7 +102,8 @@ def refine_fundamental_joint(
     span narrowed to ±2/(W·k) at each stage (21 trials ≤ a quarter of the peak width
     1/(W·k) apart, then a parabolic vertex), so that the k-th harmonic of the result stays
     within a fraction of a bin.  A stage whose new harmonics (k/4 < n ≤ k) carry no power
-    ``SIGMA`` σ above the noise ends the refinement at the last significant estimate.
+    ``SIGMA`` σ above the floor beside them (:func:`_excess`) ends the refinement at the
+    last significant estimate.
 
     Parameters
     ----------
@@ -87,36 +120,46 @@ def refine_fundamental_joint(
         Refined fundamental (Hz).
     info : dict
         ``harmonics``: the comb length of the last significant stage; ``stages``: per stage
-        the comb length, the estimate and the new harmonics' excess in σ.
+        the comb length, the streams summed (indices), the estimate and the new harmonics'
+        excess in σ.  A stage sums only the streams whose own new harmonics of the stage
+        before were ``PRUNE_SIGMA`` σ above the noise.
     """
     ticks, q, w, nyq = _common(streams)
-    p = len(ticks)
+    active = list(range(len(ticks)))
     f = float(f0_hz)
     half = min(max(float(span_hz), 1.0 / (w * 8)), f / 4)  # never reach a subharmonic
     k = 8
     stages = []
     used = 0
     while True:
+        sub = [ticks[i] for i in active]
         k_use = max(1, min(k, int(nyq / (f + half))))
         n_trial = max(int(min(4001, math.ceil(8 * half * w * k_use))) | 1, 21)
         grid = f + np.linspace(-half, half, n_trial)
         grid = grid[grid > 0]
-        power = np.array([_comb_power(ticks, g, k_use, q, w, engine).sum() for g in grid])
+        power = np.array([_comb_power(sub, g, k_use, q, w, engine).sum() for g in grid])
         j = int(np.argmax(power))
+        keep = active
         if k > 8:  # did the new harmonics k/4 < n ≤ k carry power above the noise?
-            new = _comb_power(ticks, float(grid[j]), k_use, q, w, engine)[:, k // 4 :]
-            m = new.size
-            excess = (float(new.sum()) - m) / math.sqrt(max(m, 1))
-            stages.append({"harmonics": int(k_use), "pixels": p, "excess_sigma": excess})
+            new = _comb_power(sub, float(grid[j]), k_use, q, w, engine)[:, k // 4 :]
+            off = _off_power(sub, float(grid[j]), k_use, q, w, engine)[:, k // 4 :]
+            excess = _excess(new, off)
+            stages.append(
+                {"harmonics": int(k_use), "streams": list(active), "excess_sigma": excess}
+            )
             if excess < SIGMA:
                 break  # the longer comb is noise: keep the last significant estimate
+            # the next stage sums the pixels whose own new harmonics carried power: one
+            # whose comb ends early only adds noise there
+            each = [_excess(a, b) for a, b in zip(new, off)]
+            keep = [i for i, e in zip(active, each) if e >= PRUNE_SIGMA] or active
         f_new = float(grid[j])
         if 0 < j < grid.size - 1:  # parabolic vertex
             y0, y1, y2 = power[j - 1], power[j], power[j + 1]
             den = y0 - 2 * y1 + y2
             if den < 0:
                 f_new += 0.5 * (y0 - y2) / den * (grid[1] - grid[0])
-        f, used = f_new, int(k_use)
+        f, used, active = f_new, int(k_use), keep
         if stages:
             stages[-1]["frequency_hz"] = f
         if k_use >= k_max or k_use < k:
@@ -155,7 +198,8 @@ def refine_set(
     -------
     FrequencySet
         Its provenance gains ``"joint_refinement"``: per fundamental the value before and
-        after (Hz), the pixels used and their comb excess (σ), the harmonics used.
+        after (Hz), the pixels selected and their comb excess (σ), the harmonics used,
+        the pixels of the last significant stage (``final_pixels``) and every stage.
     """
     if len(streams) != len(pixels):
         raise InputError(f"{len(streams)} streams for {len(pixels)} pixels")
@@ -180,7 +224,15 @@ def refine_set(
                 [streams[j] for j in use], f0, 2.0 / (w * k_select), k_max=k_max, engine=engine
             )
             new[i] = f
-            entry.update(after_hz=f, harmonics=info["harmonics"], stages=info["stages"])
+            for st in info["stages"]:
+                st["pixels"] = [int(pixels[use[j]]) for j in st.pop("streams")]
+            done = [st for st in info["stages"] if "frequency_hz" in st]
+            entry.update(
+                after_hz=f,
+                harmonics=info["harmonics"],
+                final_pixels=done[-1]["pixels"] if done else entry["pixels"],
+                stages=info["stages"],
+            )
         record.append(entry)
     on = fset.on_lattice
     freqs = fset.frequencies.copy()

@@ -89,7 +89,7 @@ def test_blade_rate_within_the_bound_and_far_better_than_one_pixel(images):
     blades = next(r for r in rec if r["before_hz"] < 1e3)
     err_single = abs(_blade(single.fundamentals_hz) - BLADES)
     err_joint = abs(_blade(joint.fundamentals_hz) - BLADES)
-    sigma = _crb(scan, blades["pixels"], blades["harmonics"])
+    sigma = _crb(scan, blades["final_pixels"], blades["harmonics"])
     # all 926 harmonics at these pixels: the best this scan allows, above the issue's 2.2 mHz
     assert _crb(scan, blades["pixels"], 926) > 0.1 / (scan.dwell_s * 926)
     assert err_joint < 3 * sigma, (err_joint, sigma)  # measured 2.3 mHz, σ = 20 mHz
@@ -118,4 +118,30 @@ def test_1kfps_frames_do_not_get_worse(images):
         fr = render_image(im.path, fps=1000, n_frames=n)
         got = fr[:, scan.iy[fan], scan.ix[fan]]
         rel.append(float(np.sqrt(np.mean((got - truth) ** 2) / np.mean(truth**2))))
-    assert rel[1] <= rel[0] * 1.02, rel
+    assert rel[1] <= rel[0] * 1.02, rel  # measured 0.106 single, 0.0975 joint
+
+
+def test_comb_significance_is_unbiased_under_dead_time():
+    """Line-free streams at 2 Mcps behind 231 ns dead time: their floor is (1+λd)^-2 ≈ 0.47
+    of N/W² below ~1/d, so an excess against N/W² reads ≈ −6σ at 128 harmonics; against the
+    floor midway between the lines it is ~N(0, 1): 8 streams all within ±4σ (false failure
+    ≈ 8·6e-5)."""
+    from fluxprobe.probing.imaging.refine import _comb_power, comb_significance
+    from fluxprobe.probing.stream import Stream
+
+    q, w, d = 4e-12, 0.05, 231e-9
+    rng = np.random.default_rng(7)
+    streams = []
+    for _ in range(8):
+        t = np.cumsum(rng.exponential(1 / 2e6, 120_000))  # Poisson arrivals, then dead time
+        keep, last = [], -1.0
+        for x in t[t < w].tolist():
+            if x >= last + d:
+                keep.append(x)
+                last = x
+        streams.append(Stream((np.array(keep) / q).astype(np.int64), "4e-12", "0.05"))
+    z = comb_significance(streams, BLADES, 128)
+    assert np.abs(z).max() < 4, z
+    ticks = [s.ticks for s in streams]
+    naive = _comb_power(ticks, BLADES, 128, streams[0].resolution, w, "lattice").sum(1) - 128
+    assert (naive / np.sqrt(128)).max() < -4  # the Poisson floor would hide a real comb
