@@ -8,8 +8,8 @@ the fan, all 926 harmonics to 100 kHz included, is σ ≈ 8.5 mHz (``_crb``:
 ``var F ≥ 6 / (4π² W² Σ_pixels Σ_k k² ρ_k)``, ``ρ_k = a_k² W / (4 dc)`` the expected excess
 normalised power of harmonic k; it falls as 1/√(pixels·W³)).  So the test checks the
 refined rate within 3σ of that bound for the pixels and harmonics used (a ~0.3 % false
-failure of a Gaussian estimator at its bound; measured: 2.3 mHz, 0.11σ of σ = 20 mHz at
-32 harmonics), a ≥ 10× gain over the single pixel, and that the 1 kfps frames do not get
+failure of a Gaussian estimator at its bound; measured: 1.9 mHz, 0.09σ of σ = 20 mHz at
+32 harmonics, 10 pixels), a ≥ 10× gain over the single pixel, and that the 1 kfps frames do not get
 worse against the analytic flux.
 """
 
@@ -92,7 +92,7 @@ def test_blade_rate_within_the_bound_and_far_better_than_one_pixel(images):
     sigma = _crb(scan, blades["final_pixels"], blades["harmonics"])
     # all 926 harmonics at these pixels: the best this scan allows, above the issue's 2.2 mHz
     assert _crb(scan, blades["pixels"], 926) > 0.1 / (scan.dwell_s * 926)
-    assert err_joint < 3 * sigma, (err_joint, sigma)  # measured 2.3 mHz, σ = 20 mHz
+    assert err_joint < 3 * sigma, (err_joint, sigma)  # measured 1.9 mHz, σ = 20 mHz
     assert err_joint < err_single / 10, (err_joint, err_single)  # measured 565 mHz single
     assert blades["harmonics"] >= 32  # longer than the single pixel's significant comb
 
