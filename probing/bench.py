@@ -369,6 +369,7 @@ def plain_scan(
     eps: float = 1e-9,
     upsampfac: float | None = None,
     sub_band: int = 0,
+    per_chunk: int | None = None,
 ) -> tuple[float, np.ndarray]:
     """A plain banded finufft scan of ``band``, as a user would write it on our phase words:
     double precision, finufft's default options (σ, FFTW_ESTIMATE), the same sub-band size
@@ -376,7 +377,8 @@ def plain_scan(
     ``setpts`` per chunk, exact weights ``e^{−2πi f_c τ}`` from the phase words for every
     sub-band, and ``|p|² ≥ thr`` in numpy.  No rotated weights, no scratch reuse, no FFTW
     measuring, no σ choice (``upsampfac`` overrides finufft's, for a second reference), no
-    float32.  Returns ``(seconds, detected grid indices)``."""
+    float32.  ``per_chunk``: sub-bands per chunk (:func:`probing.nufft.band_chunks`).
+    Returns ``(seconds, detected grid indices)``."""
     from concurrent.futures import ThreadPoolExecutor
 
     import finufft
@@ -405,7 +407,7 @@ def plain_scan(
 
     t0 = time.perf_counter()
     with ThreadPoolExecutor(workers) as pool:
-        parts = list(pool.map(lambda c: chunk(*c), band_chunks(band, settings)))
+        parts = list(pool.map(lambda c: chunk(*c), band_chunks(band, settings, per_chunk)))
     return time.perf_counter() - t0, np.sort(np.concatenate(parts))
 
 
@@ -419,6 +421,7 @@ def tiers_against_plain(
     scans: dict | None = None,
     plain_sigma: float | None = None,
     sub_band: int = 0,
+    per_chunk: int | None = None,
 ) -> list[dict]:
     """Time the plain scan, the double-precision scan and the float32 detection tier on the
     same band, interleaved (``repeats`` rounds, medians), and compare their detections.
@@ -432,7 +435,9 @@ def tiers_against_plain(
     ``plain_sigma``: also time the plain scan with this σ (a row ``nufft-plain-sigma``).
     The shared VM's load drifts within minutes, so use several short rounds rather than
     one long one.  ``sub_band``: B for every scan (0: auto for this band; a slice of a
-    large band passes the full band's).
+    large band passes the full band's).  ``per_chunk``: sub-bands per chunk for every scan
+    (default: the band's rule; a slice of a large band passes the full band's chunk size,
+    capped so that every worker gets a chunk).
     """
     from .nufft import _MEASURE_MAX_B, _thread_plan, _upsampfac
     from .nufft32 import warm_plan
@@ -454,12 +459,14 @@ def tiers_against_plain(
     def run(name: str) -> None:
         if name.startswith("plain"):
             sigma = plain_sigma if name == "plain_sigma" else None
-            secs, det[name] = plain_scan(band, workers=workers, upsampfac=sigma, sub_band=sub_band)
+            secs, det[name] = plain_scan(
+                band, workers=workers, upsampfac=sigma, sub_band=sub_band, per_chunk=per_chunk
+            )
             times[name].append(secs)
             return
         ex = ThreadExecutor(workers)
         t0 = time.perf_counter()
-        sc = scan_band(band, s32 if name == "float32" else d, executor=ex)
+        sc = scan_band(band, s32 if name == "float32" else d, executor=ex, per_chunk=per_chunk)
         times[name].append(time.perf_counter() - t0)
         det[name] = sc.index[sc.detected]
         if name == "float32":
@@ -523,12 +530,20 @@ def e22_exhaustive_tiers(
     """E.2.2 exhaustive, scan engines on a slice (:func:`e22_slice_band`): the plain scan,
     the double scan and the float32 tier timed in the same run (:func:`tiers_against_plain`,
     extrapolated linearly to the full plan), then the fitting stage on the tier's
-    detections, extrapolated the same way and added to the tier's scan (a last row)."""
+    detections, extrapolated the same way and added to the tier's scan (a last row).
+
+    The slice is cut into chunks of the full band's size (``anchor`` sub-bands, the full
+    band having ≥ 8·anchor of them), fewer only so that each of the 2 workers gets one:
+    by the band's own rule a 16-sub-band slice would get chunks of 2, and every scan would
+    pay its per-chunk costs (points, sorting, exact anchors) 8× as often as in the run it
+    stands for."""
     from .components import extract_components
     from .nufft import auto_sub_band
 
     band, full = e22_slice_band(stream, fraction)
     sub_band = auto_sub_band(stream.n, full)  # the full band's B, whatever the slice's size
+    n_sub = -(-band.count // sub_band)
+    per_chunk = max(1, min(NufftSettings().anchor, -(-n_sub // 2)))
     scans: dict = {}
     scale = full / band.count
     rows = tiers_against_plain(
@@ -539,9 +554,11 @@ def e22_exhaustive_tiers(
         scans=scans,
         plain_sigma=plain_sigma,
         sub_band=sub_band,
+        per_chunk=per_chunk,
     )
     for r in rows:
         r.update(
+            per_chunk=per_chunk,
             N=full,
             seconds=r["seconds"] * scale,
             slice_seconds=r["seconds"],

@@ -208,15 +208,24 @@ def _dc_lobe_limit(n: int) -> float:
     return 1e3 * math.sqrt(n) / math.pi + 10.0
 
 
-def band_chunks(band: Band, settings: NufftSettings) -> list[tuple[int, int]]:
+def band_chunks(
+    band: Band, settings: NufftSettings, per_chunk: int | None = None
+) -> list[tuple[int, int]]:
     """The band's work units: ``(first sub-band, end sub-band)`` pairs, fixed by the band.
 
     A chunk holds ``anchor`` sub-bands, fewer when the band has under 8·anchor of them, so
     that a band of a few large sub-bands (M ~ 10⁶: 2^23 each) still spreads over the
-    workers; the split depends on the band only, never on the executor."""
+    workers; the split depends on the band only, never on the executor.  ``per_chunk``
+    (≤ ``anchor``) overrides that rule: a benchmark slice of a large band passes the full
+    band's chunk size, so that its per-chunk costs weigh as in the full run."""
     b = settings.block_size(band.count, band.window.n)
     n_sub = math.ceil(band.count / b)
-    a = max(1, min(settings.anchor, math.ceil(n_sub / 8)))
+    if per_chunk is not None:
+        if not 1 <= per_chunk <= settings.anchor:
+            raise ValueError("per_chunk must be in [1, anchor]")
+        a = int(per_chunk)
+    else:
+        a = max(1, min(settings.anchor, math.ceil(n_sub / 8)))
     return [(s, min(n_sub, s + a)) for s in range(0, n_sub, a)]
 
 
@@ -477,6 +486,7 @@ def scan_band(
     executor=None,
     progress: Callable[[int], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
+    per_chunk: int | None = None,
 ) -> BandScan:
     """Scan one band and threshold it on the fly (Eq. 56c).
 
@@ -491,10 +501,12 @@ def scan_band(
         Called with the number of frequencies done after each chunk.
     should_stop : callable() -> bool, optional
         Polled between chunks; a True answer raises :class:`~probing.errors.Cancelled`.
+    per_chunk : int, optional
+        Sub-bands per chunk (:func:`band_chunks`; default: the band's rule).
     """
     settings = settings or NufftSettings()
     t0 = time.perf_counter()
-    chunks = band_chunks(band, settings)
+    chunks = band_chunks(band, settings, per_chunk)
     parts: list[ChunkScan] = []
     if executor is None:
         engine_obj = None
