@@ -104,13 +104,25 @@ def layout32(b: int, n_timestamps: int) -> tuple[int, int]:
 
     1-D (``A = 1``) while the expected point-rounding term ``(b/2)·0.6·2^-24·√M`` is below
     0.25 noise levels (0.6·2^-24: the mean rounding of a uniform point in [−π, π)); else
-    the balanced split ``A = 2^⌊log2(b)/2⌋``.
+    the smallest power of two ``A`` whose term ``(A/2 + C/2)·0.6·2^-24·√M`` is below it,
+    at most the balanced split ``A = 2^⌊log2(b)/2⌋`` (the smallest term).  Elongated
+    grids are faster: with FFTW_MEASURE, 2^23 modes at M = 940k took 0.39 s a transform as
+    1024 × 8192 against 0.52 s as 2048 × 4096 (medians of 3, one thread, 2-core VM), for a
+    rounding term of 0.16 instead of 0.11 noise levels.
     """
-    if b < 64 or (b / 2) * 0.6 * 2.0**-24 * math.sqrt(max(n_timestamps, 1)) <= 0.25:
+    r = 0.6 * 2.0**-24 * math.sqrt(max(n_timestamps, 1))
+    if b < 64 or (b / 2) * r <= 0.25:
         return 1, b
-    a = 1 << ((b.bit_length() - 1) // 2)
-    c = -(-b // a)
-    return a, c + (c & 1)
+    a_bal = 1 << ((b.bit_length() - 1) // 2)
+    a = 2
+    while a < a_bal:
+        c = -(-b // a)
+        c += c & 1
+        if (a / 2 + c / 2) * r <= 0.25:
+            return a, c
+        a *= 2
+    c = -(-b // a_bal)
+    return a_bal, c + (c & 1)
 
 
 def _plan32(shape: tuple[int, ...], eps: float, nthreads: int, measure: bool):

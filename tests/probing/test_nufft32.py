@@ -149,3 +149,30 @@ def test_fallback_paths_near_dc_and_with_many_candidates_match_the_double_scan()
     crowded = resolve_bands(s, [parse_band("3e7:4e7")], alpha=0.05)[0]
     ref, got = _compare(crowded, 1 << 13)
     assert got.stats["retest_full"] >= 1 and ref.n_detected > 1000
+
+
+def test_per_chunk_sets_the_chunks_and_keeps_the_detections():
+    """A bench slice passes the full band's chunk size: the chunks have that size (the last
+    one shorter), cover the band once, and the detections of both scans do not change."""
+    from fluxprobe.probing.bench import plain_scan
+
+    m, window_s, spec = 3000, 0.01, "1e6:3e7"
+    probe = resolve_bands(Stream(np.arange(m), Q, window_s), [parse_band(spec)])[0]
+    lines = _near_threshold_lines(m, window_s, np.linspace(2e6, 2.8e7, 6), 1.0 / probe.count)
+    band = resolve_bands(_stream(m, window_s, lines, 5), [parse_band(spec)])[0]
+    st = NufftSettings(sub_band=1 << 13)
+    n_sub = -(-band.count // (1 << 13))
+    chunks = band_chunks(band, st, 5)
+    assert [b - a for a, b in chunks] == [5] * (n_sub // 5) + ([n_sub % 5] if n_sub % 5 else [])
+    assert chunks[0][0] == 0 and chunks[-1][1] == n_sub
+    assert all(chunks[i][1] == chunks[i + 1][0] for i in range(len(chunks) - 1))
+    with pytest.raises(ValueError):
+        band_chunks(band, st, st.anchor + 1)
+    ref = scan_band(band, st)
+    want = ref.index[ref.detected]
+    assert want.size >= 2
+    for prec in ("float64", "float32"):
+        got = scan_band(band, NufftSettings(sub_band=1 << 13, precision=prec), per_chunk=5)
+        assert np.array_equal(got.index[got.detected], want), prec
+    _, det = plain_scan(band, sub_band=1 << 13, per_chunk=5)
+    assert np.array_equal(det, want)
