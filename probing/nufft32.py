@@ -17,9 +17,11 @@ b ∈ [−C/2, C/2)) ``e^{−ikx_j} = e^{−ia·y_j} e^{−ib·x_j}``, ``y_j = C
 both coordinates are reduced *exactly* from the integer ticks by the phase words
 (:mod:`probing.phase`: ``y`` is the phase of the step ``C·Δf``) and only then rounded to
 float32.  The phase error is ``|a||Δy_j| + |b||Δx_j| ≤ (A/2 + C/2)·2^-23`` instead of
-``(B/2)·2^-23``.  Row-major, the A×C output is the contiguous index run
-``k + B/2 + C/2``, so sub-band ``s`` is centred at grid index ``s·B + B/2 + C/2``.  Small
-sub-bands (the 1-D bound below already small) use one dimension (A = 1).
+``(B/2)·2^-23``; :func:`layout32` takes the smallest power of two ``A`` that keeps the
+expected term ≤ 0.25 noise levels (elongated grids transform faster).  Row-major, the
+A×C output is the contiguous index run ``k + B/2 + C/2``, so sub-band ``s`` is centred at
+grid index ``s·B + B/2 + C/2``.  Small sub-bands (the 1-D bound below already small) use
+one dimension (A = 1).
 
 The margin δ (per sub-band, from quantities measured on the actual points and weights):
 
@@ -42,7 +44,8 @@ returns in float32/float64.
    take ``SAFETY = 10 × eps32 × Σ|c32_j|`` and check it empirically with a margin
    (``tests/probing/test_nufft32.py`` measures ``max |p32 − p64|`` over whole sub-bands and
    requires it below δ/3 on every stream tested; on a 2^23 sub-band of the E.2.2 scene,
-   M = 940k, it is 0.037 noise levels = 0.12 δ, rms 2.7·10⁻⁴).
+   M = 940k, it was 0.037 noise levels = 0.12 δ, rms 2.7·10⁻⁴ as 2048 × 4096, and is
+   0.028 = 0.076 δ, rms 5.0·10⁻⁴ as 1024 × 8192, the sub-band at 8 GHz).
 3. The double scan's own error ``|S − p64|`` (the same statement for eps64, × 10, plus
    the points' float64 rounding ``(B/2 + C/2)·π·2^-53·M/W``): ≈ 10⁻⁶ of the noise level.
 4. The float32 comparison itself: ``np.abs`` of a complex64 is within 2 ulp (2^-22
@@ -53,7 +56,7 @@ returns in float32/float64.
 but not below 2·10⁻⁵, where finufft 2.5 in float32 at σ = 1.25 narrows its kernel ("ns
 reducing from 9 to 8") and would not deliver the tolerance asked (term 2 is then 0.19
 noise levels at M = 940k); with the measured rounding sums δ is 0.32 noise levels for the
-E.2.1 band (M = 7.7k, 1-D 2^17) and 0.30 for E.2.2 (M = 940k, 2048 × 4096), while √thr
+E.2.1 band (M = 7.7k, 1-D 2^17) and 0.36 for E.2.2 (M = 940k, 1024 × 8192), while √thr
 is 4.5–5 noise levels at the seed's α: the candidates are the detections plus
 ``e^{−(√thr/σ − δ/σ)²}`` of the other points (≈ 10⁻⁹).  A sub-band whose δ would reach
 √thr, and the sub-bands next to DC (whose window lobe the double path removes), are
