@@ -171,6 +171,28 @@ class StoreWriter:
         )
         self._thread.start()
 
+    def _create(self, path: Path, kind: str, build, *, q, flush_interval_s, durable, overwrite):
+        """Build a new store beside ``path`` (``build(group)`` makes its arrays and returns
+        its root attributes), publish it whole (:func:`publish_store`) and open it for
+        writing; on failure nothing is left at ``path`` and the lock is released."""
+        tmp, group, lock = begin_store(path, overwrite=overwrite)
+        try:
+            attrs = build(group)
+            group.attrs.update(attrs)
+            if durable:
+                fsync_path(tmp / "zarr.json")
+        except BaseException:
+            lock.release()
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        publish_store(tmp, path, lock, overwrite=overwrite)  # readers: none or a whole one
+        try:
+            group = open_root(path, mode="r+", kind=kind)
+            self._setup(path, group, q, attrs, flush_interval_s, durable, lock)
+        except BaseException:
+            lock.release()
+            raise
+
     @staticmethod
     def _acquire(root: Path) -> WriterLock:
         lock = WriterLock(Path(root))

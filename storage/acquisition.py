@@ -12,7 +12,6 @@ Example::
 from __future__ import annotations
 
 import logging
-import shutil
 from collections.abc import Iterator, Mapping
 from fractions import Fraction
 from pathlib import Path
@@ -24,10 +23,8 @@ from fluxprobe.probing.stream import Stream
 
 from ._writer import (
     StoreWriter,
-    begin_store,
     check_chunk,
     exact_from_attrs,
-    publish_store,
     resolution_attrs,
     split_metadata,
 )
@@ -36,7 +33,6 @@ from ._zarrio import (
     check_chunks_present,
     check_sentinel,
     create_event_arrays,
-    fsync_path,
     open_array,
     open_root,
     read_slice,
@@ -150,8 +146,8 @@ class AcquisitionWriter(StoreWriter):
         chunk = check_chunk(chunk_records, "chunk_records")
         mchunk = check_chunk(marker_chunk_records, "marker_chunk_records")
         md = split_metadata(metadata, ACQUISITION_RESERVED, path)
-        tmp, group, lock = begin_store(path, overwrite=overwrite)
-        try:
+
+        def build(group) -> dict:
             create_event_arrays(group, 16 * chunk, chunk)
             markers = group.create_group("markers")
             create_event_arrays(markers, 4 * mchunk, mchunk)
@@ -172,20 +168,17 @@ class AcquisitionWriter(StoreWriter):
                 "chunk_records": chunk,
                 **md,
             }
-            group.attrs.update(attrs)
-            if durable:
-                fsync_path(tmp / "zarr.json")
-        except BaseException:
-            lock.release()
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
-        publish_store(tmp, path, lock, overwrite=overwrite)  # readers: none or a whole one
-        try:
-            group = open_root(path, mode="r+", kind=ACQUISITION)
-            self._setup(path, group, q, attrs, flush_interval_s, durable, lock)
-        except BaseException:
-            lock.release()
-            raise
+            return attrs
+
+        self._create(
+            path,
+            ACQUISITION,
+            build,
+            q=q,
+            flush_interval_s=flush_interval_s,
+            durable=durable,
+            overwrite=overwrite,
+        )
         log.info("acquisition store %s created (Q = %s s)", path, q)
 
     @classmethod

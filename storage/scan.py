@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import logging
 import math
-import shutil
 from collections.abc import Mapping, Sequence
 from fractions import Fraction
 from pathlib import Path
@@ -20,10 +19,8 @@ from fluxprobe.errors import InputError, StorageError, StreamError
 
 from ._writer import (
     StoreWriter,
-    begin_store,
     check_chunk,
     exact_from_attrs,
-    publish_store,
     resolution_attrs,
     split_metadata,
 )
@@ -32,9 +29,7 @@ from ._zarrio import (
     create_array,
     create_event_arrays,
     fsync_chunks,
-    fsync_path,
     open_array,
-    open_root,
     read_slice,
     software_version,
 )
@@ -179,8 +174,8 @@ class ScanWriter(StoreWriter):
         pchunk = check_chunk(pixel_chunk, "pixel_chunk")
         md = split_metadata(metadata, SCAN_RESERVED, path)
         n = nx * ny
-        tmp, group, lock = begin_store(path, overwrite=overwrite)
-        try:
+
+        def build(group) -> dict:
             create_array(
                 group,
                 "ticks",
@@ -270,20 +265,17 @@ class ScanWriter(StoreWriter):
                 "chunk_records": chunk,
                 **md,
             }
-            group.attrs.update(attrs)
-            if durable:
-                fsync_path(tmp / "zarr.json")
-        except BaseException:
-            lock.release()
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
-        publish_store(tmp, path, lock, overwrite=overwrite)  # readers: none or a whole one
-        try:
-            group = open_root(path, mode="r+", kind=SCAN)
-            self._setup(path, group, q, attrs, flush_interval_s, durable, lock)
-        except BaseException:
-            lock.release()
-            raise
+            return attrs
+
+        self._create(
+            path,
+            SCAN,
+            build,
+            q=q,
+            flush_interval_s=flush_interval_s,
+            durable=durable,
+            overwrite=overwrite,
+        )
         log.info("scan store %s created (%d x %d pixels)", path, nx, ny)
 
     @classmethod
