@@ -57,6 +57,9 @@ def _leading_remote_options(argv: list[str]) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     argv = _leading_remote_options(sys.argv[1:] if argv is None else argv)
+    from fluxprobe.probing.heap import share_main_arena
+
+    share_main_arena()  # before any thread: scans keep finufft's grids in the heap
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):

@@ -35,9 +35,11 @@ returns in float32/float64.
    triangle inequality give ``|S32 − S| ≤ Σ_j |c32_j − c_j| + (1/W)(a_max Σ_j |Δy_j| +
    b_max Σ_j |Δx_j|)`` with ``a_max = A/2``, ``b_max = C/2`` (1-D: ``a_max = 0``,
    ``b_max = B/2``), i.e. the issue's ``(M/W)·(B/2)·max|Δx|`` with the measured sum in
-   place of ``M·max``.  The sums are formed in float64 against the float64 values, whose
-   own distance to the exact ones (``≤ π·2^-53`` per point for the radians of a phase
-   word, ``(anchor + 4)·2^-52`` relative for the rotated weights) is added.
+   place of ``M·max``.  The point sums are formed in float64 against the float64 values,
+   whose own distance to the exact ones (``≤ π·2^-53`` per point for the radians of a
+   phase word, ``(anchor + 4)·2^-52`` relative for the rotated weights) is added; the
+   weights' float32 rounding is bounded without a pass over them: ``≤ 2^-24·|c_j|`` a
+   point (round to nearest moves each part by ≤ 2^-24 of itself).
 2. finufft's float32 error ``|p32 − S32|``: finufft documents a relative error ≈ ``eps``
    against ``Σ_j |c_j|`` (= M/W here), including its float32 spreading and FFT
    accumulation.  That is a design goal verified by its authors' tests, **not a proof**; we
@@ -63,13 +65,16 @@ is 4.5–5 noise levels at the seed's α: the candidates are the detections plus
 computed by the double path unchanged.
 
 Re-test.  Candidates ± ``margin`` are grouped into runs of ≤ ``RETEST_MODES`` grid
-points, each re-computed by a small double-precision finufft centred on the run (exact
-weights from the phase words, the band's float64 points); where a sub-band has so many
-runs that this costs more than the sub-band itself, the whole sub-band is re-computed by
-the double path with the double scan's own weights (then its values are the double scan's
-bit for bit).  A re-tested value differs from the double scan's by ≤ 2 × term 3, so a
-detection can differ only for a point within ~10⁻⁶ noise levels of the threshold, where
-the double scan's own decision is decided by its round-off.
+points and re-computed in double precision from the sub-band's double weights (the exact
+anchor at its centre, rotated as in the double path) and the band's float64 points: a run
+shorter than ``DIRECT_RUN`` by direct sums, a longer one by a small finufft centred on it.
+Where a sub-band has so many runs that this costs more than the sub-band itself, the
+whole sub-band is re-computed by the double path with the double scan's own weights (then
+its values are the double scan's bit for bit).  A re-tested value differs from the double
+scan's by ≤ 2 × term 3 (the offset factor ``e^{−idx_j}``, ``|d| ≤ B/2``, carries the same
+``|d|·π·2^-53`` point rounding that term 3 counts), so a detection can differ only for a
+point within ~10⁻⁶ noise levels of the threshold, where the double scan's own decision is
+decided by its round-off.
 """
 
 from __future__ import annotations
@@ -90,6 +95,9 @@ __all__ = ["layout32", "eps32", "scan_chunk32", "float32_subbands", "RETEST_MODE
 SAFETY = 10.0
 #: Grid points per double-precision re-test transform.
 RETEST_MODES = 64
+#: Runs of re-tested points shorter than this are summed directly (a 5-point run — one
+#: candidate and its margins — costs ~0.05 s at M = 940k, the finufft re-test ~0.1 s).
+DIRECT_RUN = 12
 
 _U53 = 2.0**-53
 _CACHE = threading.local()
@@ -189,7 +197,8 @@ class _Tier32:
         self.m, self.b = m, b
         self.a_n, self.c_n = a_n, c_n = layout32(b, m)
         # grid index of mode k = 0 within the sub-band (module docstring, Layout)
-        centre = b // 2 if a_n == 1 else (a_n * c_n) // 2 + c_n // 2
+        self.centre = centre = b // 2 if a_n == 1 else (a_n * c_n) // 2 + c_n // 2
+        self.retest_eps = settings.eps
         self.eps = eps32(m)
         step_word = band.step_word
         self.w = w = band.window.exposure_s
@@ -234,9 +243,13 @@ class _Tier32:
         self.out2 = self.out if a_n == 1 else self.out.reshape(a_n, c_n)
 
     def delta(self) -> float:
-        """δ of the next sub-band (photons/s); rounds its weights to float32."""
+        """δ of the next sub-band (photons/s); rounds its weights to float32.
+
+        Rounding a complex to float32 moves each part by ≤ 2^-24 of itself (subnormals:
+        ≤ 2^-150), so ``Σ|c32_j − c_j| ≤ 2^-24·Σ|c_j| + M·2^-149``, ``Σ|c_j| = M/W`` to the
+        rotations' drift (≤ anchor·2^-52 relative)."""
         self.c32[:] = self.c
-        dc = float(np.abs(self.c32.astype(np.complex128) - self.c).sum())
+        dc = 2.0**-24 * self.l1 * (1.0 + 2.0**-40) + self.m * 2.0**-149
         return self.fixed + dc + SAFETY * self.eps * self.l1 * (1.0 + 2.0**-23)
 
     def execute(self, valid: int) -> np.ndarray:
@@ -281,10 +294,9 @@ def scan_chunk32(band: Band, settings, s0: int, s1: int, ticks: np.ndarray | Non
         return scan_chunk(band, double, s0, s1, ticks)
     post = _Post(band, settings)
     tier = _Tier32(band, settings, s0, ticks)
-    b, w, x64 = tier.b, tier.w, tier.x64
-    start_word, step_word = band.start_word, band.step_word
+    b = tier.b
     sqrt_thr = math.sqrt(post.thr)
-    retest_plan = None
+    retest_plan, retest_ctx = [None], {}
     done, n_cand, n_runs, n_full = 0, 0, 0, 0
     deltas = []
     mg = post.margin
@@ -320,10 +332,7 @@ def scan_chunk32(band: Band, settings, s0: int, s1: int, ticks: np.ndarray | Non
                 whole = True
             else:
                 n_runs += len(runs)
-                if retest_plan is None:
-                    retest_plan = _plan_retest(settings.eps)
-                    retest_plan.setpts(x64)
-                vals = _retest(retest_plan, ticks, start_word, step_word, k0, near, runs, w)
+                vals = _retest(retest_plan, tier, k0, near, runs, retest_ctx)
                 pw = vals.real * vals.real + vals.imag * vals.imag
                 hit = near[pw >= post.thr]
                 if hit.size:
@@ -348,25 +357,46 @@ def scan_chunk32(band: Band, settings, s0: int, s1: int, ticks: np.ndarray | Non
         "subbands": s1 - s0,
         "candidates": n_cand,
         "retest_runs": n_runs,
+        "retest_direct": retest_ctx.get("direct", 0),
         "retest_full": n_full,
-        "delta_noise": max(deltas) / (math.sqrt(m) / w) if deltas else 0.0,
+        "delta_noise": max(deltas) / (math.sqrt(m) / tier.w) if deltas else 0.0,
         "layout": [tier.a_n, tier.c_n],
         "eps32": tier.eps,
     }
     return part
 
 
-def _retest(plan, ticks, start_word, step_word, k0, near, runs, w) -> np.ndarray:
-    """Double-precision values at sub-band indices ``near`` (grid ``k0 + near``): one
-    ``RETEST_MODES``-mode finufft per run, weights exact at the run's centre."""
+def _retest(plan, tier, k0, near, runs, ctx) -> np.ndarray:
+    """Double-precision values at sub-band indices ``near`` (grid ``k0 + near``).
+
+    From the sub-band's double weights ``c`` (exact anchor at the sub-band's centre, rotated
+    as in the double path) and the band's float64 points: a run of up to ``DIRECT_RUN``
+    indices by direct sums (``c·e^{−i(first − centre)x}``, then one rotation ``e^{−ix}`` a
+    point), a longer one by a ``RETEST_MODES``-mode finufft centred on it.  The factor
+    ``e^{−idx}`` (|d| ≤ B/2) carries the points' float64 rounding times d, the term the
+    double scan's own transform has (module docstring, term 3)."""
     vals = np.empty(near.size, np.complex128)
-    res = np.empty(RETEST_MODES, np.complex128)
     for first, last in runs:
-        w_hi, w_lo = split_word(start_word + (k0 + first + RETEST_MODES // 2) * step_word)
-        cw = np.exp(-1j * word_to_radians(phase_words(ticks, w_hi, w_lo)))
-        cw *= 1.0 / w
-        plan.execute(cw, out=res)
         sel = (near >= first) & (near <= last)
+        if last - first < DIRECT_RUN:
+            ctx["direct"] = ctx.get("direct", 0) + 1
+            if ctx.get("e1") is None:
+                ctx["e1"] = np.exp(-1j * tier.x64)
+            v = tier.c * np.exp(-1j * float(first - tier.centre) * tier.x64)
+            run = np.empty(last - first + 1, np.complex128)
+            for i in range(run.size):
+                run[i] = v.sum()
+                if i + 1 < run.size:
+                    v *= ctx["e1"]
+            vals[sel] = run[near[sel] - first]
+            continue
+        ctx["nufft"] = ctx.get("nufft", 0) + 1
+        if plan[0] is None:
+            plan[0] = _plan_retest(tier.retest_eps)
+            plan[0].setpts(tier.x64)
+        cw = tier.c * np.exp(-1j * float(first + RETEST_MODES // 2 - tier.centre) * tier.x64)
+        res = np.empty(RETEST_MODES, np.complex128)
+        plan[0].execute(cw, out=res)
         vals[sel] = res[near[sel] - first]
     return vals
 

@@ -88,6 +88,25 @@ def test_float32_tier_detects_what_the_double_scan_detects(m, spec, sub_band, se
     assert got.stats["delta_noise"] < 0.5  # a margin that keeps the re-test rare
 
 
+def test_short_and_long_retest_runs_match_the_double_scan():
+    """A line 40× the threshold keeps a run of candidates wider than ``DIRECT_RUN`` (its
+    main lobe and side lobes: re-tested by the small finufft) beside lines near the
+    threshold (short runs: direct sums); both give the double scan's values."""
+    from fluxprobe.probing.nufft32 import DIRECT_RUN
+
+    m, window_s, spec = 20000, 0.01, "2e8:4e8"
+    probe = resolve_bands(Stream(np.arange(m), Q, window_s), [parse_band(spec)])[0]
+    freqs = np.linspace(2e8, 4e8, 8)[1:-1] + 0.37 / window_s
+    lines = _near_threshold_lines(m, window_s, freqs, 1.0 / probe.count)
+    lines[0] = (lines[0][0], 40 * lines[0][1])
+    band = resolve_bands(_stream(m, window_s, lines, 8), [parse_band(spec)])[0]
+    ref, got = _compare(band, 1 << 16)
+    runs, direct = got.stats["retest_runs"], got.stats["retest_direct"]
+    assert 0 < direct < runs, got.stats  # both kinds of re-test ran
+    wide = np.flatnonzero(np.diff(ref.index) == 1)
+    assert wide.size > DIRECT_RUN  # the strong line's run is longer than a direct one
+
+
 def test_threshold_exactly_at_a_coefficient_is_decided_like_the_double_scan():
     """α set so that √thr lies between two of the double scan's largest values, 10⁻⁵ σ
     from one of them: far inside δ, so only the double re-test decides."""

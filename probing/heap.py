@@ -1,0 +1,97 @@
+"""Keep finufft's per-transform fine grid in the heap while a scan runs (glibc only).
+
+finufft 2.5 allocates its fine grid (σ^d·B complex values: 105 MB for a float32 2^23
+sub-band as 1024 × 8192, 270 MB for a double 2^23 one at σ = 2) at every ``execute`` and
+frees it at the end.  glibc serves blocks above its mmap threshold (≤ 32 MiB) with a
+fresh ``mmap`` each time, so every transform pays the kernel's page faults and zeroing of
+the whole grid again: measured 0.10 s of a 0.55 s float32 transform (M = 940k, 2-core VM).
+
+:func:`heap_reuse` turns glibc's mmap use off (``M_MMAP_MAX = 0``) and raises its trim
+threshold for as long as any scan in the process is inside it (a counter, so concurrent
+and nested scans share one setting); the grid then comes from the heap and the next
+transform reuses the same pages.  When the last scan leaves, the defaults are put back
+(``M_MMAP_MAX = 65536``, ``M_TRIM_THRESHOLD = 128 KiB``; glibc's dynamic threshold stays
+off from the first call on, which only means that large blocks are mmapped at the
+threshold glibc had reached) and ``malloc_trim(0)`` returns the freed pages to the system.
+Elsewhere (not glibc, or ``FLUXPROBE_HEAP_REUSE=0``) it does nothing.
+
+Threads.  glibc gives each new thread its own arena, and a thread arena serves any block
+above 64 MiB by ``mmap`` whatever ``M_MMAP_MAX`` says, so :func:`heap_reuse` alone helps
+only chunks that run on the main thread.  :func:`share_main_arena` (``M_ARENA_MAX = 1``)
+makes threads created afterwards use the main arena; the CLI calls it first thing, before
+it starts any thread.  Measured on the E.2.2 slice (16 float32 sub-bands of 2^23, M = 940k,
+2 worker threads, 2-core VM): 0.50 M page faults and 2.0–2.4 s of system time a run
+without it, 0.07–0.16 M and 0.5–1.0 s with it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import os
+import sys
+import threading
+
+__all__ = ["heap_reuse", "active", "share_main_arena"]
+
+_M_TRIM_THRESHOLD = -1
+_M_MMAP_MAX = -4
+_M_ARENA_MAX = -8
+_DEFAULT_MMAP_MAX = 65536
+_DEFAULT_TRIM = 128 * 1024
+_TRIM_DURING = 2**31 - 1
+
+_lock = threading.Lock()
+_depth = 0
+_libc: object = None  # None: not looked up yet; False: unavailable
+
+
+def _glibc():
+    global _libc
+    if _libc is None:
+        _libc = False
+        if sys.platform.startswith("linux") and os.environ.get("FLUXPROBE_HEAP_REUSE") != "0":
+            try:
+                lib = ctypes.CDLL("libc.so.6")
+                getattr(lib, "gnu_get_libc_version")  # noqa: B009  (glibc, not musl)
+                lib.mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
+                lib.malloc_trim.argtypes = [ctypes.c_size_t]
+                _libc = lib
+            except (OSError, AttributeError):
+                _libc = False
+    return _libc
+
+
+def share_main_arena() -> bool:
+    """Threads created from now on allocate from the main arena (glibc); True if set."""
+    lib = _glibc()
+    return bool(lib) and bool(lib.mallopt(_M_ARENA_MAX, 1))
+
+
+def active() -> bool:
+    """Whether a :func:`heap_reuse` block is in force in this process."""
+    return _depth > 0 and bool(_glibc())
+
+
+@contextlib.contextmanager
+def heap_reuse():
+    """Within the block, large allocations come from (and return to) the heap."""
+    global _depth
+    lib = _glibc()
+    if not lib:
+        yield
+        return
+    with _lock:
+        if _depth == 0:
+            lib.mallopt(_M_MMAP_MAX, 0)
+            lib.mallopt(_M_TRIM_THRESHOLD, _TRIM_DURING)
+        _depth += 1
+    try:
+        yield
+    finally:
+        with _lock:
+            _depth -= 1
+            if _depth == 0:
+                lib.mallopt(_M_MMAP_MAX, _DEFAULT_MMAP_MAX)
+                lib.mallopt(_M_TRIM_THRESHOLD, _DEFAULT_TRIM)
+                lib.malloc_trim(0)
