@@ -85,6 +85,8 @@ class Setting:
     alpha : CFAR α per frequency (None: 1/#freqs per band / stage).
     coarse : adaptive coarse window as a fraction of the exposure (None: automatic).
     eps : NUFFT tolerance.  engine : "auto", "nufft", "direct" or "opencl".
+    precision : "float64" or "float32" (the float32 detection tier of the NUFFT engine;
+        same detections, so the errors are the float64 run's and only the time differs).
     dead_time : compensate the scene's dead time (exhaustive; the default where it has one).
     """
 
@@ -96,6 +98,7 @@ class Setting:
     coarse: float | None = None
     eps: float = 1e-9
     engine: str = "auto"
+    precision: str = "float64"
     dead_time: bool = False
 
     def label(self) -> str:
@@ -142,6 +145,7 @@ def settings_grid(prep: Prepared, quick: bool) -> list[Setting]:
             "fmax": [rep(ex, fmax_scale=0.5)],
             "eps": [rep(ex, eps=v) for v in (1e-6, 1e-12)],
             "engine": [rep(ex, engine=v) for v in ("nufft", "direct", "opencl")],
+            "precision": [rep(ex, precision="float32")],
             "dead_time": [rep(ex, dead_time=False)] if dt else [],
             "adaptive": [] if dt else [ad],
             "coarse": [] if dt else [rep(ad, coarse=v) for v in (1 / 30, 1 / 3)],
@@ -196,7 +200,7 @@ def run_setting(
     from .nufft import NufftSettings
     from .scan import fluxrec
 
-    settings = NufftSettings(eps=st.eps)
+    settings = NufftSettings(eps=st.eps, precision=st.precision)
     row = {"scene": prep.case.name, "method": f"fluxrec-{st.mode}", "setting": st.label()}
     row.update(dataclasses.asdict(st))
     fmax = min(prep.case.fmax_hz * st.fmax_scale, prep.stream.nyquist_hz)

@@ -232,6 +232,7 @@ KNOBS = (
     "fmax",
     "eps",
     "engine",
+    "precision",
     "dead_time",
     "adaptive",
     "coarse",
@@ -279,32 +280,26 @@ def cases(quick: bool = False) -> list[Case]:
             slots_s=(1e-3, 1e-5),
         ),
         Case("drift", _drift(), 2e5, (0, 2e3, 2e5), line_floor_hz=200.0, slots_s=(1e-2, 1e-4)),
-    ] + (
-        # the non-line scenes of part 2 (probing/simulate/fluctuating.py); in --quick only
-        # until the full sweep (docs/bench/reconstruction.*) is regenerated with them
-        [
-            Case(
-                "telegraph",
-                _telegraph(),
-                2e4,
-                (0, 500, 2e4),
-                line_floor_hz=500.0,
-                slots_s=(1e-2, 1e-4),
-                quick_modes=("exhaustive",),
-            ),
-            Case(
-                "drift_1f",
-                _drift_1f(),
-                2e4,
-                (0, 500, 2e4),
-                line_floor_hz=500.0,
-                slots_s=(1e-2, 1e-4),
-                quick_modes=("exhaustive",),
-            ),
-        ]
-        if quick
-        else []
-    )
+        # the non-line scenes of part 2 (probing/simulate/fluctuating.py)
+        Case(
+            "telegraph",
+            _telegraph(),
+            2e4,
+            (0, 500, 2e4),
+            line_floor_hz=500.0,
+            slots_s=(1e-2, 1e-4),
+            quick_modes=("exhaustive",),
+        ),
+        Case(
+            "drift_1f",
+            _drift_1f(),
+            2e4,
+            (0, 500, 2e4),
+            line_floor_hz=500.0,
+            slots_s=(1e-2, 1e-4),
+            quick_modes=("exhaustive",),
+        ),
+    ]
 
 
 # ----------------------------------------------------------------------------- truth
