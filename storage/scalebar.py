@@ -10,7 +10,9 @@ where a pixel is 25–50 % larger), and the pitch there is the mean over the fie
 ``1000·z·|tan 2x_last − tan 2x_first|/(nx − 1)`` mm (the simulated pixel ray is
 ``(tan 2x, tan 2y, 1)``, :mod:`probing.simulate.lab`).  :func:`scan_geometry` makes that
 choice from the scan's attributes and the image store records it (``geometry``);
-:func:`choose_bar` picks the bar, :func:`draw_bar` draws it.
+:func:`choose_bar` picks the bar, :func:`draw_bar` draws it, bottom left, only on frames
+large enough for overlays (:mod:`storage.overlay`: at least 96 display pixels wide and high,
+the bar and its label within the width); a tiny render is written without it.
 """
 
 from __future__ import annotations
@@ -19,9 +21,11 @@ import math
 
 __all__ = ["scan_geometry", "choose_bar", "draw_bar", "BAR_HEIGHT_PX"]
 
+from .overlay import MARGIN_PX as _MARGIN
+from .overlay import fits
+
 #: thickness of the drawn bar (display pixels)
 BAR_HEIGHT_PX = 2
-_MARGIN = 3
 
 
 def _pitch(rng, n: int, z_m: float | None) -> float | None:
@@ -109,18 +113,29 @@ def choose_bar(geometry: dict | None, nx: int, scale: int, *, fraction: float = 
     return length, units, f"{length:g} {units}", px
 
 
-def draw_bar(image, bar) -> None:
+def draw_bar(image, bar) -> bool:
     """Draw ``bar`` (from :func:`choose_bar`) at the bottom left of a PIL image, in place:
-    a white bar ``BAR_HEIGHT_PX`` high starting ``_MARGIN`` pixels from the left edge, its
-    label just above it."""
+    a white bar ``BAR_HEIGHT_PX`` high starting ``MARGIN_PX`` (3) pixels from the left and
+    bottom edges, its label just above it; only when the frame may carry overlays and bar
+    and label fit its width (:func:`storage.overlay.fits`).
+
+    Returns
+    -------
+    bool
+        Whether it was drawn.
+    """
     from PIL import ImageDraw
 
     if bar is None:
-        return
+        return False
     _, _, label, px = bar
     w, h = image.size
     y1 = h - _MARGIN
     y0 = y1 - BAR_HEIGHT_PX
     draw = ImageDraw.Draw(image)
+    x0, _, x1, _ = draw.textbbox((_MARGIN, y0 - 12), label)
+    if not fits(image.size, max(px, x1 - x0)):
+        return False
     draw.rectangle((_MARGIN, y0, _MARGIN + px - 1, y1 - 1), fill=(255, 255, 255))
     draw.text((_MARGIN, y0 - 12), label, fill=(255, 255, 255))
+    return True

@@ -3,7 +3,9 @@
 Raw frames are float64 [N, ny, nx], mean photons/s per frame, before any tone mapping.  The
 viewable forms apply :func:`probing.imaging.tone_map` (normalisation by the maximum or a
 percentile of all frames, gamma, gain), a matplotlib colour map, nearest-neighbour
-upscaling and a time stamp.  ``.mp4`` needs ``ffmpeg`` on the PATH and is refused without.
+upscaling, a time stamp and a scale bar, both drawn only on frames of at least 96 × 96
+display pixels (:mod:`storage.overlay`: overlays never hide a tiny image).  ``.mp4`` needs
+``ffmpeg`` on the PATH and is refused without.
 """
 
 from __future__ import annotations
@@ -45,8 +47,9 @@ def to_rgb(values: np.ndarray, cmap: str = "inferno", scale: int = 1) -> np.ndar
 def _images(
     frames, times, *, norm, gamma, gain, cmap, scale, stamp, labels=None, each=False, bar=None
 ):
-    from PIL import Image, ImageDraw
+    from PIL import Image
 
+    from .overlay import draw_stamp
     from .scalebar import choose_bar, draw_bar
 
     bar = choose_bar(bar, frames.shape[2], scale)
@@ -61,7 +64,7 @@ def _images(
         for k, d in enumerate(rgb):
             im = Image.fromarray(d)
             if stamp:
-                ImageDraw.Draw(im).text((3, 2), frame_label(times[k]), fill=(255, 255, 255))
+                draw_stamp(im, frame_label(times[k]))
             draw_bar(im, bar)
             out.append(im)
         return out
@@ -74,7 +77,7 @@ def _images(
         im = Image.fromarray(to_rgb(d, cmap, scale))
         if stamp:
             text = frame_label(times[k]) + (f"  {labels[k]}" if labels else "")
-            ImageDraw.Draw(im).text((3, 2), text, fill=(255, 255, 255))
+            draw_stamp(im, text)
         draw_bar(im, bar)
         out.append(im)
     return out
@@ -100,6 +103,11 @@ def write_frames(
 
     ``labels`` (one string per frame) are added to the time stamps; ``each`` normalises
     every frame on its own (a zoom through frame rates) instead of all frames together.
+    The time stamp and the scale bar are drawn only on frames at least 96 display pixels
+    wide and high (``nx·scale``, ``ny·scale``), each only when it fits the width
+    (:mod:`storage.overlay`); a smaller frame holds the image alone.  A ``.gif`` shows
+    identical consecutive frames as one, held for their summed duration (Pillow's writer),
+    so a tiny render of a static stretch has fewer GIF frames but the same playing time.
 
     Parameters
     ----------
@@ -175,6 +183,9 @@ def write_sheet(
 ) -> Path:
     """One PNG with one row of frames per sequence (e.g. 1 kfps above 250 Gfps), each row
     tone mapped on its own (its own maximum or percentile), time stamps and row labels.
+
+    Row labels sit in a band above each row, outside the frames; time stamps and scale
+    bars follow the overlay rule of :func:`write_frames` (frames of ≥ 96 × 96 px only).
 
     Parameters
     ----------

@@ -3,10 +3,12 @@
 Each pixel's flux is integrated exactly over consecutive frame intervals
 (:func:`fluxprobe.storage.imaging.render_image`); ``OUT.npy`` holds the raw frames
 (float64 [N, ny, nx], mean photons/s), ``OUT.gif``, ``OUT.mp4`` (needs ffmpeg) or a folder
-the tone-mapped video with a time stamp and a scale bar
-(:func:`fluxprobe.storage.video.write_frames`).  ``--method histogram`` renders the TCSPC
-baseline from the image's scan (seed Fig. 13).  The request is
-:func:`fluxprobe.storage.rendering.parse_render`, the one the daemon's render job checks.
+the tone-mapped video (:func:`fluxprobe.storage.video.write_frames`) with a time stamp and
+a scale bar, both only on frames of at least 96 × 96 display pixels
+(:mod:`fluxprobe.storage.overlay`; a larger ``--scale`` brings them to a tiny scan).
+``--method histogram`` renders the TCSPC baseline from the image's scan (seed Fig. 13).
+The request is :func:`fluxprobe.storage.rendering.parse_render`, the one the daemon's
+render job checks.
 """
 
 from __future__ import annotations
@@ -73,7 +75,13 @@ def register(sub) -> None:
     p.add_argument("--gamma", type=positive_float, default=1 / 2.2)
     p.add_argument("--gain", type=positive_float, default=1.0)
     p.add_argument("--cmap", default="inferno", help="matplotlib colour map")
-    p.add_argument("--scale", type=int, default=8, help="pixels per image pixel (8)")
+    p.add_argument(
+        "--scale",
+        type=int,
+        default=8,
+        help="pixels per image pixel (8); the time stamp and scale bar are drawn only "
+        "on frames of at least 96x96 pixels",
+    )
     p.add_argument("--display-fps", type=positive_float, default=10.0)
     p.add_argument(
         "--no-scale-bar", action="store_true",

@@ -109,7 +109,14 @@ def test_render_gif_and_histogram_baseline(made, capsys):
     )  # fmt: skip
     assert p.returncode == 0, p.stderr
     im = Image.open(d / "h.gif")
-    assert im.n_frames == 5 and im.size == (64, 48)
+    assert im.size == (64, 48)  # 8 x 6 at --scale 8: no overlays (storage.overlay)
+    # a GIF shows identical consecutive frames as one held for their summed time (Pillow):
+    # five frames at --display-fps 10 play for 500 ms however many differ
+    shown = []
+    for k in range(im.n_frames):
+        im.seek(k)
+        shown.append(im.info["duration"])
+    assert 1 <= len(shown) <= 5 and sum(shown) == 500
     p = run_here(
         capsys, "render", d / "img.zarr", "--fps", "1e3", "--frames", "3", "-o", d / "pngs"
     )
@@ -253,11 +260,12 @@ def test_scale_bar_is_a_round_length_over_the_pixel_pitch(made, capsys):
     # grid: columns at x = -6 … 6 mechanical degrees, 8 of them; the ray is (tan 2x, ·, 1)
     pitch = 1e3 * 0.8 * (math.tan(math.radians(12)) - math.tan(math.radians(-12))) / 7
     assert g["pitch_x"] == pytest.approx(pitch, rel=1e-12)
-    # a round length ≤ 30 % of the 8-pixel width (≈ 117 mm): 100 mm
+    # a round length ≤ 30 % of the 8-pixel width (≈ 117 mm): 100 mm; at --scale 16 the
+    # frame is 128 x 96 display pixels, large enough for overlays (storage.overlay)
     length = 100.0
-    px = round(length / pitch * 8)
-    assert px == 16
-    args = ["render", d / "img.zarr", "--fps", "1e3", "--frames", "1", "--scale", "8"]
+    px = round(length / pitch * 16)
+    assert px == 33
+    args = ["render", d / "img.zarr", "--fps", "1e3", "--frames", "1", "--scale", "16"]
     assert run_here(capsys, *args, "-o", d / "bar.png").returncode == 0
     assert run_here(capsys, *args, "--no-scale-bar", "-o", d / "nobar.png").returncode == 0
     a = np.asarray(Image.open(d / "bar.png").convert("RGB")).astype(int)
@@ -272,7 +280,20 @@ def test_scale_bar_is_a_round_length_over_the_pixel_pitch(made, capsys):
     # the label states the length: the image store's units
     from fluxprobe.storage.scalebar import choose_bar
 
-    assert choose_bar(dict(g), 8, 8) == (length, "mm", "100 mm", px)
+    assert choose_bar(dict(g), 8, 16) == (length, "mm", "100 mm", px)
+    # at the default --scale 8 the 8 x 6 scan is 64 x 48 display pixels: no overlay at
+    # all, the PNG is the raw frame's tone map (max-normalised, gamma 1, inferno) alone
+    import matplotlib
+
+    small = ["render", d / "img.zarr", "--fps", "1e3", "--frames", "1", "--gamma", "1"]
+    assert run_here(capsys, *small, "-o", d / "small.png").returncode == 0
+    assert run_here(capsys, *small, "-o", d / "small.npy").returncode == 0
+    raw = np.load(d / "small.npy")[0]
+    cm = matplotlib.colormaps["inferno"]
+    want = (cm(np.clip(raw / raw.max(), 0, 1))[..., :3] * 255 + 0.5).astype(np.uint8)
+    got = np.asarray(Image.open(d / "small.png").convert("RGB"))
+    assert got.shape == (48, 64, 3)
+    assert np.array_equal(got, want.repeat(8, axis=0).repeat(8, axis=1))
 
 
 def test_scale_bar_states_beam_angle_when_no_distance_is_known():
