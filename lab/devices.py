@@ -125,16 +125,16 @@ class Lab:
             An unknown filter, or a colour filter on a simulated scene without colours.
         """
         from fluxprobe.errors import InputError, SceneError
-        from fluxprobe.probing.simulate.lab import FILTERS
+        from fluxprobe.probing.simulate.lab import filter_name
 
-        f = "none" if name is None else str(name)
-        if f not in FILTERS:
-            raise InputError(f"unknown filter {f!r}: one of {', '.join(FILTERS)}")
-        if self.scene is not None:
-            try:
-                self.scene.set_filter(f)
-            except SceneError as exc:
-                raise InputError(str(exc)) from None
+        try:  # the scene checks the name (and its colours); real devices: the name alone
+            if self.scene is not None:
+                self.scene.set_filter(name)
+                f = self.scene.filter
+            else:
+                f = filter_name(name)
+        except SceneError as exc:
+            raise InputError(str(exc)) from None
         self.filter = f
 
     def default_ranges(self):

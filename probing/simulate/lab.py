@@ -59,6 +59,7 @@ __all__ = [
     "LAB_SCENES",
     "SYNC_MARKER_BITS",
     "FILTERS",
+    "filter_name",
     "lab_scene",
     "builtin_scene_names",
 ]
@@ -70,6 +71,20 @@ SYNC_MARKER_BITS = 4
 
 #: colour filters a scan can be taken through (a gel in front of the SPAD, seed E.1)
 FILTERS = ("none", "red", "green", "blue")
+
+
+def filter_name(name: str | None) -> str:
+    """The checked name of a colour filter: one of :data:`FILTERS`, None meaning "none".
+
+    Raises
+    ------
+    SceneError
+        A name not in :data:`FILTERS` (the message lists them).
+    """
+    f = "none" if name is None else str(name)
+    if f not in FILTERS:
+        raise SceneError(f"unknown filter {f!r}: one of {', '.join(FILTERS)}")
+    return f
 
 
 def _ray(x_deg: float, y_deg: float) -> np.ndarray:
@@ -132,9 +147,7 @@ class LabScene:
         SceneError
             An unknown filter, or a colour filter on a scene without colour data.
         """
-        f = "none" if name is None else str(name)
-        if f not in FILTERS:
-            raise SceneError(f"unknown filter {f!r}: one of {', '.join(FILTERS)}")
+        f = filter_name(name)
         if f != "none" and not self.colour_scene:
             raise SceneError(
                 f"the {self.name!r} scene has no colour data: only the fan scenes take a "
