@@ -8,6 +8,7 @@ for what each error means).  Adding a scene is one line in :func:`cases`.
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field
 
@@ -116,57 +117,37 @@ def _drift(exposure_s: float = 0.1) -> dict:
     }
 
 
-def _telegraph(exposure_s: float = 0.5) -> dict:
-    """A non-line scene from part 2: a blinking emitter (random telegraph, 2·10⁵ ↔ 2·10⁴
-    photons/s, mean dwell 20 ms on, 30 ms off: a Lorentzian spectrum below ~30 Hz) and one
-    tone beside it (4321 Hz, 3·10⁴ photons/s)."""
+#: the tone beside each non-line scene of part 2 (4321 Hz, 3·10⁴ photons/s)
+_TONE_BESIDE = {
+    "type": "sinusoids",
+    "dc_cps": 3e4,
+    "tones": [{"frequency_hz": 4321.0, "amplitude_cps": 3e4, "phase_rad": 1.1}],
+}
+
+
+def _beside_a_tone(name: str, seed: int, source: dict, exposure_s: float) -> dict:
+    """A non-line scene of part 2: the fluctuating ``source`` and :data:`_TONE_BESIDE`."""
     return {
-        "name": "telegraph",
+        "name": name,
         "exposure_s": exposure_s,
-        "seed": 11,
-        "sources": [
-            {
-                "type": "telegraph",
-                "on_cps": 2e5,
-                "off_cps": 2e4,
-                "mean_on_s": 0.02,
-                "mean_off_s": 0.03,
-                "seed": 3,
-            },
-            {
-                "type": "sinusoids",
-                "dc_cps": 3e4,
-                "tones": [{"frequency_hz": 4321.0, "amplitude_cps": 3e4, "phase_rad": 1.1}],
-            },
-        ],
+        "seed": seed,
+        "sources": [source, copy.deepcopy(_TONE_BESIDE)],
     }
+
+
+def _telegraph(exposure_s: float = 0.5) -> dict:
+    """A blinking emitter (random telegraph, 2·10⁵ ↔ 2·10⁴ photons/s, mean dwell 20 ms
+    on, 30 ms off: a Lorentzian spectrum below ~30 Hz) beside the tone."""
+    source = {"type": "telegraph", "on_cps": 2e5, "off_cps": 2e4, "mean_on_s": 0.02,
+              "mean_off_s": 0.03, "seed": 3}  # fmt: skip
+    return _beside_a_tone("telegraph", 11, source, exposure_s)
 
 
 def _drift_1f(exposure_s: float = 0.5) -> dict:
-    """A non-line scene from part 2: 1/f drift (β = 1, 2–400 Hz, 30 % rms of 2·10⁵
-    photons/s) and one tone beside it (4321 Hz, 3·10⁴ photons/s)."""
-    return {
-        "name": "drift_1f",
-        "exposure_s": exposure_s,
-        "seed": 12,
-        "sources": [
-            {
-                "type": "drift",
-                "mean_cps": 2e5,
-                "depth": 0.3,
-                "exponent": 1.0,
-                "fmin_hz": 2.0,
-                "fmax_hz": 400.0,
-                "knots": 4000,
-                "seed": 3,
-            },
-            {
-                "type": "sinusoids",
-                "dc_cps": 3e4,
-                "tones": [{"frequency_hz": 4321.0, "amplitude_cps": 3e4, "phase_rad": 1.1}],
-            },
-        ],
-    }
+    """1/f drift (β = 1, 2–400 Hz, 30 % rms of 2·10⁵ photons/s) beside the tone."""
+    source = {"type": "drift", "mean_cps": 2e5, "depth": 0.3, "exponent": 1.0,
+              "fmin_hz": 2.0, "fmax_hz": 400.0, "knots": 4000, "seed": 3}  # fmt: skip
+    return _beside_a_tone("drift_1f", 12, source, exposure_s)
 
 
 def _packaged(name: str, **overrides) -> dict:
@@ -280,25 +261,17 @@ def cases(quick: bool = False) -> list[Case]:
             slots_s=(1e-3, 1e-5),
         ),
         Case("drift", _drift(), 2e5, (0, 2e3, 2e5), line_floor_hz=200.0, slots_s=(1e-2, 1e-4)),
-        # the non-line scenes of part 2 (probing/simulate/fluctuating.py)
+    ] + [  # the non-line scenes of part 2 (probing/simulate/fluctuating.py): one set-up
         Case(
-            "telegraph",
-            _telegraph(),
+            name,
+            build(),
             2e4,
             (0, 500, 2e4),
             line_floor_hz=500.0,
             slots_s=(1e-2, 1e-4),
             quick_modes=("exhaustive",),
-        ),
-        Case(
-            "drift_1f",
-            _drift_1f(),
-            2e4,
-            (0, 500, 2e4),
-            line_floor_hz=500.0,
-            slots_s=(1e-2, 1e-4),
-            quick_modes=("exhaustive",),
-        ),
+        )  # fmt: skip
+        for name, build in (("telegraph", _telegraph), ("drift_1f", _drift_1f))
     ]
 
 
