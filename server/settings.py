@@ -16,6 +16,7 @@ from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
 
 from fluxprobe.errors import InputError
+from fluxprobe.storage.pipeline import DEFAULT_MAX_FREQUENCIES, ESTIMATE_RATE_FREQ_PER_S
 
 __all__ = ["Settings", "load_settings"]
 
@@ -63,8 +64,12 @@ class Settings(BaseSettings):
     dask_workers: int = Field(1, ge=1)
     dask_threads_per_worker: int = Field(2, ge=1)
     max_running_jobs: int = Field(1, ge=1)
-    max_frequencies: int = Field(10**10, ge=1, description="per job, all pixels")
-    estimate_rate_freq_per_s: float = Field(2e8, gt=0, description="for runtime estimates")
+    max_frequencies: int = Field(
+        DEFAULT_MAX_FREQUENCIES, ge=1, description="per job, all pixels"
+    )  # the command line's cap too (storage.pipeline): one default for both
+    estimate_rate_freq_per_s: float = Field(
+        ESTIMATE_RATE_FREQ_PER_S, gt=0, description="for runtime estimates"
+    )
     estimate_rate_photon_freq_per_s: float = Field(5e10, gt=0)
     max_runtime_s: float = Field(24 * 3600.0, gt=0)
     cancel_grace_s: float = Field(5.0, gt=0)

@@ -90,10 +90,12 @@ def _empty_pixel(scan: ScanReader, index: int) -> dict:
     }
 
 
-#: The command line's default cap on the frequencies of one command (all streams): the
-#: daemon's default ``max_frequencies`` (:mod:`fluxprobe.server.settings`).
+#: The default cap on the frequencies of one command (all streams) or one job: the
+#: command line's, and the default of the daemon's ``max_frequencies`` setting
+#: (:mod:`fluxprobe.server.settings` imports it from here).
 DEFAULT_MAX_FREQUENCIES = 10**10
-#: Frequencies per second for the time estimate (the daemon's ``estimate_rate_freq_per_s``).
+#: Frequencies per second for the time estimate (the command line's, and the default of
+#: the daemon's ``estimate_rate_freq_per_s``).
 ESTIMATE_RATE_FREQ_PER_S = 2e8
 
 

@@ -10,6 +10,29 @@ import time
 from pathlib import Path
 
 
+class HelpText:
+    """A help fragment computed only when the help is shown, so that building the parser
+    imports nothing heavy: ``action.NAME = HelpText(fn)`` fills ``%(NAME)s`` of the
+    action's help (argparse formats the help with the action's attributes)."""
+
+    def __init__(self, fn):
+        self._fn = fn
+
+    def __str__(self) -> str:
+        return str(self._fn())
+
+
+def _default_cap() -> str:
+    from fluxprobe.storage.pipeline import DEFAULT_MAX_FREQUENCIES
+
+    return f"{DEFAULT_MAX_FREQUENCIES:g}".replace("e+", "e")
+
+
+#: ``%(cap)s`` in a ``--max-frequencies`` help: the one default cap (``1e10``) of the
+#: command line and the daemon (:data:`storage.pipeline.DEFAULT_MAX_FREQUENCIES`)
+DEFAULT_CAP = HelpText(_default_cap)
+
+
 def si_float(text: str) -> float:
     """argparse type: a finite float such as ``3e6`` (SI floats)."""
     import argparse

@@ -13,6 +13,15 @@ plan's knobs change (``probing.bench_reconstruction``); it writes ``reconstructi
 
 from __future__ import annotations
 
+from ._common import HelpText
+
+
+def _scene_names() -> str:
+    """The benchmark's scenes, as :func:`probing.bench_truth.cases` names them."""
+    from fluxprobe.probing.bench_truth import cases
+
+    return ", ".join(c.name for c in cases(quick=True))
+
 
 def register(sub) -> None:
     p = sub.add_parser(
@@ -28,14 +37,14 @@ def register(sub) -> None:
         help="reconstruction error (flux RMSE, lines missed/spurious, pulse width) against "
         "run time on simulated scenes with known truth, as the plan's knobs change",
     )
-    p.add_argument(
+    scene = p.add_argument(
         "--scene",
         action="append",
         default=None,
         metavar="NAME",
-        help="--reconstruction: only this scene (repeatable): tones, pulse_train, figure1, "
-        "deadtime, drift",
+        help="--reconstruction: only this scene (repeatable): %(scene_names)s",
     )
+    scene.scene_names = HelpText(_scene_names)  # only when the help is shown
     p.add_argument(
         "--target",
         choices=["e21", "e22"],

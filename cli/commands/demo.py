@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import time
 
+from ._common import DEFAULT_CAP
+
 
 def register(sub) -> None:
     p = sub.add_parser(
@@ -36,13 +38,14 @@ def register(sub) -> None:
     p.add_argument(
         "--quick", action="store_true", help="a smaller run for tests: high band up to 500 MHz"
     )
-    p.add_argument(
+    cap = p.add_argument(
         "--max-frequencies",
         type=float,
         default=None,
         metavar="N",
-        help="refuse a plan of more than N frequencies (default 1e10; the demo's is 1.7e9)",
+        help="refuse a plan of more than N frequencies (default %(cap)s; the demo's is 1.7e9)",
     )
+    cap.cap = DEFAULT_CAP
     p.add_argument("--quiet", "-q", action="store_true")
     p.set_defaults(func=run)
 

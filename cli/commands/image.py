@@ -9,7 +9,7 @@ sync and marker records (``--alignment none`` skips it) and probed at that set.
 
 from __future__ import annotations
 
-from ._common import positive_float, si_float
+from ._common import DEFAULT_CAP, positive_float, si_float
 
 
 def _floats(text: str) -> list[float]:
@@ -81,14 +81,15 @@ def register(sub) -> None:
     p.add_argument("--marker-mask", type=int, default=1, help="marker bits that anchor pulse 0")
     p.add_argument("--engine", choices=("lattice", "direct", "opencl"), default="lattice")
     p.add_argument("--workers", type=int, default=1, help="threads probing the pixels (1)")
-    p.add_argument(
+    cap = p.add_argument(
         "--max-frequencies",
         type=si_float,
         default=None,
         metavar="N",
         help="refuse a discovery scan plus --frequencies x pixels of more than N "
-        "frequencies (default 1e10)",
+        "frequencies (default %(cap)s)",
     )
+    cap.cap = DEFAULT_CAP
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=run)
@@ -97,7 +98,8 @@ def register(sub) -> None:
 def check_image_work(args) -> dict:
     """The frequencies ``image`` will probe — the discovery scans (per discovery pixel, the
     estimator of ``probe`` and the daemon's jobs) plus ``--frequencies`` on every pixel —
-    refused beyond ``--max-frequencies`` (default 1e10) with the estimate."""
+    refused beyond ``--max-frequencies`` (default
+    :data:`storage.pipeline.DEFAULT_MAX_FREQUENCIES`) with the estimate."""
     from fluxprobe.errors import InputError, LimitExceeded
     from fluxprobe.probing.pipeline import ProbeRequest
     from fluxprobe.storage.pipeline import DEFAULT_MAX_FREQUENCIES, check_work

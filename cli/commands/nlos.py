@@ -9,7 +9,7 @@ retrace (:mod:`fluxprobe.probing.nlos`).
 
 from __future__ import annotations
 
-from ._common import positive_float, si_float
+from ._common import DEFAULT_CAP, positive_float, si_float
 
 
 def register(sub) -> None:
@@ -59,13 +59,14 @@ def register(sub) -> None:
         "--fmax", type=positive_float, default=40e6, metavar="HZ", help="probe up to (40e6)"
     )
     p.add_argument("--alpha", type=si_float, default=0.003, help="CFAR α (0.003)")
-    p.add_argument(
+    cap = p.add_argument(
         "--max-frequencies",
         type=si_float,
         default=None,
         metavar="N",
-        help="refuse probing more than N frequencies (default 1e10)",
+        help="refuse probing more than N frequencies (default %(cap)s)",
     )
+    cap.cap = DEFAULT_CAP
     p.add_argument("--quiet", "-q", action="store_true")
     p.set_defaults(func=run)
 

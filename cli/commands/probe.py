@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ._common import exact_seconds, positive_float, seconds_float, si_float
+from ._common import DEFAULT_CAP, exact_seconds, positive_float, seconds_float, si_float
 
 CHANNEL_HELP = (
     "keep one detector channel; numbers as ptufile gives them, 0-based: the PicoHarp 300 "
@@ -72,14 +72,15 @@ def register(sub) -> None:
     p.add_argument("--output", "-o", required=True, metavar="RESULT.json")
     p.add_argument("--channel", type=int, default=None, metavar="N", help=CHANNEL_HELP)
     p.add_argument("--pixel", type=int, default=None, help="pixel index (scan stores)")
-    p.add_argument(
+    cap = p.add_argument(
         "--max-frequencies",
         type=si_float,
         default=None,
         metavar="N",
         help="refuse plans with more frequencies than N, all pixels together (default "
-        "1e10, the daemon's default; an exhaustive room-scale scan needs 6e10)",
+        "%(cap)s, the daemon's default; an exhaustive room-scale scan needs 6e10)",
     )
+    cap.cap = DEFAULT_CAP
     p.add_argument(
         "--eps", type=positive_float, default=1e-9, help="NUFFT tolerance (default 1e-9)"
     )
