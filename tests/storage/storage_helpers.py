@@ -44,3 +44,16 @@ def start_writer(*args: str) -> subprocess.Popen:
         env=env,
         cwd=REPO,
     )
+
+
+def race_pixel_ticks(i: int) -> np.ndarray:
+    """Pixel ``i``'s ticks as the racing scan writer writes them: ``(7 i) mod 23`` photons
+    (some pixels empty), sorted, below a 250 000-tick dwell, each value naming the pixel."""
+    n = (7 * i) % 23
+    return np.arange(n, dtype=np.int64) * 1000 + i % 1000
+
+
+def race_pixel_markers(i: int) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel ``i``'s marker records: ``i mod 3`` of them, codes 1."""
+    n = i % 3
+    return np.arange(n, dtype=np.int64) * 10 + 5, np.ones(n, np.uint8)

@@ -1,8 +1,10 @@
 """Child process for the storage tests: writes a store continuously, reporting commits.
 
 Usage: ``writer_proc.py acquisition PATH N_TOTAL BLOCK CHUNK [resume]`` or
-``writer_proc.py scan PATH NX NY``.  After every explicit flush it prints
-``committed <n>`` (flushed), so the parent knows what must survive a SIGKILL.
+``writer_proc.py scan PATH NX NY``; after every explicit flush it prints ``committed <n>``
+(flushed), so the parent knows what must survive a SIGKILL.  ``writer_proc.py scanrace
+PATH NX NY`` flushes every pixel as soon as it is written (ticks from
+:func:`storage_helpers.race_pixel_ticks`), for readers racing it.
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ from __future__ import annotations
 import sys
 
 import numpy as np
+from storage_helpers import race_pixel_markers, race_pixel_ticks
 
 from fluxprobe.storage import AcquisitionWriter, ScanWriter
 
@@ -67,6 +70,29 @@ def scan(path: str, nx: int, ny: int) -> None:
     print("closed", flush=True)
 
 
+def scan_race(path: str, nx: int, ny: int) -> None:
+    """Write every pixel and flush it at once, as fast as possible (small chunks, so that
+    chunks are rewritten and the ticks array grows while readers look)."""
+    w = ScanWriter(
+        path,
+        nx,
+        ny,
+        4e-12,
+        1e-6,
+        flush_interval_s=10.0,
+        chunk_records=64,
+        pixel_chunk=8,
+        durable=False,
+    )
+    print("started", flush=True)
+    for i in range(nx * ny):
+        mt, mc = race_pixel_markers(i)
+        w.write_pixel(i, race_pixel_ticks(i), marker_ticks=mt, marker_channels=mc, start_tick=i)
+        w.flush()
+    w.close()
+    print("closed", flush=True)
+
+
 if __name__ == "__main__":
     kind, path = sys.argv[1], sys.argv[2]
     if kind == "acquisition":
@@ -77,5 +103,7 @@ if __name__ == "__main__":
             int(sys.argv[5]),
             len(sys.argv) > 6 and sys.argv[6] == "resume",
         )
+    elif kind == "scanrace":
+        scan_race(path, int(sys.argv[3]), int(sys.argv[4]))
     else:
         scan(path, int(sys.argv[3]), int(sys.argv[4]))

@@ -1,0 +1,102 @@
+"""A scan store read over and over while another process writes it as fast as it can.
+
+The writer (``writer_proc.py scanrace``) flushes after every pixel, with small chunks, so
+chunk files are replaced and the ticks array grows all the time.  Every read must be a
+consistent prefix of what the writer wrote, checked exactly against
+:func:`storage_helpers.race_pixel_ticks`, and never be called damaged.  A store damaged on
+purpose must still be reported as damaged, in one line.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+import pytest
+from storage_helpers import race_pixel_markers, race_pixel_ticks, start_writer
+
+from fluxprobe.errors import StorageError
+from fluxprobe.storage import ScanWriter, open_scan
+
+pytestmark = pytest.mark.skipif(sys.platform == "win32", reason="POSIX file semantics")
+
+NX, NY = 60, 50
+
+
+def _check_read(r, prev_done: int) -> int:
+    """Assert that a reader's snapshot is an exact prefix of the racing writer's scan."""
+    done = r.pixels_done
+    assert prev_done <= done <= NX * NY  # the committed count never goes back
+    counts = np.array([(7 * i) % 23 for i in range(done)], np.int64)
+    np.testing.assert_array_equal(r.counts, counts)
+    np.testing.assert_array_equal(r.offsets, np.concatenate([[0], np.cumsum(counts)]))
+    for i, t in enumerate(r.all_ticks()):
+        np.testing.assert_array_equal(t, race_pixel_ticks(i))
+    for i, (mt, mc) in enumerate(r.all_markers()):
+        et, ec = race_pixel_markers(i)
+        np.testing.assert_array_equal(mt, et)
+        np.testing.assert_array_equal(mc, ec)
+    if done:
+        np.testing.assert_array_equal(r.device_start_ticks, np.arange(done))
+        np.testing.assert_array_equal(r.pixel_ticks(done - 1), race_pixel_ticks(done - 1))
+    assert (r.pixel_state == 1).all()
+    return done
+
+
+def test_reads_racing_a_fast_scan_writer_are_consistent_prefixes(tmp_path):
+    path = tmp_path / "race.zarr"
+    proc = start_writer("scanrace", str(path), str(NX), str(NY))
+    failures: list[str] = []
+    n_reads, prev, seen = 0, 0, set()
+    try:
+        assert proc.stdout.readline().strip() == "started", proc.stderr.read()
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline:
+            try:
+                r = open_scan(path)
+            except StorageError as exc:
+                failures.append(str(exc))
+                continue
+            finally:
+                n_reads += 1
+            prev = _check_read(r, prev)
+            seen.add(prev)
+            if r.complete:
+                break
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait(timeout=10)
+        proc.stdout.close()
+        proc.stderr.close()
+    assert not failures, f"{len(failures)} of {n_reads} reads failed, first: {failures[0]}"
+    assert n_reads >= 100 and len(seen) >= 20  # the reader really raced a growing store
+
+
+def _small_store(path, n_pixels: int = 20):
+    with ScanWriter(path, n_pixels, 1, 4e-12, 1e-6, chunk_records=64, pixel_chunk=8) as w:
+        for i in range(n_pixels):
+            w.write_pixel(i, race_pixel_ticks(i))
+    return path
+
+
+def test_a_store_with_altered_offsets_is_still_reported_damaged(tmp_path):
+    path = _small_store(tmp_path / "bad.zarr")
+    r = open_scan(path)
+    assert r.pixels_done == 20
+    import zarr
+
+    arr = zarr.open_array(store=zarr.storage.LocalStore(path / "offsets"), mode="r+")
+    arr[5] = arr[5] + 1  # a pixel boundary moved: counts no longer match
+    with pytest.raises(StorageError, match="damaged") as info:
+        open_scan(path)
+    assert "\n" not in str(info.value)
+
+
+def test_a_store_with_truncated_offsets_is_still_reported_damaged(tmp_path):
+    path = _small_store(tmp_path / "cut.zarr")
+    (path / "offsets" / "c" / "1").unlink()  # rows 8..15 gone
+    with pytest.raises(StorageError, match="damaged|missing") as info:
+        open_scan(path)
+    assert "\n" not in str(info.value)
