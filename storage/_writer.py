@@ -19,7 +19,15 @@ import zarr
 from fluxprobe.errors import InputError, StorageError
 from fluxprobe.probing.phase import exact_resolution
 
-from ._zarrio import WriterLock, fsync_path, jsonable, open_root, remove_partials, utc_now
+from ._zarrio import (
+    WriterLock,
+    commit_attrs,
+    fsync_path,
+    jsonable,
+    open_root,
+    remove_partials,
+    utc_now,
+)
 from .layout import FORMAT_VERSION
 
 log = logging.getLogger(__name__)
@@ -178,7 +186,7 @@ class StoreWriter:
         tmp, group, lock = begin_store(path, overwrite=overwrite)
         try:
             attrs = build(group)
-            group.attrs.update(attrs)
+            commit_attrs(group, attrs)
             if durable:
                 fsync_path(tmp / "zarr.json")
         except BaseException:
@@ -335,7 +343,7 @@ class StoreWriter:
     def _commit(self, attrs: Mapping) -> None:
         attrs = {**self._dirty_attrs, **attrs}
         try:
-            self._group.attrs.update(attrs)
+            commit_attrs(self._group, attrs)  # one atomic zarr.json: the commit
         except Exception as exc:
             raise StorageError(
                 f"store {self.path}: committing attributes failed: {type(exc).__name__}: {exc}"

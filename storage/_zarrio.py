@@ -39,6 +39,7 @@ __all__ = [
     "WriterLock",
     "check_chunks_present",
     "check_sentinel",
+    "commit_attrs",
     "create_array",
     "fsync_chunks",
     "fsync_path",
@@ -261,6 +262,18 @@ def open_array(
     if for_writing:
         arr = arr.with_config({"write_empty_chunks": True})
     return arr
+
+
+def commit_attrs(group: zarr.Group, attrs: Mapping[str, Any]) -> None:
+    """Merge ``attrs`` into a group's attributes in ONE rewrite of its ``zarr.json``.
+
+    The store's commit record: zarr replaces the file atomically, so a reader sees the
+    attributes before or after the whole update.  (``group.attrs.update(...)`` is a
+    ``MutableMapping.update``: it rewrites ``zarr.json`` once per key, and a reader
+    between two of those writes sees e.g. the new ``pixels_done`` with the old
+    ``n_ticks``.)
+    """
+    group.update_attributes(dict(attrs))
 
 
 def _first_line(exc: BaseException) -> str:

@@ -241,7 +241,9 @@ class ScanReader:
 
     def all_ticks(self) -> list[np.ndarray]:
         """Every committed pixel's ticks (one read of the whole array, split by offsets)."""
-        n = int(self._offsets[self._done]) if self._done else 0
+        if not self._done:
+            return []
+        n = int(self._offsets[self._done])
         t = read_slice(self.path, "ticks", self._arrays["ticks"], 0, n)
         check_sentinel(self.path, "ticks", t, t < 0, 0, self._arrays["ticks"].chunks[0])
         return np.split(t, self._offsets[1 : self._done])
