@@ -15,9 +15,9 @@ import json
 import logging
 import math
 import os
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import zarr
@@ -46,6 +46,7 @@ __all__ = [
     "jsonable",
     "open_array",
     "open_root",
+    "read_committed",
     "read_slice",
     "software_version",
     "utc_now",
@@ -274,6 +275,38 @@ def commit_attrs(group: zarr.Group, attrs: Mapping[str, Any]) -> None:
     ``n_ticks``.)
     """
     group.update_attributes(dict(attrs))
+
+
+_T = TypeVar("_T")
+
+
+def _commit_record(path: Path) -> bytes | None:
+    try:
+        return (Path(path) / "zarr.json").read_bytes()
+    except OSError:
+        return None
+
+
+def read_committed(path: Path, load: Callable[[], _T], *, attempts: int = 3) -> _T:
+    """Run ``load`` (read one commit of the store at ``path`` and check it), retrying a
+    torn read.
+
+    The consistency rule of a store being written: the root ``zarr.json`` is the commit
+    record (:func:`commit_attrs`), and the data below a commit never changes after it.
+    So a check that fails while ``zarr.json`` stayed byte-for-byte the same is real
+    damage, raised at once; one that fails while it changed (a store replaced under the
+    reader, or a writer that commits in several writes) is retried on the new commit, at
+    most ``attempts`` times in all.  A reader never returns a view that failed a check.
+    """
+    for k in range(attempts):
+        before = _commit_record(path)
+        try:
+            return load()
+        except StorageError:
+            if k + 1 == attempts or _commit_record(path) == before:
+                raise
+            log.debug("store %s: the commit moved during a read; reading it again", path)
+    raise AssertionError("unreachable")  # pragma: no cover
 
 
 def _first_line(exc: BaseException) -> str:

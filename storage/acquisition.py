@@ -35,6 +35,7 @@ from ._zarrio import (
     create_event_arrays,
     open_array,
     open_root,
+    read_committed,
     read_slice,
     software_version,
 )
@@ -360,7 +361,11 @@ class AcquisitionReader:
         self.refresh()
 
     def refresh(self) -> AcquisitionReader:
-        """Re-read the committed counts and attributes (to follow a growing store)."""
+        """Re-read the committed counts and attributes (to follow a growing store; a
+        consistent commit, see :func:`storage._zarrio.read_committed`)."""
+        return read_committed(self.path, self._load)
+
+    def _load(self) -> AcquisitionReader:
         group = open_root(self.path, mode="r", kind=ACQUISITION)
         attrs = dict(group.attrs)
         version = attrs.get("format_version")

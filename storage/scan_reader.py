@@ -14,7 +14,14 @@ from fluxprobe.errors import InputError, StorageError, StreamError
 from fluxprobe.probing.stream import Stream
 
 from ._writer import exact_from_attrs
-from ._zarrio import check_chunks_present, check_sentinel, open_array, open_root, read_slice
+from ._zarrio import (
+    check_chunks_present,
+    check_sentinel,
+    open_array,
+    open_root,
+    read_committed,
+    read_slice,
+)
 from .layout import FORMAT_VERSION, PIXEL_DONE, SCAN
 from .scan import scan_order
 
@@ -42,7 +49,11 @@ class ScanReader:
         self.refresh()
 
     def refresh(self) -> ScanReader:
-        """Re-read the committed state."""
+        """Re-read the committed state (a consistent prefix, see
+        :func:`storage._zarrio.read_committed`)."""
+        return read_committed(self.path, self._load)
+
+    def _load(self) -> ScanReader:
         group = open_root(self.path, mode="r", kind=SCAN)
         attrs = dict(group.attrs)
         version = attrs.get("format_version")

@@ -14,10 +14,10 @@ import time
 
 import numpy as np
 import pytest
-from storage_helpers import race_pixel_markers, race_pixel_ticks, start_writer
+from storage_helpers import expected_ticks, race_pixel_markers, race_pixel_ticks, start_writer
 
 from fluxprobe.errors import StorageError
-from fluxprobe.storage import ScanWriter, open_scan
+from fluxprobe.storage import ScanWriter, open_acquisition, open_scan
 
 pytestmark = pytest.mark.skipif(sys.platform == "win32", reason="POSIX file semantics")
 
@@ -111,3 +111,44 @@ def test_a_store_with_truncated_offsets_is_still_reported_damaged(tmp_path):
     with pytest.raises(StorageError, match="damaged|missing") as info:
         open_scan(path)
     assert "\n" not in str(info.value)
+
+
+def test_reads_racing_an_acquisition_writer_are_consistent(tmp_path):
+    """Same race for acquisition stores: records, markers and exposure of one commit."""
+    path = tmp_path / "acq.zarr"
+    block = 200
+    proc = start_writer("acquisition", str(path), "-1", str(block), "256")
+    failures: list[str] = []
+    n_reads, prev = 0, 0
+    try:
+        assert proc.stdout.readline().strip() == "started", proc.stderr.read()
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline:
+            n_reads += 1
+            try:
+                r = open_acquisition(path)
+            except StorageError as exc:
+                failures.append(str(exc))
+                continue
+            n = r.n_records
+            assert n >= prev
+            prev = n
+            t = r.read_ticks()
+            np.testing.assert_array_equal(t, expected_ticks(0, n))
+            if n:
+                # exposure is committed with the records: it covers the last one
+                assert r.exposure_ticks == t[-1] + 1, (r.exposure_ticks, t[-1])
+            # a marker at 5·a opens every 10th block (a = its first record); the commit
+            # may fall between a block and its marker
+            mt, mc = r.read_markers()
+            blocks = -(-n // block)
+            assert r.n_markers in (-(-blocks // 10) - 1, -(-blocks // 10)) or n == 0
+            np.testing.assert_array_equal(mt, 5 * block * 10 * np.arange(r.n_markers))
+            assert (mc == 1).all()
+    finally:
+        proc.kill()
+        proc.wait(timeout=10)
+        proc.stdout.close()
+        proc.stderr.close()
+    assert not failures, f"{len(failures)} of {n_reads} reads failed, first: {failures[0]}"
+    assert n_reads >= 50 and prev > 0, (n_reads, prev)
