@@ -152,3 +152,33 @@ def test_reads_racing_an_acquisition_writer_are_consistent(tmp_path):
         proc.stderr.close()
     assert not failures, f"{len(failures)} of {n_reads} reads failed, first: {failures[0]}"
     assert n_reads >= 50 and prev > 0, (n_reads, prev)
+
+
+def test_a_read_torn_by_a_commit_in_several_writes_is_read_again(tmp_path, monkeypatch):
+    """A writer that commits key by key (fluxprobe before commit_attrs did) leaves, for a
+    moment, ``pixels_done`` of the new commit beside ``n_ticks`` of the old one.  A reader
+    that meets it while the writer finishes its commit reads the new commit instead."""
+    import zarr
+
+    from fluxprobe.storage.scan_reader import ScanReader
+
+    path = _small_store(tmp_path / "torn.zarr")
+    group = zarr.open_group(store=zarr.storage.LocalStore(path), mode="r+")
+    good = int(group.attrs["n_ticks"])
+    group.attrs["n_ticks"] = good - 1  # the first half of a commit
+    calls = []
+    load = ScanReader._load
+
+    def racing_load(self):
+        calls.append(1)
+        try:
+            return load(self)
+        finally:
+            if len(calls) == 1:  # the writer finishes its commit meanwhile
+                group.attrs["n_ticks"] = good
+
+    monkeypatch.setattr(ScanReader, "_load", racing_load)
+    r = open_scan(path)
+    assert len(calls) == 2 and r.pixels_done == 20
+    for i, t in enumerate(r.all_ticks()):
+        np.testing.assert_array_equal(t, race_pixel_ticks(i))
