@@ -101,18 +101,25 @@ def publish_store(tmp: Path, path: Path, lock: WriterLock, *, overwrite: bool) -
     """Rename the store built in ``tmp`` (:func:`begin_store`) to ``path``, atomically.
 
     ``overwrite`` replaces a store already at ``path`` (it is moved aside first and deleted
-    after); without it an existing ``path`` is refused.  On failure ``tmp`` is removed and
+    after) unless a writer holds it (StorageError: another process is writing to it);
+    without it an existing ``path`` is refused.  On failure ``tmp`` is removed and
     the lock released.
     """
-    old = None
+    old = old_lock = None
     try:
         if path.exists():
             if not overwrite:
                 raise StorageError(f"store {path}: already exists (created meanwhile)")
+            if path.is_dir():  # never replace a store under a live writer: it would go on
+                old_lock = StoreWriter._acquire(path)  # writing into the new one
             old = path.with_name(f".{path.name}.{uuid.uuid4().hex[:12]}.replaced")
             os.replace(path, old)
+            if old_lock is not None:
+                old_lock.moved(old)
         os.rename(tmp, path)  # atomic; refuses a (non-empty) directory created meanwhile
     except BaseException as exc:
+        if old_lock is not None:
+            old_lock.release()
         lock.release()
         shutil.rmtree(tmp, ignore_errors=True)
         if isinstance(exc, OSError) and not isinstance(exc, StorageError):
@@ -123,6 +130,8 @@ def publish_store(tmp: Path, path: Path, lock: WriterLock, *, overwrite: bool) -
         shutil.rmtree(old, ignore_errors=True)
     elif old is not None:
         old.unlink(missing_ok=True)
+    if old_lock is not None:
+        old_lock.release()
     fsync_path(path.parent)
 
 

@@ -182,3 +182,25 @@ def test_a_read_torn_by_a_commit_in_several_writes_is_read_again(tmp_path, monke
     assert len(calls) == 2 and r.pixels_done == 20
     for i, t in enumerate(r.all_ticks()):
         np.testing.assert_array_equal(t, race_pixel_ticks(i))
+
+
+def test_overwrite_refuses_a_store_that_a_live_writer_holds(tmp_path):
+    """``overwrite=True`` used to move a store aside under its live writer, which then went
+    on writing into the new store at the same path: two writers in one store."""
+    path = tmp_path / "held.zarr"
+    proc = start_writer("scanrace", str(path), str(NX), str(NY))
+    try:
+        assert proc.stdout.readline().strip() == "started", proc.stderr.read()
+        with pytest.raises(StorageError, match="another process is writing to it") as info:
+            ScanWriter(path, 2, 2, 4e-12, 1e-6, overwrite=True)
+        assert "\n" not in str(info.value)
+        _check_read(open_scan(path), 0)  # still the live writer's store, untouched
+        assert not list(tmp_path.glob(".held.zarr.*"))  # nothing left beside it
+    finally:
+        proc.kill()
+        proc.wait(timeout=10)
+        proc.stdout.close()
+        proc.stderr.close()
+    w = ScanWriter(path, 2, 1, 4e-12, 1e-6, overwrite=True)  # a dead writer's store: replaced
+    w.close()
+    assert open_scan(path).n_pixels == 2
