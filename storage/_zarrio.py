@@ -140,8 +140,10 @@ class WriterLock:
         self._fd: int | None = None
 
     def acquire(self) -> None:
-        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
-        if fcntl is not None:
+        while True:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            if fcntl is None:
+                break
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except OSError:
@@ -149,6 +151,16 @@ class WriterLock:
                 raise StorageError(
                     f"store {self.path.parent}: another process is writing to it"
                 ) from None
+            # :meth:`release` unlinks the file before closing it: a lock won on a file
+            # that was unlinked meanwhile locks nothing (a third writer creates a new
+            # file and wins too), so it only counts if the path still names our file
+            try:
+                same = os.path.samestat(os.fstat(fd), os.stat(self.path))
+            except OSError:
+                same = False
+            if same:
+                break
+            os.close(fd)
         os.ftruncate(fd, 0)
         os.write(fd, str(os.getpid()).encode())
         self._fd = fd

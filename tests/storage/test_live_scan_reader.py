@@ -9,6 +9,7 @@ purpose must still be reported as damaged, in one line.
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 
@@ -204,3 +205,31 @@ def test_overwrite_refuses_a_store_that_a_live_writer_holds(tmp_path):
     w = ScanWriter(path, 2, 1, 4e-12, 1e-6, overwrite=True)  # a dead writer's store: replaced
     w.close()
     assert open_scan(path).n_pixels == 2
+
+
+def test_a_lock_won_on_a_file_unlinked_meanwhile_does_not_count(tmp_path, monkeypatch):
+    """Writer A releases (unlinks the lock file, then closes it) just as B, which opened the
+    old file, locks it, and C creates a new file and locks that: B must not hold the store
+    beside C."""
+    import fcntl
+
+    from fluxprobe.storage import _zarrio
+
+    tmp_path.joinpath("store").mkdir()
+    real_flock = fcntl.flock
+    c_lock = _zarrio.WriterLock(tmp_path / "store")
+    state = {"first": True}
+
+    def flock_after_a_release(fd, op):
+        if state["first"]:
+            state["first"] = False
+            os.unlink(c_lock.path)  # A's release
+            c_lock.acquire()  # C: a new lock file, locked
+        return real_flock(fd, op)
+
+    b_lock = _zarrio.WriterLock(tmp_path / "store")
+    b_lock.path.touch()  # A's lock file, which B opens
+    monkeypatch.setattr(fcntl, "flock", flock_after_a_release)
+    with pytest.raises(StorageError, match="another process is writing to it"):
+        b_lock.acquire()
+    c_lock.release()
