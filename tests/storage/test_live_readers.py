@@ -1,4 +1,4 @@
-"""A scan store read over and over while another process writes it as fast as it can.
+"""Stores read over and over while another process writes them as fast as it can.
 
 The writer (``writer_proc.py scanrace``) flushes after every pixel, with small chunks, so
 chunk files are replaced and the ticks array grows all the time.  Every read must be a
