@@ -29,8 +29,12 @@ Crash-safe append protocol (writers)
 2. Write every chunk from the trailing partial chunk to the end of the buffered data,
    padding the last one with the fill value; each chunk file is replaced atomically
    (temporary file + rename), and with ``durable=True`` fsynced.
-3. Only then rewrite the root ``zarr.json`` with the new committed count (also an atomic
-   rename).
+3. Only then rewrite the root ``zarr.json`` with the new committed counts, all attributes
+   of the commit in ONE write (also an atomic rename): it is the commit record.
+
+A reader takes the counts from one read of the root ``zarr.json`` and reads only rows below
+them; a check that fails while ``zarr.json`` is unchanged means damage, one that fails
+while it changed is read again on the new commit (``_zarrio.read_committed``).
 
 Acquisition store (``format = "fluxprobe-acquisition"``)
 --------------------------------------------------------
