@@ -15,9 +15,9 @@ import json
 import logging
 import math
 import os
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import zarr
@@ -39,12 +39,14 @@ __all__ = [
     "WriterLock",
     "check_chunks_present",
     "check_sentinel",
+    "commit_attrs",
     "create_array",
     "fsync_chunks",
     "fsync_path",
     "jsonable",
     "open_array",
     "open_root",
+    "read_committed",
     "read_slice",
     "software_version",
     "utc_now",
@@ -138,8 +140,10 @@ class WriterLock:
         self._fd: int | None = None
 
     def acquire(self) -> None:
-        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
-        if fcntl is not None:
+        while True:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            if fcntl is None:
+                break
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except OSError:
@@ -147,6 +151,16 @@ class WriterLock:
                 raise StorageError(
                     f"store {self.path.parent}: another process is writing to it"
                 ) from None
+            # :meth:`release` unlinks the file before closing it: a lock won on a file
+            # that was unlinked meanwhile locks nothing (a third writer creates a new
+            # file and wins too), so it only counts if the path still names our file
+            try:
+                same = os.path.samestat(os.fstat(fd), os.stat(self.path))
+            except OSError:
+                same = False
+            if same:
+                break
+            os.close(fd)
         os.ftruncate(fd, 0)
         os.write(fd, str(os.getpid()).encode())
         self._fd = fd
@@ -261,6 +275,50 @@ def open_array(
     if for_writing:
         arr = arr.with_config({"write_empty_chunks": True})
     return arr
+
+
+def commit_attrs(group: zarr.Group, attrs: Mapping[str, Any]) -> None:
+    """Merge ``attrs`` into a group's attributes in ONE rewrite of its ``zarr.json``.
+
+    The store's commit record: zarr replaces the file atomically, so a reader sees the
+    attributes before or after the whole update.  (``group.attrs.update(...)`` is a
+    ``MutableMapping.update``: it rewrites ``zarr.json`` once per key, and a reader
+    between two of those writes sees e.g. the new ``pixels_done`` with the old
+    ``n_ticks``.)
+    """
+    group.update_attributes(dict(attrs))
+
+
+_T = TypeVar("_T")
+
+
+def _commit_record(path: Path) -> bytes | None:
+    try:
+        return (Path(path) / "zarr.json").read_bytes()
+    except OSError:
+        return None
+
+
+def read_committed(path: Path, load: Callable[[], _T], *, attempts: int = 3) -> _T:
+    """Run ``load`` (read one commit of the store at ``path`` and check it), retrying a
+    torn read.
+
+    The consistency rule of a store being written: the root ``zarr.json`` is the commit
+    record (:func:`commit_attrs`), and the data below a commit never changes after it.
+    So a check that fails while ``zarr.json`` stayed byte-for-byte the same is real
+    damage, raised at once; one that fails while it changed (a store replaced under the
+    reader, or a writer that commits in several writes) is retried on the new commit, at
+    most ``attempts`` times in all.  A reader never returns a view that failed a check.
+    """
+    for k in range(attempts):
+        before = _commit_record(path)
+        try:
+            return load()
+        except StorageError:
+            if k + 1 == attempts or _commit_record(path) == before:
+                raise
+            log.debug("store %s: the commit moved during a read; reading it again", path)
+    raise AssertionError("unreachable")  # pragma: no cover
 
 
 def _first_line(exc: BaseException) -> str:

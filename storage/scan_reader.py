@@ -14,7 +14,14 @@ from fluxprobe.errors import InputError, StorageError, StreamError
 from fluxprobe.probing.stream import Stream
 
 from ._writer import exact_from_attrs
-from ._zarrio import check_chunks_present, check_sentinel, open_array, open_root, read_slice
+from ._zarrio import (
+    check_chunks_present,
+    check_sentinel,
+    open_array,
+    open_root,
+    read_committed,
+    read_slice,
+)
 from .layout import FORMAT_VERSION, PIXEL_DONE, SCAN
 from .scan import scan_order
 
@@ -42,7 +49,11 @@ class ScanReader:
         self.refresh()
 
     def refresh(self) -> ScanReader:
-        """Re-read the committed state."""
+        """Re-read the committed state (a consistent prefix, see
+        :func:`storage._zarrio.read_committed`)."""
+        return read_committed(self.path, self._load)
+
+    def _load(self) -> ScanReader:
         group = open_root(self.path, mode="r", kind=SCAN)
         attrs = dict(group.attrs)
         version = attrs.get("format_version")
@@ -241,7 +252,9 @@ class ScanReader:
 
     def all_ticks(self) -> list[np.ndarray]:
         """Every committed pixel's ticks (one read of the whole array, split by offsets)."""
-        n = int(self._offsets[self._done]) if self._done else 0
+        if not self._done:
+            return []
+        n = int(self._offsets[self._done])
         t = read_slice(self.path, "ticks", self._arrays["ticks"], 0, n)
         check_sentinel(self.path, "ticks", t, t < 0, 0, self._arrays["ticks"].chunks[0])
         return np.split(t, self._offsets[1 : self._done])
