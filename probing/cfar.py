@@ -9,6 +9,15 @@ detection test of Eq. 56 reads
     |p_f|² ≥ −ln(α) · N / W².
 
 With ``α = 1/#freqs`` (the seed's choice, E.2.1) one false alarm is expected per band.
+
+Few photons per window.  As an amplitude the threshold is ``2·√(−ln α·N)/W``, against the
+window's dc ``N/W``: ``2·√(−ln α/N)`` dc.  A false alarm (about one per band at the default
+α) is a line at about that amplitude, so below :func:`min_window_photons` ``= −4 ln α``
+photons every line the band can report — true or false — is larger than the dc, and one
+false alarm alone takes the flux below zero (seen on a 10 ms window of a real file: 38
+photons, a line at 1.04·dc of the window, 4.4·dc of the file).  The χ²₂ law itself is not
+the problem there: with N uniform photons the energy ``2|Σe^{iθ}|²/N`` has a lighter tail
+than χ²₂ (it is bounded by 2N), so the false-alarm rate stays ≤ α (tested).
 """
 
 from __future__ import annotations
@@ -19,7 +28,13 @@ import numpy as np
 
 from fluxprobe.errors import InputError
 
-__all__ = ["energy", "energy_threshold", "power_threshold", "false_alarm_probability"]
+__all__ = [
+    "energy",
+    "energy_threshold",
+    "power_threshold",
+    "false_alarm_probability",
+    "min_window_photons",
+]
 
 
 def energy_threshold(alpha: float) -> float:
@@ -43,3 +58,12 @@ def energy(p: np.ndarray, n_timestamps: int, window_s: float) -> np.ndarray:
 def false_alarm_probability(e: np.ndarray | float) -> np.ndarray | float:
     """Probability that a null χ²₂ energy exceeds ``e``: ``exp(−e/2)``."""
     return np.exp(-0.5 * np.asarray(e, dtype=np.float64))
+
+
+def min_window_photons(alpha: float) -> float:
+    """Photons a window needs so that its CFAR threshold is at most its dc: ``−4 ln α``.
+
+    ``2·√(−ln α·N)/W ≤ N/W`` ⟺ ``N ≥ −4 ln α`` (module docstring); e.g. 39 photons for
+    α = 1/16 591 (a 1 kHz–1 MHz band on a 10 ms window).
+    """
+    return 2.0 * energy_threshold(alpha)

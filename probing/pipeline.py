@@ -47,9 +47,16 @@ from fractions import Fraction
 
 import numpy as np
 
-from fluxprobe.errors import AliasingError, InputError
+from fluxprobe.errors import AliasingError, InputError, PlanError
 
-from .plan import DEFAULT_STEP_FACTOR, BandSpec, parse_band
+from .plan import (
+    DEFAULT_STEP_FACTOR,
+    BandSpec,
+    check_window_photons,
+    parse_band,
+    resolve_bands,
+    sparse_window_error,
+)
 from .stream import Stream
 
 __all__ = [
@@ -255,8 +262,13 @@ class ProbeRequest:
             return list(self.validate()._specs)
         return list(self._specs)
 
-    def check(self, resolution_s: float, exposure_s: float) -> int:
+    def check(self, resolution_s: float, exposure_s: float, n_photons: int | None = None) -> int:
         """Check the request against a stream's tick and exposure; frequencies it probes.
+
+        With ``n_photons`` (the stream's photon count) a band on a window shorter than the
+        stream is refused when, at the stream's mean rate, its window would hold too few
+        photons for a CFAR threshold below the dc (:func:`probing.plan.sparse_window_error`;
+        :func:`run_probe` checks the window's actual photons again).
 
         Returns the number of frequencies of the plan per stream (for an adaptive plan an
         upper estimate: coarse pass, low band, refinement and combs, never more than the
@@ -299,7 +311,21 @@ class ProbeRequest:
                 )
             win = min(spec.window_s or w, w)
             step = spec.step_hz or float(step_factor) / win
-            n += int((spec.fmax_hz - spec.fmin_hz) // step) + 1
+            count = int((spec.fmax_hz - spec.fmin_hz) // step) + 1
+            n += count
+            if n_photons is not None and win < w:
+                a = self.alpha if self.alpha is not None else 1.0 / max(count, 2)
+                msg = sparse_window_error(
+                    spec,
+                    win,
+                    n_photons * win / w,
+                    a,
+                    n_photons / w,
+                    alpha_per_band=self.alpha is None,
+                    expected=True,
+                )
+                if msg:
+                    raise PlanError(msg)
         return n
 
     def to_dict(self) -> dict:
@@ -364,8 +390,20 @@ def run_probe(
         ``should_stop`` said so.
     """
     request = request.validate()
-    request.check(stream.resolution_s, stream.exposure_s)
+    request.check(stream.resolution_s, stream.exposure_s, stream.n)
     mode = request.mode
+    if mode == "bands":  # the windows' actual photons (plan module docstring)
+        check_window_photons(
+            resolve_bands(
+                stream,
+                request.band_specs(),
+                alpha=request.alpha,
+                allow_aliasing=request.allow_aliasing,
+                step_factor=Fraction(1) if request.dead_time_s else DEFAULT_STEP_FACTOR,
+            ),
+            stream,
+            alpha_fixed=request.alpha is not None,
+        )
     if mode == "frequencies":
         from .scan import oracle_result
 

@@ -20,6 +20,17 @@ Step rules (B.10):
 
 ``α`` defaults to ``1/#freqs`` per band (E.2.1).  Frequencies above 1/(2Q) are refused
 (Proposition 2).
+
+Windows with too few photons.  A band on a window shorter than the stream whose CFAR
+threshold, as an amplitude, exceeds the dc — the stream's or the window's, whichever is
+smaller — is refused (:func:`check_window_photons`, :func:`sparse_window_error`): every
+line it could report, its false alarm (about one per band at the default α) included,
+would take the flux below zero (:func:`probing.cfar.min_window_photons`: at the stream's
+mean rate, a window needs ``−4 ln α`` photons).  The daemon and the command line refuse
+such a request before probing (:meth:`probing.pipeline.ProbeRequest.check`, from the
+photon count and the stream's mean rate) and again on the window's actual photons
+(:func:`probing.pipeline.run_probe`).  Internal windows (the adaptive coarse pass) are
+not checked here: they have their own floor.
 """
 
 from __future__ import annotations
@@ -30,9 +41,11 @@ import re
 from dataclasses import dataclass
 from fractions import Fraction
 
+import numpy as np
+
 from fluxprobe.errors import AliasingError, PlanError
 
-from .cfar import power_threshold
+from .cfar import min_window_photons, power_threshold
 from .phase import cycles_word
 from .stream import Stream
 
@@ -43,6 +56,8 @@ __all__ = [
     "resolve_bands",
     "DEFAULT_STEP_FACTOR",
     "MAX_BAND_FREQUENCIES",
+    "check_window_photons",
+    "sparse_window_error",
 ]
 
 DEFAULT_STEP_FACTOR = Fraction(3, 5)
@@ -298,3 +313,130 @@ def resolve_bands(
         bands[top], own_hi_hz=math.nextafter(bands[top].own_hi_hz, math.inf)
     )
     return bands
+
+
+def sparse_window_error(
+    spec: BandSpec | str,
+    window_s: float,
+    n_window: float,
+    alpha: float,
+    dc: float,
+    *,
+    alpha_per_band: bool = True,
+    expected: bool = False,
+    w_min: float | None = None,
+) -> str | None:
+    """Why a windowed band holds too few photons, or None (module docstring).
+
+    Parameters
+    ----------
+    spec : BandSpec or str
+        The band, for the message.
+    window_s : float
+        Its window W (s).
+    n_window : float
+        Photons in the window (``expected``: the stream's mean rate × W).
+    alpha : float
+        Its CFAR false-alarm probability per frequency.
+    dc : float
+        The stream's dc (photons/s), the dc of the flux the result describes.
+    alpha_per_band : bool
+        α is ``1/#freqs`` (it shrinks as a longer window adds frequencies), not fixed.
+    expected : bool
+        ``n_window`` is an expectation (the request is checked before the stream is read).
+    w_min : float, optional
+        The shortest window that passes, when the caller found it on the stream (inf: none
+        shorter than the stream); default: computed at the stream's mean rate.
+
+    Returns
+    -------
+    str or None
+        One line: the photons, the threshold as an amplitude against the dc, and the
+        shortest window that would hold enough photons at the stream's mean rate.
+    """
+    w, nw, d = float(window_s), float(n_window), float(dc)
+    # 2·√(−ln α·N)/W: the threshold of Eq. 56c as an amplitude; the bound: the smaller dc
+    thr = math.sqrt(min_window_photons(alpha) * max(nw, 0.0)) / w
+    bound = min(d, nw / w)
+    if nw > 0 and thr <= bound:
+        return None
+    if w_min is None:
+        w_min = w
+        for _ in range(8):  # W ≥ −4 ln α(W)/dc, with α ∝ 1/W when α = 1/#freqs
+            a = min(alpha * w / w_min, 0.5) if alpha_per_band else alpha
+            w_min = max(w, min_window_photons(a) / d) if d > 0 else math.inf
+    fix = (
+        f"use a window of at least {w_min:.3g} s, or none"
+        if math.isfinite(w_min)
+        else "no window shorter than the stream holds enough: drop the @WINDOW"
+    )
+    held = f"about {nw:.3g}" if expected else f"{int(nw)}"
+    which = (
+        "the dc"
+        if abs(nw / w - d) <= 1e-9 * d
+        else ("the stream's dc" if bound >= d else "the window's dc")
+    )
+    level = f"{thr / bound:.2g}x {which} ({bound:.4g}/s)" if bound > 0 else "above a zero dc"
+    return (
+        f"band {spec}: its {w:g} s window holds {held} photons ({d * w:.3g} at the stream's "
+        f"mean rate of {d:.4g}/s), too few: its CFAR threshold (alpha {alpha:.3g}) is a line "
+        f"of {thr:.3g}/s, {level}, so any line it reports, a false alarm included, takes "
+        f"the flux below zero; at least {math.ceil(min_window_photons(alpha))} photons per "
+        f"window are needed (-4 ln alpha) at the stream's rate: {fix}"
+    )
+
+
+def check_window_photons(bands: list[Band], stream: Stream, *, alpha_fixed: bool = False) -> None:
+    """Refuse windowed bands whose windows hold too few photons (module docstring).
+
+    Parameters
+    ----------
+    bands : list of Band
+        As :func:`resolve_bands` returns them (a user's band split next to DC is checked
+        once, on its first part's α).
+    stream : Stream
+        The whole stream (its dc is the result's).
+    alpha_fixed : bool
+        The caller fixed α (not ``1/#freqs``): the shortest window is computed at that α.
+
+    Raises
+    ------
+    PlanError
+        One line (:func:`sparse_window_error`).
+    """
+    dc = stream.n / stream.exposure_s
+    seen = set()
+    for b in bands:
+        if b.window.exposure_ticks >= stream.exposure_ticks or id(b.spec) in seen:
+            continue
+        seen.add(id(b.spec))
+        msg = sparse_window_error(
+            b.spec, b.window_s, b.window.n, b.alpha, dc, alpha_per_band=not alpha_fixed
+        )
+        if msg:
+            raise PlanError(
+                sparse_window_error(
+                    b.spec,
+                    b.window_s,
+                    b.window.n,
+                    b.alpha,
+                    dc,
+                    alpha_per_band=not alpha_fixed,
+                    w_min=_shortest_window(b, stream, dc, alpha_fixed),
+                )
+            )
+
+
+def _shortest_window(band: Band, stream: Stream, dc: float, alpha_fixed: bool) -> float:
+    """The shortest leading window (s, steps of 1.25×) whose actual photons pass
+    :func:`sparse_window_error`, inf when none shorter than the stream does."""
+    w = band.window_s
+    for k in range(1, 200):
+        wk = w * 1.25**k
+        if wk >= stream.exposure_s:
+            return math.inf
+        n = int(np.searchsorted(stream.ticks, math.ceil(wk / stream.resolution_s)))
+        a = band.alpha if alpha_fixed else band.alpha * w / wk
+        if sparse_window_error(band.spec, wk, n, a, dc) is None:
+            return wk
+    return math.inf

@@ -143,7 +143,10 @@ def estimate(settings: Settings, ds: dict, body: dict) -> dict:
     q, w = ds.get("resolution_s"), ds.get("exposure_s")
     if not q or not w:
         raise InputError(f"dataset {ds['id']} has no data yet")
-    per = request.check(q, w)
+    # an acquisition's photon count also checks windowed bands (a scan's is per pixel:
+    # checked when each pixel runs)
+    photons = int(ds.get("n_records") or 0)
+    per = request.check(q, w, photons if ds["kind"] != "scan" and photons else None)
     # passes over the photons: one per band; an adaptive plan ~8 (coarse, low, fine, combs)
     passes = 8 if request.mode == "adaptive" else max(1, len(request.bands))
     if ds["kind"] == "scan":
@@ -162,7 +165,6 @@ def estimate(settings: Settings, ds: dict, body: dict) -> dict:
         if body.get("pixels"):
             raise InputError(f"dataset {ds['id']} is an acquisition: drop pixels")
         n_pix = 1
-    photons = int(ds.get("n_records") or 0)
     n = per * n_pix
     if request.mode == "frequencies":
         runtime = photons * per / settings.estimate_rate_photon_freq_per_s

@@ -106,6 +106,7 @@ def check_work(
     n_streams: int = 1,
     option: str = "--max-frequencies",
     exposure_source: str | None = None,
+    n_photons: int | None = None,
 ) -> dict:
     """The estimate of ``request`` on ``n_streams`` streams of tick ``resolution_s`` and
     exposure ``exposure_s`` (s); LimitExceeded beyond ``limit`` frequencies.
@@ -122,9 +123,11 @@ def check_work(
         One line: the estimate, the exposure it follows from and ``option`` to raise the
         limit.
     AliasingError, InputError, PlanError
-        The request does not fit the streams.
+        The request does not fit the streams (with ``n_photons``, a stream's photon count:
+        also a windowed band whose window would hold too few photons,
+        :meth:`~fluxprobe.probing.pipeline.ProbeRequest.check`).
     """
-    per = int(request.check(resolution_s, exposure_s))
+    per = int(request.check(resolution_s, exposure_s, n_photons))
     n = per * int(n_streams)
     est = {
         "n_frequencies": n,
@@ -196,6 +199,7 @@ def probe_dataset(
                 stream.exposure_s,
                 limit=max_frequencies,
                 exposure_source=stream.exposure_source,
+                n_photons=stream.n,
             )
         out = run_probe(
             stream, request, executor=executor, progress=progress, should_stop=should_stop

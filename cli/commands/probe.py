@@ -180,6 +180,7 @@ def run(args) -> int:
             stream.exposure_s,
             limit=limit,
             exposure_source=stream.exposure_source,
+            n_photons=stream.n,
         )
     executor = None
     if request.mode != "frequencies":
