@@ -176,3 +176,28 @@ def test_adaptive_fan_scan_pixel_of_a_tenth_of_a_second():
     for f in strong:
         assert np.min(np.abs(af - f)) < 1.0 / w, f"{f} Hz lost"
     _amplitudes_ok(ad, ad.dc)
+
+
+@pytest.mark.parametrize("name", LOW_BAND_FILES, ids=["v10", "v20", "pt3", "microtime"])
+def test_windowed_band_is_refused_or_physical(name):
+    """``probe FILE --band 0:1000 --band 1000:1e6@0.01``: the leading 10 ms holds 31 (v10,
+    at 3152/s), 2 (MicroTime: the scan starts dark) and 38 (PT3: the emitter starts at
+    4·dc; it reported a false-alarm line at 4.4·dc) photons, too few for a CFAR threshold
+    below the dc (39 needed): refused with one line naming the window that would do;
+    v20 (78 photons) runs and every component stays ≤ 2·dc of the flux it describes
+    (the smaller of the stream's and its band's window's dc)."""
+    from fluxprobe.errors import PlanError
+    from fluxprobe.probing.pipeline import ProbeRequest, run_probe
+
+    _, s = _stream(name)
+    req = ProbeRequest.build(bands=["0:1000", "1000:1e6@0.01"])
+    if name != "hydraharp_v20_t3.ptu":
+        with pytest.raises(PlanError, match=r"1000:1e\+06@0\.01: its 0\.01 s window holds"):
+            run_probe(s, req)
+        return
+    out = run_probe(s, req)
+    dc = out["dc"]
+    for c in out["components"]:
+        b = out["bands"][c["band"]]
+        bound = 2.0 * min(dc, b["n_timestamps"] / b["window"])
+        assert c["amplitude"] <= bound, (c, bound / 2)
