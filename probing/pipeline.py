@@ -390,9 +390,10 @@ def run_probe(
         ``should_stop`` said so.
     """
     request = request.validate()
-    request.check(stream.resolution_s, stream.exposure_s, stream.n)
+    request.check(stream.resolution_s, stream.exposure_s)
     mode = request.mode
-    if mode == "bands":  # the windows' actual photons (plan module docstring)
+    if mode == "bands":  # the windows' actual photons (plan module docstring); the
+        # shortest window that would do is found on the stream itself
         check_window_photons(
             resolve_bands(
                 stream,

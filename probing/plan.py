@@ -26,11 +26,13 @@ threshold, as an amplitude, exceeds the dc — the stream's or the window's, whi
 smaller — is refused (:func:`check_window_photons`, :func:`sparse_window_error`): every
 line it could report, its false alarm (about one per band at the default α) included,
 would take the flux below zero (:func:`probing.cfar.min_window_photons`: at the stream's
-mean rate, a window needs ``−4 ln α`` photons).  The daemon and the command line refuse
-such a request before probing (:meth:`probing.pipeline.ProbeRequest.check`, from the
-photon count and the stream's mean rate) and again on the window's actual photons
-(:func:`probing.pipeline.run_probe`).  Internal windows (the adaptive coarse pass) are
-not checked here: they have their own floor.
+mean rate, a window needs ``−4 ln α`` photons).  The daemon refuses such a request at
+submission from the dataset's photon count at its mean rate
+(:meth:`probing.pipeline.ProbeRequest.check` with ``n_photons``), and
+:func:`probing.pipeline.run_probe` — which the CLI and every job run — refuses it before
+probing on the window's actual photons, naming the shortest leading window of the stream
+that would do.  Internal windows (the adaptive coarse pass) are not checked here: they
+have their own floor.
 """
 
 from __future__ import annotations

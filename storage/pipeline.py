@@ -199,7 +199,6 @@ def probe_dataset(
                 stream.exposure_s,
                 limit=max_frequencies,
                 exposure_source=stream.exposure_source,
-                n_photons=stream.n,
             )
         out = run_probe(
             stream, request, executor=executor, progress=progress, should_stop=should_stop

@@ -180,7 +180,6 @@ def run(args) -> int:
             stream.exposure_s,
             limit=limit,
             exposure_source=stream.exposure_source,
-            n_photons=stream.n,
         )
     executor = None
     if request.mode != "frequencies":
