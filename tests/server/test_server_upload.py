@@ -241,3 +241,17 @@ def test_upload_is_in_the_openapi_with_its_errors(lab):
     form = op["requestBody"]["content"]["multipart/form-data"]["schema"]
     assert form["properties"]["file"]["format"] == "binary" and form["required"] == ["file"]
     assert {"201", "413", "422"} <= set(op["responses"])
+
+
+def test_windowed_band_with_too_few_photons_is_422_at_submission(lab, clients):
+    """A 2 ms window of the real PTU holds ~16 photons at its mean rate (77,883 in 10 s);
+    a CFAR threshold below the dc needs 39 (−4 ln α, α = 1/#freqs of 1 kHz–1 MHz): the
+    daemon refuses the job when it is submitted, with the CLI's one line."""
+    an = clients["analyst"]
+    ds = asyncio.run(_async_upload(lab.url, lab.tokens["analyst"], PTU))
+    with pytest.raises(InputError) as e:
+        an.submit_job(ds.id, bands=["0:1000", "1000:1e6@0.002"])
+    assert e.value.status_code == 422
+    msg = str(e.value)
+    assert msg.startswith("band 1000:1e+06@0.002: its 0.002 s window holds about 15.6 photons")
+    assert "\n" not in msg and "window of at least" in msg
