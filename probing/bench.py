@@ -427,7 +427,9 @@ def tiers_against_plain(
     same band, interleaved (``repeats`` rounds, medians), and compare their detections.
 
     Rows: one per scan, with ``seconds`` (median), ``vs_plain`` (its median over the plain
-    scan's median of the same run), ``n_detected`` and, for the two tiers,
+    scan's median of the same run), ``cpu_seconds`` / ``cpu_vs_plain`` (the same for the
+    process's CPU time, user + system, all threads: less sensitive than wall time to
+    other processes on a shared machine), ``n_detected`` and, for the two tiers,
     ``same_detections`` (the detected grid indices equal the double scan's).  ``fftw32``:
     the tier's FFTW setting (a slice of a large band passes the full band's "measure");
     its one-time planning is done before the timed runs and reported as ``plan_seconds``.
@@ -453,21 +455,25 @@ def tiers_against_plain(
     times: dict[str, list[float]] = {"plain": [], "float64": [], "float32": []}
     if plain_sigma:
         times["plain_sigma"] = []
+    cpu: dict[str, list[float]] = {k: [] for k in times}
     det: dict[str, np.ndarray] = {}
     stats: dict = {}
 
     def run(name: str) -> None:
+        c0 = time.process_time()  # every thread of this process: the scan's CPU seconds
         if name.startswith("plain"):
             sigma = plain_sigma if name == "plain_sigma" else None
             secs, det[name] = plain_scan(
                 band, workers=workers, upsampfac=sigma, sub_band=sub_band, per_chunk=per_chunk
             )
             times[name].append(secs)
+            cpu[name].append(time.process_time() - c0)
             return
         ex = ThreadExecutor(workers)
         t0 = time.perf_counter()
         sc = scan_band(band, s32 if name == "float32" else d, executor=ex, per_chunk=per_chunk)
         times[name].append(time.perf_counter() - t0)
+        cpu[name].append(time.process_time() - c0)
         det[name] = sc.index[sc.detected]
         if name == "float32":
             stats.update(sc.stats)
@@ -479,6 +485,7 @@ def tiers_against_plain(
         for name in names[r % len(names) :] + names[: r % len(names)]:
             run(name)
     plain = float(np.median(times["plain"]))
+    plain_cpu = float(np.median(cpu["plain"]))
     rows = []
     for name, ts in times.items():
         secs = float(np.median(ts))
@@ -495,6 +502,9 @@ def tiers_against_plain(
             "seconds_all": ts,
             "ns_per_frequency": secs / band.count * 1e9,
             "vs_plain": secs / plain,
+            "cpu_seconds": float(np.median(cpu[name])),
+            "cpu_seconds_all": cpu[name],
+            "cpu_vs_plain": float(np.median(cpu[name])) / plain_cpu,
             "n_detected": int(det[name].size),
             "repeats": repeats,
             "err_max": None,
@@ -561,6 +571,7 @@ def e22_exhaustive_tiers(
             per_chunk=per_chunk,
             N=full,
             seconds=r["seconds"] * scale,
+            cpu_seconds=r["cpu_seconds"] * scale,
             slice_seconds=r["seconds"],
             slice_frequencies=band.count,
             fraction=fraction,

@@ -197,6 +197,7 @@ def run(args) -> int:
                 r.update(
                     N=full,
                     seconds=r["seconds"] * full / band.count,
+                    cpu_seconds=r["cpu_seconds"] * full / band.count,
                     slice_seconds=r["seconds"],
                     slice_frequencies=band.count,
                     fraction=args.fraction,
@@ -278,7 +279,9 @@ def _tier_line(r: dict) -> str:
         f"{' sigma=' + str(r['upsampfac']) if 'upsampfac' in r else ''}: "
         f"{r['N']:.3g} frequencies x {r['M']} "
         f"timestamps: {r['seconds']:.1f} s{extra} median of {r.get('repeats', 1)}, "
-        f"{r['vs_plain']:.2f}x the plain scan{same}"
+        f"{r['vs_plain']:.2f}x the plain scan"
+        + (f" (CPU time {r['cpu_vs_plain']:.2f}x)" if "cpu_vs_plain" in r else "")
+        + same
     )
 
 
@@ -338,6 +341,8 @@ def _markdown(rows, info) -> str:
         )
         if r.get("vs_plain") is not None:
             settings += f"; {r['vs_plain']:.2f}× the plain scan of the same run"
+            if "cpu_vs_plain" in r:
+                settings += f" (CPU time {r['cpu_vs_plain']:.2f}×)"
         if "same_detections" in r:
             settings += f"; same detections: {r['same_detections']}"
         extra = " (extrapolated)" if r.get("extrapolated") else ""
