@@ -56,12 +56,25 @@ harmonic in a band of its own (as the adaptive plan does).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from .plan import DC_GUARD_BINS
 
-__all__ = ["LOCAL_BINS", "fejer_weights", "grid_probe", "local_level", "near_dc"]
+__all__ = [
+    "LOCAL_BINS",
+    "MAX_KDE_TERMS",
+    "PositiveBlend",
+    "fejer_weights",
+    "grid_probe",
+    "local_level",
+    "near_dc",
+    "positive_blend",
+]
+
+#: Bound on the terms of the low band's KDE (:func:`positive_blend`): its cutoff in 1/W.
+MAX_KDE_TERMS = 20_000
 
 #: Grid points (1/W) each side of a low-band cluster that estimate the local continuum level.
 LOCAL_BINS = 24
@@ -138,3 +151,258 @@ def grid_probe(ticks: np.ndarray, exposure_ticks: int, x: np.ndarray, w: float) 
         out[i] = z.sum()
         z *= step
     return out / w
+
+
+@dataclass(frozen=True)
+class PositiveBlend:
+    """The low band's continuum after :func:`positive_blend`.
+
+    Attributes
+    ----------
+    m : int64[k]
+        Grid indices (f = m/W) of the continuum coefficients, ascending.
+    coefficient : complex128[k]
+        Their coefficients (photons/s; the term is ``2|C|cos(2πft + arg C)``).
+    energy : float64[k]
+        χ²₂ energies: the probed coefficient's for those kept by CFAR, ``2|b|²/σ²`` of
+        the KDE's coefficient for the others.
+    kept : bool[k]
+        Whether the coefficient was kept by CFAR (the others come from the KDE only).
+    lam : float
+        The blend weight λ ∈ [0, 1] toward the KDE (0: nothing changed).
+    min_before, min_after, min_kde : float
+        Minima of the low band's flux (dc, lines and continuum) over the grid, in units of
+        dc: thresholded, blended, and the Fejér KDE at the continuum's extent.
+    """
+
+    m: np.ndarray
+    coefficient: np.ndarray
+    energy: np.ndarray
+    kept: np.ndarray
+    lam: float
+    min_before: float
+    min_after: float
+    min_kde: float
+
+
+def positive_blend(
+    ticks: np.ndarray,
+    exposure_ticks: int,
+    w: float,
+    cont_m: np.ndarray,
+    cont_c: np.ndarray,
+    line_x: np.ndarray,
+    line_c: np.ndarray,
+    *,
+    oversample: int = 16,
+    max_points: int = 1 << 23,
+    max_terms: int = MAX_KDE_TERMS,
+) -> PositiveBlend:
+    """The thresholded low-band continuum, moved the least distance toward its Fejér KDE
+    that keeps the low band's flux non-negative.
+
+    Parameters
+    ----------
+    ticks : int64[N]
+        The window's ticks, from its start.
+    exposure_ticks : int
+        The window in ticks.
+    w : float
+        Window W (s).
+    cont_m : int64[k]
+        Grid indices m ≥ 1 (f = m/W) of the kept (CFAR) continuum coefficients.
+    cont_c : complex128[k]
+        Their coefficients as reported (Fejér-weighted, lines' lobes removed).
+    line_x : float64[l]
+        The low band's lines, f·W (bins).
+    line_c : complex128[l]
+        Their coefficients.
+    oversample : int
+        Evaluation points per unit of the resolution W/K (K the continuum's extent).
+    max_points : int
+        Bound on the evaluation grid (a power of two).
+    max_terms : int
+        Bound on the KDE's cutoff ``K`` (grid points): the KDE is the Fejér sum up to
+        ``min(max m, max_terms)``; kept coefficients beyond it are only shrunk by 1 − λ.
+
+    Returns
+    -------
+    PositiveBlend
+
+    Notes
+    -----
+    Let ``y_thr`` be the reported low band (dc + lines + thresholded continuum) and
+    ``y_kde`` the same lines plus the Fejér sum of *every* coefficient up to the
+    continuum's extent ``K = max m`` (lines' lobes removed): ``dc + Σ_{1≤m≤K}
+    (1 − m/(K+1)) b_m e^{2πimt/W} = (1/W)Σ_j F_K((t − t_j)/W) ≥ 0`` with no lines, a kernel
+    density estimate of the photons at the continuum's own resolution W/K.  The result
+    is ``(1 − λ) y_thr + λ y_kde`` with the smallest λ ∈ [0, 1] that makes it ≥ 0 at every
+    grid point (closed form: both are linear in λ), i.e. the kept coefficients move by
+    λ toward the KDE's and the left-out ones enter shrunk by λ (a data-driven soft
+    threshold).  λ = 0, nothing changes, where the thresholded sum is already ≥ 0.  Both
+    terms have mean dc over the window (every m ≥ 1), so the blend does too.
+
+    ``b_m`` are the coefficients of the photons binned to ``L`` bin centres (``L`` a
+    power of two ≥ oversample·(K+1)): a non-negative measure too, each photon moved by
+    ≤ W/(2L), so its Fejér sum is ≥ 0 exactly; the same ``L`` points evaluate the sums
+    (an FFT; a trigonometric polynomial of degree K sampled 16 times per W/K).
+    """
+    m_k = np.asarray(cont_m, dtype=np.int64)
+    c_k = np.asarray(cont_c, dtype=np.complex128)
+    lx = np.asarray(line_x, dtype=np.float64)
+    lc = np.asarray(line_c, dtype=np.complex128)
+    n = int(np.asarray(ticks).size)
+    dc = n / w
+    top = int(m_k.max()) if m_k.size else 0
+    big_k = min(top, int(max_terms))
+    if big_k < 1 or n == 0:
+        e = np.zeros(m_k.size)
+        return PositiveBlend(m_k, c_k, e, np.ones(m_k.size, bool), 0.0, 1.0, 1.0, 1.0)
+    big_l = min(max_points, 1 << max(12, math.ceil(math.log2(oversample * (top + 1)))))
+    big_l = max(big_l, 1 << math.ceil(math.log2(2 * (top + 1))))
+    u = np.arange(big_l) / big_l  # t/W at the evaluation points
+    y_lines = np.zeros(big_l)
+    for x, z in zip(lx.tolist(), lc.tolist()):
+        y_lines += 2.0 * np.real(z * np.exp(2j * np.pi * np.mod(x * u, 1.0)))
+
+    def series(c_of_m: np.ndarray) -> np.ndarray:  # 2 Re Σ_m C_m e^{2πimu} at u
+        spec = np.zeros(big_l, np.complex128)
+        spec[1 : c_of_m.size + 1] = c_of_m
+        return 2.0 * np.real(np.fft.ifft(spec)) * big_l
+
+    c_thr = np.zeros(top, np.complex128)
+    c_thr[m_k - 1] = c_k
+    y_thr = dc + y_lines + series(c_thr)
+    # the binned photons' coefficients b_m, m = 1..K (bin centres (k + ½)/L)
+    bins = np.minimum(
+        (np.asarray(ticks, dtype=np.float64) / float(exposure_ticks) * big_l).astype(np.int64),
+        big_l - 1,
+    )
+    h = np.bincount(bins, minlength=big_l).astype(np.float64)
+    m_all = np.arange(1, big_k + 1)
+    b = np.fft.fft(h)[1 : big_k + 1] * np.exp(-1j * np.pi * m_all / big_l) / w
+    c_kde = np.zeros(top, np.complex128)
+    c_kde[:big_k] = (1.0 - m_all / (big_k + 1.0)) * b
+    y_kde = dc + series(c_kde)  # the photons' own KDE: its lines are in b, tapered
+    neg = y_thr < 0.0
+    lam = 0.0
+    if neg.any():
+        gap = y_kde[neg] - y_thr[neg]
+        need = np.where(gap > 0.0, -y_thr[neg] / np.where(gap > 0.0, gap, 1.0), np.inf)
+        lam = float(min(1.0, need.max()))
+    kept = np.zeros(top, bool)
+    kept[m_k - 1] = True
+    noise_var = n / w**2
+    energy = np.zeros(top)
+    energy[:big_k] = 2.0 * np.abs(b) ** 2 / noise_var
+    if lam == 0.0:
+        e_k = energy[m_k - 1]
+        return PositiveBlend(
+            m_k,
+            c_k,
+            e_k,
+            np.ones(m_k.size, bool),
+            0.0,
+            y_thr.min() / dc,
+            y_thr.min() / dc,
+            y_kde.min() / dc,
+        )
+    c_new = (1.0 - lam) * c_thr + lam * c_kde
+    y_new = (1.0 - lam) * y_thr + lam * y_kde
+    sel = kept.copy()
+    sel[:big_k] = True
+    m_out = np.arange(1, top + 1)[sel]
+    return PositiveBlend(
+        m_out,
+        c_new[sel],
+        energy[sel],
+        kept[sel],
+        lam,
+        y_thr.min() / dc,
+        y_new.min() / dc,
+        y_kde.min() / dc,
+    )
+
+
+def positive_low_band(bands, comps):
+    """Apply :func:`positive_blend` to every low band of a result.
+
+    Parameters
+    ----------
+    bands : list of Band
+        The result's bands.
+    comps : list of (int, Component)
+        The result's components (band index, component), sorted by frequency.
+
+    Returns
+    -------
+    comps : list of (int, Component)
+        The same list where the low bands' continuum is blended (sorted by frequency).
+    report : list of dict
+        Per window of low bands: ``window`` (s), ``lam``, ``extent_hz`` (K/W),
+        ``min_before``, ``min_after``, ``min_kde`` (units of dc), ``n_added``.
+    """
+    from .components import Component
+
+    groups: dict[int, list[int]] = {}
+    for i, b in enumerate(bands):
+        if near_dc(b, b.window.exposure_s):
+            groups.setdefault(id(b.window), []).append(i)
+    if not groups:
+        return comps, []
+    out = list(comps)
+    report = []
+    for members in groups.values():
+        win = bands[members[0]].window
+        w = win.exposure_s
+        w_exact = float(win.exposure_ticks * win.resolution)
+        mine = set(members)
+        cont = [(b, c) for b, c in out if b in mine and c.kind == "continuum"]
+        if not cont:
+            continue
+        lines = [c for b, c in out if b in mine and c.kind != "continuum"]
+        m = np.array([round(c.frequency * w_exact) for _, c in cont], dtype=np.int64)
+        blend = positive_blend(
+            win.ticks,
+            win.exposure_ticks,
+            w,
+            m,
+            np.array([c.coefficient for _, c in cont]),
+            np.array([c.frequency * w_exact for c in lines]),
+            np.array([c.coefficient for c in lines]),
+        )
+        report.append(
+            {
+                "window": w,
+                "lam": blend.lam,
+                "extent_hz": float(m.max() / w_exact),
+                "min_before": blend.min_before,
+                "min_after": blend.min_after,
+                "min_kde": blend.min_kde,
+                "n_added": int(blend.m.size - m.size),
+            }
+        )
+        if blend.lam == 0.0:
+            continue
+        old_e = {int(mm): c.energy for mm, (_, c) in zip(m, cont)}
+        f = blend.m / w_exact
+        owner = np.full(f.size, members[0])
+        for i in members:
+            owner[bands[i].owns(f)] = i
+        new = [
+            (
+                int(bi),
+                Component(float(ff), complex(cc), float(old_e.get(int(mm), ee)), "continuum"),
+            )
+            for bi, ff, cc, ee, mm in zip(owner, f, blend.coefficient, blend.energy, blend.m)
+        ]
+        # the lines are in the KDE too (tapered): the blend keeps 1 − λ of each
+        scaled = [
+            (b, Component(c.frequency, (1.0 - blend.lam) * c.coefficient, c.energy, c.kind))
+            for b, c in out
+            if b in mine and c.kind != "continuum" and blend.lam < 1.0
+        ]
+        drop = {id(c) for b, c in out if b in mine}
+        out = [bc for bc in out if id(bc[1]) not in drop] + new + scaled
+    out.sort(key=lambda bc: bc[1].frequency)
+    return out, report
