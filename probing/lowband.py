@@ -66,6 +66,7 @@ __all__ = [
     "LOCAL_BINS",
     "MAX_KDE_TERMS",
     "PositiveBlend",
+    "continuum_extent",
     "fejer_weights",
     "grid_probe",
     "local_level",
@@ -170,6 +171,8 @@ class PositiveBlend:
         Whether the coefficient was kept by CFAR (the others come from the KDE only).
     lam : float
         The blend weight λ ∈ [0, 1] toward the KDE (0: nothing changed).
+    cutoff : int
+        The KDE's cutoff K (grid points).
     min_before, min_after, min_kde : float
         Minima of the low band's flux (dc, lines and continuum) over the grid, in units of
         dc: thresholded, blended, and the Fejér KDE at the continuum's extent.
@@ -180,6 +183,7 @@ class PositiveBlend:
     energy: np.ndarray
     kept: np.ndarray
     lam: float
+    cutoff: int
     min_before: float
     min_after: float
     min_kde: float
@@ -197,6 +201,7 @@ def positive_blend(
     oversample: int = 16,
     max_points: int = 1 << 23,
     max_terms: int = MAX_KDE_TERMS,
+    cutoff: int | None = None,
 ) -> PositiveBlend:
     """The thresholded low-band continuum, moved the least distance toward its Fejér KDE
     that keeps the low band's flux non-negative.
@@ -222,8 +227,11 @@ def positive_blend(
     max_points : int
         Bound on the evaluation grid (a power of two).
     max_terms : int
-        Bound on the KDE's cutoff ``K`` (grid points): the KDE is the Fejér sum up to
-        ``min(max m, max_terms)``; kept coefficients beyond it are only shrunk by 1 − λ.
+        Bound on the KDE's cutoff ``K`` (grid points).
+    cutoff : int, optional
+        The KDE's cutoff ``K`` (grid points; default the largest ``cont_m``), bounded by
+        ``max_terms``.  Any ``K`` keeps the bound (the KDE is ≥ 0 for every K); kept
+        coefficients beyond it are only shrunk by 1 − λ.
 
     Returns
     -------
@@ -254,10 +262,10 @@ def positive_blend(
     n = int(np.asarray(ticks).size)
     dc = n / w
     top = int(m_k.max()) if m_k.size else 0
-    big_k = min(top, int(max_terms))
+    big_k = min(top, int(max_terms), top if cutoff is None else max(1, int(cutoff)))
     if big_k < 1 or n == 0:
         e = np.zeros(m_k.size)
-        return PositiveBlend(m_k, c_k, e, np.ones(m_k.size, bool), 0.0, 1.0, 1.0, 1.0)
+        return PositiveBlend(m_k, c_k, e, np.ones(m_k.size, bool), 0.0, 0, 1.0, 1.0, 1.0)
     big_l = min(max_points, 1 << max(12, math.ceil(math.log2(oversample * (top + 1)))))
     big_l = max(big_l, 1 << math.ceil(math.log2(2 * (top + 1))))
     u = np.arange(big_l) / big_l  # t/W at the evaluation points
@@ -303,6 +311,7 @@ def positive_blend(
             e_k,
             np.ones(m_k.size, bool),
             0.0,
+            big_k,
             y_thr.min() / dc,
             y_thr.min() / dc,
             y_kde.min() / dc,
@@ -318,10 +327,38 @@ def positive_blend(
         energy[sel],
         kept[sel],
         lam,
+        big_k,
         y_thr.min() / dc,
         y_new.min() / dc,
         y_kde.min() / dc,
     )
+
+
+def continuum_extent(m: np.ndarray, alpha: float) -> int:
+    """The continuum's extent K (grid points): the largest kept m whose octave
+    ``[m/2, m]`` holds at least ``max(3, 4·(expected false alarms))`` kept coefficients.
+
+    A continuum's kept coefficients are dense up to its extent; beyond it only false
+    alarms pass CFAR, about ``α`` per grid point (≤ ``α·(m/2)/0.6`` in an octave, the
+    0.6/W grid being the finest of the low band).  So a large α, or an isolated far-off
+    detection, does not stretch the KDE over the whole band, while the continuum's own
+    extent — its resolution — is kept.  With no dense octave, the largest m.
+
+    Parameters
+    ----------
+    m : int64[k]
+        Grid indices of the kept continuum coefficients.
+    alpha : float
+        CFAR false-alarm probability per grid point.
+    """
+    ms = np.sort(np.asarray(m, dtype=np.int64))
+    if ms.size == 0:
+        return 0
+    lo = np.searchsorted(ms, ms / 2.0, side="left")
+    count = np.arange(1, ms.size + 1) - lo
+    need = np.maximum(3.0, 4.0 * alpha * (ms / 2.0) / 0.6)
+    dense = np.flatnonzero(count >= need)
+    return int(ms[dense[-1]] if dense.size else ms[-1])
 
 
 def positive_low_band(bands, comps):
@@ -370,12 +407,14 @@ def positive_low_band(bands, comps):
             np.array([c.coefficient for _, c in cont]),
             np.array([c.frequency * w_exact for c in lines]),
             np.array([c.coefficient for c in lines]),
+            cutoff=continuum_extent(m, max(float(bands[i].alpha) for i in members)),
         )
         report.append(
             {
                 "window": w,
                 "lam": blend.lam,
                 "extent_hz": float(m.max() / w_exact),
+                "kde_cutoff_hz": float(blend.cutoff / w_exact),
                 "min_before": blend.min_before,
                 "min_after": blend.min_after,
                 "min_kde": blend.min_kde,
