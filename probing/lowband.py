@@ -27,11 +27,25 @@ near ``f_c`` an amplitude may lie below the band's ``threshold``.
 
 What is proved and what is not.  The bound ``≥ 0`` holds for the full sum.  The reported
 continuum keeps only the coefficients that pass CFAR (hard thresholding, the noise-level
-choice of :mod:`probing.components`), so the sum is the Fejér smoothing of μ minus the
-Fejér-weighted coefficients left out, each below the detection threshold; that difference
-is not bounded by a useful constant, and the bound is measured, not proved, for the
-thresholded sum (tests/probing/test_real_files.py: ≥ −0.25·dc on every real file in
-0–100 Hz).
+choice of :mod:`probing.components`), and that sum is not bounded: on the real files it
+rang to −0.55·dc (HydraHarp v10) and −1.2·dc (v20, a 124 Hz modulation whose dips to
+0.15·dc ring through the missing sub-threshold coefficients).  So a result's low band is
+then blended (:func:`positive_blend`, applied by :func:`probing.scan.fluxrec` through
+:func:`positive_low_band`): ``(1 − λ)·(thresholded sum) + λ·(the photons' Fejér KDE at
+the continuum's extent K)``, with the least λ ∈ [0, 1] that makes it ≥ 0 (closed form on
+a grid of 16 points per W/K).  The KDE, ``(1/W)Σ_j F_K((t − t_j)/W)``, is non-negative by
+construction, so λ ≤ 1 always exists; λ = 0 (nothing changes) where the thresholded sum
+is already ≥ 0.  In coefficients: the kept ones move by λ toward the KDE's, the left-out
+ones up to K enter shrunk by λ (a soft threshold set by positivity), the low band's lines
+keep 1 − λ of their coefficient (the KDE holds the rest, tapered).  The mean over the
+window is kept: every continuum term is at m/W, m ≥ 1 (zero mean over [0, W)), and only
+the lines (off the grid) have a window mean, now 1 − λ of theirs.  K is
+:func:`continuum_extent` (where kept coefficients stop being denser than false alarms),
+at most :data:`MAX_KDE_TERMS` grid points: the price is up to that many continuum terms
+in a result (≈ 19 000 on the v20 file).  Measured: every real file ≥ 0.000·dc with
+``probe --fmax 1e6`` and ``--band 0:1e5`` (tests/probing/test_real_files.py); on a
+sharply blinking simulated emitter the RMSE against the truth drops 1095 → 863 photons/s
+(tests/probing/test_positivity.py).
 
 Lines.  Lines are fitted separately and reported unweighted (a taper would halve a 50 Hz
 hum in a 0–100 Hz band).  Their lobes are removed from the continuum coefficients before

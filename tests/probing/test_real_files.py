@@ -3,10 +3,12 @@ that do not swing far below zero, adaptive plans that hold (issue 11, items 2 an
 
 A non-negative flux has every Fourier amplitude ≤ 2·dc; before issue 11 the fitter returned
 anti-phase pairs closer than 1/W at up to 300× dc on these files.  The two HydraHarp files
-are steady pulsed sources with slow intensity fluctuations, so their low band must not
-swing below −0.25·dc; the PicoHarp trace is a blinking emitter (intensity jumps, Fano ≈ 29)
-and the MicroTime file a bead image (bursts), not steady, whose low band must still not
-go far below zero (the same −0.25·dc is asserted, as measured; nothing stronger is proved).
+are steady pulsed sources with slow intensity fluctuations, the PicoHarp trace a blinking
+emitter (intensity jumps, Fano ≈ 29), the MicroTime file a bead image (bursts): on none may
+the reconstructed flux go below −0.1·dc.  The thresholded low band rang to −1.2·dc (v20);
+the blend toward the photons' Fejér KDE (:func:`probing.lowband.positive_blend`) makes it
+≥ 0 on its evaluation grid, so −0.1·dc leaves room only for the sampling between grid
+points and for the other bands' terms.
 Skipped when the folder is absent.  The MicroTime file stopped after 10.556 s of the 21 s
 it was set to; the exposure is taken from ptufile's acquisition time here.
 """
@@ -102,14 +104,12 @@ LOW_BAND_FILES = [
 
 
 @pytest.mark.parametrize("name", LOW_BAND_FILES, ids=["v10", "v20", "pt3", "microtime"])
-def test_low_band_to_100_hz_stays_above_minus_a_quarter_of_dc(name):
-    """The issue's 0–100 Hz band: the reconstructed low band, evaluated every 0.5 ms (a
-    tenth of its 5 ms resolution) over the whole exposure, stays above −0.25·dc on the
-    steady sources (measured minima −0.17·dc v10, −0.10·dc v20) and on the blinking emitter
-    and the bead image, whose photon counts drop to ~0 (−0.22·dc PT3, −0.07·dc MicroTime;
-    the plain Fourier sum rang to −0.5·dc): the Fejér-weighted continuum of
-    :mod:`probing.lowband`, a bound measured, not proved, for its thresholded sum.  No
-    component above 2·dc and no Gram system worse than the fitter's bound."""
+def test_low_band_to_100_hz_stays_above_minus_a_tenth_of_dc(name):
+    """The issue's 0–100 Hz band: the reconstructed flux over the whole exposure (≥ 2·10⁵
+    times) stays above −0.1·dc (the thresholded sum measured −0.17 v10, −0.10 v20, −0.22
+    PT3, −0.07 MicroTime; the plain Fourier sum −0.5): the Fejér-weighted continuum blended
+    toward the photons' KDE (:mod:`probing.lowband`).  No component above 2·dc and no Gram
+    system worse than the fitter's bound."""
     _, s = _stream(name)
     fmax = 100.0
     res = fluxrec(s, [BandSpec(0.0, fmax)])
