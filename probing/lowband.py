@@ -265,9 +265,9 @@ def positive_blend(
     terms have mean dc over the window (every m ≥ 1), so the blend does too.
 
     ``b_m`` are the coefficients of the photons binned to ``L`` bin centres (``L`` a
-    power of two ≥ oversample·(K+1)): a non-negative measure too, each photon moved by
-    ≤ W/(2L), so its Fejér sum is ≥ 0 exactly; the same ``L`` points evaluate the sums
-    (an FFT; a trigonometric polynomial of degree K sampled 16 times per W/K).
+    power of two ≥ oversample·(K+1) and ≥ 2·(max m + 1)): a non-negative measure too,
+    each photon moved by ≤ W/(2L), so its Fejér sum is ≥ 0 exactly; the same ``L`` points
+    evaluate the sums (an FFT; the KDE, of degree K, sampled 16 times per W/K).
     """
     m_k = np.asarray(cont_m, dtype=np.int64)
     c_k = np.asarray(cont_c, dtype=np.complex128)
@@ -280,7 +280,8 @@ def positive_blend(
     if big_k < 1 or n == 0:
         e = np.zeros(m_k.size)
         return PositiveBlend(m_k, c_k, e, np.ones(m_k.size, bool), 0.0, 0, 1.0, 1.0, 1.0)
-    big_l = min(max_points, 1 << max(12, math.ceil(math.log2(oversample * (top + 1)))))
+    # 16 points per W/K; at least 2 per W/top (the sparse kept terms beyond K, exact FFT)
+    big_l = min(max_points, 1 << max(12, math.ceil(math.log2(oversample * (big_k + 1)))))
     big_l = max(big_l, 1 << math.ceil(math.log2(2 * (top + 1))))
     u = np.arange(big_l) / big_l  # t/W at the evaluation points
     y_lines = np.zeros(big_l)

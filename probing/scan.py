@@ -324,6 +324,10 @@ def fluxrec(
         comps, positivity = positive_low_band(bands, comps)
         if positivity:
             executor_info["positivity"] = positivity
+            for i, st in enumerate(stats):  # the blended bands' counts
+                mine = [c for b, c in comps if b == i]
+                st["n_components"] = len(mine)
+                st["n_continuum"] = sum(1 for c in mine if c.kind == "continuum")
     tick(units - done)
     return ScanResult(
         stream=stream,
