@@ -15,6 +15,13 @@ off from the first call on, which only means that large blocks are mmapped at th
 threshold glibc had reached) and ``malloc_trim(0)`` returns the freed pages to the system.
 Elsewhere (not glibc, or ``FLUXPROBE_HEAP_REUSE=0``) it does nothing.
 
+Only the float32 detection tier uses it (``NufftSettings(precision="float32")``, opt-in):
+it trades memory for time.  Measured on 338 sub-bands of E.2.2 (2 worker threads, 2-core
+VM, one run each): 57.6 s and 62.8 s wall, 2.1–4.9 M page faults, peak RSS 1.9–2.6 GB,
+against 68.5 s, 9.5 M faults and 0.8 GB without it; before :func:`release` trimmed, the
+whole E.2.2 run (6760 sub-bands) peaked at 9.9 GB.  The double engine, the default, keeps
+glibc's behaviour and its memory.
+
 Threads.  glibc gives each new thread its own arena, and a thread arena serves any block
 above 64 MiB by ``mmap`` whatever ``M_MMAP_MAX`` says, so :func:`heap_reuse` alone helps
 only chunks that run on the main thread.  :func:`share_main_arena` (``M_ARENA_MAX = 1``)
@@ -32,7 +39,7 @@ import os
 import sys
 import threading
 
-__all__ = ["heap_reuse", "active", "share_main_arena"]
+__all__ = ["heap_reuse", "active", "share_main_arena", "release"]
 
 _M_TRIM_THRESHOLD = -1
 _M_MMAP_MAX = -4
@@ -66,6 +73,59 @@ def share_main_arena() -> bool:
     """Threads created from now on allocate from the main arena (glibc); True if set."""
     lib = _glibc()
     return bool(lib) and bool(lib.mallopt(_M_ARENA_MAX, 1))
+
+
+class _Mallinfo2(ctypes.Structure):
+    _fields_ = [
+        (name, ctypes.c_size_t)
+        for name in (
+            "arena",
+            "ordblks",
+            "smblks",
+            "hblks",
+            "hblkhd",
+            "usmblks",
+            "fsmblks",
+            "uordblks",
+            "fordblks",
+            "keepcost",
+        )
+    ]
+
+
+#: Free bytes held in the heap above which :func:`release` trims it.
+TRIM_FREE_BYTES = 512 << 20
+
+
+def free_bytes() -> int | None:
+    """Free bytes glibc holds in its arenas (``mallinfo2().fordblks``); None elsewhere."""
+    lib = _glibc()
+    fn = getattr(lib, "mallinfo2", None) if lib else None
+    if fn is None:
+        return None
+    fn.restype = _Mallinfo2
+    return int(fn().fordblks)
+
+
+def release() -> bool:
+    """Inside :func:`heap_reuse`: give the heap's free pages back (``malloc_trim(0)``) once
+    it holds more than :data:`TRIM_FREE_BYTES` of them; True if it trimmed.
+
+    Called after every chunk of a scan.  With mmap off, two threads' allocations of
+    different sizes fragment the heap (a chunk's 15 MB arrays carved out of a freed 105 MB
+    grid send the next grid to fresh memory) and nothing goes back until the scan ends:
+    the 6760 sub-bands of E.2.2 grew to 9.9 GB RSS (0.8 GB without reuse), ~1.3 MB a
+    sub-band.  Trimming at 512 MiB free bounds RSS to the live set plus that, at the cost
+    of faulting the trimmed pages in again once every few hundred sub-bands; trimming after
+    every chunk instead faulted 13k pages a sub-band (no reuse: 28k)."""
+    lib = _glibc()
+    if not lib or _depth == 0:
+        return False
+    free = free_bytes()
+    if free is not None and free <= TRIM_FREE_BYTES:
+        return False
+    lib.malloc_trim(0)
+    return True
 
 
 def active() -> bool:

@@ -42,7 +42,7 @@ import numpy as np
 from fluxprobe.errors import Cancelled, InputError
 
 from .direct import probe_words
-from .heap import heap_reuse
+from .heap import heap_reuse, release
 from .kernel import window_kernel
 from .phase import TWO128, grid_words, phase_words, split_word, word_to_radians
 from .plan import Band
@@ -372,12 +372,15 @@ def scan_chunk(
     ``ticks`` may be passed separately (e.g. a Dask future's value) to avoid shipping the
     band's stream twice; it must be the band window's ticks.
     """
-    with heap_reuse():
-        if settings.engine == "nufft" and settings.precision == "float32":
-            from .nufft32 import scan_chunk32
+    if settings.engine == "nufft" and settings.precision == "float32":
+        from .nufft32 import scan_chunk32
 
-            return scan_chunk32(band, settings, s0, s1, ticks)
-        return _scan_chunk64(band, settings, s0, s1, ticks, engine_obj)
+        with heap_reuse():  # the tier keeps finufft's grids in the heap (probing.heap)
+            try:
+                return scan_chunk32(band, settings, s0, s1, ticks)
+            finally:
+                release()
+    return _scan_chunk64(band, settings, s0, s1, ticks, engine_obj)
 
 
 def _scan_chunk64(band, settings, s0, s1, ticks, engine_obj) -> ChunkScan:
@@ -511,8 +514,10 @@ def scan_band(
         Sub-bands per chunk (:func:`band_chunks`; default: the band's rule).
     """
     settings = settings or NufftSettings()
-    with heap_reuse():  # finufft's fine grid stays in the heap between chunks
-        return _scan_band(band, settings, executor, progress, should_stop, per_chunk)
+    if settings.engine == "nufft" and settings.precision == "float32":
+        with heap_reuse():  # the tier's grids stay in the heap between chunks
+            return _scan_band(band, settings, executor, progress, should_stop, per_chunk)
+    return _scan_band(band, settings, executor, progress, should_stop, per_chunk)
 
 
 def _scan_band(band, settings, executor, progress, should_stop, per_chunk) -> BandScan:

@@ -96,3 +96,22 @@ print(out[0])
         faults[share] = int(run.stdout.split()[-1])
     assert faults["0"] > pages // 2, faults  # a thread arena: mmapped every time
     assert faults["1"] < pages // 20, faults  # the main arena: reused
+
+
+def test_release_trims_only_above_the_free_threshold():
+    libc = heap._glibc()
+    libc.malloc.restype = ctypes.c_void_p
+    libc.malloc.argtypes = [ctypes.c_size_t]
+    libc.free.argtypes = [ctypes.c_void_p]
+    assert not heap.release()  # outside heap_reuse: nothing to do
+    with heap.heap_reuse():
+        small = libc.malloc(N)
+        ctypes.memset(small, 1, N)
+        libc.free(small)
+        if heap.free_bytes() <= heap.TRIM_FREE_BYTES:
+            assert not heap.release()
+        big = libc.malloc(heap.TRIM_FREE_BYTES + N)
+        ctypes.memset(big, 1, heap.TRIM_FREE_BYTES + N)
+        libc.free(big)
+        assert heap.free_bytes() > heap.TRIM_FREE_BYTES
+        assert heap.release()
