@@ -42,7 +42,6 @@ from .cfar import energy_threshold
 from .components import Component, extract_components
 from .direct import probe_oracle
 from .flux import FluxFunction
-from .lowband import positive_low_band
 from .nufft import BandScan, NufftSettings, scan_band
 from .plan import DEFAULT_STEP_FACTOR, Band, BandSpec, resolve_bands
 from .stream import Stream
@@ -303,7 +302,6 @@ def fluxrec(
 
         executor = ThreadExecutor()
     scans, found, stats, engines = [], [], [], []
-    executor_info: dict = {}
     try:
         for i, band in enumerate(bands):
             name, why = choose_engine(engine, band.window.n, band.count)
@@ -320,14 +318,6 @@ def fluxrec(
     dc = None
     if dead_time_s:
         comps, dc, dead = _compensate(stream, bands, comps, float(dead_time_s))
-    else:  # the low band's flux must not ring below zero (probing.lowband.positive_blend)
-        comps, positivity = positive_low_band(bands, comps)
-        if positivity:
-            executor_info["positivity"] = positivity
-            for i, st in enumerate(stats):  # the blended bands' counts
-                mine = [c for b, c in comps if b == i]
-                st["n_components"] = len(mine)
-                st["n_continuum"] = sum(1 for c in mine if c.kind == "continuum")
     tick(units - done)
     return ScanResult(
         stream=stream,
@@ -336,7 +326,7 @@ def fluxrec(
         components=comps,
         band_stats=stats,
         runtime_s=time.perf_counter() - t0,
-        engine={"bands": engines, **executor.describe(), **executor_info},
+        engine={"bands": engines, **executor.describe()},
         dead_time=dead,
         dc_override=dc,
     )
