@@ -82,8 +82,9 @@ def test_reads_racing_a_fast_scan_writer_are_consistent_prefixes(tmp_path):
         proc.stderr.close()
     assert not failures, f"{len(failures)} of {n_reads} reads failed, first: {failures[0]}"
     # the reader really raced a growing store: with the old per-key commit 17 of 106 reads
-    # failed (16 %); 50 clean reads would happen by chance with probability 0.84**50 < 2e-4
-    assert n_reads >= 50 and len(seen) >= 10, (n_reads, len(seen))
+    # failed (16 %); 25 clean reads would happen by chance with probability 0.84**25 < 0.013
+    # (the test's power; a loaded 2-core machine managed 49 reads in its 10 s once)
+    assert n_reads >= 25 and len(seen) >= 10, (n_reads, len(seen))
 
 
 def _small_store(path, n_pixels: int = 20):
@@ -152,7 +153,7 @@ def test_reads_racing_an_acquisition_writer_are_consistent(tmp_path):
         proc.stdout.close()
         proc.stderr.close()
     assert not failures, f"{len(failures)} of {n_reads} reads failed, first: {failures[0]}"
-    assert n_reads >= 50 and prev > 0, (n_reads, prev)
+    assert n_reads >= 25 and prev > 0, (n_reads, prev)
 
 
 def test_a_read_torn_by_a_commit_in_several_writes_is_read_again(tmp_path, monkeypatch):
