@@ -46,13 +46,16 @@ def acquisition(path: str, n_total: int, block: int, chunk: int, resume: bool) -
     print(f"closed {w.n_committed}", flush=True)
 
 
+def _scan_writer(path: str, nx: int, ny: int, **kw) -> ScanWriter:
+    """A scan store at 4 ps ticks and 1 µs dwell."""
+    return ScanWriter(path, nx, ny, 4e-12, 1e-6, **kw)
+
+
 def scan(path: str, nx: int, ny: int) -> None:
-    w = ScanWriter(
+    w = _scan_writer(
         path,
         nx,
         ny,
-        4e-12,
-        1e-6,
         pattern="serpentine",
         x_range=(0, 1),
         y_range=(0, 1),
@@ -73,12 +76,10 @@ def scan(path: str, nx: int, ny: int) -> None:
 def scan_race(path: str, nx: int, ny: int) -> None:
     """Write every pixel and flush it at once, as fast as possible (small chunks, so that
     chunks are rewritten and the ticks array grows while readers look)."""
-    w = ScanWriter(
+    w = _scan_writer(
         path,
         nx,
         ny,
-        4e-12,
-        1e-6,
         flush_interval_s=10.0,
         chunk_records=64,
         pixel_chunk=8,
