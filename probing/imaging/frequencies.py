@@ -320,6 +320,18 @@ def _independent(fund, tol: float, cross: int) -> list[float]:
     return [f for f, _ in accepted]
 
 
+def parabolic_peak(grid: np.ndarray, power: np.ndarray, j: int) -> float:
+    """The vertex of the parabola through ``power[j-1:j+2]`` on the uniform ``grid`` (Hz),
+    or ``grid[j]`` at an edge or where the three points do not make a maximum."""
+    f = float(grid[j])
+    if 0 < j < grid.size - 1:
+        y0, y1, y2 = power[j - 1], power[j], power[j + 1]
+        den = y0 - 2 * y1 + y2
+        if den < 0:
+            f += 0.5 * (y0 - y2) / den * (grid[1] - grid[0])
+    return f
+
+
 def refine_fundamental(stream, f0_hz: float, span_hz: float, *, k_max: int = 1024) -> float:
     """Refine a fundamental by maximising its comb power ``Σ_{n≤k} |p(n·F)|²`` (exact
     probing sums, one 1-D lattice NUFFT per trial) over ``F ∈ f0 ± span``, with the comb
@@ -358,12 +370,7 @@ def refine_fundamental(stream, f0_hz: float, span_hz: float, *, k_max: int = 102
             noise = stream.n / w**2  # E|p|² of a line-free frequency
             if new.sum() < new.size * noise + 4 * noise * math.sqrt(new.size):
                 return f  # the longer comb is noise: keep the last significant estimate
-        f = float(grid[j])
-        if 0 < j < grid.size - 1:  # parabolic vertex
-            y0, y1, y2 = power[j - 1], power[j], power[j + 1]
-            den = y0 - 2 * y1 + y2
-            if den < 0:
-                f += 0.5 * (y0 - y2) / den * (grid[1] - grid[0])
+        f = parabolic_peak(grid, power, j)
         if k_use >= k_max or k_use < k:
             return f
         k *= 4

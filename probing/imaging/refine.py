@@ -26,7 +26,7 @@ import numpy as np
 
 from fluxprobe.errors import InputError
 
-from .frequencies import FrequencySet
+from .frequencies import FrequencySet, parabolic_peak
 
 __all__ = ["refine_fundamental_joint", "refine_set", "comb_significance"]
 
@@ -153,13 +153,7 @@ def refine_fundamental_joint(
             # whose comb ends early only adds noise there
             each = [_excess(a, b) for a, b in zip(new, off)]
             keep = [i for i, e in zip(active, each) if e >= PRUNE_SIGMA] or active
-        f_new = float(grid[j])
-        if 0 < j < grid.size - 1:  # parabolic vertex
-            y0, y1, y2 = power[j - 1], power[j], power[j + 1]
-            den = y0 - 2 * y1 + y2
-            if den < 0:
-                f_new += 0.5 * (y0 - y2) / den * (grid[1] - grid[0])
-        f, used, active = f_new, int(k_use), keep
+        f, used, active = parabolic_peak(grid, power, j), int(k_use), keep
         if stages:
             stages[-1]["frequency_hz"] = f
         if k_use >= k_max or k_use < k:
