@@ -57,6 +57,7 @@ __all__ = [
     "merge_chunks",
     "ENGINES",
 ]
+from .tolerance import achievable
 
 log = logging.getLogger(__name__)
 
@@ -354,9 +355,12 @@ def _thread_plan(b: int, eps: float, up: float, nthreads: int, measure: bool, n_
 def _upsampfac(settings: NufftSettings, n: int, b: int) -> float:
     if settings.upsampfac:
         return settings.upsampfac
-    # FFT-dominated (few points per mode): the smaller grid wins; σ = 1.25 cannot reach
-    # tolerances below ~1e-9 (its kernel width caps at 16)
-    return 1.25 if (n < b // 8 and settings.eps >= 1e-9) else 2.0
+    # FFT-dominated (few points per mode): the smaller grid wins where finufft reaches the
+    # tolerance at σ = 1.25 for this sub-band size (its floor there grows with B: 1.6e-8 at
+    # 2^17 on finufft 2.6, probing.tolerance); else σ = 2, whose floor is ~1000× lower
+    if n < b // 8 and achievable(settings.eps, b, "double", 1.25) == settings.eps:
+        return 1.25
+    return 2.0
 
 
 def scan_chunk(
@@ -402,7 +406,8 @@ def _scan_chunk64(band, settings, s0, s1, ticks, engine_obj) -> ChunkScan:
         nt = max(
             1, min(int(settings.n_trans), settings.anchor, int(512e6 // (16 * (b + ticks.size))))
         )
-        plan = _thread_plan(b, settings.eps, up, settings.nthreads, measure, nt)
+        eps = achievable(settings.eps, b, "double", up)  # never below what finufft can do
+        plan = _thread_plan(b, eps, up, settings.nthreads, measure, nt)
         plan.setpts(x)
         r_hi, r_lo = split_word(b * step_word)
         rot = np.exp(-1j * word_to_radians(phase_words(ticks, r_hi, r_lo)))

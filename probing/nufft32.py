@@ -88,6 +88,7 @@ import numpy as np
 
 from .phase import phase_words, split_word, word_to_radians
 from .plan import Band
+from .tolerance import achievable
 
 __all__ = ["layout32", "eps32", "scan_chunk32", "float32_subbands", "RETEST_MODES", "SAFETY"]
 
@@ -114,22 +115,31 @@ def layout32(b: int, n_timestamps: int) -> tuple[int, int]:
     sub-band of ``b`` modes (a band's last, shorter sub-band is computed whole).
 
     1-D (``A = 1``) while the expected point-rounding term ``(b/2)·0.6·2^-24·√M`` is below
-    0.25 noise levels (0.6·2^-24: the mean rounding of a uniform point in [−π, π)); else
-    the smallest power of two ``A`` whose term ``(A/2 + C/2)·0.6·2^-24·√M`` is below it,
-    at most the balanced split ``A = 2^⌊log2(b)/2⌋`` (the smallest term).  Elongated
-    grids are faster: with FFTW_MEASURE, 2^23 modes at M = 940k took 0.39 s a transform as
-    1024 × 8192 against 0.52 s as 2048 × 4096 (medians of 3, one thread, 2-core VM), for a
-    rounding term of 0.16 instead of 0.11 noise levels.
+    0.25 noise levels (0.6·2^-24: the mean rounding of a uniform point in [−π, π)) and
+    finufft accepts :func:`eps32` for ``b`` modes; else the smallest power of two ``A``
+    meeting both for its longest side (finufft ≥ 2.6 refuses a float32 tolerance below
+    ``≈ 0.35·2^-23·max(A, C)``, :mod:`probing.tolerance`), at most the balanced split
+    ``A = 2^⌊log2(b)/2⌋`` (the smallest term and floor; its tolerance is then raised to
+    the floor, and δ with it).  Elongated grids are faster: with FFTW_MEASURE, 2^23 modes
+    at M = 940k took 0.39 s a transform as 1024 × 8192 against 0.52 s as 2048 × 4096
+    (medians of 3, one thread, 2-core VM, finufft 2.5).
     """
     r = 0.6 * 2.0**-24 * math.sqrt(max(n_timestamps, 1))
-    if b < 64 or (b / 2) * r <= 0.25:
+    want = eps32(n_timestamps)
+
+    def fits(a: int, c: int) -> bool:
+        term = (b / 2) * r if a == 1 else (a / 2 + c / 2) * r
+        shape = (b,) if a == 1 else (a, c)
+        return term <= 0.25 and achievable(want, shape, "float32", 1.25) <= want
+
+    if b < 64 or fits(1, b):
         return 1, b
     a_bal = 1 << ((b.bit_length() - 1) // 2)
     a = 2
     while a < a_bal:
         c = -(-b // a)
         c += c & 1
-        if (a / 2 + c / 2) * r <= 0.25:
+        if fits(a, c):
             return a, c
         a *= 2
     c = -(-b // a_bal)
@@ -198,8 +208,13 @@ class _Tier32:
         self.a_n, self.c_n = a_n, c_n = layout32(b, m)
         # grid index of mode k = 0 within the sub-band (module docstring, Layout)
         self.centre = centre = b // 2 if a_n == 1 else (a_n * c_n) // 2 + c_n // 2
-        self.retest_eps = settings.eps
-        self.eps = eps32(m)
+        # tolerances finufft accepts for these shapes (probing.tolerance): the re-test's
+        # 64 modes, the float32 layout, and the double scan's sub-band (term 3)
+        self.retest_eps = achievable(settings.eps, RETEST_MODES)
+        eps64 = max(
+            self.retest_eps, achievable(settings.eps, b, "double", settings.upsampfac or 2.0)
+        )
+        self.eps = achievable(eps32(m), (b,) if a_n == 1 else (a_n, c_n), "float32", 1.25)
         step_word = band.step_word
         self.w = w = band.window.exposure_s
         s_hi, s_lo = split_word(step_word)
@@ -229,7 +244,7 @@ class _Tier32:
         self.l1 = l1 = m / w
         self.fixed = (
             (a_max * sum_dy + b_max * sum_dx) / w
-            + SAFETY * settings.eps * l1
+            + SAFETY * eps64 * l1
             + (a_n * c_n / 2.0 + c_n / 2.0) * math.pi * _U53 * l1
             + 2 * (settings.anchor + 4) * 2.0**-52 * l1
         )

@@ -49,6 +49,7 @@ import numpy as np
 
 from fluxprobe.errors import AliasingError, InputError, PlanError
 
+from .opencl import require_available as require_opencl
 from .plan import (
     DEFAULT_STEP_FACTOR,
     BandSpec,
@@ -85,6 +86,7 @@ _MESSAGES = {
         "eps": "--eps must be positive",
         "precision": "--precision must be float64 or float32",
         "engine": "--engine must be one of " + ", ".join(ENGINES),
+        "opencl": "--engine opencl",
         "fmax": "--fmax must be a positive number of Hz",
         "maxf": "--max-frequencies must be a positive whole number",
         "freqs": "--frequencies",
@@ -101,6 +103,7 @@ _MESSAGES = {
         "eps": "eps must be positive",
         "precision": "precision must be float64 or float32",
         "engine": "engine must be one of " + ", ".join(ENGINES),
+        "opencl": "engine opencl",
         "fmax": "fmax_hz must be a positive number of Hz",
         "maxf": "max_frequencies must be a positive whole number",
         "freqs": "frequencies_hz",
@@ -240,6 +243,8 @@ class ProbeRequest:
             raise InputError(msg["eps"])
         if self.engine not in ENGINES:
             raise InputError(msg["engine"])
+        if self.engine == "opencl":  # refused here, not after minutes in a worker
+            require_opencl(msg["opencl"])
         if self.precision not in PRECISIONS:
             raise InputError(msg["precision"])
         if self.frequencies_hz:

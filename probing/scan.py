@@ -186,8 +186,8 @@ def choose_engine(requested: str, n_timestamps: int, n_frequencies: int) -> tupl
             from .opencl import available
 
             ok = available()
-            if ok and getattr(ok.device, "is_gpu", False):
-                return "opencl", f"GPU {ok.device.name}, M·K = {work:.3g} ≤ 1e11"
+            if ok and ok.info is not None and ok.info.is_gpu:
+                return "opencl", f"GPU {ok.info.name}, M·K = {work:.3g} ≤ 1e11"
         except Exception:  # pragma: no cover - OpenCL absent or broken: fall through
             pass
     return "nufft", f"M·K = {work:.3g}"

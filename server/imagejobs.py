@@ -23,6 +23,7 @@ from pathlib import Path
 
 from fluxprobe.contract import FOREIGN_FIELDS, IMAGE_FIELDS, RENDER_FIELDS
 from fluxprobe.errors import InputError, LimitExceeded
+from fluxprobe.probing.opencl import require_available as require_opencl
 
 __all__ = ["IMAGE_FIELDS", "RENDER_FIELDS", "check_kind_fields", "exact", "estimate_image"]
 __all__ += ["estimate_render", "image_spec", "render_spec", "render_request", "render_sources"]
@@ -82,6 +83,8 @@ def _image_params(body: dict) -> dict:
     engine = _IMAGE_ENGINES.get(body.get("engine") or "auto")
     if engine is None:
         raise InputError(f"engine {body.get('engine')!r} cannot image: lattice, direct, opencl")
+    if engine == "opencl":
+        require_opencl("engine opencl")
     for name in ("frequencies_hz", "fundamentals_hz", "harmonic_max_hz"):
         v = body.get(name)
         if v is not None and not all(math.isfinite(f) and f >= 0 for f in v):

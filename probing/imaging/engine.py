@@ -27,6 +27,8 @@ import numpy as np
 from fluxprobe.errors import InputError
 
 from ..direct import probe_words
+from ..opencl import OpenCLEngine
+from ..opencl import require_available as require_opencl
 from ..phase import cycles_words, exact_resolution, phase_words, word_to_radians
 from .frequencies import FrequencySet
 from .window import series_offset
@@ -235,9 +237,8 @@ def probe_pixels(
     coef = np.zeros((n_pix, k), np.complex128)
     info: dict = {"name": engine}
     if engine == "opencl":
-        from ..opencl import default_engine
-
-        eng = default_engine()
+        require_opencl("engine opencl")  # asked for explicitly: no silent numpy fallback
+        eng = OpenCLEngine()
         offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
         allt = np.concatenate(pix) if n_pix else np.zeros(0, np.int64)
         coef[:] = eng.probe_pixels(allt, offsets, w, hi, lo)

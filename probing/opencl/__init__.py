@@ -11,7 +11,7 @@ Kernel sources (``*.cl``) live next to this file.
 from .adapter import DEVICE_ENV, Availability, DeviceInfo, available, list_devices
 from .engine import PRECISIONS, OpenCLEngine
 from .errors import KernelBuildError, OpenCLError, OpenCLUnavailable
-from .fallback import NumpyEngine, default_engine
+from .fallback import NumpyEngine, default_engine, require_available
 
 __all__ = [
     "DEVICE_ENV",
@@ -26,4 +26,5 @@ __all__ = [
     "available",
     "default_engine",
     "list_devices",
+    "require_available",
 ]

@@ -19,7 +19,15 @@ Device selection (one setting)
     Platform index 0, device index 1 (as ``PYOPENCL_CTX``).
 
 Unset or empty: the first GPU of any platform, else the first PoCL CPU device, else the first
-device of any kind.
+device of any kind — among the devices that can build a kernel.
+
+A device counts only if its runtime can compile and run a trivial kernel: a platform can
+enumerate devices and still fail every build (PyPI's ``pocl-binary-distribution`` 3.0 on
+some CPUs: "unknown target CPU 'generic'").  Each device is probed once per process
+(:func:`build_check`); with the setting unset, a device that fails is skipped (another
+platform's device is taken, e.g. Debian's ``pocl-opencl-icd`` beside a venv's PyPI PoCL);
+a setting that names only failing devices is refused with the runtime's name and its
+first compiler line.
 """
 
 from __future__ import annotations
@@ -44,6 +52,7 @@ __all__ = [
     "DeviceInfo",
     "Program",
     "available",
+    "build_check",
     "list_devices",
     "numbered_source",
     "open_device",
@@ -87,10 +96,20 @@ class DeviceInfo:
     max_work_group_size: int
     local_mem_bytes: int
     fp64: bool
+    platform_version: str = ""
 
     @property
     def label(self) -> str:
         return f"{self.name} [{self.platform}] ({self.platform_index}:{self.device_index})"
+
+    @property
+    def runtime(self) -> str:
+        """The OpenCL runtime as it names itself, e.g. ``OpenCL 3.0 PoCL 3.1+debian …``."""
+        return self.platform_version or self.platform
+
+    @property
+    def is_gpu(self) -> bool:
+        return self.kind == "GPU"
 
     def matches(self, text: str) -> bool:
         t = text.lower()
@@ -107,6 +126,7 @@ class Availability:
     ok: bool
     reason: str
     device: str | None = None
+    info: DeviceInfo | None = None
 
     def __bool__(self) -> bool:
         return self.ok
@@ -118,7 +138,7 @@ def _enumerate():
         platforms = cl.get_platforms()
     except cl.Error as exc:
         raise OpenCLUnavailable(
-            f"no OpenCL platform: {exc}; hint: install a driver or pocl-binary-distribution"
+            f"no OpenCL platform: {exc}; hint: install a driver or Debian's pocl-opencl-icd"
         ) from exc
     found = []
     for pi, p in enumerate(platforms):
@@ -139,6 +159,7 @@ def _enumerate():
                 max_work_group_size=int(d.max_work_group_size),
                 local_mem_bytes=int(d.local_mem_size),
                 fp64=bool(d.double_fp_config),
+                platform_version=p.version.strip(),
             )
             found.append((info, d))
     return found
@@ -156,16 +177,19 @@ def _select(spec: str | None):
     found = _enumerate()
     if not found:
         raise OpenCLUnavailable(
-            "no OpenCL device on any platform; hint: install a driver or "
-            "pocl-binary-distribution, or use the numpy engine"
+            "no OpenCL device on any platform; hint: install a driver or Debian's "
+            "pocl-opencl-icd, or use the numpy engine"
         )
     spec = (spec if spec is not None else os.environ.get(DEVICE_ENV, "")).strip()
     if not spec:
+        usable = [(i, d) for i, d in found if build_check(i, d) is None]
+        if not usable:
+            raise OpenCLUnavailable(_cannot_build(found))
         for want in (lambda i: i.kind == "GPU", lambda i: "pocl" in i.platform_vendor.lower()):
-            for info, dev in found:
+            for info, dev in usable:
                 if want(info):
                     return info, dev
-        return found[0]
+        return usable[0]
     m = re.fullmatch(r"(\d+):(\d+)", spec)
     if m:
         pi, di = int(m.group(1)), int(m.group(2))
@@ -175,13 +199,82 @@ def _select(spec: str | None):
         name, _, idx = spec.rpartition(":") if re.search(r":\d+$", spec) else (spec, "", "0")
         index = int(idx)
         hits = [(i, d) for i, d in found if i.matches(name)]
+        # devices whose runtime cannot build do not count: "pocl:0" is the first that works
+        working = [(i, d) for i, d in hits if build_check(i, d) is None]
+        if hits and not working:
+            raise OpenCLUnavailable(_cannot_build(hits, spec))
+        hits = working
     if index >= len(hits):
         known = "; ".join(i.label for i, _ in found)
         raise OpenCLUnavailable(
             f"no OpenCL device matches {DEVICE_ENV}={spec!r} (devices: {known}); "
             f"hint: use e.g. 'pocl:0', 'gpu', a name substring or 'PLATFORM:DEVICE' indices"
         )
-    return hits[index]
+    info, dev = hits[index]
+    if build_check(info, dev) is not None:
+        raise OpenCLUnavailable(_cannot_build([(info, dev)], spec))
+    return info, dev
+
+
+_PROBE_SOURCE = (
+    "__kernel void fluxprobe_probe(__global REAL *a) {"
+    " size_t i = get_global_id(0); a[i] = a[i] * (REAL)2 + (REAL)1; }"
+)
+_probed: dict[tuple, str | None] = {}
+_probe_lock = threading.Lock()
+
+
+def build_check(info: DeviceInfo, device) -> str | None:
+    """None if ``device`` compiles and runs a trivial kernel correctly, else why not (one line).
+
+    Probed once per device and process (a few ms on a working runtime); float64 where the
+    device has it, else float32.
+    """
+    key = (info.platform_index, info.device_index, info.platform, info.name, info.runtime)
+    with _probe_lock:
+        if key not in _probed:
+            _probed[key] = _run_probe(info, device)
+        return _probed[key]
+
+
+def _run_probe(info: DeviceInfo, device) -> str | None:
+    cl = _pyopencl()
+    real, dtype = ("double", np.float64) if info.fp64 else ("float", np.float32)
+    try:
+        ctx = cl.Context([device])
+        queue = cl.CommandQueue(ctx, device)
+        prog = cl.Program(ctx, _PROBE_SOURCE)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", cl.CompilerWarning)
+            prog.build(options=["-D", f"REAL={real}"], devices=[device])
+        a = np.arange(8, dtype=dtype)
+        flags = cl.mem_flags.READ_WRITE | cl.mem_flags.COPY_HOST_PTR
+        buf = cl.Buffer(ctx, flags, hostbuf=a)
+        prog.fluxprobe_probe(queue, (a.size,), None, buf)
+        out = np.empty_like(a)
+        cl.enqueue_copy(queue, out, buf).wait()
+    except Exception as exc:  # any failure of the runtime: cl.Error, RuntimeError, MemoryError
+        lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+        errs = [ln for ln in lines if "error" in ln.lower() and "clbuildprogram" not in ln.lower()]
+        why = (errs or lines or [type(exc).__name__])[0]
+        _log.info("OpenCL device %s (%s) cannot build kernels: %s", info.label, info.runtime, why)
+        return why
+    if not np.array_equal(out, np.arange(8, dtype=dtype) * 2 + 1):
+        return f"a trivial {real} kernel returned wrong values {out.tolist()}"
+    return None
+
+
+def _cannot_build(devices, spec: str | None = None) -> str:
+    first_info, first_dev = devices[0]
+    why = build_check(first_info, first_dev)
+    which = f" matching {DEVICE_ENV}={spec!r}" if spec else ""
+    return (
+        f"OpenCL runtime {first_info.runtime!r} cannot build kernels on "
+        f"{first_info.label}{which}: {why}"
+        + (f" (and {len(devices) - 1} more device(s) likewise)" if len(devices) > 1 else "")
+        + "; hint: install a working runtime (Debian's pocl-opencl-icd for CPUs) or use "
+        "the numpy or nufft engine"
+    )
 
 
 def available(device: str | None = None) -> Availability:
@@ -193,7 +286,7 @@ def available(device: str | None = None) -> Availability:
         info, _ = _select(device)
     except OpenCLUnavailable as exc:
         return Availability(False, str(exc))
-    return Availability(True, "ok", info.label)
+    return Availability(True, "ok", info.label, info)
 
 
 def read_kernel_source(name: str) -> str:

@@ -15,10 +15,11 @@ from fluxprobe.errors import InputError
 
 from ..direct import probe_words as _reference
 from ..phase import grid_words
+from .adapter import available
 from .engine import PRECISIONS, _ticks_u64, _window, _word128, _words
 from .errors import OpenCLUnavailable
 
-__all__ = ["NumpyEngine", "default_engine"]
+__all__ = ["NumpyEngine", "default_engine", "require_available"]
 
 _log = logging.getLogger(__name__)
 
@@ -86,3 +87,16 @@ def default_engine(device: str | None = None, *, precision: str = "float64"):
     except OpenCLUnavailable as exc:
         _log.info("OpenCL unavailable, using numpy: %s", exc)
         return NumpyEngine(reason=str(exc))
+
+
+def require_available(what: str = "engine opencl", device: str | None = None) -> None:
+    """Refuse an explicit request for OpenCL in one line when no device builds kernels.
+
+    Raises
+    ------
+    InputError
+        ``"{what}: {reason}"``, the reason naming the runtime (see :func:`available`).
+    """
+    ok = available(device)
+    if not ok:
+        raise InputError(f"{what}: {ok.reason}")
