@@ -27,6 +27,7 @@ from .parallel import ThreadExecutor
 from .phase import TWO64, TWO128
 from .plan import parse_band, resolve_bands
 from .stream import Stream
+from .tolerance import achievable
 
 __all__ = ["make_case", "run_case", "engine_grid", "pareto", "plain_scan", "tiers_against_plain"]
 
@@ -394,7 +395,8 @@ def plain_scan(
     def chunk(s0, s1):
         x = word_to_radians(phase_words(ticks, *split_word(band.step_word)))
         opts = {} if upsampfac is None else {"upsampfac": upsampfac}
-        plan = finufft.Plan(1, (b,), eps=eps, isign=-1, dtype="complex128", nthreads=1, **opts)
+        e = achievable(eps, b, "double", upsampfac or 0.0)  # the engine's floor rule too
+        plan = finufft.Plan(1, (b,), eps=e, isign=-1, dtype="complex128", nthreads=1, **opts)
         plan.setpts(x)
         hits = []
         for s in range(s0, s1):

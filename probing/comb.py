@@ -40,6 +40,7 @@ from fluxprobe.errors import InputError
 from .direct import probe
 from .phase import cycles_word, phase_words, split_word, word_to_radians
 from .stream import Stream
+from .tolerance import achievable
 
 __all__ = ["CombCoefficients", "comb_coefficients", "chebyshev_terms"]
 
@@ -176,7 +177,7 @@ def comb_coefficients(
         1,
         (b,),
         n_trans=plan_b,
-        eps=eps,
+        eps=achievable(eps, b, "double", 2.0),  # never below finufft's floor for b modes
         isign=-1,
         dtype="complex128",
         upsampfac=2.0,

@@ -99,6 +99,7 @@ from .flux import FluxFunction
 from .kernel import window_kernel
 from .phase import cycles_word, cycles_words, grid_words, phase_words, word_to_radians
 from .stream import Stream
+from .tolerance import achievable
 
 __all__ = [
     "DENSE_MAX",
@@ -119,6 +120,9 @@ DENSE_MAX = 513
 _BLOCK_ELEMENTS = 1 << 22
 _GRID_MAX = 1 << 22
 _MASK64 = (1 << 64) - 1
+#: Tolerance asked of finufft for the grid sums S(m·s) (raised to its floor for the mode
+#: count by :func:`probing.tolerance.achievable`; see :func:`_grid_sums` for what it carries).
+GRID_SUM_EPS = 1e-13
 _EPS = np.finfo(np.float64).eps
 _SMALL_X = 0.25
 _REGULARIZATIONS = ("tikhonov", "drop", "none")
@@ -330,8 +334,9 @@ def _grid_sums(ticks: np.ndarray, step_word: int, count: int) -> np.ndarray:
 
     x = word_to_radians(phase_words(ticks, shi, slo))
     n_modes = 2 * count - 1  # modes −(count−1) … count−1
+    eps = achievable(GRID_SUM_EPS, n_modes)  # never below finufft's floor for n_modes
     out = finufft.nufft1d1(
-        x, np.ones(ticks.size, dtype=np.complex128), n_modes, eps=1e-13, isign=-1, modeord=0
+        x, np.ones(ticks.size, dtype=np.complex128), n_modes, eps=eps, isign=-1, modeord=0
     )
     return out[count - 1 :]
 

@@ -23,6 +23,8 @@ import numpy as np
 
 from fluxprobe.errors import InputError
 
+from .tolerance import achievable
+
 __all__ = ["FluxFunction", "window_means"]
 
 
@@ -241,8 +243,9 @@ class FluxFunction:
             else:
                 # modes j − m//2 for j = 0 … m−1: shift the coefficients by e^{i(m//2)x}
                 h = m // 2
+                e = achievable(eps, m)  # never below finufft's floor for m modes
                 vals = finufft.nufft1d1(
-                    x, c * np.exp(1j * h * x), m, eps=eps, isign=1, modeord=0, nthreads=1
+                    x, c * np.exp(1j * h * x), m, eps=e, isign=1, modeord=0, nthreads=1
                 )
             out[i0 : i0 + m] = self.dc + 2.0 * vals.real
         return out

@@ -44,6 +44,7 @@ import numpy as np
 from .direct import probe_words
 from .phase import cycles_word, cycles_words, phase_words, split_word, word_to_radians
 from .stream import Stream
+from .tolerance import achievable, achievable_type3
 
 __all__ = [
     "CLUSTER_SPAN_BINS",
@@ -237,8 +238,9 @@ def _probe_comb(window: Stream, g: Group, s: np.ndarray, eps: float, tol: float,
     x = word_to_radians(phase_words(ticks, hi, lo))
     u = _exact_phasor(ticks, g.b0 + kc * g.f0, q)
     nb = max(1, min(n_terms, int(_BATCH_BYTES // (16 * max(ticks.size, 1)))))
+    e = achievable(eps, b)  # never below finufft's floor for b modes
     plan = finufft.Plan(
-        1, (b,), n_trans=nb, eps=eps, isign=-1, dtype="complex128", modeord=0, nthreads=nthreads
+        1, (b,), n_trans=nb, eps=e, isign=-1, dtype="complex128", modeord=0, nthreads=nthreads
     )
     plan.setpts(x)
     terms = np.empty((n_terms, n_modes), dtype=np.complex128)
@@ -264,7 +266,9 @@ def _probe_cluster(window: Stream, g: Group, t_c: np.ndarray, eps: float, nthrea
 
     w = float(window.exposure_ticks * window.resolution)
     u = _exact_phasor(window.ticks, g.b0, window.resolution)
-    out = finufft.nufft1d3(t_c, u, 2.0 * np.pi * g.offsets, isign=-1, eps=eps, nthreads=nthreads)
+    s = 2.0 * np.pi * g.offsets
+    e = achievable_type3(eps, 0.5 * w, float(np.max(np.abs(s), initial=1.0)))
+    out = finufft.nufft1d3(t_c, u, s, isign=-1, eps=e, nthreads=nthreads)
     return np.exp(-1j * np.pi * g.offsets * w) * out / float(window.exposure_s)
 
 

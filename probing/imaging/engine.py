@@ -30,6 +30,7 @@ from ..direct import probe_words
 from ..opencl import OpenCLEngine
 from ..opencl import require_available as require_opencl
 from ..phase import cycles_words, exact_resolution, phase_words, word_to_radians
+from ..tolerance import achievable
 from .frequencies import FrequencySet
 from .window import series_offset
 
@@ -143,7 +144,7 @@ def _plans(blocks: list[_Block], eps: float) -> list:
                 1,
                 shape,
                 n_trans=n_trans,
-                eps=eps,
+                eps=achievable(eps, shape),  # never below finufft's floor for the shape
                 isign=-1,
                 modeord=0,
                 nthreads=1,

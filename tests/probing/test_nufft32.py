@@ -61,7 +61,7 @@ def _compare(band, sub_band, workers=2):
     "m, spec, sub_band, seed, layout_2d",
     [
         (3000, "1e6:4e8", 1 << 11, 0, False),  # 1-D float32 sub-bands (floor: ≤ 2^11)
-        (20000, "2e8:4e8", 1 << 16, 1, False),
+        (20000, "2e8:4e8", 1 << 16, 1, True),  # 2-D: finufft 2.6 refuses float32 1-D there
         (60000, "5e8:6e8", 1 << 20, 2, True),  # 2-D layout (1-D rounding would be 10 σ)
     ],
 )
