@@ -18,7 +18,7 @@ type 3, double          by ``X·S``                    X·S = 10^6: 2.4e-13
 so nothing here is a constant: every floor is **asked of the installed library**, by
 building a plan and setting points of the same shape and extent (a few points: the check is
 made before any spreading), bisecting the tolerance on a small shape of the same kind, and
-confirming (and if need be raising) the result on the real shape.  Results are cached per
+confirming (raising or lowering it, to a factor 1.5) on the real shape.  Results are cached per
 shape bucket (mode counts rounded up to powers of two, which only raises the floor), so a
 process pays a few milliseconds per kind of transform (≈ 0.2 s for the first 2^23-mode one).
 
@@ -137,9 +137,17 @@ def _bisect(accepts, lo_exp: float, hi_exp: float, steps: int = 14) -> float:
     return 10.0**hi_exp
 
 
-def _confirm(accepts, guess: float) -> float:
-    """``guess`` raised by factors of 1.5 until the real shape accepts it (at most 0.5)."""
+def _confirm(accepts, guess: float, eps_m: float) -> float:
+    """From ``guess``, the real shape's floor to within a factor 1.5: raised by factors of
+    1.5 until the shape accepts it (at most 0.5), else lowered while it still does (the
+    floor may grow more slowly than the shape)."""
     eps = guess
+    if accepts(eps):
+        for _ in range(12):
+            if eps / 1.5 < eps_m or not accepts(eps / 1.5):
+                break
+            eps /= 1.5
+        return eps
     while not accepts(eps):
         if eps >= 0.5:
             raise RuntimeError("finufft accepts no tolerance below 0.5 for this transform")
@@ -150,7 +158,7 @@ def _confirm(accepts, guess: float) -> float:
 def _measured(key: tuple, size: int, accepts, eps_m: float) -> float:
     """The floor of a transform kind whose floor grows with ``size`` (a power of two): bisect
     on ``min(size, _SMALL)``, scale linearly (the rounding of phases grows with the grid),
-    and confirm on ``size`` itself."""
+    and confirm (to a factor 1.5) on ``size`` itself."""
     with _lock:
         if key in _cache:
             return _cache[key]
@@ -161,7 +169,7 @@ def _measured(key: tuple, size: int, accepts, eps_m: float) -> float:
                 _cache[skey] = _bisect(lambda e: accepts(e, small), math.log10(eps_m) - 0.5, -0.5)
             if size != small:
                 guess = _cache[skey] * size / small
-                _cache[key] = _confirm(lambda e: accepts(e, size), guess)
+                _cache[key] = _confirm(lambda e: accepts(e, size), guess, eps_m)
         return _cache[key]
 
 
