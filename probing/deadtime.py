@@ -325,7 +325,15 @@ def _direct_gram(stream: Stream, f: np.ndarray, d: float, dl: np.ndarray):
 
 
 def _grid_sums(ticks: np.ndarray, step_word: int, count: int) -> np.ndarray:
-    """``S(m·s) = Σ_τ e^{−2πi m s τ}`` for m = 0 … count−1 (exact points)."""
+    """``S(m·s) = Σ_τ e^{−2πi m s τ}`` for m = 0 … count−1 (exact points).
+
+    Small problems are exact direct sums; larger ones one type-1 NUFFT of ``2·count − 1``
+    modes at ``achievable(GRID_SUM_EPS, modes)``: 1e-13 where finufft reaches it, else its
+    floor (finufft 2.6: ``1.25 × 0.35·ε·modes``, 2.5e-11 at count = 2^17).  Accuracy,
+    measured against exact sums (tests/probing/test_tolerance.py asserts ≤ eps_used·M):
+    max |error|/M = 4.0e-14 at count 2^12 (eps_used 8.0e-13), 3.1e-13 at 2^15 (6.4e-12),
+    5.0e-13 at 2^17 (2.5e-11), 5.4e-12 at 2^19 (1.0e-10); M = 2–5·10⁴, finufft 2.6.0.
+    """
     shi, slo = np.uint64(step_word >> 64), np.uint64(step_word & _MASK64)
     if count * ticks.size <= 1 << 22:
         hi, lo = grid_words(0, step_word, count)

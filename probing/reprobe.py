@@ -29,7 +29,11 @@ each with its phases reduced *exactly* from integer ticks (128-bit phase words,
 With the defaults (``eps = 1e-12``, ``tol = 1e-13``) every value is within ~5·10⁻¹² of
 M/W of the exact direct sum at the same float64 frequency (tested against it on random
 frequencies, combs and clusters, bound 10⁻¹⁰·M/W: tests/probing/test_reprobe.py), i.e.
-≲ 10⁻⁸ of the noise level √M/W at M = 10⁶.
+≲ 10⁻⁸ of the noise level √M/W at M = 10⁶.  The tolerance handed to finufft is
+``achievable(eps, modes)`` (:mod:`probing.tolerance`): finufft ≥ 2.6 refuses 1e-12 above
+~2900 harmonics (its floor is ``0.35·ε·modes``), so a longer comb runs at its floor ×
+1.25 — 6.4·10⁻¹² at 2^15 harmonics, where the measured error was 1.6·10⁻¹⁴ of M/W
+(tests/probing/test_tolerance.py asserts ≤ 10·eps_used·M/W).
 """
 
 from __future__ import annotations
