@@ -97,7 +97,7 @@ def test_dead_time_grid_sums_carry_the_tolerance_they_state():
     step_word = cycles_word(Fraction(1) / Fraction(w) * Fraction(Q))
     got = _grid_sums(ticks, step_word, count)
     eps_used = T.achievable(GRID_SUM_EPS, 2 * count - 1)
-    assert eps_used > GRID_SUM_EPS or finufft.__version__ < "2.6"
+    assert eps_used > GRID_SUM_EPS  # finufft ≥ 2.6 cannot reach 1e-13 at 2^18 modes
     ms = np.sort(rng.choice(count, 300, replace=False))
     hi, lo = grid_words(0, step_word, count)
     exact = probe_words(ticks, hi[ms], lo[ms], 1.0)
