@@ -279,3 +279,43 @@ def test_bad_input_names_the_argument(engine):
     with pytest.raises(InputError, match="offsets"):
         engine.probe_pixels(np.zeros(4, np.int64), np.array([0, 5]), 1.0, hi, hi)
     assert engine.probe_words(np.zeros(0, np.int64), hi, hi, 1.0).shape == (3,)
+
+
+def test_a_platform_that_cannot_build_is_skipped_and_named(engine, monkeypatch):
+    """Two platforms, the first of which enumerates a device but cannot build (as PyPI's
+    pocl-binary-distribution 3.0 on this CPU: "unknown target CPU 'generic'"): the setting
+    left empty picks the one that builds; naming the broken one is refused in one line that
+    names its runtime; the probe runs once per device."""
+    real = adapter._enumerate()
+    info0, dev0 = next((i, d) for i, d in real if adapter.build_check(i, d) is None)
+
+    class BrokenDevice:  # what pyopencl hands out for a device whose compiler fails
+        pass
+
+    import dataclasses
+
+    broken = dataclasses.replace(
+        info0,
+        platform_index=9,
+        device_index=0,
+        name="pthread-generic",
+        platform_version="OpenCL 3.0 PoCL 3.0-rc2 (broken test runtime)",
+    )
+    monkeypatch.setattr(adapter, "_enumerate", lambda: [(broken, BrokenDevice()), (info0, dev0)])
+    calls = []
+    run_probe = adapter._run_probe
+    monkeypatch.setattr(adapter, "_run_probe", lambda i, d: calls.append(i) or run_probe(i, d))
+    monkeypatch.setattr(adapter, "_probed", {})
+    monkeypatch.delenv(ocl.DEVICE_ENV, raising=False)
+    ok = ocl.available()
+    assert ok and ok.info == info0
+    assert ocl.available() and len(calls) == 2  # each device probed once
+    bad = ocl.available("9:0")
+    assert not bad and "\n" not in bad.reason
+    assert "PoCL 3.0-rc2 (broken test runtime)" in bad.reason and "cannot build" in bad.reason
+    with pytest.raises(InputError, match="engine opencl: OpenCL runtime"):
+        ocl.require_available("engine opencl", "9:0")
+    monkeypatch.setattr(adapter, "_enumerate", lambda: [(broken, BrokenDevice())])
+    none = ocl.available()
+    assert not none and "cannot build kernels" in none.reason
+    assert isinstance(ocl.default_engine(), ocl.NumpyEngine)
