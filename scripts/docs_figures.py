@@ -86,12 +86,17 @@ def ptu(out: Path, work: Path, facts: dict) -> None:
     finally:
         os.chdir(here)
     truth = [t["frequency_hz"] for t in meta["scene"]["sources"][0]["tones"]]
+    window = r["bands"][0]["window"]
     rows = [
-        "| frequency (Hz) | amplitude (photons/s) | phase (rad) |",
-        "|---|---|---|",
+        "| frequency (Hz) | amplitude (photons/s) | phase (rad) | the scene's tone (within 1/W) |",
+        "|---|---|---|---|",
     ]
     for c in sorted(r["components"], key=lambda c: c["frequency"]):
-        rows.append(f"| {c['frequency']:.3f} | {c['amplitude']:,.0f} | {c['phase']:+.3f} |")
+        near = [f for f in truth if abs(f - c["frequency"]) <= 1.0 / window]
+        tone = f"{near[0]} Hz" if near else "none: a false alarm"
+        rows.append(
+            f"| {c['frequency']:.3f} | {c['amplitude']:,.0f} | {c['phase']:+.3f} | {tone} |"
+        )
     (out / "ptu-components.md").write_text("\n".join(rows) + "\n")
     facts["ptu"] = {
         "n_timestamps": r["n_timestamps"],

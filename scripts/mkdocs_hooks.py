@@ -201,7 +201,9 @@ def math_to_mathml(markdown: str) -> str:
     text = _FENCE.sub(hold, markdown)
     text = _CODE.sub(hold, text)
     text = _BLOCK.sub(lambda m: "\n\n" + _mathml(m.group(1), "block") + "\n\n", text)
-    text = _INLINE.sub(lambda m: _mathml(m.group(1), "inline"), text)
+    # inline: inside a span, since Python-Markdown takes a line that starts with <math> for
+    # a block of raw HTML
+    text = _INLINE.sub(lambda m: f'<span class="math">{_mathml(m.group(1), "inline")}</span>', text)
     return re.sub("\x00(\\d+)\x00", lambda m: keep[int(m.group(1))], text)
 
 
@@ -236,9 +238,9 @@ def package_tree(dest: Path) -> Path:
 
 
 # ----------------------------------------------------------------------------- hooks
-def on_config(config):
+def on_startup(command, dirty):
+    # before mkdocstrings reads its `paths` (plugins' on_config runs before the hooks')
     package_tree(REPO / "build" / "docs-src")
-    return config
 
 
 def on_pre_build(config) -> None:
