@@ -90,7 +90,15 @@ def cli_markdown() -> str:
     parser = build_parser()
     subs = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     helps = {c.dest: c.help for c in subs._choices_actions}
-    lines = ["| command | what it does |", "|---|---|"]
+    fmt = parser._get_formatter()
+    lines = ["```text", parser.format_usage().strip().removeprefix("usage: "), "```", ""]
+    lines += ["| option | meaning |", "|---|---|"]
+    lines += [
+        f"| {_action_names(a)} | {_md_cell(fmt._expand_help(a))} |"
+        for a in parser._actions
+        if a.option_strings and not isinstance(a, argparse._HelpAction)
+    ]
+    lines += ["", "| command | what it does |", "|---|---|"]
     for name in subs.choices:
         lines.append(f"| [`{name}`](#fluxprobe-{name}) | {_md_cell(helps.get(name) or '')} |")
     lines.append("")

@@ -109,9 +109,9 @@ def test_corrupted_acquisition_time_is_checked_against_the_records(tmp_path, cap
 
 
 def test_the_documented_exhaustive_room_scan_names_its_cap():
-    """E.2.2's exhaustive plan (README) is over the default cap: its documented command
-    carries --max-frequencies enough for it; every other documented probe command is
-    under the default."""
+    """E.2.2's exhaustive plan (docs/performance.md) is over the default cap: its documented
+    command carries --max-frequencies enough for it; every other documented probe command
+    (README and the docs pages) is under the default."""
     from fluxprobe.probing.pipeline import ProbeRequest
     from fluxprobe.storage.pipeline import DEFAULT_MAX_FREQUENCIES
 
@@ -121,11 +121,14 @@ def test_the_documented_exhaustive_room_scan_names_its_cap():
     # exact arithmetic: 201 frequencies at 0.5 Hz, then (17e9 - 100)/(0.6/2 s) + 1
     assert n == 201 + math.floor((17e9 - 100) / 0.3) + 1
     assert n > DEFAULT_MAX_FREQUENCIES
-    readme = (REPO / "README.md").read_text()
-    row = next(ln for ln in readme.splitlines() if "E.2.2 room scale, exhaustive" in ln)
+    perf = (REPO / "docs" / "performance.md").read_text()
+    row = next(ln for ln in perf.splitlines() if "E.2.2 room scale, exhaustive" in ln)
     cap = float(re.search(r"--max-frequencies ([0-9.e]+)", row).group(1))
     assert cap >= n
-    for line in readme.splitlines():
+    pages = [REPO / "README.md", *sorted((REPO / "docs").rglob("*.md"))]
+    documented = "\n".join(p.read_text() for p in pages).splitlines()
+    assert any(ln.startswith("fluxprobe probe") and "--band" in ln for ln in documented)
+    for line in documented:
         if line.startswith("fluxprobe probe") and "--band" in line:
             bands = re.findall(r"--band (\S+)", line)
             # on a 2 s stream at 4 ps (the longest simulated scene)

@@ -15,7 +15,7 @@ takes 19 s on an idle 2-core VM and 104 s at load average ~8.  The
 hooks in ``contract_hooks.py`` cap fuzzed acquisition/scan durations (≤ 5 ms exposure or
 dwell, ≤ 3 x 3 pixels); the schema maxima themselves are tried below, created and then
 stopped at once.  The full coverage phase (~1,900 cases per role, ~2 min each) passes too
-but is left to manual runs (README, Reliability).
+but is left to manual runs (docs/reliability.md).
 """
 
 from __future__ import annotations
