@@ -30,6 +30,11 @@ theme:
 hooks:
   - scripts/mkdocs_hooks.py
 
+extra:
+  # search under file:// (the offline plugin would load a shim from a CDN instead)
+  polyfills:
+    - assets/javascripts/iframe-worker-local.js
+
 plugins:
   - search
   - offline
