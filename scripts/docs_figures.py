@@ -78,8 +78,11 @@ def ptu(out: Path, work: Path, facts: dict) -> None:
         _cli("simulate", REPO / "probing" / "scenes" / "tones.json", "-o", "tones.npy")
         meta = json.loads(Path("tones.json").read_text())
         ticks = np.load("tones.npy")
-        write_ptu("tones.ptu", ticks, meta["resolution_s"], exposure_s=meta["exposure_s"])
-        _cli("probe", "tones.ptu", "--channel", "0", "--band", "0:1e5", "-q",
+        # on detector input 1 (a PicoHarp 300 T2 record's channel 0 is its sync input)
+        ones = np.ones(ticks.size, dtype=np.uint8)
+        write_ptu("tones.ptu", ticks, meta["resolution_s"], channels=ones,
+                  exposure_s=meta["exposure_s"])  # fmt: skip
+        _cli("probe", "tones.ptu", "--channel", "1", "--band", "0:1e5", "-q",
              "-o", "r.json", "--plot", out / "ptu_spectrum.png")  # fmt: skip
         _cli("plot", "r.json", "-o", out / "ptu_plot.png")
         r = json.loads(Path("r.json").read_text())
