@@ -15,9 +15,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing as mp
 import sys
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -114,7 +116,7 @@ def ptu(out: Path, work: Path, facts: dict) -> None:
 def imaging(out: Path, work: Path, facts: dict) -> None:
     """Tutorial: a small simulated fan scan → image store → rendered sheets."""
     scan, img = work / "fan_scan.zarr", work / "fan.zarr"
-    _cli("scan", "--nx", 24, "--ny", 16, "--dwell", 0.02, "--fast", "-q", "-o", scan)
+    _cli("scan", "--nx", 20, "--ny", 14, "--dwell", 0.02, "--fast", "-q", "-o", scan)
     _cli("image", scan, "-o", img, "--fundamentals", "20e6,108")
     _cli("render", img, "--fps", "1e3,250e9", "--start", "0,10.45e-9", "--step",
          "1.5e-3,0.45e-9", "--frames", 6, "--scale", 8, "--norm", 99.7,
@@ -122,7 +124,7 @@ def imaging(out: Path, work: Path, facts: dict) -> None:
     _cli("render", img, "--zoom", "1e3:250e9", "--start", "10.45e-9", "--frames", 6,
          "--scale", 8, "-o", work / "zoom")  # fmt: skip
     _tile(sorted((work / "zoom").glob("*.png")), out / "fan_zoom.png")
-    facts["imaging"] = {"nx": 24, "ny": 16, "dwell_s": 0.02}
+    facts["imaging"] = {"nx": 20, "ny": 14, "dwell_s": 0.02}
 
 
 def _tile(pngs: list[Path], dest: Path) -> None:
@@ -190,6 +192,18 @@ def method(out: Path, work: Path, facts: dict) -> None:
     facts["method"] = {"n": int(stream.n), "threshold": float(thr), "alpha": alpha}
 
 
+def _run(names: tuple[str, ...], out: Path) -> dict:
+    """Run the named steps in this process (a worker of :func:`main`)."""
+    steps = {"demo": demo, "ptu": ptu, "imaging": imaging, "method": method}
+    facts: dict = {"seconds": {}}
+    with tempfile.TemporaryDirectory(prefix="fluxprobe-docs-") as tmp:
+        for name in names:
+            t0 = time.perf_counter()
+            steps[name](out, Path(tmp), facts)
+            facts["seconds"][name] = round(time.perf_counter() - t0, 2)
+    return facts
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=OUT)
@@ -199,14 +213,16 @@ def main(argv=None) -> int:
     if not args.force and all((out / f).exists() for f in FIGURES):
         return 0
     out.mkdir(parents=True, exist_ok=True)
-    facts: dict = {}
     t_all = time.perf_counter()
-    with tempfile.TemporaryDirectory(prefix="fluxprobe-docs-") as tmp:
-        work = Path(tmp)
-        for step in (demo, ptu, imaging, method):
-            t0 = time.perf_counter()
-            step(out, work, facts)
-            facts.setdefault("seconds", {})[step.__name__] = round(time.perf_counter() - t0, 2)
+    # the steps are independent: two processes, about equal halves, on the two cores
+    groups = (("imaging",), ("demo", "ptu", "method"))
+    with ProcessPoolExecutor(max_workers=2, mp_context=mp.get_context("spawn")) as pool:
+        parts = [pool.submit(_run, group, out) for group in groups]
+        facts: dict = {"seconds": {}}
+        for part in parts:
+            got = part.result()
+            facts["seconds"].update(got.pop("seconds"))
+            facts.update(got)
     facts["seconds"]["total"] = round(time.perf_counter() - t_all, 2)
     (out / "figures.json").write_text(json.dumps(facts, indent=1))
     print(f"docs figures: {facts['seconds']} -> {out}", file=sys.stderr)
