@@ -32,6 +32,7 @@ from fluxprobe.probing.imaging import (
     FrequencySet,
     align_pixels,
     discover_frequencies,
+    discover_set,
     expand_lattice,
     frame_means,
     histogram_frames,
@@ -145,6 +146,22 @@ def _brightest(counts: np.ndarray, n: int) -> list[int]:
     return [int(i) for i in np.argsort(-counts, kind="stable")[:n]]
 
 
+def _refine_discovered(fset, scan, counts, refine_pixels: int):
+    """Joint refinement (:func:`probing.imaging.refine_set`) over the ``refine_pixels``
+    brightest pixels and those a pooled discovery found each comb in."""
+    if int(refine_pixels) < 0:
+        raise InputError(f"refine_pixels must be ≥ 0, got {refine_pixels}")
+    if not refine_pixels or not fset.fundamentals.size:
+        return fset
+    cand = _brightest(counts, int(refine_pixels))
+    disc = fset.provenance.get("discovery")
+    if isinstance(disc, dict):
+        for fd in disc.get("fundamentals", []):
+            cand += [p for p in fd.get("comb_pixels", []) if p not in cand]
+    cand = [p for p in cand if counts[p] >= 2]
+    return refine_set(fset, [scan.pixel_stream(p) for p in cand], cand)
+
+
 def image_scan(
     scan_path,
     out_path,
@@ -152,6 +169,7 @@ def image_scan(
     frequencies=None,
     fundamentals=None,
     discovery_pixels=1,
+    discovery: str = "pooled",
     refine_pixels: int = 16,
     fmax_hz: float | None = None,
     bands=None,
@@ -175,9 +193,14 @@ def image_scan(
         Probe exactly these (Hz).
     fundamentals : float64[F], optional
         Expand these (Hz) to the lattice (:func:`probing.imaging.expand_lattice`).
+    discovery : {"pooled", "pixels"}
+        Otherwise discover the set: ``"pooled"`` (the default with ``fmax_hz`` alone) from
+        the whole scan (:func:`probing.imaging.discover_set`: the slow band's power summed
+        over the pixels, the whole axis to ``fmax_hz`` on a short window of the brightest,
+        harmonics never taken for fundamentals); ``"pixels"`` (always with ``bands``) by
+        scanning the discovery pixels (adaptive to ``fmax_hz`` and/or exhaustive ``bands``).
     discovery_pixels : int or list of int
-        Otherwise discover on the N brightest pixels (or these scan indices), with
-        ``fmax_hz`` (adaptive scan) and/or ``bands`` (exhaustive band scans).
+        ``"pixels"`` discovery: the N brightest pixels (or these scan indices).
     refine_pixels : int
         Discovered fundamentals are then refined jointly over the pixels among this many
         brightest whose comb is significant (:func:`probing.imaging.refine_set`; the
@@ -223,6 +246,24 @@ def image_scan(
             cross_orders=cross_orders,
             provenance={"source": "given fundamentals"},
         )
+    elif discovery not in ("pooled", "pixels"):
+        raise InputError(f"discovery must be 'pooled' or 'pixels', got {discovery!r}")
+    elif discovery == "pooled" and not bands:
+        if fmax_hz is None:
+            raise InputError("pooled discovery needs fmax_hz")
+        fset = discover_set(
+            ticks,
+            resolution_s=scan.resolution,
+            dwell_ticks=scan.dwell_ticks,
+            fmax_hz=fmax_hz,
+            counts=counts,
+            harmonic_max_hz=hmax,
+            cross_orders=cross_orders,
+            workers=workers,
+            # the joint refinement over many pixels follows: a short comb is enough here
+            refine_k_max=32 if refine_pixels else 1024,
+        )
+        fset = _refine_discovered(fset, scan, counts, refine_pixels)
     else:
         if isinstance(discovery_pixels, int):
             pix = _brightest(counts, discovery_pixels)
@@ -236,12 +277,7 @@ def image_scan(
             harmonic_max_hz=hmax,
             cross_orders=cross_orders,
         )
-        if int(refine_pixels) < 0:
-            raise InputError(f"refine_pixels must be ≥ 0, got {refine_pixels}")
-        if refine_pixels and fset.fundamentals.size:
-            cand = _brightest(counts, int(refine_pixels))
-            cand = [p for p in cand if counts[p] >= 2]
-            fset = refine_set(fset, [scan.pixel_stream(p) for p in cand], cand)
+        fset = _refine_discovered(fset, scan, counts, refine_pixels)
     nyq = float(1 / (2 * scan.resolution))
     if fset.frequencies.max() > nyq:
         raise InputError(

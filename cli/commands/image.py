@@ -59,6 +59,12 @@ def register(sub) -> None:
         help="discover: exhaustive band scan (repeatable)",
     )  # fmt: skip
     g.add_argument(
+        "--discovery", choices=("pooled", "pixels"), default="pooled",
+        help="with --fmax: pooled (default) finds the set from the whole scan (the slow "
+        "band's power summed over pixels, the whole axis on the brightest); pixels scans "
+        "the --discovery-pixels (always so with --band)",
+    )  # fmt: skip
+    g.add_argument(
         "--discovery-pixels", type=_pixels, default=1, metavar="N|I,J,...",
         help="the N brightest pixels (default 1) or these scan indices",
     )  # fmt: skip
@@ -113,7 +119,12 @@ def check_image_work(args) -> dict:
     dp = args.discovery_pixels
     n_disc = min(dp if isinstance(dp, int) else len(dp), scan.n_pixels)
     n = len(args.frequencies) * scan.n_pixels if args.frequencies else 0
-    plans = [{"fmax_hz": args.fmax}] if args.fmax is not None else []
+    pooled = args.fmax is not None and not args.band and args.discovery == "pooled"
+    if pooled:  # the slow band on ≤ 4096 pixels, the coarse axis on 2 (discover_set)
+        from fluxprobe.probing.imaging.discover import COARSE_BINS
+
+        n += 2 * COARSE_BINS + min(scan.n_pixels, 4096) * int(2 * 2e4 * w + 2)
+    plans = [{"fmax_hz": args.fmax}] if args.fmax is not None and not pooled else []
     plans += [{"bands": args.band}] if args.band else []
     for plan in plans:
         req = ProbeRequest.build(names="cli", **plan)
@@ -155,6 +166,7 @@ def run(args) -> int:
         frequencies=args.frequencies,
         fundamentals=args.fundamentals,
         discovery_pixels=args.discovery_pixels,
+        discovery=args.discovery,
         refine_pixels=args.refine_pixels,
         fmax_hz=args.fmax,
         bands=bands,
