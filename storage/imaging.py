@@ -146,9 +146,10 @@ def _brightest(counts: np.ndarray, n: int) -> list[int]:
     return [int(i) for i in np.argsort(-counts, kind="stable")[:n]]
 
 
-def _refine_discovered(fset, scan, counts, refine_pixels: int):
+def _refine_discovered(fset, scan, counts, refine_pixels: int, max_pixels=None):
     """Joint refinement (:func:`probing.imaging.refine_set`) over the ``refine_pixels``
-    brightest pixels and those a pooled discovery found each comb in."""
+    brightest pixels and those a pooled discovery found each comb in (each fundamental
+    over at most ``max_pixels`` of them, the most significant)."""
     if int(refine_pixels) < 0:
         raise InputError(f"refine_pixels must be ≥ 0, got {refine_pixels}")
     if not refine_pixels or not fset.fundamentals.size:
@@ -159,7 +160,7 @@ def _refine_discovered(fset, scan, counts, refine_pixels: int):
         for fd in disc.get("fundamentals", []):
             cand += [p for p in fd.get("comb_pixels", []) if p not in cand]
     cand = [p for p in cand if counts[p] >= 2]
-    return refine_set(fset, [scan.pixel_stream(p) for p in cand], cand)
+    return refine_set(fset, [scan.pixel_stream(p) for p in cand], cand, max_pixels=max_pixels)
 
 
 def image_scan(
@@ -263,7 +264,7 @@ def image_scan(
             # the joint refinement over many pixels follows: a short comb is enough here
             refine_k_max=32 if refine_pixels else 1024,
         )
-        fset = _refine_discovered(fset, scan, counts, refine_pixels)
+        fset = _refine_discovered(fset, scan, counts, refine_pixels, max_pixels=12)
     else:
         if isinstance(discovery_pixels, int):
             pix = _brightest(counts, discovery_pixels)

@@ -120,10 +120,10 @@ def check_image_work(args) -> dict:
     n_disc = min(dp if isinstance(dp, int) else len(dp), scan.n_pixels)
     n = len(args.frequencies) * scan.n_pixels if args.frequencies else 0
     pooled = args.fmax is not None and not args.band and args.discovery == "pooled"
-    if pooled:  # the slow band on ≤ 4096 pixels, the coarse axis on 2 (discover_set)
+    if pooled:  # the slow band on ≤ 1024 pixels, the coarse axis on 2 (discover_set)
         from fluxprobe.probing.imaging.discover import COARSE_BINS
 
-        n += 2 * COARSE_BINS + min(scan.n_pixels, 4096) * int(2 * 2e4 * w + 2)
+        n += 2 * COARSE_BINS + min(scan.n_pixels, 1024) * int(2 * 2e4 * w + 2)
     plans = [{"fmax_hz": args.fmax}] if args.fmax is not None and not pooled else []
     plans += [{"bands": args.band}] if args.band else []
     for plan in plans:

@@ -98,14 +98,17 @@ def _hann_mean(n: float, window_s: float, f: np.ndarray) -> np.ndarray:
     return n * (0.5 * g(f) - 0.25 * g(f - 1 / window_s) - 0.25 * g(f + 1 / window_s))
 
 
-def _weights(t: np.ndarray, dwell_ticks: int, oversample: int, shift: int):
+def _weights(t: np.ndarray, dwell_ticks: int, oversample: int, shift: int | None):
     """Per photon: Hann weight ``w``, NUFFT point ``x = 2π·(t mod L·D)/(L·D)`` and the
-    weight rotated to mode ``shift`` exactly (integer phase words)."""
+    weight rotated to mode ``shift`` exactly (integer phase words; None: not rotated)."""
     ld = int(oversample) * int(dwell_ticks)
     tm = t % ld
     w = np.sin(np.pi * (t.astype(np.float64) / dwell_ticks)) ** 2
-    r = _mulmod(shift, tm, ld)
-    c = w * np.exp(-2j * np.pi * (r.astype(np.float64) / ld))
+    if shift is None:
+        c = w.astype(np.complex128)
+    else:
+        r = _mulmod(shift, tm, ld)
+        c = w * np.exp(-2j * np.pi * (r.astype(np.float64) / ld))
     return w, (2 * np.pi / ld) * tm.astype(np.float64), c
 
 
@@ -182,7 +185,12 @@ def pooled_spectrum(
     # small grids: one thread each (threads spin up slower than they work); big ones: all,
     # with the low upsampling factor (an FFT 1.25·K long instead of 2·K)
     opts = {"upsampfac": 1.25} if big else {"nthreads": 1}
-    shift = j0 + k // 2  # finufft's centred modes k' = j − shift, k' ∈ [−k/2, k/2)
+    # finufft's modes are centred, k' ∈ [−n/2, n/2): a band from DC takes n = 2K modes and
+    # keeps k' ≥ 0 (no per-photon rotation; the FFT is small); any other band rotates each
+    # weight by mode j0 + K/2 and takes n = K (k' = j − j0 − K/2)
+    doubled = j0 == 0 and not big
+    shift = None if doubled else j0 + k // 2
+    n_modes = 2 * k if doubled else k
     sizes = np.array([t.size for t in sel], np.int64)
     if sel and not big:  # the per-photon arithmetic of all pixels at once
         w_all, x_all, c_all = _weights(np.concatenate(sel), d, oversample, shift)
@@ -194,7 +202,9 @@ def pooled_spectrum(
             w, x, c = _weights(sel[i], d, oversample, shift)
         else:
             w, x, c = w_all[parts[i]], x_all[parts[i]], c_all[parts[i]]
-        p = finufft.nufft1d1(x, c, k, isign=-1, eps=eps, **opts)
+        p = finufft.nufft1d1(x, c, n_modes, isign=-1, eps=eps, **opts)
+        if doubled:
+            p = p[k:]
         w2 = float(np.dot(w, w))
         p[near] -= _hann_mean(float(sizes[i]), w_s, f[near])
         pw = p.real**2 + p.imag**2
@@ -331,7 +341,7 @@ def discover_set(
     min_harmonics: int = 3,
     alpha: float = 1e-3,
     f_low_hz: float | None = None,
-    pool_pixels: int = 4096,
+    pool_pixels: int = 1024,
     fast_pixels: int = 2,
     coarse_bins: int = COARSE_BINS,
     refine_k_max: int = 1024,

@@ -194,6 +194,7 @@ def probe_pixels(
     eps: float = 1e-9,
     workers: int = 1,
     progress=None,
+    window_offset: bool = True,
 ) -> PixelCoefficients:
     """Probe every pixel at the shared set (see the module docstring).
 
@@ -217,6 +218,9 @@ def probe_pixels(
     workers : int
         Threads sharing the pixels (finufft and numpy release the GIL).
     progress : callable(done, total), optional
+    window_offset : bool
+        Compute ``offset`` (the series' constant over the dwell); False leaves it NaN
+        (callers that need the coefficients only, e.g. a comb-power search).
 
     Returns
     -------
@@ -279,7 +283,10 @@ def probe_pixels(
             chunks = [range(i, n_pix, n_workers) for i in range(n_workers)]
             with ThreadPoolExecutor(n_workers) as ex:
                 list(ex.map(run, chunks))
-    offset = series_offset(counts / w, fset.frequencies, coef, window_s=w_exact)  # own time
+    if window_offset:
+        offset = series_offset(counts / w, fset.frequencies, coef, window_s=w_exact)  # own time
+    else:
+        offset = np.full(n_pix, np.nan)
     if np.any(o != 0):
         for p0 in range(0, n_pix, 256):
             coef[p0 : p0 + 256] *= origin_rotation(o[p0 : p0 + 256], hi, lo)

@@ -266,7 +266,15 @@ def discover_frequencies(
         return fset
     f0 = _independent(fund, tol, cross_orders)
     f0 = np.array([refine_fundamental(st, f, 2 * tol) for f in f0 for st in streams[:1]])
-    f0 = np.sort(f0)[::-1]
+    # never a harmonic (or side line) of a slower accepted one (:func:`discover.is_harmonic`:
+    # within 1/W + 4·k·σ of k·F, σ = tol/10 for a refined fundamental)
+    from .discover import is_harmonic
+
+    kept: list[tuple[float, float]] = []
+    for f in np.sort(f0).tolist():
+        if not is_harmonic(f, streams[0].exposure_s, kept, cross_orders):
+            kept.append((f, tol / 10))
+    f0 = np.array([f for f, _ in kept])[::-1]
     hmax = np.atleast_1d(np.asarray(harmonic_max_hz if harmonic_max_hz is not None else top))
     if hmax.size > 1 and hmax.size != f0.size:
         # fewer (or more) fundamentals than limits: a fast one (≥ 1 MHz, a pulsed source)

@@ -41,7 +41,8 @@ def _comb_power(ticks, f: float, k: int, q, w: float, engine: str) -> np.ndarray
     from .engine import probe_pixels
 
     fs = FrequencySet(np.array([f]), np.arange(1, k + 1)[:, None], f * np.arange(1, k + 1))
-    return _normalised(probe_pixels(ticks, fs, resolution_s=q, window_s=w, engine=engine), fs, w)
+    c = probe_pixels(ticks, fs, resolution_s=q, window_s=w, engine=engine, window_offset=False)
+    return _normalised(c, fs, w)
 
 
 def _normalised(c, fs: FrequencySet, w: float) -> np.ndarray:
@@ -62,7 +63,8 @@ def _off_power(ticks, f: float, k: int, q, w: float, engine: str) -> np.ndarray:
 
     odd = 2 * np.arange(1, k + 1) - 1
     fs = FrequencySet(np.array([f / 2]), odd[:, None], (f / 2) * odd)
-    return _normalised(probe_pixels(ticks, fs, resolution_s=q, window_s=w, engine=engine), fs, w)
+    c = probe_pixels(ticks, fs, resolution_s=q, window_s=w, engine=engine, window_offset=False)
+    return _normalised(c, fs, w)
 
 
 def _excess(on: np.ndarray, off: np.ndarray) -> float:
@@ -171,6 +173,7 @@ def refine_set(
     k_select: int = 32,
     k_max: int = 1024,
     engine: str = "lattice",
+    max_pixels: int | None = None,
 ) -> FrequencySet:
     """The set with each fundamental refined jointly over the pixels that see its comb.
 
@@ -187,6 +190,9 @@ def refine_set(
         Candidate pixels (e.g. the brightest of the scan), sharing tick and dwell.
     pixels : list of int
         Their scan indices (recorded).
+    max_pixels : int, optional
+        Refine each fundamental over at most this many of the selected pixels, those with
+        the most significant combs (the joint power is dominated by them).
 
     Returns
     -------
@@ -206,6 +212,8 @@ def refine_set(
     for i, f0 in enumerate(fund.tolist()):
         sig = comb_significance(streams, f0, k_select, engine=engine)
         use = [j for j in range(len(streams)) if sig[j] >= SIGMA]
+        if max_pixels is not None and len(use) > int(max_pixels):
+            use = sorted(sorted(use, key=lambda j: -sig[j])[: int(max_pixels)])
         entry = {
             "before_hz": f0,
             "after_hz": f0,
