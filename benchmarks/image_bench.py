@@ -1,9 +1,12 @@
 """Benchmark: imaging the seed's fan scan end to end (E.3.1: 151×91 pixels, 0.1 s per pixel).
 
 One real run (or ``--runs N``, median) of :func:`fluxprobe.storage.imaging.image_scan`, the
-function ``fluxprobe image`` calls: read the scan store, discover the frequencies on the
-brightest pixel (exhaustive bands ``0:5000`` and ``0:2e8@0.002``: the blades and the
-laser), expand the shared set (laser harmonics to 15 GHz, blade harmonics to 100 kHz,
+function ``fluxprobe image`` calls: read the scan store, discover the frequencies — with
+``--fmax F`` the default pooled discovery of ``fluxprobe image --fmax F``
+(:func:`fluxprobe.probing.imaging.discover_set`: the slow band summed over the pixels, the
+whole axis to F on a short window of the brightest), otherwise on the brightest pixel
+(exhaustive bands ``0:5000`` and ``0:2e8@0.002``: the blades and the laser) — expand the
+shared set (laser harmonics to 15 GHz, blade harmonics to 100 kHz,
 ±``--cross-orders`` side lines), align, probe every pixel with the batched lattice engine
 (``--workers`` threads, finufft ``nthreads=1`` per thread) and write the image store.
 Wall-clock seconds per stage and in total; the machine's load average before and after
@@ -54,6 +57,9 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--fundamentals", default=None, help="skip discovery: expand these (Hz, comma-separated)"
     )
+    ap.add_argument(
+        "--fmax", type=float, default=None, help="pooled discovery to FMAX Hz (image --fmax)"
+    )
     ap.add_argument("--out", type=Path, default=None, help="image store (default: a temp dir)")
     args = ap.parse_args(argv)
 
@@ -69,6 +75,8 @@ def main(argv=None) -> int:
     kw = {"cross_orders": args.cross_orders, "workers": args.workers, "overwrite": True}
     if args.fundamentals:
         kw["fundamentals"] = [float(v) for v in args.fundamentals.split(",")]
+    elif args.fmax:
+        kw["fmax_hz"] = args.fmax
     else:
         kw["bands"] = [parse_band("0:5000"), parse_band("0:2e8@0.002")]
         kw["discovery_pixels"] = 1
@@ -79,11 +87,14 @@ def main(argv=None) -> int:
         w0, c0 = time.perf_counter(), time.process_time()
         summary = image_scan(args.scan, out, **kw)
         wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+        disc = summary.get("discovery")
         runs.append(
             {
                 "wall_s": wall,
                 "cpu_s": cpu,
                 "stages_s": summary["seconds"],
+                "discovery_s": disc.get("seconds") if isinstance(disc, dict) else None,
+                "fundamentals_hz": summary["fundamentals_hz"],
                 "load_before": [round(v, 2) for v in load0],
                 "load_after": [round(v, 2) for v in os.getloadavg()],
             }
@@ -106,9 +117,14 @@ def main(argv=None) -> int:
         "fundamentals_hz": summary["fundamentals_hz"],
         "alignment": summary["alignment"]["method"],
         "workers": args.workers,
-        "discovery": "given" if args.fundamentals else "bands 0:5000, 0:2e8@0.002 on 1 pixel",
+        "discovery": "given"
+        if args.fundamentals
+        else f"pooled to {args.fmax:g} Hz"
+        if args.fmax
+        else "bands 0:5000, 0:2e8@0.002 on 1 pixel",
         "runs": runs,
         "median_wall_s": statistics.median(r["wall_s"] for r in runs),
+        "median_plan_s": statistics.median(r["stages_s"]["plan"] for r in runs),
         "image_store": str(out),
     }
     print(json.dumps(report, indent=1))
