@@ -390,7 +390,7 @@ def discover_set(
         rejected as harmonics.
     """
     from ..stream import Stream
-    from .refine import refine_fundamental_joint
+    from .refine import SIGMA, _comb_power, _excess, _off_power, refine_fundamental_joint
 
     t_start = time.perf_counter()
     q = Fraction(resolution_s)
@@ -499,9 +499,9 @@ def discover_set(
             continue
         entry = {"frequency_hz": f0, "sigma_hz": s0, "harmonics_seen": kseen, "pass": "coarse",
                  "comb_pixels": [ids[i] for i in fast_ids]}  # fmt: skip
+        if streams is None:
+            streams = [Stream(ticks[i], q, d * q) for i in fast_ids]
         if refine_k_max > 0:
-            if streams is None:
-                streams = [Stream(ticks[i], q, d * q) for i in fast_ids]
             f1, info = refine_fundamental_joint(
                 streams, f0, max(4 * s0, 0.5 / w), k_max=refine_k_max
             )
@@ -509,6 +509,17 @@ def discover_set(
             entry.update(coarse_hz=f0, frequency_hz=f1, refined_harmonics=k_used)
             f0, s0 = f1, 0.25 / (w * k_used)  # a quarter of the comb peak's width
             entry["sigma_hz"] = s0
+        # a comb of the coarse window must be one on the full dwell too (where F is known
+        # well enough to find it there): its first 8 harmonics SIGMA σ above the floor
+        # midway between them, pooled over the fast pixels
+        if 8 * s0 <= 0.2501 / w:  # the 8th harmonic within a quarter bin (1σ)
+            tk = [s.ticks for s in streams]
+            on = _comb_power(tk, f0, 8, q, w, "lattice")
+            off = _off_power(tk, f0, 8, q, w, "lattice")
+            entry["full_dwell_excess_sigma"] = _excess(on, off)
+            if entry["full_dwell_excess_sigma"] < SIGMA:
+                rejected.append({"frequency_hz": f0, "pass": "coarse", "why": "no comb on W"})
+                continue
         accepted.append((f0, s0))
         funds.append(entry)
     seconds["refine"] = time.perf_counter() - t0
