@@ -8,7 +8,7 @@ are the false alarms that α = 1/K allows (one expected per band of K frequencie
 Poisson stream; the dead-time-regularised detected stream has fewer).
 
 Test: 60 seeds; the number of spurious lines is ≤ 60·K·α = 60 expected at most, and the
-test fails only above 90 (Poisson(60) exceeds 90 with probability 1.3·10⁻⁴: the stated
+test fails only above 90 (Poisson(60) exceeds 90 with probability 1.2·10⁻⁴: the stated
 false-failure rate), and every spurious line is below 1.5× the compensated threshold
 amplitude; the true line is found in every run with its amplitude within 10 %.
 Measured (these seeds): 18 spurious lines in 13 of 60 runs, at 0.88–1.17× that amplitude.
