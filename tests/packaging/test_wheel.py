@@ -18,14 +18,6 @@ import pytest
 from tests.packaging import wheel_smoke as ws
 
 
-@pytest.fixture(scope="session")
-def dists(tmp_path_factory):
-    """The sdist and the wheel (built from the sdist) of a clean copy of the checkout."""
-    tmp = tmp_path_factory.mktemp("dists")
-    src = ws.copy_files(ws.ROOT, ws.clone_files(), tmp / "src")
-    return ws.build(src, tmp / "dist")
-
-
 def test_every_folder_of_python_files_is_in_the_wheel(dists):
     """Each .py file and each data file of every room of the checkout is in the wheel.
 
@@ -47,7 +39,7 @@ def test_every_folder_of_python_files_is_in_the_wheel(dists):
             continue
         want = rooms[top] + "/" + rel.split("/", 1)[1]
         if want not in shipped:
-            missing.append(f"{rel} (as {want})")
+            missing.append(rel)
     folders = sorted({str(Path(m).parent) for m in missing})
     assert not missing, (
         f"{len(missing)} files of the checkout are not in the wheel, in {folders}:\n"

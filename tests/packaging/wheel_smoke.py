@@ -266,13 +266,14 @@ def smoke(
     wheel: Path,
     serve_argv: list[str] | None = None,
     healthcheck: list[str] | None = None,
+    port_in_image: str = "8765",
     log=print,
 ) -> dict[str, float]:
     """Imports, scan → image → render, serve: the installed wheel from ``work``.
 
     ``serve_argv``: the daemon's command line (the Dockerfile's CMD, with its data dir and port
     put in as ``{data}`` and ``{port}``); ``healthcheck``: the image's HEALTHCHECK command,
-    run against it. Returns the seconds each step took.
+    run against it (its ``port_in_image`` becomes the daemon's). Returns the seconds each step took.
     """
     assert ROOT not in work.resolve().parents and work.resolve() != ROOT
     bin_ = venv / "bin"
@@ -367,7 +368,7 @@ def smoke(
         status, _, body = _get(base + "/api/v1/whoami", token=secret)
         assert status == 200 and json.loads(body)["role"] == "admin", body
         if healthcheck:
-            hc = [a.replace("8765", str(port)) for a in healthcheck]
+            hc = [a.replace(f":{port_in_image}/", f":{port}/") for a in healthcheck]
             assert hc[0] == "python", hc
             check(
                 run([bin_ / "python", *hc[1:]], cwd=work, env=env, timeout=30),

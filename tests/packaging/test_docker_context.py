@@ -1,0 +1,170 @@
+"""The image, checked without a Docker engine (none runs here, and no container registry can be
+reached for a base image: docs/deploy.md).
+
+The wheel the image installs is built here from exactly the files ``docker build`` would send
+(the checkout less ``.dockerignore``), the same way the Dockerfile's first stage builds it
+(``pip wheel --no-deps .``); it must be the checkout's wheel file for file, and the daemon it
+installs is started with the Dockerfile's own CMD and probed with its own HEALTHCHECK, from
+outside the checkout. ``compose.yaml`` must agree with the image.
+"""
+
+from __future__ import annotations
+
+import json
+import shlex
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from tests.packaging import wheel_smoke as ws
+
+ROOT = ws.ROOT
+DOCKERFILE = ROOT / "docker" / "Dockerfile"
+
+
+def instructions(path: Path = DOCKERFILE) -> list[tuple[str, str]]:
+    """(INSTRUCTION, arguments) of a Dockerfile, continuation lines joined."""
+    out, buf = [], ""
+    for line in path.read_text().splitlines():
+        if line.lstrip().startswith("#") and not buf:
+            continue
+        if line.lstrip().startswith("#"):
+            continue
+        buf += line.rstrip()
+        if buf.endswith("\\"):
+            buf = buf[:-1] + " "
+            continue
+        if buf.strip():
+            word, _, rest = buf.strip().partition(" ")
+            out.append((word.upper(), rest.strip()))
+        buf = ""
+    return out
+
+
+def final_stage() -> list[tuple[str, str]]:
+    ins = instructions()
+    last = max(i for i, (w, _) in enumerate(ins) if w == "FROM")
+    return ins[last:]
+
+
+def image_env() -> dict[str, str]:
+    return dict(kv.split("=", 1) for w, a in final_stage() if w == "ENV" for kv in shlex.split(a))
+
+
+def exec_form(args: str) -> list[str]:
+    assert args.startswith("["), f"not in exec form: {args}"
+    return json.loads(args)
+
+
+def test_the_image_installs_a_wheel_of_the_whole_context():
+    """COPY sends the whole context (never a list of folders); Debian's PoCL is installed."""
+    copies = [a for w, a in instructions() if w == "COPY"]
+    for a in copies:
+        parts = [p for p in a.split() if not p.startswith("--")]
+        sources = parts[:-1]
+        from_stage = any(p.startswith("--from=") for p in a.split())
+        assert from_stage or sources == ["."] or all(Path(ROOT / s).is_file() for s in sources), (
+            f"COPY {a}: the image copies the whole context (.dockerignore says what stays out)"
+        )
+    assert any(a.split()[-2:] == [".", "."] for a in copies), copies
+    runs = " ".join(a for w, a in final_stage() if w == "RUN")
+    for pkg in ("pocl-opencl-icd", "ocl-icd-libopencl1", "libusb-1.0-0", "tini"):
+        assert pkg in runs.split(), pkg
+    assert "pocl-binary-distribution" not in (ROOT / "pyproject.toml").read_text()
+    base = {a.split()[0] for w, a in instructions() if w == "FROM"}
+    assert base == {"python:3.11-slim-bookworm"}, base  # the Python and Debian CI tests
+
+
+def test_dockerignore_keeps_out_only_what_no_build_needs():
+    sent = set(ws.docker_context_files())
+    assert {"pyproject.toml", "README.md", "MANIFEST.in", "requirements/ci.txt"} <= sent
+    assert "fluxprobe/storage" in sent  # the room links are sent as links
+    assert not [f for f in sent if f.startswith((".git/", ".venv/")) or "__pycache__" in f]
+    # everything a clean clone holds is sent
+    clone = set(ws.clone_files())
+    assert clone - sent == set(), sorted(clone - sent)[:20]
+
+
+@pytest.fixture(scope="module")
+def docker_wheel(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("docker")
+    ctx = ws.copy_files(ROOT, ws.docker_context_files(), tmp / "context")
+    out = tmp / "wheels"
+    p = ws.run(
+        [sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--wheel-dir", out, ctx],
+        env=ws.clean_env(),
+        cwd=tmp,
+    )
+    assert p.returncode == 0, p.stdout + p.stderr
+    return next(out.glob("*.whl"))
+
+
+def test_the_context_builds_the_checkouts_wheel(docker_wheel, dists):
+    """File for file and hash for hash: what the smoke proves of one holds for the other."""
+    got, want = ws.wheel_files(docker_wheel), ws.wheel_files(dists["wheel"])
+    assert sorted(got) == sorted(want)
+    assert {k: v for k, v in got.items() if v != want[k]} == {}
+
+
+@pytest.mark.slow
+def test_the_image_daemon_from_the_context_wheel(docker_wheel, tmp_path):
+    """The smoke on the context's wheel, with the Dockerfile's CMD and HEALTHCHECK."""
+    stage = final_stage()
+    cmd = exec_form(next(a for w, a in stage if w == "CMD"))
+    hc = next(a for w, a in stage if w == "HEALTHCHECK")
+    hc = exec_form(hc[hc.index("CMD ") + 4 :])
+    env = image_env()
+    data, port = env["FLUXPROBE_DATA_DIR"], env["FLUXPROBE_PORT"]
+    assert port in dict(stage)["EXPOSE"].split()
+    # the container's own data dir and port become the test's; its 0.0.0.0 becomes loopback
+    serve = [{data: "{data}", port: "{port}", "0.0.0.0": "127.0.0.1"}.get(a, a) for a in cmd]
+    venv = ws.venv_with_wheel(tmp_path / "venv", docker_wheel, share_deps=True)
+    work = tmp_path / "work"
+    work.mkdir()
+    ws.smoke(venv, work, docker_wheel, serve_argv=serve, healthcheck=hc, port_in_image=port)
+    # compose's services run these commands in the image
+    compose = yaml.safe_load((ROOT / "docker" / "compose.yaml").read_text())
+    for name, svc in compose["services"].items():
+        argv = svc.get("command", cmd)
+        # the venv shares this environment's dependencies, so not their scripts: dask's by -m
+        exe = (
+            [venv / "bin" / "python", "-m", "dask"]
+            if argv[0] == "dask"
+            else [venv / "bin" / argv[0]]
+        )
+        p = ws.run([*exe, *argv[1:2], "--help"], env=ws.clean_env(), cwd=work)
+        assert p.returncode == 0, (name, argv, p.stderr[-2000:])
+
+
+def test_compose_file_is_valid_and_consistent():
+    c = yaml.safe_load((ROOT / "docker" / "compose.yaml").read_text())
+    assert {"daemon", "scheduler", "worker"} <= set(c["services"])
+    stage = final_stage()
+    env = image_env()
+    volume = exec_form(dict(stage)["VOLUME"])
+    for svc in c["services"].values():
+        assert svc["build"]["dockerfile"] == "docker/Dockerfile"
+        assert (ROOT / "docker" / svc["build"]["context"]).resolve() == ROOT
+        for v in svc.get("volumes", []):
+            if v.startswith("fluxprobe-data:"):
+                assert v.split(":")[1] in volume, (v, volume)
+    daemon = c["services"]["daemon"]
+    assert daemon["environment"]["FLUXPROBE_DASK_SCHEDULER_ADDRESS"] == "tcp://scheduler:8786"
+    assert daemon["environment"]["FLUXPROBE_DATA_DIR"] == env["FLUXPROBE_DATA_DIR"]
+    published = {p.rsplit(":", 1)[1] for p in daemon["ports"]}
+    assert published == {env["FLUXPROBE_PORT"]}
+    assert all(
+        p.startswith("127.0.0.1:") for s in c["services"].values() for p in s.get("ports", [])
+    )
+
+
+def test_settings_read_the_environment_names_compose_uses(monkeypatch, tmp_path):
+    from fluxprobe.server.settings import Settings
+
+    monkeypatch.setenv("FLUXPROBE_DASK_SCHEDULER_ADDRESS", "tcp://scheduler:8786")
+    monkeypatch.setenv("FLUXPROBE_DATA_DIR", str(tmp_path))
+    s = Settings()
+    assert s.dask_scheduler_address == "tcp://scheduler:8786"
+    assert Path(s.data_dir) == tmp_path
