@@ -123,7 +123,16 @@ def test_the_image_daemon_from_the_context_wheel(docker_wheel, tmp_path):
     venv = ws.venv_with_wheel(tmp_path / "venv", docker_wheel, share_deps=True)
     work = tmp_path / "work"
     work.mkdir()
-    ws.smoke(venv, work, docker_wheel, serve_argv=serve, healthcheck=hc, port_in_image=port)
+    # the wheel is the checkout's, file for file (above), whose full smoke is test_wheel's
+    ws.smoke(
+        venv,
+        work,
+        docker_wheel,
+        serve_argv=serve,
+        healthcheck=hc,
+        port_in_image=port,
+        steps=("import", "serve"),
+    )
     # compose's services run these commands in the image
     compose = yaml.safe_load((ROOT / "docker" / "compose.yaml").read_text())
     for name, svc in compose["services"].items():

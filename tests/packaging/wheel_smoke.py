@@ -260,6 +260,9 @@ def _get(url: str, token: str | None = None, timeout: float = 5.0):
         return r.status, r.headers.get("content-type", ""), r.read()
 
 
+STEPS = ("import", "scan_image_render", "serve")
+
+
 def smoke(
     venv: Path,
     work: Path,
@@ -267,13 +270,15 @@ def smoke(
     serve_argv: list[str] | None = None,
     healthcheck: list[str] | None = None,
     port_in_image: str = "8765",
+    steps: tuple[str, ...] = STEPS,
     log=print,
 ) -> dict[str, float]:
     """Imports, scan → image → render, serve: the installed wheel from ``work``.
 
     ``serve_argv``: the daemon's command line (the Dockerfile's CMD, with its data dir and port
     put in as ``{data}`` and ``{port}``); ``healthcheck``: the image's HEALTHCHECK command,
-    run against it (its ``port_in_image`` becomes the daemon's). Returns the seconds each step took.
+    run against it (its ``port_in_image`` becomes the daemon's); ``steps``: which of
+    ``STEPS`` to run. Returns the seconds each step took.
     """
     assert ROOT not in work.resolve().parents and work.resolve() != ROOT
     bin_ = venv / "bin"
@@ -286,109 +291,113 @@ def smoke(
             "fluxprobe " + " ".join(map(str, args)),
         )
 
-    t = time.monotonic()
-    mods = wheel_modules(wheel)
-    p = check(
-        run([bin_ / "python", "-I", "-c", _IMPORT_ALL, json.dumps(mods)], cwd=work, env=env),
-        "importing every module",
-    )
-    bad = json.loads(p.stdout.strip().splitlines()[-1])
-    assert not bad, "modules of the wheel that do not import from it:\n" + "\n".join(bad)
-    assert len(mods) > 100, mods
-    times["import"] = time.monotonic() - t
-    log(f"  imported {len(mods)} modules from the wheel ({times['import']:.1f} s)")
+    if "import" in steps:
+        t = time.monotonic()
+        mods = wheel_modules(wheel)
+        p = check(
+            run([bin_ / "python", "-I", "-c", _IMPORT_ALL, json.dumps(mods)], cwd=work, env=env),
+            "importing every module",
+        )
+        bad = json.loads(p.stdout.strip().splitlines()[-1])
+        assert not bad, "modules of the wheel that do not import from it:\n" + "\n".join(bad)
+        assert len(mods) > 100, mods
+        times["import"] = time.monotonic() - t
+        log(f"  imported {len(mods)} modules from the wheel ({times['import']:.1f} s)")
 
-    t = time.monotonic()
-    cli("scan", "--nx", "4", "--ny", "3", "--dwell", "0.02", "--fast", "-q", "-o", "s.zarr")
-    out = cli("image", "s.zarr", "-o", "i.zarr", "--fundamentals", "20e6,108").stdout
-    assert "4x3 pixels" in out, out
-    cli("render", "i.zarr", "--fps", "1e3", "--frames", "3", "-o", "f.npy")
-    cli("render", "i.zarr", "--fps", "1e3", "--frames", "2", "-o", "f.gif")
-    check(
-        run(
-            [
-                bin_ / "python",
-                "-I",
-                "-c",
-                "import numpy; a = numpy.load('f.npy'); assert a.shape == (3, 3, 4), a.shape; "
-                "assert numpy.isfinite(a).all() and a.mean() > 0",
-            ],
+    if "scan_image_render" in steps:
+        t = time.monotonic()
+        cli("scan", "--nx", "4", "--ny", "3", "--dwell", "0.02", "--fast", "-q", "-o", "s.zarr")
+        out = cli("image", "s.zarr", "-o", "i.zarr", "--fundamentals", "20e6,108").stdout
+        assert "4x3 pixels" in out, out
+        cli("render", "i.zarr", "--fps", "1e3", "--frames", "3", "-o", "f.npy")
+        cli("render", "i.zarr", "--fps", "1e3", "--frames", "2", "-o", "f.gif")
+        check(
+            run(
+                [
+                    bin_ / "python",
+                    "-I",
+                    "-c",
+                    "import numpy; a = numpy.load('f.npy'); assert a.shape == (3, 3, 4), a.shape; "
+                    "assert numpy.isfinite(a).all() and a.mean() > 0",
+                ],
+                cwd=work,
+                env=env,
+            ),
+            "reading the rendered frames",
+        )
+        assert (work / "f.gif").stat().st_size > 100
+        times["scan_image_render"] = time.monotonic() - t
+        log(f"  scan -> image -> render ({times['scan_image_render']:.1f} s)")
+
+    if "serve" in steps:
+        t = time.monotonic()
+        data, port = work / "daemon-data", free_port()
+        data.mkdir()
+        token = cli("token", "create", "--role", "admin", "--name", "smoke", "--data-dir", data)
+        secret = token.stdout.strip().split()[-1]
+        argv = serve_argv or ["fluxprobe", "serve", "--data-dir", "{data}", "--port", "{port}"]
+        argv = [a.replace("{data}", str(data)).replace("{port}", str(port)) for a in argv]
+        assert argv[0] == "fluxprobe", argv
+        logf = open(work / "daemon.log", "w")
+        proc = subprocess.Popen(
+            [str(bin_ / "fluxprobe"), *argv[1:]],
             cwd=work,
             env=env,
-        ),
-        "reading the rendered frames",
-    )
-    assert (work / "f.gif").stat().st_size > 100
-    times["scan_image_render"] = time.monotonic() - t
-    log(f"  scan -> image -> render ({times['scan_image_render']:.1f} s)")
+            stdout=logf,
+            stderr=subprocess.STDOUT,
+        )
+        base = f"http://127.0.0.1:{port}"
+        try:
+            deadline = time.monotonic() + 120
+            while True:
+                if proc.poll() is not None:
+                    raise AssertionError(
+                        f"fluxprobe serve exited with {proc.returncode}:\n"
+                        + (work / "daemon.log").read_text()[-3000:]
+                    )
+                try:
+                    status, _, body = _get(base + "/api/v1/health", timeout=2)
+                    health = json.loads(body)
+                    if status == 200 and health["devices"].get("worker") == "ready":
+                        break
+                except OSError:
+                    pass
+                if time.monotonic() > deadline:
+                    raise AssertionError(
+                        "the daemon did not come up in 120 s:\n"
+                        + (work / "daemon.log").read_text()[-3000:]
+                    )
+                time.sleep(0.2)
+            status, ctype, body = _get(base + "/")
+            assert status == 200 and ctype.startswith("text/html"), (status, ctype)
+            assert b"<html" in body.lower() and b"/web/" in body, body[:300]
+            for asset in re.findall(rb'(?:src|href)="(/web/[^"]+)"', body):
+                assert _get(base + asset.decode())[0] == 200, asset
+            status, _, body = _get(base + "/api/v1/whoami", token=secret)
+            assert status == 200 and json.loads(body)["role"] == "admin", body
+            if healthcheck:
+                hc = [a.replace(f":{port_in_image}/", f":{port}/") for a in healthcheck]
+                assert hc[0] == "python", hc
+                check(
+                    run([bin_ / "python", *hc[1:]], cwd=work, env=env, timeout=30),
+                    "the image's HEALTHCHECK",
+                )
+        finally:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+                try:
+                    proc.wait(60)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
+            logf.close()
+        log_text = (work / "daemon.log").read_text()
+        # uvicorn re-raises SIGTERM once it has shut down
+        assert proc.returncode in (0, -signal.SIGTERM), (proc.returncode, log_text[-3000:])
+        assert "daemon stopped cleanly" in log_text, log_text[-3000:]
+        times["serve"] = time.monotonic() - t
+        log(f"  serve: health, console, whoami, SIGTERM ({times['serve']:.1f} s)")
 
-    t = time.monotonic()
-    data, port = work / "daemon-data", free_port()
-    data.mkdir()
-    token = cli("token", "create", "--role", "admin", "--name", "smoke", "--data-dir", data)
-    secret = token.stdout.strip().split()[-1]
-    argv = serve_argv or ["fluxprobe", "serve", "--data-dir", "{data}", "--port", "{port}"]
-    argv = [a.replace("{data}", str(data)).replace("{port}", str(port)) for a in argv]
-    assert argv[0] == "fluxprobe", argv
-    logf = open(work / "daemon.log", "w")
-    proc = subprocess.Popen(
-        [str(bin_ / "fluxprobe"), *argv[1:]],
-        cwd=work,
-        env=env,
-        stdout=logf,
-        stderr=subprocess.STDOUT,
-    )
-    base = f"http://127.0.0.1:{port}"
-    try:
-        deadline = time.monotonic() + 120
-        while True:
-            if proc.poll() is not None:
-                raise AssertionError(
-                    f"fluxprobe serve exited with {proc.returncode}:\n"
-                    + (work / "daemon.log").read_text()[-3000:]
-                )
-            try:
-                status, _, body = _get(base + "/api/v1/health", timeout=2)
-                health = json.loads(body)
-                if status == 200 and health["devices"].get("worker") == "ready":
-                    break
-            except OSError:
-                pass
-            if time.monotonic() > deadline:
-                raise AssertionError(
-                    "the daemon did not come up in 120 s:\n"
-                    + (work / "daemon.log").read_text()[-3000:]
-                )
-            time.sleep(0.2)
-        status, ctype, body = _get(base + "/")
-        assert status == 200 and ctype.startswith("text/html"), (status, ctype)
-        assert b"<html" in body.lower() and b"/web/" in body, body[:300]
-        for asset in re.findall(rb'(?:src|href)="(/web/[^"]+)"', body):
-            assert _get(base + asset.decode())[0] == 200, asset
-        status, _, body = _get(base + "/api/v1/whoami", token=secret)
-        assert status == 200 and json.loads(body)["role"] == "admin", body
-        if healthcheck:
-            hc = [a.replace(f":{port_in_image}/", f":{port}/") for a in healthcheck]
-            assert hc[0] == "python", hc
-            check(
-                run([bin_ / "python", *hc[1:]], cwd=work, env=env, timeout=30),
-                "the image's HEALTHCHECK",
-            )
-    finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)
-            try:
-                proc.wait(60)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-        logf.close()
-    log_text = (work / "daemon.log").read_text()
-    # uvicorn re-raises SIGTERM once it has shut down
-    assert proc.returncode in (0, -signal.SIGTERM), (proc.returncode, log_text[-3000:])
-    assert "daemon stopped cleanly" in log_text, log_text[-3000:]
-    times["serve"] = time.monotonic() - t
-    log(f"  serve: health, console, whoami, SIGTERM ({times['serve']:.1f} s)")
     return times
 
 
