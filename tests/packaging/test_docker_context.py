@@ -82,9 +82,11 @@ def test_dockerignore_keeps_out_only_what_no_build_needs():
     assert {"pyproject.toml", "README.md", "MANIFEST.in", "requirements/ci.txt"} <= sent
     assert "fluxprobe/storage" in sent  # the room links are sent as links
     assert not [f for f in sent if f.startswith((".git/", ".venv/")) or "__pycache__" in f]
-    # everything a clean clone holds is sent
-    clone = set(ws.clone_files())
-    assert clone - sent == set(), sorted(clone - sent)[:20]
+    # every file of the package's rooms that a clean clone holds is sent
+    clone = ws.clone_files()
+    rooms = ws.shipped_rooms(clone)
+    needed = {f for f in clone if f.split("/", 1)[0] in rooms}
+    assert needed - sent == set(), sorted(needed - sent)[:20]
 
 
 @pytest.fixture(scope="module")
@@ -177,3 +179,19 @@ def test_settings_read_the_environment_names_compose_uses(monkeypatch, tmp_path)
     s = Settings()
     assert s.dask_scheduler_address == "tcp://scheduler:8786"
     assert Path(s.data_dir) == tmp_path
+
+
+def test_dockerignore_rules_as_docker_reads_them(tmp_path):
+    """The examples of Docker's own .dockerignore documentation."""
+    (tmp_path / ".dockerignore").write_text(
+        "# comment\n*/temp*\n*/*/temp*\ntemp?\n**/*.go\n*.md\n!README*.md\nREADME-secret.md\n"
+    )
+    files = [
+        "a/temperature.txt", "a/b/temp.txt", "a/b/c/temp.txt", "tempa", "tempab",
+        "x/y/z.go", "z.go", "notes.md", "README.md", "README-secret.md", "keep.txt",
+    ]  # fmt: skip
+    for f in files:
+        (tmp_path / f).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / f).write_text("x")
+    sent = set(ws.docker_context_files(tmp_path))
+    assert sent == {".dockerignore", "a/b/c/temp.txt", "tempab", "README.md", "keep.txt"}
