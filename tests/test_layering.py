@@ -19,7 +19,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
-#: checkout folder -> subpackage of ``fluxprobe`` (pyproject's package-dir mapping)
+#: checkout folder -> subpackage of ``fluxprobe`` (through the link fluxprobe/ROOM -> ../ROOM)
 FOLDERS = {
     "fluxprobe": "",
     "probing": "probing",
