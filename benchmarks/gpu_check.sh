@@ -61,6 +61,7 @@ print(f"same lines: {fa == fb}; device/CPU time: {t_gpu / t_cpu:.2f}")
 PY
 
 echo "### 3. fan image, 24 x 15 at 50 ms: --engine opencl against lattice"
+rm -rf "$OUT/fan-lattice.zarr" "$OUT/fan-opencl.zarr"
 "${FP[@]}" scan --nx 24 --ny 15 --dwell 0.05 --fast --overwrite -o "$OUT/fan.zarr" -q >/dev/null
 t_lat=$(secs "${FP[@]}" image "$OUT/fan.zarr" -o "$OUT/fan-lattice.zarr" --fundamentals 20e6,108 --engine lattice)
 t_ocl=$(secs "${FP[@]}" image "$OUT/fan.zarr" -o "$OUT/fan-opencl.zarr" --fundamentals 20e6,108 --engine opencl)
