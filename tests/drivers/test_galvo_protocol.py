@@ -6,13 +6,11 @@ import re
 from pathlib import Path
 
 import pytest
+from galvo_exchanges import IDN, LIM, MOVE, NOT_SETTLED, POS, SETTLED
 
 from fluxprobe.drivers import galvo_protocol as gp
 from fluxprobe.drivers.galvo_serial import SerialGalvo
 from fluxprobe.errors import DeviceError, DeviceTimeout, InputError
-
-IDN = (b"*IDN?*56\n", b"FLUXGALVO,SIM,0001,1.0*01\n")
-LIM = (b"LIM?*77\n", b"-10.0000 10.0000 -5.0000 5.0000*20\n")
 
 
 def test_checksums_by_hand() -> None:
@@ -53,10 +51,10 @@ def test_move_and_settle_bytes(expected_protocol) -> None:
     script = [
         IDN,
         LIM,
-        (b"MOVE 1.5000 -2.0000*3A\n", b"OK*04\n"),
-        (b"SETTLED?*64\n", b"0*30\n"),
-        (b"SETTLED?*64\n", b"1*31\n"),
-        (b"POS?*73\n", b"1.5000 -2.0000*0B\n"),
+        MOVE,
+        NOT_SETTLED,
+        SETTLED,
+        POS,
     ]
     with expected_protocol(script) as port:
         g = SerialGalvo(port, timeout_s=0.5, poll_interval_s=0.001)
@@ -83,7 +81,7 @@ def test_garbled_reply_is_retried(expected_protocol) -> None:
         IDN,
         LIM,
         (b"POS?*73\n", b"1.5000 -2.0000*0C\n"),  # wrong checksum
-        (b"POS?*73\n", b"1.5000 -2.0000*0B\n"),
+        POS,
     ]
     with expected_protocol(script) as port:
         g = SerialGalvo(port, retries=1)
