@@ -9,7 +9,13 @@ config, and the interfaces hide which one it is.  Nothing outside ``drivers/`` i
     events, stats = tdc.acquire(0.5)        # events.ticks: int64, stats.complete: bool
     galvo = connect_galvo()                 # simulated controller on a pty
     galvo.move_and_settle(1.5, -2.0)        # degrees
+
+The reference galvo controller firmware (MicroPython for a Raspberry Pi Pico with a
+DAC8552, ``drivers/firmware/``) ships as data files, not as modules: it imports
+MicroPython's ``machine``.  :func:`firmware_dir` says where they are installed.
 """
+
+from pathlib import Path
 
 from fluxprobe.errors import DeviceDisconnected, DeviceError, DeviceTimeout, InputError
 
@@ -33,6 +39,7 @@ from .sim_usb import SimulatedPicoHarp, SimulatedUsbBackend
 from .tdc import AcquisitionStats, EventBatch, Tdc, TdcSettings
 
 __all__ = [
+    "firmware_dir",
     "connect_tdc",
     "connect_galvo",
     "Tdc",
@@ -61,3 +68,9 @@ __all__ = [
     "DeviceDisconnected",
     "InputError",
 ]
+
+
+def firmware_dir() -> Path:
+    """The folder of the installed galvo controller firmware (``main.py``, ``galvo_hw.py``:
+    copy both to the board, see docs/hardware.md)."""
+    return Path(__file__).resolve().parent / "firmware"
