@@ -131,7 +131,9 @@ def draw(out_svg: Path, out_png: Path) -> None:
         y_top = u3.in1[1] + 1.6
         half = d.add(elm.Line().at(u2.out).toy(y_top))
         d.add(elm.Dot())
-        d.add(elm.Label().at((half.end[0] - 0.2, y_top - 0.45)).label("VREF/2 = 1.250 V", loc="left"))
+        d.add(
+            elm.Label().at((half.end[0] - 0.2, y_top - 0.45)).label("VREF/2 = 1.250 V", loc="left")
+        )
         xm = u3.in1[0] - 0.4
         d.add(elm.Resistor().at(half.end).to((xm, y_top)).label("R1 2.00k"))
         nminus = d.add(elm.Dot().at((xm, y_top)))
