@@ -40,7 +40,10 @@ IDENTIFY           0x01  IN  0xC0  ``<8sHHII`` magic, protocol version,         
                                    number of input channels, base resolution in
                                    femtoseconds, FIFO capacity in records
 CONFIGURE          0x10  OUT 0x40  ``<BBBBhhhh`` binning, sync divider, channel   12
-                                   enable mask (bit i = input i), reserved 0,
+                                   enable mask (bit i = input i), marker byte
+                                   (bits 0..3: marker input M1..M4 *disabled*;
+                                   bits 4..7: M1..M4 on the falling edge; 0 =
+                                   all enabled, rising, as before this byte),
                                    CFD level ch0 (mV), CFD zero cross ch0 (mV),
                                    CFD level ch1 (mV), CFD zero cross ch1 (mV)
 START              0x11  OUT 0x40  ``<I`` acquisition time in ms                  4
@@ -197,15 +200,22 @@ class DeviceSettingsWire:
     channel_mask: int
     cfd_level_mV: tuple[int, int]
     cfd_zero_cross_mV: tuple[int, int]
+    #: marker inputs: bits 0..3 disabled, bits 4..7 falling edge (0: all on, rising)
+    markers: int = 0
 
     SIZE = _SETTINGS.size
+
+    @property
+    def marker_mask(self) -> int:
+        """Marker bits the device records (bit i: input M(i+1))."""
+        return ~self.markers & 0xF
 
     def pack(self) -> bytes:
         return _SETTINGS.pack(
             self.binning,
             self.sync_divider,
             self.channel_mask,
-            0,
+            self.markers,
             self.cfd_level_mV[0],
             self.cfd_zero_cross_mV[0],
             self.cfd_level_mV[1],
@@ -215,8 +225,8 @@ class DeviceSettingsWire:
     @classmethod
     def unpack(cls, data: bytes) -> DeviceSettingsWire:
         _check_length("CONFIGURE", data, _SETTINGS.size)
-        b, d, m, _r, l0, z0, l1, z1 = _SETTINGS.unpack(bytes(data[: _SETTINGS.size]))
-        return cls(b, d, m, (l0, l1), (z0, z1))
+        b, d, m, mk, l0, z0, l1, z1 = _SETTINGS.unpack(bytes(data[: _SETTINGS.size]))
+        return cls(b, d, m, (l0, l1), (z0, z1), mk)
 
     def problems(self) -> list[str]:
         """Range violations, one phrase each (empty when valid)."""
@@ -330,6 +340,9 @@ class DecodedT2:
         Marker lines of each marker record.
     n_overflows : int
         Overflow (wrap) records in the chunk.
+    time_reached : int
+        Device time the stream so far proves has passed (ticks): the latest record's
+        time or the last wrap, whichever is later.
     """
 
     ticks: np.ndarray
@@ -337,6 +350,7 @@ class DecodedT2:
     marker_ticks: np.ndarray
     marker_bits: np.ndarray
     n_overflows: int
+    time_reached: int = 0
 
 
 class T2Decoder:
@@ -349,6 +363,7 @@ class T2Decoder:
     def __init__(self) -> None:
         self.overflow_ticks = 0
         self.records_decoded = 0
+        self.time_reached = 0
 
     def decode(self, words: np.ndarray) -> DecodedT2:
         """Decode a chunk of records.
@@ -373,12 +388,18 @@ class T2Decoder:
                 f"corrupt T2 record {words[i]:#010x} (channel {f.channel[i]}) at record "
                 f"{self.records_decoded + i} of the stream"
             )
+        marker_ticks = f.time[f.marker] & ~np.int64(0xF)
+        last = int(f.time[photon].max()) if photon.any() else 0
+        if marker_ticks.size:  # a marker's low 4 bits are its lines: its time is the floor
+            last = max(last, int(marker_ticks.max()))
+        self.time_reached = max(self.time_reached, f.overflow_end, last)
         out = DecodedT2(
             ticks=f.time[photon],
             channels=f.channel[photon],
-            marker_ticks=f.time[f.marker] & ~np.int64(0xF),
+            marker_ticks=marker_ticks,
             marker_bits=f.bits[f.marker],
             n_overflows=f.n_overflows,
+            time_reached=self.time_reached,
         )
         self.overflow_ticks = f.overflow_end
         self.records_decoded += int(words.size)

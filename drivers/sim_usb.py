@@ -23,6 +23,15 @@ free-running clock showed at the last START: a photon source that knows the lab'
 the simulator's truth; otherwise measurements follow one another on the device clock with
 no gap (each START at the previous measurement's last device tick).
 
+``free_running_clock=False`` makes the device STALL START_CLOCK, as a PicoHarp 300 behind
+PHLib would: each measurement's ticks then stand alone.
+
+Marker inputs.  :meth:`SimulatedPicoHarp.pulse_marker` is a TTL edge on the marker inputs
+M1..M4 (a scan controller's pixel and line markers): recorded as a marker record at the
+device time of the call (paced; unpaced: at the time produced so far), with the source's
+own markers, for the inputs CONFIGURE left enabled.  :attr:`SimulatedPicoHarp.marker_log`
+keeps the (tick, bits) of every such record the device encoded.
+
 Faults.  :meth:`SimulatedPicoHarp.unplug` (or ``disconnect_after_records``) makes every
 later transfer fail with ``USBError`` errno 19 (ENODEV), as libusb does when a device is
 pulled; :meth:`SimulatedPicoHarp.stall_host` lets device time pass without the host
@@ -96,6 +105,7 @@ class SimulatedPicoHarp:
         disconnect_after_records: int | None = None,
         bus: int = 1,
         address: int = 7,
+        free_running_clock: bool = True,
     ) -> None:
         if not isinstance(source, PhotonSource):
             raise InputError("source must implement PhotonSource (photons, resolution_s)")
@@ -112,7 +122,10 @@ class SimulatedPicoHarp:
         if self.resolution_fs < 1 or abs(res_fs - self.resolution_fs) > 1e-6 * res_fs:
             raise InputError(f"source resolution {source.resolution_s} s is not whole fs")
         self.plugged = True
+        self.free_running_clock = bool(free_running_clock)
         self.settings = php.DeviceSettingsWire(0, 1, 0b11, (100, 100), (10, 10))
+        self._pulses: list[tuple[int, int]] = []  # marker-input edges not yet encoded
+        self.marker_log: list[tuple[int, int]] = []
         self._lock = threading.RLock()
         self.start_clock: int | None = None  # free-running clock at the last START (ticks)
         self._fifo: deque[np.ndarray] = deque()
@@ -138,6 +151,8 @@ class SimulatedPicoHarp:
         self._stop_tick = 0
         self._t0 = 0.0
         self._encoder = php.T2Encoder()
+        self._pulses = []
+        self.marker_log = []
         self._sync_count = 0
         self._span_ticks = max(1, round(1e-3 / self.source.resolution_s))
 
@@ -159,6 +174,19 @@ class SimulatedPicoHarp:
             else:
                 self._produce_until(self._now_tick + round(duration_s / self.source.resolution_s))
                 self._drain_staging(lossless=False)
+
+    def pulse_marker(self, bits: int) -> None:
+        """A TTL pulse on the marker inputs ``bits`` (bit i: M(i+1)) now; ignored while no
+        measurement runs, as on the hardware."""
+        if not 1 <= int(bits) <= 0xF:
+            raise InputError(f"marker bits must be 1..15, got {bits}")
+        with self._lock:
+            if not self.active:
+                return
+            tick = self._now_tick
+            if self.paced:
+                tick = max(tick, int((time.monotonic() - self._t0) / self.source.resolution_s))
+            self._pulses.append((tick, int(bits)))
 
     @property
     def now_tick(self) -> int:
@@ -189,10 +217,21 @@ class SimulatedPicoHarp:
             self._sync_count += sync.size
         if not keep.all():
             ticks, channels = ticks[keep], channels[keep]
-        mt = mb = None
+        mt, mb = np.empty(0, np.int64), np.empty(0, np.uint8)
         markers = getattr(self.source, "markers", None)
         if callable(markers):  # the lab's external markers (chopped beam, mains phase)
             mt, mb = markers(a, b)
+        due = [p for p in self._pulses if p[0] < b]
+        if due:  # the marker inputs' edges (a scan controller's pixel and line markers)
+            self._pulses = [p for p in self._pulses if p[0] >= b]
+            mt = np.concatenate([mt, np.array([max(t, a) for t, _ in due], np.int64)])
+            mb = np.concatenate([mb, np.array([bits for _, bits in due], np.uint8)])
+            order = np.argsort(mt, kind="stable")
+            mt, mb = mt[order], mb[order]
+        if mt.size:
+            mb = (np.asarray(mb, np.uint8) & np.uint8(self.settings.marker_mask)).astype(np.uint8)
+            mt, mb = np.asarray(mt, np.int64)[mb != 0], mb[mb != 0]
+            self.marker_log.extend(zip((mt & ~np.int64(0xF)).tolist(), mb.tolist()))
         words = self._encoder.encode(ticks, channels, b, mt, mb)
         self._now_tick = b
         if words.size:
@@ -297,7 +336,11 @@ class SimulatedPicoHarp:
                 ).pack()[:length]
             if request == php.REQ_GET_CONFIG:
                 return php.pack_get_config(self.settings, self.resolution_fs)[:length]
-            if request == php.REQ_START_CLOCK and self.start_clock is not None:
+            if (
+                request == php.REQ_START_CLOCK
+                and self.start_clock is not None
+                and self.free_running_clock
+            ):
                 return php.pack_start_clock(self.start_clock)[:length]
             raise _stall()
 

@@ -54,6 +54,10 @@ class TdcSettings(BaseModel):
         CFD zero-cross level per input, 0..20 mV.
     channels_enabled : (bool, bool)
         Record events of input 0 / input 1.
+    marker_enabled : (bool, bool, bool, bool)
+        Record the TTL marker inputs M1..M4 (marker bits 1, 2, 4, 8 of the T2 records).
+    marker_rising : (bool, bool, bool, bool)
+        Active edge of each marker input: rising (True) or falling.
     """
 
     model_config = ConfigDict(frozen=True, extra="forbid")
@@ -63,6 +67,8 @@ class TdcSettings(BaseModel):
     cfd_level_mV: tuple[int, int] = (100, 100)
     cfd_zero_cross_mV: tuple[int, int] = (10, 10)
     channels_enabled: tuple[bool, bool] = (True, True)
+    marker_enabled: tuple[bool, bool, bool, bool] = (True, True, True, True)
+    marker_rising: tuple[bool, bool, bool, bool] = (True, True, True, True)
 
     @field_validator("cfd_level_mV")
     @classmethod
@@ -83,6 +89,16 @@ class TdcSettings(BaseModel):
     @property
     def channel_mask(self) -> int:
         return sum(1 << i for i, on in enumerate(self.channels_enabled) if on)
+
+    @property
+    def marker_mask(self) -> int:
+        """Marker bits recorded (bit i: input M(i+1))."""
+        return sum(1 << i for i, on in enumerate(self.marker_enabled) if on)
+
+    @property
+    def marker_falling_mask(self) -> int:
+        """Marker inputs triggered on the falling edge (bit i: input M(i+1))."""
+        return sum(1 << i for i, up in enumerate(self.marker_rising) if not up)
 
 
 def one_line(exc: ValidationError, what: str) -> str:
@@ -166,6 +182,11 @@ class EventBatch:
     finished : bool
         The measurement has ended and every record it produced was delivered or counted
         as lost; later reads return nothing.
+    time_reached_ticks : int
+        Device time (ticks since the measurement start) that the records read so far
+        prove has passed: the latest record's time, or the last counter wrap (overflow
+        record) after it.  Every record of an earlier time has been delivered (the
+        device streams in time order).
     """
 
     ticks: np.ndarray
@@ -178,6 +199,7 @@ class EventBatch:
     records_lost: int = 0
     fifo_overrun: bool = False
     finished: bool = False
+    time_reached_ticks: int = 0
 
     @classmethod
     def empty(cls, resolution_s: float, **kw: object) -> EventBatch:
@@ -199,6 +221,7 @@ class EventBatch:
             records_lost=sum(b.records_lost for b in batches),
             fifo_overrun=any(b.fifo_overrun for b in batches),
             finished=batches[-1].finished,
+            time_reached_ticks=max(b.time_reached_ticks for b in batches),
         )
 
 

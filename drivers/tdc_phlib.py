@@ -12,7 +12,8 @@ those 3.0 entry points or is refused with a one-line error naming the missing sy
 
 Sequence: ``PH_GetLibraryVersion``, ``PH_OpenDevice`` (first index 0..7 that opens, or the
 one with the requested serial), ``PH_Initialize(dev, MODE_T2)``, ``PH_Calibrate``; then
-``PH_SetSyncDiv``, CFD setters, ``PH_SetBinning``, ``PH_GetResolution``; ``PH_StartMeas``,
+``PH_SetSyncDiv``, CFD setters, ``PH_SetBinning``, the marker inputs
+(``PH_SetMarkerEdges``, ``PH_SetMarkerEnable``), ``PH_GetResolution``; ``PH_StartMeas``,
 repeated ``PH_GetFlags`` / ``PH_ReadFiFo(dev, buffer, TTREADMAX, &nactual)`` /
 ``PH_CTCStatus``, ``PH_StopMeas``, ``PH_CloseDevice``.
 
@@ -21,6 +22,11 @@ Loss accounting.  The PicoHarp reports a FIFO overrun only as the ``FLAG_FIFOFUL
 ``stats.loss_exact`` becomes false.  A failed USB transfer inside PHLib
 (``ERROR_USB_BULKRD_FAIL`` / ``ERROR_USB_VCMD_FAIL``) is a disconnect.  The PicoHarp has
 no input-enable call; disabled channels are discarded by the driver.
+
+Markers.  The four TTL marker inputs M1..M4 arrive as T2 special records (channel 0xF)
+whose low 4 time bits are the marker lines (bit i = M(i+1)); the decoder returns them as
+``marker_ticks`` (low 4 bits cleared) and ``marker_bits``.  A scan controller wired to
+them (``drivers/firmware``, docs/hardware.md) marks every pixel start on the TDC's clock.
 
 Timeouts.  ``read_events`` polls the FIFO until ``timeout_s``; the PHLib calls themselves
 are synchronous C calls that PHLib bounds internally (USB transfer timeouts), which
@@ -86,6 +92,8 @@ _SIGNATURES: dict[str, list] = {
     "PH_CTCStatus": [ctypes.c_int, _c_int_p],
     "PH_GetFlags": [ctypes.c_int, _c_int_p],
     "PH_ReadFiFo": [ctypes.c_int, ctypes.POINTER(ctypes.c_uint), ctypes.c_int, _c_int_p],
+    "PH_SetMarkerEdges": [ctypes.c_int] * 5,
+    "PH_SetMarkerEnable": [ctypes.c_int] * 5,
 }
 _REQUIRED = (
     "PH_GetLibraryVersion",
@@ -101,6 +109,7 @@ _REQUIRED = (
     "PH_CTCStatus",
     "PH_GetFlags",
     "PH_ReadFiFo",
+    "PH_SetMarkerEdges",
 )
 
 
@@ -282,12 +291,25 @@ class PhlibTdc(Tdc):
             else:
                 raise DeviceError("PHLib has neither PH_SetInputCFD nor PH_SetCFDLevel")
         self._call("PH_SetBinning", dev, s.binning)
+        self._configure_markers(dev, s)
         res = ctypes.c_double()
         self._call("PH_GetResolution", dev, ctypes.byref(res))
         self.bin_resolution_s = res.value * 1e-12
         self.settings = s
         logger.info("PicoHarp configured: %s (bin %g s)", s, self.bin_resolution_s)
         return s
+
+    def _configure_markers(self, dev: int, s: TdcSettings) -> None:
+        """Marker inputs M1..M4: active edges (``PH_SetMarkerEdges``, 1 = rising) and which
+        are recorded (``PH_SetMarkerEnable``, PHLib 3.0)."""
+        self._call("PH_SetMarkerEdges", dev, *(int(r) for r in s.marker_rising))
+        if hasattr(self._lib, "PH_SetMarkerEnable"):
+            self._call("PH_SetMarkerEnable", dev, *(int(e) for e in s.marker_enabled))
+        elif not all(s.marker_enabled):
+            raise DeviceError(
+                f"PHLib {self.library_version} cannot disable marker inputs "
+                "(PH_SetMarkerEnable is PHLib 3.0): enable all four"
+            )
 
     def start(self, acquisition_time_s: float | None = None) -> None:
         ms = acquisition_time_ms(acquisition_time_s)
@@ -343,6 +365,7 @@ class PhlibTdc(Tdc):
             overflows=dec.n_overflows,
             fifo_overrun=overrun,
             finished=finished,
+            time_reached_ticks=dec.time_reached,
         )
         self.stats.add(batch)
         self._finished = finished

@@ -255,6 +255,7 @@ class UsbTdc(Tdc):
             channel_mask=s.channel_mask,
             cfd_level_mV=s.cfd_level_mV,
             cfd_zero_cross_mV=s.cfd_zero_cross_mV,
+            markers=(~s.marker_mask & 0xF) | (s.marker_falling_mask << 4),
         )
         self._ctrl_out(php.REQ_CONFIGURE, wire.pack())
         applied, resolution_fs = php.unpack_get_config(
@@ -315,6 +316,7 @@ class UsbTdc(Tdc):
             records_lost=int(lost),
             fifo_overrun=bool(st.fifo_full or lost),
             finished=finished,
+            time_reached_ticks=dec.time_reached,
         )
         self.stats.add(batch)
         self._finished = finished

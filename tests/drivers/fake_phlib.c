@@ -4,7 +4,8 @@
  * It produces a deterministic T2 stream: photon i (0 <= i < NPHOT) at tick
  * i*100000 + (i*7919 % 1000), channel 0 when i % 3 == 0 else 1, encoded with overflow
  * records at every multiple of the PicoHarp T2 wraparound 210698240 and one marker
- * (bits 0x2) just before photon 100.  PH_ReadFiFo hands out at most 1000 records per
+ * (bits 0x2, dropped when PH_SetMarkerEnable disables M2) just before photon 100.
+ * PH_ReadFiFo hands out at most 1000 records per
  * call.  Test hooks (not PHLib): FAKE_SetScenario(0 normal, 1 FIFO overrun after 2500
  * records are read: 500 records dropped and FLAG_FIFOFULL raised, 2 USB bulk-read failure
  * after 2500 records), FAKE_GetLog (calls made, ';'-separated).
@@ -22,7 +23,7 @@
 
 static unsigned int recs[MAXREC];
 static int nrec = 0, pos = 0, opened = 0, initialized = 0, running = 0, ctc = 0;
-static int binning = 0, scenario = 0, flags = 0, dropped = 0;
+static int binning = 0, scenario = 0, flags = 0, dropped = 0, marker_enable = 0xF;
 static char logbuf[4096];
 
 static void logcall(const char *s) {
@@ -42,7 +43,7 @@ static void generate(void) {
             recs[nrec++] = 0xFu << 28;
             wraps++;
         }
-        if (i == 100)
+        if (i == 100 && (marker_enable & 0x2))
             recs[nrec++] = (0xFu << 28) | ((unsigned int)(t - wraps * WRAP) & ~0xFu) | 0x2u;
         recs[nrec++] = (ch << 28) | (unsigned int)(t - wraps * WRAP);
     }
@@ -136,6 +137,25 @@ int PH_SetBinning(int devidx, int b) {
     logcall(s);
     return 0;
 }
+
+int PH_SetMarkerEdges(int devidx, int me0, int me1, int me2, int me3) {
+    char s[64];
+    if (!initialized) return -22;
+    sprintf(s, "SetMarkerEdges %d %d %d %d", me0, me1, me2, me3);
+    logcall(s);
+    return 0;
+}
+
+#ifndef OLD_API
+int PH_SetMarkerEnable(int devidx, int en0, int en1, int en2, int en3) {
+    char s[64];
+    if (!initialized) return -22;
+    marker_enable = (en0 ? 1 : 0) | (en1 ? 2 : 0) | (en2 ? 4 : 0) | (en3 ? 8 : 0);
+    sprintf(s, "SetMarkerEnable %d %d %d %d", en0, en1, en2, en3);
+    logcall(s);
+    return 0;
+}
+#endif
 
 int PH_GetResolution(int devidx, double *resolution) {
     if (!initialized) return -22;

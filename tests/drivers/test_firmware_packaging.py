@@ -8,6 +8,7 @@ that has no ``machine`` module.
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -21,9 +22,12 @@ ROOT = Path(__file__).resolve().parents[2]
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("wheel")
+    src = tmp_path_factory.mktemp("src") / "tree"  # setuptools writes build/ into the tree
+    skip = (".venv", ".git", "build", "dist", "*.egg-info", "__pycache__", ".hypothesis")
+    shutil.copytree(ROOT, src, ignore=shutil.ignore_patterns(*skip))
     cmd = [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q"]
     p = subprocess.run(
-        [*cmd, "-w", str(out), str(ROOT)], capture_output=True, text=True, timeout=300
+        [*cmd, "-w", str(out), str(src)], capture_output=True, text=True, timeout=300
     )
     if p.returncode != 0:
         pytest.fail(f"building the wheel failed: {p.stderr[-2000:]}")

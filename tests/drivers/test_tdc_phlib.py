@@ -69,6 +69,8 @@ def test_full_acquisition_decodes_the_fake_stream(fake_phlib) -> None:
         "SetInputCFD 0 120 7",
         "SetInputCFD 1 90 8",
         "SetBinning 1",
+        "SetMarkerEdges 1 1 1 1",
+        "SetMarkerEnable 1 1 1 1",
         "StartMeas 1000",
         "StopMeas",
         "CloseDevice",
@@ -85,6 +87,34 @@ def test_old_library_uses_the_2x_cfd_setters(fake_phlib) -> None:
     log = calls(lib)
     assert "SetCFDLevel 0 50" in log and "SetCFDZeroCross 1 4" in log
     assert not any(c.startswith("SetInputCFD") for c in log)
+
+
+def test_marker_inputs_are_configured_and_their_records_read(fake_phlib) -> None:
+    lib = hooks(fake_phlib["new"])
+    lib.FAKE_SetScenario(0)
+    with PhlibTdc(library_path=fake_phlib["new"]) as tdc:
+        tdc.connect()
+        calls(lib)
+        tdc.configure({"marker_rising": (True, False, True, True)})
+        assert calls(lib)[-2:] == ["SetMarkerEdges 1 0 1 1", "SetMarkerEnable 1 1 1 1"]
+        events, _ = tdc.acquire(1.0)
+        ticks, _ = fake_truth()
+        # the M2 record of the fake stream (bits 0x2), its time to 16 ticks
+        assert events.marker_bits.tolist() == [2]
+        assert events.marker_ticks.tolist() == [ticks[100] & ~0xF]
+        assert events.time_reached_ticks == ticks[-1]  # the last record proves the time
+        tdc.configure({"marker_enabled": (True, False, True, True)})
+        assert "SetMarkerEnable 1 0 1 1" in calls(lib)
+        events, _ = tdc.acquire(1.0)
+        assert events.marker_ticks.size == 0  # M2 disabled: no marker record
+    lib_old = hooks(fake_phlib["old"])
+    calls(lib_old)
+    with PhlibTdc(library_path=fake_phlib["old"]) as tdc:
+        tdc.connect()
+        tdc.configure({})
+        assert "SetMarkerEdges 1 1 1 1" in calls(lib_old)
+        with pytest.raises(DeviceError, match="cannot disable marker inputs"):
+            tdc.configure({"marker_enabled": (True, False, True, True)})
 
 
 def test_channel_enable_is_applied_by_the_driver(fake_phlib) -> None:
