@@ -78,6 +78,11 @@ class SimulatedTdcConfig(_Config):
     serial: str = "SIM00001"
     read_chunk_records: int = Field(php.TTREADMAX, ge=128, le=1 << 22)
     command_timeout_s: float = Field(1.0, gt=0)
+    free_running_clock: bool = Field(
+        True,
+        description="answer START_CLOCK; False: each measurement's ticks stand alone, as a "
+        "PicoHarp 300 behind PHLib",
+    )
 
 
 class UsbTdcConfig(_Config):
@@ -205,6 +210,7 @@ def connect_tdc(
             paced=cfg.paced,
             fifo_capacity_records=cfg.fifo_capacity_records,
             serial=cfg.serial,
+            free_running_clock=cfg.free_running_clock,
         )
         tdc: Tdc = SimulatedTdc(
             device,
@@ -234,6 +240,7 @@ def connect_galvo(
     config: GalvoConfig | Mapping | None = None,
     *,
     listener: Callable[[float, float], None] | None = None,
+    marker_output: Callable[[bool], None] | None = None,
 ) -> Galvo:
     """Connect the galvo controller a config names.
 
@@ -244,6 +251,10 @@ def connect_galvo(
     listener : callable, optional
         Simulated controller only: called as ``listener(x_deg, y_deg)`` once a move has
         settled (e.g. a photon source's ``set_position``).
+    marker_output : callable, optional
+        Simulated controller only: called as ``marker_output(line_start)`` once a move
+        has settled (its pixel and line marker pulses, e.g. into a simulated TDC's marker
+        inputs).
 
     Raises
     ------
@@ -259,10 +270,11 @@ def connect_galvo(
             settle_base_s=cfg.settle_base_s,
             settle_per_deg_s=cfg.settle_per_deg_s,
             listener=listener,
+            marker_output=marker_output,
         )
         galvo: Galvo = SimulatedGalvo(controller, timeout_s=cfg.timeout_s, retries=cfg.retries)
     else:
-        if listener is not None:
+        if listener is not None or marker_output is not None:
             raise InputError("a position listener only applies to a simulated galvo")
         assert isinstance(cfg, SerialGalvoConfig)
         galvo = SerialGalvo(

@@ -13,6 +13,11 @@ the optional ``listener(x_deg, y_deg)`` is called with the target when it has se
 (the simulated lab uses it to point a photon source), and ``SETTLED?`` answers 1 only once
 it has been called, so a host that starts measuring on "settled" never races it.
 
+Markers: the optional ``marker_output(line_start)`` is called right after the listener,
+as the reference firmware (``drivers/firmware``) pulses its pixel marker, with
+``line_start`` true for the first move and for every move whose y target differs from the
+previous move's (the firmware's line marker).
+
 Fault injection (attributes, safe to set from any thread): ``silent`` (stop answering →
 the host times out), ``garble_replies`` (corrupt the next n replies, −1: all; the
 checksum no longer matches), ``error_replies`` (answer the next n commands with
@@ -54,6 +59,9 @@ class SimulatedGalvoController:
         Serial number in the identity string.
     listener : callable, optional
         Called as ``listener(x_deg, y_deg)`` once a move has settled.
+    marker_output : callable, optional
+        Called as ``marker_output(line_start)`` once a move has settled (the pixel and
+        line markers of the module docstring).
     """
 
     MODEL = "SIM"
@@ -67,7 +75,11 @@ class SimulatedGalvoController:
         settle_per_deg_s: float = 0.0005,
         serial: str = "0001",
         listener: Callable[[float, float], None] | None = None,
+        marker_output: Callable[[bool], None] | None = None,
     ) -> None:
+        self.marker_output = marker_output
+        self._line_start = True
+        self._last_y: float | None = None
         self.limits = limits or GalvoLimits(-10.0, 10.0, -10.0, 10.0)
         self.settle_base_s = float(settle_base_s)
         self.settle_per_deg_s = float(settle_per_deg_s)
@@ -148,6 +160,8 @@ class SimulatedGalvoController:
         self._t_move = now
         self._duration = self.settle_base_s + self.settle_per_deg_s * step
         self._notified = False
+        self._line_start = self._line_start or self._last_y is None or y != self._last_y
+        self._last_y = y
 
     # --- protocol -------------------------------------------------------------------------
 
@@ -188,7 +202,7 @@ class SimulatedGalvoController:
         if payload == gp.CMD_SETTLED:
             # with a listener, "settled" also means the listener has been told (the host
             # may start measuring right after; the photon source must point there already)
-            told = self._notified or self.listener is None
+            told = self._notified or (self.listener is None and self.marker_output is None)
             return "1" if self._settled(now) and told else "0"
         if payload.startswith(gp.CMD_MOVE + " "):
             target = gp.parse_move(payload)
@@ -210,11 +224,17 @@ class SimulatedGalvoController:
                 return self._t_move + self._duration - now
             self._notified = True
             target = self._target
+            line_start, self._line_start = self._line_start, False
         if self.listener is not None:
             try:
                 self.listener(*target)
             except Exception:  # a faulty listener must not kill the controller
                 logger.exception("galvo position listener failed")
+        if self.marker_output is not None:
+            try:
+                self.marker_output(line_start)
+            except Exception:
+                logger.exception("galvo marker output failed")
         return None
 
     def _run(self) -> None:

@@ -140,6 +140,9 @@ class LabPhotonSource(PhotonSource):
         self._position = (float(position[0]), float(position[1]))
         self._streams: OrderedDict[tuple[float, float, str], _PixelStream] = OrderedDict()
         self.moves = 0
+        #: marker lines the scene drives (bit i: TDC marker input M(i+1)); an input that
+        #: carries another cable (a scan controller's markers) is masked off
+        self.marker_mask = 0xF
 
     @property
     def position(self) -> tuple[float, float]:
@@ -187,7 +190,11 @@ class LabPhotonSource(PhotonSource):
         """
         if stop_tick <= start_tick:
             return np.empty(0, np.int64), np.empty(0, np.uint8)
-        return self._stream().markers(int(start_tick), int(stop_tick))
+        t, b = self._stream().markers(int(start_tick), int(stop_tick))
+        if self.marker_mask != 0xF:
+            b = b & np.uint8(self.marker_mask)
+            t, b = t[b != 0], b[b != 0]
+        return t, b
 
     def expected_rate_cps(self) -> float:
         """Mean recorded rate at the current position (analytic, dead time included)."""

@@ -10,7 +10,14 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from fluxprobe.drivers.connect import (
     GalvoConfig,
@@ -21,7 +28,14 @@ from fluxprobe.drivers.connect import (
 from fluxprobe.drivers.tdc import TdcSettings, one_line
 from fluxprobe.errors import InputError
 
-__all__ = ["Faults", "LabConfig", "LAB_SECTIONS", "load_lab_config", "parse_lab_config"]
+__all__ = [
+    "Faults",
+    "LabConfig",
+    "LAB_SECTIONS",
+    "ScanMarkers",
+    "load_lab_config",
+    "parse_lab_config",
+]
 
 DEFAULT_SCENE = "fan"
 
@@ -45,6 +59,45 @@ class Faults(BaseModel):
         )
 
 
+class ScanMarkers(BaseModel):
+    """The galvo controller's marker outputs, cabled to the TDC's marker inputs.
+
+    With this section a scan is one continuous TDC measurement: the controller pulses its
+    pixel marker when a move has settled (``drivers/firmware``, docs/hardware.md), and
+    each pixel is the dwell from its marker on, so every pixel's start is a tick of the
+    TDC's one clock (:mod:`fluxprobe.lab.marker_timing`).  The defaults (pixel on M4,
+    line on M2) leave M1 and M3 to the simulated fan lab's chopper and divided laser
+    sync; in the simulated lab the scene's own markers on the galvo's inputs are not
+    recorded (those inputs carry the controller's cable).
+    """
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    pixel_input: int = Field(
+        4, ge=1, le=4, description="TDC marker input M1..M4 of the pixel marker"
+    )
+    line_input: int | None = Field(
+        2, ge=1, le=4, description="TDC marker input of the line marker (None: not cabled)"
+    )
+    timeout_s: float = Field(
+        1.0, gt=0, description="longest wait, beyond the dwell, for a pixel's marker"
+    )
+
+    @model_validator(mode="after")
+    def _distinct(self) -> ScanMarkers:
+        if self.line_input is not None and self.line_input == self.pixel_input:
+            raise ValueError(f"pixel and line markers share input M{self.pixel_input}")
+        return self
+
+    @property
+    def pixel_bit(self) -> int:
+        return 1 << (self.pixel_input - 1)
+
+    @property
+    def line_bit(self) -> int:
+        return 0 if self.line_input is None else 1 << (self.line_input - 1)
+
+
 class LabConfig(BaseModel):
     """The devices of a lab and how they are wired.
 
@@ -65,6 +118,10 @@ class LabConfig(BaseModel):
         The colour filter in front of the SPAD (a scan's ``filter`` overrides it for that
         scan).  The simulated lab renders its scene through it (the fan scenes have
         colours); with real devices it is recorded in the stores as said.
+    scan_markers : ScanMarkers or None
+        The galvo controller's pixel/line markers on the TDC's marker inputs: scans are
+        then cut from one continuous measurement at the pixel markers (None: one
+        measurement per pixel).
     """
 
     model_config = ConfigDict(frozen=True, extra="forbid")
@@ -75,6 +132,7 @@ class LabConfig(BaseModel):
     faults: Faults = Field(default_factory=Faults)
     lab_scene: str | None = None
     filter: Literal["none", "red", "green", "blue"] = "none"
+    scan_markers: ScanMarkers | None = None
 
     @field_validator("tdc", "galvo", mode="before")
     @classmethod
@@ -159,6 +217,14 @@ def parse_lab_config(data: Mapping[str, Any] | LabConfig | None, what: str = "la
         raise InputError(f"{what}: 'faults' apply to simulated devices only")
     if cfg.lab_scene is not None and not cfg.simulated_tdc:
         raise InputError(f"{what}: 'lab_scene' applies to the simulated TDC only")
+    sm = cfg.scan_markers
+    if sm is not None:
+        for name, m in (("pixel_input", sm.pixel_input), ("line_input", sm.line_input)):
+            if m is not None and not cfg.tdc_settings.marker_enabled[m - 1]:
+                raise InputError(
+                    f"{what}: scan_markers.{name} is M{m}, which tdc_settings.marker_enabled "
+                    "turns off"
+                )
     return cfg
 
 

@@ -7,7 +7,7 @@ import time
 
 from fluxprobe.drivers import connect_galvo, connect_tdc
 from fluxprobe.drivers.tdc import TdcSettings
-from fluxprobe.errors import DeviceDisconnected, DeviceError, DeviceTimeout
+from fluxprobe.errors import DeviceDisconnected, DeviceError, DeviceTimeout, InputError
 
 from .config import LabConfig, parse_lab_config
 
@@ -64,6 +64,11 @@ class Lab:
         from fluxprobe.probing.simulate.lab import lab_scene
 
         cfg = parse_lab_config(config)
+        if cfg.scan_markers is not None and cfg.simulated_tdc and not cfg.tdc.paced:
+            raise InputError(
+                "scan_markers on the simulated TDC need it paced (its clock must be the wall "
+                "clock the galvo controller pulses on): drop --fast / paced: false"
+            )
         self.config = cfg
         self.tdc = self.galvo = self.source = self.scene = None
         self.galvo_identity: str | None = None
@@ -73,7 +78,13 @@ class Lab:
         self.filter = "none"
         if cfg.simulated_tdc:
             self.scene = lab_scene(cfg.scene)
-            self.source = LabPhotonSource(self.scene)
+            # a marker-timed scan is one measurement: the lab's clock is the TDC's at every
+            # position, as in a real lab (else each pixel starts at an unrelated lab time)
+            phase = "random" if cfg.scan_markers is None else "aligned"
+            self.source = LabPhotonSource(self.scene, start_phase=phase)
+            if cfg.scan_markers is not None:  # those inputs carry the controller's cable
+                sm = cfg.scan_markers
+                self.source.marker_mask = 0xF & ~(sm.pixel_bit | sm.line_bit)
         self.use_filter(cfg.filter)
         try:
             tdc_cfg = cfg.tdc
@@ -84,7 +95,9 @@ class Lab:
                 self.tdc.device.disconnect_after_records = cfg.faults.usb_disconnect_after_records
             self.settings: TdcSettings = self.tdc.configure(cfg.tdc_settings)
             if need_galvo:
-                self.galvo = connect_galvo(cfg.galvo, listener=self._listener())
+                self.galvo = connect_galvo(
+                    cfg.galvo, listener=self._listener(), marker_output=self._marker_output()
+                )
                 # cached: a status query must not talk to the controller while a scan does
                 self.galvo_identity = self.galvo.identify()
                 self.galvo_limits = self.galvo.limits()
@@ -96,6 +109,19 @@ class Lab:
         if self.source is not None and self.config.simulated_galvo:
             return self.source.set_position
         return None
+
+    def _marker_output(self):
+        """The simulated galvo's marker pulses into the simulated TDC's marker inputs
+        (the cable of ``scan_markers``), or None."""
+        sm = self.config.scan_markers
+        if sm is None or not (self.config.simulated_galvo and self.config.simulated_tdc):
+            return None
+        device = self.tdc.device
+
+        def pulse(line_start: bool) -> None:
+            device.pulse_marker(sm.pixel_bit | (sm.line_bit if line_start else 0))
+
+        return pulse
 
     # --- facts ---------------------------------------------------------------------------
     @property
@@ -124,7 +150,7 @@ class Lab:
         InputError
             An unknown filter, or a colour filter on a simulated scene without colours.
         """
-        from fluxprobe.errors import InputError, SceneError
+        from fluxprobe.errors import SceneError
         from fluxprobe.probing.simulate.lab import filter_name
 
         try:  # the scene checks the name (and its colours); real devices: the name alone

@@ -12,6 +12,7 @@ from fluxprobe.errors import DeviceError, InputError, StorageError
 
 from .checks import check_scan_request
 from .devices import Lab, fault_kind
+from .marker_timing import MarkerTimedPixels
 from .runs import (
     DETECTOR_CHANNEL,
     SYNC_CHANNEL,
@@ -125,6 +126,10 @@ def run_scan(
         events as code 0) and the host clock at its start; where the TDC keeps a
         free-running clock (:attr:`drivers.tdc.Tdc.start_tick`: the simulated one), that
         clock's tick at the start too (the store's ``start_clock`` is then ``"device"``).
+        With the lab's ``scan_markers`` (the galvo controller's pixel markers cabled to a
+        TDC marker input) the scan is one continuous measurement cut at the markers
+        (:mod:`fluxprobe.lab.marker_timing`): every pixel's start is then a tick of the
+        TDC's clock, on any TDC.  The store's ``pixel_timing`` attribute says which.
     resume : bool
         Continue an incomplete store from its first missing pixel (same grid).
     control : RunControl, optional
@@ -168,8 +173,22 @@ def run_scan(
     control = control or RunControl()
     from fluxprobe.storage import grid_positions
 
+    wiring = lab.config.scan_markers
+    if wiring is None:
+        timing = {"source": "measurement-start", "measurement": "one per pixel"}
+    else:
+        timing = {
+            "source": "tdc-markers",
+            "measurement": "one for the scan, cut at the pixel markers",
+            "pixel_marker_input": f"M{wiring.pixel_input}",
+            "line_marker_input": None if wiring.line_input is None else f"M{wiring.line_input}",
+        }
     md = lab.metadata(
-        settle_s=settle_s, position_units="deg", channels_kept=keep.tolist(), **(metadata or {})
+        settle_s=settle_s,
+        position_units="deg",
+        channels_kept=keep.tolist(),
+        pixel_timing=timing,
+        **(metadata or {}),
     )
     writer = _scan_writer(
         path,
@@ -192,8 +211,15 @@ def run_scan(
     result = RunResult("complete", exposure_s=dwell_s, n_pixels=n)
     if on_state is not None:
         on_state("running", start)
-    i, stage = start, "galvo"
+    i, stage = start, "tdc"
+    timed = None if wiring is None else MarkerTimedPixels(lab.tdc, wiring, dwell_s, settle_s)
     try:
+        if timed is not None:
+            timed.start()
+            if start > 0 and not timed.device_clock:
+                # a new measurement restarts the clock: its pixels share no timeline with
+                # the first run's, so they keep host-clock starts only
+                writer.record_event("timeline_break", {"pixel": start})
         for i in range(start, n):
             if control.paused:
                 if on_state is not None:
@@ -203,6 +229,8 @@ def run_scan(
                     on_state("running", i)
             halted = control.halted()
             if halted:
+                if timed is not None:
+                    timed.stop()
                 writer.record_event(halted, {"pixel": i})
                 result.pixels_done = writer.pixels_done
                 writer.close(complete=False)
@@ -213,17 +241,21 @@ def run_scan(
             lab.move(x, y, settle_s)
             stage = "tdc"
             start_ns = time.time_ns()
-            events, stats = lab.tdc.acquire(dwell_s)
+            if timed is None:
+                events, stats = lab.tdc.acquire(dwell_s)
+                lost, complete, start_tick = stats.records_lost, stats.complete, lab.tdc.start_tick
+            else:
+                px = timed.pixel(i)
+                events, lost, complete = px.events, px.records_lost, not px.fifo_overrun
+                start_tick = px.start_tick if start == 0 or timed.device_clock else None
             ticks = events.ticks[np.isin(events.channels, keep)]
             mt, mc = _pixel_markers(events, keep)
-            if not stats.complete:
-                result.records_lost += stats.records_lost
-                writer.record_event(
-                    "fifo_overrun", {"pixel": i, "records_lost": stats.records_lost}
-                )
+            if not complete or lost:
+                result.records_lost += lost
+                writer.record_event("fifo_overrun", {"pixel": i, "records_lost": lost})
             writer.write_pixel(
                 i, ticks, position=(x, y), marker_ticks=mt, marker_channels=mc, start_ns=start_ns,
-                start_tick=lab.tdc.start_tick,
+                start_tick=start_tick,
             )  # fmt: skip
             result.photons += int(ticks.size)
             result.markers += int(mt.size)
@@ -241,6 +273,8 @@ def run_scan(
                     )
                 )
     except DeviceError as exc:
+        if timed is not None:
+            timed.stop()
         kind = fault_kind(exc)
         if stage == "galvo" and kind == "device_timeout":
             kind = "serial_timeout"
@@ -260,6 +294,8 @@ def run_scan(
         )
         return result
     except StorageError as exc:  # the store cannot be written (e.g. the disk is full)
+        if timed is not None:
+            timed.stop()
         done = close_unwritable(writer, exc)
         result.state, result.fault, result.fault_pixel, result.pixels_done = (
             "failed",
@@ -274,9 +310,17 @@ def run_scan(
         )
         return result
     except BaseException:
+        if timed is not None:
+            timed.stop()
         writer.record_event("aborted", {"pixel": i})
         writer.close(complete=False)
         raise
+    if timed is not None:
+        timed.stop()
+        writer.record_event(
+            "marker_timing",
+            {"pixels": timed.pixels, "line_markers": timed.lines_marked, "rows": ny},
+        )
     result.pixels_done = writer.pixels_done
     if result.records_lost:
         result.state = "incomplete"

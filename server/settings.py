@@ -39,6 +39,10 @@ class Settings(BaseSettings):
     tdc_settings: dict[str, Any] = Field(default_factory=dict)
     faults: dict[str, Any] = Field(default_factory=dict, description="simulated devices only")
     lab_scene: str | None = Field(None, description="simulated lab scene (None: fan)")
+    scan_markers: dict[str, Any] = Field(
+        default_factory=dict,
+        description="the galvo controller's pixel/line markers on TDC marker inputs (lab config)",
+    )
     filter: Literal["none", "red", "green", "blue"] = Field(
         "none", description="colour filter in front of the SPAD (a scan's filter overrides it)"
     )

@@ -74,8 +74,28 @@ def scan_alignment(scan, *, sync_hz=None, marker_mask: int = 1, mode: str = "aut
     ``mode``: ``"auto"`` (what the store has: sync and markers first, then the device
     clock of a store whose ``start_clock`` is ``"device"``, then markers alone),
     ``"device-clock"`` (the device clock even where there are markers), ``"none"`` (leave
-    every pixel at its start).
+    every pixel at its start).  The notes say where the pixel starts came from (the
+    store's ``pixel_timing``: the galvo controller's pixel markers, or each pixel's own
+    measurement).
     """
+    al = _scan_alignment(scan, sync_hz=sync_hz, marker_mask=marker_mask, mode=mode)
+    timing = scan.attrs.get("pixel_timing")
+    if isinstance(timing, dict) and timing.get("source") == "tdc-markers" and al.method != "none":
+        where = timing.get("pixel_marker_input", "?")
+        if getattr(scan, "device_start_ticks", None) is not None:
+            al.notes.append(
+                f"pixel starts from the galvo controller's pixel markers (TDC marker input "
+                f"{where}) in one continuous measurement: ticks of the TDC's clock"
+            )
+        else:
+            al.notes.append(
+                f"pixel markers on {where} were recorded, but a resumed run restarted the "
+                "TDC's clock: pixel starts are on the host clock only"
+            )
+    return al
+
+
+def _scan_alignment(scan, *, sync_hz, marker_mask: int, mode: str) -> Alignment:
     n = scan.n_pixels
     if mode == "none":
         return Alignment.none(n, "alignment not requested: every pixel from its own start")

@@ -7,6 +7,9 @@ SIO set/clear registers written through ``mem32``) and every byte clocked out of
 bus (``("spi", t_us, spi_id, bytes)``), in order, dated by the ``utime`` stub's clock.
 A DAC model in the tests reads that log as a DAC8552 would see its pins.
 
+``BUS.on_rise``, if set, is called with the set of pins that went high in one write (a
+cable to another device: the tests wire the marker pins to a simulated TDC's inputs).
+
 ``UART`` keeps received bytes in a buffer (``feed``) and what the firmware sends in
 ``sent``, or talks to a file descriptor (``attach(fd)``: a pty master).
 """
@@ -31,12 +34,20 @@ class Bus:
         self.modes: dict[int, int] = {}
         self.log: list[tuple] = []
         self.spi_config: dict[int, dict] = {}
+        self.on_rise = None
 
-    def set_level(self, pin: int, level: int) -> None:
+    def set_level(self, pin: int, level: int, t_us: int | None = None) -> bool:
+        """Drive ``pin`` (at ``t_us``, default now); True if it rose."""
         level = 1 if level else 0
         if self.levels.get(pin) != level:
             self.levels[pin] = level
-            self.log.append(("edge", utime.now_us(), pin, level))
+            self.log.append(("edge", utime.now_us() if t_us is None else t_us, pin, level))
+            return level == 1
+        return False
+
+    def rose(self, pins: set[int]) -> None:
+        if pins and self.on_rise is not None:
+            self.on_rise(pins)
 
     def edges(self, pin: int) -> list[tuple[int, int]]:
         """(t_us, level) of every change of ``pin``."""
@@ -70,7 +81,8 @@ class Pin:
             return BUS.levels.get(self.id, 0)
         if BUS.modes.get(self.id) != Pin.OUT:
             raise OSError(f"pin {self.id} is not an output")
-        BUS.set_level(self.id, v)
+        if BUS.set_level(self.id, v):
+            BUS.rose({self.id})
         return None
 
     def on(self) -> None:
@@ -111,11 +123,15 @@ class _Mem32:
         if addr not in (GPIO_OUT_SET, GPIO_OUT_CLR):
             raise ValueError(f"mem32 stub: address {addr:#x} not modelled")
         level = 1 if addr == GPIO_OUT_SET else 0
+        now = utime.now_us()  # one register write: every pin changes at the same instant
+        rose = set()
         for pin in range(30):
             if value >> pin & 1:
                 if BUS.modes.get(pin) != Pin.OUT:
                     raise OSError(f"pin {pin} is not an output")
-                BUS.set_level(pin, level)
+                if BUS.set_level(pin, level, now):
+                    rose.add(pin)
+        BUS.rose(rose)
 
 
 mem32 = _Mem32()
