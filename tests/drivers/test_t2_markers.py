@@ -107,15 +107,15 @@ def test_time_reached_never_runs_ahead_of_the_records() -> None:
     chunk, is the last record's time or the last wrap, never later."""
     ticks, chans, mt, mb, end, _ = scan_stream(5)
     words = device_records(ticks, chans, mt, mb, end, 50_000_000)
-    dec, seen = php.T2Decoder(), []
+    dec, seen, n = php.T2Decoder(), [], 0
     for piece in np.array_split(words, 37):
         seen.append(dec.decode(piece).time_reached)
-        got = np.concatenate([words[: sum(len(p) for p in np.array_split(words, 37)[: len(seen)])]])
-        ch = got >> 28
-        tag = (got & 0x0FFFFFFF).astype(np.int64)
-        wraps = np.cumsum((ch == 15) & ((tag & 0xF) == 0))
+        n += piece.size
+        got = words[:n]  # Python-int transcription of the records so far
+        ch, tag = got >> 28, (got & 0x0FFFFFFF).astype(np.int64)
+        overflow = (ch == 15) & ((tag & 0xF) == 0)
+        wraps = np.cumsum(overflow)
         times = tag + wraps * WRAP
-        times = np.where(ch == 15, times & ~0xF, times)
-        last_event = int(times[~((ch == 15) & ((tag & 0xF) == 0))].max())
-        assert seen[-1] == max(last_event, int(wraps[-1]) * WRAP)
+        times = np.where(ch == 15, times & ~0xF, times)  # a marker's time: 16 ticks
+        assert seen[-1] == max(int(times[~overflow].max()), int(wraps[-1]) * WRAP)
     assert seen == sorted(seen)
