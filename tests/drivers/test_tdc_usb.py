@@ -210,3 +210,37 @@ def test_start_clock_runs_free_across_measurements_or_is_none() -> None:
     tdc.acquire(0.001)
     assert tdc.start_tick is None  # only the host clock dates it
     tdc.close()
+
+
+def test_marker_inputs_through_configure_and_the_clockless_device() -> None:
+    """The CONFIGURE marker byte reaches the device (disabled inputs record nothing), the
+    marker-input pulses come back as marker records at the device time of the pulse, and a
+    device without a free-running clock leaves ``start_tick`` None."""
+    from fluxprobe.drivers import EventBatch
+
+    tdc, dev = make(PoissonSource(2e5, RES_S, seed=1), paced=False, free_running_clock=False)
+    tdc.configure({"marker_enabled": (True, True, True, False), "marker_rising": (True,) * 4})
+    assert dev.settings.markers == 0b1000 and dev.settings.marker_mask == 0b0111
+    tdc.configure({"marker_rising": (False, True, True, True)})
+    assert dev.settings.markers == 0b0001_0000  # M1 on the falling edge, all enabled
+
+    def pulsed_run() -> tuple[EventBatch, int]:
+        tdc.start(5.0)
+        got = [tdc.read_events(timeout_s=0.2)]
+        at = dev.now_tick  # unpaced: the pulse lands at the device time produced so far
+        dev.pulse_marker(0b1010)  # M2 and M4 together
+        while not got[-1].finished:
+            got.append(tdc.read_events(timeout_s=0.2))
+        tdc.stop()
+        return EventBatch.concatenate(got, tdc.resolution_s), at
+
+    batch, at = pulsed_run()
+    assert tdc.start_tick is None  # START_CLOCK stalled: no timeline across measurements
+    assert 0 < at < int(5.0 / RES_S)
+    assert batch.marker_bits.tolist() == [0b1010]
+    assert batch.marker_ticks.tolist() == [at & ~0xF] == [t for t, _ in dev.marker_log]
+    assert batch.time_reached_ticks >= int(batch.ticks[-1])
+    tdc.configure({"marker_enabled": (True, False, True, False)})
+    batch, _ = pulsed_run()
+    assert batch.marker_ticks.size == 0 and dev.marker_log == []  # both inputs disabled
+    tdc.close()
