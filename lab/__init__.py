@@ -14,6 +14,7 @@ simulated lab on the "fan" scene)::
     faults:       {usb_disconnect_after_records: 100000,  # simulated devices only
                    galvo_silent_after_moves: 10}
     lab_scene:    fan | bottle | tones | FILE             # the simulated lab's scene
+    scan_markers: {pixel_input: 4, line_input: 2}         # galvo markers on TDC inputs
 
 The same file is ``fluxprobe acquire --config FILE`` / ``fluxprobe scan --config FILE``
 and a valid ``fluxprobe serve --config FILE`` (the daemon's settings carry these sections
@@ -27,7 +28,14 @@ Public names: :class:`LabConfig`, :func:`load_lab_config`, :func:`parse_lab_conf
 """
 
 from .acquisition import run_acquisition
-from .config import LAB_SECTIONS, Faults, LabConfig, load_lab_config, parse_lab_config
+from .config import (
+    LAB_SECTIONS,
+    Faults,
+    LabConfig,
+    ScanMarkers,
+    load_lab_config,
+    parse_lab_config,
+)
 from .devices import Lab, fault_kind
 from .runs import (
     DETECTOR_CHANNEL,
@@ -50,6 +58,7 @@ __all__ = [
     "PixelProgress",
     "RunControl",
     "RunResult",
+    "ScanMarkers",
     "fault_kind",
     "load_lab_config",
     "parse_lab_config",
