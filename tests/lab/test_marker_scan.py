@@ -155,3 +155,30 @@ def test_bad_marker_wiring_is_one_line(cfg, match) -> None:
 def test_unpaced_simulation_is_refused() -> None:
     with pytest.raises(InputError, match="need it paced"):
         Lab({"tdc": {"paced": False}, "scan_markers": {"pixel_input": 4}}, need_galvo=False)
+
+
+def test_resume_on_a_clockless_tdc_breaks_the_timeline_honestly(tmp_path) -> None:
+    """A resumed marker-timed scan is a new measurement; where the TDC keeps no clock its
+    pixels cannot share the first run's timeline: host-clock starts, and the store says so."""
+    base = {
+        "tdc": {"paced": True, "free_running_clock": False},
+        "lab_scene": "fan",
+        "scan_markers": {"pixel_input": PIXEL_IN, "line_input": LINE_IN},
+    }
+    path = tmp_path / "r.zarr"
+    with Lab({**base, "faults": {"galvo_silent_after_moves": 2}}) as lab:
+        first = run_scan(lab, path, 2, 2, DWELL_S)
+    assert first.state == "failed" and first.pixels_done == 2
+    assert open_scan(path).start_clock == "device"  # the first run alone: one clock
+    with Lab(base) as lab:
+        again = run_scan(lab, path, 2, 2, DWELL_S, resume=True)
+    assert again.state == "complete", again.error
+    rd = open_scan(path)
+    assert rd.start_clock == "host" and rd.device_start_ticks is None
+    assert {"kind": "timeline_break", "pixel": 2} in [
+        {"kind": e["kind"], **e["detail"]}
+        for e in rd.attrs["events"]
+        if e["kind"] == "timeline_break"
+    ]
+    al = scan_alignment(rd)
+    assert any("restarted the TDC's clock" in n for n in al.notes)
