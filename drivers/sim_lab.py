@@ -18,7 +18,11 @@ not depend on how the time axis was chunked by earlier queries.
 Lab time.  A pixel's tick 0 is a lab time derived from its position (``start_phase=
 "random"``, default: as if the pixels had been acquired at unrelated moments, which is why
 the seed aligns pixels with marker events) or lab time 0 for every pixel (``"aligned"``:
-as if every acquisition were triggered by the same marker).  :meth:`markers` gives the
+as if every acquisition were triggered by the same marker).  ``"continuous"`` is one
+measurement across positions (a marker-timed scan): device tick τ is lab time τ·Q at
+every position, and a position's photons start, with a fresh detector state, at the
+first tick asked for after the galvo arrived there (so a new position costs no replay of
+the time before it).  :meth:`markers` gives the
 lab's marker events (chopped beam, mains phase) on the same tick axis.
 """
 
@@ -45,17 +49,22 @@ _MAX_SEGMENT_LOG2 = 31  # at most 2^31 ticks (8.6 ms at 4 ps): short dwells stay
 
 
 class _PixelStream:
-    def __init__(self, lab: LabScene, x: float, y: float, q: Fraction, start_phase: str):
+    def __init__(
+        self, lab: LabScene, x: float, y: float, q: Fraction, start_phase: str, entry: int = 0
+    ):
         self.q = q
         kx, ky = (int(round(v * 1e6)) + (1 << 40) for v in (x, y))
         f = getattr(lab, "filter", "none")  # a filter scan is a new acquisition: new noise
         extra = [] if f == "none" else [1 + ("red", "green", "blue").index(f)]
+        if start_phase == "continuous":
+            extra.append(entry)  # every visit of a position is new light on the detector
         ss = np.random.SeedSequence([lab.seed, kx, ky, *extra])
         seed_word, origin_word = (int(w) for w in ss.generate_state(2, np.uint64))
         per_s = 1 / q
-        self.origin = (
-            Fraction(origin_word % int(per_s)) * q if start_phase == "random" else Fraction(0)
-        )
+        if start_phase == "random":
+            self.origin = Fraction(origin_word % int(per_s)) * q
+        else:  # "aligned": lab time 0; "continuous": the lab time the galvo arrived at
+            self.origin = Fraction(entry) * q
         scene = lab.pixel_scene(x, y)
         gen = StreamGenerator(scene, seed=seed_word, origin_s=self.origin, segment_ticks=1)
         rate = max(gen.rate_bound_cps, 1.0)
@@ -129,8 +138,10 @@ class LabPhotonSource(PhotonSource):
             raise InputError("LabPhotonSource needs a probing.simulate.lab.LabScene")
         if not 0 <= channel <= 4:
             raise InputError(f"channel must be 0..4, got {channel}")
-        if start_phase not in ("random", "aligned"):
-            raise InputError(f"start_phase must be 'random' or 'aligned', got {start_phase!r}")
+        if start_phase not in ("random", "aligned", "continuous"):
+            raise InputError(
+                f"start_phase must be 'random', 'aligned' or 'continuous', got {start_phase!r}"
+            )
         self.lab = lab
         self.resolution_s = float(lab.resolution_s)
         self._q = exact_resolution(lab.resolution_s)
@@ -140,6 +151,8 @@ class LabPhotonSource(PhotonSource):
         self._position = (float(position[0]), float(position[1]))
         self._streams: OrderedDict[tuple[float, float, str], _PixelStream] = OrderedDict()
         self.moves = 0
+        self._entry: int | None = None
+        self._current: _PixelStream | None = None
         #: marker lines the scene drives (bit i: TDC marker input M(i+1)); an input that
         #: carries another cable (a scan controller's markers) is masked off
         self.marker_mask = 0xF
@@ -157,6 +170,15 @@ class LabPhotonSource(PhotonSource):
         with self._lock:
             self._position = (x, y)
             self.moves += 1
+            self._entry = None  # continuous: the next tick asked for is the arrival
+
+    def _continuous(self, a: int) -> tuple[_PixelStream, int]:
+        with self._lock:
+            if self._entry is None or self._current is None:
+                x, y = (round(v, 9) for v in self._position)
+                self._entry = int(a)
+                self._current = _PixelStream(self.lab, x, y, self._q, "continuous", self._entry)
+            return self._current, self._entry
 
     def _stream(self) -> _PixelStream:
         with self._lock:
@@ -175,7 +197,11 @@ class LabPhotonSource(PhotonSource):
     def photons(self, start_tick: int, stop_tick: int) -> tuple[np.ndarray, np.ndarray]:
         if stop_tick <= start_tick:
             return np.empty(0, np.int64), np.empty(0, np.uint8)
-        ticks = self._stream().ticks(int(start_tick), int(stop_tick))
+        if self.start_phase == "continuous":
+            ps, e = self._continuous(start_tick)
+            ticks = ps.ticks(max(int(start_tick) - e, 0), int(stop_tick) - e) + e
+        else:
+            ticks = self._stream().ticks(int(start_tick), int(stop_tick))
         return ticks, np.full(ticks.size, self.channel, dtype=np.uint8)
 
     def markers(self, start_tick: int, stop_tick: int) -> tuple[np.ndarray, np.ndarray]:
@@ -190,7 +216,12 @@ class LabPhotonSource(PhotonSource):
         """
         if stop_tick <= start_tick:
             return np.empty(0, np.int64), np.empty(0, np.uint8)
-        t, b = self._stream().markers(int(start_tick), int(stop_tick))
+        if self.start_phase == "continuous":
+            ps, e = self._continuous(start_tick)
+            t, b = ps.markers(max(int(start_tick) - e, 0), int(stop_tick) - e)
+            t = t + e
+        else:
+            t, b = self._stream().markers(int(start_tick), int(stop_tick))
         if self.marker_mask != 0xF:
             b = b & np.uint8(self.marker_mask)
             t, b = t[b != 0], b[b != 0]
@@ -206,6 +237,8 @@ class LabPhotonSource(PhotonSource):
         The simulated TDC reports it as its free-running clock at a measurement's start
         (START_CLOCK): the lab's clock is the device's.
         """
+        if self.start_phase == "continuous":
+            return 0  # device tick = lab tick
         o = self._stream().origin / self._q
         if o.denominator != 1:  # origins are whole ticks by construction
             raise InputError(f"lab origin {o} is not a whole number of ticks")
@@ -213,4 +246,6 @@ class LabPhotonSource(PhotonSource):
 
     def lab_origin_s(self) -> Fraction:
         """Lab time of tick 0 at the current position (exact seconds)."""
+        if self.start_phase == "continuous":
+            return Fraction(0)
         return self._stream().origin

@@ -80,7 +80,7 @@ class Lab:
             self.scene = lab_scene(cfg.scene)
             # a marker-timed scan is one measurement: the lab's clock is the TDC's at every
             # position, as in a real lab (else each pixel starts at an unrelated lab time)
-            phase = "random" if cfg.scan_markers is None else "aligned"
+            phase = "random" if cfg.scan_markers is None else "continuous"
             self.source = LabPhotonSource(self.scene, start_phase=phase)
             if cfg.scan_markers is not None:  # those inputs carry the controller's cable
                 sm = cfg.scan_markers

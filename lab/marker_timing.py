@@ -15,6 +15,12 @@ one, else 0: the measurement's own clock, one for the whole scan).  The host mov
 only after that, so the mirrors never move inside a window.  The marker records of the
 controller's own lines are consumed here; the others (a chopped beam, the mains) stay
 with the pixel.
+
+A missing marker is judged on the device's time, not the host's: the pixel fails once the
+stream proves ``timeout_s`` (+ dwell + settle) of device time beyond the moment the galvos
+settled (the host's clock since the measurement started, which a TDC counts with it to
+within its USB latency), so a slow reader or a loaded host is never mistaken for a
+missing cable; a stream that proves no new time for 30 s has stopped.
 """
 
 from __future__ import annotations
@@ -38,6 +44,7 @@ __all__ = ["MarkerTimedPixels", "MarkedPixel"]
 log = logging.getLogger(__name__)
 
 _READ_S = 0.05  # one read's wait
+_STALL_S = 30.0  # a stream that proves no time for this long has stopped
 
 
 @dataclass(frozen=True)
@@ -104,6 +111,7 @@ class MarkerTimedPixels:
     def start(self) -> None:
         """Start the measurement (the TDC's longest, 100 h; :meth:`stop` ends it)."""
         self.tdc.start(None)
+        self._t0 = time.monotonic()
         self._running = True
         self.clock_origin = 0 if self.tdc.start_tick is None else int(self.tdc.start_tick)
 
@@ -144,7 +152,10 @@ class MarkerTimedPixels:
             The measurement failed or ended.
         """
         limit_s = self.dwell_s + self.settle_s + self.wiring.timeout_s
-        deadline = time.monotonic() + limit_s
+        now = time.monotonic()
+        # the device time by which the marker must have come (see the module docstring)
+        due = int((now - self._t0 + limit_s) / self.resolution_s)
+        stalled_at, last = now + _STALL_S, self._reached
         k = None
         while True:
             if k is None:
@@ -155,15 +166,17 @@ class MarkerTimedPixels:
                 end = start + self.dwell_ticks
                 if self._reached >= end:
                     break
-            if time.monotonic() > deadline:
-                what = (
-                    f"no pixel marker on TDC marker input M{self.wiring.pixel_input}"
-                    if k is None
-                    else "the pixel's window did not pass on the TDC"
-                )
+            if k is None and self._reached >= due:
                 raise DeviceTimeout(
-                    f"pixel {index}: {what} within {limit_s:g} s of the galvos settling "
+                    f"pixel {index}: no pixel marker on TDC marker input "
+                    f"M{self.wiring.pixel_input} within {limit_s:g} s of the galvos settling "
                     "(check the marker cable and the controller's firmware)"
+                )
+            if self._reached > last:
+                stalled_at, last = time.monotonic() + _STALL_S, self._reached
+            elif time.monotonic() > stalled_at:
+                raise DeviceTimeout(
+                    f"pixel {index}: the TDC's stream proved no new time for {_STALL_S:g} s"
                 )
             self._read()
         # lines marked at the same instant as the pixel (one record, or records within the
