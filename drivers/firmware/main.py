@@ -56,7 +56,7 @@ def unframe(line):
     if star < 0 or len(text) - star != 3:
         return None
     try:
-        want = int(text[star + 1 :], 16)
+        want = int(text[star + 1 :].decode(), 16)
         payload = text[:star].decode()
     except (ValueError, UnicodeError):
         return None
