@@ -8,6 +8,9 @@ which the GVS012 reads as that voltage / 0.8 V per degree.
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 from firmware_harness import FIRMWARE_DIR, load_firmware
@@ -154,3 +157,24 @@ def test_firmware_files_are_micropython_sized() -> None:
     for name in ("main.py", "galvo_hw.py"):
         text = (FIRMWARE_DIR / name).read_bytes()
         assert text.isascii() and len(text) < 16_000, name
+
+
+def test_micropython_compiles_the_firmware(tmp_path) -> None:
+    """MicroPython's own compiler (mpy-cross) accepts both files: no CPython-only syntax."""
+    import shutil
+    import subprocess
+
+    pytest.importorskip("mpy_cross", reason="pip install mpy-cross to check the firmware")
+    exe = shutil.which("mpy-cross", path=str(Path(sys.executable).parent))
+    if exe is None:
+        pytest.skip("mpy-cross is not on the venv's PATH")
+    for name in ("main.py", "galvo_hw.py"):
+        out = tmp_path / name.replace(".py", ".mpy")
+        p = subprocess.run(
+            [exe, "-o", str(out), str(FIRMWARE_DIR / name)],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert p.returncode == 0, p.stderr
+        assert out.stat().st_size > 0
