@@ -42,7 +42,7 @@ plugins:
       default_handler: python
       handlers:
         python:
-          paths: [build/docs-src]  # made by the hook: the wheel's layout
+          paths: [.]  # fluxprobe/ links each room: the wheel's layout
           options:
             docstring_style: numpy
             show_root_heading: true

@@ -215,42 +215,7 @@ def math_to_mathml(markdown: str) -> str:
     return re.sub("\x00(\\d+)\x00", lambda m: keep[int(m.group(1))], text)
 
 
-# ------------------------------------------------------------------ the Python API
-def package_tree(dest: Path) -> Path:
-    """The import package as a wheel lays it out (a copy of its sources), for mkdocstrings.
-
-    The checkout keeps the layers in top-level folders that setuptools maps into
-    ``fluxprobe.*`` (``package-dir`` in pyproject.toml); griffe reads sources by their
-    folder names, so it is given this tree (``build/docs-src``, gitignored) instead.
-    """
-    try:
-        import tomllib
-    except ModuleNotFoundError:  # Python 3.10
-        import tomli as tomllib
-
-    mapping = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"][
-        "package-dir"
-    ]
-    import shutil
-
-    if dest.exists():
-        shutil.rmtree(dest)
-    keep_py = shutil.ignore_patterns("__pycache__", "*.pyc")
-    # the root package's own files, then each layer folder under its import name
-    for name, folder in sorted(mapping.items(), key=lambda kv: kv[0].count(".")):
-        target = dest.joinpath(*name.split("."))
-        if target.exists():
-            continue
-        shutil.copytree(REPO / folder, target, ignore=keep_py)
-    return dest
-
-
 # ----------------------------------------------------------------------------- hooks
-def on_startup(command, dirty):
-    # before mkdocstrings reads its `paths` (plugins' on_config runs before the hooks')
-    package_tree(REPO / "build" / "docs-src")
-
-
 def on_pre_build(config) -> None:
     """Make the figures if any is missing; generate the reference pages' content."""
     force = os.environ.get("FLUXPROBE_DOCS_FIGURES") == "force"

@@ -105,14 +105,6 @@ def test_math_becomes_mathml_and_code_is_left_alone():
     assert "`$(cat op.tok)`" in out and "echo $HOME $PATH" in out
 
 
-def test_package_tree_mirrors_the_import_package(tmp_path):
-    """mkdocstrings reads the sources laid out as the wheel lays them out."""
-    hooks = _hooks()
-    root = hooks.package_tree(tmp_path / "src") / "fluxprobe"
-    for sub in ("probing/stream.py", "storage/inputs.py", "client/http.py", "errors.py"):
-        assert (root / sub).is_file(), sub
-
-
 def _quick_start(text: str) -> list[str]:
     section = text.split("## Quick start", 1)[1] if "## Quick start" in text else text
     return re.findall(r"^python3 -m venv \.venv && .*$", section, re.M)

@@ -154,10 +154,15 @@ def wheel_files(wheel: Path) -> dict[str, str]:
 
 
 def wheel_modules(wheel: Path) -> list[str]:
-    """Every importable module of ``fluxprobe`` the wheel holds (``__main__`` excepted)."""
+    """Every importable module of ``fluxprobe`` the wheel holds (``__main__`` excepted; .py
+    files in a folder without ``__init__.py`` are data, e.g. the galvo firmware)."""
     mods = []
-    for name in wheel_files(wheel):
+    files = wheel_files(wheel)
+    packages = {n.rsplit("/", 1)[0] for n in files if n.endswith("/__init__.py")}
+    for name in files:
         if name.startswith("fluxprobe/") and name.endswith(".py"):
+            if name.rsplit("/", 1)[0] not in packages:
+                continue
             parts = name[:-3].split("/")
             if parts[-1] == "__main__":
                 continue
