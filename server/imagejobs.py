@@ -267,8 +267,9 @@ def image_spec(body: dict) -> dict:
     return {"params": _image_params(body)}
 
 
-def render_spec(body: dict, results_dir: Path) -> dict:
-    """The task arguments of a render job: its image stores and its body's render fields."""
+def render_spec(body: dict, results_dir: Path, images: list[dict]) -> dict:
+    """The task arguments of a render job: its image stores (``images``: what a worker
+    opens, :meth:`server.jobstore.JobStore.image_ref`) and its body's render fields."""
     paths = [str(Path(results_dir) / f"{j}.zarr") for j in render_sources(body)]
     render_request(body, paths)  # checked at submission; again here, cheaply
-    return {"images": paths, "body": {k: body.get(k) for k in RENDER_FIELDS if k in body}}
+    return {"images": images, "body": {k: body.get(k) for k in RENDER_FIELDS if k in body}}

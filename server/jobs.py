@@ -10,11 +10,18 @@ is queued again at start-up (its partial work is discarded), so a restart loses 
 or finished job.  Results are a results store (``storage.write_results``, with
 provenance) plus the RESULT.json-form answer in ``<data_dir>/results``.
 
-Execution.  :class:`JobRunner` submits :func:`server.tasks.run_probe_job` to a Dask
-cluster (an in-process ``LocalCluster`` by default, ``dask_scheduler_address`` for an
-external one) and awaits it without blocking the event loop; cancellation and progress
-go through small files beside the results that the task polls and writes
-(:mod:`server.tasks`).
+Execution.  :class:`JobRunner` submits :func:`server.tasks.run_probe_job` (and the image
+and render tasks) to a Dask cluster (:mod:`server.cluster`: an in-process ``LocalCluster``
+by default, an external scheduler or a dask-jobqueue cluster) and awaits it without
+blocking the event loop.  Inputs and results go where :mod:`server.jobstore` says (the
+data dir, or an object store the workers share).  Progress and cancel go through the
+scheduler: a distributed ``Variable`` the task sets, an ``Event`` the daemon sets
+(:mod:`server.tasks`); the daemon stops waiting ``cancel_grace_s`` after a cancel.
+
+Lost workers.  A worker that dies mid-job makes the scheduler run the job again on
+another worker (up to ``distributed.scheduler.allowed-failures`` deaths, then the job
+fails with ``KilledWorker``); with no worker left for ``dask_no_worker_timeout_s`` the job
+fails (``WorkerLost``).  Only the attempt whose future returned is served.
 
 Limits.  :func:`estimate` sizes a request before it is queued; more than
 ``max_frequencies`` or ``max_runtime_s`` is refused with 422 and the estimate.
@@ -400,33 +407,29 @@ class JobRunner:
     """Takes jobs from the queue in fair order and runs them on Dask."""
 
     def __init__(self, queue: JobQueue, settings: Settings, hub) -> None:
+        from .jobstore import JobStore
+
         self.queue = queue
         self.settings = settings
         self.hub = hub
+        self.store = JobStore(settings, queue.results_dir)
         self.client = None
         self.cluster = None
+        self.gate = None
         self.running: dict[str, asyncio.Task] = {}
         self._cancel_requested: set[str] = set()
         self._wake = asyncio.Event()
         self._task: asyncio.Task | None = None
+        self._no_worker_since: float | None = None
 
     async def start(self) -> None:
-        from distributed import Client, LocalCluster
+        from .cluster import WorkerGate, connect
 
-        s = self.settings
-        if s.dask_scheduler_address:
-            self.client = await Client(s.dask_scheduler_address, asynchronous=True)
-        else:
-            from fluxprobe.probing.parallel import loopback_cluster_kwargs
-
-            self.cluster = await LocalCluster(
-                n_workers=s.dask_workers,
-                threads_per_worker=s.dask_threads_per_worker,
-                asynchronous=True,
-                local_directory=str(s.data_dir / "dask-scratch"),
-                **loopback_cluster_kwargs(processes=s.dask_processes),
-            )
-            self.client = await Client(self.cluster, asynchronous=True)
+        self.client, self.cluster = await connect(self.settings)
+        if self.settings.external_cluster:
+            self.gate = WorkerGate(self.client)
+            await self.gate.check_scheduler()
+            await self.gate.check()
         n = self.queue.recover()
         if n:
             log.info("%d interrupted job(s) queued again", n)
@@ -455,13 +458,15 @@ class JobRunner:
             if r["user_id"] != user.id and user.role != "admin":
                 raise PermissionDenied(f"job {job_id} belongs to {r['user']!r}")
             self._cancel_requested.add(job_id)
-            self._signal_file(job_id, "cancel").touch()
+            from distributed import Event
+
+            try:
+                await Event(_signal_name(job_id, "cancel"), client=self.client).set()
+            except Exception as exc:  # the runner stops waiting after the grace anyway
+                log.warning("job %s: cannot signal the cancel to its worker: %s", job_id, exc)
         elif self.queue.cancel_queued(r, user):
             self._publish(job_id)
         return self.queue.public(self.queue.row(job_id))
-
-    def _signal_file(self, job_id: str, what: str) -> Path:
-        return self.queue.results_dir / f"{job_id}.{what}"
 
     def _publish(self, job_id: str) -> None:
         r = self.queue.row(job_id)
@@ -486,9 +491,29 @@ class JobRunner:
                 pass
             self._wake.clear()
             try:
+                if self.gate is not None:
+                    await self._watch_workers()
                 self._dispatch()
             except Exception:  # e.g. DiskFull: the job stays queued, tried again in 1 s
                 log.exception("the job queue")
+
+    async def _watch_workers(self) -> None:
+        """Refuse mismatched workers as they join; note how long no worker was there."""
+        import time
+
+        accepted = await self.gate.check()
+        if accepted:
+            self._no_worker_since = None
+        elif self._no_worker_since is None:
+            self._no_worker_since = time.monotonic()
+
+    def no_worker_for_s(self) -> float:
+        """Seconds the external cluster has had no accepted worker (0: it has one)."""
+        import time
+
+        if self._no_worker_since is None:
+            return 0.0
+        return time.monotonic() - self._no_worker_since
 
     def _dispatch(self) -> None:
         while not self.queue.paused and len(self.running) < self.settings.max_running_jobs:
@@ -500,57 +525,78 @@ class JobRunner:
             self.running[r["id"]] = asyncio.create_task(self._run(r), name=r["id"])
 
     def _spec(self, r: dict, ds: dict, body: dict) -> tuple:
-        """The task function and its kind's part of the spec."""
+        """The task function and its kind's part of the spec (blocking: a remote store
+        stages the inputs; run in a thread)."""
         from . import imagejobs, tasks
 
         kind = r["kind"]
-        if kind == "image":
-            return tasks.run_image_job, imagejobs.image_spec(body)
         if kind == "render":
-            return tasks.run_render_job, imagejobs.render_spec(body, self.queue.results_dir)
+            images = [self.store.image_ref(j) for j in imagejobs.render_sources(body)]
+            return tasks.run_render_job, imagejobs.render_spec(body, self.queue.results_dir, images)
+        part = {"input": self.store.input_ref(ds["id"], ds["path"])}
+        if kind == "image":
+            return tasks.run_image_job, {**part, **imagejobs.image_spec(body)}
         return tasks.run_probe_job, {
+            **part,
             "request": job_request(self.settings, body).to_dict(),
             "pixels": body.get("pixels"),
             "channel": body.get("channel"),
         }
 
     async def _run(self, r: dict) -> None:
+        from distributed import Event, Variable
+
+        from fluxprobe import __version__
+
         job_id = r["id"]
-        waiter = None
+        waiter = fut = None
+        progress = Variable(_signal_name(job_id, "progress"), client=self.client)
+        cancel = Event(_signal_name(job_id, "cancel"), client=self.client)
         try:
             ds = self.queue.datasets.row(r["dataset_id"])
             body = loads(r["params_json"])
-            task, kind_spec = self._spec(r, ds, body)
+            task, kind_spec = await asyncio.to_thread(self._spec, r, ds, body)
+            where = kind_spec.get("input", {})
             spec = {
                 "kind": ds["kind"],
-                "path": ds["path"],
                 **kind_spec,
-                "result_dir": str(self.queue.results_dir),
-                "cancel_file": str(self._signal_file(job_id, "cancel")),
-                "progress_file": str(self._signal_file(job_id, "progress")),
+                "output": self.store.output_ref(job_id),
+                "signals": {"progress": progress.name, "cancel": cancel.name},
+                "fluxprobe_version": __version__,
                 "provenance": {
                     "job_id": job_id,
                     "user": r["user"],
                     "parameters": body,
-                    "input": ds["path"],
+                    "input": where.get("url") or where.get("path") or ds["path"],
                     "dataset_id": ds["id"],
                     "submitted_utc": r["created_utc"],
                 },
             }
             fut = self.client.submit(task, job_id, spec, pure=False, key=job_id)
             waiter = asyncio.ensure_future(fut)
-            progress = self._signal_file(job_id, "progress")
+            worker = None
             while True:
                 done, _ = await asyncio.wait({waiter}, timeout=0.3)
                 if done:
                     break
                 try:
-                    d, t = json.loads(progress.read_text())
-                    if t:
-                        self.queue.set_progress(job_id, min(1.0, d / t))
-                        self._publish(job_id)
+                    d, t, w = await progress.get(timeout=0.05)
                 except Exception:
-                    pass
+                    d = t = w = None
+                if t:
+                    self.queue.set_progress(job_id, min(1.0, d / t))
+                    self._publish(job_id)
+                if w and w != worker:
+                    if worker is not None:
+                        log.warning("job %s: its worker %s was lost; it runs again on %s",
+                                    job_id, worker, w)  # fmt: skip
+                    worker = w
+                if self.no_worker_for_s() > self.settings.dask_no_worker_timeout_s:
+                    await fut.cancel()
+                    raise _NoWorker(
+                        f"no Dask worker for {self.settings.dask_no_worker_timeout_s:g} s: "
+                        f"its worker{' ' + worker if worker else ''} was lost and none is left"
+                    )
                 if job_id in self._cancel_requested:
                     try:
                         await asyncio.wait_for(asyncio.shield(waiter), self.settings.cancel_grace_s)
@@ -559,14 +605,15 @@ class JobRunner:
                     if not waiter.done():
                         await fut.cancel()
                         raise Cancelled("job cancelled (stopped waiting for the worker)")
-            summary = waiter.result()
+            summary = await asyncio.to_thread(self.store.install, job_id, waiter.result())
             self.queue.finish(job_id, "done", result_store=summary["result_store"])
             log.info(
-                "%s job %s done: %d pixel(s) in %.2f s",
+                "%s job %s done: %d pixel(s) in %.2f s%s",
                 r["kind"],
                 job_id,
                 summary["n_pixels"],
                 summary["runtime_s"],
+                f" on {summary['worker']}" if summary.get("worker") else "",
             )
         except asyncio.CancelledError:
             if waiter is not None:  # daemon stopping: queued again at start-up
@@ -579,13 +626,50 @@ class JobRunner:
             if job_id in self._cancel_requested:
                 self.queue.finish(job_id, "cancelled", error="cancelled by the user")
             else:
-                line = (str(exc).strip().splitlines() or [""])[0]
-                log.warning("job %s failed: %s: %s", job_id, type(exc).__name__, line)
-                self.queue.finish(job_id, "failed", error=f"{type(exc).__name__}: {line}")
+                error = _failure_line(exc)
+                log.warning("job %s failed: %s", job_id, error)
+                self.queue.finish(job_id, "failed", error=error)
         finally:
             self.running.pop(job_id, None)
             self._cancel_requested.discard(job_id)
         self._publish(job_id)
         self._wake.set()
-        for what in ("progress", "cancel"):
-            self._signal_file(job_id, what).unlink(missing_ok=True)
+        await self._clean_up(job_id, progress, cancel)
+
+    async def _clean_up(self, job_id: str, progress, cancel) -> None:
+        """Forget the job's signals; delete its unserved attempts in a remote store."""
+        for what in (progress.delete(), cancel.clear()):
+            try:
+                await what
+            except Exception:
+                pass
+        r = self.queue.row(job_id)
+        if self.store.remote and r["state"] != "done":
+            try:
+                await asyncio.to_thread(self.store.discard, job_id)
+            except Exception as exc:
+                log.warning("job %s: its attempts in the store stay: %s", job_id, exc)
+
+
+class _NoWorker(Exception):
+    """A job whose cluster has had no worker for ``dask_no_worker_timeout_s``."""
+
+
+def _signal_name(job_id: str, what: str) -> str:
+    """The distributed Variable (progress) or Event (cancel) of a job."""
+    return f"fluxprobe-{what}-{job_id}"
+
+
+def _failure_line(exc: BaseException) -> str:
+    """The one line a failed job shows."""
+    from distributed import KilledWorker
+
+    if isinstance(exc, KilledWorker):
+        return (
+            "KilledWorker: the Dask workers that ran it died each time "
+            "(distributed.scheduler.allowed-failures); see the workers' logs"
+        )
+    if isinstance(exc, _NoWorker):
+        return f"WorkerLost: {exc}"
+    line = (str(exc).strip().splitlines() or [""])[0]
+    return f"{type(exc).__name__}: {line}"

@@ -59,7 +59,33 @@ class Settings(BaseSettings):
     )
     lease_ttl_s: float = Field(900.0, gt=0)
     # jobs
-    dask_scheduler_address: str | None = Field(None, description="None: in-process cluster")
+    dask_scheduler_address: str | None = Field(
+        None, description="None: in-process cluster; tcp://HOST:PORT or tls://HOST:PORT"
+    )
+    dask_jobqueue: dict[str, Any] | None = Field(
+        None,
+        description="a dask-jobqueue cluster instead: {'kind': 'slurm', 'jobs': 2, ...} "
+        "(the other keys are the cluster class's arguments; docs/deploy.md)",
+    )
+    dask_tls_ca_file: Path | None = Field(None, description="Dask TLS: the cluster's CA")
+    dask_tls_cert_file: Path | None = Field(None, description="Dask TLS: this client's cert")
+    dask_tls_key_file: Path | None = Field(None, description="Dask TLS: its private key")
+    dask_allow_plaintext: bool = Field(
+        False, description="allow a tcp:// scheduler off loopback (a private network only)"
+    )
+    dask_no_worker_timeout_s: float = Field(
+        60.0, gt=0, description="a running job with no Dask worker for this long fails"
+    )
+    job_store_url: str | None = Field(
+        None,
+        description="None: jobs read and write the data dir (one machine); else an fsspec "
+        "URL (s3://bucket/prefix, file:///shared/dir) holding job inputs and results; "
+        "credentials from the environment",
+    )
+    job_store_options: dict[str, Any] = Field(
+        default_factory=dict,
+        description="non-secret fsspec options of job_store_url (e.g. endpoint_url)",
+    )
     dask_processes: bool = False
     dask_workers: int = Field(1, ge=1)
     dask_threads_per_worker: int = Field(2, ge=1)
@@ -117,6 +143,18 @@ class Settings(BaseSettings):
             if p is not None and not Path(p).is_file():
                 raise ValueError(f"{name}: {p} is not a readable file")
         return self
+
+    @model_validator(mode="after")
+    def _cluster(self) -> Settings:
+        from .cluster import check_cluster_settings
+
+        check_cluster_settings(self)
+        return self
+
+    @property
+    def external_cluster(self) -> bool:
+        """Whether jobs run on a cluster outside this process (workers elsewhere)."""
+        return bool(self.dask_scheduler_address or self.dask_jobqueue)
 
     @property
     def tls(self) -> bool:
