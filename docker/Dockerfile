@@ -16,7 +16,7 @@ COPY drivers ./drivers
 COPY server ./server
 COPY client ./client
 COPY cli ./cli
-RUN pip install --no-cache-dir . \
+RUN pip install --no-cache-dir '.[cluster]' \
  && useradd --create-home --uid 1000 fluxprobe \
  && mkdir -p /data && chown fluxprobe /data
 

@@ -104,22 +104,33 @@ def start_scheduler(home: Path, env: dict) -> tuple[Proc, str]:
 
 
 def start_worker(
-    name: str, home: Path, scheduler: str, env: dict, hide: list[Path] | None = None
+    name: str,
+    home: Path,
+    scheduler: str,
+    env: dict,
+    hide: list[Path] | None = None,
+    wait: bool = True,
 ) -> Proc:
-    """``dask worker`` (no nanny: a killed worker stays dead) with one thread; the paths
-    ``hide`` overmounted by empty tmpfs in its own mount namespace."""
+    """``dask worker`` (no nanny: a killed worker stays dead) with one thread, the job
+    tasks preloaded (as docs/deploy.md advises); the paths ``hide`` overmounted by empty
+    tmpfs in its own mount namespace."""
     argv = [str(BIN / "dask"), "worker", scheduler, "--no-nanny", "--nthreads", "1"]
     argv += ["--name", name, "--local-directory", str(home / "scratch"), "--no-dashboard"]
-    argv += ["--host", "127.0.0.1"]
+    argv += ["--host", "127.0.0.1", "--preload", "fluxprobe.server.tasks"]
     if hide:
         mounts = " && ".join(f"mount -t tmpfs -o size=1m none '{d}'" for d in hide)
         argv = ["unshare", "-m", "sh", "-c", f'{mounts} && exec "$@"', "sh", *argv]
     p = Proc(name, argv, home, env)
+    if wait:
+        wait_registered(p)
+    return p
+
+
+def wait_registered(p: Proc) -> None:
     wait_until(
-        lambda: "Registered to:" in p.log() or not p.alive(), 60, f"worker {name} to register"
+        lambda: "Registered to:" in p.log() or not p.alive(), 60, f"worker {p.name} to register"
     )
     assert p.alive(), p.log()
-    return p
 
 
 def wait_gone(p: Proc, timeout_s: float) -> None:

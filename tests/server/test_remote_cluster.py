@@ -30,6 +30,7 @@ from cluster_helpers import (
     start_scheduler,
     start_worker,
     wait_gone,
+    wait_registered,
 )
 from server_helpers import ThreadServer, make_tokens, wait_until
 
@@ -85,10 +86,14 @@ def remote(tmp_path_factory):
         sched, addr = start_scheduler(base / "scheduler", {})
         procs.append(sched)
         workers = [
-            start_worker(f"w{i}", base / f"w{i}", addr, creds, hide=[data] if hide else None)
+            start_worker(
+                f"w{i}", base / f"w{i}", addr, creds, hide=[data] if hide else None, wait=False
+            )
             for i in (1, 2)
         ]
         procs += workers
+        for w in workers:
+            wait_registered(w)
         tokens = make_tokens(data)
         with ThreadServer(
             data,
