@@ -363,3 +363,11 @@ def run_render_job(job_id: str, spec: dict) -> dict:
         )
     sig.report(1, 1, force=True)
     return out
+
+
+def dask_setup(worker) -> None:
+    """The hook of ``dask worker --preload fluxprobe.server.tasks``: import the three
+    pipelines when the worker starts, so that its first job does not pay for it."""
+    import fluxprobe.storage.imaging  # noqa: F401
+    import fluxprobe.storage.pipeline  # noqa: F401
+    import fluxprobe.storage.rendering  # noqa: F401
