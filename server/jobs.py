@@ -604,7 +604,7 @@ class JobRunner:
                         pass
                     if not waiter.done():
                         await fut.cancel()
-                        raise Cancelled("job cancelled (stopped waiting for the worker)")
+                        raise _GaveUp("job cancelled (stopped waiting for the worker)")
             summary = await asyncio.to_thread(self.store.install, job_id, waiter.result())
             self.queue.finish(job_id, "done", result_store=summary["result_store"])
             log.info(
@@ -620,6 +620,13 @@ class JobRunner:
                 waiter.cancel()
                 await asyncio.gather(waiter, return_exceptions=True)
             raise
+        except _GaveUp:
+            self.queue.finish(
+                job_id,
+                "cancelled",
+                error=f"cancelled by the user; its worker did not stop within cancel_grace_s "
+                f"({self.settings.cancel_grace_s:g} s), its result is discarded",
+            )
         except Cancelled:
             self.queue.finish(job_id, "cancelled", error="cancelled by the user")
         except Exception as exc:
@@ -649,6 +656,10 @@ class JobRunner:
                 await asyncio.to_thread(self.store.discard, job_id)
             except Exception as exc:
                 log.warning("job %s: its attempts in the store stay: %s", job_id, exc)
+
+
+class _GaveUp(Cancelled):
+    """A cancelled job whose worker had not stopped within ``cancel_grace_s``."""
 
 
 class _NoWorker(Exception):

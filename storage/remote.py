@@ -2,9 +2,9 @@
 tree (a Zarr directory, or one file) to and from it, object by object.
 
 A Zarr v3 store is a tree of small objects (one per chunk plus the ``zarr.json`` metadata),
-so a copy moves one chunk at a time: memory stays bounded by the largest chunk, whatever
-the store's size, and the bytes go straight between the store and this process (a Dask
-worker reads its job's input here, never through the scheduler).
+so a copy moves a few chunks at a time (:data:`BATCH`): memory stays bounded by a few
+chunks, whatever the store's size, and the bytes go straight between the store and this
+process (a Dask worker reads its job's input here, never through the scheduler).
 
 Consistency.  :func:`put_tree` writes the root ``zarr.json`` (a fluxprobe store's commit
 record, :func:`storage._zarrio.read_committed`) *first*: the chunks copied after it hold at
@@ -29,6 +29,8 @@ __all__ += ["remove", "read_text", "SECRET_OPTION_WORDS"]
 #: words that mark an fsspec option as a secret (refused in settings: the environment
 #: holds credentials, so they never enter job records, task specs or logs)
 SECRET_OPTION_WORDS = ("key", "secret", "token", "password", "credential", "session")
+#: objects in flight at once in a copy to or from an object store
+BATCH = 8
 
 
 def filesystem(url: str, options: dict[str, Any] | None = None):
@@ -68,14 +70,26 @@ def put_tree(local: str | Path, url: str, options: dict | None = None) -> int:
     local = Path(local)
     fs, root = filesystem(url, options)
     files = _local_files(local)
-    n = 0
-    for f in files:  # one object at a time: bounded memory, the commit record first
-        rpath = root if local.is_file() else f"{root}/{f.relative_to(local).as_posix()}"
-        if _is_local(fs):
-            fs.makedirs(fs._parent(rpath), exist_ok=True)
-        fs.put_file(str(f), rpath)
-        n += f.stat().st_size
-    return n
+    rpaths = [
+        root if local.is_file() else f"{root}/{f.relative_to(local).as_posix()}" for f in files
+    ]
+    if _is_local(fs):
+        for r in {fs._parent(r) for r in rpaths}:
+            fs.makedirs(r, exist_ok=True)
+    # the commit record alone first, then the chunks (BATCH at a time: bounded memory)
+    fs.put_file(str(files[0]), rpaths[0])
+    _batched(fs, fs.put, [str(f) for f in files[1:]], rpaths[1:])
+    return sum(f.stat().st_size for f in files)
+
+
+def _batched(fs, op, src: list[str], dst: list[str]) -> None:
+    if not src:
+        return
+    if getattr(fs, "async_impl", False):  # s3fs & co: BATCH transfers at once
+        op(src, dst, batch_size=BATCH)
+    else:
+        for a, b in zip(src, dst):
+            op(a, b)
 
 
 def get_tree(url: str, local: str | Path, options: dict | None = None) -> int:
@@ -98,15 +112,11 @@ def get_tree(url: str, local: str | Path, options: dict | None = None) -> int:
     keys = [k for k in fs.find(root) if k.startswith(root.rstrip("/") + "/")]
     if not keys:
         raise StorageError(f"object store {url}: no such store")
-    # the commit record first, as put_tree wrote it
-    keys.sort(key=lambda k: (k != f"{root.rstrip('/')}/zarr.json", k))
-    n = 0
-    for k in keys:
-        dest = local / k[len(root.rstrip("/")) + 1 :]
-        dest.parent.mkdir(parents=True, exist_ok=True)
-        fs.get_file(k, str(dest))
-        n += dest.stat().st_size
-    return n
+    dests = [local / k[len(root.rstrip("/")) + 1 :] for k in keys]
+    for d in {d.parent for d in dests}:
+        d.mkdir(parents=True, exist_ok=True)
+    _batched(fs, fs.get, keys, [str(d) for d in dests])
+    return sum(d.stat().st_size for d in dests)
 
 
 def _is_local(fs) -> bool:

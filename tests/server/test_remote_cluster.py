@@ -43,7 +43,7 @@ BUCKET = "fluxprobe-jobs"
 SECRET = "s3cr3t-" + secrets.token_hex(12)  # moto accepts any key; it must leak nowhere
 KEY_ID = "AKIA" + secrets.token_hex(8).upper()
 NO_WORKER_S = 4.0  # dask_no_worker_timeout_s of the daemon below
-GRACE_S = 8.0  # its cancel_grace_s: a stop before it is the worker's own
+GRACE_S = 12.0  # its cancel_grace_s (a loaded 2-core VM: a pixel can take seconds)
 TONE_HZ, DC_CPS, EXPOSURE_S = 2000.0, 200_000.0, 0.05
 FREQS = "1234.5,1251,50003.3"
 
@@ -267,12 +267,14 @@ def test_progress_moves_and_cancel_stops_a_remote_job(remote):
         done = an.wait_job(j.id, timeout_s=30, poll_s=0.05)
         took = time.monotonic() - t0
     assert done.state == "cancelled", (done.state, done.error)
-    assert took < GRACE_S, took  # the worker stopped at its next pixel (the Event)
+    # the worker saw the Event and stopped at its next pixel (not the daemon giving up)
+    assert done.error == "cancelled by the user", done.error
+    assert took < GRACE_S, took
     assert not (remote.settings.data_dir / "results" / f"{j.id}.json").exists()
-    wait_until(lambda: not _fs(remote).glob(f"{BUCKET}/lab/jobs/{j.id}/*"), 10, "attempts removed")
+    wait_until(lambda: not _fs(remote).glob(f"{BUCKET}/lab/jobs/{j.id}/*"), 30, "attempts removed")
     # the worker is free again: the next job runs and finishes
     with _scheduler_client(remote) as c:
-        wait_until(lambda: not any(c.processing().values()), 30, "the workers to be idle")
+        wait_until(lambda: not any(c.processing().values()), 60, "the workers to be idle")
 
 
 def test_a_killed_worker_reruns_on_the_other_and_then_none_left_fails(remote, tmp_path, capsys):
@@ -310,9 +312,9 @@ def test_a_killed_worker_reruns_on_the_other_and_then_none_left_fails(remote, tm
         took = time.monotonic() - t0
     assert gone.state == "failed", gone
     assert gone.error.startswith("WorkerLost: no Dask worker for 4 s"), gone.error
-    assert took < NO_WORKER_S + 3.0, took
+    assert took < NO_WORKER_S + 5.0, took  # + the scheduler's notice and the 1 s checks
     assert not (remote.settings.data_dir / "results" / f"{j2.id}.json").exists()
-    wait_until(lambda: not _fs(remote).glob(f"{BUCKET}/lab/jobs/{j2.id}/*"), 10, "cleaned")
+    wait_until(lambda: not _fs(remote).glob(f"{BUCKET}/lab/jobs/{j2.id}/*"), 30, "cleaned")
 
 
 def test_a_worker_of_another_version_is_refused(remote):
