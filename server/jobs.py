@@ -591,11 +591,18 @@ class JobRunner:
                         log.warning("job %s: its worker %s was lost; it runs again on %s",
                                     job_id, worker, w)  # fmt: skip
                     worker = w
-                if self.no_worker_for_s() > self.settings.dask_no_worker_timeout_s:
+                # a batch cluster's workers may wait in its queue: a job that has not
+                # started there waits for them
+                waits = worker is None and self.settings.dask_jobqueue is not None
+                if not waits and self.no_worker_for_s() > self.settings.dask_no_worker_timeout_s:
                     await fut.cancel()
+                    why = (
+                        f"its worker {worker} was lost and none is left"
+                        if worker
+                        else "the cluster has no worker"
+                    )
                     raise _NoWorker(
-                        f"no Dask worker for {self.settings.dask_no_worker_timeout_s:g} s: "
-                        f"its worker{' ' + worker if worker else ''} was lost and none is left"
+                        f"no Dask worker for {self.settings.dask_no_worker_timeout_s:g} s: {why}"
                     )
                 if job_id in self._cancel_requested:
                     try:
