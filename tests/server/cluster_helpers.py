@@ -95,7 +95,7 @@ def start_moto(home: Path) -> tuple[Proc, str]:
 def start_scheduler(home: Path, env: dict) -> tuple[Proc, str]:
     port = free_port()
     argv = [str(BIN / "dask"), "scheduler", "--host", "127.0.0.1", "--port", str(port)]
-    argv += ["--no-dashboard", "--no-show", "--preload", "fluxprobe.server.tasks"]
+    argv += ["--no-dashboard", "--preload", "fluxprobe.server.tasks"]
     p = Proc("scheduler", argv, home, env)
     addr = f"tcp://127.0.0.1:{port}"
     wait_until(lambda: "Scheduler at:" in p.log() or not p.alive(), 60, "the scheduler")
