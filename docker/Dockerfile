@@ -18,7 +18,7 @@ RUN apt-get update \
  && rm -rf /var/lib/apt/lists/*
 COPY --from=wheel /wheels /wheels
 COPY requirements/ci.txt /tmp/constraints.txt
-RUN pip install --no-cache-dir -c /tmp/constraints.txt /wheels/*.whl \
+RUN pip install --no-cache-dir -c /tmp/constraints.txt "$(ls /wheels/*.whl)[cluster]" \
  && rm -rf /wheels /tmp/constraints.txt \
  && useradd --create-home --uid 1000 fluxprobe \
  && mkdir -p /data && chown fluxprobe /data

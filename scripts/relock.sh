@@ -9,7 +9,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 [ -x .venv/bin/python ] || python3 -m venv .venv
 .venv/bin/pip install -q --disable-pip-version-check 'uv>=0.5'
-.venv/bin/uv pip compile pyproject.toml --extra test --extra docs --upgrade --quiet \
+.venv/bin/uv pip compile pyproject.toml --extra test --extra docs --extra cluster --upgrade --quiet \
     --python-version 3.11 --python-platform x86_64-unknown-linux-gnu \
     --custom-compile-command scripts/relock.sh -o requirements/ci.txt
 git --no-pager diff --stat -- requirements/ci.txt || true

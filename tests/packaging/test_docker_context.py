@@ -138,6 +138,8 @@ def test_the_image_daemon_from_the_context_wheel(docker_wheel, tmp_path):
     # compose's services run these commands in the image
     compose = yaml.safe_load((ROOT / "docker" / "compose.yaml").read_text())
     for name, svc in compose["services"].items():
+        if "build" not in svc:  # the object store's own images
+            continue
         argv = svc.get("command", cmd)
         # the venv shares this environment's dependencies, so not their scripts: dask's by -m
         exe = (
@@ -152,18 +154,32 @@ def test_the_image_daemon_from_the_context_wheel(docker_wheel, tmp_path):
 def test_compose_file_is_valid_and_consistent():
     c = yaml.safe_load((ROOT / "docker" / "compose.yaml").read_text())
     assert {"daemon", "scheduler", "worker"} <= set(c["services"])
+    assert {"minio", "bucket"} <= set(c["services"])  # the object store, not a shared volume
     stage = final_stage()
     env = image_env()
     volume = exec_form(dict(stage)["VOLUME"])
-    for svc in c["services"].values():
+    ours = {k: v for k, v in c["services"].items() if "build" in v}
+    assert set(ours) == {"daemon", "scheduler", "worker"}
+    for svc in ours.values():
         assert svc["build"]["dockerfile"] == "docker/Dockerfile"
         assert (ROOT / "docker" / svc["build"]["context"]).resolve() == ROOT
-        for v in svc.get("volumes", []):
-            if v.startswith("fluxprobe-data:"):
-                assert v.split(":")[1] in volume, (v, volume)
     daemon = c["services"]["daemon"]
-    assert daemon["environment"]["FLUXPROBE_DASK_SCHEDULER_ADDRESS"] == "tcp://scheduler:8786"
-    assert daemon["environment"]["FLUXPROBE_DATA_DIR"] == env["FLUXPROBE_DATA_DIR"]
+    for v in daemon.get("volumes", []):
+        if v.startswith("daemon-data:"):
+            assert v.split(":")[1] in volume, (v, volume)
+    # workers share nothing with the daemon but the network and the object store
+    assert "volumes" not in c["services"]["worker"]
+    mounts = [v.split(":")[0] for s in c["services"].values() for v in s.get("volumes", [])]
+    assert mounts.count("daemon-data") == 1
+    denv = daemon["environment"]
+    assert denv["FLUXPROBE_DASK_SCHEDULER_ADDRESS"] == "tcp://scheduler:8786"
+    assert denv["FLUXPROBE_DATA_DIR"] == env["FLUXPROBE_DATA_DIR"]
+    assert denv["FLUXPROBE_JOB_STORE_URL"].startswith("s3://")
+    # credentials only as references to the environment, the same for every service
+    for svc in ("daemon", "worker"):
+        e = c["services"][svc]["environment"]
+        assert e["AWS_SECRET_ACCESS_KEY"].startswith("${FLUXPROBE_S3_SECRET:?")
+    assert "--preload" in c["services"]["worker"]["command"]
     published = {p.rsplit(":", 1)[1] for p in daemon["ports"]}
     assert published == {env["FLUXPROBE_PORT"]}
     assert all(
@@ -174,10 +190,15 @@ def test_compose_file_is_valid_and_consistent():
 def test_settings_read_the_environment_names_compose_uses(monkeypatch, tmp_path):
     from fluxprobe.server.settings import Settings
 
-    monkeypatch.setenv("FLUXPROBE_DASK_SCHEDULER_ADDRESS", "tcp://scheduler:8786")
+    c = yaml.safe_load((ROOT / "docker" / "compose.yaml").read_text())
+    for k, v in c["services"]["daemon"]["environment"].items():
+        if k.startswith("FLUXPROBE_"):
+            monkeypatch.setenv(k, v)
     monkeypatch.setenv("FLUXPROBE_DATA_DIR", str(tmp_path))
     s = Settings()
     assert s.dask_scheduler_address == "tcp://scheduler:8786"
+    assert s.job_store_url == "s3://fluxprobe/jobs"
+    assert s.job_store_options == {"endpoint_url": "http://minio:9000"}
     assert Path(s.data_dir) == tmp_path
 
 
