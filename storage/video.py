@@ -4,18 +4,18 @@ Raw frames are float64 [N, ny, nx], mean photons/s per frame, before any tone ma
 viewable forms apply :func:`probing.imaging.tone_map` (normalisation by the maximum or a
 percentile of all frames, gamma, gain), a matplotlib colour map, nearest-neighbour
 upscaling, a time stamp and a scale bar, both drawn only on frames of at least 96 × 96
-display pixels (:mod:`storage.overlay`: overlays never hide a tiny image).  ``.mp4`` needs
-``ffmpeg`` on the PATH and is refused without.
+display pixels (:mod:`storage.overlay`: overlays never hide a tiny image).  ``.mp4`` is
+H.264 (yuv420p) through the ffmpeg that the ``imageio-ffmpeg`` wheel ships, so it needs no
+ffmpeg on the PATH.
 """
 
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 
 import numpy as np
 
-from fluxprobe.errors import InputError
+from fluxprobe.errors import InputError, StorageError
 from fluxprobe.probing.imaging import tone_map
 
 __all__ = ["write_frames", "write_sheet", "frame_label", "to_rgb"]
@@ -131,8 +131,6 @@ def write_frames(
         out.parent.mkdir(parents=True, exist_ok=True)
         np.save(out, fr)
         return out
-    if suffix == ".mp4" and shutil.which("ffmpeg") is None:
-        raise InputError("writing .mp4 needs ffmpeg on the PATH; write .gif or a folder instead")
     if suffix not in ("", ".gif", ".mp4", ".png"):
         raise InputError(f"output must be .npy, .gif, .mp4 or a folder, got {out.name!r}")
     ims = _images(
@@ -149,22 +147,36 @@ def write_frames(
             raise InputError("a .png output holds one frame; give a folder for several")
         ims[0].save(out)
     elif suffix == ".mp4":
-        import subprocess
-        import tempfile
-
-        with tempfile.TemporaryDirectory() as tmp:
-            for k, im in enumerate(ims):
-                im.save(Path(tmp) / f"frame_{k:06d}.png")
-            subprocess.run(
-                ["ffmpeg", "-y", "-loglevel", "error", "-framerate", str(fps_display), "-i",
-                 str(Path(tmp) / "frame_%06d.png"), "-pix_fmt", "yuv420p", str(out)],
-                check=True,
-            )  # fmt: skip
+        _write_mp4(out, ims, fps_display)
     else:
         out.mkdir(parents=True, exist_ok=True)
         for k, im in enumerate(ims):
             im.save(out / f"frame_{k:06d}.png")
     return out
+
+
+def _write_mp4(out: Path, ims, fps_display: float) -> None:
+    """H.264 in yuv420p (what every player opens) through imageio-ffmpeg's own ffmpeg.
+
+    yuv420p halves the chroma planes, so the frame is padded with black to even width and
+    height (one column or row at most); it is never rescaled."""
+    import imageio_ffmpeg
+
+    w, h = ims[0].size
+    pw, ph = w + w % 2, h + h % 2
+    writer = imageio_ffmpeg.write_frames(
+        str(out), (pw, ph), fps=fps_display, macro_block_size=1, ffmpeg_log_level="error",
+    )  # fmt: skip
+    try:
+        writer.send(None)  # start ffmpeg
+        frame = np.zeros((ph, pw, 3), np.uint8)
+        for im in ims:
+            frame[:h, :w] = np.asarray(im.convert("RGB"))
+            writer.send(frame)
+    except (OSError, RuntimeError) as exc:
+        raise StorageError(f"ffmpeg could not write {out}: {exc}") from exc
+    finally:
+        writer.close()
 
 
 def write_sheet(

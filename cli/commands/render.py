@@ -2,9 +2,10 @@
 
 Each pixel's flux is integrated exactly over consecutive frame intervals
 (:func:`fluxprobe.storage.imaging.render_image`); ``OUT.npy`` holds the raw frames
-(float64 [N, ny, nx], mean photons/s), ``OUT.gif``, ``OUT.mp4`` (needs ffmpeg) or a folder
-the tone-mapped video (:func:`fluxprobe.storage.video.write_frames`) with a time stamp and
-a scale bar, both only on frames of at least 96 × 96 display pixels
+(float64 [N, ny, nx], mean photons/s), ``OUT.gif``, ``OUT.mp4`` (H.264, through the ffmpeg
+of the imageio-ffmpeg wheel) or a folder the tone-mapped video
+(:func:`fluxprobe.storage.video.write_frames`) with a time stamp and a scale bar, both only
+on frames of at least 96 × 96 display pixels
 (:mod:`fluxprobe.storage.overlay`; a larger ``--scale`` brings them to a tiny scan).
 ``--method histogram`` renders the TCSPC baseline from the image's scan (seed Fig. 13).
 The request is :func:`fluxprobe.storage.rendering.parse_render`, the one the daemon's

@@ -137,6 +137,26 @@ def test_render_gif_and_histogram_baseline(made, capsys):
     assert Image.open(d / "zoom.gif").n_frames == 3
 
 
+def test_render_mp4_without_ffmpeg_on_the_path(made, capsys, monkeypatch):
+    """``-o x.mp4`` on a fresh install: the ffmpeg of the imageio-ffmpeg wheel, whatever
+    the PATH holds; the file read back by the same library has every frame, at the size
+    --scale gives (8 × 6 pixels × 8)."""
+    import imageio_ffmpeg
+
+    d, _ = made
+    monkeypatch.setenv("PATH", "/nonexistent")
+    out = d / "v.mp4"
+    p = run_here(capsys, "render", d / "img.zarr", "--fps", "1e3", "--frames", "7", "-o", out)
+    assert p.returncode == 0, p.stderr
+    n, _ = imageio_ffmpeg.count_frames_and_secs(str(out))
+    assert n == 7
+    reader = imageio_ffmpeg.read_frames(str(out))
+    meta = next(reader)
+    assert tuple(meta["size"]) == (64, 48)
+    frames = list(reader)
+    assert len(frames) == 7 and all(len(f) == 64 * 48 * 3 for f in frames)
+
+
 def test_bad_inputs_are_one_line_errors(made, tmp_path, capsys):
     d, _ = made
 
@@ -152,8 +172,6 @@ def test_bad_inputs_are_one_line_errors(made, tmp_path, capsys):
                    "already exists")  # fmt: skip
     one_line_error(run("render", d / "img.zarr", "--fps", "-1", "-o", tmp_path / "a.npy"),
                    "--fps must be positive")  # fmt: skip
-    one_line_error(run("render", d / "img.zarr", "--fps", "1e3", "-o", tmp_path / "a.mp4"),
-                   "ffmpeg")  # fmt: skip
     one_line_error(run("render", d / "scan.zarr", "--fps", "1e3", "-o", tmp_path / "a.npy"),
                    "format")  # fmt: skip
 
