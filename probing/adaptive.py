@@ -240,6 +240,7 @@ def adaptive_fluxrec(
     window, both thresholds, the fundamentals found, the time of each stage and the
     fraction of the axis probed.
     """
+    stream.require_photons("an adaptive scan")
     t0 = time.perf_counter()
     settings = settings or NufftSettings()
     w = stream.exposure_s

@@ -19,6 +19,10 @@ A request is exactly one of four kinds (:attr:`ProbeRequest.mode`):
 ``"frequencies"``
     known frequencies (oracle probing) → :func:`probing.scan.oracle_result`.
 
+A stream without photons but of known exposure (a dark measurement) is answered without
+probing: ``dc = 0``, no components, no bands, and one line in ``warnings``:
+:func:`empty_result`.  The engines themselves refuse such a stream.
+
 ``dead_time_s`` (non-paralyzable dead time) is passed into the engine (bands, exhaustive,
 frequencies), so that bands use the Algorithm 1 grid, the CFAR threshold accounts for the
 renewal statistics, and dc and amplitudes describe the incident flux.  An adaptive plan is
@@ -40,6 +44,7 @@ total when the plan is done; ``done`` never decreases and the last call has
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -63,9 +68,12 @@ __all__ = [
     "ENGINES",
     "MIN_COARSE_TIMESTAMPS",
     "ProbeRequest",
+    "empty_result",
     "parse_frequency_list",
     "run_probe",
 ]
+
+log = logging.getLogger(__name__)
 
 ENGINES = ("auto", "direct", "nufft", "opencl")
 PRECISIONS = ("float64", "float32")
@@ -353,6 +361,33 @@ def _sparse_for_adaptive(stream: Stream, fmax_hz: float) -> int | None:
     return n if n < MIN_COARSE_TIMESTAMPS else None
 
 
+def empty_result(stream: Stream) -> dict:
+    """RESULT.json of a stream without photons: ``dc = 0``, no components, no bands.
+
+    Nothing is probed (every ``p_f`` of an empty stream is exactly 0, and the CFAR
+    threshold, proportional to √N, is 0 too: a scan would "detect" every frequency).  The
+    result carries one line in ``warnings`` and ``method: "none"``; the dead-time block
+    says it was not applied (no photon, no dead interval).
+    """
+    from .scan import base_result
+
+    msg = (
+        f"no photons in the {stream.exposure_s:.6g} s exposure: dc = 0, no components "
+        "(nothing was probed)"
+    )
+    log.info("%s", msg)  # the caller shows ``warnings`` (the CLI: one line on stderr)
+    return {
+        **base_result(stream),
+        "dc": 0.0,
+        "components": [],
+        "bands": [],
+        "runtime_seconds": 0.0,
+        "method": "none",
+        "dead_time": {"applied": False},
+        "warnings": [msg],
+    }
+
+
 def run_probe(
     stream: Stream,
     request: ProbeRequest,
@@ -380,7 +415,9 @@ def run_probe(
     dict
         ``exposure``, ``resolution``, ``n_timestamps``, ``dc``, ``components`` (frequency
         Hz, amplitude photons/s, phase rad, …), ``bands``, ``runtime_seconds``, ``engine``,
-        ``method``, ``dead_time``; ``adaptive`` for adaptive requests.
+        ``method``, ``dead_time``; ``adaptive`` for adaptive requests; ``warnings`` (lines)
+        when there is something the caller must be told (a stream without photons:
+        :func:`empty_result`).
 
     Raises
     ------
@@ -391,6 +428,10 @@ def run_probe(
     """
     request = request.validate()
     request.check(stream.resolution_s, stream.exposure_s)
+    if stream.n == 0:
+        if progress is not None:
+            progress(1, 1)
+        return empty_result(stream)
     mode = request.mode
     if mode == "bands":  # the windows' actual photons (plan module docstring); the
         # shortest window that would do is found on the stream itself

@@ -258,6 +258,7 @@ def fluxrec(
     should_stop : callable() -> bool, optional
         Cancellation hook, polled between sub-bands.
     """
+    stream.require_photons("a frequency scan")
     t0 = time.perf_counter()
     settings = settings or NufftSettings()
     bands = resolve_bands(

@@ -1,8 +1,12 @@
 """Timestamp streams: int64 ticks, the tick length and the exposure.
 
 A :class:`Stream` is what every probing engine consumes.  It is validated once, at
-construction: 1-D, integer dtype, non-negative, sorted ascending, non-empty, all ticks inside
-the exposure.  Errors name the problem and the index of the first offending element.
+construction: 1-D, integer dtype, non-negative, sorted ascending, all ticks inside the
+exposure.  Errors name the problem and the index of the first offending element.  A stream
+without timestamps is a measurement only when its exposure is given (a dark measurement of
+known length: dc = 0); without an exposure it is refused.  The probing engines need photons
+(:meth:`Stream.require_photons`); :func:`probing.pipeline.run_probe` answers an empty stream
+itself (dc = 0, no components, a warning).
 """
 
 from __future__ import annotations
@@ -20,8 +24,11 @@ from .phase import exact_resolution, parse_exact
 __all__ = ["Stream", "validate_ticks"]
 
 
-def validate_ticks(ticks: object, *, name: str = "stream") -> np.ndarray:
+def validate_ticks(ticks: object, *, name: str = "stream", allow_empty: bool = False) -> np.ndarray:
     """Check a tick array and return it as a contiguous int64 array.
+
+    ``allow_empty``: an empty array (of any integer or float dtype: it holds no value to
+    check) is returned as int64[0] instead of refused.
 
     Raises
     ------
@@ -32,7 +39,12 @@ def validate_ticks(ticks: object, *, name: str = "stream") -> np.ndarray:
     if arr.ndim != 1:
         raise StreamError(f"{name}: ticks must be a 1-D array, got shape {arr.shape}")
     if arr.size == 0:
-        raise StreamError(f"{name}: stream is empty (no timestamps)")
+        if allow_empty and arr.dtype.kind in "iuf":
+            return np.zeros(0, np.int64)
+        raise StreamError(
+            f"{name}: stream is empty (no timestamps); give its exposure to probe a "
+            "measurement without photons (dc = 0)"
+        )
     if arr.dtype.kind not in "iu":
         raise StreamError(f"{name}: ticks must be integers, got dtype {arr.dtype}")
     if arr.dtype.kind == "u" and arr.dtype.itemsize == 8:
@@ -60,7 +72,8 @@ class Stream:
     Parameters
     ----------
     ticks : int64[M]
-        Detection times in ticks from the start of the exposure, sorted ascending.
+        Detection times in ticks from the start of the exposure, sorted ascending; M = 0
+        only with ``exposure_s`` (a measurement of known length without photons).
     resolution_s : float or Fraction
         Tick length Q in seconds (read exactly, see :func:`probing.phase.exact_resolution`).
     exposure_s : float, Fraction or str, optional
@@ -86,9 +99,9 @@ class Stream:
     def __init__(
         self, ticks, resolution_s, exposure_s=None, channels=None, *, exposure_source=None
     ):
-        arr = validate_ticks(ticks)
+        arr = validate_ticks(ticks, allow_empty=exposure_s is not None)
         q = exact_resolution(resolution_s)
-        last = int(arr[-1])
+        last = int(arr[-1]) if arr.size else -1
         if exposure_s is None:
             n_exp = last + 1
             exposure_source = exposure_source or "last record"
@@ -139,6 +152,15 @@ class Stream:
     def n(self) -> int:
         """Number of timestamps M."""
         return int(self.ticks.size)
+
+    def require_photons(self, what: str = "probing") -> None:
+        """Raise :class:`StreamError` when the stream holds no timestamps: ``what`` needs
+        photons (the probing pipeline answers an empty stream with dc = 0 instead)."""
+        if self.ticks.size == 0:
+            raise StreamError(
+                f"stream: no timestamps in {self.exposure_s:g} s: {what} needs photons "
+                "(dc = 0; probing.pipeline.run_probe answers such a stream)"
+            )
 
     @property
     def nyquist_hz(self) -> float:

@@ -494,6 +494,12 @@ class AcquisitionReader:
         """
         t = self.read_ticks()
         c = self.read_channels()
+        if t.size == 0 and self.exposure_ticks > 0:
+            # a measurement without photons of a known exposure: dc = 0 (on every channel)
+            return Stream(
+                t, self.resolution, self.exposure_ticks * self.resolution,
+                exposure_source="store exposure",
+            )  # fmt: skip
         if channel is not None:
             keep = c == int(channel)
             if not keep.any():

@@ -14,10 +14,14 @@ Rule (:func:`measured_exposure`): a header time ``S`` is *consistent* with the r
 
 i.e. no record lies after the stop (1 ms for the tag's rounding), and the silence after the
 last record is shorter than 30 mean inter-event intervals (``N`` events; a Poisson source is
-silent that long with probability e⁻³⁰).  The exposure is ``TTResult_StopAfter`` when
-consistent, else ``MeasDesc_AcquisitionTime`` when consistent, else the record end; it always
-covers the last photon.  Every disagreement is logged as a warning: a stop tag that
-contradicts the records, and a measurement that was stopped before its set time.
+silent that long with probability e⁻³⁰).  A file of no events at all has no rate to bound the
+silence by: any header time at or after the record end (its overflows' time) is consistent,
+so a dark measurement keeps the time it ran (a stream without photons, dc = 0).
+
+The exposure is ``TTResult_StopAfter`` when consistent, else ``MeasDesc_AcquisitionTime``
+when consistent, else the record end; it always covers the last photon.  Every disagreement
+is logged as a warning: a stop tag that contradicts the records, and a measurement that was
+stopped before its set time.
 """
 
 from __future__ import annotations
@@ -106,7 +110,9 @@ def measured_exposure(
     stop, setting = _ms(stop_after_ms), _ms(acquisition_ms)
 
     def consistent(s: Fraction | None) -> bool:
-        return s is not None and end - _ROUNDING <= s and s - end <= slack_after
+        if s is None or s < end - _ROUNDING:
+            return False
+        return n_events == 0 or s - end <= slack_after
 
     if consistent(stop):
         seconds, source = stop, STOP_TAG

@@ -36,6 +36,7 @@ from fluxprobe.errors import InputError, StorageError, StreamError
 from fluxprobe.probing.phase import exact_resolution
 
 from .acquisition import AcquisitionReader, AcquisitionWriter
+from .exposure import LAST_RECORD
 from .inputs import PICOQUANT_SUFFIXES
 
 __all__ = [
@@ -91,8 +92,11 @@ def _check_block(block: np.ndarray, start: int, prev: int | None, name: str) -> 
     return t
 
 
-def _open_npy(src: Path, name: str) -> np.ndarray:
-    """Memory-map a .npy file of ticks after checking its header (no pickles)."""
+def _open_npy(src: Path, name: str, *, allow_empty: bool = False) -> np.ndarray:
+    """Memory-map a .npy file of ticks after checking its header (no pickles).
+
+    ``allow_empty``: an empty array (any integer or float dtype) is a measurement without
+    photons (its exposure is given) and comes back as int64[0]."""
     try:
         with open(src, "rb") as fh:
             head = fh.read(len(_NPY_MAGIC))
@@ -108,7 +112,12 @@ def _open_npy(src: Path, name: str) -> np.ndarray:
     if arr.ndim != 1:
         raise StreamError(f"{name}: ticks must be a 1-D array, got shape {arr.shape}")
     if arr.size == 0:
-        raise StreamError(f"{name}: stream is empty (no timestamps)")
+        if allow_empty and arr.dtype.kind in "iuf":
+            return np.zeros(0, np.int64)
+        raise StreamError(
+            f"{name}: stream is empty (no timestamps); give its exposure to keep a "
+            "measurement without photons (dc = 0)"
+        )
     if arr.dtype.kind not in "iu":
         raise StreamError(f"{name}: ticks must be integers, got dtype {arr.dtype}")
     return arr
@@ -139,6 +148,8 @@ def import_npy(
         Tick length Q in seconds (a decimal string or Fraction is exact).
     exposure_s : float, optional
         Exposure W in seconds; default ``(last tick + 1)·Q``.  Every tick must lie below it.
+        With it, an empty array is a measurement without photons (a store of no records
+        and this exposure); without it, an empty array is refused.
     metadata : mapping, optional
         Further store attributes (see :class:`AcquisitionWriter`).
     name : str, optional
@@ -166,7 +177,7 @@ def import_npy(
         raise InputError(
             f"resolution_s must be a number of seconds, got {resolution_s!r}"
         ) from None
-    arr = _open_npy(src, name)
+    arr = _open_npy(src, name, allow_empty=exposure_s is not None)
     try:
         with AcquisitionWriter(dest, q, metadata=metadata, flush_interval_s=5.0) as w:
             prev = None
@@ -174,7 +185,8 @@ def import_npy(
                 t = _check_block(arr[a : a + _BLOCK], a, prev, name)
                 w.append(t)
                 prev = int(t[-1])
-            n_exp = prev + 1 if exposure_s is None else _exposure_ticks(exposure_s, q, prev, name)
+            last = -1 if prev is None else prev
+            n_exp = last + 1 if exposure_s is None else _exposure_ticks(exposure_s, q, last, name)
             w.set_exposure(n_exp)
     except BaseException:
         _cleanup(dest)
@@ -212,7 +224,9 @@ def import_picoquant(
     ------
     InputError
         Not a PicoQuant time-tag file, corrupt or truncated (the reader's one line, with
-        ``name`` for the path), no photons, bad exposure.
+        ``name`` for the path), bad exposure; no photons and no exposure (neither
+        ``exposure_s`` nor a header time: a file without photons is a measurement only
+        when something says how long it ran).
     StorageError
         ``dest`` not writable.
     """
@@ -225,9 +239,12 @@ def import_picoquant(
     except (StorageError, InputError) as exc:
         text = str(exc).splitlines()[0].replace(str(src), name)
         raise InputError(text) from None
-    if data.ticks.size == 0:
-        raise StreamError(f"{name}: file holds no photons")
-    last = int(data.ticks[-1])
+    if data.ticks.size == 0 and exposure_s is None and data.exposure_source == LAST_RECORD:
+        raise StreamError(
+            f"{name}: file holds no photons and no measurement time (TTResult_StopAfter); "
+            "give its exposure to keep a measurement without photons"
+        )
+    last = int(data.ticks[-1]) if data.ticks.size else -1
     n_exp = (
         data.exposure_ticks
         if exposure_s is None

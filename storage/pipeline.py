@@ -10,7 +10,9 @@ Scans.  Each pixel is its own stream and gets **its own plan**: explicit bands r
 the same grids on every pixel (same dwell), while ``fmax_hz`` (adaptive) plans each pixel
 from what that pixel holds, so pixels may have different bands (the results store is then
 ragged, :mod:`storage.results`).  A pixel without photons has ``dc = 0``, no components
-and no bands (``n_timestamps: 0``, a ``note`` says why).
+and no bands (``n_timestamps: 0``, a ``note`` says why, ``warnings`` as
+:func:`~fluxprobe.probing.pipeline.empty_result` gives them), like any stream without
+photons of a known exposure.
 
 The answer of a scan is ``{"nx", "ny", "pattern", "pixels": [index...], "results":
 [RESULT...]}``; of anything else, the RESULT.json dict itself.
@@ -28,8 +30,11 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from fluxprobe.errors import Cancelled, InputError, LimitExceeded
 from fluxprobe.probing.pipeline import ProbeRequest, run_probe
+from fluxprobe.probing.stream import Stream
 
 from .inputs import PICOQUANT_SUFFIXES, open_input, store_kind
 from .layout import SCAN
@@ -75,19 +80,13 @@ def _is_scan(path: Path) -> bool:
     return path.is_dir() and store_kind(path) == SCAN
 
 
-def _empty_pixel(scan: ScanReader, index: int) -> dict:
-    return {
-        "exposure": float(scan.dwell_ticks * scan.resolution),
-        "resolution": float(scan.resolution),
-        "n_timestamps": 0,
-        "dc": 0.0,
-        "components": [],
-        "bands": [],
-        "runtime_seconds": 0.0,
-        "method": "none",
-        "dead_time": {"applied": False},
-        "note": f"pixel {index} holds no photons",
-    }
+def _empty_pixel(scan: ScanReader, index: int, request: ProbeRequest) -> dict:
+    """A pixel without photons: :func:`run_probe` of a stream without timestamps of the
+    dwell time (dc = 0, no components, its warning), and a ``note`` naming the pixel."""
+    empty = Stream(np.zeros(0, np.int64), scan.resolution, scan.dwell_ticks * scan.resolution)
+    out = run_probe(empty, request)
+    out["note"] = f"pixel {index} holds no photons"
+    return out
 
 
 #: The default cap on the frequencies of one command (all streams) or one job: the
@@ -239,7 +238,7 @@ def probe_dataset(
                 progress(base + min(PIXEL_UNITS, PIXEL_UNITS * d // t), total)
 
         if scan.pixel_ticks(i).size == 0:
-            results.append(_empty_pixel(scan, i))
+            results.append(_empty_pixel(scan, i, request))
         else:
             stream = scan.pixel_stream(i)
             results.append(

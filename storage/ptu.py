@@ -53,7 +53,7 @@ from fluxprobe.probing.stream import Stream
 from fluxprobe.probing.t2codec import T2Encoder
 
 from ._zarrio import software_version
-from .exposure import measured_exposure
+from .exposure import LAST_RECORD, measured_exposure
 from .pt3 import IDENT, parse_legacy_header
 from .ptu_checks import check_dtimes, check_header, check_sync_rate, float_tag, int_tag, number_tag
 from .ptu_header import MAGIC, TagType, encode_tags, parse_header, tdatetime_now
@@ -140,8 +140,17 @@ class TimeTagData:
         return RECORD_TYPES[self.record_type][0]
 
     def to_stream(self, channel: int | None = None) -> Stream:
-        """The photons as a :class:`probing.stream.Stream` (optionally one channel)."""
+        """The photons as a :class:`probing.stream.Stream` (optionally one channel).
+
+        A file without photons whose header records the time it ran (``TTResult_StopAfter``
+        or ``MeasDesc_AcquisitionTime``, :mod:`storage.exposure`) is a stream without
+        timestamps of that exposure (dc = 0); without such a time it is refused."""
         t, c = self.ticks, self.channels
+        if t.size == 0 and self.exposure_ticks > 0 and self.exposure_source != LAST_RECORD:
+            return Stream(
+                t, self.resolution, self.exposure_ticks * self.resolution,
+                exposure_source=self.exposure_source,
+            )  # fmt: skip
         if channel is not None:
             keep = c == int(channel)
             if not keep.any():
@@ -151,7 +160,10 @@ class TimeTagData:
                 )
             t, c = t[keep], c[keep]
         if t.size == 0:
-            raise StreamError(f"{self.path}: file holds no photons")
+            raise StreamError(
+                f"{self.path}: file holds no photons and no measurement time "
+                "(TTResult_StopAfter): nothing says how long it saw nothing"
+            )
         return Stream(
             t,
             self.resolution,
@@ -206,9 +218,10 @@ def _read_records(
             declared,
         )
     if declared <= 0:
-        log.warning(
-            "%s: header gives %d records; reading the %d in the file", path, declared, available
-        )
+        if declared < 0 or available:  # 0 announced and 0 there (a dark file) agree
+            log.warning(
+                "%s: header gives %d records; reading the %d in the file", path, declared, available
+            )
         count = available
     elif declared > available:
         if not allow_truncated:

@@ -139,6 +139,23 @@ def read_frequencies(text: str):
     return read(text)
 
 
+def _warn(result: dict) -> None:
+    """The result's warnings on stderr, one line each (a scan: one line for all pixels)."""
+    import sys
+
+    if "results" in result:
+        warned = [i for i, r in zip(result["pixels"], result["results"]) if r.get("warnings")]
+        if warned:
+            first = result["results"][result["pixels"].index(warned[0])]["warnings"][0]
+            sys.stderr.write(
+                f"fluxprobe: warning: {len(warned)} of {len(result['pixels'])} pixels "
+                f"(first {warned[0]}: {first})\n"
+            )
+        return
+    for line in result.get("warnings", []):
+        sys.stderr.write(f"fluxprobe: warning: {line}\n")
+
+
 def run(args) -> int:
     from pathlib import Path
 
@@ -224,6 +241,7 @@ def run(args) -> int:
             executor.close()
     result["input"] = str(args.stream)
     write_json(args.output, result)
+    _warn(result)
     if args.plot:
         from ..plots import plot_result_spectrum
 
