@@ -34,7 +34,14 @@ Each stage has its own CFAR α (1/#frequencies it probes, ≈ one false alarm pe
 What is given up is reported: above the low band, lines outside the refined regions and
 combs are found only if their amplitude exceeds ``A_c`` instead of the exhaustive
 threshold ``A_f``; the result says both, how much of the axis was skipped, and the time of
-each stage.  ``fluxrec`` with explicit bands remains the exhaustive mode.
+each stage.  ``missed_below_amplitude`` is the amplitude the coarse pass finds with
+probability :data:`MISS_PROBABILITY` wherever a line falls between its grid points
+(:func:`probing.cfar.detectable_amplitude`: its own α, photons and window): in the skipped
+part, lines below it may be missed.  ``expected_false_lines`` is the stated false-alarm
+rate, ``Σ α·#frequencies`` over the stages that report lines (≈ one per stage; the coarse
+pass reports none, its detections are re-tested at full resolution); ``summary`` says all
+of it in one line (:func:`summary_line`).  ``fluxrec`` with explicit bands remains the
+exhaustive mode.
 """
 
 from __future__ import annotations
@@ -47,7 +54,7 @@ import numpy as np
 
 from fluxprobe.errors import Cancelled, PlanError
 
-from .cfar import energy_threshold, power_threshold
+from .cfar import detectable_amplitude, energy_threshold, power_threshold
 from .comb import comb_coefficients
 from .metrics import unmatched
 from .nufft import NufftSettings, _Post, merge_chunks
@@ -55,7 +62,7 @@ from .plan import DEFAULT_STEP_FACTOR, Band, BandSpec
 from .scan import ScanResult, _collect, _dedupe, fluxrec
 from .stream import Stream
 
-__all__ = ["adaptive_fluxrec", "find_fundamentals"]
+__all__ = ["MISS_PROBABILITY", "adaptive_fluxrec", "find_fundamentals", "summary_line"]
 
 
 def _merge(intervals: list[tuple[float, float]]) -> list[tuple[float, float]]:
@@ -204,6 +211,32 @@ def _probe_comb(stream, f0, b0, ks, d_hz, h, alpha, fmax_hz, covered, settings):
         if sc.detected.any():
             scans.append(sc)
     return scans, cc, len(todo) * (2 * h + 1)
+
+
+#: detection probability of :func:`adaptive_fluxrec`'s ``missed_below_amplitude``
+MISS_PROBABILITY = 0.9
+
+
+def summary_line(
+    skipped: float,
+    fmax_hz: float,
+    missed_cps: float,
+    dc_cps: float,
+    coarse_window_s: float,
+    exhaustive_cps: float,
+    false_lines: float,
+) -> str:
+    """What an adaptive plan left out, in one line (the CLI's stderr, the console)."""
+    rel = f" ({missed_cps / dc_cps:.2g}·dc)" if dc_cps > 0 else ""
+    hz = next((u for u in ((1e9, "GHz"), (1e6, "MHz"), (1e3, "kHz")) if fmax_hz >= u[0]), None)
+    top = f"{fmax_hz / hz[0]:.4g} {hz[1]}" if hz else f"{fmax_hz:.4g} Hz"
+    return (
+        f"skipped {100 * skipped:.1f}% of 0–{top}; there lines below "
+        f"{missed_cps:.3g} photons/s{rel} may be missed ({100 * MISS_PROBABILITY:.0f}% are "
+        f"found above, by the {coarse_window_s:g} s coarse pass; an exhaustive scan: "
+        f"{exhaustive_cps:.3g}); {false_lines:.2g} false lines expected (α = 1/#freqs per "
+        "stage)"
+    )
 
 
 def adaptive_fluxrec(
@@ -452,6 +485,7 @@ def adaptive_fluxrec(
     miss = unmatched([c.frequency for _, c in comps], [fr for fr, _ in deferred], 1.0 / wc)
     lost = [iv for (_, iv), m in zip(deferred, miss) if m]
     n_lost = 0
+    extra_false = 0.0
     if lost:
         lost_iv = _merge(lost)
         n_lost = sum(int((b - a) / step) + 1 for a, b in lost_iv)
@@ -464,6 +498,7 @@ def adaptive_fluxrec(
             allow_aliasing=allow_aliasing,
             should_stop=should_stop,
         )
+        extra_false = sum(b.alpha * b.count for b in extra.bands)
         off = len(bands)
         comps.extend((b + off, c) for b, c in extra.components)
         scans += extra.scans
@@ -474,9 +509,19 @@ def adaptive_fluxrec(
     seconds["comb"] = time.perf_counter() - t2
     report(1.0)
     comps = _dedupe(comps, bands)
-    thr_c = 2.0 * math.sqrt(power_threshold(1.0 / max(coarse.bands[-1].count, 2), win_c.n, wc))
-    thr_f = 2.0 * math.sqrt(power_threshold(1.0 / max(exhaustive, 2), stream.n, w))
+    a_c = coarse.bands[-1].alpha
+    thr_c = 2.0 * math.sqrt(power_threshold(a_c, win_c.n, wc))
+    a_f = alpha if alpha is not None else 1.0 / max(exhaustive, 2)
+    thr_f = 2.0 * math.sqrt(power_threshold(a_f, stream.n, w))
+    # what may be missed where only the coarse pass looked: a line found with probability
+    # MISS_PROBABILITY wherever it falls between the coarse grid points (cfar module)
+    missed = detectable_amplitude(a_c, win_c.n, wc, probability=MISS_PROBABILITY)
+    missed_f = detectable_amplitude(a_f, stream.n, w, probability=MISS_PROBABILITY)
+    # the stated false-alarm rate: Σ α·#frequencies over every stage that reports lines
+    # (the coarse pass reports none: its detections are re-tested at full resolution)
+    false_lines = sum(b.alpha * b.count for b in fine.bands) + a_comb * n_comb + extra_false
     probed = sum(b.count for b in coarse.bands) + n_fine + n_comb
+    skipped = max(0.0, 1.0 - (n_fine + n_comb) / exhaustive)
     report = {
         "mode": "adaptive",
         "fmax": fmax_hz,
@@ -492,7 +537,12 @@ def adaptive_fluxrec(
         "comb_transforms": transforms,
         "frequencies_probed": int(probed),
         "exhaustive_frequencies": int(exhaustive),
-        "fraction_skipped": max(0.0, 1.0 - (n_fine + n_comb) / exhaustive),
+        "fraction_skipped": skipped,
+        "missed_below_amplitude": missed,
+        "missed_detection_probability": MISS_PROBABILITY,
+        "expected_false_lines": false_lines,
+        "exhaustive_missed_below_amplitude": missed_f,
+        "summary": summary_line(skipped, fmax_hz, missed, stream.n / w, wc, missed_f, false_lines),
         "stage_seconds": seconds,
         "given_up": (
             f"above {low:.4g} Hz, outside the {len(fine_iv)} refined regions and "

@@ -10,6 +10,13 @@ detection test of Eq. 56 reads
 
 With ``α = 1/#freqs`` (the seed's choice, E.2.1) one false alarm is expected per band.
 
+Detectable amplitude.  A line ``a·cos(2πgt + φ)`` has ``E p_f = (a/2)e^{iφ}K((f−g)W)``, so its
+energy is non-central χ²₂ with ``λ = (a/2)²|K|²·2W²/N``; it is detected with probability
+``P(χ²₂(λ) ≥ −2 ln α)`` (Marcum Q₁).  On a grid of step ``s/W`` the nearest grid point lies
+at most ``s/2`` bins from the line: the scalloping ``|K| ≥ sinc(s/2)`` (0.858 at the default
+0.6/W).  :func:`detectable_amplitude` inverts this: the amplitude found with a given
+probability wherever the line falls between grid points.
+
 Few photons per window.  As an amplitude the threshold is ``2·√(−ln α·N)/W``, against the
 window's dc ``N/W``: ``2·√(−ln α/N)`` dc.  A false alarm (about one per band at the default
 α) is a line at about that amplitude, so below :func:`min_window_photons` ``= −4 ln α``
@@ -29,6 +36,7 @@ import numpy as np
 from fluxprobe.errors import InputError
 
 __all__ = [
+    "detectable_amplitude",
     "energy",
     "energy_threshold",
     "power_threshold",
@@ -67,3 +75,47 @@ def min_window_photons(alpha: float) -> float:
     α = 1/16 591 (a 1 kHz–1 MHz band on a 10 ms window).
     """
     return 2.0 * energy_threshold(alpha)
+
+
+def detectable_amplitude(
+    alpha: float,
+    n_timestamps: int,
+    window_s: float,
+    *,
+    probability: float = 0.9,
+    grid_step_bins: float = 0.6,
+) -> float:
+    """Amplitude (photons/s) of a line detected with ``probability`` at the worst grid offset.
+
+    Parameters
+    ----------
+    alpha : float
+        The band's CFAR false-alarm probability.
+    n_timestamps : int
+        Photons in the window, N.
+    window_s : float
+        Window W (s).
+    probability : float
+        Detection probability (default 0.9).
+    grid_step_bins : float
+        Grid step in units of 1/W (0.6 by default: worst offset 0.3 bins, |K| = 0.858).
+
+    Returns
+    -------
+    float
+        ``2·√(λ·N/(2W²))/sinc(step/2)``, λ the non-centrality with ``P(χ²₂(λ) ≥ −2 ln α) =
+        probability`` (module docstring).
+    """
+    from scipy.optimize import brentq
+    from scipy.stats import ncx2
+
+    t = energy_threshold(alpha)
+    pr = float(probability)
+    if not 0.0 < pr < 1.0:
+        raise InputError(f"detection probability must be in (0, 1), got {pr!r}")
+    hi = 4.0 * (t + 10.0)
+    while ncx2.sf(t, 2, hi) < pr:
+        hi *= 2.0
+    lam = brentq(lambda x: ncx2.sf(t, 2, x) - pr, 1e-12, hi, xtol=1e-10)
+    k = float(np.sinc(0.5 * float(grid_step_bins)))
+    return 2.0 * math.sqrt(lam * n_timestamps / (2.0 * float(window_s) ** 2)) / k

@@ -510,4 +510,5 @@ def run_probe(
             "reason": f"the adaptive coarse window holds {fallback} timestamps (fewer than "
             f"{MIN_COARSE_TIMESTAMPS}): scanned 0..fmax exhaustively instead",
         }
+        out["adaptive"]["summary"] = out["adaptive"]["reason"]
     return out

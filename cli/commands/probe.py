@@ -144,6 +144,17 @@ def _warn(result: dict) -> None:
     import sys
 
     if "results" in result:
+        plans = [r.get("adaptive", {}) for r in result["results"]]
+        plans = [a for a in plans if "fraction_skipped" in a]
+        if plans:
+            sk = sorted(a["fraction_skipped"] for a in plans)
+            mb = sorted(a["missed_below_amplitude"] for a in plans)
+            sys.stderr.write(
+                f"fluxprobe: adaptive plans of {len(plans)} pixels: skipped "
+                f"{100 * sk[0]:.1f}–{100 * sk[-1]:.1f}% of the band; there lines below "
+                f"{mb[0]:.3g}–{mb[-1]:.3g} photons/s may be missed "
+                f"({100 * plans[0]['missed_detection_probability']:.0f}% are found above)\n"
+            )
         warned = [i for i, r in zip(result["pixels"], result["results"]) if r.get("warnings")]
         if warned:
             first = result["results"][result["pixels"].index(warned[0])]["warnings"][0]
@@ -154,6 +165,9 @@ def _warn(result: dict) -> None:
         return
     for line in result.get("warnings", []):
         sys.stderr.write(f"fluxprobe: warning: {line}\n")
+    summary = (result.get("adaptive") or {}).get("summary")
+    if summary:  # what an adaptive plan left out (probing.adaptive.summary_line)
+        sys.stderr.write(f"fluxprobe: adaptive plan: {summary}\n")
 
 
 def run(args) -> int:
