@@ -27,6 +27,7 @@ function selectPixel() {
   showError("spectrum", null);
   $("result-title").textContent = `${r.job.id} on ${r.job.dataset_id}${r.pixel !== null ? `, pixel ${r.pixel}` : ""}: ` +
     `dc ${Math.round(res.dc).toLocaleString()} cps, ${res.components.length} components`;
+  showNotes(res);
   $("comp-body").innerHTML = res.components.map((c) => `<tr><td>${c.frequency.toPrecision(10)}</td>
     <td>${c.amplitude.toPrecision(5)}</td><td>${c.phase.toFixed(4)}</td><td>${c.energy != null ? c.energy.toPrecision(4) : ""}</td>
     <td>${c.band ?? ""}</td></tr>`).join("");
@@ -34,6 +35,20 @@ function selectPixel() {
   drawSpectrum();
   S.flux.exposure = res.exposure || 1;
   setFluxWindow(0, S.flux.exposure);
+}
+// what a result says its reader must know: its warnings (no photons, ...) and, for an
+// adaptive plan, what it left out (RESULT.json adaptive.summary, the CLI's stderr line)
+function showNotes(res) {
+  const box = $("result-notes");
+  box.replaceChildren();
+  const lines = (res.warnings || []).map((w) => ["warning", w]);
+  if (res.adaptive && res.adaptive.summary) lines.push(["adaptive plan", res.adaptive.summary]);
+  for (const [what, text] of lines) {
+    const p = document.createElement("p");
+    p.dataset.note = what;
+    p.textContent = `${what}: ${text}`;
+    box.appendChild(p);
+  }
 }
 function specExtent(res) {
   const f = res.components.map((c) => c.frequency).concat((res.bands || []).flatMap((b) => [b.fmin, b.fmax]));

@@ -335,6 +335,36 @@ def test_analyst_job_spectrum_and_flux_zoom(lab, browser, shots):
     shots(drv, "console")
 
 
+def test_adaptive_job_says_what_it_left_out(lab, browser):
+    """A --fmax job from the console: the result shows the plan's summary line, the one
+    the CLI prints on stderr (RESULT.json adaptive.summary), word for word."""
+    from selenium.webdriver.support.ui import Select
+
+    drv = browser  # the analyst
+    acq_ds = next(d["id"] for d in reversed(_get(lab, "/datasets")) if d["kind"] == "acquisition")
+    drv.execute_script(f"document.getElementById('job-dataset').value = '{acq_ds}'")
+    drv.execute_script("window.fpConsole.watchJob = null")
+    Select(drv.find_element("id", "job-mode")).select_by_value("fmax")
+    fmax = drv.find_element("id", "job-fmax")
+    fmax.clear()
+    fmax.send_keys("1e6")
+    drv.find_element("id", "job-submit").click()
+    wait_until(lambda: js(drv, "window.fpConsole.watchJob"), 10, "the job to be submitted")
+    job = js(drv, "window.fpConsole.watchJob")
+    wait_until(lambda: _get(lab, f"/jobs/{job}")["state"] == "done", 120, "the job to finish")
+    summary = _get(lab, f"/jobs/{job}")["result"]["adaptive"]["summary"]
+    assert "skipped" in summary and "may be missed" in summary
+    note = '[data-testid="result-notes"] [data-note="adaptive plan"]'
+    wait_until(
+        lambda: (
+            js(drv, f"document.querySelector('{note}')?.textContent") == f"adaptive plan: {summary}"
+        ),
+        20,
+        "the adaptive summary under the result",
+    )
+    Select(drv.find_element("id", "job-mode")).select_by_value("bands")
+
+
 def test_failed_requests_show_their_reason(lab, browser):
     drv = browser  # the analyst: upload may not exist yet, a bad band is a 422
     bands = drv.find_element("id", "job-bands")
