@@ -1,8 +1,10 @@
-"""``fluxprobe experiment NAME``: the seed's simulations (G.1–G.4), tables and plots.
+"""``fluxprobe experiment NAME``: the seed's simulations (G.1–G.4) and E.2.3, tables and plots.
 
 Runs one of ``pulse-train`` (G.1, Figure 4), ``dead-time`` (G.2, Figure 24), ``normality``
-(G.4, Figure 29) or ``nlos`` (G.3, Figure 25) and writes ``NAME.json`` (configuration,
-summary, table) and ``NAME_*.png`` into the output folder.  ``--quick`` is the test-suite
+(G.4, Figure 29), ``nlos`` (G.3, Figure 25) or ``e23`` (E.2.3, Figure 9: a pulse train
+probed from 2657 timestamps against a synchronised TCSPC histogram, on the simulated lab)
+and writes ``NAME.json`` (configuration, summary, table) and ``NAME_*.png`` into the output
+folder; ``e23`` also prints its numbers against the histogram's.  ``--quick`` is the test-suite
 size; ``--mode medium`` what fits minutes on a laptop; the default is the seed's full size.
 """
 
@@ -10,13 +12,14 @@ from __future__ import annotations
 
 import math
 
-NAMES = ("pulse-train", "dead-time", "normality", "nlos")
+NAMES = ("pulse-train", "dead-time", "normality", "nlos", "e23")
 
 
 def register(sub) -> None:
     p = sub.add_parser(
         "experiment",
-        help="run one of the seed's simulations (pulse-train, dead-time, normality, nlos)",
+        help="run one of the seed's simulations (pulse-train, dead-time, normality, nlos) "
+        "or E.2.3 (e23: probing against a TCSPC histogram)",
         description=__doc__.split("\n\n")[1],
     )
     p.add_argument("name", choices=NAMES, help="experiment")
@@ -59,11 +62,51 @@ def run(args) -> int:
     written = [f"{stem}.json"]
     if not args.no_plots:
         written += PLOTTERS[args.name](result, out, stem)
+    for line in REPORTERS.get(args.name, lambda r: [])(result):
+        print(line)
     print(
         f"{args.name} ({mode}): {len(result.table)} rows in {result.runtime_s:.1f} s -> "
         f"{out}/ [{', '.join(written)}]"
     )
     return 0
+
+
+# ----------------------------------------------------------------------------- numbers
+def report_e23(result) -> list[str]:
+    """E.2.3's numbers: each method's photons, FWHM, peak and RMSE against the truth, and
+    the seed's own figures beside them."""
+    s = result.summary
+    p, seed = s["probing"], s["seed_reported"]
+
+    def ps(x):
+        return "   -   " if x is None else f"{x * 1e12:7.1f}"
+
+    lines = [
+        f"probing: first {p['n_timestamps']} timestamps ({p['exposure_s'] * 1e3:.2f} ms), "
+        f"0-{p['fmax_hz'] / 1e9:g} GHz in {p['step_hz']:.4g} Hz steps: {p['n_frequencies']:.3g} "
+        f"frequencies, alpha {p['alpha']:.2g}, {p['n_components']} components, "
+        f"{p['runtime_s']:.1f} s",
+        f"TCSPC histogram: {s['histogram']['n_photons']:,} photons in "
+        f"{s['histogram']['exposure_s']:g} s, {s['histogram']['bin_s'] * 1e12:g} ps bins, "
+        f"against the laser sync ({s['histogram']['n_sync']} edges, divided)",
+        "method      photons   FWHM ps   peak ns   RMSE vs truth (cps)   seed: FWHM ps, peak ns",
+    ]
+    for r in result.table:
+        ref = seed.get(r["method"])
+        theirs = f"{ref['fwhm_s'] * 1e12:5.0f}  {ref['peak_s'] * 1e9:.3f}" if ref else ""
+        n = f"{r['n_photons']:>9,}" if r["n_photons"] is not None else "        -"
+        lines.append(
+            f"{r['method']:<10}{n}   {ps(r['fwhm_s'])}   {r['peak_s'] * 1e9:7.4f}   "
+            f"{r['rmse_cps']:19.4g}   {theirs}"
+        )
+    lines.append(
+        f"shift probing - histogram: {s['shift_probing_minus_histogram_s'] * 1e12:+.1f} ps "
+        f"(seed: +8 ps); {s['photon_ratio']:.0f}x fewer photons for probing (seed: 100x)"
+    )
+    return lines
+
+
+REPORTERS = {"e23": report_e23}
 
 
 # ----------------------------------------------------------------------------- plots
@@ -289,7 +332,63 @@ def plot_nlos(result, out, stem) -> list[str]:
     return files
 
 
+def plot_e23(result, out, stem) -> list[str]:
+    """Figure 9 of the seed: the reconstructed train over four periods of absolute time,
+    one pulse with the TCSPC histogram and the truth, and a zoom on its peak."""
+    import numpy as np
+
+    plt = _plt()
+    a = result.arrays
+    s = result.summary
+    by = {r["method"]: r for r in result.table}
+    fig = plt.figure(figsize=(11, 7.5))
+    top = fig.add_subplot(2, 1, 1)
+    top.plot(a["train_t"] * 1e9, a["train_probing"] / 1e6, "tab:blue", lw=0.9)
+    top.set_xlabel("absolute time t (ns from the stream's first tick)")
+    top.set_ylabel("flux (Mcps)")
+    top.set_title(
+        f"reconstructed pulse train: first {s['probing']['n_timestamps']} timestamps, "
+        f"probed to {s['probing']['fmax_hz'] / 1e9:g} GHz ({s['probing']['n_components']} "
+        "components)",
+        fontsize=9,
+    )
+    peak = by["truth"]["peak_s"]
+    for i, half in enumerate((0.5e-9, 0.12e-9)):
+        ax = fig.add_subplot(2, 2, 3 + i)
+        sel = np.abs(a["hist_t"] - peak) < half
+        ax.step(
+            (a["hist_t"][sel] - peak) * 1e12 + 0.0,
+            a["hist_rates"][sel] / 1e6,
+            where="mid",
+            color="0.55",
+            lw=0.8,
+            label=f"TCSPC histogram ({by['histogram']['n_photons']:,} photons)",
+        )
+        sel = np.abs(a["pulse_t"] - peak) < half
+        x = (a["pulse_t"][sel] - peak) * 1e12
+        ax.plot(x, a["pulse_truth"][sel] / 1e6, "k", lw=1.4, label="truth (simulator)")
+        ax.plot(
+            x,
+            a["pulse_probing"][sel] / 1e6,
+            "tab:blue",
+            lw=1.1,
+            label=f"probing, sharp ({by['probing']['n_photons']:,} photons)",
+        )
+        ax.set_xlabel(f"time from the true peak at {peak * 1e9:.3f} ns after the sync (ps)")
+        ax.set_ylabel("flux (Mcps)")
+        fw = {k: by[k]["fwhm_s"] for k in ("probing", "histogram", "truth")}
+        ax.set_title(
+            "FWHM " + ", ".join(f"{k} {v * 1e12:.0f} ps" for k, v in fw.items() if v is not None),
+            fontsize=8,
+        )
+        if i == 0:
+            ax.legend(fontsize=7)
+    fig.tight_layout()
+    return [_save(fig, out / f"{stem}_pulses.png")]
+
+
 PLOTTERS = {
+    "e23": plot_e23,
     "pulse-train": plot_pulse_train,
     "dead-time": plot_dead_time,
     "normality": plot_normality,

@@ -11,6 +11,7 @@ pulse-train     G.1, Figure 4 (third panel)                  :mod:`.pulse_train`
 dead-time       G.2, Figure 24                               :mod:`.dead_time`
 normality       G.4, Figure 29                               :mod:`.normality`
 nlos            G.3, Figure 25                               :mod:`.nlos`
+e23             E.2.3, Figure 9 (against a TCSPC histogram)  :mod:`.e23`
 ==============  ==========================================  ============================
 """
 

@@ -16,6 +16,7 @@ EXPERIMENTS = {
     "dead-time": "fluxprobe.probing.experiments.dead_time",
     "normality": "fluxprobe.probing.experiments.normality",
     "nlos": "fluxprobe.probing.experiments.nlos",
+    "e23": "fluxprobe.probing.experiments.e23",
 }
 
 
