@@ -96,9 +96,10 @@ nav:
   - How it works:
       - The method: how-it-works/method.md
       - Architecture: architecture.md
+      - "Adaptive plans, dark streams, videos": probe-notes.md
   - Measured:
       - Performance: performance.md
       - Reconstruction benchmark: bench/reconstruction.md
-      - Experiments (seed G.1–G.4): experiments.md
+      - Experiments (seed G.1–G.4, E.2.3): experiments.md
       - Reliability: reliability.md
       - Status: status.md
