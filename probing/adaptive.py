@@ -54,8 +54,9 @@ import numpy as np
 
 from fluxprobe.errors import Cancelled, PlanError
 
-from .cfar import detectable_amplitude, energy_threshold, power_threshold
+from .cfar import detectable_amplitude, energy, energy_threshold, power_threshold
 from .comb import comb_coefficients
+from .direct import probe
 from .metrics import unmatched
 from .nufft import NufftSettings, _Post, merge_chunks
 from .plan import DEFAULT_STEP_FACTOR, Band, BandSpec
@@ -142,6 +143,42 @@ def _on_lattice(x: float, funds: list[float], tol: float, orders: int) -> bool:
                 if k >= 1 and abs(x - m * fa - k * fb) < tol:
                     return True
     return False
+
+
+def _after_coarse(stream: Stream, win_c: Stream) -> Stream | None:
+    """The photons after the coarse window, on their own window ``[W_c, W)`` (ticks from
+    ``W_c``); None when the coarse window is the whole stream or leaves < 2 photons."""
+    n0 = win_c.exposure_ticks
+    m = int(np.searchsorted(stream.ticks, n0, side="left"))
+    if n0 >= stream.exposure_ticks or stream.n - m < 2:
+        return None
+    return Stream(
+        stream.ticks[m:] - np.int64(n0),
+        stream.resolution,
+        (stream.exposure_ticks - n0) * stream.resolution,
+    )
+
+
+def _independent_check(comps, rest: Stream | None, low_hz: float, alpha: float):
+    """Components above the low band that the photons after the coarse window confirm.
+
+    A refinement band is centred on a coarse detection, and the coarse window's photons
+    are part of the full stream its test uses: when the coarse detection was noise, that
+    noise is still in the full-resolution coefficient, and the band's false-alarm rate is
+    above its α (measured: ≈ 3× on pure noise).  The photons after the coarse window are
+    independent of the coarse selection, so a component there is kept only if their
+    energy at its frequency passes the same threshold (``−2 ln α``, χ²₂): for a false
+    alarm of the full test that is at most the band's α again; a true line found by the
+    coarse pass (amplitude ≳ the coarse threshold, several times the band's) passes it
+    with room to spare.  Returns ``(kept, number dropped)``.
+    """
+    idx = [i for i, (_, c) in enumerate(comps) if c.frequency > low_hz]
+    if rest is None or not idx:
+        return comps, 0
+    f = np.array([comps[i][1].frequency for i in idx])
+    e = energy(probe(rest, f, allow_aliasing=True), rest.n, rest.exposure_s)
+    drop = {i for i, ei in zip(idx, e) if ei < energy_threshold(alpha)}
+    return [x for i, x in enumerate(comps) if i not in drop], len(drop)
 
 
 def _fit_f0(matched: dict[int, float], sigma_line: float) -> tuple[float, float]:
@@ -355,12 +392,13 @@ def adaptive_fluxrec(
     report(0.75)
     # 4. comb completion (comb prober: one NUFFT batch per comb, staged as f₀ sharpens)
     t2 = time.perf_counter()
-    comps = list(fine.components)
+    rest = _after_coarse(stream, win_c)
+    comps, n_gated = _independent_check(list(fine.components), rest, low, a_fine)
     scans, bands, stats = list(fine.scans), list(fine.bands), list(fine.band_stats)
     # fundamentals from lines only (continuum coefficients sit on a 1/W grid: not a comb);
     # a pair of strong lines at k = 1, 2 also seeds a comb, so that harmonics the coarse
     # pass could not see are completed (a laser comb whose upper harmonics are weak)
-    line_c = [c for _, c in fine.components if c.kind == "line"]
+    line_c = [c for _, c in comps if c.kind == "line"]
     found_f = np.array([c.frequency for c in line_c])
     fund = find_fundamentals(found_f, 2.0 / w, min_harmonics=min_harmonics)
     e_strong = 2.0 * energy_threshold(a_fine)
@@ -499,8 +537,11 @@ def adaptive_fluxrec(
             should_stop=should_stop,
         )
         extra_false = sum(b.alpha * b.count for b in extra.bands)
+        a_lost = extra.bands[-1].alpha if extra.bands else a_fine
+        kept, gated = _independent_check(list(extra.components), rest, low, a_lost)
+        n_gated += gated
         off = len(bands)
-        comps.extend((b + off, c) for b, c in extra.components)
+        comps.extend((b + off, c) for b, c in kept)
         scans += extra.scans
         bands += extra.bands
         stats += extra.band_stats
@@ -533,6 +574,7 @@ def adaptive_fluxrec(
         "fundamentals": fund_report,
         "n_refine_bands": len(fine_iv),
         "n_deferred_refined": len(lost),
+        "n_refined_not_confirmed": n_gated,
         "n_comb_bands": n_comb_bands,
         "comb_transforms": transforms,
         "frequencies_probed": int(probed),

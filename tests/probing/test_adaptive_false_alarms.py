@@ -15,14 +15,17 @@ Two statements of :func:`probing.adaptive.adaptive_fluxrec`'s report:
   A line of exactly that amplitude at a random frequency of the skipped part, in K
   streams: the count found must not fall below the binomial 10⁻³ quantile of p = 0.9.
 
-With the two scenes and the amplitude check the file's false-failure probability is
-< 3·10⁻³; the seeds are fixed, so a run is reproducible.
+The refinement bands alone (above the low band) are held to their own share of the stated
+rate the same way.  With the two scenes (two checks each) and the amplitude check the file's
+false-failure probability is < 5·10⁻³; the seeds are fixed, so a run is reproducible.
 
-Measured on this code (2-core VM, 200 streams of the 0.1 s demo scene ``tones.json`` at
-``--fmax 1e6``): 0.89 false lines per stream against 0.98 stated, 0.78 against 0.98 on pure
-noise; 13 of the 200 tone streams had ≥ 3 false lines (the demo stream, seed 7, is one of
-them: its 3 lines at 1.05–1.26× the low band's threshold are raw CFAR exceedances of the
-stream itself, energies 18–26 against 16.3).
+Measured (2-core VM, 200 streams of the 0.1 s demo scene ``tones.json`` at ``--fmax 1e6``):
+0.86 false lines per stream against 0.98 stated, 0.73 against 0.98 on pure noise; 13 of
+200 tone streams had ≥ 3 false lines (the demo stream, seed 7, is such a one: its 3 lines
+at 1.05–1.26× the low band's threshold are raw CFAR exceedances of the stream itself,
+energies 18–26 against 16.3).  Before the refinement bands' lines were confirmed by the
+photons after the coarse window, those bands held 0.06 false lines per stream against
+0.021 stated; 0.01 since.
 """
 
 import logging
@@ -75,6 +78,7 @@ def test_false_lines_do_not_exceed_the_stated_rate(scene):
     truth = np.array([f for f, _, _ in tones])
     req = ProbeRequest.build(fmax_hz=FMAX)
     false_lines, stated = 0, 0.0
+    refined, stated_refined = 0, 0.0  # above the low band: the refinement bands alone
     for k in range(K):
         r = run_probe(_stream(50_000 + 1000 * (scene == "tones") + k, tones), req)
         rep = r["adaptive"]
@@ -82,11 +86,17 @@ def test_false_lines_do_not_exceed_the_stated_rate(scene):
         # α = 1/#freqs per stage: about one false line per line-reporting stage
         assert 0.5 < rep["expected_false_lines"] < 3.5
         stated += rep["expected_false_lines"]
+        low = rep["low_band"]
+        above = [b for b in r["bands"] if b["fmin"] > low]
+        stated_refined += sum(b["alpha"] * b["n_frequencies"] for b in above)
         for c in r["components"]:
             if truth.size == 0 or np.min(np.abs(truth - c["frequency"])) > 8 / W:
                 false_lines += 1
-    bound = stats.poisson.isf(FAIL, stated)
-    assert false_lines <= bound, (false_lines, stated)
+                refined += c["frequency"] > low
+    assert false_lines <= stats.poisson.isf(FAIL, stated), (false_lines, stated)
+    # the refinement bands sit on coarse detections; their lines are confirmed by the
+    # photons after the coarse window (without that, ≈ 3× their α was measured)
+    assert refined <= stats.poisson.isf(FAIL, stated_refined), (refined, stated_refined)
 
 
 def test_lines_above_the_stated_amplitude_are_found():
