@@ -12,7 +12,11 @@ instead
    flicker (mains, ballasts, PWM) is found at the exhaustive sensitivity;
 3. **refinement** — scans, at full resolution on the whole stream, a narrow band of
    ``±refine_bins/W_c`` around every coarse detection that is not a harmonic of a coarse
-   comb; of each coarse comb only the ``seed_harmonics`` lowest harmonics are refined;
+   comb; of each coarse comb only the ``seed_harmonics`` lowest harmonics are refined.  A
+   component found there is kept only if the photons after the coarse window — independent
+   of the coarse detection the band is centred on — pass the band's threshold at its
+   frequency too (:func:`_independent_check`; without it the coarse alarm's noise is in the
+   test, and the bands held ≈ 3× their α of false lines on pure noise);
 4. **comb completion** — finds fundamentals f₀ among the refined lines (≥ ``min_harmonics``
    of the first 2·``min_harmonics`` harmonics present) and probes a narrow band around
    *every* harmonic up to 4× the highest one seen in either pass (capped at ``fmax`` and
