@@ -15,6 +15,7 @@ works on an instrument PC without internet.
 from __future__ import annotations
 
 import logging
+import mimetypes
 from contextlib import asynccontextmanager
 from pathlib import Path
 
@@ -61,6 +62,9 @@ def _mount_ui(app: FastAPI) -> None:
 
     docs_static = Path(fastapi_offline.__file__).parent / "static"
     web = web_dir()
+    # the console is ES modules, which a browser runs only with a JavaScript MIME type;
+    # the platform's table may say otherwise (text/plain from a Windows registry)
+    mimetypes.add_type("text/javascript", ".js")
     app.mount("/web", StaticFiles(directory=web), name="web")
     app.mount("/docs-assets", StaticFiles(directory=docs_static), name="docs-assets")
 

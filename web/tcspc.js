@@ -1,12 +1,16 @@
-// The console's live TCSPC histogram: GET /api/v1/acquisitions/{id}/histogram for the
-// acquisition started from this console, polled every second until its store is closed,
-// drawn as bars over one laser period.  Loaded after app.js (uses S, $, api, showError).
-"use strict";
+// The live TCSPC histogram: GET /acquisitions/{id}/histogram of the acquisition started
+// from this console, once a second (one loop) until its store is closed, drawn as bars
+// over one laser period.
 
-const TCSPC = { acqId: null, final: false, lastTry: false, data: null, busy: false, note: "" };
-S.tcspc = TCSPC;
+import { api, isAbort } from "./api.js";
+import { $, showError } from "./dom.js";
+import { Axes, COLORS, fmtTime } from "./plot.js";
+import { Loop } from "./poll.js";
+import { store } from "./store.js";
 
-function tcspcQuery() {
+const ENDED = ["complete", "failed", "aborted", "interrupted"];
+
+function query() {
   const bins = Math.max(1, Math.min(65536, Math.round(+$("tcspc-bins").value || 250)));
   const params = new URLSearchParams({ bins: String(bins) });
   const ns = $("tcspc-period").value.trim();
@@ -14,56 +18,61 @@ function tcspcQuery() {
   return params;
 }
 
-async function pollTcspc() {
-  const T = TCSPC;
-  if (!S.user || !S.acqId || T.busy) return;
-  if (T.acqId !== S.acqId) Object.assign(T, { acqId: S.acqId, final: false, lastTry: false, data: null, note: "" });
-  if (T.final) return;
-  T.busy = true;
-  const id = T.acqId;
+const loop = new Loop("tcspc", async (signal, [id]) => {
+  if (store.get().tcspc.acqId !== id) {
+    store.set({ tcspc: { acqId: id, final: false, lastTry: false, data: null, note: "" } });
+  }
+  if (store.get().tcspc.final) return null; // a form change kicks it again
   try {
-    const h = await api("GET", `/acquisitions/${id}/histogram?${tcspcQuery()}`);
-    if (id !== T.acqId) return;
-    Object.assign(T, { data: h, final: h.complete, note: "" });
+    const h = await api("GET", `/acquisitions/${id}/histogram?${query()}`, undefined, { signal });
+    if (signal.aborted) return null;
+    store.update("tcspc", { data: h, final: h.complete, note: "" });
     showError("tcspc", null);
   } catch (e) {
-    if (e.status === 409) {
-      // no data or no sync edge yet: keep waiting while the run lives
-      T.note = e.message.replace(/^.*→ 409: /, "waiting: ");
-      showError("tcspc", null);
-      // once the run has ended, ask once more: its closed store answers for good
-      const run = await api("GET", `/acquisitions/${id}`).catch(() => null);
-      const ended = run && ["complete", "failed", "aborted", "interrupted"].includes(run.state);
-      if (ended && T.lastTry) T.final = true;
-      T.lastTry = Boolean(ended);
-    } else {
+    if (isAbort(e) || signal.aborted) return null;
+    if (e.status !== 409) {
       showError("tcspc", e);
-      T.final = true; // a refusal (no sync, unknown period) does not change by asking again
+      store.update("tcspc", { final: true }); // a refusal (no sync, unknown period) stays one
+      return null;
     }
-  } finally {
-    T.busy = false;
-    drawTcspc();
+    // no data or no sync edge yet: keep waiting while the run lives; once it has ended,
+    // ask once more (its closed store answers for good)
+    showError("tcspc", null);
+    const run = await api("GET", `/acquisitions/${id}`, undefined, { signal }).catch(() => null);
+    if (signal.aborted) return null;
+    const ended = Boolean(run) && ENDED.includes(run.state);
+    store.update("tcspc", {
+      note: e.message.replace(/^.*→ 409: /, "waiting: "),
+      final: ended && store.get().tcspc.lastTry,
+      lastTry: ended,
+    });
   }
-}
+  return store.get().tcspc.final ? null : 1000;
+});
 
-function drawTcspc() {
+function draw() {
+  const { tcspc: T, acqId } = store.get();
   const c = $("tcspc-canvas");
-  const h = TCSPC.data;
+  const h = T.data;
   const log = $("tcspc-log").checked;
-  const ax = new Plot.Axes(c, { xlabel: "ns after the sync (modulo the laser period)", ylabel: "photons per bin", ylog: log });
+  const ax = new Axes(c, { xlabel: "ns after the sync (modulo the laser period)", ylabel: "photons per bin", ylog: log });
   if (!h) {
     ax.frame(0, 50, log ? 0.5 : 0, log ? 10 : 1);
     c.dataset.bars = 0;
-    $("tcspc-info").textContent = TCSPC.note || "no histogram yet";
-    ax.message(S.acqId ? "waiting for photons and sync edges" : "start an acquisition to see its TCSPC histogram");
+    $("tcspc-info").textContent = T.note || "no histogram yet";
+    ax.message(acqId ? "waiting for photons and sync edges" : "start an acquisition to see its TCSPC histogram");
     return;
   }
   const period = h.period_s * 1e9, w = h.bin_s * 1e9;
   let hi = 0, peak = 0, total = 0, bars = 0;
-  h.counts.forEach((n, k) => { total += n; if (n > 0) bars++; if (n > hi) { hi = n; peak = k; } });
+  h.counts.forEach((n, k) => {
+    total += n;
+    if (n > 0) bars++;
+    if (n > hi) { hi = n; peak = k; }
+  });
   ax.frame(0, period, log ? 0.5 : 0, log ? Math.max(2, hi * 2) : Math.max(1, hi * 1.05));
   ax.clip((g) => {
-    g.fillStyle = Plot.COLORS[0];
+    g.fillStyle = COLORS[0];
     const base = ax.py(ax.y0);
     h.counts.forEach((n, k) => {
       if (n <= 0) return;
@@ -75,18 +84,18 @@ function drawTcspc() {
   const per = h.periods_per_sync != null ? `, ${+h.periods_per_sync.toPrecision(6)} periods each` : "";
   $("tcspc-info").textContent = `${h.acquisition_id}: ${total.toLocaleString()} photons, ` +
     `${h.n_sync.toLocaleString()} sync edges (${h.sync}${per}); period ${+period.toPrecision(6)} ns ` +
-    `(${h.period_source}), ${h.bins} bins of ${Plot.fmtTime(h.bin_s)}; peak at ` +
+    `(${h.period_source}), ${h.bins} bins of ${fmtTime(h.bin_s)}; peak at ` +
     `${((peak + 0.5) * w).toFixed(2)} ns — ${h.complete ? "final" : "live"}`;
 }
 
-function wireTcspc() {
+export function mountTcspc() {
   $("tcspc-form").addEventListener("submit", (ev) => ev.preventDefault());
   $("tcspc-form").addEventListener("change", () => {
-    TCSPC.final = false; // new bins or period: ask again
-    if (!S.acqId) drawTcspc(); else pollTcspc();
+    store.update("tcspc", { final: false }); // new bins or period: ask again
+    draw(); // the log scale
+    loop.kick();
   });
-  setInterval(pollTcspc, 1000);
-  drawTcspc();
+  store.subscribe(["tcspc", "acqId"], draw);
+  store.subscribe(["user", "acqId"], ({ user, acqId }) => loop.follow(user && acqId ? [acqId] : null));
+  draw();
 }
-
-wireTcspc();

@@ -1,61 +1,98 @@
-// The console's video region: a render job's GIF (downloaded with the token in the
-// Authorization header, shown through a blob: URL — never a token in a URL), and for an
-// image job a frame-rate form that submits a render job (POST /jobs kind "render") and
-// plays it when done.  Loaded after app.js, whose helpers (S, $, api, guard, showError) it uses.
-"use strict";
+// The video view: a render job's GIF (downloaded with the token in the Authorization
+// header, shown through a blob: URL — never a token in a URL), and for an image job a
+// frame-rate form that submits a render job (POST /jobs kind "render"), followed by one
+// loop until it is done and then played here.
 
-S.video = { image: null, url: null, job: null };
+import { api } from "./api.js";
+import { $, guard, showError } from "./dom.js";
+import { fmt, fmtTime } from "./plot.js";
+import { Loop } from "./poll.js";
+import { viewJob } from "./selection.js";
+import { store } from "./store.js";
 
-async function showVideo(j) {
+// the file of a render job: GET /results/{id}/files/…, aborted when another job is viewed
+const fileLoop = new Loop("video-file", async (signal, j) => {
   const r = j.result || {};
-  if (j.kind === "image") {
-    S.video.image = j.id;
-    $("video-title").textContent = `image ${j.id} on ${j.dataset_id}: ${r.nx}×${r.ny} pixels, ` +
-      `${r.n_frequencies} frequencies`;
-    $("video-note").textContent = "choose a frame rate and render it";
-    showError("video", null);
-    return;
-  }
-  S.video.image = j.source_job_id || S.video.image;
   // several frame rates leave a sheet (one row per rate) instead of a GIF
   const file = (r.files || []).includes("sheet.png") ? "sheet.png" : "video.gif";
-  const blob = await guard("video", () => api("GET", `/results/${j.id}/files/${file}`, undefined, { blob: true }));
-  if (!blob) return;
-  if (S.video.url) URL.revokeObjectURL(S.video.url);
-  S.video.url = URL.createObjectURL(blob);
-  S.video.job = j.id;
-  const img = $("video-img");
-  img.src = S.video.url;
-  img.alt = `video of render job ${j.id}`;
-  img.dataset.job = j.id;
-  img.hidden = false;
-  $("video-title").textContent = `render ${j.id} of ${j.source_job_id}: ${r.n_frames} frames at ` +
-    `${Plot.fmt(+r.fps)} fps from ${Plot.fmtTime(+r.start_s || 0)}`;
-  $("video-note").textContent = `max ${Plot.fmt(r.max_cps ?? 0)} cps; raw frames: frames.npy`;
+  const blob = await guard("video", () => api("GET", `/results/${j.id}/files/${file}`, undefined, { blob: true, signal }));
+  if (!blob || signal.aborted) return null;
+  const old = store.get().video.url;
+  store.update("video", {
+    image: j.source_job_id || store.get().video.image,
+    job: j.id,
+    url: URL.createObjectURL(blob),
+    title: `render ${j.id} of ${j.source_job_id}: ${r.n_frames} frames at ${fmt(+r.fps)} fps from ${fmtTime(+r.start_s || 0)}`,
+    note: `max ${fmt(r.max_cps ?? 0)} cps; raw frames: frames.npy`,
+  });
+  if (old) URL.revokeObjectURL(old);
+  return null;
+});
+
+// a render job submitted here: GET /jobs/{id} every 0.4 s until it ends
+const renderLoop = new Loop("render", async (signal, id) => {
+  const j = await guard("video", () => api("GET", `/jobs/${id}`, undefined, { signal }));
+  if (!j || signal.aborted) return null;
+  if (j.state === "done") {
+    viewJob(id);
+    return null;
+  }
+  if (j.state === "failed" || j.state === "cancelled") {
+    showError("video", new Error(`${id} ${j.state}${j.error ? ": " + j.error : ""}`));
+    return null;
+  }
+  store.update("video", { note: `rendering ${id}: ${j.state} ${(100 * j.progress).toFixed(0)}%` });
+  return 400;
+});
+
+function onViewed({ viewed: j }) {
+  if (!j) return;
+  if (j.kind === "render") return fileLoop.start(j);
+  if (j.kind !== "image") return;
+  const r = j.result || {};
+  store.update("video", {
+    image: j.id,
+    title: `image ${j.id} on ${j.dataset_id}: ${r.nx}×${r.ny} pixels, ${r.n_frequencies} frequencies`,
+    note: "choose a frame rate and render it",
+  });
+  showError("video", null);
 }
 
 async function submitRender(ev) {
   ev.preventDefault();
-  if (!S.video.image) return showError("video", new Error("view a done image job first (history: view)"));
-  const body = { kind: "render", image_job_id: S.video.image, fps: $("render-fps").value.trim(),
-    start_s: $("render-start").value.trim() || "0", n_frames: +$("render-frames").value };
+  const { image } = store.get().video;
+  if (!image) return showError("video", new Error("view a done image job first (history: view)"));
+  const body = {
+    kind: "render",
+    image_job_id: image,
+    fps: $("render-fps").value.trim(),
+    start_s: $("render-start").value.trim() || "0",
+    n_frames: +$("render-frames").value,
+  };
   const j = await guard("video", () => api("POST", "/jobs", body));
   if (!j) return;
-  $("video-note").textContent = `rendering ${j.id} …`;
-  scheduleQueue();
-  pollRender(j.id);
+  store.update("video", { note: `rendering ${j.id} …` });
+  renderLoop.start(j.id);
 }
 
-async function pollRender(id) {
-  const j = await guard("video", () => api("GET", `/jobs/${id}`));
-  if (!j) return;
-  if (j.state === "done") return showVideo(j);
-  if (j.state === "failed" || j.state === "cancelled") {
-    return showError("video", new Error(`${id} ${j.state}${j.error ? ": " + j.error : ""}`));
+function render({ video: v }) {
+  $("video-title").textContent = v.title || "none selected";
+  if (v.note) $("video-note").textContent = v.note;
+  const img = $("video-img");
+  if (v.url && img.src !== v.url) {
+    img.src = v.url;
+    img.alt = `video of render job ${v.job}`;
+    img.dataset.job = v.job;
+    img.hidden = false;
   }
-  $("video-note").textContent = `rendering ${id}: ${j.state} ${(100 * j.progress).toFixed(0)}%`;
-  setTimeout(() => pollRender(id), 400);
 }
 
-$("render-form").addEventListener("submit", submitRender);
-$("render-logfps").addEventListener("input", () => { $("render-fps").value = `1e${$("render-logfps").value}`; });
+export function mountVideo() {
+  $("render-form").addEventListener("submit", submitRender);
+  $("render-logfps").addEventListener("input", () => {
+    $("render-fps").value = `1e${$("render-logfps").value}`;
+  });
+  store.subscribe(["viewed"], onViewed);
+  store.subscribe(["video"], render);
+  store.subscribe(["user"], ({ user }) => user || renderLoop.stop());
+}

@@ -27,6 +27,8 @@ pytestmark = pytest.mark.skipif(
 )
 
 EXTERNAL = re.compile(r"(?:https?:)?//(?!/)[a-z0-9-]+(?:\.[a-z0-9-]+)+", re.I)
+IMPORT = re.compile(r'^import [^;]*? from "([^"]+)";$', re.M)
+WEB = Path(__file__).resolve().parents[2] / "web"
 
 
 @pytest.fixture(scope="module")
@@ -105,13 +107,32 @@ def region_error(drv, testid: str) -> str:
     return q(drv, testid).find_element("css selector", ':scope > [data-testid="error"]').text
 
 
+def _modules(lab) -> dict[str, httpx.Response]:
+    """The console's ES modules as served: main.js and everything it imports, transitively."""
+    out: dict[str, httpx.Response] = {}
+    todo = ["/web/main.js"]
+    while todo:
+        path = todo.pop()
+        if path in out:
+            continue
+        r = httpx.get(lab.url + path)
+        assert r.status_code == 200, path
+        out[path] = r
+        for dep in IMPORT.findall(r.text):
+            assert dep.startswith("./") and "/" not in dep[2:], f"{path} imports {dep}"
+            todo.append("/web/" + dep[2:])
+    return out
+
+
 def test_served_console_and_docs_reference_no_external_host(lab):
     html = httpx.get(lab.url + "/").text
     assets = re.findall(r'(?:src|href)="([^"]+)"', html)
-    assert {"/web/app.js", "/web/plot.js", "/web/results.js", "/web/video.js"} <= set(assets)
+    assert {"/web/main.js", "/web/style.css"} <= set(assets)
     for a in assets:
         assert a.startswith("/") or a.startswith("data:"), a
+    modules = _modules(lab)
     bodies = {"/": html} | {a: httpx.get(lab.url + a).text for a in assets if a.startswith("/")}
+    bodies |= {path: r.text for path, r in modules.items()}
     for path, text in bodies.items():
         assert not EXTERNAL.search(text), f"{path} names an external host: {EXTERNAL.search(text)}"
         assert "@import" not in text
@@ -344,7 +365,9 @@ def test_failed_requests_show_their_reason(lab, browser):
     wait_until(lambda: region_error(drv, "job-form"), 10, "the job-form error")
     assert "422" in region_error(drv, "job-form")
     drv.execute_script(
-        "window.fpConsole.result.job.id = 'job_nope'; document.getElementById('flux-in').click()"
+        "const s = window.fpConsole.store, r = s.get().result;"
+        "s.set({result: {...r, job: {...r.job, id: 'job_nope'}}});"
+        "document.getElementById('flux-in').click()"
     )
     wait_until(lambda: region_error(drv, "flux-viewer"), 10, "the flux-viewer error")
     assert "404" in region_error(drv, "flux-viewer")
