@@ -1,5 +1,5 @@
 // DOM helpers: elements are built with createElement and text nodes, never from HTML
-// strings (tests/server/test_console.py forbids innerHTML and its kin in web/).
+// strings (tests/server/test_console.py forbids every HTML-string sink in web/).
 
 import { isAbort } from "./api.js";
 import { store } from "./store.js";

@@ -31,6 +31,43 @@ IMPORT = re.compile(r'^import [^;]*? from "([^"]+)";$', re.M)
 WEB = Path(__file__).resolve().parents[2] / "web"
 
 
+# Installed in every page before the console's modules run: window.fetch wrapped to count
+# the requests in flight per "METHOD /path" (query dropped), the most at once, how many
+# were aborted, and to answer the routes that match slowly (a slow daemon, seen from the
+# browser: the console cannot tell the difference).
+FETCH_PROBE = r"""
+(() => {
+  const real = window.fetch.bind(window);
+  const probe = { delayMs: 0, match: null, inflight: {}, max: {}, count: {}, aborted: {} };
+  probe.reset = () => Object.assign(probe, { inflight: {}, max: {}, count: {}, aborted: {} });
+  Object.defineProperty(window, "__fetchProbe", { value: probe });
+  window.fetch = async (url, opts = {}) => {
+    const key = `${opts.method || "GET"} ${String(url).split("?")[0]}`;
+    const bump = (o, d) => (o[key] = (o[key] || 0) + d);
+    probe.max[key] = Math.max(probe.max[key] || 0, bump(probe.inflight, 1));
+    bump(probe.count, 1);
+    try {
+      if (probe.delayMs && probe.match && new RegExp(probe.match).test(key)) {
+        await new Promise((resolve, reject) => {
+          const t = setTimeout(resolve, probe.delayMs);
+          opts.signal?.addEventListener("abort", () => {
+            clearTimeout(t);
+            reject(new DOMException("the request was aborted", "AbortError"));
+          });
+        });
+      }
+      return await real(url, opts);
+    } catch (e) {
+      if (e.name === "AbortError") bump(probe.aborted, 1);
+      throw e;
+    } finally {
+      bump(probe.inflight, -1);
+    }
+  };
+})();
+"""
+
+
 @pytest.fixture(scope="module")
 def browser():
     from selenium import webdriver
@@ -51,6 +88,7 @@ def browser():
     opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
     drv = webdriver.Chrome(service=Service(executable_path=DRIVER), options=opts)
     drv.set_page_load_timeout(30)
+    drv.execute_cdp_cmd("Page.addScriptToEvaluateOnNewDocument", {"source": FETCH_PROBE})
     yield drv
     drv.quit()
 
@@ -103,6 +141,27 @@ def switch_user(drv, token: str) -> None:
     wait_until(lambda: js(drv, "window.fpConsole.user"), 15, "sign-in")
 
 
+def probe(drv) -> dict:
+    """The fetch probe's counters since the page loaded (or since its reset)."""
+    return js(drv, "JSON.parse(JSON.stringify(window.__fetchProbe))")
+
+
+def slow(drv, pattern: str | None, delay_ms: int = 0) -> None:
+    """Answer the console's requests whose "METHOD /path" matches ``pattern`` slowly."""
+    drv.execute_script(
+        "Object.assign(window.__fetchProbe, {match: arguments[0], delayMs: arguments[1]});"
+        "window.__fetchProbe.reset()",
+        pattern,
+        delay_ms,
+    )
+
+
+def assert_no_pile_up(drv) -> None:
+    """No GET of the console was ever in flight twice at once (its views poll in loops)."""
+    piled = {k: n for k, n in probe(drv)["max"].items() if k.startswith("GET ") and n > 1}
+    assert not piled, piled
+
+
 def region_error(drv, testid: str) -> str:
     return q(drv, testid).find_element("css selector", ':scope > [data-testid="error"]').text
 
@@ -144,6 +203,214 @@ def test_served_console_and_docs_reference_no_external_host(lab):
     assert not EXTERNAL.search(docs)
     redoc = httpx.get(lab.url + "/redoc").text
     assert "/docs-assets/redoc.standalone.js" in redoc and "fonts.googleapis" not in redoc
+
+
+# what builds markup or code from a string: none of it anywhere in the console
+HTML_SINKS = re.compile(
+    r"\b(innerHTML|outerHTML|insertAdjacentHTML|createContextualFragment|DOMParser|srcdoc"
+    r"|document\.write(ln)?|eval|Function)\b|\bsetTimeout\(\s*[\"'`]"
+)
+
+
+def test_console_builds_its_dom_without_html_strings():
+    """Views build elements with createElement and text nodes: no HTML sink in web/."""
+    sources = sorted(WEB.glob("*.js"))
+    assert len(sources) > 5
+    for path in sources:
+        for n, line in enumerate(path.read_text().splitlines(), 1):
+            assert not HTML_SINKS.search(line), f"web/{path.name}:{n}: {line.strip()}"
+    html = (WEB / "index.html").read_text()
+    scripts = re.findall(r"<script\b[^>]*>", html)
+    assert scripts == ['<script type="module" src="/web/main.js">'], scripts
+    assert not re.search(r"\son[a-z]+\s*=", html), "inline event handler in index.html"
+    assert "<script>" not in html and "javascript:" not in html
+
+
+def test_modules_touch_no_globals():
+    """One name on window (main.js's read-only fpConsole); no module writes another."""
+    writes = {
+        (path.name, m.group(0))
+        for path in WEB.glob("*.js")
+        for m in re.finditer(r"\b(?:window|globalThis|self)\.\w+\s*=(?!=)", path.read_text())
+    }
+    assert writes == {("main.js", "window.fpConsole =")}, writes
+    for path in WEB.glob("*.js"):
+        assert '"use strict"' not in path.read_text(), f"{path.name}: a classic script?"
+
+
+def test_console_files_are_package_data_served_as_javascript(lab):
+    """Every module main.js reaches is a flat file of web/ that the wheel's package-data
+    globs take, served with a JavaScript MIME type; no file of web/ is left unreached."""
+    import fnmatch
+
+    pyproject = (WEB.parent / "pyproject.toml").read_text()  # (tomllib is 3.11+)
+    line = re.search(r'^"fluxprobe\.web" = \[(.*)\]$', pyproject, re.M)
+    globs = re.findall(r'"([^"]+)"', line.group(1))
+    assert "*.js" in globs, globs
+    files = sorted(p.name for p in WEB.iterdir() if not p.name.startswith("."))
+    assert all(p.is_file() for p in WEB.iterdir()), "web/ has a subfolder: package-data misses it"
+    for name in files:
+        assert any(fnmatch.fnmatch(name, g) for g in globs), f"web/{name} is not in the wheel"
+    modules = _modules(lab)
+    assert sorted(p.rsplit("/", 1)[1] for p in modules) == sorted(
+        n for n in files if n.endswith(".js")
+    )
+    for path, r in modules.items():
+        assert r.headers["content-type"].split(";")[0] == "text/javascript", (path, r.headers)
+
+
+STORE_UNIT = r"""
+const done = arguments[arguments.length - 1];
+import("/web/store.js").then(({ createStore }) => {
+  const s = createStore({ a: 1, b: { x: [1, { y: 2 }] }, c: null });
+  const calls = [];
+  const offA = s.subscribe(["a"], (st, changed) => calls.push(["a", st.a, changed]));
+  s.subscribe(["b", "c"], (st, changed) => calls.push(["bc", changed]));
+  s.set({ a: 1 }); // unchanged: nobody is told
+  s.set({ a: 2 });
+  s.update("b", { z: 3 });
+  s.set({ a: 3, c: 4 });
+  offA();
+  s.set({ a: 5 });
+  // a subscriber that sets another slice: its subscribers see the newest state
+  s.subscribe(["c"], (st) => st.c === 6 && s.set({ a: 7 }));
+  s.subscribe(["a"], (st) => calls.push(["a2", s.get().a]));
+  s.set({ c: 6 });
+  const errors = [];
+  for (const bad of [() => s.set({ zzz: 1 }), () => s.subscribe(["zzz"], () => 0)]) {
+    try { bad(); } catch (e) { errors.push(e.message); }
+  }
+  let thrown = null;
+  (() => {
+    "use strict";
+    try { s.get().b.x[1].y = 9; } catch (e) { thrown = e.constructor.name; }
+  })();
+  const st = s.get();
+  const frozen = [st, st.b, st.b.x, st.b.x[1]].map(Object.isFrozen);
+  done({ calls, errors, thrown, state: st, frozen });
+}).catch((e) => done({ error: String(e) }));
+"""
+
+LOOP_UNIT = r"""
+const done = arguments[arguments.length - 1];
+import("/web/poll.js").then(async ({ Loop }) => {
+  const tick = () => new Promise((r) => setTimeout(r, 0));
+  const gates = [], steps = [], aborted = [];
+  let inflight = 0, max = 0, next = null;
+  // a step that "fetches" until the test opens its gate, or rejects when aborted (as fetch)
+  const loop = new Loop("unit", (signal, arg) => new Promise((resolve, reject) => {
+    steps.push(arg);
+    max = Math.max(max, ++inflight);
+    let settled = false;
+    gates.push(() => { if (!settled) { settled = true; inflight--; resolve(next); } });
+    signal.addEventListener("abort", () => {
+      if (settled) return;
+      settled = true;
+      aborted.push(arg);
+      inflight--;
+      reject(new DOMException("aborted", "AbortError"));
+    });
+  }));
+  const out = {};
+  loop.start("a");
+  for (let i = 0; i < 10; i++) { loop.kick(); await tick(); }
+  out.duringFirst = steps.length; // 1: ten kicks wait for the step in flight
+  gates[0]();
+  await tick();
+  out.afterFirst = steps.length; // 2: they coalesce into one more step
+  gates[1]();
+  await tick(); await tick();
+  out.parked = steps.length; // 2: step returned null, so it waits for a kick
+  loop.kick();
+  await tick();
+  out.kicked = steps.length; // 3
+  loop.start("b"); // a view change: the step in flight is aborted, one for "b" starts
+  await tick();
+  out.restarted = [...steps];
+  out.abortedOnChange = [...aborted];
+  loop.follow(["c", 1]);
+  await tick();
+  loop.follow(["c", 1]); // the same view: nothing restarts
+  await tick();
+  out.followed = [...steps];
+  loop.stop();
+  loop.kick(); // a stopped loop ignores kicks
+  await tick();
+  out.stopped = { steps: steps.length, aborted: [...aborted], running: loop.running, inflight };
+  // a periodic step: the next one comes by itself after the delay
+  next = 20;
+  loop.start("p");
+  await tick();
+  gates[gates.length - 1]();
+  const t0 = performance.now();
+  while (steps.length < out.stopped.steps + 2 && performance.now() - t0 < 5000) await tick();
+  out.periodic = steps.slice(out.stopped.steps);
+  loop.stop();
+  out.max = max;
+  done(out);
+}).catch((e) => done({ error: String(e) }));
+"""
+
+
+def test_store_tells_subscribers_of_their_slices_and_freezes_state(lab, browser):
+    browser.get(lab.url + "/")
+    got = browser.execute_async_script(STORE_UNIT)
+    assert "error" not in got, got
+    assert got["calls"] == [
+        ["a", 2, ["a"]],
+        ["bc", ["b"]],
+        ["a", 3, ["a", "c"]],
+        ["bc", ["a", "c"]],
+        # (a = 5 tells nobody: the a-subscriber is gone)
+        ["bc", ["c"]],  # c = 6, whose subscriber sets a = 7, which the a2-subscriber sees
+        ["a2", 7],  # once: set({c: 6}) itself did not change a
+    ], got["calls"]
+    assert got["state"] == {"a": 7, "b": {"x": [1, {"y": 2}], "z": 3}, "c": 6}
+    assert got["frozen"] == [True, True, True, True]
+    assert got["thrown"] == "TypeError"  # a view cannot change state behind the store's back
+    assert all('no slice "zzz"' in e for e in got["errors"]) and len(got["errors"]) == 2
+
+
+def test_poll_loop_never_piles_up_and_aborts_on_view_change(lab, browser):
+    browser.get(lab.url + "/")
+    got = browser.execute_async_script(LOOP_UNIT)
+    assert "error" not in got, got
+    assert got["duringFirst"] == 1 and got["afterFirst"] == 2
+    assert got["parked"] == 2 and got["kicked"] == 3
+    assert got["restarted"] == ["a", "a", "a", "b"] and got["abortedOnChange"] == ["a"]
+    assert got["followed"][-1] == ["c", 1] and len(got["followed"]) == 5
+    stopped = {"steps": 5, "aborted": ["a", "b", ["c", 1]], "running": False, "inflight": 0}
+    assert got["stopped"] == stopped
+    assert got["periodic"] == ["p", "p"]
+    assert got["max"] == 1
+
+
+def test_views_render_from_the_store_and_nothing_else_is_global(lab, browser):
+    drv = browser
+    drv.get(lab.url + "/")
+    drv.execute_script(
+        "const s = window.fpConsole.store;"
+        "s.set({acqNote: 'acq_x 42 photons', errors: {...s.get().errors, queue: 'a reason'}})"
+    )
+    assert drv.find_element("id", "acq-status").text == "acq_x 42 photons"
+    assert region_error(drv, "queue") == "a reason"
+    drv.execute_script(
+        "const s = window.fpConsole.store; s.set({errors: {...s.get().errors, queue: ''}})"
+    )
+    assert region_error(drv, "queue") == ""
+    # the read-only view of the state: no assignment reaches the store
+    assert js(
+        drv,
+        "(() => { 'use strict'; try { window.fpConsole.acqNote = 'x'; } catch (e) {"
+        " return e instanceof TypeError && window.fpConsole.acqNote === 'acq_x 42 photons'; } })()",
+    )
+    # the console's own names on window, against a page of the same origin without the
+    # console (both with the test's fetch probe); Selenium's script helpers left out
+    names = "Object.getOwnPropertyNames(window)"
+    console_names = set(js(drv, names))
+    drv.get(lab.url + "/web/style.css")
+    extra = console_names - set(js(drv, names)) - {"ret_nodes", "se_exportedFunctionSymbol"}
+    assert extra == {"fpConsole"}, extra
 
 
 def test_docs_render_offline(lab, browser):
