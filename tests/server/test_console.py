@@ -47,6 +47,12 @@ FETCH_PROBE = r"""
     const bump = (o, d) => (o[key] = (o[key] || 0) + d);
     probe.max[key] = Math.max(probe.max[key] || 0, bump(probe.inflight, 1));
     bump(probe.count, 1);
+    let open = true; // an aborted request ends when abort() is called, as the browser's does
+    const end = () => {
+      if (open) bump(probe.inflight, -1);
+      open = false;
+    };
+    opts.signal?.addEventListener("abort", end);
     try {
       if (probe.delayMs && probe.match && new RegExp(probe.match).test(key)) {
         await new Promise((resolve, reject) => {
@@ -62,7 +68,7 @@ FETCH_PROBE = r"""
       if (e.name === "AbortError") bump(probe.aborted, 1);
       throw e;
     } finally {
-      bump(probe.inflight, -1);
+      end();
     }
   };
 })();
