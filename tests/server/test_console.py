@@ -508,64 +508,6 @@ def test_tcspc_panel_says_why_without_a_sync(lab, browser):
     assert q(drv, "tcspc", "canvas").get_attribute("data-bars") == "0"
 
 
-def test_scan_preview_polls_one_request_at_a_time_on_a_slow_daemon(lab, browser):
-    """Each GET /scans/{id} answered only after 1 s (twice the preview's 0.5 s period),
-    while the feed's run messages and the pause and resume buttons ask for more: the
-    preview's one loop never has two requests in flight and still shows the finished scan.
-    Signing out aborts the request in flight, and nothing is asked after."""
-    drv = browser  # still the operator
-    slow(drv, r"^GET /api/v1/scans/", 1000)
-    form = q(drv, "scan-form")
-    for field, value in (("#scan-nx", "4"), ("#scan-ny", "4"), ("#scan-settle", "0.15")):
-        el = form.find_element("css selector", field)
-        el.clear()
-        el.send_keys(value)
-    old = js(drv, "window.fpConsole.scanId")
-    form.find_element("id", "scan-start").click()
-    wait_until(lambda: js(drv, "window.fpConsole.scanId") != old, 10, "the new scan")
-    scan_id = js(drv, "window.fpConsole.scanId")
-    key = f"GET /api/v1/scans/{scan_id}"
-    wait_until(lambda: _get(lab, f"/scans/{scan_id}")["state"] == "running", 30, "it to run")
-    form.find_element("id", "scan-pause").click()
-    wait_until(lambda: _get(lab, f"/scans/{scan_id}")["state"] == "paused", 30, "the pause")
-    for _ in range(3):  # three more asks while a slow request is in flight
-        form.find_element("id", "scan-resume").click()
-    wait_until(lambda: _get(lab, f"/scans/{scan_id}")["state"] == "complete", 60, "the scan")
-    wait_until(
-        lambda: "16/16 pixels, complete" in drv.find_element("id", "scan-progress").text,
-        30,
-        "the preview to show the finished scan",
-    )
-    assert q(drv, "scan-preview", "canvas").get_attribute("data-filled") == "16"
-    p = probe(drv)
-    assert p["max"][key] == 1 and p["count"][key] >= 4, p
-    assert_no_pile_up(drv)
-
-    # a view change (here: signing out) aborts the request in flight
-    form.find_element("id", "scan-settle").clear()
-    form.find_element("id", "scan-settle").send_keys("0")
-    slow(drv, r"^GET /api/v1/scans/", 5000)
-    form.find_element("id", "scan-start").click()
-    wait_until(lambda: js(drv, "window.fpConsole.scanId") != scan_id, 10, "another scan")
-    key = f"GET /api/v1/scans/{js(drv, 'window.fpConsole.scanId')}"
-    wait_until(lambda: probe(drv)["inflight"].get(key) == 1, 10, "its first slow request")
-    drv.find_element("id", "logout").click()
-    wait_until(lambda: probe(drv)["aborted"].get(key) == 1, 5, "the request to be aborted")
-    before = probe(drv)
-    assert before["inflight"][key] == 0
-    time.sleep(1.5)
-    after = probe(drv)
-    asked = {k: n - before["count"].get(k, 0) for k, n in after["count"].items()}
-    assert not any(asked.values()), asked  # signed out: no loop asks anything
-    slow(drv, None)
-    q(drv, "login-token").send_keys(lab.tokens["operator"])
-    q(drv, "login-submit").click()
-    wait_until(lambda: js(drv, "window.fpConsole.user"), 15, "sign-in")
-    wait_until(
-        lambda: "complete" in drv.find_element("id", "scan-progress").text, 60, "the last scan"
-    )
-
-
 def test_analyst_cannot_acquire(lab, browser):
     drv = browser
     switch_user(drv, lab.tokens["analyst"])
@@ -810,6 +752,65 @@ def test_render_job_video_plays_in_the_video_region(lab, browser, shots):
     assert_no_pile_up(drv)
     drv.execute_script("document.getElementById('video').scrollIntoView()")
     shots(drv, "video")
+
+
+def test_scan_preview_polls_one_request_at_a_time_on_a_slow_daemon(lab, browser):
+    """Each GET /scans/{id} answered only after 1 s (twice the preview's 0.5 s period),
+    while the feed's run messages and the pause and resume buttons ask for more: the
+    preview's one loop never has two requests in flight and still shows the finished scan.
+    Signing out aborts the request in flight, and nothing is asked after."""
+    drv = browser
+    sign_in(drv, lab.url, lab.tokens["operator"])
+    slow(drv, r"^GET /api/v1/scans/", 1000)
+    form = q(drv, "scan-form")
+    for field, value in (("#scan-nx", "4"), ("#scan-ny", "4"), ("#scan-settle", "0.15")):
+        el = form.find_element("css selector", field)
+        el.clear()
+        el.send_keys(value)
+    old = js(drv, "window.fpConsole.scanId")
+    form.find_element("id", "scan-start").click()
+    wait_until(lambda: js(drv, "window.fpConsole.scanId") != old, 10, "the new scan")
+    scan_id = js(drv, "window.fpConsole.scanId")
+    key = f"GET /api/v1/scans/{scan_id}"
+    wait_until(lambda: _get(lab, f"/scans/{scan_id}")["state"] == "running", 30, "it to run")
+    form.find_element("id", "scan-pause").click()
+    wait_until(lambda: _get(lab, f"/scans/{scan_id}")["state"] == "paused", 30, "the pause")
+    for _ in range(3):  # three more asks while a slow request is in flight
+        form.find_element("id", "scan-resume").click()
+    wait_until(lambda: _get(lab, f"/scans/{scan_id}")["state"] == "complete", 60, "the scan")
+    wait_until(
+        lambda: "16/16 pixels, complete" in drv.find_element("id", "scan-progress").text,
+        30,
+        "the preview to show the finished scan",
+    )
+    assert q(drv, "scan-preview", "canvas").get_attribute("data-filled") == "16"
+    p = probe(drv)
+    assert p["max"][key] == 1 and p["count"][key] >= 4, p
+    assert_no_pile_up(drv)
+
+    # a view change (here: signing out) aborts the request in flight
+    form.find_element("id", "scan-settle").clear()
+    form.find_element("id", "scan-settle").send_keys("0")
+    slow(drv, r"^GET /api/v1/scans/", 5000)
+    form.find_element("id", "scan-start").click()
+    wait_until(lambda: js(drv, "window.fpConsole.scanId") != scan_id, 10, "another scan")
+    key = f"GET /api/v1/scans/{js(drv, 'window.fpConsole.scanId')}"
+    wait_until(lambda: probe(drv)["inflight"].get(key) == 1, 10, "its first slow request")
+    drv.find_element("id", "logout").click()
+    wait_until(lambda: probe(drv)["aborted"].get(key) == 1, 5, "the request to be aborted")
+    before = probe(drv)
+    assert before["inflight"][key] == 0
+    time.sleep(1.5)
+    after = probe(drv)
+    asked = {k: n - before["count"].get(k, 0) for k, n in after["count"].items()}
+    assert not any(asked.values()), asked  # signed out: no loop asks anything
+    slow(drv, None)
+    q(drv, "login-token").send_keys(lab.tokens["operator"])
+    q(drv, "login-submit").click()
+    wait_until(lambda: js(drv, "window.fpConsole.user"), 15, "sign-in")
+    wait_until(
+        lambda: "complete" in drv.find_element("id", "scan-progress").text, 60, "the last scan"
+    )
 
 
 def _h(lab, who: str) -> dict:
