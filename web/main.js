@@ -13,6 +13,7 @@ import { mountQueue } from "./queue.js";
 import { mountRates } from "./rates.js";
 import { mountResults } from "./results.js";
 import { mountScan } from "./scan.js";
+import { mountSelection } from "./selection.js";
 import { mountSession, signIn } from "./session.js";
 import { store } from "./store.js";
 import { mountTcspc } from "./tcspc.js";
@@ -29,6 +30,7 @@ mountScan();
 mountJobForm();
 mountQueue();
 mountDatasets();
+mountSelection();
 mountResults();
 mountVideo();
 

@@ -188,5 +188,6 @@ export function mountResults() {
   store.subscribe(["result", "spec"], drawSpectrum);
   store.subscribe(["result", "flux"], followWindow);
   store.subscribe(["flux"], drawFlux);
+  store.subscribe(["user"], ({ user }) => user || fluxLoop.stop());
   drawSpectrum(store.get());
 }

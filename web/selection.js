@@ -14,3 +14,7 @@ const loop = new Loop("selection", async (signal, id) => {
 });
 
 export const viewJob = (id) => loop.start(id);
+
+export function mountSelection() {
+  store.subscribe(["user"], ({ user }) => user || loop.stop());
+}

@@ -94,5 +94,9 @@ export function mountVideo() {
   });
   store.subscribe(["viewed"], onViewed);
   store.subscribe(["video"], render);
-  store.subscribe(["user"], ({ user }) => user || renderLoop.stop());
+  store.subscribe(["user"], ({ user }) => {
+    if (user) return;
+    renderLoop.stop();
+    fileLoop.stop();
+  });
 }
