@@ -40,7 +40,8 @@ FETCH_PROBE = r"""
 (() => {
   const real = window.fetch.bind(window);
   const probe = { delayMs: 0, match: null, inflight: {}, max: {}, count: {}, aborted: {} };
-  probe.reset = () => Object.assign(probe, { inflight: {}, max: {}, count: {}, aborted: {} });
+  // (requests in flight at a reset stay counted: they end after it)
+  probe.reset = () => Object.assign(probe, { max: { ...probe.inflight }, count: {}, aborted: {} });
   Object.defineProperty(window, "__fetchProbe", { value: probe });
   window.fetch = async (url, opts = {}) => {
     const key = `${opts.method || "GET"} ${String(url).split("?")[0]}`;
