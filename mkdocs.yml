@@ -86,6 +86,7 @@ nav:
       - The daemon, step by step: server.md
       - Work from Python and the HTTP client: tutorials/python.md
       - Deploy on more machines: deploy.md
+      - "Real hardware: galvo controller, markers": hardware.md
   - Reference:
       - Command line: reference/cli.md
       - HTTP API: reference/http-api.md
@@ -96,6 +97,7 @@ nav:
   - How it works:
       - The method: how-it-works/method.md
       - Architecture: architecture.md
+      - The browser console: console.md
       - "Adaptive plans, dark streams, videos": probe-notes.md
   - Measured:
       - Performance: performance.md
