@@ -596,14 +596,4 @@ class TcspcHistogramPublic(_Response):
     exposure_s: float
     complete: bool = Field(description="the store is closed: the histogram is final")
 
-
-# --- WebSocket messages: defined in contract_ws (this file's size), served from here --
-_WS_NAMES = ("WS_MESSAGES", "WS_TOPICS", "WsMessage")
-
-
-def __getattr__(name: str) -> Any:
-    if name in _WS_NAMES:
-        from . import contract_ws
-
-        return getattr(contract_ws, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+# The WebSocket messages are fluxprobe.contract_ws (built on this module's base models).

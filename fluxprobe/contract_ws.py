@@ -1,7 +1,7 @@
 """The WebSocket feed's messages (``/api/v1/ws``): the one definition of what it sends.
 
-Re-exported by :mod:`fluxprobe.contract` (``contract.WS_MESSAGES``, ``WS_TOPICS``,
-``WsMessage``).  :mod:`server.ws`, :mod:`server.runs` and :mod:`server.jobs` send these
+Built on :mod:`fluxprobe.contract`'s base models (which do not import this module).
+:mod:`server.ws`, :mod:`server.runs` and :mod:`server.jobs` send these
 types, :mod:`server.openapi` lists them in the OpenAPI description and adds their schemas,
 and the tests validate every received message against :data:`WsMessage`.
 """

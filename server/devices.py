@@ -23,27 +23,11 @@ import fluxprobe.errors as perr
 from fluxprobe import errors as cerr
 
 from .db import utc_now
-from .settings import Settings
+from .settings import Settings, lab_config
 
 __all__ = ["DeviceManager", "lab_config", "rebuild_error"]
 
 log = logging.getLogger(__name__)
-
-
-def lab_config(settings: Settings):
-    """The :class:`fluxprobe.lab.LabConfig` of the daemon's settings.
-
-    The settings carry the lab config's sections under the same names (``tdc``,
-    ``galvo``, ``tdc_settings``, ``faults``, ``lab_scene``), so a file for
-    ``fluxprobe acquire --config`` is also a ``fluxprobe serve --config``;
-    ``sim_paced`` paces a simulated TDC.
-    """
-    from fluxprobe.lab import LAB_SECTIONS, parse_lab_config
-
-    cfg = parse_lab_config(
-        {k: getattr(settings, k) for k in LAB_SECTIONS}, what="the daemon's lab settings"
-    )
-    return cfg.with_overrides(paced=settings.sim_paced) if cfg.simulated_tdc else cfg
 
 
 def rebuild_error(err: tuple[str, str]) -> Exception:

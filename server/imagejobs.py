@@ -25,6 +25,8 @@ from fluxprobe.contract import FOREIGN_FIELDS, IMAGE_FIELDS, RENDER_FIELDS
 from fluxprobe.errors import InputError, LimitExceeded
 from fluxprobe.probing.opencl import require_available as require_opencl
 
+from .probe_request import job_request
+
 __all__ = ["IMAGE_FIELDS", "RENDER_FIELDS", "check_kind_fields", "exact", "estimate_image"]
 __all__ += ["estimate_render", "image_spec", "render_spec", "render_request", "render_sources"]
 __all__ += ["VIDEO_FILES"]
@@ -132,8 +134,6 @@ def estimate_image(settings, ds: dict, body: dict) -> dict:
         k = 1000  # a lattice or a discovered set: a typical size
         disc = 0
         if p["fundamentals"] is None:
-            from .jobs import job_request
-
             sub = {"bands": body.get("bands"), "fmax_hz": body.get("fmax_hz")}
             n_disc = dp if isinstance(dp, int) else len(dp)
             disc = job_request(settings, sub).check(q, w) * min(n_disc, n_pix)

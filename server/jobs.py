@@ -47,6 +47,7 @@ from fluxprobe.errors import (
 from .auth import User
 from .datasets import Datasets
 from .db import Database, loads, new_id, utc_now
+from .probe_request import job_request
 from .settings import Settings
 
 __all__ = ["JobQueue", "JobRunner", "fair_order", "fair_next", "estimate", "job_request"]
@@ -111,28 +112,6 @@ def fair_next(queued: list[dict], last_served: dict[str, int]) -> dict | None:
         return None
     u = min(best, key=lambda u: (last_served.get(u, -1), oldest[u]))
     return best[u]
-
-
-def job_request(settings: Settings, body: dict):
-    """The :class:`~fluxprobe.probing.pipeline.ProbeRequest` of a job body (validated in
-    the one place the CLI's requests are, with the API's parameter names); the daemon's
-    ``max_frequencies`` caps a plan per stream."""
-    from fluxprobe.probing.pipeline import ProbeRequest
-
-    return ProbeRequest.build(
-        names="api",
-        bands=body.get("bands") or None,
-        fmax_hz=body.get("fmax_hz"),
-        exhaustive=bool(body.get("exhaustive")),
-        frequencies_hz=body.get("frequencies_hz") or None,
-        alpha=body.get("alpha"),
-        dead_time_s=body.get("dead_time_s"),
-        eps=body.get("eps"),
-        engine=body.get("engine"),
-        precision=body.get("precision"),
-        max_frequencies=settings.max_frequencies,
-        allow_aliasing=bool(body.get("allow_aliasing")),
-    )
 
 
 def estimate(settings: Settings, ds: dict, body: dict) -> dict:

@@ -16,7 +16,7 @@ is derived from what the route is, not listed by hand per route:
 What the domain code adds on top (owner checks, state conflicts, device faults) is in
 :data:`EXTRA`, keyed by operation id; ``tests/server/test_openapi_errors.py`` checks that
 every key names a route.  The WebSocket messages (not an OpenAPI operation) are documented
-from :data:`fluxprobe.contract.WS_MESSAGES` in the description and as schemas.
+from :data:`fluxprobe.contract_ws.WS_MESSAGES` in the description and as schemas.
 """
 
 from __future__ import annotations
@@ -25,7 +25,8 @@ from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 from fastapi.routing import APIRoute
 
-from fluxprobe.contract import WS_MESSAGES, ErrorBody
+from fluxprobe.contract import ErrorBody
+from fluxprobe.contract_ws import WS_MESSAGES
 
 __all__ = ["install_openapi", "route_errors", "EXTRA"]
 

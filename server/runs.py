@@ -35,6 +35,7 @@ from .auth import User
 from .datasets import Datasets
 from .db import Database, loads, new_id, utc_now
 from .devices import DeviceManager
+from .settings import lab_config
 
 __all__ = ["RunManager"]
 
@@ -148,8 +149,6 @@ class RunManager:
         if name in (None, "none"):
             return
         from fluxprobe.probing.simulate.lab import lab_scene
-
-        from .devices import lab_config
 
         cfg = lab_config(self.devices.settings)
         if cfg.simulated_tdc:

@@ -16,9 +16,10 @@ from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
 
 from fluxprobe.errors import InputError
+from fluxprobe.lab import LAB_SECTIONS, parse_lab_config
 from fluxprobe.storage.pipeline import DEFAULT_MAX_FREQUENCIES, ESTIMATE_RATE_FREQ_PER_S
 
-__all__ = ["Settings", "load_settings"]
+__all__ = ["Settings", "lab_config", "load_settings"]
 
 
 class Settings(BaseSettings):
@@ -217,7 +218,19 @@ def load_settings(config_file: str | Path | None = None, **overrides: Any) -> Se
     except ValidationError as exc:
         errs = "; ".join(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in exc.errors())
         raise InputError(f"invalid settings: {errs}") from None
-    from .devices import lab_config
-
     lab_config(s)  # the lab sections, checked at start-up (InputError: one line)
     return Settings.model_construct(**s.model_dump())
+
+
+def lab_config(settings: Settings):
+    """The :class:`fluxprobe.lab.LabConfig` of the daemon's settings.
+
+    The settings carry the lab config's sections under the same names (``tdc``,
+    ``galvo``, ``tdc_settings``, ``faults``, ``lab_scene``), so a file for
+    ``fluxprobe acquire --config`` is also a ``fluxprobe serve --config``;
+    ``sim_paced`` paces a simulated TDC.
+    """
+    cfg = parse_lab_config(
+        {k: getattr(settings, k) for k in LAB_SECTIONS}, what="the daemon's lab settings"
+    )
+    return cfg.with_overrides(paced=settings.sim_paced) if cfg.simulated_tdc else cfg

@@ -12,7 +12,7 @@ Protocol: connect to ``/api/v1/ws?ticket=T`` (ticket from ``POST /api/v1/ws-tick
 server sends ``{"type": "hello", "user", "topics"}`` and then messages with a ``type``
 (``rate``, ``scan_progress``, ``acquisition_progress``, ``run``, ``job``, ``devices``,
 ``dropped``, ``subscribed``): their schemas and topics are
-:data:`fluxprobe.contract.WS_MESSAGES` (defined in ``contract_ws``), the one definition
+:data:`fluxprobe.contract_ws.WS_MESSAGES`, the one definition
 the OpenAPI document lists.
 The client may send ``{"subscribe": ["rate", "scan", "job", ...]}`` to choose topics.
 
@@ -31,7 +31,7 @@ from collections import OrderedDict, deque
 
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
-from fluxprobe.contract import WS_TOPICS
+from fluxprobe.contract_ws import WS_TOPICS
 
 __all__ = ["Hub", "TOPICS", "REVOKED_CLOSE_CODE"]
 

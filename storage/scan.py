@@ -46,6 +46,8 @@ from .layout import (
     SCAN_RESERVED,
     TICK_FILL,
 )
+from .scan_grid import grid_positions, scan_order
+from .scan_reader import ScanReader, open_scan  # re-exported: ``storage.scan`` stays one door
 
 log = logging.getLogger(__name__)
 
@@ -55,40 +57,6 @@ _PIXEL_ARRAYS = ("offsets", "counts", "positions", "pixel_state")
 #: per-pixel marker records and start times (absent in stores written before them)
 _MARKER_ARRAYS = ("markers/ticks", "markers/channels")
 _PIXEL_MARKER_ARRAYS = ("marker_offsets", "pixel_start_ns")
-
-
-def scan_order(nx: int, ny: int, pattern: str = "raster") -> tuple[np.ndarray, np.ndarray]:
-    """Column and row of every pixel in scan order.
-
-    Returns
-    -------
-    ix, iy : int64[nx·ny]
-        Pixel ``i`` lies in column ``ix[i]``, row ``iy[i]``.  ``"raster"`` runs every row
-        left to right; ``"serpentine"`` runs odd rows right to left.
-    """
-    if pattern not in PATTERNS:
-        raise InputError(f"scan pattern must be one of {PATTERNS}, got {pattern!r}")
-    i = np.arange(nx * ny, dtype=np.int64)
-    iy, ix = np.divmod(i, nx)
-    if pattern == "serpentine":
-        odd = (iy % 2) == 1
-        ix[odd] = nx - 1 - ix[odd]
-    return ix, iy
-
-
-def grid_positions(nx: int, ny: int, pattern: str, x_range, y_range) -> np.ndarray:
-    """Nominal scanner (x, y) of every pixel in scan order: float64[nx·ny, 2].
-
-    Column ``ix`` of ``nx`` lies at ``linspace(x_range[0], x_range[1], nx)[ix]`` (rows
-    likewise); a coordinate whose range is None is NaN.
-    """
-    pos = np.full((nx * ny, 2), np.nan)
-    ix, iy = scan_order(nx, ny, pattern)
-    if x_range is not None:
-        pos[:, 0] = np.linspace(x_range[0], x_range[1], nx)[ix]
-    if y_range is not None:
-        pos[:, 1] = np.linspace(y_range[0], y_range[1], ny)[iy]
-    return pos
 
 
 def _check_range(r, name: str):
@@ -537,7 +505,3 @@ class ScanWriter(StoreWriter):
                 self.n_pixels,
             )
         return bool(complete) and self._done == self.n_pixels
-
-
-# the reader lives in its own module; re-exported so ``storage.scan`` stays one door
-from .scan_reader import ScanReader, open_scan  # noqa: E402

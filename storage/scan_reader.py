@@ -23,7 +23,7 @@ from ._zarrio import (
     read_slice,
 )
 from .layout import FORMAT_VERSION, PIXEL_DONE, SCAN
-from .scan import scan_order
+from .scan_grid import scan_order
 
 __all__ = ["ScanReader", "open_scan"]
 

@@ -15,7 +15,8 @@ import httpx
 import pytest
 from pydantic import TypeAdapter
 
-from fluxprobe.contract import WS_MESSAGES, WS_TOPICS, ErrorBody, WsMessage
+from fluxprobe.contract import ErrorBody
+from fluxprobe.contract_ws import WS_MESSAGES, WS_TOPICS, WsMessage
 
 API = "/api/v1"
 
