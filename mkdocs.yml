@@ -42,7 +42,7 @@ plugins:
       default_handler: python
       handlers:
         python:
-          paths: [build/docs-src]  # made by the hook: the wheel's layout
+          paths: [.]  # fluxprobe/ links each room: the wheel's layout
           options:
             docstring_style: numpy
             show_root_heading: true
@@ -86,6 +86,7 @@ nav:
       - The daemon, step by step: server.md
       - Work from Python and the HTTP client: tutorials/python.md
       - Deploy on more machines: deploy.md
+      - "Real hardware: galvo controller, markers": hardware.md
   - Reference:
       - Command line: reference/cli.md
       - HTTP API: reference/http-api.md
@@ -96,9 +97,11 @@ nav:
   - How it works:
       - The method: how-it-works/method.md
       - Architecture: architecture.md
+      - The browser console: console.md
+      - "Adaptive plans, dark streams, videos": probe-notes.md
   - Measured:
       - Performance: performance.md
       - Reconstruction benchmark: bench/reconstruction.md
-      - Experiments (seed G.1–G.4): experiments.md
+      - Experiments (seed G.1–G.4, E.2.3): experiments.md
       - Reliability: reliability.md
       - Status: status.md

@@ -12,7 +12,11 @@ instead
    flicker (mains, ballasts, PWM) is found at the exhaustive sensitivity;
 3. **refinement** — scans, at full resolution on the whole stream, a narrow band of
    ``±refine_bins/W_c`` around every coarse detection that is not a harmonic of a coarse
-   comb; of each coarse comb only the ``seed_harmonics`` lowest harmonics are refined;
+   comb; of each coarse comb only the ``seed_harmonics`` lowest harmonics are refined.  A
+   component found there is kept only if the photons after the coarse window — independent
+   of the coarse detection the band is centred on — pass the band's threshold at its
+   frequency too (:func:`_independent_check`; without it the coarse alarm's noise is in the
+   test, and the bands held ≈ 3× their α of false lines on pure noise);
 4. **comb completion** — finds fundamentals f₀ among the refined lines (≥ ``min_harmonics``
    of the first 2·``min_harmonics`` harmonics present) and probes a narrow band around
    *every* harmonic up to 4× the highest one seen in either pass (capped at ``fmax`` and
@@ -34,7 +38,14 @@ Each stage has its own CFAR α (1/#frequencies it probes, ≈ one false alarm pe
 What is given up is reported: above the low band, lines outside the refined regions and
 combs are found only if their amplitude exceeds ``A_c`` instead of the exhaustive
 threshold ``A_f``; the result says both, how much of the axis was skipped, and the time of
-each stage.  ``fluxrec`` with explicit bands remains the exhaustive mode.
+each stage.  ``missed_below_amplitude`` is the amplitude the coarse pass finds with
+probability :data:`MISS_PROBABILITY` wherever a line falls between its grid points
+(:func:`probing.cfar.detectable_amplitude`: its own α, photons and window): in the skipped
+part, lines below it may be missed.  ``expected_false_lines`` is the stated false-alarm
+rate, ``Σ α·#frequencies`` over the stages that report lines (≈ one per stage; the coarse
+pass reports none, its detections are re-tested at full resolution); ``summary`` says all
+of it in one line (:func:`summary_line`).  ``fluxrec`` with explicit bands remains the
+exhaustive mode.
 """
 
 from __future__ import annotations
@@ -47,15 +58,16 @@ import numpy as np
 
 from fluxprobe.errors import Cancelled, PlanError
 
-from .cfar import energy_threshold, power_threshold
+from .cfar import detectable_amplitude, energy, energy_threshold, power_threshold
 from .comb import comb_coefficients
+from .direct import probe
 from .metrics import unmatched
 from .nufft import NufftSettings, _Post, merge_chunks
 from .plan import DEFAULT_STEP_FACTOR, Band, BandSpec
 from .scan import ScanResult, _collect, _dedupe, fluxrec
 from .stream import Stream
 
-__all__ = ["adaptive_fluxrec", "find_fundamentals"]
+__all__ = ["MISS_PROBABILITY", "adaptive_fluxrec", "find_fundamentals", "summary_line"]
 
 
 def _merge(intervals: list[tuple[float, float]]) -> list[tuple[float, float]]:
@@ -137,6 +149,42 @@ def _on_lattice(x: float, funds: list[float], tol: float, orders: int) -> bool:
     return False
 
 
+def _after_coarse(stream: Stream, win_c: Stream) -> Stream | None:
+    """The photons after the coarse window, on their own window ``[W_c, W)`` (ticks from
+    ``W_c``); None when the coarse window is the whole stream or leaves < 2 photons."""
+    n0 = win_c.exposure_ticks
+    m = int(np.searchsorted(stream.ticks, n0, side="left"))
+    if n0 >= stream.exposure_ticks or stream.n - m < 2:
+        return None
+    return Stream(
+        stream.ticks[m:] - np.int64(n0),
+        stream.resolution,
+        (stream.exposure_ticks - n0) * stream.resolution,
+    )
+
+
+def _independent_check(comps, rest: Stream | None, low_hz: float, alpha: float):
+    """Components above the low band that the photons after the coarse window confirm.
+
+    A refinement band is centred on a coarse detection, and the coarse window's photons
+    are part of the full stream its test uses: when the coarse detection was noise, that
+    noise is still in the full-resolution coefficient, and the band's false-alarm rate is
+    above its α (measured: ≈ 3× on pure noise).  The photons after the coarse window are
+    independent of the coarse selection, so a component there is kept only if their
+    energy at its frequency passes the same threshold (``−2 ln α``, χ²₂): for a false
+    alarm of the full test that is at most the band's α again; a true line found by the
+    coarse pass (amplitude ≳ the coarse threshold, several times the band's) passes it
+    with room to spare.  Returns ``(kept, number dropped)``.
+    """
+    idx = [i for i, (_, c) in enumerate(comps) if c.frequency > low_hz]
+    if rest is None or not idx:
+        return comps, 0
+    f = np.array([comps[i][1].frequency for i in idx])
+    e = energy(probe(rest, f, allow_aliasing=True), rest.n, rest.exposure_s)
+    drop = {i for i, ei in zip(idx, e) if ei < energy_threshold(alpha)}
+    return [x for i, x in enumerate(comps) if i not in drop], len(drop)
+
+
 def _fit_f0(matched: dict[int, float], sigma_line: float) -> tuple[float, float]:
     """Least-squares fundamental ``Σk·f_k / Σk²`` of harmonics {k: f_k} and its standard
     error for lines of frequency precision ``sigma_line``."""
@@ -206,6 +254,32 @@ def _probe_comb(stream, f0, b0, ks, d_hz, h, alpha, fmax_hz, covered, settings):
     return scans, cc, len(todo) * (2 * h + 1)
 
 
+#: detection probability of :func:`adaptive_fluxrec`'s ``missed_below_amplitude``
+MISS_PROBABILITY = 0.9
+
+
+def summary_line(
+    skipped: float,
+    fmax_hz: float,
+    missed_cps: float,
+    dc_cps: float,
+    coarse_window_s: float,
+    exhaustive_cps: float,
+    false_lines: float,
+) -> str:
+    """What an adaptive plan left out, in one line (the CLI's stderr, the console)."""
+    rel = f" ({missed_cps / dc_cps:.2g}·dc)" if dc_cps > 0 else ""
+    hz = next((u for u in ((1e9, "GHz"), (1e6, "MHz"), (1e3, "kHz")) if fmax_hz >= u[0]), None)
+    top = f"{fmax_hz / hz[0]:.4g} {hz[1]}" if hz else f"{fmax_hz:.4g} Hz"
+    return (
+        f"skipped {100 * skipped:.1f}% of 0–{top}; there lines below "
+        f"{missed_cps:.3g} photons/s{rel} may be missed ({100 * MISS_PROBABILITY:.0f}% are "
+        f"found above, by the {coarse_window_s:g} s coarse pass; an exhaustive scan: "
+        f"{exhaustive_cps:.3g}); {false_lines:.2g} false lines expected (α = 1/#freqs per "
+        "stage)"
+    )
+
+
 def adaptive_fluxrec(
     stream: Stream,
     fmax_hz: float,
@@ -240,6 +314,7 @@ def adaptive_fluxrec(
     window, both thresholds, the fundamentals found, the time of each stage and the
     fraction of the axis probed.
     """
+    stream.require_photons("an adaptive scan")
     t0 = time.perf_counter()
     settings = settings or NufftSettings()
     w = stream.exposure_s
@@ -321,12 +396,13 @@ def adaptive_fluxrec(
     report(0.75)
     # 4. comb completion (comb prober: one NUFFT batch per comb, staged as f₀ sharpens)
     t2 = time.perf_counter()
-    comps = list(fine.components)
+    rest = _after_coarse(stream, win_c)
+    comps, n_gated = _independent_check(list(fine.components), rest, low, a_fine)
     scans, bands, stats = list(fine.scans), list(fine.bands), list(fine.band_stats)
     # fundamentals from lines only (continuum coefficients sit on a 1/W grid: not a comb);
     # a pair of strong lines at k = 1, 2 also seeds a comb, so that harmonics the coarse
     # pass could not see are completed (a laser comb whose upper harmonics are weak)
-    line_c = [c for _, c in fine.components if c.kind == "line"]
+    line_c = [c for _, c in comps if c.kind == "line"]
     found_f = np.array([c.frequency for c in line_c])
     fund = find_fundamentals(found_f, 2.0 / w, min_harmonics=min_harmonics)
     e_strong = 2.0 * energy_threshold(a_fine)
@@ -451,6 +527,7 @@ def adaptive_fluxrec(
     miss = unmatched([c.frequency for _, c in comps], [fr for fr, _ in deferred], 1.0 / wc)
     lost = [iv for (_, iv), m in zip(deferred, miss) if m]
     n_lost = 0
+    extra_false = 0.0
     if lost:
         lost_iv = _merge(lost)
         n_lost = sum(int((b - a) / step) + 1 for a, b in lost_iv)
@@ -463,8 +540,12 @@ def adaptive_fluxrec(
             allow_aliasing=allow_aliasing,
             should_stop=should_stop,
         )
+        extra_false = sum(b.alpha * b.count for b in extra.bands)
+        a_lost = extra.bands[-1].alpha if extra.bands else a_fine
+        kept, gated = _independent_check(list(extra.components), rest, low, a_lost)
+        n_gated += gated
         off = len(bands)
-        comps.extend((b + off, c) for b, c in extra.components)
+        comps.extend((b + off, c) for b, c in kept)
         scans += extra.scans
         bands += extra.bands
         stats += extra.band_stats
@@ -473,9 +554,19 @@ def adaptive_fluxrec(
     seconds["comb"] = time.perf_counter() - t2
     report(1.0)
     comps = _dedupe(comps, bands)
-    thr_c = 2.0 * math.sqrt(power_threshold(1.0 / max(coarse.bands[-1].count, 2), win_c.n, wc))
-    thr_f = 2.0 * math.sqrt(power_threshold(1.0 / max(exhaustive, 2), stream.n, w))
+    a_c = coarse.bands[-1].alpha
+    thr_c = 2.0 * math.sqrt(power_threshold(a_c, win_c.n, wc))
+    a_f = alpha if alpha is not None else 1.0 / max(exhaustive, 2)
+    thr_f = 2.0 * math.sqrt(power_threshold(a_f, stream.n, w))
+    # what may be missed where only the coarse pass looked: a line found with probability
+    # MISS_PROBABILITY wherever it falls between the coarse grid points (cfar module)
+    missed = detectable_amplitude(a_c, win_c.n, wc, probability=MISS_PROBABILITY)
+    missed_f = detectable_amplitude(a_f, stream.n, w, probability=MISS_PROBABILITY)
+    # the stated false-alarm rate: Σ α·#frequencies over every stage that reports lines
+    # (the coarse pass reports none: its detections are re-tested at full resolution)
+    false_lines = sum(b.alpha * b.count for b in fine.bands) + a_comb * n_comb + extra_false
     probed = sum(b.count for b in coarse.bands) + n_fine + n_comb
+    skipped = max(0.0, 1.0 - (n_fine + n_comb) / exhaustive)
     report = {
         "mode": "adaptive",
         "fmax": fmax_hz,
@@ -487,11 +578,17 @@ def adaptive_fluxrec(
         "fundamentals": fund_report,
         "n_refine_bands": len(fine_iv),
         "n_deferred_refined": len(lost),
+        "n_refined_not_confirmed": n_gated,
         "n_comb_bands": n_comb_bands,
         "comb_transforms": transforms,
         "frequencies_probed": int(probed),
         "exhaustive_frequencies": int(exhaustive),
-        "fraction_skipped": max(0.0, 1.0 - (n_fine + n_comb) / exhaustive),
+        "fraction_skipped": skipped,
+        "missed_below_amplitude": missed,
+        "missed_detection_probability": MISS_PROBABILITY,
+        "expected_false_lines": false_lines,
+        "exhaustive_missed_below_amplitude": missed_f,
+        "summary": summary_line(skipped, fmax_hz, missed, stream.n / w, wc, missed_f, false_lines),
         "stage_seconds": seconds,
         "given_up": (
             f"above {low:.4g} Hz, outside the {len(fine_iv)} refined regions and "

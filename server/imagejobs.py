@@ -25,6 +25,8 @@ from fluxprobe.contract import FOREIGN_FIELDS, IMAGE_FIELDS, RENDER_FIELDS
 from fluxprobe.errors import InputError, LimitExceeded
 from fluxprobe.probing.opencl import require_available as require_opencl
 
+from .probe_request import job_request
+
 __all__ = ["IMAGE_FIELDS", "RENDER_FIELDS", "check_kind_fields", "exact", "estimate_image"]
 __all__ += ["estimate_render", "image_spec", "render_spec", "render_request", "render_sources"]
 __all__ += ["VIDEO_FILES"]
@@ -132,8 +134,6 @@ def estimate_image(settings, ds: dict, body: dict) -> dict:
         k = 1000  # a lattice or a discovered set: a typical size
         disc = 0
         if p["fundamentals"] is None:
-            from .jobs import job_request
-
             sub = {"bands": body.get("bands"), "fmax_hz": body.get("fmax_hz")}
             n_disc = dp if isinstance(dp, int) else len(dp)
             disc = job_request(settings, sub).check(q, w) * min(n_disc, n_pix)
@@ -270,8 +270,9 @@ def image_spec(body: dict) -> dict:
     return {"params": _image_params(body)}
 
 
-def render_spec(body: dict, results_dir: Path) -> dict:
-    """The task arguments of a render job: its image stores and its body's render fields."""
+def render_spec(body: dict, results_dir: Path, images: list[dict]) -> dict:
+    """The task arguments of a render job: its image stores (``images``: what a worker
+    opens, :meth:`server.jobstore.JobStore.image_ref`) and its body's render fields."""
     paths = [str(Path(results_dir) / f"{j}.zarr") for j in render_sources(body)]
     render_request(body, paths)  # checked at submission; again here, cheaply
-    return {"images": paths, "body": {k: body.get(k) for k in RENDER_FIELDS if k in body}}
+    return {"images": images, "body": {k: body.get(k) for k in RENDER_FIELDS if k in body}}

@@ -16,9 +16,10 @@ from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
 
 from fluxprobe.errors import InputError
+from fluxprobe.lab import LAB_SECTIONS, parse_lab_config
 from fluxprobe.storage.pipeline import DEFAULT_MAX_FREQUENCIES, ESTIMATE_RATE_FREQ_PER_S
 
-__all__ = ["Settings", "load_settings"]
+__all__ = ["Settings", "lab_config", "load_settings"]
 
 
 class Settings(BaseSettings):
@@ -39,6 +40,10 @@ class Settings(BaseSettings):
     tdc_settings: dict[str, Any] = Field(default_factory=dict)
     faults: dict[str, Any] = Field(default_factory=dict, description="simulated devices only")
     lab_scene: str | None = Field(None, description="simulated lab scene (None: fan)")
+    scan_markers: dict[str, Any] = Field(
+        default_factory=dict,
+        description="the galvo controller's pixel/line markers on TDC marker inputs (lab config)",
+    )
     filter: Literal["none", "red", "green", "blue"] = Field(
         "none", description="colour filter in front of the SPAD (a scan's filter overrides it)"
     )
@@ -59,7 +64,33 @@ class Settings(BaseSettings):
     )
     lease_ttl_s: float = Field(900.0, gt=0)
     # jobs
-    dask_scheduler_address: str | None = Field(None, description="None: in-process cluster")
+    dask_scheduler_address: str | None = Field(
+        None, description="None: in-process cluster; tcp://HOST:PORT or tls://HOST:PORT"
+    )
+    dask_jobqueue: dict[str, Any] | None = Field(
+        None,
+        description="a dask-jobqueue cluster instead: {'kind': 'slurm', 'jobs': 2, ...} "
+        "(the other keys are the cluster class's arguments; docs/deploy.md)",
+    )
+    dask_tls_ca_file: Path | None = Field(None, description="Dask TLS: the cluster's CA")
+    dask_tls_cert_file: Path | None = Field(None, description="Dask TLS: this client's cert")
+    dask_tls_key_file: Path | None = Field(None, description="Dask TLS: its private key")
+    dask_allow_plaintext: bool = Field(
+        False, description="allow a tcp:// scheduler off loopback (a private network only)"
+    )
+    dask_no_worker_timeout_s: float = Field(
+        60.0, gt=0, description="a running job with no Dask worker for this long fails"
+    )
+    job_store_url: str | None = Field(
+        None,
+        description="None: jobs read and write the data dir (one machine); else an fsspec "
+        "URL (s3://bucket/prefix, file:///shared/dir) holding job inputs and results; "
+        "credentials from the environment",
+    )
+    job_store_options: dict[str, Any] = Field(
+        default_factory=dict,
+        description="non-secret fsspec options of job_store_url (e.g. endpoint_url)",
+    )
     dask_processes: bool = False
     dask_workers: int = Field(1, ge=1)
     dask_threads_per_worker: int = Field(2, ge=1)
@@ -118,6 +149,18 @@ class Settings(BaseSettings):
                 raise ValueError(f"{name}: {p} is not a readable file")
         return self
 
+    @model_validator(mode="after")
+    def _cluster(self) -> Settings:
+        from .cluster import check_cluster_settings
+
+        check_cluster_settings(self)
+        return self
+
+    @property
+    def external_cluster(self) -> bool:
+        """Whether jobs run on a cluster outside this process (workers elsewhere)."""
+        return bool(self.dask_scheduler_address or self.dask_jobqueue)
+
     @property
     def tls(self) -> bool:
         """Whether the daemon serves HTTPS (and WSS) itself."""
@@ -175,7 +218,19 @@ def load_settings(config_file: str | Path | None = None, **overrides: Any) -> Se
     except ValidationError as exc:
         errs = "; ".join(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in exc.errors())
         raise InputError(f"invalid settings: {errs}") from None
-    from .devices import lab_config
-
     lab_config(s)  # the lab sections, checked at start-up (InputError: one line)
     return Settings.model_construct(**s.model_dump())
+
+
+def lab_config(settings: Settings):
+    """The :class:`fluxprobe.lab.LabConfig` of the daemon's settings.
+
+    The settings carry the lab config's sections under the same names (``tdc``,
+    ``galvo``, ``tdc_settings``, ``faults``, ``lab_scene``), so a file for
+    ``fluxprobe acquire --config`` is also a ``fluxprobe serve --config``;
+    ``sim_paced`` paces a simulated TDC.
+    """
+    cfg = parse_lab_config(
+        {k: getattr(settings, k) for k in LAB_SECTIONS}, what="the daemon's lab settings"
+    )
+    return cfg.with_overrides(paced=settings.sim_paced) if cfg.simulated_tdc else cfg

@@ -139,6 +139,37 @@ def read_frequencies(text: str):
     return read(text)
 
 
+def _warn(result: dict) -> None:
+    """The result's warnings on stderr, one line each (a scan: one line for all pixels)."""
+    import sys
+
+    if "results" in result:
+        plans = [r.get("adaptive", {}) for r in result["results"]]
+        plans = [a for a in plans if "fraction_skipped" in a]
+        if plans:
+            sk = sorted(a["fraction_skipped"] for a in plans)
+            mb = sorted(a["missed_below_amplitude"] for a in plans)
+            sys.stderr.write(
+                f"fluxprobe: adaptive plans of {len(plans)} pixels: skipped "
+                f"{100 * sk[0]:.1f}–{100 * sk[-1]:.1f}% of the band; there lines below "
+                f"{mb[0]:.3g}–{mb[-1]:.3g} photons/s may be missed "
+                f"({100 * plans[0]['missed_detection_probability']:.0f}% are found above)\n"
+            )
+        warned = [i for i, r in zip(result["pixels"], result["results"]) if r.get("warnings")]
+        if warned:
+            first = result["results"][result["pixels"].index(warned[0])]["warnings"][0]
+            sys.stderr.write(
+                f"fluxprobe: warning: {len(warned)} of {len(result['pixels'])} pixels "
+                f"(first {warned[0]}: {first})\n"
+            )
+        return
+    for line in result.get("warnings", []):
+        sys.stderr.write(f"fluxprobe: warning: {line}\n")
+    summary = (result.get("adaptive") or {}).get("summary")
+    if summary:  # what an adaptive plan left out (probing.adaptive.summary_line)
+        sys.stderr.write(f"fluxprobe: adaptive plan: {summary}\n")
+
+
 def run(args) -> int:
     from pathlib import Path
 
@@ -224,6 +255,7 @@ def run(args) -> int:
             executor.close()
     result["input"] = str(args.stream)
     write_json(args.output, result)
+    _warn(result)
     if args.plot:
         from ..plots import plot_result_spectrum
 
