@@ -596,4 +596,5 @@ class TcspcHistogramPublic(_Response):
     exposure_s: float
     complete: bool = Field(description="the store is closed: the histogram is final")
 
+
 # The WebSocket messages are fluxprobe.contract_ws (built on this module's base models).
