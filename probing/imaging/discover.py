@@ -46,7 +46,10 @@ import numpy as np
 
 from fluxprobe.errors import InputError, PlanError
 
-from .frequencies import FrequencySet, expand_lattice
+from ..adaptive import find_fundamentals
+from ..stream import Stream
+from .fset import FrequencySet, expand_lattice
+from .refine import SIGMA, _comb_power, _excess, _off_power, refine_fundamental_joint
 
 __all__ = ["discover_set", "pooled_spectrum", "PooledSpectrum", "is_harmonic", "gamma_isf"]
 
@@ -317,7 +320,6 @@ def is_harmonic(
 def _fit_comb(lines: np.ndarray, tol: float, min_harmonics: int, f_min: float):
     """Fundamentals ``(F, σ_F, k_seen)`` of combs among ``lines`` (least squares over the
     matched harmonics; σ from a line precision of tol/10)."""
-    from ..adaptive import find_fundamentals
 
     out = []
     for f0, kmax in find_fundamentals(lines, tol, min_harmonics=min_harmonics, min_f0_hz=f_min):
@@ -389,8 +391,6 @@ def discover_set(
         thresholds, seconds, the fundamentals with σ and comb pixels, the candidates
         rejected as harmonics.
     """
-    from ..stream import Stream
-    from .refine import SIGMA, _comb_power, _excess, _off_power, refine_fundamental_joint
 
     t_start = time.perf_counter()
     q = Fraction(resolution_s)

@@ -31,8 +31,8 @@ from ..opencl import OpenCLEngine
 from ..opencl import require_available as require_opencl
 from ..phase import cycles_words, exact_resolution, phase_words, word_to_radians
 from ..tolerance import achievable
-from .frequencies import FrequencySet
-from .window import series_offset
+from .fset import FrequencySet
+from .window import origin_rotation, series_offset
 
 __all__ = ["PixelCoefficients", "probe_pixels", "origin_rotation", "ENGINES"]
 
@@ -114,20 +114,6 @@ def _blocks(fset: FrequencySet) -> tuple[list[_Block], np.ndarray]:
             small = int(np.argmin(shape))
         blocks.append(_Block(dims, lo.astype(np.int64), shape, rows, flat, small))
     return blocks, np.concatenate(direct).astype(np.int64)
-
-
-def _signed_words(n: np.ndarray, hi, lo) -> np.ndarray:
-    """Phase words of signed ticks (int64[...]): ``word(−n) = −word(n)`` (to 2^-64 cycles)."""
-    n = np.asarray(n, dtype=np.int64)
-    neg = n < 0
-    w = phase_words(np.abs(n), hi, lo)
-    return np.where(neg, np.uint64(0) - w, w)
-
-
-def origin_rotation(origins, hi: np.ndarray, lo: np.ndarray) -> np.ndarray:
-    """``exp(+2πi f·origin)`` for origins int64[P] (ticks) and frequency words [K] → [P, K]."""
-    o = np.asarray(origins, dtype=np.int64).reshape(-1, 1)
-    return np.exp(1j * word_to_radians(_signed_words(o, hi[None, :], lo[None, :])))
 
 
 def _plans(blocks: list[_Block], eps: float) -> list:

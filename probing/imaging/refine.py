@@ -26,7 +26,8 @@ import numpy as np
 
 from fluxprobe.errors import InputError
 
-from .frequencies import FrequencySet, parabolic_peak
+from .engine import probe_pixels
+from .fset import FrequencySet, parabolic_peak
 
 __all__ = ["refine_fundamental_joint", "refine_set", "comb_significance"]
 
@@ -38,7 +39,6 @@ PRUNE_SIGMA = 2.0
 
 def _comb_power(ticks, f: float, k: int, q, w: float, engine: str) -> np.ndarray:
     """float64[P, k]: ``|p_p(n·f)|²·W²/N_p``, n = 1…k."""
-    from .engine import probe_pixels
 
     fs = FrequencySet(np.array([f]), np.arange(1, k + 1)[:, None], f * np.arange(1, k + 1))
     c = probe_pixels(ticks, fs, resolution_s=q, window_s=w, engine=engine, window_offset=False)
@@ -59,7 +59,6 @@ def _off_power(ticks, f: float, k: int, q, w: float, engine: str) -> np.ndarray:
     """float64[P, k]: the same normalised power midway between the comb's lines,
     ``(n − ½)·f``, n = 1…k: the noise floor beside each harmonic, measured (a dead-time
     limited detector's floor lies below ``N/W²`` under ~1/dead time)."""
-    from .engine import probe_pixels
 
     odd = 2 * np.arange(1, k + 1) - 1
     fs = FrequencySet(np.array([f / 2]), odd[:, None], (f / 2) * odd)

@@ -29,9 +29,9 @@ import numpy as np
 
 from fluxprobe.errors import InputError
 
-from ..phase import cycles_words, exact_resolution
+from ..phase import cycles_words, exact_resolution, phase_words, word_to_radians
 
-__all__ = ["window_means", "series_offset"]
+__all__ = ["origin_rotation", "series_offset", "window_means"]
 
 
 def window_means(frequencies, window_s) -> np.ndarray:
@@ -101,7 +101,6 @@ def series_offset(
     o = np.asarray(origins, np.int64).ravel()
     if o.size != dc.size:
         raise InputError(f"origins must have {dc.size} entries, got {o.size}")
-    from .engine import origin_rotation  # engine imports this module
 
     hi, lo = cycles_words(fr, exact_resolution(resolution_s))
     out = np.empty(dc.size)
@@ -110,3 +109,17 @@ def series_offset(
         own = c[sl] * np.conj(origin_rotation(o[sl], hi, lo))  # back to own time
         out[sl] = dc[sl] - 2.0 * (own @ m).real
     return out
+
+
+def _signed_words(n: np.ndarray, hi, lo) -> np.ndarray:
+    """Phase words of signed ticks (int64[...]): ``word(−n) = −word(n)`` (to 2^-64 cycles)."""
+    n = np.asarray(n, dtype=np.int64)
+    neg = n < 0
+    w = phase_words(np.abs(n), hi, lo)
+    return np.where(neg, np.uint64(0) - w, w)
+
+
+def origin_rotation(origins, hi: np.ndarray, lo: np.ndarray) -> np.ndarray:
+    """``exp(+2πi f·origin)`` for origins int64[P] (ticks) and frequency words [K] → [P, K]."""
+    o = np.asarray(origins, dtype=np.int64).reshape(-1, 1)
+    return np.exp(1j * word_to_radians(_signed_words(o, hi[None, :], lo[None, :])))
