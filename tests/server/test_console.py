@@ -247,18 +247,11 @@ def test_modules_touch_no_globals():
 
 
 def test_console_files_are_package_data_served_as_javascript(lab):
-    """Every module main.js reaches is a flat file of web/ that the wheel's package-data
-    globs take, served with a JavaScript MIME type; no file of web/ is left unreached."""
-    import fnmatch
-
-    pyproject = (WEB.parent / "pyproject.toml").read_text()  # (tomllib is 3.11+)
-    line = re.search(r'^"fluxprobe\.web" = \[(.*)\]$', pyproject, re.M)
-    globs = re.findall(r'"([^"]+)"', line.group(1))
-    assert "*.js" in globs, globs
+    """Every module main.js reaches is a file of web/, served with a JavaScript MIME type;
+    no file of web/ is left unreached.  (That every file of web/ is in the wheel is
+    tests/packaging/test_wheel.py's check: MANIFEST.in grafts the package.)"""
     files = sorted(p.name for p in WEB.iterdir() if not p.name.startswith("."))
-    assert all(p.is_file() for p in WEB.iterdir()), "web/ has a subfolder: package-data misses it"
-    for name in files:
-        assert any(fnmatch.fnmatch(name, g) for g in globs), f"web/{name} is not in the wheel"
+    assert all(p.is_file() for p in WEB.iterdir()), "web/ has a subfolder"
     modules = _modules(lab)
     assert sorted(p.rsplit("/", 1)[1] for p in modules) == sorted(
         n for n in files if n.endswith(".js")
