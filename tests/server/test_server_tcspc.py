@@ -97,7 +97,7 @@ def test_histogram_while_the_acquisition_runs(fan):
     from fluxprobe.client.http import Client
 
     with Client(fan.url, fan.tokens["operator"]) as op:
-        acq = op.acquire(exposure_s=30, position_deg=POSITION)
+        acq = op.acquire(exposure_s=600, position_deg=POSITION)  # stopped long before its end
         url = fan.url + f"/api/v1/acquisitions/{acq.id}/histogram"
 
         def live():
