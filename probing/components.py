@@ -105,7 +105,7 @@ import numpy as np
 from .cfar import energy_threshold
 from .kernel import window_kernel
 from .lobefit import _lm_fit, _model, _parabolic, gram_condition, solve_gram
-from .lowband import LOCAL_BINS, fejer_weights, grid_probe, local_level, near_dc
+from .lowband import LOCAL_BINS, fejer_weights, grid_probe_stream, local_level, near_dc
 from .nufft import BandScan
 from .reprobe import probe_many
 
@@ -430,9 +430,7 @@ def _extract(
     grids = [ft.grid for ft in fits if ft.grid is not None]
     if grids:
         if reprobe is None and low:
-            pg_all = np.concatenate(
-                [grid_probe(win.ticks, win.exposure_ticks, g.x, w) for g in grids]
-            )
+            pg_all = np.concatenate(grid_probe_stream(win, [g.x for g in grids]))
         else:
             pg_all = probe_at(np.concatenate([g.f for g in grids]))
         pg_all = pg_all - (n / w) * window_kernel(np.concatenate([g.x for g in grids]))

@@ -234,6 +234,50 @@ def active_intervals(stream: Stream, dead_time_s: float) -> tuple[np.ndarray, np
     return starts, np.maximum(stops, starts)
 
 
+@dataclass(frozen=True)
+class _DeadSummary:
+    """What the engines need of the dead intervals, gathered chunk by chunk: their total
+    length and the few photons whose interval is cut short (``d_i < d``), with their
+    ticks and lengths — so that no per-photon array of the stream is ever held."""
+
+    total_s: float
+    irr_ticks: np.ndarray
+    irr_lengths: np.ndarray
+
+
+def _dead_summary(stream: Stream, d: float) -> _DeadSummary:
+    """:class:`_DeadSummary` of ``d_i = min(d, τ_{i+1} − τ_i, W − τ_i)`` (as
+    :func:`dead_lengths`, whose neighbour across a chunk boundary is the next chunk's
+    first tick)."""
+    q = stream.resolution_s
+    total = 0.0
+    irr_t, irr_l = [], []
+    prev = None  # the previous chunk, waiting for its successor's first tick
+    for _, t in stream.chunks():
+        if prev is not None:
+            total += _dead_part(prev, int(t[0]), q, d, irr_t, irr_l)
+        prev = t
+    total += _dead_part(prev, stream.exposure_ticks, q, d, irr_t, irr_l)
+    cat = np.concatenate
+    return _DeadSummary(
+        float(total),
+        cat(irr_t) if irr_t else np.zeros(0, np.int64),
+        cat(irr_l) if irr_l else np.zeros(0),
+    )
+
+
+def _dead_part(t: np.ndarray, nxt: int, q: float, d: float, irr_t: list, irr_l: list) -> float:
+    gap = np.empty(t.size, dtype=np.int64)
+    gap[:-1] = np.diff(t)
+    gap[-1] = nxt - int(t[-1])
+    dl = np.minimum(gap * q, d)
+    short = np.flatnonzero(dl < d)
+    if short.size:
+        irr_t.append(t[short].copy())
+        irr_l.append(dl[short])
+    return float(np.sum(dl))
+
+
 def _check_dead_time(dead_time_s) -> float:
     d = float(dead_time_s)
     if not math.isfinite(d) or d < 0:
@@ -272,25 +316,21 @@ def _kernel_w(x: np.ndarray, e: np.ndarray) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- engines
-def _irregular(dl: np.ndarray, d: float) -> np.ndarray:
-    return np.flatnonzero(dl < d)
-
-
-def _direct_gram(stream: Stream, f: np.ndarray, d: float, dl: np.ndarray):
+def _direct_gram(stream: Stream, f: np.ndarray, d: float, dead: _DeadSummary):
     """Dense G, S (= U Uᴴ) and p over ν = [0, f…, −f…] with the GEMM engine."""
     j = f.size
     k = 2 * j + 1
     nu = np.concatenate([[0.0], f, -f])
     hi, lo = cycles_words(f, stream.resolution)
-    ticks = stream.ticks
     s = np.zeros((k, k), dtype=np.complex128)
     pos = np.zeros(k, dtype=np.complex128)  # Σ_τ u_l(τ)  (= row of S against ν = 0)
     block = max(256, _BLOCK_ELEMENTS // k)
-    for m0 in range(0, ticks.size, block):
-        u = _phases(ticks[m0 : m0 + block], hi, lo)
-        full = np.vstack([np.ones((1, u.shape[1])), u, u.conj()])
-        s += full @ full.conj().T
-        pos += full.sum(axis=1)
+    for _, ticks in stream.chunks():
+        for m0 in range(0, ticks.size, block):
+            u = _phases(ticks[m0 : m0 + block], hi, lo)
+            full = np.vstack([np.ones((1, u.shape[1])), u, u.conj()])
+            s += full @ full.conj().T
+            pos += full.sum(axis=1)
     delta = nu[:, None] - nu[None, :]
     # full-window term: e^{−2πiΔW} exactly from the phase words at tick n_W
     v = _phases(np.array([stream.exposure_ticks], dtype=np.int64), hi, lo)[:, 0]
@@ -298,7 +338,7 @@ def _direct_gram(stream: Stream, f: np.ndarray, d: float, dl: np.ndarray):
     w = stream.exposure_s
     dfull = _kernel_w(delta * w, vf[:, None] * vf[None, :].conj())
     g = dfull - (d / w) * window_kernel(delta * d) * s
-    irr = _irregular(dl, d)
+    irr = np.arange(dead.irr_ticks.size)
     if irr.size:
         if irr.size > 1000:
             log.warning(
@@ -310,9 +350,9 @@ def _direct_gram(stream: Stream, f: np.ndarray, d: float, dl: np.ndarray):
         chunk = max(1, _BLOCK_ELEMENTS // (k * k))
         for i0 in range(0, irr.size, chunk):
             ii = irr[i0 : i0 + chunk]
-            u = _phases(ticks[ii], hi, lo)
+            u = _phases(dead.irr_ticks[ii], hi, lo)
             full = np.vstack([np.ones((1, ii.size)), u, u.conj()])  # K × n
-            di = dl[ii]
+            di = dead.irr_lengths[ii]
             wgt = di[None, None, :] * window_kernel(delta[:, :, None] * di[None, None, :])
             wgt -= d * window_kernel(delta * d)[:, :, None]
             g -= (1.0 / w) * np.einsum("li,ki,lki->lk", full, full.conj(), wgt)
@@ -336,13 +376,14 @@ def _grid_sums(ticks: np.ndarray, step_word: int, count: int) -> np.ndarray:
     return out[count - 1 :]
 
 
-def _toeplitz_column(stream: Stream, step: Fraction, mmax2: int, d: float, dl: np.ndarray):
+def _toeplitz_column(stream: Stream, step: Fraction, mmax2: int, d: float, dead: _DeadSummary):
     """``g(m)`` and ``S(m s)`` for m = 0 … mmax2 (G_lk = g(m_l − m_k), g(−m) = conj g(m))."""
     q = stream.resolution
     step_word = cycles_word(step * q)
-    ticks = stream.ticks
     count = mmax2 + 1
-    ssum = _grid_sums(ticks, step_word, count)
+    ssum = np.zeros(count, dtype=np.complex128)
+    for _, ticks in stream.chunks():  # S is linear in the photons
+        ssum += _grid_sums(ticks, step_word, count)
     w = stream.exposure_s
     m = np.arange(count, dtype=np.float64)
     nu = m * float(step)
@@ -350,12 +391,12 @@ def _toeplitz_column(stream: Stream, step: Fraction, mmax2: int, d: float, dl: n
     e_w = np.exp(-1j * word_to_radians(phase_words(np.int64(stream.exposure_ticks), hi, lo)))
     x_w = float(step * stream.exposure_ticks * q) * m
     g = _kernel_w(x_w, e_w) - (d / w) * window_kernel(nu * d) * ssum
-    irr = _irregular(dl, d)
+    irr = np.arange(dead.irr_ticks.size)
     chunk = max(1, _BLOCK_ELEMENTS // count)
     for i0 in range(0, irr.size, chunk):
         ii = irr[i0 : i0 + chunk]
-        u = _phases(ticks[ii], hi, lo)  # count × n
-        di = dl[ii]
+        u = _phases(dead.irr_ticks[ii], hi, lo)  # count × n
+        di = dead.irr_lengths[ii]
         wgt = di[None, :] * window_kernel(nu[:, None] * di[None, :])
         wgt -= d * window_kernel(nu * d)[:, None]
         g -= (1.0 / w) * (u * wgt).sum(axis=1)
@@ -571,8 +612,8 @@ def compensate(
     if f.size:
         f = check_frequencies(f, s, allow_aliasing=allow_aliasing)
     w = s.exposure_s
-    dl = dead_lengths(s, d)
-    active = 1.0 - float(np.sum(dl)) / w
+    dl = _dead_summary(s, d)
+    active = 1.0 - dl.total_s / w
     if active <= 1e-12:
         raise NumericalError(
             f"the SPAD was never active in the {w:.6g} s window (dead time {d:.3g} s, "
@@ -701,7 +742,7 @@ def active_gram(stream: Stream, freqs_hz, dead_time_s: float) -> np.ndarray:
     """
     d = _check_dead_time(dead_time_s)
     f = check_frequencies(freqs_hz, stream, allow_aliasing=True)
-    g, _, _ = _direct_gram(stream, f, d, dead_lengths(stream, d))
+    g, _, _ = _direct_gram(stream, f, d, _dead_summary(stream, d))
     return g
 
 
@@ -729,9 +770,17 @@ def renewal_fano_factor(stream: Stream) -> float:
     """
     if stream.n < 3:
         return 1.0
-    iv = np.diff(stream.ticks).astype(np.float64)
-    m = float(iv.mean())
-    cv2 = float(iv.var()) / (m * m) if m > 0 else 1.0
+    # two passes' arithmetic in one: the mean interval is exact from the end ticks, the
+    # squared deviations are summed chunk by chunk (with the interval across each boundary)
+    m = (stream.last_tick - stream.first_tick) / (stream.n - 1)
+    ss = 0.0
+    prev = None
+    for _, t in stream.chunks():
+        if prev is not None:
+            ss += (float(int(t[0]) - prev) - m) ** 2
+        ss += float(np.sum((np.diff(t).astype(np.float64) - m) ** 2))
+        prev = int(t[-1])
+    cv2 = ss / (stream.n - 1) / (m * m) if m > 0 else 1.0
     return float(min(1.0, max(cv2, 1e-12)))
 
 

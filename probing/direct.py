@@ -157,7 +157,12 @@ def probe(
     s = stream if window_s is None else stream.window(window_s)
     f = check_frequencies(freqs_hz, s, allow_aliasing=allow_aliasing)
     hi, lo = cycles_words(f, s.resolution)
-    return probe_words(s.ticks, hi, lo, s.exposure_s)
+    if not s.chunked:
+        return probe_words(s.ticks, hi, lo, s.exposure_s)
+    out = np.zeros(f.size, dtype=np.complex128)
+    for _, ticks in s.chunks():  # linear in the photons: chunk by chunk
+        out += probe_words(ticks, hi, lo, 1.0)
+    return out / s.exposure_s
 
 
 @dataclass(frozen=True)

@@ -61,7 +61,14 @@ import numpy as np
 
 from .plan import DC_GUARD_BINS
 
-__all__ = ["LOCAL_BINS", "fejer_weights", "grid_probe", "local_level", "near_dc"]
+__all__ = [
+    "LOCAL_BINS",
+    "fejer_weights",
+    "grid_probe",
+    "grid_probe_stream",
+    "local_level",
+    "near_dc",
+]
 
 #: Grid points (1/W) each side of a low-band cluster that estimate the local continuum level.
 LOCAL_BINS = 24
@@ -138,3 +145,28 @@ def grid_probe(ticks: np.ndarray, exposure_ticks: int, x: np.ndarray, w: float) 
         out[i] = z.sum()
         z *= step
     return out / w
+
+
+def grid_probe_stream(window, grids: list[np.ndarray]) -> list[np.ndarray]:
+    """:func:`grid_probe` of every grid in ``grids`` on a window, in one pass over its
+    photons chunk by chunk (the sums are linear in the photons).
+
+    Parameters
+    ----------
+    window : probing.stream.Stream
+        The window (W its exposure).
+    grids : list of float64[n]
+        Each a run of consecutive integers ``m`` ≥ 0 (f = m/W).
+
+    Returns
+    -------
+    list of complex128[n]
+        ``(1/W)Σ_j e^{−2πi m t_j/W}`` per grid.
+    """
+    w = window.exposure_s
+    out = [np.zeros(np.asarray(x).size, np.complex128) for x in grids]
+    for _, ticks in window.chunks():
+        for o, x in zip(out, grids):
+            if o.size:
+                o += grid_probe(ticks, window.exposure_ticks, x, 1.0)
+    return [o / w for o in out]

@@ -35,7 +35,7 @@ import math
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -204,6 +204,26 @@ def auto_sub_band(n_timestamps: int, count: int | None = None) -> int:
     return b
 
 
+#: Largest sub-band of a chunked window (its finufft grid, σ·B complex, and one sub-band's
+#: sums are held per worker: 2^20 → 34 MB + 17 MB).
+CHUNKED_MAX_SUB_BAND = 1 << 20
+#: Bytes of sub-band sums a worker accumulates over the chunks of a chunked window (the
+#: sub-bands of one work unit are summed in groups of at most this size, each group one
+#: pass over the stream).
+CHUNKED_SUM_BYTES = 128 << 20
+
+
+def band_block(band: Band, settings: NufftSettings) -> int:
+    """Sub-band size B of a band: :meth:`NufftSettings.block_size` for the window's
+    photons, or for a chunked window (:attr:`probing.stream.Stream.chunked`) for one
+    chunk's, at most :data:`CHUNKED_MAX_SUB_BAND`."""
+    win = band.window
+    if not win.chunked:
+        return settings.block_size(band.count, win.n)
+    b = settings.block_size(band.count, win.chunk_photons)
+    return min(b, CHUNKED_MAX_SUB_BAND)
+
+
 def _dc_lobe_limit(n: int) -> float:
     """|νW| beyond which the DC lobe p_0|K| is < 10^-3 of the noise level √N/W."""
     return 1e3 * math.sqrt(n) / math.pi + 10.0
@@ -219,7 +239,7 @@ def band_chunks(
     workers; the split depends on the band only, never on the executor.  ``per_chunk``
     (≤ ``anchor``) overrides that rule: a benchmark slice of a large band passes the full
     band's chunk size, so that its per-chunk costs weigh as in the full run."""
-    b = settings.block_size(band.count, band.window.n)
+    b = band_block(band, settings)
     n_sub = math.ceil(band.count / b)
     if per_chunk is not None:
         if not 1 <= per_chunk <= settings.anchor:
@@ -373,6 +393,11 @@ def scan_chunk(
     band's stream twice; it must be the band window's ticks.
     """
     if settings.engine == "nufft" and settings.precision == "float32":
+        if ticks is None and band.window.chunked:
+            # a chunked window: the float32 tier's margin is proven for one transform of
+            # the whole window; its chunks are summed in double (same detections)
+            double = replace(settings, precision="float64")
+            return _scan_chunked(band, double, s0, s1, engine_obj)
         from .nufft32 import scan_chunk32
 
         with heap_reuse():  # the tier keeps finufft's grids in the heap (probing.heap)
@@ -384,10 +409,12 @@ def scan_chunk(
 
 
 def _scan_chunk64(band, settings, s0, s1, ticks, engine_obj) -> ChunkScan:
+    if ticks is None and band.window.chunked:
+        return _scan_chunked(band, settings, s0, s1, engine_obj)
     t0 = time.perf_counter()
     win = band.window
     ticks = win.ticks if ticks is None else ticks
-    b = settings.block_size(band.count, win.n)
+    b = band_block(band, settings)
     post = _Post(band, settings)
     start_word, step_word = band.start_word, band.step_word
     done = 0
@@ -441,6 +468,83 @@ def _scan_chunk64(band, settings, s0, s1, ticks, engine_obj) -> ChunkScan:
                 p = engine_obj.probe_grid(ticks, w0, step_word, valid, post.w)
             post.add(k0, np.asarray(p, dtype=np.complex128))
             done += valid
+    return post.result(done, time.perf_counter() - t0)
+
+
+def _scan_chunked(band, settings, s0, s1, engine_obj) -> ChunkScan:
+    """Sub-bands ``s0 … s1−1`` of a band on a chunked window: the sums over each chunk of
+    photons added up (a type-1 NUFFT, like the direct sum, is linear in its points).
+
+    Sub-bands go in groups of at most :data:`CHUNKED_SUM_BYTES` of sums; for each group and
+    chunk the points and the group's anchor weights are reduced exactly from the chunk's
+    ticks (phase words), and the weights of the group's later sub-bands are advanced by the
+    rotation as in the unchunked scan, so each chunk's sum has the unchunked error bound
+    (relative to the chunk's M/W) and the total that of the whole window.
+    """
+    t0 = time.perf_counter()
+    win = band.window
+    b = band_block(band, settings)
+    post = _Post(band, settings)
+    start_word, step_word = band.start_word, band.step_word
+    group = max(1, min(s1 - s0, int(CHUNKED_SUM_BYTES // (16 * b))))
+    nufft = settings.engine == "nufft"
+    if nufft:
+        up = _upsampfac(settings, win.chunk_photons, b)
+        measure = settings.fftw == "measure" or (
+            settings.fftw == "auto" and band.count >= 2e8 and b <= _MEASURE_MAX_B
+        )
+        plan = _thread_plan(b, settings.eps, up, settings.nthreads, measure, 1)
+        s_hi, s_lo = split_word(step_word)
+        r_hi, r_lo = split_word(b * step_word)
+        out = _scratch("out", b, np.complex128)
+    elif settings.engine == "opencl" and engine_obj is None:
+        from .opencl import OpenCLEngine
+
+        engine_obj = OpenCLEngine(precision=settings.opencl_precision)
+    done = 0
+    for g0 in range(s0, s1, group):
+        g1 = min(s1, g0 + group)
+        acc = np.zeros((g1 - g0, b), dtype=np.complex128)
+        words = None
+        if settings.engine == "direct":
+            words = []
+            for s in range(g0, g1):
+                k0 = s * b
+                w0 = (start_word + k0 * step_word) % TWO128
+                words.append(grid_words(w0, step_word, min(b, band.count - k0)))
+        for _, ticks in win.chunks():
+            if nufft:
+                x = word_to_radians(phase_words(ticks, s_hi, s_lo))
+                plan.setpts(x)
+                rot = np.exp(-1j * word_to_radians(phase_words(ticks, r_hi, r_lo)))
+                c_hi, c_lo = split_word(start_word + (g0 * b + b // 2) * step_word)
+                c = np.exp(-1j * word_to_radians(phase_words(ticks, c_hi, c_lo)))  # exact
+                c *= 1.0 / post.w
+                for r in range(g1 - g0):
+                    if r:
+                        c *= rot
+                    plan.execute(c, out=out)
+                    acc[r] += out
+                del x, rot, c
+            else:
+                for r, s in enumerate(range(g0, g1)):
+                    k0 = s * b
+                    valid = min(b, band.count - k0)
+                    if words is not None:
+                        hi, lo = words[r]
+                        acc[r, :valid] += probe_words(ticks, hi, lo, post.w)
+                    else:
+                        w0 = (start_word + k0 * step_word) % TWO128
+                        acc[r, :valid] += np.asarray(
+                            engine_obj.probe_grid(ticks, w0, step_word, valid, post.w),
+                            dtype=np.complex128,
+                        )
+        for r, s in enumerate(range(g0, g1)):
+            k0 = s * b
+            valid = min(b, band.count - k0)
+            post.add(k0, acc[r, :valid])
+            done += valid
+        del acc
     return post.result(done, time.perf_counter() - t0)
 
 

@@ -349,7 +349,7 @@ def _sparse_for_adaptive(stream: Stream, fmax_hz: float) -> int | None:
     shorter so that the coarse pass has at most 2·10⁸ frequencies)."""
     w = stream.exposure_s
     wc = min(w / 10.0, float(DEFAULT_STEP_FACTOR) * _COARSE_MAX / fmax_hz, w)
-    n = int(np.searchsorted(stream.ticks, math.ceil(wc / stream.resolution_s - 1e-9)))
+    n = stream.searchsorted(math.ceil(wc / stream.resolution_s - 1e-9))
     return n if n < MIN_COARSE_TIMESTAMPS else None
 
 

@@ -43,8 +43,6 @@ import re
 from dataclasses import dataclass
 from fractions import Fraction
 
-import numpy as np
-
 from fluxprobe.errors import AliasingError, PlanError
 
 from .cfar import min_window_photons, power_threshold
@@ -437,7 +435,7 @@ def _shortest_window(band: Band, stream: Stream, dc: float, alpha_fixed: bool) -
         wk = w * 1.25**k
         if wk >= stream.exposure_s:
             return math.inf
-        n = int(np.searchsorted(stream.ticks, math.ceil(wk / stream.resolution_s)))
+        n = stream.searchsorted(math.ceil(wk / stream.resolution_s))
         a = band.alpha if alpha_fixed else band.alpha * w / wk
         if sparse_window_error(band.spec, wk, n, a, dc) is None:
             return wk

@@ -221,11 +221,11 @@ def _exact_phasor(ticks: np.ndarray, freq: Fraction, q: Fraction) -> np.ndarray:
     return np.exp(-1j * word_to_radians(phase_words(ticks, hi, lo)))
 
 
-def _probe_comb(window: Stream, g: Group, s: np.ndarray, eps: float, tol: float, nthreads: int):
+def _probe_comb(ticks, window: Stream, g: Group, s: np.ndarray, eps: float, tol: float, nthreads):
+    """A comb's members from the photons ``ticks`` of the window (unnormalised by 1/W)."""
     import finufft
 
     w = float(window.exposure_ticks * window.resolution)
-    ticks = window.ticks
     a_max = math.pi * float(np.max(np.abs(g.offsets))) * w
     n_terms = taylor_terms(a_max, tol)
     k_lo, k_hi = int(g.harmonics.min()), int(g.harmonics.max())
@@ -256,27 +256,26 @@ def _probe_comb(window: Stream, g: Group, s: np.ndarray, eps: float, tol: float,
     ae = math.pi * w * g.offsets  # πεW
     powers = ae[None, :] ** np.arange(n_terms)[:, None]
     cols = terms[:, g.harmonics - k_lo]
-    return np.exp(-1j * ae) * np.einsum("ln,ln->n", powers, cols) / float(window.exposure_s)
+    return np.exp(-1j * ae) * np.einsum("ln,ln->n", powers, cols)
 
 
-def _probe_cluster(window: Stream, g: Group, t_c: np.ndarray, eps: float, nthreads: int):
+def _probe_cluster(ticks, window: Stream, g: Group, t_c: np.ndarray, eps: float, nthreads: int):
+    """A cluster's members from the photons ``ticks`` of the window (unnormalised)."""
     import finufft
 
     w = float(window.exposure_ticks * window.resolution)
-    u = _exact_phasor(window.ticks, g.b0, window.resolution)
+    u = _exact_phasor(ticks, g.b0, window.resolution)
     out = finufft.nufft1d3(t_c, u, 2.0 * np.pi * g.offsets, isign=-1, eps=eps, nthreads=nthreads)
-    return np.exp(-1j * np.pi * g.offsets * w) * out / float(window.exposure_s)
+    return np.exp(-1j * np.pi * g.offsets * w) * out
 
 
-def _probe_direct(window: Stream, f: np.ndarray, workers: int) -> np.ndarray:
-    hi, lo = cycles_words(f, window.resolution)
-    if workers <= 1 or f.size < 2:
-        return probe_words(window.ticks, hi, lo, window.exposure_s)
-    parts = np.array_split(np.arange(f.size), min(workers, f.size))
+def _probe_direct(ticks, hi, lo, workers: int) -> np.ndarray:
+    """Exact direct sums (unnormalised) at the frequencies of words ``hi, lo``."""
+    if workers <= 1 or hi.size < 2:
+        return probe_words(ticks, hi, lo, 1.0)
+    parts = np.array_split(np.arange(hi.size), min(workers, hi.size))
     with ThreadPoolExecutor(max_workers=len(parts), thread_name_prefix="fluxprobe-reprobe") as ex:
-        res = list(
-            ex.map(lambda ix: probe_words(window.ticks, hi[ix], lo[ix], window.exposure_s), parts)
-        )
+        res = list(ex.map(lambda ix: probe_words(ticks, hi[ix], lo[ix], 1.0), parts))
     return np.concatenate(res)
 
 
@@ -314,27 +313,32 @@ def probe_many(
     """
     f = np.asarray(freqs_hz, dtype=np.float64).ravel()
     out = np.zeros(f.size, dtype=np.complex128)
-    if f.size == 0 or window.ticks.size == 0:
+    if f.size == 0 or window.n == 0:
         return out
     nt = max(1, int(nthreads))
     uniq, inv = np.unique(f, return_inverse=True)
     w = float(window.exposure_ticks * window.resolution)
-    vals = np.empty(uniq.size, dtype=np.complex128)
     groups = plan_groups(uniq, w, tol=tol)
     direct = [g.members for g in groups if g.kind == "direct"]
-    s = t_c = None
-    for g in groups:
-        if g.kind == "comb":
-            if s is None:
-                t_c = window.ticks * float(window.resolution) - 0.5 * w
-                s = t_c / (0.5 * w)
-            vals[g.members] = _probe_comb(window, g, s, eps, tol, nt)
-        elif g.kind == "cluster":
-            if t_c is None:
-                t_c = window.ticks * float(window.resolution) - 0.5 * w
-            vals[g.members] = _probe_cluster(window, g, t_c, eps, nt)
-    if direct:
-        ix = np.concatenate(direct)
-        vals[ix] = _probe_direct(window, uniq[ix], nt)
-    out[:] = vals[inv]
+    ix = np.concatenate(direct) if direct else np.zeros(0, np.int64)
+    hi, lo = cycles_words(uniq[ix], window.resolution)
+    vals = np.zeros(uniq.size, dtype=np.complex128)
+    q = float(window.resolution)
+    # one pass over the window's photons, chunk by chunk (every group's sum is linear in
+    # the photons): memory is bounded by the chunk setting, not by the window
+    for _, ticks in window.chunks():
+        s = t_c = None
+        for g in groups:
+            if g.kind == "comb":
+                if s is None:
+                    t_c = ticks * q - 0.5 * w
+                    s = t_c / (0.5 * w)
+                vals[g.members] += _probe_comb(ticks, window, g, s, eps, tol, nt)
+            elif g.kind == "cluster":
+                if t_c is None:
+                    t_c = ticks * q - 0.5 * w
+                vals[g.members] += _probe_cluster(ticks, window, g, t_c, eps, nt)
+        if ix.size:
+            vals[ix] += _probe_direct(ticks, hi, lo, nt)
+    out[:] = vals[inv] / float(window.exposure_s)
     return out

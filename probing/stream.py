@@ -3,12 +3,27 @@
 A :class:`Stream` is what every probing engine consumes.  It is validated once, at
 construction: 1-D, integer dtype, non-negative, sorted ascending, non-empty, all ticks inside
 the exposure.  Errors name the problem and the index of the first offending element.
+
+Streams of any size.  The ticks are held by a :class:`TickSource`: an array in memory
+(:class:`ArraySource`), a memory-mapped ``.npy`` (:class:`ArraySource` over an
+``np.memmap``: each range read is copied and its pages handed back to the kernel), or a
+reader of a store or file that decodes ranges on demand (``storage`` implements those; a
+source has ``n`` and ``read(start, stop)``).  A stream longer than its ``chunk_photons``
+setting (:data:`DEFAULT_CHUNK_PHOTONS` unless given) is *chunked*: it is validated in one
+pass over its chunks, and every stage of a probe reads it with :meth:`Stream.chunks`, one
+chunk of at most ``chunk_photons`` ticks at a time, so memory is bounded by that setting
+and not by the photon count.  A stream that fits in one chunk is one chunk, the array
+itself: nothing changes for it.  :attr:`Stream.ticks` of a stream whose source is not an
+array loads every tick (the way out for code that needs them all: it says so in the log).
 """
 
 from __future__ import annotations
 
+import ctypes
+import logging
 import math
-from dataclasses import dataclass, field
+import mmap
+from collections.abc import Iterator
 from fractions import Fraction
 
 import numpy as np
@@ -17,7 +32,22 @@ from fluxprobe.errors import StreamError
 
 from .phase import exact_resolution, parse_exact
 
-__all__ = ["Stream", "validate_ticks"]
+__all__ = [
+    "DEFAULT_CHUNK_PHOTONS",
+    "ArraySource",
+    "FilteredSource",
+    "Stream",
+    "TickSource",
+    "validate_ticks",
+]
+
+log = logging.getLogger(__name__)
+
+#: Photons a stage holds at once (the ``chunk_photons`` setting): 2^21 ticks, ~16 MB of
+#: int64 and ~250 MB of a NUFFT pass's per-photon work arrays per worker thread.
+DEFAULT_CHUNK_PHOTONS = 1 << 21
+#: Smallest chunk setting accepted (tests use small ones to exercise the chunked paths).
+MIN_CHUNK_PHOTONS = 16
 
 
 def validate_ticks(ticks: object, *, name: str = "stream") -> np.ndarray:
@@ -33,34 +63,210 @@ def validate_ticks(ticks: object, *, name: str = "stream") -> np.ndarray:
         raise StreamError(f"{name}: ticks must be a 1-D array, got shape {arr.shape}")
     if arr.size == 0:
         raise StreamError(f"{name}: stream is empty (no timestamps)")
+    return _check_chunk(arr, 0, None, name)
+
+
+def _check_chunk(arr: np.ndarray, offset: int, prev: int | None, name: str) -> np.ndarray:
+    """Validate ticks ``offset … offset+len`` of a stream (``prev``: the tick before them)."""
     if arr.dtype.kind not in "iu":
         raise StreamError(f"{name}: ticks must be integers, got dtype {arr.dtype}")
     if arr.dtype.kind == "u" and arr.dtype.itemsize == 8:
         big = np.flatnonzero(arr > np.iinfo(np.int64).max)
         if big.size:
-            raise StreamError(f"{name}: tick at index {big[0]} exceeds the int64 range")
+            raise StreamError(f"{name}: tick at index {offset + big[0]} exceeds the int64 range")
     arr = np.ascontiguousarray(arr, dtype=np.int64)
+    if arr.size == 0:
+        return arr
     neg = np.flatnonzero(arr < 0)
     if neg.size:
         i = int(neg[0])
-        raise StreamError(f"{name}: negative tick {arr[i]} at index {i}")
+        raise StreamError(f"{name}: negative tick {arr[i]} at index {offset + i}")
+    if prev is not None and int(arr[0]) < prev:
+        raise StreamError(
+            f"{name}: ticks not sorted ascending: tick {arr[0]} at index {offset} follows {prev}"
+        )
     dec = np.flatnonzero(np.diff(arr) < 0)
     if dec.size:
         i = int(dec[0]) + 1
         raise StreamError(
-            f"{name}: ticks not sorted ascending: tick {arr[i]} at index {i} follows {arr[i - 1]}"
+            f"{name}: ticks not sorted ascending: tick {arr[i]} at index {offset + i} "
+            f"follows {arr[i - 1]}"
         )
     return arr
 
 
-@dataclass(frozen=True)
+# ---------------------------------------------------------------------------- sources
+class TickSource:
+    """Where a stream's ticks live: ``n`` ticks, read by ranges.
+
+    Subclasses implement :meth:`read` (int64 ticks ``start:stop``, sorted; the caller does
+    not keep the array beyond its chunk) and, when they know detector channels,
+    :meth:`read_channels`; :meth:`head` gives the leading ``stop`` ticks as a source.
+    """
+
+    n: int = 0
+    has_channels: bool = False
+
+    def read(self, start: int, stop: int) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def read_channels(self, start: int, stop: int) -> np.ndarray | None:
+        return None
+
+    def head(self, stop: int) -> TickSource:
+        return _HeadSource(self, stop)
+
+    def tick(self, i: int) -> int:
+        """The tick at index ``i``."""
+        return int(self.read(i, i + 1)[0])
+
+    def searchsorted(self, value: int, side: str = "left") -> int:
+        """Index at which ``value`` would be inserted (numpy's rule), by bisection."""
+        lo, hi = 0, self.n
+        while lo < hi:
+            mid = (lo + hi) // 2
+            t = self.tick(mid)
+            if t < value or (side == "right" and t == value):
+                lo = mid + 1
+            else:
+                hi = mid
+        return lo
+
+
+class _HeadSource(TickSource):
+    def __init__(self, base: TickSource, stop: int):
+        self.base, self.n = base, int(stop)
+        self.has_channels = base.has_channels
+
+    def read(self, start, stop):
+        return self.base.read(start, min(stop, self.n))
+
+    def read_channels(self, start, stop):
+        return self.base.read_channels(start, min(stop, self.n))
+
+    def head(self, stop):
+        return _HeadSource(self.base, min(int(stop), self.n))
+
+
+_LIBC = None
+
+
+def _release_pages(view: np.ndarray) -> None:
+    """Hand the pages under a memory-mapped range back to the kernel (``MADV_DONTNEED``):
+    read pages of a file mapping stay in the process's resident set until then."""
+    global _LIBC
+    if view.size == 0:
+        return
+    try:
+        if _LIBC is None:
+            _LIBC = ctypes.CDLL(None, use_errno=True)
+            _LIBC.madvise.argtypes = [ctypes.c_void_p, ctypes.c_size_t, ctypes.c_int]
+        page = mmap.PAGESIZE
+        a = view.ctypes.data
+        b = a + view.nbytes
+        a0 = (a + page - 1) // page * page  # whole pages inside the range only
+        b0 = b // page * page
+        if b0 > a0:
+            _LIBC.madvise(a0, b0 - a0, 4)  # MADV_DONTNEED (Linux)
+    except (OSError, AttributeError):  # pragma: no cover - not Linux: pages stay
+        pass
+
+
+class ArraySource(TickSource):
+    """Ticks in an array: in memory (ranges are views) or an ``np.memmap`` (ranges are
+    copied and their pages released, so a mapped file never becomes resident as a whole).
+
+    The array must hold sorted non-negative integer ticks; :class:`Stream` checks that.
+    """
+
+    def __init__(self, ticks: np.ndarray, channels: np.ndarray | None = None):
+        self.array = ticks
+        self.channels = channels
+        self.n = int(ticks.shape[0])
+        self.has_channels = channels is not None
+        self.mapped = isinstance(ticks, np.memmap) or isinstance(
+            getattr(ticks, "base", None), mmap.mmap
+        )
+
+    def read(self, start, stop):
+        v = self.array[start:stop]
+        if not self.mapped:
+            return v
+        out = np.array(v, dtype=np.int64)
+        _release_pages(v)
+        return out
+
+    def read_channels(self, start, stop):
+        return None if self.channels is None else self.channels[start:stop]
+
+    def head(self, stop):
+        ch = None if self.channels is None else self.channels[:stop]
+        return ArraySource(self.array[:stop], ch)
+
+    def tick(self, i):
+        return int(self.array[i])
+
+    def searchsorted(self, value, side="left"):
+        return int(np.searchsorted(self.array, value, side=side))
+
+    def __reduce__(self):
+        a = self.array
+        if isinstance(a, np.memmap) and getattr(a, "filename", None) and a.base is not None:
+            # a mapped file travels as its name (Dask workers map it again)
+            return (_remap, (a.filename, a.dtype.str, a.offset, a.shape, self.channels))
+        return (ArraySource, (np.asarray(a), self.channels))
+
+
+def _remap(filename, dtype, offset, shape, channels):
+    return ArraySource(
+        np.memmap(filename, dtype=dtype, mode="r", offset=offset, shape=shape), channels
+    )
+
+
+class FilteredSource(TickSource):
+    """The ticks of one detector channel of another source, found in one pass over it.
+
+    ``index`` keeps, per chunk of the base source, how many ticks of the channel precede
+    it (one int64 per chunk), so a range is read from the base chunks that hold it.
+    """
+
+    def __init__(self, base: TickSource, channel: int, chunk: int):
+        self.base, self.channel, self.chunk = base, int(channel), int(chunk)
+        counts = []
+        for a in range(0, base.n, self.chunk):
+            c = base.read_channels(a, min(base.n, a + self.chunk))
+            counts.append(int(np.count_nonzero(c == self.channel)))
+        self.starts = np.concatenate([[0], np.cumsum(counts, dtype=np.int64)])
+        self.n = int(self.starts[-1])
+        self.has_channels = True
+
+    def _parts(self, start, stop):
+        i = max(0, int(np.searchsorted(self.starts, start, side="right")) - 1)
+        while i < len(self.starts) - 1 and self.starts[i] < stop:
+            a = i * self.chunk
+            b = min(self.base.n, a + self.chunk)
+            keep = self.base.read_channels(a, b) == self.channel
+            lo, hi = int(self.starts[i]), int(self.starts[i + 1])
+            yield a, b, keep, max(start, lo) - lo, min(stop, hi) - lo
+            i += 1
+
+    def read(self, start, stop):
+        out = [self.base.read(a, b)[keep][s0:s1] for a, b, keep, s0, s1 in self._parts(start, stop)]
+        return np.concatenate(out) if out else np.zeros(0, np.int64)
+
+    def read_channels(self, start, stop):
+        return np.full(max(0, stop - start), self.channel, np.int16)
+
+
+# ---------------------------------------------------------------------------- the stream
 class Stream:
     """A validated photon timestamp stream.
 
     Parameters
     ----------
-    ticks : int64[M]
-        Detection times in ticks from the start of the exposure, sorted ascending.
+    ticks : int64[M] or TickSource
+        Detection times in ticks from the start of the exposure, sorted ascending: an
+        array (in memory or an ``np.memmap``) or a :class:`TickSource`.
     resolution_s : float or Fraction
         Tick length Q in seconds (read exactly, see :func:`probing.phase.exact_resolution`).
     exposure_s : float, Fraction or str, optional
@@ -68,27 +274,68 @@ class Stream:
         ``tick·Q < W``.  A float is read as its shortest decimal, a Fraction or decimal
         string exactly; the exposure in ticks is ``ceil(W/Q)``.
     channels : uint8[M], optional
-        Detector channel of each timestamp.
+        Detector channel of each timestamp (a source brings its own).
     exposure_source : str, optional
         Where the exposure came from (``"TTResult_StopAfter"``, ``"last record"``,
         ``"--exposure"``, ...), recorded in results; default ``"last record"`` when
         ``exposure_s`` is not given, else None (unknown).
+    chunk_photons : int, optional
+        Ticks per chunk for the stages that read the stream (module docstring); default
+        :data:`DEFAULT_CHUNK_PHOTONS`.
     """
 
-    ticks: np.ndarray
-    resolution_s: float
-    exposure_s: float = 0.0
-    channels: np.ndarray | None = None
-    resolution: Fraction = field(init=False, repr=False)
-    exposure_ticks: int = field(init=False, repr=False)
-    exposure_source: str | None = field(default=None, repr=False)
+    __slots__ = (
+        "_source",
+        "_array",
+        "_channel_counts",
+        "resolution",
+        "resolution_s",
+        "exposure_ticks",
+        "exposure_s",
+        "exposure_source",
+        "chunk_photons",
+        "first_tick",
+        "last_tick",
+    )
 
     def __init__(
-        self, ticks, resolution_s, exposure_s=None, channels=None, *, exposure_source=None
+        self,
+        ticks,
+        resolution_s,
+        exposure_s=None,
+        channels=None,
+        *,
+        exposure_source=None,
+        chunk_photons: int | None = None,
     ):
-        arr = validate_ticks(ticks)
+        chunk = DEFAULT_CHUNK_PHOTONS if chunk_photons is None else int(chunk_photons)
+        if chunk < MIN_CHUNK_PHOTONS:
+            raise StreamError(f"chunk_photons must be at least {MIN_CHUNK_PHOTONS}, got {chunk}")
         q = exact_resolution(resolution_s)
-        last = int(arr[-1])
+        counts = None
+        if isinstance(ticks, TickSource):
+            src = ticks
+            if channels is not None:
+                raise StreamError("stream: a tick source brings its own channels")
+            counts = self._validate_source(src, chunk)
+            array = src.array if isinstance(src, ArraySource) else None
+        else:
+            arr = np.asarray(ticks) if not isinstance(ticks, np.memmap) else ticks
+            if arr.ndim != 1:
+                raise StreamError(f"stream: ticks must be a 1-D array, got shape {arr.shape}")
+            if arr.size == 0:
+                raise StreamError("stream: stream is empty (no timestamps)")
+            ch = self._check_channels(channels, arr.shape)
+            mapped = isinstance(arr, np.memmap)
+            if (mapped and arr.dtype.kind in "iu") or (arr.size > chunk and arr.dtype == np.int64):
+                # checked chunk by chunk, never copied whole
+                src = ArraySource(arr, ch)
+                counts = self._validate_source(src, chunk)
+            else:
+                arr = validate_ticks(arr)
+                src = ArraySource(arr, ch)
+            array = src.array
+        first, last = src.tick(0), src.tick(src.n - 1)
         if exposure_s is None:
             n_exp = last + 1
             exposure_source = exposure_source or "last record"
@@ -107,38 +354,132 @@ class Stream:
             # Exposure in ticks: ceil(W/Q) computed exactly from the decimal value of W.
             n_exp = math.ceil(w_exact / q)
             if last >= n_exp:
-                bad = int(np.searchsorted(arr, n_exp))
+                bad = src.searchsorted(n_exp)
                 raise StreamError(
-                    f"stream: tick {arr[bad]} at index {bad} lies beyond the exposure "
+                    f"stream: tick {src.tick(bad)} at index {bad} lies beyond the exposure "
                     f"of {float(w_exact)!r} s ({n_exp} ticks)"
                 )
-        if channels is not None:
-            ch = np.asarray(channels)
-            if ch.shape != arr.shape:
-                raise StreamError(
-                    f"stream: channels has shape {ch.shape}, ticks has shape {arr.shape}"
-                )
-            if ch.dtype.kind not in "iu":
-                raise StreamError(f"stream: channels must be integers, got dtype {ch.dtype}")
-            ch = np.ascontiguousarray(ch, dtype=np.int16)
-        else:
-            ch = None
-        object.__setattr__(self, "ticks", arr)
-        object.__setattr__(self, "resolution", q)
-        object.__setattr__(self, "resolution_s", float(q))
-        object.__setattr__(self, "exposure_ticks", int(n_exp))
-        object.__setattr__(self, "exposure_s", float(n_exp * q))
-        object.__setattr__(self, "channels", ch)
-        object.__setattr__(self, "exposure_source", exposure_source)
+        s = object.__setattr__
+        s(self, "_source", src)
+        s(self, "_array", array)
+        s(self, "_channel_counts", counts)
+        s(self, "resolution", q)
+        s(self, "resolution_s", float(q))
+        s(self, "exposure_ticks", int(n_exp))
+        s(self, "exposure_s", float(n_exp * q))
+        s(self, "exposure_source", exposure_source)
+        s(self, "chunk_photons", chunk)
+        s(self, "first_tick", first)
+        s(self, "last_tick", last)
+
+    def __setattr__(self, name, value):
+        raise AttributeError(f"Stream is immutable (cannot set {name!r})")
+
+    def __getstate__(self):
+        return {k: getattr(self, k) for k in self.__slots__}
+
+    def __setstate__(self, state):
+        for k, v in state.items():
+            object.__setattr__(self, k, v)
+
+    def __repr__(self) -> str:
+        return (
+            f"Stream(n={self.n}, resolution_s={self.resolution_s!r}, "
+            f"exposure_s={self.exposure_s!r}, chunked={self.chunked})"
+        )
+
+    @staticmethod
+    def _check_channels(channels, shape) -> np.ndarray | None:
+        if channels is None:
+            return None
+        ch = np.asarray(channels)
+        if ch.shape != shape:
+            raise StreamError(f"stream: channels has shape {ch.shape}, ticks has shape {shape}")
+        if ch.dtype.kind not in "iu":
+            raise StreamError(f"stream: channels must be integers, got dtype {ch.dtype}")
+        return np.ascontiguousarray(ch, dtype=np.int16)
+
+    @staticmethod
+    def _validate_source(src: TickSource, chunk: int) -> dict | None:
+        """One pass over a source: sorted, non-negative ticks; channel counts."""
+        if src.n <= 0:
+            raise StreamError("stream: stream is empty (no timestamps)")
+        prev = None
+        counts: dict[int, int] = {}
+        for a in range(0, src.n, chunk):
+            b = min(src.n, a + chunk)
+            t = _check_chunk(np.asarray(src.read(a, b)), a, prev, "stream")
+            if t.size != b - a:
+                raise StreamError(f"stream: source gave {t.size} ticks for range {a}..{b}")
+            prev = int(t[-1])
+            if src.has_channels:
+                c = np.asarray(src.read_channels(a, b))
+                if c.dtype.kind not in "iu":
+                    raise StreamError(f"stream: channels must be integers, got dtype {c.dtype}")
+                for v, k in zip(*np.unique(c, return_counts=True)):
+                    counts[int(v)] = counts.get(int(v), 0) + int(k)
+        return counts if src.has_channels else None
 
     # ------------------------------------------------------------------ properties
     def __len__(self) -> int:
-        return int(self.ticks.size)
+        return self._source.n
 
     @property
     def n(self) -> int:
         """Number of timestamps M."""
-        return int(self.ticks.size)
+        return self._source.n
+
+    @property
+    def source(self) -> TickSource:
+        return self._source
+
+    @property
+    def chunked(self) -> bool:
+        """Whether the stages read this stream in more than one chunk."""
+        return self._source.n > self.chunk_photons
+
+    @property
+    def ticks(self) -> np.ndarray:
+        """All ticks as one array (a memory map for mapped files; a source that is not an
+        array is read whole: prefer :meth:`chunks`)."""
+        if self._array is not None:
+            a = self._array
+            return a if a.dtype == np.int64 else np.asarray(a, dtype=np.int64)
+        log.warning(
+            "reading all %d ticks of a chunked stream into memory (%.3g GB)",
+            self.n,
+            8e-9 * self.n,
+        )
+        return np.asarray(self._source.read(0, self.n), dtype=np.int64)
+
+    @property
+    def channels(self) -> np.ndarray | None:
+        """Detector channel of each timestamp (int16[M]) or None."""
+        src = self._source
+        if not src.has_channels:
+            return None
+        if isinstance(src, ArraySource):
+            return src.channels
+        return np.asarray(src.read_channels(0, self.n), dtype=np.int16)
+
+    def chunks(
+        self, start: int = 0, stop: int | None = None, size: int | None = None
+    ) -> Iterator[tuple[int, np.ndarray]]:
+        """``(offset, int64 ticks)`` for consecutive chunks of ticks ``start:stop``.
+
+        At most ``size`` (default :attr:`chunk_photons`) ticks each; a stream in memory
+        that fits in one chunk yields the array itself.
+        """
+        stop = self.n if stop is None else min(int(stop), self.n)
+        size = self.chunk_photons if size is None else max(1, int(size))
+        src = self._source
+        for a in range(int(start), stop, size):
+            b = min(stop, a + size)
+            yield a, np.asarray(src.read(a, b), dtype=np.int64)
+
+    def searchsorted(self, tick: int, side: str = "left") -> int:
+        """Number of ticks below ``tick`` (``side="right"``: at most ``tick``)."""
+        return self._source.searchsorted(int(tick), side=side)
 
     @property
     def nyquist_hz(self) -> float:
@@ -152,9 +493,20 @@ class Stream:
 
     def channels_present(self) -> list[int] | None:
         """Sorted distinct channel numbers of the timestamps, or None without channels."""
-        if self.channels is None:
+        if not self._source.has_channels:
             return None
+        if self._channel_counts is not None:
+            return sorted(k for k, v in self._channel_counts.items() if v)
         return [int(c) for c in np.unique(self.channels)]
+
+    def channel_counts(self) -> dict[int, int] | None:
+        """Photons per detector channel, or None without channels."""
+        if not self._source.has_channels:
+            return None
+        if self._channel_counts is not None:
+            return dict(sorted(self._channel_counts.items()))
+        v, k = np.unique(self.channels, return_counts=True)
+        return {int(a): int(b) for a, b in zip(v, k)}
 
     @property
     def mean_rate(self) -> float:
@@ -182,12 +534,26 @@ class Stream:
             raise StreamError(f"window of {w!r} s exceeds the exposure of {self.exposure_s!r} s")
         if n_w == self.exposure_ticks:
             return self
-        m = int(np.searchsorted(self.ticks, n_w, side="left"))
+        m = self.searchsorted(n_w)
         if m == 0:
             raise StreamError(f"window of {w!r} s holds no timestamp")
-        ch = None if self.channels is None else self.channels[:m]
+        src = self._source
+        if isinstance(src, ArraySource) and not src.mapped and m <= self.chunk_photons:
+            ch = None if src.channels is None else src.channels[:m]
+            return Stream(
+                src.array[:m],
+                self.resolution,
+                n_w * self.resolution,
+                ch,
+                exposure_source="window",
+                chunk_photons=self.chunk_photons,
+            )
         return Stream(
-            self.ticks[:m], self.resolution, n_w * self.resolution, ch, exposure_source="window"
+            src.head(m),
+            self.resolution,
+            n_w * self.resolution,
+            exposure_source="window",
+            chunk_photons=self.chunk_photons,
         )
 
     def thin(self, p: float, seed: int | np.random.Generator | None = None) -> Stream:
@@ -199,27 +565,38 @@ class Stream:
         keep = rng.random(self.n) < p
         if not keep.any():
             raise StreamError("thinning removed every timestamp")
-        ch = None if self.channels is None else self.channels[keep]
+        ch = self.channels
         return Stream(
             self.ticks[keep],
             self.resolution,
             self.exposure,
-            ch,
+            None if ch is None else ch[keep],
             exposure_source=self.exposure_source,
+            chunk_photons=self.chunk_photons,
         )
 
     def select_channel(self, channel: int) -> Stream:
-        """Only the timestamps of one detector channel."""
-        if self.channels is None:
+        """Only the timestamps of one detector channel (a chunked stream stays chunked)."""
+        if not self._source.has_channels:
             raise StreamError("stream has no channel information")
-        keep = self.channels == int(channel)
-        if not keep.any():
-            present = sorted(set(np.unique(self.channels).tolist()))
+        counts = self.channel_counts() or {}
+        if not counts.get(int(channel)):
+            present = sorted(k for k, v in counts.items() if v)
             raise StreamError(f"no timestamps on channel {channel}; channels present: {present}")
+        if self.chunked or not isinstance(self._source, ArraySource):
+            return Stream(
+                FilteredSource(self._source, int(channel), self.chunk_photons),
+                self.resolution,
+                self.exposure,
+                exposure_source=self.exposure_source,
+                chunk_photons=self.chunk_photons,
+            )
+        keep = self.channels == int(channel)
         return Stream(
             self.ticks[keep],
             self.resolution,
             self.exposure,
             self.channels[keep],
             exposure_source=self.exposure_source,
+            chunk_photons=self.chunk_photons,
         )

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from fluxprobe.errors import InputError, StorageError, StreamError
-from fluxprobe.probing.stream import Stream
+from fluxprobe.probing.stream import DEFAULT_CHUNK_PHOTONS, Stream, TickSource
 
 from ._writer import (
     StoreWriter,
@@ -52,7 +52,7 @@ from .layout import (
 
 log = logging.getLogger(__name__)
 
-__all__ = ["AcquisitionReader", "AcquisitionWriter", "open_acquisition"]
+__all__ = ["AcquisitionReader", "AcquisitionWriter", "StoreTickSource", "open_acquisition"]
 
 _RECORD_ARRAYS = ("ticks", "channels")
 _MARKER_ARRAYS = ("markers/ticks", "markers/channels")
@@ -484,14 +484,21 @@ class AcquisitionReader:
                 self._read("channels", a, b, CHANNEL_FILL),
             )
 
-    def to_stream(self, channel: int | None = None) -> Stream:
+    def to_stream(self, channel: int | None = None, *, chunk_photons: int | None = None) -> Stream:
         """The committed records as a :class:`probing.stream.Stream`.
 
         Parameters
         ----------
         channel : int, optional
             Keep only this detector channel.
+        chunk_photons : int, optional
+            The stream's chunk setting (:mod:`probing.stream`, default
+            :data:`~probing.stream.DEFAULT_CHUNK_PHOTONS`).  A store with more records is
+            not loaded: the stream reads it chunk by chunk (:class:`StoreTickSource`).
         """
+        chunk = DEFAULT_CHUNK_PHOTONS if chunk_photons is None else int(chunk_photons)
+        if self._n > chunk:
+            return self._chunked_stream(channel, chunk)
         t = self.read_ticks()
         c = self.read_channels()
         if channel is not None:
@@ -507,7 +514,30 @@ class AcquisitionReader:
             raise StreamError(f"store {self.path}: holds no photon records")
         exposure = max(self.exposure_ticks, int(t[-1]) + 1)
         source = "store exposure" if exposure == self.exposure_ticks else "last record"
-        return Stream(t, self.resolution, exposure * self.resolution, c, exposure_source=source)
+        return Stream(
+            t,
+            self.resolution,
+            exposure * self.resolution,
+            c,
+            exposure_source=source,
+            chunk_photons=chunk_photons,
+        )
+
+    def _chunked_stream(self, channel: int | None, chunk: int) -> Stream:
+        last = int(self.read_ticks(self._n - 1, self._n)[0])
+        exposure = max(self.exposure_ticks, last + 1)
+        source = "store exposure" if exposure == self.exposure_ticks else "last record"
+        try:
+            s = Stream(
+                StoreTickSource(self),
+                self.resolution,
+                exposure * self.resolution,
+                exposure_source=source,
+                chunk_photons=chunk,
+            )
+            return s if channel is None else s.select_channel(int(channel))
+        except StreamError as exc:
+            raise StreamError(f"store {self.path}: {exc}") from None
 
     def __repr__(self) -> str:
         state = "complete" if self.complete else "incomplete"
@@ -515,6 +545,33 @@ class AcquisitionReader:
             f"AcquisitionReader({str(self.path)!r}, n_records={self._n}, "
             f"resolution_s={self.resolution_s!r}, {state})"
         )
+
+
+class StoreTickSource(TickSource):
+    """The committed records of an acquisition store as a
+    :class:`~probing.stream.TickSource`: ranges are read (and decompressed) on demand,
+    so a stream of any length is probed in the memory of one chunk."""
+
+    has_channels = True
+
+    def __init__(self, reader: AcquisitionReader):
+        self.reader = reader
+        self.n = reader.n_records
+
+    def read(self, start: int, stop: int) -> np.ndarray:
+        return self.reader.read_ticks(start, stop)
+
+    def read_channels(self, start: int, stop: int) -> np.ndarray:
+        return self.reader.read_channels(start, stop)
+
+    def __reduce__(self):  # travels as the store's path (Dask workers open it again)
+        return (_reopen_source, (str(self.reader.path), self.n))
+
+
+def _reopen_source(path: str, n: int) -> StoreTickSource:
+    src = StoreTickSource(AcquisitionReader(path))
+    src.n = n
+    return src
 
 
 def open_acquisition(path: str | Path) -> AcquisitionReader:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from fluxprobe.errors import InputError, StorageError
 from fluxprobe.probing.stream import Stream
 
@@ -14,7 +16,7 @@ from .ptu import ptu_to_stream
 from .results import Results, read_results
 from .scan import ScanReader
 
-__all__ = ["PICOQUANT_SUFFIXES", "open_any", "open_input", "store_kind"]
+__all__ = ["PICOQUANT_SUFFIXES", "open_any", "open_input", "open_npy", "store_kind"]
 
 PICOQUANT_SUFFIXES = (".ptu", ".pt2", ".pt3")
 
@@ -48,7 +50,45 @@ def open_any(path: str | Path) -> AcquisitionReader | ScanReader | Results:
     return read_results(path)
 
 
-def open_input(path: str | Path, *, pixel: int | None = None, channel: int | None = None) -> Stream:
+def open_npy(
+    path: str | Path,
+    resolution_s,
+    exposure_s=None,
+    *,
+    exposure_source: str | None = None,
+    chunk_photons: int | None = None,
+) -> Stream:
+    """A ``.npy`` of integer ticks as a stream, memory-mapped (``np.load(mmap_mode="r")``):
+    never read whole; a file longer than ``chunk_photons`` is probed chunk by chunk
+    (:mod:`probing.stream`).
+
+    Raises
+    ------
+    InputError
+        Not a readable ``.npy`` array (one line).
+    StreamError
+        Ticks that are not a valid stream (the first bad index).
+    """
+    try:
+        ticks = np.load(path, mmap_mode="r", allow_pickle=False)
+    except Exception as exc:
+        raise InputError(f"cannot read {str(path)!r} as a .npy array: {exc}") from None
+    return Stream(
+        ticks,
+        resolution_s,
+        exposure_s,
+        exposure_source=exposure_source,
+        chunk_photons=chunk_photons,
+    )
+
+
+def open_input(
+    path: str | Path,
+    *,
+    pixel: int | None = None,
+    channel: int | None = None,
+    chunk_photons: int | None = None,
+) -> Stream:
     """A photon stream from a PicoQuant file or a store.
 
     Parameters
@@ -59,6 +99,9 @@ def open_input(path: str | Path, *, pixel: int | None = None, channel: int | Non
         Scan-order pixel index; required for scan stores, refused otherwise.
     channel : int, optional
         Keep one detector channel (files and acquisition stores).
+    chunk_photons : int, optional
+        The stream's chunk setting (:mod:`probing.stream`): an acquisition store with more
+        records is read chunk by chunk, never loaded whole.
 
     Raises
     ------
@@ -85,7 +128,7 @@ def open_input(path: str | Path, *, pixel: int | None = None, channel: int | Non
     if kind == ACQUISITION:
         if pixel is not None:
             raise InputError(f"{path}: an acquisition store has no pixels (drop pixel=)")
-        return AcquisitionReader(path).to_stream(channel)
+        return AcquisitionReader(path).to_stream(channel, chunk_photons=chunk_photons)
     scan = ScanReader(path)
     if pixel is None:
         raise InputError(

@@ -159,6 +159,7 @@ def probe_dataset(
     progress: Callable[[int, int], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
     max_frequencies: int | None = None,
+    chunk_photons: int | None = None,
 ) -> DatasetResult:
     """Run ``request`` on the stream(s) of a dataset.
 
@@ -180,6 +181,9 @@ def probe_dataset(
     max_frequencies : int, optional
         Refuse (:func:`check_work`) before probing when the whole dataset's plan has more
         frequencies.
+    chunk_photons : int, optional
+        The streams' chunk setting (:mod:`fluxprobe.probing.stream`): longer streams are
+        read and probed chunk by chunk.
 
     Raises
     ------
@@ -193,7 +197,7 @@ def probe_dataset(
     if not _is_scan(path):
         if pixels:
             raise InputError(f"{path}: not a scan store: drop pixels")
-        stream = open_input(path, channel=channel)
+        stream = open_input(path, channel=channel, chunk_photons=chunk_photons)
         if max_frequencies is not None:
             check_work(
                 request,

@@ -122,7 +122,14 @@ def read_frequencies(text: str):
 
 
 def load_stream(
-    path: str, *, resolution_s=None, exposure_s=None, channel=None, pixel=None, announce=True
+    path: str,
+    *,
+    resolution_s=None,
+    exposure_s=None,
+    channel=None,
+    pixel=None,
+    announce=True,
+    chunk_photons=None,
 ):
     """Open a stream from ``.npy`` (ticks; resolution from ``--resolution`` or the sidecar
     ``.json`` that ``fluxprobe simulate`` writes), a PicoQuant file or a store.
@@ -132,8 +139,9 @@ def load_stream(
     stream's ``exposure_source`` says where its exposure came from (``"--exposure"``,
     ``"sidecar"``, the file's stop tag, ...).  With ``announce``, a stream that merges
     several detector channels (no ``channel``) says so in one line on stderr.
+    ``chunk_photons``: the stream's chunk setting (:mod:`fluxprobe.probing.stream`); a
+    ``.npy`` is memory-mapped and a store read chunk by chunk, never loaded whole.
     """
-    import numpy as np
 
     from fluxprobe.errors import InputError, StreamError
     from fluxprobe.probing.stream import Stream
@@ -152,14 +160,12 @@ def load_stream(
         res = resolution_s if resolution_s is not None else meta.get("resolution_s")
         if res is None:
             raise InputError(f"{path}: give --resolution SECONDS (the tick length)")
-        try:
-            ticks = np.load(p, allow_pickle=False)
-        except Exception as exc:
-            raise InputError(f"cannot read {path!r} as a .npy array: {exc}") from None
+        from fluxprobe.storage.inputs import open_npy
+
         exp = exposure_s if exposure_s is not None else meta.get("exposure_s")
         source = "--exposure" if exposure_s is not None else ("sidecar" if exp else None)
-        try:
-            return Stream(ticks, res, exp, exposure_source=source)
+        try:  # memory-mapped: a stream longer than chunk_photons is read chunk by chunk
+            return open_npy(p, res, exp, exposure_source=source, chunk_photons=chunk_photons)
         except StreamError as exc:
             raise StreamError(f"{path}: {exc}") from None
     try:
@@ -168,18 +174,19 @@ def load_stream(
         open_input = storage.open_input
     except (ImportError, AttributeError):
         raise InputError(f"{path!r}: unsupported input (expected a .npy file)") from None
-    s = open_input(str(p), pixel=pixel, channel=channel)
+    s = open_input(str(p), pixel=pixel, channel=channel, chunk_photons=chunk_photons)
     if resolution_s is not None or exposure_s is not None:
         s = Stream(
-            s.ticks,
+            s.source,
             resolution_s or s.resolution,
             exposure_s or s.exposure,
-            s.channels,
             exposure_source="--exposure" if exposure_s is not None else s.exposure_source,
+            chunk_photons=s.chunk_photons,
         )
     present = s.channels_present()
     if announce and channel is None and present and len(present) > 1:
-        counts = np.bincount(s.channels)[present]
+        per = s.channel_counts()
+        counts = [per[c] for c in present]
         sys.stderr.write(
             f"fluxprobe: merging detector channels {', '.join(map(str, present))} "
             f"({' + '.join(f'{int(n):,}' for n in counts)} photons); "

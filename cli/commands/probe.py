@@ -2,7 +2,33 @@
 
 from __future__ import annotations
 
-from ._common import DEFAULT_CAP, exact_seconds, positive_float, seconds_float, si_float
+from ._common import (
+    DEFAULT_CAP,
+    HelpText,
+    exact_seconds,
+    positive_float,
+    seconds_float,
+    si_float,
+)
+
+
+def _default_chunk() -> str:
+    from fluxprobe.probing.stream import DEFAULT_CHUNK_PHOTONS
+
+    return f"{DEFAULT_CHUNK_PHOTONS:,}"
+
+
+def _chunk_photons(args) -> int | None:
+    from fluxprobe.errors import InputError
+    from fluxprobe.probing.stream import MIN_CHUNK_PHOTONS
+
+    n = args.chunk_photons
+    if n is None:
+        return None
+    if n != int(n) or n < MIN_CHUNK_PHOTONS:
+        raise InputError(f"--chunk-photons must be a whole number of at least {MIN_CHUNK_PHOTONS}")
+    return int(n)
+
 
 CHANNEL_HELP = (
     "keep one detector channel; numbers as ptufile gives them, 0-based: the PicoHarp 300 "
@@ -106,6 +132,16 @@ def register(sub) -> None:
         "in-process Dask LocalCluster, or an existing Dask scheduler",
     )
     p.add_argument("--workers", type=int, default=None, help="threads (default: one per core)")
+    chunk = p.add_argument(
+        "--chunk-photons",
+        type=si_float,
+        default=None,
+        metavar="N",
+        help="photons read and processed at a time (default %(chunk)s): a longer stream "
+        "(.npy memory-mapped, a store) is probed chunk by chunk in memory bounded by N, "
+        "about 120 bytes per photon per worker",
+    )
+    chunk.chunk = HelpText(_default_chunk)
     p.add_argument(
         "--dead-time",
         type=seconds_float,
@@ -163,6 +199,7 @@ def run(args) -> int:
         allow_aliasing=args.allow_aliasing,
     )
     limit = request.max_frequencies  # validated (a whole number ≥ 1)
+    chunk_photons = _chunk_photons(args)
     # a store as it is: the function the daemon's jobs call (every pixel of a scan unless
     # --pixel); files, or a store with a tick/exposure override: one stream
     as_dataset = Path(args.stream).is_dir() and args.resolution is None and args.exposure is None
@@ -174,6 +211,7 @@ def run(args) -> int:
             exposure_s=args.exposure,
             channel=args.channel,
             pixel=args.pixel,
+            chunk_photons=chunk_photons,
         )
         check_work(
             request,
@@ -214,6 +252,7 @@ def run(args) -> int:
                 executor=executor,
                 progress=bar,
                 max_frequencies=limit,
+                chunk_photons=chunk_photons,
             )
             result = res.answer if whole_scan else res.results[0]
         else:
