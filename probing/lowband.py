@@ -57,8 +57,11 @@ from __future__ import annotations
 
 import math
 
+from fractions import Fraction
+
 import numpy as np
 
+from .phase import cycles_word, phase_words, split_word, word_to_radians
 from .plan import DC_GUARD_BINS
 
 __all__ = [
@@ -147,26 +150,74 @@ def grid_probe(ticks: np.ndarray, exposure_ticks: int, x: np.ndarray, w: float) 
     return out / w
 
 
+#: Largest mode count of one low-band grid transform (:func:`grid_probe_stream`).
+GRID_MAX_MODES = 1 << 22
+#: NUFFT tolerance of the low-band grids (relative to M/W), raised tenfold at a time up to
+#: 1e-9 where finufft says it cannot reach it for the mode count.
+GRID_EPS = 1e-12
+
+
 def grid_probe_stream(window, grids: list[np.ndarray]) -> list[np.ndarray]:
-    """:func:`grid_probe` of every grid in ``grids`` on a window, in one pass over its
-    photons chunk by chunk (the sums are linear in the photons).
+    """:func:`grid_probe` of every grid in ``grids`` on a window: ``(1/W)Σ_j e^{−2πi m
+    t_j/W}``, by type-1 NUFFTs over the photons chunk by chunk (the sums are linear in the
+    photons), so time is ~M·w + n log n rather than M·n and memory that of one chunk.
+
+    Points and weights are exact: ``x_j = 2π·frac(t_j/W)`` and the centre phasor
+    ``e^{−2πi m_c t_j/W}`` come from the phase words of ``1/W`` and ``m_c/W`` (integer
+    ticks, :mod:`probing.phase`); the transform adds at most its tolerance
+    :data:`GRID_EPS` of M/W (finufft's error is relative to the ℓ¹ norm of the weights).
 
     Parameters
     ----------
     window : probing.stream.Stream
         The window (W its exposure).
     grids : list of float64[n]
-        Each a run of consecutive integers ``m`` ≥ 0 (f = m/W).
+        Each a run of consecutive integers ``m`` ≥ 0 (f = m/W), ascending.
 
     Returns
     -------
     list of complex128[n]
-        ``(1/W)Σ_j e^{−2πi m t_j/W}`` per grid.
+        Per grid, the coefficients (photons/s).
     """
+    xs = [np.asarray(x, dtype=np.float64) for x in grids]
+    out = [np.zeros(x.size, np.complex128) for x in xs]
+    live = [i for i, x in enumerate(xs) if x.size]
+    if not live:
+        return out
+    lo = min(int(xs[i][0]) for i in live)
+    hi = max(int(xs[i][-1]) for i in live)
+    if hi - lo + 1 <= GRID_MAX_MODES:
+        segments = [(lo, hi, live)]
+    else:
+        segments = [(int(xs[i][0]), int(xs[i][-1]), [i]) for i in live]
+    e = window.exposure_ticks
+    step = cycles_word(Fraction(1, e))  # cycles per tick of f = 1/W
+    s_hi, s_lo = split_word(step)
+    for lo_m, hi_m, members in segments:
+        n = hi_m - lo_m + 1
+        b = n + (n & 1)
+        mc = lo_m + b // 2  # mode k = 0 ↔ m = mc; index of m: m − lo_m
+        c_hi, c_lo = split_word(mc * step)
+        total = np.zeros(b, np.complex128)
+        for _, ticks in window.chunks():
+            x = word_to_radians(phase_words(ticks, s_hi, s_lo))
+            c = np.exp(-1j * word_to_radians(phase_words(ticks, c_hi, c_lo)))
+            total += _nufft1(x, c, b)
+        for i in members:
+            k = xs[i].astype(np.int64) - lo_m
+            out[i] = total[k]
     w = window.exposure_s
-    out = [np.zeros(np.asarray(x).size, np.complex128) for x in grids]
-    for _, ticks in window.chunks():
-        for o, x in zip(out, grids):
-            if o.size:
-                o += grid_probe(ticks, window.exposure_ticks, x, 1.0)
     return [o / w for o in out]
+
+
+def _nufft1(x: np.ndarray, c: np.ndarray, b: int) -> np.ndarray:
+    import finufft
+
+    eps = GRID_EPS
+    while True:
+        try:
+            return finufft.nufft1d1(x, c, b, eps=eps, isign=-1, modeord=0)
+        except RuntimeError as exc:  # finufft ≥ 2.6: below what it can reach for b modes
+            if "tolerance too small" not in str(exc) or eps >= 1e-9:
+                raise
+            eps *= 10.0

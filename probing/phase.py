@@ -51,6 +51,8 @@ _MASK64 = TWO64 - 1
 _M32 = np.uint64(0xFFFFFFFF)
 _S32 = np.uint64(32)
 _RAD_PER_WORD = 2.0 * math.pi / 2.0**64
+#: ticks per block of :func:`phase_words` on a long 1-D array
+_WORD_BLOCK = 1 << 16
 
 
 def exact_resolution(resolution_s: float | Fraction | str, *, name: str = "resolution") -> Fraction:
@@ -181,8 +183,19 @@ def phase_words(ticks: np.ndarray, hi: np.ndarray | np.uint64, lo: np.ndarray | 
     Broadcasts: ``ticks[M]`` with scalar words gives ``uint64[M]``; ``ticks[1, M]`` with
     ``hi[K, 1], lo[K, 1]`` gives ``uint64[K, M]``.
     """
-    n = np.asarray(ticks).astype(np.uint64, copy=False)
-    return n * np.asarray(hi, dtype=np.uint64) + mulhi64(n, lo)
+    n = np.asarray(ticks)
+    h = np.asarray(hi, dtype=np.uint64)
+    lw = np.asarray(lo, dtype=np.uint64)
+    if n.ndim == 1 and n.size > 2 * _WORD_BLOCK and h.ndim == 0 and lw.ndim == 0:
+        # blocks that stay in cache: mulhi64's dozen temporaries of a whole stream make it
+        # memory-bound (measured 6-10x slower at 3·10⁶ ticks); same words bit for bit
+        out = np.empty(n.size, dtype=np.uint64)
+        for a in range(0, n.size, _WORD_BLOCK):
+            m = n[a : a + _WORD_BLOCK].astype(np.uint64, copy=False)
+            np.add(m * h, mulhi64(m, lw), out=out[a : a + _WORD_BLOCK])
+        return out
+    n = n.astype(np.uint64, copy=False)
+    return n * h + mulhi64(n, lw)
 
 
 def word_to_radians(w: np.ndarray) -> np.ndarray:
