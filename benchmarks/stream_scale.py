@@ -94,8 +94,12 @@ def write_store(path: Path, n: int, rate: float, seed: int = 1) -> float:
 
     n = int(n)
     w = AcquisitionWriter(
-        path, Q, metadata={"scene": {"synthetic": "stream_scale"}}, chunk_records=1 << 20,
-        durable=False, flush_interval_s=3600,
+        path,
+        Q,
+        metadata={"scene": {"synthetic": "stream_scale"}},
+        chunk_records=1 << 20,
+        durable=False,
+        flush_interval_s=3600,
     )
     last = 0
     with w:
@@ -116,8 +120,21 @@ def _du(path: Path) -> int:
 
 def run_probe(stream: Path, band: str, out: Path, extra: list[str] | None = None) -> dict:
     """One ``fluxprobe probe`` child: wall seconds and its peak RSS (bytes)."""
-    cmd = [sys.executable, "-m", "fluxprobe.cli", "probe", str(stream), "--band", band,
-           "-o", str(out), "-q", "--max-frequencies", "2e10", *(extra or [])]
+    cmd = [
+        sys.executable,
+        "-m",
+        "fluxprobe.cli",
+        "probe",
+        str(stream),
+        "--band",
+        band,
+        "-o",
+        str(out),
+        "-q",
+        "--max-frequencies",
+        "2e10",
+        *(extra or []),
+    ]
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, stderr=subprocess.PIPE)
     _, status, usage = os.wait4(proc.pid, 0)
@@ -157,8 +174,12 @@ def sweep(args) -> dict:
         t_write = time.perf_counter() - t0
         size = _du(path)
         r = run_probe(path, "0:200", work / "r.json")
-        r.update(photons=int(n), input="zarr store" if store else "npy (memory-mapped)",
-                 bytes_on_disk=size, write_seconds=t_write)
+        r.update(
+            photons=int(n),
+            input="zarr store" if store else "npy (memory-mapped)",
+            bytes_on_disk=size,
+            write_seconds=t_write,
+        )
         print(json.dumps(r), flush=True)
         rows_p.append(r)
         shutil.rmtree(path) if path.is_dir() else path.unlink()
@@ -173,26 +194,31 @@ def sweep(args) -> dict:
             rows_f.append(r)
         path.unlink()
         path.with_suffix(".json").unlink(missing_ok=True)
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                            text=True).stdout.strip()
+    commit = subprocess.run(
+        ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True
+    ).stdout.strip()
     out = {
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, Python "
-                   f"{platform.python_version()}, shared with other sessions",
+        f"{platform.python_version()}, shared with other sessions",
         "commit": commit,
         "chunk_photons": "default",
         "photons": rows_p,
         "frequencies": rows_f,
     }
     if len(rows_p) > 1:
-        out["photons_time_exponent"] = fit_exponent([r["photons"] for r in rows_p],
-                                                    [r["seconds"] for r in rows_p])
-        out["photons_rss_exponent"] = fit_exponent([r["photons"] for r in rows_p],
-                                                   [r["peak_rss_bytes"] for r in rows_p])
+        out["photons_time_exponent"] = fit_exponent(
+            [r["photons"] for r in rows_p], [r["seconds"] for r in rows_p]
+        )
+        out["photons_rss_exponent"] = fit_exponent(
+            [r["photons"] for r in rows_p], [r["peak_rss_bytes"] for r in rows_p]
+        )
     if len(rows_f) > 1:
-        out["frequencies_time_exponent"] = fit_exponent([r["n_frequencies"] for r in rows_f],
-                                                        [r["seconds"] for r in rows_f])
-        out["frequencies_rss_exponent"] = fit_exponent([r["n_frequencies"] for r in rows_f],
-                                                       [r["peak_rss_bytes"] for r in rows_f])
+        out["frequencies_time_exponent"] = fit_exponent(
+            [r["n_frequencies"] for r in rows_f], [r["seconds"] for r in rows_f]
+        )
+        out["frequencies_rss_exponent"] = fit_exponent(
+            [r["n_frequencies"] for r in rows_f], [r["peak_rss_bytes"] for r in rows_f]
+        )
     return out
 
 
@@ -200,8 +226,10 @@ def report(res: dict) -> str:
     lines = [f"Machine: {res['machine']}; commit {res['commit']}; one run per point.", ""]
     if res["photons"]:
         lines += [
-            "Photons (100 s exposure, `--band 0:200`):", "",
-            "| photons | input | seconds | peak RSS | on disk |", "|---|---|---|---|---|",
+            "Photons (100 s exposure, `--band 0:200`):",
+            "",
+            "| photons | input | seconds | peak RSS | on disk |",
+            "|---|---|---|---|---|",
         ]
         lines += [
             f"| {r['photons']:.0e} | {r['input']} | {r['seconds']:.1f} | "
@@ -209,12 +237,18 @@ def report(res: dict) -> str:
             for r in res["photons"]
         ]
         if "photons_time_exponent" in res:
-            lines += ["", f"time ∝ photons^{res['photons_time_exponent']:.2f}, peak RSS ∝ "
-                      f"photons^{res['photons_rss_exponent']:.2f}"]
+            lines += [
+                "",
+                f"time ∝ photons^{res['photons_time_exponent']:.2f}, peak RSS ∝ "
+                f"photons^{res['photons_rss_exponent']:.2f}",
+            ]
     if res["frequencies"]:
         lines += [
-            "", "Frequencies (10⁴ photons over 1 s, `--band 100:F`):", "",
-            "| frequencies | seconds | peak RSS |", "|---|---|---|",
+            "",
+            "Frequencies (10⁴ photons over 1 s, `--band 100:F`):",
+            "",
+            "| frequencies | seconds | peak RSS |",
+            "|---|---|---|",
         ]
         lines += [
             f"| {r['n_frequencies']:.3g} | {r['seconds']:.1f} | "
@@ -222,8 +256,11 @@ def report(res: dict) -> str:
             for r in res["frequencies"]
         ]
         if "frequencies_time_exponent" in res:
-            lines += ["", f"time ∝ frequencies^{res['frequencies_time_exponent']:.2f}, peak "
-                      f"RSS ∝ frequencies^{res['frequencies_rss_exponent']:.2f}"]
+            lines += [
+                "",
+                f"time ∝ frequencies^{res['frequencies_time_exponent']:.2f}, peak "
+                f"RSS ∝ frequencies^{res['frequencies_rss_exponent']:.2f}",
+            ]
     return "\n".join(lines) + "\n"
 
 
@@ -274,17 +311,42 @@ def main(argv=None) -> int:
     p.add_argument("--dir", required=True)
     p.add_argument("--photons", default="1e6,1e7,1e8,1e9")
     p.add_argument("--frequencies", default="1e6,1e7,1e8,1e9,1e10")
-    p.add_argument("--store-from", type=float, default=1e9,
-                   help="photon counts from this on are written as an acquisition store")
+    p.add_argument(
+        "--store-from",
+        type=float,
+        default=1e9,
+        help="photon counts from this on are written as an acquisition store",
+    )
     p.add_argument("--out", default=None)
     p.add_argument("--plot", default=None)
+    p = sub.add_parser("combine", help="one report and plot from sweeps run apart")
+    p.add_argument("inputs", nargs="+")
+    p.add_argument("--out", required=True)
+    p.add_argument("--plot", default=None)
     args = ap.parse_args(argv)
+    if args.cmd == "combine":
+        res: dict = {}
+        for name in args.inputs:
+            part = json.loads(Path(name).read_text())
+            for k, v in part.items():
+                if isinstance(v, list):
+                    res[k] = res.get(k, []) + v
+                elif v is not None and k not in res or k.endswith("exponent"):
+                    res[k] = v
+        Path(args.out).write_text(json.dumps(res, indent=1) + "\n")
+        Path(args.out).with_suffix(".md").write_text(report(res))
+        if args.plot:
+            plot(res, args.plot)
+        print(report(res))
+        return 0
     if args.cmd in ("write-npy", "write-store"):
         t0 = time.perf_counter()
         fn = write_npy if args.cmd == "write-npy" else write_store
         w = fn(Path(args.path), int(args.photons), args.rate, args.seed)
-        print(f"{args.path}: {int(args.photons):,} photons, exposure {w} s, "
-              f"{time.perf_counter() - t0:.1f} s")
+        print(
+            f"{args.path}: {int(args.photons):,} photons, exposure {w} s, "
+            f"{time.perf_counter() - t0:.1f} s"
+        )
         return 0
     res = sweep(args)
     if args.out:

@@ -376,11 +376,15 @@ class Stream:
         raise AttributeError(f"Stream is immutable (cannot set {name!r})")
 
     def __getstate__(self):
-        return {k: getattr(self, k) for k in self.__slots__}
+        state = {k: getattr(self, k) for k in self.__slots__}
+        state["_array"] = None  # the source carries it (a mapped file: as its name)
+        return state
 
     def __setstate__(self, state):
         for k, v in state.items():
             object.__setattr__(self, k, v)
+        if isinstance(self._source, ArraySource):
+            object.__setattr__(self, "_array", self._source.array)
 
     def __repr__(self) -> str:
         return (
