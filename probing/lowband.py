@@ -56,7 +56,6 @@ harmonic in a band of its own (as the adaptive plan does).
 from __future__ import annotations
 
 import math
-
 from fractions import Fraction
 
 import numpy as np

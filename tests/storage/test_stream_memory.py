@@ -33,14 +33,14 @@ from fluxprobe.probing.pipeline import ProbeRequest, run_probe
 from fluxprobe.storage.inputs import open_input, open_npy
 path, w = sys.argv[1], sys.argv[2]
 if path.endswith(".npy"):
-    s = open_npy(path, 4e-12, w, chunk_photons=%d)
+    s = open_npy(path, 4e-12, w, chunk_photons=CHUNK)
 else:
-    s = open_input(path, chunk_photons=%d)
-assert s.chunked or s.n <= %d
+    s = open_input(path, chunk_photons=CHUNK)
+assert s.chunked or s.n <= CHUNK
 r = run_probe(s, ProbeRequest.build(bands=["0:40"]))
 print(json.dumps({"n": r["n_timestamps"], "dc": r["dc"],
                   "f": [c["frequency"] for c in r["components"] if c["kind"] == "line"]}))
-""" % (CHUNK, CHUNK, CHUNK)
+""".replace("CHUNK", str(CHUNK))
 
 
 def _chunks(n, seed):
@@ -98,7 +98,6 @@ def test_peak_memory_does_not_grow_with_the_photon_count(tmp_path):
     r_s, rss_s = _probe(small, w_s)
     r_l, rss_l = _probe(large, w_l)
     r_z, rss_z = _probe(store, "")
-    print("peak RSS (MB):", rss_s / 1e6, rss_l / 1e6, rss_z / 1e6)
     assert (r_s["n"], r_l["n"], r_z["n"]) == (500_000, 3_000_000, 3_000_000)
     for r in (r_s, r_l, r_z):  # the 7 Hz line is found in every stream
         assert any(abs(f - 7.0) < 0.01 for f in r["f"]), r
