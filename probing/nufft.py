@@ -516,7 +516,9 @@ def _scan_chunked(band, settings, s0, s1, engine_obj) -> ChunkScan:
             if nufft:
                 x = word_to_radians(phase_words(ticks, s_hi, s_lo))
                 plan.setpts(x)
-                rot = np.exp(-1j * word_to_radians(phase_words(ticks, r_hi, r_lo)))
+                rot = None
+                if g1 - g0 > 1:  # a group of one sub-band needs no rotation
+                    rot = np.exp(-1j * word_to_radians(phase_words(ticks, r_hi, r_lo)))
                 c_hi, c_lo = split_word(start_word + (g0 * b + b // 2) * step_word)
                 c = np.exp(-1j * word_to_radians(phase_words(ticks, c_hi, c_lo)))  # exact
                 c *= 1.0 / post.w

@@ -12,7 +12,7 @@ from fluxprobe.probing.stream import Stream
 from ._zarrio import open_root
 from .acquisition import AcquisitionReader
 from .layout import ACQUISITION, KINDS, RESULTS, SCAN
-from .ptu import ptu_to_stream
+from .ptu_chunks import ptu_stream
 from .results import Results, read_results
 from .scan import ScanReader
 
@@ -114,7 +114,7 @@ def open_input(
     if path.suffix.lower() in PICOQUANT_SUFFIXES and not path.is_dir():
         if pixel is not None:
             raise InputError(f"{path}: pixel selection is not supported for PicoQuant files")
-        return ptu_to_stream(path, channel)
+        return ptu_stream(path, channel, chunk_photons=chunk_photons)
     if not path.exists():
         raise StorageError(f"{path}: no such file or store")
     if not path.is_dir():
