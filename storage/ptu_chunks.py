@@ -128,18 +128,18 @@ class PtuTickSource(TickSource):
             stop_after_ms=stop_ms,
             acquisition_ms=acq_ms,
         )
-        self._cache: tuple[int, np.ndarray] | None = None
+        self._cache: tuple[int, np.ndarray, np.ndarray] | None = None
 
     def _ticks(self, dec, photon) -> np.ndarray:
         if self.t3:
             return sync_ticks(dec.time[photon], self.ratio) + dec.dtime[photon]
         return dec.time[photon]
 
-    def _block(self, i: int) -> np.ndarray:
-        """Photon ticks (of the channel) of block i; the last one decoded is kept."""
+    def _block(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """Photon ticks and channels (of the channel) of block i; the last one is kept."""
         cached = self._cache  # one read of the attribute: threads may replace it
         if cached is not None and cached[0] == i:
-            return cached[1]
+            return cached[1], cached[2]
         a = i * self.block
         dec = decode_records(
             np.asarray(self.records[a : a + self.block]),
@@ -150,36 +150,27 @@ class PtuTickSource(TickSource):
         if self.channel is not None:
             photon &= dec.channel == int(self.channel)
         t = np.ascontiguousarray(self._ticks(dec, photon), dtype=np.int64)
-        self._cache = (i, t)
-        return t
+        c = dec.channel[photon].astype(np.int16)
+        self._cache = (i, t, c)
+        return t, c
+
+    def _range(self, start: int, stop: int, which: int) -> np.ndarray:
+        out = []
+        i = max(0, int(np.searchsorted(self.starts, start, side="right")) - 1)
+        while i < self.starts.size - 1 and self.starts[i] < stop:
+            lo = int(self.starts[i])
+            v = self._block(i)[which]
+            out.append(v[max(start, lo) - lo : min(stop, int(self.starts[i + 1])) - lo])
+            i += 1
+        if not out:
+            return np.zeros(0, np.int64 if which == 0 else np.int16)
+        return out[0] if len(out) == 1 else np.concatenate(out)
 
     def read(self, start: int, stop: int) -> np.ndarray:
-        out = []
-        i = max(0, int(np.searchsorted(self.starts, start, side="right")) - 1)
-        while i < self.starts.size - 1 and self.starts[i] < stop:
-            lo = int(self.starts[i])
-            t = self._block(i)
-            out.append(t[max(start, lo) - lo : min(stop, int(self.starts[i + 1])) - lo])
-            i += 1
-        return np.concatenate(out) if out else np.zeros(0, np.int64)
+        return self._range(start, stop, 0)
 
     def read_channels(self, start: int, stop: int) -> np.ndarray:
-        if self.channel is not None:
-            return np.full(max(0, stop - start), int(self.channel), np.int16)
-        out = []
-        i = max(0, int(np.searchsorted(self.starts, start, side="right")) - 1)
-        while i < self.starts.size - 1 and self.starts[i] < stop:
-            lo = int(self.starts[i])
-            a = i * self.block
-            dec = decode_records(
-                np.asarray(self.records[a : a + self.block]),
-                self.rectype,
-                overflow_start=self._carry[i],
-            )
-            ch = dec.channel[dec.photon]
-            out.append(ch[max(start, lo) - lo : min(stop, int(self.starts[i + 1])) - lo])
-            i += 1
-        return np.concatenate(out).astype(np.int16) if out else np.zeros(0, np.int16)
+        return self._range(start, stop, 1)
 
     def __reduce__(self):  # travels as the file's name (decoded again where it lands)
         return (_reopen, (str(self.path), self.channel, self.block))
@@ -193,8 +184,11 @@ def ptu_stream(path: str | Path, channel: int | None = None, *, chunk_photons=No
     """A PicoQuant file's photons as a stream: read whole by :func:`read_ptu` when its
     records fit in one chunk, else chunk by chunk through a :class:`PtuTickSource`."""
     chunk = DEFAULT_CHUNK_PHOTONS if chunk_photons is None else int(chunk_photons)
-    records = _open_header(Path(path), False)[1]
-    if records.size > chunk:
+    try:  # at most size/4 records: a file that cannot hold more than a chunk is read whole
+        size = Path(path).stat().st_size
+    except OSError:
+        size = 0  # read_ptu says what is wrong with it
+    if size // 4 > chunk:
         try:
             src = PtuTickSource(path, channel, block=max(chunk, 1 << 16))
         except _Unsorted:

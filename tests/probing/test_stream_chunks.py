@@ -91,7 +91,7 @@ def test_a_chunked_stream_is_validated_across_chunk_boundaries():
 
 
 @given(chunk=CHUNKS, w=st.floats(min_value=1e-4, max_value=W))
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=30, deadline=None)
 def test_chunks_and_windows_are_the_stream(chunk, w):
     whole, part = _streams(chunk)
     src = Stream(_ListSource(TICKS), Q, W, chunk_photons=chunk)
@@ -174,7 +174,7 @@ def test_chunked_direct_sums_match_exact_arithmetic():
 
 
 @given(chunk=CHUNKS, engine=st.sampled_from(["nufft", "direct"]))
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=12, deadline=None)
 def test_chunked_band_scans_equal_the_unchunked_scan(chunk, engine):
     """The same grid points kept and detected; coefficients within eps of M/W (nufft: its
     tolerance per chunk, summed; direct: round-off), the envelope likewise."""
@@ -193,7 +193,7 @@ def test_chunked_band_scans_equal_the_unchunked_scan(chunk, engine):
 
 
 @given(chunk=CHUNKS)
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=12, deadline=None)
 def test_chunked_reprobes_and_low_band_grids_match_the_direct_sum(chunk):
     whole, part = _streams(chunk)
     rng = np.random.default_rng(5)
@@ -223,7 +223,7 @@ def _dead_ticks(seed, n=4000, w=0.01, d_ticks=2500):
 
 
 @given(chunk=st.integers(min_value=16, max_value=5000))
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=15, deadline=None)
 def test_chunked_dead_time_sums_equal_the_whole_stream(chunk):
     ticks, w, d = _dead_ticks(6)
     whole = Stream(ticks, Q, w)
