@@ -62,6 +62,7 @@ import numpy as np
 
 from .phase import cycles_word, phase_words, split_word, word_to_radians
 from .plan import DC_GUARD_BINS
+from .stream import map_halves
 
 __all__ = [
     "LOCAL_BINS",
@@ -197,11 +198,19 @@ def grid_probe_stream(window, grids: list[np.ndarray]) -> list[np.ndarray]:
         b = n + (n & 1)
         mc = lo_m + b // 2  # mode k = 0 ↔ m = mc; index of m: m − lo_m
         c_hi, c_lo = split_word(mc * step)
-        total = np.zeros(b, np.complex128)
-        for _, ticks in window.chunks():
-            x = word_to_radians(phase_words(ticks, s_hi, s_lo))
-            c = np.exp(-1j * word_to_radians(phase_words(ticks, c_hi, c_lo)))
-            total += _nufft1(x, c, b)
+
+        def part(a: int, z: int, b=b, c_hi=c_hi, c_lo=c_lo) -> np.ndarray:
+            total = np.zeros(b, np.complex128)
+            for _, ticks in window.chunks(a, z):
+                x = word_to_radians(phase_words(ticks, s_hi, s_lo))
+                c = np.exp(-1j * word_to_radians(phase_words(ticks, c_hi, c_lo)))
+                total += _nufft1(x, c, b)
+            return total
+
+        parts = map_halves(window, part)  # a chunked window's halves in two threads
+        total = parts[0]
+        for extra in parts[1:]:
+            total += extra
         for i in members:
             k = xs[i].astype(np.int64) - lo_m
             out[i] = total[k]

@@ -46,6 +46,7 @@ from .heap import heap_reuse, release
 from .kernel import window_kernel
 from .phase import TWO128, grid_words, phase_words, split_word, word_to_radians
 from .plan import Band
+from .stream import map_halves
 
 __all__ = [
     "BandScan",
@@ -488,15 +489,14 @@ def _scan_chunked(band, settings, s0, s1, engine_obj) -> ChunkScan:
     start_word, step_word = band.start_word, band.step_word
     group = max(1, min(s1 - s0, int(CHUNKED_SUM_BYTES // (16 * b))))
     nufft = settings.engine == "nufft"
+    whole = s0 == 0 and s1 == math.ceil(band.count / b) and len(band_chunks(band, settings)) == 1
     if nufft:
         up = _upsampfac(settings, win.chunk_photons, b)
         measure = settings.fftw == "measure" or (
             settings.fftw == "auto" and band.count >= 2e8 and b <= _MEASURE_MAX_B
         )
-        plan = _thread_plan(b, settings.eps, up, settings.nthreads, measure, 1)
         s_hi, s_lo = split_word(step_word)
         r_hi, r_lo = split_word(b * step_word)
-        out = _scratch("out", b, np.complex128)
     elif settings.engine == "opencl" and engine_obj is None:
         from .opencl import OpenCLEngine
 
@@ -504,7 +504,6 @@ def _scan_chunked(band, settings, s0, s1, engine_obj) -> ChunkScan:
     done = 0
     for g0 in range(s0, s1, group):
         g1 = min(s1, g0 + group)
-        acc = np.zeros((g1 - g0, b), dtype=np.complex128)
         words = None
         if settings.engine == "direct":
             words = []
@@ -512,35 +511,49 @@ def _scan_chunked(band, settings, s0, s1, engine_obj) -> ChunkScan:
                 k0 = s * b
                 w0 = (start_word + k0 * step_word) % TWO128
                 words.append(grid_words(w0, step_word, min(b, band.count - k0)))
-        for _, ticks in win.chunks():
-            if nufft:
-                x = word_to_radians(phase_words(ticks, s_hi, s_lo))
-                plan.setpts(x)
-                rot = None
-                if g1 - g0 > 1:  # a group of one sub-band needs no rotation
-                    rot = np.exp(-1j * word_to_radians(phase_words(ticks, r_hi, r_lo)))
-                c_hi, c_lo = split_word(start_word + (g0 * b + b // 2) * step_word)
-                c = np.exp(-1j * word_to_radians(phase_words(ticks, c_hi, c_lo)))  # exact
-                c *= 1.0 / post.w
-                for r in range(g1 - g0):
-                    if r:
-                        c *= rot
-                    plan.execute(c, out=out)
-                    acc[r] += out
-                del x, rot, c
-            else:
-                for r, s in enumerate(range(g0, g1)):
-                    k0 = s * b
-                    valid = min(b, band.count - k0)
-                    if words is not None:
-                        hi, lo = words[r]
-                        acc[r, :valid] += probe_words(ticks, hi, lo, post.w)
-                    else:
-                        w0 = (start_word + k0 * step_word) % TWO128
-                        acc[r, :valid] += np.asarray(
-                            engine_obj.probe_grid(ticks, w0, step_word, valid, post.w),
-                            dtype=np.complex128,
-                        )
+
+        def part(a, z, g0=g0, g1=g1, words=words):
+            acc = np.zeros((g1 - g0, b), dtype=np.complex128)
+            if nufft:  # this thread's plan and scratch
+                plan = _thread_plan(b, settings.eps, up, settings.nthreads, measure, 1)
+                out = _scratch("out", b, np.complex128)
+            for _, ticks in win.chunks(a, z):
+                if nufft:
+                    x = word_to_radians(phase_words(ticks, s_hi, s_lo))
+                    plan.setpts(x)
+                    rot = None
+                    if g1 - g0 > 1:  # a group of one sub-band needs no rotation
+                        rot = np.exp(-1j * word_to_radians(phase_words(ticks, r_hi, r_lo)))
+                    c_hi, c_lo = split_word(start_word + (g0 * b + b // 2) * step_word)
+                    c = np.exp(-1j * word_to_radians(phase_words(ticks, c_hi, c_lo)))  # exact
+                    c *= 1.0 / post.w
+                    for r in range(g1 - g0):
+                        if r:
+                            c *= rot
+                        plan.execute(c, out=out)
+                        acc[r] += out
+                    del x, rot, c
+                else:
+                    for r, s in enumerate(range(g0, g1)):
+                        k0 = s * b
+                        valid = min(b, band.count - k0)
+                        if words is not None:
+                            hi, lo = words[r]
+                            acc[r, :valid] += probe_words(ticks, hi, lo, post.w)
+                        else:
+                            w0 = (start_word + k0 * step_word) % TWO128
+                            acc[r, :valid] += np.asarray(
+                                engine_obj.probe_grid(ticks, w0, step_word, valid, post.w),
+                                dtype=np.complex128,
+                            )
+            return acc
+
+        # the band's only work unit: its photons in two threads (no other unit runs)
+        parts = map_halves(win, part, threads=2 if whole and settings.engine != "opencl" else 1)
+        acc = parts[0]
+        for extra in parts[1:]:
+            acc += extra
+        del parts
         for r, s in enumerate(range(g0, g1)):
             k0 = s * b
             valid = min(b, band.count - k0)

@@ -43,7 +43,7 @@ import numpy as np
 
 from .direct import probe_words
 from .phase import cycles_word, cycles_words, phase_words, split_word, word_to_radians
-from .stream import Stream
+from .stream import Stream, map_halves
 
 __all__ = [
     "CLUSTER_SPAN_BINS",
@@ -322,23 +322,32 @@ def probe_many(
     direct = [g.members for g in groups if g.kind == "direct"]
     ix = np.concatenate(direct) if direct else np.zeros(0, np.int64)
     hi, lo = cycles_words(uniq[ix], window.resolution)
-    vals = np.zeros(uniq.size, dtype=np.complex128)
     q = float(window.resolution)
+
+    def part(a: int, z: int) -> np.ndarray:
+        vals = np.zeros(uniq.size, dtype=np.complex128)
+        for _, ticks in window.chunks(a, z):
+            s = t_c = None
+            for g in groups:
+                if g.kind == "comb":
+                    if s is None:
+                        t_c = ticks * q - 0.5 * w
+                        s = t_c / (0.5 * w)
+                    vals[g.members] += _probe_comb(ticks, window, g, s, eps, tol, nt)
+                elif g.kind == "cluster":
+                    if t_c is None:
+                        t_c = ticks * q - 0.5 * w
+                    vals[g.members] += _probe_cluster(ticks, window, g, t_c, eps, nt)
+            if ix.size:
+                vals[ix] += _probe_direct(ticks, hi, lo, nt)
+        return vals
+
     # one pass over the window's photons, chunk by chunk (every group's sum is linear in
-    # the photons): memory is bounded by the chunk setting, not by the window
-    for _, ticks in window.chunks():
-        s = t_c = None
-        for g in groups:
-            if g.kind == "comb":
-                if s is None:
-                    t_c = ticks * q - 0.5 * w
-                    s = t_c / (0.5 * w)
-                vals[g.members] += _probe_comb(ticks, window, g, s, eps, tol, nt)
-            elif g.kind == "cluster":
-                if t_c is None:
-                    t_c = ticks * q - 0.5 * w
-                vals[g.members] += _probe_cluster(ticks, window, g, t_c, eps, nt)
-        if ix.size:
-            vals[ix] += _probe_direct(ticks, hi, lo, nt)
+    # the photons): memory is bounded by the chunk setting, not by the window; a chunked
+    # window's two halves in two threads
+    parts = map_halves(window, part)
+    vals = parts[0]
+    for extra in parts[1:]:
+        vals += extra
     out[:] = vals[inv] / float(window.exposure_s)
     return out

@@ -38,6 +38,7 @@ __all__ = [
     "FilteredSource",
     "Stream",
     "TickSource",
+    "map_halves",
     "validate_ticks",
 ]
 
@@ -256,6 +257,19 @@ class FilteredSource(TickSource):
 
     def read_channels(self, start, stop):
         return np.full(max(0, stop - start), self.channel, np.int16)
+
+
+def map_halves(stream: Stream, fn, *, threads: int = 2) -> list:
+    """``[fn(start, stop) for (start, stop) in stream.halves()]``, the halves in ``threads``
+    threads (numpy and finufft release the GIL): a pass over a chunked stream uses two
+    cores, with the memory of two chunks."""
+    ranges = stream.halves()
+    if threads <= 1 or len(ranges) == 1:
+        return [fn(a, b) for a, b in ranges]
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=len(ranges), thread_name_prefix="fluxprobe-half") as ex:
+        return list(ex.map(lambda r: fn(*r), ranges))
 
 
 # ---------------------------------------------------------------------------- the stream
@@ -480,6 +494,16 @@ class Stream:
         for a in range(int(start), stop, size):
             b = min(stop, a + size)
             yield a, np.asarray(src.read(a, b), dtype=np.int64)
+
+    def halves(self) -> list[tuple[int, int]]:
+        """The stream as two ranges of whole chunks (one range when it is one chunk):
+        fixed by the stream and its chunk setting, so sums over them, added in this order,
+        do not depend on how many threads computed them (:func:`map_halves`)."""
+        n, c = self.n, self.chunk_photons
+        if n <= c:
+            return [(0, n)]
+        h = (n // c + 1) // 2 * c
+        return [(0, h), (h, n)]
 
     def searchsorted(self, tick: int, side: str = "left") -> int:
         """Number of ticks below ``tick`` (``side="right"``: at most ``tick``)."""
