@@ -218,14 +218,22 @@ def grid_probe_stream(window, grids: list[np.ndarray]) -> list[np.ndarray]:
     return [o / w for o in out]
 
 
+#: the tolerance that worked for a mode count (finufft refuses, and prints a line, below
+#: what it can reach; asked once per mode count)
+_GRID_EPS_FOR: dict[int, float] = {}
+
+
 def _nufft1(x: np.ndarray, c: np.ndarray, b: int) -> np.ndarray:
     import finufft
 
-    eps = GRID_EPS
+    eps = _GRID_EPS_FOR.get(b, GRID_EPS)
     while True:
         try:
-            return finufft.nufft1d1(x, c, b, eps=eps, isign=-1, modeord=0)
+            out = finufft.nufft1d1(x, c, b, eps=eps, isign=-1, modeord=0)
         except RuntimeError as exc:  # finufft ≥ 2.6: below what it can reach for b modes
             if "tolerance too small" not in str(exc) or eps >= 1e-9:
                 raise
             eps *= 10.0
+            continue
+        _GRID_EPS_FOR[b] = eps
+        return out
