@@ -146,6 +146,7 @@ def run_probe(stream: Path, band: str, out: Path, extra: list[str] | None = None
     res = json.loads(out.read_text())
     return {
         "seconds": wall,
+        "cpu_seconds": usage.ru_utime + usage.ru_stime,
         "peak_rss_bytes": int(usage.ru_maxrss) * 1024,
         "n_timestamps": res["n_timestamps"],
         "n_frequencies": sum(b["n_frequencies"] for b in res["bands"]),
@@ -154,6 +155,12 @@ def run_probe(stream: Path, band: str, out: Path, extra: list[str] | None = None
             for c in sorted(res["components"], key=lambda c: -c["amplitude"])[:3]
         ],
     }
+
+
+def _cpu(r: dict) -> float:
+    """CPU seconds (user + system) of a probe: on a shared machine its wall time measures
+    the other sessions too."""
+    return r.get("cpu_seconds", r["seconds"])
 
 
 def fit_exponent(x, y) -> float:
@@ -207,14 +214,14 @@ def sweep(args) -> dict:
     }
     if len(rows_p) > 1:
         out["photons_time_exponent"] = fit_exponent(
-            [r["photons"] for r in rows_p], [r["seconds"] for r in rows_p]
+            [r["photons"] for r in rows_p], [_cpu(r) for r in rows_p]
         )
         out["photons_rss_exponent"] = fit_exponent(
             [r["photons"] for r in rows_p], [r["peak_rss_bytes"] for r in rows_p]
         )
     if len(rows_f) > 1:
         out["frequencies_time_exponent"] = fit_exponent(
-            [r["n_frequencies"] for r in rows_f], [r["seconds"] for r in rows_f]
+            [r["n_frequencies"] for r in rows_f], [_cpu(r) for r in rows_f]
         )
         out["frequencies_rss_exponent"] = fit_exponent(
             [r["n_frequencies"] for r in rows_f], [r["peak_rss_bytes"] for r in rows_f]
@@ -232,7 +239,7 @@ def report(res: dict) -> str:
             "|---|---|---|---|---|",
         ]
         lines += [
-            f"| {r['photons']:.0e} | {r['input']} | {r['seconds']:.1f} | "
+            f"| {r['photons']:.0e} | {r['input']} | {_cpu(r):.1f} | {r['seconds']:.1f} | "
             f"{r['peak_rss_bytes'] / 1e9:.2f} GB | {r['bytes_on_disk'] / 1e9:.2f} GB |"
             for r in res["photons"]
         ]
@@ -251,7 +258,7 @@ def report(res: dict) -> str:
             "|---|---|---|",
         ]
         lines += [
-            f"| {r['n_frequencies']:.3g} | {r['seconds']:.1f} | "
+            f"| {r['n_frequencies']:.3g} | {_cpu(r):.1f} | {r['seconds']:.1f} | "
             f"{r['peak_rss_bytes'] / 1e9:.2f} GB |"
             for r in res["frequencies"]
         ]
@@ -280,14 +287,14 @@ def plot(res: dict, path: str) -> None:
             ax.set_visible(False)
             continue
         x = np.array([r[xkey] for r in rows], float)
-        t = np.array([r["seconds"] for r in rows])
+        t = np.array([_cpu(r) for r in rows])
         m = np.array([r["peak_rss_bytes"] for r in rows]) / 1e9
-        ax.loglog(x, t, "o-", color="C0", label="time (s)")
+        ax.loglog(x, t, "o-", color="C0", label="CPU time (s)")
         ax.set_xlabel(label)
-        ax.set_ylabel("wall time (s)", color="C0")
+        ax.set_ylabel("CPU time, user + system (s)", color="C0")
         k = res.get(f"{key}_time_exponent")
         if k is not None:
-            ax.set_title(f"time ∝ {key}^{k:.2f}")
+            ax.set_title(f"CPU time ∝ {key}^{k:.2f}")
         ax2 = ax.twinx()
         ax2.semilogx(x, m, "s--", color="C3", label="peak RSS (GB)")
         ax2.set_ylabel("peak RSS (GB)", color="C3")

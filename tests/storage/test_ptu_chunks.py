@@ -32,7 +32,7 @@ def _all(s):
 def _same(path, channel, chunk):
     ref = read_ptu(path).to_stream(channel)
     s = ptu_stream(path, channel, chunk_photons=chunk)
-    assert isinstance(s.source, PtuTickSource) and s.chunked
+    assert isinstance(s.source, PtuTickSource) and s.chunked == (s.n > chunk)
     assert s.n == ref.n
     assert np.array_equal(_all(s), ref.ticks)
     assert s.exposure_ticks == ref.exposure_ticks
