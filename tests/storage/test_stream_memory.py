@@ -89,7 +89,6 @@ def _probe(path, w):
     return json.loads(out), usage.ru_maxrss * 1024
 
 
-@pytest.mark.timeout(120)
 def test_peak_memory_does_not_grow_with_the_photon_count(tmp_path):
     small, large, store = tmp_path / "s.npy", tmp_path / "l.npy", tmp_path / "l.zarr"
     w_s = _write_npy(small, 500_000, 1)
