@@ -212,31 +212,50 @@ def sweep(args) -> dict:
         "photons": rows_p,
         "frequencies": rows_f,
     }
-    if len(rows_p) > 1:
-        out["photons_time_exponent"] = fit_exponent(
-            [r["photons"] for r in rows_p], [_cpu(r) for r in rows_p]
-        )
-        out["photons_rss_exponent"] = fit_exponent(
-            [r["photons"] for r in rows_p], [r["peak_rss_bytes"] for r in rows_p]
-        )
-    if len(rows_f) > 1:
-        out["frequencies_time_exponent"] = fit_exponent(
-            [r["n_frequencies"] for r in rows_f], [_cpu(r) for r in rows_f]
-        )
-        out["frequencies_rss_exponent"] = fit_exponent(
-            [r["n_frequencies"] for r in rows_f], [r["peak_rss_bytes"] for r in rows_f]
-        )
+    out["startup_cpu_seconds"] = startup_cpu(work)
+    add_exponents(out)
     return out
 
 
+def startup_cpu(work: Path) -> float:
+    """CPU seconds of a probe of 1000 photons (``--band 0:10``): the interpreter's start
+    and imports, subtracted before the exponents are fitted."""
+    path = work / "startup.npy"
+    write_npy(path, 1000, 1000.0, seed=9)
+    r = run_probe(path, "0:10", work / "r.json")
+    path.unlink()
+    path.with_suffix(".json").unlink(missing_ok=True)
+    return r["cpu_seconds"]
+
+
+def add_exponents(res: dict) -> dict:
+    """The fitted exponents of CPU time (less the start-up, ``startup_cpu_seconds``) and
+    of peak RSS against photons and frequencies."""
+    t0 = res.get("startup_cpu_seconds", 0.0)
+    for key, x in (("photons", "photons"), ("frequencies", "n_frequencies")):
+        rows = res.get(key) or []
+        if len(rows) > 1:
+            xs = [r[x] for r in rows]
+            ys = [max(_cpu(r) - t0, 1e-3) for r in rows]
+            res[f"{key}_time_exponent"] = fit_exponent(xs, ys)
+            res[f"{key}_rss_exponent"] = fit_exponent(xs, [r["peak_rss_bytes"] for r in rows])
+    return res
+
+
 def report(res: dict) -> str:
-    lines = [f"Machine: {res['machine']}; commit {res['commit']}; one run per point.", ""]
+    lines = [
+        f"Machine: {res['machine']}; commit {res['commit']}; one run per point. CPU time is "
+        "user + system of the probe process (its wall time measures the other sessions "
+        f"too); exponents are fitted to CPU time less the start-up "
+        f"({res.get('startup_cpu_seconds', 0.0):.1f} s, a probe of 1000 photons).",
+        "",
+    ]
     if res["photons"]:
         lines += [
             "Photons (100 s exposure, `--band 0:200`):",
             "",
-            "| photons | input | seconds | peak RSS | on disk |",
-            "|---|---|---|---|---|",
+            "| photons | input | CPU s | wall s | peak RSS | on disk |",
+            "|---|---|---|---|---|---|",
         ]
         lines += [
             f"| {r['photons']:.0e} | {r['input']} | {_cpu(r):.1f} | {r['seconds']:.1f} | "
@@ -246,7 +265,7 @@ def report(res: dict) -> str:
         if "photons_time_exponent" in res:
             lines += [
                 "",
-                f"time ∝ photons^{res['photons_time_exponent']:.2f}, peak RSS ∝ "
+                f"CPU time ∝ photons^{res['photons_time_exponent']:.2f}, peak RSS ∝ "
                 f"photons^{res['photons_rss_exponent']:.2f}",
             ]
     if res["frequencies"]:
@@ -254,8 +273,8 @@ def report(res: dict) -> str:
             "",
             "Frequencies (10⁴ photons over 1 s, `--band 100:F`):",
             "",
-            "| frequencies | seconds | peak RSS |",
-            "|---|---|---|",
+            "| frequencies | CPU s | wall s | peak RSS |",
+            "|---|---|---|---|",
         ]
         lines += [
             f"| {r['n_frequencies']:.3g} | {_cpu(r):.1f} | {r['seconds']:.1f} | "
@@ -265,7 +284,7 @@ def report(res: dict) -> str:
         if "frequencies_time_exponent" in res:
             lines += [
                 "",
-                f"time ∝ frequencies^{res['frequencies_time_exponent']:.2f}, peak "
+                f"CPU time ∝ frequencies^{res['frequencies_time_exponent']:.2f}, peak "
                 f"RSS ∝ frequencies^{res['frequencies_rss_exponent']:.2f}",
             ]
     return "\n".join(lines) + "\n"
@@ -338,8 +357,11 @@ def main(argv=None) -> int:
             for k, v in part.items():
                 if isinstance(v, list):
                     res[k] = res.get(k, []) + v
-                elif v is not None and k not in res or k.endswith("exponent"):
+                elif v is not None and k not in res:
                     res[k] = v
+        if "startup_cpu_seconds" not in res:
+            res["startup_cpu_seconds"] = startup_cpu(Path(args.out).parent)
+        add_exponents(res)
         Path(args.out).write_text(json.dumps(res, indent=1) + "\n")
         Path(args.out).with_suffix(".md").write_text(report(res))
         if args.plot:
