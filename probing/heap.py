@@ -128,6 +128,16 @@ def release() -> bool:
     return True
 
 
+def trim() -> bool:
+    """``malloc_trim(0)`` now (glibc only): a pass over a chunked stream gives its chunks'
+    freed work arrays back, so that its peak stays that of the chunks it holds."""
+    lib = _glibc()
+    if not lib:
+        return False
+    lib.malloc_trim(0)
+    return True
+
+
 def active() -> bool:
     """Whether a :func:`heap_reuse` block is in force in this process."""
     return _depth > 0 and bool(_glibc())

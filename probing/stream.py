@@ -30,6 +30,7 @@ import numpy as np
 
 from fluxprobe.errors import StreamError
 
+from .heap import trim
 from .phase import exact_resolution, parse_exact
 
 __all__ = [
@@ -265,11 +266,15 @@ def map_halves(stream: Stream, fn, *, threads: int = 2) -> list:
     cores, with the memory of two chunks."""
     ranges = stream.halves()
     if threads <= 1 or len(ranges) == 1:
-        return [fn(a, b) for a, b in ranges]
-    from concurrent.futures import ThreadPoolExecutor
+        out = [fn(a, b) for a, b in ranges]
+    else:
+        from concurrent.futures import ThreadPoolExecutor
 
-    with ThreadPoolExecutor(max_workers=len(ranges), thread_name_prefix="fluxprobe-half") as ex:
-        return list(ex.map(lambda r: fn(*r), ranges))
+        with ThreadPoolExecutor(max_workers=len(ranges), thread_name_prefix="fluxprobe-half") as ex:
+            out = list(ex.map(lambda r: fn(*r), ranges))
+    if len(ranges) > 1:
+        trim()  # the chunks' freed work arrays back to the system (glibc's malloc_trim)
+    return out
 
 
 # ---------------------------------------------------------------------------- the stream
