@@ -39,7 +39,7 @@ import os
 import sys
 import threading
 
-__all__ = ["heap_reuse", "active", "share_main_arena", "release"]
+__all__ = ["heap_reuse", "active", "share_main_arena", "release", "trim"]
 
 _M_TRIM_THRESHOLD = -1
 _M_MMAP_MAX = -4
