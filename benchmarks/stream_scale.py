@@ -238,6 +238,9 @@ def add_exponents(res: dict) -> dict:
             xs = [r[x] for r in rows]
             ys = [max(_cpu(r) - t0, 1e-3) for r in rows]
             res[f"{key}_time_exponent"] = fit_exponent(xs, ys)
+            big = [(a, b) for a, b in zip(xs, ys) if b >= 2.0]  # work ≫ fixed costs
+            if len(big) > 1:
+                res[f"{key}_time_exponent_large"] = fit_exponent(*zip(*big))
             res[f"{key}_rss_exponent"] = fit_exponent(xs, [r["peak_rss_bytes"] for r in rows])
     return res
 
@@ -265,8 +268,9 @@ def report(res: dict) -> str:
         if "photons_time_exponent" in res:
             lines += [
                 "",
-                f"CPU time ∝ photons^{res['photons_time_exponent']:.2f}, peak RSS ∝ "
-                f"photons^{res['photons_rss_exponent']:.2f}",
+                f"CPU time ∝ photons^{res['photons_time_exponent']:.2f} (all points; "
+                f"{res.get('photons_time_exponent_large', float('nan')):.2f} over those "
+                f"with ≥ 2 s of work), peak RSS ∝ photons^{res['photons_rss_exponent']:.2f}",
             ]
     if res["frequencies"]:
         lines += [
@@ -284,8 +288,10 @@ def report(res: dict) -> str:
         if "frequencies_time_exponent" in res:
             lines += [
                 "",
-                f"CPU time ∝ frequencies^{res['frequencies_time_exponent']:.2f}, peak "
-                f"RSS ∝ frequencies^{res['frequencies_rss_exponent']:.2f}",
+                f"CPU time ∝ frequencies^{res['frequencies_time_exponent']:.2f} (all points; "
+                f"{res.get('frequencies_time_exponent_large', float('nan')):.2f} over those "
+                f"with ≥ 2 s of work), peak RSS ∝ "
+                f"frequencies^{res['frequencies_rss_exponent']:.2f}",
             ]
     return "\n".join(lines) + "\n"
 
@@ -312,8 +318,10 @@ def plot(res: dict, path: str) -> None:
         ax.set_xlabel(label)
         ax.set_ylabel("CPU time, user + system (s)", color="C0")
         k = res.get(f"{key}_time_exponent")
+        k2 = res.get(f"{key}_time_exponent_large")
         if k is not None:
-            ax.set_title(f"CPU time ∝ {key}^{k:.2f}")
+            tail = f" ({k2:.2f} where work ≥ 2 s)" if k2 is not None else ""
+            ax.set_title(f"CPU time ∝ {key}^{k:.2f}{tail}", fontsize=10)
         ax2 = ax.twinx()
         ax2.semilogx(x, m, "s--", color="C3", label="peak RSS (GB)")
         ax2.set_ylabel("peak RSS (GB)", color="C3")
