@@ -368,7 +368,10 @@ def main(argv=None) -> int:
                 elif v is not None and k not in res:
                     res[k] = v
         if "startup_cpu_seconds" not in res:
-            res["startup_cpu_seconds"] = startup_cpu(Path(args.out).parent)
+            import tempfile
+
+            with tempfile.TemporaryDirectory() as tmp:
+                res["startup_cpu_seconds"] = startup_cpu(Path(tmp))
         add_exponents(res)
         Path(args.out).write_text(json.dumps(res, indent=1) + "\n")
         Path(args.out).with_suffix(".md").write_text(report(res))
