@@ -39,7 +39,7 @@ import os
 import sys
 import threading
 
-__all__ = ["heap_reuse", "active", "share_main_arena", "release"]
+__all__ = ["heap_reuse", "active", "share_main_arena", "release", "trim"]
 
 _M_TRIM_THRESHOLD = -1
 _M_MMAP_MAX = -4
@@ -123,6 +123,16 @@ def release() -> bool:
         return False
     free = free_bytes()
     if free is not None and free <= TRIM_FREE_BYTES:
+        return False
+    lib.malloc_trim(0)
+    return True
+
+
+def trim() -> bool:
+    """``malloc_trim(0)`` now (glibc only): a pass over a chunked stream gives its chunks'
+    freed work arrays back, so that its peak stays that of the chunks it holds."""
+    lib = _glibc()
+    if not lib:
         return False
     lib.malloc_trim(0)
     return True

@@ -48,6 +48,7 @@ from fluxprobe.errors import InputError, PlanError
 
 from ..adaptive import find_fundamentals
 from ..stream import Stream
+from ..tolerance import achievable
 from .fset import FrequencySet, expand_lattice
 from .refine import SIGMA, _comb_power, _excess, _off_power, refine_fundamental_joint
 
@@ -205,7 +206,8 @@ def pooled_spectrum(
             w, x, c = _weights(sel[i], d, oversample, shift)
         else:
             w, x, c = w_all[parts[i]], x_all[parts[i]], c_all[parts[i]]
-        p = finufft.nufft1d1(x, c, n_modes, isign=-1, eps=eps, **opts)
+        e = achievable(eps, n_modes, "double", opts.get("upsampfac", 0.0))
+        p = finufft.nufft1d1(x, c, n_modes, isign=-1, eps=e, **opts)
         if doubled:
             p = p[k:]
         w2 = float(np.dot(w, w))
