@@ -181,6 +181,7 @@ def plot_timescales(
     truth=None,
     n=10_000,
     title="Reconstructed flux",
+    sharp=False,
 ):
     """Flux at several timescales (seed Fig. 1 / E.2.1): one panel per window.
 
@@ -197,7 +198,7 @@ def plot_timescales(
     """
     plt = _plt()
     fig, axes = plt.subplots(len(windows), 1, figsize=(11, 2.6 * len(windows)), squeeze=False)
-    _draw_timescales(
+    stats = _draw_timescales(
         axes[:, 0],
         flux,
         windows,
@@ -206,34 +207,68 @@ def plot_timescales(
         exposure_s=exposure_s,
         truth=truth,
         n=n,
+        sharp=sharp,
     )
-    fig.suptitle(title)
+    fig.suptitle(title + ("\nsharp: may ring below zero" if sharp else f"\n{flux.label}"))
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+    return stats
 
 
-def _draw_timescales(axes, flux, windows, cutoffs_hz, *, center_s, exposure_s, truth, n):
+def _draw_timescales(
+    axes, flux, windows, cutoffs_hz, *, center_s, exposure_s, truth, n, sharp=False
+):
+    """Each panel: the shown flux (non-negative kernels, smoothed at the panel's cutoff by
+    ``f_c·sinc²``), its ±2 sd noise band, and 0; ``sharp``: the plain sum low-passed at the
+    cutoff, labelled so.  Returns per panel ``{"window", "start", "cutoff_hz",
+    "min_over_dc", "noise_sd_over_dc", "below_noise"}``."""
+    stats = []
     for ax, w, fc in zip(axes, windows, cutoffs_hz):
         start = 0.0 if w >= exposure_s else center_s - w / 2
         off = np.linspace(0.0, w, n)
-        lp = flux.lowpass(fc)
-        y = lp.evaluate(off, origin=start)
+        lp = flux.lowpass(fc) if sharp else flux.smooth(fc)
+        y = lp.evaluate(off, origin=repr(float(start)), sharp=sharp)
+        sd = lp.noise_sd(off, sharp=sharp, values=y)
         unit, scale = _time_unit(w)
+        what = "sharp: may ring below zero" if sharp else lp.label
+        ax.fill_between(
+            off * scale, y - 2 * sd, y + 2 * sd, color="tab:blue", alpha=0.2, lw=0,
+            label="±2 sd noise",
+        )
         ax.plot(
             off * scale,
             y,
             lw=0.8,
-            color="tab:blue",
-            label=f"probing (≤ {fc:.3g} Hz, {lp.n_components} comps)",
+            color="tab:red" if sharp else "tab:blue",
+            label=f"probing (≤ {fc:.3g} Hz{', brick wall' if sharp else ', sinc² smoothed'}; "
+            f"{what})",
+        )
+        ax.axhline(0.0, color="0.6", lw=0.5)
+        dc = flux.dc if flux.dc > 0 else 1.0
+        wv = lp.white_variance(sharp=sharp)
+        stats.append(
+            {
+                "window": float(w),
+                "start": float(start),
+                "cutoff_hz": float(fc),
+                "min_over_dc": float(y.min() / dc),
+                "noise_sd_over_dc": float(np.sqrt(wv) / dc) if wv else 0.0,
+                "below_noise": bool(np.any(y < -4.0 * sd)),
+            }
         )
         if truth is not None:
             yt = truth(start + off, fc)
             ax.plot(off * scale, yt, lw=0.8, ls="--", color="tab:orange", label="truth")
         ax.set_xlabel(f"time − {start:.9g} s ({unit})")
         ax.set_ylabel("photons/s")
-        ax.set_title(f"window {w:g} s", fontsize=9)
+        ax.set_title(
+            f"window {w:g} s — min {y.min() / dc:+.3f}·dc, noise sd "
+            f"{stats[-1]['noise_sd_over_dc']:.3f}·dc" + (" (SHARP)" if sharp else ""),
+            fontsize=9,
+        )
         ax.legend(fontsize=7, loc="upper right")
+    return stats
 
 
 def _time_unit(w):
@@ -247,25 +282,25 @@ def _time_unit(w):
 
 def timescale_windows(result: dict, n: int = 4) -> tuple[list[float], list[float]]:
     """Four timescales for a result's flux: the exposure down to four periods of its
-    fastest component, spaced geometrically, each low-passed at 5000/window (the demo's
-    choice: about the plot's own resolution of 10 000 points).
+    fastest component, spaced geometrically, each smoothed at 5000/window (the demo's
+    choice: about the plot's own resolution of 10 000 points);
+    :func:`probing.display.timescale_windows`.
 
     Returns
     -------
     windows, cutoffs_hz : list of float
     """
-    w = float(result["exposure"])
-    freqs = [c["frequency"] for c in result.get("components", []) if c["frequency"] > 0]
-    shortest = min(w, 4.0 / max(freqs)) if freqs else w / 1e3
-    if shortest >= w:
-        shortest = w / 1e3
-    windows = [float(x) for x in np.geomspace(w, shortest, n)]
-    return windows, [5000.0 / x for x in windows]
+    from fluxprobe.probing.display import timescale_windows as tw
+
+    freqs = [c["frequency"] for c in result.get("components", [])]
+    return tw(float(result["exposure"]), freqs, n)
 
 
-def plot_result(result: dict, path, *, title=None) -> None:
+def plot_result(result: dict, path, *, title=None, sharp: bool = False) -> list[dict]:
     """A saved RESULT.json as one figure: its spectrum (:func:`result_panels`) above its
-    flux at four timescales (:func:`timescale_windows`, drawn as :func:`plot_timescales`)."""
+    flux at four timescales (:func:`timescale_windows`, drawn as :func:`plot_timescales`):
+    the shown flux with its noise band, or with ``sharp`` the plain sum, labelled so.
+    Returns the panels' statistics (see :func:`_draw_timescales`)."""
     from fluxprobe.errors import InputError
     from fluxprobe.probing.flux import FluxFunction
 
@@ -283,11 +318,11 @@ def plot_result(result: dict, path, *, title=None) -> None:
     _spectrum_axes(axes[: len(panels), 0], panels)
     try:
         flux = FluxFunction.from_result(result)
-    except (KeyError, TypeError) as exc:
+    except (KeyError, TypeError, ValueError) as exc:
         plt.close(fig)
         raise InputError(f"result lacks {exc} (not a fluxprobe probe RESULT.json?)") from None
     w = float(result["exposure"])
-    _draw_timescales(
+    stats = _draw_timescales(
         axes[len(panels) :, 0],
         flux,
         windows,
@@ -296,8 +331,11 @@ def plot_result(result: dict, path, *, title=None) -> None:
         exposure_s=w,
         truth=None,
         n=10_000,
+        sharp=sharp,
     )
-    fig.suptitle(title or _result_title(result), fontsize=10)
-    fig.tight_layout(rect=(0, 0, 1, 1 - 0.35 / sum(heights)))
+    what = "sharp: may ring below zero" if sharp else flux.label
+    fig.suptitle((title or _result_title(result)) + f"\n{what}", fontsize=10)
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.6 / sum(heights)))
     fig.savefig(path, dpi=110)
     plt.close(fig)
+    return stats

@@ -2,8 +2,16 @@
 
 This is the one form in which every result describes a flux (DESIGN.md).  A
 :class:`FluxFunction` evaluates itself at times, integrates analytically over intervals
-(frames of a video are integrals), drops components above a cutoff (low-pass) and can clip
-at zero.
+(frames of a video are integrals), drops components above a cutoff (low-pass) or smooths
+them under a non-negative kernel (:meth:`FluxFunction.smooth`), and reports its noise.
+
+Shown and sharp.  A flux built from a result (:meth:`FluxFunction.from_result`,
+``ScanResult.flux_function``) carries two sums: the *sharp* one, the unbiased components
+as RESULT.json holds them (band-limited: a pulse rings below zero), and the *shown* one,
+the same components under the non-negative kernels of :mod:`probing.display` (complete
+combs and low bands, physically possible).  Every method evaluates the shown sum unless
+called with ``sharp=True``; :attr:`FluxFunction.label` says which a figure draws.  A flux
+built from bare lines has one sum, both at once.
 
 Times.  ``f·t`` reaches 10^14 cycles for an hour at 100 GHz, beyond float64.  Times are
 therefore given as an exact *origin* plus float64 offsets: ``evaluate(offsets, origin=t0)``
@@ -66,6 +74,14 @@ class FluxFunction:
     frequencies: np.ndarray
     amplitudes: np.ndarray
     phases: np.ndarray
+    #: variance of every term's complex coefficient (photons²/s², its weight included);
+    #: None: unknown (no noise reported)
+    variances: np.ndarray | None = None
+    dc_variance: float = 0.0
+    #: the shown sum (a flux under non-negative kernels), or None: this sum is shown
+    shown: FluxFunction | None = None
+    #: how the shown sum was made (RESULT.json's ``display.groups``)
+    kernel: tuple = ()
 
     def __post_init__(self):
         f = np.ascontiguousarray(self.frequencies, dtype=np.float64).ravel()
@@ -84,18 +100,120 @@ class FluxFunction:
         object.__setattr__(self, "amplitudes", a)
         object.__setattr__(self, "phases", p)
         object.__setattr__(self, "dc", float(self.dc))
+        if self.variances is not None:
+            v = np.ascontiguousarray(self.variances, dtype=np.float64).ravel()
+            if v.size != f.size:
+                raise InputError(f"flux function: {v.size} variances for {f.size} terms")
+            object.__setattr__(self, "variances", v)
+        object.__setattr__(self, "kernel", tuple(self.kernel))
+
+    # ------------------------------------------------------------------ shown and sharp
+    def _pick(self, sharp: bool) -> FluxFunction:
+        return self if sharp or self.shown is None else self.shown
+
+    def sharp(self) -> FluxFunction:
+        """The unbiased components' plain sum (band-limited: may ring below zero)."""
+        return FluxFunction(
+            self.dc, self.frequencies, self.amplitudes, self.phases, self.variances,
+            self.dc_variance,
+        )
+
+    @property
+    def label(self) -> str:
+        """What :meth:`evaluate` shows, for a figure's legend."""
+        if self.shown is None:
+            return "sharp: may ring below zero" if self.kernel == ("sharp",) else "as given"
+        kinds = sorted(
+            {
+                f"{g['kind']} {g['kernel']}"
+                for g in self.kernel
+                if isinstance(g, dict) and g.get("kernel") not in (None, "sharp")
+            }
+        )
+        return "non-negative kernels: " + (", ".join(kinds) if kinds else "none needed")
+
+    def white_variance(self, *, sharp: bool = False) -> float | None:
+        """The variance of the sum where the flux is at its mean: ``dc_variance +
+        Σ 2·variance`` (terms of one window's grid are uncorrelated); None if unknown."""
+        ff = self._pick(sharp)
+        if ff.variances is None:
+            return None
+        return float(ff.dc_variance + 2.0 * ff.variances.sum())
+
+    def noise_sd(self, t, *, origin=None, sharp: bool = False, values=None) -> np.ndarray:
+        """Pointwise noise sd of :meth:`evaluate` (photons/s; zeros if unknown).
+
+        ``sqrt(white · max(φ(t), 0)/dc)`` (:func:`probing.display.pointwise_sd`): the
+        white variance scaled by the local flux, as a Poisson measure's kernel estimate.
+        ``values``: the evaluated flux, if already at hand."""
+        from .display import pointwise_sd
+
+        y = self.evaluate(t, origin=origin, sharp=sharp) if values is None else values
+        wv = self.white_variance(sharp=sharp)
+        if wv is None:
+            return np.zeros(np.shape(y))
+        return pointwise_sd(y, self.dc, wv)
+
+    def smooth(self, cutoff_hz: float) -> FluxFunction:
+        """The flux under the non-negative kernel ``f_c·sinc²(f_c·t)``: every term times
+        ``max(0, 1 − f/f_c)`` (:func:`probing.display.smoothing_weights`), the shown and
+        the sharp sum alike.  A non-negative flux stays non-negative and keeps its mean;
+        :meth:`lowpass` (a brick wall) rings."""
+        from .display import smoothing_weights
+
+        def one(ff: FluxFunction) -> FluxFunction:
+            s = smoothing_weights(ff.frequencies, cutoff_hz)
+            keep = s > 0
+            v = None if ff.variances is None else (ff.variances * s * s)[keep]
+            return FluxFunction(
+                ff.dc, ff.frequencies[keep], (ff.amplitudes * s)[keep], ff.phases[keep], v,
+                ff.dc_variance,
+            )
+
+        out = one(self)
+        sh = None if self.shown is None else one(self.shown)
+        return FluxFunction(
+            out.dc, out.frequencies, out.amplitudes, out.phases, out.variances,
+            out.dc_variance, sh, self.kernel,
+        )
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_result(cls, result: dict) -> FluxFunction:
-        """Build from a RESULT.json dictionary (``dc`` and ``components``)."""
+    def from_result(cls, result: dict, *, sharp: bool = False) -> FluxFunction:
+        """Build from a RESULT.json dictionary (``dc`` and ``components``).
+
+        The flux shown is the result's ``display`` (:mod:`probing.display`: its kernels,
+        weights and completion terms); a result without one (an older result, an oracle)
+        gets its display from its components alone (combs tapered where they ring, no
+        completion).  ``sharp=True``: the plain sum only."""
         comps = result.get("components", [])
-        return cls(
-            result["dc"],
-            np.array([c["frequency"] for c in comps], dtype=np.float64),
-            np.array([c["amplitude"] for c in comps], dtype=np.float64),
-            np.array([c["phase"] for c in comps], dtype=np.float64),
+        f = np.array([c["frequency"] for c in comps], dtype=np.float64)
+        a = np.array([c["amplitude"] for c in comps], dtype=np.float64)
+        p = np.array([c["phase"] for c in comps], dtype=np.float64)
+        if sharp:
+            return cls(result["dc"], f, a, p, kernel=("sharp",))
+        from .display import display_of_result
+
+        disp = display_of_result(result)
+        return cls.with_display(result["dc"], f, a, p, disp)
+
+    @classmethod
+    def with_display(cls, dc, f, a, p, disp) -> FluxFunction:
+        """The sharp sum of the given terms, shown under a :class:`probing.display.Display`."""
+        if disp is None:
+            return cls(dc, f, a, p)
+        w = disp.weights
+        keep = w > 0
+        ef, ec = disp.extra_f, disp.extra_c
+        shown = cls(
+            dc,
+            np.concatenate([f[keep], ef]),
+            np.concatenate([(a * w)[keep], 2.0 * np.abs(ec)]),
+            np.concatenate([p[keep], np.angle(ec)]),
+            np.concatenate([(disp.variances * w * w)[keep], disp.extra_var]),
+            disp.dc_variance,
         )
+        return cls(dc, f, a, p, disp.variances, disp.dc_variance, shown, tuple(disp.groups))
 
     @classmethod
     def from_lines(cls, dc: float, lines) -> FluxFunction:
@@ -108,10 +226,22 @@ class FluxFunction:
         return int(self.frequencies.size)
 
     def lowpass(self, cutoff_hz: float) -> FluxFunction:
-        """Components with frequency ≤ cutoff only."""
-        keep = self.frequencies <= cutoff_hz
+        """Terms with frequency ≤ cutoff only (a brick wall: it rings; :meth:`smooth`
+        does not), the shown and the sharp sum alike."""
+
+        def one(ff: FluxFunction) -> FluxFunction:
+            keep = ff.frequencies <= cutoff_hz
+            v = None if ff.variances is None else ff.variances[keep]
+            return FluxFunction(
+                ff.dc, ff.frequencies[keep], ff.amplitudes[keep], ff.phases[keep], v,
+                ff.dc_variance,
+            )
+
+        out = one(self)
+        sh = None if self.shown is None else one(self.shown)
         return FluxFunction(
-            self.dc, self.frequencies[keep], self.amplitudes[keep], self.phases[keep]
+            out.dc, out.frequencies, out.amplitudes, out.phases, out.variances,
+            out.dc_variance, sh, self.kernel,
         )
 
     # ------------------------------------------------------------------ evaluation
@@ -125,8 +255,10 @@ class FluxFunction:
         out[:] = self.phases + 2.0 * math.pi * _frac_products(self.frequencies, num, den)
         return np.angle(np.exp(1j * out))
 
-    def evaluate(self, t, *, origin=None, clip: bool = False, block: int = 1 << 22) -> np.ndarray:
-        """φ(origin + t) in photons/s.
+    def evaluate(
+        self, t, *, origin=None, sharp: bool = False, clip: bool = False, block: int = 1 << 22
+    ) -> np.ndarray:
+        """φ(origin + t) in photons/s: the shown sum (module docstring) unless ``sharp``.
 
         Parameters
         ----------
@@ -134,9 +266,14 @@ class FluxFunction:
             Offsets in seconds from ``origin``.
         origin : float, Fraction, str or None
             Exact start time in seconds (default 0).
+        sharp : bool
+            The unbiased components' plain sum (band-limited: may ring below zero).
         clip : bool
-            Clip negative values to 0 (a flux cannot be negative).
+            Clip negative values to 0 (for callers that ask; the shown sum needs no
+            clipping, and clipping changes the mean).
         """
+        if self.shown is not None and not sharp:
+            return self.shown.evaluate(t, origin=origin, clip=clip, block=block)
         t = np.asarray(t, dtype=np.float64)
         shape = t.shape
         t = t.ravel()
@@ -153,13 +290,18 @@ class FluxFunction:
             np.maximum(out, 0.0, out=out)
         return out.reshape(shape)
 
-    def integrate(self, starts, stops, *, origin=None, block: int = 1 << 22) -> np.ndarray:
-        """∫ φ over [origin + start, origin + stop] (photons), analytically.
+    def integrate(
+        self, starts, stops, *, origin=None, sharp: bool = False, block: int = 1 << 22
+    ) -> np.ndarray:
+        """∫ φ over [origin + start, origin + stop] (photons), analytically (the shown sum
+        unless ``sharp``).
 
         Uses ``sin(x+h) − sin(x) = 2 cos(x + h/2) sin(h/2)`` so that picosecond frames of
         GHz components do not cancel catastrophically, written with ``sinc`` so that a 0 Hz
         component integrates exactly to ``a·cos(φ)·(stop − start)``.
         """
+        if self.shown is not None and not sharp:
+            return self.shown.integrate(starts, stops, origin=origin, block=block)
         a = np.asarray(starts, dtype=np.float64)
         b = np.asarray(stops, dtype=np.float64)
         a, b = np.broadcast_arrays(a, b)
@@ -180,15 +322,17 @@ class FluxFunction:
                 out[i : i + tb] += term @ self.amplitudes
         return out.reshape(shape)
 
-    def frame_means(self, starts, stops, *, origin=None) -> np.ndarray:
+    def frame_means(self, starts, stops, *, origin=None, sharp: bool = False) -> np.ndarray:
         """Mean flux over each interval (photons/s): the value of a rendered frame."""
         a = np.asarray(starts, dtype=np.float64)
         b = np.asarray(stops, dtype=np.float64)
         if np.any(b <= a):
             raise InputError("frame intervals must have positive length")
-        return self.integrate(a, b, origin=origin) / (b - a)
+        return self.integrate(a, b, origin=origin, sharp=sharp) / (b - a)
 
-    def grid_means(self, start, step_s: float, n: int, *, eps: float = 1e-12) -> np.ndarray:
+    def grid_means(
+        self, start, step_s: float, n: int, *, eps: float = 1e-12, sharp: bool = False
+    ) -> np.ndarray:
         """Mean flux over ``n`` consecutive intervals ``[start + i·step, start + (i+1)·step)``.
 
         The frames of a video (any frame rate) and the slots of a projector's raster are
@@ -213,6 +357,8 @@ class FluxFunction:
         float64[n]
             photons/s.
         """
+        if self.shown is not None and not sharp:
+            return self.shown.grid_means(start, step_s, n, eps=eps)
         n = int(n)
         if n < 1:
             raise InputError(f"grid_means: n must be >= 1, got {n}")
@@ -254,7 +400,7 @@ class FluxFunction:
         ]
 
 
-def window_means(flux: FluxFunction, t0, t1, n: int) -> tuple[float, np.ndarray]:
+def window_means(flux: FluxFunction, t0, t1, n: int, *, sharp: bool = False):
     """Exact frame means of ``flux`` over ``n`` equal sub-intervals of ``[t0, t1]``.
 
     The flux viewer's re-sampling: frame means (integrals / width), not point samples, so
@@ -297,4 +443,4 @@ def window_means(flux: FluxFunction, t0, t1, n: int) -> tuple[float, np.ndarray]
     dt = float(step)
     if not dt > 0:
         raise InputError(f"window [{t0}, {t1}] s is too narrow for {n} frames")
-    return dt, flux.grid_means(a, step, n)
+    return dt, flux.grid_means(a, step, n, sharp=sharp)

@@ -67,10 +67,93 @@ class ScanResult:
             return self.dc_override
         return self.stream.n / self.stream.exposure_s
 
-    def flux_function(self) -> FluxFunction:
-        return FluxFunction.from_lines(
-            self.dc, [(c.frequency, c.amplitude, c.phase) for _, c in self.components]
+    def flux_function(self, *, sharp: bool = False) -> FluxFunction:
+        """The result's flux: shown under the non-negative kernels of :meth:`display`
+        unless ``sharp`` (the unbiased components' plain sum, which may ring below zero);
+        either way ``evaluate(..., sharp=True)`` gives the plain sum."""
+        f = np.array([c.frequency for _, c in self.components], dtype=np.float64)
+        a = np.array([c.amplitude for _, c in self.components], dtype=np.float64)
+        p = np.array([c.phase for _, c in self.components], dtype=np.float64)
+        if sharp:
+            return FluxFunction(self.dc, f, a, p, kernel=("sharp",))
+        return FluxFunction.with_display(self.dc, f, a, p, self.display())
+
+    def display(self):
+        """How the result is shown (:func:`probing.display.build_display`), with the
+        photons at hand: combs completed to their extent, the low band's full series.
+        Behind a dead time the components describe the incident flux, not the detected
+        photons: nothing is completed."""
+        cached = getattr(self, "_display", None)
+        if cached is not None:
+            return cached
+        from .display import LowGroup, build_display, low_band_kde, membership_tolerance
+        from .kernel import window_kernel
+        from .lowband import near_dc
+        from .reprobe import probe_many
+
+        comps = self.components
+        bidx = np.array([b for b, _ in comps], dtype=np.int64)
+        f = np.array([c.frequency for _, c in comps], dtype=np.float64)
+        cc = np.array([c.coefficient for _, c in comps], dtype=np.complex128)
+        kinds = [c.kind for _, c in comps]
+        bvar = [b.noise_scale * b.window.n / b.window.exposure_s**2 for b in self.bands]
+        wins = np.array([self.bands[b].window.exposure_s for b in bidx.tolist()])
+        var = np.array([bvar[b] for b in bidx.tolist()])
+        photons = not self.dead_time or not self.dead_time.get("applied", False)
+        groups: dict[int, list] = {}
+        for i, band in enumerate(self.bands):
+            if near_dc(band, band.window.exposure_s):
+                groups.setdefault(id(band.window), []).append(i)
+        low = []
+        for members in groups.values():
+            win = self.bands[members[0]].window
+            w = win.exposure_s
+            idx = np.flatnonzero(np.isin(bidx, members))
+
+            def kde(deg, win=win, w=w):
+                return low_band_kde(win.ticks, win.exposure_ticks, w, deg)
+
+            low.append(
+                LowGroup(
+                    idx,
+                    w,
+                    float(win.exposure_ticks * win.resolution),
+                    max(float(self.bands[i].alpha) for i in members),
+                    bvar[members[0]],
+                    kde if photons else None,
+                )
+            )
+
+        def comb_probe(members):
+            b = int(np.bincount(bidx[members]).argmax())
+            win = self.bands[b].window
+            w_exact = float(win.exposure_ticks * win.resolution)
+
+            def probe(freqs):
+                p = probe_many(win, freqs) - (win.n / win.exposure_s) * window_kernel(
+                    np.asarray(freqs) * w_exact
+                )
+                return p, np.full(np.size(freqs), bvar[b])
+
+            return probe
+
+        cands = [float(x["frequency"]) for x in self.engine.get("fundamentals", [])]
+        disp = build_display(
+            self.dc,
+            f,
+            cc,
+            kinds,
+            var,
+            tol_hz=membership_tolerance(f, wins),
+            windows_s=wins,
+            exposure_s=self.stream.exposure_s,
+            dc_variance=self.stream.n / self.stream.exposure_s**2,
+            low_groups=low,
+            candidates=cands,
+            comb_probe=comb_probe if photons else None,
         )
+        object.__setattr__(self, "_display", disp)
+        return disp
 
     def to_dict(self) -> dict:
         out = base_result(self.stream)
@@ -95,6 +178,20 @@ class ScanResult:
             spectrum_record(next((i for i, b in enumerate(self.bands) if b is sc.band), j), sc)
             for j, sc in enumerate(self.scans)
         ]
+        from .display import shown_timescales
+
+        disp = self.display()
+        out["display"] = disp.record()
+        out["display"]["timescales"] = shown_timescales(
+            FluxFunction.with_display(
+                self.dc,
+                np.array([c["frequency"] for c in out["components"]], dtype=np.float64),
+                np.array([c["amplitude"] for c in out["components"]], dtype=np.float64),
+                np.array([c["phase"] for c in out["components"]], dtype=np.float64),
+                disp,
+            ),
+            self.stream.exposure_s,
+        )
         return out
 
 

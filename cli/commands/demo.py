@@ -46,6 +46,12 @@ def register(sub) -> None:
         help="refuse a plan of more than N frequencies (default %(cap)s; the demo's is 1.7e9)",
     )
     cap.cap = DEFAULT_CAP
+    p.add_argument(
+        "--sharp",
+        action="store_true",
+        help="draw the plain sum of the components (may ring below zero) instead of the "
+        "flux under non-negative kernels",
+    )
     p.add_argument("--quiet", "-q", action="store_true")
     p.set_defaults(func=run)
 
@@ -126,16 +132,22 @@ def run(args) -> int:
         title=f"{scene.name or 'scene'}: spectrum, CFAR thresholds, detections",
     )
 
+    sharp = bool(getattr(args, "sharp", False))
+
     def truth_flux(t, fc):
+        # the truth under the same anti-aliasing as the panel: brick wall (sharp) or
+        # sinc² smoothing (shown); at 1.8 THz the analytic flux itself
         if fc > 100e9:
             return scene.detected_flux(t)
         d, ls = scene.detected_lines(fc)
         ff = FluxFunction.from_lines(d, ls)
+        if not sharp:
+            ff = ff.smooth(fc)
         t = np.asarray(t)
         return ff.evaluate(t - t[0], origin=repr(float(t[0])))
 
     center = 0.500983 if stream.exposure_s >= 1.0 else stream.exposure_s / 2
-    plots.plot_timescales(
+    panels = plots.plot_timescales(
         flux,
         out / "timescales.png",
         windows=[stream.exposure_s, 5.5e-3, 1e-6, 2.7e-9],
@@ -144,7 +156,11 @@ def run(args) -> int:
         exposure_s=stream.exposure_s,
         truth=truth_flux,
         title="Reconstructed flux at four timescales (probing vs simulator truth)",
+        sharp=sharp,
     )
+    summary["timescales"] = panels
+    summary["shown"] = "sharp: may ring below zero" if sharp else flux.label
+    write_json(out / "summary.json", summary)
     say(
         f"true lines found: {summary['n_true_found']} of {summary['n_true_lines']} "
         f"({summary['n_detectable_found']}/{summary['n_true_detectable']} of those with "

@@ -17,6 +17,12 @@ def register(sub) -> None:
     p.add_argument(
         "--spectrum-only", action="store_true", help="draw the spectrum only (as probe --plot)"
     )
+    p.add_argument(
+        "--sharp",
+        action="store_true",
+        help="draw the plain sum of the components, low-passed by a brick wall (may ring "
+        "below zero), instead of the flux under non-negative kernels",
+    )
     p.set_defaults(func=run)
 
 
@@ -48,5 +54,5 @@ def run(args) -> int:
     if args.spectrum_only:
         plots.plot_result_spectrum(result, args.output)
     else:
-        plots.plot_result(result, args.output)
+        plots.plot_result(result, args.output, sharp=args.sharp)
     return 0

@@ -224,6 +224,22 @@ def run(args) -> int:
             executor.close()
     result["input"] = str(args.stream)
     write_json(args.output, result)
+    below = [
+        ts
+        for ts in (result.get("display") or {}).get("timescales") or []
+        if ts.get("sharp_below_noise")
+    ]
+    if below:
+        import sys
+
+        worst = min(below, key=lambda ts: ts["sharp_min_over_dc"])
+        print(
+            f"note: the sharp flux (the components' plain sum) goes to "
+            f"{worst['sharp_min_over_dc']:+.3g}·dc at the {worst['window']:.3g} s timescale, "
+            "below zero beyond its noise; what is shown (plot, render, evaluate) is the flux "
+            "under non-negative kernels (RESULT.json display)",
+            file=sys.stderr,
+        )
     if args.plot:
         from ..plots import plot_result_spectrum
 

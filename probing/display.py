@@ -1,0 +1,774 @@
+"""What a user is shown: a flux that light could make (DESIGN.md, "What a user is shown").
+
+The components of a result are unbiased estimates (:mod:`probing.components`); their plain
+sum — the *sharp* reconstruction — is the band-limited flux, and a band limit rings: a
+15–30 ps pulse probed to 5 GHz is a sinc that dips to −0.19 of its peak.  The flux shown
+is instead a sum under a **non-negative kernel**.  The photons form a non-negative measure
+μ and the probed values are its Fourier coefficients, so
+
+    ``dc + Σ_{1≤|k|≤K} w_k p_k e^{2πikx} = ∫ F(x − u) dμ(u) ≥ 0``
+
+whenever ``w`` are the Fourier coefficients of a non-negative kernel ``F`` (Fejér's
+triangle ``w_k = 1 − k/(K+1)``, or Jackson's, its square) and the sum runs over *all*
+coefficients up to K.  Two places of a result are such series:
+
+* **a comb** (a pulse train): its harmonics ``p(h·f0)`` are the Fourier series of the
+  photons folded on the period 1/f0.  The comb is completed — every harmonic 1…K that no
+  component holds is probed (:func:`complete_comb`) — and tapered.  The degree chosen is
+  the sharpest that the comb needs: the plain sum when it does not dip below zero beyond
+  its noise (a scene of tones or well-separated lines is never blurred), else Fejér at
+  4K, 2K, then K (non-negative by construction once complete), then Jackson at K
+  (:func:`choose_comb_kernel`; measured over one period at several times of the window);
+* **the low band** (a band from DC: blinking, drift): its continuum is replaced by the
+  Fejér series of *every* coefficient ``m/W``, ``1 ≤ m ≤ K``, of the photons
+  (:func:`low_band_kde`, a kernel density estimate at the continuum's own resolution
+  W/K, K = :func:`continuum_extent`); its lines stay as fitted, their lobes removed from
+  the series, unless the sum with them dips below zero beyond its noise, when they are left
+  in the series (tapered with it).
+
+Isolated lines and everything else keep weight 1.  Nothing is clipped; the mean over the
+window is unchanged (every weight multiplies a term of zero mean over the window, or a
+line, unchanged).  The unbiased components stay as they are in RESULT.json; the display
+is recorded beside them (:func:`display_record`): the kernel of every group with its
+degree, the weight of every component, the completion terms, the noise.
+
+Noise.  A term ``2 Re(w C e^{2πift})`` whose coefficient has variance ``σ² = N/W²``
+(Proposition 4; times the band's noise scale behind a dead time) adds ``2w²σ²`` to the
+variance of the sum (the terms on one window's grid are uncorrelated).  That white
+variance is the flux's noise where the flux is at its mean; pointwise, a Poisson
+measure's kernel estimate has variance ``∫φ(u)k(t−u)²du ≈ φ(t)∫k²``, so the shown sd is
+``sqrt(white · max(φ_shown(t), 0)/dc)`` (:func:`pointwise_sd`; it over-states the noise in
+the tails of a pulse, where ``k²`` falls faster than ``k``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = [
+    "KERNELS",
+    "Comb",
+    "choose_comb_kernel",
+    "complete_comb",
+    "continuum_extent",
+    "find_combs",
+    "kernel_weights",
+    "low_band_kde",
+    "pointwise_sd",
+    "smoothing_weights",
+    "timescale_windows",
+    "Display",
+    "LowGroup",
+    "build_display",
+    "display_of_result",
+    "membership_tolerance",
+    "shown_timescales",
+]
+
+#: The kernels a display may use (``"sharp"``: weights 1, the plain sum).
+KERNELS = ("fejer", "jackson", "sharp")
+
+
+def kernel_weights(k, degree: int, kind: str = "fejer") -> np.ndarray:
+    """Fourier weights ``w_k`` of a non-negative kernel of degree ``degree``.
+
+    Parameters
+    ----------
+    k : int[...] or float[...]
+        Harmonic (or grid) numbers ≥ 0; ``|k| > degree`` gets 0.
+    degree : int
+        K: the last non-zero weight.
+    kind : {"fejer", "jackson", "sharp"}
+        Fejér ``1 − |k|/(K+1)``; Jackson: the normalised square of Fejér's kernel of
+        degree ``⌊K/2⌋`` (its coefficients the triangle convolved with itself, still a
+        non-negative kernel, sharper tails, wider centre); sharp: 1 for ``|k| ≤ K``.
+    """
+    kk = np.abs(np.asarray(k, dtype=np.float64))
+    big_k = int(degree)
+    if kind == "sharp":
+        return (kk <= big_k).astype(np.float64)
+    if kind == "fejer":
+        return np.clip(1.0 - kk / (big_k + 1.0), 0.0, 1.0)
+    if kind == "jackson":
+        n = big_k // 2 + 1
+        j = np.arange(-(n - 1), n)
+        tri = 1.0 - np.abs(j) / n
+        c = np.convolve(tri, tri)
+        mid = c.size // 2
+        c = c / c[mid]
+        idx = np.rint(kk).astype(np.int64)
+        out = np.zeros(kk.shape)
+        ok = idx <= mid
+        out[ok] = c[mid + idx[ok]]
+        return out
+    raise ValueError(f"unknown kernel {kind!r}; use one of {KERNELS}")
+
+
+def smoothing_weights(f_hz, cutoff_hz: float) -> np.ndarray:
+    """A timescale's anti-aliasing as a non-negative kernel: ``max(0, 1 − f/f_c)``.
+
+    The Fourier transform of ``f_c·sinc²(f_c·t)`` (≥ 0): smoothing a non-negative flux
+    with it keeps it non-negative and keeps its mean, where dropping the components above
+    ``f_c`` (a brick wall, a sinc kernel) rings."""
+    f = np.abs(np.asarray(f_hz, dtype=np.float64))
+    return np.clip(1.0 - f / float(cutoff_hz), 0.0, 1.0)
+
+
+# ---------------------------------------------------------------------------- combs
+
+
+@dataclass
+class Comb:
+    """A harmonic family: components ``members`` near ``harmonic·f0``."""
+
+    f0: float
+    members: np.ndarray  # int64[n] component indices
+    harmonic: np.ndarray  # int64[n] their harmonic numbers
+    extra_h: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    extra_c: np.ndarray = field(default_factory=lambda: np.zeros(0, np.complex128))
+    extra_var: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    @property
+    def top(self) -> int:
+        """The comb's extent (:func:`comb_top`): the degree its kernels are built on."""
+        return comb_top(self.harmonic)
+
+    @property
+    def length(self) -> int:
+        """1 + the highest harmonic held (members or completion)."""
+        hs = [int(self.harmonic.max()) if self.harmonic.size else 0, self.top]
+        if self.extra_h.size:
+            hs.append(int(self.extra_h.max()))
+        return max(hs) + 1
+
+
+def _match(freqs, tol, f0, free):
+    h = np.rint(freqs / f0)
+    # a harmonic's sidebands (a source whose power wanders) lie at the same offsets for
+    # every harmonic: 10⁻⁴ of f0 beyond the components' own 4/W
+    ok = free & (h >= 1) & (np.abs(freqs - h * f0) <= np.minimum(tol + 1e-4 * f0, f0 / 4.0))
+    return ok, h.astype(np.int64)
+
+
+def find_combs(
+    freqs,
+    amps,
+    tol_hz,
+    *,
+    candidates=(),
+    min_harmonics: int = 3,
+    min_fill: float = 0.3,
+    max_combs: int = 8,
+    eligible=None,
+) -> list[Comb]:
+    """Harmonic families among components.
+
+    Parameters
+    ----------
+    freqs, amps : float64[n]
+        The components (Hz, photons/s).
+    tol_hz : float64[n]
+        How far from ``h·f0`` a component may lie and belong to harmonic h (a few 1/W of
+        its band, plus the spread of a harmonic's sidebands).
+    candidates : iterable of float
+        Fundamentals to try first (e.g. the adaptive plan's).
+    min_harmonics : int
+        Distinct harmonics a family needs.
+    min_fill : float
+        Distinct harmonics / highest harmonic a family needs (a comb is dense from 1 up).
+    eligible : bool[n], optional
+        Components that may belong to a comb.
+
+    Returns
+    -------
+    list of Comb, strongest first.  f0 is refined by least squares on the strongest
+    component of every harmonic.
+    """
+    f = np.asarray(freqs, np.float64)
+    a = np.asarray(amps, np.float64)
+    tol = np.broadcast_to(np.asarray(tol_hz, np.float64), f.shape)
+    free = np.ones(f.size, bool) if eligible is None else np.asarray(eligible, bool).copy()
+    free &= f > 0
+    combs: list[Comb] = []
+    tried: set[float] = set()
+    while len(combs) < max_combs and free.sum() >= min_harmonics:
+        fi = np.flatnonzero(free)
+        strong = fi[np.argsort(-a[fi])][:12]
+        # fundamentals are low: the lowest components that stand out (≥ 1/8 of the
+        # strongest free one) are candidates too
+        loud = fi[a[fi] >= a[strong[0]] / 8.0]
+        lowest = loud[np.argsort(f[loud])][:12]
+        cands = [float(c) for c in candidates] + [
+            float(f[i] / k) for i in np.r_[lowest, strong].tolist() for k in (1, 2, 3, 4)
+        ]
+        best = None
+        for f0 in cands:
+            key = round(f0, 6)
+            if key in tried or f0 <= 0:
+                continue
+            tried.add(key)
+            for _ in range(3):  # match, refine f0 on the strongest of each harmonic, rematch
+                ok, h = _match(f, tol, f0, free)
+                if ok.sum() < min_harmonics:
+                    break
+                idx = np.flatnonzero(ok)
+                hs = h[idx]
+                strongest = {}
+                for i, hh in zip(idx.tolist(), hs.tolist()):
+                    if hh not in strongest or a[i] > a[strongest[hh]]:
+                        strongest[hh] = i
+                sh = np.array(list(strongest.keys()), np.float64)
+                sf = f[list(strongest.values())]
+                f0 = float(np.sum(sh * sf) / np.sum(sh * sh))
+            ok, h = _match(f, tol, f0, free)
+            distinct = np.unique(h[ok])
+            if distinct.size < min_harmonics or distinct.size < min_fill * distinct.max():
+                continue
+            # a sub-harmonic explains as much amplitude with half its harmonics empty:
+            # the fill decides (a comb is dense from 1 up)
+            score = float(a[ok].sum()) * distinct.size / distinct.max()
+            if best is None or score > best[0]:
+                best = (score, f0, np.flatnonzero(ok), h[ok])
+        if best is None:
+            break
+        _, f0, idx, hs = best
+        combs.append(Comb(f0, idx.astype(np.int64), hs.astype(np.int64)))
+        free[idx] = False
+    return combs
+
+
+def complete_comb(comb: Comb, top: int, probe) -> None:
+    """Probe the harmonics ``1…top`` of ``comb`` that no member holds (in place).
+
+    ``probe(freqs_hz) -> (complex128, float64)`` gives ``p_f`` on the members' window
+    (tick 0 its origin) and its variance; they become ``comb.extra_*``."""
+    have = set(comb.harmonic.tolist())
+    missing = np.array([h for h in range(1, int(top) + 1) if h not in have], np.int64)
+    if missing.size == 0:
+        return
+    comb.extra_h = missing
+    comb.extra_c, comb.extra_var = probe(missing * comb.f0)
+
+
+def _comb_series(comb: Comb, coeffs, freqs, t_c: float, degree_top: int) -> np.ndarray:
+    """``B_h`` (h = 0…degree_top) of the comb at time ``t_c``: every member's coefficient
+    rotated to its harmonic's frequency at ``t_c`` (sidebands folded onto their harmonic),
+    plus the completion terms."""
+    b = np.zeros(degree_top + 1, np.complex128)
+    if comb.members.size:
+        df = freqs[comb.members] - comb.harmonic * comb.f0
+        np.add.at(b, comb.harmonic, coeffs[comb.members] * np.exp(2j * np.pi * df * t_c))
+    if comb.extra_h.size:
+        np.add.at(b, comb.extra_h, comb.extra_c)
+    return b
+
+
+def _periodic_min(b: np.ndarray, w: np.ndarray, dc: float) -> float:
+    """min over one period of ``dc + Σ_h 2 Re(w_h B_h e^{2πihx})`` (FFT, 16 points per
+    1/(top·f0))."""
+    top = b.size - 1
+    n = 1 << max(8, math.ceil(math.log2(16 * (top + 1))))
+    spec = np.zeros(n, np.complex128)
+    spec[1 : top + 1] = (w * b)[1:]
+    y = dc + 2.0 * np.real(np.fft.ifft(spec)) * n
+    return float(y.min())
+
+
+def comb_top(harmonics) -> int:
+    """A comb's extent: the largest harmonic h whose octave ``[h/2, h]`` holds at least
+    half its harmonics (beyond it only stray matches)."""
+    hs = np.unique(np.asarray(harmonics, np.int64))
+    if hs.size == 0:
+        return 0
+    lo = np.searchsorted(hs, hs / 2.0, side="left")
+    count = np.arange(1, hs.size + 1) - lo
+    dense = np.flatnonzero(count >= np.maximum(1.0, 0.5 * (hs - np.ceil(hs / 2.0) + 1)))
+    return int(hs[dense[-1]] if dense.size else hs[0])
+
+
+def choose_comb_kernel(
+    comb: Comb,
+    coeffs,
+    freqs,
+    dc: float,
+    var,
+    exposure_s: float,
+    *,
+    n_times: int = 5,
+):
+    """The sharpest kernel that keeps a comb (with the dc) above −(its white noise sd).
+
+    Tried in order: sharp, Fejér of degree 4K, 2K, K, Jackson of degree K (K the comb's
+    top harmonic, completion included).  The Fejér sum of a complete comb is the photons
+    folded on the period under Fejér's kernel, ≥ 0; with sidebands folded onto their
+    harmonics (a source whose power wanders) and at several times of the window it is
+    measured.  Returns ``(kind, degree, min_sharp, min_chosen, sd)`` (minima in
+    photons/s over the times tried, sd the chosen sum's white sd)."""
+    top, n_h = comb.top, comb.length
+    times = np.linspace(0.0, exposure_s, n_times)
+    series = [_comb_series(comb, coeffs, freqs, float(t), n_h - 1) for t in times]
+    bare = Comb(comb.f0, comb.members, comb.harmonic)  # the sharp sum: components only
+    series_sharp = [_comb_series(bare, coeffs, freqs, float(t), n_h - 1) for t in times]
+    hs = np.arange(n_h)
+    # the variance of harmonic h: its members' and completion terms'
+    v_sharp = np.zeros(n_h)
+    np.add.at(v_sharp, comb.harmonic, var[comb.members])
+    v_h = v_sharp.copy()
+    if comb.extra_h.size:
+        np.add.at(v_h, comb.extra_h, np.asarray(comb.extra_var, np.float64))
+    options = [("sharp", n_h - 1), ("fejer", 4 * top), ("fejer", 2 * top), ("fejer", top)]
+    options.append(("jackson", top))
+    min_sharp = None
+    chosen = None
+    for kind, deg in options:
+        w = kernel_weights(hs, deg, kind)
+        w[0] = 0.0
+        sharp = kind == "sharp"
+        sd = math.sqrt(float(np.sum(2.0 * w * w * (v_sharp if sharp else v_h))))
+        m = min(_periodic_min(b, w, dc) for b in (series_sharp if sharp else series))
+        if min_sharp is None:
+            min_sharp = m
+        chosen = (kind, deg, min_sharp, m, sd)
+        if m >= -sd:
+            break
+    return chosen
+
+
+# ---------------------------------------------------------------------------- low band
+
+
+def continuum_extent(m, alpha: float) -> int:
+    """The continuum's extent K (grid points): the largest kept m whose octave
+    ``[m/2, m]`` holds at least ``max(3, 4·(expected false alarms))`` kept coefficients
+    (beyond its extent only false alarms pass CFAR, ≈ α per grid point); with no dense
+    octave, the largest m."""
+    ms = np.sort(np.asarray(m, dtype=np.int64))
+    if ms.size == 0:
+        return 0
+    lo = np.searchsorted(ms, ms / 2.0, side="left")
+    count = np.arange(1, ms.size + 1) - lo
+    need = np.maximum(3.0, 4.0 * alpha * (ms / 2.0) / 0.6)
+    dense = np.flatnonzero(count >= need)
+    return int(ms[dense[-1]] if dense.size else ms[-1])
+
+
+def low_band_kde(ticks, exposure_ticks: int, w: float, degree: int, *, oversample: int = 8):
+    """The photons' Fourier coefficients ``b_m``, m = 1…degree, on the window's grid m/W.
+
+    The photons are binned to L bin centres (L a power of two ≥ oversample·(degree+1)): a
+    non-negative measure too, each photon moved by ≤ W/(2L), so the Fejér series of the
+    ``b_m`` is ≥ 0 exactly.  Returns complex128[degree] (photons/s, phase at tick 0).
+    """
+    n_bins = 1 << max(12, math.ceil(math.log2(oversample * (degree + 1))))
+    u = np.asarray(ticks, dtype=np.float64) / float(exposure_ticks)
+    bins = np.minimum((u * n_bins).astype(np.int64), n_bins - 1)
+    h = np.bincount(bins, minlength=n_bins).astype(np.float64)
+    m = np.arange(1, degree + 1)
+    return np.fft.fft(h)[1 : degree + 1] * np.exp(-1j * np.pi * m / n_bins) / w
+
+
+def series_min(dc: float, coeff_m, extra_x=(), extra_c=(), *, oversample: int = 16) -> float:
+    """min over the window of ``dc + Σ_m 2Re(c_m e^{2πimu}) + Σ 2Re(z e^{2πixu})``
+    (u ∈ [0, 1): t/W), on an FFT grid of ``oversample`` points per W/M."""
+    c = np.asarray(coeff_m, np.complex128)
+    top = c.size
+    n = 1 << max(10, math.ceil(math.log2(oversample * (top + 1))))
+    spec = np.zeros(n, np.complex128)
+    spec[1 : top + 1] = c
+    y = dc + 2.0 * np.real(np.fft.ifft(spec)) * n
+    if len(extra_x):
+        u = np.arange(n) / n
+        for x, z in zip(np.asarray(extra_x).tolist(), np.asarray(extra_c).tolist()):
+            y += 2.0 * np.real(z * np.exp(2j * np.pi * np.mod(x * u, 1.0)))
+    return float(y.min())
+
+
+# ---------------------------------------------------------------------------- noise
+
+
+def pointwise_sd(shown, dc: float, white_var: float) -> np.ndarray:
+    """``sqrt(white_var · max(shown, 0)/dc)``: the shown flux's noise sd (module docstring)."""
+    y = np.asarray(shown, np.float64)
+    if dc <= 0:
+        return np.zeros_like(y)
+    return np.sqrt(white_var * np.maximum(y, 0.0) / dc)
+
+
+def timescale_windows(exposure_s: float, freqs, n: int = 4) -> tuple[list[float], list[float]]:
+    """The four timescales a result is shown at: the exposure down to four periods of its
+    fastest component, spaced geometrically, each smoothed at 5000/window (about the
+    resolution of a 10 000-point plot).  Returns ``(windows, cutoffs_hz)``."""
+    w = float(exposure_s)
+    fr = [float(f) for f in freqs if f > 0]
+    shortest = min(w, 4.0 / max(fr)) if fr else w / 1e3
+    if shortest >= w:
+        shortest = w / 1e3
+    windows = [float(x) for x in np.geomspace(w, shortest, n)]
+    return windows, [5000.0 / x for x in windows]
+
+
+# ---------------------------------------------------------------------------- the display
+
+
+@dataclass
+class Display:
+    """How a result is shown: a weight per component and completion terms.
+
+    Attributes
+    ----------
+    weights : float64[n]
+        The kernel weight of every component (1: shown as fitted).
+    variances : float64[n]
+        Variance of every component's complex coefficient (photons²/s²), unweighted.
+    dc_variance : float
+        Variance of the dc (N/W²).
+    extra_f, extra_c, extra_var : float64[e], complex128[e], float64[e]
+        Completion terms (probed coefficients no component holds: a comb's missing
+        harmonics, the low band's series), their coefficients *weighted*, and their
+        weighted variances ``w²σ²``.
+    groups : list of dict
+        Every comb and low band and the kernel it got (see :func:`build_display`).
+    """
+
+    weights: np.ndarray
+    variances: np.ndarray
+    dc_variance: float
+    extra_f: np.ndarray
+    extra_c: np.ndarray
+    extra_var: np.ndarray
+    groups: list
+
+    def record(self) -> dict:
+        """JSON form (RESULT.json's ``display``)."""
+        return {
+            "weights": [float(f"{x:.6g}") for x in self.weights.tolist()],
+            "variances": [float(f"{x:.6g}") for x in self.variances.tolist()],
+            "dc_variance": float(self.dc_variance),
+            "extra": {
+                "frequency": self.extra_f.tolist(),
+                "amplitude": (2.0 * np.abs(self.extra_c)).tolist(),
+                "phase": np.angle(self.extra_c).tolist(),
+                "variance": [float(f"{x:.6g}") for x in self.extra_var.tolist()],
+            },
+            "groups": self.groups,
+        }
+
+    @classmethod
+    def from_record(cls, rec: dict, n: int) -> Display:
+        ex = rec.get("extra") or {}
+        ef = np.asarray(ex.get("frequency", []), np.float64)
+        ea = np.asarray(ex.get("amplitude", []), np.float64)
+        ep = np.asarray(ex.get("phase", []), np.float64)
+        w = np.asarray(rec.get("weights", np.ones(n)), np.float64)
+        v = np.asarray(rec.get("variances", np.zeros(n)), np.float64)
+        if w.size != n or v.size != n:
+            raise ValueError(f"display record: {w.size} weights for {n} components")
+        return cls(
+            w,
+            v,
+            float(rec.get("dc_variance", 0.0)),
+            ef,
+            0.5 * ea * np.exp(1j * ep),
+            np.asarray(ex.get("variance", np.zeros(ef.size)), np.float64),
+            list(rec.get("groups", [])),
+        )
+
+
+@dataclass
+class LowGroup:
+    """The components of the low bands of one window, and how to complete them.
+
+    ``idx``: component indices; ``w``: the window (s); ``w_exact``: W for f·W (grid
+    numbers); ``alpha``: CFAR α; ``kde``: ``degree -> complex128[degree]`` (the photons'
+    coefficients, :func:`low_band_kde`) or None (no photons: no completion); ``var``: a
+    coefficient's variance on that window."""
+
+    idx: np.ndarray
+    w: float
+    w_exact: float
+    alpha: float
+    var: float
+    kde: object = None
+
+
+def build_display(
+    dc: float,
+    freqs,
+    coeffs,
+    kinds,
+    variances,
+    *,
+    tol_hz,
+    exposure_s: float,
+    dc_variance: float,
+    windows_s=None,
+    low_groups=(),
+    comb_eligible=None,
+    candidates=(),
+    comb_probe=None,
+) -> Display:
+    """The display of a result (module docstring).
+
+    Parameters
+    ----------
+    dc : float
+    freqs, coeffs, kinds : float64[n], complex128[n], list of str
+        The components (Hz; ``C`` with the term ``2 Re(C e^{2πift})``; "line"/"continuum").
+    variances : float64[n]
+        Each coefficient's variance.
+    tol_hz : float64[n]
+        Harmonic-membership tolerance of every component (:func:`find_combs`).
+    windows_s : float64[n] or float
+        The window each component was fitted on (s; default the exposure).
+    exposure_s : float
+        The window over which combs are checked.
+    dc_variance : float
+    low_groups : list of LowGroup
+    comb_eligible : bool[n], optional
+        Components that may belong to a comb (default: all but the low bands' continuum).
+    candidates : iterable of float
+        Fundamentals to try first.
+    comb_probe : callable(member indices) -> (callable(freqs) -> (coeffs, variances)) or None
+        How to probe a comb's missing harmonics (on the window of its members); None: no
+        completion.
+    """
+    f = np.asarray(freqs, np.float64)
+    c = np.asarray(coeffs, np.complex128)
+    var = np.asarray(variances, np.float64)
+    kinds = list(kinds)
+    if windows_s is None:
+        windows_s = exposure_s
+    n = f.size
+    weights = np.ones(n)
+    ex_f, ex_c, ex_v = [], [], []
+    groups: list[dict] = []
+    low_cont = np.zeros(n, bool)
+    for g in low_groups:
+        gi = np.asarray(g.idx, np.int64)
+        low_cont[gi[[kinds[i] == "continuum" for i in gi.tolist()]]] = True
+    elig = ~low_cont if comb_eligible is None else np.asarray(comb_eligible, bool) & ~low_cont
+    combs = find_combs(f, 2.0 * np.abs(c), tol_hz, candidates=candidates, eligible=elig)
+    wins = np.broadcast_to(np.asarray(windows_s, np.float64), f.shape)
+    for comb in combs:
+        top = comb.top
+        # every harmonic's own line (the strongest member within 1.5/W of h·f0) is put at
+        # h·f0 exactly, its phase kept at the middle of its window: fitted one by one, the
+        # harmonics' frequencies scatter by ~1/W and their sum stops being a pulse train
+        # outside the window they were fitted on
+        f_use, c_use = f.copy(), c.copy()
+        snapped = []
+        for h in np.unique(comb.harmonic).tolist():
+            mem = comb.members[comb.harmonic == h]
+            near = mem[np.abs(f[mem] - h * comb.f0) <= 1.5 / wins[mem]]
+            if near.size:
+                j = int(near[np.argmax(np.abs(c[near]))])
+                c_use[j] = c[j] * np.exp(2j * np.pi * (f[j] - h * comb.f0) * wins[j] / 2.0)
+                f_use[j] = h * comb.f0
+                snapped.append(j)
+        snapped = np.array(snapped, np.int64)
+        completed = 0
+        if comb_probe is not None and top >= 1:
+            probe = comb_probe(comb.members)
+            if probe is not None:
+                complete_comb(comb, top, probe)
+                completed = int(comb.extra_h.size)
+        kind, deg, m_sharp, m_shown, sd = choose_comb_kernel(
+            comb, c_use, f_use, dc, var, exposure_s
+        )
+        rec = {
+            "kind": "comb",
+            "f0": comb.f0,
+            "harmonics": top,
+            "n_components": int(comb.members.size),
+            "completed": completed,
+            "kernel": kind,
+            "degree": int(deg),
+            "min_sharp_over_dc": m_sharp / dc if dc > 0 else 0.0,
+            "min_over_dc": m_shown / dc if dc > 0 else 0.0,
+            "noise_sd": sd,
+        }
+        groups.append(rec)
+        if kind == "sharp":
+            continue
+        weights[comb.members] = kernel_weights(comb.harmonic, deg, kind)
+        if snapped.size:
+            ws = weights[snapped]
+            ok = ws > 0
+            ex_f.append(f_use[snapped][ok])
+            ex_c.append((ws * c_use[snapped])[ok])
+            ex_v.append((ws**2 * var[snapped])[ok])
+            weights[snapped] = 0.0
+        if comb.extra_h.size:
+            we = kernel_weights(comb.extra_h, deg, kind)
+            ok = we > 0
+            ex_f.append(comb.extra_h[ok] * comb.f0)
+            ex_c.append(we[ok] * comb.extra_c[ok])
+            ex_v.append(we[ok] ** 2 * np.asarray(comb.extra_var)[ok])
+    lines = np.array([k != "continuum" for k in kinds], bool)
+    for g in low_groups:
+        gi = np.asarray(g.idx, np.int64)
+        cont = gi[low_cont[gi]]
+        if cont.size == 0:
+            continue
+        m = np.rint(f[cont] * g.w_exact).astype(np.int64)
+        deg = continuum_extent(m, g.alpha)
+        rec = {
+            "kind": "low_band",
+            "window": g.w,
+            "n_continuum": int(cont.size),
+            "extent_hz": deg / g.w_exact,
+        }
+        if g.kde is None or deg < 1:
+            rec.update(kernel="as fitted (Fejér to the band's FMAX)", completed=0)
+            groups.append(rec)
+            continue
+        b_all = np.asarray(g.kde(deg), np.complex128)
+        mm = np.arange(1, deg + 1)
+        # lines (any component not continuum) near the series: their lobes are removed
+        near = np.flatnonzero(lines & (f * g.w_exact <= deg + 256))
+        from .kernel import window_kernel
+
+        b = b_all.copy()
+        for i in near.tolist():
+            x = f[i] * g.w_exact
+            b -= c[i] * window_kernel(mm - x) + np.conj(c[i]) * window_kernel(mm + x)
+        wk = kernel_weights(mm, deg, "fejer")
+        sd = math.sqrt(dc_variance + float(np.sum(2.0 * wk * wk * g.var)))
+        shown_lines = near[weights[near] > 0]
+        lx = f[shown_lines] * g.w_exact
+        lc = c[shown_lines] * weights[shown_lines]
+        low_min = series_min(dc, wk * b, lx, lc)
+        lines_in = False
+        if low_min < -sd and shown_lines.size:
+            # the lines, fitted apart, ring against the series: leave them in it (tapered)
+            b = b_all.copy()
+            keep = np.setdiff1d(near, shown_lines)
+            for i in keep.tolist():
+                x = f[i] * g.w_exact
+                b -= c[i] * window_kernel(mm - x) + np.conj(c[i]) * window_kernel(mm + x)
+            weights[shown_lines] = 0.0
+            lines_in = True
+            low_min = series_min(dc, wk * b)
+        weights[cont] = 0.0
+        ok = wk > 0
+        ex_f.append(mm[ok] / g.w_exact)
+        ex_c.append((wk * b)[ok])
+        ex_v.append(wk[ok] ** 2 * g.var)
+        rec.update(
+            kernel="fejer",
+            degree=int(deg),
+            completed=int(deg),
+            lines_in_kernel=lines_in,
+            min_over_dc=low_min / dc if dc > 0 else 0.0,
+            noise_sd=sd,
+        )
+        groups.append(rec)
+    cat = (lambda xs, dt: np.concatenate(xs).astype(dt) if xs else np.zeros(0, dt))
+    return Display(
+        weights,
+        var,
+        float(dc_variance),
+        cat(ex_f, np.float64),
+        cat(ex_c, np.complex128),
+        cat(ex_v, np.float64),
+        groups,
+    )
+
+
+def membership_tolerance(freqs, windows_s) -> np.ndarray:
+    """How far from ``h·f0`` a component may be and count as harmonic h: 4/W of its band
+    (:func:`find_combs` adds 10⁻⁴·f0 for sidebands)."""
+    return 4.0 / np.broadcast_to(np.asarray(windows_s, np.float64), np.shape(freqs))
+
+
+def _spec_fmin(spec) -> float:
+    try:
+        return float(str(spec).split(":")[0])
+    except ValueError:
+        return math.inf
+
+
+def display_of_result(result: dict) -> Display:
+    """A RESULT.json's display: its ``display`` record, or one built from its components
+    alone (no photons: combs are not completed, the low band is shown as fitted)."""
+    comps = result.get("components", [])
+    n = len(comps)
+    rec = result.get("display")
+    if isinstance(rec, dict) and "weights" in rec:
+        return Display.from_record(rec, n)
+    from .plan import DC_GUARD_BINS
+
+    bands = result.get("bands") or []
+    exposure = float(result.get("exposure", 1.0))
+    n_ts = float(result.get("n_timestamps", 0) or 0)
+    dc_var = n_ts / exposure**2
+    f = np.array([c["frequency"] for c in comps], np.float64)
+    cc = np.array([0.5 * c["amplitude"] * np.exp(1j * c["phase"]) for c in comps], complex)
+    kinds = [c.get("kind", "line") for c in comps]
+    wins = np.full(n, exposure)
+    var = np.full(n, dc_var)
+    low: dict[float, list[int]] = {}
+    alphas: dict[float, float] = {}
+    for i, c in enumerate(comps):
+        b = c.get("band")
+        if isinstance(b, int) and 0 <= b < len(bands):
+            bd = bands[b]
+            w = float(bd.get("window", exposure))
+            wins[i] = w
+            var[i] = float(bd.get("n_timestamps", n_ts)) / w**2
+            if _spec_fmin(bd.get("spec", "inf")) * w < DC_GUARD_BINS:
+                low.setdefault(w, []).append(i)
+                alphas[w] = max(alphas.get(w, 0.0), float(bd.get("alpha", 1e-6)))
+    groups = [
+        LowGroup(np.array(ix, np.int64), w, w, alphas[w], float(var[ix[0]]))
+        for w, ix in low.items()
+    ]
+    cands = [
+        float(x["frequency"])
+        for x in ((result.get("adaptive") or {}).get("fundamentals") or [])
+        if isinstance(x, dict) and "frequency" in x
+    ]
+    return build_display(
+        float(result["dc"]),
+        f,
+        cc,
+        kinds,
+        var,
+        tol_hz=membership_tolerance(f, wins),
+        exposure_s=exposure,
+        dc_variance=dc_var,
+        windows_s=wins,
+        low_groups=groups,
+        candidates=cands,
+    )
+
+
+def shown_timescales(flux, exposure_s: float, *, n: int = 4000) -> list[dict]:
+    """The four timescales of a result's plot (:func:`timescale_windows`, centred at the
+    window's middle as ``fluxprobe plot`` draws them), each with the shown flux (smoothed at
+    its cutoff, :meth:`FluxFunction.smooth`) and the sharp one (low-passed, as before):
+    ``min_over_dc``, ``noise_sd_over_dc`` (the white sd), ``below_noise`` (the shown
+    minimum more than 4 pointwise sd below zero), and the same for the sharp sum."""
+    windows, cutoffs = timescale_windows(exposure_s, flux.frequencies)
+    dc = flux.dc if flux.dc > 0 else 1.0
+    out = []
+    for w, fc in zip(windows, cutoffs):
+        start = 0.0 if w >= exposure_s else exposure_s / 2 - w / 2
+        off = np.linspace(0.0, w, n)
+        row = {"window": w, "start": start, "cutoff_hz": fc}
+        for key, ff, sharp in (
+            ("", flux.smooth(fc), False),
+            ("sharp_", flux.lowpass(fc), True),
+        ):
+            y = ff.evaluate(off, origin=repr(start), sharp=sharp)
+            sd = ff.noise_sd(off, sharp=sharp, values=y)
+            wv = ff.white_variance(sharp=sharp)
+            i = int(np.argmin(y))
+            row[key + "min_over_dc"] = float(y[i] / dc)
+            row[key + "noise_sd_over_dc"] = float(math.sqrt(wv) / dc) if wv else 0.0
+            row[key + "below_noise"] = bool(np.any(y < -4.0 * sd))
+        out.append(row)
+    return out

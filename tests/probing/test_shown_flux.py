@@ -1,0 +1,169 @@
+"""The flux a user is shown is physically possible (issue 24), checked against the
+simulator's analytic flux with the issue's thresholds (:mod:`shown_flux_checks`).
+
+Fixed seeds; every scene is one realisation, and the thresholds hold with margins of at
+least ~2× the measured values (printed in the assertion messages), so a false failure needs
+a many-σ excursion of a fixed-seed stream: none can happen without a code change.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fluxprobe.probing.baselines import oracle_flux
+from fluxprobe.probing.display import kernel_weights
+from fluxprobe.probing.flux import FluxFunction
+from fluxprobe.probing.plan import parse_band
+from fluxprobe.probing.scan import fluxrec
+from fluxprobe.probing.simulate import scene_from_dict, simulate
+
+sys.path.insert(0, str(Path(__file__).parent))
+from shown_flux_checks import pulse_report  # noqa: E402
+
+
+def _pulses(fwhm_s, cps, rep_hz, *, exposure_s=2e-3, seed=3):
+    return scene_from_dict(
+        {
+            "name": "pulses",
+            "exposure_s": exposure_s,
+            "resolution_s": 1e-12,
+            "seed": seed,
+            "sources": [
+                {
+                    "type": "pulse_train",
+                    "repetition_hz": rep_hz,
+                    "fwhm_s": fwhm_s,
+                    "mean_cps": cps,
+                    "delay_s": 3e-9,
+                }
+            ],
+        }
+    )
+
+
+def test_kernels_are_non_negative_and_keep_the_mean():
+    x = np.arange(1 << 14) / (1 << 14)
+    for kind in ("fejer", "jackson"):
+        for deg in (1, 7, 62):
+            w = kernel_weights(np.arange(deg + 1), deg, kind)
+            assert w[0] == 1.0 and np.all(np.diff(w) <= 1e-15)
+            y = 1 + 2 * np.cos(2 * np.pi * np.outer(x, np.arange(1, deg + 1))) @ w[1:]
+            assert y.min() > -1e-9, (kind, deg, y.min())
+
+
+@pytest.mark.parametrize("fwhm_s", [15e-12, 30e-12])
+def test_short_pulses_beyond_the_band(fwhm_s):
+    # 80 MHz pulses the 5 GHz band cannot resolve: the sharp sum is a sinc that rings
+    sc = _pulses(fwhm_s, 5e7, 80e6)
+    res = fluxrec(simulate(sc), [parse_band("0:5e9")])
+    rep, fails = pulse_report(sc, res.flux_function(), period_s=1 / 80e6, fmax_hz=5e9, centre_s=1e-3)
+    assert not fails, (fails, rep)
+    sharp, sharp_fails = pulse_report(
+        sc, res.flux_function(sharp=True), period_s=1 / 80e6, fmax_hz=5e9, centre_s=1e-3
+    )
+    assert sharp["min_over_peak"] < -0.15  # what the kernel repairs
+    assert sharp_fails
+    # the components (RESULT.json) are the unbiased ones, untouched
+    d = res.to_dict()
+    assert [c["amplitude"] for c in d["components"]] == [c.amplitude for _, c in res.components]
+    assert d["display"]["groups"][0]["kernel"] in ("fejer", "jackson")
+
+
+def test_comb_fading_into_the_noise():
+    # 300 ps pulses at 50 MHz: the harmonics fade below the threshold near 2.5 GHz
+    sc = _pulses(300e-12, 1e7, 50e6, seed=5)
+    res = fluxrec(simulate(sc), [parse_band("0:5e9")])
+    rep, fails = pulse_report(sc, res.flux_function(), period_s=1 / 50e6, fmax_hz=5e9, centre_s=1e-3)
+    assert not fails, (fails, rep)
+    g = res.display().groups
+    assert g and g[0]["kind"] == "comb" and g[0]["harmonics"] * 50e6 < 4.5e9
+
+
+def test_blinking_emitter_low_band():
+    sc = scene_from_dict(
+        {
+            "name": "blink",
+            "exposure_s": 10.0,
+            "resolution_s": 1e-9,
+            "seed": 4,
+            "sources": [
+                {"type": "telegraph", "on_cps": 2e4, "off_cps": 300, "mean_on_s": 0.05,
+                 "mean_off_s": 0.08, "seed": 9}
+            ],
+        }
+    )
+    s = simulate(sc)
+    res = fluxrec(s, [parse_band("0:1e3")])
+    ff = res.flux_function()
+    t = np.linspace(0, 10.0, 200_001)
+    y = ff.evaluate(t)
+    sd = ff.noise_sd(t, values=y)
+    ys = ff.evaluate(t, sharp=True)
+    truth = sc.detected_flux(t)
+    peak = float(truth.max())
+    assert ys.min() < -0.05 * peak  # the thresholded sum rings at the jumps
+    assert np.all(y >= -(0.02 * peak + 4 * sd)), y.min() / peak
+    assert abs(y.mean() / truth.mean() - 1) < 0.02
+    # the shown flux is no worse a reconstruction than the sharp one
+    rmse = float(np.sqrt(np.mean((y - truth) ** 2)))
+    rmse_sharp = float(np.sqrt(np.mean((ys - truth) ** 2)))
+    assert rmse <= 1.05 * rmse_sharp, (rmse, rmse_sharp)
+    low = [g for g in res.display().groups if g["kind"] == "low_band"]
+    assert low and low[0]["completed"] > 0
+
+
+def test_pure_tones_stay_sharp():
+    # tones, two of them 1.65/W apart: a kernel meant for combs must not touch them
+    sc = scene_from_dict(
+        {
+            "name": "tones",
+            "exposure_s": 0.1,
+            "resolution_s": 4e-12,
+            "seed": 7,
+            "sources": [
+                {"type": "sinusoids", "dc_cps": 400000, "tones": [
+                    {"frequency_hz": 1000.0, "amplitude_cps": 150000, "phase_rad": 0.3},
+                    {"frequency_hz": 2000.0, "amplitude_cps": 90000, "phase_rad": 2.0},
+                    {"frequency_hz": 3000.0, "amplitude_cps": 60000, "phase_rad": 1.0},
+                    {"frequency_hz": 3016.5, "amplitude_cps": 40000, "phase_rad": -1.0},
+                    {"frequency_hz": 50003.3, "amplitude_cps": 40000, "phase_rad": -1.0},
+                ]}
+            ],
+        }
+    )
+    s = simulate(sc)
+    res = fluxrec(s, [parse_band("100:1e5")])
+    ff = res.flux_function()
+    assert all(g["kernel"] == "sharp" for g in res.display().groups if g["kind"] == "comb")
+    t = np.linspace(0, 0.1, 20_001)
+    np.testing.assert_allclose(ff.evaluate(t), ff.evaluate(t, sharp=True), rtol=0, atol=1e-6)
+    assert np.all(res.display().weights == 1.0) and res.display().extra_f.size == 0
+    # the same accuracy against the oracle as the components' plain sum
+    o = oracle_flux(s, [1000.0, 2000.0, 3000.0, 3016.5, 50003.3]).evaluate(t)
+    rmse = float(np.sqrt(np.mean((ff.evaluate(t) - o) ** 2)))
+    rmse_sharp = float(np.sqrt(np.mean((ff.evaluate(t, sharp=True) - o) ** 2)))
+    assert rmse == pytest.approx(rmse_sharp, rel=1e-9)
+
+
+def test_result_json_display_roundtrip_and_timescales():
+    sc = _pulses(30e-12, 5e6, 80e6)
+    res = fluxrec(simulate(sc), [parse_band("0:5e9")])
+    d = res.to_dict()
+    disp = d["display"]
+    assert len(disp["weights"]) == len(d["components"])
+    assert len(disp["timescales"]) == 4
+    for ts in disp["timescales"]:
+        assert {"min_over_dc", "noise_sd_over_dc", "sharp_min_over_dc"} <= set(ts)
+        assert not ts["below_noise"], ts
+    assert any(ts["sharp_below_noise"] for ts in disp["timescales"])
+    t = np.linspace(0, 5e-8, 5001)
+    a = FluxFunction.from_result(d).evaluate(t, origin="0.001")
+    b = res.flux_function().evaluate(t, origin="0.001")
+    np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6 * np.abs(b).max())
+    s = FluxFunction.from_result(d, sharp=True)
+    assert s.label == "sharp: may ring below zero"
+    np.testing.assert_allclose(s.evaluate(t), res.flux_function(sharp=True).evaluate(t))
