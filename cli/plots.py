@@ -233,7 +233,12 @@ def _draw_timescales(
         unit, scale = _time_unit(w)
         what = "sharp: may ring below zero" if sharp else lp.label
         ax.fill_between(
-            off * scale, y - 2 * sd, y + 2 * sd, color="tab:blue", alpha=0.2, lw=0,
+            off * scale,
+            y - 2 * sd,
+            y + 2 * sd,
+            color="tab:blue",
+            alpha=0.2,
+            lw=0,
             label="±2 sd noise",
         )
         ax.plot(

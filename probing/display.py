@@ -666,7 +666,10 @@ def build_display(
             noise_sd=sd,
         )
         groups.append(rec)
-    cat = (lambda xs, dt: np.concatenate(xs).astype(dt) if xs else np.zeros(0, dt))
+
+    def cat(xs, dt):
+        return np.concatenate(xs).astype(dt) if xs else np.zeros(0, dt)
+
     return Display(
         weights,
         var,

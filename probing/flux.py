@@ -114,7 +114,11 @@ class FluxFunction:
     def sharp(self) -> FluxFunction:
         """The unbiased components' plain sum (band-limited: may ring below zero)."""
         return FluxFunction(
-            self.dc, self.frequencies, self.amplitudes, self.phases, self.variances,
+            self.dc,
+            self.frequencies,
+            self.amplitudes,
+            self.phases,
+            self.variances,
             self.dc_variance,
         )
 
@@ -166,15 +170,25 @@ class FluxFunction:
             keep = s > 0
             v = None if ff.variances is None else (ff.variances * s * s)[keep]
             return FluxFunction(
-                ff.dc, ff.frequencies[keep], (ff.amplitudes * s)[keep], ff.phases[keep], v,
+                ff.dc,
+                ff.frequencies[keep],
+                (ff.amplitudes * s)[keep],
+                ff.phases[keep],
+                v,
                 ff.dc_variance,
             )
 
         out = one(self)
         sh = None if self.shown is None else one(self.shown)
         return FluxFunction(
-            out.dc, out.frequencies, out.amplitudes, out.phases, out.variances,
-            out.dc_variance, sh, self.kernel,
+            out.dc,
+            out.frequencies,
+            out.amplitudes,
+            out.phases,
+            out.variances,
+            out.dc_variance,
+            sh,
+            self.kernel,
         )
 
     # ------------------------------------------------------------------ construction
@@ -233,15 +247,25 @@ class FluxFunction:
             keep = ff.frequencies <= cutoff_hz
             v = None if ff.variances is None else ff.variances[keep]
             return FluxFunction(
-                ff.dc, ff.frequencies[keep], ff.amplitudes[keep], ff.phases[keep], v,
+                ff.dc,
+                ff.frequencies[keep],
+                ff.amplitudes[keep],
+                ff.phases[keep],
+                v,
                 ff.dc_variance,
             )
 
         out = one(self)
         sh = None if self.shown is None else one(self.shown)
         return FluxFunction(
-            out.dc, out.frequencies, out.amplitudes, out.phases, out.variances,
-            out.dc_variance, sh, self.kernel,
+            out.dc,
+            out.frequencies,
+            out.amplitudes,
+            out.phases,
+            out.variances,
+            out.dc_variance,
+            sh,
+            self.kernel,
         )
 
     # ------------------------------------------------------------------ evaluation

@@ -60,7 +60,8 @@ def test_short_pulses_beyond_the_band(fwhm_s):
     # 80 MHz pulses the 5 GHz band cannot resolve: the sharp sum is a sinc that rings
     sc = _pulses(fwhm_s, 5e7, 80e6)
     res = fluxrec(simulate(sc), [parse_band("0:5e9")])
-    rep, fails = pulse_report(sc, res.flux_function(), period_s=1 / 80e6, fmax_hz=5e9, centre_s=1e-3)
+    ff = res.flux_function()
+    rep, fails = pulse_report(sc, ff, period_s=1 / 80e6, fmax_hz=5e9, centre_s=1e-3)
     assert not fails, (fails, rep)
     sharp, sharp_fails = pulse_report(
         sc, res.flux_function(sharp=True), period_s=1 / 80e6, fmax_hz=5e9, centre_s=1e-3
@@ -77,7 +78,8 @@ def test_comb_fading_into_the_noise():
     # 300 ps pulses at 50 MHz: the harmonics fade below the threshold near 2.5 GHz
     sc = _pulses(300e-12, 1e7, 50e6, seed=5)
     res = fluxrec(simulate(sc), [parse_band("0:5e9")])
-    rep, fails = pulse_report(sc, res.flux_function(), period_s=1 / 50e6, fmax_hz=5e9, centre_s=1e-3)
+    ff = res.flux_function()
+    rep, fails = pulse_report(sc, ff, period_s=1 / 50e6, fmax_hz=5e9, centre_s=1e-3)
     assert not fails, (fails, rep)
     g = res.display().groups
     assert g and g[0]["kind"] == "comb" and g[0]["harmonics"] * 50e6 < 4.5e9
@@ -91,8 +93,14 @@ def test_blinking_emitter_low_band():
             "resolution_s": 1e-9,
             "seed": 4,
             "sources": [
-                {"type": "telegraph", "on_cps": 2e4, "off_cps": 300, "mean_on_s": 0.05,
-                 "mean_off_s": 0.08, "seed": 9}
+                {
+                    "type": "telegraph",
+                    "on_cps": 2e4,
+                    "off_cps": 300,
+                    "mean_on_s": 0.05,
+                    "mean_off_s": 0.08,
+                    "seed": 9,
+                }
             ],
         }
     )
@@ -125,13 +133,17 @@ def test_pure_tones_stay_sharp():
             "resolution_s": 4e-12,
             "seed": 7,
             "sources": [
-                {"type": "sinusoids", "dc_cps": 400000, "tones": [
-                    {"frequency_hz": 1000.0, "amplitude_cps": 150000, "phase_rad": 0.3},
-                    {"frequency_hz": 2000.0, "amplitude_cps": 90000, "phase_rad": 2.0},
-                    {"frequency_hz": 3000.0, "amplitude_cps": 60000, "phase_rad": 1.0},
-                    {"frequency_hz": 3016.5, "amplitude_cps": 40000, "phase_rad": -1.0},
-                    {"frequency_hz": 50003.3, "amplitude_cps": 40000, "phase_rad": -1.0},
-                ]}
+                {
+                    "type": "sinusoids",
+                    "dc_cps": 400000,
+                    "tones": [
+                        {"frequency_hz": 1000.0, "amplitude_cps": 150000, "phase_rad": 0.3},
+                        {"frequency_hz": 2000.0, "amplitude_cps": 90000, "phase_rad": 2.0},
+                        {"frequency_hz": 3000.0, "amplitude_cps": 60000, "phase_rad": 1.0},
+                        {"frequency_hz": 3016.5, "amplitude_cps": 40000, "phase_rad": -1.0},
+                        {"frequency_hz": 50003.3, "amplitude_cps": 40000, "phase_rad": -1.0},
+                    ],
+                }
             ],
         }
     )
