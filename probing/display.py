@@ -297,15 +297,20 @@ def choose_comb_kernel(
     var,
     exposure_s: float,
     *,
+    edge: int = 0,
     n_times: int = 5,
 ):
     """The sharpest kernel that keeps a comb (with the dc) above −(its white noise sd).
 
-    Tried in order: sharp, Fejér of degree 4K, 2K, K, Jackson of degree K (K the comb's
-    top harmonic, completion included).  The Fejér sum of a complete comb is the photons
-    folded on the period under Fejér's kernel, ≥ 0; with sidebands folded onto their
-    harmonics (a source whose power wanders) and at several times of the window it is
-    measured.  Returns ``(kind, degree, min_sharp, min_chosen, sd)`` (minima in
+    Tried in order: sharp (the plain sum: kept where it is already physically possible, a
+    scene of tones); Fejér of degree ``min(2K, edge)``; Fejér of degree K; Jackson of
+    degree K (K the comb's extent :func:`comb_top`, ``edge`` the last harmonic inside the
+    probed bands).  Completed to its degree (:func:`complete_comb`), the Fejér sum of a
+    comb is the photons folded on the period under Fejér's kernel: it is ≥ 0, and more, it
+    stays above the comb's own floor (whatever else is in the flux), so the combs of
+    several sources add up to a flux ≥ 0; degree 2K keeps a comb that fades into the noise
+    sharper than its extent K would.  With sidebands folded onto their harmonics (a source
+    whose power wanders) and at several times of the window it is measured.  Returns ``(kind, degree, min_sharp, min_chosen, sd)`` (minima in
     photons/s over the times tried, sd the chosen sum's white sd)."""
     top, n_h = comb.top, comb.length
     times = np.linspace(0.0, exposure_s, n_times)
@@ -319,7 +324,9 @@ def choose_comb_kernel(
     v_h = v_sharp.copy()
     if comb.extra_h.size:
         np.add.at(v_h, comb.extra_h, np.asarray(comb.extra_var, np.float64))
-    options = [("sharp", n_h - 1), ("fejer", 4 * top), ("fejer", 2 * top), ("fejer", top)]
+    d2 = max(top, min(2 * top, int(edge))) if edge else top
+    options = [("sharp", n_h - 1), ("fejer", d2)]
+    options += [("fejer", top)] if d2 != top else []
     options.append(("jackson", top))
     min_sharp = None
     chosen = None
@@ -505,6 +512,7 @@ def build_display(
     exposure_s: float,
     dc_variance: float,
     windows_s=None,
+    edge_hz: float = 0.0,
     low_groups=(),
     comb_eligible=None,
     candidates=(),
@@ -523,6 +531,9 @@ def build_display(
         Harmonic-membership tolerance of every component (:func:`find_combs`).
     windows_s : float64[n] or float
         The window each component was fitted on (s; default the exposure).
+    edge_hz : float
+        The highest frequency probed (the bands' FMAX): combs are completed and tapered
+        up to it, never beyond (0: to their extent only).
     exposure_s : float
         The window over which combs are checked.
     dc_variance : float
@@ -554,6 +565,8 @@ def build_display(
     wins = np.broadcast_to(np.asarray(windows_s, np.float64), f.shape)
     for comb in combs:
         top = comb.top
+        edge = int(math.floor(edge_hz / comb.f0 + 1e-9)) if edge_hz else 0
+        degree_max = max(top, min(2 * top, edge)) if edge else top
         # every harmonic's own line (the strongest member within 1.5/W of h·f0) is put at
         # h·f0 exactly, its phase kept at the middle of its window: fitted one by one, the
         # harmonics' frequencies scatter by ~1/W and their sum stops being a pulse train
@@ -573,15 +586,16 @@ def build_display(
         if comb_probe is not None and top >= 1:
             probe = comb_probe(comb.members)
             if probe is not None:
-                complete_comb(comb, top, probe)
+                complete_comb(comb, degree_max, probe)
                 completed = int(comb.extra_h.size)
         kind, deg, m_sharp, m_shown, sd = choose_comb_kernel(
-            comb, c_use, f_use, dc, var, exposure_s
+            comb, c_use, f_use, dc, var, exposure_s, edge=edge
         )
         rec = {
             "kind": "comb",
             "f0": comb.f0,
             "harmonics": top,
+            "band_edge_harmonic": edge,
             "n_components": int(comb.members.size),
             "completed": completed,
             "kernel": kind,
@@ -744,6 +758,7 @@ def display_of_result(result: dict) -> Display:
         exposure_s=exposure,
         dc_variance=dc_var,
         windows_s=wins,
+        edge_hz=max([float(b.get("fmax", 0.0)) for b in bands], default=0.0),
         low_groups=groups,
         candidates=cands,
     )

@@ -146,6 +146,7 @@ class ScanResult:
             var,
             tol_hz=membership_tolerance(f, wins),
             windows_s=wins,
+            edge_hz=max((float(b.spec.fmax_hz) for b in self.bands), default=0.0),
             exposure_s=self.stream.exposure_s,
             dc_variance=self.stream.n / self.stream.exposure_s**2,
             low_groups=low,
