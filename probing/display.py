@@ -310,7 +310,9 @@ def choose_comb_kernel(
     stays above the comb's own floor (whatever else is in the flux), so the combs of
     several sources add up to a flux ≥ 0; degree 2K keeps a comb that fades into the noise
     sharper than its extent K would.  With sidebands folded onto their harmonics (a source
-    whose power wanders) and at several times of the window it is measured.  Returns ``(kind, degree, min_sharp, min_chosen, sd)`` (minima in
+    whose power wanders) and at several times of the window it is measured.
+
+    Returns ``(kind, degree, min_sharp, min_chosen, sd)`` (minima in
     photons/s over the times tried, sd the chosen sum's white sd)."""
     top, n_h = comb.top, comb.length
     times = np.linspace(0.0, exposure_s, n_times)
