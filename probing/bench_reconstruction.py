@@ -263,7 +263,8 @@ def run_setting(
         row["frequencies"] = int(res.engine["adaptive"]["frequencies_probed"])
     else:
         row["frequencies"] = int(sum(b.count for b in res.bands))
-    row.update(score(res.flux_function(), prep, band_window_s=wb))
+    # the bench scores the unbiased components (sharp), as the oracle is scored
+    row.update(score(res.flux_function(sharp=True), prep, band_window_s=wb))
     row["_result"] = res
     return row
 

@@ -519,6 +519,7 @@ def build_display(
     comb_eligible=None,
     candidates=(),
     comb_probe=None,
+    max_terms: int = 40_000,
 ) -> Display:
     """The display of a result (module docstring).
 
@@ -547,6 +548,18 @@ def build_display(
     comb_probe : callable(member indices) -> (callable(freqs) -> (coeffs, variances)) or None
         How to probe a comb's missing harmonics (on the window of its members); None: no
         completion.
+    max_terms : int
+        Bound on the terms of the 2-D kernel of wandering combs (below).
+
+    A comb whose power wanders (≥ 10 % of its power in sidebands, off h·f0) is the product
+    of a slow envelope and a pulse shape; its harmonics' sum, added to a low band shown
+    apart, goes below zero between the pulses wherever the envelope is below its mean.
+    Beside a low band on the same window such a comb is shown under one 2-D kernel: every
+    coefficient ``p(h·f0 + m/W)``, ``0 ≤ h ≤ d``, ``|m| ≤ M`` (the low band its row h = 0)
+    is probed and weighted by ``w_h·w_m`` (Fejér in both), the Fourier coefficients of
+    ``g_M(t)·F_d(f0·t) ≥ 0``: a kernel estimate of the photons in time and phase, ≥ 0 by
+    construction.  M, the slow degree, is the low band's extent cut to fit ``max_terms``
+    (its resolution W/(M+1) is recorded).
     """
     f = np.asarray(freqs, np.float64)
     c = np.asarray(coeffs, np.complex128)
@@ -565,6 +578,7 @@ def build_display(
     elig = ~low_cont if comb_eligible is None else np.asarray(comb_eligible, bool) & ~low_cont
     combs = find_combs(f, 2.0 * np.abs(c), tol_hz, candidates=candidates, eligible=elig)
     wins = np.broadcast_to(np.asarray(windows_s, np.float64), f.shape)
+    comb2d = []
     for comb in combs:
         top = comb.top
         edge = int(math.floor(edge_hz / comb.f0 + 1e-9)) if edge_hz else 0
@@ -584,6 +598,22 @@ def build_display(
                 f_use[j] = h * comb.f0
                 snapped.append(j)
         snapped = np.array(snapped, np.int64)
+        # a comb whose power wanders (sidebands: members off h·f0) beside a low band on the
+        # same window is shown under the 2-D kernel (time × phase) below
+        p_all = float(np.sum(np.abs(c[comb.members]) ** 2))
+        p_side = p_all - float(np.sum(np.abs(c[snapped]) ** 2)) if snapped.size else p_all
+        lg = next(
+            (
+                g
+                for g in low_groups
+                if g.kde is not None
+                and abs(g.w - float(np.median(wins[comb.members]))) <= 1e-9 * g.w
+            ),
+            None,
+        )
+        if comb_probe is not None and lg is not None and p_side >= 0.1 * p_all and top >= 1:
+            comb2d.append((comb, degree_max, edge, lg))
+            continue
         completed = 0
         if comb_probe is not None and top >= 1:
             probe = comb_probe(comb.members)
@@ -637,6 +667,18 @@ def build_display(
             "n_continuum": int(cont.size),
             "extent_hz": deg / g.w_exact,
         }
+        if deg > max_terms:  # the series' resolution W/K is bounded by the term budget
+            rec["reduced_from_degree"] = int(deg)
+            deg = max_terms
+        mine2d = [x for x in comb2d if x[3] is g]
+        if mine2d and deg >= 1:
+            # one 2-D kernel for the low band and the wandering combs: its slow degree
+            # is the low band's, cut so that all rows fit the term budget
+            rows = 1 + sum(2 * d for _, d, _, _ in mine2d)
+            slow = max(1, min(deg, max_terms // rows))
+            rec.setdefault("reduced_from_degree", int(deg))
+            deg = slow
+            g.slow_degree = slow
         if g.kde is None or deg < 1:
             rec.update(kernel="as fitted (Fejér to the band's FMAX)", completed=0)
             groups.append(rec)
@@ -682,6 +724,37 @@ def build_display(
             noise_sd=sd,
         )
         groups.append(rec)
+
+    for comb, d, edge, g in comb2d:
+        slow = getattr(g, "slow_degree", None)
+        if slow is None:  # the low band had no continuum (no slow structure to follow)
+            slow = 1
+        hh = np.repeat(np.arange(1, d + 1), 2 * slow + 1)
+        mm = np.tile(np.arange(-slow, slow + 1), d)
+        fq = hh * comb.f0 + mm / g.w_exact
+        probe = comb_probe(comb.members)
+        pc, pv = probe(fq)
+        wgt = kernel_weights(hh, d, "fejer") * kernel_weights(mm, slow, "fejer")
+        ok = wgt > 0
+        ex_f.append(fq[ok])
+        ex_c.append((wgt * pc)[ok])
+        ex_v.append((wgt**2 * pv)[ok])
+        weights[comb.members] = 0.0
+        groups.append(
+            {
+                "kind": "comb",
+                "f0": comb.f0,
+                "harmonics": comb.top,
+                "band_edge_harmonic": edge,
+                "n_components": int(comb.members.size),
+                "completed": int(ok.sum()),
+                "kernel": "fejer x fejer (time x phase)",
+                "degree": int(d),
+                "slow_degree": int(slow),
+                "slow_resolution_s": g.w / (slow + 1),
+                "noise_sd": math.sqrt(float(np.sum(2.0 * wgt**2 * pv))),
+            }
+        )
 
     def cat(xs, dt):
         return np.concatenate(xs).astype(dt) if xs else np.zeros(0, dt)

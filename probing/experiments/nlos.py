@@ -187,7 +187,8 @@ def run(cfg: Config | None = None) -> ExperimentResult:
         t1 = time.perf_counter()
         res = fluxrec(s, [BandSpec(0.0, cfg.fmax_hz, 1.0 / w)], alpha=cfg.alpha)
         t_probe = time.perf_counter() - t1
-        probing = res.flux_function().evaluate(centres, clip=True).reshape(frames.shape)
+        # the components' accuracy (the seed's comparison): the plain sum, clipped as before
+        probing = res.flux_function(sharp=True).evaluate(centres, clip=True).reshape(frames.shape)
         oracle = oracle_flux(s, f_oracle[f_oracle <= s.nyquist_hz]).evaluate(centres, clip=True)
         oracle = oracle.reshape(frames.shape)
         binning = bin_timestamps(s, cfg.slot_s, values.size).indicator.astype(np.float64)

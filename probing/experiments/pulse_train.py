@@ -169,7 +169,8 @@ def run(cfg: Config | None = None) -> ExperimentResult:
                 t1 = time.perf_counter()
                 res = fluxrec(s, [BandSpec(0.0, fmax, 1.0 / w)])
                 t_probe = time.perf_counter() - t1
-                probing = res.flux_function()
+                # the components' accuracy against the oracle's plain sum: sharp
+                probing = res.flux_function(sharp=True)
                 oracle = oracle_flux(s, harmonics[harmonics <= s.nyquist_hz])
                 hist = histogram_flux(s, cfg.repetition_hz, bin_s=cfg.bin_s)
                 e_p = flux_rmse(probing, truth, centres)
