@@ -502,7 +502,7 @@ class JobCreate(_Request):
         None, description="render: s between shown frames' starts (default 1/fps)"
     )
     norm: Literal["max"] | Num = Field("max", description="render: 'max' or a percentile")
-    method: Literal["probing", "histogram"] = "probing"
+    method: Literal["probing", "sharp", "histogram"] = "probing"
     bin_s: Num = Field(4e-12, gt=0, description="render, histogram: bin width (s)")
     gamma: Num = Field(1 / 2.2, gt=0, le=10)
     gain: Num = Field(1.0, gt=0, le=1e6)

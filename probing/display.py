@@ -66,6 +66,7 @@ __all__ = [
     "display_of_result",
     "membership_tolerance",
     "shown_timescales",
+    "lattice_weights",
 ]
 
 #: The kernels a display may use (``"sharp"``: weights 1, the plain sum).
@@ -865,3 +866,30 @@ def shown_timescales(flux, exposure_s: float, *, n: int = 4000) -> list[dict]:
             row[key + "below_noise"] = bool(np.any(y < -4.0 * sd))
         out.append(row)
     return out
+
+
+def lattice_weights(orders, kind: str = "fejer") -> np.ndarray:
+    """Kernel weights of an image's shared frequency set (:mod:`probing.imaging`).
+
+    Every pixel is probed at the lattice ``Σ_i n_i·F_i`` of its fundamentals, each
+    harmonic up to its limit: complete combs, so the product of one kernel per fundamental,
+    ``Π_i w(|n_i|, K_i)`` (K_i the highest order of F_i in the set), weights the Fourier
+    coefficients of a non-negative kernel in the pixel's phases — frames of a video
+    rendered from them are ≥ 0 (their mean over a frame is a further non-negative box).
+    Rows not on the lattice (all orders 0: given frequencies) keep weight 1.
+
+    Parameters
+    ----------
+    orders : int[K, F]
+    kind : {"fejer", "jackson", "sharp"}
+    """
+    o = np.abs(np.asarray(orders, dtype=np.int64))
+    if o.ndim != 2 or o.size == 0:
+        return np.ones(o.shape[0] if o.ndim else 0)
+    w = np.ones(o.shape[0])
+    for i in range(o.shape[1]):
+        top = int(o[:, i].max())
+        if top > 0:
+            w *= kernel_weights(o[:, i], top, kind)
+    w[~np.any(o != 0, axis=1)] = 1.0
+    return w

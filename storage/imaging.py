@@ -375,21 +375,29 @@ def render_image(
 ) -> np.ndarray:
     """Frames float64[N, ny, nx] (mean photons/s over each frame).
 
-    ``method="probing"`` integrates the stored flux functions exactly; ``"histogram"``
-    renders the TCSPC baseline from the scan's ticks (``scan_path``, default the image's
-    input), aligned with the image's origins, over the sync period (``sync_hz``, default
-    the image's fastest fundamental).
+    ``method="probing"`` integrates the stored flux functions exactly, each shown under
+    the non-negative kernel of its complete lattice (:func:`probing.display.lattice_weights`:
+    Fejér per fundamental); ``"sharp"`` the plain sums (may ring below zero);
+    ``"histogram"`` renders the TCSPC baseline from the scan's ticks (``scan_path``, default
+    the image's input), aligned with the image's origins, over the sync period
+    (``sync_hz``, default the image's fastest fundamental).
     """
     im = open_image(image_path)
-    if method == "probing":
+    if method in ("probing", "sharp"):
         dc = im.offset.reshape(-1)  # the series' constant: it integrates to N over the dwell
         c = im.coefficients().reshape(dc.size, -1)
+        if method == "probing":
+            from fluxprobe.probing.display import lattice_weights
+
+            orders = im.orders
+            if orders.shape[0] == c.shape[1]:
+                c = c * lattice_weights(orders)[None, :]
         fr = frame_means(
             np.nan_to_num(dc), im.frequencies, c, start_s=start_s, fps=fps, n_frames=n_frames
         )
         return fr.reshape(-1, im.ny, im.nx)
     if method != "histogram":
-        raise InputError(f"method must be 'probing' or 'histogram', got {method!r}")
+        raise InputError(f"method must be 'probing', 'sharp' or 'histogram', got {method!r}")
     src = scan_path or im.attrs.get("provenance", {}).get("input")
     if not src:
         raise InputError("the histogram baseline needs the scan store (--scan)")

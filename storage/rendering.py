@@ -141,8 +141,8 @@ def parse_render(
         raise InputError("frames must be >= 1")
     if int(scale) < 1:
         raise InputError("--scale must be ≥ 1")
-    if method not in ("probing", "histogram"):
-        raise InputError(f"method must be 'probing' or 'histogram', got {method!r}")
+    if method not in ("probing", "sharp", "histogram"):
+        raise InputError(f"method must be 'probing', 'sharp' or 'histogram', got {method!r}")
     if norm != "max" and not 0 < float(norm) <= 100:
         raise InputError("norm must be 'max' or a percentile in (0, 100]")
     g3 = None
@@ -278,7 +278,12 @@ def render(req: RenderRequest, progress=None) -> Rendered:
         times.append(t)
         if progress is not None:
             progress(k + 1, len(req.fps))
-    return Rendered(rows, times, [rate_label(f) for f in req.fps], None, False, geometry)
+    labels = [rate_label(f) for f in req.fps]
+    frame_labels = None
+    if req.method == "sharp":  # a video of the plain sums says so
+        labels = [f"{x} sharp: may ring below zero" for x in labels]
+        frame_labels = ["sharp: may ring below zero"] * req.n_frames
+    return Rendered(rows, times, labels, frame_labels, False, geometry)
 
 
 def write_render(rendered: Rendered, req: RenderRequest, out) -> Path:

@@ -45,7 +45,7 @@ def add_arguments(j) -> None:
     r.add_argument("--frames", type=int, default=None, help="number of frames (10)")
     r.add_argument("--step", default=None, help="s between the starts of shown frames")
     r.add_argument("--norm", type=_norm, default=None, help="'max' or a percentile")
-    r.add_argument("--method", choices=("probing", "histogram"), default=None)
+    r.add_argument("--method", choices=("probing", "sharp", "histogram"), default=None)
     r.add_argument("--bin", type=float, default=None, help="histogram bin (s)")
     r.add_argument("--gamma", type=float, default=None)
     r.add_argument("--gain", type=float, default=None)

@@ -68,7 +68,7 @@ def register(sub) -> None:
         "--gains", default="1,1,1", metavar="GR,GG,GB",
         help="channel gains for --rgb (the seed's filters: 1,0.75,0.4)",
     )  # fmt: skip
-    p.add_argument("--method", choices=("probing", "histogram"), default="probing")
+    p.add_argument("--method", choices=("probing", "sharp", "histogram"), default="probing")
     p.add_argument("--scan", default=None, help="scan store for --method histogram")
     p.add_argument("--bin", type=positive_float, default=4e-12, help="histogram bin (s)")
     p.add_argument("--norm", type=_norm, default="max", help="'max' or a percentile (99.5)")
