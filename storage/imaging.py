@@ -391,7 +391,20 @@ def render_image(
 
             orders = im.orders
             if orders.shape[0] == c.shape[1]:
-                c = c * lattice_weights(orders)[None, :]
+                wk = lattice_weights(orders)
+                cut = np.flatnonzero(wk < 1.0)
+                if cut.size:
+                    # the series' constant keeps each pixel's photons over its dwell: the
+                    # tapered part's leak into the dwell mean goes back into it
+                    # (:func:`probing.imaging.series_offset` of what the kernel removed)
+                    d0 = np.nan_to_num(im.dc.reshape(-1))
+                    removed = series_offset(
+                        d0, im.frequencies[cut], c[:, cut] * (1.0 - wk[cut])[None, :],
+                        window_s=repr(im.dwell_time_s), origins=im.origins.reshape(-1),
+                        resolution_s=im.resolution,
+                    )  # fmt: skip
+                    dc = dc + (d0 - removed)
+                    c = c * wk[None, :]
         fr = frame_means(
             np.nan_to_num(dc), im.frequencies, c, start_s=start_s, fps=fps, n_frames=n_frames
         )

@@ -44,15 +44,20 @@ def test_probing_render_equals_the_stored_flux(scan_store, tmp_path):
     path, _ = scan_store
     image_scan(path, tmp_path / "i.zarr", fundamentals=[20e6, 108.0], cross_orders=0)
     im = open_image(tmp_path / "i.zarr")
-    fr = render_image(tmp_path / "i.zarr", fps=1, start_s=0, n_frames=1)
+    fr = render_image(tmp_path / "i.zarr", fps=1, start_s=0, n_frames=1, method="sharp")
     # a 1 s frame averages every line of the set away (sinc(f·1 s) = 0, f integer Hz): the
     # series' constant is left
     assert np.allclose(fr[0], im.offset, rtol=1e-9)
     # over the dwell (common start: origin 0) the series holds exactly the photons counted,
-    # though 108 Hz is 2.16 cycles of the 20 ms dwell (its lines leak into the dwell mean)
+    # though 108 Hz is 2.16 cycles of the 20 ms dwell (its lines leak into the dwell mean);
+    # so does the shown flux (the lattice under Fejér's kernel, issue 24): its constant
+    # takes back what the taper removes from the dwell mean
     w = im.dwell_time_s
-    fr = render_image(tmp_path / "i.zarr", fps=f"{50 / w}", start_s=0, n_frames=50)
-    assert np.allclose(fr.mean(axis=0), im.counts / w, rtol=1e-9)
+    for method in ("sharp", "probing"):
+        fr = render_image(
+            tmp_path / "i.zarr", fps=f"{50 / w}", start_s=0, n_frames=50, method=method
+        )
+        assert np.allclose(fr.mean(axis=0), im.counts / w, rtol=1e-9), method
     assert np.abs(im.offset / im.dc - 1).max() > 1e-3  # the correction is not a no-op
 
 
