@@ -99,6 +99,7 @@ from .flux import FluxFunction
 from .kernel import window_kernel
 from .phase import cycles_word, cycles_words, grid_words, phase_words, word_to_radians
 from .stream import Stream
+from .tolerance import achievable
 
 __all__ = [
     "DENSE_MAX",
@@ -119,6 +120,9 @@ DENSE_MAX = 513
 _BLOCK_ELEMENTS = 1 << 22
 _GRID_MAX = 1 << 22
 _MASK64 = (1 << 64) - 1
+#: Tolerance asked of finufft for the grid sums S(m·s) (raised to its floor for the mode
+#: count by :func:`probing.tolerance.achievable`; see :func:`_grid_sums` for what it carries).
+GRID_SUM_EPS = 1e-13
 _EPS = np.finfo(np.float64).eps
 _SMALL_X = 0.25
 _REGULARIZATIONS = ("tikhonov", "drop", "none")
@@ -321,7 +325,15 @@ def _direct_gram(stream: Stream, f: np.ndarray, d: float, dl: np.ndarray):
 
 
 def _grid_sums(ticks: np.ndarray, step_word: int, count: int) -> np.ndarray:
-    """``S(m·s) = Σ_τ e^{−2πi m s τ}`` for m = 0 … count−1 (exact points)."""
+    """``S(m·s) = Σ_τ e^{−2πi m s τ}`` for m = 0 … count−1 (exact points).
+
+    Small problems are exact direct sums; larger ones one type-1 NUFFT of ``2·count − 1``
+    modes at ``achievable(GRID_SUM_EPS, modes)``: 1e-13 where finufft reaches it, else its
+    floor (finufft 2.6: ``1.25 × 0.35·ε·modes``, 2.5e-11 at count = 2^17).  Accuracy,
+    measured against exact sums (tests/probing/test_tolerance.py asserts ≤ eps_used·M):
+    max |error|/M = 4.0e-14 at count 2^12 (eps_used 8.0e-13), 3.1e-13 at 2^15 (6.4e-12),
+    5.0e-13 at 2^17 (2.5e-11), 5.4e-12 at 2^19 (1.0e-10); M = 2–5·10⁴, finufft 2.6.0.
+    """
     shi, slo = np.uint64(step_word >> 64), np.uint64(step_word & _MASK64)
     if count * ticks.size <= 1 << 22:
         hi, lo = grid_words(0, step_word, count)
@@ -330,8 +342,9 @@ def _grid_sums(ticks: np.ndarray, step_word: int, count: int) -> np.ndarray:
 
     x = word_to_radians(phase_words(ticks, shi, slo))
     n_modes = 2 * count - 1  # modes −(count−1) … count−1
+    eps = achievable(GRID_SUM_EPS, n_modes)  # never below finufft's floor for n_modes
     out = finufft.nufft1d1(
-        x, np.ones(ticks.size, dtype=np.complex128), n_modes, eps=1e-13, isign=-1, modeord=0
+        x, np.ones(ticks.size, dtype=np.complex128), n_modes, eps=eps, isign=-1, modeord=0
     )
     return out[count - 1 :]
 
