@@ -226,9 +226,12 @@ def _draw_timescales(
     stats = []
     for ax, w, fc in zip(axes, windows, cutoffs_hz):
         start = 0.0 if w >= exposure_s else center_s - w / 2
-        off = np.linspace(0.0, w, n)
+        # the mean over each of n equal intervals (one NUFFT over the terms,
+        # FluxFunction.grid_means: a box of the plot's resolution, itself a non-negative
+        # kernel), drawn at the intervals' centres
+        off = (np.arange(n) + 0.5) * (w / n)
         lp = flux.lowpass(fc) if sharp else flux.smooth(fc)
-        y = lp.evaluate(off, origin=repr(float(start)), sharp=sharp)
+        y = lp.grid_means(repr(float(start)), repr(w / n), n, sharp=sharp)
         sd = lp.noise_sd(off, sharp=sharp, values=y)
         unit, scale = _time_unit(w)
         what = "sharp: may ring below zero" if sharp else lp.label

@@ -354,7 +354,7 @@ def continuum_extent(m, alpha: float) -> int:
     """The continuum's extent K (grid points): the largest kept m whose octave
     ``[m/2, m]`` holds at least ``max(3, 4·(expected false alarms))`` kept coefficients
     (beyond its extent only false alarms pass CFAR, ≈ α per grid point); with no dense
-    octave, the largest m."""
+    octave 0 (scattered coefficients, no continuum to complete)."""
     ms = np.sort(np.asarray(m, dtype=np.int64))
     if ms.size == 0:
         return 0
@@ -362,7 +362,7 @@ def continuum_extent(m, alpha: float) -> int:
     count = np.arange(1, ms.size + 1) - lo
     need = np.maximum(3.0, 4.0 * alpha * (ms / 2.0) / 0.6)
     dense = np.flatnonzero(count >= need)
-    return int(ms[dense[-1]] if dense.size else ms[-1])
+    return int(ms[dense[-1]]) if dense.size else 0
 
 
 def low_band_kde(ticks, exposure_ticks: int, w: float, degree: int, *, oversample: int = 8):
@@ -680,8 +680,26 @@ def build_display(
             rec.setdefault("reduced_from_degree", int(deg))
             deg = slow
             g.slow_degree = slow
+        fitted_min = None
+        if not mine2d and deg >= 1:
+            # the sharpest that works: the low band as fitted, where it does not go below
+            # zero beyond its noise (a sparse scene keeps its coefficients as they are)
+            mine = gi[weights[gi] > 0]
+            n_pts = int(min(1 << 16, 16 * (deg + 1)))
+            u = (np.arange(n_pts) + 0.5) / n_pts * g.w
+            y = np.full(n_pts, dc)
+            for i0 in range(0, mine.size, 256):
+                sel = mine[i0 : i0 + 256]
+                z = (weights[sel] * c[sel])[None, :]
+                y += 2.0 * np.real(z * np.exp(2j * np.pi * np.outer(u, f[sel]))).sum(axis=1)
+            sd_fit = math.sqrt(dc_variance + float(np.sum(2.0 * weights[mine] ** 2 * var[mine])))
+            fitted_min = float(y.min())
+            if fitted_min >= -sd_fit:
+                deg = 0
         if g.kde is None or deg < 1:
             rec.update(kernel="as fitted (Fejér to the band's FMAX)", completed=0)
+            if fitted_min is not None:
+                rec["min_over_dc"] = fitted_min / dc if dc > 0 else 0.0
             groups.append(rec)
             continue
         b_all = np.asarray(g.kde(deg), np.complex128)
@@ -842,8 +860,9 @@ def display_of_result(result: dict) -> Display:
 
 def shown_timescales(flux, exposure_s: float, *, n: int = 4000) -> list[dict]:
     """The four timescales of a result's plot (:func:`timescale_windows`, centred at the
-    window's middle as ``fluxprobe plot`` draws them), each with the shown flux (smoothed at
-    its cutoff, :meth:`FluxFunction.smooth`) and the sharp one (low-passed, as before):
+    window's middle as ``fluxprobe plot`` draws them, means over ``n`` equal intervals),
+    each with the shown flux (smoothed at its cutoff, :meth:`FluxFunction.smooth`) and the
+    sharp one (low-passed, as before):
     ``min_over_dc``, ``noise_sd_over_dc`` (the white sd), ``below_noise`` (the shown
     minimum more than 4 pointwise sd below zero), and the same for the sharp sum."""
     windows, cutoffs = timescale_windows(exposure_s, flux.frequencies)
@@ -851,14 +870,14 @@ def shown_timescales(flux, exposure_s: float, *, n: int = 4000) -> list[dict]:
     out = []
     for w, fc in zip(windows, cutoffs):
         start = 0.0 if w >= exposure_s else exposure_s / 2 - w / 2
-        off = np.linspace(0.0, w, n)
         row = {"window": w, "start": start, "cutoff_hz": fc}
         for key, ff, sharp in (
             ("", flux.smooth(fc), False),
             ("sharp_", flux.lowpass(fc), True),
         ):
-            y = ff.evaluate(off, origin=repr(start), sharp=sharp)
-            sd = ff.noise_sd(off, sharp=sharp, values=y)
+            # means over n equal intervals, as the plot draws them (one NUFFT)
+            y = ff.grid_means(repr(float(start)), repr(w / n), n, sharp=sharp)
+            sd = ff.noise_sd(None, sharp=sharp, values=y)
             wv = ff.white_variance(sharp=sharp)
             i = int(np.argmin(y))
             row[key + "min_over_dc"] = float(y[i] / dc)

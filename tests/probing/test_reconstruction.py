@@ -75,7 +75,7 @@ def test_flux_rmse_is_as_good_as_oracle_probing(tones_run):
     scene, s, res = tones_run
     t = np.linspace(0, s.exposure_s, 20_001)
     truth = scene.detected_flux
-    mine = _rmse(res.flux_function(), truth, t)
+    mine = _rmse(res.flux_function(sharp=True), truth, t)  # the components' plain sum
     o = probe_oracle(s, [f for f, _, _ in TONES])
     oracle = FluxFunction(o.dc, o.frequencies, o.amplitudes, o.phases)
     ro = _rmse(oracle, truth, t)
@@ -91,7 +91,7 @@ def test_the_seeds_sum_over_detections_overstates_the_flux(tones_run):
     t = np.linspace(0.3 * s.exposure_s, 0.7 * s.exposure_s, 5001)
     truth = scene.detected_flux
     naive = naive_components(res.scans[-1], dc=s.n / s.exposure_s)
-    assert _rmse(naive, truth, t) > 3 * _rmse(res.flux_function(), truth, t)
+    assert _rmse(naive, truth, t) > 3 * _rmse(res.flux_function(sharp=True), truth, t)
 
 
 @pytest.mark.parametrize("sep_bins", [1.5, 2.5])
@@ -133,7 +133,7 @@ def test_picosecond_pulse_train_shape_and_position():
     s = simulate(scene)
     assert 1800 < s.n < 2200
     res = fluxrec(s, [parse_band("0:12.5e9")])
-    flux = res.flux_function()
+    flux = res.flux_function(sharp=True)  # the components' plain sum (issue 24: shown apart)
     # one period around the pulse at t = 2.5 ms + 25 ns (pulse centres at 25 ns + k·50 ns)
     centre = 2.5e-3 + 25e-9
     off = np.linspace(-1e-9, 1e-9, 4001)
