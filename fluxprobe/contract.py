@@ -568,6 +568,14 @@ class FluxWindowPublic(_Response):
     dc: float = Field(description="mean flux, photons/s")
     n_components: int
     means_cps: list[float] = Field(description="mean flux of each frame, photons/s")
+    shown: str | None = Field(
+        None,
+        description="which flux: under non-negative kernels (the default, physically "
+        "possible) or 'sharp: may ring below zero' (sharp=true)",
+    )
+    noise_sd_cps: list[float] | None = Field(
+        None, description="pointwise noise sd of each frame's value, photons/s"
+    )
 
 
 # --- TCSPC histogram ---------------------------------------------------------------------

@@ -111,10 +111,21 @@ function drawFlux() {
   const name = { 1: "s", 1e-3: "ms", 1e-6: "µs", 1e-9: "ns", 1e-12: "ps", 1e-15: "fs" }[unit];
   const ax = new Plot.Axes(c, { xlabel: `t − ${Plot.fmtTime(+d.t0)} (${name})`, ylabel: "φ(t) frame mean (cps)" });
   const xs = d.means_cps.map((_, k) => ((k + 0.5) * d.dt_s) / unit);
-  const [y0, y1] = Plot.range(d.means_cps);
+  // the noise band: ±2 pointwise sd (issue 24), drawn as two light lines
+  const sd = d.noise_sd_cps || null;
+  const lo = sd ? d.means_cps.map((v, k) => v - 2 * sd[k]) : null;
+  const hi = sd ? d.means_cps.map((v, k) => v + 2 * sd[k]) : null;
+  const [y0, y1] = Plot.range(sd ? lo.concat(hi) : d.means_cps);
   ax.frame(0, w / unit, y0, y1);
+  if (sd) {
+    ax.line(xs, lo, "#9ecae1");
+    ax.line(xs, hi, "#9ecae1");
+  }
   ax.line(xs, d.means_cps, Plot.COLORS[0]);
-  ax.legend([[`${d.n} frames of ${Plot.fmtTime(d.dt_s)}, ${Math.round(d.roundtrip_ms)} ms`, Plot.COLORS[0]]]);
+  const items = [[`${d.n} frames of ${Plot.fmtTime(d.dt_s)}, ${Math.round(d.roundtrip_ms)} ms`, Plot.COLORS[0]]];
+  if (d.shown) items.push([d.shown, Plot.COLORS[0]]);
+  if (sd) items.push(["±2 sd noise", "#9ecae1"]);
+  ax.legend(items);
   Object.assign(c.dataset, { t0: d.t0, t1: d.t1, n: d.n });
   S.fluxAxes = ax;
 }

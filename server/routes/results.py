@@ -48,8 +48,11 @@ def get_result_flux(
     t1: str | None = Query(None, description="window end, s (default: the exposure)"),
     n: int = Query(1024, ge=1, le=65536, description="frames in the window"),
     pixel: int | None = Query(None, description="scan pixel (scan results)"),
+    sharp: bool = Query(False, description="the components' plain sum (may ring below zero)"),
 ) -> dict:
-    """Exact frame means of the result's flux over ``n`` equal frames of ``[t0, t1]``."""
+    """Exact frame means of the result's flux over ``n`` equal frames of ``[t0, t1]``: the
+    flux under non-negative kernels (:mod:`probing.display`), or with ``sharp`` the plain
+    sum of the components."""
     from fluxprobe.probing.flux import FluxFunction, window_means
 
     row = fp.queue.row(job_id)
@@ -70,7 +73,8 @@ def get_result_flux(
             _FLUX_CACHE.popitem(last=False)
     if t1 is None:
         t1 = repr(float(exposure or 0.0))
-    dt, means = window_means(flux, t0, t1, n)
+    dt, means = window_means(flux, t0, t1, n, sharp=sharp)
+    sd = flux.noise_sd(None, sharp=sharp, values=means)
     return {
         "job_id": job_id,
         "pixel": pixel,
@@ -82,6 +86,8 @@ def get_result_flux(
         "dc": flux.dc,
         "n_components": flux.n_components,
         "means_cps": means.tolist(),
+        "shown": "sharp: may ring below zero" if sharp else flux.label,
+        "noise_sd_cps": sd.tolist(),
     }
 
 
