@@ -441,6 +441,10 @@ class Display:
         weighted variances ``w²σ²``.
     groups : list of dict
         Every comb and low band and the kernel it got (see :func:`build_display`).
+    comp_role, extra_role : int8[n], int8[e]
+        0: a term of the sum; 1: also a term of the *envelope* (dc + the low band), which
+        multiplies the modulated combs; 2: a modulated comb's term (shown as
+        ``envelope·(1 + comb/dc)``, see :func:`build_display`).
     """
 
     weights: np.ndarray
@@ -450,6 +454,14 @@ class Display:
     extra_c: np.ndarray
     extra_var: np.ndarray
     groups: list
+    comp_role: np.ndarray | None = None
+    extra_role: np.ndarray | None = None
+
+    def roles(self):
+        """``(comp_role, extra_role)``, zeros where not set."""
+        cr = np.zeros(self.weights.size, np.int8) if self.comp_role is None else self.comp_role
+        er = np.zeros(self.extra_f.size, np.int8) if self.extra_role is None else self.extra_role
+        return np.asarray(cr, np.int8), np.asarray(er, np.int8)
 
     def record(self) -> dict:
         """JSON form (RESULT.json's ``display``)."""
@@ -462,7 +474,9 @@ class Display:
                 "amplitude": (2.0 * np.abs(self.extra_c)).tolist(),
                 "phase": np.angle(self.extra_c).tolist(),
                 "variance": [float(f"{x:.6g}") for x in self.extra_var.tolist()],
+                "role": self.roles()[1].tolist(),
             },
+            "roles": self.roles()[0].tolist(),
             "groups": self.groups,
         }
 
@@ -484,6 +498,8 @@ class Display:
             0.5 * ea * np.exp(1j * ep),
             np.asarray(ex.get("variance", np.zeros(ef.size)), np.float64),
             list(rec.get("groups", [])),
+            np.asarray(rec.get("roles", np.zeros(n)), np.int8),
+            np.asarray(ex.get("role", np.zeros(ef.size)), np.int8),
         )
 
 
@@ -552,15 +568,18 @@ def build_display(
     max_terms : int
         Bound on the terms of the 2-D kernel of wandering combs (below).
 
-    A comb whose power wanders (≥ 10 % of its power in sidebands, off h·f0) is the product
-    of a slow envelope and a pulse shape; its harmonics' sum, added to a low band shown
-    apart, goes below zero between the pulses wherever the envelope is below its mean.
-    Beside a low band on the same window such a comb is shown under one 2-D kernel: every
-    coefficient ``p(h·f0 + m/W)``, ``0 ≤ h ≤ d``, ``|m| ≤ M`` (the low band its row h = 0)
-    is probed and weighted by ``w_h·w_m`` (Fejér in both), the Fourier coefficients of
-    ``g_M(t)·F_d(f0·t) ≥ 0``: a kernel estimate of the photons in time and phase, ≥ 0 by
-    construction.  M, the slow degree, is the low band's extent cut to fit ``max_terms``
-    (its resolution W/(M+1) is recorded).
+    A comb whose power wanders (≥ 10 % of its power in sidebands, off h·f0: a pulsed
+    source whose intensity fluctuates, the real T3 files) is the product of a slow
+    envelope and a pulse shape; its harmonics' sum *added* to a low band shown apart goes
+    below zero between the pulses wherever the envelope is below its mean.  Beside a low
+    band on the same window such a comb is shown as that product: ``E(t)·(1 + P(t)/dc)``
+    with ``E`` = dc + the low band's complete series (≥ 0) and ``P`` the comb's mean pulse
+    shape, every harmonic 1…d probed at h·f0 under Fejér's kernel (``dc + P ≥ 0``, the
+    photons folded on the period): ≥ 0 by construction, its sidebands those of the
+    envelope, its mean over the window E's (the cross terms lie at h·f0 ± m/W, never near
+    0).  (A 2-D kernel over every ``p(h·f0 + m/W)`` is the exact alternative; with the
+    low band's resolution it needs ~10⁶ terms on the real files.)  Roles say which terms
+    are the envelope and which the pulse (:class:`Display`).
     """
     f = np.asarray(freqs, np.float64)
     c = np.asarray(coeffs, np.complex128)
@@ -580,6 +599,8 @@ def build_display(
     combs = find_combs(f, 2.0 * np.abs(c), tol_hz, candidates=candidates, eligible=elig)
     wins = np.broadcast_to(np.asarray(windows_s, np.float64), f.shape)
     comb2d = []
+    ex_r: list = []
+    comp_role = np.zeros(n, np.int8)
     for comb in combs:
         top = comb.top
         edge = int(math.floor(edge_hz / comb.f0 + 1e-9)) if edge_hz else 0
@@ -613,6 +634,7 @@ def build_display(
             None,
         )
         if comb_probe is not None and lg is not None and p_side >= 0.1 * p_all and top >= 1:
+            comb.side_share = p_side / p_all
             comb2d.append((comb, degree_max, edge, lg))
             continue
         completed = 0
@@ -647,6 +669,7 @@ def build_display(
             ex_f.append(f_use[snapped][ok])
             ex_c.append((ws * c_use[snapped])[ok])
             ex_v.append((ws**2 * var[snapped])[ok])
+            ex_r.append(np.zeros(int(ok.sum()), np.int8))
             weights[snapped] = 0.0
         if comb.extra_h.size:
             we = kernel_weights(comb.extra_h, deg, kind)
@@ -654,6 +677,7 @@ def build_display(
             ex_f.append(comb.extra_h[ok] * comb.f0)
             ex_c.append(we[ok] * comb.extra_c[ok])
             ex_v.append(we[ok] ** 2 * np.asarray(comb.extra_var)[ok])
+            ex_r.append(np.zeros(int(ok.sum()), np.int8))
     lines = np.array([k != "continuum" for k in kinds], bool)
     for g in low_groups:
         gi = np.asarray(g.idx, np.int64)
@@ -671,15 +695,9 @@ def build_display(
         if deg > max_terms:  # the series' resolution W/K is bounded by the term budget
             rec["reduced_from_degree"] = int(deg)
             deg = max_terms
+        # with modulated combs the low band is their envelope: it must be the complete
+        # series (≥ 0 by construction), never the thresholded fit
         mine2d = [x for x in comb2d if x[3] is g]
-        if mine2d and deg >= 1:
-            # one 2-D kernel for the low band and the wandering combs: its slow degree
-            # is the low band's, cut so that all rows fit the term budget
-            rows = 1 + sum(2 * d for _, d, _, _ in mine2d)
-            slow = max(1, min(deg, max_terms // rows))
-            rec.setdefault("reduced_from_degree", int(deg))
-            deg = slow
-            g.slow_degree = slow
         fitted_min = None
         if not mine2d and deg >= 1:
             # the sharpest that works: the low band as fitted, where it does not go below
@@ -734,6 +752,12 @@ def build_display(
         ex_f.append(mm[ok] / g.w_exact)
         ex_c.append((wk * b)[ok])
         ex_v.append(wk[ok] ** 2 * g.var)
+        if mine2d:  # the envelope of the modulated combs: dc + this series + its lines
+            ex_r.append(np.ones(int(ok.sum()), np.int8))
+            env = gi[(weights[gi] > 0) & lines[gi]]
+            comp_role[env] = 1
+        else:
+            ex_r.append(np.zeros(int(ok.sum()), np.int8))
         rec.update(
             kernel="fejer",
             degree=int(deg),
@@ -744,20 +768,18 @@ def build_display(
         )
         groups.append(rec)
 
-    for comb, d, edge, g in comb2d:
-        slow = getattr(g, "slow_degree", None)
-        if slow is None:  # the low band had no continuum (no slow structure to follow)
-            slow = 1
-        hh = np.repeat(np.arange(1, d + 1), 2 * slow + 1)
-        mm = np.tile(np.arange(-slow, slow + 1), d)
-        fq = hh * comb.f0 + mm / g.w_exact
+    for comb, d, edge, _g in comb2d:
+        # the comb's mean pulse shape: every harmonic 1…d probed at h·f0 over the window
+        # (the photons folded on the period), under Fejér's kernel: 1 + comb/dc ≥ 0
+        hh = np.arange(1, d + 1)
         probe = comb_probe(comb.members)
-        pc, pv = probe(fq)
-        wgt = kernel_weights(hh, d, "fejer") * kernel_weights(mm, slow, "fejer")
+        pc, pv = probe(hh * comb.f0)
+        wgt = kernel_weights(hh, d, "fejer")
         ok = wgt > 0
-        ex_f.append(fq[ok])
+        ex_f.append((hh * comb.f0)[ok])
         ex_c.append((wgt * pc)[ok])
         ex_v.append((wgt**2 * pv)[ok])
+        ex_r.append(np.full(int(ok.sum()), 2, np.int8))
         weights[comb.members] = 0.0
         groups.append(
             {
@@ -767,10 +789,9 @@ def build_display(
                 "band_edge_harmonic": edge,
                 "n_components": int(comb.members.size),
                 "completed": int(ok.sum()),
-                "kernel": "fejer x fejer (time x phase)",
+                "kernel": "fejer, times the low band (envelope x pulse)",
                 "degree": int(d),
-                "slow_degree": int(slow),
-                "slow_resolution_s": g.w / (slow + 1),
+                "sideband_share": float(comb.side_share),
                 "noise_sd": math.sqrt(float(np.sum(2.0 * wgt**2 * pv))),
             }
         )
@@ -786,6 +807,8 @@ def build_display(
         cat(ex_c, np.complex128),
         cat(ex_v, np.float64),
         groups,
+        comp_role,
+        cat(ex_r, np.int8),
     )
 
 

@@ -84,6 +84,11 @@ class FluxFunction:
     shown: FluxFunction | None = None
     #: how the shown sum was made (RESULT.json's ``display.groups``)
     kernel: tuple = ()
+    #: the shown flux is ``shown + envelope·pulse/dc`` (modulated combs,
+    #: :func:`probing.display.build_display`): the envelope (dc + the low band) and the
+    #: pulse shape (zero mean); None: no product
+    envelope: FluxFunction | None = None
+    pulse: FluxFunction | None = None
 
     def __post_init__(self):
         f = np.ascontiguousarray(self.frequencies, dtype=np.float64).ravel()
@@ -112,6 +117,25 @@ class FluxFunction:
     # ------------------------------------------------------------------ shown and sharp
     def _pick(self, sharp: bool) -> FluxFunction:
         return self if sharp or self.shown is None else self.shown
+
+    def _product(self, sharp: bool) -> bool:
+        return not sharp and self.pulse is not None and self.envelope is not None
+
+    def _rebuild(self, one) -> FluxFunction:
+        """``one`` (plain FluxFunction -> plain FluxFunction) applied to every part."""
+        out = one(self)
+        return FluxFunction(
+            out.dc,
+            out.frequencies,
+            out.amplitudes,
+            out.phases,
+            out.variances,
+            out.dc_variance,
+            None if self.shown is None else one(self.shown),
+            self.kernel,
+            None if self.envelope is None else one(self.envelope),
+            None if self.pulse is None else one(self.pulse),
+        )
 
     def sharp(self) -> FluxFunction:
         """The unbiased components' plain sum (band-limited: may ring below zero)."""
@@ -144,7 +168,10 @@ class FluxFunction:
         ff = self._pick(sharp)
         if ff.variances is None:
             return None
-        return float(ff.dc_variance + 2.0 * ff.variances.sum())
+        v = float(ff.dc_variance + 2.0 * ff.variances.sum())
+        if self._product(sharp) and self.pulse.variances is not None:
+            v += 2.0 * float(self.pulse.variances.sum())
+        return v
 
     def noise_sd(self, t, *, origin=None, sharp: bool = False, values=None) -> np.ndarray:
         """Pointwise noise sd of :meth:`evaluate` (photons/s; zeros if unknown).
@@ -180,18 +207,7 @@ class FluxFunction:
                 ff.dc_variance,
             )
 
-        out = one(self)
-        sh = None if self.shown is None else one(self.shown)
-        return FluxFunction(
-            out.dc,
-            out.frequencies,
-            out.amplitudes,
-            out.phases,
-            out.variances,
-            out.dc_variance,
-            sh,
-            self.kernel,
-        )
+        return self._rebuild(one)
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -219,17 +235,36 @@ class FluxFunction:
         if disp is None:
             return cls(dc, f, a, p)
         w = disp.weights
-        keep = w > 0
-        ef, ec = disp.extra_f, disp.extra_c
-        shown = cls(
+        cr, er = disp.roles()
+        ef, ec, ev = disp.extra_f, disp.extra_c, disp.extra_var
+
+        def part(keep_c, keep_e, dc_part):
+            return cls(
+                dc_part,
+                np.concatenate([f[keep_c], ef[keep_e]]),
+                np.concatenate([(a * w)[keep_c], 2.0 * np.abs(ec[keep_e])]),
+                np.concatenate([p[keep_c], np.angle(ec[keep_e])]),
+                np.concatenate([(disp.variances * w * w)[keep_c], ev[keep_e]]),
+                disp.dc_variance if dc_part else 0.0,
+            )
+
+        shown = part(w > 0, er != 2, dc)
+        env = pulse = None
+        if np.any(er == 2):
+            env = part((w > 0) & (cr == 1), er == 1, dc)
+            pulse = part(np.zeros(w.size, bool), er == 2, 0.0)
+        return cls(
             dc,
-            np.concatenate([f[keep], ef]),
-            np.concatenate([(a * w)[keep], 2.0 * np.abs(ec)]),
-            np.concatenate([p[keep], np.angle(ec)]),
-            np.concatenate([(disp.variances * w * w)[keep], disp.extra_var]),
+            f,
+            a,
+            p,
+            disp.variances,
             disp.dc_variance,
+            shown,
+            tuple(disp.groups),
+            env,
+            pulse,
         )
-        return cls(dc, f, a, p, disp.variances, disp.dc_variance, shown, tuple(disp.groups))
 
     @classmethod
     def from_lines(cls, dc: float, lines) -> FluxFunction:
@@ -257,18 +292,7 @@ class FluxFunction:
                 ff.dc_variance,
             )
 
-        out = one(self)
-        sh = None if self.shown is None else one(self.shown)
-        return FluxFunction(
-            out.dc,
-            out.frequencies,
-            out.amplitudes,
-            out.phases,
-            out.variances,
-            out.dc_variance,
-            sh,
-            self.kernel,
-        )
+        return self._rebuild(one)
 
     # ------------------------------------------------------------------ evaluation
     def _phase_at(self, origin) -> np.ndarray:
@@ -299,7 +323,11 @@ class FluxFunction:
             clipping, and clipping changes the mean).
         """
         if self.shown is not None and not sharp:
-            return self.shown.evaluate(t, origin=origin, clip=clip, block=block)
+            y = self.shown.evaluate(t, origin=origin, block=block)
+            if self._product(sharp):
+                e = self.envelope.evaluate(t, origin=origin, block=block)
+                y = y + e * self.pulse.evaluate(t, origin=origin, block=block) / self.dc
+            return np.maximum(y, 0.0) if clip else y
         t = np.asarray(t, dtype=np.float64)
         shape = t.shape
         t = t.ravel()
@@ -327,7 +355,18 @@ class FluxFunction:
         component integrates exactly to ``a·cos(φ)·(stop − start)``.
         """
         if self.shown is not None and not sharp:
-            return self.shown.integrate(starts, stops, origin=origin, block=block)
+            y = self.shown.integrate(starts, stops, origin=origin, block=block)
+            if self._product(sharp):
+                # ∫E·P ≈ ∫E·∫P/(b − a): the envelope is constant over an interval shorter
+                # than its resolution, the pulse shape averages out over a longer one
+                a = np.asarray(starts, dtype=np.float64)
+                b = np.asarray(stops, dtype=np.float64)
+                h = np.broadcast_to(b - a, np.shape(y))
+                ie = self.envelope.integrate(starts, stops, origin=origin, block=block)
+                ip = self.pulse.integrate(starts, stops, origin=origin, block=block)
+                safe = np.where(h != 0, h, 1.0)
+                y = y + np.where(h != 0, ie * ip / safe, 0.0) / self.dc
+            return y
         a = np.asarray(starts, dtype=np.float64)
         b = np.asarray(stops, dtype=np.float64)
         a, b = np.broadcast_arrays(a, b)
@@ -384,7 +423,14 @@ class FluxFunction:
             photons/s.
         """
         if self.shown is not None and not sharp:
-            return self.shown.grid_means(start, step_s, n, eps=eps)
+            y = self.shown.grid_means(start, step_s, n, eps=eps)
+            if self._product(sharp):  # mean(E·P) ≈ mean(E)·mean(P), as in integrate
+                y = y + (
+                    self.envelope.grid_means(start, step_s, n, eps=eps)
+                    * self.pulse.grid_means(start, step_s, n, eps=eps)
+                    / self.dc
+                )
+            return y
         n = int(n)
         if n < 1:
             raise InputError(f"grid_means: n must be >= 1, got {n}")
