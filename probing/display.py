@@ -26,6 +26,10 @@ coefficients up to K.  Two places of a result are such series:
   the series, unless the sum with them dips below zero beyond its noise, when they are left
   in the series (tapered with it).
 
+* **a comb whose power wanders** (sidebands), beside a low band: shown as the product of
+  the low band's complete series (its envelope, ≥ 0) and the comb's complete Fejér fold
+  (its mean pulse shape, ≥ 0) — see :func:`build_display`.
+
 Isolated lines and everything else keep weight 1.  Nothing is clipped; the mean over the
 window is unchanged (every weight multiplies a term of zero mean over the window, or a
 line, unchanged).  The unbiased components stay as they are in RESULT.json; the display
@@ -621,7 +625,7 @@ def build_display(
                 snapped.append(j)
         snapped = np.array(snapped, np.int64)
         # a comb whose power wanders (sidebands: members off h·f0) beside a low band on the
-        # same window is shown under the 2-D kernel (time × phase) below
+        # same window is shown as envelope × pulse shape (below)
         p_all = float(np.sum(np.abs(c[comb.members]) ** 2))
         p_side = p_all - float(np.sum(np.abs(c[snapped]) ** 2)) if snapped.size else p_all
         lg = next(
