@@ -179,3 +179,47 @@ def test_result_json_display_roundtrip_and_timescales():
     s = FluxFunction.from_result(d, sharp=True)
     assert s.label == "sharp: may ring below zero"
     np.testing.assert_allclose(s.evaluate(t), res.flux_function(sharp=True).evaluate(t))
+
+
+def test_pulsed_source_whose_power_wanders_is_shown_as_envelope_times_pulse():
+    # 100 ps pulses at 15 MHz whose power drifts by ±50 % below 300 Hz, probed from DC (the
+    # low band holds the envelope) to 1 GHz on the whole exposure: the comb's sidebands
+    # make the harmonics' sum, added to the low band, dip where the power is low
+    sc = scene_from_dict(
+        {
+            "name": "wander",
+            "exposure_s": 0.02,
+            "resolution_s": 1e-12,
+            "seed": 8,
+            "sources": [
+                {
+                    "type": "wandering",
+                    "depth": 0.5,
+                    "fmax_hz": 300.0,
+                    "knots": 4096,
+                    "seed": 3,
+                    "source": {
+                        "type": "pulse_train",
+                        "repetition_hz": 15e6,
+                        "fwhm_s": 100e-12,
+                        "mean_cps": 1e6,
+                        "delay_s": 3e-9,
+                    },
+                }
+            ],
+        }
+    )
+    s = simulate(sc)
+    res = fluxrec(s, [parse_band("0:2e3"), parse_band("1e6:1e9")])
+    ff = res.flux_function()
+    groups = res.display().groups
+    for centre in (0.003, 0.01, 0.017):
+        t = np.linspace(0.0, 3 / 15e6, 6000, endpoint=False)
+        y = ff.evaluate(t, origin=repr(centre))
+        sd = ff.noise_sd(t, origin=repr(centre), values=y)
+        peak = float(y.max())
+        assert np.all(y >= -(0.02 * peak + 4 * sd)), (centre, groups, y.min() / peak)
+    assert any(g["kind"] == "comb" and "times the low band" in g["kernel"] for g in groups)
+    # the mean over the exposure is the photons' (interval means: the pulses are 100 ps)
+    means = ff.grid_means("0", "1e-7", 200_000)
+    assert abs(means.mean() / (s.n / s.exposure_s) - 1) < 0.02
