@@ -164,7 +164,7 @@ def find_combs(
     tol_hz,
     *,
     candidates=(),
-    min_harmonics: int = 3,
+    min_harmonics: int = 2,
     min_fill: float = 0.3,
     max_combs: int = 8,
     eligible=None,
@@ -181,7 +181,9 @@ def find_combs(
     candidates : iterable of float
         Fundamentals to try first (e.g. the adaptive plan's).
     min_harmonics : int
-        Distinct harmonics a family needs.
+        Distinct harmonics a family needs (2: a laser seen at its first two harmonics is
+        a pulse train too; two tones that happen to be harmonic stay sharp, as
+        :func:`choose_comb_kernel` keeps any comb whose plain sum is physically possible).
     min_fill : float
         Distinct harmonics / highest harmonic a family needs (a comb is dense from 1 up).
     eligible : bool[n], optional
