@@ -219,7 +219,7 @@ def find_combs(
             tried.add(key)
             for _ in range(3):  # match, refine f0 on the strongest of each harmonic, rematch
                 ok, h = _match(f, tol, f0, free)
-                if ok.sum() < min_harmonics:
+                if ok.sum() < min(min_harmonics, 3 if f0 >= 1e6 else min_harmonics):
                     break
                 idx = np.flatnonzero(ok)
                 hs = h[idx]
@@ -232,7 +232,12 @@ def find_combs(
                 f0 = float(np.sum(sh * sf) / np.sum(sh * sh))
             ok, h = _match(f, tol, f0, free)
             distinct = np.unique(h[ok])
-            if distinct.size < min_harmonics or distinct.size < min_fill * distinct.max():
+            # a pulsed source (≥ 1 MHz) seen at its fundamental only, with sidebands (its
+            # intensity varies: the MicroTime bead scan) is a comb of one harmonic
+            single = distinct.size == 1 and distinct[0] == 1 and f0 >= 1e6 and int(ok.sum()) >= 3
+            if not single and (
+                distinct.size < min_harmonics or distinct.size < min_fill * distinct.max()
+            ):
                 continue
             # a sub-harmonic explains as much amplitude with half its harmonics empty:
             # the fill decides (a comb is dense from 1 up)
