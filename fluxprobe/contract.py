@@ -502,7 +502,7 @@ class JobCreate(_Request):
         None, description="render: s between shown frames' starts (default 1/fps)"
     )
     norm: Literal["max"] | Num = Field("max", description="render: 'max' or a percentile")
-    method: Literal["probing", "histogram"] = "probing"
+    method: Literal["probing", "sharp", "histogram"] = "probing"
     bin_s: Num = Field(4e-12, gt=0, description="render, histogram: bin width (s)")
     gamma: Num = Field(1 / 2.2, gt=0, le=10)
     gain: Num = Field(1.0, gt=0, le=1e6)
@@ -568,6 +568,14 @@ class FluxWindowPublic(_Response):
     dc: float = Field(description="mean flux, photons/s")
     n_components: int
     means_cps: list[float] = Field(description="mean flux of each frame, photons/s")
+    shown: str | None = Field(
+        None,
+        description="which flux: under non-negative kernels (the default, physically "
+        "possible) or 'sharp: may ring below zero' (sharp=true)",
+    )
+    noise_sd_cps: list[float] | None = Field(
+        None, description="pointwise noise sd of each frame's value, photons/s"
+    )
 
 
 # --- TCSPC histogram ---------------------------------------------------------------------
