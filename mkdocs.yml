@@ -99,6 +99,8 @@ nav:
       - Architecture: architecture.md
       - The browser console: console.md
       - "Adaptive plans, dark streams, videos": probe-notes.md
+      - "The flux you are shown: non-negative kernels": shown-flux.md
+      - "Streams of any size": streams.md
   - Measured:
       - Performance: performance.md
       - Reconstruction benchmark: bench/reconstruction.md
