@@ -6,7 +6,7 @@ it (0.3 Hz steps, α = 1/#frequencies).  The full exhaustive scan takes ~40 minu
 band's scan is rebuilt where the fit needs it: the grid points within ``--half-bins``/W of
 every true line of the scene (:meth:`Scene.detected_lines`: 1700 laser harmonics, the
 ballast's ripple and mains lines), thresholded and kept with the scan's margin of 2 exactly
-as :class:`probing.nufft._Post` does.  Only :func:`extract_components` is timed:
+as :class:`probing.subbands.SubbandPost` does.  Only :func:`extract_components` is timed:
 
 * ``after``: the default (the batched engine, :mod:`probing.reprobe`), on all lines;
 * ``before``: every re-probe an exact direct sum (the fit before the batched engine), on

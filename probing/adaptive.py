@@ -62,10 +62,11 @@ from .cfar import detectable_amplitude, energy, energy_threshold, power_threshol
 from .comb import comb_coefficients
 from .direct import probe
 from .metrics import unmatched
-from .nufft import NufftSettings, _Post, merge_chunks
+from .nufft import NufftSettings, merge_chunks
 from .plan import DEFAULT_STEP_FACTOR, Band, BandSpec
 from .scan import ScanResult, _collect, _dedupe, fluxrec
 from .stream import Stream
+from .subbands import SubbandPost
 
 __all__ = ["MISS_PROBABILITY", "adaptive_fluxrec", "find_fundamentals", "summary_line"]
 
@@ -246,7 +247,7 @@ def _probe_comb(stream, f0, b0, ks, d_hz, h, alpha, fmax_hz, covered, settings):
     grid = cc.evaluate(kk[:, None], offs[None, :])
     scans = []
     for (_, band), row in zip(todo, grid):
-        post = _Post(band, settings)
+        post = SubbandPost(band, settings)
         post.add(0, row)
         sc = merge_chunks(band, settings, [post.result(row.size, 0.0)], 0.0)
         if sc.detected.any():

@@ -443,8 +443,9 @@ def tiers_against_plain(
     (default: the band's rule; a slice of a large band passes the full band's chunk size,
     capped so that every worker gets a chunk).
     """
-    from .nufft import _MEASURE_MAX_B, _thread_plan, _upsampfac
+    from .nufft import _thread_plan, _upsampfac
     from .nufft32 import warm_plan
+    from .subbands import MEASURE_MAX_B
 
     s32 = NufftSettings(precision="float32", fftw=fftw32, sub_band=sub_band)
     plan_seconds = warm_plan(band, s32)
@@ -452,7 +453,7 @@ def tiers_against_plain(
         sub_band=sub_band
     )  # the double scan's plan, FFTW-measured where its auto rule says so
     b = d.block_size(band.count, band.window.n)
-    measure = band.count >= 2e8 and b <= _MEASURE_MAX_B
+    measure = band.count >= 2e8 and b <= MEASURE_MAX_B
     _thread_plan(b, d.eps, _upsampfac(d, band.window.n, b), 1, measure, 1)
     times: dict[str, list[float]] = {"plain": [], "float64": [], "float32": []}
     if plain_sigma:

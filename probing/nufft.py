@@ -43,10 +43,11 @@ from fluxprobe.errors import Cancelled, InputError
 
 from .direct import probe_words
 from .heap import heap_reuse, release
-from .kernel import window_kernel
+from .nufft32 import scan_chunk32
 from .phase import TWO128, grid_words, phase_words, split_word, word_to_radians
 from .plan import Band
 from .stream import map_halves
+from .subbands import MEASURE_MAX_B, ChunkScan, SubbandPost, scratch
 
 __all__ = [
     "BandScan",
@@ -146,20 +147,6 @@ class NufftSettings:
 
 
 @dataclass
-class ChunkScan:
-    """What one chunk of sub-bands keeps."""
-
-    index: np.ndarray
-    coeff: np.ndarray
-    detected: np.ndarray
-    pool_index: np.ndarray
-    pool_power: np.ndarray
-    count: int
-    seconds: float
-    stats: dict = field(default_factory=dict)
-
-
-@dataclass
 class BandScan:
     """What a band scan keeps: the detected grid points (with neighbours) and an envelope.
 
@@ -226,11 +213,6 @@ def band_block(band: Band, settings: NufftSettings) -> int:
     return min(b, CHUNKED_MAX_SUB_BAND)
 
 
-def _dc_lobe_limit(n: int) -> float:
-    """|νW| beyond which the DC lobe p_0|K| is < 10^-3 of the noise level √N/W."""
-    return 1e3 * math.sqrt(n) / math.pi + 10.0
-
-
 def band_chunks(
     band: Band, settings: NufftSettings, per_chunk: int | None = None
 ) -> list[tuple[int, int]]:
@@ -252,95 +234,7 @@ def band_chunks(
     return [(s, min(n_sub, s + a)) for s in range(0, n_sub, a)]
 
 
-class _Post:
-    """Per-sub-band post-processing shared by the engines: DC lobe, CFAR, envelope."""
-
-    def __init__(self, band: Band, settings: NufftSettings):
-        win = band.window
-        self.band = band
-        self.n = win.n
-        self.w = win.exposure_s
-        w_exact = win.exposure_ticks * win.resolution
-        self.thr = band.threshold_power
-        self.amp_cut = math.sqrt(self.thr) * (1.0 - 1e-12)
-        self.p0 = self.n / self.w
-        self.start_w = float(band.start_hz * w_exact)
-        self.step_w = float(band.step_hz * w_exact)
-        self.lobe_lim = _dc_lobe_limit(self.n)
-        self.pool = max(1, math.ceil(band.count / settings.envelope_points))
-        self.margin = settings.margin
-        self.idx, self.coef, self.det, self.pidx, self.ppow = [], [], [], [], []
-
-    def add(self, k0: int, p: np.ndarray) -> None:
-        """Threshold and pool one sub-band ``p`` (grid indices ``k0 …``); ``p`` may be
-        modified in place and reused by the caller afterwards (kept values are copied).
-
-        Cost matters here (it runs on every coefficient, ~0.3 ms per 2^17): one ``|p|`` pass,
-        one comparison, one pooled maximum; the exact ``|p|² ≥ threshold`` decision is made
-        only on the candidates ``|p| ≥ √threshold·(1 − 10⁻¹²)``.
-        """
-        valid = p.size
-        if self.start_w + k0 * self.step_w < self.lobe_lim:
-            nu_w = self.start_w + (k0 + np.arange(valid, dtype=np.int64)) * self.step_w
-            near = nu_w < self.lobe_lim
-            p[near] -= self.p0 * window_kernel(nu_w[near])
-        amp = np.abs(p, out=_scratch("amp", valid, np.float64))
-        cand = np.flatnonzero(
-            np.greater_equal(amp, self.amp_cut, out=_scratch("mask", valid, np.bool_))
-        )
-        if cand.size:
-            pc = p[cand]
-            hit = cand[pc.real * pc.real + pc.imag * pc.imag >= self.thr]
-            if hit.size:
-                m = self.margin
-                keep = np.unique(
-                    np.clip((hit[:, None] + np.arange(-m, m + 1)[None, :]).ravel(), 0, valid - 1)
-                )
-                pk = p[keep]
-                self.idx.append(k0 + keep)
-                self.coef.append(pk)
-                self.det.append(pk.real * pk.real + pk.imag * pk.imag >= self.thr)
-        # envelope: max-pool |p|, pools aligned to the global grid
-        pool = self.pool
-        g0, g1 = k0 // pool, (k0 + valid - 1) // pool
-        groups = np.arange(g0, g1 + 1, dtype=np.int64)
-        starts = np.maximum(groups * pool - k0, 0)
-        self.pidx.append(groups)
-        self.ppow.append(np.maximum.reduceat(amp, starts) ** 2)
-
-    def result(self, count: int, seconds: float) -> ChunkScan:
-        def cat(parts, dtype):
-            return np.concatenate(parts) if parts else np.zeros(0, dtype)
-
-        return ChunkScan(
-            cat(self.idx, np.int64),
-            cat(self.coef, np.complex128),
-            cat(self.det, bool),
-            cat(self.pidx, np.int64),
-            cat(self.ppow, np.float64),
-            count,
-            seconds,
-        )
-
-
 _PLANS = threading.local()
-_SCRATCH = threading.local()
-
-
-def _scratch(name: str, n: int, dtype) -> np.ndarray:
-    """A per-thread work array of at least ``n`` elements, reused across sub-bands: fresh
-    100 MB arrays per 2^23-point sub-band cost ~20 % of the run in page faults."""
-    buf = getattr(_SCRATCH, name, None)
-    if buf is None or buf.size < n or buf.dtype != dtype:
-        buf = np.empty(n, dtype=dtype)
-        setattr(_SCRATCH, name, buf)
-    return buf[:n]
-
-
-#: FFTW_MEASURE planning time grows steeply with size (measured: 5 s at 2^17·1.25 points,
-#: 9 s at 2^18, 48 s at 2^20, many minutes at 2^23) while its gain shrinks (≤ 5 % at 2^20),
-#: so ``fftw="auto"`` measures only up to this sub-band size.
-_MEASURE_MAX_B = 1 << 17
 
 
 def _thread_plan(b: int, eps: float, up: float, nthreads: int, measure: bool, n_trans: int = 1):
@@ -403,11 +297,9 @@ def scan_chunk(
             # the whole window; its chunks are summed in double (same detections)
             double = replace(settings, precision="float64")
             return _scan_chunked(band, double, s0, s1, engine_obj)
-        from .nufft32 import scan_chunk32
-
         with heap_reuse():  # the tier keeps finufft's grids in the heap (probing.heap)
             try:
-                return scan_chunk32(band, settings, s0, s1, ticks)
+                return scan_chunk32(band, settings, s0, s1, ticks, double_path=scan_chunk)
             finally:
                 release()
     return _scan_chunk64(band, settings, s0, s1, ticks, engine_obj)
@@ -420,7 +312,7 @@ def _scan_chunk64(band, settings, s0, s1, ticks, engine_obj) -> ChunkScan:
     win = band.window
     ticks = win.ticks if ticks is None else ticks
     b = band_block(band, settings)
-    post = _Post(band, settings)
+    post = SubbandPost(band, settings)
     start_word, step_word = band.start_word, band.step_word
     done = 0
     if settings.engine == "nufft":
@@ -428,7 +320,7 @@ def _scan_chunk64(band, settings, s0, s1, ticks, engine_obj) -> ChunkScan:
         x = word_to_radians(phase_words(ticks, s_hi, s_lo))
         up = _upsampfac(settings, ticks.size, b)
         measure = settings.fftw == "measure" or (
-            settings.fftw == "auto" and band.count >= 2e8 and b <= _MEASURE_MAX_B
+            settings.fftw == "auto" and band.count >= 2e8 and b <= MEASURE_MAX_B
         )
         # batch size fixed per band (one cached plan), weights + outputs ≤ ~512 MB
         nt = max(
@@ -442,8 +334,8 @@ def _scan_chunk64(band, settings, s0, s1, ticks, engine_obj) -> ChunkScan:
         c_hi, c_lo = split_word(start_word + (s0 * b + b // 2) * step_word)
         c = np.exp(-1j * word_to_radians(phase_words(ticks, c_hi, c_lo)))  # exact anchor
         c *= 1.0 / post.w  # 1/W folded into the weights
-        weights = _scratch("weights", nt * ticks.size, np.complex128).reshape(nt, ticks.size)
-        out = _scratch("out", nt * b, np.complex128).reshape(nt, b)
+        weights = scratch("weights", nt * ticks.size, np.complex128).reshape(nt, ticks.size)
+        out = scratch("out", nt * b, np.complex128).reshape(nt, b)
         for g in range(s0, s1, nt):
             rows = min(nt, s1 - g)
             for r in range(nt):  # sub-bands g … g+nt−1 (unused rows of a last group: zeros)
@@ -490,7 +382,7 @@ def _scan_chunked(band, settings, s0, s1, engine_obj) -> ChunkScan:
     t0 = time.perf_counter()
     win = band.window
     b = band_block(band, settings)
-    post = _Post(band, settings)
+    post = SubbandPost(band, settings)
     start_word, step_word = band.start_word, band.step_word
     group = max(1, min(s1 - s0, int(CHUNKED_SUM_BYTES // (16 * b))))
     nufft = settings.engine == "nufft"
@@ -498,7 +390,7 @@ def _scan_chunked(band, settings, s0, s1, engine_obj) -> ChunkScan:
     if nufft:
         up = _upsampfac(settings, win.chunk_photons, b)
         measure = settings.fftw == "measure" or (
-            settings.fftw == "auto" and band.count >= 2e8 and b <= _MEASURE_MAX_B
+            settings.fftw == "auto" and band.count >= 2e8 and b <= MEASURE_MAX_B
         )
         s_hi, s_lo = split_word(step_word)
         r_hi, r_lo = split_word(b * step_word)
@@ -521,7 +413,7 @@ def _scan_chunked(band, settings, s0, s1, engine_obj) -> ChunkScan:
             acc = np.zeros((g1 - g0, b), dtype=np.complex128)
             if nufft:  # this thread's plan and scratch
                 plan = _thread_plan(b, settings.eps, up, settings.nthreads, measure, 1)
-                out = _scratch("out", b, np.complex128)
+                out = scratch("out", b, np.complex128)
             for _, ticks in win.chunks(a, z):
                 if nufft:
                     x = word_to_radians(phase_words(ticks, s_hi, s_lo))

@@ -88,6 +88,7 @@ import numpy as np
 
 from .phase import phase_words, split_word, word_to_radians
 from .plan import Band
+from .subbands import MEASURE_MAX_B, SubbandPost, scratch
 from .tolerance import achievable
 
 __all__ = ["layout32", "eps32", "scan_chunk32", "float32_subbands", "RETEST_MODES", "SAFETY"]
@@ -200,7 +201,6 @@ class _Tier32:
     then one sub-band after another, weights rotated as in the double path."""
 
     def __init__(self, band: Band, settings, s0: int, ticks: np.ndarray):
-        from .nufft import _MEASURE_MAX_B, _scratch
 
         m = ticks.size
         b = settings.block_size(band.count, band.window.n)
@@ -224,7 +224,7 @@ class _Tier32:
         # FFTW_MEASURE: as the double path for small 1-D sub-bands; for the 2-D layout
         # (≈ 40 s of planning once per process at 2^23 on the 2-core VM, then ~20 % faster
         # transforms) only for bands of ≥ 10^10 frequencies
-        auto_measure = (a_n == 1 and band.count >= 2e8 and b <= _MEASURE_MAX_B) or (
+        auto_measure = (a_n == 1 and band.count >= 2e8 and b <= MEASURE_MAX_B) or (
             a_n > 1 and band.count >= 1e10
         )
         measure = settings.fftw == "measure" or (settings.fftw == "auto" and auto_measure)
@@ -253,8 +253,8 @@ class _Tier32:
         c_hi, c_lo = split_word(band.start_word + (s0 * b + centre) * step_word)
         self.c = np.exp(-1j * word_to_radians(phase_words(ticks, c_hi, c_lo)))  # exact anchor
         self.c *= 1.0 / w
-        self.c32 = _scratch("w32", m, np.complex64)
-        self.out = _scratch("out32", a_n * c_n, np.complex64)
+        self.c32 = scratch("w32", m, np.complex64)
+        self.out = scratch("out32", a_n * c_n, np.complex64)
         self.out2 = self.out if a_n == 1 else self.out.reshape(a_n, c_n)
 
     def delta(self) -> float:
@@ -296,18 +296,17 @@ def float32_subbands(band: Band, settings, s0: int, s1: int):
         tier.advance()
 
 
-def scan_chunk32(band: Band, settings, s0: int, s1: int, ticks: np.ndarray | None = None):
+def scan_chunk32(band: Band, settings, s0: int, s1: int, ticks=None, *, double_path):
     """Sub-bands ``s0 … s1−1`` of a band by the float32 tier; same result as
     :func:`probing.nufft.scan_chunk` (see the module docstring for the margin)."""
-    from .nufft import _Post, _scratch, scan_chunk
 
     t0 = time.perf_counter()
     ticks = band.window.ticks if ticks is None else ticks
     m = ticks.size
     double = dataclasses.replace(settings, precision="float64")
     if m == 0:
-        return scan_chunk(band, double, s0, s1, ticks)
-    post = _Post(band, settings)
+        return double_path(band, double, s0, s1, ticks)
+    post = SubbandPost(band, settings)
     tier = _Tier32(band, settings, s0, ticks)
     b = tier.b
     sqrt_thr = math.sqrt(post.thr)
@@ -324,14 +323,14 @@ def scan_chunk32(band: Band, settings, s0: int, s1: int, ticks: np.ndarray | Non
         # next to DC (the double path removes the window's lobe there), or a margin as
         # wide as the threshold: this sub-band by the double path, unchanged
         if cut <= 0 or post.start_w + k0 * post.step_w < post.lobe_lim:
-            _absorb(post, scan_chunk(band, double, s, s + 1, ticks))
+            _absorb(post, double_path(band, double, s, s + 1, ticks))
             n_full += 1
             tier.advance()
             done += valid
             continue
         # |p32| in float32 (np.abs: within 2 ulp, so the cut is lowered by 2^-21 relative
         # and rounded down); faster than forming re² + im² from the strided parts
-        amp = np.abs(tier.execute(valid), out=_scratch("amp32", valid, np.float32))
+        amp = np.abs(tier.execute(valid), out=scratch("amp32", valid, np.float32))
         cut32 = np.nextafter(np.float32(cut * (1.0 - 2.0**-21)), np.float32(0))
         cand = np.flatnonzero(amp >= cut32)
         whole = False
@@ -342,7 +341,7 @@ def scan_chunk32(band: Band, settings, s0: int, s1: int, ticks: np.ndarray | Non
             )
             runs = _runs(near, RETEST_MODES)
             if len(runs) * 3 * m > 2 * m + 4 * b:  # cheaper to recompute the whole sub-band
-                _absorb(post, scan_chunk(band, double, s, s + 1, ticks))
+                _absorb(post, double_path(band, double, s, s + 1, ticks))
                 n_full += 1
                 whole = True
             else:

@@ -357,16 +357,14 @@ class Stream:
             arr = np.asarray(ticks) if not isinstance(ticks, np.memmap) else ticks
             if arr.ndim != 1:
                 raise StreamError(f"stream: ticks must be a 1-D array, got shape {arr.shape}")
-            if arr.size == 0:  # a dark measurement: only of a known length
-                arr = validate_ticks(arr, allow_empty=exposure_s is not None)
             ch = self._check_channels(channels, arr.shape)
-            mapped = isinstance(arr, np.memmap)
+            mapped = isinstance(arr, np.memmap) and arr.size > 0
             if (mapped and arr.dtype.kind in "iu") or (arr.size > chunk and arr.dtype == np.int64):
                 # checked chunk by chunk, never copied whole
                 src = ArraySource(arr, ch)
                 counts = self._validate_source(src, chunk)
-            else:
-                arr = validate_ticks(arr)
+            else:  # an empty array is a dark measurement: only of a known length
+                arr = validate_ticks(arr, allow_empty=exposure_s is not None)
                 src = ArraySource(arr, ch)
             array = src.array
         if src.n == 0 and exposure_s is None:
