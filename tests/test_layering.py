@@ -110,6 +110,75 @@ def test_dependencies_point_one_way():
     assert _violations() == []
 
 
+def _import_graph(modules) -> dict[str, set[str]]:
+    """Module → the modules of ours it imports (at the top or inside a function); an
+    import of ``a.b.c`` counts as one of the longest module of that name that exists."""
+    mods = {name: (path, is_pkg) for path, _layer, name, is_pkg in modules}
+    graph: dict[str, set[str]] = {m: set() for m in mods}
+    for m, (path, is_pkg) in mods.items():
+        for _line, imp in _imports(path, m, is_pkg):
+            parts = imp.split(".")
+            while parts and ".".join(parts) not in mods:
+                parts.pop()
+            t = ".".join(parts)
+            if t and t != m and not m.startswith(t + "."):  # a package's own __init__: not
+                graph[m].add(t)
+    return graph
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    found: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                found.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return found
+
+
+def test_no_import_cycles_between_files():
+    """No two files of ours import each other, directly or around a loop, counting the
+    imports deferred into functions (DESIGN.md: a deferred import must not hide a cycle)."""
+    assert _cycles(_import_graph(_modules())) == []
+
+
+def test_the_cycle_check_can_fail(tmp_path):
+    pkg = tmp_path / "fluxprobe"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("from . import b\n")
+    (pkg / "b.py").write_text("def f():\n    from .c import x\n")
+    (pkg / "c.py").write_text("from fluxprobe.a import y\n")
+    mods = [(pkg / f"{n}.py", "", f"fluxprobe.{n}", False) for n in "abc"]
+    mods.append((pkg / "__init__.py", "", "fluxprobe", True))
+    assert _cycles(_import_graph(mods)) == [["fluxprobe.a", "fluxprobe.b", "fluxprobe.c"]]
+
+
 def test_the_checker_catches_relative_and_late_imports(tmp_path, monkeypatch):
     """The test above can fail: a relative import that climbs into a higher layer and a
     function-level absolute one are both reported."""
