@@ -184,7 +184,10 @@ def run(cfg: Config | None = None) -> ExperimentResult:
     t1 = time.perf_counter()
     res = fluxrec(stream, [BandSpec(0.0, cfg.fmax_hz, step)], alpha=cfg.alpha)
     probe_s = time.perf_counter() - t1
-    flux = res.flux_function()
+    # the seed's E.2.3 compares the band-limited reconstruction itself with the histogram:
+    # the components' plain sum (sharp), as the plot's label says; the shown flux's
+    # non-negative kernel would widen the pulse (probing.display)
+    flux = res.flux_function(sharp=True)
 
     # one period, finely sampled, for FWHM and peak (s after the sync edge: the stream's
     # tick 0 is a sync edge, so t mod P is the phase the histogram measures)
