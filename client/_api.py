@@ -4,9 +4,28 @@ from __future__ import annotations
 
 from typing import Any
 
+from pydantic import ValidationError
+
 from fluxprobe import contract as S
+from fluxprobe import contract_jobs as J
+from fluxprobe.contract_jobs import JobSpec
+from fluxprobe.errors import InputError
 
 from ._wire import _clean
+
+
+def _job(model: type[JobSpec], **fields: Any) -> JobSpec:
+    """A job model from keyword fields (``None``: unset); one line when they do not fit."""
+    try:
+        return model.model_validate(_clean(fields))
+    except ValidationError as exc:
+        kind = fields.get("kind", "probe")
+        errors = [{**e, "loc": (kind, *e["loc"])} for e in exc.errors()]
+        raise InputError(J.error_line(errors)) from None
+
+
+def _job_json(job: JobSpec) -> dict:
+    return job.model_dump(mode="json", exclude_none=True)
 
 
 class _Api:
@@ -156,51 +175,46 @@ class _Api:
     def delete_dataset(self, ds_id: str):
         return self._call("DELETE", f"/datasets/{ds_id}")
 
-    # jobs
-    def submit_job(
-        self,
-        dataset_id: str | None,
-        *,
-        bands: list[str] | None = None,
-        frequencies_hz: list[float] | None = None,
-        alpha: float | None = None,
-        dead_time_s: float | None = None,
-        pixels: list[int] | None = None,
-        channel: int | None = None,
-        priority: int = 0,
-        kind: str = "probe",
-        fmax_hz: float | None = None,
-        exhaustive: bool = False,
-        eps: float | None = None,
-        engine: str | None = None,
-        precision: str | None = None,
-        allow_aliasing: bool = False,
-        **fields: Any,
-    ):
-        """Queue a job; ``fields``: other :class:`~fluxprobe.contract.JobCreate` fields."""
-        given = (("eps", eps), ("engine", engine), ("precision", precision))
-        extra = {k: v for k, v in given if v is not None}
-        body = S.JobCreate(
-            **fields,
-            kind=kind,
-            dataset_id=dataset_id,
-            bands=bands,
-            frequencies_hz=frequencies_hz,
-            alpha=alpha,
-            dead_time_s=dead_time_s,
-            pixels=pixels,
-            channel=channel,
-            priority=priority,
-            fmax_hz=fmax_hz,
-            exhaustive=exhaustive,
-            allow_aliasing=allow_aliasing,
-            **extra,
-        )
-        return self._call("POST", "/jobs", S.JobPublic, json=body.model_dump(exclude_none=True))
+    # jobs: typed requests (fluxprobe.contract_jobs), one model per kind
+    def submit(self, job: JobSpec) -> S.JobPublic:
+        """Queue a job given as its model (:class:`~fluxprobe.contract_jobs.ProbeJob`,
+        ``ImageJob``, ``RenderJob`` or ``RgbRenderJob``)."""
+        return self._call("POST", "/jobs", S.JobPublic, json=_job_json(job))
 
-    def submit_render(self, image_job_id: str, fps: float | str, **fields: Any):
+    def estimate(self, job: JobSpec) -> S.JobEstimate:
+        """The daemon's estimate of a job, without queueing it (422 with the estimate when
+        it is over the limits)."""
+        return self._call("POST", "/jobs/estimate", S.JobEstimate, json=_job_json(job))
+
+    def submit_probe(self, dataset_id: str, **fields: Any) -> S.JobPublic:
+        """Queue a probe job; ``fields``: those of :class:`~fluxprobe.contract_jobs.ProbeJob`."""
+        return self.submit(_job(J.ProbeJob, dataset_id=dataset_id, **fields))
+
+    def submit_image(self, dataset_id: str, **fields: Any) -> S.JobPublic:
+        """Queue an image job on a complete scan (fields of
+        :class:`~fluxprobe.contract_jobs.ImageJob`)."""
+        return self.submit(_job(J.ImageJob, kind="image", dataset_id=dataset_id, **fields))
+
+    def submit_render(self, image_job_id: str, fps: float | str, **fields: Any) -> S.JobPublic:
         """Queue a render of a done image job (``fps`` exact as a decimal string)."""
-        return self.submit_job(None, kind="render", image_job_id=image_job_id, fps=fps, **fields)
+        job = _job(J.RenderJob, kind="render", image_job_id=image_job_id, fps=fps, **fields)
+        return self.submit(job)
+
+    def submit_rgb_render(
+        self, image_job_ids: list[str], fps: float | str, **fields: Any
+    ) -> S.JobPublic:
+        """Queue a colour render of three done image jobs (red, green, blue filter scans)."""
+        job = _job(
+            J.RgbRenderJob, kind="render", rgb_image_job_ids=list(image_job_ids), fps=fps, **fields
+        )
+        return self.submit(job)
+
+    def submit_job(self, dataset_id: str | None, *, kind: str = "probe", **fields: Any):
+        """Queue a job of any kind from its fields as keywords (``None``: unset), as sent;
+        the daemon checks them (:meth:`submit` and the ``submit_*`` methods check them here
+        first, with the same models)."""
+        body = _clean({"kind": kind, "dataset_id": dataset_id, **fields})
+        return self._call("POST", "/jobs", S.JobPublic, json=body)
 
     def result_file(self, job_id: str, name: str = "video.gif"):
         """The bytes of a render job's file: ``video.gif`` or ``frames.npy``."""

@@ -13,6 +13,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from fluxprobe.contract_jobs import error_line
 from fluxprobe.errors import (
     ApiError,
     Cancelled,
@@ -101,12 +102,8 @@ def install_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(RequestValidationError)
     async def _validation(request: Request, exc: RequestValidationError):
-        parts = []
-        for e in exc.errors():
-            loc = ".".join(str(p) for p in e.get("loc", ()) if p != "body")
-            parts.append(f"{loc}: {e.get('msg')}" if loc else str(e.get("msg")))
         return JSONResponse(
-            {"detail": "invalid request: " + "; ".join(parts), "error": "InputError"},
+            {"detail": error_line(exc.errors()), "error": "InputError"},
             status_code=422,
         )
 

@@ -23,7 +23,11 @@ another worker (up to ``distributed.scheduler.allowed-failures`` deaths, then th
 fails with ``KilledWorker``); with no worker left for ``dask_no_worker_timeout_s`` the job
 fails (``WorkerLost``).  Only the attempt whose future returned is served.
 
-Limits.  :func:`estimate` sizes a request before it is queued; more than
+Kinds.  Each job kind (probe, image, render) is one entry of :data:`server.jobkinds.KINDS`:
+its estimate, its task and what its results serve; the queue and the runner reach a kind
+through it only, with the job's typed model (:mod:`fluxprobe.contract_jobs`).
+
+Limits.  A kind's estimate sizes a request before it is queued; more than
 ``max_frequencies`` or ``max_runtime_s`` is refused with 422 and the estimate.
 """
 
@@ -35,11 +39,10 @@ import json
 import logging
 from pathlib import Path
 
+from fluxprobe.contract_jobs import JobSpec
 from fluxprobe.errors import (
     Cancelled,
     Conflict,
-    InputError,
-    LimitExceeded,
     NotFound,
     PermissionDenied,
 )
@@ -47,10 +50,10 @@ from fluxprobe.errors import (
 from .auth import User
 from .datasets import Datasets
 from .db import Database, loads, new_id, utc_now
-from .probe_request import job_request
+from .jobkinds import KINDS, kind_of, stored_job
 from .settings import Settings
 
-__all__ = ["JobQueue", "JobRunner", "fair_order", "fair_next", "estimate", "job_request"]
+__all__ = ["JobQueue", "JobRunner", "fair_order", "fair_next"]
 
 log = logging.getLogger(__name__)
 
@@ -60,7 +63,8 @@ FINAL = ("done", "failed", "cancelled")
 _LISTED = (
     "id, kind, state, progress, user, user_id, priority, seq, dataset_id, created_utc, "
     "started_utc, finished_utc, error, result_store, estimate_json, "
-    "json_extract(params_json, '$.image_job_id') AS source_job_id"
+    "COALESCE(json_extract(params_json, '$.image_job_id'), "
+    "json_extract(params_json, '$.rgb_image_job_ids[0]')) AS source_job_id"
 )
 
 
@@ -114,72 +118,6 @@ def fair_next(queued: list[dict], last_served: dict[str, int]) -> dict | None:
     return best[u]
 
 
-def estimate(settings: Settings, ds: dict, body: dict) -> dict:
-    """Frequencies, pixels, photons and a runtime estimate of a probe job.
-
-    Raises
-    ------
-    InputError, PlanError, AliasingError
-        A malformed request (422).
-    LimitExceeded
-        The job would exceed ``max_frequencies`` or ``max_runtime_s`` (422, with the
-        estimate).
-    """
-    request = job_request(settings, body)
-    q, w = ds.get("resolution_s"), ds.get("exposure_s")
-    if not q or not w:
-        raise InputError(f"dataset {ds['id']} has no data yet")
-    # an acquisition's photon count also checks windowed bands (a scan's is per pixel:
-    # checked when each pixel runs)
-    photons = int(ds.get("n_records") or 0)
-    per = request.check(q, w, photons if ds["kind"] != "scan" and photons else None)
-    # passes over the photons: one per band; an adaptive plan ~8 (coarse, low, fine, combs)
-    passes = 8 if request.mode == "adaptive" else max(1, len(request.bands))
-    if ds["kind"] == "scan":
-        pixels = body.get("pixels")
-        done = ds.get("pixels_done") or 0
-        if pixels:
-            bad = [i for i in pixels if not 0 <= i < done]
-            if bad:
-                raise InputError(f"pixel {bad[0]} not acquired (0..{done - 1} are)")
-        n_pix = len(pixels) if pixels else done
-        if n_pix == 0:
-            raise InputError(f"dataset {ds['id']} has no acquired pixels yet")
-        if body.get("channel") is not None:
-            raise InputError(f"dataset {ds['id']} is a scan (one detector channel): drop channel")
-    else:
-        if body.get("pixels"):
-            raise InputError(f"dataset {ds['id']} is an acquisition: drop pixels")
-        n_pix = 1
-    n = per * n_pix
-    if request.mode == "frequencies":
-        runtime = photons * per / settings.estimate_rate_photon_freq_per_s
-    else:
-        runtime = n / settings.estimate_rate_freq_per_s + photons * passes / 1e7
-        if request.dead_time_s:
-            runtime *= 1.25  # the dead-time solve (probing.scan.DEAD_TIME_SHARE)
-    est = {
-        "n_frequencies": int(n),
-        "n_pixels": int(n_pix),
-        "n_photons": photons,
-        "runtime_s": float(runtime),
-    }
-    if n > settings.max_frequencies:
-        raise LimitExceeded(
-            f"job needs {n:.3g} frequencies ({n_pix} pixel(s) x {per:.3g}), "
-            f"more than the limit of {settings.max_frequencies:.3g}; "
-            f"estimated {runtime:.3g} s",
-            estimate=est,
-        )
-    if runtime > settings.max_runtime_s:
-        raise LimitExceeded(
-            f"job would run an estimated {runtime:.3g} s, more than the limit "
-            f"of {settings.max_runtime_s:.3g} s",
-            estimate=est,
-        )
-    return est
-
-
 class JobQueue:
     """Jobs in the database: create, order, cancel, describe."""
 
@@ -197,42 +135,22 @@ class JobQueue:
             "started_utc = NULL WHERE state = 'running'"
         )
 
-    def estimate(self, body: dict) -> dict:
-        """The estimate of a request of any kind (422 when malformed or over the limits);
-        a render job's dataset becomes its image job's."""
-        from . import imagejobs
+    def estimate(self, job: JobSpec) -> tuple[dict, str]:
+        """The estimate of a job of any kind (422 when it does not fit its inputs or is
+        over the limits) and the dataset it is filed under (a render's: its image job's)."""
+        return kind_of(job).estimate(self, job)
 
-        imagejobs.check_kind_fields(body)
-        kind = body.get("kind", "probe")
-        if kind == "render":
-            rows = [self.row(j) for j in imagejobs.render_sources(body)]
-            src = rows[0]
-            body["image_job_id"] = src["id"]
-            if body.get("dataset_id") not in (None, src["dataset_id"]):
-                raise InputError("a render job's dataset is its image job's: drop dataset_id")
-            body["dataset_id"] = src["dataset_id"]
-            return imagejobs.estimate_render(
-                self.settings, [(r, self.results_dir / f"{r['id']}.zarr") for r in rows], body
-            )
-        if not body.get("dataset_id"):
-            raise InputError(f"a {kind} job needs dataset_id")
-        ds = self.datasets.public(self.datasets.row(body["dataset_id"]))
-        if kind == "image":
-            return imagejobs.estimate_image(self.settings, ds, body)
-        return estimate(self.settings, ds, body)
-
-    def create(self, user: User, body: dict) -> dict:
-        est = self.estimate(body)
-        ds_row = self.datasets.row(body["dataset_id"])
+    def create(self, user: User, job: JobSpec) -> dict:
+        est, dataset_id = self.estimate(job)
         row = {
             "id": new_id("job"),
-            "kind": body.get("kind", "probe"),
+            "kind": job.kind,
             "state": "queued",
             "user": user.name,
             "user_id": user.id,
-            "priority": int(body.get("priority", 0)),
-            "dataset_id": ds_row["id"],
-            "params_json": json.dumps(body),
+            "priority": job.priority,
+            "dataset_id": dataset_id,
+            "params_json": job.model_dump_json(),
             "estimate_json": json.dumps(est),
             "seq": self.db.next_seq("jobs"),
             "created_utc": utc_now(),
@@ -355,7 +273,8 @@ class JobQueue:
         if "source_job_id" in r:  # a listing's row (_LISTED) has it from SQLite
             out["source_job_id"] = r["source_job_id"]
         else:
-            out["source_job_id"] = (loads(r["params_json"]) or {}).get("image_job_id")
+            sources = KINDS[r["kind"]].sources(stored_job(r["kind"], r["params_json"]))
+            out["source_job_id"] = sources[0] if sources else None
         if r["result_store"]:
             out["result_store"] = Path(r["result_store"]).name
         if with_result and r["state"] == "done":
@@ -503,24 +422,10 @@ class JobRunner:
             self._publish(r["id"])
             self.running[r["id"]] = asyncio.create_task(self._run(r), name=r["id"])
 
-    def _spec(self, r: dict, ds: dict, body: dict) -> tuple:
+    def _spec(self, ds: dict, job: JobSpec) -> tuple:
         """The task function and its kind's part of the spec (blocking: a remote store
         stages the inputs; run in a thread)."""
-        from . import imagejobs, tasks
-
-        kind = r["kind"]
-        if kind == "render":
-            images = [self.store.image_ref(j) for j in imagejobs.render_sources(body)]
-            return tasks.run_render_job, imagejobs.render_spec(body, self.queue.results_dir, images)
-        part = {"input": self.store.input_ref(ds["id"], ds["path"])}
-        if kind == "image":
-            return tasks.run_image_job, {**part, **imagejobs.image_spec(body)}
-        return tasks.run_probe_job, {
-            **part,
-            "request": job_request(self.settings, body).to_dict(),
-            "pixels": body.get("pixels"),
-            "channel": body.get("channel"),
-        }
+        return kind_of(job).spec(self, ds, job)
 
     async def _run(self, r: dict) -> None:
         from distributed import Event, Variable
@@ -533,8 +438,8 @@ class JobRunner:
         cancel = Event(_signal_name(job_id, "cancel"), client=self.client)
         try:
             ds = self.queue.datasets.row(r["dataset_id"])
-            body = loads(r["params_json"])
-            task, kind_spec = await asyncio.to_thread(self._spec, r, ds, body)
+            job = stored_job(r["kind"], r["params_json"])
+            task, kind_spec = await asyncio.to_thread(self._spec, ds, job)
             where = kind_spec.get("input", {})
             spec = {
                 "kind": ds["kind"],
@@ -545,7 +450,7 @@ class JobRunner:
                 "provenance": {
                     "job_id": job_id,
                     "user": r["user"],
-                    "parameters": body,
+                    "parameters": job.model_dump(mode="json"),
                     "input": where.get("url") or where.get("path") or ds["path"],
                     "dataset_id": ds["id"],
                     "submitted_utc": r["created_utc"],

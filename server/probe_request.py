@@ -1,11 +1,12 @@
-"""The probing request of a job body: one function, for probe jobs and image discovery.
+"""The probing request of a job: one function, for probe jobs and image discovery.
 
-Its own module so that :mod:`server.jobs` and :mod:`server.imagejobs` share it without
-importing each other.
+Its own module so that :mod:`server.probejobs` and :mod:`server.imagejobs` share it
+without importing each other.
 """
 
 from __future__ import annotations
 
+from fluxprobe.contract_jobs import ImageJob, ProbeJob
 from fluxprobe.probing.pipeline import ProbeRequest
 
 from .settings import Settings
@@ -13,21 +14,25 @@ from .settings import Settings
 __all__ = ["job_request"]
 
 
-def job_request(settings: Settings, body: dict):
-    """The :class:`~fluxprobe.probing.pipeline.ProbeRequest` of a job body (validated in
-    the one place the CLI's requests are, with the API's parameter names); the daemon's
-    ``max_frequencies`` caps a plan per stream."""
-    return ProbeRequest.build(
-        names="api",
-        bands=body.get("bands") or None,
-        fmax_hz=body.get("fmax_hz"),
-        exhaustive=bool(body.get("exhaustive")),
-        frequencies_hz=body.get("frequencies_hz") or None,
-        alpha=body.get("alpha"),
-        dead_time_s=body.get("dead_time_s"),
-        eps=body.get("eps"),
-        engine=body.get("engine"),
-        precision=body.get("precision"),
-        max_frequencies=settings.max_frequencies,
-        allow_aliasing=bool(body.get("allow_aliasing")),
-    )
+def job_request(settings: Settings, job: ProbeJob | ImageJob, **plan) -> ProbeRequest:
+    """The :class:`~fluxprobe.probing.pipeline.ProbeRequest` of a job (validated in the one
+    place the CLI's requests are, :meth:`ProbeRequest.build`, with the API's parameter
+    names); the daemon's ``max_frequencies`` caps a plan per stream.  ``plan`` overrides
+    the job's frequency plan (an image job's discovery scan: its bands or fmax_hz only)."""
+    fields = {
+        "bands": job.bands or None,
+        "fmax_hz": job.fmax_hz,
+        "frequencies_hz": job.frequencies_hz or None,
+        "alpha": job.alpha,
+        "dead_time_s": job.dead_time_s,
+        "eps": job.eps,
+    }
+    if isinstance(job, ProbeJob):
+        fields |= {
+            "exhaustive": job.exhaustive,
+            "engine": job.engine,
+            "precision": job.precision,
+            "allow_aliasing": job.allow_aliasing,
+        }
+    fields |= plan
+    return ProbeRequest.build(names="api", max_frequencies=settings.max_frequencies, **fields)

@@ -32,6 +32,10 @@ import time
 import uuid
 from pathlib import Path
 
+from fluxprobe.contract_jobs import RenderJobCreate
+
+from .imagejobs import render_request
+
 __all__ = ["run_probe_job", "run_image_job", "run_render_job"]
 
 _POLL_S = 0.25
@@ -295,7 +299,7 @@ def run_image_job(job_id: str, spec: dict) -> dict:
 
 def run_render_job(job_id: str, spec: dict) -> dict:
     """Run a render job: :func:`fluxprobe.storage.rendering.render` of the request
-    :func:`server.imagejobs.render_request` makes of the body (the one ``fluxprobe render``
+    :func:`server.imagejobs.render_request` makes of the job (the one ``fluxprobe render``
     makes of its options), written by :func:`fluxprobe.storage.rendering.write_render` as
     ``<job>.video/frames.npy`` (raw) and ``video.gif`` (one frame rate or a zoom) or
     ``sheet.png`` (several rates) in its output.
@@ -303,14 +307,13 @@ def run_render_job(job_id: str, spec: dict) -> dict:
     Parameters
     ----------
     spec : dict
-        ``images`` (input refs of one image store, or three for RGB), ``body`` (the
-        job's render fields), ``output``, ``signals``.
+        ``images`` (input refs of one image store, or three for RGB), ``job`` (the
+        :class:`~fluxprobe.contract_jobs.RenderJob` or ``RgbRenderJob``, as JSON),
+        ``output``, ``signals``.
     """
     import numpy as np
 
     from fluxprobe.storage.rendering import render, write_render
-
-    from .imagejobs import render_request
 
     t0 = time.perf_counter()
     sig = _Signals(spec.get("signals"))
@@ -318,7 +321,8 @@ def run_render_job(job_id: str, spec: dict) -> dict:
     with _Workspace(job_id, spec) as ws:
         images = [ws.open(ref) for ref in spec["images"]]
         out_dir = ws.out_dir
-        req = render_request(spec["body"], images)
+        job = RenderJobCreate.model_validate(spec["job"]).root
+        req = render_request(job, images)
         done = render(req, progress=_stepper(sig))
         video = out_dir / f"{job_id}.video"
         tmp = out_dir / f"{job_id}.video.tmp"
@@ -329,7 +333,6 @@ def run_render_job(job_id: str, spec: dict) -> dict:
         shutil.rmtree(video, ignore_errors=True)
         os.replace(tmp, video)
         frames = done.raw()
-        body = spec["body"]
         js = out_dir / f"{job_id}.json"
         _write_json(
             js,
@@ -339,8 +342,8 @@ def run_render_job(job_id: str, spec: dict) -> dict:
                 "images": [Path(p).name for p in images],
                 "fps": ",".join(str(f) for f in req.fps),  # as requested: one or several
                 "start_s": ",".join(str(v) for v in req.start),
-                "step_s": body.get("step_s"),
-                "zoom": body.get("zoom"),
+                "step_s": job.step_s,
+                "zoom": job.zoom,
                 "n_frames": req.n_frames,
                 "method": req.method,
                 "shape": list(frames.shape),

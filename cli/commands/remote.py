@@ -362,7 +362,7 @@ def run_jobs(args) -> int:
                 job = remote_imaging.submit(c, args, target, freqs, pix)
             else:
                 remote_imaging.check_no_foreign(args)
-                job = c.submit_job(
+                job = c.submit_probe(
                     target,
                     bands=args.band,
                     frequencies_hz=freqs,

@@ -107,12 +107,21 @@ def submit(c, args, target: str, freqs, pixels):
             raise InputError("--render takes the render options only (--fps, --frames, ...)")
         if args.fps is None and args.zoom is None:
             raise InputError("--render needs --fps (or --zoom)")
-        return c.submit_render(target, args.fps, priority=args.priority, **_given(args, _RENDER))
+        fields = _given(args, _RENDER)
+        rgb = fields.pop("rgb_image_job_ids", None)
+        if rgb is not None:
+            if target != rgb[0]:
+                raise InputError("--rgb JOB_R JOB_G JOB_B: JOB is the red one (JOB_R)")
+            return c.submit_rgb_render(rgb, args.fps, priority=args.priority, **fields)
+        if "gains" in fields:
+            raise InputError("--gains needs --rgb")
+        return c.submit_render(target, args.fps, priority=args.priority, **fields)
     if _given(args, _RENDER) or args.fps is not None:
         raise InputError("--fps, --frames, ... are render options: add --render")
-    return c.submit_job(
+    if args.exhaustive or args.channel is not None or pixels:
+        raise InputError("--exhaustive, --channel and --pixels are probe options (drop --image)")
+    return c.submit_image(
         target,
-        kind="image",
         bands=args.band,
         frequencies_hz=freqs,
         fmax_hz=args.fmax,
@@ -121,9 +130,6 @@ def submit(c, args, target: str, freqs, pixels):
         priority=args.priority,
         alpha=args.alpha,
         eps=args.eps,
-        exhaustive=args.exhaustive,
-        channel=args.channel,
-        pixels=pixels,
         **_given(args, _IMAGE),
     )
 

@@ -4,7 +4,8 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query, Response
 
-from fluxprobe.contract import JobCreate, JobPublic, QueuePublic, QueueUpdate
+from fluxprobe.contract import JobPublic, QueuePublic, QueueUpdate
+from fluxprobe.contract_jobs import JobCreate
 
 from ..deps import Admin, Analyst, AppStateDep
 
@@ -15,7 +16,7 @@ router = APIRouter(tags=["jobs"])
 def submit_job(body: JobCreate, user: Analyst, fp: AppStateDep) -> dict:
     """Queue a job (probe, image or render); refused with 422 — one line, and an
     estimate when over the limits — when malformed or too big."""
-    row = fp.queue.create(user, body.model_dump())
+    row = fp.queue.create(user, body.job)
     fp.runner.wake()
     return fp.queue.public(row)
 

@@ -12,6 +12,7 @@ from fluxprobe.contract import FluxWindowPublic
 from fluxprobe.errors import Conflict, InputError, NotFound
 
 from ..deps import Analyst, AppStateDep
+from ..jobkinds import KINDS
 
 router = APIRouter(tags=["results"])
 
@@ -61,7 +62,7 @@ def get_result_flux(
         _FLUX_CACHE.move_to_end(key)
         flux, exposure = _FLUX_CACHE[key]
     else:
-        if row["kind"] != "probe":
+        if KINDS[row["kind"]].result != "flux":
             raise InputError(f"job {job_id} is a {row['kind']} job: flux is for probe results")
         job = fp.queue.public(row, with_result=True)
         if job["state"] != "done" or not job.get("result"):
@@ -105,7 +106,7 @@ def get_result_file(job_id: str, name: str, user: Analyst, fp: AppStateDep) -> F
     from ..imagejobs import VIDEO_FILES
 
     row = fp.queue.row(job_id)
-    if row["kind"] != "render":
+    if KINDS[row["kind"]].result != "files":
         raise InputError(f"job {job_id} is a {row['kind']} job: only render jobs have files")
     if row["state"] != "done" or not row["result_store"]:
         raise Conflict(f"job {job_id} has no files (state {row['state']})")

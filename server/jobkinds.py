@@ -1,0 +1,125 @@
+"""The job kinds, in one place: one entry per kind (its models, estimate, task, results).
+
+A request arrives as a :data:`~fluxprobe.contract_jobs.JobCreate` (one model per kind,
+chosen by ``kind``); :func:`kind_of` finds its entry, and everything the queue and the
+runner do with a job of that kind goes through the entry:
+
+* ``estimate(queue, job)`` → ``(estimate, dataset_id)``: sizes the request against its
+  inputs (422 when it does not fit them, with the estimate when over a limit) and names
+  the dataset the job is filed under (a render's: its image job's);
+* ``spec(runner, ds, job)`` → ``(task function, the task's part of the spec)``;
+* ``result``: what ``GET /results/{id}/...`` serves of a done job: ``"flux"`` (a probe's
+  RESULT.json, re-sampled by ``/flux``), ``"files"`` (a render's video files) or
+  ``"image"`` (an image store; the summary is in ``GET /jobs/{id}``).
+
+Nothing else in the daemon tells the kinds apart.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Literal
+
+from pydantic import ValidationError
+
+from fluxprobe.contract_jobs import (
+    JOB_KINDS,
+    ImageJob,
+    JobSpec,
+    ProbeJob,
+    RenderJob,
+    RgbRenderJob,
+    error_line,
+)
+from fluxprobe.errors import InputError
+
+from . import tasks
+from .imagejobs import estimate_image, estimate_render, image_spec, render_sources, render_spec
+from .probejobs import estimate_probe, probe_spec
+
+__all__ = ["JobKind", "KINDS", "kind_of", "stored_job"]
+
+
+@dataclass(frozen=True)
+class JobKind:
+    """How the daemon handles one job kind."""
+
+    name: str
+    models: tuple[type, ...]
+    estimate: Callable[[Any, Any], tuple[dict, str]]
+    spec: Callable[[Any, dict, Any], tuple[Callable, dict]]
+    result: Literal["flux", "image", "files"]
+    sources: Callable[[Any], list[str]] = lambda job: []
+
+
+def _dataset(queue, job: ProbeJob | ImageJob) -> dict:
+    return queue.datasets.public(queue.datasets.row(job.dataset_id))
+
+
+def _estimate_probe(queue, job: ProbeJob) -> tuple[dict, str]:
+    ds = _dataset(queue, job)
+    return estimate_probe(queue.settings, ds, job), ds["id"]
+
+
+def _estimate_image(queue, job: ImageJob) -> tuple[dict, str]:
+    ds = _dataset(queue, job)
+    return estimate_image(queue.settings, ds, job), ds["id"]
+
+
+def _estimate_render(queue, job: RenderJob | RgbRenderJob) -> tuple[dict, str]:
+    rows = [queue.row(j) for j in render_sources(job)]
+    sources = [(r, queue.results_dir / f"{r['id']}.zarr") for r in rows]
+    return estimate_render(queue.settings, sources, job), rows[0]["dataset_id"]
+
+
+def _spec_probe(runner, ds: dict, job: ProbeJob) -> tuple[Callable, dict]:
+    part = {"input": runner.store.input_ref(ds["id"], ds["path"])}
+    return tasks.run_probe_job, {**part, **probe_spec(runner.settings, job)}
+
+
+def _spec_image(runner, ds: dict, job: ImageJob) -> tuple[Callable, dict]:
+    part = {"input": runner.store.input_ref(ds["id"], ds["path"])}
+    return tasks.run_image_job, {**part, **image_spec(job)}
+
+
+def _spec_render(runner, ds: dict, job: RenderJob | RgbRenderJob) -> tuple[Callable, dict]:
+    images = [runner.store.image_ref(j) for j in render_sources(job)]
+    return tasks.run_render_job, render_spec(job, runner.queue.results_dir, images)
+
+
+#: every job kind the daemon runs, by ``kind``
+KINDS: dict[str, JobKind] = {
+    "probe": JobKind("probe", JOB_KINDS["probe"], _estimate_probe, _spec_probe, "flux"),
+    "image": JobKind("image", JOB_KINDS["image"], _estimate_image, _spec_image, "image"),
+    "render": JobKind(
+        "render", JOB_KINDS["render"], _estimate_render, _spec_render, "files", render_sources
+    ),
+}
+
+
+def kind_of(job: JobSpec) -> JobKind:
+    """The entry of a job model."""
+    return KINDS[job.kind]
+
+
+def stored_job(kind: str, params_json: str | None) -> JobSpec:
+    """The job model of a stored row (its ``params_json``).
+
+    Rows written before the jobs were typed hold every field of every kind (the others'
+    unset or at their defaults, as the daemon checked then): each model of the kind, the
+    last first (an RGB render before a render of one image), keeps its own fields.
+    """
+    params = {k: v for k, v in json.loads(params_json or "{}").items() if v is not None}
+    error = None
+    for model in reversed(KINDS[kind].models):
+        names = set()
+        for name, f in model.model_fields.items():
+            names.add(name)
+            names.update(getattr(f.validation_alias, "choices", None) or [])
+        try:
+            return model.model_validate({k: v for k, v in params.items() if k in names})
+        except ValidationError as exc:
+            error = exc
+    raise InputError(f"stored {kind} job: {error_line(error.errors())}")
