@@ -62,6 +62,8 @@ API_PREFIX = "/api/v1"
 #: list bounds of the request bodies (each far below what a 1 MiB body, the daemon's
 #: default ``max_request_bytes``, could carry otherwise)
 MAX_CHANNELS = 64
+#: the highest TDC input a T2 photon record carries (inputs 0..4; lab.checks.TDC_CHANNELS)
+TDC_MAX_CHANNEL = 4
 MAX_BANDS = 1000
 MAX_FREQUENCY_LIST = 10_000
 MAX_PIXEL_LIST = 100_000
@@ -224,8 +226,10 @@ class AcquisitionCreate(_Request):
         multiple_of=0.001,
         description="whole milliseconds, 1 ms..100 h",
     )
-    channels: list[Int] | None = Field(
-        None, max_length=MAX_CHANNELS, description="keep only these TDC inputs (at most 64)"
+    channels: list[Annotated[int, Field(ge=0, le=TDC_MAX_CHANNEL), _NOT_BOOL]] | None = Field(
+        None,
+        max_length=MAX_CHANNELS,
+        description="keep only these TDC inputs (0..4: the inputs a T2 record carries)",
     )
     position_deg: tuple[Num, Num] | None = Field(
         None,
@@ -327,7 +331,12 @@ class DatasetUpload(_Request):
 
     file: bytes = Field(
         description="a PicoQuant .ptu/.pt2/.pt3 file, or a .npy of integer ticks "
-        "(1-D, sorted, non-negative); the file name's suffix says which"
+        "(1-D, sorted, non-negative), of any name: its type is format when given, else "
+        "the name's suffix (.npy, .ptu, .pt2, .pt3), else what its first bytes say (a .npy "
+        "or a .ptu); content that is none of these is refused (422)"
+    )
+    format: Literal["npy", "ptu", "pt2", "pt3"] | None = Field(
+        None, description="the file's type (default: from its name, else its content)"
     )
     resolution_s: str | None = Field(
         None, description="tick length in seconds (exact decimal); required for .npy"

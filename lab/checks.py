@@ -9,13 +9,15 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+from fluxprobe.contract import TDC_MAX_CHANNEL
 from fluxprobe.drivers.galvo import GalvoLimits
 from fluxprobe.drivers.tdc import check_exposure
 from fluxprobe.errors import DeviceError, InputError
 
 __all__ = ["TDC_CHANNELS", "check_acquisition_request", "check_scan_request", "check_range"]
 
-TDC_CHANNELS = range(0, 5)  # the input channels a T2 photon record carries (0..4)
+#: the input channels a T2 photon record carries (0..4; the wire contract says the same)
+TDC_CHANNELS = range(0, TDC_MAX_CHANNEL + 1)
 
 
 def check_range(r, name: str) -> tuple[float, float]:

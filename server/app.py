@@ -36,7 +36,7 @@ from .jobs import JobQueue, JobRunner
 from .limits import BodyLimit
 from .openapi import install_openapi
 from .runs import RunManager
-from .settings import Settings
+from .settings import Settings, lab_config
 from .ws import Hub
 
 __all__ = ["build_app", "AppState", "API_PREFIX"]
@@ -194,6 +194,18 @@ class AppState:
         log.info("fluxprobe daemon stopped cleanly")
 
 
+def _lab_bounds(settings: Settings) -> tuple:
+    """What the lab config says a run may ask for: the galvo's limits (degrees; None: a
+    device reports them) and the colour filters a scan may use (None: any)."""
+    from fluxprobe.probing.simulate.lab import lab_scene
+
+    cfg = lab_config(settings)
+    filters = None
+    if cfg.simulated_tdc and not lab_scene(cfg.scene).colour_scene:
+        filters = ["none"]
+    return getattr(cfg.galvo, "limits_deg", None), filters
+
+
 def build_app(settings: Settings) -> FastAPI:
     """The daemon's ASGI app for ``settings`` (nothing starts until the lifespan runs)."""
     from .routes import ROUTERS
@@ -225,6 +237,7 @@ def build_app(settings: Settings) -> FastAPI:
     )
     for r in ROUTERS:
         app.include_router(r, prefix=API_PREFIX)
-    install_openapi(app, ROUTERS)  # every error answer declared, the WebSocket messages listed
+    # every error answer declared, the WebSocket messages listed, the lab's bounds
+    install_openapi(app, ROUTERS, *_lab_bounds(settings))
     _mount_ui(app)
     return app

@@ -50,6 +50,7 @@ class Datasets:
         *,
         resolution_s: str | None = None,
         exposure_s: float | None = None,
+        suffix: str | None = None,
     ) -> dict:
         """Import an uploaded file (spooled at ``src``) as an acquisition dataset.
 
@@ -58,7 +59,9 @@ class Datasets:
         src : Path
             The spooled file (left in place; the caller deletes it).
         filename : str
-            The uploaded file's name: its suffix says the type (.npy, .ptu, .pt2, .pt3).
+            The uploaded file's name.
+        suffix : str, optional
+            Its type (.npy, .ptu, .pt2, .pt3; default: the name's suffix).
         resolution_s : str, optional
             Tick length in seconds (exact decimal); required for .npy.
         exposure_s : float, optional
@@ -78,17 +81,18 @@ class Datasets:
         meta = {
             "upload": {
                 "filename": filename,
-                "type": Path(filename).suffix.lower().lstrip("."),
+                "type": (suffix or Path(filename).suffix).lower().lstrip("."),
                 "size_bytes": size,
                 "owner": owner.name,
                 "uploaded_utc": utc_now(),
             }
         }
         try:
+            as_named = Path(filename).suffix.lower() == (suffix or Path(filename).suffix.lower())
             import_stream_file(
                 src,
                 tmp,
-                name=filename,
+                name=filename if as_named else f"{filename}{suffix}",
                 resolution_s=resolution_s,
                 exposure_s=exposure_s,
                 metadata=meta,

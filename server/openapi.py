@@ -47,6 +47,12 @@ _DEVICE = {
     504: "a device did not answer in time",
 }
 
+_HISTOGRAM = (
+    "the dataset cannot give a histogram as it is: no data or no sync edge recorded yet, "
+    "a closed store without sync edges, a store whose laser period is unknown (pass "
+    "period_s), or a scan dataset"
+)
+
 #: statuses the domain code adds to what :func:`_derived` finds, by operation id
 EXTRA: dict[str, dict[int, str]] = {
     "delete_dataset": {403: _OWNER, 409: "the dataset is in use (being written or queued)"},
@@ -55,8 +61,8 @@ EXTRA: dict[str, dict[int, str]] = {
     "take_lease": {409: "the hardware lease is held by someone else (admins may force)"},
     "get_result_flux": {409: "the job has no result (not done)"},
     "get_result_file": {409: "the job has no files (not done)"},
-    "get_acquisition_histogram": {409: "no data or no sync edge recorded yet"},
-    "get_dataset_histogram": {409: "no data or no sync edge recorded yet"},
+    "get_acquisition_histogram": {409: _HISTOGRAM},
+    "get_dataset_histogram": {409: _HISTOGRAM},
     "stop_acquisition": {409: "the acquisition is not running", **_DEVICE},
     "pause_scan": {409: "the scan is not running", **_DEVICE},
     "resume_scan": {409: "the scan has nothing to resume", **_DEVICE},
@@ -143,9 +149,44 @@ def _ws_description() -> str:
     return "\n".join(lines)
 
 
-def install_openapi(app: FastAPI, routers) -> None:
+def _galvo_bounds(schemas: dict, limits: tuple[float, float, float, float]) -> None:
+    """The galvo's travel limits (degrees: x min, x max, y min, y max) as the bounds of
+    every galvo target in the request bodies (the daemon refuses a target beyond them)."""
+    x = {"minimum": limits[0], "maximum": limits[1]}
+    y = {"minimum": limits[2], "maximum": limits[3]}
+
+    def pair(prop: dict, first: dict, second: dict) -> None:
+        for branch in prop.get("anyOf", [prop]):
+            items = branch.get("prefixItems")
+            if items and len(items) == 2:
+                items[0].update(first)
+                items[1].update(second)
+
+    gp = schemas["GalvoPosition"]["properties"]
+    gp["x_deg"].update(x)
+    gp["y_deg"].update(y)
+    pair(schemas["AcquisitionCreate"]["properties"]["position_deg"], x, y)
+    scan = schemas["ScanCreate"]["properties"]
+    pair(scan["x_range_deg"], x, x)
+    pair(scan["y_range_deg"], y, y)
+
+
+def _scan_filters(schemas: dict, filters: list[str]) -> None:
+    """Only the colour filters the lab can scan through (a simulated scene without colour
+    data: none)."""
+    for branch in schemas["ScanCreate"]["properties"]["filter"].get("anyOf", []):
+        if "enum" in branch:
+            branch["enum"] = [f for f in branch["enum"] if f in filters]
+
+
+def install_openapi(app: FastAPI, routers, galvo_limits=None, filters=None) -> None:
     """Generate ``app``'s document with every error answer of ``routers`` declared and the
-    WebSocket messages listed (``app.openapi`` replaced; the document is built once)."""
+    WebSocket messages listed (``app.openapi`` replaced; the document is built once).
+
+    What the daemon's lab accepts, where its config knows it, bounds the request bodies:
+    ``galvo_limits`` (x min, x max, y min, y max degrees: a simulated galvo's; a serial
+    galvo reports its own when it connects, ``GET /devices``) every galvo target, and
+    ``filters`` a scan's colour filter."""
     errors = route_errors(routers)
 
     def openapi() -> dict:
@@ -158,6 +199,10 @@ def install_openapi(app: FastAPI, routers) -> None:
             )
             _declare(doc, errors)
             schemas = doc["components"]["schemas"]
+            if galvo_limits is not None:
+                _galvo_bounds(schemas, galvo_limits)
+            if filters is not None:
+                _scan_filters(schemas, filters)
             for model, _topic in WS_MESSAGES.values():
                 js = model.model_json_schema(ref_template="#/components/schemas/{model}")
                 schemas.update(js.pop("$defs", {}))

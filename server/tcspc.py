@@ -66,7 +66,7 @@ def _period(attrs: dict, period_s: float | None) -> tuple[Fraction | float, str]
             hz = None
         if hz:
             return 1 / Fraction(repr(float(hz))), "scene"
-    raise InputError(
+    raise Conflict(  # the store's: a request with period_s is answered
         "the laser period of this store is unknown (no source-file sync period, no lab "
         "scene with a laser): pass period_s"
     )
@@ -98,7 +98,7 @@ def dataset_histogram(
     """The TCSPC histogram of an acquisition dataset's photons so far (a JSON dict)."""
     row = fp.datasets.row(ds_id)
     if row["kind"] != "acquisition":
-        raise InputError(f"dataset {ds_id} is a {row['kind']}: histograms are of acquisitions")
+        raise Conflict(f"dataset {ds_id} is a {row['kind']}: histograms are of acquisitions")
     path = Path(row["path"])
     if not path.exists():
         raise Conflict(f"dataset {ds_id} holds no data yet (its store is not written)")
@@ -108,7 +108,7 @@ def dataset_histogram(
     if sync.size == 0:
         if not r.complete:
             raise Conflict(f"dataset {ds_id}: no sync edges ({what}) recorded yet")
-        raise InputError(
+        raise Conflict(  # a state of the store, not of the request
             f"dataset {ds_id} holds no sync edges ({what}; {r.n_markers} marker records): "
             "a TCSPC histogram needs the laser sync"
         )

@@ -302,6 +302,42 @@ def import_stream_file(
     return import_picoquant(src, dest, exposure_s=exposure_s, metadata=metadata, name=name)
 
 
+#: the photon file types :func:`import_stream_file` takes (``format`` of an upload)
+STREAM_FORMATS = ("npy", "ptu", "pt2", "pt3")
+
+
+def stream_file_type(name: str, path: str | Path, format: str | None = None) -> str:
+    """The suffix a photon file is read as: ``format`` when given, else the suffix of
+    ``name`` when it is a known type, else what the file's first bytes say (a ``.npy``
+    or a PTU magic).
+
+    Raises
+    ------
+    InputError
+        None of these names a photon file type (one line).
+    """
+    if format is not None:
+        if format not in STREAM_FORMATS:
+            raise InputError(f"format must be one of {', '.join(STREAM_FORMATS)}, got {format!r}")
+        return "." + format
+    suffix = Path(name).suffix.lower()
+    if suffix == NPY_SUFFIX or suffix in PICOQUANT_SUFFIXES:
+        return suffix
+    from .ptu_header import MAGIC
+
+    with open(path, "rb") as fh:
+        head = fh.read(max(len(MAGIC), len(_NPY_MAGIC)))
+    if head.startswith(_NPY_MAGIC):
+        return NPY_SUFFIX
+    if head.startswith(MAGIC):
+        return ".ptu"
+    raise InputError(
+        f"{name}: unsupported file type {suffix or '(no suffix)'!r}, and its content is "
+        f"neither a .npy nor a PicoQuant .ptu (expected .npy, {', '.join(PICOQUANT_SUFFIXES)}; "
+        "a .pt2/.pt3 of another name: give format)"
+    )
+
+
 def check_stream_file_name(name: str) -> str:
     """The lower-case suffix of a file :func:`import_stream_file` takes, or InputError."""
     suffix = Path(name).suffix.lower()

@@ -140,36 +140,20 @@ def check_image_work(args) -> dict:
     return {"n_frequencies": int(n)}
 
 
-def run(args) -> int:
-    import json
+def request(args):
+    """The :class:`~fluxprobe.storage.image_request.ImageRequest` of these arguments (the
+    one the daemon's image jobs build)."""
+    from fluxprobe.storage.image_request import ImageRequest
 
-    from fluxprobe.errors import InputError
-    from fluxprobe.probing.plan import parse_band
-    from fluxprobe.storage.imaging import image_scan
-
-    given = [args.frequencies is not None, args.fundamentals is not None]
-    if sum(given) > 1:
-        raise InputError("give only one of --frequencies and --fundamentals")
-    if not any(given) and args.fmax is None and not args.band:
-        raise InputError("give --frequencies, --fundamentals, --fmax or --band")
-    if args.workers < 1:
-        raise InputError("--workers must be ≥ 1")
-    if args.cross_orders < 0:
-        raise InputError("--cross-orders must be ≥ 0")
-    if args.refine_pixels < 0:
-        raise InputError("--refine-pixels must be ≥ 0")
-    bands = [parse_band(b) for b in args.band] if args.band else None
-    check_image_work(args)
-    summary = image_scan(
-        args.scan,
-        args.output,
+    return ImageRequest.build(
+        names="cli",
         frequencies=args.frequencies,
         fundamentals=args.fundamentals,
         discovery_pixels=args.discovery_pixels,
         discovery=args.discovery,
         refine_pixels=args.refine_pixels,
         fmax_hz=args.fmax,
-        bands=bands,
+        bands=args.band,
         harmonic_max_hz=args.harmonic_max,
         cross_orders=args.cross_orders,
         dead_time_s=args.dead_time,
@@ -178,8 +162,17 @@ def run(args) -> int:
         marker_mask=args.marker_mask,
         engine=args.engine,
         workers=args.workers,
-        overwrite=args.overwrite,
     )
+
+
+def run(args) -> int:
+    import json
+
+    from fluxprobe.storage.imaging import image_scan
+
+    req = request(args)
+    check_image_work(args)
+    summary = image_scan(args.scan, args.output, **req.kwargs(), overwrite=args.overwrite)
     if args.json:
         print(json.dumps(summary, indent=1))
     else:

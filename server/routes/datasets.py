@@ -45,20 +45,21 @@ def _seconds(text: str | None, what: str) -> float | None:
 async def upload_dataset(request: Request, user: Analyst, fp: AppStateDep) -> dict:
     """Upload a photon file as a dataset owned by the caller (analyst, operator, admin).
 
-    Form fields: ``file`` (.ptu/.pt2/.pt3, or .npy of int64 ticks), ``resolution_s``
-    (required for .npy), ``exposure_s`` (optional).  It becomes an acquisition dataset
-    that jobs read like any other; a refused file leaves nothing behind.
+    Form fields: ``file`` (.ptu/.pt2/.pt3, or .npy of int64 ticks: the type is ``format``
+    when given, else the file name's suffix, else what its first bytes say),
+    ``resolution_s`` (required for .npy), ``exposure_s`` (optional).  It becomes an
+    acquisition dataset that jobs read like any other; a refused file leaves nothing behind.
     """
-    from fluxprobe.storage.ingest import check_stream_file_name
+    from fluxprobe.storage.ingest import stream_file_type
 
     got = await receive_upload(
         request,
         fp.datasets.spool,
         fp.settings.max_upload_bytes,
-        fields=("resolution_s", "exposure_s"),
-        check_name=check_stream_file_name,
+        fields=("resolution_s", "exposure_s", "format"),
     )
     try:
+        suffix = stream_file_type(got.filename, got.path, got.fields.get("format") or None)
         row = await run_in_threadpool(
             fp.datasets.add_upload,
             user,
@@ -66,6 +67,7 @@ async def upload_dataset(request: Request, user: Analyst, fp: AppStateDep) -> di
             got.filename,
             resolution_s=got.fields.get("resolution_s") or None,
             exposure_s=_seconds(got.fields.get("exposure_s"), "exposure_s"),
+            suffix=suffix,
         )
     finally:
         got.path.unlink(missing_ok=True)

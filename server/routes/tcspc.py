@@ -7,7 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, Query
 from pydantic import BaseModel, Field
 
-from fluxprobe.contract import ErrorBody, TcspcHistogramPublic
+from fluxprobe.contract import TcspcHistogramPublic
 
 from ..deps import Analyst, AppStateDep
 from ..tcspc import acquisition_histogram, dataset_histogram
@@ -32,17 +32,13 @@ class HistogramQuery(BaseModel):
 
 Params = Annotated[HistogramQuery, Query()]
 
-_RESPONSES = {
-    409: {"model": ErrorBody, "description": "no data or no sync edge recorded yet"},
-    422: {"model": ErrorBody, "description": "no sync in the store, or the period is unknown"},
-}
+# 409 (a dataset that cannot give a histogram as it is): server.openapi.EXTRA
 
 
 @router.get(
     "/acquisitions/{acq_id}/histogram",
     response_model=TcspcHistogramPublic,
     operation_id="get_acquisition_histogram",
-    responses=_RESPONSES,
 )
 def get_acquisition_histogram(acq_id: str, user: Analyst, fp: AppStateDep, q: Params) -> dict:
     """TCSPC histogram of the photons an acquisition has stored so far (works while it runs):
@@ -54,7 +50,6 @@ def get_acquisition_histogram(acq_id: str, user: Analyst, fp: AppStateDep, q: Pa
     "/datasets/{ds_id}/histogram",
     response_model=TcspcHistogramPublic,
     operation_id="get_dataset_histogram",
-    responses=_RESPONSES,
 )
 def get_dataset_histogram(ds_id: str, user: Analyst, fp: AppStateDep, q: Params) -> dict:
     """TCSPC histogram of an acquisition dataset (a run's or an upload's)."""

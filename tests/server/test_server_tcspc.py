@@ -143,7 +143,7 @@ def test_a_store_without_sync_is_refused_with_the_reason(fan, tmp_path):
     assert r.status_code == 201, r.text
     ds = r.json()["id"]
     r = httpx.get(fan.url + f"/api/v1/datasets/{ds}/histogram", headers=_h(fan), timeout=30)
-    assert r.status_code == 422 and "no sync edges" in r.json()["detail"], r.text
+    assert r.status_code == 409 and "no sync edges" in r.json()["detail"], r.text
     bad = [
         ("/api/v1/acquisitions/acq_nope/histogram", {}, 404),
         (f"/api/v1/datasets/{ds}/histogram", {"bins": 0}, 422),

@@ -183,7 +183,7 @@ def test_garbage_ptu_and_bad_ticks_are_refused_and_nothing_is_stored(lab, client
         clients["analyst"].upload_dataset(unsorted, resolution_s=1e-12)
     text = tmp_path / "notes.txt"
     text.write_text("hello")
-    with pytest.raises(InputError, match="unsupported file type '.txt'"):
+    with pytest.raises(InputError, match="unsupported file type '.txt', and its content"):
         clients["analyst"].upload_dataset(text)
     assert _stored(lab) == before
 
