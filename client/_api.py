@@ -14,14 +14,13 @@ from fluxprobe.errors import InputError
 from ._wire import _clean
 
 
-def _job(model: type[JobSpec], **fields: Any) -> JobSpec:
-    """A job model from keyword fields (``None``: unset); one line when they do not fit."""
+def _job(kind: str, **fields: Any) -> JobSpec:
+    """A job's model from keyword fields (``None``: unset), checked as the daemon checks
+    it (:data:`~fluxprobe.contract_jobs.JobCreate`); one line when they do not fit."""
     try:
-        return model.model_validate(_clean(fields))
+        return J.JobCreate.model_validate(_clean({"kind": kind, **fields})).job
     except ValidationError as exc:
-        kind = fields.get("kind", "probe")
-        errors = [{**e, "loc": (kind, *e["loc"])} for e in exc.errors()]
-        raise InputError(J.error_line(errors)) from None
+        raise InputError(J.error_line(exc.errors())) from None
 
 
 def _job_json(job: JobSpec) -> dict:
@@ -188,25 +187,23 @@ class _Api:
 
     def submit_probe(self, dataset_id: str, **fields: Any) -> S.JobPublic:
         """Queue a probe job; ``fields``: those of :class:`~fluxprobe.contract_jobs.ProbeJob`."""
-        return self.submit(_job(J.ProbeJob, dataset_id=dataset_id, **fields))
+        return self.submit(_job("probe", dataset_id=dataset_id, **fields))
 
     def submit_image(self, dataset_id: str, **fields: Any) -> S.JobPublic:
         """Queue an image job on a complete scan (fields of
         :class:`~fluxprobe.contract_jobs.ImageJob`)."""
-        return self.submit(_job(J.ImageJob, kind="image", dataset_id=dataset_id, **fields))
+        return self.submit(_job("image", dataset_id=dataset_id, **fields))
 
     def submit_render(self, image_job_id: str, fps: float | str, **fields: Any) -> S.JobPublic:
         """Queue a render of a done image job (``fps`` exact as a decimal string)."""
-        job = _job(J.RenderJob, kind="render", image_job_id=image_job_id, fps=fps, **fields)
+        job = _job("render", image_job_id=image_job_id, fps=fps, **fields)
         return self.submit(job)
 
     def submit_rgb_render(
         self, image_job_ids: list[str], fps: float | str, **fields: Any
     ) -> S.JobPublic:
         """Queue a colour render of three done image jobs (red, green, blue filter scans)."""
-        job = _job(
-            J.RgbRenderJob, kind="render", rgb_image_job_ids=list(image_job_ids), fps=fps, **fields
-        )
+        job = _job("render", rgb_image_job_ids=list(image_job_ids), fps=fps, **fields)
         return self.submit(job)
 
     def submit_job(self, dataset_id: str | None, *, kind: str = "probe", **fields: Any):
