@@ -32,20 +32,21 @@ const loop = new Loop("tcspc", async (signal, [id]) => {
     if (isAbort(e) || signal.aborted) return null;
     if (e.status !== 409) {
       showError("tcspc", e);
-      store.update("tcspc", { final: true }); // a refusal (no sync, unknown period) stays one
+      store.update("tcspc", { final: true }); // a refusal of the request stays one
       return null;
     }
     // no data or no sync edge yet: keep waiting while the run lives; once it has ended,
-    // ask once more (its closed store answers for good)
-    showError("tcspc", null);
+    // ask once more: its closed store answers for good (409 again: it has no sync)
     const run = await api("GET", `/acquisitions/${id}`, undefined, { signal }).catch(() => null);
     if (signal.aborted) return null;
     const ended = Boolean(run) && ENDED.includes(run.state);
-    store.update("tcspc", {
-      note: e.message.replace(/^.*→ 409: /, "waiting: "),
-      final: ended && store.get().tcspc.lastTry,
-      lastTry: ended,
-    });
+    if (ended && store.get().tcspc.lastTry) {
+      showError("tcspc", e);
+      store.update("tcspc", { final: true, note: "" });
+      return null;
+    }
+    showError("tcspc", null);
+    store.update("tcspc", { note: e.message.replace(/^.*→ 409: /, "waiting: "), lastTry: ended });
   }
   return store.get().tcspc.final ? null : 1000;
 });
