@@ -51,7 +51,6 @@ class JobKind:
     estimate: Callable[[Any, Any], tuple[dict, str]]
     spec: Callable[[Any, dict, Any], tuple[Callable, dict]]
     result: Literal["flux", "image", "files"]
-    sources: Callable[[Any], list[str]] = lambda job: []
 
 
 def _dataset(queue, job: ProbeJob | ImageJob) -> dict:
@@ -93,9 +92,7 @@ def _spec_render(runner, ds: dict, job: RenderJob | RgbRenderJob) -> tuple[Calla
 KINDS: dict[str, JobKind] = {
     "probe": JobKind("probe", JOB_KINDS["probe"], _estimate_probe, _spec_probe, "flux"),
     "image": JobKind("image", JOB_KINDS["image"], _estimate_image, _spec_image, "image"),
-    "render": JobKind(
-        "render", JOB_KINDS["render"], _estimate_render, _spec_render, "files", render_sources
-    ),
+    "render": JobKind("render", JOB_KINDS["render"], _estimate_render, _spec_render, "files"),
 }
 
 

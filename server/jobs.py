@@ -50,7 +50,7 @@ from fluxprobe.errors import (
 from .auth import User
 from .datasets import Datasets
 from .db import Database, loads, new_id, utc_now
-from .jobkinds import KINDS, kind_of, stored_job
+from .jobkinds import kind_of, stored_job
 from .settings import Settings
 
 __all__ = ["JobQueue", "JobRunner", "fair_order", "fair_next"]
@@ -59,12 +59,15 @@ log = logging.getLogger(__name__)
 
 FINAL = ("done", "failed", "cancelled")
 
+# a render's (first) image job, from its stored model (RenderJob, RgbRenderJob)
+_SOURCE = (
+    "COALESCE(json_extract(params_json, '$.image_job_id'), "
+    "json_extract(params_json, '$.rgb_image_job_ids[0]')) AS source_job_id"
+)
 # the columns of a job that a listing shows (JobQueue.public) and orders (fair_order)
 _LISTED = (
     "id, kind, state, progress, user, user_id, priority, seq, dataset_id, created_utc, "
-    "started_utc, finished_utc, error, result_store, estimate_json, "
-    "COALESCE(json_extract(params_json, '$.image_job_id'), "
-    "json_extract(params_json, '$.rgb_image_job_ids[0]')) AS source_job_id"
+    "started_utc, finished_utc, error, result_store, estimate_json, " + _SOURCE
 )
 
 
@@ -165,7 +168,7 @@ class JobQueue:
         return self.row(row["id"])
 
     def row(self, job_id: str) -> dict:
-        r = self.db.one("SELECT * FROM jobs WHERE id = ?", (job_id,))
+        r = self.db.one(f"SELECT *, {_SOURCE} FROM jobs WHERE id = ?", (job_id,))
         if r is None:
             raise NotFound(f"no job {job_id!r}")
         return r
@@ -270,11 +273,7 @@ class JobQueue:
             )
         }
         out["estimate"] = loads(r["estimate_json"])
-        if "source_job_id" in r:  # a listing's row (_LISTED) has it from SQLite
-            out["source_job_id"] = r["source_job_id"]
-        else:
-            sources = KINDS[r["kind"]].sources(stored_job(r["kind"], r["params_json"]))
-            out["source_job_id"] = sources[0] if sources else None
+        out["source_job_id"] = r.get("source_job_id")  # every row query selects _SOURCE
         if r["result_store"]:
             out["result_store"] = Path(r["result_store"]).name
         if with_result and r["state"] == "done":
@@ -287,7 +286,7 @@ class JobQueue:
 
     def history(self, limit: int) -> list[dict]:
         rows = self.db.all(
-            "SELECT * FROM jobs WHERE state IN ('done', 'failed', 'cancelled') "
+            f"SELECT *, {_SOURCE} FROM jobs WHERE state IN ('done', 'failed', 'cancelled') "
             "ORDER BY finished_utc DESC LIMIT ?",
             (int(limit),),
         )
