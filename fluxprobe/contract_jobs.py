@@ -22,6 +22,7 @@ from pydantic import (
     Field,
     RootModel,
     Tag,
+    model_validator,
 )
 
 from .contract import (
@@ -51,6 +52,26 @@ _Id = Annotated[str, Field(min_length=1, max_length=200)]
 _Band = Annotated[str, Field(max_length=200)]
 _Text = Annotated[str, Field(max_length=200)]
 _Hz = Annotated[Num, Field(ge=0)]
+
+
+_PLAN = "give either bands (e.g. '3e6:10e9@0.1'), frequencies_hz or fmax_hz"
+_ARRAY = {"type": "array", "minItems": 1}
+_NUMBER = {"type": "number"}
+
+
+def _given(name: str, schema: dict[str, Any]) -> dict[str, Any]:
+    """JSON Schema: the field is present and not null (nor empty, for a list)."""
+    return {"required": [name], "properties": {name: schema}}
+
+
+def _together(rules: dict[str, Any]):
+    """A ``json_schema_extra`` that adds ``rules`` (which fields go together) to a model's
+    schema, as its validator checks them."""
+
+    def extra(schema: dict[str, Any]) -> None:
+        schema.update(rules)
+
+    return extra
 
 
 class _Job(_Request):
@@ -91,7 +112,36 @@ class _Plan(_Job):
 
 
 class ProbeJob(_Plan):
-    """``fluxprobe probe`` on a dataset: an acquisition, or every (or some) pixel of a scan."""
+    """``fluxprobe probe`` on a dataset: an acquisition, or every (or some) pixel of a scan.
+
+    Exactly one plan: ``bands``, ``frequencies_hz`` or ``fmax_hz``; ``exhaustive`` needs
+    ``fmax_hz``; ``dead_time_s`` with ``fmax_hz`` needs ``exhaustive``.
+    """
+
+    model_config = ConfigDict(
+        json_schema_extra=_together(
+            {
+                "oneOf": [
+                    _given("bands", _ARRAY),
+                    _given("frequencies_hz", _ARRAY),
+                    _given("fmax_hz", _NUMBER),
+                ],
+                "allOf": [
+                    {
+                        "if": _given("exhaustive", {"const": True}),
+                        "then": _given("fmax_hz", _NUMBER),
+                    },
+                    {
+                        "if": {
+                            "required": ["dead_time_s", "fmax_hz"],
+                            "properties": {"dead_time_s": _NUMBER, "fmax_hz": _NUMBER},
+                        },
+                        "then": _given("exhaustive", {"const": True}),
+                    },
+                ],
+            }
+        )
+    )
 
     kind: Literal["probe"] = "probe"
     exhaustive: Bool = Field(
@@ -116,9 +166,47 @@ class ProbeJob(_Plan):
         None, description="acquisitions: only the photons of this TDC input"
     )
 
+    @model_validator(mode="after")
+    def _one_plan(self) -> ProbeJob:
+        given = sum(map(bool, (self.bands, self.frequencies_hz, self.fmax_hz is not None)))
+        if given != 1:
+            raise ValueError(_PLAN if given == 0 else _PLAN + ", not several")
+        if self.exhaustive and self.fmax_hz is None:
+            raise ValueError("exhaustive needs fmax_hz")
+        if self.dead_time_s is not None and self.fmax_hz is not None and not self.exhaustive:
+            raise ValueError(
+                "dead_time_s needs explicit bands or exhaustive with fmax_hz "
+                "(an adaptive plan's stages are not compensated)"
+            )
+        return self
+
 
 class ImageJob(_Plan):
-    """``fluxprobe image`` on a complete scan: every pixel at one shared frequency set."""
+    """``fluxprobe image`` on a complete scan: every pixel at one shared frequency set.
+
+    Its set: ``frequencies_hz`` or ``fundamentals_hz`` (not both), or discovered with
+    ``fmax_hz`` or ``bands``.
+    """
+
+    model_config = ConfigDict(
+        json_schema_extra=_together(
+            {
+                "anyOf": [
+                    _given("frequencies_hz", {"type": "array"}),
+                    _given("fundamentals_hz", {"type": "array"}),
+                    _given("fmax_hz", _NUMBER),
+                    _given("bands", _ARRAY),
+                ],
+                "not": {
+                    "required": ["frequencies_hz", "fundamentals_hz"],
+                    "properties": {
+                        "frequencies_hz": {"type": "array"},
+                        "fundamentals_hz": {"type": "array"},
+                    },
+                },
+            }
+        )
+    )
 
     kind: Literal["image"]
     engine: Literal["auto", "lattice", "direct", "opencl"] = Field(
@@ -138,9 +226,32 @@ class ImageJob(_Plan):
     sync_hz: Annotated[Num, Field(gt=0)] | None = Field(None, description="sync frequency (Hz)")
     marker_mask: Int = Field(1, ge=0, le=255, description="marker bits of pulse 0")
 
+    @model_validator(mode="after")
+    def _one_set(self) -> ImageJob:
+        if self.frequencies_hz is not None and self.fundamentals_hz is not None:
+            raise ValueError("give only one of frequencies_hz and fundamentals_hz")
+        if self.frequencies_hz is None and self.fundamentals_hz is None:
+            if self.fmax_hz is None and not self.bands:
+                raise ValueError(
+                    "an image job needs frequencies_hz, fundamentals_hz, fmax_hz or bands"
+                )
+        return self
+
 
 class _Render(_Job):
-    """The options of ``fluxprobe render`` (``storage.rendering.parse_render``)."""
+    """The options of ``fluxprobe render`` (``storage.rendering.parse_render``); ``fps``
+    or ``zoom`` is needed."""
+
+    model_config = ConfigDict(
+        json_schema_extra=_together(
+            {
+                "anyOf": [
+                    _given("fps", {"not": {"type": "null"}}),
+                    _given("zoom", {"type": "string"}),
+                ]
+            }
+        )
+    )
 
     kind: Literal["render"]
     fps: Num | _Text | None = Field(
@@ -169,6 +280,12 @@ class _Render(_Job):
     cmap: str = Field("inferno", max_length=40, description="matplotlib colour map")
     scale: Int = Field(8, ge=1, le=64, description="GIF pixels per image pixel")
     display_fps: Num = Field(10.0, gt=0, le=100, description="GIF playback rate")
+
+    @model_validator(mode="after")
+    def _rate(self) -> _Render:
+        if self.fps is None and self.zoom is None:
+            raise ValueError("a render job needs fps (or zoom)")
+        return self
 
 
 class RenderJob(_Render):
@@ -283,5 +400,8 @@ def error_line(errors: list[dict[str, Any]]) -> str:
                 parts.append(f"{loc[0]} is not a field of {kind} jobs")
                 continue
         where = ".".join(loc)
-        parts.append(f"{where}: {e.get('msg')}" if where else str(e.get("msg")))
+        msg = str(e.get("msg"))
+        if e.get("type") == "value_error":  # a model's rule: its own words
+            msg = msg.removeprefix("Value error, ")
+        parts.append(f"{where}: {msg}" if where else msg)
     return "invalid request: " + "; ".join(dict.fromkeys(parts))
