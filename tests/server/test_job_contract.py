@@ -172,7 +172,10 @@ def test_each_body_is_its_kinds_model():
         "probe": ({"dataset_id": "d", "fmax_hz": 1e6}, ProbeJob),
         "image": ({"kind": "image", "dataset_id": "d", "frequencies_hz": [1.0]}, ImageJob),
         "render": ({"kind": "render", "image_job_id": "j", "fps": "1e3"}, RenderJob),
-        "rgb": ({"kind": "render", "rgb_image_job_ids": ["r", "g", "b"]}, RgbRenderJob),
+        "rgb": (
+            {"kind": "render", "rgb_image_job_ids": ["r", "g", "b"], "zoom": "1:10"},
+            RgbRenderJob,
+        ),
     }
     for name, (body, model) in cases.items():
         job = JobCreate.model_validate(body).job
