@@ -467,8 +467,13 @@ def test_channels_and_galvo_targets_are_refused_at_submission(srv):
     wait_until(lambda: srv.app.state.fp.devices.info, 60, "the device worker")
     n0 = runs()
     bad = [
-        ("/acquisitions", {"exposure_s": 0.01, "channels": [7]}, "channels: 7"),
-        ("/acquisitions", {"exposure_s": 0.01, "channels": [1, -1]}, "channels: -1"),
+        # the schema's bounds (0..4), as the document says
+        (
+            "/acquisitions",
+            {"exposure_s": 0.01, "channels": [7]},
+            "channels.0: Input should be less",
+        ),
+        ("/acquisitions", {"exposure_s": 0.01, "channels": [1, -1]}, "channels.1: Input should"),
         ("/acquisitions", {"exposure_s": 0.01, "position_deg": [50, 0]}, "beyond the limits"),
         ("/acquisitions", {"exposure_s": 0.01, "position_deg": [0, -10.5]}, "beyond the limits"),
         (
