@@ -27,10 +27,12 @@ import ctypes
 import logging
 import math
 import mmap
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from fractions import Fraction
+from typing import TypeVar
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from fluxprobe.errors import StreamError
 
@@ -48,6 +50,7 @@ __all__ = [
 ]
 
 log = logging.getLogger(__name__)
+T = TypeVar("T")
 
 #: Photons a stage holds at once (the ``chunk_photons`` setting): 2^21 ticks, ~16 MB of
 #: int64 and ~250 MB of a NUFFT pass's per-photon work arrays per worker thread.
@@ -151,21 +154,21 @@ class TickSource:
 
 
 class _HeadSource(TickSource):
-    def __init__(self, base: TickSource, stop: int):
+    def __init__(self, base: TickSource, stop: int) -> None:
         self.base, self.n = base, int(stop)
         self.has_channels = base.has_channels
 
-    def read(self, start, stop):
+    def read(self, start: int, stop: int) -> np.ndarray:
         return self.base.read(start, min(stop, self.n))
 
-    def read_channels(self, start, stop):
+    def read_channels(self, start: int, stop: int) -> np.ndarray | None:
         return self.base.read_channels(start, min(stop, self.n))
 
-    def head(self, stop):
+    def head(self, stop: int) -> TickSource:
         return _HeadSource(self.base, min(int(stop), self.n))
 
 
-_LIBC = None
+_LIBC: ctypes.CDLL | None = None
 
 
 def _release_pages(view: np.ndarray) -> None:
@@ -196,7 +199,7 @@ class ArraySource(TickSource):
     The array must hold sorted non-negative integer ticks; :class:`Stream` checks that.
     """
 
-    def __init__(self, ticks: np.ndarray, channels: np.ndarray | None = None):
+    def __init__(self, ticks: np.ndarray, channels: np.ndarray | None = None) -> None:
         self.array = ticks
         self.channels = channels
         self.n = int(ticks.shape[0])
@@ -205,7 +208,7 @@ class ArraySource(TickSource):
             getattr(ticks, "base", None), mmap.mmap
         )
 
-    def read(self, start, stop):
+    def read(self, start: int, stop: int) -> np.ndarray:
         v = self.array[start:stop]
         if not self.mapped:
             return v
@@ -213,20 +216,20 @@ class ArraySource(TickSource):
         _release_pages(v)
         return out
 
-    def read_channels(self, start, stop):
+    def read_channels(self, start: int, stop: int) -> np.ndarray | None:
         return None if self.channels is None else self.channels[start:stop]
 
-    def head(self, stop):
+    def head(self, stop: int) -> TickSource:
         ch = None if self.channels is None else self.channels[:stop]
         return ArraySource(self.array[:stop], ch)
 
-    def tick(self, i):
+    def tick(self, i: int) -> int:
         return int(self.array[i])
 
-    def searchsorted(self, value, side="left"):
-        return int(np.searchsorted(self.array, value, side=side))
+    def searchsorted(self, value: int, side: str = "left") -> int:
+        return int(np.searchsorted(self.array, value, side=side))  # type: ignore[call-overload]  # side: "left" or "right", as numpy's
 
-    def __reduce__(self):
+    def __reduce__(self) -> tuple[Callable[..., ArraySource], tuple[object, ...]]:
         a = self.array
         if isinstance(a, np.memmap) and getattr(a, "filename", None) and a.base is not None:
             # a mapped file travels as its name (Dask workers map it again)
@@ -234,7 +237,9 @@ class ArraySource(TickSource):
         return (ArraySource, (np.asarray(a), self.channels))
 
 
-def _remap(filename, dtype, offset, shape, channels):
+def _remap(
+    filename: str, dtype: str, offset: int, shape: tuple[int, ...], channels: np.ndarray | None
+) -> ArraySource:
     return ArraySource(
         np.memmap(filename, dtype=dtype, mode="r", offset=offset, shape=shape), channels
     )
@@ -247,7 +252,7 @@ class FilteredSource(TickSource):
     it (one int64 per chunk), so a range is read from the base chunks that hold it.
     """
 
-    def __init__(self, base: TickSource, channel: int, chunk: int):
+    def __init__(self, base: TickSource, channel: int, chunk: int) -> None:
         self.base, self.channel, self.chunk = base, int(channel), int(chunk)
         counts = []
         for a in range(0, base.n, self.chunk):
@@ -257,7 +262,7 @@ class FilteredSource(TickSource):
         self.n = int(self.starts[-1])
         self.has_channels = True
 
-    def _parts(self, start, stop):
+    def _parts(self, start: int, stop: int) -> Iterator[tuple[int, int, np.ndarray, int, int]]:
         i = max(0, int(np.searchsorted(self.starts, start, side="right")) - 1)
         while i < len(self.starts) - 1 and self.starts[i] < stop:
             a = i * self.chunk
@@ -267,15 +272,15 @@ class FilteredSource(TickSource):
             yield a, b, keep, max(start, lo) - lo, min(stop, hi) - lo
             i += 1
 
-    def read(self, start, stop):
+    def read(self, start: int, stop: int) -> np.ndarray:
         out = [self.base.read(a, b)[keep][s0:s1] for a, b, keep, s0, s1 in self._parts(start, stop)]
         return np.concatenate(out) if out else np.zeros(0, np.int64)
 
-    def read_channels(self, start, stop):
+    def read_channels(self, start: int, stop: int) -> np.ndarray:
         return np.full(max(0, stop - start), self.channel, np.int16)
 
 
-def map_halves(stream: Stream, fn, *, threads: int = 2) -> list:
+def map_halves(stream: Stream, fn: Callable[[int, int], T], *, threads: int = 2) -> list[T]:
     """``[fn(start, stop) for (start, stop) in stream.halves()]``, the halves in ``threads``
     threads (numpy and finufft release the GIL): a pass over a chunked stream uses two
     cores, with the memory of two chunks."""
@@ -331,17 +336,28 @@ class Stream:
         "first_tick",
         "last_tick",
     )
+    _source: TickSource
+    _array: np.ndarray | None
+    _channel_counts: dict[int, int] | None
+    resolution: Fraction
+    resolution_s: float
+    exposure_ticks: int
+    exposure_s: float
+    exposure_source: str | None
+    chunk_photons: int
+    first_tick: int
+    last_tick: int
 
     def __init__(
         self,
-        ticks,
-        resolution_s,
-        exposure_s=None,
-        channels=None,
+        ticks: np.ndarray | TickSource | ArrayLike,
+        resolution_s: float | Fraction | str,
+        exposure_s: float | Fraction | str | None = None,
+        channels: ArrayLike | None = None,
         *,
-        exposure_source=None,
+        exposure_source: str | None = None,
         chunk_photons: int | None = None,
-    ):
+    ) -> None:
         chunk = DEFAULT_CHUNK_PHOTONS if chunk_photons is None else int(chunk_photons)
         if chunk < MIN_CHUNK_PHOTONS:
             raise StreamError(f"chunk_photons must be at least {MIN_CHUNK_PHOTONS}, got {chunk}")
@@ -406,15 +422,15 @@ class Stream:
         s(self, "first_tick", first)
         s(self, "last_tick", last)
 
-    def __setattr__(self, name, value):
+    def __setattr__(self, name: str, value: object) -> None:
         raise AttributeError(f"Stream is immutable (cannot set {name!r})")
 
-    def __getstate__(self):
+    def __getstate__(self) -> dict[str, object]:
         state = {k: getattr(self, k) for k in self.__slots__}
         state["_array"] = None  # the source carries it (a mapped file: as its name)
         return state
 
-    def __setstate__(self, state):
+    def __setstate__(self, state: dict[str, object]) -> None:
         for k, v in state.items():
             object.__setattr__(self, k, v)
         if isinstance(self._source, ArraySource):
@@ -427,7 +443,7 @@ class Stream:
         )
 
     @staticmethod
-    def _check_channels(channels, shape) -> np.ndarray | None:
+    def _check_channels(channels: ArrayLike | None, shape: tuple[int, ...]) -> np.ndarray | None:
         if channels is None:
             return None
         ch = np.asarray(channels)
@@ -438,7 +454,7 @@ class Stream:
         return np.ascontiguousarray(ch, dtype=np.int16)
 
     @staticmethod
-    def _validate_source(src: TickSource, chunk: int) -> dict | None:
+    def _validate_source(src: TickSource, chunk: int) -> dict[int, int] | None:
         """One pass over a source: sorted, non-negative ticks; channel counts."""
         if src.n <= 0:  # a dark measurement (Stream.__init__ asks for its exposure)
             return {} if src.has_channels else None
