@@ -19,7 +19,7 @@ from .commands import COMMAND_MODULES
 class OneLineParser(argparse.ArgumentParser):
     """argparse with one-line usage errors (exit 2), as every fluxprobe error is."""
 
-    def error(self, message: str):  # noqa: D401 - argparse API
+    def error(self, message: str) -> None:  # noqa: D401 - argparse API
         self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
 
 

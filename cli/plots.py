@@ -17,7 +17,7 @@ def _plt():
     return plt
 
 
-def plot_spectrum(scan_result, path, *, truth_lines=None, title="Flux spectrum"):
+def plot_spectrum(scan_result, path, *, truth_lines=None, title="Flux spectrum") -> None:
     """One panel per band: max-pooled |2 p_f| envelope, CFAR threshold, fitted components.
 
     Parameters
@@ -112,7 +112,7 @@ def _result_title(result: dict) -> str:
     )
 
 
-def _draw_spectrum(panels, path, *, truth_lines=None, title="Flux spectrum"):
+def _draw_spectrum(panels, path, *, truth_lines=None, title="Flux spectrum") -> None:
     plt = _plt()
     fig, axes = plt.subplots(len(panels), 1, figsize=(11, 3.2 * len(panels)), squeeze=False)
     _spectrum_axes(axes[:, 0], panels, truth_lines)
@@ -122,7 +122,7 @@ def _draw_spectrum(panels, path, *, truth_lines=None, title="Flux spectrum"):
     plt.close(fig)
 
 
-def _spectrum_axes(axes, panels, truth_lines=None):
+def _spectrum_axes(axes, panels, truth_lines=None) -> None:
     for ax, pn in zip(axes, panels):
         lo, hi = pn["lo"], pn["hi"]
         floor = 1e-2

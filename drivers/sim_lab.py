@@ -51,7 +51,7 @@ _MAX_SEGMENT_LOG2 = 31  # at most 2^31 ticks (8.6 ms at 4 ps): short dwells stay
 class _PixelStream:
     def __init__(
         self, lab: LabScene, x: float, y: float, q: Fraction, start_phase: str, entry: int = 0
-    ):
+    ) -> None:
         self.q = q
         kx, ky = (int(round(v * 1e6)) + (1 << 40) for v in (x, y))
         f = getattr(lab, "filter", "none")  # a filter scan is a new acquisition: new noise

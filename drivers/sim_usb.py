@@ -536,7 +536,7 @@ class SimulatedUsbBackend(usb.backend.IBackend):
             raise _no_device()
         return _Handle(dev)
 
-    def close_device(self, dev_handle):
+    def close_device(self, dev_handle) -> None:
         dev_handle.open = False
 
     def _live(self, h: _Handle) -> SimulatedPicoHarp:
@@ -567,10 +567,10 @@ class SimulatedUsbBackend(usb.backend.IBackend):
             raise usb.core.USBError("Entity not found", -5, errno.ENOENT)
         dev_handle.claimed.add(intf)
 
-    def release_interface(self, dev_handle, intf):
+    def release_interface(self, dev_handle, intf) -> None:
         dev_handle.claimed.discard(intf)
 
-    def is_kernel_driver_active(self, dev_handle, intf):
+    def is_kernel_driver_active(self, dev_handle, intf) -> bool:
         return False
 
     def detach_kernel_driver(self, dev_handle, intf):
@@ -579,10 +579,10 @@ class SimulatedUsbBackend(usb.backend.IBackend):
     def attach_kernel_driver(self, dev_handle, intf):
         return None
 
-    def clear_halt(self, dev_handle, ep):
+    def clear_halt(self, dev_handle, ep) -> None:
         self._live(dev_handle)
 
-    def reset_device(self, dev_handle):
+    def reset_device(self, dev_handle) -> None:
         self._live(dev_handle)
 
     # transfers

@@ -35,6 +35,8 @@ HTTP by class name: the server puts the name in the body's ``error`` field and
 
 from __future__ import annotations
 
+from typing import Any
+
 
 class FluxprobeError(Exception):
     """Base class of every fluxprobe error."""
@@ -120,7 +122,11 @@ class ApiError(FluxprobeError):
     status_code = 500
 
     def __init__(
-        self, message: str = "", *, status_code: int | None = None, estimate: dict | None = None
+        self,
+        message: str = "",
+        *,
+        status_code: int | None = None,
+        estimate: dict[str, Any] | None = None,
     ) -> None:
         super().__init__(message)
         if status_code is not None:
@@ -157,6 +163,8 @@ class LimitExceeded(PlanError):
 
     status_code = 422
 
-    def __init__(self, message: str = "", *, estimate: dict | None = None, **_: object) -> None:
+    def __init__(
+        self, message: str = "", *, estimate: dict[str, Any] | None = None, **_: object
+    ) -> None:
         super().__init__(message)
         self.estimate = estimate

@@ -6,6 +6,7 @@ import contextlib
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -26,7 +27,7 @@ def run_acquisition(
     *,
     channels: Sequence[int] | None = None,
     position: tuple[float, float] | None = None,
-    metadata: dict | None = None,
+    metadata: dict[str, Any] | None = None,
     flush_interval_s: float = 0.5,
     overwrite: bool = False,
     control: RunControl | None = None,

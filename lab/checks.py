@@ -18,7 +18,7 @@ __all__ = ["TDC_CHANNELS", "check_acquisition_request", "check_scan_request", "c
 TDC_CHANNELS = range(0, 5)  # the input channels a T2 photon record carries (0..4)
 
 
-def check_range(r, name: str) -> tuple[float, float]:
+def check_range(r: Sequence[float], name: str) -> tuple[float, float]:
     """``(first, last)`` degrees as two finite floats (InputError otherwise)."""
     try:
         a, b = (float(v) for v in r)
@@ -33,7 +33,7 @@ def check_channels(channels: Sequence[int] | None) -> list[int] | None:
     """The TDC inputs to keep, sorted and unique; None or empty: every input."""
     if not channels:
         return None
-    bad = [c for c in channels if isinstance(c, bool) or not isinstance(c, int)]
+    bad: list[object] = [c for c in channels if isinstance(c, bool) or not isinstance(c, int)]
     bad += [c for c in channels if isinstance(c, int) and c not in TDC_CHANNELS]
     if bad:
         raise InputError(
@@ -95,10 +95,11 @@ def check_scan_request(
     *,
     has_galvo: bool,
     limits: GalvoLimits | None,
-    default_ranges: tuple | None = (None, None),
+    default_ranges: tuple[Sequence[float] | None, Sequence[float] | None] | None = (None, None),
     max_pixels: int = 10**7,
-) -> tuple[tuple[float, float], tuple[float, float]]:
-    """Check a scan's request; returns its ``(x_range, y_range)`` in degrees.
+) -> tuple[tuple[float, float] | None, tuple[float, float] | None]:
+    """Check a scan's request; returns its ``(x_range, y_range)`` in degrees (None only for
+    a range not given while ``default_ranges`` is None).
 
     ``default_ranges`` are the simulated scene's ((None, None) for real devices, which
     need the ranges given; None: not known yet, a missing range is then not refused);
@@ -122,10 +123,10 @@ def check_scan_request(
     if not has_galvo:
         raise DeviceError("a scan needs the galvos, and none is open")
     if default_ranges is None:  # the defaults are not known yet: check what is given
-        for r, name in ((x_range, "x range"), (y_range, "y range")):
-            if r is not None:
-                check_range(r, name)
-        return x_range, y_range
+        return (
+            None if x_range is None else check_range(x_range, "x range"),
+            None if y_range is None else check_range(y_range, "y range"),
+        )
     dx, dy = default_ranges
     x_range, y_range = x_range or dx, y_range or dy
     if x_range is None or y_range is None:

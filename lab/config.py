@@ -184,7 +184,9 @@ class LabConfig(BaseModel):
 LAB_SECTIONS = tuple(LabConfig.model_fields)
 
 
-def parse_lab_config(data: Mapping[str, Any] | LabConfig | None, what: str = "lab config"):
+def parse_lab_config(
+    data: Mapping[str, Any] | LabConfig | None, what: str = "lab config"
+) -> LabConfig:
     """Validate a mapping of lab sections into a :class:`LabConfig`.
 
     Empty sections (None or ``{}``) mean their defaults; a section without ``kind`` is

@@ -4,12 +4,27 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
-from fluxprobe.drivers import connect_galvo, connect_tdc
+from fluxprobe.drivers import (
+    Galvo,
+    GalvoLimits,
+    SimulatedGalvo,
+    SimulatedTdc,
+    SimulatedTdcConfig,
+    Tdc,
+    connect_galvo,
+    connect_tdc,
+)
 from fluxprobe.drivers.tdc import TdcSettings
 from fluxprobe.errors import DeviceDisconnected, DeviceError, DeviceTimeout, InputError
 
 from .config import LabConfig, parse_lab_config
+
+if TYPE_CHECKING:
+    from fluxprobe.drivers.sim_lab import LabPhotonSource
+    from fluxprobe.probing.simulate.lab import LabScene
 
 __all__ = ["Lab", "fault_kind"]
 
@@ -59,20 +74,26 @@ class Lab:
         A device cannot be opened (every device opened before is closed again).
     """
 
-    def __init__(self, config: LabConfig | dict | None = None, *, need_galvo: bool = True):
+    def __init__(
+        self, config: LabConfig | dict[str, Any] | None = None, *, need_galvo: bool = True
+    ) -> None:
         from fluxprobe.drivers.sim_lab import LabPhotonSource
         from fluxprobe.probing.simulate.lab import lab_scene
 
         cfg = parse_lab_config(config)
-        if cfg.scan_markers is not None and cfg.simulated_tdc and not cfg.tdc.paced:
+        sim_tdc = cfg.tdc if isinstance(cfg.tdc, SimulatedTdcConfig) else None
+        if cfg.scan_markers is not None and sim_tdc is not None and not sim_tdc.paced:
             raise InputError(
                 "scan_markers on the simulated TDC need it paced (its clock must be the wall "
                 "clock the galvo controller pulses on): drop --fast / paced: false"
             )
         self.config = cfg
-        self.tdc = self.galvo = self.source = self.scene = None
+        self._tdc: Tdc | None = None
+        self.galvo: Galvo | None = None
+        self.source: LabPhotonSource | None = None
+        self.scene: LabScene | None = None
         self.galvo_identity: str | None = None
-        self.galvo_limits = None
+        self.galvo_limits: GalvoLimits | None = None
         self.position = (0.0, 0.0)
         self.moves = 0
         self.filter = "none"
@@ -90,9 +111,11 @@ class Lab:
             tdc_cfg = cfg.tdc
             if cfg.simulated_tdc:
                 tdc_cfg = tdc_cfg.model_copy(update={"lab_scene": None})
-            self.tdc = connect_tdc(tdc_cfg, source=self.source)
-            if cfg.faults.usb_disconnect_after_records is not None:
-                self.tdc.device.disconnect_after_records = cfg.faults.usb_disconnect_after_records
+            self._tdc = connect_tdc(tdc_cfg, source=self.source)
+            faults = cfg.faults  # parse_lab_config allows them on simulated devices only
+            if faults.usb_disconnect_after_records is not None:
+                assert isinstance(self._tdc, SimulatedTdc)
+                self._tdc.device.disconnect_after_records = cfg.faults.usb_disconnect_after_records
             self.settings: TdcSettings = self.tdc.configure(cfg.tdc_settings)
             if need_galvo:
                 self.galvo = connect_galvo(
@@ -105,17 +128,25 @@ class Lab:
             self.close()
             raise
 
-    def _listener(self):
+    @property
+    def tdc(self) -> Tdc:
+        """The TDC, connected and configured."""
+        if self._tdc is None:
+            raise DeviceError("no TDC is open")
+        return self._tdc
+
+    def _listener(self) -> Callable[[float, float], None] | None:
         if self.source is not None and self.config.simulated_galvo:
             return self.source.set_position
         return None
 
-    def _marker_output(self):
+    def _marker_output(self) -> Callable[[bool], None] | None:
         """The simulated galvo's marker pulses into the simulated TDC's marker inputs
         (the cable of ``scan_markers``), or None."""
         sm = self.config.scan_markers
         if sm is None or not (self.config.simulated_galvo and self.config.simulated_tdc):
             return None
+        assert isinstance(self.tdc, SimulatedTdc)  # simulated_tdc: connect_tdc made one
         device = self.tdc.device
 
         def pulse(line_start: bool) -> None:
@@ -163,15 +194,17 @@ class Lab:
             raise InputError(str(exc)) from None
         self.filter = f
 
-    def default_ranges(self):
+    def default_ranges(
+        self,
+    ) -> tuple[tuple[float, ...], tuple[float, ...]] | tuple[None, None]:
         """The simulated scene's galvo ranges ``(x_range, y_range)``, or (None, None)."""
         if self.scene is None:
             return None, None
         return tuple(self.scene.x_range_deg), tuple(self.scene.y_range_deg)
 
-    def status(self) -> dict:
+    def status(self) -> dict[str, Any]:
         """What the devices are, their settings and where the galvos point (JSON)."""
-        tdc = {
+        tdc: dict[str, Any] = {
             "kind": self.config.tdc.kind,
             "class": type(self.tdc).__name__,
             "resolution_s": self.tdc.resolution_s,
@@ -183,8 +216,8 @@ class Lab:
             tdc["x_range_deg"] = list(self.scene.x_range_deg)
             tdc["y_range_deg"] = list(self.scene.y_range_deg)
         out = {"tdc": tdc}
-        if self.galvo is not None:
-            lim = self.galvo_limits
+        lim = self.galvo_limits
+        if self.galvo is not None and lim is not None:  # read when the galvo was opened
             out["galvo"] = {
                 "kind": self.config.galvo.kind,
                 "identity": self.galvo_identity,
@@ -193,7 +226,7 @@ class Lab:
             }
         return out
 
-    def scene_metadata(self) -> dict | None:
+    def scene_metadata(self) -> dict[str, Any] | None:
         """The simulated scene a store's ``scene`` attribute names (None: real devices)."""
         if self.scene is None:
             return None
@@ -202,14 +235,14 @@ class Lab:
         md = {
             "lab": self.scene.name,
             "seed": self.scene.seed,
-            "start_phase": self.source.start_phase,
+            "start_phase": None if self.source is None else self.source.start_phase,
             "filter": self.scene.filter,
         }
         if isinstance(self.scene, UniformLab):
             md["scene"] = self.scene.scene.model_dump(mode="json")
         return md
 
-    def metadata(self, **extra) -> dict:
+    def metadata(self, **extra: object) -> dict[str, Any]:
         """A store's ``device``, ``dead_time_s`` and ``scene`` attributes, plus ``extra``."""
         return {
             "device": self.status(),
@@ -220,7 +253,7 @@ class Lab:
         }
 
     # --- actions -------------------------------------------------------------------------
-    def configure(self, settings: dict) -> TdcSettings:
+    def configure(self, settings: dict[str, Any]) -> TdcSettings:
         """Merge ``settings`` (None values: keep) into the TDC settings in force."""
         merged = {
             **self.settings.model_dump(),
@@ -250,8 +283,11 @@ class Lab:
         DeviceError
             The controller failed or timed out; the simulated lab did not follow.
         """
+        if self.galvo is None:
+            raise DeviceError("no galvo is open to move")
         silent_after = self.config.faults.galvo_silent_after_moves
         if silent_after is not None and self.moves >= silent_after:
+            assert isinstance(self.galvo, SimulatedGalvo)  # faults: simulated devices only
             self.galvo.controller.silent = True
         self.galvo.move_and_settle(x, y, timeout_s=timeout_s)
         self.moves += 1
@@ -265,7 +301,7 @@ class Lab:
 
     def close(self) -> None:
         """Close every open device (errors while closing after a fault are logged)."""
-        for dev in (self.galvo, self.tdc):
+        for dev in (self.galvo, self._tdc):
             if dev is not None:
                 try:
                     dev.close()
@@ -275,5 +311,5 @@ class Lab:
     def __enter__(self) -> Lab:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()

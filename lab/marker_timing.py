@@ -85,7 +85,9 @@ class MarkerTimedPixels:
         Each pixel's exposure and the wait after its marker, seconds.
     """
 
-    def __init__(self, tdc: Tdc, wiring: ScanMarkers, dwell_s: float, settle_s: float = 0.0):
+    def __init__(
+        self, tdc: Tdc, wiring: ScanMarkers, dwell_s: float, settle_s: float = 0.0
+    ) -> None:
         self.tdc = tdc
         self.wiring = wiring
         self.dwell_s, self.settle_s = float(dwell_s), float(settle_s)

@@ -18,6 +18,10 @@ import contextlib
 import logging
 import threading
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from fluxprobe.storage._writer import StoreWriter
 
 __all__ = [
     "RunControl",
@@ -167,7 +171,7 @@ def first_line(exc: BaseException) -> str:
     return text.splitlines()[0] if text else type(exc).__name__
 
 
-def close_unwritable(writer, exc: BaseException) -> int:
+def close_unwritable(writer: StoreWriter, exc: BaseException) -> int:
     """Close a writer after ``exc`` (a :class:`~fluxprobe.errors.StorageError`) said its
     store cannot be written: the store keeps what its last good flush committed and stays
     marked incomplete.  Returns that committed count (records of an acquisition store,

@@ -427,7 +427,7 @@ def _toeplitz_dense(col: np.ndarray, idx: np.ndarray) -> np.ndarray:
 class _ToeplitzOp:
     """``x ↦ G x`` for ``G_lk = g(m_l − m_k)`` by FFT on the full index range."""
 
-    def __init__(self, col: np.ndarray, idx: np.ndarray):
+    def __init__(self, col: np.ndarray, idx: np.ndarray) -> None:
         self.idx = idx - idx.min()
         p = int(self.idx.max()) + 1
         n = 1 << int(math.ceil(math.log2(max(2 * p, 2))))

@@ -200,7 +200,7 @@ class _Tier32:
     """A chunk's float32 transforms: points, plan and the sub-band-independent part of δ,
     then one sub-band after another, weights rotated as in the double path."""
 
-    def __init__(self, band: Band, settings, s0: int, ticks: np.ndarray):
+    def __init__(self, band: Band, settings, s0: int, ticks: np.ndarray) -> None:
 
         m = ticks.size
         b = settings.block_size(band.count, band.window.n)

@@ -36,7 +36,7 @@ def _chunk_task(band, settings, s0, s1):
 class ThreadExecutor:
     """Run chunks on a thread pool in this process."""
 
-    def __init__(self, workers: int | None = None):
+    def __init__(self, workers: int | None = None) -> None:
         self.workers = max(1, int(workers or os.cpu_count() or 1))
 
     def describe(self) -> dict:
@@ -102,7 +102,7 @@ class DaskExecutor:
         workers: int | None = None,
         timeout_s: float = 30.0,
         processes: bool = False,
-    ):
+    ) -> None:
         try:
             from distributed import Client, LocalCluster
         except ImportError as exc:  # pragma: no cover - dependency declared in pyproject

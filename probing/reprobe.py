@@ -230,6 +230,9 @@ def _probe_comb(ticks, window: Stream, g: Group, s: np.ndarray, eps: float, tol:
     """A comb's members from the photons ``ticks`` of the window (unnormalised by 1/W)."""
     import finufft
 
+    # a comb group carries all four (Group's docstring)
+    assert g.f0 is not None and g.b0 is not None
+    assert g.harmonics is not None and g.offsets is not None
     w = float(window.exposure_ticks * window.resolution)
     a_max = math.pi * float(np.max(np.abs(g.offsets))) * w
     n_terms = taylor_terms(a_max, tol)
@@ -269,6 +272,7 @@ def _probe_cluster(ticks, window: Stream, g: Group, t_c: np.ndarray, eps: float,
     """A cluster's members from the photons ``ticks`` of the window (unnormalised)."""
     import finufft
 
+    assert g.b0 is not None and g.offsets is not None  # a cluster group carries both
     w = float(window.exposure_ticks * window.resolution)
     u = _exact_phasor(ticks, g.b0, window.resolution)
     s = 2.0 * np.pi * g.offsets

@@ -61,7 +61,7 @@ def scratch(name: str, n: int, dtype) -> np.ndarray:
 class SubbandPost:
     """Per-sub-band post-processing shared by the engines: DC lobe, CFAR, envelope."""
 
-    def __init__(self, band: Band, settings):
+    def __init__(self, band: Band, settings) -> None:
         win = band.window
         self.band = band
         self.n = win.n

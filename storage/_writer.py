@@ -12,6 +12,7 @@ import uuid
 from collections.abc import Mapping
 from fractions import Fraction
 from pathlib import Path
+from types import TracebackType
 from typing import Any
 
 import zarr
@@ -322,7 +323,12 @@ class StoreWriter:
     def __enter__(self):
         return self
 
-    def __exit__(self, exc_type, exc, tb) -> None:
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
         if exc_type is None:
             self.close(complete=True)
             return

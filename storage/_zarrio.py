@@ -135,7 +135,7 @@ class WriterLock:
     so a crashed writer never blocks :meth:`resume`.
     """
 
-    def __init__(self, root: Path):
+    def __init__(self, root: Path) -> None:
         self.path = root / LOCK_NAME
         self._fd: int | None = None
 
@@ -412,7 +412,7 @@ class AppendColumns:
         n_committed: int,
         *,
         durable: bool,
-    ):
+    ) -> None:
         self.root = root
         self.names = list(names)
         self.fills = list(fills)

@@ -141,7 +141,7 @@ class AcquisitionWriter(StoreWriter):
         marker_chunk_records: int = MARKER_CHUNK_RECORDS,
         durable: bool = True,
         overwrite: bool = False,
-    ):
+    ) -> None:
         path = Path(path)
         q, res_attrs = resolution_attrs(resolution_s)
         chunk = check_chunk(chunk_records, "chunk_records")
@@ -356,7 +356,7 @@ class AcquisitionReader:
         Exact tick length in seconds.
     """
 
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         self.refresh()
 
@@ -560,7 +560,7 @@ class StoreTickSource(TickSource):
 
     has_channels = True
 
-    def __init__(self, reader: AcquisitionReader):
+    def __init__(self, reader: AcquisitionReader) -> None:
         self.reader = reader
         self.n = reader.n_records
 

@@ -162,7 +162,7 @@ class ImageReader:
     resolution : Fraction
     """
 
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         group = open_root(self.path, mode="r", kind=IMAGE)
         attrs = dict(group.attrs)

@@ -58,7 +58,9 @@ class PtuTickSource(TickSource):
 
     has_channels = True
 
-    def __init__(self, path: str | Path, channel: int | None = None, *, block: int = 1 << 21):
+    def __init__(
+        self, path: str | Path, channel: int | None = None, *, block: int = 1 << 21
+    ) -> None:
         self.path = Path(path)
         self.channel = channel
         self.block = int(block)

@@ -26,6 +26,7 @@ import math
 from dataclasses import dataclass, field
 from fractions import Fraction
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -155,7 +156,13 @@ def parse_render(
         "scale": int(scale), "fps_display": float(display_fps),
     }  # fmt: skip
     starts = _list(start, "--start")
-    common = {"images": imgs, "n_frames": n, "gains": g3, "method": method, "bin_s": bin_s}
+    common: dict[str, Any] = {
+        "images": imgs,
+        "n_frames": n,
+        "gains": g3,
+        "method": method,
+        "bin_s": bin_s,
+    }
     common |= {"scan_path": scan_path, "tone": tone, "scale_bar": bool(scale_bar)}
     if zoom is not None:
         try:
@@ -166,10 +173,12 @@ def parse_render(
             raise InputError("--zoom frame rates must be positive")
         if n < 2:
             raise InputError("--zoom needs --frames ≥ 2")
-        rates = tuple(
+        zoom_rates = tuple(
             _exact(repr(float(f"{a * (b / a) ** (k / (n - 1)):.6g}")), "rate") for k in range(n)
         )
-        return RenderRequest(fps=rates, start=(starts[0],), step=(None,), zoom=(a, b), **common)
+        return RenderRequest(
+            fps=zoom_rates, start=(starts[0],), step=(None,), zoom=(a, b), **common
+        )
     if fps is None:
         raise InputError("give --fps (or --zoom FPS0:FPS1)")
     rates = _list(fps, "--fps")
@@ -237,13 +246,14 @@ def check_rgb(paths) -> None:
 def _frames(req: RenderRequest, fps, start, step, n, progress=None):
     from .imaging import render_frames
 
-    kw = {"method": req.method, "bin_s": req.bin_s}
+    kw: dict[str, Any] = {"method": req.method, "bin_s": req.bin_s}
     if not req.rgb:
         return render_frames(
             req.images[0], fps=fps, start_s=start, n_frames=n, step_s=step,
             scan_path=req.scan_path, progress=progress, **kw,
         )  # fmt: skip
     chans, t = [], None
+    assert req.gains is not None  # an RGB request carries its gains
     for path, g in zip(req.images, req.gains):
         fr, t = render_frames(path, fps=fps, start_s=start, n_frames=n, step_s=step, **kw)
         chans.append(g * fr)

@@ -208,7 +208,7 @@ def write_results(
         path.parent.mkdir(parents=True, exist_ok=True)
         group = zarr.create_group(store=zarr.storage.LocalStore(tmp), zarr_format=3)
 
-        def put(g, name, arr, units=None, fill=None):
+        def put(g, name, arr, units=None, fill=None) -> None:
             arr = np.asarray(arr)
             if fill is None:
                 fill = np.nan if arr.dtype.kind == "f" else (False if arr.dtype.kind == "b" else -1)

@@ -128,7 +128,7 @@ class ScanWriter(StoreWriter):
         pixel_chunk: int = PIXEL_CHUNK,
         durable: bool = True,
         overwrite: bool = False,
-    ):
+    ) -> None:
         path = Path(path)
         nx = check_chunk(nx, "nx")
         ny = check_chunk(ny, "ny")

@@ -44,7 +44,7 @@ class ScanReader:
         Exact tick length in seconds.
     """
 
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         self.refresh()
 

@@ -15,7 +15,7 @@ class HelpText:
     imports nothing heavy: ``action.NAME = HelpText(fn)`` fills ``%(NAME)s`` of the
     action's help (argparse formats the help with the action's attributes)."""
 
-    def __init__(self, fn):
+    def __init__(self, fn) -> None:
         self._fn = fn
 
     def __str__(self) -> str:
@@ -203,7 +203,9 @@ class Progress:
     the result is ready, not only the scan.
     """
 
-    def __init__(self, label: str, *, enabled: bool | None = None, unit: str | None = "freq"):
+    def __init__(
+        self, label: str, *, enabled: bool | None = None, unit: str | None = "freq"
+    ) -> None:
         """``unit=None``: show the fraction and ETA without a rate."""
         self.label = label
         self.unit = unit

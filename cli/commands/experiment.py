@@ -250,7 +250,7 @@ def plot_dead_time(result, out, stem) -> list[str]:
     return files
 
 
-def _ellipse(ax, mu, c, k, **kw):
+def _ellipse(ax, mu, c, k, **kw) -> None:
     import numpy as np
 
     lam, vec = np.linalg.eigh(c)

@@ -244,7 +244,7 @@ def probe_pixels(
             info["direct_frequencies"] = int(direct_rows.size)
         done = [0]
 
-        def run(chunk):  # one worker: its own finufft plans
+        def run(chunk) -> None:  # one worker: its own finufft plans
             plans = _plans(blocks, eps) if engine == "lattice" else None
             for p in chunk:
                 t = pix[p]

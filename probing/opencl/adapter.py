@@ -325,7 +325,7 @@ def _first_error(log: str, files: list[tuple[str, str]]) -> str | None:
 class Program:
     """A built OpenCL program: kernels launched by name with numpy scalars and buffers."""
 
-    def __init__(self, ctx: DeviceContext, program, options: list[str]):
+    def __init__(self, ctx: DeviceContext, program, options: list[str]) -> None:
         self._ctx = ctx
         self._program = program
         self.options = options
@@ -352,7 +352,7 @@ class Program:
 class Buffer:
     """Device memory holding a known number of bytes."""
 
-    def __init__(self, raw, nbytes: int):
+    def __init__(self, raw, nbytes: int) -> None:
         self.raw = raw
         self.nbytes = nbytes
 
@@ -360,7 +360,7 @@ class Buffer:
 class DeviceContext:
     """Context and in-order queue on one device."""
 
-    def __init__(self, info: DeviceInfo, device):
+    def __init__(self, info: DeviceInfo, device) -> None:
         cl = _pyopencl()
         self.info = info
         self.device = device

@@ -117,7 +117,7 @@ class OpenCLEngine:
         precision: str = "float64",
         max_freqs: int = 1 << 16,
         max_ticks: int = 1 << 20,
-    ):
+    ) -> None:
         self._ctx = adapter.open_device(device)
         self.precision = self._check_precision(precision)
         self.max_freqs = int(max_freqs)

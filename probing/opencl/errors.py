@@ -39,7 +39,7 @@ class KernelBuildError(OpenCLError):
         The build options.
     """
 
-    def __init__(self, message: str, *, build_log: str, numbered_source: str, options):
+    def __init__(self, message: str, *, build_log: str, numbered_source: str, options) -> None:
         super().__init__(message)
         self.build_log = build_log
         self.numbered_source = numbered_source

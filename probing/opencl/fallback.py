@@ -29,7 +29,7 @@ class NumpyEngine:
 
     precision = "float64"
 
-    def __init__(self, reason: str = "requested"):
+    def __init__(self, reason: str = "requested") -> None:
         self.reason = reason
 
     def describe(self) -> dict:
