@@ -279,24 +279,25 @@ def _decide(ft: _Fit, band, start_w, step_w, noise_var, t_noise, thr_power, whit
         return band.frequency(kd), start_w + kd * step_w, ft.r[ft.dt], np.zeros(kd.size, bool)
     if g is None:
         return None
-    own = g.own
+    own, p = g.own, g.p
+    assert p is not None  # filled in by the batch before the decision
     if g.low:
         # lines only where they stand out against the local continuum
-        level = local_level(g.p[~own], noise_var)
+        level = local_level(p[~own], noise_var)
         strong = bool(n_l) and bool(np.all(np.abs(cc) ** 2 >= thr_power * level))
         continuum = not (ft.explained and strong) or (
             n_l > 2
             and _prefers_continuum(
-                g.p[own], _model(g.rel[own], ft.s, pos, cc)[2], n_l, noise_var, t_noise
+                p[own], _model(g.rel[own], ft.s, pos, cc)[2], n_l, noise_var, t_noise
             )
         )
     else:
         continuum = not ft.explained or _prefers_continuum(
-            g.p, _model(g.rel, ft.s, pos, cc)[2], n_l, noise_var, t_noise
+            p, _model(g.rel, ft.s, pos, cc)[2], n_l, noise_var, t_noise
         )
     if not continuum:
         return None
-    return g.f[own], g.x[own], g.p[own], g.anchor[own]
+    return g.f[own], g.x[own], p[own], g.anchor[own]
 
 
 def _prefers_continuum(pg, model_g, n_lines, noise_var, t) -> bool:
@@ -437,8 +438,12 @@ def _extract(
         for g, pg in zip(grids, np.split(pg_all, np.cumsum([g.x.size for g in grids])[:-1])):
             g.p = pg
     # pass 2: lines or continuum, per cluster (module docstring, step 3)
-    x_lines = []  # (k_ref, offset in bins) of every line
-    cont_f, cont_x, cont_p, cont_line = [], [], [], []  # frequency, f·W, coefficient, anchor?
+    x_lines: list[tuple[int, float]] = []  # (k_ref, offset in bins) of every line
+    # frequency, f·W, coefficient, anchor?
+    cont_f: list[np.ndarray] = []
+    cont_x: list[np.ndarray] = []
+    cont_p: list[np.ndarray] = []
+    cont_line: list[np.ndarray] = []
     n_cont = 0
     for ft in fits:
         cont = _decide(ft, band, start_w, step_w, noise_var, t_noise, thr_power, white)

@@ -255,13 +255,15 @@ def _dead_summary(stream: Stream, d: float) -> _DeadSummary:
     first tick)."""
     q = stream.resolution_s
     total = 0.0
-    irr_t, irr_l = [], []
+    irr_t: list[np.ndarray] = []
+    irr_l: list[np.ndarray] = []
     prev = None  # the previous chunk, waiting for its successor's first tick
     for _, t in stream.chunks():
         if prev is not None:
             total += _dead_part(prev, int(t[0]), q, d, irr_t, irr_l)
         prev = t
-    total += _dead_part(prev, stream.exposure_ticks, q, d, irr_t, irr_l)
+    if prev is not None:  # else no photons, no dead time
+        total += _dead_part(prev, stream.exposure_ticks, q, d, irr_t, irr_l)
     cat = np.concatenate
     return _DeadSummary(
         float(total),
@@ -658,6 +660,7 @@ def compensate(
     dropped = np.zeros(0)
     mu = 0.0
     if engine == "cg":
+        assert grid is not None  # the engines other than direct need the grid
         step, m = grid
         col, ssum = _toeplitz_column(s, step, int(2 * m.max()), d, dl)
         idx = np.concatenate([[0], m, -m])
@@ -676,6 +679,7 @@ def compensate(
         keep = np.arange(j)
     else:
         if engine == "toeplitz":
+            assert grid is not None
             step, m = grid
             col, ssum = _toeplitz_column(s, step, int(2 * m.max()), d, dl)
             idx = np.concatenate([[0], m, -m])

@@ -17,6 +17,7 @@ at most ``block`` elements so memory stays bounded for any M and K.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal, overload
 
 import numpy as np
 
@@ -64,6 +65,28 @@ def check_frequencies(freqs_hz, stream: Stream, *, allow_aliasing: bool = False)
     return f
 
 
+@overload
+def probe_words(
+    ticks: np.ndarray,
+    hi: np.ndarray,
+    lo: np.ndarray,
+    window_s: float,
+    *,
+    moments: Literal[0] = 0,
+    tick_s: float | None = None,
+    block: int = _BLOCK,
+) -> np.ndarray: ...
+@overload
+def probe_words(
+    ticks: np.ndarray,
+    hi: np.ndarray,
+    lo: np.ndarray,
+    window_s: float,
+    *,
+    moments: int,
+    tick_s: float | None = None,
+    block: int = _BLOCK,
+) -> np.ndarray | tuple[np.ndarray, ...]: ...
 def probe_words(
     ticks: np.ndarray,
     hi: np.ndarray,

@@ -135,6 +135,9 @@ class Comb:
     extra_h: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     extra_c: np.ndarray = field(default_factory=lambda: np.zeros(0, np.complex128))
     extra_var: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    #: the power share of members off ``harmonic·f0`` (set where the comb is shown as
+    #: envelope × pulse shape)
+    side_share: float = 0.0
 
     @property
     def top(self) -> int:
@@ -223,7 +226,7 @@ def find_combs(
                     break
                 idx = np.flatnonzero(ok)
                 hs = h[idx]
-                strongest = {}
+                strongest: dict[int, int] = {}
                 for i, hh in zip(idx.tolist(), hs.tolist()):
                     if hh not in strongest or a[i] > a[strongest[hh]]:
                         strongest[hh] = i
@@ -600,7 +603,9 @@ def build_display(
         windows_s = exposure_s
     n = f.size
     weights = np.ones(n)
-    ex_f, ex_c, ex_v = [], [], []
+    ex_f: list[np.ndarray] = []
+    ex_c: list[np.ndarray] = []
+    ex_v: list[np.ndarray] = []
     groups: list[dict] = []
     low_cont = np.zeros(n, bool)
     for g in low_groups:
@@ -621,7 +626,7 @@ def build_display(
         # harmonics' frequencies scatter by ~1/W and their sum stops being a pulse train
         # outside the window they were fitted on
         f_use, c_use = f.copy(), c.copy()
-        snapped = []
+        snapped_list = []
         for h in np.unique(comb.harmonic).tolist():
             mem = comb.members[comb.harmonic == h]
             near = mem[np.abs(f[mem] - h * comb.f0) <= 1.5 / wins[mem]]
@@ -629,8 +634,8 @@ def build_display(
                 j = int(near[np.argmax(np.abs(c[near]))])
                 c_use[j] = c[j] * np.exp(2j * np.pi * (f[j] - h * comb.f0) * wins[j] / 2.0)
                 f_use[j] = h * comb.f0
-                snapped.append(j)
-        snapped = np.array(snapped, np.int64)
+                snapped_list.append(j)
+        snapped = np.array(snapped_list, np.int64)
         # a comb whose power wanders (sidebands: members off h·f0) beside a low band on the
         # same window is shown as envelope × pulse shape (below)
         p_all = float(np.sum(np.abs(c[comb.members]) ** 2))

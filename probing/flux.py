@@ -118,8 +118,11 @@ class FluxFunction:
     def _pick(self, sharp: bool) -> FluxFunction:
         return self if sharp or self.shown is None else self.shown
 
-    def _product(self, sharp: bool) -> bool:
-        return not sharp and self.pulse is not None and self.envelope is not None
+    def _product(self, sharp: bool) -> tuple[FluxFunction, FluxFunction] | None:
+        """``(envelope, pulse)`` when the shown flux carries their product, else None."""
+        if sharp or self.pulse is None or self.envelope is None:
+            return None
+        return self.envelope, self.pulse
 
     def _rebuild(self, one) -> FluxFunction:
         """``one`` (plain FluxFunction -> plain FluxFunction) applied to every part."""
@@ -169,8 +172,9 @@ class FluxFunction:
         if ff.variances is None:
             return None
         v = float(ff.dc_variance + 2.0 * ff.variances.sum())
-        if self._product(sharp) and self.pulse.variances is not None:
-            v += 2.0 * float(self.pulse.variances.sum())
+        prod = self._product(sharp)
+        if prod is not None and prod[1].variances is not None:
+            v += 2.0 * float(prod[1].variances.sum())
         return v
 
     def noise_sd(self, t, *, origin=None, sharp: bool = False, values=None) -> np.ndarray:
@@ -324,9 +328,10 @@ class FluxFunction:
         """
         if self.shown is not None and not sharp:
             y = self.shown.evaluate(t, origin=origin, block=block)
-            if self._product(sharp):
-                e = self.envelope.evaluate(t, origin=origin, block=block)
-                y = y + e * self.pulse.evaluate(t, origin=origin, block=block) / self.dc
+            if (prod := self._product(sharp)) is not None:
+                env, pulse = prod
+                e = env.evaluate(t, origin=origin, block=block)
+                y = y + e * pulse.evaluate(t, origin=origin, block=block) / self.dc
             return np.maximum(y, 0.0) if clip else y
         t = np.asarray(t, dtype=np.float64)
         shape = t.shape
@@ -356,14 +361,15 @@ class FluxFunction:
         """
         if self.shown is not None and not sharp:
             y = self.shown.integrate(starts, stops, origin=origin, block=block)
-            if self._product(sharp):
+            if (prod := self._product(sharp)) is not None:
+                env, pulse = prod
                 # ∫E·P ≈ ∫E·∫P/(b − a): the envelope is constant over an interval shorter
                 # than its resolution, the pulse shape averages out over a longer one
                 a = np.asarray(starts, dtype=np.float64)
                 b = np.asarray(stops, dtype=np.float64)
                 h = np.broadcast_to(b - a, np.shape(y))
-                ie = self.envelope.integrate(starts, stops, origin=origin, block=block)
-                ip = self.pulse.integrate(starts, stops, origin=origin, block=block)
+                ie = env.integrate(starts, stops, origin=origin, block=block)
+                ip = pulse.integrate(starts, stops, origin=origin, block=block)
                 safe = np.where(h != 0, h, 1.0)
                 y = y + np.where(h != 0, ie * ip / safe, 0.0) / self.dc
             return y
@@ -396,7 +402,13 @@ class FluxFunction:
         return self.integrate(a, b, origin=origin, sharp=sharp) / (b - a)
 
     def grid_means(
-        self, start, step_s: float, n: int, *, eps: float = 1e-12, sharp: bool = False
+        self,
+        start: float | Fraction | str,
+        step_s: float | Fraction,
+        n: int,
+        *,
+        eps: float = 1e-12,
+        sharp: bool = False,
     ) -> np.ndarray:
         """Mean flux over ``n`` consecutive intervals ``[start + i·step, start + (i+1)·step)``.
 
@@ -424,10 +436,11 @@ class FluxFunction:
         """
         if self.shown is not None and not sharp:
             y = self.shown.grid_means(start, step_s, n, eps=eps)
-            if self._product(sharp):  # mean(E·P) ≈ mean(E)·mean(P), as in integrate
+            if (prod := self._product(sharp)) is not None:  # mean(E·P) ≈ mean(E)·mean(P)
+                env, pulse = prod  # as in integrate
                 y = y + (
-                    self.envelope.grid_means(start, step_s, n, eps=eps)
-                    * self.pulse.grid_means(start, step_s, n, eps=eps)
+                    env.grid_means(start, step_s, n, eps=eps)
+                    * pulse.grid_means(start, step_s, n, eps=eps)
                     / self.dc
                 )
             return y

@@ -86,7 +86,7 @@ def exact_resolution(resolution_s: float | Fraction | str, *, name: str = "resol
     return q
 
 
-def parse_exact(text: str, *, name: str = "value") -> Fraction:
+def parse_exact(text: str | Fraction, *, name: str = "value") -> Fraction:
     """The exact number a decimal text writes: ``"4e-12"``, ``"0.000…0390625"``, or a
     fraction of two decimals ``"1/256e9"``; every digit is kept (no float on the way).
 
@@ -177,7 +177,9 @@ def mulhi64(a: np.ndarray, b: np.ndarray | np.uint64) -> np.ndarray:
     return p11 + (p01 >> _S32) + (p10 >> _S32) + (mid >> _S32)
 
 
-def phase_words(ticks: np.ndarray, hi: np.ndarray | np.uint64, lo: np.ndarray | np.uint64):
+def phase_words(
+    ticks: np.ndarray | np.integer, hi: np.ndarray | np.uint64, lo: np.ndarray | np.uint64
+) -> np.ndarray:
     """Top 64 bits of ``n·C mod 2^128``: the phase of each tick in units of 2^-64 cycles.
 
     Broadcasts: ``ticks[M]`` with scalar words gives ``uint64[M]``; ``ticks[1, M]`` with

@@ -264,10 +264,17 @@ class ProbeRequest:
                     f"{msg['freqs']}: frequency at index {i} is not a finite number ≥ 0: {f[i]!r}"
                 )
         if self.mode == "exhaustive":
-            specs = (BandSpec(0.0, float(self.fmax_hz), None, None),)
+            specs: tuple[BandSpec, ...] = (BandSpec(0.0, self.required_fmax_hz(), None, None),)
         else:
             specs = tuple(parse_band(b) for b in self.bands)
         return dataclasses.replace(self, _specs=specs)
+
+    def required_fmax_hz(self) -> float:
+        """``fmax_hz`` of an adaptive or exhaustive request (:meth:`validate` refuses one
+        without it)."""
+        if self.fmax_hz is None:
+            raise InputError(_MESSAGES["api"]["none"])
+        return float(self.fmax_hz)
 
     def band_specs(self) -> list[BandSpec]:
         """The bands to scan (``bands`` parsed, or ``0:fmax_hz`` when exhaustive)."""
@@ -307,7 +314,7 @@ class ProbeRequest:
             return int(f.size)
         step_factor = Fraction(1) if self.dead_time_s else DEFAULT_STEP_FACTOR
         if mode == "adaptive":
-            fmax = float(self.fmax_hz)
+            fmax = self.required_fmax_hz()
             if fmax > nyq and not self.allow_aliasing:
                 raise AliasingError(
                     f"fmax {fmax:.6g} Hz exceeds the Nyquist limit 1/(2Q) = "
@@ -454,6 +461,7 @@ def run_probe(
     if mode == "frequencies":
         from .scan import oracle_result
 
+        assert request.frequencies_hz is not None  # its mode says so
         n = len(request.frequencies_hz)
         if progress is not None:
             progress(0, n)
@@ -472,16 +480,16 @@ def run_probe(
     specs = request.band_specs()
     fallback = None
     if mode == "adaptive":
-        sparse = _sparse_for_adaptive(stream, float(request.fmax_hz))
+        sparse = _sparse_for_adaptive(stream, request.required_fmax_hz())
         if sparse is not None:
             fallback = sparse
-            specs = [BandSpec(0.0, float(request.fmax_hz), None, None)]
+            specs = [BandSpec(0.0, request.required_fmax_hz(), None, None)]
     if mode == "adaptive" and fallback is None:
         from .adaptive import adaptive_fluxrec
 
         res = adaptive_fluxrec(
             stream,
-            float(request.fmax_hz),
+            request.required_fmax_hz(),
             alpha=request.alpha,
             settings=settings,
             executor=executor,
@@ -511,7 +519,7 @@ def run_probe(
     if fallback is not None:
         out["adaptive"] = {
             "mode": "exhaustive",
-            "fmax": float(request.fmax_hz),
+            "fmax": request.required_fmax_hz(),
             "reason": f"the adaptive coarse window holds {fallback} timestamps (fewer than "
             f"{MIN_COARSE_TIMESTAMPS}): scanned 0..fmax exhaustively instead",
         }

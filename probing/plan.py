@@ -42,12 +42,16 @@ import math
 import re
 from dataclasses import dataclass
 from fractions import Fraction
+from typing import TYPE_CHECKING, overload
 
 from fluxprobe.errors import AliasingError, PlanError
 
 from .cfar import min_window_photons, power_threshold
 from .phase import cycles_word
 from .stream import Stream
+
+if TYPE_CHECKING:
+    import numpy as np
 
 __all__ = [
     "BandSpec",
@@ -186,7 +190,11 @@ class Band:
     def step_word(self) -> int:
         return cycles_word(self.step_hz * self.window.resolution)
 
-    def frequency(self, k) -> float:
+    @overload
+    def frequency(self, k: int) -> float: ...
+    @overload
+    def frequency(self, k: np.ndarray) -> np.ndarray: ...
+    def frequency(self, k: int | np.ndarray) -> float | np.ndarray:
         """Grid frequency (float64 Hz) of index k (scalar or array)."""
         return float(self.start_hz) + k * float(self.step_hz)
 

@@ -267,7 +267,7 @@ class FilteredSource(TickSource):
         while i < len(self.starts) - 1 and self.starts[i] < stop:
             a = i * self.chunk
             b = min(self.base.n, a + self.chunk)
-            keep = self.base.read_channels(a, b) == self.channel
+            keep = np.asarray(self.base.read_channels(a, b)) == self.channel
             lo, hi = int(self.starts[i]), int(self.starts[i + 1])
             yield a, b, keep, max(start, lo) - lo, min(stop, hi) - lo
             i += 1
@@ -570,7 +570,7 @@ class Stream:
             return None
         if self._channel_counts is not None:
             return sorted(k for k, v in self._channel_counts.items() if v)
-        return [int(c) for c in np.unique(self.channels)]
+        return [int(c) for c in np.unique(np.asarray(self.channels))]
 
     def channel_counts(self) -> dict[int, int] | None:
         """Photons per detector channel, or None without channels."""
@@ -578,7 +578,7 @@ class Stream:
             return None
         if self._channel_counts is not None:
             return dict(sorted(self._channel_counts.items()))
-        v, k = np.unique(self.channels, return_counts=True)
+        v, k = np.unique(np.asarray(self.channels), return_counts=True)
         return {int(a): int(b) for a, b in zip(v, k)}
 
     @property
@@ -664,12 +664,13 @@ class Stream:
                 exposure_source=self.exposure_source,
                 chunk_photons=self.chunk_photons,
             )
-        keep = self.channels == int(channel)
+        ch = np.asarray(self.channels)  # has_channels: an array
+        keep = ch == int(channel)
         return Stream(
             self.ticks[keep],
             self.resolution,
             self.exposure,
-            self.channels[keep],
+            ch[keep],
             exposure_source=self.exposure_source,
             chunk_photons=self.chunk_photons,
         )

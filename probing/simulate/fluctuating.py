@@ -32,10 +32,12 @@ from dataclasses import dataclass
 from fractions import Fraction
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from fluxprobe.errors import SceneError
 
 from .piecewise import PiecewiseSource
+from .sources import Line, Source
 
 __all__ = ["telegraph_source", "drift_source", "WanderingSource", "window_transform"]
 
@@ -154,17 +156,17 @@ class WanderingSource:
         One-shot, non-negative, mean ≈ 1 over the exposure (from :func:`drift_source`).
     """
 
-    inner: object
+    inner: Source
     envelope: PiecewiseSource
 
     @property
     def _copies(self) -> int:
         return max(1, math.ceil(float(np.max(self.envelope.values))))
 
-    def flux(self, t):
+    def flux(self, t: ArrayLike) -> np.ndarray:
         return self.envelope.flux(t) * self.inner.flux(t)
 
-    def lines(self, fmax_hz: float):
+    def lines(self, fmax_hz: float) -> tuple[float, list[Line]]:
         raise SceneError("a wandering source is not periodic: it has no line spectrum")
 
     def sample(self, exposure_s: float, rng: np.random.Generator) -> np.ndarray:

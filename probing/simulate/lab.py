@@ -42,6 +42,7 @@ import math
 from fractions import Fraction
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -241,7 +242,7 @@ class FanLab(LabScene):
     hub_radius_m = 0.015
     laser_pos = np.array([0.15, 0.12, 0.0])
     laser_hz = 20e6
-    sync_hz = laser_hz
+    sync_hz: float | None = laser_hz
     laser_fwhm_s = 83e-12
     laser_delay_s = 5e-9
     laser_gain = 1.1e5  # cps·m² per unit albedo·cosθ at the SPAD
@@ -347,14 +348,14 @@ class FanLab(LabScene):
         else:
             p, n = hit
             amb, las = self.albedo("panel_left" if p[0] <= 0 else "panel_right")
-            laser = self._laser(p, n, las)
+            laser: dict[str, Any] | None = self._laser(p, n, las)
             # blade shadow: the laser ray to P crosses the fan plane at q
             a = (self.fan_z_m - self.laser_pos[2]) / (p[2] - self.laser_pos[2])
             q = self.laser_pos + a * (p - self.laser_pos)
             shadow = self._blade_phase(q[0], q[1])
             if math.hypot(q[0] - cx, q[1] - cy) < self.hub_radius_m:
                 laser = None
-            elif shadow is not None:
+            elif shadow is not None and laser is not None:
                 laser = self._gate(shadow, laser, invert=True)
             behind = [{"type": "dc", "rate_cps": amb * self.ambient_cps}]
             if laser is not None:
@@ -494,7 +495,9 @@ def lab_scene(name_or_path: str | Path | None = None, *, seed: int | None = None
     if p.suffix.lower() in (".json", ".yaml", ".yml") or p.exists():
         scene = load_scene(p)
     elif key in builtin_scene_names():
-        scene = load_scene(resources.files("fluxprobe.probing").joinpath("scenes", f"{key}.json"))
+        ref = resources.files("fluxprobe.probing").joinpath("scenes", f"{key}.json")
+        with resources.as_file(ref) as path:
+            scene = load_scene(path)
     else:
         known = ", ".join(sorted(LAB_SCENES) + builtin_scene_names())
         raise SceneError(f"unknown scene {key!r}: give a scene file or one of {known}")

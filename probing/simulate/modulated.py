@@ -27,8 +27,9 @@ from dataclasses import dataclass
 from fractions import Fraction
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-from .sources import Line, frac_cycles
+from .sources import Line, Source, frac_cycles
 
 __all__ = ["Gate", "RectifiedSine", "ModulatedSource", "merge_lines", "signed_lines"]
 
@@ -225,11 +226,11 @@ class ModulatedSource:
         Modulator harmonics ``|k| ≤ max_harmonic`` enter :meth:`lines`.
     """
 
-    source: object
-    modulator: object
+    source: Source
+    modulator: Gate | RectifiedSine
     max_harmonic: int = 256
 
-    def flux(self, t):
+    def flux(self, t: ArrayLike) -> np.ndarray:
         return self.source.flux(t) * self.modulator.value(t)
 
     def sample(self, exposure_s: float, rng: np.random.Generator) -> np.ndarray:

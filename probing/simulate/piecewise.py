@@ -149,6 +149,7 @@ class PiecewiseSource:
             la, lb = self._big_lambda(a), self._big_lambda(b)
         n = rng.poisson(max(lb - la, 0.0))
         r = rng.uniform(la, lb, n)
+        base: np.ndarray | float
         if self.periodic:
             m = np.floor(r / self.mass)
             rem = r - m * self.mass

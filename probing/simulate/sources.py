@@ -27,8 +27,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from fractions import Fraction
+from typing import Protocol
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.special import erf
 
 __all__ = [
@@ -37,6 +39,7 @@ __all__ = [
     "PeriodicSource",
     "PulseTrainSource",
     "Line",
+    "Source",
     "frac_cycles",
     "delayed",
 ]
@@ -44,6 +47,23 @@ __all__ = [
 Line = tuple[float, float, float]
 
 SPEED_OF_LIGHT_M_S = 299_792_458
+
+
+class Source(Protocol):
+    """What every source offers (the module docstring says what each one means)."""
+
+    def flux(self, t: ArrayLike) -> np.ndarray: ...
+
+    def lines(self, fmax_hz: float) -> tuple[float, list[Line]]: ...
+
+    def sample(self, exposure_s: float, rng: np.random.Generator) -> np.ndarray: ...
+
+    def shifted(self, offset: Fraction) -> Source: ...
+
+    def jittered(self, sigma_s: float) -> Source: ...
+
+    @property
+    def rate_bound_cps(self) -> float: ...
 
 
 def frac_cycles(freq_hz: float, t: Fraction) -> Fraction:
@@ -61,7 +81,7 @@ def _wrap(ph: float) -> float:
     return math.remainder(ph, 2.0 * math.pi)
 
 
-def delayed(source, delay: Fraction):
+def delayed(source: Source, delay: Fraction) -> Source:
     """``source`` delayed by ``delay`` seconds (``new(t) = old(t − delay)``)."""
     return source if delay == 0 else source.shifted(-Fraction(delay))
 
@@ -78,7 +98,7 @@ def _poisson_uniform(rate: float, exposure: float, rng: np.random.Generator) -> 
 class DCSource:
     rate_cps: float
 
-    def flux(self, t):
+    def flux(self, t: ArrayLike) -> np.ndarray:
         return np.full(np.shape(t), self.rate_cps, dtype=np.float64)
 
     def lines(self, fmax_hz: float) -> tuple[float, list[Line]]:
