@@ -177,8 +177,9 @@ class StoreWriter:
         self._lock_file = lock
         self._mutex = threading.RLock()
         self._dirty_attrs: dict[str, Any] = {}
-        self._events: list = list(group.attrs.get("events", []))
-        self._n_dropped = int(group.attrs.get("n_events_dropped", 0))
+        attrs: dict[str, Any] = dict(group.attrs)
+        self._events: list[Any] = list(attrs.get("events", []))
+        self._n_dropped = int(attrs.get("n_events_dropped", 0))
         self._error: BaseException | None = None
         self._closed = False
         self._n_flushes = 0
@@ -188,6 +189,18 @@ class StoreWriter:
             target=self._autoflush, name=f"flush:{root.name}", daemon=True
         )
         self._thread.start()
+
+    def _setup(
+        self,
+        path: Path,
+        group: zarr.Group,
+        q: Fraction,
+        attrs: dict[str, Any],
+        flush_interval_s: float,
+        durable: bool,
+        lock: WriterLock,
+    ) -> None:  # pragma: no cover - the subclasses open their arrays
+        raise NotImplementedError
 
     def _create(self, path: Path, kind: str, build, *, q, flush_interval_s, durable, overwrite):
         """Build a new store beside ``path`` (``build(group)`` makes its arrays and returns

@@ -17,7 +17,7 @@ import math
 import os
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, Literal, TypeVar
 
 import numpy as np
 import zarr
@@ -30,7 +30,7 @@ from .layout import CHUNK_KEY_ENCODING, LOCK_NAME
 try:  # pragma: no cover - Windows has no fcntl; the lock is then advisory only
     import fcntl
 except ImportError:  # pragma: no cover
-    fcntl = None
+    fcntl = None  # type: ignore[assignment]  # Windows: checked for None before each use
 
 log = logging.getLogger(__name__)
 
@@ -180,7 +180,9 @@ class WriterLock:
 
 # ---------------------------------------------------------------------------- zarr nodes
 def _compressor(dtype: np.dtype) -> BloscCodec:
-    shuffle = "bitshuffle" if np.dtype(dtype).itemsize > 1 else "noshuffle"
+    shuffle: Literal["bitshuffle", "noshuffle"] = (
+        "bitshuffle" if np.dtype(dtype).itemsize > 1 else "noshuffle"
+    )
     return BloscCodec(cname="zstd", clevel=3, shuffle=shuffle)
 
 
@@ -231,7 +233,7 @@ def create_event_arrays(group: zarr.Group, length: int, chunk: int) -> None:
     )
 
 
-def open_root(path: Path, *, mode: str, kind: str | None = None) -> zarr.Group:
+def open_root(path: Path, *, mode: Literal["r", "r+"], kind: str | None = None) -> zarr.Group:
     """Open a store's root group; StorageError (one line, naming the store) otherwise."""
     path = Path(path)
     if not path.exists():

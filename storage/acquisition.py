@@ -15,6 +15,7 @@ import logging
 from collections.abc import Iterator, Mapping
 from fractions import Fraction
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -194,7 +195,7 @@ class AcquisitionWriter(StoreWriter):
         path = Path(path)
         group, lock = cls._reopen(path, ACQUISITION)
         try:
-            attrs = dict(group.attrs)
+            attrs: dict[str, Any] = dict(group.attrs)
             q = exact_from_attrs(attrs, path)
             self = cls.__new__(cls)
             self._setup(path, group, q, attrs, flush_interval_s, durable, lock)
@@ -367,7 +368,7 @@ class AcquisitionReader:
 
     def _load(self) -> AcquisitionReader:
         group = open_root(self.path, mode="r", kind=ACQUISITION)
-        attrs = dict(group.attrs)
+        attrs: dict[str, Any] = dict(group.attrs)
         version = attrs.get("format_version")
         if not isinstance(version, int) or version > FORMAT_VERSION:
             raise StorageError(

@@ -31,6 +31,7 @@ import math
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
+from typing import TypeGuard
 
 log = logging.getLogger(__name__)
 
@@ -109,7 +110,7 @@ def measured_exposure(
     slack_after = _ROUNDING + (_GAP_INTERVALS * end / n_events if n_events else end)
     stop, setting = _ms(stop_after_ms), _ms(acquisition_ms)
 
-    def consistent(s: Fraction | None) -> bool:
+    def consistent(s: Fraction | None) -> TypeGuard[Fraction]:
         if s is None or s < end - _ROUNDING:
             return False
         return n_events == 0 or s - end <= slack_after
@@ -138,7 +139,12 @@ def measured_exposure(
             f" and {SET_TAG} = {_fmt(setting)} disagrees with it" if setting else "",
             _fmt(end),
         )
-    if setting is not None and source == STOP_TAG and abs(setting - stop) > _ROUNDING:
+    if (
+        setting is not None
+        and stop is not None  # source is STOP_TAG only with it
+        and source == STOP_TAG
+        and abs(setting - stop) > _ROUNDING
+    ):
         log.warning(
             "%s: measurement set to %s (%s) stopped after %s (%s, last record at %s); exposure %s",
             path,

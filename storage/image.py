@@ -18,6 +18,7 @@ import shutil
 import uuid
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -165,7 +166,7 @@ class ImageReader:
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         group = open_root(self.path, mode="r", kind=IMAGE)
-        attrs = dict(group.attrs)
+        attrs: dict[str, Any] = dict(group.attrs)
         version = attrs.get("format_version")
         if not isinstance(version, int) or version > FORMAT_VERSION:
             raise StorageError(f"store {self.path}: format_version {version!r} is not readable")

@@ -121,6 +121,8 @@ store appears by an atomic rename), ``provenance`` (``engine``, ``parameters``,
 
 from __future__ import annotations
 
+from typing import Any
+
 FORMAT_VERSION = 1
 ACQUISITION = "fluxprobe-acquisition"
 SCAN = "fluxprobe-scan"
@@ -128,7 +130,7 @@ RESULTS = "fluxprobe-results"
 KINDS = (ACQUISITION, SCAN, RESULTS)
 
 #: Chunk key encoding of every array: chunk ``k`` of ``ticks`` is the file ``ticks/c/k``.
-CHUNK_KEY_ENCODING = {"name": "default", "separator": "/"}
+CHUNK_KEY_ENCODING: dict[str, Any] = {"name": "default", "separator": "/"}
 
 #: Lock file held by a live writer (the OS releases it when the process dies).
 LOCK_NAME = ".fluxprobe-writer.lock"

@@ -28,7 +28,7 @@ def overlays_allowed(size) -> bool:
     return w >= OVERLAY_MIN_PX and h >= OVERLAY_MIN_PX
 
 
-def fits(size, width_px: int) -> bool:
+def fits(size: tuple[int, int], width_px: float) -> bool:
     """True when an overlay ``width_px`` wide, ``MARGIN_PX`` from both side edges, may be
     drawn on a frame of ``size`` (see the module docstring)."""
     return overlays_allowed(size) and width_px + 2 * MARGIN_PX <= size[0]

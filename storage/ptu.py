@@ -370,6 +370,7 @@ def read_ptu(
         times.append(dec.time[photon])
         chans.append(dec.channel[photon].astype(np.uint8))
         if t3:
+            assert dec.dtime is not None  # T3 records carry it
             dtimes.append(dec.dtime[photon])
         mtimes.append(dec.time[is_marker])
         mcodes_l.append(np.where(dec.sync[is_marker], 0, dec.marker[is_marker]).astype(np.uint8))
@@ -408,7 +409,7 @@ def read_ptu(
     if ticks.size > 1 and (np.diff(ticks) < 0).any():
         order = np.argsort(ticks, kind="stable")
         ticks, channels = ticks[order], channels[order]
-        if t3:
+        if nsync is not None and dtime is not None:  # T3
             nsync, dtime = nsync[order], dtime[order]
     if mticks.size > 1 and (np.diff(mticks) < 0).any():
         order = np.argsort(mticks, kind="stable")
@@ -429,7 +430,7 @@ def read_ptu(
                 f"{path}: no photons on channel {channel}; channels present: {present}"
             )
         ticks, channels = ticks[keep], channels[keep]
-        if t3:
+        if nsync is not None and dtime is not None:  # T3
             nsync, dtime = nsync[keep], dtime[keep]
     if ticks.size and ticks[0] < 0:  # pragma: no cover - decoders never produce this
         raise StorageError(f"{path}: negative photon time")

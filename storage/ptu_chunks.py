@@ -69,7 +69,8 @@ class PtuTickSource(TickSource):
         self.t3 = is_t3(rectype)
         self.ratio = p / r if self.t3 else None
         self._carry = [0]  # overflow correction at the start of each block
-        counts, per_channel = [], {}
+        counts: list[int] = []
+        per_channel: dict[int, int] = {}
         last_photon = last_event = -1
         last_marker_tick = -1
         n_events = n_invalid = 0
@@ -95,7 +96,7 @@ class PtuTickSource(TickSource):
                 if int(t[0]) < last_photon or (np.diff(t) < 0).any():
                     raise _Unsorted
                 last_photon = int(t[-1])
-            if self.t3 and photon.any():
+            if dec.dtime is not None and photon.any():  # T3
                 top_dtime = max(top_dtime, int(dec.dtime[photon].max()))
             for v, k in zip(*np.unique(ch, return_counts=True)):
                 per_channel[int(v)] = per_channel.get(int(v), 0) + int(k)
@@ -104,7 +105,8 @@ class PtuTickSource(TickSource):
             mt = dec.time[is_marker]
             if mt.size:
                 top = int(mt.max())
-                top = int(sync_ticks(np.array([top]), self.ratio)[0]) if self.t3 else top
+                if self.ratio is not None:  # T3
+                    top = int(sync_ticks(np.array([top]), self.ratio)[0])
                 last_marker_tick = max(last_marker_tick, top)
             n_events += int(photon.sum() + is_marker.sum())
         if self.t3:
@@ -119,7 +121,11 @@ class PtuTickSource(TickSource):
         self.starts = np.concatenate([[0], np.cumsum(counts, dtype=np.int64)])
         self.n = int(self.starts[-1])
         self.channel_counts = per_channel
-        wrapped = int(sync_ticks(np.array([carry]), self.ratio)[0]) if self.t3 else int(carry)
+        wrapped = (
+            int(sync_ticks(np.array([carry]), self.ratio)[0])
+            if self.ratio is not None  # T3
+            else int(carry)
+        )
         record_end = max(last_photon + 1, last_marker_tick + 1, wrapped, 0)
         self.exposure = measured_exposure(
             self.path,
@@ -133,7 +139,7 @@ class PtuTickSource(TickSource):
         self._cache: tuple[int, np.ndarray, np.ndarray] | None = None
 
     def _ticks(self, dec, photon) -> np.ndarray:
-        if self.t3:
+        if self.ratio is not None:  # T3: its records carry dtime
             return sync_ticks(dec.time[photon], self.ratio) + dec.dtime[photon]
         return dec.time[photon]
 

@@ -156,7 +156,8 @@ def encode_tags(tags: Iterable[tuple[str, int, int, Any]]) -> bytes:
     ``Header_End`` is appended.  Strings are NUL-terminated and padded to 8 bytes.
     """
     out = [MAGIC, b"1.0.00\x00\x00"]
-    for name, idx, typ, value in [*tags, ("Header_End", -1, TagType.Empty8, None)]:
+    entries: list[tuple[str, int, int, Any]] = [*tags, ("Header_End", -1, TagType.Empty8, None)]
+    for name, idx, typ, value in entries:
         ident = name.encode("ascii")
         if len(ident) > 32:
             raise ValueError(f"PTU tag name too long: {name!r}")

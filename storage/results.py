@@ -19,7 +19,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from numbers import Integral, Real
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeGuard
 
 import numpy as np
 import zarr
@@ -55,7 +55,7 @@ def _is_int(v) -> bool:
     return isinstance(v, Integral) and not _is_bool(v)
 
 
-def _is_num(v) -> bool:
+def _is_num(v: object) -> TypeGuard[Real]:
     return isinstance(v, Real) and not _is_bool(v)
 
 
@@ -391,7 +391,7 @@ def read_results(path: str | Path) -> Results:
     """Read a results store written by :func:`write_results`."""
     path = Path(path)
     group = open_root(path, mode="r", kind=RESULTS)
-    attrs = dict(group.attrs)
+    attrs: dict[str, Any] = dict(group.attrs)
     version = attrs.get("format_version")
     if not isinstance(version, int) or version > FORMAT_VERSION:
         raise StorageError(
@@ -404,11 +404,13 @@ def read_results(path: str | Path) -> Results:
         check_chunks_present(path, name, arr, arr.shape[0])
         return read_slice(path, name, arr, 0, arr.shape[0])
 
-    def load_group(name: str) -> dict:
+    def load_group(name: str) -> dict[str, np.ndarray]:
         try:
             g = group[name]
         except KeyError:
             return {}
+        if not isinstance(g, zarr.Group):
+            raise StorageError(f"store {path}: '{name}' is an array, not a group; damaged")
         return {k: load(f"{name}/{k}") for k in sorted(g.array_keys())}
 
     dc = load("dc")

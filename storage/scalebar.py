@@ -64,10 +64,10 @@ def scan_geometry(attrs: dict) -> dict | None:
     if str(attrs.get("position_units", "deg")) != "deg":
         return None
     scene = attrs.get("scene") or {}
-    lab = LAB_SCENES.get(scene.get("lab")) if isinstance(scene, dict) else None
+    lab = LAB_SCENES.get(str(scene.get("lab"))) if isinstance(scene, dict) else None
     z = getattr(lab, "scale_plane_m", None)
     out = {"x_range": xr, "y_range": yr, "nx": nx, "ny": ny}
-    if z is not None:
+    if lab is not None and z is not None:
         out |= {
             "units": "mm",
             "distance_m": float(z),

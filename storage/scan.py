@@ -12,6 +12,7 @@ import math
 from collections.abc import Mapping, Sequence
 from fractions import Fraction
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -452,7 +453,7 @@ class ScanWriter(StoreWriter):
         if self._done == self._flushed:
             return None
         n_ticks = self._ticks.write()
-        out = {"pixels_done": self._done, "n_ticks": n_ticks}
+        out: dict[str, Any] = {"pixels_done": self._done, "n_ticks": n_ticks}
         arrays = [
             ("offsets", self._offsets, True),
             ("counts", self._counts, False),

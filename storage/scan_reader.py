@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from fractions import Fraction
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -55,7 +56,7 @@ class ScanReader:
 
     def _load(self) -> ScanReader:
         group = open_root(self.path, mode="r", kind=SCAN)
-        attrs = dict(group.attrs)
+        attrs: dict[str, Any] = dict(group.attrs)
         version = attrs.get("format_version")
         if not isinstance(version, int) or version > FORMAT_VERSION:
             raise StorageError(
