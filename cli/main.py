@@ -12,6 +12,7 @@ import importlib
 import logging
 import os
 import sys
+from typing import NoReturn, TextIO
 
 from .commands import COMMAND_MODULES
 
@@ -19,7 +20,7 @@ from .commands import COMMAND_MODULES
 class OneLineParser(argparse.ArgumentParser):
     """argparse with one-line usage errors (exit 2), as every fluxprobe error is."""
 
-    def error(self, message: str) -> None:  # noqa: D401 - argparse API
+    def error(self, message: str) -> NoReturn:  # noqa: D401 - argparse API
         self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
 
 
@@ -105,7 +106,7 @@ class _StderrHandler(logging.StreamHandler):
         self.full = full
 
     @property
-    def stream(self):  # type: ignore[override]
+    def stream(self) -> TextIO:
         return sys.stderr
 
     @stream.setter
@@ -132,7 +133,8 @@ def _configure_logging(debug: bool):
     """
     root = logging.getLogger()
     dist = logging.getLogger("distributed")
-    saved = (root.level, dist.level, logging._warnings_showwarning is not None)
+    # logging's own flag: whether captureWarnings(True) is in force (not in its stubs)
+    saved = (root.level, dist.level, getattr(logging, "_warnings_showwarning", None) is not None)
     handler = _StderrHandler(full=debug)
     handler.setFormatter(logging.Formatter("fluxprobe: %(levelname)s %(name)s: %(message)s"))
     root.addHandler(handler)

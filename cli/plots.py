@@ -74,7 +74,7 @@ def result_panels(result: dict) -> list[dict]:
             }
         )
     if not panels and comps:
-        f = [c["frequency"] for c in comps]
+        f = np.array([c["frequency"] for c in comps], np.float64)
         noise = result.get("noise_level")
         panels.append(
             {

@@ -26,7 +26,7 @@ serial         :class:`~drivers.galvo_serial.SerialGalvo` on a real serial port
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal, TypeVar, cast
 
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
@@ -130,13 +130,14 @@ TdcConfig = Annotated[
     SimulatedTdcConfig | UsbTdcConfig | PhlibTdcConfig, Field(discriminator="kind")
 ]
 GalvoConfig = Annotated[SimulatedGalvoConfig | SerialGalvoConfig, Field(discriminator="kind")]
-_TDC = TypeAdapter(TdcConfig)
-_GALVO = TypeAdapter(GalvoConfig)
+_C = TypeVar("_C")
+_TDC: TypeAdapter[TdcConfig] = TypeAdapter(TdcConfig)
+_GALVO: TypeAdapter[GalvoConfig] = TypeAdapter(GalvoConfig)
 
 
-def _parse(adapter: TypeAdapter, config: object, what: str) -> BaseModel:
-    if isinstance(config, BaseModel):
-        return config
+def _parse(adapter: TypeAdapter[_C], config: object, what: str) -> _C:
+    if isinstance(config, BaseModel):  # a config model, as the signatures ask
+        return cast(_C, config)
     if config is None:
         config = {}
     if not isinstance(config, Mapping):
@@ -152,7 +153,7 @@ def _parse(adapter: TypeAdapter, config: object, what: str) -> BaseModel:
 class SimulatedTdc(UsbTdc):
     """:class:`UsbTdc` on a simulated bus; ``device`` is the simulated PicoHarp."""
 
-    def __init__(self, device: SimulatedPicoHarp, **kw: object) -> None:
+    def __init__(self, device: SimulatedPicoHarp, **kw: Any) -> None:
         super().__init__(backend=SimulatedUsbBackend(device), serial=device.serial, **kw)
         self.device = device
 
@@ -160,7 +161,7 @@ class SimulatedTdc(UsbTdc):
 class SimulatedGalvo(SerialGalvo):
     """:class:`SerialGalvo` on a pty; owns ``controller`` and stops it on close."""
 
-    def __init__(self, controller: SimulatedGalvoController, **kw: object) -> None:
+    def __init__(self, controller: SimulatedGalvoController, **kw: Any) -> None:
         super().__init__(controller.start().port, **kw)
         self.controller = controller
 

@@ -36,6 +36,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
@@ -126,8 +127,8 @@ class NufftSettings:
         b = int(min(b, count + (count & 1)))
         return b + (b & 1)
 
-    def describe(self) -> dict:
-        d = {"engine": self.engine}
+    def describe(self) -> dict[str, Any]:
+        d: dict[str, Any] = {"engine": self.engine}
         if self.engine == "nufft":
             d.update(
                 eps=self.eps,

@@ -83,6 +83,7 @@ import dataclasses
 import math
 import threading
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -90,6 +91,9 @@ from .phase import phase_words, split_word, word_to_radians
 from .plan import Band
 from .subbands import MEASURE_MAX_B, SubbandPost, scratch
 from .tolerance import achievable
+
+if TYPE_CHECKING:
+    import finufft  # a heavy import, deferred into the functions that plan
 
 __all__ = ["layout32", "eps32", "scan_chunk32", "float32_subbands", "RETEST_MODES", "SAFETY"]
 
@@ -170,7 +174,7 @@ def _plan32(shape: tuple[int, ...], eps: float, nthreads: int, measure: bool):
     return plan
 
 
-def _plan_retest(eps: float):
+def _plan_retest(eps: float) -> finufft.Plan:
     import finufft
 
     cached = getattr(_CACHE, "retest", None)
@@ -310,7 +314,8 @@ def scan_chunk32(band: Band, settings, s0: int, s1: int, ticks=None, *, double_p
     tier = _Tier32(band, settings, s0, ticks)
     b = tier.b
     sqrt_thr = math.sqrt(post.thr)
-    retest_plan, retest_ctx = [None], {}
+    retest_plan: list[finufft.Plan | None] = [None]
+    retest_ctx: dict[str, int] = {}
     done, n_cand, n_runs, n_full = 0, 0, 0, 0
     deltas = []
     mg = post.margin
@@ -406,8 +411,8 @@ def _retest(plan, tier, k0, near, runs, ctx) -> np.ndarray:
             continue
         ctx["nufft"] = ctx.get("nufft", 0) + 1
         if plan[0] is None:
-            plan[0] = _plan_retest(tier.retest_eps)
-            plan[0].setpts(tier.x64)
+            plan[0] = new = _plan_retest(tier.retest_eps)
+            new.setpts(tier.x64)
         cw = tier.c * np.exp(-1j * float(first + RETEST_MODES // 2 - tier.centre) * tier.x64)
         res = np.empty(RETEST_MODES, np.complex128)
         plan[0].execute(cw, out=res)

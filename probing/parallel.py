@@ -18,7 +18,7 @@ from __future__ import annotations
 import logging
 import os
 from collections.abc import Callable, Iterator
-from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 
 from fluxprobe.errors import Cancelled, InputError
 
@@ -52,7 +52,7 @@ class ThreadExecutor:
                 yield _chunk_task(band, settings, s0, s1)
             return
         pool = ThreadPoolExecutor(max_workers=self.workers, thread_name_prefix="fluxprobe-scan")
-        pending = set()
+        pending: set[Future[object]] = set()
         todo = list(chunks)
         try:
             while todo or pending:

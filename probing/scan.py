@@ -33,6 +33,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from fractions import Fraction
+from typing import Any
 
 import numpy as np
 
@@ -400,7 +401,10 @@ def fluxrec(
         from .parallel import ThreadExecutor
 
         executor = ThreadExecutor()
-    scans, found, stats, engines = [], [], [], []
+    scans: list[BandScan] = []
+    found: list[tuple[int, Component]] = []
+    stats: list[dict[str, Any]] = []
+    engines: list[dict[str, Any]] = []
     try:
         for i, band in enumerate(bands):
             name, why = choose_engine(engine, band.window.n, band.count)
@@ -454,7 +458,8 @@ def _compensate(stream, bands, comps, d):
     groups: dict[int, list[int]] = {}
     for i, band in enumerate(bands):
         groups.setdefault(int(band.window.exposure_ticks), []).append(i)
-    out, infos = [], []
+    out: list[tuple[int, Component]] = []
+    infos: list[dict[str, Any]] = []
     dc, dc_ticks = None, -1
     for ticks, members in groups.items():
         win = bands[members[0]].window

@@ -75,7 +75,11 @@ class SubbandPost:
         self.lobe_lim = dc_lobe_limit(self.n)
         self.pool = max(1, math.ceil(band.count / settings.envelope_points))
         self.margin = settings.margin
-        self.idx, self.coef, self.det, self.pidx, self.ppow = [], [], [], [], []
+        self.idx: list[np.ndarray] = []
+        self.coef: list[np.ndarray] = []
+        self.det: list[np.ndarray] = []
+        self.pidx: list[np.ndarray] = []
+        self.ppow: list[np.ndarray] = []
 
     def add(self, k0: int, p: np.ndarray) -> None:
         """Threshold and pool one sub-band ``p`` (grid indices ``k0 …``); ``p`` may be

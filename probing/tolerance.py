@@ -36,6 +36,7 @@ import math
 import os
 import threading
 import warnings
+from typing import Any
 
 import numpy as np
 
@@ -89,8 +90,8 @@ def _accepts(eps: float, single: bool, dims: tuple[int, ...], upsampfac: float) 
     """Does finufft plan a type-1 transform of ``dims`` modes at ``eps`` and set points?"""
     import finufft  # heavy, optional until a transform is asked for
 
-    real = np.float32 if single else np.float64
-    opts = {"upsampfac": upsampfac} if upsampfac else {}
+    real: type[np.floating[Any]] = np.float32 if single else np.float64
+    opts: dict[str, Any] = {"upsampfac": upsampfac} if upsampfac else {}
     pts = [np.array([-3.0, 0.5, 3.0], dtype=real) for _ in dims]
     try:
         with warnings.catch_warnings():
@@ -108,7 +109,7 @@ def _accepts(eps: float, single: bool, dims: tuple[int, ...], upsampfac: float) 
 def _accepts3(eps: float, single: bool, x_half: float, s_half: float) -> bool:
     import finufft  # heavy, optional until a transform is asked for
 
-    real = np.float32 if single else np.float64
+    real: type[np.floating[Any]] = np.float32 if single else np.float64
     x = np.array([-x_half, 0.0, x_half], dtype=real)
     s = np.array([-s_half, 0.0, s_half], dtype=real)
     try:

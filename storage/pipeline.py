@@ -103,7 +103,7 @@ def check_work(
     resolution_s: float,
     exposure_s: float,
     *,
-    limit: int,
+    limit: float,
     n_streams: int = 1,
     option: str = "--max-frequencies",
     exposure_source: str | None = None,

@@ -185,7 +185,7 @@ def load_stream(
         )
     present = s.channels_present()
     if announce and channel is None and present and len(present) > 1:
-        per = s.channel_counts()
+        per = s.channel_counts() or {}  # present: the stream has channels
         counts = [per[c] for c in present]
         sys.stderr.write(
             f"fluxprobe: merging detector channels {', '.join(map(str, present))} "

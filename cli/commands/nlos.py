@@ -107,7 +107,7 @@ def _flux_and_exposure(args):
         request,
         stream.resolution_s,
         w,
-        limit=request.max_frequencies,
+        limit=request.max_frequencies or limit,
         exposure_source=stream.exposure_source,
     )
     result = run_probe(stream, request)

@@ -229,7 +229,7 @@ def run(args) -> int:
         max_frequencies=limit,
         allow_aliasing=args.allow_aliasing,
     )
-    limit = request.max_frequencies  # validated (a whole number ≥ 1)
+    limit = request.max_frequencies or limit  # validated (a whole number ≥ 1)
     chunk_photons = _chunk_photons(args)
     # a store as it is: the function the daemon's jobs call (every pixel of a scan unless
     # --pixel); files, or a store with a tick/exposure override: one stream
@@ -287,6 +287,7 @@ def run(args) -> int:
             )
             result = res.answer if whole_scan else res.results[0]
         else:
+            assert stream is not None  # loaded above: not a dataset
             result = run_probe(stream, request, executor=executor, progress=bar)
     finally:
         bar.close()

@@ -57,9 +57,11 @@ def _client(args):
     return Client(args.server, args.token)
 
 
-def _print(obj) -> None:
+def _print(obj: object) -> int:
+    """Print ``obj`` (a model or JSON data) as JSON; returns 0, the exit status."""
     data = obj.model_dump(mode="json") if hasattr(obj, "model_dump") else obj
     print(json.dumps(data, indent=1))
+    return 0
 
 
 def _pair(text: str, what: str):
@@ -103,7 +105,7 @@ def register(sub) -> None:
         c.add_argument("run_id")
         c.set_defaults(func=run_control, action=name)
     d = rs.add_parser("devices", parents=[common], help="device state and hardware lease")
-    d.set_defaults(func=lambda args: _print(_client(args).devices()) or 0)
+    d.set_defaults(func=lambda args: _print(_client(args).devices()))
 
     ds = sub.add_parser(
         "datasets",

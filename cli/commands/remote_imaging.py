@@ -146,4 +146,4 @@ def wants_file(job, out: str | None) -> bool:
     """A done render job with ``-o X.gif|X.npy``: download instead of writing RESULT.json."""
     from pathlib import Path
 
-    return job.kind == "render" and bool(out) and Path(out).suffix.lower() in _FILE_OF
+    return job.kind == "render" and out is not None and Path(out).suffix.lower() in _FILE_OF

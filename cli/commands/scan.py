@@ -111,7 +111,7 @@ def run(args) -> int:
         if (x_arg is None or y_arg is None) and lab.scene is None:
             raise InputError("give --x-range and --y-range for a real scanner")
         bar = Progress("scan", enabled=False if args.quiet else None, unit="pix")
-        first = []
+        first: list[object] = []
 
         def on_pixel(p) -> None:
             if not first:
@@ -139,8 +139,8 @@ def run(args) -> int:
     n = args.nx * args.ny
     if res.state == "failed":
         raise DeviceError(
-            f"{res.fault.replace('_', ' ')} at pixel {res.fault_pixel}: {res.pixels_done} of "
-            f"{n} pixels kept in {out} (rerun with --resume): {res.detail}"
+            f"{(res.fault or 'fault').replace('_', ' ')} at pixel {res.fault_pixel}: "
+            f"{res.pixels_done} of {n} pixels kept in {out} (rerun with --resume): {res.detail}"
         )
     state = "complete" if res.ok else f"INCOMPLETE: {res.records_lost} records lost"
     print(

@@ -215,7 +215,7 @@ def align_pixels(
                 anchor = int(use.min())
                 anchors[p] = anchor
                 p2p[p] = True
-        if not p2p[p] and ref is not None:
+        if not p2p[p] and ref is not None and starts is not None:  # ref comes from starts
             anchor = ref - int(starts[p])  # the reference instant in this pixel's ticks
             p2p[p] = by_clock[p] = True
         edge = None  # one sync edge of this pixel (Fraction ticks)
@@ -224,7 +224,7 @@ def align_pixels(
             edge = Fraction(int(s[int(np.argmin(np.abs(s - anchor)))]))
         elif period is not None and starts is not None and sync_ref_tick is not None:
             edge = Fraction(int(sync_ref_tick) - int(starts[p]))
-        if edge is not None:
+        if edge is not None and period is not None:  # an edge needs the period
             k = round((anchor - edge) / period)
             origins[p] = math.floor(edge + k * period + Fraction(1, 2))
             in_period[p] = by_sync[p] = True

@@ -217,7 +217,7 @@ def pooled_spectrum(
         return pw
 
     total = np.zeros(k)
-    per = [] if keep_per_pixel else None
+    per: list[np.ndarray] | None = [] if keep_per_pixel else None
     if workers > 1 and len(sel) > 1 and not big:
         from concurrent.futures import ThreadPoolExecutor
 
@@ -282,13 +282,13 @@ def _lines(sp: PooledSpectrum, alpha: float, f_min_hz: float) -> tuple[np.ndarra
     # sidelobes: Hann leakage beyond 2/W is < 1e-3 of the line's power; drop maxima within
     # 4/W of a line 300× stronger (their excess is the stronger line's leakage)
     order = j[np.argsort(-y[j], kind="stable")]
-    keep = []
+    kept: list[int] = []
     reach = 4 * sp.oversample
     for jj in order:
-        if any(abs(jj - kk) <= reach and y[kk] > 300 * y[jj] for kk in keep):
+        if any(abs(jj - kk) <= reach and y[kk] > 300 * y[jj] for kk in kept):
             continue
-        keep.append(int(jj))
-    keep = np.array(sorted(keep))
+        kept.append(int(jj))
+    keep = np.array(sorted(kept))
     y0, y1, y2 = y[keep - 1], y[keep], y[keep + 1]
     den = y0 - 2 * y1 + y2
     delta = np.where(den < 0, 0.5 * (y0 - y2) / np.where(den < 0, den, -1), 0.0)
@@ -451,6 +451,7 @@ def discover_set(
         # the pixels that see the comb: per-pixel power at its first harmonics
         kk = np.arange(1, max(2, min(kseen, int(f_low / f0))) + 1)
         jj = np.clip(np.round(kk * f0 / slow.step_hz).astype(int) - slow.j0, 0, slow.power.size - 1)
+        assert slow.per_pixel is not None  # kept: keep_per_pixel=True above
         score = slow.per_pixel[:, jj].sum(axis=1) - jj.size
         top = [pool[i] for i in np.argsort(-score)[:8] if score[i] > 4 * math.sqrt(jj.size)]
         accepted.append((f0, s0))

@@ -85,22 +85,22 @@ def _blocks(fset: FrequencySet) -> tuple[list[_Block], np.ndarray]:
     orders = fset.orders
     support = orders != 0
     blocks: list[_Block] = []
-    direct = [np.flatnonzero(~support.any(axis=1))]
-    keys = {}
+    direct: list[np.ndarray] = [np.flatnonzero(~support.any(axis=1))]
+    keys: dict[tuple[int, ...], list[int]] = {}
     for r in np.flatnonzero(support.any(axis=1)):
-        keys.setdefault(tuple(np.flatnonzero(support[r]).tolist()), []).append(r)
+        keys.setdefault(tuple(np.flatnonzero(support[r]).tolist()), []).append(int(r))
     # the harmonics of F_d ride along with a 2-D group (d, e) whose e-range is short: they
     # are its e-order-0 transform, so one NUFFT serves both (one setpts/execute less)
-    for (d,), rows in [(k, v) for k, v in keys.items() if len(k) == 1]:
+    for (d,), rows_d in [(k, v) for k, v in keys.items() if len(k) == 1]:
         for k2 in sorted(k for k in keys if len(k) == 2 and d in k):
             e = k2[1 - k2.index(d)]
             if 2 * int(np.abs(orders[keys[k2], e]).max()) + 1 <= _BATCH_MAX:
-                keys[k2] = sorted(keys[k2] + rows)
+                keys[k2] = sorted(keys[k2] + rows_d)
                 del keys[(d,)]
                 break
-    for dims, rows in sorted(keys.items()):
-        rows = np.array(rows, np.int64)
-        sub = orders[np.ix_(rows, list(dims))]
+    for dims, row_list in sorted(keys.items()):
+        rows = np.array(row_list, np.int64)
+        sub = orders[np.ix_(rows, np.asarray(dims, np.int64))]
         # modes symmetric about 0 (−h … h): the weights need no centring factor
         h = np.abs(sub).max(axis=0)
         lo = -h

@@ -105,8 +105,8 @@ def discover_frequencies(
         fset = FrequencySet.from_frequencies(freqs, {"discovery": record})
         fset.provenance["fundamentals_found"] = []
         return fset
-    f0 = _independent(fund, tol, cross_orders)
-    f0 = np.array([refine_fundamental(st, f, 2 * tol) for f in f0 for st in streams[:1]])
+    f_ind = _independent(fund, tol, cross_orders)
+    f0 = np.array([refine_fundamental(st, f, 2 * tol) for f in f_ind for st in streams[:1]])
     # never a harmonic (or side line) of a slower accepted one (:func:`discover.is_harmonic`:
     # within 1/W + 4·k·σ of k·F, σ = tol/10 for a refined fundamental)
 
@@ -115,7 +115,9 @@ def discover_frequencies(
         if not is_harmonic(f, streams[0].exposure_s, kept, cross_orders):
             kept.append((f, tol / 10))
     f0 = np.array([f for f, _ in kept])[::-1]
-    hmax = np.atleast_1d(np.asarray(harmonic_max_hz if harmonic_max_hz is not None else top))
+    hmax: np.ndarray = np.atleast_1d(
+        np.asarray(harmonic_max_hz if harmonic_max_hz is not None else top)
+    )
     if hmax.size > 1 and hmax.size != f0.size:
         # fewer (or more) fundamentals than limits: a fast one (≥ 1 MHz, a pulsed source)
         # takes the first limit, a slow one (mechanical, mains) the last
@@ -185,14 +187,14 @@ def refine_fundamental(stream, f0_hz: float, span_hz: float, *, k_max: int = 102
         n_trial = int(min(4001, math.ceil(8 * half * w * k_use))) | 1
         grid = f + np.linspace(-half, half, max(n_trial, 21))
         grid = grid[grid > 0]
-        power = []
+        powers = []
         for g in grid:
             fs = FrequencySet(
                 np.array([g]), np.arange(1, k_use + 1)[:, None], g * np.arange(1, k_use + 1)
             )
             c = probe_pixels([stream.ticks], fs, resolution_s=stream.resolution, window_s=w)
-            power.append(float(np.sum(np.abs(c.coefficients[0]) ** 2)))
-        power = np.array(power)
+            powers.append(float(np.sum(np.abs(c.coefficients[0]) ** 2)))
+        power = np.array(powers)
         j = int(np.argmax(power))
         if k > 8:  # did the new harmonics k/4 < n ≤ k carry power above the noise?
             fs = FrequencySet(
