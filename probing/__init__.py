@@ -9,6 +9,7 @@ The public surface (imported lazily, so ``import probing`` stays light)::
 from __future__ import annotations
 
 import importlib
+from typing import Any
 
 _EXPORTS = {
     "Stream": "fluxprobe.probing.stream",
@@ -31,12 +32,12 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name: str):
+def __getattr__(name: str) -> Any:
     mod = _EXPORTS.get(name)
     if mod is None:
         raise AttributeError(f"module 'probing' has no attribute {name!r}")
     return getattr(importlib.import_module(mod), name)
 
 
-def __dir__():
+def __dir__() -> list[str]:
     return __all__
