@@ -12,6 +12,7 @@ import importlib
 import logging
 import os
 import sys
+from collections.abc import Callable
 from typing import NoReturn, TextIO
 
 from .commands import COMMAND_MODULES
@@ -110,7 +111,7 @@ class _StderrHandler(logging.StreamHandler):
         return sys.stderr
 
     @stream.setter
-    def stream(self, value) -> None:  # StreamHandler.__init__ assigns it
+    def stream(self, value: object) -> None:  # StreamHandler.__init__ assigns it
         pass
 
     def format(self, record: logging.LogRecord) -> str:
@@ -118,7 +119,7 @@ class _StderrHandler(logging.StreamHandler):
         return text if self.full else (text.splitlines() or [""])[0]
 
 
-def _configure_logging(debug: bool):
+def _configure_logging(debug: bool) -> Callable[[], None]:
     """Library code logs; the CLI shows warnings on stderr, one line each.
 
     A handler of its own on the root logger, not ``logging.basicConfig`` (which does

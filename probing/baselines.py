@@ -24,6 +24,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from fluxprobe.errors import InputError
 
@@ -115,7 +116,7 @@ class HistogramFlux:
         starts = np.arange(self.n_bins) * self.bin_s
         return starts + 0.5 * self.widths_s
 
-    def evaluate(self, t) -> np.ndarray:
+    def evaluate(self, t: ArrayLike) -> np.ndarray:
         """The histogram as a periodic step function at times t (s; display only)."""
         t = np.asarray(t, dtype=np.float64)
         u = np.mod(t, self.period_s)
@@ -234,7 +235,9 @@ def bin_timestamps(
 
 
 # ----------------------------------------------------------------------------- oracle
-def oracle_flux(stream: Stream, freqs_hz, *, allow_aliasing: bool = False) -> FluxFunction:
+def oracle_flux(
+    stream: Stream, freqs_hz: ArrayLike, *, allow_aliasing: bool = False
+) -> FluxFunction:
     """Oracle probing (G.1.3, G.3.3) as a flux function.
 
     ``dc = N/W`` plus ``2|p_f| cos(2πft + arg p_f)`` for each requested frequency ``f > 0``

@@ -38,6 +38,7 @@ import ctypes
 import os
 import sys
 import threading
+from collections.abc import Iterator
 
 __all__ = ["heap_reuse", "active", "share_main_arena", "release", "trim"]
 
@@ -144,7 +145,7 @@ def active() -> bool:
 
 
 @contextlib.contextmanager
-def heap_reuse():
+def heap_reuse() -> Iterator[None]:
     """Within the block, large allocations come from (and return to) the heap."""
     global _depth
     lib = _glibc()

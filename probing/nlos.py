@@ -75,7 +75,7 @@ class Raster:
     visible_cols: int
     visible_rows: int
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name in ("cols", "rows", "visible_cols", "visible_rows"):
             if int(getattr(self, name)) < 1:
                 raise InputError(f"raster: {name} must be >= 1")
@@ -192,7 +192,7 @@ def estimate_refresh_rate(
 
 
 # ----------------------------------------------------------------------------- 3. fold
-def fold(flux: FluxFunction, period_s: float, n_periods: int, start_s: float = 0.0):
+def fold(flux: FluxFunction, period_s: float, n_periods: int, start_s: float = 0.0) -> FluxFunction:
     """The mean over ``n_periods`` periods of ``φ(start + k·period + t)``, t ∈ [0, period).
 
     Each line is multiplied by the Dirichlet factor ``(1/K) Σ_k e^{2πi f k T}``: folding is

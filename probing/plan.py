@@ -158,7 +158,7 @@ class Band:
     own_hi_hz: float = math.inf
     noise_scale: float = 1.0
 
-    def owns(self, f_hz):
+    def owns(self, f_hz: np.ndarray) -> np.ndarray:
         """Whether a refined frequency belongs to this band: ``own_lo ≤ f < own_hi``."""
         return (f_hz >= self.own_lo_hz) & (f_hz < self.own_hi_hz)
 

@@ -38,7 +38,7 @@ DEFAULT_ARRAY_DEAD_TIME_S = 50e-9
 _SEGMENT_PHOTONS = 8192.0
 
 
-def is_array(attrs) -> bool:
+def is_array(attrs: object) -> bool:
     """Whether a store's root attributes mark an array store (one common clock)."""
     a = attrs.get("array") if hasattr(attrs, "get") else None
     return isinstance(a, dict) and a.get("clock") == "common"

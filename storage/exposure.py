@@ -31,7 +31,7 @@ import math
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
-from typing import TypeGuard
+from typing import Any, TypeGuard
 
 log = logging.getLogger(__name__)
 
@@ -63,7 +63,9 @@ class MeasuredExposure:
     record_end_ticks: int
 
 
-def _ms(value) -> Fraction | None:
+def _ms(value: Any) -> Fraction | None:
+    """A header time in ms as exact seconds; None unless a positive number (``value`` is the
+    raw tag, of whatever type the file gave it)."""
     if isinstance(value, (bool, str)):
         return None  # a damaged tag type, not a time
     try:

@@ -14,6 +14,11 @@ outside the frames, and are always drawn.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from PIL import Image
+
 __all__ = ["OVERLAY_MIN_PX", "MARGIN_PX", "overlays_allowed", "fits", "draw_stamp"]
 
 #: smallest frame width and height (display pixels) that carries overlays
@@ -22,7 +27,7 @@ OVERLAY_MIN_PX = 96
 MARGIN_PX = 3
 
 
-def overlays_allowed(size) -> bool:
+def overlays_allowed(size: tuple[int, int]) -> bool:
     """True when a frame of ``size = (width, height)`` display pixels may carry overlays."""
     w, h = size
     return w >= OVERLAY_MIN_PX and h >= OVERLAY_MIN_PX
@@ -34,7 +39,7 @@ def fits(size: tuple[int, int], width_px: float) -> bool:
     return overlays_allowed(size) and width_px + 2 * MARGIN_PX <= size[0]
 
 
-def draw_stamp(image, text: str) -> bool:
+def draw_stamp(image: Image.Image, text: str) -> bool:
     """Draw ``text`` (the frame's time stamp) in white at the top left of a PIL image, in
     place, when the rule allows it.
 

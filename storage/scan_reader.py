@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from fluxprobe.errors import InputError, StorageError, StreamError
 from fluxprobe.probing.stream import Stream
@@ -172,7 +173,7 @@ class ScanReader:
         ix, iy = scan_order(self.nx, self.ny, self.pattern)
         return int(ix[index]), int(iy[index])
 
-    def to_image(self, values) -> np.ndarray:
+    def to_image(self, values: ArrayLike) -> np.ndarray:
         """Arrange per-pixel values (scan order, length ≤ n_pixels) as a [ny, nx] image.
 
         Pixels without a value are NaN.

@@ -7,7 +7,12 @@ Heavy imports happen inside the functions.
 
 from __future__ import annotations
 
+import argparse
 import math
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from fluxprobe.lab import Lab
 
 
 def quiet_library_logs() -> None:
@@ -36,7 +41,7 @@ def parse_pair(text: str, what: str) -> tuple[float, float]:
     return a, b
 
 
-def open_lab(args, *, need_galvo: bool):
+def open_lab(args: argparse.Namespace, *, need_galvo: bool) -> Lab:
     """The :class:`fluxprobe.lab.Lab` of ``--config FILE``, ``--scene`` and ``--fast``."""
     from fluxprobe.lab import Lab, load_lab_config
 

@@ -31,6 +31,7 @@ from ..phase import exact_resolution
 from ..stream import Stream
 from .detection import DetectorState, detect
 from .scene import Scene
+from .sources import Source
 
 __all__ = ["simulate", "StreamGenerator", "SEGMENT_PHOTONS"]
 
@@ -86,7 +87,7 @@ class StreamGenerator:
         self._next = 0
         self._state = DetectorState()
 
-    def _shifted_sources(self, start: Fraction):
+    def _shifted_sources(self, start: Fraction) -> list[Source]:
         return [s.shifted(start) for s in self.sources] if start != 0 else self.sources
 
     def segment(self, k: int) -> np.ndarray:
