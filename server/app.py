@@ -18,6 +18,7 @@ import logging
 import mimetypes
 from contextlib import asynccontextmanager
 from pathlib import Path
+from typing import Any
 
 from fastapi import FastAPI
 from fastapi.responses import FileResponse, HTMLResponse
@@ -61,6 +62,7 @@ def _mount_ui(app: FastAPI) -> None:
     from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
 
     docs_static = Path(fastapi_offline.__file__).parent / "static"
+    openapi_url = app.openapi_url or "/openapi.json"  # FastAPI's default; build_app keeps it
     web = web_dir()
     # the console is ES modules, which a browser runs only with a JavaScript MIME type;
     # the platform's table may say otherwise (text/plain from a Windows registry)
@@ -75,7 +77,7 @@ def _mount_ui(app: FastAPI) -> None:
     @app.get("/docs", include_in_schema=False)
     def swagger() -> HTMLResponse:
         return get_swagger_ui_html(
-            openapi_url=app.openapi_url,
+            openapi_url=openapi_url,
             title=f"{app.title} API",
             swagger_js_url="/docs-assets/swagger-ui-bundle.js",
             swagger_css_url="/docs-assets/swagger-ui.css",
@@ -86,7 +88,7 @@ def _mount_ui(app: FastAPI) -> None:
     @app.get("/redoc", include_in_schema=False)
     def redoc() -> HTMLResponse:
         return get_redoc_html(
-            openapi_url=app.openapi_url,
+            openapi_url=openapi_url,
             title=f"{app.title} API",
             redoc_js_url="/docs-assets/redoc.standalone.js",
             redoc_favicon_url="/docs-assets/favicon.png",
@@ -164,7 +166,7 @@ class AppState:
         return out
 
     async def devices_public(self) -> dict:
-        out = {
+        out: dict[str, Any] = {
             "worker": self.devices.public(),
             "lease": self.lease.public(),
             "busy_run_id": self.runs.current,

@@ -26,6 +26,10 @@ import os
 import threading
 import time
 import traceback
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from fluxprobe.lab import Lab
 
 log = logging.getLogger("fluxprobe.server.device_worker")
 
@@ -92,7 +96,7 @@ class Worker:
         self.config = config
         self._send_lock = threading.Lock()
         self.run: _Run | None = None
-        self.lab = None
+        self.lab: Lab | None = None
 
     # --- plumbing ------------------------------------------------------------------
     def send(self, *msg) -> None:
@@ -116,8 +120,16 @@ class Worker:
             self.lab.close()
 
     # --- commands ----------------------------------------------------------------------
+    def _open_lab(self) -> Lab:
+        """The open devices (DeviceError before :meth:`open_devices` or after closing)."""
+        if self.lab is None:
+            from fluxprobe.errors import DeviceError
+
+            raise DeviceError("the devices are not open")
+        return self.lab
+
     def status(self) -> dict:
-        return {**self.lab.status(), "busy_run_id": self._busy()}
+        return {**self._open_lab().status(), "busy_run_id": self._busy()}
 
     def _busy(self) -> str | None:
         """The run on the devices: started and its final event not yet sent.
@@ -141,12 +153,12 @@ class Worker:
 
     def cmd_configure(self, settings: dict) -> dict:
         self._check_idle()
-        self.lab.configure(settings)
+        self._open_lab().configure(settings)
         return self.status()
 
     def cmd_move(self, x_deg: float, y_deg: float) -> dict:
         self._check_idle()
-        self.lab.move(x_deg, y_deg)
+        self._open_lab().move(x_deg, y_deg)
         return self.status()
 
     def _start(self, run_id: str, target, *args) -> dict:
@@ -220,7 +232,7 @@ class Worker:
             )
 
         res = run_acquisition(
-            self.lab,
+            self._open_lab(),
             path,
             exposure_s,
             channels=channels,
@@ -252,7 +264,7 @@ class Worker:
 
         try:
             res = run_scan(
-                self.lab,
+                self._open_lab(),
                 path,
                 int(p["nx"]),
                 int(p["ny"]),

@@ -18,6 +18,8 @@ import os
 import threading
 from collections.abc import Callable
 from concurrent.futures import Future
+from multiprocessing.connection import Connection
+from multiprocessing.process import BaseProcess
 
 import fluxprobe.errors as perr
 from fluxprobe import errors as cerr
@@ -45,8 +47,8 @@ class DeviceManager:
         self.on_event = on_event
         self.loop: asyncio.AbstractEventLoop | None = None
         self.state = "stopped"
-        self.proc = None
-        self.conn = None
+        self.proc: BaseProcess | None = None
+        self.conn: Connection | None = None
         self.info: dict = {}
         self.crashes = 0
         self.exitcode: int | None = None
@@ -150,9 +152,9 @@ class DeviceManager:
                         fut.set_exception(rebuild_error(value))
             elif kind == "event":
                 self._emit(msg[1])
-            elif kind == "ready":
+            elif kind == "ready" and self._ready is not None:  # set before the spawn
                 self._ready.set_result(msg[1])
-            elif kind == "fatal":
+            elif kind == "fatal" and self._ready is not None:
                 self._ready.set_exception(rebuild_error(msg[1]))
         proc.join(5)
         self._lost(proc)
@@ -226,7 +228,7 @@ class DeviceManager:
         alive = self.proc is not None and self.proc.is_alive()
         return {
             "state": self.state,
-            "pid": self.proc.pid if alive else None,
+            "pid": self.proc.pid if alive and self.proc is not None else None,
             "exitcode": self.exitcode,
             "crashes": self.crashes,
             "last_error": self.last_error,

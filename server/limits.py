@@ -23,6 +23,7 @@ import json
 
 from starlette.exceptions import HTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
+from uvicorn.protocols.http.h11_impl import H11Protocol
 
 __all__ = ["BodyLimit", "HeaderTimeoutH11", "uvicorn_config"]
 
@@ -144,6 +145,7 @@ class BodyLimit:
         except _TooLarge:
             if started:
                 raise
+            assert limit is not None  # only a limit raises _TooLarge
             await _answer(send, 413, _too_large_text(limit), "PayloadTooLarge")
         except _BodyTimeout as exc:
             if started:
@@ -156,18 +158,12 @@ def _slow_text(timeout_s: float, gap: bool) -> str:
     return f"{what} did not arrive within {timeout_s:g} s (body_timeout_s)"
 
 
-def _h11_base():
-    from uvicorn.protocols.http.h11_impl import H11Protocol
-
-    return H11Protocol
-
-
-class HeaderTimeoutH11(_h11_base()):
+class HeaderTimeoutH11(H11Protocol):
     """h11 protocol that closes a connection whose request headers take too long."""
 
     header_timeout_s = 10.0  # set per server by uvicorn_config (a subclass)
 
-    def connection_made(self, transport) -> None:  # type: ignore[override]
+    def connection_made(self, transport) -> None:
         super().connection_made(transport)
         self._arm_header_timer()
 

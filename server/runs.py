@@ -21,11 +21,13 @@ returns.
 from __future__ import annotations
 
 import asyncio
+import builtins
 import json
 import logging
 import math
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -196,7 +198,7 @@ class RunManager:
         self._check(kind, params)
         if kind == "scan":
             self._check_filter(params.get("filter"))
-        row = {
+        row: dict[str, Any] = {
             "id": new_id("acq" if kind == "acquisition" else "scan"),
             "kind": kind,
             "state": "queued",
@@ -232,7 +234,7 @@ class RunManager:
             for r in self.db.all("SELECT * FROM runs WHERE kind = ? ORDER BY seq", (kind,))
         ]
 
-    def unsaved_public(self) -> list[str]:
+    def unsaved_public(self) -> builtins.list[str]:  # (list: the method above)
         """Ids of runs whose final state the database has not taken yet (for /health)."""
         return sorted(self._unsaved)
 
@@ -293,7 +295,7 @@ class RunManager:
         except Exception:
             return 0
 
-    def _store_counts(self, ds_id: str, per_pixel: bool) -> tuple[int, int, list[int]]:
+    def _store_counts(self, ds_id: str, per_pixel: bool) -> tuple[int, int, builtins.list[int]]:
         """(pixels done, photons in them, their counts if ``per_pixel``) of a scan store."""
         try:
             from fluxprobe.storage import open_scan
@@ -348,7 +350,8 @@ class RunManager:
         A final state (``finished``) that the database refuses (a full disk, a lock held
         too long) is kept and retried by :meth:`_write_unsaved`; other writes raise.
         """
-        sets, vals = ["state = ?"], [state]
+        sets = ["state = ?"]
+        vals: list[object] = [state]
         values: dict = {"state": state}
         if error is not None or state in ("running", "complete"):
             sets.append("error = ?")
@@ -510,14 +513,14 @@ class RunManager:
         if t == "worker_crashed":
             self._worker_crashed(ev)
             return
-        run_id = ev.get("run_id")
         if t == "rate":
             self.hub.publish(
                 "rate",
-                {"type": "rate", "run_id": run_id, "channels_cps": ev["channels_cps"]},
+                {"type": "rate", "run_id": ev.get("run_id"), "channels_cps": ev["channels_cps"]},
                 key="rate",
             )
             return
+        run_id: str = ev.get("run_id", "")  # the run events all carry it
         live = self.live.get(run_id)
         if t == "progress" and live is not None:
             live["n_records"] = ev["n_records"]

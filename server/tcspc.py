@@ -52,7 +52,7 @@ class _Partial:
 _CACHE: OrderedDict[tuple, _Partial] = OrderedDict()
 
 
-def _period(attrs: dict, period_s: float | None) -> tuple[Fraction | float, str]:
+def _period(attrs: dict, period_s: float | None) -> tuple[Fraction | float | str, str]:
     if period_s is not None:
         return period_s, "query"
     src = attrs.get("source_file")
@@ -126,7 +126,9 @@ def dataset_histogram(
         if not r.complete:  # fold only photons whose preceding edge is already recorded
             keep = int(np.searchsorted(ticks, sync[-1], side="left"))
         chan = None if channel is None else r.read_channels(part.n_done, part.n_done + keep)
-        block = ticks[:keep] if chan is None else ticks[:keep][chan == int(channel)]
+        block = (
+            ticks[:keep] if chan is None or channel is None else ticks[:keep][chan == int(channel)]
+        )
         h = tcspc_histogram(block, sync, r.resolution, period, bins)
         part.counts += h.counts
         part.n_done += keep

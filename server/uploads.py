@@ -20,9 +20,13 @@ import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from starlette.concurrency import run_in_threadpool
 from starlette.requests import ClientDisconnect, Request
+
+if TYPE_CHECKING:
+    from python_multipart.multipart import MultipartCallbacks
 
 from fluxprobe.errors import InputError, PayloadTooLarge
 
@@ -77,7 +81,7 @@ class _Form:
         self._is_file = False
         self._data = bytearray()
 
-    def callbacks(self) -> dict:
+    def callbacks(self) -> MultipartCallbacks:
         return {
             "on_part_begin": self._begin,
             "on_part_data": self._part_data,
@@ -166,7 +170,7 @@ async def receive_upload(
     *,
     file_field: str = "file",
     fields: tuple[str, ...] = (),
-    check_name: Callable[[str], None] | None = None,
+    check_name: Callable[[str], object] | None = None,
 ) -> Received:
     """Stream a multipart body to a temporary file in ``spool_dir``.
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import APIRouter, Query
 from pydantic import BaseModel, Field
@@ -32,7 +32,7 @@ class HistogramQuery(BaseModel):
 
 Params = Annotated[HistogramQuery, Query()]
 
-_RESPONSES = {
+_RESPONSES: dict[int | str, dict[str, Any]] = {
     409: {"model": ErrorBody, "description": "no data or no sync edge recorded yet"},
     422: {"model": ErrorBody, "description": "no sync in the store, or the period is unknown"},
 }
