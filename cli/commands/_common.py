@@ -2,24 +2,33 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import os
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 
 class HelpText:
     """A help fragment computed only when the help is shown, so that building the parser
-    imports nothing heavy: ``action.NAME = HelpText(fn)`` fills ``%(NAME)s`` of the
-    action's help (argparse formats the help with the action's attributes)."""
+    imports nothing heavy: ``help_fields(action, NAME=HelpText(fn))`` fills ``%(NAME)s`` of
+    the action's help."""
 
-    def __init__(self, fn) -> None:
+    def __init__(self, fn: Callable[[], object]) -> None:
         self._fn = fn
 
     def __str__(self) -> str:
         return str(self._fn())
+
+
+def help_fields(action: argparse.Action, **fields: object) -> None:
+    """Give ``action`` the attributes its help names as ``%(NAME)s`` (argparse formats the
+    help with the action's attributes)."""
+    for name, value in fields.items():
+        setattr(action, name, value)
 
 
 def _default_cap() -> str:

@@ -12,10 +12,12 @@ is :func:`fluxprobe.lab.run_acquisition`, the one the daemon runs.
 
 from __future__ import annotations
 
+import argparse
+
 from ._common import positive_float
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "acquire",
         help="record a photon stream from the TDC (simulated lab by default) into a store",
@@ -90,7 +92,7 @@ class _Line:
         sys.stderr.flush()
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from fluxprobe.drivers.tdc import check_exposure

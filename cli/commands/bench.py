@@ -13,7 +13,9 @@ plan's knobs change (``probing.bench_reconstruction``); it writes ``reconstructi
 
 from __future__ import annotations
 
-from ._common import HelpText
+import argparse
+
+from ._common import HelpText, help_fields
 
 
 def _scene_names() -> str:
@@ -23,7 +25,7 @@ def _scene_names() -> str:
     return ", ".join(c.name for c in cases(quick=True))
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "bench",
         help="measure engines: error against run time",
@@ -44,7 +46,7 @@ def register(sub) -> None:
         metavar="NAME",
         help="--reconstruction: only this scene (repeatable): %(scene_names)s",
     )
-    scene.scene_names = HelpText(_scene_names)  # only when the help is shown
+    help_fields(scene, scene_names=HelpText(_scene_names))  # only when the help is shown
     p.add_argument(
         "--target",
         choices=["e21", "e22"],
@@ -109,7 +111,7 @@ def _machine() -> dict:
     }
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     import json
     import time
     from pathlib import Path

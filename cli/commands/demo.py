@@ -16,12 +16,13 @@ with the seed's multi-band scheme — 0–3 MHz at 1 Hz on the whole second, 3 M
 
 from __future__ import annotations
 
+import argparse
 import time
 
-from ._common import DEFAULT_CAP
+from ._common import DEFAULT_CAP, help_fields
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "demo",
         help="simulate a Figure-1-like scene, probe it, and write spectrum/flux PNGs",
@@ -45,7 +46,7 @@ def register(sub) -> None:
         metavar="N",
         help="refuse a plan of more than N frequencies (default %(cap)s; the demo's is 1.7e9)",
     )
-    cap.cap = DEFAULT_CAP
+    help_fields(cap, cap=DEFAULT_CAP)
     p.add_argument(
         "--sharp",
         action="store_true",
@@ -62,7 +63,7 @@ def builtin_scene_path(name: str = "figure1"):
     return resources.files("fluxprobe.probing").joinpath("scenes", f"{name}.json")
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     import json
     from pathlib import Path
 

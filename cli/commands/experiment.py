@@ -10,12 +10,13 @@ size; ``--mode medium`` what fits minutes on a laptop; the default is the seed's
 
 from __future__ import annotations
 
+import argparse
 import math
 
 NAMES = ("pulse-train", "dead-time", "normality", "nlos", "e23")
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "experiment",
         help="run one of the seed's simulations (pulse-train, dead-time, normality, nlos) "
@@ -41,7 +42,7 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from fluxprobe.errors import InputError

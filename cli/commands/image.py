@@ -9,7 +9,9 @@ sync and marker records (``--alignment none`` skips it) and probed at that set.
 
 from __future__ import annotations
 
-from ._common import DEFAULT_CAP, positive_float, si_float
+import argparse
+
+from ._common import DEFAULT_CAP, help_fields, positive_float, si_float
 
 
 def _floats(text: str) -> list[float]:
@@ -39,7 +41,7 @@ def _pixels(text: str):
     return n
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "image",
         help="probe every pixel of a scan at a shared frequency set into an image store",
@@ -95,13 +97,13 @@ def register(sub) -> None:
         help="refuse a discovery scan plus --frequencies x pixels of more than N "
         "frequencies (default %(cap)s)",
     )
-    cap.cap = DEFAULT_CAP
+    help_fields(cap, cap=DEFAULT_CAP)
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=run)
 
 
-def check_image_work(args) -> dict:
+def check_image_work(args: argparse.Namespace) -> dict:
     """The frequencies ``image`` will probe — the discovery scans (per discovery pixel, the
     estimator of ``probe`` and the daemon's jobs) plus ``--frequencies`` on every pixel —
     refused beyond ``--max-frequencies`` (default
@@ -140,7 +142,7 @@ def check_image_work(args) -> dict:
     return {"n_frequencies": int(n)}
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     import json
 
     from fluxprobe.errors import InputError

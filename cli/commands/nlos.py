@@ -9,10 +9,12 @@ retrace (:mod:`fluxprobe.probing.nlos`).
 
 from __future__ import annotations
 
-from ._common import DEFAULT_CAP, positive_float, si_float
+import argparse
+
+from ._common import DEFAULT_CAP, help_fields, positive_float, si_float
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "nlos",
         help="passive NLOS video: a raster projector's frames from one stream",
@@ -66,7 +68,7 @@ def register(sub) -> None:
         metavar="N",
         help="refuse probing more than N frequencies (default %(cap)s)",
     )
-    cap.cap = DEFAULT_CAP
+    help_fields(cap, cap=DEFAULT_CAP)
     p.add_argument("--quiet", "-q", action="store_true")
     p.set_defaults(func=run)
 
@@ -147,7 +149,7 @@ def write_video(frames, out: str) -> list[str]:
     return [str(p)]
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     import json
     from pathlib import Path
 

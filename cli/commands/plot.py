@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import argparse
 
-def register(sub) -> None:
+
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "plot",
         help="draw a saved RESULT.json: spectrum and flux at four timescales",
@@ -47,7 +49,7 @@ def read_result(path: str) -> dict:
     return result
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     from .. import plots
 
     result = read_result(args.result)

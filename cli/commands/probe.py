@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import argparse
+
 from ._common import (
     DEFAULT_CAP,
     HelpText,
     exact_seconds,
+    help_fields,
     positive_float,
     seconds_float,
     si_float,
@@ -38,7 +41,7 @@ CHANNEL_HELP = (
 )
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "probe",
         help="reconstruct a flux function from a timestamp stream",
@@ -106,7 +109,7 @@ def register(sub) -> None:
         help="refuse plans with more frequencies than N, all pixels together (default "
         "%(cap)s, the daemon's default; an exhaustive room-scale scan needs 6e10)",
     )
-    cap.cap = DEFAULT_CAP
+    help_fields(cap, cap=DEFAULT_CAP)
     p.add_argument(
         "--eps", type=positive_float, default=1e-9, help="NUFFT tolerance (default 1e-9)"
     )
@@ -141,7 +144,7 @@ def register(sub) -> None:
         "(.npy memory-mapped, a store) is probed chunk by chunk in memory bounded by N, "
         "about 120 bytes per photon per worker",
     )
-    chunk.chunk = HelpText(_default_chunk)
+    help_fields(chunk, chunk=HelpText(_default_chunk))
     p.add_argument(
         "--dead-time",
         type=seconds_float,
@@ -206,7 +209,7 @@ def _warn(result: dict) -> None:
         sys.stderr.write(f"fluxprobe: adaptive plan: {summary}\n")
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from fluxprobe.probing.pipeline import ProbeRequest, run_probe

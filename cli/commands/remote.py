@@ -74,7 +74,7 @@ def _pair(text: str, what: str):
     return a, b
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     common = _common()
     r = sub.add_parser("remote", help="drive a daemon's hardware: acquire, scan, ...")
     rs = r.add_subparsers(dest="remote_command", metavar="ACTION", required=True)
@@ -203,7 +203,7 @@ def register(sub) -> None:
     w.set_defaults(func=run_watch)
 
 
-def run_acquire(args) -> int:
+def run_acquire(args: argparse.Namespace) -> int:
     chans = [int(c) for c in args.channels.split(",")] if args.channels else None
     pos = _pair(args.position, "--position") if args.position else None
     with _client(args) as c:
@@ -219,7 +219,7 @@ def run_acquire(args) -> int:
     return 0 if acq.state == "complete" else 1
 
 
-def run_scan(args) -> int:
+def run_scan(args: argparse.Namespace) -> int:
     xr = _pair(args.x_range, "--x-range") if args.x_range else None
     yr = _pair(args.y_range, "--y-range") if args.y_range else None
     with _client(args) as c:
@@ -246,7 +246,7 @@ def run_scan(args) -> int:
     return 0 if sc.state == "complete" else 1
 
 
-def run_control(args) -> int:
+def run_control(args: argparse.Namespace) -> int:
     with _client(args) as c:
         if args.action == "stop":
             _print(c.stop_acquisition(args.run_id))
@@ -295,7 +295,7 @@ def _upload(c, args) -> int:
     return 0
 
 
-def run_datasets(args) -> int:
+def run_datasets(args: argparse.Namespace) -> int:
     with _client(args) as c:
         if args.action == "upload":
             return _upload(c, args)
@@ -342,7 +342,7 @@ def _ints(text: str, what: str) -> list[int]:
         raise InputError(f"{what} must be whole numbers 'I,I,...', got {text!r}") from None
 
 
-def run_jobs(args) -> int:
+def run_jobs(args: argparse.Namespace) -> int:
     with _client(args) as c:
         if args.action == "history":
             for j in c.history():
@@ -408,7 +408,7 @@ def run_jobs(args) -> int:
     return 0
 
 
-def run_queue(args) -> int:
+def run_queue(args: argparse.Namespace) -> int:
     with _client(args) as c:
         q = (
             c.set_queue_paused(True if args.pause else False)
@@ -428,7 +428,7 @@ def run_queue(args) -> int:
     return 0
 
 
-def run_watch(args) -> int:
+def run_watch(args: argparse.Namespace) -> int:
     import time
 
     topics = args.topics.split(",") if args.topics else None

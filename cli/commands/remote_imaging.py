@@ -9,6 +9,8 @@
 
 from __future__ import annotations
 
+import argparse
+
 from .image import _floats, _pixels
 from .render import _norm
 
@@ -88,7 +90,7 @@ def _given(args, names: dict) -> dict:
     return out
 
 
-def check_no_foreign(args) -> None:
+def check_no_foreign(args: argparse.Namespace) -> None:
     """A probe submission refuses the image/render options (one line)."""
     from fluxprobe.errors import InputError
 

@@ -14,6 +14,8 @@ render job checks.
 
 from __future__ import annotations
 
+import argparse
+
 from ._common import positive_float
 
 
@@ -31,7 +33,7 @@ def _norm(text: str):
     return v
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "render",
         help="render an image store as video frames at any frame rate",
@@ -106,7 +108,7 @@ def request(args):
     )  # fmt: skip
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     from fluxprobe.storage.rendering import render, write_render
 
     req = request(args)

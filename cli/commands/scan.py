@@ -12,10 +12,12 @@ the detector input (1).
 
 from __future__ import annotations
 
+import argparse
+
 from ._common import positive_float
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "scan",
         help="raster-scan the galvos and record one photon stream per pixel into a store",
@@ -75,7 +77,7 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from fluxprobe.drivers.tdc import check_exposure

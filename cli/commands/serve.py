@@ -8,8 +8,10 @@ is stored; the secret is printed once).
 
 from __future__ import annotations
 
+import argparse
 
-def register(sub) -> None:
+
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "serve",
         help="run the acquisition daemon (REST + WebSocket API)",
@@ -62,7 +64,7 @@ def register(sub) -> None:
     rv.set_defaults(func=run_token)
 
 
-def run_serve(args) -> int:
+def run_serve(args: argparse.Namespace) -> int:
     from fluxprobe.server import load_settings, serve
 
     settings = load_settings(
@@ -85,7 +87,7 @@ def run_serve(args) -> int:
     return 0
 
 
-def run_token(args) -> int:
+def run_token(args: argparse.Namespace) -> int:
     from fluxprobe.errors import InputError
     from fluxprobe.server.auth import TokenStore
     from fluxprobe.server.db import Database

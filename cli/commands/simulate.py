@@ -6,8 +6,10 @@ ARRAY.zarr``: a simulated SPAD array (seed E.5) written as an array store.
 
 from __future__ import annotations
 
+import argparse
 
-def register(sub) -> None:
+
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "simulate",
         help="generate a photon timestamp stream from a scene file",
@@ -44,7 +46,7 @@ def register(sub) -> None:
     a.set_defaults(func=run_array)
 
 
-def run_array(args) -> int:
+def run_array(args: argparse.Namespace) -> int:
     from fluxprobe.errors import InputError
     from fluxprobe.probing.simulate.lab import lab_scene
     from fluxprobe.storage.array import simulate_array
@@ -63,7 +65,7 @@ def run_array(args) -> int:
     return 0
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     import json
     from pathlib import Path
 
