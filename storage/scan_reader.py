@@ -7,8 +7,10 @@ from __future__ import annotations
 
 from fractions import Fraction
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from fluxprobe.errors import InputError, StorageError, StreamError
 from fluxprobe.probing.stream import Stream
@@ -44,7 +46,7 @@ class ScanReader:
         Exact tick length in seconds.
     """
 
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         self.refresh()
 
@@ -55,7 +57,7 @@ class ScanReader:
 
     def _load(self) -> ScanReader:
         group = open_root(self.path, mode="r", kind=SCAN)
-        attrs = dict(group.attrs)
+        attrs: dict[str, Any] = dict(group.attrs)
         version = attrs.get("format_version")
         if not isinstance(version, int) or version > FORMAT_VERSION:
             raise StorageError(
@@ -171,7 +173,7 @@ class ScanReader:
         ix, iy = scan_order(self.nx, self.ny, self.pattern)
         return int(ix[index]), int(iy[index])
 
-    def to_image(self, values) -> np.ndarray:
+    def to_image(self, values: ArrayLike) -> np.ndarray:
         """Arrange per-pixel values (scan order, length ≤ n_pixels) as a [ny, nx] image.
 
         Pixels without a value are NaN.
