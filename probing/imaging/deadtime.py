@@ -1,0 +1,518 @@
+"""Dead-time compensation of every pixel at a shared two-fundamental lattice (seed C, E.5).
+
+:func:`probing.deadtime.compensate` solves ``G C = p`` (Eq. 85) with a dense Gram matrix
+over the 2K+1 frequencies ``ν ∈ {0, ±f}``: at the fan scene's 4 675-frequency set that is a
+9 351² matrix and ~10¹² operations per pixel.  Here the same system is solved matrix-free, by
+conjugate gradients, using the lattice.  Every frequency is ``ν = h·F₁ + c·F₂`` (F₁ the
+fast fundamental, e.g. the laser; F₂ the slow one, e.g. the blades), and
+
+    G_lk = g(n_l − n_k),   g(n) = K(νW) − (1/W) Σ_i e^{−2πiντ_i} d_i K(νd_i),   ν = n·F,
+
+(:mod:`probing.deadtime`) depends only on the difference of the lattice orders.  The set
+splits into the *fast* lines L (``h ≠ 0``, ``|c| ≤ C_L``, e.g. the laser harmonics and
+their side lines) and the *slow* ones B (``h = 0``: DC and the blade harmonics):
+
+* L–L and B–B: ``g`` is needed on ``|Δh| ≤ 2H, |Δc| ≤ 2C_L`` and ``|Δc| ≤ 2C_B`` only —
+  two small batched type-1 NUFFTs per pixel (the probing sums ``S(n·F)`` on exactly reduced
+  points) — and ``G x`` is a handful of FFT convolutions;
+* L–B (and B–L, its adjoint): the dead part integrates the slow lines over dead intervals
+  of length ``d_i ≤ d`` during which they turn by at most ``f_B,max·d`` cycles (2.3·10⁻²
+  for 100 kHz and 231 ns), so ``e^{±2πiν_B u}`` is replaced by its Taylor polynomial of
+  degree ``R − 1`` in ``u ∈ [0, d]``; the remainder is below ``(2π f_B,max d)^R / R!``
+  relative (R chosen from ``tol``), and the fast lines' factors are the exact moments
+  ``∫_0^1 s^r e^{−2πiν_L d s} ds``.  This is R type-1 and R type-2 NUFFTs per product;
+  the full-window part ``K((ν_l − ν_k)W) = (1 − v_l v̄_k)/(2πiW(ν_l − ν_k))`` is expanded
+  in ``ν_k/ν_l`` (``|ν_B/ν_L| ≤ f_B,max/f_L,min``, ~5·10⁻³ for the fan).
+
+Photons whose dead interval is cut short (``d_i < d``: the window's end, photons closer than
+d) are added exactly, one by one.  Phases are exact (128-bit phase words of the fundamentals:
+the lattice frequencies ``n·F`` exactly, like :func:`probing.imaging.probe_pixels`), the
+NUFFTs run at ``achievable(1e-12)``, and CG stops at relative residual ``tol``.
+
+Conditioning follows the cg engine of :func:`probing.deadtime.compensate`: the Lanczos
+estimates of CG give ``cond(G)`` and ``λ_min``; a system with ``cond > κ`` or
+``λ_min < 1/N̂`` is solved as ``(G + μI) C = p``, ``μ = max(λ_max/κ, 1/N̂)``.  Well-posed
+systems (the fan scene at the seed's counts: ``cond ≈ 1.1``) are solved exactly.
+
+:func:`lattice_applicable` says whether a set has this structure; callers keep the
+per-pixel solve otherwise.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fluxprobe.errors import InputError, NumericalError
+
+from ..deadtime import _cg, _kernel_w, _tikhonov_mu
+from ..kernel import window_kernel
+from ..phase import cycles_words, exact_resolution, phase_words, word_to_radians
+from ..tolerance import achievable
+from .fset import FrequencySet
+
+__all__ = ["PixelDeadTime", "compensate_pixels", "lattice_applicable"]
+
+_NUFFT_EPS = 1e-12
+_MASK128 = (1 << 128) - 1
+_R_MAX = 16
+_RATIO_MAX = 0.25  # f_B,max / f_L,min for the full-window expansion
+_SPAN_MAX = 1 << 22  # lattice span 4H+1, 4C_B+1 and 4C_L+1 bounds
+
+
+@dataclass(frozen=True)
+class PixelDeadTime:
+    """Compensated flux of P pixels at the set's K frequencies (own time of each pixel).
+
+    Attributes
+    ----------
+    dc : float64[P]
+        Compensated ``C_0`` (photons/s); the measured ``N/W`` where a pixel has < 2 photons.
+    coefficients : complex128[P, K]
+        ``C_f`` at ``fset.frequencies`` (amplitude ``2|C_f|``), phases from the pixel's start.
+    condition : float64[P]
+        Lanczos estimate of ``cond(G)`` (NaN: not solved).
+    regularization : float64[P]
+        μ applied (0: solved exactly).
+    iterations : int64[P]
+        CG iterations.
+    info : dict
+        Taylor degree, expansion terms, seconds.
+    """
+
+    dc: np.ndarray
+    coefficients: np.ndarray
+    condition: np.ndarray
+    regularization: np.ndarray
+    iterations: np.ndarray
+    info: dict = field(default_factory=dict)
+
+
+def _split(fset: FrequencySet):
+    """(F₁, F₂, h, c) of the positive set, or None when it is not a ≤2-fundamental lattice."""
+    o = np.asarray(fset.orders, np.int64)
+    if o.ndim != 2 or o.shape[1] not in (1, 2) or o.shape[0] != fset.size:
+        return None
+    if not np.all(np.any(o != 0, axis=1)):
+        return None  # off-lattice extras
+    f1 = float(fset.fundamentals[0])
+    f2 = float(fset.fundamentals[1]) if o.shape[1] == 2 else 0.0
+    h = o[:, 0]
+    c = o[:, 1] if o.shape[1] == 2 else np.zeros_like(h)
+    return f1, f2, h, c
+
+
+def _taylor_degree(x: float, tol: float) -> int | None:
+    """Smallest R with x^R/R! ≤ tol (x = 2π f_B,max d), or None beyond :data:`_R_MAX`."""
+    term = 1.0
+    for r in range(1, _R_MAX + 1):
+        term *= x / r
+        if term <= tol:
+            return r
+    return None
+
+
+def lattice_applicable(fset: FrequencySet, dead_time_s: float, *, tol: float = 1e-10) -> str | None:
+    """None when :func:`compensate_pixels` can take this set, else why not (one line)."""
+    sp = _split(fset)
+    if sp is None:
+        return "the set is not a lattice of at most two fundamentals without extra lines"
+    f1, f2, h, c = sp
+    slow = h == 0
+    fb = float(np.max(np.abs(c[slow]))) * f2 if slow.any() else 0.0
+    fl = float(np.min(np.abs(h[~slow] * f1 + c[~slow] * f2))) if (~slow).any() else math.inf
+    if fb > _RATIO_MAX * fl:
+        return f"slow lines up to {fb:.4g} Hz are not well below the fast ones ({fl:.4g} Hz)"
+    if _taylor_degree(2 * math.pi * fb * float(dead_time_s), tol) is None:
+        return f"slow lines up to {fb:.4g} Hz turn too far within the dead time"
+    hmax = int(np.abs(h).max())
+    cl = int(np.abs(c[~slow]).max()) if (~slow).any() else 0
+    cb = int(np.abs(c[slow]).max()) if slow.any() else 0
+    if max(4 * hmax, 4 * cb, 4 * cl) + 1 > _SPAN_MAX or (4 * cl + 1) * (4 * hmax + 1) > _SPAN_MAX:
+        return "the lattice spans too many orders"
+    return None
+
+
+def _moments(a: np.ndarray, r_max: int) -> np.ndarray:
+    """``m_r(a) = ∫_0^1 s^r e^{−2πias} ds`` for r = 0 … r_max−1: complex128[r_max, len(a)].
+
+    Gauss–Legendre (64 nodes, exact to rounding for |2πa| ≤ 2·r_max + 8) below, the
+    integration-by-parts recurrence ``m_r = (e^b − r·m_{r−1})/b`` (b = −2πia, stable for
+    |b| > r) above.
+    """
+    a = np.asarray(a, np.float64)
+    b = -2j * np.pi * a
+    out = np.empty((r_max, a.size), np.complex128)
+    small = np.abs(b) <= 2 * r_max + 8
+    if small.any():
+        xs, ws = np.polynomial.legendre.leggauss(64)
+        s = 0.5 * (xs + 1.0)
+        e = np.exp(np.outer(b[small], s)) * (0.5 * ws)  # [n, 64]
+        for r in range(r_max):
+            out[r, small] = e @ (s**r)
+    big = ~small
+    if big.any():
+        bb = b[big]
+        eb = np.exp(bb)
+        m = (eb - 1.0) / bb
+        out[0, big] = m
+        for r in range(1, r_max):
+            m = (eb - r * m) / bb
+            out[r, big] = m
+    return out
+
+
+class _Plan:
+    """What every pixel shares: the lattice layout, kernels and expansion factors."""
+
+    def __init__(self, fset, q, w_ticks: int, d: float, tol: float):
+        f1, f2, h, c = _split(fset)
+        self.f1, self.f2 = f1, f2
+        self.q, self.w_ticks, self.d = q, int(w_ticks), float(d)
+        self.w = float(w_ticks * q)
+        nfun = 2 if f2 > 0 else 1
+        fund = np.array([f1, f2][:nfun])
+        hi, lo = cycles_words(fund, q)
+        self.words = [(hi[i], lo[i]) for i in range(nfun)]
+        iw = [(int(hi[i]) << 64) | int(lo[i]) for i in range(nfun)]
+        # the full vector ν = [0, f…, −f…] (compensate's order), as orders (h, c)
+        hh = np.concatenate([[0], h, -h]).astype(np.int64)
+        cc = np.concatenate([[0], c, -c]).astype(np.int64)
+        self.k = fset.size
+        self.fast = np.flatnonzero(hh != 0)
+        self.slow = np.flatnonzero(hh == 0)
+        self.H = int(np.abs(hh).max())
+        self.CL = int(np.abs(cc[self.fast]).max()) if self.fast.size else 0
+        self.CB = int(np.abs(cc[self.slow]).max())
+        self.hL, self.cL = hh[self.fast], cc[self.fast]
+        self.cB = cc[self.slow]
+        self.nu = hh * f1 + cc * f2  # float, for the smooth factors only
+        self.nuL, self.nuB = self.nu[self.fast], self.nu[self.slow]
+
+        # exact e^{−2πiνW} of an order vector: (h·w1 + c·w2)·n_W mod 2^128, in Python ints
+        def v_of(hv, cv):
+            a1 = (iw[0] * self.w_ticks) & _MASK128
+            a2 = (iw[1] * self.w_ticks) & _MASK128 if nfun == 2 else 0
+            ph = np.array(
+                [((int(x) * a1 + int(y) * a2) & _MASK128) >> 64 for x, y in zip(hv, cv)],
+                dtype=np.uint64,
+            )
+            return np.exp(-1j * word_to_radians(ph))
+
+        # L–L rows of g: Δc ∈ [−2C_L, 2C_L] × Δh ∈ [−2H, 2H]; B–B: Δc ∈ [−2C_B, 2C_B]
+        self.dh = np.arange(-2 * self.H, 2 * self.H + 1)
+        self.dcl = np.arange(-2 * self.CL, 2 * self.CL + 1)
+        self.dcb = np.arange(-2 * self.CB, 2 * self.CB + 1)
+        dh2, dc2 = np.meshgrid(self.dh, self.dcl)  # [nΔc, nΔh]
+        self.nu_ll = dh2 * f1 + dc2 * f2
+        self.nu_bb = self.dcb * f2
+        self.kw_ll = _kernel_w(self.nu_ll * self.w, v_of(dh2.ravel(), dc2.ravel()).reshape(dh2.shape))
+        self.kw_bb = _kernel_w(self.nu_bb * self.w, v_of(np.zeros_like(self.dcb), self.dcb))
+        self.kd_ll = d * window_kernel(self.nu_ll * d)
+        self.kd_bb = d * window_kernel(self.nu_bb * d)
+        # FFT sizes of the Toeplitz embeddings
+        self.n_h = 1 << int(math.ceil(math.log2(4 * self.H + 2)))
+        self.n_c = 1 << int(math.ceil(math.log2(4 * self.CB + 2)))
+        # L–B: Taylor degree and the moments of the fast lines
+        fb = float(np.abs(self.nuB).max()) if self.slow.size else 0.0
+        self.R = max(1, _taylor_degree(2 * math.pi * fb * d, tol) or _R_MAX)
+        if fb == 0.0:
+            self.R = 1
+        self.mom = _moments(self.nuL * d, self.R)  # [R, |L|]
+        fac = np.array([math.factorial(r) for r in range(self.R)], np.float64)
+        self.tayB = (2j * np.pi * self.nuB[None, :] * d) ** np.arange(self.R)[:, None] / fac[:, None]
+        # full-window L–B: 1/(ν_l − ν_k) = Σ_r ν_k^r / ν_l^{r+1}
+        fl = float(np.abs(self.nuL).min()) if self.fast.size else math.inf
+        rho = fb / fl if fl > 0 else 0.0
+        amp = 1.0 / (math.pi * self.w * fl * (1 - rho)) * max(self.slow.size, 1)
+        rw = 1
+        while rw < 64 and amp * rho**rw / (1 - rho) > tol * 1e-2:
+            rw += 1
+        self.Rw = rw if rho > 0 else 1
+        pw = np.arange(self.Rw)[:, None]
+        self.vL = v_of(self.hL, self.cL)
+        self.vB = v_of(np.zeros_like(self.cB), self.cB)
+        self.invL = 1.0 / self.nuL[None, :] ** (pw + 1)  # [Rw, |L|]
+        self.powB = self.nuB[None, :] ** pw  # [Rw, |B|]
+        # scatter indices into the (2C_L+1) × (2H+1) and (2C_B+1) grids
+        self.iL = (self.cL + self.CL, self.hL + self.H)
+        self.iB = self.cB + self.CB
+        # Toeplitz gather: ĝ rows for (c − c') of the L grid
+        cs = np.arange(-self.CL, self.CL + 1)
+        self.gidx = (cs[:, None] - cs[None, :]) + 2 * self.CL  # [2C_L+1, 2C_L+1]
+
+
+def _circ(row: np.ndarray, n: int) -> np.ndarray:
+    """g(m), m = −M … M (last axis), placed at m mod n."""
+    m = (row.shape[-1] - 1) // 2
+    out = np.zeros(row.shape[:-1] + (n,), np.complex128)
+    out[..., : m + 1] = row[..., m:]
+    out[..., n - m :] = row[..., :m]
+    return out
+
+
+def _type1(x, weights, n_modes, eps):
+    import finufft
+
+    if weights.ndim == 1:
+        weights = weights[None, :]
+    out = finufft.nufft1d1(
+        x, np.ascontiguousarray(weights), n_modes, eps=achievable(eps, n_modes), isign=-1,
+        modeord=0, nthreads=1,
+    )  # fmt: skip
+    return out.reshape(weights.shape[0], n_modes)
+
+
+def _type2(x, coefs, eps):
+    import finufft
+
+    n_modes = coefs.shape[-1]
+    out = finufft.nufft1d2(
+        x, np.ascontiguousarray(coefs), eps=achievable(eps, n_modes), isign=1, nthreads=1
+    )
+    return out.reshape(coefs.shape[0], x.size)
+
+
+class _Pixel:
+    """One pixel's operator ``x ↦ G x`` over the plan's vector ν."""
+
+    def __init__(self, plan: _Plan, ticks: np.ndarray):
+        p = plan
+        self.p = p
+        t = ticks
+        n = t.size
+        w, d = p.w, p.d
+        gap = np.empty(n, np.int64)
+        gap[:-1] = np.diff(t)
+        gap[-1] = p.w_ticks - int(t[-1])
+        dl = np.minimum(gap * float(p.q), d)
+        self.active = 1.0 - float(dl.sum()) / w
+        if self.active <= 1e-12:
+            raise NumericalError("the SPAD was never active in the window: nothing to compensate")
+        self.n = n
+        self.irr = np.flatnonzero(dl < d)
+        self.d_irr = dl[self.irr]
+        x1 = word_to_radians(phase_words(t, *p.words[0]))
+        x2 = word_to_radians(phase_words(t, *p.words[1])) if len(p.words) > 1 else np.zeros(n)
+        self.x1, self.x2 = x1, x2
+        e2 = np.exp(-1j * x2)
+        # probing sums on the L–L rows and the B–B row
+        wts = np.exp(-1j * np.outer(p.dcl, x2))
+        s_ll = _type1(x1, wts, p.dh.size, _NUFFT_EPS)
+        s_bb = _type1(x2, np.ones(n, np.complex128), p.dcb.size, _NUFFT_EPS)[0]
+        g_ll = p.kw_ll - (1.0 / w) * p.kd_ll * s_ll
+        g_bb = p.kw_bb - (1.0 / w) * p.kd_bb * s_bb
+        for i, di in zip(self.irr, self.d_irr):  # cut-short dead intervals, exactly
+            ph_ll = np.exp(-1j * (p.dh[None, :] * x1[i] + p.dcl[:, None] * x2[i]))
+            g_ll -= (1.0 / w) * ph_ll * (di * window_kernel(p.nu_ll * di) - p.kd_ll)
+            ph_bb = np.exp(-1j * p.dcb * x2[i])
+            g_bb -= (1.0 / w) * ph_bb * (di * window_kernel(p.nu_bb * di) - p.kd_bb)
+        self.g00 = complex(g_bb[2 * p.CB])
+        self.fg_ll = np.fft.fft(_circ(g_ll, p.n_h), axis=-1)  # [4C_L+1, n_h]
+        self.fg_bb = np.fft.fft(_circ(g_bb, p.n_c))
+        # measurements p at ν (own time): S(ν)/W
+        b = np.empty(p.nu.size, np.complex128)
+        b[p.fast] = s_ll[p.cL + 2 * p.CL, p.hL + 2 * p.H] / w
+        b[p.slow] = s_bb[p.cB + 2 * p.CB] / w
+        self.b = b
+        # L–B weights: regular photons only (the cut-short ones are added one by one)
+        self.reg = np.ones(n, bool)
+        self.reg[self.irr] = False
+        cs = np.arange(-p.CL, p.CL + 1)
+        self.ec = np.exp(-1j * np.outer(cs, x2))  # e^{−icx₂}: [2C_L+1, N]
+        self.ec_reg = self.ec * self.reg[None, :]
+        self.e2 = e2
+        self.calls = 0
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        p = self.p
+        w, d = p.w, p.d
+        self.calls += 1
+        y = np.zeros_like(x)
+        xl, xb = x[p.fast], x[p.slow]
+        # L–L: Toeplitz in h for each pair of side-line rows
+        if p.fast.size:
+            grid = np.zeros((2 * p.CL + 1, 2 * p.H + 1), np.complex128)
+            grid[p.iL] = xl
+            fx = np.fft.fft(_circ_in(grid, p.n_h), axis=-1)  # [2C_L+1, n_h]
+            fy = np.einsum("abn,bn->an", self.fg_ll[p.gidx], fx)
+            yy = np.fft.ifft(fy, axis=-1)
+            yl = _circ_out(yy, p.H)[p.iL]
+        else:
+            yl = np.zeros(0, np.complex128)
+        # B–B: Toeplitz in c
+        gb = np.zeros(p.n_c, np.complex128)
+        gb[np.mod(p.cB, p.n_c)] = xb
+        yb = np.fft.ifft(self.fg_bb * np.fft.fft(gb))[np.mod(p.cB, p.n_c)]
+        if p.fast.size and p.slow.size:
+            yl = yl + self._lb(xb)
+            yb = yb + self._bl(xl)
+            # full window, L–B and B–L (the Cauchy expansion)
+            sb = p.powB @ xb  # Σ_k x_k ν_k^r
+            sbv = p.powB @ (xb * p.vB.conj())
+            yl = yl + (1.0 / (2j * np.pi * w)) * ((p.invL * sb[:, None]).sum(0)
+                                                    - p.vL * (p.invL * sbv[:, None]).sum(0))  # fmt: skip
+            sl = p.invL @ xl
+            slv = p.invL @ (xl * p.vL.conj())
+            yb = yb - (1.0 / (2j * np.pi * w)) * ((p.powB * sl[:, None]).sum(0)
+                                                    - p.vB * (p.powB * slv[:, None]).sum(0))  # fmt: skip
+        y[p.fast] = yl
+        y[p.slow] = yb
+        return y
+
+    def _lb(self, xb):
+        """−(D x_B) on the fast lines (Taylor in the slow lines' turn over a dead interval)."""
+        p = self.p
+        w, d = p.w, p.d
+        coef = np.zeros((p.R, 2 * p.CB + 1), np.complex128)
+        coef[:, p.iB] = p.tayB * xb[None, :]
+        a = _type2(self.x2, coef, _NUFFT_EPS)  # a_ir: [R, N]
+        wts = (a[:, None, :] * self.ec_reg[None, :, :]).reshape(-1, self.n)
+        s = _type1(self.x1, wts, 2 * p.H + 1, _NUFFT_EPS).reshape(p.R, 2 * p.CL + 1, -1)
+        out = (p.mom * s[:, p.iL[0], p.iL[1]]).sum(0) * (d / w)
+        for j, i in enumerate(self.irr):  # cut-short intervals with their own length
+            di = self.d_irr[j]
+            fac = np.array([math.factorial(r) for r in range(p.R)])
+            tay = (2j * np.pi * p.nuB[None, :] * di) ** np.arange(p.R)[:, None] / fac[:, None]
+            ai = tay @ (xb * np.exp(1j * p.cB * self.x2[i]))
+            ul = np.exp(-1j * (p.hL * self.x1[i] + p.cL * self.x2[i]))
+            mom = _moments(p.nuL * di, p.R)
+            out += (di / w) * ul * (mom * ai[:, None]).sum(0)
+        return -out
+
+    def _bl(self, xl):
+        """−(D x_L) on the slow lines (the adjoint of :meth:`_lb`)."""
+        p = self.p
+        w, d = p.w, p.d
+        coef = np.zeros((p.R, 2 * p.CL + 1, 2 * p.H + 1), np.complex128)
+        coef[:, p.iL[0], p.iL[1]] = p.mom.conj() * xl[None, :]
+        v = _type2(self.x1, coef.reshape(-1, 2 * p.H + 1), _NUFFT_EPS).reshape(p.R, 2 * p.CL + 1, -1)
+        bi = (v * self.ec.conj()[None, :, :]).sum(1) * self.reg[None, :]  # b_ir: [R, N]
+        s = _type1(self.x2, bi, 2 * p.CB + 1, _NUFFT_EPS)[:, p.iB]  # [R, |B|]
+        out = (p.tayB.conj() * s).sum(0) * (d / w)
+        for j, i in enumerate(self.irr):
+            di = self.d_irr[j]
+            fac = np.array([math.factorial(r) for r in range(p.R)])
+            tay = (2j * np.pi * p.nuB[None, :] * di) ** np.arange(p.R)[:, None] / fac[:, None]
+            ul = np.exp(1j * (p.hL * self.x1[i] + p.cL * self.x2[i]))
+            bi_ = (_moments(p.nuL * di, p.R).conj() * (xl * ul)[None, :]).sum(1)  # [R]
+            ub = np.exp(-1j * p.cB * self.x2[i])
+            out += (di / w) * ub * (tay.conj() * bi_[:, None]).sum(0)
+        return -out
+
+
+def _circ_in(grid: np.ndarray, n: int) -> np.ndarray:
+    """x(h), h = −H … H (last axis), placed at h mod n."""
+    hh = (grid.shape[-1] - 1) // 2
+    out = np.zeros(grid.shape[:-1] + (n,), np.complex128)
+    out[..., : hh + 1] = grid[..., hh:]
+    out[..., n - hh :] = grid[..., :hh]
+    return out
+
+
+def _circ_out(full: np.ndarray, hh: int) -> np.ndarray:
+    """Entries h = −H … H of a circular array (last axis)."""
+    n = full.shape[-1]
+    return np.concatenate([full[..., n - hh :], full[..., : hh + 1]], axis=-1)
+
+
+def compensate_pixels(
+    pixel_ticks,
+    fset: FrequencySet,
+    dead_time_s: float,
+    *,
+    resolution_s,
+    window_ticks: int,
+    max_condition: float = 1e4,
+    tol: float = 1e-10,
+    workers: int = 1,
+    progress=None,
+) -> PixelDeadTime:
+    """Dead-time compensated coefficients of every pixel at a lattice set (module docstring).
+
+    Parameters
+    ----------
+    pixel_ticks : sequence of int64[M_p]
+        Each pixel's sorted ticks from its own start, in ``[0, window_ticks)``.
+    fset : FrequencySet
+        A lattice of one or two fundamentals (:func:`lattice_applicable` is None).
+    dead_time_s : float
+        Non-paralyzable dead time d (s).
+    resolution_s : float, Fraction or str
+        Tick Q (s).
+    window_ticks : int
+        Dwell W in ticks (the same for every pixel).
+    max_condition : float
+        κ (as :func:`probing.deadtime.compensate`).
+    tol : float
+        Relative CG residual; also bounds the Taylor and full-window expansion remainders.
+    workers : int
+        Threads sharing the pixels.
+
+    Returns
+    -------
+    PixelDeadTime
+    """
+    d = float(dead_time_s)
+    if not math.isfinite(d) or d < 0:
+        raise InputError(f"dead time must be a non-negative number of seconds, got {d!r}")
+    why = lattice_applicable(fset, d, tol=tol)
+    if why is not None:
+        raise InputError(f"lattice dead-time compensation: {why}")
+    kappa = float(max_condition)
+    t0 = time.perf_counter()
+    q = exact_resolution(resolution_s)
+    plan = _Plan(fset, q, int(window_ticks), d, tol)
+    pix = [np.asarray(t, np.int64) for t in pixel_ticks]
+    n_pix = len(pix)
+    w = plan.w
+    dc = np.array([t.size / w for t in pix])
+    coef = np.zeros((n_pix, fset.size), np.complex128)
+    cond = np.full(n_pix, np.nan)
+    mus = np.zeros(n_pix)
+    its = np.zeros(n_pix, np.int64)
+    pos = 1 + np.arange(fset.size)  # +f in the ν vector
+    done = [0]
+    maxit = max(100, 4 * plan.nu.size)
+
+    def solve(i):
+        t = pix[i]
+        if t.size >= 2:
+            op = _Pixel(plan, t)
+            floor = op.active / t.size
+            c, it, (lmax, lmin) = _cg(op, op.b, 0.0, tol, maxit)
+            k = float(min(lmax / max(lmin, lmax * np.finfo(float).eps), 1 / np.finfo(float).eps))
+            mu = _tikhonov_mu(lmax, lmin, k, kappa, floor)
+            if mu > 0:
+                c, it2, _ = _cg(op, op.b, mu, tol, maxit)
+                it += it2
+            if not np.all(np.isfinite(c)):
+                raise NumericalError("dead-time compensation produced non-finite coefficients")
+            coef[i] = c[pos]
+            dc[i] = float(c[0].real)
+            cond[i], mus[i], its[i] = k, mu, it
+        done[0] += 1
+        if progress is not None:
+            progress(done[0], n_pix)
+
+    n_workers = max(1, min(int(workers), n_pix))
+    if n_workers == 1:
+        for i in range(n_pix):
+            solve(i)
+    else:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(n_workers) as ex:
+            list(ex.map(solve, range(n_pix)))
+    info = {
+        "method": "lattice-cg",
+        "taylor_degree": plan.R,
+        "window_terms": plan.Rw,
+        "tol": tol,
+        "workers": n_workers,
+        "seconds": time.perf_counter() - t0,
+    }
+    return PixelDeadTime(dc, coef, cond, mus, its, info)
