@@ -321,7 +321,7 @@ def image_scan(
     coef, dc, offset = pc.coefficients, pc.dc, pc.offset
     dead = {"applied": False}
     if dead_time_s is not None:
-        coef, dc, dead = _compensate(scan, ticks, fset, al, dead_time_s, coef, dc)
+        coef, dc, dead = _compensate(scan, ticks, fset, al, dead_time_s, coef, dc, workers)
         offset = series_offset(
             dc, fset.frequencies, coef, window_s=w_exact, origins=al.origins,
             resolution_s=scan.resolution,
@@ -388,32 +388,52 @@ def _scan_filter(attrs: dict) -> str | None:
     return attrs.get("filter")
 
 
-def _compensate(scan, ticks, fset, al, dead_time_s, coef, dc):
-    """Dead-time compensated coefficients per pixel (the incident flux, E.5)."""
+def _compensate(scan, ticks, fset, al, dead_time_s, coef, dc, workers=1):
+    """Dead-time compensated coefficients per pixel (the incident flux, E.5): on a lattice
+    of ≤ 2 fundamentals every pixel's system is solved matrix-free
+    (:func:`probing.imaging.deadtime.compensate_pixels`), otherwise densely, pixel by pixel
+    (:func:`probing.deadtime.compensate`)."""
     from fluxprobe.probing.deadtime import compensate
     from fluxprobe.probing.imaging import origin_rotation
+    from fluxprobe.probing.imaging.deadtime import compensate_pixels, lattice_applicable
     from fluxprobe.probing.phase import cycles_words
 
     hi, lo = cycles_words(fset.frequencies, scan.resolution)
     out, dco = coef.copy(), dc.copy()
     conds = []
-    for i, t in enumerate(ticks):
-        if t.size < 2:
-            continue
-        res = compensate(scan.pixel_stream(i), fset.frequencies, float(dead_time_s))
-        idx = np.searchsorted(fset.frequencies, res.frequencies)
-        row = np.zeros(fset.size, np.complex128)
-        row[idx] = res.coefficients
-        rot = origin_rotation(al.origins[i : i + 1], hi, lo)[0]
-        out[i] = row * rot
-        dco[i] = res.dc
-        conds.append(res.condition)
+    method = "per-pixel"
+    if lattice_applicable(fset, float(dead_time_s)) is None:
+        method = "lattice"
+        res = compensate_pixels(
+            ticks, fset, float(dead_time_s), resolution_s=scan.resolution,
+            window_ticks=scan.dwell_ticks, workers=workers,
+        )  # fmt: skip
+        for p0 in range(0, len(ticks), 256):
+            sl = slice(p0, min(p0 + 256, len(ticks)))
+            ok = np.array([t.size >= 2 for t in ticks[sl]])
+            rot = origin_rotation(al.origins[sl], hi, lo)
+            out[sl][ok] = (res.coefficients[sl] * rot)[ok]
+            dco[sl][ok] = res.dc[sl][ok]
+        conds = [float(v) for v in res.condition if np.isfinite(v)]
+    else:
+        for i, t in enumerate(ticks):
+            if t.size < 2:
+                continue
+            res = compensate(scan.pixel_stream(i), fset.frequencies, float(dead_time_s))
+            idx = np.searchsorted(fset.frequencies, res.frequencies)
+            row = np.zeros(fset.size, np.complex128)
+            row[idx] = res.coefficients
+            rot = origin_rotation(al.origins[i : i + 1], hi, lo)[0]
+            out[i] = row * rot
+            dco[i] = res.dc
+            conds.append(res.condition)
     return (
         out,
         dco,
         {
             "applied": True,
             "dead_time_s": float(dead_time_s),
+            "method": method,
             "max_condition": float(max(conds)) if conds else None,
         },
     )

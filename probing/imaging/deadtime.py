@@ -126,7 +126,7 @@ def lattice_applicable(fset: FrequencySet, dead_time_s: float, *, tol: float = 1
     fl = float(np.min(np.abs(h[~slow] * f1 + c[~slow] * f2))) if (~slow).any() else math.inf
     if fb > _RATIO_MAX * fl:
         return f"slow lines up to {fb:.4g} Hz are not well below the fast ones ({fl:.4g} Hz)"
-    if _taylor_degree(2 * math.pi * fb * float(dead_time_s), tol) is None:
+    if _taylor_degree(2 * math.pi * fb * float(dead_time_s), 1e-17) is None:
         return f"slow lines up to {fb:.4g} Hz turn too far within the dead time"
     hmax = int(np.abs(h).max())
     cl = int(np.abs(c[~slow]).max()) if (~slow).any() else 0
@@ -209,21 +209,41 @@ class _Plan:
         dh2, dc2 = np.meshgrid(self.dh, self.dcl)  # [nΔc, nΔh]
         self.nu_ll = dh2 * f1 + dc2 * f2
         self.nu_bb = self.dcb * f2
-        self.kw_ll = _kernel_w(self.nu_ll * self.w, v_of(dh2.ravel(), dc2.ravel()).reshape(dh2.shape))
+        self.kw_ll = _kernel_w(
+            self.nu_ll * self.w, v_of(dh2.ravel(), dc2.ravel()).reshape(dh2.shape)
+        )
         self.kw_bb = _kernel_w(self.nu_bb * self.w, v_of(np.zeros_like(self.dcb), self.dcb))
         self.kd_ll = d * window_kernel(self.nu_ll * d)
         self.kd_bb = d * window_kernel(self.nu_bb * d)
         # FFT sizes of the Toeplitz embeddings
         self.n_h = 1 << int(math.ceil(math.log2(4 * self.H + 2)))
         self.n_c = 1 << int(math.ceil(math.log2(4 * self.CB + 2)))
-        # L–B: Taylor degree and the moments of the fast lines
+        # L–B: the dead-interval kernel K((ν_l − ν_k)d) = Σ_r m_r(ν_l d)·(2πiν_k d)^r/r!
+        # (Taylor in the slow line, degree R − 1, remainder ≤ (2π f_B,max d)^R/R!),
+        # compressed by an SVD of its R×R core to U_j(l)·V_j(k), σ_j descending
         fb = float(np.abs(self.nuB).max()) if self.slow.size else 0.0
-        self.R = max(1, _taylor_degree(2 * math.pi * fb * d, tol) or _R_MAX)
-        if fb == 0.0:
-            self.R = 1
+        xb = 2 * math.pi * fb * d
+        self.R = 1 if fb == 0.0 else (_taylor_degree(xb, 1e-17) or _R_MAX)
+        self.taylor_rem = 0.0 if fb == 0.0 else xb**self.R / math.factorial(self.R)
         self.mom = _moments(self.nuL * d, self.R)  # [R, |L|]
         fac = np.array([math.factorial(r) for r in range(self.R)], np.float64)
-        self.tayB = (2j * np.pi * self.nuB[None, :] * d) ** np.arange(self.R)[:, None] / fac[:, None]
+        self.tayB = (2j * np.pi * self.nuB[None, :] * d) ** np.arange(self.R)[:, None] / fac[
+            :, None
+        ]
+        if self.fast.size:
+            qa, ra = np.linalg.qr(self.mom.T)
+            qb, rb = np.linalg.qr(self.tayB.T)
+            uc, sv, vch = np.linalg.svd(ra @ rb.T)
+            self.U = ((qa @ uc) * sv[None, :]).T  # [R, |L|]
+            self.V = vch @ qb.T  # [R, |B|]
+            # spectral-norm error of keeping j terms: σ_{j+1} + the Taylor remainder
+            # (|K| entries ≤ 1, ‖·‖₂ ≤ √(|L||B|) times the entrywise remainder)
+            tail = np.concatenate([sv, [0.0]])  # [J]: the error of keeping J terms
+            self.rank_err = tail + self.taylor_rem * math.sqrt(self.fast.size * self.slow.size)
+        else:
+            self.U = np.zeros((self.R, 0), np.complex128)
+            self.V = np.zeros((self.R, self.slow.size), np.complex128)
+            self.rank_err = np.zeros(self.R + 1)
         # full-window L–B: 1/(ν_l − ν_k) = Σ_r ν_k^r / ν_l^{r+1}
         fl = float(np.abs(self.nuL).min()) if self.fast.size else math.inf
         rho = fb / fl if fl > 0 else 0.0
@@ -326,53 +346,76 @@ class _Pixel:
         self.ec_reg = self.ec * self.reg[None, :]
         self.e2 = e2
         self.calls = 0
+        self.eps = _NUFFT_EPS
+        # ‖E_J x − E x‖ ≤ coupling_bound[J]·‖x‖ (Σ_i d_i/W ≤ N·d/W; irr exact)
+        self.coupling_bound = (n * d / w) * p.rank_err
 
-    def __call__(self, x: np.ndarray) -> np.ndarray:
+    # ---- the parts of G: M = the L–L and B–B Toeplitz blocks, E = the L–B coupling
+    def mv_ll(self, xl: np.ndarray) -> np.ndarray:
         p = self.p
-        w, d = p.w, p.d
-        self.calls += 1
-        y = np.zeros_like(x)
-        xl, xb = x[p.fast], x[p.slow]
-        # L–L: Toeplitz in h for each pair of side-line rows
-        if p.fast.size:
-            grid = np.zeros((2 * p.CL + 1, 2 * p.H + 1), np.complex128)
-            grid[p.iL] = xl
-            fx = np.fft.fft(_circ_in(grid, p.n_h), axis=-1)  # [2C_L+1, n_h]
-            fy = np.einsum("abn,bn->an", self.fg_ll[p.gidx], fx)
-            yy = np.fft.ifft(fy, axis=-1)
-            yl = _circ_out(yy, p.H)[p.iL]
-        else:
-            yl = np.zeros(0, np.complex128)
-        # B–B: Toeplitz in c
+        if not p.fast.size:
+            return np.zeros(0, np.complex128)
+        grid = np.zeros((2 * p.CL + 1, 2 * p.H + 1), np.complex128)
+        grid[p.iL] = xl
+        fx = np.fft.fft(_circ_in(grid, p.n_h), axis=-1)  # [2C_L+1, n_h]
+        fy = np.einsum("abn,bn->an", self.fg_ll[p.gidx], fx)
+        return _circ_out(np.fft.ifft(fy, axis=-1), p.H)[p.iL]
+
+    def mv_bb(self, xb: np.ndarray) -> np.ndarray:
+        p = self.p
         gb = np.zeros(p.n_c, np.complex128)
-        gb[np.mod(p.cB, p.n_c)] = xb
-        yb = np.fft.ifft(self.fg_bb * np.fft.fft(gb))[np.mod(p.cB, p.n_c)]
-        if p.fast.size and p.slow.size:
-            yl = yl + self._lb(xb)
-            yb = yb + self._bl(xl)
-            # full window, L–B and B–L (the Cauchy expansion)
-            sb = p.powB @ xb  # Σ_k x_k ν_k^r
-            sbv = p.powB @ (xb * p.vB.conj())
-            yl = yl + (1.0 / (2j * np.pi * w)) * ((p.invL * sb[:, None]).sum(0)
-                                                    - p.vL * (p.invL * sbv[:, None]).sum(0))  # fmt: skip
-            sl = p.invL @ xl
-            slv = p.invL @ (xl * p.vL.conj())
-            yb = yb - (1.0 / (2j * np.pi * w)) * ((p.powB * sl[:, None]).sum(0)
-                                                    - p.vB * (p.powB * slv[:, None]).sum(0))  # fmt: skip
+        at = np.mod(p.cB, p.n_c)
+        gb[at] = xb
+        return np.fft.ifft(self.fg_bb * np.fft.fft(gb))[at]
+
+    def coupling(self, x: np.ndarray, rank: int) -> np.ndarray:
+        """``E x`` with the dead-interval kernel at ``rank`` SVD terms (all: exact to
+        :attr:`_Plan.rank_err`); the full-window part and cut-short intervals exactly."""
+        p = self.p
+        w = p.w
+        y = np.zeros_like(x)
+        if not (p.fast.size and p.slow.size):
+            return y
+        xl, xb = x[p.fast], x[p.slow]
+        yl = self._lb(xb, rank)
+        yb = self._bl(xl, rank)
+        # full window, L–B and B–L (the Cauchy expansion)
+        sb = p.powB @ xb  # Σ_k x_k ν_k^r
+        sbv = p.powB @ (xb * p.vB.conj())
+        yl += (1.0 / (2j * np.pi * w)) * ((p.invL * sb[:, None]).sum(0)
+                                          - p.vL * (p.invL * sbv[:, None]).sum(0))  # fmt: skip
+        sl = p.invL @ xl
+        slv = p.invL @ (xl * p.vL.conj())
+        yb -= (1.0 / (2j * np.pi * w)) * ((p.powB * sl[:, None]).sum(0)
+                                          - p.vB * (p.powB * slv[:, None]).sum(0))  # fmt: skip
         y[p.fast] = yl
         y[p.slow] = yb
         return y
 
-    def _lb(self, xb):
-        """−(D x_B) on the fast lines (Taylor in the slow lines' turn over a dead interval)."""
+    def mv_m(self, x: np.ndarray) -> np.ndarray:
+        p = self.p
+        y = np.empty_like(x)
+        y[p.fast] = self.mv_ll(x[p.fast])
+        y[p.slow] = self.mv_bb(x[p.slow])
+        return y
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        """``G x`` (every coupling term)."""
+        self.calls += 1
+        return self.mv_m(x) + self.coupling(x, self.p.R)
+
+    def _lb(self, xb, rank):
+        """−(D x_B) on the fast lines (the kernel's SVD terms over the regular photons)."""
         p = self.p
         w, d = p.w, p.d
-        coef = np.zeros((p.R, 2 * p.CB + 1), np.complex128)
-        coef[:, p.iB] = p.tayB * xb[None, :]
-        a = _type2(self.x2, coef, _NUFFT_EPS)  # a_ir: [R, N]
-        wts = (a[:, None, :] * self.ec_reg[None, :, :]).reshape(-1, self.n)
-        s = _type1(self.x1, wts, 2 * p.H + 1, _NUFFT_EPS).reshape(p.R, 2 * p.CL + 1, -1)
-        out = (p.mom * s[:, p.iL[0], p.iL[1]]).sum(0) * (d / w)
+        out = np.zeros(p.fast.size, np.complex128)
+        if rank > 0:
+            coef = np.zeros((rank, 2 * p.CB + 1), np.complex128)
+            coef[:, p.iB] = p.V[:rank] * xb[None, :]
+            a = _type2(self.x2, coef, self.eps)  # [J, N]
+            wts = (a[:, None, :] * self.ec_reg[None, :, :]).reshape(-1, self.n)
+            s = _type1(self.x1, wts, 2 * p.H + 1, self.eps).reshape(rank, 2 * p.CL + 1, -1)
+            out += (p.U[:rank] * s[:, p.iL[0], p.iL[1]]).sum(0) * (d / w)
         for j, i in enumerate(self.irr):  # cut-short intervals with their own length
             di = self.d_irr[j]
             fac = np.array([math.factorial(r) for r in range(p.R)])
@@ -383,16 +426,19 @@ class _Pixel:
             out += (di / w) * ul * (mom * ai[:, None]).sum(0)
         return -out
 
-    def _bl(self, xl):
+    def _bl(self, xl, rank):
         """−(D x_L) on the slow lines (the adjoint of :meth:`_lb`)."""
         p = self.p
         w, d = p.w, p.d
-        coef = np.zeros((p.R, 2 * p.CL + 1, 2 * p.H + 1), np.complex128)
-        coef[:, p.iL[0], p.iL[1]] = p.mom.conj() * xl[None, :]
-        v = _type2(self.x1, coef.reshape(-1, 2 * p.H + 1), _NUFFT_EPS).reshape(p.R, 2 * p.CL + 1, -1)
-        bi = (v * self.ec.conj()[None, :, :]).sum(1) * self.reg[None, :]  # b_ir: [R, N]
-        s = _type1(self.x2, bi, 2 * p.CB + 1, _NUFFT_EPS)[:, p.iB]  # [R, |B|]
-        out = (p.tayB.conj() * s).sum(0) * (d / w)
+        out = np.zeros(p.slow.size, np.complex128)
+        if rank > 0:
+            coef = np.zeros((rank, 2 * p.CL + 1, 2 * p.H + 1), np.complex128)
+            coef[:, p.iL[0], p.iL[1]] = p.U[:rank].conj() * xl[None, :]
+            v = _type2(self.x1, coef.reshape(-1, 2 * p.H + 1), self.eps)
+            v = v.reshape(rank, 2 * p.CL + 1, -1)
+            bi = (v * self.ec.conj()[None, :, :]).sum(1) * self.reg[None, :]  # [J, N]
+            s = _type1(self.x2, bi, 2 * p.CB + 1, self.eps)[:, p.iB]  # [J, |B|]
+            out += (p.V[:rank].conj() * s).sum(0) * (d / w)
         for j, i in enumerate(self.irr):
             di = self.d_irr[j]
             fac = np.array([math.factorial(r) for r in range(p.R)])
@@ -419,6 +465,66 @@ def _circ_out(full: np.ndarray, hh: int) -> np.ndarray:
     return np.concatenate([full[..., n - hh :], full[..., : hh + 1]], axis=-1)
 
 
+def _refine(op: _Pixel, tol: float, kappa: float, floor: float, maxit: int):
+    """Solve ``G C = p`` by iterative refinement on the block-diagonal part.
+
+    ``M = G_LL ⊕ G_BB`` is inverted by CG with FFT products (cheap); the coupling ``E``
+    (the expensive NUFFT terms) is applied once per step, to the step's correction only,
+    with the fewest SVD terms whose error bound keeps the residual's error below
+    ``0.1·tol·‖p‖``.  The residual ``p − M x − Σ E δ_k`` is exact up to those bounds, so
+    the loop stops at a true relative residual ≤ tol.  Returns None (the caller then runs
+    plain CG on G) when M is ill-posed (cond > κ or λ_min < floor) or the steps do not
+    contract by 2 (a strong coupling).
+    """
+    p = op.p
+    b = op.b
+    bn = float(np.linalg.norm(b))
+    if bn == 0:
+        return np.zeros_like(b), 0, 1.0, 0
+    ext = [np.inf, 0.0]
+
+    def minv(r, rtol):
+        x = np.zeros_like(r)
+        its = 0
+        for idx, mv in ((p.fast, op.mv_ll), (p.slow, op.mv_bb)):
+            if idx.size:
+                xi, it, (lmax, lmin) = _cg(mv, r[idx], 0.0, rtol, maxit)
+                x[idx] = xi
+                its += it
+                if it > 1:
+                    ext[0], ext[1] = min(ext[0], lmin), max(ext[1], lmax)
+        return x, its
+
+    x, its = minv(b, 1e-8)
+    lmax, lmin = ext[1], ext[0]
+    if not math.isfinite(lmin) or lmax <= 0:
+        return None
+    cond = float(min(lmax / max(lmin, lmax * np.finfo(float).eps), 1 / np.finfo(float).eps))
+    if cond > kappa or lmin < floor:
+        return None
+    e = np.zeros_like(b)
+    delta = x
+    r_prev = math.inf
+    n_coupling = 0
+    for _ in range(50):
+        dn = float(np.linalg.norm(delta))
+        ok = np.flatnonzero(op.coupling_bound * dn <= 0.1 * tol * bn)
+        rank = int(ok[0]) if ok.size else p.R
+        e += op.coupling(delta, rank)
+        n_coupling += rank
+        r = b - op.mv_m(x) - e
+        rn = float(np.linalg.norm(r))
+        if rn <= tol * bn:
+            break
+        if rn > 0.5 * r_prev:
+            return None
+        r_prev = rn
+        delta, it = minv(r, min(1e-3, max(0.1 * tol * bn / rn, 1e-15)))
+        its += it
+        x = x + delta
+    return x, its, cond, n_coupling
+
+
 def compensate_pixels(
     pixel_ticks,
     fset: FrequencySet,
@@ -430,6 +536,7 @@ def compensate_pixels(
     tol: float = 1e-10,
     workers: int = 1,
     progress=None,
+    refine: bool = True,
 ) -> PixelDeadTime:
     """Dead-time compensated coefficients of every pixel at a lattice set (module docstring).
 
@@ -474,6 +581,7 @@ def compensate_pixels(
     cond = np.full(n_pix, np.nan)
     mus = np.zeros(n_pix)
     its = np.zeros(n_pix, np.int64)
+    ranks = np.zeros(n_pix, np.int64)  # SVD terms applied (refinement), −1: plain CG
     pos = 1 + np.arange(fset.size)  # +f in the ν vector
     done = [0]
     maxit = max(100, 4 * plan.nu.size)
@@ -483,12 +591,21 @@ def compensate_pixels(
         if t.size >= 2:
             op = _Pixel(plan, t)
             floor = op.active / t.size
-            c, it, (lmax, lmin) = _cg(op, op.b, 0.0, tol, maxit)
-            k = float(min(lmax / max(lmin, lmax * np.finfo(float).eps), 1 / np.finfo(float).eps))
-            mu = _tikhonov_mu(lmax, lmin, k, kappa, floor)
-            if mu > 0:
-                c, it2, _ = _cg(op, op.b, mu, tol, maxit)
-                it += it2
+            got = _refine(op, tol, kappa, floor, maxit) if refine else None
+            if got is not None:
+                c, it, k, nc = got
+                mu = 0.0
+                ranks[i] = nc
+            else:  # plain CG on G (the cg engine of probing.deadtime.compensate)
+                c, it, (lmax, lmin) = _cg(op, op.b, 0.0, tol, maxit)
+                k = float(
+                    min(lmax / max(lmin, lmax * np.finfo(float).eps), 1 / np.finfo(float).eps)
+                )
+                mu = _tikhonov_mu(lmax, lmin, k, kappa, floor)
+                if mu > 0:
+                    c, it2, _ = _cg(op, op.b, mu, tol, maxit)
+                    it += it2
+                ranks[i] = -1
             if not np.all(np.isfinite(c)):
                 raise NumericalError("dead-time compensation produced non-finite coefficients")
             coef[i] = c[pos]
@@ -513,6 +630,7 @@ def compensate_pixels(
         "window_terms": plan.Rw,
         "tol": tol,
         "workers": n_workers,
+        "coupling_terms": ranks.tolist(),
         "seconds": time.perf_counter() - t0,
     }
     return PixelDeadTime(dc, coef, cond, mus, its, info)
