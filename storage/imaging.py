@@ -402,6 +402,7 @@ def _compensate(scan, ticks, fset, al, dead_time_s, coef, dc, workers=1):
     out, dco = coef.copy(), dc.copy()
     conds = []
     method = "per-pixel"
+    t0 = time.perf_counter()
     if lattice_applicable(fset, float(dead_time_s)) is None:
         method = "lattice"
         res = compensate_pixels(
@@ -435,6 +436,7 @@ def _compensate(scan, ticks, fset, al, dead_time_s, coef, dc, workers=1):
             "dead_time_s": float(dead_time_s),
             "method": method,
             "max_condition": float(max(conds)) if conds else None,
+            "seconds": time.perf_counter() - t0,
         },
     )
 

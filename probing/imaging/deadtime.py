@@ -45,6 +45,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.fft as sfft
 
 from fluxprobe.errors import InputError, NumericalError
 
@@ -115,7 +116,7 @@ def _taylor_degree(x: float, tol: float) -> int | None:
     return None
 
 
-def lattice_applicable(fset: FrequencySet, dead_time_s: float, *, tol: float = 1e-10) -> str | None:
+def lattice_applicable(fset: FrequencySet, dead_time_s: float, *, tol: float = 1e-9) -> str | None:
     """None when :func:`compensate_pixels` can take this set, else why not (one line)."""
     sp = _split(fset)
     if sp is None:
@@ -216,8 +217,8 @@ class _Plan:
         self.kd_ll = d * window_kernel(self.nu_ll * d)
         self.kd_bb = d * window_kernel(self.nu_bb * d)
         # FFT sizes of the Toeplitz embeddings
-        self.n_h = 1 << int(math.ceil(math.log2(4 * self.H + 2)))
-        self.n_c = 1 << int(math.ceil(math.log2(4 * self.CB + 2)))
+        self.n_h = sfft.next_fast_len(4 * self.H + 1)
+        self.n_c = sfft.next_fast_len(4 * self.CB + 1)
         # L–B: the dead-interval kernel K((ν_l − ν_k)d) = Σ_r m_r(ν_l d)·(2πiν_k d)^r/r!
         # (Taylor in the slow line, degree R − 1, remainder ≤ (2π f_B,max d)^R/R!),
         # compressed by an SVD of its R×R core to U_j(l)·V_j(k), σ_j descending
@@ -286,14 +287,32 @@ def _type1(x, weights, n_modes, eps):
     return out.reshape(weights.shape[0], n_modes)
 
 
-def _type2(x, coefs, eps):
-    import finufft
+class _Nufft:
+    """Type-1 (``Σ_j c_j e^{−ikx_j}``) and type-2 (``Σ_k f_k e^{ikx_j}``) transforms of one
+    pixel's points, set once; one vector per execution."""
 
-    n_modes = coefs.shape[-1]
-    out = finufft.nufft1d2(
-        x, np.ascontiguousarray(coefs), eps=achievable(eps, n_modes), isign=1, nthreads=1
-    )
-    return out.reshape(coefs.shape[0], x.size)
+    def __init__(self, x: np.ndarray, n_modes: int, eps: float):
+        import finufft
+
+        eps = achievable(eps, n_modes)
+        kw = {"modeord": 0, "nthreads": 1, "dtype": "complex128"}
+        self.t1 = finufft.Plan(1, (n_modes,), n_trans=1, eps=eps, isign=-1, **kw)
+        self.t1.setpts(x)
+        self.t2 = finufft.Plan(2, (n_modes,), n_trans=1, eps=eps, isign=1, **kw)
+        self.t2.setpts(x)
+        self.n, self.m = x.size, n_modes
+
+    def type1(self, weights: np.ndarray) -> np.ndarray:
+        out = np.empty((weights.shape[0], self.m), np.complex128)
+        for i, v in enumerate(weights):
+            out[i] = self.t1.execute(np.ascontiguousarray(v))
+        return out
+
+    def type2(self, coefs: np.ndarray) -> np.ndarray:
+        out = np.empty((coefs.shape[0], self.n), np.complex128)
+        for i, v in enumerate(coefs):
+            out[i] = self.t2.execute(np.ascontiguousarray(v))
+        return out
 
 
 class _Pixel:
@@ -331,8 +350,8 @@ class _Pixel:
             ph_bb = np.exp(-1j * p.dcb * x2[i])
             g_bb -= (1.0 / w) * ph_bb * (di * window_kernel(p.nu_bb * di) - p.kd_bb)
         self.g00 = complex(g_bb[2 * p.CB])
-        self.fg_ll = np.fft.fft(_circ(g_ll, p.n_h), axis=-1)  # [4C_L+1, n_h]
-        self.fg_bb = np.fft.fft(_circ(g_bb, p.n_c))
+        self.fg_ll = sfft.fft(_circ(g_ll, p.n_h), axis=-1)  # [4C_L+1, n_h]
+        self.fg_bb = sfft.fft(_circ(g_bb, p.n_c))
         # measurements p at ν (own time): S(ν)/W
         b = np.empty(p.nu.size, np.complex128)
         b[p.fast] = s_ll[p.cL + 2 * p.CL, p.hL + 2 * p.H] / w
@@ -346,7 +365,8 @@ class _Pixel:
         self.ec_reg = self.ec * self.reg[None, :]
         self.e2 = e2
         self.calls = 0
-        self.eps = _NUFFT_EPS
+        self.nu_l = _Nufft(x1, 2 * p.H + 1, _NUFFT_EPS) if p.fast.size and p.slow.size else None
+        self.nu_b = _Nufft(x2, 2 * p.CB + 1, _NUFFT_EPS) if p.fast.size and p.slow.size else None
         # ‖E_J x − E x‖ ≤ coupling_bound[J]·‖x‖ (Σ_i d_i/W ≤ N·d/W; irr exact)
         self.coupling_bound = (n * d / w) * p.rank_err
 
@@ -357,16 +377,16 @@ class _Pixel:
             return np.zeros(0, np.complex128)
         grid = np.zeros((2 * p.CL + 1, 2 * p.H + 1), np.complex128)
         grid[p.iL] = xl
-        fx = np.fft.fft(_circ_in(grid, p.n_h), axis=-1)  # [2C_L+1, n_h]
+        fx = sfft.fft(_circ_in(grid, p.n_h), axis=-1)  # [2C_L+1, n_h]
         fy = np.einsum("abn,bn->an", self.fg_ll[p.gidx], fx)
-        return _circ_out(np.fft.ifft(fy, axis=-1), p.H)[p.iL]
+        return _circ_out(sfft.ifft(fy, axis=-1), p.H)[p.iL]
 
     def mv_bb(self, xb: np.ndarray) -> np.ndarray:
         p = self.p
         gb = np.zeros(p.n_c, np.complex128)
         at = np.mod(p.cB, p.n_c)
         gb[at] = xb
-        return np.fft.ifft(self.fg_bb * np.fft.fft(gb))[at]
+        return sfft.ifft(self.fg_bb * sfft.fft(gb))[at]
 
     def coupling(self, x: np.ndarray, rank: int) -> np.ndarray:
         """``E x`` with the dead-interval kernel at ``rank`` SVD terms (all: exact to
@@ -412,9 +432,9 @@ class _Pixel:
         if rank > 0:
             coef = np.zeros((rank, 2 * p.CB + 1), np.complex128)
             coef[:, p.iB] = p.V[:rank] * xb[None, :]
-            a = _type2(self.x2, coef, self.eps)  # [J, N]
+            a = self.nu_b.type2(coef)  # [J, N]
             wts = (a[:, None, :] * self.ec_reg[None, :, :]).reshape(-1, self.n)
-            s = _type1(self.x1, wts, 2 * p.H + 1, self.eps).reshape(rank, 2 * p.CL + 1, -1)
+            s = self.nu_l.type1(wts).reshape(rank, 2 * p.CL + 1, -1)
             out += (p.U[:rank] * s[:, p.iL[0], p.iL[1]]).sum(0) * (d / w)
         for j, i in enumerate(self.irr):  # cut-short intervals with their own length
             di = self.d_irr[j]
@@ -434,10 +454,10 @@ class _Pixel:
         if rank > 0:
             coef = np.zeros((rank, 2 * p.CL + 1, 2 * p.H + 1), np.complex128)
             coef[:, p.iL[0], p.iL[1]] = p.U[:rank].conj() * xl[None, :]
-            v = _type2(self.x1, coef.reshape(-1, 2 * p.H + 1), self.eps)
+            v = self.nu_l.type2(coef.reshape(-1, 2 * p.H + 1))
             v = v.reshape(rank, 2 * p.CL + 1, -1)
             bi = (v * self.ec.conj()[None, :, :]).sum(1) * self.reg[None, :]  # [J, N]
-            s = _type1(self.x2, bi, 2 * p.CB + 1, self.eps)[:, p.iB]  # [J, |B|]
+            s = self.nu_b.type1(bi)[:, p.iB]  # [J, |B|]
             out += (p.V[:rank].conj() * s).sum(0) * (d / w)
         for j, i in enumerate(self.irr):
             di = self.d_irr[j]
@@ -506,15 +526,18 @@ def _refine(op: _Pixel, tol: float, kappa: float, floor: float, maxit: int):
     delta = x
     r_prev = math.inf
     n_coupling = 0
+    err = 0.0  # bound on ‖Σ_k (E − E_J) δ_k‖: the computed residual's distance to the true
     for _ in range(50):
         dn = float(np.linalg.norm(delta))
-        ok = np.flatnonzero(op.coupling_bound * dn <= 0.1 * tol * bn)
+        budget = 0.25 * tol * bn if err < 0.5 * tol * bn else 0.0  # spent: full rank
+        ok = np.flatnonzero(op.coupling_bound * dn <= budget)
         rank = int(ok[0]) if ok.size else p.R
         e += op.coupling(delta, rank)
+        err += float(op.coupling_bound[rank]) * dn
         n_coupling += rank
         r = b - op.mv_m(x) - e
         rn = float(np.linalg.norm(r))
-        if rn <= tol * bn:
+        if rn + err <= tol * bn:
             break
         if rn > 0.5 * r_prev:
             return None
@@ -533,7 +556,7 @@ def compensate_pixels(
     resolution_s,
     window_ticks: int,
     max_condition: float = 1e4,
-    tol: float = 1e-10,
+    tol: float = 1e-9,
     workers: int = 1,
     progress=None,
     refine: bool = True,
