@@ -23,7 +23,7 @@ def _job(kind: str, **fields: Any) -> JobSpec:
         raise InputError(J.error_line(exc.errors())) from None
 
 
-def _job_json(job: JobSpec) -> dict:
+def _job_json(job: JobSpec) -> dict[str, Any]:
     return job.model_dump(mode="json", exclude_none=True)
 
 

@@ -13,6 +13,7 @@ Built on :mod:`fluxprobe.contract`'s base models (which do not import this modul
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping, Sequence
 from typing import Annotated, Any, Literal
 
 from pydantic import (
@@ -64,7 +65,7 @@ def _given(name: str, schema: dict[str, Any]) -> dict[str, Any]:
     return {"required": [name], "properties": {name: schema}}
 
 
-def _together(rules: dict[str, Any]):
+def _together(rules: dict[str, Any]) -> Callable[[dict[str, Any]], None]:
     """A ``json_schema_extra`` that adds ``rules`` (which fields go together) to a model's
     schema, as its validator checks them."""
 
@@ -382,7 +383,7 @@ _RENDER_ONLY = {
 }
 
 
-def error_line(errors: list[dict[str, Any]]) -> str:
+def error_line(errors: Sequence[Mapping[str, Any]]) -> str:
     """One line for pydantic's validation errors of a job body (``errors()``): a field of
     another kind reads "fps is not a field of image jobs"."""
     parts = []
@@ -393,8 +394,9 @@ def error_line(errors: list[dict[str, Any]]) -> str:
             variant = loc[0] if loc and loc[0] in ("one", "rgb") else None
             loc = loc[1:] if variant else loc
             extra = e.get("type") == "extra_forbidden" and len(loc) == 1
-            if extra and (variant, loc[0]) in _RENDER_ONLY:
-                parts.append(_RENDER_ONLY[variant, loc[0]])
+            why = _RENDER_ONLY.get((variant or "", loc[0])) if extra else None
+            if why is not None:
+                parts.append(why)
                 continue
             if extra:
                 parts.append(f"{loc[0]} is not a field of {kind} jobs")

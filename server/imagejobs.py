@@ -24,9 +24,12 @@ from pathlib import Path
 
 from fluxprobe.contract_jobs import ImageJob, RenderJob, RgbRenderJob
 from fluxprobe.errors import InputError, LimitExceeded
+from fluxprobe.storage.image import open_image
 from fluxprobe.storage.image_request import ImageRequest
+from fluxprobe.storage.rendering import RenderRequest, check_rgb, parse_render
 
 from .probe_request import job_request
+from .settings import Settings
 
 __all__ = ["exact", "estimate_image", "estimate_render", "image_request", "image_spec"]
 __all__ += ["render_spec", "render_request", "render_sources", "VIDEO_FILES"]
@@ -45,7 +48,7 @@ MAX_GIF_BYTES = 1_000_000_000
 Render = RenderJob | RgbRenderJob
 
 
-def exact(value, what: str) -> Fraction:
+def exact(value: float | str, what: str) -> Fraction:
     """A decimal string or float as an exact Fraction (a float as its shortest decimal)."""
     try:
         v = Fraction(value if isinstance(value, str) else repr(float(value)))
@@ -75,7 +78,7 @@ def image_request(job: ImageJob) -> ImageRequest:
     )
 
 
-def estimate_image(settings, ds: dict, job: ImageJob) -> dict:
+def estimate_image(settings: Settings, ds: dict, job: ImageJob) -> dict:
     """Pixels, frequencies, photons, runtime of an image job on scan dataset ``ds``."""
     if ds["kind"] != "scan":
         raise InputError(f"dataset {ds['id']} is an {ds['kind']}: image jobs need a scan")
@@ -85,6 +88,8 @@ def estimate_image(settings, ds: dict, job: ImageJob) -> dict:
         raise InputError(f"scan {ds['id']}: only {done} of {n_pix} pixels acquired")
     req = image_request(job)
     q, w = ds.get("resolution_s"), ds.get("exposure_s")
+    if not q or not w:
+        raise InputError(f"scan {ds['id']} has no tick length or exposure")
     nyq = 1 / (2 * q)
     for f in req.frequencies or []:
         if f > nyq:
@@ -116,7 +121,7 @@ def estimate_image(settings, ds: dict, job: ImageJob) -> dict:
     return est
 
 
-def _limits(settings, est: dict) -> None:
+def _limits(settings: Settings, est: dict) -> None:
     if est["n_frequencies"] > settings.max_frequencies:
         raise LimitExceeded(
             f"job needs {est['n_frequencies']:.3g} frequencies, more than the limit of "
@@ -131,13 +136,12 @@ def _limits(settings, est: dict) -> None:
         )
 
 
-def render_request(job: Render, images) -> object:
+def render_request(job: Render, images: list[str]) -> RenderRequest:
     """The :class:`fluxprobe.storage.rendering.RenderRequest` of a render job: the check
     ``fluxprobe render`` makes of its options
     (:func:`~fluxprobe.storage.rendering.parse_render`)."""
-    from fluxprobe.storage.rendering import parse_render
 
-    def text(v):
+    def text(v: float | str | None) -> str | None:
         return v if v is None or isinstance(v, str) else repr(float(v))
 
     if job.fps is None and job.zoom is None:
@@ -169,23 +173,19 @@ def render_sources(job: Render) -> list[str]:
     return [job.image_job_id]
 
 
-def estimate_render(settings, sources, job: Render) -> dict:
+def estimate_render(settings: Settings, sources: list[tuple[dict, Path]], job: Render) -> dict:
     """Frames x pixels x frequencies of a render of done image jobs ``sources``
     (``[(job row, image store path)]``: one, or three for RGB)."""
     req = render_request(job, [str(p) for _, p in sources])
-    est = None
-    for image_job, image_path in sources:
-        est = _estimate_one(settings, image_job, image_path, job, req)
+    ests = [_estimate_one(settings, row, path, job, req) for row, path in sources]
     if req.rgb:
-        from fluxprobe.storage.rendering import check_rgb
-
         check_rgb([str(p) for _, p in sources])
-    return est
+    return ests[-1]
 
 
-def _estimate_one(settings, image_job: dict, image_path: Path, job: Render, req) -> dict:
-    from fluxprobe.storage.image import open_image
-
+def _estimate_one(
+    settings: Settings, image_job: dict, image_path: Path, job: Render, req: RenderRequest
+) -> dict:
     if image_job["kind"] != "image":
         raise InputError(
             f"job {image_job['id']} is a {image_job['kind']} job: render needs an image job"

@@ -20,9 +20,9 @@ from __future__ import annotations
 import json
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
-from pydantic import ValidationError
+from pydantic import BaseModel, ValidationError
 
 from fluxprobe.contract_jobs import (
     JOB_KINDS,
@@ -39,7 +39,12 @@ from . import tasks
 from .imagejobs import estimate_image, estimate_render, image_spec, render_sources, render_spec
 from .probejobs import estimate_probe, probe_spec
 
+if TYPE_CHECKING:  # the queue and the runner call in here (server.jobs imports this module)
+    from .jobs import JobQueue, JobRunner
+
 __all__ = ["JobKind", "KINDS", "kind_of", "stored_job"]
+
+Task = Callable[[str, dict], dict]
 
 
 @dataclass(frozen=True)
@@ -47,43 +52,43 @@ class JobKind:
     """How the daemon handles one job kind."""
 
     name: str
-    models: tuple[type, ...]
-    estimate: Callable[[Any, Any], tuple[dict, str]]
-    spec: Callable[[Any, dict, Any], tuple[Callable, dict]]
+    models: tuple[type[BaseModel], ...]
+    estimate: Callable[[JobQueue, Any], tuple[dict, str]]
+    spec: Callable[[JobRunner, dict, Any], tuple[Task, dict]]
     result: Literal["flux", "image", "files"]
 
 
-def _dataset(queue, job: ProbeJob | ImageJob) -> dict:
+def _dataset(queue: JobQueue, job: ProbeJob | ImageJob) -> dict:
     return queue.datasets.public(queue.datasets.row(job.dataset_id))
 
 
-def _estimate_probe(queue, job: ProbeJob) -> tuple[dict, str]:
+def _estimate_probe(queue: JobQueue, job: ProbeJob) -> tuple[dict, str]:
     ds = _dataset(queue, job)
     return estimate_probe(queue.settings, ds, job), ds["id"]
 
 
-def _estimate_image(queue, job: ImageJob) -> tuple[dict, str]:
+def _estimate_image(queue: JobQueue, job: ImageJob) -> tuple[dict, str]:
     ds = _dataset(queue, job)
     return estimate_image(queue.settings, ds, job), ds["id"]
 
 
-def _estimate_render(queue, job: RenderJob | RgbRenderJob) -> tuple[dict, str]:
+def _estimate_render(queue: JobQueue, job: RenderJob | RgbRenderJob) -> tuple[dict, str]:
     rows = [queue.row(j) for j in render_sources(job)]
     sources = [(r, queue.results_dir / f"{r['id']}.zarr") for r in rows]
     return estimate_render(queue.settings, sources, job), rows[0]["dataset_id"]
 
 
-def _spec_probe(runner, ds: dict, job: ProbeJob) -> tuple[Callable, dict]:
+def _spec_probe(runner: JobRunner, ds: dict, job: ProbeJob) -> tuple[Task, dict]:
     part = {"input": runner.store.input_ref(ds["id"], ds["path"])}
     return tasks.run_probe_job, {**part, **probe_spec(runner.settings, job)}
 
 
-def _spec_image(runner, ds: dict, job: ImageJob) -> tuple[Callable, dict]:
+def _spec_image(runner: JobRunner, ds: dict, job: ImageJob) -> tuple[Task, dict]:
     part = {"input": runner.store.input_ref(ds["id"], ds["path"])}
     return tasks.run_image_job, {**part, **image_spec(job)}
 
 
-def _spec_render(runner, ds: dict, job: RenderJob | RgbRenderJob) -> tuple[Callable, dict]:
+def _spec_render(runner: JobRunner, ds: dict, job: RenderJob | RgbRenderJob) -> tuple[Task, dict]:
     images = [runner.store.image_ref(j) for j in render_sources(job)]
     return tasks.run_render_job, render_spec(job, runner.queue.results_dir, images)
 
@@ -109,14 +114,15 @@ def stored_job(kind: str, params_json: str | None) -> JobSpec:
     last first (an RGB render before a render of one image), keeps its own fields.
     """
     params = {k: v for k, v in json.loads(params_json or "{}").items() if v is not None}
-    error = None
+    errors: list = []
     for model in reversed(KINDS[kind].models):
         names = set()
         for name, f in model.model_fields.items():
             names.add(name)
             names.update(getattr(f.validation_alias, "choices", None) or [])
         try:
-            return model.model_validate({k: v for k, v in params.items() if k in names})
+            job = model.model_validate({k: v for k, v in params.items() if k in names})
+            return job  # type: ignore[return-value]  # a model of KINDS[kind]: a JobSpec
         except ValidationError as exc:
-            error = exc
-    raise InputError(f"stored {kind} job: {error_line(error.errors())}")
+            errors = exc.errors()
+    raise InputError(f"stored {kind} job: {error_line(errors)}")

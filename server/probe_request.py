@@ -19,7 +19,7 @@ def job_request(settings: Settings, job: ProbeJob | ImageJob, **plan) -> ProbeRe
     place the CLI's requests are, :meth:`ProbeRequest.build`, with the API's parameter
     names); the daemon's ``max_frequencies`` caps a plan per stream.  ``plan`` overrides
     the job's frequency plan (an image job's discovery scan: its bands or fmax_hz only)."""
-    fields = {
+    fields: dict[str, object] = {
         "bands": job.bands or None,
         "fmax_hz": job.fmax_hz,
         "frequencies_hz": job.frequencies_hz or None,

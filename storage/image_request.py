@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
+from typing import Any
 
 from fluxprobe.errors import InputError
 from fluxprobe.probing.opencl import require_available as require_opencl
@@ -72,7 +73,7 @@ class ImageRequest:
     workers: int = 1
 
     @classmethod
-    def build(cls, *, names: str = "api", **fields) -> ImageRequest:
+    def build(cls, *, names: str = "api", **fields: Any) -> ImageRequest:
         """A validated request from keyword fields (``None`` is unset).
 
         Raises
@@ -118,7 +119,7 @@ class ImageRequest:
             kw.pop("bands", None)
         return cls(**kw)
 
-    def kwargs(self) -> dict:
+    def kwargs(self) -> dict[str, Any]:
         """The keyword arguments of :func:`~fluxprobe.storage.imaging.image_scan`."""
         out = {k: v for k, v in asdict(self).items() if k != "band_texts"}
         out["bands"] = list(self.bands) if self.bands else None  # asdict copied them
