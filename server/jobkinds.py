@@ -20,7 +20,8 @@ from __future__ import annotations
 import json
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Literal
+from pathlib import Path
+from typing import Any, Literal, Protocol
 
 from pydantic import BaseModel, ValidationError
 
@@ -36,15 +37,38 @@ from fluxprobe.contract_jobs import (
 from fluxprobe.errors import InputError
 
 from . import tasks
+from .datasets import Datasets
 from .imagejobs import estimate_image, estimate_render, image_spec, render_sources, render_spec
+from .jobstore import JobStore
 from .probejobs import estimate_probe, probe_spec
-
-if TYPE_CHECKING:  # the queue and the runner call in here (server.jobs imports this module)
-    from .jobs import JobQueue, JobRunner
+from .settings import Settings
 
 __all__ = ["JobKind", "KINDS", "kind_of", "stored_job"]
 
 Task = Callable[[str, dict], dict]
+
+
+class JobQueue(Protocol):
+    """What a kind's estimate uses of :class:`server.jobs.JobQueue` (which calls it)."""
+
+    @property
+    def settings(self) -> Settings: ...
+    @property
+    def datasets(self) -> Datasets: ...
+    @property
+    def results_dir(self) -> Path: ...
+    def row(self, job_id: str) -> dict: ...
+
+
+class JobRunner(Protocol):
+    """What a kind's spec uses of :class:`server.jobs.JobRunner` (which calls it)."""
+
+    @property
+    def settings(self) -> Settings: ...
+    @property
+    def queue(self) -> JobQueue: ...
+    @property
+    def store(self) -> JobStore: ...
 
 
 @dataclass(frozen=True)

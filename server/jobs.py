@@ -145,8 +145,9 @@ class JobQueue:
 
     def create(self, user: User, job: JobSpec) -> dict:
         est, dataset_id = self.estimate(job)
+        job_id = new_id("job")
         row = {
-            "id": new_id("job"),
+            "id": job_id,
             "kind": job.kind,
             "state": "queued",
             "user": user.name,
@@ -165,7 +166,7 @@ class JobQueue:
             ":estimate_json, :seq, :created_utc)",
             row,
         )
-        return self.row(row["id"])
+        return self.row(job_id)
 
     def row(self, job_id: str) -> dict:
         r = self.db.one(f"SELECT *, {_SOURCE} FROM jobs WHERE id = ?", (job_id,))
