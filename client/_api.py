@@ -6,66 +6,76 @@ from typing import Any
 
 from fluxprobe import contract as S
 
-from ._wire import _clean
+from ._wire import Call, _clean, endpoint
 
 
 class _Api:
-    """Endpoint definitions shared by both clients: each returns ``self._call(...)``."""
-
-    def _call(self, method: str, path: str, model: Any = None, **kw: Any) -> Any:
-        raise NotImplementedError
+    """Endpoint definitions shared by both clients: each builds its :class:`Call`, which
+    the client sends (:class:`~fluxprobe.client._wire.endpoint`)."""
 
     # health, auth
-    def health(self):
-        return self._call("GET", "/health", S.Health)
+    @endpoint
+    def health(self) -> Call[S.Health]:
+        return Call("GET", "/health", S.Health)
 
-    def whoami(self):
-        return self._call("GET", "/whoami", S.WhoAmI)
+    @endpoint
+    def whoami(self) -> Call[S.WhoAmI]:
+        return Call("GET", "/whoami", S.WhoAmI)
 
-    def create_token(self, name: str, role: str):
-        return self._call("POST", "/tokens", S.TokenCreated, json={"name": name, "role": role})
+    @endpoint
+    def create_token(self, name: str, role: str) -> Call[S.TokenCreated]:
+        return Call("POST", "/tokens", S.TokenCreated, json={"name": name, "role": role})
 
-    def tokens(self):
-        return self._call("GET", "/tokens", list[S.TokenPublic])
+    @endpoint
+    def tokens(self) -> Call[list[S.TokenPublic]]:
+        return Call("GET", "/tokens", list[S.TokenPublic])
 
-    def revoke_token(self, token_id: str):
-        return self._call("DELETE", f"/tokens/{token_id}")
+    @endpoint
+    def revoke_token(self, token_id: str) -> Call[None]:
+        return Call("DELETE", f"/tokens/{token_id}")
 
-    def ws_ticket(self):
-        return self._call("POST", "/ws-ticket", S.TicketPublic)
+    @endpoint
+    def ws_ticket(self) -> Call[S.TicketPublic]:
+        return Call("POST", "/ws-ticket", S.TicketPublic)
 
     # devices
-    def devices(self):
-        return self._call("GET", "/devices", S.DevicesPublic)
+    @endpoint
+    def devices(self) -> Call[S.DevicesPublic]:
+        return Call("GET", "/devices", S.DevicesPublic)
 
-    def configure_tdc(self, **settings: Any):
-        return self._call(
+    @endpoint
+    def configure_tdc(self, /, **settings: Any) -> Call[S.DevicesPublic]:
+        return Call(
             "PATCH",
             "/devices/tdc",
             S.DevicesPublic,
             json=S.TdcUpdate(**settings).model_dump(exclude_none=True),
         )
 
-    def move_galvo(self, x_deg: float, y_deg: float):
-        return self._call(
+    @endpoint
+    def move_galvo(self, x_deg: float, y_deg: float) -> Call[S.DevicesPublic]:
+        return Call(
             "PUT", "/devices/galvo/position", S.DevicesPublic, json={"x_deg": x_deg, "y_deg": y_deg}
         )
 
-    def take_lease(self, force: bool = False):
-        return self._call("POST", "/devices/lease", S.LeasePublic, params={"force": force})
+    @endpoint
+    def take_lease(self, force: bool = False) -> Call[S.LeasePublic]:
+        return Call("POST", "/devices/lease", S.LeasePublic, params={"force": force})
 
-    def release_lease(self):
-        return self._call("DELETE", "/devices/lease")
+    @endpoint
+    def release_lease(self) -> Call[None]:
+        return Call("DELETE", "/devices/lease")
 
     # acquisitions, scans
+    @endpoint
     def acquire(
         self,
         exposure_s: float,
         *,
         channels: list[int] | None = None,
         position_deg: tuple[float, float] | None = None,
-    ):
-        return self._call(
+    ) -> Call[S.AcquisitionPublic]:
+        return Call(
             "POST",
             "/acquisitions",
             S.AcquisitionPublic,
@@ -74,15 +84,19 @@ class _Api:
             ),
         )
 
-    def acquisitions(self):
-        return self._call("GET", "/acquisitions", list[S.AcquisitionPublic])
+    @endpoint
+    def acquisitions(self) -> Call[list[S.AcquisitionPublic]]:
+        return Call("GET", "/acquisitions", list[S.AcquisitionPublic])
 
-    def acquisition(self, acq_id: str):
-        return self._call("GET", f"/acquisitions/{acq_id}", S.AcquisitionPublic)
+    @endpoint
+    def acquisition(self, acq_id: str) -> Call[S.AcquisitionPublic]:
+        return Call("GET", f"/acquisitions/{acq_id}", S.AcquisitionPublic)
 
-    def stop_acquisition(self, acq_id: str):
-        return self._call("POST", f"/acquisitions/{acq_id}/stop", S.AcquisitionPublic)
+    @endpoint
+    def stop_acquisition(self, acq_id: str) -> Call[S.AcquisitionPublic]:
+        return Call("POST", f"/acquisitions/{acq_id}/stop", S.AcquisitionPublic)
 
+    @endpoint
     def scan(
         self,
         nx: int,
@@ -94,8 +108,8 @@ class _Api:
         pattern: str = "raster",
         settle_time_s: float = 0.0,
         filter: str | None = None,
-    ):
-        return self._call(
+    ) -> Call[S.ScanPublic]:
+        return Call(
             "POST",
             "/scans",
             S.ScanPublic,
@@ -113,30 +127,38 @@ class _Api:
             ),
         )
 
-    def scans(self):
-        return self._call("GET", "/scans", list[S.ScanPublic])
+    @endpoint
+    def scans(self) -> Call[list[S.ScanPublic]]:
+        return Call("GET", "/scans", list[S.ScanPublic])
 
-    def scan_status(self, scan_id: str, counts: bool = False):
+    @endpoint
+    def scan_status(self, scan_id: str, counts: bool = False) -> Call[S.ScanPublic]:
         """A scan's state; ``counts=True`` adds every done pixel's photon count."""
         params = {"counts": "true"} if counts else None
-        return self._call("GET", f"/scans/{scan_id}", S.ScanPublic, params=params)
+        return Call("GET", f"/scans/{scan_id}", S.ScanPublic, params=params)
 
-    def pause_scan(self, scan_id: str):
-        return self._call("POST", f"/scans/{scan_id}/pause", S.ScanPublic)
+    @endpoint
+    def pause_scan(self, scan_id: str) -> Call[S.ScanPublic]:
+        return Call("POST", f"/scans/{scan_id}/pause", S.ScanPublic)
 
-    def resume_scan(self, scan_id: str):
-        return self._call("POST", f"/scans/{scan_id}/resume", S.ScanPublic)
+    @endpoint
+    def resume_scan(self, scan_id: str) -> Call[S.ScanPublic]:
+        return Call("POST", f"/scans/{scan_id}/resume", S.ScanPublic)
 
-    def abort_scan(self, scan_id: str):
-        return self._call("POST", f"/scans/{scan_id}/abort", S.ScanPublic)
+    @endpoint
+    def abort_scan(self, scan_id: str) -> Call[S.ScanPublic]:
+        return Call("POST", f"/scans/{scan_id}/abort", S.ScanPublic)
 
     # datasets
-    def datasets(self):
-        return self._call("GET", "/datasets", list[S.DatasetPublic])
+    @endpoint
+    def datasets(self) -> Call[list[S.DatasetPublic]]:
+        return Call("GET", "/datasets", list[S.DatasetPublic])
 
-    def dataset(self, ds_id: str):
-        return self._call("GET", f"/datasets/{ds_id}", S.DatasetPublic)
+    @endpoint
+    def dataset(self, ds_id: str) -> Call[S.DatasetPublic]:
+        return Call("GET", f"/datasets/{ds_id}", S.DatasetPublic)
 
+    @endpoint
     def ticks_bytes(
         self,
         ds_id: str,
@@ -144,21 +166,24 @@ class _Api:
         format: str = "npy",
         pixel: int | None = None,
         channel: int | None = None,
-    ):
+    ) -> Call[bytes]:
         """The raw ``.npy`` / ``.ptu`` bytes of a dataset's (or pixel's) photons."""
-        return self._call(
+        return Call(
             "GET",
             f"/datasets/{ds_id}/ticks",
             bytes,
             params=_clean({"format": format, "pixel": pixel, "channel": channel}),
         )
 
-    def delete_dataset(self, ds_id: str):
-        return self._call("DELETE", f"/datasets/{ds_id}")
+    @endpoint
+    def delete_dataset(self, ds_id: str) -> Call[None]:
+        return Call("DELETE", f"/datasets/{ds_id}")
 
     # jobs
+    @endpoint
     def submit_job(
         self,
+        /,
         dataset_id: str | None,
         *,
         bands: list[str] | None = None,
@@ -176,7 +201,7 @@ class _Api:
         precision: str | None = None,
         allow_aliasing: bool = False,
         **fields: Any,
-    ):
+    ) -> Call[S.JobPublic]:
         """Queue a job; ``fields``: other :class:`~fluxprobe.contract.JobCreate` fields."""
         given = (("eps", eps), ("engine", engine), ("precision", precision))
         extra = {k: v for k, v in given if v is not None}
@@ -196,27 +221,38 @@ class _Api:
             allow_aliasing=allow_aliasing,
             **extra,
         )
-        return self._call("POST", "/jobs", S.JobPublic, json=body.model_dump(exclude_none=True))
+        return Call("POST", "/jobs", S.JobPublic, json=body.model_dump(exclude_none=True))
 
-    def submit_render(self, image_job_id: str, fps: float | str, **fields: Any):
+    @endpoint
+    def submit_render(
+        self, /, image_job_id: str, fps: float | str, **fields: Any
+    ) -> Call[S.JobPublic]:
         """Queue a render of a done image job (``fps`` exact as a decimal string)."""
-        return self.submit_job(None, kind="render", image_job_id=image_job_id, fps=fps, **fields)
+        return _Api.submit_job.build(
+            self, None, kind="render", image_job_id=image_job_id, fps=fps, **fields
+        )
 
-    def result_file(self, job_id: str, name: str = "video.gif"):
+    @endpoint
+    def result_file(self, job_id: str, name: str = "video.gif") -> Call[bytes]:
         """The bytes of a render job's file: ``video.gif`` or ``frames.npy``."""
-        return self._call("GET", f"/results/{job_id}/files/{name}", bytes)
+        return Call("GET", f"/results/{job_id}/files/{name}", bytes)
 
-    def job(self, job_id: str):
-        return self._call("GET", f"/jobs/{job_id}", S.JobPublic)
+    @endpoint
+    def job(self, job_id: str) -> Call[S.JobPublic]:
+        return Call("GET", f"/jobs/{job_id}", S.JobPublic)
 
-    def cancel_job(self, job_id: str):
-        return self._call("DELETE", f"/jobs/{job_id}", S.JobPublic)
+    @endpoint
+    def cancel_job(self, job_id: str) -> Call[S.JobPublic]:
+        return Call("DELETE", f"/jobs/{job_id}", S.JobPublic)
 
-    def queue(self):
-        return self._call("GET", "/queue", S.QueuePublic)
+    @endpoint
+    def queue(self) -> Call[S.QueuePublic]:
+        return Call("GET", "/queue", S.QueuePublic)
 
-    def set_queue_paused(self, paused: bool):
-        return self._call("PATCH", "/queue", S.QueuePublic, json={"paused": paused})
+    @endpoint
+    def set_queue_paused(self, paused: bool) -> Call[S.QueuePublic]:
+        return Call("PATCH", "/queue", S.QueuePublic, json={"paused": paused})
 
-    def history(self, limit: int = 100):
-        return self._call("GET", "/history", list[S.JobPublic], params={"limit": limit})
+    @endpoint
+    def history(self, limit: int = 100) -> Call[list[S.JobPublic]]:
+        return Call("GET", "/history", list[S.JobPublic], params={"limit": limit})

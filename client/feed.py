@@ -4,8 +4,12 @@ from __future__ import annotations
 
 import json
 from collections.abc import Iterator
+from typing import TYPE_CHECKING, Any
 
 from fluxprobe import errors as _cerr
+
+if TYPE_CHECKING:
+    from websockets.sync.client import ClientConnection
 
 __all__ = ["Feed"]
 
@@ -13,7 +17,7 @@ __all__ = ["Feed"]
 class Feed:
     """A synchronous WebSocket feed: iterate for messages (dicts), ``recv(timeout_s)``."""
 
-    def __init__(self, ws, topics: list[str] | None) -> None:
+    def __init__(self, ws: ClientConnection, topics: list[str] | None) -> None:
         self.ws = ws
         self.hello = self._decode(ws.recv(timeout=10))
         if self.hello.get("type") != "hello":
@@ -22,10 +26,11 @@ class Feed:
             ws.send(json.dumps({"subscribe": list(topics)}))
 
     @staticmethod
-    def _decode(raw) -> dict:
-        return json.loads(raw)
+    def _decode(raw: str | bytes) -> dict[str, Any]:
+        msg: dict[str, Any] = json.loads(raw)
+        return msg
 
-    def recv(self, timeout_s: float | None = None) -> dict:
+    def recv(self, timeout_s: float | None = None) -> dict[str, Any]:
         from websockets.exceptions import ConnectionClosed
 
         try:
@@ -33,7 +38,7 @@ class Feed:
         except ConnectionClosed as exc:
             raise _cerr.ApiError(f"WebSocket closed: {exc}") from None
 
-    def __iter__(self) -> Iterator[dict]:
+    def __iter__(self) -> Iterator[dict[str, Any]]:
         while True:
             yield self.recv()
 

@@ -26,7 +26,9 @@ import asyncio
 import json
 import time
 from collections.abc import Callable
-from typing import Any
+from functools import partial
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Protocol, TypeVar, cast, overload
 
 import httpx
 
@@ -40,6 +42,9 @@ from ._wire import (
     _FINAL_JOB,
     _FINAL_RUN,
     _UPLOAD_TIMEOUT,
+    AsyncSender,
+    Call,
+    SyncSender,
     _parse,
     _upload_form,
     _ws_url,
@@ -47,10 +52,28 @@ from ._wire import (
 )
 from .feed import Feed
 
+if TYPE_CHECKING:
+    import numpy as np
+    from websockets.asyncio.client import ClientConnection
+
+T = TypeVar("T")
+
+
+class _Run(Protocol):
+    """What :meth:`Client._wait` polls: a run or a job."""
+
+    @property
+    def id(self) -> str: ...
+    @property
+    def state(self) -> str: ...
+
+
+R = TypeVar("R", bound=_Run)
+
 __all__ = ["Client", "AsyncClient", "Feed", "raise_for_error", "API_PREFIX"]
 
 
-class Client(_Api):
+class Client(_Api, SyncSender):
     """Synchronous client.
 
     Parameters
@@ -80,12 +103,20 @@ class Client(_Api):
             transport=transport,
         )
 
-    def _call(self, method: str, path: str, model: Any = None, **kw: Any) -> Any:
+    @overload
+    def _call(self, method: str, path: str, model: None = None, **kw: Any) -> None: ...
+    @overload
+    def _call(self, method: str, path: str, model: type[T], **kw: Any) -> T: ...
+    def _call(self, method: str, path: str, model: type[T] | None = None, **kw: Any) -> T | None:
         try:
             resp = self._http.request(method, path, **kw)
         except httpx.TransportError as exc:
             raise _cerr.ApiError(f"cannot reach {self.base_url}: {exc}", status_code=0) from None
         return _parse(model, resp)
+
+    def _send(self, call: Call[T]) -> T:
+        # a Call[None] has no model and answers None
+        return cast(T, self._call(call.method, call.path, call.model, **call.kw))
 
     def close(self) -> None:
         self._http.close()
@@ -98,7 +129,7 @@ class Client(_Api):
 
     def upload_dataset(
         self,
-        path,
+        path: str | Path,
         *,
         resolution_s: float | str | None = None,
         exposure_s: float | None = None,
@@ -137,23 +168,26 @@ class Client(_Api):
             )
 
     # helpers beyond the endpoints
-    def ticks(self, ds_id: str, *, pixel: int | None = None, channel: int | None = None):
+    def ticks(
+        self, ds_id: str, *, pixel: int | None = None, channel: int | None = None
+    ) -> np.ndarray:
         """Photon ticks as ``int64[M]`` (numpy)."""
         import io
 
         import numpy as np
 
         data = self.ticks_bytes(ds_id, format="npy", pixel=pixel, channel=channel)
-        return np.load(io.BytesIO(data), allow_pickle=False)
+        ticks: np.ndarray = np.load(io.BytesIO(data), allow_pickle=False)
+        return ticks
 
     def _wait(
         self,
-        get: Callable,
-        final: tuple,
+        get: Callable[[], R],
+        final: tuple[str, ...],
         timeout_s: float,
         poll_s: float,
-        progress: Callable | None,
-    ):
+        progress: Callable[[R], object] | None,
+    ) -> R:
         deadline = time.monotonic() + timeout_s
         while True:
             obj = get()
@@ -170,19 +204,21 @@ class Client(_Api):
         acq_id: str,
         timeout_s: float = 600,
         poll_s: float = 0.1,
-        progress: Callable | None = None,
+        progress: Callable[[S.AcquisitionPublic], object] | None = None,
     ) -> S.AcquisitionPublic:
-        return self._wait(lambda: self.acquisition(acq_id), _FINAL_RUN, timeout_s, poll_s, progress)
+        return self._wait(
+            partial(self.acquisition, acq_id), _FINAL_RUN, timeout_s, poll_s, progress
+        )
 
     def wait_scan(
         self,
         scan_id: str,
         timeout_s: float = 3600,
         poll_s: float = 0.2,
-        progress: Callable | None = None,
+        progress: Callable[[S.ScanPublic], object] | None = None,
     ) -> S.ScanPublic:
         return self._wait(
-            lambda: self.scan_status(scan_id), _FINAL_RUN, timeout_s, poll_s, progress
+            partial(self.scan_status, scan_id), _FINAL_RUN, timeout_s, poll_s, progress
         )
 
     def wait_job(
@@ -190,9 +226,9 @@ class Client(_Api):
         job_id: str,
         timeout_s: float = 3600,
         poll_s: float = 0.2,
-        progress: Callable | None = None,
+        progress: Callable[[S.JobPublic], object] | None = None,
     ) -> S.JobPublic:
-        return self._wait(lambda: self.job(job_id), _FINAL_JOB, timeout_s, poll_s, progress)
+        return self._wait(partial(self.job, job_id), _FINAL_JOB, timeout_s, poll_s, progress)
 
     def watch(self, topics: list[str] | None = None, *, timeout_s: float = 10.0) -> Feed:
         """Open the WebSocket feed (a fresh ticket each time); use as a context manager."""
@@ -208,7 +244,7 @@ class Client(_Api):
             raise
 
 
-class AsyncClient(_Api):
+class AsyncClient(_Api, AsyncSender):
     """Asynchronous client: the same methods as :class:`Client`, awaited."""
 
     def __init__(
@@ -228,12 +264,22 @@ class AsyncClient(_Api):
             transport=transport,
         )
 
-    async def _call(self, method: str, path: str, model: Any = None, **kw: Any) -> Any:
+    @overload
+    async def _call(self, method: str, path: str, model: None = None, **kw: Any) -> None: ...
+    @overload
+    async def _call(self, method: str, path: str, model: type[T], **kw: Any) -> T: ...
+    async def _call(
+        self, method: str, path: str, model: type[T] | None = None, **kw: Any
+    ) -> T | None:
         try:
             resp = await self._http.request(method, path, **kw)
         except httpx.TransportError as exc:
             raise _cerr.ApiError(f"cannot reach {self.base_url}: {exc}", status_code=0) from None
         return _parse(model, resp)
+
+    async def _send(self, call: Call[T]) -> T:
+        # a Call[None] has no model and answers None
+        return cast(T, await self._call(call.method, call.path, call.model, **call.kw))
 
     async def aclose(self) -> None:
         await self._http.aclose()
@@ -246,7 +292,7 @@ class AsyncClient(_Api):
 
     async def upload_dataset(
         self,
-        path,
+        path: str | Path,
         *,
         resolution_s: float | str | None = None,
         exposure_s: float | None = None,
@@ -264,13 +310,16 @@ class AsyncClient(_Api):
                 timeout=_UPLOAD_TIMEOUT,
             )
 
-    async def ticks(self, ds_id: str, *, pixel: int | None = None, channel: int | None = None):
+    async def ticks(
+        self, ds_id: str, *, pixel: int | None = None, channel: int | None = None
+    ) -> np.ndarray:
         import io
 
         import numpy as np
 
         data = await self.ticks_bytes(ds_id, format="npy", pixel=pixel, channel=channel)
-        return np.load(io.BytesIO(data), allow_pickle=False)
+        ticks: np.ndarray = np.load(io.BytesIO(data), allow_pickle=False)
+        return ticks
 
     async def wait_job(
         self, job_id: str, timeout_s: float = 3600, poll_s: float = 0.2
@@ -284,7 +333,9 @@ class AsyncClient(_Api):
                 raise _perr.DeviceTimeout(f"{job_id} still {j.state} after {timeout_s:g} s")
             await asyncio.sleep(poll_s)
 
-    async def watch(self, topics: list[str] | None = None):
+    async def watch(
+        self, topics: list[str] | None = None
+    ) -> tuple[ClientConnection, dict[str, Any]]:
         """An async WebSocket connection (``websockets``), after the hello message.
 
         Returns ``(connection, hello)``; ``json.loads(await conn.recv())`` gives messages.
