@@ -5,6 +5,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -13,6 +14,11 @@ from fluxprobe.errors import DeviceError, InputError, StorageError
 from .checks import check_scan_request
 from .devices import Lab, fault_kind
 from .marker_timing import MarkerTimedPixels
+
+if TYPE_CHECKING:
+    from fluxprobe.drivers.tdc import EventBatch
+    from fluxprobe.storage import ScanWriter
+
 from .runs import (
     DETECTOR_CHANNEL,
     SYNC_CHANNEL,
@@ -26,7 +32,7 @@ from .runs import (
 __all__ = ["run_scan"]
 
 
-def _pixel_markers(events, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _pixel_markers(events: EventBatch, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """A pixel's marker records in the store's codes: the TDC's external markers (bit
     masks 1..15) and the events of the sync input 0 (code 0) unless 0 is a kept channel."""
     mt, mc = events.marker_ticks, events.marker_bits.astype(np.uint8)
@@ -41,8 +47,20 @@ def _pixel_markers(events, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _scan_writer(
-    path, nx, ny, q, dwell_s, pattern, x_range, y_range, md, resume, overwrite, flush, wait_s
-):
+    path: str | Path,
+    nx: int,
+    ny: int,
+    q: float,
+    dwell_s: float,
+    pattern: str,
+    x_range: Sequence[float] | None,
+    y_range: Sequence[float] | None,
+    md: dict[str, Any],
+    resume: bool,
+    overwrite: bool,
+    flush: float,
+    wait_s: float,
+) -> ScanWriter:
     from fluxprobe.storage import ScanWriter, open_scan
 
     if not resume:
@@ -94,7 +112,7 @@ def run_scan(
     channels: Sequence[int] = (DETECTOR_CHANNEL,),
     resume: bool = False,
     overwrite: bool = False,
-    metadata: dict | None = None,
+    metadata: dict[str, Any] | None = None,
     flush_interval_s: float = 0.5,
     resume_lock_wait_s: float = 0.0,
     control: RunControl | None = None,
@@ -175,7 +193,10 @@ def run_scan(
 
     wiring = lab.config.scan_markers
     if wiring is None:
-        timing = {"source": "measurement-start", "measurement": "one per pixel"}
+        timing: dict[str, str | None] = {
+            "source": "measurement-start",
+            "measurement": "one per pixel",
+        }
     else:
         timing = {
             "source": "tdc-markers",

@@ -117,7 +117,9 @@ def find_fundamentals(
         if used[i] or f[i] < f0_min:
             continue
         f0 = f[i]
-        ks, fs, idx = [], [], []
+        ks: list[int] = []
+        fs: list[float] = []
+        idx: list[int] = []
         for j in range(i, f.size):
             k = round(f[j] / f0)
             if k < 1 or abs(f[j] - k * f0) >= tol_hz:
@@ -362,7 +364,7 @@ def adaptive_fluxrec(
     cf = np.array([c.frequency for _, c in coarse.components])
     cf_lines = np.array([c.frequency for _, c in coarse.components if c.kind == "line"])
     fund_c = find_fundamentals(cf_lines, 2.0 / wc, min_harmonics=min_harmonics)
-    k_coarse = {}
+    k_coarse: dict[float, int] = {}
     deferred: list[tuple[float, tuple[float, float]]] = []
     for f in cf.tolist():
         if f <= low:
@@ -568,7 +570,7 @@ def adaptive_fluxrec(
     false_lines = sum(b.alpha * b.count for b in fine.bands) + a_comb * n_comb + extra_false
     probed = sum(b.count for b in coarse.bands) + n_fine + n_comb
     skipped = max(0.0, 1.0 - (n_fine + n_comb) / exhaustive)
-    report = {
+    block = {  # (report: the progress function above)
         "mode": "adaptive",
         "fmax": fmax_hz,
         "coarse_window": wc,
@@ -605,5 +607,5 @@ def adaptive_fluxrec(
         components=comps,
         band_stats=stats,
         runtime_s=time.perf_counter() - t0,
-        engine={**fine.engine, "adaptive": report},
+        engine={**fine.engine, "adaptive": block},
     )

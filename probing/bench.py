@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from typing import Any
 
 import numpy as np
 
@@ -103,7 +104,7 @@ def run_case(
     if executor == "processes":
         from .parallel import DaskExecutor
 
-        ex = DaskExecutor("local", workers=workers, processes=True)
+        ex: DaskExecutor | ThreadExecutor = DaskExecutor("local", workers=workers, processes=True)
     else:
         ex = ThreadExecutor(workers)
     timed = band
@@ -394,7 +395,7 @@ def plain_scan(
 
     def chunk(s0, s1):
         x = word_to_radians(phase_words(ticks, *split_word(band.step_word)))
-        opts = {} if upsampfac is None else {"upsampfac": upsampfac}
+        opts: dict[str, Any] = {} if upsampfac is None else {"upsampfac": upsampfac}
         e = achievable(eps, b, "double", upsampfac or 0.0)  # the engine's floor rule too
         plan = finufft.Plan(1, (b,), eps=e, isign=-1, dtype="complex128", nthreads=1, **opts)
         plan.setpts(x)

@@ -41,6 +41,7 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -201,7 +202,11 @@ def run_setting(
     from .scan import fluxrec
 
     settings = NufftSettings(eps=st.eps, precision=st.precision)
-    row = {"scene": prep.case.name, "method": f"fluxrec-{st.mode}", "setting": st.label()}
+    row: dict[str, Any] = {
+        "scene": prep.case.name,
+        "method": f"fluxrec-{st.mode}",
+        "setting": st.label(),
+    }
     row.update(dataclasses.asdict(st))
     fmax = min(prep.case.fmax_hz * st.fmax_scale, prep.stream.nyquist_hz)
     row["fmax_hz"] = fmax
@@ -252,7 +257,7 @@ def run_setting(
                 executor=executor,
             )
 
-    times = []
+    times: list[float] = []
     while len(times) < max(1, repeats) and (not times or sum(times) < repeat_budget_s):
         t0 = time.perf_counter()
         res = call()
@@ -293,7 +298,7 @@ def joint_oracle(prep: Prepared) -> FluxFunction:
     from .scan import oracle_result
 
     s = prep.stream
-    f = np.array(sorted({float(x) for x, _, _ in prep.truth_lines if x > 0}))
+    f = np.array(sorted({float(x) for x, _, _ in prep.truth_lines or [] if x > 0}))
     if prep.dead_time_s:
         return FluxFunction.from_result(oracle_result(s, f, dead_time_s=prep.dead_time_s))
     o = probe_oracle(s, f)
@@ -365,7 +370,7 @@ def baseline_rows(prep: Prepared, fluxrec_default: dict | None) -> list[dict]:
                 }
             )
     if prep.truth_lines and has_line_list(prep):
-        f = np.array(sorted({float(x) for x, _, _ in prep.truth_lines if x > 0}))
+        f = np.array(sorted({float(x) for x, _, _ in prep.truth_lines or [] if x > 0}))
         t0 = time.perf_counter()
         ff = oracle_flux(s, f)
         secs = time.perf_counter() - t0
@@ -445,7 +450,11 @@ def sweep(
         fluxrec_rows = []
         for st in settings_grid(prep, quick):
             if quick and st.mode not in case.quick_modes:
-                row = {"scene": case.name, "method": f"fluxrec-{st.mode}", "setting": st.label()}
+                row: dict[str, Any] = {
+                    "scene": case.name,
+                    "method": f"fluxrec-{st.mode}",
+                    "setting": st.label(),
+                }
                 row["skipped"] = f"--quick runs only {'/'.join(case.quick_modes)} here"
                 row["default"] = st == default
                 row["M"] = prep.stream.n

@@ -11,6 +11,7 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -20,6 +21,10 @@ from .cfar import power_threshold
 from .flux import FluxFunction
 from .metrics import peak_position, pulse_fwhm, rmse
 from .plan import DEFAULT_STEP_FACTOR
+
+if TYPE_CHECKING:
+    from .simulate import Scene
+    from .stream import Stream
 
 __all__ = ["KNOBS", "Case", "Prepared", "cases", "has_line_list", "prepare", "score"]
 
@@ -281,12 +286,13 @@ class Prepared:
     """A case simulated once: stream, truth samples and lines, reference threshold."""
 
     case: Case
-    scene: object
-    stream: object
+    scene: Scene
+    stream: Stream
     times: np.ndarray
     origin: float
     truth_values: np.ndarray
-    truth_lines: list | None  # [(f, a, φ)] of the recorded flux without dead-time losses
+    # [(f, a, φ)] of the recorded flux without dead-time losses
+    truth_lines: list[tuple[float, float, float]] | None
     a_ref: float
     dead_time_s: float
     extra: dict = field(default_factory=dict)
@@ -347,7 +353,8 @@ def _evaluate(ff, prep: Prepared) -> np.ndarray:
     return np.asarray(ff(prep.origin + prep.times), dtype=np.float64)  # baselines: callables
 
 
-def _pulse_metrics(ff: FluxFunction, prep: Prepared) -> dict | None:
+def _pulse_metrics(ff: FluxFunction, prep: Prepared) -> dict[str, float | None] | None:
+    assert prep.case.pulse is not None  # the callers ask for a case with a pulse
     rep, delay = prep.case.pulse
     w = prep.stream.exposure_s
     centre = round(0.5 * w * rep) / rep + delay
@@ -357,7 +364,7 @@ def _pulse_metrics(ff: FluxFunction, prep: Prepared) -> dict | None:
         y = ff.evaluate(off, origin=repr(centre))
     else:
         y = np.asarray(ff(centre + off), dtype=np.float64)
-    out = {
+    out: dict[str, float | None] = {
         "peak_rel_err": float(y.max() / truth.max() - 1.0),
         "peak_shift_ps": float((peak_position(off, y) - peak_position(off, truth)) * 1e12),
         "fwhm_true_ps": float(pulse_fwhm(off, truth, baseline=None) * 1e12),
@@ -381,7 +388,7 @@ def score(ff, prep: Prepared, *, band_window_s: float | None = None) -> dict:
     """
     case = prep.case
     est = _evaluate(ff, prep)
-    out = {"rmse": rmse(est, prep.truth_values)}
+    out: dict[str, Any] = {"rmse": rmse(est, prep.truth_values)}
     out["rmse_rel"] = out["rmse"] / float(np.std(prep.truth_values))
     if not isinstance(ff, FluxFunction):
         if case.pulse:
@@ -412,9 +419,10 @@ def has_line_list(prep: Prepared) -> bool:
 
 def _line_errors(ff: FluxFunction, prep: Prepared, window_s: float) -> dict:
     tol = 1.0 / window_s
-    tf = np.array([f for f, _, _ in prep.truth_lines], dtype=np.float64)
-    ta = np.array([a for _, a, _ in prep.truth_lines], dtype=np.float64)
-    tp = np.array([p for _, _, p in prep.truth_lines], dtype=np.float64)
+    lines = prep.truth_lines or []  # the callers check there are some
+    tf = np.array([f for f, _, _ in lines], dtype=np.float64)
+    ta = np.array([a for _, a, _ in lines], dtype=np.float64)
+    tp = np.array([p for _, _, p in lines], dtype=np.float64)
     found = ff.frequencies
     order = np.argsort(found)
     fs = found[order]
@@ -438,9 +446,9 @@ def _line_errors(ff: FluxFunction, prep: Prepared, window_s: float) -> dict:
     hit = set()
     if tf.size and above.size:
         ts = np.sort(tf)
-        j = np.clip(np.searchsorted(ts, above), 1, max(ts.size - 1, 1))
-        lo = ts[np.clip(j - 1, 0, ts.size - 1)]
-        hi = ts[np.clip(j, 0, ts.size - 1)]
+        jj = np.clip(np.searchsorted(ts, above), 1, max(ts.size - 1, 1))
+        lo = ts[np.clip(jj - 1, 0, ts.size - 1)]
+        hi = ts[np.clip(jj, 0, ts.size - 1)]
         near = np.where(np.abs(lo - above) <= np.abs(hi - above), lo, hi)
         ok = np.abs(near - above) < tol
         hit = set(near[ok].tolist())

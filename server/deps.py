@@ -11,17 +11,19 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from fluxprobe.errors import PermissionDenied
 
 from .auth import User, role_at_least
+from .state import AppState
 
 __all__ = ["AppStateDep", "AnyUser", "Analyst", "Operator", "Admin", "Hardware"]
 
 _bearer = HTTPBearer(auto_error=False, description="API token (fluxprobe token create)")
 
 
-def get_state(request: Request):
-    return request.app.state.fp
+def get_state(request: Request) -> AppState:
+    state: AppState = request.app.state.fp
+    return state
 
 
-AppStateDep = Annotated[object, Depends(get_state)]
+AppStateDep = Annotated[AppState, Depends(get_state)]
 
 
 def current_user(

@@ -20,12 +20,16 @@ from __future__ import annotations
 import math
 from fractions import Fraction
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from fluxprobe.contract import FOREIGN_FIELDS, IMAGE_FIELDS, RENDER_FIELDS
 from fluxprobe.errors import InputError, LimitExceeded
 from fluxprobe.probing.opencl import require_available as require_opencl
 
 from .probe_request import job_request
+
+if TYPE_CHECKING:
+    from fluxprobe.storage.rendering import RenderRequest
 
 __all__ = ["IMAGE_FIELDS", "RENDER_FIELDS", "check_kind_fields", "exact", "estimate_image"]
 __all__ += ["estimate_render", "image_spec", "render_spec", "render_request", "render_sources"]
@@ -118,6 +122,8 @@ def estimate_image(settings, ds: dict, body: dict) -> dict:
         raise InputError(f"scan {ds['id']}: only {done} of {n_pix} pixels acquired")
     p = _image_params(body)
     q, w = ds.get("resolution_s"), ds.get("exposure_s")
+    if q is None or w is None:
+        raise InputError(f"scan {ds['id']}: its tick length or dwell is not recorded")
     nyq = 1 / (2 * q)
     for f in p["frequencies"] or []:
         if f > nyq:
@@ -164,7 +170,7 @@ def _limits(settings, est: dict) -> None:
         )
 
 
-def render_request(body: dict, images) -> object:
+def render_request(body: dict, images: list[str]) -> RenderRequest:
     """The :class:`fluxprobe.storage.rendering.RenderRequest` of a render body (the same
     check ``fluxprobe render`` makes of its options)."""
     from fluxprobe.storage.rendering import parse_render
@@ -219,6 +225,8 @@ def estimate_render(settings, sources, body: dict) -> dict:
         from fluxprobe.storage.rendering import check_rgb
 
         check_rgb([str(p) for _, p in sources])
+    if est is None:
+        raise InputError("a render needs an image job")
     return est
 
 

@@ -34,6 +34,7 @@ import heapq
 import json
 import logging
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from fluxprobe.errors import (
     Cancelled,
@@ -45,6 +46,12 @@ from fluxprobe.errors import (
 )
 
 from .auth import User
+
+if TYPE_CHECKING:
+    from distributed import Client as DaskClient
+    from distributed.deploy.cluster import Cluster
+
+    from .cluster import WorkerGate
 from .datasets import Datasets
 from .db import Database, loads, new_id, utc_now
 from .probe_request import job_request
@@ -392,9 +399,9 @@ class JobRunner:
         self.settings = settings
         self.hub = hub
         self.store = JobStore(settings, queue.results_dir)
-        self.client = None
-        self.cluster = None
-        self.gate = None
+        self.client: DaskClient | None = None
+        self.cluster: Cluster | None = None
+        self.gate: WorkerGate | None = None
         self.running: dict[str, asyncio.Task] = {}
         self._cancel_requested: set[str] = set()
         self._wake = asyncio.Event()
@@ -406,9 +413,9 @@ class JobRunner:
 
         self.client, self.cluster = await connect(self.settings)
         if self.settings.external_cluster:
-            self.gate = WorkerGate(self.client)
-            await self.gate.check_scheduler()
-            await self.gate.check()
+            self.gate = gate = WorkerGate(self.client)
+            await gate.check_scheduler()
+            await gate.check()
         n = self.queue.recover()
         if n:
             log.info("%d interrupted job(s) queued again", n)
@@ -480,6 +487,8 @@ class JobRunner:
         """Refuse mismatched workers as they join; note how long no worker was there."""
         import time
 
+        if self.gate is None:  # the runner's own cluster: every worker is ours
+            return
         accepted = await self.gate.check()
         if accepted:
             self._no_worker_since = None
@@ -551,6 +560,8 @@ class JobRunner:
                     "submitted_utc": r["created_utc"],
                 },
             }
+            if self.client is None:
+                raise RuntimeError("the job runner is not started")  # _dispatch runs after
             fut = self.client.submit(task, job_id, spec, pure=False, key=job_id)
             waiter = asyncio.ensure_future(fut)
             worker = None

@@ -65,7 +65,7 @@ class _Signals:
     def __init__(self, names: dict | None) -> None:
         self._cancel = self._progress = None
         client = _client() if names else None
-        if client is not None:
+        if names and client is not None:
             from distributed import Event, Variable
 
             self._cancel = Event(names["cancel"], client=client)
@@ -115,7 +115,7 @@ class _Workspace:
         self.job_id = job_id
         self.output = spec.get("output") or {"dir": spec["result_dir"]}
         self.remote = "url" in self.output
-        self.scratch = None
+        self.scratch: Path | None = None
         if self.remote:
             from distributed import get_worker
 
@@ -136,6 +136,8 @@ class _Workspace:
         from fluxprobe.storage.remote import get_tree
 
         name = ref["url"].rstrip("/").rsplit("/", 1)[-1]
+        if self.scratch is None:  # a URL input with a local output folder
+            self.scratch = Path(tempfile.mkdtemp(prefix=f"fluxprobe-{self.job_id}-"))
         dest = self.scratch / "in" / name
         if not dest.exists():
             get_tree(ref["url"], dest, ref.get("options"))

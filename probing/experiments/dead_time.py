@@ -201,7 +201,9 @@ def run(cfg: Config | None = None) -> ExperimentResult:
                         "amp_ratio_uncompensated_mean": float(a_u.mean()),
                         "amp_ratio_oracle_mean": float(a_o.mean()),
                         "amp_ratio_oracle_std": float(a_o.std()),
-                        "amp_error_oracle_rel": float(np.mean(orc.amplitude_errors) / a),
+                        "amp_error_oracle_rel": float(
+                            np.mean(np.asarray(orc.amplitude_errors)) / a
+                        ),
                         "dc_ratio_compensated": comp.dc / rate,
                         "dc_ratio_uncompensated": s.n / w / rate,
                         "dc_ratio_throughput_model": 1.0 / (1.0 + rate * cfg.dead_time_s),

@@ -31,6 +31,7 @@ import logging
 import math
 import time
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 from scipy import stats
@@ -136,7 +137,8 @@ def run(cfg: Config | None = None) -> ExperimentResult:
     ang = word_to_radians(phase_words(s.ticks[None, :], hi[:, None], lo[:, None]))
     cos_t, sin_t = np.cos(ang), np.sin(ang)
     mean0 = flux_coefficient(cfg, 0.0).real * w  # expected parent count
-    rows, arrays, summary = [], {}, {"per_n": []}
+    rows, arrays = [], {}
+    summary: dict[str, Any] = {"per_n": []}
     phi_f = flux_coefficient(cfg, f)
     phi_0 = float(flux_coefficient(cfg, 0.0).real)
     phi_2f = flux_coefficient(cfg, 2 * f)

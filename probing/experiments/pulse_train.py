@@ -28,6 +28,7 @@ import logging
 import math
 import time
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 
@@ -139,7 +140,8 @@ def run(cfg: Config | None = None) -> ExperimentResult:
     """
     cfg = cfg or Config.quick()
     t0 = time.perf_counter()
-    rows, summary, arrays = [], {"trains": []}, {}
+    rows, arrays = [], {}
+    summary: dict[str, Any] = {"trains": []}
     centres = bin_centres(1.0 / cfg.repetition_hz, cfg.bin_s)
     if cfg.mode == "medium":
         plan = [(cfg.fwhms_s[0], cfg.fmax_hz[0], cfg.exposures_s, cfg.n_streams)]
@@ -161,7 +163,13 @@ def run(cfg: Config | None = None) -> ExperimentResult:
         harmonics = cfg.repetition_hz * np.arange(1, int(fmax // cfg.repetition_hz) + 1)
         per_exp = []
         for ei, exposure in enumerate(exposures):
-            acc = {"probing": [], "oracle": [], "histogram": [], "n": [], "runtime": []}
+            acc: dict[str, list[Any]] = {
+                "probing": [],
+                "oracle": [],
+                "histogram": [],
+                "n": [],
+                "runtime": [],
+            }
             for k in range(n_streams):
                 seed = cfg.seed + 100_000 * ti + 1000 * ei + k
                 s = simulate(_scene(cfg, fwhm, exposure, seed))
@@ -227,7 +235,7 @@ def run(cfg: Config | None = None) -> ExperimentResult:
             )
         big = [e for e in per_exp if e["mean_n"] > 100]
         ordered = [e["rmse_oracle"] <= e["rmse_probing"] <= e["rmse_histogram"] for e in big]
-        pulse = {}
+        pulse: dict[str, float | None] = {}
         key = f"train{ti}_probing"
         if key in arrays:
             for name in ("truth", "probing", "oracle"):

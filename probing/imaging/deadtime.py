@@ -43,6 +43,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import scipy.fft as sfft
@@ -295,7 +296,7 @@ class _Nufft:
         import finufft
 
         eps = achievable(eps, n_modes)
-        kw = {"modeord": 0, "nthreads": 1, "dtype": "complex128"}
+        kw: dict[str, Any] = {"modeord": 0, "nthreads": 1, "dtype": "complex128"}
         self.t1 = finufft.Plan(1, (n_modes,), n_trans=1, eps=eps, isign=-1, **kw)
         self.t1.setpts(x)
         self.t2 = finufft.Plan(2, (n_modes,), n_trans=1, eps=eps, isign=1, **kw)
@@ -430,6 +431,7 @@ class _Pixel:
         w, d = p.w, p.d
         out = np.zeros(p.fast.size, np.complex128)
         if rank > 0:
+            assert self.nu_b is not None and self.nu_l is not None  # both sets of lines
             coef = np.zeros((rank, 2 * p.CB + 1), np.complex128)
             coef[:, p.iB] = p.V[:rank] * xb[None, :]
             a = self.nu_b.type2(coef)  # [J, N]
@@ -452,6 +454,7 @@ class _Pixel:
         w, d = p.w, p.d
         out = np.zeros(p.slow.size, np.complex128)
         if rank > 0:
+            assert self.nu_b is not None and self.nu_l is not None  # both sets of lines
             coef = np.zeros((rank, 2 * p.CL + 1, 2 * p.H + 1), np.complex128)
             coef[:, p.iL[0], p.iL[1]] = p.U[:rank].conj() * xl[None, :]
             v = self.nu_l.type2(coef.reshape(-1, 2 * p.H + 1))

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from fractions import Fraction
 
 import numpy as np
 
@@ -174,7 +175,7 @@ def probe_pixels(
     fset: FrequencySet,
     *,
     resolution_s,
-    window_s: float,
+    window_s: float | Fraction | str,
     origins=None,
     engine: str = "lattice",
     eps: float = 1e-9,

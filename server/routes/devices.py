@@ -30,7 +30,9 @@ async def move_galvo(body: GalvoPosition, user: Hardware, fp: AppStateDep) -> di
 def take_lease(user: Operator, fp: AppStateDep, force: bool = False) -> dict:
     """Take (or renew) the hardware lease; admins may ``force`` it from another holder."""
     fp.lease.take(user, force=force)
-    return fp.lease.public()
+    lease = fp.lease.public()
+    assert lease is not None  # just taken
+    return lease
 
 
 @router.delete("/devices/lease", status_code=204, operation_id="release_lease")
