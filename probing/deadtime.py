@@ -91,6 +91,7 @@ from dataclasses import dataclass, field
 from fractions import Fraction
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from fluxprobe.errors import InputError, NumericalError
 
@@ -560,7 +561,7 @@ def _on_grid(f: np.ndarray, stream: Stream, grid_step_hz) -> tuple[Fraction, np.
 
 def compensate(
     stream: Stream,
-    freqs_hz,
+    freqs_hz: ArrayLike,
     dead_time_s: float,
     *,
     window_s: float | None = None,

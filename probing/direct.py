@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from typing import Literal, overload
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from fluxprobe.errors import AliasingError, InputError
 
@@ -31,7 +32,9 @@ __all__ = ["OracleResult", "check_frequencies", "probe", "probe_oracle", "probe_
 _BLOCK = 1 << 21
 
 
-def check_frequencies(freqs_hz, stream: Stream, *, allow_aliasing: bool = False) -> np.ndarray:
+def check_frequencies(
+    freqs_hz: ArrayLike, stream: Stream, *, allow_aliasing: bool = False
+) -> np.ndarray:
     """Validate probing frequencies (Hz) against the stream's Nyquist limit 1/(2Q).
 
     Returns the frequencies as a contiguous float64 array.
@@ -156,7 +159,7 @@ def probe_words(
 
 def probe(
     stream: Stream,
-    freqs_hz,
+    freqs_hz: ArrayLike,
     *,
     window_s: float | None = None,
     allow_aliasing: bool = False,
@@ -201,7 +204,9 @@ class OracleResult:
     n_timestamps: int
 
 
-def probe_oracle(stream: Stream, freqs_hz, *, allow_aliasing: bool = False) -> OracleResult:
+def probe_oracle(
+    stream: Stream, freqs_hz: ArrayLike, *, allow_aliasing: bool = False
+) -> OracleResult:
     """Oracle probing at known frequencies over the whole exposure, no detection.
 
     Every requested frequency is returned, in order: amplitude ``2|p_f|`` (photons/s) and

@@ -166,7 +166,11 @@ class DaskExecutor:
             self._cluster.close()
 
 
-def make_executor(scheduler: str | None = None, *, workers: int | None = None):
+#: what :func:`make_executor` gives: the engine's chunks run on either the same way
+Executor = ThreadExecutor | DaskExecutor
+
+
+def make_executor(scheduler: str | None = None, *, workers: int | None = None) -> Executor:
     """``None``/``"threads"`` → :class:`ThreadExecutor`; ``"local"`` or an address →
     :class:`DaskExecutor`."""
     if scheduler in (None, "", "threads"):

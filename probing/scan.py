@@ -33,9 +33,10 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from fractions import Fraction
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from fluxprobe.errors import InputError, PlanError
 
@@ -46,6 +47,9 @@ from .flux import FluxFunction
 from .nufft import BandScan, NufftSettings, scan_band
 from .plan import DEFAULT_STEP_FACTOR, Band, BandSpec, resolve_bands
 from .stream import Stream
+
+if TYPE_CHECKING:
+    from .parallel import Executor
 
 __all__ = ["ScanResult", "choose_engine", "fluxrec", "oracle_result", "base_result"]
 
@@ -323,7 +327,7 @@ def fluxrec(
     alpha: float | None = None,
     settings: NufftSettings | None = None,
     engine: str = "auto",
-    executor=None,
+    executor: Executor | None = None,
     allow_aliasing: bool = False,
     max_frequencies: int | None = None,
     progress: Callable[[int, int], None] | None = None,
@@ -397,7 +401,7 @@ def fluxrec(
 
     tick(0)
     own_executor = executor is None
-    if own_executor:
+    if executor is None:
         from .parallel import ThreadExecutor
 
         executor = ThreadExecutor()
@@ -552,8 +556,12 @@ def _collect(i, band, sc, scans, found, stats, *, reprobe=None, engine=None) -> 
 
 
 def oracle_result(
-    stream: Stream, freqs_hz, *, allow_aliasing: bool = False, dead_time_s: float | None = None
-) -> dict:
+    stream: Stream,
+    freqs_hz: ArrayLike,
+    *,
+    allow_aliasing: bool = False,
+    dead_time_s: float | None = None,
+) -> dict[str, Any]:
     """RESULT.json for known-frequency probing: every frequency, in order, raw ``2|p_f|``.
 
     A requested 0 Hz is the dc term (``dc``), not a component: it is left out of
