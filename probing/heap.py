@@ -39,6 +39,7 @@ import os
 import sys
 import threading
 from collections.abc import Iterator
+from typing import Literal
 
 __all__ = ["heap_reuse", "active", "share_main_arena", "release", "trim"]
 
@@ -51,10 +52,10 @@ _TRIM_DURING = 2**31 - 1
 
 _lock = threading.Lock()
 _depth = 0
-_libc: object = None  # None: not looked up yet; False: unavailable
+_libc: ctypes.CDLL | Literal[False] | None = None  # None: not looked up yet; False: unavailable
 
 
-def _glibc():
+def _glibc() -> ctypes.CDLL | Literal[False]:
     global _libc
     if _libc is None:
         _libc = False
@@ -67,13 +68,13 @@ def _glibc():
                 _libc = lib
             except (OSError, AttributeError):
                 _libc = False
-    return _libc
+    return _libc or False
 
 
 def share_main_arena() -> bool:
     """Threads created from now on allocate from the main arena (glibc); True if set."""
     lib = _glibc()
-    return bool(lib) and bool(lib.mallopt(_M_ARENA_MAX, 1))
+    return lib is not False and bool(lib.mallopt(_M_ARENA_MAX, 1))
 
 
 class _Mallinfo2(ctypes.Structure):

@@ -14,6 +14,7 @@ roughly constant, the noise of the coefficients is correlated the same way:
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 __all__ = ["window_kernel", "window_kernel_d1", "window_kernel_d2"]
 
@@ -35,13 +36,13 @@ def _series(a: np.ndarray, order: int) -> np.ndarray:
     return out
 
 
-def window_kernel(x) -> np.ndarray:
+def window_kernel(x: ArrayLike) -> np.ndarray:
     """``K(x) = e^{−iπx} sinc(x)`` for x = νW (complex128, same shape as x)."""
     x = np.asarray(x, dtype=np.float64)
     return np.exp(-1j * np.pi * x) * np.sinc(x)
 
 
-def _closed_or_series(x, order):
+def _closed_or_series(x: ArrayLike, order: int) -> np.ndarray:
     x = np.asarray(x, dtype=np.float64)
     a = -2j * np.pi * x
     out = np.empty(x.shape, dtype=np.complex128)
@@ -59,11 +60,11 @@ def _closed_or_series(x, order):
     return out
 
 
-def window_kernel_d1(x) -> np.ndarray:
+def window_kernel_d1(x: ArrayLike) -> np.ndarray:
     """dK/dx (complex128)."""
     return (-2j * np.pi) * _closed_or_series(x, 1)
 
 
-def window_kernel_d2(x) -> np.ndarray:
+def window_kernel_d2(x: ArrayLike) -> np.ndarray:
     """d²K/dx² (complex128)."""
     return (-4.0 * np.pi**2) * _closed_or_series(x, 2)
