@@ -411,11 +411,51 @@ def series_min(dc: float, coeff_m, extra_x=(), extra_c=(), *, oversample: int = 
 
 
 def pointwise_sd(shown, dc: float, white_var: float) -> np.ndarray:
-    """``sqrt(white_var · max(shown, 0)/dc)``: the shown flux's noise sd (module docstring)."""
+    """``sqrt(white_var · max(shown, floor)/dc)``: the shown flux's noise sd (module
+    docstring), with ``floor = white_var/dc`` — the flux at which the kernel holds one
+    photon, so the sd never falls below ``white_var/dc`` (one photon under the kernel)
+    where the estimated flux is ~0 or below."""
     y = np.asarray(shown, np.float64)
-    if dc <= 0:
+    if dc <= 0 or not white_var:
         return np.zeros_like(y)
-    return np.sqrt(white_var * np.maximum(y, 0.0) / dc)
+    return np.sqrt(white_var * np.maximum(y, white_var / dc) / dc)
+
+
+def above_noise(y, dc: float, white_var: float, k: float = 1.0) -> bool:
+    """Whether ``y ≥ −k·sd`` everywhere (sd :func:`pointwise_sd` of ``y`` itself)."""
+    y = np.asarray(y, np.float64)
+    return bool(np.all(y >= -k * pointwise_sd(y, dc, white_var)))
+
+
+def window_grid(dc: float, coeff_m=(), line_x=(), line_c=(), *, n: int) -> np.ndarray:
+    """``dc + Σ_m 2Re(c_m e^{2πimu}) + Σ_l 2Re(z_l e^{2πix_l u})`` at ``u = j/n``, j < n
+    (u = t/W).  The series by one FFT, the lines by one type-1 NUFFT; a line too fast for
+    the grid (``x > n/8``) is counted as its worst case, ``−2|z|`` everywhere, so the result
+    is a lower bound wherever such lines are."""
+    c = np.asarray(coeff_m, np.complex128)
+    spec = np.zeros(n, np.complex128)
+    top = min(c.size, n - 1)
+    spec[1 : top + 1] = c[:top]
+    y = dc + 2.0 * np.real(np.fft.ifft(spec)) * n
+    x = np.asarray(line_x, np.float64)
+    z = np.asarray(line_c, np.complex128)
+    if x.size:
+        fast = x > n / 8.0
+        y -= 2.0 * float(np.abs(z[fast]).sum())
+        x, z = x[~fast], z[~fast]
+    if x.size:
+        th = 2.0 * np.pi * np.mod(x / n, 1.0)
+        h = n // 2
+        if x.size * n <= 1 << 18:
+            vals = np.exp(1j * np.outer(np.arange(n), th)) @ z
+        else:
+            import finufft
+
+            vals = finufft.nufft1d1(
+                th, z * np.exp(1j * h * th), n, eps=1e-9, isign=1, modeord=0, nthreads=1
+            )
+        y += 2.0 * np.real(vals)
+    return y
 
 
 def timescale_windows(exposure_s: float, freqs, n: int = 4) -> tuple[list[float], list[float]]:
@@ -531,6 +571,185 @@ class LowGroup:
     kde: object = None
 
 
+def _grid_size(degree: int) -> int:
+    """Points of the checks' grid over a window: 16 per W/degree (a power of two)."""
+    return 1 << max(10, math.ceil(math.log2(16 * (int(degree) + 1))))
+
+
+def _remove_lobes(b, mm, x, z):
+    """``b`` less the window lobes ``z·K(m − x) + z̄·K(m + x)`` of lines at grid x."""
+    from .kernel import window_kernel
+
+    out = b.copy()
+    for xi, zi in zip(np.asarray(x).tolist(), np.asarray(z).tolist()):
+        out -= zi * window_kernel(mm - xi) + np.conj(zi) * window_kernel(mm + xi)
+    return out
+
+
+def _within_lines_noise(y, w, v) -> bool:
+    """Whether a series with lines added stays above −(the added lines' own white sd):
+    the series is ≥ 0 where it is the photons' (by construction), so a dip beyond the
+    lines' noise is their model (a constant amplitude where the flux is ~0), not noise."""
+    return bool(np.all(np.asarray(y) >= -math.sqrt(float(np.sum(2.0 * w * w * v)))))
+
+
+def show_low_band(
+    g: LowGroup,
+    *,
+    dc: float,
+    freqs,
+    coeffs,
+    variances,
+    lines,
+    weights,
+    tapered,
+    comp_role,
+    dc_variance: float,
+    max_terms: int,
+    modulated: bool,
+):
+    """How one low band is shown: the sharpest of these that is physically possible, the
+    lone lines of the whole result (fitted lines no comb kernel shows) included in every
+    check:
+
+    1. **as fitted** (a sparse scene keeps its coefficients), where it stays above
+       −(its pointwise noise sd) (:func:`above_noise`, floored :func:`pointwise_sd`);
+    2. **series + lines**: the continuum replaced by the Fejér series of every coefficient
+       ``m/W``, ``1 ≤ m ≤ K`` (:func:`low_band_kde`, K :func:`continuum_extent`), the lone
+       lines' lobes removed from it and the lines added as fitted, where it stays above
+       −(the added lines' own white sd) (:func:`_within_lines_noise`);
+    3. **lines in the kernel**: the pure Fejér series of the photons' coefficients — a
+       kernel estimate of a non-negative measure, ≥ 0 by construction — of degree
+       ``D = min(max_terms, 2K, 2·(the highest lone line within 2K))`` (at least K), so
+       the lines it holds keep half their amplitude or more; the lone lines it cannot
+       hold (beyond ``D + 256`` grid points) added as fitted where that stays above
+       −(their white sd), else
+    4. **lines times the envelope**: those lines shown as ``E(t)·(1 + L(t)/dc)``, E the
+       series (≥ 0) and L their sum, scaled so that ``Σ|a| ≤ dc`` (``1 + L/dc ≥ 0``): ≥ 0
+       by construction, the lines' amplitudes kept on average, the mean E's (the lines lie
+       beyond the series, so E·L has no term near 0).
+
+    Mutates ``weights`` (and ``comp_role`` for a band that is the envelope of modulated
+    combs, where steps 3–4 keep the far lines added).  Returns ``(record, extras)``,
+    extras a list of ``(freqs, weighted coeffs, weighted variances, roles)``; record None
+    when the band has no continuum (nothing to show otherwise than as fitted).
+    """
+    f = np.asarray(freqs, np.float64)
+    c = np.asarray(coeffs, np.complex128)
+    var = np.asarray(variances, np.float64)
+    gi = np.asarray(g.idx, np.int64)
+    cont = gi[~lines[gi]]
+    if cont.size == 0:
+        return None, []
+    wx = g.w_exact
+    k_ext = continuum_extent(np.rint(f[cont] * wx).astype(np.int64), g.alpha)
+    rec = {
+        "kind": "low_band",
+        "window": g.w,
+        "n_continuum": int(cont.size),
+        "extent_hz": k_ext / wx,
+    }
+    if k_ext > max_terms:  # the series' resolution W/K is bounded by the term budget
+        rec["reduced_from_degree"] = int(k_ext)
+        k_ext = max_terms
+    lone = np.flatnonzero(lines & (weights > 0) & ~tapered)
+    role = np.int8(1 if modulated else 0)
+
+    def white_of(idx, wk=None):
+        v = dc_variance + float(np.sum(2.0 * weights[idx] ** 2 * var[idx]))
+        return v if wk is None else v + float(np.sum(2.0 * wk * wk * g.var))
+
+    def ratio(y):
+        return float(y) / dc if dc > 0 else 0.0
+
+    if not modulated and k_ext >= 1:
+        # 1. as fitted: the band's components and the lone lines, as they are
+        mine = np.union1d(gi[weights[gi] > 0], lone)
+        y = window_grid(dc, (), f[mine] * wx, weights[mine] * c[mine], n=_grid_size(k_ext))
+        rec["min_fitted_over_dc"] = ratio(y.min())
+        if above_noise(y, dc, white_of(mine)):
+            k_ext = 0
+            rec["min_over_dc"] = rec["min_fitted_over_dc"]
+    if g.kde is None or k_ext < 1:
+        rec.update(kernel="as fitted (Fejér to the band's FMAX)", completed=0)
+        return rec, []
+
+    # 2. the series, the lone lines' lobes removed from it and the lines added
+    mm = np.arange(1, k_ext + 1)
+    b_all = np.asarray(g.kde(k_ext), np.complex128)
+    near = np.flatnonzero(lines & (f * wx <= k_ext + 256))
+    b = _remove_lobes(b_all, mm, f[near] * wx, c[near])
+    wk = kernel_weights(mm, k_ext, "fejer")
+    y = window_grid(dc, wk * b, f[lone] * wx, weights[lone] * c[lone], n=_grid_size(k_ext))
+    extras = []
+    if _within_lines_noise(y, weights[lone], var[lone]):
+        weights[cont] = 0.0
+        ok = wk > 0
+        extras.append((mm[ok] / wx, (wk * b)[ok], wk[ok] ** 2 * g.var, np.full(ok.sum(), role)))
+        if modulated:  # the envelope of the modulated combs: dc + this series + its lines
+            comp_role[gi[(weights[gi] > 0) & lines[gi]]] = 1
+        rec.update(
+            kernel="fejer",
+            degree=int(k_ext),
+            completed=int(k_ext),
+            lines="added",
+            lines_in_kernel=0,
+            min_over_dc=ratio(y.min()),
+            noise_sd=math.sqrt(white_of(np.zeros(0, np.int64), wk)),
+        )
+        return rec, extras
+
+    # 3. the lone lines within reach in the kernel: the pure series of the photons
+    m_lone = f[lone] * wx
+    inband = lone[m_lone <= 2 * k_ext]
+    deg = k_ext
+    if inband.size:
+        top = float((f[inband] * wx).max())
+        deg = int(min(max_terms, max(k_ext, min(2 * k_ext, math.ceil(2.0 * top)))))
+    mm = np.arange(1, deg + 1)
+    if deg != k_ext:
+        b_all = np.asarray(g.kde(deg), np.complex128)
+    reach = lines & (f * wx <= deg + 256)
+    held = np.flatnonzero(reach & np.isin(np.arange(f.size), lone))
+    other = np.flatnonzero(reach & ~np.isin(np.arange(f.size), lone))  # shown by a comb
+    b = _remove_lobes(b_all, mm, f[other] * wx, c[other])
+    weights[cont] = 0.0
+    weights[held] = 0.0
+    far = np.setdiff1d(lone, held)
+    wk = kernel_weights(mm, deg, "fejer")
+    n_grid = _grid_size(deg)
+    y = window_grid(dc, wk * b, f[far] * wx, weights[far] * c[far], n=n_grid)
+    ok = wk > 0
+    series = (mm[ok] / wx, (wk * b)[ok], wk[ok] ** 2 * g.var)
+    rec.update(
+        kernel="fejer",
+        degree=int(deg),
+        completed=int(deg),
+        lines_in_kernel=int(held.size),
+        noise_sd=math.sqrt(white_of(np.zeros(0, np.int64), wk)),
+    )
+    if modulated or far.size == 0 or _within_lines_noise(y, weights[far], var[far]):
+        extras.append((*series, np.full(ok.sum(), role)))
+        rec.update(lines="in the kernel", min_over_dc=ratio(y.min()))
+        return rec, extras
+    # 4. the far lines times the envelope
+    amp = float(np.sum(2.0 * np.abs(weights[far] * c[far])))
+    scale = min(1.0, dc / amp) if amp > 0 else 1.0
+    wf = weights[far] * scale
+    extras.append((*series, np.ones(ok.sum(), np.int8)))
+    extras.append((f[far], wf * c[far], wf**2 * var[far], np.full(far.size, 2, np.int8)))
+    weights[far] = 0.0
+    env = window_grid(dc, wk * b, n=n_grid)
+    lsum = window_grid(0.0, (), f[far] * wx, wf * c[far], n=n_grid)
+    rec.update(
+        lines="in the kernel; beyond it times the envelope",
+        lines_times_envelope=int(far.size),
+        line_scale=scale,
+        min_over_dc=ratio((env * (1.0 + lsum / dc)).min()) if dc > 0 else 0.0,
+    )
+    return rec, extras
+
+
 def build_display(
     dc: float,
     freqs,
@@ -612,6 +831,7 @@ def build_display(
     comb2d = []
     ex_r: list = []
     comp_role = np.zeros(n, np.int8)
+    tapered = np.zeros(n, bool)  # components a comb's kernel shows (not as fitted)
     for comb in combs:
         top = comb.top
         edge = int(math.floor(edge_hz / comb.f0 + 1e-9)) if edge_hz else 0
@@ -647,6 +867,7 @@ def build_display(
         if comb_probe is not None and lg is not None and p_side >= 0.1 * p_all and top >= 1:
             comb.side_share = p_side / p_all
             comb2d.append((comb, degree_max, edge, lg))
+            tapered[comb.members] = True
             continue
         completed = 0
         if comb_probe is not None and top >= 1:
@@ -673,6 +894,7 @@ def build_display(
         groups.append(rec)
         if kind == "sharp":
             continue
+        tapered[comb.members] = True
         weights[comb.members] = kernel_weights(comb.harmonic, deg, kind)
         if snapped.size:
             ws = weights[snapped]
@@ -691,93 +913,29 @@ def build_display(
             ex_r.append(np.zeros(int(ok.sum()), np.int8))
     lines = np.array([k != "continuum" for k in kinds], bool)
     for g in low_groups:
-        gi = np.asarray(g.idx, np.int64)
-        cont = gi[low_cont[gi]]
-        if cont.size == 0:
-            continue
-        m = np.rint(f[cont] * g.w_exact).astype(np.int64)
-        deg = continuum_extent(m, g.alpha)
-        rec = {
-            "kind": "low_band",
-            "window": g.w,
-            "n_continuum": int(cont.size),
-            "extent_hz": deg / g.w_exact,
-        }
-        if deg > max_terms:  # the series' resolution W/K is bounded by the term budget
-            rec["reduced_from_degree"] = int(deg)
-            deg = max_terms
-        # with modulated combs the low band is their envelope: it must be the complete
-        # series (≥ 0 by construction), never the thresholded fit
         mine2d = [x for x in comb2d if x[3] is g]
-        fitted_min = None
-        if not mine2d and deg >= 1:
-            # the sharpest that works: the low band as fitted, where it does not go below
-            # zero beyond its noise (a sparse scene keeps its coefficients as they are)
-            mine = gi[weights[gi] > 0]
-            n_pts = int(min(1 << 16, 16 * (deg + 1)))
-            u = (np.arange(n_pts) + 0.5) / n_pts * g.w
-            y = np.full(n_pts, dc)
-            for i0 in range(0, mine.size, 256):
-                sel = mine[i0 : i0 + 256]
-                z = (weights[sel] * c[sel])[None, :]
-                y += 2.0 * np.real(z * np.exp(2j * np.pi * np.outer(u, f[sel]))).sum(axis=1)
-            sd_fit = math.sqrt(dc_variance + float(np.sum(2.0 * weights[mine] ** 2 * var[mine])))
-            fitted_min = float(y.min())
-            if fitted_min >= -sd_fit:
-                deg = 0
-        if g.kde is None or deg < 1:
-            rec.update(kernel="as fitted (Fejér to the band's FMAX)", completed=0)
-            if fitted_min is not None:
-                rec["min_over_dc"] = fitted_min / dc if dc > 0 else 0.0
-            groups.append(rec)
-            continue
-        b_all = np.asarray(g.kde(deg), np.complex128)
-        mm = np.arange(1, deg + 1)
-        # lines (any component not continuum) near the series: their lobes are removed
-        near = np.flatnonzero(lines & (f * g.w_exact <= deg + 256))
-        from .kernel import window_kernel
-
-        b = b_all.copy()
-        for i in near.tolist():
-            x = f[i] * g.w_exact
-            b -= c[i] * window_kernel(mm - x) + np.conj(c[i]) * window_kernel(mm + x)
-        wk = kernel_weights(mm, deg, "fejer")
-        sd = math.sqrt(dc_variance + float(np.sum(2.0 * wk * wk * g.var)))
-        shown_lines = near[weights[near] > 0]
-        lx = f[shown_lines] * g.w_exact
-        lc = c[shown_lines] * weights[shown_lines]
-        low_min = series_min(dc, wk * b, lx, lc)
-        lines_in = False
-        if low_min < -sd and shown_lines.size:
-            # the lines, fitted apart, ring against the series: leave them in it (tapered)
-            b = b_all.copy()
-            keep = np.setdiff1d(near, shown_lines)
-            for i in keep.tolist():
-                x = f[i] * g.w_exact
-                b -= c[i] * window_kernel(mm - x) + np.conj(c[i]) * window_kernel(mm + x)
-            weights[shown_lines] = 0.0
-            lines_in = True
-            low_min = series_min(dc, wk * b)
-        weights[cont] = 0.0
-        ok = wk > 0
-        ex_f.append(mm[ok] / g.w_exact)
-        ex_c.append((wk * b)[ok])
-        ex_v.append(wk[ok] ** 2 * g.var)
-        if mine2d:  # the envelope of the modulated combs: dc + this series + its lines
-            ex_r.append(np.ones(int(ok.sum()), np.int8))
-            env = gi[(weights[gi] > 0) & lines[gi]]
-            comp_role[env] = 1
-        else:
-            ex_r.append(np.zeros(int(ok.sum()), np.int8))
-        rec.update(
-            kernel="fejer",
-            degree=int(deg),
-            completed=int(deg),
-            lines_in_kernel=lines_in,
-            min_over_dc=low_min / dc if dc > 0 else 0.0,
-            noise_sd=sd,
+        rec, extras = show_low_band(
+            g,
+            dc=dc,
+            freqs=f,
+            coeffs=c,
+            variances=var,
+            lines=lines,
+            weights=weights,
+            tapered=tapered,
+            comp_role=comp_role,
+            dc_variance=dc_variance,
+            max_terms=max_terms,
+            modulated=bool(mine2d),
         )
+        if rec is None:
+            continue
         groups.append(rec)
+        for xf, xc, xv, xr in extras:
+            ex_f.append(xf)
+            ex_c.append(xc)
+            ex_v.append(xv)
+            ex_r.append(xr)
 
     for comb, d, edge, _g in comb2d:
         # the comb's mean pulse shape: every harmonic 1…d probed at h·f0 over the window
