@@ -630,7 +630,8 @@ def show_low_band(
        beyond the series, so E·L has no term near 0).
 
     Mutates ``weights`` (and ``comp_role`` for a band that is the envelope of modulated
-    combs, where steps 3–4 keep the far lines added).  Returns ``(record, extras)``,
+    combs: its lines, or in step 3 the far lines, are the envelope's terms too, multiplied
+    by the combs' pulse shape; step 4 is not taken there).  Returns ``(record, extras)``,
     extras a list of ``(freqs, weighted coeffs, weighted variances, roles)``; record None
     when the band has no continuum (nothing to show otherwise than as fitted).
     """
@@ -730,6 +731,8 @@ def show_low_band(
     )
     if modulated or far.size == 0 or _within_lines_noise(y, weights[far], var[far]):
         extras.append((*series, np.full(ok.sum(), role)))
+        if modulated:  # the far lines are the envelope's too: the pulse shape multiplies them
+            comp_role[far] = 1
         rec.update(lines="in the kernel", min_over_dc=ratio(y.min()))
         return rec, extras
     # 4. the far lines times the envelope
