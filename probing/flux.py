@@ -453,7 +453,11 @@ class FluxFunction:
         for i0 in range(0, n, chunk):
             m = min(chunk, n - i0)
             # advance the start phases to interval i0 exactly: frac(i0·f·Δ)
-            c = c0 * np.exp(2j * np.pi * _frac_products(self.frequencies, i0 * sn, sd))
+            c = (
+                c0
+                if i0 == 0
+                else c0 * np.exp(2j * np.pi * _frac_products(self.frequencies, i0 * sn, sd))
+            )
             if m * k <= 1 << 15:  # tiny: the direct sum is cheaper than a NUFFT plan
                 vals = np.exp(1j * np.outer(np.arange(m), x)) @ c
             else:
