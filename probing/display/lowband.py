@@ -208,7 +208,9 @@ def show_low_band(
     far = np.setdiff1d(lone, held)
     wk = kernel_weights(mm, deg, "fejer")
     n_grid = _grid_size(deg)
-    y = window_grid(dc, wk * b, f[far] * wx, weights[far] * c[far], n=n_grid)
+    env = window_grid(dc, wk * b, n=n_grid)
+    lsum = window_grid(0.0, (), f[far] * wx, weights[far] * c[far], n=n_grid)
+    y = env + lsum
     ok = wk > 0
     series = (mm[ok] / wx, (wk * b)[ok], wk[ok] ** 2 * g.var)
     rec.update(
@@ -231,8 +233,7 @@ def show_low_band(
     extras.append((*series, np.ones(ok.sum(), np.int8)))
     extras.append((f[far], wf * c[far], wf**2 * var[far], np.full(far.size, 2, np.int8)))
     weights[far] = 0.0
-    env = window_grid(dc, wk * b, n=n_grid)
-    lsum = window_grid(0.0, (), f[far] * wx, wf * c[far], n=n_grid)
+    lsum *= scale
     rec.update(
         lines="in the kernel; beyond it times the envelope",
         lines_times_envelope=int(far.size),

@@ -39,10 +39,12 @@ def window_grid(dc: float, coeff_m=(), line_x=(), line_c=(), *, n: int) -> np.nd
     the grid (``x > n/8``) is counted as its worst case, ``−2|z|`` everywhere, so the result
     is a lower bound wherever such lines are."""
     c = np.asarray(coeff_m, np.complex128)
-    spec = np.zeros(n, np.complex128)
-    top = min(c.size, n - 1)
-    spec[1 : top + 1] = c[:top]
-    y = dc + 2.0 * np.real(np.fft.ifft(spec)) * n
+    y = np.full(n, float(dc))
+    if c.size:
+        spec = np.zeros(n, np.complex128)
+        top = min(c.size, n - 1)
+        spec[1 : top + 1] = c[:top]
+        y += 2.0 * np.real(np.fft.ifft(spec)) * n
     x = np.asarray(line_x, np.float64)
     z = np.asarray(line_c, np.complex128)
     if x.size:

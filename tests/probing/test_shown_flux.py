@@ -223,3 +223,75 @@ def test_pulsed_source_whose_power_wanders_is_shown_as_envelope_times_pulse():
     # the mean over the exposure is the photons' (interval means: the pulses are 100 ps)
     means = ff.grid_means("0", "1e-7", 200_000)
     assert abs(means.mean() / (s.n / s.exposure_s) - 1) < 0.02
+
+
+def test_pointwise_sd_has_a_floor_of_one_photon_under_the_kernel():
+    from fluxprobe.probing.display import pointwise_sd
+
+    dc, white = 1e4, 4e6  # white/dc = 400 photons/s: one photon under the kernel
+    sd = pointwise_sd(np.array([-50.0, 0.0, 400.0, 1e4, 4e4]), dc, white)
+    np.testing.assert_allclose(sd, [400.0, 400.0, 400.0, 2000.0, 4000.0], rtol=1e-12)
+    assert np.all(pointwise_sd(np.ones(3), 0.0, white) == 0.0)
+
+
+def test_window_grid_is_the_direct_sum():
+    from fluxprobe.probing.display import window_grid
+
+    rng = np.random.default_rng(1)
+    c = rng.normal(size=20) + 1j * rng.normal(size=20)
+    for n, n_lines in ((4096, 3), (1 << 15, 40)):  # the direct path and the NUFFT
+        x = rng.uniform(0.0, n / 8, n_lines)
+        z = rng.normal(size=n_lines) + 1j * rng.normal(size=n_lines)
+        u = np.arange(n) / n
+        direct = 5.0 + 2 * np.real(
+            np.exp(2j * np.pi * np.outer(u, np.arange(1, 21))) @ c
+            + np.exp(2j * np.pi * np.outer(u, x)) @ z
+        )
+        got = window_grid(5.0, c, x, z, n=n)
+        assert np.abs(got - direct).max() < 1e-7 * (np.abs(c).sum() + np.abs(z).sum())
+    # a line too fast for the grid counts as its worst case, everywhere
+    lo = window_grid(0.0, (), [1000.0], [0.5], n=1024)
+    np.testing.assert_allclose(lo, -1.0)
+
+
+def test_low_band_lines_where_the_flux_is_dark_are_left_in_the_kernel():
+    # a 100 Hz tone whose source wanders to zero (a slow envelope clipped at 0): fitted
+    # with a constant amplitude and added to the low band's series, the tone rings below
+    # zero where the source is dark; the pure Fejér series of the photons cannot
+    sc = scene_from_dict(
+        {
+            "name": "dark",
+            "exposure_s": 4.0,
+            "resolution_s": 1e-9,
+            "seed": 11,
+            "sources": [
+                {
+                    "type": "wandering",
+                    "depth": 1.0,
+                    "fmax_hz": 20.0,
+                    "knots": 4096,
+                    "seed": 5,
+                    "source": {
+                        "type": "sinusoids",
+                        "dc_cps": 3e4,
+                        "tones": [{"frequency_hz": 100.0, "amplitude_cps": 2.4e4}],
+                    },
+                },
+                {"type": "dc", "rate_cps": 100.0},
+            ],
+        }
+    )
+    s = simulate(sc)
+    res = fluxrec(s, [parse_band("0:1e3")])
+    ff = res.flux_function()
+    low = [g for g in res.display().groups if g["kind"] == "low_band"]
+    assert low and low[0]["lines"].startswith("in the kernel"), low
+    assert low[0]["min_fitted_over_dc"] < -0.1  # the fit as it is rings
+    t = np.linspace(0.0, 4.0, 400_001)
+    y = ff.evaluate(t)
+    truth = sc.detected_flux(t)
+    peak = float(truth.max())
+    # by construction (measured: +5e-4 of the peak; adding the lines gave −4.7e-3)
+    assert y.min() > -1e-9 * peak, y.min() / peak
+    assert abs(y.mean() / truth.mean() - 1) < 0.02  # measured 0.25 %
+    assert ff.evaluate(t, sharp=True).min() < -0.03 * peak  # measured −0.06
