@@ -12,6 +12,8 @@ import importlib
 import logging
 import os
 import sys
+from collections.abc import Callable
+from typing import NoReturn, TextIO
 
 from .commands import COMMAND_MODULES
 
@@ -19,7 +21,7 @@ from .commands import COMMAND_MODULES
 class OneLineParser(argparse.ArgumentParser):
     """argparse with one-line usage errors (exit 2), as every fluxprobe error is."""
 
-    def error(self, message: str):  # noqa: D401 - argparse API
+    def error(self, message: str) -> NoReturn:  # noqa: D401 - argparse API
         self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
 
 
@@ -105,11 +107,11 @@ class _StderrHandler(logging.StreamHandler):
         self.full = full
 
     @property
-    def stream(self):  # type: ignore[override]
+    def stream(self) -> TextIO:
         return sys.stderr
 
     @stream.setter
-    def stream(self, value) -> None:  # StreamHandler.__init__ assigns it
+    def stream(self, value: object) -> None:  # StreamHandler.__init__ assigns it
         pass
 
     def format(self, record: logging.LogRecord) -> str:
@@ -117,7 +119,7 @@ class _StderrHandler(logging.StreamHandler):
         return text if self.full else (text.splitlines() or [""])[0]
 
 
-def _configure_logging(debug: bool):
+def _configure_logging(debug: bool) -> Callable[[], None]:
     """Library code logs; the CLI shows warnings on stderr, one line each.
 
     A handler of its own on the root logger, not ``logging.basicConfig`` (which does
@@ -132,7 +134,8 @@ def _configure_logging(debug: bool):
     """
     root = logging.getLogger()
     dist = logging.getLogger("distributed")
-    saved = (root.level, dist.level, logging._warnings_showwarning is not None)
+    # logging's own flag: whether captureWarnings(True) is in force (not in its stubs)
+    saved = (root.level, dist.level, getattr(logging, "_warnings_showwarning", None) is not None)
     handler = _StderrHandler(full=debug)
     handler.setFormatter(logging.Formatter("fluxprobe: %(levelname)s %(name)s: %(message)s"))
     root.addHandler(handler)

@@ -29,6 +29,9 @@ class Comb:
     extra_h: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     extra_c: np.ndarray = field(default_factory=lambda: np.zeros(0, np.complex128))
     extra_var: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    #: the power share of members off ``harmonic·f0`` (set where the comb is shown as
+    #: envelope × pulse shape)
+    side_share: float = 0.0
 
     @property
     def top(self) -> int:
@@ -117,7 +120,7 @@ def find_combs(
                     break
                 idx = np.flatnonzero(ok)
                 hs = h[idx]
-                strongest = {}
+                strongest: dict[int, int] = {}
                 for i, hh in zip(idx.tolist(), hs.tolist()):
                     if hh not in strongest or a[i] > a[strongest[hh]]:
                         strongest[hh] = i

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -57,7 +58,7 @@ class LowGroup:
     w_exact: float
     alpha: float
     var: float
-    kde: object = None
+    kde: Callable[[int], np.ndarray] | None = None
 
 
 def _grid_size(degree: int) -> int:

@@ -55,7 +55,7 @@ def window_grid(dc: float, coeff_m=(), line_x=(), line_c=(), *, n: int) -> np.nd
         th = 2.0 * np.pi * np.mod(x / n, 1.0)
         h = n // 2
         if x.size * n <= 1 << 18:
-            vals = np.exp(1j * np.outer(np.arange(n), th)) @ z
+            vals: np.ndarray = np.exp(1j * np.outer(np.arange(n), th)) @ z
         else:
             import finufft
 
