@@ -10,6 +10,10 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import numpy as np
 
 
 class HelpText:
@@ -99,7 +103,7 @@ def write_json(path: str | Path, data: dict) -> None:
     os.replace(tmp, p)
 
 
-def read_frequencies(text: str):
+def read_frequencies(text: str) -> np.ndarray:
     """``--frequencies`` of ``probe`` and ``jobs submit``: a text file of frequencies (Hz),
     one per line (``#`` comments), or a comma list such as ``1234.5,50e3``.
 

@@ -13,6 +13,10 @@ is :func:`fluxprobe.lab.run_acquisition`, the one the daemon runs.
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from fluxprobe.lab.runs import AcquisitionProgress
 
 from ._common import positive_float
 
@@ -77,7 +81,7 @@ class _Line:
         self.exposure_s = exposure_s
         self.enabled = enabled and sys.stderr.isatty()
 
-    def __call__(self, p) -> None:
+    def __call__(self, p: AcquisitionProgress) -> None:
         import sys
 
         if not self.enabled:

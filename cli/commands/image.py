@@ -27,7 +27,7 @@ def _floats(text: str) -> list[float]:
     return out
 
 
-def _pixels(text: str):
+def _pixels(text: str) -> int | list[int]:
     import argparse
 
     try:

@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import numpy as np
 
 from ._common import (
     DEFAULT_CAP,
@@ -21,7 +25,7 @@ def _default_chunk() -> str:
     return f"{DEFAULT_CHUNK_PHOTONS:,}"
 
 
-def _chunk_photons(args) -> int | None:
+def _chunk_photons(args: argparse.Namespace) -> int | None:
     from fluxprobe.errors import InputError
     from fluxprobe.probing.stream import MIN_CHUNK_PHOTONS
 
@@ -170,7 +174,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.set_defaults(func=run)
 
 
-def read_frequencies(text: str):
+def read_frequencies(text: str) -> np.ndarray:
     """``--frequencies``: a text file of frequencies (Hz) or a comma list (see
     :func:`._common.read_frequencies`)."""
     from ._common import read_frequencies as read

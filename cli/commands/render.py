@@ -15,11 +15,15 @@ render job checks.
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from fluxprobe.storage.rendering import RenderRequest
 
 from ._common import positive_float
 
 
-def _norm(text: str):
+def _norm(text: str) -> str | float:
     import argparse
 
     if text == "max":
@@ -94,7 +98,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.set_defaults(func=run)
 
 
-def request(args):
+def request(args: argparse.Namespace) -> RenderRequest:
     """The :class:`fluxprobe.storage.rendering.RenderRequest` of these arguments."""
     from fluxprobe.storage.rendering import parse_render
 

@@ -13,6 +13,10 @@ the detector input (1).
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from fluxprobe.lab.runs import PixelProgress
 
 from ._common import positive_float
 
@@ -113,9 +117,9 @@ def run(args: argparse.Namespace) -> int:
         if (x_arg is None or y_arg is None) and lab.scene is None:
             raise InputError("give --x-range and --y-range for a real scanner")
         bar = Progress("scan", enabled=False if args.quiet else None, unit="pix")
-        first: list[object] = []
+        first: list[int] = []
 
-        def on_pixel(p) -> None:
+        def on_pixel(p: PixelProgress) -> None:
             if not first:
                 first.append(p.index)
             bar(p.index + 1 - first[0], p.n_pixels - first[0])

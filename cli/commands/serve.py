@@ -9,6 +9,8 @@ is stored; the secret is printed once).
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
+from typing import Any
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -115,7 +117,7 @@ def run_token(args: argparse.Namespace) -> int:
     return 0
 
 
-def _write_secret(path: str, make) -> None:
+def _write_secret(path: str, make: Callable[[], tuple[dict[str, Any], str]]) -> None:
     """Create ``path`` with mode 0600, then the token (``make()``), and write its secret.
 
     The file is created first, exclusively, so an unwritable or existing path creates no
