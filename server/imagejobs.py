@@ -89,7 +89,7 @@ def estimate_image(settings: Settings, ds: dict, job: ImageJob) -> dict:
     req = image_request(job)
     q, w = ds.get("resolution_s"), ds.get("exposure_s")
     if not q or not w:
-        raise InputError(f"scan {ds['id']} has no tick length or exposure")
+        raise InputError(f"scan {ds['id']}: its tick length or dwell is not recorded")
     nyq = 1 / (2 * q)
     for f in req.frequencies or []:
         if f > nyq:
