@@ -35,6 +35,7 @@ class Proc:
 
     def __init__(self, name: str, argv: list[str], home: Path, env: dict) -> None:
         self.name, self.home = name, home
+        self._terminated = False
         home.mkdir(parents=True, exist_ok=True)
         (home / "tmp").mkdir(exist_ok=True)
         self.log_path = home / "log.txt"
@@ -65,9 +66,15 @@ class Proc:
             self.proc.send_signal(signal.SIGKILL)
         self.proc.wait(10)
 
+    def terminate(self) -> None:
+        """SIGTERM without waiting (:meth:`stop` waits)."""
+        if self.alive() and not self._terminated:
+            self.proc.send_signal(signal.SIGTERM)
+            self._terminated = True
+
     def stop(self) -> None:
         if self.alive():
-            self.proc.send_signal(signal.SIGTERM)
+            self.terminate()
             try:
                 self.proc.wait(10)
             except subprocess.TimeoutExpired:
@@ -92,15 +99,22 @@ def start_moto(home: Path) -> tuple[Proc, str]:
     return p, url
 
 
-def start_scheduler(home: Path, env: dict) -> tuple[Proc, str]:
+def start_scheduler(home: Path, env: dict, wait: bool = True) -> tuple[Proc, str]:
+    """``dask scheduler`` on a free port; ``wait=False``: do not wait for it to listen
+    (workers started meanwhile retry until it does; :func:`wait_scheduler`)."""
     port = free_port()
     argv = [str(BIN / "dask"), "scheduler", "--host", "127.0.0.1", "--port", str(port)]
     argv += ["--no-dashboard", "--preload", "fluxprobe.server.tasks"]
     p = Proc("scheduler", argv, home, env)
     addr = f"tcp://127.0.0.1:{port}"
+    if wait:
+        wait_scheduler(p)
+    return p, addr
+
+
+def wait_scheduler(p: Proc) -> None:
     wait_until(lambda: "Scheduler at:" in p.log() or not p.alive(), 60, "the scheduler")
     assert p.alive(), p.log()
-    return p, addr
 
 
 def start_worker(

@@ -20,7 +20,12 @@ def lab(tmp_path_factory):
 def clients(lab):
     from fluxprobe.client.http import Client
 
-    cs = {name: Client(lab.url, tok) for name, tok in lab.tokens.items()}
+    class _Clients(dict):  # made on first use: each Client costs an SSL context (~30 ms)
+        def __missing__(self, name: str) -> Client:
+            self[name] = Client(lab.url, lab.tokens[name])
+            return self[name]
+
+    cs = _Clients()
     yield cs
     for c in cs.values():
         c.close()

@@ -125,19 +125,20 @@ class Daemon:
             stderr=subprocess.STDOUT,
         )
 
-        def up():
+        def up(http: httpx.Client) -> bool:
             if self.proc.poll() is not None:
                 raise AssertionError(
                     f"daemon exited with {self.proc.returncode}: "
                     + Path(self.log.name).read_text()[-2000:]
                 )
             try:
-                h = httpx.get(self.url + "/api/v1/health", timeout=1).json()
+                h = http.get(self.url + "/api/v1/health").json()
             except httpx.HTTPError:
                 return False
             return h["devices"].get("worker") == "ready"
 
-        wait_until(up, 120, "the daemon to come up", poll_s=0.1)
+        with httpx.Client(timeout=1) as http:  # one client: each costs an SSL context
+            wait_until(lambda: up(http), 120, "the daemon to come up", poll_s=0.1)
         return self
 
     def signal(self, sig: int, timeout_s: float = 60) -> int:

@@ -31,6 +31,7 @@ from cluster_helpers import (
     start_worker,
     wait_gone,
     wait_registered,
+    wait_scheduler,
 )
 from server_helpers import ThreadServer, make_tokens, wait_until
 
@@ -77,13 +78,9 @@ def remote(tmp_path_factory):
     logging.getLogger().setLevel(logging.INFO)
     logging.getLogger("httpx").setLevel(logging.WARNING)
     try:
-        moto, endpoint = start_moto(base / "moto")
-        procs.append(moto)
-        os.environ.update(creds)  # the daemon's environment (credentials never in settings)
-        import s3fs
-
-        s3fs.S3FileSystem(endpoint_url=endpoint).mkdir(BUCKET)
-        sched, addr = start_scheduler(base / "scheduler", {})
+        # the scheduler and the workers start while moto does (the workers retry until the
+        # scheduler listens): on a loaded 2-core VM each takes seconds to import
+        sched, addr = start_scheduler(base / "scheduler", {}, wait=False)
         procs.append(sched)
         workers = [
             start_worker(
@@ -92,6 +89,13 @@ def remote(tmp_path_factory):
             for i in (1, 2)
         ]
         procs += workers
+        moto, endpoint = start_moto(base / "moto")
+        procs.append(moto)
+        os.environ.update(creds)  # the daemon's environment (credentials never in settings)
+        import s3fs
+
+        s3fs.S3FileSystem(endpoint_url=endpoint).mkdir(BUCKET)
+        wait_scheduler(sched)
         for w in workers:
             wait_registered(w)
         tokens = make_tokens(data)
@@ -112,6 +116,8 @@ def remote(tmp_path_factory):
             srv.scan = sc.dataset_id
             yield srv
     finally:
+        for p in reversed(procs):
+            p.terminate()  # all at once, then each waited for
         for p in reversed(procs):
             p.stop()
         logging.getLogger().removeHandler(records)
