@@ -101,6 +101,7 @@ nav:
       - "Adaptive plans, dark streams, videos": probe-notes.md
       - "The flux you are shown: non-negative kernels": shown-flux.md
       - "Streams of any size": streams.md
+      - "Dead-time compensation at imaging scale": how-it-works/deadtime-imaging.md
   - Measured:
       - Performance: performance.md
       - Reconstruction benchmark: bench/reconstruction.md
