@@ -61,7 +61,7 @@ def scratch(name: str, n: int, dtype) -> np.ndarray:
 class SubbandPost:
     """Per-sub-band post-processing shared by the engines: DC lobe, CFAR, envelope."""
 
-    def __init__(self, band: Band, settings):
+    def __init__(self, band: Band, settings) -> None:
         win = band.window
         self.band = band
         self.n = win.n
@@ -75,7 +75,11 @@ class SubbandPost:
         self.lobe_lim = dc_lobe_limit(self.n)
         self.pool = max(1, math.ceil(band.count / settings.envelope_points))
         self.margin = settings.margin
-        self.idx, self.coef, self.det, self.pidx, self.ppow = [], [], [], [], []
+        self.idx: list[np.ndarray] = []
+        self.coef: list[np.ndarray] = []
+        self.det: list[np.ndarray] = []
+        self.pidx: list[np.ndarray] = []
+        self.ppow: list[np.ndarray] = []
 
     def add(self, k0: int, p: np.ndarray) -> None:
         """Threshold and pool one sub-band ``p`` (grid indices ``k0 …``); ``p`` may be

@@ -57,9 +57,11 @@ def _client(args):
     return Client(args.server, args.token)
 
 
-def _print(obj) -> None:
+def _print(obj: object) -> int:
+    """Print ``obj`` (a model or JSON data) as JSON; returns 0, the exit status."""
     data = obj.model_dump(mode="json") if hasattr(obj, "model_dump") else obj
     print(json.dumps(data, indent=1))
+    return 0
 
 
 def _pair(text: str, what: str):
@@ -72,7 +74,7 @@ def _pair(text: str, what: str):
     return a, b
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     common = _common()
     r = sub.add_parser("remote", help="drive a daemon's hardware: acquire, scan, ...")
     rs = r.add_subparsers(dest="remote_command", metavar="ACTION", required=True)
@@ -103,7 +105,7 @@ def register(sub) -> None:
         c.add_argument("run_id")
         c.set_defaults(func=run_control, action=name)
     d = rs.add_parser("devices", parents=[common], help="device state and hardware lease")
-    d.set_defaults(func=lambda args: _print(_client(args).devices()) or 0)
+    d.set_defaults(func=lambda args: _print(_client(args).devices()))
 
     ds = sub.add_parser(
         "datasets",
@@ -201,7 +203,7 @@ def register(sub) -> None:
     w.set_defaults(func=run_watch)
 
 
-def run_acquire(args) -> int:
+def run_acquire(args: argparse.Namespace) -> int:
     chans = [int(c) for c in args.channels.split(",")] if args.channels else None
     pos = _pair(args.position, "--position") if args.position else None
     with _client(args) as c:
@@ -217,7 +219,7 @@ def run_acquire(args) -> int:
     return 0 if acq.state == "complete" else 1
 
 
-def run_scan(args) -> int:
+def run_scan(args: argparse.Namespace) -> int:
     xr = _pair(args.x_range, "--x-range") if args.x_range else None
     yr = _pair(args.y_range, "--y-range") if args.y_range else None
     with _client(args) as c:
@@ -244,7 +246,7 @@ def run_scan(args) -> int:
     return 0 if sc.state == "complete" else 1
 
 
-def run_control(args) -> int:
+def run_control(args: argparse.Namespace) -> int:
     with _client(args) as c:
         if args.action == "stop":
             _print(c.stop_acquisition(args.run_id))
@@ -293,7 +295,7 @@ def _upload(c, args) -> int:
     return 0
 
 
-def run_datasets(args) -> int:
+def run_datasets(args: argparse.Namespace) -> int:
     with _client(args) as c:
         if args.action == "upload":
             return _upload(c, args)
@@ -340,7 +342,7 @@ def _ints(text: str, what: str) -> list[int]:
         raise InputError(f"{what} must be whole numbers 'I,I,...', got {text!r}") from None
 
 
-def run_jobs(args) -> int:
+def run_jobs(args: argparse.Namespace) -> int:
     with _client(args) as c:
         if args.action == "history":
             for j in c.history():
@@ -406,7 +408,7 @@ def run_jobs(args) -> int:
     return 0
 
 
-def run_queue(args) -> int:
+def run_queue(args: argparse.Namespace) -> int:
     with _client(args) as c:
         q = (
             c.set_queue_paused(True if args.pause else False)
@@ -426,7 +428,7 @@ def run_queue(args) -> int:
     return 0
 
 
-def run_watch(args) -> int:
+def run_watch(args: argparse.Namespace) -> int:
     import time
 
     topics = args.topics.split(",") if args.topics else None

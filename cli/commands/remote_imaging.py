@@ -9,6 +9,8 @@
 
 from __future__ import annotations
 
+import argparse
+
 from .image import _floats, _pixels
 from .render import _norm
 
@@ -88,7 +90,7 @@ def _given(args, names: dict) -> dict:
     return out
 
 
-def check_no_foreign(args) -> None:
+def check_no_foreign(args: argparse.Namespace) -> None:
     """A probe submission refuses the image/render options (one line)."""
     from fluxprobe.errors import InputError
 
@@ -146,4 +148,4 @@ def wants_file(job, out: str | None) -> bool:
     """A done render job with ``-o X.gif|X.npy``: download instead of writing RESULT.json."""
     from pathlib import Path
 
-    return job.kind == "render" and bool(out) and Path(out).suffix.lower() in _FILE_OF
+    return job.kind == "render" and out is not None and Path(out).suffix.lower() in _FILE_OF
