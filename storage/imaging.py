@@ -400,7 +400,7 @@ def _compensate(scan, ticks, fset, al, dead_time_s, coef, dc, workers=1):
 
     hi, lo = cycles_words(fset.frequencies, scan.resolution)
     out, dco = coef.copy(), dc.copy()
-    conds = []
+    conds: list[float] = []
     method = "per-pixel"
     t0 = time.perf_counter()
     if lattice_applicable(fset, float(dead_time_s)) is None:
@@ -420,14 +420,14 @@ def _compensate(scan, ticks, fset, al, dead_time_s, coef, dc, workers=1):
         for i, t in enumerate(ticks):
             if t.size < 2:
                 continue
-            res = compensate(scan.pixel_stream(i), fset.frequencies, float(dead_time_s))
-            idx = np.searchsorted(fset.frequencies, res.frequencies)
+            one = compensate(scan.pixel_stream(i), fset.frequencies, float(dead_time_s))
+            idx = np.searchsorted(fset.frequencies, one.frequencies)
             row = np.zeros(fset.size, np.complex128)
-            row[idx] = res.coefficients
+            row[idx] = one.coefficients
             rot = origin_rotation(al.origins[i : i + 1], hi, lo)[0]
             out[i] = row * rot
-            dco[i] = res.dc
-            conds.append(res.condition)
+            dco[i] = one.dc
+            conds.append(one.condition)
     return (
         out,
         dco,

@@ -42,7 +42,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from fractions import Fraction
 
 import numpy as np
 import scipy.fft as sfft
@@ -92,7 +94,7 @@ class PixelDeadTime:
     info: dict = field(default_factory=dict)
 
 
-def _split(fset: FrequencySet):
+def _split(fset: FrequencySet) -> tuple[float, float, np.ndarray, np.ndarray] | None:
     """(F₁, F₂, h, c) of the positive set, or None when it is not a ≤2-fundamental lattice."""
     o = np.asarray(fset.orders, np.int64)
     if o.ndim != 2 or o.shape[1] not in (1, 2) or o.shape[0] != fset.size:
@@ -169,8 +171,11 @@ def _moments(a: np.ndarray, r_max: int) -> np.ndarray:
 class _Plan:
     """What every pixel shares: the lattice layout, kernels and expansion factors."""
 
-    def __init__(self, fset, q, w_ticks: int, d: float, tol: float):
-        f1, f2, h, c = _split(fset)
+    def __init__(self, fset: FrequencySet, q: Fraction, w_ticks: int, d: float, tol: float):
+        sp = _split(fset)
+        if sp is None:
+            raise InputError("lattice dead-time compensation: the set is not a lattice")
+        f1, f2, h, c = sp
         self.f1, self.f2 = f1, f2
         self.q, self.w_ticks, self.d = q, int(w_ticks), float(d)
         self.w = float(w_ticks * q)
@@ -194,7 +199,7 @@ class _Plan:
         self.nuL, self.nuB = self.nu[self.fast], self.nu[self.slow]
 
         # exact e^{−2πiνW} of an order vector: (h·w1 + c·w2)·n_W mod 2^128, in Python ints
-        def v_of(hv, cv):
+        def v_of(hv: np.ndarray, cv: np.ndarray) -> np.ndarray:
             a1 = (iw[0] * self.w_ticks) & _MASK128
             a2 = (iw[1] * self.w_ticks) & _MASK128 if nfun == 2 else 0
             ph = np.array(
@@ -275,7 +280,7 @@ def _circ(row: np.ndarray, n: int) -> np.ndarray:
     return out
 
 
-def _type1(x, weights, n_modes, eps):
+def _type1(x: np.ndarray, weights: np.ndarray, n_modes: int, eps: float) -> np.ndarray:
     import finufft
 
     if weights.ndim == 1:
@@ -295,10 +300,15 @@ class _Nufft:
         import finufft
 
         eps = achievable(eps, n_modes)
-        kw = {"modeord": 0, "nthreads": 1, "dtype": "complex128"}
-        self.t1 = finufft.Plan(1, (n_modes,), n_trans=1, eps=eps, isign=-1, **kw)
+        self.t1 = finufft.Plan(
+            1, (n_modes,), n_trans=1, eps=eps, isign=-1, modeord=0, nthreads=1,
+            dtype="complex128",
+        )  # fmt: skip
         self.t1.setpts(x)
-        self.t2 = finufft.Plan(2, (n_modes,), n_trans=1, eps=eps, isign=1, **kw)
+        self.t2 = finufft.Plan(
+            2, (n_modes,), n_trans=1, eps=eps, isign=1, modeord=0, nthreads=1,
+            dtype="complex128",
+        )  # fmt: skip
         self.t2.setpts(x)
         self.n, self.m = x.size, n_modes
 
@@ -365,8 +375,9 @@ class _Pixel:
         self.ec_reg = self.ec * self.reg[None, :]
         self.e2 = e2
         self.calls = 0
-        self.nu_l = _Nufft(x1, 2 * p.H + 1, _NUFFT_EPS) if p.fast.size and p.slow.size else None
-        self.nu_b = _Nufft(x2, 2 * p.CB + 1, _NUFFT_EPS) if p.fast.size and p.slow.size else None
+        both = bool(p.fast.size and p.slow.size)  # else there is no L–B coupling to apply
+        self.nu_l = _Nufft(x1, 2 * p.H + 1 if both else 1, _NUFFT_EPS)
+        self.nu_b = _Nufft(x2, 2 * p.CB + 1 if both else 1, _NUFFT_EPS)
         # ‖E_J x − E x‖ ≤ coupling_bound[J]·‖x‖ (Σ_i d_i/W ≤ N·d/W; irr exact)
         self.coupling_bound = (n * d / w) * p.rank_err
 
@@ -424,7 +435,7 @@ class _Pixel:
         self.calls += 1
         return self.mv_m(x) + self.coupling(x, self.p.R)
 
-    def _lb(self, xb, rank):
+    def _lb(self, xb: np.ndarray, rank: int) -> np.ndarray:
         """−(D x_B) on the fast lines (the kernel's SVD terms over the regular photons)."""
         p = self.p
         w, d = p.w, p.d
@@ -446,7 +457,7 @@ class _Pixel:
             out += (di / w) * ul * (mom * ai[:, None]).sum(0)
         return -out
 
-    def _bl(self, xl, rank):
+    def _bl(self, xl: np.ndarray, rank: int) -> np.ndarray:
         """−(D x_L) on the slow lines (the adjoint of :meth:`_lb`)."""
         p = self.p
         w, d = p.w, p.d
@@ -485,7 +496,9 @@ def _circ_out(full: np.ndarray, hh: int) -> np.ndarray:
     return np.concatenate([full[..., n - hh :], full[..., : hh + 1]], axis=-1)
 
 
-def _refine(op: _Pixel, tol: float, kappa: float, floor: float, maxit: int):
+def _refine(
+    op: _Pixel, tol: float, kappa: float, floor: float, maxit: int
+) -> tuple[np.ndarray, int, float, int] | None:
     """Solve ``G C = p`` by iterative refinement on the block-diagonal part.
 
     ``M = G_LL ⊕ G_BB`` is inverted by CG with FFT products (cheap); the coupling ``E``
@@ -503,7 +516,7 @@ def _refine(op: _Pixel, tol: float, kappa: float, floor: float, maxit: int):
         return np.zeros_like(b), 0, 1.0, 0
     ext = [np.inf, 0.0]
 
-    def minv(r, rtol):
+    def minv(r: np.ndarray, rtol: float) -> tuple[np.ndarray, int]:
         x = np.zeros_like(r)
         its = 0
         for idx, mv in ((p.fast, op.mv_ll), (p.slow, op.mv_bb)):
@@ -549,16 +562,16 @@ def _refine(op: _Pixel, tol: float, kappa: float, floor: float, maxit: int):
 
 
 def compensate_pixels(
-    pixel_ticks,
+    pixel_ticks: Sequence[np.ndarray],
     fset: FrequencySet,
     dead_time_s: float,
     *,
-    resolution_s,
+    resolution_s: float | Fraction | str,
     window_ticks: int,
     max_condition: float = 1e4,
     tol: float = 1e-9,
     workers: int = 1,
-    progress=None,
+    progress: Callable[[int, int], object] | None = None,
     refine: bool = True,
 ) -> PixelDeadTime:
     """Dead-time compensated coefficients of every pixel at a lattice set (module docstring).
@@ -609,7 +622,7 @@ def compensate_pixels(
     done = [0]
     maxit = max(100, 4 * plan.nu.size)
 
-    def solve(i):
+    def solve(i: int) -> None:
         t = pix[i]
         if t.size >= 2:
             op = _Pixel(plan, t)
