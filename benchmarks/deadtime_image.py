@@ -14,6 +14,11 @@ before and after each job (the machine is shared), photons per pixel, the dead-t
 method and the largest condition number.
 
     nice -n 5 .venv/bin/python benchmarks/deadtime_image.py --scan /tmp/fan151.zarr
+    nice -n 5 .venv/bin/python benchmarks/deadtime_image.py --scan /tmp/fan151.zarr --rows 40:49
+
+``--rows A:B`` first copies scan rows A…B−1 (scan order, with their markers and start
+ticks) into a smaller store beside ``--scan`` and measures that: the per-pixel costs of a
+seed-size scan on a shared machine in minutes rather than an hour.
 """
 
 from __future__ import annotations
@@ -28,6 +33,32 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+
+def subset_rows(src_path: Path, rows: str) -> Path:
+    """Copy scan rows ``A:B`` of a store into ``<src>-rowsA-B.zarr`` (reused if present)."""
+    from fluxprobe.storage import ScanWriter, open_scan
+
+    r0, r1 = (int(v) for v in rows.split(":"))
+    out = src_path.with_name(f"{src_path.stem}-rows{r0}-{r1}.zarr")
+    if out.exists():
+        return out
+    src = open_scan(src_path)
+    if not 0 <= r0 < r1 <= src.ny:
+        raise SystemExit(f"--rows {rows}: the scan has rows 0…{src.ny - 1}")
+    if src.pattern == "serpentine" and r0 % 2:
+        raise SystemExit("--rows: start at an even row of a serpentine scan")
+    nx, meta = src.nx, {"scene": src.attrs.get("scene"), "rows_of": [str(src.path), r0, r1]}
+    pos = src.positions
+    with ScanWriter(out, nx, r1 - r0, src.resolution, src.dwell_time_s, pattern=src.pattern,
+                    metadata=meta) as w:  # fmt: skip
+        for j in range(nx * (r1 - r0)):
+            i = r0 * nx + j
+            mt, mc = src.pixel_markers(i) if src.has_markers else (None, None)
+            w.write_pixel(j, src.pixel_ticks(i), tuple(pos[i]), marker_ticks=mt,
+                          marker_channels=mc, start_ns=src.pixel_start_ns(i),
+                          start_tick=src.pixel_start_tick(i))  # fmt: skip
+    return out
 
 
 def main(argv=None) -> int:
@@ -46,6 +77,7 @@ def main(argv=None) -> int:
         "finds them); 'none' with --fmax to discover",
     )  # fmt: skip
     ap.add_argument("--fmax", type=float, default=None, help="pooled discovery to FMAX Hz")
+    ap.add_argument("--rows", default=None, metavar="A:B", help="measure scan rows A…B-1 only")
     args = ap.parse_args(argv)
 
     from fluxprobe.storage import open_scan
@@ -62,6 +94,10 @@ def main(argv=None) -> int:
         write_store([str(args.scan), "--nx", str(args.nx), "--ny", str(args.ny),
                      "--dwell", str(args.dwell), "--seed", str(args.seed)])  # fmt: skip
         sim_s = time.perf_counter() - t
+    full = open_scan(args.scan)
+    full_counts = np.asarray(full.counts)
+    if args.rows:
+        args.scan = subset_rows(args.scan, args.rows)
     scan = open_scan(args.scan)
     counts = np.asarray(scan.counts)
     kw = {"cross_orders": args.cross_orders, "workers": args.workers, "overwrite": True}
@@ -99,6 +135,13 @@ def main(argv=None) -> int:
             "p95": float(np.percentile(counts, 95)),
             "max": int(counts.max()),
         },
+        "whole_scan": {
+            "size": f"{full.nx}x{full.ny}",
+            "photons_per_pixel_median": float(np.median(full_counts)),
+            "p95": float(np.percentile(full_counts, 95)),
+            "max": int(full_counts.max()),
+        },
+        "rows": args.rows,
         "simulation_wall_s": sim_s,
         "dead_time_s": args.dead_time,
         "workers": args.workers,
