@@ -95,10 +95,11 @@ def test_operator_is_the_dense_gram(irregular):
     np.testing.assert_allclose(op.b, b, rtol=0, atol=1e-9 * s.n / W)
 
 
-@pytest.mark.parametrize("irregular", [False, True])
-def test_equals_the_dense_per_pixel_solve(irregular):
+@pytest.mark.parametrize(("irregular", "refine"), [(False, True), (True, True), (False, False)])
+def test_equals_the_dense_per_pixel_solve(irregular, refine):
     """Coefficients and dc equal compensate()'s dense direct solve to 1e-8 of dc (the solve
-    stops at relative residual 1e-9; G is well posed, no regularisation on either side)."""
+    stops at relative residual 1e-9; G is well posed, no regularisation on either side);
+    ``refine=False`` is the fallback, plain CG on the whole G."""
     pix = []
     for seed in (2, 3):
         s, _ = _stream(seed)
@@ -106,7 +107,7 @@ def test_equals_the_dense_per_pixel_solve(irregular):
     fs = _fset()
     res = compensate_pixels(
         [s.ticks for s in pix], fs, D, resolution_s=pix[0].resolution,
-        window_ticks=pix[0].exposure_ticks, workers=2,
+        window_ticks=pix[0].exposure_ticks, workers=2, refine=refine,
     )  # fmt: skip
     for i, s in enumerate(pix):
         ref = compensate(s, fs.frequencies, D, method="direct")
@@ -119,7 +120,10 @@ def test_equals_the_dense_per_pixel_solve(irregular):
         assert res.regularization[i] == 0.0
         # the Lanczos estimate of cond(G) against the dense one
         assert abs(res.condition[i] / ref.condition - 1) < 0.05
-        assert 0 < res.info["coupling_terms"][i] <= 4 * res.info["taylor_degree"]
+        if refine:
+            assert 0 < res.info["coupling_terms"][i] <= 4 * res.info["taylor_degree"]
+        else:
+            assert res.info["coupling_terms"][i] == -1
 
 
 def test_one_fundamental():
