@@ -246,10 +246,14 @@ class _Plan:
             # (|K| entries ≤ 1, ‖·‖₂ ≤ √(|L||B|) times the entrywise remainder)
             tail = np.concatenate([sv, [0.0]])  # [J]: the error of keeping J terms
             self.rank_err = tail + self.taylor_rem * math.sqrt(self.fast.size * self.slow.size)
+            self.symmetric = self._make_symmetric()
         else:
+            self.symmetric = False
             self.U = np.zeros((self.R, 0), np.complex128)
             self.V = np.zeros((self.R, self.slow.size), np.complex128)
             self.rank_err = np.zeros(self.R + 1)
+        # L grid entries with c ≥ 0 (the rows a real flux needs, :meth:`_Pixel._lb`)
+        self.pos_c = np.flatnonzero(self.cL >= 0)
         # full-window L–B: 1/(ν_l − ν_k) = Σ_r ν_k^r / ν_l^{r+1}
         fl = float(np.abs(self.nuL).min()) if self.fast.size else math.inf
         rho = fb / fl if fl > 0 else 0.0
@@ -269,6 +273,42 @@ class _Plan:
         # Toeplitz gather: ĝ rows for (c − c') of the L grid
         cs = np.arange(-self.CL, self.CL + 1)
         self.gidx = (cs[:, None] - cs[None, :]) + 2 * self.CL  # [2C_L+1, 2C_L+1]
+
+    def _make_symmetric(self) -> bool:
+        """Rotate each SVD pair so that ``U_j(−ν) = conj U_j(ν)`` and ``V_j(−ν) = conj V_j(ν)``.
+
+        The kernel obeys ``K(−a, −b) = conj K(a, b)``, so with distinct singular values
+        each pair is symmetric up to one phase.  Then for a real flux (a conjugate-symmetric
+        x, as every iterate here is) the photon weights of the L–B terms are real and the
+        side-line rows c < 0 follow from c > 0.  False (the general path) when a pair does
+        not come out symmetric to 1e-9 (near-equal singular values).
+        """
+        nl, nb = self.fast.size, self.slow.size
+        if nl % 2 or nb % 2 == 0:
+            return False
+        pl = np.concatenate([np.arange(nl // 2, nl), np.arange(nl // 2)])
+        pb = np.concatenate([[0], np.arange(1 + nb // 2, nb), np.arange(1, 1 + nb // 2)])
+        same = np.array_equal(self.hL[pl], -self.hL) and np.array_equal(self.cL[pl], -self.cL)
+        if not (same and np.array_equal(self.cB[pb], -self.cB)):
+            return False
+        u, v = self.U.copy(), self.V.copy()
+        for j in range(u.shape[0]):
+            z = np.sum(np.conj(u[j] * u[j, pl]))
+            if abs(z) == 0:
+                continue
+            alpha = np.sqrt(z / abs(z))
+            u[j] *= alpha
+            v[j] /= alpha
+        scale_u = np.abs(u).max(axis=1, keepdims=True) + 1e-300
+        scale_v = np.abs(v).max(axis=1, keepdims=True) + 1e-300
+        err_u = np.abs(u[:, pl] - u.conj()) / scale_u
+        err_v = np.abs(v[:, pb] - v.conj()) / scale_v
+        # the terms that matter (σ_j above the kernel's noise) must be symmetric
+        big = self.rank_err[:-1] > 1e-15 * self.rank_err[0]
+        if np.any(err_u[big].max(axis=1) > 1e-9) or np.any(err_v[big].max(axis=1) > 1e-9):
+            return False
+        self.U, self.V = u, v
+        return True
 
 
 def _circ(row: np.ndarray, n: int) -> np.ndarray:
@@ -315,18 +355,20 @@ class _Nufft:
     def type1(self, weights: np.ndarray) -> np.ndarray:
         out = np.empty((weights.shape[0], self.m), np.complex128)
         for i, v in enumerate(weights):
-            out[i] = self.t1.execute(np.ascontiguousarray(v))
+            out[i] = self.t1.execute(np.ascontiguousarray(v, dtype=np.complex128))
         return out
 
     def type2(self, coefs: np.ndarray) -> np.ndarray:
         out = np.empty((coefs.shape[0], self.n), np.complex128)
         for i, v in enumerate(coefs):
-            out[i] = self.t2.execute(np.ascontiguousarray(v))
+            out[i] = self.t2.execute(np.ascontiguousarray(v, dtype=np.complex128))
         return out
 
 
 class _Pixel:
-    """One pixel's operator ``x ↦ G x`` over the plan's vector ν."""
+    """One pixel's operator ``x ↦ G x`` over the plan's vector ν ``[0, f…, −f…]``: for
+    conjugate-symmetric x (``x(−f) = conj x(f)``, a real flux; every iterate of the solve)
+    when the plan is :attr:`_Plan.symmetric`, for any x otherwise."""
 
     def __init__(self, plan: _Plan, ticks: np.ndarray):
         p = plan
@@ -444,8 +486,15 @@ class _Pixel:
             coef = np.zeros((rank, 2 * p.CB + 1), np.complex128)
             coef[:, p.iB] = p.V[:rank] * xb[None, :]
             a = self.nu_b.type2(coef)  # [J, N]
-            wts = (a[:, None, :] * self.ec_reg[None, :, :]).reshape(-1, self.n)
-            s = self.nu_l.type1(wts).reshape(rank, 2 * p.CL + 1, -1)
+            if p.symmetric:  # real weights: rows c ≥ 0, then s(h, −c) = conj s(−h, c)
+                wts = (a.real[:, None, :] * self.ec_reg[None, p.CL :, :]).reshape(-1, self.n)
+                sp = self.nu_l.type1(wts).reshape(rank, p.CL + 1, -1)
+                s = np.empty((rank, 2 * p.CL + 1, sp.shape[-1]), np.complex128)
+                s[:, p.CL :] = sp
+                s[:, : p.CL] = sp[:, p.CL : 0 : -1, ::-1].conj()
+            else:
+                wts = (a[:, None, :] * self.ec_reg[None, :, :]).reshape(-1, self.n)
+                s = self.nu_l.type1(wts).reshape(rank, 2 * p.CL + 1, -1)
             out += (p.U[:rank] * s[:, p.iL[0], p.iL[1]]).sum(0) * (d / w)
         for j, i in enumerate(self.irr):  # cut-short intervals with their own length
             di = self.d_irr[j]
@@ -463,11 +512,19 @@ class _Pixel:
         w, d = p.w, p.d
         out = np.zeros(p.slow.size, np.complex128)
         if rank > 0:
-            coef = np.zeros((rank, 2 * p.CL + 1, 2 * p.H + 1), np.complex128)
-            coef[:, p.iL[0], p.iL[1]] = p.U[:rank].conj() * xl[None, :]
-            v = self.nu_l.type2(coef.reshape(-1, 2 * p.H + 1))
-            v = v.reshape(rank, 2 * p.CL + 1, -1)
-            bi = (v * self.ec.conj()[None, :, :]).sum(1) * self.reg[None, :]  # [J, N]
+            if p.symmetric:  # rows c ≥ 0: the row −c transforms to the conjugate of row c
+                pc = p.pos_c
+                coef = np.zeros((rank, p.CL + 1, 2 * p.H + 1), np.complex128)
+                coef[:, p.iL[0][pc] - p.CL, p.iL[1][pc]] = p.U[:rank, pc].conj() * xl[None, pc]
+                v = self.nu_l.type2(coef.reshape(-1, 2 * p.H + 1)).reshape(rank, p.CL + 1, -1)
+                bi = v[:, 0].real + 2 * (v[:, 1:] * self.ec[None, p.CL + 1 :].conj()).sum(1).real
+                bi = bi * self.reg[None, :]  # [J, N], real
+            else:
+                coef = np.zeros((rank, 2 * p.CL + 1, 2 * p.H + 1), np.complex128)
+                coef[:, p.iL[0], p.iL[1]] = p.U[:rank].conj() * xl[None, :]
+                v = self.nu_l.type2(coef.reshape(-1, 2 * p.H + 1))
+                v = v.reshape(rank, 2 * p.CL + 1, -1)
+                bi = (v * self.ec.conj()[None, :, :]).sum(1) * self.reg[None, :]  # [J, N]
             s = self.nu_b.type1(bi)[:, p.iB]  # [J, |B|]
             out += (p.V[:rank].conj() * s).sum(0) * (d / w)
         for j, i in enumerate(self.irr):

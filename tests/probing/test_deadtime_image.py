@@ -74,7 +74,8 @@ def _irregular(s: Stream) -> Stream:
 @pytest.mark.parametrize("irregular", [False, True])
 def test_operator_is_the_dense_gram(irregular):
     """G x of the matrix-free operator (every coupling term) equals the direct engine's
-    dense Gram matrix times x, for random x, to 1e-11 of ‖x‖."""
+    dense Gram matrix times x, for random conjugate-symmetric x (real fluxes: the solve's
+    iterates), to 1e-11 of ‖x‖."""
     s, _ = _stream(1)
     if irregular:
         s = _irregular(s)
@@ -84,9 +85,14 @@ def test_operator_is_the_dense_gram(irregular):
     if irregular:
         assert op.irr.size >= 3
     g = active_gram(s, fs.frequencies, D)  # ν = [0, f, −f], as the plan's vector
+    assert plan.symmetric
     rng = np.random.default_rng(7)
+    k = fs.size
     for _ in range(3):
-        x = rng.normal(size=g.shape[0]) + 1j * rng.normal(size=g.shape[0])
+        x = np.empty(g.shape[0], np.complex128)
+        x[0] = rng.normal()
+        x[1 : 1 + k] = rng.normal(size=k) + 1j * rng.normal(size=k)
+        x[1 + k :] = x[1 : 1 + k].conj()
         np.testing.assert_allclose(op(x), g @ x, rtol=0, atol=1e-11 * np.linalg.norm(x))
     # the measurements are the probing sums S(ν)/W
     nu = np.concatenate([[0.0], fs.frequencies, -fs.frequencies])
@@ -124,6 +130,18 @@ def test_equals_the_dense_per_pixel_solve(irregular, refine):
             assert 0 < res.info["coupling_terms"][i] <= 4 * res.info["taylor_degree"]
         else:
             assert res.info["coupling_terms"][i] == -1
+
+
+def test_general_path_for_any_vector():
+    """Without the symmetry (the plan's general path) G x holds for any complex x."""
+    s, _ = _stream(1)
+    fs = _fset()
+    plan = _Plan(fs, s.resolution, s.exposure_ticks, D, 1e-10)
+    plan.symmetric = False
+    op = _Pixel(plan, s.ticks)
+    g = active_gram(s, fs.frequencies, D)
+    x = np.array([1, 1j]) @ np.random.default_rng(8).normal(size=(2, g.shape[0]))
+    np.testing.assert_allclose(op(x), g @ x, rtol=0, atol=1e-11 * np.linalg.norm(x))
 
 
 def test_one_fundamental():
