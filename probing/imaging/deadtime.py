@@ -281,7 +281,7 @@ class _Plan:
         each pair is symmetric up to one phase.  Then for a real flux (a conjugate-symmetric
         x, as every iterate here is) the photon weights of the L–B terms are real and the
         side-line rows c < 0 follow from c > 0.  False (the general path) when a pair does
-        not come out symmetric to 1e-9 (near-equal singular values).
+        not come out symmetric to ``σ_j·asymmetry ≤ 1e-12·σ_0`` (near-equal singular values).
         """
         nl, nb = self.fast.size, self.slow.size
         if nl % 2 or nb % 2 == 0:
@@ -303,9 +303,10 @@ class _Plan:
         scale_v = np.abs(v).max(axis=1, keepdims=True) + 1e-300
         err_u = np.abs(u[:, pl] - u.conj()) / scale_u
         err_v = np.abs(v[:, pb] - v.conj()) / scale_v
-        # the terms that matter (σ_j above the kernel's noise) must be symmetric
-        big = self.rank_err[:-1] > 1e-15 * self.rank_err[0]
-        if np.any(err_u[big].max(axis=1) > 1e-9) or np.any(err_v[big].max(axis=1) > 1e-9):
+        # a pair's asymmetry times its σ_j is the error the symmetric formulas would make
+        sig = self.rank_err[:-1] - self.rank_err[-1]
+        bad = sig * np.maximum(err_u.max(axis=1), err_v.max(axis=1)) > 1e-12 * sig[0]
+        if np.any(bad):
             return False
         self.U, self.V = u, v
         return True
