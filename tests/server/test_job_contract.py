@@ -17,6 +17,7 @@ import httpx
 import jsonschema
 import numpy as np
 import pytest
+from server_helpers import wait_until
 
 from fluxprobe.client.http import Client
 from fluxprobe.contract import JobEstimate, JobPublic
@@ -97,10 +98,16 @@ def test_the_document_refuses_what_the_daemon_refuses(lab, doc, method, path, bo
     assert _valid(doc, method, path, ok)
     r = httpx.request(method, lab.url + API + path, json=ok, headers=admin, timeout=30)
     assert r.status_code in (200, 201), r.text
-    if path == "/acquisitions":
-        assert httpx.post(
-            lab.url + API + f"/acquisitions/{r.json()['id']}/stop", headers=admin, timeout=30
-        ).status_code in (200, 409)  # 409: already finished
+    if path == "/acquisitions":  # stopped, and finished before the next case moves the galvo
+        url = lab.url + API + f"/acquisitions/{r.json()['id']}"
+        stop = httpx.post(url + "/stop", headers=admin, timeout=30)
+        assert stop.status_code in (200, 409)  # 409: already finished
+
+        def ended() -> bool:
+            state = httpx.get(url, headers=admin, timeout=30).json()["state"]
+            return state not in ("queued", "running")
+
+        wait_until(ended, 60, "the acquisition to end")
 
 
 def test_gains_belong_to_the_rgb_render_in_schema_and_daemon(lab, doc, clients):
