@@ -52,6 +52,8 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 from fractions import Fraction
 
 import numpy as np
@@ -68,7 +70,13 @@ from .scan import ScanResult, _collect, _dedupe, fluxrec
 from .stream import Stream
 from .subbands import SubbandPost
 
-__all__ = ["MISS_PROBABILITY", "adaptive_fluxrec", "find_fundamentals", "summary_line"]
+__all__ = [
+    "MISS_PROBABILITY",
+    "AdaptivePlan",
+    "adaptive_fluxrec",
+    "find_fundamentals",
+    "summary_line",
+]
 
 
 def _merge(intervals: list[tuple[float, float]]) -> list[tuple[float, float]]:
@@ -230,31 +238,6 @@ def _comb_bands(
     return out
 
 
-def _probe_comb(stream, f0, b0, ks, d_hz, h, alpha, fmax_hz, covered, settings):
-    """Scan the narrow bands of one comb with one :func:`comb_coefficients` batch.
-
-    Returns ``(scans with detections, the comb's interpolant, frequencies probed)``."""
-    todo = _comb_bands(stream, f0, b0, ks, h, alpha, fmax_hz, covered)
-    if not todo:
-        return [], None, 0
-    kk = np.array([k for k, _ in todo])
-    w_exact = stream.exposure_ticks * stream.resolution
-    step = float(DEFAULT_STEP_FACTOR / w_exact)
-    cc = comb_coefficients(
-        stream, f0, k_lo=int(kk.min()), k_hi=int(kk.max()), d_hz=max(d_hz, (h + 1) * step), b0_hz=b0
-    )
-    offs = (np.arange(2 * h + 1) - h) * step
-    grid = cc.evaluate(kk[:, None], offs[None, :])
-    scans = []
-    for (_, band), row in zip(todo, grid):
-        post = SubbandPost(band, settings)
-        post.add(0, row)
-        sc = merge_chunks(band, settings, [post.result(row.size, 0.0)], 0.0)
-        if sc.detected.any():
-            scans.append(sc)
-    return scans, cc, len(todo) * (2 * h + 1)
-
-
 #: detection probability of :func:`adaptive_fluxrec`'s ``missed_below_amplitude``
 MISS_PROBABILITY = 0.9
 
@@ -281,55 +264,58 @@ def summary_line(
     )
 
 
-def adaptive_fluxrec(
-    stream: Stream,
-    fmax_hz: float,
-    *,
-    coarse_window_s: float | None = None,
-    coarse_max: float = 2e8,
-    low_max: float = 5e7,
-    low_fraction: float = 0.02,
-    low_bins: float = 20.0,
-    refine_bins: float = 3.0,
-    min_harmonics: int = 3,
-    seed_harmonics: int = 8,
-    cross_orders: int = 2,
-    max_harmonics: int = 5000,
-    max_bands: int = 20_000,
-    alpha: float | None = None,
-    settings=None,
-    executor=None,
-    allow_aliasing: bool = False,
-    progress=None,
-    should_stop=None,
-) -> ScanResult:
-    """Adaptive FLUXREC up to ``fmax_hz`` (see the module docstring).
+@dataclass(frozen=True)
+class AdaptivePlan:
+    """The knobs of an adaptive plan (see the module docstring); every one has a default.
 
-    ``progress(done, total)`` covers the whole plan in :data:`PROGRESS_UNITS` units: the
-    coarse pass (scan and fit) the first half, the full-resolution low band and refinement
-    up to 3/4, the comb stage (per fundamental) up to 19/20, the rest to the end;
-    ``should_stop()`` is polled between sub-bands and combs (True raises
-    :class:`~probing.errors.Cancelled`).
-
-    Returns a :class:`ScanResult` whose ``engine["adaptive"]`` block reports the coarse
-    window, both thresholds, the fundamentals found, the time of each stage and the
-    fraction of the axis probed.
+    Attributes
+    ----------
+    coarse_window_s : float, optional
+        Leading window of the coarse pass, seconds (default ``W/10``, or shorter so that
+        the pass has at most ``coarse_max`` frequencies).
+    coarse_max : float
+        Most frequencies of the default coarse pass.
+    low_max, low_fraction, low_bins : float
+        The low band scanned at full resolution reaches the larger of ``low_bins/W_c`` and
+        ``low_max`` frequencies' worth, at most ``low_fraction`` of the axis.
+    refine_bins : float
+        Half width of a refinement band around a coarse detection, in ``1/W_c``.
+    min_harmonics : int
+        Harmonics among the first ``2·min_harmonics`` that make a comb.
+    seed_harmonics : int
+        The lowest harmonics of a coarse comb that are refined one by one.
+    cross_orders : int
+        Orders ``|m|`` of the cross products ``n·f_b ± m·f_a`` probed.
+    max_harmonics : int
+        Highest harmonic a comb is completed to.
+    alpha : float, optional
+        CFAR false-alarm probability per frequency (default ``1/#frequencies`` per stage).
+    allow_aliasing : bool
+        Permit frequencies above 1/(2Q) (Proposition 2).
     """
-    stream.require_photons("an adaptive scan")
-    t0 = time.perf_counter()
-    settings = settings or NufftSettings()
-    w = stream.exposure_s
 
-    def report(fraction: float) -> None:
-        if progress is not None:
-            progress(int(PROGRESS_UNITS * min(1.0, fraction)), PROGRESS_UNITS)
+    coarse_window_s: float | None = None
+    coarse_max: float = 2e8
+    low_max: float = 5e7
+    low_fraction: float = 0.02
+    low_bins: float = 20.0
+    refine_bins: float = 3.0
+    min_harmonics: int = 3
+    seed_harmonics: int = 8
+    cross_orders: int = 2
+    max_harmonics: int = 5000
+    alpha: float | None = None
+    allow_aliasing: bool = False
 
-    def coarse_progress(done: int, total: int) -> None:
-        report(0.5 * done / total if total else 0.0)
 
+def _coarse_window(stream: Stream, fmax_hz: float, plan: AdaptivePlan) -> tuple[float, Stream]:
+    """The coarse pass's window ``W_c`` (seconds) and its photons; refuses a sparse one."""
     if fmax_hz <= 0:
         raise PlanError("fmax must be positive")
-    wc = coarse_window_s or min(w / 10.0, float(DEFAULT_STEP_FACTOR) * coarse_max / fmax_hz)
+    w = stream.exposure_s
+    wc = plan.coarse_window_s or min(
+        w / 10.0, float(DEFAULT_STEP_FACTOR) * plan.coarse_max / fmax_hz
+    )
     wc = min(wc, w)
     win_c = stream.window(wc)
     if win_c.n < 50:
@@ -337,72 +323,46 @@ def adaptive_fluxrec(
             f"the coarse window of {wc:g} s holds only {win_c.n} timestamps; give a longer "
             f"coarse window or scan bands exhaustively"
         )
-    step = float(DEFAULT_STEP_FACTOR) / w
-    exhaustive = fmax_hz / step
-    seconds = {}
-    # 1. coarse pass
-    coarse = fluxrec(
-        stream,
-        [BandSpec(0.0, fmax_hz, None, wc)],
-        alpha=alpha,
-        settings=settings,
-        executor=executor,
-        allow_aliasing=allow_aliasing,
-        progress=coarse_progress,
-        should_stop=should_stop,
-    )
-    report(0.5)
-    seconds["coarse"] = time.perf_counter() - t0
-    # 2. low band at full resolution: what the coarse pass cannot resolve next to DC, and a
-    #    cheap exhaustive start (≤ low_max frequencies, ≤ low_fraction of the axis)
-    low = min(fmax_hz, max(low_bins / wc, step * min(low_max, low_fraction * exhaustive)))
+    return wc, win_c
+
+
+def _refine_targets(coarse: ScanResult, low: float, wc: float, fmax_hz: float, plan):
+    """Step 3's selection: each coarse line above the low band gets a refinement interval,
+    except the harmonics of a coarse comb above its ``seed_harmonics`` lowest ones, which
+    are put off to the comb stage.
+
+    Returns ``(intervals, deferred [(f, interval)], {coarse f₀: highest k seen})``."""
     intervals = [(0.0, low)]
-    # 3. refinement: each coarse line — except the harmonics of a coarse comb above its
-    #    ``seed_harmonics`` lowest ones, which the comb stage covers
     cf = np.array([c.frequency for _, c in coarse.components])
     cf_lines = np.array([c.frequency for _, c in coarse.components if c.kind == "line"])
-    fund_c = find_fundamentals(cf_lines, 2.0 / wc, min_harmonics=min_harmonics)
-    k_coarse = {}
+    fund_c = find_fundamentals(cf_lines, 2.0 / wc, min_harmonics=plan.min_harmonics)
+    k_coarse: dict[float, int] = {}
     deferred: list[tuple[float, tuple[float, float]]] = []
     for f in cf.tolist():
         if f <= low:
             continue
-        iv = (max(0.0, f - refine_bins / wc), min(fmax_hz, f + refine_bins / wc))
+        iv = (max(0.0, f - plan.refine_bins / wc), min(fmax_hz, f + plan.refine_bins / wc))
         member_of = None
         for f0c, kc_seen in fund_c:
             k = round(f / f0c)
             # a member only as far as the coarse f₀ is known (the walk's jump rule)
             if 1 <= k <= 2 * kc_seen + 8 and abs(f - k * f0c) < 0.5 / wc:
                 k_coarse[f0c] = max(k_coarse.get(f0c, 0), k)
-                if k > seed_harmonics and member_of is None:
+                if k > plan.seed_harmonics and member_of is None:
                     member_of = f0c
         if member_of is None:
             intervals.append(iv)
         else:
             deferred.append((f, iv))
-    fine_iv = _merge(intervals)
-    n_fine = sum(int((b - a) / step) + 1 for a, b in fine_iv)
-    a_fine = alpha if alpha is not None else 1.0 / max(n_fine, 2)
-    t1 = time.perf_counter()
-    fine = fluxrec(
-        stream,
-        [BandSpec(a, b) for a, b in fine_iv],
-        alpha=a_fine,
-        settings=settings,
-        executor=executor,
-        allow_aliasing=allow_aliasing,
-        should_stop=should_stop,
-    )
-    seconds["fine"] = time.perf_counter() - t1
-    report(0.75)
-    # 4. comb completion (comb prober: one NUFFT batch per comb, staged as f₀ sharpens)
-    t2 = time.perf_counter()
-    rest = _after_coarse(stream, win_c)
-    comps, n_gated = _independent_check(list(fine.components), rest, low, a_fine)
-    scans, bands, stats = list(fine.scans), list(fine.bands), list(fine.band_stats)
-    # fundamentals from lines only (continuum coefficients sit on a 1/W grid: not a comb);
-    # a pair of strong lines at k = 1, 2 also seeds a comb, so that harmonics the coarse
-    # pass could not see are completed (a laser comb whose upper harmonics are weak)
+    return intervals, deferred, k_coarse
+
+
+def _seed_fundamentals(comps, w: float, a_fine: float, min_harmonics: int):
+    """Fundamentals ``[(f₀, k seen)]`` to complete, and the line frequencies they came from.
+
+    From lines only (continuum coefficients sit on a 1/W grid: not a comb); a pair of
+    strong lines at k = 1, 2 also seeds a comb, so that harmonics the coarse pass could not
+    see are completed (a laser comb whose upper harmonics are weak)."""
     line_c = [c for _, c in comps if c.kind == "line"]
     found_f = np.array([c.frequency for c in line_c])
     fund = find_fundamentals(found_f, 2.0 / w, min_harmonics=min_harmonics)
@@ -411,71 +371,180 @@ def adaptive_fluxrec(
     for f0, k2 in find_fundamentals(strong_f, 2.0 / w, min_harmonics=2):
         if not _on_lattice(f0, [g for g, _ in fund], 2.0 / w, 2 * min_harmonics + 2):
             fund.append((f0, k2))
-    sigma_line = 0.1 / w  # conservative precision of a detected line's frequency
-    n_comb = 0
-    transforms = 0
-    n_comb_bands = 0
-    fund_report = []
-    nyq = stream.nyquist_hz
-    f_top = min(fmax_hz, nyq) if not allow_aliasing else fmax_hz
+    return fund, found_f
 
-    def half(drift):  # grid points on each side of a harmonic for a given f₀ drift
-        return math.ceil((2.0 / w + drift) / step)
 
-    def run_comb(f0, b0, ks, d_drift, a_comb):
-        nonlocal n_comb, transforms, n_comb_bands
-        if should_stop is not None and should_stop():
-            raise Cancelled("scan cancelled")
-        h = half(d_drift)
-        found_scans, cc, n_f = _probe_comb(
-            stream,
-            Fraction(f0),
-            Fraction(b0),
-            ks,
-            2.0 / w + d_drift,
-            h,
-            a_comb,
-            f_top,
-            fine_iv,
-            settings,
+class _AdaptiveRun:
+    """One run of :func:`adaptive_fluxrec`: its context, its stages (methods, in order) and
+    what they accumulate (the components, scans, bands and band statistics of the result,
+    and the counts its report states)."""
+
+    def __init__(self, stream, fmax_hz, plan, settings, executor, progress, should_stop):
+        self.stream, self.fmax_hz, self.plan = stream, fmax_hz, plan
+        self.settings, self.executor = settings, executor
+        self.progress, self.should_stop = progress, should_stop
+        self.w = stream.exposure_s
+        self.wc, self.win_c = _coarse_window(stream, fmax_hz, plan)
+        self.step = float(DEFAULT_STEP_FACTOR) / self.w
+        self.exhaustive = fmax_hz / self.step
+        self.seconds: dict[str, float] = {}
+        self.f_top = min(fmax_hz, stream.nyquist_hz) if not plan.allow_aliasing else fmax_hz
+        self.n_comb = self.transforms = self.n_comb_bands = 0
+        self.fund_report: list[dict] = []
+
+    def report(self, fraction: float) -> None:
+        if self.progress is not None:
+            self.progress(int(PROGRESS_UNITS * min(1.0, fraction)), PROGRESS_UNITS)
+
+    def scan(self, specs, alpha, progress=None) -> ScanResult:
+        """:func:`fluxrec` of these bands with the run's settings."""
+        return fluxrec(
+            self.stream,
+            specs,
+            alpha=alpha,
+            settings=self.settings,
+            executor=self.executor,
+            allow_aliasing=self.plan.allow_aliasing,
+            progress=progress,
+            should_stop=self.should_stop,
         )
-        n_comb += n_f
-        n_comb_bands += n_f // (2 * h + 1)
+
+    def coarse_pass(self, t0: float) -> ScanResult:
+        """Step 1: ``0 … fmax`` on the coarse window (the first half of the progress)."""
+
+        def coarse_progress(done: int, total: int) -> None:
+            self.report(0.5 * done / total if total else 0.0)
+
+        spec = BandSpec(0.0, self.fmax_hz, None, self.wc)
+        coarse = self.scan([spec], self.plan.alpha, progress=coarse_progress)
+        self.report(0.5)
+        self.seconds["coarse"] = time.perf_counter() - t0
+        return coarse
+
+    def fine_pass(self, coarse: ScanResult) -> ScanResult:
+        """Steps 2 and 3: the low band and the refinement bands at full resolution; the
+        components above the low band are then kept only where the photons after the
+        coarse window confirm them."""
+        plan, step, wc = self.plan, self.step, self.wc
+        # 2. low band at full resolution: what the coarse pass cannot resolve next to DC,
+        #    and a cheap exhaustive start (≤ low_max frequencies, ≤ low_fraction of the axis)
+        low = min(
+            self.fmax_hz,
+            max(plan.low_bins / wc, step * min(plan.low_max, plan.low_fraction * self.exhaustive)),
+        )
+        intervals, self.deferred, self.k_coarse = _refine_targets(
+            coarse, low, wc, self.fmax_hz, plan
+        )
+        self.low = low
+        self.fine_iv = _merge(intervals)
+        self.n_fine = sum(int((b - a) / step) + 1 for a, b in self.fine_iv)
+        self.a_fine = plan.alpha if plan.alpha is not None else 1.0 / max(self.n_fine, 2)
+        t1 = time.perf_counter()
+        fine = self.scan([BandSpec(a, b) for a, b in self.fine_iv], self.a_fine)
+        self.seconds["fine"] = time.perf_counter() - t1
+        self.report(0.75)
+        self.t2 = time.perf_counter()
+        self.rest = _after_coarse(self.stream, self.win_c)
+        self.comps, self.n_gated = _independent_check(
+            list(fine.components), self.rest, low, self.a_fine
+        )
+        self.scans, self.bands = list(fine.scans), list(fine.bands)
+        self.stats = list(fine.band_stats)
+        return fine
+
+    def half(self, drift: float) -> int:
+        """Grid points on each side of a harmonic for a given f₀ drift."""
+        return math.ceil((2.0 / self.w + drift) / self.step)
+
+    def probe_comb(self, f0: Fraction, b0: Fraction, ks, d_hz: float, h: int, alpha: float):
+        """Scan the narrow bands of one comb with one :func:`comb_coefficients` batch.
+
+        Returns ``(scans with detections, the comb's interpolant, frequencies probed)``."""
+        stream = self.stream
+        todo = _comb_bands(stream, f0, b0, ks, h, alpha, self.f_top, self.fine_iv)
+        if not todo:
+            return [], None, 0
+        kk = np.array([k for k, _ in todo])
+        w_exact = stream.exposure_ticks * stream.resolution
+        step = float(DEFAULT_STEP_FACTOR / w_exact)
+        cc = comb_coefficients(
+            stream,
+            f0,
+            k_lo=int(kk.min()),
+            k_hi=int(kk.max()),
+            d_hz=max(d_hz, (h + 1) * step),
+            b0_hz=b0,
+        )
+        offs = (np.arange(2 * h + 1) - h) * step
+        grid = cc.evaluate(kk[:, None], offs[None, :])
+        scans = []
+        for (_, band), row in zip(todo, grid):
+            post = SubbandPost(band, self.settings)
+            post.add(0, row)
+            sc = merge_chunks(band, self.settings, [post.result(row.size, 0.0)], 0.0)
+            if sc.detected.any():
+                scans.append(sc)
+        return scans, cc, len(todo) * (2 * h + 1)
+
+    def run_comb(self, f0: float, b0: float, ks, d_drift: float, a_comb: float) -> list:
+        """Probe one comb (or cross comb) and collect its detections; returns the new
+        components."""
+        if self.should_stop is not None and self.should_stop():
+            raise Cancelled("scan cancelled")
+        h = self.half(d_drift)
+        d_hz = 2.0 / self.w + d_drift
+        found_scans, cc, n_f = self.probe_comb(Fraction(f0), Fraction(b0), ks, d_hz, h, a_comb)
+        self.n_comb += n_f
+        self.n_comb_bands += n_f // (2 * h + 1)
         if cc is not None:
-            transforms += cc.n_terms
+            self.transforms += cc.n_terms
+        comps, bands = self.comps, self.bands
         first = len(comps)
         for sc in found_scans:
             bands.append(sc.band)
             _collect(
-                len(bands) - 1, sc.band, sc, scans, comps, stats, reprobe=cc.probe, engine="comb"
+                len(bands) - 1,
+                sc.band,
+                sc,
+                self.scans,
+                comps,
+                self.stats,
+                reprobe=cc.probe,
+                engine="comb",
             )
         return [c for _, c in comps[first:]]
 
-    # α of the comb stage: 1/#frequencies it may probe (≈ one false alarm in the stage);
-    # stage bands have ≤ 2·half(2/W)+1 points, cross-comb bands ≤ 2·half(8/W)+1
-    planned = 0
-    kmax_of = {}
-    for f0, k_seen in fund:
-        kc = max([k_seen] + [k for f0c, k in k_coarse.items() if abs(f0c - f0) < 2.0 / wc])
-        kmax = int(min(f_top, 4.0 * kc * f0) // f0)
-        kmax_of[f0] = min(kmax, max_harmonics)
-        planned += kmax_of[f0] * (2 * half(2.0 / w) + 1)
-    pairs = []
-    for i, (fa, _) in enumerate(fund):
-        for fb, _ in fund[i + 1 :]:
-            lo_f, hi_f = sorted((fa, fb))
-            if hi_f >= 10 * lo_f:
-                pairs.append((lo_f, hi_f))
-                planned += 2 * cross_orders * kmax_of[hi_f] * (2 * half(8.0 / w) + 1)
-    a_comb = alpha if alpha is not None else 1.0 / max(planned, 2)
-    strong_e = 2.0 * energy_threshold(a_comb)  # lines that may steer f₀ (no false alarms)
-    f0_final = {}
-    for i_fund, (f_key, _) in enumerate(fund):
-        report(0.75 + 0.2 * i_fund / max(len(fund), 1))
-        kmax = kmax_of[f_key]
+    def plan_combs(self, fund) -> None:
+        """The highest harmonic of each comb, the pairs whose cross products are probed,
+        and the comb stage's α: 1/#frequencies it may probe (≈ one false alarm in the
+        stage); stage bands have ≤ 2·half(2/W)+1 points, cross-comb bands ≤ 2·half(8/W)+1."""
+        w, wc, plan = self.w, self.wc, self.plan
+        planned = 0
+        self.kmax_of: dict[float, int] = {}
+        for f0, k_seen in fund:
+            near = [k for f0c, k in self.k_coarse.items() if abs(f0c - f0) < 2.0 / wc]
+            kc = max([k_seen] + near)
+            kmax = int(min(self.f_top, 4.0 * kc * f0) // f0)
+            self.kmax_of[f0] = min(kmax, plan.max_harmonics)
+            planned += self.kmax_of[f0] * (2 * self.half(2.0 / w) + 1)
+        self.pairs = []
+        for i, (fa, _) in enumerate(fund):
+            for fb, _ in fund[i + 1 :]:
+                lo_f, hi_f = sorted((fa, fb))
+                if hi_f >= 10 * lo_f:
+                    self.pairs.append((lo_f, hi_f))
+                    cross = 2 * plan.cross_orders * self.kmax_of[hi_f]
+                    planned += cross * (2 * self.half(8.0 / w) + 1)
+        self.a_comb = plan.alpha if plan.alpha is not None else 1.0 / max(planned, 2)
+
+    def complete_comb(self, f_key: float, k_walk: int, found_f: np.ndarray, strong_e: float):
+        """Step 4 for one fundamental: probe its harmonics in stages, each as high in k as
+        the error of the re-fitted f₀ allows.  Returns ``(f₀, σ)`` or None (no harmonic
+        matched)."""
+        w, sigma_line = self.w, 0.1 / self.w  # conservative precision of a line's frequency
+        kmax = self.kmax_of[f_key]
         # harmonics matched so far (one frequency per k) → least-squares f₀, uncertainty
         matched: dict[int, float] = {}
-        k_walk = dict(fund)[f_key]
         for fr in found_f.tolist():
             k = round(fr / f_key)
             # harmonics as far as the walk followed them (find_fundamentals' jump rule):
@@ -483,7 +552,7 @@ def adaptive_fluxrec(
             if 1 <= k <= k_walk and abs(fr - k * f_key) < 2.0 / w:
                 matched.setdefault(k, fr)
         if not matched:
-            continue
+            return None
         k_lo = 1
         stages = 0
         while k_lo <= kmax and stages < 12:
@@ -492,7 +561,7 @@ def adaptive_fluxrec(
             k_hi = min(kmax, int((2.0 / w) / (4.0 * sig_f0)))
             if k_hi < k_lo:
                 break
-            got = run_comb(f0, 0.0, range(k_lo, k_hi + 1), 4.0 * k_hi * sig_f0, a_comb)
+            got = self.run_comb(f0, 0.0, range(k_lo, k_hi + 1), 4.0 * k_hi * sig_f0, self.a_comb)
             for c in got:
                 k = round(c.frequency / f0)
                 if (
@@ -503,107 +572,189 @@ def adaptive_fluxrec(
                     matched.setdefault(k, c.frequency)
             k_lo = k_hi + 1
             stages += 1
-        f0_final[f_key] = _fit_f0(matched, sigma_line)
-        fund_report.append(
+        final = _fit_f0(matched, sigma_line)
+        self.fund_report.append(
             {
-                "frequency": f0_final[f_key][0],
+                "frequency": final[0],
                 "highest_harmonic_seen": int(max(matched)),
                 "harmonics_completed": int(k_lo - 1),
                 "stages": stages,
             }
         )
-    for lo_f, hi_f in pairs:
-        if lo_f not in f0_final or hi_f not in f0_final:
-            continue
-        (fl, sl), (fh, sh) = f0_final[lo_f], f0_final[hi_f]
-        kmax = kmax_of[hi_f]
-        for m in range(1, cross_orders + 1):
-            for sgn in (-1, 1):
-                drift = 4.0 * (kmax * sh + m * sl)
-                if drift > 8.0 / w:
-                    continue
-                run_comb(fh, sgn * m * fl, range(1, kmax + 1), drift, a_comb)
-    # coarse lines put off to a comb that no component explains (the comb was not
-    # completed that far, or the line is not a harmonic after all): refine them one by one
-    miss = unmatched([c.frequency for _, c in comps], [fr for fr, _ in deferred], 1.0 / wc)
-    lost = [iv for (_, iv), m in zip(deferred, miss) if m]
-    n_lost = 0
-    extra_false = 0.0
-    if lost:
-        lost_iv = _merge(lost)
+        return final
+
+    def comb_stage(self, fund, found_f: np.ndarray) -> None:
+        """Step 4: complete every comb, then the cross combs of its pairs."""
+        self.plan_combs(fund)
+        strong_e = 2.0 * energy_threshold(self.a_comb)  # lines that may steer f₀ (no false alarms)
+        f0_final = {}
+        k_walk = dict(fund)
+        for i_fund, (f_key, _) in enumerate(fund):
+            self.report(0.75 + 0.2 * i_fund / max(len(fund), 1))
+            final = self.complete_comb(f_key, k_walk[f_key], found_f, strong_e)
+            if final is not None:
+                f0_final[f_key] = final
+        for lo_f, hi_f in self.pairs:
+            if lo_f not in f0_final or hi_f not in f0_final:
+                continue
+            (fl, sl), (fh, sh) = f0_final[lo_f], f0_final[hi_f]
+            kmax = self.kmax_of[hi_f]
+            for m in range(1, self.plan.cross_orders + 1):
+                for sgn in (-1, 1):
+                    drift = 4.0 * (kmax * sh + m * sl)
+                    if drift > 8.0 / self.w:
+                        continue
+                    self.run_comb(fh, sgn * m * fl, range(1, kmax + 1), drift, self.a_comb)
+
+    def refine_lost(self) -> None:
+        """Coarse lines put off to a comb that no component explains (the comb was not
+        completed that far, or the line is not a harmonic after all): refine them one by
+        one, confirmed like the refinement bands."""
+        comps, deferred, step = self.comps, self.deferred, self.step
+        miss = unmatched([c.frequency for _, c in comps], [fr for fr, _ in deferred], 1.0 / self.wc)
+        self.lost = [iv for (_, iv), m in zip(deferred, miss) if m]
+        self.extra_false = 0.0
+        if not self.lost:
+            return
+        lost_iv = _merge(self.lost)
         n_lost = sum(int((b - a) / step) + 1 for a, b in lost_iv)
-        extra = fluxrec(
-            stream,
+        alpha = self.plan.alpha
+        extra = self.scan(
             [BandSpec(a, b) for a, b in lost_iv],
-            alpha=alpha if alpha is not None else 1.0 / max(n_lost, 2),
-            settings=settings,
-            executor=executor,
-            allow_aliasing=allow_aliasing,
-            should_stop=should_stop,
+            alpha if alpha is not None else 1.0 / max(n_lost, 2),
         )
-        extra_false = sum(b.alpha * b.count for b in extra.bands)
-        a_lost = extra.bands[-1].alpha if extra.bands else a_fine
-        kept, gated = _independent_check(list(extra.components), rest, low, a_lost)
-        n_gated += gated
-        off = len(bands)
+        self.extra_false = sum(b.alpha * b.count for b in extra.bands)
+        a_lost = extra.bands[-1].alpha if extra.bands else self.a_fine
+        kept, gated = _independent_check(list(extra.components), self.rest, self.low, a_lost)
+        self.n_gated += gated
+        off = len(self.bands)
         comps.extend((b + off, c) for b, c in kept)
-        scans += extra.scans
-        bands += extra.bands
-        stats += extra.band_stats
-        fine_iv = _merge(fine_iv + lost_iv)
-        n_fine += n_lost
-    seconds["comb"] = time.perf_counter() - t2
-    report(1.0)
-    comps = _dedupe(comps, bands)
-    a_c = coarse.bands[-1].alpha
-    thr_c = 2.0 * math.sqrt(power_threshold(a_c, win_c.n, wc))
-    a_f = alpha if alpha is not None else 1.0 / max(exhaustive, 2)
-    thr_f = 2.0 * math.sqrt(power_threshold(a_f, stream.n, w))
-    # what may be missed where only the coarse pass looked: a line found with probability
-    # MISS_PROBABILITY wherever it falls between the coarse grid points (cfar module)
-    missed = detectable_amplitude(a_c, win_c.n, wc, probability=MISS_PROBABILITY)
-    missed_f = detectable_amplitude(a_f, stream.n, w, probability=MISS_PROBABILITY)
-    # the stated false-alarm rate: Σ α·#frequencies over every stage that reports lines
-    # (the coarse pass reports none: its detections are re-tested at full resolution)
-    false_lines = sum(b.alpha * b.count for b in fine.bands) + a_comb * n_comb + extra_false
-    probed = sum(b.count for b in coarse.bands) + n_fine + n_comb
-    skipped = max(0.0, 1.0 - (n_fine + n_comb) / exhaustive)
-    report = {
-        "mode": "adaptive",
-        "fmax": fmax_hz,
-        "coarse_window": wc,
-        "coarse_timestamps": win_c.n,
-        "coarse_threshold_amplitude": thr_c,
-        "exhaustive_threshold_amplitude": thr_f,
-        "low_band": low,
-        "fundamentals": fund_report,
-        "n_refine_bands": len(fine_iv),
-        "n_deferred_refined": len(lost),
-        "n_refined_not_confirmed": n_gated,
-        "n_comb_bands": n_comb_bands,
-        "comb_transforms": transforms,
-        "frequencies_probed": int(probed),
-        "exhaustive_frequencies": int(exhaustive),
-        "fraction_skipped": skipped,
-        "missed_below_amplitude": missed,
-        "missed_detection_probability": MISS_PROBABILITY,
-        "expected_false_lines": false_lines,
-        "exhaustive_missed_below_amplitude": missed_f,
-        "summary": summary_line(skipped, fmax_hz, missed, stream.n / w, wc, missed_f, false_lines),
-        "stage_seconds": seconds,
-        "given_up": (
-            f"above {low:.4g} Hz, outside the {len(fine_iv)} refined regions and "
-            f"{n_comb_bands} comb bands, lines are found only above {thr_c:.4g} photons/s "
-            f"(coarse pass on {wc:g} s) instead of {thr_f:.4g} photons/s (exhaustive scan of "
-            f"the full {w:g} s)"
-        ),
-    }
+        self.scans += extra.scans
+        self.bands += extra.bands
+        self.stats += extra.band_stats
+        self.fine_iv = _merge(self.fine_iv + lost_iv)
+        self.n_fine += n_lost
+
+    def summary(self, coarse: ScanResult, fine: ScanResult) -> dict:
+        """The ``engine["adaptive"]`` block: thresholds, what was given up, counts."""
+        stream, w, wc, win_c, fmax_hz = self.stream, self.w, self.wc, self.win_c, self.fmax_hz
+        alpha, low, exhaustive = self.plan.alpha, self.low, self.exhaustive
+        a_c = coarse.bands[-1].alpha
+        thr_c = 2.0 * math.sqrt(power_threshold(a_c, win_c.n, wc))
+        a_f = alpha if alpha is not None else 1.0 / max(exhaustive, 2)
+        thr_f = 2.0 * math.sqrt(power_threshold(a_f, stream.n, w))
+        # what may be missed where only the coarse pass looked: a line found with
+        # probability MISS_PROBABILITY wherever it falls between the coarse grid points
+        missed = detectable_amplitude(a_c, win_c.n, wc, probability=MISS_PROBABILITY)
+        missed_f = detectable_amplitude(a_f, stream.n, w, probability=MISS_PROBABILITY)
+        # the stated false-alarm rate: Σ α·#frequencies over every stage that reports
+        # lines (the coarse pass reports none: its detections are re-tested at full
+        # resolution)
+        false_lines = (
+            sum(b.alpha * b.count for b in fine.bands)
+            + self.a_comb * self.n_comb
+            + self.extra_false
+        )
+        probed = sum(b.count for b in coarse.bands) + self.n_fine + self.n_comb
+        skipped = max(0.0, 1.0 - (self.n_fine + self.n_comb) / exhaustive)
+        n_iv, n_cb = len(self.fine_iv), self.n_comb_bands
+        return {
+            "mode": "adaptive",
+            "fmax": fmax_hz,
+            "coarse_window": wc,
+            "coarse_timestamps": win_c.n,
+            "coarse_threshold_amplitude": thr_c,
+            "exhaustive_threshold_amplitude": thr_f,
+            "low_band": low,
+            "fundamentals": self.fund_report,
+            "n_refine_bands": n_iv,
+            "n_deferred_refined": len(self.lost),
+            "n_refined_not_confirmed": self.n_gated,
+            "n_comb_bands": n_cb,
+            "comb_transforms": self.transforms,
+            "frequencies_probed": int(probed),
+            "exhaustive_frequencies": int(exhaustive),
+            "fraction_skipped": skipped,
+            "missed_below_amplitude": missed,
+            "missed_detection_probability": MISS_PROBABILITY,
+            "expected_false_lines": false_lines,
+            "exhaustive_missed_below_amplitude": missed_f,
+            "summary": summary_line(
+                skipped, fmax_hz, missed, stream.n / w, wc, missed_f, false_lines
+            ),
+            "stage_seconds": self.seconds,
+            "given_up": (
+                f"above {low:.4g} Hz, outside the {n_iv} refined regions and "
+                f"{n_cb} comb bands, lines are found only above {thr_c:.4g} photons/s "
+                f"(coarse pass on {wc:g} s) instead of {thr_f:.4g} photons/s (exhaustive "
+                f"scan of the full {w:g} s)"
+            ),
+        }
+
+
+def adaptive_fluxrec(
+    stream: Stream,
+    fmax_hz: float,
+    plan: AdaptivePlan | None = None,
+    *,
+    settings: NufftSettings | None = None,
+    executor=None,
+    progress: Callable[[int, int], None] | None = None,
+    should_stop: Callable[[], bool] | None = None,
+) -> ScanResult:
+    """Adaptive FLUXREC up to ``fmax_hz`` (see the module docstring).
+
+    Parameters
+    ----------
+    stream : Stream
+    fmax_hz : float
+        Top of the axis, Hz.
+    plan : AdaptivePlan, optional
+        The plan's knobs (default ``AdaptivePlan()``), e.g.
+        ``adaptive_fluxrec(s, 5e7, AdaptivePlan(coarse_window_s=0.05, alpha=1e-6))``.
+    settings : NufftSettings, optional
+    executor : probing.parallel executor, optional
+        Where band chunks run (results do not depend on it).
+    progress : callable(done, total), optional
+        Covers the whole plan in :data:`PROGRESS_UNITS` units: the coarse pass (scan and
+        fit) the first half, the full-resolution low band and refinement up to 3/4, the
+        comb stage (per fundamental) up to 19/20, the rest to the end.
+    should_stop : callable() -> bool, optional
+        Polled between sub-bands and combs (True raises
+        :class:`~fluxprobe.errors.Cancelled`).
+
+    Returns
+    -------
+    ScanResult
+        Its ``engine["adaptive"]`` block reports the coarse window, both thresholds, the
+        fundamentals found, the time of each stage and the fraction of the axis probed.
+    """
+    stream.require_photons("an adaptive scan")
+    t0 = time.perf_counter()
+    run = _AdaptiveRun(
+        stream,
+        fmax_hz,
+        plan or AdaptivePlan(),
+        settings or NufftSettings(),
+        executor,
+        progress,
+        should_stop,
+    )
+    coarse = run.coarse_pass(t0)
+    fine = run.fine_pass(coarse)
+    fund, found_f = _seed_fundamentals(run.comps, run.w, run.a_fine, run.plan.min_harmonics)
+    run.comb_stage(fund, found_f)
+    run.refine_lost()
+    run.seconds["comb"] = time.perf_counter() - run.t2
+    run.report(1.0)
+    comps = _dedupe(run.comps, run.bands)
+    report = run.summary(coarse, fine)
     return ScanResult(
         stream=stream,
-        bands=bands,
-        scans=scans,
+        bands=run.bands,
+        scans=run.scans,
         components=comps,
-        band_stats=stats,
+        band_stats=run.stats,
         runtime_s=time.perf_counter() - t0,
         engine={**fine.engine, "adaptive": report},
     )

@@ -196,7 +196,7 @@ def run_setting(
     The wall time is the median of up to ``repeats`` runs; runs stop repeating once they
     have taken ``repeat_budget_s`` together (the row says how many ran).  Exhaustive plans
     of more than ``max_frequencies`` are skipped (the row says why)."""
-    from .adaptive import adaptive_fluxrec
+    from .adaptive import AdaptivePlan, adaptive_fluxrec
     from .nufft import NufftSettings
     from .scan import fluxrec
 
@@ -246,8 +246,10 @@ def run_setting(
             return adaptive_fluxrec(
                 prep.stream,
                 fmax,
-                coarse_window_s=st.coarse * prep.stream.exposure_s if st.coarse else None,
-                alpha=st.alpha,
+                AdaptivePlan(
+                    coarse_window_s=st.coarse * prep.stream.exposure_s if st.coarse else None,
+                    alpha=st.alpha,
+                ),
                 settings=settings,
                 executor=executor,
             )

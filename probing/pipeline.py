@@ -477,15 +477,14 @@ def run_probe(
             fallback = sparse
             specs = [BandSpec(0.0, float(request.fmax_hz), None, None)]
     if mode == "adaptive" and fallback is None:
-        from .adaptive import adaptive_fluxrec
+        from .adaptive import AdaptivePlan, adaptive_fluxrec
 
         res = adaptive_fluxrec(
             stream,
             float(request.fmax_hz),
-            alpha=request.alpha,
+            AdaptivePlan(alpha=request.alpha, allow_aliasing=request.allow_aliasing),
             settings=settings,
             executor=executor,
-            allow_aliasing=request.allow_aliasing,
             progress=progress,  # every stage, in adaptive's own units
             should_stop=should_stop,
         )

@@ -21,7 +21,7 @@ import numpy as np
 
 from fluxprobe.errors import InputError, PlanError
 
-from ..adaptive import adaptive_fluxrec, find_fundamentals
+from ..adaptive import AdaptivePlan, adaptive_fluxrec, find_fundamentals
 from ..scan import fluxrec
 from .discover import is_harmonic
 from .engine import probe_pixels
@@ -79,7 +79,9 @@ def discover_frequencies(
         step = 1.0 / stream.exposure_s
         results = []
         if fmax_hz is not None:
-            results.append(("adaptive", adaptive_fluxrec(stream, float(fmax_hz), alpha=alpha)))
+            results.append(
+                ("adaptive", adaptive_fluxrec(stream, float(fmax_hz), AdaptivePlan(alpha=alpha)))
+            )
             top = max(top, float(fmax_hz))
         if bands:
             results.append(("bands", fluxrec(stream, list(bands), alpha=alpha, settings=settings)))

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from fluxprobe.probing.adaptive import adaptive_fluxrec, find_fundamentals
+from fluxprobe.probing.adaptive import AdaptivePlan, adaptive_fluxrec, find_fundamentals
 from fluxprobe.probing.plan import parse_band
 from fluxprobe.probing.scan import fluxrec
 from fluxprobe.probing.simulate import load_scene, scene_from_dict, simulate
@@ -31,7 +31,7 @@ def test_adaptive_plan_finds_the_exhaustive_scans_strong_lines(tmp_path, max_har
     s = simulate(scene_from_dict(data))
     fmax = 5e7
     ex = fluxrec(s, [parse_band(f"0:{fmax!r}")])
-    ad = adaptive_fluxrec(s, fmax, max_harmonics=max_harmonics)
+    ad = adaptive_fluxrec(s, fmax, AdaptivePlan(max_harmonics=max_harmonics))
     rep = ad.engine["adaptive"]
     thr = {i: b["threshold_energy"] for i, b in enumerate(ex.band_stats)}
     strong = [c for b, c in ex.components if c.energy >= 1.5 * thr[b]]

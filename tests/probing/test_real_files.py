@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fluxprobe.probing.adaptive import adaptive_fluxrec
+from fluxprobe.probing.adaptive import AdaptivePlan, adaptive_fluxrec
 from fluxprobe.probing.plan import BandSpec
 from fluxprobe.probing.scan import fluxrec
 from fluxprobe.probing.stream import Stream
@@ -126,7 +126,7 @@ def test_adaptive_pt3_keeps_the_laser_harmonics_a_narrow_band_finds():
     d, s = _stream(PT3)
     f0 = float(1 / d.sync_period)
     fmax = 4e8
-    ad = adaptive_fluxrec(s, fmax, coarse_window_s=0.06, low_max=1e6)
+    ad = adaptive_fluxrec(s, fmax, AdaptivePlan(coarse_window_s=0.06, low_max=1e6))
     rep = ad.engine["adaptive"]
     _fundamentals_hold(rep, s.exposure_s, fmax)
     af = np.array([c.frequency for _, c in ad.components])
@@ -144,7 +144,7 @@ def test_adaptive_pt3_keeps_the_laser_harmonics_a_narrow_band_finds():
 def test_adaptive_hydraharp_has_no_sub_resolution_fundamentals():
     _, s = _stream("hydraharp_v10_t3.ptu")
     fmax = 1e8
-    ad = adaptive_fluxrec(s, fmax, coarse_window_s=0.05, low_max=1e6)
+    ad = adaptive_fluxrec(s, fmax, AdaptivePlan(coarse_window_s=0.05, low_max=1e6))
     rep = ad.engine["adaptive"]
     _fundamentals_hold(rep, s.exposure_s, fmax)
     assert any(abs(fu["frequency"] - 2.5e6) < 1.0 for fu in rep["fundamentals"])
