@@ -65,14 +65,14 @@ def main(argv=None) -> int:
 
     from fluxprobe.probing.plan import parse_band
     from fluxprobe.storage import open_scan
-    from fluxprobe.storage.imaging import image_scan
+    from fluxprobe.storage.imaging import ImagePlan, image_scan
 
     sim_s = None
     if not args.scan.exists():
         sim_s = simulate(args.scan, args.nx, args.ny, args.dwell, args.seed)
     scan = open_scan(args.scan)
     counts = np.asarray(scan.counts)
-    kw = {"cross_orders": args.cross_orders, "workers": args.workers, "overwrite": True}
+    kw = {"cross_orders": args.cross_orders, "workers": args.workers}
     if args.fundamentals:
         kw["fundamentals"] = [float(v) for v in args.fundamentals.split(",")]
     elif args.fmax:
@@ -85,7 +85,7 @@ def main(argv=None) -> int:
     for _ in range(args.runs):
         load0 = os.getloadavg()
         w0, c0 = time.perf_counter(), time.process_time()
-        summary = image_scan(args.scan, out, **kw)
+        summary = image_scan(args.scan, out, ImagePlan(**kw), overwrite=True)
         wall, cpu = time.perf_counter() - w0, time.process_time() - c0
         disc = summary.get("discovery")
         runs.append(

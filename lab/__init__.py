@@ -22,8 +22,9 @@ under the same names, next to its own).  A section without ``kind`` is the simul
 device.
 
 Public names: :class:`LabConfig`, :func:`load_lab_config`, :func:`parse_lab_config`,
-:class:`Lab` (the open devices), :func:`run_acquisition`, :func:`run_scan`,
-:class:`RunControl` (stop / pause / abort from another thread), :class:`RunResult`,
+:class:`Lab` (the open devices), :func:`run_acquisition`, :func:`run_scan` (with its
+:class:`ScanRequest` and :class:`StoreOptions`), :class:`RunControl` (stop / pause /
+abort from another thread), :class:`RunResult`,
 :class:`AcquisitionProgress`, :class:`PixelProgress`.
 """
 
@@ -44,6 +45,8 @@ from .runs import (
     PixelProgress,
     RunControl,
     RunResult,
+    ScanRequest,
+    StoreOptions,
 )
 from .scan import run_scan
 
@@ -59,6 +62,8 @@ __all__ = [
     "RunControl",
     "RunResult",
     "ScanMarkers",
+    "ScanRequest",
+    "StoreOptions",
     "fault_kind",
     "load_lab_config",
     "parse_lab_config",

@@ -13,6 +13,8 @@ from fluxprobe.drivers.galvo import GalvoLimits
 from fluxprobe.drivers.tdc import check_exposure
 from fluxprobe.errors import DeviceError, InputError
 
+from .runs import ScanRequest
+
 __all__ = ["TDC_CHANNELS", "check_acquisition_request", "check_scan_request", "check_range"]
 
 TDC_CHANNELS = range(0, 5)  # the input channels a T2 photon record carries (0..4)
@@ -86,19 +88,15 @@ def check_acquisition_request(
 
 
 def check_scan_request(
-    nx: int,
-    ny: int,
-    dwell_s: float,
-    x_range: Sequence[float] | None,
-    y_range: Sequence[float] | None,
-    settle_s: float,
+    request: ScanRequest,
     *,
     has_galvo: bool,
     limits: GalvoLimits | None,
     default_ranges: tuple | None = (None, None),
     max_pixels: int = 10**7,
 ) -> tuple[tuple[float, float], tuple[float, float]]:
-    """Check a scan's request; returns its ``(x_range, y_range)`` in degrees.
+    """Check a scan's request (:class:`~fluxprobe.lab.runs.ScanRequest`); returns its
+    ``(x_range, y_range)`` in degrees.
 
     ``default_ranges`` are the simulated scene's ((None, None) for real devices, which
     need the ranges given; None: not known yet, a missing range is then not refused);
@@ -111,8 +109,10 @@ def check_scan_request(
     DeviceError
         No galvo open.
     """
+    dwell_s, settle_s = request.dwell_s, request.settle_s
+    x_range, y_range = request.x_range, request.y_range
     check_exposure(dwell_s, "dwell_time_s")
-    nx, ny = int(nx), int(ny)
+    nx, ny = int(request.nx), int(request.ny)
     if nx < 1 or ny < 1:
         raise InputError(f"nx and ny must be >= 1, got {nx} x {ny}")
     if nx * ny > max_pixels:

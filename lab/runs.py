@@ -17,11 +17,14 @@ from __future__ import annotations
 import contextlib
 import logging
 import threading
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 __all__ = [
     "RunControl",
     "RunResult",
+    "ScanRequest",
+    "StoreOptions",
     "AcquisitionProgress",
     "PixelProgress",
     "DETECTOR_CHANNEL",
@@ -32,6 +35,82 @@ __all__ = [
 DETECTOR_CHANNEL = 1
 #: the TDC's sync input (a laser's sync output); its events are markers of code 0
 SYNC_CHANNEL = 0
+
+
+@dataclass(frozen=True)
+class ScanRequest:
+    """What a raster scan measures (:func:`fluxprobe.lab.run_scan`), checked by
+    :func:`fluxprobe.lab.checks.check_scan_request` (the daemon checks the same at
+    submission).
+
+    Attributes
+    ----------
+    nx, ny : int
+        Pixels per row, rows.
+    dwell_s : float
+        Exposure per pixel, whole milliseconds.
+    pattern : {"raster", "serpentine"}
+    x_range, y_range : (float, float), optional
+        Galvo coordinates of the first and last column / row, degrees (default: the
+        simulated scene's; required for real devices).
+    settle_s : float
+        Extra wait after the galvos report settled, seconds.
+    channels : tuple of int
+        TDC inputs whose photons form each pixel's stream (default the detector, 1).
+    filter : {"none", "red", "green", "blue"}, optional
+        Scan through this colour filter (default the lab's).
+    """
+
+    nx: int
+    ny: int
+    dwell_s: float
+    pattern: str = "raster"
+    x_range: tuple[float, float] | None = None
+    y_range: tuple[float, float] | None = None
+    settle_s: float = 0.0
+    channels: tuple[int, ...] = (DETECTOR_CHANNEL,)
+    filter: str | None = None
+
+    @classmethod
+    def from_params(cls, p: Mapping) -> ScanRequest:
+        """The request of a run body in the wire contract's names (``dwell_time_s``,
+        ``x_range_deg``, ``settle_time_s``, …); values are kept as given (the checks name
+        a bad one)."""
+        return cls(
+            nx=p["nx"],
+            ny=p["ny"],
+            dwell_s=p["dwell_time_s"],
+            pattern=p.get("pattern", "raster"),
+            x_range=p.get("x_range_deg"),
+            y_range=p.get("y_range_deg"),
+            settle_s=p.get("settle_time_s", 0.0),
+            filter=p.get("filter"),
+        )
+
+
+@dataclass(frozen=True)
+class StoreOptions:
+    """How a run writes its store.
+
+    Attributes
+    ----------
+    resume : bool
+        Scans: continue an incomplete store from its first missing pixel (same grid).
+    overwrite : bool
+        Replace an existing store.
+    metadata : mapping, optional
+        Further store attributes.
+    flush_interval_s : float
+        Longest time received data wait in memory before they are committed, seconds.
+    resume_lock_wait_s : float
+        Scans: how long a resume waits for an orphaned writer's lock, seconds.
+    """
+
+    resume: bool = False
+    overwrite: bool = False
+    metadata: Mapping | None = None
+    flush_interval_s: float = 0.5
+    resume_lock_wait_s: float = 0.0
 
 
 class RunControl:

@@ -242,7 +242,7 @@ class Worker:
         }
 
     def _scan(self, run: _Run, path: str, p: dict, resume: bool) -> dict:
-        from fluxprobe.lab import run_scan
+        from fluxprobe.lab import ScanRequest, StoreOptions, run_scan
 
         batch = _PixelBatch(run.id, self.event)
 
@@ -251,23 +251,30 @@ class Worker:
             self.event({"type": "run", "run_id": run.id, "state": state, "pixels_done": done})
 
         try:
-            res = run_scan(
-                self.lab,
-                path,
-                int(p["nx"]),
-                int(p["ny"]),
-                float(p["dwell_time_s"]),
-                pattern=p.get("pattern", "raster"),
-                x_range=p.get("x_range_deg"),
-                y_range=p.get("y_range_deg"),
-                settle_s=float(p.get("settle_time_s", 0.0)),
+            given = ScanRequest.from_params(p)
+            request = ScanRequest(
+                int(given.nx),
+                int(given.ny),
+                float(given.dwell_s),
+                pattern=given.pattern,
+                x_range=given.x_range,
+                y_range=given.y_range,
+                settle_s=float(given.settle_s),
+                filter=given.filter,
+            )
+            store = StoreOptions(
                 resume=resume,
                 flush_interval_s=float(self.config.get("flush_interval_s", 0.5)),
                 resume_lock_wait_s=10.0,
+            )
+            res = run_scan(
+                self.lab,
+                path,
+                request,
+                store,
                 control=run.control,
                 on_pixel=batch.add,
                 on_state=on_state,
-                filter=p.get("filter"),
             )
         finally:
             batch.flush()

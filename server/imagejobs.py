@@ -69,7 +69,7 @@ def exact(value, what: str) -> Fraction:
 
 
 def _image_params(body: dict) -> dict:
-    """The keyword arguments of ``image_scan`` for this body (as ``fluxprobe image``)."""
+    """The fields of ``image_scan``'s ``ImagePlan`` for this body (as ``fluxprobe image``)."""
     from fluxprobe.probing.plan import parse_band
 
     given = [body.get("frequencies_hz") is not None, body.get("fundamentals_hz") is not None]

@@ -162,6 +162,7 @@ class RunManager:
         the galvo limits and scene ranges the device worker reported at start-up; before
         it is ready, those two are checked when the run starts)."""
         from fluxprobe.drivers.galvo import GalvoLimits
+        from fluxprobe.lab import ScanRequest
         from fluxprobe.lab.checks import check_acquisition_request, check_scan_request
 
         info = self.devices.info or {}
@@ -178,14 +179,8 @@ class RunManager:
             )
             return
         ranges = (tdc.get("x_range_deg"), tdc.get("y_range_deg")) if info else None
-        given = (params.get("x_range_deg"), params.get("y_range_deg"))
         check_scan_request(
-            params["nx"],
-            params["ny"],
-            params["dwell_time_s"],
-            given[0],
-            given[1],
-            params.get("settle_time_s", 0.0),
+            ScanRequest.from_params(params),
             has_galvo=has_galvo,
             limits=limits,
             default_ranges=ranges,

@@ -258,10 +258,10 @@ def run_image_job(job_id: str, spec: dict) -> dict:
     Parameters
     ----------
     spec : dict
-        ``input`` (the scan store), ``params`` (keyword arguments of ``image_scan``),
+        ``input`` (the scan store), ``params`` (the fields of its ``ImagePlan``),
         ``output``, ``provenance``, ``signals``.
     """
-    from fluxprobe.storage.imaging import image_scan
+    from fluxprobe.storage.imaging import ImagePlan, image_scan
 
     t0 = time.perf_counter()
     sig = _Signals(spec.get("signals"))
@@ -271,7 +271,7 @@ def run_image_job(job_id: str, spec: dict) -> dict:
         summary = image_scan(
             ws.open(spec["input"]),
             store,
-            **spec["params"],
+            ImagePlan(**spec["params"]),
             overwrite=True,
             progress=_stepper(sig),
             provenance={"job": spec.get("provenance", {})},

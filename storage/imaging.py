@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -48,6 +50,7 @@ from .scan import open_scan, scan_order
 log = logging.getLogger(__name__)
 
 __all__ = [
+    "ImagePlan",
     "image_scan",
     "scan_alignment",
     "render_image",
@@ -183,32 +186,13 @@ def _refine_discovered(fset, scan, counts, refine_pixels: int, max_pixels=None):
     return refine_set(fset, [scan.pixel_stream(p) for p in cand], cand, max_pixels=max_pixels)
 
 
-def image_scan(
-    scan_path,
-    out_path,
-    *,
-    frequencies=None,
-    fundamentals=None,
-    discovery_pixels=1,
-    discovery: str = "pooled",
-    refine_pixels: int = 16,
-    fmax_hz: float | None = None,
-    bands=None,
-    harmonic_max_hz=None,
-    cross_orders: int = 2,
-    dead_time_s: float | None = None,
-    alignment: str = "auto",
-    sync_hz=None,
-    marker_mask: int = 1,
-    engine: str = "lattice",
-    workers: int = 1,
-    overwrite: bool = False,
-    progress=None,
-    provenance: dict | None = None,
-) -> dict:
-    """Make an image store from a scan store (see the module docstring).
+@dataclass(frozen=True)
+class ImagePlan:
+    """What :func:`image_scan` computes: the frequency set, alignment, engine, workers.
 
-    Parameters
+    Give one of ``frequencies``, ``fundamentals``, ``fmax_hz`` or ``bands``.
+
+    Attributes
     ----------
     frequencies : float64[K], optional
         Probe exactly these (Hz).
@@ -227,14 +211,186 @@ def image_scan(
         brightest whose comb is significant (:func:`probing.imaging.refine_set`; the
         store's plan attrs record ``joint_refinement``: pixels, before and after); 0: no
         joint refinement.
+    fmax_hz : float, optional
+        Discovery up to this frequency (Hz).
+    bands : list of BandSpec, optional
+        Discovery by exhaustive scans of these bands on the discovery pixels.
     harmonic_max_hz : float or sequence
         Harmonic limit per fundamental, fastest first (default 15 GHz, 100 kHz, 100 kHz).
+    cross_orders : int
+        Orders of the cross products ``n·f_b ± m·f_a`` in the lattice.
     dead_time_s : float, optional
         Dead-time compensation per pixel (seed E.5, :func:`probing.deadtime.compensate`).
     alignment : {"auto", "device-clock", "none"}
-        See :func:`scan_alignment`.
+        See :func:`scan_alignment` (with ``sync_hz`` and ``marker_mask``).
+    engine : str
+        :func:`probing.imaging.probe_pixels`' engine.
     workers : int
         Threads probing the pixels.
+    """
+
+    frequencies: Sequence[float] | None = None
+    fundamentals: Sequence[float] | None = None
+    discovery_pixels: int | Sequence[int] = 1
+    discovery: str = "pooled"
+    refine_pixels: int = 16
+    fmax_hz: float | None = None
+    bands: Sequence | None = None
+    harmonic_max_hz: float | Sequence[float] | None = None
+    cross_orders: int = 2
+    dead_time_s: float | None = None
+    alignment: str = "auto"
+    sync_hz: float | None = None
+    marker_mask: int = 1
+    engine: str = "lattice"
+    workers: int = 1
+
+
+def _frequency_set(scan, ticks, counts, plan: ImagePlan) -> FrequencySet:
+    """The shared frequency set: given, expanded from given fundamentals, or discovered
+    (pooled or on pixels) and refined jointly; refused above the scan's Nyquist limit."""
+    hmax = plan.harmonic_max_hz if plan.harmonic_max_hz is not None else DEFAULT_HARMONIC_MAX_HZ
+    if plan.frequencies is not None:
+        fset = FrequencySet.from_frequencies(plan.frequencies, {"source": "given frequencies"})
+    elif plan.fundamentals is not None:
+        nf = len(np.ravel(plan.fundamentals))
+        fset = expand_lattice(
+            plan.fundamentals,
+            harmonic_max_hz=np.broadcast_to(np.ravel(hmax)[:nf], (nf,)),
+            cross_orders=plan.cross_orders,
+            provenance={"source": "given fundamentals"},
+        )
+    elif plan.discovery not in ("pooled", "pixels"):
+        raise InputError(f"discovery must be 'pooled' or 'pixels', got {plan.discovery!r}")
+    elif plan.discovery == "pooled" and not plan.bands:
+        if plan.fmax_hz is None:
+            raise InputError("pooled discovery needs fmax_hz")
+        fset = discover_set(
+            ticks,
+            resolution_s=scan.resolution,
+            dwell_ticks=scan.dwell_ticks,
+            fmax_hz=plan.fmax_hz,
+            counts=counts,
+            harmonic_max_hz=hmax,
+            cross_orders=plan.cross_orders,
+            workers=plan.workers,
+            # the joint refinement over many pixels follows: a short comb is enough here
+            refine_k_max=32 if plan.refine_pixels else 1024,
+        )
+        fset = _refine_discovered(fset, scan, counts, plan.refine_pixels, max_pixels=12)
+    else:
+        if isinstance(plan.discovery_pixels, int):
+            pix = _brightest(counts, plan.discovery_pixels)
+        else:
+            pix = [int(p) for p in plan.discovery_pixels]
+        fset = discover_frequencies(
+            [scan.pixel_stream(p) for p in pix],
+            pix,
+            fmax_hz=plan.fmax_hz,
+            bands=plan.bands,
+            harmonic_max_hz=hmax,
+            cross_orders=plan.cross_orders,
+        )
+        fset = _refine_discovered(fset, scan, counts, plan.refine_pixels)
+    nyq = float(1 / (2 * scan.resolution))
+    if fset.frequencies.max() > nyq:
+        raise InputError(
+            f"the frequency set reaches {fset.frequencies.max():.4g} Hz, above the Nyquist "
+            f"limit {nyq:.4g} Hz of the scan's tick"
+        )
+    return fset
+
+
+def _probe_scan(scan, ticks, fset, al, plan: ImagePlan, progress):
+    """Every pixel's coefficients, dc and offset on the shared set (dead-time compensated
+    when the plan says so), and the dead-time block of the store's plan."""
+    w_exact = scan.dwell_ticks * scan.resolution  # Fraction s
+    pc = probe_pixels(
+        ticks,
+        fset,
+        resolution_s=scan.resolution,
+        window_s=w_exact,
+        origins=al.origins,
+        engine=plan.engine,
+        workers=plan.workers,
+        progress=progress,
+    )
+    coef, dc, offset = pc.coefficients, pc.dc, pc.offset
+    dead = {"applied": False}
+    if plan.dead_time_s is not None:
+        coef, dc, dead = _compensate(scan, ticks, fset, al, plan.dead_time_s, coef, dc)
+        offset = series_offset(
+            dc, fset.frequencies, coef, window_s=w_exact, origins=al.origins,
+            resolution_s=scan.resolution,
+        )  # fmt: skip
+    return pc.engine, coef, dc, offset, dead
+
+
+def _write_store(out_path, scan, fset, counts, al, probed, overwrite, provenance) -> None:
+    """The image store: every per-pixel array laid out on the scan's grid, the plan, the
+    alignment, the scan's geometry, filter and provenance."""
+    engine, coef, dc, offset, dead = probed
+    ix, iy = scan_order(scan.nx, scan.ny, scan.pattern)
+
+    def img(v, fill):
+        out = np.full((scan.ny, scan.nx) + v.shape[1:], fill, dtype=v.dtype)
+        out[iy, ix] = v
+        return out
+
+    attrs = {
+        "n_frequencies": fset.size,
+        "fundamentals_hz": fset.fundamentals.tolist(),
+        **fset.provenance,
+        "engine": engine,
+        "dead_time": dead,
+    }
+    write_image(
+        out_path,
+        frequencies=fset.frequencies,
+        coefficients=img(coef, 0),
+        dc=img(dc, np.nan),
+        offset=img(offset, np.nan),
+        counts=img(counts, -1),
+        origins=img(al.origins, 0),
+        orders=fset.orders,
+        fundamentals_hz=fset.fundamentals,
+        resolution_s=scan.resolution,
+        dwell_time_s=float(scan.dwell_ticks * scan.resolution),
+        alignment=al.to_attrs(),
+        plan=attrs,
+        geometry=scan_geometry(scan.attrs),
+        filter=_scan_filter(scan.attrs),
+        provenance={
+            "input": str(Path(scan.path).resolve()),
+            "scan_pattern": scan.pattern,
+            **(provenance or {}),
+        },
+        overwrite=overwrite,
+    )
+
+
+def image_scan(
+    scan_path,
+    out_path,
+    plan: ImagePlan,
+    *,
+    overwrite: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+    provenance: dict | None = None,
+) -> dict:
+    """Make an image store from a scan store (see the module docstring).
+
+    Parameters
+    ----------
+    scan_path : str or Path or scan reader
+        A complete scan store.
+    out_path : str or Path
+        The image store to write.
+    plan : ImagePlan
+        Frequency set, alignment, dead time, engine, workers, e.g.
+        ``image_scan("s.zarr", "i.zarr", ImagePlan(fundamentals=[20e6, 108.0]))``.
+    overwrite : bool
+        Replace an existing image store.
     progress : callable(done, total), optional
         Called after every probed pixel (it may raise to stop the run).
     provenance : dict, optional
@@ -253,118 +409,17 @@ def image_scan(
         )
     ticks = _pixel_ticks(scan)
     counts = np.array([t.size for t in ticks], np.int64)
-    w_exact = scan.dwell_ticks * scan.resolution  # Fraction s
-    w = float(w_exact)
-    hmax = harmonic_max_hz if harmonic_max_hz is not None else DEFAULT_HARMONIC_MAX_HZ
     seconds = {"read": time.perf_counter() - t0}
-    if frequencies is not None:
-        fset = FrequencySet.from_frequencies(frequencies, {"source": "given frequencies"})
-    elif fundamentals is not None:
-        nf = len(np.ravel(fundamentals))
-        fset = expand_lattice(
-            fundamentals,
-            harmonic_max_hz=np.broadcast_to(np.ravel(hmax)[:nf], (nf,)),
-            cross_orders=cross_orders,
-            provenance={"source": "given fundamentals"},
-        )
-    elif discovery not in ("pooled", "pixels"):
-        raise InputError(f"discovery must be 'pooled' or 'pixels', got {discovery!r}")
-    elif discovery == "pooled" and not bands:
-        if fmax_hz is None:
-            raise InputError("pooled discovery needs fmax_hz")
-        fset = discover_set(
-            ticks,
-            resolution_s=scan.resolution,
-            dwell_ticks=scan.dwell_ticks,
-            fmax_hz=fmax_hz,
-            counts=counts,
-            harmonic_max_hz=hmax,
-            cross_orders=cross_orders,
-            workers=workers,
-            # the joint refinement over many pixels follows: a short comb is enough here
-            refine_k_max=32 if refine_pixels else 1024,
-        )
-        fset = _refine_discovered(fset, scan, counts, refine_pixels, max_pixels=12)
-    else:
-        if isinstance(discovery_pixels, int):
-            pix = _brightest(counts, discovery_pixels)
-        else:
-            pix = [int(p) for p in discovery_pixels]
-        fset = discover_frequencies(
-            [scan.pixel_stream(p) for p in pix],
-            pix,
-            fmax_hz=fmax_hz,
-            bands=bands,
-            harmonic_max_hz=hmax,
-            cross_orders=cross_orders,
-        )
-        fset = _refine_discovered(fset, scan, counts, refine_pixels)
-    nyq = float(1 / (2 * scan.resolution))
-    if fset.frequencies.max() > nyq:
-        raise InputError(
-            f"the frequency set reaches {fset.frequencies.max():.4g} Hz, above the Nyquist "
-            f"limit {nyq:.4g} Hz of the scan's tick"
-        )
+    fset = _frequency_set(scan, ticks, counts, plan)
     seconds["plan"] = time.perf_counter() - t0 - sum(seconds.values())
-    al = scan_alignment(scan, sync_hz=sync_hz, marker_mask=marker_mask, mode=alignment)
+    al = scan_alignment(
+        scan, sync_hz=plan.sync_hz, marker_mask=plan.marker_mask, mode=plan.alignment
+    )
     t1 = time.perf_counter()
-    pc = probe_pixels(
-        ticks,
-        fset,
-        resolution_s=scan.resolution,
-        window_s=w_exact,
-        origins=al.origins,
-        engine=engine,
-        workers=workers,
-        progress=progress,
-    )
-    coef, dc, offset = pc.coefficients, pc.dc, pc.offset
-    dead = {"applied": False}
-    if dead_time_s is not None:
-        coef, dc, dead = _compensate(scan, ticks, fset, al, dead_time_s, coef, dc)
-        offset = series_offset(
-            dc, fset.frequencies, coef, window_s=w_exact, origins=al.origins,
-            resolution_s=scan.resolution,
-        )  # fmt: skip
+    probed = _probe_scan(scan, ticks, fset, al, plan, progress)
     seconds["probe"] = time.perf_counter() - t1
-    ix, iy = scan_order(scan.nx, scan.ny, scan.pattern)
-
-    def img(v, fill):
-        out = np.full((scan.ny, scan.nx) + v.shape[1:], fill, dtype=v.dtype)
-        out[iy, ix] = v
-        return out
-
     t2 = time.perf_counter()
-    plan = {
-        "n_frequencies": fset.size,
-        "fundamentals_hz": fset.fundamentals.tolist(),
-        **fset.provenance,
-        "engine": pc.engine,
-        "dead_time": dead,
-    }
-    write_image(
-        out_path,
-        frequencies=fset.frequencies,
-        coefficients=img(coef, 0),
-        dc=img(dc, np.nan),
-        offset=img(offset, np.nan),
-        counts=img(counts, -1),
-        origins=img(al.origins, 0),
-        orders=fset.orders,
-        fundamentals_hz=fset.fundamentals,
-        resolution_s=scan.resolution,
-        dwell_time_s=w,
-        alignment=al.to_attrs(),
-        plan=plan,
-        geometry=scan_geometry(scan.attrs),
-        filter=_scan_filter(scan.attrs),
-        provenance={
-            "input": str(Path(scan.path).resolve()),
-            "scan_pattern": scan.pattern,
-            **(provenance or {}),
-        },
-        overwrite=overwrite,
-    )
+    _write_store(out_path, scan, fset, counts, al, probed, overwrite, provenance)
     seconds["write"] = time.perf_counter() - t2
     seconds["total"] = time.perf_counter() - t0
     return {

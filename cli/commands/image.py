@@ -145,7 +145,7 @@ def run(args) -> int:
 
     from fluxprobe.errors import InputError
     from fluxprobe.probing.plan import parse_band
-    from fluxprobe.storage.imaging import image_scan
+    from fluxprobe.storage.imaging import ImagePlan, image_scan
 
     given = [args.frequencies is not None, args.fundamentals is not None]
     if sum(given) > 1:
@@ -160,9 +160,7 @@ def run(args) -> int:
         raise InputError("--refine-pixels must be ≥ 0")
     bands = [parse_band(b) for b in args.band] if args.band else None
     check_image_work(args)
-    summary = image_scan(
-        args.scan,
-        args.output,
+    plan = ImagePlan(
         frequencies=args.frequencies,
         fundamentals=args.fundamentals,
         discovery_pixels=args.discovery_pixels,
@@ -178,8 +176,8 @@ def run(args) -> int:
         marker_mask=args.marker_mask,
         engine=args.engine,
         workers=args.workers,
-        overwrite=args.overwrite,
     )
+    summary = image_scan(args.scan, args.output, plan, overwrite=args.overwrite)
     if args.json:
         print(json.dumps(summary, indent=1))
     else:

@@ -80,7 +80,7 @@ def run(args) -> int:
 
     from fluxprobe.drivers.tdc import check_exposure
     from fluxprobe.errors import DeviceError, InputError
-    from fluxprobe.lab import run_scan
+    from fluxprobe.lab import ScanRequest, StoreOptions, run_scan
 
     from ._common import Progress
     from ._hardware import open_lab, parse_pair, quiet_library_logs
@@ -119,9 +119,7 @@ def run(args) -> int:
             bar(p.index + 1 - first[0], p.n_pixels - first[0])
 
         try:
-            res = run_scan(
-                lab,
-                out,
+            request = ScanRequest(
                 args.nx,
                 args.ny,
                 args.dwell,
@@ -129,11 +127,10 @@ def run(args) -> int:
                 x_range=x_arg,
                 y_range=y_arg,
                 settle_s=args.settle,
-                resume=resume,
-                overwrite=args.overwrite,
-                on_pixel=on_pixel,
                 filter=args.filter,
             )
+            store = StoreOptions(resume=resume, overwrite=args.overwrite)
+            res = run_scan(lab, out, request, store, on_pixel=on_pixel)
         finally:
             bar.close()
     n = args.nx * args.ny

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fluxprobe.lab import Lab, run_scan
+from fluxprobe.lab import Lab, ScanRequest, run_scan
 from fluxprobe.probing.simulate.lab import FanLab
 
 from .test_cli_image import one_line_error, run_here
@@ -37,7 +37,9 @@ def scans(tmp_path_factory):
     assert code == 0
     with Lab({"tdc": {"paced": False}}) as lab:
         for f in COLOURS[1:]:
-            r = run_scan(lab, d / f"s_{f}.zarr", 3, 1, DWELL, x_range=XR, y_range=YR, filter=f)
+            r = run_scan(
+                lab, d / f"s_{f}.zarr", ScanRequest(3, 1, DWELL, x_range=XR, y_range=YR, filter=f)
+            )
             assert r.state == "complete"
         assert lab.filter == "none"  # restored after each scan
     for f in COLOURS:

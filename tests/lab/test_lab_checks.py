@@ -7,6 +7,7 @@ import pytest
 
 from fluxprobe.drivers.galvo import GalvoLimits
 from fluxprobe.errors import DeviceError, InputError
+from fluxprobe.lab import ScanRequest
 from fluxprobe.lab.checks import check_acquisition_request, check_scan_request
 
 LIM = GalvoLimits(-10.0, 10.0, -5.0, 5.0)
@@ -32,24 +33,24 @@ def test_acquisition_channels_and_position():
 
 def test_scan_ranges_against_limits_and_defaults():
     kw = dict(has_galvo=True, limits=LIM)
-    assert check_scan_request(
-        4, 4, 0.01, None, None, 0.0, default_ranges=((-1, 1), (-2, 2)), **kw
-    ) == (
+    assert check_scan_request(ScanRequest(4, 4, 0.01), default_ranges=((-1, 1), (-2, 2)), **kw) == (
         (-1.0, 1.0),
         (-2.0, 2.0),
     )
     with pytest.raises(InputError, match="beyond the limits"):
-        check_scan_request(4, 4, 0.01, (-11, 0), (0, 1), 0.0, **kw)
+        check_scan_request(ScanRequest(4, 4, 0.01, x_range=(-11, 0), y_range=(0, 1)), **kw)
     with pytest.raises(InputError, match="real scanner"):
-        check_scan_request(4, 4, 0.01, (-1, 1), None, 0.0, **kw)  # no scene defaults
+        check_scan_request(ScanRequest(4, 4, 0.01, x_range=(-1, 1)), **kw)  # no scene defaults
     # defaults not known yet (daemon before its worker reported): the given ones checked
-    assert check_scan_request(4, 4, 0.01, (-1, 1), None, 0.0, default_ranges=None, **kw) == (
+    assert check_scan_request(
+        ScanRequest(4, 4, 0.01, x_range=(-1, 1)), default_ranges=None, **kw
+    ) == (
         (-1, 1),
         None,
     )
     with pytest.raises(InputError, match="x range"):
-        check_scan_request(4, 4, 0.01, ("a", 1), None, 0.0, default_ranges=None, **kw)
+        check_scan_request(ScanRequest(4, 4, 0.01, x_range=("a", 1)), default_ranges=None, **kw)
     with pytest.raises(InputError, match="more than 10\\^6"):
-        check_scan_request(1001, 1000, 0.01, None, None, 0.0, max_pixels=10**6, **kw)
+        check_scan_request(ScanRequest(1001, 1000, 0.01), max_pixels=10**6, **kw)
     with pytest.raises(DeviceError, match="needs the galvos"):
-        check_scan_request(4, 4, 0.01, None, None, 0.0, has_galvo=False, limits=None)
+        check_scan_request(ScanRequest(4, 4, 0.01), has_galvo=False, limits=None)

@@ -8,7 +8,15 @@ import numpy as np
 import pytest
 
 from fluxprobe.errors import InputError
-from fluxprobe.lab import Lab, LabConfig, RunControl, load_lab_config, run_acquisition, run_scan
+from fluxprobe.lab import (
+    Lab,
+    LabConfig,
+    RunControl,
+    ScanRequest,
+    load_lab_config,
+    run_acquisition,
+    run_scan,
+)
 from fluxprobe.storage import open_acquisition, open_scan
 
 
@@ -96,7 +104,9 @@ def test_stopped_acquisition_is_whole_and_paused_scan_resumes(tmp_path):
             if state == "paused":  # resumed from another thread, once the scan waits
                 threading.Timer(0.05, ctl.resume).start()
 
-        res = run_scan(lab, tmp_path / "s.zarr", 2, 2, 0.002, control=ctl, on_state=on_state)
+        res = run_scan(
+            lab, tmp_path / "s.zarr", ScanRequest(2, 2, 0.002), control=ctl, on_state=on_state
+        )
         assert res.state == "complete"
         assert states == [("running", 0), ("paused", 0), ("running", 0)]
         rd = open_scan(tmp_path / "s.zarr")
@@ -116,7 +126,7 @@ def test_scan_pixels_keep_the_lab_markers_and_their_start_times(tmp_path):
 
     t0 = time.time_ns()
     with Lab({"tdc": {"paced": False}}) as lab:  # the fan
-        res = run_scan(lab, tmp_path / "s.zarr", 3, 2, 0.004, pattern="serpentine")
+        res = run_scan(lab, tmp_path / "s.zarr", ScanRequest(3, 2, 0.004, pattern="serpentine"))
     t1 = time.time_ns()
     assert res.state == "complete"
     rd = open_scan(tmp_path / "s.zarr")
@@ -147,7 +157,7 @@ def test_simulated_scan_records_each_pixel_start_on_the_device_clock(tmp_path):
     k·25e6-tick grid; the host clock would be ~1 ms off."""
     cfg = LabConfig.model_validate({"tdc": {"paced": False}})
     with Lab(cfg) as lab:
-        res = run_scan(lab, tmp_path / "s.zarr", 3, 2, 0.003)
+        res = run_scan(lab, tmp_path / "s.zarr", ScanRequest(3, 2, 0.003))
         truth = []
         for x, y in open_scan(tmp_path / "s.zarr").positions:  # the simulator's own origins
             lab.source.set_position(x, y)

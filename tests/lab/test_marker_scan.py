@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from fluxprobe.errors import InputError
-from fluxprobe.lab import Lab, run_scan
+from fluxprobe.lab import Lab, ScanRequest, StoreOptions, run_scan
 from fluxprobe.storage import grid_positions, open_scan
 from fluxprobe.storage.imaging import scan_alignment
 from tests.drivers.firmware_harness import load_firmware, serve_on_pty
@@ -54,7 +54,9 @@ def test_firmware_marked_scan_through_the_usb_backend_is_aligned(tmp_path) -> No
         with Lab(_lab_config(port)) as lab:
             device = lab.tdc.device
             _cable(fw, device)
-            result = run_scan(lab, path, NX, NY, DWELL_S, x_range=X_RANGE, y_range=Y_RANGE)
+            result = run_scan(
+                lab, path, ScanRequest(NX, NY, DWELL_S, x_range=X_RANGE, y_range=Y_RANGE)
+            )
             assert lab.tdc.start_tick is None  # the device kept no clock across measurements
             marks = list(device.marker_log)
             source = lab.source
@@ -96,7 +98,9 @@ def test_no_marker_cable_is_a_one_line_timeout(tmp_path) -> None:
     with load_firmware(real_clock=True) as fw, serve_on_pty(fw) as port:
         with Lab(_lab_config(port)) as lab:  # the marker cable is not plugged in
             result = run_scan(
-                lab, tmp_path / "s.zarr", 2, 1, DWELL_S, x_range=X_RANGE, y_range=(0.0, 0.0)
+                lab,
+                tmp_path / "s.zarr",
+                ScanRequest(2, 1, DWELL_S, x_range=X_RANGE, y_range=(0.0, 0.0)),
             )
     assert result.state == "failed" and result.fault == "device_timeout"
     assert "pixel 0: no pixel marker on TDC marker input M4 within" in result.error
@@ -112,7 +116,7 @@ def test_simulated_lab_with_markers_is_on_one_clock(tmp_path) -> None:
     }
     path = tmp_path / "fan.zarr"
     with Lab(cfg) as lab:
-        result = run_scan(lab, path, 2, 2, DWELL_S)
+        result = run_scan(lab, path, ScanRequest(2, 2, DWELL_S))
         marks = [t for t, b in lab.tdc.device.marker_log if b & (1 << (PIXEL_IN - 1))]
     assert result.state == "complete", result.error
     rd = open_scan(path)
@@ -163,11 +167,11 @@ def test_resume_on_a_clockless_tdc_breaks_the_timeline_honestly(tmp_path) -> Non
     }
     path = tmp_path / "r.zarr"
     with Lab({**base, "faults": {"galvo_silent_after_moves": 2}}) as lab:
-        first = run_scan(lab, path, 2, 2, DWELL_S)
+        first = run_scan(lab, path, ScanRequest(2, 2, DWELL_S))
     assert first.state == "failed" and first.pixels_done == 2
     assert open_scan(path).start_clock == "device"  # the first run alone: one clock
     with Lab(base) as lab:
-        again = run_scan(lab, path, 2, 2, DWELL_S, resume=True)
+        again = run_scan(lab, path, ScanRequest(2, 2, DWELL_S), StoreOptions(resume=True))
     assert again.state == "complete", again.error
     rd = open_scan(path)
     assert rd.start_clock == "host" and rd.device_start_ticks is None

@@ -9,7 +9,7 @@ import pytest
 from fluxprobe.errors import InputError, StorageError
 from fluxprobe.storage import open_scan
 from fluxprobe.storage.image import open_image, write_image
-from fluxprobe.storage.imaging import image_scan, render_image
+from fluxprobe.storage.imaging import ImagePlan, image_scan, render_image
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "probing"))
 from imaging_sim import fan_scan, write_scan  # noqa: E402
@@ -26,7 +26,7 @@ def test_dead_time_compensated_dc(scan_store, tmp_path):
     path, scan = scan_store
     d = 231e-9
     freqs = 20e6 * np.arange(1, 9)
-    summary = image_scan(path, tmp_path / "dt.zarr", frequencies=freqs, dead_time_s=d)
+    summary = image_scan(path, tmp_path / "dt.zarr", ImagePlan(frequencies=freqs, dead_time_s=d))
     im = open_image(tmp_path / "dt.zarr")
     assert im.attrs["plan"]["dead_time"]["applied"] is True
     assert summary["alignment"]["method"] == "common-start"
@@ -42,7 +42,7 @@ def test_dead_time_compensated_dc(scan_store, tmp_path):
 
 def test_probing_render_equals_the_stored_flux(scan_store, tmp_path):
     path, _ = scan_store
-    image_scan(path, tmp_path / "i.zarr", fundamentals=[20e6, 108.0], cross_orders=0)
+    image_scan(path, tmp_path / "i.zarr", ImagePlan(fundamentals=[20e6, 108.0], cross_orders=0))
     im = open_image(tmp_path / "i.zarr")
     fr = render_image(tmp_path / "i.zarr", fps=1, start_s=0, n_frames=1, method="sharp")
     # a 1 s frame averages every line of the set away (sinc(f·1 s) = 0, f integer Hz): the
@@ -85,7 +85,7 @@ def test_a_device_clock_scan_aligns_on_that_clock(tmp_path):
         open_scan(host).attrs["start_clock"] == "host"
         and open_scan(host).device_start_ticks is None
     )
-    out = image_scan(dev, tmp_path / "i.zarr", frequencies=[20e6, 108.0])
+    out = image_scan(dev, tmp_path / "i.zarr", ImagePlan(frequencies=[20e6, 108.0]))
     al = out["alignment"]
     assert al["method"] == "device-clock" and al["reference_tick"] == int(scan.device_starts[0])
     im = open_image(tmp_path / "i.zarr")
@@ -93,7 +93,10 @@ def test_a_device_clock_scan_aligns_on_that_clock(tmp_path):
         assert im.origins[scan.iy[i], scan.ix[i]] == scan.device_starts[0] - scan.device_starts[i]
     # a host-clock store is never aligned on its host starts
     assert (
-        image_scan(host, tmp_path / "h.zarr", frequencies=[20e6])["alignment"]["method"] == "none"
+        image_scan(host, tmp_path / "h.zarr", ImagePlan(frequencies=[20e6]))["alignment"]["method"]
+        == "none"
     )
     with pytest.raises(InputError, match="host clock only"):
-        image_scan(host, tmp_path / "h2.zarr", frequencies=[20e6], alignment="device-clock")
+        image_scan(
+            host, tmp_path / "h2.zarr", ImagePlan(frequencies=[20e6], alignment="device-clock")
+        )

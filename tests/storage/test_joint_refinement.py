@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from fluxprobe.storage.image import open_image
-from fluxprobe.storage.imaging import image_scan, render_image
+from fluxprobe.storage.imaging import ImagePlan, image_scan, render_image
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "probing"))
 from imaging_sim import fan_scan, write_scan  # noqa: E402
@@ -42,8 +42,8 @@ def images(tmp_path_factory):
     scan = fan_scan(nx=8, ny=6, dwell_s=0.05, seed=0)
     path = write_scan(d / "scan.zarr", scan)
     kw = dict(KW, bands=[parse_band("0:5000"), parse_band("0:2e8@0.002")])
-    single = image_scan(path, d / "single.zarr", refine_pixels=0, **kw)
-    joint = image_scan(path, d / "joint.zarr", refine_pixels=16, **kw)
+    single = image_scan(path, d / "single.zarr", ImagePlan(refine_pixels=0, **kw))
+    joint = image_scan(path, d / "joint.zarr", ImagePlan(refine_pixels=16, **kw))
     return scan, open_image(d / "single.zarr"), open_image(d / "joint.zarr"), single, joint
 
 

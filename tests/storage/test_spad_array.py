@@ -16,7 +16,7 @@ from fluxprobe.probing.simulate.lab import PassiveFanLab
 from fluxprobe.storage import open_scan, scan_order
 from fluxprobe.storage.array import array_view, is_array, simulate_array
 from fluxprobe.storage.image import open_image
-from fluxprobe.storage.imaging import image_scan, render_frames
+from fluxprobe.storage.imaging import ImagePlan, image_scan, render_frames
 
 NX, NY, EXPOSURE, DEAD = 8, 6, 0.02, 50e-9
 HARMONICS_HZ = 1e4  # the blade gate's lines (100 Hz harmonics) used in the flux model
@@ -38,8 +38,8 @@ def array(tmp_path_factory):
     img = np.empty((NY, NX))
     img[iy, ix] = truth
     kw = {"fundamentals": [lab.blade_hz], "harmonic_max_hz": [HARMONICS_HZ]}
-    raw = image_scan(store, d / "raw.zarr", **kw)
-    comp = image_scan(store, d / "comp.zarr", dead_time_s=DEAD, **kw)
+    raw = image_scan(store, d / "raw.zarr", ImagePlan(**kw))
+    comp = image_scan(store, d / "comp.zarr", ImagePlan(dead_time_s=DEAD, **kw))
     return {"dir": d, "store": store, "truth": img, "raw": raw, "comp": comp}
 
 
