@@ -452,52 +452,77 @@ def run_probe(
             alpha_fixed=request.alpha is not None,
         )
     if mode == "frequencies":
-        from .scan import oracle_result
-
-        n = len(request.frequencies_hz)
-        if progress is not None:
-            progress(0, n)
-        out = oracle_result(
-            stream,
-            np.asarray(request.frequencies_hz, dtype=np.float64),
-            allow_aliasing=request.allow_aliasing,
-            dead_time_s=request.dead_time_s,
-        )
-        if progress is not None:
-            progress(n, n)
-        return out
-    from .nufft import NufftSettings
-
-    settings = NufftSettings(eps=request.eps, precision=request.precision)
-    specs = request.band_specs()
-    fallback = None
+        return _run_oracle(stream, request, progress)
+    run = {"executor": executor, "progress": progress, "should_stop": should_stop}
     if mode == "adaptive":
         sparse = _sparse_for_adaptive(stream, float(request.fmax_hz))
-        if sparse is not None:
-            fallback = sparse
-            specs = [BandSpec(0.0, float(request.fmax_hz), None, None)]
-    if mode == "adaptive" and fallback is None:
-        from .adaptive import AdaptivePlan, adaptive_fluxrec
-
-        res = adaptive_fluxrec(
-            stream,
-            float(request.fmax_hz),
-            AdaptivePlan(alpha=request.alpha, allow_aliasing=request.allow_aliasing),
-            settings=settings,
-            executor=executor,
-            progress=progress,  # every stage, in adaptive's own units
-            should_stop=should_stop,
+        if sparse is None:
+            return _run_adaptive(stream, request, **run)
+        out = _run_bands(
+            stream, request, [BandSpec(0.0, float(request.fmax_hz), None, None)], **run
         )
-        out = res.to_dict()
-        out["adaptive"] = res.engine["adaptive"]
+        out["adaptive"] = {
+            "mode": "exhaustive",
+            "fmax": float(request.fmax_hz),
+            "reason": f"the adaptive coarse window holds {sparse} timestamps (fewer than "
+            f"{MIN_COARSE_TIMESTAMPS}): scanned 0..fmax exhaustively instead",
+        }
+        out["adaptive"]["summary"] = out["adaptive"]["reason"]
         return out
+    return _run_bands(stream, request, request.band_specs(), **run)
+
+
+def _settings(request: ProbeRequest):
+    from .nufft import NufftSettings
+
+    return NufftSettings(eps=request.eps, precision=request.precision)
+
+
+def _run_oracle(stream: Stream, request: ProbeRequest, progress) -> dict:
+    """Known frequencies: :func:`probing.scan.oracle_result`."""
+    from .scan import oracle_result
+
+    n = len(request.frequencies_hz)
+    if progress is not None:
+        progress(0, n)
+    out = oracle_result(
+        stream,
+        np.asarray(request.frequencies_hz, dtype=np.float64),
+        allow_aliasing=request.allow_aliasing,
+        dead_time_s=request.dead_time_s,
+    )
+    if progress is not None:
+        progress(n, n)
+    return out
+
+
+def _run_adaptive(stream: Stream, request: ProbeRequest, *, executor, progress, should_stop):
+    """An adaptive plan: :func:`probing.adaptive.adaptive_fluxrec`."""
+    from .adaptive import AdaptivePlan, adaptive_fluxrec
+
+    res = adaptive_fluxrec(
+        stream,
+        float(request.fmax_hz),
+        AdaptivePlan(alpha=request.alpha, allow_aliasing=request.allow_aliasing),
+        settings=_settings(request),
+        executor=executor,
+        progress=progress,  # every stage, in adaptive's own units
+        should_stop=should_stop,
+    )
+    out = res.to_dict()
+    out["adaptive"] = res.engine["adaptive"]
+    return out
+
+
+def _run_bands(stream: Stream, request: ProbeRequest, specs, *, executor, progress, should_stop):
+    """Explicit or exhaustive bands: :func:`probing.scan.fluxrec`."""
     from .scan import fluxrec
 
     res = fluxrec(
         stream,
         specs,
         alpha=request.alpha,
-        settings=settings,
+        settings=_settings(request),
         engine=request.engine,
         executor=executor,
         allow_aliasing=request.allow_aliasing,
@@ -506,13 +531,4 @@ def run_probe(
         should_stop=should_stop,
         dead_time_s=request.dead_time_s,
     )
-    out = res.to_dict()
-    if fallback is not None:
-        out["adaptive"] = {
-            "mode": "exhaustive",
-            "fmax": float(request.fmax_hz),
-            "reason": f"the adaptive coarse window holds {fallback} timestamps (fewer than "
-            f"{MIN_COARSE_TIMESTAMPS}): scanned 0..fmax exhaustively instead",
-        }
-        out["adaptive"]["summary"] = out["adaptive"]["reason"]
-    return out
+    return res.to_dict()

@@ -191,7 +191,7 @@ def run_probe_job(job_id: str, spec: dict) -> dict:
         "worker"}`` (remote: also ``attempt`` and ``files``).
     """
     from fluxprobe.probing.pipeline import ProbeRequest
-    from fluxprobe.storage.pipeline import probe_dataset, write_probe_results
+    from fluxprobe.storage.pipeline import Selection, probe_dataset, write_probe_results
 
     t0 = time.perf_counter()
     sig = _Signals(spec.get("signals"))
@@ -201,8 +201,7 @@ def run_probe_job(job_id: str, spec: dict) -> dict:
         res = probe_dataset(
             ws.open(spec["input"]),
             request,
-            pixels=spec.get("pixels"),
-            channel=spec.get("channel"),
+            Selection(pixels=spec.get("pixels"), channel=spec.get("channel")),
             progress=sig.report,
             should_stop=sig.should_stop,
         )

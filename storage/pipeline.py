@@ -41,7 +41,7 @@ from .layout import SCAN
 from .results import write_results
 from .scan import ScanReader
 
-__all__ = ["DEFAULT_MAX_FREQUENCIES", "DatasetResult", "check_work", "probe_dataset"]
+__all__ = ["DEFAULT_MAX_FREQUENCIES", "DatasetResult", "Selection", "check_work", "probe_dataset"]
 __all__ += ["write_probe_results"]
 
 #: progress units per pixel of a scan (a pixel's own progress is scaled to these)
@@ -148,17 +148,36 @@ def check_work(
     return est
 
 
+@dataclass(frozen=True)
+class Selection:
+    """Which streams of a dataset :func:`probe_dataset` probes, and how it reads them.
+
+    Attributes
+    ----------
+    pixels : sequence of int, optional
+        Scan pixels (scan order) to probe; default every acquired pixel.  Refused for
+        anything but a scan.
+    channel : int, optional
+        Detector channel (acquisitions and files); refused for scans (one channel).
+    chunk_photons : int, optional
+        The streams' chunk setting (:mod:`fluxprobe.probing.stream`): longer streams are
+        read and probed chunk by chunk.
+    """
+
+    pixels: Sequence[int] | None = None
+    channel: int | None = None
+    chunk_photons: int | None = None
+
+
 def probe_dataset(
     path: str | Path,
     request: ProbeRequest,
+    selection: Selection | None = None,
     *,
-    pixels: Sequence[int] | None = None,
-    channel: int | None = None,
     executor=None,
     progress: Callable[[int, int], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
     max_frequencies: int | None = None,
-    chunk_photons: int | None = None,
 ) -> DatasetResult:
     """Run ``request`` on the stream(s) of a dataset.
 
@@ -167,11 +186,8 @@ def probe_dataset(
     path : str or Path
         An acquisition store, a ``.ptu``/``.pt2``/``.pt3`` file or a scan store.
     request : ProbeRequest
-    pixels : list of int, optional
-        Scan pixels (scan order) to probe; default every acquired pixel.  Refused for
-        anything but a scan.
-    channel : int, optional
-        Detector channel (acquisitions and files); refused for scans (one channel).
+    selection : Selection, optional
+        Pixels, channel, chunk size (default: every pixel, or the detector's stream).
     executor, should_stop
         As for :func:`~fluxprobe.probing.pipeline.run_probe`.
     progress : callable(done, total), optional
@@ -180,9 +196,6 @@ def probe_dataset(
     max_frequencies : int, optional
         Refuse (:func:`check_work`) before probing when the whole dataset's plan has more
         frequencies.
-    chunk_photons : int, optional
-        The streams' chunk setting (:mod:`fluxprobe.probing.stream`): longer streams are
-        read and probed chunk by chunk.
 
     Raises
     ------
@@ -193,10 +206,12 @@ def probe_dataset(
     Cancelled
     """
     path = Path(path)
+    sel = selection or Selection()
+    run = {"executor": executor, "progress": progress, "should_stop": should_stop}
     if not _is_scan(path):
-        if pixels:
+        if sel.pixels:
             raise InputError(f"{path}: not a scan store: drop pixels")
-        stream = open_input(path, channel=channel, chunk_photons=chunk_photons)
+        stream = open_input(path, channel=sel.channel, chunk_photons=sel.chunk_photons)
         if max_frequencies is not None:
             check_work(
                 request,
@@ -205,20 +220,12 @@ def probe_dataset(
                 limit=max_frequencies,
                 exposure_source=stream.exposure_source,
             )
-        out = run_probe(
-            stream, request, executor=executor, progress=progress, should_stop=should_stop
-        )
+        out = run_probe(stream, request, **run)
         return DatasetResult(answer=out, results=[out])
-    if channel is not None:
+    if sel.channel is not None:
         raise InputError(f"{path}: scan stores hold one detector channel (drop channel)")
     scan = ScanReader(path)
-    done = scan.pixels_done
-    chosen = [int(i) for i in pixels] if pixels else list(range(done))
-    if not chosen:
-        raise InputError(f"{path}: no acquired pixels yet")
-    bad = [i for i in chosen if not 0 <= i < done]
-    if bad:
-        raise InputError(f"pixel {bad[0]} not acquired (0..{done - 1} are)")
+    chosen = _chosen_pixels(path, scan, sel.pixels)
     if max_frequencies is not None:
         check_work(
             request,
@@ -228,6 +235,30 @@ def probe_dataset(
             n_streams=len(chosen),
             exposure_source="the dwell time",
         )
+    results = _probe_pixels(scan, chosen, request, **run)
+    if len(chosen) > 1:  # spectra (≤ 1024 points a band) are for plots of one stream
+        for r in results:
+            r.pop("spectrum", None)
+    geometry = {"nx": scan.nx, "ny": scan.ny, "pattern": scan.pattern}
+    answer = {**geometry, "pixels": chosen, "results": results}
+    return DatasetResult(answer=answer, results=results, geometry=geometry, pixels=chosen)
+
+
+def _chosen_pixels(path: Path, scan: ScanReader, pixels) -> list[int]:
+    """The acquired pixels to probe (default every one); refuses one not acquired."""
+    done = scan.pixels_done
+    chosen = [int(i) for i in pixels] if pixels else list(range(done))
+    if not chosen:
+        raise InputError(f"{path}: no acquired pixels yet")
+    bad = [i for i in chosen if not 0 <= i < done]
+    if bad:
+        raise InputError(f"pixel {bad[0]} not acquired (0..{done - 1} are)")
+    return chosen
+
+
+def _probe_pixels(scan: ScanReader, chosen, request, *, executor, progress, should_stop):
+    """:func:`run_probe` of each chosen pixel (an empty one answered without probing),
+    with :data:`PIXEL_UNITS` of progress per pixel."""
     total = PIXEL_UNITS * len(chosen)
     if progress is not None:
         progress(0, total)
@@ -250,12 +281,7 @@ def probe_dataset(
             )
         if progress is not None:
             progress(base + PIXEL_UNITS, total)
-    if len(chosen) > 1:  # spectra (≤ 1024 points a band) are for plots of one stream
-        for r in results:
-            r.pop("spectrum", None)
-    geometry = {"nx": scan.nx, "ny": scan.ny, "pattern": scan.pattern}
-    answer = {**geometry, "pixels": chosen, "results": results}
-    return DatasetResult(answer=answer, results=results, geometry=geometry, pixels=chosen)
+    return results
 
 
 def _for_store(r: dict) -> dict:

@@ -273,17 +273,19 @@ def run(args) -> int:
     )
     try:
         if as_dataset:
-            from fluxprobe.storage.pipeline import probe_dataset
+            from fluxprobe.storage.pipeline import Selection, probe_dataset
 
             res = probe_dataset(
                 args.stream,
                 request,
-                pixels=None if args.pixel is None else [args.pixel],
-                channel=args.channel,
+                Selection(
+                    pixels=None if args.pixel is None else [args.pixel],
+                    channel=args.channel,
+                    chunk_photons=chunk_photons,
+                ),
                 executor=executor,
                 progress=bar,
                 max_frequencies=limit,
-                chunk_photons=chunk_photons,
             )
             result = res.answer if whole_scan else res.results[0]
         else:

@@ -9,7 +9,7 @@ from fluxprobe.errors import InputError
 from fluxprobe.probing.pipeline import ProbeRequest, run_probe
 from fluxprobe.probing.simulate import scene_from_dict, simulate
 from fluxprobe.storage import AcquisitionWriter, ScanWriter, open_scan, read_results
-from fluxprobe.storage.pipeline import probe_dataset, write_probe_results
+from fluxprobe.storage.pipeline import Selection, probe_dataset, write_probe_results
 
 Q = 4e-12
 
@@ -72,18 +72,18 @@ def test_every_pixel_of_a_scan_gets_the_single_stream_answer(scan_store):
 
 def test_chosen_pixels_and_bad_selections(scan_store, tmp_path):
     req = ProbeRequest.build(bands=["4000:6000"])
-    res = probe_dataset(scan_store, req, pixels=[2])
+    res = probe_dataset(scan_store, req, Selection(pixels=[2]))
     assert res.pixels == [2] and len(res.results) == 1
     with pytest.raises(InputError, match="pixel 3 not acquired"):
-        probe_dataset(scan_store, req, pixels=[3])
+        probe_dataset(scan_store, req, Selection(pixels=[3]))
     with pytest.raises(InputError, match="drop channel"):
-        probe_dataset(scan_store, req, channel=1)
+        probe_dataset(scan_store, req, Selection(channel=1))
     acq = tmp_path / "acq.zarr"
     s = _tone(5)
     w = AcquisitionWriter(acq, Q)
     w.append(s.ticks, np.ones(s.n, np.uint8), exposure_ticks=s.exposure_ticks)
     w.close()
     with pytest.raises(InputError, match="drop pixels"):
-        probe_dataset(acq, req, pixels=[0])
-    one = probe_dataset(acq, req, channel=1)
+        probe_dataset(acq, req, Selection(pixels=[0]))
+    one = probe_dataset(acq, req, Selection(channel=1))
     assert not one.is_scan and one.answer is one.results[0]
