@@ -35,6 +35,7 @@ _EXPORTS = {
     "oracle_result": "fluxprobe.probing.scan",
     "ScanResult": "fluxprobe.probing.scan",
     "adaptive_fluxrec": "fluxprobe.probing.adaptive",
+    "AdaptivePlan": "fluxprobe.probing.adaptive",
     "parse_band": "fluxprobe.probing.plan",
     "NufftSettings": "fluxprobe.probing.nufft",
     "compensate": "fluxprobe.probing.deadtime",

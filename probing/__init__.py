@@ -18,6 +18,7 @@ _EXPORTS = {
     "oracle_result": "fluxprobe.probing.scan",
     "ScanResult": "fluxprobe.probing.scan",
     "adaptive_fluxrec": "fluxprobe.probing.adaptive",
+    "AdaptivePlan": "fluxprobe.probing.adaptive",
     "parse_band": "fluxprobe.probing.plan",
     "FluxFunction": "fluxprobe.probing.flux",
     "NufftSettings": "fluxprobe.probing.nufft",

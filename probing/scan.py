@@ -359,6 +359,64 @@ def fluxrec(
     stream.require_photons("a frequency scan")
     t0 = time.perf_counter()
     settings = settings or NufftSettings()
+    bands = _plan_bands(stream, specs, alpha, allow_aliasing, dead_time_s)
+    total = sum(b.count for b in bands)
+    if max_frequencies is not None and total > max_frequencies:
+        _refuse_plan(bands, settings, executor, total, max_frequencies)
+    # progress units: every frequency scanned, plus a share of them for its band's fit
+    # (and for the dead-time solve), so the bar covers the whole run
+    fit_units = [math.ceil(FIT_SHARE * b.count) for b in bands]
+    dead_units = math.ceil(DEAD_TIME_SHARE * total) if dead_time_s else 0
+    tick = _Ticker(total + sum(fit_units) + dead_units, progress)
+    tick(0)
+    own_executor = executor is None
+    if own_executor:
+        from .parallel import ThreadExecutor
+
+        executor = ThreadExecutor()
+    try:
+        scans, found, stats, engines = _scan_bands(
+            bands, settings, engine, executor, tick, fit_units, should_stop
+        )
+    finally:
+        if own_executor:
+            executor.close()
+    comps = _dedupe(found, bands)
+    dead = None
+    dc = None
+    if dead_time_s:
+        comps, dc, dead = _compensate(stream, bands, comps, float(dead_time_s))
+    tick(tick.units - tick.done)
+    return ScanResult(
+        stream=stream,
+        bands=bands,
+        scans=scans,
+        components=comps,
+        band_stats=stats,
+        runtime_s=time.perf_counter() - t0,
+        engine={"bands": engines, **executor.describe()},
+        dead_time=dead,
+        dc_override=dc,
+    )
+
+
+def _scan_bands(bands, settings, engine, executor, tick, fit_units, should_stop):
+    """Scan and fit every band on its engine; returns ``(scans, components found, band
+    statistics, engine per band)``."""
+    scans, found, stats, engines = [], [], [], []
+    for i, band in enumerate(bands):
+        name, why = choose_engine(engine, band.window.n, band.count)
+        bs = dataclasses.replace(settings, engine=name)
+        sc = scan_band(band, bs, executor=executor, progress=tick, should_stop=should_stop)
+        engines.append({"band": i, **bs.describe(), "reason": why})
+        _collect(i, band, sc, scans, found, stats)
+        tick(fit_units[i])
+    return scans, found, stats, engines
+
+
+def _plan_bands(stream: Stream, specs, alpha, allow_aliasing: bool, dead_time_s) -> list[Band]:
+    """The bands of a plan on this stream (:func:`resolve_bands`); behind a dead time on
+    the Algorithm 1 grid, with the renewal process's noise scale."""
     bands = resolve_bands(
         stream,
         specs,
@@ -372,63 +430,30 @@ def fluxrec(
         from .deadtime import renewal_fano_factor
 
         bands = [dataclasses.replace(b, noise_scale=renewal_fano_factor(b.window)) for b in bands]
-    total = sum(b.count for b in bands)
-    if max_frequencies is not None and total > max_frequencies:
-        workers = getattr(executor, "workers", None) or os.cpu_count() or 1
-        est = estimate_plan(bands, settings, int(workers))
-        raise PlanError(
-            f"plan needs {total:,} frequencies, more than --max-frequencies "
-            f"{int(max_frequencies):,} (estimated {est['seconds']:.3g} s and "
-            f"{est['bytes'] / 1e6:.0f} MB on this machine)"
-        )
-    # progress units: every frequency scanned, plus a share of them for its band's fit
-    # (and for the dead-time solve), so the bar covers the whole run
-    fit_units = [math.ceil(FIT_SHARE * b.count) for b in bands]
-    dead_units = math.ceil(DEAD_TIME_SHARE * total) if dead_time_s else 0
-    units = total + sum(fit_units) + dead_units
-    done = 0
+    return bands
 
-    def tick(n: int) -> None:
-        nonlocal done
-        done += n
-        if progress is not None:
-            progress(min(done, units), units)
 
-    tick(0)
-    own_executor = executor is None
-    if own_executor:
-        from .parallel import ThreadExecutor
-
-        executor = ThreadExecutor()
-    scans, found, stats, engines = [], [], [], []
-    try:
-        for i, band in enumerate(bands):
-            name, why = choose_engine(engine, band.window.n, band.count)
-            bs = dataclasses.replace(settings, engine=name)
-            sc = scan_band(band, bs, executor=executor, progress=tick, should_stop=should_stop)
-            engines.append({"band": i, **bs.describe(), "reason": why})
-            _collect(i, band, sc, scans, found, stats)
-            tick(fit_units[i])
-    finally:
-        if own_executor:
-            executor.close()
-    comps = _dedupe(found, bands)
-    dead = None
-    dc = None
-    if dead_time_s:
-        comps, dc, dead = _compensate(stream, bands, comps, float(dead_time_s))
-    tick(units - done)
-    return ScanResult(
-        stream=stream,
-        bands=bands,
-        scans=scans,
-        components=comps,
-        band_stats=stats,
-        runtime_s=time.perf_counter() - t0,
-        engine={"bands": engines, **executor.describe()},
-        dead_time=dead,
-        dc_override=dc,
+def _refuse_plan(bands, settings, executor, total: int, max_frequencies: int) -> None:
+    """Raise :class:`PlanError` for a plan over ``max_frequencies``, with its estimate."""
+    workers = getattr(executor, "workers", None) or os.cpu_count() or 1
+    est = estimate_plan(bands, settings, int(workers))
+    raise PlanError(
+        f"plan needs {total:,} frequencies, more than --max-frequencies "
+        f"{int(max_frequencies):,} (estimated {est['seconds']:.3g} s and "
+        f"{est['bytes'] / 1e6:.0f} MB on this machine)"
     )
+
+
+class _Ticker:
+    """Adds units done and reports ``progress(min(done, units), units)``."""
+
+    def __init__(self, units: int, progress: Callable[[int, int], None] | None):
+        self.units, self.done, self.progress = units, 0, progress
+
+    def __call__(self, n: int) -> None:
+        self.done += n
+        if self.progress is not None:
+            self.progress(min(self.done, self.units), self.units)
 
 
 _GRID_COMPENSATION_ABOVE = 300

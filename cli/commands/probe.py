@@ -39,6 +39,11 @@ CHANNEL_HELP = (
 
 
 def register(sub) -> None:
+    """The ``probe`` subcommand's options.
+
+    Long by design: one argparse declaration per option, with its help text; splitting it
+    would scatter the command's interface over several functions.
+    """
     p = sub.add_parser(
         "probe",
         help="reconstruct a flux function from a timestamp stream",

@@ -73,6 +73,11 @@ def _pair(text: str, what: str):
 
 
 def register(sub) -> None:
+    """The ``remote`` subcommands and their options.
+
+    Long by design: one argparse declaration per action and option, with its help text;
+    splitting it would scatter the command's interface over several functions.
+    """
     common = _common()
     r = sub.add_parser("remote", help="drive a daemon's hardware: acquire, scan, ...")
     rs = r.add_subparsers(dest="remote_command", metavar="ACTION", required=True)
