@@ -31,6 +31,7 @@ import numpy as np
 from fluxprobe.errors import InputError, StorageError
 from fluxprobe.probing.imaging import (
     Alignment,
+    DiscoveryPlan,
     FrequencySet,
     align_pixels,
     discover_frequencies,
@@ -265,17 +266,20 @@ def _frequency_set(scan, ticks, counts, plan: ImagePlan) -> FrequencySet:
     elif plan.discovery == "pooled" and not plan.bands:
         if plan.fmax_hz is None:
             raise InputError("pooled discovery needs fmax_hz")
-        fset = discover_set(
-            ticks,
-            resolution_s=scan.resolution,
-            dwell_ticks=scan.dwell_ticks,
+        discovery = DiscoveryPlan(
             fmax_hz=plan.fmax_hz,
-            counts=counts,
             harmonic_max_hz=hmax,
             cross_orders=plan.cross_orders,
             workers=plan.workers,
             # the joint refinement over many pixels follows: a short comb is enough here
             refine_k_max=32 if plan.refine_pixels else 1024,
+        )
+        fset = discover_set(
+            ticks,
+            resolution_s=scan.resolution,
+            dwell_ticks=scan.dwell_ticks,
+            plan=discovery,
+            counts=counts,
         )
         fset = _refine_discovered(fset, scan, counts, plan.refine_pixels, max_pixels=12)
     else:

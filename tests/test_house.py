@@ -51,7 +51,6 @@ KNOWN: set[str] = {
     "probing/display.py::build_display",
     "probing/display.py::find_combs",
     "probing/imaging/align.py::align_pixels",
-    "probing/imaging/discover.py::discover_set",
     "probing/imaging/discover.py::pooled_spectrum",
     "probing/imaging/engine.py::_lattice_pixel",
     "probing/imaging/engine.py::probe_pixels",

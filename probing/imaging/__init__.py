@@ -6,7 +6,7 @@ pixel alignment and exact frame rendering.  Pure: arrays in, arrays out.
 """
 
 from .align import Alignment, align_pixels
-from .discover import discover_set, pooled_spectrum
+from .discover import DiscoveryPlan, discover_set, pooled_spectrum
 from .engine import ENGINES, PixelCoefficients, origin_rotation, probe_pixels
 from .frequencies import FrequencySet, discover_frequencies, expand_lattice
 from .refine import refine_fundamental_joint, refine_set
@@ -20,6 +20,7 @@ __all__ = [
     "PixelCoefficients",
     "align_pixels",
     "discover_frequencies",
+    "DiscoveryPlan",
     "discover_set",
     "expand_lattice",
     "frame_means",

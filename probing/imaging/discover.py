@@ -52,7 +52,14 @@ from ..tolerance import achievable
 from .fset import FrequencySet, expand_lattice
 from .refine import SIGMA, _comb_power, _excess, _off_power, refine_fundamental_joint
 
-__all__ = ["discover_set", "pooled_spectrum", "PooledSpectrum", "is_harmonic", "gamma_isf"]
+__all__ = [
+    "DiscoveryPlan",
+    "discover_set",
+    "pooled_spectrum",
+    "PooledSpectrum",
+    "is_harmonic",
+    "gamma_isf",
+]
 
 #: frequencies per grid of the coarse whole-axis pass (bounds its time and memory)
 COARSE_BINS = 1 << 22
@@ -332,24 +339,250 @@ def _fit_comb(lines: np.ndarray, tol: float, min_harmonics: int, f_min: float):
     return out
 
 
+@dataclass(frozen=True)
+class DiscoveryPlan:
+    """How :func:`discover_set` searches a scan (see the module docstring).
+
+    Attributes
+    ----------
+    fmax_hz : float
+        Highest frequency searched (Hz).
+    harmonic_max_hz : float or sequence
+        Harmonic limit per fundamental: ≥ 1 MHz the first, slower ones the last.
+    cross_orders : int
+        Orders of the lattice's cross products; also the harmonic rule's.
+    min_harmonics : int
+        Harmonics a comb needs among its first ``2·min_harmonics``.
+    alpha : float
+        False-alarm probability of each pass (whole band).
+    f_low_hz : float, optional
+        Top of the pooled slow band (default ``max(2 kHz, 4/W_c)``, ≤ fmax).
+    pool_pixels : int
+        At most this many pixels pooled in the slow band (evenly strided, the brightest
+        always included).  Each fundamental's ``comb_pixels`` are the (≤ 8) pooled pixels
+        whose own comb power is highest (4σ above the noise).
+    fast_pixels : int
+        Brightest pixels pooled in the coarse pass and in the fast refinement.
+    coarse_bins : int
+        Grid points of the coarse whole-axis pass (sets its window).
+    refine_k_max : int
+        Each fast fundamental is refined on the full dwell over the ``fast_pixels``
+        (:func:`probing.imaging.refine.refine_fundamental_joint`) up to this comb length;
+        0: the coarse estimate (its σ from the least-squares fit).
+    workers : int
+        Threads sharing the pixels of the slow pass.
+    """
+
+    fmax_hz: float
+    harmonic_max_hz: float | tuple[float, ...] = (15e9, 1e5, 1e5)
+    cross_orders: int = 2
+    min_harmonics: int = 3
+    alpha: float = 1e-3
+    f_low_hz: float | None = None
+    pool_pixels: int = 1024
+    fast_pixels: int = 2
+    coarse_bins: int = COARSE_BINS
+    refine_k_max: int = 1024
+    workers: int = 1
+
+
+class _Discovery:
+    """One :func:`discover_set` run: the pixels, the windows of both passes, and what the
+    passes accept, reject and record."""
+
+    def __init__(self, pixel_ticks, resolution_s, dwell_ticks: int, plan, counts, pixels):
+        self.t_start = time.perf_counter()
+        self.plan = plan
+        fmax_hz = plan.fmax_hz
+        q = self.q = Fraction(resolution_s)
+        d = self.d = int(dwell_ticks)
+        self.w = float(d * q)
+        nyq = float(1 / (2 * q))
+        if not (fmax_hz > 0) or not math.isfinite(fmax_hz):
+            raise InputError(f"fmax must be positive Hz, got {fmax_hz!r}")
+        fmax = self.fmax = min(float(fmax_hz), nyq)
+        ticks = self.ticks = [np.asarray(t, np.int64) for t in pixel_ticks]
+        n_pix = len(ticks)
+        if n_pix == 0:
+            raise InputError("discovery needs at least one pixel")
+        cnt = np.array([t.size for t in ticks]) if counts is None else np.asarray(counts)
+        self.cnt = cnt
+        self.ids = list(range(n_pix)) if pixels is None else [int(p) for p in pixels]
+        bright = [int(i) for i in np.argsort(-cnt, kind="stable")]
+        self.bright = [i for i in bright if cnt[i] >= 2]
+        if not self.bright:
+            raise PlanError("no pixel holds 2 photons: nothing to discover from")
+        # coarse window: the longest keeping the whole-axis grid at coarse_bins
+        self.d_c = min(d, max(1, int(plan.coarse_bins / fmax / float(q))))
+        self.w_c = float(self.d_c * q)
+        # the coarse pass finds combs from 2 of its tolerances 1/W_c up: 4/W_c leaves margin
+        f_low_hz = plan.f_low_hz
+        self.f_low = min(fmax, f_low_hz if f_low_hz is not None else max(2e3, 4.0 / self.w_c))
+        self.seconds: dict[str, float] = {}
+        self.record: dict = {"method": "pooled", "window_s": self.w, "alpha": plan.alpha}
+        self.accepted: list[tuple[float, float]] = []  # (F, σ)
+        self.funds: list[dict] = []
+        self.rejected: list[dict] = []
+
+    def slow_pass(self) -> np.ndarray:
+        """1. The slow band, pooled over pixels; its combs' fundamentals are accepted.
+        Returns the slow lines."""
+        plan, ticks, cnt, w, f_low = self.plan, self.ticks, self.cnt, self.w, self.f_low
+        t0 = time.perf_counter()
+        n_pix = len(ticks)
+        if n_pix > plan.pool_pixels:
+            stride = np.linspace(0, n_pix - 1, plan.pool_pixels).astype(int)
+            pool = sorted(set(stride.tolist()) | set(self.bright[: plan.fast_pixels]))
+        else:
+            pool = list(range(n_pix))
+        pool = [i for i in pool if cnt[i] >= 2]
+        slow = pooled_spectrum(
+            [ticks[i] for i in pool],
+            dwell_ticks=self.d,
+            resolution_s=self.q,
+            f_lo_hz=0.0,
+            f_hi_hz=f_low,
+            keep_per_pixel=True,
+            workers=plan.workers,
+        )
+        slow_lines, slow_pow = _lines(slow, plan.alpha, 3.0 / w)
+        self.seconds["slow"] = time.perf_counter() - t0
+        accepted = self.accepted
+        for f0, s0, kseen in sorted(_fit_comb(slow_lines, 1.0 / w, plan.min_harmonics, 3.0 / w)):
+            if len(accepted) == 3:
+                break
+            if is_harmonic(f0, w, accepted, plan.cross_orders):
+                self.rejected.append({"frequency_hz": f0, "pass": "slow", "why": "harmonic"})
+                continue
+            # the pixels that see the comb: per-pixel power at its first harmonics
+            kk = np.arange(1, max(2, min(kseen, int(f_low / f0))) + 1)
+            jj = np.round(kk * f0 / slow.step_hz).astype(int) - slow.j0
+            jj = np.clip(jj, 0, slow.power.size - 1)
+            score = slow.per_pixel[:, jj].sum(axis=1) - jj.size
+            top = [pool[i] for i in np.argsort(-score)[:8] if score[i] > 4 * math.sqrt(jj.size)]
+            accepted.append((f0, s0))
+            self.funds.append(
+                {"frequency_hz": f0, "sigma_hz": s0, "harmonics_seen": kseen, "pass": "slow",
+                 "comb_pixels": [self.ids[i] for i in top]}
+            )  # fmt: skip
+        self.record["slow"] = {
+            "band_hz": [0.0, f_low],
+            "step_hz": slow.step_hz,
+            "n_pixels": slow.n_pixels,
+            "n_lines": int(slow_lines.size),
+            "lines_hz": slow_lines[:64].tolist(),
+        }
+        return slow_lines
+
+    def coarse_pass(self) -> np.ndarray:
+        """2. The whole axis above the slow band, coarse, on the brightest pixels; returns
+        its lines."""
+        t0 = time.perf_counter()
+        fast_ids = self.bright[: self.plan.fast_pixels]
+        fmax, f_low = self.fmax, self.f_low
+        if fmax > f_low:
+            coarse = pooled_spectrum(
+                [self.ticks[i] for i in fast_ids],
+                dwell_ticks=self.d_c,
+                resolution_s=self.q,
+                f_lo_hz=f_low,
+                f_hi_hz=fmax,
+                oversample=1,
+            )
+            fast_lines, _ = _lines(coarse, self.plan.alpha, f_low)
+            self.record["coarse"] = {
+                "band_hz": [f_low, fmax],
+                "window_s": self.w_c,
+                "step_hz": coarse.step_hz,
+                "n_bins": int(coarse.power.size),
+                "pixels": [self.ids[i] for i in fast_ids],
+                "n_lines": int(fast_lines.size),
+            }
+            del coarse
+        else:
+            fast_lines = np.zeros(0)
+        self.seconds["coarse"] = time.perf_counter() - t0
+        return fast_lines
+
+    def fast_fundamentals(self, fast_lines: np.ndarray) -> None:
+        """The coarse pass's combs: refined on the full dwell over the brightest pixels,
+        and accepted only where the full dwell shows the comb too."""
+        plan, q, d, w, w_c = self.plan, self.q, self.d, self.w, self.w_c
+        t0 = time.perf_counter()
+        fast_ids = self.bright[: plan.fast_pixels]
+        accepted, rejected = self.accepted, self.rejected
+        streams = None
+        fits = _fit_comb(fast_lines, 1.0 / w_c, plan.min_harmonics, self.f_low)
+        for f0, s0, kseen in sorted(fits):
+            if len(accepted) == 3:
+                break
+            if is_harmonic(f0, w_c, accepted, plan.cross_orders):
+                rejected.append({"frequency_hz": f0, "pass": "coarse", "why": "harmonic"})
+                continue
+            entry = {"frequency_hz": f0, "sigma_hz": s0, "harmonics_seen": kseen,
+                     "pass": "coarse", "comb_pixels": [self.ids[i] for i in fast_ids]}  # fmt: skip
+            if streams is None:
+                streams = [Stream(self.ticks[i], q, d * q) for i in fast_ids]
+            if plan.refine_k_max > 0:
+                f1, info = refine_fundamental_joint(
+                    streams, f0, max(4 * s0, 0.5 / w), k_max=plan.refine_k_max
+                )
+                k_used = max(int(info["harmonics"]), 1)
+                entry.update(coarse_hz=f0, frequency_hz=f1, refined_harmonics=k_used)
+                f0, s0 = f1, 0.25 / (w * k_used)  # a quarter of the comb peak's width
+                entry["sigma_hz"] = s0
+            # a comb of the coarse window must be one on the full dwell too (where F is
+            # known well enough to find it there): its first 8 harmonics SIGMA σ above the
+            # floor midway between them, pooled over the fast pixels
+            if 8 * s0 <= 0.2501 / w:  # the 8th harmonic within a quarter bin (1σ)
+                tk = [s.ticks for s in streams]
+                on = _comb_power(tk, f0, 8, q, w, "lattice")
+                off = _off_power(tk, f0, 8, q, w, "lattice")
+                entry["full_dwell_excess_sigma"] = _excess(on, off)
+                if entry["full_dwell_excess_sigma"] < SIGMA:
+                    rejected.append({"frequency_hz": f0, "pass": "coarse", "why": "no comb on W"})
+                    continue
+            accepted.append((f0, s0))
+            self.funds.append(entry)
+        self.seconds["refine"] = time.perf_counter() - t0
+
+    def frequency_set(self, slow_lines: np.ndarray) -> FrequencySet:
+        """The lattice of the accepted fundamentals, the off-lattice slow lines kept as
+        extra frequencies (full-resolution estimates)."""
+        plan, w, accepted, record = self.plan, self.w, self.accepted, self.record
+        extra = [
+            float(x) for x in slow_lines
+            if not is_harmonic(float(x), w, accepted, plan.cross_orders)
+        ] if accepted else slow_lines.tolist()  # fmt: skip
+        record.update(fundamentals=self.funds, rejected=self.rejected, seconds=self.seconds)
+        record["seconds"]["total"] = time.perf_counter() - self.t_start
+        if not accepted:
+            if not extra:
+                raise PlanError(
+                    "discovery found no line in the scan: give --frequencies or --fundamentals"
+                )
+            return FrequencySet.from_frequencies(extra, {"discovery": record})
+        f0 = np.array([f for f, _ in accepted])
+        srt = np.argsort(-f0, kind="stable")
+        hmax = np.atleast_1d(np.asarray(plan.harmonic_max_hz, np.float64))
+        lim = np.where(f0[srt] >= 1e6, hmax[0], hmax[-1]) if hmax.size > 1 else hmax
+        return expand_lattice(
+            f0[srt],
+            harmonic_max_hz=lim,
+            cross_orders=plan.cross_orders,
+            extra_hz=extra,
+            provenance={"discovery": record},
+        )
+
+
 def discover_set(
     pixel_ticks,
     *,
     resolution_s,
     dwell_ticks: int,
-    fmax_hz: float,
+    plan: DiscoveryPlan,
     counts=None,
     pixels=None,
-    harmonic_max_hz=(15e9, 1e5, 1e5),
-    cross_orders: int = 2,
-    min_harmonics: int = 3,
-    alpha: float = 1e-3,
-    f_low_hz: float | None = None,
-    pool_pixels: int = 1024,
-    fast_pixels: int = 2,
-    coarse_bins: int = COARSE_BINS,
-    refine_k_max: int = 1024,
-    workers: int = 1,
 ) -> FrequencySet:
     """The shared set found from the scan (module docstring), expanded to the lattice.
 
@@ -361,30 +594,12 @@ def discover_set(
         Tick Q (s).
     dwell_ticks : int
         Dwell D (ticks), the same for every pixel.
-    fmax_hz : float
-        Highest frequency searched (Hz).
+    plan : DiscoveryPlan
+        ``fmax_hz`` and the knobs of both passes, e.g. ``DiscoveryPlan(fmax_hz=1e9)``.
     counts : int64[P], optional
         Photons per pixel (default: the ticks' sizes); the brightest run the coarse pass.
     pixels : sequence of int, optional
         Scan indices of ``pixel_ticks`` (recorded; default 0 … P−1).
-    harmonic_max_hz : float or sequence
-        Harmonic limit per fundamental: ≥ 1 MHz the first, slower ones the last.
-    alpha : float
-        False-alarm probability of each pass (whole band).
-    f_low_hz : float, optional
-        Top of the pooled slow band (default ``max(2 kHz, 4/W_c)``, ≤ fmax).
-    pool_pixels : int
-        At most this many pixels pooled in the slow band (evenly strided, the brightest
-        always included).  Each fundamental's ``comb_pixels`` are the (≤ 8) pooled pixels
-        whose own comb power is highest (4σ above the noise).
-    fast_pixels : int
-        Brightest pixels pooled in the coarse pass and in the fast refinement.
-    refine_k_max : int
-        Each fast fundamental is refined on the full dwell over the ``fast_pixels``
-        (:func:`probing.imaging.refine.refine_fundamental_joint`) up to this comb length;
-        0: the coarse estimate (its σ from the least-squares fit).
-    workers : int
-        Threads sharing the pixels of the slow pass.
 
     Returns
     -------
@@ -393,159 +608,7 @@ def discover_set(
         thresholds, seconds, the fundamentals with σ and comb pixels, the candidates
         rejected as harmonics.
     """
-
-    t_start = time.perf_counter()
-    q = Fraction(resolution_s)
-    d = int(dwell_ticks)
-    w = float(d * q)
-    nyq = float(1 / (2 * q))
-    if not (fmax_hz > 0) or not math.isfinite(fmax_hz):
-        raise InputError(f"fmax must be positive Hz, got {fmax_hz!r}")
-    fmax = min(float(fmax_hz), nyq)
-    ticks = [np.asarray(t, np.int64) for t in pixel_ticks]
-    n_pix = len(ticks)
-    if n_pix == 0:
-        raise InputError("discovery needs at least one pixel")
-    cnt = np.array([t.size for t in ticks]) if counts is None else np.asarray(counts)
-    ids = list(range(n_pix)) if pixels is None else [int(p) for p in pixels]
-    bright = [int(i) for i in np.argsort(-cnt, kind="stable")]
-    bright = [i for i in bright if cnt[i] >= 2]
-    if not bright:
-        raise PlanError("no pixel holds 2 photons: nothing to discover from")
-    # coarse window: the longest keeping the whole-axis grid at coarse_bins
-    d_c = min(d, max(1, int(coarse_bins / fmax / float(q))))
-    w_c = float(d_c * q)
-    # the coarse pass finds combs from 2 of its tolerances 1/W_c up: 4/W_c leaves margin
-    f_low = min(fmax, f_low_hz if f_low_hz is not None else max(2e3, 4.0 / w_c))
-    seconds = {}
-    record: dict = {"method": "pooled", "window_s": w, "alpha": alpha}
-
-    # 1. slow band, pooled over pixels
-    t0 = time.perf_counter()
-    if n_pix > pool_pixels:
-        stride = np.linspace(0, n_pix - 1, pool_pixels).astype(int)
-        pool = sorted(set(stride.tolist()) | set(bright[:fast_pixels]))
-    else:
-        pool = list(range(n_pix))
-    pool = [i for i in pool if cnt[i] >= 2]
-    slow = pooled_spectrum(
-        [ticks[i] for i in pool],
-        dwell_ticks=d,
-        resolution_s=q,
-        f_lo_hz=0.0,
-        f_hi_hz=f_low,
-        keep_per_pixel=True,
-        workers=workers,
-    )
-    slow_lines, slow_pow = _lines(slow, alpha, 3.0 / w)
-    seconds["slow"] = time.perf_counter() - t0
-    accepted: list[tuple[float, float]] = []  # (F, σ)
-    funds = []
-    rejected = []
-    for f0, s0, kseen in sorted(_fit_comb(slow_lines, 1.0 / w, min_harmonics, 3.0 / w)):
-        if len(accepted) == 3:
-            break
-        if is_harmonic(f0, w, accepted, cross_orders):
-            rejected.append({"frequency_hz": f0, "pass": "slow", "why": "harmonic"})
-            continue
-        # the pixels that see the comb: per-pixel power at its first harmonics
-        kk = np.arange(1, max(2, min(kseen, int(f_low / f0))) + 1)
-        jj = np.clip(np.round(kk * f0 / slow.step_hz).astype(int) - slow.j0, 0, slow.power.size - 1)
-        score = slow.per_pixel[:, jj].sum(axis=1) - jj.size
-        top = [pool[i] for i in np.argsort(-score)[:8] if score[i] > 4 * math.sqrt(jj.size)]
-        accepted.append((f0, s0))
-        funds.append(
-            {"frequency_hz": f0, "sigma_hz": s0, "harmonics_seen": kseen, "pass": "slow",
-             "comb_pixels": [ids[i] for i in top]}
-        )  # fmt: skip
-    record["slow"] = {
-        "band_hz": [0.0, f_low],
-        "step_hz": slow.step_hz,
-        "n_pixels": slow.n_pixels,
-        "n_lines": int(slow_lines.size),
-        "lines_hz": slow_lines[:64].tolist(),
-    }
-
-    # 2. whole axis, coarse, on the brightest pixels
-    t0 = time.perf_counter()
-    fast_ids = bright[:fast_pixels]
-    if fmax > f_low:
-        coarse = pooled_spectrum(
-            [ticks[i] for i in fast_ids],
-            dwell_ticks=d_c,
-            resolution_s=q,
-            f_lo_hz=f_low,
-            f_hi_hz=fmax,
-            oversample=1,
-        )
-        fast_lines, _ = _lines(coarse, alpha, f_low)
-        record["coarse"] = {
-            "band_hz": [f_low, fmax],
-            "window_s": w_c,
-            "step_hz": coarse.step_hz,
-            "n_bins": int(coarse.power.size),
-            "pixels": [ids[i] for i in fast_ids],
-            "n_lines": int(fast_lines.size),
-        }
-        del coarse
-    else:
-        fast_lines = np.zeros(0)
-    seconds["coarse"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    streams = None
-    for f0, s0, kseen in sorted(_fit_comb(fast_lines, 1.0 / w_c, min_harmonics, f_low)):
-        if len(accepted) == 3:
-            break
-        if is_harmonic(f0, w_c, accepted, cross_orders):
-            rejected.append({"frequency_hz": f0, "pass": "coarse", "why": "harmonic"})
-            continue
-        entry = {"frequency_hz": f0, "sigma_hz": s0, "harmonics_seen": kseen, "pass": "coarse",
-                 "comb_pixels": [ids[i] for i in fast_ids]}  # fmt: skip
-        if streams is None:
-            streams = [Stream(ticks[i], q, d * q) for i in fast_ids]
-        if refine_k_max > 0:
-            f1, info = refine_fundamental_joint(
-                streams, f0, max(4 * s0, 0.5 / w), k_max=refine_k_max
-            )
-            k_used = max(int(info["harmonics"]), 1)
-            entry.update(coarse_hz=f0, frequency_hz=f1, refined_harmonics=k_used)
-            f0, s0 = f1, 0.25 / (w * k_used)  # a quarter of the comb peak's width
-            entry["sigma_hz"] = s0
-        # a comb of the coarse window must be one on the full dwell too (where F is known
-        # well enough to find it there): its first 8 harmonics SIGMA σ above the floor
-        # midway between them, pooled over the fast pixels
-        if 8 * s0 <= 0.2501 / w:  # the 8th harmonic within a quarter bin (1σ)
-            tk = [s.ticks for s in streams]
-            on = _comb_power(tk, f0, 8, q, w, "lattice")
-            off = _off_power(tk, f0, 8, q, w, "lattice")
-            entry["full_dwell_excess_sigma"] = _excess(on, off)
-            if entry["full_dwell_excess_sigma"] < SIGMA:
-                rejected.append({"frequency_hz": f0, "pass": "coarse", "why": "no comb on W"})
-                continue
-        accepted.append((f0, s0))
-        funds.append(entry)
-    seconds["refine"] = time.perf_counter() - t0
-    # off-lattice slow lines stay as extra frequencies (full-resolution estimates)
-    extra = [
-        float(x) for x in slow_lines if not is_harmonic(float(x), w, accepted, cross_orders)
-    ] if accepted else slow_lines.tolist()  # fmt: skip
-    record.update(fundamentals=funds, rejected=rejected, seconds=seconds)
-    record["seconds"]["total"] = time.perf_counter() - t_start
-    if not accepted:
-        if not extra:
-            raise PlanError(
-                "discovery found no line in the scan: give --frequencies or --fundamentals"
-            )
-        return FrequencySet.from_frequencies(extra, {"discovery": record})
-    f0 = np.array([f for f, _ in accepted])
-    srt = np.argsort(-f0, kind="stable")
-    hmax = np.atleast_1d(np.asarray(harmonic_max_hz, np.float64))
-    lim = np.where(f0[srt] >= 1e6, hmax[0], hmax[-1]) if hmax.size > 1 else hmax
-    fset = expand_lattice(
-        f0[srt],
-        harmonic_max_hz=lim,
-        cross_orders=cross_orders,
-        extra_hz=extra,
-        provenance={"discovery": record},
-    )
-    return fset
+    run = _Discovery(pixel_ticks, resolution_s, dwell_ticks, plan, counts, pixels)
+    slow_lines = run.slow_pass()
+    run.fast_fundamentals(run.coarse_pass())
+    return run.frequency_set(slow_lines)

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from fluxprobe.probing.imaging.discover import (
+    DiscoveryPlan,
     discover_set,
     gamma_isf,
     is_harmonic,
@@ -47,8 +48,8 @@ def test_short_dwell_4x3_finds_blades_and_laser_and_no_harmonic(seed):
     # blades 108.27 Hz (0.27 Hz = 0.014/W off), laser 20 MHz + 8e-4 Hz.
     scan = fan_scan(nx=4, ny=3, dwell_s=0.05, seed=seed)
     fs = discover_set(
-        scan.ticks, resolution_s=scan.q, dwell_ticks=scan.dwell_ticks, fmax_hz=1e9,
-        harmonic_max_hz=(15e9, 1e5),
+        scan.ticks, resolution_s=scan.q, dwell_ticks=scan.dwell_ticks,
+        plan=DiscoveryPlan(fmax_hz=1e9, harmonic_max_hz=(15e9, 1e5)),
     )  # fmt: skip
     laser, blades = _check_fan(fs, scan.lab, scan.dwell_s)
     rec = fs.provenance["discovery"]
@@ -62,8 +63,8 @@ def test_long_dwell_6x4_finds_blades_and_laser():
     # 0.1 s per pixel (the seed's dwell), 6×4 pixels; measured: blades 0.02/W off
     scan = fan_scan(nx=6, ny=4, dwell_s=0.1, seed=3)
     fs = discover_set(
-        scan.ticks, resolution_s=scan.q, dwell_ticks=scan.dwell_ticks, fmax_hz=2e9,
-        harmonic_max_hz=(15e9, 1e5), coarse_bins=1 << 21,
+        scan.ticks, resolution_s=scan.q, dwell_ticks=scan.dwell_ticks,
+        plan=DiscoveryPlan(fmax_hz=2e9, harmonic_max_hz=(15e9, 1e5), coarse_bins=1 << 21),
     )  # fmt: skip
     _check_fan(fs, scan.lab, scan.dwell_s)
 
@@ -102,8 +103,8 @@ def test_two_lasers_and_a_dim_chopper_found_from_the_pooled_pixels():
     # Measured: both lasers' 15 GHz harmonics 0.08/W and 0.15/W off (bound 0.25/W).
     ticks, d = _two_laser_scan(48, 0.05, seed=7, blade_cps=2e4)
     fs = discover_set(
-        ticks, resolution_s=Q, dwell_ticks=d, fmax_hz=5e8, harmonic_max_hz=(15e9, 1e5),
-        coarse_bins=1 << 21,
+        ticks, resolution_s=Q, dwell_ticks=d,
+        plan=DiscoveryPlan(fmax_hz=5e8, harmonic_max_hz=(15e9, 1e5), coarse_bins=1 << 21),
     )  # fmt: skip
     w = d * Q
     f = sorted(fs.fundamentals.tolist())
@@ -112,8 +113,8 @@ def test_two_lasers_and_a_dim_chopper_found_from_the_pooled_pixels():
     assert abs(f[1] - 20e6) * 750 < 0.25 / w and abs(f[2] - 31.25e6) * 480 < 0.25 / w
     # the brightest pixel alone finds the lasers but not the chopper's comb
     one = max(range(48), key=lambda i: ticks[i].size)
-    alone = discover_set([ticks[one]], resolution_s=Q, dwell_ticks=d, fmax_hz=5e8,
-                         coarse_bins=1 << 21, refine_k_max=0)  # fmt: skip
+    plan = DiscoveryPlan(fmax_hz=5e8, coarse_bins=1 << 21, refine_k_max=0)
+    alone = discover_set([ticks[one]], resolution_s=Q, dwell_ticks=d, plan=plan)
     assert sorted(alone.fundamentals.tolist())[0] > 1e6
 
 
