@@ -22,9 +22,10 @@ under the same names, next to its own).  A section without ``kind`` is the simul
 device.
 
 Public names: :class:`LabConfig`, :func:`load_lab_config`, :func:`parse_lab_config`,
-:class:`Lab` (the open devices), :func:`run_acquisition`, :func:`run_scan` (with its
-:class:`ScanRequest` and :class:`StoreOptions`), :class:`RunControl` (stop / pause /
-abort from another thread), :class:`RunResult`,
+:class:`Lab` (the open devices), :func:`run_acquisition` (with its
+:class:`AcquisitionRequest`), :func:`run_scan` (with its :class:`ScanRequest`; both with
+:class:`StoreOptions`), :class:`RunControl` (stop / pause / abort from another thread),
+:class:`RunResult`,
 :class:`AcquisitionProgress`, :class:`PixelProgress`.
 """
 
@@ -42,6 +43,7 @@ from .runs import (
     DETECTOR_CHANNEL,
     SYNC_CHANNEL,
     AcquisitionProgress,
+    AcquisitionRequest,
     PixelProgress,
     RunControl,
     RunResult,
@@ -55,6 +57,7 @@ __all__ = [
     "LAB_SECTIONS",
     "SYNC_CHANNEL",
     "AcquisitionProgress",
+    "AcquisitionRequest",
     "Faults",
     "Lab",
     "LabConfig",

@@ -17,10 +17,11 @@ from __future__ import annotations
 import contextlib
 import logging
 import threading
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 __all__ = [
+    "AcquisitionRequest",
     "RunControl",
     "RunResult",
     "ScanRequest",
@@ -35,6 +36,27 @@ __all__ = [
 DETECTOR_CHANNEL = 1
 #: the TDC's sync input (a laser's sync output); its events are markers of code 0
 SYNC_CHANNEL = 0
+
+
+@dataclass(frozen=True)
+class AcquisitionRequest:
+    """What an acquisition records (:func:`fluxprobe.lab.run_acquisition`), checked by
+    :func:`fluxprobe.lab.checks.check_acquisition_request` (the daemon checks the same at
+    submission).
+
+    Attributes
+    ----------
+    exposure_s : float
+        Measurement length, whole milliseconds.
+    channels : sequence of int, optional
+        Keep only photons of these TDC inputs (default: every input). Markers are kept.
+    position : (float, float), optional
+        Point the galvos here first, degrees (None: where they are).
+    """
+
+    exposure_s: float
+    channels: Sequence[int] | None = None
+    position: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)

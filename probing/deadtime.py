@@ -104,6 +104,7 @@ from .tolerance import achievable
 __all__ = [
     "DENSE_MAX",
     "DeadTimeResult",
+    "DeadTimeSolver",
     "active_gram",
     "active_intervals",
     "compensate",
@@ -556,19 +557,205 @@ def _on_grid(f: np.ndarray, stream: Stream, grid_step_hz) -> tuple[Fraction, np.
     return None
 
 
+@dataclass(frozen=True)
+class DeadTimeSolver:
+    """How :func:`compensate` solves Eq. 85 (the module docstring has the engines).
+
+    Attributes
+    ----------
+    regularization : {"tikhonov", "drop", "none"}
+        What to do when ``cond(G) > max_condition`` (module docstring).
+    max_condition : float
+        κ, the largest condition number solved without regularisation.
+    grid_step_hz : float, optional
+        Declare the frequencies to be multiples ``m·s`` of this step (Hz, read as its
+        shortest decimal) and use the Toeplitz engine; by default the exact 1/W grid is
+        detected automatically.
+    method : {"auto", "direct", "toeplitz", "cg"}
+        Engine; ``auto`` picks toeplitz/cg on a grid (cg above :data:`DENSE_MAX` unknowns)
+        when the grid spans at most 2^22 steps (``2·max m + 1``), direct otherwise.
+    cg_tol, cg_maxiter : float, int
+        Relative residual and iteration limit of the cg engine.
+    """
+
+    regularization: str = "tikhonov"
+    max_condition: float = 1e4
+    grid_step_hz: float | None = None
+    method: str = "auto"
+    cg_tol: float = 1e-10
+    cg_maxiter: int | None = None
+
+    def check(self) -> float:
+        """Refuse a bad method, regularisation or κ; returns κ."""
+        if self.regularization not in _REGULARIZATIONS:
+            raise InputError(
+                f"regularization must be one of {_REGULARIZATIONS}, got {self.regularization!r}"
+            )
+        if self.method not in _METHODS:
+            raise InputError(f"method must be one of {_METHODS}, got {self.method!r}")
+        kappa = float(self.max_condition)
+        if not kappa > 1:
+            raise InputError(f"max_condition must exceed 1, got {self.max_condition!r}")
+        return kappa
+
+
+def _choose_engine(f: np.ndarray, s: Stream, solver: DeadTimeSolver):
+    """``(engine, grid)``: the grid ``(step, m)`` the frequencies lie on (or None) and the
+    engine ("direct", "toeplitz" or "cg") that solves on it."""
+    j, method = f.size, solver.method
+    grid = _on_grid(f, s, solver.grid_step_hz) if (j and method != "direct") else None
+    if method in ("toeplitz", "cg") and grid is None and j:
+        raise InputError(
+            f"method {method!r} needs frequencies on a grid (multiples of 1/W or of grid_step_hz)"
+        )
+    if grid is not None and 2 * int(grid[1].max()) + 1 > _GRID_MAX:
+        if method in ("toeplitz", "cg"):
+            raise InputError(
+                f"method {method!r}: the grid spans {2 * int(grid[1].max()) + 1:,} steps, more "
+                f"than {_GRID_MAX:,}; use method 'direct'"
+            )
+        grid = None
+    if grid is None:
+        return "direct", None
+    cg = method == "cg" or (method == "auto" and 2 * j + 1 > DENSE_MAX)
+    return ("cg" if cg else "toeplitz"), grid
+
+
+@dataclass
+class _Solution:
+    """What an engine solved: the coefficients ``c`` over ``[0, f_keep…, −f_keep…]``, the
+    kept frequencies' indices, the measured vector, its covariance (dense engines)."""
+
+    c: np.ndarray
+    keep: np.ndarray
+    p: np.ndarray
+    cond: float
+    mu: float
+    errors: np.ndarray | None = None
+    dropped: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    info: dict = field(default_factory=dict)
+
+
+def _solve_cg(s: Stream, grid, d: float, dl, solver: DeadTimeSolver, kappa, floor):
+    """The cg engine on the Toeplitz operator (no covariance)."""
+    w, j = s.exposure_s, grid[1].size
+    step, m = grid
+    col, ssum = _toeplitz_column(s, step, int(2 * m.max()), d, dl)
+    idx = np.concatenate([[0], m, -m])
+    op = _ToeplitzOp(col, idx)
+    p = np.concatenate([[ssum[0]], ssum[m], ssum[m].conj()]) / w
+    maxit = solver.cg_maxiter or max(100, 4 * idx.size)
+    c, it, (lmax, lmin) = _cg(op, p, 0.0, solver.cg_tol, maxit)
+    cond = float(min(lmax / max(lmin, lmax * _EPS), 1.0 / _EPS))
+    mu = 0.0
+    if solver.regularization != "none":
+        mu = _tikhonov_mu(lmax, lmin, cond, kappa, floor)
+    if mu > 0:
+        if solver.regularization == "drop":
+            log.info("dead-time cg engine: 'drop' not available, using tikhonov")
+        c, it2, _ = _cg(op, p, mu, solver.cg_tol, maxit)
+        it += it2
+    return _Solution(c, np.arange(j), p, cond, mu, info={"cg_iterations": it})
+
+
+def _solve_dense(s: Stream, f, grid, d: float, dl, solver: DeadTimeSolver, kappa, floor):
+    """The direct or Toeplitz Gram matrix, solved densely (with ``drop``: over the
+    frequencies kept), and the coefficients' covariance."""
+    w, j, regularization = s.exposure_s, f.size, solver.regularization
+    if grid is not None:
+        step, m = grid
+        col, ssum = _toeplitz_column(s, step, int(2 * m.max()), d, dl)
+        idx = np.concatenate([[0], m, -m])
+        g = _toeplitz_dense(col, idx)
+        sig = _toeplitz_dense(ssum, idx) / w**2
+        p = np.concatenate([[ssum[0]], ssum[m], ssum[m].conj()]) / w
+    else:
+        g, ssum_mat, p = _direct_gram(s, f, d, dl)
+        sig = ssum_mat / w**2
+    keep = np.arange(j)
+    dropped = np.zeros(0)
+    info: dict = {}
+    if regularization == "drop" and j:
+        kk = _drop_loop(g, p, j, kappa, floor)
+        keep = np.array(kk, dtype=np.int64)
+        dropped = np.setdiff1d(f, f[keep])
+    rows = np.concatenate([[0], 1 + keep, 1 + j + keep]).astype(np.int64)
+    g_sub = g[np.ix_(rows, rows)]
+    r, cond, mu = _dense_inverse(g_sub, kappa, regularization, floor)
+    if regularization == "drop":
+        info["condition_solved"] = cond
+        if dropped.size:
+            cond = _condition(np.maximum(np.linalg.eigvalsh(0.5 * (g + g.conj().T)), 0))
+    c = r @ p[rows]
+    cov = r @ sig[np.ix_(rows, rows)] @ r.conj().T
+    return _Solution(c, keep, p[rows], cond, mu, cov, dropped, info)
+
+
+def _error_bars(cov: np.ndarray | None, cf: np.ndarray, phases: np.ndarray):
+    """``(dc error, amplitude errors, phase errors)`` from the covariance (None: none)."""
+    if cov is None:
+        return None, None, None
+    jk = cf.size
+    dc_err = float(math.sqrt(max(cov[0, 0].real, 0.0)))
+    a_idx = 1 + np.arange(jk)
+    b_idx = 1 + jk + np.arange(jk)
+    gam = cov[a_idx, a_idx].real
+    pse = cov[a_idx, b_idx]
+    rot = (np.exp(-2j * phases) * pse).real
+    amp_err = np.sqrt(np.maximum(2.0 * (gam + rot), 0.0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ph_var = np.maximum(gam - rot, 0.0) / (2.0 * np.maximum(np.abs(cf) ** 2, 1e-300))
+    return dc_err, amp_err, np.minimum(np.sqrt(ph_var), math.pi)
+
+
+def _result(s: Stream, f, d: float, engine: str, sol: _Solution, active, kappa, reg: str):
+    """The :class:`DeadTimeResult` of a solution, with its error bars."""
+    w = s.exposure_s
+    jk = sol.keep.size
+    c0 = float(sol.c[0].real)
+    cf = sol.c[1 : 1 + jk]
+    phases = np.angle(cf)
+    dc_err, amp_err, ph_err = _error_bars(sol.errors, cf, phases)
+    if sol.cond > kappa:
+        log.info(
+            "dead-time Gram matrix: condition %.3g > %.3g (%s)",
+            sol.cond,
+            kappa,
+            reg,
+        )
+    if not (np.all(np.isfinite(cf)) and math.isfinite(c0)):  # pragma: no cover - guarded above
+        raise NumericalError("dead-time compensation produced non-finite coefficients")
+    return DeadTimeResult(
+        dc=c0,
+        frequencies=f[sol.keep] if f.size else f,
+        coefficients=cf,
+        amplitudes=2.0 * np.abs(cf),
+        phases=phases,
+        dc_error=dc_err,
+        amplitude_errors=amp_err,
+        phase_errors=ph_err,
+        condition=float(sol.cond),
+        dropped=sol.dropped,
+        method=engine,
+        regularization=float(sol.mu),
+        active_fraction=active,
+        measured_dc=s.n / w,
+        measured=sol.p[1 : 1 + jk].copy(),
+        dead_time_s=d,
+        window_s=w,
+        n_timestamps=s.n,
+        info=sol.info,
+    )
+
+
 def compensate(
     stream: Stream,
     freqs_hz,
     dead_time_s: float,
     *,
     window_s: float | None = None,
-    regularization: str = "tikhonov",
-    max_condition: float = 1e4,
-    grid_step_hz: float | None = None,
-    method: str = "auto",
     allow_aliasing: bool = False,
-    cg_tol: float = 1e-10,
-    cg_maxiter: int | None = None,
+    solver: DeadTimeSolver | None = None,
 ) -> DeadTimeResult:
     """Dead-time compensated Fourier coefficients at given frequencies (Eq. 85).
 
@@ -584,19 +771,11 @@ def compensate(
         Non-paralyzable dead time d (s).
     window_s : float, optional
         Use the leading window [0, W) (default: the exposure).
-    regularization : {"tikhonov", "drop", "none"}
-        What to do when ``cond(G) > max_condition`` (module docstring).
-    max_condition : float
-        κ, the largest condition number solved without regularisation.
-    grid_step_hz : float, optional
-        Declare the frequencies to be multiples ``m·s`` of this step (Hz, read as its
-        shortest decimal) and use the Toeplitz engine; by default the exact 1/W grid is
-        detected automatically.
-    method : {"auto", "direct", "toeplitz", "cg"}
-        Engine; ``auto`` picks toeplitz/cg on a grid (cg above :data:`DENSE_MAX` unknowns)
-        when the grid spans at most 2^22 steps (``2·max m + 1``), direct otherwise.
-    cg_tol, cg_maxiter : float, int
-        Relative residual and iteration limit of the cg engine.
+    allow_aliasing : bool
+        Permit frequencies above 1/(2Q) (Proposition 2).
+    solver : DeadTimeSolver, optional
+        Regularisation, κ, grid, engine and cg limits (default ``DeadTimeSolver()``), e.g.
+        ``compensate(s, f, 231e-9, solver=DeadTimeSolver(method="cg"))``.
 
     Returns
     -------
@@ -609,15 +788,8 @@ def compensate(
     NumericalError
         If the SPAD was never active in the window.
     """
-    if regularization not in _REGULARIZATIONS:
-        raise InputError(
-            f"regularization must be one of {_REGULARIZATIONS}, got {regularization!r}"
-        )
-    if method not in _METHODS:
-        raise InputError(f"method must be one of {_METHODS}, got {method!r}")
-    kappa = float(max_condition)
-    if not kappa > 1:
-        raise InputError(f"max_condition must exceed 1, got {max_condition!r}")
+    solver = solver or DeadTimeSolver()
+    kappa = solver.check()
     d = _check_dead_time(dead_time_s)
     s = stream if window_s is None else stream.window(window_s)
     f_in = np.asarray(freqs_hz, dtype=np.float64).ravel()
@@ -635,116 +807,12 @@ def compensate(
     # 1/N̂ with N̂ = N/active the incident photon count of a flat flux: the ridge weight
     # of the MAP estimate under the prior |C_k| ≲ dc (module docstring)
     floor = active / s.n
-    j = f.size
-    grid = _on_grid(f, s, grid_step_hz) if (j and method != "direct") else None
-    if method in ("toeplitz", "cg") and grid is None and j:
-        raise InputError(
-            f"method {method!r} needs frequencies on a grid (multiples of 1/W or of grid_step_hz)"
-        )
-    if grid is not None and 2 * int(grid[1].max()) + 1 > _GRID_MAX:
-        if method in ("toeplitz", "cg"):
-            raise InputError(
-                f"method {method!r}: the grid spans {2 * int(grid[1].max()) + 1:,} steps, more "
-                f"than {_GRID_MAX:,}; use method 'direct'"
-            )
-        grid = None
-    engine = "direct"
-    if grid is not None:
-        engine = (
-            "cg" if (method == "cg" or (method == "auto" and 2 * j + 1 > DENSE_MAX)) else "toeplitz"
-        )
-    info: dict = {}
-    errors = None
-    dropped = np.zeros(0)
-    mu = 0.0
+    engine, grid = _choose_engine(f, s, solver)
     if engine == "cg":
-        step, m = grid
-        col, ssum = _toeplitz_column(s, step, int(2 * m.max()), d, dl)
-        idx = np.concatenate([[0], m, -m])
-        op = _ToeplitzOp(col, idx)
-        p = np.concatenate([[ssum[0]], ssum[m], ssum[m].conj()]) / w
-        maxit = cg_maxiter or max(100, 4 * idx.size)
-        c, it, (lmax, lmin) = _cg(op, p, 0.0, cg_tol, maxit)
-        cond = float(min(lmax / max(lmin, lmax * _EPS), 1.0 / _EPS))
-        mu = _tikhonov_mu(lmax, lmin, cond, kappa, floor) if regularization != "none" else 0.0
-        if mu > 0:
-            if regularization == "drop":
-                log.info("dead-time cg engine: 'drop' not available, using tikhonov")
-            c, it2, _ = _cg(op, p, mu, cg_tol, maxit)
-            it += it2
-        info["cg_iterations"] = it
-        keep = np.arange(j)
+        sol = _solve_cg(s, grid, d, dl, solver, kappa, floor)
     else:
-        if engine == "toeplitz":
-            step, m = grid
-            col, ssum = _toeplitz_column(s, step, int(2 * m.max()), d, dl)
-            idx = np.concatenate([[0], m, -m])
-            g = _toeplitz_dense(col, idx)
-            sig = _toeplitz_dense(ssum, idx) / w**2
-            p = np.concatenate([[ssum[0]], ssum[m], ssum[m].conj()]) / w
-        else:
-            g, ssum_mat, p = _direct_gram(s, f, d, dl)
-            sig = ssum_mat / w**2
-        keep = np.arange(j)
-        if regularization == "drop" and j:
-            kk = _drop_loop(g, p, j, kappa, floor)
-            keep = np.array(kk, dtype=np.int64)
-            dropped = np.setdiff1d(f, f[keep])
-        rows = np.concatenate([[0], 1 + keep, 1 + j + keep]).astype(np.int64)
-        g_sub = g[np.ix_(rows, rows)]
-        r, cond, mu = _dense_inverse(g_sub, kappa, regularization, floor)
-        if regularization == "drop":
-            info["condition_solved"] = cond
-            if dropped.size:
-                cond = _condition(np.maximum(np.linalg.eigvalsh(0.5 * (g + g.conj().T)), 0))
-        c = r @ p[rows]
-        cov = r @ sig[np.ix_(rows, rows)] @ r.conj().T
-        errors = cov
-        p = p[rows]
-    jk = keep.size
-    c0 = float(c[0].real)
-    cf = c[1 : 1 + jk]
-    kept_f = f[keep] if j else f
-    amps = 2.0 * np.abs(cf)
-    phases = np.angle(cf)
-    dc_err = amp_err = ph_err = None
-    if errors is not None:
-        cov = errors
-        dc_err = float(math.sqrt(max(cov[0, 0].real, 0.0)))
-        a_idx = 1 + np.arange(jk)
-        b_idx = 1 + jk + np.arange(jk)
-        gam = cov[a_idx, a_idx].real
-        pse = cov[a_idx, b_idx]
-        rot = (np.exp(-2j * phases) * pse).real
-        amp_err = np.sqrt(np.maximum(2.0 * (gam + rot), 0.0))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ph_var = np.maximum(gam - rot, 0.0) / (2.0 * np.maximum(np.abs(cf) ** 2, 1e-300))
-        ph_err = np.minimum(np.sqrt(ph_var), math.pi)
-    if cond > kappa:
-        log.info("dead-time Gram matrix: condition %.3g > %.3g (%s)", cond, kappa, regularization)
-    if not (np.all(np.isfinite(cf)) and math.isfinite(c0)):  # pragma: no cover - guarded above
-        raise NumericalError("dead-time compensation produced non-finite coefficients")
-    return DeadTimeResult(
-        dc=c0,
-        frequencies=kept_f,
-        coefficients=cf,
-        amplitudes=amps,
-        phases=phases,
-        dc_error=dc_err,
-        amplitude_errors=amp_err,
-        phase_errors=ph_err,
-        condition=float(cond),
-        dropped=dropped,
-        method=engine,
-        regularization=float(mu),
-        active_fraction=active,
-        measured_dc=s.n / w,
-        measured=p[1 : 1 + jk].copy(),
-        dead_time_s=d,
-        window_s=w,
-        n_timestamps=s.n,
-        info=info,
-    )
+        sol = _solve_dense(s, f, grid, d, dl, solver, kappa, floor)
+    return _result(s, f, d, engine, sol, active, kappa, solver.regularization)
 
 
 def active_gram(stream: Stream, freqs_hz, dead_time_s: float) -> np.ndarray:
@@ -834,8 +902,7 @@ def compensate_components(
         np.asarray(frequencies_hz, dtype=np.float64),
         dead_time_s,
         window_s=window_s,
-        regularization=regularization,
-        max_condition=max_condition,
+        solver=DeadTimeSolver(regularization=regularization, max_condition=max_condition),
     )
     comps = [(float(fr), complex(c)) for fr, c in zip(res.frequencies, res.coefficients)]
     info = {

@@ -474,7 +474,7 @@ def _compensate(stream, bands, comps, d):
     σ_a from the compensated error bars) is tested against its band's CFAR quantile; lines
     that fail are removed and the system re-solved (at most 4 passes).
     """
-    from .deadtime import compensate
+    from .deadtime import DeadTimeSolver, compensate
 
     groups: dict[int, list[int]] = {}
     for i, band in enumerate(bands):
@@ -504,8 +504,7 @@ def _compensate(stream, bands, comps, d):
                 win,
                 freqs,
                 d,
-                regularization="drop",
-                grid_step_hz=step if grid else None,
+                solver=DeadTimeSolver(regularization="drop", grid_step_hz=step if grid else None),
             )
             if r.amplitude_errors is None or r.frequencies.size == 0:
                 break
@@ -590,15 +589,15 @@ def oracle_result(
     amps, phases = o.amplitudes, o.phases
     out["dead_time"] = {"applied": False}
     if dead_time_s:
-        from .deadtime import compensate
+        from .deadtime import DeadTimeSolver, compensate
 
         pos = np.unique(o.frequencies[o.frequencies > 0])
         r = compensate(
             stream,
             pos,
             float(dead_time_s),
-            regularization="tikhonov",
             allow_aliasing=allow_aliasing,
+            solver=DeadTimeSolver(regularization="tikhonov"),
         )
         lut = {float(f): c for f, c in zip(r.frequencies, r.coefficients)}
         coef = np.array([lut.get(float(f), 0j) for f in o.frequencies])

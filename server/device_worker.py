@@ -201,7 +201,7 @@ class Worker:
 
     # --- runs: fluxprobe.lab's, the ones the CLI runs ----------------------------------
     def _acquire(self, run: _Run, path: str, exposure_s: float, channels, position) -> dict:
-        from fluxprobe.lab import run_acquisition
+        from fluxprobe.lab import AcquisitionRequest, StoreOptions, run_acquisition
 
         self.event({"type": "run", "run_id": run.id, "state": "running"})
 
@@ -219,13 +219,16 @@ class Worker:
                 }
             )
 
-        res = run_acquisition(
-            self.lab,
-            path,
+        request = AcquisitionRequest(
             exposure_s,
             channels=channels,
             position=tuple(position) if position is not None else None,
-            flush_interval_s=float(self.config.get("flush_interval_s", 0.5)),
+        )
+        res = run_acquisition(
+            self.lab,
+            path,
+            request,
+            StoreOptions(flush_interval_s=float(self.config.get("flush_interval_s", 0.5))),
             control=run.control,
             on_progress=progress,
             progress_interval_s=EVENT_INTERVAL_S,

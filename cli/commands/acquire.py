@@ -95,7 +95,7 @@ def run(args) -> int:
 
     from fluxprobe.drivers.tdc import check_exposure
     from fluxprobe.errors import DeviceError, InputError
-    from fluxprobe.lab import run_acquisition
+    from fluxprobe.lab import AcquisitionRequest, StoreOptions, run_acquisition
 
     from ._hardware import open_lab, parse_pair, quiet_library_logs
 
@@ -118,11 +118,8 @@ def run(args) -> int:
         res = run_acquisition(
             lab,
             out,
-            args.exposure,
-            channels=channels,
-            position=position,
-            flush_interval_s=args.flush_interval,
-            overwrite=args.overwrite,
+            AcquisitionRequest(args.exposure, channels=channels, position=position),
+            StoreOptions(flush_interval_s=args.flush_interval, overwrite=args.overwrite),
             on_progress=_Line(args.exposure, not args.quiet),
             progress_interval_s=0.2,
         )

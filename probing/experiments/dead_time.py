@@ -40,7 +40,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ..deadtime import compensate, renewal_fano_factor
+from ..deadtime import DeadTimeSolver, compensate, renewal_fano_factor
 from ..flux import FluxFunction
 from ..nufft import scan_band
 from ..plan import BandSpec, resolve_bands
@@ -161,12 +161,14 @@ def run(cfg: Config | None = None) -> ExperimentResult:
                     found[name] = (
                         df,
                         sc.coeff[sc.detected],
-                        compensate(s, df, cfg.dead_time_s, grid_step_hz=1.0 / w),
+                        compensate(
+                            s, df, cfg.dead_time_s, solver=DeadTimeSolver(grid_step_hz=1.0 / w)
+                        ),
                     )
                 t_alg = time.perf_counter() - t1
                 det_f, det_p, comp = found["renewal"]
                 pf, _, pcomp = found["poisson"]
-                orc = compensate(s, f, cfg.dead_time_s, grid_step_hz=1.0 / w)
+                orc = compensate(s, f, cfg.dead_time_s, solver=DeadTimeSolver(grid_step_hz=1.0 / w))
                 unc_ff = FluxFunction(s.n / w, det_f, 2 * np.abs(det_p), np.angle(det_p))
                 truth = scene.flux(t_eval)
                 a_c = _tone_amplitudes(comp.frequencies, comp.amplitudes, f) / a

@@ -9,6 +9,7 @@ import pytest
 
 from fluxprobe.errors import InputError
 from fluxprobe.lab import (
+    AcquisitionRequest,
     Lab,
     LabConfig,
     RunControl,
@@ -89,7 +90,12 @@ def test_stopped_acquisition_is_whole_and_paused_scan_resumes(tmp_path):
                 ctl.stop()
 
         res = run_acquisition(
-            lab, tmp_path / "a.zarr", 2.0, control=ctl, on_progress=progress, progress_interval_s=0
+            lab,
+            tmp_path / "a.zarr",
+            AcquisitionRequest(2.0),
+            control=ctl,
+            on_progress=progress,
+            progress_interval_s=0,
         )
         r = open_acquisition(tmp_path / "a.zarr")
         assert res.state == "stopped" and r.complete and r.n_records == res.photons

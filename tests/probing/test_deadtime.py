@@ -16,6 +16,7 @@ from scipy.integrate import quad
 
 from fluxprobe.errors import AliasingError, InputError, NumericalError
 from fluxprobe.probing.deadtime import (
+    DeadTimeSolver,
     active_gram,
     active_intervals,
     compensate,
@@ -168,8 +169,8 @@ def test_toeplitz_direct_and_cg_engines_agree(tones_10mpps):
     grid = np.unique(np.concatenate([f, np.arange(1, 121) * 100.0 * 7]))
     t = compensate(s, grid, D)
     assert t.method == "toeplitz"
-    dr = compensate(s, grid, D, method="direct")
-    cg = compensate(s, grid, D, method="cg")
+    dr = compensate(s, grid, D, solver=DeadTimeSolver(method="direct"))
+    cg = compensate(s, grid, D, solver=DeadTimeSolver(method="cg"))
     assert dr.method == "direct" and cg.method == "cg"
     scale = s.n / s.exposure_s
     assert np.max(np.abs(t.coefficients - dr.coefficients)) < 1e-9 * scale
@@ -251,7 +252,7 @@ def test_error_bars_match_the_scatter_over_seeds():
     za, zp = [], []
     for seed in range(30):
         s = simulate(_tones(1e7, f, a, ph, exposure=0.004, seed=100 + seed))
-        r = compensate(s, f, D, grid_step_hz=100.0)
+        r = compensate(s, f, D, solver=DeadTimeSolver(grid_step_hz=100.0))
         za.extend((r.amplitudes - a) / r.amplitude_errors)
         zp.extend(np.angle(np.exp(1j * (r.phases - ph))) / r.phase_errors)
     for z in (np.array(za), np.array(zp)):
@@ -270,7 +271,7 @@ def test_closely_spaced_frequencies_report_condition_and_degrade_gracefully():
     # a model frequency 10^-3/W from a true one: near-dependent
     f_bad = np.array([10_000.0, 10_000.1, 10_030.0])
     for reg in ("tikhonov", "drop", "none"):
-        rr = compensate(s, f_bad, D, regularization=reg)
+        rr = compensate(s, f_bad, D, solver=DeadTimeSolver(regularization=reg))
         assert np.all(np.isfinite(rr.coefficients)) and math.isfinite(rr.dc)
         assert np.all(np.isfinite(rr.amplitude_errors))
         assert rr.condition > 1e4
@@ -304,7 +305,7 @@ def test_very_few_photons_stay_finite(n_photons):
     assert 5 <= s.n <= 2 * n_photons
     f = np.arange(1, 41) / s.exposure_s
     for reg in ("tikhonov", "drop", "none"):
-        r = compensate(s, f, D, regularization=reg)
+        r = compensate(s, f, D, solver=DeadTimeSolver(regularization=reg))
         assert np.all(np.isfinite(r.coefficients)) and math.isfinite(r.dc)
         assert math.isfinite(r.condition) and r.condition >= 1
         json.dumps({"c": r.condition, "mu": r.regularization, "dc": r.dc}, allow_nan=False)
@@ -326,11 +327,11 @@ def test_bad_arguments_are_one_line_errors(tones_10mpps):
     with pytest.raises(InputError, match="dead time"):
         compensate(s, [1e3], -1.0)
     with pytest.raises(InputError, match="regularization"):
-        compensate(s, [1e3], D, regularization="magic")
+        compensate(s, [1e3], D, solver=DeadTimeSolver(regularization="magic"))
     with pytest.raises(InputError, match="method"):
-        compensate(s, [1e3], D, method="fast")
+        compensate(s, [1e3], D, solver=DeadTimeSolver(method="fast"))
     with pytest.raises(InputError, match="grid"):
-        compensate(s, [1234.5], D, method="toeplitz")
+        compensate(s, [1234.5], D, solver=DeadTimeSolver(method="toeplitz"))
     with pytest.raises(AliasingError):
         compensate(s, [2e11], D)
 

@@ -19,6 +19,7 @@ from hypothesis import strategies as st
 
 from fluxprobe.errors import StreamError
 from fluxprobe.probing.deadtime import (
+    DeadTimeSolver,
     _dead_summary,
     compensate,
     dead_lengths,
@@ -241,8 +242,8 @@ def test_chunked_dead_time_sums_equal_the_whole_stream(chunk):
     for method in ("direct", "toeplitz"):
         grid = method == "toeplitz"
         ff = np.round(f * w) / w if grid else f
-        a = compensate(whole, ff, d, method=method)
-        b = compensate(part, ff, d, method=method)
+        a = compensate(whole, ff, d, solver=DeadTimeSolver(method=method))
+        b = compensate(part, ff, d, solver=DeadTimeSolver(method=method))
         scale = whole.n / w
         assert abs(a.dc - b.dc) <= 1e-10 * scale
         assert np.max(np.abs(a.coefficients - b.coefficients)) <= 1e-10 * scale
