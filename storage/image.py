@@ -17,7 +17,9 @@ from __future__ import annotations
 import shutil
 import uuid
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -27,34 +29,16 @@ from ._writer import exact_from_attrs, new_store, resolution_attrs
 from ._zarrio import create_array, jsonable, open_array, open_root, software_version, utc_now
 from .layout import FORMAT_VERSION
 
-__all__ = ["IMAGE", "ImageReader", "open_image", "write_image"]
+__all__ = ["IMAGE", "ImageData", "ImageReader", "open_image", "write_image"]
 
 IMAGE = "fluxprobe-image"
 
 
-def write_image(
-    path: str | Path,
-    *,
-    frequencies,
-    coefficients,
-    dc,
-    counts,
-    origins,
-    offset=None,
-    orders=None,
-    fundamentals_hz=(),
-    resolution_s,
-    dwell_time_s: float,
-    alignment: Mapping,
-    plan: Mapping,
-    provenance: Mapping,
-    geometry: Mapping | None = None,
-    filter: str | None = None,
-    overwrite: bool = False,
-) -> Path:
-    """Write an image store (arrays already in image order).
+@dataclass(frozen=True)
+class ImageData:
+    """What an image store holds (arrays already in image order).
 
-    Parameters
+    Attributes
     ----------
     frequencies : float64[K]
         Hz.
@@ -65,83 +49,132 @@ def write_image(
         photons/s.
     counts, origins : int64[ny, nx]
         Photons and the common-origin tick of each pixel.
+    resolution_s : float, Fraction or str
+        Tick Q (s).
+    dwell_time_s : float
+    alignment, plan, provenance : mapping
+        JSON attributes (how the pixels were aligned, the frequency plan and what was
+        discovered where, input and engine).
     offset : float64[ny, nx], optional
         The constant term of the rendered series (photons/s,
         :func:`probing.imaging.series_offset`); default ``dc``.
     orders : int64[K, F], optional
         Lattice orders.
-    alignment, plan, provenance : mapping
-        JSON attributes (how the pixels were aligned, the frequency plan and what was
-        discovered where, input and engine).
+    fundamentals_hz : sequence of float
     geometry : mapping, optional
         What one pixel spans, for a scale bar (:func:`storage.scalebar.scan_geometry`).
     filter : str, optional
         The colour filter the scan was taken through (``"none"``, ``"red"``, ...).
     """
-    path = Path(path)
-    c = np.asarray(coefficients, np.complex128)
-    f = np.asarray(frequencies, np.float64).ravel()
+
+    frequencies: Any
+    coefficients: Any
+    dc: Any
+    counts: Any
+    origins: Any
+    resolution_s: Any
+    dwell_time_s: float
+    alignment: Mapping
+    plan: Mapping
+    provenance: Mapping
+    offset: Any = None
+    orders: Any = None
+    fundamentals_hz: Any = ()
+    geometry: Mapping | None = None
+    filter: str | None = None
+
+
+def _checked(image: ImageData):
+    """``(coefficients, frequencies, offset, orders)`` as arrays, shapes checked."""
+    c = np.asarray(image.coefficients, np.complex128)
+    f = np.asarray(image.frequencies, np.float64).ravel()
     if c.ndim != 3 or c.shape[2] != f.size:
         raise InputError(f"coefficients must be [ny, nx, {f.size}], got {c.shape}")
     ny, nx, k = c.shape
-    offset = dc if offset is None else offset
-    for name, arr in (("dc", dc), ("offset", offset), ("counts", counts), ("origins", origins)):
+    offset = image.dc if image.offset is None else image.offset
+    named = (("dc", image.dc), ("offset", offset), ("counts", image.counts))
+    for name, arr in (*named, ("origins", image.origins)):
         if np.shape(arr) != (ny, nx):
             raise InputError(f"{name} must be [{ny}, {nx}], got {np.shape(arr)}")
+    orders = image.orders
     o = np.zeros((k, 0), np.int64) if orders is None else np.asarray(orders, np.int64)
     if o.shape[0] != k:
         raise InputError(f"orders must have {k} rows, got {o.shape}")
+    return c, f, offset, o
+
+
+def _write_arrays(group, image: ImageData, c, f, offset, o) -> None:
+    ny, nx, k = c.shape
+    kc = max(1, min(k, 1 << 16))
+    rows = max(1, min(ny, (1 << 22) // max(1, nx * kc)))
+    for name, fn in (("amplitude", lambda b: 2.0 * np.abs(b)), ("phase", np.angle)):
+        arr = create_array(
+            group, name, shape=c.shape, chunks=(rows, nx, kc), dtype=np.float64,
+            fill_value=np.nan,
+        )  # fmt: skip
+        for r0 in range(0, ny if c.size else 0, rows):  # a row of chunks at a time
+            arr[r0 : r0 + rows] = fn(c[r0 : r0 + rows])
+    arrays = {
+        "frequencies": (f, (max(1, k),), np.nan),
+        "dc": (np.asarray(image.dc, np.float64), (ny, nx), np.nan),
+        "offset": (np.asarray(offset, np.float64), (ny, nx), np.nan),
+        "counts": (np.asarray(image.counts, np.int64), (ny, nx), -1),
+        "origins": (np.asarray(image.origins, np.int64), (ny, nx), np.iinfo(np.int64).min),
+        "orders": (o, (max(1, k), max(1, o.shape[1])), 0),
+    }
+    for name, (data, chunks, fill) in arrays.items():
+        arr = create_array(
+            group, name, shape=data.shape, chunks=chunks, dtype=data.dtype, fill_value=fill
+        )
+        if data.size:
+            arr[...] = data
+
+
+def _root_attrs(image: ImageData, shape: tuple[int, int, int], res: dict) -> dict:
+    ny, nx, k = shape
+    geometry = image.geometry
+    return {
+        "format": IMAGE,
+        "format_version": FORMAT_VERSION,
+        "nx": nx,
+        "ny": ny,
+        "n_frequencies": k,
+        "fundamentals_hz": [float(v) for v in np.ravel(image.fundamentals_hz)],
+        **res,
+        "dwell_time_s": float(image.dwell_time_s),
+        "alignment": jsonable(dict(image.alignment), what="alignment"),
+        "plan": jsonable(dict(image.plan), what="plan"),
+        "provenance": {
+            "software_version": software_version(),
+            "created_utc": utc_now(),
+            **jsonable(dict(image.provenance), what="provenance"),
+        },
+        "geometry": None if geometry is None else jsonable(dict(geometry), what="geo"),
+        "filter": image.filter,
+        "complete": True,
+    }
+
+
+def write_image(path: str | Path, image: ImageData, *, overwrite: bool = False) -> Path:
+    """Write an image store: built beside ``path`` and renamed into place.
+
+    Raises
+    ------
+    InputError
+        Arrays of the wrong shapes.
+    StorageError
+        ``path`` exists and not ``overwrite``.
+    """
+    path = Path(path)
+    c, f, offset, o = _checked(image)
     if path.exists() and not overwrite:
         raise StorageError(f"store {path}: already exists (pass overwrite=True)")
-    _, res = resolution_attrs(resolution_s)
+    _, res = resolution_attrs(image.resolution_s)
     tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
     try:
         group = new_store(tmp, overwrite=False)
-        kc = max(1, min(k, 1 << 16))
-        rows = max(1, min(ny, (1 << 22) // max(1, nx * kc)))
-        for name, fn in (("amplitude", lambda b: 2.0 * np.abs(b)), ("phase", np.angle)):
-            arr = create_array(
-                group, name, shape=c.shape, chunks=(rows, nx, kc), dtype=np.float64,
-                fill_value=np.nan,
-            )  # fmt: skip
-            for r0 in range(0, ny if c.size else 0, rows):  # a row of chunks at a time
-                arr[r0 : r0 + rows] = fn(c[r0 : r0 + rows])
-        arrays = {
-            "frequencies": (f, (max(1, k),), np.nan),
-            "dc": (np.asarray(dc, np.float64), (ny, nx), np.nan),
-            "offset": (np.asarray(offset, np.float64), (ny, nx), np.nan),
-            "counts": (np.asarray(counts, np.int64), (ny, nx), -1),
-            "origins": (np.asarray(origins, np.int64), (ny, nx), np.iinfo(np.int64).min),
-            "orders": (o, (max(1, k), max(1, o.shape[1])), 0),
-        }
-        for name, (data, chunks, fill) in arrays.items():
-            arr = create_array(
-                group, name, shape=data.shape, chunks=chunks, dtype=data.dtype, fill_value=fill
-            )
-            if data.size:
-                arr[...] = data
-        group.attrs.update(
-            {
-                "format": IMAGE,
-                "format_version": FORMAT_VERSION,
-                "nx": nx,
-                "ny": ny,
-                "n_frequencies": k,
-                "fundamentals_hz": [float(v) for v in np.ravel(fundamentals_hz)],
-                **res,
-                "dwell_time_s": float(dwell_time_s),
-                "alignment": jsonable(dict(alignment), what="alignment"),
-                "plan": jsonable(dict(plan), what="plan"),
-                "provenance": {
-                    "software_version": software_version(),
-                    "created_utc": utc_now(),
-                    **jsonable(dict(provenance), what="provenance"),
-                },
-                "geometry": None if geometry is None else jsonable(dict(geometry), what="geo"),
-                "filter": filter,
-                "complete": True,
-            }
-        )
+        _write_arrays(group, image, c, f, offset, o)
+        group.attrs.update(_root_attrs(image, c.shape, res))
         if path.exists():
             shutil.rmtree(path) if path.is_dir() else path.unlink()
         tmp.rename(path)

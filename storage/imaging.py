@@ -44,7 +44,7 @@ from fluxprobe.probing.imaging import (
     series_offset,
 )
 
-from .image import open_image, write_image
+from .image import ImageData, open_image, write_image
 from .scalebar import scan_geometry
 from .scan import open_scan, scan_order
 
@@ -348,8 +348,7 @@ def _write_store(out_path, scan, fset, counts, al, probed, overwrite, provenance
         "engine": engine,
         "dead_time": dead,
     }
-    write_image(
-        out_path,
+    image = ImageData(
         frequencies=fset.frequencies,
         coefficients=img(coef, 0),
         dc=img(dc, np.nan),
@@ -369,8 +368,8 @@ def _write_store(out_path, scan, fset, counts, al, probed, overwrite, provenance
             "scan_pattern": scan.pattern,
             **(provenance or {}),
         },
-        overwrite=overwrite,
     )
+    write_image(out_path, image, overwrite=overwrite)
 
 
 def image_scan(

@@ -66,7 +66,6 @@ KNOWN: set[str] = {
     "server/jobs.py::JobRunner._run",
     "server/uploads.py::receive_upload",
     "storage/exposure.py::measured_exposure",
-    "storage/image.py::write_image",
     "storage/imaging.py::render_frames",
     "storage/ptu.py::read_ptu",
     "storage/ptu.py::write_ptu",

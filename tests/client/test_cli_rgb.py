@@ -87,7 +87,7 @@ def test_rgb_channels_match_the_analytic_flux_per_filter(scans, capsys):
 
 
 def test_rgb_refuses_mismatched_grids_clocks_and_filters(scans, tmp_path, capsys):
-    from fluxprobe.storage.image import open_image, write_image
+    from fluxprobe.storage.image import ImageData, open_image, write_image
 
     d = scans
     imgs = [d / f"i_{f}.zarr" for f in COLOURS]
@@ -101,7 +101,7 @@ def test_rgb_refuses_mismatched_grids_clocks_and_filters(scans, tmp_path, capsys
             geometry=src.geometry, filter=src.filter,
         )  # fmt: skip
         kw.update(change)
-        write_image(path, **kw)
+        write_image(path, ImageData(**kw))
         return path
 
     def render(*stores):

@@ -8,7 +8,7 @@ import pytest
 
 from fluxprobe.errors import InputError, StorageError
 from fluxprobe.storage import open_scan
-from fluxprobe.storage.image import open_image, write_image
+from fluxprobe.storage.image import ImageData, open_image, write_image
 from fluxprobe.storage.imaging import ImagePlan, image_scan, render_image
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "probing"))
@@ -67,11 +67,11 @@ def test_write_image_refuses_bad_shapes_and_clobbering(tmp_path):
         counts=np.zeros((2, 3), int), origins=np.zeros((2, 3), int), resolution_s=4e-12,
         dwell_time_s=0.1, alignment={}, plan={}, provenance={},
     )  # fmt: skip
-    write_image(tmp_path / "a.zarr", **args)
+    write_image(tmp_path / "a.zarr", ImageData(**args))
     with pytest.raises(StorageError, match="already exists"):
-        write_image(tmp_path / "a.zarr", **args)
+        write_image(tmp_path / "a.zarr", ImageData(**args))
     with pytest.raises(ValueError, match="coefficients"):
-        write_image(tmp_path / "b.zarr", **{**args, "frequencies": [1.0]})
+        write_image(tmp_path / "b.zarr", ImageData(**{**args, "frequencies": [1.0]}))
 
 
 def test_a_device_clock_scan_aligns_on_that_clock(tmp_path):
