@@ -33,6 +33,7 @@ from fluxprobe.probing.imaging import (
     Alignment,
     DiscoveryPlan,
     FrequencySet,
+    PixelEngine,
     align_pixels,
     discover_frequencies,
     discover_set,
@@ -315,8 +316,7 @@ def _probe_scan(scan, ticks, fset, al, plan: ImagePlan, progress):
         resolution_s=scan.resolution,
         window_s=w_exact,
         origins=al.origins,
-        engine=plan.engine,
-        workers=plan.workers,
+        engine=PixelEngine(plan.engine, workers=plan.workers),
         progress=progress,
     )
     coef, dc, offset = pc.coefficients, pc.dc, pc.offset

@@ -7,7 +7,7 @@ pixel alignment and exact frame rendering.  Pure: arrays in, arrays out.
 
 from .align import Alignment, align_pixels
 from .discover import DiscoveryPlan, discover_set, pooled_spectrum
-from .engine import ENGINES, PixelCoefficients, origin_rotation, probe_pixels
+from .engine import ENGINES, PixelCoefficients, PixelEngine, origin_rotation, probe_pixels
 from .frequencies import FrequencySet, discover_frequencies, expand_lattice
 from .refine import refine_fundamental_joint, refine_set
 from .render import frame_means, frame_times, histogram_frames, tone_map
@@ -28,6 +28,7 @@ __all__ = [
     "histogram_frames",
     "origin_rotation",
     "pooled_spectrum",
+    "PixelEngine",
     "probe_pixels",
     "refine_fundamental_joint",
     "refine_set",

@@ -34,7 +34,7 @@ from ..tolerance import achievable
 from .fset import FrequencySet
 from .window import origin_rotation, series_offset
 
-__all__ = ["PixelCoefficients", "probe_pixels", "origin_rotation", "ENGINES"]
+__all__ = ["PixelCoefficients", "PixelEngine", "probe_pixels", "origin_rotation", "ENGINES"]
 
 ENGINES = ("lattice", "direct", "opencl")
 _BATCH_MAX = 129  # a 2-D block this short in one dimension: one batched 1-D NUFFT
@@ -140,7 +140,10 @@ def _plans(blocks: list[_Block], eps: float) -> list:
     return plans
 
 
-def _lattice_pixel(ticks, fund_words, blocks, plans, direct_rows, hi, lo, w, k) -> np.ndarray:
+def _lattice_pixel(ticks, lattice, hi, lo, w, k) -> np.ndarray:
+    """One pixel's coefficients: the lattice blocks by NUFFT, the rest by direct sums;
+    ``lattice`` is ``(fundamental words, blocks, their plans, direct rows)``."""
+    fund_words, blocks, plans, direct_rows = lattice
     out = np.empty(k, np.complex128)
     x = [word_to_radians(phase_words(ticks, h, l_)) for h, l_ in fund_words]
     c = np.full(ticks.size, 1.0 / w, np.complex128)
@@ -169,6 +172,73 @@ def _lattice_pixel(ticks, fund_words, blocks, plans, direct_rows, hi, lo, w, k) 
     return out
 
 
+@dataclass(frozen=True)
+class PixelEngine:
+    """How :func:`probe_pixels` computes the coefficients.
+
+    Attributes
+    ----------
+    name : {"lattice", "direct", "opencl"}
+    eps : float
+        finufft tolerance, relative to Σ|weights| = N/W: 1e-9 is ``1e-9·√N`` of the noise
+        level √N/W.
+    workers : int
+        Threads sharing the pixels (finufft and numpy release the GIL).
+    """
+
+    name: str = "lattice"
+    eps: float = 1e-9
+    workers: int = 1
+
+
+def _probe_opencl(pix, counts, w, hi, lo, coef, info) -> None:
+    require_opencl("engine opencl")  # asked for explicitly: no silent numpy fallback
+    eng = OpenCLEngine()
+    offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    allt = np.concatenate(pix) if pix else np.zeros(0, np.int64)
+    coef[:] = eng.probe_pixels(allt, offsets, w, hi, lo)
+    info["device"] = eng.describe() if hasattr(eng, "describe") else type(eng).__name__
+
+
+def _probe_numpy(pix, fset, q, w, engine: PixelEngine, coef, info, progress) -> None:
+    """The lattice (NUFFT blocks) or direct engine, the pixels shared by threads."""
+    n_pix, k = len(pix), fset.size
+    hi, lo = cycles_words(fset.frequencies, q)
+    if engine.name == "lattice":
+        blocks, direct_rows = _blocks(fset)
+        fund_words = list(zip(*cycles_words(fset.fundamentals, q)))
+        info["blocks"] = [{"fundamentals": list(b.dims), "modes": list(b.shape)} for b in blocks]
+        info["direct_frequencies"] = int(direct_rows.size)
+    done = [0]
+
+    def run(chunk):  # one worker: its own finufft plans
+        if engine.name == "lattice":
+            lattice = (fund_words, blocks, _plans(blocks, engine.eps), direct_rows)
+        else:
+            lattice = None
+        for p in chunk:
+            t = pix[p]
+            if t.size:
+                if lattice is not None:
+                    coef[p] = _lattice_pixel(t, lattice, hi, lo, w, k)
+                else:
+                    coef[p] = probe_words(t, hi, lo, w)
+            done[0] += 1
+            if progress is not None:
+                progress(done[0], n_pix)
+
+    n_workers = max(1, min(int(engine.workers), n_pix))
+    info["workers"] = n_workers
+    if n_workers == 1:
+        run(range(n_pix))
+    else:  # finufft and numpy release the GIL: threads share the pixels
+        from concurrent.futures import ThreadPoolExecutor
+
+        chunks = [range(i, n_pix, n_workers) for i in range(n_workers)]
+        with ThreadPoolExecutor(n_workers) as ex:
+            list(ex.map(run, chunks))
+
+
 def probe_pixels(
     pixel_ticks,
     fset: FrequencySet,
@@ -176,9 +246,7 @@ def probe_pixels(
     resolution_s,
     window_s: float,
     origins=None,
-    engine: str = "lattice",
-    eps: float = 1e-9,
-    workers: int = 1,
+    engine: PixelEngine | None = None,
     progress=None,
     window_offset: bool = True,
 ) -> PixelCoefficients:
@@ -197,12 +265,9 @@ def probe_pixels(
     origins : int64[P], optional
         Tick (in each pixel's own ticks, may lie outside the dwell) of the common time
         origin; phases are referred to it (default 0: the pixel's start).
-    engine : {"lattice", "direct", "opencl"}
-    eps : float
-        finufft tolerance, relative to Σ|weights| = N/W: 1e-9 is ``1e-9·√N`` of the noise
-        level √N/W.
-    workers : int
-        Threads sharing the pixels (finufft and numpy release the GIL).
+    engine : PixelEngine, optional
+        Engine, finufft tolerance, threads (default ``PixelEngine()``: the lattice, 1e-9,
+        one thread).
     progress : callable(done, total), optional
     window_offset : bool
         Compute ``offset`` (the series' constant over the dwell); False leaves it NaN
@@ -212,8 +277,9 @@ def probe_pixels(
     -------
     PixelCoefficients
     """
-    if engine not in ENGINES:
-        raise InputError(f"engine must be one of {ENGINES}, got {engine!r}")
+    engine = engine or PixelEngine()
+    if engine.name not in ENGINES:
+        raise InputError(f"engine must be one of {ENGINES}, got {engine.name!r}")
     t0 = time.perf_counter()
     q = exact_resolution(resolution_s)
     w_exact = exact_resolution(window_s, name="window_s")
@@ -226,49 +292,11 @@ def probe_pixels(
     hi, lo = cycles_words(fset.frequencies, q)
     counts = np.array([t.size for t in pix], np.int64)
     coef = np.zeros((n_pix, k), np.complex128)
-    info: dict = {"name": engine}
-    if engine == "opencl":
-        require_opencl("engine opencl")  # asked for explicitly: no silent numpy fallback
-        eng = OpenCLEngine()
-        offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-        allt = np.concatenate(pix) if n_pix else np.zeros(0, np.int64)
-        coef[:] = eng.probe_pixels(allt, offsets, w, hi, lo)
-        info["device"] = eng.describe() if hasattr(eng, "describe") else type(eng).__name__
+    info: dict = {"name": engine.name}
+    if engine.name == "opencl":
+        _probe_opencl(pix, counts, w, hi, lo, coef, info)
     else:
-        if engine == "lattice":
-            blocks, direct_rows = _blocks(fset)
-            fund_words = list(zip(*cycles_words(fset.fundamentals, q)))
-            info["blocks"] = [
-                {"fundamentals": list(b.dims), "modes": list(b.shape)} for b in blocks
-            ]
-            info["direct_frequencies"] = int(direct_rows.size)
-        done = [0]
-
-        def run(chunk):  # one worker: its own finufft plans
-            plans = _plans(blocks, eps) if engine == "lattice" else None
-            for p in chunk:
-                t = pix[p]
-                if t.size:
-                    if plans is not None:
-                        coef[p] = _lattice_pixel(
-                            t, fund_words, blocks, plans, direct_rows, hi, lo, w, k
-                        )
-                    else:
-                        coef[p] = probe_words(t, hi, lo, w)
-                done[0] += 1
-                if progress is not None:
-                    progress(done[0], n_pix)
-
-        n_workers = max(1, min(int(workers), n_pix))
-        info["workers"] = n_workers
-        if n_workers == 1:
-            run(range(n_pix))
-        else:  # finufft and numpy release the GIL: threads share the pixels
-            from concurrent.futures import ThreadPoolExecutor
-
-            chunks = [range(i, n_pix, n_workers) for i in range(n_workers)]
-            with ThreadPoolExecutor(n_workers) as ex:
-                list(ex.map(run, chunks))
+        _probe_numpy(pix, fset, q, w, engine, coef, info, progress)
     if window_offset:
         offset = series_offset(counts / w, fset.frequencies, coef, window_s=w_exact)  # own time
     else:

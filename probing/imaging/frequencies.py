@@ -40,7 +40,6 @@ def discover_frequencies(
     cross_orders: int = 2,
     min_harmonics: int = 3,
     alpha: float | None = None,
-    settings=None,
 ) -> FrequencySet:
     """Scan the discovery pixels, read the fundamentals off their lines, expand (E.3).
 
@@ -72,32 +71,7 @@ def discover_frequencies(
 
     if fmax_hz is None and not bands:
         raise InputError("discovery needs fmax_hz or bands")
-    found: list[tuple[float, float]] = []  # (frequency, tolerance)
-    record = []
-    top = 0.0
-    for stream, pix in zip(streams, pixels):
-        step = 1.0 / stream.exposure_s
-        results = []
-        if fmax_hz is not None:
-            results.append(
-                ("adaptive", adaptive_fluxrec(stream, float(fmax_hz), AdaptivePlan(alpha=alpha)))
-            )
-            top = max(top, float(fmax_hz))
-        if bands:
-            results.append(("bands", fluxrec(stream, list(bands), alpha=alpha, settings=settings)))
-            top = max(top, max(float(b.fmax_hz) for b in bands))
-        for how, res in results:
-            lines = [c.frequency for _, c in res.components]
-            found.extend((fl, 2.0 * step) for fl in lines)
-            record.append(
-                {
-                    "pixel": int(pix),
-                    "method": how,
-                    "n_timestamps": stream.n,
-                    "n_lines": len(lines),
-                    "runtime_s": float(res.runtime_s),
-                }
-            )
+    found, record, top = _scan_pixels(streams, pixels, fmax_hz, bands, alpha)
     if not found:
         raise PlanError("no line was detected at the discovery pixels: give --frequencies")
     freqs = np.array(sorted(fl for fl, _ in found))
@@ -107,16 +81,7 @@ def discover_frequencies(
         fset = FrequencySet.from_frequencies(freqs, {"discovery": record})
         fset.provenance["fundamentals_found"] = []
         return fset
-    f0 = _independent(fund, tol, cross_orders)
-    f0 = np.array([refine_fundamental(st, f, 2 * tol) for f in f0 for st in streams[:1]])
-    # never a harmonic (or side line) of a slower accepted one (:func:`discover.is_harmonic`:
-    # within 1/W + 4·k·σ of k·F, σ = tol/10 for a refined fundamental)
-
-    kept: list[tuple[float, float]] = []
-    for f in np.sort(f0).tolist():
-        if not is_harmonic(f, streams[0].exposure_s, kept, cross_orders):
-            kept.append((f, tol / 10))
-    f0 = np.array([f for f, _ in kept])[::-1]
+    f0 = _refined_fundamentals(fund, tol, streams, cross_orders)
     hmax = np.atleast_1d(np.asarray(harmonic_max_hz if harmonic_max_hz is not None else top))
     if hmax.size > 1 and hmax.size != f0.size:
         # fewer (or more) fundamentals than limits: a fast one (≥ 1 MHz, a pulsed source)
@@ -136,6 +101,51 @@ def discover_frequencies(
     ]
     fset.provenance["fundamentals_refined_hz"] = f0.tolist()
     return fset
+
+
+def _scan_pixels(streams, pixels, fmax_hz, bands, alpha):
+    """Lines of every discovery pixel, adaptive to ``fmax_hz`` and/or on ``bands``:
+    ``([(frequency, tolerance)], provenance records, highest frequency scanned)``."""
+    found: list[tuple[float, float]] = []  # (frequency, tolerance)
+    record = []
+    top = 0.0
+    for stream, pix in zip(streams, pixels):
+        step = 1.0 / stream.exposure_s
+        results = []
+        if fmax_hz is not None:
+            results.append(
+                ("adaptive", adaptive_fluxrec(stream, float(fmax_hz), AdaptivePlan(alpha=alpha)))
+            )
+            top = max(top, float(fmax_hz))
+        if bands:
+            results.append(("bands", fluxrec(stream, list(bands), alpha=alpha)))
+            top = max(top, max(float(b.fmax_hz) for b in bands))
+        for how, res in results:
+            lines = [c.frequency for _, c in res.components]
+            found.extend((fl, 2.0 * step) for fl in lines)
+            record.append(
+                {
+                    "pixel": int(pix),
+                    "method": how,
+                    "n_timestamps": stream.n,
+                    "n_lines": len(lines),
+                    "runtime_s": float(res.runtime_s),
+                }
+            )
+    return found, record, top
+
+
+def _refined_fundamentals(fund, tol: float, streams, cross_orders: int) -> np.ndarray:
+    """The independent fundamentals, refined on the first stream, fastest first; never a
+    harmonic (or side line) of a slower accepted one (:func:`discover.is_harmonic`: within
+    1/W + 4·k·σ of k·F, σ = tol/10 for a refined fundamental)."""
+    f0 = _independent(fund, tol, cross_orders)
+    f0 = np.array([refine_fundamental(st, f, 2 * tol) for f in f0 for st in streams[:1]])
+    kept: list[tuple[float, float]] = []
+    for f in np.sort(f0).tolist():
+        if not is_harmonic(f, streams[0].exposure_s, kept, cross_orders):
+            kept.append((f, tol / 10))
+    return np.array([f for f, _ in kept])[::-1]
 
 
 def _explained(f: float, accepted: list[tuple[float, int]], tol: float, cross: int) -> bool:

@@ -26,7 +26,7 @@ import numpy as np
 
 from fluxprobe.errors import InputError
 
-from .engine import probe_pixels
+from .engine import PixelEngine, probe_pixels
 from .fset import FrequencySet, parabolic_peak
 
 __all__ = ["refine_fundamental_joint", "refine_set", "comb_significance"]
@@ -41,7 +41,9 @@ def _comb_power(ticks, f: float, k: int, q, w: float, engine: str) -> np.ndarray
     """float64[P, k]: ``|p_p(n·f)|²·W²/N_p``, n = 1…k."""
 
     fs = FrequencySet(np.array([f]), np.arange(1, k + 1)[:, None], f * np.arange(1, k + 1))
-    c = probe_pixels(ticks, fs, resolution_s=q, window_s=w, engine=engine, window_offset=False)
+    c = probe_pixels(
+        ticks, fs, resolution_s=q, window_s=w, engine=PixelEngine(engine), window_offset=False
+    )
     return _normalised(c, fs, w)
 
 
@@ -62,7 +64,9 @@ def _off_power(ticks, f: float, k: int, q, w: float, engine: str) -> np.ndarray:
 
     odd = 2 * np.arange(1, k + 1) - 1
     fs = FrequencySet(np.array([f / 2]), odd[:, None], (f / 2) * odd)
-    c = probe_pixels(ticks, fs, resolution_s=q, window_s=w, engine=engine, window_offset=False)
+    c = probe_pixels(
+        ticks, fs, resolution_s=q, window_s=w, engine=PixelEngine(engine), window_offset=False
+    )
     return _normalised(c, fs, w)
 
 

@@ -17,6 +17,7 @@ from fluxprobe.errors import InputError
 from fluxprobe.probing.flux import FluxFunction
 from fluxprobe.probing.imaging import (
     FrequencySet,
+    PixelEngine,
     align_pixels,
     discover_frequencies,
     expand_lattice,
@@ -93,7 +94,12 @@ def test_lattice_engine_equals_direct_sum(scan, fset, aligned):
     sub = FrequencySet(fset.fundamentals, fset.orders[::7], fset.frequencies[::7])
     a = probe_pixels(pix, sub, resolution_s=scan.q, window_s=scan.dwell_s, origins=o)
     b = probe_pixels(
-        pix, sub, resolution_s=scan.q, window_s=scan.dwell_s, origins=o, engine="direct"
+        pix,
+        sub,
+        resolution_s=scan.q,
+        window_s=scan.dwell_s,
+        origins=o,
+        engine=PixelEngine("direct"),
     )
     noise = np.sqrt(a.n_timestamps.max()) / scan.dwell_s
     assert np.abs(a.coefficients - b.coefficients).max() < 1e-6 * noise
