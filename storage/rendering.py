@@ -290,7 +290,7 @@ def write_render(rendered: Rendered, req: RenderRequest, out) -> Path:
     """Write ``rendered`` to ``out``: ``.npy`` raw (:meth:`Rendered.raw`), a ``.png``
     sheet (several rates, or several frames of one rate), else a video
     (:func:`storage.video.write_frames`)."""
-    from .video import write_frames, write_sheet
+    from .video import Look, write_frames, write_sheet
 
     out = Path(out)
     tone = dict(req.tone)
@@ -306,11 +306,12 @@ def write_render(rendered: Rendered, req: RenderRequest, out) -> Path:
         tone.pop("fps_display")
         return write_sheet(
             out, rendered.rows, times_s=rendered.times, labels=rendered.row_labels,
-            geometry=rendered.geometry, **tone,
+            geometry=rendered.geometry, look=Look(**tone),
         )  # fmt: skip
     if req.rgb:
         tone.pop("cmap")
+    fps = tone.pop("fps_display", 10.0)
     return write_frames(
         out, rendered.rows[0], times_s=rendered.times[0], labels=rendered.frame_labels,
-        each=rendered.each, geometry=rendered.geometry, **tone,
+        each=rendered.each, geometry=rendered.geometry, fps_display=fps, look=Look(**tone),
     )  # fmt: skip

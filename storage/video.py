@@ -11,6 +11,8 @@ ffmpeg on the PATH.
 
 from __future__ import annotations
 
+import dataclasses
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +20,7 @@ import numpy as np
 from fluxprobe.errors import InputError, StorageError
 from fluxprobe.probing.imaging import tone_map
 
-__all__ = ["write_frames", "write_sheet", "frame_label", "to_rgb"]
+__all__ = ["Look", "write_frames", "write_sheet", "frame_label", "to_rgb"]
 
 
 def frame_label(t_s: float) -> str:
@@ -44,14 +46,40 @@ def to_rgb(values: np.ndarray, cmap: str = "inferno", scale: int = 1) -> np.ndar
     return rgb
 
 
-def _images(
-    frames, times, *, norm, gamma, gain, cmap, scale, stamp, labels=None, each=False, bar=None
-):
+@dataclass(frozen=True)
+class Look:
+    """How frames are shown: tone mapping (:func:`probing.imaging.tone_map`), colour map,
+    display pixels per image pixel, time stamps.
+
+    Attributes
+    ----------
+    norm : "max" or float
+        Normalisation: the frames' maximum, or this percentile of them (in (0, 100]).
+    gamma, gain : float
+    cmap : str
+        Matplotlib colour map (not used for RGB frames).
+    scale : int
+        Display pixels per image pixel.
+    stamp : bool
+        Draw each frame's time stamp (where it fits).
+    """
+
+    norm: str | float = "max"
+    gamma: float = 1 / 2.2
+    gain: float = 1.0
+    cmap: str = "inferno"
+    scale: int = 8
+    stamp: bool = True
+
+
+def _images(frames, times, *, look: Look, labels=None, each=False, bar=None):
     from PIL import Image
 
     from .overlay import draw_stamp
     from .scalebar import choose_bar, draw_bar
 
+    norm, gamma, gain, cmap = look.norm, look.gamma, look.gain, look.cmap
+    scale, stamp = look.scale, look.stamp
     bar = choose_bar(bar, frames.shape[2], scale)
 
     if frames.ndim == 4:  # [N, ny, nx, 3] RGB: normalised by the red channel (seed, F)
@@ -89,12 +117,7 @@ def write_frames(
     *,
     times_s,
     fps_display: float = 10.0,
-    norm="max",
-    gamma: float = 1 / 2.2,
-    gain: float = 1.0,
-    cmap: str = "inferno",
-    scale: int = 8,
-    stamp: bool = True,
+    look: Look | None = None,
     labels=None,
     each: bool = False,
     geometry: dict | None = None,
@@ -118,6 +141,8 @@ def write_frames(
         Start of each frame in common time (s), for the time stamp.
     fps_display : float
         Playback rate of a GIF/MP4.
+    look : Look, optional
+        Tone mapping, colour map, scale, time stamps (default ``Look()``).
     geometry : dict, optional
         What a pixel spans (:func:`storage.scalebar.scan_geometry`, an image store's
         ``geometry`` attribute): draws a scale bar of a round length; None: no bar.
@@ -133,10 +158,7 @@ def write_frames(
         return out
     if suffix not in ("", ".gif", ".mp4", ".png"):
         raise InputError(f"output must be .npy, .gif, .mp4 or a folder, got {out.name!r}")
-    ims = _images(
-        fr, times_s, norm=norm, gamma=gamma, gain=gain, cmap=cmap, scale=scale, stamp=stamp,
-        labels=labels, each=each, bar=geometry,
-    )  # fmt: skip
+    ims = _images(fr, times_s, look=look or Look(), labels=labels, each=each, bar=geometry)
     out.parent.mkdir(parents=True, exist_ok=True)
     if suffix == ".gif":
         ims[0].save(
@@ -185,11 +207,7 @@ def write_sheet(
     *,
     times_s,
     labels=None,
-    norm="max",
-    gamma: float = 1 / 2.2,
-    gain: float = 1.0,
-    cmap: str = "inferno",
-    scale: int = 8,
+    look: Look | None = None,
     gap: int = 4,
     geometry: dict | None = None,
 ) -> Path:
@@ -205,6 +223,8 @@ def write_sheet(
     times_s : list of float64[N]
     labels : list of str, optional
         Row titles (e.g. ``"1 kfps"``).
+    look : Look, optional
+        As for :func:`write_frames` (time stamps always drawn).
     geometry : dict, optional
         Scale bar on every frame (as :func:`write_frames`).
     """
@@ -213,11 +233,11 @@ def write_sheet(
     out = Path(out)
     if out.suffix.lower() != ".png":
         raise InputError("a sheet of several frame rates is written as .png")
+    look = dataclasses.replace(look or Look(), stamp=True)
     ims = [
-        _images(np.asarray(r, np.float64), t, norm=norm, gamma=gamma, gain=gain, cmap=cmap,
-                scale=scale, stamp=True, bar=geometry)
+        _images(np.asarray(r, np.float64), t, look=look, bar=geometry)
         for r, t in zip(rows, times_s)
-    ]  # fmt: skip
+    ]
     w, h = ims[0][0].size
     head = 14 if labels else 0
     cols = max(len(r) for r in ims)

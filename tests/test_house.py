@@ -71,9 +71,6 @@ KNOWN: set[str] = {
     "storage/scan.py::ScanWriter.__init__",
     "storage/scan.py::ScanWriter.__init__.build",
     "storage/scan.py::ScanWriter.write_pixel",
-    "storage/video.py::_images",
-    "storage/video.py::write_frames",
-    "storage/video.py::write_sheet",
 }
 
 

@@ -19,7 +19,7 @@ import pytest
 from PIL import Image, ImageSequence
 
 from fluxprobe.storage.scalebar import scan_geometry
-from fluxprobe.storage.video import write_frames, write_sheet
+from fluxprobe.storage.video import Look, write_frames, write_sheet
 
 WHITE = np.array([255, 255, 255])
 
@@ -48,7 +48,7 @@ def test_frames_under_96_px_are_written_bare(tmp_path, nx, ny):
     frames, times, geo = _scene(nx, ny)
     assert geo is not None and geo["pitch_x"] > 0  # a bar could be chosen: the rule omits it
     want = _bare(frames, 8)
-    kw = {"times_s": times, "gamma": 1.0, "scale": 8, "geometry": geo}
+    kw = {"times_s": times, "look": Look(gamma=1.0, scale=8), "geometry": geo}
     write_frames(tmp_path / "pngs", frames, **kw)
     for k in range(len(frames)):
         assert np.array_equal(_read(tmp_path / "pngs" / f"frame_{k:06d}.png"), want[k])
@@ -71,7 +71,8 @@ def test_frames_under_96_px_are_written_bare(tmp_path, nx, ny):
 def test_a_large_render_keeps_both_overlays_in_its_corner_strips(tmp_path):
     nx, ny, scale = 16, 12, 8  # 128 x 96 display pixels
     frames, times, geo = _scene(nx, ny)
-    write_frames(tmp_path / "pngs", frames, times_s=times, gamma=1.0, scale=scale, geometry=geo)
+    look = Look(gamma=1.0, scale=scale)
+    write_frames(tmp_path / "pngs", frames, times_s=times, look=look, geometry=geo)
     a = _read(tmp_path / "pngs" / "frame_000001.png")
     b = _bare(frames, scale)[1]
     h, w = a.shape[:2]
@@ -89,7 +90,7 @@ def test_a_large_render_keeps_both_overlays_in_its_corner_strips(tmp_path):
     row = np.all(a[h - 4] == WHITE, axis=-1) & differ[h - 4]
     assert row[3 : 3 + px].all() and not row[3 + px :].any() and not row[:3].any()
     # the same frame without a geometry: the stamp alone, the bottom strip bare
-    write_frames(tmp_path / "nobar", frames, times_s=times, gamma=1.0, scale=scale)
+    write_frames(tmp_path / "nobar", frames, times_s=times, look=look)
     c = _read(tmp_path / "nobar" / "frame_000001.png")
     d2 = np.any(c != b, axis=-1)
     assert d2[:16].sum() > 20 and not d2[16:].any()

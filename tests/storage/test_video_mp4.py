@@ -6,7 +6,7 @@ import imageio_ffmpeg
 import numpy as np
 import pytest
 
-from fluxprobe.storage.video import write_frames
+from fluxprobe.storage.video import Look, write_frames
 
 
 def _read(path):
@@ -23,8 +23,8 @@ def test_mp4_frame_count_size_and_order(tmp_path, ny, nx, scale):
     # frame k is uniformly k/(n-1) of the brightest frame: display luminance rises with k
     frames = np.ones((n, ny, nx)) * (np.arange(n) / (n - 1))[:, None, None] * 1e6
     out = write_frames(
-        tmp_path / "v.mp4", frames, times_s=np.arange(n) * 1e-3, scale=scale, stamp=False,
-        cmap="gray", gamma=1.0, fps_display=25,
+        tmp_path / "v.mp4", frames, times_s=np.arange(n) * 1e-3, fps_display=25,
+        look=Look(scale=scale, stamp=False, cmap="gray", gamma=1.0),
     )  # fmt: skip
     count, secs = imageio_ffmpeg.count_frames_and_secs(str(out))
     assert count == n
