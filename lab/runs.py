@@ -19,6 +19,10 @@ import logging
 import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from fluxprobe.storage._writer import StoreWriter
 
 __all__ = [
     "AcquisitionRequest",
@@ -268,7 +272,7 @@ def first_line(exc: BaseException) -> str:
     return text.splitlines()[0] if text else type(exc).__name__
 
 
-def close_unwritable(writer, exc: BaseException) -> int:
+def close_unwritable(writer: StoreWriter, exc: BaseException) -> int:
     """Close a writer after ``exc`` (a :class:`~fluxprobe.errors.StorageError`) said its
     store cannot be written: the store keeps what its last good flush committed and stays
     marked incomplete.  Returns that committed count (records of an acquisition store,

@@ -256,13 +256,15 @@ def _dead_summary(stream: Stream, d: float) -> _DeadSummary:
     first tick)."""
     q = stream.resolution_s
     total = 0.0
-    irr_t, irr_l = [], []
+    irr_t: list[np.ndarray] = []
+    irr_l: list[np.ndarray] = []
     prev = None  # the previous chunk, waiting for its successor's first tick
     for _, t in stream.chunks():
         if prev is not None:
             total += _dead_part(prev, int(t[0]), q, d, irr_t, irr_l)
         prev = t
-    total += _dead_part(prev, stream.exposure_ticks, q, d, irr_t, irr_l)
+    if prev is not None:  # else no photons, no dead time
+        total += _dead_part(prev, stream.exposure_ticks, q, d, irr_t, irr_l)
     cat = np.concatenate
     return _DeadSummary(
         float(total),
@@ -428,7 +430,7 @@ def _toeplitz_dense(col: np.ndarray, idx: np.ndarray) -> np.ndarray:
 class _ToeplitzOp:
     """``x ↦ G x`` for ``G_lk = g(m_l − m_k)`` by FFT on the full index range."""
 
-    def __init__(self, col: np.ndarray, idx: np.ndarray):
+    def __init__(self, col: np.ndarray, idx: np.ndarray) -> None:
         self.idx = idx - idx.min()
         p = int(self.idx.max()) + 1
         n = 1 << int(math.ceil(math.log2(max(2 * p, 2))))
@@ -638,6 +640,7 @@ class _Solution:
 
 def _solve_cg(s: Stream, grid, d: float, dl, solver: DeadTimeSolver, kappa, floor):
     """The cg engine on the Toeplitz operator (no covariance)."""
+    assert grid is not None  # the engines other than direct need the grid
     w, j = s.exposure_s, grid[1].size
     step, m = grid
     col, ssum = _toeplitz_column(s, step, int(2 * m.max()), d, dl)

@@ -264,10 +264,17 @@ class ProbeRequest:
                     f"{msg['freqs']}: frequency at index {i} is not a finite number ≥ 0: {f[i]!r}"
                 )
         if self.mode == "exhaustive":
-            specs = (BandSpec(0.0, float(self.fmax_hz), None, None),)
+            specs: tuple[BandSpec, ...] = (BandSpec(0.0, self.required_fmax_hz(), None, None),)
         else:
             specs = tuple(parse_band(b) for b in self.bands)
         return dataclasses.replace(self, _specs=specs)
+
+    def required_fmax_hz(self) -> float:
+        """``fmax_hz`` of an adaptive or exhaustive request (:meth:`validate` refuses one
+        without it)."""
+        if self.fmax_hz is None:
+            raise InputError(_MESSAGES["api"]["none"])
+        return float(self.fmax_hz)
 
     def band_specs(self) -> list[BandSpec]:
         """The bands to scan (``bands`` parsed, or ``0:fmax_hz`` when exhaustive)."""
@@ -307,7 +314,7 @@ class ProbeRequest:
             return int(f.size)
         step_factor = Fraction(1) if self.dead_time_s else DEFAULT_STEP_FACTOR
         if mode == "adaptive":
-            fmax = float(self.fmax_hz)
+            fmax = self.required_fmax_hz()
             if fmax > nyq and not self.allow_aliasing:
                 raise AliasingError(
                     f"fmax {fmax:.6g} Hz exceeds the Nyquist limit 1/(2Q) = "
@@ -455,15 +462,15 @@ def run_probe(
         return _run_oracle(stream, request, progress)
     run = {"executor": executor, "progress": progress, "should_stop": should_stop}
     if mode == "adaptive":
-        sparse = _sparse_for_adaptive(stream, float(request.fmax_hz))
+        sparse = _sparse_for_adaptive(stream, request.required_fmax_hz())
         if sparse is None:
             return _run_adaptive(stream, request, **run)
         out = _run_bands(
-            stream, request, [BandSpec(0.0, float(request.fmax_hz), None, None)], **run
+            stream, request, [BandSpec(0.0, request.required_fmax_hz(), None, None)], **run
         )
         out["adaptive"] = {
             "mode": "exhaustive",
-            "fmax": float(request.fmax_hz),
+            "fmax": request.required_fmax_hz(),
             "reason": f"the adaptive coarse window holds {sparse} timestamps (fewer than "
             f"{MIN_COARSE_TIMESTAMPS}): scanned 0..fmax exhaustively instead",
         }
@@ -482,6 +489,7 @@ def _run_oracle(stream: Stream, request: ProbeRequest, progress) -> dict:
     """Known frequencies: :func:`probing.scan.oracle_result`."""
     from .scan import oracle_result
 
+    assert request.frequencies_hz is not None  # its mode says so
     n = len(request.frequencies_hz)
     if progress is not None:
         progress(0, n)
@@ -502,7 +510,7 @@ def _run_adaptive(stream: Stream, request: ProbeRequest, *, executor, progress, 
 
     res = adaptive_fluxrec(
         stream,
-        float(request.fmax_hz),
+        request.required_fmax_hz(),
         AdaptivePlan(alpha=request.alpha, allow_aliasing=request.allow_aliasing),
         settings=_settings(request),
         executor=executor,

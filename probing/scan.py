@@ -33,6 +33,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from fractions import Fraction
+from typing import Any
 
 import numpy as np
 
@@ -403,7 +404,10 @@ def fluxrec(
 def _scan_bands(bands, settings, engine, executor, tick, fit_units, should_stop):
     """Scan and fit every band on its engine; returns ``(scans, components found, band
     statistics, engine per band)``."""
-    scans, found, stats, engines = [], [], [], []
+    scans: list[BandScan] = []
+    found: list[tuple[int, Component]] = []
+    stats: list[dict[str, Any]] = []
+    engines: list[dict[str, Any]] = []
     for i, band in enumerate(bands):
         name, why = choose_engine(engine, band.window.n, band.count)
         bs = dataclasses.replace(settings, engine=name)
@@ -479,7 +483,8 @@ def _compensate(stream, bands, comps, d):
     groups: dict[int, list[int]] = {}
     for i, band in enumerate(bands):
         groups.setdefault(int(band.window.exposure_ticks), []).append(i)
-    out, infos = [], []
+    out: list[tuple[int, Component]] = []
+    infos: list[dict[str, Any]] = []
     dc, dc_ticks = None, -1
     for ticks, members in groups.items():
         win = bands[members[0]].window

@@ -15,6 +15,7 @@ import logging
 from collections.abc import Iterator, Mapping
 from fractions import Fraction
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -141,7 +142,7 @@ class AcquisitionWriter(StoreWriter):
         marker_chunk_records: int = MARKER_CHUNK_RECORDS,
         durable: bool = True,
         overwrite: bool = False,
-    ):
+    ) -> None:
         path = Path(path)
         q, res_attrs = resolution_attrs(resolution_s)
         chunk = check_chunk(chunk_records, "chunk_records")
@@ -194,7 +195,7 @@ class AcquisitionWriter(StoreWriter):
         path = Path(path)
         group, lock = cls._reopen(path, ACQUISITION)
         try:
-            attrs = dict(group.attrs)
+            attrs: dict[str, Any] = dict(group.attrs)
             q = exact_from_attrs(attrs, path)
             self = cls.__new__(cls)
             self._setup(path, group, q, attrs, flush_interval_s, durable, lock)
@@ -356,7 +357,7 @@ class AcquisitionReader:
         Exact tick length in seconds.
     """
 
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         self.refresh()
 
@@ -367,7 +368,7 @@ class AcquisitionReader:
 
     def _load(self) -> AcquisitionReader:
         group = open_root(self.path, mode="r", kind=ACQUISITION)
-        attrs = dict(group.attrs)
+        attrs: dict[str, Any] = dict(group.attrs)
         version = attrs.get("format_version")
         if not isinstance(version, int) or version > FORMAT_VERSION:
             raise StorageError(
@@ -560,7 +561,7 @@ class StoreTickSource(TickSource):
 
     has_channels = True
 
-    def __init__(self, reader: AcquisitionReader):
+    def __init__(self, reader: AcquisitionReader) -> None:
         self.reader = reader
         self.n = reader.n_records
 
