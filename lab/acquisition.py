@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fluxprobe.drivers.tdc import AcquisitionStats, EventBatch
 from fluxprobe.errors import DeviceError, StorageError
 from fluxprobe.probing.phase import exact_resolution
 
@@ -31,7 +32,9 @@ class _Acquisition:
     """One acquisition run (the steps of :func:`run_acquisition`): the open writer, the
     counts so far, and the progress reports."""
 
-    def __init__(self, lab: Lab, path, request: AcquisitionRequest, store: StoreOptions):
+    def __init__(
+        self, lab: Lab, path: str | Path, request: AcquisitionRequest, store: StoreOptions
+    ) -> None:
         from fluxprobe.storage import AcquisitionWriter
 
         exposure_s = request.exposure_s
@@ -61,7 +64,12 @@ class _Acquisition:
         self.per_ch: dict[int, int] = {}
         self.last_report, self.last_exp = time.monotonic(), 0
 
-    def report(self, finished: bool, on_progress, interval_s: float) -> None:
+    def report(
+        self,
+        finished: bool,
+        on_progress: Callable[[AcquisitionProgress], None] | None,
+        interval_s: float,
+    ) -> None:
         """An :class:`AcquisitionProgress` at most every ``interval_s`` (and at the end)."""
         if on_progress is None:
             return
@@ -83,7 +91,7 @@ class _Acquisition:
         )
         self.last_report, self.last_exp, self.per_ch = now, exp, {}
 
-    def store(self, batch) -> None:
+    def store(self, batch: EventBatch) -> None:
         """One batch of events into the store: kept photons, markers, overflows, losses."""
         writer = self.writer
         ticks, chans = batch.ticks, batch.channels
@@ -142,7 +150,7 @@ class _Acquisition:
             f"the last flush kept (incomplete): {first_line(exc)}",
         )
 
-    def finish(self, stats, ended: str | None) -> RunResult:
+    def finish(self, stats: AcquisitionStats, ended: str | None) -> RunResult:
         """The store closed: a stopped run is a shorter, whole one; an interrupted one
         stays incomplete; a run with records lost is incomplete."""
         writer = self.writer

@@ -111,7 +111,8 @@ def check_scan_request(
         No galvo open.
     """
     dwell_s, settle_s = request.dwell_s, request.settle_s
-    x_range, y_range = request.x_range, request.y_range
+    x_range: Sequence[float] | None = request.x_range
+    y_range: Sequence[float] | None = request.y_range
     check_exposure(dwell_s, "dwell_time_s")
     nx, ny = int(request.nx), int(request.ny)
     if nx < 1 or ny < 1:
@@ -131,8 +132,8 @@ def check_scan_request(
     x_range, y_range = x_range or dx, y_range or dy
     if x_range is None or y_range is None:
         raise InputError("give the x and y ranges of the scan for a real scanner")
-    x_range, y_range = check_range(x_range, "x range"), check_range(y_range, "y range")
+    xr, yr = check_range(x_range, "x range"), check_range(y_range, "y range")
     if limits is not None:
-        for x, y in ((x_range[0], y_range[0]), (x_range[1], y_range[1])):
+        for x, y in ((xr[0], yr[0]), (xr[1], yr[1])):
             limits.check(x, y)
-    return x_range, y_range
+    return xr, yr

@@ -19,7 +19,7 @@ import logging
 import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from fluxprobe.storage._writer import StoreWriter
@@ -98,7 +98,7 @@ class ScanRequest:
     filter: str | None = None
 
     @classmethod
-    def from_params(cls, p: Mapping) -> ScanRequest:
+    def from_params(cls, p: Mapping[str, Any]) -> ScanRequest:
         """The request of a run body in the wire contract's names (``dwell_time_s``,
         ``x_range_deg``, ``settle_time_s``, …); values are kept as given (the checks name
         a bad one)."""
@@ -134,7 +134,7 @@ class StoreOptions:
 
     resume: bool = False
     overwrite: bool = False
-    metadata: Mapping | None = None
+    metadata: Mapping[str, Any] | None = None
     flush_interval_s: float = 0.5
     resume_lock_wait_s: float = 0.0
 

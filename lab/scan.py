@@ -6,6 +6,7 @@ import dataclasses
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -42,7 +43,7 @@ def _pixel_markers(events, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return mt, mc
 
 
-def _scan_writer(path, req: ScanRequest, q, md: dict, store: StoreOptions):
+def _scan_writer(path, req: ScanRequest, q, md: dict[str, Any], store: StoreOptions):
     """The store's writer: a new store, or the incomplete one ``store.resume`` continues
     (same grid, dwell and filter), waiting up to ``resume_lock_wait_s`` for its lock."""
     from fluxprobe.storage import ScanWriter, open_scan
@@ -84,7 +85,7 @@ def _scan_writer(path, req: ScanRequest, q, md: dict, store: StoreOptions):
             time.sleep(0.2)
 
 
-def _pixel_timing(wiring) -> dict:
+def _pixel_timing(wiring) -> dict[str, Any]:
     """The store's ``pixel_timing`` attribute for the lab's ``scan_markers`` wiring."""
     if wiring is None:
         return {"source": "measurement-start", "measurement": "one per pixel"}

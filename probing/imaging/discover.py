@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from fractions import Fraction
 
@@ -374,7 +375,7 @@ class DiscoveryPlan:
     """
 
     fmax_hz: float
-    harmonic_max_hz: float | tuple[float, ...] = (15e9, 1e5, 1e5)
+    harmonic_max_hz: float | Sequence[float] = (15e9, 1e5, 1e5)
     cross_orders: int = 2
     min_harmonics: int = 3
     alpha: float = 1e-3
