@@ -36,9 +36,11 @@ REASON = "Long by design:"
 #: functions not yet within bounds ("path::qualname"), at this branch's start 55 (35 with
 #: more than 8 parameters, 38 over 80 lines): may only shrink
 KNOWN: set[str] = {
-    # merged from main after this test was written (the dead-time imaging engine)
+    # merged from main after this test was written (dead-time imaging, the shown flux)
     "probing/imaging/deadtime.py::_Plan.__init__",
     "probing/imaging/deadtime.py::compensate_pixels",
+    "probing/display/lowband.py::show_low_band",
+    "probing/flux.py::FluxFunction.grid_means",
     "cli/commands/bench.py::run",
     "cli/commands/demo.py::run",
     "cli/commands/probe.py::run",
@@ -49,8 +51,8 @@ KNOWN: set[str] = {
     "probing/components.py::_extract",
     "probing/components.py::_fit_cluster",
     "probing/components.py::_solve_lines",
-    "probing/display.py::build_display",
-    "probing/display.py::find_combs",
+    "probing/display/build.py::build_display",
+    "probing/display/combs.py::find_combs",
     "probing/imaging/align.py::align_pixels",
     "probing/imaging/discover.py::pooled_spectrum",
     "probing/imaging/fset.py::expand_lattice",
