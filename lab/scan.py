@@ -6,7 +6,7 @@ import dataclasses
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -15,6 +15,11 @@ from fluxprobe.errors import DeviceError, InputError, StorageError
 from .checks import check_scan_request
 from .devices import Lab, fault_kind
 from .marker_timing import MarkerTimedPixels
+
+if TYPE_CHECKING:
+    from fluxprobe.drivers.tdc import EventBatch
+    from fluxprobe.storage import ScanWriter
+
 from .runs import (
     SYNC_CHANNEL,
     PixelProgress,
@@ -29,7 +34,7 @@ from .runs import (
 __all__ = ["ScanRequest", "StoreOptions", "run_scan"]
 
 
-def _pixel_markers(events, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _pixel_markers(events: EventBatch, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """A pixel's marker records in the store's codes: the TDC's external markers (bit
     masks 1..15) and the events of the sync input 0 (code 0) unless 0 is a kept channel."""
     mt, mc = events.marker_ticks, events.marker_bits.astype(np.uint8)
@@ -43,7 +48,9 @@ def _pixel_markers(events, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return mt, mc
 
 
-def _scan_writer(path, req: ScanRequest, q, md: dict[str, Any], store: StoreOptions):
+def _scan_writer(
+    path: str | Path, req: ScanRequest, q: float, md: dict[str, Any], store: StoreOptions
+) -> ScanWriter:
     """The store's writer: a new store, or the incomplete one ``store.resume`` continues
     (same grid, dwell and filter), waiting up to ``resume_lock_wait_s`` for its lock."""
     from fluxprobe.storage import ScanWriter, open_scan

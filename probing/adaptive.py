@@ -125,7 +125,9 @@ def find_fundamentals(
         if used[i] or f[i] < f0_min:
             continue
         f0 = f[i]
-        ks, fs, idx = [], [], []
+        ks: list[int] = []
+        fs: list[float] = []
+        idx: list[int] = []
         for j in range(i, f.size):
             k = round(f[j] / f0)
             if k < 1 or abs(f[j] - k * f0) >= tol_hz:

@@ -91,6 +91,7 @@ from dataclasses import dataclass, field
 from fractions import Fraction
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from fluxprobe.errors import InputError, NumericalError
 
@@ -753,7 +754,7 @@ def _result(s: Stream, f, d: float, engine: str, sol: _Solution, active, kappa, 
 
 def compensate(
     stream: Stream,
-    freqs_hz,
+    freqs_hz: ArrayLike,
     dead_time_s: float,
     *,
     window_s: float | None = None,
