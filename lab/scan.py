@@ -20,6 +20,8 @@ if TYPE_CHECKING:
     from fluxprobe.drivers.tdc import EventBatch
     from fluxprobe.storage import ScanWriter
 
+    from .config import ScanMarkers
+
 from .runs import (
     SYNC_CHANNEL,
     PixelProgress,
@@ -32,6 +34,9 @@ from .runs import (
 )
 
 __all__ = ["ScanRequest", "StoreOptions", "run_scan"]
+
+OnPixel = Callable[[PixelProgress], None] | None
+OnState = Callable[[str, int], None] | None
 
 
 def _pixel_markers(events: EventBatch, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -92,7 +97,7 @@ def _scan_writer(
             time.sleep(0.2)
 
 
-def _pixel_timing(wiring) -> dict[str, Any]:
+def _pixel_timing(wiring: ScanMarkers | None) -> dict[str, Any]:
     """The store's ``pixel_timing`` attribute for the lab's ``scan_markers`` wiring."""
     if wiring is None:
         return {"source": "measurement-start", "measurement": "one per pixel"}
@@ -108,7 +113,14 @@ class _ScanRun:
     """One raster scan (the steps of :func:`run_scan`): the checked request, the open
     writer, the result so far, and the pixel and device stage a fault happens at."""
 
-    def __init__(self, lab: Lab, path, request: ScanRequest, store: StoreOptions, control):
+    def __init__(
+        self,
+        lab: Lab,
+        path: str | Path,
+        request: ScanRequest,
+        store: StoreOptions,
+        control: RunControl,
+    ) -> None:
         x_range, y_range = check_scan_request(  # the daemon checks the same at submission
             request,
             has_galvo=lab.galvo is not None,
@@ -142,7 +154,7 @@ class _ScanRun:
         if self.wiring is not None:
             self.timed = MarkerTimedPixels(lab.tdc, self.wiring, req.dwell_s, req.settle_s)
 
-    def run(self, on_pixel, on_state) -> RunResult:
+    def run(self, on_pixel: OnPixel, on_state: OnState) -> RunResult:
         """Every missing pixel, then the store closed; a device fault or an unwritable
         store ends the run with a ``failed`` result (the store resumable)."""
         writer, timed = self.writer, self.timed
@@ -175,7 +187,7 @@ class _ScanRun:
         if self.timed is not None:
             self.timed.stop()
 
-    def halted(self, i: int, on_state) -> bool:
+    def halted(self, i: int, on_state: OnState) -> bool:
         """Wait while paused; on ``abort``/``interrupt`` close the store resumable."""
         control = self.control
         if control.paused:
@@ -194,7 +206,7 @@ class _ScanRun:
         self.result.state = halted
         return True
 
-    def acquire(self, i: int):
+    def acquire(self, i: int) -> tuple[EventBatch, int, bool, int | None]:
         """Pixel ``i``'s events, records lost, completeness and start tick."""
         tdc, timed = self.lab.tdc, self.timed
         if timed is None:
@@ -204,7 +216,7 @@ class _ScanRun:
         start_tick = px.start_tick if self.start == 0 or timed.device_clock else None
         return px.events, px.records_lost, not px.fifo_overrun, start_tick
 
-    def pixel(self, i: int, on_pixel) -> None:
+    def pixel(self, i: int, on_pixel: OnPixel) -> None:
         """Move to pixel ``i``, measure it and write it."""
         req, writer, result = self.req, self.writer, self.result
         x, y = float(self.pos[i, 0]), float(self.pos[i, 1])
