@@ -193,7 +193,7 @@ def run_probe_job(job_id: str, spec: dict) -> dict:
         "worker"}`` (remote: also ``attempt`` and ``files``).
     """
     from fluxprobe.probing.pipeline import ProbeRequest
-    from fluxprobe.storage.pipeline import probe_dataset, write_probe_results
+    from fluxprobe.storage.pipeline import Selection, probe_dataset, write_probe_results
 
     t0 = time.perf_counter()
     sig = _Signals(spec.get("signals"))
@@ -203,8 +203,7 @@ def run_probe_job(job_id: str, spec: dict) -> dict:
         res = probe_dataset(
             ws.open(spec["input"]),
             request,
-            pixels=spec.get("pixels"),
-            channel=spec.get("channel"),
+            Selection(pixels=spec.get("pixels"), channel=spec.get("channel")),
             progress=sig.report,
             should_stop=sig.should_stop,
         )
@@ -260,10 +259,10 @@ def run_image_job(job_id: str, spec: dict) -> dict:
     Parameters
     ----------
     spec : dict
-        ``input`` (the scan store), ``params`` (keyword arguments of ``image_scan``),
+        ``input`` (the scan store), ``params`` (the fields of its ``ImagePlan``),
         ``output``, ``provenance``, ``signals``.
     """
-    from fluxprobe.storage.imaging import image_scan
+    from fluxprobe.storage.imaging import ImagePlan, image_scan
 
     t0 = time.perf_counter()
     sig = _Signals(spec.get("signals"))
@@ -273,7 +272,7 @@ def run_image_job(job_id: str, spec: dict) -> dict:
         summary = image_scan(
             ws.open(spec["input"]),
             store,
-            **spec["params"],
+            ImagePlan(**spec["params"]),
             overwrite=True,
             progress=_stepper(sig),
             provenance={"job": spec.get("provenance", {})},

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from fluxprobe.errors import InputError
-from fluxprobe.probing.deadtime import active_gram, compensate
+from fluxprobe.probing.deadtime import DeadTimeSolver, active_gram, compensate
 from fluxprobe.probing.imaging.deadtime import (
     _Pixel,
     _Plan,
@@ -116,7 +116,7 @@ def test_equals_the_dense_per_pixel_solve(irregular, refine):
         window_ticks=pix[0].exposure_ticks, workers=2, refine=refine,
     )  # fmt: skip
     for i, s in enumerate(pix):
-        ref = compensate(s, fs.frequencies, D, method="direct")
+        ref = compensate(s, fs.frequencies, D, solver=DeadTimeSolver(method="direct"))
         assert ref.method == "direct" and ref.regularization == 0.0
         assert ref.frequencies.size == fs.size
         np.testing.assert_allclose(res.dc[i], ref.dc, rtol=1e-8)
@@ -153,7 +153,7 @@ def test_one_fundamental():
     res = compensate_pixels(
         [s.ticks], fs, D, resolution_s=s.resolution, window_ticks=s.exposure_ticks
     )
-    ref = compensate(s, fs.frequencies, D, method="direct")
+    ref = compensate(s, fs.frequencies, D, solver=DeadTimeSolver(method="direct"))
     np.testing.assert_allclose(res.coefficients[0], ref.coefficients, rtol=0, atol=1e-8 * ref.dc)
     np.testing.assert_allclose(res.dc[0], ref.dc, rtol=1e-8)
 
