@@ -81,7 +81,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     from fluxprobe.storage import open_scan
-    from fluxprobe.storage.imaging import image_scan
+    from fluxprobe.storage.imaging import ImagePlan, image_scan
 
     sim_s = None
     if not args.scan.exists():
@@ -100,7 +100,7 @@ def main(argv=None) -> int:
         args.scan = subset_rows(args.scan, args.rows)
     scan = open_scan(args.scan)
     counts = np.asarray(scan.counts)
-    kw = {"cross_orders": args.cross_orders, "workers": args.workers, "overwrite": True}
+    kw = {"cross_orders": args.cross_orders, "workers": args.workers}
     if args.fmax:
         kw["fmax_hz"] = args.fmax
     else:
@@ -110,7 +110,9 @@ def main(argv=None) -> int:
     for name, extra in (("plain", {}), ("dead_time", {"dead_time_s": args.dead_time})):
         load0 = os.getloadavg()
         w0, c0 = time.perf_counter(), time.process_time()
-        summary = image_scan(args.scan, tmp / f"{name}.zarr", **kw, **extra)
+        summary = image_scan(
+            args.scan, tmp / f"{name}.zarr", ImagePlan(**kw, **extra), overwrite=True
+        )
         jobs[name] = {
             "wall_s": round(time.perf_counter() - w0, 2),
             "cpu_s": round(time.process_time() - c0, 2),

@@ -174,11 +174,12 @@ def request(args: argparse.Namespace) -> ImageRequest:
 def run(args: argparse.Namespace) -> int:
     import json
 
-    from fluxprobe.storage.imaging import image_scan
+    from fluxprobe.storage.imaging import ImagePlan, image_scan
 
     req = request(args)
     check_image_work(args)
-    summary = image_scan(args.scan, args.output, **req.kwargs(), overwrite=args.overwrite)
+    plan = ImagePlan(**req.kwargs())
+    summary = image_scan(args.scan, args.output, plan, overwrite=args.overwrite)
     if args.json:
         print(json.dumps(summary, indent=1))
     else:

@@ -46,6 +46,11 @@ CHANNEL_HELP = (
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """The ``probe`` subcommand's options.
+
+    Long by design: one argparse declaration per option, with its help text; splitting it
+    would scatter the command's interface over several functions.
+    """
     p = sub.add_parser(
         "probe",
         help="reconstruct a flux function from a timestamp stream",
@@ -280,17 +285,19 @@ def run(args: argparse.Namespace) -> int:
     )
     try:
         if as_dataset:
-            from fluxprobe.storage.pipeline import probe_dataset
+            from fluxprobe.storage.pipeline import Selection, probe_dataset
 
             res = probe_dataset(
                 args.stream,
                 request,
-                pixels=None if args.pixel is None else [args.pixel],
-                channel=args.channel,
+                Selection(
+                    pixels=None if args.pixel is None else [args.pixel],
+                    channel=args.channel,
+                    chunk_photons=chunk_photons,
+                ),
                 executor=executor,
                 progress=bar,
                 max_frequencies=limit,
-                chunk_photons=chunk_photons,
             )
             result = res.answer if whole_scan else res.results[0]
         else:
