@@ -4,9 +4,27 @@ from __future__ import annotations
 
 from typing import Any
 
+from pydantic import ValidationError
+
 from fluxprobe import contract as S
+from fluxprobe import contract_jobs as J
+from fluxprobe.contract_jobs import JobSpec
+from fluxprobe.errors import InputError
 
 from ._wire import Call, _clean, endpoint
+
+
+def _job(kind: str, **fields: Any) -> JobSpec:
+    """A job's model from keyword fields (``None``: unset), checked as the daemon checks
+    it (:data:`~fluxprobe.contract_jobs.JobCreate`); one line when they do not fit."""
+    try:
+        return J.JobCreate.model_validate(_clean({"kind": kind, **fields})).job
+    except ValidationError as exc:
+        raise InputError(J.error_line(exc.errors())) from None
+
+
+def _job_json(job: JobSpec) -> dict[str, Any]:
+    return job.model_dump(mode="json", exclude_none=True)
 
 
 class _Api:
@@ -179,58 +197,55 @@ class _Api:
     def delete_dataset(self, ds_id: str) -> Call[None]:
         return Call("DELETE", f"/datasets/{ds_id}")
 
-    # jobs
+    # jobs: typed requests (fluxprobe.contract_jobs), one model per kind
     @endpoint
-    def submit_job(
-        self,
-        /,
-        dataset_id: str | None,
-        *,
-        bands: list[str] | None = None,
-        frequencies_hz: list[float] | None = None,
-        alpha: float | None = None,
-        dead_time_s: float | None = None,
-        pixels: list[int] | None = None,
-        channel: int | None = None,
-        priority: int = 0,
-        kind: str = "probe",
-        fmax_hz: float | None = None,
-        exhaustive: bool = False,
-        eps: float | None = None,
-        engine: str | None = None,
-        precision: str | None = None,
-        allow_aliasing: bool = False,
-        **fields: Any,
-    ) -> Call[S.JobPublic]:
-        """Queue a job; ``fields``: other :class:`~fluxprobe.contract.JobCreate` fields."""
-        given = (("eps", eps), ("engine", engine), ("precision", precision))
-        extra = {k: v for k, v in given if v is not None}
-        body = S.JobCreate(
-            **fields,
-            kind=kind,
-            dataset_id=dataset_id,
-            bands=bands,
-            frequencies_hz=frequencies_hz,
-            alpha=alpha,
-            dead_time_s=dead_time_s,
-            pixels=pixels,
-            channel=channel,
-            priority=priority,
-            fmax_hz=fmax_hz,
-            exhaustive=exhaustive,
-            allow_aliasing=allow_aliasing,
-            **extra,
-        )
-        return Call("POST", "/jobs", S.JobPublic, json=body.model_dump(exclude_none=True))
+    def submit(self, /, job: JobSpec) -> Call[S.JobPublic]:
+        """Queue a job given as its model (:class:`~fluxprobe.contract_jobs.ProbeJob`,
+        ``ImageJob``, ``RenderJob`` or ``RgbRenderJob``)."""
+        return Call("POST", "/jobs", S.JobPublic, json=_job_json(job))
+
+    @endpoint
+    def estimate(self, /, job: JobSpec) -> Call[S.JobEstimate]:
+        """The daemon's estimate of a job, without queueing it (422 with the estimate when
+        it is over the limits)."""
+        return Call("POST", "/jobs/estimate", S.JobEstimate, json=_job_json(job))
+
+    @endpoint
+    def submit_probe(self, /, dataset_id: str, **fields: Any) -> Call[S.JobPublic]:
+        """Queue a probe job; ``fields``: those of :class:`~fluxprobe.contract_jobs.ProbeJob`."""
+        return _Api.submit.build(self, _job("probe", dataset_id=dataset_id, **fields))
+
+    @endpoint
+    def submit_image(self, /, dataset_id: str, **fields: Any) -> Call[S.JobPublic]:
+        """Queue an image job on a complete scan (fields of
+        :class:`~fluxprobe.contract_jobs.ImageJob`)."""
+        return _Api.submit.build(self, _job("image", dataset_id=dataset_id, **fields))
 
     @endpoint
     def submit_render(
         self, /, image_job_id: str, fps: float | str, **fields: Any
     ) -> Call[S.JobPublic]:
         """Queue a render of a done image job (``fps`` exact as a decimal string)."""
-        return _Api.submit_job.build(
-            self, None, kind="render", image_job_id=image_job_id, fps=fps, **fields
-        )
+        job = _job("render", image_job_id=image_job_id, fps=fps, **fields)
+        return _Api.submit.build(self, job)
+
+    @endpoint
+    def submit_rgb_render(
+        self, /, image_job_ids: list[str], fps: float | str, **fields: Any
+    ) -> Call[S.JobPublic]:
+        """Queue a colour render of three done image jobs (red, green, blue filter scans)."""
+        job = _job("render", rgb_image_job_ids=list(image_job_ids), fps=fps, **fields)
+        return _Api.submit.build(self, job)
+
+    @endpoint
+    def submit_job(
+        self, /, dataset_id: str | None, *, kind: str = "probe", **fields: Any
+    ) -> Call[S.JobPublic]:
+        """Queue a job of any kind from its fields as keywords (``None``: unset), as sent;
+        the daemon checks them (:meth:`submit` and the ``submit_*`` methods check them here
+        first, with the same models)."""
+        body = _clean({"kind": kind, "dataset_id": dataset_id, **fields})
+        return Call("POST", "/jobs", S.JobPublic, json=body)
 
     @endpoint
     def result_file(self, job_id: str, name: str = "video.gif") -> Call[bytes]:

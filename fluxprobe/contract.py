@@ -47,7 +47,6 @@ __all__ = [
     "ScanPublic",
     "DatasetPublic",
     "DatasetUpload",
-    "JobCreate",
     "JobEstimate",
     "JobPublic",
     "QueuePublic",
@@ -63,6 +62,8 @@ API_PREFIX = "/api/v1"
 #: list bounds of the request bodies (each far below what a 1 MiB body, the daemon's
 #: default ``max_request_bytes``, could carry otherwise)
 MAX_CHANNELS = 64
+#: the highest TDC input a T2 photon record carries (inputs 0..4; lab.checks.TDC_CHANNELS)
+TDC_MAX_CHANNEL = 4
 MAX_BANDS = 1000
 MAX_FREQUENCY_LIST = 10_000
 MAX_PIXEL_LIST = 100_000
@@ -225,8 +226,10 @@ class AcquisitionCreate(_Request):
         multiple_of=0.001,
         description="whole milliseconds, 1 ms..100 h",
     )
-    channels: list[Int] | None = Field(
-        None, max_length=MAX_CHANNELS, description="keep only these TDC inputs (at most 64)"
+    channels: list[Annotated[int, Field(ge=0, le=TDC_MAX_CHANNEL), _NOT_BOOL]] | None = Field(
+        None,
+        max_length=MAX_CHANNELS,
+        description="keep only these TDC inputs (0..4: the inputs a T2 record carries)",
     )
     position_deg: tuple[Num, Num] | None = Field(
         None,
@@ -328,7 +331,12 @@ class DatasetUpload(_Request):
 
     file: bytes = Field(
         description="a PicoQuant .ptu/.pt2/.pt3 file, or a .npy of integer ticks "
-        "(1-D, sorted, non-negative); the file name's suffix says which"
+        "(1-D, sorted, non-negative), of any name: its type is format when given, else "
+        "the name's suffix (.npy, .ptu, .pt2, .pt3), else what its first bytes say (a .npy "
+        "or a .ptu); content that is none of these is refused (422)"
+    )
+    format: Literal["npy", "ptu", "pt2", "pt3"] | None = Field(
+        None, description="the file's type (default: from its name, else its content)"
     )
     resolution_s: str | None = Field(
         None, description="tick length in seconds (exact decimal); required for .npy"
@@ -341,174 +349,7 @@ class DatasetUpload(_Request):
 # --- jobs ----------------------------------------------------------------------------
 
 
-#: job fields only these kinds use (everything else a probe job uses)
-IMAGE_FIELDS = (
-    "fundamentals_hz", "discovery_pixels", "harmonic_max_hz", "cross_orders", "alignment",
-    "sync_hz", "marker_mask",
-)  # fmt: skip
-RENDER_FIELDS = (
-    "image_job_id", "fps", "start_s", "n_frames", "step_s", "norm", "method", "bin_s",
-    "gamma", "gain", "cmap", "scale", "display_fps", "zoom", "rgb_image_job_ids", "gains",
-    "scale_bar",
-)  # fmt: skip
-PROBE_ONLY = ("exhaustive", "alpha", "eps", "precision", "allow_aliasing", "pixels", "channel")
-#: the fields a job of each kind may not set (to anything but their default)
-FOREIGN_FIELDS = {
-    "probe": IMAGE_FIELDS + RENDER_FIELDS,
-    "image": RENDER_FIELDS + PROBE_ONLY,
-    "render": IMAGE_FIELDS
-    + PROBE_ONLY
-    + ("bands", "frequencies_hz", "fmax_hz", "dead_time_s", "engine"),
-}
-#: the field each kind needs: its input
-NEEDED_FIELD = {"probe": "dataset_id", "image": "dataset_id", "render": "image_job_id"}
-
-
-def _job_kinds_schema(schema: dict[str, Any]) -> None:
-    """JobCreate's JSON schema as what the daemon accepts: one object per kind (``oneOf``),
-    each with only its kind's fields and its input required (server.imagejobs checks the
-    same tables)."""
-    props = schema.pop("properties")
-    schema.pop("required", None)
-    schema.pop("additionalProperties", None)
-    variants = []
-    for kind, foreign in FOREIGN_FIELDS.items():
-        need = NEEDED_FIELD[kind]
-        p = {k: v for k, v in props.items() if k not in foreign}
-        if kind == "render":
-            p.pop("dataset_id")  # the image job's
-        p["kind"] = {"type": "string", "enum": [kind], "default": "probe"}
-        if kind != "probe":
-            p["kind"].pop("default")
-        text = [b for b in props[need]["anyOf"] if b.get("type") == "string"][0]
-        p[need] = {**text, "description": props[need].get("description", "")}
-        variants.append(
-            {
-                "type": "object",
-                "title": f"JobCreate ({kind})",
-                "properties": p,
-                "required": [need] if kind == "probe" else ["kind", need],
-                "additionalProperties": False,
-            }
-        )
-    schema["oneOf"] = variants
-
-
-class JobCreate(_Request):
-    """A job: ``probe`` (any dataset), ``image`` (a scan → an image store) or ``render``
-    (a done image job → video frames); the fields of the other kinds must stay unset."""
-
-    model_config = ConfigDict(json_schema_extra=_job_kinds_schema)
-
-    kind: Literal["probe", "image", "render"] = "probe"
-    dataset_id: str | None = Field(
-        None,
-        min_length=1,
-        max_length=200,
-        description="probe, image: the dataset (image: a scan); render: omit",
-    )
-    bands: list[Annotated[str, Field(max_length=200)]] | None = Field(
-        None,
-        max_length=MAX_BANDS,
-        description="FMIN:FMAX[:STEP][@WINDOW], e.g. '3e6:10e9@0.1' (at most 1000 bands)",
-    )
-    frequencies_hz: list[Num] | None = Field(
-        None,
-        max_length=MAX_FREQUENCY_LIST,
-        validation_alias=AliasChoices("frequencies_hz", "frequencies"),
-        description="known frequencies (oracle probing) instead of bands (at most 10^4)",
-    )
-    fmax_hz: Annotated[Num, Field(gt=0)] | None = Field(
-        None,
-        description="no bands: a scene-adaptive plan "
-        "up to this frequency (coarse pass, refinement, combs)",
-    )
-    exhaustive: Bool = Field(
-        False, description="with fmax_hz: scan every frequency 0..fmax_hz instead of adapting"
-    )
-    alpha: Annotated[Num, Field(gt=0, lt=1)] | None = Field(
-        None, description="CFAR false-alarm probability"
-    )
-    dead_time_s: Annotated[Num, Field(gt=0)] | None = Field(
-        None,
-        description="compensate this non-paralyzable dead time (s) in the scan and the fit "
-        "(bands, exhaustive fmax_hz or frequencies_hz)",
-    )
-    eps: Num = Field(1e-9, gt=0, lt=1, description="NUFFT tolerance")
-    precision: Literal["float64", "float32"] = Field(
-        "float64",
-        description="detection pass of the band scans: float32 is the single-precision tier "
-        "(candidates near the threshold re-tested in double: the same detections)",
-    )
-    engine: Literal["auto", "direct", "nufft", "opencl", "lattice"] = Field(
-        "auto",
-        description="probing engine (auto: by problem size and devices); image jobs: "
-        "auto (= lattice), lattice, direct or opencl",
-    )
-    allow_aliasing: Bool = Field(False, description="permit frequencies above 1/(2Q)")
-    pixels: list[Int] | None = Field(
-        None,
-        max_length=MAX_PIXEL_LIST,
-        description="scan pixels (default: all done; a list holds at most 10^5); each pixel "
-        "gets its own plan (with fmax_hz: its own adaptive plan)",
-    )
-    channel: Annotated[int, Field(ge=0, le=254), _NOT_BOOL] | None = Field(None)
-    priority: Int = Field(0, ge=-10, le=10, description="higher runs first within a user")
-    # kind "image" (`fluxprobe image`; also frequencies_hz, fmax_hz, bands, dead_time_s)
-    fundamentals_hz: list[Num] | None = Field(
-        None, max_length=8, description="image: expand these fundamentals (Hz) to the lattice"
-    )
-    discovery_pixels: Int | list[Int] | None = Field(
-        None, description="image: discover on the N brightest pixels (default 1) or these"
-    )
-    harmonic_max_hz: list[Num] | None = Field(
-        None, max_length=8, description="image: harmonic limit per fundamental, fastest first"
-    )
-    cross_orders: Int = Field(2, ge=0, le=16, description="image: side lines per harmonic")
-    alignment: Literal["auto", "device-clock", "none"] = "auto"
-    sync_hz: Annotated[Num, Field(gt=0)] | None = Field(
-        None, description="image: sync frequency (Hz)"
-    )
-    marker_mask: Int = Field(1, ge=0, le=255, description="image: marker bits of pulse 0")
-    # kind "render" (`fluxprobe render`)
-    image_job_id: str | None = Field(
-        None, min_length=1, max_length=200, description="render: the done image job"
-    )
-    rgb_image_job_ids: list[Annotated[str, Field(min_length=1, max_length=200)]] | None = Field(
-        None,
-        min_length=3,
-        max_length=3,
-        description="render: three done image jobs of red, green, blue filter scans (RGB)",
-    )
-    gains: (
-        Annotated[str, Field(max_length=80)]
-        | Annotated[list[Num], Field(min_length=3, max_length=3)]
-        | None
-    ) = Field(None, description="render, RGB: channel gains 'GR,GG,GB' (the seed's: 1,0.75,0.4)")
-    fps: Num | Annotated[str, Field(max_length=200)] | None = Field(
-        None,
-        description="render: frames per second (exact); several comma-separated: a sheet, "
-        "one row of frames per rate",
-    )
-    zoom: str | None = Field(
-        None, max_length=80, description="render: 'FPS0:FPS1', a zoom through n_frames rates"
-    )
-    scale_bar: Bool = Field(True, description="render: draw a scale bar")
-    start_s: Num | Annotated[str, Field(max_length=200)] = Field(
-        "0", description="render: common time of frame 0 (s, exact); comma-separated: per fps"
-    )
-    n_frames: Int = Field(10, ge=1, le=10_000, validation_alias=AliasChoices("n_frames", "frames"))
-    step_s: Num | str | None = Field(
-        None, description="render: s between shown frames' starts (default 1/fps)"
-    )
-    norm: Literal["max"] | Num = Field("max", description="render: 'max' or a percentile")
-    method: Literal["probing", "sharp", "histogram"] = "probing"
-    bin_s: Num = Field(4e-12, gt=0, description="render, histogram: bin width (s)")
-    gamma: Num = Field(1 / 2.2, gt=0, le=10)
-    gain: Num = Field(1.0, gt=0, le=1e6)
-    cmap: str = Field("inferno", max_length=40, description="render: matplotlib colour map")
-    scale: Int = Field(8, ge=1, le=64, description="render: GIF pixels per image pixel")
-    display_fps: Num = Field(10.0, gt=0, le=100, description="render: GIF playback rate")
+# The job request bodies (JobCreate: one model per kind) are fluxprobe.contract_jobs.
 
 
 class JobEstimate(_Response):
