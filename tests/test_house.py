@@ -46,7 +46,6 @@ KNOWN: set[str] = {
     "cli/commands/probe.py::run",
     "cli/plots.py::_draw_timescales",
     "cli/plots.py::plot_timescales",
-    "client/_api.py::_Api.submit_job",
     "probing/comb.py::comb_coefficients",
     "probing/components.py::_extract",
     "probing/components.py::_fit_cluster",
