@@ -31,7 +31,6 @@ from importlib.resources import files
 
 import numpy as np
 
-from fluxprobe.probing.bench import E22_BANDS, E22_FMAX, e22_stream
 from fluxprobe.probing.comb import comb_coefficients
 from fluxprobe.probing.components import extract_components
 from fluxprobe.probing.direct import probe_words
@@ -41,6 +40,7 @@ from fluxprobe.probing.phase import cycles_words
 from fluxprobe.probing.plan import parse_band, resolve_bands
 from fluxprobe.probing.reprobe import probe_many
 from fluxprobe.probing.simulate import load_scene
+from fluxprobe.research.bench import E22_BANDS, E22_FMAX, e22_stream
 
 LASER_HZ = 10_000_013  # room.json's repetition rate
 

@@ -60,8 +60,8 @@ from fluxprobe.errors import Cancelled, PlanError
 
 from .cfar import detectable_amplitude, energy, energy_threshold, power_threshold
 from .comb import comb_coefficients
+from .components import unmatched
 from .direct import probe
-from .metrics import unmatched
 from .nufft import NufftSettings, merge_chunks
 from .plan import DEFAULT_STEP_FACTOR, Band, BandSpec
 from .scan import ScanResult, _collect, _dedupe, fluxrec

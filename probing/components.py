@@ -116,6 +116,7 @@ __all__ = [
     "gram_condition",
     "naive_components",
     "solve_gram",
+    "unmatched",
 ]
 
 
@@ -561,3 +562,15 @@ def naive_components(scan: BandScan, *, dc: float):
     k = scan.index[scan.detected]
     p = scan.coeff[scan.detected]
     return FluxFunction(dc, band.frequency(k), 2.0 * np.abs(p), np.angle(p))
+
+
+def unmatched(found_hz, reference_hz, tol_hz: float) -> np.ndarray:
+    """Mask of the reference frequencies with no found frequency within ``tol_hz``."""
+    f = np.sort(np.asarray(found_hz, dtype=np.float64))
+    r = np.asarray(reference_hz, dtype=np.float64)
+    if f.size == 0:
+        return np.ones(r.size, bool)
+    j = np.searchsorted(f, r)
+    below = f[np.clip(j - 1, 0, f.size - 1)]
+    above = f[np.clip(j, 0, f.size - 1)]
+    return np.minimum(np.abs(below - r), np.abs(above - r)) >= tol_hz

@@ -9,8 +9,8 @@ phase within the period, because the edges lie on whole periods.  Folding agains
 *preceding* edge (rather than the first one) keeps a slow drift between the laser and the
 TDC clock from smearing a long histogram.
 
-Exact tick arithmetic, as in :mod:`probing.baselines` (whose :func:`~probing.baselines.
-mod_ratio` and :func:`~probing.baselines.floor_ratio` do the work): with the tick ``Q`` and
+Exact tick arithmetic (:func:`~probing.phase.mod_ratio` and :func:`~probing.phase.floor_ratio`
+do the work): with the tick ``Q`` and
 the period ``P`` exact rationals, ``P/Q = a/b`` ticks, the phase of ``n = τ − s_prev`` ticks
 is ``(n·b mod a)/a`` of a period and its bin is ``⌊(n·b mod a)·B/a⌋`` — integers only, so
 a photon on a bin edge is never misplaced by float rounding.
@@ -25,8 +25,7 @@ import numpy as np
 
 from fluxprobe.errors import InputError
 
-from .baselines import floor_ratio, mod_ratio
-from .phase import exact_resolution
+from .phase import exact_resolution, floor_ratio, mod_ratio
 
 __all__ = ["TcspcHistogram", "tcspc_histogram", "MAX_BINS"]
 

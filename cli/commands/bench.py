@@ -7,7 +7,7 @@ within a time budget; ``--target e21`` times the seed's 1.67·10⁹-frequency ba
 
 ``--reconstruction`` measures what a user trades for time instead: the flux RMSE against
 the simulator's truth, missed and spurious lines, amplitude/phase and pulse errors, as the
-plan's knobs change (``probing.bench_reconstruction``); it writes ``reconstruction.json``,
+plan's knobs change (``research.bench_reconstruction``); it writes ``reconstruction.json``,
 ``reconstruction.md`` and one ``reconstruction-SCENE.png`` per scene.
 """
 
@@ -17,8 +17,8 @@ from ._common import HelpText
 
 
 def _scene_names() -> str:
-    """The benchmark's scenes, as :func:`probing.bench_truth.cases` names them."""
-    from fluxprobe.probing.bench_truth import cases
+    """The benchmark's scenes, as :func:`research.bench_truth.cases` names them."""
+    from fluxprobe.research.bench_truth import cases
 
     return ", ".join(c.name for c in cases(quick=True))
 
@@ -117,9 +117,9 @@ def run(args) -> int:
     import numpy as np
 
     from fluxprobe.errors import InputError
-    from fluxprobe.probing import bench
     from fluxprobe.probing.nufft import NufftSettings
     from fluxprobe.probing.opencl import available
+    from fluxprobe.research import bench
 
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
@@ -358,7 +358,7 @@ def _markdown(rows, info) -> str:
 def _error_time(ax, rows, y, color, label, marker_of, *, front_rows=None) -> None:
     """Scatter rows' (seconds, y) on log axes in one colour, markers by ``marker_of(row)``
     (open where extrapolated), and draw the Pareto front of ``front_rows`` (default all)."""
-    from fluxprobe.probing.bench import pareto
+    from fluxprobe.research.bench import pareto
 
     for r in rows:
         ax.loglog(
@@ -424,7 +424,7 @@ def _reconstruction(args, out, info, t_start) -> int:
     import time
 
     from fluxprobe.errors import InputError
-    from fluxprobe.probing import bench_reconstruction as br
+    from fluxprobe.research import bench_reconstruction as br
 
     names = [c.name for c in br.cases(args.quick)]
     for name in args.scene or []:

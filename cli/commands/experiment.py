@@ -45,7 +45,7 @@ def run(args) -> int:
     from pathlib import Path
 
     from fluxprobe.errors import InputError
-    from fluxprobe.probing.experiments import get_experiment
+    from fluxprobe.research.experiments import get_experiment
 
     from ._common import write_json
 

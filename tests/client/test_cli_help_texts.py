@@ -1,6 +1,6 @@
 """Help texts that state the project's lists and defaults are generated from them.
 
-The bench's ``--scene`` help names every scene of :func:`probing.bench_truth.cases`; the
+The bench's ``--scene`` help names every scene of :func:`research.bench_truth.cases`; the
 ``--max-frequencies`` help of each command states the one default cap that the command
 line uses and the daemon's settings take by default; building the parser stays light.
 """
@@ -23,7 +23,7 @@ def _help(capsys, *argv) -> str:
 
 
 def test_bench_scene_help_lists_every_scene(capsys):
-    from fluxprobe.probing.bench_truth import cases
+    from fluxprobe.research.bench_truth import cases
 
     names = [c.name for c in cases()]
     assert {"telegraph", "drift_1f", "tones", "pulse_train"} <= set(names)

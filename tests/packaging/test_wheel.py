@@ -28,9 +28,8 @@ def test_every_folder_of_python_files_is_in_the_wheel(dists):
     shipped = set(ws.wheel_files(dists["wheel"]))
     files = ws.clone_files()
     rooms = ws.shipped_rooms(files)
-    assert {"fluxprobe", "probing", "storage", "drivers", "lab", "server", "client", "cli"} <= set(
-        rooms
-    ), rooms
+    rooms_wanted = {"fluxprobe", "probing", "storage", "drivers", "lab", "research", "server"}
+    assert rooms_wanted | {"client", "cli"} <= set(rooms), rooms
     assert "web" in rooms
     missing = []
     for rel in files:

@@ -5,7 +5,7 @@ f_k t} dt`` on a 1/W grid (:func:`probing.simulate.fluctuating.window_transform`
 :meth:`~probing.simulate.fluctuating.WanderingSource.window_coefficients`, both checked
 against the mean of simulated probes below).  The error of a reconstruction is its RMSE over
 the window against the truth restricted to the probed band, exact by Parseval
-(:func:`probing.metrics.band_rmse`).
+(:func:`research.metrics.band_rmse`).
 
 Baselines: the seed's FLUXREC sum over the detections (:func:`naive_components`) and the
 oracle that knows the truth: it probes exactly the grid frequencies where the true
@@ -21,15 +21,15 @@ ours/oracle 1.58, 1.36, 1.21.
 import numpy as np
 import pytest
 
-from fluxprobe.probing.baselines import oracle_flux
 from fluxprobe.probing.components import naive_components
 from fluxprobe.probing.direct import probe
 from fluxprobe.probing.flux import FluxFunction
-from fluxprobe.probing.metrics import band_rmse
 from fluxprobe.probing.plan import BandSpec
 from fluxprobe.probing.scan import fluxrec
 from fluxprobe.probing.simulate import scene_from_dict, simulate
 from fluxprobe.probing.simulate.fluctuating import window_transform
+from fluxprobe.research.baselines import oracle_flux
+from fluxprobe.research.metrics import band_rmse
 
 TELEGRAPH = {
     "exposure_s": 10.0,

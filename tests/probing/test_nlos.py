@@ -16,13 +16,13 @@ import pytest
 
 from fluxprobe.errors import InputError
 from fluxprobe.probing import nlos
-from fluxprobe.probing.baselines import oracle_flux
-from fluxprobe.probing.experiments.nlos import video_frames
 from fluxprobe.probing.flux import FluxFunction
-from fluxprobe.probing.metrics import psnr
 from fluxprobe.probing.plan import BandSpec
 from fluxprobe.probing.scan import fluxrec
 from fluxprobe.probing.simulate import scene_from_dict, simulate
+from fluxprobe.research.baselines import oracle_flux
+from fluxprobe.research.experiments.nlos import video_frames
+from fluxprobe.research.metrics import psnr
 
 W, H, F, RB = 32, 24, 8, 6  # visible 32×24, 6 retrace rows, an 8-frame loop
 SLOT = 36.17e-9

@@ -144,7 +144,7 @@ def test_float32_error_is_well_inside_the_margin(m, sub_band):
 def test_plain_reference_scan_detects_what_the_double_scan_detects():
     """The bench's plain finufft scan (the 0.3× reference) is a correct scan, not a strawman
     that skips work: same detections as the double scan on a stream with lines."""
-    from fluxprobe.probing.bench import plain_scan, tiers_against_plain
+    from fluxprobe.research.bench import plain_scan, tiers_against_plain
 
     m, window_s, spec = 3000, 0.01, "1e6:3e7"
     probe = resolve_bands(Stream(np.arange(m), Q, window_s), [parse_band(spec)])[0]
@@ -173,7 +173,7 @@ def test_fallback_paths_near_dc_and_with_many_candidates_match_the_double_scan()
 def test_per_chunk_sets_the_chunks_and_keeps_the_detections():
     """A bench slice passes the full band's chunk size: the chunks have that size (the last
     one shorter), cover the band once, and the detections of both scans do not change."""
-    from fluxprobe.probing.bench import plain_scan
+    from fluxprobe.research.bench import plain_scan
 
     m, window_s, spec = 3000, 0.01, "1e6:3e7"
     probe = resolve_bands(Stream(np.arange(m), Q, window_s), [parse_band(spec)])[0]

@@ -14,12 +14,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fluxprobe.probing.baselines import oracle_flux
 from fluxprobe.probing.display import kernel_weights
 from fluxprobe.probing.flux import FluxFunction
 from fluxprobe.probing.plan import parse_band
 from fluxprobe.probing.scan import fluxrec
 from fluxprobe.probing.simulate import scene_from_dict, simulate
+from fluxprobe.research.baselines import oracle_flux
 
 sys.path.insert(0, str(Path(__file__).parent))
 from shown_flux_checks import pulse_report  # noqa: E402

@@ -10,9 +10,9 @@ import math
 import numpy as np
 import pytest
 
-from fluxprobe.probing import bench_reconstruction as br
-from fluxprobe.probing.bench import pareto
 from fluxprobe.probing.flux import FluxFunction
+from fluxprobe.research import bench_reconstruction as br
+from fluxprobe.research.bench import pareto
 
 
 @pytest.fixture(scope="module")

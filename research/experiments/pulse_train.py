@@ -10,9 +10,9 @@ Methods (G.1.3), each sampled at the centres of the 4 ps histogram bins of one p
   (f_max = 12.5 GHz for 80 ps pulses, 125 GHz for 8 ps; α = 1/#freqs, one false alarm per
   band on average, as in the seed);
 * **oracle** — probing at the true harmonics ``k·20 MHz ≤ f_max``
-  (:func:`probing.baselines.oracle_flux`);
+  (:func:`research.baselines.oracle_flux`);
 * **histogram** — active histogramming with a 20 MHz sync in 4 ps bins
-  (:func:`probing.baselines.histogram_flux`).
+  (:func:`research.baselines.histogram_flux`).
 
 Ground truth.  Every method estimates the *detected* flux; with 250 ns dead time at 500 kpps
 about 11% of the photons are lost, spread (nearly) evenly over the pulse because the dead
@@ -31,11 +31,12 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from fluxprobe.probing.plan import BandSpec
+from fluxprobe.probing.scan import fluxrec
+from fluxprobe.probing.simulate import scene_from_dict, simulate
+
 from ..baselines import histogram_flux, oracle_flux
 from ..metrics import bin_centres, flux_rmse, peak_position, pulse_fwhm
-from ..plan import BandSpec
-from ..scan import fluxrec
-from ..simulate import scene_from_dict, simulate
 from .common import ExperimentResult
 
 __all__ = ["Config", "run", "pulse_flux"]

@@ -26,53 +26,18 @@ from dataclasses import dataclass
 import numpy as np
 
 from fluxprobe.errors import InputError
-
-from .direct import probe_oracle
-from .flux import FluxFunction
-from .phase import exact_resolution
-from .stream import Stream
+from fluxprobe.probing.direct import probe_oracle
+from fluxprobe.probing.flux import FluxFunction
+from fluxprobe.probing.phase import exact_resolution, floor_ratio, mod_ratio
+from fluxprobe.probing.stream import Stream
 
 __all__ = [
     "HistogramFlux",
     "TimestampBins",
     "bin_timestamps",
-    "floor_ratio",
     "histogram_flux",
-    "mod_ratio",
     "oracle_flux",
 ]
-
-_SAFE = 1 << 62
-
-
-def floor_ratio(n: np.ndarray, num: int, den: int) -> np.ndarray:
-    """Exact ``⌊n·num/den⌋`` for non-negative int64 ``n`` (the result must fit in int64).
-
-    Parameters
-    ----------
-    n : int64[M]
-        Non-negative integers (ticks).
-    num, den : int
-        Positive integers.
-    """
-    n = np.asarray(n, dtype=np.int64)
-    num, den = int(num), int(den)
-    if n.size and (int(n.max()) * num) // den >= 1 << 63:
-        raise InputError("floor_ratio: the result exceeds the int64 range")
-    if num * den < _SAFE:
-        q, r = np.divmod(n, np.int64(den))
-        return q * np.int64(num) + (r * np.int64(num)) // np.int64(den)
-    out = [(int(v) * num) // den for v in n.tolist()]
-    return np.array(out, dtype=np.int64)
-
-
-def mod_ratio(n: np.ndarray, num: int, den: int) -> np.ndarray:
-    """Exact ``(n·num) mod den`` for non-negative int64 ``n`` (int64 result, in [0, den))."""
-    n = np.asarray(n, dtype=np.int64)
-    num, den = int(num), int(den)
-    if num * den < _SAFE and den < _SAFE:
-        return ((n % np.int64(den)) * np.int64(num % den)) % np.int64(den)
-    return np.array([(int(v) * num) % den for v in n.tolist()], dtype=np.int64)
 
 
 # ----------------------------------------------------------------------------- histogram

@@ -35,9 +35,10 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from scipy import stats
 
-from ..kernel import window_kernel
-from ..phase import cycles_words, phase_words, word_to_radians
-from ..simulate import scene_from_dict, simulate
+from fluxprobe.probing.kernel import window_kernel
+from fluxprobe.probing.phase import cycles_words, phase_words, word_to_radians
+from fluxprobe.probing.simulate import scene_from_dict, simulate
+
 from .common import ExperimentResult
 
 __all__ = ["Config", "run", "flux_coefficient"]

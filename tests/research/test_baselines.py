@@ -10,16 +10,16 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fluxprobe.errors import InputError
-from fluxprobe.probing.baselines import (
-    bin_timestamps,
-    floor_ratio,
-    histogram_flux,
-    mod_ratio,
-    oracle_flux,
-)
 from fluxprobe.probing.direct import probe_oracle
 from fluxprobe.probing.flux import FluxFunction
-from fluxprobe.probing.metrics import (
+from fluxprobe.probing.phase import floor_ratio, mod_ratio
+from fluxprobe.probing.stream import Stream
+from fluxprobe.research.baselines import (
+    bin_timestamps,
+    histogram_flux,
+    oracle_flux,
+)
+from fluxprobe.research.metrics import (
     PSNR_CAP_DB,
     bin_centres,
     flux_rmse,
@@ -29,7 +29,6 @@ from fluxprobe.probing.metrics import (
     rescale,
     rmse,
 )
-from fluxprobe.probing.stream import Stream
 
 Q = 4e-12
 QF = Fraction(4, 10**12)

@@ -2,7 +2,7 @@
 
 The scenes (:func:`cases`) are simulated once each (:func:`prepare`); a reconstruction — a
 :class:`~probing.flux.FluxFunction` or any callable flux — is scored by :func:`score`
-against the simulator's analytic flux and lines (see :mod:`probing.bench_reconstruction`
+against the simulator's analytic flux and lines (see :mod:`research.bench_reconstruction`
 for what each error means).  Adding a scene is one line in :func:`cases`.
 """
 
@@ -15,11 +15,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fluxprobe.errors import FluxprobeError, SceneError
+from fluxprobe.probing.cfar import power_threshold
+from fluxprobe.probing.flux import FluxFunction
+from fluxprobe.probing.plan import DEFAULT_STEP_FACTOR
 
-from .cfar import power_threshold
-from .flux import FluxFunction
 from .metrics import peak_position, pulse_fwhm, rmse
-from .plan import DEFAULT_STEP_FACTOR
 
 __all__ = ["KNOBS", "Case", "Prepared", "cases", "has_line_list", "prepare", "score"]
 
@@ -298,7 +298,7 @@ def _lines_of(scene, fmax_hz: float):
         return scene.detected_lines(fmax_hz)[1]
     except SceneError:
         pass
-    from .simulate import scene_from_dict
+    from fluxprobe.probing.simulate import scene_from_dict
 
     out = []
     data = scene.model_dump()
@@ -312,7 +312,7 @@ def _lines_of(scene, fmax_hz: float):
 
 def prepare(case: Case) -> Prepared:
     """Simulate the case's scene and sample its analytic flux at the scoring times."""
-    from .simulate import scene_from_dict, simulate
+    from fluxprobe.probing.simulate import scene_from_dict, simulate
 
     scene = scene_from_dict(case.scene)
     s = simulate(scene)

@@ -1,7 +1,7 @@
 """The seed's simulations (G.1–G.4) as pure computations returning tables and arrays.
 
 Each module has a ``Config`` (``quick()``, ``medium()``, ``full()``) and ``run(config)``
-returning an :class:`~probing.experiments.common.ExperimentResult`; the CLI
+returning an :class:`~research.experiments.common.ExperimentResult`; the CLI
 (``fluxprobe experiment NAME``) writes the table as JSON and draws the plots.
 
 ==============  ==========================================  ============================

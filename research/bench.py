@@ -21,13 +21,13 @@ import time
 
 import numpy as np
 
-from .direct import probe_words
-from .nufft import NufftSettings, band_chunks, scan_band, scan_chunk
-from .parallel import ThreadExecutor
-from .phase import TWO64, TWO128
-from .plan import parse_band, resolve_bands
-from .stream import Stream
-from .tolerance import achievable
+from fluxprobe.probing.direct import probe_words
+from fluxprobe.probing.nufft import NufftSettings, band_chunks, scan_band, scan_chunk
+from fluxprobe.probing.parallel import ThreadExecutor
+from fluxprobe.probing.phase import TWO64, TWO128
+from fluxprobe.probing.plan import parse_band, resolve_bands
+from fluxprobe.probing.stream import Stream
+from fluxprobe.probing.tolerance import achievable
 
 __all__ = ["make_case", "run_case", "engine_grid", "pareto", "plain_scan", "tiers_against_plain"]
 
@@ -70,7 +70,7 @@ def _accuracy(band, settings, rng, per_chunk=32):
         idx = part.index[sel]
         ref = _reference_samples(allb, idx)
         # the scan removes the DC lobe; so must the reference
-        from .kernel import window_kernel
+        from fluxprobe.probing.kernel import window_kernel
 
         w_exact = band.window.exposure_ticks * band.window.resolution
         x = float(band.start_hz * w_exact) + idx * float(band.step_hz * w_exact)
@@ -101,7 +101,7 @@ def run_case(
     rng = np.random.default_rng(seed)
     times = []
     if executor == "processes":
-        from .parallel import DaskExecutor
+        from fluxprobe.probing.parallel import DaskExecutor
 
         ex = DaskExecutor("local", workers=workers, processes=True)
     else:
@@ -269,7 +269,7 @@ def e22_stream():
     """The simulated room-scale scene (probing/scenes/room.json): ≈ 940k timestamps, 2 s."""
     from importlib.resources import files
 
-    from .simulate import load_scene, simulate
+    from fluxprobe.probing.simulate import load_scene, simulate
 
     return simulate(load_scene(str(files("fluxprobe.probing") / "scenes" / "room.json")))
 
@@ -278,7 +278,7 @@ def e22_exhaustive(stream, *, fraction: float = 1.0, executor=None) -> tuple[dic
     """Time the exhaustive E.2.2 plan (``fraction`` < 1: a balanced slice of the 17 GHz band,
     starting at 8 GHz, timed and extrapolated linearly).  Returns ``(row, RESULT dict or
     None)``; the result is only returned for a full run."""
-    from .scan import fluxrec
+    from fluxprobe.probing.scan import fluxrec
 
     if not 0 < fraction <= 1:
         raise ValueError("fraction must be in (0, 1]")
@@ -317,7 +317,7 @@ def strong_components(result: dict, factor: float = 1.5) -> list[dict]:
 
 def recall(found_hz, reference: list[dict], tol_hz: float) -> tuple[int, int, list[float]]:
     """How many reference components have a found frequency within ``tol_hz``."""
-    from .metrics import unmatched
+    from fluxprobe.probing.components import unmatched
 
     ref = [c["frequency"] for c in reference]
     miss = unmatched(found_hz, ref, tol_hz)
@@ -328,7 +328,7 @@ def recall(found_hz, reference: list[dict], tol_hz: float) -> tuple[int, int, li
 def e22_adaptive(stream, *, executor=None, reference: dict | None = None) -> dict:
     """Time the adaptive plan up to 17 GHz; with an exhaustive RESULT dict, its recall of
     the exhaustive scan's components with ≥ 1.5× threshold energy."""
-    from .adaptive import adaptive_fluxrec
+    from fluxprobe.probing.adaptive import adaptive_fluxrec
 
     t0 = time.perf_counter()
     res = adaptive_fluxrec(stream, E22_FMAX, executor=executor)
@@ -384,7 +384,7 @@ def plain_scan(
 
     import finufft
 
-    from .phase import phase_words, split_word, word_to_radians
+    from fluxprobe.probing.phase import phase_words, split_word, word_to_radians
 
     settings = NufftSettings(eps=eps, sub_band=sub_band)
     win = band.window
@@ -443,9 +443,9 @@ def tiers_against_plain(
     (default: the band's rule; a slice of a large band passes the full band's chunk size,
     capped so that every worker gets a chunk).
     """
-    from .nufft import _thread_plan, _upsampfac
-    from .nufft32 import warm_plan
-    from .subbands import MEASURE_MAX_B
+    from fluxprobe.probing.nufft import _thread_plan, _upsampfac
+    from fluxprobe.probing.nufft32 import warm_plan
+    from fluxprobe.probing.subbands import MEASURE_MAX_B
 
     s32 = NufftSettings(precision="float32", fftw=fftw32, sub_band=sub_band)
     plan_seconds = warm_plan(band, s32)
@@ -550,8 +550,8 @@ def e22_exhaustive_tiers(
     by the band's own rule a 16-sub-band slice would get chunks of 2, and every scan would
     pay its per-chunk costs (points, sorting, exact anchors) 8× as often as in the run it
     stands for."""
-    from .components import extract_components
-    from .nufft import auto_sub_band
+    from fluxprobe.probing.components import extract_components
+    from fluxprobe.probing.nufft import auto_sub_band
 
     band, full = e22_slice_band(stream, fraction)
     sub_band = auto_sub_band(stream.n, full)  # the full band's B, whatever the slice's size

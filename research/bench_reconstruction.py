@@ -24,14 +24,14 @@ without dead-time losses, and :meth:`Scene.detected_lines`):
 
 Baselines on the same streams: the seed's FLUXREC sum (one component per detected grid
 point, :func:`~probing.components.naive_components`, on the exhaustive default's scans),
-timestamp binning (:func:`~probing.baselines.bin_timestamps`) at several slot lengths,
-synchronised histogramming (:func:`~probing.baselines.histogram_flux`, given the true
+timestamp binning (:func:`~research.baselines.bin_timestamps`) at several slot lengths,
+synchronised histogramming (:func:`~research.baselines.histogram_flux`, given the true
 repetition rate) where the scene is one pulse train, and two oracles that know the true
 frequencies: the seed's (raw probing there) and a joint one (the window Gram system solved
 over each cluster of true lines, :func:`~probing.components.solve_gram`; dead-time scenes:
 Eq. 85).  Oracles use the truth and are not on the Pareto front.
 
-Adding a scene is one line in :func:`probing.bench_truth.cases` (a scene dict or a packaged
+Adding a scene is one line in :func:`research.bench_truth.cases` (a scene dict or a packaged
 scene file); the scoring lives there too.
 """
 
@@ -44,6 +44,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fluxprobe.probing.flux import FluxFunction
+from fluxprobe.probing.plan import DEFAULT_STEP_FACTOR
+
 from .baselines import bin_timestamps, histogram_flux
 from .bench_truth import (
     KNOBS,
@@ -55,8 +58,6 @@ from .bench_truth import (
     prepare,
     score,
 )
-from .flux import FluxFunction
-from .plan import DEFAULT_STEP_FACTOR
 
 __all__ = [
     "KNOBS",
@@ -168,7 +169,7 @@ _DIRECT_MAX_WORK = 3e8  # M·K beyond which the exact direct sums are skipped (~
 
 def plan_size(prep: Prepared, st: Setting) -> tuple[list, list, float]:
     """Band specs of an exhaustive setting, its resolved bands and the band window (s)."""
-    from .plan import parse_band, resolve_bands
+    from fluxprobe.probing.plan import parse_band, resolve_bands
 
     w = prep.stream.exposure_s
     fmax = min(prep.case.fmax_hz * st.fmax_scale, prep.stream.nyquist_hz)
@@ -196,9 +197,9 @@ def run_setting(
     The wall time is the median of up to ``repeats`` runs; runs stop repeating once they
     have taken ``repeat_budget_s`` together (the row says how many ran).  Exhaustive plans
     of more than ``max_frequencies`` are skipped (the row says why)."""
-    from .adaptive import adaptive_fluxrec
-    from .nufft import NufftSettings
-    from .scan import fluxrec
+    from fluxprobe.probing.adaptive import adaptive_fluxrec
+    from fluxprobe.probing.nufft import NufftSettings
+    from fluxprobe.probing.scan import fluxrec
 
     settings = NufftSettings(eps=st.eps, precision=st.precision)
     row = {"scene": prep.case.name, "method": f"fluxrec-{st.mode}", "setting": st.label()}
@@ -216,7 +217,7 @@ def run_setting(
             row["skipped"] = f"M·K = {prep.stream.n * n:.3g} > {_DIRECT_MAX_WORK:.0e}"
             return row
         if st.engine == "opencl":
-            from .opencl import available
+            from fluxprobe.probing.opencl import available
 
             if not available():
                 row["skipped"] = "no OpenCL device"
@@ -287,10 +288,10 @@ def joint_oracle(prep: Prepared) -> FluxFunction:
     """Probing at the true frequencies with the leakage between close lines removed: the
     window Gram system solved over each cluster of lines closer than 20/W (no dead time),
     or Eq. 85 over all lines (dead time)."""
-    from .components import solve_gram
-    from .direct import probe_oracle
-    from .kernel import window_kernel
-    from .scan import oracle_result
+    from fluxprobe.probing.components import solve_gram
+    from fluxprobe.probing.direct import probe_oracle
+    from fluxprobe.probing.kernel import window_kernel
+    from fluxprobe.probing.scan import oracle_result
 
     s = prep.stream
     f = np.array(sorted({float(x) for x, _, _ in prep.truth_lines if x > 0}))
@@ -312,8 +313,9 @@ def joint_oracle(prep: Prepared) -> FluxFunction:
 
 def baseline_rows(prep: Prepared, fluxrec_default: dict | None) -> list[dict]:
     """Seed FLUXREC sum, binning, histogramming and the oracles on the case's stream."""
+    from fluxprobe.probing.components import naive_components
+
     from .baselines import oracle_flux
-    from .components import naive_components
 
     s = prep.stream
     rows = []
@@ -399,12 +401,12 @@ def baseline_rows(prep: Prepared, fluxrec_default: dict | None) -> list[dict]:
 
 def warm_up(executor=None) -> float:
     """One small untimed scan (imports, finufft and FFTW planning); returns its seconds."""
-    from .scan import fluxrec
-    from .simulate import scene_from_dict, simulate
+    from fluxprobe.probing.scan import fluxrec
+    from fluxprobe.probing.simulate import scene_from_dict, simulate
 
     t0 = time.perf_counter()
     s = simulate(scene_from_dict(_tones_near_threshold(0.02)))
-    from .plan import parse_band
+    from fluxprobe.probing.plan import parse_band
 
     fluxrec(s, [parse_band("0:2e5")], executor=executor)
     return time.perf_counter() - t0

@@ -38,13 +38,13 @@ from fractions import Fraction
 import numpy as np
 
 from fluxprobe.errors import InputError
+from fluxprobe.probing.plan import BandSpec
+from fluxprobe.probing.scan import fluxrec
+from fluxprobe.probing.simulate import scene_from_dict, simulate
+from fluxprobe.probing.stream import Stream
+from fluxprobe.probing.tcspc import tcspc_histogram
 
 from ..metrics import flux_rmse, peak_position, pulse_fwhm
-from ..plan import BandSpec
-from ..scan import fluxrec
-from ..simulate import scene_from_dict, simulate
-from ..stream import Stream
-from ..tcspc import tcspc_histogram
 from .common import ExperimentResult
 from .pulse_train import pulse_flux
 

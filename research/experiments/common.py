@@ -12,11 +12,11 @@ from fluxprobe.errors import InputError
 __all__ = ["EXPERIMENTS", "ExperimentResult", "get_experiment", "jsonable"]
 
 EXPERIMENTS = {
-    "pulse-train": "fluxprobe.probing.experiments.pulse_train",
-    "dead-time": "fluxprobe.probing.experiments.dead_time",
-    "normality": "fluxprobe.probing.experiments.normality",
-    "nlos": "fluxprobe.probing.experiments.nlos",
-    "e23": "fluxprobe.probing.experiments.e23",
+    "pulse-train": "fluxprobe.research.experiments.pulse_train",
+    "dead-time": "fluxprobe.research.experiments.dead_time",
+    "normality": "fluxprobe.research.experiments.normality",
+    "nlos": "fluxprobe.research.experiments.nlos",
+    "e23": "fluxprobe.research.experiments.e23",
 }
 
 

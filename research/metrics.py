@@ -163,23 +163,11 @@ def pulse_fwhm(t, y, *, baseline: float | None = 0.0) -> float:
     return float(tr - tl)
 
 
-def unmatched(found_hz, reference_hz, tol_hz: float) -> np.ndarray:
-    """Mask of the reference frequencies with no found frequency within ``tol_hz``."""
-    f = np.sort(np.asarray(found_hz, dtype=np.float64))
-    r = np.asarray(reference_hz, dtype=np.float64)
-    if f.size == 0:
-        return np.ones(r.size, bool)
-    j = np.searchsorted(f, r)
-    below = f[np.clip(j - 1, 0, f.size - 1)]
-    above = f[np.clip(j, 0, f.size - 1)]
-    return np.minimum(np.abs(below - r), np.abs(above - r)) >= tol_hz
-
-
 def window_coefficients(flux, freqs_hz, window_s: float) -> np.ndarray:
     """Window Fourier coefficients ``(1/W)∫_0^W φ(t)e^{−2πift} dt`` of a flux function
     (:class:`~probing.flux.FluxFunction`), exactly: each term ``C e^{2πigt} + c.c.``
     contributes ``C·K((f−g)W) + conj(C)·K((f+g)W)`` (``C = (a/2)e^{iφ}``)."""
-    from .kernel import window_kernel
+    from fluxprobe.probing.kernel import window_kernel
 
     f = np.atleast_1d(np.asarray(freqs_hz, dtype=np.float64))
     out = np.where(f == 0, flux.dc, 0.0).astype(np.complex128)

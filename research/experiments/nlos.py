@@ -24,7 +24,7 @@ rescaled to [0, 255] like the truth:
 
 * **probing** — :func:`probing.scan.fluxrec` on ``0:7.5 MHz`` at step 1/t_exp, α = 0.3%;
 * **oracle** — probing at the 0.3% most significant frequencies of the video vector's FFT;
-* **binning** — each timestamp to its slot (:func:`probing.baselines.bin_timestamps`):
+* **binning** — each timestamp to its slot (:func:`research.baselines.bin_timestamps`):
   binary frames.
 
 The probing and oracle reconstructions are clipped at 0 (a flux is non-negative) before the
@@ -46,12 +46,13 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from fluxprobe.probing.plan import BandSpec
+from fluxprobe.probing.scan import fluxrec
+from fluxprobe.probing.simulate import apply_dead_time
+from fluxprobe.probing.stream import Stream
+
 from ..baselines import bin_timestamps, oracle_flux
 from ..metrics import psnr, rescale
-from ..plan import BandSpec
-from ..scan import fluxrec
-from ..simulate import apply_dead_time
-from ..stream import Stream
 from .common import ExperimentResult
 
 __all__ = ["Config", "run", "video_frames", "SEED_SLOTS"]

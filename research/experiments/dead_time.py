@@ -40,11 +40,12 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ..deadtime import compensate, renewal_fano_factor
-from ..flux import FluxFunction
-from ..nufft import scan_band
-from ..plan import BandSpec, resolve_bands
-from ..simulate import scene_from_dict, simulate
+from fluxprobe.probing.deadtime import compensate, renewal_fano_factor
+from fluxprobe.probing.flux import FluxFunction
+from fluxprobe.probing.nufft import scan_band
+from fluxprobe.probing.plan import BandSpec, resolve_bands
+from fluxprobe.probing.simulate import scene_from_dict, simulate
+
 from .common import ExperimentResult
 
 __all__ = ["Config", "run", "draw_tones"]

@@ -3,7 +3,7 @@
 import subprocess
 import sys
 
-from fluxprobe.probing.bench import recall, strong_components
+from fluxprobe.research.bench import recall, strong_components
 
 
 def test_strong_components_use_each_bands_threshold():
