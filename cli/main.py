@@ -13,6 +13,10 @@ import logging
 import os
 import sys
 
+from fluxprobe import __version__
+from fluxprobe.errors import FluxprobeError
+from fluxprobe.probing.heap import share_main_arena
+
 from .commands import COMMAND_MODULES
 
 
@@ -36,8 +40,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _version() -> str:
-    from fluxprobe import __version__
-
     return __version__
 
 
@@ -57,7 +59,6 @@ def _leading_remote_options(argv: list[str]) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     argv = _leading_remote_options(sys.argv[1:] if argv is None else argv)
-    from fluxprobe.probing.heap import share_main_arena
 
     share_main_arena()  # before any thread: scans keep finufft's grids in the heap
     parser = build_parser()
@@ -75,7 +76,6 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:  # translated at the boundary, see probing.errors
         if debug:
             raise
-        from fluxprobe.errors import FluxprobeError
 
         if isinstance(exc, FluxprobeError):
             msg = str(exc)

@@ -7,12 +7,16 @@ from __future__ import annotations
 
 import numpy as np
 
+from fluxprobe.errors import InputError
+from fluxprobe.probing.display import timescale_windows as tw
+from fluxprobe.probing.flux import FluxFunction
+
 
 def _plt():
-    import matplotlib
+    import matplotlib  # deferred: fast CLI startup, heavy (matplotlib), plots only
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # deferred: fast CLI startup, heavy (matplotlib), plots only
 
     return plt
 
@@ -96,8 +100,6 @@ def plot_result_spectrum(result: dict, path, *, title=None):
     """The spectrum of a saved RESULT.json (see :func:`result_panels`) to ``path``."""
     panels = result_panels(result)
     if not panels:
-        from fluxprobe.errors import InputError
-
         raise InputError("result has neither a spectrum nor components to plot")
     _draw_spectrum(panels, path, title=title or _result_title(result))
 
@@ -298,8 +300,6 @@ def timescale_windows(result: dict, n: int = 4) -> tuple[list[float], list[float
     -------
     windows, cutoffs_hz : list of float
     """
-    from fluxprobe.probing.display import timescale_windows as tw
-
     freqs = [c["frequency"] for c in result.get("components", [])]
     return tw(float(result["exposure"]), freqs, n)
 
@@ -309,9 +309,6 @@ def plot_result(result: dict, path, *, title=None, sharp: bool = False) -> list[
     flux at four timescales (:func:`timescale_windows`, drawn as :func:`plot_timescales`):
     the shown flux with its noise band, or with ``sharp`` the plain sum, labelled so.
     Returns the panels' statistics (see :func:`_draw_timescales`)."""
-    from fluxprobe.errors import InputError
-    from fluxprobe.probing.flux import FluxFunction
-
     panels = result_panels(result)
     windows, cutoffs = timescale_windows(result)
     plt = _plt()

@@ -3,10 +3,11 @@ typed results, the pieces of an upload form and the WebSocket URL."""
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any, TypeVar
 
 import httpx
-from pydantic import BaseModel
+from pydantic import BaseModel, TypeAdapter
 
 import fluxprobe.errors as _perr
 from fluxprobe import errors as _cerr
@@ -57,8 +58,6 @@ def _upload_form(
     path, resolution_s: float | str | None, exposure_s: float | None, filename: str | None
 ) -> tuple[str, dict]:
     """The file name and the text fields of an upload (``POST /datasets``)."""
-    from pathlib import Path
-
     fields = {}
     if resolution_s is not None:
         fields["resolution_s"] = (
@@ -78,7 +77,6 @@ def _parse(model: Any, resp: httpx.Response) -> Any:
         return None
     if model is bytes:
         return resp.content
-    from pydantic import TypeAdapter
 
     return TypeAdapter(model).validate_python(resp.json())
 

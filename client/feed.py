@@ -26,7 +26,7 @@ class Feed:
         return json.loads(raw)
 
     def recv(self, timeout_s: float | None = None) -> dict:
-        from websockets.exceptions import ConnectionClosed
+        from websockets.exceptions import ConnectionClosed  # deferred: heavy (websockets)
 
         try:
             return self._decode(self.ws.recv(timeout=timeout_s))

@@ -23,6 +23,7 @@ websockets for :meth:`Client.watch`, imported when used).
 from __future__ import annotations
 
 import asyncio
+import io
 import json
 import time
 from collections.abc import Callable
@@ -139,9 +140,7 @@ class Client(_Api):
     # helpers beyond the endpoints
     def ticks(self, ds_id: str, *, pixel: int | None = None, channel: int | None = None):
         """Photon ticks as ``int64[M]`` (numpy)."""
-        import io
-
-        import numpy as np
+        import numpy as np  # deferred: heavy (numpy)
 
         data = self.ticks_bytes(ds_id, format="npy", pixel=pixel, channel=channel)
         return np.load(io.BytesIO(data), allow_pickle=False)
@@ -196,7 +195,7 @@ class Client(_Api):
 
     def watch(self, topics: list[str] | None = None, *, timeout_s: float = 10.0) -> Feed:
         """Open the WebSocket feed (a fresh ticket each time); use as a context manager."""
-        from websockets.sync.client import connect
+        from websockets.sync.client import connect  # deferred: heavy (websockets)
 
         ticket = self.ws_ticket().ticket
         # __enter__ works on every websockets version (>= 14 returns a connector)
@@ -265,9 +264,7 @@ class AsyncClient(_Api):
             )
 
     async def ticks(self, ds_id: str, *, pixel: int | None = None, channel: int | None = None):
-        import io
-
-        import numpy as np
+        import numpy as np  # deferred: heavy (numpy)
 
         data = await self.ticks_bytes(ds_id, format="npy", pixel=pixel, channel=channel)
         return np.load(io.BytesIO(data), allow_pickle=False)
@@ -289,7 +286,7 @@ class AsyncClient(_Api):
 
         Returns ``(connection, hello)``; ``json.loads(await conn.recv())`` gives messages.
         """
-        from websockets.asyncio.client import connect
+        from websockets.asyncio.client import connect  # deferred: heavy (websockets)
 
         ticket = (await self.ws_ticket()).ticket
         conn = await connect(_ws_url(self.base_url, ticket))

@@ -198,9 +198,9 @@ def connect_tdc(
         if source is not None:
             src = source
         elif cfg.lab_scene is not None:
-            from fluxprobe.probing.simulate.lab import lab_scene
+            from fluxprobe.probing.simulate.lab import lab_scene  # deferred: heavy (pulls scipy)
 
-            from .sim_lab import LabPhotonSource
+            from .sim_lab import LabPhotonSource  # deferred: heavy (pulls scipy)
 
             src = LabPhotonSource(lab_scene(cfg.lab_scene))
         else:

@@ -35,6 +35,8 @@ HTTP by class name: the server puts the name in the body's ``error`` field and
 
 from __future__ import annotations
 
+import errno
+
 
 class FluxprobeError(Exception):
     """Base class of every fluxprobe error."""
@@ -82,8 +84,6 @@ def is_disk_full(exc: BaseException | None) -> bool:
     SQLite's ``SQLITE_FULL`` ("database or disk is full"), following ``__cause__`` and
     ``__context__``.
     """
-    import errno
-
     seen = set()
     while exc is not None and id(exc) not in seen:
         seen.add(id(exc))

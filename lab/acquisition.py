@@ -59,7 +59,7 @@ def run_acquisition(
     -------
     RunResult
     """
-    from fluxprobe.storage import AcquisitionWriter
+    from fluxprobe.storage import AcquisitionWriter  # deferred: heavy (pulls zarr)
 
     channels = check_acquisition_request(  # the daemon checks the same at submission
         exposure_s,

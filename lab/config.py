@@ -27,6 +27,7 @@ from fluxprobe.drivers.connect import (
 )
 from fluxprobe.drivers.tdc import TdcSettings, one_line
 from fluxprobe.errors import InputError
+from fluxprobe.probing.mapping_file import read_mapping
 
 __all__ = [
     "Faults",
@@ -238,7 +239,6 @@ def load_lab_config(path: str | Path | None) -> LabConfig:
     """
     if path is None:
         return LabConfig()
-    from fluxprobe.probing.mapping_file import read_mapping
 
     data = read_mapping(path, what="config", empty_ok=True)
     return parse_lab_config(data or None, what=f"config {str(path)!r}")

@@ -7,7 +7,7 @@ import time
 
 from fluxprobe.drivers import connect_galvo, connect_tdc
 from fluxprobe.drivers.tdc import TdcSettings
-from fluxprobe.errors import DeviceDisconnected, DeviceError, DeviceTimeout, InputError
+from fluxprobe.errors import DeviceDisconnected, DeviceError, DeviceTimeout, InputError, SceneError
 
 from .config import LabConfig, parse_lab_config
 
@@ -60,8 +60,8 @@ class Lab:
     """
 
     def __init__(self, config: LabConfig | dict | None = None, *, need_galvo: bool = True):
-        from fluxprobe.drivers.sim_lab import LabPhotonSource
-        from fluxprobe.probing.simulate.lab import lab_scene
+        from fluxprobe.drivers.sim_lab import LabPhotonSource  # deferred: heavy (pulls scipy)
+        from fluxprobe.probing.simulate.lab import lab_scene  # deferred: heavy (pulls scipy)
 
         cfg = parse_lab_config(config)
         if cfg.scan_markers is not None and cfg.simulated_tdc and not cfg.tdc.paced:
@@ -150,8 +150,7 @@ class Lab:
         InputError
             An unknown filter, or a colour filter on a simulated scene without colours.
         """
-        from fluxprobe.errors import SceneError
-        from fluxprobe.probing.simulate.lab import filter_name
+        from fluxprobe.probing.simulate.lab import filter_name  # deferred: heavy (pulls scipy)
 
         try:  # the scene checks the name (and its colours); real devices: the name alone
             if self.scene is not None:
@@ -197,7 +196,7 @@ class Lab:
         """The simulated scene a store's ``scene`` attribute names (None: real devices)."""
         if self.scene is None:
             return None
-        from fluxprobe.probing.simulate.lab import UniformLab
+        from fluxprobe.probing.simulate.lab import UniformLab  # deferred: heavy (pulls scipy)
 
         md = {
             "lab": self.scene.name,

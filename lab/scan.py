@@ -43,7 +43,7 @@ def _pixel_markers(events, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def _scan_writer(
     path, nx, ny, q, dwell_s, pattern, x_range, y_range, md, resume, overwrite, flush, wait_s
 ):
-    from fluxprobe.storage import ScanWriter, open_scan
+    from fluxprobe.storage import ScanWriter, open_scan  # deferred: heavy (pulls zarr)
 
     if not resume:
         return ScanWriter(
@@ -171,7 +171,7 @@ def run_scan(
     if keep.size == 0:
         raise InputError("a scan needs at least one channel")
     control = control or RunControl()
-    from fluxprobe.storage import grid_positions
+    from fluxprobe.storage import grid_positions  # deferred: heavy (pulls zarr)
 
     wiring = lab.config.scan_markers
     if wiring is None:

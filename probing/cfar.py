@@ -106,8 +106,8 @@ def detectable_amplitude(
         ``2·√(λ·N/(2W²))/sinc(step/2)``, λ the non-centrality with ``P(χ²₂(λ) ≥ −2 ln α) =
         probability`` (module docstring).
     """
-    from scipy.optimize import brentq
-    from scipy.stats import ncx2
+    from scipy.optimize import brentq  # deferred: heavy (scipy)
+    from scipy.stats import ncx2  # deferred: heavy (scipy)
 
     t = energy_threshold(alpha)
     pr = float(probability)

@@ -151,7 +151,7 @@ def comb_coefficients(
     Cost: L = :func:`chebyshev_terms` (π·D·W) type-1 NUFFTs of K = k_hi − k_lo + 1 modes
     over the window's M timestamps, run ``batch`` at a time (``n_trans``).
     """
-    import finufft
+    import finufft  # deferred: heavy (finufft, a native library)
 
     if k_lo < 0 or k_hi < k_lo:
         raise InputError(f"bad harmonic range {k_lo}…{k_hi}")

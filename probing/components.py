@@ -103,6 +103,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .cfar import energy_threshold
+from .flux import FluxFunction
 from .kernel import window_kernel
 from .lobefit import _lm_fit, _model, _parabolic, gram_condition, solve_gram
 from .lowband import LOCAL_BINS, fejer_weights, grid_probe_stream, local_level, near_dc
@@ -316,7 +317,7 @@ def extract_components(scan: BandScan, **kw) -> BandComponents:
     matrices of tens to hundreds of rows, where a multi-threaded BLAS only adds overhead
     (3× slower on a loaded 2-core machine, measured): it runs single-threaded.
     """
-    from threadpoolctl import threadpool_limits
+    from threadpoolctl import threadpool_limits  # deferred: heavy (threadpoolctl)
 
     with threadpool_limits(limits=1, user_api="blas"):
         return _extract(scan, **kw)
@@ -556,8 +557,6 @@ def naive_components(scan: BandScan, *, dc: float):
     Kept as a baseline (it overstates amplitudes by ≈1/0.6 where 0.6/W oversamples lobes,
     and turns sidelobes into components); see the module docstring.
     """
-    from .flux import FluxFunction
-
     band = scan.band
     k = scan.index[scan.detected]
     p = scan.coeff[scan.detected]

@@ -378,7 +378,7 @@ def _grid_sums(ticks: np.ndarray, step_word: int, count: int) -> np.ndarray:
     if count * ticks.size <= 1 << 22:
         hi, lo = grid_words(0, step_word, count)
         return probe_words(ticks, hi, lo, 1.0)
-    import finufft
+    import finufft  # deferred: heavy (finufft, a native library)
 
     x = word_to_radians(phase_words(ticks, shi, slo))
     n_modes = 2 * count - 1  # modes −(count−1) … count−1

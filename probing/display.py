@@ -52,6 +52,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .kernel import window_kernel
+from .plan import DC_GUARD_BINS
+
 __all__ = [
     "KERNELS",
     "Comb",
@@ -735,7 +738,6 @@ def build_display(
         mm = np.arange(1, deg + 1)
         # lines (any component not continuum) near the series: their lobes are removed
         near = np.flatnonzero(lines & (f * g.w_exact <= deg + 256))
-        from .kernel import window_kernel
 
         b = b_all.copy()
         for i in near.tolist():
@@ -844,7 +846,6 @@ def display_of_result(result: dict) -> Display:
     rec = result.get("display")
     if isinstance(rec, dict) and "weights" in rec:
         return Display.from_record(rec, n)
-    from .plan import DC_GUARD_BINS
 
     bands = result.get("bands") or []
     exposure = float(result.get("exposure", 1.0))

@@ -31,6 +31,7 @@ import numpy as np
 
 from fluxprobe.errors import InputError
 
+from .display import display_of_result, pointwise_sd, smoothing_weights
 from .tolerance import achievable
 
 __all__ = ["FluxFunction", "window_means"]
@@ -179,8 +180,6 @@ class FluxFunction:
         ``sqrt(white · max(φ(t), 0)/dc)`` (:func:`probing.display.pointwise_sd`): the
         white variance scaled by the local flux, as a Poisson measure's kernel estimate.
         ``values``: the evaluated flux, if already at hand."""
-        from .display import pointwise_sd
-
         y = self.evaluate(t, origin=origin, sharp=sharp) if values is None else values
         wv = self.white_variance(sharp=sharp)
         if wv is None:
@@ -192,7 +191,6 @@ class FluxFunction:
         ``max(0, 1 − f/f_c)`` (:func:`probing.display.smoothing_weights`), the shown and
         the sharp sum alike.  A non-negative flux stays non-negative and keeps its mean;
         :meth:`lowpass` (a brick wall) rings."""
-        from .display import smoothing_weights
 
         def one(ff: FluxFunction) -> FluxFunction:
             s = smoothing_weights(ff.frequencies, cutoff_hz)
@@ -224,7 +222,6 @@ class FluxFunction:
         p = np.array([c["phase"] for c in comps], dtype=np.float64)
         if sharp:
             return cls(result["dc"], f, a, p, kernel=("sharp",))
-        from .display import display_of_result
 
         disp = display_of_result(result)
         return cls.with_display(result["dc"], f, a, p, disp)
@@ -440,7 +437,7 @@ class FluxFunction:
         k = self.frequencies.size
         if k == 0:
             return np.full(n, self.dc)
-        import finufft
+        import finufft  # deferred: heavy (finufft, a native library)
 
         sn, sd = step.numerator, step.denominator
         frac = _frac_products(self.frequencies, sn, sd)  # frac(f·Δ), exact

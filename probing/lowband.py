@@ -220,6 +220,7 @@ def grid_probe_stream(window, grids: list[np.ndarray]) -> list[np.ndarray]:
 
 
 def _nufft1(x: np.ndarray, c: np.ndarray, b: int) -> np.ndarray:
+    # deferred: heavy (finufft, a native library)
     import finufft  # heavy: only where a grid is large enough for a NUFFT
 
     # GRID_EPS where finufft reaches it for b modes, else its floor (probing.tolerance)

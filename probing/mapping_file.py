@@ -32,7 +32,7 @@ def read_mapping(
         raise error(f"cannot read {what} {str(p)!r}: {exc.strerror}") from None
     try:
         if p.suffix.lower() in (".yaml", ".yml"):
-            import yaml
+            import yaml  # deferred: heavy (PyYAML)
 
             data = yaml.safe_load(text)
         else:

@@ -44,6 +44,7 @@ from fluxprobe.errors import Cancelled, InputError
 from .direct import probe_words
 from .heap import heap_reuse, release
 from .nufft32 import scan_chunk32
+from .opencl import OpenCLEngine
 from .phase import TWO128, grid_words, phase_words, split_word, word_to_radians
 from .plan import Band
 from .stream import map_halves
@@ -244,7 +245,7 @@ def _thread_plan(b: int, eps: float, up: float, nthreads: int, measure: bool, n_
     sub-bands; one plan per thread is kept (a plan holds a σ·B grid: 2.6 MB at B = 2^17,
     170 MB at 2^23), so a thread that changes settings replaces it.
     """
-    import finufft
+    import finufft  # deferred: heavy (finufft, a native library)
 
     key = (b, eps, up, nthreads, measure, n_trans)
     cached = getattr(_PLANS, "plan", None)
@@ -360,8 +361,6 @@ def _scan_chunk64(band, settings, s0, s1, ticks, engine_obj) -> ChunkScan:
                 p = probe_words(ticks, hi, lo, post.w)
             else:
                 if engine_obj is None:
-                    from .opencl import OpenCLEngine
-
                     engine_obj = OpenCLEngine(precision=settings.opencl_precision)
                 p = engine_obj.probe_grid(ticks, w0, step_word, valid, post.w)
             post.add(k0, np.asarray(p, dtype=np.complex128))
@@ -395,8 +394,6 @@ def _scan_chunked(band, settings, s0, s1, engine_obj) -> ChunkScan:
         s_hi, s_lo = split_word(step_word)
         r_hi, r_lo = split_word(b * step_word)
     elif settings.engine == "opencl" and engine_obj is None:
-        from .opencl import OpenCLEngine
-
         engine_obj = OpenCLEngine(precision=settings.opencl_precision)
     done = 0
     for g0 in range(s0, s1, group):
@@ -543,8 +540,6 @@ def _scan_band(band, settings, executor, progress, should_stop, per_chunk) -> Ba
     if executor is None:
         engine_obj = None
         if settings.engine == "opencl":
-            from .opencl import OpenCLEngine
-
             engine_obj = OpenCLEngine(precision=settings.opencl_precision)
         for s0, s1 in chunks:
             if should_stop is not None and should_stop():

@@ -148,7 +148,7 @@ def layout32(b: int, n_timestamps: int) -> tuple[int, int]:
 
 
 def _plan32(shape: tuple[int, ...], eps: float, nthreads: int, measure: bool):
-    import finufft
+    import finufft  # deferred: heavy (finufft, a native library)
 
     key = ("f32", shape, eps, nthreads, measure)
     cached = getattr(_CACHE, "plan32", None)
@@ -171,7 +171,7 @@ def _plan32(shape: tuple[int, ...], eps: float, nthreads: int, measure: bool):
 
 
 def _plan_retest(eps: float):
-    import finufft
+    import finufft  # deferred: heavy (finufft, a native library)
 
     cached = getattr(_CACHE, "retest", None)
     if cached is not None and cached[0] == eps:

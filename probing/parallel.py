@@ -22,14 +22,14 @@ from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 
 from fluxprobe.errors import Cancelled, InputError
 
+from .nufft import scan_chunk
+
 __all__ = ["ThreadExecutor", "DaskExecutor", "make_executor"]
 
 log = logging.getLogger(__name__)
 
 
 def _chunk_task(band, settings, s0, s1):
-    from .nufft import scan_chunk
-
     return scan_chunk(band, settings, s0, s1)
 
 
@@ -104,7 +104,7 @@ class DaskExecutor:
         processes: bool = False,
     ):
         try:
-            from distributed import Client, LocalCluster
+            from distributed import Client, LocalCluster  # deferred: optional (distributed)
         except ImportError as exc:  # pragma: no cover - dependency declared in pyproject
             msg = f"Dask is not installed ({exc}); pip install 'dask[distributed]'"
             raise InputError(msg) from None
@@ -144,7 +144,7 @@ class DaskExecutor:
         }
 
     def run_chunks(self, band, settings, chunks, *, should_stop=None) -> Iterator:
-        from distributed import as_completed
+        from distributed import as_completed  # deferred: heavy (Dask distributed)
 
         band_f = self.client.scatter(band, broadcast=True, hash=False)
         futures = [

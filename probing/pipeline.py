@@ -54,6 +54,8 @@ import numpy as np
 
 from fluxprobe.errors import AliasingError, InputError, PlanError
 
+from .adaptive import adaptive_fluxrec
+from .nufft import NufftSettings
 from .opencl import require_available as require_opencl
 from .plan import (
     DEFAULT_STEP_FACTOR,
@@ -63,6 +65,7 @@ from .plan import (
     resolve_bands,
     sparse_window_error,
 )
+from .scan import base_result, fluxrec, oracle_result
 from .stream import Stream
 
 __all__ = [
@@ -374,8 +377,6 @@ def empty_result(stream: Stream) -> dict:
     result carries one line in ``warnings`` and ``method: "none"``; the dead-time block
     says it was not applied (no photon, no dead interval).
     """
-    from .scan import base_result
-
     msg = (
         f"no photons in the {stream.exposure_s:.6g} s exposure: dc = 0, no components "
         "(nothing was probed)"
@@ -452,8 +453,6 @@ def run_probe(
             alpha_fixed=request.alpha is not None,
         )
     if mode == "frequencies":
-        from .scan import oracle_result
-
         n = len(request.frequencies_hz)
         if progress is not None:
             progress(0, n)
@@ -466,7 +465,6 @@ def run_probe(
         if progress is not None:
             progress(n, n)
         return out
-    from .nufft import NufftSettings
 
     settings = NufftSettings(eps=request.eps, precision=request.precision)
     specs = request.band_specs()
@@ -477,8 +475,6 @@ def run_probe(
             fallback = sparse
             specs = [BandSpec(0.0, float(request.fmax_hz), None, None)]
     if mode == "adaptive" and fallback is None:
-        from .adaptive import adaptive_fluxrec
-
         res = adaptive_fluxrec(
             stream,
             float(request.fmax_hz),
@@ -492,7 +488,6 @@ def run_probe(
         out = res.to_dict()
         out["adaptive"] = res.engine["adaptive"]
         return out
-    from .scan import fluxrec
 
     res = fluxrec(
         stream,

@@ -228,7 +228,7 @@ def _exact_phasor(ticks: np.ndarray, freq: Fraction, q: Fraction) -> np.ndarray:
 
 def _probe_comb(ticks, window: Stream, g: Group, s: np.ndarray, eps: float, tol: float, nthreads):
     """A comb's members from the photons ``ticks`` of the window (unnormalised by 1/W)."""
-    import finufft
+    import finufft  # deferred: heavy (finufft, a native library)
 
     w = float(window.exposure_ticks * window.resolution)
     a_max = math.pi * float(np.max(np.abs(g.offsets))) * w
@@ -267,7 +267,7 @@ def _probe_comb(ticks, window: Stream, g: Group, s: np.ndarray, eps: float, tol:
 
 def _probe_cluster(ticks, window: Stream, g: Group, t_c: np.ndarray, eps: float, nthreads: int):
     """A cluster's members from the photons ``ticks`` of the window (unnormalised)."""
-    import finufft
+    import finufft  # deferred: heavy (finufft, a native library)
 
     w = float(window.exposure_ticks * window.resolution)
     u = _exact_phasor(ticks, g.b0, window.resolution)

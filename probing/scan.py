@@ -40,10 +40,17 @@ from fluxprobe.errors import InputError, PlanError
 
 from .cfar import energy_threshold
 from .components import Component, extract_components
+from .deadtime import compensate, renewal_fano_factor
 from .direct import probe_oracle
+from .display import LowGroup, build_display, low_band_kde, membership_tolerance, shown_timescales
 from .flux import FluxFunction
+from .kernel import window_kernel
+from .lowband import near_dc
 from .nufft import BandScan, NufftSettings, scan_band
+from .opencl import available
+from .parallel import ThreadExecutor
 from .plan import DEFAULT_STEP_FACTOR, Band, BandSpec, resolve_bands
+from .reprobe import probe_many
 from .stream import Stream
 
 __all__ = ["ScanResult", "choose_engine", "fluxrec", "oracle_result", "base_result"]
@@ -86,10 +93,6 @@ class ScanResult:
         cached = getattr(self, "_display", None)
         if cached is not None:
             return cached
-        from .display import LowGroup, build_display, low_band_kde, membership_tolerance
-        from .kernel import window_kernel
-        from .lowband import near_dc
-        from .reprobe import probe_many
 
         comps = self.components
         bidx = np.array([b for b, _ in comps], dtype=np.int64)
@@ -179,7 +182,6 @@ class ScanResult:
             spectrum_record(next((i for i, b in enumerate(self.bands) if b is sc.band), j), sc)
             for j, sc in enumerate(self.scans)
         ]
-        from .display import shown_timescales
 
         disp = self.display()
         out["display"] = disp.record()
@@ -266,8 +268,6 @@ def choose_engine(requested: str, n_timestamps: int, n_frequencies: int) -> tupl
     """
     if requested != "auto":
         if requested == "opencl":
-            from .opencl import available
-
             ok = available()
             if not ok:
                 raise InputError(f"--engine opencl: {ok.reason}")
@@ -281,8 +281,6 @@ def choose_engine(requested: str, n_timestamps: int, n_frequencies: int) -> tupl
         return "direct", f"direct {direct_ns / 1e9:.2g} s ≤ NUFFT {nufft_ns / 1e9:.2g} s"
     if work <= 1e11:
         try:
-            from .opencl import available
-
             ok = available()
             if ok and ok.info is not None and ok.info.is_gpu:
                 return "opencl", f"GPU {ok.info.name}, M·K = {work:.3g} ≤ 1e11"
@@ -369,8 +367,6 @@ def fluxrec(
     if dead_time_s:
         # behind a dead time detections are more regular than Poisson: the coefficient
         # noise is (N/W²)·CV² (renewal process), so Eq. 56's threshold is rescaled
-        from .deadtime import renewal_fano_factor
-
         bands = [dataclasses.replace(b, noise_scale=renewal_fano_factor(b.window)) for b in bands]
     total = sum(b.count for b in bands)
     if max_frequencies is not None and total > max_frequencies:
@@ -397,8 +393,6 @@ def fluxrec(
     tick(0)
     own_executor = executor is None
     if own_executor:
-        from .parallel import ThreadExecutor
-
         executor = ThreadExecutor()
     scans, found, stats, engines = [], [], [], []
     try:
@@ -449,8 +443,6 @@ def _compensate(stream, bands, comps, d):
     σ_a from the compensated error bars) is tested against its band's CFAR quantile; lines
     that fail are removed and the system re-solved (at most 4 passes).
     """
-    from .deadtime import compensate
-
     groups: dict[int, list[int]] = {}
     for i, band in enumerate(bands):
         groups.setdefault(int(band.window.exposure_ticks), []).append(i)
@@ -565,8 +557,6 @@ def oracle_result(
     amps, phases = o.amplitudes, o.phases
     out["dead_time"] = {"applied": False}
     if dead_time_s:
-        from .deadtime import compensate
-
         pos = np.unique(o.frequencies[o.frequencies > 0])
         r = compensate(
             stream,

@@ -28,6 +28,7 @@ import logging
 import math
 import mmap
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from fractions import Fraction
 
 import numpy as np
@@ -283,8 +284,6 @@ def map_halves(stream: Stream, fn, *, threads: int = 2) -> list:
     if threads <= 1 or len(ranges) == 1:
         out = [fn(a, b) for a, b in ranges]
     else:
-        from concurrent.futures import ThreadPoolExecutor
-
         with ThreadPoolExecutor(max_workers=len(ranges), thread_name_prefix="fluxprobe-half") as ex:
             out = list(ex.map(lambda r: fn(*r), ranges))
     if len(ranges) > 1:

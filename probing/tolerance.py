@@ -87,6 +87,7 @@ def _quiet_stderr():
 
 def _accepts(eps: float, single: bool, dims: tuple[int, ...], upsampfac: float) -> bool:
     """Does finufft plan a type-1 transform of ``dims`` modes at ``eps`` and set points?"""
+    # deferred: heavy (finufft, a native library)
     import finufft  # heavy, optional until a transform is asked for
 
     real = np.float32 if single else np.float64
@@ -106,6 +107,7 @@ def _accepts(eps: float, single: bool, dims: tuple[int, ...], upsampfac: float) 
 
 
 def _accepts3(eps: float, single: bool, x_half: float, s_half: float) -> bool:
+    # deferred: heavy (finufft, a native library)
     import finufft  # heavy, optional until a transform is asked for
 
     real = np.float32 if single else np.float64

@@ -18,15 +18,31 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from concurrent.futures import ThreadPoolExecutor
+from importlib.resources import files
 
 import numpy as np
 
+from fluxprobe.probing.adaptive import adaptive_fluxrec
+from fluxprobe.probing.components import extract_components, unmatched
 from fluxprobe.probing.direct import probe_words
-from fluxprobe.probing.nufft import NufftSettings, band_chunks, scan_band, scan_chunk
-from fluxprobe.probing.parallel import ThreadExecutor
-from fluxprobe.probing.phase import TWO64, TWO128
+from fluxprobe.probing.kernel import window_kernel
+from fluxprobe.probing.nufft import (
+    NufftSettings,
+    _thread_plan,
+    _upsampfac,
+    auto_sub_band,
+    band_chunks,
+    scan_band,
+    scan_chunk,
+)
+from fluxprobe.probing.nufft32 import warm_plan
+from fluxprobe.probing.parallel import DaskExecutor, ThreadExecutor
+from fluxprobe.probing.phase import TWO64, TWO128, phase_words, split_word, word_to_radians
 from fluxprobe.probing.plan import parse_band, resolve_bands
+from fluxprobe.probing.scan import fluxrec
 from fluxprobe.probing.stream import Stream
+from fluxprobe.probing.subbands import MEASURE_MAX_B
 from fluxprobe.probing.tolerance import achievable
 
 __all__ = ["make_case", "run_case", "engine_grid", "pareto", "plain_scan", "tiers_against_plain"]
@@ -70,8 +86,6 @@ def _accuracy(band, settings, rng, per_chunk=32):
         idx = part.index[sel]
         ref = _reference_samples(allb, idx)
         # the scan removes the DC lobe; so must the reference
-        from fluxprobe.probing.kernel import window_kernel
-
         w_exact = band.window.exposure_ticks * band.window.resolution
         x = float(band.start_hz * w_exact) + idx * float(band.step_hz * w_exact)
         lobe = x < 1e3 * math.sqrt(band.window.n) / math.pi + 10.0
@@ -101,8 +115,6 @@ def run_case(
     rng = np.random.default_rng(seed)
     times = []
     if executor == "processes":
-        from fluxprobe.probing.parallel import DaskExecutor
-
         ex = DaskExecutor("local", workers=workers, processes=True)
     else:
         ex = ThreadExecutor(workers)
@@ -186,7 +198,7 @@ def peer_numpy_float_seconds(stream, band, rng) -> dict:
 def peer_astropy(stream, band, rng) -> dict | None:
     """astropy's fast Lomb–Scargle (Press & Rybicki), if astropy is installed."""
     try:
-        from astropy.timeseries import LombScargle
+        from astropy.timeseries import LombScargle  # deferred: optional (the bench extra)
     except Exception:
         return None
     t = stream.ticks.astype(np.float64) * stream.resolution_s
@@ -267,9 +279,7 @@ E22_FMAX = 17e9
 
 def e22_stream():
     """The simulated room-scale scene (probing/scenes/room.json): ≈ 940k timestamps, 2 s."""
-    from importlib.resources import files
-
-    from fluxprobe.probing.simulate import load_scene, simulate
+    from fluxprobe.probing.simulate import load_scene, simulate  # deferred: heavy (pulls scipy)
 
     return simulate(load_scene(str(files("fluxprobe.probing") / "scenes" / "room.json")))
 
@@ -278,8 +288,6 @@ def e22_exhaustive(stream, *, fraction: float = 1.0, executor=None) -> tuple[dic
     """Time the exhaustive E.2.2 plan (``fraction`` < 1: a balanced slice of the 17 GHz band,
     starting at 8 GHz, timed and extrapolated linearly).  Returns ``(row, RESULT dict or
     None)``; the result is only returned for a full run."""
-    from fluxprobe.probing.scan import fluxrec
-
     if not 0 < fraction <= 1:
         raise ValueError("fraction must be in (0, 1]")
     specs = [parse_band(b) for b in E22_BANDS]
@@ -317,8 +325,6 @@ def strong_components(result: dict, factor: float = 1.5) -> list[dict]:
 
 def recall(found_hz, reference: list[dict], tol_hz: float) -> tuple[int, int, list[float]]:
     """How many reference components have a found frequency within ``tol_hz``."""
-    from fluxprobe.probing.components import unmatched
-
     ref = [c["frequency"] for c in reference]
     miss = unmatched(found_hz, ref, tol_hz)
     missed = [f for f, m in zip(ref, miss) if m]
@@ -328,8 +334,6 @@ def recall(found_hz, reference: list[dict], tol_hz: float) -> tuple[int, int, li
 def e22_adaptive(stream, *, executor=None, reference: dict | None = None) -> dict:
     """Time the adaptive plan up to 17 GHz; with an exhaustive RESULT dict, its recall of
     the exhaustive scan's components with ≥ 1.5× threshold energy."""
-    from fluxprobe.probing.adaptive import adaptive_fluxrec
-
     t0 = time.perf_counter()
     res = adaptive_fluxrec(stream, E22_FMAX, executor=executor)
     secs = time.perf_counter() - t0
@@ -380,11 +384,7 @@ def plain_scan(
     measuring, no σ choice (``upsampfac`` overrides finufft's, for a second reference), no
     float32.  ``per_chunk``: sub-bands per chunk (:func:`probing.nufft.band_chunks`).
     Returns ``(seconds, detected grid indices)``."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    import finufft
-
-    from fluxprobe.probing.phase import phase_words, split_word, word_to_radians
+    import finufft  # deferred: heavy (finufft, a native library)
 
     settings = NufftSettings(eps=eps, sub_band=sub_band)
     win = band.window
@@ -443,10 +443,6 @@ def tiers_against_plain(
     (default: the band's rule; a slice of a large band passes the full band's chunk size,
     capped so that every worker gets a chunk).
     """
-    from fluxprobe.probing.nufft import _thread_plan, _upsampfac
-    from fluxprobe.probing.nufft32 import warm_plan
-    from fluxprobe.probing.subbands import MEASURE_MAX_B
-
     s32 = NufftSettings(precision="float32", fftw=fftw32, sub_band=sub_band)
     plan_seconds = warm_plan(band, s32)
     d = NufftSettings(
@@ -550,9 +546,6 @@ def e22_exhaustive_tiers(
     by the band's own rule a 16-sub-band slice would get chunks of 2, and every scan would
     pay its per-chunk costs (points, sorting, exact anchors) 8× as often as in the run it
     stands for."""
-    from fluxprobe.probing.components import extract_components
-    from fluxprobe.probing.nufft import auto_sub_band
-
     band, full = e22_slice_band(stream, fraction)
     sub_band = auto_sub_band(stream.n, full)  # the full band's B, whatever the slice's size
     n_sub = -(-band.count // sub_band)

@@ -44,10 +44,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fluxprobe.probing.adaptive import adaptive_fluxrec
+from fluxprobe.probing.components import naive_components, solve_gram
+from fluxprobe.probing.direct import probe_oracle
 from fluxprobe.probing.flux import FluxFunction
-from fluxprobe.probing.plan import DEFAULT_STEP_FACTOR
+from fluxprobe.probing.kernel import window_kernel
+from fluxprobe.probing.nufft import NufftSettings
+from fluxprobe.probing.opencl import available
+from fluxprobe.probing.plan import DEFAULT_STEP_FACTOR, parse_band, resolve_bands
+from fluxprobe.probing.scan import fluxrec, oracle_result
 
-from .baselines import bin_timestamps, histogram_flux
+from .baselines import bin_timestamps, histogram_flux, oracle_flux
 from .bench_truth import (
     KNOBS,
     Case,
@@ -169,8 +176,6 @@ _DIRECT_MAX_WORK = 3e8  # M·K beyond which the exact direct sums are skipped (~
 
 def plan_size(prep: Prepared, st: Setting) -> tuple[list, list, float]:
     """Band specs of an exhaustive setting, its resolved bands and the band window (s)."""
-    from fluxprobe.probing.plan import parse_band, resolve_bands
-
     w = prep.stream.exposure_s
     fmax = min(prep.case.fmax_hz * st.fmax_scale, prep.stream.nyquist_hz)
     wb = w * st.window
@@ -197,10 +202,6 @@ def run_setting(
     The wall time is the median of up to ``repeats`` runs; runs stop repeating once they
     have taken ``repeat_budget_s`` together (the row says how many ran).  Exhaustive plans
     of more than ``max_frequencies`` are skipped (the row says why)."""
-    from fluxprobe.probing.adaptive import adaptive_fluxrec
-    from fluxprobe.probing.nufft import NufftSettings
-    from fluxprobe.probing.scan import fluxrec
-
     settings = NufftSettings(eps=st.eps, precision=st.precision)
     row = {"scene": prep.case.name, "method": f"fluxrec-{st.mode}", "setting": st.label()}
     row.update(dataclasses.asdict(st))
@@ -217,8 +218,6 @@ def run_setting(
             row["skipped"] = f"M·K = {prep.stream.n * n:.3g} > {_DIRECT_MAX_WORK:.0e}"
             return row
         if st.engine == "opencl":
-            from fluxprobe.probing.opencl import available
-
             if not available():
                 row["skipped"] = "no OpenCL device"
                 return row
@@ -288,11 +287,6 @@ def joint_oracle(prep: Prepared) -> FluxFunction:
     """Probing at the true frequencies with the leakage between close lines removed: the
     window Gram system solved over each cluster of lines closer than 20/W (no dead time),
     or Eq. 85 over all lines (dead time)."""
-    from fluxprobe.probing.components import solve_gram
-    from fluxprobe.probing.direct import probe_oracle
-    from fluxprobe.probing.kernel import window_kernel
-    from fluxprobe.probing.scan import oracle_result
-
     s = prep.stream
     f = np.array(sorted({float(x) for x, _, _ in prep.truth_lines if x > 0}))
     if prep.dead_time_s:
@@ -313,10 +307,6 @@ def joint_oracle(prep: Prepared) -> FluxFunction:
 
 def baseline_rows(prep: Prepared, fluxrec_default: dict | None) -> list[dict]:
     """Seed FLUXREC sum, binning, histogramming and the oracles on the case's stream."""
-    from fluxprobe.probing.components import naive_components
-
-    from .baselines import oracle_flux
-
     s = prep.stream
     rows = []
     base = {"scene": prep.case.name}
@@ -401,12 +391,11 @@ def baseline_rows(prep: Prepared, fluxrec_default: dict | None) -> list[dict]:
 
 def warm_up(executor=None) -> float:
     """One small untimed scan (imports, finufft and FFTW planning); returns its seconds."""
-    from fluxprobe.probing.scan import fluxrec
+    # deferred: heavy (pulls scipy)
     from fluxprobe.probing.simulate import scene_from_dict, simulate
 
     t0 = time.perf_counter()
     s = simulate(scene_from_dict(_tones_near_threshold(0.02)))
-    from fluxprobe.probing.plan import parse_band
 
     fluxrec(s, [parse_band("0:2e5")], executor=executor)
     return time.perf_counter() - t0

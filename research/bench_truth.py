@@ -9,8 +9,10 @@ for what each error means).  Adding a scene is one line in :func:`cases`.
 from __future__ import annotations
 
 import copy
+import json
 import math
 from dataclasses import dataclass, field
+from importlib.resources import files
 
 import numpy as np
 
@@ -151,9 +153,6 @@ def _drift_1f(exposure_s: float = 0.5) -> dict:
 
 
 def _packaged(name: str, **overrides) -> dict:
-    import json
-    from importlib.resources import files
-
     data = json.loads((files("fluxprobe.probing") / "scenes" / f"{name}.json").read_text())
     data.update(overrides)
     return data
@@ -298,7 +297,7 @@ def _lines_of(scene, fmax_hz: float):
         return scene.detected_lines(fmax_hz)[1]
     except SceneError:
         pass
-    from fluxprobe.probing.simulate import scene_from_dict
+    from fluxprobe.probing.simulate import scene_from_dict  # deferred: heavy (pulls scipy)
 
     out = []
     data = scene.model_dump()
@@ -312,6 +311,7 @@ def _lines_of(scene, fmax_hz: float):
 
 def prepare(case: Case) -> Prepared:
     """Simulate the case's scene and sample its analytic flux at the scoring times."""
+    # deferred: heavy (pulls scipy)
     from fluxprobe.probing.simulate import scene_from_dict, simulate
 
     scene = scene_from_dict(case.scene)

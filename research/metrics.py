@@ -16,6 +16,7 @@ import math
 import numpy as np
 
 from fluxprobe.errors import InputError
+from fluxprobe.probing.kernel import window_kernel
 
 __all__ = [
     "band_rmse",
@@ -167,8 +168,6 @@ def window_coefficients(flux, freqs_hz, window_s: float) -> np.ndarray:
     """Window Fourier coefficients ``(1/W)∫_0^W φ(t)e^{−2πift} dt`` of a flux function
     (:class:`~probing.flux.FluxFunction`), exactly: each term ``C e^{2πigt} + c.c.``
     contributes ``C·K((f−g)W) + conj(C)·K((f+g)W)`` (``C = (a/2)e^{iφ}``)."""
-    from fluxprobe.probing.kernel import window_kernel
-
     f = np.atleast_1d(np.asarray(freqs_hz, dtype=np.float64))
     out = np.where(f == 0, flux.dc, 0.0).astype(np.complex128)
     z = 0.5 * flux.amplitudes * np.exp(1j * flux.phases)

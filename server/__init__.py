@@ -8,7 +8,12 @@
 Start it with ``fluxprobe serve``; see ``docs/server.md``.
 """
 
+import logging
+
+import uvicorn
+
 from .app import API_PREFIX, build_app
+from .limits import uvicorn_config
 from .settings import Settings, load_settings
 
 __all__ = ["build_app", "load_settings", "Settings", "API_PREFIX", "serve"]
@@ -21,10 +26,8 @@ def serve(settings: Settings) -> None:
     within ``header_timeout_s``, idle keep-alive connections closed after
     ``keep_alive_timeout_s``, requests cut ``shutdown_timeout_s`` after SIGTERM.
     """
-    import logging
-
+    # deferred: heavy (Dask distributed)
     import distributed  # noqa: F401  (its import configures its loggers; ours wins below)
-    import uvicorn
 
     logging.basicConfig(
         level=settings.log_level.upper(),
@@ -32,6 +35,5 @@ def serve(settings: Settings) -> None:
         force=True,
     )
     logging.getLogger("distributed").setLevel(logging.WARNING)
-    from .limits import uvicorn_config
 
     uvicorn.Server(uvicorn_config(build_app(settings), settings)).run()

@@ -20,9 +20,11 @@ from contextlib import asynccontextmanager
 from pathlib import Path
 
 from fastapi import FastAPI
+from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
 from fastapi.responses import FileResponse, HTMLResponse
 from fastapi.staticfiles import StaticFiles
 
+import fluxprobe
 from fluxprobe import __version__
 from fluxprobe.contract import API_PREFIX
 
@@ -46,8 +48,6 @@ log = logging.getLogger(__name__)
 
 def web_dir() -> Path:
     """The console's static files: ``fluxprobe/web`` when installed, ``web/`` in a checkout."""
-    import fluxprobe
-
     pkg = Path(fluxprobe.__file__).resolve().parent
     for d in (pkg / "web", pkg.parent / "web"):
         if (d / "index.html").is_file():
@@ -57,8 +57,7 @@ def web_dir() -> Path:
 
 def _mount_ui(app: FastAPI) -> None:
     """``/`` (the console), ``/web/*`` (its assets), ``/docs`` and ``/redoc`` (offline)."""
-    import fastapi_offline
-    from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
+    import fastapi_offline  # deferred: heavy (FastAPI)
 
     docs_static = Path(fastapi_offline.__file__).parent / "static"
     web = web_dir()
@@ -196,7 +195,7 @@ class AppState:
 
 def build_app(settings: Settings) -> FastAPI:
     """The daemon's ASGI app for ``settings`` (nothing starts until the lifespan runs)."""
-    from .routes import ROUTERS
+    from .routes import ROUTERS  # deferred: heavy (pulls scipy)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):

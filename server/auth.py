@@ -23,7 +23,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 
-from fluxprobe.errors import AuthenticationError, Conflict, PermissionDenied
+from fluxprobe.errors import AuthenticationError, Conflict, InputError, PermissionDenied
 
 from .db import Database, new_id, utc_now
 
@@ -55,8 +55,6 @@ class TokenStore:
 
     def create(self, name: str, role: str) -> tuple[dict, str]:
         """A new token: (its public row, the secret shown once)."""
-        from fluxprobe.errors import InputError
-
         if role not in ROLES:
             raise InputError(f"role must be one of {', '.join(ROLES)}, got {role!r}")
         if not name or len(name) > 100:

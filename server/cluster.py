@@ -26,6 +26,9 @@ import ipaddress
 import logging
 from urllib.parse import urlsplit
 
+from fluxprobe.probing.parallel import loopback_cluster_kwargs
+from fluxprobe.storage.remote import SECRET_OPTION_WORDS
+
 __all__ = ["check_cluster_settings", "security", "connect", "jobqueue_cluster", "WorkerGate"]
 __all__ += ["CHECKED_PACKAGES", "JOBQUEUE_KINDS"]
 
@@ -53,8 +56,6 @@ def _loopback(host: str) -> bool:
 def check_cluster_settings(s) -> None:
     """Raise ValueError (one line) for cluster settings that cannot work or would put
     cluster traffic on the network in clear text."""
-    from fluxprobe.storage.remote import SECRET_OPTION_WORDS
-
     if s.dask_scheduler_address and s.dask_jobqueue:
         raise ValueError("give dask_scheduler_address or dask_jobqueue, not both")
     tls_files = [s.dask_tls_ca_file, s.dask_tls_cert_file, s.dask_tls_key_file]
@@ -114,7 +115,7 @@ def security(s):
     """The :class:`distributed.security.Security` of the settings' TLS files, or None."""
     if not s.dask_tls_ca_file:
         return None
-    from distributed.security import Security
+    from distributed.security import Security  # deferred: heavy (Dask distributed)
 
     return Security(
         tls_ca_file=str(s.dask_tls_ca_file),
@@ -133,7 +134,7 @@ def jobqueue_cluster(s, **kwargs):
     ``scheduler_options``, ``worker_extra_args``, …).  TLS from ``dask_tls_*``.
     """
     try:
-        import dask_jobqueue
+        import dask_jobqueue  # deferred: optional (dask_jobqueue)
     except ImportError:
         raise ValueError(
             "dask_jobqueue is set but dask-jobqueue is not installed "
@@ -151,7 +152,7 @@ def jobqueue_cluster(s, **kwargs):
 async def connect(s):
     """``(client, cluster)``: an asynchronous Client of the settings' cluster; ``cluster``
     is the one this process owns (None for an external scheduler)."""
-    from distributed import Client, LocalCluster
+    from distributed import Client, LocalCluster  # deferred: heavy (Dask distributed)
 
     if s.dask_scheduler_address:
         client = await Client(s.dask_scheduler_address, asynchronous=True, security=security(s))
@@ -160,7 +161,6 @@ async def connect(s):
         cluster = await jobqueue_cluster(s, asynchronous=True)
         cluster.scale(jobs=int(s.dask_jobqueue.get("jobs", 1)))
         return await Client(cluster, asynchronous=True, security=security(s)), cluster
-    from fluxprobe.probing.parallel import loopback_cluster_kwargs
 
     cluster = await LocalCluster(
         n_workers=s.dask_workers,
@@ -188,7 +188,7 @@ class WorkerGate:
     """Refuses workers whose versions differ from the daemon's (checked as they join)."""
 
     def __init__(self, client) -> None:
-        from distributed.versions import get_versions
+        from distributed.versions import get_versions  # deferred: heavy (Dask distributed)
 
         self.client = client
         self.mine = get_versions(CHECKED_PACKAGES)["packages"]

@@ -23,7 +23,14 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
+
 from fluxprobe.errors import Conflict, InputError, NotFound, PermissionDenied, StorageError
+from fluxprobe.storage import open_acquisition, open_scan, write_ptu
+from fluxprobe.storage.ingest import import_stream_file
+from fluxprobe.storage.layout import CHUNK_RECORDS
+from fluxprobe.storage.ptu import iter_ptu
+from fluxprobe.storage.tttr_records import PICOHARP_T2_WRAP
 
 from .auth import User
 from .db import Database, new_id, utc_now
@@ -69,8 +76,6 @@ class Datasets:
         InputError
             The readers' one-line refusal (nothing is stored).
         """
-        from fluxprobe.storage.ingest import import_stream_file
-
         ds_id = new_id("ds")
         tmp = self.spool / f"{ds_id}.zarr"
         path = self.root / f"{ds_id}.zarr"
@@ -157,8 +162,6 @@ class Datasets:
             return {**out, "complete": False, "n_records": 0}
         try:
             if r["kind"] == "acquisition":
-                from fluxprobe.storage import open_acquisition
-
                 a = open_acquisition(path)
                 out.update(
                     resolution_s=a.resolution_s,
@@ -170,8 +173,6 @@ class Datasets:
                 if isinstance(upload, dict):
                     out.update(origin="upload", filename=upload.get("filename"))
             else:
-                from fluxprobe.storage import open_scan
-
                 s = open_scan(path)
                 out.update(
                     resolution_s=s.resolution_s,
@@ -206,8 +207,6 @@ class Datasets:
         photons are counted in a first pass (over the 1-byte channels for ``.npy``).  A
         scan pixel's ticks (one dwell's worth) are built in memory.
         """
-        import numpy as np
-
         r = self.row(ds_id)
         if fmt not in ("npy", "ptu"):
             raise InputError(f"format must be 'npy' or 'ptu', got {fmt!r}")
@@ -215,8 +214,6 @@ class Datasets:
         if not path.exists():
             raise NotFound(f"dataset {ds_id} has no data yet")
         if r["kind"] == "acquisition":
-            from fluxprobe.storage import open_acquisition
-
             if pixel is not None:
                 raise InputError(f"dataset {ds_id} is an acquisition: drop pixel=")
             a = open_acquisition(path)
@@ -224,8 +221,6 @@ class Datasets:
                 return _npy_stream(a, channel)
             return _ptu_stream(a, channel, f"fluxprobe dataset {ds_id}")
         else:
-            from fluxprobe.storage import open_scan
-
             s = open_scan(path)
             if pixel is None:
                 raise InputError(f"dataset {ds_id} is a {s.nx}x{s.ny} scan: give pixel=INDEX")
@@ -238,7 +233,6 @@ class Datasets:
             np.save(buf, np.ascontiguousarray(ticks, dtype=np.int64), allow_pickle=False)
             data = buf.getvalue()
             return iter([data]), len(data)
-        from fluxprobe.storage import write_ptu
 
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp) / "ticks.ptu"
@@ -256,8 +250,6 @@ class Datasets:
 
 
 def _chunk_ranges(a) -> list[tuple[int, int]]:
-    from fluxprobe.storage.layout import CHUNK_RECORDS
-
     n = a.n_records  # fixed when the reader was opened: a live store streams what was then
     return [(i, min(i + CHUNK_RECORDS, n)) for i in range(0, n, CHUNK_RECORDS)]
 
@@ -265,11 +257,6 @@ def _chunk_ranges(a) -> list[tuple[int, int]]:
 def _ptu_stream(a, channel: int | None, comment: str) -> tuple[Iterator[bytes], int]:
     """An acquisition (of one channel or all) as a PicoHarp T2 ``.ptu``, one store chunk at
     a time (:func:`fluxprobe.storage.ptu.iter_ptu`): (the pieces, the length in bytes)."""
-    import numpy as np
-
-    from fluxprobe.storage.ptu import iter_ptu
-    from fluxprobe.storage.tttr_records import PICOHARP_T2_WRAP
-
     ranges = _chunk_ranges(a)
     if channel is None:
         n = ranges[-1][1] if ranges else 0
@@ -313,8 +300,6 @@ def _npy_stream(a, channel: int | None) -> tuple[Iterator[bytes], int]:
     chunk at a time: (the pieces, the length in bytes).  ``a`` is an open reader: its
     record count is fixed when it was opened, so a store still being written streams
     the records committed then."""
-    import numpy as np
-
     ranges = _chunk_ranges(a)
     if channel is None:
         n = a.n_records

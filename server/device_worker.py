@@ -23,9 +23,12 @@ from __future__ import annotations
 
 import logging
 import os
+import signal
 import threading
 import time
 import traceback
+
+from fluxprobe.errors import Conflict
 
 log = logging.getLogger("fluxprobe.server.device_worker")
 
@@ -39,7 +42,7 @@ def _err(exc: BaseException) -> tuple[str, str]:
 
 class _Run:
     def __init__(self, run_id: str) -> None:
-        from fluxprobe.lab import RunControl
+        from fluxprobe.lab import RunControl  # deferred: see _self_check (fatal, not a crash)
 
         self.id = run_id
         self.control = RunControl()
@@ -106,7 +109,7 @@ class Worker:
             os._exit(3)
 
     def open_devices(self) -> dict:
-        from fluxprobe.lab import Lab
+        from fluxprobe.lab import Lab  # deferred: see _self_check (fatal, not a crash)
 
         self.lab = Lab(self.config["lab"])
         return self.status()
@@ -130,8 +133,6 @@ class Worker:
         return r.id if r is not None and not r.finished.is_set() else None
 
     def _check_idle(self) -> None:
-        from fluxprobe.errors import Conflict
-
         busy = self._busy()
         if busy:
             raise Conflict(f"the devices are busy with {busy}")
@@ -189,8 +190,6 @@ class Worker:
         return self._start(run_id, self._scan, path, params, resume)
 
     def cmd_control(self, run_id: str, action: str) -> dict:
-        from fluxprobe.errors import Conflict
-
         run = self.run
         if run is None or run.id != run_id or self._busy() != run_id:
             raise Conflict(f"{run_id} is not running on the devices")
@@ -201,7 +200,7 @@ class Worker:
 
     # --- runs: fluxprobe.lab's, the ones the CLI runs ----------------------------------
     def _acquire(self, run: _Run, path: str, exposure_s: float, channels, position) -> dict:
-        from fluxprobe.lab import run_acquisition
+        from fluxprobe.lab import run_acquisition  # deferred: see _self_check (fatal, not a crash)
 
         self.event({"type": "run", "run_id": run.id, "state": "running"})
 
@@ -242,7 +241,7 @@ class Worker:
         }
 
     def _scan(self, run: _Run, path: str, p: dict, resume: bool) -> dict:
-        from fluxprobe.lab import run_scan
+        from fluxprobe.lab import run_scan  # deferred: see _self_check (fatal, not a crash)
 
         batch = _PixelBatch(run.id, self.event)
 
@@ -315,14 +314,15 @@ def _self_check() -> None:
     """Import what every run needs before saying ``ready``: a worker that cannot (a
     shadowed package on ``sys.path``, issue 14 finding 1) reports ``fatal``, so ``/health``
     never calls a broken worker ready."""
+    # deferred: a worker that cannot import these reports fatal instead of dying
     from fluxprobe.lab import run_acquisition, run_scan  # noqa: F401
+
+    # deferred: a worker that cannot import these reports fatal instead of dying
     from fluxprobe.storage import AcquisitionWriter, ScanWriter  # noqa: F401
 
 
 def main(conn, config: dict) -> None:
     """Entry point of the spawned worker process."""
-    import signal
-
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the daemon decides when we stop
     logging.basicConfig(
         level=config.get("log_level", "WARNING"),

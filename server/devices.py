@@ -22,6 +22,7 @@ from concurrent.futures import Future
 import fluxprobe.errors as perr
 from fluxprobe import errors as cerr
 
+from . import device_worker
 from .db import utc_now
 from .settings import Settings, lab_config
 
@@ -61,8 +62,6 @@ class DeviceManager:
     # --- lifecycle -----------------------------------------------------------------------
     async def start(self) -> None:
         """Spawn the worker and wait until its devices are open (or it gave up)."""
-        from . import device_worker
-
         self.loop = asyncio.get_running_loop()
         self._stopping = False
         ctx = mp.get_context("spawn")

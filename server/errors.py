@@ -7,6 +7,7 @@ Every error answer has the body ``{"detail": one line, "error": class name,
 from __future__ import annotations
 
 import logging
+import re
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
@@ -75,8 +76,6 @@ def allowed_methods(request: Request) -> str:
     Starlette's own ``Allow`` names only the methods of the first route that matched the
     path, while one path may have several routes (``GET`` and ``POST /scans``).
     """
-    import re
-
     path = request.url.path
     best: tuple[int, set[str]] | None = None  # the most literal template wins
     for template, ops in request.app.openapi().get("paths", {}).items():

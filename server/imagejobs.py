@@ -21,9 +21,12 @@ import math
 from fractions import Fraction
 from pathlib import Path
 
-from fluxprobe.contract import FOREIGN_FIELDS, IMAGE_FIELDS, RENDER_FIELDS
+from fluxprobe.contract import FOREIGN_FIELDS, IMAGE_FIELDS, RENDER_FIELDS, JobCreate
 from fluxprobe.errors import InputError, LimitExceeded
 from fluxprobe.probing.opencl import require_available as require_opencl
+from fluxprobe.probing.plan import parse_band
+from fluxprobe.storage.image import open_image
+from fluxprobe.storage.rendering import check_rgb, parse_render
 
 from .probe_request import job_request
 
@@ -45,8 +48,6 @@ _IMAGE_ENGINES = {"auto": "lattice", "lattice": "lattice", "direct": "direct", "
 
 
 def _default(name: str):
-    from fluxprobe.contract import JobCreate
-
     return JobCreate.model_fields[name].get_default(call_default_factory=True)
 
 
@@ -70,8 +71,6 @@ def exact(value, what: str) -> Fraction:
 
 def _image_params(body: dict) -> dict:
     """The keyword arguments of ``image_scan`` for this body (as ``fluxprobe image``)."""
-    from fluxprobe.probing.plan import parse_band
-
     given = [body.get("frequencies_hz") is not None, body.get("fundamentals_hz") is not None]
     if sum(given) > 1:
         raise InputError("give only one of frequencies_hz and fundamentals_hz")
@@ -167,7 +166,6 @@ def _limits(settings, est: dict) -> None:
 def render_request(body: dict, images) -> object:
     """The :class:`fluxprobe.storage.rendering.RenderRequest` of a render body (the same
     check ``fluxprobe render`` makes of its options)."""
-    from fluxprobe.storage.rendering import parse_render
 
     def text(v):
         return v if v is None or isinstance(v, str) else repr(float(v))
@@ -216,15 +214,11 @@ def estimate_render(settings, sources, body: dict) -> dict:
     for image_job, image_path in sources:
         est = _estimate_one(settings, image_job, image_path, body, req)
     if req.rgb:
-        from fluxprobe.storage.rendering import check_rgb
-
         check_rgb([str(p) for _, p in sources])
     return est
 
 
 def _estimate_one(settings, image_job: dict, image_path: Path, body: dict, req) -> dict:
-    from fluxprobe.storage.image import open_image
-
     if image_job["kind"] != "image":
         raise InputError(
             f"job {image_job['id']} is a {image_job['kind']} job: render needs an image job"

@@ -33,8 +33,11 @@ import asyncio
 import heapq
 import json
 import logging
+import time
 from pathlib import Path
 
+from fluxprobe import __version__
+from fluxprobe.contract import JobPublic
 from fluxprobe.errors import (
     Cancelled,
     Conflict,
@@ -44,9 +47,12 @@ from fluxprobe.errors import (
     PermissionDenied,
 )
 
+from . import imagejobs, tasks
 from .auth import User
+from .cluster import WorkerGate, connect
 from .datasets import Datasets
 from .db import Database, loads, new_id, utc_now
+from .jobstore import JobStore
 from .probe_request import job_request
 from .settings import Settings
 
@@ -200,8 +206,6 @@ class JobQueue:
     def estimate(self, body: dict) -> dict:
         """The estimate of a request of any kind (422 when malformed or over the limits);
         a render job's dataset becomes its image job's."""
-        from . import imagejobs
-
         imagejobs.check_kind_fields(body)
         kind = body.get("kind", "probe")
         if kind == "render":
@@ -266,7 +270,6 @@ class JobQueue:
         pydantic-core), so a long queue never holds the GIL — and with it the event
         loop — for more than one job's worth.
         """
-        from fluxprobe.contract import JobPublic
 
         def dump(rows: list[dict]) -> bytes:
             return b",".join(
@@ -386,8 +389,6 @@ class JobRunner:
     """Takes jobs from the queue in fair order and runs them on Dask."""
 
     def __init__(self, queue: JobQueue, settings: Settings, hub) -> None:
-        from .jobstore import JobStore
-
         self.queue = queue
         self.settings = settings
         self.hub = hub
@@ -402,8 +403,6 @@ class JobRunner:
         self._no_worker_since: float | None = None
 
     async def start(self) -> None:
-        from .cluster import WorkerGate, connect
-
         self.client, self.cluster = await connect(self.settings)
         if self.settings.external_cluster:
             self.gate = WorkerGate(self.client)
@@ -437,7 +436,7 @@ class JobRunner:
             if r["user_id"] != user.id and user.role != "admin":
                 raise PermissionDenied(f"job {job_id} belongs to {r['user']!r}")
             self._cancel_requested.add(job_id)
-            from distributed import Event
+            from distributed import Event  # deferred: heavy (Dask distributed)
 
             try:
                 await Event(_signal_name(job_id, "cancel"), client=self.client).set()
@@ -478,8 +477,6 @@ class JobRunner:
 
     async def _watch_workers(self) -> None:
         """Refuse mismatched workers as they join; note how long no worker was there."""
-        import time
-
         accepted = await self.gate.check()
         if accepted:
             self._no_worker_since = None
@@ -488,8 +485,6 @@ class JobRunner:
 
     def no_worker_for_s(self) -> float:
         """Seconds the external cluster has had no accepted worker (0: it has one)."""
-        import time
-
         if self._no_worker_since is None:
             return 0.0
         return time.monotonic() - self._no_worker_since
@@ -506,8 +501,6 @@ class JobRunner:
     def _spec(self, r: dict, ds: dict, body: dict) -> tuple:
         """The task function and its kind's part of the spec (blocking: a remote store
         stages the inputs; run in a thread)."""
-        from . import imagejobs, tasks
-
         kind = r["kind"]
         if kind == "render":
             images = [self.store.image_ref(j) for j in imagejobs.render_sources(body)]
@@ -523,9 +516,7 @@ class JobRunner:
         }
 
     async def _run(self, r: dict) -> None:
-        from distributed import Event, Variable
-
-        from fluxprobe import __version__
+        from distributed import Event, Variable  # deferred: heavy (Dask distributed)
 
         job_id = r["id"]
         waiter = fut = None
@@ -659,7 +650,7 @@ def _signal_name(job_id: str, what: str) -> str:
 
 def _failure_line(exc: BaseException) -> str:
     """The one line a failed job shows."""
-    from distributed import KilledWorker
+    from distributed import KilledWorker  # deferred: heavy (Dask distributed)
 
     if isinstance(exc, KilledWorker):
         return (

@@ -21,8 +21,10 @@ from __future__ import annotations
 import asyncio
 import json
 
+import uvicorn
 from starlette.exceptions import HTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
+from uvicorn.protocols.http.h11_impl import H11Protocol
 
 __all__ = ["BodyLimit", "HeaderTimeoutH11", "uvicorn_config"]
 
@@ -157,8 +159,6 @@ def _slow_text(timeout_s: float, gap: bool) -> str:
 
 
 def _h11_base():
-    from uvicorn.protocols.http.h11_impl import H11Protocol
-
     return H11Protocol
 
 
@@ -202,8 +202,6 @@ class HeaderTimeoutH11(_h11_base()):
 
 def uvicorn_config(app, settings):
     """The :class:`uvicorn.Config` of ``fluxprobe serve`` for ``settings``."""
-    import uvicorn
-
     protocol = type(
         "HeaderTimeoutH11", (HeaderTimeoutH11,), {"header_timeout_s": settings.header_timeout_s}
     )

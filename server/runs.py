@@ -24,12 +24,16 @@ import asyncio
 import json
 import logging
 import math
+import shutil
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
+from fluxprobe.drivers.galvo import GalvoLimits
 from fluxprobe.errors import Conflict, InputError, NotFound, SceneError
+from fluxprobe.lab.checks import check_acquisition_request, check_scan_request
+from fluxprobe.storage import open_acquisition, open_scan, scan_order
 
 from .auth import User
 from .datasets import Datasets
@@ -54,8 +58,6 @@ class _Preview:
     """
 
     def __init__(self, nx: int, ny: int, pattern: str) -> None:
-        from fluxprobe.storage import scan_order
-
         fx, fy = max(1, math.ceil(nx / PREVIEW_MAX)), max(1, math.ceil(ny / PREVIEW_MAX))
         self.px, self.py = math.ceil(nx / fx), math.ceil(ny / fy)
         ix, iy = scan_order(nx, ny, pattern)
@@ -148,7 +150,7 @@ class RunManager:
         when the scan starts; one line, 422)."""
         if name in (None, "none"):
             return
-        from fluxprobe.probing.simulate.lab import lab_scene
+        from fluxprobe.probing.simulate.lab import lab_scene  # deferred: heavy (pulls scipy)
 
         cfg = lab_config(self.devices.settings)
         if cfg.simulated_tdc:
@@ -161,9 +163,6 @@ class RunManager:
         """Refuse at submission what the run would refuse (``fluxprobe.lab.checks``, with
         the galvo limits and scene ranges the device worker reported at start-up; before
         it is ready, those two are checked when the run starts)."""
-        from fluxprobe.drivers.galvo import GalvoLimits
-        from fluxprobe.lab.checks import check_acquisition_request, check_scan_request
-
         info = self.devices.info or {}
         galvo, tdc = info.get("galvo"), info.get("tdc") or {}
         limits = GalvoLimits(*galvo["limits_deg"]) if galvo and "limits_deg" in galvo else None
@@ -287,8 +286,6 @@ class RunManager:
 
     def _store_records(self, ds_id: str) -> int:
         try:
-            from fluxprobe.storage import open_acquisition
-
             return open_acquisition(self.datasets.row(ds_id)["path"]).n_records
         except Exception:
             return 0
@@ -296,8 +293,6 @@ class RunManager:
     def _store_counts(self, ds_id: str, per_pixel: bool) -> tuple[int, int, list[int]]:
         """(pixels done, photons in them, their counts if ``per_pixel``) of a scan store."""
         try:
-            from fluxprobe.storage import open_scan
-
             s = open_scan(self.datasets.row(ds_id)["path"])
             c = np.asarray(s.counts[: s.pixels_done], dtype=np.int64)
             return int(c.size), int(c.sum()), c.tolist() if per_pixel else []
@@ -457,8 +452,6 @@ class RunManager:
             ds = self.datasets.row(r["dataset_id"])
             resume = kind == "scan" and Path(ds["path"]).exists()
             if not resume and Path(ds["path"]).exists():
-                import shutil
-
                 shutil.rmtree(ds["path"])
         else:
             ds = self.datasets.create(kind, owner, run_id)

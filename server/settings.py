@@ -9,15 +9,19 @@ daemon runs on the simulated lab (the fan scene) in ``./fluxprobe-data``.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import Field, field_validator, model_validator
+from pydantic import Field, ValidationError, field_validator, model_validator
 from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
 
 from fluxprobe.errors import InputError
 from fluxprobe.lab import LAB_SECTIONS, parse_lab_config
+from fluxprobe.probing.mapping_file import read_mapping
 from fluxprobe.storage.pipeline import DEFAULT_MAX_FREQUENCIES, ESTIMATE_RATE_FREQ_PER_S
+
+from .cluster import check_cluster_settings
 
 __all__ = ["Settings", "lab_config", "load_settings"]
 
@@ -151,8 +155,6 @@ class Settings(BaseSettings):
 
     @model_validator(mode="after")
     def _cluster(self) -> Settings:
-        from .cluster import check_cluster_settings
-
         check_cluster_settings(self)
         return self
 
@@ -185,8 +187,6 @@ class _FileSource(PydanticBaseSettingsSource):
 
 def read_config_file(path: str | Path) -> dict:
     """A JSON or YAML mapping of settings fields."""
-    from fluxprobe.probing.mapping_file import read_mapping
-
     return read_mapping(path, what="config", empty_ok=True)
 
 
@@ -198,10 +198,6 @@ def load_settings(config_file: str | Path | None = None, **overrides: Any) -> Se
     InputError
         Unreadable config or invalid values (one line naming the fields).
     """
-    import os
-
-    from pydantic import ValidationError
-
     path = config_file or os.environ.get("FLUXPROBE_CONFIG")
     data = read_config_file(path) if path else {}
     overrides = {k: v for k, v in overrides.items() if v is not None}

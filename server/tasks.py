@@ -32,6 +32,18 @@ import time
 import uuid
 from pathlib import Path
 
+import numpy as np
+
+from fluxprobe import __version__
+from fluxprobe.errors import Cancelled
+from fluxprobe.probing.pipeline import ProbeRequest
+from fluxprobe.storage.imaging import image_scan
+from fluxprobe.storage.pipeline import probe_dataset, write_probe_results
+from fluxprobe.storage.remote import get_tree, join, put_marker, put_tree
+from fluxprobe.storage.rendering import render, write_render
+
+from .imagejobs import render_request
+
 __all__ = ["run_probe_job", "run_image_job", "run_render_job"]
 
 _POLL_S = 0.25
@@ -40,7 +52,7 @@ _POLL_S = 0.25
 def _client():
     """The worker's Dask client, or None outside a worker (a direct call)."""
     try:
-        from distributed import get_client, get_worker
+        from distributed import get_client, get_worker  # deferred: optional (distributed)
 
         get_worker()
         return get_client()
@@ -50,7 +62,7 @@ def _client():
 
 def _worker_address() -> str | None:
     try:
-        from distributed import get_worker
+        from distributed import get_worker  # deferred: optional (distributed)
 
         return get_worker().address
     except (ImportError, ValueError):
@@ -66,7 +78,7 @@ class _Signals:
         self._cancel = self._progress = None
         client = _client() if names else None
         if client is not None:
-            from distributed import Event, Variable
+            from distributed import Event, Variable  # deferred: heavy (Dask distributed)
 
             self._cancel = Event(names["cancel"], client=client)
             self._progress = Variable(names["progress"], client=client)
@@ -97,8 +109,6 @@ class _Signals:
 
 def _check_version(spec: dict) -> None:
     """Refuse to run a job of a daemon with another fluxprobe (one line)."""
-    from fluxprobe import __version__
-
     want = spec.get("fluxprobe_version")
     if want and want != __version__:
         raise RuntimeError(
@@ -117,7 +127,7 @@ class _Workspace:
         self.remote = "url" in self.output
         self.scratch = None
         if self.remote:
-            from distributed import get_worker
+            from distributed import get_worker  # deferred: heavy (Dask distributed)
 
             try:
                 base = get_worker().local_directory
@@ -133,7 +143,6 @@ class _Workspace:
         """A local path of the input ``ref`` (a URL: copied into the scratch folder)."""
         if "path" in ref:
             return ref["path"]
-        from fluxprobe.storage.remote import get_tree
 
         name = ref["url"].rstrip("/").rsplit("/", 1)[-1]
         dest = self.scratch / "in" / name
@@ -146,7 +155,6 @@ class _Workspace:
         with ``COMMITTED`` last, their names in the summary (the daemon installs them)."""
         if not self.remote:
             return summary
-        from fluxprobe.storage.remote import join, put_marker, put_tree
 
         url, options = self.output["url"], self.output.get("options")
         attempt = join(url, f"{time.strftime('%Y%m%dT%H%M%S')}-{uuid.uuid4().hex[:8]}")
@@ -190,9 +198,6 @@ def run_probe_job(job_id: str, spec: dict) -> dict:
         ``{"result_store", "result_json", "n_pixels", "n_components", "runtime_s",
         "worker"}`` (remote: also ``attempt`` and ``files``).
     """
-    from fluxprobe.probing.pipeline import ProbeRequest
-    from fluxprobe.storage.pipeline import probe_dataset, write_probe_results
-
     t0 = time.perf_counter()
     sig = _Signals(spec.get("signals"))
     sig.report(0, 1, force=True)
@@ -232,8 +237,6 @@ def _write_json(path: Path, data) -> None:
 
 
 def _finite_max(a) -> float | None:
-    import numpy as np
-
     a = np.asarray(a)
     a = a[np.isfinite(a)]
     return float(a.max()) if a.size else None
@@ -241,7 +244,6 @@ def _finite_max(a) -> float | None:
 
 def _stepper(sig: _Signals, total_extra: int = 1):
     """A progress callback that also stops the run when the job is cancelled."""
-    from fluxprobe.errors import Cancelled
 
     def progress(done: int, total: int) -> None:
         if sig.should_stop():
@@ -261,8 +263,6 @@ def run_image_job(job_id: str, spec: dict) -> dict:
         ``input`` (the scan store), ``params`` (keyword arguments of ``image_scan``),
         ``output``, ``provenance``, ``signals``.
     """
-    from fluxprobe.storage.imaging import image_scan
-
     t0 = time.perf_counter()
     sig = _Signals(spec.get("signals"))
     sig.report(0, 1, force=True)
@@ -306,12 +306,6 @@ def run_render_job(job_id: str, spec: dict) -> dict:
         ``images`` (input refs of one image store, or three for RGB), ``body`` (the
         job's render fields), ``output``, ``signals``.
     """
-    import numpy as np
-
-    from fluxprobe.storage.rendering import render, write_render
-
-    from .imagejobs import render_request
-
     t0 = time.perf_counter()
     sig = _Signals(spec.get("signals"))
     sig.report(0, 1, force=True)
@@ -366,8 +360,6 @@ def run_render_job(job_id: str, spec: dict) -> dict:
 
 
 def dask_setup(worker) -> None:
-    """The hook of ``dask worker --preload fluxprobe.server.tasks``: import the three
-    pipelines when the worker starts, so that its first job does not pay for it."""
-    import fluxprobe.storage.imaging  # noqa: F401
-    import fluxprobe.storage.pipeline  # noqa: F401
-    import fluxprobe.storage.rendering  # noqa: F401
+    """The hook of ``dask worker --preload fluxprobe.server.tasks``. Preloading this module
+    imports the three pipelines (at its top) when the worker starts, so that its first job
+    does not pay for it; nothing is left to do here."""

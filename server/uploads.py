@@ -21,6 +21,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from python_multipart.exceptions import FormParserError
+from python_multipart.multipart import MultipartParser, parse_options_header
 from starlette.concurrency import run_in_threadpool
 from starlette.requests import ClientDisconnect, Request
 
@@ -108,8 +110,6 @@ class _Form:
         self._header_name = self._header_value = b""
 
     def _headers_done(self) -> None:
-        from python_multipart.multipart import parse_options_header
-
         _, opts = parse_options_header(self._disposition)
         name = opts.get(b"name")
         if name is None:
@@ -198,9 +198,6 @@ async def receive_upload(
     InputError
         Not multipart/form-data, malformed, no file part, unknown or oversized fields.
     """
-    from python_multipart.exceptions import FormParserError
-    from python_multipart.multipart import MultipartParser, parse_options_header
-
     ctype, params = parse_options_header(request.headers.get("content-type", ""))
     if ctype != b"multipart/form-data" or not params.get(b"boundary"):
         raise InputError(

@@ -23,9 +23,10 @@ import numpy as np
 import zarr
 from zarr.codecs import BloscCodec
 
+from fluxprobe import __version__
 from fluxprobe.errors import InputError, StorageError
 
-from .layout import CHUNK_KEY_ENCODING, LOCK_NAME
+from .layout import CHANNEL_FILL, CHUNK_KEY_ENCODING, LOCK_NAME, TICK_FILL
 
 try:  # pragma: no cover - Windows has no fcntl; the lock is then advisory only
     import fcntl
@@ -61,8 +62,6 @@ def utc_now() -> str:
 
 def software_version() -> str:
     """The fluxprobe version that writes a store (the root package's ``__version__``)."""
-    from fluxprobe import __version__
-
     return __version__
 
 
@@ -210,8 +209,6 @@ def create_array(
 def create_event_arrays(group: zarr.Group, length: int, chunk: int) -> None:
     """The ``ticks`` (int64) and ``channels`` (uint8) columns of an event table — photons
     of an acquisition or a scan, or their markers — with the format's fill values."""
-    from .layout import CHANNEL_FILL, TICK_FILL
-
     create_array(
         group,
         "ticks",

@@ -22,11 +22,14 @@ from __future__ import annotations
 
 import logging
 import time
+from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
 
 from fluxprobe.errors import InputError, StorageError
+from fluxprobe.probing.deadtime import compensate
+from fluxprobe.probing.display import lattice_weights
 from fluxprobe.probing.imaging import (
     Alignment,
     FrequencySet,
@@ -35,11 +38,14 @@ from fluxprobe.probing.imaging import (
     discover_set,
     expand_lattice,
     frame_means,
+    frame_times,
     histogram_frames,
+    origin_rotation,
     probe_pixels,
     refine_set,
     series_offset,
 )
+from fluxprobe.probing.phase import cycles_words
 
 from .image import open_image, write_image
 from .scalebar import scan_geometry
@@ -390,10 +396,6 @@ def _scan_filter(attrs: dict) -> str | None:
 
 def _compensate(scan, ticks, fset, al, dead_time_s, coef, dc):
     """Dead-time compensated coefficients per pixel (the incident flux, E.5)."""
-    from fluxprobe.probing.deadtime import compensate
-    from fluxprobe.probing.imaging import origin_rotation
-    from fluxprobe.probing.phase import cycles_words
-
     hi, lo = cycles_words(fset.frequencies, scan.resolution)
     out, dco = coef.copy(), dc.copy()
     conds = []
@@ -444,8 +446,6 @@ def render_image(
         dc = im.offset.reshape(-1)  # the series' constant: it integrates to N over the dwell
         c = im.coefficients().reshape(dc.size, -1)
         if method == "probing":
-            from fluxprobe.probing.display import lattice_weights
-
             orders = im.orders
             if orders.shape[0] == c.shape[1]:
                 wk = lattice_weights(orders)
@@ -520,10 +520,6 @@ def render_frames(
     times_s : float64[N]
         Start of each frame in common time (s).
     """
-    from fractions import Fraction
-
-    from fluxprobe.probing.imaging import frame_times
-
     kw = {"method": method, "scan_path": scan_path, "bin_s": bin_s}
     if step_s is None or Fraction(step_s) == 1 / Fraction(fps):
         fr = render_image(image_path, fps=fps, start_s=start_s, n_frames=n_frames, **kw)

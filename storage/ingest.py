@@ -38,6 +38,7 @@ from fluxprobe.probing.phase import exact_resolution
 from .acquisition import AcquisitionReader, AcquisitionWriter
 from .exposure import LAST_RECORD
 from .inputs import PICOQUANT_SUFFIXES
+from .ptu import header_summary, read_ptu
 
 __all__ = [
     "NPY_SUFFIX",
@@ -230,8 +231,6 @@ def import_picoquant(
     StorageError
         ``dest`` not writable.
     """
-    from .ptu import header_summary, read_ptu
-
     src, dest = Path(src), Path(dest)
     name = name or str(src)
     try:

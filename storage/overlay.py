@@ -43,7 +43,7 @@ def draw_stamp(image, text: str) -> bool:
     bool
         Whether it was drawn.
     """
-    from PIL import ImageDraw
+    from PIL import ImageDraw  # deferred: heavy (Pillow), images only
 
     draw = ImageDraw.Draw(image)
     x0, _, x1, _ = draw.textbbox((MARGIN_PX, 2), text)

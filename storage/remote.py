@@ -23,6 +23,10 @@ import os
 from pathlib import Path
 from typing import Any
 
+import fsspec
+
+from fluxprobe.errors import StorageError
+
 __all__ = ["filesystem", "join", "put_tree", "get_tree", "put_marker", "has_marker"]
 __all__ += ["remove", "read_text", "SECRET_OPTION_WORDS"]
 
@@ -41,10 +45,6 @@ def filesystem(url: str, options: dict[str, Any] | None = None):
     StorageError
         An unknown protocol, or its backend (e.g. s3fs) not installed.
     """
-    import fsspec
-
-    from fluxprobe.errors import StorageError
-
     try:
         return fsspec.core.url_to_fs(url, **dict(options or {}))
     except (ImportError, ValueError) as exc:
@@ -100,8 +100,6 @@ def get_tree(url: str, local: str | Path, options: dict | None = None) -> int:
     StorageError
         Nothing at ``url``.
     """
-    from fluxprobe.errors import StorageError
-
     local = Path(local)
     fs, root = filesystem(url, options)
     fs.invalidate_cache()

@@ -31,6 +31,10 @@ import numpy as np
 
 from fluxprobe.errors import InputError
 
+from .image import open_image
+from .imaging import render_frames
+from .video import write_frames, write_sheet
+
 __all__ = ["RenderRequest", "Rendered", "parse_render", "render", "write_render", "rate_label"]
 
 _RGB_FILTERS = ("red", "green", "blue")
@@ -201,8 +205,6 @@ def _gains(gains) -> tuple[float, float, float]:
 
 def check_rgb(paths) -> None:
     """Refuse three image stores that cannot be channels of one video (one line)."""
-    from .image import open_image
-
     ims = [open_image(p) for p in paths]
     r = ims[0]
     for c, im, p in zip(_RGB_FILTERS, ims, paths):
@@ -235,8 +237,6 @@ def check_rgb(paths) -> None:
 
 
 def _frames(req: RenderRequest, fps, start, step, n, progress=None):
-    from .imaging import render_frames
-
     kw = {"method": req.method, "bin_s": req.bin_s}
     if not req.rgb:
         return render_frames(
@@ -255,8 +255,6 @@ def render(req: RenderRequest, progress=None) -> Rendered:
 
     ``progress(done, total)`` is called after each row (or zoom frame).
     """
-    from .image import open_image
-
     if req.rgb:
         check_rgb(req.images)
     geometry = open_image(req.images[0]).geometry if req.scale_bar else None
@@ -290,8 +288,6 @@ def write_render(rendered: Rendered, req: RenderRequest, out) -> Path:
     """Write ``rendered`` to ``out``: ``.npy`` raw (:meth:`Rendered.raw`), a ``.png``
     sheet (several rates, or several frames of one rate), else a video
     (:func:`storage.video.write_frames`)."""
-    from .video import write_frames, write_sheet
-
     out = Path(out)
     tone = dict(req.tone)
     if out.suffix.lower() == ".npy":

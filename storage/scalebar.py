@@ -55,7 +55,7 @@ def scan_geometry(attrs: dict) -> dict | None:
         along an axis of one pixel), ``basis`` (how they were derived), ``distance_m``
         (the reference plane, mm only), ``x_range``/``y_range`` (the grid, deg).
     """
-    from fluxprobe.probing.simulate.lab import LAB_SCENES
+    from fluxprobe.probing.simulate.lab import LAB_SCENES  # deferred: heavy (pulls scipy)
 
     nx, ny = int(attrs.get("nx", 0)), int(attrs.get("ny", 0))
     xr, yr = attrs.get("x_range"), attrs.get("y_range")
@@ -124,7 +124,7 @@ def draw_bar(image, bar) -> bool:
     bool
         Whether it was drawn.
     """
-    from PIL import ImageDraw
+    from PIL import ImageDraw  # deferred: heavy (Pillow), images only
 
     if bar is None:
         return False

@@ -18,6 +18,9 @@ import numpy as np
 from fluxprobe.errors import InputError, StorageError
 from fluxprobe.probing.imaging import tone_map
 
+from .overlay import draw_stamp
+from .scalebar import choose_bar, draw_bar
+
 __all__ = ["write_frames", "write_sheet", "frame_label", "to_rgb"]
 
 
@@ -32,7 +35,7 @@ def frame_label(t_s: float) -> str:
 
 def to_rgb(values: np.ndarray, cmap: str = "inferno", scale: int = 1) -> np.ndarray:
     """Display values [..., ny, nx] in [0, 1] → uint8 RGB [..., ny·scale, nx·scale, 3]."""
-    import matplotlib
+    import matplotlib  # deferred: heavy (matplotlib), plots only
 
     try:
         cm = matplotlib.colormaps[cmap]
@@ -47,10 +50,7 @@ def to_rgb(values: np.ndarray, cmap: str = "inferno", scale: int = 1) -> np.ndar
 def _images(
     frames, times, *, norm, gamma, gain, cmap, scale, stamp, labels=None, each=False, bar=None
 ):
-    from PIL import Image
-
-    from .overlay import draw_stamp
-    from .scalebar import choose_bar, draw_bar
+    from PIL import Image  # deferred: heavy (Pillow), images only
 
     bar = choose_bar(bar, frames.shape[2], scale)
 
@@ -160,7 +160,7 @@ def _write_mp4(out: Path, ims, fps_display: float) -> None:
 
     yuv420p halves the chroma planes, so the frame is padded with black to even width and
     height (one column or row at most); it is never rescaled."""
-    import imageio_ffmpeg
+    import imageio_ffmpeg  # deferred: heavy (ffmpeg lookup), videos only
 
     w, h = ims[0].size
     pw, ph = w + w % 2, h + h % 2
@@ -208,7 +208,7 @@ def write_sheet(
     geometry : dict, optional
         Scale bar on every frame (as :func:`write_frames`).
     """
-    from PIL import Image, ImageDraw
+    from PIL import Image, ImageDraw  # deferred: heavy (Pillow), images only
 
     out = Path(out)
     if out.suffix.lower() != ".png":

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import os
 import sys
 import time
 from pathlib import Path
+
+from fluxprobe.errors import InputError, StreamError
 
 
 class HelpText:
@@ -23,7 +26,7 @@ class HelpText:
 
 
 def _default_cap() -> str:
-    from fluxprobe.storage.pipeline import DEFAULT_MAX_FREQUENCIES
+    from fluxprobe.storage.pipeline import DEFAULT_MAX_FREQUENCIES  # deferred: fast CLI startup
 
     return f"{DEFAULT_MAX_FREQUENCIES:g}".replace("e+", "e")
 
@@ -35,8 +38,6 @@ DEFAULT_CAP = HelpText(_default_cap)
 
 def si_float(text: str) -> float:
     """argparse type: a finite float such as ``3e6`` (SI floats)."""
-    import argparse
-
     try:
         x = float(text)
     except ValueError:
@@ -47,8 +48,6 @@ def si_float(text: str) -> float:
 
 
 def positive_float(text: str) -> float:
-    import argparse
-
     x = si_float(text)
     if x <= 0:
         raise argparse.ArgumentTypeError(f"must be positive: {text!r}")
@@ -62,10 +61,7 @@ def exact_seconds(text: str):
     two decimals (``1/256e9``) becomes the exact :class:`fractions.Fraction` it writes,
     never a float: every digit given is kept.
     """
-    import argparse
-
-    from fluxprobe.errors import InputError
-    from fluxprobe.probing.phase import parse_exact
+    from fluxprobe.probing.phase import parse_exact  # deferred: fast CLI startup
 
     try:
         x = parse_exact(text, name="time in seconds")
@@ -97,10 +93,9 @@ def read_frequencies(text: str):
     An existing file wins; otherwise the text must be a comma list of numbers.
     Returns float64[K].
     """
-    import numpy as np
+    import numpy as np  # deferred: fast CLI startup, heavy (numpy)
 
-    from fluxprobe.errors import InputError
-    from fluxprobe.probing.pipeline import parse_frequency_list
+    from fluxprobe.probing.pipeline import parse_frequency_list  # deferred: fast CLI startup
 
     p = Path(text)
     if p.is_file():
@@ -143,8 +138,7 @@ def load_stream(
     ``.npy`` is memory-mapped and a store read chunk by chunk, never loaded whole.
     """
 
-    from fluxprobe.errors import InputError, StreamError
-    from fluxprobe.probing.stream import Stream
+    from fluxprobe.probing.stream import Stream  # deferred: fast CLI startup
 
     p = Path(path)
     if not p.exists():
@@ -160,7 +154,7 @@ def load_stream(
         res = resolution_s if resolution_s is not None else meta.get("resolution_s")
         if res is None:
             raise InputError(f"{path}: give --resolution SECONDS (the tick length)")
-        from fluxprobe.storage.inputs import open_npy
+        from fluxprobe.storage.inputs import open_npy  # deferred: fast CLI startup
 
         exp = exposure_s if exposure_s is not None else meta.get("exposure_s")
         source = "--exposure" if exposure_s is not None else ("sidecar" if exp else None)
@@ -169,7 +163,7 @@ def load_stream(
         except StreamError as exc:
             raise StreamError(f"{path}: {exc}") from None
     try:
-        from fluxprobe import storage
+        from fluxprobe import storage  # deferred: optional (fluxprobe)
 
         open_input = storage.open_input
     except (ImportError, AttributeError):

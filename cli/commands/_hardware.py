@@ -7,16 +7,17 @@ Heavy imports happen inside the functions.
 
 from __future__ import annotations
 
+import logging
 import math
+import os
+
+from fluxprobe.errors import InputError
 
 
 def quiet_library_logs() -> None:
     """Keep driver warnings (retries, overruns) off the terminal: the command reports
     faults itself in one line.  Logging stays untouched when the application configured
     it (root handlers exist) or ``FLUXPROBE_DEBUG=1``."""
-    import logging
-    import os
-
     root = logging.getLogger()
     if not root.handlers and os.environ.get("FLUXPROBE_DEBUG") != "1":
         root.addHandler(logging.NullHandler())
@@ -24,8 +25,6 @@ def quiet_library_logs() -> None:
 
 def parse_pair(text: str, what: str) -> tuple[float, float]:
     """``"A,B"`` → two finite floats (argparse-friendly errors via InputError)."""
-    from fluxprobe.errors import InputError
-
     parts = text.split(",")
     try:
         a, b = (float(v) for v in parts)
@@ -38,7 +37,7 @@ def parse_pair(text: str, what: str) -> tuple[float, float]:
 
 def open_lab(args, *, need_galvo: bool):
     """The :class:`fluxprobe.lab.Lab` of ``--config FILE``, ``--scene`` and ``--fast``."""
-    from fluxprobe.lab import Lab, load_lab_config
+    from fluxprobe.lab import Lab, load_lab_config  # deferred: fast CLI startup
 
     config = load_lab_config(args.config).with_overrides(
         scene=args.scene, paced=False if args.fast else None

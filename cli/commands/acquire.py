@@ -12,7 +12,13 @@ is :func:`fluxprobe.lab.run_acquisition`, the one the daemon runs.
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
+from fluxprobe.errors import DeviceError, InputError
+
 from ._common import positive_float
+from ._hardware import open_lab, parse_pair, quiet_library_logs
 
 
 def register(sub) -> None:
@@ -70,14 +76,10 @@ class _Line:
     """Real-time progress on stderr (only when it is a terminal)."""
 
     def __init__(self, exposure_s: float, enabled: bool) -> None:
-        import sys
-
         self.exposure_s = exposure_s
         self.enabled = enabled and sys.stderr.isatty()
 
     def __call__(self, p) -> None:
-        import sys
-
         if not self.enabled:
             return
         rate = p.photons / p.device_s if p.device_s > 0 else 0.0
@@ -91,13 +93,8 @@ class _Line:
 
 
 def run(args) -> int:
-    from pathlib import Path
-
-    from fluxprobe.drivers.tdc import check_exposure
-    from fluxprobe.errors import DeviceError, InputError
-    from fluxprobe.lab import run_acquisition
-
-    from ._hardware import open_lab, parse_pair, quiet_library_logs
+    from fluxprobe.drivers.tdc import check_exposure  # deferred: fast CLI startup
+    from fluxprobe.lab import run_acquisition  # deferred: fast CLI startup
 
     quiet_library_logs()
 

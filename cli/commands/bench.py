@@ -13,12 +13,19 @@ plan's knobs change (``research.bench_reconstruction``); it writes ``reconstruct
 
 from __future__ import annotations
 
+import json
+import os
+import time
+from pathlib import Path
+
+from fluxprobe.errors import InputError
+
 from ._common import HelpText
 
 
 def _scene_names() -> str:
     """The benchmark's scenes, as :func:`research.bench_truth.cases` names them."""
-    from fluxprobe.research.bench_truth import cases
+    from fluxprobe.research.bench_truth import cases  # deferred: fast CLI startup
 
     return ", ".join(c.name for c in cases(quick=True))
 
@@ -90,9 +97,8 @@ def register(sub) -> None:
 
 
 def _machine() -> dict:
-    import os
-    import platform
-    import subprocess
+    import platform  # deferred: fast CLI startup (platform)
+    import subprocess  # deferred: fast CLI startup (subprocess)
 
     try:
         commit = subprocess.run(
@@ -110,16 +116,11 @@ def _machine() -> dict:
 
 
 def run(args) -> int:
-    import json
-    import time
-    from pathlib import Path
+    import numpy as np  # deferred: fast CLI startup, heavy (numpy)
 
-    import numpy as np
-
-    from fluxprobe.errors import InputError
-    from fluxprobe.probing.nufft import NufftSettings
-    from fluxprobe.probing.opencl import available
-    from fluxprobe.research import bench
+    from fluxprobe.probing.nufft import NufftSettings  # deferred: fast CLI startup
+    from fluxprobe.probing.opencl import available  # deferred: fast CLI startup
+    from fluxprobe.research import bench  # deferred: fast CLI startup
 
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
@@ -176,7 +177,7 @@ def run(args) -> int:
                 f"{r['n_components']} components{rec}"
             )
     elif args.target == "e21":
-        import dataclasses
+        import dataclasses  # deferred: fast CLI startup (dataclasses)
 
         if not 0 < args.fraction <= 1:
             raise InputError(f"--fraction must be in (0, 1], got {args.fraction!r}")
@@ -286,8 +287,6 @@ def _tier_line(r: dict) -> str:
 
 
 def _parse_sizes(text: str) -> list[tuple[int, int]]:
-    from fluxprobe.errors import InputError
-
     sizes = []
     for part in text.split(","):
         try:
@@ -301,9 +300,6 @@ def _parse_sizes(text: str) -> list[tuple[int, int]]:
 
 
 def _write(out, info, rows, t_start, final: bool = True) -> dict:
-    import json
-    import time
-
     report = {
         "machine": info,
         "rows": rows,
@@ -358,7 +354,7 @@ def _markdown(rows, info) -> str:
 def _error_time(ax, rows, y, color, label, marker_of, *, front_rows=None) -> None:
     """Scatter rows' (seconds, y) on log axes in one colour, markers by ``marker_of(row)``
     (open where extrapolated), and draw the Pareto front of ``front_rows`` (default all)."""
-    from fluxprobe.research.bench import pareto
+    from fluxprobe.research.bench import pareto  # deferred: fast CLI startup
 
     for r in rows:
         ax.loglog(
@@ -382,10 +378,10 @@ def _error_time(ax, rows, y, color, label, marker_of, *, front_rows=None) -> Non
 
 
 def _plot(rows, path) -> None:
-    import matplotlib
+    import matplotlib  # deferred: fast CLI startup, heavy (matplotlib), plots only
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # deferred: fast CLI startup, heavy (matplotlib), plots only
 
     cases = sorted({r.get("case", "") for r in rows if "skipped" not in r})
     fig, ax = plt.subplots(figsize=(9, 6))
@@ -420,11 +416,7 @@ def _plot(rows, path) -> None:
 
 # ----------------------------------------------------------------------------- reconstruction
 def _reconstruction(args, out, info, t_start) -> int:
-    import json
-    import time
-
-    from fluxprobe.errors import InputError
-    from fluxprobe.research import bench_reconstruction as br
+    from fluxprobe.research import bench_reconstruction as br  # deferred: fast CLI startup
 
     names = [c.name for c in br.cases(args.quick)]
     for name in args.scene or []:
@@ -518,10 +510,10 @@ def _recon_markdown(rows, info, quick) -> str:
 
 
 def _recon_plot(rows, path) -> None:
-    import matplotlib
+    import matplotlib  # deferred: fast CLI startup, heavy (matplotlib), plots only
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # deferred: fast CLI startup, heavy (matplotlib), plots only
 
     ok = [r for r in rows if "skipped" not in r and r.get("seconds", 0) > 0]
     if not ok:

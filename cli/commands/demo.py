@@ -16,9 +16,11 @@ with the seed's multi-band scheme — 0–3 MHz at 1 Hz on the whole second, 3 M
 
 from __future__ import annotations
 
+import json
 import time
+from pathlib import Path
 
-from ._common import DEFAULT_CAP
+from ._common import DEFAULT_CAP, Progress, write_json
 
 
 def register(sub) -> None:
@@ -57,25 +59,21 @@ def register(sub) -> None:
 
 
 def builtin_scene_path(name: str = "figure1"):
-    from importlib import resources
+    from importlib import resources  # deferred: fast CLI startup (importlib.resources)
 
     return resources.files("fluxprobe.probing").joinpath("scenes", f"{name}.json")
 
 
 def run(args) -> int:
-    import json
-    from pathlib import Path
+    import numpy as np  # deferred: fast CLI startup, heavy (numpy)
 
-    import numpy as np
+    from fluxprobe.probing.flux import FluxFunction  # deferred: fast CLI startup
+    from fluxprobe.probing.nufft import NufftSettings  # deferred: fast CLI startup
+    from fluxprobe.probing.plan import parse_band  # deferred: fast CLI startup
+    from fluxprobe.probing.scan import fluxrec  # deferred: fast CLI startup
+    from fluxprobe.probing.simulate import load_scene, simulate  # deferred: fast CLI startup
 
-    from fluxprobe.probing.flux import FluxFunction
-    from fluxprobe.probing.nufft import NufftSettings
-    from fluxprobe.probing.plan import parse_band
-    from fluxprobe.probing.scan import fluxrec
-    from fluxprobe.probing.simulate import load_scene, simulate
-
-    from .. import plots
-    from ._common import Progress, write_json
+    from .. import plots  # deferred: fast CLI startup
 
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
@@ -102,7 +100,7 @@ def run(args) -> int:
     fmax = 500e6 if args.quick else args.high_band_max
     bands = [parse_band("0:3e6"), parse_band(f"3e6:{fmax:g}@0.1")]
     bar = Progress("probe", enabled=False if args.quiet else None)
-    from fluxprobe.storage.pipeline import DEFAULT_MAX_FREQUENCIES
+    from fluxprobe.storage.pipeline import DEFAULT_MAX_FREQUENCIES  # deferred: fast CLI startup
 
     cap = args.max_frequencies or DEFAULT_MAX_FREQUENCIES
     res = fluxrec(
@@ -176,7 +174,7 @@ def run(args) -> int:
 
 def _compare(flux, dc_true, truth, res) -> dict:
     """Match components to true lines (nearest within 1/W of the component's band)."""
-    import numpy as np
+    import numpy as np  # deferred: fast CLI startup, heavy (numpy)
 
     tf = np.array([f for f, _, _ in truth])
     ta = np.array([a for _, a, _ in truth])

@@ -11,6 +11,11 @@ size; ``--mode medium`` what fits minutes on a laptop; the default is the seed's
 from __future__ import annotations
 
 import math
+from pathlib import Path
+
+from fluxprobe.errors import InputError
+
+from ._common import write_json
 
 NAMES = ("pulse-train", "dead-time", "normality", "nlos", "e23")
 
@@ -42,12 +47,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from pathlib import Path
-
-    from fluxprobe.errors import InputError
-    from fluxprobe.research.experiments import get_experiment
-
-    from ._common import write_json
+    from fluxprobe.research.experiments import get_experiment  # deferred: fast CLI startup
 
     mode = args.mode or ("quick" if args.quick else "full")
     if args.quick and args.mode not in (None, "quick"):
@@ -111,10 +111,10 @@ REPORTERS = {"e23": report_e23}
 
 # ----------------------------------------------------------------------------- plots
 def _plt():
-    import matplotlib
+    import matplotlib  # deferred: fast CLI startup, heavy (matplotlib), plots only
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # deferred: fast CLI startup, heavy (matplotlib), plots only
 
     return plt
 
@@ -126,7 +126,7 @@ def _save(fig, path) -> str:
 
 
 def plot_pulse_train(result, out, stem) -> list[str]:
-    import numpy as np
+    import numpy as np  # deferred: fast CLI startup, heavy (numpy)
 
     plt = _plt()
     trains = result.summary["trains"]
@@ -251,7 +251,7 @@ def plot_dead_time(result, out, stem) -> list[str]:
 
 
 def _ellipse(ax, mu, c, k, **kw):
-    import numpy as np
+    import numpy as np  # deferred: fast CLI startup, heavy (numpy)
 
     lam, vec = np.linalg.eigh(c)
     th = np.linspace(0, 2 * math.pi, 200)
@@ -260,7 +260,7 @@ def _ellipse(ax, mu, c, k, **kw):
 
 
 def plot_normality(result, out, stem) -> list[str]:
-    import numpy as np
+    import numpy as np  # deferred: fast CLI startup, heavy (numpy)
 
     plt = _plt()
     cfg = result.config
@@ -335,7 +335,7 @@ def plot_nlos(result, out, stem) -> list[str]:
 def plot_e23(result, out, stem) -> list[str]:
     """Figure 9 of the seed: the reconstructed train over four periods of absolute time,
     one pulse with the TCSPC histogram and the truth, and a zoom on its peak."""
-    import numpy as np
+    import numpy as np  # deferred: fast CLI startup, heavy (numpy)
 
     plt = _plt()
     a = result.arrays

@@ -9,12 +9,15 @@ sync and marker records (``--alignment none`` skips it) and probed at that set.
 
 from __future__ import annotations
 
+import argparse
+import json
+
+from fluxprobe.errors import InputError, LimitExceeded
+
 from ._common import DEFAULT_CAP, positive_float, si_float
 
 
 def _floats(text: str) -> list[float]:
-    import argparse
-
     try:
         out = [float(v) for v in text.split(",") if v.strip()]
     except ValueError:
@@ -26,8 +29,6 @@ def _floats(text: str) -> list[float]:
 
 
 def _pixels(text: str):
-    import argparse
-
     try:
         if "," in text:
             return [int(v) for v in text.split(",")]
@@ -106,10 +107,11 @@ def check_image_work(args) -> dict:
     estimator of ``probe`` and the daemon's jobs) plus ``--frequencies`` on every pixel —
     refused beyond ``--max-frequencies`` (default
     :data:`storage.pipeline.DEFAULT_MAX_FREQUENCIES`) with the estimate."""
-    from fluxprobe.errors import InputError, LimitExceeded
-    from fluxprobe.probing.pipeline import ProbeRequest
+    from fluxprobe.probing.pipeline import ProbeRequest  # deferred: fast CLI startup
+
+    # deferred: fast CLI startup
     from fluxprobe.storage.pipeline import DEFAULT_MAX_FREQUENCIES, check_work
-    from fluxprobe.storage.scan import ScanReader
+    from fluxprobe.storage.scan import ScanReader  # deferred: fast CLI startup
 
     limit = args.max_frequencies or DEFAULT_MAX_FREQUENCIES
     if not (limit >= 1):
@@ -121,7 +123,7 @@ def check_image_work(args) -> dict:
     n = len(args.frequencies) * scan.n_pixels if args.frequencies else 0
     pooled = args.fmax is not None and not args.band and args.discovery == "pooled"
     if pooled:  # the slow band on ≤ 1024 pixels, the coarse axis on 2 (discover_set)
-        from fluxprobe.probing.imaging.discover import COARSE_BINS
+        from fluxprobe.probing.imaging.discover import COARSE_BINS  # deferred: fast CLI startup
 
         n += 2 * COARSE_BINS + min(scan.n_pixels, 1024) * int(2 * 2e4 * w + 2)
     plans = [{"fmax_hz": args.fmax}] if args.fmax is not None and not pooled else []
@@ -141,11 +143,8 @@ def check_image_work(args) -> dict:
 
 
 def run(args) -> int:
-    import json
-
-    from fluxprobe.errors import InputError
-    from fluxprobe.probing.plan import parse_band
-    from fluxprobe.storage.imaging import image_scan
+    from fluxprobe.probing.plan import parse_band  # deferred: fast CLI startup
+    from fluxprobe.storage.imaging import image_scan  # deferred: fast CLI startup
 
     given = [args.frequencies is not None, args.fundamentals is not None]
     if sum(given) > 1:

@@ -9,7 +9,12 @@ retrace (:mod:`fluxprobe.probing.nlos`).
 
 from __future__ import annotations
 
-from ._common import DEFAULT_CAP, positive_float, si_float
+import json
+from pathlib import Path
+
+from fluxprobe.errors import InputError
+
+from ._common import DEFAULT_CAP, exact_seconds, load_stream, positive_float, si_float
 
 
 def register(sub) -> None:
@@ -72,11 +77,7 @@ def register(sub) -> None:
 
 
 def _flux_and_exposure(args):
-    import json
-    from pathlib import Path
-
-    from fluxprobe.errors import InputError
-    from fluxprobe.probing.flux import FluxFunction
+    from fluxprobe.probing.flux import FluxFunction  # deferred: fast CLI startup
 
     path = Path(args.input)
     if path.suffix.lower() == ".json":
@@ -87,13 +88,12 @@ def _flux_and_exposure(args):
         if not isinstance(result, dict) or "components" not in result or "exposure" not in result:
             raise InputError(f"{args.input}: not a RESULT.json of one stream")
         return FluxFunction.from_result(result), float(result["exposure"]), None
-    from fluxprobe.probing.pipeline import ProbeRequest, run_probe
-
-    from ._common import exact_seconds, load_stream
+    from fluxprobe.probing.pipeline import ProbeRequest, run_probe  # deferred: fast CLI startup
 
     res_s = exact_seconds(args.resolution) if args.resolution else None
     stream = load_stream(str(path), resolution_s=res_s, channel=args.channel)
     w = float(stream.exposure_s)
+    # deferred: fast CLI startup
     from fluxprobe.storage.pipeline import DEFAULT_MAX_FREQUENCIES, check_work
 
     limit = args.max_frequencies or DEFAULT_MAX_FREQUENCIES
@@ -117,12 +117,8 @@ def _flux_and_exposure(args):
 def write_video(frames, out: str) -> list[str]:
     """Raw frames to ``.npy``; min–max scaled, gamma 1/2.2 8-bit frames to ``.gif`` or to a
     folder of PNGs. Returns the paths written."""
-    from pathlib import Path
-
-    import numpy as np
-    from PIL import Image
-
-    from fluxprobe.errors import InputError
+    import numpy as np  # deferred: fast CLI startup, heavy (numpy)
+    from PIL import Image  # deferred: fast CLI startup, heavy (Pillow), images only
 
     p = Path(out)
     vid = np.clip(np.asarray(frames, dtype=np.float64), 0, None)
@@ -148,10 +144,7 @@ def write_video(frames, out: str) -> list[str]:
 
 
 def run(args) -> int:
-    import json
-    from pathlib import Path
-
-    from fluxprobe.probing import nlos
+    from fluxprobe.probing import nlos  # deferred: fast CLI startup
 
     raster = nlos.parse_raster(args.raster, args.visible)
     flux, exposure_s, stream = _flux_and_exposure(args)

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import json
+
+from fluxprobe.errors import InputError
+
 
 def register(sub) -> None:
     p = sub.add_parser(
@@ -28,10 +32,6 @@ def register(sub) -> None:
 
 def read_result(path: str) -> dict:
     """A RESULT.json as a dict; InputError (one line) for anything else."""
-    import json
-
-    from fluxprobe.errors import InputError
-
     try:
         text = open(path).read()
     except OSError as exc:
@@ -48,7 +48,7 @@ def read_result(path: str) -> dict:
 
 
 def run(args) -> int:
-    from .. import plots
+    from .. import plots  # deferred: fast CLI startup
 
     result = read_result(args.result)
     if args.spectrum_only:

@@ -2,25 +2,34 @@
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
+from fluxprobe.errors import InputError
+
+from ..report import component_table
 from ._common import (
     DEFAULT_CAP,
     HelpText,
+    Progress,
     exact_seconds,
+    load_stream,
     positive_float,
     seconds_float,
     si_float,
+    write_json,
 )
+from ._common import read_frequencies as read
 
 
 def _default_chunk() -> str:
-    from fluxprobe.probing.stream import DEFAULT_CHUNK_PHOTONS
+    from fluxprobe.probing.stream import DEFAULT_CHUNK_PHOTONS  # deferred: fast CLI startup
 
     return f"{DEFAULT_CHUNK_PHOTONS:,}"
 
 
 def _chunk_photons(args) -> int | None:
-    from fluxprobe.errors import InputError
-    from fluxprobe.probing.stream import MIN_CHUNK_PHOTONS
+    from fluxprobe.probing.stream import MIN_CHUNK_PHOTONS  # deferred: fast CLI startup
 
     n = args.chunk_photons
     if n is None:
@@ -170,15 +179,11 @@ def register(sub) -> None:
 def read_frequencies(text: str):
     """``--frequencies``: a text file of frequencies (Hz) or a comma list (see
     :func:`._common.read_frequencies`)."""
-    from ._common import read_frequencies as read
-
     return read(text)
 
 
 def _warn(result: dict) -> None:
     """The result's warnings on stderr, one line each (a scan: one line for all pixels)."""
-    import sys
-
     if "results" in result:
         plans = [r.get("adaptive", {}) for r in result["results"]]
         plans = [a for a in plans if "fraction_skipped" in a]
@@ -207,12 +212,10 @@ def _warn(result: dict) -> None:
 
 
 def run(args) -> int:
-    from pathlib import Path
+    from fluxprobe.probing.pipeline import ProbeRequest, run_probe  # deferred: fast CLI startup
 
-    from fluxprobe.probing.pipeline import ProbeRequest, run_probe
+    # deferred: fast CLI startup
     from fluxprobe.storage.pipeline import DEFAULT_MAX_FREQUENCIES, check_work
-
-    from ._common import Progress, load_stream, write_json
 
     limit = DEFAULT_MAX_FREQUENCIES if args.max_frequencies is None else args.max_frequencies
     request = ProbeRequest.build(
@@ -253,18 +256,16 @@ def run(args) -> int:
         )
     executor = None
     if request.mode != "frequencies":
-        from fluxprobe.probing.parallel import make_executor
+        from fluxprobe.probing.parallel import make_executor  # deferred: fast CLI startup
 
         executor = make_executor(args.scheduler, workers=args.workers)
     is_scan = False
     if as_dataset:
-        from fluxprobe.storage import store_kind
+        from fluxprobe.storage import store_kind  # deferred: fast CLI startup
 
         is_scan = store_kind(args.stream) == "fluxprobe-scan"
     whole_scan = is_scan and args.pixel is None
     if args.plot and whole_scan:
-        from fluxprobe.errors import InputError
-
         raise InputError("--plot draws one stream's spectrum: give --pixel N for a scan")
     # a scan counts progress in pixels (no frequency rate to show)
     per_freq = not is_scan and request.mode != "adaptive"  # adaptive: stages, not freqs
@@ -273,7 +274,7 @@ def run(args) -> int:
     )
     try:
         if as_dataset:
-            from fluxprobe.storage.pipeline import probe_dataset
+            from fluxprobe.storage.pipeline import probe_dataset  # deferred: fast CLI startup
 
             res = probe_dataset(
                 args.stream,
@@ -301,8 +302,6 @@ def run(args) -> int:
         if ts.get("sharp_below_noise")
     ]
     if below:
-        import sys
-
         worst = min(below, key=lambda ts: ts["sharp_min_over_dc"])
         print(
             f"note: the sharp flux (the components' plain sum) goes to "
@@ -312,7 +311,7 @@ def run(args) -> int:
             file=sys.stderr,
         )
     if args.plot:
-        from ..plots import plot_result_spectrum
+        from ..plots import plot_result_spectrum  # deferred: fast CLI startup
 
         plot_result_spectrum(result, args.plot)
     if not args.quiet:
@@ -320,8 +319,6 @@ def run(args) -> int:
             n = sum(len(r["components"]) for r in result["results"])
             print(f"{len(result['results'])} pixels, {n} components -> {args.output}")
         else:
-            from ..report import component_table
-
             print(component_table(result))
             print(
                 f"{len(result['components'])} components, dc {result['dc']:.6g} photons/s, "

@@ -28,9 +28,13 @@ import argparse
 import json
 import os
 import sys
+import time
+from pathlib import Path
+
+from fluxprobe.errors import InputError
 
 from . import remote_imaging
-from ._common import Progress, positive_float
+from ._common import Progress, positive_float, read_frequencies, write_json
 
 
 def _common() -> argparse.ArgumentParser:
@@ -52,7 +56,7 @@ def _common() -> argparse.ArgumentParser:
 
 
 def _client(args):
-    from fluxprobe.client.http import Client
+    from fluxprobe.client.http import Client  # deferred: fast CLI startup
 
     return Client(args.server, args.token)
 
@@ -63,8 +67,6 @@ def _print(obj) -> None:
 
 
 def _pair(text: str, what: str):
-    from fluxprobe.errors import InputError
-
     try:
         a, b = (float(v) for v in text.split(","))
     except ValueError:
@@ -254,8 +256,6 @@ def run_control(args) -> int:
 
 
 def _need(value, what: str):
-    from fluxprobe.errors import InputError
-
     if not value:
         raise InputError(f"give {what}")
     return value
@@ -275,10 +275,6 @@ def _sidecar(path) -> dict:
 
 
 def _upload(c, args) -> int:
-    from pathlib import Path
-
-    from fluxprobe.errors import InputError
-
     path = Path(_need(args.dataset_id, "the FILE to upload"))
     if not path.is_file():
         raise InputError(f"no such file: {str(path)!r}")
@@ -322,8 +318,6 @@ def run_datasets(args) -> int:
 
 
 def _write_result(job, path: str | None) -> None:
-    from ._common import write_json
-
     if path:
         write_json(path, job.result)
         print(f"{job.id} done -> {path}")
@@ -332,8 +326,6 @@ def _write_result(job, path: str | None) -> None:
 
 
 def _ints(text: str, what: str) -> list[int]:
-    from fluxprobe.errors import InputError
-
     try:
         return [int(v) for v in text.split(",") if v.strip()]
     except ValueError:
@@ -354,8 +346,6 @@ def run_jobs(args) -> int:
             remote_imaging.download(c, target, _need(args.output, "-o FILE (.gif or .npy)"))
             return 0
         if args.action == "submit":
-            from ._common import read_frequencies
-
             freqs = read_frequencies(args.frequencies).tolist() if args.frequencies else None
             pix = _ints(args.pixels, "--pixels") if args.pixels else None
             if args.image or args.render:
@@ -427,8 +417,6 @@ def run_queue(args) -> int:
 
 
 def run_watch(args) -> int:
-    import time
-
     topics = args.topics.split(",") if args.topics else None
     n = 0
     t_end = time.monotonic() + args.seconds if args.seconds else None

@@ -9,6 +9,10 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
+from fluxprobe.errors import InputError
+
 from .image import _floats, _pixels
 from .render import _norm
 
@@ -90,8 +94,6 @@ def _given(args, names: dict) -> dict:
 
 def check_no_foreign(args) -> None:
     """A probe submission refuses the image/render options (one line)."""
-    from fluxprobe.errors import InputError
-
     extra = _given(args, _IMAGE) | _given(args, _RENDER)
     if args.fps is not None or extra:
         name = "fps" if args.fps is not None else next(iter(extra))
@@ -100,8 +102,6 @@ def check_no_foreign(args) -> None:
 
 def submit(c, args, target: str, freqs, pixels):
     """Submit an image (``target`` a scan dataset) or render (``target`` an image job) job."""
-    from fluxprobe.errors import InputError
-
     if args.render:
         if _given(args, _IMAGE) or args.band or freqs or args.fmax or args.dead_time:
             raise InputError("--render takes the render options only (--fps, --frames, ...)")
@@ -130,10 +130,6 @@ def submit(c, args, target: str, freqs, pixels):
 
 def download(c, job_id: str, out: str) -> None:
     """Write a render job's file to ``out`` (its suffix picks frames.npy or video.gif)."""
-    from pathlib import Path
-
-    from fluxprobe.errors import InputError
-
     name = _FILE_OF.get(Path(out).suffix.lower())
     if name is None:
         raise InputError(f"-o must end in .gif, .png or .npy, got {out!r} (.mp4 is not offered)")
@@ -144,6 +140,4 @@ def download(c, job_id: str, out: str) -> None:
 
 def wants_file(job, out: str | None) -> bool:
     """A done render job with ``-o X.gif|X.npy``: download instead of writing RESULT.json."""
-    from pathlib import Path
-
     return job.kind == "render" and bool(out) and Path(out).suffix.lower() in _FILE_OF

@@ -14,12 +14,12 @@ render job checks.
 
 from __future__ import annotations
 
+import argparse
+
 from ._common import positive_float
 
 
 def _norm(text: str):
-    import argparse
-
     if text == "max":
         return "max"
     try:
@@ -94,7 +94,7 @@ def register(sub) -> None:
 
 def request(args):
     """The :class:`fluxprobe.storage.rendering.RenderRequest` of these arguments."""
-    from fluxprobe.storage.rendering import parse_render
+    from fluxprobe.storage.rendering import parse_render  # deferred: fast CLI startup
 
     return parse_render(
         args.rgb if args.rgb is not None else args.image,
@@ -107,7 +107,7 @@ def request(args):
 
 
 def run(args) -> int:
-    from fluxprobe.storage.rendering import render, write_render
+    from fluxprobe.storage.rendering import render, write_render  # deferred: fast CLI startup
 
     req = request(args)
     out = write_render(render(req), req, args.output)

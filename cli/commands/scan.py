@@ -12,7 +12,12 @@ the detector input (1).
 
 from __future__ import annotations
 
-from ._common import positive_float
+from pathlib import Path
+
+from fluxprobe.errors import DeviceError, InputError
+
+from ._common import Progress, positive_float
+from ._hardware import open_lab, parse_pair, quiet_library_logs
 
 
 def register(sub) -> None:
@@ -76,14 +81,8 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from pathlib import Path
-
-    from fluxprobe.drivers.tdc import check_exposure
-    from fluxprobe.errors import DeviceError, InputError
-    from fluxprobe.lab import run_scan
-
-    from ._common import Progress
-    from ._hardware import open_lab, parse_pair, quiet_library_logs
+    from fluxprobe.drivers.tdc import check_exposure  # deferred: fast CLI startup
+    from fluxprobe.lab import run_scan  # deferred: fast CLI startup
 
     quiet_library_logs()
 

@@ -8,6 +8,10 @@ is stored; the secret is printed once).
 
 from __future__ import annotations
 
+import os
+
+from fluxprobe.errors import InputError
+
 
 def register(sub) -> None:
     p = sub.add_parser(
@@ -63,7 +67,7 @@ def register(sub) -> None:
 
 
 def run_serve(args) -> int:
-    from fluxprobe.server import load_settings, serve
+    from fluxprobe.server import load_settings, serve  # deferred: fast CLI startup
 
     settings = load_settings(
         args.config,
@@ -86,10 +90,9 @@ def run_serve(args) -> int:
 
 
 def run_token(args) -> int:
-    from fluxprobe.errors import InputError
-    from fluxprobe.server.auth import TokenStore
-    from fluxprobe.server.db import Database
-    from fluxprobe.server.settings import load_settings
+    from fluxprobe.server.auth import TokenStore  # deferred: fast CLI startup
+    from fluxprobe.server.db import Database  # deferred: fast CLI startup
+    from fluxprobe.server.settings import load_settings  # deferred: fast CLI startup
 
     settings = load_settings(args.config, data_dir=args.data_dir)
     db = Database(settings.db_path)
@@ -119,10 +122,6 @@ def _write_secret(path: str, make) -> None:
     The file is created first, exclusively, so an unwritable or existing path creates no
     token, and the secret is never readable by others, whatever the shell's umask.
     """
-    import os
-
-    from fluxprobe.errors import InputError
-
     try:
         fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
     except FileExistsError:

@@ -6,6 +6,11 @@ ARRAY.zarr``: a simulated SPAD array (seed E.5) written as an array store.
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
+from fluxprobe.errors import InputError
+
 
 def register(sub) -> None:
     p = sub.add_parser(
@@ -45,9 +50,8 @@ def register(sub) -> None:
 
 
 def run_array(args) -> int:
-    from fluxprobe.errors import InputError
-    from fluxprobe.probing.simulate.lab import lab_scene
-    from fluxprobe.storage.array import simulate_array
+    from fluxprobe.probing.simulate.lab import lab_scene  # deferred: fast CLI startup
+    from fluxprobe.storage.array import simulate_array  # deferred: fast CLI startup
 
     if args.nx < 1 or args.ny < 1:
         raise InputError(f"--nx and --ny must be positive, got {args.nx} x {args.ny}")
@@ -64,13 +68,9 @@ def run_array(args) -> int:
 
 
 def run(args) -> int:
-    import json
-    from pathlib import Path
+    import numpy as np  # deferred: fast CLI startup, heavy (numpy)
 
-    import numpy as np
-
-    from fluxprobe.errors import InputError
-    from fluxprobe.probing.simulate import load_scene, simulate
+    from fluxprobe.probing.simulate import load_scene, simulate  # deferred: fast CLI startup
 
     out = Path(args.output)
     if out.suffix.lower() != ".npy":

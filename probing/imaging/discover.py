@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import math
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from fractions import Fraction
 
@@ -184,7 +185,7 @@ def pooled_spectrum(
     sel = [t[: int(np.searchsorted(t, d))] for t in sel]
     sel = [t for t in sel if t.size >= 2]
 
-    import finufft
+    import finufft  # deferred: heavy (finufft, a native library)
 
     # small grids: one thread each (threads spin up slower than they work); big ones: all,
     # with the low upsampling factor (an FFT 1.25·K long instead of 2·K)
@@ -219,8 +220,6 @@ def pooled_spectrum(
     total = np.zeros(k)
     per = [] if keep_per_pixel else None
     if workers > 1 and len(sel) > 1 and not big:
-        from concurrent.futures import ThreadPoolExecutor
-
         with ThreadPoolExecutor(workers) as ex:
             results = ex.map(one, range(len(sel)))
             for pw in results:

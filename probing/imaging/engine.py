@@ -20,6 +20,7 @@ frequency, the reference), ``"opencl"`` (the multi-pixel direct-sum kernel of
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -117,7 +118,7 @@ def _blocks(fset: FrequencySet) -> tuple[list[_Block], np.ndarray]:
 
 
 def _plans(blocks: list[_Block], eps: float) -> list:
-    import finufft
+    import finufft  # deferred: heavy (finufft, a native library)
 
     plans = []
     for b in blocks:
@@ -264,8 +265,6 @@ def probe_pixels(
         if n_workers == 1:
             run(range(n_pix))
         else:  # finufft and numpy release the GIL: threads share the pixels
-            from concurrent.futures import ThreadPoolExecutor
-
             chunks = [range(i, n_pix, n_workers) for i in range(n_workers)]
             with ThreadPoolExecutor(n_workers) as ex:
                 list(ex.map(run, chunks))

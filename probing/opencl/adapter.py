@@ -71,7 +71,7 @@ def _pyopencl():
     global _cl, _cl_import_error
     if _cl is None and _cl_import_error is None:
         try:
-            import pyopencl
+            import pyopencl  # deferred: optional (pyopencl needs an OpenCL platform)
 
             _cl = pyopencl
         except Exception as exc:  # ImportError, or a broken ICD loader (OSError)

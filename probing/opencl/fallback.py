@@ -16,7 +16,7 @@ from fluxprobe.errors import InputError
 from ..direct import probe_words as _reference
 from ..phase import grid_words
 from .adapter import available
-from .engine import PRECISIONS, _ticks_u64, _window, _word128, _words
+from .engine import PRECISIONS, OpenCLEngine, _ticks_u64, _window, _word128, _words
 from .errors import OpenCLUnavailable
 
 __all__ = ["NumpyEngine", "default_engine", "require_available"]
@@ -80,8 +80,6 @@ def default_engine(device: str | None = None, *, precision: str = "float64"):
 
     Never raises for a missing device: the reason is logged and kept in ``describe()``.
     """
-    from .engine import OpenCLEngine
-
     try:
         return OpenCLEngine(device, precision=precision)
     except OpenCLUnavailable as exc:

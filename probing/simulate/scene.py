@@ -48,10 +48,12 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError
 
 from fluxprobe.errors import SceneError
 
+from ..mapping_file import read_mapping
 from .modulated import merge_lines, signed_lines
 from .specs import SourceSpec
 
@@ -134,8 +136,6 @@ class Scene(_Model):
         float rounding, 1e-12 relative) merged.  Gated sources list their gate harmonics up
         to ``line_harmonics`` only; one-shot sampled fluxes and huge videos have no line
         list (:class:`SceneError`)."""
-        import numpy as np
-
         freqs, coefs = [], []
         for s in self.built_sources():
             d, ls = s.lines(fmax_hz)
@@ -185,7 +185,5 @@ def scene_from_dict(data: dict) -> Scene:
 
 def load_scene(path: str | Path) -> Scene:
     """Read a scene from a JSON (or YAML) file."""
-    from ..mapping_file import read_mapping
-
     data = read_mapping(path, what="scene", error=SceneError)
     return scene_from_dict(data)

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from fractions import Fraction
 
 import numpy as np
-from scipy.special import erf
+from scipy.special import erf, ndtr, ndtri
 
 __all__ = [
     "DCSource",
@@ -274,8 +274,6 @@ class PulseTrainSource:
 
 def _truncated_normal(sigma, half_width, n, rng):
     """Normal(0, σ) truncated to [−h, h): inverse-CDF sampling (exact, no rejection loop)."""
-    from scipy.special import ndtr, ndtri
-
     lo, hi = ndtr(-half_width / sigma), ndtr(half_width / sigma)
     u = rng.uniform(lo, hi, n)
     return sigma * ndtri(u)

@@ -8,6 +8,7 @@ from starlette.concurrency import run_in_threadpool
 
 from fluxprobe.contract import DatasetPublic, DatasetUpload, ErrorBody
 from fluxprobe.errors import InputError
+from fluxprobe.storage.ingest import check_stream_file_name
 
 from ..deps import Analyst, AppStateDep
 from ..uploads import receive_upload
@@ -49,8 +50,6 @@ async def upload_dataset(request: Request, user: Analyst, fp: AppStateDep) -> di
     (required for .npy), ``exposure_s`` (optional).  It becomes an acquisition dataset
     that jobs read like any other; a refused file leaves nothing behind.
     """
-    from fluxprobe.storage.ingest import check_stream_file_name
-
     got = await receive_upload(
         request,
         fp.datasets.spool,

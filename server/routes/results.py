@@ -10,8 +10,10 @@ from fastapi.responses import FileResponse
 
 from fluxprobe.contract import FluxWindowPublic
 from fluxprobe.errors import Conflict, InputError, NotFound
+from fluxprobe.probing.flux import FluxFunction, window_means
 
 from ..deps import Analyst, AppStateDep
+from ..imagejobs import VIDEO_FILES
 
 router = APIRouter(tags=["results"])
 
@@ -53,8 +55,6 @@ def get_result_flux(
     """Exact frame means of the result's flux over ``n`` equal frames of ``[t0, t1]``: the
     flux under non-negative kernels (:mod:`probing.display`), or with ``sharp`` the plain
     sum of the components."""
-    from fluxprobe.probing.flux import FluxFunction, window_means
-
     row = fp.queue.row(job_id)
     key = (job_id, row["finished_utc"], pixel)
     if key in _FLUX_CACHE:
@@ -102,8 +102,6 @@ def get_result_file(job_id: str, name: str, user: Analyst, fp: AppStateDep) -> F
     """A file of a done render job: ``frames.npy`` (raw float64 [N, ny, nx], photons/s;
     [R, N, ny, nx] for R frame rates; a last axis of 3 for RGB), ``video.gif`` or, for
     several rates, ``sheet.png``.  Readable by every analyst, as every job's result is."""
-    from ..imagejobs import VIDEO_FILES
-
     row = fp.queue.row(job_id)
     if row["kind"] != "render":
         raise InputError(f"job {job_id} is a {row['kind']} job: only render jobs have files")
