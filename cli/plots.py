@@ -13,10 +13,10 @@ from fluxprobe.probing.flux import FluxFunction
 
 
 def _plt():
-    import matplotlib  # deferred: fast CLI startup, heavy (matplotlib), plots only
+    import matplotlib  # deferred: heavy (matplotlib), plots only
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # deferred: fast CLI startup, heavy (matplotlib), plots only
+    import matplotlib.pyplot as plt  # deferred: heavy (matplotlib), plots only
 
     return plt
 

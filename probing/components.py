@@ -101,6 +101,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from .cfar import energy_threshold
 from .flux import FluxFunction
@@ -317,8 +318,6 @@ def extract_components(scan: BandScan, **kw) -> BandComponents:
     matrices of tens to hundreds of rows, where a multi-threaded BLAS only adds overhead
     (3× slower on a loaded 2-core machine, measured): it runs single-threaded.
     """
-    from threadpoolctl import threadpool_limits  # deferred: heavy (threadpoolctl)
-
     with threadpool_limits(limits=1, user_api="blas"):
         return _extract(scan, **kw)
 

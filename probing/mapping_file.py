@@ -32,7 +32,7 @@ def read_mapping(
         raise error(f"cannot read {what} {str(p)!r}: {exc.strerror}") from None
     try:
         if p.suffix.lower() in (".yaml", ".yml"):
-            import yaml  # deferred: heavy (PyYAML)
+            import yaml  # deferred: heavy (PyYAML, 0.17 s), YAML files only
 
             data = yaml.safe_load(text)
         else:

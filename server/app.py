@@ -57,7 +57,7 @@ def web_dir() -> Path:
 
 def _mount_ui(app: FastAPI) -> None:
     """``/`` (the console), ``/web/*`` (its assets), ``/docs`` and ``/redoc`` (offline)."""
-    import fastapi_offline  # deferred: heavy (FastAPI)
+    import fastapi_offline  # deferred: heavy (fastapi_offline), the UI only
 
     docs_static = Path(fastapi_offline.__file__).parent / "static"
     web = web_dir()

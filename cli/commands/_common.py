@@ -163,7 +163,7 @@ def load_stream(
         except StreamError as exc:
             raise StreamError(f"{path}: {exc}") from None
     try:
-        from fluxprobe import storage  # deferred: optional (fluxprobe)
+        from fluxprobe import storage  # deferred: fast CLI startup (storage pulls zarr)
 
         open_input = storage.open_input
     except (ImportError, AttributeError):
