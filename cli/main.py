@@ -15,7 +15,6 @@ import sys
 
 from fluxprobe import __version__
 from fluxprobe.errors import FluxprobeError
-from fluxprobe.probing.heap import share_main_arena
 
 from .commands import COMMAND_MODULES
 
@@ -59,6 +58,8 @@ def _leading_remote_options(argv: list[str]) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     argv = _leading_remote_options(sys.argv[1:] if argv is None else argv)
+    # deferred: fast CLI startup (build_parser alone imports nothing of probing)
+    from fluxprobe.probing.heap import share_main_arena
 
     share_main_arena()  # before any thread: scans keep finufft's grids in the heap
     parser = build_parser()
