@@ -37,6 +37,7 @@ from .errors import install_handlers
 from .jobs import JobQueue, JobRunner
 from .limits import BodyLimit
 from .openapi import install_openapi
+from .routes import ROUTERS
 from .runs import RunManager
 from .settings import Settings
 from .ws import Hub
@@ -195,7 +196,6 @@ class AppState:
 
 def build_app(settings: Settings) -> FastAPI:
     """The daemon's ASGI app for ``settings`` (nothing starts until the lifespan runs)."""
-    from .routes import ROUTERS  # deferred: heavy (pulls scipy)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
