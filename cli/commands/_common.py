@@ -8,6 +8,7 @@ import math
 import os
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from fluxprobe.errors import InputError, StreamError
@@ -15,14 +16,21 @@ from fluxprobe.errors import InputError, StreamError
 
 class HelpText:
     """A help fragment computed only when the help is shown, so that building the parser
-    imports nothing heavy: ``action.NAME = HelpText(fn)`` fills ``%(NAME)s`` of the
-    action's help (argparse formats the help with the action's attributes)."""
+    imports nothing heavy: ``help_fields(action, NAME=HelpText(fn))`` fills ``%(NAME)s`` of
+    the action's help."""
 
-    def __init__(self, fn):
+    def __init__(self, fn: Callable[[], object]) -> None:
         self._fn = fn
 
     def __str__(self) -> str:
         return str(self._fn())
+
+
+def help_fields(action: argparse.Action, **fields: object) -> None:
+    """Give ``action`` the attributes its help names as ``%(NAME)s`` (argparse formats the
+    help with the action's attributes)."""
+    for name, value in fields.items():
+        setattr(action, name, value)
 
 
 def _default_cap() -> str:
@@ -179,7 +187,7 @@ def load_stream(
         )
     present = s.channels_present()
     if announce and channel is None and present and len(present) > 1:
-        per = s.channel_counts()
+        per = s.channel_counts() or {}  # present: the stream has channels
         counts = [per[c] for c in present]
         sys.stderr.write(
             f"fluxprobe: merging detector channels {', '.join(map(str, present))} "
@@ -197,7 +205,9 @@ class Progress:
     the result is ready, not only the scan.
     """
 
-    def __init__(self, label: str, *, enabled: bool | None = None, unit: str | None = "freq"):
+    def __init__(
+        self, label: str, *, enabled: bool | None = None, unit: str | None = "freq"
+    ) -> None:
         """``unit=None``: show the fraction and ETA without a rate."""
         self.label = label
         self.unit = unit

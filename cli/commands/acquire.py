@@ -12,6 +12,7 @@ is :func:`fluxprobe.lab.run_acquisition`, the one the daemon runs.
 
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
@@ -21,7 +22,7 @@ from ._common import positive_float
 from ._hardware import open_lab, parse_pair, quiet_library_logs
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "acquire",
         help="record a photon stream from the TDC (simulated lab by default) into a store",
@@ -92,7 +93,7 @@ class _Line:
         sys.stderr.flush()
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     from fluxprobe.drivers.tdc import check_exposure  # deferred: fast CLI startup
     from fluxprobe.lab import run_acquisition  # deferred: fast CLI startup
 

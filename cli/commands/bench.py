@@ -13,6 +13,7 @@ plan's knobs change (``research.bench_reconstruction``); it writes ``reconstruct
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import time
@@ -20,7 +21,7 @@ from pathlib import Path
 
 from fluxprobe.errors import InputError
 
-from ._common import HelpText
+from ._common import HelpText, help_fields
 
 
 def _scene_names() -> str:
@@ -30,7 +31,7 @@ def _scene_names() -> str:
     return ", ".join(c.name for c in cases(quick=True))
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "bench",
         help="measure engines: error against run time",
@@ -51,7 +52,7 @@ def register(sub) -> None:
         metavar="NAME",
         help="--reconstruction: only this scene (repeatable): %(scene_names)s",
     )
-    scene.scene_names = HelpText(_scene_names)  # only when the help is shown
+    help_fields(scene, scene_names=HelpText(_scene_names))  # only when the help is shown
     p.add_argument(
         "--target",
         choices=["e21", "e22"],
@@ -115,7 +116,7 @@ def _machine() -> dict:
     }
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     import numpy as np  # deferred: fast CLI startup, heavy (numpy)
 
     from fluxprobe.probing.nufft import NufftSettings  # deferred: fast CLI startup

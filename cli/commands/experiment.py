@@ -10,6 +10,7 @@ size; ``--mode medium`` what fits minutes on a laptop; the default is the seed's
 
 from __future__ import annotations
 
+import argparse
 import math
 from pathlib import Path
 
@@ -20,7 +21,7 @@ from ._common import write_json
 NAMES = ("pulse-train", "dead-time", "normality", "nlos", "e23")
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "experiment",
         help="run one of the seed's simulations (pulse-train, dead-time, normality, nlos) "
@@ -46,7 +47,7 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     from fluxprobe.research.experiments import get_experiment  # deferred: fast CLI startup
 
     mode = args.mode or ("quick" if args.quick else "full")
@@ -250,7 +251,7 @@ def plot_dead_time(result, out, stem) -> list[str]:
     return files
 
 
-def _ellipse(ax, mu, c, k, **kw):
+def _ellipse(ax, mu, c, k, **kw) -> None:
     import numpy as np  # deferred: fast CLI startup, heavy (numpy)
 
     lam, vec = np.linalg.eigh(c)

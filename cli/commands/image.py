@@ -14,7 +14,7 @@ import json
 
 from fluxprobe.errors import InputError, LimitExceeded
 
-from ._common import DEFAULT_CAP, positive_float, si_float
+from ._common import DEFAULT_CAP, help_fields, positive_float, si_float
 
 
 def _floats(text: str) -> list[float]:
@@ -40,7 +40,7 @@ def _pixels(text: str):
     return n
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "image",
         help="probe every pixel of a scan at a shared frequency set into an image store",
@@ -96,13 +96,13 @@ def register(sub) -> None:
         help="refuse a discovery scan plus --frequencies x pixels of more than N "
         "frequencies (default %(cap)s)",
     )
-    cap.cap = DEFAULT_CAP
+    help_fields(cap, cap=DEFAULT_CAP)
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=run)
 
 
-def check_image_work(args) -> dict:
+def check_image_work(args: argparse.Namespace) -> dict:
     """The frequencies ``image`` will probe — the discovery scans (per discovery pixel, the
     estimator of ``probe`` and the daemon's jobs) plus ``--frequencies`` on every pixel —
     refused beyond ``--max-frequencies`` (default
@@ -142,7 +142,7 @@ def check_image_work(args) -> dict:
     return {"n_frequencies": int(n)}
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     from fluxprobe.probing.plan import parse_band  # deferred: fast CLI startup
     from fluxprobe.storage.imaging import image_scan  # deferred: fast CLI startup
 

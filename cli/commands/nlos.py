@@ -9,15 +9,16 @@ retrace (:mod:`fluxprobe.probing.nlos`).
 
 from __future__ import annotations
 
+import argparse
 import json
 from pathlib import Path
 
 from fluxprobe.errors import InputError
 
-from ._common import DEFAULT_CAP, exact_seconds, load_stream, positive_float, si_float
+from ._common import DEFAULT_CAP, exact_seconds, help_fields, load_stream, positive_float, si_float
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "nlos",
         help="passive NLOS video: a raster projector's frames from one stream",
@@ -71,7 +72,7 @@ def register(sub) -> None:
         metavar="N",
         help="refuse probing more than N frequencies (default %(cap)s)",
     )
-    cap.cap = DEFAULT_CAP
+    help_fields(cap, cap=DEFAULT_CAP)
     p.add_argument("--quiet", "-q", action="store_true")
     p.set_defaults(func=run)
 
@@ -107,7 +108,7 @@ def _flux_and_exposure(args):
         request,
         stream.resolution_s,
         w,
-        limit=request.max_frequencies,
+        limit=request.max_frequencies or limit,
         exposure_source=stream.exposure_source,
     )
     result = run_probe(stream, request)
@@ -143,7 +144,7 @@ def write_video(frames, out: str) -> list[str]:
     return [str(p)]
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     from fluxprobe.probing import nlos  # deferred: fast CLI startup
 
     raster = nlos.parse_raster(args.raster, args.visible)

@@ -9,6 +9,7 @@
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 from fluxprobe.errors import InputError
@@ -92,7 +93,7 @@ def _given(args, names: dict) -> dict:
     return out
 
 
-def check_no_foreign(args) -> None:
+def check_no_foreign(args: argparse.Namespace) -> None:
     """A probe submission refuses the image/render options (one line)."""
     extra = _given(args, _IMAGE) | _given(args, _RENDER)
     if args.fps is not None or extra:
@@ -140,4 +141,4 @@ def download(c, job_id: str, out: str) -> None:
 
 def wants_file(job, out: str | None) -> bool:
     """A done render job with ``-o X.gif|X.npy``: download instead of writing RESULT.json."""
-    return job.kind == "render" and bool(out) and Path(out).suffix.lower() in _FILE_OF
+    return job.kind == "render" and out is not None and Path(out).suffix.lower() in _FILE_OF

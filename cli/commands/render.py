@@ -31,7 +31,7 @@ def _norm(text: str):
     return v
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "render",
         help="render an image store as video frames at any frame rate",
@@ -106,7 +106,7 @@ def request(args):
     )  # fmt: skip
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     from fluxprobe.storage.rendering import render, write_render  # deferred: fast CLI startup
 
     req = request(args)

@@ -8,12 +8,13 @@ is stored; the secret is printed once).
 
 from __future__ import annotations
 
+import argparse
 import os
 
 from fluxprobe.errors import InputError
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "serve",
         help="run the acquisition daemon (REST + WebSocket API)",
@@ -66,7 +67,7 @@ def register(sub) -> None:
     rv.set_defaults(func=run_token)
 
 
-def run_serve(args) -> int:
+def run_serve(args: argparse.Namespace) -> int:
     from fluxprobe.server import load_settings, serve  # deferred: fast CLI startup
 
     settings = load_settings(
@@ -89,7 +90,7 @@ def run_serve(args) -> int:
     return 0
 
 
-def run_token(args) -> int:
+def run_token(args: argparse.Namespace) -> int:
     from fluxprobe.server.auth import TokenStore  # deferred: fast CLI startup
     from fluxprobe.server.db import Database  # deferred: fast CLI startup
     from fluxprobe.server.settings import load_settings  # deferred: fast CLI startup

@@ -6,13 +6,14 @@ ARRAY.zarr``: a simulated SPAD array (seed E.5) written as an array store.
 
 from __future__ import annotations
 
+import argparse
 import json
 from pathlib import Path
 
 from fluxprobe.errors import InputError
 
 
-def register(sub) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "simulate",
         help="generate a photon timestamp stream from a scene file",
@@ -49,7 +50,7 @@ def register(sub) -> None:
     a.set_defaults(func=run_array)
 
 
-def run_array(args) -> int:
+def run_array(args: argparse.Namespace) -> int:
     from fluxprobe.probing.simulate.lab import lab_scene  # deferred: fast CLI startup
     from fluxprobe.storage.array import simulate_array  # deferred: fast CLI startup
 
@@ -67,7 +68,7 @@ def run_array(args) -> int:
     return 0
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     import numpy as np  # deferred: fast CLI startup, heavy (numpy)
 
     from fluxprobe.probing.simulate import load_scene, simulate  # deferred: fast CLI startup
