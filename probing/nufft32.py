@@ -85,7 +85,6 @@ import threading
 import time
 from typing import TYPE_CHECKING
 
-import finufft
 import numpy as np
 
 from .phase import phase_words, split_word, word_to_radians
@@ -153,6 +152,8 @@ def layout32(b: int, n_timestamps: int) -> tuple[int, int]:
 
 
 def _plan32(shape: tuple[int, ...], eps: float, nthreads: int, measure: bool):
+    import finufft  # deferred: heavy (finufft, a native library)
+
     key = ("f32", shape, eps, nthreads, measure)
     cached = getattr(_CACHE, "plan32", None)
     if cached is not None and cached[0] == key:
@@ -174,6 +175,8 @@ def _plan32(shape: tuple[int, ...], eps: float, nthreads: int, measure: bool):
 
 
 def _plan_retest(eps: float) -> finufft.Plan:
+    import finufft  # deferred: heavy (finufft, a native library)
+
     cached = getattr(_CACHE, "retest", None)
     if cached is not None and cached[0] == eps:
         return cached[1]

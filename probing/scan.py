@@ -33,9 +33,10 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from fractions import Fraction
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from fluxprobe.errors import InputError, PlanError
 
@@ -53,6 +54,9 @@ from .parallel import ThreadExecutor
 from .plan import DEFAULT_STEP_FACTOR, Band, BandSpec, resolve_bands
 from .reprobe import probe_many
 from .stream import Stream
+
+if TYPE_CHECKING:
+    from .parallel import Executor
 
 __all__ = ["ScanResult", "choose_engine", "fluxrec", "oracle_result", "base_result"]
 
@@ -321,7 +325,7 @@ def fluxrec(
     alpha: float | None = None,
     settings: NufftSettings | None = None,
     engine: str = "auto",
-    executor=None,
+    executor: Executor | None = None,
     allow_aliasing: bool = False,
     max_frequencies: int | None = None,
     progress: Callable[[int, int], None] | None = None,
@@ -393,7 +397,7 @@ def fluxrec(
 
     tick(0)
     own_executor = executor is None
-    if own_executor:
+    if executor is None:
         executor = ThreadExecutor()
     scans: list[BandScan] = []
     found: list[tuple[int, Component]] = []
@@ -544,8 +548,12 @@ def _collect(i, band, sc, scans, found, stats, *, reprobe=None, engine=None) -> 
 
 
 def oracle_result(
-    stream: Stream, freqs_hz, *, allow_aliasing: bool = False, dead_time_s: float | None = None
-) -> dict:
+    stream: Stream,
+    freqs_hz: ArrayLike,
+    *,
+    allow_aliasing: bool = False,
+    dead_time_s: float | None = None,
+) -> dict[str, Any]:
     """RESULT.json for known-frequency probing: every frequency, in order, raw ``2|p_f|``.
 
     A requested 0 Hz is the dc term (``dc``), not a component: it is left out of

@@ -20,6 +20,7 @@ import math
 import time
 from concurrent.futures import ThreadPoolExecutor
 from importlib.resources import files
+from typing import Any
 
 import numpy as np
 
@@ -40,7 +41,6 @@ from fluxprobe.probing.nufft32 import warm_plan
 from fluxprobe.probing.parallel import DaskExecutor, ThreadExecutor
 from fluxprobe.probing.phase import TWO64, TWO128, phase_words, split_word, word_to_radians
 from fluxprobe.probing.plan import parse_band, resolve_bands
-from fluxprobe.probing.scan import fluxrec
 from fluxprobe.probing.stream import Stream
 from fluxprobe.probing.subbands import MEASURE_MAX_B
 from fluxprobe.probing.tolerance import achievable
@@ -115,7 +115,7 @@ def run_case(
     rng = np.random.default_rng(seed)
     times = []
     if executor == "processes":
-        ex = DaskExecutor("local", workers=workers, processes=True)
+        ex: DaskExecutor | ThreadExecutor = DaskExecutor("local", workers=workers, processes=True)
     else:
         ex = ThreadExecutor(workers)
     timed = band
@@ -288,6 +288,8 @@ def e22_exhaustive(stream, *, fraction: float = 1.0, executor=None) -> tuple[dic
     """Time the exhaustive E.2.2 plan (``fraction`` < 1: a balanced slice of the 17 GHz band,
     starting at 8 GHz, timed and extrapolated linearly).  Returns ``(row, RESULT dict or
     None)``; the result is only returned for a full run."""
+    from fluxprobe.probing.scan import fluxrec  # deferred: heavy (pulls finufft)
+
     if not 0 < fraction <= 1:
         raise ValueError("fraction must be in (0, 1]")
     specs = [parse_band(b) for b in E22_BANDS]
@@ -394,7 +396,7 @@ def plain_scan(
 
     def chunk(s0, s1):
         x = word_to_radians(phase_words(ticks, *split_word(band.step_word)))
-        opts = {} if upsampfac is None else {"upsampfac": upsampfac}
+        opts: dict[str, Any] = {} if upsampfac is None else {"upsampfac": upsampfac}
         e = achievable(eps, b, "double", upsampfac or 0.0)  # the engine's floor rule too
         plan = finufft.Plan(1, (b,), eps=e, isign=-1, dtype="complex128", nthreads=1, **opts)
         plan.setpts(x)

@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 from fractions import Fraction
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from fluxprobe.contract import FOREIGN_FIELDS, IMAGE_FIELDS, RENDER_FIELDS, JobCreate
 from fluxprobe.errors import InputError, LimitExceeded
@@ -29,6 +30,9 @@ from fluxprobe.storage.image import open_image
 from fluxprobe.storage.rendering import check_rgb, parse_render
 
 from .probe_request import job_request
+
+if TYPE_CHECKING:
+    from fluxprobe.storage.rendering import RenderRequest
 
 __all__ = ["IMAGE_FIELDS", "RENDER_FIELDS", "check_kind_fields", "exact", "estimate_image"]
 __all__ += ["estimate_render", "image_spec", "render_spec", "render_request", "render_sources"]
@@ -117,6 +121,8 @@ def estimate_image(settings, ds: dict, body: dict) -> dict:
         raise InputError(f"scan {ds['id']}: only {done} of {n_pix} pixels acquired")
     p = _image_params(body)
     q, w = ds.get("resolution_s"), ds.get("exposure_s")
+    if q is None or w is None:
+        raise InputError(f"scan {ds['id']}: its tick length or dwell is not recorded")
     nyq = 1 / (2 * q)
     for f in p["frequencies"] or []:
         if f > nyq:
@@ -163,7 +169,7 @@ def _limits(settings, est: dict) -> None:
         )
 
 
-def render_request(body: dict, images) -> object:
+def render_request(body: dict, images: list[str]) -> RenderRequest:
     """The :class:`fluxprobe.storage.rendering.RenderRequest` of a render body (the same
     check ``fluxprobe render`` makes of its options)."""
 
@@ -215,6 +221,8 @@ def estimate_render(settings, sources, body: dict) -> dict:
         est = _estimate_one(settings, image_job, image_path, body, req)
     if req.rgb:
         check_rgb([str(p) for _, p in sources])
+    if est is None:
+        raise InputError("a render needs an image job")
     return est
 
 

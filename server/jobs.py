@@ -35,6 +35,9 @@ import json
 import logging
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+from distributed import Event, KilledWorker, Variable
 
 from fluxprobe import __version__
 from fluxprobe.contract import JobPublic
@@ -50,9 +53,15 @@ from fluxprobe.errors import (
 from . import imagejobs, tasks
 from .auth import User
 from .cluster import WorkerGate, connect
+from .jobstore import JobStore
+
+if TYPE_CHECKING:
+    from distributed import Client as DaskClient
+    from distributed.deploy.cluster import Cluster
+
+    from .cluster import WorkerGate
 from .datasets import Datasets
 from .db import Database, loads, new_id, utc_now
-from .jobstore import JobStore
 from .probe_request import job_request
 from .settings import Settings
 
@@ -393,9 +402,9 @@ class JobRunner:
         self.settings = settings
         self.hub = hub
         self.store = JobStore(settings, queue.results_dir)
-        self.client = None
-        self.cluster = None
-        self.gate = None
+        self.client: DaskClient | None = None
+        self.cluster: Cluster | None = None
+        self.gate: WorkerGate | None = None
         self.running: dict[str, asyncio.Task] = {}
         self._cancel_requested: set[str] = set()
         self._wake = asyncio.Event()
@@ -405,9 +414,9 @@ class JobRunner:
     async def start(self) -> None:
         self.client, self.cluster = await connect(self.settings)
         if self.settings.external_cluster:
-            self.gate = WorkerGate(self.client)
-            await self.gate.check_scheduler()
-            await self.gate.check()
+            self.gate = gate = WorkerGate(self.client)
+            await gate.check_scheduler()
+            await gate.check()
         n = self.queue.recover()
         if n:
             log.info("%d interrupted job(s) queued again", n)
@@ -436,7 +445,6 @@ class JobRunner:
             if r["user_id"] != user.id and user.role != "admin":
                 raise PermissionDenied(f"job {job_id} belongs to {r['user']!r}")
             self._cancel_requested.add(job_id)
-            from distributed import Event  # deferred: heavy (Dask distributed)
 
             try:
                 await Event(_signal_name(job_id, "cancel"), client=self.client).set()
@@ -477,6 +485,8 @@ class JobRunner:
 
     async def _watch_workers(self) -> None:
         """Refuse mismatched workers as they join; note how long no worker was there."""
+        if self.gate is None:  # the runner's own cluster: every worker is ours
+            return
         accepted = await self.gate.check()
         if accepted:
             self._no_worker_since = None
@@ -516,8 +526,6 @@ class JobRunner:
         }
 
     async def _run(self, r: dict) -> None:
-        from distributed import Event, Variable  # deferred: heavy (Dask distributed)
-
         job_id = r["id"]
         waiter = fut = None
         progress = Variable(_signal_name(job_id, "progress"), client=self.client)
@@ -542,6 +550,8 @@ class JobRunner:
                     "submitted_utc": r["created_utc"],
                 },
             }
+            if self.client is None:
+                raise RuntimeError("the job runner is not started")  # _dispatch runs after
             fut = self.client.submit(task, job_id, spec, pure=False, key=job_id)
             waiter = asyncio.ensure_future(fut)
             worker = None
@@ -650,8 +660,6 @@ def _signal_name(job_id: str, what: str) -> str:
 
 def _failure_line(exc: BaseException) -> str:
     """The one line a failed job shows."""
-    from distributed import KilledWorker  # deferred: heavy (Dask distributed)
-
     if isinstance(exc, KilledWorker):
         return (
             "KilledWorker: the Dask workers that ran it died each time "

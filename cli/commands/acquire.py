@@ -15,11 +15,16 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from fluxprobe.errors import DeviceError, InputError
 
-from ._common import positive_float
 from ._hardware import open_lab, parse_pair, quiet_library_logs
+
+if TYPE_CHECKING:
+    from fluxprobe.lab.runs import AcquisitionProgress
+
+from ._common import positive_float
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -80,7 +85,7 @@ class _Line:
         self.exposure_s = exposure_s
         self.enabled = enabled and sys.stderr.isatty()
 
-    def __call__(self, p) -> None:
+    def __call__(self, p: AcquisitionProgress) -> None:
         if not self.enabled:
             return
         rate = p.photons / p.device_s if p.device_s > 0 else 0.0

@@ -28,7 +28,7 @@ def _floats(text: str) -> list[float]:
     return out
 
 
-def _pixels(text: str):
+def _pixels(text: str) -> int | list[int]:
     try:
         if "," in text:
             return [int(v) for v in text.split(",")]

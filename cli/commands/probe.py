@@ -5,23 +5,26 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from fluxprobe.errors import InputError
 
 from ..report import component_table
+from ._common import Progress, load_stream, write_json
+from ._common import read_frequencies as read
+
+if TYPE_CHECKING:
+    import numpy as np
+
 from ._common import (
     DEFAULT_CAP,
     HelpText,
-    Progress,
     exact_seconds,
     help_fields,
-    load_stream,
     positive_float,
     seconds_float,
     si_float,
-    write_json,
 )
-from ._common import read_frequencies as read
 
 
 def _default_chunk() -> str:
@@ -30,7 +33,7 @@ def _default_chunk() -> str:
     return f"{DEFAULT_CHUNK_PHOTONS:,}"
 
 
-def _chunk_photons(args) -> int | None:
+def _chunk_photons(args: argparse.Namespace) -> int | None:
     from fluxprobe.probing.stream import MIN_CHUNK_PHOTONS  # deferred: fast CLI startup
 
     n = args.chunk_photons
@@ -178,7 +181,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.set_defaults(func=run)
 
 
-def read_frequencies(text: str):
+def read_frequencies(text: str) -> np.ndarray:
     """``--frequencies``: a text file of frequencies (Hz) or a comma list (see
     :func:`._common.read_frequencies`)."""
     return read(text)

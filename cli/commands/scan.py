@@ -14,11 +14,17 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from fluxprobe.errors import DeviceError, InputError
 
-from ._common import Progress, positive_float
+from ._common import Progress
 from ._hardware import open_lab, parse_pair, quiet_library_logs
+
+if TYPE_CHECKING:
+    from fluxprobe.lab.runs import PixelProgress
+
+from ._common import positive_float
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -111,9 +117,9 @@ def run(args: argparse.Namespace) -> int:
         if (x_arg is None or y_arg is None) and lab.scene is None:
             raise InputError("give --x-range and --y-range for a real scanner")
         bar = Progress("scan", enabled=False if args.quiet else None, unit="pix")
-        first: list[object] = []
+        first: list[int] = []
 
-        def on_pixel(p) -> None:
+        def on_pixel(p: PixelProgress) -> None:
             if not first:
                 first.append(p.index)
             bar(p.index + 1 - first[0], p.n_pixels - first[0])

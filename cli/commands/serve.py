@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import argparse
 import os
+from collections.abc import Callable
+from typing import Any
 
 from fluxprobe.errors import InputError
 
@@ -117,7 +119,7 @@ def run_token(args: argparse.Namespace) -> int:
     return 0
 
 
-def _write_secret(path: str, make) -> None:
+def _write_secret(path: str, make: Callable[[], tuple[dict[str, Any], str]]) -> None:
     """Create ``path`` with mode 0600, then the token (``make()``), and write its secret.
 
     The file is created first, exclusively, so an unwritable or existing path creates no
