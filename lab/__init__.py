@@ -22,8 +22,10 @@ under the same names, next to its own).  A section without ``kind`` is the simul
 device.
 
 Public names: :class:`LabConfig`, :func:`load_lab_config`, :func:`parse_lab_config`,
-:class:`Lab` (the open devices), :func:`run_acquisition`, :func:`run_scan`,
-:class:`RunControl` (stop / pause / abort from another thread), :class:`RunResult`,
+:class:`Lab` (the open devices), :func:`run_acquisition` (with its
+:class:`AcquisitionRequest`), :func:`run_scan` (with its :class:`ScanRequest`; both with
+:class:`StoreOptions`), :class:`RunControl` (stop / pause / abort from another thread),
+:class:`RunResult`,
 :class:`AcquisitionProgress`, :class:`PixelProgress`.
 """
 
@@ -41,9 +43,12 @@ from .runs import (
     DETECTOR_CHANNEL,
     SYNC_CHANNEL,
     AcquisitionProgress,
+    AcquisitionRequest,
     PixelProgress,
     RunControl,
     RunResult,
+    ScanRequest,
+    StoreOptions,
 )
 from .scan import run_scan
 
@@ -52,6 +57,7 @@ __all__ = [
     "LAB_SECTIONS",
     "SYNC_CHANNEL",
     "AcquisitionProgress",
+    "AcquisitionRequest",
     "Faults",
     "Lab",
     "LabConfig",
@@ -59,6 +65,8 @@ __all__ = [
     "RunControl",
     "RunResult",
     "ScanMarkers",
+    "ScanRequest",
+    "StoreOptions",
     "fault_kind",
     "load_lab_config",
     "parse_lab_config",

@@ -13,6 +13,8 @@ from fluxprobe.drivers.galvo import GalvoLimits
 from fluxprobe.drivers.tdc import check_exposure
 from fluxprobe.errors import DeviceError, InputError
 
+from .runs import ScanRequest
+
 __all__ = ["TDC_CHANNELS", "check_acquisition_request", "check_scan_request", "check_range"]
 
 TDC_CHANNELS = range(0, 5)  # the input channels a T2 photon record carries (0..4)
@@ -86,20 +88,16 @@ def check_acquisition_request(
 
 
 def check_scan_request(
-    nx: int,
-    ny: int,
-    dwell_s: float,
-    x_range: Sequence[float] | None,
-    y_range: Sequence[float] | None,
-    settle_s: float,
+    request: ScanRequest,
     *,
     has_galvo: bool,
     limits: GalvoLimits | None,
     default_ranges: tuple[Sequence[float] | None, Sequence[float] | None] | None = (None, None),
     max_pixels: int = 10**7,
 ) -> tuple[tuple[float, float] | None, tuple[float, float] | None]:
-    """Check a scan's request; returns its ``(x_range, y_range)`` in degrees (None only for
-    a range not given while ``default_ranges`` is None).
+    """Check a scan's request (:class:`~fluxprobe.lab.runs.ScanRequest`); returns its
+    ``(x_range, y_range)`` in degrees (None only for a range not given while
+    ``default_ranges`` is None).
 
     ``default_ranges`` are the simulated scene's ((None, None) for real devices, which
     need the ranges given; None: not known yet, a missing range is then not refused);
@@ -112,8 +110,11 @@ def check_scan_request(
     DeviceError
         No galvo open.
     """
+    dwell_s, settle_s = request.dwell_s, request.settle_s
+    x_range: Sequence[float] | None = request.x_range
+    y_range: Sequence[float] | None = request.y_range
     check_exposure(dwell_s, "dwell_time_s")
-    nx, ny = int(nx), int(ny)
+    nx, ny = int(request.nx), int(request.ny)
     if nx < 1 or ny < 1:
         raise InputError(f"nx and ny must be >= 1, got {nx} x {ny}")
     if nx * ny > max_pixels:
@@ -131,8 +132,8 @@ def check_scan_request(
     x_range, y_range = x_range or dx, y_range or dy
     if x_range is None or y_range is None:
         raise InputError("give the x and y ranges of the scan for a real scanner")
-    x_range, y_range = check_range(x_range, "x range"), check_range(y_range, "y range")
+    xr, yr = check_range(x_range, "x range"), check_range(y_range, "y range")
     if limits is not None:
-        for x, y in ((x_range[0], y_range[0]), (x_range[1], y_range[1])):
+        for x, y in ((xr[0], yr[0]), (xr[1], yr[1])):
             limits.check(x, y)
-    return x_range, y_range
+    return xr, yr

@@ -42,7 +42,7 @@ from fluxprobe.errors import InputError, PlanError
 
 from .cfar import energy_threshold
 from .components import Component, extract_components
-from .deadtime import compensate, renewal_fano_factor
+from .deadtime import DeadTimeSolver, compensate, renewal_fano_factor
 from .direct import probe_oracle
 from .display import LowGroup, build_display, low_band_kde, membership_tolerance, shown_timescales
 from .flux import FluxFunction
@@ -362,55 +362,23 @@ def fluxrec(
     stream.require_photons("a frequency scan")
     t0 = time.perf_counter()
     settings = settings or NufftSettings()
-    bands = resolve_bands(
-        stream,
-        specs,
-        alpha=alpha,
-        allow_aliasing=allow_aliasing,
-        step_factor=Fraction(1) if dead_time_s else DEFAULT_STEP_FACTOR,
-    )
-    if dead_time_s:
-        # behind a dead time detections are more regular than Poisson: the coefficient
-        # noise is (N/W²)·CV² (renewal process), so Eq. 56's threshold is rescaled
-        bands = [dataclasses.replace(b, noise_scale=renewal_fano_factor(b.window)) for b in bands]
+    bands = _plan_bands(stream, specs, alpha, allow_aliasing, dead_time_s)
     total = sum(b.count for b in bands)
     if max_frequencies is not None and total > max_frequencies:
-        workers = getattr(executor, "workers", None) or os.cpu_count() or 1
-        est = estimate_plan(bands, settings, int(workers))
-        raise PlanError(
-            f"plan needs {total:,} frequencies, more than --max-frequencies "
-            f"{int(max_frequencies):,} (estimated {est['seconds']:.3g} s and "
-            f"{est['bytes'] / 1e6:.0f} MB on this machine)"
-        )
+        _refuse_plan(bands, settings, executor, total, max_frequencies)
     # progress units: every frequency scanned, plus a share of them for its band's fit
     # (and for the dead-time solve), so the bar covers the whole run
     fit_units = [math.ceil(FIT_SHARE * b.count) for b in bands]
     dead_units = math.ceil(DEAD_TIME_SHARE * total) if dead_time_s else 0
-    units = total + sum(fit_units) + dead_units
-    done = 0
-
-    def tick(n: int) -> None:
-        nonlocal done
-        done += n
-        if progress is not None:
-            progress(min(done, units), units)
-
+    tick = _Ticker(total + sum(fit_units) + dead_units, progress)
     tick(0)
     own_executor = executor is None
     if executor is None:
         executor = ThreadExecutor()
-    scans: list[BandScan] = []
-    found: list[tuple[int, Component]] = []
-    stats: list[dict[str, Any]] = []
-    engines: list[dict[str, Any]] = []
     try:
-        for i, band in enumerate(bands):
-            name, why = choose_engine(engine, band.window.n, band.count)
-            bs = dataclasses.replace(settings, engine=name)
-            sc = scan_band(band, bs, executor=executor, progress=tick, should_stop=should_stop)
-            engines.append({"band": i, **bs.describe(), "reason": why})
-            _collect(i, band, sc, scans, found, stats)
-            tick(fit_units[i])
+        scans, found, stats, engines = _scan_bands(
+            bands, settings, engine, executor, tick, fit_units, should_stop
+        )
     finally:
         if own_executor:
             executor.close()
@@ -419,7 +387,7 @@ def fluxrec(
     dc = None
     if dead_time_s:
         comps, dc, dead = _compensate(stream, bands, comps, float(dead_time_s))
-    tick(units - done)
+    tick(tick.units - tick.done)
     return ScanResult(
         stream=stream,
         bands=bands,
@@ -431,6 +399,63 @@ def fluxrec(
         dead_time=dead,
         dc_override=dc,
     )
+
+
+def _scan_bands(bands, settings, engine, executor, tick, fit_units, should_stop):
+    """Scan and fit every band on its engine; returns ``(scans, components found, band
+    statistics, engine per band)``."""
+    scans: list[BandScan] = []
+    found: list[tuple[int, Component]] = []
+    stats: list[dict[str, Any]] = []
+    engines: list[dict[str, Any]] = []
+    for i, band in enumerate(bands):
+        name, why = choose_engine(engine, band.window.n, band.count)
+        bs = dataclasses.replace(settings, engine=name)
+        sc = scan_band(band, bs, executor=executor, progress=tick, should_stop=should_stop)
+        engines.append({"band": i, **bs.describe(), "reason": why})
+        _collect(i, band, sc, scans, found, stats)
+        tick(fit_units[i])
+    return scans, found, stats, engines
+
+
+def _plan_bands(stream: Stream, specs, alpha, allow_aliasing: bool, dead_time_s) -> list[Band]:
+    """The bands of a plan on this stream (:func:`resolve_bands`); behind a dead time on
+    the Algorithm 1 grid, with the renewal process's noise scale."""
+    bands = resolve_bands(
+        stream,
+        specs,
+        alpha=alpha,
+        allow_aliasing=allow_aliasing,
+        step_factor=Fraction(1) if dead_time_s else DEFAULT_STEP_FACTOR,
+    )
+    if dead_time_s:
+        # behind a dead time detections are more regular than Poisson: the coefficient
+        # noise is (N/W²)·CV² (renewal process), so Eq. 56's threshold is rescaled
+        bands = [dataclasses.replace(b, noise_scale=renewal_fano_factor(b.window)) for b in bands]
+    return bands
+
+
+def _refuse_plan(bands, settings, executor, total: int, max_frequencies: int) -> None:
+    """Raise :class:`PlanError` for a plan over ``max_frequencies``, with its estimate."""
+    workers = getattr(executor, "workers", None) or os.cpu_count() or 1
+    est = estimate_plan(bands, settings, int(workers))
+    raise PlanError(
+        f"plan needs {total:,} frequencies, more than --max-frequencies "
+        f"{int(max_frequencies):,} (estimated {est['seconds']:.3g} s and "
+        f"{est['bytes'] / 1e6:.0f} MB on this machine)"
+    )
+
+
+class _Ticker:
+    """Adds units done and reports ``progress(min(done, units), units)``."""
+
+    def __init__(self, units: int, progress: Callable[[int, int], None] | None):
+        self.units, self.done, self.progress = units, 0, progress
+
+    def __call__(self, n: int) -> None:
+        self.done += n
+        if self.progress is not None:
+            self.progress(min(self.done, self.units), self.units)
 
 
 _GRID_COMPENSATION_ABOVE = 300
@@ -480,8 +505,7 @@ def _compensate(stream, bands, comps, d):
                 win,
                 freqs,
                 d,
-                regularization="drop",
-                grid_step_hz=step if grid else None,
+                solver=DeadTimeSolver(regularization="drop", grid_step_hz=step if grid else None),
             )
             if r.amplitude_errors is None or r.frequencies.size == 0:
                 break
@@ -575,8 +599,8 @@ def oracle_result(
             stream,
             pos,
             float(dead_time_s),
-            regularization="tikhonov",
             allow_aliasing=allow_aliasing,
+            solver=DeadTimeSolver(regularization="tikhonov"),
         )
         lut = {float(f): c for f, c in zip(r.frequencies, r.coefficients)}
         coef = np.array([lut.get(float(f), 0j) for f in o.frequencies])

@@ -45,7 +45,7 @@ from typing import Any
 
 import numpy as np
 
-from fluxprobe.probing.adaptive import adaptive_fluxrec
+from fluxprobe.probing.adaptive import AdaptivePlan, adaptive_fluxrec
 from fluxprobe.probing.components import naive_components, solve_gram
 from fluxprobe.probing.direct import probe_oracle
 from fluxprobe.probing.flux import FluxFunction
@@ -53,7 +53,6 @@ from fluxprobe.probing.kernel import window_kernel
 from fluxprobe.probing.nufft import NufftSettings
 from fluxprobe.probing.opencl import available
 from fluxprobe.probing.plan import DEFAULT_STEP_FACTOR, parse_band, resolve_bands
-from fluxprobe.probing.scan import fluxrec, oracle_result
 
 from .baselines import bin_timestamps, histogram_flux, oracle_flux
 from .bench_truth import (
@@ -203,6 +202,8 @@ def run_setting(
     The wall time is the median of up to ``repeats`` runs; runs stop repeating once they
     have taken ``repeat_budget_s`` together (the row says how many ran).  Exhaustive plans
     of more than ``max_frequencies`` are skipped (the row says why)."""
+    from fluxprobe.probing.scan import fluxrec  # deferred: heavy (pulls finufft)
+
     settings = NufftSettings(eps=st.eps, precision=st.precision)
     row: dict[str, Any] = {
         "scene": prep.case.name,
@@ -251,8 +252,10 @@ def run_setting(
             return adaptive_fluxrec(
                 prep.stream,
                 fmax,
-                coarse_window_s=st.coarse * prep.stream.exposure_s if st.coarse else None,
-                alpha=st.alpha,
+                AdaptivePlan(
+                    coarse_window_s=st.coarse * prep.stream.exposure_s if st.coarse else None,
+                    alpha=st.alpha,
+                ),
                 settings=settings,
                 executor=executor,
             )
@@ -292,6 +295,8 @@ def joint_oracle(prep: Prepared) -> FluxFunction:
     """Probing at the true frequencies with the leakage between close lines removed: the
     window Gram system solved over each cluster of lines closer than 20/W (no dead time),
     or Eq. 85 over all lines (dead time)."""
+    from fluxprobe.probing.scan import oracle_result  # deferred: heavy (pulls finufft)
+
     s = prep.stream
     f = np.array(sorted({float(x) for x, _, _ in prep.truth_lines or [] if x > 0}))
     if prep.dead_time_s:
@@ -396,6 +401,8 @@ def baseline_rows(prep: Prepared, fluxrec_default: dict | None) -> list[dict]:
 
 def warm_up(executor=None) -> float:
     """One small untimed scan (imports, finufft and FFTW planning); returns its seconds."""
+    from fluxprobe.probing.scan import fluxrec  # deferred: heavy (pulls finufft)
+
     # deferred: heavy (pulls scipy)
     from fluxprobe.probing.simulate import scene_from_dict, simulate
 

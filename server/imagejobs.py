@@ -74,7 +74,7 @@ def exact(value, what: str) -> Fraction:
 
 
 def _image_params(body: dict) -> dict:
-    """The keyword arguments of ``image_scan`` for this body (as ``fluxprobe image``)."""
+    """The fields of ``image_scan``'s ``ImagePlan`` for this body (as ``fluxprobe image``)."""
     given = [body.get("frequencies_hz") is not None, body.get("fundamentals_hz") is not None]
     if sum(given) > 1:
         raise InputError("give only one of frequencies_hz and fundamentals_hz")

@@ -34,6 +34,7 @@ import numpy as np
 
 from fluxprobe.drivers.galvo import GalvoLimits
 from fluxprobe.errors import Conflict, InputError, NotFound, SceneError
+from fluxprobe.lab import ScanRequest
 from fluxprobe.lab.checks import check_acquisition_request, check_scan_request
 from fluxprobe.storage import open_acquisition, open_scan, scan_order
 
@@ -179,14 +180,8 @@ class RunManager:
             )
             return
         ranges = (tdc.get("x_range_deg"), tdc.get("y_range_deg")) if info else None
-        given = (params.get("x_range_deg"), params.get("y_range_deg"))
         check_scan_request(
-            params["nx"],
-            params["ny"],
-            params["dwell_time_s"],
-            given[0],
-            given[1],
-            params.get("settle_time_s", 0.0),
+            ScanRequest.from_params(params),
             has_galvo=has_galvo,
             limits=limits,
             default_ranges=ranges,

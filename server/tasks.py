@@ -37,8 +37,8 @@ import numpy as np
 from fluxprobe import __version__
 from fluxprobe.errors import Cancelled
 from fluxprobe.probing.pipeline import ProbeRequest
-from fluxprobe.storage.imaging import image_scan
-from fluxprobe.storage.pipeline import probe_dataset, write_probe_results
+from fluxprobe.storage.imaging import ImagePlan, image_scan
+from fluxprobe.storage.pipeline import Selection, probe_dataset, write_probe_results
 from fluxprobe.storage.remote import get_tree, join, put_marker, put_tree
 from fluxprobe.storage.rendering import render, write_render
 
@@ -208,8 +208,7 @@ def run_probe_job(job_id: str, spec: dict) -> dict:
         res = probe_dataset(
             ws.open(spec["input"]),
             request,
-            pixels=spec.get("pixels"),
-            channel=spec.get("channel"),
+            Selection(pixels=spec.get("pixels"), channel=spec.get("channel")),
             progress=sig.report,
             should_stop=sig.should_stop,
         )
@@ -262,7 +261,7 @@ def run_image_job(job_id: str, spec: dict) -> dict:
     Parameters
     ----------
     spec : dict
-        ``input`` (the scan store), ``params`` (keyword arguments of ``image_scan``),
+        ``input`` (the scan store), ``params`` (the fields of its ``ImagePlan``),
         ``output``, ``provenance``, ``signals``.
     """
     t0 = time.perf_counter()
@@ -273,7 +272,7 @@ def run_image_job(job_id: str, spec: dict) -> dict:
         summary = image_scan(
             ws.open(spec["input"]),
             store,
-            **spec["params"],
+            ImagePlan(**spec["params"]),
             overwrite=True,
             progress=_stepper(sig),
             provenance={"job": spec.get("provenance", {})},

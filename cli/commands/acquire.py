@@ -100,7 +100,9 @@ class _Line:
 
 def run(args: argparse.Namespace) -> int:
     from fluxprobe.drivers.tdc import check_exposure  # deferred: fast CLI startup
-    from fluxprobe.lab import run_acquisition  # deferred: fast CLI startup
+
+    # deferred: fast CLI startup
+    from fluxprobe.lab import AcquisitionRequest, StoreOptions, run_acquisition
 
     quiet_library_logs()
 
@@ -121,11 +123,8 @@ def run(args: argparse.Namespace) -> int:
         res = run_acquisition(
             lab,
             out,
-            args.exposure,
-            channels=channels,
-            position=position,
-            flush_interval_s=args.flush_interval,
-            overwrite=args.overwrite,
+            AcquisitionRequest(args.exposure, channels=channels, position=position),
+            StoreOptions(flush_interval_s=args.flush_interval, overwrite=args.overwrite),
             on_progress=_Line(args.exposure, not args.quiet),
             progress_interval_s=0.2,
         )

@@ -89,7 +89,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from fluxprobe.drivers.tdc import check_exposure  # deferred: fast CLI startup
-    from fluxprobe.lab import run_scan  # deferred: fast CLI startup
+    from fluxprobe.lab import ScanRequest, StoreOptions, run_scan  # deferred: fast CLI startup
 
     quiet_library_logs()
 
@@ -125,9 +125,7 @@ def run(args: argparse.Namespace) -> int:
             bar(p.index + 1 - first[0], p.n_pixels - first[0])
 
         try:
-            res = run_scan(
-                lab,
-                out,
+            request = ScanRequest(
                 args.nx,
                 args.ny,
                 args.dwell,
@@ -135,11 +133,10 @@ def run(args: argparse.Namespace) -> int:
                 x_range=x_arg,
                 y_range=y_arg,
                 settle_s=args.settle,
-                resume=resume,
-                overwrite=args.overwrite,
-                on_pixel=on_pixel,
                 filter=args.filter,
             )
+            store = StoreOptions(resume=resume, overwrite=args.overwrite)
+            res = run_scan(lab, out, request, store, on_pixel=on_pixel)
         finally:
             bar.close()
     n = args.nx * args.ny
