@@ -15,6 +15,9 @@ import sys
 from collections.abc import Callable
 from typing import NoReturn, TextIO
 
+from fluxprobe import __version__
+from fluxprobe.errors import FluxprobeError
+
 from .commands import COMMAND_MODULES
 
 
@@ -38,8 +41,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _version() -> str:
-    from fluxprobe import __version__
-
     return __version__
 
 
@@ -59,6 +60,7 @@ def _leading_remote_options(argv: list[str]) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     argv = _leading_remote_options(sys.argv[1:] if argv is None else argv)
+    # deferred: fast CLI startup (build_parser alone imports nothing of probing)
     from fluxprobe.probing.heap import share_main_arena
 
     share_main_arena()  # before any thread: scans keep finufft's grids in the heap
@@ -77,7 +79,6 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:  # translated at the boundary, see probing.errors
         if debug:
             raise
-        from fluxprobe.errors import FluxprobeError
 
         if isinstance(exc, FluxprobeError):
             msg = str(exc)

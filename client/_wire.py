@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any, Concatenate, Generic, ParamSpec, TypeVar, overload
 
 import httpx
-from pydantic import BaseModel
+from pydantic import BaseModel, TypeAdapter
 
 import fluxprobe.errors as _perr
 from fluxprobe import errors as _cerr
@@ -88,7 +88,6 @@ def _parse(model: type[T] | None, resp: httpx.Response) -> T | None:
         return None
     if model is bytes:
         return resp.content  # type: ignore[return-value]  # T is bytes here
-    from pydantic import TypeAdapter
 
     return TypeAdapter(model).validate_python(resp.json())
 

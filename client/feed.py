@@ -6,6 +6,8 @@ import json
 from collections.abc import Iterator
 from typing import TYPE_CHECKING, Any
 
+from websockets.exceptions import ConnectionClosed
+
 from fluxprobe import errors as _cerr
 
 if TYPE_CHECKING:
@@ -31,8 +33,6 @@ class Feed:
         return msg
 
     def recv(self, timeout_s: float | None = None) -> dict[str, Any]:
-        from websockets.exceptions import ConnectionClosed
-
         try:
             return self._decode(self.ws.recv(timeout=timeout_s))
         except ConnectionClosed as exc:

@@ -23,6 +23,7 @@ websockets for :meth:`Client.watch`, imported when used).
 from __future__ import annotations
 
 import asyncio
+import io
 import json
 import time
 from collections.abc import Callable
@@ -31,6 +32,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol, TypeVar, cast, overload
 
 import httpx
+import numpy as np
 
 import fluxprobe.errors as _perr
 from fluxprobe import contract as S
@@ -172,10 +174,6 @@ class Client(_Api, SyncSender):
         self, ds_id: str, *, pixel: int | None = None, channel: int | None = None
     ) -> np.ndarray:
         """Photon ticks as ``int64[M]`` (numpy)."""
-        import io
-
-        import numpy as np
-
         data = self.ticks_bytes(ds_id, format="npy", pixel=pixel, channel=channel)
         ticks: np.ndarray = np.load(io.BytesIO(data), allow_pickle=False)
         return ticks
@@ -232,7 +230,7 @@ class Client(_Api, SyncSender):
 
     def watch(self, topics: list[str] | None = None, *, timeout_s: float = 10.0) -> Feed:
         """Open the WebSocket feed (a fresh ticket each time); use as a context manager."""
-        from websockets.sync.client import connect
+        from websockets.sync.client import connect  # deferred: heavy (websockets)
 
         ticket = self.ws_ticket().ticket
         # __enter__ works on every websockets version (>= 14 returns a connector)
@@ -313,10 +311,6 @@ class AsyncClient(_Api, AsyncSender):
     async def ticks(
         self, ds_id: str, *, pixel: int | None = None, channel: int | None = None
     ) -> np.ndarray:
-        import io
-
-        import numpy as np
-
         data = await self.ticks_bytes(ds_id, format="npy", pixel=pixel, channel=channel)
         ticks: np.ndarray = np.load(io.BytesIO(data), allow_pickle=False)
         return ticks
@@ -340,7 +334,7 @@ class AsyncClient(_Api, AsyncSender):
 
         Returns ``(connection, hello)``; ``json.loads(await conn.recv())`` gives messages.
         """
-        from websockets.asyncio.client import connect
+        from websockets.asyncio.client import connect  # deferred: heavy (websockets)
 
         ticket = (await self.ws_ticket()).ticket
         conn = await connect(_ws_url(self.base_url, ticket))

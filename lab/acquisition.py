@@ -35,7 +35,7 @@ class _Acquisition:
     def __init__(
         self, lab: Lab, path: str | Path, request: AcquisitionRequest, store: StoreOptions
     ) -> None:
-        from fluxprobe.storage import AcquisitionWriter
+        from fluxprobe.storage import AcquisitionWriter  # deferred: heavy (pulls zarr)
 
         exposure_s = request.exposure_s
         channels = check_acquisition_request(  # the daemon checks the same at submission

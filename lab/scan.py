@@ -58,7 +58,7 @@ def _scan_writer(
 ) -> ScanWriter:
     """The store's writer: a new store, or the incomplete one ``store.resume`` continues
     (same grid, dwell and filter), waiting up to ``resume_lock_wait_s`` for its lock."""
-    from fluxprobe.storage import ScanWriter, open_scan
+    from fluxprobe.storage import ScanWriter, open_scan  # deferred: heavy (pulls zarr)
 
     flush = store.flush_interval_s
     if not store.resume:
@@ -134,7 +134,7 @@ class _ScanRun:
         if self.keep.size == 0:
             raise InputError("a scan needs at least one channel")
         self.lab, self.path, self.req, self.control = lab, path, req, control
-        from fluxprobe.storage import grid_positions
+        from fluxprobe.storage import grid_positions  # deferred: heavy (pulls zarr)
 
         self.wiring = lab.config.scan_markers
         md = lab.metadata(

@@ -101,8 +101,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from .cfar import energy_threshold
+from .flux import FluxFunction
 from .kernel import window_kernel
 from .lobefit import _lm_fit, _model, _parabolic, gram_condition, solve_gram
 from .lowband import LOCAL_BINS, fejer_weights, grid_probe_stream, local_level, near_dc
@@ -116,6 +118,7 @@ __all__ = [
     "gram_condition",
     "naive_components",
     "solve_gram",
+    "unmatched",
 ]
 
 
@@ -316,8 +319,6 @@ def extract_components(scan: BandScan, **kw) -> BandComponents:
     matrices of tens to hundreds of rows, where a multi-threaded BLAS only adds overhead
     (3× slower on a loaded 2-core machine, measured): it runs single-threaded.
     """
-    from threadpoolctl import threadpool_limits
-
     with threadpool_limits(limits=1, user_api="blas"):
         return _extract(scan, **kw)
 
@@ -560,9 +561,19 @@ def naive_components(scan: BandScan, *, dc: float):
     Kept as a baseline (it overstates amplitudes by ≈1/0.6 where 0.6/W oversamples lobes,
     and turns sidelobes into components); see the module docstring.
     """
-    from .flux import FluxFunction
-
     band = scan.band
     k = scan.index[scan.detected]
     p = scan.coeff[scan.detected]
     return FluxFunction(dc, band.frequency(k), 2.0 * np.abs(p), np.angle(p))
+
+
+def unmatched(found_hz, reference_hz, tol_hz: float) -> np.ndarray:
+    """Mask of the reference frequencies with no found frequency within ``tol_hz``."""
+    f = np.sort(np.asarray(found_hz, dtype=np.float64))
+    r = np.asarray(reference_hz, dtype=np.float64)
+    if f.size == 0:
+        return np.ones(r.size, bool)
+    j = np.searchsorted(f, r)
+    below = f[np.clip(j - 1, 0, f.size - 1)]
+    above = f[np.clip(j, 0, f.size - 1)]
+    return np.minimum(np.abs(below - r), np.abs(above - r)) >= tol_hz

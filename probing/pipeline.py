@@ -54,6 +54,8 @@ import numpy as np
 
 from fluxprobe.errors import AliasingError, InputError, PlanError
 
+from .adaptive import AdaptivePlan, adaptive_fluxrec
+from .nufft import NufftSettings
 from .opencl import require_available as require_opencl
 from .plan import (
     DEFAULT_STEP_FACTOR,
@@ -381,7 +383,7 @@ def empty_result(stream: Stream) -> dict:
     result carries one line in ``warnings`` and ``method: "none"``; the dead-time block
     says it was not applied (no photon, no dead interval).
     """
-    from .scan import base_result
+    from .scan import base_result  # deferred: heavy (pulls finufft)
 
     msg = (
         f"no photons in the {stream.exposure_s:.6g} s exposure: dc = 0, no components "
@@ -480,14 +482,12 @@ def run_probe(
 
 
 def _settings(request: ProbeRequest):
-    from .nufft import NufftSettings
-
     return NufftSettings(eps=request.eps, precision=request.precision)
 
 
 def _run_oracle(stream: Stream, request: ProbeRequest, progress) -> dict:
     """Known frequencies: :func:`probing.scan.oracle_result`."""
-    from .scan import oracle_result
+    from .scan import oracle_result  # deferred: heavy (pulls finufft)
 
     assert request.frequencies_hz is not None  # its mode says so
     n = len(request.frequencies_hz)
@@ -506,8 +506,6 @@ def _run_oracle(stream: Stream, request: ProbeRequest, progress) -> dict:
 
 def _run_adaptive(stream: Stream, request: ProbeRequest, *, executor, progress, should_stop):
     """An adaptive plan: :func:`probing.adaptive.adaptive_fluxrec`."""
-    from .adaptive import AdaptivePlan, adaptive_fluxrec
-
     res = adaptive_fluxrec(
         stream,
         request.required_fmax_hz(),
@@ -524,7 +522,7 @@ def _run_adaptive(stream: Stream, request: ProbeRequest, *, executor, progress, 
 
 def _run_bands(stream: Stream, request: ProbeRequest, specs, *, executor, progress, should_stop):
     """Explicit or exhaustive bands: :func:`probing.scan.fluxrec`."""
-    from .scan import fluxrec
+    from .scan import fluxrec  # deferred: heavy (pulls finufft)
 
     res = fluxrec(
         stream,

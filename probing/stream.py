@@ -28,6 +28,7 @@ import logging
 import math
 import mmap
 from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from fractions import Fraction
 from typing import TypeVar
 
@@ -288,8 +289,6 @@ def map_halves(stream: Stream, fn: Callable[[int, int], T], *, threads: int = 2)
     if threads <= 1 or len(ranges) == 1:
         out = [fn(a, b) for a, b in ranges]
     else:
-        from concurrent.futures import ThreadPoolExecutor
-
         with ThreadPoolExecutor(max_workers=len(ranges), thread_name_prefix="fluxprobe-half") as ex:
             out = list(ex.map(lambda r: fn(*r), ranges))
     if len(ranges) > 1:

@@ -20,15 +20,19 @@ from contextlib import asynccontextmanager
 from pathlib import Path
 
 from fastapi import FastAPI
+from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
 from fastapi.responses import FileResponse, HTMLResponse
 from fastapi.staticfiles import StaticFiles
 
+import fluxprobe
 from fluxprobe import __version__
 from fluxprobe.contract import API_PREFIX
+from fluxprobe.probing.simulate.lab import lab_scene
 
 from .errors import install_handlers
 from .limits import BodyLimit
 from .openapi import install_openapi
+from .routes import ROUTERS
 from .settings import Settings, lab_config
 from .state import AppState
 
@@ -39,8 +43,6 @@ log = logging.getLogger(__name__)
 
 def web_dir() -> Path:
     """The console's static files: ``fluxprobe/web`` when installed, ``web/`` in a checkout."""
-    import fluxprobe
-
     pkg = Path(fluxprobe.__file__).resolve().parent
     for d in (pkg / "web", pkg.parent / "web"):
         if (d / "index.html").is_file():
@@ -50,8 +52,7 @@ def web_dir() -> Path:
 
 def _mount_ui(app: FastAPI) -> None:
     """``/`` (the console), ``/web/*`` (its assets), ``/docs`` and ``/redoc`` (offline)."""
-    import fastapi_offline
-    from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
+    import fastapi_offline  # deferred: heavy (FastAPI)
 
     docs_static = Path(fastapi_offline.__file__).parent / "static"
     openapi_url = app.openapi_url or "/openapi.json"  # FastAPI's default; build_app keeps it
@@ -91,8 +92,6 @@ def _mount_ui(app: FastAPI) -> None:
 def _lab_bounds(settings: Settings) -> tuple:
     """What the lab config says a run may ask for: the galvo's limits (degrees; None: a
     device reports them) and the colour filters a scan may use (None: any)."""
-    from fluxprobe.probing.simulate.lab import lab_scene
-
     cfg = lab_config(settings)
     filters = None
     if cfg.simulated_tdc and not lab_scene(cfg.scene).colour_scene:
@@ -102,7 +101,6 @@ def _lab_bounds(settings: Settings) -> tuple:
 
 def build_app(settings: Settings) -> FastAPI:
     """The daemon's ASGI app for ``settings`` (nothing starts until the lifespan runs)."""
-    from .routes import ROUTERS
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):

@@ -24,6 +24,7 @@ from multiprocessing.process import BaseProcess
 import fluxprobe.errors as perr
 from fluxprobe import errors as cerr
 
+from . import device_worker
 from .db import utc_now
 from .settings import Settings, lab_config
 
@@ -63,8 +64,6 @@ class DeviceManager:
     # --- lifecycle -----------------------------------------------------------------------
     async def start(self) -> None:
         """Spawn the worker and wait until its devices are open (or it gave up)."""
-        from . import device_worker
-
         self.loop = asyncio.get_running_loop()
         self._stopping = False
         ctx = mp.get_context("spawn")

@@ -37,9 +37,14 @@ import asyncio
 import heapq
 import json
 import logging
+import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from distributed import Event, KilledWorker, Variable
+
+from fluxprobe import __version__
+from fluxprobe.contract import JobPublic
 from fluxprobe.contract_jobs import JobSpec
 from fluxprobe.errors import (
     Cancelled,
@@ -49,6 +54,8 @@ from fluxprobe.errors import (
 )
 
 from .auth import User
+from .cluster import WorkerGate, connect
+from .jobstore import JobStore
 
 if TYPE_CHECKING:
     from distributed import Client as DaskClient
@@ -195,7 +202,6 @@ class JobQueue:
         pydantic-core), so a long queue never holds the GIL — and with it the event
         loop — for more than one job's worth.
         """
-        from fluxprobe.contract import JobPublic
 
         def dump(rows: list[dict]) -> bytes:
             return b",".join(
@@ -312,8 +318,6 @@ class JobRunner:
     """Takes jobs from the queue in fair order and runs them on Dask."""
 
     def __init__(self, queue: JobQueue, settings: Settings, hub) -> None:
-        from .jobstore import JobStore
-
         self.queue = queue
         self.settings = settings
         self.hub = hub
@@ -328,8 +332,6 @@ class JobRunner:
         self._no_worker_since: float | None = None
 
     async def start(self) -> None:
-        from .cluster import WorkerGate, connect
-
         self.client, self.cluster = await connect(self.settings)
         if self.settings.external_cluster:
             self.gate = gate = WorkerGate(self.client)
@@ -363,7 +365,6 @@ class JobRunner:
             if r["user_id"] != user.id and user.role != "admin":
                 raise PermissionDenied(f"job {job_id} belongs to {r['user']!r}")
             self._cancel_requested.add(job_id)
-            from distributed import Event
 
             try:
                 await Event(_signal_name(job_id, "cancel"), client=self.client).set()
@@ -404,8 +405,6 @@ class JobRunner:
 
     async def _watch_workers(self) -> None:
         """Refuse mismatched workers as they join; note how long no worker was there."""
-        import time
-
         if self.gate is None:  # the runner's own cluster: every worker is ours
             return
         accepted = await self.gate.check()
@@ -416,8 +415,6 @@ class JobRunner:
 
     def no_worker_for_s(self) -> float:
         """Seconds the external cluster has had no accepted worker (0: it has one)."""
-        import time
-
         if self._no_worker_since is None:
             return 0.0
         return time.monotonic() - self._no_worker_since
@@ -437,10 +434,6 @@ class JobRunner:
         return kind_of(job).spec(self, ds, job)
 
     async def _run(self, r: dict) -> None:
-        from distributed import Event, Variable
-
-        from fluxprobe import __version__
-
         job_id = r["id"]
         waiter = fut = None
         progress = Variable(_signal_name(job_id, "progress"), client=self.client)
@@ -575,8 +568,6 @@ def _signal_name(job_id: str, what: str) -> str:
 
 def _failure_line(exc: BaseException) -> str:
     """The one line a failed job shows."""
-    from distributed import KilledWorker
-
     if isinstance(exc, KilledWorker):
         return (
             "KilledWorker: the Dask workers that ran it died each time "

@@ -21,6 +21,7 @@ from __future__ import annotations
 import asyncio
 import json
 
+import uvicorn
 from starlette.exceptions import HTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from uvicorn.protocols.http.h11_impl import H11Protocol
@@ -198,8 +199,6 @@ class HeaderTimeoutH11(H11Protocol):
 
 def uvicorn_config(app, settings):
     """The :class:`uvicorn.Config` of ``fluxprobe serve`` for ``settings``."""
-    import uvicorn
-
     protocol = type(
         "HeaderTimeoutH11", (HeaderTimeoutH11,), {"header_timeout_s": settings.header_timeout_s}
     )

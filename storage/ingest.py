@@ -38,6 +38,8 @@ from fluxprobe.probing.phase import exact_resolution
 from .acquisition import AcquisitionReader, AcquisitionWriter
 from .exposure import LAST_RECORD
 from .inputs import PICOQUANT_SUFFIXES
+from .ptu import header_summary, read_ptu
+from .ptu_header import MAGIC
 
 __all__ = [
     "NPY_SUFFIX",
@@ -230,8 +232,6 @@ def import_picoquant(
     StorageError
         ``dest`` not writable.
     """
-    from .ptu import header_summary, read_ptu
-
     src, dest = Path(src), Path(dest)
     name = name or str(src)
     try:
@@ -323,7 +323,6 @@ def stream_file_type(name: str, path: str | Path, format: str | None = None) -> 
     suffix = Path(name).suffix.lower()
     if suffix == NPY_SUFFIX or suffix in PICOQUANT_SUFFIXES:
         return suffix
-    from .ptu_header import MAGIC
 
     with open(path, "rb") as fh:
         head = fh.read(max(len(MAGIC), len(_NPY_MAGIC)))

@@ -13,7 +13,13 @@ is :func:`fluxprobe.lab.run_acquisition`, the one the daemon runs.
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 from typing import TYPE_CHECKING
+
+from fluxprobe.errors import DeviceError, InputError
+
+from ._hardware import open_lab, parse_pair, quiet_library_logs
 
 if TYPE_CHECKING:
     from fluxprobe.lab.runs import AcquisitionProgress
@@ -76,14 +82,10 @@ class _Line:
     """Real-time progress on stderr (only when it is a terminal)."""
 
     def __init__(self, exposure_s: float, enabled: bool) -> None:
-        import sys
-
         self.exposure_s = exposure_s
         self.enabled = enabled and sys.stderr.isatty()
 
     def __call__(self, p: AcquisitionProgress) -> None:
-        import sys
-
         if not self.enabled:
             return
         rate = p.photons / p.device_s if p.device_s > 0 else 0.0
@@ -97,13 +99,10 @@ class _Line:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pathlib import Path
+    from fluxprobe.drivers.tdc import check_exposure  # deferred: fast CLI startup
 
-    from fluxprobe.drivers.tdc import check_exposure
-    from fluxprobe.errors import DeviceError, InputError
+    # deferred: fast CLI startup
     from fluxprobe.lab import AcquisitionRequest, StoreOptions, run_acquisition
-
-    from ._hardware import open_lab, parse_pair, quiet_library_logs
 
     quiet_library_logs()
 

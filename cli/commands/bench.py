@@ -7,20 +7,26 @@ within a time budget; ``--target e21`` times the seed's 1.67·10⁹-frequency ba
 
 ``--reconstruction`` measures what a user trades for time instead: the flux RMSE against
 the simulator's truth, missed and spurious lines, amplitude/phase and pulse errors, as the
-plan's knobs change (``probing.bench_reconstruction``); it writes ``reconstruction.json``,
+plan's knobs change (``research.bench_reconstruction``); it writes ``reconstruction.json``,
 ``reconstruction.md`` and one ``reconstruction-SCENE.png`` per scene.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+from fluxprobe.errors import InputError
 
 from ._common import HelpText, help_fields
 
 
 def _scene_names() -> str:
-    """The benchmark's scenes, as :func:`probing.bench_truth.cases` names them."""
-    from fluxprobe.probing.bench_truth import cases
+    """The benchmark's scenes, as :func:`research.bench_truth.cases` names them."""
+    from fluxprobe.research.bench_truth import cases  # deferred: fast CLI startup
 
     return ", ".join(c.name for c in cases(quick=True))
 
@@ -92,9 +98,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def _machine() -> dict:
-    import os
-    import platform
-    import subprocess
+    import platform  # deferred: fast CLI startup (platform)
+    import subprocess  # deferred: fast CLI startup (subprocess)
 
     try:
         commit = subprocess.run(
@@ -112,16 +117,11 @@ def _machine() -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
-    import json
-    import time
-    from pathlib import Path
+    import numpy as np  # deferred: fast CLI startup, heavy (numpy)
 
-    import numpy as np
-
-    from fluxprobe.errors import InputError
-    from fluxprobe.probing import bench
-    from fluxprobe.probing.nufft import NufftSettings
-    from fluxprobe.probing.opencl import available
+    from fluxprobe.probing.nufft import NufftSettings  # deferred: fast CLI startup
+    from fluxprobe.probing.opencl import available  # deferred: fast CLI startup
+    from fluxprobe.research import bench  # deferred: fast CLI startup
 
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
@@ -178,7 +178,7 @@ def run(args: argparse.Namespace) -> int:
                 f"{r['n_components']} components{rec}"
             )
     elif args.target == "e21":
-        import dataclasses
+        import dataclasses  # deferred: fast CLI startup (dataclasses)
 
         if not 0 < args.fraction <= 1:
             raise InputError(f"--fraction must be in (0, 1], got {args.fraction!r}")
@@ -288,8 +288,6 @@ def _tier_line(r: dict) -> str:
 
 
 def _parse_sizes(text: str) -> list[tuple[int, int]]:
-    from fluxprobe.errors import InputError
-
     sizes = []
     for part in text.split(","):
         try:
@@ -303,9 +301,6 @@ def _parse_sizes(text: str) -> list[tuple[int, int]]:
 
 
 def _write(out, info, rows, t_start, final: bool = True) -> dict:
-    import json
-    import time
-
     report = {
         "machine": info,
         "rows": rows,
@@ -360,7 +355,7 @@ def _markdown(rows, info) -> str:
 def _error_time(ax, rows, y, color, label, marker_of, *, front_rows=None) -> None:
     """Scatter rows' (seconds, y) on log axes in one colour, markers by ``marker_of(row)``
     (open where extrapolated), and draw the Pareto front of ``front_rows`` (default all)."""
-    from fluxprobe.probing.bench import pareto
+    from fluxprobe.research.bench import pareto  # deferred: fast CLI startup
 
     for r in rows:
         ax.loglog(
@@ -384,10 +379,10 @@ def _error_time(ax, rows, y, color, label, marker_of, *, front_rows=None) -> Non
 
 
 def _plot(rows, path) -> None:
-    import matplotlib
+    import matplotlib  # deferred: fast CLI startup, heavy (matplotlib), plots only
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # deferred: fast CLI startup, heavy (matplotlib), plots only
 
     cases = sorted({r.get("case", "") for r in rows if "skipped" not in r})
     fig, ax = plt.subplots(figsize=(9, 6))
@@ -422,11 +417,7 @@ def _plot(rows, path) -> None:
 
 # ----------------------------------------------------------------------------- reconstruction
 def _reconstruction(args, out, info, t_start) -> int:
-    import json
-    import time
-
-    from fluxprobe.errors import InputError
-    from fluxprobe.probing import bench_reconstruction as br
+    from fluxprobe.research import bench_reconstruction as br  # deferred: fast CLI startup
 
     names = [c.name for c in br.cases(args.quick)]
     for name in args.scene or []:
@@ -520,10 +511,10 @@ def _recon_markdown(rows, info, quick) -> str:
 
 
 def _recon_plot(rows, path) -> None:
-    import matplotlib
+    import matplotlib  # deferred: fast CLI startup, heavy (matplotlib), plots only
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # deferred: fast CLI startup, heavy (matplotlib), plots only
 
     ok = [r for r in rows if "skipped" not in r and r.get("seconds", 0) > 0]
     if not ok:

@@ -12,6 +12,11 @@ from __future__ import annotations
 
 import argparse
 import math
+from pathlib import Path
+
+from fluxprobe.errors import InputError
+
+from ._common import write_json
 
 NAMES = ("pulse-train", "dead-time", "normality", "nlos", "e23")
 
@@ -43,12 +48,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    from fluxprobe.errors import InputError
-    from fluxprobe.probing.experiments import get_experiment
-
-    from ._common import write_json
+    from fluxprobe.research.experiments import get_experiment  # deferred: fast CLI startup
 
     mode = args.mode or ("quick" if args.quick else "full")
     if args.quick and args.mode not in (None, "quick"):
@@ -112,10 +112,10 @@ REPORTERS = {"e23": report_e23}
 
 # ----------------------------------------------------------------------------- plots
 def _plt():
-    import matplotlib
+    import matplotlib  # deferred: fast CLI startup, heavy (matplotlib), plots only
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # deferred: fast CLI startup, heavy (matplotlib), plots only
 
     return plt
 
@@ -127,7 +127,7 @@ def _save(fig, path) -> str:
 
 
 def plot_pulse_train(result, out, stem) -> list[str]:
-    import numpy as np
+    import numpy as np  # deferred: fast CLI startup, heavy (numpy)
 
     plt = _plt()
     trains = result.summary["trains"]
@@ -252,7 +252,7 @@ def plot_dead_time(result, out, stem) -> list[str]:
 
 
 def _ellipse(ax, mu, c, k, **kw) -> None:
-    import numpy as np
+    import numpy as np  # deferred: fast CLI startup, heavy (numpy)
 
     lam, vec = np.linalg.eigh(c)
     th = np.linspace(0, 2 * math.pi, 200)
@@ -261,7 +261,7 @@ def _ellipse(ax, mu, c, k, **kw) -> None:
 
 
 def plot_normality(result, out, stem) -> list[str]:
-    import numpy as np
+    import numpy as np  # deferred: fast CLI startup, heavy (numpy)
 
     plt = _plt()
     cfg = result.config
@@ -336,7 +336,7 @@ def plot_nlos(result, out, stem) -> list[str]:
 def plot_e23(result, out, stem) -> list[str]:
     """Figure 9 of the seed: the reconstructed train over four periods of absolute time,
     one pulse with the TCSPC histogram and the truth, and a zoom on its peak."""
-    import numpy as np
+    import numpy as np  # deferred: fast CLI startup, heavy (numpy)
 
     plt = _plt()
     a = result.arrays

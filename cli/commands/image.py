@@ -10,7 +10,10 @@ sync and marker records (``--alignment none`` skips it) and probed at that set.
 from __future__ import annotations
 
 import argparse
+import json
 from typing import TYPE_CHECKING
+
+from fluxprobe.errors import InputError, LimitExceeded
 
 from ._common import DEFAULT_CAP, help_fields, positive_float, si_float
 
@@ -19,8 +22,6 @@ if TYPE_CHECKING:
 
 
 def _floats(text: str) -> list[float]:
-    import argparse
-
     try:
         out = [float(v) for v in text.split(",") if v.strip()]
     except ValueError:
@@ -32,8 +33,6 @@ def _floats(text: str) -> list[float]:
 
 
 def _pixels(text: str) -> int | list[int]:
-    import argparse
-
     try:
         if "," in text:
             return [int(v) for v in text.split(",")]
@@ -112,10 +111,11 @@ def check_image_work(args: argparse.Namespace) -> dict:
     estimator of ``probe`` and the daemon's jobs) plus ``--frequencies`` on every pixel —
     refused beyond ``--max-frequencies`` (default
     :data:`storage.pipeline.DEFAULT_MAX_FREQUENCIES`) with the estimate."""
-    from fluxprobe.errors import InputError, LimitExceeded
-    from fluxprobe.probing.pipeline import ProbeRequest
+    from fluxprobe.probing.pipeline import ProbeRequest  # deferred: fast CLI startup
+
+    # deferred: fast CLI startup
     from fluxprobe.storage.pipeline import DEFAULT_MAX_FREQUENCIES, check_work
-    from fluxprobe.storage.scan import ScanReader
+    from fluxprobe.storage.scan import ScanReader  # deferred: fast CLI startup
 
     limit = args.max_frequencies or DEFAULT_MAX_FREQUENCIES
     if not (limit >= 1):
@@ -127,7 +127,7 @@ def check_image_work(args: argparse.Namespace) -> dict:
     n = len(args.frequencies) * scan.n_pixels if args.frequencies else 0
     pooled = args.fmax is not None and not args.band and args.discovery == "pooled"
     if pooled:  # the slow band on ≤ 1024 pixels, the coarse axis on 2 (discover_set)
-        from fluxprobe.probing.imaging.discover import COARSE_BINS
+        from fluxprobe.probing.imaging.discover import COARSE_BINS  # deferred: fast CLI startup
 
         n += 2 * COARSE_BINS + min(scan.n_pixels, 1024) * int(2 * 2e4 * w + 2)
     plans = [{"fmax_hz": args.fmax}] if args.fmax is not None and not pooled else []
@@ -149,7 +149,7 @@ def check_image_work(args: argparse.Namespace) -> dict:
 def request(args: argparse.Namespace) -> ImageRequest:
     """The :class:`~fluxprobe.storage.image_request.ImageRequest` of these arguments (the
     one the daemon's image jobs build)."""
-    from fluxprobe.storage.image_request import ImageRequest
+    from fluxprobe.storage.image_request import ImageRequest  # deferred: fast CLI startup
 
     return ImageRequest.build(
         names="cli",
@@ -172,9 +172,8 @@ def request(args: argparse.Namespace) -> ImageRequest:
 
 
 def run(args: argparse.Namespace) -> int:
-    import json
 
-    from fluxprobe.storage.imaging import ImagePlan, image_scan
+    from fluxprobe.storage.imaging import ImagePlan, image_scan  # deferred: fast CLI startup
 
     req = request(args)
     check_image_work(args)

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import json
+
+from fluxprobe.errors import InputError
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -30,10 +33,6 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 def read_result(path: str) -> dict:
     """A RESULT.json as a dict; InputError (one line) for anything else."""
-    import json
-
-    from fluxprobe.errors import InputError
-
     try:
         text = open(path).read()
     except OSError as exc:
@@ -50,7 +49,7 @@ def read_result(path: str) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .. import plots
+    from .. import plots  # deferred: fast CLI startup
 
     result = read_result(args.result)
     if args.spectrum_only:

@@ -24,8 +24,6 @@ from ._common import positive_float
 
 
 def _norm(text: str) -> str | float:
-    import argparse
-
     if text == "max":
         return "max"
     try:
@@ -100,7 +98,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 def request(args: argparse.Namespace) -> RenderRequest:
     """The :class:`fluxprobe.storage.rendering.RenderRequest` of these arguments."""
-    from fluxprobe.storage.rendering import parse_render
+    from fluxprobe.storage.rendering import parse_render  # deferred: fast CLI startup
 
     return parse_render(
         args.rgb if args.rgb is not None else args.image,
@@ -113,7 +111,7 @@ def request(args: argparse.Namespace) -> RenderRequest:
 
 
 def run(args: argparse.Namespace) -> int:
-    from fluxprobe.storage.rendering import render, write_render
+    from fluxprobe.storage.rendering import render, write_render  # deferred: fast CLI startup
 
     req = request(args)
     out = write_render(render(req), req, args.output)

@@ -13,7 +13,13 @@ the detector input (1).
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import TYPE_CHECKING
+
+from fluxprobe.errors import DeviceError, InputError
+
+from ._common import Progress
+from ._hardware import open_lab, parse_pair, quiet_library_logs
 
 if TYPE_CHECKING:
     from fluxprobe.lab.runs import PixelProgress
@@ -82,14 +88,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    from fluxprobe.drivers.tdc import check_exposure
-    from fluxprobe.errors import DeviceError, InputError
-    from fluxprobe.lab import ScanRequest, StoreOptions, run_scan
-
-    from ._common import Progress
-    from ._hardware import open_lab, parse_pair, quiet_library_logs
+    from fluxprobe.drivers.tdc import check_exposure  # deferred: fast CLI startup
+    from fluxprobe.lab import ScanRequest, StoreOptions, run_scan  # deferred: fast CLI startup
 
     quiet_library_logs()
 

@@ -9,8 +9,11 @@ is stored; the secret is printed once).
 from __future__ import annotations
 
 import argparse
+import os
 from collections.abc import Callable
 from typing import Any
+
+from fluxprobe.errors import InputError
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -67,7 +70,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def run_serve(args: argparse.Namespace) -> int:
-    from fluxprobe.server import load_settings, serve
+    from fluxprobe.server import load_settings, serve  # deferred: fast CLI startup
 
     settings = load_settings(
         args.config,
@@ -90,10 +93,9 @@ def run_serve(args: argparse.Namespace) -> int:
 
 
 def run_token(args: argparse.Namespace) -> int:
-    from fluxprobe.errors import InputError
-    from fluxprobe.server.auth import TokenStore
-    from fluxprobe.server.db import Database
-    from fluxprobe.server.settings import load_settings
+    from fluxprobe.server.auth import TokenStore  # deferred: fast CLI startup
+    from fluxprobe.server.db import Database  # deferred: fast CLI startup
+    from fluxprobe.server.settings import load_settings  # deferred: fast CLI startup
 
     settings = load_settings(args.config, data_dir=args.data_dir)
     db = Database(settings.db_path)
@@ -123,10 +125,6 @@ def _write_secret(path: str, make: Callable[[], tuple[dict[str, Any], str]]) -> 
     The file is created first, exclusively, so an unwritable or existing path creates no
     token, and the secret is never readable by others, whatever the shell's umask.
     """
-    import os
-
-    from fluxprobe.errors import InputError
-
     try:
         fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
     except FileExistsError:

@@ -7,6 +7,10 @@ ARRAY.zarr``: a simulated SPAD array (seed E.5) written as an array store.
 from __future__ import annotations
 
 import argparse
+import json
+from pathlib import Path
+
+from fluxprobe.errors import InputError
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -47,9 +51,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def run_array(args: argparse.Namespace) -> int:
-    from fluxprobe.errors import InputError
-    from fluxprobe.probing.simulate.lab import lab_scene
-    from fluxprobe.storage.array import simulate_array
+    from fluxprobe.probing.simulate.lab import lab_scene  # deferred: fast CLI startup
+    from fluxprobe.storage.array import simulate_array  # deferred: fast CLI startup
 
     if args.nx < 1 or args.ny < 1:
         raise InputError(f"--nx and --ny must be positive, got {args.nx} x {args.ny}")
@@ -66,13 +69,9 @@ def run_array(args: argparse.Namespace) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    import json
-    from pathlib import Path
+    import numpy as np  # deferred: fast CLI startup, heavy (numpy)
 
-    import numpy as np
-
-    from fluxprobe.errors import InputError
-    from fluxprobe.probing.simulate import load_scene, simulate
+    from fluxprobe.probing.simulate import load_scene, simulate  # deferred: fast CLI startup
 
     out = Path(args.output)
     if out.suffix.lower() != ".npy":

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from ..plan import DC_GUARD_BINS
 from .combs import choose_comb_kernel, complete_comb, find_combs, membership_tolerance
 from .kernels import kernel_weights
 from .lowband import LowGroup, show_low_band
@@ -262,7 +263,6 @@ def display_of_result(result: dict) -> Display:
     rec = result.get("display")
     if isinstance(rec, dict) and "weights" in rec:
         return Display.from_record(rec, n)
-    from ..plan import DC_GUARD_BINS
 
     bands = result.get("bands") or []
     exposure = float(result.get("exposure", 1.0))

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..kernel import window_kernel
 from .kernels import kernel_weights
 from .noise import above_noise, window_grid
 
@@ -68,8 +69,6 @@ def _grid_size(degree: int) -> int:
 
 def _remove_lobes(b, mm, x, z):
     """``b`` less the window lobes ``z·K(m − x) + z̄·K(m + x)`` of lines at grid x."""
-    from ..kernel import window_kernel
-
     out = b.copy()
     for xi, zi in zip(np.asarray(x).tolist(), np.asarray(z).tolist()):
         out -= zi * window_kernel(mm - xi) + np.conj(zi) * window_kernel(mm + xi)

@@ -57,7 +57,7 @@ def window_grid(dc: float, coeff_m=(), line_x=(), line_c=(), *, n: int) -> np.nd
         if x.size * n <= 1 << 18:
             vals: np.ndarray = np.exp(1j * np.outer(np.arange(n), th)) @ z
         else:
-            import finufft
+            import finufft  # deferred: heavy (finufft, a native library)
 
             vals = finufft.nufft1d1(
                 th, z * np.exp(1j * h * th), n, eps=1e-9, isign=1, modeord=0, nthreads=1

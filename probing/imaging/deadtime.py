@@ -43,6 +43,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from fractions import Fraction
 
@@ -322,7 +323,7 @@ def _circ(row: np.ndarray, n: int) -> np.ndarray:
 
 
 def _type1(x: np.ndarray, weights: np.ndarray, n_modes: int, eps: float) -> np.ndarray:
-    import finufft
+    import finufft  # deferred: heavy (finufft, a native library)
 
     if weights.ndim == 1:
         weights = weights[None, :]
@@ -338,7 +339,7 @@ class _Nufft:
     pixel's points, set once; one vector per execution."""
 
     def __init__(self, x: np.ndarray, n_modes: int, eps: float):
-        import finufft
+        import finufft  # deferred: heavy (finufft, a native library)
 
         eps = achievable(eps, n_modes)
         self.t1 = finufft.Plan(
@@ -714,8 +715,6 @@ def compensate_pixels(
         for i in range(n_pix):
             solve(i)
     else:
-        from concurrent.futures import ThreadPoolExecutor
-
         with ThreadPoolExecutor(n_workers) as ex:
             list(ex.map(solve, range(n_pix)))
     info = {

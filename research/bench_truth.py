@@ -2,29 +2,31 @@
 
 The scenes (:func:`cases`) are simulated once each (:func:`prepare`); a reconstruction — a
 :class:`~probing.flux.FluxFunction` or any callable flux — is scored by :func:`score`
-against the simulator's analytic flux and lines (see :mod:`probing.bench_reconstruction`
+against the simulator's analytic flux and lines (see :mod:`research.bench_reconstruction`
 for what each error means).  Adding a scene is one line in :func:`cases`.
 """
 
 from __future__ import annotations
 
 import copy
+import json
 import math
 from dataclasses import dataclass, field
+from importlib.resources import files
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from fluxprobe.errors import FluxprobeError, SceneError
+from fluxprobe.probing.cfar import power_threshold
+from fluxprobe.probing.flux import FluxFunction
+from fluxprobe.probing.plan import DEFAULT_STEP_FACTOR
 
-from .cfar import power_threshold
-from .flux import FluxFunction
 from .metrics import peak_position, pulse_fwhm, rmse
-from .plan import DEFAULT_STEP_FACTOR
 
 if TYPE_CHECKING:
-    from .simulate import Scene
-    from .stream import Stream
+    from fluxprobe.probing.simulate import Scene
+    from fluxprobe.probing.stream import Stream
 
 __all__ = ["KNOBS", "Case", "Prepared", "cases", "has_line_list", "prepare", "score"]
 
@@ -156,9 +158,6 @@ def _drift_1f(exposure_s: float = 0.5) -> dict:
 
 
 def _packaged(name: str, **overrides) -> dict:
-    import json
-    from importlib.resources import files
-
     data = json.loads((files("fluxprobe.probing") / "scenes" / f"{name}.json").read_text())
     data.update(overrides)
     return data
@@ -304,7 +303,7 @@ def _lines_of(scene, fmax_hz: float):
         return scene.detected_lines(fmax_hz)[1]
     except SceneError:
         pass
-    from .simulate import scene_from_dict
+    from fluxprobe.probing.simulate import scene_from_dict  # deferred: heavy (pulls scipy)
 
     out = []
     data = scene.model_dump()
@@ -318,7 +317,8 @@ def _lines_of(scene, fmax_hz: float):
 
 def prepare(case: Case) -> Prepared:
     """Simulate the case's scene and sample its analytic flux at the scoring times."""
-    from .simulate import scene_from_dict, simulate
+    # deferred: heavy (pulls scipy)
+    from fluxprobe.probing.simulate import scene_from_dict, simulate
 
     scene = scene_from_dict(case.scene)
     s = simulate(scene)
