@@ -436,9 +436,10 @@ class JobCreate(_Request):
     )
     eps: Num = Field(1e-9, gt=0, lt=1, description="NUFFT tolerance")
     precision: Literal["float64", "float32"] = Field(
-        "float64",
-        description="detection pass of the band scans: float32 is the single-precision tier "
-        "(candidates near the threshold re-tested in double: the same detections)",
+        "float32",
+        description="detection pass of the band scans: float32 (default) is the "
+        "single-precision tier (candidates near the threshold re-tested in double: the same "
+        "detections); float64 computes every sub-band in double",
     )
     engine: Literal["auto", "direct", "nufft", "opencl", "lattice"] = Field(
         "auto",

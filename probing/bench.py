@@ -449,9 +449,9 @@ def tiers_against_plain(
 
     s32 = NufftSettings(precision="float32", fftw=fftw32, sub_band=sub_band)
     plan_seconds = warm_plan(band, s32)
-    d = NufftSettings(
-        sub_band=sub_band
-    )  # the double scan's plan, FFTW-measured where its auto rule says so
+    d = NufftSettings(  # the double scan's plan, FFTW-measured where its auto rule says so
+        sub_band=sub_band, precision="float64"
+    )
     b = d.block_size(band.count, band.window.n)
     measure = band.count >= 2e8 and b <= MEASURE_MAX_B
     _thread_plan(b, d.eps, _upsampfac(d, band.window.n, b), 1, measure, 1)

@@ -43,7 +43,7 @@ from fluxprobe.errors import Cancelled, InputError
 
 from .direct import probe_words
 from .heap import heap_reuse, release
-from .nufft32 import scan_chunk32
+from .nufft32 import scan_chunk32, tier_pays
 from .phase import TWO128, grid_words, phase_words, split_word, word_to_radians
 from .plan import Band
 from .stream import map_halves
@@ -82,9 +82,11 @@ class NufftSettings:
     margin : grid neighbours kept on each side of a detection (for refinement).
     envelope_points : number of max-pooled points kept per band for spectrum plots.
     opencl_precision : "float64" or "fixed" for the OpenCL engine.
-    precision : "float64" (default) or "float32": the single-precision detection tier of
-        :mod:`probing.nufft32` (float32 finufft decides, candidates within a proven margin
-        of the threshold are re-tested in double; same detections as "float64").
+    precision : "float32" (default) or "float64": float32 is the single-precision detection
+        tier of :mod:`probing.nufft32` (float32 finufft decides, candidates within a proven
+        margin δ of the threshold are re-tested in double; same detections as "float64";
+        where δ is too wide to pay, :func:`probing.nufft32.tier_pays`, the band runs the
+        double path); "float64" runs every sub-band in double.
     n_trans : sub-bands computed per finufft call (batched transforms sharing the points);
         1 by default — measured on the 2-core machine with finufft 2.5, batching 4–16 gains
         nothing (±5 %) at M = 7.7k or 940k, since each transform is spread separately.
@@ -105,7 +107,7 @@ class NufftSettings:
     direct_block: int = 4096
     fftw: str = "auto"
     n_trans: int = 1
-    precision: str = "float64"
+    precision: str = "float32"
 
     def __post_init__(self):
         if self.precision not in ("float64", "float32"):
@@ -292,6 +294,13 @@ def scan_chunk(
     band's stream twice; it must be the band window's ticks.
     """
     if settings.engine == "nufft" and settings.precision == "float32":
+        n = band.window.n if ticks is None else ticks.size
+        if not tier_pays(band, settings, n):  # δ too wide to pay: the double path
+            part = _scan_chunk64(
+                band, replace(settings, precision="float64"), s0, s1, ticks, engine_obj
+            )
+            part.stats = {"tier_skipped": s1 - s0}
+            return part
         if ticks is None and band.window.chunked:
             # a chunked window: the float32 tier's margin is proven for one transform of
             # the whole window; its chunks are summed in double (same detections)
@@ -530,7 +539,7 @@ def scan_band(
         Sub-bands per chunk (:func:`band_chunks`; default: the band's rule).
     """
     settings = settings or NufftSettings()
-    if settings.engine == "nufft" and settings.precision == "float32":
+    if settings.engine == "nufft" and settings.precision == "float32" and tier_pays(band, settings):
         with heap_reuse():  # the tier's grids stay in the heap between chunks
             return _scan_band(band, settings, executor, progress, should_stop, per_chunk)
     return _scan_band(band, settings, executor, progress, should_stop, per_chunk)

@@ -91,7 +91,15 @@ from .plan import Band
 from .subbands import MEASURE_MAX_B, SubbandPost, scratch
 from .tolerance import achievable
 
-__all__ = ["layout32", "eps32", "scan_chunk32", "float32_subbands", "RETEST_MODES", "SAFETY"]
+__all__ = [
+    "layout32",
+    "eps32",
+    "scan_chunk32",
+    "float32_subbands",
+    "tier_pays",
+    "RETEST_MODES",
+    "SAFETY",
+]
 
 #: Safety factor on finufft's documented tolerance (see the module docstring, term 2).
 SAFETY = 10.0
@@ -145,6 +153,38 @@ def layout32(b: int, n_timestamps: int) -> tuple[int, int]:
         a *= 2
     c = -(-b // a_bal)
     return a_bal, c + (c & 1)
+
+
+def tier_pays(band: Band, settings, n_timestamps: int | None = None) -> bool:
+    """Whether the float32 tier can be faster than the double path on this band.
+
+    δ is at least its finufft term ``SAFETY·ε₃₂·M/W`` (ε₃₂ the tolerance finufft accepts for
+    the layout, :func:`probing.tolerance.achievable`), known before any transform.  Under
+    the noise-only hypothesis ``|p|²`` is exponential with mean ``N/W²`` (times the band's
+    ``noise_scale``), so a fraction ``q = exp(−(√thr − δ)²/(noise²))`` of the points are
+    candidates.  Each candidate costs a double re-test (a short run of direct sums, ~3·M
+    operations in the unit of the whole-sub-band rule of :func:`scan_chunk32`, which
+    prices a double sub-band at 2·M + 4·B); the float32 transform saves well under half of
+    a double one.  So the tier runs only where ``δ < √thr`` and ``q·B·3·M ≤ 0.2·(2·M +
+    4·B)``; elsewhere the band goes to the double path without a wasted float32 transform.
+    Same detections either way (the double path is the reference).  On finufft 2.6 this
+    keeps E.2.1 (M = 7.7k: δ ≈ 0.1 noise levels) in the tier and sends E.2.2 (M = 940k,
+    2^23 sub-bands: the 2-D floor makes δ ≈ 2.4 noise levels, ~6000 candidates a
+    sub-band) to the double path.
+    """
+    m = band.window.n if n_timestamps is None else int(n_timestamps)
+    if m == 0:
+        return False
+    b = settings.block_size(band.count, m)
+    a_n, c_n = layout32(b, m)
+    eps = achievable(eps32(m), (b,) if a_n == 1 else (a_n, c_n), "float32", 1.25)
+    w = band.window.exposure_s
+    noise = math.sqrt(m * band.noise_scale) / w
+    cut = math.sqrt(band.threshold_power) - SAFETY * eps * m / w
+    if cut <= 0:
+        return False
+    q = math.exp(-((cut / noise) ** 2))
+    return q * b * 3.0 * m <= 0.2 * (2.0 * m + 4.0 * b)
 
 
 def _plan32(shape: tuple[int, ...], eps: float, nthreads: int, measure: bool):
@@ -280,7 +320,8 @@ def warm_plan(band: Band, settings) -> float:
     """Make (and cache in this thread) the float32 plan of a band's tier; FFTW keeps what
     it measured for the process, so the workers' plans are then quick. Returns seconds."""
     t0 = time.perf_counter()
-    _Tier32(band, settings, 0, band.window.ticks)
+    if tier_pays(band, settings):
+        _Tier32(band, settings, 0, band.window.ticks)
     return time.perf_counter() - t0
 
 
@@ -304,8 +345,10 @@ def scan_chunk32(band: Band, settings, s0: int, s1: int, ticks=None, *, double_p
     ticks = band.window.ticks if ticks is None else ticks
     m = ticks.size
     double = dataclasses.replace(settings, precision="float64")
-    if m == 0:
-        return double_path(band, double, s0, s1, ticks)
+    if not tier_pays(band, settings, m):  # δ too wide to pay (tier_pays): the double path
+        part = double_path(band, double, s0, s1, ticks)
+        part.stats = {"subbands": s1 - s0, "tier_skipped": s1 - s0}
+        return part
     post = SubbandPost(band, settings)
     tier = _Tier32(band, settings, s0, ticks)
     b = tier.b

@@ -170,9 +170,10 @@ class ProbeRequest:
         NUFFT tolerance.
     engine : {"auto", "direct", "nufft", "opencl"}
     precision : {"float64", "float32"}
-        Detection pass of the NUFFT band scans: ``float32`` is the single-precision tier
-        (:mod:`probing.nufft32`: candidates within its margin of the threshold are re-tested
-        in double, so the detections are the double scan's), ~0.6× the time.
+        Detection pass of the NUFFT band scans: ``float32`` (default) is the single-precision
+        tier (:mod:`probing.nufft32`: candidates within its margin of the threshold are
+        re-tested in double, so the detections are the double scan's); ``float64`` computes
+        every sub-band in double.
     max_frequencies : int, optional
         Refuse plans with more frequencies (per stream).
     allow_aliasing : bool
@@ -187,7 +188,7 @@ class ProbeRequest:
     dead_time_s: float | None = None
     eps: float = 1e-9
     engine: str = "auto"
-    precision: str = "float64"
+    precision: str = "float32"
     max_frequencies: int | None = None
     allow_aliasing: bool = False
     _specs: tuple[BandSpec, ...] = field(default=(), repr=False, compare=False)

@@ -205,7 +205,9 @@ def run(args) -> int:
                 )
             rows.append(r)
             print(_tier_line(r))
-        err_max, _ = bench._accuracy(band, NufftSettings(), np.random.default_rng(0))
+        err_max, _ = bench._accuracy(
+            band, NufftSettings(precision="float64"), np.random.default_rng(0)
+        )
         dbl = next(r for r in rows if r["engine"] == "nufft" and r["precision"] == "float64")
         dbl["err_max"] = err_max  # the double scan, sampled chunks vs exact sums
         print(f"E.2.1 double scan: err_max {err_max:.2g} of the noise level")

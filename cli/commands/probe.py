@@ -113,10 +113,10 @@ def register(sub) -> None:
     p.add_argument(
         "--precision",
         choices=["float64", "float32"],
-        default="float64",
-        help="detection pass of the band scans: float32 is the single-precision tier "
-        "(candidates near the threshold re-tested in double: the same detections, ~0.6x the "
-        "time; default float64)",
+        default="float32",
+        help="detection pass of the band scans: float32 (default) is the single-precision "
+        "tier (candidates near the threshold re-tested in double: the same detections); "
+        "float64 computes every sub-band in double",
     )
     p.add_argument(
         "--engine",

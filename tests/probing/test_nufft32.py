@@ -7,6 +7,7 @@ coefficient sits just above and just below the CFAR threshold, so that points ne
 threshold (inside the margin δ) exist and are re-tested; fixed seeds.
 """
 
+import dataclasses
 import math
 
 import numpy as np
@@ -45,7 +46,7 @@ def _near_threshold_lines(m, window_s, freqs, alpha):
 
 def _compare(band, sub_band, workers=2):
     ex = ThreadExecutor(workers)
-    ref = scan_band(band, NufftSettings(sub_band=sub_band), executor=ex)
+    ref = scan_band(band, NufftSettings(sub_band=sub_band, precision="float64"), executor=ex)
     got = scan_band(band, NufftSettings(sub_band=sub_band, precision="float32"), executor=ex)
     noise = math.sqrt(band.window.n) / band.window.exposure_s
     assert np.array_equal(got.index, ref.index)
@@ -112,7 +113,7 @@ def test_threshold_exactly_at_a_coefficient_is_decided_like_the_double_scan():
     from one of them: far inside δ, so only the double re-test decides."""
     s = _stream(5000, 0.01, [(3.3e8 + 17.3, 0.02)], 4)
     base = resolve_bands(s, [parse_band("3e8:3.6e8")], alpha=1e-3)[0]
-    ref = scan_band(base, NufftSettings(sub_band=1 << 14))
+    ref = scan_band(base, NufftSettings(sub_band=1 << 14, precision="float64"))
     noise = math.sqrt(s.n) / s.exposure_s
     top = np.sort(np.abs(ref.coeff[ref.detected]))[-1]
     for target in (top * (1 - 1e-5 * noise / top), top * (1 + 1e-5 * noise / top)):
@@ -129,7 +130,7 @@ def test_float32_error_is_well_inside_the_margin(m, sub_band):
     sub-bands (every grid point) and require it below δ/3."""
     s = _stream(m, 0.01, [(4.1e8, 0.05)], 7)
     band = resolve_bands(s, [parse_band("4e8:4.2e8")], alpha=0.999999)[0]
-    st = NufftSettings(sub_band=sub_band)
+    st = NufftSettings(sub_band=sub_band, precision="float64")
     ref = scan_band(band, st)  # α ≈ 1: every grid point is kept
     assert ref.index.size == band.count
     s0, s1 = band_chunks(band, st)[0]
@@ -150,7 +151,7 @@ def test_plain_reference_scan_detects_what_the_double_scan_detects():
     probe = resolve_bands(Stream(np.arange(m), Q, window_s), [parse_band(spec)])[0]
     lines = _near_threshold_lines(m, window_s, np.linspace(2e6, 2.8e7, 6), 1.0 / probe.count)
     band = resolve_bands(_stream(m, window_s, lines, 5), [parse_band(spec)])[0]
-    ref = scan_band(band, NufftSettings())
+    ref = scan_band(band, NufftSettings(precision="float64"))
     _, det = plain_scan(band)
     assert det.size >= 2 and np.array_equal(det, ref.index[ref.detected])
     rows = tiers_against_plain(band)
@@ -165,9 +166,18 @@ def test_fallback_paths_near_dc_and_with_many_candidates_match_the_double_scan()
     near_dc = resolve_bands(s, [parse_band("100:2e7")])[0]
     _, got = _compare(near_dc, 1 << 13)
     assert got.stats["retest_full"] >= 1  # the lobe sub-band(s)
-    crowded = resolve_bands(s, [parse_band("3e7:4e7")], alpha=0.05)[0]
+    # twelve lines at 1.5·√thr in one sub-band: more re-test runs than a double sub-band
+    lines = [(3e7 + 33.0 + k * 2e4, 0.074) for k in range(12)]
+    crowded = resolve_bands(_stream(20000, 0.01, lines, 6), [parse_band("3e7:4e7")])[0]
     ref, got = _compare(crowded, 1 << 13)
-    assert got.stats["retest_full"] >= 1 and ref.n_detected > 1000
+    assert got.stats["retest_full"] >= 1 and ref.n_detected >= 12
+    # so many candidates expected that the float32 transforms cannot pay (tier_pays): the
+    # band runs the double path, with the same detections
+    dense = resolve_bands(s, [parse_band("3e7:4e7")], alpha=0.05)[0]
+    ref = scan_band(dense, NufftSettings(sub_band=1 << 13, precision="float64"))
+    got = scan_band(dense, NufftSettings(sub_band=1 << 13))
+    assert got.stats["tier_skipped"] > 0 and ref.n_detected > 1000
+    assert np.array_equal(got.index, ref.index) and np.array_equal(got.coeff, ref.coeff)
 
 
 def test_per_chunk_sets_the_chunks_and_keeps_the_detections():
@@ -187,7 +197,7 @@ def test_per_chunk_sets_the_chunks_and_keeps_the_detections():
     assert all(chunks[i][1] == chunks[i + 1][0] for i in range(len(chunks) - 1))
     with pytest.raises(ValueError):
         band_chunks(band, st, st.anchor + 1)
-    ref = scan_band(band, st)
+    ref = scan_band(band, dataclasses.replace(st, precision="float64"))
     want = ref.index[ref.detected]
     assert want.size >= 2
     for prec in ("float64", "float32"):
