@@ -47,10 +47,12 @@ def register(sub) -> None:
     scene.scene_names = HelpText(_scene_names)  # only when the help is shown
     p.add_argument(
         "--target",
-        choices=["e21", "e22"],
+        choices=["e21", "e22", "all"],
         default=None,
         help="time a seed target instead of the sweep (e21: 1.67e9 freqs, 7.7k ts; "
-        "e22: the room-scale 5.7e10 freqs x 940k ts, exhaustive and adaptive)",
+        "e22: the room-scale 5.7e10 freqs x 940k ts, exhaustive and adaptive; all: every "
+        "target, each in its own process, in one table beside the plain finufft scan of "
+        "the same run, with peak RSS and the machine)",
     )
     p.add_argument(
         "--fraction",
@@ -58,6 +60,13 @@ def register(sub) -> None:
         default=1.0,
         help="e21/e22: time this fraction of the exhaustive band and extrapolate (the "
         "plain finufft scan, the double scan and the float32 tier side by side)",
+    )
+    p.add_argument(
+        "--e22-fraction",
+        type=float,
+        default=0.000592,
+        help="all: the fraction of the E.2.2 band timed (default 0.000592: 4 sub-bands of "
+        "2^23); --fraction is E.2.1's there (default 0.02)",
     )
     p.add_argument(
         "--skip-adaptive",
@@ -89,10 +98,30 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+def _cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    import platform
+
+    return platform.processor() or platform.machine()
+
+
 def _machine() -> dict:
     import os
     import platform
     import subprocess
+
+    try:
+        import finufft
+
+        finufft_version = finufft.__version__
+    except Exception:
+        finufft_version = "not installed"
 
     try:
         commit = subprocess.run(
@@ -103,7 +132,10 @@ def _machine() -> dict:
     return {
         "machine": platform.machine(),
         "processor": platform.processor() or "",
+        "cpu": _cpu_model(),
         "cores": os.cpu_count(),
+        "load_average": [round(x, 2) for x in os.getloadavg()],
+        "finufft": finufft_version,
         "python": platform.python_version(),
         "commit": commit,
     }
@@ -130,6 +162,12 @@ def run(args) -> int:
         if args.target:
             raise InputError("--reconstruction and --target are exclusive")
         return _reconstruction(args, out, info, t_start)
+    if args.target == "all":
+        from ._bench_targets import run_all
+
+        if not 0 < args.e22_fraction < 1:
+            raise InputError(f"--e22-fraction must be in (0, 1), got {args.e22_fraction!r}")
+        return run_all(args, out, info)
     opencl_ok = bool(available())
     if args.target == "e22":
         if not 0 < args.fraction <= 1:
@@ -147,7 +185,7 @@ def run(args) -> int:
                 )
         s = bench.e22_stream()
         print(f"E.2.2 scene: {s.n} timestamps over {s.exposure_s:g} s")
-        if reference is None and args.fraction < 1:
+        if args.fraction < 1:  # the exhaustive slice, also beside a given reference
             for r in bench.e22_exhaustive_tiers(
                 s, fraction=args.fraction, repeats=args.repeats or 1
             ):
@@ -304,10 +342,13 @@ def _parse_sizes(text: str) -> list[tuple[int, int]]:
 
 def _write(out, info, rows, t_start, final: bool = True) -> dict:
     import json
+    import os
+    import resource
     import time
 
     report = {
-        "machine": info,
+        "machine": {**info, "load_average_end": [round(x, 2) for x in os.getloadavg()]},
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         "rows": rows,
         "total_seconds": time.perf_counter() - t_start,
         "complete": final,
