@@ -444,10 +444,12 @@ def tiers_against_plain(
     capped so that every worker gets a chunk).
     """
     from .nufft import _thread_plan, _upsampfac
-    from .nufft32 import warm_plan
+    from .nufft32 import tier_pays, warm_plan
     from .subbands import MEASURE_MAX_B
 
-    s32 = NufftSettings(precision="float32", fftw=fftw32, sub_band=sub_band)
+    s32 = NufftSettings(precision="float32", sub_band=sub_band)
+    if tier_pays(band, s32):  # fftw32 is the tier's; where it does not run, the double's
+        s32 = NufftSettings(precision="float32", fftw=fftw32, sub_band=sub_band)
     plan_seconds = warm_plan(band, s32)
     d = NufftSettings(  # the double scan's plan, FFTW-measured where its auto rule says so
         sub_band=sub_band, precision="float64"

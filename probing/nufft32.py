@@ -171,12 +171,22 @@ def tier_pays(band: Band, settings, n_timestamps: int | None = None) -> bool:
     keeps E.2.1 (M = 7.7k: δ ≈ 0.1 noise levels) in the tier and sends E.2.2 (M = 940k,
     2^23 sub-bands: the 2-D floor makes δ ≈ 2.4 noise levels, ~6000 candidates a
     sub-band) to the double path.
+
+    A 2-D (or wider) layout also spreads every point over ``w²`` grid cells instead of
+    ``w``: it pays only where the FFT dominates, ``M ≤ B/4``.  Measured (CPU time of one
+    transform, one thread, 2-core VM at load 10–13, finufft 2.6): M/B = 0.06 (E.2.1,
+    2^17 modes) 1.1–1.3 ms against ~4 ms for the plain double scan; M/B = 0.1 (10⁵
+    points, 2^20 modes) 65 ms against 91 ms in double; M/B = 0.11 (E.2.2, 2^23) 0.29–0.35 s
+    against 0.57 s; but M/B = 7 (940k points, 2^17 modes: the adaptive plan's narrow
+    bands) 73 ms against 49 ms.
     """
     m = band.window.n if n_timestamps is None else int(n_timestamps)
     if m == 0:
         return False
     b = settings.block_size(band.count, m)
     a_n, c_n = layout32(b, m)
+    if a_n > 1 and 4 * m > b:  # spreading-bound: w² cells a point cost more than double
+        return False
     eps = achievable(eps32(m), (b,) if a_n == 1 else (a_n, c_n), "float32", 1.25)
     w = band.window.exposure_s
     noise = math.sqrt(m * band.noise_scale) / w

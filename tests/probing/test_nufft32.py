@@ -62,7 +62,7 @@ def _compare(band, sub_band, workers=2):
     "m, spec, sub_band, seed, layout_2d",
     [
         (3000, "1e6:4e8", 1 << 11, 0, False),  # 1-D float32 sub-bands (floor: ≤ 2^11)
-        (20000, "2e8:4e8", 1 << 16, 1, True),  # 2-D: finufft 2.6 refuses float32 1-D there
+        (12000, "2e8:4e8", 1 << 16, 1, True),  # 2-D: finufft 2.6 refuses float32 1-D there
         (60000, "5e8:6e8", 1 << 20, 2, True),  # 2-D layout (1-D rounding would be 10 σ)
     ],
 )
@@ -101,7 +101,7 @@ def test_short_and_long_retest_runs_match_the_double_scan():
     lines = _near_threshold_lines(m, window_s, freqs, 1.0 / probe.count)
     lines[0] = (lines[0][0], 40 * lines[0][1])
     band = resolve_bands(_stream(m, window_s, lines, 8), [parse_band(spec)])[0]
-    ref, got = _compare(band, 1 << 16)
+    ref, got = _compare(band, 1 << 17)  # M ≤ B/4 (tier_pays)
     runs, direct = got.stats["retest_runs"], got.stats["retest_direct"]
     assert 0 < direct < runs, got.stats  # both kinds of re-test ran
     wide = np.flatnonzero(np.diff(ref.index) == 1)
@@ -113,14 +113,14 @@ def test_threshold_exactly_at_a_coefficient_is_decided_like_the_double_scan():
     from one of them: far inside δ, so only the double re-test decides."""
     s = _stream(5000, 0.01, [(3.3e8 + 17.3, 0.02)], 4)
     base = resolve_bands(s, [parse_band("3e8:3.6e8")], alpha=1e-3)[0]
-    ref = scan_band(base, NufftSettings(sub_band=1 << 14, precision="float64"))
+    ref = scan_band(base, NufftSettings(sub_band=1 << 15, precision="float64"))
     noise = math.sqrt(s.n) / s.exposure_s
     top = np.sort(np.abs(ref.coeff[ref.detected]))[-1]
     for target in (top * (1 - 1e-5 * noise / top), top * (1 + 1e-5 * noise / top)):
         # threshold_power = −ln α · N/W²  ⇒  α for a given √thr
         alpha = math.exp(-(target**2) * s.exposure_s**2 / s.n)
         band = resolve_bands(s, [parse_band("3e8:3.6e8")], alpha=alpha)[0]
-        r, g = _compare(band, 1 << 14, workers=1)
+        r, g = _compare(band, 1 << 15, workers=1)
         assert r.n_detected == (1 if target < top else 0) == g.n_detected
 
 
@@ -166,10 +166,10 @@ def test_fallback_paths_near_dc_and_with_many_candidates_match_the_double_scan()
     near_dc = resolve_bands(s, [parse_band("100:2e7")])[0]
     _, got = _compare(near_dc, 1 << 13)
     assert got.stats["retest_full"] >= 1  # the lobe sub-band(s)
-    # twelve lines at 1.5·√thr in one sub-band: more re-test runs than a double sub-band
-    lines = [(3e7 + 33.0 + k * 2e4, 0.074) for k in range(12)]
+    # twelve lines at 1.2·√thr in one sub-band: more re-test runs than a double sub-band
+    lines = [(3e7 + 33.0 + k * 2e4, 0.059) for k in range(12)]
     crowded = resolve_bands(_stream(20000, 0.01, lines, 6), [parse_band("3e7:4e7")])[0]
-    ref, got = _compare(crowded, 1 << 13)
+    ref, got = _compare(crowded, 1 << 17)
     assert got.stats["retest_full"] >= 1 and ref.n_detected >= 12
     # so many candidates expected that the float32 transforms cannot pay (tier_pays): the
     # band runs the double path, with the same detections
