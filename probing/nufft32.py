@@ -108,6 +108,12 @@ RETEST_MODES = 64
 #: Runs of re-tested points shorter than this are summed directly (a 5-point run — one
 #: candidate and its margins — costs ~0.05 s at M = 940k, the finufft re-test ~0.1 s).
 DIRECT_RUN = 12
+#: float32 sub-bands per finufft call (batched: one set of points, FFTW's batched plan) for
+#: sub-bands of ≤ ``BATCH_MAX_B`` modes: at E.2.1 (M = 7.7k, 128 × 1024, FFTW-measured) 4
+#: a call took 1.05 ms a transform against 1.34 ms one at a time (CPU time, medians of 30,
+#: 2-core VM at load ~15, finufft 2.6)
+N_TRANS32 = 4
+BATCH_MAX_B = 1 << 18
 
 _U53 = 2.0**-53
 _CACHE = threading.local()
@@ -197,10 +203,10 @@ def tier_pays(band: Band, settings, n_timestamps: int | None = None) -> bool:
     return q * b * 3.0 * m <= 0.2 * (2.0 * m + 4.0 * b)
 
 
-def _plan32(shape: tuple[int, ...], eps: float, nthreads: int, measure: bool):
+def _plan32(shape: tuple[int, ...], eps: float, nthreads: int, measure: bool, n_trans: int = 1):
     import finufft
 
-    key = ("f32", shape, eps, nthreads, measure)
+    key = ("f32", shape, eps, nthreads, measure, n_trans)
     cached = getattr(_CACHE, "plan32", None)
     if cached is not None and cached[0] == key:
         return cached[1]
@@ -208,6 +214,7 @@ def _plan32(shape: tuple[int, ...], eps: float, nthreads: int, measure: bool):
     plan = finufft.Plan(
         1,
         shape,
+        n_trans=n_trans,
         eps=eps,
         isign=-1,
         dtype="complex64",
@@ -250,7 +257,7 @@ class _Tier32:
     """A chunk's float32 transforms: points, plan and the sub-band-independent part of δ,
     then one sub-band after another, weights rotated as in the double path."""
 
-    def __init__(self, band: Band, settings, s0: int, ticks: np.ndarray):
+    def __init__(self, band: Band, settings, s0: int, ticks: np.ndarray, s1: int | None = None):
 
         m = ticks.size
         b = settings.block_size(band.count, band.window.n)
@@ -279,7 +286,8 @@ class _Tier32:
         )
         measure = settings.fftw == "measure" or (settings.fftw == "auto" and auto_measure)
         shape = (b,) if a_n == 1 else (a_n, c_n)
-        self.plan = _plan32(shape, self.eps, settings.nthreads, measure)
+        self.nt = nt = N_TRANS32 if b <= BATCH_MAX_B else 1
+        self.plan = _plan32(shape, self.eps, settings.nthreads, measure, nt)
         if a_n == 1:
             a_max, b_max, sum_dy = 0.0, b / 2.0, 0.0
             self.plan.setpts(x32)
@@ -303,27 +311,49 @@ class _Tier32:
         c_hi, c_lo = split_word(band.start_word + (s0 * b + centre) * step_word)
         self.c = np.exp(-1j * word_to_radians(phase_words(ticks, c_hi, c_lo)))  # exact anchor
         self.c *= 1.0 / w
-        self.c32 = scratch("w32", m, np.complex64)
-        self.out = scratch("out32", a_n * c_n, np.complex64)
-        self.out2 = self.out if a_n == 1 else self.out.reshape(a_n, c_n)
+        # batches of nt sub-bands: rows s_batch … s_batch + nt − 1 (past s_end: zeros)
+        self.s_cur, self.s_end, self.s_batch = s0, s0 + (1 << 62) if s1 is None else s1, None
+        self.c32 = scratch("w32", nt * m, np.complex64).reshape(nt, m)
+        self.out = scratch("out32", nt * a_n * c_n, np.complex64).reshape(nt, a_n * c_n)
+        self.out2 = self.out.reshape((nt, *shape))
+        if nt == 1:
+            self.c32, self.out2 = self.c32[0], self.out2[0]
 
     def delta(self) -> float:
-        """δ of the next sub-band (photons/s); rounds its weights to float32.
+        """δ of the next sub-band (photons/s); its weights are rounded to float32 when its
+        batch is computed (:meth:`execute`).
 
         Rounding a complex to float32 moves each part by ≤ 2^-24 of itself (subnormals:
         ≤ 2^-150), so ``Σ|c32_j − c_j| ≤ 2^-24·Σ|c_j| + M·2^-149``, ``Σ|c_j| = M/W`` to the
         rotations' drift (≤ anchor·2^-52 relative)."""
-        self.c32[:] = self.c
         dc = 2.0**-24 * self.l1 * (1.0 + 2.0**-40) + self.m * 2.0**-149
         return self.fixed + dc + SAFETY * self.eps * self.l1 * (1.0 + 2.0**-23)
 
     def execute(self, valid: int) -> np.ndarray:
-        """float32 ``p`` of the next sub-band (a view of a reused buffer)."""
-        self.plan.execute(self.c32, out=self.out2)
-        return self.out[:valid]
+        """float32 ``p`` of the current sub-band (a view of a reused buffer); computes the
+        batch of ``nt`` sub-bands from it when it is not in the last one.  The batch's
+        weights are the current double weights rotated as :meth:`advance` rotates them
+        (the same products in the same order, so the same values), then rounded."""
+        s, nt = self.s_cur, self.nt
+        if self.s_batch is None or not self.s_batch <= s < self.s_batch + nt:
+            if nt == 1:
+                self.c32[:] = self.c
+            else:
+                tmp = self.c.copy()
+                for r in range(nt):
+                    if s + r < self.s_end:
+                        self.c32[r] = tmp
+                        if r + 1 < nt and s + r + 1 < self.s_end:
+                            tmp *= self.rot
+                    else:
+                        self.c32[r] = 0.0
+            self.plan.execute(self.c32, out=self.out2)
+            self.s_batch = s
+        return self.out[s - self.s_batch, :valid]
 
     def advance(self) -> None:
         self.c *= self.rot
+        self.s_cur += 1
 
 
 def warm_plan(band: Band, settings) -> float:
@@ -339,7 +369,7 @@ def float32_subbands(band: Band, settings, s0: int, s1: int):
     """Yield ``(s, p32, δ)`` for sub-bands ``s0 … s1−1``: the float32 coefficients as the
     tier computes them (a complex64 copy) and their margin δ (photons/s).  For tests and
     diagnostics; sub-bands next to DC are not special-cased here."""
-    tier = _Tier32(band, settings, s0, band.window.ticks)
+    tier = _Tier32(band, settings, s0, band.window.ticks, s1)
     for s in range(s0, s1):
         valid = min(tier.b, band.count - s * tier.b)
         d = tier.delta()
@@ -360,7 +390,7 @@ def scan_chunk32(band: Band, settings, s0: int, s1: int, ticks=None, *, double_p
         part.stats = {"subbands": s1 - s0, "tier_skipped": s1 - s0}
         return part
     post = SubbandPost(band, settings)
-    tier = _Tier32(band, settings, s0, ticks)
+    tier = _Tier32(band, settings, s0, ticks, s1)
     b = tier.b
     sqrt_thr = math.sqrt(post.thr)
     retest_plan, retest_ctx = [None], {}
