@@ -137,7 +137,11 @@ def layout32(b: int, n_timestamps: int) -> tuple[int, int]:
     ``A = 2^⌊log2(b)/2⌋`` (the smallest term and floor; its tolerance is then raised to
     the floor, and δ with it).  Elongated grids are faster: with FFTW_MEASURE, 2^23 modes
     at M = 940k took 0.39 s a transform as 1024 × 8192 against 0.52 s as 2048 × 4096
-    (medians of 3, one thread, 2-core VM, finufft 2.5).
+    (medians of 3, one thread, 2-core VM, finufft 2.5).  Where the FFT dominates
+    (``8·M ≤ b``) the grid is made no more elongated than 1:8: E.2.1's 2^17 sub-bands at
+    M = 7.7k scanned in 0.146× the plain scan's CPU time as 128 × 1024 against 0.170× as
+    64 × 2048 and 0.159× as 256 × 512 (medians of 5 interleaved rounds, load ~25, finufft
+    2.6; faster in 4 of the 5 rounds).
     """
     r = 0.6 * 2.0**-24 * math.sqrt(max(n_timestamps, 1))
     want = eps32(n_timestamps)
@@ -155,6 +159,12 @@ def layout32(b: int, n_timestamps: int) -> tuple[int, int]:
         c = -(-b // a)
         c += c & 1
         if fits(a, c):
+            # FFT-bound (8·M ≤ B): a grid no more elongated than 1:8 (still fits: both
+            # terms shrink as it gets squarer)
+            while 8 * n_timestamps <= b and a < a_bal and c > 8 * a:
+                a *= 2
+                c = -(-b // a)
+                c += c & 1
             return a, c
         a *= 2
     c = -(-b // a_bal)
