@@ -18,7 +18,7 @@ from __future__ import annotations
 import logging
 import os
 from collections.abc import Callable, Iterator
-from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 
 from fluxprobe.errors import Cancelled, InputError
 
@@ -36,7 +36,7 @@ def _chunk_task(band, settings, s0, s1):
 class ThreadExecutor:
     """Run chunks on a thread pool in this process."""
 
-    def __init__(self, workers: int | None = None):
+    def __init__(self, workers: int | None = None) -> None:
         self.workers = max(1, int(workers or os.cpu_count() or 1))
 
     def describe(self) -> dict:
@@ -52,7 +52,7 @@ class ThreadExecutor:
                 yield _chunk_task(band, settings, s0, s1)
             return
         pool = ThreadPoolExecutor(max_workers=self.workers, thread_name_prefix="fluxprobe-scan")
-        pending = set()
+        pending: set[Future[object]] = set()
         todo = list(chunks)
         try:
             while todo or pending:
@@ -102,7 +102,7 @@ class DaskExecutor:
         workers: int | None = None,
         timeout_s: float = 30.0,
         processes: bool = False,
-    ):
+    ) -> None:
         try:
             from distributed import Client, LocalCluster
         except ImportError as exc:  # pragma: no cover - dependency declared in pyproject
