@@ -328,7 +328,8 @@ class _Tier32:
         self.c = np.exp(-1j * word_to_radians(phase_words(ticks, c_hi, c_lo)))  # exact anchor
         self.c *= 1.0 / w
         # batches of nt sub-bands: rows s_batch … s_batch + nt − 1 (past s_end: zeros)
-        self.s_cur, self.s_end, self.s_batch = s0, s0 + (1 << 62) if s1 is None else s1, None
+        self.s_cur, self.s_end = s0, s0 + (1 << 62) if s1 is None else s1
+        self.s_batch: int | None = None
         self.c32 = scratch("w32", nt * m, np.complex64).reshape(nt, m)
         self.out = scratch("out32", nt * a_n * c_n, np.complex64).reshape(nt, a_n * c_n)
         self.out2 = self.out.reshape((nt, *shape))
@@ -351,7 +352,8 @@ class _Tier32:
         weights are the current double weights rotated as :meth:`advance` rotates them
         (the same products in the same order, so the same values), then rounded."""
         s, nt = self.s_cur, self.nt
-        if self.s_batch is None or not self.s_batch <= s < self.s_batch + nt:
+        s_batch = self.s_batch
+        if s_batch is None or not s_batch <= s < s_batch + nt:
             if nt == 1:
                 self.c32[:] = self.c
             else:
@@ -364,8 +366,9 @@ class _Tier32:
                     else:
                         self.c32[r] = 0.0
             self.plan.execute(self.c32, out=self.out2)
-            self.s_batch = s
-        return self.out[s - self.s_batch, :valid]
+            self.s_batch = s_batch = s
+        out: np.ndarray = self.out
+        return out[s - s_batch, :valid]
 
     def advance(self) -> None:
         self.c *= self.rot

@@ -12,6 +12,7 @@ end, finufft version, commit).  Written to ``targets.md`` and ``targets.json``.
 
 from __future__ import annotations
 
+import argparse
 import json
 import subprocess
 import sys
@@ -39,7 +40,9 @@ def _child(argv: list[str], out: Path) -> dict:
     return json.loads((out / "bench.json").read_text())
 
 
-def _pick(rows, engine, precision=None, fitting=False):
+def _pick(
+    rows: list[dict], engine: str, precision: str | None = None, fitting: bool = False
+) -> dict | None:
     """The first row of this engine (and precision): a scan's, or the fitting stage's."""
     for r in rows:
         if r.get("engine") != engine:
@@ -52,7 +55,7 @@ def _pick(rows, engine, precision=None, fitting=False):
     return None
 
 
-def _median(xs):
+def _median(xs: list[float]) -> float | None:
     xs = sorted(xs)
     n = len(xs)
     return None if n == 0 else (xs[n // 2] if n % 2 else 0.5 * (xs[n // 2 - 1] + xs[n // 2]))
@@ -120,7 +123,7 @@ def _adaptive_row(rep: dict) -> dict | None:
     return row
 
 
-def _fmt(x, spec=".3g"):
+def _fmt(x: float | None, spec: str = ".3g") -> str:
     return "—" if x is None else format(x, spec)
 
 
@@ -171,7 +174,7 @@ def table(rows: list[dict], machine: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def run_all(args, out: Path, info: dict) -> int:
+def run_all(args: argparse.Namespace, out: Path, info: dict) -> int:
     import os
 
     t0 = time.perf_counter()
