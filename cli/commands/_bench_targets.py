@@ -21,8 +21,6 @@ from pathlib import Path
 
 #: E.2.1 (1.67·10⁹ frequencies): the band's first 2 % by default (3.3·10⁷, ~0.3 s a scan)
 E21_FRACTION = 0.02
-#: E.2.2: 4 sub-bands of 2^23 from 8 GHz (the full plan's α and B), extrapolated ×1690
-E22_FRACTION = 0.000592
 GOALS = {"e21": 0.3, "e22": 0.25, "adaptive": 0.02}
 
 

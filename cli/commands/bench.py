@@ -66,9 +66,10 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument(
         "--e22-fraction",
         type=float,
-        default=0.000592,
-        help="all: the fraction of the E.2.2 band timed (default 0.000592: 4 sub-bands of "
-        "2^23); --fraction is E.2.1's there (default 0.02)",
+        default=0.002368,
+        help="all: the fraction of the E.2.2 band timed (default 0.002368: 16 sub-bands of "
+        "2^23 in 2 chunks of 8; 0.000592: 4 in chunks of 2, quicker but per-chunk costs "
+        "weigh 4x more); --fraction is E.2.1's there (default 0.02)",
     )
     p.add_argument(
         "--skip-adaptive",
