@@ -143,7 +143,8 @@ def test_float32_detection_tier_gives_the_double_scans_components():
     )
     s = simulate(scene)
     runs = [
-        run_probe(s, ProbeRequest.build(bands=["0:1e7"], precision=p))
+        # 0:4e7: sub-bands of 2^18 ≥ 4·M, where the tier runs (probing.nufft32.tier_pays)
+        run_probe(s, ProbeRequest.build(bands=["0:4e7"], precision=p))
         for p in ("float64", "float32")
     ]
     f64, f32 = ([(c["frequency"], c["amplitude"]) for c in r["components"]] for r in runs)
