@@ -6,8 +6,8 @@ pixel alignment and exact frame rendering.  Pure: arrays in, arrays out.
 """
 
 from .align import Alignment, align_pixels
-from .discover import discover_set, pooled_spectrum
-from .engine import ENGINES, PixelCoefficients, origin_rotation, probe_pixels
+from .discover import DiscoveryPlan, discover_set, pooled_spectrum
+from .engine import ENGINES, PixelCoefficients, PixelEngine, origin_rotation, probe_pixels
 from .frequencies import FrequencySet, discover_frequencies, expand_lattice
 from .refine import refine_fundamental_joint, refine_set
 from .render import frame_means, frame_times, histogram_frames, tone_map
@@ -20,6 +20,7 @@ __all__ = [
     "PixelCoefficients",
     "align_pixels",
     "discover_frequencies",
+    "DiscoveryPlan",
     "discover_set",
     "expand_lattice",
     "frame_means",
@@ -27,6 +28,7 @@ __all__ = [
     "histogram_frames",
     "origin_rotation",
     "pooled_spectrum",
+    "PixelEngine",
     "probe_pixels",
     "refine_fundamental_joint",
     "refine_set",
