@@ -95,7 +95,15 @@ from .tolerance import achievable
 if TYPE_CHECKING:
     import finufft  # a heavy import, deferred into the functions that plan
 
-__all__ = ["layout32", "eps32", "scan_chunk32", "float32_subbands", "RETEST_MODES", "SAFETY"]
+__all__ = [
+    "layout32",
+    "eps32",
+    "scan_chunk32",
+    "float32_subbands",
+    "tier_pays",
+    "RETEST_MODES",
+    "SAFETY",
+]
 
 #: Safety factor on finufft's documented tolerance (see the module docstring, term 2).
 SAFETY = 10.0
@@ -104,6 +112,12 @@ RETEST_MODES = 64
 #: Runs of re-tested points shorter than this are summed directly (a 5-point run — one
 #: candidate and its margins — costs ~0.05 s at M = 940k, the finufft re-test ~0.1 s).
 DIRECT_RUN = 12
+#: float32 sub-bands per finufft call (batched: one set of points, FFTW's batched plan) for
+#: sub-bands of ≤ ``BATCH_MAX_B`` modes: at E.2.1 (M = 7.7k, 128 × 1024, FFTW-measured) 4
+#: a call took 1.05 ms a transform against 1.34 ms one at a time (CPU time, medians of 30,
+#: 2-core VM at load ~15, finufft 2.6)
+N_TRANS32 = 4
+BATCH_MAX_B = 1 << 18
 
 _U53 = 2.0**-53
 _CACHE = threading.local()
@@ -127,7 +141,11 @@ def layout32(b: int, n_timestamps: int) -> tuple[int, int]:
     ``A = 2^⌊log2(b)/2⌋`` (the smallest term and floor; its tolerance is then raised to
     the floor, and δ with it).  Elongated grids are faster: with FFTW_MEASURE, 2^23 modes
     at M = 940k took 0.39 s a transform as 1024 × 8192 against 0.52 s as 2048 × 4096
-    (medians of 3, one thread, 2-core VM, finufft 2.5).
+    (medians of 3, one thread, 2-core VM, finufft 2.5).  Where the FFT dominates
+    (``8·M ≤ b``) the grid is made no more elongated than 1:8: E.2.1's 2^17 sub-bands at
+    M = 7.7k scanned in 0.146× the plain scan's CPU time as 128 × 1024 against 0.170× as
+    64 × 2048 and 0.159× as 256 × 512 (medians of 5 interleaved rounds, load ~25, finufft
+    2.6; faster in 4 of the 5 rounds).
     """
     r = 0.6 * 2.0**-24 * math.sqrt(max(n_timestamps, 1))
     want = eps32(n_timestamps)
@@ -145,16 +163,64 @@ def layout32(b: int, n_timestamps: int) -> tuple[int, int]:
         c = -(-b // a)
         c += c & 1
         if fits(a, c):
+            # FFT-bound (8·M ≤ B): a grid no more elongated than 1:8 (still fits: both
+            # terms shrink as it gets squarer)
+            while 8 * n_timestamps <= b and a < a_bal and c > 8 * a:
+                a *= 2
+                c = -(-b // a)
+                c += c & 1
             return a, c
         a *= 2
     c = -(-b // a_bal)
     return a_bal, c + (c & 1)
 
 
-def _plan32(shape: tuple[int, ...], eps: float, nthreads: int, measure: bool):
+def tier_pays(band: Band, settings, n_timestamps: int | None = None) -> bool:
+    """Whether the float32 tier can be faster than the double path on this band.
+
+    δ is at least its finufft term ``SAFETY·ε₃₂·M/W`` (ε₃₂ the tolerance finufft accepts for
+    the layout, :func:`probing.tolerance.achievable`), known before any transform.  Under
+    the noise-only hypothesis ``|p|²`` is exponential with mean ``N/W²`` (times the band's
+    ``noise_scale``), so a fraction ``q = exp(−(√thr − δ)²/(noise²))`` of the points are
+    candidates.  Each candidate costs a double re-test (a short run of direct sums, ~3·M
+    operations in the unit of the whole-sub-band rule of :func:`scan_chunk32`, which
+    prices a double sub-band at 2·M + 4·B); the float32 transform saves well under half of
+    a double one.  So the tier runs only where ``δ < √thr`` and ``q·B·3·M ≤ 0.2·(2·M +
+    4·B)``; elsewhere the band goes to the double path without a wasted float32 transform.
+    Same detections either way (the double path is the reference).  On finufft 2.6 this
+    keeps E.2.1 (M = 7.7k: δ ≈ 0.1 noise levels) in the tier and sends E.2.2 (M = 940k,
+    2^23 sub-bands: the 2-D floor makes δ ≈ 2.4 noise levels, ~6000 candidates a
+    sub-band) to the double path.
+
+    A 2-D (or wider) layout also spreads every point over ``w²`` grid cells instead of
+    ``w``: it pays only where the FFT dominates, ``M ≤ B/4``.  Measured (CPU time of one
+    transform, one thread, 2-core VM at load 10–13, finufft 2.6): M/B = 0.06 (E.2.1,
+    2^17 modes) 1.1–1.3 ms against ~4 ms for the plain double scan; M/B = 0.1 (10⁵
+    points, 2^20 modes) 65 ms against 91 ms in double; M/B = 0.11 (E.2.2, 2^23) 0.29–0.35 s
+    against 0.57 s; but M/B = 7 (940k points, 2^17 modes: the adaptive plan's narrow
+    bands) 73 ms against 49 ms.
+    """
+    m = band.window.n if n_timestamps is None else int(n_timestamps)
+    if m == 0:
+        return False
+    b = settings.block_size(band.count, m)
+    a_n, c_n = layout32(b, m)
+    if a_n > 1 and 4 * m > b:  # spreading-bound: w² cells a point cost more than double
+        return False
+    eps = achievable(eps32(m), (b,) if a_n == 1 else (a_n, c_n), "float32", 1.25)
+    w = band.window.exposure_s
+    noise = math.sqrt(m * band.noise_scale) / w
+    cut = math.sqrt(band.threshold_power) - SAFETY * eps * m / w
+    if cut <= 0:
+        return False
+    q = math.exp(-((cut / noise) ** 2))
+    return q * b * 3.0 * m <= 0.2 * (2.0 * m + 4.0 * b)
+
+
+def _plan32(shape: tuple[int, ...], eps: float, nthreads: int, measure: bool, n_trans: int = 1):
     import finufft  # deferred: heavy (finufft, a native library)
 
-    key = ("f32", shape, eps, nthreads, measure)
+    key = ("f32", shape, eps, nthreads, measure, n_trans)
     cached = getattr(_CACHE, "plan32", None)
     if cached is not None and cached[0] == key:
         return cached[1]
@@ -162,6 +228,7 @@ def _plan32(shape: tuple[int, ...], eps: float, nthreads: int, measure: bool):
     plan = finufft.Plan(
         1,
         shape,
+        n_trans=n_trans,
         eps=eps,
         isign=-1,
         dtype="complex64",
@@ -204,7 +271,9 @@ class _Tier32:
     """A chunk's float32 transforms: points, plan and the sub-band-independent part of δ,
     then one sub-band after another, weights rotated as in the double path."""
 
-    def __init__(self, band: Band, settings, s0: int, ticks: np.ndarray) -> None:
+    def __init__(
+        self, band: Band, settings, s0: int, ticks: np.ndarray, s1: int | None = None
+    ) -> None:
 
         m = ticks.size
         b = settings.block_size(band.count, band.window.n)
@@ -233,7 +302,8 @@ class _Tier32:
         )
         measure = settings.fftw == "measure" or (settings.fftw == "auto" and auto_measure)
         shape = (b,) if a_n == 1 else (a_n, c_n)
-        self.plan = _plan32(shape, self.eps, settings.nthreads, measure)
+        self.nt = nt = N_TRANS32 if b <= BATCH_MAX_B else 1
+        self.plan = _plan32(shape, self.eps, settings.nthreads, measure, nt)
         if a_n == 1:
             a_max, b_max, sum_dy = 0.0, b / 2.0, 0.0
             self.plan.setpts(x32)
@@ -257,34 +327,60 @@ class _Tier32:
         c_hi, c_lo = split_word(band.start_word + (s0 * b + centre) * step_word)
         self.c = np.exp(-1j * word_to_radians(phase_words(ticks, c_hi, c_lo)))  # exact anchor
         self.c *= 1.0 / w
-        self.c32 = scratch("w32", m, np.complex64)
-        self.out = scratch("out32", a_n * c_n, np.complex64)
-        self.out2 = self.out if a_n == 1 else self.out.reshape(a_n, c_n)
+        # batches of nt sub-bands: rows s_batch … s_batch + nt − 1 (past s_end: zeros)
+        self.s_cur, self.s_end = s0, s0 + (1 << 62) if s1 is None else s1
+        self.s_batch: int | None = None
+        self.c32 = scratch("w32", nt * m, np.complex64).reshape(nt, m)
+        self.out = scratch("out32", nt * a_n * c_n, np.complex64).reshape(nt, a_n * c_n)
+        self.out2 = self.out.reshape((nt, *shape))
+        if nt == 1:
+            self.c32, self.out2 = self.c32[0], self.out2[0]
 
     def delta(self) -> float:
-        """δ of the next sub-band (photons/s); rounds its weights to float32.
+        """δ of the next sub-band (photons/s); its weights are rounded to float32 when its
+        batch is computed (:meth:`execute`).
 
         Rounding a complex to float32 moves each part by ≤ 2^-24 of itself (subnormals:
         ≤ 2^-150), so ``Σ|c32_j − c_j| ≤ 2^-24·Σ|c_j| + M·2^-149``, ``Σ|c_j| = M/W`` to the
         rotations' drift (≤ anchor·2^-52 relative)."""
-        self.c32[:] = self.c
         dc = 2.0**-24 * self.l1 * (1.0 + 2.0**-40) + self.m * 2.0**-149
         return self.fixed + dc + SAFETY * self.eps * self.l1 * (1.0 + 2.0**-23)
 
     def execute(self, valid: int) -> np.ndarray:
-        """float32 ``p`` of the next sub-band (a view of a reused buffer)."""
-        self.plan.execute(self.c32, out=self.out2)
-        return self.out[:valid]
+        """float32 ``p`` of the current sub-band (a view of a reused buffer); computes the
+        batch of ``nt`` sub-bands from it when it is not in the last one.  The batch's
+        weights are the current double weights rotated as :meth:`advance` rotates them
+        (the same products in the same order, so the same values), then rounded."""
+        s, nt = self.s_cur, self.nt
+        s_batch = self.s_batch
+        if s_batch is None or not s_batch <= s < s_batch + nt:
+            if nt == 1:
+                self.c32[:] = self.c
+            else:
+                tmp = self.c.copy()
+                for r in range(nt):
+                    if s + r < self.s_end:
+                        self.c32[r] = tmp
+                        if r + 1 < nt and s + r + 1 < self.s_end:
+                            tmp *= self.rot
+                    else:
+                        self.c32[r] = 0.0
+            self.plan.execute(self.c32, out=self.out2)
+            self.s_batch = s_batch = s
+        out: np.ndarray = self.out
+        return out[s - s_batch, :valid]
 
     def advance(self) -> None:
         self.c *= self.rot
+        self.s_cur += 1
 
 
 def warm_plan(band: Band, settings) -> float:
     """Make (and cache in this thread) the float32 plan of a band's tier; FFTW keeps what
     it measured for the process, so the workers' plans are then quick. Returns seconds."""
     t0 = time.perf_counter()
-    _Tier32(band, settings, 0, band.window.ticks)
+    if tier_pays(band, settings):
+        _Tier32(band, settings, 0, band.window.ticks)
     return time.perf_counter() - t0
 
 
@@ -292,7 +388,7 @@ def float32_subbands(band: Band, settings, s0: int, s1: int):
     """Yield ``(s, p32, δ)`` for sub-bands ``s0 … s1−1``: the float32 coefficients as the
     tier computes them (a complex64 copy) and their margin δ (photons/s).  For tests and
     diagnostics; sub-bands next to DC are not special-cased here."""
-    tier = _Tier32(band, settings, s0, band.window.ticks)
+    tier = _Tier32(band, settings, s0, band.window.ticks, s1)
     for s in range(s0, s1):
         valid = min(tier.b, band.count - s * tier.b)
         d = tier.delta()
@@ -308,10 +404,12 @@ def scan_chunk32(band: Band, settings, s0: int, s1: int, ticks=None, *, double_p
     ticks = band.window.ticks if ticks is None else ticks
     m = ticks.size
     double = dataclasses.replace(settings, precision="float64")
-    if m == 0:
-        return double_path(band, double, s0, s1, ticks)
+    if not tier_pays(band, settings, m):  # δ too wide to pay (tier_pays): the double path
+        part = double_path(band, double, s0, s1, ticks)
+        part.stats = {"subbands": s1 - s0, "tier_skipped": s1 - s0}
+        return part
     post = SubbandPost(band, settings)
-    tier = _Tier32(band, settings, s0, ticks)
+    tier = _Tier32(band, settings, s0, ticks, s1)
     b = tier.b
     sqrt_thr = math.sqrt(post.thr)
     retest_plan: list[finufft.Plan | None] = [None]

@@ -37,7 +37,7 @@ from fluxprobe.probing.nufft import (
     scan_band,
     scan_chunk,
 )
-from fluxprobe.probing.nufft32 import warm_plan
+from fluxprobe.probing.nufft32 import tier_pays, warm_plan
 from fluxprobe.probing.parallel import DaskExecutor, ThreadExecutor
 from fluxprobe.probing.phase import TWO64, TWO128, phase_words, split_word, word_to_radians
 from fluxprobe.probing.plan import parse_band, resolve_bands
@@ -445,11 +445,13 @@ def tiers_against_plain(
     (default: the band's rule; a slice of a large band passes the full band's chunk size,
     capped so that every worker gets a chunk).
     """
-    s32 = NufftSettings(precision="float32", fftw=fftw32, sub_band=sub_band)
+    s32 = NufftSettings(precision="float32", sub_band=sub_band)
+    if tier_pays(band, s32):  # fftw32 is the tier's; where it does not run, the double's
+        s32 = NufftSettings(precision="float32", fftw=fftw32, sub_band=sub_band)
     plan_seconds = warm_plan(band, s32)
-    d = NufftSettings(
-        sub_band=sub_band
-    )  # the double scan's plan, FFTW-measured where its auto rule says so
+    d = NufftSettings(  # the double scan's plan, FFTW-measured where its auto rule says so
+        sub_band=sub_band, precision="float64"
+    )
     b = d.block_size(band.count, band.window.n)
     measure = band.count >= 2e8 and b <= MEASURE_MAX_B
     _thread_plan(b, d.eps, _upsampfac(d, band.window.n, b), 1, measure, 1)

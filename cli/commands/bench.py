@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import time
 from pathlib import Path
 
@@ -55,10 +56,12 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     help_fields(scene, scene_names=HelpText(_scene_names))  # only when the help is shown
     p.add_argument(
         "--target",
-        choices=["e21", "e22"],
+        choices=["e21", "e22", "all"],
         default=None,
         help="time a seed target instead of the sweep (e21: 1.67e9 freqs, 7.7k ts; "
-        "e22: the room-scale 5.7e10 freqs x 940k ts, exhaustive and adaptive)",
+        "e22: the room-scale 5.7e10 freqs x 940k ts, exhaustive and adaptive; all: every "
+        "target, each in its own process, in one table beside the plain finufft scan of "
+        "the same run, with peak RSS and the machine)",
     )
     p.add_argument(
         "--fraction",
@@ -66,6 +69,14 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         default=1.0,
         help="e21/e22: time this fraction of the exhaustive band and extrapolate (the "
         "plain finufft scan, the double scan and the float32 tier side by side)",
+    )
+    p.add_argument(
+        "--e22-fraction",
+        type=float,
+        default=0.002368,
+        help="all: the fraction of the E.2.2 band timed (default 0.002368: 16 sub-bands of "
+        "2^23 in 2 chunks of 8; 0.000592: 4 in chunks of 2, quicker but per-chunk costs "
+        "weigh 4x more); --fraction is E.2.1's there (default 0.02)",
     )
     p.add_argument(
         "--skip-adaptive",
@@ -97,9 +108,29 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.set_defaults(func=run)
 
 
+def _cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    import platform  # deferred: fast CLI startup (platform)
+
+    return platform.processor() or platform.machine()
+
+
 def _machine() -> dict:
     import platform  # deferred: fast CLI startup (platform)
     import subprocess  # deferred: fast CLI startup (subprocess)
+
+    try:
+        import finufft  # deferred: heavy (finufft, a native library)
+
+        finufft_version = finufft.__version__
+    except Exception:
+        finufft_version = "not installed"
 
     try:
         commit = subprocess.run(
@@ -110,7 +141,10 @@ def _machine() -> dict:
     return {
         "machine": platform.machine(),
         "processor": platform.processor() or "",
+        "cpu": _cpu_model(),
         "cores": os.cpu_count(),
+        "load_average": [round(x, 2) for x in os.getloadavg()],
+        "finufft": finufft_version,
         "python": platform.python_version(),
         "commit": commit,
     }
@@ -132,6 +166,12 @@ def run(args: argparse.Namespace) -> int:
         if args.target:
             raise InputError("--reconstruction and --target are exclusive")
         return _reconstruction(args, out, info, t_start)
+    if args.target == "all":
+        from ._bench_targets import run_all
+
+        if not 0 < args.e22_fraction < 1:
+            raise InputError(f"--e22-fraction must be in (0, 1), got {args.e22_fraction!r}")
+        return run_all(args, out, info)
     opencl_ok = bool(available())
     if args.target == "e22":
         if not 0 < args.fraction <= 1:
@@ -149,7 +189,7 @@ def run(args: argparse.Namespace) -> int:
                 )
         s = bench.e22_stream()
         print(f"E.2.2 scene: {s.n} timestamps over {s.exposure_s:g} s")
-        if reference is None and args.fraction < 1:
+        if args.fraction < 1:  # the exhaustive slice, also beside a given reference
             for r in bench.e22_exhaustive_tiers(
                 s, fraction=args.fraction, repeats=args.repeats or 1
             ):
@@ -207,7 +247,9 @@ def run(args: argparse.Namespace) -> int:
                 )
             rows.append(r)
             print(_tier_line(r))
-        err_max, _ = bench._accuracy(band, NufftSettings(), np.random.default_rng(0))
+        err_max, _ = bench._accuracy(
+            band, NufftSettings(precision="float64"), np.random.default_rng(0)
+        )
         dbl = next(r for r in rows if r["engine"] == "nufft" and r["precision"] == "float64")
         dbl["err_max"] = err_max  # the double scan, sampled chunks vs exact sums
         print(f"E.2.1 double scan: err_max {err_max:.2g} of the noise level")
@@ -302,7 +344,8 @@ def _parse_sizes(text: str) -> list[tuple[int, int]]:
 
 def _write(out, info, rows, t_start, final: bool = True) -> dict:
     report = {
-        "machine": info,
+        "machine": {**info, "load_average_end": [round(x, 2) for x in os.getloadavg()]},
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         "rows": rows,
         "total_seconds": time.perf_counter() - t_start,
         "complete": final,
