@@ -295,3 +295,50 @@ def test_low_band_lines_where_the_flux_is_dark_are_left_in_the_kernel():
     assert y.min() > -1e-9 * peak, y.min() / peak
     assert abs(y.mean() / truth.mean() - 1) < 0.02  # measured 0.25 %
     assert ff.evaluate(t, sharp=True).min() < -0.03 * peak  # measured −0.06
+
+
+def _gated_tone(seed):
+    # a blinking source: a 100 Hz tone under a 4.7 Hz on/off gate (1 ms edges)
+    return scene_from_dict(
+        {
+            "name": "gated_tone",
+            "exposure_s": 4.0,
+            "resolution_s": 1e-9,
+            "seed": seed,
+            "sources": [
+                {
+                    "type": "gated",
+                    "frequency_hz": 4.7,
+                    "duty": 0.5,
+                    "edge_s": 1e-3,
+                    "source": {
+                        "type": "sinusoids",
+                        "dc_cps": 3e4,
+                        "tones": [{"frequency_hz": 100.0, "amplitude_cps": 2.4e4}],
+                    },
+                },
+                {"type": "dc", "rate_cps": 100.0},
+            ],
+        }
+    )
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_gated_tone_sidebands_are_judged_with_the_whole_low_band(seed):
+    # the gate's sidebands 100 ± k·4.7 Hz, grouped into combs of spurious fundamentals
+    # (19.1, 33.3 Hz, …) each judged sharp beside the dc alone, summed to −0.22·peak (seed
+    # 1, measured before the fix; the sharp sum −0.12): the low band's own lines are its
+    # own, judged with the rest of its flux, and held by its pure Fejér series
+    sc = _gated_tone(seed)
+    res = fluxrec(simulate(sc), [parse_band("0:1e3")])
+    ff = res.flux_function()
+    t = np.linspace(0.0, 4.0, 20_001)
+    y = ff.evaluate(t)
+    sd = ff.noise_sd(t, values=y)
+    truth = sc.detected_flux(t)  # the simulator's analytic flux
+    peak = float(truth.max())
+    assert np.all(y >= -(0.02 * peak + 4 * sd)), y.min() / peak
+    assert np.all(y >= -sd), float((y / sd).min())  # within its noise
+    assert abs(y.mean() / truth.mean() - 1) < 0.02, y.mean() / truth.mean() - 1
+    assert ff.evaluate(t, sharp=True).min() < -0.05 * peak  # what is repaired
+    assert not [g for g in res.display().groups if g["kind"] == "comb"]
