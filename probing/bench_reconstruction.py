@@ -41,6 +41,7 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -196,12 +197,16 @@ def run_setting(
     The wall time is the median of up to ``repeats`` runs; runs stop repeating once they
     have taken ``repeat_budget_s`` together (the row says how many ran).  Exhaustive plans
     of more than ``max_frequencies`` are skipped (the row says why)."""
-    from .adaptive import adaptive_fluxrec
+    from .adaptive import AdaptivePlan, adaptive_fluxrec
     from .nufft import NufftSettings
     from .scan import fluxrec
 
     settings = NufftSettings(eps=st.eps, precision=st.precision)
-    row = {"scene": prep.case.name, "method": f"fluxrec-{st.mode}", "setting": st.label()}
+    row: dict[str, Any] = {
+        "scene": prep.case.name,
+        "method": f"fluxrec-{st.mode}",
+        "setting": st.label(),
+    }
     row.update(dataclasses.asdict(st))
     fmax = min(prep.case.fmax_hz * st.fmax_scale, prep.stream.nyquist_hz)
     row["fmax_hz"] = fmax
@@ -246,13 +251,15 @@ def run_setting(
             return adaptive_fluxrec(
                 prep.stream,
                 fmax,
-                coarse_window_s=st.coarse * prep.stream.exposure_s if st.coarse else None,
-                alpha=st.alpha,
+                AdaptivePlan(
+                    coarse_window_s=st.coarse * prep.stream.exposure_s if st.coarse else None,
+                    alpha=st.alpha,
+                ),
                 settings=settings,
                 executor=executor,
             )
 
-    times = []
+    times: list[float] = []
     while len(times) < max(1, repeats) and (not times or sum(times) < repeat_budget_s):
         t0 = time.perf_counter()
         res = call()
@@ -293,7 +300,7 @@ def joint_oracle(prep: Prepared) -> FluxFunction:
     from .scan import oracle_result
 
     s = prep.stream
-    f = np.array(sorted({float(x) for x, _, _ in prep.truth_lines if x > 0}))
+    f = np.array(sorted({float(x) for x, _, _ in prep.truth_lines or [] if x > 0}))
     if prep.dead_time_s:
         return FluxFunction.from_result(oracle_result(s, f, dead_time_s=prep.dead_time_s))
     o = probe_oracle(s, f)
@@ -365,7 +372,7 @@ def baseline_rows(prep: Prepared, fluxrec_default: dict | None) -> list[dict]:
                 }
             )
     if prep.truth_lines and has_line_list(prep):
-        f = np.array(sorted({float(x) for x, _, _ in prep.truth_lines if x > 0}))
+        f = np.array(sorted({float(x) for x, _, _ in prep.truth_lines or [] if x > 0}))
         t0 = time.perf_counter()
         ff = oracle_flux(s, f)
         secs = time.perf_counter() - t0
@@ -445,7 +452,11 @@ def sweep(
         fluxrec_rows = []
         for st in settings_grid(prep, quick):
             if quick and st.mode not in case.quick_modes:
-                row = {"scene": case.name, "method": f"fluxrec-{st.mode}", "setting": st.label()}
+                row: dict[str, Any] = {
+                    "scene": case.name,
+                    "method": f"fluxrec-{st.mode}",
+                    "setting": st.label(),
+                }
                 row["skipped"] = f"--quick runs only {'/'.join(case.quick_modes)} here"
                 row["default"] = st == default
                 row["M"] = prep.stream.n

@@ -65,7 +65,7 @@ class _Signals:
     def __init__(self, names: dict | None) -> None:
         self._cancel = self._progress = None
         client = _client() if names else None
-        if client is not None:
+        if names and client is not None:
             from distributed import Event, Variable
 
             self._cancel = Event(names["cancel"], client=client)
@@ -115,7 +115,7 @@ class _Workspace:
         self.job_id = job_id
         self.output = spec.get("output") or {"dir": spec["result_dir"]}
         self.remote = "url" in self.output
-        self.scratch = None
+        self.scratch: Path | None = None
         if self.remote:
             from distributed import get_worker
 
@@ -136,6 +136,8 @@ class _Workspace:
         from fluxprobe.storage.remote import get_tree
 
         name = ref["url"].rstrip("/").rsplit("/", 1)[-1]
+        if self.scratch is None:  # a URL input with a local output folder
+            self.scratch = Path(tempfile.mkdtemp(prefix=f"fluxprobe-{self.job_id}-"))
         dest = self.scratch / "in" / name
         if not dest.exists():
             get_tree(ref["url"], dest, ref.get("options"))
@@ -191,7 +193,7 @@ def run_probe_job(job_id: str, spec: dict) -> dict:
         "worker"}`` (remote: also ``attempt`` and ``files``).
     """
     from fluxprobe.probing.pipeline import ProbeRequest
-    from fluxprobe.storage.pipeline import probe_dataset, write_probe_results
+    from fluxprobe.storage.pipeline import Selection, probe_dataset, write_probe_results
 
     t0 = time.perf_counter()
     sig = _Signals(spec.get("signals"))
@@ -201,8 +203,7 @@ def run_probe_job(job_id: str, spec: dict) -> dict:
         res = probe_dataset(
             ws.open(spec["input"]),
             request,
-            pixels=spec.get("pixels"),
-            channel=spec.get("channel"),
+            Selection(pixels=spec.get("pixels"), channel=spec.get("channel")),
             progress=sig.report,
             should_stop=sig.should_stop,
         )
@@ -258,10 +259,10 @@ def run_image_job(job_id: str, spec: dict) -> dict:
     Parameters
     ----------
     spec : dict
-        ``input`` (the scan store), ``params`` (keyword arguments of ``image_scan``),
+        ``input`` (the scan store), ``params`` (the fields of its ``ImagePlan``),
         ``output``, ``provenance``, ``signals``.
     """
-    from fluxprobe.storage.imaging import image_scan
+    from fluxprobe.storage.imaging import ImagePlan, image_scan
 
     t0 = time.perf_counter()
     sig = _Signals(spec.get("signals"))
@@ -271,7 +272,7 @@ def run_image_job(job_id: str, spec: dict) -> dict:
         summary = image_scan(
             ws.open(spec["input"]),
             store,
-            **spec["params"],
+            ImagePlan(**spec["params"]),
             overwrite=True,
             progress=_stepper(sig),
             provenance={"job": spec.get("provenance", {})},

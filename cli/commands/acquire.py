@@ -13,6 +13,10 @@ is :func:`fluxprobe.lab.run_acquisition`, the one the daemon runs.
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from fluxprobe.lab.runs import AcquisitionProgress
 
 from ._common import positive_float
 
@@ -77,7 +81,7 @@ class _Line:
         self.exposure_s = exposure_s
         self.enabled = enabled and sys.stderr.isatty()
 
-    def __call__(self, p) -> None:
+    def __call__(self, p: AcquisitionProgress) -> None:
         import sys
 
         if not self.enabled:
@@ -97,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
 
     from fluxprobe.drivers.tdc import check_exposure
     from fluxprobe.errors import DeviceError, InputError
-    from fluxprobe.lab import run_acquisition
+    from fluxprobe.lab import AcquisitionRequest, StoreOptions, run_acquisition
 
     from ._hardware import open_lab, parse_pair, quiet_library_logs
 
@@ -120,11 +124,8 @@ def run(args: argparse.Namespace) -> int:
         res = run_acquisition(
             lab,
             out,
-            args.exposure,
-            channels=channels,
-            position=position,
-            flush_interval_s=args.flush_interval,
-            overwrite=args.overwrite,
+            AcquisitionRequest(args.exposure, channels=channels, position=position),
+            StoreOptions(flush_interval_s=args.flush_interval, overwrite=args.overwrite),
             on_progress=_Line(args.exposure, not args.quiet),
             progress_interval_s=0.2,
         )

@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import numpy as np
 
 from ._common import (
     DEFAULT_CAP,
@@ -21,7 +25,7 @@ def _default_chunk() -> str:
     return f"{DEFAULT_CHUNK_PHOTONS:,}"
 
 
-def _chunk_photons(args) -> int | None:
+def _chunk_photons(args: argparse.Namespace) -> int | None:
     from fluxprobe.errors import InputError
     from fluxprobe.probing.stream import MIN_CHUNK_PHOTONS
 
@@ -42,6 +46,11 @@ CHANNEL_HELP = (
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """The ``probe`` subcommand's options.
+
+    Long by design: one argparse declaration per option, with its help text; splitting it
+    would scatter the command's interface over several functions.
+    """
     p = sub.add_parser(
         "probe",
         help="reconstruct a flux function from a timestamp stream",
@@ -170,7 +179,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.set_defaults(func=run)
 
 
-def read_frequencies(text: str):
+def read_frequencies(text: str) -> np.ndarray:
     """``--frequencies``: a text file of frequencies (Hz) or a comma list (see
     :func:`._common.read_frequencies`)."""
     from ._common import read_frequencies as read
@@ -276,17 +285,19 @@ def run(args: argparse.Namespace) -> int:
     )
     try:
         if as_dataset:
-            from fluxprobe.storage.pipeline import probe_dataset
+            from fluxprobe.storage.pipeline import Selection, probe_dataset
 
             res = probe_dataset(
                 args.stream,
                 request,
-                pixels=None if args.pixel is None else [args.pixel],
-                channel=args.channel,
+                Selection(
+                    pixels=None if args.pixel is None else [args.pixel],
+                    channel=args.channel,
+                    chunk_photons=chunk_photons,
+                ),
                 executor=executor,
                 progress=bar,
                 max_frequencies=limit,
-                chunk_photons=chunk_photons,
             )
             result = res.answer if whole_scan else res.results[0]
         else:

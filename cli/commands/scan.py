@@ -13,6 +13,10 @@ the detector input (1).
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from fluxprobe.lab.runs import PixelProgress
 
 from ._common import positive_float
 
@@ -82,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
 
     from fluxprobe.drivers.tdc import check_exposure
     from fluxprobe.errors import DeviceError, InputError
-    from fluxprobe.lab import run_scan
+    from fluxprobe.lab import ScanRequest, StoreOptions, run_scan
 
     from ._common import Progress
     from ._hardware import open_lab, parse_pair, quiet_library_logs
@@ -113,17 +117,15 @@ def run(args: argparse.Namespace) -> int:
         if (x_arg is None or y_arg is None) and lab.scene is None:
             raise InputError("give --x-range and --y-range for a real scanner")
         bar = Progress("scan", enabled=False if args.quiet else None, unit="pix")
-        first: list[object] = []
+        first: list[int] = []
 
-        def on_pixel(p) -> None:
+        def on_pixel(p: PixelProgress) -> None:
             if not first:
                 first.append(p.index)
             bar(p.index + 1 - first[0], p.n_pixels - first[0])
 
         try:
-            res = run_scan(
-                lab,
-                out,
+            request = ScanRequest(
                 args.nx,
                 args.ny,
                 args.dwell,
@@ -131,11 +133,10 @@ def run(args: argparse.Namespace) -> int:
                 x_range=x_arg,
                 y_range=y_arg,
                 settle_s=args.settle,
-                resume=resume,
-                overwrite=args.overwrite,
-                on_pixel=on_pixel,
                 filter=args.filter,
             )
+            store = StoreOptions(resume=resume, overwrite=args.overwrite)
+            res = run_scan(lab, out, request, store, on_pixel=on_pixel)
         finally:
             bar.close()
     n = args.nx * args.ny

@@ -42,7 +42,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from fractions import Fraction
 
 import numpy as np
 import scipy.fft as sfft
@@ -92,7 +94,7 @@ class PixelDeadTime:
     info: dict = field(default_factory=dict)
 
 
-def _split(fset: FrequencySet):
+def _split(fset: FrequencySet) -> tuple[float, float, np.ndarray, np.ndarray] | None:
     """(F₁, F₂, h, c) of the positive set, or None when it is not a ≤2-fundamental lattice."""
     o = np.asarray(fset.orders, np.int64)
     if o.ndim != 2 or o.shape[1] not in (1, 2) or o.shape[0] != fset.size:
@@ -169,8 +171,11 @@ def _moments(a: np.ndarray, r_max: int) -> np.ndarray:
 class _Plan:
     """What every pixel shares: the lattice layout, kernels and expansion factors."""
 
-    def __init__(self, fset, q, w_ticks: int, d: float, tol: float):
-        f1, f2, h, c = _split(fset)
+    def __init__(self, fset: FrequencySet, q: Fraction, w_ticks: int, d: float, tol: float):
+        sp = _split(fset)
+        if sp is None:
+            raise InputError("lattice dead-time compensation: the set is not a lattice")
+        f1, f2, h, c = sp
         self.f1, self.f2 = f1, f2
         self.q, self.w_ticks, self.d = q, int(w_ticks), float(d)
         self.w = float(w_ticks * q)
@@ -194,7 +199,7 @@ class _Plan:
         self.nuL, self.nuB = self.nu[self.fast], self.nu[self.slow]
 
         # exact e^{−2πiνW} of an order vector: (h·w1 + c·w2)·n_W mod 2^128, in Python ints
-        def v_of(hv, cv):
+        def v_of(hv: np.ndarray, cv: np.ndarray) -> np.ndarray:
             a1 = (iw[0] * self.w_ticks) & _MASK128
             a2 = (iw[1] * self.w_ticks) & _MASK128 if nfun == 2 else 0
             ph = np.array(
@@ -241,10 +246,14 @@ class _Plan:
             # (|K| entries ≤ 1, ‖·‖₂ ≤ √(|L||B|) times the entrywise remainder)
             tail = np.concatenate([sv, [0.0]])  # [J]: the error of keeping J terms
             self.rank_err = tail + self.taylor_rem * math.sqrt(self.fast.size * self.slow.size)
+            self.symmetric = self._make_symmetric()
         else:
+            self.symmetric = False
             self.U = np.zeros((self.R, 0), np.complex128)
             self.V = np.zeros((self.R, self.slow.size), np.complex128)
             self.rank_err = np.zeros(self.R + 1)
+        # L grid entries with c ≥ 0 (the rows a real flux needs, :meth:`_Pixel._lb`)
+        self.pos_c = np.flatnonzero(self.cL >= 0)
         # full-window L–B: 1/(ν_l − ν_k) = Σ_r ν_k^r / ν_l^{r+1}
         fl = float(np.abs(self.nuL).min()) if self.fast.size else math.inf
         rho = fb / fl if fl > 0 else 0.0
@@ -265,6 +274,43 @@ class _Plan:
         cs = np.arange(-self.CL, self.CL + 1)
         self.gidx = (cs[:, None] - cs[None, :]) + 2 * self.CL  # [2C_L+1, 2C_L+1]
 
+    def _make_symmetric(self) -> bool:
+        """Rotate each SVD pair so that ``U_j(−ν) = conj U_j(ν)`` and ``V_j(−ν) = conj V_j(ν)``.
+
+        The kernel obeys ``K(−a, −b) = conj K(a, b)``, so with distinct singular values
+        each pair is symmetric up to one phase.  Then for a real flux (a conjugate-symmetric
+        x, as every iterate here is) the photon weights of the L–B terms are real and the
+        side-line rows c < 0 follow from c > 0.  False (the general path) when a pair does
+        not come out symmetric to ``σ_j·asymmetry ≤ 1e-12·σ_0`` (near-equal singular values).
+        """
+        nl, nb = self.fast.size, self.slow.size
+        if nl % 2 or nb % 2 == 0:
+            return False
+        pl = np.concatenate([np.arange(nl // 2, nl), np.arange(nl // 2)])
+        pb = np.concatenate([[0], np.arange(1 + nb // 2, nb), np.arange(1, 1 + nb // 2)])
+        same = np.array_equal(self.hL[pl], -self.hL) and np.array_equal(self.cL[pl], -self.cL)
+        if not (same and np.array_equal(self.cB[pb], -self.cB)):
+            return False
+        u, v = self.U.copy(), self.V.copy()
+        for j in range(u.shape[0]):
+            z = np.sum(np.conj(u[j] * u[j, pl]))
+            if abs(z) == 0:
+                continue
+            alpha = np.sqrt(z / abs(z))
+            u[j] *= alpha
+            v[j] /= alpha
+        scale_u = np.abs(u).max(axis=1, keepdims=True) + 1e-300
+        scale_v = np.abs(v).max(axis=1, keepdims=True) + 1e-300
+        err_u = np.abs(u[:, pl] - u.conj()) / scale_u
+        err_v = np.abs(v[:, pb] - v.conj()) / scale_v
+        # a pair's asymmetry times its σ_j is the error the symmetric formulas would make
+        sig = self.rank_err[:-1] - self.rank_err[-1]
+        bad = sig * np.maximum(err_u.max(axis=1), err_v.max(axis=1)) > 1e-12 * sig[0]
+        if np.any(bad):
+            return False
+        self.U, self.V = u, v
+        return True
+
 
 def _circ(row: np.ndarray, n: int) -> np.ndarray:
     """g(m), m = −M … M (last axis), placed at m mod n."""
@@ -275,7 +321,7 @@ def _circ(row: np.ndarray, n: int) -> np.ndarray:
     return out
 
 
-def _type1(x, weights, n_modes, eps):
+def _type1(x: np.ndarray, weights: np.ndarray, n_modes: int, eps: float) -> np.ndarray:
     import finufft
 
     if weights.ndim == 1:
@@ -295,28 +341,35 @@ class _Nufft:
         import finufft
 
         eps = achievable(eps, n_modes)
-        kw = {"modeord": 0, "nthreads": 1, "dtype": "complex128"}
-        self.t1 = finufft.Plan(1, (n_modes,), n_trans=1, eps=eps, isign=-1, **kw)
+        self.t1 = finufft.Plan(
+            1, (n_modes,), n_trans=1, eps=eps, isign=-1, modeord=0, nthreads=1,
+            dtype="complex128",
+        )  # fmt: skip
         self.t1.setpts(x)
-        self.t2 = finufft.Plan(2, (n_modes,), n_trans=1, eps=eps, isign=1, **kw)
+        self.t2 = finufft.Plan(
+            2, (n_modes,), n_trans=1, eps=eps, isign=1, modeord=0, nthreads=1,
+            dtype="complex128",
+        )  # fmt: skip
         self.t2.setpts(x)
         self.n, self.m = x.size, n_modes
 
     def type1(self, weights: np.ndarray) -> np.ndarray:
         out = np.empty((weights.shape[0], self.m), np.complex128)
         for i, v in enumerate(weights):
-            out[i] = self.t1.execute(np.ascontiguousarray(v))
+            out[i] = self.t1.execute(np.ascontiguousarray(v, dtype=np.complex128))
         return out
 
     def type2(self, coefs: np.ndarray) -> np.ndarray:
         out = np.empty((coefs.shape[0], self.n), np.complex128)
         for i, v in enumerate(coefs):
-            out[i] = self.t2.execute(np.ascontiguousarray(v))
+            out[i] = self.t2.execute(np.ascontiguousarray(v, dtype=np.complex128))
         return out
 
 
 class _Pixel:
-    """One pixel's operator ``x ↦ G x`` over the plan's vector ν."""
+    """One pixel's operator ``x ↦ G x`` over the plan's vector ν ``[0, f…, −f…]``: for
+    conjugate-symmetric x (``x(−f) = conj x(f)``, a real flux; every iterate of the solve)
+    when the plan is :attr:`_Plan.symmetric`, for any x otherwise."""
 
     def __init__(self, plan: _Plan, ticks: np.ndarray):
         p = plan
@@ -365,8 +418,9 @@ class _Pixel:
         self.ec_reg = self.ec * self.reg[None, :]
         self.e2 = e2
         self.calls = 0
-        self.nu_l = _Nufft(x1, 2 * p.H + 1, _NUFFT_EPS) if p.fast.size and p.slow.size else None
-        self.nu_b = _Nufft(x2, 2 * p.CB + 1, _NUFFT_EPS) if p.fast.size and p.slow.size else None
+        both = bool(p.fast.size and p.slow.size)  # else there is no L–B coupling to apply
+        self.nu_l = _Nufft(x1, 2 * p.H + 1 if both else 1, _NUFFT_EPS)
+        self.nu_b = _Nufft(x2, 2 * p.CB + 1 if both else 1, _NUFFT_EPS)
         # ‖E_J x − E x‖ ≤ coupling_bound[J]·‖x‖ (Σ_i d_i/W ≤ N·d/W; irr exact)
         self.coupling_bound = (n * d / w) * p.rank_err
 
@@ -424,7 +478,7 @@ class _Pixel:
         self.calls += 1
         return self.mv_m(x) + self.coupling(x, self.p.R)
 
-    def _lb(self, xb, rank):
+    def _lb(self, xb: np.ndarray, rank: int) -> np.ndarray:
         """−(D x_B) on the fast lines (the kernel's SVD terms over the regular photons)."""
         p = self.p
         w, d = p.w, p.d
@@ -433,8 +487,15 @@ class _Pixel:
             coef = np.zeros((rank, 2 * p.CB + 1), np.complex128)
             coef[:, p.iB] = p.V[:rank] * xb[None, :]
             a = self.nu_b.type2(coef)  # [J, N]
-            wts = (a[:, None, :] * self.ec_reg[None, :, :]).reshape(-1, self.n)
-            s = self.nu_l.type1(wts).reshape(rank, 2 * p.CL + 1, -1)
+            if p.symmetric:  # real weights: rows c ≥ 0, then s(h, −c) = conj s(−h, c)
+                wts = (a.real[:, None, :] * self.ec_reg[None, p.CL :, :]).reshape(-1, self.n)
+                sp = self.nu_l.type1(wts).reshape(rank, p.CL + 1, -1)
+                s = np.empty((rank, 2 * p.CL + 1, sp.shape[-1]), np.complex128)
+                s[:, p.CL :] = sp
+                s[:, : p.CL] = sp[:, p.CL : 0 : -1, ::-1].conj()
+            else:
+                wts = (a[:, None, :] * self.ec_reg[None, :, :]).reshape(-1, self.n)
+                s = self.nu_l.type1(wts).reshape(rank, 2 * p.CL + 1, -1)
             out += (p.U[:rank] * s[:, p.iL[0], p.iL[1]]).sum(0) * (d / w)
         for j, i in enumerate(self.irr):  # cut-short intervals with their own length
             di = self.d_irr[j]
@@ -446,17 +507,25 @@ class _Pixel:
             out += (di / w) * ul * (mom * ai[:, None]).sum(0)
         return -out
 
-    def _bl(self, xl, rank):
+    def _bl(self, xl: np.ndarray, rank: int) -> np.ndarray:
         """−(D x_L) on the slow lines (the adjoint of :meth:`_lb`)."""
         p = self.p
         w, d = p.w, p.d
         out = np.zeros(p.slow.size, np.complex128)
         if rank > 0:
-            coef = np.zeros((rank, 2 * p.CL + 1, 2 * p.H + 1), np.complex128)
-            coef[:, p.iL[0], p.iL[1]] = p.U[:rank].conj() * xl[None, :]
-            v = self.nu_l.type2(coef.reshape(-1, 2 * p.H + 1))
-            v = v.reshape(rank, 2 * p.CL + 1, -1)
-            bi = (v * self.ec.conj()[None, :, :]).sum(1) * self.reg[None, :]  # [J, N]
+            if p.symmetric:  # rows c ≥ 0: the row −c transforms to the conjugate of row c
+                pc = p.pos_c
+                coef = np.zeros((rank, p.CL + 1, 2 * p.H + 1), np.complex128)
+                coef[:, p.iL[0][pc] - p.CL, p.iL[1][pc]] = p.U[:rank, pc].conj() * xl[None, pc]
+                v = self.nu_l.type2(coef.reshape(-1, 2 * p.H + 1)).reshape(rank, p.CL + 1, -1)
+                bi = v[:, 0].real + 2 * (v[:, 1:] * self.ec[None, p.CL + 1 :].conj()).sum(1).real
+                bi = bi * self.reg[None, :]  # [J, N], real
+            else:
+                coef = np.zeros((rank, 2 * p.CL + 1, 2 * p.H + 1), np.complex128)
+                coef[:, p.iL[0], p.iL[1]] = p.U[:rank].conj() * xl[None, :]
+                v = self.nu_l.type2(coef.reshape(-1, 2 * p.H + 1))
+                v = v.reshape(rank, 2 * p.CL + 1, -1)
+                bi = (v * self.ec.conj()[None, :, :]).sum(1) * self.reg[None, :]  # [J, N]
             s = self.nu_b.type1(bi)[:, p.iB]  # [J, |B|]
             out += (p.V[:rank].conj() * s).sum(0) * (d / w)
         for j, i in enumerate(self.irr):
@@ -485,7 +554,9 @@ def _circ_out(full: np.ndarray, hh: int) -> np.ndarray:
     return np.concatenate([full[..., n - hh :], full[..., : hh + 1]], axis=-1)
 
 
-def _refine(op: _Pixel, tol: float, kappa: float, floor: float, maxit: int):
+def _refine(
+    op: _Pixel, tol: float, kappa: float, floor: float, maxit: int
+) -> tuple[np.ndarray, int, float, int] | None:
     """Solve ``G C = p`` by iterative refinement on the block-diagonal part.
 
     ``M = G_LL ⊕ G_BB`` is inverted by CG with FFT products (cheap); the coupling ``E``
@@ -503,7 +574,7 @@ def _refine(op: _Pixel, tol: float, kappa: float, floor: float, maxit: int):
         return np.zeros_like(b), 0, 1.0, 0
     ext = [np.inf, 0.0]
 
-    def minv(r, rtol):
+    def minv(r: np.ndarray, rtol: float) -> tuple[np.ndarray, int]:
         x = np.zeros_like(r)
         its = 0
         for idx, mv in ((p.fast, op.mv_ll), (p.slow, op.mv_bb)):
@@ -549,16 +620,16 @@ def _refine(op: _Pixel, tol: float, kappa: float, floor: float, maxit: int):
 
 
 def compensate_pixels(
-    pixel_ticks,
+    pixel_ticks: Sequence[np.ndarray],
     fset: FrequencySet,
     dead_time_s: float,
     *,
-    resolution_s,
+    resolution_s: float | Fraction | str,
     window_ticks: int,
     max_condition: float = 1e4,
     tol: float = 1e-9,
     workers: int = 1,
-    progress=None,
+    progress: Callable[[int, int], object] | None = None,
     refine: bool = True,
 ) -> PixelDeadTime:
     """Dead-time compensated coefficients of every pixel at a lattice set (module docstring).
@@ -609,7 +680,7 @@ def compensate_pixels(
     done = [0]
     maxit = max(100, 4 * plan.nu.size)
 
-    def solve(i):
+    def solve(i: int) -> None:
         t = pix[i]
         if t.size >= 2:
             op = _Pixel(plan, t)

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fluxprobe.lab import Lab, run_scan
+from fluxprobe.lab import Lab, ScanRequest, run_scan
 from fluxprobe.probing.simulate.lab import FanLab
 
 from .test_cli_image import one_line_error, run_here
@@ -37,7 +37,9 @@ def scans(tmp_path_factory):
     assert code == 0
     with Lab({"tdc": {"paced": False}}) as lab:
         for f in COLOURS[1:]:
-            r = run_scan(lab, d / f"s_{f}.zarr", 3, 1, DWELL, x_range=XR, y_range=YR, filter=f)
+            r = run_scan(
+                lab, d / f"s_{f}.zarr", ScanRequest(3, 1, DWELL, x_range=XR, y_range=YR, filter=f)
+            )
             assert r.state == "complete"
         assert lab.filter == "none"  # restored after each scan
     for f in COLOURS:
@@ -85,7 +87,7 @@ def test_rgb_channels_match_the_analytic_flux_per_filter(scans, capsys):
 
 
 def test_rgb_refuses_mismatched_grids_clocks_and_filters(scans, tmp_path, capsys):
-    from fluxprobe.storage.image import open_image, write_image
+    from fluxprobe.storage.image import ImageData, open_image, write_image
 
     d = scans
     imgs = [d / f"i_{f}.zarr" for f in COLOURS]
@@ -99,7 +101,7 @@ def test_rgb_refuses_mismatched_grids_clocks_and_filters(scans, tmp_path, capsys
             geometry=src.geometry, filter=src.filter,
         )  # fmt: skip
         kw.update(change)
-        write_image(path, **kw)
+        write_image(path, ImageData(**kw))
         return path
 
     def render(*stores):
