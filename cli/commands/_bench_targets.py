@@ -14,10 +14,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import time
 from pathlib import Path
+
+from fluxprobe.errors import FluxprobeError
 
 #: E.2.1 (1.67·10⁹ frequencies): the band's first 2 % by default (3.3·10⁷, ~0.3 s a scan)
 E21_FRACTION = 0.02
@@ -31,8 +34,6 @@ def _child(argv: list[str], out: Path) -> dict:
     if done.stdout:
         print(done.stdout.rstrip(), flush=True)
     if done.returncode != 0:
-        from fluxprobe.errors import FluxprobeError
-
         tail = (done.stderr or "").strip().splitlines()[-1:] or ["no output"]
         raise FluxprobeError(f"bench {' '.join(argv)} failed: {tail[0]}")
     return json.loads((out / "bench.json").read_text())
@@ -173,8 +174,6 @@ def table(rows: list[dict], machine: dict) -> str:
 
 
 def run_all(args: argparse.Namespace, out: Path, info: dict) -> int:
-    import os
-
     t0 = time.perf_counter()
     repeats = str(args.repeats or 3)
     f21 = args.fraction if args.fraction < 1 else E21_FRACTION

@@ -167,7 +167,7 @@ def run(args: argparse.Namespace) -> int:
             raise InputError("--reconstruction and --target are exclusive")
         return _reconstruction(args, out, info, t_start)
     if args.target == "all":
-        from ._bench_targets import run_all
+        from ._bench_targets import run_all  # deferred: fast CLI startup
 
         if not 0 < args.e22_fraction < 1:
             raise InputError(f"--e22-fraction must be in (0, 1), got {args.e22_fraction!r}")

@@ -181,7 +181,7 @@ def show_low_band(
         return rec, []
 
     # 2. the series, the lone lines' lobes removed from it and the lines added
-    extras = []
+    extras: list[tuple[np.ndarray, ...]] = []
     if not from_lines:
         mm = np.arange(1, k_ext + 1)
         b_all = np.asarray(g.kde(k_ext), np.complex128)
@@ -189,7 +189,6 @@ def show_low_band(
         b = _remove_lobes(b_all, mm, f[near] * wx, c[near])
         wk = kernel_weights(mm, k_ext, "fejer")
         y = window_grid(dc, wk * b, f[lone] * wx, weights[lone] * c[lone], n=_grid_size(k_ext))
-        extras = []
         if _within_lines_noise(y, weights[lone], var[lone]):
             weights[cont] = 0.0
             ok = wk > 0

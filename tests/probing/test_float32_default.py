@@ -74,12 +74,12 @@ def test_float32_is_the_default_everywhere():
     import argparse
 
     from fluxprobe.cli.commands import probe as probe_cmd
-    from fluxprobe.contract import JobCreate
+    from fluxprobe.contract_jobs import ProbeJob
     from fluxprobe.probing.pipeline import ProbeRequest
 
     assert NufftSettings().precision == "float32"
     assert ProbeRequest.build(bands=["0:1e3"]).precision == "float32"
-    assert JobCreate.model_fields["precision"].default == "float32"
+    assert ProbeJob.model_fields["precision"].default == "float32"
     sub = argparse.ArgumentParser().add_subparsers()
     probe_cmd.register(sub)
     args = sub.choices["probe"].parse_args(["x.npy", "--band", "0:1e3", "-o", "r.json"])
