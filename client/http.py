@@ -32,7 +32,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol, TypeVar, cast, overload
 
 import httpx
-import numpy as np
 
 import fluxprobe.errors as _perr
 from fluxprobe import contract as S
@@ -174,6 +173,8 @@ class Client(_Api, SyncSender):
         self, ds_id: str, *, pixel: int | None = None, channel: int | None = None
     ) -> np.ndarray:
         """Photon ticks as ``int64[M]`` (numpy)."""
+        import numpy as np  # deferred: heavy (numpy); importing the client stays light
+
         data = self.ticks_bytes(ds_id, format="npy", pixel=pixel, channel=channel)
         ticks: np.ndarray = np.load(io.BytesIO(data), allow_pickle=False)
         return ticks
@@ -311,6 +312,8 @@ class AsyncClient(_Api, AsyncSender):
     async def ticks(
         self, ds_id: str, *, pixel: int | None = None, channel: int | None = None
     ) -> np.ndarray:
+        import numpy as np  # deferred: heavy (numpy); importing the client stays light
+
         data = await self.ticks_bytes(ds_id, format="npy", pixel=pixel, channel=channel)
         ticks: np.ndarray = np.load(io.BytesIO(data), allow_pickle=False)
         return ticks
