@@ -129,11 +129,9 @@ def show_low_band(
     var = np.asarray(variances, np.float64)
     gi = np.asarray(g.idx, np.int64)
     cont = gi[~lines[gi]]
-    wx = g.w_exact
-    # the band's own components that the series could hold (no comb's kernel shows them)
-    own = gi[(weights[gi] > 0) & ~tapered[gi] & (f[gi] * wx <= max_terms)]
-    if cont.size == 0 and (own.size == 0 or g.kde is None or modulated):
+    if cont.size == 0:
         return None, []
+    wx = g.w_exact
     k_ext = continuum_extent(np.rint(f[cont] * wx).astype(np.int64), g.alpha)
     rec = {
         "kind": "low_band",
@@ -154,57 +152,42 @@ def show_low_band(
     def ratio(y):
         return float(y) / dc if dc > 0 else 0.0
 
-    # the components' extent: where the continuum is scattered (false alarms, k_ext = 0)
-    # they can still sum below zero (a gated tone's sidebands), and the pure series
-    # (step 3) of that extent holds them
-    from_lines = False  # no continuum to complete: straight to the pure series (3)
-    k_lines = int(math.ceil(float((f[own] * wx).max()))) if own.size else 0
-    if not modulated and max(k_ext, k_lines) >= 1:
+    if not modulated and k_ext >= 1:
         # 1. as fitted: the band's components and the lone lines, as they are
         mine = np.union1d(gi[weights[gi] > 0], lone)
-        n_fit = _grid_size(max(k_ext, k_lines))
-        y = window_grid(dc, (), f[mine] * wx, weights[mine] * c[mine], n=n_fit)
+        y = window_grid(dc, (), f[mine] * wx, weights[mine] * c[mine], n=_grid_size(k_ext))
         rec["min_fitted_over_dc"] = ratio(y.min())
         if above_noise(y, dc, white_of(mine)):
-            if cont.size == 0:
-                return None, []
             k_ext = 0
             rec["min_over_dc"] = rec["min_fitted_over_dc"]
-        elif k_ext < 1 and g.kde is not None:
-            k_ext = min(k_lines, max_terms)
-            rec["extent_from_lines_hz"] = k_ext / wx
-            from_lines = True
-    if cont.size == 0 and not from_lines:
-        return None, []
     if g.kde is None or k_ext < 1:
         rec.update(kernel="as fitted (Fejér to the band's FMAX)", completed=0)
         return rec, []
 
     # 2. the series, the lone lines' lobes removed from it and the lines added
+    mm = np.arange(1, k_ext + 1)
+    b_all = np.asarray(g.kde(k_ext), np.complex128)
+    near = np.flatnonzero(lines & (f * wx <= k_ext + 256))
+    b = _remove_lobes(b_all, mm, f[near] * wx, c[near])
+    wk = kernel_weights(mm, k_ext, "fejer")
+    y = window_grid(dc, wk * b, f[lone] * wx, weights[lone] * c[lone], n=_grid_size(k_ext))
     extras: list[tuple[np.ndarray, ...]] = []
-    if not from_lines:
-        mm = np.arange(1, k_ext + 1)
-        b_all = np.asarray(g.kde(k_ext), np.complex128)
-        near = np.flatnonzero(lines & (f * wx <= k_ext + 256))
-        b = _remove_lobes(b_all, mm, f[near] * wx, c[near])
-        wk = kernel_weights(mm, k_ext, "fejer")
-        y = window_grid(dc, wk * b, f[lone] * wx, weights[lone] * c[lone], n=_grid_size(k_ext))
-        if _within_lines_noise(y, weights[lone], var[lone]):
-            weights[cont] = 0.0
-            ok = wk > 0
-            extras.append((mm[ok] / wx, (wk * b)[ok], wk[ok] ** 2 * g.var, np.full(ok.sum(), role)))
-            if modulated:  # the envelope of the modulated combs: dc + this series + its lines
-                comp_role[gi[(weights[gi] > 0) & lines[gi]]] = 1
-            rec.update(
-                kernel="fejer",
-                degree=int(k_ext),
-                completed=int(k_ext),
-                lines="added",
-                lines_in_kernel=0,
-                min_over_dc=ratio(y.min()),
-                noise_sd=math.sqrt(white_of(np.zeros(0, np.int64), wk)),
-            )
-            return rec, extras
+    if _within_lines_noise(y, weights[lone], var[lone]):
+        weights[cont] = 0.0
+        ok = wk > 0
+        extras.append((mm[ok] / wx, (wk * b)[ok], wk[ok] ** 2 * g.var, np.full(ok.sum(), role)))
+        if modulated:  # the envelope of the modulated combs: dc + this series + its lines
+            comp_role[gi[(weights[gi] > 0) & lines[gi]]] = 1
+        rec.update(
+            kernel="fejer",
+            degree=int(k_ext),
+            completed=int(k_ext),
+            lines="added",
+            lines_in_kernel=0,
+            min_over_dc=ratio(y.min()),
+            noise_sd=math.sqrt(white_of(np.zeros(0, np.int64), wk)),
+        )
+        return rec, extras
 
     # 3. the lone lines within reach in the kernel: the pure series of the photons
     m_lone = f[lone] * wx
@@ -213,13 +196,8 @@ def show_low_band(
     if inband.size:
         top = float((f[inband] * wx).max())
         deg = int(min(max_terms, max(k_ext, min(2 * k_ext, math.ceil(2.0 * top)))))
-    # the band's own lines are held too, however far beyond 2K (a gated tone: its
-    # sidebands added to, or multiplied by, a series that holds the gate distort it)
-    own_lines = own[lines[own]]
-    if own_lines.size:
-        deg = int(min(max_terms, max(deg, math.ceil(2.0 * float((f[own_lines] * wx).max())))))
     mm = np.arange(1, deg + 1)
-    if deg != k_ext or from_lines:
+    if deg != k_ext:
         b_all = np.asarray(g.kde(deg), np.complex128)
     reach = lines & (f * wx <= deg + 256)
     held = np.flatnonzero(reach & np.isin(np.arange(f.size), lone))
