@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 import threading
 import time
 
@@ -270,19 +271,35 @@ def test_fair_order_is_the_reference_order_and_not_quadratic():
         assert order == _reference_order(q, served)
         assert (fair_next(q, served) or {}).get("id") == (order[0] if order else None)
 
-    def cost(n: int) -> float:  # this thread's CPU time, s: robust to the machine's load
-        q = _jobs(n)
-        best = float("inf")
-        for _ in range(3):
-            t0 = time.thread_time()
-            fair_order(q, {})
-            best = min(best, time.thread_time() - t0)
-        return best
+    def cost(n: int) -> int:
+        """Work done, counted, not timed (timing ratios failed on loaded CI machines): every
+        read of a job's field and every Python line run inside ``fair_order``."""
+        count = [0]
 
-    # n log n: 8x the jobs cost ~9x; the quadratic code's cost grew ~64x. (4x vs a bound of
-    # 8 failed once at 8.3 on a loaded machine: caches and frequency scaling blur small ratios)
+        class Counted(dict):
+            def __getitem__(self, k):
+                count[0] += 1
+                return super().__getitem__(k)
+
+        q = [Counted(j) for j in _jobs(n)]
+        code = fair_order.__code__
+
+        def tracer(frame, event, arg):
+            if frame.f_code is not code:
+                return None
+            count[0] += event == "line"
+            return tracer
+
+        sys.settrace(tracer)
+        try:
+            fair_order(q, {})
+        finally:
+            sys.settrace(None)
+        return count[0]
+
+    # n log n: 8x the jobs cost ~8-9x in this count; a scan of the queue per step grows ~64x
     ratio = cost(16_000) / cost(2_000)
-    assert ratio < 24, ratio
+    assert ratio < 16, ratio
 
 
 @pytest.fixture(scope="module")
