@@ -129,6 +129,7 @@ class ScanResult:
                     max(float(self.bands[i].alpha) for i in members),
                     bvar[members[0]],
                     kde if photons else None,
+                    max(float(self.bands[i].spec.fmax_hz) for i in members),
                 )
             )
 

@@ -92,6 +92,13 @@ def build_display(
     for g in low_groups:
         gi = np.asarray(g.idx, np.int64)
         low_cont[gi[[kinds[i] == "continuum" for i in gi.tolist()]]] = True
+    for g in low_groups:
+        # a low band's own lines belong to the low band where its series holds the whole
+        # band, which judges them with the rest of its flux (a gated tone's sidebands form
+        # spurious combs, each physically possible beside the dc alone, their sum not)
+        if g.holds_whole(max_terms):
+            gi = np.asarray(g.idx, np.int64)
+            low_cont[gi[f[gi] * g.w_exact <= max_terms]] = True
     elig = ~low_cont if comb_eligible is None else np.asarray(comb_eligible, bool) & ~low_cont
     combs = find_combs(f, 2.0 * np.abs(c), tol_hz, candidates=candidates, eligible=elig)
     wins = np.broadcast_to(np.asarray(windows_s, np.float64), f.shape)

@@ -52,7 +52,8 @@ class LowGroup:
     ``idx``: component indices; ``w``: the window (s); ``w_exact``: W for f·W (grid
     numbers); ``alpha``: CFAR α; ``kde``: ``degree -> complex128[degree]`` (the photons'
     coefficients, :func:`low_band_kde`) or None (no photons: no completion); ``var``: a
-    coefficient's variance on that window."""
+    coefficient's variance on that window; ``fmax_hz``: the band's highest frequency
+    (inf: unknown)."""
 
     idx: np.ndarray
     w: float
@@ -60,6 +61,14 @@ class LowGroup:
     alpha: float
     var: float
     kde: Callable[[int], np.ndarray] | None = None
+    fmax_hz: float = math.inf
+
+    def holds_whole(self, max_terms: int) -> bool:
+        """Whether the band's pure Fejér series can reach its FMAX (photons at hand and
+        FMAX·W ≤ max_terms): then it is judged as one band, its own lines never grouped
+        into combs (a 0–1 kHz band over 4 s: 4 000 terms; the NLOS 0–5 MHz band over
+        12 ms, 60 000, is not)."""
+        return self.kde is not None and self.fmax_hz * self.w_exact <= max_terms
 
 
 def _grid_size(degree: int) -> int:
@@ -129,9 +138,14 @@ def show_low_band(
     var = np.asarray(variances, np.float64)
     gi = np.asarray(g.idx, np.int64)
     cont = gi[~lines[gi]]
-    if cont.size == 0:
-        return None, []
     wx = g.w_exact
+    # the band's own components that the series could hold (no comb's kernel shows them),
+    # where it can hold the whole band
+    own = gi[(weights[gi] > 0) & ~tapered[gi] & (f[gi] * wx <= max_terms)]
+    if not g.holds_whole(max_terms):
+        own = own[:0]
+    if cont.size == 0 and (own.size == 0 or g.kde is None or modulated):
+        return None, []
     k_ext = continuum_extent(np.rint(f[cont] * wx).astype(np.int64), g.alpha)
     rec = {
         "kind": "low_band",
@@ -152,42 +166,57 @@ def show_low_band(
     def ratio(y):
         return float(y) / dc if dc > 0 else 0.0
 
-    if not modulated and k_ext >= 1:
+    # the components' extent: where the continuum is scattered (false alarms, k_ext = 0)
+    # they can still sum below zero (a gated tone's sidebands), and the pure series
+    # (step 3) of that extent holds them
+    from_lines = False  # no continuum to complete: straight to the pure series (3)
+    k_lines = int(math.ceil(float((f[own] * wx).max()))) if own.size else 0
+    if not modulated and max(k_ext, k_lines) >= 1:
         # 1. as fitted: the band's components and the lone lines, as they are
         mine = np.union1d(gi[weights[gi] > 0], lone)
-        y = window_grid(dc, (), f[mine] * wx, weights[mine] * c[mine], n=_grid_size(k_ext))
+        n_fit = _grid_size(max(k_ext, k_lines))
+        y = window_grid(dc, (), f[mine] * wx, weights[mine] * c[mine], n=n_fit)
         rec["min_fitted_over_dc"] = ratio(y.min())
         if above_noise(y, dc, white_of(mine)):
+            if cont.size == 0:
+                return None, []
             k_ext = 0
             rec["min_over_dc"] = rec["min_fitted_over_dc"]
+        elif k_ext < 1 and g.kde is not None:
+            k_ext = min(k_lines, max_terms)
+            rec["extent_from_lines_hz"] = k_ext / wx
+            from_lines = True
+    if cont.size == 0 and not from_lines:
+        return None, []
     if g.kde is None or k_ext < 1:
         rec.update(kernel="as fitted (Fejér to the band's FMAX)", completed=0)
         return rec, []
 
     # 2. the series, the lone lines' lobes removed from it and the lines added
-    mm = np.arange(1, k_ext + 1)
-    b_all = np.asarray(g.kde(k_ext), np.complex128)
-    near = np.flatnonzero(lines & (f * wx <= k_ext + 256))
-    b = _remove_lobes(b_all, mm, f[near] * wx, c[near])
-    wk = kernel_weights(mm, k_ext, "fejer")
-    y = window_grid(dc, wk * b, f[lone] * wx, weights[lone] * c[lone], n=_grid_size(k_ext))
     extras: list[tuple[np.ndarray, ...]] = []
-    if _within_lines_noise(y, weights[lone], var[lone]):
-        weights[cont] = 0.0
-        ok = wk > 0
-        extras.append((mm[ok] / wx, (wk * b)[ok], wk[ok] ** 2 * g.var, np.full(ok.sum(), role)))
-        if modulated:  # the envelope of the modulated combs: dc + this series + its lines
-            comp_role[gi[(weights[gi] > 0) & lines[gi]]] = 1
-        rec.update(
-            kernel="fejer",
-            degree=int(k_ext),
-            completed=int(k_ext),
-            lines="added",
-            lines_in_kernel=0,
-            min_over_dc=ratio(y.min()),
-            noise_sd=math.sqrt(white_of(np.zeros(0, np.int64), wk)),
-        )
-        return rec, extras
+    if not from_lines:
+        mm = np.arange(1, k_ext + 1)
+        b_all = np.asarray(g.kde(k_ext), np.complex128)
+        near = np.flatnonzero(lines & (f * wx <= k_ext + 256))
+        b = _remove_lobes(b_all, mm, f[near] * wx, c[near])
+        wk = kernel_weights(mm, k_ext, "fejer")
+        y = window_grid(dc, wk * b, f[lone] * wx, weights[lone] * c[lone], n=_grid_size(k_ext))
+        if _within_lines_noise(y, weights[lone], var[lone]):
+            weights[cont] = 0.0
+            ok = wk > 0
+            extras.append((mm[ok] / wx, (wk * b)[ok], wk[ok] ** 2 * g.var, np.full(ok.sum(), role)))
+            if modulated:  # the envelope of the modulated combs: dc + this series + its lines
+                comp_role[gi[(weights[gi] > 0) & lines[gi]]] = 1
+            rec.update(
+                kernel="fejer",
+                degree=int(k_ext),
+                completed=int(k_ext),
+                lines="added",
+                lines_in_kernel=0,
+                min_over_dc=ratio(y.min()),
+                noise_sd=math.sqrt(white_of(np.zeros(0, np.int64), wk)),
+            )
+            return rec, extras
 
     # 3. the lone lines within reach in the kernel: the pure series of the photons
     m_lone = f[lone] * wx
@@ -196,8 +225,13 @@ def show_low_band(
     if inband.size:
         top = float((f[inband] * wx).max())
         deg = int(min(max_terms, max(k_ext, min(2 * k_ext, math.ceil(2.0 * top)))))
+    # the band's own lines are held too, however far beyond 2K (a gated tone: its
+    # sidebands added to, or multiplied by, a series that holds the gate distort it)
+    own_lines = own[lines[own]]
+    if own_lines.size:
+        deg = int(min(max_terms, max(deg, math.ceil(2.0 * float((f[own_lines] * wx).max())))))
     mm = np.arange(1, deg + 1)
-    if deg != k_ext:
+    if deg != k_ext or from_lines:
         b_all = np.asarray(g.kde(deg), np.complex128)
     reach = lines & (f * wx <= deg + 256)
     held = np.flatnonzero(reach & np.isin(np.arange(f.size), lone))

@@ -323,19 +323,13 @@ def _gated_tone(seed):
     )
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known open (issue 24): the gate's sidebands form spurious combs judged sharp beside "
-    "the dc alone; shown min −0.22·peak on seed 1 (sharp −0.12). Judging them with the low band "
-    "(branch shown2) fixed it but blurred the NLOS comb video below plain binning, so it was "
-    "reverted",
-)
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_gated_tone_sidebands_are_judged_with_the_whole_low_band(seed):
     # the gate's sidebands 100 ± k·4.7 Hz, grouped into combs of spurious fundamentals
     # (19.1, 33.3 Hz, …) each judged sharp beside the dc alone, summed to −0.22·peak (seed
-    # 1, measured before the fix; the sharp sum −0.12): the low band's own lines are its
-    # own, judged with the rest of its flux, and held by its pure Fejér series
+    # 1, measured before the fix; the sharp sum −0.12): the series holds the whole band
+    # (FMAX·W = 4 000 terms), so its own lines are its own, judged with the rest of its
+    # flux, and held by its pure Fejér series (shown min +0.0005…+0.0019·peak, seeds 1–6)
     sc = _gated_tone(seed)
     res = fluxrec(simulate(sc), [parse_band("0:1e3")])
     ff = res.flux_function()
