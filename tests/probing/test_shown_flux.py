@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fluxprobe.probing.display import kernel_weights
+from fluxprobe.probing.display import LowGroup, kernel_weights
 from fluxprobe.probing.flux import FluxFunction
 from fluxprobe.probing.plan import parse_band
 from fluxprobe.probing.scan import fluxrec
@@ -343,3 +343,46 @@ def test_gated_tone_sidebands_are_judged_with_the_whole_low_band(seed):
     assert abs(y.mean() / truth.mean() - 1) < 0.02, y.mean() / truth.mean() - 1
     assert ff.evaluate(t, sharp=True).min() < -0.05 * peak  # what is repaired
     assert not [g for g in res.display().groups if g["kind"] == "comb"]
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_slow_pulse_train_in_a_low_band_held_whole_keeps_its_pulses(seed):
+    # a real comb inside a low band that its series holds whole (0–1 kHz over 4 s: 4 000
+    # terms): its lines are the band's, shown by the band's pure Fejér series; the issue's
+    # pulse measures still hold (measured on seeds 1, 2: minimum +0.0006·peak, off-pulse
+    # error 0.013/0.024, FWHM 1.08×/0.99×, mean −0.7 %/−0.3 %)
+    sc = scene_from_dict(
+        {
+            "name": "slow_pulses",
+            "exposure_s": 4.0,
+            "resolution_s": 1e-9,
+            "seed": seed,
+            "sources": [
+                {
+                    "type": "pulse_train",
+                    "repetition_hz": 20.0,
+                    "fwhm_s": 4e-3,
+                    "mean_cps": 2e4,
+                    "delay_s": 3e-3,
+                },
+                {"type": "dc", "rate_cps": 500.0},
+            ],
+        }
+    )
+    res = fluxrec(simulate(sc), [parse_band("0:1e3")])
+    rep, fails = pulse_report(sc, res.flux_function(), period_s=0.05, fmax_hz=1e3, centre_s=2.0)
+    assert not fails, (fails, rep)
+    groups = res.display().groups
+    assert [g["kind"] for g in groups] == ["low_band"], groups
+    assert groups[0]["kernel"] == "fejer"
+
+
+def test_a_low_band_is_held_whole_only_where_its_series_reaches_its_fmax():
+    none = np.zeros(0, np.int64)
+    g = LowGroup(none, 4.0, 4.0, 1e-6, 1.0, kde=lambda d: np.zeros(d), fmax_hz=1e3)
+    assert g.holds_whole(40_000) and not g.holds_whole(3_999)
+    # the NLOS band (0–5 MHz over 12 ms: 60 000 terms) is not; nor is a band without photons
+    assert not LowGroup(none, 0.012, 0.012, 1e-6, 1.0, np.zeros, 5e6).holds_whole(40_000)
+    assert not LowGroup(none, 4.0, 4.0, 1e-6, 1.0, None, 1e3).holds_whole(40_000)
+    # fmax unknown (inf): not held whole
+    assert not LowGroup(none, 4.0, 4.0, 1e-6, 1.0, np.zeros).holds_whole(40_000)
