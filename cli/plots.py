@@ -104,6 +104,47 @@ def plot_result_spectrum(result: dict, path, *, title=None):
     _draw_spectrum(panels, path, title=title or _result_title(result))
 
 
+MAX_SPECTRUM_PANELS = 4
+
+
+def _fold_narrow(panels: list[dict], keep: int = MAX_SPECTRUM_PANELS - 1) -> list[dict]:
+    """At most ``keep + 1`` panels: the ``keep`` widest bands each in their own, in their
+    order, and every narrower one (an adaptive plan's zooms and comb harmonics, often
+    dozens) folded into one panel on a log axis — each band's envelope and CFAR threshold
+    drawn over its own span.  One panel per band made an adaptive result on a real file
+    67 panels tall and ``plot`` take ~90 s in matplotlib's layout."""
+    if len(panels) <= keep + 1:
+        return panels
+    widest = sorted(range(len(panels)), key=lambda i: panels[i]["hi"] - panels[i]["lo"])[-keep:]
+    mine = [panels[i] for i in sorted(widest)]
+    rest = [pn for i, pn in enumerate(panels) if i not in widest]
+    nan = np.array([np.nan])
+    env = [pn for pn in rest if pn["env_freq"] is not None and len(pn["env_freq"])]
+    segs = [(pn["lo"], pn["hi"], pn["threshold"]) for pn in rest if pn["threshold"]]
+    lo, hi = min(pn["lo"] for pn in rest), max(pn["hi"] for pn in rest)
+    n_f = sum(len(pn["env_freq"]) for pn in env)
+    mine.append(
+        {
+            "lo": lo,
+            "hi": hi,
+            "env_freq": np.concatenate([x for pn in env for x in (pn["env_freq"], nan)])
+            if env
+            else None,
+            "env_amp": np.concatenate([x for pn in env for x in (pn["env_amp"], nan)])
+            if env
+            else None,
+            "threshold": None,
+            "thresholds": segs,
+            "alpha": None,
+            "comps": [c for pn in rest for c in pn["comps"]],
+            "title": f"{len(rest)} narrower bands between {lo:.6g} and {hi:.6g} Hz "
+            f"({n_f:,} envelope points), each with its CFAR threshold",
+            "log_x": lo > 0 and hi / lo > 3,
+        }
+    )
+    return mine
+
+
 def _result_title(result: dict) -> str:
     src = result.get("exposure_source") or "unknown"
     ch = result.get("channels")
@@ -115,6 +156,7 @@ def _result_title(result: dict) -> str:
 
 
 def _draw_spectrum(panels, path, *, truth_lines=None, title="Flux spectrum") -> None:
+    panels = _fold_narrow(panels)
     plt = _plt()
     fig, axes = plt.subplots(len(panels), 1, figsize=(11, 3.2 * len(panels)), squeeze=False)
     _spectrum_axes(axes[:, 0], panels, truth_lines)
@@ -142,6 +184,16 @@ def _spectrum_axes(axes, panels, truth_lines=None) -> None:
                 pn["threshold"], color="tab:red", lw=1, ls="--", label=f"CFAR threshold{alpha}"
             )
             floor = max(floor, pn["threshold"] / 30)
+        if pn.get("thresholds"):
+            lo_hi_thr = np.array(pn["thresholds"], dtype=np.float64)
+            xs = np.column_stack(
+                [lo_hi_thr[:, 0], lo_hi_thr[:, 1], np.full(len(lo_hi_thr), np.nan)]
+            )
+            ys = np.column_stack(
+                [lo_hi_thr[:, 2], lo_hi_thr[:, 2], np.full(len(lo_hi_thr), np.nan)]
+            )
+            ax.plot(xs.ravel(), ys.ravel(), color="tab:red", lw=1.5, label="CFAR thresholds")
+            floor = max(floor, float(lo_hi_thr[:, 2].min()) / 30)
         if pn.get("noise"):
             ax.axhline(2 * pn["noise"], color="tab:red", lw=1, ls=":", label="noise level 2√N/W")
             floor = max(floor, pn["noise"] / 30)
@@ -155,7 +207,7 @@ def _spectrum_axes(axes, panels, truth_lines=None) -> None:
             if tl:
                 f, a = zip(*tl)
                 ax.semilogy(f, a, "o", mfc="none", ms=6, color="tab:green", mew=0.8, label="truth")
-        log_x = lo > 0 and hi / lo > 1e3
+        log_x = pn.get("log_x", lo > 0 and hi / lo > 1e3)
         if log_x:
             ax.set_xscale("log")
         if pn["env_freq"] is not None and hi > lo:
@@ -309,7 +361,7 @@ def plot_result(result: dict, path, *, title=None, sharp: bool = False) -> list[
     flux at four timescales (:func:`timescale_windows`, drawn as :func:`plot_timescales`):
     the shown flux with its noise band, or with ``sharp`` the plain sum, labelled so.
     Returns the panels' statistics (see :func:`_draw_timescales`)."""
-    panels = result_panels(result)
+    panels = _fold_narrow(result_panels(result))
     windows, cutoffs = timescale_windows(result)
     plt = _plt()
     heights = [3.2] * len(panels) + [2.6] * len(windows)
