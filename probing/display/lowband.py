@@ -111,7 +111,10 @@ def show_low_band(
     check:
 
     1. **as fitted** (a sparse scene keeps its coefficients), where it stays above
-       −(its pointwise noise sd) (:func:`above_noise`, floored :func:`pointwise_sd`);
+       −(its pointwise noise sd) (:func:`above_noise`, floored :func:`pointwise_sd`); in
+       a band held whole (:meth:`LowGroup.holds_whole`, its own lines never in combs)
+       whose continuum is scattered (extent 0), a dip goes straight to 3, built to the
+       own lines' extent;
     2. **series + lines**: the continuum replaced by the Fejér series of every coefficient
        ``m/W``, ``1 ≤ m ≤ K`` (:func:`low_band_kde`, K :func:`continuum_extent`), the lone
        lines' lobes removed from it and the lines added as fitted, where it stays above
@@ -131,7 +134,8 @@ def show_low_band(
     combs: its lines, or in step 3 the far lines, are the envelope's terms too, multiplied
     by the combs' pulse shape; step 4 is not taken there).  Returns ``(record, extras)``,
     extras a list of ``(freqs, weighted coeffs, weighted variances, roles)``; record None
-    when the band has no continuum (nothing to show otherwise than as fitted).
+    when the band has no continuum and, held whole, its own lines as fitted are physically
+    possible (nothing to show otherwise than as fitted).
     """
     f = np.asarray(freqs, np.float64)
     c = np.asarray(coeffs, np.complex128)
