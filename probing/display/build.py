@@ -185,6 +185,14 @@ def build_display(
             ex_c.append(we[ok] * comb.extra_c[ok])
             ex_v.append(we[ok] ** 2 * np.asarray(comb.extra_var)[ok])
             ex_r.append(np.zeros(int(ok.sum()), np.int8))
+            # a low band's continuum coefficient at a completed harmonic is the same
+            # coefficient probed again: the comb's term replaces it (else it counts twice)
+            w_c = float(np.median(wins[comb.members]))
+            hx = comb.extra_h * comb.f0
+            twin = low_cont & (weights > 0)
+            twin &= np.min(np.abs(f[:, None] - hx[None, :]), axis=1) <= 1.5 / w_c
+            weights[twin] = 0.0
+            tapered[twin] = True
     lines = np.array([k != "continuum" for k in kinds], bool)
     for g in low_groups:
         mine2d = [x for x in comb2d if x[3] is g]

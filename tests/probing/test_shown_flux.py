@@ -345,13 +345,8 @@ def test_gated_tone_sidebands_are_judged_with_the_whole_low_band(seed):
     assert not [g for g in res.display().groups if g["kind"] == "comb"]
 
 
-@pytest.mark.parametrize("seed", [1, 2])
-def test_slow_pulse_train_in_a_low_band_held_whole_keeps_its_pulses(seed):
-    # a real comb inside a low band that its series holds whole (0–1 kHz over 4 s: 4 000
-    # terms): its lines are the band's, shown by the band's pure Fejér series; the issue's
-    # pulse measures still hold (measured on seeds 1, 2: minimum +0.0006·peak, off-pulse
-    # error 0.013/0.024, FWHM 1.08×/0.99×, mean −0.7 %/−0.3 %)
-    sc = scene_from_dict(
+def _slow_pulses(seed):
+    return scene_from_dict(
         {
             "name": "slow_pulses",
             "exposure_s": 4.0,
@@ -369,12 +364,35 @@ def test_slow_pulse_train_in_a_low_band_held_whole_keeps_its_pulses(seed):
             ],
         }
     )
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_slow_pulse_train_in_a_low_band_held_whole_keeps_its_pulses(seed):
+    # a real comb inside a low band that its series holds whole (0–1 kHz over 4 s: 4 000
+    # terms): its lines are the band's, shown by the band's pure Fejér series; the issue's
+    # pulse measures hold (measured on seeds 1, 2: minimum +0.0006·peak, off-pulse error
+    # 0.013/0.024, FWHM 1.08×/0.99×, mean −0.7 %/−0.3 %; before, as a comb beside the band,
+    # −0.16·peak and 1.18× the photons per pulse: the fundamental counted twice, below)
+    sc = _slow_pulses(seed)
     res = fluxrec(simulate(sc), [parse_band("0:1e3")])
     rep, fails = pulse_report(sc, res.flux_function(), period_s=0.05, fmax_hz=1e3, centre_s=2.0)
     assert not fails, (fails, rep)
     groups = res.display().groups
     assert [g["kind"] for g in groups] == ["low_band"], groups
     assert groups[0]["kernel"] == "fejer"
+
+
+def test_a_completed_comb_replaces_the_low_band_coefficient_at_its_harmonic():
+    # 0–20 kHz over 4 s (80 000 terms) is not held whole: the 20 Hz comb is a comb. Its
+    # fundamental is the low band's continuum, not a member; the comb completes harmonic 1
+    # by probing it again, and the band's own coefficient there showed as fitted beside it:
+    # counted twice, −0.163·peak and 1.18× the photons per pulse (seed 1). Replaced by the
+    # comb's term: +0.0033·peak, off-pulse error 0.006, FWHM 1.11×, mean to 0.01 %
+    sc = _slow_pulses(1)
+    res = fluxrec(simulate(sc), [parse_band("0:2e4")])
+    rep, fails = pulse_report(sc, res.flux_function(), period_s=0.05, fmax_hz=2e4, centre_s=2.0)
+    assert not fails, (fails, rep)
+    assert [g["kind"] for g in res.display().groups] == ["comb", "low_band"]
 
 
 def test_a_low_band_is_held_whole_only_where_its_series_reaches_its_fmax():
