@@ -3,6 +3,15 @@ import warnings
 
 import pytest
 
+# One xdist worker per core: each worker's native libraries (finufft's OpenMP, OpenBLAS) get
+# the cores divided among the workers, set before any of them loads.  With a thread per
+# core in each of two workers on two cores, OpenMP's spin-waiting doubled the CPU time of
+# finufft-heavy tests (test_adaptive_false_alarms[noise]: 24 s of CPU against 12 s).
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    _share = max(1, (os.cpu_count() or 1) // int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")))
+    for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(_var, str(_share))
+
 # finufft warns when a tolerance cannot be met exactly; the accuracy is tested instead.
 warnings.filterwarnings("ignore", message=".*FINUFFT eps tolerance.*")
 
