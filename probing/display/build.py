@@ -9,8 +9,9 @@ import numpy as np
 from ..plan import DC_GUARD_BINS
 from .combs import choose_comb_kernel, complete_comb, find_combs, membership_tolerance
 from .kernels import kernel_weights
-from .lowband import LowGroup, show_low_band
+from .lowband import LowGroup, _grid_size, show_low_band
 from .model import Display
+from .noise import window_grid
 
 __all__ = ["build_display", "display_of_result"]
 
@@ -194,6 +195,7 @@ def build_display(
             weights[twin] = 0.0
             tapered[twin] = True
     lines = np.array([k != "continuum" for k in kinds], bool)
+    n_comb_ex = len(ex_r)  # the completion terms so far are the combs'
     for g in low_groups:
         mine2d = [x for x in comb2d if x[3] is g]
         rec, extras = show_low_band(
@@ -218,6 +220,31 @@ def build_display(
             ex_c.append(xc)
             ex_v.append(xv)
             ex_r.append(xr)
+        if rec.get("lines") == "times the combs" and not comb2d:
+            # the lone lines and the band's scattered continuum (false alarms), as fitted
+            mine = np.zeros(n, bool)
+            mine[np.asarray(g.idx, np.int64)] = True
+            lone = np.flatnonzero((lines | mine) & (weights > 0) & ~tapered)
+            xl = _lines_times_combs(
+                rec,
+                dc,
+                f,
+                c,
+                var,
+                weights,
+                tapered,
+                comp_role,
+                ex_f,
+                ex_c,
+                ex_r,
+                lone,
+                n_comb_ex=n_comb_ex,
+                exposure_s=exposure_s,
+            )
+            ex_f.append(xl[0])
+            ex_c.append(xl[1])
+            ex_v.append(xl[2])
+            ex_r.append(xl[3])
 
     for comb, d, edge, _g in comb2d:
         # the comb's mean pulse shape: every harmonic 1…d probed at h·f0 over the window
@@ -261,6 +288,67 @@ def build_display(
         comp_role,
         cat(ex_r, np.int8),
     )
+
+
+def _lines_times_combs(
+    rec,
+    dc,
+    f,
+    c,
+    var,
+    weights,
+    tapered,
+    comp_role,
+    ex_f,
+    ex_c,
+    ex_r,
+    lone,
+    *,
+    n_comb_ex,
+    exposure_s,
+):
+    """The lone lines that no series can hold, shown times the combs: ``E(t)·(1 + s·L(t)/dc)``.
+
+    ``E`` is dc plus every comb as shown (completed and tapered: ≥ 0, the photons folded
+    on each period), ``L`` the lone lines' sum and ``s = min(1, dc/max(−L))`` on the
+    window's grid (16 points per period of the fastest line), so ``1 + s·L/dc ≥ 0``
+    there and the product is ≥ 0 wherever E is.  The lines are modulations of the pulse
+    trains' light: where no comb has light (between a projector's frames) they no longer
+    ring.  Its mean is E's, up to the cross terms of lines and harmonics (> 1/W apart).
+    Mutates ``weights`` (the lone lines go to 0), ``comp_role`` and ``ex_r`` (the combs'
+    terms become the envelope's, role 1) and ``rec``; returns the lines as pulse terms
+    ``(freqs, coeffs, variances, roles = 2)``."""
+    w = float(exposure_s)
+    x = f[lone] * w
+    z = weights[lone] * c[lone]
+    n = _grid_size(int(math.ceil(float(x.max())))) if x.size else 1024
+    lsum = window_grid(0.0, (), x, z, n=n)
+    low = float(-lsum.min())
+    s = min(1.0, dc / low) if low > 0 and dc > 0 else 1.0
+    comb_terms = (weights > 0) & tapered
+    comp_role[comb_terms] = 1
+    for i in range(n_comb_ex):
+        ex_r[i] = np.ones_like(ex_r[i])
+    ef = np.concatenate(ex_f[:n_comb_ex]) if n_comb_ex else np.zeros(0)
+    ec = np.concatenate(ex_c[:n_comb_ex]) if n_comb_ex else np.zeros(0, complex)
+    cm = np.flatnonzero(comb_terms)
+    env = window_grid(
+        dc,
+        (),
+        np.concatenate([f[cm] * w, ef * w]),
+        np.concatenate([weights[cm] * c[cm], ec]),
+        n=n,
+    )
+    ws = weights[lone] * s
+    weights[lone] = 0.0
+    rec.update(
+        kernel="as fitted, times the combs (envelope x lines)",
+        lines_times_combs=int(lone.size),
+        line_scale=s,
+        min_over_dc=float((env * (1.0 + s * lsum / dc)).min() / dc) if dc > 0 else 0.0,
+        min_envelope_over_dc=float(env.min() / dc) if dc > 0 else 0.0,
+    )
+    return f[lone], ws * c[lone], ws**2 * var[lone], np.full(lone.size, 2, np.int8)
 
 
 def _spec_fmin(spec) -> float:

@@ -175,10 +175,15 @@ def show_low_band(
     # (step 3) of that extent holds them
     from_lines = False  # no continuum to complete: straight to the pure series (3)
     k_lines = int(math.ceil(float((f[own] * wx).max()))) if own.size else 0
-    if not modulated and max(k_ext, k_lines) >= 1:
+    # a scattered continuum (k_ext = 0) in a band not held whole: its lone lines are still
+    # checked as fitted, to their own extent (the NLOS band: 155 lines to 5 MHz)
+    k_lone = 0
+    if k_ext < 1 and k_lines < 1 and cont.size and lone.size:
+        k_lone = int(math.ceil(float((f[lone] * wx).max())))
+    if not modulated and max(k_ext, k_lines, k_lone) >= 1:
         # 1. as fitted: the band's components and the lone lines, as they are
         mine = np.union1d(gi[weights[gi] > 0], lone)
-        n_fit = _grid_size(max(k_ext, k_lines))
+        n_fit = _grid_size(max(k_ext, k_lines, k_lone))
         y = window_grid(dc, (), f[mine] * wx, weights[mine] * c[mine], n=n_fit)
         rec["min_fitted_over_dc"] = ratio(y.min())
         if above_noise(y, dc, white_of(mine)):
@@ -186,7 +191,7 @@ def show_low_band(
                 return None, []
             k_ext = 0
             rec["min_over_dc"] = rec["min_fitted_over_dc"]
-        elif k_ext < 1 and g.kde is not None:
+        elif k_ext < 1 and k_lines >= 1 and g.kde is not None:
             k_ext = min(k_lines, max_terms)
             rec["extent_from_lines_hz"] = k_ext / wx
             from_lines = True
@@ -194,6 +199,10 @@ def show_low_band(
         return None, []
     if g.kde is None or k_ext < 1:
         rec.update(kernel="as fitted (Fejér to the band's FMAX)", completed=0)
+        if k_lone and "min_over_dc" not in rec:
+            # no series can hold the lone lines (5.): they are shown times the combs
+            # (:func:`probing.display.build._lines_times_combs`)
+            rec["lines"] = "times the combs"
         return rec, []
 
     # 2. the series, the lone lines' lobes removed from it and the lines added
