@@ -80,6 +80,11 @@ def test_raster_is_checked():
 
 
 def _projector_stream(mean_cps, seed, exposure_s=0.012):
+    frames, scene = _projector_scene(mean_cps, seed, exposure_s)
+    return frames, simulate(scene)
+
+
+def _projector_scene(mean_cps, seed, exposure_s=0.012):
     frames = video_frames(W, H, F)
     scene = scene_from_dict(
         {
@@ -98,7 +103,7 @@ def _projector_stream(mean_cps, seed, exposure_s=0.012):
             "detector": {"dead_time_s": 250e-9},
         }
     )
-    return frames, simulate(scene)
+    return frames, scene
 
 
 def _oracle_frequencies(frames, fraction=0.02):
@@ -156,6 +161,34 @@ def test_nlos_video_against_the_true_frames():
             f"  {r['photons']:>7d} photons: probing {r['psnr_probing']:.2f}, "
             f"oracle {r['psnr_oracle']:.2f}, binning {r['psnr_binning']:.2f}"
         )
+
+
+@pytest.mark.parametrize("level", [0, 1])
+def test_nlos_shown_flux_is_physically_possible(level):
+    # the projector's light is 0 between frames (retrace, 20 % of each frame) and on dark
+    # pixels; the 0–5 MHz band over 12 ms (60 000 terms, not held whole) has a scattered
+    # continuum and 155/178 lone lines (about 2/3 CFAR false alarms), which as fitted
+    # went to −1.65/−1.42·dc there (−32/−41 pointwise sd); shown times the combs (their
+    # envelope ≥ 0), +0.004/+0.006·dc (measured; seeds 11, 12)
+    cps = (0.8e6, 1.6e6)[level]
+    _frames, scene = _projector_scene(cps, seed=11 + level)
+    s = simulate(scene)
+    res = fluxrec(s, [BandSpec(0.0, 5e6, 1.0 / s.exposure_s)], alpha=0.003)
+    ff = res.flux_function()
+    t = np.linspace(0.0, s.exposure_s, 20_001)
+    y = ff.evaluate(t)
+    sd = ff.noise_sd(t, values=y)
+    truth = scene.detected_flux(t)  # the simulator's analytic flux
+    peak = float(truth.max())
+    assert np.all(y >= -(0.02 * peak + 4 * sd)), y.min() / ff.dc
+    assert np.all(y >= -sd), float((y / sd).min())  # within its noise
+    # the mean over the window is kept (sampled at 40 ns, finer than the band's 5 MHz):
+    # the product's cross terms lie more than 1/W off 0
+    fine = (np.arange(300_000) + 0.5) * (s.exposure_s / 300_000)
+    assert abs(ff.evaluate(fine).mean() / ff.dc - 1) < 0.01, ff.evaluate(fine).mean() / ff.dc
+    assert ff.evaluate(t, sharp=True).min() < -1.0 * ff.dc  # what is repaired
+    low = [g for g in res.display().groups if g["kind"] == "low_band"]
+    assert low and low[0]["lines"] == "times the combs"
 
 
 def _cli(*args, cwd):
