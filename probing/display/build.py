@@ -245,6 +245,8 @@ def build_display(
             ex_c.append(xl[1])
             ex_v.append(xl[2])
             ex_r.append(xl[3])
+        elif rec.get("lines") == "times the combs":  # the combs are already an envelope's
+            rec["lines"] = "added"
 
     for comb, d, edge, _g in comb2d:
         # the comb's mean pulse shape: every harmonic 1…d probed at h·f0 over the window

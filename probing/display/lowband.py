@@ -128,7 +128,12 @@ def show_low_band(
     4. **lines times the envelope**: those lines shown as ``E(t)·(1 + L(t)/dc)``, E the
        series (≥ 0) and L their sum, scaled so that ``Σ|a| ≤ dc`` (``1 + L/dc ≥ 0``): ≥ 0
        by construction, the lines' amplitudes kept on average, the mean E's (the lines lie
-       beyond the series, so E·L has no term near 0).
+       beyond the series, so E·L has no term near 0);
+    5. **lines times the combs**: a scattered continuum (extent 0) in a band not held
+       whole, whose lone lines and continuum as fitted dip below their noise (no series
+       reaches them: the NLOS band, 0–5 MHz over 12 ms): ``rec["lines"]`` says so and
+       :func:`probing.display.build._lines_times_combs` shows them as
+       ``E(t)·(1 + s·L(t)/dc)``, E = dc + the combs as shown.
 
     Mutates ``weights`` (and ``comp_role`` for a band that is the envelope of modulated
     combs: its lines, or in step 3 the far lines, are the envelope's terms too, multiplied
