@@ -37,7 +37,11 @@ coefficients up to K.  Two places of a result are such series:
 
 * **a comb whose power wanders** (sidebands), beside a low band: shown as the product of
   the low band's complete series (its envelope, ≥ 0) and the comb's complete Fejér fold
-  (its mean pulse shape, ≥ 0) — see :func:`build_display`.
+  (its mean pulse shape, ≥ 0) — see :func:`build_display`;
+* **lone lines that no series can reach** (a scattered low band too wide to be held
+  whole: the NLOS video's 0–5 MHz over 12 ms), where as fitted they dip below their
+  noise: shown times the combs, ``E(t)·(1 + s·L(t)/dc)`` with E = dc + the combs as shown
+  (≥ 0) and s = min(1, dc/max(−L)) on the window's grid.
 
 Isolated lines and everything else keep weight 1.  Nothing is clipped; the mean over the
 window is unchanged (every weight multiplies a term of zero mean over the window, or a
