@@ -185,6 +185,7 @@ def show_low_band(
     k_lone = 0
     if k_ext < 1 and k_lines < 1 and cont.size and lone.size:
         k_lone = int(math.ceil(float((f[lone] * wx).max())))
+    dipped = False  # as fitted, below its noise
     if not modulated and max(k_ext, k_lines, k_lone) >= 1:
         # 1. as fitted: the band's components and the lone lines, as they are
         mine = np.union1d(gi[weights[gi] > 0], lone)
@@ -196,7 +197,9 @@ def show_low_band(
                 return None, []
             k_ext = 0
             rec["min_over_dc"] = rec["min_fitted_over_dc"]
-        elif k_ext < 1 and k_lines >= 1 and g.kde is not None:
+        else:
+            dipped = True
+        if dipped and k_ext < 1 and k_lines >= 1 and g.kde is not None:
             k_ext = min(k_lines, max_terms)
             rec["extent_from_lines_hz"] = k_ext / wx
             from_lines = True
@@ -204,7 +207,7 @@ def show_low_band(
         return None, []
     if g.kde is None or k_ext < 1:
         rec.update(kernel="as fitted (Fejér to the band's FMAX)", completed=0)
-        if k_lone and "min_over_dc" not in rec:
+        if k_lone and dipped:
             # no series can hold the lone lines (5.): they are shown times the combs
             # (:func:`probing.display.build._lines_times_combs`)
             rec["lines"] = "times the combs"
