@@ -221,30 +221,34 @@ def build_display(
             ex_v.append(xv)
             ex_r.append(xr)
         if rec.get("lines") == "times the combs" and not comb2d:
-            # the lone lines and the band's scattered continuum (false alarms), as fitted
+            # the lone lines and the band's scattered continuum (false alarms), as fitted,
+            # times dc + the combs as shown (their terms: the envelope's, role 1)
             mine = np.zeros(n, bool)
             mine[np.asarray(g.idx, np.int64)] = True
             lone = np.flatnonzero((lines | mine) & (weights > 0) & ~tapered)
-            xl = _lines_times_combs(
-                rec,
-                dc,
-                f,
-                c,
-                var,
-                weights,
-                tapered,
-                comp_role,
-                ex_f,
-                ex_c,
-                ex_r,
-                lone,
-                n_comb_ex=n_comb_ex,
-                exposure_s=exposure_s,
+            cm = np.flatnonzero((weights > 0) & tapered)
+            w_x = float(exposure_s)
+            env_f = np.concatenate([f[cm], *ex_f[:n_comb_ex]])
+            env_c = np.concatenate([weights[cm] * c[cm], *ex_c[:n_comb_ex]])
+            scale, m_prod, m_env = _lines_times_combs(
+                dc, f[lone] * w_x, weights[lone] * c[lone], env_f * w_x, env_c
             )
-            ex_f.append(xl[0])
-            ex_c.append(xl[1])
-            ex_v.append(xl[2])
-            ex_r.append(xl[3])
+            comp_role[cm] = 1
+            for i in range(n_comb_ex):
+                ex_r[i] = np.ones_like(ex_r[i])
+            ws = weights[lone] * scale
+            weights[lone] = 0.0
+            ex_f.append(f[lone])
+            ex_c.append(ws * c[lone])
+            ex_v.append(ws**2 * var[lone])
+            ex_r.append(np.full(lone.size, 2, np.int8))
+            rec.update(
+                kernel="as fitted, times the combs (envelope x lines)",
+                lines_times_combs=int(lone.size),
+                line_scale=scale,
+                min_over_dc=m_prod / dc if dc > 0 else 0.0,
+                min_envelope_over_dc=m_env / dc if dc > 0 else 0.0,
+            )
         elif rec.get("lines") == "times the combs":  # the combs are already an envelope's
             rec["lines"] = "added"
 
@@ -292,65 +296,26 @@ def build_display(
     )
 
 
-def _lines_times_combs(
-    rec,
-    dc,
-    f,
-    c,
-    var,
-    weights,
-    tapered,
-    comp_role,
-    ex_f,
-    ex_c,
-    ex_r,
-    lone,
-    *,
-    n_comb_ex,
-    exposure_s,
-):
-    """The lone lines that no series can hold, shown times the combs: ``E(t)·(1 + s·L(t)/dc)``.
+def _lines_times_combs(dc: float, line_x, line_z, env_x, env_z) -> tuple[float, float, float]:
+    """The scale of lone lines that no series can hold, shown times the combs:
+    ``E(t)·(1 + s·L(t)/dc)``.
 
     ``E`` is dc plus every comb as shown (completed and tapered: ≥ 0, the photons folded
-    on each period), ``L`` the lone lines' sum and ``s = min(1, dc/max(−L))`` on the
-    window's grid (16 points per period of the fastest line), so ``1 + s·L/dc ≥ 0``
-    there and the product is ≥ 0 wherever E is.  The lines are modulations of the pulse
-    trains' light: where no comb has light (between a projector's frames) they no longer
-    ring.  Its mean is E's, up to the cross terms of lines and harmonics (> 1/W apart).
-    Mutates ``weights`` (the lone lines go to 0), ``comp_role`` and ``ex_r`` (the combs'
-    terms become the envelope's, role 1) and ``rec``; returns the lines as pulse terms
-    ``(freqs, coeffs, variances, roles = 2)``."""
-    w = float(exposure_s)
-    x = f[lone] * w
-    z = weights[lone] * c[lone]
-    n = _grid_size(int(math.ceil(float(x.max())))) if x.size else 1024
-    lsum = window_grid(0.0, (), x, z, n=n)
+    on each period; terms at grid ``env_x``, coefficients ``env_z``), ``L`` the lone
+    lines' sum (``line_x``, ``line_z``) and ``s = min(1, dc/max(−L))`` on the window's
+    grid (16 points per period of the fastest line), so ``1 + s·L/dc ≥ 0`` there and the
+    product is ≥ 0 wherever E is.  The lines are modulations of the pulse trains' light:
+    where no comb has light (between a projector's frames) they no longer ring.  Its
+    mean is E's, up to the cross terms of lines and harmonics (> 1/W apart).  Returns
+    ``(s, min of the product, min of E)`` on that grid."""
+    x = np.asarray(line_x, np.float64)
+    top = float(max(x.max() if x.size else 0.0, np.max(env_x, initial=0.0)))
+    n = _grid_size(int(math.ceil(top)))
+    lsum = window_grid(0.0, (), x, line_z, n=n)
     low = float(-lsum.min())
     s = min(1.0, dc / low) if low > 0 and dc > 0 else 1.0
-    comb_terms = (weights > 0) & tapered
-    comp_role[comb_terms] = 1
-    for i in range(n_comb_ex):
-        ex_r[i] = np.ones_like(ex_r[i])
-    ef = np.concatenate(ex_f[:n_comb_ex]) if n_comb_ex else np.zeros(0)
-    ec = np.concatenate(ex_c[:n_comb_ex]) if n_comb_ex else np.zeros(0, complex)
-    cm = np.flatnonzero(comb_terms)
-    env = window_grid(
-        dc,
-        (),
-        np.concatenate([f[cm] * w, ef * w]),
-        np.concatenate([weights[cm] * c[cm], ec]),
-        n=n,
-    )
-    ws = weights[lone] * s
-    weights[lone] = 0.0
-    rec.update(
-        kernel="as fitted, times the combs (envelope x lines)",
-        lines_times_combs=int(lone.size),
-        line_scale=s,
-        min_over_dc=float((env * (1.0 + s * lsum / dc)).min() / dc) if dc > 0 else 0.0,
-        min_envelope_over_dc=float(env.min() / dc) if dc > 0 else 0.0,
-    )
-    return f[lone], ws * c[lone], ws**2 * var[lone], np.full(lone.size, 2, np.int8)
+    env = window_grid(dc, (), env_x, env_z, n=n)
+    return s, float((env * (1.0 + s * lsum / dc)).min()) if dc > 0 else 0.0, float(env.min())
 
 
 def _spec_fmin(spec) -> float:
