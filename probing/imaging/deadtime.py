@@ -60,7 +60,6 @@ from .fset import FrequencySet
 
 __all__ = ["PixelDeadTime", "compensate_pixels", "lattice_applicable"]
 
-_NUFFT_EPS = 1e-12
 _MASK128 = (1 << 128) - 1
 _R_MAX = 16
 _RATIO_MAX = 0.25  # f_B,max / f_L,min for the full-window expansion
@@ -179,6 +178,7 @@ class _Plan:
         f1, f2, h, c = sp
         self.f1, self.f2 = f1, f2
         self.q, self.w_ticks, self.d = q, int(w_ticks), float(d)
+        self.tol = float(tol)
         self.w = float(w_ticks * q)
         nfun = 2 if f2 > 0 else 1
         fund = np.array([f1, f2][:nfun])
@@ -370,14 +370,21 @@ class _Nufft:
 class _Pixel:
     """One pixel's operator ``x ↦ G x`` over the plan's vector ν ``[0, f…, −f…]``: for
     conjugate-symmetric x (``x(−f) = conj x(f)``, a real flux; every iterate of the solve)
-    when the plan is :attr:`_Plan.symmetric`, for any x otherwise."""
+    when the plan is :attr:`_Plan.symmetric`, for any x otherwise.
 
-    def __init__(self, plan: _Plan, ticks: np.ndarray):
+    ``eps`` is the finufft tolerance of the set-up sums (G's entries and p); the coupling's
+    transforms run at :attr:`eps_coupling` (set before the first product; plans are made
+    then), which :func:`_refine` chooses from the solve's tolerance.
+    """
+
+    def __init__(self, plan: _Plan, ticks: np.ndarray, eps: float | None = None):
         p = plan
         self.p = p
         t = ticks
         n = t.size
         w, d = p.w, p.d
+        eps = _set_up_eps(p.tol) if eps is None else float(eps)
+        self.eps_coupling = eps
         gap = np.empty(n, np.int64)
         gap[:-1] = np.diff(t)
         gap[-1] = p.w_ticks - int(t[-1])
@@ -392,10 +399,18 @@ class _Pixel:
         x2 = word_to_radians(phase_words(t, *p.words[1])) if len(p.words) > 1 else np.zeros(n)
         self.x1, self.x2 = x1, x2
         e2 = np.exp(-1j * x2)
-        # probing sums on the L–L rows and the B–B row
-        wts = np.exp(-1j * np.outer(p.dcl, x2))
-        s_ll = _type1(x1, wts, p.dh.size, _NUFFT_EPS)
-        s_bb = _type1(x2, np.ones(n, np.complex128), p.dcb.size, _NUFFT_EPS)[0]
+        # e^{−icx₂}, c = 0 … 2C_L, by products (relative error ≤ c·ε)
+        pw = np.empty((2 * p.CL + 1, n), np.complex128)
+        pw[0] = 1.0
+        for c in range(1, 2 * p.CL + 1):
+            np.multiply(pw[c - 1], e2, out=pw[c])
+        # probing sums on the L–L rows Δc ≥ 0 (S(−ν) = conj S(ν): the rows Δc < 0 follow)
+        s_pos = _type1(x1, pw, p.dh.size, eps)
+        s_ll = np.empty((p.dcl.size, p.dh.size), np.complex128)
+        s_ll[2 * p.CL :] = s_pos
+        s_ll[: 2 * p.CL] = s_pos[:0:-1, ::-1].conj()
+        s_bb = _type1(x2, np.ones(n, np.complex128), p.dcb.size, eps)[0]
+        s_bb = 0.5 * (s_bb + s_bb[::-1].conj())  # exactly conjugate-symmetric
         g_ll = p.kw_ll - (1.0 / w) * p.kd_ll * s_ll
         g_bb = p.kw_bb - (1.0 / w) * p.kd_bb * s_bb
         for i, di in zip(self.irr, self.d_irr):  # cut-short dead intervals, exactly
@@ -404,7 +419,9 @@ class _Pixel:
             ph_bb = np.exp(-1j * p.dcb * x2[i])
             g_bb -= (1.0 / w) * ph_bb * (di * window_kernel(p.nu_bb * di) - p.kd_bb)
         self.g00 = complex(g_bb[2 * p.CB])
-        self.fg_ll = sfft.fft(_circ(g_ll, p.n_h), axis=-1)  # [4C_L+1, n_h]
+        fg_ll = sfft.fft(_circ(g_ll, p.n_h), axis=-1)  # [4C_L+1, n_h]
+        # the block-Toeplitz mixing ĝ(c − c′), gathered once: [rows c, 2C_L+1, n_h]
+        self.fg_mix = fg_ll[p.gidx[p.CL :] if p.symmetric else p.gidx]
         self.fg_bb = sfft.fft(_circ(g_bb, p.n_c))
         # measurements p at ν (own time): S(ν)/W
         b = np.empty(p.nu.size, np.complex128)
@@ -414,16 +431,32 @@ class _Pixel:
         # L–B weights: regular photons only (the cut-short ones are added one by one)
         self.reg = np.ones(n, bool)
         self.reg[self.irr] = False
-        cs = np.arange(-p.CL, p.CL + 1)
-        self.ec = np.exp(-1j * np.outer(cs, x2))  # e^{−icx₂}: [2C_L+1, N]
+        self.ec = np.concatenate([pw[p.CL : 0 : -1].conj(), pw[: p.CL + 1]])  # c = −C_L…C_L
         self.ec_reg = self.ec * self.reg[None, :]
         self.e2 = e2
         self.calls = 0
-        both = bool(p.fast.size and p.slow.size)  # else there is no L–B coupling to apply
-        self.nu_l = _Nufft(x1, 2 * p.H + 1 if both else 1, _NUFFT_EPS)
-        self.nu_b = _Nufft(x2, 2 * p.CB + 1 if both else 1, _NUFFT_EPS)
+        self._nu: tuple[_Nufft, _Nufft] | None = None
+        self._irr_terms: dict[int, tuple] = {}
         # ‖E_J x − E x‖ ≤ coupling_bound[J]·‖x‖ (Σ_i d_i/W ≤ N·d/W; irr exact)
         self.coupling_bound = (n * d / w) * p.rank_err
+
+    @property
+    def nu_l(self) -> _Nufft:
+        return self._plans()[0]
+
+    @property
+    def nu_b(self) -> _Nufft:
+        return self._plans()[1]
+
+    def _plans(self) -> tuple[_Nufft, _Nufft]:
+        if self._nu is None:
+            p = self.p
+            both = bool(p.fast.size and p.slow.size)  # else there is no L–B coupling
+            self._nu = (
+                _Nufft(self.x1, 2 * p.H + 1 if both else 1, self.eps_coupling),
+                _Nufft(self.x2, 2 * p.CB + 1 if both else 1, self.eps_coupling),
+            )
+        return self._nu
 
     # ---- the parts of G: M = the L–L and B–B Toeplitz blocks, E = the L–B coupling
     def mv_ll(self, xl: np.ndarray) -> np.ndarray:
@@ -432,8 +465,16 @@ class _Pixel:
             return np.zeros(0, np.complex128)
         grid = np.zeros((2 * p.CL + 1, 2 * p.H + 1), np.complex128)
         grid[p.iL] = xl
+        if p.symmetric:  # rows c ≥ 0: X̂_{−c}(ω) = conj X̂_c(ω), y(−c, −h) = conj y(c, h)
+            fx = sfft.fft(_circ_in(grid[p.CL :], p.n_h), axis=-1)  # [C_L+1, n_h]
+            fx = np.concatenate([fx[:0:-1].conj(), fx])
+            fy = np.einsum("abn,bn->an", self.fg_mix, fx)
+            yp = _circ_out(sfft.ifft(fy, axis=-1), p.H)
+            grid[p.CL :] = yp
+            grid[: p.CL] = yp[:0:-1, ::-1].conj()
+            return grid[p.iL]
         fx = sfft.fft(_circ_in(grid, p.n_h), axis=-1)  # [2C_L+1, n_h]
-        fy = np.einsum("abn,bn->an", self.fg_ll[p.gidx], fx)
+        fy = np.einsum("abn,bn->an", self.fg_mix, fx)
         return _circ_out(sfft.ifft(fy, axis=-1), p.H)[p.iL]
 
     def mv_bb(self, xb: np.ndarray) -> np.ndarray:
@@ -479,6 +520,19 @@ class _Pixel:
         self.calls += 1
         return self.mv_m(x) + self.coupling(x, self.p.R)
 
+    def _irr_term(self, j: int) -> tuple:
+        """The cut-short interval j's Taylor rows, fast-line phases and moments (cached)."""
+        got = self._irr_terms.get(j)
+        if got is None:
+            p = self.p
+            i, di = self.irr[j], self.d_irr[j]
+            fac = np.array([math.factorial(r) for r in range(p.R)])
+            tay = (2j * np.pi * p.nuB[None, :] * di) ** np.arange(p.R)[:, None] / fac[:, None]
+            ul = np.exp(-1j * (p.hL * self.x1[i] + p.cL * self.x2[i]))
+            got = (tay, ul, _moments(p.nuL * di, p.R), np.exp(1j * p.cB * self.x2[i]))
+            self._irr_terms[j] = got
+        return got
+
     def _lb(self, xb: np.ndarray, rank: int) -> np.ndarray:
         """−(D x_B) on the fast lines (the kernel's SVD terms over the regular photons)."""
         p = self.p
@@ -487,25 +541,29 @@ class _Pixel:
         if rank > 0:
             coef = np.zeros((rank, 2 * p.CB + 1), np.complex128)
             coef[:, p.iB] = p.V[:rank] * xb[None, :]
-            a = self.nu_b.type2(coef)  # [J, N]
             if p.symmetric:  # real weights: rows c ≥ 0, then s(h, −c) = conj s(−h, c)
-                wts = (a.real[:, None, :] * self.ec_reg[None, p.CL :, :]).reshape(-1, self.n)
-                sp = self.nu_l.type1(wts).reshape(rank, p.CL + 1, -1)
-                s = np.empty((rank, 2 * p.CL + 1, sp.shape[-1]), np.complex128)
-                s[:, p.CL :] = sp
-                s[:, : p.CL] = sp[:, p.CL : 0 : -1, ::-1].conj()
+                # conjugate-symmetric coefficients: real a_j, two per transform (a + i a′)
+                coef = 0.5 * (coef + coef[:, ::-1].conj())
+                ab = self.nu_b.type2(_pack(coef))
+                a = np.empty((rank, self.n))
+                a[0::2], a[1::2] = ab.real, ab[: rank // 2].imag
+                a *= self.reg[None, :]
+                s = np.empty((rank, 2 * p.CL + 1, 2 * p.H + 1), np.complex128)
+                s[:, p.CL] = _unpack(self.nu_l.type1(_pack(a)), rank)  # row c = 0
+                if p.CL:
+                    wts = (a[:, None, :] * self.ec[None, p.CL + 1 :, :]).reshape(-1, self.n)
+                    sp = self.nu_l.type1(wts).reshape(rank, p.CL, -1)
+                    s[:, p.CL + 1 :] = sp
+                    s[:, : p.CL] = sp[:, ::-1, ::-1].conj()
             else:
+                a = self.nu_b.type2(coef)  # [J, N]
                 wts = (a[:, None, :] * self.ec_reg[None, :, :]).reshape(-1, self.n)
                 s = self.nu_l.type1(wts).reshape(rank, 2 * p.CL + 1, -1)
             out += (p.U[:rank] * s[:, p.iL[0], p.iL[1]]).sum(0) * (d / w)
-        for j, i in enumerate(self.irr):  # cut-short intervals with their own length
-            di = self.d_irr[j]
-            fac = np.array([math.factorial(r) for r in range(p.R)])
-            tay = (2j * np.pi * p.nuB[None, :] * di) ** np.arange(p.R)[:, None] / fac[:, None]
-            ai = tay @ (xb * np.exp(1j * p.cB * self.x2[i]))
-            ul = np.exp(-1j * (p.hL * self.x1[i] + p.cL * self.x2[i]))
-            mom = _moments(p.nuL * di, p.R)
-            out += (di / w) * ul * (mom * ai[:, None]).sum(0)
+        for j in range(self.irr.size):  # cut-short intervals with their own length
+            tay, ul, mom, ub = self._irr_term(j)
+            ai = tay @ (xb * ub)
+            out += (self.d_irr[j] / w) * ul * (mom * ai[:, None]).sum(0)
         return -out
 
     def _bl(self, xl: np.ndarray, rank: int) -> np.ndarray:
@@ -518,26 +576,47 @@ class _Pixel:
                 pc = p.pos_c
                 coef = np.zeros((rank, p.CL + 1, 2 * p.H + 1), np.complex128)
                 coef[:, p.iL[0][pc] - p.CL, p.iL[1][pc]] = p.U[:rank, pc].conj() * xl[None, pc]
-                v = self.nu_l.type2(coef.reshape(-1, 2 * p.H + 1)).reshape(rank, p.CL + 1, -1)
-                bi = v[:, 0].real + 2 * (v[:, 1:] * self.ec[None, p.CL + 1 :].conj()).sum(1).real
-                bi = bi * self.reg[None, :]  # [J, N], real
+                # row c = 0 is conjugate-symmetric in h: its transforms are real, two at once
+                c0 = 0.5 * (coef[:, 0] + coef[:, 0, ::-1].conj())
+                v0 = self.nu_l.type2(_pack(c0))
+                bi = np.empty((rank, self.n))
+                bi[0::2], bi[1::2] = v0.real, v0[: rank // 2].imag
+                if p.CL:
+                    v = self.nu_l.type2(coef[:, 1:].reshape(-1, 2 * p.H + 1))
+                    v = v.reshape(rank, p.CL, -1)
+                    bi += 2 * (v * self.ec[None, p.CL + 1 :].conj()).sum(1).real
+                bi *= self.reg[None, :]  # [J, N], real
+                s = _unpack(self.nu_b.type1(_pack(bi)), rank)[:, p.iB]  # [J, |B|]
             else:
                 coef = np.zeros((rank, 2 * p.CL + 1, 2 * p.H + 1), np.complex128)
                 coef[:, p.iL[0], p.iL[1]] = p.U[:rank].conj() * xl[None, :]
                 v = self.nu_l.type2(coef.reshape(-1, 2 * p.H + 1))
                 v = v.reshape(rank, 2 * p.CL + 1, -1)
                 bi = (v * self.ec.conj()[None, :, :]).sum(1) * self.reg[None, :]  # [J, N]
-            s = self.nu_b.type1(bi)[:, p.iB]  # [J, |B|]
+                s = self.nu_b.type1(bi)[:, p.iB]  # [J, |B|]
             out += (p.V[:rank].conj() * s).sum(0) * (d / w)
-        for j, i in enumerate(self.irr):
-            di = self.d_irr[j]
-            fac = np.array([math.factorial(r) for r in range(p.R)])
-            tay = (2j * np.pi * p.nuB[None, :] * di) ** np.arange(p.R)[:, None] / fac[:, None]
-            ul = np.exp(1j * (p.hL * self.x1[i] + p.cL * self.x2[i]))
-            bi_ = (_moments(p.nuL * di, p.R).conj() * (xl * ul)[None, :]).sum(1)  # [R]
-            ub = np.exp(-1j * p.cB * self.x2[i])
-            out += (di / w) * ub * (tay.conj() * bi_[:, None]).sum(0)
+        for j in range(self.irr.size):
+            tay, ul, mom, ub = self._irr_term(j)
+            bi_ = (mom.conj() * (xl * ul.conj())[None, :]).sum(1)  # [R]
+            out += (self.d_irr[j] / w) * ub.conj() * (tay.conj() * bi_[:, None]).sum(0)
         return -out
+
+
+def _pack(v: np.ndarray) -> np.ndarray:
+    """Rows 2m and 2m+1 as ``v[2m] + i·v[2m+1]`` (a last odd row alone)."""
+    out = v[0::2].astype(np.complex128)
+    out[: v.shape[0] // 2] += 1j * v[1::2]
+    return out
+
+
+def _unpack(t: np.ndarray, rank: int) -> np.ndarray:
+    """Type-1 transforms of real rows from those of :func:`_pack`'s pairs: modes −M…M,
+    ``T(u)_k = (P_k + conj P_{−k})/2``, ``T(u′)_k = (P_k − conj P_{−k})/(2i)``."""
+    rc = t[:, ::-1].conj()
+    out = np.empty((rank, t.shape[1]), np.complex128)
+    out[0::2] = 0.5 * (t + rc)
+    out[1::2] = (-0.5j * (t - rc))[: rank // 2]
+    return out
 
 
 def _circ_in(grid: np.ndarray, n: int) -> np.ndarray:
@@ -555,17 +634,71 @@ def _circ_out(full: np.ndarray, hh: int) -> np.ndarray:
     return np.concatenate([full[..., n - hh :], full[..., : hh + 1]], axis=-1)
 
 
+def _cg_res(
+    mv: Callable[[np.ndarray], np.ndarray], b: np.ndarray, rtol: float, maxiter: int
+) -> tuple[np.ndarray, np.ndarray, int, tuple[float, float]]:
+    """CG on ``M x = b`` from 0: x, its (recursive) residual ``b − M x``, the iterations and
+    the Lanczos extreme eigenvalues (as :func:`probing.deadtime._cg`)."""
+    x = np.zeros_like(b)
+    r = b.copy()
+    z = r.copy()
+    rr = float(np.vdot(r, r).real)
+    bnorm = math.sqrt(rr)
+    alphas: list[float] = []
+    betas: list[float] = []
+    if bnorm == 0:
+        return x, r, 0, (1.0, 1.0)
+    while len(alphas) < maxiter:
+        az = mv(z)
+        den = float(np.vdot(z, az).real)
+        if den <= 0:
+            break
+        a = rr / den
+        x += a * z
+        r -= a * az
+        rr_new = float(np.vdot(r, r).real)
+        alphas.append(a)
+        betas.append(rr_new / rr)
+        rr = rr_new
+        if math.sqrt(rr) <= rtol * bnorm:
+            break
+        z = r + betas[-1] * z
+    n = len(alphas)
+    if n == 0:
+        return x, r, 0, (1.0, 1.0)
+    diag = np.array([1.0 / alphas[i] + (betas[i - 1] / alphas[i - 1] if i else 0.0)
+                     for i in range(n)])  # fmt: skip
+    off = np.array([math.sqrt(max(betas[i], 0.0)) / alphas[i] for i in range(n - 1)])
+    ev = np.linalg.eigvalsh(np.diag(diag) + np.diag(off, 1) + np.diag(off, -1))
+    return x, r, n, (float(ev.max()), float(ev.min()))
+
+
+def _set_up_eps(tol: float) -> float:
+    """finufft tolerance of the set-up sums for a solve to ``tol``: G's entries and p to
+    ``tol/100`` (relative to N/W; never below 1e-12)."""
+    return min(max(1e-2 * float(tol), 1e-12), 1e-10)
+
+
 def _refine(
-    op: _Pixel, tol: float, kappa: float, floor: float, maxit: int
+    op: _Pixel,
+    tol: float,
+    kappa: float,
+    floor: float,
+    maxit: int,
+    noise: float | None = None,
 ) -> tuple[np.ndarray, int, float, int] | None:
     """Solve ``G C = p`` by iterative refinement on the block-diagonal part.
 
     ``M = G_LL ⊕ G_BB`` is inverted by CG with FFT products (cheap); the coupling ``E``
     (the expensive NUFFT terms) is applied once per step, to the step's correction only,
-    with the fewest SVD terms whose error bound keeps the residual's error below
-    ``0.1·tol·‖p‖``.  The residual ``p − M x − Σ E δ_k`` is exact up to those bounds, so
-    the loop stops at a true relative residual ≤ tol.  Returns None (the caller then runs
-    plain CG on G) when M is ill-posed (cond > κ or λ_min < floor) or the steps do not
+    with the fewest SVD terms whose error bound fits half of what is left of the budget
+    ``0.75·tol·‖p‖``.  The residual ``p − M x − Σ E δ_k`` is carried from the CG's own
+    residuals and recomputed exactly before the loop stops, so the loop stops at a true
+    relative residual ≤ tol (up to those bounds).  With ``noise`` the pixel's tolerance is
+    raised to ``noise·λ̂/2·σ/‖p‖`` (σ = √(N/2)/W, the shot noise of a coefficient's real
+    or imaginary part; λ̂ the Lanczos estimate of λ_min(M)): the solution's error
+    ``‖C − C*‖ ≤ ‖res‖/λ_min`` is then below ``noise·σ``.  Returns None (the caller then
+    runs plain CG on G) when M is ill-posed (cond > κ or λ_min < floor) or the steps do not
     contract by 2 (a strong coupling).
     """
     p = op.p
@@ -575,25 +708,32 @@ def _refine(
         return np.zeros_like(b), 0, 1.0, 0
     ext = [np.inf, 0.0]
 
-    def minv(r: np.ndarray, rtol: float) -> tuple[np.ndarray, int]:
+    def minv(r: np.ndarray, rtol: float) -> tuple[np.ndarray, np.ndarray, int]:
         x = np.zeros_like(r)
+        s = r.copy()
         its = 0
         for idx, mv in ((p.fast, op.mv_ll), (p.slow, op.mv_bb)):
             if idx.size:
-                xi, it, (lmax, lmin) = _cg(mv, r[idx], 0.0, rtol, maxit)
-                x[idx] = xi
+                xi, si, it, (lmax, lmin) = _cg_res(mv, r[idx], rtol, maxit)
+                x[idx], s[idx] = xi, si
                 its += it
                 if it > 1:
                     ext[0], ext[1] = min(ext[0], lmin), max(ext[1], lmax)
-        return x, its
+        return x, s, its
 
-    x, its = minv(b, 1e-8)
+    x, s, its = minv(b, max(1e-2 * tol, 1e-6) if noise is None else 1e-4)
     lmax, lmin = ext[1], ext[0]
     if not math.isfinite(lmin) or lmax <= 0:
         return None
     cond = float(min(lmax / max(lmin, lmax * np.finfo(float).eps), 1 / np.finfo(float).eps))
     if cond > kappa or lmin < floor:
         return None
+    if noise is not None:
+        sigma = math.sqrt(op.n / 2) / p.w
+        tol = max(tol, float(noise) * 0.5 * lmin * sigma / bn)
+    if op._nu is None:  # the coupling's transforms: their error a small part of the budget
+        op.eps_coupling = max(op.eps_coupling, min(1e-2 * tol, 1e-7))
+    nufft_err = 10 * op.eps_coupling * float(op.coupling_bound[0])
     e = np.zeros_like(b)
     delta = x
     r_prev = math.inf
@@ -601,20 +741,24 @@ def _refine(
     err = 0.0  # bound on ‖Σ_k (E − E_J) δ_k‖: the computed residual's distance to the true
     for _ in range(50):
         dn = float(np.linalg.norm(delta))
-        budget = 0.25 * tol * bn if err < 0.5 * tol * bn else 0.0  # spent: full rank
-        ok = np.flatnonzero(op.coupling_bound * dn <= budget)
+        budget = 0.5 * (0.75 * tol * bn - err)
+        ok = np.flatnonzero((op.coupling_bound + nufft_err) * dn <= budget)
         rank = int(ok[0]) if ok.size else p.R
-        e += op.coupling(delta, rank)
-        err += float(op.coupling_bound[rank]) * dn
+        ed = op.coupling(delta, rank)
+        e += ed
+        err += (float(op.coupling_bound[rank]) + (nufft_err if rank else 0.0)) * dn
         n_coupling += rank
-        r = b - op.mv_m(x) - e
+        r = s - ed  # = p − M x − e, from the CG's residual
         rn = float(np.linalg.norm(r))
         if rn + err <= tol * bn:
-            break
+            r = b - op.mv_m(x) - e  # the true residual
+            rn = float(np.linalg.norm(r))
+            if rn + err <= tol * bn:
+                break
         if rn > 0.5 * r_prev:
             return None
         r_prev = rn
-        delta, it = minv(r, min(1e-3, max(0.1 * tol * bn / rn, 1e-15)))
+        delta, s, it = minv(r, min(1e-3, max(0.1 * tol * bn / rn, 1e-15)))
         its += it
         x = x + delta
     return x, its, cond, n_coupling
@@ -632,6 +776,7 @@ def compensate_pixels(
     workers: int = 1,
     progress: Callable[[int, int], object] | None = None,
     refine: bool = True,
+    noise: float | None = None,
 ) -> PixelDeadTime:
     """Dead-time compensated coefficients of every pixel at a lattice set (module docstring).
 
@@ -653,6 +798,10 @@ def compensate_pixels(
         Relative CG residual; also bounds the Taylor and full-window expansion remainders.
     workers : int
         Threads sharing the pixels.
+    noise : float, optional
+        Stop each pixel's solve once its error is below this fraction of the pixel's shot
+        noise (:func:`_refine`; ``fluxprobe image`` uses 1e-3) rather than at ``tol``
+        alone; ``tol`` stays the floor.
 
     Returns
     -------
@@ -686,7 +835,7 @@ def compensate_pixels(
         if t.size >= 2:
             op = _Pixel(plan, t)
             floor = op.active / t.size
-            got = _refine(op, tol, kappa, floor, maxit) if refine else None
+            got = _refine(op, tol, kappa, floor, maxit, noise) if refine else None
             if got is not None:
                 c, it, k, nc = got
                 mu = 0.0
@@ -722,6 +871,7 @@ def compensate_pixels(
         "taylor_degree": plan.R,
         "window_terms": plan.Rw,
         "tol": tol,
+        "noise": noise,
         "workers": n_workers,
         "coupling_terms": ranks.tolist(),
         "seconds": time.perf_counter() - t0,
