@@ -454,6 +454,11 @@ def _scan_filter(attrs: dict) -> str | None:
     return attrs.get("filter")
 
 
+#: The lattice dead-time solve of ``image`` stops once each pixel's error is below this
+#: fraction of its shot noise (:func:`probing.imaging.deadtime.compensate_pixels`).
+DEAD_TIME_NOISE = 1e-3
+
+
 def _compensate(scan, ticks, fset, al, dead_time_s, coef, dc, workers=1):
     """Dead-time compensated coefficients per pixel (the incident flux, E.5): on a lattice
     of ≤ 2 fundamentals every pixel's system is solved matrix-free
@@ -471,7 +476,7 @@ def _compensate(scan, ticks, fset, al, dead_time_s, coef, dc, workers=1):
         method = "lattice"
         res = compensate_pixels(
             ticks, fset, float(dead_time_s), resolution_s=scan.resolution,
-            window_ticks=scan.dwell_ticks, workers=workers,
+            window_ticks=scan.dwell_ticks, workers=workers, noise=DEAD_TIME_NOISE,
         )  # fmt: skip
         for p0 in range(0, len(ticks), 256):
             sl = slice(p0, min(p0 + 256, len(ticks)))
@@ -499,6 +504,7 @@ def _compensate(scan, ticks, fset, al, dead_time_s, coef, dc, workers=1):
             "applied": True,
             "dead_time_s": float(dead_time_s),
             "method": method,
+            **({"noise": DEAD_TIME_NOISE} if method == "lattice" else {}),
             "max_condition": float(max(conds)) if conds else None,
             "seconds": time.perf_counter() - t0,
         },

@@ -41,6 +41,7 @@ per-pixel solve otherwise.
 from __future__ import annotations
 
 import math
+import threading
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -322,48 +323,88 @@ def _circ(row: np.ndarray, n: int) -> np.ndarray:
     return out
 
 
-def _type1(x: np.ndarray, weights: np.ndarray, n_modes: int, eps: float) -> np.ndarray:
+_plans = threading.local()
+
+
+class _Slot:
+    """A finufft plan kept by one thread across pixels, and the points last set on it."""
+
+    def __init__(self, plan: object):
+        self.plan = plan
+        self.owner: object = None
+
+
+def _slot(role: str, kind: int, n_modes: int, eps: float, n_trans: int = 1) -> _Slot:
+    """This thread's plan for (role, type, modes, eps, vectors): made once (finufft's FFT
+    planning is most of a small plan's cost), its points set again for each pixel."""
     import finufft  # deferred: heavy (finufft, a native library)
 
+    cache = getattr(_plans, "slots", None)
+    if cache is None:
+        cache = _plans.slots = {}
+    key = (role, kind, n_modes, eps, n_trans)
+    got = cache.get(key)
+    if got is None:
+        got = cache[key] = _Slot(
+            finufft.Plan(
+                kind,
+                (n_modes,),
+                n_trans=n_trans,
+                eps=achievable(eps, n_modes),
+                isign=-1 if kind == 1 else 1,
+                modeord=0,
+                nthreads=1,
+                dtype="complex128",
+            )  # fmt: skip
+        )
+    return got
+
+
+def _decade(eps: float) -> float:
+    """``eps`` rounded down to a power of ten (a few plans per thread, never less accurate)."""
+    return 10.0 ** math.floor(math.log10(eps))
+
+
+def _type1(x: np.ndarray, weights: np.ndarray, n_modes: int, eps: float) -> np.ndarray:
     if weights.ndim == 1:
         weights = weights[None, :]
-    out = finufft.nufft1d1(
-        x, np.ascontiguousarray(weights), n_modes, eps=achievable(eps, n_modes), isign=-1,
-        modeord=0, nthreads=1,
-    )  # fmt: skip
-    return out.reshape(weights.shape[0], n_modes)
+    slot = _slot("sum", 1, n_modes, _decade(eps), weights.shape[0])
+    slot.plan.setpts(x)  # type: ignore[attr-defined]
+    slot.owner = None
+    out = slot.plan.execute(np.ascontiguousarray(weights))  # type: ignore[attr-defined]
+    return np.asarray(out).reshape(weights.shape[0], n_modes)
 
 
 class _Nufft:
     """Type-1 (``Σ_j c_j e^{−ikx_j}``) and type-2 (``Σ_k f_k e^{ikx_j}``) transforms of one
-    pixel's points, set once; one vector per execution."""
+    pixel's points on this thread's plans (:func:`_slot`, points set again whenever another
+    pixel used them since); one vector per execution."""
 
-    def __init__(self, x: np.ndarray, n_modes: int, eps: float):
-        import finufft  # deferred: heavy (finufft, a native library)
-
-        eps = achievable(eps, n_modes)
-        self.t1 = finufft.Plan(
-            1, (n_modes,), n_trans=1, eps=eps, isign=-1, modeord=0, nthreads=1,
-            dtype="complex128",
-        )  # fmt: skip
-        self.t1.setpts(x)
-        self.t2 = finufft.Plan(
-            2, (n_modes,), n_trans=1, eps=eps, isign=1, modeord=0, nthreads=1,
-            dtype="complex128",
-        )  # fmt: skip
-        self.t2.setpts(x)
+    def __init__(self, x: np.ndarray, n_modes: int, eps: float, role: str):
+        eps = _decade(eps)
+        self.x = np.ascontiguousarray(x, np.float64)
+        self.s1 = _slot(role, 1, n_modes, eps)
+        self.s2 = _slot(role, 2, n_modes, eps)
         self.n, self.m = x.size, n_modes
 
+    def _plan(self, slot: _Slot) -> object:
+        if slot.owner is not self:
+            slot.plan.setpts(self.x)  # type: ignore[attr-defined]
+            slot.owner = self
+        return slot.plan
+
     def type1(self, weights: np.ndarray) -> np.ndarray:
+        plan = self._plan(self.s1)
         out = np.empty((weights.shape[0], self.m), np.complex128)
         for i, v in enumerate(weights):
-            out[i] = self.t1.execute(np.ascontiguousarray(v, dtype=np.complex128))
+            out[i] = plan.execute(np.ascontiguousarray(v, dtype=np.complex128))  # type: ignore[attr-defined]
         return out
 
     def type2(self, coefs: np.ndarray) -> np.ndarray:
+        plan = self._plan(self.s2)
         out = np.empty((coefs.shape[0], self.n), np.complex128)
         for i, v in enumerate(coefs):
-            out[i] = self.t2.execute(np.ascontiguousarray(v, dtype=np.complex128))
+            out[i] = plan.execute(np.ascontiguousarray(v, dtype=np.complex128))  # type: ignore[attr-defined]
         return out
 
 
@@ -453,8 +494,8 @@ class _Pixel:
             p = self.p
             both = bool(p.fast.size and p.slow.size)  # else there is no L–B coupling
             self._nu = (
-                _Nufft(self.x1, 2 * p.H + 1 if both else 1, self.eps_coupling),
-                _Nufft(self.x2, 2 * p.CB + 1 if both else 1, self.eps_coupling),
+                _Nufft(self.x1, 2 * p.H + 1 if both else 1, self.eps_coupling, "fast"),
+                _Nufft(self.x2, 2 * p.CB + 1 if both else 1, self.eps_coupling, "slow"),
             )
         return self._nu
 
@@ -484,9 +525,10 @@ class _Pixel:
         gb[at] = xb
         return sfft.ifft(self.fg_bb * sfft.fft(gb))[at]
 
-    def coupling(self, x: np.ndarray, rank: int) -> np.ndarray:
+    def coupling(self, x: np.ndarray, rank: int, rank_bl: int | None = None) -> np.ndarray:
         """``E x`` with the dead-interval kernel at ``rank`` SVD terms (all: exact to
-        :attr:`_Plan.rank_err`); the full-window part and cut-short intervals exactly."""
+        :attr:`_Plan.rank_err`), ``rank_bl`` of them for B ← L (default ``rank``); the
+        full-window part and cut-short intervals exactly."""
         p = self.p
         w = p.w
         y = np.zeros_like(x)
@@ -494,7 +536,7 @@ class _Pixel:
             return y
         xl, xb = x[p.fast], x[p.slow]
         yl = self._lb(xb, rank)
-        yb = self._bl(xl, rank)
+        yb = self._bl(xl, rank if rank_bl is None else rank_bl)
         # full window, L–B and B–L (the Cauchy expansion)
         sb = p.powB @ xb  # Σ_k x_k ν_k^r
         sbv = p.powB @ (xb * p.vB.conj())
@@ -691,14 +733,16 @@ def _refine(
 
     ``M = G_LL ⊕ G_BB`` is inverted by CG with FFT products (cheap); the coupling ``E``
     (the expensive NUFFT terms) is applied once per step, to the step's correction only,
-    with the fewest SVD terms whose error bound fits half of what is left of the budget
-    ``0.75·tol·‖p‖``.  The residual ``p − M x − Σ E δ_k`` is carried from the CG's own
-    residuals and recomputed exactly before the loop stops, so the loop stops at a true
-    relative residual ≤ tol (up to those bounds).  With ``noise`` the pixel's tolerance is
-    raised to ``noise·λ̂/2·σ/‖p‖`` (σ = √(N/2)/W, the shot noise of a coefficient's real
-    or imaginary part; λ̂ the Lanczos estimate of λ_min(M)): the solution's error
-    ``‖C − C*‖ ≤ ‖res‖/λ_min`` is then below ``noise·σ``.  Returns None (the caller then
-    runs plain CG on G) when M is ill-posed (cond > κ or λ_min < floor) or the steps do not
+    with the fewest SVD terms whose error bound fits a quarter of what is left of the
+    budget ``0.75·tol·‖p‖``, in each direction (L ← B bounded by ‖δ_B‖, B ← L by ‖δ_L‖).
+    The residual ``p − M x − Σ E δ_k`` is carried from the CG's own residuals and
+    recomputed exactly before the loop stops, so the loop stops at a true relative residual
+    ≤ tol (up to those bounds and finufft's tolerance, charged as ``eps·bound(0)·‖δ‖``).
+    With ``noise`` the pixel's tolerance is raised to ``noise·λ̂/2·σ/‖p‖`` (σ = √(N/2)/W,
+    the shot noise of a coefficient's real or imaginary part; λ̂ the Lanczos estimate of
+    λ_min(M)): the solution's error ``‖C − C*‖ ≤ ‖res‖/λ_min`` is then below ``noise·σ``.
+    Returns None (the caller then runs plain CG on G) when M is ill-posed (cond > κ or
+    λ_min < floor) or the steps do not
     contract by 2 (a strong coupling).
     """
     p = op.p
@@ -733,21 +777,28 @@ def _refine(
         tol = max(tol, float(noise) * 0.5 * lmin * sigma / bn)
     if op._nu is None:  # the coupling's transforms: their error a small part of the budget
         op.eps_coupling = max(op.eps_coupling, min(1e-2 * tol, 1e-7))
-    nufft_err = 10 * op.eps_coupling * float(op.coupling_bound[0])
+    # finufft's error, relative to the largest the coupling can be (its bound at rank 0)
+    nufft_err = op.eps_coupling * float(op.coupling_bound[0])
     e = np.zeros_like(b)
     delta = x
     r_prev = math.inf
     n_coupling = 0
     err = 0.0  # bound on ‖Σ_k (E − E_J) δ_k‖: the computed residual's distance to the true
+    bound = op.coupling_bound
     for _ in range(50):
-        dn = float(np.linalg.norm(delta))
-        budget = 0.5 * (0.75 * tol * bn - err)
-        ok = np.flatnonzero((op.coupling_bound + nufft_err) * dn <= budget)
-        rank = int(ok[0]) if ok.size else p.R
-        ed = op.coupling(delta, rank)
+        # each direction its own terms: L ← B acts on δ_B, B ← L on δ_L, half the budget each
+        budget = 0.25 * (0.75 * tol * bn - err)
+        ranks, errs = [], []
+        for part in (p.slow, p.fast):
+            dn = float(np.linalg.norm(delta[part]))
+            ok = np.flatnonzero((bound + nufft_err) * dn <= budget)
+            rank = int(ok[0]) if ok.size else p.R
+            ranks.append(rank)
+            errs.append((float(bound[rank]) + (nufft_err if rank else 0.0)) * dn)
+        ed = op.coupling(delta, ranks[0], ranks[1])
         e += ed
-        err += (float(op.coupling_bound[rank]) + (nufft_err if rank else 0.0)) * dn
-        n_coupling += rank
+        err += sum(errs)
+        n_coupling += max(ranks)  # terms of the step (its larger direction)
         r = s - ed  # = p − M x − e, from the CG's residual
         rn = float(np.linalg.norm(r))
         if rn + err <= tol * bn:
