@@ -677,7 +677,11 @@ def _circ_out(full: np.ndarray, hh: int) -> np.ndarray:
 
 
 def _cg_res(
-    mv: Callable[[np.ndarray], np.ndarray], b: np.ndarray, rtol: float, maxiter: int
+    mv: Callable[[np.ndarray], np.ndarray],
+    b: np.ndarray,
+    rtol: float,
+    maxiter: int,
+    lanczos: bool = True,
 ) -> tuple[np.ndarray, np.ndarray, int, tuple[float, float]]:
     """CG on ``M x = b`` from 0: x, its (recursive) residual ``b − M x``, the iterations and
     the Lanczos extreme eigenvalues (as :func:`probing.deadtime._cg`)."""
@@ -706,8 +710,8 @@ def _cg_res(
             break
         z = r + betas[-1] * z
     n = len(alphas)
-    if n == 0:
-        return x, r, 0, (1.0, 1.0)
+    if n == 0 or not lanczos:
+        return x, r, n, (1.0, 1.0)
     diag = np.array([1.0 / alphas[i] + (betas[i - 1] / alphas[i - 1] if i else 0.0)
                      for i in range(n)])  # fmt: skip
     off = np.array([math.sqrt(max(betas[i], 0.0)) / alphas[i] for i in range(n - 1)])
@@ -719,6 +723,15 @@ def _set_up_eps(tol: float) -> float:
     """finufft tolerance of the set-up sums for a solve to ``tol``: G's entries and p to
     ``tol/100`` (relative to N/W; never below 1e-12)."""
     return min(max(1e-2 * float(tol), 1e-12), 1e-10)
+
+
+def _noise_eps(noise: float, n: int, k: int) -> float:
+    """finufft tolerance of the set-up sums when the solve stops at ``noise·σ``: the sums'
+    error (≤ eps·N per entry) moves p by ≤ eps·(N/W)·√(2K+1) and the solution by that over
+    λ_min (taken ≥ 1/2): a twentieth of ``noise·σ``, σ = √(N/2)/W, and never looser than
+    1e-9 or tighter than 1e-12."""
+    eps = 0.05 * float(noise) * 0.5 / math.sqrt((2 * k + 1) * 2.0 * n)
+    return min(max(_decade(eps), 1e-12), 1e-9)
 
 
 def _refine(
@@ -752,20 +765,20 @@ def _refine(
         return np.zeros_like(b), 0, 1.0, 0
     ext = [np.inf, 0.0]
 
-    def minv(r: np.ndarray, rtol: float) -> tuple[np.ndarray, np.ndarray, int]:
+    def minv(r: np.ndarray, rtol: float, first: bool = False) -> tuple[np.ndarray, np.ndarray, int]:
         x = np.zeros_like(r)
         s = r.copy()
         its = 0
         for idx, mv in ((p.fast, op.mv_ll), (p.slow, op.mv_bb)):
             if idx.size:
-                xi, si, it, (lmax, lmin) = _cg_res(mv, r[idx], rtol, maxit)
+                xi, si, it, (lmax, lmin) = _cg_res(mv, r[idx], rtol, maxit, lanczos=first)
                 x[idx], s[idx] = xi, si
                 its += it
-                if it > 1:
+                if first and it > 1:
                     ext[0], ext[1] = min(ext[0], lmin), max(ext[1], lmax)
         return x, s, its
 
-    x, s, its = minv(b, max(1e-2 * tol, 1e-6) if noise is None else 1e-4)
+    x, s, its = minv(b, max(1e-2 * tol, 1e-6) if noise is None else 1e-4, first=True)
     lmax, lmin = ext[1], ext[0]
     if not math.isfinite(lmin) or lmax <= 0:
         return None
@@ -884,7 +897,7 @@ def compensate_pixels(
     def solve(i: int) -> None:
         t = pix[i]
         if t.size >= 2:
-            op = _Pixel(plan, t)
+            op = _Pixel(plan, t, None if noise is None else _noise_eps(noise, t.size, fset.size))
             floor = op.active / t.size
             got = _refine(op, tol, kappa, floor, maxit, noise) if refine else None
             if got is not None:
