@@ -315,22 +315,38 @@ def _frequency_set(scan, ticks, counts, plan: ImagePlan) -> FrequencySet:
 def _probe_scan(scan, ticks, fset, al, plan: ImagePlan, progress):
     """Every pixel's coefficients, dc and offset on the shared set (dead-time compensated
     when the plan says so), and the dead-time block of the store's plan."""
+    from fluxprobe.probing.imaging.deadtime import lattice_applicable  # deferred: scipy
+
     w_exact = scan.dwell_ticks * scan.resolution  # Fraction s
+    lattice_dead = (
+        plan.dead_time_s is not None and lattice_applicable(fset, float(plan.dead_time_s)) is None
+    )
+    # the lattice dead-time solve probes every pixel with >= 2 photons itself (p is among its
+    # sums): the plain probe then runs only on the others
+    run = np.arange(len(ticks))
+    if lattice_dead:
+        run = np.flatnonzero([t.size < 2 for t in ticks])
+        run = run if run.size else np.zeros(1, np.int64)
     pc = probe_pixels(
-        ticks,
+        [ticks[i] for i in run] if lattice_dead else ticks,
         fset,
         resolution_s=scan.resolution,
         window_s=w_exact,
-        origins=al.origins,
+        origins=al.origins[run],
         engine=PixelEngine(plan.engine, workers=plan.workers),
-        progress=progress,
+        progress=None if lattice_dead else progress,
     )
     coef, dc, offset = pc.coefficients, pc.dc, pc.offset
+    if lattice_dead:
+        coef = np.zeros((len(ticks), fset.size), np.complex128)
+        dc = np.array([t.size for t in ticks], np.float64) / float(w_exact)
+        coef[run], dc[run] = pc.coefficients, pc.dc
     dead = {"applied": False}
     if plan.dead_time_s is not None:
         coef, dc, dead = _compensate(
-            scan, ticks, fset, al, plan.dead_time_s, coef, dc, plan.workers
-        )
+            scan, ticks, fset, al, plan.dead_time_s, coef, dc, plan.workers,
+            progress if lattice_dead else None,
+        )  # fmt: skip
         offset = series_offset(
             dc, fset.frequencies, coef, window_s=w_exact, origins=al.origins,
             resolution_s=scan.resolution,
@@ -459,7 +475,7 @@ def _scan_filter(attrs: dict) -> str | None:
 DEAD_TIME_NOISE = 1e-3
 
 
-def _compensate(scan, ticks, fset, al, dead_time_s, coef, dc, workers=1):
+def _compensate(scan, ticks, fset, al, dead_time_s, coef, dc, workers=1, progress=None):
     """Dead-time compensated coefficients per pixel (the incident flux, E.5): on a lattice
     of ≤ 2 fundamentals every pixel's system is solved matrix-free
     (:func:`probing.imaging.deadtime.compensate_pixels`), otherwise densely, pixel by pixel
@@ -477,6 +493,7 @@ def _compensate(scan, ticks, fset, al, dead_time_s, coef, dc, workers=1):
         res = compensate_pixels(
             ticks, fset, float(dead_time_s), resolution_s=scan.resolution,
             window_ticks=scan.dwell_ticks, workers=workers, noise=DEAD_TIME_NOISE,
+            progress=progress,
         )  # fmt: skip
         for p0 in range(0, len(ticks), 256):
             sl = slice(p0, min(p0 + 256, len(ticks)))

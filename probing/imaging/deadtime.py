@@ -413,9 +413,9 @@ class _Pixel:
     conjugate-symmetric x (``x(−f) = conj x(f)``, a real flux; every iterate of the solve)
     when the plan is :attr:`_Plan.symmetric`, for any x otherwise.
 
-    ``eps`` is the finufft tolerance of the set-up sums (G's entries and p); the coupling's
-    transforms run at :attr:`eps_coupling` (set before the first product; plans are made
-    then), which :func:`_refine` chooses from the solve's tolerance.
+    ``eps`` is the finufft tolerance of the set-up sums (G's entries and p) and of the
+    coupling's transforms unless :meth:`coupling` is given another (:func:`_refine` gives
+    each step the loosest its error budget allows; plans are made on first use).
     """
 
     def __init__(self, plan: _Plan, ticks: np.ndarray, eps: float | None = None):
@@ -476,7 +476,8 @@ class _Pixel:
         self.ec_reg = self.ec * self.reg[None, :]
         self.e2 = e2
         self.calls = 0
-        self._nu: tuple[_Nufft, _Nufft] | None = None
+        self._nu: dict[float, tuple[_Nufft, _Nufft]] = {}
+        self.eps_now = eps
         self._irr_terms: dict[int, tuple] = {}
         # ‖E_J x − E x‖ ≤ coupling_bound[J]·‖x‖ (Σ_i d_i/W ≤ N·d/W; irr exact)
         self.coupling_bound = (n * d / w) * p.rank_err
@@ -490,14 +491,17 @@ class _Pixel:
         return self._plans()[1]
 
     def _plans(self) -> tuple[_Nufft, _Nufft]:
-        if self._nu is None:
+        """The fast and slow lines' transforms at :attr:`eps_now` (made on first use)."""
+        eps = _decade(self.eps_now)
+        got = self._nu.get(eps)
+        if got is None:
             p = self.p
             both = bool(p.fast.size and p.slow.size)  # else there is no L–B coupling
-            self._nu = (
-                _Nufft(self.x1, 2 * p.H + 1 if both else 1, self.eps_coupling, "fast"),
-                _Nufft(self.x2, 2 * p.CB + 1 if both else 1, self.eps_coupling, "slow"),
+            got = self._nu[eps] = (
+                _Nufft(self.x1, 2 * p.H + 1 if both else 1, eps, "fast"),
+                _Nufft(self.x2, 2 * p.CB + 1 if both else 1, eps, "slow"),
             )
-        return self._nu
+        return got
 
     # ---- the parts of G: M = the L–L and B–B Toeplitz blocks, E = the L–B coupling
     def mv_ll(self, xl: np.ndarray) -> np.ndarray:
@@ -525,11 +529,15 @@ class _Pixel:
         gb[at] = xb
         return sfft.ifft(self.fg_bb * sfft.fft(gb))[at]
 
-    def coupling(self, x: np.ndarray, rank: int, rank_bl: int | None = None) -> np.ndarray:
+    def coupling(
+        self, x: np.ndarray, rank: int, rank_bl: int | None = None, eps: float | None = None
+    ) -> np.ndarray:
         """``E x`` with the dead-interval kernel at ``rank`` SVD terms (all: exact to
-        :attr:`_Plan.rank_err`), ``rank_bl`` of them for B ← L (default ``rank``); the
+        :attr:`_Plan.rank_err`), ``rank_bl`` of them for B ← L (default ``rank``), the
+        transforms at finufft tolerance ``eps`` (default :attr:`eps_coupling`); the
         full-window part and cut-short intervals exactly."""
         p = self.p
+        self.eps_now = self.eps_coupling if eps is None else float(eps)
         w = p.w
         y = np.zeros_like(x)
         if not (p.fast.size and p.slow.size):
@@ -788,10 +796,6 @@ def _refine(
     if noise is not None:
         sigma = math.sqrt(op.n / 2) / p.w
         tol = max(tol, float(noise) * 0.5 * lmin * sigma / bn)
-    if op._nu is None:  # the coupling's transforms: their error a small part of the budget
-        op.eps_coupling = max(op.eps_coupling, min(1e-2 * tol, 1e-7))
-    # finufft's error, relative to the largest the coupling can be (its bound at rank 0)
-    nufft_err = op.eps_coupling * float(op.coupling_bound[0])
     e = np.zeros_like(b)
     delta = x
     r_prev = math.inf
@@ -799,16 +803,21 @@ def _refine(
     err = 0.0  # bound on ‖Σ_k (E − E_J) δ_k‖: the computed residual's distance to the true
     bound = op.coupling_bound
     for _ in range(50):
-        # each direction its own terms: L ← B acts on δ_B, B ← L on δ_L, half the budget each
+        # each direction its own terms: L ← B acts on δ_B, B ← L on δ_L, half the budget each;
+        # the transforms at the loosest tolerance whose error (≤ eps·bound(0)·‖δ‖, finufft's
+        # relative to the largest the coupling can be) is a tenth of that
         budget = 0.25 * (0.75 * tol * bn - err)
+        dns = [float(np.linalg.norm(delta[part])) for part in (p.slow, p.fast)]
+        top = max(dns) * float(bound[0])
+        eps = _decade(min(max(0.1 * budget / top if top > 0 else 1e-5, 1e-12), 1e-5))
+        nufft_err = eps * float(bound[0])
         ranks, errs = [], []
-        for part in (p.slow, p.fast):
-            dn = float(np.linalg.norm(delta[part]))
+        for dn in dns:
             ok = np.flatnonzero((bound + nufft_err) * dn <= budget)
             rank = int(ok[0]) if ok.size else p.R
             ranks.append(rank)
             errs.append((float(bound[rank]) + (nufft_err if rank else 0.0)) * dn)
-        ed = op.coupling(delta, ranks[0], ranks[1])
+        ed = op.coupling(delta, ranks[0], ranks[1], eps)
         e += ed
         err += sum(errs)
         n_coupling += max(ranks)  # terms of the step (its larger direction)
