@@ -62,6 +62,8 @@ from .fset import FrequencySet
 __all__ = ["PixelDeadTime", "compensate_pixels", "lattice_applicable"]
 
 _MASK128 = (1 << 128) - 1
+#: finufft tolerance of the set-up sums (G's entries, p) and of :meth:`_Pixel.__call__`
+_NUFFT_EPS = 1e-12
 _R_MAX = 16
 _RATIO_MAX = 0.25  # f_B,max / f_L,min for the full-window expansion
 _SPAN_MAX = 1 << 22  # lattice span 4H+1, 4C_B+1 and 4C_L+1 bounds
@@ -424,7 +426,7 @@ class _Pixel:
         t = ticks
         n = t.size
         w, d = p.w, p.d
-        eps = _set_up_eps(p.tol) if eps is None else float(eps)
+        eps = _NUFFT_EPS if eps is None else float(eps)
         self.eps_coupling = eps
         gap = np.empty(n, np.int64)
         gap[:-1] = np.diff(t)
@@ -478,6 +480,7 @@ class _Pixel:
         self.calls = 0
         self._nu: dict[float, tuple[_Nufft, _Nufft]] = {}
         self.eps_now = eps
+        self.eps_tiers = (eps, eps)
         self._irr_terms: dict[int, tuple] = {}
         # ‖E_J x − E x‖ ≤ coupling_bound[J]·‖x‖ (Σ_i d_i/W ≤ N·d/W; irr exact)
         self.coupling_bound = (n * d / w) * p.rank_err
@@ -530,14 +533,19 @@ class _Pixel:
         return sfft.ifft(self.fg_bb * sfft.fft(gb))[at]
 
     def coupling(
-        self, x: np.ndarray, rank: int, rank_bl: int | None = None, eps: float | None = None
+        self,
+        x: np.ndarray,
+        rank: int,
+        rank_bl: int | None = None,
+        eps: tuple[float, float] | None = None,
     ) -> np.ndarray:
         """``E x`` with the dead-interval kernel at ``rank`` SVD terms (all: exact to
         :attr:`_Plan.rank_err`), ``rank_bl`` of them for B ← L (default ``rank``), the
-        transforms at finufft tolerance ``eps`` (default :attr:`eps_coupling`); the
-        full-window part and cut-short intervals exactly."""
+        transforms of terms 0–1 and 2… at finufft tolerances ``eps`` (default both
+        :attr:`eps_coupling`); the full-window part and cut-short intervals exactly."""
         p = self.p
-        self.eps_now = self.eps_coupling if eps is None else float(eps)
+        e0 = self.eps_coupling
+        self.eps_tiers = (e0, e0) if eps is None else (float(eps[0]), float(eps[1]))
         w = p.w
         y = np.zeros_like(x)
         if not (p.fast.size and p.slow.size):
@@ -583,33 +591,42 @@ class _Pixel:
             self._irr_terms[j] = got
         return got
 
+    def _tiers(self, rank: int):  # type: ignore[no-untyped-def]
+        """Terms [0, 2) and [2, rank), each at its own finufft tolerance (:attr:`eps_tiers`:
+        a term's error scales with its σ_j, so the small ones may be coarse)."""
+        for j0, j1, eps in ((0, min(2, rank), self.eps_tiers[0]), (2, rank, self.eps_tiers[1])):
+            if j1 > j0:
+                self.eps_now = eps
+                yield j0, j1
+
     def _lb(self, xb: np.ndarray, rank: int) -> np.ndarray:
         """−(D x_B) on the fast lines (the kernel's SVD terms over the regular photons)."""
         p = self.p
         w, d = p.w, p.d
         out = np.zeros(p.fast.size, np.complex128)
-        if rank > 0:
-            coef = np.zeros((rank, 2 * p.CB + 1), np.complex128)
-            coef[:, p.iB] = p.V[:rank] * xb[None, :]
+        for j0, j1 in self._tiers(rank):
+            r, U, V = j1 - j0, p.U[j0:j1], p.V[j0:j1]
+            coef = np.zeros((r, 2 * p.CB + 1), np.complex128)
+            coef[:, p.iB] = V * xb[None, :]
             if p.symmetric:  # real weights: rows c ≥ 0, then s(h, −c) = conj s(−h, c)
                 # conjugate-symmetric coefficients: real a_j, two per transform (a + i a′)
                 coef = 0.5 * (coef + coef[:, ::-1].conj())
                 ab = self.nu_b.type2(_pack(coef))
-                a = np.empty((rank, self.n))
-                a[0::2], a[1::2] = ab.real, ab[: rank // 2].imag
+                a = np.empty((r, self.n))
+                a[0::2], a[1::2] = ab.real, ab[: r // 2].imag
                 a *= self.reg[None, :]
-                s = np.empty((rank, 2 * p.CL + 1, 2 * p.H + 1), np.complex128)
-                s[:, p.CL] = _unpack(self.nu_l.type1(_pack(a)), rank)  # row c = 0
+                s = np.empty((r, 2 * p.CL + 1, 2 * p.H + 1), np.complex128)
+                s[:, p.CL] = _unpack(self.nu_l.type1(_pack(a)), r)  # row c = 0
                 if p.CL:
                     wts = (a[:, None, :] * self.ec[None, p.CL + 1 :, :]).reshape(-1, self.n)
-                    sp = self.nu_l.type1(wts).reshape(rank, p.CL, -1)
+                    sp = self.nu_l.type1(wts).reshape(r, p.CL, -1)
                     s[:, p.CL + 1 :] = sp
                     s[:, : p.CL] = sp[:, ::-1, ::-1].conj()
             else:
                 a = self.nu_b.type2(coef)  # [J, N]
                 wts = (a[:, None, :] * self.ec_reg[None, :, :]).reshape(-1, self.n)
-                s = self.nu_l.type1(wts).reshape(rank, 2 * p.CL + 1, -1)
-            out += (p.U[:rank] * s[:, p.iL[0], p.iL[1]]).sum(0) * (d / w)
+                s = self.nu_l.type1(wts).reshape(r, 2 * p.CL + 1, -1)
+            out += (U * s[:, p.iL[0], p.iL[1]]).sum(0) * (d / w)
         for j in range(self.irr.size):  # cut-short intervals with their own length
             tay, ul, mom, ub = self._irr_term(j)
             ai = tay @ (xb * ub)
@@ -621,30 +638,31 @@ class _Pixel:
         p = self.p
         w, d = p.w, p.d
         out = np.zeros(p.slow.size, np.complex128)
-        if rank > 0:
+        for j0, j1 in self._tiers(rank):
+            r, U, V = j1 - j0, p.U[j0:j1], p.V[j0:j1]
             if p.symmetric:  # rows c ≥ 0: the row −c transforms to the conjugate of row c
                 pc = p.pos_c
-                coef = np.zeros((rank, p.CL + 1, 2 * p.H + 1), np.complex128)
-                coef[:, p.iL[0][pc] - p.CL, p.iL[1][pc]] = p.U[:rank, pc].conj() * xl[None, pc]
+                coef = np.zeros((r, p.CL + 1, 2 * p.H + 1), np.complex128)
+                coef[:, p.iL[0][pc] - p.CL, p.iL[1][pc]] = U[:, pc].conj() * xl[None, pc]
                 # row c = 0 is conjugate-symmetric in h: its transforms are real, two at once
                 c0 = 0.5 * (coef[:, 0] + coef[:, 0, ::-1].conj())
                 v0 = self.nu_l.type2(_pack(c0))
-                bi = np.empty((rank, self.n))
-                bi[0::2], bi[1::2] = v0.real, v0[: rank // 2].imag
+                bi = np.empty((r, self.n))
+                bi[0::2], bi[1::2] = v0.real, v0[: r // 2].imag
                 if p.CL:
                     v = self.nu_l.type2(coef[:, 1:].reshape(-1, 2 * p.H + 1))
-                    v = v.reshape(rank, p.CL, -1)
+                    v = v.reshape(r, p.CL, -1)
                     bi += 2 * (v * self.ec[None, p.CL + 1 :].conj()).sum(1).real
                 bi *= self.reg[None, :]  # [J, N], real
-                s = _unpack(self.nu_b.type1(_pack(bi)), rank)[:, p.iB]  # [J, |B|]
+                s = _unpack(self.nu_b.type1(_pack(bi)), r)[:, p.iB]  # [J, |B|]
             else:
-                coef = np.zeros((rank, 2 * p.CL + 1, 2 * p.H + 1), np.complex128)
-                coef[:, p.iL[0], p.iL[1]] = p.U[:rank].conj() * xl[None, :]
+                coef = np.zeros((r, 2 * p.CL + 1, 2 * p.H + 1), np.complex128)
+                coef[:, p.iL[0], p.iL[1]] = U.conj() * xl[None, :]
                 v = self.nu_l.type2(coef.reshape(-1, 2 * p.H + 1))
-                v = v.reshape(rank, 2 * p.CL + 1, -1)
+                v = v.reshape(r, 2 * p.CL + 1, -1)
                 bi = (v * self.ec.conj()[None, :, :]).sum(1) * self.reg[None, :]  # [J, N]
                 s = self.nu_b.type1(bi)[:, p.iB]  # [J, |B|]
-            out += (p.V[:rank].conj() * s).sum(0) * (d / w)
+            out += (V.conj() * s).sum(0) * (d / w)
         for j in range(self.irr.size):
             tay, ul, mom, ub = self._irr_term(j)
             bi_ = (mom.conj() * (xl * ul.conj())[None, :]).sum(1)  # [R]
@@ -727,21 +745,6 @@ def _cg_res(
     return x, r, n, (float(ev.max()), float(ev.min()))
 
 
-def _set_up_eps(tol: float) -> float:
-    """finufft tolerance of the set-up sums for a solve to ``tol``: G's entries and p to
-    ``tol/100`` (relative to N/W; never below 1e-12)."""
-    return min(max(1e-2 * float(tol), 1e-12), 1e-10)
-
-
-def _noise_eps(noise: float, n: int, k: int) -> float:
-    """finufft tolerance of the set-up sums when the solve stops at ``noise·σ``: the sums'
-    error (≤ eps·N per entry) moves p by ≤ eps·(N/W)·√(2K+1) and the solution by that over
-    λ_min (taken ≥ 1/2): a twentieth of ``noise·σ``, σ = √(N/2)/W, and never looser than
-    1e-9 or tighter than 1e-12."""
-    eps = 0.05 * float(noise) * 0.5 / math.sqrt((2 * k + 1) * 2.0 * n)
-    return min(max(_decade(eps), 1e-12), 1e-9)
-
-
 def _refine(
     op: _Pixel,
     tol: float,
@@ -808,16 +811,23 @@ def _refine(
         # relative to the largest the coupling can be) is a tenth of that
         budget = 0.25 * (0.75 * tol * bn - err)
         dns = [float(np.linalg.norm(delta[part])) for part in (p.slow, p.fast)]
-        top = max(dns) * float(bound[0])
-        eps = _decade(min(max(0.1 * budget / top if top > 0 else 1e-5, 1e-12), 1e-5))
-        nufft_err = eps * float(bound[0])
+        # terms 0–1 and 2… (their operator norms ≤ bound(0), bound(2)): each tier's
+        # transforms at the loosest tolerance that keeps its error a twentieth of the budget
+        tiers = []
+        for b_t in (float(bound[0]), float(bound[min(2, p.R)])):
+            top = max(dns) * b_t
+            tiers.append(_decade(min(max(0.05 * budget / top if top > 0 else 1e-3, 1e-12), 1e-3)))
         ranks, errs = [], []
         for dn in dns:
-            ok = np.flatnonzero((bound + nufft_err) * dn <= budget)
-            rank = int(ok[0]) if ok.size else p.R
+            for rank in range(p.R + 1):
+                nerr = tiers[0] * float(bound[0]) * min(rank, 2) + tiers[1] * float(
+                    bound[min(2, p.R)]
+                ) * max(rank - 2, 0)
+                if (float(bound[rank]) * dn + nerr * dn <= budget) or rank == p.R:
+                    break
             ranks.append(rank)
-            errs.append((float(bound[rank]) + (nufft_err if rank else 0.0)) * dn)
-        ed = op.coupling(delta, ranks[0], ranks[1], eps)
+            errs.append((float(bound[rank]) + nerr) * dn)
+        ed = op.coupling(delta, ranks[0], ranks[1], (tiers[0], tiers[1]))
         e += ed
         err += sum(errs)
         n_coupling += max(ranks)  # terms of the step (its larger direction)
@@ -906,7 +916,7 @@ def compensate_pixels(
     def solve(i: int) -> None:
         t = pix[i]
         if t.size >= 2:
-            op = _Pixel(plan, t, None if noise is None else _noise_eps(noise, t.size, fset.size))
+            op = _Pixel(plan, t)
             floor = op.active / t.size
             got = _refine(op, tol, kappa, floor, maxit, noise) if refine else None
             if got is not None:
