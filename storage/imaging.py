@@ -229,6 +229,11 @@ class ImagePlan:
         Orders of the cross products ``n·f_b ± m·f_a`` in the lattice.
     dead_time_s : float, optional
         Dead-time compensation per pixel (seed E.5, :func:`probing.deadtime.compensate`).
+    dead_time_noise : float, optional
+        On a ≤ 2-fundamental lattice, each pixel's solve stops once its error (ℓ2 over the
+        whole coefficient vector) is below this fraction of the pixel's shot noise σ =
+        √(N/2)/W (:func:`probing.imaging.deadtime.compensate_pixels`); None: the relative
+        residual 1e-9 (several times slower).
     alignment : {"auto", "device-clock", "none"}
         See :func:`scan_alignment` (with ``sync_hz`` and ``marker_mask``).
     engine : str
@@ -247,6 +252,7 @@ class ImagePlan:
     harmonic_max_hz: float | Sequence[float] | None = None
     cross_orders: int = 2
     dead_time_s: float | None = None
+    dead_time_noise: float | None = 1e-2
     alignment: str = "auto"
     sync_hz: float | None = None
     marker_mask: int = 1
@@ -345,7 +351,7 @@ def _probe_scan(scan, ticks, fset, al, plan: ImagePlan, progress):
     if plan.dead_time_s is not None:
         coef, dc, dead = _compensate(
             scan, ticks, fset, al, plan.dead_time_s, coef, dc, plan.workers,
-            progress if lattice_dead else None,
+            progress if lattice_dead else None, plan.dead_time_noise,
         )  # fmt: skip
         offset = series_offset(
             dc, fset.frequencies, coef, window_s=w_exact, origins=al.origins,
@@ -470,12 +476,7 @@ def _scan_filter(attrs: dict) -> str | None:
     return attrs.get("filter")
 
 
-#: The lattice dead-time solve of ``image`` stops once each pixel's error is below this
-#: fraction of its shot noise (:func:`probing.imaging.deadtime.compensate_pixels`).
-DEAD_TIME_NOISE = 1e-3
-
-
-def _compensate(scan, ticks, fset, al, dead_time_s, coef, dc, workers=1, progress=None):
+def _compensate(scan, ticks, fset, al, dead_time_s, coef, dc, workers=1, progress=None, noise=1e-2):
     """Dead-time compensated coefficients per pixel (the incident flux, E.5): on a lattice
     of ≤ 2 fundamentals every pixel's system is solved matrix-free
     (:func:`probing.imaging.deadtime.compensate_pixels`), otherwise densely, pixel by pixel
@@ -492,7 +493,7 @@ def _compensate(scan, ticks, fset, al, dead_time_s, coef, dc, workers=1, progres
         method = "lattice"
         res = compensate_pixels(
             ticks, fset, float(dead_time_s), resolution_s=scan.resolution,
-            window_ticks=scan.dwell_ticks, workers=workers, noise=DEAD_TIME_NOISE,
+            window_ticks=scan.dwell_ticks, workers=workers, noise=noise,
             progress=progress,
         )  # fmt: skip
         for p0 in range(0, len(ticks), 256):
@@ -521,7 +522,7 @@ def _compensate(scan, ticks, fset, al, dead_time_s, coef, dc, workers=1, progres
             "applied": True,
             "dead_time_s": float(dead_time_s),
             "method": method,
-            **({"noise": DEAD_TIME_NOISE} if method == "lattice" else {}),
+            **({"noise": noise} if method == "lattice" else {}),
             "max_condition": float(max(conds)) if conds else None,
             "seconds": time.perf_counter() - t0,
         },

@@ -883,8 +883,8 @@ def compensate_pixels(
         Threads sharing the pixels.
     noise : float, optional
         Stop each pixel's solve once its error is below this fraction of the pixel's shot
-        noise (:func:`_refine`; ``fluxprobe image`` uses 1e-3) rather than at ``tol``
-        alone; ``tol`` stays the floor.
+        noise, in ℓ2 over the whole vector (:func:`_refine`; ``fluxprobe image`` uses 1e-2)
+        rather than at ``tol`` alone; ``tol`` stays the floor.
 
     Returns
     -------
@@ -896,6 +896,8 @@ def compensate_pixels(
     why = lattice_applicable(fset, d, tol=tol)
     if why is not None:
         raise InputError(f"lattice dead-time compensation: {why}")
+    if noise is not None and not (math.isfinite(float(noise)) and 0 < float(noise) < 1):
+        raise InputError(f"noise must be a fraction of the shot noise in (0, 1), got {noise!r}")
     kappa = float(max_condition)
     t0 = time.perf_counter()
     q = exact_resolution(resolution_s)

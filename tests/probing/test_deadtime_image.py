@@ -206,3 +206,33 @@ def test_applicability_reasons():
     )
     with pytest.raises(InputError, match="lattice dead-time"):
         compensate_pixels([np.arange(10)], given, D, resolution_s=4e-12, window_ticks=100)
+
+
+@pytest.mark.parametrize("noise", [1e-3, 1e-2])
+def test_noise_relative_stop_stays_below_the_shot_noise(noise):
+    """``noise`` (the stopping rule of ``image --dead-time``): the whole solution vector
+    (dc and every ±f coefficient) is within ``noise·σ`` in ℓ2 of the dense direct solve,
+    σ = √(N/2)/W the shot noise of one coefficient's real or imaginary part, so no
+    coefficient moves by more; and it gets there with fewer coupling terms than tol=1e-9."""
+    pix = [_stream(seed)[0] for seed in (2, 3)]
+    fs = _fset()
+    kw = {"resolution_s": pix[0].resolution, "window_ticks": pix[0].exposure_ticks}
+    ticks = [s.ticks for s in pix]
+    fast = compensate_pixels(ticks, fs, D, noise=noise, **kw)
+    exact = compensate_pixels(ticks, fs, D, **kw)
+    for i, s in enumerate(pix):
+        ref = compensate(s, fs.frequencies, D, solver=DeadTimeSolver(method="direct"))
+        sigma = np.sqrt(s.n / 2) / W
+        dc_err = abs(fast.dc[i] - ref.dc)
+        err = np.sqrt(dc_err**2 + 2 * np.sum(np.abs(fast.coefficients[i] - ref.coefficients) ** 2))
+        assert err <= noise * sigma, (err / sigma, noise)
+        assert fast.info["coupling_terms"][i] < exact.info["coupling_terms"][i]
+    assert fast.info["noise"] == noise
+
+
+@pytest.mark.parametrize("bad", [0.0, 1.0, -1e-3, float("nan")])
+def test_noise_out_of_range_is_refused(bad):
+    s, _ = _stream(6)
+    with pytest.raises(InputError, match="noise"):
+        compensate_pixels([s.ticks], _fset(), D, resolution_s=s.resolution,
+                          window_ticks=s.exposure_ticks, noise=bad)  # fmt: skip
