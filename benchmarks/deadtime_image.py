@@ -78,6 +78,10 @@ def main(argv=None) -> int:
     )  # fmt: skip
     ap.add_argument("--fmax", type=float, default=None, help="pooled discovery to FMAX Hz")
     ap.add_argument("--rows", default=None, metavar="A:B", help="measure scan rows A…B-1 only")
+    ap.add_argument(
+        "--noise", default=None,
+        help="ImagePlan.dead_time_noise (default the plan's; 'none': the 1e-9 residual solve)",
+    )  # fmt: skip
     args = ap.parse_args(argv)
 
     from fluxprobe.storage import open_scan
@@ -107,7 +111,10 @@ def main(argv=None) -> int:
         kw["fundamentals"] = [float(v) for v in args.fundamentals.split(",")]
     tmp = Path(tempfile.mkdtemp(prefix="deadtime_image_"))
     jobs = {}
-    for name, extra in (("plain", {}), ("dead_time", {"dead_time_s": args.dead_time})):
+    dead = {"dead_time_s": args.dead_time}
+    if args.noise is not None:
+        dead["dead_time_noise"] = None if args.noise == "none" else float(args.noise)
+    for name, extra in (("plain", {}), ("dead_time", dead)):
         load0 = os.getloadavg()
         w0, c0 = time.perf_counter(), time.process_time()
         summary = image_scan(
