@@ -350,9 +350,8 @@ def _probe_scan(scan, ticks, fset, al, plan: ImagePlan, progress):
     dead = {"applied": False}
     if plan.dead_time_s is not None:
         coef, dc, dead = _compensate(
-            scan, ticks, fset, al, plan.dead_time_s, coef, dc, plan.workers,
-            progress if lattice_dead else None, plan.dead_time_noise,
-        )  # fmt: skip
+            scan, ticks, fset, al, plan, coef, dc, progress if lattice_dead else None
+        )
         offset = series_offset(
             dc, fset.frequencies, coef, window_s=w_exact, origins=al.origins,
             resolution_s=scan.resolution,
@@ -476,11 +475,13 @@ def _scan_filter(attrs: dict) -> str | None:
     return attrs.get("filter")
 
 
-def _compensate(scan, ticks, fset, al, dead_time_s, coef, dc, workers=1, progress=None, noise=1e-2):
+def _compensate(scan, ticks, fset, al, plan: ImagePlan, coef, dc, progress=None):
     """Dead-time compensated coefficients per pixel (the incident flux, E.5): on a lattice
     of ≤ 2 fundamentals every pixel's system is solved matrix-free
     (:func:`probing.imaging.deadtime.compensate_pixels`), otherwise densely, pixel by pixel
     (:func:`probing.deadtime.compensate`)."""
+    workers, noise = plan.workers, plan.dead_time_noise
+    dead_time_s = float(plan.dead_time_s or 0.0)  # the caller comes with a dead time
     # deferred: heavy (pulls scipy)
     from fluxprobe.probing.imaging.deadtime import compensate_pixels, lattice_applicable
 

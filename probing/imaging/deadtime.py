@@ -745,6 +745,35 @@ def _cg_res(
     return x, r, n, (float(ev.max()), float(ev.min()))
 
 
+def _step_terms(
+    op: _Pixel, delta: np.ndarray, budget: float
+) -> tuple[list[int], tuple[float, float], float]:
+    """One refinement step's SVD terms per direction, finufft tolerances and error bound.
+
+    Each direction has ``budget``: L ← B acts on δ_B, B ← L on δ_L (bounded by
+    ``bound(J)·‖δ_part‖``).  Terms 0–1 and 2… (operator norms ≤ bound(0), bound(2)) run at
+    the loosest tolerance that keeps their error (``eps·bound·‖δ‖``, finufft's relative to
+    the largest the terms can be) a twentieth of the budget.
+    """
+    p = op.p
+    bound = op.coupling_bound
+    dns = [float(np.linalg.norm(delta[part])) for part in (p.slow, p.fast)]
+    b0, b2 = float(bound[0]), float(bound[min(2, p.R)])
+    tiers = []
+    for b_t in (b0, b2):
+        top = max(dns) * b_t
+        tiers.append(_decade(min(max(0.05 * budget / top if top > 0 else 1e-3, 1e-12), 1e-3)))
+    ranks, err = [], 0.0
+    for dn in dns:
+        for rank in range(p.R + 1):
+            nerr = tiers[0] * b0 * min(rank, 2) + tiers[1] * b2 * max(rank - 2, 0)
+            if (float(bound[rank]) + nerr) * dn <= budget or rank == p.R:
+                break
+        ranks.append(rank)
+        err += (float(bound[rank]) + nerr) * dn
+    return ranks, (tiers[0], tiers[1]), err
+
+
 def _refine(
     op: _Pixel,
     tol: float,
@@ -804,32 +833,11 @@ def _refine(
     r_prev = math.inf
     n_coupling = 0
     err = 0.0  # bound on ‖Σ_k (E − E_J) δ_k‖: the computed residual's distance to the true
-    bound = op.coupling_bound
     for _ in range(50):
-        # each direction its own terms: L ← B acts on δ_B, B ← L on δ_L, half the budget each;
-        # the transforms at the loosest tolerance whose error (≤ eps·bound(0)·‖δ‖, finufft's
-        # relative to the largest the coupling can be) is a tenth of that
-        budget = 0.25 * (0.75 * tol * bn - err)
-        dns = [float(np.linalg.norm(delta[part])) for part in (p.slow, p.fast)]
-        # terms 0–1 and 2… (their operator norms ≤ bound(0), bound(2)): each tier's
-        # transforms at the loosest tolerance that keeps its error a twentieth of the budget
-        tiers = []
-        for b_t in (float(bound[0]), float(bound[min(2, p.R)])):
-            top = max(dns) * b_t
-            tiers.append(_decade(min(max(0.05 * budget / top if top > 0 else 1e-3, 1e-12), 1e-3)))
-        ranks, errs = [], []
-        for dn in dns:
-            for rank in range(p.R + 1):
-                nerr = tiers[0] * float(bound[0]) * min(rank, 2) + tiers[1] * float(
-                    bound[min(2, p.R)]
-                ) * max(rank - 2, 0)
-                if (float(bound[rank]) * dn + nerr * dn <= budget) or rank == p.R:
-                    break
-            ranks.append(rank)
-            errs.append((float(bound[rank]) + nerr) * dn)
-        ed = op.coupling(delta, ranks[0], ranks[1], (tiers[0], tiers[1]))
+        ranks, tiers, step_err = _step_terms(op, delta, 0.25 * (0.75 * tol * bn - err))
+        ed = op.coupling(delta, ranks[0], ranks[1], tiers)
         e += ed
-        err += sum(errs)
+        err += step_err
         n_coupling += max(ranks)  # terms of the step (its larger direction)
         r = s - ed  # = p − M x − e, from the CG's residual
         rn = float(np.linalg.norm(r))
