@@ -92,6 +92,13 @@ def build_display(
     for g in low_groups:
         gi = np.asarray(g.idx, np.int64)
         low_cont[gi[[kinds[i] == "continuum" for i in gi.tolist()]]] = True
+    for g in low_groups:
+        # a low band's own lines belong to the low band where its series holds the whole
+        # band, which judges them with the rest of its flux (a gated tone's sidebands form
+        # spurious combs, each physically possible beside the dc alone, their sum not)
+        if g.holds_whole(max_terms):
+            gi = np.asarray(g.idx, np.int64)
+            low_cont[gi[f[gi] * g.w_exact <= max_terms]] = True
     elig = ~low_cont if comb_eligible is None else np.asarray(comb_eligible, bool) & ~low_cont
     combs = find_combs(f, 2.0 * np.abs(c), tol_hz, candidates=candidates, eligible=elig)
     wins = np.broadcast_to(np.asarray(windows_s, np.float64), f.shape)
@@ -178,6 +185,14 @@ def build_display(
             ex_c.append(we[ok] * comb.extra_c[ok])
             ex_v.append(we[ok] ** 2 * np.asarray(comb.extra_var)[ok])
             ex_r.append(np.zeros(int(ok.sum()), np.int8))
+            # a low band's continuum coefficient at a completed harmonic is the same
+            # coefficient probed again: the comb's term replaces it (else it counts twice)
+            w_c = float(np.median(wins[comb.members]))
+            hx = comb.extra_h * comb.f0
+            twin = low_cont & (weights > 0)
+            twin &= np.min(np.abs(f[:, None] - hx[None, :]), axis=1) <= 1.5 / w_c
+            weights[twin] = 0.0
+            tapered[twin] = True
     lines = np.array([k != "continuum" for k in kinds], bool)
     for g in low_groups:
         mine2d = [x for x in comb2d if x[3] is g]

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fluxprobe.probing.display import kernel_weights
+from fluxprobe.probing.display import LowGroup, kernel_weights
 from fluxprobe.probing.flux import FluxFunction
 from fluxprobe.probing.plan import parse_band
 from fluxprobe.probing.scan import fluxrec
@@ -323,19 +323,13 @@ def _gated_tone(seed):
     )
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known open (issue 24): the gate's sidebands form spurious combs judged sharp beside "
-    "the dc alone; shown min −0.22·peak on seed 1 (sharp −0.12). Judging them with the low band "
-    "(branch shown2) fixed it but blurred the NLOS comb video below plain binning, so it was "
-    "reverted",
-)
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_gated_tone_sidebands_are_judged_with_the_whole_low_band(seed):
     # the gate's sidebands 100 ± k·4.7 Hz, grouped into combs of spurious fundamentals
     # (19.1, 33.3 Hz, …) each judged sharp beside the dc alone, summed to −0.22·peak (seed
-    # 1, measured before the fix; the sharp sum −0.12): the low band's own lines are its
-    # own, judged with the rest of its flux, and held by its pure Fejér series
+    # 1, measured before the fix; the sharp sum −0.12): the series holds the whole band
+    # (FMAX·W = 4 000 terms), so its own lines are its own, judged with the rest of its
+    # flux, and held by its pure Fejér series (shown min +0.0005…+0.0019·peak, seeds 1–6)
     sc = _gated_tone(seed)
     res = fluxrec(simulate(sc), [parse_band("0:1e3")])
     ff = res.flux_function()
@@ -349,3 +343,64 @@ def test_gated_tone_sidebands_are_judged_with_the_whole_low_band(seed):
     assert abs(y.mean() / truth.mean() - 1) < 0.02, y.mean() / truth.mean() - 1
     assert ff.evaluate(t, sharp=True).min() < -0.05 * peak  # what is repaired
     assert not [g for g in res.display().groups if g["kind"] == "comb"]
+
+
+def _slow_pulses(seed):
+    return scene_from_dict(
+        {
+            "name": "slow_pulses",
+            "exposure_s": 4.0,
+            "resolution_s": 1e-9,
+            "seed": seed,
+            "sources": [
+                {
+                    "type": "pulse_train",
+                    "repetition_hz": 20.0,
+                    "fwhm_s": 4e-3,
+                    "mean_cps": 2e4,
+                    "delay_s": 3e-3,
+                },
+                {"type": "dc", "rate_cps": 500.0},
+            ],
+        }
+    )
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_slow_pulse_train_in_a_low_band_held_whole_keeps_its_pulses(seed):
+    # a real comb inside a low band that its series holds whole (0–1 kHz over 4 s: 4 000
+    # terms): its lines are the band's, shown by the band's pure Fejér series; the issue's
+    # pulse measures hold (measured on seeds 1, 2: minimum +0.0006·peak, off-pulse error
+    # 0.013/0.024, FWHM 1.08×/0.99×, mean −0.7 %/−0.3 %; before, as a comb beside the band,
+    # −0.16·peak and 1.18× the photons per pulse: the fundamental counted twice, below)
+    sc = _slow_pulses(seed)
+    res = fluxrec(simulate(sc), [parse_band("0:1e3")])
+    rep, fails = pulse_report(sc, res.flux_function(), period_s=0.05, fmax_hz=1e3, centre_s=2.0)
+    assert not fails, (fails, rep)
+    groups = res.display().groups
+    assert [g["kind"] for g in groups] == ["low_band"], groups
+    assert groups[0]["kernel"] == "fejer"
+
+
+def test_a_completed_comb_replaces_the_low_band_coefficient_at_its_harmonic():
+    # 0–20 kHz over 4 s (80 000 terms) is not held whole: the 20 Hz comb is a comb. Its
+    # fundamental is the low band's continuum, not a member; the comb completes harmonic 1
+    # by probing it again, and the band's own coefficient there showed as fitted beside it:
+    # counted twice, −0.163·peak and 1.18× the photons per pulse (seed 1). Replaced by the
+    # comb's term: +0.0033·peak, off-pulse error 0.006, FWHM 1.11×, mean to 0.01 %
+    sc = _slow_pulses(1)
+    res = fluxrec(simulate(sc), [parse_band("0:2e4")])
+    rep, fails = pulse_report(sc, res.flux_function(), period_s=0.05, fmax_hz=2e4, centre_s=2.0)
+    assert not fails, (fails, rep)
+    assert [g["kind"] for g in res.display().groups] == ["comb", "low_band"]
+
+
+def test_a_low_band_is_held_whole_only_where_its_series_reaches_its_fmax():
+    none = np.zeros(0, np.int64)
+    g = LowGroup(none, 4.0, 4.0, 1e-6, 1.0, kde=lambda d: np.zeros(d), fmax_hz=1e3)
+    assert g.holds_whole(40_000) and not g.holds_whole(3_999)
+    # the NLOS band (0–5 MHz over 12 ms: 60 000 terms) is not; nor is a band without photons
+    assert not LowGroup(none, 0.012, 0.012, 1e-6, 1.0, np.zeros, 5e6).holds_whole(40_000)
+    assert not LowGroup(none, 4.0, 4.0, 1e-6, 1.0, None, 1e3).holds_whole(40_000)
+    # fmax unknown (inf): not held whole
+    assert not LowGroup(none, 4.0, 4.0, 1e-6, 1.0, np.zeros).holds_whole(40_000)
