@@ -27,7 +27,10 @@ their side lines) and the *slow* ones B (``h = 0``: DC and the blade harmonics):
 Photons whose dead interval is cut short (``d_i < d``: the window's end, photons closer than
 d) are added exactly, one by one.  Phases are exact (128-bit phase words of the fundamentals:
 the lattice frequencies ``n·F`` exactly, like :func:`probing.imaging.probe_pixels`), the
-NUFFTs run at ``achievable(1e-12)``, and CG stops at relative residual ``tol``.
+set-up sums run at ``achievable(1e-12)``, the coupling's transforms at the loosest tolerance
+each refinement step's error budget allows (:func:`_step_terms`), and the solve stops at
+relative residual ``tol`` — or, with ``noise``, once its error is below that fraction of
+the pixel's shot noise (:func:`_refine`; ``fluxprobe image`` uses 1e-2).
 
 Conditioning follows the cg engine of :func:`probing.deadtime.compensate`: the Lanczos
 estimates of CG give ``cond(G)`` and ``λ_min``; a system with ``cond > κ`` or
