@@ -149,10 +149,10 @@ class ProbeJob(_Plan):
         False, description="with fmax_hz: scan every frequency 0..fmax_hz instead of adapting"
     )
     precision: Literal["float64", "float32"] = Field(
-        "float64",
-        description="detection pass of the band scans: float64 (default) computes every "
-        "sub-band in double; float32 is the single-precision tier (candidates near the "
-        "threshold re-tested in double: the same detections)",
+        "float32",
+        description="detection pass of the band scans: float32 (default) is the "
+        "single-precision tier (candidates near the threshold re-tested in double: the same "
+        "detections); float64 computes every sub-band in double",
     )
     engine: Literal["auto", "direct", "nufft", "opencl", "lattice"] = Field(
         "auto", description="probing engine (auto: by problem size and devices)"

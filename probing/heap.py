@@ -15,7 +15,7 @@ off from the first call on, which only means that large blocks are mmapped at th
 threshold glibc had reached) and ``malloc_trim(0)`` returns the freed pages to the system.
 Elsewhere (not glibc, or ``FLUXPROBE_HEAP_REUSE=0``) it does nothing.
 
-Only the float32 detection tier uses it (``NufftSettings(precision="float32")``, opt-in,
+Only the float32 detection tier uses it (``NufftSettings(precision="float32")``, the default,
 on bands where the tier runs, :func:`probing.nufft32.tier_pays`):
 it trades memory for time.  Measured on 338 sub-bands of E.2.2 (2 worker threads, 2-core
 VM, one run each): 57.6 s and 62.8 s wall, 2.1–4.9 M page faults, peak RSS 1.9–2.6 GB,

@@ -84,7 +84,7 @@ class NufftSettings:
     margin : grid neighbours kept on each side of a detection (for refinement).
     envelope_points : number of max-pooled points kept per band for spectrum plots.
     opencl_precision : "float64" or "fixed" for the OpenCL engine.
-    precision : "float64" (default) or "float32": float32 is the single-precision detection
+    precision : "float32" (default) or "float64": float32 is the single-precision detection
         tier of :mod:`probing.nufft32` (float32 finufft decides, candidates within a proven
         margin δ of the threshold are re-tested in double; same detections as "float64";
         where δ is too wide to pay, :func:`probing.nufft32.tier_pays`, the band runs the
@@ -109,7 +109,7 @@ class NufftSettings:
     direct_block: int = 4096
     fftw: str = "auto"
     n_trans: int = 1
-    precision: str = "float64"
+    precision: str = "float32"
 
     def __post_init__(self):
         if self.precision not in ("float64", "float32"):

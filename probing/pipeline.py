@@ -190,7 +190,7 @@ class ProbeRequest:
     dead_time_s: float | None = None
     eps: float = 1e-9
     engine: str = "auto"
-    precision: str = "float64"
+    precision: str = "float32"
     max_frequencies: int | None = None
     allow_aliasing: bool = False
     _specs: tuple[BandSpec, ...] = field(default=(), repr=False, compare=False)

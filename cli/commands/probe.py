@@ -132,11 +132,10 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument(
         "--precision",
         choices=["float64", "float32"],
-        default="float64",
-        help="detection pass of the band scans: float64 (default) computes every sub-band "
-        "in double; float32 is the single-precision tier (candidates near the threshold "
-        "re-tested in double: the same detections; faster on some plans, slower on the "
-        "demo's full E.2.1 plan on finufft 2.6)",
+        default="float32",
+        help="detection pass of the band scans: float32 (default) is the single-precision "
+        "tier (candidates near the threshold re-tested in double: the same detections); "
+        "float64 computes every sub-band in double",
     )
     p.add_argument(
         "--engine",

@@ -1,4 +1,4 @@
-"""float32 detection (opt-in: `precision="float32"`) finds the components float64 finds.
+"""float32 detection is the default, and finds the components float64 finds.
 
 The float32 tier (probing.nufft32) re-tests in double every point with
 ``|p32| ≥ √thr − δ``, where δ bounds ``|p32 − p64|`` (finufft's float32 tolerance as
@@ -70,28 +70,26 @@ def _components(res):
     return [(b, c.frequency, c.coefficient, c.kind) for b, c in res.components]
 
 
-def test_float64_is_the_default_everywhere():
-    # float32 stays opt-in: on finufft 2.6 the demo's full E.2.1 plan measured 39 s with the
-    # tier against 26 s in double (2-core VM, quiet, 79b3ad1), so it is not the faster default
+def test_float32_is_the_default_everywhere():
     import argparse
 
     from fluxprobe.cli.commands import probe as probe_cmd
     from fluxprobe.contract_jobs import ProbeJob
     from fluxprobe.probing.pipeline import ProbeRequest
 
-    assert NufftSettings().precision == "float64"
-    assert ProbeRequest.build(bands=["0:1e3"]).precision == "float64"
-    assert ProbeJob.model_fields["precision"].default == "float64"
+    assert NufftSettings().precision == "float32"
+    assert ProbeRequest.build(bands=["0:1e3"]).precision == "float32"
+    assert ProbeJob.model_fields["precision"].default == "float32"
     sub = argparse.ArgumentParser().add_subparsers()
     probe_cmd.register(sub)
     args = sub.choices["probe"].parse_args(["x.npy", "--band", "0:1e3", "-o", "r.json"])
-    assert args.precision == "float64"
+    assert args.precision == "float32"
 
 
 @pytest.mark.parametrize("seed", range(N_SCENES))
 def test_float32_default_finds_the_components_of_float64(seed):
     s, sqrt_thr = _scene(seed)
-    got = fluxrec(s, [parse_band(SPEC)], settings=NufftSettings(precision="float32"))
+    got = fluxrec(s, [parse_band(SPEC)])  # the defaults: float32 detection
     ref = fluxrec(s, [parse_band(SPEC)], settings=NufftSettings(precision="float64"))
     # the default really ran the float32 tier (not a silent double path or another engine)
     st = got.band_stats[0]
@@ -124,7 +122,7 @@ def test_scenes_put_lines_on_both_sides_of_the_threshold():
     found = missed = rejected = 0
     for seed in range(0, N_SCENES, 5):
         s, sqrt_thr = _scene(seed)
-        got = fluxrec(s, [parse_band(SPEC)], settings=NufftSettings(precision="float32"))
+        got = fluxrec(s, [parse_band(SPEC)])
         sc = got.scans[0]
         det = sc.band.frequency(sc.index[sc.detected])
         tones = [t for src in _scene_tones(seed) for t in src]

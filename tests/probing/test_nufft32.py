@@ -175,7 +175,7 @@ def test_fallback_paths_near_dc_and_with_many_candidates_match_the_double_scan()
     # band runs the double path, with the same detections
     dense = resolve_bands(s, [parse_band("3e7:4e7")], alpha=0.05)[0]
     ref = scan_band(dense, NufftSettings(sub_band=1 << 13, precision="float64"))
-    got = scan_band(dense, NufftSettings(sub_band=1 << 13, precision="float32"))
+    got = scan_band(dense, NufftSettings(sub_band=1 << 13))
     assert got.stats["tier_skipped"] > 0 and ref.n_detected > 1000
     assert np.array_equal(got.index, ref.index) and np.array_equal(got.coeff, ref.coeff)
 
@@ -189,7 +189,7 @@ def test_per_chunk_sets_the_chunks_and_keeps_the_detections():
     probe = resolve_bands(Stream(np.arange(m), Q, window_s), [parse_band(spec)])[0]
     lines = _near_threshold_lines(m, window_s, np.linspace(2e6, 2.8e7, 6), 1.0 / probe.count)
     band = resolve_bands(_stream(m, window_s, lines, 5), [parse_band(spec)])[0]
-    st = NufftSettings(sub_band=1 << 13, precision="float32")
+    st = NufftSettings(sub_band=1 << 13)
     n_sub = -(-band.count // (1 << 13))
     chunks = band_chunks(band, st, 5)
     assert [b - a for a, b in chunks] == [5] * (n_sub // 5) + ([n_sub % 5] if n_sub % 5 else [])
