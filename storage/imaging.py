@@ -229,6 +229,11 @@ class ImagePlan:
         Orders of the cross products ``n·f_b ± m·f_a`` in the lattice.
     dead_time_s : float, optional
         Dead-time compensation per pixel (seed E.5, :func:`probing.deadtime.compensate`).
+    dead_time_noise : float, optional
+        On a ≤ 2-fundamental lattice, each pixel's solve stops once its error (ℓ2 over the
+        whole coefficient vector) is below this fraction of the pixel's shot noise σ =
+        √(N/2)/W (:func:`probing.imaging.deadtime.compensate_pixels`); None: the relative
+        residual 1e-9 (several times slower).
     alignment : {"auto", "device-clock", "none"}
         See :func:`scan_alignment` (with ``sync_hz`` and ``marker_mask``).
     engine : str
@@ -247,6 +252,7 @@ class ImagePlan:
     harmonic_max_hz: float | Sequence[float] | None = None
     cross_orders: int = 2
     dead_time_s: float | None = None
+    dead_time_noise: float | None = 1e-2
     alignment: str = "auto"
     sync_hz: float | None = None
     marker_mask: int = 1
@@ -315,21 +321,36 @@ def _frequency_set(scan, ticks, counts, plan: ImagePlan) -> FrequencySet:
 def _probe_scan(scan, ticks, fset, al, plan: ImagePlan, progress):
     """Every pixel's coefficients, dc and offset on the shared set (dead-time compensated
     when the plan says so), and the dead-time block of the store's plan."""
+    from fluxprobe.probing.imaging.deadtime import lattice_applicable  # deferred: scipy
+
     w_exact = scan.dwell_ticks * scan.resolution  # Fraction s
+    lattice_dead = (
+        plan.dead_time_s is not None and lattice_applicable(fset, float(plan.dead_time_s)) is None
+    )
+    # the lattice dead-time solve probes every pixel with >= 2 photons itself (p is among its
+    # sums): the plain probe then runs only on the others
+    run = np.arange(len(ticks))
+    if lattice_dead:
+        run = np.flatnonzero([t.size < 2 for t in ticks])
+        run = run if run.size else np.zeros(1, np.int64)
     pc = probe_pixels(
-        ticks,
+        [ticks[i] for i in run] if lattice_dead else ticks,
         fset,
         resolution_s=scan.resolution,
         window_s=w_exact,
-        origins=al.origins,
+        origins=al.origins[run],
         engine=PixelEngine(plan.engine, workers=plan.workers),
-        progress=progress,
+        progress=None if lattice_dead else progress,
     )
     coef, dc, offset = pc.coefficients, pc.dc, pc.offset
+    if lattice_dead:
+        coef = np.zeros((len(ticks), fset.size), np.complex128)
+        dc = np.array([t.size for t in ticks], np.float64) / float(w_exact)
+        coef[run], dc[run] = pc.coefficients, pc.dc
     dead = {"applied": False}
     if plan.dead_time_s is not None:
         coef, dc, dead = _compensate(
-            scan, ticks, fset, al, plan.dead_time_s, coef, dc, plan.workers
+            scan, ticks, fset, al, plan, coef, dc, progress if lattice_dead else None
         )
         offset = series_offset(
             dc, fset.frequencies, coef, window_s=w_exact, origins=al.origins,
@@ -454,11 +475,13 @@ def _scan_filter(attrs: dict) -> str | None:
     return attrs.get("filter")
 
 
-def _compensate(scan, ticks, fset, al, dead_time_s, coef, dc, workers=1):
+def _compensate(scan, ticks, fset, al, plan: ImagePlan, coef, dc, progress=None):
     """Dead-time compensated coefficients per pixel (the incident flux, E.5): on a lattice
     of ≤ 2 fundamentals every pixel's system is solved matrix-free
     (:func:`probing.imaging.deadtime.compensate_pixels`), otherwise densely, pixel by pixel
     (:func:`probing.deadtime.compensate`)."""
+    workers, noise = plan.workers, plan.dead_time_noise
+    dead_time_s = float(plan.dead_time_s or 0.0)  # the caller comes with a dead time
     # deferred: heavy (pulls scipy)
     from fluxprobe.probing.imaging.deadtime import compensate_pixels, lattice_applicable
 
@@ -471,7 +494,8 @@ def _compensate(scan, ticks, fset, al, dead_time_s, coef, dc, workers=1):
         method = "lattice"
         res = compensate_pixels(
             ticks, fset, float(dead_time_s), resolution_s=scan.resolution,
-            window_ticks=scan.dwell_ticks, workers=workers,
+            window_ticks=scan.dwell_ticks, workers=workers, noise=noise,
+            progress=progress,
         )  # fmt: skip
         for p0 in range(0, len(ticks), 256):
             sl = slice(p0, min(p0 + 256, len(ticks)))
@@ -499,6 +523,7 @@ def _compensate(scan, ticks, fset, al, dead_time_s, coef, dc, workers=1):
             "applied": True,
             "dead_time_s": float(dead_time_s),
             "method": method,
+            **({"noise": noise} if method == "lattice" else {}),
             "max_condition": float(max(conds)) if conds else None,
             "seconds": time.perf_counter() - t0,
         },

@@ -27,7 +27,10 @@ their side lines) and the *slow* ones B (``h = 0``: DC and the blade harmonics):
 Photons whose dead interval is cut short (``d_i < d``: the window's end, photons closer than
 d) are added exactly, one by one.  Phases are exact (128-bit phase words of the fundamentals:
 the lattice frequencies ``n·F`` exactly, like :func:`probing.imaging.probe_pixels`), the
-NUFFTs run at ``achievable(1e-12)``, and CG stops at relative residual ``tol``.
+set-up sums run at ``achievable(1e-12)``, the coupling's transforms at the loosest tolerance
+each refinement step's error budget allows (:func:`_step_terms`), and the solve stops at
+relative residual ``tol`` — or, with ``noise``, once its error is below that fraction of
+the pixel's shot noise (:func:`_refine`; ``fluxprobe image`` uses 1e-2).
 
 Conditioning follows the cg engine of :func:`probing.deadtime.compensate`: the Lanczos
 estimates of CG give ``cond(G)`` and ``λ_min``; a system with ``cond > κ`` or
@@ -41,6 +44,7 @@ per-pixel solve otherwise.
 from __future__ import annotations
 
 import math
+import threading
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -60,8 +64,9 @@ from .fset import FrequencySet
 
 __all__ = ["PixelDeadTime", "compensate_pixels", "lattice_applicable"]
 
-_NUFFT_EPS = 1e-12
 _MASK128 = (1 << 128) - 1
+#: finufft tolerance of the set-up sums (G's entries, p) and of :meth:`_Pixel.__call__`
+_NUFFT_EPS = 1e-12
 _R_MAX = 16
 _RATIO_MAX = 0.25  # f_B,max / f_L,min for the full-window expansion
 _SPAN_MAX = 1 << 22  # lattice span 4H+1, 4C_B+1 and 4C_L+1 bounds
@@ -179,6 +184,7 @@ class _Plan:
         f1, f2, h, c = sp
         self.f1, self.f2 = f1, f2
         self.q, self.w_ticks, self.d = q, int(w_ticks), float(d)
+        self.tol = float(tol)
         self.w = float(w_ticks * q)
         nfun = 2 if f2 > 0 else 1
         fund = np.array([f1, f2][:nfun])
@@ -322,62 +328,109 @@ def _circ(row: np.ndarray, n: int) -> np.ndarray:
     return out
 
 
-def _type1(x: np.ndarray, weights: np.ndarray, n_modes: int, eps: float) -> np.ndarray:
+_plans = threading.local()
+
+
+class _Slot:
+    """A finufft plan kept by one thread across pixels, and the points last set on it."""
+
+    def __init__(self, plan: object):
+        self.plan = plan
+        self.owner: object = None
+
+
+def _slot(role: str, kind: int, n_modes: int, eps: float, n_trans: int = 1) -> _Slot:
+    """This thread's plan for (role, type, modes, eps, vectors): made once (finufft's FFT
+    planning is most of a small plan's cost), its points set again for each pixel."""
     import finufft  # deferred: heavy (finufft, a native library)
 
+    cache = getattr(_plans, "slots", None)
+    if cache is None:
+        cache = _plans.slots = {}
+    key = (role, kind, n_modes, eps, n_trans)
+    got = cache.get(key)
+    if got is None:
+        got = cache[key] = _Slot(
+            finufft.Plan(
+                kind,
+                (n_modes,),
+                n_trans=n_trans,
+                eps=achievable(eps, n_modes),
+                isign=-1 if kind == 1 else 1,
+                modeord=0,
+                nthreads=1,
+                dtype="complex128",
+            )  # fmt: skip
+        )
+    return got
+
+
+def _decade(eps: float) -> float:
+    """``eps`` rounded down to a power of ten (a few plans per thread, never less accurate)."""
+    return 10.0 ** math.floor(math.log10(eps))
+
+
+def _type1(x: np.ndarray, weights: np.ndarray, n_modes: int, eps: float) -> np.ndarray:
     if weights.ndim == 1:
         weights = weights[None, :]
-    out = finufft.nufft1d1(
-        x, np.ascontiguousarray(weights), n_modes, eps=achievable(eps, n_modes), isign=-1,
-        modeord=0, nthreads=1,
-    )  # fmt: skip
-    return out.reshape(weights.shape[0], n_modes)
+    slot = _slot("sum", 1, n_modes, _decade(eps), weights.shape[0])
+    slot.plan.setpts(x)  # type: ignore[attr-defined]
+    slot.owner = None
+    out = slot.plan.execute(np.ascontiguousarray(weights))  # type: ignore[attr-defined]
+    return np.asarray(out).reshape(weights.shape[0], n_modes)
 
 
 class _Nufft:
     """Type-1 (``Σ_j c_j e^{−ikx_j}``) and type-2 (``Σ_k f_k e^{ikx_j}``) transforms of one
-    pixel's points, set once; one vector per execution."""
+    pixel's points on this thread's plans (:func:`_slot`, points set again whenever another
+    pixel used them since); one vector per execution."""
 
-    def __init__(self, x: np.ndarray, n_modes: int, eps: float):
-        import finufft  # deferred: heavy (finufft, a native library)
-
-        eps = achievable(eps, n_modes)
-        self.t1 = finufft.Plan(
-            1, (n_modes,), n_trans=1, eps=eps, isign=-1, modeord=0, nthreads=1,
-            dtype="complex128",
-        )  # fmt: skip
-        self.t1.setpts(x)
-        self.t2 = finufft.Plan(
-            2, (n_modes,), n_trans=1, eps=eps, isign=1, modeord=0, nthreads=1,
-            dtype="complex128",
-        )  # fmt: skip
-        self.t2.setpts(x)
+    def __init__(self, x: np.ndarray, n_modes: int, eps: float, role: str):
+        eps = _decade(eps)
+        self.x = np.ascontiguousarray(x, np.float64)
+        self.s1 = _slot(role, 1, n_modes, eps)
+        self.s2 = _slot(role, 2, n_modes, eps)
         self.n, self.m = x.size, n_modes
 
+    def _plan(self, slot: _Slot) -> object:
+        if slot.owner is not self:
+            slot.plan.setpts(self.x)  # type: ignore[attr-defined]
+            slot.owner = self
+        return slot.plan
+
     def type1(self, weights: np.ndarray) -> np.ndarray:
+        plan = self._plan(self.s1)
         out = np.empty((weights.shape[0], self.m), np.complex128)
         for i, v in enumerate(weights):
-            out[i] = self.t1.execute(np.ascontiguousarray(v, dtype=np.complex128))
+            out[i] = plan.execute(np.ascontiguousarray(v, dtype=np.complex128))  # type: ignore[attr-defined]
         return out
 
     def type2(self, coefs: np.ndarray) -> np.ndarray:
+        plan = self._plan(self.s2)
         out = np.empty((coefs.shape[0], self.n), np.complex128)
         for i, v in enumerate(coefs):
-            out[i] = self.t2.execute(np.ascontiguousarray(v, dtype=np.complex128))
+            out[i] = plan.execute(np.ascontiguousarray(v, dtype=np.complex128))  # type: ignore[attr-defined]
         return out
 
 
 class _Pixel:
     """One pixel's operator ``x ↦ G x`` over the plan's vector ν ``[0, f…, −f…]``: for
     conjugate-symmetric x (``x(−f) = conj x(f)``, a real flux; every iterate of the solve)
-    when the plan is :attr:`_Plan.symmetric`, for any x otherwise."""
+    when the plan is :attr:`_Plan.symmetric`, for any x otherwise.
 
-    def __init__(self, plan: _Plan, ticks: np.ndarray):
+    ``eps`` is the finufft tolerance of the set-up sums (G's entries and p) and of the
+    coupling's transforms unless :meth:`coupling` is given another (:func:`_refine` gives
+    each step the loosest its error budget allows; plans are made on first use).
+    """
+
+    def __init__(self, plan: _Plan, ticks: np.ndarray, eps: float | None = None):
         p = plan
         self.p = p
         t = ticks
         n = t.size
         w, d = p.w, p.d
+        eps = _NUFFT_EPS if eps is None else float(eps)
+        self.eps_coupling = eps
         gap = np.empty(n, np.int64)
         gap[:-1] = np.diff(t)
         gap[-1] = p.w_ticks - int(t[-1])
@@ -392,10 +445,18 @@ class _Pixel:
         x2 = word_to_radians(phase_words(t, *p.words[1])) if len(p.words) > 1 else np.zeros(n)
         self.x1, self.x2 = x1, x2
         e2 = np.exp(-1j * x2)
-        # probing sums on the L–L rows and the B–B row
-        wts = np.exp(-1j * np.outer(p.dcl, x2))
-        s_ll = _type1(x1, wts, p.dh.size, _NUFFT_EPS)
-        s_bb = _type1(x2, np.ones(n, np.complex128), p.dcb.size, _NUFFT_EPS)[0]
+        # e^{−icx₂}, c = 0 … 2C_L, by products (relative error ≤ c·ε)
+        pw = np.empty((2 * p.CL + 1, n), np.complex128)
+        pw[0] = 1.0
+        for c in range(1, 2 * p.CL + 1):
+            np.multiply(pw[c - 1], e2, out=pw[c])
+        # probing sums on the L–L rows Δc ≥ 0 (S(−ν) = conj S(ν): the rows Δc < 0 follow)
+        s_pos = _type1(x1, pw, p.dh.size, eps)
+        s_ll = np.empty((p.dcl.size, p.dh.size), np.complex128)
+        s_ll[2 * p.CL :] = s_pos
+        s_ll[: 2 * p.CL] = s_pos[:0:-1, ::-1].conj()
+        s_bb = _type1(x2, np.ones(n, np.complex128), p.dcb.size, eps)[0]
+        s_bb = 0.5 * (s_bb + s_bb[::-1].conj())  # exactly conjugate-symmetric
         g_ll = p.kw_ll - (1.0 / w) * p.kd_ll * s_ll
         g_bb = p.kw_bb - (1.0 / w) * p.kd_bb * s_bb
         for i, di in zip(self.irr, self.d_irr):  # cut-short dead intervals, exactly
@@ -404,7 +465,9 @@ class _Pixel:
             ph_bb = np.exp(-1j * p.dcb * x2[i])
             g_bb -= (1.0 / w) * ph_bb * (di * window_kernel(p.nu_bb * di) - p.kd_bb)
         self.g00 = complex(g_bb[2 * p.CB])
-        self.fg_ll = sfft.fft(_circ(g_ll, p.n_h), axis=-1)  # [4C_L+1, n_h]
+        fg_ll = sfft.fft(_circ(g_ll, p.n_h), axis=-1)  # [4C_L+1, n_h]
+        # the block-Toeplitz mixing ĝ(c − c′), gathered once: [rows c, 2C_L+1, n_h]
+        self.fg_mix = fg_ll[p.gidx[p.CL :] if p.symmetric else p.gidx]
         self.fg_bb = sfft.fft(_circ(g_bb, p.n_c))
         # measurements p at ν (own time): S(ν)/W
         b = np.empty(p.nu.size, np.complex128)
@@ -414,16 +477,37 @@ class _Pixel:
         # L–B weights: regular photons only (the cut-short ones are added one by one)
         self.reg = np.ones(n, bool)
         self.reg[self.irr] = False
-        cs = np.arange(-p.CL, p.CL + 1)
-        self.ec = np.exp(-1j * np.outer(cs, x2))  # e^{−icx₂}: [2C_L+1, N]
+        self.ec = np.concatenate([pw[p.CL : 0 : -1].conj(), pw[: p.CL + 1]])  # c = −C_L…C_L
         self.ec_reg = self.ec * self.reg[None, :]
         self.e2 = e2
         self.calls = 0
-        both = bool(p.fast.size and p.slow.size)  # else there is no L–B coupling to apply
-        self.nu_l = _Nufft(x1, 2 * p.H + 1 if both else 1, _NUFFT_EPS)
-        self.nu_b = _Nufft(x2, 2 * p.CB + 1 if both else 1, _NUFFT_EPS)
+        self._nu: dict[float, tuple[_Nufft, _Nufft]] = {}
+        self.eps_now = eps
+        self.eps_tiers = (eps, eps)
+        self._irr_terms: dict[int, tuple] = {}
         # ‖E_J x − E x‖ ≤ coupling_bound[J]·‖x‖ (Σ_i d_i/W ≤ N·d/W; irr exact)
         self.coupling_bound = (n * d / w) * p.rank_err
+
+    @property
+    def nu_l(self) -> _Nufft:
+        return self._plans()[0]
+
+    @property
+    def nu_b(self) -> _Nufft:
+        return self._plans()[1]
+
+    def _plans(self) -> tuple[_Nufft, _Nufft]:
+        """The fast and slow lines' transforms at :attr:`eps_now` (made on first use)."""
+        eps = _decade(self.eps_now)
+        got = self._nu.get(eps)
+        if got is None:
+            p = self.p
+            both = bool(p.fast.size and p.slow.size)  # else there is no L–B coupling
+            got = self._nu[eps] = (
+                _Nufft(self.x1, 2 * p.H + 1 if both else 1, eps, "fast"),
+                _Nufft(self.x2, 2 * p.CB + 1 if both else 1, eps, "slow"),
+            )
+        return got
 
     # ---- the parts of G: M = the L–L and B–B Toeplitz blocks, E = the L–B coupling
     def mv_ll(self, xl: np.ndarray) -> np.ndarray:
@@ -432,8 +516,16 @@ class _Pixel:
             return np.zeros(0, np.complex128)
         grid = np.zeros((2 * p.CL + 1, 2 * p.H + 1), np.complex128)
         grid[p.iL] = xl
+        if p.symmetric:  # rows c ≥ 0: X̂_{−c}(ω) = conj X̂_c(ω), y(−c, −h) = conj y(c, h)
+            fx = sfft.fft(_circ_in(grid[p.CL :], p.n_h), axis=-1)  # [C_L+1, n_h]
+            fx = np.concatenate([fx[:0:-1].conj(), fx])
+            fy = np.einsum("abn,bn->an", self.fg_mix, fx)
+            yp = _circ_out(sfft.ifft(fy, axis=-1), p.H)
+            grid[p.CL :] = yp
+            grid[: p.CL] = yp[:0:-1, ::-1].conj()
+            return grid[p.iL]
         fx = sfft.fft(_circ_in(grid, p.n_h), axis=-1)  # [2C_L+1, n_h]
-        fy = np.einsum("abn,bn->an", self.fg_ll[p.gidx], fx)
+        fy = np.einsum("abn,bn->an", self.fg_mix, fx)
         return _circ_out(sfft.ifft(fy, axis=-1), p.H)[p.iL]
 
     def mv_bb(self, xb: np.ndarray) -> np.ndarray:
@@ -443,17 +535,27 @@ class _Pixel:
         gb[at] = xb
         return sfft.ifft(self.fg_bb * sfft.fft(gb))[at]
 
-    def coupling(self, x: np.ndarray, rank: int) -> np.ndarray:
+    def coupling(
+        self,
+        x: np.ndarray,
+        rank: int,
+        rank_bl: int | None = None,
+        eps: tuple[float, float] | None = None,
+    ) -> np.ndarray:
         """``E x`` with the dead-interval kernel at ``rank`` SVD terms (all: exact to
-        :attr:`_Plan.rank_err`); the full-window part and cut-short intervals exactly."""
+        :attr:`_Plan.rank_err`), ``rank_bl`` of them for B ← L (default ``rank``), the
+        transforms of terms 0–1 and 2… at finufft tolerances ``eps`` (default both
+        :attr:`eps_coupling`); the full-window part and cut-short intervals exactly."""
         p = self.p
+        e0 = self.eps_coupling
+        self.eps_tiers = (e0, e0) if eps is None else (float(eps[0]), float(eps[1]))
         w = p.w
         y = np.zeros_like(x)
         if not (p.fast.size and p.slow.size):
             return y
         xl, xb = x[p.fast], x[p.slow]
         yl = self._lb(xb, rank)
-        yb = self._bl(xl, rank)
+        yb = self._bl(xl, rank if rank_bl is None else rank_bl)
         # full window, L–B and B–L (the Cauchy expansion)
         sb = p.powB @ xb  # Σ_k x_k ν_k^r
         sbv = p.powB @ (xb * p.vB.conj())
@@ -479,33 +581,59 @@ class _Pixel:
         self.calls += 1
         return self.mv_m(x) + self.coupling(x, self.p.R)
 
+    def _irr_term(self, j: int) -> tuple:
+        """The cut-short interval j's Taylor rows, fast-line phases and moments (cached)."""
+        got = self._irr_terms.get(j)
+        if got is None:
+            p = self.p
+            i, di = self.irr[j], self.d_irr[j]
+            fac = np.array([math.factorial(r) for r in range(p.R)])
+            tay = (2j * np.pi * p.nuB[None, :] * di) ** np.arange(p.R)[:, None] / fac[:, None]
+            ul = np.exp(-1j * (p.hL * self.x1[i] + p.cL * self.x2[i]))
+            got = (tay, ul, _moments(p.nuL * di, p.R), np.exp(1j * p.cB * self.x2[i]))
+            self._irr_terms[j] = got
+        return got
+
+    def _tiers(self, rank: int):  # type: ignore[no-untyped-def]
+        """Terms [0, 2) and [2, rank), each at its own finufft tolerance (:attr:`eps_tiers`:
+        a term's error scales with its σ_j, so the small ones may be coarse)."""
+        for j0, j1, eps in ((0, min(2, rank), self.eps_tiers[0]), (2, rank, self.eps_tiers[1])):
+            if j1 > j0:
+                self.eps_now = eps
+                yield j0, j1
+
     def _lb(self, xb: np.ndarray, rank: int) -> np.ndarray:
         """−(D x_B) on the fast lines (the kernel's SVD terms over the regular photons)."""
         p = self.p
         w, d = p.w, p.d
         out = np.zeros(p.fast.size, np.complex128)
-        if rank > 0:
-            coef = np.zeros((rank, 2 * p.CB + 1), np.complex128)
-            coef[:, p.iB] = p.V[:rank] * xb[None, :]
-            a = self.nu_b.type2(coef)  # [J, N]
+        for j0, j1 in self._tiers(rank):
+            r, U, V = j1 - j0, p.U[j0:j1], p.V[j0:j1]
+            coef = np.zeros((r, 2 * p.CB + 1), np.complex128)
+            coef[:, p.iB] = V * xb[None, :]
             if p.symmetric:  # real weights: rows c ≥ 0, then s(h, −c) = conj s(−h, c)
-                wts = (a.real[:, None, :] * self.ec_reg[None, p.CL :, :]).reshape(-1, self.n)
-                sp = self.nu_l.type1(wts).reshape(rank, p.CL + 1, -1)
-                s = np.empty((rank, 2 * p.CL + 1, sp.shape[-1]), np.complex128)
-                s[:, p.CL :] = sp
-                s[:, : p.CL] = sp[:, p.CL : 0 : -1, ::-1].conj()
+                # conjugate-symmetric coefficients: real a_j, two per transform (a + i a′)
+                coef = 0.5 * (coef + coef[:, ::-1].conj())
+                ab = self.nu_b.type2(_pack(coef))
+                a = np.empty((r, self.n))
+                a[0::2], a[1::2] = ab.real, ab[: r // 2].imag
+                a *= self.reg[None, :]
+                s = np.empty((r, 2 * p.CL + 1, 2 * p.H + 1), np.complex128)
+                s[:, p.CL] = _unpack(self.nu_l.type1(_pack(a)), r)  # row c = 0
+                if p.CL:
+                    wts = (a[:, None, :] * self.ec[None, p.CL + 1 :, :]).reshape(-1, self.n)
+                    sp = self.nu_l.type1(wts).reshape(r, p.CL, -1)
+                    s[:, p.CL + 1 :] = sp
+                    s[:, : p.CL] = sp[:, ::-1, ::-1].conj()
             else:
+                a = self.nu_b.type2(coef)  # [J, N]
                 wts = (a[:, None, :] * self.ec_reg[None, :, :]).reshape(-1, self.n)
-                s = self.nu_l.type1(wts).reshape(rank, 2 * p.CL + 1, -1)
-            out += (p.U[:rank] * s[:, p.iL[0], p.iL[1]]).sum(0) * (d / w)
-        for j, i in enumerate(self.irr):  # cut-short intervals with their own length
-            di = self.d_irr[j]
-            fac = np.array([math.factorial(r) for r in range(p.R)])
-            tay = (2j * np.pi * p.nuB[None, :] * di) ** np.arange(p.R)[:, None] / fac[:, None]
-            ai = tay @ (xb * np.exp(1j * p.cB * self.x2[i]))
-            ul = np.exp(-1j * (p.hL * self.x1[i] + p.cL * self.x2[i]))
-            mom = _moments(p.nuL * di, p.R)
-            out += (di / w) * ul * (mom * ai[:, None]).sum(0)
+                s = self.nu_l.type1(wts).reshape(r, 2 * p.CL + 1, -1)
+            out += (U * s[:, p.iL[0], p.iL[1]]).sum(0) * (d / w)
+        for j in range(self.irr.size):  # cut-short intervals with their own length
+            tay, ul, mom, ub = self._irr_term(j)
+            ai = tay @ (xb * ub)
+            out += (self.d_irr[j] / w) * ul * (mom * ai[:, None]).sum(0)
         return -out
 
     def _bl(self, xl: np.ndarray, rank: int) -> np.ndarray:
@@ -513,31 +641,53 @@ class _Pixel:
         p = self.p
         w, d = p.w, p.d
         out = np.zeros(p.slow.size, np.complex128)
-        if rank > 0:
+        for j0, j1 in self._tiers(rank):
+            r, U, V = j1 - j0, p.U[j0:j1], p.V[j0:j1]
             if p.symmetric:  # rows c ≥ 0: the row −c transforms to the conjugate of row c
                 pc = p.pos_c
-                coef = np.zeros((rank, p.CL + 1, 2 * p.H + 1), np.complex128)
-                coef[:, p.iL[0][pc] - p.CL, p.iL[1][pc]] = p.U[:rank, pc].conj() * xl[None, pc]
-                v = self.nu_l.type2(coef.reshape(-1, 2 * p.H + 1)).reshape(rank, p.CL + 1, -1)
-                bi = v[:, 0].real + 2 * (v[:, 1:] * self.ec[None, p.CL + 1 :].conj()).sum(1).real
-                bi = bi * self.reg[None, :]  # [J, N], real
+                coef = np.zeros((r, p.CL + 1, 2 * p.H + 1), np.complex128)
+                coef[:, p.iL[0][pc] - p.CL, p.iL[1][pc]] = U[:, pc].conj() * xl[None, pc]
+                # row c = 0 is conjugate-symmetric in h: its transforms are real, two at once
+                c0 = 0.5 * (coef[:, 0] + coef[:, 0, ::-1].conj())
+                v0 = self.nu_l.type2(_pack(c0))
+                bi = np.empty((r, self.n))
+                bi[0::2], bi[1::2] = v0.real, v0[: r // 2].imag
+                if p.CL:
+                    v = self.nu_l.type2(coef[:, 1:].reshape(-1, 2 * p.H + 1))
+                    v = v.reshape(r, p.CL, -1)
+                    bi += 2 * (v * self.ec[None, p.CL + 1 :].conj()).sum(1).real
+                bi *= self.reg[None, :]  # [J, N], real
+                s = _unpack(self.nu_b.type1(_pack(bi)), r)[:, p.iB]  # [J, |B|]
             else:
-                coef = np.zeros((rank, 2 * p.CL + 1, 2 * p.H + 1), np.complex128)
-                coef[:, p.iL[0], p.iL[1]] = p.U[:rank].conj() * xl[None, :]
+                coef = np.zeros((r, 2 * p.CL + 1, 2 * p.H + 1), np.complex128)
+                coef[:, p.iL[0], p.iL[1]] = U.conj() * xl[None, :]
                 v = self.nu_l.type2(coef.reshape(-1, 2 * p.H + 1))
-                v = v.reshape(rank, 2 * p.CL + 1, -1)
+                v = v.reshape(r, 2 * p.CL + 1, -1)
                 bi = (v * self.ec.conj()[None, :, :]).sum(1) * self.reg[None, :]  # [J, N]
-            s = self.nu_b.type1(bi)[:, p.iB]  # [J, |B|]
-            out += (p.V[:rank].conj() * s).sum(0) * (d / w)
-        for j, i in enumerate(self.irr):
-            di = self.d_irr[j]
-            fac = np.array([math.factorial(r) for r in range(p.R)])
-            tay = (2j * np.pi * p.nuB[None, :] * di) ** np.arange(p.R)[:, None] / fac[:, None]
-            ul = np.exp(1j * (p.hL * self.x1[i] + p.cL * self.x2[i]))
-            bi_ = (_moments(p.nuL * di, p.R).conj() * (xl * ul)[None, :]).sum(1)  # [R]
-            ub = np.exp(-1j * p.cB * self.x2[i])
-            out += (di / w) * ub * (tay.conj() * bi_[:, None]).sum(0)
+                s = self.nu_b.type1(bi)[:, p.iB]  # [J, |B|]
+            out += (V.conj() * s).sum(0) * (d / w)
+        for j in range(self.irr.size):
+            tay, ul, mom, ub = self._irr_term(j)
+            bi_ = (mom.conj() * (xl * ul.conj())[None, :]).sum(1)  # [R]
+            out += (self.d_irr[j] / w) * ub.conj() * (tay.conj() * bi_[:, None]).sum(0)
         return -out
+
+
+def _pack(v: np.ndarray) -> np.ndarray:
+    """Rows 2m and 2m+1 as ``v[2m] + i·v[2m+1]`` (a last odd row alone)."""
+    out = v[0::2].astype(np.complex128)
+    out[: v.shape[0] // 2] += 1j * v[1::2]
+    return out
+
+
+def _unpack(t: np.ndarray, rank: int) -> np.ndarray:
+    """Type-1 transforms of real rows from those of :func:`_pack`'s pairs: modes −M…M,
+    ``T(u)_k = (P_k + conj P_{−k})/2``, ``T(u′)_k = (P_k − conj P_{−k})/(2i)``."""
+    rc = t[:, ::-1].conj()
+    out = np.empty((rank, t.shape[1]), np.complex128)
+    out[0::2] = 0.5 * (t + rc)
+    out[1::2] = (-0.5j * (t - rc))[: rank // 2]
+    return out
 
 
 def _circ_in(grid: np.ndarray, n: int) -> np.ndarray:
@@ -555,17 +705,100 @@ def _circ_out(full: np.ndarray, hh: int) -> np.ndarray:
     return np.concatenate([full[..., n - hh :], full[..., : hh + 1]], axis=-1)
 
 
+def _cg_res(
+    mv: Callable[[np.ndarray], np.ndarray],
+    b: np.ndarray,
+    rtol: float,
+    maxiter: int,
+    lanczos: bool = True,
+) -> tuple[np.ndarray, np.ndarray, int, tuple[float, float]]:
+    """CG on ``M x = b`` from 0: x, its (recursive) residual ``b − M x``, the iterations and
+    the Lanczos extreme eigenvalues (as :func:`probing.deadtime._cg`)."""
+    x = np.zeros_like(b)
+    r = b.copy()
+    z = r.copy()
+    rr = float(np.vdot(r, r).real)
+    bnorm = math.sqrt(rr)
+    alphas: list[float] = []
+    betas: list[float] = []
+    if bnorm == 0:
+        return x, r, 0, (1.0, 1.0)
+    while len(alphas) < maxiter:
+        az = mv(z)
+        den = float(np.vdot(z, az).real)
+        if den <= 0:
+            break
+        a = rr / den
+        x += a * z
+        r -= a * az
+        rr_new = float(np.vdot(r, r).real)
+        alphas.append(a)
+        betas.append(rr_new / rr)
+        rr = rr_new
+        if math.sqrt(rr) <= rtol * bnorm:
+            break
+        z = r + betas[-1] * z
+    n = len(alphas)
+    if n == 0 or not lanczos:
+        return x, r, n, (1.0, 1.0)
+    diag = np.array([1.0 / alphas[i] + (betas[i - 1] / alphas[i - 1] if i else 0.0)
+                     for i in range(n)])  # fmt: skip
+    off = np.array([math.sqrt(max(betas[i], 0.0)) / alphas[i] for i in range(n - 1)])
+    ev = np.linalg.eigvalsh(np.diag(diag) + np.diag(off, 1) + np.diag(off, -1))
+    return x, r, n, (float(ev.max()), float(ev.min()))
+
+
+def _step_terms(
+    op: _Pixel, delta: np.ndarray, budget: float
+) -> tuple[list[int], tuple[float, float], float]:
+    """One refinement step's SVD terms per direction, finufft tolerances and error bound.
+
+    Each direction has ``budget``: L ← B acts on δ_B, B ← L on δ_L (bounded by
+    ``bound(J)·‖δ_part‖``).  Terms 0–1 and 2… (operator norms ≤ bound(0), bound(2)) run at
+    the loosest tolerance that keeps their error (``eps·bound·‖δ‖``, finufft's relative to
+    the largest the terms can be) a twentieth of the budget.
+    """
+    p = op.p
+    bound = op.coupling_bound
+    dns = [float(np.linalg.norm(delta[part])) for part in (p.slow, p.fast)]
+    b0, b2 = float(bound[0]), float(bound[min(2, p.R)])
+    tiers = []
+    for b_t in (b0, b2):
+        top = max(dns) * b_t
+        tiers.append(_decade(min(max(0.05 * budget / top if top > 0 else 1e-3, 1e-12), 1e-3)))
+    ranks, err = [], 0.0
+    for dn in dns:
+        for rank in range(p.R + 1):
+            nerr = tiers[0] * b0 * min(rank, 2) + tiers[1] * b2 * max(rank - 2, 0)
+            if (float(bound[rank]) + nerr) * dn <= budget or rank == p.R:
+                break
+        ranks.append(rank)
+        err += (float(bound[rank]) + nerr) * dn
+    return ranks, (tiers[0], tiers[1]), err
+
+
 def _refine(
-    op: _Pixel, tol: float, kappa: float, floor: float, maxit: int
+    op: _Pixel,
+    tol: float,
+    kappa: float,
+    floor: float,
+    maxit: int,
+    noise: float | None = None,
 ) -> tuple[np.ndarray, int, float, int] | None:
     """Solve ``G C = p`` by iterative refinement on the block-diagonal part.
 
     ``M = G_LL ⊕ G_BB`` is inverted by CG with FFT products (cheap); the coupling ``E``
     (the expensive NUFFT terms) is applied once per step, to the step's correction only,
-    with the fewest SVD terms whose error bound keeps the residual's error below
-    ``0.1·tol·‖p‖``.  The residual ``p − M x − Σ E δ_k`` is exact up to those bounds, so
-    the loop stops at a true relative residual ≤ tol.  Returns None (the caller then runs
-    plain CG on G) when M is ill-posed (cond > κ or λ_min < floor) or the steps do not
+    with the fewest SVD terms whose error bound fits a quarter of what is left of the
+    budget ``0.75·tol·‖p‖``, in each direction (L ← B bounded by ‖δ_B‖, B ← L by ‖δ_L‖).
+    The residual ``p − M x − Σ E δ_k`` is carried from the CG's own residuals and
+    recomputed exactly before the loop stops, so the loop stops at a true relative residual
+    ≤ tol (up to those bounds and finufft's tolerance, charged as ``eps·bound(0)·‖δ‖``).
+    With ``noise`` the pixel's tolerance is raised to ``noise·λ̂/2·σ/‖p‖`` (σ = √(N/2)/W,
+    the shot noise of a coefficient's real or imaginary part; λ̂ the Lanczos estimate of
+    λ_min(M)): the solution's error ``‖C − C*‖ ≤ ‖res‖/λ_min`` is then below ``noise·σ``.
+    Returns None (the caller then runs plain CG on G) when M is ill-posed (cond > κ or
+    λ_min < floor) or the steps do not
     contract by 2 (a strong coupling).
     """
     p = op.p
@@ -575,46 +808,51 @@ def _refine(
         return np.zeros_like(b), 0, 1.0, 0
     ext = [np.inf, 0.0]
 
-    def minv(r: np.ndarray, rtol: float) -> tuple[np.ndarray, int]:
+    def minv(r: np.ndarray, rtol: float, first: bool = False) -> tuple[np.ndarray, np.ndarray, int]:
         x = np.zeros_like(r)
+        s = r.copy()
         its = 0
         for idx, mv in ((p.fast, op.mv_ll), (p.slow, op.mv_bb)):
             if idx.size:
-                xi, it, (lmax, lmin) = _cg(mv, r[idx], 0.0, rtol, maxit)
-                x[idx] = xi
+                xi, si, it, (lmax, lmin) = _cg_res(mv, r[idx], rtol, maxit, lanczos=first)
+                x[idx], s[idx] = xi, si
                 its += it
-                if it > 1:
+                if first and it > 1:
                     ext[0], ext[1] = min(ext[0], lmin), max(ext[1], lmax)
-        return x, its
+        return x, s, its
 
-    x, its = minv(b, 1e-8)
+    x, s, its = minv(b, max(1e-2 * tol, 1e-6) if noise is None else 1e-4, first=True)
     lmax, lmin = ext[1], ext[0]
     if not math.isfinite(lmin) or lmax <= 0:
         return None
     cond = float(min(lmax / max(lmin, lmax * np.finfo(float).eps), 1 / np.finfo(float).eps))
     if cond > kappa or lmin < floor:
         return None
+    if noise is not None:
+        sigma = math.sqrt(op.n / 2) / p.w
+        tol = max(tol, float(noise) * 0.5 * lmin * sigma / bn)
     e = np.zeros_like(b)
     delta = x
     r_prev = math.inf
     n_coupling = 0
     err = 0.0  # bound on ‖Σ_k (E − E_J) δ_k‖: the computed residual's distance to the true
     for _ in range(50):
-        dn = float(np.linalg.norm(delta))
-        budget = 0.25 * tol * bn if err < 0.5 * tol * bn else 0.0  # spent: full rank
-        ok = np.flatnonzero(op.coupling_bound * dn <= budget)
-        rank = int(ok[0]) if ok.size else p.R
-        e += op.coupling(delta, rank)
-        err += float(op.coupling_bound[rank]) * dn
-        n_coupling += rank
-        r = b - op.mv_m(x) - e
+        ranks, tiers, step_err = _step_terms(op, delta, 0.25 * (0.75 * tol * bn - err))
+        ed = op.coupling(delta, ranks[0], ranks[1], tiers)
+        e += ed
+        err += step_err
+        n_coupling += max(ranks)  # terms of the step (its larger direction)
+        r = s - ed  # = p − M x − e, from the CG's residual
         rn = float(np.linalg.norm(r))
         if rn + err <= tol * bn:
-            break
+            r = b - op.mv_m(x) - e  # the true residual
+            rn = float(np.linalg.norm(r))
+            if rn + err <= tol * bn:
+                break
         if rn > 0.5 * r_prev:
             return None
         r_prev = rn
-        delta, it = minv(r, min(1e-3, max(0.1 * tol * bn / rn, 1e-15)))
+        delta, s, it = minv(r, min(1e-3, max(0.1 * tol * bn / rn, 1e-15)))
         its += it
         x = x + delta
     return x, its, cond, n_coupling
@@ -632,6 +870,7 @@ def compensate_pixels(
     workers: int = 1,
     progress: Callable[[int, int], object] | None = None,
     refine: bool = True,
+    noise: float | None = None,
 ) -> PixelDeadTime:
     """Dead-time compensated coefficients of every pixel at a lattice set (module docstring).
 
@@ -653,6 +892,10 @@ def compensate_pixels(
         Relative CG residual; also bounds the Taylor and full-window expansion remainders.
     workers : int
         Threads sharing the pixels.
+    noise : float, optional
+        Stop each pixel's solve once its error is below this fraction of the pixel's shot
+        noise, in ℓ2 over the whole vector (:func:`_refine`; ``fluxprobe image`` uses 1e-2)
+        rather than at ``tol`` alone; ``tol`` stays the floor.
 
     Returns
     -------
@@ -664,6 +907,8 @@ def compensate_pixels(
     why = lattice_applicable(fset, d, tol=tol)
     if why is not None:
         raise InputError(f"lattice dead-time compensation: {why}")
+    if noise is not None and not (math.isfinite(float(noise)) and 0 < float(noise) < 1):
+        raise InputError(f"noise must be a fraction of the shot noise in (0, 1), got {noise!r}")
     kappa = float(max_condition)
     t0 = time.perf_counter()
     q = exact_resolution(resolution_s)
@@ -686,7 +931,7 @@ def compensate_pixels(
         if t.size >= 2:
             op = _Pixel(plan, t)
             floor = op.active / t.size
-            got = _refine(op, tol, kappa, floor, maxit) if refine else None
+            got = _refine(op, tol, kappa, floor, maxit, noise) if refine else None
             if got is not None:
                 c, it, k, nc = got
                 mu = 0.0
@@ -722,6 +967,7 @@ def compensate_pixels(
         "taylor_degree": plan.R,
         "window_terms": plan.Rw,
         "tol": tol,
+        "noise": noise,
         "workers": n_workers,
         "coupling_terms": ranks.tolist(),
         "seconds": time.perf_counter() - t0,
