@@ -432,15 +432,7 @@ class FluxFunction:
             photons/s.
         """
         if self.shown is not None and not sharp:
-            y = self.shown.grid_means(start, step_s, n, eps=eps)
-            if (prod := self._product(sharp)) is not None:  # mean(E·P) ≈ mean(E)·mean(P)
-                env, pulse = prod  # as in integrate
-                y = y + (
-                    env.grid_means(start, step_s, n, eps=eps)
-                    * pulse.grid_means(start, step_s, n, eps=eps)
-                    / self.dc
-                )
-            return y
+            return self._shown_grid_means(start, step_s, n, eps)
         n = int(n)
         if n < 1:
             raise InputError(f"grid_means: n must be >= 1, got {n}")
@@ -450,8 +442,6 @@ class FluxFunction:
         k = self.frequencies.size
         if k == 0:
             return np.full(n, self.dc)
-        import finufft  # deferred: heavy (finufft, a native library)
-
         sn, sd = step.numerator, step.denominator
         frac = _frac_products(self.frequencies, sn, sd)  # frac(f·Δ), exact
         fd = self.frequencies * float(step)
@@ -468,17 +458,22 @@ class FluxFunction:
                 if i0 == 0
                 else c0 * np.exp(2j * np.pi * _frac_products(self.frequencies, i0 * sn, sd))
             )
-            if m * k <= 1 << 15:  # tiny: the direct sum is cheaper than a NUFFT plan
-                vals = np.exp(1j * np.outer(np.arange(m), x)) @ c
-            else:
-                # modes j − m//2 for j = 0 … m−1: shift the coefficients by e^{i(m//2)x}
-                h = m // 2
-                e = achievable(eps, m)  # never below finufft's floor for m modes
-                vals = finufft.nufft1d1(
-                    x, c * np.exp(1j * h * x), m, eps=e, isign=1, modeord=0, nthreads=1
-                )
-            out[i0 : i0 + m] = self.dc + 2.0 * vals.real
+            out[i0 : i0 + m] = self.dc + 2.0 * _phase_steps(x, c, m, eps).real
         return out
+
+    def _shown_grid_means(self, start, step_s, n: int, eps: float) -> np.ndarray:
+        """:meth:`grid_means` of the shown flux: its kernel-weighted terms, plus the
+        envelope × pulse product of modulated combs (mean(E·P) ≈ mean(E)·mean(P), as in
+        :meth:`integrate`)."""
+        y = self.shown.grid_means(start, step_s, n, eps=eps)
+        if (prod := self._product(False)) is not None:
+            env, pulse = prod
+            y = y + (
+                env.grid_means(start, step_s, n, eps=eps)
+                * pulse.grid_means(start, step_s, n, eps=eps)
+                / self.dc
+            )
+        return y
 
     def to_lines(self) -> list[dict]:
         return [
@@ -531,3 +526,16 @@ def window_means(flux: FluxFunction, t0, t1, n: int, *, sharp: bool = False):
     if not dt > 0:
         raise InputError(f"window [{t0}, {t1}] s is too narrow for {n} frames")
     return dt, flux.grid_means(a, step, n, sharp=sharp)
+
+
+def _phase_steps(x: np.ndarray, c: np.ndarray, m: int, eps: float) -> np.ndarray:
+    """``Σ_k c_k·e^{i·j·x_k}`` for ``j = 0 … m−1``: a direct sum where it is tiny, else one
+    type-1 NUFFT (modes ``j − m//2``, the coefficients shifted by ``e^{i(m//2)x}``) at a
+    tolerance finufft accepts for ``m`` modes."""
+    if m * x.size <= 1 << 15:  # tiny: the direct sum is cheaper than a NUFFT plan
+        return np.exp(1j * np.outer(np.arange(m), x)) @ c
+    import finufft  # deferred: heavy (finufft, a native library)
+
+    h = m // 2
+    e = achievable(eps, m)  # never below finufft's floor for m modes
+    return finufft.nufft1d1(x, c * np.exp(1j * h * x), m, eps=e, isign=1, modeord=0, nthreads=1)

@@ -40,7 +40,6 @@ KNOWN: set[str] = {
     "probing/imaging/deadtime.py::_Plan.__init__",
     "probing/imaging/deadtime.py::compensate_pixels",
     "probing/display/lowband.py::show_low_band",
-    "probing/flux.py::FluxFunction.grid_means",
     "cli/commands/bench.py::run",
     "cli/commands/demo.py::run",
     "cli/commands/probe.py::run",
