@@ -146,21 +146,8 @@ def estimate_refresh_rate(
             "no detected line at or above the refresh-rate search range "
             f"{lo:.6g}–{hi:.6g} Hz: cannot estimate the projector's rate"
         )
-    # coarse grid: the k-th harmonic moves by k·step, keep it within tol for k ≤ K
     kmax = first_harmonics
-    sel = f <= (kmax + 0.5) * hi
-    fs, es = f[sel], e[sel]
-    step = tol_hz / kmax
-    grid = np.arange(lo, hi + step, step)
-    score = np.zeros(grid.size)
-    for i in range(0, grid.size, 2048):
-        g = grid[i : i + 2048, None]
-        k = np.rint(fs[None, :] / g)
-        hit = (k >= 1) & (np.abs(fs[None, :] - k * g) <= tol_hz)
-        score[i : i + 2048] = hit @ es
-    if not np.any(score > 0):
-        raise InputError("no detected line lies on a harmonic of a rate in the search range")
-    rate = float(grid[int(np.argmax(score))])
+    rate = _coarse_rate(f, e, lo, hi, tol_hz, kmax)
     sigma_line = tol_hz / 2.0
     # least squares over matched harmonics, growing k while k·σ_f stays within tol
     ktop = kmax
@@ -189,6 +176,24 @@ def estimate_refresh_rate(
         "energy_fraction": float(e[hit].sum() / e.sum()) if e.sum() > 0 else 0.0,
         "search_hz": [lo, hi],
     }
+
+
+def _coarse_rate(f, e, lo: float, hi: float, tol_hz: float, kmax: int) -> float:
+    """The grid rate in ``[lo, hi]`` whose first ``kmax`` harmonics hold the most line
+    energy ``e`` within ``tol_hz`` (the k-th harmonic moves by k·step: step = tol/kmax)."""
+    sel = f <= (kmax + 0.5) * hi
+    fs, es = f[sel], e[sel]
+    step = tol_hz / kmax
+    grid = np.arange(lo, hi + step, step)
+    score = np.zeros(grid.size)
+    for i in range(0, grid.size, 2048):
+        g = grid[i : i + 2048, None]
+        k = np.rint(fs[None, :] / g)
+        hit = (k >= 1) & (np.abs(fs[None, :] - k * g) <= tol_hz)
+        score[i : i + 2048] = hit @ es
+    if not np.any(score > 0):
+        raise InputError("no detected line lies on a harmonic of a rate in the search range")
+    return float(grid[int(np.argmax(score))])
 
 
 # ----------------------------------------------------------------------------- 3. fold

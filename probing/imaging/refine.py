@@ -239,6 +239,12 @@ def refine_set(
                 stages=info["stages"],
             )
         record.append(entry)
+    return _with_fundamentals(fset, new, record)
+
+
+def _with_fundamentals(fset: FrequencySet, new: np.ndarray, record: list) -> FrequencySet:
+    """``fset`` with refined fundamentals ``new``: lattice frequencies ``orders @ new``
+    (re-sorted, those ≤ 0 dropped), off-lattice ones kept, ``record`` in its provenance."""
     on = fset.on_lattice
     freqs = fset.frequencies.copy()
     freqs[on] = fset.orders[on].astype(np.float64) @ new
