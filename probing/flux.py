@@ -461,10 +461,13 @@ class FluxFunction:
             out[i0 : i0 + m] = self.dc + 2.0 * _phase_steps(x, c, m, eps).real
         return out
 
-    def _shown_grid_means(self, start, step_s, n: int, eps: float) -> np.ndarray:
+    def _shown_grid_means(
+        self, start: float | Fraction | str, step_s: float | Fraction, n: int, eps: float
+    ) -> np.ndarray:
         """:meth:`grid_means` of the shown flux: its kernel-weighted terms, plus the
         envelope × pulse product of modulated combs (mean(E·P) ≈ mean(E)·mean(P), as in
         :meth:`integrate`)."""
+        assert self.shown is not None  # the caller's branch
         y = self.shown.grid_means(start, step_s, n, eps=eps)
         if (prod := self._product(False)) is not None:
             env, pulse = prod

@@ -178,7 +178,9 @@ def estimate_refresh_rate(
     }
 
 
-def _coarse_rate(f, e, lo: float, hi: float, tol_hz: float, kmax: int) -> float:
+def _coarse_rate(
+    f: np.ndarray, e: np.ndarray, lo: float, hi: float, tol_hz: float, kmax: int
+) -> float:
     """The grid rate in ``[lo, hi]`` whose first ``kmax`` harmonics hold the most line
     energy ``e`` within ``tol_hz`` (the k-th harmonic moves by k·step: step = tol/kmax)."""
     sel = f <= (kmax + 0.5) * hi

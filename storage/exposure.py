@@ -123,6 +123,21 @@ def measured_exposure(
         seconds, source = setting, SET_TAG
     else:
         seconds, source = end, LAST_RECORD
+    _warn_disagreements(
+        path, end, seconds, source, (stop_after_ms, stop), (acquisition_ms, setting)
+    )
+    ticks = math.ceil(seconds / q)
+    if last_photon_tick is not None:
+        ticks = max(ticks, int(last_photon_tick) + 1)
+    return MeasuredExposure(int(ticks), source, int(record_end_ticks))
+
+
+def _warn_disagreements(path, end: Fraction, seconds: Fraction, source: str, stop_pair, set_pair):
+    """The warnings of :func:`measured_exposure`: a header time that disagrees with the
+    records, a measurement stopped before its setting, a header time that is no positive
+    time in ms.  ``stop_pair``, ``set_pair``: ``(raw, parsed)`` of ``TTResult_StopAfter``
+    and ``MeasDesc_AcquisitionTime``."""
+    (stop_after_ms, stop), (acquisition_ms, setting) = stop_pair, set_pair
     if stop is not None and source != STOP_TAG:
         log.warning(
             "%s: %s = %s disagrees with the records (last record at %s); exposure %s from %s",
@@ -167,7 +182,3 @@ def measured_exposure(
                 _fmt(seconds),
                 source,
             )
-    ticks = math.ceil(seconds / q)
-    if last_photon_tick is not None:
-        ticks = max(ticks, int(last_photon_tick) + 1)
-    return MeasuredExposure(int(ticks), source, int(record_end_ticks))

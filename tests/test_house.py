@@ -63,7 +63,6 @@ KNOWN: set[str] = {
     "probing/scan.py::fluxrec",
     "server/jobs.py::JobRunner._run",
     "server/uploads.py::receive_upload",
-    "storage/exposure.py::measured_exposure",
     "storage/imaging.py::render_frames",
     "storage/ptu.py::read_ptu",
     "storage/ptu.py::write_ptu",
