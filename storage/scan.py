@@ -392,23 +392,8 @@ class ScanWriter(StoreWriter):
                     f"store {self.path}: pixels must be written in scan "
                     f"order: expected pixel {self._done}, got {i}"
                 )
-            t = np.asarray(ticks)
             what = f"store {self.path} pixel {i}"
-            if t.ndim != 1 or (t.size and t.dtype.kind not in "iu"):
-                raise InputError(f"{what}: ticks must be a 1-D integer array")
-            t = np.ascontiguousarray(t, dtype=np.int64)
-            if t.size:
-                if t.min() < 0:
-                    raise StreamError(f"{what}: negative tick {t.min()}")
-                dec = np.flatnonzero(np.diff(t) < 0)
-                if dec.size:
-                    j = int(dec[0]) + 1
-                    raise StreamError(f"{what}: ticks not sorted at index {j}")
-                if t[-1] >= self.dwell_ticks:
-                    raise StreamError(
-                        f"{what}: tick {t[-1]} lies beyond the dwell time of "
-                        f"{self.dwell_ticks} ticks"
-                    )
+            t = self._check_ticks(what, ticks)
             if position is not None:
                 try:
                     x, y = (float(v) for v in position)
@@ -433,6 +418,26 @@ class ScanWriter(StoreWriter):
             self._done = i + 1
             if self._ticks.n_pending >= 8 * self._ticks.chunk:
                 self._flush_locked()
+
+    def _check_ticks(self, what: str, ticks) -> np.ndarray:
+        """A pixel's photon ticks as int64, or one clear error: 1-D integers, sorted,
+        ``0 <= tick < dwell_ticks``."""
+        t = np.asarray(ticks)
+        if t.ndim != 1 or (t.size and t.dtype.kind not in "iu"):
+            raise InputError(f"{what}: ticks must be a 1-D integer array")
+        t = np.ascontiguousarray(t, dtype=np.int64)
+        if t.size:
+            if t.min() < 0:
+                raise StreamError(f"{what}: negative tick {t.min()}")
+            dec = np.flatnonzero(np.diff(t) < 0)
+            if dec.size:
+                j = int(dec[0]) + 1
+                raise StreamError(f"{what}: ticks not sorted at index {j}")
+            if t[-1] >= self.dwell_ticks:
+                raise StreamError(
+                    f"{what}: tick {t[-1]} lies beyond the dwell time of {self.dwell_ticks} ticks"
+                )
+        return t
 
     def _check_markers(self, what, ticks, channels) -> tuple[np.ndarray, np.ndarray]:
         if ticks is None or np.size(ticks) == 0:

@@ -70,7 +70,6 @@ KNOWN: set[str] = {
     "storage/results.py::write_results",
     "storage/scan.py::ScanWriter.__init__",
     "storage/scan.py::ScanWriter.__init__.build",
-    "storage/scan.py::ScanWriter.write_pixel",
 }
 
 
