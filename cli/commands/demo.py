@@ -66,9 +66,7 @@ def builtin_scene_path(name: str = "figure1"):
 
 
 def run(args: argparse.Namespace) -> int:
-    import numpy as np  # deferred: fast CLI startup, heavy (numpy)
 
-    from fluxprobe.probing.flux import FluxFunction  # deferred: fast CLI startup
     from fluxprobe.probing.nufft import NufftSettings  # deferred: fast CLI startup
     from fluxprobe.probing.plan import parse_band  # deferred: fast CLI startup
     from fluxprobe.probing.scan import fluxrec  # deferred: fast CLI startup
@@ -86,18 +84,7 @@ def run(args: argparse.Namespace) -> int:
         f"simulated {stream.n:,} timestamps over {stream.exposure_s:g} s "
         f"({time.perf_counter() - t0:.2f} s)"
     )
-    np.save(out / "stream.npy", stream.ticks)
-    (out / "stream.json").write_text(
-        json.dumps(
-            {
-                "resolution_s": stream.resolution_s,
-                "exposure_s": stream.exposure_s,
-                "n_timestamps": stream.n,
-                "scene": scene.model_dump(mode="json"),
-            },
-            indent=1,
-        )
-    )
+    _save_stream(out, scene, stream)
     fmax = 500e6 if args.quick else args.high_band_max
     bands = [parse_band("0:3e6"), parse_band(f"3e6:{fmax:g}@0.1")]
     bar = Progress("probe", enabled=False if args.quiet else None)
@@ -132,31 +119,7 @@ def run(args: argparse.Namespace) -> int:
     )
 
     sharp = bool(getattr(args, "sharp", False))
-
-    def truth_flux(t, fc):
-        # the truth under the same anti-aliasing as the panel: brick wall (sharp) or
-        # sinc² smoothing (shown); at 1.8 THz the analytic flux itself
-        if fc > 100e9:
-            return scene.detected_flux(t)
-        d, ls = scene.detected_lines(fc)
-        ff = FluxFunction.from_lines(d, ls)
-        if not sharp:
-            ff = ff.smooth(fc)
-        t = np.asarray(t)
-        return ff.evaluate(t - t[0], origin=repr(float(t[0])))
-
-    center = 0.500983 if stream.exposure_s >= 1.0 else stream.exposure_s / 2
-    panels = plots.plot_timescales(
-        flux,
-        out / "timescales.png",
-        windows=[stream.exposure_s, 5.5e-3, 1e-6, 2.7e-9],
-        center_s=center,
-        cutoffs_hz=[5e3, 100e3, 5e9, 1.8e12],
-        exposure_s=stream.exposure_s,
-        truth=truth_flux,
-        title="Reconstructed flux at four timescales (probing vs simulator truth)",
-        sharp=sharp,
-    )
+    panels = _timescales(scene, stream, flux, out / "timescales.png", sharp)
     summary["timescales"] = panels
     summary["shown"] = "sharp: may ring below zero" if sharp else flux.label
     write_json(out / "summary.json", summary)
@@ -171,6 +134,59 @@ def run(args: argparse.Namespace) -> int:
     )
     say(f"wrote {out}/spectrum.png, {out}/timescales.png, {out}/result.json")
     return 0
+
+
+def _save_stream(out: Path, scene, stream) -> None:
+    """``stream.npy`` (the ticks) and ``stream.json`` (tick, exposure, count, the scene)."""
+    import numpy as np  # deferred: fast CLI startup, heavy (numpy)
+
+    np.save(out / "stream.npy", stream.ticks)
+    (out / "stream.json").write_text(
+        json.dumps(
+            {
+                "resolution_s": stream.resolution_s,
+                "exposure_s": stream.exposure_s,
+                "n_timestamps": stream.n,
+                "scene": scene.model_dump(mode="json"),
+            },
+            indent=1,
+        )
+    )
+
+
+def _timescales(scene, stream, flux, path, sharp: bool) -> list[dict]:
+    """The demo's four-timescale figure against the simulator's truth under each panel's
+    own anti-aliasing; the panels' statistics (:func:`plots.plot_timescales`)."""
+    import numpy as np  # deferred: fast CLI startup, heavy (numpy)
+
+    from fluxprobe.probing.flux import FluxFunction  # deferred: fast CLI startup
+
+    from .. import plots  # deferred: fast CLI startup
+
+    def truth_flux(t, fc):
+        # the truth under the same anti-aliasing as the panel: brick wall (sharp) or
+        # sinc² smoothing (shown); at 1.8 THz the analytic flux itself
+        if fc > 100e9:
+            return scene.detected_flux(t)
+        d, ls = scene.detected_lines(fc)
+        ff = FluxFunction.from_lines(d, ls)
+        if not sharp:
+            ff = ff.smooth(fc)
+        t = np.asarray(t)
+        return ff.evaluate(t - t[0], origin=repr(float(t[0])))
+
+    center = 0.500983 if stream.exposure_s >= 1.0 else stream.exposure_s / 2
+    return plots.plot_timescales(
+        flux,
+        path,
+        windows=[stream.exposure_s, 5.5e-3, 1e-6, 2.7e-9],
+        center_s=center,
+        cutoffs_hz=[5e3, 100e3, 5e9, 1.8e12],
+        exposure_s=stream.exposure_s,
+        truth=truth_flux,
+        title="Reconstructed flux at four timescales (probing vs simulator truth)",
+        sharp=sharp,
+    )
 
 
 def _compare(flux, dc_true, truth, res) -> dict:
