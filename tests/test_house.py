@@ -41,7 +41,6 @@ KNOWN: set[str] = {
     "probing/imaging/deadtime.py::compensate_pixels",
     "probing/display/lowband.py::show_low_band",
     "cli/commands/bench.py::run",
-    "cli/commands/probe.py::run",
     "cli/plots.py::_draw_timescales",
     "cli/plots.py::plot_timescales",
     "probing/comb.py::comb_coefficients",

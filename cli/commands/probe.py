@@ -16,6 +16,9 @@ from ._common import read_frequencies as read
 if TYPE_CHECKING:
     import numpy as np
 
+    from fluxprobe.probing.pipeline import ProbeRequest
+    from fluxprobe.probing.stream import Stream
+
 from ._common import (
     DEFAULT_CAP,
     HelpText,
@@ -222,48 +225,19 @@ def _warn(result: dict) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from fluxprobe.probing.pipeline import ProbeRequest, run_probe  # deferred: fast CLI startup
+    from fluxprobe.probing.pipeline import run_probe  # deferred: fast CLI startup
 
     # deferred: fast CLI startup
-    from fluxprobe.storage.pipeline import DEFAULT_MAX_FREQUENCIES, check_work
+    from fluxprobe.storage.pipeline import DEFAULT_MAX_FREQUENCIES
 
     limit = DEFAULT_MAX_FREQUENCIES if args.max_frequencies is None else args.max_frequencies
-    request = ProbeRequest.build(
-        names="cli",
-        bands=args.band or None,
-        fmax_hz=args.fmax,
-        exhaustive=args.exhaustive,
-        frequencies_hz=read_frequencies(args.frequencies) if args.frequencies else None,
-        alpha=args.alpha,
-        dead_time_s=args.dead_time,
-        eps=args.eps,
-        engine=args.engine,
-        precision=args.precision,
-        max_frequencies=limit,
-        allow_aliasing=args.allow_aliasing,
-    )
+    request = _request(args, limit)
     limit = request.max_frequencies or limit  # validated (a whole number ≥ 1)
     chunk_photons = _chunk_photons(args)
     # a store as it is: the function the daemon's jobs call (every pixel of a scan unless
     # --pixel); files, or a store with a tick/exposure override: one stream
     as_dataset = Path(args.stream).is_dir() and args.resolution is None and args.exposure is None
-    stream = None
-    if not as_dataset:
-        stream = load_stream(
-            args.stream,
-            resolution_s=args.resolution,
-            exposure_s=args.exposure,
-            channel=args.channel,
-            pixel=args.pixel,
-            chunk_photons=chunk_photons,
-        )
-        check_work(
-            request,
-            stream.resolution_s,
-            stream.exposure_s,
-            limit=limit,
-            exposure_source=stream.exposure_source,
-        )
+    stream = None if as_dataset else _checked_stream(args, request, limit, chunk_photons)
     executor = None
     if request.mode != "frequencies":
         from fluxprobe.probing.parallel import make_executor  # deferred: fast CLI startup
@@ -310,6 +284,65 @@ def run(args: argparse.Namespace) -> int:
     result["input"] = str(args.stream)
     write_json(args.output, result)
     _warn(result)
+    _note_sharp_below_zero(result)
+    if args.plot:
+        from ..plots import plot_result_spectrum  # deferred: fast CLI startup
+
+        plot_result_spectrum(result, args.plot)
+    if not args.quiet:
+        _say_done(result, args)
+    return 0
+
+
+def _checked_stream(
+    args: argparse.Namespace, request: ProbeRequest, limit: int, chunk_photons: int | None
+) -> Stream:
+    """The one stream of a file (or of a store with a tick/exposure override), its work
+    checked against ``limit`` before any transform."""
+    from fluxprobe.storage.pipeline import check_work  # deferred: fast CLI startup
+
+    stream = load_stream(
+        args.stream,
+        resolution_s=args.resolution,
+        exposure_s=args.exposure,
+        channel=args.channel,
+        pixel=args.pixel,
+        chunk_photons=chunk_photons,
+    )
+    check_work(
+        request,
+        stream.resolution_s,
+        stream.exposure_s,
+        limit=limit,
+        exposure_source=stream.exposure_source,
+    )
+    return stream
+
+
+def _request(args: argparse.Namespace, limit: int) -> ProbeRequest:
+    """The :class:`probing.pipeline.ProbeRequest` of the command line (the daemon's probe
+    job builds the same one from its body)."""
+    from fluxprobe.probing.pipeline import ProbeRequest  # deferred: fast CLI startup
+
+    return ProbeRequest.build(
+        names="cli",
+        bands=args.band or None,
+        fmax_hz=args.fmax,
+        exhaustive=args.exhaustive,
+        frequencies_hz=read_frequencies(args.frequencies) if args.frequencies else None,
+        alpha=args.alpha,
+        dead_time_s=args.dead_time,
+        eps=args.eps,
+        engine=args.engine,
+        precision=args.precision,
+        max_frequencies=limit,
+        allow_aliasing=args.allow_aliasing,
+    )
+
+
+def _note_sharp_below_zero(result: dict) -> None:
+    """One line on stderr where the sharp flux goes below zero beyond its noise at one of
+    the result's shown timescales (what is shown is the non-negative flux)."""
     below = [
         ts
         for ts in (result.get("display") or {}).get("timescales") or []
@@ -324,19 +357,17 @@ def run(args: argparse.Namespace) -> int:
             "under non-negative kernels (RESULT.json display)",
             file=sys.stderr,
         )
-    if args.plot:
-        from ..plots import plot_result_spectrum  # deferred: fast CLI startup
 
-        plot_result_spectrum(result, args.plot)
-    if not args.quiet:
-        if "results" in result:
-            n = sum(len(r["components"]) for r in result["results"])
-            print(f"{len(result['results'])} pixels, {n} components -> {args.output}")
-        else:
-            print(component_table(result))
-            print(
-                f"{len(result['components'])} components, dc {result['dc']:.6g} photons/s, "
-                f"{result.get('runtime_seconds', 0.0):.2f} s -> {args.output}"
-                + (f", {args.plot}" if args.plot else "")
-            )
-    return 0
+
+def _say_done(result: dict, args: argparse.Namespace) -> None:
+    """The component table (one stream) or the pixel count (a scan), and where it went."""
+    if "results" in result:
+        n = sum(len(r["components"]) for r in result["results"])
+        print(f"{len(result['results'])} pixels, {n} components -> {args.output}")
+    else:
+        print(component_table(result))
+        print(
+            f"{len(result['components'])} components, dc {result['dc']:.6g} photons/s, "
+            f"{result.get('runtime_seconds', 0.0):.2f} s -> {args.output}"
+            + (f", {args.plot}" if args.plot else "")
+        )
