@@ -40,10 +40,7 @@ KNOWN: set[str] = {
     "probing/imaging/deadtime.py::_Plan.__init__",
     "probing/imaging/deadtime.py::compensate_pixels",
     "probing/display/lowband.py::show_low_band",
-    "probing/flux.py::FluxFunction.grid_means",
     "cli/commands/bench.py::run",
-    "cli/commands/demo.py::run",
-    "cli/commands/probe.py::run",
     "cli/plots.py::_draw_timescales",
     "cli/plots.py::plot_timescales",
     "probing/comb.py::comb_coefficients",
@@ -55,9 +52,7 @@ KNOWN: set[str] = {
     "probing/imaging/align.py::align_pixels",
     "probing/imaging/discover.py::pooled_spectrum",
     "probing/imaging/fset.py::expand_lattice",
-    "probing/imaging/refine.py::refine_set",
     "probing/imaging/render.py::histogram_frames",
-    "probing/nlos.py::estimate_refresh_rate",
     "probing/nlos.py::reconstruct_video",
     "probing/nlos.py::sample_frames",
     "probing/nufft.py::_scan_chunked",
@@ -66,7 +61,6 @@ KNOWN: set[str] = {
     "probing/scan.py::fluxrec",
     "server/jobs.py::JobRunner._run",
     "server/uploads.py::receive_upload",
-    "storage/exposure.py::measured_exposure",
     "storage/imaging.py::render_frames",
     "storage/ptu.py::read_ptu",
     "storage/ptu.py::write_ptu",
@@ -74,7 +68,6 @@ KNOWN: set[str] = {
     "storage/results.py::write_results",
     "storage/scan.py::ScanWriter.__init__",
     "storage/scan.py::ScanWriter.__init__.build",
-    "storage/scan.py::ScanWriter.write_pixel",
 }
 
 
