@@ -34,7 +34,7 @@ MAX_LINES = 80
 REASON = "Long by design:"
 
 #: functions not yet within bounds ("path::qualname"), at this branch's start 55 (35 with
-#: more than 8 parameters, 38 over 80 lines): may only shrink
+#: more than 8 parameters, 38 over 80 lines; 31 now): may only shrink
 KNOWN: set[str] = {
     # merged from main after this test was written (dead-time imaging, the shown flux)
     "probing/imaging/deadtime.py::_Plan.__init__",
