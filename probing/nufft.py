@@ -49,7 +49,7 @@ from .opencl import OpenCLEngine
 from .phase import TWO128, grid_words, phase_words, split_word, word_to_radians
 from .plan import Band
 from .stream import map_halves
-from .subbands import MEASURE_MAX_B, ChunkScan, SubbandPost, scratch
+from .subbands import ChunkScan, SubbandPost, fftw_measure, scratch
 
 __all__ = [
     "BandScan",
@@ -330,9 +330,7 @@ def _scan_chunk64(band, settings, s0, s1, ticks, engine_obj) -> ChunkScan:
         s_hi, s_lo = split_word(step_word)
         x = word_to_radians(phase_words(ticks, s_hi, s_lo))
         up = _upsampfac(settings, ticks.size, b)
-        measure = settings.fftw == "measure" or (
-            settings.fftw == "auto" and band.count >= 2e8 and b <= MEASURE_MAX_B
-        )
+        measure = fftw_measure(settings.fftw, band.count, b)
         # batch size fixed per band (one cached plan), weights + outputs ≤ ~512 MB
         nt = max(
             1, min(int(settings.n_trans), settings.anchor, int(512e6 // (16 * (b + ticks.size))))
@@ -398,9 +396,7 @@ def _scan_chunked(band, settings, s0, s1, engine_obj) -> ChunkScan:
     whole = s0 == 0 and s1 == math.ceil(band.count / b) and len(band_chunks(band, settings)) == 1
     if nufft:
         up = _upsampfac(settings, win.chunk_photons, b)
-        measure = settings.fftw == "measure" or (
-            settings.fftw == "auto" and band.count >= 2e8 and b <= MEASURE_MAX_B
-        )
+        measure = fftw_measure(settings.fftw, band.count, b)
         s_hi, s_lo = split_word(step_word)
         r_hi, r_lo = split_word(b * step_word)
     elif settings.engine == "opencl" and engine_obj is None:

@@ -89,7 +89,7 @@ import numpy as np
 
 from .phase import phase_words, split_word, word_to_radians
 from .plan import Band
-from .subbands import MEASURE_MAX_B, SubbandPost, scratch
+from .subbands import SubbandPost, fftw_measure, scratch
 from .tolerance import achievable
 
 if TYPE_CHECKING:
@@ -294,15 +294,10 @@ class _Tier32:
         self.x64 = x64 = word_to_radians(phase_words(ticks, s_hi, s_lo))
         self.x32 = x32 = x64.astype(np.float32)
         sum_dx = float(np.abs(x32.astype(np.float64) - x64).sum()) + m * math.pi * _U53
-        # FFTW_MEASURE: as the double path for sub-bands of ≤ MEASURE_MAX_B modes, in either
+        # FFTW_MEASURE as the double path for sub-bands of ≤ MEASURE_MAX_B modes, in either
         # layout (E.2.1's 128 x 1024: the tier took 11.4 s of CPU with FFTW_ESTIMATE on
-        # 3e6:2e9@0.1, 5.0 s measured, the double path 9.1 s measured); a larger 2-D layout
-        # (≈ 40 s of planning once per process at 2^23 on the 2-core VM, then ~20 % faster
-        # transforms) only for bands of ≥ 10^10 frequencies
-        auto_measure = (band.count >= 2e8 and b <= MEASURE_MAX_B) or (
-            a_n > 1 and band.count >= 1e10
-        )
-        measure = settings.fftw == "measure" or (settings.fftw == "auto" and auto_measure)
+        # 3e6:2e9@0.1, 5.0 s measured, the double path 9.1 s measured)
+        measure = fftw_measure(settings.fftw, band.count, b, big_2d=a_n > 1)
         shape = (b,) if a_n == 1 else (a_n, c_n)
         self.nt = nt = N_TRANS32 if b <= BATCH_MAX_B else 1
         self.plan = _plan32(shape, self.eps, settings.nthreads, measure, nt)

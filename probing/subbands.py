@@ -18,7 +18,14 @@ import numpy as np
 from .kernel import window_kernel
 from .plan import Band
 
-__all__ = ["MEASURE_MAX_B", "ChunkScan", "SubbandPost", "dc_lobe_limit", "scratch"]
+__all__ = [
+    "MEASURE_MAX_B",
+    "ChunkScan",
+    "SubbandPost",
+    "dc_lobe_limit",
+    "fftw_measure",
+    "scratch",
+]
 
 _SCRATCH = threading.local()
 
@@ -27,6 +34,17 @@ _SCRATCH = threading.local()
 #: 9 s at 2^18, 48 s at 2^20, many minutes at 2^23) while its gain shrinks (≤ 5 % at 2^20),
 #: so ``fftw="auto"`` measures only up to this sub-band size.
 MEASURE_MAX_B = 1 << 17
+
+
+def fftw_measure(fftw: str, count: int, b: int, *, big_2d: bool = False) -> bool:
+    """Whether a band's finufft plans use FFTW_MEASURE: ``fftw="measure"``, or ``"auto"``
+    for bands of ≥ 2·10⁸ frequencies in sub-bands of ≤ :data:`MEASURE_MAX_B` modes (FFTW
+    then spends ~5 s once per process and size; larger sizes plan for minutes and gain
+    little) — and, with ``big_2d`` (the float32 tier's larger 2-D layouts: ≈ 40 s of
+    planning at 2^23, then ~20 % faster transforms), for bands of ≥ 10¹⁰ frequencies."""
+    if fftw == "measure":
+        return True
+    return fftw == "auto" and ((count >= 2e8 and b <= MEASURE_MAX_B) or (big_2d and count >= 1e10))
 
 
 @dataclass
