@@ -431,22 +431,55 @@ class FluxFunction:
         float64[n]
             photons/s.
         """
+        return self._on_grid(start, step_s, n, eps, sharp, means=True)
+
+    def grid_values(
+        self,
+        start: float | Fraction | str,
+        step_s: float | Fraction,
+        n: int,
+        *,
+        eps: float = 1e-12,
+        sharp: bool = False,
+    ) -> np.ndarray:
+        """φ at ``start + i·step`` for ``i = 0 … n−1``: :meth:`evaluate` on a uniform grid.
+
+        The NUFFT of :meth:`grid_means` without the interval's ``e^{iπfΔ}·sinc(fΔ)``:
+        O(K + n log n) instead of :meth:`evaluate`'s O(K·n) (a 10⁴-term low band at 2·10⁵
+        points: 0.2 s against 50 s). Agrees with :meth:`evaluate` to ~``eps`` of ``Σ|a|``.
+        """
+        return self._on_grid(start, step_s, n, eps, sharp, means=False)
+
+    def _on_grid(
+        self,
+        start: float | Fraction | str,
+        step_s: float | Fraction,
+        n: int,
+        eps: float,
+        sharp: bool,
+        means: bool,
+    ) -> np.ndarray:
+        """:meth:`grid_means` (``means``) or :meth:`grid_values` of the shown or sharp sum."""
+        what = "grid_means" if means else "grid_values"
         if self.shown is not None and not sharp:
-            return self._shown_grid_means(start, step_s, n, eps)
+            return self._shown_on_grid(start, step_s, n, eps, means)
         n = int(n)
         if n < 1:
-            raise InputError(f"grid_means: n must be >= 1, got {n}")
+            raise InputError(f"{what}: n must be >= 1, got {n}")
         step = _exact(step_s)
         if step <= 0:
-            raise InputError("grid_means: the interval length must be positive")
+            raise InputError(
+                f"{what}: the {'interval length' if means else 'step'} must be positive"
+            )
         k = self.frequencies.size
         if k == 0:
             return np.full(n, self.dc)
         sn, sd = step.numerator, step.denominator
         frac = _frac_products(self.frequencies, sn, sd)  # frac(f·Δ), exact
-        fd = self.frequencies * float(step)
-        g = np.exp(1j * np.pi * fd) * np.sinc(fd)  # mean of e^{2πift} over [0, Δ)
-        c0 = 0.5 * self.amplitudes * g * np.exp(1j * self._phase_at(start))
+        c0 = 0.5 * self.amplitudes * np.exp(1j * self._phase_at(start))
+        if means:
+            fd = self.frequencies * float(step)
+            c0 = c0 * np.exp(1j * np.pi * fd) * np.sinc(fd)  # mean of e^{2πift} over [0, Δ)
         x = 2.0 * np.pi * frac
         out = np.empty(n)
         chunk = 1 << 20
@@ -461,19 +494,24 @@ class FluxFunction:
             out[i0 : i0 + m] = self.dc + 2.0 * _phase_steps(x, c, m, eps).real
         return out
 
-    def _shown_grid_means(
-        self, start: float | Fraction | str, step_s: float | Fraction, n: int, eps: float
+    def _shown_on_grid(
+        self,
+        start: float | Fraction | str,
+        step_s: float | Fraction,
+        n: int,
+        eps: float,
+        means: bool,
     ) -> np.ndarray:
-        """:meth:`grid_means` of the shown flux: its kernel-weighted terms, plus the
-        envelope × pulse product of modulated combs (mean(E·P) ≈ mean(E)·mean(P), as in
-        :meth:`integrate`)."""
+        """:meth:`_on_grid` of the shown flux: its kernel-weighted terms, plus the
+        envelope × pulse product of modulated combs (for means, mean(E·P) ≈ mean(E)·mean(P),
+        as in :meth:`integrate`)."""
         assert self.shown is not None  # the caller's branch
-        y = self.shown.grid_means(start, step_s, n, eps=eps)
+        y = self.shown._on_grid(start, step_s, n, eps, False, means)
         if (prod := self._product(False)) is not None:
             env, pulse = prod
             y = y + (
-                env.grid_means(start, step_s, n, eps=eps)
-                * pulse.grid_means(start, step_s, n, eps=eps)
+                env._on_grid(start, step_s, n, eps, False, means)
+                * pulse._on_grid(start, step_s, n, eps, False, means)
                 / self.dc
             )
         return y

@@ -19,9 +19,19 @@ not resolve, so the thresholds are the stricter for it).
 
 from __future__ import annotations
 
+from fractions import Fraction
+
 import numpy as np
 
 from fluxprobe.probing.flux import FluxFunction
+
+
+def sampled(flux: FluxFunction, t_end, n: int, *, sharp: bool = False):
+    """``t = np.linspace(0, t_end, n)`` and φ(t): :meth:`FluxFunction.grid_values` (one NUFFT,
+    O(K + n log n)) instead of the O(K·n) direct sum of ``evaluate(t)``, which for a
+    10⁴-term low band at 2·10⁵ points took a minute (test_nlos checks the two agree)."""
+    step = Fraction(repr(float(t_end))) / (n - 1)
+    return np.arange(n) * float(step), flux.grid_values(0, step, n, sharp=sharp)
 
 
 def fwhm(t, y) -> float:

@@ -23,6 +23,7 @@ from fluxprobe.probing.simulate import scene_from_dict, simulate
 from fluxprobe.research.baselines import oracle_flux
 from fluxprobe.research.experiments.nlos import video_frames
 from fluxprobe.research.metrics import psnr
+from tests.probing.shown_flux_checks import sampled
 
 W, H, F, RB = 32, 24, 8, 6  # visible 32×24, 6 retrace rows, an 8-frame loop
 SLOT = 36.17e-9
@@ -46,6 +47,22 @@ def test_grid_means_equal_exact_frame_means(start, step, n):
     offs = np.arange(n) * float(Fraction(step))
     want = phi.frame_means(offs, offs + float(Fraction(step)), origin=start)
     assert np.max(np.abs(got - want)) < 1e-11 * phi.amplitudes.sum()
+
+
+@pytest.mark.parametrize(
+    "start,step,n",
+    [("0.0123", "3.617e-8", 3000), ("0.5", "1e-3", 200), ("3600.000000000004", "4e-12", 3000)],
+)
+def test_grid_values_equal_the_direct_sum(start, step, n):
+    # FluxFunction.evaluate is the O(K·n) direct sum, its phases at the origin reduced
+    # exactly; its own rounding, ulp(2π·f·t) per term, grows with the offset t
+    phi = _random_flux().smooth(2e7)
+    offs = np.arange(n) * float(Fraction(step))
+    direct = 4 * np.finfo(float).eps * 2 * np.pi * offs[-1] * np.sum(phi.amplitudes * 5e7)
+    for sharp in (False, True):
+        got = phi.grid_values(start, step, n, sharp=sharp)
+        want = phi.evaluate(offs, origin=start, sharp=sharp)
+        assert np.max(np.abs(got - want)) < 1e-11 * np.abs(phi.amplitudes).sum() + direct
 
 
 def test_fold_is_the_mean_over_periods():
@@ -175,8 +192,7 @@ def test_nlos_shown_flux_is_physically_possible(level):
     s = simulate(scene)
     res = fluxrec(s, [BandSpec(0.0, 5e6, 1.0 / s.exposure_s)], alpha=0.003)
     ff = res.flux_function()
-    t = np.linspace(0.0, s.exposure_s, 20_001)
-    y = ff.evaluate(t)
+    t, y = sampled(ff, s.exposure_s, 20_001)
     sd = ff.noise_sd(t, values=y)
     truth = scene.detected_flux(t)  # the simulator's analytic flux
     peak = float(truth.max())
@@ -184,9 +200,10 @@ def test_nlos_shown_flux_is_physically_possible(level):
     assert np.all(y >= -sd), float((y / sd).min())  # within its noise
     # the mean over the window is kept (sampled at 40 ns, finer than the band's 5 MHz):
     # the product's cross terms lie more than 1/W off 0
-    fine = (np.arange(300_000) + 0.5) * (s.exposure_s / 300_000)
-    assert abs(ff.evaluate(fine).mean() / ff.dc - 1) < 0.01, ff.evaluate(fine).mean() / ff.dc
-    assert ff.evaluate(t, sharp=True).min() < -1.0 * ff.dc  # what is repaired
+    step = Fraction(repr(s.exposure_s)) / 300_000
+    fine = ff.grid_values(step / 2, step, 300_000).mean()
+    assert abs(fine / ff.dc - 1) < 0.01, fine / ff.dc
+    assert sampled(ff, s.exposure_s, 20_001, sharp=True)[1].min() < -1.0 * ff.dc  # repaired
     low = [g for g in res.display().groups if g["kind"] == "low_band"]
     assert low and low[0]["lines"] == "times the combs"
 

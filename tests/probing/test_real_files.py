@@ -24,6 +24,7 @@ from fluxprobe.probing.adaptive import AdaptivePlan, adaptive_fluxrec
 from fluxprobe.probing.plan import BandSpec
 from fluxprobe.probing.scan import fluxrec
 from fluxprobe.probing.stream import Stream
+from tests.probing.shown_flux_checks import sampled
 
 REAL = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "real"
 PT3 = "picoharp300_single_emitter_trace1.pt3"
@@ -63,8 +64,7 @@ def test_steady_sources_low_band_is_physical(name, fmax):
     res = fluxrec(s, [BandSpec(0.0, fmax)])
     dc = res.dc
     _amplitudes_ok(res, dc)
-    t = np.linspace(0.0, s.exposure_s, 50_001)
-    y = res.flux_function().evaluate(t)
+    y = sampled(res.flux_function(), s.exposure_s, 50_001)[1]
     assert y.min() > -0.25 * dc, f"low band swings to {y.min() / dc:.2f}·dc"
     assert all(b["max_condition"] <= 100.0 for b in res.band_stats)
 
@@ -92,8 +92,7 @@ def test_low_band_to_100_hz_stays_above_minus_a_quarter_of_dc(name):
     dc = res.dc
     _amplitudes_ok(res, dc)
     assert all(b["max_condition"] <= 100.0 for b in res.band_stats)
-    t = np.linspace(0.0, s.exposure_s, math.ceil(s.exposure_s * 20 * fmax) + 1)
-    y = res.flux_function().evaluate(t)
+    y = sampled(res.flux_function(), s.exposure_s, math.ceil(s.exposure_s * 20 * fmax) + 1)[1]
     assert y.min() > -0.25 * dc, f"low band swings to {y.min() / dc:.2f}·dc"
     assert np.mean(y) == pytest.approx(dc, rel=0.02)
 

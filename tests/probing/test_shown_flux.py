@@ -22,7 +22,7 @@ from fluxprobe.probing.simulate import scene_from_dict, simulate
 from fluxprobe.research.baselines import oracle_flux
 
 sys.path.insert(0, str(Path(__file__).parent))
-from shown_flux_checks import pulse_report  # noqa: E402
+from shown_flux_checks import pulse_report, sampled  # noqa: E402
 
 
 def _pulses(fwhm_s, cps, rep_hz, *, exposure_s=2e-3, seed=3):
@@ -107,10 +107,9 @@ def test_blinking_emitter_low_band():
     s = simulate(sc)
     res = fluxrec(s, [parse_band("0:1e3")])
     ff = res.flux_function()
-    t = np.linspace(0, 10.0, 200_001)
-    y = ff.evaluate(t)
+    t, y = sampled(ff, 10.0, 200_001)
     sd = ff.noise_sd(t, values=y)
-    ys = ff.evaluate(t, sharp=True)
+    ys = sampled(ff, 10.0, 200_001, sharp=True)[1]
     truth = sc.detected_flux(t)
     peak = float(truth.max())
     assert ys.min() < -0.05 * peak  # the thresholded sum rings at the jumps
@@ -287,14 +286,13 @@ def test_low_band_lines_where_the_flux_is_dark_are_left_in_the_kernel():
     low = [g for g in res.display().groups if g["kind"] == "low_band"]
     assert low and low[0]["lines"].startswith("in the kernel"), low
     assert low[0]["min_fitted_over_dc"] < -0.1  # the fit as it is rings
-    t = np.linspace(0.0, 4.0, 400_001)
-    y = ff.evaluate(t)
+    t, y = sampled(ff, 4.0, 400_001)
     truth = sc.detected_flux(t)
     peak = float(truth.max())
     # by construction (measured: +5e-4 of the peak; adding the lines gave −4.7e-3)
     assert y.min() > -1e-9 * peak, y.min() / peak
     assert abs(y.mean() / truth.mean() - 1) < 0.02  # measured 0.25 %
-    assert ff.evaluate(t, sharp=True).min() < -0.03 * peak  # measured −0.06
+    assert sampled(ff, 4.0, 400_001, sharp=True)[1].min() < -0.03 * peak  # measured −0.06
 
 
 def _gated_tone(seed):
@@ -333,15 +331,14 @@ def test_gated_tone_sidebands_are_judged_with_the_whole_low_band(seed):
     sc = _gated_tone(seed)
     res = fluxrec(simulate(sc), [parse_band("0:1e3")])
     ff = res.flux_function()
-    t = np.linspace(0.0, 4.0, 20_001)
-    y = ff.evaluate(t)
+    t, y = sampled(ff, 4.0, 20_001)
     sd = ff.noise_sd(t, values=y)
     truth = sc.detected_flux(t)  # the simulator's analytic flux
     peak = float(truth.max())
     assert np.all(y >= -(0.02 * peak + 4 * sd)), y.min() / peak
     assert np.all(y >= -sd), float((y / sd).min())  # within its noise
     assert abs(y.mean() / truth.mean() - 1) < 0.02, y.mean() / truth.mean() - 1
-    assert ff.evaluate(t, sharp=True).min() < -0.05 * peak  # what is repaired
+    assert sampled(ff, 4.0, 20_001, sharp=True)[1].min() < -0.05 * peak  # what is repaired
     assert not [g for g in res.display().groups if g["kind"] == "comb"]
 
 
