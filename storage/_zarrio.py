@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any, Literal, TypeVar
 
 import numpy as np
+import numpy.typing as npt
 import zarr
 from zarr.codecs import BloscCodec
 
@@ -189,11 +190,11 @@ def create_array(
     group: zarr.Group,
     name: str,
     *,
-    shape,
-    chunks,
-    dtype,
-    fill_value,
-    attributes: Mapping | None = None,
+    shape: Iterable[int],
+    chunks: Iterable[int],
+    dtype: npt.DTypeLike,
+    fill_value: object,
+    attributes: Mapping[str, Any] | None = None,
 ) -> zarr.Array:
     """Create one array of the store with the format's codecs and chunk key encoding."""
     return group.create_array(

@@ -86,8 +86,8 @@ def measured_exposure(
     record_end_ticks: int,
     last_photon_tick: int | None,
     n_events: int,
-    stop_after_ms=None,
-    acquisition_ms=None,
+    stop_after_ms: object = None,
+    acquisition_ms: object = None,
 ) -> MeasuredExposure:
     """Choose a file's exposure from its header times and its records (module docstring).
 
@@ -132,7 +132,14 @@ def measured_exposure(
     return MeasuredExposure(int(ticks), source, int(record_end_ticks))
 
 
-def _warn_disagreements(path, end: Fraction, seconds: Fraction, source: str, stop_pair, set_pair):
+def _warn_disagreements(
+    path: Path | str,
+    end: Fraction,
+    seconds: Fraction,
+    source: str,
+    stop_pair: tuple[object, Fraction | None],
+    set_pair: tuple[object, Fraction | None],
+) -> None:
     """The warnings of :func:`measured_exposure`: a header time that disagrees with the
     records, a measurement stopped before its setting, a header time that is no positive
     time in ms.  ``stop_pair``, ``set_pair``: ``(raw, parsed)`` of ``TTResult_StopAfter``

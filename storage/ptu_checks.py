@@ -24,6 +24,7 @@ import logging
 import math
 from fractions import Fraction
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -37,7 +38,7 @@ PICOHARP_BASE = Fraction(4, 10**12)
 _PICOHARP = (0x00010203, 0x00010303)
 
 
-def float_tag(hdr: dict, name: str) -> float:
+def float_tag(hdr: dict[str, Any], name: str) -> float:
     """A float tag (KeyError when absent, TypeError when not a number)."""
     v = hdr[name]
     if isinstance(v, (bool, str)) or v is None:
@@ -45,7 +46,7 @@ def float_tag(hdr: dict, name: str) -> float:
     return float(v)
 
 
-def number_tag(path: Path, hdr: dict, name: str):
+def number_tag(path: Path, hdr: dict[str, Any], name: str) -> int | float | None:
     """A numeric tag (int or float); None when absent.  A value of another type (a string,
     a bool, no value) is ignored with a warning and reads as absent."""
     if name not in hdr:
@@ -57,7 +58,7 @@ def number_tag(path: Path, hdr: dict, name: str):
     return None
 
 
-def int_tag(path: Path, hdr: dict, name: str):
+def int_tag(path: Path, hdr: dict[str, Any], name: str) -> int | None:
     """An integer tag as an int; None when absent.  A float holding a whole number is
     accepted with a warning; anything else (a string, a bool, NaN, no value) is ignored with
     a warning and reads as absent."""
@@ -82,7 +83,7 @@ def _power_of_two_multiple(r: Fraction, unit: Fraction) -> bool:
 
 
 def check_header(
-    path: Path, hdr: dict, rectype: int, resolution: Fraction, *, legacy: bool
+    path: Path, hdr: dict[str, Any], rectype: int, resolution: Fraction, *, legacy: bool
 ) -> None:
     """Warn about header values that disagree with the record type or the instrument.
 
@@ -143,7 +144,7 @@ def check_header(
         )
 
 
-def check_sync_rate(path: Path, rate, global_s: float) -> None:
+def check_sync_rate(path: Path, rate: float | None, global_s: float) -> None:
     """T3: warn when ``TTResult_SyncRate`` is missing or disagrees with the global
     resolution (the reader then uses the global resolution as the sync period)."""
     if rate is None or rate <= 0:
@@ -164,7 +165,7 @@ def check_sync_rate(path: Path, rate, global_s: float) -> None:
 
 
 def check_dtimes(
-    path: Path, dtime: np.ndarray, resolution: Fraction, sync_period: Fraction
+    path: Path, dtime: np.ndarray | None, resolution: Fraction, sync_period: Fraction
 ) -> None:
     """T3: warn when start-stop times run past the sync period (by more than 1 %)."""
     if dtime is None or dtime.size == 0:
@@ -184,5 +185,5 @@ def _close(a: float, b: float) -> bool:
     return math.isfinite(a) and abs(a - b) <= 1e-6 * abs(b)
 
 
-def _s(x) -> str:
+def _s(x: float | Fraction) -> str:
     return f"{float(x):.6g}"

@@ -20,10 +20,12 @@ Credentials never pass through here: ``options`` are the filesystem's non-secret
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import fsspec
+from fsspec.spec import AbstractFileSystem
 
 from fluxprobe.errors import StorageError
 
@@ -37,7 +39,7 @@ SECRET_OPTION_WORDS = ("key", "secret", "token", "password", "credential", "sess
 BATCH = 8
 
 
-def filesystem(url: str, options: dict[str, Any] | None = None):
+def filesystem(url: str, options: dict[str, Any] | None = None) -> tuple[AbstractFileSystem, str]:
     """``(fs, path)`` of an fsspec URL: the filesystem object and the path inside it.
 
     Raises
@@ -65,7 +67,7 @@ def _local_files(local: Path) -> list[Path]:
     return sorted(files, key=lambda p: (p != local / "zarr.json", str(p)))
 
 
-def put_tree(local: str | Path, url: str, options: dict | None = None) -> int:
+def put_tree(local: str | Path, url: str, options: dict[str, Any] | None = None) -> int:
     """Copy a local store directory (or one file) to ``url``; the bytes copied."""
     local = Path(local)
     fs, root = filesystem(url, options)
@@ -82,7 +84,9 @@ def put_tree(local: str | Path, url: str, options: dict | None = None) -> int:
     return sum(f.stat().st_size for f in files)
 
 
-def _batched(fs, op, src: list[str], dst: list[str]) -> None:
+def _batched(
+    fs: AbstractFileSystem, op: Callable[..., object], src: list[str], dst: list[str]
+) -> None:
     if not src:
         return
     if getattr(fs, "async_impl", False):  # s3fs & co: BATCH transfers at once
@@ -92,7 +96,7 @@ def _batched(fs, op, src: list[str], dst: list[str]) -> None:
             op(a, b)
 
 
-def get_tree(url: str, local: str | Path, options: dict | None = None) -> int:
+def get_tree(url: str, local: str | Path, options: dict[str, Any] | None = None) -> int:
     """Copy the store (directory or file) at ``url`` into ``local``; the bytes copied.
 
     Raises
@@ -117,12 +121,12 @@ def get_tree(url: str, local: str | Path, options: dict | None = None) -> int:
     return sum(d.stat().st_size for d in dests)
 
 
-def _is_local(fs) -> bool:
+def _is_local(fs: AbstractFileSystem) -> bool:
     protocol = fs.protocol if isinstance(fs.protocol, (tuple, list)) else (fs.protocol,)
     return "file" in protocol or "local" in protocol
 
 
-def put_marker(url: str, text: str, options: dict | None = None) -> None:
+def put_marker(url: str, text: str, options: dict[str, Any] | None = None) -> None:
     """Write a small text object (a copy's completion marker, written last)."""
     fs, root = filesystem(url, options)
     if _is_local(fs):
@@ -131,19 +135,19 @@ def put_marker(url: str, text: str, options: dict | None = None) -> None:
         f.write(text)
 
 
-def has_marker(url: str, options: dict | None = None) -> bool:
+def has_marker(url: str, options: dict[str, Any] | None = None) -> bool:
     fs, root = filesystem(url, options)
     fs.invalidate_cache()
     return bool(fs.exists(root))
 
 
-def read_text(url: str, options: dict | None = None) -> str:
+def read_text(url: str, options: dict[str, Any] | None = None) -> str:
     fs, root = filesystem(url, options)
     with fs.open(root, "r") as f:
         return f.read()
 
 
-def remove(url: str, options: dict | None = None) -> None:
+def remove(url: str, options: dict[str, Any] | None = None) -> None:
     """Remove everything under ``url`` (nothing there: nothing to do)."""
     fs, root = filesystem(url, options)
     fs.invalidate_cache()

@@ -18,6 +18,11 @@ the bar and its label within the width); a tiny render is written without it.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from PIL.Image import Image
 
 __all__ = ["scan_geometry", "choose_bar", "draw_bar", "BAR_HEIGHT_PX"]
 
@@ -27,8 +32,11 @@ from .overlay import fits
 #: thickness of the drawn bar (display pixels)
 BAR_HEIGHT_PX = 2
 
+#: a bar: (length, units, label, display_px), :func:`choose_bar`
+Bar = tuple[float, str, str, int]
 
-def _pitch(rng, n: int, z_m: float | None) -> float | None:
+
+def _pitch(rng: Sequence[float] | None, n: int, z_m: float | None) -> float | None:
     """Pitch of one pixel along an axis: optical mrad, or mm at distance ``z_m``."""
     if rng is None or n < 2:
         return None
@@ -39,7 +47,7 @@ def _pitch(rng, n: int, z_m: float | None) -> float | None:
     return 1e3 * z_m * abs(tb - ta) / (n - 1)
 
 
-def scan_geometry(attrs: dict) -> dict | None:
+def scan_geometry(attrs: Mapping[str, Any]) -> dict[str, Any] | None:
     """What one pixel of a scan spans (``None`` when the store records no grid).
 
     Parameters
@@ -66,7 +74,7 @@ def scan_geometry(attrs: dict) -> dict | None:
     scene = attrs.get("scene") or {}
     lab = LAB_SCENES.get(str(scene.get("lab"))) if isinstance(scene, dict) else None
     z = getattr(lab, "scale_plane_m", None)
-    out = {"x_range": xr, "y_range": yr, "nx": nx, "ny": ny}
+    out: dict[str, Any] = {"x_range": xr, "y_range": yr, "nx": nx, "ny": ny}
     if lab is not None and z is not None:
         out |= {
             "units": "mm",
@@ -89,7 +97,9 @@ def scan_geometry(attrs: dict) -> dict | None:
     return out
 
 
-def choose_bar(geometry: dict | None, nx: int, scale: int, *, fraction: float = 0.3):
+def choose_bar(
+    geometry: Mapping[str, Any] | None, nx: int, scale: int, *, fraction: float = 0.3
+) -> Bar | None:
     """A bar of a round length (1, 2 or 5 × 10^k) at most ``fraction`` of the width.
 
     Returns
@@ -113,7 +123,7 @@ def choose_bar(geometry: dict | None, nx: int, scale: int, *, fraction: float = 
     return length, units, f"{length:g} {units}", px
 
 
-def draw_bar(image, bar) -> bool:
+def draw_bar(image: Image, bar: Bar | None) -> bool:
     """Draw ``bar`` (from :func:`choose_bar`) at the bottom left of a PIL image, in place:
     a white bar ``BAR_HEIGHT_PX`` high starting ``MARGIN_PX`` (3) pixels from the left and
     bottom edges, its label just above it; only when the frame may carry overlays and bar

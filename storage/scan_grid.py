@@ -6,6 +6,8 @@ Its own module so that the scan writer (:mod:`storage.scan`) and reader
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from fluxprobe.errors import InputError
@@ -34,7 +36,13 @@ def scan_order(nx: int, ny: int, pattern: str = "raster") -> tuple[np.ndarray, n
     return ix, iy
 
 
-def grid_positions(nx: int, ny: int, pattern: str, x_range, y_range) -> np.ndarray:
+def grid_positions(
+    nx: int,
+    ny: int,
+    pattern: str,
+    x_range: Sequence[float] | None,
+    y_range: Sequence[float] | None,
+) -> np.ndarray:
     """Nominal scanner (x, y) of every pixel in scan order: float64[nx·ny, 2].
 
     Column ``ix`` of ``nx`` lies at ``linspace(x_range[0], x_range[1], nx)[ix]`` (rows

@@ -144,7 +144,16 @@ def decode_records(records: np.ndarray, rectype: int, *, overflow_start: int = 0
     return out
 
 
-def _finish(time, dtime, channel, marker, sync, overflow, invalid, step) -> DecodedRecords:
+def _finish(
+    time: np.ndarray,
+    dtime: np.ndarray | None,
+    channel: np.ndarray,
+    marker: np.ndarray,
+    sync: np.ndarray,
+    overflow: np.ndarray,
+    invalid: np.ndarray,
+    step: np.ndarray,
+) -> DecodedRecords:
     channel = np.where(invalid | overflow, -1, channel).astype(np.int16)
     marker = np.where(invalid | overflow, 0, marker).astype(np.uint8)
     return DecodedRecords(
@@ -193,7 +202,9 @@ def _picoharp_t3(r: np.ndarray) -> DecodedRecords:
     )
 
 
-def _hh_overflow_steps(special, chan, count, v1: bool, wrap: int) -> tuple[np.ndarray, ...]:
+def _hh_overflow_steps(
+    special: np.ndarray, chan: np.ndarray, count: np.ndarray, v1: bool, wrap: int
+) -> tuple[np.ndarray, np.ndarray]:
     overflow = special & (chan == 63)
     if v1:
         step = overflow.astype(np.int64) * wrap
