@@ -9,13 +9,16 @@ import shutil
 import threading
 import time
 import uuid
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from fractions import Fraction
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import zarr
+
+if TYPE_CHECKING:
+    from typing import Self  # Python 3.11: annotations only (the floor is 3.10)
 
 from fluxprobe.errors import InputError, StorageError
 from fluxprobe.probing.phase import exact_resolution
@@ -202,7 +205,17 @@ class StoreWriter:
     ) -> None:  # pragma: no cover - the subclasses open their arrays
         raise NotImplementedError
 
-    def _create(self, path: Path, kind: str, build, *, q, flush_interval_s, durable, overwrite):
+    def _create(
+        self,
+        path: Path,
+        kind: str,
+        build: Callable[[zarr.Group], dict[str, Any]],
+        *,
+        q: Fraction,
+        flush_interval_s: float,
+        durable: bool,
+        overwrite: bool,
+    ) -> None:
         """Build a new store beside ``path`` (``build(group)`` makes its arrays and returns
         its root attributes), publish it whole (:func:`publish_store`) and open it for
         writing; on failure nothing is left at ``path`` and the lock is released."""
@@ -333,7 +346,7 @@ class StoreWriter:
     def _complete_value(self, complete: bool) -> bool:
         return bool(complete)
 
-    def __enter__(self):
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(

@@ -53,7 +53,7 @@ def array_view(lab: LabScene, nx: int, ny: int) -> np.ndarray:
 
 
 def simulate_array(
-    path,
+    path: str | Path,
     *,
     nx: int = 8,
     ny: int = 6,

@@ -22,6 +22,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
+import zarr
 
 from fluxprobe.errors import InputError, StorageError
 
@@ -84,7 +86,7 @@ class ImageData:
     filter: str | None = None
 
 
-def _checked(image: ImageData):
+def _checked(image: ImageData) -> tuple[np.ndarray, np.ndarray, npt.ArrayLike, np.ndarray]:
     """``(coefficients, frequencies, offset, orders)`` as arrays, shapes checked."""
     c = np.asarray(image.coefficients, np.complex128)
     f = np.asarray(image.frequencies, np.float64).ravel()
@@ -103,7 +105,14 @@ def _checked(image: ImageData):
     return c, f, offset, o
 
 
-def _write_arrays(group, image: ImageData, c, f, offset, o) -> None:
+def _write_arrays(
+    group: zarr.Group,
+    image: ImageData,
+    c: np.ndarray,
+    f: np.ndarray,
+    offset: npt.ArrayLike,
+    o: np.ndarray,
+) -> None:
     ny, nx, k = c.shape
     kc = max(1, min(k, 1 << 16))
     rows = max(1, min(ny, (1 << 22) // max(1, nx * kc)))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
@@ -52,8 +53,8 @@ def open_any(path: str | Path) -> AcquisitionReader | ScanReader | Results:
 
 def open_npy(
     path: str | Path,
-    resolution_s,
-    exposure_s=None,
+    resolution_s: float | Fraction | str,
+    exposure_s: float | Fraction | str | None = None,
     *,
     exposure_source: str | None = None,
     chunk_photons: int | None = None,

@@ -40,12 +40,14 @@ import logging
 import math
 import os
 import uuid
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from fractions import Fraction
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
+import numpy.typing as npt
 
 from fluxprobe.errors import InputError, StorageError, StreamError
 from fluxprobe.probing.phase import exact_resolution
@@ -205,7 +207,7 @@ def sync_ticks(nsync: np.ndarray, ratio: Fraction) -> np.ndarray:
 
 
 def _read_records(
-    fh, path: Path, offset: int, declared: int, file_size: int, allow_truncated: bool
+    fh: BinaryIO, path: Path, offset: int, declared: int, file_size: int, allow_truncated: bool
 ) -> np.ndarray:
     available = (file_size - offset) // 4
     if (file_size - offset) % 4 and declared <= 0:
@@ -241,8 +243,11 @@ def _read_records(
         raise StorageError(f"{path}: cannot map the records: {exc}") from None
 
 
-def _open_header(path: Path, allow_truncated: bool):
-    """Parse either header kind; return (header, records, rectype, R, P, acquisition_s)."""
+def _open_header(
+    path: Path, allow_truncated: bool
+) -> tuple[dict[str, Any], np.ndarray, int, Fraction, Fraction | None, float | None, float | None]:
+    """Parse either header kind; return (header, records, rectype, R, P, acquisition_ms,
+    stop_after_ms): the last two the raw header times, None where absent."""
     try:
         file_size = path.stat().st_size
         fh = open(path, "rb")  # noqa: SIM115 - closed below
@@ -390,13 +395,14 @@ def read_ptu(
             n_back,
         )
 
-    def cat(parts, dtype):
+    def cat(parts: list[np.ndarray], dtype: type[np.generic]) -> np.ndarray:
         return np.concatenate(parts) if parts else np.zeros(0, dtype)
 
     channels = cat(chans, np.uint8)
     mcodes = cat(mcodes_l, np.uint8)
     nsync = dtime = None
     if t3:
+        assert p is not None  # a T3 file's sync period (_open_header)
         ratio = p / r
         nsync = cat(times, np.int64)
         dtime = cat(dtimes, np.int64)
@@ -415,7 +421,7 @@ def read_ptu(
         order = np.argsort(mticks, kind="stable")
         mticks, mcodes = mticks[order], mcodes[order]
     # end of the records over all channels: last event, or the overflows' accumulated time
-    wrapped = int(sync_ticks(np.array([carry]), p / r)[0]) if t3 else int(carry)
+    wrapped = int(sync_ticks(np.array([carry]), ratio)[0]) if t3 else int(carry)
     record_end = max(
         int(ticks[-1]) + 1 if ticks.size else 0,
         int(mticks[-1]) + 1 if mticks.size else 0,
@@ -471,7 +477,9 @@ def ptu_to_stream(path: str | Path, channel: int | None = None) -> Stream:
 
 
 # ---------------------------------------------------------------------------- export
-def _t2_tags(n_records: int, q, acq_ms: int, sync_rate_hz: int, comment: str) -> list:
+def _t2_tags(
+    n_records: int, q: Fraction, acq_ms: int, sync_rate_hz: int, comment: str
+) -> list[tuple[str, int, int, Any]]:
     """The header tags of a PicoHarp 300 T2 file (:func:`write_ptu`, :func:`iter_ptu`)."""
     return [
         ("File_GUID", -1, TagType.AnsiString, "{" + str(uuid.uuid4()).upper() + "}"),
@@ -499,12 +507,12 @@ def _t2_tags(n_records: int, q, acq_ms: int, sync_rate_hz: int, comment: str) ->
 
 def write_ptu(
     path: str | Path,
-    ticks,
+    ticks: npt.ArrayLike,
     resolution_s: float | Fraction | str = 4e-12,
     *,
-    channels=None,
-    marker_ticks=None,
-    marker_channels=None,
+    channels: npt.ArrayLike | None = None,
+    marker_ticks: npt.ArrayLike | None = None,
+    marker_channels: npt.ArrayLike | None = None,
     sync_rate_hz: int = 0,
     exposure_s: float | None = None,
     comment: str = "",
@@ -607,14 +615,14 @@ def write_ptu(
 
 
 def iter_ptu(
-    chunks,
+    chunks: Iterable[tuple[npt.ArrayLike, npt.ArrayLike]],
     resolution_s: float | Fraction | str,
     *,
     n_photons: int,
     last_tick: int,
     exposure_s: float | None = None,
     comment: str = "",
-):
+) -> Iterator[bytes]:
     """The bytes of the PTU file :func:`write_ptu` writes for the same photons (no markers),
     from photons given a chunk at a time: the header, then each chunk's records.
 

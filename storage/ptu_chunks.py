@@ -17,6 +17,7 @@ said so in the log).
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from fractions import Fraction
 from pathlib import Path
 
@@ -28,7 +29,7 @@ from fluxprobe.probing.stream import DEFAULT_CHUNK_PHOTONS, Stream, TickSource
 from .exposure import measured_exposure
 from .ptu import PICOHARP_T2, _open_header, read_ptu, sync_ticks
 from .ptu_checks import check_dtimes
-from .tttr_records import decode_records, is_t3
+from .tttr_records import DecodedRecords, decode_records, is_t3
 
 log = logging.getLogger(__name__)
 
@@ -67,7 +68,7 @@ class PtuTickSource(TickSource):
         hdr, records, rectype, r, p, acq_ms, stop_ms = _open_header(self.path, False)
         self.records, self.rectype, self.resolution = records, rectype, r
         self.t3 = is_t3(rectype)
-        self.ratio = p / r if self.t3 else None
+        self.ratio = p / r if p is not None else None  # T3: sync period / R
         self._carry = [0]  # overflow correction at the start of each block
         counts: list[int] = []
         per_channel: dict[int, int] = {}
@@ -109,7 +110,7 @@ class PtuTickSource(TickSource):
                     top = int(sync_ticks(np.array([top]), self.ratio)[0])
                 last_marker_tick = max(last_marker_tick, top)
             n_events += int(photon.sum() + is_marker.sum())
-        if self.t3:
+        if p is not None:  # T3
             check_dtimes(self.path, np.array([top_dtime]), r, p)
         if n_invalid:
             log.warning(
@@ -138,8 +139,9 @@ class PtuTickSource(TickSource):
         )
         self._cache: tuple[int, np.ndarray, np.ndarray] | None = None
 
-    def _ticks(self, dec, photon) -> np.ndarray:
+    def _ticks(self, dec: DecodedRecords, photon: np.ndarray) -> np.ndarray:
         if self.ratio is not None:  # T3: its records carry dtime
+            assert dec.dtime is not None
             return sync_ticks(dec.time[photon], self.ratio) + dec.dtime[photon]
         return dec.time[photon]
 
@@ -180,7 +182,8 @@ class PtuTickSource(TickSource):
     def read_channels(self, start: int, stop: int) -> np.ndarray:
         return self._range(start, stop, 1)
 
-    def __reduce__(self):  # travels as the file's name (decoded again where it lands)
+    def __reduce__(self) -> tuple[Callable[..., PtuTickSource], tuple[str, int | None, int]]:
+        # travels as the file's name (decoded again where it lands)
         return (_reopen, (str(self.path), self.channel, self.block))
 
 
@@ -188,7 +191,9 @@ def _reopen(path: str, channel: int | None, block: int) -> PtuTickSource:
     return PtuTickSource(path, channel, block=block)
 
 
-def ptu_stream(path: str | Path, channel: int | None = None, *, chunk_photons=None) -> Stream:
+def ptu_stream(
+    path: str | Path, channel: int | None = None, *, chunk_photons: int | None = None
+) -> Stream:
     """A PicoQuant file's photons as a stream: read whole by :func:`read_ptu` when its
     records fit in one chunk, else chunk by chunk through a :class:`PtuTickSource`."""
     chunk = DEFAULT_CHUNK_PHOTONS if chunk_photons is None else int(chunk_photons)

@@ -15,13 +15,14 @@ import math
 import os
 import shutil
 import uuid
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from numbers import Integral, Real
 from pathlib import Path
 from typing import Any, TypeGuard
 
 import numpy as np
+import numpy.typing as npt
 import zarr
 
 from fluxprobe.errors import InputError, StorageError
@@ -47,11 +48,11 @@ _UNITS = {"frequency": "Hz", "amplitude": "photons/s", "phase": "rad", "dc": "ph
 _PIXEL_SKIP = ("dc", "components", "bands", "spectrum")  # spectrum: plots of one file only
 
 
-def _is_bool(v) -> bool:
+def _is_bool(v: object) -> bool:
     return isinstance(v, (bool, np.bool_))
 
 
-def _is_int(v) -> bool:
+def _is_int(v: object) -> bool:
     return isinstance(v, Integral) and not _is_bool(v)
 
 
@@ -96,7 +97,9 @@ class _Missing:
 _MISSING = _Missing()
 
 
-def _decode(v, kind: str):
+def _decode(
+    v: np.generic | np.ndarray, kind: str
+) -> bool | int | float | list[float | None] | None:
     """One stored value back to Python (NaN → None for float columns)."""
     if kind == "b":
         return bool(v)
@@ -140,7 +143,7 @@ def _validate(per_pixel: Sequence[Mapping]) -> int | None:
     return counts.pop() if counts else 0
 
 
-def _keys(dicts) -> list[str]:
+def _keys(dicts: Iterable[Mapping[str, Any]]) -> list[str]:
     keys: dict[str, None] = {}
     for d in dicts:
         for k in d:
@@ -208,7 +211,13 @@ def write_results(
         path.parent.mkdir(parents=True, exist_ok=True)
         group = zarr.create_group(store=zarr.storage.LocalStore(tmp), zarr_format=3)
 
-        def put(g, name, arr, units=None, fill=None) -> None:
+        def put(
+            g: zarr.Group,
+            name: str,
+            arr: npt.ArrayLike,
+            units: str | None = None,
+            fill: object = None,
+        ) -> None:
             arr = np.asarray(arr)
             if fill is None:
                 fill = np.nan if arr.dtype.kind == "f" else (False if arr.dtype.kind == "b" else -1)

@@ -12,16 +12,22 @@ ffmpeg on the PATH.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import numpy.typing as npt
 
 from fluxprobe.errors import InputError, StorageError
 from fluxprobe.probing.imaging import tone_map
 
 from .overlay import draw_stamp
 from .scalebar import choose_bar, draw_bar
+
+if TYPE_CHECKING:
+    from PIL.Image import Image as PILImage
 
 __all__ = ["Look", "write_frames", "write_sheet", "frame_label", "to_rgb"]
 
@@ -75,12 +81,20 @@ class Look:
     stamp: bool = True
 
 
-def _images(frames, times, *, look: Look, labels=None, each=False, bar=None):
+def _images(
+    frames: np.ndarray,
+    times: Sequence[float] | np.ndarray,
+    *,
+    look: Look,
+    labels: Sequence[str] | None = None,
+    each: bool = False,
+    geometry: Mapping[str, Any] | None = None,
+) -> list[PILImage]:
     from PIL import Image  # deferred: heavy (Pillow), images only
 
     norm, gamma, gain, cmap = look.norm, look.gamma, look.gain, look.cmap
     scale, stamp = look.scale, look.stamp
-    bar = choose_bar(bar, frames.shape[2], scale)
+    bar = choose_bar(geometry, frames.shape[2], scale)
 
     if frames.ndim == 4:  # [N, ny, nx, 3] RGB: normalised by the red channel (seed, F)
         red = frames[..., 0]
@@ -112,15 +126,15 @@ def _images(frames, times, *, look: Look, labels=None, each=False, bar=None):
 
 
 def write_frames(
-    out,
-    frames,
+    out: str | Path,
+    frames: npt.ArrayLike,
     *,
-    times_s,
+    times_s: Sequence[float] | np.ndarray,
     fps_display: float = 10.0,
     look: Look | None = None,
-    labels=None,
+    labels: Sequence[str] | None = None,
     each: bool = False,
-    geometry: dict | None = None,
+    geometry: Mapping[str, Any] | None = None,
 ) -> Path:
     """Write frames to ``out``: ``.npy`` (raw), ``.gif``, ``.mp4`` or a folder of PNGs.
 
@@ -158,7 +172,7 @@ def write_frames(
         return out
     if suffix not in ("", ".gif", ".mp4", ".png"):
         raise InputError(f"output must be .npy, .gif, .mp4 or a folder, got {out.name!r}")
-    ims = _images(fr, times_s, look=look or Look(), labels=labels, each=each, bar=geometry)
+    ims = _images(fr, times_s, look=look or Look(), labels=labels, each=each, geometry=geometry)
     out.parent.mkdir(parents=True, exist_ok=True)
     if suffix == ".gif":
         ims[0].save(
@@ -177,7 +191,7 @@ def write_frames(
     return out
 
 
-def _write_mp4(out: Path, ims, fps_display: float) -> None:
+def _write_mp4(out: Path, ims: Sequence[PILImage], fps_display: float) -> None:
     """H.264 in yuv420p (what every player opens) through imageio-ffmpeg's own ffmpeg.
 
     yuv420p halves the chroma planes, so the frame is padded with black to even width and
@@ -202,14 +216,14 @@ def _write_mp4(out: Path, ims, fps_display: float) -> None:
 
 
 def write_sheet(
-    out,
-    rows,
+    out: str | Path,
+    rows: Sequence[npt.ArrayLike],
     *,
-    times_s,
-    labels=None,
+    times_s: Sequence[Sequence[float] | np.ndarray],
+    labels: Sequence[str] | None = None,
     look: Look | None = None,
     gap: int = 4,
-    geometry: dict | None = None,
+    geometry: Mapping[str, Any] | None = None,
 ) -> Path:
     """One PNG with one row of frames per sequence (e.g. 1 kfps above 250 Gfps), each row
     tone mapped on its own (its own maximum or percentile), time stamps and row labels.
@@ -235,7 +249,7 @@ def write_sheet(
         raise InputError("a sheet of several frame rates is written as .png")
     look = dataclasses.replace(look or Look(), stamp=True)
     ims = [
-        _images(np.asarray(r, np.float64), t, look=look, bar=geometry)
+        _images(np.asarray(r, np.float64), t, look=look, geometry=geometry)
         for r, t in zip(rows, times_s)
     ]
     w, h = ims[0][0].size
