@@ -12,12 +12,14 @@ Example::
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
+import zarr
 
 from fluxprobe.errors import InputError, StorageError, StreamError
 from fluxprobe.probing.stream import DEFAULT_CHUNK_PHOTONS, Stream, TickSource
@@ -31,6 +33,7 @@ from ._writer import (
 )
 from ._zarrio import (
     AppendColumns,
+    WriterLock,
     check_chunks_present,
     check_sentinel,
     create_event_arrays,
@@ -59,7 +62,9 @@ _RECORD_ARRAYS = ("ticks", "channels")
 _MARKER_ARRAYS = ("markers/ticks", "markers/channels")
 
 
-def _check_block(ticks, channels, last: int | None, what: str) -> tuple[np.ndarray, np.ndarray]:
+def _check_block(
+    ticks: npt.ArrayLike, channels: npt.ArrayLike | None, last: int | None, what: str
+) -> tuple[np.ndarray, np.ndarray]:
     """Validate one appended block: int64 ticks, non-negative, non-decreasing; uint8 codes."""
     t = np.asarray(ticks)
     if t.ndim != 1:
@@ -149,7 +154,7 @@ class AcquisitionWriter(StoreWriter):
         mchunk = check_chunk(marker_chunk_records, "marker_chunk_records")
         md = split_metadata(metadata, ACQUISITION_RESERVED, path)
 
-        def build(group) -> dict:
+        def build(group: zarr.Group) -> dict[str, Any]:
             create_event_arrays(group, 16 * chunk, chunk)
             markers = group.create_group("markers")
             create_event_arrays(markers, 4 * mchunk, mchunk)
@@ -206,7 +211,16 @@ class AcquisitionWriter(StoreWriter):
         self._commit({"complete": False, "utc_end": None})
         return self
 
-    def _setup(self, path, group, q, attrs, flush_interval_s, durable, lock) -> None:
+    def _setup(
+        self,
+        path: Path,
+        group: zarr.Group,
+        q: Fraction,
+        attrs: dict[str, Any],
+        flush_interval_s: float,
+        durable: bool,
+        lock: WriterLock,
+    ) -> None:
         self.resolution = q
         n = int(attrs.get("n_records", 0))
         m = int(attrs.get("n_markers", 0))
@@ -245,7 +259,13 @@ class AcquisitionWriter(StoreWriter):
         """Exposure so far in ticks (every tick is below it)."""
         return self._exposure_ticks
 
-    def append(self, ticks, channels=None, *, exposure_ticks: int | None = None) -> None:
+    def append(
+        self,
+        ticks: npt.ArrayLike,
+        channels: npt.ArrayLike | None = None,
+        *,
+        exposure_ticks: int | None = None,
+    ) -> None:
         """Buffer a block of photon records.
 
         Parameters
@@ -285,7 +305,7 @@ class AcquisitionWriter(StoreWriter):
                 self._exposure_ticks = e
                 self._dirty_attrs["exposure_ticks"] = e
 
-    def append_markers(self, ticks, channels) -> None:
+    def append_markers(self, ticks: npt.ArrayLike, channels: npt.ArrayLike) -> None:
         """Buffer marker records (sync = 0, external markers 1..15, see the format).
 
         Parameters
@@ -446,7 +466,7 @@ class AcquisitionReader:
             )
         return start, stop
 
-    def _read(self, name: str, start: int, stop: int, fill) -> np.ndarray:
+    def _read(self, name: str, start: int, stop: int, fill: int) -> np.ndarray:
         arr = self._arrays[name]
         out = read_slice(self.path, name, arr, start, stop)
         check_sentinel(self.path, name, out, out == fill, start, arr.chunks[0])
@@ -571,7 +591,8 @@ class StoreTickSource(TickSource):
     def read_channels(self, start: int, stop: int) -> np.ndarray:
         return self.reader.read_channels(start, stop)
 
-    def __reduce__(self):  # travels as the store's path (Dask workers open it again)
+    def __reduce__(self) -> tuple[Callable[..., StoreTickSource], tuple[str, int]]:
+        # travels as the store's path (Dask workers open it again)
         return (_reopen_source, (str(self.reader.path), self.n))
 
 

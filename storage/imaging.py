@@ -22,10 +22,11 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -53,7 +54,7 @@ from fluxprobe.probing.phase import cycles_words
 
 from .image import ImageData, open_image, write_image
 from .scalebar import scan_geometry
-from .scan import open_scan, scan_order
+from .scan import ScanReader, open_scan, scan_order
 
 log = logging.getLogger(__name__)
 
@@ -72,15 +73,37 @@ ALIGNMENTS = ("auto", "device-clock", "none")
 #: the seed's fan limits (E.3.1): laser harmonics to 15 GHz, slower ones to 100 kHz
 DEFAULT_HARMONIC_MAX_HZ = (15e9, 1e5, 1e5)
 
+#: an exact time or rate: a float, a Fraction or a decimal string (``"1e-9"``)
+Exact = float | Fraction | str
+#: what :func:`_probe_scan` gives: engine, coefficients, dc, offset, the dead-time block
+_Probed = tuple[dict[str, Any], np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]
 
-def _pixel_ticks(scan) -> list[np.ndarray]:
+
+class ScanRecords(Protocol):
+    """What :func:`scan_alignment` reads of a scan reader (a :class:`ScanReader`); the
+    optional ``pixel_markers``, ``all_markers`` and ``device_start_ticks`` (module
+    docstring) are looked up by name."""
+
+    @property
+    def path(self) -> Path: ...
+    @property
+    def n_pixels(self) -> int: ...
+    @property
+    def resolution(self) -> Fraction: ...
+    @property
+    def attrs(self) -> Mapping[str, Any]: ...
+
+
+def _pixel_ticks(scan: ScanReader) -> list[np.ndarray]:
     bulk = getattr(scan, "all_ticks", None)  # one read, split by offsets
     if callable(bulk):
         return bulk()
     return [scan.pixel_ticks(i) for i in range(scan.n_pixels)]
 
 
-def scan_alignment(scan, *, sync_hz=None, marker_mask: int = 1, mode: str = "auto") -> Alignment:
+def scan_alignment(
+    scan: ScanRecords, *, sync_hz: float | None = None, marker_mask: int = 1, mode: str = "auto"
+) -> Alignment:
     """The alignment a scan store's records allow (see the module docstring).
 
     ``mode``: ``"auto"`` (what the store has: sync and markers first, then the device
@@ -107,7 +130,9 @@ def scan_alignment(scan, *, sync_hz=None, marker_mask: int = 1, mode: str = "aut
     return al
 
 
-def _scan_alignment(scan, *, sync_hz, marker_mask: int, mode: str) -> Alignment:
+def _scan_alignment(
+    scan: ScanRecords, *, sync_hz: float | None, marker_mask: int, mode: str
+) -> Alignment:
     n = scan.n_pixels
     if mode == "none":
         return Alignment.none(n, "alignment not requested: every pixel from its own start")
@@ -177,7 +202,13 @@ def _brightest(counts: np.ndarray, n: int) -> list[int]:
     return [int(i) for i in np.argsort(-counts, kind="stable")[:n]]
 
 
-def _refine_discovered(fset, scan, counts, refine_pixels: int, max_pixels=None):
+def _refine_discovered(
+    fset: FrequencySet,
+    scan: ScanReader,
+    counts: np.ndarray,
+    refine_pixels: int,
+    max_pixels: int | None = None,
+) -> FrequencySet:
     """Joint refinement (:func:`probing.imaging.refine_set`) over the ``refine_pixels``
     brightest pixels and those a pooled discovery found each comb in (each fundamental
     over at most ``max_pixels`` of them, the most significant)."""
@@ -260,7 +291,9 @@ class ImagePlan:
     workers: int = 1
 
 
-def _frequency_set(scan, ticks, counts, plan: ImagePlan) -> FrequencySet:
+def _frequency_set(
+    scan: ScanReader, ticks: list[np.ndarray], counts: np.ndarray, plan: ImagePlan
+) -> FrequencySet:
     """The shared frequency set: given, expanded from given fundamentals, or discovered
     (pooled or on pixels) and refined jointly; refused above the scan's Nyquist limit."""
     hmax = plan.harmonic_max_hz if plan.harmonic_max_hz is not None else DEFAULT_HARMONIC_MAX_HZ
@@ -318,7 +351,14 @@ def _frequency_set(scan, ticks, counts, plan: ImagePlan) -> FrequencySet:
     return fset
 
 
-def _probe_scan(scan, ticks, fset, al, plan: ImagePlan, progress):
+def _probe_scan(
+    scan: ScanReader,
+    ticks: list[np.ndarray],
+    fset: FrequencySet,
+    al: Alignment,
+    plan: ImagePlan,
+    progress: Callable[[int, int], None] | None,
+) -> _Probed:
     """Every pixel's coefficients, dc and offset on the shared set (dead-time compensated
     when the plan says so), and the dead-time block of the store's plan."""
     from fluxprobe.probing.imaging.deadtime import lattice_applicable  # deferred: scipy
@@ -359,13 +399,22 @@ def _probe_scan(scan, ticks, fset, al, plan: ImagePlan, progress):
     return pc.engine, coef, dc, offset, dead
 
 
-def _write_store(out_path, scan, fset, counts, al, probed, overwrite, provenance) -> None:
+def _write_store(
+    out_path: str | Path,
+    scan: ScanReader,
+    fset: FrequencySet,
+    counts: np.ndarray,
+    al: Alignment,
+    probed: _Probed,
+    overwrite: bool,
+    provenance: Mapping[str, Any] | None,
+) -> None:
     """The image store: every per-pixel array laid out on the scan's grid, the plan, the
     alignment, the scan's geometry, filter and provenance."""
     engine, coef, dc, offset, dead = probed
     ix, iy = scan_order(scan.nx, scan.ny, scan.pattern)
 
-    def img(v, fill):
+    def img(v: np.ndarray, fill: float) -> np.ndarray:
         out = np.full((scan.ny, scan.nx) + v.shape[1:], fill, dtype=v.dtype)
         out[iy, ix] = v
         return out
@@ -402,19 +451,19 @@ def _write_store(out_path, scan, fset, counts, al, probed, overwrite, provenance
 
 
 def image_scan(
-    scan_path,
-    out_path,
+    scan_path: str | Path,
+    out_path: str | Path,
     plan: ImagePlan,
     *,
     overwrite: bool = False,
     progress: Callable[[int, int], None] | None = None,
-    provenance: dict | None = None,
-) -> dict:
+    provenance: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
     """Make an image store from a scan store (see the module docstring).
 
     Parameters
     ----------
-    scan_path : str or Path or scan reader
+    scan_path : str or Path
         A complete scan store.
     out_path : str or Path
         The image store to write.
@@ -467,7 +516,7 @@ def image_scan(
     }
 
 
-def _scan_filter(attrs: dict) -> str | None:
+def _scan_filter(attrs: Mapping[str, Any]) -> str | None:
     """The colour filter a scan records (its scene's ``filter``; None: not recorded)."""
     scene = attrs.get("scene")
     if isinstance(scene, dict) and scene.get("filter") is not None:
@@ -475,7 +524,16 @@ def _scan_filter(attrs: dict) -> str | None:
     return attrs.get("filter")
 
 
-def _compensate(scan, ticks, fset, al, plan: ImagePlan, coef, dc, progress=None):
+def _compensate(
+    scan: ScanReader,
+    ticks: list[np.ndarray],
+    fset: FrequencySet,
+    al: Alignment,
+    plan: ImagePlan,
+    coef: np.ndarray,
+    dc: np.ndarray,
+    progress: Callable[[int, int], None] | None = None,
+) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
     """Dead-time compensated coefficients per pixel (the incident flux, E.5): on a lattice
     of ≤ 2 fundamentals every pixel's system is solved matrix-free
     (:func:`probing.imaging.deadtime.compensate_pixels`), otherwise densely, pixel by pixel
@@ -531,15 +589,15 @@ def _compensate(scan, ticks, fset, al, plan: ImagePlan, coef, dc, progress=None)
 
 
 def render_image(
-    image_path,
+    image_path: str | Path,
     *,
-    fps,
-    start_s=0,
+    fps: Exact,
+    start_s: Exact = 0,
     n_frames: int,
     method: str = "probing",
-    scan_path=None,
+    scan_path: str | Path | None = None,
     bin_s: float = 4e-12,
-    sync_hz=None,
+    sync_hz: float | None = None,
 ) -> np.ndarray:
     """Frames float64[N, ny, nx] (mean photons/s over each frame).
 
@@ -606,16 +664,16 @@ def render_image(
 
 
 def render_frames(
-    image_path,
+    image_path: str | Path,
     *,
-    fps,
-    start_s=0,
+    fps: Exact,
+    start_s: Exact = 0,
     n_frames: int,
-    step_s=None,
+    step_s: Exact | None = None,
     method: str = "probing",
-    scan_path=None,
+    scan_path: str | Path | None = None,
     bin_s: float = 4e-12,
-    progress=None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Frames and their start times: what ``fluxprobe render`` renders at one frame rate.
 
@@ -629,16 +687,22 @@ def render_frames(
     times_s : float64[N]
         Start of each frame in common time (s).
     """
-    kw = {"method": method, "scan_path": scan_path, "bin_s": bin_s}
+
+    def frames(start: Exact, n: int) -> np.ndarray:
+        return render_image(
+            image_path, fps=fps, start_s=start, n_frames=n, method=method, scan_path=scan_path,
+            bin_s=bin_s,
+        )  # fmt: skip
+
     if step_s is None or Fraction(step_s) == 1 / Fraction(fps):
-        fr = render_image(image_path, fps=fps, start_s=start_s, n_frames=n_frames, **kw)
+        fr = frames(start_s, n_frames)
         if progress is not None:
             progress(n_frames, n_frames)
         return fr, frame_times(start_s, fps, n_frames)[0]
     start, step = Fraction(start_s), Fraction(step_s)
     parts = []
     for k in range(n_frames):
-        parts.append(render_image(image_path, fps=fps, start_s=start + k * step, n_frames=1, **kw))
+        parts.append(frames(start + k * step, 1))
         if progress is not None:
             progress(k + 1, n_frames)
     return np.concatenate(parts), np.array([float(start + k * step) for k in range(n_frames)])

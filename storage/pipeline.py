@@ -29,6 +29,7 @@ import json
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, TypedDict
 
 import numpy as np
 
@@ -41,11 +42,22 @@ from .layout import SCAN
 from .results import write_results
 from .scan import ScanReader
 
+if TYPE_CHECKING:
+    from fluxprobe.probing.parallel import Executor
+
 __all__ = ["DEFAULT_MAX_FREQUENCIES", "DatasetResult", "Selection", "check_work", "probe_dataset"]
 __all__ += ["write_probe_results"]
 
 #: progress units per pixel of a scan (a pixel's own progress is scaled to these)
 PIXEL_UNITS = 1000
+
+
+class _Run(TypedDict):
+    """How :func:`probe_dataset` runs each stream (:func:`run_probe`'s keywords)."""
+
+    executor: Executor | None
+    progress: Callable[[int, int], None] | None
+    should_stop: Callable[[], bool] | None
 
 
 @dataclass
@@ -174,7 +186,7 @@ def probe_dataset(
     request: ProbeRequest,
     selection: Selection | None = None,
     *,
-    executor=None,
+    executor: Executor | None = None,
     progress: Callable[[int, int], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
     max_frequencies: int | None = None,
@@ -207,7 +219,7 @@ def probe_dataset(
     """
     path = Path(path)
     sel = selection or Selection()
-    run = {"executor": executor, "progress": progress, "should_stop": should_stop}
+    run = _Run(executor=executor, progress=progress, should_stop=should_stop)
     if not _is_scan(path):
         if sel.pixels:
             raise InputError(f"{path}: not a scan store: drop pixels")
@@ -244,7 +256,7 @@ def probe_dataset(
     return DatasetResult(answer=answer, results=results, geometry=geometry, pixels=chosen)
 
 
-def _chosen_pixels(path: Path, scan: ScanReader, pixels) -> list[int]:
+def _chosen_pixels(path: Path, scan: ScanReader, pixels: Sequence[int] | None) -> list[int]:
     """The acquired pixels to probe (default every one); refuses one not acquired."""
     done = scan.pixels_done
     chosen = [int(i) for i in pixels] if pixels else list(range(done))
@@ -256,7 +268,15 @@ def _chosen_pixels(path: Path, scan: ScanReader, pixels) -> list[int]:
     return chosen
 
 
-def _probe_pixels(scan: ScanReader, chosen, request, *, executor, progress, should_stop):
+def _probe_pixels(
+    scan: ScanReader,
+    chosen: Sequence[int],
+    request: ProbeRequest,
+    *,
+    executor: Executor | None,
+    progress: Callable[[int, int], None] | None,
+    should_stop: Callable[[], bool] | None,
+) -> list[dict[str, Any]]:
     """:func:`run_probe` of each chosen pixel (an empty one answered without probing),
     with :data:`PIXEL_UNITS` of progress per pixel."""
     total = PIXEL_UNITS * len(chosen)

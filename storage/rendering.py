@@ -23,10 +23,11 @@ Forms of a request:
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from fractions import Fraction
 from pathlib import Path
-from typing import Any
+from typing import Any, SupportsFloat
 
 import numpy as np
 
@@ -39,6 +40,9 @@ from .video import Look, write_frames, write_sheet
 __all__ = ["RenderRequest", "Rendered", "parse_render", "render", "write_render", "rate_label"]
 
 _RGB_FILTERS = ("red", "green", "blue")
+
+#: exact numbers as the CLI and the jobs give them: a comma-separated string, or numbers
+Numbers = str | float | Fraction | Sequence[str | float | Fraction]
 
 
 @dataclass(frozen=True)
@@ -55,7 +59,7 @@ class RenderRequest:
     method: str = "probing"
     scan_path: str | None = None
     bin_s: float = 4e-12
-    tone: dict = field(default_factory=dict)
+    tone: dict[str, Any] = field(default_factory=dict)
     scale_bar: bool = True
 
     @property
@@ -68,19 +72,19 @@ class Rendered:
     """Frames of a request: ``rows`` of float64[N, ny, nx] (or [N, ny, nx, 3] for RGB),
     mean photons/s over each frame, their start times (s), row and frame labels."""
 
-    rows: list
-    times: list
-    row_labels: list
-    frame_labels: list | None
+    rows: list[np.ndarray]
+    times: list[np.ndarray]
+    row_labels: list[str]
+    frame_labels: list[str] | None
     each: bool
-    geometry: dict | None
+    geometry: Mapping[str, Any] | None
 
     def raw(self) -> np.ndarray:
         """float64[N, ...] for one row, [R, N, ...] for several."""
         return self.rows[0] if len(self.rows) == 1 else np.stack(self.rows)
 
 
-def _exact(text, what: str) -> Fraction:
+def _exact(text: str | SupportsFloat, what: str) -> Fraction:
     try:
         v = Fraction(text if isinstance(text, str) else repr(float(text)))
     except (ValueError, ZeroDivisionError, TypeError):
@@ -88,12 +92,12 @@ def _exact(text, what: str) -> Fraction:
     return v
 
 
-def _list(value, what: str) -> list[Fraction]:
-    parts = value.split(",") if isinstance(value, str) else list(np.ravel(value))
+def _list(value: Numbers, what: str) -> list[Fraction]:
+    parts = value.split(",") if isinstance(value, str) else list(np.ravel(np.array(value, object)))
     return [_exact(v.strip() if isinstance(v, str) else v, what) for v in parts]
 
 
-def rate_label(fps) -> str:
+def rate_label(fps: SupportsFloat) -> str:
     """``250 Gfps``, ``1 kfps``."""
     v = float(fps)
     for unit, scale in (("Tfps", 1e12), ("Gfps", 1e9), ("Mfps", 1e6), ("kfps", 1e3)):
@@ -103,18 +107,18 @@ def rate_label(fps) -> str:
 
 
 def parse_render(
-    images,
+    images: str | Path | Sequence[str | Path],
     *,
-    fps=None,
-    start="0",
-    step=None,
+    fps: Numbers | None = None,
+    start: Numbers | None = "0",
+    step: Numbers | None = None,
     n_frames: int = 10,
-    zoom=None,
-    gains=None,
+    zoom: str | None = None,
+    gains: str | Sequence[float] | None = None,
     method: str = "probing",
-    scan_path=None,
+    scan_path: str | None = None,
     bin_s: float = 4e-12,
-    norm="max",
+    norm: str | float = "max",
     gamma: float = 1 / 2.2,
     gain: float = 1.0,
     cmap: str = "inferno",
@@ -132,7 +136,7 @@ def parse_render(
         Frames per second, exact decimals, comma-separated for several rates.
     start, step : str
         Common time of the first frame and seconds between shown frames' starts (exact;
-        one, or one per rate); ``step`` None: consecutive frames.
+        one, or one per rate); ``start`` None: 0; ``step`` None: consecutive frames.
     zoom : str, optional
         ``FPS0:FPS1``: a zoom through ``n_frames`` log-spaced rates (``fps`` ignored).
     gains : str or sequence of 3 floats, optional
@@ -159,7 +163,7 @@ def parse_render(
         "norm": norm, "gamma": float(gamma), "gain": float(gain), "cmap": str(cmap),
         "scale": int(scale), "fps_display": float(display_fps),
     }  # fmt: skip
-    starts = _list(start, "--start")
+    starts = _list("0" if start is None else start, "--start")
     common: dict[str, Any] = {
         "images": imgs,
         "n_frames": n,
@@ -202,7 +206,7 @@ def parse_render(
     return RenderRequest(fps=tuple(rates), start=tuple(starts), step=tuple(steps), **common)
 
 
-def _gains(gains) -> tuple[float, float, float]:
+def _gains(gains: str | Sequence[float]) -> tuple[float, float, float]:
     try:
         g = [float(v) for v in (gains.split(",") if isinstance(gains, str) else gains)]
     except (ValueError, TypeError):
@@ -212,7 +216,7 @@ def _gains(gains) -> tuple[float, float, float]:
     return g[0], g[1], g[2]
 
 
-def check_rgb(paths) -> None:
+def check_rgb(paths: Sequence[str | Path]) -> None:
     """Refuse three image stores that cannot be channels of one video (one line)."""
     ims = [open_image(p) for p in paths]
     r = ims[0]
@@ -245,7 +249,14 @@ def check_rgb(paths) -> None:
                              f"the {im.filter} filter")  # fmt: skip
 
 
-def _frames(req: RenderRequest, fps, start, step, n, progress=None):
+def _frames(
+    req: RenderRequest,
+    fps: Fraction,
+    start: Fraction,
+    step: Fraction | None,
+    n: int,
+    progress: Callable[[int, int], None] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     kw: dict[str, Any] = {"method": req.method, "bin_s": req.bin_s}
     if not req.rgb:
         return render_frames(
@@ -257,10 +268,11 @@ def _frames(req: RenderRequest, fps, start, step, n, progress=None):
     for path, g in zip(req.images, req.gains):
         fr, t = render_frames(path, fps=fps, start_s=start, n_frames=n, step_s=step, **kw)
         chans.append(g * fr)
+    assert t is not None  # three channels rendered
     return np.stack(chans, axis=-1), t
 
 
-def render(req: RenderRequest, progress=None) -> Rendered:
+def render(req: RenderRequest, progress: Callable[[int, int], None] | None = None) -> Rendered:
     """The frames of ``req`` (exact; see :func:`storage.imaging.render_frames`).
 
     ``progress(done, total)`` is called after each row (or zoom frame).
@@ -294,7 +306,7 @@ def render(req: RenderRequest, progress=None) -> Rendered:
     return Rendered(rows, times, labels, frame_labels, False, geometry)
 
 
-def write_render(rendered: Rendered, req: RenderRequest, out) -> Path:
+def write_render(rendered: Rendered, req: RenderRequest, out: str | Path) -> Path:
     """Write ``rendered`` to ``out``: ``.npy`` raw (:meth:`Rendered.raw`), a ``.png``
     sheet (several rates, or several frames of one rate), else a video
     (:func:`storage.video.write_frames`)."""

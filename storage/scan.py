@@ -15,6 +15,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
+import zarr
 
 from fluxprobe.errors import InputError, StorageError, StreamError
 
@@ -27,6 +29,7 @@ from ._writer import (
 )
 from ._zarrio import (
     AppendColumns,
+    WriterLock,
     create_array,
     create_event_arrays,
     fsync_chunks,
@@ -60,7 +63,7 @@ _MARKER_ARRAYS = ("markers/ticks", "markers/channels")
 _PIXEL_MARKER_ARRAYS = ("marker_offsets", "pixel_start_ns")
 
 
-def _check_range(r, name: str):
+def _check_range(r: Sequence[float] | None, name: str) -> list[float] | None:
     if r is None:
         return None
     try:
@@ -144,7 +147,7 @@ class ScanWriter(StoreWriter):
         md = split_metadata(metadata, SCAN_RESERVED, path)
         n = nx * ny
 
-        def build(group) -> dict:
+        def build(group: zarr.Group) -> dict[str, Any]:
             create_array(
                 group,
                 "ticks",
@@ -154,7 +157,7 @@ class ScanWriter(StoreWriter):
                 fill_value=TICK_FILL,
                 attributes={"units": "ticks"},
             )
-            create_array(
+            offsets = create_array(
                 group,
                 "offsets",
                 shape=(n + 1,),
@@ -183,7 +186,7 @@ class ScanWriter(StoreWriter):
             )
             markers = group.create_group("markers")
             create_event_arrays(markers, 4 * MARKER_CHUNK_RECORDS, MARKER_CHUNK_RECORDS)
-            create_array(
+            marker_offsets = create_array(
                 group,
                 "marker_offsets",
                 shape=(n + 1,),
@@ -209,8 +212,8 @@ class ScanWriter(StoreWriter):
                 fill_value=TICK_FILL,
                 attributes={"units": "ticks", "clock": "device (free-running)"},
             )
-            for name in ("offsets", "marker_offsets"):  # pixel 0 starts at row 0: a
-                group[name][0:1] = np.zeros(1, np.int64)  # reader finds the chunk it checks
+            for arr in (offsets, marker_offsets):  # pixel 0 starts at row 0: a
+                arr[0:1] = np.zeros(1, np.int64)  # reader finds the chunk it checks
             attrs = {
                 "format": SCAN,
                 "format_version": FORMAT_VERSION,
@@ -266,7 +269,16 @@ class ScanWriter(StoreWriter):
         self._commit({"complete": False, "utc_end": None})
         return self
 
-    def _setup(self, path, group, q, attrs, flush_interval_s, durable, lock) -> None:
+    def _setup(
+        self,
+        path: Path,
+        group: zarr.Group,
+        q: Fraction,
+        attrs: dict[str, Any],
+        flush_interval_s: float,
+        durable: bool,
+        lock: WriterLock,
+    ) -> None:
         self.resolution = q
         self.nx, self.ny = int(attrs["nx"]), int(attrs["ny"])
         self.n_pixels = self.nx * self.ny
@@ -348,11 +360,11 @@ class ScanWriter(StoreWriter):
     def write_pixel(
         self,
         index: int,
-        ticks,
+        ticks: npt.ArrayLike,
         position: Sequence[float] | None = None,
         *,
-        marker_ticks=None,
-        marker_channels=None,
+        marker_ticks: npt.ArrayLike | None = None,
+        marker_channels: npt.ArrayLike | None = None,
         start_ns: int | None = None,
         start_tick: int | None = None,
     ) -> None:
@@ -419,7 +431,7 @@ class ScanWriter(StoreWriter):
             if self._ticks.n_pending >= 8 * self._ticks.chunk:
                 self._flush_locked()
 
-    def _check_ticks(self, what: str, ticks) -> np.ndarray:
+    def _check_ticks(self, what: str, ticks: npt.ArrayLike) -> np.ndarray:
         """A pixel's photon ticks as int64, or one clear error: 1-D integers, sorted,
         ``0 <= tick < dwell_ticks``."""
         t = np.asarray(ticks)
@@ -439,7 +451,9 @@ class ScanWriter(StoreWriter):
                 )
         return t
 
-    def _check_markers(self, what, ticks, channels) -> tuple[np.ndarray, np.ndarray]:
+    def _check_markers(
+        self, what: str, ticks: npt.ArrayLike | None, channels: npt.ArrayLike | None
+    ) -> tuple[np.ndarray, np.ndarray]:
         if ticks is None or np.size(ticks) == 0:
             return np.empty(0, np.int64), np.empty(0, np.uint8)
         t = np.asarray(ticks)
