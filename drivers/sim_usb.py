@@ -41,6 +41,7 @@ flag is latched until the next STATUS.  Overflow records are never dropped.
 
 from __future__ import annotations
 
+import array
 import errno
 import logging
 import threading
@@ -506,37 +507,41 @@ class SimulatedUsbBackend(usb.backend.IBackend):
         self.devices = list(devices)
 
     # enumeration and descriptors
-    def enumerate_devices(self):
+    def enumerate_devices(self) -> list[SimulatedPicoHarp]:
         return [d for d in self.devices if d.plugged]
 
-    def get_parent(self, dev):
+    def get_parent(self, dev: SimulatedPicoHarp) -> None:
         return None
 
-    def get_device_descriptor(self, dev):
+    def get_device_descriptor(self, dev: SimulatedPicoHarp) -> SimpleNamespace:
         return dev.device_descriptor()
 
-    def get_configuration_descriptor(self, dev, config):
+    def get_configuration_descriptor(self, dev: SimulatedPicoHarp, config: int) -> SimpleNamespace:
         if config != 0:
             raise IndexError(f"configuration {config}")
         return _CONFIG
 
-    def get_interface_descriptor(self, dev, intf, alt, config):
+    def get_interface_descriptor(
+        self, dev: SimulatedPicoHarp, intf: int, alt: int, config: int
+    ) -> SimpleNamespace:
         if (config, intf, alt) != (0, 0, 0):
             raise IndexError(f"interface {intf} alt {alt}")
         return _INTERFACE
 
-    def get_endpoint_descriptor(self, dev, ep, intf, alt, config):
+    def get_endpoint_descriptor(
+        self, dev: SimulatedPicoHarp, ep: int, intf: int, alt: int, config: int
+    ) -> SimpleNamespace:
         if (config, intf, alt, ep) != (0, 0, 0, 0):
             raise IndexError(f"endpoint {ep}")
         return _ENDPOINT
 
     # handles
-    def open_device(self, dev):
+    def open_device(self, dev: SimulatedPicoHarp) -> _Handle:
         if not dev.plugged:
             raise _no_device()
         return _Handle(dev)
 
-    def close_device(self, dev_handle) -> None:
+    def close_device(self, dev_handle: _Handle) -> None:
         dev_handle.open = False
 
     def _live(self, h: _Handle) -> SimulatedPicoHarp:
@@ -546,51 +551,55 @@ class SimulatedUsbBackend(usb.backend.IBackend):
             raise usb.core.USBError("Invalid parameter", -2, errno.EINVAL)
         return h.device
 
-    def set_configuration(self, dev_handle, config_value):
+    def set_configuration(self, dev_handle: _Handle, config_value: int) -> None:
         self._live(dev_handle)
         if config_value not in (0, _CONFIG.bConfigurationValue):
             raise usb.core.USBError("Entity not found", -5, errno.ENOENT)
         dev_handle.configuration = config_value
 
-    def get_configuration(self, dev_handle):
+    def get_configuration(self, dev_handle: _Handle) -> int:
         self._live(dev_handle)
         return dev_handle.configuration
 
-    def set_interface_altsetting(self, dev_handle, intf, altsetting):
+    def set_interface_altsetting(self, dev_handle: _Handle, intf: int, altsetting: int) -> None:
         self._live(dev_handle)
         if (intf, altsetting) != (0, 0):
             raise usb.core.USBError("Entity not found", -5, errno.ENOENT)
 
-    def claim_interface(self, dev_handle, intf):
+    def claim_interface(self, dev_handle: _Handle, intf: int) -> None:
         self._live(dev_handle)
         if intf != php.INTERFACE:
             raise usb.core.USBError("Entity not found", -5, errno.ENOENT)
         dev_handle.claimed.add(intf)
 
-    def release_interface(self, dev_handle, intf) -> None:
+    def release_interface(self, dev_handle: _Handle, intf: int) -> None:
         dev_handle.claimed.discard(intf)
 
-    def is_kernel_driver_active(self, dev_handle, intf) -> bool:
+    def is_kernel_driver_active(self, dev_handle: _Handle, intf: int) -> bool:
         return False
 
-    def detach_kernel_driver(self, dev_handle, intf):
+    def detach_kernel_driver(self, dev_handle: _Handle, intf: int) -> None:
         return None
 
-    def attach_kernel_driver(self, dev_handle, intf):
+    def attach_kernel_driver(self, dev_handle: _Handle, intf: int) -> None:
         return None
 
-    def clear_halt(self, dev_handle, ep) -> None:
+    def clear_halt(self, dev_handle: _Handle, ep: int) -> None:
         self._live(dev_handle)
 
-    def reset_device(self, dev_handle) -> None:
+    def reset_device(self, dev_handle: _Handle) -> None:
         self._live(dev_handle)
 
     # transfers
-    def bulk_write(self, dev_handle, ep, intf, data, timeout):
+    def bulk_write(
+        self, dev_handle: _Handle, ep: int, intf: int, data: array.array[int], timeout: int
+    ) -> int:
         self._live(dev_handle)
         raise _stall()  # the device has no OUT endpoint
 
-    def bulk_read(self, dev_handle, ep, intf, buff, timeout):
+    def bulk_read(
+        self, dev_handle: _Handle, ep: int, intf: int, buff: array.array[int], timeout: int
+    ) -> int:
         dev = self._live(dev_handle)
         if ep != php.EP_RECORDS_IN or intf not in dev_handle.claimed:
             raise _stall()
@@ -601,7 +610,16 @@ class SimulatedUsbBackend(usb.backend.IBackend):
         memoryview(buff).cast("B")[: len(raw)] = raw
         return len(raw)
 
-    def ctrl_transfer(self, dev_handle, bmRequestType, bRequest, wValue, wIndex, data, timeout):
+    def ctrl_transfer(
+        self,
+        dev_handle: _Handle,
+        bmRequestType: int,
+        bRequest: int,
+        wValue: int,
+        wIndex: int,
+        data: array.array[int],
+        timeout: int,
+    ) -> int:
         dev = self._live(dev_handle)
         length = len(data) * data.itemsize
         if bmRequestType == 0x80 and bRequest == _GET_DESCRIPTOR:
