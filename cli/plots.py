@@ -5,14 +5,31 @@ matplotlib is imported lazily with the Agg backend (no display needed).
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable, Sequence
+from pathlib import Path
+from types import ModuleType
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
 
 from fluxprobe.errors import InputError
 from fluxprobe.probing.display import timescale_windows as tw
 from fluxprobe.probing.flux import FluxFunction
 
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
 
-def _plt():
+    from fluxprobe.probing.scan import ScanResult
+
+#: a spectrum panel (:func:`result_panels`): band span, envelope, threshold, components
+Panel = dict[str, Any]
+#: true lines of a simulation: (frequency Hz, amplitude photons/s, phase rad)
+Lines = Sequence[tuple[float, float, float]]
+#: ground truth of a panel: flux (photons/s) at times t (s) under the panel's cutoff (Hz)
+Truth = Callable[[np.ndarray, float], np.ndarray]
+
+
+def _plt() -> ModuleType:
     import matplotlib  # deferred: heavy (matplotlib), plots only
 
     matplotlib.use("Agg")
@@ -21,7 +38,13 @@ def _plt():
     return plt
 
 
-def plot_spectrum(scan_result, path, *, truth_lines=None, title="Flux spectrum") -> None:
+def plot_spectrum(
+    scan_result: ScanResult,
+    path: str | Path,
+    *,
+    truth_lines: Lines | None = None,
+    title: str = "Flux spectrum",
+) -> None:
     """One panel per band: max-pooled |2 p_f| envelope, CFAR threshold, fitted components.
 
     Parameters
@@ -50,7 +73,7 @@ def plot_spectrum(scan_result, path, *, truth_lines=None, title="Flux spectrum")
     _draw_spectrum(panels, path, truth_lines=truth_lines, title=title)
 
 
-def result_panels(result: dict) -> list[dict]:
+def result_panels(result: dict[str, Any]) -> list[Panel]:
     """Spectrum panels of a saved RESULT.json: its ``spectrum`` envelopes per band with
     the bands' CFAR thresholds and components; a result without envelopes (known
     frequencies) gives one panel of its components over their noise level."""
@@ -96,7 +119,9 @@ def result_panels(result: dict) -> list[dict]:
     return panels
 
 
-def plot_result_spectrum(result: dict, path, *, title=None):
+def plot_result_spectrum(
+    result: dict[str, Any], path: str | Path, *, title: str | None = None
+) -> None:
     """The spectrum of a saved RESULT.json (see :func:`result_panels`) to ``path``."""
     panels = result_panels(result)
     if not panels:
@@ -107,7 +132,7 @@ def plot_result_spectrum(result: dict, path, *, title=None):
 MAX_SPECTRUM_PANELS = 4
 
 
-def _fold_narrow(panels: list[dict], keep: int = MAX_SPECTRUM_PANELS - 1) -> list[dict]:
+def _fold_narrow(panels: list[Panel], keep: int = MAX_SPECTRUM_PANELS - 1) -> list[Panel]:
     """At most ``keep + 1`` panels: the ``keep`` widest bands each in their own, in their
     order, and every narrower one (an adaptive plan's zooms and comb harmonics, often
     dozens) folded into one panel on a log axis — each band's envelope and CFAR threshold
@@ -145,7 +170,7 @@ def _fold_narrow(panels: list[dict], keep: int = MAX_SPECTRUM_PANELS - 1) -> lis
     return mine
 
 
-def _result_title(result: dict) -> str:
+def _result_title(result: dict[str, Any]) -> str:
     src = result.get("exposure_source") or "unknown"
     ch = result.get("channels")
     chs = "channels " + ", ".join(map(str, ch)) if ch else "channels: not recorded"
@@ -155,7 +180,13 @@ def _result_title(result: dict) -> str:
     )
 
 
-def _draw_spectrum(panels, path, *, truth_lines=None, title="Flux spectrum") -> None:
+def _draw_spectrum(
+    panels: list[Panel],
+    path: str | Path,
+    *,
+    truth_lines: Lines | None = None,
+    title: str = "Flux spectrum",
+) -> None:
     panels = _fold_narrow(panels)
     plt = _plt()
     fig, axes = plt.subplots(len(panels), 1, figsize=(11, 3.2 * len(panels)), squeeze=False)
@@ -166,7 +197,9 @@ def _draw_spectrum(panels, path, *, truth_lines=None, title="Flux spectrum") -> 
     plt.close(fig)
 
 
-def _spectrum_axes(axes, panels, truth_lines=None) -> None:
+def _spectrum_axes(
+    axes: Iterable[Axes], panels: list[Panel], truth_lines: Lines | None = None
+) -> None:
     for ax, pn in zip(axes, panels):
         lo, hi = pn["lo"], pn["hi"]
         floor = 1e-2
@@ -225,18 +258,18 @@ def _spectrum_axes(axes, panels, truth_lines=None) -> None:
 
 
 def plot_timescales(
-    flux,
-    path,
+    flux: FluxFunction,
+    path: str | Path,
     *,
-    windows,
-    center_s,
-    cutoffs_hz,
-    exposure_s,
-    truth=None,
-    n=10_000,
-    title="Reconstructed flux",
-    sharp=False,
-):
+    windows: Sequence[float],
+    center_s: float,
+    cutoffs_hz: Sequence[float],
+    exposure_s: float,
+    truth: Truth | None = None,
+    n: int = 10_000,
+    title: str = "Reconstructed flux",
+    sharp: bool = False,
+) -> list[dict[str, Any]]:
     """Flux at several timescales (seed Fig. 1 / E.2.1): one panel per window.
 
     Parameters
@@ -271,8 +304,17 @@ def plot_timescales(
 
 
 def _draw_timescales(
-    axes, flux, windows, cutoffs_hz, *, center_s, exposure_s, truth, n, sharp=False
-):
+    axes: Iterable[Axes],
+    flux: FluxFunction,
+    windows: Sequence[float],
+    cutoffs_hz: Sequence[float],
+    *,
+    center_s: float,
+    exposure_s: float,
+    truth: Truth | None,
+    n: int,
+    sharp: bool = False,
+) -> list[dict[str, Any]]:
     """Each panel: the shown flux (non-negative kernels, smoothed at the panel's cutoff by
     ``f_c·sinc²``), its ±2 sd noise band, and 0; ``sharp``: the plain sum low-passed at the
     cutoff, labelled so.  Returns per panel ``{"window", "start", "cutoff_hz",
@@ -285,7 +327,7 @@ def _draw_timescales(
         # kernel), drawn at the intervals' centres
         off = (np.arange(n) + 0.5) * (w / n)
         lp = flux.lowpass(fc) if sharp else flux.smooth(fc)
-        y = lp.grid_means(repr(float(start)), repr(w / n), n, sharp=sharp)
+        y = lp.grid_means(repr(float(start)), float(w / n), n, sharp=sharp)
         sd = lp.noise_sd(off, sharp=sharp, values=y)
         unit, scale = _time_unit(w)
         what = "sharp: may ring below zero" if sharp else lp.label
@@ -333,7 +375,7 @@ def _draw_timescales(
     return stats
 
 
-def _time_unit(w):
+def _time_unit(w: float) -> tuple[str, float]:
     for unit, scale in (("s", 1.0), ("ms", 1e3), ("µs", 1e6), ("ns", 1e9), ("ps", 1e12)):
         if w * scale >= 1.0:
             last = (unit, scale)
@@ -342,7 +384,7 @@ def _time_unit(w):
     return last
 
 
-def timescale_windows(result: dict, n: int = 4) -> tuple[list[float], list[float]]:
+def timescale_windows(result: dict[str, Any], n: int = 4) -> tuple[list[float], list[float]]:
     """Four timescales for a result's flux: the exposure down to four periods of its
     fastest component, spaced geometrically, each smoothed at 5000/window (the demo's
     choice: about the plot's own resolution of 10 000 points);
@@ -356,7 +398,9 @@ def timescale_windows(result: dict, n: int = 4) -> tuple[list[float], list[float
     return tw(float(result["exposure"]), freqs, n)
 
 
-def plot_result(result: dict, path, *, title=None, sharp: bool = False) -> list[dict]:
+def plot_result(
+    result: dict[str, Any], path: str | Path, *, title: str | None = None, sharp: bool = False
+) -> list[dict[str, Any]]:
     """A saved RESULT.json as one figure: its spectrum (:func:`result_panels`) above its
     flux at four timescales (:func:`timescale_windows`, drawn as :func:`plot_timescales`):
     the shown flux with its noise band, or with ``sharp`` the plain sum, labelled so.

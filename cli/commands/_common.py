@@ -9,11 +9,14 @@ import os
 import sys
 import time
 from collections.abc import Callable
+from fractions import Fraction
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     import numpy as np
+
+    from fluxprobe.probing.stream import Stream
 
 from fluxprobe.errors import InputError, StreamError
 
@@ -66,7 +69,7 @@ def positive_float(text: str) -> float:
     return x
 
 
-def exact_seconds(text: str):
+def exact_seconds(text: str) -> Fraction:
     """argparse type: a positive time in seconds read exactly from its text.
 
     A decimal (``0.0000000000009094947017729282379150390625``, ``4e-12``) or a fraction of
@@ -89,7 +92,7 @@ def seconds_float(text: str) -> float:
     return float(exact_seconds(text))
 
 
-def write_json(path: str | Path, data: dict) -> None:
+def write_json(path: str | Path, data: dict[str, Any]) -> None:
     p = Path(path)
     if p.parent and not p.parent.exists():
         p.parent.mkdir(parents=True, exist_ok=True)
@@ -131,13 +134,13 @@ def read_frequencies(text: str) -> np.ndarray:
 def load_stream(
     path: str,
     *,
-    resolution_s=None,
-    exposure_s=None,
-    channel=None,
-    pixel=None,
-    announce=True,
-    chunk_photons=None,
-):
+    resolution_s: float | Fraction | str | None = None,
+    exposure_s: float | Fraction | str | None = None,
+    channel: int | None = None,
+    pixel: int | None = None,
+    announce: bool = True,
+    chunk_photons: int | None = None,
+) -> Stream:
     """Open a stream from ``.npy`` (ticks; resolution from ``--resolution`` or the sidecar
     ``.json`` that ``fluxprobe simulate`` writes), a PicoQuant file or a store.
 

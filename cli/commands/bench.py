@@ -18,11 +18,19 @@ import json
 import os
 import resource
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from fluxprobe.errors import InputError
 
 from ._common import HelpText, help_fields
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+
+#: one measured row of a benchmark (JSON-able; its keys by kind of row)
+Row = dict[str, Any]
 
 
 def _scene_names() -> str:
@@ -342,7 +350,9 @@ def _parse_sizes(text: str) -> list[tuple[int, int]]:
     return sizes
 
 
-def _write(out, info, rows, t_start, final: bool = True) -> dict:
+def _write(
+    out: Path, info: dict[str, Any], rows: list[Row], t_start: float, final: bool = True
+) -> dict[str, Any]:
     report = {
         "machine": {**info, "load_average_end": [round(x, 2) for x in os.getloadavg()]},
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
@@ -357,11 +367,11 @@ def _write(out, info, rows, t_start, final: bool = True) -> dict:
     return report
 
 
-def _fmt(x, spec):
+def _fmt(x: float | None, spec: str) -> str:
     return "—" if x is None else format(x, spec)
 
 
-def _markdown(rows, info) -> str:
+def _markdown(rows: list[Row], info: dict[str, Any]) -> str:
     lines = [
         f"Machine: {info['machine']} {info['processor']}, {info['cores']} cores, "
         f"Python {info['python']}, commit {info['commit']}. Errors in units of the noise "
@@ -395,7 +405,16 @@ def _markdown(rows, info) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _error_time(ax, rows, y, color, label, marker_of, *, front_rows=None) -> None:
+def _error_time(
+    ax: Axes,
+    rows: list[Row],
+    y: str,
+    color: str,
+    label: str,
+    marker_of: Callable[[Row], str],
+    *,
+    front_rows: list[Row] | None = None,
+) -> None:
     """Scatter rows' (seconds, y) on log axes in one colour, markers by ``marker_of(row)``
     (open where extrapolated), and draw the Pareto front of ``front_rows`` (default all)."""
     from fluxprobe.research.bench import pareto  # deferred: fast CLI startup
@@ -421,7 +440,7 @@ def _error_time(ax, rows, y, color, label, marker_of, *, front_rows=None) -> Non
         )
 
 
-def _plot(rows, path) -> None:
+def _plot(rows: list[Row], path: Path) -> None:
     import matplotlib  # deferred: fast CLI startup, heavy (matplotlib), plots only
 
     matplotlib.use("Agg")
@@ -459,7 +478,9 @@ def _plot(rows, path) -> None:
 
 
 # ----------------------------------------------------------------------------- reconstruction
-def _reconstruction(args, out, info, t_start) -> int:
+def _reconstruction(
+    args: argparse.Namespace, out: Path, info: dict[str, Any], t_start: float
+) -> int:
     from fluxprobe.research import bench_reconstruction as br  # deferred: fast CLI startup
 
     names = [c.name for c in br.cases(args.quick)]
@@ -506,11 +527,11 @@ def _reconstruction(args, out, info, t_start) -> int:
     return 0
 
 
-def _g(x, spec=".3g") -> str:
+def _g(x: float | None, spec: str = ".3g") -> str:
     return "—" if x is None else format(x, spec)
 
 
-def _recon_markdown(rows, info, quick) -> str:
+def _recon_markdown(rows: list[Row], info: dict[str, Any], quick: bool) -> str:
     lines = [
         f"Machine: {info['machine']} {info['processor']}, {info['cores']} cores, "
         f"Python {info['python']}, commit {info['commit']}{' (--quick)' if quick else ''}. "
@@ -553,7 +574,7 @@ def _recon_markdown(rows, info, quick) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _recon_plot(rows, path) -> None:
+def _recon_plot(rows: list[Row], path: Path) -> None:
     import matplotlib  # deferred: fast CLI startup, heavy (matplotlib), plots only
 
     matplotlib.use("Agg")

@@ -20,8 +20,17 @@ import argparse
 import json
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from ._common import DEFAULT_CAP, Progress, help_fields, write_json
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from fluxprobe.probing.flux import FluxFunction
+    from fluxprobe.probing.scan import ScanResult
+    from fluxprobe.probing.simulate import Scene
+    from fluxprobe.probing.stream import Stream
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -59,10 +68,11 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.set_defaults(func=run)
 
 
-def builtin_scene_path(name: str = "figure1"):
+def builtin_scene_path(name: str = "figure1") -> Path:
+    """A built-in scene file (the package installs as a folder, so a file path)."""
     from importlib import resources  # deferred: fast CLI startup (importlib.resources)
 
-    return resources.files("fluxprobe.probing").joinpath("scenes", f"{name}.json")
+    return Path(str(resources.files("fluxprobe.probing").joinpath("scenes", f"{name}.json")))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -136,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _save_stream(out: Path, scene, stream) -> None:
+def _save_stream(out: Path, scene: Scene, stream: Stream) -> None:
     """``stream.npy`` (the ticks) and ``stream.json`` (tick, exposure, count, the scene)."""
     import numpy as np  # deferred: fast CLI startup, heavy (numpy)
 
@@ -154,7 +164,9 @@ def _save_stream(out: Path, scene, stream) -> None:
     )
 
 
-def _timescales(scene, stream, flux, path, sharp: bool) -> list[dict]:
+def _timescales(
+    scene: Scene, stream: Stream, flux: FluxFunction, path: Path, sharp: bool
+) -> list[dict[str, Any]]:
     """The demo's four-timescale figure against the simulator's truth under each panel's
     own anti-aliasing; the panels' statistics (:func:`plots.plot_timescales`)."""
     import numpy as np  # deferred: fast CLI startup, heavy (numpy)
@@ -163,7 +175,7 @@ def _timescales(scene, stream, flux, path, sharp: bool) -> list[dict]:
 
     from .. import plots  # deferred: fast CLI startup
 
-    def truth_flux(t, fc):
+    def truth_flux(t: np.ndarray, fc: float) -> np.ndarray:
         # the truth under the same anti-aliasing as the panel: brick wall (sharp) or
         # sinc² smoothing (shown); at 1.8 THz the analytic flux itself
         if fc > 100e9:
@@ -189,7 +201,12 @@ def _timescales(scene, stream, flux, path, sharp: bool) -> list[dict]:
     )
 
 
-def _compare(flux, dc_true, truth, res) -> dict:
+def _compare(
+    flux: FluxFunction,
+    dc_true: float,
+    truth: list[tuple[float, float, float]],
+    res: ScanResult,
+) -> dict[str, Any]:
     """Match components to true lines (nearest within 1/W of the component's band)."""
     import numpy as np  # deferred: fast CLI startup, heavy (numpy)
 
@@ -213,7 +230,7 @@ def _compare(flux, dc_true, truth, res) -> dict:
     detectable = set()
     for j, (f, a, _) in enumerate(truth):
         for band in res.bands:
-            if band.owns(f):
+            if band.owns(np.asarray(f)):
                 e = 2 * band.window_s**2 * (a / 2) ** 2 / band.window.n
                 if e > 1.5 * (-2 * np.log(band.alpha)):
                     detectable.add(j)

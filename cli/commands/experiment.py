@@ -13,10 +13,19 @@ from __future__ import annotations
 import argparse
 import math
 from pathlib import Path
+from types import ModuleType
+from typing import TYPE_CHECKING, Any
 
 from fluxprobe.errors import InputError
 
 from ._common import write_json
+
+if TYPE_CHECKING:
+    import numpy as np
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+    from fluxprobe.research.experiments import ExperimentResult
 
 NAMES = ("pulse-train", "dead-time", "normality", "nlos", "e23")
 
@@ -73,13 +82,13 @@ def run(args: argparse.Namespace) -> int:
 
 
 # ----------------------------------------------------------------------------- numbers
-def report_e23(result) -> list[str]:
+def report_e23(result: ExperimentResult) -> list[str]:
     """E.2.3's numbers: each method's photons, FWHM, peak and RMSE against the truth, and
     the seed's own figures beside them."""
     s = result.summary
     p, seed = s["probing"], s["seed_reported"]
 
-    def ps(x):
+    def ps(x: float | None) -> str:
         return "   -   " if x is None else f"{x * 1e12:7.1f}"
 
     lines = [
@@ -111,7 +120,7 @@ REPORTERS = {"e23": report_e23}
 
 
 # ----------------------------------------------------------------------------- plots
-def _plt():
+def _plt() -> ModuleType:
     import matplotlib  # deferred: fast CLI startup, heavy (matplotlib), plots only
 
     matplotlib.use("Agg")
@@ -120,13 +129,13 @@ def _plt():
     return plt
 
 
-def _save(fig, path) -> str:
+def _save(fig: Figure, path: Path) -> str:
     fig.savefig(path, dpi=110)
     _plt().close(fig)
     return path.name
 
 
-def plot_pulse_train(result, out, stem) -> list[str]:
+def plot_pulse_train(result: ExperimentResult, out: Path, stem: str) -> list[str]:
     import numpy as np  # deferred: fast CLI startup, heavy (numpy)
 
     plt = _plt()
@@ -183,7 +192,7 @@ def plot_pulse_train(result, out, stem) -> list[str]:
     return files
 
 
-def plot_dead_time(result, out, stem) -> list[str]:
+def plot_dead_time(result: ExperimentResult, out: Path, stem: str) -> list[str]:
     plt = _plt()
     cfg = result.config
     rates, tones = cfg["rates_cps"], cfg["n_tones"]
@@ -251,7 +260,7 @@ def plot_dead_time(result, out, stem) -> list[str]:
     return files
 
 
-def _ellipse(ax, mu, c, k, **kw) -> None:
+def _ellipse(ax: Axes, mu: complex, c: np.ndarray, k: float, **kw: Any) -> None:
     import numpy as np  # deferred: fast CLI startup, heavy (numpy)
 
     lam, vec = np.linalg.eigh(c)
@@ -260,7 +269,7 @@ def _ellipse(ax, mu, c, k, **kw) -> None:
     ax.plot(mu.real + k * pts[0], mu.imag + k * pts[1], **kw)
 
 
-def plot_normality(result, out, stem) -> list[str]:
+def plot_normality(result: ExperimentResult, out: Path, stem: str) -> list[str]:
     import numpy as np  # deferred: fast CLI startup, heavy (numpy)
 
     plt = _plt()
@@ -299,7 +308,7 @@ def plot_normality(result, out, stem) -> list[str]:
     return [_save(fig, out / f"{stem}_distributions.png")]
 
 
-def plot_nlos(result, out, stem) -> list[str]:
+def plot_nlos(result: ExperimentResult, out: Path, stem: str) -> list[str]:
     plt = _plt()
     rows = result.table
     x = [r["seed_equivalent_photons"] for r in rows]
@@ -333,7 +342,7 @@ def plot_nlos(result, out, stem) -> list[str]:
     return files
 
 
-def plot_e23(result, out, stem) -> list[str]:
+def plot_e23(result: ExperimentResult, out: Path, stem: str) -> list[str]:
     """Figure 9 of the seed: the reconstructed train over four periods of absolute time,
     one pulse with the TCSPC histogram and the truth, and a zoom on its peak."""
     import numpy as np  # deferred: fast CLI startup, heavy (numpy)

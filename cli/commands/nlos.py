@@ -12,8 +12,15 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from fluxprobe.errors import InputError
+
+if TYPE_CHECKING:
+    import numpy.typing as npt
+
+    from fluxprobe.probing.flux import FluxFunction
+    from fluxprobe.probing.stream import Stream
 
 from ._common import DEFAULT_CAP, exact_seconds, help_fields, load_stream, positive_float, si_float
 
@@ -77,7 +84,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.set_defaults(func=run)
 
 
-def _flux_and_exposure(args):
+def _flux_and_exposure(args: argparse.Namespace) -> tuple[FluxFunction, float, Stream | None]:
     from fluxprobe.probing.flux import FluxFunction  # deferred: fast CLI startup
 
     path = Path(args.input)
@@ -115,7 +122,7 @@ def _flux_and_exposure(args):
     return FluxFunction.from_result(result), w, stream
 
 
-def write_video(frames, out: str) -> list[str]:
+def write_video(frames: npt.ArrayLike, out: str) -> list[str]:
     """Raw frames to ``.npy``; min–max scaled, gamma 1/2.2 8-bit frames to ``.gif`` or to a
     folder of PNGs. Returns the paths written."""
     import numpy as np  # deferred: fast CLI startup, heavy (numpy)

@@ -30,11 +30,18 @@ import os
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from fluxprobe.errors import InputError
 
 from . import remote_imaging
 from ._common import Progress, positive_float, read_frequencies, write_json
+
+if TYPE_CHECKING:
+    from fluxprobe.client.http import Client
+    from fluxprobe.contract import JobPublic
+
+_T = TypeVar("_T")
 
 
 def _common() -> argparse.ArgumentParser:
@@ -55,7 +62,7 @@ def _common() -> argparse.ArgumentParser:
     return p
 
 
-def _client(args):
+def _client(args: argparse.Namespace) -> Client:
     from fluxprobe.client.http import Client  # deferred: fast CLI startup
 
     return Client(args.server, args.token)
@@ -68,7 +75,7 @@ def _print(obj: object) -> int:
     return 0
 
 
-def _pair(text: str, what: str):
+def _pair(text: str, what: str) -> tuple[float, float]:
     try:
         a, b = (float(v) for v in text.split(","))
     except ValueError:
@@ -262,13 +269,13 @@ def run_control(args: argparse.Namespace) -> int:
     return 0
 
 
-def _need(value, what: str):
+def _need(value: _T | None, what: str) -> _T:
     if not value:
         raise InputError(f"give {what}")
     return value
 
 
-def _sidecar(path) -> dict:
+def _sidecar(path: Path) -> dict[str, Any]:
     """resolution_s / exposure_s of the ``.json`` that ``fluxprobe simulate`` writes beside
     a ``.npy`` (as ``fluxprobe probe FILE.npy`` reads them)."""
     side = path.with_suffix(".json")
@@ -281,7 +288,7 @@ def _sidecar(path) -> dict:
     return meta if isinstance(meta, dict) else {}
 
 
-def _upload(c, args) -> int:
+def _upload(c: Client, args: argparse.Namespace) -> int:
     path = Path(_need(args.dataset_id, "the FILE to upload"))
     if not path.is_file():
         raise InputError(f"no such file: {str(path)!r}")
@@ -324,7 +331,7 @@ def run_datasets(args: argparse.Namespace) -> int:
     return 0
 
 
-def _write_result(job, path: str | None) -> None:
+def _write_result(job: JobPublic, path: str | None) -> None:
     if path:
         write_json(path, job.result)
         print(f"{job.id} done -> {path}")

@@ -11,17 +11,22 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from fluxprobe.errors import InputError
 
 from .image import _floats, _pixels
 from .render import _norm
 
+if TYPE_CHECKING:
+    from fluxprobe.client.http import Client
+    from fluxprobe.contract import JobPublic
+
 #: ``-o`` suffix → the render job's file
 _FILE_OF = {".npy": "frames.npy", ".gif": "video.gif", ".png": "sheet.png"}
 
 
-def add_arguments(j) -> None:
+def add_arguments(j: argparse.ArgumentParser) -> None:
     """The image/render options of ``fluxprobe jobs``."""
     k = j.add_mutually_exclusive_group()
     k.add_argument("--image", action="store_true", help="submit: an image job on a scan")
@@ -86,7 +91,7 @@ _RENDER = {
 }
 
 
-def _given(args, names: dict) -> dict:
+def _given(args: argparse.Namespace, names: dict[str, str]) -> dict[str, Any]:
     out = {api: getattr(args, a) for a, api in names.items() if getattr(args, a) is not None}
     if names is _RENDER and getattr(args, "no_scale_bar", None):
         out["scale_bar"] = False
@@ -101,7 +106,13 @@ def check_no_foreign(args: argparse.Namespace) -> None:
         raise InputError(f"{name} needs --image or --render")
 
 
-def submit(c, args, target: str, freqs, pixels):
+def submit(
+    c: Client,
+    args: argparse.Namespace,
+    target: str,
+    freqs: list[float] | None,
+    pixels: list[int] | None,
+) -> JobPublic:
     """Submit an image (``target`` a scan dataset) or render (``target`` an image job) job."""
     if args.render:
         if _given(args, _IMAGE) or args.band or freqs or args.fmax or args.dead_time:
@@ -135,7 +146,7 @@ def submit(c, args, target: str, freqs, pixels):
     )
 
 
-def download(c, job_id: str, out: str) -> None:
+def download(c: Client, job_id: str, out: str) -> None:
     """Write a render job's file to ``out`` (its suffix picks frames.npy or video.gif)."""
     name = _FILE_OF.get(Path(out).suffix.lower())
     if name is None:
@@ -145,6 +156,6 @@ def download(c, job_id: str, out: str) -> None:
     print(f"{job_id} {name}: {len(data)} bytes -> {out}")
 
 
-def wants_file(job, out: str | None) -> bool:
+def wants_file(job: JobPublic, out: str | None) -> bool:
     """A done render job with ``-o X.gif|X.npy``: download instead of writing RESULT.json."""
     return job.kind == "render" and out is not None and Path(out).suffix.lower() in _FILE_OF
