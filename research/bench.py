@@ -23,6 +23,7 @@ from importlib.resources import files
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from fluxprobe.probing.adaptive import adaptive_fluxrec
 from fluxprobe.probing.components import extract_components, unmatched
@@ -38,9 +39,9 @@ from fluxprobe.probing.nufft import (
     scan_chunk,
 )
 from fluxprobe.probing.nufft32 import tier_pays, warm_plan
-from fluxprobe.probing.parallel import DaskExecutor, ThreadExecutor
+from fluxprobe.probing.parallel import DaskExecutor, Executor, ThreadExecutor
 from fluxprobe.probing.phase import TWO64, TWO128, phase_words, split_word, word_to_radians
-from fluxprobe.probing.plan import parse_band, resolve_bands
+from fluxprobe.probing.plan import Band, parse_band, resolve_bands
 from fluxprobe.probing.stream import Stream
 from fluxprobe.probing.subbands import MEASURE_MAX_B
 from fluxprobe.probing.tolerance import achievable
@@ -50,7 +51,7 @@ __all__ = ["make_case", "run_case", "engine_grid", "pareto", "plain_scan", "tier
 
 def make_case(
     m: int, n: int, *, window_s: float = 0.1, q: float = 4e-12, seed: int = 0, fmin: float = 5e9
-):
+) -> tuple[Stream, Band]:
     """A uniform random stream of m timestamps and a band of ≈n frequencies at 0.6/W."""
     rng = np.random.default_rng(seed)
     n_w = round(window_s / q)
@@ -61,7 +62,7 @@ def make_case(
     return s, band
 
 
-def _reference_samples(band, idx):
+def _reference_samples(band: Band, idx: npt.ArrayLike) -> np.ndarray:
     """Exact direct sums at grid indices ``idx`` (words formed per index, exactly)."""
     win = band.window
     words = [(band.start_word + int(k) * band.step_word) % TWO128 for k in np.ravel(idx)]
@@ -70,7 +71,9 @@ def _reference_samples(band, idx):
     return probe_words(win.ticks, hi, lo, win.exposure_s)
 
 
-def _accuracy(band, settings, rng, per_chunk=32):
+def _accuracy(
+    band: Band, settings: NufftSettings, rng: np.random.Generator, per_chunk: int = 32
+) -> tuple[float, float]:
     """Max/median |p − p_exact| / (√M/W) at sampled indices of the first/middle/last chunk."""
     allb = dataclasses.replace(band, alpha=0.999999)
     chunks = band_chunks(allb, settings)
@@ -96,8 +99,8 @@ def _accuracy(band, settings, rng, per_chunk=32):
 
 
 def run_case(
-    stream,
-    band,
+    stream: Stream,
+    band: Band,
     settings: NufftSettings,
     *,
     workers: int = 1,
@@ -147,7 +150,7 @@ def run_case(
     }
 
 
-def peer_numpy_exact(stream, band, *, budget_s: float = 5.0) -> dict:
+def peer_numpy_exact(stream: Stream, band: Band, *, budget_s: float = 5.0) -> dict:
     """The numpy direct sum with exact phases, timed on a subset and extrapolated."""
     k = 256
     while True:
@@ -172,7 +175,7 @@ def peer_numpy_exact(stream, band, *, budget_s: float = 5.0) -> dict:
     }
 
 
-def peer_numpy_float_seconds(stream, band, rng) -> dict:
+def peer_numpy_float_seconds(stream: Stream, band: Band, rng: np.random.Generator) -> dict:
     """What a user would write: ``sum(exp(−2πi f t))`` with t in float64 seconds."""
     idx = np.sort(rng.choice(band.count, size=min(64, band.count), replace=False))
     f = band.frequency(idx)
@@ -195,7 +198,7 @@ def peer_numpy_float_seconds(stream, band, rng) -> dict:
     }
 
 
-def peer_astropy(stream, band, rng) -> dict | None:
+def peer_astropy(stream: Stream, band: Band, rng: np.random.Generator) -> dict | None:
     """astropy's fast Lomb–Scargle (Press & Rybicki), if astropy is installed."""
     try:
         from astropy.timeseries import LombScargle  # deferred: optional (the bench extra)
@@ -277,14 +280,16 @@ E22_BANDS = ("0:100:0.5", "100:17e9")
 E22_FMAX = 17e9
 
 
-def e22_stream():
+def e22_stream() -> Stream:
     """The simulated room-scale scene (probing/scenes/room.json): ≈ 940k timestamps, 2 s."""
     from fluxprobe.probing.simulate import load_scene, simulate  # deferred: heavy (pulls scipy)
 
     return simulate(load_scene(str(files("fluxprobe.probing") / "scenes" / "room.json")))
 
 
-def e22_exhaustive(stream, *, fraction: float = 1.0, executor=None) -> tuple[dict, dict | None]:
+def e22_exhaustive(
+    stream: Stream, *, fraction: float = 1.0, executor: Executor | None = None
+) -> tuple[dict, dict | None]:
     """Time the exhaustive E.2.2 plan (``fraction`` < 1: a balanced slice of the 17 GHz band,
     starting at 8 GHz, timed and extrapolated linearly).  Returns ``(row, RESULT dict or
     None)``; the result is only returned for a full run."""
@@ -325,7 +330,9 @@ def strong_components(result: dict, factor: float = 1.5) -> list[dict]:
     return [c for c in result["components"] if c["energy"] >= factor * thr[c["band"]]]
 
 
-def recall(found_hz, reference: list[dict], tol_hz: float) -> tuple[int, int, list[float]]:
+def recall(
+    found_hz: npt.ArrayLike, reference: list[dict], tol_hz: float
+) -> tuple[int, int, list[float]]:
     """How many reference components have a found frequency within ``tol_hz``."""
     ref = [c["frequency"] for c in reference]
     miss = unmatched(found_hz, ref, tol_hz)
@@ -333,7 +340,9 @@ def recall(found_hz, reference: list[dict], tol_hz: float) -> tuple[int, int, li
     return len(reference) - len(missed), len(reference), missed
 
 
-def e22_adaptive(stream, *, executor=None, reference: dict | None = None) -> dict:
+def e22_adaptive(
+    stream: Stream, *, executor: Executor | None = None, reference: dict | None = None
+) -> dict:
     """Time the adaptive plan up to 17 GHz; with an exhaustive RESULT dict, its recall of
     the exhaustive scan's components with ≥ 1.5× threshold energy."""
     t0 = time.perf_counter()
@@ -370,7 +379,7 @@ def e22_adaptive(stream, *, executor=None, reference: dict | None = None) -> dic
 
 
 def plain_scan(
-    band,
+    band: Band,
     *,
     workers: int = 2,
     eps: float = 1e-9,
@@ -394,7 +403,7 @@ def plain_scan(
     b = settings.block_size(band.count, win.n)
     thr = band.threshold_power
 
-    def chunk(s0, s1):
+    def chunk(s0: int, s1: int) -> np.ndarray:
         x = word_to_radians(phase_words(ticks, *split_word(band.step_word)))
         opts: dict[str, Any] = {} if upsampfac is None else {"upsampfac": upsampfac}
         e = achievable(eps, b, "double", upsampfac or 0.0)  # the engine's floor rule too
@@ -416,7 +425,7 @@ def plain_scan(
 
 
 def tiers_against_plain(
-    band,
+    band: Band,
     *,
     workers: int = 2,
     repeats: int = 1,
@@ -525,7 +534,7 @@ def tiers_against_plain(
     return rows
 
 
-def e22_slice_band(stream, fraction: float):
+def e22_slice_band(stream: Stream, fraction: float) -> tuple[Band, int]:
     """The contiguous slice ``[8 GHz, 8 GHz + fraction·(17 GHz − 100 Hz)]`` of the E.2.2 high
     band, on the full plan's grid step and with the full plan's α (1/all frequencies), so
     that its sub-bands and threshold are those of the whole run; and the full plan's
@@ -538,7 +547,7 @@ def e22_slice_band(stream, fraction: float):
 
 
 def e22_exhaustive_tiers(
-    stream, *, fraction: float, repeats: int = 1, plain_sigma: float | None = 1.25
+    stream: Stream, *, fraction: float, repeats: int = 1, plain_sigma: float | None = 1.25
 ) -> list[dict]:
     """E.2.2 exhaustive, scan engines on a slice (:func:`e22_slice_band`): the plain scan,
     the double scan and the float32 tier timed in the same run (:func:`tiers_against_plain`,

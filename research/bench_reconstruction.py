@@ -40,10 +40,12 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import numpy.typing as npt
 
 from fluxprobe.probing.adaptive import AdaptivePlan, adaptive_fluxrec
 from fluxprobe.probing.components import naive_components, solve_gram
@@ -65,6 +67,10 @@ from .bench_truth import (
     prepare,
     score,
 )
+
+if TYPE_CHECKING:
+    from fluxprobe.probing.parallel import Executor
+    from fluxprobe.probing.scan import ScanResult
 
 __all__ = [
     "KNOBS",
@@ -192,7 +198,7 @@ def run_setting(
     prep: Prepared,
     st: Setting,
     *,
-    executor=None,
+    executor: Executor | None = None,
     repeats: int = 1,
     repeat_budget_s: float = 10.0,
     max_frequencies: float = math.inf,
@@ -228,7 +234,7 @@ def run_setting(
                 row["skipped"] = "no OpenCL device"
                 return row
 
-        def call():
+        def call() -> ScanResult:
             return fluxrec(
                 prep.stream,
                 specs,
@@ -248,7 +254,7 @@ def run_setting(
         if st.engine != "auto":
             settings = dataclasses.replace(settings, engine=st.engine)
 
-        def call():
+        def call() -> ScanResult:
             return adaptive_fluxrec(
                 prep.stream,
                 fmax,
@@ -277,8 +283,8 @@ def run_setting(
     return row
 
 
-def _step_function(slot_s: float, rates: np.ndarray):
-    def f(t):
+def _step_function(slot_s: float, rates: np.ndarray) -> Callable[[npt.ArrayLike], np.ndarray]:
+    def f(t: npt.ArrayLike) -> np.ndarray:
         k = np.clip((np.asarray(t) / slot_s).astype(np.int64), 0, rates.size - 1)
         return rates[k]
 
@@ -399,7 +405,7 @@ def baseline_rows(prep: Prepared, fluxrec_default: dict | None) -> list[dict]:
     return rows
 
 
-def warm_up(executor=None) -> float:
+def warm_up(executor: Executor | None = None) -> float:
     """One small untimed scan (imports, finufft and FFTW planning); returns its seconds."""
     from fluxprobe.probing.scan import fluxrec  # deferred: heavy (pulls finufft)
 
@@ -416,11 +422,11 @@ def warm_up(executor=None) -> float:
 def sweep(
     quick: bool = False,
     *,
-    only=None,
+    only: Sequence[str] | None = None,
     repeats: int | None = None,
     max_frequencies: float | None = None,
-    executor=None,
-    on_row=None,
+    executor: Executor | None = None,
+    on_row: Callable[[dict], None] | None = None,
 ) -> list[dict]:
     """Every case × setting, then the baselines; rows in order (see module docstring).
 

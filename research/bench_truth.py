@@ -11,6 +11,7 @@ from __future__ import annotations
 import copy
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib.resources import files
 from typing import TYPE_CHECKING, Any
@@ -27,6 +28,9 @@ from .metrics import peak_position, pulse_fwhm, rmse
 if TYPE_CHECKING:
     from fluxprobe.probing.simulate import Scene
     from fluxprobe.probing.stream import Stream
+
+#: a reconstruction: a flux function, or a callable(t_s) -> photons/s (a baseline)
+Reconstruction = FluxFunction | Callable[[np.ndarray], np.ndarray]
 
 __all__ = ["KNOBS", "Case", "Prepared", "cases", "has_line_list", "prepare", "score"]
 
@@ -157,7 +161,7 @@ def _drift_1f(exposure_s: float = 0.5) -> dict:
     return _beside_a_tone("drift_1f", 12, source, exposure_s)
 
 
-def _packaged(name: str, **overrides) -> dict:
+def _packaged(name: str, **overrides: Any) -> dict[str, Any]:
     data = json.loads((files("fluxprobe.probing") / "scenes" / f"{name}.json").read_text())
     data.update(overrides)
     return data
@@ -297,7 +301,7 @@ class Prepared:
     extra: dict = field(default_factory=dict)
 
 
-def _lines_of(scene, fmax_hz: float):
+def _lines_of(scene: Scene, fmax_hz: float) -> list[tuple[float, float, float]]:
     """Truth lines; for scenes with non-line sources, the lines of the line sources."""
     try:
         return scene.detected_lines(fmax_hz)[1]
@@ -347,13 +351,13 @@ def _band_flux(ff: FluxFunction, lo: float, hi: float) -> FluxFunction:
     return FluxFunction(0.0, ff.frequencies[keep], ff.amplitudes[keep], ff.phases[keep])
 
 
-def _evaluate(ff, prep: Prepared) -> np.ndarray:
+def _evaluate(ff: Reconstruction, prep: Prepared) -> np.ndarray:
     if isinstance(ff, FluxFunction):
         return ff.evaluate(prep.times, origin=repr(prep.origin))
     return np.asarray(ff(prep.origin + prep.times), dtype=np.float64)  # baselines: callables
 
 
-def _pulse_metrics(ff: FluxFunction, prep: Prepared) -> dict[str, float | None] | None:
+def _pulse_metrics(ff: Reconstruction, prep: Prepared) -> dict[str, float | None] | None:
     assert prep.case.pulse is not None  # the callers ask for a case with a pulse
     rep, delay = prep.case.pulse
     w = prep.stream.exposure_s
@@ -376,7 +380,7 @@ def _pulse_metrics(ff: FluxFunction, prep: Prepared) -> dict[str, float | None] 
     return out
 
 
-def score(ff, prep: Prepared, *, band_window_s: float | None = None) -> dict:
+def score(ff: Reconstruction, prep: Prepared, *, band_window_s: float | None = None) -> dict:
     """Errors of a reconstruction against the truth (module docstring).
 
     Parameters

@@ -12,11 +12,17 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Protocol, Union
 
 import numpy as np
+import numpy.typing as npt
 
 from fluxprobe.errors import InputError
 from fluxprobe.probing.kernel import window_kernel
+
+if TYPE_CHECKING:
+    from fluxprobe.probing.flux import FluxFunction
 
 __all__ = [
     "band_rmse",
@@ -34,7 +40,18 @@ PSNR_CAP_DB = 200.0
 """PSNR reported for identical images (instead of +∞, which JSON cannot hold)."""
 
 
-def rmse(estimate, truth) -> float:
+class Evaluates(Protocol):
+    """A flux with ``evaluate(t)``: photons/s at times t (s), e.g. a
+    :class:`~probing.flux.FluxFunction` or a :class:`~research.baselines.HistogramFlux`."""
+
+    def evaluate(self, t: np.ndarray) -> np.ndarray: ...
+
+
+#: what :func:`flux_rmse` compares: a flux with ``evaluate``, a callable(t) or the values
+Flux = Union[Evaluates, Callable[[np.ndarray], npt.ArrayLike], npt.ArrayLike]
+
+
+def rmse(estimate: npt.ArrayLike, truth: npt.ArrayLike) -> float:
     """``sqrt(mean((estimate − truth)²))`` of two arrays of the same shape."""
     a = np.asarray(estimate, dtype=np.float64)
     b = np.asarray(truth, dtype=np.float64)
@@ -57,7 +74,7 @@ def bin_centres(period_s: float, bin_s: float) -> np.ndarray:
     return 0.5 * (starts + stops)
 
 
-def _values(f, t: np.ndarray) -> np.ndarray:
+def _values(f: Flux, t: np.ndarray) -> np.ndarray:
     if hasattr(f, "evaluate"):
         return np.asarray(f.evaluate(t), dtype=np.float64)
     if callable(f):
@@ -65,7 +82,7 @@ def _values(f, t: np.ndarray) -> np.ndarray:
     return np.asarray(f, dtype=np.float64)
 
 
-def flux_rmse(estimate, truth, times_s) -> float:
+def flux_rmse(estimate: Flux, truth: Flux, times_s: npt.ArrayLike) -> float:
     """RMSE (photons/s) between two fluxes sampled at ``times_s``.
 
     Parameters
@@ -79,7 +96,7 @@ def flux_rmse(estimate, truth, times_s) -> float:
     return rmse(_values(estimate, t), _values(truth, t))
 
 
-def rescale(x, peak: float = 255.0) -> np.ndarray:
+def rescale(x: npt.ArrayLike, peak: float = 255.0) -> np.ndarray:
     """Min–max rescale to [0, peak] (a constant array becomes zeros)."""
     a = np.asarray(x, dtype=np.float64)
     lo, hi = float(a.min()), float(a.max())
@@ -88,7 +105,9 @@ def rescale(x, peak: float = 255.0) -> np.ndarray:
     return (a - lo) * (peak / (hi - lo))
 
 
-def psnr(frames, truth, *, peak: float = 255.0, rescale_inputs: bool = True) -> float:
+def psnr(
+    frames: npt.ArrayLike, truth: npt.ArrayLike, *, peak: float = 255.0, rescale_inputs: bool = True
+) -> float:
     """Peak signal-to-noise ratio (dB) of a video against the true one (seed G.3.3).
 
     Parameters
@@ -117,7 +136,7 @@ def psnr(frames, truth, *, peak: float = 255.0, rescale_inputs: bool = True) -> 
     return float(10.0 * math.log10(peak**2 / mse))
 
 
-def peak_position(t, y) -> float:
+def peak_position(t: npt.ArrayLike, y: npt.ArrayLike) -> float:
     """Time (units of t) of the maximum of y, refined by a parabola through the maximum
     sample and its neighbours (uniform sampling assumed; the sample itself at an edge)."""
     t = np.asarray(t, dtype=np.float64)
@@ -133,7 +152,7 @@ def peak_position(t, y) -> float:
     return float(t[i])
 
 
-def pulse_fwhm(t, y, *, baseline: float | None = 0.0) -> float:
+def pulse_fwhm(t: npt.ArrayLike, y: npt.ArrayLike, *, baseline: float | None = 0.0) -> float:
     """Full width at half maximum (units of t) of the pulse around the maximum of y.
 
     The half level is ``baseline + (max − baseline)/2`` (``baseline=None``: the minimum of
@@ -164,7 +183,7 @@ def pulse_fwhm(t, y, *, baseline: float | None = 0.0) -> float:
     return float(tr - tl)
 
 
-def window_coefficients(flux, freqs_hz, window_s: float) -> np.ndarray:
+def window_coefficients(flux: FluxFunction, freqs_hz: npt.ArrayLike, window_s: float) -> np.ndarray:
     """Window Fourier coefficients ``(1/W)∫_0^W φ(t)e^{−2πift} dt`` of a flux function
     (:class:`~probing.flux.FluxFunction`), exactly: each term ``C e^{2πigt} + c.c.``
     contributes ``C·K((f−g)W) + conj(C)·K((f+g)W)`` (``C = (a/2)e^{iφ}``)."""
@@ -179,7 +198,9 @@ def window_coefficients(flux, freqs_hz, window_s: float) -> np.ndarray:
     return out
 
 
-def band_rmse(flux, truth_coeffs, freqs_hz, window_s: float) -> float:
+def band_rmse(
+    flux: FluxFunction, truth_coeffs: npt.ArrayLike, freqs_hz: npt.ArrayLike, window_s: float
+) -> float:
     """RMSE over the window ``[0, W)`` (photons/s) between a flux function and the truth,
     both restricted to the frequencies ``freqs_hz`` — a 1/W grid ``f₀ + k/W`` (positive
     frequencies, DC excluded) covering the probed band with a margin.

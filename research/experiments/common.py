@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import importlib
 from dataclasses import asdict, dataclass, field, is_dataclass
+from types import ModuleType
+from typing import Any
 
 import numpy as np
 
@@ -44,13 +46,13 @@ class ExperimentResult:
 
     name: str
     mode: str
-    config: dict
-    table: list[dict]
-    summary: dict
-    arrays: dict = field(default_factory=dict)
+    config: dict[str, Any]
+    table: list[dict[str, Any]]
+    summary: dict[str, Any]
+    arrays: dict[str, np.ndarray] = field(default_factory=dict)
     runtime_s: float = 0.0
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         return jsonable(
             {
                 "name": self.name,
@@ -63,8 +65,9 @@ class ExperimentResult:
         )
 
 
-def jsonable(x):
-    """Plain JSON types: numpy scalars → Python, non-finite floats → None, tuples → lists."""
+def jsonable(x: Any) -> Any:
+    """Plain JSON types: numpy scalars → Python, non-finite floats → None, tuples → lists
+    (anything else, e.g. a str or an int, as it is)."""
     if is_dataclass(x) and not isinstance(x, type):
         return jsonable(asdict(x))
     if isinstance(x, dict):
@@ -83,7 +86,7 @@ def jsonable(x):
     return x
 
 
-def get_experiment(name: str):
+def get_experiment(name: str) -> ModuleType:
     """The module of an experiment by name (``pulse-train``, ``dead-time``, …)."""
     try:
         mod = EXPERIMENTS[name]

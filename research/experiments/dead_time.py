@@ -44,7 +44,7 @@ from fluxprobe.probing.deadtime import DeadTimeSolver, compensate, renewal_fano_
 from fluxprobe.probing.flux import FluxFunction
 from fluxprobe.probing.nufft import scan_band
 from fluxprobe.probing.plan import BandSpec, resolve_bands
-from fluxprobe.probing.simulate import scene_from_dict, simulate
+from fluxprobe.probing.simulate import Scene, scene_from_dict, simulate
 
 from .common import ExperimentResult
 
@@ -86,7 +86,9 @@ class Config:
         return cls(rates_cps=(1e6, 1e8), n_tones=(1, 5), n_seeds=1, mode="quick")
 
 
-def draw_tones(cfg: Config, rate: float, n: int, rng: np.random.Generator):
+def draw_tones(
+    cfg: Config, rate: float, n: int, rng: np.random.Generator
+) -> tuple[np.ndarray, float, np.ndarray]:
     """G.2.1: frequencies without replacement on the grid, amplitudes dc/n, random phases."""
     grid = np.arange(round(cfg.f_lo_hz / cfg.f_step_hz), round(cfg.f_hi_hz / cfg.f_step_hz) + 1)
     f = np.sort(rng.choice(grid, n, replace=False)) * cfg.f_step_hz
@@ -95,7 +97,7 @@ def draw_tones(cfg: Config, rate: float, n: int, rng: np.random.Generator):
     return f, rate / n * (1.0 - 1e-9), ph
 
 
-def _scene(cfg, rate, f, a, ph, seed):
+def _scene(cfg: Config, rate: float, f: np.ndarray, a: float, ph: np.ndarray, seed: int) -> Scene:
     return scene_from_dict(
         {
             "exposure_s": cfg.exposure_s,
@@ -116,7 +118,7 @@ def _scene(cfg, rate, f, a, ph, seed):
     )
 
 
-def _tone_amplitudes(freqs, amps, truth_f):
+def _tone_amplitudes(freqs: np.ndarray, amps: np.ndarray, truth_f: np.ndarray) -> np.ndarray:
     out = np.zeros(truth_f.size)
     for i, ft in enumerate(truth_f):
         j = np.flatnonzero(np.abs(freqs - ft) < 1e-6 * ft)
@@ -177,7 +179,9 @@ def run(cfg: Config | None = None) -> ExperimentResult:
                 a_o = orc.amplitudes / a
                 hits = int(np.sum(_tone_amplitudes(det_f, np.ones(det_f.size), f)))
 
-                def rel_rmse(ff, truth=truth, rate=rate):
+                def rel_rmse(
+                    ff: FluxFunction, truth: np.ndarray = truth, rate: float = rate
+                ) -> float:
                     return float(np.sqrt(np.mean((ff.evaluate(t_eval) - truth) ** 2)) / rate)
 
                 rows.append(

@@ -34,13 +34,15 @@ import math
 import time
 from dataclasses import asdict, dataclass
 from fractions import Fraction
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from fluxprobe.errors import InputError
 from fluxprobe.probing.plan import BandSpec
 from fluxprobe.probing.scan import fluxrec
-from fluxprobe.probing.simulate import scene_from_dict, simulate
+from fluxprobe.probing.simulate import Scene, scene_from_dict, simulate
 from fluxprobe.probing.stream import Stream
 from fluxprobe.probing.tcspc import tcspc_histogram
 
@@ -97,7 +99,7 @@ class Config:
         return cls(n_timestamps=400, step_hz=None, tcspc_exposure_s=0.1, mode="quick")
 
 
-def _scene(cfg: Config, exposure_s: float, seed: int):
+def _scene(cfg: Config, exposure_s: float, seed: int) -> Scene:
     return scene_from_dict(
         {
             "name": "e23-pulse-train",
@@ -127,7 +129,7 @@ def _sync_ticks(cfg: Config, exposure_ticks: int) -> np.ndarray:
     return np.arange(0, exposure_ticks, int(step), dtype=np.int64)
 
 
-def _shape(t, y) -> dict:
+def _shape(t: np.ndarray, y: np.ndarray) -> dict[str, float | None]:
     try:
         fwhm = pulse_fwhm(t, y)
     except InputError:  # no clear pulse (too few photons)
@@ -165,7 +167,7 @@ def run(cfg: Config | None = None) -> ExperimentResult:
     eta = hist_stream.n / (cfg.mean_cps * hist_stream.exposure_s)
     fwhm_eff = math.hypot(cfg.fwhm_s, cfg.jitter_fwhm_s)
 
-    def truth(t):
+    def truth(t: npt.ArrayLike) -> np.ndarray:
         return eta * pulse_flux(
             t,
             fwhm_s=fwhm_eff,
@@ -195,7 +197,7 @@ def run(cfg: Config | None = None) -> ExperimentResult:
     y_probe = flux.evaluate(ts)
     y_truth = truth(ts)
     at_bins = truth(centres)
-    rows = [
+    rows: list[dict[str, Any]] = [
         {"method": "probing", "n_photons": stream.n, **_shape(ts, y_probe),
          "rmse_cps": flux_rmse(flux, at_bins, centres)},
         {"method": "histogram", "n_photons": h.n_photons, **_shape(centres, hist_rates),

@@ -34,11 +34,12 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 from scipy import stats
 
 from fluxprobe.probing.kernel import window_kernel
 from fluxprobe.probing.phase import cycles_words, phase_words, word_to_radians
-from fluxprobe.probing.simulate import scene_from_dict, simulate
+from fluxprobe.probing.simulate import Scene, scene_from_dict, simulate
 
 from .common import ExperimentResult
 
@@ -80,7 +81,7 @@ class Config:
         return self.parent_photons / self.exposure_s
 
 
-def flux_coefficient(cfg: Config, nu) -> np.ndarray:
+def flux_coefficient(cfg: Config, nu: npt.ArrayLike) -> np.ndarray:
     """``Φ̂(ν) = (1/W)∫_0^W φ e^{−2πiνt} dt`` of the configured flux (photons/s)."""
     nu = np.asarray(nu, dtype=np.float64)
     w = cfg.exposure_s
@@ -95,7 +96,7 @@ def flux_coefficient(cfg: Config, nu) -> np.ndarray:
     return out
 
 
-def _scene(cfg: Config):
+def _scene(cfg: Config) -> Scene:
     dc = cfg.dc_cps
     return scene_from_dict(
         {

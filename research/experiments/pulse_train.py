@@ -31,10 +31,11 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from fluxprobe.probing.plan import BandSpec
 from fluxprobe.probing.scan import fluxrec
-from fluxprobe.probing.simulate import scene_from_dict, simulate
+from fluxprobe.probing.simulate import Scene, scene_from_dict, simulate
 
 from ..baselines import histogram_flux, oracle_flux
 from ..metrics import bin_centres, flux_rmse, peak_position, pulse_fwhm
@@ -91,7 +92,9 @@ class Config:
         )
 
 
-def pulse_flux(t, *, fwhm_s, mean_cps, repetition_hz, delay_s):
+def pulse_flux(
+    t: npt.ArrayLike, *, fwhm_s: float, mean_cps: float, repetition_hz: float, delay_s: float
+) -> np.ndarray:
     """Incident flux (photons/s) of the pulse train at times t (s): Gaussian pulses
     truncated to the period centred on each pulse (G.1.1)."""
     t = np.asarray(t, dtype=np.float64)
@@ -102,7 +105,7 @@ def pulse_flux(t, *, fwhm_s, mean_cps, repetition_hz, delay_s):
     return mean_cps * p * np.exp(-0.5 * (u / s) ** 2) / (s * math.sqrt(2 * math.pi) * z)
 
 
-def _scene(cfg: Config, fwhm: float, exposure: float, seed: int):
+def _scene(cfg: Config, fwhm: float, exposure: float, seed: int) -> Scene:
     return scene_from_dict(
         {
             "exposure_s": exposure,
