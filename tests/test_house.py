@@ -48,7 +48,6 @@ KNOWN: set[str] = {
     "probing/components.py::_fit_cluster",
     "probing/components.py::_solve_lines",
     "probing/display/build.py::build_display",
-    "probing/display/combs.py::find_combs",
     "probing/imaging/align.py::align_pixels",
     "probing/imaging/discover.py::pooled_spectrum",
     "probing/imaging/fset.py::expand_lattice",

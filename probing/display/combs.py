@@ -55,6 +55,37 @@ def _match(freqs, tol, f0, free):
     return ok, h.astype(np.int64)
 
 
+def _candidates(f, a, free, candidates) -> list[float]:
+    """Fundamentals to try: the given ones, then f/1…f/4 of the 12 strongest free components
+    and of the 12 lowest that stand out (≥ 1/8 of the strongest free one: fundamentals are
+    low)."""
+    fi = np.flatnonzero(free)
+    strong = fi[np.argsort(-a[fi])][:12]
+    loud = fi[a[fi] >= a[strong[0]] / 8.0]
+    lowest = loud[np.argsort(f[loud])][:12]
+    return [float(c) for c in candidates] + [
+        float(f[i] / k) for i in np.r_[lowest, strong].tolist() for k in (1, 2, 3, 4)
+    ]
+
+
+def _refine(f, a, tol, f0: float, free, min_harmonics: int) -> float:
+    """f0 by least squares on the strongest component of every matched harmonic: match,
+    refine, rematch, three times (or until too few components match)."""
+    for _ in range(3):
+        ok, h = _match(f, tol, f0, free)
+        if ok.sum() < min(min_harmonics, 3 if f0 >= 1e6 else min_harmonics):
+            break
+        idx = np.flatnonzero(ok)
+        strongest: dict[int, int] = {}
+        for i, hh in zip(idx.tolist(), h[idx].tolist()):
+            if hh not in strongest or a[i] > a[strongest[hh]]:
+                strongest[hh] = i
+        sh = np.array(list(strongest.keys()), np.float64)
+        sf = f[list(strongest.values())]
+        f0 = float(np.sum(sh * sf) / np.sum(sh * sh))
+    return f0
+
+
 def find_combs(
     freqs,
     amps,
@@ -99,34 +130,13 @@ def find_combs(
     combs: list[Comb] = []
     tried: set[float] = set()
     while len(combs) < max_combs and free.sum() >= min_harmonics:
-        fi = np.flatnonzero(free)
-        strong = fi[np.argsort(-a[fi])][:12]
-        # fundamentals are low: the lowest components that stand out (≥ 1/8 of the
-        # strongest free one) are candidates too
-        loud = fi[a[fi] >= a[strong[0]] / 8.0]
-        lowest = loud[np.argsort(f[loud])][:12]
-        cands = [float(c) for c in candidates] + [
-            float(f[i] / k) for i in np.r_[lowest, strong].tolist() for k in (1, 2, 3, 4)
-        ]
         best = None
-        for f0 in cands:
+        for f0 in _candidates(f, a, free, candidates):
             key = round(f0, 6)
             if key in tried or f0 <= 0:
                 continue
             tried.add(key)
-            for _ in range(3):  # match, refine f0 on the strongest of each harmonic, rematch
-                ok, h = _match(f, tol, f0, free)
-                if ok.sum() < min(min_harmonics, 3 if f0 >= 1e6 else min_harmonics):
-                    break
-                idx = np.flatnonzero(ok)
-                hs = h[idx]
-                strongest: dict[int, int] = {}
-                for i, hh in zip(idx.tolist(), hs.tolist()):
-                    if hh not in strongest or a[i] > a[strongest[hh]]:
-                        strongest[hh] = i
-                sh = np.array(list(strongest.keys()), np.float64)
-                sf = f[list(strongest.values())]
-                f0 = float(np.sum(sh * sf) / np.sum(sh * sh))
+            f0 = _refine(f, a, tol, f0, free, min_harmonics)
             ok, h = _match(f, tol, f0, free)
             distinct = np.unique(h[ok])
             # a pulsed source (≥ 1 MHz) seen at its fundamental only, with sidebands (its
