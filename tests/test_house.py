@@ -50,7 +50,6 @@ KNOWN: set[str] = {
     "probing/display/build.py::build_display",
     "probing/imaging/align.py::align_pixels",
     "probing/imaging/discover.py::pooled_spectrum",
-    "probing/imaging/fset.py::expand_lattice",
     "probing/imaging/render.py::histogram_frames",
     "probing/nlos.py::reconstruct_video",
     "probing/nlos.py::sample_frames",

@@ -78,6 +78,43 @@ def _check_fundamentals(fundamentals_hz) -> np.ndarray:
     return f
 
 
+def _lattice_orders(counts: list[int], cross_orders: int) -> np.ndarray:
+    """Integer orders (rows ``[n_1, m_2, …]``): every fundamental's harmonics ``1…counts[i]``,
+    then the fastest one's harmonics with ``±1…±cross_orders`` of each slower one."""
+    nf = len(counts)
+    rows = []
+    for i, n in enumerate(counts):
+        r = np.zeros((n, nf), np.int64)
+        r[:, i] = np.arange(1, n + 1)
+        rows.append(r)
+    if nf > 1 and cross_orders > 0 and counts[0] > 0:
+        m = np.concatenate([np.arange(-cross_orders, 0), np.arange(1, cross_orders + 1)])
+        n1 = np.arange(1, counts[0] + 1)
+        for i in range(1, nf):
+            r = np.zeros((n1.size * m.size, nf), np.int64)
+            r[:, 0] = np.repeat(n1, m.size)
+            r[:, i] = np.tile(m, n1.size)
+            rows.append(r)
+    return np.concatenate(rows) if rows else np.zeros((0, nf), np.int64)
+
+
+def _off_lattice(extra_hz, freqs: np.ndarray, fmax_hz: float | None) -> np.ndarray:
+    """The extra frequencies that are positive, finite, ≤ ``fmax_hz`` and not a lattice
+    line (an extra line within 1e-9 relative of one is that line)."""
+    extra = np.asarray(extra_hz, dtype=np.float64).ravel()
+    extra = extra[(extra > 0) & np.isfinite(extra)]
+    if fmax_hz is not None:
+        extra = extra[extra <= float(fmax_hz)]
+    if extra.size and freqs.size:
+        s = np.sort(freqs)
+        idx = np.clip(np.searchsorted(s, extra), 1, freqs.size) - 1
+        near = np.minimum(
+            np.abs(extra - s[idx]), np.abs(extra - s[np.minimum(idx + 1, s.size - 1)])
+        )
+        extra = extra[near > 1e-9 * extra]
+    return extra
+
+
 def expand_lattice(
     fundamentals_hz,
     *,
@@ -129,38 +166,14 @@ def expand_lattice(
             f"the frequency set would hold ≈{total:,} frequencies (limit {MAX_SET:,}); "
             f"lower the harmonic limits or cross_orders"
         )
-    rows = []
-    for i, n in enumerate(counts):
-        r = np.zeros((n, nf), np.int64)
-        r[:, i] = np.arange(1, n + 1)
-        rows.append(r)
-    if nf > 1 and cross_orders > 0 and counts[0] > 0:
-        m = np.concatenate([np.arange(-cross_orders, 0), np.arange(1, cross_orders + 1)])
-        n1 = np.arange(1, counts[0] + 1)
-        for i in range(1, nf):
-            r = np.zeros((n1.size * m.size, nf), np.int64)
-            r[:, 0] = np.repeat(n1, m.size)
-            r[:, i] = np.tile(m, n1.size)
-            rows.append(r)
-    orders = np.concatenate(rows) if rows else np.zeros((0, nf), np.int64)
+    orders = _lattice_orders(counts, cross_orders)
     freqs = orders.astype(np.float64) @ f
     keep = freqs > 0
     if fmax_hz is not None:
         keep &= freqs <= float(fmax_hz)
     orders, freqs = orders[keep], freqs[keep]
-    extra = np.asarray(extra_hz, dtype=np.float64).ravel()
+    extra = _off_lattice(extra_hz, freqs, fmax_hz)
     if extra.size:
-        extra = extra[(extra > 0) & np.isfinite(extra)]
-        if fmax_hz is not None:
-            extra = extra[extra <= float(fmax_hz)]
-        # an extra line within 1e-9 relative of a lattice line is that line
-        if freqs.size:
-            idx = np.clip(np.searchsorted(np.sort(freqs), extra), 1, freqs.size) - 1
-            s = np.sort(freqs)
-            near = np.minimum(
-                np.abs(extra - s[idx]), np.abs(extra - s[np.minimum(idx + 1, s.size - 1)])
-            )
-            extra = extra[near > 1e-9 * extra]
         orders = np.concatenate([orders, np.zeros((extra.size, nf), np.int64)])
         freqs = np.concatenate([freqs, extra])
     srt = np.argsort(freqs, kind="stable")
