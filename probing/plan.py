@@ -215,6 +215,45 @@ class Band:
         }
 
 
+def _check_nyquist(spec: BandSpec, win: Stream) -> None:
+    """Refuse a band reaching past the window's Nyquist limit 1/(2Q) (Proposition 2)."""
+    nyq = win.nyquist_hz
+    if spec.fmin_hz > nyq:
+        raise AliasingError(
+            f"band {spec}: FMIN {spec.fmin_hz:.6g} Hz exceeds the Nyquist limit 1/(2Q) = "
+            f"{nyq:.6g} Hz (Proposition 2)"
+        )
+    if spec.fmax_hz > nyq:
+        raise AliasingError(
+            f"band {spec}: FMAX {spec.fmax_hz:.6g} Hz exceeds the Nyquist limit 1/(2Q) = "
+            f"{nyq:.6g} Hz of the {win.resolution_s:.3g} s tick (Proposition 2); "
+            f"lower FMAX or pass allow_aliasing"
+        )
+
+
+def _grid_parts(spec: BandSpec, w_exact: Fraction, step_factor: Fraction) -> list[tuple]:
+    """A band's exact grids on a window of ``w_exact`` seconds, as ``(start, step, stop,
+    dc_aligned, own_lo, own_hi)`` (ownership half-open): the user's step if given; near dc
+    the 1/W grid up to the guard and ``step_factor``/W beyond it; else ``step_factor``/W."""
+    fmax_exact = Fraction(spec.fmax_hz)
+    lo, hi = float(spec.fmin_hz), float(spec.fmax_hz)
+    if spec.step_hz is not None:
+        step = Fraction(spec.step_hz)
+        fmin = Fraction(spec.fmin_hz)
+        return [(fmin if fmin > 0 else step, step, fmax_exact, False, lo, hi)]
+    if spec.fmin_hz * float(w_exact) < DC_GUARD_BINS:  # near dc
+        step = 1 / w_exact
+        start = max(1, math.ceil(Fraction(spec.fmin_hz) * w_exact)) / w_exact
+        guard = Fraction(DC_GUARD_BINS) / w_exact
+        g = float(guard)
+        parts = [(start, step, min(fmax_exact, guard), True, lo, min(g, hi))]
+        if fmax_exact > guard:
+            fine = step_factor / w_exact
+            parts.append((guard + fine, fine, fmax_exact, False, g, hi))
+        return parts
+    return [(Fraction(spec.fmin_hz), step_factor / w_exact, fmax_exact, False, lo, hi)]
+
+
 def resolve_bands(
     stream: Stream,
     specs: list[BandSpec],
@@ -252,40 +291,9 @@ def resolve_bands(
             win = stream
         else:
             win = stream.window(spec.window_s)
-        w_exact = win.exposure_ticks * win.resolution  # exact seconds
-        nyq = win.nyquist_hz
-        if spec.fmin_hz > nyq and not allow_aliasing:
-            raise AliasingError(
-                f"band {spec}: FMIN {spec.fmin_hz:.6g} Hz exceeds the Nyquist limit 1/(2Q) = "
-                f"{nyq:.6g} Hz (Proposition 2)"
-            )
-        fmax = spec.fmax_hz
-        if fmax > nyq and not allow_aliasing:
-            raise AliasingError(
-                f"band {spec}: FMAX {fmax:.6g} Hz exceeds the Nyquist limit 1/(2Q) = "
-                f"{nyq:.6g} Hz of the {win.resolution_s:.3g} s tick (Proposition 2); "
-                f"lower FMAX or pass allow_aliasing"
-            )
-        near_dc = spec.fmin_hz * float(w_exact) < DC_GUARD_BINS
-        fmax_exact = Fraction(fmax)
-        # (start, step, stop, dc_aligned, own_lo, own_hi); ownership is half-open
-        lo, hi = float(spec.fmin_hz), float(spec.fmax_hz)
-        parts = []
-        if spec.step_hz is not None:
-            step = Fraction(spec.step_hz)
-            fmin = Fraction(spec.fmin_hz)
-            parts.append((fmin if fmin > 0 else step, step, fmax_exact, False, lo, hi))
-        elif near_dc:
-            step = 1 / w_exact
-            start = max(1, math.ceil(Fraction(spec.fmin_hz) * w_exact)) / w_exact
-            guard = Fraction(DC_GUARD_BINS) / w_exact
-            g = float(guard)
-            parts.append((start, step, min(fmax_exact, guard), True, lo, min(g, hi)))
-            if fmax_exact > guard:
-                fine = step_factor / w_exact
-                parts.append((guard + fine, fine, fmax_exact, False, g, hi))
-        else:
-            parts.append((Fraction(spec.fmin_hz), step_factor / w_exact, fmax_exact, False, lo, hi))
+        if not allow_aliasing:
+            _check_nyquist(spec, win)
+        parts = _grid_parts(spec, win.exposure_ticks * win.resolution, step_factor)
         counts = [
             int((stop - start) // step) + 1 if start <= stop else 0
             for start, step, stop, *_ in parts

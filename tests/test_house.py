@@ -55,7 +55,6 @@ KNOWN: set[str] = {
     "probing/nlos.py::sample_frames",
     "probing/nufft.py::_scan_chunked",
     "probing/nufft32.py::scan_chunk32",
-    "probing/plan.py::resolve_bands",
     "probing/scan.py::fluxrec",
     "server/jobs.py::JobRunner._run",
     "server/uploads.py::receive_upload",
