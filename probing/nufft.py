@@ -376,6 +376,17 @@ def _scan_chunk64(band, settings, s0, s1, ticks, engine_obj) -> ChunkScan:
     return post.result(done, time.perf_counter() - t0)
 
 
+def _grid_words_of(band, b: int, g0: int, g1: int) -> list:
+    """The exact phase words of sub-bands ``g0 … g1−1`` (``b`` frequencies each) of a band,
+    for the direct engine."""
+    out = []
+    for s in range(g0, g1):
+        k0 = s * b
+        w0 = (band.start_word + k0 * band.step_word) % TWO128
+        out.append(grid_words(w0, band.step_word, min(b, band.count - k0)))
+    return out
+
+
 def _scan_chunked(band, settings, s0, s1, engine_obj) -> ChunkScan:
     """Sub-bands ``s0 … s1−1`` of a band on a chunked window: the sums over each chunk of
     photons added up (a type-1 NUFFT, like the direct sum, is linear in its points).
@@ -404,13 +415,7 @@ def _scan_chunked(band, settings, s0, s1, engine_obj) -> ChunkScan:
     done = 0
     for g0 in range(s0, s1, group):
         g1 = min(s1, g0 + group)
-        words = None
-        if settings.engine == "direct":
-            words = []
-            for s in range(g0, g1):
-                k0 = s * b
-                w0 = (start_word + k0 * step_word) % TWO128
-                words.append(grid_words(w0, step_word, min(b, band.count - k0)))
+        words = _grid_words_of(band, b, g0, g1) if settings.engine == "direct" else None
 
         def part(a, z, g0=g0, g1=g1, words=words):
             acc = np.zeros((g1 - g0, b), dtype=np.complex128)

@@ -393,6 +393,17 @@ def float32_subbands(band: Band, settings, s0: int, s1: int):
         tier.advance()
 
 
+def _pool_powers(post: SubbandPost, amp: np.ndarray, k0: int, valid: int) -> None:
+    """The pooled powers (the maximum of |p|² over each pool of frequencies) of one
+    sub-band's float32 amplitudes, starting at frequency ``k0``."""
+    pool = post.pool
+    g0, g1 = k0 // pool, (k0 + valid - 1) // pool
+    groups = np.arange(g0, g1 + 1, dtype=np.int64)
+    starts = np.maximum(groups * pool - k0, 0)
+    post.pidx.append(groups)
+    post.ppow.append(np.maximum.reduceat(amp, starts).astype(np.float64) ** 2)
+
+
 def scan_chunk32(band: Band, settings, s0: int, s1: int, ticks=None, *, double_path):
     """Sub-bands ``s0 … s1−1`` of a band by the float32 tier; same result as
     :func:`probing.nufft.scan_chunk` (see the module docstring for the margin)."""
@@ -458,12 +469,7 @@ def scan_chunk32(band: Band, settings, s0: int, s1: int, ticks=None, *, double_p
                     post.coef.append(vals[pos])
                     post.det.append(pw[pos] >= post.thr)
         if not whole:
-            pool = post.pool
-            g0, g1 = k0 // pool, (k0 + valid - 1) // pool
-            groups = np.arange(g0, g1 + 1, dtype=np.int64)
-            starts = np.maximum(groups * pool - k0, 0)
-            post.pidx.append(groups)
-            post.ppow.append(np.maximum.reduceat(amp, starts).astype(np.float64) ** 2)
+            _pool_powers(post, amp, k0, valid)
         done += valid
         tier.advance()
     part = post.result(done, time.perf_counter() - t0)

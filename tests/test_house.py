@@ -53,8 +53,6 @@ KNOWN: set[str] = {
     "probing/imaging/render.py::histogram_frames",
     "probing/nlos.py::reconstruct_video",
     "probing/nlos.py::sample_frames",
-    "probing/nufft.py::_scan_chunked",
-    "probing/nufft32.py::scan_chunk32",
     "probing/scan.py::fluxrec",
     "server/jobs.py::JobRunner._run",
     "server/uploads.py::receive_upload",
