@@ -243,11 +243,15 @@ def _read_records(
         raise StorageError(f"{path}: cannot map the records: {exc}") from None
 
 
-def _open_header(
-    path: Path, allow_truncated: bool
-) -> tuple[dict[str, Any], np.ndarray, int, Fraction, Fraction | None, float | None, float | None]:
-    """Parse either header kind; return (header, records, rectype, R, P, acquisition_ms,
-    stop_after_ms): the last two the raw header times, None where absent."""
+#: :func:`_open_header`: header, records, rectype, R, P, and the raw acquisition and
+#: stop-after times (ms; None where absent)
+_Header = tuple[
+    dict[str, Any], np.ndarray, int, Fraction, Fraction | None, float | None, float | None
+]
+
+
+def _open_header(path: Path, allow_truncated: bool) -> _Header:
+    """Parse either header kind (the parts of :data:`_Header`)."""
     try:
         file_size = path.stat().st_size
         fh = open(path, "rb")  # noqa: SIM115 - closed below
