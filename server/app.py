@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import logging
 import mimetypes
+from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
 
@@ -103,7 +104,7 @@ def build_app(settings: Settings) -> FastAPI:
     """The daemon's ASGI app for ``settings`` (nothing starts until the lifespan runs)."""
 
     @asynccontextmanager
-    async def lifespan(app: FastAPI):
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         state = AppState(settings)
         app.state.fp = state
         await state.start()

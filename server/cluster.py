@@ -24,10 +24,18 @@ from __future__ import annotations
 
 import ipaddress
 import logging
+from collections.abc import Iterator
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Protocol
 from urllib.parse import urlsplit
 
 from fluxprobe.probing.parallel import loopback_cluster_kwargs
 from fluxprobe.storage.remote import SECRET_OPTION_WORDS
+
+if TYPE_CHECKING:
+    from distributed import Client
+    from distributed.deploy.cluster import Cluster
+    from distributed.security import Security
 
 __all__ = ["check_cluster_settings", "security", "connect", "jobqueue_cluster", "WorkerGate"]
 __all__ += ["CHECKED_PACKAGES", "JOBQUEUE_KINDS"]
@@ -44,6 +52,36 @@ JOBQUEUE_KINDS = {
 }
 
 
+class ClusterSettings(Protocol):
+    """The fields of :class:`server.settings.Settings` this module reads (a protocol:
+    settings imports this module)."""
+
+    @property
+    def data_dir(self) -> Path: ...
+    @property
+    def dask_scheduler_address(self) -> str | None: ...
+    @property
+    def dask_jobqueue(self) -> dict[str, Any] | None: ...
+    @property
+    def dask_tls_ca_file(self) -> Path | None: ...
+    @property
+    def dask_tls_cert_file(self) -> Path | None: ...
+    @property
+    def dask_tls_key_file(self) -> Path | None: ...
+    @property
+    def dask_allow_plaintext(self) -> bool: ...
+    @property
+    def dask_processes(self) -> bool: ...
+    @property
+    def dask_workers(self) -> int: ...
+    @property
+    def dask_threads_per_worker(self) -> int: ...
+    @property
+    def job_store_url(self) -> str | None: ...
+    @property
+    def job_store_options(self) -> dict[str, Any]: ...
+
+
 def _loopback(host: str) -> bool:
     if host in ("localhost", ""):
         return True
@@ -53,7 +91,7 @@ def _loopback(host: str) -> bool:
         return False
 
 
-def check_cluster_settings(s) -> None:
+def check_cluster_settings(s: ClusterSettings) -> None:
     """Raise ValueError (one line) for cluster settings that cannot work or would put
     cluster traffic on the network in clear text."""
     if s.dask_scheduler_address and s.dask_jobqueue:
@@ -96,7 +134,7 @@ def check_cluster_settings(s) -> None:
                 "credentials in it (they come from the environment)"
             )
 
-    def secret_keys(d, where=""):
+    def secret_keys(d: dict[str, Any], where: str = "") -> Iterator[str]:
         for k, v in d.items():
             if any(w in str(k).lower() for w in SECRET_OPTION_WORDS):
                 yield f"{where}{k}"
@@ -111,7 +149,7 @@ def check_cluster_settings(s) -> None:
         )
 
 
-def security(s):
+def security(s: ClusterSettings) -> Security | None:
     """The :class:`distributed.security.Security` of the settings' TLS files, or None."""
     if not s.dask_tls_ca_file:
         return None
@@ -125,7 +163,7 @@ def security(s):
     )
 
 
-def jobqueue_cluster(s, **kwargs):
+def jobqueue_cluster(s: ClusterSettings, **kwargs: Any) -> Cluster:
     """The dask-jobqueue cluster object ``dask_jobqueue`` describes (not scaled yet).
 
     ``kind`` picks the class, ``jobs`` is read by :func:`connect` (``cluster.scale``), the
@@ -140,6 +178,7 @@ def jobqueue_cluster(s, **kwargs):
             "dask_jobqueue is set but dask-jobqueue is not installed "
             "(pip install 'fluxprobe[cluster]')"
         ) from None
+    assert s.dask_jobqueue is not None  # connect calls this only when it is set
     opts = {k: v for k, v in s.dask_jobqueue.items() if k not in ("kind", "jobs")}
     sec = security(s)
     if sec is not None:
@@ -149,7 +188,7 @@ def jobqueue_cluster(s, **kwargs):
     return cls(**opts, **kwargs)
 
 
-async def connect(s):
+async def connect(s: ClusterSettings) -> tuple[Client, Cluster | None]:
     """``(client, cluster)``: an asynchronous Client of the settings' cluster; ``cluster``
     is the one this process owns (None for an external scheduler)."""
     from distributed import Client, LocalCluster  # deferred: heavy (Dask distributed)
@@ -187,7 +226,7 @@ def version_problems(mine: dict, theirs: dict) -> list[str]:
 class WorkerGate:
     """Refuses workers whose versions differ from the daemon's (checked as they join)."""
 
-    def __init__(self, client) -> None:
+    def __init__(self, client: Client) -> None:
         from distributed.versions import get_versions  # deferred: heavy (Dask distributed)
 
         self.client = client
@@ -196,6 +235,7 @@ class WorkerGate:
         self.refused: dict[str, str] = {}
 
     async def workers(self) -> set[str]:
+        assert self.client.scheduler is not None  # a started client's
         info = await self.client.scheduler.identity(n_workers=-1)
         return set(info.get("workers", {}))
 
@@ -204,6 +244,7 @@ class WorkerGate:
         current = await self.workers()
         new = current - self.known - set(self.refused)
         if new:
+            assert self.client.scheduler is not None  # a started client's
             replies = await self.client.scheduler.broadcast(
                 msg={"op": "versions", "packages": list(CHECKED_PACKAGES)},
                 workers=sorted(new),
@@ -235,6 +276,7 @@ class WorkerGate:
     async def check_scheduler(self) -> None:
         """Raise RuntimeError (one line) when the scheduler's versions differ (it unpickles
         the jobs' tasks, so it runs the same wheel too)."""
+        assert self.client.scheduler is not None  # a started client's
         theirs = (await self.client.scheduler.versions(packages=list(CHECKED_PACKAGES)))["packages"]
         problems = version_problems(self.mine, theirs)
         if problems:

@@ -22,8 +22,10 @@ import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+import numpy.typing as npt
 
 from fluxprobe.errors import Conflict, InputError, NotFound, PermissionDenied, StorageError
 from fluxprobe.storage import open_acquisition, open_scan, write_ptu
@@ -34,6 +36,9 @@ from fluxprobe.storage.tttr_records import PICOHARP_T2_WRAP
 
 from .auth import User
 from .db import Database, new_id, utc_now
+
+if TYPE_CHECKING:
+    from fluxprobe.storage.acquisition import AcquisitionReader
 
 __all__ = ["Datasets"]
 
@@ -253,12 +258,14 @@ class Datasets:
             return iter([data]), len(data)
 
 
-def _chunk_ranges(a) -> list[tuple[int, int]]:
+def _chunk_ranges(a: AcquisitionReader) -> list[tuple[int, int]]:
     n = a.n_records  # fixed when the reader was opened: a live store streams what was then
     return [(i, min(i + CHUNK_RECORDS, n)) for i in range(0, n, CHUNK_RECORDS)]
 
 
-def _ptu_stream(a, channel: int | None, comment: str) -> tuple[Iterator[bytes], int]:
+def _ptu_stream(
+    a: AcquisitionReader, channel: int | None, comment: str
+) -> tuple[Iterator[bytes], int]:
     """An acquisition (of one channel or all) as a PicoHarp T2 ``.ptu``, one store chunk at
     a time (:func:`fluxprobe.storage.ptu.iter_ptu`): (the pieces, the length in bytes)."""
     ranges = _chunk_ranges(a)
@@ -272,7 +279,7 @@ def _ptu_stream(a, channel: int | None, comment: str) -> tuple[Iterator[bytes], 
             if t.size:
                 n, last = n + t.size, int(t[-1])
 
-    def chunks():
+    def chunks() -> Iterator[tuple[npt.NDArray[np.int64], npt.NDArray[np.integer]]]:
         for i, j in ranges:
             c = a.read_channels(i, j)
             t = a.read_ticks(i, j)
@@ -299,7 +306,7 @@ def _ptu_stream(a, channel: int | None, comment: str) -> tuple[Iterator[bytes], 
     return all_pieces(), len(header) + 4 * n_records
 
 
-def _npy_stream(a, channel: int | None) -> tuple[Iterator[bytes], int]:
+def _npy_stream(a: AcquisitionReader, channel: int | None) -> tuple[Iterator[bytes], int]:
     """An acquisition's ticks (int64, of one channel or all) as a ``.npy`` file, one store
     chunk at a time: (the pieces, the length in bytes).  ``a`` is an open reader: its
     record count is fixed when it was opened, so a store still being written streams

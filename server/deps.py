@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Annotated
 
 from fastapi import Depends, Request
@@ -33,7 +33,7 @@ def current_user(
     return request.app.state.fp.tokens.authenticate(token)
 
 
-def require(role: str):
+def require(role: str) -> Callable[..., User]:
     def dep(user: Annotated[User, Depends(current_user)]) -> User:
         if not role_at_least(user.role, role):
             raise PermissionDenied(

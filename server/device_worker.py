@@ -27,12 +27,18 @@ import signal
 import threading
 import time
 import traceback
-from typing import TYPE_CHECKING
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any, cast
 
 from fluxprobe.errors import Conflict, DeviceError
 
 if TYPE_CHECKING:
-    from fluxprobe.lab import Lab
+    from multiprocessing.connection import Connection
+
+    from fluxprobe.lab import AcquisitionProgress, Lab, PixelProgress
+
+    #: a run's body: (run, its arguments...) -> its final ``run`` event
+    _RunTarget = Callable[..., dict[str, Any]]
 
 log = logging.getLogger("fluxprobe.server.device_worker")
 
@@ -59,14 +65,14 @@ class _PixelBatch:
     :data:`EVENT_INTERVAL_S`, so the daemon's event loop sees ~10 events/s whatever the
     dwell time (issue 14, finding 2: one event per pixel at 1 ms froze the API)."""
 
-    def __init__(self, run_id: str, send) -> None:
+    def __init__(self, run_id: str, send: Callable[[dict[str, Any]], None]) -> None:
         self.run_id, self.send = run_id, send
         self.indices: list[int] = []
         self.counts: list[int] = []
-        self.last = None
+        self.last: PixelProgress | None = None
         self.t_sent = time.monotonic()
 
-    def add(self, px) -> None:
+    def add(self, px: PixelProgress) -> None:
         self.indices.append(px.index)
         self.counts.append(px.count)
         self.last = px
@@ -94,7 +100,7 @@ class _PixelBatch:
 
 
 class Worker:
-    def __init__(self, conn, config: dict) -> None:
+    def __init__(self, conn: Connection, config: dict[str, Any]) -> None:
         self.conn = conn
         self.config = config
         self._send_lock = threading.Lock()
@@ -102,7 +108,7 @@ class Worker:
         self.lab: Lab | None = None
 
     # --- plumbing ------------------------------------------------------------------
-    def send(self, *msg) -> None:
+    def send(self, *msg: object) -> None:
         with self._send_lock:
             self.conn.send(msg)
 
@@ -160,7 +166,7 @@ class Worker:
         self._open_lab().move(x_deg, y_deg)
         return self.status()
 
-    def _start(self, run_id: str, target, *args) -> dict:
+    def _start(self, run_id: str, target: _RunTarget, *args: object) -> dict:
         self._check_idle()
         run = _Run(run_id)
         self.run = run
@@ -170,7 +176,7 @@ class Worker:
         run.thread.start()
         return {"accepted": True}
 
-    def _guard(self, run: _Run, target, *args) -> None:
+    def _guard(self, run: _Run, target: _RunTarget, *args: object) -> None:
         """Run ``target`` (which returns its final ``run`` event) and send that event,
         after marking the run finished: once the daemon sees it, the devices are free."""
         try:
@@ -209,13 +215,20 @@ class Worker:
         return {"ok": True}
 
     # --- runs: fluxprobe.lab's, the ones the CLI runs ----------------------------------
-    def _acquire(self, run: _Run, path: str, exposure_s: float, channels, position) -> dict:
+    def _acquire(
+        self,
+        run: _Run,
+        path: str,
+        exposure_s: float,
+        channels: list[int] | None,
+        position: Sequence[float] | None,  # a pair (the API checked it), a list off JSON
+    ) -> dict:
         # deferred: see _self_check (fatal, not a crash)
         from fluxprobe.lab import AcquisitionRequest, StoreOptions, run_acquisition
 
         self.event({"type": "run", "run_id": run.id, "state": "running"})
 
-        def progress(p) -> None:
+        def progress(p: AcquisitionProgress) -> None:
             dt = p.interval_s
             rates = {str(c): n / dt for c, n in p.channel_counts.items()} if dt > 0 else {}
             self.event({"type": "rate", "channels_cps": rates, "run_id": run.id})
@@ -232,7 +245,7 @@ class Worker:
         request = AcquisitionRequest(
             exposure_s,
             channels=channels,
-            position=tuple(position) if position is not None else None,
+            position=cast("tuple[float, float]", tuple(position)) if position is not None else None,
         )
         res = run_acquisition(
             self._open_lab(),
@@ -343,7 +356,7 @@ def _self_check() -> None:
     from fluxprobe.storage import AcquisitionWriter, ScanWriter  # noqa: F401
 
 
-def main(conn, config: dict) -> None:
+def main(conn: Connection, config: dict[str, Any]) -> None:
     """Entry point of the spawned worker process."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the daemon decides when we stop
     logging.basicConfig(

@@ -20,6 +20,7 @@ from collections.abc import Callable
 from concurrent.futures import Future
 from multiprocessing.connection import Connection
 from multiprocessing.process import BaseProcess
+from typing import Any
 
 import fluxprobe.errors as perr
 from fluxprobe import errors as cerr
@@ -133,7 +134,7 @@ class DeviceManager:
             self.proc.join(2)
 
     # --- the reader thread ---------------------------------------------------------------
-    def _reader(self, conn, proc) -> None:
+    def _reader(self, conn: Connection, proc: BaseProcess) -> None:
         while True:
             try:
                 msg = conn.recv()
@@ -162,7 +163,7 @@ class DeviceManager:
         if self.loop is not None and not self.loop.is_closed():
             self.loop.call_soon_threadsafe(self.on_event, payload)
 
-    def _lost(self, proc) -> None:
+    def _lost(self, proc: BaseProcess) -> None:
         code = proc.exitcode
         with self._lock:
             pending, self._pending = self._pending, {}
@@ -197,7 +198,9 @@ class DeviceManager:
         await self.start()
 
     # --- calls ---------------------------------------------------------------------------
-    async def call(self, command: str, *, timeout_s: float | None = None, **kwargs):
+    async def call(
+        self, command: str, *, timeout_s: float | None = None, **kwargs: object
+    ) -> dict[str, Any]:
         """Run a worker command; raises the worker's error, DeviceError when unavailable."""
         if self.state not in ("ready", "busy") or self.conn is None:
             detail = f": {self.last_error}" if self.last_error else ""

@@ -90,7 +90,7 @@ def allowed_methods(request: Request) -> str:
 
 def install_handlers(app: FastAPI) -> None:
     @app.exception_handler(FluxprobeError)
-    async def _ours(request: Request, exc: FluxprobeError):
+    async def _ours(request: Request, exc: FluxprobeError) -> JSONResponse:
         code = status_of(exc)
         if code >= 500:
             log.warning("%s %s -> %d: %s", request.method, request.url.path, code, _line(exc))
@@ -100,14 +100,14 @@ def install_handlers(app: FastAPI) -> None:
         return JSONResponse(body, status_code=code)
 
     @app.exception_handler(RequestValidationError)
-    async def _validation(request: Request, exc: RequestValidationError):
+    async def _validation(request: Request, exc: RequestValidationError) -> JSONResponse:
         return JSONResponse(
             {"detail": error_line(exc.errors()), "error": "InputError"},
             status_code=422,
         )
 
     @app.exception_handler(StarletteHTTPException)
-    async def _http(request: Request, exc: StarletteHTTPException):
+    async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
         name = {
             401: "AuthenticationError",
             403: "PermissionDenied",
@@ -124,7 +124,7 @@ def install_handlers(app: FastAPI) -> None:
         )
 
     @app.exception_handler(Exception)
-    async def _other(request: Request, exc: Exception):
+    async def _other(request: Request, exc: Exception) -> JSONResponse:
         if is_disk_full(exc):  # an OSError from a file write, e.g. an upload's
             log.error("%s %s -> 507: %s", request.method, request.url.path, _line(exc))
             return JSONResponse(

@@ -62,6 +62,7 @@ if TYPE_CHECKING:
     from distributed.deploy.cluster import Cluster
 
     from .cluster import WorkerGate
+    from .ws import Hub
 from .datasets import Datasets
 from .db import Database, loads, new_id, utc_now
 from .jobkinds import kind_of, stored_job
@@ -317,7 +318,7 @@ class JobQueue:
 class JobRunner:
     """Takes jobs from the queue in fair order and runs them on Dask."""
 
-    def __init__(self, queue: JobQueue, settings: Settings, hub) -> None:
+    def __init__(self, queue: JobQueue, settings: Settings, hub: Hub) -> None:
         self.queue = queue
         self.settings = settings
         self.hub = hub
@@ -538,7 +539,7 @@ class JobRunner:
         self._wake.set()
         await self._clean_up(job_id, progress, cancel)
 
-    async def _clean_up(self, job_id: str, progress, cancel) -> None:
+    async def _clean_up(self, job_id: str, progress: Variable, cancel: Event) -> None:
         """Forget the job's signals; delete its unserved attempts in a remote store."""
         for what in (progress.delete(), cancel.clear()):
             try:

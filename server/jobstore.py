@@ -33,8 +33,12 @@ import logging
 import os
 import shutil
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from fluxprobe.storage import remote
+
+if TYPE_CHECKING:
+    from .settings import Settings
 
 __all__ = ["JobStore", "COMMITTED", "STAGED"]
 
@@ -58,7 +62,7 @@ def _commit_id(local: Path) -> str:
 class JobStore:
     """The job store of the settings: the data dir (``remote`` False) or a URL."""
 
-    def __init__(self, settings, results_dir: Path) -> None:
+    def __init__(self, settings: Settings, results_dir: Path) -> None:
         self.url = settings.job_store_url
         self.options = dict(settings.job_store_options)
         self.results_dir = Path(results_dir)
@@ -77,6 +81,7 @@ class JobStore:
         local = Path(local)
         if not self.remote:
             return {"path": str(local)}
+        assert self.url is not None  # a remote store's
         base = remote.join(self.url, "inputs", key, _commit_id(local))
         dest = remote.join(base, local.name)
         marker = remote.join(base, STAGED)
@@ -101,10 +106,12 @@ class JobStore:
         """Where a job's worker leaves its results."""
         if not self.remote:
             return {"dir": str(self.results_dir)}
+        assert self.url is not None  # a remote store's
         return self._ref(remote.join(self.url, "jobs", job_id))
 
     def committed(self, job_id: str) -> str | None:
         """The URL of a committed attempt of ``job_id``, or None."""
+        assert self.url is not None  # a remote store's
         fs, root = remote.filesystem(remote.join(self.url, "jobs", job_id), self.options)
         fs.invalidate_cache()
         hits = sorted(fs.glob(f"{root}/*/{COMMITTED}"))
@@ -142,6 +149,7 @@ class JobStore:
         """Delete a job's attempts in the store but ``keep`` (its served result)."""
         if not self.remote:
             return
+        assert self.url is not None  # a remote store's
         fs, root = remote.filesystem(remote.join(self.url, "jobs", job_id), self.options)
         fs.invalidate_cache()
         try:

@@ -20,11 +20,19 @@ from __future__ import annotations
 
 import asyncio
 import json
+from collections.abc import Iterable
+from typing import TYPE_CHECKING
 
 import uvicorn
 from starlette.exceptions import HTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from uvicorn.protocols.http.h11_impl import H11Protocol
+
+if TYPE_CHECKING:
+    import h11
+    from uvicorn.protocols.http.h11_impl import RequestResponseCycle
+
+    from .settings import Settings
 
 __all__ = ["BodyLimit", "HeaderTimeoutH11", "uvicorn_config"]
 
@@ -83,7 +91,11 @@ class BodyLimit:
     """
 
     def __init__(
-        self, app: ASGIApp, max_bytes: int, own_limit=(), body_timeout_s: float | None = None
+        self,
+        app: ASGIApp,
+        max_bytes: int,
+        own_limit: Iterable[tuple[str, str]] = (),
+        body_timeout_s: float | None = None,
     ) -> None:
         self.app = app
         self.max_bytes = int(max_bytes)
@@ -164,7 +176,7 @@ class HeaderTimeoutH11(H11Protocol):
 
     header_timeout_s = 10.0  # set per server by uvicorn_config (a subclass)
 
-    def connection_made(self, transport) -> None:
+    def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
         super().connection_made(transport)
         self._arm_header_timer()
 
@@ -173,7 +185,7 @@ class HeaderTimeoutH11(H11Protocol):
         if not self.transport.is_closing():
             self._arm_header_timer()
 
-    def connection_lost(self, exc) -> None:
+    def connection_lost(self, exc: Exception | None) -> None:
         timer = getattr(self, "_header_timer", None)
         if timer is not None:
             timer.cancel()
@@ -188,16 +200,16 @@ class HeaderTimeoutH11(H11Protocol):
             self.header_timeout_s, self._header_deadline, cycle
         )
 
-    def handle_websocket_upgrade(self, event) -> None:
+    def handle_websocket_upgrade(self, event: h11.Request) -> None:
         self._header_timer.cancel()  # the connection is a WebSocket's now
         super().handle_websocket_upgrade(event)
 
-    def _header_deadline(self, cycle) -> None:
+    def _header_deadline(self, cycle: RequestResponseCycle) -> None:
         if self.cycle is cycle and not self.transport.is_closing():
             self.transport.close()  # no complete request headers within the deadline
 
 
-def uvicorn_config(app, settings):
+def uvicorn_config(app: ASGIApp, settings: Settings) -> uvicorn.Config:
     """The :class:`uvicorn.Config` of ``fluxprobe serve`` for ``settings``."""
     protocol = type(
         "HeaderTimeoutH11", (HeaderTimeoutH11,), {"header_timeout_s": settings.header_timeout_s}

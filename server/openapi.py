@@ -21,12 +21,18 @@ from :data:`fluxprobe.contract_ws.WS_MESSAGES` in the description and as schemas
 
 from __future__ import annotations
 
-from fastapi import FastAPI
+from collections.abc import Iterable
+from typing import TYPE_CHECKING
+
+from fastapi import APIRouter, FastAPI
 from fastapi.openapi.utils import get_openapi
 from fastapi.routing import APIRoute
 
 from fluxprobe.contract import ErrorBody
 from fluxprobe.contract_ws import WS_MESSAGES
+
+if TYPE_CHECKING:
+    from fastapi.dependencies.models import Dependant
 
 __all__ = ["install_openapi", "route_errors", "EXTRA"]
 
@@ -74,7 +80,7 @@ EXTRA: dict[str, dict[int, str]] = {
 }
 
 
-def _calls(dependant) -> set[str]:
+def _calls(dependant: Dependant) -> set[str]:
     """Names of every dependency function under ``dependant`` (recursively)."""
     out: set[str] = set()
     for d in dependant.dependencies:
@@ -101,7 +107,7 @@ def _derived(route: APIRoute) -> dict[int, str]:
     return codes
 
 
-def route_errors(routers) -> dict[str, dict[int, str]]:
+def route_errors(routers: Iterable[APIRouter]) -> dict[str, dict[int, str]]:
     """Operation id -> {status: why} of every error answer of the routes of ``routers``."""
     out = {}
     for router in routers:
@@ -179,7 +185,12 @@ def _scan_filters(schemas: dict, filters: list[str]) -> None:
             branch["enum"] = [f for f in branch["enum"] if f in filters]
 
 
-def install_openapi(app: FastAPI, routers, galvo_limits=None, filters=None) -> None:
+def install_openapi(
+    app: FastAPI,
+    routers: Iterable[APIRouter],
+    galvo_limits: tuple[float, float, float, float] | None = None,
+    filters: list[str] | None = None,
+) -> None:
     """Generate ``app``'s document with every error answer of ``routers`` declared and the
     WebSocket messages listed (``app.openapi`` replaced; the document is built once).
 

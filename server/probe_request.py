@@ -14,7 +14,7 @@ from .settings import Settings
 __all__ = ["job_request"]
 
 
-def job_request(settings: Settings, job: ProbeJob | ImageJob, **plan) -> ProbeRequest:
+def job_request(settings: Settings, job: ProbeJob | ImageJob, **plan: object) -> ProbeRequest:
     """The :class:`~fluxprobe.probing.pipeline.ProbeRequest` of a job (validated in the one
     place the CLI's requests are, :meth:`ProbeRequest.build`, with the API's parameter
     names); the daemon's ``max_frequencies`` caps a plan per stream.  ``plan`` overrides

@@ -28,7 +28,7 @@ import math
 import shutil
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -43,6 +43,9 @@ from .datasets import Datasets
 from .db import Database, loads, new_id, utc_now
 from .devices import DeviceManager
 from .settings import lab_config
+
+if TYPE_CHECKING:
+    from .ws import Hub
 
 __all__ = ["RunManager"]
 
@@ -84,7 +87,7 @@ class RunManager:
         db: Database,
         datasets: Datasets,
         devices: DeviceManager,
-        hub,
+        hub: Hub,
         disk: Callable[[], dict] | None = None,
     ) -> None:
         self.db = db

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 from pydantic import Field, ValidationError, field_validator, model_validator
 from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
@@ -22,6 +22,11 @@ from fluxprobe.probing.mapping_file import read_mapping
 from fluxprobe.storage.pipeline import DEFAULT_MAX_FREQUENCIES, ESTIMATE_RATE_FREQ_PER_S
 
 from .cluster import check_cluster_settings
+
+if TYPE_CHECKING:
+    from pydantic.fields import FieldInfo
+
+    from fluxprobe.lab import LabConfig
 
 __all__ = ["Settings", "lab_config", "load_settings"]
 
@@ -174,11 +179,13 @@ class Settings(BaseSettings):
 
 
 class _FileSource(PydanticBaseSettingsSource):
-    def __init__(self, settings_cls, data: dict) -> None:
+    def __init__(self, settings_cls: type[BaseSettings], data: dict[str, Any]) -> None:
         super().__init__(settings_cls)
         self.data = data
 
-    def get_field_value(self, field, field_name):  # pragma: no cover - unused
+    def get_field_value(  # pragma: no cover - unused
+        self, field: FieldInfo, field_name: str
+    ) -> tuple[Any, str, bool]:
         return self.data.get(field_name), field_name, False
 
     def __call__(self) -> dict[str, Any]:
@@ -205,8 +212,13 @@ def load_settings(config_file: str | Path | None = None, **overrides: Any) -> Se
     class _Settings(Settings):
         @classmethod
         def settings_customise_sources(
-            cls, settings_cls, init_settings, env_settings, dotenv_settings, file_secret_settings
-        ):
+            cls,
+            settings_cls: type[BaseSettings],
+            init_settings: PydanticBaseSettingsSource,
+            env_settings: PydanticBaseSettingsSource,
+            dotenv_settings: PydanticBaseSettingsSource,
+            file_secret_settings: PydanticBaseSettingsSource,
+        ) -> tuple[PydanticBaseSettingsSource, ...]:
             return (init_settings, env_settings, _FileSource(settings_cls, data))
 
     try:
@@ -218,7 +230,7 @@ def load_settings(config_file: str | Path | None = None, **overrides: Any) -> Se
     return Settings.model_construct(**s.model_dump())
 
 
-def lab_config(settings: Settings):
+def lab_config(settings: Settings) -> LabConfig:
     """The :class:`fluxprobe.lab.LabConfig` of the daemon's settings.
 
     The settings carry the lab config's sections under the same names (``tdc``,

@@ -30,7 +30,9 @@ import shutil
 import tempfile
 import time
 import uuid
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -45,12 +47,15 @@ from fluxprobe.storage.rendering import render, write_render
 
 from .imagejobs import render_request
 
+if TYPE_CHECKING:
+    from distributed import Client, Worker
+
 __all__ = ["run_probe_job", "run_image_job", "run_render_job"]
 
 _POLL_S = 0.25
 
 
-def _client():
+def _client() -> Client | None:
     """The worker's Dask client, or None outside a worker (a direct call)."""
     try:
         from distributed import get_client, get_worker  # deferred: optional (distributed)
@@ -179,7 +184,7 @@ class _Workspace:
     def __enter__(self) -> _Workspace:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
 
@@ -232,19 +237,19 @@ def run_probe_job(job_id: str, spec: dict) -> dict:
     return summary
 
 
-def _write_json(path: Path, data) -> None:
+def _write_json(path: Path, data: Any) -> None:
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(data, allow_nan=False))
     os.replace(tmp, path)
 
 
-def _finite_max(a) -> float | None:
+def _finite_max(a: np.ndarray) -> float | None:
     a = np.asarray(a)
     a = a[np.isfinite(a)]
     return float(a.max()) if a.size else None
 
 
-def _stepper(sig: _Signals, total_extra: int = 1):
+def _stepper(sig: _Signals, total_extra: int = 1) -> Callable[[int, int], None]:
     """A progress callback that also stops the run when the job is cancelled."""
 
     def progress(done: int, total: int) -> None:
@@ -362,7 +367,7 @@ def run_render_job(job_id: str, spec: dict) -> dict:
     return out
 
 
-def dask_setup(worker) -> None:
+def dask_setup(worker: Worker) -> None:
     """The hook of ``dask worker --preload fluxprobe.server.tasks``. Preloading this module
     imports the three pipelines (at its top) when the worker starts, so that its first job
     does not pay for it; nothing is left to do here."""

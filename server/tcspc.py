@@ -24,6 +24,7 @@ from collections import OrderedDict
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -31,6 +32,9 @@ from fluxprobe.errors import Conflict, FluxprobeError, InputError
 from fluxprobe.probing.simulate.lab import SYNC_MARKER_BITS, lab_scene
 from fluxprobe.probing.tcspc import tcspc_histogram
 from fluxprobe.storage import open_acquisition
+
+if TYPE_CHECKING:
+    from .state import AppState
 
 __all__ = ["acquisition_histogram", "dataset_histogram"]
 
@@ -72,7 +76,9 @@ def _period(attrs: dict, period_s: float | None) -> tuple[Fraction | float | str
     )
 
 
-def _sync_edges(ticks, codes, sync_marker: int | None) -> tuple[np.ndarray, str]:
+def _sync_edges(
+    ticks: np.ndarray, codes: np.ndarray, sync_marker: int | None
+) -> tuple[np.ndarray, str]:
     codes = np.asarray(codes)
     if sync_marker is None:
         sync_marker = 0 if np.any(codes == 0) else SYNC_MARKER_BITS
@@ -86,7 +92,7 @@ def _sync_edges(ticks, codes, sync_marker: int | None) -> tuple[np.ndarray, str]
 
 
 def dataset_histogram(
-    fp,
+    fp: AppState,
     ds_id: str,
     *,
     bins: int = 250,
@@ -154,7 +160,7 @@ def dataset_histogram(
     }
 
 
-def acquisition_histogram(fp, acq_id: str, **kw) -> dict:
+def acquisition_histogram(fp: AppState, acq_id: str, **kw: Any) -> dict:  # kw: the query's
     """:func:`dataset_histogram` of the dataset an acquisition run writes."""
     run = fp.runs.row(acq_id, "acquisition")
     if not run["dataset_id"]:

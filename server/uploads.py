@@ -17,7 +17,7 @@ import logging
 import os
 import re
 import tempfile
-from collections.abc import Callable
+from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -150,7 +150,7 @@ class _Form:
             self.fields[self._name] = self._data.decode("utf-8", "replace").strip()
 
 
-async def _drain(request_stream, budget: int) -> None:
+async def _drain(request_stream: AsyncIterator[bytes], budget: int) -> None:
     """Read and drop up to ``budget`` more bytes of a refused body (so the client, still
     sending, gets to read the answer instead of a reset connection)."""
     n = 0

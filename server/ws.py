@@ -28,10 +28,15 @@ import asyncio
 import json
 import logging
 from collections import OrderedDict, deque
+from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
 from fluxprobe.contract_ws import WS_TOPICS
+
+if TYPE_CHECKING:
+    from .auth import User
 
 __all__ = ["Hub", "TOPICS", "REVOKED_CLOSE_CODE"]
 
@@ -115,7 +120,11 @@ class Hub:
     """
 
     def __init__(
-        self, max_rate_hz: float, buffer: int, still_valid=None, recheck_s: float = 2.0
+        self,
+        max_rate_hz: float,
+        buffer: int,
+        still_valid: Callable[[User], bool] | None = None,
+        recheck_s: float = 2.0,
     ) -> None:
         self.interval_s = 1.0 / max_rate_hz
         self.buffer = buffer
@@ -144,7 +153,7 @@ class Hub:
                 text = text if text is not None else _encode(msg)
                 f.offer(topic, text, key)
 
-    async def serve(self, ws: WebSocket, user) -> None:
+    async def serve(self, ws: WebSocket, user: User) -> None:
         feed = _Feed(self.buffer, user.id)
         self.feeds.add(feed)
         await ws.send_json(
@@ -165,6 +174,7 @@ class Hub:
                     await ws.send_json({"type": "subscribed", "topics": sorted(feed.topics)})
 
         async def recheck() -> None:
+            assert self.still_valid is not None  # started only when there is one
             while not feed.revoked:
                 await asyncio.sleep(self.recheck_s)
                 if not await asyncio.to_thread(self.still_valid, user):
