@@ -52,23 +52,32 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from fractions import Fraction
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from fluxprobe.errors import Cancelled, PlanError
 
 from .cfar import detectable_amplitude, energy, energy_threshold, power_threshold
-from .comb import comb_coefficients
-from .components import unmatched
+from .comb import CombCoefficients, comb_coefficients
+from .components import Component, unmatched
 from .direct import probe
-from .nufft import NufftSettings, merge_chunks
+from .nufft import BandScan, NufftSettings, merge_chunks
 from .plan import DEFAULT_STEP_FACTOR, Band, BandSpec
 from .scan import ScanResult, _collect, _dedupe, fluxrec
 from .stream import Stream
 from .subbands import SubbandPost
+
+if TYPE_CHECKING:
+    from .parallel import Executor
+
+#: components with their band index; fundamentals with the highest harmonic seen
+_Found = list[tuple[int, Component]]
+_Fundamentals = list[tuple[float, int]]
+_Interval = tuple[float, float]
 
 __all__ = [
     "MISS_PROBABILITY",
@@ -174,7 +183,9 @@ def _after_coarse(stream: Stream, win_c: Stream) -> Stream | None:
     )
 
 
-def _independent_check(comps, rest: Stream | None, low_hz: float, alpha: float):
+def _independent_check(
+    comps: _Found, rest: Stream | None, low_hz: float, alpha: float
+) -> tuple[_Found, int]:
     """Components above the low band that the photons after the coarse window confirm.
 
     A refinement band is centred on a coarse detection, and the coarse window's photons
@@ -206,7 +217,14 @@ def _fit_f0(matched: dict[int, float], sigma_line: float) -> tuple[float, float]
 
 
 def _comb_bands(
-    stream: Stream, f0: Fraction, b0: Fraction, ks, h: int, alpha: float, fmax_hz: float, covered
+    stream: Stream,
+    f0: Fraction,
+    b0: Fraction,
+    ks: Iterable[int],
+    h: int,
+    alpha: float,
+    fmax_hz: float,
+    covered: Iterable[_Interval],
 ) -> list[tuple[int, Band]]:
     """The narrow band ``k·f₀ + b₀ + (j − h)·Δf``, j = 0 … 2h, of each harmonic k (exact
     Fraction grids on the whole stream), skipping bands outside (0, fmax] or inside an
@@ -328,7 +346,9 @@ def _coarse_window(stream: Stream, fmax_hz: float, plan: AdaptivePlan) -> tuple[
     return wc, win_c
 
 
-def _refine_targets(coarse: ScanResult, low: float, wc: float, fmax_hz: float, plan):
+def _refine_targets(
+    coarse: ScanResult, low: float, wc: float, fmax_hz: float, plan: AdaptivePlan
+) -> tuple[list[_Interval], list[tuple[float, _Interval]], dict[float, int]]:
     """Step 3's selection: each coarse line above the low band gets a refinement interval,
     except the harmonics of a coarse comb above its ``seed_harmonics`` lowest ones, which
     are put off to the comb stage.
@@ -359,7 +379,9 @@ def _refine_targets(coarse: ScanResult, low: float, wc: float, fmax_hz: float, p
     return intervals, deferred, k_coarse
 
 
-def _seed_fundamentals(comps, w: float, a_fine: float, min_harmonics: int):
+def _seed_fundamentals(
+    comps: _Found, w: float, a_fine: float, min_harmonics: int
+) -> tuple[_Fundamentals, np.ndarray]:
     """Fundamentals ``[(f₀, k seen)]`` to complete, and the line frequencies they came from.
 
     From lines only (continuum coefficients sit on a 1/W grid: not a comb); a pair of
@@ -381,7 +403,16 @@ class _AdaptiveRun:
     what they accumulate (the components, scans, bands and band statistics of the result,
     and the counts its report states)."""
 
-    def __init__(self, stream, fmax_hz, plan, settings, executor, progress, should_stop):
+    def __init__(
+        self,
+        stream: Stream,
+        fmax_hz: float,
+        plan: AdaptivePlan,
+        settings: NufftSettings,
+        executor: Executor | None,
+        progress: Callable[[int, int], None] | None,
+        should_stop: Callable[[], bool] | None,
+    ) -> None:
         self.stream, self.fmax_hz, self.plan = stream, fmax_hz, plan
         self.settings, self.executor = settings, executor
         self.progress, self.should_stop = progress, should_stop
@@ -398,7 +429,12 @@ class _AdaptiveRun:
         if self.progress is not None:
             self.progress(int(PROGRESS_UNITS * min(1.0, fraction)), PROGRESS_UNITS)
 
-    def scan(self, specs, alpha, progress=None) -> ScanResult:
+    def scan(
+        self,
+        specs: list[BandSpec],
+        alpha: float | None,
+        progress: Callable[[int, int], None] | None = None,
+    ) -> ScanResult:
         """:func:`fluxrec` of these bands with the run's settings."""
         return fluxrec(
             self.stream,
@@ -458,7 +494,9 @@ class _AdaptiveRun:
         """Grid points on each side of a harmonic for a given f₀ drift."""
         return math.ceil((2.0 / self.w + drift) / self.step)
 
-    def probe_comb(self, f0: Fraction, b0: Fraction, ks, d_hz: float, h: int, alpha: float):
+    def probe_comb(
+        self, f0: Fraction, b0: Fraction, ks: Iterable[int], d_hz: float, h: int, alpha: float
+    ) -> tuple[list[BandScan], CombCoefficients | None, int]:
         """Scan the narrow bands of one comb with one :func:`comb_coefficients` batch.
 
         Returns ``(scans with detections, the comb's interpolant, frequencies probed)``."""
@@ -488,7 +526,9 @@ class _AdaptiveRun:
                 scans.append(sc)
         return scans, cc, len(todo) * (2 * h + 1)
 
-    def run_comb(self, f0: float, b0: float, ks, d_drift: float, a_comb: float) -> list:
+    def run_comb(
+        self, f0: float, b0: float, ks: Iterable[int], d_drift: float, a_comb: float
+    ) -> list[Component]:
         """Probe one comb (or cross comb) and collect its detections; returns the new
         components."""
         if self.should_stop is not None and self.should_stop():
@@ -503,6 +543,7 @@ class _AdaptiveRun:
         comps, bands = self.comps, self.bands
         first = len(comps)
         for sc in found_scans:
+            assert cc is not None  # probe_comb returns scans only with their comb
             bands.append(sc.band)
             _collect(
                 len(bands) - 1,
@@ -516,7 +557,7 @@ class _AdaptiveRun:
             )
         return [c for _, c in comps[first:]]
 
-    def plan_combs(self, fund) -> None:
+    def plan_combs(self, fund: _Fundamentals) -> None:
         """The highest harmonic of each comb, the pairs whose cross products are probed,
         and the comb stage's α: 1/#frequencies it may probe (≈ one false alarm in the
         stage); stage bands have ≤ 2·half(2/W)+1 points, cross-comb bands ≤ 2·half(8/W)+1."""
@@ -539,7 +580,9 @@ class _AdaptiveRun:
                     planned += cross * (2 * self.half(8.0 / w) + 1)
         self.a_comb = plan.alpha if plan.alpha is not None else 1.0 / max(planned, 2)
 
-    def complete_comb(self, f_key: float, k_walk: int, found_f: np.ndarray, strong_e: float):
+    def complete_comb(
+        self, f_key: float, k_walk: int, found_f: np.ndarray, strong_e: float
+    ) -> tuple[float, float] | None:
         """Step 4 for one fundamental: probe its harmonics in stages, each as high in k as
         the error of the re-fitted f₀ allows.  Returns ``(f₀, σ)`` or None (no harmonic
         matched)."""
@@ -585,7 +628,7 @@ class _AdaptiveRun:
         )
         return final
 
-    def comb_stage(self, fund, found_f: np.ndarray) -> None:
+    def comb_stage(self, fund: _Fundamentals, found_f: np.ndarray) -> None:
         """Step 4: complete every comb, then the cross combs of its pairs."""
         self.plan_combs(fund)
         strong_e = 2.0 * energy_threshold(self.a_comb)  # lines that may steer f₀ (no false alarms)
@@ -700,7 +743,7 @@ def adaptive_fluxrec(
     plan: AdaptivePlan | None = None,
     *,
     settings: NufftSettings | None = None,
-    executor=None,
+    executor: Executor | None = None,
     progress: Callable[[int, int], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
 ) -> ScanResult:

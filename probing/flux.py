@@ -24,20 +24,25 @@ float64.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from fractions import Fraction
 
 import numpy as np
+import numpy.typing as npt
 
 from fluxprobe.errors import InputError
 
-from .display import display_of_result, pointwise_sd, smoothing_weights
+from .display import Display, display_of_result, pointwise_sd, smoothing_weights
 from .tolerance import achievable
 
 __all__ = ["FluxFunction", "window_means"]
 
+#: a time in seconds, exactly: a float, a Fraction or a decimal str (``"3600.000000000001"``)
+Seconds = float | Fraction | str
 
-def _exact(x) -> Fraction:
+
+def _exact(x: Seconds | np.integer) -> Fraction:
     if isinstance(x, Fraction):
         return x
     if isinstance(x, str):
@@ -91,7 +96,7 @@ class FluxFunction:
     envelope: FluxFunction | None = None
     pulse: FluxFunction | None = None
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         f = np.ascontiguousarray(self.frequencies, dtype=np.float64).ravel()
         a = np.ascontiguousarray(self.amplitudes, dtype=np.float64).ravel()
         p = np.ascontiguousarray(self.phases, dtype=np.float64).ravel()
@@ -125,7 +130,7 @@ class FluxFunction:
             return None
         return self.envelope, self.pulse
 
-    def _rebuild(self, one) -> FluxFunction:
+    def _rebuild(self, one: Callable[[FluxFunction], FluxFunction]) -> FluxFunction:
         """``one`` (plain FluxFunction -> plain FluxFunction) applied to every part."""
         out = one(self)
         return FluxFunction(
@@ -178,7 +183,14 @@ class FluxFunction:
             v += 2.0 * float(prod[1].variances.sum())
         return v
 
-    def noise_sd(self, t, *, origin=None, sharp: bool = False, values=None) -> np.ndarray:
+    def noise_sd(
+        self,
+        t: npt.ArrayLike,
+        *,
+        origin: Seconds | None = None,
+        sharp: bool = False,
+        values: np.ndarray | None = None,
+    ) -> np.ndarray:
         """Pointwise noise sd of :meth:`evaluate` (photons/s; zeros if unknown).
 
         ``sqrt(white · max(φ(t), 0)/dc)`` (:func:`probing.display.pointwise_sd`): the
@@ -231,7 +243,9 @@ class FluxFunction:
         return cls.with_display(result["dc"], f, a, p, disp)
 
     @classmethod
-    def with_display(cls, dc, f, a, p, disp) -> FluxFunction:
+    def with_display(
+        cls, dc: float, f: np.ndarray, a: np.ndarray, p: np.ndarray, disp: Display | None
+    ) -> FluxFunction:
         """The sharp sum of the given terms, shown under a :class:`probing.display.Display`."""
         if disp is None:
             return cls(dc, f, a, p)
@@ -239,7 +253,7 @@ class FluxFunction:
         cr, er = disp.roles()
         ef, ec, ev = disp.extra_f, disp.extra_c, disp.extra_var
 
-        def part(keep_c, keep_e, dc_part):
+        def part(keep_c: np.ndarray, keep_e: np.ndarray, dc_part: float) -> FluxFunction:
             return cls(
                 dc_part,
                 np.concatenate([f[keep_c], ef[keep_e]]),
@@ -268,7 +282,7 @@ class FluxFunction:
         )
 
     @classmethod
-    def from_lines(cls, dc: float, lines) -> FluxFunction:
+    def from_lines(cls, dc: float, lines: Iterable[tuple[float, float, float]]) -> FluxFunction:
         """From ``[(frequency, amplitude, phase), …]``."""
         arr = np.array(list(lines), dtype=np.float64).reshape(-1, 3)
         return cls(dc, arr[:, 0], arr[:, 1], arr[:, 2])
@@ -296,7 +310,7 @@ class FluxFunction:
         return self._rebuild(one)
 
     # ------------------------------------------------------------------ evaluation
-    def _phase_at(self, origin) -> np.ndarray:
+    def _phase_at(self, origin: Seconds | None) -> np.ndarray:
         """Phase (rad, in [−π, π)) of each component at the exact origin time."""
         if origin is None or (not isinstance(origin, (str, Fraction)) and origin == 0):
             return self.phases
@@ -307,7 +321,13 @@ class FluxFunction:
         return np.angle(np.exp(1j * out))
 
     def evaluate(
-        self, t, *, origin=None, sharp: bool = False, clip: bool = False, block: int = 1 << 22
+        self,
+        t: npt.ArrayLike,
+        *,
+        origin: Seconds | None = None,
+        sharp: bool = False,
+        clip: bool = False,
+        block: int = 1 << 22,
     ) -> np.ndarray:
         """φ(origin + t) in photons/s: the shown sum (module docstring) unless ``sharp``.
 
@@ -347,7 +367,13 @@ class FluxFunction:
         return out.reshape(shape)
 
     def integrate(
-        self, starts, stops, *, origin=None, sharp: bool = False, block: int = 1 << 22
+        self,
+        starts: npt.ArrayLike,
+        stops: npt.ArrayLike,
+        *,
+        origin: Seconds | None = None,
+        sharp: bool = False,
+        block: int = 1 << 22,
     ) -> np.ndarray:
         """∫ φ over [origin + start, origin + stop] (photons), analytically (the shown sum
         unless ``sharp``).
@@ -390,7 +416,14 @@ class FluxFunction:
                 out[i : i + tb] += term @ self.amplitudes
         return out.reshape(shape)
 
-    def frame_means(self, starts, stops, *, origin=None, sharp: bool = False) -> np.ndarray:
+    def frame_means(
+        self,
+        starts: npt.ArrayLike,
+        stops: npt.ArrayLike,
+        *,
+        origin: Seconds | None = None,
+        sharp: bool = False,
+    ) -> np.ndarray:
         """Mean flux over each interval (photons/s): the value of a rendered frame."""
         a = np.asarray(starts, dtype=np.float64)
         b = np.asarray(stops, dtype=np.float64)
@@ -400,8 +433,8 @@ class FluxFunction:
 
     def grid_means(
         self,
-        start: float | Fraction | str,
-        step_s: float | Fraction,
+        start: Seconds,
+        step_s: Seconds,
         n: int,
         *,
         eps: float = 1e-12,
@@ -435,8 +468,8 @@ class FluxFunction:
 
     def grid_values(
         self,
-        start: float | Fraction | str,
-        step_s: float | Fraction,
+        start: Seconds,
+        step_s: Seconds,
         n: int,
         *,
         eps: float = 1e-12,
@@ -452,8 +485,8 @@ class FluxFunction:
 
     def _on_grid(
         self,
-        start: float | Fraction | str,
-        step_s: float | Fraction,
+        start: Seconds,
+        step_s: Seconds,
         n: int,
         eps: float,
         sharp: bool,
@@ -496,8 +529,8 @@ class FluxFunction:
 
     def _shown_on_grid(
         self,
-        start: float | Fraction | str,
-        step_s: float | Fraction,
+        start: Seconds,
+        step_s: Seconds,
         n: int,
         eps: float,
         means: bool,
@@ -523,7 +556,9 @@ class FluxFunction:
         ]
 
 
-def window_means(flux: FluxFunction, t0, t1, n: int, *, sharp: bool = False):
+def window_means(
+    flux: FluxFunction, t0: Seconds, t1: Seconds, n: int, *, sharp: bool = False
+) -> tuple[float, np.ndarray]:
     """Exact frame means of ``flux`` over ``n`` equal sub-intervals of ``[t0, t1]``.
 
     The flux viewer's re-sampling: frame means (integrals / width), not point samples, so

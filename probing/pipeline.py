@@ -49,6 +49,7 @@ import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from fractions import Fraction
+from typing import TYPE_CHECKING, Any, TypedDict
 
 import numpy as np
 
@@ -66,6 +67,21 @@ from .plan import (
     sparse_window_error,
 )
 from .stream import Stream
+
+if TYPE_CHECKING:
+    from .parallel import Executor
+
+#: progress(done, total) of a run
+_Progress = Callable[[int, int], None]
+
+
+class _RunKw(TypedDict):
+    """The keywords :func:`run_probe` hands on to ``_run_adaptive`` and ``_run_bands``."""
+
+    executor: Executor | None
+    progress: _Progress | None
+    should_stop: Callable[[], bool] | None
+
 
 __all__ = [
     "ENGINES",
@@ -196,7 +212,7 @@ class ProbeRequest:
     _specs: tuple[BandSpec, ...] = field(default=(), repr=False, compare=False)
 
     @classmethod
-    def build(cls, *, names: str = "api", **fields) -> ProbeRequest:
+    def build(cls, *, names: str = "api", **fields: Any) -> ProbeRequest:
         """A validated request from keyword fields (``None`` and empty values are unset).
 
         Raises
@@ -407,7 +423,7 @@ def run_probe(
     stream: Stream,
     request: ProbeRequest,
     *,
-    executor=None,
+    executor: Executor | None = None,
     progress: Callable[[int, int], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
 ) -> dict:
@@ -463,7 +479,7 @@ def run_probe(
         )
     if mode == "frequencies":
         return _run_oracle(stream, request, progress)
-    run = {"executor": executor, "progress": progress, "should_stop": should_stop}
+    run: _RunKw = {"executor": executor, "progress": progress, "should_stop": should_stop}
     if mode == "adaptive":
         sparse = _sparse_for_adaptive(stream, request.required_fmax_hz())
         if sparse is None:
@@ -482,11 +498,11 @@ def run_probe(
     return _run_bands(stream, request, request.band_specs(), **run)
 
 
-def _settings(request: ProbeRequest):
+def _settings(request: ProbeRequest) -> NufftSettings:
     return NufftSettings(eps=request.eps, precision=request.precision)
 
 
-def _run_oracle(stream: Stream, request: ProbeRequest, progress) -> dict:
+def _run_oracle(stream: Stream, request: ProbeRequest, progress: _Progress | None) -> dict:
     """Known frequencies: :func:`probing.scan.oracle_result`."""
     from .scan import oracle_result  # deferred: heavy (pulls finufft)
 
@@ -505,7 +521,14 @@ def _run_oracle(stream: Stream, request: ProbeRequest, progress) -> dict:
     return out
 
 
-def _run_adaptive(stream: Stream, request: ProbeRequest, *, executor, progress, should_stop):
+def _run_adaptive(
+    stream: Stream,
+    request: ProbeRequest,
+    *,
+    executor: Executor | None,
+    progress: _Progress | None,
+    should_stop: Callable[[], bool] | None,
+) -> dict:
     """An adaptive plan: :func:`probing.adaptive.adaptive_fluxrec`."""
     res = adaptive_fluxrec(
         stream,
@@ -521,7 +544,15 @@ def _run_adaptive(stream: Stream, request: ProbeRequest, *, executor, progress, 
     return out
 
 
-def _run_bands(stream: Stream, request: ProbeRequest, specs, *, executor, progress, should_stop):
+def _run_bands(
+    stream: Stream,
+    request: ProbeRequest,
+    specs: list[BandSpec],
+    *,
+    executor: Executor | None,
+    progress: _Progress | None,
+    should_stop: Callable[[], bool] | None,
+) -> dict:
     """Explicit or exhaustive bands: :func:`probing.scan.fluxrec`."""
     from .scan import fluxrec  # deferred: heavy (pulls finufft)
 

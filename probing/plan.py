@@ -158,7 +158,11 @@ class Band:
     own_hi_hz: float = math.inf
     noise_scale: float = 1.0
 
-    def owns(self, f_hz: np.ndarray) -> np.ndarray:
+    @overload
+    def owns(self, f_hz: float) -> bool: ...
+    @overload
+    def owns(self, f_hz: np.ndarray) -> np.ndarray: ...
+    def owns(self, f_hz: float | np.ndarray) -> bool | np.ndarray:
         """Whether a refined frequency belongs to this band: ``own_lo ≤ f < own_hi``."""
         return (f_hz >= self.own_lo_hz) & (f_hz < self.own_hi_hz)
 

@@ -56,7 +56,11 @@ from .reprobe import probe_many
 from .stream import Stream
 
 if TYPE_CHECKING:
+    from .display import Display
     from .parallel import Executor
+
+#: a band's component list: (band index, component)
+_Found = list[tuple[int, Component]]
 
 __all__ = ["ScanResult", "choose_engine", "fluxrec", "oracle_result", "base_result"]
 
@@ -90,7 +94,7 @@ class ScanResult:
             return FluxFunction(self.dc, f, a, p, kernel=("sharp",))
         return FluxFunction.with_display(self.dc, f, a, p, self.display())
 
-    def display(self):
+    def display(self) -> Display:
         """How the result is shown (:func:`probing.display.build_display`), with the
         photons at hand: combs completed to their extent, the low band's full series.
         Behind a dead time the components describe the incident flux, not the detected
@@ -118,7 +122,7 @@ class ScanResult:
             w = win.exposure_s
             idx = np.flatnonzero(np.isin(bidx, members))
 
-            def kde(deg, win=win, w=w):
+            def kde(deg: int, win: Stream = win, w: float = w) -> np.ndarray:
                 return low_band_kde(win.ticks, win.exposure_ticks, w, deg)
 
             low.append(
@@ -133,12 +137,14 @@ class ScanResult:
                 )
             )
 
-        def comb_probe(members):
+        def comb_probe(
+            members: np.ndarray,
+        ) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
             b = int(np.bincount(bidx[members]).argmax())
             win = self.bands[b].window
             w_exact = float(win.exposure_ticks * win.resolution)
 
-            def probe(freqs):
+            def probe(freqs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
                 p = probe_many(win, freqs) - (win.n / win.exposure_s) * window_kernel(
                     np.asarray(freqs) * w_exact
                 )
@@ -402,7 +408,15 @@ def fluxrec(
     )
 
 
-def _scan_bands(bands, settings, engine, executor, tick, fit_units, should_stop):
+def _scan_bands(
+    bands: list[Band],
+    settings: NufftSettings,
+    engine: str,
+    executor: Executor,
+    tick: _Ticker,
+    fit_units: list[int],
+    should_stop: Callable[[], bool] | None,
+) -> tuple[list[BandScan], _Found, list[dict[str, Any]], list[dict[str, Any]]]:
     """Scan and fit every band on its engine; returns ``(scans, components found, band
     statistics, engine per band)``."""
     scans: list[BandScan] = []
@@ -419,7 +433,13 @@ def _scan_bands(bands, settings, engine, executor, tick, fit_units, should_stop)
     return scans, found, stats, engines
 
 
-def _plan_bands(stream: Stream, specs, alpha, allow_aliasing: bool, dead_time_s) -> list[Band]:
+def _plan_bands(
+    stream: Stream,
+    specs: list[BandSpec],
+    alpha: float | None,
+    allow_aliasing: bool,
+    dead_time_s: float | None,
+) -> list[Band]:
     """The bands of a plan on this stream (:func:`resolve_bands`); behind a dead time on
     the Algorithm 1 grid, with the renewal process's noise scale."""
     bands = resolve_bands(
@@ -436,7 +456,13 @@ def _plan_bands(stream: Stream, specs, alpha, allow_aliasing: bool, dead_time_s)
     return bands
 
 
-def _refuse_plan(bands, settings, executor, total: int, max_frequencies: int) -> None:
+def _refuse_plan(
+    bands: list[Band],
+    settings: NufftSettings,
+    executor: Executor | None,
+    total: int,
+    max_frequencies: int,
+) -> None:
     """Raise :class:`PlanError` for a plan over ``max_frequencies``, with its estimate."""
     workers = getattr(executor, "workers", None) or os.cpu_count() or 1
     est = estimate_plan(bands, settings, int(workers))
@@ -462,7 +488,9 @@ class _Ticker:
 _GRID_COMPENSATION_ABOVE = 300
 
 
-def _compensate(stream, bands, comps, d):
+def _compensate(
+    stream: Stream, bands: list[Band], comps: _Found, d: float
+) -> tuple[_Found, float | None, dict[str, Any]]:
     """Dead-time compensation of the components, jointly per window.
 
     Every band on the same window (a user's band is split into a 1/W grid next to DC and
@@ -541,7 +569,17 @@ def _compensate(stream, bands, comps, d):
     return out, dc, {"applied": True, "dead_time_s": d, "condition": worst, "windows": infos}
 
 
-def _collect(i, band, sc, scans, found, stats, *, reprobe=None, engine=None) -> None:
+def _collect(
+    i: int,
+    band: Band,
+    sc: BandScan,
+    scans: list[BandScan],
+    found: _Found,
+    stats: list[dict[str, Any]],
+    *,
+    reprobe: Callable[[np.ndarray], np.ndarray] | None = None,
+    engine: str | None = None,
+) -> None:
     """Fit a band's components and append its scan, components and stats (band index i)."""
     t1 = time.perf_counter()
     bc = extract_components(sc, reprobe=reprobe)
