@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from ..plan import DC_GUARD_BINS
 from .combs import choose_comb_kernel, complete_comb, find_combs, membership_tolerance
@@ -13,25 +16,28 @@ from .lowband import LowGroup, _grid_size, show_low_band
 from .model import Display
 from .noise import window_grid
 
+#: member indices -> (harmonic frequencies -> (their coefficients, their variances))
+_CombProbe = Callable[[np.ndarray], Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]]
+
 __all__ = ["build_display", "display_of_result"]
 
 
 def build_display(
     dc: float,
-    freqs,
-    coeffs,
-    kinds,
-    variances,
+    freqs: npt.ArrayLike,
+    coeffs: npt.ArrayLike,
+    kinds: Iterable[str],
+    variances: npt.ArrayLike,
     *,
-    tol_hz,
+    tol_hz: npt.ArrayLike,
     exposure_s: float,
     dc_variance: float,
-    windows_s=None,
+    windows_s: npt.ArrayLike | None = None,
     edge_hz: float = 0.0,
-    low_groups=(),
-    comb_eligible=None,
-    candidates=(),
-    comb_probe=None,
+    low_groups: Sequence[LowGroup] = (),
+    comb_eligible: npt.ArrayLike | None = None,
+    candidates: Iterable[float] = (),
+    comb_probe: _CombProbe | None = None,
     max_terms: int = 40_000,
 ) -> Display:
     """The display of a result (module docstring).
@@ -153,6 +159,7 @@ def build_display(
         kind, deg, m_sharp, m_shown, sd = choose_comb_kernel(
             comb, c_use, f_use, dc, var, exposure_s, edge=edge
         )
+        rec: dict[str, Any] | None  # a comb's here, a low band's (or None) below
         rec = {
             "kind": "comb",
             "f0": comb.f0,
@@ -256,6 +263,7 @@ def build_display(
         # the comb's mean pulse shape: every harmonic 1…d probed at h·f0 over the window
         # (the photons folded on the period), under Fejér's kernel: 1 + comb/dc ≥ 0
         hh = np.arange(1, d + 1)
+        assert comb_probe is not None  # comb2d holds combs only with it
         probe = comb_probe(comb.members)
         pc, pv = probe(hh * comb.f0)
         wgt = kernel_weights(hh, d, "fejer")
@@ -280,7 +288,7 @@ def build_display(
             }
         )
 
-    def cat(xs, dt):
+    def cat(xs: list[np.ndarray], dt: npt.DTypeLike) -> np.ndarray:
         return np.concatenate(xs).astype(dt) if xs else np.zeros(0, dt)
 
     return Display(
@@ -296,7 +304,13 @@ def build_display(
     )
 
 
-def _lines_times_combs(dc: float, line_x, line_z, env_x, env_z) -> tuple[float, float, float]:
+def _lines_times_combs(
+    dc: float,
+    line_x: npt.ArrayLike,
+    line_z: npt.ArrayLike,
+    env_x: npt.ArrayLike,
+    env_z: npt.ArrayLike,
+) -> tuple[float, float, float]:
     """The scale of lone lines that no series can hold, shown times the combs:
     ``E(t)·(1 + s·L(t)/dc)``.
 
@@ -318,7 +332,7 @@ def _lines_times_combs(dc: float, line_x, line_z, env_x, env_z) -> tuple[float, 
     return s, float((env * (1.0 + s * lsum / dc)).min()) if dc > 0 else 0.0, float(env.min())
 
 
-def _spec_fmin(spec) -> float:
+def _spec_fmin(spec: object) -> float:
     try:
         return float(str(spec).split(":")[0])
     except ValueError:

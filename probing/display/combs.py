@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
+import numpy.typing as npt
 
 from .kernels import kernel_weights
 
@@ -47,7 +49,9 @@ class Comb:
         return max(hs) + 1
 
 
-def _match(freqs, tol, f0, free):
+def _match(
+    freqs: np.ndarray, tol: np.ndarray, f0: float, free: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     h = np.rint(freqs / f0)
     # a harmonic's sidebands (a source whose power wanders) lie at the same offsets for
     # every harmonic: 10⁻⁴ of f0 beyond the components' own 4/W
@@ -55,7 +59,9 @@ def _match(freqs, tol, f0, free):
     return ok, h.astype(np.int64)
 
 
-def _candidates(f, a, free, candidates) -> list[float]:
+def _candidates(
+    f: np.ndarray, a: np.ndarray, free: np.ndarray, candidates: Iterable[float]
+) -> list[float]:
     """Fundamentals to try: the given ones, then f/1…f/4 of the 12 strongest free components
     and of the 12 lowest that stand out (≥ 1/8 of the strongest free one: fundamentals are
     low)."""
@@ -68,7 +74,9 @@ def _candidates(f, a, free, candidates) -> list[float]:
     ]
 
 
-def _refine(f, a, tol, f0: float, free, min_harmonics: int) -> float:
+def _refine(
+    f: np.ndarray, a: np.ndarray, tol: np.ndarray, f0: float, free: np.ndarray, min_harmonics: int
+) -> float:
     """f0 by least squares on the strongest component of every matched harmonic: match,
     refine, rematch, three times (or until too few components match)."""
     for _ in range(3):
@@ -87,15 +95,15 @@ def _refine(f, a, tol, f0: float, free, min_harmonics: int) -> float:
 
 
 def find_combs(
-    freqs,
-    amps,
-    tol_hz,
+    freqs: npt.ArrayLike,
+    amps: npt.ArrayLike,
+    tol_hz: npt.ArrayLike,
     *,
-    candidates=(),
+    candidates: Iterable[float] = (),
     min_harmonics: int = 2,
     min_fill: float = 0.3,
     max_combs: int = 8,
-    eligible=None,
+    eligible: npt.ArrayLike | None = None,
 ) -> list[Comb]:
     """Harmonic families among components.
 
@@ -159,7 +167,9 @@ def find_combs(
     return combs
 
 
-def complete_comb(comb: Comb, top: int, probe) -> None:
+def complete_comb(
+    comb: Comb, top: int, probe: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+) -> None:
     """Probe the harmonics ``1…top`` of ``comb`` that no member holds (in place).
 
     ``probe(freqs_hz) -> (complex128, float64)`` gives ``p_f`` on the members' window
@@ -172,7 +182,9 @@ def complete_comb(comb: Comb, top: int, probe) -> None:
     comb.extra_c, comb.extra_var = probe(missing * comb.f0)
 
 
-def _comb_series(comb: Comb, coeffs, freqs, t_c: float, degree_top: int) -> np.ndarray:
+def _comb_series(
+    comb: Comb, coeffs: np.ndarray, freqs: np.ndarray, t_c: float, degree_top: int
+) -> np.ndarray:
     """``B_h`` (h = 0…degree_top) of the comb at time ``t_c``: every member's coefficient
     rotated to its harmonic's frequency at ``t_c`` (sidebands folded onto their harmonic),
     plus the completion terms."""
@@ -196,7 +208,7 @@ def _periodic_min(b: np.ndarray, w: np.ndarray, dc: float) -> float:
     return float(y.min())
 
 
-def comb_top(harmonics) -> int:
+def comb_top(harmonics: npt.ArrayLike) -> int:
     """A comb's extent: the largest harmonic h whose octave ``[h/2, h]`` holds at least
     half its harmonics (beyond it only stray matches)."""
     hs = np.unique(np.asarray(harmonics, np.int64))
@@ -210,15 +222,15 @@ def comb_top(harmonics) -> int:
 
 def choose_comb_kernel(
     comb: Comb,
-    coeffs,
-    freqs,
+    coeffs: np.ndarray,
+    freqs: np.ndarray,
     dc: float,
-    var,
+    var: np.ndarray,
     exposure_s: float,
     *,
     edge: int = 0,
     n_times: int = 5,
-):
+) -> tuple[str, int, float, float, float]:
     """The sharpest kernel that keeps a comb (with the dc) above −(its white noise sd).
 
     Tried in order: sharp (the plain sum: kept where it is already physically possible, a
@@ -262,10 +274,11 @@ def choose_comb_kernel(
         chosen = (kind, deg, min_sharp, m, sd)
         if m >= -sd:
             break
+    assert chosen is not None  # options is never empty
     return chosen
 
 
-def membership_tolerance(freqs, windows_s) -> np.ndarray:
+def membership_tolerance(freqs: npt.ArrayLike, windows_s: npt.ArrayLike) -> np.ndarray:
     """How far from ``h·f0`` a component may be and count as harmonic h: 4/W of its band
     (:func:`find_combs` adds 10⁻⁴·f0 for sidebands)."""
     return 4.0 / np.broadcast_to(np.asarray(windows_s, np.float64), np.shape(freqs))

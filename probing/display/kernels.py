@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 
 __all__ = ["KERNELS", "kernel_weights", "lattice_weights", "smoothing_weights"]
 
@@ -10,7 +11,7 @@ __all__ = ["KERNELS", "kernel_weights", "lattice_weights", "smoothing_weights"]
 KERNELS = ("fejer", "jackson", "sharp")
 
 
-def kernel_weights(k, degree: int, kind: str = "fejer") -> np.ndarray:
+def kernel_weights(k: npt.ArrayLike, degree: int, kind: str = "fejer") -> np.ndarray:
     """Fourier weights ``w_k`` of a non-negative kernel of degree ``degree``.
 
     Parameters
@@ -45,7 +46,7 @@ def kernel_weights(k, degree: int, kind: str = "fejer") -> np.ndarray:
     raise ValueError(f"unknown kernel {kind!r}; use one of {KERNELS}")
 
 
-def smoothing_weights(f_hz, cutoff_hz: float) -> np.ndarray:
+def smoothing_weights(f_hz: npt.ArrayLike, cutoff_hz: float) -> np.ndarray:
     """A timescale's anti-aliasing as a non-negative kernel: ``max(0, 1 − f/f_c)``.
 
     The Fourier transform of ``f_c·sinc²(f_c·t)`` (≥ 0): smoothing a non-negative flux
@@ -55,7 +56,7 @@ def smoothing_weights(f_hz, cutoff_hz: float) -> np.ndarray:
     return np.clip(1.0 - f / float(cutoff_hz), 0.0, 1.0)
 
 
-def lattice_weights(orders, kind: str = "fejer") -> np.ndarray:
+def lattice_weights(orders: npt.ArrayLike, kind: str = "fejer") -> np.ndarray:
     """Kernel weights of an image's shared frequency set (:mod:`probing.imaging`).
 
     Every pixel is probed at the lattice ``Σ_i n_i·F_i`` of its fundamentals, each

@@ -5,8 +5,10 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from ..kernel import window_kernel
 from .kernels import kernel_weights
@@ -15,7 +17,7 @@ from .noise import above_noise, window_grid
 __all__ = ["LowGroup", "continuum_extent", "low_band_kde", "show_low_band"]
 
 
-def continuum_extent(m, alpha: float) -> int:
+def continuum_extent(m: npt.ArrayLike, alpha: float) -> int:
     """The continuum's extent K (grid points): the largest kept m whose octave
     ``[m/2, m]`` holds at least ``max(3, 4·(expected false alarms))`` kept coefficients
     (beyond its extent only false alarms pass CFAR, ≈ α per grid point); with no dense
@@ -30,7 +32,9 @@ def continuum_extent(m, alpha: float) -> int:
     return int(ms[dense[-1]]) if dense.size else 0
 
 
-def low_band_kde(ticks, exposure_ticks: int, w: float, degree: int, *, oversample: int = 8):
+def low_band_kde(
+    ticks: npt.ArrayLike, exposure_ticks: int, w: float, degree: int, *, oversample: int = 8
+) -> np.ndarray:
     """The photons' Fourier coefficients ``b_m``, m = 1…degree, on the window's grid m/W.
 
     The photons are binned to L bin centres (L a power of two ≥ oversample·(degree+1)): a
@@ -76,7 +80,7 @@ def _grid_size(degree: int) -> int:
     return 1 << max(10, math.ceil(math.log2(16 * (int(degree) + 1))))
 
 
-def _remove_lobes(b, mm, x, z):
+def _remove_lobes(b: np.ndarray, mm: np.ndarray, x: npt.ArrayLike, z: npt.ArrayLike) -> np.ndarray:
     """``b`` less the window lobes ``z·K(m − x) + z̄·K(m + x)`` of lines at grid x."""
     out = b.copy()
     for xi, zi in zip(np.asarray(x).tolist(), np.asarray(z).tolist()):
@@ -84,7 +88,7 @@ def _remove_lobes(b, mm, x, z):
     return out
 
 
-def _within_lines_noise(y, w, v) -> bool:
+def _within_lines_noise(y: npt.ArrayLike, w: np.ndarray, v: npt.ArrayLike) -> bool:
     """Whether a series with lines added stays above −(the added lines' own white sd):
     the series is ≥ 0 where it is the photons' (by construction), so a dip beyond the
     lines' noise is their model (a constant amplitude where the flux is ~0), not noise."""
@@ -95,17 +99,17 @@ def show_low_band(
     g: LowGroup,
     *,
     dc: float,
-    freqs,
-    coeffs,
-    variances,
-    lines,
-    weights,
-    tapered,
-    comp_role,
+    freqs: np.ndarray,
+    coeffs: np.ndarray,
+    variances: np.ndarray,
+    lines: np.ndarray,
+    weights: np.ndarray,
+    tapered: np.ndarray,
+    comp_role: np.ndarray,
     dc_variance: float,
     max_terms: int,
     modulated: bool,
-):
+) -> tuple[dict[str, Any] | None, list[tuple[np.ndarray, ...]]]:
     """How one low band is shown: the sharpest of these that is physically possible, the
     lone lines of the whole result (fitted lines no comb kernel shows) included in every
     check:
@@ -168,11 +172,11 @@ def show_low_band(
     lone = np.flatnonzero(lines & (weights > 0) & ~tapered)
     role = np.int8(1 if modulated else 0)
 
-    def white_of(idx, wk=None):
+    def white_of(idx: np.ndarray, wk: np.ndarray | None = None) -> float:
         v = dc_variance + float(np.sum(2.0 * weights[idx] ** 2 * var[idx]))
         return v if wk is None else v + float(np.sum(2.0 * wk * wk * g.var))
 
-    def ratio(y):
+    def ratio(y: float) -> float:
         return float(y) / dc if dc > 0 else 0.0
 
     # the components' extent: where the continuum is scattered (false alarms, k_ext = 0)

@@ -43,7 +43,7 @@ class Display:
     comp_role: np.ndarray | None = None
     extra_role: np.ndarray | None = None
 
-    def roles(self):
+    def roles(self) -> tuple[np.ndarray, np.ndarray]:
         """``(comp_role, extra_role)``, zeros where not set."""
         cr = np.zeros(self.weights.size, np.int8) if self.comp_role is None else self.comp_role
         er = np.zeros(self.extra_f.size, np.int8) if self.extra_role is None else self.extra_role

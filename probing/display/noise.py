@@ -4,8 +4,11 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
+from typing import Protocol
 
 import numpy as np
+import numpy.typing as npt
 
 __all__ = [
     "above_noise",
@@ -16,7 +19,24 @@ __all__ = [
 ]
 
 
-def pointwise_sd(shown, dc: float, white_var: float) -> np.ndarray:
+class _ShownFlux(Protocol):
+    """What :func:`shown_timescales` reads of a :class:`probing.flux.FluxFunction` (a
+    protocol: probing.flux imports this package)."""
+
+    @property
+    def dc(self) -> float: ...
+    @property
+    def frequencies(self) -> np.ndarray: ...
+    def smooth(self, cutoff_hz: float) -> _ShownFlux: ...
+    def lowpass(self, cutoff_hz: float) -> _ShownFlux: ...
+    def grid_means(self, start: str, step_s: str, n: int, *, sharp: bool = ...) -> np.ndarray: ...
+    def noise_sd(
+        self, t: npt.ArrayLike, *, sharp: bool = ..., values: np.ndarray | None = ...
+    ) -> np.ndarray: ...
+    def white_variance(self, *, sharp: bool = ...) -> float | None: ...
+
+
+def pointwise_sd(shown: npt.ArrayLike, dc: float, white_var: float) -> np.ndarray:
     """``sqrt(white_var · max(shown, floor)/dc)``: the shown flux's noise sd (module
     docstring), with ``floor = white_var/dc`` — the flux at which the kernel holds one
     photon, so the sd never falls below ``white_var/dc`` (one photon under the kernel)
@@ -27,13 +47,20 @@ def pointwise_sd(shown, dc: float, white_var: float) -> np.ndarray:
     return np.sqrt(white_var * np.maximum(y, white_var / dc) / dc)
 
 
-def above_noise(y, dc: float, white_var: float, k: float = 1.0) -> bool:
+def above_noise(y: npt.ArrayLike, dc: float, white_var: float, k: float = 1.0) -> bool:
     """Whether ``y ≥ −k·sd`` everywhere (sd :func:`pointwise_sd` of ``y`` itself)."""
     y = np.asarray(y, np.float64)
     return bool(np.all(y >= -k * pointwise_sd(y, dc, white_var)))
 
 
-def window_grid(dc: float, coeff_m=(), line_x=(), line_c=(), *, n: int) -> np.ndarray:
+def window_grid(
+    dc: float,
+    coeff_m: npt.ArrayLike = (),
+    line_x: npt.ArrayLike = (),
+    line_c: npt.ArrayLike = (),
+    *,
+    n: int,
+) -> np.ndarray:
     """``dc + Σ_m 2Re(c_m e^{2πimu}) + Σ_l 2Re(z_l e^{2πix_l u})`` at ``u = j/n``, j < n
     (u = t/W).  The series by one FFT, the lines by one type-1 NUFFT; a line too fast for
     the grid (``x > n/8``) is counted as its worst case, ``−2|z|`` everywhere, so the result
@@ -66,7 +93,9 @@ def window_grid(dc: float, coeff_m=(), line_x=(), line_c=(), *, n: int) -> np.nd
     return y
 
 
-def timescale_windows(exposure_s: float, freqs, n: int = 4) -> tuple[list[float], list[float]]:
+def timescale_windows(
+    exposure_s: float, freqs: Iterable[float], n: int = 4
+) -> tuple[list[float], list[float]]:
     """The four timescales a result is shown at: the exposure down to four periods of its
     fastest component, spaced geometrically, each smoothed at 5000/window (about the
     resolution of a 10 000-point plot).  Returns ``(windows, cutoffs_hz)``."""
@@ -79,7 +108,7 @@ def timescale_windows(exposure_s: float, freqs, n: int = 4) -> tuple[list[float]
     return windows, [5000.0 / x for x in windows]
 
 
-def shown_timescales(flux, exposure_s: float, *, n: int = 4000) -> list[dict]:
+def shown_timescales(flux: _ShownFlux, exposure_s: float, *, n: int = 4000) -> list[dict]:
     """The four timescales of a result's plot (:func:`timescale_windows`, centred at the
     window's middle as ``fluxprobe plot`` draws them, means over ``n`` equal intervals),
     each with the shown flux (smoothed at its cutoff, :meth:`FluxFunction.smooth`) and the
@@ -98,7 +127,7 @@ def shown_timescales(flux, exposure_s: float, *, n: int = 4000) -> list[dict]:
         ):
             # means over n equal intervals, as the plot draws them (one NUFFT)
             y = ff.grid_means(repr(float(start)), repr(w / n), n, sharp=sharp)
-            sd = ff.noise_sd(None, sharp=sharp, values=y)
+            sd = ff.noise_sd((), sharp=sharp, values=y)  # no times: the values are given
             wv = ff.white_variance(sharp=sharp)
             i = int(np.argmin(y))
             row[key + "min_over_dc"] = float(y[i] / dc)
