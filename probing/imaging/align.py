@@ -35,10 +35,12 @@ ticks, each pixel's start on a common device clock, or a sync phase-locked to th
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from fractions import Fraction
 
 import numpy as np
+import numpy.typing as npt
 
 from fluxprobe.errors import InputError
 
@@ -81,7 +83,9 @@ class Alignment:
     reference_tick: int | None = None
 
     @classmethod
-    def none(cls, n_pixels: int, note: str = "no sync and no marker: pixels not aligned"):
+    def none(
+        cls, n_pixels: int, note: str = "no sync and no marker: pixels not aligned"
+    ) -> Alignment:
         z = np.zeros(n_pixels, bool)
         return cls(
             np.zeros(n_pixels, np.int64), z, z.copy(), np.full(n_pixels, -1, np.int64),
@@ -111,7 +115,9 @@ class Alignment:
         }
 
 
-def _sync_period_ticks(sync_hz, sync_ticks, q: Fraction) -> Fraction | None:
+def _sync_period_ticks(
+    sync_hz: float | str | None, sync_ticks: Iterable[npt.ArrayLike] | None, q: Fraction
+) -> Fraction | None:
     if sync_hz is not None:
         f = exact_resolution(sync_hz, name="sync frequency")
         return 1 / (f * q)
@@ -132,15 +138,15 @@ def _sync_period_ticks(sync_hz, sync_ticks, q: Fraction) -> Fraction | None:
 
 def align_pixels(
     n_pixels: int,
-    resolution_s,
+    resolution_s: float | Fraction | str,
     *,
-    sync_hz=None,
-    sync_ticks=None,
-    start_ticks=None,
+    sync_hz: float | str | None = None,
+    sync_ticks: Iterable[npt.ArrayLike] | None = None,
+    start_ticks: npt.ArrayLike | None = None,
     reference_tick: int | None = None,
     sync_ref_tick: int | None = None,
-    marker_ticks=None,
-    marker_bits=None,
+    marker_ticks: Iterable[npt.ArrayLike] | None = None,
+    marker_bits: Iterable[npt.ArrayLike] | None = None,
     marker_mask: int = 1,
 ) -> Alignment:
     """Common-time origins of every pixel (see the module docstring).
@@ -176,7 +182,7 @@ def align_pixels(
         raise InputError("n_pixels must be ≥ 0")
     q = exact_resolution(resolution_s)
 
-    def per_pixel(seq, name):
+    def per_pixel(seq: Iterable[npt.ArrayLike] | None, name: str) -> list[np.ndarray] | None:
         if seq is None:
             return None
         seq = list(seq)

@@ -14,6 +14,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+import numpy.typing as npt
 
 from fluxprobe.errors import InputError, PlanError
 
@@ -56,7 +57,9 @@ class FrequencySet:
         return np.any(self.orders != 0, axis=1)
 
     @classmethod
-    def from_frequencies(cls, freqs_hz, provenance: dict | None = None) -> FrequencySet:
+    def from_frequencies(
+        cls, freqs_hz: npt.ArrayLike, provenance: dict | None = None
+    ) -> FrequencySet:
         """A set of given frequencies without lattice structure (all probed directly)."""
         f = np.unique(np.asarray(freqs_hz, dtype=np.float64).ravel())
         f = f[f > 0]
@@ -67,7 +70,7 @@ class FrequencySet:
         return cls(np.zeros(0), np.zeros((f.size, 0), np.int64), f, dict(provenance or {}))
 
 
-def _check_fundamentals(fundamentals_hz) -> np.ndarray:
+def _check_fundamentals(fundamentals_hz: npt.ArrayLike) -> np.ndarray:
     f = np.asarray(fundamentals_hz, dtype=np.float64).ravel()
     if f.size == 0:
         raise InputError("no fundamental frequency given")
@@ -98,7 +101,7 @@ def _lattice_orders(counts: list[int], cross_orders: int) -> np.ndarray:
     return np.concatenate(rows) if rows else np.zeros((0, nf), np.int64)
 
 
-def _off_lattice(extra_hz, freqs: np.ndarray, fmax_hz: float | None) -> np.ndarray:
+def _off_lattice(extra_hz: npt.ArrayLike, freqs: np.ndarray, fmax_hz: float | None) -> np.ndarray:
     """The extra frequencies that are positive, finite, ≤ ``fmax_hz`` and not a lattice
     line (an extra line within 1e-9 relative of one is that line)."""
     extra = np.asarray(extra_hz, dtype=np.float64).ravel()
@@ -116,12 +119,12 @@ def _off_lattice(extra_hz, freqs: np.ndarray, fmax_hz: float | None) -> np.ndarr
 
 
 def expand_lattice(
-    fundamentals_hz,
+    fundamentals_hz: npt.ArrayLike,
     *,
-    harmonic_max_hz,
+    harmonic_max_hz: npt.ArrayLike,
     cross_orders: int = 2,
     fmax_hz: float | None = None,
-    extra_hz=(),
+    extra_hz: npt.ArrayLike = (),
     provenance: dict | None = None,
 ) -> FrequencySet:
     """The lattice set of the seed's fan experiment (E.3.1), bounded.

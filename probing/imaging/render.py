@@ -19,20 +19,25 @@ frames for display (by the maximum or a percentile, gamma 1/2.2, gain).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from fractions import Fraction
 
 import numpy as np
+import numpy.typing as npt
 
 from fluxprobe.errors import InputError
 
 from ..phase import TWO64, cycles_words, exact_resolution, phase_words, word_to_radians
+
+#: a time or a rate, exactly: a float, a Fraction or a decimal str
+_Exact = float | Fraction | str
 
 __all__ = ["frame_means", "frame_times", "histogram_frames", "tone_map", "MAX_FRAMES"]
 
 MAX_FRAMES = 100_000
 
 
-def _exact(x, name: str) -> Fraction:
+def _exact(x: _Exact, name: str) -> Fraction:
     if isinstance(x, Fraction):
         return x
     if isinstance(x, str):
@@ -46,14 +51,14 @@ def _exact(x, name: str) -> Fraction:
     return Fraction(repr(v))
 
 
-def frame_times(start_s, fps, n_frames: int) -> tuple[np.ndarray, np.ndarray]:
+def frame_times(start_s: _Exact, fps: _Exact, n_frames: int) -> tuple[np.ndarray, np.ndarray]:
     """Start and stop (s, float64 for display) of each frame."""
     t0, f = _exact(start_s, "start"), _exact(fps, "fps")
     n = np.arange(int(n_frames))
     return float(t0) + n / float(f), float(t0) + (n + 1) / float(f)
 
 
-def _check(start_s, fps, n_frames) -> tuple[Fraction, Fraction, int]:
+def _check(start_s: _Exact, fps: _Exact, n_frames: int) -> tuple[Fraction, Fraction, int]:
     t0 = _exact(start_s, "start")
     f = _exact(fps, "fps")
     if f <= 0:
@@ -78,12 +83,12 @@ def _mid_phases(freqs: np.ndarray, t0: Fraction, fps: Fraction, n: int) -> np.nd
 
 
 def frame_means(
-    dc,
-    frequencies,
-    coefficients,
+    dc: npt.ArrayLike,
+    frequencies: npt.ArrayLike,
+    coefficients: npt.ArrayLike,
     *,
-    start_s,
-    fps,
+    start_s: _Exact,
+    fps: _Exact,
     n_frames: int,
     block: int = 512,
 ) -> np.ndarray:
@@ -132,14 +137,14 @@ def frame_means(
 
 
 def histogram_frames(
-    pixel_ticks,
-    origins,
+    pixel_ticks: Sequence[npt.ArrayLike],
+    origins: npt.ArrayLike,
     *,
-    resolution_s,
+    resolution_s: _Exact,
     window_s: float,
-    sync_hz,
-    start_s,
-    fps,
+    sync_hz: _Exact,
+    start_s: _Exact,
+    fps: _Exact,
     n_frames: int,
     bin_s: float = 4e-12,
 ) -> np.ndarray:
@@ -187,12 +192,12 @@ def _g(u: np.ndarray, cum: np.ndarray, nb: int) -> np.ndarray:
 
 
 def tone_map(
-    frames,
+    frames: npt.ArrayLike,
     *,
     norm: str | float = "max",
     gamma: float = 1 / 2.2,
     gain: float = 1.0,
-    reference=None,
+    reference: npt.ArrayLike | None = None,
 ) -> np.ndarray:
     """Display values in [0, 1]: ``clip(gain·(x/scale))^gamma``.
 

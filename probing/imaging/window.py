@@ -25,7 +25,10 @@ exactly 0 and a 15 GHz line in an hour-long dwell keeps its phase.
 
 from __future__ import annotations
 
+from fractions import Fraction
+
 import numpy as np
+import numpy.typing as npt
 
 from fluxprobe.errors import InputError
 
@@ -34,7 +37,7 @@ from ..phase import cycles_words, exact_resolution, phase_words, word_to_radians
 __all__ = ["origin_rotation", "series_offset", "window_means"]
 
 
-def window_means(frequencies, window_s) -> np.ndarray:
+def window_means(frequencies: npt.ArrayLike, window_s: float | Fraction | str) -> np.ndarray:
     """``m_f = (1/W)∫_0^W e^{2πift} dt`` for each frequency (see the module docstring).
 
     Parameters
@@ -62,7 +65,14 @@ def window_means(frequencies, window_s) -> np.ndarray:
 
 
 def series_offset(
-    dc, frequencies, coefficients, *, window_s, origins=None, resolution_s=None, block=256
+    dc: npt.ArrayLike,
+    frequencies: npt.ArrayLike,
+    coefficients: npt.ArrayLike,
+    *,
+    window_s: float | Fraction | str,
+    origins: npt.ArrayLike | None = None,
+    resolution_s: float | Fraction | str | None = None,
+    block: int = 256,
 ) -> np.ndarray:
     """The constant term ``c0`` that makes each pixel's series integrate to ``N`` over its dwell.
 
@@ -111,7 +121,7 @@ def series_offset(
     return out
 
 
-def _signed_words(n: np.ndarray, hi, lo) -> np.ndarray:
+def _signed_words(n: np.ndarray, hi: np.ndarray, lo: np.ndarray) -> np.ndarray:
     """Phase words of signed ticks (int64[...]): ``word(−n) = −word(n)`` (to 2^-64 cycles)."""
     n = np.asarray(n, dtype=np.int64)
     neg = n < 0
@@ -119,7 +129,7 @@ def _signed_words(n: np.ndarray, hi, lo) -> np.ndarray:
     return np.where(neg, np.uint64(0) - w, w)
 
 
-def origin_rotation(origins, hi: np.ndarray, lo: np.ndarray) -> np.ndarray:
+def origin_rotation(origins: npt.ArrayLike, hi: np.ndarray, lo: np.ndarray) -> np.ndarray:
     """``exp(+2πi f·origin)`` for origins int64[P] (ticks) and frequency words [K] → [P, K]."""
     o = np.asarray(origins, dtype=np.int64).reshape(-1, 1)
     return np.exp(1j * word_to_radians(_signed_words(o, hi[None, :], lo[None, :])))
