@@ -6,17 +6,42 @@
     serve(load_settings("lab.yaml", data_dir="/data/lab"))
 
 Start it with ``fluxprobe serve``; see ``docs/server.md``.
+
+The names are imported lazily, like the root package's: a module of the daemon imported on
+its own (the device worker process imports :mod:`server.device_worker`, ``fluxprobe token``
+imports :mod:`server.auth`) does not load the web app, FastAPI and Dask.
 """
 
+from __future__ import annotations
+
+import importlib
 import logging
+from typing import TYPE_CHECKING, Any
 
-import uvicorn
+if TYPE_CHECKING:
+    from .settings import Settings
 
-from .app import API_PREFIX, build_app
-from .limits import uvicorn_config
-from .settings import Settings, load_settings
+_EXPORTS = {
+    "build_app": "fluxprobe.server.app",
+    "API_PREFIX": "fluxprobe.server.app",
+    "load_settings": "fluxprobe.server.settings",
+    "Settings": "fluxprobe.server.settings",
+}
 
 __all__ = ["build_app", "load_settings", "Settings", "API_PREFIX", "serve"]
+
+
+def __getattr__(name: str) -> Any:
+    mod = _EXPORTS.get(name)
+    if mod is None:
+        raise AttributeError(f"module 'fluxprobe.server' has no attribute {name!r}")
+    value = getattr(importlib.import_module(mod), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return __all__
 
 
 def serve(settings: Settings) -> None:
@@ -28,6 +53,10 @@ def serve(settings: Settings) -> None:
     """
     # deferred: heavy (Dask distributed)
     import distributed  # noqa: F401  (its import configures its loggers; ours wins below)
+    import uvicorn  # deferred: heavy (uvicorn), the daemon only
+
+    from .app import build_app  # deferred: heavy (FastAPI, Dask), the daemon only
+    from .limits import uvicorn_config  # deferred: heavy (uvicorn), the daemon only
 
     logging.basicConfig(
         level=settings.log_level.upper(),

@@ -1,0 +1,65 @@
+"""What a daemon's helper processes load: the device worker (spawned at every start of the
+daemon) and ``fluxprobe token`` import the modules they run, not the web app, FastAPI and
+Dask (``fluxprobe.server`` exports its names lazily).  Before, the worker imported the
+whole daemon through the package: ~2.5 s of CPU per daemon start on this 2-core VM, ~1.3 s
+after; ``fluxprobe token create`` 2.6 s, 0.9 s after."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+from server_helpers import ROOT
+
+HEAVY = ("fastapi", "starlette", "uvicorn", "distributed", "dask", "fluxprobe.server.app")
+
+
+def _loaded(code: str) -> list[str]:
+    """The :data:`HEAVY` modules loaded after ``code`` runs in a fresh interpreter."""
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            f"{code}\nimport sys\nprint([m for m in {HEAVY!r} if m in sys.modules])",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=120,
+    )
+    assert p.returncode == 0, p.stderr
+    return eval(p.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.parametrize(
+    "what, code",
+    [
+        # what a spawned worker unpickles: its target and the lab config it is given
+        (
+            "the device worker",
+            "import pickle\nfrom fluxprobe.server import device_worker, settings\n"
+            "from fluxprobe.lab import config\n"
+            "pickle.loads(pickle.dumps(device_worker.main))",
+        ),
+        (
+            "fluxprobe token",
+            "from fluxprobe.server.auth import TokenStore\n"
+            "from fluxprobe.server.db import Database",
+        ),
+    ],
+)
+def test_helper_processes_do_not_import_the_web_app_or_dask(what, code):
+    assert _loaded(code) == [], what
+
+
+def test_the_package_still_exports_the_app_factory_and_serve():
+    from fluxprobe import server
+
+    assert set(dir(server)) >= {"build_app", "load_settings", "Settings", "API_PREFIX", "serve"}
+    from fluxprobe.server import API_PREFIX, Settings, build_app, load_settings
+
+    assert API_PREFIX == "/api/v1" and callable(build_app) and callable(load_settings)
+    assert isinstance(load_settings(data_dir="/tmp/x", devices_enabled=False), Settings)
+    with pytest.raises(AttributeError, match="no attribute 'nonsense'"):
+        server.nonsense  # noqa: B018
