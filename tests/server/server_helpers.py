@@ -76,6 +76,15 @@ class ThreadServer:
         self.server = uvicorn.Server(config)
         self.thread = threading.Thread(target=self.server.run, daemon=True)
         self.url = f"http://127.0.0.1:{self.port}"
+        self._http: httpx.Client | None = None
+
+    @property
+    def http(self) -> httpx.Client:
+        """One shared client for the module's requests (``httpx.get`` makes a client, and
+        an SSL context, ~30-50 ms of CPU, per call)."""
+        if self._http is None:
+            self._http = httpx.Client(timeout=30)
+        return self._http
 
     def __enter__(self) -> ThreadServer:
         self.thread.start()
@@ -86,6 +95,8 @@ class ThreadServer:
         return self
 
     def __exit__(self, *exc) -> None:
+        if self._http is not None:
+            self._http.close()
         self.server.should_exit = True
         self.thread.join(60)
 

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 
-import httpx
 import jsonschema
 import numpy as np
 import pytest
@@ -29,7 +28,7 @@ API = "/api/v1"
 
 @pytest.fixture(scope="module")
 def doc(lab):
-    return httpx.get(lab.url + "/openapi.json", timeout=30).json()
+    return lab.http.get(lab.url + "/openapi.json", timeout=30).json()
 
 
 @pytest.fixture(scope="module")
@@ -90,21 +89,21 @@ BOUNDED = [
 def test_the_document_refuses_what_the_daemon_refuses(lab, doc, method, path, body, fixed):
     admin = {"Authorization": f"Bearer {lab.tokens['admin']}"}
     assert not _valid(doc, method, path, body)
-    r = httpx.request(method, lab.url + API + path, json=body, headers=admin, timeout=30)
+    r = lab.http.request(method, lab.url + API + path, json=body, headers=admin, timeout=30)
     assert r.status_code == 422 and r.json()["error"] == "InputError", r.text
     if fixed is None:
         return
     ok = {**body, **fixed}
     assert _valid(doc, method, path, ok)
-    r = httpx.request(method, lab.url + API + path, json=ok, headers=admin, timeout=30)
+    r = lab.http.request(method, lab.url + API + path, json=ok, headers=admin, timeout=30)
     assert r.status_code in (200, 201), r.text
     if path == "/acquisitions":  # stopped, and finished before the next case moves the galvo
         url = lab.url + API + f"/acquisitions/{r.json()['id']}"
-        stop = httpx.post(url + "/stop", headers=admin, timeout=30)
+        stop = lab.http.post(url + "/stop", headers=admin, timeout=30)
         assert stop.status_code in (200, 409)  # 409: already finished
 
         def ended() -> bool:
-            state = httpx.get(url, headers=admin, timeout=30).json()["state"]
+            state = lab.http.get(url, headers=admin, timeout=30).json()["state"]
             return state not in ("queued", "running")
 
         wait_until(ended, 60, "the acquisition to end")
@@ -119,9 +118,9 @@ def test_gains_belong_to_the_rgb_render_in_schema_and_daemon(lab, doc, clients):
         assert not _valid(doc, "POST", path, one) and not _valid(doc, "POST", path, both)
         assert _valid(doc, "POST", path, rgb)
         for body, why in ((one, "gains apply to RGB renders"), (both, "drop image_job_id")):
-            r = httpx.post(lab.url + API + path, json=body, headers=admin, timeout=30)
+            r = lab.http.post(lab.url + API + path, json=body, headers=admin, timeout=30)
             assert r.status_code == 422 and why in r.json()["detail"], r.text
-        r = httpx.post(lab.url + API + path, json=rgb, headers=admin, timeout=30)
+        r = lab.http.post(lab.url + API + path, json=rgb, headers=admin, timeout=30)
         assert r.status_code == 404, r.text  # valid: the image jobs are looked up
     # the client refuses it before sending, with the daemon's words
     with pytest.raises(InputError, match="gains apply to RGB renders"):
@@ -135,7 +134,7 @@ def test_a_field_of_another_kind_is_named(lab, acq):
         ({"kind": "image", "dataset_id": acq, "pixels": [0]}, "pixels is not a field of image"),
         ({"kind": "ghost", "dataset_id": acq}, "kind must be 'probe' (the default), 'image'"),
     ):
-        r = httpx.post(lab.url + API + "/jobs", json=body, headers=admin, timeout=30)
+        r = lab.http.post(lab.url + API + "/jobs", json=body, headers=admin, timeout=30)
         assert r.status_code == 422 and why in r.json()["detail"], r.text
         assert "\n" not in r.json()["detail"]
 

@@ -23,7 +23,7 @@ API = "/api/v1"
 
 @pytest.fixture(scope="module")
 def doc(lab):
-    return httpx.get(lab.url + "/openapi.json", timeout=30).json()
+    return lab.http.get(lab.url + "/openapi.json", timeout=30).json()
 
 
 def _ops(doc):
@@ -113,7 +113,7 @@ def test_scalars_of_the_wrong_json_type_are_refused(lab, method, path, body):
     """These were accepted (200/201): ``false`` as 0.0, ``0`` as ``false``; the TDC's
     ranges were checked by the driver only (a schema-valid body got 422)."""
     admin = {"Authorization": f"Bearer {lab.tokens['admin']}"}
-    r = httpx.request(method, lab.url + API + path, json=body, headers=admin, timeout=30)
+    r = lab.http.request(method, lab.url + API + path, json=body, headers=admin, timeout=30)
     assert r.status_code == 422, r.text
     assert r.json()["error"] == "InputError"
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import threading
 import time
 
-import httpx
 import numpy as np
 import pytest
 from server_helpers import wait_until
@@ -34,7 +33,7 @@ def acquisition(lab):
 
 
 def test_health_needs_no_token_and_everything_else_does(lab):
-    h = httpx.get(lab.url + "/api/v1/health").json()
+    h = lab.http.get(lab.url + "/api/v1/health").json()
     assert h["status"] == "ok" and h["version"] and h["devices"]["worker"] == "ready"
     for method, path in (
         ("GET", "/devices"),
@@ -44,14 +43,14 @@ def test_health_needs_no_token_and_everything_else_does(lab):
         ("POST", "/ws-ticket"),
         ("GET", "/history"),
     ):
-        r = httpx.request(method, lab.url + "/api/v1" + path)
+        r = lab.http.request(method, lab.url + "/api/v1" + path)
         assert r.status_code == 401, (path, r.text)
         assert r.json()["error"] == "AuthenticationError"
-    r = httpx.get(lab.url + "/api/v1/devices", headers={"Authorization": "Bearer fp_nope"})
+    r = lab.http.get(lab.url + "/api/v1/devices", headers={"Authorization": "Bearer fp_nope"})
     assert r.status_code == 401
     with Client(lab.url, "fp_wrong") as c, pytest.raises(AuthenticationError):
         c.datasets()
-    doc = httpx.get(lab.url + "/openapi.json").json()
+    doc = lab.http.get(lab.url + "/openapi.json").json()
     assert {"/api/v1/jobs", "/api/v1/scans/{scan_id}/pause", "/api/v1/ws-ticket"} <= set(
         doc["paths"]
     )

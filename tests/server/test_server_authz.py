@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import asyncio
 
-import httpx
 import pytest
 from fastapi.routing import APIRoute, APIWebSocketRoute
 
@@ -87,14 +86,14 @@ def _http_routes(app) -> list[tuple[str, str, str | None]]:
     return out
 
 
-def _call(url: str, method: str, path: str, token: str | None, scheme: str = "Bearer"):
+def _call(lab, method: str, path: str, token: str | None, scheme: str = "Bearer"):
     concrete = path
     for name in ("token_id", "scan_id", "ds_id", "job_id", "acq_id", "dataset_id", "name"):
         concrete = concrete.replace("{" + name + "}", "doesnotexist")
     assert "{" not in concrete, f"add the path parameter of {path} to the sweep"
     headers = {"Authorization": f"{scheme} {token}"} if token is not None else {}
     body = {"json": {}} if method in ("POST", "PUT", "PATCH") else {}
-    return httpx.request(method, url + concrete, headers=headers, timeout=30, **body)
+    return lab.http.request(method, lab.url + concrete, headers=headers, **body)
 
 
 @pytest.fixture(scope="module")
@@ -128,7 +127,7 @@ def test_no_wrong_or_revoked_token_gets_in_anywhere(lab, revoked):
         bad = [("Bearer", None), ("Bearer", "fp_" + "A" * 43), ("Bearer", "not a token")]
         bad += [("Basic", "YWRtaW46YWRtaW4="), ("Bearer", revoked)]
         for scheme, token in bad:
-            r = _call(lab.url, method, path, token, scheme)
+            r = _call(lab, method, path, token, scheme)
             assert r.status_code == 401, (method, path, token, r.status_code, r.text)
             assert r.json()["error"] == "AuthenticationError", r.text
             tried += 1
@@ -140,7 +139,7 @@ def test_a_role_below_the_routes_is_403_on_every_route(lab):
     for method, path, need in _http_routes(lab.app):
         if need not in BELOW:
             continue
-        r = _call(lab.url, method, path, lab.tokens[BELOW[need]])
+        r = _call(lab, method, path, lab.tokens[BELOW[need]])
         assert r.status_code == 403, (method, path, r.status_code, r.text)
         assert r.json()["error"] == "PermissionDenied", r.text
         tried += 1
@@ -148,7 +147,7 @@ def test_a_role_below_the_routes_is_403_on_every_route(lab):
 
 
 def test_the_public_health_route_answers_without_a_token(lab):
-    assert httpx.get(lab.url + API_PREFIX + "/health").status_code == 200
+    assert lab.http.get(lab.url + API_PREFIX + "/health").status_code == 200
 
 
 def test_another_users_objects_are_403_for_a_peer_and_open_to_an_admin(lab, clients):
@@ -161,17 +160,17 @@ def test_another_users_objects_are_403_for_a_peer_and_open_to_an_admin(lab, clie
     # a job of analyst on the operator's dataset; a peer analyst may not cancel it
     job = an.submit_job(ds, bands=["1000:1001"])
     h2 = {"Authorization": f"Bearer {lab.tokens['analyst2']}"}
-    r = httpx.delete(f"{lab.url}{API_PREFIX}/jobs/{job.id}", headers=h2)
+    r = lab.http.delete(f"{lab.url}{API_PREFIX}/jobs/{job.id}", headers=h2)
     assert r.status_code in (403, 409), r.text  # 409 only if it already finished
     if r.status_code == 403:
         assert "belongs to 'analyst'" in r.json()["detail"]
     # datasets: a peer may not delete another user's, the admin may
-    r = httpx.delete(f"{lab.url}{API_PREFIX}/datasets/{ds}", headers=h2)
+    r = lab.http.delete(f"{lab.url}{API_PREFIX}/datasets/{ds}", headers=h2)
     assert r.status_code == 403 and "belongs to 'operator'" in r.json()["detail"], r.text
     an.wait_job(job.id, timeout_s=60)
     assert an2.dataset(ds).id == ds  # reading is shared: one lab, one archive
     ha = {"Authorization": f"Bearer {lab.tokens['admin']}"}
-    assert httpx.delete(f"{lab.url}{API_PREFIX}/datasets/{ds}", headers=ha).status_code == 204
+    assert lab.http.delete(f"{lab.url}{API_PREFIX}/datasets/{ds}", headers=ha).status_code == 204
 
 
 def _ws_close_code(url: str, ticket: str | None) -> int | None:
@@ -195,7 +194,7 @@ def _ws_close_code(url: str, ticket: str | None) -> int | None:
 
 
 def _ticket(lab, token: str) -> str:
-    r = httpx.post(
+    r = lab.http.post(
         lab.url + API_PREFIX + "/ws-ticket", headers={"Authorization": f"Bearer {token}"}
     )
     assert r.status_code == 200, r.text

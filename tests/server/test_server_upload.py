@@ -13,7 +13,6 @@ import asyncio
 import json
 from pathlib import Path
 
-import httpx
 import numpy as np
 import pytest
 from server_helpers import ThreadServer, make_tokens
@@ -207,7 +206,7 @@ def test_over_the_limit_is_413_and_nothing_is_stored(lab, clients, tmp_path):
             yield data[a : a + 64 * 1024]
         yield b"\r\n--xyz--\r\n"
 
-    r = httpx.post(
+    r = lab.http.post(
         lab.url + "/api/v1/datasets",
         content=chunked(),
         headers={
@@ -236,7 +235,7 @@ def test_an_analysts_upload_is_theirs_to_delete(lab, clients, tmp_path):
 
 
 def test_upload_is_in_the_openapi_with_its_errors(lab):
-    op = httpx.get(lab.url + "/openapi.json").json()["paths"]["/api/v1/datasets"]["post"]
+    op = lab.http.get(lab.url + "/openapi.json").json()["paths"]["/api/v1/datasets"]["post"]
     assert op["operationId"] == "upload_dataset"
     form = op["requestBody"]["content"]["multipart/form-data"]["schema"]
     assert form["properties"]["file"]["format"] == "binary" and form["required"] == ["file"]
