@@ -51,56 +51,73 @@ def _half_done(c: Client, scan_id: str, at_least: int) -> int:
     )
 
 
-@pytest.mark.timeout(300)
-def test_restart_keeps_queued_jobs_and_resumes_half_done_scans(tmp_path):
-    admin_tok = _token(tmp_path, "admin", "root")
-    op_tok = _token(tmp_path, "operator", "olga")
-    an_tok = _token(tmp_path, "analyst", "ana")
-    db_rows = (tmp_path / "fluxprobe.db").read_bytes()
-    assert op_tok.encode() not in db_rows  # stored hashed
-    port = free_port()
-    d = Daemon(tmp_path, port).start()
+@pytest.fixture(scope="module")
+def daemon(tmp_path_factory):
+    """One ``fluxprobe serve`` process for the module, its tokens made by the CLI; each test
+    kills and restarts it, and leaves it running (the next test starts from its data)."""
+    data = tmp_path_factory.mktemp("restart")
+    tokens = {role: _token(data, role, name) for role, name in _USERS}
+    db_rows = (data / "fluxprobe.db").read_bytes()
+    assert all(t.encode() not in db_rows for t in tokens.values())  # stored hashed
+    d = Daemon(data, free_port()).start()
+    d.tokens = tokens
     try:
-        admin, op, an = (Client(d.url, t) for t in (admin_tok, op_tok, an_tok))
-        acq = op.wait_acquisition(op.acquire(exposure_s=0.05).id, timeout_s=60)
-        assert acq.state == "complete"
-        admin.set_queue_paused(True)
-        jobs = [an.submit_job(acq.dataset_id, bands=["1000:1400"]).id for _ in range(2)]
-        sc = op.scan(8, 8, 0.02, settle_time_s=0.03)
-        n1 = _half_done(op, sc.id, 8)
-        worker_pid = an.devices().worker.pid
-
-        # 1. SIGKILL: nothing runs at exit; the stores and the database are all there is
-        assert d.signal(signal.SIGKILL) == -signal.SIGKILL
-        wait_until(lambda: not _alive(worker_pid), 10, "the orphaned device worker to exit")
-        d.start()
-        q = an.queue()
-        assert q.paused and [j.id for j in q.queued] == jobs  # nothing lost, still paused
-        s = op.wait_scan(sc.id, timeout_s=120)
-        assert s.state == "complete" and s.pixels_done == 64
-        ds = an.dataset(s.dataset_id)
-        assert ds.complete and ds.pixels_done == 64
-        assert len(an.scan_status(sc.id, counts=True).counts) == 64
-
-        # 2. SIGTERM: a graceful stop interrupts the scan and leaves it resumable
-        sc2 = op.scan(8, 8, 0.02, settle_time_s=0.03)
-        n2 = _half_done(op, sc2.id, 8)
-        log = d.log.name
-        assert d.signal(signal.SIGTERM) in (0, -signal.SIGTERM)  # uvicorn re-raises it
-        assert "daemon stopped cleanly" in open(log).read()
-        d.start()
-        s2 = op.wait_scan(sc2.id, timeout_s=120)
-        assert s2.state == "complete" and s2.pixels_done == 64, s2
-        assert n1 >= 8 and n2 >= 8
-
-        admin.set_queue_paused(False)
-        for j in jobs:
-            job = an.wait_job(j, timeout_s=120)
-            assert job.state == "done", job.error
-            assert any(abs(c["frequency"] - 1234.5) < 3 for c in job.result["components"])
-        assert {j.id for j in an.history()} >= set(jobs)
+        yield d
     finally:
         d.stop()
+
+
+_USERS = (("admin", "root"), ("operator", "olga"), ("analyst", "ana"))
+
+
+def _running(d: Daemon) -> Daemon:
+    """The module's daemon, started again if a failed test left it down."""
+    if d.proc is None or d.proc.poll() is not None:
+        d.start()
+    return d
+
+
+@pytest.mark.timeout(300)
+def test_restart_keeps_queued_jobs_and_resumes_half_done_scans(daemon):
+    d = _running(daemon)
+    admin, op, an = (Client(d.url, d.tokens[role]) for role, _ in _USERS)
+    acq = op.wait_acquisition(op.acquire(exposure_s=0.05).id, timeout_s=60)
+    assert acq.state == "complete"
+    admin.set_queue_paused(True)
+    jobs = [an.submit_job(acq.dataset_id, bands=["1000:1400"]).id for _ in range(2)]
+    sc = op.scan(8, 8, 0.02, settle_time_s=0.03)
+    n1 = _half_done(op, sc.id, 8)
+    worker_pid = an.devices().worker.pid
+
+    # 1. SIGKILL: nothing runs at exit; the stores and the database are all there is
+    assert d.signal(signal.SIGKILL) == -signal.SIGKILL
+    wait_until(lambda: not _alive(worker_pid), 10, "the orphaned device worker to exit")
+    d.start()
+    q = an.queue()
+    assert q.paused and [j.id for j in q.queued] == jobs  # nothing lost, still paused
+    s = op.wait_scan(sc.id, timeout_s=120)
+    assert s.state == "complete" and s.pixels_done == 64
+    ds = an.dataset(s.dataset_id)
+    assert ds.complete and ds.pixels_done == 64
+    assert len(an.scan_status(sc.id, counts=True).counts) == 64
+
+    # 2. SIGTERM: a graceful stop interrupts the scan and leaves it resumable
+    sc2 = op.scan(8, 8, 0.02, settle_time_s=0.03)
+    n2 = _half_done(op, sc2.id, 8)
+    log = d.log.name
+    assert d.signal(signal.SIGTERM) in (0, -signal.SIGTERM)  # uvicorn re-raises it
+    assert "daemon stopped cleanly" in open(log).read()
+    d.start()
+    s2 = op.wait_scan(sc2.id, timeout_s=120)
+    assert s2.state == "complete" and s2.pixels_done == 64, s2
+    assert n1 >= 8 and n2 >= 8
+
+    admin.set_queue_paused(False)
+    for j in jobs:
+        job = an.wait_job(j, timeout_s=120)
+        assert job.state == "done", job.error
+        assert any(abs(c["frequency"] - 1234.5) < 3 for c in job.result["components"])
+    assert {j.id for j in an.history()} >= set(jobs)
 
 
 def _alive(pid: int) -> bool:
@@ -145,26 +162,24 @@ def test_serve_refuses_bad_settings_in_one_line(tmp_path):
 
 
 @pytest.mark.timeout(300)
-def test_sigkill_during_a_running_job_runs_it_again_once(tmp_path):
+def test_sigkill_during_a_running_job_runs_it_again_once(daemon):
     """A job that was *running* when the daemon was SIGKILLed is queued again on restart
     and runs to ``done`` once: one history row, one result, the tones found."""
-    op_tok = _token(tmp_path, "operator", "olga")
-    an_tok = _token(tmp_path, "analyst", "ana")
-    d = Daemon(tmp_path, free_port()).start()
-    try:
-        op, an = Client(d.url, op_tok), Client(d.url, an_tok)
-        acq = op.wait_acquisition(op.acquire(exposure_s=0.2).id, timeout_s=60)
-        assert acq.state == "complete"
-        job = an.submit_job(acq.dataset_id, bands=["1000:3e8"])  # ~10⁸ frequencies: seconds
-        wait_until(lambda: an.job(job.id).state == "running", 60, "the job to start")
-        time.sleep(0.5)
-        assert an.job(job.id).state == "running", "the job must still run for the kill"
-        assert d.signal(signal.SIGKILL) == -signal.SIGKILL
-        d.start()
-        done = an.wait_job(job.id, timeout_s=240)
-        assert done.state == "done", done.error
-        assert any(abs(c["frequency"] - 1234.5) < 3 for c in done.result["components"])
-        assert [j.id for j in an.history()].count(job.id) == 1
-        assert an.queue().queued == [] and an.queue().running == []
-    finally:
-        d.stop()
+    d = _running(daemon)
+    op, an = Client(d.url, d.tokens["operator"]), Client(d.url, d.tokens["analyst"])
+    admin = Client(d.url, d.tokens["admin"])
+    admin.set_queue_paused(False)  # as a daemon of its own would be
+    acq = op.wait_acquisition(op.acquire(exposure_s=0.2).id, timeout_s=60)
+    assert acq.state == "complete"
+    # ~3·10⁷ frequencies: ~2 s of CPU (1000:3e8, 10⁸, took ~6 s; the kill needs 0.5 s)
+    job = an.submit_job(acq.dataset_id, bands=["1000:1e8"])
+    wait_until(lambda: an.job(job.id).state == "running", 60, "the job to start")
+    time.sleep(0.5)
+    assert an.job(job.id).state == "running", "the job must still run for the kill"
+    assert d.signal(signal.SIGKILL) == -signal.SIGKILL
+    d.start()
+    done = an.wait_job(job.id, timeout_s=240)
+    assert done.state == "done", done.error
+    assert any(abs(c["frequency"] - 1234.5) < 3 for c in done.result["components"])
+    assert [j.id for j in an.history()].count(job.id) == 1
+    assert an.queue().queued == [] and an.queue().running == []
