@@ -12,6 +12,7 @@ every per-pixel count.
 from __future__ import annotations
 
 import json
+import sys
 import time
 
 from server_helpers import ThreadServer, make_tokens, wait_until
@@ -43,13 +44,64 @@ def _p(values: list[float], q: float) -> float:
     return s[min(len(s) - 1, int(q * len(s)))]
 
 
+def test_the_daemons_work_per_pixel_batch_does_not_grow_with_the_pixels_done():
+    """What froze the old daemon, counted rather than timed: the worker sends the pixels
+    as one event per :data:`EVENT_INTERVAL_S` (not one per pixel), and the daemon's work
+    for a batch of 100 pixels of a 300 x 300 scan is the same function calls, Python and
+    C, after 100 pixels as after 89,900 (before, every pixel event recomputed the scan
+    order and looped over every pixel done)."""
+    from fluxprobe.server.device_worker import EVENT_INTERVAL_S, _PixelBatch
+    from fluxprobe.server.runs import RunManager, _Preview
+
+    class Px:
+        count, n_pixels, dwell_s = 5, 90_000, 0.001
+
+        def __init__(self, i: int) -> None:
+            self.index, self.pixels_done = i, i + 1
+
+    sent: list[dict] = []
+    batch, t0 = _PixelBatch("run_x", sent.append), time.monotonic()
+    for i in range(20_000):  # as fast as the loop goes: far faster than 1 ms a pixel
+        batch.add(Px(i))
+    batch.flush()
+    pixels = [e for e in sent if e["type"] == "pixels"]
+    assert sum(len(e["indices"]) for e in pixels) == 20_000
+    assert len(pixels) <= (time.monotonic() - t0) / EVENT_INTERVAL_S + 2, len(pixels)
+
+    class Hub:
+        def publish(self, *a, **kw) -> None:
+            pass
+
+    runs = RunManager.__new__(RunManager)  # the event path only: live runs and the hub
+    runs.hub, runs.live = Hub(), {"run_x": {"preview": _Preview(300, 300, "raster")}}
+
+    def calls(done: int) -> int:
+        ev = {"type": "pixels", "run_id": "run_x", "indices": list(range(done - 100, done))}
+        ev.update(counts=[5] * 100, pixels_done=done, n_pixels=90_000)
+        n = [0]
+
+        def prof(frame, event, arg):
+            n[0] += event in ("call", "c_call")
+
+        sys.setprofile(prof)
+        try:
+            runs._on_event(ev)
+        finally:
+            sys.setprofile(None)
+        return n[0]
+
+    assert calls(100) == calls(89_900) == calls(45_000)
+
+
 def test_a_fast_scan_leaves_the_api_responsive_and_sigterm_honoured(tmp_path):
     """300 x 300 pixels at 1 ms dwell, unpaced, galvos without settling time: ``/health``
-    p99 < 100 ms over the first 6000 pixels (the old daemon's event loop fell behind after
-    a few thousand: its work per pixel grew with the pixels done), then SIGTERM in < 5 s.
+    p99 < 100 ms over the first 2500 pixels, then SIGTERM in < 5 s (the old daemon's event
+    loop fell behind after a few thousand pixels: its work per pixel grew with the pixels
+    done; the test above counts that work).
 
-    The scan's pixel rate depends on the machine's load (~150-1000 pixels/s here); the
-    measurement stops at 6000 pixels or 40 s, and needs at least 3000."""
+    The scan's pixel rate depends on the machine's load (~50-1000 pixels/s here); the
+    measurement stops at 2500 pixels or 40 s, and needs at least 1500 (6000 and 3000
+    before: ~2x the CPU, and a load of 9 on this 2-core VM managed 2249 in 40 s)."""
     import json
     import signal
 
@@ -68,7 +120,7 @@ def test_a_fast_scan_leaves_the_api_responsive_and_sigterm_honoured(tmp_path):
             sid = r.json()["id"]
             wait_until(lambda: c.get(f"/scans/{sid}").json()["state"] == "running", 30, "start")
             lat, t_end, done = [], time.monotonic() + 40, 0
-            while time.monotonic() < t_end and done < 6000:
+            while time.monotonic() < t_end and done < 2500:
                 for _ in range(40):
                     t0 = time.perf_counter()
                     assert c.get("/health").status_code == 200
@@ -83,7 +135,7 @@ def test_a_fast_scan_leaves_the_api_responsive_and_sigterm_honoured(tmp_path):
             f"scan load: {len(lat)} requests, {done} pixels, p50 {p50 * 1e3:.1f} ms, "
             f"p99 {p99 * 1e3:.1f} ms, max {max(lat) * 1e3:.1f} ms"
         )
-        assert done >= 3000, f"only {done} pixels in 40 s"
+        assert done >= 1500, f"only {done} pixels in 40 s"
         assert p99 < 0.1, f"/health p99 {p99 * 1e3:.0f} ms during the scan"
         t0 = time.monotonic()
         code = d.signal(signal.SIGTERM, timeout_s=30)
