@@ -23,6 +23,7 @@ from fluxprobe.storage import ScanWriter, open_acquisition, open_scan
 pytestmark = pytest.mark.skipif(sys.platform == "win32", reason="POSIX file semantics")
 
 NX, NY = 60, 50
+ENOUGH_READS = 50  # a race stops after this many reads (or at its deadline)
 
 
 _N = NX * NY
@@ -72,7 +73,7 @@ def test_reads_racing_a_fast_scan_writer_are_consistent_prefixes(tmp_path):
                 n_reads += 1
             prev = _check_read(r, prev)
             seen.add(prev)
-            if r.complete:
+            if r.complete or (n_reads >= ENOUGH_READS and len(seen) >= 10):
                 break
     finally:
         if proc.poll() is None:
@@ -83,7 +84,8 @@ def test_reads_racing_a_fast_scan_writer_are_consistent_prefixes(tmp_path):
     assert not failures, f"{len(failures)} of {n_reads} reads failed, first: {failures[0]}"
     # the reader really raced a growing store: with the old per-key commit 17 of 106 reads
     # failed (16 %); 25 clean reads would happen by chance with probability 0.84**25 < 0.013
-    # (the test's power; a loaded 2-core machine managed 49 reads in its 10 s once)
+    # (the test's power; a loaded 2-core machine managed 49 reads in its 10 s once), the
+    # ENOUGH_READS it stops at with 0.84**50 < 2e-4 (~3 s here, of 142 reads in 10 s)
     assert n_reads >= 25 and len(seen) >= 10, (n_reads, len(seen))
 
 
@@ -147,6 +149,8 @@ def test_reads_racing_an_acquisition_writer_are_consistent(tmp_path):
             assert r.n_markers in (-(-blocks // 10) - 1, -(-blocks // 10)) or n == 0
             np.testing.assert_array_equal(mt, 5 * block * 10 * np.arange(r.n_markers))
             assert (mc == 1).all()
+            if n_reads >= ENOUGH_READS and n > 0:
+                break  # (~2.5 s here, of 110 reads in 5 s)
     finally:
         proc.kill()
         proc.wait(timeout=10)
