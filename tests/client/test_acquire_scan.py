@@ -293,10 +293,20 @@ def test_acquire_usb_disconnect_keeps_what_was_received(tmp_path):
         (["acquire", "--exposure", "1", "--config", "CFG", "-o", "X.zarr"], "unknown section"),
     ],
 )
-def test_bad_input_is_one_line(tmp_path, args, match):
+def test_bad_input_is_one_line(tmp_path, args, match, capsys, monkeypatch):
+    """In-process (``main``, as ``python -m fluxprobe.cli`` calls it): a refused input never
+    gets far enough to need a process of its own, which cost ~0.6 s of CPU per case."""
+    from fluxprobe.cli.main import main
+
     cfg = tmp_path / "cfg.json"
     cfg.write_text(json.dumps({"tdcs": {}}))
     args = [str(cfg) if a == "CFG" else (str(tmp_path / a) if a == "X.zarr" else a) for a in args]
-    err = _one_line_error(_cli(*args))
+    monkeypatch.delenv("FLUXPROBE_DEBUG", raising=False)
+    capsys.readouterr()
+    try:
+        code = main(args)
+    except SystemExit as exc:  # argparse's refusals
+        code = exc.code
+    err = _one_line_error(subprocess.CompletedProcess(args, code, "", capsys.readouterr().err))
     assert match in err, err
     assert not (tmp_path / "X.zarr").exists()
