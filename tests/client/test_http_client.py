@@ -44,6 +44,23 @@ def _cli(daemon, token: str, *args: str) -> subprocess.CompletedProcess:
     )
 
 
+def _main(daemon, token: str, capsys, monkeypatch, *args: str) -> subprocess.CompletedProcess:
+    """:func:`_cli` in this process (the CLI's ``main``, its exit code and output): a
+    process per command cost ~0.8 s of CPU, the interpreter and its imports."""
+    from fluxprobe.cli.main import main
+
+    monkeypatch.setenv("FLUXPROBE_SERVER", daemon.url)
+    monkeypatch.setenv("FLUXPROBE_TOKEN", token)
+    monkeypatch.delenv("FLUXPROBE_DEBUG", raising=False)
+    capsys.readouterr()
+    try:
+        code = main(list(args))
+    except SystemExit as exc:  # argparse's refusals
+        code = exc.code
+    out = capsys.readouterr()
+    return subprocess.CompletedProcess(args, code, out.out, out.err)
+
+
 def test_importing_the_client_stays_light():
     code = (
         "import sys, fluxprobe.client.http, fluxprobe.contract; "
@@ -110,31 +127,58 @@ def test_websocket_refuses_a_bad_ticket(daemon):
     assert "4401" in str(e.value) or getattr(e.value, "rcvd", None).code == 4401
 
 
-def test_remote_cli_end_to_end(daemon, tmp_path):
+def test_remote_cli_end_to_end(daemon, tmp_path, capsys, monkeypatch):
+    """The first command in a process of its own (``python -m fluxprobe.cli``, its
+    environment), the others in-process (:func:`_main`)."""
     op, an = daemon.tokens["operator"], daemon.tokens["analyst"]
     res = _cli(daemon, op, "remote", "acquire", "--exposure", "0.05")
     assert res.returncode == 0, res.stderr
     ds = res.stdout.split("dataset ")[1].split()[0]
     assert res.stdout.startswith("acq_") and "complete" in res.stdout
-    res = _cli(daemon, op, "remote", "scan", "--nx", "4", "--ny", "4", "--dwell", "0.01")
+    res = _main(
+        daemon,
+        op,
+        capsys,
+        monkeypatch,
+        "remote",
+        "scan",
+        "--nx",
+        "4",
+        "--ny",
+        "4",
+        "--dwell",
+        "0.01",
+    )
     assert res.returncode == 0, res.stderr
     assert "16/16 pixels" in res.stdout
-    res = _cli(daemon, an, "datasets")
+    res = _main(daemon, an, capsys, monkeypatch, "datasets")
     assert res.returncode == 0 and ds in res.stdout and "scan" in res.stdout
     out = tmp_path / "ticks.npy"
-    res = _cli(daemon, an, "datasets", "fetch", ds, "-o", str(out))
+    res = _main(daemon, an, capsys, monkeypatch, "datasets", "fetch", ds, "-o", str(out))
     assert res.returncode == 0, res.stderr
     assert np.load(out).dtype == np.int64
     result = tmp_path / "RESULT.json"
-    res = _cli(
-        daemon, an, "jobs", "submit", ds, "--band", "1000:1400", "--wait", "-q", "-o", str(result)
+    res = _main(
+        daemon,
+        an,
+        capsys,
+        monkeypatch,
+        "jobs",
+        "submit",
+        ds,
+        "--band",
+        "1000:1400",
+        "--wait",
+        "-q",
+        "-o",
+        str(result),
     )
     assert res.returncode == 0, res.stderr
     comps = json.loads(result.read_text())["components"]
     assert any(abs(c["frequency"] - 1234.5) < 3 for c in comps)
-    res = _cli(daemon, an, "queue")
+    res = _main(daemon, an, capsys, monkeypatch, "queue")
     assert res.returncode == 0 and res.stdout.startswith("queue running")
-    res = _cli(daemon, an, "jobs", "history")
+    res = _main(daemon, an, capsys, monkeypatch, "jobs", "history")
     assert res.returncode == 0 and "done" in res.stdout
     # errors: one line, non-zero, no traceback
     for token, args, needle in (
@@ -142,7 +186,7 @@ def test_remote_cli_end_to_end(daemon, tmp_path):
         ("fp_bad", ("datasets",), "token"),
         (an, ("jobs", "submit", ds, "--band", "1:1e11:1"), "limit"),
     ):
-        res = _cli(daemon, token, *args)
+        res = _main(daemon, token, capsys, monkeypatch, *args)
         err = res.stderr.strip()
         assert res.returncode == 2 and "Traceback" not in err and len(err.splitlines()) == 1
         assert needle in err, err
