@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import importlib
 import logging
+import os
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
@@ -51,11 +52,9 @@ def serve(settings: Settings) -> None:
     within ``header_timeout_s``, idle keep-alive connections closed after
     ``keep_alive_timeout_s``, requests cut ``shutdown_timeout_s`` after SIGTERM.
     """
-    # deferred: heavy (Dask distributed)
-    import distributed  # noqa: F401  (its import configures its loggers; ours wins below)
     import uvicorn  # deferred: heavy (uvicorn), the daemon only
 
-    from .app import build_app  # deferred: heavy (FastAPI, Dask), the daemon only
+    from .app import build_app  # deferred: heavy (FastAPI), the daemon only
     from .limits import uvicorn_config  # deferred: heavy (uvicorn), the daemon only
 
     logging.basicConfig(
@@ -63,6 +62,9 @@ def serve(settings: Settings) -> None:
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
         force=True,
     )
-    logging.getLogger("distributed").setLevel(logging.WARNING)
+    # Dask is imported with the first job (server.jobs); its import sets its loggers'
+    # levels from its config, which says warning here unless the environment says otherwise
+    os.environ.setdefault("DASK_LOGGING__DISTRIBUTED", "warning")
+    logging.getLogger("distributed").setLevel(logging.WARNING)  # if imported already
 
     uvicorn.Server(uvicorn_config(build_app(settings), settings)).run()

@@ -12,11 +12,13 @@ provenance) plus the RESULT.json-form answer in ``<data_dir>/results``.
 
 Execution.  :class:`JobRunner` submits :func:`server.tasks.run_probe_job` (and the image
 and render tasks) to a Dask cluster (:mod:`server.cluster`: an in-process ``LocalCluster``
-by default, an external scheduler or a dask-jobqueue cluster) and awaits it without
-blocking the event loop.  Inputs and results go where :mod:`server.jobstore` says (the
-data dir, or an object store the workers share).  Progress and cancel go through the
-scheduler: a distributed ``Variable`` the task sets, an ``Event`` the daemon sets
-(:mod:`server.tasks`); the daemon stops waiting ``cancel_grace_s`` after a cancel.
+by default, started with the first job, so a daemon that runs none never imports Dask; an
+external scheduler or a dask-jobqueue cluster, connected and checked at start-up) and
+awaits it without blocking the event loop.  Inputs and results go where
+:mod:`server.jobstore` says (the data dir, or an object store the workers share).
+Progress and cancel go through the scheduler: a distributed ``Variable`` the task sets,
+an ``Event`` the daemon sets (:mod:`server.tasks`); the daemon stops waiting
+``cancel_grace_s`` after a cancel.
 
 Lost workers.  A worker that dies mid-job makes the scheduler run the job again on
 another worker (up to ``distributed.scheduler.allowed-failures`` deaths, then the job
@@ -40,8 +42,6 @@ import logging
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING
-
-from distributed import Event, KilledWorker, Variable
 
 from fluxprobe import __version__
 from fluxprobe.contract import JobPublic
@@ -330,17 +330,25 @@ class JobRunner:
         self._wake = asyncio.Event()
         self._task: asyncio.Task | None = None
         self._no_worker_since: float | None = None
+        self._connecting = asyncio.Lock()
 
     async def start(self) -> None:
-        self.client, self.cluster = await connect(self.settings)
-        if self.settings.external_cluster:
-            self.gate = gate = WorkerGate(self.client)
+        if self.settings.external_cluster:  # checked now: a mismatched scheduler stops it
+            self.gate = gate = WorkerGate(await self._connect())
             await gate.check_scheduler()
             await gate.check()
         n = self.queue.recover()
         if n:
             log.info("%d interrupted job(s) queued again", n)
         self._task = asyncio.create_task(self._loop(), name="jobs")
+
+    async def _connect(self) -> DaskClient:
+        """The Dask client; the in-process LocalCluster starts on the first call (the first
+        job), ~1.4 s of CPU time for Dask's imports that an idle daemon does not spend."""
+        async with self._connecting:
+            if self.client is None:
+                self.client, self.cluster = await connect(self.settings)
+        return self.client
 
     async def stop(self) -> None:
         if self._task is not None:
@@ -367,7 +375,10 @@ class JobRunner:
             self._cancel_requested.add(job_id)
 
             try:
-                await Event(_signal_name(job_id, "cancel"), client=self.client).set()
+                client = await self._connect()  # a running job has it (or is connecting)
+                from distributed import Event  # deferred: heavy (Dask distributed)
+
+                await Event(_signal_name(job_id, "cancel"), client=client).set()
             except Exception as exc:  # the runner stops waiting after the grace anyway
                 log.warning("job %s: cannot signal the cancel to its worker: %s", job_id, exc)
         elif self.queue.cancel_queued(r, user):
@@ -436,8 +447,19 @@ class JobRunner:
     async def _run(self, r: dict) -> None:
         job_id = r["id"]
         waiter = fut = None
-        progress = Variable(_signal_name(job_id, "progress"), client=self.client)
-        cancel = Event(_signal_name(job_id, "cancel"), client=self.client)
+        try:
+            client = await self._connect()
+        except Exception as exc:  # the cluster did not start: the job says why
+            error = f"the Dask cluster did not start: {type(exc).__name__}: {exc}"
+            log.error("job %s: %s", job_id, error)
+            self.queue.finish(job_id, "failed", error=error.splitlines()[0])
+            self.running.pop(job_id, None)
+            self._publish(job_id)
+            return
+        from distributed import Event, Variable  # deferred: heavy (Dask distributed)
+
+        progress = Variable(_signal_name(job_id, "progress"), client=client)
+        cancel = Event(_signal_name(job_id, "cancel"), client=client)
         try:
             ds = self.queue.datasets.row(r["dataset_id"])
             job = stored_job(r["kind"], r["params_json"])
@@ -458,9 +480,7 @@ class JobRunner:
                     "submitted_utc": r["created_utc"],
                 },
             }
-            if self.client is None:
-                raise RuntimeError("the job runner is not started")  # _dispatch runs after
-            fut = self.client.submit(task, job_id, spec, pure=False, key=job_id)
+            fut = client.submit(task, job_id, spec, pure=False, key=job_id)
             waiter = asyncio.ensure_future(fut)
             worker = None
             while True:
@@ -568,6 +588,8 @@ def _signal_name(job_id: str, what: str) -> str:
 
 def _failure_line(exc: BaseException) -> str:
     """The one line a failed job shows."""
+    from distributed import KilledWorker  # deferred: heavy (Dask distributed), a job's
+
     if isinstance(exc, KilledWorker):
         return (
             "KilledWorker: the Dask workers that ran it died each time "

@@ -15,13 +15,13 @@ from server_helpers import ROOT
 HEAVY = ("fastapi", "starlette", "uvicorn", "distributed", "dask", "fluxprobe.server.app")
 
 
-def _loaded(code: str) -> list[str]:
-    """The :data:`HEAVY` modules loaded after ``code`` runs in a fresh interpreter."""
+def _loaded(code: str, heavy: tuple[str, ...] = HEAVY) -> list[str]:
+    """The ``heavy`` modules loaded after ``code`` runs in a fresh interpreter."""
     p = subprocess.run(
         [
             sys.executable,
             "-c",
-            f"{code}\nimport sys\nprint([m for m in {HEAVY!r} if m in sys.modules])",
+            f"{code}\nimport sys\nprint([m for m in {heavy!r} if m in sys.modules])",
         ],
         capture_output=True,
         text=True,
@@ -63,3 +63,22 @@ def test_the_package_still_exports_the_app_factory_and_serve():
     assert isinstance(load_settings(data_dir="/tmp/x", devices_enabled=False), Settings)
     with pytest.raises(AttributeError, match="no attribute 'nonsense'"):
         server.nonsense  # noqa: B018
+
+
+def test_the_app_imports_dask_with_its_first_job_only(tmp_path):
+    """The in-process LocalCluster starts with the first job (``JobRunner._connect``): the
+    app built, its state started and stopped, has not imported Dask (~1.4 s of CPU of a daemon's
+    ~3.7 s start here); every job test runs a job on it."""
+    code = (
+        "from fluxprobe.server import build_app, load_settings\n"
+        "from fluxprobe.server.state import AppState\n"
+        f"s = load_settings(data_dir={str(tmp_path)!r}, devices_enabled=False)\n"
+        "build_app(s)\n"
+        "async def up_and_down():\n"
+        "    st = AppState(s)\n"
+        "    await st.start()\n"
+        "    await st.stop()\n"
+        "import asyncio\n"
+        "asyncio.run(up_and_down())"
+    )
+    assert _loaded(code, ("distributed", "dask")) == []
