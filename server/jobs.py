@@ -350,6 +350,19 @@ class JobRunner:
                 self.client, self.cluster = await connect(self.settings)
         return self.client
 
+    async def _connect_for(self, job_id: str) -> DaskClient | None:
+        """The Dask client for a job; None when the cluster did not start (the job failed,
+        saying why)."""
+        try:
+            return await self._connect()
+        except Exception as exc:
+            error = f"the Dask cluster did not start: {type(exc).__name__}: {exc}"
+            log.error("job %s: %s", job_id, error)
+            self.queue.finish(job_id, "failed", error=error.splitlines()[0])
+            self.running.pop(job_id, None)
+            self._publish(job_id)
+            return None
+
     async def stop(self) -> None:
         if self._task is not None:
             self._task.cancel()
@@ -447,14 +460,8 @@ class JobRunner:
     async def _run(self, r: dict) -> None:
         job_id = r["id"]
         waiter = fut = None
-        try:
-            client = await self._connect()
-        except Exception as exc:  # the cluster did not start: the job says why
-            error = f"the Dask cluster did not start: {type(exc).__name__}: {exc}"
-            log.error("job %s: %s", job_id, error)
-            self.queue.finish(job_id, "failed", error=error.splitlines()[0])
-            self.running.pop(job_id, None)
-            self._publish(job_id)
+        client = await self._connect_for(job_id)
+        if client is None:
             return
         from distributed import Event, Variable  # deferred: heavy (Dask distributed)
 

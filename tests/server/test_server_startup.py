@@ -82,3 +82,30 @@ def test_the_app_imports_dask_with_its_first_job_only(tmp_path):
         "asyncio.run(up_and_down())"
     )
     assert _loaded(code, ("distributed", "dask")) == []
+
+
+def test_a_cluster_that_does_not_start_fails_the_job_with_the_reason(tmp_path, monkeypatch):
+    """The cluster starts with the first job now, so its failure is that job's: ``failed``
+    with one line saying why (not a job left ``running``), and the daemon keeps serving."""
+    import numpy as np
+    from server_helpers import ThreadServer, make_tokens
+
+    from fluxprobe.client.http import Client
+    from fluxprobe.server import jobs
+
+    async def no_cluster(settings):
+        raise OSError("no room for the scheduler")
+
+    monkeypatch.setattr(jobs, "connect", no_cluster)
+    tokens = make_tokens(tmp_path)
+    npy = tmp_path / "ticks.npy"
+    np.save(npy, np.arange(0, 10**9, 10**5, dtype=np.int64))
+    with ThreadServer(tmp_path, devices_enabled=False) as srv:
+        with Client(srv.url, tokens["analyst"]) as an:
+            ds = an.upload_dataset(npy, resolution_s="1e-9")
+            job = an.wait_job(an.submit_job(ds.id, bands=["1:10"]).id, timeout_s=60)
+            assert job.state == "failed", job
+            assert job.error == (
+                "the Dask cluster did not start: OSError: no room for the scheduler"
+            ), job.error
+            assert an.health().status == "ok"
