@@ -101,7 +101,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 from .cfar import energy_threshold
 from .flux import FluxFunction
@@ -319,8 +319,21 @@ def extract_components(scan: BandScan, **kw) -> BandComponents:
     matrices of tens to hundreds of rows, where a multi-threaded BLAS only adds overhead
     (3× slower on a loaded 2-core machine, measured): it runs single-threaded.
     """
-    with threadpool_limits(limits=1, user_api="blas"):
+    with _blas_controller().limit(limits=1, user_api="blas"):
         return _extract(scan, **kw)
+
+
+_BLAS: list[ThreadpoolController] = []
+
+
+def _blas_controller() -> ThreadpoolController:
+    """One controller for the process: ``threadpool_limits`` re-discovers every loaded
+    library on each call (6 ms with scipy and finufft loaded, measured; 20% of a small
+    adaptive probe's time). The fit's BLAS is numpy's, loaded with numpy before this
+    module, so the first call's discovery holds for the rest."""
+    if not _BLAS:
+        _BLAS.append(ThreadpoolController())
+    return _BLAS[0]
 
 
 def _extract(
