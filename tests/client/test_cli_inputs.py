@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from .test_cli_probe import assert_one_line_error, run
+from .test_cli_probe import assert_one_line_error, run, run_main
 
 REAL = Path(__file__).resolve().parents[3] / "shared" / "data" / "real"
 
@@ -57,7 +57,8 @@ def _exact_p(ticks, f_hz: float, q: Fraction, w: Fraction) -> complex:
 def test_real_file_dc_is_photons_over_measured_exposure(real_dir, tmp_path, name):
     counts, duration = REAL_FILES[name]
     out = tmp_path / "r.json"
-    p = run("probe", real_dir / name, "--frequencies", _freqs(tmp_path, 0.0, 1.0), "-o", out)
+    runner = run if name == min(REAL_FILES) else run_main  # one real process, three here
+    p = runner("probe", real_dir / name, "--frequencies", _freqs(tmp_path, 0.0, 1.0), "-o", out)
     assert p.returncode == 0, p.stderr
     r = json.loads(out.read_text())
     total = sum(counts.values())
@@ -194,13 +195,15 @@ def test_bad_time_inputs_each_get_one_line(tmp_path):
         ("-4e-12", "must be positive"),
         ("0", "must be positive"),
         ("0/5", "must be positive"),
-    ]:
-        assert_one_line_error(run(*base, f"--resolution={value}"), match)
-        assert_one_line_error(run(*base, "--resolution", "4e-12", f"--exposure={value}"), match)
+    ]:  # one real process; the same path in this process for the rest (run_main)
+        assert_one_line_error(run_main(*base, f"--resolution={value}"), match)
+        assert_one_line_error(
+            run_main(*base, "--resolution", "4e-12", f"--exposure={value}"), match
+        )
     assert_one_line_error(
         run(*base, "--resolution", "4e-12", "--exposure", "1e-9"), "beyond the exposure"
     )
-    assert_one_line_error(run(*base, "--resolution", "1e-12", "--dead-time", "1/0"), "zero")
+    assert_one_line_error(run_main(*base, "--resolution", "1e-12", "--dead-time", "1/0"), "zero")
 
 
 def test_channel_not_in_file_is_one_line(real_dir, tmp_path):

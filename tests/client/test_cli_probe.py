@@ -3,6 +3,8 @@
 Real subprocesses, real files. Every error: non-zero exit, one line on stderr, no traceback.
 """
 
+import contextlib
+import io
 import json
 import subprocess
 import sys
@@ -22,6 +24,22 @@ def run(*args, cwd=None):
         cwd=cwd,
         timeout=300,
     )
+
+
+def run_main(*args):
+    """``fluxprobe ARGS`` in this process (``cli.main.main``, stdout and stderr captured):
+    the same exit code and lines as :func:`run` without a new interpreter's ~0.5 s of
+    imports; each error test keeps one real subprocess (:func:`run`) for its
+    end-to-end path."""
+    from fluxprobe.cli.main import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main([str(a) for a in args])
+        except SystemExit as exc:  # argparse's usage errors
+            code = exc.code if isinstance(exc.code, int) else 1
+    return subprocess.CompletedProcess(args, code, out.getvalue(), err.getvalue())
 
 
 def assert_one_line_error(proc, match):
@@ -119,7 +137,8 @@ def test_frequencies_file_gives_every_frequency_in_order(tones, tmp_path):
 def test_malformed_streams(tmp_path, array, match):
     f = tmp_path / "bad.npy"
     np.save(f, array)
-    p = run("probe", f, "--resolution", "4e-12", "--band", "1:10", "--output", tmp_path / "r")
+    runner = run if match == "1-D" else run_main  # one real process, the same path in this
+    p = runner("probe", f, "--resolution", "4e-12", "--band", "1:10", "--output", tmp_path / "r")
     assert_one_line_error(p, match)
 
 
@@ -138,23 +157,25 @@ def test_bad_inputs_each_get_one_line(tones, tmp_path):
         (("probe", tones, "--fmax", "1e5", "--band", "1:2"), "exclusive"),
         (("probe", tones, "--band", "0:1e9", "--max-frequencies", "1e6"), "--max-frequencies"),
     ]
-    for args, match in cases:
-        p = run(*args, "--output", out)
+    for i, (args, match) in enumerate(cases):  # the first in a real process, the rest in this
+        p = (run if i == 0 else run_main)(*args, "--output", out)
         assert_one_line_error(p, match)
     garbage = tmp_path / "garbage.npy"
     garbage.write_bytes(b"not numpy at all")
     assert_one_line_error(
-        run("probe", garbage, "--resolution", "1e-12", "--band", "1:2", "--output", out),
+        run_main("probe", garbage, "--resolution", "1e-12", "--band", "1:2", "--output", out),
         "cannot read",
     )
     bad_freq = tmp_path / "bf.txt"
     bad_freq.write_text("100\nabc\n")
     assert_one_line_error(
-        run("probe", tones, "--frequencies", bad_freq, "--output", out), "bf.txt:2"
+        run_main("probe", tones, "--frequencies", bad_freq, "--output", out), "bf.txt:2"
     )
     hi_freq = tmp_path / "hf.txt"
     hi_freq.write_text("1e12\n")
-    assert_one_line_error(run("probe", tones, "--frequencies", hi_freq, "--output", out), "Nyquist")
+    assert_one_line_error(
+        run_main("probe", tones, "--frequencies", hi_freq, "--output", out), "Nyquist"
+    )
 
 
 def test_bad_scene(tmp_path):
@@ -162,4 +183,4 @@ def test_bad_scene(tmp_path):
     s.write_text(json.dumps({"exposure_s": 1, "sources": [{"type": "dc", "rate_cps": -5}]}))
     assert_one_line_error(run("simulate", s, "--output", tmp_path / "o.npy"), "invalid scene")
     s.write_text("{nope")
-    assert_one_line_error(run("simulate", s, "--output", tmp_path / "o.npy"), "not valid JSON")
+    assert_one_line_error(run_main("simulate", s, "--output", tmp_path / "o.npy"), "not valid JSON")
