@@ -22,7 +22,7 @@ from fluxprobe.probing.cfar import power_threshold
 from fluxprobe.probing.flux import FluxFunction
 from fluxprobe.probing.plan import DEFAULT_STEP_FACTOR
 
-from .metrics import peak_position, pulse_fwhm, rmse
+from .metrics import flux_at, peak_position, pulse_fwhm, rmse
 
 if TYPE_CHECKING:
     from fluxprobe.probing.simulate import Scene
@@ -349,7 +349,7 @@ def _band_flux(ff: FluxFunction, lo: float, hi: float) -> FluxFunction:
 
 def _evaluate(ff, prep: Prepared) -> np.ndarray:
     if isinstance(ff, FluxFunction):
-        return ff.evaluate(prep.times, origin=repr(prep.origin))
+        return flux_at(ff, prep.times, origin=repr(prep.origin))
     return np.asarray(ff(prep.origin + prep.times), dtype=np.float64)  # baselines: callables
 
 
@@ -361,7 +361,7 @@ def _pulse_metrics(ff: FluxFunction, prep: Prepared) -> dict[str, float | None] 
     off = np.linspace(-1e-9, 1e-9, 4001)
     truth = np.asarray(prep.scene.detected_flux(centre + off), dtype=np.float64)
     if isinstance(ff, FluxFunction):
-        y = ff.evaluate(off, origin=repr(centre))
+        y = flux_at(ff, off, origin=repr(centre))
     else:
         y = np.asarray(ff(centre + off), dtype=np.float64)
     out: dict[str, float | None] = {
@@ -398,8 +398,8 @@ def score(ff, prep: Prepared, *, band_window_s: float | None = None) -> dict:
         truth_ff = FluxFunction.from_lines(0.0, prep.truth_lines)
         per = {}
         for lo, hi in zip(case.bands_hz[:-1], case.bands_hz[1:]):
-            e = _band_flux(ff, lo, hi).evaluate(prep.times, origin=repr(prep.origin))
-            t = _band_flux(truth_ff, lo, hi).evaluate(prep.times, origin=repr(prep.origin))
+            e = flux_at(_band_flux(ff, lo, hi), prep.times, origin=repr(prep.origin))
+            t = flux_at(_band_flux(truth_ff, lo, hi), prep.times, origin=repr(prep.origin))
             per[f"{lo:g}-{hi:g}"] = rmse(e, t)
         out["rmse_bands"] = per
     if prep.truth_lines is not None:

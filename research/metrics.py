@@ -12,6 +12,7 @@
 from __future__ import annotations
 
 import math
+from fractions import Fraction
 
 import numpy as np
 
@@ -21,6 +22,7 @@ from fluxprobe.probing.kernel import window_kernel
 __all__ = [
     "band_rmse",
     "bin_centres",
+    "flux_at",
     "flux_rmse",
     "peak_position",
     "psnr",
@@ -57,7 +59,57 @@ def bin_centres(period_s: float, bin_s: float) -> np.ndarray:
     return 0.5 * (starts + stops)
 
 
+def _uniform(t: np.ndarray) -> float | None:
+    """The step of ``t`` if it is a uniform grid to float rounding, else None."""
+    n = t.size
+    step = float(t[-1] - t[0]) / (n - 1)
+    if not step > 0:
+        return None
+    tol = 64.0 * np.finfo(np.float64).eps * float(np.max(np.abs(t)))
+    return step if np.max(np.abs(t[0] + step * np.arange(n) - t)) <= tol else None
+
+
+def flux_at(f, t, *, origin=None) -> np.ndarray:
+    """A :class:`~fluxprobe.probing.flux.FluxFunction` at ``origin + t`` (photons/s).
+
+    Where ``t`` is a uniform grid (to float rounding; a last sample off the grid, as
+    :func:`bin_centres` gives, is evaluated on its own) through ``grid_values``, the NUFFT
+    of the grid: O(K + n log n) instead of ``evaluate``'s O(K·n), equal to it within ~10⁻¹²
+    of ``Σ|a|`` (a 20 001-point grid of 600 components: 0.01 s against 0.1 s).  Elsewhere,
+    and for small problems, ``evaluate``.
+
+    Parameters
+    ----------
+    f : FluxFunction
+    t : float64[n]
+        Offsets (s) from ``origin``.
+    origin : float, Fraction, str or None
+        Exact start time (s), as ``FluxFunction.evaluate`` takes it (default 0).
+    """
+    t = np.asarray(t, dtype=np.float64)
+    n = t.size
+    if t.ndim != 1 or n < 256 or f.frequencies.size * n < 1_000_000:
+        return np.asarray(f.evaluate(t, origin=origin), dtype=np.float64)
+    for m in (n, n - 1):  # the whole grid, or all but a shorter last bin's centre
+        step = _uniform(t[:m])
+        if step is not None:
+            o = (
+                Fraction(0)
+                if origin is None
+                else Fraction(
+                    origin if isinstance(origin, (str, Fraction)) else repr(float(origin))
+                )
+            )
+            y = f.grid_values(o + Fraction(float(t[0])), Fraction(step), m)
+            if m == n:
+                return y
+            return np.concatenate([y, f.evaluate(t[m:], origin=origin)])
+    return np.asarray(f.evaluate(t, origin=origin), dtype=np.float64)
+
+
 def _values(f, t: np.ndarray) -> np.ndarray:
+    if hasattr(f, "grid_values"):
+        return flux_at(f, t)
     if hasattr(f, "evaluate"):
         return np.asarray(f.evaluate(t), dtype=np.float64)
     if callable(f):
