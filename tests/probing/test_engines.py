@@ -26,15 +26,17 @@ def _everything(band_spec, s):
 
 
 @pytest.mark.parametrize(
-    "q, n_exp, spec",
+    "q, n_exp, spec, m",
     [
-        (4e-12, 25_000_000_000, "3e6:3.2e6"),  # 0.1 s at 4 ps
+        # 0.1 s at 4 ps: 33 334 frequencies (the sub-bands and chunks as at 3000); 1500
+        # photons (the exact direct sum costs M·K: 3.7 s of CPU at 3000)
+        (4e-12, 25_000_000_000, "3e6:3.2e6", 1500),
         # an hour at 1 ps probed near 100 GHz (f·τ ≈ 3.6e14 cycles)
-        (1e-12, 3_600_000_000_000_000, "100e9:100.0000000005e9:1.1e-4"),
+        (1e-12, 3_600_000_000_000_000, "100e9:100.0000000005e9:1.1e-4", 3000),
     ],
 )
-def test_nufft_and_opencl_agree_with_the_exact_direct_sum(q, n_exp, spec):
-    s = _stream(3000, n_exp, q=q)
+def test_nufft_and_opencl_agree_with_the_exact_direct_sum(q, n_exp, spec, m):
+    s = _stream(m, n_exp, q=q)
     band = _everything(spec, s)
     assert 1000 < band.count < 300_000
     ref = scan_band(band, NufftSettings(engine="direct"))
