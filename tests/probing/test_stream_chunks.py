@@ -174,16 +174,22 @@ def test_chunked_direct_sums_match_exact_arithmetic():
     assert np.max(np.abs(got - ref)) <= 1e-12 * s.n / s.exposure_s
 
 
+_WHOLE_SCANS: dict[str, list] = {}  # engine -> the unchunked stream's scans (one stream)
+
+
 @given(chunk=CHUNKS, engine=st.sampled_from(["nufft", "direct"]))
 @settings(max_examples=12, deadline=None)
 def test_chunked_band_scans_equal_the_unchunked_scan(chunk, engine):
     """The same grid points kept and detected; coefficients within eps of M/W (nufft: its
-    tolerance per chunk, summed; direct: round-off), the envelope likewise."""
+    tolerance per chunk, summed; direct: round-off), the envelope likewise.  The unchunked
+    scan is the same for every example: computed once per engine."""
     whole, part = _streams(chunk)
     cfg = NufftSettings(engine=engine, eps=1e-9)
     spec = [BandSpec(0.0, 30_000.0)]
-    for bw, bp in zip(resolve_bands(whole, spec), resolve_bands(part, spec)):
-        a, b = scan_band(bw, cfg), scan_band(bp, cfg)
+    if engine not in _WHOLE_SCANS:
+        _WHOLE_SCANS[engine] = [scan_band(bw, cfg) for bw in resolve_bands(whole, spec)]
+    for a, bp in zip(_WHOLE_SCANS[engine], resolve_bands(part, spec), strict=True):
+        b = scan_band(bp, cfg)
         tol = (4e-9 if engine == "nufft" else 1e-12) * M / W
         assert np.array_equal(a.index, b.index)
         assert np.array_equal(a.detected, b.detected)
