@@ -34,6 +34,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from fluxprobe.probing.adaptive import AdaptivePlan, adaptive_fluxrec
+from fluxprobe.probing.nufft import NufftSettings
 from fluxprobe.probing.pipeline import ProbeRequest, run_probe
 from fluxprobe.probing.simulate import scene_from_dict, simulate
 
@@ -72,27 +74,51 @@ def _stream(seed: int, tones):
     )
 
 
+def _probe(stream, req, first: bool):
+    """``run_probe``'s adaptive plan: its report, bands and component frequencies, from
+    ``adaptive_fluxrec`` with the request's plan and settings (the RESULT.json view and its
+    display are not what is counted: 17 % of a stream's CPU); the first stream of each
+    scene is also run through ``run_probe`` and must give the same."""
+    res = adaptive_fluxrec(
+        stream,
+        req.required_fmax_hz(),
+        AdaptivePlan(alpha=req.alpha, allow_aliasing=req.allow_aliasing),
+        settings=NufftSettings(eps=req.eps, precision=req.precision),
+    )
+    rep, bands = res.engine["adaptive"], res.band_stats
+    freqs = [c.frequency for _, c in res.components]
+    if first:
+        r = run_probe(stream, req)
+        assert [c["frequency"] for c in r["components"]] == freqs
+        key = ("fmin", "fmax", "alpha", "n_frequencies", "n_detected")
+        assert [[b[x] for x in key] for b in r["bands"]] == [[b[x] for x in key] for b in bands]
+        assert r["adaptive"]["mode"] == rep["mode"]
+        assert r["adaptive"]["expected_false_lines"] == rep["expected_false_lines"]
+    return rep, bands, freqs
+
+
 @pytest.mark.parametrize("scene", ["noise", "tones"])
 def test_false_lines_do_not_exceed_the_stated_rate(scene):
     tones = TONES if scene == "tones" else ()
     truth = np.array([f for f, _, _ in tones])
-    req = ProbeRequest.build(fmax_hz=FMAX)
+    req = ProbeRequest.build(fmax_hz=FMAX).validate()
     false_lines, stated = 0, 0.0
     refined, stated_refined = 0, 0.0  # above the low band: the refinement bands alone
     for k in range(K):
-        r = run_probe(_stream(50_000 + 1000 * (scene == "tones") + k, tones), req)
-        rep = r["adaptive"]
+        rep, bands, freqs = _probe(
+            _stream(50_000 + 1000 * (scene == "tones") + k, tones), req, k == 0
+        )
         assert rep["mode"] == "adaptive"
         # α = 1/#freqs per stage: about one false line per line-reporting stage
         assert 0.5 < rep["expected_false_lines"] < 3.5
         stated += rep["expected_false_lines"]
         low = rep["low_band"]
-        above = [b for b in r["bands"] if b["fmin"] > low]
+        above = [b for b in bands if b["fmin"] > low]
         stated_refined += sum(b["alpha"] * b["n_frequencies"] for b in above)
-        for c in r["components"]:
-            if truth.size == 0 or np.min(np.abs(truth - c["frequency"])) > 8 / W:
+        for f in freqs:
+            if truth.size == 0 or np.min(np.abs(truth - f)) > 8 / W:
                 false_lines += 1
-                refined += c["frequency"] > low
+                refined += f > low
     assert false_lines <= stats.poisson.isf(FAIL, stated), (false_lines, stated)
     # the refinement bands sit on coarse detections; their lines are confirmed by the
     # photons after the coarse window (without that, ≈ 3× their α was measured)
