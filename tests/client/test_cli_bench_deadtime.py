@@ -7,6 +7,8 @@ import sys
 import numpy as np
 import pytest
 
+from .test_cli_probe import run_main
+
 
 def run(*args, timeout=300):
     return subprocess.run(
@@ -48,11 +50,12 @@ def test_probe_dead_time_compensates_amplitudes(tmp_path):
     sf = tmp_path / "s.json"
     sf.write_text(json.dumps(scene))
     st = tmp_path / "s.npy"
-    assert run("simulate", sf, "--output", st).returncode == 0
+    assert run_main("simulate", sf, "--output", st).returncode == 0
     out = {}
-    for tag, extra in (("raw", []), ("comp", ["--dead-time", "250e-9"])):
+    # the compensated probe in a real process; the other commands in this one (run_main)
+    for tag, extra, runner in (("raw", [], run_main), ("comp", ["--dead-time", "250e-9"], run)):
         r = tmp_path / f"{tag}.json"
-        p = run("probe", st, "--band", "1e3:1e5", "--output", r, "-q", *extra)
+        p = runner("probe", st, "--band", "1e3:1e5", "--output", r, "-q", *extra)
         assert p.returncode == 0, p.stderr
         out[tag] = json.loads(r.read_text())
     comp = out["comp"]
@@ -69,7 +72,7 @@ def test_probe_dead_time_compensates_amplitudes(tmp_path):
     ff = tmp_path / "f.txt"
     ff.write_text("20000\n0\n")
     r = tmp_path / "o.json"
-    p = run("probe", st, "--frequencies", ff, "--dead-time", "250e-9", "--output", r, "-q")
+    p = run_main("probe", st, "--frequencies", ff, "--dead-time", "250e-9", "--output", r, "-q")
     assert p.returncode == 0, p.stderr
     o = json.loads(r.read_text())
     # 0 Hz is the dc term (compensated), not a component
