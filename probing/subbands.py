@@ -76,6 +76,20 @@ def scratch(name: str, n: int, dtype) -> np.ndarray:
     return buf[:n]
 
 
+def _with_neighbours(hit: np.ndarray, m: int, valid: int) -> np.ndarray:
+    """The sorted indices within ``m`` of a hit, clipped to ``[0, valid)``: by ``np.unique``
+    of the offsets when hits are sparse (the usual case), by a mask when they are dense
+    (α near 1, as benchmarks and accuracy tests scan: unique's sort was 1 s of the 9 s of
+    ``bench --quick``).  The same array either way."""
+    offsets = np.arange(-m, m + 1)
+    if hit.size * offsets.size < valid // 16:
+        return np.unique(np.clip((hit[:, None] + offsets[None, :]).ravel(), 0, valid - 1))
+    mask = np.zeros(valid, dtype=np.bool_)
+    for o in offsets.tolist():
+        mask[np.clip(hit + o, 0, valid - 1)] = True
+    return np.flatnonzero(mask)
+
+
 class SubbandPost:
     """Per-sub-band post-processing shared by the engines: DC lobe, CFAR, envelope."""
 
@@ -120,10 +134,7 @@ class SubbandPost:
             pc = p[cand]
             hit = cand[pc.real * pc.real + pc.imag * pc.imag >= self.thr]
             if hit.size:
-                m = self.margin
-                keep = np.unique(
-                    np.clip((hit[:, None] + np.arange(-m, m + 1)[None, :]).ravel(), 0, valid - 1)
-                )
+                keep = _with_neighbours(hit, self.margin, valid)
                 pk = p[keep]
                 self.idx.append(k0 + keep)
                 self.coef.append(pk)
