@@ -26,6 +26,7 @@ from fluxprobe.probing.deadtime import (
 )
 from fluxprobe.probing.direct import probe
 from fluxprobe.probing.plan import parse_band
+from fluxprobe.probing.reprobe import probe_many
 from fluxprobe.probing.scan import fluxrec
 from fluxprobe.probing.simulate import scene_from_dict, simulate
 from fluxprobe.probing.stream import Stream
@@ -379,7 +380,9 @@ def test_renewal_fano_factor_gives_the_null_variance_under_dead_time():
     )
     fano = renewal_fano_factor(s)
     assert fano == pytest.approx(1 / (1 + rate * D) ** 2, rel=0.1)
-    p = probe(s, np.arange(1, 2001) * 100.0)  # 2000 null frequencies, f·d ≤ 0.05
+    # 2000 null frequencies, f·d ≤ 0.05, by the batched re-probe (within 1e-12 of the exact
+    # direct sum, tests/probing/test_reprobe.py; 0.03 s against its 3 s)
+    p = probe_many(s, np.arange(1, 2001) * 100.0)
     ratio = np.mean(np.abs(p) ** 2) / (fano * s.n / s.exposure_s**2)
     assert ratio == pytest.approx(1.0, abs=0.1)  # mean of 2000 exponentials: σ ≈ 2%
     # without dead time the factor is 1, however modulated the flux
