@@ -29,7 +29,6 @@ lines (:func:`probing.components.extract_components`'s ``reprobe``); frequencies
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass
 from fractions import Fraction
 
@@ -182,7 +181,10 @@ def comb_coefficients(
         dtype="complex128",
         upsampfac=2.0,
         modeord=0,
-        nthreads=nthreads or os.cpu_count() or 1,
+        # None: OpenMP's own default (OMP_NUM_THREADS, else every core), as in finufft;
+        # a fixed os.cpu_count() overrode OMP_NUM_THREADS=1 and spun idle threads in each
+        # process of a parallel test run (pytest-xdist) or a batch of probes
+        nthreads=nthreads or 0,
     )
     plan.setpts(x)
     vals = np.empty((big_l, n_modes), dtype=np.complex128)
