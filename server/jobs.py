@@ -59,6 +59,7 @@ from .jobstore import JobStore
 
 if TYPE_CHECKING:
     from distributed import Client as DaskClient
+    from distributed import Event, Variable
     from distributed.deploy.cluster import Cluster
 
     from .cluster import WorkerGate
