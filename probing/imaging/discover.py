@@ -43,8 +43,10 @@ from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from fractions import Fraction
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from fluxprobe.errors import InputError, PlanError
 
@@ -101,7 +103,7 @@ class PooledSpectrum:
 def _hann_mean(n: float, window_s: float, f: np.ndarray) -> np.ndarray:
     """E Σ w_m e^{−2πi f t_m} of a constant rate n/W, Hann w(t) = sin²(πt/W)."""
 
-    def g(nu):  # ∫_0^W e^{−2πiνt} dt / W
+    def g(nu: np.ndarray) -> np.ndarray:  # ∫_0^W e^{−2πiνt} dt / W
         x = 2j * np.pi * nu * window_s
         out = np.ones_like(x)
         nz = np.abs(x) > 1e-12
@@ -111,7 +113,9 @@ def _hann_mean(n: float, window_s: float, f: np.ndarray) -> np.ndarray:
     return n * (0.5 * g(f) - 0.25 * g(f - 1 / window_s) - 0.25 * g(f + 1 / window_s))
 
 
-def _weights(t: np.ndarray, dwell_ticks: int, oversample: int, shift: int | None):
+def _weights(
+    t: np.ndarray, dwell_ticks: int, oversample: int, shift: int | None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per photon: Hann weight ``w``, NUFFT point ``x = 2π·(t mod L·D)/(L·D)`` and the
     weight rotated to mode ``shift`` exactly (integer phase words; None: not rotated)."""
     ld = int(oversample) * int(dwell_ticks)
@@ -143,10 +147,10 @@ def _mulmod(a: int, b: np.ndarray, m: int) -> np.ndarray:
 
 
 def pooled_spectrum(
-    pixel_ticks,
+    pixel_ticks: Sequence[npt.ArrayLike],
     *,
     dwell_ticks: int,
-    resolution_s,
+    resolution_s: float | Fraction | str,
     f_lo_hz: float,
     f_hi_hz: float,
     oversample: int = OVERSAMPLE,
@@ -210,7 +214,7 @@ def pooled_spectrum(
         bounds = np.concatenate([[0], np.cumsum(sizes)])
         parts = [slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:])]
 
-    def one(i):
+    def one(i: int) -> np.ndarray:
         if big:
             w, x, c = _weights(sel[i], d, oversample, shift)
         else:
@@ -326,7 +330,9 @@ def is_harmonic(
     return False
 
 
-def _fit_comb(lines: np.ndarray, tol: float, min_harmonics: int, f_min: float):
+def _fit_comb(
+    lines: np.ndarray, tol: float, min_harmonics: int, f_min: float
+) -> list[tuple[float, float, int]]:
     """Fundamentals ``(F, σ_F, k_seen)`` of combs among ``lines`` (least squares over the
     matched harmonics; σ from a line precision of tol/10)."""
 
@@ -390,7 +396,15 @@ class _Discovery:
     """One :func:`discover_set` run: the pixels, the windows of both passes, and what the
     passes accept, reject and record."""
 
-    def __init__(self, pixel_ticks, resolution_s, dwell_ticks: int, plan, counts, pixels):
+    def __init__(
+        self,
+        pixel_ticks: Sequence[npt.ArrayLike],
+        resolution_s: float | Fraction | str,
+        dwell_ticks: int,
+        plan: DiscoveryPlan,
+        counts: npt.ArrayLike | None,
+        pixels: Sequence[int] | None,
+    ) -> None:
         self.t_start = time.perf_counter()
         self.plan = plan
         fmax_hz = plan.fmax_hz
@@ -520,7 +534,7 @@ class _Discovery:
             if is_harmonic(f0, w_c, accepted, plan.cross_orders):
                 rejected.append({"frequency_hz": f0, "pass": "coarse", "why": "harmonic"})
                 continue
-            entry = {"frequency_hz": f0, "sigma_hz": s0, "harmonics_seen": kseen,
+            entry: dict[str, Any] = {"frequency_hz": f0, "sigma_hz": s0, "harmonics_seen": kseen,
                      "pass": "coarse", "comb_pixels": [self.ids[i] for i in fast_ids]}  # fmt: skip
             if streams is None:
                 streams = [Stream(self.ticks[i], q, d * q) for i in fast_ids]
@@ -577,13 +591,13 @@ class _Discovery:
 
 
 def discover_set(
-    pixel_ticks,
+    pixel_ticks: Sequence[npt.ArrayLike],
     *,
-    resolution_s,
+    resolution_s: float | Fraction | str,
     dwell_ticks: int,
     plan: DiscoveryPlan,
-    counts=None,
-    pixels=None,
+    counts: npt.ArrayLike | None = None,
+    pixels: Sequence[int] | None = None,
 ) -> FrequencySet:
     """The shared set found from the scan (module docstring), expanded to the lattice.
 

@@ -20,11 +20,13 @@ frequency, the reference), ``"opencl"`` (the multi-pixel direct-sum kernel of
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from fractions import Fraction
 
 import numpy as np
+import numpy.typing as npt
 
 from fluxprobe.errors import InputError
 
@@ -142,7 +144,13 @@ def _plans(blocks: list[_Block], eps: float) -> list:
     return plans
 
 
-def _lattice_pixel(ticks, lattice, hi, lo, w, k) -> np.ndarray:
+#: (fundamental words (hi, lo), blocks, their finufft plans, the rows probed directly)
+_Lattice = tuple[list[tuple[np.ndarray, np.ndarray]], list[_Block], list, np.ndarray]
+
+
+def _lattice_pixel(
+    ticks: np.ndarray, lattice: _Lattice, hi: np.ndarray, lo: np.ndarray, w: float, k: int
+) -> np.ndarray:
     """One pixel's coefficients: the lattice blocks by NUFFT, the rest by direct sums;
     ``lattice`` is ``(fundamental words, blocks, their plans, direct rows)``."""
     fund_words, blocks, plans, direct_rows = lattice
@@ -193,7 +201,15 @@ class PixelEngine:
     workers: int = 1
 
 
-def _probe_opencl(pix, counts, w, hi, lo, coef, info) -> None:
+def _probe_opencl(
+    pix: list[np.ndarray],
+    counts: np.ndarray,
+    w: float,
+    hi: np.ndarray,
+    lo: np.ndarray,
+    coef: np.ndarray,
+    info: dict,
+) -> None:
     require_opencl("engine opencl")  # asked for explicitly: no silent numpy fallback
     eng = OpenCLEngine()
     offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
@@ -202,7 +218,16 @@ def _probe_opencl(pix, counts, w, hi, lo, coef, info) -> None:
     info["device"] = eng.describe() if hasattr(eng, "describe") else type(eng).__name__
 
 
-def _probe_numpy(pix, fset, q, w, engine: PixelEngine, coef, info, progress) -> None:
+def _probe_numpy(
+    pix: list[np.ndarray],
+    fset: FrequencySet,
+    q: Fraction,
+    w: float,
+    engine: PixelEngine,
+    coef: np.ndarray,
+    info: dict,
+    progress: Callable[[int, int], None] | None,
+) -> None:
     """The lattice (NUFFT blocks) or direct engine, the pixels shared by threads."""
     n_pix, k = len(pix), fset.size
     hi, lo = cycles_words(fset.frequencies, q)
@@ -213,7 +238,7 @@ def _probe_numpy(pix, fset, q, w, engine: PixelEngine, coef, info, progress) -> 
         info["direct_frequencies"] = int(direct_rows.size)
     done = [0]
 
-    def run(chunk) -> None:  # one worker: its own finufft plans
+    def run(chunk: Iterable[int]) -> None:  # one worker: its own finufft plans
         if engine.name == "lattice":
             lattice = (fund_words, blocks, _plans(blocks, engine.eps), direct_rows)
         else:
@@ -240,14 +265,14 @@ def _probe_numpy(pix, fset, q, w, engine: PixelEngine, coef, info, progress) -> 
 
 
 def probe_pixels(
-    pixel_ticks,
+    pixel_ticks: Sequence[npt.ArrayLike],
     fset: FrequencySet,
     *,
-    resolution_s,
+    resolution_s: float | Fraction | str,
     window_s: float | Fraction | str,
-    origins=None,
+    origins: npt.ArrayLike | None = None,
     engine: PixelEngine | None = None,
-    progress=None,
+    progress: Callable[[int, int], None] | None = None,
     window_offset: bool = True,
 ) -> PixelCoefficients:
     """Probe every pixel at the shared set (see the module docstring).

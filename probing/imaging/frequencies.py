@@ -16,8 +16,11 @@ lattice with one multi-dimensional NUFFT per pixel; frequencies that no fundamen
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
+import numpy.typing as npt
 
 from fluxprobe.errors import InputError, PlanError
 
@@ -27,16 +30,20 @@ from .discover import is_harmonic
 from .engine import probe_pixels
 from .fset import MAX_SET, FrequencySet, expand_lattice, parabolic_peak
 
+if TYPE_CHECKING:
+    from ..plan import BandSpec
+    from ..stream import Stream
+
 __all__ = ["FrequencySet", "expand_lattice", "discover_frequencies", "MAX_SET", "parabolic_peak"]
 
 
 def discover_frequencies(
-    streams,
-    pixels,
+    streams: Sequence[Stream],
+    pixels: Sequence[int],
     *,
     fmax_hz: float | None = None,
-    bands=None,
-    harmonic_max_hz=None,
+    bands: Sequence[BandSpec] | None = None,
+    harmonic_max_hz: npt.ArrayLike | None = None,
     cross_orders: int = 2,
     min_harmonics: int = 3,
     alpha: float | None = None,
@@ -105,7 +112,13 @@ def discover_frequencies(
     return fset
 
 
-def _scan_pixels(streams, pixels, fmax_hz, bands, alpha):
+def _scan_pixels(
+    streams: Sequence[Stream],
+    pixels: Sequence[int],
+    fmax_hz: float | None,
+    bands: Sequence[BandSpec] | None,
+    alpha: float | None,
+) -> tuple[list[tuple[float, float]], list[dict], float]:
     """Lines of every discovery pixel, adaptive to ``fmax_hz`` and/or on ``bands``:
     ``([(frequency, tolerance)], provenance records, highest frequency scanned)``."""
     found: list[tuple[float, float]] = []  # (frequency, tolerance)
@@ -137,7 +150,9 @@ def _scan_pixels(streams, pixels, fmax_hz, bands, alpha):
     return found, record, top
 
 
-def _refined_fundamentals(fund, tol: float, streams, cross_orders: int) -> np.ndarray:
+def _refined_fundamentals(
+    fund: list[tuple[float, int]], tol: float, streams: Sequence[Stream], cross_orders: int
+) -> np.ndarray:
     """The independent fundamentals, refined on the first stream, fastest first; never a
     harmonic (or side line) of a slower accepted one (:func:`discover.is_harmonic`: within
     1/W + 4·k·σ of k·F, σ = tol/10 for a refined fundamental)."""
@@ -170,7 +185,7 @@ def _explained(f: float, accepted: list[tuple[float, int]], tol: float, cross: i
     return False
 
 
-def _independent(fund, tol: float, cross: int) -> list[float]:
+def _independent(fund: list[tuple[float, int]], tol: float, cross: int) -> list[float]:
     """At most 3 fundamentals, the longest combs first, none a combination of the others
     (a side line ``F_laser − F_fan`` is a comb too, but not a new fundamental)."""
     accepted: list[tuple[float, int]] = []
@@ -182,7 +197,7 @@ def _independent(fund, tol: float, cross: int) -> list[float]:
     return [f for f, _ in accepted]
 
 
-def refine_fundamental(stream, f0_hz: float, span_hz: float, *, k_max: int = 1024) -> float:
+def refine_fundamental(stream: Stream, f0_hz: float, span_hz: float, *, k_max: int = 1024) -> float:
     """Refine a fundamental by maximising its comb power ``Σ_{n≤k} |p(n·F)|²`` (exact
     probing sums, one 1-D lattice NUFFT per trial) over ``F ∈ f0 ± span``, with the comb
     lengthened k = 8, 32, 128, … ≤ k_max and the span narrowed to 1/(W·k) at each stage,

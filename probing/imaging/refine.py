@@ -21,6 +21,9 @@ probing sum (one 1-D lattice NUFFT per pixel, 128-bit phase words).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from fractions import Fraction
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -28,6 +31,10 @@ from fluxprobe.errors import InputError
 
 from .engine import PixelEngine, probe_pixels
 from .fset import FrequencySet, parabolic_peak
+
+if TYPE_CHECKING:
+    from ..stream import Stream
+    from .engine import PixelCoefficients
 
 __all__ = ["refine_fundamental_joint", "refine_set", "comb_significance"]
 
@@ -37,7 +44,9 @@ SIGMA = 4.0
 PRUNE_SIGMA = 2.0
 
 
-def _comb_power(ticks, f: float, k: int, q, w: float, engine: str) -> np.ndarray:
+def _comb_power(
+    ticks: Sequence[np.ndarray], f: float, k: int, q: Fraction, w: float, engine: str
+) -> np.ndarray:
     """float64[P, k]: ``|p_p(n·f)|²·W²/N_p``, n = 1…k."""
 
     fs = FrequencySet(np.array([f]), np.arange(1, k + 1)[:, None], f * np.arange(1, k + 1))
@@ -47,7 +56,7 @@ def _comb_power(ticks, f: float, k: int, q, w: float, engine: str) -> np.ndarray
     return _normalised(c, fs, w)
 
 
-def _normalised(c, fs: FrequencySet, w: float) -> np.ndarray:
+def _normalised(c: PixelCoefficients, fs: FrequencySet, w: float) -> np.ndarray:
     """``|p − leak|²·W²/N`` per pixel and frequency: ``leak = (N/W)·(1 − e^{−2πifW})/(2πifW)``
     is the rectangular window's transform of the mean rate, which would otherwise leak into
     every frequency with f·W not whole (as 1/f²) and differently on and off the comb."""
@@ -57,7 +66,9 @@ def _normalised(c, fs: FrequencySet, w: float) -> np.ndarray:
     return np.abs(c.coefficients - leak) ** 2 * (w**2 / n[:, None])
 
 
-def _off_power(ticks, f: float, k: int, q, w: float, engine: str) -> np.ndarray:
+def _off_power(
+    ticks: Sequence[np.ndarray], f: float, k: int, q: Fraction, w: float, engine: str
+) -> np.ndarray:
     """float64[P, k]: the same normalised power midway between the comb's lines,
     ``(n − ½)·f``, n = 1…k: the noise floor beside each harmonic, measured (a dead-time
     limited detector's floor lies below ``N/W²`` under ~1/dead time)."""
@@ -78,7 +89,7 @@ def _excess(on: np.ndarray, off: np.ndarray) -> float:
     return (float(on.sum()) - float(off.sum())) / (math.sqrt(2 * max(m, 1)) * floor)
 
 
-def _common(streams) -> tuple[list, object, float, float]:
+def _common(streams: Sequence[Stream]) -> tuple[list[np.ndarray], Fraction, float, float]:
     if not streams:
         raise InputError("refinement needs at least one pixel stream")
     q, w = streams[0].resolution, streams[0].exposure_s
@@ -88,7 +99,9 @@ def _common(streams) -> tuple[list, object, float, float]:
     return [s.ticks for s in streams], q, float(w), float(streams[0].nyquist_hz)
 
 
-def comb_significance(streams, f0_hz: float, k: int, *, engine: str = "lattice") -> np.ndarray:
+def comb_significance(
+    streams: Sequence[Stream], f0_hz: float, k: int, *, engine: str = "lattice"
+) -> np.ndarray:
     """float64[P]: each pixel's comb excess in σ (:func:`_excess`: the power at the first
     ``k`` harmonics of ``f0_hz`` against the floor midway between them)."""
     ticks, q, w, nyq = _common(streams)
@@ -99,7 +112,12 @@ def comb_significance(streams, f0_hz: float, k: int, *, engine: str = "lattice")
 
 
 def refine_fundamental_joint(
-    streams, f0_hz: float, span_hz: float, *, k_max: int = 1024, engine: str = "lattice"
+    streams: Sequence[Stream],
+    f0_hz: float,
+    span_hz: float,
+    *,
+    k_max: int = 1024,
+    engine: str = "lattice",
 ) -> tuple[float, dict]:
     """Maximise the joint comb power ``S(F)`` (module docstring) over ``F ∈ f0 ± span``.
 
@@ -170,8 +188,8 @@ def refine_fundamental_joint(
 
 def refine_set(
     fset: FrequencySet,
-    streams,
-    pixels,
+    streams: Sequence[Stream],
+    pixels: Sequence[int],
     *,
     k_select: int = 32,
     k_max: int = 1024,
