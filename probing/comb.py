@@ -33,6 +33,7 @@ from dataclasses import dataclass
 from fractions import Fraction
 
 import numpy as np
+import numpy.typing as npt
 
 from fluxprobe.errors import InputError
 
@@ -92,7 +93,7 @@ class CombCoefficients:
     def n_terms(self) -> int:
         return int(self.cheb.shape[0])
 
-    def evaluate(self, k, eps_hz) -> np.ndarray:
+    def evaluate(self, k: npt.ArrayLike, eps_hz: npt.ArrayLike) -> np.ndarray:
         """``p(k·f₀ + b₀ + ε)`` (photons/s) for arrays of harmonics k and offsets ε."""
         k = np.asarray(k, dtype=np.int64)
         e = np.asarray(eps_hz, dtype=np.float64)
@@ -106,7 +107,7 @@ class CombCoefficients:
         w = float(self.window.exposure_ticks * self.window.resolution)
         return (np.exp(-1j * np.pi * e.ravel() * w) * g).reshape(k.shape)
 
-    def split(self, f_hz) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def split(self, f_hz: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Harmonic index, offset ε (Hz, exact to float64) and in-range mask of frequencies."""
         f = np.atleast_1d(np.asarray(f_hz, dtype=np.float64))
         ks = np.empty(f.size, dtype=np.int64)
@@ -119,7 +120,7 @@ class CombCoefficients:
         ok = (ks >= self.k_lo) & (ks <= self.k_hi) & (np.abs(es) <= self.d_hz)
         return ks, es, ok
 
-    def probe(self, f_hz) -> np.ndarray:
+    def probe(self, f_hz: npt.ArrayLike) -> np.ndarray:
         """``p_f`` at arbitrary frequencies: the interpolant where it applies, else the exact
         direct sum (the DC lobe is *not* removed)."""
         f = np.atleast_1d(np.asarray(f_hz, dtype=np.float64))
@@ -134,12 +135,12 @@ class CombCoefficients:
 
 def comb_coefficients(
     window: Stream,
-    f0_hz,
+    f0_hz: float | Fraction | str,
     *,
     k_lo: int,
     k_hi: int,
     d_hz: float,
-    b0_hz=0.0,
+    b0_hz: float | Fraction | str = 0.0,
     tol: float = 1e-13,
     eps: float = 1e-12,
     nthreads: int | None = None,

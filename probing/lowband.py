@@ -61,8 +61,8 @@ from fractions import Fraction
 import numpy as np
 
 from .phase import cycles_word, phase_words, split_word, word_to_radians
-from .plan import DC_GUARD_BINS
-from .stream import map_halves
+from .plan import DC_GUARD_BINS, Band, BandSpec
+from .stream import Stream, map_halves
 from .tolerance import achievable
 
 __all__ = [
@@ -78,7 +78,7 @@ __all__ = [
 LOCAL_BINS = 24
 
 
-def near_dc(band, w: float) -> bool:
+def near_dc(band: Band, w: float) -> bool:
     """Whether ``band`` belongs to a user band that starts near DC (the low band).
 
     ``w`` is the window (s)."""
@@ -86,7 +86,7 @@ def near_dc(band, w: float) -> bool:
     return spec is not None and float(spec.fmin_hz) * w < DC_GUARD_BINS
 
 
-def fejer_weights(f_hz: np.ndarray, spec, w: float) -> np.ndarray:
+def fejer_weights(f_hz: np.ndarray, spec: BandSpec, w: float) -> np.ndarray:
     """Fejér weights ``max(0, 1 − f/(f_c + 1/W))`` of continuum coefficients.
 
     Parameters
@@ -158,7 +158,7 @@ GRID_MAX_MODES = 1 << 22
 GRID_EPS = 1e-12
 
 
-def grid_probe_stream(window, grids: list[np.ndarray]) -> list[np.ndarray]:
+def grid_probe_stream(window: Stream, grids: list[np.ndarray]) -> list[np.ndarray]:
     """:func:`grid_probe` of every grid in ``grids`` on a window: ``(1/W)Σ_j e^{−2πi m
     t_j/W}``, by type-1 NUFFTs over the photons chunk by chunk (the sums are linear in the
     photons), so time is ~M·w + n log n rather than M·n and memory that of one chunk.
@@ -200,7 +200,9 @@ def grid_probe_stream(window, grids: list[np.ndarray]) -> list[np.ndarray]:
         mc = lo_m + b // 2  # mode k = 0 ↔ m = mc; index of m: m − lo_m
         c_hi, c_lo = split_word(mc * step)
 
-        def part(a: int, z: int, b=b, c_hi=c_hi, c_lo=c_lo) -> np.ndarray:
+        def part(
+            a: int, z: int, b: int = b, c_hi: np.uint64 = c_hi, c_lo: np.uint64 = c_lo
+        ) -> np.ndarray:
             total = np.zeros(b, np.complex128)
             for _, ticks in window.chunks(a, z):
                 x = word_to_radians(phase_words(ticks, s_hi, s_lo))

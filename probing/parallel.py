@@ -22,14 +22,16 @@ from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 
 from fluxprobe.errors import Cancelled, InputError
 
-from .nufft import scan_chunk
+from .nufft import NufftSettings, scan_chunk
+from .plan import Band
+from .subbands import ChunkScan
 
 __all__ = ["ThreadExecutor", "DaskExecutor", "make_executor"]
 
 log = logging.getLogger(__name__)
 
 
-def _chunk_task(band, settings, s0, s1):
+def _chunk_task(band: Band, settings: NufftSettings, s0: int, s1: int) -> ChunkScan:
     return scan_chunk(band, settings, s0, s1)
 
 
@@ -43,8 +45,13 @@ class ThreadExecutor:
         return {"executor": "threads", "workers": self.workers}
 
     def run_chunks(
-        self, band, settings, chunks, *, should_stop: Callable[[], bool] | None = None
-    ) -> Iterator:
+        self,
+        band: Band,
+        settings: NufftSettings,
+        chunks: list[tuple[int, int]],
+        *,
+        should_stop: Callable[[], bool] | None = None,
+    ) -> Iterator[ChunkScan]:
         if self.workers == 1 or len(chunks) == 1:
             for s0, s1 in chunks:
                 if should_stop is not None and should_stop():
@@ -52,7 +59,7 @@ class ThreadExecutor:
                 yield _chunk_task(band, settings, s0, s1)
             return
         pool = ThreadPoolExecutor(max_workers=self.workers, thread_name_prefix="fluxprobe-scan")
-        pending: set[Future[object]] = set()
+        pending: set[Future[ChunkScan]] = set()
         todo = list(chunks)
         try:
             while todo or pending:
@@ -143,7 +150,14 @@ class DaskExecutor:
             "threads": int(sum(w.get("nthreads", 0) for w in workers.values())),
         }
 
-    def run_chunks(self, band, settings, chunks, *, should_stop=None) -> Iterator:
+    def run_chunks(
+        self,
+        band: Band,
+        settings: NufftSettings,
+        chunks: list[tuple[int, int]],
+        *,
+        should_stop: Callable[[], bool] | None = None,
+    ) -> Iterator[ChunkScan]:
         from distributed import as_completed  # deferred: heavy (Dask distributed)
 
         band_f = self.client.scatter(band, broadcast=True, hash=False)

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from fractions import Fraction
 
 import numpy as np
+import numpy.typing as npt
 
 from fluxprobe.errors import InputError
 
@@ -75,10 +76,10 @@ class TcspcHistogram:
 
 
 def tcspc_histogram(
-    ticks,
-    sync_ticks,
-    resolution_s,
-    period_s,
+    ticks: npt.ArrayLike,
+    sync_ticks: npt.ArrayLike,
+    resolution_s: float | Fraction | str,
+    period_s: float | Fraction | str,
     n_bins: int,
 ) -> TcspcHistogram:
     """Fold photons onto the laser period, each against the sync edge before it.

@@ -36,6 +36,7 @@ import math
 import os
 import threading
 import warnings
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
@@ -69,7 +70,7 @@ def _bucket(n: int) -> int:
 
 
 @contextlib.contextmanager
-def _quiet_stderr():
+def _quiet_stderr() -> Iterator[None]:
     """finufft's C++ prints its refusal on fd 2; a probe's refusals are expected, not news."""
     try:
         saved = os.dup(2)
@@ -127,7 +128,9 @@ def _accepts3(eps: float, single: bool, x_half: float, s_half: float) -> bool:
     return True
 
 
-def _bisect(accepts, lo_exp: float, hi_exp: float, steps: int = 14) -> float:
+def _bisect(
+    accepts: Callable[[float], bool], lo_exp: float, hi_exp: float, steps: int = 14
+) -> float:
     """Smallest ``10^e`` in ``[10^lo, 10^hi]`` that ``accepts`` (``10^hi`` if none below)."""
     if accepts(10.0**lo_exp):
         return 10.0**lo_exp
@@ -140,7 +143,7 @@ def _bisect(accepts, lo_exp: float, hi_exp: float, steps: int = 14) -> float:
     return 10.0**hi_exp
 
 
-def _confirm(accepts, guess: float, eps_m: float) -> float:
+def _confirm(accepts: Callable[[float], bool], guess: float, eps_m: float) -> float:
     """From ``guess``, the real shape's floor to within a factor 1.5: raised by factors of
     1.5 until the shape accepts it (at most 0.5), else lowered while it still does (the
     floor may grow more slowly than the shape)."""
@@ -158,7 +161,7 @@ def _confirm(accepts, guess: float, eps_m: float) -> float:
     return eps
 
 
-def _measured(key: tuple, size: int, accepts, eps_m: float) -> float:
+def _measured(key: tuple, size: int, accepts: Callable[[float, int], bool], eps_m: float) -> float:
     """The floor of a transform kind whose floor grows with ``size`` (a power of two): bisect
     on ``min(size, _SMALL)``, scale linearly (the rounding of phases grows with the grid),
     and confirm (to a factor 1.5) on ``size`` itself."""
@@ -176,7 +179,9 @@ def _measured(key: tuple, size: int, accepts, eps_m: float) -> float:
         return _cache[key]
 
 
-def floor(n_modes: int | tuple[int, ...], precision: str = "double", upsampfac: float = 0.0):
+def floor(
+    n_modes: int | tuple[int, ...], precision: str = "double", upsampfac: float = 0.0
+) -> float:
     """Smallest tolerance the installed finufft accepts for a type-1/2 transform.
 
     Parameters
@@ -230,6 +235,6 @@ def achievable(
     return max(float(eps), MARGIN * floor(n_modes, precision, upsampfac))
 
 
-def achievable_type3(eps: float, x_half: float, s_half: float, precision: str = "double"):
+def achievable_type3(eps: float, x_half: float, s_half: float, precision: str = "double") -> float:
     """``max(eps, MARGIN·floor_type3)`` for a 1-D type-3 transform of these extents."""
     return max(float(eps), MARGIN * floor_type3(x_half, s_half, precision))

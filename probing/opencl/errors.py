@@ -13,6 +13,8 @@ numbered kernel source) is on the exception as attributes and goes to the log.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 from fluxprobe.errors import FluxprobeError
 
 __all__ = ["KernelBuildError", "OpenCLError", "OpenCLUnavailable"]
@@ -39,7 +41,9 @@ class KernelBuildError(OpenCLError):
         The build options.
     """
 
-    def __init__(self, message: str, *, build_log: str, numbered_source: str, options) -> None:
+    def __init__(
+        self, message: str, *, build_log: str, numbered_source: str, options: Iterable[str]
+    ) -> None:
         super().__init__(message)
         self.build_log = build_log
         self.numbered_source = numbered_source

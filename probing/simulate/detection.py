@@ -83,7 +83,15 @@ def detect(
     return _with_afterpulses(t, duration_s, d, p_afterpulse, afterpulse_delay_s, rng, st)
 
 
-def _with_afterpulses(t, duration_s, d, p, tau, rng, st: DetectorState) -> np.ndarray:
+def _with_afterpulses(
+    t: np.ndarray,
+    duration_s: float,
+    d: float,
+    p: float,
+    tau: float,
+    rng: np.random.Generator,
+    st: DetectorState,
+) -> np.ndarray:
     n = t.size
     keep = apply_dead_time(t, d) if (d > 0 and n) else np.ones(n, bool)
     chain = np.flatnonzero(keep)

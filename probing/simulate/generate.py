@@ -21,6 +21,7 @@ exposure.  A scene whose whole exposure fits one segment is generated in one pie
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from fractions import Fraction
 
 import numpy as np
@@ -124,7 +125,7 @@ class StreamGenerator:
 
 
 def generate_segment(
-    sources,
+    sources: Iterable[Source],
     scene: Scene,
     duration_s: float,
     start_tick: int,
