@@ -65,7 +65,9 @@ def telegraph_source(
     return PiecewiseSource(np.array(knots), np.array(vals), linear=False, periodic=False)
 
 
-def _drift_values(n: int, span_s: float, exponent: float, fmin: float, fmax: float, rng):
+def _drift_values(
+    n: int, span_s: float, exponent: float, fmin: float, fmax: float, rng: np.random.Generator
+) -> np.ndarray:
     """Zero-mean, unit-rms samples of a 1/f^β Gaussian process at n equally spaced times."""
     m = 4 * n  # synthesise on a longer circle so the samples are not periodic
     dt = span_s / max(n - 1, 1)
@@ -99,7 +101,7 @@ def drift_source(
     return PiecewiseSource(t, v, linear=True, periodic=False)
 
 
-def window_transform(src: PiecewiseSource, freqs_hz, window_s: float) -> np.ndarray:
+def window_transform(src: PiecewiseSource, freqs_hz: ArrayLike, window_s: float) -> np.ndarray:
     """``(1/W)∫_0^W φ(t) e^{−2πift} dt`` of a one-shot piecewise flux (offset 0), exactly.
 
     Parameters
@@ -188,7 +190,9 @@ class WanderingSource:
     def rate_bound_cps(self) -> float:
         return self._copies * self.inner.rate_bound_cps
 
-    def window_coefficients(self, freqs_hz, window_s: float, fmax_hz: float) -> np.ndarray:
+    def window_coefficients(
+        self, freqs_hz: ArrayLike, window_s: float, fmax_hz: float
+    ) -> np.ndarray:
         """Exact ``(1/W)∫_0^W e(t)φ_inner(t)e^{−2πift} dt`` at the given frequencies:
         ``Σ_m z_m·Ê(f − ν_m)`` over the inner lines ``z_m e^{2πiν_m t}`` (both signs, and
         DC) with ``ν_m ≤ fmax_hz``."""

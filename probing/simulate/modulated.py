@@ -106,10 +106,10 @@ class Gate:
     def mean(self) -> float:
         return self.duty
 
-    def _cycles(self, t) -> np.ndarray:
+    def _cycles(self, t: ArrayLike) -> np.ndarray:
         return np.asarray(t, dtype=np.float64) * self.frequency_hz + self.phase_rad / (2 * math.pi)
 
-    def value(self, t) -> np.ndarray:
+    def value(self, t: ArrayLike) -> np.ndarray:
         u = self._cycles(t)
         d = self.duty
         if d >= 1.0:
@@ -118,7 +118,8 @@ class Gate:
         if w <= 0:
             return (u - np.floor(u) < d).astype(np.float64)
 
-        def big_l(x):  # ∫_{-∞..x} of the sharp gate, per cycle: floor(x)·D + min(frac x, D)
+        # ∫_{-∞..x} of the sharp gate, per cycle: floor(x)·D + min(frac x, D)
+        def big_l(x: np.ndarray) -> np.ndarray:
             fl = np.floor(x)
             return fl * d + np.minimum(x - fl, d)
 
@@ -185,7 +186,7 @@ class RectifiedSine:
     def mean(self) -> float:
         return 1.0 / self.norm
 
-    def value(self, t) -> np.ndarray:
+    def value(self, t: ArrayLike) -> np.ndarray:
         t = np.asarray(t, dtype=np.float64)
         x = np.pi * self.flicker_hz * t + self.phase_rad
         m = self.depth

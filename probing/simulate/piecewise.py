@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from fractions import Fraction
 
 import numpy as np
+import numpy.typing as npt
 from scipy.special import ndtr
 
 from fluxprobe.errors import SceneError
@@ -98,7 +99,7 @@ class PiecewiseSource:
         return self.mass / self.period_s
 
     # ---------------------------------------------------------------- evaluation
-    def _local(self, t) -> tuple[np.ndarray, np.ndarray]:
+    def _local(self, t: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """(source time u in [0, P) or NaN outside a one-shot, interval index)."""
         u = np.asarray(t, dtype=np.float64) + self.offset_s
         p = self.period_s
@@ -109,7 +110,7 @@ class PiecewiseSource:
         i = np.searchsorted(self.knots, np.nan_to_num(u, nan=0.0), side="right") - 1
         return u, np.clip(i, 0, self.knots.size - 2)
 
-    def flux(self, t):
+    def flux(self, t: npt.ArrayLike) -> np.ndarray:
         u, i = self._local(t)
         v = self.values
         if self.linear:
@@ -240,7 +241,7 @@ class _JitteredPiecewise:
     base: PiecewiseSource
     sigma_s: float
 
-    def flux(self, t):
+    def flux(self, t: npt.ArrayLike) -> np.ndarray:
         b, s = self.base, self.sigma_s
         t = np.asarray(t, dtype=np.float64)
         if b.linear:
@@ -271,7 +272,7 @@ class _JitteredPiecewise:
             out = out + np.where(ok, part, 0.0)
         return out
 
-    def lines(self, fmax_hz: float):
+    def lines(self, fmax_hz: float) -> tuple[float, list[Line]]:
         dc, ls = self.base.lines(fmax_hz)
         g = 2 * math.pi**2 * self.sigma_s**2
         return dc, [(f, a * math.exp(-g * f * f), ph) for f, a, ph in ls]

@@ -125,7 +125,7 @@ class SinusoidSource:
     dc_cps: float
     tones: tuple[Line, ...]  # (frequency_hz, amplitude_cps, phase_rad)
 
-    def flux(self, t):
+    def flux(self, t: ArrayLike) -> np.ndarray:
         t = np.asarray(t, dtype=np.float64)
         out = np.full(t.shape, self.dc_cps)
         for f, a, ph in self.tones:
@@ -183,13 +183,13 @@ class PeriodicSource:
             tuple((k * self.fundamental_hz, a, ph) for k, a, ph in self.harmonics),
         )
 
-    def flux(self, t):
+    def flux(self, t: ArrayLike) -> np.ndarray:
         return self.as_sinusoids().flux(t)
 
-    def lines(self, fmax_hz: float):
+    def lines(self, fmax_hz: float) -> tuple[float, list[Line]]:
         return self.as_sinusoids().lines(fmax_hz)
 
-    def sample(self, exposure_s, rng):
+    def sample(self, exposure_s: float, rng: np.random.Generator) -> np.ndarray:
         return self.as_sinusoids().sample(exposure_s, rng)
 
     def jittered(self, sigma_s: float) -> SinusoidSource:
@@ -260,7 +260,7 @@ class PulseTrainSource:
         h = 0.5 * self.period_s / (self.sigma_s * math.sqrt(2.0))
         return float(erf(h))
 
-    def flux(self, t):
+    def flux(self, t: ArrayLike) -> np.ndarray:
         t = np.asarray(t, dtype=np.float64)
         p = self.period_s
         u = np.mod(t - self.delay_s + 0.5 * p, p) - 0.5 * p
@@ -292,7 +292,9 @@ class PulseTrainSource:
         return t[(t >= 0.0) & (t < exposure_s)]
 
 
-def _truncated_normal(sigma, half_width, n, rng):
+def _truncated_normal(
+    sigma: float, half_width: float, n: int, rng: np.random.Generator
+) -> np.ndarray:
     """Normal(0, σ) truncated to [−h, h): inverse-CDF sampling (exact, no rejection loop)."""
     lo, hi = ndtr(-half_width / sigma), ndtr(half_width / sigma)
     u = rng.uniform(lo, hi, n)
