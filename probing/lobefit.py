@@ -77,13 +77,15 @@ def solve_gram(
     return c, energy, cond
 
 
-def _model(d, s, delta, c):
+def _model(
+    d: np.ndarray, s: float, delta: np.ndarray, c: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     a = window_kernel(d[:, None] - delta[None, :])
     b = window_kernel(s + d[:, None] + delta[None, :])
     return a, b, a @ c + b @ np.conj(c)
 
 
-def _linear_coeffs(d, s, delta, r):
+def _linear_coeffs(d: np.ndarray, s: float, delta: np.ndarray, r: np.ndarray) -> np.ndarray:
     a = window_kernel(d[:, None] - delta[None, :])
     b = window_kernel(s + d[:, None] + delta[None, :])
     m = _real_system(a, b)
@@ -92,13 +94,15 @@ def _linear_coeffs(d, s, delta, r):
     return theta[:n] + 1j * theta[n:]
 
 
-def _lm_fit(d, s, r, delta, iters=40):
+def _lm_fit(
+    d: np.ndarray, s: float, r: np.ndarray, delta: np.ndarray, iters: int = 40
+) -> tuple[np.ndarray, np.ndarray]:
     """Levenberg–Marquardt fit of line positions (bins) and coefficients to grid samples."""
     n = delta.size
     c = _linear_coeffs(d, s, delta, r)
     lo, hi = d.min() - 1.0, d.max() + 1.0
 
-    def cost(dl, cc):
+    def cost(dl: np.ndarray, cc: np.ndarray) -> tuple[float, tuple[np.ndarray, ...]]:
         mod = _model(d, s, dl, cc)
         return float(np.sum(np.abs(r - mod[2]) ** 2)), mod
 
@@ -139,7 +143,7 @@ def _lm_fit(d, s, r, delta, iters=40):
     return delta, c
 
 
-def _parabolic(y_m, y_0, y_p):
+def _parabolic(y_m: float, y_0: float, y_p: float) -> float:
     den = y_m - 2 * y_0 + y_p
     if den >= 0:
         return 0.0
