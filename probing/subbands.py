@@ -12,11 +12,24 @@ from __future__ import annotations
 import math
 import threading
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
+import numpy.typing as npt
 
 from .kernel import window_kernel
 from .plan import Band
+
+
+class _PostSettings(Protocol):
+    """What :class:`SubbandPost` reads of a :class:`probing.nufft.NufftSettings` (a
+    protocol: probing.nufft imports this module)."""
+
+    @property
+    def envelope_points(self) -> int: ...
+    @property
+    def margin(self) -> int: ...
+
 
 __all__ = [
     "MEASURE_MAX_B",
@@ -66,7 +79,7 @@ def dc_lobe_limit(n: int) -> float:
     return 1e3 * math.sqrt(n) / math.pi + 10.0
 
 
-def scratch(name: str, n: int, dtype) -> np.ndarray:
+def scratch(name: str, n: int, dtype: npt.DTypeLike) -> np.ndarray:
     """A per-thread work array of at least ``n`` elements, reused across sub-bands: fresh
     100 MB arrays per 2^23-point sub-band cost ~20 % of the run in page faults."""
     buf = getattr(_SCRATCH, name, None)
@@ -93,7 +106,7 @@ def _with_neighbours(hit: np.ndarray, m: int, valid: int) -> np.ndarray:
 class SubbandPost:
     """Per-sub-band post-processing shared by the engines: DC lobe, CFAR, envelope."""
 
-    def __init__(self, band: Band, settings) -> None:
+    def __init__(self, band: Band, settings: _PostSettings) -> None:
         win = band.window
         self.band = band
         self.n = win.n
@@ -148,7 +161,7 @@ class SubbandPost:
         self.ppow.append(np.maximum.reduceat(amp, starts) ** 2)
 
     def result(self, count: int, seconds: float) -> ChunkScan:
-        def cat(parts, dtype):
+        def cat(parts: list[np.ndarray], dtype: npt.DTypeLike) -> np.ndarray:
             return np.concatenate(parts) if parts else np.zeros(0, dtype)
 
         return ChunkScan(
