@@ -44,6 +44,7 @@ from dataclasses import dataclass
 from fractions import Fraction
 
 import numpy as np
+import numpy.typing as npt
 
 from .direct import probe_words
 from .phase import cycles_word, cycles_words, phase_words, split_word, word_to_radians
@@ -109,7 +110,7 @@ def _densest(values: np.ndarray, width: float) -> np.ndarray:
     return np.arange(i, hi[i])
 
 
-def _find_comb(f: np.ndarray, w: float, d_max: float):
+def _find_comb(f: np.ndarray, w: float, d_max: float) -> tuple[float, float, np.ndarray] | None:
     """The comb ``f_ref + k·c`` that covers most of ``f`` (sorted, Hz) within ``d_max`` Hz.
 
     Spacings are the consecutive differences wider than the cluster scale; the densest one
@@ -226,7 +227,15 @@ def _exact_phasor(ticks: np.ndarray, freq: Fraction, q: Fraction) -> np.ndarray:
     return np.exp(-1j * word_to_radians(phase_words(ticks, hi, lo)))
 
 
-def _probe_comb(ticks, window: Stream, g: Group, s: np.ndarray, eps: float, tol: float, nthreads):
+def _probe_comb(
+    ticks: np.ndarray,
+    window: Stream,
+    g: Group,
+    s: np.ndarray,
+    eps: float,
+    tol: float,
+    nthreads: int,
+) -> np.ndarray:
     """A comb's members from the photons ``ticks`` of the window (unnormalised by 1/W)."""
     import finufft  # deferred: heavy (finufft, a native library)
 
@@ -268,7 +277,9 @@ def _probe_comb(ticks, window: Stream, g: Group, s: np.ndarray, eps: float, tol:
     return np.exp(-1j * ae) * np.einsum("ln,ln->n", powers, cols)
 
 
-def _probe_cluster(ticks, window: Stream, g: Group, t_c: np.ndarray, eps: float, nthreads: int):
+def _probe_cluster(
+    ticks: np.ndarray, window: Stream, g: Group, t_c: np.ndarray, eps: float, nthreads: int
+) -> np.ndarray:
     """A cluster's members from the photons ``ticks`` of the window (unnormalised)."""
     import finufft  # deferred: heavy (finufft, a native library)
 
@@ -281,7 +292,7 @@ def _probe_cluster(ticks, window: Stream, g: Group, t_c: np.ndarray, eps: float,
     return np.exp(-1j * np.pi * g.offsets * w) * out
 
 
-def _probe_direct(ticks, hi, lo, workers: int) -> np.ndarray:
+def _probe_direct(ticks: np.ndarray, hi: np.ndarray, lo: np.ndarray, workers: int) -> np.ndarray:
     """Exact direct sums (unnormalised) at the frequencies of words ``hi, lo``."""
     if workers <= 1 or hi.size < 2:
         return probe_words(ticks, hi, lo, 1.0)
@@ -293,7 +304,7 @@ def _probe_direct(ticks, hi, lo, workers: int) -> np.ndarray:
 
 def probe_many(
     window: Stream,
-    freqs_hz,
+    freqs_hz: npt.ArrayLike,
     *,
     eps: float = 1e-12,
     tol: float = 1e-13,

@@ -37,13 +37,17 @@ import os
 import re
 import threading
 import warnings
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .errors import KernelBuildError, OpenCLError, OpenCLUnavailable
+
+if TYPE_CHECKING:
+    import pyopencl as cl_t
 
 __all__ = [
     "DEVICE_ENV",
@@ -66,7 +70,7 @@ _cl: Any = None
 _cl_import_error: str | None = None
 
 
-def _pyopencl():
+def _pyopencl() -> Any:
     """Import pyopencl once; raise OpenCLUnavailable (one line) if that fails."""
     global _cl, _cl_import_error
     if _cl is None and _cl_import_error is None:
@@ -132,7 +136,7 @@ class Availability:
         return self.ok
 
 
-def _enumerate():
+def _enumerate() -> list[tuple[DeviceInfo, cl_t.Device]]:
     cl = _pyopencl()
     try:
         platforms = cl.get_platforms()
@@ -140,7 +144,7 @@ def _enumerate():
         raise OpenCLUnavailable(
             f"no OpenCL platform: {exc}; hint: install a driver or Debian's pocl-opencl-icd"
         ) from exc
-    found = []
+    found: list[tuple[DeviceInfo, cl_t.Device]] = []
     for pi, p in enumerate(platforms):
         try:
             devices = p.get_devices()
@@ -173,7 +177,7 @@ def list_devices() -> list[DeviceInfo]:
         return []
 
 
-def _select(spec: str | None):
+def _select(spec: str | None) -> tuple[DeviceInfo, cl_t.Device]:
     found = _enumerate()
     if not found:
         raise OpenCLUnavailable(
@@ -224,7 +228,7 @@ _probed: dict[tuple, str | None] = {}
 _probe_lock = threading.Lock()
 
 
-def build_check(info: DeviceInfo, device) -> str | None:
+def build_check(info: DeviceInfo, device: cl_t.Device) -> str | None:
     """None if ``device`` compiles and runs a trivial kernel correctly, else why not (one line).
 
     Probed once per device and process (a few ms on a working runtime); float64 where the
@@ -237,7 +241,7 @@ def build_check(info: DeviceInfo, device) -> str | None:
         return _probed[key]
 
 
-def _run_probe(info: DeviceInfo, device) -> str | None:
+def _run_probe(info: DeviceInfo, device: cl_t.Device) -> str | None:
     cl = _pyopencl()
     real, dtype = ("double", np.float64) if info.fp64 else ("float", np.float32)
     try:
@@ -264,7 +268,7 @@ def _run_probe(info: DeviceInfo, device) -> str | None:
     return None
 
 
-def _cannot_build(devices, spec: str | None = None) -> str:
+def _cannot_build(devices: list[tuple[DeviceInfo, cl_t.Device]], spec: str | None = None) -> str:
     first_info, first_dev = devices[0]
     why = build_check(first_info, first_dev)
     which = f" matching {DEVICE_ENV}={spec!r}" if spec else ""
@@ -325,14 +329,16 @@ def _first_error(log: str, files: list[tuple[str, str]]) -> str | None:
 class Program:
     """A built OpenCL program: kernels launched by name with numpy scalars and buffers."""
 
-    def __init__(self, ctx: DeviceContext, program, options: list[str]) -> None:
+    def __init__(self, ctx: DeviceContext, program: cl_t.Program, options: list[str]) -> None:
         self._ctx = ctx
         self._program = program
         self.options = options
         self._kernels: dict[str, Any] = {}
         self._lock = threading.Lock()
 
-    def run(self, name: str, global_size, local_size, *args) -> None:
+    def run(
+        self, name: str, global_size: Sequence[int], local_size: Sequence[int], *args: object
+    ) -> None:
         """Launch kernel ``name`` and wait for it; args are numpy scalars or Buffers."""
         cl = _pyopencl()
         raw = [a.raw if isinstance(a, Buffer) else a for a in args]
@@ -352,7 +358,7 @@ class Program:
 class Buffer:
     """Device memory holding a known number of bytes."""
 
-    def __init__(self, raw, nbytes: int) -> None:
+    def __init__(self, raw: cl_t.Buffer, nbytes: int) -> None:
         self.raw = raw
         self.nbytes = nbytes
 
@@ -360,7 +366,7 @@ class Buffer:
 class DeviceContext:
     """Context and in-order queue on one device."""
 
-    def __init__(self, info: DeviceInfo, device) -> None:
+    def __init__(self, info: DeviceInfo, device: cl_t.Device) -> None:
         cl = _pyopencl()
         self.info = info
         self.device = device
@@ -429,7 +435,7 @@ class DeviceContext:
             raise OpenCLError(f"OpenCL read back failed on {self.info.label}: {exc}") from exc
         return out
 
-    def _alloc(self, make, nbytes: int) -> Buffer:
+    def _alloc(self, make: Callable[[], cl_t.Buffer], nbytes: int) -> Buffer:
         cl = _pyopencl()
         try:
             return Buffer(make(), nbytes)

@@ -25,8 +25,10 @@ One engine per thread is the intended use (launches are serialised by a lock).
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from fluxprobe.errors import InputError
 
@@ -34,6 +36,9 @@ from . import adapter
 from .errors import OpenCLUnavailable
 
 __all__ = ["PRECISIONS", "OpenCLEngine"]
+
+#: a 128-bit phase word: a Python int or a ``(hi, lo)`` pair of 64-bit halves
+Word128 = int | np.integer | tuple[int, int]
 
 PRECISIONS = ("float64", "fixed")
 TABLE_BITS = 10
@@ -51,7 +56,7 @@ def _fixed_table(bits: int) -> np.ndarray:
     return np.stack([np.cos(ang), np.sin(ang)], axis=1).astype(np.float32)
 
 
-def _ticks_u64(ticks, name: str = "ticks") -> np.ndarray:
+def _ticks_u64(ticks: npt.ArrayLike, name: str = "ticks") -> np.ndarray:
     t = np.asarray(ticks)
     if t.ndim != 1:
         raise InputError(f"{name} must be one-dimensional, got shape {t.shape}")
@@ -60,7 +65,7 @@ def _ticks_u64(ticks, name: str = "ticks") -> np.ndarray:
     return np.ascontiguousarray(t.astype(np.int64, copy=False)).view(np.uint64)
 
 
-def _words(hi, lo) -> tuple[np.ndarray, np.ndarray]:
+def _words(hi: npt.ArrayLike, lo: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     h = np.asarray(hi)
     l_ = np.asarray(lo)
     for name, a in (("hi", h), ("lo", l_)):
@@ -73,14 +78,14 @@ def _words(hi, lo) -> tuple[np.ndarray, np.ndarray]:
     return h, l_
 
 
-def _window(window_s, name: str = "window_s") -> float:
+def _window(window_s: float, name: str = "window_s") -> float:
     w = float(window_s)
     if not (math.isfinite(w) and w > 0):
         raise InputError(f"{name} must be a positive number of seconds, got {window_s!r}")
     return w
 
 
-def _word128(word, name: str) -> int:
+def _word128(word: Word128, name: str) -> int:
     """A 128-bit word given as a Python int or a (hi, lo) pair."""
     if isinstance(word, tuple):
         if len(word) != 2:
@@ -127,7 +132,7 @@ class OpenCLEngine:
 
     # ------------------------------------------------------------------ public API
 
-    def describe(self) -> dict:
+    def describe(self) -> dict[str, Any]:
         """Device, platform and precision, for logs and benchmark tables."""
         info = self._ctx.info
         return {
@@ -141,7 +146,15 @@ class OpenCLEngine:
             "fixed_table_bits": TABLE_BITS,
         }
 
-    def probe_words(self, ticks, hi, lo, window_s, *, precision: str | None = None):
+    def probe_words(
+        self,
+        ticks: npt.ArrayLike,
+        hi: npt.ArrayLike,
+        lo: npt.ArrayLike,
+        window_s: float,
+        *,
+        precision: str | None = None,
+    ) -> np.ndarray:
         """Probing sums at frequencies given by their 128-bit words.
 
         Parameters
@@ -178,7 +191,16 @@ class OpenCLEngine:
                 )
         return out / w
 
-    def probe_grid(self, ticks, start_word, step_word, count: int, window_s, *, precision=None):
+    def probe_grid(
+        self,
+        ticks: npt.ArrayLike,
+        start_word: Word128,
+        step_word: Word128,
+        count: int,
+        window_s: float,
+        *,
+        precision: str | None = None,
+    ) -> np.ndarray:
         """Probing sums on the exact grid ``start + k·step`` (128-bit words), k < count.
 
         Parameters
@@ -218,7 +240,16 @@ class OpenCLEngine:
                 )
         return out / w
 
-    def probe_pixels(self, ticks, offsets, window_s, hi, lo, *, precision=None):
+    def probe_pixels(
+        self,
+        ticks: npt.ArrayLike,
+        offsets: npt.ArrayLike,
+        window_s: npt.ArrayLike,
+        hi: npt.ArrayLike,
+        lo: npt.ArrayLike,
+        *,
+        precision: str | None = None,
+    ) -> np.ndarray:
         """Probe many streams (pixels) at the same known frequencies.
 
         Parameters
@@ -329,11 +360,19 @@ class OpenCLEngine:
         a = raw.reshape(*raw.shape[:-1], -1, 4).astype(np.float64)
         return (a[..., 0] + a[..., 1]) - 1j * (a[..., 2] + a[..., 3])
 
-    def _raw(self, precision: str, shape) -> np.ndarray:
+    def _raw(self, precision: str, shape: tuple[int, int]) -> np.ndarray:
         dt, per = (np.float64, 2) if precision == "float64" else (np.float32, 4)
         return np.empty((*shape[:-1], shape[-1] * per), dtype=dt)
 
-    def _launch_chunked(self, prec, kernel, tbuf, m, kc, freq_args) -> np.ndarray:
+    def _launch_chunked(
+        self,
+        prec: str,
+        kernel: str,
+        tbuf: adapter.Buffer,
+        m: int,
+        kc: int,
+        freq_args: tuple[object, ...],
+    ) -> np.ndarray:
         """One launch over m ticks split in G chunks; returns Σ over chunks, complex128[kc]."""
         lf, lt = layout = self._layout(kc)
         prog = self._program(prec, layout)
@@ -352,7 +391,15 @@ class OpenCLEngine:
         self._ctx.read(obuf, raw)
         return self._acc_to_complex(prec, raw).sum(axis=0)
 
-    def _launch_pixels(self, prec, tbuf, obuf_off, n_pix, h, l_) -> np.ndarray:
+    def _launch_pixels(
+        self,
+        prec: str,
+        tbuf: adapter.Buffer,
+        obuf_off: adapter.Buffer,
+        n_pix: int,
+        h: np.ndarray,
+        l_: np.ndarray,
+    ) -> np.ndarray:
         kc = h.size
         lf, lt = layout = self._layout(kc)
         prog = self._program(prec, layout)

@@ -8,15 +8,17 @@ and therefore gives the answers the OpenCL ``"float64"`` precision is tested aga
 from __future__ import annotations
 
 import logging
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from fluxprobe.errors import InputError
 
 from ..direct import probe_words as _reference
 from ..phase import grid_words
 from .adapter import available
-from .engine import PRECISIONS, OpenCLEngine, _ticks_u64, _window, _word128, _words
+from .engine import PRECISIONS, OpenCLEngine, Word128, _ticks_u64, _window, _word128, _words
 from .errors import OpenCLUnavailable
 
 __all__ = ["NumpyEngine", "default_engine", "require_available"]
@@ -32,21 +34,38 @@ class NumpyEngine:
     def __init__(self, reason: str = "requested") -> None:
         self.reason = reason
 
-    def describe(self) -> dict:
+    def describe(self) -> dict[str, Any]:
         return {"engine": "numpy", "device": "numpy (CPU)", "platform": "numpy",
                 "precision": "float64", "reason": self.reason}  # fmt: skip
 
     @staticmethod
-    def _check(precision):
+    def _check(precision: str | None) -> None:
         if precision is not None and precision not in PRECISIONS:
             raise InputError(f"precision must be one of {PRECISIONS}, got {precision!r}")
 
-    def probe_words(self, ticks, hi, lo, window_s, *, precision=None):
+    def probe_words(
+        self,
+        ticks: npt.ArrayLike,
+        hi: npt.ArrayLike,
+        lo: npt.ArrayLike,
+        window_s: float,
+        *,
+        precision: str | None = None,
+    ) -> np.ndarray:
         self._check(precision)
         h, l_ = _words(hi, lo)
         return _reference(_ticks_u64(ticks).view(np.int64), h, l_, _window(window_s))
 
-    def probe_grid(self, ticks, start_word, step_word, count, window_s, *, precision=None):
+    def probe_grid(
+        self,
+        ticks: npt.ArrayLike,
+        start_word: Word128,
+        step_word: Word128,
+        count: int,
+        window_s: float,
+        *,
+        precision: str | None = None,
+    ) -> np.ndarray:
         self._check(precision)
         count = int(count)
         if count < 0:
@@ -55,7 +74,16 @@ class NumpyEngine:
                            count)  # fmt: skip
         return self.probe_words(ticks, h, l_, window_s)
 
-    def probe_pixels(self, ticks, offsets, window_s, hi, lo, *, precision=None):
+    def probe_pixels(
+        self,
+        ticks: npt.ArrayLike,
+        offsets: npt.ArrayLike,
+        window_s: npt.ArrayLike,
+        hi: npt.ArrayLike,
+        lo: npt.ArrayLike,
+        *,
+        precision: str | None = None,
+    ) -> np.ndarray:
         self._check(precision)
         n = _ticks_u64(ticks).view(np.int64)
         off = np.asarray(offsets, dtype=np.int64)
@@ -75,7 +103,9 @@ class NumpyEngine:
         return out
 
 
-def default_engine(device: str | None = None, *, precision: str = "float64"):
+def default_engine(
+    device: str | None = None, *, precision: str = "float64"
+) -> OpenCLEngine | NumpyEngine:
     """An :class:`OpenCLEngine` on the configured device, else a :class:`NumpyEngine`.
 
     Never raises for a missing device: the reason is logged and kept in ``describe()``.

@@ -281,6 +281,20 @@ class _JitteredPiecewise:
     def rate_bound_cps(self) -> float:
         return self.base.rate_bound_cps
 
+    # the rest of the Source protocol (sources.Source): what modulated and wandering
+    # sources wrapping a jittered piecewise flux may ask of it
+    def sample(self, exposure_s: float, rng: np.random.Generator) -> np.ndarray:
+        raise SceneError(
+            "a jittered piecewise flux is for display and metrics only; hint: sample the "
+            "piecewise source and jitter its timestamps (the detector does)"
+        )
+
+    def shifted(self, offset: Fraction) -> _JitteredPiecewise:
+        return _JitteredPiecewise(self.base.shifted(offset), self.sigma_s)
+
+    def jittered(self, sigma_s: float) -> _JitteredPiecewise:  # Gaussians compose
+        return _JitteredPiecewise(self.base, math.hypot(self.sigma_s, sigma_s))
+
 
 def moving_disc_frames(
     width: int,

@@ -49,12 +49,14 @@ import math
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import ArrayLike
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError
 
 from fluxprobe.errors import SceneError
 
 from ..mapping_file import read_mapping
 from .modulated import merge_lines, signed_lines
+from .sources import Line, Source
 from .specs import SourceSpec
 
 __all__ = [
@@ -100,7 +102,7 @@ class Detector(_Model):
     thinning: float = Field(default=1.0, gt=0, le=1)
 
     @classmethod
-    def e1(cls, **overrides) -> Detector:
+    def e1(cls, **overrides: float) -> Detector:
         """The seed's SPAD and PicoHarp: 231 ns dead time, 68 ps ⊕ 16 ps jitter."""
         kw = {"dead_time_s": E1_DEAD_TIME_S, "jitter_fwhm_s": E1_JITTER_FWHM_S}
         kw.update(overrides)
@@ -116,22 +118,23 @@ class Scene(_Model):
     name: str = ""
     description: str = ""  # free text for people; ignored by the simulator
 
-    _built: list | None = PrivateAttr(default=None)
+    _built: list[Source] | None = PrivateAttr(default=None)
 
-    def built_sources(self):
+    def built_sources(self) -> list[Source]:
         """The sources as sampling objects (built once per scene)."""
         if self._built is None:
             self._built = [s.build(self.exposure_s) for s in self.sources]
         return self._built
 
-    def flux(self, t):
+    def flux(self, t: ArrayLike) -> np.ndarray:
         """Incident flux (photons/s) at times t (s), all sources summed."""
-        out = 0.0
-        for s in self.built_sources():
+        first, *rest = self.built_sources()  # a scene has at least one source
+        out = first.flux(t)
+        for s in rest:
             out = out + s.flux(t)
         return out
 
-    def lines(self, fmax_hz: float):
+    def lines(self, fmax_hz: float) -> tuple[float, list[Line]]:
         """Incident flux as ``(dc, [(f, a, φ), …])``, lines at equal frequencies (within
         float rounding, 1e-12 relative) merged.  Gated sources list their gate harmonics up
         to ``line_harmonics`` only; one-shot sampled fluxes and huge videos have no line
@@ -150,7 +153,7 @@ class Scene(_Model):
     def jitter_sigma_s(self) -> float:
         return self.detector.jitter_fwhm_s / (2.0 * math.sqrt(2.0 * math.log(2.0)))
 
-    def detected_lines(self, fmax_hz: float):
+    def detected_lines(self, fmax_hz: float) -> tuple[float, list[Line]]:
         """Lines of the *recorded* flux when dead time is negligible: incident × QE ×
         thinning, plus dark counts in the DC, each line × exp(−2π²σ_j²f²) for the Gaussian
         jitter (a jittered Poisson process is Poisson with the flux convolved by the jitter
@@ -163,13 +166,14 @@ class Scene(_Model):
             (f, a * g * math.exp(-2 * math.pi**2 * sj**2 * f**2), ph) for f, a, ph in ls
         ]
 
-    def detected_flux(self, t):
+    def detected_flux(self, t: ArrayLike) -> np.ndarray:
         """Recorded flux (photons/s) at times t (s) when dead time is negligible."""
         det = self.detector
         sj = self.jitter_sigma_s
-        out = 0.0
-        for s in self.built_sources():
-            out = out + (s.jittered(sj) if sj > 0 else s).flux(t)
+        srcs = [s.jittered(sj) if sj > 0 else s for s in self.built_sources()]
+        out = srcs[0].flux(t)  # a scene has at least one source
+        for s in srcs[1:]:
+            out = out + s.flux(t)
         return (out * det.quantum_efficiency + det.dark_count_cps) * det.thinning
 
 

@@ -11,7 +11,7 @@ The field reference with examples is ``docs/scenes.md``.
 from __future__ import annotations
 
 from fractions import Fraction
-from typing import Annotated, Literal, Union
+from typing import Annotated, Literal, Self, Union
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -35,10 +35,10 @@ class _Spec(_Model):
     def total_delay(self) -> Fraction:
         return Fraction(self.delay_s) + Fraction(self.tof_m) / src.SPEED_OF_LIGHT_M_S
 
-    def build(self, exposure_s: float = 1.0):
+    def build(self, exposure_s: float = 1.0) -> src.Source:
         return src.delayed(self._build(exposure_s), self.total_delay())
 
-    def _build(self, exposure_s: float):  # pragma: no cover - abstract
+    def _build(self, exposure_s: float) -> src.Source:  # pragma: no cover - abstract
         raise NotImplementedError
 
 
@@ -46,7 +46,7 @@ class DCSpec(_Spec):
     type: Literal["dc"] = "dc"
     rate_cps: float = Field(ge=0)
 
-    def _build(self, exposure_s):
+    def _build(self, exposure_s: float) -> src.Source:
         return src.DCSource(self.rate_cps)
 
 
@@ -62,7 +62,7 @@ class SinusoidsSpec(_Spec):
     tones: list[Tone] = []
 
     @model_validator(mode="after")
-    def _nonnegative(self):
+    def _nonnegative(self) -> Self:
         total = sum(t.amplitude_cps for t in self.tones)
         if total > self.dc_cps * (1 + 1e-12):
             raise ValueError(
@@ -71,7 +71,7 @@ class SinusoidsSpec(_Spec):
             )
         return self
 
-    def _build(self, exposure_s):
+    def _build(self, exposure_s: float) -> src.Source:
         return src.SinusoidSource(
             self.dc_cps, tuple((t.frequency_hz, t.amplitude_cps, t.phase_rad) for t in self.tones)
         )
@@ -90,13 +90,13 @@ class PeriodicSpec(_Spec):
     harmonics: list[Harmonic] = []
 
     @model_validator(mode="after")
-    def _nonnegative(self):
+    def _nonnegative(self) -> Self:
         total = sum(h.amplitude_cps for h in self.harmonics)
         if total > self.dc_cps * (1 + 1e-12):
             raise ValueError("periodic: harmonic amplitudes exceed dc_cps (negative flux)")
         return self
 
-    def _build(self, exposure_s):
+    def _build(self, exposure_s: float) -> src.Source:
         return src.PeriodicSource(
             self.fundamental_hz,
             self.dc_cps,
@@ -111,12 +111,12 @@ class PulseTrainSpec(_Spec):
     mean_cps: float = Field(ge=0)
 
     @model_validator(mode="after")
-    def _narrow(self):
+    def _narrow(self) -> Self:
         if self.fwhm_s * 16 / 2.3548 > 1.0 / self.repetition_hz:
             raise ValueError("pulse_train: fwhm_s too wide for the period (need period > 16σ)")
         return self
 
-    def build(self, exposure_s: float = 1.0):
+    def build(self, exposure_s: float = 1.0) -> src.Source:
         delay = self.total_delay()
         return src.PulseTrainSource(self.repetition_hz, self.fwhm_s, self.mean_cps, float(delay))
 
@@ -134,7 +134,7 @@ class GatedSpec(_Spec):
     invert: bool = False
 
     @model_validator(mode="after")
-    def _edges(self):
+    def _edges(self) -> Self:
         w = self.edge_s * self.frequency_hz
         if self.duty < 1 and w > min(self.duty, 1 - self.duty) + 1e-12:
             raise ValueError("gated: edge_s longer than the on or off time")
@@ -144,7 +144,7 @@ class GatedSpec(_Spec):
         g = Gate(self.frequency_hz, self.duty, self.phase_rad, self.edge_s)
         return g.complement() if self.invert and self.duty < 1 else g
 
-    def _build(self, exposure_s):
+    def _build(self, exposure_s: float) -> src.Source:
         return ModulatedSource(self.source.build(exposure_s), self.gate(), self.line_harmonics)
 
 
@@ -166,7 +166,7 @@ class BulbSpec(_Spec):
     def modulator(self) -> RectifiedSine:
         return RectifiedSine(2 * self.mains_hz, self.modulation, self.phase_rad)
 
-    def _build(self, exposure_s):
+    def _build(self, exposure_s: float) -> src.Source:
         m = self.modulator()
         return ModulatedSource(src.DCSource(self.mean_cps * m.norm), m, self.line_harmonics)
 
@@ -186,7 +186,7 @@ class BallastSpec(_Spec):
     phase_rad: float = 0.0
     line_harmonics: int = Field(64, ge=0, le=100_000)
 
-    def _build(self, exposure_s):
+    def _build(self, exposure_s: float) -> src.Source:
         m = RectifiedSine(2 * self.mains_hz, self.mains_modulation, self.phase_rad)
         dc = self.mean_cps * m.norm
         ripple = src.SinusoidSource(
@@ -210,13 +210,13 @@ class LedPwmSpec(_Spec):
     line_harmonics: int = Field(256, ge=0, le=100_000)
 
     @model_validator(mode="after")
-    def _edges(self):
+    def _edges(self) -> Self:
         w = self.edge_s * self.pwm_hz
         if self.duty < 1 and w > min(self.duty, 1 - self.duty) + 1e-12:
             raise ValueError("led_pwm: edge_s longer than the on or off time")
         return self
 
-    def _build(self, exposure_s):
+    def _build(self, exposure_s: float) -> src.Source:
         g = Gate(self.pwm_hz, self.duty, self.phase_rad, self.edge_s)
         return ModulatedSource(src.DCSource(self.mean_cps / self.duty), g, self.line_harmonics)
 
@@ -237,12 +237,12 @@ class SampledSpec(_Spec):
     period_s: float | None = Field(None, gt=0)
 
     @model_validator(mode="after")
-    def _enough(self):
+    def _enough(self) -> Self:
         if self.interpolation == "linear" and self.period_s is None and len(self.values_cps) < 2:
             raise ValueError("sampled: linear interpolation over the exposure needs 2+ values")
         return self
 
-    def _build(self, exposure_s):
+    def _build(self, exposure_s: float) -> src.Source:
         v = np.asarray(self.values_cps, dtype=np.float64)
         n = v.size
         if self.period_s is not None:
@@ -291,7 +291,7 @@ class ProjectorSpec(_Spec):
     loop: bool = True
 
     @model_validator(mode="after")
-    def _one_video(self):
+    def _one_video(self) -> Self:
         if (self.frames is None) == (self.pattern is None):
             raise ValueError("projector: give exactly one of 'frames' or 'pattern'")
         if self.frames is not None:
@@ -313,7 +313,7 @@ class ProjectorSpec(_Spec):
         _, h, w = v.shape
         return h * (w * self.slot_s + self.line_retrace_s) + self.frame_retrace_s
 
-    def _build(self, exposure_s):
+    def _build(self, exposure_s: float) -> src.Source:
         return projector_source(
             self.video(),
             slot_s=self.slot_s,
@@ -336,7 +336,7 @@ class TelegraphSpec(_Spec):
     mean_off_s: float = Field(gt=0)
     seed: int = 0
 
-    def _build(self, exposure_s):
+    def _build(self, exposure_s: float) -> src.Source:
         return telegraph_source(
             exposure_s, self.on_cps, self.off_cps, self.mean_on_s, self.mean_off_s, self.seed
         )
@@ -359,7 +359,7 @@ class DriftSpec(_Spec, _DriftFields):
     type: Literal["drift"] = "drift"
     mean_cps: float = Field(gt=0)
 
-    def _build(self, exposure_s):
+    def _build(self, exposure_s: float) -> src.Source:
         return drift_source(
             exposure_s,
             self.mean_cps,
@@ -379,7 +379,7 @@ class WanderingSpec(_Spec, _DriftFields):
     type: Literal["wandering"] = "wandering"
     source: SourceSpec
 
-    def _build(self, exposure_s):
+    def _build(self, exposure_s: float) -> src.Source:
         env = drift_source(
             exposure_s,
             1.0,
