@@ -98,9 +98,13 @@ What we do, per band:
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from fractions import Fraction
+from typing import TypedDict, Unpack
 
 import numpy as np
+import numpy.typing as npt
 from threadpoolctl import ThreadpoolController
 
 from .cfar import energy_threshold
@@ -109,6 +113,7 @@ from .kernel import window_kernel
 from .lobefit import _lm_fit, _model, _parabolic, gram_condition, solve_gram
 from .lowband import LOCAL_BINS, fejer_weights, grid_probe_stream, local_level, near_dc
 from .nufft import BandScan
+from .plan import Band
 from .reprobe import probe_many
 
 __all__ = [
@@ -153,7 +158,26 @@ class BandComponents:
     n_unphysical: int = 0
 
 
-def _plausible(delta, c, s, a_max, min_sep, max_cond) -> bool:
+#: a cluster decided as continuum: frequencies (Hz), f·W (bins), coefficients, is-line mask
+_Continuum = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
+class _ExtractOptions(TypedDict, total=False):
+    """The keyword arguments of :func:`extract_components` (those of :func:`_extract`)."""
+
+    merge_bins: float
+    joint_bins: float
+    max_lines_per_cluster: int
+    min_separation: float
+    max_condition: float
+    max_grid_points: int
+    reprobe: Callable[[np.ndarray], npt.ArrayLike] | None
+    taper: bool
+
+
+def _plausible(
+    delta: np.ndarray, c: np.ndarray, s: float, a_max: float, min_sep: float, max_cond: float
+) -> bool:
     """Lines that a non-negative flux can have and the window can separate."""
     if np.any(2.0 * np.abs(c) > a_max):
         return False
@@ -162,7 +186,18 @@ def _plausible(delta, c, s, a_max, min_sep, max_cond) -> bool:
     return gram_condition(delta, s) <= max_cond
 
 
-def _fit_cluster(d, s, r, det, thr_power, step_w, max_lines, min_sep, a_max, max_cond):
+def _fit_cluster(
+    d: np.ndarray,
+    s: float,
+    r: np.ndarray,
+    det: np.ndarray,
+    thr_power: float,
+    step_w: float,
+    max_lines: int,
+    min_sep: float,
+    a_max: float,
+    max_cond: float,
+) -> tuple[np.ndarray, np.ndarray, bool]:
     """Constrained greedy + joint fit in one cluster (module docstring, step 2).
 
     Returns ``(positions in bins, coefficients, explained)``.  The lines *explain* the
@@ -236,7 +271,16 @@ class _Grid:
     p: np.ndarray | None = None
 
 
-def _cluster_grid(ft: _Fit, band, start_w, step_w, w, w_exact, low, budget) -> _Grid | None:
+def _cluster_grid(
+    ft: _Fit,
+    band: Band,
+    start_w: float,
+    step_w: float,
+    w: float,
+    w_exact: Fraction,
+    low: bool,
+    budget: int,
+) -> _Grid | None:
     """The 1/W grid to re-probe for a cluster's model selection, or None (module
     docstring, steps 3 and "The continuum near DC"): the low band's m/W grid with
     :data:`LOCAL_BINS` points each side for a level, else the grid anchored at the
@@ -265,7 +309,16 @@ def _cluster_grid(ft: _Fit, band, start_w, step_w, w, w_exact, low, budget) -> _
     return _Grid(x_g, f_g, np.ones(m.size, bool), rel, (m == 0) & (pos.size > 0), False)
 
 
-def _decide(ft: _Fit, band, start_w, step_w, noise_var, t_noise, thr_power, white):
+def _decide(
+    ft: _Fit,
+    band: Band,
+    start_w: float,
+    step_w: float,
+    noise_var: float,
+    t_noise: float,
+    thr_power: float,
+    white: bool,
+) -> _Continuum | None:
     """Lines or continuum for one fitted cluster (module docstring, step 3).
 
     Returns None (the fitted lines stand) or the continuum's ``(frequencies Hz, f·W,
@@ -303,7 +356,9 @@ def _decide(ft: _Fit, band, start_w, step_w, noise_var, t_noise, thr_power, whit
     return g.f[own], g.x[own], p[own], g.anchor[own]
 
 
-def _prefers_continuum(pg, model_g, n_lines, noise_var, t) -> bool:
+def _prefers_continuum(
+    pg: np.ndarray, model_g: np.ndarray, n_lines: int, noise_var: float, t: float
+) -> bool:
     """Model selection on white grid data (module docstring, step 3)."""
     pw = np.abs(pg) ** 2 / noise_var
     keep = pw >= t
@@ -312,7 +367,7 @@ def _prefers_continuum(pg, model_g, n_lines, noise_var, t) -> bool:
     return cost_c < cost_l
 
 
-def extract_components(scan: BandScan, **kw) -> BandComponents:
+def extract_components(scan: BandScan, **kw: Unpack[_ExtractOptions]) -> BandComponents:
     """Turn a band's detections into lines and continuum coefficients (module docstring).
 
     Keyword arguments are those of :func:`_extract`.  The fit's linear algebra is on
@@ -345,7 +400,7 @@ def _extract(
     min_separation: float = 0.35,
     max_condition: float = 100.0,
     max_grid_points: int = 20_000,
-    reprobe=None,
+    reprobe: Callable[[np.ndarray], npt.ArrayLike] | None = None,
     taper: bool = True,
 ) -> BandComponents:
     """The fit of :func:`extract_components`.
@@ -399,7 +454,7 @@ def _extract(
     if not det.any():
         return BandComponents([], 0, 1.0, 0)
 
-    def probe_at(f):
+    def probe_at(f: np.ndarray) -> np.ndarray:
         if reprobe is not None:
             return np.asarray(reprobe(f), dtype=np.complex128)
         return probe_many(win, f)
@@ -506,19 +561,19 @@ def _extract(
 
 
 def _solve_lines(
-    x_lines,
-    band,
-    start_w,
-    step_w,
-    w,
-    n,
-    noise_var,
-    thr_e,
-    a_max,
-    max_condition,
-    joint_bins,
-    probe_at,
-):
+    x_lines: list[tuple[int, float]],
+    band: Band,
+    start_w: float,
+    step_w: float,
+    w: float,
+    n: int,
+    noise_var: float,
+    thr_e: float,
+    a_max: float,
+    max_condition: float,
+    joint_bins: float,
+    probe_at: Callable[[np.ndarray], np.ndarray],
+) -> tuple[list[Component], float, int, int]:
     """Exact re-probing and joint Gram solves of the lines (module docstring, steps 4–5).
 
     Returns ``(components, worst condition, n dropped, n unphysical)``."""
@@ -568,7 +623,7 @@ def _solve_lines(
     return comps, worst, dropped, unphysical
 
 
-def naive_components(scan: BandScan, *, dc: float):
+def naive_components(scan: BandScan, *, dc: float) -> FluxFunction:
     """The seed's FLUXREC as written: one component per detected grid frequency.
 
     Kept as a baseline (it overstates amplitudes by ≈1/0.6 where 0.6/W oversamples lobes,
@@ -580,7 +635,7 @@ def naive_components(scan: BandScan, *, dc: float):
     return FluxFunction(dc, band.frequency(k), 2.0 * np.abs(p), np.angle(p))
 
 
-def unmatched(found_hz, reference_hz, tol_hz: float) -> np.ndarray:
+def unmatched(found_hz: npt.ArrayLike, reference_hz: npt.ArrayLike, tol_hz: float) -> np.ndarray:
     """Mask of the reference frequencies with no found frequency within ``tol_hz``."""
     f = np.sort(np.asarray(found_hz, dtype=np.float64))
     r = np.asarray(reference_hz, dtype=np.float64)

@@ -87,6 +87,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from fractions import Fraction
 
@@ -286,7 +287,7 @@ def _dead_part(t: np.ndarray, nxt: int, q: float, d: float, irr_t: list, irr_l: 
     return float(np.sum(dl))
 
 
-def _check_dead_time(dead_time_s) -> float:
+def _check_dead_time(dead_time_s: float) -> float:
     d = float(dead_time_s)
     if not math.isfinite(d) or d < 0:
         raise InputError(f"dead time must be a non-negative number of seconds, got {d!r}")
@@ -324,7 +325,9 @@ def _kernel_w(x: np.ndarray, e: np.ndarray) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- engines
-def _direct_gram(stream: Stream, f: np.ndarray, d: float, dead: _DeadSummary):
+def _direct_gram(
+    stream: Stream, f: np.ndarray, d: float, dead: _DeadSummary
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Dense G, S (= U Uᴴ) and p over ν = [0, f…, −f…] with the GEMM engine."""
     j = f.size
     k = 2 * j + 1
@@ -393,7 +396,9 @@ def _grid_sums(ticks: np.ndarray, step_word: int, count: int) -> np.ndarray:
     return out[count - 1 :]
 
 
-def _toeplitz_column(stream: Stream, step: Fraction, mmax2: int, d: float, dead: _DeadSummary):
+def _toeplitz_column(
+    stream: Stream, step: Fraction, mmax2: int, d: float, dead: _DeadSummary
+) -> tuple[np.ndarray, np.ndarray]:
     """``g(m)`` and ``S(m s)`` for m = 0 … mmax2 (G_lk = g(m_l − m_k), g(−m) = conj g(m))."""
     q = stream.resolution
     step_word = cycles_word(step * q)
@@ -463,7 +468,9 @@ def _tikhonov_mu(lmax: float, lmin: float, cond: float, kappa: float, floor: flo
     return 0.0
 
 
-def _dense_inverse(g: np.ndarray, kappa: float, mode: str, floor: float):
+def _dense_inverse(
+    g: np.ndarray, kappa: float, mode: str, floor: float
+) -> tuple[np.ndarray, float, float]:
     """Regularised inverse R of Hermitian PSD G: (R, cond, μ)."""
     g = 0.5 * (g + g.conj().T)
     lam, vec = np.linalg.eigh(g)
@@ -479,7 +486,7 @@ def _dense_inverse(g: np.ndarray, kappa: float, mode: str, floor: float):
     return (vec * filt[None, :]) @ vec.conj().T, cond, mu
 
 
-def _drop_loop(g: np.ndarray, p: np.ndarray, j: int, kappa: float, floor: float):
+def _drop_loop(g: np.ndarray, p: np.ndarray, j: int, kappa: float, floor: float) -> list[int]:
     """Indices (into 0..J−1) of kept positive frequencies after dropping near-dependent ones."""
     keep = list(range(j))
     while keep:
@@ -499,7 +506,9 @@ def _drop_loop(g: np.ndarray, p: np.ndarray, j: int, kappa: float, floor: float)
     return keep
 
 
-def _cg(op, b: np.ndarray, mu: float, tol: float, maxiter: int):
+def _cg(
+    op: Callable[[np.ndarray], np.ndarray], b: np.ndarray, mu: float, tol: float, maxiter: int
+) -> tuple[np.ndarray, int, tuple[float, float]]:
     """Conjugate gradients on (G + μI)x = b; also returns Lanczos extreme eigenvalues of G."""
     x = np.zeros_like(b)
     r = b.copy()
@@ -543,7 +552,11 @@ def _cg(op, b: np.ndarray, mu: float, tol: float, maxiter: int):
 
 
 # ----------------------------------------------------------------------------- front door
-def _on_grid(f: np.ndarray, stream: Stream, grid_step_hz) -> tuple[Fraction, np.ndarray] | None:
+#: the grid ``(step, m)`` the frequencies lie on (multiples ``m·step`` Hz), or None
+_OnGrid = tuple[Fraction, np.ndarray] | None
+
+
+def _on_grid(f: np.ndarray, stream: Stream, grid_step_hz: float | None) -> _OnGrid:
     if grid_step_hz is None:
         step = 1 / (stream.exposure_ticks * stream.resolution)
     else:
@@ -602,7 +615,7 @@ class DeadTimeSolver:
         return kappa
 
 
-def _choose_engine(f: np.ndarray, s: Stream, solver: DeadTimeSolver):
+def _choose_engine(f: np.ndarray, s: Stream, solver: DeadTimeSolver) -> tuple[str, _OnGrid]:
     """``(engine, grid)``: the grid ``(step, m)`` the frequencies lie on (or None) and the
     engine ("direct", "toeplitz" or "cg") that solves on it."""
     j, method = f.size, solver.method
@@ -639,7 +652,15 @@ class _Solution:
     info: dict = field(default_factory=dict)
 
 
-def _solve_cg(s: Stream, grid, d: float, dl, solver: DeadTimeSolver, kappa, floor):
+def _solve_cg(
+    s: Stream,
+    grid: _OnGrid,
+    d: float,
+    dl: _DeadSummary,
+    solver: DeadTimeSolver,
+    kappa: float,
+    floor: float,
+) -> _Solution:
     """The cg engine on the Toeplitz operator (no covariance)."""
     assert grid is not None  # the engines other than direct need the grid
     w, j = s.exposure_s, grid[1].size
@@ -662,7 +683,16 @@ def _solve_cg(s: Stream, grid, d: float, dl, solver: DeadTimeSolver, kappa, floo
     return _Solution(c, np.arange(j), p, cond, mu, info={"cg_iterations": it})
 
 
-def _solve_dense(s: Stream, f, grid, d: float, dl, solver: DeadTimeSolver, kappa, floor):
+def _solve_dense(
+    s: Stream,
+    f: np.ndarray,
+    grid: _OnGrid,
+    d: float,
+    dl: _DeadSummary,
+    solver: DeadTimeSolver,
+    kappa: float,
+    floor: float,
+) -> _Solution:
     """The direct or Toeplitz Gram matrix, solved densely (with ``drop``: over the
     frequencies kept), and the coefficients' covariance."""
     w, j, regularization = s.exposure_s, f.size, solver.regularization
@@ -695,7 +725,9 @@ def _solve_dense(s: Stream, f, grid, d: float, dl, solver: DeadTimeSolver, kappa
     return _Solution(c, keep, p[rows], cond, mu, cov, dropped, info)
 
 
-def _error_bars(cov: np.ndarray | None, cf: np.ndarray, phases: np.ndarray):
+def _error_bars(
+    cov: np.ndarray | None, cf: np.ndarray, phases: np.ndarray
+) -> tuple[float | None, np.ndarray | None, np.ndarray | None]:
     """``(dc error, amplitude errors, phase errors)`` from the covariance (None: none)."""
     if cov is None:
         return None, None, None
@@ -712,7 +744,16 @@ def _error_bars(cov: np.ndarray | None, cf: np.ndarray, phases: np.ndarray):
     return dc_err, amp_err, np.minimum(np.sqrt(ph_var), math.pi)
 
 
-def _result(s: Stream, f, d: float, engine: str, sol: _Solution, active, kappa, reg: str):
+def _result(
+    s: Stream,
+    f: np.ndarray,
+    d: float,
+    engine: str,
+    sol: _Solution,
+    active: float,
+    kappa: float,
+    reg: str,
+) -> DeadTimeResult:
     """The :class:`DeadTimeResult` of a solution, with its error bars."""
     w = s.exposure_s
     jk = sol.keep.size
@@ -819,7 +860,7 @@ def compensate(
     return _result(s, f, d, engine, sol, active, kappa, solver.regularization)
 
 
-def active_gram(stream: Stream, freqs_hz, dead_time_s: float) -> np.ndarray:
+def active_gram(stream: Stream, freqs_hz: ArrayLike, dead_time_s: float) -> np.ndarray:
     """The active-interval Gram matrix ``G`` over ``ν = [0, f_1…f_J, −f_1…−f_J]``.
 
     ``G_lk = (1/W) ∫_A e^{−2πi(ν_l − ν_k)u} du`` (module docstring), computed by the direct
@@ -871,7 +912,7 @@ def renewal_fano_factor(stream: Stream) -> float:
 
 def compensate_components(
     stream: Stream,
-    frequencies_hz,
+    frequencies_hz: ArrayLike,
     dead_time_s: float,
     window_s: float | None = None,
     *,

@@ -34,9 +34,9 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -62,6 +62,9 @@ __all__ = [
     "ENGINES",
 ]
 from .tolerance import achievable
+
+if TYPE_CHECKING:
+    import finufft  # a heavy import, deferred into the functions that plan
 
 log = logging.getLogger(__name__)
 
@@ -111,7 +114,7 @@ class NufftSettings:
     n_trans: int = 1
     precision: str = "float32"
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self.precision not in ("float64", "float32"):
             raise InputError(f"precision must be float64 or float32, got {self.precision!r}")
         if self.engine not in ENGINES:
@@ -241,7 +244,9 @@ def band_chunks(
 _PLANS = threading.local()
 
 
-def _thread_plan(b: int, eps: float, up: float, nthreads: int, measure: bool, n_trans: int = 1):
+def _thread_plan(
+    b: int, eps: float, up: float, nthreads: int, measure: bool, n_trans: int = 1
+) -> finufft.Plan:
     """This thread's finufft plan for these settings, made once and reused across chunks.
 
     Making a plan costs 3–10 ms (kernel Fourier series, FFTW planning), as much as a few
@@ -271,6 +276,24 @@ def _thread_plan(b: int, eps: float, up: float, nthreads: int, measure: bool, n_
     return plan
 
 
+#: the exact phase words ``(hi, lo)`` of each sub-band of a group, or None (not direct)
+_Words = list[tuple[np.ndarray, np.ndarray]] | None
+
+
+class _Executor(Protocol):
+    """What :func:`scan_band` asks of an executor (:mod:`probing.parallel`'s, a protocol:
+    that module imports this one)."""
+
+    def run_chunks(
+        self,
+        band: Band,
+        settings: NufftSettings,
+        chunks: list[tuple[int, int]],
+        *,
+        should_stop: Callable[[], bool] | None = None,
+    ) -> Iterable[ChunkScan]: ...
+
+
 def _upsampfac(settings: NufftSettings, n: int, b: int) -> float:
     if settings.upsampfac:
         return settings.upsampfac
@@ -288,7 +311,7 @@ def scan_chunk(
     s0: int,
     s1: int,
     ticks: np.ndarray | None = None,
-    engine_obj=None,
+    engine_obj: OpenCLEngine | None = None,
 ) -> ChunkScan:
     """Compute, threshold and pool sub-bands ``s0 … s1−1`` of a band.
 
@@ -316,7 +339,14 @@ def scan_chunk(
     return _scan_chunk64(band, settings, s0, s1, ticks, engine_obj)
 
 
-def _scan_chunk64(band, settings, s0, s1, ticks, engine_obj) -> ChunkScan:
+def _scan_chunk64(
+    band: Band,
+    settings: NufftSettings,
+    s0: int,
+    s1: int,
+    ticks: np.ndarray | None,
+    engine_obj: OpenCLEngine | None,
+) -> ChunkScan:
     if ticks is None and band.window.chunked:
         return _scan_chunked(band, settings, s0, s1, engine_obj)
     t0 = time.perf_counter()
@@ -376,7 +406,7 @@ def _scan_chunk64(band, settings, s0, s1, ticks, engine_obj) -> ChunkScan:
     return post.result(done, time.perf_counter() - t0)
 
 
-def _grid_words_of(band, b: int, g0: int, g1: int) -> list:
+def _grid_words_of(band: Band, b: int, g0: int, g1: int) -> list[tuple[np.ndarray, np.ndarray]]:
     """The exact phase words of sub-bands ``g0 … g1−1`` (``b`` frequencies each) of a band,
     for the direct engine."""
     out = []
@@ -387,7 +417,9 @@ def _grid_words_of(band, b: int, g0: int, g1: int) -> list:
     return out
 
 
-def _scan_chunked(band, settings, s0, s1, engine_obj) -> ChunkScan:
+def _scan_chunked(
+    band: Band, settings: NufftSettings, s0: int, s1: int, engine_obj: OpenCLEngine | None
+) -> ChunkScan:
     """Sub-bands ``s0 … s1−1`` of a band on a chunked window: the sums over each chunk of
     photons added up (a type-1 NUFFT, like the direct sum, is linear in its points).
 
@@ -396,6 +428,9 @@ def _scan_chunked(band, settings, s0, s1, engine_obj) -> ChunkScan:
     ticks (phase words), and the weights of the group's later sub-bands are advanced by the
     rotation as in the unchunked scan, so each chunk's sum has the unchunked error bound
     (relative to the chunk's M/W) and the total that of the whole window.
+
+    Long by design: the per-chunk closure shares the plan, the words, the rotations and the
+    engine set up by the loop around it; split, the pieces would pass a dozen values.
     """
     t0 = time.perf_counter()
     win = band.window
@@ -417,7 +452,7 @@ def _scan_chunked(band, settings, s0, s1, engine_obj) -> ChunkScan:
         g1 = min(s1, g0 + group)
         words = _grid_words_of(band, b, g0, g1) if settings.engine == "direct" else None
 
-        def part(a, z, g0=g0, g1=g1, words=words):
+        def part(a: int, z: int, g0: int = g0, g1: int = g1, words: _Words = words) -> np.ndarray:
             acc = np.zeros((g1 - g0, b), dtype=np.complex128)
             if nufft:  # this thread's plan and scratch
                 plan = _thread_plan(b, settings.eps, up, settings.nthreads, measure, 1)
@@ -446,6 +481,7 @@ def _scan_chunked(band, settings, s0, s1, engine_obj) -> ChunkScan:
                             hi, lo = words[r]
                             acc[r, :valid] += probe_words(ticks, hi, lo, post.w)
                         else:
+                            assert engine_obj is not None  # the opencl engine: made above
                             w0 = (start_word + k0 * step_word) % TWO128
                             acc[r, :valid] += np.asarray(
                                 engine_obj.probe_grid(ticks, w0, step_word, valid, post.w),
@@ -516,7 +552,7 @@ def scan_band(
     band: Band,
     settings: NufftSettings | None = None,
     *,
-    executor=None,
+    executor: _Executor | None = None,
     progress: Callable[[int], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
     per_chunk: int | None = None,
@@ -544,7 +580,14 @@ def scan_band(
     return _scan_band(band, settings, executor, progress, should_stop, per_chunk)
 
 
-def _scan_band(band, settings, executor, progress, should_stop, per_chunk) -> BandScan:
+def _scan_band(
+    band: Band,
+    settings: NufftSettings,
+    executor: _Executor | None,
+    progress: Callable[[int], None] | None,
+    should_stop: Callable[[], bool] | None,
+    per_chunk: int | None,
+) -> BandScan:
     t0 = time.perf_counter()
     chunks = band_chunks(band, settings, per_chunk)
     parts: list[ChunkScan] = []

@@ -83,17 +83,56 @@ import dataclasses
 import math
 import threading
 import time
-from typing import TYPE_CHECKING
+from collections.abc import Callable, Iterator
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol, TypedDict, TypeVar
 
 import numpy as np
 
 from .phase import phase_words, split_word, word_to_radians
 from .plan import Band
-from .subbands import SubbandPost, fftw_measure, scratch
+from .subbands import ChunkScan, SubbandPost, fftw_measure, scratch
 from .tolerance import achievable
 
 if TYPE_CHECKING:
     import finufft  # a heavy import, deferred into the functions that plan
+
+
+class _Settings32(Protocol):
+    """What the tier reads of a :class:`probing.nufft.NufftSettings` (a protocol:
+    probing.nufft imports this module); a dataclass, for ``dataclasses.replace``."""
+
+    __dataclass_fields__: ClassVar[dict[str, dataclasses.Field[Any]]]
+
+    @property
+    def eps(self) -> float: ...
+    @property
+    def upsampfac(self) -> float: ...
+    @property
+    def nthreads(self) -> int: ...
+    @property
+    def anchor(self) -> int: ...
+    @property
+    def fftw(self) -> str: ...
+    @property
+    def envelope_points(self) -> int: ...
+    @property
+    def margin(self) -> int: ...
+    def block_size(self, count: int, n_timestamps: int = 0) -> int: ...
+
+
+_S = TypeVar("_S", bound=_Settings32)
+#: the double path of :func:`scan_chunk32` (:func:`probing.nufft.scan_chunk`)
+_Path = Callable[[Band, _S, int, int, np.ndarray], ChunkScan]
+_Ticks = np.ndarray | None  # a chunk's ticks, None for the band window's own
+
+
+class _RetestCtx(TypedDict, total=False):
+    """A chunk's re-test counters and the cached rotation ``e^{−ix}`` of its points."""
+
+    direct: int
+    nufft: int
+    e1: np.ndarray
+
 
 __all__ = [
     "layout32",
@@ -175,7 +214,7 @@ def layout32(b: int, n_timestamps: int) -> tuple[int, int]:
     return a_bal, c + (c & 1)
 
 
-def tier_pays(band: Band, settings, n_timestamps: int | None = None) -> bool:
+def tier_pays(band: Band, settings: _Settings32, n_timestamps: int | None = None) -> bool:
     """Whether the float32 tier can be faster than the double path on this band.
 
     δ is at least its finufft term ``SAFETY·ε₃₂·M/W`` (ε₃₂ the tolerance finufft accepts for
@@ -217,7 +256,9 @@ def tier_pays(band: Band, settings, n_timestamps: int | None = None) -> bool:
     return q * b * 3.0 * m <= 0.2 * (2.0 * m + 4.0 * b)
 
 
-def _plan32(shape: tuple[int, ...], eps: float, nthreads: int, measure: bool, n_trans: int = 1):
+def _plan32(
+    shape: tuple[int, ...], eps: float, nthreads: int, measure: bool, n_trans: int = 1
+) -> finufft.Plan:
     import finufft  # deferred: heavy (finufft, a native library)
 
     key = ("f32", shape, eps, nthreads, measure, n_trans)
@@ -272,7 +313,7 @@ class _Tier32:
     then one sub-band after another, weights rotated as in the double path."""
 
     def __init__(
-        self, band: Band, settings, s0: int, ticks: np.ndarray, s1: int | None = None
+        self, band: Band, settings: _Settings32, s0: int, ticks: np.ndarray, s1: int | None = None
     ) -> None:
 
         m = ticks.size
@@ -372,7 +413,7 @@ class _Tier32:
         self.s_cur += 1
 
 
-def warm_plan(band: Band, settings) -> float:
+def warm_plan(band: Band, settings: _Settings32) -> float:
     """Make (and cache in this thread) the float32 plan of a band's tier; FFTW keeps what
     it measured for the process, so the workers' plans are then quick. Returns seconds."""
     t0 = time.perf_counter()
@@ -381,7 +422,9 @@ def warm_plan(band: Band, settings) -> float:
     return time.perf_counter() - t0
 
 
-def float32_subbands(band: Band, settings, s0: int, s1: int):
+def float32_subbands(
+    band: Band, settings: _Settings32, s0: int, s1: int
+) -> Iterator[tuple[int, np.ndarray, float]]:
     """Yield ``(s, p32, δ)`` for sub-bands ``s0 … s1−1``: the float32 coefficients as the
     tier computes them (a complex64 copy) and their margin δ (photons/s).  For tests and
     diagnostics; sub-bands next to DC are not special-cased here."""
@@ -404,10 +447,14 @@ def _pool_powers(post: SubbandPost, amp: np.ndarray, k0: int, valid: int) -> Non
     post.ppow.append(np.maximum.reduceat(amp, starts).astype(np.float64) ** 2)
 
 
-def scan_chunk32(band: Band, settings, s0: int, s1: int, ticks=None, *, double_path):
+def scan_chunk32(
+    band: Band, settings: _S, s0: int, s1: int, ticks: _Ticks = None, *, double_path: _Path[_S]
+) -> ChunkScan:
     """Sub-bands ``s0 … s1−1`` of a band by the float32 tier; same result as
-    :func:`probing.nufft.scan_chunk` (see the module docstring for the margin)."""
+    :func:`probing.nufft.scan_chunk` (see the module docstring for the margin).
 
+    Long by design: one loop over the sub-bands that sends each to the double path, a whole
+    recompute or the re-test of its candidates, and counts what it did for the stats."""
     t0 = time.perf_counter()
     ticks = band.window.ticks if ticks is None else ticks
     m = ticks.size
@@ -421,7 +468,7 @@ def scan_chunk32(band: Band, settings, s0: int, s1: int, ticks=None, *, double_p
     b = tier.b
     sqrt_thr = math.sqrt(post.thr)
     retest_plan: list[finufft.Plan | None] = [None]
-    retest_ctx: dict[str, int] = {}
+    retest_ctx: _RetestCtx = {}
     done, n_cand, n_runs, n_full = 0, 0, 0, 0
     deltas = []
     mg = post.margin
@@ -486,7 +533,14 @@ def scan_chunk32(band: Band, settings, s0: int, s1: int, ticks=None, *, double_p
     return part
 
 
-def _retest(plan, tier, k0, near, runs, ctx) -> np.ndarray:
+def _retest(
+    plan: list[finufft.Plan | None],
+    tier: _Tier32,
+    k0: int,
+    near: np.ndarray,
+    runs: list[tuple[int, int]],
+    ctx: _RetestCtx,
+) -> np.ndarray:
     """Double-precision values at sub-band indices ``near`` (grid ``k0 + near``).
 
     From the sub-band's double weights ``c`` (exact anchor at the sub-band's centre, rotated
@@ -516,12 +570,13 @@ def _retest(plan, tier, k0, near, runs, ctx) -> np.ndarray:
             new.setpts(tier.x64)
         cw = tier.c * np.exp(-1j * float(first + RETEST_MODES // 2 - tier.centre) * tier.x64)
         res = np.empty(RETEST_MODES, np.complex128)
+        assert plan[0] is not None  # made just above on the first long run
         plan[0].execute(cw, out=res)
         vals[sel] = res[near[sel] - first]
     return vals
 
 
-def _absorb(post, part) -> None:
+def _absorb(post: SubbandPost, part: ChunkScan) -> None:
     """Append a double-path chunk's kept points and pools to ``post``."""
     post.idx.append(part.index)
     post.coef.append(part.coeff)

@@ -203,7 +203,7 @@ class LabScene:
         order = np.argsort(t, kind="stable")
         return t[order], b[order]
 
-    def scene_markers(self, start_s: Fraction, stop_s: Fraction):
+    def scene_markers(self, start_s: Fraction, stop_s: Fraction) -> tuple[np.ndarray, np.ndarray]:
         """The scene's own marker events (chopped beam, mains phase), as :meth:`markers`."""
         return np.zeros(0), np.zeros(0, np.uint8)
 
@@ -216,10 +216,10 @@ class UniformLab(LabScene):
         self.scene = scene
         self.name = scene.name or "uniform"
 
-    def sources_at(self, x_deg, y_deg):
+    def sources_at(self, x_deg: float, y_deg: float) -> list[dict]:
         return [s.model_dump() for s in self.scene.sources]
 
-    def pixel_scene(self, x_deg, y_deg, exposure_s=1.0):
+    def pixel_scene(self, x_deg: float, y_deg: float, exposure_s: float = 1.0) -> Scene:
         if exposure_s == self.scene.exposure_s:
             return self.scene
         return scene_from_dict({**self.scene.model_dump(), "exposure_s": exposure_s})
@@ -289,7 +289,7 @@ class FanLab(LabScene):
             return m["none"], m["none"]
         return m[self.filter], m["laser"] * self.laser_transmission[self.filter]
 
-    def _panel_hit(self, d: np.ndarray):
+    def _panel_hit(self, d: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         """(point, normal) where the ray meets the V of panels, or None."""
         for sign in (+1.0, -1.0):  # plane A: z = 1.2 + x (x ≤ 0); plane B: z = 1.2 − x
             s = 1.2 / (1.0 - sign * d[0])
@@ -325,7 +325,7 @@ class FanLab(LabScene):
             "source": src,
         }
 
-    def sources_at(self, x_deg, y_deg):
+    def sources_at(self, x_deg: float, y_deg: float) -> list[dict]:
         d = _ray(x_deg, y_deg)
         out: list[dict] = []
         fp = d * (self.fan_z_m / d[2])
@@ -364,7 +364,7 @@ class FanLab(LabScene):
             behind = [self._gate(blade, s, invert=True) for s in behind]
         return out + behind
 
-    def scene_markers(self, start_s, stop_s):
+    def scene_markers(self, start_s: Fraction, stop_s: Fraction) -> tuple[np.ndarray, np.ndarray]:
         phase = self._blade_phase(*self.marker_point)
         assert phase is not None
         on = Fraction(phase / (2 * math.pi))  # gate turns on where f·t + phase/2π ∈ ℤ
@@ -408,7 +408,7 @@ class BottleLab(LabScene):
     scale_plane_m = 0.95
     scale_plane = "bottle's plane"
 
-    def _bottle(self, d):
+    def _bottle(self, d: np.ndarray) -> tuple[np.ndarray, float, float] | None:
         """Fan-plane style hit on the bottle silhouette: (point, depth fraction) or None."""
         z = 0.95
         p = d * (z / d[2])
@@ -423,7 +423,7 @@ class BottleLab(LabScene):
             return None
         return p, y / r, r
 
-    def sources_at(self, x_deg, y_deg):
+    def sources_at(self, x_deg: float, y_deg: float) -> list[dict]:
         d = _ray(x_deg, y_deg)
         hit = self._bottle(d)
         bulb = d * (0.9 / d[2])
@@ -462,7 +462,7 @@ class BottleLab(LabScene):
             {"type": "dc", "rate_cps": 600.0},
         ]
 
-    def scene_markers(self, start_s, stop_s):
+    def scene_markers(self, start_s: Fraction, stop_s: Fraction) -> tuple[np.ndarray, np.ndarray]:
         t = _edge_times(self.mains_hz, Fraction(0), start_s, stop_s)
         return t, np.full(t.size, 1, np.uint8)
 
