@@ -290,11 +290,12 @@ def test_fair_order_is_the_reference_order_and_not_quadratic():
             count[0] += event == "line"
             return tracer
 
+        prev = sys.gettrace()  # coverage.py's tracer, when it measures: put back after
         sys.settrace(tracer)
         try:
             fair_order(q, {})
         finally:
-            sys.settrace(None)
+            sys.settrace(prev)
         return count[0]
 
     # n log n: 8x the jobs cost ~8-9x in this count; a scan of the queue per step grows ~64x
