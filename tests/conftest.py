@@ -3,7 +3,7 @@ import warnings
 
 import pytest
 
-# Each xdist worker's native libraries (finufft's OpenMP, OpenBLAS) get
+# One xdist worker per core: each worker's native libraries (finufft's OpenMP, OpenBLAS) get
 # the cores divided among the workers, set before any of them loads.  With a thread per
 # core in each of two workers on two cores, OpenMP's spin-waiting doubled the CPU time of
 # finufft-heavy tests (test_adaptive_false_alarms[noise]: 24 s of CPU against 12 s).
@@ -24,13 +24,6 @@ LONG_FIRST = (
     "tests/server/test_remote_cluster.py",
     "tests/packaging",
 )
-
-
-def pytest_xdist_auto_num_workers(config) -> int:
-    """``-n auto``: two workers more than cores. Many files wait (daemons, Dask workers,
-    Chromium, subprocesses): on the 2-core VM, 2 workers kept 1.4 cores busy and 4 keep 1.9
-    (pytest 7 min 0 s with 4, quiet machine, 977 tests)."""
-    return (os.cpu_count() or 1) + 2
 
 
 def _group(item: pytest.Item) -> str:
