@@ -14,10 +14,11 @@ imports :mod:`server.auth`) does not load the web app, FastAPI and Dask.
 
 from __future__ import annotations
 
-import importlib
 import logging
 import os
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from fluxprobe import lazy_getattr
 
 if TYPE_CHECKING:
     from .settings import Settings
@@ -32,13 +33,7 @@ _EXPORTS = {
 __all__ = ["build_app", "load_settings", "Settings", "API_PREFIX", "serve"]
 
 
-def __getattr__(name: str) -> Any:
-    mod = _EXPORTS.get(name)
-    if mod is None:
-        raise AttributeError(f"module 'fluxprobe.server' has no attribute {name!r}")
-    value = getattr(importlib.import_module(mod), name)
-    globals()[name] = value
-    return value
+__getattr__ = lazy_getattr(__name__, _EXPORTS)
 
 
 def __dir__() -> list[str]:
